@@ -1,7 +1,5 @@
-"""analysis: circular tests, error maps, the twist study, reports and the `cpm` CLI."""
+"""analysis: circular tests, error maps, the twist study, exports, code generation, reports."""
 
 from __future__ import annotations
 
-from .cli import main
-
-__all__ = ["main"]
+__all__: list[str] = []

@@ -54,7 +54,7 @@ import numpy as np
 
 from cpm_model.errors import InputError
 
-from .circle import CircleTest
+from .circle import CircleTest, run_circle_test
 
 __all__ = [
     "CircleDiagnostics",
@@ -65,6 +65,7 @@ __all__ = [
     "hysteresis_um",
     "ls_circle",
     "trace_metrics",
+    "xy_circle_error_um",
 ]
 
 _UM_PER_MM = 1000.0
@@ -334,3 +335,13 @@ def circle_metrics(test: CircleTest) -> CircleMetrics:
             ccw.angle_rad, ccw.radial_um, cw.angle_rad, cw.radial_um, radius, (_AXIS[a], _AXIS[b])
         ),
     )
+
+
+def xy_circle_error_um(truth_model, controller_model) -> float:
+    """Max |radial error| [µm] of the paper's XY circle (R = 150 mm about q̄, CW + CCW).
+
+    ``run_circle_test`` + ``circle_metrics``; the circle error that
+    ``calibration.plan_comparison.compare_monte_carlo`` is given (the calibration
+    package does not depend on analysis).
+    """
+    return circle_metrics(run_circle_test(truth_model, controller_model)).max_abs_radial_error_um

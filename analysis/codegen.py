@@ -29,9 +29,9 @@ from types import MappingProxyType
 import casadi as ca
 import numpy as np
 
-from analysis.model_commands import model_of
 from cpm_model.errors import InputError
 from cpm_model.files import write_files
+from cpm_model.param_files import model_of
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.plane import forward_expr as plane_forward_expr
 from cpm_model.plane import inverse_expr as plane_inverse_expr

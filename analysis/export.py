@@ -43,7 +43,6 @@ from pathlib import Path
 
 import numpy as np
 
-from cpm_model.closed_loop import ClosedLoopSolver
 from cpm_model.errors import ConvergenceError, CpmError, GeometryError, InputError
 from cpm_model.files import check_output_path, write_files
 from cpm_model.geometry import FullGeometry, LimbDesign, assemble
@@ -154,6 +153,8 @@ def calibrated_geometry(params: PlaneParams | ReducedParams, designs=None) -> Fu
 
 def _check_assembles(geometry: FullGeometry) -> None:
     """The chain closes at the 8 corners of the stroke box (Pinocchio, warm-started)."""
+    from cpm_model.closed_loop import ClosedLoopSolver  # Pinocchio: only when exporting
+
     solver = ClosedLoopSolver.from_geometry(geometry)
     q = None
     for corner in itertools.product(*((0.0, s) for s in STROKES_MM)):

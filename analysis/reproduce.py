@@ -14,7 +14,6 @@ import html
 import json
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -22,8 +21,7 @@ from calibration.ballbar import BallbarFit, fit_ballbar
 from calibration.measurements import BallbarMeasurements, ballbar_csv_text
 from calibration.report import ballbar_report
 from calibration.simulate import simulate_ballbar
-from cpm_model.errors import InputError
-from cpm_model.files import check_output_path, write_files
+from cpm_model.files import write_files
 from cpm_model.machine import (
     BALL_CENTER_MM,
     CIRCLE_RADIUS_MM,
@@ -47,7 +45,6 @@ __all__ = [
     "PAPER_AFTER_UM",
     "PAPER_BEFORE_UM",
     "Reproduction",
-    "check_outputs",
     "reproduce",
     "write_reproduction",
 ]
@@ -320,16 +317,6 @@ def _html(rep: Reproduction) -> str:
         "<p><img style='width:90%' src='workspace_error.png' alt='workspace error'></p>"
         f"<p>{html.escape(_comparison_paragraph(rep))}</p></body></html>\n"
     )
-
-
-def check_outputs(directory, force: bool = False) -> None:
-    """Refuse, before any work, a folder that holds outputs (unless `force`) or is a file."""
-    directory = Path(directory)
-    if directory.exists() and not directory.is_dir():
-        raise InputError(f"{directory}: exists and is not a folder (expected an output folder)")
-    if directory.is_dir():
-        for name in OUTPUT_FILES:
-            check_output_path(directory / name, force=force)
 
 
 def write_reproduction(rep: Reproduction, directory, force: bool = False):

@@ -13,6 +13,7 @@ import numpy as np
 
 from ._result import Result
 from .calibration_bench import calibration_results
+from .cli_bench import cli_results
 from .kinematics_bench import kinematics_results
 
 __all__ = ["format_table", "run_benchmarks", "to_json", "write_json"]
@@ -20,7 +21,7 @@ __all__ = ["format_table", "run_benchmarks", "to_json", "write_json"]
 
 def run_benchmarks(quick: bool = False) -> list[Result]:
     """Every figure, measured in this process, in table order."""
-    return [*calibration_results(quick), *kinematics_results(quick)]
+    return [*calibration_results(quick), *kinematics_results(quick), *cli_results(quick)]
 
 
 def format_table(results: list[Result]) -> str:

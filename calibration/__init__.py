@@ -3,59 +3,14 @@
 Ball-bar (eq. 15-17, IPOPT) and full-position (eq. 10-13, closed form / SVD)
 calibration, simulated campaigns, measurement CSV files, identifiability reports
 and a Monte Carlo check of the linearised uncertainty.
+
+The names below load their submodule on first use (PEP 562), so importing
+one submodule does not load the others.
 """
 
 from __future__ import annotations
 
-from ._gauss_newton import gauss_newton
-from .ballbar import (
-    BallbarFit,
-    fit_ballbar,
-)
-from .ballbar_problem import (
-    FIT_NAMES,
-    BallbarProblem,
-    build_ballbar_problem,
-)
-from .identifiability import (
-    Identifiability,
-    linearised_statistics,
-    observability_indices,
-)
-from .measurements import (
-    BALLBAR_HEADER,
-    POSITION_HEADER,
-    BallbarMeasurements,
-    PositionMeasurements,
-    read_ballbar_csv,
-    read_position_csv,
-    write_ballbar_csv,
-    write_position_csv,
-)
-from .montecarlo import (
-    MonteCarloResult,
-    monte_carlo_ballbar,
-)
-from .position import (
-    LimbFit,
-    PositionFit,
-    fit_position,
-    limb_closed_form,
-    limb_least_squares,
-)
-from .report import (
-    ballbar_report,
-    format_summary,
-    position_report,
-)
-from .simulate import (
-    BallbarPattern,
-    ballbar_lengths_mm,
-    ballbar_pattern,
-    positions_mm,
-    simulate_ballbar,
-    simulate_position,
-)
+import importlib
 
 __all__ = [
     "BALLBAR_HEADER",
@@ -92,3 +47,53 @@ __all__ = [
     "write_ballbar_csv",
     "write_position_csv",
 ]
+
+_SOURCES = {
+    "BALLBAR_HEADER": "measurements",
+    "BallbarFit": "ballbar",
+    "BallbarMeasurements": "measurements",
+    "BallbarPattern": "simulate",
+    "BallbarProblem": "ballbar_problem",
+    "FIT_NAMES": "ballbar_problem",
+    "Identifiability": "identifiability",
+    "LimbFit": "position",
+    "MonteCarloResult": "montecarlo",
+    "POSITION_HEADER": "measurements",
+    "PositionFit": "position",
+    "PositionMeasurements": "measurements",
+    "ballbar_lengths_mm": "simulate",
+    "ballbar_pattern": "simulate",
+    "ballbar_report": "report",
+    "build_ballbar_problem": "ballbar_problem",
+    "fit_ballbar": "ballbar",
+    "fit_position": "position",
+    "format_summary": "report",
+    "gauss_newton": "_gauss_newton",
+    "limb_closed_form": "position",
+    "limb_least_squares": "position",
+    "linearised_statistics": "identifiability",
+    "monte_carlo_ballbar": "montecarlo",
+    "observability_indices": "identifiability",
+    "position_report": "report",
+    "positions_mm": "simulate",
+    "read_ballbar_csv": "measurements",
+    "read_position_csv": "measurements",
+    "simulate_ballbar": "simulate",
+    "simulate_position": "simulate",
+    "write_ballbar_csv": "measurements",
+    "write_position_csv": "measurements",
+}
+"""Public name → the submodule that defines it."""
+
+
+def __getattr__(name: str):
+    module = _SOURCES.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -1,4 +1,4 @@
-"""CLI commands of the calibration package: `simulate` and `calibrate`.
+"""CLI commands `simulate` and `calibrate` (the calibration package).
 
     cpm simulate ballbar [--truth FILE] [--center X,Y,Z] [--radii 100,150] [--n 32]
                          [--noise-um 0.5] [--seed S] --out MEAS.csv [--force]
@@ -15,7 +15,6 @@ summary goes to stdout. Bad input exits 2 with one line on stderr and writes not
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
@@ -30,9 +29,8 @@ from cpm_model.machine import (
     D0_MM,
     default_truth,
 )
-from cpm_model.param_files import load_params, params_to_dict, save_params
 
-from .cli_values import center_mm, monte_carlo_runs, noise_um, positive_int, radii_mm, seed
+from .values import center_mm, int_at_least, monte_carlo_runs, noise_um, radii_mm, seed
 
 __all__ = ["register"]
 
@@ -63,14 +61,12 @@ _BALLBAR_LABELS = {
 """Parameter names (file units) of the ball-bar fit variables."""
 
 
-def _poses(text: str) -> int:
-    value = positive_int(text)
-    if value > _MAX_POSES:
-        raise argparse.ArgumentTypeError(f"expected at most {_MAX_POSES} poses, got {text!r}")
-    return value
+_poses = int_at_least(1, _MAX_POSES, "poses")
 
 
 def _truth(args):
+    from cpm_model.param_files import load_params
+
     return default_truth() if args.truth is None else load_params(args.truth)
 
 
@@ -79,8 +75,8 @@ def _truth_label(args) -> str:
 
 
 def _cmd_simulate_ballbar(args) -> int:
-    from .measurements import write_ballbar_csv
-    from .simulate import simulate_ballbar
+    from calibration.measurements import write_ballbar_csv
+    from calibration.simulate import simulate_ballbar
 
     check_output_path(args.out, args.force)
     check_not_inputs([args.out], [args.truth])
@@ -100,8 +96,8 @@ def _cmd_simulate_ballbar(args) -> int:
 
 
 def _cmd_simulate_position(args) -> int:
-    from .measurements import write_position_csv
-    from .simulate import simulate_position
+    from calibration.measurements import write_position_csv
+    from calibration.simulate import simulate_position
 
     check_output_path(args.out, args.force)
     check_not_inputs([args.out], [args.truth])
@@ -118,9 +114,10 @@ def _cmd_simulate_position(args) -> int:
 
 
 def _cmd_calibrate_position(args) -> int:
-    from .measurements import read_position_csv
-    from .position import fit_position
-    from .report import format_summary, position_report
+    from calibration.measurements import read_position_csv
+    from calibration.position import fit_position
+    from calibration.report import format_summary, position_report
+    from cpm_model.param_files import params_to_dict, save_params
 
     check_output_path(args.out, args.force)
     check_not_inputs([args.out], [args.meas])
@@ -170,7 +167,7 @@ def _check_ballbar_campaign(meas, path: str, center_mm, fit_length_offset: bool)
 
     Raises InputError naming the file and the parameters the poses cannot identify.
     """
-    from .ballbar_problem import build_ballbar_problem
+    from calibration.ballbar_problem import build_ballbar_problem
 
     n_params = 10 if fit_length_offset else 9
     if meas.n_poses <= n_params:
@@ -253,10 +250,11 @@ def _progress_printer(total: int):
 
 
 def _cmd_calibrate_ballbar(args) -> int:
-    from .ballbar import fit_ballbar
-    from .measurements import read_ballbar_csv
-    from .montecarlo import monte_carlo_ballbar
-    from .report import ballbar_report, format_summary
+    from calibration.ballbar import fit_ballbar
+    from calibration.measurements import read_ballbar_csv
+    from calibration.montecarlo import monte_carlo_ballbar
+    from calibration.report import ballbar_report, format_summary
+    from cpm_model.param_files import params_to_dict, save_params
 
     check_output_path(args.out, args.force)
     check_not_inputs([args.out], [args.meas])

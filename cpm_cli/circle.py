@@ -12,16 +12,15 @@ atomically and nothing is written when an input is bad).
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
-from cpm_model.errors import InputError
-from cpm_model.files import check_not_inputs, check_output_path, write_files
-from cpm_model.machine import BALL_CENTER_MM, CIRCLE_RADIUS_MM, nominal_params
-from cpm_model.nominal import NominalModel
-from cpm_model.param_files import load_params
+from analysis.circle import MAX_POINTS, MIN_POINTS, PLANES
+from cpm_model.files import check_not_inputs, check_output_folder, write_files
+from cpm_model.machine import BALL_CENTER_MM, CIRCLE_RADIUS_MM
+
+from .values import center_mm, int_at_least, per_axis_um, positive_float
 
 __all__ = ["OUTPUT_FILES", "register"]
 
@@ -42,37 +41,10 @@ def _one(value: float) -> str:
     return f"{round(value, 1) + 0.0:.1f}"
 
 
-def _numbers(text: str, option: str, sizes: tuple[int, ...], what: str) -> list[float]:
-    parts = [p.strip() for p in str(text).split(",")]
-    try:
-        values = [float(p) for p in parts]
-    except ValueError:
-        values = None
-    if values is None or len(values) not in sizes or not all(map(math.isfinite, values)):
-        raise InputError(f"{option}: expected {what}, got {text!r}")
-    return values
-
-
-def _center(text: str | None) -> np.ndarray:
-    if text is None:
-        return np.array(BALL_CENTER_MM)
-    return np.array(_numbers(text, "--center", (3,), "X,Y,Z in mm (three finite numbers)"))
-
-
-def _per_axis(text: str | None, option: str, nonnegative: bool) -> list[float] | None:
-    if text is None:
-        return None
-    values = _numbers(text, option, (1, 3), "one value or three comma-separated values in µm")
-    if nonnegative and min(values) < 0:
-        raise InputError(f"{option}: expected values >= 0 µm, got {text!r}")
-    return values
-
-
 def _sources(args, axes: tuple[int, int]):
     from analysis.error_sources import Backlash, ErrorSources, ServoLag
 
-    backlash = _per_axis(args.backlash_um, "--backlash-um", nonnegative=True)
-    lag = _per_axis(args.servo_lag_um, "--servo-lag-um", nonnegative=False)
+    backlash, lag = args.backlash_um, args.servo_lag_um
     if backlash is None and lag is None:
         return None
     if backlash is not None and len(backlash) == 1:
@@ -88,36 +60,21 @@ def _sources(args, axes: tuple[int, int]):
 
 
 def _spec(args):
-    from analysis.circle import MAX_POINTS, MIN_POINTS, PLANES, CircleSpec
+    from analysis.circle import CircleSpec
 
-    plane = str(args.plane).upper()
-    if plane not in PLANES:
-        raise InputError(f"--plane: expected one of {', '.join(PLANES)}, got {args.plane!r}")
-    if not math.isfinite(args.radius) or args.radius <= 0:
-        raise InputError(f"--radius: expected a radius > 0 mm, got {args.radius:g}")
-    if not MIN_POINTS <= args.points <= MAX_POINTS:
-        raise InputError(f"--points: expected {MIN_POINTS} to {MAX_POINTS}, got {args.points}")
+    center = BALL_CENTER_MM if args.center is None else args.center
     return CircleSpec(
-        radius_mm=args.radius, center_mm=_center(args.center), plane=plane, points=args.points
+        radius_mm=args.radius, center_mm=np.array(center), plane=args.plane, points=args.points
     )
-
-
-def _out_paths(out: str, force: bool) -> dict[str, Path]:
-    folder = Path(out)
-    if folder.exists() and not folder.is_dir():
-        raise InputError(f"--out {folder}: exists and is not a folder")
-    paths = {name: folder / name for name in OUTPUT_FILES}
-    if folder.is_dir():
-        for path in paths.values():
-            check_output_path(path, force)
-    return paths
 
 
 def _cmd_circle_test(args) -> int:
     from analysis.circle import run_circle_test
     from analysis.circle_metrics import circle_metrics
-    from analysis.model_commands import model_of
     from analysis.plots import figure_png_bytes, polar_figure, trace_csv_text
+    from cpm_model.machine import nominal_params
+    from cpm_model.nominal import NominalModel
+    from cpm_model.param_files import load_params, model_of
 
     spec = _spec(args)
     sources = _sources(args, spec.axes)
@@ -126,7 +83,7 @@ def _cmd_circle_test(args) -> int:
         controller = NominalModel(nominal_params())
     else:
         controller = model_of(load_params(args.controller))
-    paths = _out_paths(args.out, args.force)
+    paths = check_output_folder(args.out, OUTPUT_FILES, force=args.force)
     check_not_inputs([Path(args.out), *paths.values()], [args.truth, args.controller])
 
     test = run_circle_test(truth, controller, spec, sources)
@@ -179,24 +136,42 @@ def register(sub) -> None:
         metavar="FIT.json",
         help="controller kinematics (parameter file or calibration result; default nominal)",
     )
-    p.add_argument("--plane", default="XY", help="XY, YZ or ZX (default XY)")
     p.add_argument(
-        "--radius", type=float, default=CIRCLE_RADIUS_MM, help="radius [mm] (default 150)"
+        "--plane",
+        type=str.upper,
+        choices=tuple(PLANES),
+        default="XY",
+        metavar="PLANE",
+        help="XY, YZ or ZX (default XY)",
+    )
+    p.add_argument(
+        "--radius",
+        type=positive_float("a radius > 0 mm"),
+        default=CIRCLE_RADIUS_MM,
+        help="radius [mm] (default 150)",
     )
     p.add_argument(
         "--center",
+        type=center_mm,
         metavar="X,Y,Z",
         help="centre [mm, controller frame] (default the fixed ball 430,430,-530; "
         "write --center=X,Y,Z when X is negative)",
     )
-    p.add_argument("--points", type=int, default=360, help="points a revolution (default 360)")
+    p.add_argument(
+        "--points",
+        type=int_at_least(MIN_POINTS, MAX_POINTS, "points"),
+        default=360,
+        help=f"points a revolution, {MIN_POINTS} to {MAX_POINTS} (default 360)",
+    )
     p.add_argument(
         "--backlash-um",
+        type=per_axis_um(nonnegative=True),
         metavar="B",
         help="reversal backlash [µm]: B for every actuator, or BX,BY,BZ",
     )
     p.add_argument(
         "--servo-lag-um",
+        type=per_axis_um(nonnegative=False),
         metavar="L",
         help="servo following error at the test feed [µm]: L for the plane's first axis "
         "only (a servo mismatch of L; equal lags on both axes hardly change the radius), "

@@ -5,13 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from cpm_model.files import check_not_inputs
-from cpm_model.param_files import load_params
 
 __all__ = ["register"]
 
 
 def _cmd_codegen(args) -> int:
     from analysis.codegen import GENERATED_FILES, write_sources
+    from cpm_model.param_files import load_params
 
     out = Path(args.out)
     check_not_inputs([out, *(out / name for name in GENERATED_FILES)], [args.params])

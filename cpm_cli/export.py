@@ -4,15 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from analysis.export import EXPORT_FORMATS
 from cpm_model.errors import GeometryError, InputError
 from cpm_model.files import check_not_inputs
-from cpm_model.param_files import load_params
 
 __all__ = ["register"]
 
 
 def _cmd_export(args) -> int:
     from analysis.export import export_paths, export_robot
+    from cpm_model.param_files import load_params
 
     paths = export_paths(args.out, args.format)
     params_path = Path(args.params)
@@ -29,8 +30,6 @@ def _cmd_export(args) -> int:
 
 def register(sub) -> None:
     """Add the `export` command to the `cpm` subparsers."""
-    from analysis.export import EXPORT_FORMATS
-
     p = sub.add_parser(
         "export",
         help="write a full-chain URDF (+ loop YAML) or MJCF of a calibrated model",

@@ -3,19 +3,17 @@
 Exit codes: 0 success, 2 bad input or an unreadable/unwritable file (one line
 on stderr), 3 a solver did not converge, 130 interrupted (Ctrl-C). `--debug`
 shows the traceback of an error instead of one line.
-Each package contributes its subcommands through a `register(subparsers)`
-function listed in `_COMMAND_MODULES`.
+Each module of this package listed in `_COMMAND_MODULES` adds its subcommands
+through a `register(subparsers)` function; registering imports only light modules,
+the command functions import the libraries they run.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import signal
 import sys
-
-import numpy as np
 
 from cpm_model.errors import ConvergenceError, CpmError, InputError
 
@@ -34,14 +32,14 @@ EXIT_NOT_CONVERGED = 3
 EXIT_INTERRUPTED = 130
 
 _COMMAND_MODULES = (
-    "analysis.model_commands",
-    "analysis.codegen_commands",
-    "analysis.circle_commands",
-    "analysis.export_commands",
-    "analysis.reproduce_commands",
-    "calibration.commands",
-    "analysis.plan_commands",
-    "analysis.twist_commands",
+    "cpm_cli.model",
+    "cpm_cli.codegen",
+    "cpm_cli.circle",
+    "cpm_cli.export",
+    "cpm_cli.reproduce",
+    "cpm_cli.calibrate",
+    "cpm_cli.plan",
+    "cpm_cli.twist",
 )
 
 
@@ -63,19 +61,6 @@ def build_parser() -> argparse.ArgumentParser:
     for name in _COMMAND_MODULES:
         importlib.import_module(name).register(sub)
     return parser
-
-
-def print_json(obj) -> None:
-    """Print a JSON object on stdout (numpy values converted)."""
-    print(json.dumps(obj, default=_to_builtin, allow_nan=False))
-
-
-def _to_builtin(value):
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 class _SigintSeen:
@@ -137,7 +122,3 @@ def _run(argv: list[str], sigint: _SigintSeen) -> int:
     except KeyboardInterrupt:
         print("cpm: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-
-
-if __name__ == "__main__":
-    sys.exit(main())

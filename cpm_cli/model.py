@@ -2,25 +2,16 @@
 
 from __future__ import annotations
 
-import argparse
 import re
 
 import numpy as np
 
-from calibration.cli_values import positive_float
 from cpm_model.errors import InputError
-from cpm_model.param_files import load_params
-from cpm_model.params import PlaneParams
-from cpm_model.plane import PlaneModel
-from cpm_model.reduced import ReducedModel
-from cpm_model.verify import TOLERANCE_MM
 
-__all__ = ["int_at_least", "model_of", "register", "verify_summary"]
+from .output import print_json
+from .values import int_at_least, positive_float
 
-
-def model_of(params):
-    """The kinematic model object of a parameter set."""
-    return PlaneModel(params) if isinstance(params, PlaneParams) else ReducedModel(params)
+__all__ = ["register", "verify_summary"]
 
 
 def _finite3(values, name: str) -> np.ndarray:
@@ -31,7 +22,7 @@ def _finite3(values, name: str) -> np.ndarray:
 
 
 def _cmd_fk(args) -> int:
-    from analysis.cli import print_json
+    from cpm_model.param_files import load_params, model_of
 
     d = _finite3([args.d1, args.d2, args.d3], "D1 D2 D3")
     model = model_of(load_params(args.params))
@@ -40,7 +31,7 @@ def _cmd_fk(args) -> int:
 
 
 def _cmd_ik(args) -> int:
-    from analysis.cli import print_json
+    from cpm_model.param_files import load_params, model_of
 
     p = _finite3([args.x, args.y, args.z], "X Y Z")
     model = model_of(load_params(args.params))
@@ -49,10 +40,10 @@ def _cmd_ik(args) -> int:
 
 
 def _cmd_verify(args) -> int:
-    from analysis.cli import print_json
-    from cpm_model.verify import verify
+    from cpm_model.verify import TOLERANCE_MM, verify
 
-    report = verify(samples=args.samples, seed=args.seed, tolerance_mm=args.tolerance_mm)
+    tolerance_mm = TOLERANCE_MM if args.tolerance_mm is None else args.tolerance_mm
+    report = verify(samples=args.samples, seed=args.seed, tolerance_mm=tolerance_mm)
     if args.json:
         print_json(report.to_dict())
     else:
@@ -93,22 +84,6 @@ def _cmd_urdf(args) -> int:
 _positive_tol = positive_float("a tolerance > 0 mm")
 
 
-def int_at_least(low: int):
-    """An argparse type: an integer >= low, else a one-line error naming the option."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            value = None
-        if value is None or value < low:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}")
-        return value
-
-    parse.__name__ = f"integer >= {low}"
-    return parse
-
-
 def _add_point(p, names: tuple[str, str, str], help_text: str) -> None:
     """Three float positionals (a tuple metavar breaks argparse's messages in 3.11)."""
     for name in names:
@@ -138,8 +113,8 @@ def register(sub) -> None:
     p.add_argument(
         "--tolerance-mm",
         type=_positive_tol,
-        default=TOLERANCE_MM,
-        help="max position error accepted [mm] (exit 1 above it)",
+        help="max position error accepted [mm] (exit 1 above it; default "
+        "cpm_model.verify.TOLERANCE_MM)",
     )
     p.set_defaults(func=_cmd_verify)
 

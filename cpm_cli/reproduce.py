@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+from cpm_model.files import check_output_folder
+
+from .values import int_at_least
+
 __all__ = ["register"]
 
 
 def _cmd_reproduce(args) -> int:
-    from .reproduce import check_outputs, reproduce, write_reproduction
+    from analysis.reproduce import OUTPUT_FILES, reproduce, write_reproduction
 
-    check_outputs(args.out, force=args.force)
+    check_output_folder(args.out, OUTPUT_FILES, force=args.force)
     rep = reproduce(seed=args.seed, verify_samples=args.verify_samples)
     paths = write_reproduction(rep, args.out, force=args.force)
     before, after = rep.before[1], rep.after[1]
@@ -35,8 +39,6 @@ def _cmd_reproduce(args) -> int:
 
 def register(sub) -> None:
     """Add `reproduce` to the `cpm` subparsers."""
-    from .model_commands import int_at_least
-
     p = sub.add_parser("reproduce", help="the paper's experiment end to end, in simulation")
     p.add_argument("--out", required=True, help="output folder (created if missing)")
     p.add_argument("--seed", type=int_at_least(0), default=0, help="random seed of the simulation")

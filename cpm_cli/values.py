@@ -15,9 +15,11 @@ __all__ = [
     "center_mm",
     "finite_float",
     "float_list",
+    "int_at_least",
     "monte_carlo_runs",
     "noise_um",
     "nonnegative_float",
+    "per_axis_um",
     "positive_float",
     "positive_int",
     "radii_mm",
@@ -32,25 +34,25 @@ def _fail(what: str, text: str):
     return argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
 
 
-def float_list(text: str, count: int | None, what: str) -> list[float]:
-    """Comma-separated finite numbers (exactly `count` of them unless None)."""
+def float_list(text: str, what: str, sizes: tuple[int, ...] | None = None) -> list[float]:
+    """Comma-separated finite numbers (as many as one of `sizes`, any number if None)."""
     try:
         values = [float(t.strip()) for t in text.split(",")]
     except ValueError:
         raise _fail(what, text) from None
-    if (count is not None and len(values) != count) or not all(map(math.isfinite, values)):
+    if (sizes is not None and len(values) not in sizes) or not all(map(math.isfinite, values)):
         raise _fail(what, text)
     return values
 
 
 def center_mm(text: str) -> list[float]:
     """A point X,Y,Z [mm]."""
-    return float_list(text, 3, "three comma-separated numbers X,Y,Z in mm")
+    return float_list(text, "three comma-separated numbers X,Y,Z in mm", (3,))
 
 
 def radii_mm(text: str) -> list[float]:
     """Comma-separated ball-bar radii ≥ MIN_RADIUS_MM [mm]."""
-    values = float_list(text, None, "comma-separated radii in mm, e.g. 100,150")
+    values = float_list(text, "comma-separated radii in mm, e.g. 100,150")
     if any(v <= 0 for v in values):
         raise _fail("positive radii in mm", text)
     if any(v < MIN_RADIUS_MM for v in values):
@@ -58,6 +60,18 @@ def radii_mm(text: str) -> list[float]:
             f"finite hemisphere radii >= {MIN_RADIUS_MM:g} mm (millimetres, not metres)", text
         )
     return values
+
+
+def per_axis_um(nonnegative: bool) -> Callable[[str], list[float]]:
+    """A type for one value or three comma-separated values [µm] (≥ 0 if `nonnegative`)."""
+
+    def parse(text: str) -> list[float]:
+        values = float_list(text, "one value or three comma-separated values in µm", (1, 3))
+        if nonnegative and min(values) < 0:
+            raise _fail("values >= 0 µm", text)
+        return values
+
+    return parse
 
 
 def _number(text: str, what: str, ok: Callable[[float], bool]) -> float:
@@ -85,35 +99,35 @@ def positive_float(what: str) -> Callable[[str], float]:
     return lambda text: _number(text, what, lambda v: v > 0)
 
 
-def positive_int(text: str) -> int:
-    """An integer ≥ 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise _fail("a positive integer", text) from None
-    if value < 1:
-        raise _fail("a positive integer", text)
-    return value
+def int_at_least(low: int, high: int | None = None, what: str | None = None):
+    """A type for integers in [low, high] (no upper bound if high is None).
+
+    `what` names a value above `high`, e.g. "poses" gives "expected at most 10 poses".
+    """
+    below = "a positive integer (>= 1)" if low == 1 else f"an integer >= {low}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise _fail(below, text) from None
+        if value < low:
+            raise _fail(below, text)
+        if high is not None and value > high:
+            raise _fail(f"at most {high} {what or ''}".rstrip(), text)
+        return value
+
+    return parse
 
 
-def seed(text: str) -> int:
-    """A random seed, an integer ≥ 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise _fail("an integer >= 0", text) from None
-    if value < 0:
-        raise _fail("an integer >= 0", text)
-    return value
+positive_int = int_at_least(1)
+"""An integer ≥ 1."""
 
+seed = int_at_least(0)
+"""A random seed, an integer ≥ 0."""
+
+monte_carlo_runs = int_at_least(2)
+"""A number of Monte Carlo runs, at least 2."""
 
 noise_um = nonnegative_float("a finite noise level >= 0 µm")
 """A noise level ≥ 0 [µm]."""
-
-
-def monte_carlo_runs(text: str) -> int:
-    """A number of Monte Carlo runs, at least 2."""
-    value = positive_int(text)
-    if value < 2:
-        raise _fail("at least 2 runs", text)
-    return value

@@ -1,20 +1,14 @@
-"""cpm_model: geometry, parameters and kinematic models of the 3-PRRR CPM."""
+"""cpm_model: geometry, parameters and kinematic models of the 3-PRRR CPM.
+
+The names below load their submodule on first use (PEP 562), so importing
+one submodule, e.g. cpm_model.errors, does not load Pinocchio, CasADi or lxml.
+"""
 
 from __future__ import annotations
 
-from .chain import UrdfChain
-from .closed_loop import ClosedLoopSolution, ClosedLoopSolver
-from .errors import ConvergenceError, CpmError, GeometryError, InputError, ModelFileError
-from .geometry import FullGeometry, LimbDesign, LimbGeometry, assemble, perturb_design
-from .nominal import NominalModel
-from .param_files import load_params, params_from_dict, params_to_dict, save_params
-from .params import NominalParams, PlaneParams, ReducedParams
-from .plane import PlaneModel
-from .reduced import ReducedModel
-from .reduction import ReducedFrame, reduce_plane
-from .robot_files import ClosedLoopModel, load_closed_loop_model, validate_robot_files
-from .urdf_gen import generate_loop_yaml, generate_mjcf, generate_urdf, write_robot_files
-from .verify import VerifyReport, verify
+import importlib
+import sys
+import types
 
 __all__ = [
     "ClosedLoopModel",
@@ -52,3 +46,67 @@ __all__ = [
     "verify",
     "write_robot_files",
 ]
+
+_SOURCES = {
+    "ClosedLoopModel": "robot_files",
+    "ClosedLoopSolution": "closed_loop",
+    "ClosedLoopSolver": "closed_loop",
+    "ConvergenceError": "errors",
+    "CpmError": "errors",
+    "FullGeometry": "geometry",
+    "GeometryError": "errors",
+    "InputError": "errors",
+    "LimbDesign": "geometry",
+    "LimbGeometry": "geometry",
+    "ModelFileError": "errors",
+    "NominalModel": "nominal",
+    "NominalParams": "params",
+    "PlaneModel": "plane",
+    "PlaneParams": "params",
+    "ReducedFrame": "reduction",
+    "ReducedModel": "reduced",
+    "ReducedParams": "params",
+    "UrdfChain": "chain",
+    "VerifyReport": "verify",
+    "assemble": "geometry",
+    "generate_loop_yaml": "urdf_gen",
+    "generate_mjcf": "urdf_gen",
+    "generate_urdf": "urdf_gen",
+    "load_closed_loop_model": "robot_files",
+    "load_params": "param_files",
+    "params_from_dict": "param_files",
+    "params_to_dict": "param_files",
+    "perturb_design": "geometry",
+    "reduce_plane": "reduction",
+    "save_params": "param_files",
+    "validate_robot_files": "robot_files",
+    "verify": "verify",
+    "write_robot_files": "urdf_gen",
+}
+"""Public name → the submodule that defines it."""
+
+
+def __getattr__(name: str):
+    module = _SOURCES.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
+
+
+class _Package(types.ModuleType):
+    """The package module: a submodule of the same name as a public function
+    (`verify`) does not replace the function when it is imported."""
+
+    def __setattr__(self, name: str, value) -> None:
+        if isinstance(value, types.ModuleType) and _SOURCES.get(name) == name:
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

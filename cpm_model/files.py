@@ -16,6 +16,7 @@ from .errors import InputError
 __all__ = [
     "atomic_write_text",
     "check_not_inputs",
+    "check_output_folder",
     "check_output_path",
     "read_input_text",
     "write_files",
@@ -36,6 +37,22 @@ def check_output_path(path, force: bool = False) -> Path:
     if path.exists() and not force:
         raise InputError(f"{path}: exists; pass --force to overwrite it")
     return path
+
+
+def check_output_folder(directory, names, force: bool = False) -> dict[str, Path]:
+    """Refuse, before any work, a folder that is a file or holds one of the output `names`.
+
+    A missing folder is accepted (write_files creates it); existing outputs are
+    refused unless `force`. Returns {name: directory / name}.
+    """
+    directory = Path(directory)
+    if directory.exists() and not directory.is_dir():
+        raise InputError(f"{directory}: exists and is not a folder (expected an output folder)")
+    paths = {name: directory / name for name in names}
+    if directory.is_dir():
+        for path in paths.values():
+            check_output_path(path, force=force)
+    return paths
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -130,11 +147,7 @@ def write_files(directory, texts: dict[str, str | bytes], force: bool = False) -
     files and any folders this call created are removed.
     """
     directory = Path(directory)
-    if directory.exists() and not directory.is_dir():
-        raise InputError(f"{directory}: exists and is not a folder (expected an output folder)")
-    if directory.is_dir():
-        for name in texts:
-            check_output_path(directory / name, force=force)
+    check_output_folder(directory, texts, force=force)
     created = _missing_dirs(directory)
     mode = _file_mode()
     staged: list[tuple[str, Path]] = []

@@ -20,7 +20,14 @@ from .files import atomic_write_text, read_input_text
 from .machine import D0_MM
 from .params import PlaneParams, ReducedParams
 
-__all__ = ["load_params", "params_from_dict", "params_to_dict", "read_param_file", "save_params"]
+__all__ = [
+    "load_params",
+    "model_of",
+    "params_from_dict",
+    "params_to_dict",
+    "read_param_file",
+    "save_params",
+]
 
 _REDUCED_KEYS = {"model", "gamma_deg", "theta_deg", "dq_mm", "dl_mm", "d0_mm", "report"}
 _PLANE_KEYS = {"model", "limbs", "d0_mm", "report"}
@@ -203,6 +210,14 @@ def load_params(path) -> PlaneParams | ReducedParams:
         msg = str(exc)
         raise InputError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
     return params_from_dict(obj, source=str(path))
+
+
+def model_of(params: PlaneParams | ReducedParams):
+    """The kinematic model of a parameter set: PlaneModel of plane, ReducedModel of reduced."""
+    from .plane import PlaneModel  # CasADi is loaded when a model is built, not with the files
+    from .reduced import ReducedModel
+
+    return PlaneModel(params) if isinstance(params, PlaneParams) else ReducedModel(params)
 
 
 def save_params(params, path, report: dict | None = None, force: bool = False) -> Path:

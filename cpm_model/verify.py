@@ -10,9 +10,7 @@ frame [mm]. A solve that raises ConvergenceError counts as a failure.
 
 from __future__ import annotations
 
-import json
 import math
-import sys
 import time
 from dataclasses import asdict, dataclass
 
@@ -148,9 +146,3 @@ def verify(
         elapsed_s=time.perf_counter() - start,
         passed=passed,
     )
-
-
-if __name__ == "__main__":
-    _report = verify(samples=int(sys.argv[1]) if len(sys.argv) > 1 else 2000)
-    print(json.dumps(_report.to_dict(), indent=2))
-    raise SystemExit(0 if _report.passed else 1)

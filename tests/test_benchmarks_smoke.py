@@ -16,6 +16,8 @@ KEYS = (
     "plane_fk_c_per_s",
     "plane_fk_numpy_per_s",
     "closed_loop_fk_us",
+    "cli_help_s",
+    "cli_help_ratio",
 )
 
 

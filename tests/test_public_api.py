@@ -7,7 +7,7 @@ import pkgutil
 
 import pytest
 
-PACKAGES = ("cpm_model", "calibration", "analysis")
+PACKAGES = ("cpm_model", "calibration", "analysis", "cpm_cli")
 
 
 def _modules():

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from analysis.cli import main
+from cpm_cli.main import main
 from cpm_model.machine import default_truth
 from cpm_model.param_files import params_to_dict, save_params
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from analysis.cli import main
+from cpm_cli.main import main
 from cpm_model.machine import D0_MM, default_truth
 from cpm_model.param_files import save_params
 from cpm_model.params import reduced_normals

@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 import cpm_model.files as files
-from analysis.cli import main
 from analysis.codegen import (
     EXAMPLE_D_MM,
     FUNCTION_NAMES,
@@ -26,6 +25,7 @@ from analysis.codegen import (
     param_vector,
     write_sources,
 )
+from cpm_cli.main import main
 from cpm_model.machine import BALL_CENTER_MM, default_truth
 from cpm_model.param_files import params_to_dict, save_params
 from cpm_model.params import PlaneParams, ReducedParams

@@ -12,8 +12,8 @@ import json
 import numpy as np
 import pytest
 
-from analysis.cli import main
 from analysis.export import EXPORT_FORMATS, calibrated_geometry, export_paths, export_robot
+from cpm_cli.main import main
 from cpm_model.closed_loop import ClosedLoopSolver
 from cpm_model.errors import GeometryError, InputError
 from cpm_model.machine import D0_MM, default_designs, default_truth

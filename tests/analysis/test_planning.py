@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from analysis.cli import main
-from analysis.plan_commands import xy_circle_error_um
+from analysis.circle_metrics import xy_circle_error_um
 from calibration.optimal_design import design_stats, exchange, parameter_scale, pose_jacobian
 from calibration.plan_comparison import compare_monte_carlo
 from calibration.planning import PlanSpec, candidate_poses, plan_ballbar
+from cpm_cli.main import main
 from cpm_model.errors import InputError
 from cpm_model.machine import D0_MM, STROKES_MM
 from cpm_model.params import ReducedParams

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from analysis.cli import main
+from cpm_cli.main import main
 from cpm_model.machine import PAPER_BETA_DEG, PAPER_DQ_MM
 
 

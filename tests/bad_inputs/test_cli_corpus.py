@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from analysis.cli import main
+from cpm_cli.main import main
 
 CORPUS = Path(__file__).with_name("corpus")
 

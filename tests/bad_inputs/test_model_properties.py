@@ -15,11 +15,10 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from analysis.cli import main
-from analysis.model_commands import model_of
+from cpm_cli.main import main
 from cpm_model.machine import nominal_params
 from cpm_model.nominal import NominalModel
-from cpm_model.param_files import load_params, save_params
+from cpm_model.param_files import load_params, model_of, save_params
 from cpm_model.plane import PlaneModel
 from tests.cpm_model.test_properties import plane_params, reading, reduced_params
 

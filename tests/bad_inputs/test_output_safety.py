@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 import cpm_model.files as files
-from analysis.cli import main
+from cpm_cli.main import main
 
 from .test_cli_corpus import CORPUS, assert_bad
 

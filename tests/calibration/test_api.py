@@ -9,7 +9,6 @@ import calibration
 MODULES = (
     "ballbar",
     "ballbar_problem",
-    "commands",
     "identifiability",
     "measurements",
     "montecarlo",

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from analysis.cli import main
+from cpm_cli.main import main
 from cpm_model.machine import D0_MM, PAPER_BETA_DEG, PAPER_DQ_MM
 from cpm_model.param_files import load_params, save_params
 from cpm_model.params import PlaneParams, ReducedParams

@@ -185,7 +185,7 @@ def test_bad_inputs_raise_input_error(call, needle):
 
 
 def test_cli_writes_the_nominal_files(tmp_path, capsys):
-    from analysis.cli import main
+    from cpm_cli.main import main
 
     assert main(["urdf", "--out", str(tmp_path)]) == 0
     for fname in ("cpm.urdf", "cpm.yaml", "cpm.mjcf.xml"):

@@ -42,7 +42,7 @@ def test_verify_rejects_bad_counts(kwargs):
 
 
 def test_cli_verify_json_has_the_contract_keys(capsys):
-    from analysis.cli import main
+    from cpm_cli.main import main
 
     assert main(["verify", "--samples", "40", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
@@ -53,7 +53,7 @@ def test_cli_verify_json_has_the_contract_keys(capsys):
 
 
 def test_cli_verify_fails_when_the_tolerance_is_not_met(capsys):
-    from analysis.cli import main
+    from cpm_cli.main import main
 
     assert main(["verify", "--samples", "20", "--tolerance-mm", "1e-30"]) == 1
     assert "FAIL" in capsys.readouterr().out

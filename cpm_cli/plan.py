@@ -1,0 +1,164 @@
+"""CLI command `plan ballbar`: optimal ball-bar poses (see :mod:`calibration.planning`).
+
+    cpm plan ballbar [--n 32] [--center X,Y,Z] [--radii 100,150] [--hemisphere upper|full]
+                     [--criterion D|A|E] [--kinematic-only] [--truth FILE] [--seed S]
+                     [--margin-mm 1] [--noise-um 0.5] [--length-scale-mm L]
+                     [--candidates 2000] [--starts 4] [--fit-length-offset]
+                     [--compare-monte-carlo N] [--figures] --out POSES.csv [--force]
+
+Writes POSES.csv (``d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm``: actuator commands and the
+nominal base-frame points) and POSES.json beside it (predicted σ of every parameter
+and the criteria for the plan and the paper-style pattern, their ratios, and with
+``--compare-monte-carlo N`` the Monte Carlo comparison including the post-compensation
+XY circle error); ``--figures`` adds POSES_poses.png and POSES_sigma.png. All files
+are written together or not at all. Bad input exits 2 with one line, nothing written.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from cpm_model.errors import InputError
+from cpm_model.files import check_output_folder, write_files
+from cpm_model.machine import BALL_CENTER_MM, BALL_RADII_MM, BALLBAR_ACCURACY_UM, BALLBAR_POSES
+
+from .values import (
+    center_mm,
+    monte_carlo_runs,
+    noise_um,
+    nonnegative_float,
+    positive_int,
+    radii_mm,
+    seed,
+)
+
+__all__ = ["register"]
+
+_CRITERIA = ("D", "A", "E")
+"""Optimality criteria of `--criterion`."""
+
+_finite_nonneg = nonnegative_float("a finite number >= 0 mm")
+
+
+def _output_paths(out: str, figures: bool) -> dict[str, Path]:
+    path = Path(out)
+    if path.suffix.lower() != ".csv":
+        raise InputError(f"{out}: expected a .csv path for the poses (POSES.csv)")
+    paths = {"csv": path, "json": path.with_suffix(".json")}
+    if figures:
+        paths["poses"] = path.with_name(f"{path.stem}_poses.png")
+        paths["sigma"] = path.with_name(f"{path.stem}_sigma.png")
+    return paths
+
+
+def _cmd_plan_ballbar(args) -> int:
+    from analysis.circle_metrics import xy_circle_error_um
+    from calibration.plan_comparison import compare_monte_carlo
+    from calibration.plan_report import plan_figures, plan_report
+    from calibration.planning import PlanSpec, plan_ballbar, plan_csv_text
+    from cpm_model.param_files import load_params
+    from cpm_model.params import ReducedParams
+
+    paths = _output_paths(args.out, args.figures)
+    folder = paths["csv"].parent
+    check_output_folder(folder, [path.name for path in paths.values()], force=args.force)
+    truth = None
+    if args.truth is not None:
+        truth = load_params(args.truth)
+        if not isinstance(truth, ReducedParams):
+            raise InputError(f"{args.truth}: expected a reduced parameter file for --truth")
+    spec = PlanSpec(
+        center_mm=args.center,
+        radii_mm=args.radii,
+        n=args.n,
+        hemisphere=args.hemisphere,
+        criterion=args.criterion,
+        margin_mm=args.margin_mm,
+        noise_um=args.noise_um,
+        length_scale_mm=args.length_scale_mm,
+        candidates_per_sphere=args.candidates,
+        starts=args.starts,
+        seed=args.seed,
+        fit_length_offset=args.fit_length_offset,
+        kinematic_only=args.kinematic_only,
+    )
+    plan = plan_ballbar(spec, truth)
+    comparison = None
+    if args.compare_monte_carlo is not None:
+        comparison = compare_monte_carlo(
+            plan, args.compare_monte_carlo, seed=args.seed, circle_error=xy_circle_error_um
+        )
+    label = "default (paper section 5)" if args.truth is None else args.truth
+    report = plan_report(plan, comparison, truth_label=label)
+    texts: dict[str, str | bytes] = {
+        paths["csv"].name: plan_csv_text(plan),
+        paths["json"].name: json.dumps(report, indent=2, allow_nan=False) + "\n",
+    }
+    if args.figures:
+        for key, data in plan_figures(plan, comparison).items():
+            texts[paths[key].name] = data
+    write_files(folder, texts, force=args.force)
+    imp = report["improvement"]
+    line = (
+        f"wrote {paths['csv']} and {paths['json'].name}: {spec.n} poses "
+        f"({spec.criterion}-optimal, {spec.hemisphere}, {plan.n_candidates} candidates, "
+        f"{plan.seconds:.1f} s)"
+    )
+    if imp is not None:
+        line += (
+            f"; vs paper-style: D x{imp['D']:.3f}, A x{imp['A']:.3f}, E x{imp['E']:.3f}, "
+            f"sigma ratio geometric mean {imp['sigma_ratio_geometric_mean']:.3f}"
+        )
+    print(line)
+    if comparison is not None and "std_ratio_geometric_mean" in report["monte_carlo"]:
+        mc = report["monte_carlo"]
+        print(
+            f"monte carlo ({comparison.n_runs} runs): std ratio geometric mean "
+            f"{mc['std_ratio_geometric_mean']:.3f}; XY circle mean max|dr| "
+            f"{mc['plan']['circle_xy_max_abs_radial_error_um']['mean']:.3f} um (plan) vs "
+            f"{mc['reference']['circle_xy_max_abs_radial_error_um']['mean']:.3f} um (paper-style)"
+        )
+    return 0
+
+
+def register(sub) -> None:
+    """Add `plan` to the `cpm` subparsers."""
+    plan = sub.add_parser("plan", help="plan a measurement campaign (optimal poses)")
+    plan_sub = plan.add_subparsers(dest="campaign", metavar="CAMPAIGN")
+    plan_sub.required = True
+    p = plan_sub.add_parser("ballbar", help="optimal ball-bar poses (Fedorov exchange)")
+    p.add_argument("--n", type=positive_int, default=BALLBAR_POSES, help="number of poses")
+    p.add_argument(
+        "--center", type=center_mm, default=list(BALL_CENTER_MM), help="pivot X,Y,Z [mm]"
+    )
+    p.add_argument("--radii", type=radii_mm, default=list(BALL_RADII_MM), help="bar lengths [mm]")
+    p.add_argument("--hemisphere", choices=("upper", "full"), default="upper")
+    p.add_argument(
+        "--criterion",
+        type=lambda text: text.strip().upper(),
+        choices=_CRITERIA,
+        default="D",
+        metavar="CRITERION",
+        help="D, A or E",
+    )
+    p.add_argument(
+        "--kinematic-only", action="store_true", help="A/E on beta' only (dq, dl nuisance)"
+    )
+    p.add_argument("--truth", help="linearisation machine: reduced parameter file")
+    p.add_argument("--seed", type=seed, default=0, help="random seed (starts, Monte Carlo)")
+    p.add_argument("--margin-mm", type=_finite_nonneg, default=1.0, help="stroke-end margin [mm]")
+    p.add_argument(
+        "--noise-um", type=noise_um, default=BALLBAR_ACCURACY_UM, help="uniform ±noise [µm]"
+    )
+    p.add_argument("--length-scale-mm", type=float, help="A/E characteristic length [mm]")
+    p.add_argument("--candidates", type=positive_int, default=2000, help="lattice per sphere")
+    p.add_argument("--starts", type=positive_int, default=4, help="exchange starts")
+    p.add_argument("--fit-length-offset", action="store_true", help="also identify δl")
+    p.add_argument(
+        "--compare-monte-carlo", type=monte_carlo_runs, metavar="N", help="Monte Carlo runs"
+    )
+    p.add_argument("--figures", action="store_true", help="also write the PNG figures")
+    p.add_argument("--out", required=True, help="output POSES.csv (POSES.json beside it)")
+    p.add_argument("--force", action="store_true", help="overwrite existing files")
+    p.set_defaults(func=_cmd_plan_ballbar)

@@ -1,0 +1,79 @@
+"""Start-up: light entry points do not load the heavy libraries (checked in a fresh process)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+HEAVY = ("pinocchio", "casadi", "lxml", "matplotlib")
+
+
+def _loaded_after(code: str) -> list[str]:
+    """The HEAVY top-level modules in sys.modules after running `code` in a new interpreter."""
+    probe = (
+        f"{code}\nimport json, sys\n"
+        f"print(json.dumps(sorted({{m.split('.')[0] for m in sys.modules}} & {set(HEAVY)!r})))"
+    )
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+    }
+    run = subprocess.run(
+        [sys.executable, "-c", probe], cwd=ROOT, env=env, capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stderr
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize(
+    "code",
+    [
+        "import cpm_model.errors",
+        "import cpm_model.files, cpm_model.machine, calibration.measurements",
+        "from cpm_model import InputError, params_to_dict",
+    ],
+)
+def test_light_modules_load_no_heavy_library(code):
+    assert _loaded_after(code) == []
+
+
+def test_help_loads_no_heavy_library():
+    code = (
+        "import contextlib, io\n"
+        "from cpm_cli.main import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+        "    try:\n"
+        "        main(['--help'])\n"
+        "    except SystemExit as exc:\n"
+        "        assert exc.code == 0, exc.code\n"
+        "assert 'twist-study' in out.getvalue()\n"
+    )
+    assert _loaded_after(code) == []
+
+
+def test_fk_loads_only_casadi(tmp_path):
+    params = tmp_path / "p.json"
+    code = (
+        "from cpm_model.machine import default_truth\n"
+        "from cpm_model.param_files import save_params\n"
+        f"save_params(default_truth(), {str(params)!r})\n"
+        "from cpm_cli.main import main\n"
+        f"assert main(['fk', '--params', {str(params)!r}, '10', '20', '30']) == 0\n"
+    )
+    assert _loaded_after(code) == ["casadi"]  # the plane model's expressions
+
+
+def test_package_face_keeps_the_function_verify():
+    code = (
+        "import sys\n"
+        "import cpm_model.verify\n"
+        "from cpm_model import verify\n"
+        "assert verify is sys.modules['cpm_model.verify'].verify, verify\n"
+    )
+    assert "pinocchio" in _loaded_after(code)  # the assertion above ran in that process
