@@ -1,8 +1,8 @@
-"""cpm_cli: the `cpm` command line (entry point :func:`cpm_cli.main.main`).
+"""cpm_cli: the `cpm` command line (entry point :func:`cpm_cli.main.main`, or `python -m cpm_cli`).
 
-One module a concept: `main` (parser, exit codes), `values` (argparse value types)
-and one module per command group; the libraries cpm_model, calibration and analysis
-never import it.
+`main` (parser, exit codes, error lines), `command` (a subcommand before it runs),
+`values` (argparse value types), `output` (JSON on stdout) and one module per group
+of commands; the libraries cpm_model, calibration and analysis never import it.
 """
 
 from __future__ import annotations

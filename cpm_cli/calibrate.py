@@ -17,22 +17,13 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
-
-from cpm_model.errors import CpmError, InputError
+from cpm_model.errors import CpmError
 from cpm_model.files import check_not_inputs, check_output_path
-from cpm_model.machine import (
-    BALL_CENTER_MM,
-    BALL_RADII_MM,
-    BALLBAR_ACCURACY_UM,
-    BALLBAR_POSES,
-    D0_MM,
-    default_truth,
-)
 
+from .command import Command
 from .values import center_mm, int_at_least, monte_carlo_runs, noise_um, radii_mm, seed
 
-__all__ = ["register"]
+__all__ = ["COMMANDS"]
 
 _PROGRESS_MIN_RUNS = 20000
 """Without a terminal on stderr, Monte Carlo progress is shown only from this many runs."""
@@ -40,31 +31,11 @@ _PROGRESS_MIN_RUNS = 20000
 _MAX_POSES = 1_000_000
 """Largest campaign `simulate` writes (--n)."""
 
-_RANK_TOL = 1e-9
-"""σ_min / σ_max of the column-scaled Jacobian below which a direction is unidentifiable."""
-
-_NULL_SHARE = 0.05
-"""A parameter is named unidentifiable when its share of a null direction exceeds this."""
-
-_BALLBAR_LABELS = {
-    "s1": "gamma1",
-    "s2": "gamma2",
-    "s3": "gamma3",
-    "theta_x": "theta_x",
-    "theta_y": "theta_y",
-    "theta_z": "theta_z",
-    "dq_x": "dq_x",
-    "dq_y": "dq_y",
-    "dq_z": "dq_z",
-    "dl": "dl",
-}
-"""Parameter names (file units) of the ball-bar fit variables."""
-
-
 _poses = int_at_least(1, _MAX_POSES, "poses")
 
 
 def _truth(args):
+    from cpm_model.machine import default_truth
     from cpm_model.param_files import load_params
 
     return default_truth() if args.truth is None else load_params(args.truth)
@@ -114,15 +85,17 @@ def _cmd_simulate_position(args) -> int:
 
 
 def _cmd_calibrate_position(args) -> int:
+    from calibration.campaign import check_position_campaign
     from calibration.measurements import read_position_csv
     from calibration.position import fit_position
     from calibration.report import format_summary, position_report
+    from cpm_model.machine import D0_MM
     from cpm_model.param_files import params_to_dict, save_params
 
     check_output_path(args.out, args.force)
     check_not_inputs([args.out], [args.meas])
     meas = read_position_csv(args.meas)
-    _check_position_campaign(meas, args.meas)
+    check_position_campaign(meas, args.meas)
     fit = _in_file(args.meas, fit_position, meas, d0_mm=D0_MM)
     report = position_report(fit)
     save_params(fit.params, args.out, report=report, force=args.force)
@@ -140,95 +113,6 @@ def _in_file(path: str, fn, *args, **kwargs):
         if msg.startswith(str(path)):
             raise
         raise type(exc)(f"{path}: {msg}") from None
-
-
-def _duplicate_rows(d_mm: np.ndarray) -> tuple[int, tuple[int, int] | None]:
-    """(number of distinct poses, the first two data-row numbers of a repeated pose)."""
-    _, first, inverse = np.unique(d_mm, axis=0, return_index=True, return_inverse=True)
-    inverse = np.asarray(inverse).reshape(-1)
-    for j, k in enumerate(inverse):
-        if first[k] != j:
-            return len(first), (int(first[k]) + 1, j + 1)
-    return len(first), None
-
-
-def _too_few_distinct(path: str, n: int, distinct: int, dup, need: int, what: str) -> None:
-    if distinct >= need:
-        return
-    repeated = f" (data rows {dup[0]} and {dup[1]} are the same pose)" if dup else ""
-    raise InputError(
-        f"{path}: {n} rows but only {distinct} distinct poses{repeated}; {what} needs at "
-        f"least {need} distinct poses"
-    )
-
-
-def _check_ballbar_campaign(meas, path: str, center_mm, fit_length_offset: bool) -> None:
-    """Enough distinct poses, and a full-rank Jacobian at the nominal machine (eq. 16).
-
-    Raises InputError naming the file and the parameters the poses cannot identify.
-    """
-    from calibration.ballbar_problem import build_ballbar_problem
-
-    n_params = 10 if fit_length_offset else 9
-    if meas.n_poses <= n_params:
-        raise InputError(
-            f"{path}: {meas.n_poses} poses for {n_params} unknowns; the ball-bar calibration "
-            f"needs more poses than unknowns (at least {n_params + 1})"
-        )
-    distinct, dup = _duplicate_rows(meas.d_mm)
-    _too_few_distinct(path, meas.n_poses, distinct, dup, n_params + 1, "the ball-bar calibration")
-    problem = build_ballbar_problem(meas.n_poses, bool(fit_length_offset))
-    _, jac = problem.jacobian(
-        np.zeros(n_params), meas.d_mm.T, meas.length_mm, np.asarray(center_mm), np.array(D0_MM)
-    )
-    names = [_BALLBAR_LABELS[name] for name in problem.names]
-    _check_rank(np.array(jac, dtype=float), names, path, "ball-bar")
-
-
-def _check_rank(jac: np.ndarray, names: list[str], path: str, what: str) -> None:
-    """InputError naming the parameters in the null space of the column-scaled J."""
-    norms = np.linalg.norm(jac, axis=0)
-    scaled = jac / np.where(norms > 0, norms, 1.0)
-    _, sv, vt = np.linalg.svd(scaled, full_matrices=False)
-    null = sv <= _RANK_TOL * sv[0] if sv[0] > 0 else np.ones(sv.size, dtype=bool)
-    if not np.any(null) and np.all(norms > 0):
-        return
-    share = np.max(np.abs(vt[null]), axis=0) if np.any(null) else np.zeros(len(names))
-    bad = [n for n, s, c in zip(names, share, norms, strict=True) if s > _NULL_SHARE or c == 0]
-    rank = int(np.sum(~null))
-    raise InputError(
-        f"{path}: degenerate poses, the {what} Jacobian has rank {rank} of {len(names)}: "
-        f"{', '.join(bad)} cannot be identified; use poses spread over the workspace"
-    )
-
-
-def _check_position_campaign(meas, path: str) -> None:
-    """At least 4 distinct poses, and per limb a differenced eq. 11 system of rank 3."""
-    distinct, dup = _duplicate_rows(np.column_stack([meas.d_mm, meas.p_mm]))
-    if meas.n_poses < 4:
-        raise InputError(
-            f"{path}: {meas.n_poses} poses; the position calibration needs at least 4 "
-            "(4 per limb, eq. 13)"
-        )
-    _too_few_distinct(path, meas.n_poses, distinct, dup, 4, "the position calibration")
-    p, d = meas.p_mm, meas.d_mm
-    for i, axis in enumerate("XYZ"):
-        if np.ptp(d[:, i]) <= 1e-9 * max(1.0, float(np.max(np.abs(d[:, i])))):
-            raise InputError(
-                f"{path}: column d{i + 1}_mm is constant ({d[0, i]:g} mm): limb {i + 1} ({axis}) "
-                f"gamma{i + 1} and n{i + 1} cannot be identified (they only act through "
-                f"d{i + 1}); move actuator {i + 1} between poses"
-            )
-        system = np.column_stack([p - p.mean(0), -(d[:, i] - d[:, i].mean())])
-        sv = np.linalg.svd(system / np.maximum(np.abs(system).max(0), 1e-300), compute_uv=False)
-        if sv[2] <= _RANK_TOL * sv[0]:  # rank 3: one solution [u; cos γ] up to scale
-            raise InputError(
-                f"{path}: degenerate poses for limb {i + 1} ({axis}): the differenced eq. 11 "
-                f"system [dp, -dd{i + 1}] has rank {int(np.sum(sv > _RANK_TOL * sv[0]))}, "
-                "needs 3, so "
-                f"u{i + 1}, gamma{i + 1} and n{i + 1} cannot be identified (points collinear "
-                "or coplanar); use poses that span the stroke box in all three axes"
-            )
 
 
 def _progress_printer(total: int):
@@ -251,15 +135,17 @@ def _progress_printer(total: int):
 
 def _cmd_calibrate_ballbar(args) -> int:
     from calibration.ballbar import fit_ballbar
+    from calibration.campaign import check_ballbar_campaign
     from calibration.measurements import read_ballbar_csv
     from calibration.montecarlo import monte_carlo_ballbar
     from calibration.report import ballbar_report, format_summary
+    from cpm_model.machine import D0_MM
     from cpm_model.param_files import params_to_dict, save_params
 
     check_output_path(args.out, args.force)
     check_not_inputs([args.out], [args.meas])
     meas = read_ballbar_csv(args.meas)
-    _check_ballbar_campaign(meas, args.meas, args.center, args.fit_length_offset)
+    check_ballbar_campaign(meas, args.meas, args.center, args.fit_length_offset)
     fit = _in_file(
         args.meas,
         fit_ballbar,
@@ -280,9 +166,9 @@ def _cmd_calibrate_ballbar(args) -> int:
     return 0
 
 
-def register(sub) -> None:
-    """Add `simulate` and `calibrate` to the `cpm` subparsers."""
-    sim = sub.add_parser("simulate", help="simulate a measurement campaign from a known machine")
+def _add_simulate(sim) -> None:
+    from cpm_model.machine import BALL_CENTER_MM, BALL_RADII_MM, BALLBAR_ACCURACY_UM, BALLBAR_POSES
+
     sim_sub = sim.add_subparsers(dest="campaign", metavar="CAMPAIGN")
     sim_sub.required = True
 
@@ -318,7 +204,10 @@ def register(sub) -> None:
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     p.set_defaults(func=_cmd_simulate_position)
 
-    cal = sub.add_parser("calibrate", help="identify the kinematic parameters from measurements")
+
+def _add_calibrate(cal) -> None:
+    from cpm_model.machine import BALL_CENTER_MM
+
     cal_sub = cal.add_subparsers(dest="campaign", metavar="CAMPAIGN")
     cal_sub.required = True
 
@@ -344,3 +233,10 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="output FIT.json (reduced parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     p.set_defaults(func=_cmd_calibrate_ballbar)
+
+
+COMMANDS = (
+    Command("simulate", "simulate a measurement campaign from a known machine", _add_simulate),
+    Command("calibrate", "identify the kinematic parameters from measurements", _add_calibrate),
+)
+"""The `simulate` and `calibrate` commands."""

@@ -14,15 +14,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
-
-from analysis.circle import MAX_POINTS, MIN_POINTS, PLANES
 from cpm_model.files import check_not_inputs, check_output_folder, write_files
-from cpm_model.machine import BALL_CENTER_MM, CIRCLE_RADIUS_MM
 
+from .command import Command
 from .values import center_mm, int_at_least, per_axis_um, positive_float
 
-__all__ = ["OUTPUT_FILES", "register"]
+__all__ = ["COMMANDS", "OUTPUT_FILES"]
 
 OUTPUT_FILES = ("metrics.json", "trace.csv", "polar.png")
 """Files `circle-test` writes into its output folder."""
@@ -60,7 +57,10 @@ def _sources(args, axes: tuple[int, int]):
 
 
 def _spec(args):
+    import numpy as np
+
     from analysis.circle import CircleSpec
+    from cpm_model.machine import BALL_CENTER_MM
 
     center = BALL_CENTER_MM if args.center is None else args.center
     return CircleSpec(
@@ -115,18 +115,16 @@ def _cmd_circle_test(args) -> int:
     return 0
 
 
-def register(sub) -> None:
-    """Add the `circle-test` command to the `cpm` subparsers."""
-    p = sub.add_parser(
-        "circle-test",
-        help="simulate a ball-bar circular test (ISO 230-4 metrics, polar plot)",
-        description=(
-            "Drive a commanded circle through a controller (nominal, or a calibration "
-            "result = error compensation) into a simulated true machine and measure the "
-            "radial deviation as a ball-bar would, CCW and CW. Writes DIR/metrics.json, "
-            "DIR/trace.csv (angle_deg,direction,radial_error_um,x_mm,y_mm,z_mm with the "
-            "commanded point in the controller frame) and DIR/polar.png."
-        ),
+def _add_circle_test(p) -> None:
+    from analysis.circle import MAX_POINTS, MIN_POINTS, PLANES
+    from cpm_model.machine import CIRCLE_RADIUS_MM
+
+    p.description = (
+        "Drive a commanded circle through a controller (nominal, or a calibration "
+        "result = error compensation) into a simulated true machine and measure the "
+        "radial deviation as a ball-bar would, CCW and CW. Writes DIR/metrics.json, "
+        "DIR/trace.csv (angle_deg,direction,radial_error_um,x_mm,y_mm,z_mm with the "
+        "commanded point in the controller frame) and DIR/polar.png."
     )
     p.add_argument(
         "--truth", required=True, metavar="FILE", help="simulated true machine (parameter file)"
@@ -180,3 +178,13 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.set_defaults(func=_cmd_circle_test)
+
+
+COMMANDS = (
+    Command(
+        "circle-test",
+        "simulate a ball-bar circular test (ISO 230-4 metrics, polar plot)",
+        _add_circle_test,
+    ),
+)
+"""The `circle-test` command."""

@@ -6,7 +6,9 @@ from pathlib import Path
 
 from cpm_model.files import check_not_inputs
 
-__all__ = ["register"]
+from .command import Command
+
+__all__ = ["COMMANDS"]
 
 
 def _cmd_codegen(args) -> int:
@@ -22,16 +24,11 @@ def _cmd_codegen(args) -> int:
     return 0
 
 
-def register(sub) -> None:
-    """Add the `codegen` command to the `cpm` subparsers."""
-    p = sub.add_parser(
-        "codegen",
-        help="generate C code (CasADi) of the kinematics and the ball-bar residual",
-        description=(
-            "Write cpm_kinematics.c/.h (cpm_fk, cpm_ik, their parameterised variants, "
-            "the ball-bar residual and its Jacobian), example.c and README.md into DIR; "
-            "they build with `cc -O2 *.c -lm`."
-        ),
+def _add_codegen(p) -> None:
+    p.description = (
+        "Write cpm_kinematics.c/.h (cpm_fk, cpm_ik, their parameterised variants, "
+        "the ball-bar residual and its Jacobian), example.c and README.md into DIR; "
+        "they build with `cc -O2 *.c -lm`."
     )
     p.add_argument(
         "--params",
@@ -42,3 +39,13 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.set_defaults(func=_cmd_codegen)
+
+
+COMMANDS = (
+    Command(
+        "codegen",
+        "generate C code (CasADi) of the kinematics and the ball-bar residual",
+        _add_codegen,
+    ),
+)
+"""The `codegen` command."""

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from analysis.export import EXPORT_FORMATS
 from cpm_model.errors import GeometryError, InputError
 from cpm_model.files import check_not_inputs
 
-__all__ = ["register"]
+from .command import Command
+
+__all__ = ["COMMANDS"]
 
 
 def _cmd_export(args) -> int:
@@ -28,19 +29,16 @@ def _cmd_export(args) -> int:
     return 0
 
 
-def register(sub) -> None:
-    """Add the `export` command to the `cpm` subparsers."""
-    p = sub.add_parser(
-        "export",
-        help="write a full-chain URDF (+ loop YAML) or MJCF of a calibrated model",
-        description=(
-            "Write a robot description whose exact plane model is the parameter file's "
-            "(a plane file: base frame; a reduced file: its reduced frame). "
-            "--format urdf writes PATH (.urdf) and its loop YAML next to it (same stem, "
-            ".yaml); --format mjcf writes PATH (.xml, e.g. .mjcf.xml). Unidentifiable "
-            "parts (link lengths, tilt of the rails about the revolute axes, which "
-            "offset carries n_i) follow the conventions of analysis.export."
-        ),
+def _add_export(p) -> None:
+    from analysis.export import EXPORT_FORMATS
+
+    p.description = (
+        "Write a robot description whose exact plane model is the parameter file's "
+        "(a plane file: base frame; a reduced file: its reduced frame). "
+        "--format urdf writes PATH (.urdf) and its loop YAML next to it (same stem, "
+        ".yaml); --format mjcf writes PATH (.xml, e.g. .mjcf.xml). Unidentifiable "
+        "parts (link lengths, tilt of the rails about the revolute axes, which "
+        "offset carries n_i) follow the conventions of analysis.export."
     )
     p.add_argument(
         "--params",
@@ -52,3 +50,11 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, metavar="PATH", help="output file (.urdf or .xml)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.set_defaults(func=_cmd_export)
+
+
+COMMANDS = (
+    Command(
+        "export", "write a full-chain URDF (+ loop YAML) or MJCF of a calibrated model", _add_export
+    ),
+)
+"""The `export` command."""

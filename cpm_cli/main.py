@@ -3,9 +3,9 @@
 Exit codes: 0 success, 2 bad input or an unreadable/unwritable file (one line
 on stderr), 3 a solver did not converge, 130 interrupted (Ctrl-C). `--debug`
 shows the traceback of an error instead of one line.
-Each module of this package listed in `_COMMAND_MODULES` adds its subcommands
-through a `register(subparsers)` function; registering imports only light modules,
-the command functions import the libraries they run.
+Each module of this package listed in `_COMMAND_MODULES` lists its subcommands in
+`COMMANDS`; a command's options are added only when it runs (so `cpm --help` loads
+no numerical library), and the command functions import the libraries they run.
 """
 
 from __future__ import annotations
@@ -52,15 +52,25 @@ class _Parser(argparse.ArgumentParser):
         raise InputError(f"{self.prog}: {message}")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The `cpm` parser with every registered subcommand."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The `cpm` parser: every subcommand listed; the options of all of them, or only
+    of `command` when one is named."""
     parser = _Parser(prog="cpm", description="3-PRRR Cartesian Parallel Manipulator toolkit")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name in _COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+        for cmd in importlib.import_module(name).COMMANDS:
+            p = sub.add_parser(cmd.name, help=cmd.help)
+            if command is None or command == cmd.name:
+                cmd.add_arguments(p)
     return parser
+
+
+def _command_of(argv: list[str]) -> str:
+    """The subcommand named in argv: its first word that is not an option (of `cpm`,
+    which takes no values), or "" when there is none."""
+    return next((arg for arg in argv if not arg.startswith("-")), "")
 
 
 class _SigintSeen:
@@ -97,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
 def _run(argv: list[str], sigint: _SigintSeen) -> int:
     debug = "--debug" in argv
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser(_command_of(argv)).parse_args(argv)
         return int(args.func(args) or EXIT_OK)
     except ConvergenceError as exc:
         if sigint.seen:

@@ -4,17 +4,18 @@ from __future__ import annotations
 
 import re
 
-import numpy as np
-
 from cpm_model.errors import InputError
 
+from .command import Command
 from .output import print_json
 from .values import int_at_least, positive_float
 
-__all__ = ["register", "verify_summary"]
+__all__ = ["COMMANDS", "verify_summary"]
 
 
-def _finite3(values, name: str) -> np.ndarray:
+def _finite3(values, name: str):
+    import numpy as np
+
     arr = np.array(values, dtype=float)
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{name}: expected finite numbers, got {values}")
@@ -40,10 +41,9 @@ def _cmd_ik(args) -> int:
 
 
 def _cmd_verify(args) -> int:
-    from cpm_model.verify import TOLERANCE_MM, verify
+    from cpm_model.verify import verify
 
-    tolerance_mm = TOLERANCE_MM if args.tolerance_mm is None else args.tolerance_mm
-    report = verify(samples=args.samples, seed=args.seed, tolerance_mm=tolerance_mm)
+    report = verify(samples=args.samples, seed=args.seed, tolerance_mm=args.tolerance_mm)
     if args.json:
         print_json(report.to_dict())
     else:
@@ -90,21 +90,21 @@ def _add_point(p, names: tuple[str, str, str], help_text: str) -> None:
         p.add_argument(name.lower(), type=float, metavar=name, help=f"{name} {help_text}")
 
 
-def register(sub) -> None:
-    """Add the model commands to the `cpm` subparsers."""
-    p = sub.add_parser("fk", help="forward kinematics: actuator readings → platform point")
+def _add_fk(p) -> None:
     p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
     _add_point(p, ("D1", "D2", "D3"), "actuator reading [mm] (from d0)")
     p.set_defaults(func=_cmd_fk)
 
-    p = sub.add_parser("ik", help="inverse kinematics: platform point → actuator readings")
+
+def _add_ik(p) -> None:
     p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
     _add_point(p, ("X", "Y", "Z"), "platform point [mm]")
     p.set_defaults(func=_cmd_ik)
 
-    p = sub.add_parser(
-        "verify", help="prove the plane model against the Pinocchio full closed chain"
-    )
+
+def _add_verify(p) -> None:
+    from cpm_model.verify import TOLERANCE_MM
+
     p.add_argument(
         "--samples", type=int_at_least(1), default=2000, help="random (geometry, pose) samples"
     )
@@ -113,13 +113,23 @@ def register(sub) -> None:
     p.add_argument(
         "--tolerance-mm",
         type=_positive_tol,
-        help="max position error accepted [mm] (exit 1 above it; default "
-        "cpm_model.verify.TOLERANCE_MM)",
+        default=TOLERANCE_MM,
+        help="max position error accepted [mm] (exit 1 above it)",
     )
     p.set_defaults(func=_cmd_verify)
 
-    p = sub.add_parser("urdf", help="write the default machine's URDF, loop YAML and MJCF")
+
+def _add_urdf(p) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--stem", default="cpm", help="file name stem")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.set_defaults(func=_cmd_urdf)
+
+
+COMMANDS = (
+    Command("fk", "forward kinematics: actuator readings → platform point", _add_fk),
+    Command("ik", "inverse kinematics: platform point → actuator readings", _add_ik),
+    Command("verify", "prove the plane model against the Pinocchio full closed chain", _add_verify),
+    Command("urdf", "write the default machine's URDF, loop YAML and MJCF", _add_urdf),
+)
+"""The model commands."""

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
-
 __all__ = ["print_json"]
 
 
@@ -15,6 +13,8 @@ def print_json(obj) -> None:
 
 
 def _to_builtin(value):
+    import numpy as np  # loaded already: the values it converts are numpy's
+
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, np.generic):

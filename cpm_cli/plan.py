@@ -21,8 +21,8 @@ from pathlib import Path
 
 from cpm_model.errors import InputError
 from cpm_model.files import check_output_folder, write_files
-from cpm_model.machine import BALL_CENTER_MM, BALL_RADII_MM, BALLBAR_ACCURACY_UM, BALLBAR_POSES
 
+from .command import Command
 from .values import (
     center_mm,
     monte_carlo_runs,
@@ -33,7 +33,7 @@ from .values import (
     seed,
 )
 
-__all__ = ["register"]
+__all__ = ["COMMANDS"]
 
 _CRITERIA = ("D", "A", "E")
 """Optimality criteria of `--criterion`."""
@@ -122,9 +122,9 @@ def _cmd_plan_ballbar(args) -> int:
     return 0
 
 
-def register(sub) -> None:
-    """Add `plan` to the `cpm` subparsers."""
-    plan = sub.add_parser("plan", help="plan a measurement campaign (optimal poses)")
+def _add_plan(plan) -> None:
+    from cpm_model.machine import BALL_CENTER_MM, BALL_RADII_MM, BALLBAR_ACCURACY_UM, BALLBAR_POSES
+
     plan_sub = plan.add_subparsers(dest="campaign", metavar="CAMPAIGN")
     plan_sub.required = True
     p = plan_sub.add_parser("ballbar", help="optimal ball-bar poses (Fedorov exchange)")
@@ -162,3 +162,7 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="output POSES.csv (POSES.json beside it)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.set_defaults(func=_cmd_plan_ballbar)
+
+
+COMMANDS = (Command("plan", "plan a measurement campaign (optimal poses)", _add_plan),)
+"""The `plan` command."""

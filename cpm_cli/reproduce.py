@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from cpm_model.files import check_output_folder
 
+from .command import Command
 from .values import int_at_least
 
-__all__ = ["register"]
+__all__ = ["COMMANDS"]
 
 
 def _cmd_reproduce(args) -> int:
@@ -37,9 +38,7 @@ def _cmd_reproduce(args) -> int:
     return 0 if v.passed else 1
 
 
-def register(sub) -> None:
-    """Add `reproduce` to the `cpm` subparsers."""
-    p = sub.add_parser("reproduce", help="the paper's experiment end to end, in simulation")
+def _add_reproduce(p) -> None:
     p.add_argument("--out", required=True, help="output folder (created if missing)")
     p.add_argument("--seed", type=int_at_least(0), default=0, help="random seed of the simulation")
     p.add_argument(
@@ -50,3 +49,9 @@ def register(sub) -> None:
     )
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
     p.set_defaults(func=_cmd_reproduce)
+
+
+COMMANDS = (
+    Command("reproduce", "the paper's experiment end to end, in simulation", _add_reproduce),
+)
+"""The `reproduce` command."""

@@ -4,35 +4,31 @@ from __future__ import annotations
 
 from cpm_model.files import check_output_folder
 
+from .command import Command
 from .values import positive_float
 
-__all__ = ["register"]
+__all__ = ["COMMANDS"]
 
 
 def _cmd_twist_study(args) -> int:
     from analysis.twist_report import FIGURES, write_twist_study
     from analysis.twist_study import run_twist_study
-    from cpm_model.twist_compliant import DEFAULT_BENDING_STIFFNESS_NM_PER_RAD
 
     check_output_folder(args.out, ("twist.json", "twist.md", *FIGURES), force=args.force)
-    stiffness = DEFAULT_BENDING_STIFFNESS_NM_PER_RAD if args.stiffness is None else args.stiffness
-    study = run_twist_study(args.max_twist_deg, stiffness, quick=args.quick)
+    study = run_twist_study(args.max_twist_deg, args.stiffness, quick=args.quick)
     for path in write_twist_study(study, args.out, force=args.force):
         print(path)
     return 0
 
 
-def register(sub) -> None:
-    """Add the `twist-study` command to the `cpm` subparsers."""
-    p = sub.add_parser(
-        "twist-study",
-        help="twist angles between revolute axes: rigid binding, compliant error, observability",
-        description=(
-            "Sweep twists up to T deg (all six equal) over the stroke box: rigid least-squares "
-            "closure residual (Pinocchio and CasADi/IPOPT), compliant equilibrium (platform "
-            "error, joint torques), ball-bar observability; writes twist.json, twist.md and "
-            "PNG figures into DIR."
-        ),
+def _add_twist_study(p) -> None:
+    from cpm_model.twist_compliant import DEFAULT_BENDING_STIFFNESS_NM_PER_RAD
+
+    p.description = (
+        "Sweep twists up to T deg (all six equal) over the stroke box: rigid least-squares "
+        "closure residual (Pinocchio and CasADi/IPOPT), compliant equilibrium (platform "
+        "error, joint torques), ball-bar observability; writes twist.json, twist.md and "
+        "PNG figures into DIR."
     )
     p.add_argument(
         "--max-twist-deg",
@@ -44,11 +40,21 @@ def register(sub) -> None:
     p.add_argument(
         "--stiffness",
         type=positive_float("a finite stiffness > 0 N·m/rad"),
+        default=DEFAULT_BENDING_STIFFNESS_NM_PER_RAD,
         metavar="K",
-        help="bending stiffness per bending DOF [N·m/rad] "
-        "(default cpm_model.twist_compliant.DEFAULT_BENDING_STIFFNESS_NM_PER_RAD)",
+        help="bending stiffness per bending DOF [N·m/rad]",
     )
     p.add_argument("--quick", action="store_true", help="coarser workspace grid")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.set_defaults(func=_cmd_twist_study)
+
+
+COMMANDS = (
+    Command(
+        "twist-study",
+        "twist angles between revolute axes: rigid binding, compliant error, observability",
+        _add_twist_study,
+    ),
+)
+"""The `twist-study` command."""

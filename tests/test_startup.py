@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-HEAVY = ("pinocchio", "casadi", "lxml", "matplotlib")
+HEAVY = ("casadi", "lxml", "matplotlib", "numpy", "pinocchio")
 
 
 def _loaded_after(code: str) -> list[str]:
@@ -32,15 +32,15 @@ def _loaded_after(code: str) -> list[str]:
 
 
 @pytest.mark.parametrize(
-    "code",
+    "code, loaded",
     [
-        "import cpm_model.errors",
-        "import cpm_model.files, cpm_model.machine, calibration.measurements",
-        "from cpm_model import InputError, params_to_dict",
+        ("import cpm_model.errors", []),
+        ("import cpm_model.files, cpm_model.machine, calibration.measurements", ["numpy"]),
+        ("from cpm_model import InputError, params_to_dict", ["numpy"]),
     ],
 )
-def test_light_modules_load_no_heavy_library(code):
-    assert _loaded_after(code) == []
+def test_light_modules_load_no_heavy_library(code, loaded):
+    assert _loaded_after(code) == loaded
 
 
 def test_help_loads_no_heavy_library():
@@ -66,7 +66,7 @@ def test_fk_loads_only_casadi(tmp_path):
         "from cpm_cli.main import main\n"
         f"assert main(['fk', '--params', {str(params)!r}, '10', '20', '30']) == 0\n"
     )
-    assert _loaded_after(code) == ["casadi"]  # the plane model's expressions
+    assert _loaded_after(code) == ["casadi", "numpy"]  # the plane model's expressions
 
 
 def test_package_face_keeps_the_function_verify():
@@ -77,3 +77,24 @@ def test_package_face_keeps_the_function_verify():
         "assert verify is sys.modules['cpm_model.verify'].verify, verify\n"
     )
     assert "pinocchio" in _loaded_after(code)  # the assertion above ran in that process
+
+
+def _help_text(parse, argv, capsys) -> str:
+    with pytest.raises(SystemExit) as exc:
+        parse(argv)
+    assert exc.value.code == 0
+    return capsys.readouterr().out
+
+
+def test_a_command_has_the_same_options_alone_as_in_the_full_parser(capsys):
+    import importlib
+
+    from cpm_cli.main import _COMMAND_MODULES, build_parser, main
+
+    names = [c.name for m in _COMMAND_MODULES for c in importlib.import_module(m).COMMANDS]
+    assert len(names) == 12
+    full = build_parser()
+    for name in names:
+        alone = _help_text(main, [name, "--help"], capsys)
+        assert alone == _help_text(full.parse_args, [name, "--help"], capsys)
+        assert "usage: cpm " + name in alone
