@@ -2,23 +2,17 @@
 
 from __future__ import annotations
 
-import argparse
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections import namedtuple
 
 __all__ = ["Command"]
 
+Command = namedtuple("Command", ["name", "help", "add_arguments"])
+Command.__doc__ = """A subcommand (immutable): its name, its one-line help and the function
+that adds its options.
 
-@dataclass(frozen=True)
-class Command:
-    """A subcommand: its name, its one-line help and the function that adds its options.
-
-    `add_arguments(parser)` adds the options (and may set `parser.description`) and
-    sets the default `func(args) -> exit code`; the CLI calls it only for the command
-    it runs (or for all when the whole parser is built), so the options' defaults may
-    import the libraries the command needs.
-    """
-
-    name: str
-    help: str
-    add_arguments: Callable[[argparse.ArgumentParser], None]
+`add_arguments(parser)` adds the options (and may set `parser.description`) and sets
+the default `func(args) -> exit code`; the CLI calls it only for the command it runs
+(or for all when the whole parser is built), so it may import what the options'
+defaults need. A named tuple rather than a dataclass: `dataclasses` imports `inspect`,
+which would be the largest module `cpm --help` loads.
+"""
