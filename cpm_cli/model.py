@@ -8,7 +8,7 @@ from cpm_model.errors import InputError
 
 from .command import Command
 from .output import print_json
-from .values import int_at_least, positive_float
+from .values import positive_float, positive_int, seed
 
 __all__ = ["COMMANDS", "verify_summary"]
 
@@ -106,9 +106,9 @@ def _add_verify(p) -> None:
     from cpm_model.verify import TOLERANCE_MM
 
     p.add_argument(
-        "--samples", type=int_at_least(1), default=2000, help="random (geometry, pose) samples"
+        "--samples", type=positive_int, default=2000, help="random (geometry, pose) samples"
     )
-    p.add_argument("--seed", type=int_at_least(0), default=0, help="random seed")
+    p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument(
         "--tolerance-mm",

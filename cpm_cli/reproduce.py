@@ -5,7 +5,7 @@ from __future__ import annotations
 from cpm_model.files import check_output_folder
 
 from .command import Command
-from .values import int_at_least
+from .values import positive_int, seed
 
 __all__ = ["COMMANDS"]
 
@@ -40,10 +40,10 @@ def _cmd_reproduce(args) -> int:
 
 def _add_reproduce(p) -> None:
     p.add_argument("--out", required=True, help="output folder (created if missing)")
-    p.add_argument("--seed", type=int_at_least(0), default=0, help="random seed of the simulation")
+    p.add_argument("--seed", type=seed, default=0, help="random seed of the simulation")
     p.add_argument(
         "--verify-samples",
-        type=int_at_least(1),
+        type=positive_int,
         default=500,
         help="poses of the full-chain verification",
     )

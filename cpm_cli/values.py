@@ -13,7 +13,6 @@ from collections.abc import Callable
 __all__ = [
     "MIN_RADIUS_MM",
     "center_mm",
-    "finite_float",
     "float_list",
     "int_at_least",
     "monte_carlo_runs",
@@ -82,11 +81,6 @@ def _number(text: str, what: str, ok: Callable[[float], bool]) -> float:
     if not math.isfinite(value) or not ok(value):
         raise _fail(what, text)
     return value
-
-
-def finite_float(text: str) -> float:
-    """Any finite number."""
-    return _number(text, "a finite number", lambda v: True)
 
 
 def nonnegative_float(what: str) -> Callable[[str], float]:
