@@ -32,11 +32,13 @@ import numpy as np
 from analysis.model_commands import model_of
 from cpm_model.errors import InputError
 from cpm_model.files import write_files
+from cpm_model.fit_layout import BETA_NAMES, ETA_NAMES, ETA_UNITS
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.plane import forward_expr as plane_forward_expr
 from cpm_model.plane import inverse_expr as plane_inverse_expr
-from cpm_model.reduced import ETA_NAMES, bar_length_expr, normals_expr
+from cpm_model.reduced import bar_length_expr
 from cpm_model.reduced import forward_expr as reduced_forward_expr
+from cpm_model.reduced import inverse_expr as reduced_inverse_expr
 
 __all__ = [
     "CODEGEN_OPTIONS",
@@ -74,8 +76,6 @@ CODEGEN_OPTIONS = MappingProxyType({"with_header": True, "with_mem": False})
 EXAMPLE_D_MM = (200.0, 200.0, 150.0)
 """Actuator readings of the example program: the middle of the stroke box [mm]."""
 
-_ETA_UNITS = ("rad",) * 6 + ("mm",) * 4
-
 
 def param_names(params: PlaneParams | ReducedParams) -> tuple[str, ...]:
     """Names (with units) of the `params` input of cpm_fk_param / cpm_ik_param.
@@ -87,7 +87,7 @@ def param_names(params: PlaneParams | ReducedParams) -> tuple[str, ...]:
     """
     d0 = tuple(f"d0_{i}_mm" for i in (1, 2, 3))
     if isinstance(params, ReducedParams):
-        return tuple(f"{name}_rad" for name in ETA_NAMES[:6]) + d0
+        return tuple(f"{name}_rad" for name in BETA_NAMES) + d0
     if isinstance(params, PlaneParams):
         normals = tuple(f"u{i}2_{axis}" for i in (1, 2, 3) for axis in "xyz")
         gamma = tuple(f"gamma{i}_rad" for i in (1, 2, 3))
@@ -107,18 +107,14 @@ def param_vector(params: PlaneParams | ReducedParams) -> np.ndarray:
 
 def eta_names() -> tuple[str, ...]:
     """Names (with units) of η, the first input of the ball-bar functions."""
-    return tuple(f"{name}_{unit}" for name, unit in zip(ETA_NAMES, _ETA_UNITS, strict=True))
+    return tuple(f"{name}_{unit}" for name, unit in zip(ETA_NAMES, ETA_UNITS, strict=True))
 
 
 def _param_exprs(params, vec: ca.SX, d: ca.SX, p: ca.SX) -> tuple[ca.SX, ca.SX]:
     """(p_mm(d, vec), d_mm(p, vec)) of the parameterised variants."""
     if isinstance(params, ReducedParams):
         beta, d0 = vec[0:6], vec[6:9]
-        gamma = ca.vertcat(beta[0], beta[1], beta[3])
-        normals = normals_expr(beta[4], beta[5], beta[2])
-        fk = reduced_forward_expr(beta, d0, d)
-        ik = plane_inverse_expr(normals, gamma, ca.DM.zeros(3), d0, p)
-        return fk, ik
+        return reduced_forward_expr(beta, d0, d), reduced_inverse_expr(beta, d0, p)
     rows = [vec[3 * i : 3 * i + 3].T / ca.norm_2(vec[3 * i : 3 * i + 3]) for i in range(3)]
     normals = ca.vertcat(*rows)
     gamma, offsets, d0 = vec[9:12], vec[12:15], vec[15:18]

@@ -32,9 +32,10 @@ from calibration.ballbar_problem import position_expr
 from calibration.identifiability import linearised_statistics
 from cpm_model.checks import frozen_vector
 from cpm_model.errors import InputError
+from cpm_model.fit_layout import BETA_SLOTS, ETA_NAMES, eta_beta
 from cpm_model.machine import D0_MM, STROKES_MM
 from cpm_model.params import ReducedParams
-from cpm_model.reduced import ETA_NAMES, ReducedModel, forward_expr
+from cpm_model.reduced import ReducedModel, forward_expr
 
 from .plots import new_figure, save_figure_png
 
@@ -163,16 +164,16 @@ def position_jacobian_fun(d0_mm=D0_MM) -> ca.Function:
     """
     eta = ca.SX.sym("eta", len(ETA_NAMES))
     d = ca.SX.sym("d_mm", 3)
-    p = forward_expr(eta[0:6], ca.DM(np.asarray(d0_mm, dtype=float)), d)
+    p = forward_expr(eta_beta(eta), ca.DM(np.asarray(d0_mm, dtype=float)), d)
     return ca.Function("p_eta_jacobian", [eta, d], [ca.jacobian(p, eta)], ["eta", "d_mm"], ["J"])
 
 
 def _eta_covariance(cov_eta) -> np.ndarray:
     cov = np.asarray(cov_eta, dtype=float)
-    n = len(ETA_NAMES)
-    if cov.shape == (6, 6):
+    n, n_beta = len(ETA_NAMES), len(BETA_SLOTS)
+    if cov.shape == (n_beta, n_beta):
         full = np.zeros((n, n))
-        full[:6, :6] = cov
+        full[np.ix_(BETA_SLOTS, BETA_SLOTS)] = cov
         cov = full
     if cov.shape != (n, n):
         raise InputError(f"cov_eta: expected a 6x6 (β′) or {n}x{n} (η) matrix, got {cov.shape}")

@@ -24,6 +24,7 @@ from calibration.report import ballbar_report
 from calibration.simulate import simulate_ballbar
 from cpm_model.errors import InputError
 from cpm_model.files import check_output_path, write_files
+from cpm_model.fit_layout import BETA_SYMBOLS, GAMMA_SLOTS, beta_items
 from cpm_model.machine import (
     BALL_CENTER_MM,
     CIRCLE_RADIUS_MM,
@@ -71,7 +72,7 @@ PAPER_AFTER_UM = 128.0
 """Max |radial error| of the paper's XY circle after calibration (Fig. 8) [µm]."""
 
 _MAP_SPACING_MM = 25.0
-_BETA_LABELS = ("γ1 [deg]", "γ2 [deg]", "θz [deg]", "γ3 [deg]", "θx [deg]", "θy [deg]")
+_BETA_LABELS = tuple(f"{symbol} [deg]" for symbol in BETA_SYMBOLS)
 _DQ_LABELS = ("δq_x [mm]", "δq_y [mm]", "δq_z [mm]")
 
 
@@ -98,16 +99,17 @@ class Reproduction:
         sigma = self.report["sigma"]
         beta = np.degrees(self.fit.params.beta_rad)
         gamma_sd, theta_sd = sigma["gamma_deg"], sigma["theta_deg"]
-        beta_sd = [gamma_sd[0], gamma_sd[1], theta_sd[2], gamma_sd[2], theta_sd[0], theta_sd[1]]
+        beta_sd = beta_items(gamma_sd, theta_sd)
         rows = []
         for k, label in enumerate(_BETA_LABELS):
             paper = PAPER_BETA_DEG[k]
-            if label.startswith("γ"):
+            if k in GAMMA_SLOTS:
                 paper = abs(paper)
             if beta_sd[k] is not None:
                 sd = f"{beta_sd[k]:.5f}"
             else:
-                sd = f"γ ≤ {self.report['gamma_upper_95_deg'][(0, 1, None, 2)[k]]:.4f} (95 %)"
+                upper = self.report["gamma_upper_95_deg"][GAMMA_SLOTS.index(k)]
+                sd = f"γ ≤ {upper:.4f} (95 %)"
             rows.append((label, paper, float(beta[k]), sd, float(beta[k]) - paper))
         for k, label in enumerate(_DQ_LABELS):
             value = float(self.fit.params.dq_mm[k])

@@ -35,13 +35,14 @@ import casadi as ca
 import numpy as np
 
 from calibration import gauss_newton
-from calibration.ballbar import fit_ballbar, gamma_from_s
-from calibration.ballbar_problem import GAMMA_SLOTS, fit_vector
+from calibration.ballbar import fit_ballbar
+from calibration.ballbar_problem import position_expr
 from calibration.measurements import BallbarMeasurements
 from calibration.simulate import ballbar_pattern
 from cpm_model import plane
 from cpm_model.checks import frozen_vector
 from cpm_model.errors import InputError
+from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.geometry import FullGeometry, assemble, rotate_about
 from cpm_model.machine import (
     BALL_CENTER_MM,
@@ -52,7 +53,6 @@ from cpm_model.machine import (
     nominal_geometry,
 )
 from cpm_model.params import ReducedParams
-from cpm_model.reduced import normals_expr
 from cpm_model.reduction import reduce_plane
 from cpm_model.twist_compliant import DEFAULT_BENDING_STIFFNESS_NM_PER_RAD, CompliantTwistModel
 from cpm_model.twist_geometry import MAX_TWIST_RAD, TwistGeometry
@@ -86,7 +86,7 @@ DEFAULT_FD_STEP_DEG = 0.01
 DEFAULT_MAX_SIGMA_DEG = 0.005
 """A twist combination is fitted when its σ is at most this [deg] (1/10 of 0.05°)."""
 
-_N_X = 9
+_N_X = FIT_LAYOUT.size(False)
 _N_TWIST = 6
 
 
@@ -272,14 +272,11 @@ def default_twist_truth() -> TwistTruth:
 
 def _residual_expr(x, tau, d, length, g_cols, centre, d0):
     """h [m]: the residual of `calibration.ballbar_problem` plus G τ (same p)."""
-    c = ca.vertcat(1 - x[0], 1 - x[1], 1 - x[3])
-    normals = normals_expr(x[4], x[5], x[2])
-    zero = ca.DM.zeros(3)
     out = []
     for j in range(d.shape[1]):
-        p = plane.forward_expr(normals, zero, zero, zero, (d[:, j] + d0) * c)
+        p = position_expr(x, d[:, j], d0)
         p = p + ca.mtimes(g_cols[:, _N_TWIST * j : _N_TWIST * (j + 1)], tau)
-        out.append(ca.norm_2(p - (centre + x[6:9])) - length[j])
+        out.append(ca.norm_2(p - (centre + FIT_LAYOUT.dq_mm(x))) - length[j])
     return ca.vertcat(*out)
 
 
@@ -477,7 +474,8 @@ def fit_ballbar_twist(
     z = z[0]
     h, jz = jac_fun(z, meas.d_mm.T, meas.length_mm, centre, d0)
     free = np.ones(z.size, bool)
-    free[list(GAMMA_SLOTS)] = ~active[0, list(GAMMA_SLOTS)]
+    slots = FIT_LAYOUT.axis_slots
+    free[slots] = ~active[0, slots]
     sigma = combos.noise_sigma_um * 1e-3
     cov = np.zeros((z.size, z.size))
     cov[np.ix_(free, free)] = sigma**2 * np.linalg.inv(jz[:, free].T @ jz[:, free])
@@ -488,10 +486,7 @@ def fit_ballbar_twist(
     coef_sigma[~fitted] = np.radians(combos.sigma_deg[~fitted])
     cov_tau = basis @ cov[_N_X:, _N_X:] @ basis.T
     x = z[:_N_X]
-    g = gamma_from_s(x[list(GAMMA_SLOTS)])
-    params = ReducedParams(
-        gamma_rad=g, theta_rad=(x[4], x[5], x[2]), d0_mm=d0, dq_mm=x[6:9], dl_mm=0.0
-    )
+    params = FIT_LAYOUT.to_params(x, d0)
     return TwistBallbarFit(
         x=_frozen(x),
         params=params,
@@ -510,14 +505,13 @@ def fit_ballbar_twist(
 def _at_bound(fit) -> np.ndarray:
     """[9] bool: the s_i held at 0 by the standard fit."""
     mask = np.zeros(_N_X, bool)
-    mask[list(GAMMA_SLOTS)] = np.asarray(fit.gamma_at_zero, bool)
+    mask[FIT_LAYOUT.axis_slots] = np.asarray(fit.gamma_at_zero, bool)
     return mask
 
 
 def true_fit_vector(truth: TwistTruth) -> np.ndarray:
     """The fit vector x [9] of the truth's reduced parameters."""
-    r = truth.reduced
-    return fit_vector(r.gamma_rad, r.theta_rad, r.dq_mm, 0.0, False)
+    return FIT_LAYOUT.from_params(truth.reduced, fit_length_offset=False)
 
 
 def calibrate_ballbar_twist(

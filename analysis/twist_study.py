@@ -21,6 +21,7 @@ import numpy as np
 
 from calibration.simulate import ballbar_pattern
 from cpm_model.errors import InputError
+from cpm_model.fit_layout import BETA_SLOTS, DQ_SLOTS, ETA_NAMES, eta_from_params
 from cpm_model.machine import (
     BALL_CENTER_MM,
     BALLBAR_ACCURACY_UM,
@@ -120,11 +121,12 @@ def _twist_response_mm(geometry, stiffness, d_mm: np.ndarray) -> np.ndarray:
 def _model_jacobian_mm(d_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Bar lengths [n] and ∂l/∂[β′ (rad), δq (mm)] [n x 9] at the default truth."""
     truth = default_truth()
-    eta = ca.SX.sym("eta", 10)
+    eta = ca.SX.sym("eta", len(ETA_NAMES))
     d = ca.SX.sym("d", 3)
     lexpr = bar_length_expr(eta, ca.DM(truth.d0_mm), ca.DM(BALL_CENTER_MM), d)
-    fun = ca.Function("l", [eta, d], [lexpr, ca.jacobian(lexpr, eta)[:, :9]])
-    e0 = np.concatenate([truth.beta_rad, truth.dq_mm, [truth.dl_mm]])
+    columns = [*BETA_SLOTS, *DQ_SLOTS]
+    fun = ca.Function("l", [eta, d], [lexpr, ca.jacobian(lexpr, eta)[:, columns]])
+    e0 = eta_from_params(truth)
     rows = [fun(e0, di) for di in d_mm]
     lengths = np.array([float(r[0]) for r in rows])
     return lengths, np.vstack([np.array(r[1]).reshape(1, -1) for r in rows])

@@ -24,8 +24,7 @@ import casadi as ca
 import numpy as np
 
 from cpm_model.errors import ConvergenceError
-
-from .ballbar_problem import GAMMA_SLOTS
+from cpm_model.fit_layout import FIT_LAYOUT
 
 __all__ = [
     "STEP_TOL",
@@ -47,9 +46,9 @@ def _masks(n_params: int, bounded: bool) -> list[np.ndarray]:
     if not bounded:
         return [np.zeros(n_params, dtype=bool)]
     out = []
-    for combo in itertools.product((False, True), repeat=len(GAMMA_SLOTS)):
+    for combo in itertools.product((False, True), repeat=len(FIT_LAYOUT.axis_slots)):
         mask = np.zeros(n_params, dtype=bool)
-        mask[list(GAMMA_SLOTS)] = combo
+        mask[FIT_LAYOUT.axis_slots] = combo
         out.append(mask)
     return out
 
@@ -74,7 +73,7 @@ def _cholesky_solve(M, r):
 
 
 def bounded_lsq_expr(A, b, bounded):
-    """Symbolic min ‖A y − b‖², y_s ≥ 0 on the GAMMA_SLOTS when ``bounded`` is 1.
+    """Symbolic min ‖A y − b‖², y_s ≥ 0 on ``FIT_LAYOUT.axis_slots`` when ``bounded`` is 1.
 
     A: SX [m x p] (column-scaled), b: SX [m], bounded: SX or number, 1 or 0 (0: only
     the all-free candidate counts, an ordinary least-squares solve). Returns
@@ -84,7 +83,7 @@ def bounded_lsq_expr(A, b, bounded):
     p = A.shape[1]
     ata = ca.mtimes(A.T, A)
     atb = ca.mtimes(A.T, b)
-    slots = list(GAMMA_SLOTS)
+    slots = FIT_LAYOUT.axis_slots
     best = ca.SX.zeros(p)
     best_mask = ca.SX.zeros(p)
     best_cost = ca.SX(np.inf)
@@ -113,7 +112,7 @@ def gn_update_expr(x, h, J, norms, bounded):
     step_max inf when no candidate step is feasible (cost inf).
     """
     m, p = J.shape
-    slots = list(GAMMA_SLOTS)
+    slots = FIT_LAYOUT.axis_slots
     A = J / ca.repmat(norms.T, m, 1)
     # solve for y = δ + x̃ with x̃ = x on the s slots only (small numbers, so the
     # normal equations lose no precision): min ‖A y − (A x̃ − h)‖², y_s ≥ 0
@@ -164,7 +163,7 @@ def _mapped(fun: ca.Function, n: int) -> ca.Function:
 
 
 def bounded_lsq(A: np.ndarray, b: np.ndarray, bounded: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Batched min ‖A_k y_k − b_k‖², with y_s ≥ 0 on the GAMMA_SLOTS if ``bounded``.
+    """Batched min ‖A_k y_k − b_k‖², y_s ≥ 0 on ``FIT_LAYOUT.axis_slots`` if ``bounded``.
 
     A: [N x m x p] (column-scaled), b: [N x m]. Returns y [N x p] and the active
     mask [N x p] (True where y is held at 0 by its bound).
@@ -190,7 +189,7 @@ def gauss_newton(
     x = np.array(x_start, dtype=float)
     n, p = x.shape
     m = lengths.shape[0]
-    slots = list(GAMMA_SLOTS)
+    slots = FIT_LAYOUT.axis_slots
     if bounded:
         x[:, slots] = np.clip(x[:, slots], 0.0, None)
     update = _mapped(update_function(m, p), n)

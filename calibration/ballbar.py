@@ -22,41 +22,21 @@ import numpy as np
 
 from cpm_model.checks import frozen_vector
 from cpm_model.errors import ConvergenceError, InputError
+from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import BALL_CENTER_MM, D0_MM
 from cpm_model.params import ReducedParams
 
 from ._gauss_newton import gauss_newton
-from .ballbar_problem import GAMMA_SLOTS, build_ballbar_problem, pack_parameters
+from .ballbar_problem import build_ballbar_problem, pack_parameters
 from .measurements import BallbarMeasurements
 
 __all__ = [
     "BallbarFit",
     "fit_ballbar",
-    "gamma_from_s",
-    "params_from_fit_vector",
     "solve_ipopt",
 ]
 
 _SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-
-
-def gamma_from_s(s) -> np.ndarray:
-    """γ = arccos(1 − s) ≥ 0 [rad], computed as 2 asin(√(s/2)) (no cancellation)."""
-    s = np.clip(np.asarray(s, dtype=float), 0.0, None)
-    return 2.0 * np.arcsin(np.sqrt(s / 2.0))
-
-
-def params_from_fit_vector(x, d0_mm=D0_MM) -> ReducedParams:
-    """ReducedParams of fit variables x (9 or 10 values; s_i clipped at 0)."""
-    x = np.asarray(x, dtype=float)
-    g = gamma_from_s(x[list(GAMMA_SLOTS)])
-    return ReducedParams(
-        gamma_rad=g,
-        theta_rad=(x[4], x[5], x[2]),
-        d0_mm=d0_mm,
-        dq_mm=x[6:9],
-        dl_mm=float(x[9]) if x.size > 9 else 0.0,
-    )
 
 
 @dataclass(frozen=True)
@@ -64,7 +44,7 @@ class BallbarFit:
     """Result of a ball-bar calibration.
 
     params: fitted ReducedParams (reduced frame), γ_i ≥ 0.
-    x: [p] fit variables, names: their names (``ballbar_problem.FIT_NAMES``).
+    x: [p] fit variables (``cpm_model.fit_layout.FIT_LAYOUT``), names: their names.
     residuals_mm: [n] h_j at the fit [mm]; jacobian: [n x p] ∂h/∂x (fit units).
     gamma_at_zero: [3] the bound s_i ≥ 0 is active (γ_i = 0 fits best).
     center_mm: nominal fixed-ball centre q̄ used [mm]; d0_mm: d̄0 used [mm].
@@ -125,7 +105,8 @@ def solve_ipopt(problem, meas: BallbarMeasurements, center_mm, d0_mm, z0, free_s
     par = pack_parameters(meas.d_mm, meas.length_mm, center_mm, d0_mm)
     lbz = np.array(problem.lbz)
     if free_s:
-        lbz[list(GAMMA_SLOTS)] = -problem.ubz[list(GAMMA_SLOTS)]
+        slots = FIT_LAYOUT.axis_slots
+        lbz[slots] = -problem.ubz[slots]
     start = time.perf_counter()
     sol = problem.solver(x0=z0, p=par, lbx=lbz, ubx=problem.ubz)
     seconds = time.perf_counter() - start
@@ -143,7 +124,7 @@ def solve_ipopt(problem, meas: BallbarMeasurements, center_mm, d0_mm, z0, free_s
 def _check_sanity_bounds(problem, z: np.ndarray) -> None:
     """ConvergenceError if a variable ended on a finite bound other than s_i ≥ 0."""
     lower = np.isfinite(problem.lbz) & (z - problem.lbz < 1e-6)
-    lower[list(GAMMA_SLOTS)] = False
+    lower[FIT_LAYOUT.axis_slots] = False
     upper = np.isfinite(problem.ubz) & (problem.ubz - z < 1e-6)
     if np.any(lower | upper):
         k = int(np.argmax(lower | upper))
@@ -167,7 +148,7 @@ def fit_ballbar(
     Raises InputError for too few poses, ConvergenceError if IPOPT fails or the
     solution sits on a sanity bound (|θ| = 40°, γ = 60°: the data do not fit).
     """
-    _check_inputs(meas, 10 if fit_length_offset else 9)
+    _check_inputs(meas, FIT_LAYOUT.size(fit_length_offset))
     problem = build_ballbar_problem(meas.n_poses, bool(fit_length_offset))
     centre = frozen_vector(center_mm, 3, "center_mm")
     d0 = frozen_vector(d0_mm, 3, "d0_mm")
@@ -199,14 +180,14 @@ def fit_ballbar(
     )
     seconds += time.perf_counter() - start
     x = x[0]
-    at_zero = active[0, list(GAMMA_SLOTS)]
+    at_zero = active[0, FIT_LAYOUT.axis_slots]
     h, J = problem.jacobian(x, meas.d_mm.T, meas.length_mm, centre, d0)
     residuals = np.array(h, dtype=float).reshape(-1)
     jacobian = np.array(J, dtype=float)
     for arr in (x, residuals, jacobian, at_zero):
         arr.setflags(write=False)
     return BallbarFit(
-        params=params_from_fit_vector(x, d0),
+        params=FIT_LAYOUT.to_params(x, d0),
         x=x,
         names=problem.names,
         residuals_mm=residuals,

@@ -4,11 +4,12 @@ Fit variables x (the "fit units"), in the paper's β′ order (eq. 14):
 
     x = [s1, s2, θz, s3, θx, θy, δqx, δqy, δqz (, δl)]
 
-with s_i = 1 − cos γ_i (dimensionless, s_i ≥ 0), θ in rad, δq and δl in mm.
-Why s and not γ: cos γ is even, so ∂h/∂γ_i = 0 at γ_i = 0 and the nominal start
-γ = 0 is a zero-gradient saddle of Σh² (DESIGN.md §6 item 7). In s the residual is
-smooth with a non-zero gradient at the nominal start, the sign ambiguity of γ is
-removed (γ_i = arccos(1 − s_i) ≥ 0), and "γ_i = 0" becomes the honest bound s_i ≥ 0.
+with s_i = 1 − cos γ_i (dimensionless, s_i ≥ 0), θ in rad, δq and δl in mm (the
+layout is ``cpm_model.fit_layout.FIT_LAYOUT``). Why s and not γ: cos γ is even, so
+∂h/∂γ_i = 0 at γ_i = 0 and the nominal start γ = 0 is a zero-gradient saddle of Σh²
+(DESIGN.md §6 item 7). In s the residual is smooth with a non-zero gradient at the
+nominal start, the sign ambiguity of γ is removed (γ_i = arccos(1 − s_i) ≥ 0), and
+"γ_i = 0" becomes the honest bound s_i ≥ 0.
 
 The residual is eq. 16, h_j(x) = ‖p(d_j; x) − (q̄ + δq)‖ − (l_j + δl), with p the
 reduced-frame intersection of the planes u_i2ᵀ p = (d_i + d̄0_i) cos γ_i
@@ -28,33 +29,28 @@ import casadi as ca
 import numpy as np
 
 from cpm_model import plane
+from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.reduced import normals_expr
 
 __all__ = [
     "BallbarProblem",
     "FIT_NAMES",
-    "GAMMA_SLOTS",
     "IPOPT_OPTIONS",
     "X_SCALE",
     "ballbar_nlp",
     "build_ballbar_problem",
-    "fit_vector",
     "pack_parameters",
     "position_expr",
 ]
 
-FIT_NAMES = ("s1", "s2", "theta_z", "s3", "theta_x", "theta_y", "dq_x", "dq_y", "dq_z", "dl")
-"""Names of the fit variables (s_i = 1 − cos γ_i; rad; mm)."""
+FIT_NAMES = FIT_LAYOUT.names()
+"""Names of the fit variables (s_i = 1 − cos γ_i; rad; mm), ``FIT_LAYOUT`` order."""
 
-GAMMA_SLOTS = (0, 1, 3)
-"""Indices of s1, s2, s3 in the fit vector."""
-
-X_SCALE = np.array([1e-5, 1e-5, 1e-3, 1e-5, 1e-3, 1e-3, 1.0, 1.0, 1.0, 1.0])
+X_SCALE = FIT_LAYOUT.typical()
 """Typical magnitudes of the fit variables: IPOPT works on z = x / X_SCALE (s = 1e-5 is
 γ = 0.26°), so its variables are O(1) and its initial bound push (1 in z, see
 ``IPOPT_OPTIONS``) starts s at 1e-5, γ at 0.26° (in x it would be degrees)."""
 
-_S_MAX = 1.0 - np.cos(np.radians(60.0))
 _THETA_MAX_RAD = np.radians(40.0)
 _UM_PER_MM = 1e3
 
@@ -111,23 +107,24 @@ class BallbarProblem:
     @property
     def n_params(self) -> int:
         """Number of fit variables p (9, or 10 with δl)."""
-        return 10 if self.fit_length_offset else 9
+        return FIT_LAYOUT.size(self.fit_length_offset)
 
     @property
     def names(self) -> tuple[str, ...]:
         """Names of the fit variables in order."""
-        return FIT_NAMES[: self.n_params]
+        return FIT_LAYOUT.names(self.fit_length_offset)
 
     @property
     def scale(self) -> np.ndarray:
         """X_SCALE for this problem's variables."""
-        return X_SCALE[: self.n_params]
+        return FIT_LAYOUT.typical(self.fit_length_offset)
 
 
 def position_expr(x, d_mm, d0_mm):
     """p_reduced_mm [3] at fit variables x (s_i, θ; the rest unused), readings d_mm [3]."""
-    c = ca.vertcat(1 - x[0], 1 - x[1], 1 - x[3])
-    normals = normals_expr(x[4], x[5], x[2])
+    c = FIT_LAYOUT.factors(x)
+    theta = FIT_LAYOUT.theta_rad(x)
+    normals = normals_expr(theta[0], theta[1], theta[2])
     zero = ca.DM.zeros(3)
     # plane.forward_expr applies rhs = (d + d̄0) cos γ + n; passing γ = 0, n = 0,
     # d̄0 = 0 and d = (d + d̄0) ⊙ c gives rhs_i = (d_i + d̄0_i) c_i.
@@ -136,8 +133,8 @@ def position_expr(x, d_mm, d0_mm):
 
 def _residual_expr(x, d, length, centre, d0, fit_length_offset: bool):
     """h_mm [m] of eq. 16 (one per pose) for symbolic x (fit units) and poses d [3 x m]."""
-    dq = x[6:9]
-    dl = x[9] if fit_length_offset else 0
+    dq = FIT_LAYOUT.dq_mm(x)
+    dl = FIT_LAYOUT.dl_mm(x) if fit_length_offset else 0
     out = []
     for j in range(d.shape[1]):
         p = position_expr(x, d[:, j], d0)
@@ -156,7 +153,7 @@ def pack_parameters(d_mm, length_mm, center_mm, d0_mm) -> np.ndarray:
 def ballbar_nlp(n_poses: int, fit_length_offset: bool = False) -> dict:
     """The NLP {x: z, p: parameters, f: ½ Σ (h [µm])²} of eq. 17 on z = x / X_SCALE."""
     m = int(n_poses)
-    nx = 10 if fit_length_offset else 9
+    nx = FIT_LAYOUT.size(fit_length_offset)
     z = ca.SX.sym("z", nx)
     par = ca.SX.sym("p", 3 * m + m + 6)
     d_par = ca.reshape(par[: 3 * m], 3, m)  # vec(dᵀ) row-major → columns are poses
@@ -178,7 +175,7 @@ def build_ballbar_problem(n_poses: int, fit_length_offset: bool = False) -> Ball
 
 @lru_cache(maxsize=16)
 def _cached_problem(m: int, fit_length_offset: bool) -> BallbarProblem:
-    nx = 10 if fit_length_offset else 9
+    nx = FIT_LAYOUT.size(fit_length_offset)
     x = ca.SX.sym("x", nx)
     d = ca.SX.sym("d_mm", 3, m)
     length = ca.SX.sym("length_mm", m)
@@ -192,10 +189,9 @@ def _cached_problem(m: int, fit_length_offset: bool) -> BallbarProblem:
 
     solver = ca.nlpsol("ballbar_ipopt", "ipopt", ballbar_nlp(m, fit_length_offset), IPOPT_OPTIONS)
 
-    lbx = np.array([0, 0, -_THETA_MAX_RAD, 0, -_THETA_MAX_RAD, -_THETA_MAX_RAD, -np.inf, -np.inf])
-    ubx = np.array([_S_MAX, _S_MAX, _THETA_MAX_RAD, _S_MAX, _THETA_MAX_RAD, _THETA_MAX_RAD])
-    lbx = np.concatenate([lbx, np.full(nx - lbx.size, -np.inf)])
-    ubx = np.concatenate([ubx, np.full(nx - ubx.size, np.inf)])
+    axes = FIT_LAYOUT.axes
+    lbx = FIT_LAYOUT.vector(axes.lower, -_THETA_MAX_RAD, -np.inf, -np.inf, fit_length_offset)
+    ubx = FIT_LAYOUT.vector(axes.upper, _THETA_MAX_RAD, np.inf, np.inf, fit_length_offset)
     scale = X_SCALE[:nx]
     return BallbarProblem(
         n_poses=m,
@@ -206,14 +202,3 @@ def _cached_problem(m: int, fit_length_offset: bool) -> BallbarProblem:
         lbz=lbx / scale,
         ubz=ubx / scale,
     )
-
-
-def fit_vector(gamma_rad, theta_rad, dq_mm, dl_mm: float, fit_length_offset: bool) -> np.ndarray:
-    """Fit variables x of a parameter set (s_i = 1 − cos γ_i)."""
-    g = np.asarray(gamma_rad, dtype=float)
-    t = np.asarray(theta_rad, dtype=float)
-    s = 2.0 * np.sin(g / 2.0) ** 2  # = 1 − cos γ without cancellation
-    x = [s[0], s[1], t[2], s[2], t[0], t[1], *np.asarray(dq_mm, dtype=float)]
-    if fit_length_offset:
-        x.append(float(dl_mm))
-    return np.array(x)

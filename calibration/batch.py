@@ -43,6 +43,7 @@ import casadi as ca
 import numpy as np
 
 from cpm_model.errors import ConvergenceError, InputError
+from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import (
     BALL_CENTER_MM,
     BALL_RADII_MM,
@@ -54,8 +55,7 @@ from cpm_model.machine import (
 from cpm_model.params import PlaneParams, ReducedParams
 
 from ._gauss_newton import STEP_TOL, gn_update_expr
-from .ballbar import params_from_fit_vector
-from .ballbar_problem import GAMMA_SLOTS, build_ballbar_problem, fit_vector
+from .ballbar_problem import build_ballbar_problem
 from .simulate import ballbar_lengths_mm, ballbar_pattern
 
 __all__ = [
@@ -147,7 +147,7 @@ class BatchEngine:
     @property
     def n_params(self) -> int:
         """Number of fit variables p (9, or 10 with δl)."""
-        return 10 if self.fit_length_offset else 9
+        return FIT_LAYOUT.size(self.fit_length_offset)
 
     def mapped(self, n_datasets: int) -> ca.Function:
         """``solve`` mapped over k = n_datasets datasets (cached per size; on all cores
@@ -302,12 +302,11 @@ class BatchFit:
     @property
     def gamma_rad(self) -> np.ndarray:
         """[k x 3] γ_i = arccos(1 − s_i) ≥ 0 [rad] (s clipped at 0)."""
-        s = np.clip(self.x[:, list(GAMMA_SLOTS)], 0.0, None)
-        return 2.0 * np.arcsin(np.sqrt(s / 2.0))
+        return FIT_LAYOUT.gamma_rad(self.x)
 
     def params(self, index: int) -> ReducedParams:
         """ReducedParams of fit ``index`` (reduced frame)."""
-        return params_from_fit_vector(self.x[index], self.d0_mm)
+        return FIT_LAYOUT.to_params(self.x[index], self.d0_mm)
 
 
 @dataclass(frozen=True)
@@ -389,7 +388,7 @@ def _solve(engine, d, lengths, centre, d0, start, bounded, max_iter):
     the mapped inputs: x [k x p] ≡ [p x k], d [k x m x 3] ≡ [3 x m k].
     """
     k, m = lengths.shape
-    slots = list(GAMMA_SLOTS)
+    slots = FIT_LAYOUT.axis_slots
     x = np.array(start, dtype=float)
     if bounded:
         x[:, slots] = np.clip(x[:, slots], 0.0, None)
@@ -449,7 +448,7 @@ def fit_ballbar_batch(
     if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
         raise InputError(f"max_iter: expected a positive integer, got {max_iter!r}")
     start_time = time.perf_counter()
-    n_params = 10 if fit_length_offset else 9
+    n_params = FIT_LAYOUT.size(fit_length_offset)
     d, lengths, centre, d0, start = _inputs(d_mm, length_mm, center_mm, d0_mm, x0, n_params)
     m = lengths.shape[1]
     engine = batch_engine(m, fit_length_offset, compiled)
@@ -457,7 +456,7 @@ def fit_ballbar_batch(
         engine, d, lengths, centre, d0, start, bool(bounded), int(max_iter)
     )
     rms_um = np.sqrt(ssr / m) * 1e3
-    at_zero = active[:, list(GAMMA_SLOTS)]
+    at_zero = active[:, FIT_LAYOUT.axis_slots]
     for arr in (x, converged, iterations, at_zero, rms_um, d0):
         arr.setflags(write=False)
     problem = build_ballbar_problem(m, fit_length_offset)
@@ -522,9 +521,7 @@ def monte_carlo_batch(
     )
     x_true = None
     if isinstance(truth, ReducedParams):
-        x_true = fit_vector(
-            np.abs(truth.gamma_rad), truth.theta_rad, truth.dq_mm, truth.dl_mm, fit_length_offset
-        )
+        x_true = FIT_LAYOUT.from_params(truth, fit_length_offset)
         x_true.setflags(write=False)
     return BatchMonteCarlo(
         fits=fits,

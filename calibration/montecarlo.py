@@ -33,9 +33,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from cpm_model.errors import ConvergenceError, InputError
+from cpm_model.fit_layout import FIT_LAYOUT
 
 from .ballbar import BallbarFit, solve_ipopt
-from .ballbar_problem import GAMMA_SLOTS, build_ballbar_problem
+from .ballbar_problem import build_ballbar_problem
 from .batch import fit_ballbar_batch
 from .identifiability import linearised_statistics
 from .measurements import BallbarMeasurements
@@ -143,8 +144,7 @@ def monte_carlo_ballbar(
             progress(done, n_runs)
     free = np.vstack(free_runs)
     bounded = np.vstack(bounded_runs)
-    slots = list(GAMMA_SLOTS)
-    gamma = 2.0 * np.arcsin(np.sqrt(np.clip(bounded[:, slots], 0.0, None) / 2.0))
+    gamma = FIT_LAYOUT.gamma_rad(bounded)
     out = [
         sigma,
         free.std(axis=0, ddof=1),

@@ -50,6 +50,7 @@ import numpy as np
 
 from cpm_model.checks import integer
 from cpm_model.errors import InputError
+from cpm_model.fit_layout import BETA_SLOTS
 
 from .ballbar_problem import build_ballbar_problem
 
@@ -70,7 +71,7 @@ CRITERIA = ("A", "D", "E")
 """Optimality criteria (module docstring)."""
 DEFAULT_STARTS = 4
 """Exchange starts: the snapped paper-style pattern plus random subsets."""
-UNITLESS_SLOTS = (0, 1, 2, 3, 4, 5)
+UNITLESS_SLOTS = BETA_SLOTS
 """Fit-variable slots without a length unit (s_i, θ): scaled by the characteristic length."""
 _MAX_PASSES = 100
 _REL_TOL = 1e-10

@@ -18,9 +18,9 @@ import numpy as np
 
 from cpm_model.checks import integer
 from cpm_model.errors import InputError
+from cpm_model.fit_layout import FIT_LAYOUT
 
 from ._gauss_newton import gauss_newton
-from .ballbar import params_from_fit_vector
 from .ballbar_problem import build_ballbar_problem
 from .planning import BallbarPlan
 from .simulate import ballbar_lengths_mm
@@ -89,7 +89,7 @@ def _spread(
         truth_model = ReducedModel(truth)
         circle = np.array(
             [
-                float(circle_error(truth_model, ReducedModel(params_from_fit_vector(x, d0))))
+                float(circle_error(truth_model, ReducedModel(FIT_LAYOUT.to_params(x, d0))))
                 for x in bounded
             ]
         )

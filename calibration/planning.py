@@ -36,6 +36,7 @@ import numpy as np
 
 from cpm_model.checks import bounded_float, integer, point_mm
 from cpm_model.errors import InputError
+from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import (
     BALL_CENTER_MM,
     BALL_RADII_MM,
@@ -46,7 +47,6 @@ from cpm_model.machine import (
 )
 from cpm_model.params import ReducedParams
 
-from .ballbar_problem import FIT_NAMES, fit_vector
 from .measurements import MIN_LENGTH_MM
 from .optimal_design import (
     CRITERIA,
@@ -165,12 +165,12 @@ class PlanSpec:
     @property
     def n_params(self) -> int:
         """Identified parameters p (9, or 10 with δl)."""
-        return 10 if self.fit_length_offset else 9
+        return FIT_LAYOUT.size(self.fit_length_offset)
 
     @property
     def names(self) -> tuple[str, ...]:
         """Names of the identified fit variables."""
-        return FIT_NAMES[: self.n_params]
+        return FIT_LAYOUT.names(self.fit_length_offset)
 
     @property
     def subset(self) -> list[int] | None:
@@ -343,9 +343,7 @@ def plan_ballbar(spec: PlanSpec | None = None, truth: ReducedParams | None = Non
         raise InputError(f"spec: expected a PlanSpec, got {type(spec).__name__}")
     truth = _check_truth(truth)
     d0 = np.asarray(truth.d0_mm, dtype=float)
-    x_lin = fit_vector(
-        truth.gamma_rad, truth.theta_rad, truth.dq_mm, truth.dl_mm, spec.fit_length_offset
-    )
+    x_lin = FIT_LAYOUT.from_params(truth, spec.fit_length_offset)
     cand = candidate_poses(spec, d0)
     rows = pose_jacobian(x_lin, cand.d_mm, spec.center_mm, d0, spec.fit_length_offset)
     scale = parameter_scale(spec.n_params, spec.scale_length_mm)

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cpm_model.errors import InputError
+from cpm_model.fit_layout import s_from_gamma
 from cpm_model.machine import D0_MM
 from cpm_model.params import PlaneParams
 from cpm_model.plane import PlaneModel
@@ -311,7 +312,7 @@ def fit_position(meas: PositionMeasurements, d0_mm=D0_MM, method: str = "auto") 
         J[rows, 4 * i + 2] = d[:, i] + d0[i]
         J[rows, 4 * i + 3] = -1.0
     x = np.zeros(12)
-    x[2::4] = 2.0 * np.sin(params.gamma_rad / 2.0) ** 2  # 1 − cos γ without cancellation
+    x[2::4] = s_from_gamma(params.gamma_rad)
     x[3::4] = params.n_mm
     tangents_arr = np.array(tangents)
     for arr in (plane_res, pos_res, x, tangents_arr, J):

@@ -25,10 +25,18 @@ import math
 
 import numpy as np
 
+from cpm_model.fit_layout import (
+    DL_SLOT,
+    DQ_SLOTS,
+    ETA_NAMES,
+    FIT_LAYOUT,
+    GAMMA_SLOTS,
+    THETA_SLOTS,
+    gamma_from_s,
+)
 from cpm_model.machine import BALLBAR_ACCURACY_UM
 
 from .ballbar import BallbarFit
-from .ballbar_problem import GAMMA_SLOTS
 from .identifiability import CORRELATION_LIMIT, Identifiability, linearised_statistics
 from .montecarlo import MonteCarloResult
 from .position import PositionFit
@@ -66,12 +74,13 @@ def _gamma_stats(s, sigma_s) -> tuple[list, list, list]:
     """(γ [deg], σ_γ [deg] or None, one-sided 95 % upper bound [deg]) per limb."""
     gamma, sigma, upper = [], [], []
     for si, ss in zip(s, sigma_s, strict=True):
-        g = 2.0 * math.asin(math.sqrt(max(si, 0.0) / 2.0))
+        g = float(gamma_from_s(si))
         gamma.append(math.degrees(g))
         clear = math.isfinite(ss) and si > 3.0 * ss and g > 0
         sigma.append(math.degrees(ss / math.sin(g)) if clear else None)
         if math.isfinite(ss):
             bound = min(max(si, 0.0) + _Z95 * ss, 2.0)
+            # arccos(1 − s), not gamma_from_s: keeps the reported bound's digits
             upper.append(math.degrees(math.acos(1.0 - bound)))
         else:
             upper.append(None)
@@ -128,9 +137,7 @@ def _sensitivity_flags(names: list[str], scaled: np.ndarray) -> list[str]:
 
 
 _BALLBAR_LABELS = {
-    "s1": "gamma1 (1 - cos)",
-    "s2": "gamma2 (1 - cos)",
-    "s3": "gamma3 (1 - cos)",
+    name: f"gamma{i} (1 - cos)" for i, name in enumerate(FIT_LAYOUT.axis_names, start=1)
 }
 
 
@@ -138,31 +145,20 @@ def ballbar_report(fit: BallbarFit, monte_carlo: MonteCarloResult | None = None)
     """The report of a ball-bar fit (module docstring), JSON-able."""
     ident = linearised_statistics(fit.jacobian, fit.residuals_mm, fit.names)
     x, sd = fit.x, ident.std
-    slots = list(GAMMA_SLOTS)
+    slots, theta_idx, dq_idx = FIT_LAYOUT.axis_slots, list(THETA_SLOTS), list(DQ_SLOTS)
     gamma, sigma_gamma, upper = _gamma_stats(x[slots], sd[slots])
-    theta_idx = [4, 5, 2]  # θx, θy, θz in the fit vector
     sigma = {
         "gamma_deg": sigma_gamma,
         "theta_deg": _nums(np.degrees(sd[theta_idx])),
-        "dq_mm": _nums(sd[6:9]),
-        "dl_mm": _num(sd[9]) if fit.fit_length_offset else None,
+        "dq_mm": _nums(sd[dq_idx]),
+        "dl_mm": _num(sd[DL_SLOT]) if fit.fit_length_offset else None,
     }
     # first-order sensitivities of the physical parameters, angles scaled by L
     length_scale = float(np.sqrt(np.mean(fit.distance_mm**2)))
     g = np.radians(gamma)
     cols = ident.column_norms
-    sens_names = [
-        "gamma1",
-        "gamma2",
-        "gamma3",
-        "theta_x",
-        "theta_y",
-        "theta_z",
-        "dq_x",
-        "dq_y",
-        "dq_z",
-    ]
-    raw = np.concatenate([cols[slots] * np.sin(g), cols[theta_idx], cols[6:9]])
+    sens_names = [ETA_NAMES[k] for k in (*GAMMA_SLOTS, *THETA_SLOTS, *DQ_SLOTS)]
+    raw = np.concatenate([cols[slots] * np.sin(g), cols[theta_idx], cols[dq_idx]])
     scaled = np.concatenate([raw[:6] / length_scale, raw[6:]])
     flags = []
     for i in range(3):
@@ -211,7 +207,7 @@ def ballbar_report(fit: BallbarFit, monte_carlo: MonteCarloResult | None = None)
         "gamma_upper_95_deg": upper,
         "fit_variables": {
             "names": list(fit.names),
-            "definition": "s_i = 1 - cos(gamma_i) [1], theta [rad], dq and dl [mm]",
+            "definition": FIT_LAYOUT.definition,
             "values": _nums(x),
             "sigma": _nums(sd),
         },

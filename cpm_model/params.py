@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import fit_layout
 from .checks import finite_float, frozen_matrix, frozen_vector
 from .errors import InputError
 
@@ -110,20 +111,12 @@ class ReducedParams:
     @property
     def beta_rad(self) -> np.ndarray:
         """β′ in the paper's order [γ1, γ2, θz, γ3, θx, θy] (eq. 14) [rad]."""
-        g, t = self.gamma_rad, self.theta_rad
-        return np.array([g[0], g[1], t[2], g[2], t[0], t[1]])
+        return fit_layout.beta_from_params(self)
 
     @classmethod
     def from_beta(cls, beta_rad, d0_mm, dq_mm=(0.0, 0.0, 0.0), dl_mm: float = 0.0):
         """Build from β′ = [γ1, γ2, θz, γ3, θx, θy] [rad] (eq. 14)."""
-        b = frozen_vector(beta_rad, 6, "beta_rad")
-        return cls(
-            gamma_rad=(b[0], b[1], b[3]),
-            theta_rad=(b[4], b[5], b[2]),
-            d0_mm=d0_mm,
-            dq_mm=dq_mm,
-            dl_mm=dl_mm,
-        )
+        return fit_layout.params_from_beta(beta_rad, d0_mm, dq_mm, dl_mm)
 
     @property
     def normals(self) -> np.ndarray:

@@ -2,7 +2,8 @@
 
 β′ = [γ1, γ2, θz, γ3, θx, θy] fixes the plane normals (section 4.2) and n_i = 0.
 For ball-bar use the fixed-ball centre is q̄ + δq and the bar offset δl (eq. 15),
-so η = [β′ (6), δq (3), δl (1)] is the 10-vector of the ball-bar identification.
+so η = [β′ (6), δq (3), δl (1)] is the 10-vector of the ball-bar identification
+(its layout: :mod:`cpm_model.fit_layout`).
 """
 
 from __future__ import annotations
@@ -14,29 +15,16 @@ import casadi as ca
 import numpy as np
 
 from . import plane
+from .fit_layout import beta_gamma, beta_theta, eta_beta, eta_dl, eta_dq, eta_from_params
 from .params import ReducedParams
 
 __all__ = [
-    "ETA_NAMES",
     "ReducedModel",
     "bar_length_expr",
     "forward_expr",
+    "inverse_expr",
     "normals_expr",
 ]
-
-ETA_NAMES = (
-    "gamma1",
-    "gamma2",
-    "theta_z",
-    "gamma3",
-    "theta_x",
-    "theta_y",
-    "dq_x",
-    "dq_y",
-    "dq_z",
-    "dl",
-)
-"""Names of η in order; the first six are radians, the last four millimetres."""
 
 
 def normals_expr(theta_x, theta_y, theta_z):
@@ -52,17 +40,28 @@ def normals_expr(theta_x, theta_y, theta_z):
     )
 
 
+def _plane_of_beta(beta_rad):
+    """(normals [3 x 3], γ [3]) of β′ (eq. 14 order), CasADi."""
+    theta = beta_theta(beta_rad)
+    return normals_expr(theta[0], theta[1], theta[2]), beta_gamma(beta_rad)
+
+
 def forward_expr(beta_rad, d0_mm, d_mm):
     """CasADi p_reduced_mm[3] from β′[6] (eq. 14 order) and actuator readings d_mm[3]."""
-    gamma = ca.vertcat(beta_rad[0], beta_rad[1], beta_rad[3])
-    normals = normals_expr(beta_rad[4], beta_rad[5], beta_rad[2])
+    normals, gamma = _plane_of_beta(beta_rad)
     return plane.forward_expr(normals, gamma, ca.DM.zeros(3), d0_mm, d_mm)
+
+
+def inverse_expr(beta_rad, d0_mm, p_mm):
+    """CasADi actuator readings d_mm[3] from β′[6] (eq. 14 order) and p_reduced_mm[3]."""
+    normals, gamma = _plane_of_beta(beta_rad)
+    return plane.inverse_expr(normals, gamma, ca.DM.zeros(3), d0_mm, p_mm)
 
 
 def bar_length_expr(eta, d0_mm, ball_nominal_mm, d_mm):
     """CasADi model bar length l = ‖p(d; β′) − (q̄ + δq)‖ − δl [mm] (eq. 15)."""
-    p = forward_expr(eta[0:6], d0_mm, d_mm)
-    return ca.norm_2(p - (ball_nominal_mm + eta[6:9])) - eta[9]
+    p = forward_expr(eta_beta(eta), d0_mm, d_mm)
+    return ca.norm_2(p - (ball_nominal_mm + eta_dq(eta))) - eta_dl(eta)
 
 
 @dataclass(frozen=True)
@@ -74,8 +73,7 @@ class ReducedModel:
     @property
     def eta(self) -> np.ndarray:
         """η = [β′ (rad), δq (mm), δl (mm)], 10 values."""
-        prm = self.params
-        return np.concatenate([prm.beta_rad, prm.dq_mm, [prm.dl_mm]])
+        return eta_from_params(self.params)
 
     @cached_property
     def _plane(self) -> plane.PlaneModel:
@@ -108,12 +106,8 @@ class ReducedModel:
 
     def inverse_fun(self) -> ca.Function:
         """casadi.Function reduced_ik: p_mm[3] → d_mm[3], parameters as constants."""
-        prm = self.params
         p = ca.SX.sym("p_mm", 3)
-        beta = ca.DM(prm.beta_rad)
-        normals = normals_expr(beta[4], beta[5], beta[2])
-        gamma = ca.vertcat(beta[0], beta[1], beta[3])
-        d = plane.inverse_expr(normals, gamma, ca.DM.zeros(3), ca.DM(prm.d0_mm), p)
+        d = inverse_expr(ca.DM(self.params.beta_rad), ca.DM(self.params.d0_mm), p)
         return ca.Function("reduced_ik", [p], [d], ["p_mm"], ["d_mm"])
 
     def bar_length_fun(self, ball_nominal_mm) -> ca.Function:

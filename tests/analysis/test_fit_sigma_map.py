@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from analysis.error_map import fit_position_covariance_mm2, fit_sigma_map, position_covariance_mm2
-from calibration.ballbar import fit_ballbar, params_from_fit_vector
+from calibration.ballbar import fit_ballbar
 from calibration.batch import fit_ballbar_batch
 from calibration.simulate import ballbar_lengths_mm, simulate_ballbar
+from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import BALL_CENTER_MM, D0_MM
 from cpm_model.params import ReducedParams
 from cpm_model.reduced import ReducedModel
@@ -53,7 +54,7 @@ def test_predicted_sigma_matches_the_monte_carlo_spread(rng):
     held_out = random_readings(rng, 6)
     p_true = ReducedModel(TILTED).forward(held_out)
     errors = np.stack(
-        [ReducedModel(params_from_fit_vector(x)).forward(held_out) - p_true for x in batch.x]
+        [ReducedModel(FIT_LAYOUT.to_params(x, D0_MM)).forward(held_out) - p_true for x in batch.x]
     )
     empirical = np.sqrt(np.mean(np.sum(errors**2, axis=-1), axis=0))
     cov_p = fit_position_covariance_mm2(base.x, _jtj_covariance(base), D0_MM, held_out)
@@ -80,8 +81,8 @@ def test_displacement_covariance_is_the_difference_of_the_jacobians(rng):
     for k in range(fit.x.size):
         e = np.zeros(fit.x.size)
         e[k] = h
-        plus = ReducedModel(params_from_fit_vector(fit.x + e)).forward(np.vstack([d, ref]))
-        minus = ReducedModel(params_from_fit_vector(fit.x - e)).forward(np.vstack([d, ref]))
+        plus = ReducedModel(FIT_LAYOUT.to_params(fit.x + e, D0_MM)).forward(np.vstack([d, ref]))
+        minus = ReducedModel(FIT_LAYOUT.to_params(fit.x - e, D0_MM)).forward(np.vstack([d, ref]))
         diff = (plus - minus) / (2 * h)
         jac[:, :, k] = diff[:4] - diff[4]
     expected = np.einsum("nij,jk,nlk->nil", jac, cov_x, jac)

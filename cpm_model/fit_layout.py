@@ -1,0 +1,374 @@
+"""The layout of the reduced model's parameter vectors (eq. 14–17), defined once.
+
+β′ = [γ1, γ2, θz, γ3, θx, θy] [rad] is the paper's order (eq. 14). The ball-bar
+vector η = [β′ (6), δq (3) [mm], δl (1) [mm]] appends the fixed-ball centre error
+and the bar offset (eq. 15). The slots below index β′ and η alike:
+
+    γ1, γ2, γ3 → GAMMA_SLOTS = (0, 1, 3)
+    θx, θy, θz → THETA_SLOTS = (4, 5, 2)   (the order of ``ReducedParams.theta_rad``)
+    δq         → DQ_SLOTS = (6, 7, 8);   δl → DL_SLOT = 9
+
+The fit vector x of the ball-bar identification has the same slots, with a per-axis
+fit variable in the γ slots instead of γ (:class:`FitLayout`); today that variable
+is s_i = 1 − cos γ_i (:class:`IncidentAngleAxes`), regular at γ = 0 where γ itself
+is a zero-gradient saddle of the cost. Another per-axis parameterisation is another
+:class:`AxisParameterisation`; callers go through :class:`FitLayout` and do not change.
+
+Vector functions accept numpy arrays or CasADi expressions (SX, MX, DM) and return
+the same kind; numpy inputs may be stacked, with the parameters on the last axis.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .checks import frozen_vector
+
+__all__ = [
+    "AxisParameterisation",
+    "BETA_NAMES",
+    "BETA_SLOTS",
+    "BETA_SYMBOLS",
+    "DL_SLOT",
+    "DQ_SLOTS",
+    "ETA_NAMES",
+    "ETA_UNITS",
+    "FIT_LAYOUT",
+    "FitLayout",
+    "GAMMA_SLOTS",
+    "IncidentAngleAxes",
+    "THETA_SLOTS",
+    "beta_from_params",
+    "beta_gamma",
+    "beta_items",
+    "beta_theta",
+    "eta_beta",
+    "eta_dl",
+    "eta_dq",
+    "eta_from_params",
+    "gamma_from_s",
+    "params_from_beta",
+    "params_from_eta",
+    "place",
+    "s_from_gamma",
+]
+
+GAMMA_SLOTS = (0, 1, 3)
+"""Slots of γ1, γ2, γ3 in β′ and η (and of the per-axis fit variables in x)."""
+
+THETA_SLOTS = (4, 5, 2)
+"""Slots of θx, θy, θz in β′, η and x (θ listed in the order of ReducedParams)."""
+
+BETA_SLOTS = (0, 1, 2, 3, 4, 5)
+"""Slots of β′ (the angular parameters) in η and x."""
+
+DQ_SLOTS = (6, 7, 8)
+"""Slots of δq_x, δq_y, δq_z in η and x."""
+
+DL_SLOT = 9
+"""Slot of δl in η (and in x when the bar offset is fitted)."""
+
+BETA_NAMES = ("gamma1", "gamma2", "theta_z", "gamma3", "theta_x", "theta_y")
+"""Names of β′ in order (eq. 14), all radians."""
+
+BETA_SYMBOLS = ("γ1", "γ2", "θz", "γ3", "θx", "θy")
+"""Symbols of β′ in order, for reports."""
+
+ETA_NAMES = (*BETA_NAMES, "dq_x", "dq_y", "dq_z", "dl")
+"""Names of η in order; units in ETA_UNITS."""
+
+ETA_UNITS = ("rad",) * 6 + ("mm",) * 4
+"""Units of η in order."""
+
+_N_ETA = len(ETA_NAMES)
+
+
+def _casadi(value):
+    """The casadi module if `value` is a CasADi object, else None (casadi not imported)."""
+    ca = sys.modules.get("casadi")
+    if ca is not None and isinstance(value, (ca.SX, ca.MX, ca.DM)):
+        return ca
+    return None
+
+
+def _take(vector, slots):
+    """vector[slots]: a CasADi column, or numpy along the last axis."""
+    ca = _casadi(vector)
+    if ca is not None:
+        return ca.vertcat(*(vector[k] for k in slots))
+    return np.asarray(vector, dtype=float)[..., list(slots)]
+
+
+def place(groups, size: int) -> np.ndarray:
+    """A numpy vector [size] from (slots, values) pairs; scalar values fill every slot."""
+    out = np.zeros(size)
+    for slots, values in groups:
+        out[list(slots)] = np.broadcast_to(np.asarray(values, dtype=float), (len(slots),))
+    return out
+
+
+# ------------------------------------------------------------------ γ ↔ s = 1 − cos γ
+def s_from_gamma(gamma_rad):
+    """s = 1 − cos γ [1], computed as 2 sin²(γ/2) (no cancellation near γ = 0)."""
+    ca = _casadi(gamma_rad)
+    if ca is not None:
+        return 2.0 * ca.sin(gamma_rad / 2.0) ** 2
+    return 2.0 * np.sin(np.asarray(gamma_rad, dtype=float) / 2.0) ** 2
+
+
+def gamma_from_s(s):
+    """γ = arccos(1 − s) ≥ 0 [rad] (s clipped at 0), computed as 2 asin(√(s/2))."""
+    ca = _casadi(s)
+    if ca is not None:
+        return 2.0 * ca.asin(ca.sqrt(ca.fmax(s, 0.0) / 2.0))
+    s = np.clip(np.asarray(s, dtype=float), 0.0, None)
+    return 2.0 * np.arcsin(np.sqrt(s / 2.0))
+
+
+# ------------------------------------------------------------------ β′ and η
+def beta_gamma(beta_rad):
+    """(γ1, γ2, γ3) [rad] of β′ (or of η)."""
+    return _take(beta_rad, GAMMA_SLOTS)
+
+
+def beta_theta(beta_rad):
+    """(θx, θy, θz) [rad] of β′ (or of η)."""
+    return _take(beta_rad, THETA_SLOTS)
+
+
+def eta_beta(eta):
+    """β′ [6] [rad] of η."""
+    return _take(eta, BETA_SLOTS)
+
+
+def eta_dq(eta):
+    """δq [3] [mm] of η."""
+    return _take(eta, DQ_SLOTS)
+
+
+def eta_dl(eta):
+    """δl [mm] of η (a CasADi scalar, or numpy along the last axis)."""
+    ca = _casadi(eta)
+    if ca is not None:
+        return eta[DL_SLOT]
+    return np.asarray(eta, dtype=float)[..., DL_SLOT]
+
+
+def beta_items(gamma, theta) -> list:
+    """Any per-limb items (γ1, γ2, γ3) and (θx, θy, θz) as a list in β′ order."""
+    out = [None] * len(BETA_SLOTS)
+    for slots, values in ((GAMMA_SLOTS, gamma), (THETA_SLOTS, theta)):
+        for k, value in zip(slots, values, strict=True):
+            out[k] = value
+    return out
+
+
+def beta_from_params(params) -> np.ndarray:
+    """β′ [6] [rad] of a ReducedParams (eq. 14 order)."""
+    return place([(GAMMA_SLOTS, params.gamma_rad), (THETA_SLOTS, params.theta_rad)], 6)
+
+
+def eta_from_params(params) -> np.ndarray:
+    """η [10] = [β′ (rad), δq (mm), δl (mm)] of a ReducedParams."""
+    return place(
+        [
+            (GAMMA_SLOTS, params.gamma_rad),
+            (THETA_SLOTS, params.theta_rad),
+            (DQ_SLOTS, params.dq_mm),
+            ((DL_SLOT,), params.dl_mm),
+        ],
+        _N_ETA,
+    )
+
+
+def params_from_beta(beta_rad, d0_mm, dq_mm=(0.0, 0.0, 0.0), dl_mm: float = 0.0):
+    """ReducedParams of β′ [6] [rad] (eq. 14 order), d̄0, δq [mm] and δl [mm]."""
+    from .params import ReducedParams
+
+    b = frozen_vector(beta_rad, 6, "beta_rad")
+    return ReducedParams(
+        gamma_rad=beta_gamma(b), theta_rad=beta_theta(b), d0_mm=d0_mm, dq_mm=dq_mm, dl_mm=dl_mm
+    )
+
+
+def params_from_eta(eta, d0_mm):
+    """ReducedParams of η [10] = [β′ (rad), δq (mm), δl (mm)] and d̄0 [mm]."""
+    e = frozen_vector(eta, _N_ETA, "eta")
+    return params_from_beta(eta_beta(e), d0_mm, eta_dq(e), float(eta_dl(e)))
+
+
+# ------------------------------------------------------------------ fit variables
+@dataclass(frozen=True)
+class AxisParameterisation:
+    """How the fit vector carries, per axis i, the factor c_i of (d_i + d̄0_i) in eq. 14.
+
+    symbol: the fit variables are named symbol1..3; unit, definition: for reports;
+    typical: typical magnitude (the solver works on x / typical);
+    lower, upper: the bounds of the fit variable (``lower`` is the physical one).
+    """
+
+    symbol: str
+    unit: str
+    definition: str
+    typical: float
+    lower: float
+    upper: float
+
+    def factor(self, v):
+        """c_i of the fit variables v [..., 3] (numpy or CasADi)."""
+        raise NotImplementedError
+
+    def from_params(self, params) -> np.ndarray:
+        """The fit variables [3] of a ReducedParams."""
+        raise NotImplementedError
+
+    def params_fields(self, v) -> dict:
+        """ReducedParams keyword arguments of the fit variables v [3]."""
+        raise NotImplementedError
+
+    def gamma_rad(self, v):
+        """The incident angles γ_i ≥ 0 [rad] the fit variables v [..., 3] stand for."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class IncidentAngleAxes(AxisParameterisation):
+    """s_i = 1 − cos γ_i ≥ 0 (so c_i = 1 − s_i), γ_i ≤ 60° as a sanity bound."""
+
+    symbol: str = "s"
+    unit: str = "1"
+    definition: str = "s_i = 1 - cos(gamma_i) [1]"
+    typical: float = 1e-5
+    lower: float = 0.0
+    upper: float = 1.0 - np.cos(np.radians(60.0))
+
+    def factor(self, v):
+        """c_i = cos γ_i = 1 − s_i."""
+        return 1 - v
+
+    def from_params(self, params) -> np.ndarray:
+        """s_i = 1 − cos γ_i of the parameters' γ (even in γ)."""
+        return s_from_gamma(params.gamma_rad)
+
+    def params_fields(self, v) -> dict:
+        """γ_i = arccos(1 − s_i) ≥ 0 (s clipped at 0)."""
+        return {"gamma_rad": gamma_from_s(v)}
+
+    def gamma_rad(self, v):
+        """γ_i = arccos(1 − s_i) ≥ 0 (s clipped at 0)."""
+        return gamma_from_s(v)
+
+
+@dataclass(frozen=True)
+class FitLayout:
+    """The ball-bar fit vector x: η with the axis parameterisation in the γ slots.
+
+    x = [a1, a2, θz, a3, θx, θy, δq (3) (, δl)], a_i the axis fit variables (today
+    s_i = 1 − cos γ_i), θ [rad], δq and δl [mm]; 9 values, 10 when δl is fitted.
+    """
+
+    axes: AxisParameterisation = field(default_factory=IncidentAngleAxes)
+
+    def size(self, fit_length_offset: bool) -> int:
+        """Number of fit variables p (9, or 10 with δl)."""
+        return _N_ETA if fit_length_offset else _N_ETA - 1
+
+    @property
+    def axis_slots(self) -> list[int]:
+        """Slots of the three axis fit variables in x (those of γ in η), for indexing."""
+        return list(GAMMA_SLOTS)
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        """Names of the three axis fit variables (e.g. s1, s2, s3)."""
+        return tuple(f"{self.axes.symbol}{i}" for i in (1, 2, 3))
+
+    def names(self, fit_length_offset: bool = True) -> tuple[str, ...]:
+        """Names of the fit variables in order."""
+        names = list(ETA_NAMES)
+        for slot, name in zip(GAMMA_SLOTS, self.axis_names, strict=True):
+            names[slot] = name
+        return tuple(names[: self.size(fit_length_offset)])
+
+    def units(self, fit_length_offset: bool = True) -> tuple[str, ...]:
+        """Units of the fit variables in order."""
+        units = list(ETA_UNITS)
+        for slot in GAMMA_SLOTS:
+            units[slot] = self.axes.unit
+        return tuple(units[: self.size(fit_length_offset)])
+
+    @property
+    def definition(self) -> str:
+        """One line saying what the fit variables are, with units."""
+        return f"{self.axes.definition}, theta [rad], dq and dl [mm]"
+
+    def vector(self, axes, theta_rad, dq_mm, dl_mm, fit_length_offset: bool) -> np.ndarray:
+        """x from its parts: axis fit variables [3], (θx, θy, θz), δq [3], δl (scalars
+        fill every slot of their part)."""
+        return place(
+            [
+                (GAMMA_SLOTS, axes),
+                (THETA_SLOTS, theta_rad),
+                (DQ_SLOTS, dq_mm),
+                ((DL_SLOT,), dl_mm),
+            ],
+            _N_ETA,
+        )[: self.size(fit_length_offset)]
+
+    def from_params(self, params, fit_length_offset: bool = False) -> np.ndarray:
+        """x of a ReducedParams (δl included only when fit_length_offset)."""
+        return self.vector(
+            self.axes.from_params(params),
+            params.theta_rad,
+            params.dq_mm,
+            params.dl_mm,
+            fit_length_offset,
+        )
+
+    def to_params(self, x, d0_mm):
+        """ReducedParams of x [9 or 10] and d̄0 [mm] (δl = 0 when x has 9 values)."""
+        from .params import ReducedParams
+
+        x = np.asarray(x, dtype=float)
+        return ReducedParams(
+            **self.axes.params_fields(self.axis_values(x)),
+            theta_rad=self.theta_rad(x),
+            d0_mm=d0_mm,
+            dq_mm=self.dq_mm(x),
+            dl_mm=float(x[DL_SLOT]) if x.size > DL_SLOT else 0.0,
+        )
+
+    def axis_values(self, x):
+        """The axis fit variables [..., 3] of x."""
+        return _take(x, GAMMA_SLOTS)
+
+    def factors(self, x):
+        """c_i [..., 3], the factors of (d_i + d̄0_i) in eq. 14, of x."""
+        return self.axes.factor(self.axis_values(x))
+
+    def gamma_rad(self, x):
+        """γ_i ≥ 0 [rad] [..., 3] of x."""
+        return self.axes.gamma_rad(self.axis_values(x))
+
+    def theta_rad(self, x):
+        """(θx, θy, θz) [rad] [..., 3] of x."""
+        return _take(x, THETA_SLOTS)
+
+    def dq_mm(self, x):
+        """δq [mm] [..., 3] of x."""
+        return _take(x, DQ_SLOTS)
+
+    def dl_mm(self, x):
+        """δl [mm] of a 10-value x (CasADi scalar or numpy along the last axis)."""
+        return eta_dl(x)
+
+    def typical(self, fit_length_offset: bool = True) -> np.ndarray:
+        """Typical magnitudes of the fit variables (the solver works on x / typical)."""
+        return self.vector(self.axes.typical, 1e-3, 1.0, 1.0, fit_length_offset)
+
+
+FIT_LAYOUT = FitLayout()
+"""The layout of the ball-bar fit (s_i = 1 − cos γ_i)."""
