@@ -14,8 +14,10 @@ is s_i = 1 − cos γ_i (:class:`IncidentAngleAxes`), regular at γ = 0 where γ
 is a zero-gradient saddle of the cost. Another per-axis parameterisation is another
 :class:`AxisParameterisation`; callers go through :class:`FitLayout` and do not change.
 
-Vector functions accept numpy arrays or CasADi expressions (SX, MX, DM) and return
-the same kind; numpy inputs may be stacked, with the parameters on the last axis.
+The accessors (``beta_gamma``, ``eta_dq``, ``FitLayout.theta_rad``, …) and the γ ↔ s
+conversions accept numpy arrays or CasADi expressions (SX, MX, DM) and return the
+same kind; numpy inputs may be stacked, with the parameters on the last axis. The
+builders (``place``, ``*_from_params``, ``FitLayout.vector``) return numpy vectors.
 """
 
 from __future__ import annotations
