@@ -11,11 +11,9 @@ grid readings, p_cmd = d + d̄0 (base frame, eq. 1).
   map contains whatever rigid offset separates the two frames; `align="centre"`
   removes the error at the box centre (like a ball-bar pivot), `align="rigid"`
   the least-squares rigid motion over the grid.
-- :func:`position_sigma_mm` / :func:`sigma_map`: the predicted position accuracy
-  of a calibrated reduced model: the covariance Σ_η of η = [β′ (rad), δq (mm),
-  δl (mm)] propagated through the CasADi Jacobian ∂p/∂η of
-  :func:`cpm_model.reduced.forward_expr` (reduced frame), σ_p = √diag(J Σ_η Jᵀ).
-  Positions do not depend on δq, δl: their Jacobian columns are zero.
+- :func:`fit_position_covariance_mm2` / :func:`fit_sigma_map`: the predicted
+  position accuracy after a ball-bar fit: the covariance Σ_x of the fit variables
+  propagated through the CasADi Jacobian ∂p/∂x (reduced frame), Σ_p = J Σ_x Jᵀ.
 """
 
 from __future__ import annotations
@@ -33,8 +31,7 @@ from calibration.identifiability import linearised_statistics
 from cpm_model.checks import frozen_vector
 from cpm_model.errors import InputError
 from cpm_model.machine import D0_MM, STROKES_MM
-from cpm_model.params import ReducedParams
-from cpm_model.reduced import ETA_NAMES, ReducedModel, forward_expr
+from cpm_model.reduced import ReducedModel
 
 from .plots import new_figure, save_figure_png
 
@@ -45,12 +42,8 @@ __all__ = [
     "fit_position_covariance_mm2",
     "fit_sigma_map",
     "map_slices_figure",
-    "position_covariance_mm2",
     "position_error_map",
-    "position_jacobian_fun",
-    "position_sigma_mm",
     "save_map_slices_png",
-    "sigma_map",
     "stroke_grid",
 ]
 
@@ -155,63 +148,6 @@ def position_error_map(
     )
 
 
-def position_jacobian_fun(d0_mm=D0_MM) -> ca.Function:
-    """casadi.Function p_eta_jacobian: (eta[10], d_mm[3]) → ∂p/∂η [3 x 10].
-
-    p is :func:`cpm_model.reduced.forward_expr` (reduced frame, mm); η in ETA_NAMES
-    order and units (rad for β′, mm for δq, δl); the δq, δl columns are zero.
-    """
-    eta = ca.SX.sym("eta", len(ETA_NAMES))
-    d = ca.SX.sym("d_mm", 3)
-    p = forward_expr(eta[0:6], ca.DM(np.asarray(d0_mm, dtype=float)), d)
-    return ca.Function("p_eta_jacobian", [eta, d], [ca.jacobian(p, eta)], ["eta", "d_mm"], ["J"])
-
-
-def _eta_covariance(cov_eta) -> np.ndarray:
-    cov = np.asarray(cov_eta, dtype=float)
-    n = len(ETA_NAMES)
-    if cov.shape == (6, 6):
-        full = np.zeros((n, n))
-        full[:6, :6] = cov
-        cov = full
-    if cov.shape != (n, n):
-        raise InputError(f"cov_eta: expected a 6x6 (β′) or {n}x{n} (η) matrix, got {cov.shape}")
-    if not np.all(np.isfinite(cov)):
-        raise InputError("cov_eta: expected finite numbers")
-    scale = max(float(np.max(np.abs(cov))), 1e-300)
-    if np.max(np.abs(cov - cov.T)) > 1e-9 * scale:
-        raise InputError("cov_eta: expected a symmetric matrix")
-    if np.min(np.linalg.eigvalsh(0.5 * (cov + cov.T))) < -1e-9 * scale:
-        raise InputError("cov_eta: expected a positive semi-definite matrix")
-    return 0.5 * (cov + cov.T)
-
-
-def position_covariance_mm2(params: ReducedParams, cov_eta, d_mm) -> np.ndarray:
-    """Covariance of p(d) [mm²], shape (..., 3, 3), from Σ_η (6x6 β′ or 10x10 η units).
-
-    Σ_p = J Σ_η Jᵀ with J = ∂p/∂η at η of `params` (CasADi, reduced frame).
-    """
-    if not isinstance(params, ReducedParams):
-        raise InputError(f"params: expected ReducedParams, got {type(params).__name__}")
-    cov = _eta_covariance(cov_eta)
-    d = np.asarray(d_mm, dtype=float)
-    if d.shape[-1:] != (3,):
-        raise InputError(f"d_mm: expected readings of shape (..., 3), got {d.shape}")
-    flat = d.reshape(-1, 3)
-    n = flat.shape[0]
-    eta = ReducedModel(params).eta
-    jac_fun = position_jacobian_fun(params.d0_mm).map(n)
-    jac = np.array(jac_fun(ca.DM(eta), ca.DM(flat.T))).reshape(3, n, len(eta)).transpose(1, 0, 2)
-    cov_p = np.einsum("nij,jk,nlk->nil", jac, cov, jac)
-    return cov_p.reshape(d.shape[:-1] + (3, 3))
-
-
-def position_sigma_mm(params: ReducedParams, cov_eta, d_mm) -> np.ndarray:
-    """Per-axis standard deviation σ_p (..., 3) [mm] of p(d), see position_covariance_mm2."""
-    cov_p = position_covariance_mm2(params, cov_eta, d_mm)
-    return np.sqrt(np.clip(np.diagonal(cov_p, axis1=-2, axis2=-1), 0.0, None))
-
-
 def fit_position_covariance_mm2(x, cov_x, d0_mm, d_mm, reference_d_mm=None) -> np.ndarray:
     """Covariance of p(d) [mm²], shape (..., 3, 3), from a ball-bar fit's Σ_x (fit units).
 
@@ -260,28 +196,6 @@ def fit_sigma_map(fit, spacing_mm: float = 20.0, label: str | None = None) -> Wo
         p_cmd_mm=p_cmd,
         value_um=total,
         label=label or "predicted σ of p − p_centre",
-    )
-
-
-def sigma_map(
-    params: ReducedParams, cov_eta, spacing_mm: float = 20.0, label: str | None = None
-) -> WorkspaceMap:
-    """Predicted position accuracy √trace(Σ_p) [µm] over the stroke box.
-
-    Evaluated at the readings the calibrated controller uses for the commanded
-    points, d = inverse(p_cmd): to first order the compensated position error is
-    −J δη, so its covariance is J Σ_η Jᵀ.
-    """
-    axes = stroke_grid(spacing_mm)
-    p_cmd = commanded_grid_mm(axes)
-    d = ReducedModel(params).inverse(p_cmd)
-    cov_p = position_covariance_mm2(params, cov_eta, d)
-    total = np.sqrt(np.clip(np.trace(cov_p, axis1=-2, axis2=-1), 0.0, None)) * _UM_PER_MM
-    return WorkspaceMap(
-        d_axes_mm=axes,
-        p_cmd_mm=p_cmd,
-        value_um=total,
-        label=label or "predicted σ_p = √trace Σ_p",
     )
 
 

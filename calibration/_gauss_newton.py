@@ -39,8 +39,6 @@ __all__ = [
 STEP_TOL = 1e-10
 """Stop when every scaled step (≈ mm of residual) is below this; round-off is ~1e-12."""
 
-_STEP_TOL = STEP_TOL  # former private name, kept for compatibility
-
 
 def _masks(n_params: int, bounded: bool) -> list[np.ndarray]:
     """Candidate active sets (True = s_i held at 0); the first one is all free."""

@@ -156,14 +156,9 @@ class BatchEngine:
         return _mapped(self, int(n_datasets))
 
 
-_BUILDS: dict[tuple[int, bool], int] = {}
-"""How often the symbolic functions of each shape were built (the tests check 1)."""
-
-
 @lru_cache(maxsize=16)
 def _symbolic_solve(m: int, fit_length_offset: bool) -> ca.Function:
     """The SX step (Jacobian + bounded GN update) chained into the MX solve, once per shape."""
-    _BUILDS[(m, fit_length_offset)] = _BUILDS.get((m, fit_length_offset), 0) + 1
     problem = build_ballbar_problem(m, fit_length_offset)
     p = problem.n_params
     x = ca.SX.sym("x", p)

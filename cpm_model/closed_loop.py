@@ -256,12 +256,6 @@ class ClosedLoopSolver:
         self._fill_jacobian()
         return self._jac.copy()
 
-    def platform_pose(self, q) -> tuple[np.ndarray, np.ndarray]:
-        """Platform position [mm] and rotation [3 x 3], base frame, at q (tree FK)."""
-        pin.forwardKinematics(self._model, self._data, self._check_q(q))
-        placement = pin.updateFramePlacement(self._model, self._data, self._platform_id)
-        return m_to_mm(placement.translation), placement.rotation.copy()
-
     # ------------------------------------------------------------ solve
     def solve(
         self, d_mm, q_init=None, *, check: bool = True, max_iterations: int | None = None

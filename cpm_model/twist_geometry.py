@@ -74,11 +74,6 @@ class TwistGeometry:
         tw.setflags(write=False)
         object.__setattr__(self, "twist_rad", tw)
 
-    @classmethod
-    def uniform(cls, geometry: FullGeometry, twist_rad: float) -> TwistGeometry:
-        """All six twists equal to `twist_rad`."""
-        return cls(geometry, np.full((3, 2), float(twist_rad)))
-
     @property
     def is_zero(self) -> bool:
         """True when every twist is exactly zero."""

@@ -27,21 +27,17 @@ import numpy as np
 from .errors import InputError
 from .machine import STROKES_MM
 from .twist_geometry import TwistGeometry
-from .urdf_gen import format_vector, generate_mjcf, generate_urdf
+from .urdf_gen import PASSIVE_JOINTS, format_vector, generate_mjcf, generate_urdf
 
 __all__ = [
     "BENDING_JOINTS",
-    "REVOLUTE_JOINTS",
     "bending_axes",
     "generate_compliant_urdf",
     "generate_twist_mjcf",
     "generate_twist_urdf",
 ]
 
-REVOLUTE_JOINTS = tuple(f"limb{i}_{j}" for i in (1, 2, 3) for j in "AMB")
-"""The nine passive revolute joints, limb by limb."""
-
-BENDING_JOINTS = tuple(f"{name}_bend{k}" for name in REVOLUTE_JOINTS for k in (1, 2))
+BENDING_JOINTS = tuple(f"{name}_bend{k}" for name in PASSIVE_JOINTS for k in (1, 2))
 """The eighteen bending DOF of the compliant tree, two per revolute joint."""
 
 

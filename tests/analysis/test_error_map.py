@@ -16,10 +16,7 @@ import pytest
 from analysis.error_map import (
     commanded_grid_mm,
     position_error_map,
-    position_jacobian_fun,
-    position_sigma_mm,
     save_map_slices_png,
-    sigma_map,
     stroke_grid,
 )
 from cpm_model.errors import InputError
@@ -29,6 +26,7 @@ from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
 from tests.conftest import random_plane, random_readings
+from tests.helpers import eta_jacobian_fun, eta_position_sigma_mm
 
 NOMINAL = NominalModel(nominal_params())
 TRUTH_PARAMS = ReducedParams(
@@ -111,7 +109,7 @@ def test_alignment_removes_a_rigid_frame_change(rng):
 def test_jacobian_matches_finite_differences(rng):
     eta = ReducedModel(TRUTH_PARAMS).eta
     d = random_readings(rng, 5)
-    jac_fun = position_jacobian_fun(D0_MM)
+    jac_fun = eta_jacobian_fun(D0_MM)
     for dk in d:
         jac = np.array(jac_fun(eta, dk))
         fd = np.zeros((3, 10))
@@ -146,12 +144,12 @@ def test_sigma_matches_the_spread_of_parameter_draws(rng):
     eta0 = ReducedModel(TRUTH_PARAMS).eta
     draws = rng.multivariate_normal(eta0, cov, size=3000)
     p_cmd = ReducedModel(TRUTH_PARAMS).forward(random_readings(rng, 20))  # held-out poses
-    predicted = position_sigma_mm(TRUTH_PARAMS, cov, ReducedModel(TRUTH_PARAMS).inverse(p_cmd))
+    predicted = eta_position_sigma_mm(TRUTH_PARAMS, cov, ReducedModel(TRUTH_PARAMS).inverse(p_cmd))
     np.testing.assert_allclose(_empirical_sigma(draws, p_cmd), predicted, rtol=0.07)
     # a 6x6 β′ covariance gives the same (positions do not depend on δq, δl)
     np.testing.assert_allclose(
-        position_sigma_mm(TRUTH_PARAMS, cov[:6, :6], np.zeros(3)),
-        position_sigma_mm(TRUTH_PARAMS, cov, np.zeros(3)),
+        eta_position_sigma_mm(TRUTH_PARAMS, cov[:6, :6], np.zeros(3)),
+        eta_position_sigma_mm(TRUTH_PARAMS, cov, np.zeros(3)),
     )
 
 
@@ -197,27 +195,21 @@ def test_sigma_matches_the_spread_of_simulated_ballbar_calibrations(rng):
             eta = eta + np.linalg.lstsq(j, measured - _bar_lengths(eta, d), rcond=None)[0]
         fits.append(np.append(eta, 0.0))
     p_cmd = ReducedModel(TRUTH_PARAMS).forward(random_readings(rng, 15))  # held-out poses
-    predicted = position_sigma_mm(TRUTH_PARAMS, cov, ReducedModel(TRUTH_PARAMS).inverse(p_cmd))
+    predicted = eta_position_sigma_mm(TRUTH_PARAMS, cov, ReducedModel(TRUTH_PARAMS).inverse(p_cmd))
     empirical = _empirical_sigma(fits, p_cmd)
     # 250 fits: the standard deviation of an estimated σ is ≈ 4.5 %
     np.testing.assert_allclose(empirical, predicted, rtol=0.2)
     assert np.mean(empirical / predicted) == pytest.approx(1.0, abs=0.06)
 
 
-def test_sigma_map_and_slices_png(tmp_path):
-    cov = np.diag(np.radians([0.015, 0.015, 0.0002, 0.015, 0.0002, 0.0002]) ** 2)
-    smap = sigma_map(TRUTH_PARAMS, cov, spacing_mm=100.0)
-    assert smap.value_um.shape == (5, 5, 4)
-    d = ReducedModel(TRUTH_PARAMS).inverse(smap.p_cmd_mm)
-    sig = position_sigma_mm(TRUTH_PARAMS, cov, d)
-    np.testing.assert_allclose(smap.value_um, np.linalg.norm(sig, axis=-1) * 1000.0)
+def test_slices_png(tmp_path):
     before = position_error_map(ReducedModel(default_truth()), NOMINAL, spacing_mm=100.0)
-    path = save_map_slices_png([before, smap], tmp_path / "maps.png")
+    centred = position_error_map(
+        ReducedModel(default_truth()), NOMINAL, spacing_mm=100.0, align="centre"
+    )
+    assert before.value_um.shape == (5, 5, 4)
+    path = save_map_slices_png([before, centred], tmp_path / "maps.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(InputError, match="exists"):
         save_map_slices_png([before], path)
-    with pytest.raises(InputError, match="cov_eta"):
-        position_sigma_mm(TRUTH_PARAMS, np.ones((3, 3)), np.zeros(3))
-    with pytest.raises(InputError, match="symmetric"):
-        position_sigma_mm(TRUTH_PARAMS, np.triu(np.ones((6, 6))), np.zeros(3))
     assert commanded_grid_mm(stroke_grid(200.0)).shape == (3, 3, 3, 3)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis.error_map import fit_position_covariance_mm2, fit_sigma_map, position_covariance_mm2
+from analysis.error_map import fit_position_covariance_mm2, fit_sigma_map
 from calibration.ballbar import fit_ballbar, params_from_fit_vector
 from calibration.batch import fit_ballbar_batch
 from calibration.simulate import ballbar_lengths_mm, simulate_ballbar
@@ -12,6 +12,7 @@ from cpm_model.machine import BALL_CENTER_MM, D0_MM
 from cpm_model.params import ReducedParams
 from cpm_model.reduced import ReducedModel
 from tests.conftest import random_readings
+from tests.helpers import eta_position_covariance_mm2
 
 TILTED = ReducedParams(
     gamma_rad=np.radians([0.3, 0.2, 0.5]),
@@ -37,7 +38,7 @@ def test_fit_route_equals_the_eta_route_where_gamma_is_clearly_non_zero(rng):
         t[slot, slot] = 1.0 / np.sin(g)
     cov_eta = t @ cov_x @ t.T
     d = random_readings(rng, 25)
-    via_eta = position_covariance_mm2(fit.params, cov_eta, d)
+    via_eta = eta_position_covariance_mm2(fit.params, cov_eta, d)
     via_x = fit_position_covariance_mm2(fit.x, cov_x, D0_MM, d)
     np.testing.assert_allclose(via_x, via_eta, rtol=1e-6, atol=1e-16)
 

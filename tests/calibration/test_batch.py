@@ -97,11 +97,13 @@ def test_unbounded_matches_ipopt_with_free_s():
 def test_functions_are_built_once_per_shape():
     meas = simulate_ballbar(seed=0)
     engine = batch_engine(meas.n_poses)
+    batch._symbolic_solve(meas.n_poses, False)
+    built = batch._symbolic_solve.cache_info().misses
     for k in (1, 3, 70, 3):
         fit_ballbar_batch(meas.d_mm, np.tile(meas.length_mm, (k, 1)))
         fit_ballbar_batch(meas.d_mm, np.tile(meas.length_mm, (k, 1)), bounded=False)
     assert batch_engine(meas.n_poses) is engine
-    assert batch._BUILDS[(meas.n_poses, False)] == 1
+    assert batch._symbolic_solve.cache_info().misses == built
     assert engine.mapped(3) is engine.mapped(3)
 
 
