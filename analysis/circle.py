@@ -31,7 +31,7 @@ from typing import Protocol
 
 import numpy as np
 
-from cpm_model.checks import finite_float, frozen_vector
+from cpm_model.checks import check_fields, finite_float, frozen_vector, read_only, vector3
 from cpm_model.errors import InputError
 from cpm_model.machine import BALL_CENTER_MM, CIRCLE_RADIUS_MM, STROKES_MM
 
@@ -83,6 +83,34 @@ def _check_model(model, name: str) -> None:
         raise InputError(f"{name}: expected a model with forward() and inverse(), got {model!r}")
 
 
+def _radius(value, name: str) -> float:
+    radius = finite_float(value, name)
+    if radius <= 0:
+        raise InputError(f"radius: expected a radius > 0 mm, got {radius:g}")
+    return radius
+
+
+def _plane(value, name: str) -> str:
+    plane = str(value).upper()
+    if plane not in PLANES:
+        raise InputError(f"{name}: expected one of {sorted(PLANES)}, got {value!r}")
+    return plane
+
+
+def _points_a_revolution(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise InputError(f"{name}: expected an integer, got {value!r}")
+    if not MIN_POINTS <= value <= MAX_POINTS:
+        raise InputError(
+            f"{name}: expected {MIN_POINTS} to {MAX_POINTS} points a revolution, got {value}"
+        )
+    return int(value)
+
+
+def _read_only(value, name: str) -> np.ndarray:
+    return read_only(value)
+
+
 @dataclass(frozen=True)
 class CircleSpec:
     """A commanded circle, in the controller's frame.
@@ -97,23 +125,9 @@ class CircleSpec:
     points: int = 360
 
     def __post_init__(self) -> None:
-        radius = finite_float(self.radius_mm, "radius_mm")
-        if radius <= 0:
-            raise InputError(f"radius: expected a radius > 0 mm, got {radius:g}")
-        object.__setattr__(self, "radius_mm", radius)
-        object.__setattr__(self, "center_mm", frozen_vector(self.center_mm, 3, "center_mm"))
-        plane = str(self.plane).upper()
-        if plane not in PLANES:
-            raise InputError(f"plane: expected one of {sorted(PLANES)}, got {self.plane!r}")
-        object.__setattr__(self, "plane", plane)
-        if isinstance(self.points, bool) or not isinstance(self.points, (int, np.integer)):
-            raise InputError(f"points: expected an integer, got {self.points!r}")
-        if not MIN_POINTS <= self.points <= MAX_POINTS:
-            raise InputError(
-                f"points: expected {MIN_POINTS} to {MAX_POINTS} points a revolution, "
-                f"got {self.points}"
-            )
-        object.__setattr__(self, "points", int(self.points))
+        check_fields(
+            self, radius_mm=_radius, center_mm=vector3, plane=_plane, points=_points_a_revolution
+        )
 
     @property
     def axes(self) -> tuple[int, int]:
@@ -151,12 +165,6 @@ class CircleSpec:
         }
 
 
-def _frozen(arr) -> np.ndarray:
-    out = np.array(arr, dtype=float)
-    out.setflags(write=False)
-    return out
-
-
 @dataclass(frozen=True)
 class CircleTrace:
     """One direction of a circular test, N samples in travel order.
@@ -175,8 +183,9 @@ class CircleTrace:
     def __post_init__(self) -> None:
         if self.direction not in DIRECTIONS:
             raise InputError(f"direction: expected one of {DIRECTIONS}, got {self.direction!r}")
-        for name in ("angle_rad", "radial_um", "p_cmd_mm", "p_act_mm"):
-            object.__setattr__(self, name, _frozen(getattr(self, name)))
+        check_fields(
+            self, **dict.fromkeys(("angle_rad", "radial_um", "p_cmd_mm", "p_act_mm"), _read_only)
+        )
         n = self.angle_rad.shape
         if self.angle_rad.ndim != 1 or self.radial_um.shape != n:
             raise InputError("CircleTrace: angle_rad and radial_um must be 1-D of equal length")
@@ -198,7 +207,7 @@ class CircleTest:
     sources: ErrorSources | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "center_actual_mm", _frozen(self.center_actual_mm))
+        check_fields(self, center_actual_mm=_read_only)
 
     @property
     def traces(self) -> tuple[CircleTrace, CircleTrace]:

@@ -21,10 +21,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
-from cpm_model.checks import finite_float, frozen_vector
+from cpm_model.checks import bounded_vector, check_fields, finite_float, frozen_vector
 from cpm_model.errors import InputError
 
 __all__ = ["Backlash", "CyclicError", "ErrorSources", "ServoLag", "fine_samples_needed"]
@@ -54,10 +55,7 @@ class Backlash:
     backlash_um: np.ndarray
 
     def __post_init__(self) -> None:
-        b = frozen_vector(self.backlash_um, 3, "backlash_um")
-        if np.any(b < 0):
-            raise InputError(f"backlash_um: expected values >= 0 µm, got {b.tolist()}")
-        object.__setattr__(self, "backlash_um", b)
+        check_fields(self, backlash_um=partial(bounded_vector, size=3, low=0.0, unit="µm"))
 
     @property
     def is_zero(self) -> bool:
@@ -114,11 +112,7 @@ class ServoLag:
     following_error_um: np.ndarray
 
     def __post_init__(self) -> None:
-        object.__setattr__(
-            self,
-            "following_error_um",
-            frozen_vector(self.following_error_um, 3, "following_error_um"),
-        )
+        check_fields(self, following_error_um=partial(frozen_vector, size=3))
 
     @classmethod
     def from_time_constants(cls, time_constant_ms, feed_mm_per_min: float) -> ServoLag:
@@ -160,11 +154,11 @@ class CyclicError:
     pitch_mm: np.ndarray
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "amplitude_um", frozen_vector(self.amplitude_um, 3, "amplitude"))
-        pitch = frozen_vector(self.pitch_mm, 3, "pitch_mm")
-        if np.any(pitch <= 0):
-            raise InputError(f"pitch_mm: expected values > 0 mm, got {pitch.tolist()}")
-        object.__setattr__(self, "pitch_mm", pitch)
+        check_fields(
+            self,
+            amplitude_um=(partial(frozen_vector, size=3), "amplitude"),
+            pitch_mm=partial(bounded_vector, size=3, low=0.0, strict=True, unit="mm"),
+        )
 
     @property
     def is_zero(self) -> bool:

@@ -40,7 +40,7 @@ from calibration.ballbar_problem import GAMMA_SLOTS, fit_vector
 from calibration.measurements import BallbarMeasurements
 from calibration.simulate import ballbar_pattern
 from cpm_model import plane
-from cpm_model.checks import frozen_vector
+from cpm_model.checks import frozen_rows, frozen_vector, noise_level_um, positive_int, read_only
 from cpm_model.errors import InputError
 from cpm_model.geometry import FullGeometry, assemble, rotate_about
 from cpm_model.machine import (
@@ -95,24 +95,8 @@ def uniform_noise_sigma_um(half_width_um: float = BALLBAR_ACCURACY_UM) -> float:
     return float(half_width_um) / np.sqrt(3.0)
 
 
-def _readings(d_mm) -> np.ndarray:
-    try:
-        d = np.array(d_mm, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError(f"d_mm: expected [n x 3] readings in mm, got {d_mm!r}") from None
-    if d.ndim != 2 or d.shape[1] != 3 or d.shape[0] < 1 or not np.all(np.isfinite(d)):
-        raise InputError(f"d_mm: expected [n x 3] finite readings in mm, got shape {d.shape}")
-    return d
-
-
 def _twist_vector(twist_rad) -> np.ndarray:
     return frozen_vector(twist_rad, _N_TWIST, "twist_rad")
-
-
-def _frozen(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -149,7 +133,7 @@ def twist_response(
     """
     if not isinstance(geometry, FullGeometry):
         raise InputError(f"geometry: expected a FullGeometry, got {type(geometry).__name__}")
-    d = _readings(d_mm)
+    d = frozen_rows(d_mm, "d_mm")
     h = float(np.radians(step_deg))
     if not np.isfinite(h) or h <= 0 or h > MAX_TWIST_RAD:
         raise InputError(f"step_deg: expected 0 < step <= 1 deg, got {step_deg!r}")
@@ -170,11 +154,11 @@ def twist_response(
         g[:, :, k] = (shots[0] - shots[1]) / (2.0 * h)
         curv[:, :, k] = (shots[0] - 2.0 * p0 + shots[1]) / h**2
     return TwistResponse(
-        d_mm=_frozen(d),
-        g_mm_per_rad=_frozen(g),
-        curvature_mm_per_rad2=_frozen(curv),
+        d_mm=read_only(d),
+        g_mm_per_rad=read_only(g),
+        curvature_mm_per_rad2=read_only(curv),
         step_deg=float(step_deg),
-        stiffness_Nm_per_rad=_frozen(stiffness),
+        stiffness_Nm_per_rad=read_only(stiffness),
     )
 
 
@@ -200,7 +184,7 @@ class TwistTruth:
         stiffness_Nm_per_rad=DEFAULT_BENDING_STIFFNESS_NM_PER_RAD,
     ) -> np.ndarray:
         """Noise-free bar lengths [n] of the FULL compliant twisted machine [mm]."""
-        d = _readings(d_mm)
+        d = frozen_rows(d_mm, "d_mm")
         tw = _twist_vector(twist_rad)
         if not np.any(tw):
             p = plane.PlaneModel(self.geometry.plane_params()).forward(d)
@@ -220,10 +204,8 @@ class TwistTruth:
         stiffness_Nm_per_rad=DEFAULT_BENDING_STIFFNESS_NM_PER_RAD,
     ) -> BallbarMeasurements:
         """A campaign: true lengths plus noise uniform in ±noise_um [µm] (QC10)."""
-        noise = float(noise_um)
-        if not np.isfinite(noise) or noise < 0:
-            raise InputError(f"noise_um: expected a finite noise level >= 0 µm, got {noise_um!r}")
-        d = _readings(d_mm)
+        noise = noise_level_um(noise_um)
+        d = frozen_rows(d_mm, "d_mm")
         length = self.bar_lengths_mm(d, twist_rad, stiffness_Nm_per_rad)
         rng = np.random.default_rng(seed)
         length = length + rng.uniform(-noise, noise, length.shape) * 1e-3
@@ -265,8 +247,8 @@ def default_twist_truth() -> TwistTruth:
     return TwistTruth(
         geometry=geometry,
         reduced=reduced,
-        ball_center_base_mm=_frozen(centre),
-        ball_nominal_mm=_frozen(nominal),
+        ball_center_base_mm=read_only(centre),
+        ball_nominal_mm=read_only(nominal),
     )
 
 
@@ -386,7 +368,7 @@ def twist_combinations(
     vec = vec * np.where(vec[np.argmax(np.abs(vec), axis=0), range(_N_TWIST)] < 0, -1.0, 1.0)
     sigma_deg = np.degrees(sigma_um * 1e-3 / np.sqrt(lam))
     return TwistCombinations(
-        vectors=_frozen(vec), sigma_deg=_frozen(sigma_deg), noise_sigma_um=sigma_um
+        vectors=read_only(vec), sigma_deg=read_only(sigma_deg), noise_sigma_um=sigma_um
     )
 
 
@@ -493,15 +475,15 @@ def fit_ballbar_twist(
         gamma_rad=g, theta_rad=(x[4], x[5], x[2]), d0_mm=d0, dq_mm=x[6:9], dl_mm=0.0
     )
     return TwistBallbarFit(
-        x=_frozen(x),
+        x=read_only(x),
         params=params,
-        twist_rad=_frozen(basis @ z[_N_X:]),
+        twist_rad=read_only(basis @ z[_N_X:]),
         combinations=combos,
         fitted=fitted.copy(),
-        coefficient_rad=_frozen(coef),
-        coefficient_sigma_rad=_frozen(coef_sigma),
-        twist_sigma_rad=_frozen(np.sqrt(np.clip(np.diag(cov_tau), 0, None))),
-        residuals_mm=_frozen(h.reshape(-1)),
+        coefficient_rad=read_only(coef),
+        coefficient_sigma_rad=read_only(coef_sigma),
+        twist_sigma_rad=read_only(np.sqrt(np.clip(np.diag(cov_tau), 0, None))),
+        residuals_mm=read_only(h.reshape(-1)),
         standard_rms_um=standard.rms_um,
         iterations=int(steps),
     )
@@ -533,8 +515,7 @@ def calibrate_ballbar_twist(
 
     Returns the last fit and the G it used.
     """
-    if isinstance(passes, bool) or not isinstance(passes, int) or passes < 1:
-        raise InputError(f"passes: expected a positive integer, got {passes!r}")
+    passes = positive_int(passes, "passes")
     params = fit_ballbar(meas, center_mm=center_mm, d0_mm=d0_mm).params
     fit = response = None
     for _ in range(passes):

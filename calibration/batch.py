@@ -42,6 +42,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from cpm_model.checks import noise_level_um, positive_int
 from cpm_model.errors import ConvergenceError, InputError
 from cpm_model.machine import (
     BALL_CENTER_MM,
@@ -441,15 +442,14 @@ def fit_ballbar_batch(
     bounded: impose s_i = 1 − cos γ_i ≥ 0 (as ``fit_ballbar``); compiled: see
     :func:`batch_engine`. Non-converged datasets are flagged, not raised.
     """
-    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
-        raise InputError(f"max_iter: expected a positive integer, got {max_iter!r}")
+    max_iter = positive_int(max_iter, "max_iter")
     start_time = time.perf_counter()
     n_params = 10 if fit_length_offset else 9
     d, lengths, centre, d0, start = _inputs(d_mm, length_mm, center_mm, d0_mm, x0, n_params)
     m = lengths.shape[1]
     engine = batch_engine(m, fit_length_offset, compiled)
     x, converged, iterations, active, ssr = _solve(
-        engine, d, lengths, centre, d0, start, bool(bounded), int(max_iter)
+        engine, d, lengths, centre, d0, start, bool(bounded), max_iter
     )
     rms_um = np.sqrt(ssr / m) * 1e3
     at_zero = active[:, list(GAMMA_SLOTS)]
@@ -491,20 +491,14 @@ def monte_carlo_batch(
     is ``simulate_ballbar(truth, ..., seed=seed)``); each is fitted from x0 (default:
     the nominal machine) by :func:`fit_ballbar_batch`.
     """
-    if isinstance(n_runs, bool) or not isinstance(n_runs, (int, np.integer)) or n_runs < 1:
-        raise InputError(f"n_runs: expected a positive integer, got {n_runs!r}")
-    try:
-        noise = float(noise_um)
-    except (TypeError, ValueError):
-        raise InputError(f"noise_um: expected a number of µm, got {noise_um!r}") from None
-    if not math.isfinite(noise) or noise < 0:
-        raise InputError(f"noise_um: expected a finite noise level >= 0 µm, got {noise_um!r}")
+    n_runs = positive_int(n_runs, "n_runs")
+    noise = noise_level_um(noise_um)
     start_time = time.perf_counter()
     truth = default_truth() if truth is None else truth
     pattern = ballbar_pattern(center_mm, radii_mm, n, d0_mm=truth.d0_mm)
     exact = ballbar_lengths_mm(truth, pattern.d_mm, center_mm)
     rng = np.random.default_rng(seed)
-    lengths = exact + rng.uniform(-noise, noise, (int(n_runs), exact.size)) * 1e-3
+    lengths = exact + rng.uniform(-noise, noise, (n_runs, exact.size)) * 1e-3
     fits = fit_ballbar_batch(
         pattern.d_mm,
         lengths,

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cpm_model.checks import check_fields, frozen_rows, read_only
 from cpm_model.errors import InputError
 from cpm_model.files import atomic_write_text, read_input_text
 from cpm_model.machine import STROKES_MM
@@ -60,16 +61,6 @@ _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
 
 
-def _readings(value, name: str) -> np.ndarray:
-    arr = np.array(value, dtype=float)
-    if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 1:
-        raise InputError(f"{name}: expected an [n x 3] array with n >= 1, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name}: expected finite numbers")
-    arr.setflags(write=False)
-    return arr
-
-
 @dataclass(frozen=True)
 class BallbarMeasurements:
     """A ball-bar campaign (eq. 15).
@@ -82,15 +73,15 @@ class BallbarMeasurements:
     length_mm: np.ndarray
 
     def __post_init__(self) -> None:
-        d = _readings(self.d_mm, "d_mm")
-        length = np.array(self.length_mm, dtype=float).reshape(-1)
-        if length.shape != (d.shape[0],):
-            raise InputError(f"length_mm: expected {d.shape[0]} lengths, got {length.size}")
+        check_fields(self, d_mm=frozen_rows, length_mm=self._lengths)
+
+    def _lengths(self, value, name: str) -> np.ndarray:
+        length = read_only(np.asarray(value, dtype=float).reshape(-1))
+        if length.shape != (self.d_mm.shape[0],):
+            raise InputError(f"{name}: expected {self.d_mm.shape[0]} lengths, got {length.size}")
         if not np.all(np.isfinite(length)) or np.any(length <= 0):
-            raise InputError("length_mm: expected finite positive lengths")
-        length.setflags(write=False)
-        object.__setattr__(self, "d_mm", d)
-        object.__setattr__(self, "length_mm", length)
+            raise InputError(f"{name}: expected finite positive lengths")
+        return length
 
     @property
     def n_poses(self) -> int:
@@ -110,12 +101,11 @@ class PositionMeasurements:
     p_mm: np.ndarray
 
     def __post_init__(self) -> None:
-        d = _readings(self.d_mm, "d_mm")
-        p = _readings(self.p_mm, "p_mm")
-        if p.shape != d.shape:
-            raise InputError(f"p_mm: expected shape {d.shape} like d_mm, got {p.shape}")
-        object.__setattr__(self, "d_mm", d)
-        object.__setattr__(self, "p_mm", p)
+        check_fields(self, d_mm=frozen_rows, p_mm=frozen_rows)
+        if self.p_mm.shape != self.d_mm.shape:
+            raise InputError(
+                f"p_mm: expected shape {self.d_mm.shape} like d_mm, got {self.p_mm.shape}"
+            )
 
     @property
     def n_poses(self) -> int:

@@ -32,7 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cpm_model.errors import ConvergenceError, InputError
+from cpm_model.checks import integer
+from cpm_model.errors import ConvergenceError
 
 from .ballbar import BallbarFit, solve_ipopt
 from .ballbar_problem import GAMMA_SLOTS, build_ballbar_problem
@@ -113,8 +114,7 @@ def monte_carlo_ballbar(
 
     progress(done, total) is called after every chunk of datasets.
     """
-    if isinstance(n_runs, bool) or not isinstance(n_runs, (int, np.integer)) or n_runs < 2:
-        raise InputError(f"monte-carlo: expected an integer N >= 2, got {n_runs!r}")
+    n_runs = integer(n_runs, "n_runs", 2)
     start = time.perf_counter()
     meas = fit.measurements
     problem = build_ballbar_problem(fit.n_poses, fit.fit_length_offset)

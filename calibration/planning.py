@@ -31,10 +31,11 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
-from cpm_model.checks import bounded_float, integer, point_mm
+from cpm_model.checks import bounded_float, check_fields, integer, point_mm
 from cpm_model.errors import InputError
 from cpm_model.machine import (
     BALL_CENTER_MM,
@@ -91,6 +92,24 @@ _GOLDEN_ANGLE_RAD = math.pi * (3.0 - math.sqrt(5.0))
 # --------------------------------------------------------------------------- inputs
 
 
+def _radii(value, name: str) -> tuple[float, ...]:
+    try:
+        radii = tuple(float(r) for r in np.array(value, dtype=float).reshape(-1))
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected radii in mm, got {value!r}") from None
+    if not radii or not all(math.isfinite(r) and r >= MIN_LENGTH_MM for r in radii):
+        raise InputError(
+            f"{name}: expected finite bar lengths >= {MIN_LENGTH_MM:g} mm, got {value!r}"
+        )
+    if len(set(radii)) != len(radii):
+        raise InputError(f"{name}: expected distinct bar lengths, got {value!r}")
+    return radii
+
+
+def _flag(value, name: str) -> bool:
+    return bool(value)
+
+
 @dataclass(frozen=True)
 class PlanSpec:
     """What to plan: n poses on the spheres of the given bar lengths about the pivot.
@@ -120,25 +139,9 @@ class PlanSpec:
     kinematic_only: bool = False
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "center_mm", point_mm(self.center_mm, "center"))
-        try:
-            radii = tuple(float(r) for r in np.array(self.radii_mm, dtype=float).reshape(-1))
-        except (TypeError, ValueError):
-            raise InputError(f"radii: expected radii in mm, got {self.radii_mm!r}") from None
-        if not radii or not all(math.isfinite(r) and r >= MIN_LENGTH_MM for r in radii):
-            raise InputError(
-                f"radii: expected finite bar lengths >= {MIN_LENGTH_MM:g} mm, got {self.radii_mm!r}"
-            )
-        if len(set(radii)) != len(radii):
-            raise InputError(f"radii: expected distinct bar lengths, got {self.radii_mm!r}")
-        object.__setattr__(self, "radii_mm", radii)
-        p = self.n_params
-        n = integer(self.n, "n", 1)
-        if n <= p:
-            raise InputError(
-                f"n: {n} poses for {p} parameters; at least {p + 1} are needed (redundancy)"
-            )
-        object.__setattr__(self, "n", n)
+        check_fields(
+            self, center_mm=(point_mm, "center"), radii_mm=(_radii, "radii"), n=self._pose_count
+        )
         if self.hemisphere not in HEMISPHERES:
             raise InputError(
                 f"hemisphere: expected one of {', '.join(HEMISPHERES)}, got {self.hemisphere!r}"
@@ -147,20 +150,27 @@ class PlanSpec:
             raise InputError(
                 f"criterion: expected one of {', '.join(CRITERIA)}, got {self.criterion!r}"
             )
-        object.__setattr__(self, "margin_mm", bounded_float(self.margin_mm, "margin_mm", 0.0))
-        object.__setattr__(
-            self, "noise_um", bounded_float(self.noise_um, "noise_um", 0.0, strict=True)
-        )
+        positive = partial(bounded_float, low=0.0, strict=True)
+        check_fields(self, margin_mm=partial(bounded_float, low=0.0), noise_um=positive)
         if self.length_scale_mm is not None:
-            scale = bounded_float(self.length_scale_mm, "length_scale_mm", 0.0, strict=True)
-            object.__setattr__(self, "length_scale_mm", scale)
-        object.__setattr__(
-            self, "candidates_per_sphere", integer(self.candidates_per_sphere, "candidates", 16)
+            check_fields(self, length_scale_mm=positive)
+        check_fields(
+            self,
+            candidates_per_sphere=(partial(integer, minimum=16), "candidates"),
+            starts=integer,
+            seed=partial(integer, minimum=0),
+            fit_length_offset=_flag,
+            kinematic_only=_flag,
         )
-        object.__setattr__(self, "starts", integer(self.starts, "starts", 1))
-        object.__setattr__(self, "seed", integer(self.seed, "seed", 0))
-        object.__setattr__(self, "fit_length_offset", bool(self.fit_length_offset))
-        object.__setattr__(self, "kinematic_only", bool(self.kinematic_only))
+
+    def _pose_count(self, value, name: str) -> int:
+        n = integer(value, name, 1)
+        p = self.n_params
+        if n <= p:
+            raise InputError(
+                f"{name}: {n} poses for {p} parameters; at least {p + 1} are needed (redundancy)"
+            )
+        return n
 
     @property
     def n_params(self) -> int:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cpm_model.checks import point_mm
+from cpm_model.checks import noise_level_um, point_mm, positive_int
 from cpm_model.errors import InputError
 from cpm_model.machine import (
     BALL_CENTER_MM,
@@ -72,22 +72,6 @@ class BallbarPattern:
     elevation_deg: np.ndarray
 
 
-def _positive_int(value, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise InputError(f"{name}: expected a positive integer, got {value!r}")
-    return int(value)
-
-
-def _noise(value, name: str = "noise_um") -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}: expected a number of µm, got {value!r}") from None
-    if not math.isfinite(out) or out < 0:
-        raise InputError(f"{name}: expected a finite noise level >= 0 µm, got {value!r}")
-    return out
-
-
 def _radii(value) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float).reshape(-1)
@@ -113,7 +97,7 @@ def ballbar_pattern(
     """
     centre = point_mm(center_mm, "center")
     radii = _radii(radii_mm)
-    n = _positive_int(n, "n")
+    n = positive_int(n, "n")
     d0 = np.array(default_truth().d0_mm if d0_mm is None else d0_mm, dtype=float)
     counts = [n // radii.size + (k < n % radii.size) for k in range(radii.size)]
     rad, az, el = [], [], []
@@ -181,7 +165,7 @@ def simulate_ballbar(
     noise: uniform in ±noise_um [µm] (QC10), generator ``default_rng(seed)``.
     """
     truth = default_truth() if truth is None else truth
-    noise = _noise(noise_um)
+    noise = noise_level_um(noise_um)
     pattern = ballbar_pattern(center_mm, radii_mm, n, d0_mm=truth.d0_mm)
     length = ballbar_lengths_mm(truth, pattern.d_mm, center_mm)
     rng = np.random.default_rng(seed)
@@ -202,8 +186,8 @@ def simulate_position(
     coordinate: ``noise="gaussian"`` (σ = noise_um) or ``"uniform"`` (±noise_um) [µm].
     """
     truth = default_truth() if truth is None else truth
-    n = _positive_int(n, "n")
-    level = _noise(noise_um)
+    n = positive_int(n, "n")
+    level = noise_level_um(noise_um)
     if noise not in ("gaussian", "uniform"):
         raise InputError(f"noise: expected 'gaussian' or 'uniform', got {noise!r}")
     rng = np.random.default_rng(seed)

@@ -7,6 +7,8 @@ with one line naming `name`, what was found and what was expected.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -14,13 +16,40 @@ from .errors import InputError
 
 __all__ = [
     "bounded_float",
+    "bounded_vector",
+    "check_fields",
     "finite_float",
     "frozen_matrix",
+    "frozen_rows",
     "frozen_vector",
     "integer",
+    "noise_level_um",
     "point_mm",
+    "positive_int",
+    "read_only",
     "unit_vector",
+    "vector3",
 ]
+
+
+def check_fields(obj, **checks: Callable[..., Any] | tuple[Callable[..., Any], str]) -> None:
+    """Check fields of the frozen dataclass `obj` and store the checked values.
+
+    For `__post_init__`: each keyword is a field, its value a check called as
+    ``check(value, name=name)`` (the functions of this module, or a `functools.partial`
+    of them) whose result replaces the field; ``(check, name)`` names the field
+    differently in messages. Fields are checked in the order given.
+    """
+    for field, spec in checks.items():
+        check, name = spec if isinstance(spec, tuple) else (spec, field)
+        object.__setattr__(obj, field, check(getattr(obj, field), name=name))
+
+
+def read_only(value) -> np.ndarray:
+    """A read-only float copy of `value` (for results; no checks)."""
+    arr = np.array(value, dtype=float)
+    arr.setflags(write=False)
+    return arr
 
 
 def frozen_vector(value, size: int, name: str) -> np.ndarray:
@@ -37,6 +66,22 @@ def frozen_vector(value, size: int, name: str) -> np.ndarray:
     return arr
 
 
+def bounded_vector(
+    value, size: int, name: str, low: float, strict: bool = False, unit: str = ""
+) -> np.ndarray:
+    """A read-only float vector (see frozen_vector) whose values are ≥ `low` (> if `strict`)."""
+    arr = frozen_vector(value, size, name)
+    if np.any(arr < low) or (strict and np.any(arr == low)):
+        sign = ">" if strict else ">="
+        raise InputError(f"{name}: expected values {sign} {low:g} {unit}, got {arr.tolist()}")
+    return arr
+
+
+def vector3(value, name: str) -> np.ndarray:
+    """A read-only float 3-vector (frozen_vector of size 3)."""
+    return frozen_vector(value, 3, name)
+
+
 def frozen_matrix(value, shape: tuple[int, int], name: str) -> np.ndarray:
     """A read-only float matrix of the given shape; InputError naming `name` otherwise."""
     try:
@@ -45,6 +90,24 @@ def frozen_matrix(value, shape: tuple[int, int], name: str) -> np.ndarray:
         raise InputError(f"{name}: expected a {shape[0]}x{shape[1]} matrix") from exc
     if arr.shape != shape:
         raise InputError(f"{name}: expected shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name}: expected finite numbers")
+    arr.setflags(write=False)
+    return arr
+
+
+def frozen_rows(value, name: str, columns: int = 3, min_rows: int = 1) -> np.ndarray:
+    """A read-only float [n x columns] array with n ≥ `min_rows` (e.g. readings [mm])."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(
+            f"{name}: expected an [n x {columns}] array of numbers, got {value!r}"
+        ) from None
+    if arr.ndim != 2 or arr.shape[1] != columns or arr.shape[0] < min_rows:
+        raise InputError(
+            f"{name}: expected an [n x {columns}] array with n >= {min_rows}, got shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{name}: expected finite numbers")
     arr.setflags(write=False)
@@ -74,11 +137,33 @@ def unit_vector(value, name: str, tol: float = 1e-6) -> np.ndarray:
     return arr
 
 
+def _is_int(value, minimum: int) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, np.integer)) and value >= minimum
+
+
 def integer(value, name: str, minimum: int = 1) -> int:
     """An integer ≥ `minimum` (bool refused)."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+    if not _is_int(value, minimum):
         raise InputError(f"{name}: expected an integer >= {minimum}, got {value!r}")
     return int(value)
+
+
+def positive_int(value, name: str) -> int:
+    """An integer ≥ 1 (bool refused)."""
+    if not _is_int(value, 1):
+        raise InputError(f"{name}: expected a positive integer, got {value!r}")
+    return int(value)
+
+
+def noise_level_um(value, name: str = "noise_um") -> float:
+    """A finite noise level ≥ 0 [µm]."""
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected a number of µm, got {value!r}") from None
+    if not math.isfinite(out) or out < 0:
+        raise InputError(f"{name}: expected a finite noise level >= 0 µm, got {value!r}")
+    return out
 
 
 def bounded_float(value, name: str, low: float, strict: bool = False) -> float:

@@ -21,6 +21,7 @@ from operator import itemgetter
 import numpy as np
 import pinocchio as pin
 
+from .checks import frozen_vector, read_only
 from .errors import ConvergenceError, InputError, ModelFileError
 from .geometry import FullGeometry
 from .machine import STROKES_MM
@@ -30,7 +31,7 @@ from .robot_files import (
     load_mjcf_model,
     parse_closed_loop_model,
 )
-from .units import M_PER_MM, MM_PER_M, m_to_mm, mm_to_m
+from .units import M_PER_MM, MM_PER_M, mm_to_m
 from .urdf_gen import generate_loop_yaml, generate_urdf
 
 __all__ = ["ClosedLoopSolution", "ClosedLoopSolver"]
@@ -38,10 +39,6 @@ __all__ = ["ClosedLoopSolution", "ClosedLoopSolver"]
 _MAX_STEP_RAD = 0.5
 _LM_LAMBDA = 1e-2
 _LM_FLOOR = 1e-14
-
-
-def _frozen(a) -> np.ndarray:
-    return _read_only(np.array(a, dtype=float))
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -189,24 +186,10 @@ class ClosedLoopSolver:
 
     # ------------------------------------------------------------ evaluation
     def _check_d(self, d_mm) -> np.ndarray:
-        try:
-            d = np.array(d_mm, dtype=float).reshape(-1)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"d_mm: expected {len(self._motor_idx)} numbers") from exc
-        if d.shape != self._motor_idx.shape or not np.isfinite(d).all():
-            raise InputError(
-                f"d_mm: expected {len(self._motor_idx)} finite numbers, got {d.tolist()}"
-            )
-        return d
+        return frozen_vector(d_mm, len(self._motor_idx), "d_mm")
 
     def _check_q(self, q) -> np.ndarray:
-        try:
-            q = np.array(q, dtype=float).reshape(-1)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"q: expected {self._model.nq} numbers") from exc
-        if q.shape != (self._model.nq,) or not np.isfinite(q).all():
-            raise InputError(f"q: expected {self._model.nq} finite numbers")
-        return q
+        return frozen_vector(q, self._model.nq, "q")
 
     def configuration(self, d_mm, q=None) -> np.ndarray:
         """Configuration with the motor joints at d_mm [mm] and the passive joints
@@ -309,10 +292,10 @@ class ClosedLoopSolver:
                 f"(tolerance {self.tol_mm:.3g} mm / {self.tol_rad:.3g} rad)"
             )
         return ClosedLoopSolution(
-            q=_frozen(q),
+            q=read_only(q),
             d_mm=_read_only(d),  # _check_d's own copy
             platform_position_mm=_read_only(placement.translation * MM_PER_M),
-            platform_rotation=_frozen(placement.rotation),
+            platform_rotation=read_only(placement.rotation),
             residual=max(res_mm, res_rad),
             residual_mm=res_mm,
             residual_rad=res_rad,

@@ -18,10 +18,11 @@ link2 − attach.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 
-from .checks import finite_float, frozen_vector, unit_vector
+from .checks import check_fields, finite_float, frozen_vector, unit_vector, vector3
 from .errors import GeometryError
 from .params import PlaneParams
 
@@ -67,12 +68,18 @@ class LimbGeometry:
     attach_mm: np.ndarray
 
     def __post_init__(self) -> None:
-        for name in ("rail_point_mm", "carriage_mm", "link1_mm", "link2_mm", "attach_mm"):
-            object.__setattr__(self, name, frozen_vector(getattr(self, name), 3, name))
-        for name in ("prismatic_axis", "revolute_axis"):
-            object.__setattr__(self, name, unit_vector(getattr(self, name), name))
-        object.__setattr__(self, "d0_mm", finite_float(self.d0_mm, "d0_mm"))
-        object.__setattr__(self, "d0_error_mm", finite_float(self.d0_error_mm, "d0_error_mm"))
+        check_fields(
+            self,
+            rail_point_mm=vector3,
+            carriage_mm=vector3,
+            link1_mm=vector3,
+            link2_mm=vector3,
+            attach_mm=vector3,
+            prismatic_axis=unit_vector,
+            revolute_axis=unit_vector,
+            d0_mm=finite_float,
+            d0_error_mm=finite_float,
+        )
         if float(self.prismatic_axis @ self.revolute_axis) < 0.5:
             raise GeometryError("revolute_axis: expected within 60 deg of prismatic_axis")
 
@@ -113,6 +120,13 @@ class LimbGeometry:
         return self.d0_error_mm * self.cos_gamma + float(self.r_mm @ self.revolute_axis)
 
 
+def _three_limbs(value, name: str) -> tuple:
+    limbs = tuple(value)
+    if len(limbs) != 3 or not all(isinstance(x, LimbGeometry) for x in limbs):
+        raise GeometryError(f"{name}: expected three LimbGeometry")
+    return limbs
+
+
 @dataclass(frozen=True)
 class FullGeometry:
     """The three limbs of a 3-PRRR, assembled at home (base frame, mm)."""
@@ -120,11 +134,8 @@ class FullGeometry:
     limbs: tuple[LimbGeometry, LimbGeometry, LimbGeometry]
 
     def __post_init__(self) -> None:
-        limbs = tuple(self.limbs)
-        if len(limbs) != 3 or not all(isinstance(x, LimbGeometry) for x in limbs):
-            raise GeometryError("limbs: expected three LimbGeometry")
-        object.__setattr__(self, "limbs", limbs)
-        homes = [limb.home_platform_mm() for limb in limbs]
+        check_fields(self, limbs=_three_limbs)
+        homes = [limb.home_platform_mm() for limb in self.limbs]
         gap = max(float(np.linalg.norm(h - homes[0])) for h in homes)
         if gap > _HOME_TOL_MM:
             raise GeometryError(f"limbs: the chains do not meet at home (gap {gap:.3g} mm)")
@@ -171,12 +182,17 @@ class LimbDesign:
     elbow: int = 1
 
     def __post_init__(self) -> None:
-        for name in ("rail_point_mm", "carriage_mm", "attach_mm"):
-            object.__setattr__(self, name, frozen_vector(getattr(self, name), 3, name))
-        for name in ("link_lengths_mm", "axial_offsets_mm"):
-            object.__setattr__(self, name, frozen_vector(getattr(self, name), 2, name))
-        for name in ("prismatic_axis", "revolute_axis"):
-            object.__setattr__(self, name, unit_vector(getattr(self, name), name))
+        vector2 = partial(frozen_vector, size=2)
+        check_fields(
+            self,
+            rail_point_mm=vector3,
+            carriage_mm=vector3,
+            attach_mm=vector3,
+            link_lengths_mm=vector2,
+            axial_offsets_mm=vector2,
+            prismatic_axis=unit_vector,
+            revolute_axis=unit_vector,
+        )
         if np.any(self.link_lengths_mm <= 0):
             raise GeometryError(f"link_lengths_mm: expected > 0, got {self.link_lengths_mm}")
         if self.elbow not in (1, -1):

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .checks import finite_float, frozen_matrix, frozen_vector
+from .checks import check_fields, finite_float, frozen_matrix, frozen_vector, vector3
 from .errors import InputError
 
 __all__ = ["NominalParams", "PlaneParams", "ReducedParams", "reduced_normals"]
@@ -24,7 +24,35 @@ class NominalParams:
     d0_mm: np.ndarray
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "d0_mm", frozen_vector(self.d0_mm, 3, "d0_mm"))
+        check_fields(self, d0_mm=vector3)
+
+
+def _gamma(value, name: str) -> np.ndarray:
+    gamma = frozen_vector(value, 3, name)
+    if np.any(np.abs(gamma) >= np.pi / 2):
+        raise InputError(f"gamma: expected |gamma| < 90 deg, got {np.degrees(gamma)} deg")
+    return gamma
+
+
+def _theta(value, name: str) -> np.ndarray:
+    theta = frozen_vector(value, 3, name)
+    if np.any(np.abs(theta) >= np.pi / 4):
+        raise InputError(f"theta: expected |theta| < 45 deg, got {np.degrees(theta)} deg")
+    return theta
+
+
+def _normals(value, name: str) -> np.ndarray:
+    normals = np.array(frozen_matrix(value, (3, 3), name))
+    norms = np.linalg.norm(normals, axis=1)
+    for i, norm in enumerate(norms):
+        if abs(norm - 1.0) > 1e-6:
+            raise InputError(f"limbs[{i}].u: expected a unit vector, got norm {norm:.9g}")
+    rescale = np.abs(norms - 1.0) > 4 * np.finfo(float).eps  # keeps file round trips exact
+    normals[rescale] /= norms[rescale, None]
+    if abs(np.linalg.det(normals)) < 1e-6:
+        raise InputError("limbs[*].u: the three revolute-axis directions are coplanar")
+    normals.setflags(write=False)
+    return normals
 
 
 @dataclass(frozen=True)
@@ -43,23 +71,7 @@ class PlaneParams:
     d0_mm: np.ndarray
 
     def __post_init__(self) -> None:
-        normals = np.array(frozen_matrix(self.normals, (3, 3), "normals"))
-        norms = np.linalg.norm(normals, axis=1)
-        for i, norm in enumerate(norms):
-            if abs(norm - 1.0) > 1e-6:
-                raise InputError(f"limbs[{i}].u: expected a unit vector, got norm {norm:.9g}")
-        rescale = np.abs(norms - 1.0) > 4 * np.finfo(float).eps  # keeps file round trips exact
-        normals[rescale] /= norms[rescale, None]
-        if abs(np.linalg.det(normals)) < 1e-6:
-            raise InputError("limbs[*].u: the three revolute-axis directions are coplanar")
-        normals.setflags(write=False)
-        object.__setattr__(self, "normals", normals)
-        gamma = frozen_vector(self.gamma_rad, 3, "gamma_rad")
-        if np.any(np.abs(gamma) >= np.pi / 2):
-            raise InputError(f"gamma: expected |gamma| < 90 deg, got {np.degrees(gamma)} deg")
-        object.__setattr__(self, "gamma_rad", gamma)
-        object.__setattr__(self, "n_mm", frozen_vector(self.n_mm, 3, "n_mm"))
-        object.__setattr__(self, "d0_mm", frozen_vector(self.d0_mm, 3, "d0_mm"))
+        check_fields(self, normals=_normals, gamma_rad=_gamma, n_mm=vector3, d0_mm=vector3)
 
 
 def reduced_normals(theta_rad) -> np.ndarray:
@@ -95,17 +107,14 @@ class ReducedParams:
     dl_mm: float = 0.0
 
     def __post_init__(self) -> None:
-        gamma = frozen_vector(self.gamma_rad, 3, "gamma_rad")
-        if np.any(np.abs(gamma) >= np.pi / 2):
-            raise InputError(f"gamma: expected |gamma| < 90 deg, got {np.degrees(gamma)} deg")
-        theta = frozen_vector(self.theta_rad, 3, "theta_rad")
-        if np.any(np.abs(theta) >= np.pi / 4):
-            raise InputError(f"theta: expected |theta| < 45 deg, got {np.degrees(theta)} deg")
-        object.__setattr__(self, "gamma_rad", gamma)
-        object.__setattr__(self, "theta_rad", theta)
-        object.__setattr__(self, "d0_mm", frozen_vector(self.d0_mm, 3, "d0_mm"))
-        object.__setattr__(self, "dq_mm", frozen_vector(self.dq_mm, 3, "dq_mm"))
-        object.__setattr__(self, "dl_mm", finite_float(self.dl_mm, "dl_mm"))
+        check_fields(
+            self,
+            gamma_rad=_gamma,
+            theta_rad=_theta,
+            d0_mm=vector3,
+            dq_mm=vector3,
+            dl_mm=finite_float,
+        )
 
     @property
     def beta_rad(self) -> np.ndarray:

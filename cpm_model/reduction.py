@@ -10,10 +10,11 @@ the shift from the nominal centre is what δq absorbs.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
-from .checks import frozen_matrix, frozen_vector
+from .checks import check_fields, frozen_matrix, vector3
 from .errors import GeometryError
 from .params import PlaneParams, ReducedParams
 
@@ -28,11 +29,12 @@ class ReducedFrame:
     origin_base_mm: np.ndarray
 
     def __post_init__(self) -> None:
-        rot = frozen_matrix(self.rotation, (3, 3), "rotation")
+        check_fields(
+            self, rotation=partial(frozen_matrix, shape=(3, 3)), origin_base_mm=(vector3, "origin")
+        )
+        rot = self.rotation
         if np.max(np.abs(rot @ rot.T - np.eye(3))) > 1e-9 or np.linalg.det(rot) < 0:
             raise GeometryError("rotation: expected a proper rotation matrix")
-        object.__setattr__(self, "rotation", rot)
-        object.__setattr__(self, "origin_base_mm", frozen_vector(self.origin_base_mm, 3, "origin"))
 
     def to_reduced(self, p_base_mm) -> np.ndarray:
         """Points (..., 3) in the base frame → reduced frame [mm]."""

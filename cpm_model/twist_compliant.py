@@ -24,11 +24,13 @@ change (geometry independent of k); energy and torques scale by s.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import casadi as ca
 import numpy as np
 
 from .chain import UrdfChain
+from .checks import bounded_float, check_fields, frozen_vector, read_only
 from .errors import ConvergenceError, InputError
 from .twist_closure import closure_log6_expr, rotation_vector_small_expr
 from .twist_geometry import TwistGeometry
@@ -53,12 +55,6 @@ _LENGTH_UNITS = {"mm": MM_PER_M, "m": 1.0}
 _STALL_CLOSURE = 1e-12  # closure left [length_unit, rad] accepted when IPOPT stalls
 
 
-def _frozen(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
-
-
 @dataclass(frozen=True)
 class ClosureSpring:
     """Compliant welds: translational k_t [N/m] and rotational k_r [N·m/rad]."""
@@ -67,11 +63,8 @@ class ClosureSpring:
     rotational_Nm_per_rad: float
 
     def __post_init__(self) -> None:
-        for name in ("translational_N_per_m", "rotational_Nm_per_rad"):
-            value = float(getattr(self, name))
-            if not np.isfinite(value) or value <= 0:
-                raise InputError(f"{name}: expected a stiffness > 0, got {value!r}")
-            object.__setattr__(self, name, value)
+        positive = partial(bounded_float, low=0.0, strict=True)
+        check_fields(self, translational_N_per_m=positive, rotational_Nm_per_rad=positive)
 
     @property
     def length_scale_mm(self) -> float:
@@ -147,7 +140,7 @@ class CompliantTwistModel:
         if not (closure == "exact" or isinstance(closure, ClosureSpring)):
             raise InputError(f"closure: expected 'exact' or a ClosureSpring, got {closure!r}")
         self.twist = tg
-        self.stiffness_Nm_per_rad = _frozen(_stiffness(stiffness_Nm_per_rad))
+        self.stiffness_Nm_per_rad = read_only(_stiffness(stiffness_Nm_per_rad))
         self.closure = closure
         self.length_unit = length_unit
         self.rigid = RigidTwistModel(tg)
@@ -227,12 +220,7 @@ class CompliantTwistModel:
     def solve(self, d_mm, passive_init=None) -> CompliantSolution:
         """Equilibrium at readings d_mm [mm]; start: the rigid least-squares point
         (Pinocchio, L = 1000 mm) with zero bending, unless `passive_init` [9]."""
-        try:
-            d = np.array(d_mm, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise InputError(f"d_mm: expected 3 numbers, got {d_mm!r}") from None
-        if d.shape != (3,) or not np.all(np.isfinite(d)):
-            raise InputError(f"d_mm: expected 3 finite numbers, got {d_mm!r}")
+        d = frozen_vector(d_mm, 3, "d_mm")
         if passive_init is None:
             passive_init = self.rigid.pinocchio(d).passive_rad
         x0 = np.concatenate([np.asarray(passive_init, float), np.zeros(len(BENDING_JOINTS))])
@@ -254,12 +242,12 @@ class CompliantTwistModel:
             )
         theta = x[self._n_passive :]
         return CompliantSolution(
-            d_mm=_frozen(d),
-            platform_position_mm=_frozen(m_to_mm(pos_m)),
-            platform_rotation_rad=_frozen(rot),
-            passive_rad=_frozen(x[: self._n_passive]),
-            bending_rad=_frozen(theta),
-            joint_torque_Nm=_frozen(self.stiffness_Nm_per_rad * theta),
+            d_mm=read_only(d),
+            platform_position_mm=read_only(m_to_mm(pos_m)),
+            platform_rotation_rad=read_only(rot),
+            passive_rad=read_only(x[: self._n_passive]),
+            bending_rad=read_only(theta),
+            joint_torque_Nm=read_only(self.stiffness_Nm_per_rad * theta),
             energy_J=float(energy[0]),
             closure_mm=float(np.abs(m_to_mm(pairs[:, :3])).max()),
             closure_rad=float(np.abs(pairs[:, 3:]).max()),

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .checks import check_fields
 from .errors import GeometryError, InputError
 from .geometry import FullGeometry, rotate_about
 
@@ -38,6 +39,23 @@ def _unit_perpendicular(v: np.ndarray, axis: np.ndarray, what: str) -> np.ndarra
     if norm < 1e-9 * max(1.0, float(np.linalg.norm(v))):
         raise GeometryError(f"{what}: link is parallel to its joint axis; twist undefined")
     return w / norm
+
+
+def _twists(value, name: str) -> np.ndarray:
+    try:
+        tw = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"twist_rad: expected [3 x 2] numbers, got {value!r}") from None
+    if tw.shape != (3, 2) or not np.all(np.isfinite(tw)):
+        raise InputError(f"twist_rad: expected [3 x 2] finite numbers, got {tw.tolist()}")
+    if np.any(np.abs(tw) > MAX_TWIST_RAD):
+        raise InputError(
+            f"twist_rad: |twist| must be <= {np.degrees(MAX_TWIST_RAD):g} deg "
+            f"(small-error model), got max {np.degrees(np.abs(tw).max()):.4g} deg"
+        )
+    tw = tw + 0.0  # −0 → 0
+    tw.setflags(write=False)
+    return tw
 
 
 @dataclass(frozen=True)
@@ -57,22 +75,7 @@ class TwistGeometry:
             raise InputError(
                 f"geometry: expected a FullGeometry, got {type(self.geometry).__name__}"
             )
-        try:
-            tw = np.array(self.twist_rad, dtype=float)
-        except (TypeError, ValueError):
-            raise InputError(
-                f"twist_rad: expected [3 x 2] numbers, got {self.twist_rad!r}"
-            ) from None
-        if tw.shape != (3, 2) or not np.all(np.isfinite(tw)):
-            raise InputError(f"twist_rad: expected [3 x 2] finite numbers, got {tw.tolist()}")
-        if np.any(np.abs(tw) > MAX_TWIST_RAD):
-            raise InputError(
-                f"twist_rad: |twist| must be <= {np.degrees(MAX_TWIST_RAD):g} deg "
-                f"(small-error model), got max {np.degrees(np.abs(tw).max()):.4g} deg"
-            )
-        tw = tw + 0.0  # −0 → 0
-        tw.setflags(write=False)
-        object.__setattr__(self, "twist_rad", tw)
+        check_fields(self, twist_rad=_twists)
 
     @property
     def is_zero(self) -> bool:

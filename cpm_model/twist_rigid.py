@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from .chain import UrdfChain
+from .checks import read_only
 from .closed_loop import ClosedLoopSolver
 from .errors import ConvergenceError, InputError
 from .robot_files import parse_closed_loop_model
@@ -41,12 +42,6 @@ DEFAULT_LENGTH_SCALE_MM = 1000.0
 
 _GN_MAX_ITER = 60
 _GN_GRAD_TOL = 1e-13
-
-
-def _frozen(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -186,9 +181,9 @@ class RigidTwistModel:
         out = np.hstack([v_mm, omega]).reshape(-1)
         res = float(np.sqrt(np.sum(v_mm**2) + self.length_scale_mm**2 * np.sum(omega**2)))
         return RigidClosure(
-            d_mm=_frozen(np.asarray(d_mm, dtype=float)),
-            passive_rad=_frozen(passive),
-            error=_frozen(out),
+            d_mm=read_only(np.asarray(d_mm, dtype=float)),
+            passive_rad=read_only(passive),
+            error=read_only(out),
             residual_mm=res,
             length_scale_mm=self.length_scale_mm,
             max_translation_mm=float(np.abs(v_mm).max()),
