@@ -30,6 +30,7 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+import pinocchio as pin
 from lxml import etree
 
 from cpm_model.errors import InputError, ModelFileError
@@ -354,7 +355,7 @@ def _parse_joint(el: Any, source: str, links: set[str]) -> dict[str, Any]:
         raise ModelFileError(f"{where} has a zero <axis>, expected a nonzero direction")
     axis = axis / norm if norm >= 1e-12 else np.array([1.0, 0.0, 0.0])
     frame = np.eye(4)
-    frame[:3, :3] = _rot_z(rpy[2]) @ _rot_y(rpy[1]) @ _rot_x(rpy[0])
+    frame[:3, :3] = pin.rpy.rpyToMatrix(*rpy)
     frame[:3, 3] = xyz
     return {
         "name": name,
@@ -379,21 +380,6 @@ def _floats(el: Any, attr: str, default: tuple[float, ...], where: str) -> tuple
     return values
 
 
-def _rot_x(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _rot_y(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def _rot_z(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def _motion(joint: _Joint, qi: Any, kind: type | None) -> Any:
     """Joint motion transform (4×4) for value ``qi``; numpy when ``kind`` is None."""
     axis = np.array(joint.axis)
@@ -402,20 +388,15 @@ def _motion(joint: _Joint, qi: Any, kind: type | None) -> Any:
         if joint.kind == "prismatic":
             out[:3, 3] = qi * axis
         else:
-            k = _skew(axis)  # Rodrigues: R = I + sin(q) K + (1 - cos(q)) K²
-            out[:3, :3] = np.eye(3) + math.sin(qi) * k + (1.0 - math.cos(qi)) * (k @ k)
+            out[:3, :3] = pin.exp3(qi * axis)
         return out
     out = kind.eye(4)
     if joint.kind == "prismatic":
         out[:3, 3] = qi * ca.DM(axis)
     else:
-        k = _skew(axis)
-        out[:3, :3] = ca.DM.eye(3) + ca.sin(qi) * ca.DM(k) + (1 - ca.cos(qi)) * ca.DM(k @ k)
+        k = ca.skew(ca.DM(axis))  # Rodrigues: R = I + sin(q) K + (1 - cos(q)) K²
+        out[:3, :3] = ca.DM.eye(3) + ca.sin(qi) * k + (1 - ca.cos(qi)) * ca.mtimes(k, k)
     return out
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 def _fun_name(prefix: str, link: str) -> str:

@@ -18,17 +18,6 @@ from .urdf_gen import CLOSURE_PAIRS
 __all__ = ["closure_log6_expr", "log6_small_expr", "rotation_vector_small_expr"]
 
 
-def _vee(w):
-    """vee of the skew-symmetric part of a 3×3 matrix (sin θ n for a rotation)."""
-    return ca.vertcat(w[2, 1] - w[1, 2], w[0, 2] - w[2, 0], w[1, 0] - w[0, 1]) / 2.0
-
-
-def _skew(v):
-    return ca.vertcat(
-        ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]), ca.horzcat(-v[1], v[0], 0)
-    )
-
-
 def _theta_sq(rot):
     """θ² of a rotation matrix from c = 1 − cos θ = (3 − tr R)/2 (series)."""
     c = (3.0 - (rot[0, 0] + rot[1, 1] + rot[2, 2])) / 2.0
@@ -38,7 +27,7 @@ def _theta_sq(rot):
 def rotation_vector_small_expr(rot):
     """log3(R) = θ n [rad] of a 3×3 rotation (series, small θ)."""
     t2 = _theta_sq(rot)
-    return (1.0 + t2 / 6.0 + 7.0 * t2**2 / 360.0) * _vee(rot)
+    return (1.0 + t2 / 6.0 + 7.0 * t2**2 / 360.0) * ca.inv_skew(rot)  # sin θ n
 
 
 def log6_small_expr(transform):
@@ -46,7 +35,7 @@ def log6_small_expr(transform):
     rot = transform[:3, :3]
     omega = rotation_vector_small_expr(rot)
     t2 = _theta_sq(rot)
-    w = _skew(omega)
+    w = ca.skew(omega)
     alpha = 1.0 / 12.0 + t2 / 720.0 + t2**2 / 30240.0
     v_inv = ca.SX.eye(3) - 0.5 * w + alpha * ca.mtimes(w, w)
     return ca.vertcat(ca.mtimes(v_inv, transform[:3, 3]), omega)
