@@ -39,11 +39,11 @@ _HOME_TOL_MM = 1e-9
 
 
 def rotate_about(v, axis, angle_rad: float) -> np.ndarray:
-    """Rotate vector v about the unit `axis` by `angle_rad` (Rodrigues)."""
-    v = np.asarray(v, dtype=float)
-    k = np.asarray(axis, dtype=float)
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return v * c + np.cross(k, v) * s + k * np.dot(k, v) * (1.0 - c)
+    """Rotate vector v about the unit `axis` by `angle_rad` (exp3 of axis · angle)."""
+    import pinocchio as pin  # loaded on first use: geometry is imported by every model
+
+    rot = pin.exp3(np.asarray(axis, dtype=float) * float(angle_rad))
+    return rot @ np.asarray(v, dtype=float)
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@
         <body name="limb1_link1" pos="0 0 -0.4">
           <inertial pos="0 0 0" mass="0.01" diaginertia="1e-06 1e-06 1e-06"/>
           <joint name="limb1_A" type="hinge" axis="1.0 0 0" range="-3.141592653589793 3.141592653589793"/>
-          <body name="limb1_link2" pos="0 0.3729758207152337 -0.004247017988873335">
+          <body name="limb1_link2" pos="0 0.3729758207152337 -0.004247017988873328">
             <inertial pos="0 0 0" mass="0.01" diaginertia="1e-06 1e-06 1e-06"/>
             <joint name="limb1_M" type="hinge" axis="1.0 0 0" range="-3.141592653589793 3.141592653589793"/>
             <body name="limb1_link3" pos="0 -0.25117582071523376 -0.2757529820111267">
@@ -48,10 +48,10 @@
         <body name="limb3_link1" pos="0 0 0">
           <inertial pos="0 0 0" mass="0.01" diaginertia="1e-06 1e-06 1e-06"/>
           <joint name="limb3_A" type="hinge" axis="0 0 1.0" range="-3.141592653589793 3.141592653589793"/>
-          <body name="limb3_link2" pos="-0.3743223855001785 -0.08566651454013864 0">
+          <body name="limb3_link2" pos="-0.3743223855001785 -0.08566651454013866 0">
             <inertial pos="0 0 0" mass="0.01" diaginertia="1e-06 1e-06 1e-06"/>
             <joint name="limb3_M" type="hinge" axis="0 0 1.0" range="-3.141592653589793 3.141592653589793"/>
-            <body name="limb3_link3" pos="0.301176173475591 0.23822030251555118 0">
+            <body name="limb3_link3" pos="0.301176173475591 0.2382203025155512 0">
               <inertial pos="0 0 0" mass="0.01" diaginertia="1e-06 1e-06 1e-06"/>
               <joint name="limb3_B" type="hinge" axis="0 0 1.0" range="-3.141592653589793 3.141592653589793"/>
               <site name="closedloop3_A" pos="0 0 0"/>

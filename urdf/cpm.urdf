@@ -46,7 +46,7 @@
   <joint name="limb1_M" type="revolute">
     <parent link="limb1_link1"/>
     <child link="limb1_link2"/>
-    <origin xyz="0 0.3729758207152337 -0.004247017988873335" rpy="0 0 0"/>
+    <origin xyz="0 0.3729758207152337 -0.004247017988873328" rpy="0 0 0"/>
     <axis xyz="1.0 0 0"/>
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000.0" velocity="1.0"/>
   </joint>
@@ -158,7 +158,7 @@
   <joint name="limb3_M" type="revolute">
     <parent link="limb3_link1"/>
     <child link="limb3_link2"/>
-    <origin xyz="-0.3743223855001785 -0.08566651454013864 0" rpy="0 0 0"/>
+    <origin xyz="-0.3743223855001785 -0.08566651454013866 0" rpy="0 0 0"/>
     <axis xyz="0 0 1.0"/>
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000.0" velocity="1.0"/>
   </joint>
@@ -172,7 +172,7 @@
   <joint name="limb3_B" type="revolute">
     <parent link="limb3_link2"/>
     <child link="limb3_link3"/>
-    <origin xyz="0.301176173475591 0.23822030251555118 0" rpy="0 0 0"/>
+    <origin xyz="0.301176173475591 0.2382203025155512 0" rpy="0 0 0"/>
     <axis xyz="0 0 1.0"/>
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000.0" velocity="1.0"/>
   </joint>
