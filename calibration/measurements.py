@@ -12,6 +12,7 @@ was expected. Writing is atomic and refuses to overwrite without ``force``.
 
 from __future__ import annotations
 
+import csv
 import math
 import re
 from dataclasses import dataclass
@@ -129,9 +130,26 @@ def _check_delimiter(path: Path, lineno: int, line: str) -> None:
             )
 
 
+def _cell(text: str) -> str:
+    return text.strip().strip('"').strip()
+
+
+def _csv_cells(path: Path, first_line: int, lines: list[str]) -> list[tuple[int, list[str]]]:
+    """Rows of `lines` split by the csv module, each with its line number."""
+    reader = csv.reader(lines)
+    out = []
+    try:
+        for cells in reader:
+            out.append((first_line - 1 + reader.line_num, cells))
+    except csv.Error as exc:
+        raise InputError(f"{path}: line {first_line - 1 + reader.line_num}: {exc}") from None
+    return out
+
+
 def _check_header(path: Path, line: str, expected: tuple[str, ...]) -> None:
     _check_delimiter(path, 1, line)
-    cells = [c.strip().strip('"').strip() for c in line.split(",")]
+    rows = _csv_cells(path, 1, [line])
+    cells = [_cell(c) for c in (rows[0][1] if rows and rows[0][1] else [""])]
     if tuple(cells) == expected:
         return
     want = ",".join(expected)
@@ -158,17 +176,17 @@ def _check_header(path: Path, line: str, expected: tuple[str, ...]) -> None:
     raise InputError(f"{path}: line 1: bad header ({'; '.join(wrong)}); expected columns {want}")
 
 
-def _parse_rows(path: Path, text: str, header: tuple[str, ...]) -> np.ndarray:
+def _parse_rows(path: Path, text: str, header: tuple[str, ...]) -> tuple[np.ndarray, list[int]]:
+    """The data rows [n x columns] and the line number of each (blank lines skipped)."""
     lines = text.splitlines()
     if not lines or all(not ln.strip() for ln in lines):
         raise InputError(f"{path}: line 1: empty file; expected the header {','.join(header)}")
     _check_header(path, lines[0], header)
-    rows = []
-    for lineno, line in enumerate(lines[1:], start=2):
-        if not line.strip():
+    rows, row_lines = [], []
+    for lineno, cells in _csv_cells(path, 2, lines[1:]):
+        if len(cells) <= 1 and not "".join(cells).strip():
             continue
-        _check_delimiter(path, lineno, line)
-        cells = line.split(",")
+        _check_delimiter(path, lineno, lines[lineno - 1])
         if len(cells) != len(header):
             raise InputError(
                 f"{path}: line {lineno}: {len(cells)} values, expected {len(header)} "
@@ -176,7 +194,7 @@ def _parse_rows(path: Path, text: str, header: tuple[str, ...]) -> np.ndarray:
             )
         row = []
         for name, cell in zip(header, cells, strict=True):
-            text_value = cell.strip().strip('"').strip()
+            text_value = _cell(cell)
             if _NON_FINITE.fullmatch(text_value):
                 value = math.nan
             elif _NUMBER.fullmatch(text_value):
@@ -191,14 +209,10 @@ def _parse_rows(path: Path, text: str, header: tuple[str, ...]) -> np.ndarray:
                 )
             row.append(value)
         rows.append(row)
+        row_lines.append(lineno)
     if not rows:
         raise InputError(f"{path}: line 2: no data rows after the header; expected one row a pose")
-    return np.array(rows, dtype=float)
-
-
-def _row_lines(text: str) -> list[int]:
-    """Physical line numbers of the data rows (blank lines skipped)."""
-    return [k for k, ln in enumerate(text.splitlines(), start=1) if k > 1 and ln.strip()]
+    return np.array(rows, dtype=float), row_lines
 
 
 def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int]) -> None:
@@ -216,8 +230,7 @@ def read_ballbar_csv(path) -> BallbarMeasurements:
     """Read and validate a ball-bar measurement CSV (header ``d1_mm,d2_mm,d3_mm,length_mm``)."""
     path = Path(path)
     text = _read_text(path)
-    data = _parse_rows(path, text, BALLBAR_HEADER)
-    lines = _row_lines(text)
+    data, lines = _parse_rows(path, text, BALLBAR_HEADER)
     length = data[:, 3]
     for j, value in enumerate(length):
         if value <= 0:
@@ -243,8 +256,7 @@ def read_position_csv(path) -> PositionMeasurements:
     """Read and validate a position measurement CSV (header ``d1_mm,...,x_mm,y_mm,z_mm``)."""
     path = Path(path)
     text = _read_text(path)
-    data = _parse_rows(path, text, POSITION_HEADER)
-    lines = _row_lines(text)
+    data, lines = _parse_rows(path, text, POSITION_HEADER)
     _check_strokes(path, data[:, :3], lines)
     d, p = data[:, :3], data[:, 3:]
     span_d, span_p = float(np.ptp(d, axis=0).max()), float(np.ptp(p, axis=0).max())
