@@ -110,12 +110,11 @@ class WorkspaceMap:
 
 def _rigid_fit(p_from: np.ndarray, p_to: np.ndarray) -> np.ndarray:
     """p_from (M, 3) moved by the least-squares rigid motion onto p_to (Kabsch)."""
+    from scipy.spatial.transform import Rotation  # scipy loads in ~1 s: only when used
+
     c_from, c_to = p_from.mean(axis=0), p_to.mean(axis=0)
-    h = (p_from - c_from).T @ (p_to - c_to)
-    u, _, vt = np.linalg.svd(h)
-    sign = np.sign(np.linalg.det(vt.T @ u.T))
-    rot = vt.T @ np.diag([1.0, 1.0, sign]) @ u.T
-    return (p_from - c_from) @ rot.T + c_to
+    rot, _ = Rotation.align_vectors(p_to - c_to, p_from - c_from)
+    return rot.apply(p_from - c_from) + c_to
 
 
 def position_error_map(

@@ -228,18 +228,16 @@ def _unit_fit_fixed_c(p: np.ndarray, d: np.ndarray, c: float) -> np.ndarray:
     def norm2(lam: float) -> float:
         return float(np.sum((sv * beta / (sv**2 + lam)) ** 2))
 
-    # ‖u(λ)‖² decreases in λ > −σ_min²; bracket the root of ‖u(λ)‖² = 1
+    # ‖u(λ)‖² decreases in λ > −σ_min² and is ≤ 1 at λ = ‖Aᵀb‖: the root of ‖u(λ)‖² = 1
+    # lies in [lo, hi] (at lo itself when b has no component along the last singular vector)
     lo = -(sv[-1] ** 2) * (1 - 1e-12)
     hi = float(np.linalg.norm(A.T @ b))
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if norm2(mid) > 1.0:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo <= 1e-15 * max(1.0, abs(hi)):
-            break
-    lam = 0.5 * (lo + hi)
+    if norm2(lo) <= 1.0:
+        lam = lo
+    else:
+        from scipy.optimize import brentq  # scipy loads in ~1 s: only when a fit needs it
+
+        lam = brentq(lambda x: norm2(x) - 1.0, lo, hi, xtol=1e-15 * max(1.0, abs(hi)))
     u = vt.T @ (sv * beta / (sv**2 + lam))
     return u / np.linalg.norm(u)
 
