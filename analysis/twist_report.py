@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import io
 import json
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from cpm_model.files import write_files
 
+from .plots import figure_png_bytes, new_figure
 from .twist_study import TwistStudy
 
 __all__ = ["FIGURES", "twist_markdown", "write_twist_study"]
@@ -20,15 +18,8 @@ FIGURES = ("twist_sweep.png", "twist_map.png")
 """PNG figures of the study."""
 
 
-def _png(fig: Figure) -> bytes:
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    return buf.getvalue()
-
-
 def _sweep_png(study: TwistStudy) -> bytes:
-    fig = Figure(figsize=(9, 3.6))
+    fig = new_figure(9, 3.6)
     ax1, ax2 = fig.subplots(1, 2)
     t = np.concatenate([[0.0], study.sweep_twist_deg])
     ax1.plot(t, np.concatenate([[0.0], study.sweep_rigid_mm]) * 1e3, "o-", label="rigid LS closure")
@@ -44,14 +35,14 @@ def _sweep_png(study: TwistStudy) -> bytes:
     ax2.set_ylabel("max joint bending torque [N·m]")
     ax2.grid(True, alpha=0.3)
     fig.tight_layout()
-    return _png(fig)
+    return figure_png_bytes(fig)
 
 
 def _map_png(study: TwistStudy) -> bytes:
     grid = study.grid_d_mm
     z_top = grid[:, 2].max()
     sel = np.isclose(grid[:, 2], z_top)
-    fig = Figure(figsize=(9, 3.8))
+    fig = new_figure(9, 3.8)
     axes = fig.subplots(1, 2)
     t = study.sweep_twist_deg[-1]
     for ax, values, title in zip(
@@ -66,7 +57,7 @@ def _map_png(study: TwistStudy) -> bytes:
         ax.set_xlabel("d1 [mm]")
         ax.set_ylabel(f"d2 [mm] (d3 = {z_top:g} mm)")
     fig.tight_layout()
-    return _png(fig)
+    return figure_png_bytes(fig)
 
 
 def _calibration_lines(cal: dict | None) -> list[str]:
