@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 
+from cpm_model.jsonable import to_json_builtin
 from cpm_model.machine import BALLBAR_ACCURACY_UM
 
 from .ballbar import BallbarFit
@@ -54,12 +55,12 @@ SIGN_NOTE = (
 
 def _num(value) -> float | None:
     """A JSON-safe float (None for nan / inf)."""
-    value = float(value)
-    return value if math.isfinite(value) else None
+    return to_json_builtin(float(value))
 
 
 def _nums(values) -> list:
-    return [_num(v) for v in np.ravel(values)]
+    """JSON-safe floats of `values`, flattened (None for nan / inf)."""
+    return to_json_builtin(np.ravel(np.asarray(values, dtype=float)))
 
 
 def _gamma_stats(s, sigma_s) -> tuple[list, list, list]:
