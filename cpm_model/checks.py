@@ -67,9 +67,10 @@ def frozen_vector(value, size: int, name: str) -> np.ndarray:
 
 
 def bounded_vector(
-    value, size: int, name: str, low: float, strict: bool = False, unit: str = ""
+    value, size: int, name: str, low: float, unit: str, strict: bool = False
 ) -> np.ndarray:
-    """A read-only float vector (see frozen_vector) whose values are ≥ `low` (> if `strict`)."""
+    """A read-only float vector (see frozen_vector) whose values are ≥ `low` (> if `strict`)
+    [`unit`, named in the message]."""
     arr = frozen_vector(value, size, name)
     if np.any(arr < low) or (strict and np.any(arr == low)):
         sign = ">" if strict else ">="
@@ -96,18 +97,14 @@ def frozen_matrix(value, shape: tuple[int, int], name: str) -> np.ndarray:
     return arr
 
 
-def frozen_rows(value, name: str, columns: int = 3, min_rows: int = 1) -> np.ndarray:
-    """A read-only float [n x columns] array with n ≥ `min_rows` (e.g. readings [mm])."""
+def frozen_rows(value, name: str) -> np.ndarray:
+    """A read-only float [n x 3] array, n ≥ 1 (readings or points [mm])."""
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise InputError(
-            f"{name}: expected an [n x {columns}] array of numbers, got {value!r}"
-        ) from None
-    if arr.ndim != 2 or arr.shape[1] != columns or arr.shape[0] < min_rows:
-        raise InputError(
-            f"{name}: expected an [n x {columns}] array with n >= {min_rows}, got shape {arr.shape}"
-        )
+        raise InputError(f"{name}: expected an [n x 3] array of numbers, got {value!r}") from None
+    if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 1:
+        raise InputError(f"{name}: expected an [n x 3] array with n >= 1, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{name}: expected finite numbers")
     arr.setflags(write=False)
