@@ -12,6 +12,7 @@ was expected. Writing is atomic and refuses to overwrite without ``force``.
 
 from __future__ import annotations
 
+import csv
 import math
 import re
 from dataclasses import dataclass
@@ -19,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cpm_model.checks import check_fields, frozen_rows, read_only
 from cpm_model.errors import InputError
 from cpm_model.files import atomic_write_text, read_input_text
 from cpm_model.machine import STROKES_MM
@@ -60,16 +62,6 @@ _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
 
 
-def _readings(value, name: str) -> np.ndarray:
-    arr = np.array(value, dtype=float)
-    if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 1:
-        raise InputError(f"{name}: expected an [n x 3] array with n >= 1, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name}: expected finite numbers")
-    arr.setflags(write=False)
-    return arr
-
-
 @dataclass(frozen=True)
 class BallbarMeasurements:
     """A ball-bar campaign (eq. 15).
@@ -82,15 +74,15 @@ class BallbarMeasurements:
     length_mm: np.ndarray
 
     def __post_init__(self) -> None:
-        d = _readings(self.d_mm, "d_mm")
-        length = np.array(self.length_mm, dtype=float).reshape(-1)
-        if length.shape != (d.shape[0],):
-            raise InputError(f"length_mm: expected {d.shape[0]} lengths, got {length.size}")
+        check_fields(self, d_mm=frozen_rows, length_mm=self._lengths)
+
+    def _lengths(self, value, name: str) -> np.ndarray:
+        length = read_only(np.asarray(value, dtype=float).reshape(-1))
+        if length.shape != (self.d_mm.shape[0],):
+            raise InputError(f"{name}: expected {self.d_mm.shape[0]} lengths, got {length.size}")
         if not np.all(np.isfinite(length)) or np.any(length <= 0):
-            raise InputError("length_mm: expected finite positive lengths")
-        length.setflags(write=False)
-        object.__setattr__(self, "d_mm", d)
-        object.__setattr__(self, "length_mm", length)
+            raise InputError(f"{name}: expected finite positive lengths")
+        return length
 
     @property
     def n_poses(self) -> int:
@@ -110,12 +102,11 @@ class PositionMeasurements:
     p_mm: np.ndarray
 
     def __post_init__(self) -> None:
-        d = _readings(self.d_mm, "d_mm")
-        p = _readings(self.p_mm, "p_mm")
-        if p.shape != d.shape:
-            raise InputError(f"p_mm: expected shape {d.shape} like d_mm, got {p.shape}")
-        object.__setattr__(self, "d_mm", d)
-        object.__setattr__(self, "p_mm", p)
+        check_fields(self, d_mm=frozen_rows, p_mm=frozen_rows)
+        if self.p_mm.shape != self.d_mm.shape:
+            raise InputError(
+                f"p_mm: expected shape {self.d_mm.shape} like d_mm, got {self.p_mm.shape}"
+            )
 
     @property
     def n_poses(self) -> int:
@@ -139,9 +130,26 @@ def _check_delimiter(path: Path, lineno: int, line: str) -> None:
             )
 
 
+def _cell(text: str) -> str:
+    return text.strip().strip('"').strip()
+
+
+def _csv_cells(path: Path, first_line: int, lines: list[str]) -> list[tuple[int, list[str]]]:
+    """Rows of `lines` split by the csv module, each with its line number."""
+    reader = csv.reader(lines)
+    out = []
+    try:
+        for cells in reader:
+            out.append((first_line - 1 + reader.line_num, cells))
+    except csv.Error as exc:
+        raise InputError(f"{path}: line {first_line - 1 + reader.line_num}: {exc}") from None
+    return out
+
+
 def _check_header(path: Path, line: str, expected: tuple[str, ...]) -> None:
     _check_delimiter(path, 1, line)
-    cells = [c.strip().strip('"').strip() for c in line.split(",")]
+    rows = _csv_cells(path, 1, [line])
+    cells = [_cell(c) for c in (rows[0][1] if rows and rows[0][1] else [""])]
     if tuple(cells) == expected:
         return
     want = ",".join(expected)
@@ -168,17 +176,17 @@ def _check_header(path: Path, line: str, expected: tuple[str, ...]) -> None:
     raise InputError(f"{path}: line 1: bad header ({'; '.join(wrong)}); expected columns {want}")
 
 
-def _parse_rows(path: Path, text: str, header: tuple[str, ...]) -> np.ndarray:
+def _parse_rows(path: Path, text: str, header: tuple[str, ...]) -> tuple[np.ndarray, list[int]]:
+    """The data rows [n x columns] and the line number of each (blank lines skipped)."""
     lines = text.splitlines()
     if not lines or all(not ln.strip() for ln in lines):
         raise InputError(f"{path}: line 1: empty file; expected the header {','.join(header)}")
     _check_header(path, lines[0], header)
-    rows = []
-    for lineno, line in enumerate(lines[1:], start=2):
-        if not line.strip():
+    rows, row_lines = [], []
+    for lineno, cells in _csv_cells(path, 2, lines[1:]):
+        if len(cells) <= 1 and not "".join(cells).strip():
             continue
-        _check_delimiter(path, lineno, line)
-        cells = line.split(",")
+        _check_delimiter(path, lineno, lines[lineno - 1])
         if len(cells) != len(header):
             raise InputError(
                 f"{path}: line {lineno}: {len(cells)} values, expected {len(header)} "
@@ -186,7 +194,7 @@ def _parse_rows(path: Path, text: str, header: tuple[str, ...]) -> np.ndarray:
             )
         row = []
         for name, cell in zip(header, cells, strict=True):
-            text_value = cell.strip().strip('"').strip()
+            text_value = _cell(cell)
             if _NON_FINITE.fullmatch(text_value):
                 value = math.nan
             elif _NUMBER.fullmatch(text_value):
@@ -201,14 +209,10 @@ def _parse_rows(path: Path, text: str, header: tuple[str, ...]) -> np.ndarray:
                 )
             row.append(value)
         rows.append(row)
+        row_lines.append(lineno)
     if not rows:
         raise InputError(f"{path}: line 2: no data rows after the header; expected one row a pose")
-    return np.array(rows, dtype=float)
-
-
-def _row_lines(text: str) -> list[int]:
-    """Physical line numbers of the data rows (blank lines skipped)."""
-    return [k for k, ln in enumerate(text.splitlines(), start=1) if k > 1 and ln.strip()]
+    return np.array(rows, dtype=float), row_lines
 
 
 def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int]) -> None:
@@ -226,8 +230,7 @@ def read_ballbar_csv(path) -> BallbarMeasurements:
     """Read and validate a ball-bar measurement CSV (header ``d1_mm,d2_mm,d3_mm,length_mm``)."""
     path = Path(path)
     text = _read_text(path)
-    data = _parse_rows(path, text, BALLBAR_HEADER)
-    lines = _row_lines(text)
+    data, lines = _parse_rows(path, text, BALLBAR_HEADER)
     length = data[:, 3]
     for j, value in enumerate(length):
         if value <= 0:
@@ -253,8 +256,7 @@ def read_position_csv(path) -> PositionMeasurements:
     """Read and validate a position measurement CSV (header ``d1_mm,...,x_mm,y_mm,z_mm``)."""
     path = Path(path)
     text = _read_text(path)
-    data = _parse_rows(path, text, POSITION_HEADER)
-    lines = _row_lines(text)
+    data, lines = _parse_rows(path, text, POSITION_HEADER)
     _check_strokes(path, data[:, :3], lines)
     d, p = data[:, :3], data[:, 3:]
     span_d, span_p = float(np.ptp(d, axis=0).max()), float(np.ptp(p, axis=0).max())
