@@ -23,7 +23,7 @@ from cpm_model.machine import (
 from cpm_model.nominal import NominalModel
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
-from tests.conftest import random_plane, random_reduced
+from tests.helpers import random_plane, random_reduced
 
 R_MM = 150.0
 NOMINAL = NominalModel(nominal_params())

@@ -28,7 +28,7 @@ from cpm_model.nominal import NominalModel
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
-from tests.conftest import random_plane, random_readings
+from tests.helpers import random_plane, random_readings
 
 NOMINAL = NominalModel(nominal_params())
 TRUTH_PARAMS = ReducedParams(

@@ -21,7 +21,7 @@ from cpm_model.param_files import save_params
 from cpm_model.params import PlaneParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
-from tests.conftest import random_plane, random_readings, random_reduced
+from tests.helpers import random_plane, random_readings, random_reduced
 
 TOL_MM = 1e-9
 READINGS = 20

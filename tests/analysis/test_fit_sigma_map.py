@@ -11,7 +11,7 @@ from calibration.simulate import ballbar_lengths_mm, simulate_ballbar
 from cpm_model.machine import BALL_CENTER_MM, D0_MM
 from cpm_model.params import ReducedParams
 from cpm_model.reduced import ReducedModel
-from tests.conftest import random_readings
+from tests.helpers import random_readings
 
 TILTED = ReducedParams(
     gamma_rad=np.radians([0.3, 0.2, 0.5]),

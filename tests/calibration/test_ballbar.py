@@ -18,8 +18,7 @@ from cpm_model.errors import ConvergenceError, InputError
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, PAPER_BETA_DEG, PAPER_DQ_MM
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.reduction import reduce_plane
-from tests.calibration.conftest import eta_of, paper_bar_lengths, tilted_truth
-from tests.conftest import random_plane
+from tests.helpers import eta_of, paper_bar_lengths, random_plane, tilted_truth
 
 
 def _eta_fit(fit) -> np.ndarray:

@@ -19,7 +19,7 @@ from calibration.simulate import simulate_ballbar
 from cpm_model.errors import InputError
 from cpm_model.machine import BALL_CENTER_MM, D0_MM
 from cpm_model.params import ReducedParams
-from tests.calibration.conftest import tilted_truth
+from tests.helpers import tilted_truth
 
 REL_TOL = 1e-9
 """Agreement required of the batch path with IPOPT (+ its polish), per variable,

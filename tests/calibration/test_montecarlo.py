@@ -7,7 +7,7 @@ import numpy as np
 from calibration.ballbar import fit_ballbar
 from calibration.montecarlo import monte_carlo_ballbar
 from calibration.simulate import simulate_ballbar
-from tests.calibration.conftest import tilted_truth
+from tests.helpers import tilted_truth
 
 # The relative standard error of a sample standard deviation is ≈ √((κ − 1)/(4N)) for
 # kurtosis κ; the refitted parameters are near-Gaussian (κ ≈ 3), so at N = 1000 it is

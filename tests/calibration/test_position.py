@@ -12,7 +12,7 @@ from calibration.simulate import simulate_position
 from cpm_model.errors import InputError
 from cpm_model.machine import D0_MM, STROKES_MM
 from cpm_model.params import PlaneParams
-from tests.conftest import random_plane, random_readings
+from tests.helpers import random_plane, random_readings
 
 
 def _exact(truth: PlaneParams, d_mm) -> PositionMeasurements:

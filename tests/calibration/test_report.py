@@ -13,8 +13,7 @@ from calibration.position import fit_position
 from calibration.report import ballbar_report, format_summary, position_report
 from calibration.simulate import simulate_ballbar, simulate_position
 from cpm_model.param_files import params_to_dict
-from tests.calibration.conftest import paper_bar_lengths, tilted_truth
-from tests.conftest import random_plane
+from tests.helpers import paper_bar_lengths, random_plane, tilted_truth
 
 
 def _json_round_trip(report: dict) -> dict:

@@ -9,8 +9,7 @@ from calibration.simulate import ballbar_pattern, simulate_ballbar, simulate_pos
 from cpm_model.errors import InputError
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, STROKES_MM, default_truth
 from cpm_model.params import PlaneParams
-from tests.calibration.conftest import eta_of, paper_bar_lengths
-from tests.conftest import random_plane
+from tests.helpers import eta_of, paper_bar_lengths, random_plane
 
 
 def test_default_pattern_is_the_papers_campaign():

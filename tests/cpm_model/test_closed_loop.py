@@ -23,7 +23,7 @@ from cpm_model.machine import STROKES_MM, default_designs, nominal_geometry
 from cpm_model.plane import PlaneModel
 from cpm_model.units import m_to_mm
 from cpm_model.urdf_gen import CLOSURE_PAIRS, generate_mjcf, write_robot_files
-from tests.conftest import random_readings
+from tests.helpers import random_readings
 
 REPO = Path(__file__).resolve().parents[2]
 TOL_MM = 1e-9

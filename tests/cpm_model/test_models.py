@@ -12,7 +12,7 @@ from cpm_model.nominal import NominalModel
 from cpm_model.params import PlaneParams, ReducedParams, reduced_normals
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel, bar_length_expr
-from tests.conftest import random_plane, random_readings, random_reduced
+from tests.helpers import random_plane, random_readings, random_reduced
 
 
 def _eval(fun: ca.Function, rows: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ from cpm_model.errors import InputError
 from cpm_model.machine import D0_MM, default_truth
 from cpm_model.param_files import load_params, params_from_dict, params_to_dict, save_params
 from cpm_model.params import PlaneParams, ReducedParams
-from tests.conftest import random_plane, random_reduced
+from tests.helpers import random_plane, random_reduced
 
 
 def test_reduced_round_trip(tmp_path, rng):

@@ -8,7 +8,7 @@ import pytest
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
 from cpm_model.reduction import reduce_plane
-from tests.conftest import random_plane, random_readings
+from tests.helpers import random_plane, random_readings
 
 Q_NOMINAL = np.array([430.0, 430.0, -530.0])
 
