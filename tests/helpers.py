@@ -16,7 +16,7 @@ from cpm_model.params import PlaneParams, ReducedParams
 
 __all__ = [
     "analytic_radial_um",
-    "default_truth_circle_matrix",
+    "reduced_circle_matrix",
     "eta_of",
     "paper_bar_lengths",
     "paper_normals",
@@ -121,7 +121,7 @@ def plane_linear_parts(normals, gamma_rad) -> tuple[np.ndarray, np.ndarray]:
     return np.linalg.solve(normals, c), np.linalg.solve(c, normals)
 
 
-def default_truth_circle_matrix(beta_deg=PAPER_BETA_DEG) -> np.ndarray:
+def reduced_circle_matrix(beta_deg=PAPER_BETA_DEG) -> np.ndarray:
     """A of a reduced truth β′ = [γ1, γ2, θz, γ3, θx, θy] [deg] under the nominal
     controller (whose inverse linear part is the identity); default the paper's result."""
     g1, g2, tz, g3, tx, ty = np.radians(beta_deg)

@@ -2,8 +2,9 @@
 
 The plane and reduced models are affine, so p_act − c_act = A (p_cmd − c_cmd) with
 A = N_t⁻¹ C_t C_c⁻¹ N_c (N: rows u_i2, C = diag cos γ; truth t, controller c). A
-is built here from the parameters directly (normals written from the section 4.2
-formulas), and the radial trace R (‖A u(φ)‖ − 1) compared with the simulation.
+is built from the parameters directly (tests/helpers.py, normals written from the
+section 4.2 formulas), and the radial trace R (‖A u(φ)‖ − 1) compared with the
+simulation.
 """
 
 from __future__ import annotations
@@ -16,66 +17,32 @@ from analysis.error_sources import Backlash, CyclicError, ErrorSources, ServoLag
 from cpm_model.errors import InputError
 from cpm_model.machine import (
     BALL_CENTER_MM,
-    PAPER_BETA_DEG,
     default_truth,
     nominal_params,
 )
 from cpm_model.nominal import NominalModel
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
-from tests.helpers import random_plane, random_reduced
+from tests.helpers import (
+    analytic_radial_um,
+    plane_linear_parts,
+    random_plane,
+    random_reduced,
+    reduced_circle_matrix,
+)
 
 R_MM = 150.0
 NOMINAL = NominalModel(nominal_params())
 
 
-def _normals_from_beta_deg(beta_deg) -> np.ndarray:
-    """u_i2 rows of section 4.2 from β′ = [γ1, γ2, θz, γ3, θx, θy] [deg]."""
-    tz, tx, ty = np.radians([beta_deg[2], beta_deg[4], beta_deg[5]])
-    return np.array(
-        [
-            [1.0, 0.0, 0.0],
-            [-np.sin(tz), np.cos(tz), 0.0],
-            [np.cos(tx) * np.sin(ty), -np.sin(tx), np.cos(tx) * np.cos(ty)],
-        ]
-    )
-
-
-def _linear_part(normals, gamma_rad) -> tuple[np.ndarray, np.ndarray]:
-    """(forward linear part N⁻¹ C, inverse linear part C⁻¹ N) of a plane model."""
-    c = np.diag(np.cos(gamma_rad))
-    return np.linalg.solve(normals, c), np.linalg.solve(c, normals)
-
-
-def _unit(plane: str, phi: np.ndarray) -> np.ndarray:
-    a, b = PLANES[plane]
-    u = np.zeros(phi.shape + (3,))
-    u[:, a], u[:, b] = np.cos(phi), np.sin(phi)
-    return u
-
-
-def _analytic_radial_um(a_mat, plane, phi, radius_mm=R_MM):
-    u = _unit(plane, phi)
-    exact = radius_mm * (np.linalg.norm(u @ a_mat.T, axis=1) - 1.0) * 1000.0
-    e = a_mat - np.eye(3)
-    first = radius_mm * np.einsum("ni,ij,nj->n", u, e, u) * 1000.0
-    return exact, first
-
-
-def _default_truth_a() -> np.ndarray:
-    beta = PAPER_BETA_DEG
-    fwd, _ = _linear_part(_normals_from_beta_deg(beta), np.radians([beta[0], beta[1], beta[3]]))
-    return fwd  # the nominal controller's inverse linear part is the identity
-
-
 @pytest.mark.parametrize("plane", sorted(PLANES))
 def test_trace_equals_the_analytic_affine_trace(plane):
     test = run_circle_test(ReducedModel(default_truth()), NOMINAL, CircleSpec(plane=plane))
-    a_mat = _default_truth_a()
+    a_mat = reduced_circle_matrix()
     # |‖(I + E)u‖ − 1 − uᵀEu| ≤ ‖E‖² (1 + O(‖E‖)) for a unit u
     bound = 1.01 * R_MM * np.linalg.norm(a_mat - np.eye(3), 2) ** 2 * 1000.0
     for tr in test.traces:
-        exact, first = _analytic_radial_um(a_mat, plane, tr.angle_rad)
+        exact, first = analytic_radial_um(a_mat, plane, tr.angle_rad)
         np.testing.assert_allclose(tr.radial_um, exact, atol=1e-6)
         assert np.max(np.abs(tr.radial_um - first)) < bound
 
@@ -84,19 +51,11 @@ def test_trace_with_plane_models_on_both_sides(rng):
     truth, ctrl = random_plane(rng), random_plane(rng)
     spec = CircleSpec(plane="ZX", radius_mm=100.0, points=90)
     test = run_circle_test(PlaneModel(truth), PlaneModel(ctrl), spec, strokes_mm=None)
-    fwd_t, _ = _linear_part(truth.normals, truth.gamma_rad)
-    _, inv_c = _linear_part(ctrl.normals, ctrl.gamma_rad)
+    fwd_t, _ = plane_linear_parts(truth.normals, truth.gamma_rad)
+    _, inv_c = plane_linear_parts(ctrl.normals, ctrl.gamma_rad)
     for tr in test.traces:
-        exact, _ = _analytic_radial_um(fwd_t @ inv_c, "ZX", tr.angle_rad, 100.0)
+        exact, _ = analytic_radial_um(fwd_t @ inv_c, "ZX", tr.angle_rad, 100.0)
         np.testing.assert_allclose(tr.radial_um, exact, atol=1e-6)
-
-
-@pytest.mark.parametrize("plane, expected_um", [("XY", 148.6), ("YZ", 80.3), ("ZX", 174.7)])
-def test_design_prediction_of_the_default_truth(plane, expected_um):
-    # DESIGN.md §6 item 9 (computed independently while planning).
-    test = run_circle_test(ReducedModel(default_truth()), NOMINAL, CircleSpec(plane=plane))
-    peak = max(np.max(np.abs(tr.radial_um)) for tr in test.traces)
-    assert abs(peak - expected_um) < 0.1
 
 
 @pytest.mark.parametrize("plane", sorted(PLANES))
@@ -205,9 +164,8 @@ def test_random_reduced_truth_against_analytic(rng):
     params = random_reduced(rng, angle_deg=0.2)
     spec = CircleSpec(plane="YZ", radius_mm=120.0, points=64)
     test = run_circle_test(ReducedModel(params), NOMINAL, spec)
-    beta = np.degrees(params.beta_rad)
-    fwd, _ = _linear_part(_normals_from_beta_deg(beta), np.radians([beta[0], beta[1], beta[3]]))
-    exact, _ = _analytic_radial_um(fwd, "YZ", test.cw.angle_rad, 120.0)
+    fwd = reduced_circle_matrix(np.degrees(params.beta_rad))
+    exact, _ = analytic_radial_um(fwd, "YZ", test.cw.angle_rad, 120.0)
     np.testing.assert_allclose(test.cw.radial_um, exact, atol=1e-6)
 
 

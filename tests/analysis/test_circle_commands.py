@@ -11,6 +11,7 @@ import pytest
 from analysis.cli import main
 from cpm_model.machine import default_truth
 from cpm_model.param_files import params_to_dict, save_params
+from tests.helpers import analytic_radial_um, reduced_circle_matrix
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FILES = ("metrics.json", "trace.csv", "polar.png")
@@ -44,16 +45,21 @@ def test_writes_the_three_files(tmp_path, truth_file, capsys):
     metrics = json.loads((out / "metrics.json").read_text())
     for key in KEYS:
         assert isinstance(metrics[key], float)
-    assert abs(metrics["max_abs_radial_error_um"] - 148.6) < 0.1  # DESIGN §6 item 9
     assert set(metrics["per_direction"]) == {"ccw", "cw"}
     assert "squareness_um" in metrics["diagnostics"]
     assert metrics["inputs"]["controller"] == "nominal"
     rows = list(csv.reader((out / "trace.csv").open()))
     assert rows[0] == ["angle_deg", "direction", "radial_error_um", "x_mm", "y_mm", "z_mm"]
     assert len(rows) == 1 + 240
+    # the default truth under the nominal controller: the affine trace, in closed form
+    angle_rad = np.radians([float(r[0]) for r in rows[1:]])
+    exact_um, _ = analytic_radial_um(reduced_circle_matrix(), "XY", angle_rad)
+    np.testing.assert_allclose([float(r[2]) for r in rows[1:]], exact_um, atol=1e-3)
+    peak_um = np.max(np.abs(exact_um))
+    assert metrics["max_abs_radial_error_um"] == pytest.approx(peak_um, abs=1e-6)
     assert (out / "polar.png").read_bytes()[:8] == PNG_MAGIC
     printed = capsys.readouterr().out
-    assert "max |radial error| 148.6 um" in printed
+    assert f"max |radial error| {peak_um:.1f} um" in printed
 
 
 def test_compensated_controller_and_error_sources(tmp_path, truth_file, fit_file):

@@ -14,28 +14,16 @@ from analysis.circle_metrics import (
     trace_metrics,
 )
 from analysis.error_sources import Backlash, ErrorSources, ServoLag
-from cpm_model.machine import D0_MM, PAPER_BETA_DEG, default_truth, nominal_params
+from cpm_model.machine import D0_MM, default_truth, nominal_params
 from cpm_model.nominal import NominalModel
 from cpm_model.params import PlaneParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
+from tests.helpers import reduced_circle_matrix
 
 R_MM = 150.0
 NOMINAL = NominalModel(nominal_params())
 TRUTH = ReducedModel(default_truth())
-
-
-def _default_truth_a() -> np.ndarray:
-    """Linear part of truth ∘ nominal IK: N⁻¹ diag(cos γ), N from section 4.2."""
-    g1, g2, tz, g3, tx, ty = np.radians(PAPER_BETA_DEG)
-    normals = np.array(
-        [
-            [1.0, 0.0, 0.0],
-            [-np.sin(tz), np.cos(tz), 0.0],
-            [np.cos(tx) * np.sin(ty), -np.sin(tx), np.cos(tx) * np.cos(ty)],
-        ]
-    )
-    return np.linalg.solve(normals, np.diag(np.cos([g1, g2, g3])))
 
 
 def _squareness_plane(alpha_rad: float) -> PlaneModel:
@@ -54,7 +42,7 @@ def test_metrics_of_the_affine_trace(plane):
     phi = 2 * np.pi * np.arange(n) / n
     u = np.zeros((n, 3))
     u[:, a], u[:, b] = np.cos(phi), np.sin(phi)
-    a_mat = _default_truth_a()
+    a_mat = reduced_circle_matrix()
     exact = R_MM * (np.linalg.norm(u @ a_mat.T, axis=1) - 1.0) * 1000.0
     # The trace is even under φ → φ + π, so the LS centre is the pivot and G is its range.
     assert metrics.max_abs_radial_error_um == pytest.approx(np.max(np.abs(exact)), abs=1e-6)
