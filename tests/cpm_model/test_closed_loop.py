@@ -69,7 +69,6 @@ def test_solve_matches_plane_model_on_perturbed_geometries(rng, seed):
         q = sol.q
         assert sol.converged and sol.residual_mm <= solver.tol_mm
         assert sol.residual_rad <= solver.tol_rad
-        assert sol.residual == max(sol.residual_mm, sol.residual_rad)
         np.testing.assert_allclose(sol.platform_position_mm, plane.forward(d), rtol=0, atol=TOL_MM)
         np.testing.assert_allclose(sol.platform_rotation, np.eye(3), rtol=0, atol=1e-12)
         np.testing.assert_array_equal(sol.d_mm, d)

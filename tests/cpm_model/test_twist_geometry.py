@@ -1,4 +1,5 @@
-"""Twist geometry and robot descriptions: zero twist = today's files, axes tilted as stated."""
+"""Twist geometry and robot descriptions: zero twist closes on the plane model, axes tilted
+as stated."""
 
 from __future__ import annotations
 
@@ -8,8 +9,12 @@ import pinocchio as pin
 import pytest
 
 from cpm_model.chain import UrdfChain
+from cpm_model.closed_loop import ClosedLoopSolver
 from cpm_model.errors import InputError
-from cpm_model.machine import nominal_geometry
+from cpm_model.geometry import assemble, perturb_design
+from cpm_model.machine import STROKES_MM, default_designs, nominal_geometry
+from cpm_model.plane import PlaneModel
+from cpm_model.robot_files import parse_closed_loop_model
 from cpm_model.twist_closure import log6_small_expr
 from cpm_model.twist_geometry import TwistGeometry, twist_from_deg
 from cpm_model.twist_urdf import (
@@ -19,7 +24,7 @@ from cpm_model.twist_urdf import (
     generate_twist_mjcf,
     generate_twist_urdf,
 )
-from cpm_model.urdf_gen import generate_mjcf, generate_urdf
+from cpm_model.urdf_gen import generate_loop_yaml, generate_urdf
 
 
 @pytest.fixture(scope="module")
@@ -27,14 +32,28 @@ def geometry():
     return nominal_geometry()
 
 
-def test_zero_twist_reproduces_todays_descriptions(geometry):
+@pytest.mark.parametrize("seed", [None, 4])
+def test_zero_twist_descriptions_close_on_the_plane_model(seed):
+    """Without twist the descriptions are the rigid chain: the closed-loop platform
+    position equals the plane model of the same geometry (exact for parallel axes)."""
+    rng = np.random.default_rng(seed)
+    geometry = (
+        nominal_geometry()
+        if seed is None
+        else assemble([perturb_design(d, rng) for d in default_designs()])
+    )
     zero = TwistGeometry(geometry, np.zeros((3, 2)))
-    assert generate_twist_urdf(zero) == generate_urdf(geometry)
-    assert generate_twist_mjcf(zero) == generate_mjcf(geometry)
     for i in range(3):
-        axes = zero.joint_axes(i)
-        for axis in axes:
+        for axis in zero.joint_axes(i):
             assert np.array_equal(axis, geometry.limbs[i].revolute_axis)
+    loop = parse_closed_loop_model(generate_twist_urdf(zero), generate_loop_yaml(geometry))
+    solvers = (ClosedLoopSolver(loop), ClosedLoopSolver.from_mjcf(generate_twist_mjcf(zero)))
+    plane = PlaneModel(geometry.plane_params())
+    readings = rng.uniform(0.0, 1.0, (8, 3)) * np.array(STROKES_MM)
+    for solver in solvers:
+        for d in readings:
+            p_mm = solver.solve(d).platform_position_mm
+            np.testing.assert_allclose(p_mm, plane.forward(d), rtol=0, atol=1e-9)
 
 
 def test_twist_angles_between_adjacent_axes(geometry):
