@@ -15,12 +15,13 @@ import yaml
 import yourdfpy
 from lxml import etree
 
+from cpm_model.closed_loop import ClosedLoopSolver
 from cpm_model.errors import InputError
 from cpm_model.geometry import assemble, perturb_design
 from cpm_model.machine import STROKES_MM, default_designs, nominal_geometry
+from cpm_model.robot_files import parse_closed_loop_model
 from cpm_model.units import mm_to_m
 from cpm_model.urdf_gen import (
-    CLOSURE_PAIRS,
     MOTOR_JOINTS,
     generate_loop_yaml,
     generate_mjcf,
@@ -105,15 +106,35 @@ def test_urdf_numbers_are_the_geometry_exactly():
         assert float(link.find("inertial/mass").get("value")) > 0
 
 
-def test_loop_yaml_content():
-    doc = yaml.safe_load(generate_loop_yaml(nominal_geometry()))
-    assert doc == {
-        "closed_loop": [["closedloop2_A", "closedloop2_B"], ["closedloop3_A", "closedloop3_B"]],
-        "type": ["6d", "6d"],
-        "name_mot": ["limb1_P", "limb2_P", "limb3_P"],
-    }
-    assert tuple(map(tuple, doc["closed_loop"])) == CLOSURE_PAIRS
-    assert tuple(doc["name_mot"]) == MOTOR_JOINTS
+@pytest.mark.parametrize("seed", [None, 13])
+def test_loop_yaml_names_the_motors_and_frames_that_pinocchio_closes(seed):
+    g = nominal_geometry() if seed is None else _perturbed(seed)
+    urdf, loop_yaml = generate_urdf(g), generate_loop_yaml(g)
+    doc = yaml.safe_load(loop_yaml)
+    root = etree.fromstring(urdf.encode())
+    prismatic = [j.get("name") for j in root.findall("joint") if j.get("type") == "prismatic"]
+    assert sorted(doc["name_mot"]) == sorted(prismatic) and len(prismatic) == 3
+    pairs = doc["closed_loop"]
+    assert doc["type"] == ["6d"] * len(pairs)  # 3D closures would leave the platform free
+    solver = ClosedLoopSolver(parse_closed_loop_model(urdf, loop_yaml))
+    model = solver.model
+    assert all(model.existFrame(name) for pair in pairs for name in pair)
+    assert 6 * len(pairs) >= model.nq - len(prismatic)  # enough equations for the passive joints
+    data = model.createData()
+
+    def gaps(q):
+        pin.framesForwardKinematics(model, data, q)
+        out = []
+        for a, b in pairs:
+            rel = data.oMf[model.getFrameId(a)].actInv(data.oMf[model.getFrameId(b)])
+            out.append((np.abs(rel.translation).max(), np.abs(rel.rotation - np.eye(3)).max()))
+        return np.array(out)
+
+    rng = np.random.default_rng(0)
+    assert np.all(gaps(rng.uniform(-0.2, 0.2, model.nq)).max(axis=1) > 1e-4)  # a real loop
+    for d in rng.uniform(0.0, 1.0, (10, 3)) * np.array(STROKES_MM):
+        closed = gaps(solver.solve(d).q)
+        assert closed[:, 0].max() < 1e-12 and closed[:, 1].max() < 1e-12  # m, rad
 
 
 @pytest.mark.parametrize("seed", [None, 11])
