@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from cpm_model.errors import InputError
@@ -94,15 +95,17 @@ def test_reduced_casadi_matches_numpy(seed):
     assert np.max(np.abs(lengths - model.bar_length(d, q))) <= 1e-12
 
 
-def test_reduced_normals_are_the_papers():
-    tx, ty, tz = 0.01, -0.02, 0.03
-    u = reduced_normals((tx, ty, tz))
-    np.testing.assert_array_equal(u[0], [1, 0, 0])
-    np.testing.assert_allclose(u[1], [-np.sin(tz), np.cos(tz), 0])
-    np.testing.assert_allclose(
-        u[2], [np.cos(tx) * np.sin(ty), -np.sin(tx), np.cos(tx) * np.cos(ty)]
-    )
-    np.testing.assert_allclose(np.linalg.norm(u, axis=1), 1.0, atol=1e-15)
+def test_reduced_normals_are_the_reduced_frame_axes_rotated(rng):
+    """u12 = X′; u22 = Y′ turned by θz about Z′ (in the X′Y′ plane); u32 = Z′ turned by
+    θx about X′, then by θy about Y′ (rotations from Pinocchio's exp3)."""
+    ex, ey, ez = np.eye(3)
+    for theta in rng.uniform(-0.05, 0.05, (10, 3)):
+        tx, ty, tz = theta
+        u = reduced_normals(theta)
+        np.testing.assert_array_equal(u[0], ex)
+        np.testing.assert_allclose(u[1], pin.exp3(tz * ez) @ ey, rtol=0, atol=1e-15)
+        u3 = pin.exp3(ty * ey) @ pin.exp3(tx * ex) @ ez
+        np.testing.assert_allclose(u[2], u3, rtol=0, atol=1e-15)
 
 
 def test_beta_order_is_eq14():
