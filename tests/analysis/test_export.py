@@ -97,8 +97,9 @@ def test_reduced_limb1_parallel_to_nominal_uses_the_fallback_tilt(rng):
 
 def test_library_input_errors(tmp_path, rng):
     params = random_plane(rng)
-    with pytest.raises(InputError, match="format"):
+    with pytest.raises(InputError, match="format") as info:
         export_paths(tmp_path / "x.urdf", "sdf")
+    assert all(repr(fmt) in str(info.value) for fmt in EXPORT_FORMATS)  # names the choices
     with pytest.raises(InputError, match=r"\.urdf"):
         export_paths(tmp_path / "x.xml", "urdf")
     with pytest.raises(InputError, match="does not exist"):
@@ -181,10 +182,6 @@ def test_cli_unknown_format_and_bad_paths(tmp_path, fit_file, capsys):
     assert main([*base, "--format", "mjcf", "--out", str(tmp_path / "nope" / "x.xml")]) == 2
     _one_error_line(capsys, "does not exist")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fit.json"]
-
-
-def test_formats():
-    assert EXPORT_FORMATS == ("mjcf", "urdf")
 
 
 def test_a_chain_that_cannot_reach_the_stroke_corners_is_refused():

@@ -11,8 +11,8 @@ from tests.helpers import tilted_truth
 
 # The relative standard error of a sample standard deviation is ≈ √((κ − 1)/(4N)) for
 # kurtosis κ; the refitted parameters are near-Gaussian (κ ≈ 3), so at N = 1000 it is
-# ≈ 2.2 % and the 10 % tolerance is ≈ 4.5 standard errors. N = 1000 takes ~0.3 s here
-# (batched Gauss–Newton), so the test uses the full N of the requirement.
+# ≈ 2.2 % and the 10 % tolerance is ≈ 4.5 standard errors. N = 1000 takes ~0.3 s
+# (batched Gauss–Newton), so the test can afford it.
 N = 1000
 TOL = 0.10
 
@@ -37,8 +37,14 @@ def test_sigma_agrees_with_monte_carlo_away_from_the_bound():
     np.testing.assert_allclose(mc.std_bounded, mc.std_free, rtol=0.02)
 
 
-def test_progress_is_reported_per_chunk():
+def test_progress_rises_to_the_total_and_leaves_the_result_unchanged():
     fit = fit_ballbar(simulate_ballbar(seed=0))
     calls = []
-    monte_carlo_ballbar(fit, 600, seed=0, progress=lambda done, total: calls.append((done, total)))
-    assert calls == [(250, 600), (500, 600), (600, 600)]
+    watched = monte_carlo_ballbar(fit, 600, seed=0, progress=lambda d, t: calls.append((d, t)))
+    done = [d for d, _ in calls]
+    assert calls and all(total == 600 for _, total in calls)
+    assert done == sorted(set(done)) and done[0] > 0 and done[-1] == 600
+    plain = monte_carlo_ballbar(fit, 600, seed=0)
+    assert watched.n_runs == plain.n_runs == 600
+    np.testing.assert_array_equal(watched.std_free, plain.std_free)
+    np.testing.assert_array_equal(watched.std_bounded, plain.std_bounded)
