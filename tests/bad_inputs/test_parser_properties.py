@@ -10,9 +10,10 @@ import json
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
+from random import Random
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, find, given, settings
 from hypothesis import strategies as st
 
 from calibration.measurements import (
@@ -30,7 +31,8 @@ from calibration.measurements import (
 )
 from cpm_model.errors import InputError
 from cpm_model.machine import STROKES_MM
-from cpm_model.param_files import load_params, params_from_dict
+from cpm_model.param_files import load_params, params_from_dict, params_to_dict
+from cpm_model.params import PlaneParams, ReducedParams
 
 SETTINGS = settings(
     max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
@@ -41,6 +43,7 @@ reading = st.tuples(
 )
 length = st.floats(MIN_LENGTH_MM, MAX_LENGTH_MM, allow_nan=False)
 point = st.tuples(*(st.floats(-2000.0, 2000.0, allow_nan=False) for _ in range(3)))
+small_error = st.tuples(*(st.floats(-0.5, 0.5, allow_nan=False) for _ in range(3)))
 
 
 @contextmanager
@@ -64,19 +67,20 @@ def test_ballbar_csv_round_trip_is_exact(rows):
 
 
 @SETTINGS
-@given(rows=st.lists(st.tuples(reading, point), min_size=1, max_size=30))
-def test_position_csv_round_trip_is_exact(rows):
+@given(
+    rows=st.lists(st.tuples(reading, small_error), min_size=1, max_size=30),
+    origin=point,
+)
+def test_position_csv_round_trip_is_exact(rows, origin):
+    """Measured positions p = d + origin + error (|error| ≤ 0.5 mm per axis): each
+    coordinate spans its reading's span ± 1 mm, so the unit checks (metres: span < 1 %
+    of the readings' span; micrometres: > 100x) never apply and the file must read back."""
     d = np.array([r[0] for r in rows])
-    p = np.array([r[1] for r in rows])
-    p[:, 0] += d[:, 0] * 10  # keeps the positions from looking like metres or µm
+    p = d + np.array(origin) + np.array([r[1] for r in rows])
     meas = PositionMeasurements(d_mm=d, p_mm=p)
-    try:
-        with _scratch() as tmp:
-            path = write_position_csv(meas, tmp / "pos.csv")
-            back = read_position_csv(path)
-    except InputError as exc:  # the unit heuristics may refuse an odd random campaign
-        assert "look like" in str(exc)
-        return
+    with _scratch() as tmp:
+        path = write_position_csv(meas, tmp / "pos.csv")
+        back = read_position_csv(path)
     np.testing.assert_array_equal(back.d_mm, meas.d_mm)
     np.testing.assert_array_equal(back.p_mm, meas.p_mm)
 
@@ -117,12 +121,17 @@ cells = st.one_of(
     st.text(alphabet=st.characters(blacklist_categories=("Cs",)), max_size=6),
     st.sampled_from(["", "1e999", "-0", "0x1", "1_0", '"1"', "nan", "٣", "1,5"]),
 )
+csv_rows = st.lists(cells, max_size=7).map(",".join) | st.tuples(reading, length).map(
+    lambda r: ",".join(repr(v) for v in (*r[0], r[1]))
+)
+"""Rows of random cells, or valid ball-bar rows (so some files parse)."""
+csv_bodies = st.lists(csv_rows, max_size=6)
 
 
 @settings(max_examples=150, deadline=None)
 @given(
     header=st.sampled_from([",".join(BALLBAR_HEADER), ",".join(POSITION_HEADER), "", "x,y"]),
-    body=st.lists(st.lists(cells, max_size=7).map(",".join), max_size=6),
+    body=csv_bodies,
     sep=st.sampled_from(["\n", "\r\n", "\r"]),
 )
 def test_garbage_csv_text_raises_only_input_error(header, body, sep):
@@ -162,7 +171,27 @@ json_values = st.recursive(
     ),
     max_leaves=20,
 )
-models = st.fixed_dictionaries(
+
+
+def _near_axis_limb(axis: int):
+    """A plane limb whose normal is within ~0.1 rad of base axis `axis`, scaled to
+    unit length or left slightly off it (then the object is invalid)."""
+    tilt = st.tuples(*(st.floats(-0.1, 0.1) for _ in range(3)))
+    unit = st.booleans()
+
+    def build(t, scaled, gamma_deg, n_mm):
+        u = np.eye(3)[axis] + np.array(t)
+        u = u / np.linalg.norm(u) if scaled else u
+        return {"u": [float(x) for x in u], "gamma_deg": gamma_deg, "n_mm": n_mm}
+
+    return st.builds(build, tilt, unit, st.floats(-10, 10) | json_values, st.floats(-10, 10))
+
+
+three_angles = st.lists(st.floats(-5.0, 5.0), min_size=3, max_size=3)
+angle_lists = three_angles | st.lists(st.floats(-5.0, 5.0), min_size=2, max_size=4)
+"""Small numbers, mostly three of them (valid), or two or four."""
+near_valid_limbs = st.tuples(*(_near_axis_limb(i) for i in range(3))).map(list)
+mixed_models = st.fixed_dictionaries(
     {"model": st.sampled_from(["reduced", "plane"])},
     optional={
         "gamma_deg": json_values,
@@ -178,15 +207,35 @@ models = st.fixed_dictionaries(
         ),
     },
 )
+"""Either model with any mix of both models' keys: mostly wrong keys or values."""
+reduced_models = st.fixed_dictionaries(
+    {
+        "model": st.just("reduced"),
+        "gamma_deg": angle_lists | json_values,
+        "theta_deg": angle_lists | st.lists(st.floats(-90, 90), max_size=4),
+    },
+    optional={"dq_mm": angle_lists, "dl_mm": st.floats(-1.0, 1.0) | json_values},
+)
+"""Reduced-model objects with the right keys and near-valid values."""
+plane_models = st.fixed_dictionaries(
+    {"model": st.just("plane"), "limbs": near_valid_limbs},
+    optional={"d0_mm": angle_lists | json_values},
+)
+"""Plane-model objects with the right keys and near-valid limbs."""
+models = st.one_of(mixed_models, reduced_models, plane_models)
 
 
 @settings(max_examples=300, deadline=None)
 @given(obj=st.one_of(json_values, models))
 def test_random_parameter_objects_raise_only_input_error(obj):
+    """Anything else is refused with one line; what is accepted saves and reloads as itself."""
     try:
-        params_from_dict(obj, source="random.json")
+        params = params_from_dict(obj, source="random.json")
     except InputError as exc:
         assert str(exc).startswith("random.json") and "\n" not in str(exc)
+    else:
+        saved = params_to_dict(params)
+        assert params_to_dict(params_from_dict(json.loads(json.dumps(saved)))) == saved
 
 
 @settings(max_examples=100, deadline=None)
@@ -198,7 +247,51 @@ def test_random_json_text_raises_only_input_error(text):
         _only_input_error(load_params, path)
 
 
-def test_the_strategies_reach_valid_files():
-    """Sanity: a valid reduced object passes (so the garbage tests are not vacuous)."""
-    obj = {"model": "reduced", "gamma_deg": [0, 0, 0], "theta_deg": [0, 0, 0]}
-    assert params_from_dict(json.loads(json.dumps(obj))) is not None
+def _accepted(reader, text: str) -> bool:
+    with _scratch() as tmp:
+        path = tmp / "f"
+        path.write_text(text, encoding="utf-8", errors="surrogatepass")
+        try:
+            reader(path)
+        except InputError:
+            return False
+    return True
+
+
+def read_ballbar_csv_text(header: str, rows):
+    with _scratch() as tmp:
+        path = tmp / "f.csv"
+        path.write_text("\n".join([header, *rows]), encoding="utf-8")
+        return read_ballbar_csv(path)
+
+
+def _loads(obj) -> bool:
+    try:
+        params_from_dict(obj, source="random.json")
+    except InputError:
+        return False
+    return True
+
+
+FIND = settings(max_examples=500, database=None, phases=[Phase.generate])  # no shrinking
+
+
+def test_the_garbage_strategies_also_reach_valid_inputs():
+    """The "only InputError" properties above are not vacuous: the same strategies also
+    produce inputs that parse (hypothesis.find searches them for one of each kind)."""
+    for kind, cls in (("reduced", ReducedParams), ("plane", PlaneParams)):
+        obj = find(
+            models,
+            lambda o, k=kind: o["model"] == k and _loads(o),
+            settings=FIND,
+            random=Random(0),
+        )
+        assert isinstance(params_from_dict(obj), cls)
+    header = ",".join(BALLBAR_HEADER)
+    rows = find(
+        csv_bodies,
+        lambda b: _accepted(read_ballbar_csv, "\n".join([header, *b])),
+        settings=FIND,
+        random=Random(0),
+    )
+    assert len(read_ballbar_csv_text(header, rows).length_mm) == len(rows) >= 1
