@@ -27,12 +27,23 @@ from cpm_model.twist_compliant import CompliantTwistModel
 from cpm_model.twist_geometry import TwistGeometry
 
 TAU_RAD = np.radians(0.05 * np.array([0.6, -1.0, 0.8, 0.4, -0.6, 1.0]))
-LINEAR_TOL_UM = 0.3  # first-order G τ vs the compliant model at ≤ 0.05° (measured ≤ 0.19)
+NOISE_SIGMA_UM = 0.5 / np.sqrt(3.0)  # QC10: uniform in ±0.5 µm
 
 
 @pytest.fixture(scope="module")
 def truth():
     return default_twist_truth()
+
+
+@pytest.fixture(scope="module")
+def few_poses_mm():
+    return ballbar_pattern().d_mm[::5]
+
+
+@pytest.fixture(scope="module")
+def response(truth, few_poses_mm):
+    """G at the default bending stiffness on a few poses (12 compliant models)."""
+    return twist_response(truth.geometry, few_poses_mm)
 
 
 @pytest.fixture(scope="module")
@@ -68,20 +79,28 @@ def test_zero_twist_equals_standard_model_exactly(truth):
     assert np.array_equal(jac[:, :9], np.array(j0))
 
 
-def test_linear_twist_term_matches_compliant_model(truth):
-    d = ballbar_pattern().d_mm[::5]
-    response = twist_response(truth.geometry, d)
-    model = CompliantTwistModel(TwistGeometry(truth.geometry, TAU_RAD.reshape(3, 2)))
-    p = np.array([model.solve(di).platform_position_mm for di in d])
-    p0 = PlaneModel(truth.geometry.plane_params()).forward(d)
-    err_um = np.abs(p - p0 - response.displacement_mm(TAU_RAD)).max() * 1e3
-    assert err_um < LINEAR_TOL_UM
-    assert np.abs(p - p0).max() * 1e3 > 50.0  # the twist signal itself is large
+def test_linear_twist_term_matches_compliant_model(truth, response, few_poses_mm):
+    """G τ is the first-order term of the compliant model: it equals the odd part
+    ½(p(τ) − p(−τ)) up to third-order terms (≲ |τ|² relative), and what it leaves
+    (the even, second-order part) is below the ball-bar noise σ."""
+
+    def positions(tau_rad):
+        model = CompliantTwistModel(TwistGeometry(truth.geometry, tau_rad.reshape(3, 2)))
+        return np.array([model.solve(di).platform_position_mm for di in few_poses_mm])
+
+    p_plus, p_minus = positions(TAU_RAD), positions(-TAU_RAD)
+    p0 = PlaneModel(truth.geometry.plane_params()).forward(few_poses_mm)
+    linear = response.displacement_mm(TAU_RAD)
+    signal_mm = np.abs(linear).max()
+    assert signal_mm * 1e3 > 50.0  # the twist signal itself is large
+    odd_error_mm = np.abs(0.5 * (p_plus - p_minus) - linear).max()
+    assert odd_error_mm < 10.0 * np.abs(TAU_RAD).max() ** 2 * signal_mm
+    assert np.abs(p_plus - p0 - linear).max() * 1e3 < NOISE_SIGMA_UM
 
 
-def test_geometry_independent_of_uniform_stiffness_but_not_of_ratio(truth):
-    d = ballbar_pattern().d_mm[:2]
-    g1 = twist_response(truth.geometry, d, 5e4).g_mm_per_rad
+def test_geometry_independent_of_uniform_stiffness_but_not_of_ratio(truth, response):
+    d = response.d_mm[:2]
+    g1 = response.g_mm_per_rad[:2]  # at the default 5e4 N·m/rad
     g10 = twist_response(truth.geometry, d, 5e5).g_mm_per_rad
     g_ratio = twist_response(truth.geometry, d, ratio_stiffness_Nm_per_rad(5e4)).g_mm_per_rad
     assert np.abs(g10 - g1).max() < 1e-6 * np.abs(g1).max()
@@ -100,9 +119,8 @@ def test_recovery_within_4_sigma(campaign):
 
 def test_fit_reduces_residual_to_noise_level(campaign):
     _, fit, _ = campaign
-    sigma_um = 0.5 / np.sqrt(3.0)
     assert fit.standard_rms_um > 5.0  # the 9-parameter model cannot absorb the twists
-    assert fit.rms_um < 1.15 * sigma_um
+    assert fit.rms_um < 1.15 * NOISE_SIGMA_UM
 
 
 def test_combinations_are_orthonormal_and_ordered(campaign):

@@ -1,4 +1,8 @@
-"""`cpm twist-study`: files, JSON contract, bad input."""
+"""`cpm twist-study`: files, JSON contract, bad input.
+
+The end-to-end study (several minutes on two cores) is marked `slow`: CI runs it with
+`pytest -m slow`; the default run deselects it.
+"""
 
 from __future__ import annotations
 
@@ -16,6 +20,7 @@ def study_dir(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_files_and_contract(study_dir):
     names = {p.name for p in study_dir.iterdir()}
     assert {"twist.json", "twist.md", "twist_sweep.png", "twist_map.png"} <= names
@@ -35,9 +40,22 @@ def test_files_and_contract(study_dir):
     assert "Conclusions" in (study_dir / "twist.md").read_text()
 
 
-def test_refuses_existing_without_force(study_dir, capsys):
+@pytest.mark.slow
+def test_refuses_its_own_output_without_force(study_dir, capsys):
+    before = {p.name: p.read_bytes() for p in study_dir.iterdir()}
     assert main(["twist-study", "--quick", "--out", str(study_dir)]) == 2
     assert "exists" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in study_dir.iterdir()} == before
+
+
+@pytest.mark.parametrize("name", ["twist.json", "twist.md"])
+def test_refuses_an_existing_output_before_the_study(tmp_path, capsys, name):
+    (tmp_path / name).write_text("keep\n")
+    assert main(["twist-study", "--quick", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "exists" in err and name in err
+    assert [p.name for p in tmp_path.iterdir()] == [name]
+    assert (tmp_path / name).read_text() == "keep\n"
 
 
 @pytest.mark.parametrize(
