@@ -1,4 +1,4 @@
-"""The bad-input corpus through the `cpm` CLI (issue 7).
+"""The bad-input corpus through the `cpm` CLI.
 
 Every case: the exit code, one line on stderr that names the file (when there is
 one) and the problem, nothing on stdout, and nothing written: the folder the

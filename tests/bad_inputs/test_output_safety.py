@@ -1,4 +1,4 @@
-"""Data safety of every command that writes (issue 7).
+"""Data safety of every command that writes.
 
 Inputs are never overwritten (even with --force, also through a link); existing
 outputs need --force; an output that cannot be written (permission, disk full,

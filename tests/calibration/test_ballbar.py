@@ -68,7 +68,8 @@ def test_gamma_is_a_zero_gradient_saddle_in_gamma_but_not_in_s():
 
 
 def test_start_at_gamma_zero_does_not_end_at_the_saddle():
-    """DESIGN §6 item 7: true γ = (0.3, −0.2, 0.5)°, nominal start γ = 0."""
+    """γ = 0 is a zero-gradient saddle of the cost (cos γ is even): from the nominal start
+    γ = 0 the fit must still leave it. True γ = (0.3, −0.2, 0.5)°."""
     truth = ReducedParams(
         np.radians([0.3, -0.2, 0.5]), np.radians([-0.061, 0.133, 0.113]), D0_MM, dq_mm=[1, -1, 1]
     )
