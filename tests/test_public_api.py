@@ -10,6 +10,7 @@ constants carry an attribute docstring in the module that defines them.
 from __future__ import annotations
 
 import ast
+import functools
 import importlib
 import pkgutil
 from pathlib import Path
@@ -47,7 +48,12 @@ def _definitions(module) -> dict[str, tuple[str, bool]]:
     """Top-level names the module's source binds → (kind, documented): kind "def"
     (function or class, documented by its own docstring) or "value" (an assignment,
     documented by a string statement right after it)."""
-    tree = ast.parse(Path(module.__file__).read_text(encoding="utf-8"))
+    return _source_definitions(module.__file__)
+
+
+@functools.cache
+def _source_definitions(path: str) -> dict[str, tuple[str, bool]]:
+    tree = ast.parse(Path(path).read_text(encoding="utf-8"))
     out: dict[str, tuple[str, bool]] = {}
     body = tree.body
     for k, node in enumerate(body):

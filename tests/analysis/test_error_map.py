@@ -28,7 +28,7 @@ from cpm_model.nominal import NominalModel
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
-from tests.helpers import random_plane, random_readings
+from tests.helpers import paper_bar_lengths, random_plane, random_readings
 
 NOMINAL = NominalModel(nominal_params())
 TRUTH_PARAMS = ReducedParams(
@@ -166,8 +166,8 @@ def _ballbar_poses() -> np.ndarray:
 
 
 def _bar_lengths(eta9, d) -> np.ndarray:
-    model = _reduced_from_eta(np.append(eta9, 0.0))  # δl fixed at 0 as in the paper
-    return model.bar_length(d, BALL_CENTER_MM)
+    """Eq. 15 in numpy (δl fixed at 0 as in the paper) [mm]."""
+    return paper_bar_lengths(eta9, d, BALL_CENTER_MM, D0_MM)
 
 
 def _bar_jacobian(eta9, d) -> np.ndarray:
