@@ -12,8 +12,7 @@ from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import BALL_CENTER_MM, D0_MM
 from cpm_model.params import ReducedParams
 from cpm_model.reduced import ReducedModel
-from tests.conftest import random_readings
-from tests.helpers import eta_position_covariance_mm2
+from tests.helpers import eta_position_covariance_mm2, random_readings
 
 TILTED = ReducedParams(
     gamma_rad=np.radians([0.3, 0.2, 0.5]),

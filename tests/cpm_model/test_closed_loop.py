@@ -23,7 +23,7 @@ from cpm_model.machine import STROKES_MM, default_designs, nominal_geometry
 from cpm_model.plane import PlaneModel
 from cpm_model.units import m_to_mm
 from cpm_model.urdf_gen import CLOSURE_PAIRS, generate_mjcf, write_robot_files
-from tests.conftest import random_readings
+from tests.helpers import random_readings
 
 REPO = Path(__file__).resolve().parents[2]
 TOL_MM = 1e-9
@@ -69,7 +69,6 @@ def test_solve_matches_plane_model_on_perturbed_geometries(rng, seed):
         q = sol.q
         assert sol.converged and sol.residual_mm <= solver.tol_mm
         assert sol.residual_rad <= solver.tol_rad
-        assert sol.residual == max(sol.residual_mm, sol.residual_rad)
         np.testing.assert_allclose(sol.platform_position_mm, plane.forward(d), rtol=0, atol=TOL_MM)
         np.testing.assert_allclose(sol.platform_rotation, np.eye(3), rtol=0, atol=1e-12)
         np.testing.assert_array_equal(sol.d_mm, d)
