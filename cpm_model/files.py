@@ -1,69 +1,249 @@
-"""Safe output files: atomic writes that never clobber without permission.
+"""Safe input and output files.
 
-Every output goes to a temporary file in its destination folder and is renamed
-into place, so a failed run leaves no partial file; existing outputs are refused
-unless `force`; permissions follow the umask.
+Inputs: only regular files are read (a FIFO, a device or a directory is refused
+before it is opened, so nothing blocks), and at most `MAX_INPUT_BYTES`.
+
+Outputs: every output goes to a temporary file in its destination folder and is
+then published under its final name, so a failed run leaves no partial file;
+permissions follow the umask. Without `force` the publishing step itself refuses
+to replace anything (`renameat2(RENAME_NOREPLACE)`, else a hard link of the
+temporary file), so of several runs racing for one new output exactly one wins
+and the others get InputError. With `force` an existing output (or a symbolic
+link at its path) is replaced by `os.replace`. An input is never an output,
+with or without `force`.
+
+Guarantees of a multi-file write (`write_files`): without `force`, all files are
+published or none (files this call published are removed again if a later one
+fails). With `force`, replaced files are kept as hard-linked backups until every
+file is published and are put back on failure; only on a file system without
+hard links can a failure part-way leave some files replaced.
+
+Every failure is an InputError whose one-line message names the path; a symbolic
+link loop anywhere in a path is reported as such, never as a traceback.
 """
 
 from __future__ import annotations
 
+import ctypes
+import errno
 import os
+import secrets
+import stat
 import tempfile
 from pathlib import Path
 
 from .errors import InputError
 
 __all__ = [
+    "MAX_INPUT_BYTES",
     "atomic_write_text",
     "check_not_inputs",
     "check_output_path",
+    "check_outputs_writable",
+    "read_input_bytes",
     "read_input_text",
+    "shorten",
     "write_files",
 ]
 
+MAX_INPUT_BYTES = 256 * 2**20
+"""Largest input file read, bytes (256 MiB: a ball-bar CSV of 10^6 poses is ~40 MB)."""
 
-def check_output_path(path, force: bool = False) -> Path:
-    """Refuse a directory, a missing parent folder, or an existing file unless `force`."""
-    path = Path(path)
-    if path.is_dir():
-        raise InputError(f"{path}: is a directory, expected a file path to write")
-    if not path.parent.is_dir():
-        if path.parent.exists():
-            raise InputError(f"{path}: {path.parent} is a file, expected an output folder")
-        raise InputError(f"{path}: folder {path.parent} does not exist")
-    if path.exists() and not path.is_file():
-        raise InputError(f"{path}: exists and is not a regular file; expected a file path")
-    if path.exists() and not force:
-        raise InputError(f"{path}: exists; pass --force to overwrite it")
+_MIB = 2**20
+
+
+def shorten(text: object, limit: int = 80) -> str:
+    """`text` (str() of it) on one line, cut to about `limit` characters.
+
+    Whitespace runs become one space; a longer text keeps its head and ends with
+    "..." and its full length, e.g. "1234...(1000000 characters)", for echoing
+    user values in error messages.
+    """
+    one_line = " ".join(str(text).split())
+    if len(one_line) <= limit:
+        return one_line
+    tail = f"... ({len(one_line)} characters)"
+    return one_line[: max(limit - len(tail), 8)] + tail
+
+
+def _reason(exc: OSError) -> str:
+    if exc.errno == errno.ELOOP:
+        return "symbolic link loop"
+    return exc.strerror or exc.__class__.__name__
+
+
+_KINDS = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+def _kind(mode: int) -> str:
+    for test, name in _KINDS:
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+# ------------------------------------------------------------------ outputs
+def _dangling(path: str) -> str:
+    """Why the symbolic link `path` cannot be followed: a loop or a missing target."""
+    try:
+        os.stat(path)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            return "is a symbolic link loop"
+        try:
+            target = os.readlink(path)
+        except OSError:
+            target = "?"
+        return f"is a dangling symbolic link to {shorten(target)}"
+    return ""
+
+
+def _check_folder(path: str, folder: str, make_dirs: bool) -> None:
+    """Refuse an output folder that is a file, a link loop, or missing (unless `make_dirs`)."""
+    try:
+        st = os.stat(folder)
+    except FileNotFoundError:
+        if not make_dirs:
+            raise InputError(f"{path}: folder {folder} does not exist") from None
+        parent = os.path.dirname(folder.rstrip(os.sep)) or "."
+        if parent == folder:
+            raise InputError(f"{path}: folder {folder} does not exist") from None
+        _check_folder(path, parent, make_dirs)
+        return
+    except NotADirectoryError:
+        raise InputError(f"{path}: a part of {folder} is a file, expected folders") from None
+    except OSError as exc:
+        raise InputError(f"{path}: folder {folder}: {_reason(exc)}") from None
+    if not stat.S_ISDIR(st.st_mode):
+        raise InputError(f"{path}: {folder} is a file, expected an output folder")
+
+
+def check_output_path(path, force: bool = False, make_dirs: bool = False) -> Path:
+    """Refuse an output path that cannot or may not be written; returns it as a Path.
+
+    Refused: a path ending in "/" (it names a folder), a directory, anything but a
+    regular file or a symbolic link at the path (devices, FIFOs: even with
+    `force`), a missing folder (unless `make_dirs`: it will be created) or a file
+    where a folder should be; without `force` also an existing file and a
+    symbolic link (dangling, a loop or not).
+    """
+    text = os.fspath(path)
+    if text.endswith(os.sep) or (os.altsep and text.endswith(os.altsep)):
+        raise InputError(
+            f"{text}: ends with '{os.sep}', so it names a folder; expected a file path"
+        )
+    path = Path(text)
+    try:
+        lst = os.lstat(path)
+    except FileNotFoundError:
+        lst = None
+    except NotADirectoryError:
+        _check_folder(text, os.path.dirname(text) or ".", make_dirs)
+        raise InputError(f"{path}: a part of its folder is a file, expected folders") from None
+    except OSError as exc:  # e.g. a loop among the folders
+        raise InputError(f"{path}: cannot use this path ({_reason(exc)})") from None
+    if lst is not None and stat.S_ISLNK(lst.st_mode):
+        broken = _dangling(text)
+        if broken and not force:
+            raise InputError(f"{path}: {broken}; pass --force to replace the link")
+        if not broken:
+            target = os.stat(path)
+            if stat.S_ISDIR(target.st_mode):
+                raise InputError(f"{path}: is a directory, expected a file path to write")
+            if not stat.S_ISREG(target.st_mode):
+                raise InputError(
+                    f"{path}: exists and is not a regular file ({_kind(target.st_mode)}); "
+                    "expected a file path"
+                )
+            if not force:
+                raise InputError(f"{path}: exists; pass --force to overwrite it")
+    elif lst is not None:
+        if stat.S_ISDIR(lst.st_mode):
+            raise InputError(f"{path}: is a directory, expected a file path to write")
+        if not stat.S_ISREG(lst.st_mode):
+            raise InputError(
+                f"{path}: exists and is not a regular file ({_kind(lst.st_mode)}); "
+                "expected a file path"
+            )
+        if not force:
+            raise InputError(f"{path}: exists; pass --force to overwrite it")
+    _check_folder(str(path), str(path.parent), make_dirs)
     return path
 
 
-def _same_file(a: Path, b: Path) -> bool:
+def _identity(path) -> tuple:
+    """(device, inode) of the file `path` names (links followed), else its real path."""
     try:
-        if a.exists() and b.exists():
-            return os.path.samefile(a, b)
-        return a.resolve() == b.resolve()
-    except OSError:
-        return False
+        st = os.stat(path)
+        return ("inode", st.st_dev, st.st_ino)
+    except (OSError, ValueError):
+        pass
+    try:
+        return ("path", os.path.realpath(os.path.abspath(path)))
+    except (OSError, ValueError, RuntimeError):
+        return ("path", os.path.abspath(path))
 
 
 def check_not_inputs(outputs, inputs) -> None:
     """Refuse an output path that is one of the input files (even with --force).
 
     outputs, inputs: iterables of paths (None entries are skipped). Symbolic and
-    hard links to an input count as the input.
+    hard links to an input count as the input; symbolic link loops are compared
+    by path and never raise anything but InputError.
     """
-    ins = [Path(p) for p in inputs if p is not None]
+    ins = [(Path(p), _identity(p)) for p in inputs if p is not None]
     for out in outputs:
         if out is None:
             continue
-        out = Path(out)
-        for inp in ins:
-            if _same_file(out, inp):
+        ident = _identity(out)
+        for inp, inp_ident in ins:
+            if ident == inp_ident:
                 raise InputError(
                     f"{out}: is the input file {inp}; choose another output path "
                     "(inputs are never overwritten, even with --force)"
                 )
+
+
+def _probe_folder(path: str, make_dirs: bool) -> None:
+    """Create and remove a temporary file in the folder `path` will be written to."""
+    folder = os.path.dirname(os.path.abspath(path))
+    while make_dirs and not os.path.isdir(folder):
+        folder = os.path.dirname(folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".cpm-write-check.", suffix=".tmp", dir=folder)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot write in folder {folder} ({_reason(exc)})") from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
+def check_outputs_writable(paths, force: bool = False, inputs=(), make_dirs: bool = False):
+    """Pre-flight check of every output a command will write, before any work.
+
+    paths: every output file (derived ones included: reports, figures); None
+    entries are skipped. Each must pass `check_output_path(path, force,
+    make_dirs)`, none may be one of `inputs` (`check_not_inputs`), and a file must
+    be creatable in each folder (in the nearest existing one when `make_dirs`):
+    a read-only or full-quota folder is found here, not after the computation.
+    Returns the paths as Path objects. A file system that fills up later is
+    still reported when writing.
+    """
+    paths = [p for p in paths if p is not None]
+    out = [check_output_path(p, force, make_dirs) for p in paths]
+    check_not_inputs(paths, inputs)
+    seen: set[str] = set()
+    for p in paths:
+        folder = os.path.dirname(os.path.abspath(p))
+        if folder not in seen:
+            seen.add(folder)
+            _probe_folder(os.fspath(p), make_dirs)
+    return out
 
 
 def _file_mode() -> int:
@@ -90,26 +270,77 @@ def _stage(path: Path, text: str | bytes, mode: int) -> str:
     return tmp
 
 
-def _missing_dirs(directory: Path) -> list[Path]:
-    """The folders mkdir(parents=True) would create, deepest first."""
-    missing = []
-    while not directory.exists():
-        missing.append(directory)
-        if directory.parent == directory:
-            break
-        directory = directory.parent
-    return missing
+_AT_FDCWD = -100
+_RENAME_NOREPLACE = 1
+
+
+def _renameat2_function():
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (AttributeError, OSError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+_RENAMEAT2 = _renameat2_function()
+_NO_FLAG = (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.ENOTSUP)
+_NO_LINKS = (errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EMLINK)
+
+
+def _rename_noreplace(tmp: str, path: Path) -> None:
+    """Move `tmp` to `path`; FileExistsError if anything exists at `path`, atomically.
+
+    renameat2(RENAME_NOREPLACE) where the kernel and the file system have it, else
+    a hard link (fails if the name exists) and removal of `tmp`; on a file system
+    without hard links, an exclusive-create placeholder claims the name first.
+    """
+    if _RENAMEAT2 is not None:
+        src, dst = os.fsencode(tmp), os.fsencode(path)
+        if _RENAMEAT2(_AT_FDCWD, src, _AT_FDCWD, dst, _RENAME_NOREPLACE) == 0:
+            return
+        err = ctypes.get_errno()
+        if err not in _NO_FLAG:
+            raise OSError(err, os.strerror(err), str(path))
+    try:
+        os.link(tmp, path)
+    except OSError as exc:
+        if exc.errno not in _NO_LINKS:
+            raise
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        os.close(fd)
+        try:
+            os.replace(tmp, path)
+        except BaseException:
+            os.unlink(path)
+            raise
+        return
+    os.unlink(tmp)
+
+
+def _publish(tmp: str, path: Path, force: bool) -> None:
+    """Give the staged file `tmp` its final name: replace only when `force`."""
+    if force:
+        os.replace(tmp, path)
+        return
+    try:
+        _rename_noreplace(tmp, path)
+    except FileExistsError:
+        raise InputError(
+            f"{path}: exists (written meanwhile by another program); pass --force to overwrite it"
+        ) from None
 
 
 def atomic_write_text(path, text: str | bytes, force: bool = False) -> Path:
-    """Write `text` (str or bytes) to `path` via a temporary file and a rename."""
+    """Write `text` (str or bytes) to `path` via a temporary file; no-clobber unless `force`."""
     path = check_output_path(path, force)
     try:
         tmp = _stage(path, text, _file_mode())
     except OSError as exc:
         raise InputError(f"{path}: cannot write ({_reason(exc)})") from None
     try:
-        os.replace(tmp, path)
+        _publish(tmp, path, force)
     except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
         if isinstance(exc, OSError):
@@ -118,33 +349,83 @@ def atomic_write_text(path, text: str | bytes, force: bool = False) -> Path:
     return path
 
 
-def _reason(exc: OSError) -> str:
-    return exc.strerror or exc.__class__.__name__
+def _missing_dirs(directory: Path) -> list[Path]:
+    """The folders mkdir(parents=True) would create, deepest first."""
+    missing = []
+    while not directory.exists() and not directory.is_symlink():
+        missing.append(directory)
+        if directory.parent == directory:
+            break
+        directory = directory.parent
+    return missing
+
+
+def _backup(path: Path) -> str | None:
+    """A hard link to the existing file `path` (None if there is none or links fail)."""
+    if not path.is_file() or path.is_symlink():
+        return None
+    name = path.with_name(f".{path.name}.{secrets.token_hex(6)}.bak")
+    try:
+        os.link(path, name)
+    except OSError:
+        return None
+    return str(name)
+
+
+def _same_inode(path: Path, ident: tuple[int, int]) -> bool:
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return False
+    return (st.st_dev, st.st_ino) == ident
 
 
 def write_files(directory, texts: dict[str, str | bytes], force: bool = False) -> list[Path]:
     """Write {file name: text or bytes} into `directory` (created if missing), all or nothing.
 
-    Existing files are refused unless `force`, before anything is written; all
-    files are staged as temporary files, then renamed; on failure the staged
-    files and any folders this call created are removed.
+    Every path is checked (`check_output_path`) before anything is written; all
+    files are staged as temporary files, then published (no-clobber unless
+    `force`, see the module docstring for what is guaranteed); on failure the
+    staged files, the files this call published and any folders it created are
+    removed, and files replaced under `force` are restored.
     """
     directory = Path(directory)
-    if directory.exists() and not directory.is_dir():
+    try:
+        dir_st = os.stat(directory)
+    except FileNotFoundError:
+        dir_st = None
+    except OSError as exc:
+        raise InputError(f"{directory}: cannot use this output folder ({_reason(exc)})") from None
+    if dir_st is None and os.path.islink(directory):
+        raise InputError(f"{directory}: {_dangling(str(directory))}; expected an output folder")
+    if dir_st is not None and not stat.S_ISDIR(dir_st.st_mode):
         raise InputError(f"{directory}: exists and is not a folder (expected an output folder)")
-    if directory.is_dir():
-        for name in texts:
-            check_output_path(directory / name, force=force)
+    for name in texts:
+        check_output_path(directory / name, force=force, make_dirs=True)
     created = _missing_dirs(directory)
     mode = _file_mode()
     staged: list[tuple[str, Path]] = []
+    published: list[tuple[Path, tuple[int, int], str | None]] = []
     try:
         directory.mkdir(parents=True, exist_ok=True)
         for name, text in texts.items():
             staged.append((_stage(directory / name, text, mode), directory / name))
         for tmp, path in staged:
-            os.replace(tmp, path)
+            st = os.lstat(tmp)
+            backup = _backup(path) if force else None
+            try:
+                _publish(tmp, path, force)
+            except BaseException:
+                if backup is not None:
+                    os.unlink(backup)
+                raise
+            published.append((path, (st.st_dev, st.st_ino), backup))
     except BaseException as exc:
+        for path, ident, backup in reversed(published):
+            if backup is not None:
+                os.replace(backup, path)
+            elif _same_inode(path, ident):
+                path.unlink(missing_ok=True)
         for tmp, _ in staged:
             Path(tmp).unlink(missing_ok=True)
         for folder in created:
@@ -152,29 +433,90 @@ def write_files(directory, texts: dict[str, str | bytes], force: bool = False) -
                 folder.rmdir()
             except OSError:
                 break
+        if isinstance(exc, InputError):
+            raise
         if isinstance(exc, OSError):
             raise InputError(f"{directory}: cannot write output files ({_reason(exc)})") from None
         raise
+    for _, _, backup in published:
+        if backup is not None:
+            Path(backup).unlink(missing_ok=True)
     return [path for _, path in staged]
 
 
-def read_input_text(path, expected: str) -> str:
+# ------------------------------------------------------------------ inputs
+def read_input_bytes(
+    path, expected: str, limit: int = MAX_INPUT_BYTES, error: type[InputError] = InputError
+) -> bytes:
+    """The bytes of the regular file `path`, at most `limit` bytes.
+
+    Refused with `error` (one line naming the path) before anything is opened: a
+    missing file, a dangling link or a link loop, a directory, a FIFO, a device
+    or a socket, a file larger than `limit`. The file is opened non-blocking and
+    checked again through its descriptor, so a swap for a FIFO cannot block.
+    `expected` names what the file should be, e.g. "a UTF-8 CSV text file".
+    """
+    text = os.fspath(path)
+    try:
+        st = os.stat(text)
+    except FileNotFoundError:
+        if os.path.islink(text):
+            raise error(f"{text}: file not found ({_dangling(text)[5:]})") from None
+        raise error(f"{text}: file not found") from None
+    except OSError as exc:
+        raise error(f"{text}: cannot read ({_reason(exc)})") from None
+    except ValueError:  # an embedded NUL in the name
+        raise error(f"{shorten(repr(text))}: not a usable file name") from None
+    _check_input_stat(text, st, expected, limit, error)
+    try:
+        fd = os.open(text, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise error(f"{text}: cannot read ({_reason(exc)})") from None
+    try:
+        _check_input_stat(text, os.fstat(fd), expected, limit, error)
+        os.set_blocking(fd, True)
+        chunks = []
+        size = 0
+        while size <= limit:
+            chunk = os.read(fd, min(limit + 1 - size, 16 * _MIB))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+    except OSError as exc:
+        raise error(f"{text}: cannot read ({_reason(exc)})") from None
+    finally:
+        os.close(fd)
+    if size > limit:
+        raise error(_too_large(text, limit))
+    return b"".join(chunks)
+
+
+def _too_large(path: str, limit: int) -> str:
+    return (
+        f"{path}: larger than the {limit / _MIB:g} MiB limit for input files "
+        "(split the campaign into smaller files)"
+    )
+
+
+def _check_input_stat(path: str, st, expected: str, limit: int, error) -> None:
+    if stat.S_ISDIR(st.st_mode):
+        raise error(f"{path}: is a directory, expected {expected}")
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{path}: is {_kind(st.st_mode)}, not a regular file; expected {expected}")
+    if st.st_size > limit:
+        raise error(_too_large(path, limit))
+
+
+def read_input_text(path, expected: str, limit: int = MAX_INPUT_BYTES) -> str:
     """The UTF-8 text of an input file (a BOM is accepted).
 
-    InputError, one line naming the file (and line), for a directory, a missing or
-    unreadable file, NUL bytes or non-UTF-8 bytes; `expected` names what the file
-    should be, e.g. "a UTF-8 CSV text file".
+    InputError, one line naming the file (and line), for everything
+    `read_input_bytes` refuses, NUL bytes or non-UTF-8 bytes; `expected` names
+    what the file should be, e.g. "a UTF-8 CSV text file".
     """
+    raw = read_input_bytes(path, expected, limit)
     path = Path(path)
-    if path.is_dir():
-        raise InputError(f"{path}: is a directory, expected {expected}")
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{path}: file not found") from None
-    except OSError as exc:
-        reason = exc.strerror or exc.__class__.__name__
-        raise InputError(f"{path}: cannot read ({reason})") from None
     if b"\x00" in raw:
         line = raw[: raw.index(b"\x00")].count(b"\n") + 1
         raise InputError(f"{path}: line {line}: binary data (NUL bytes), expected {expected}")

@@ -189,7 +189,7 @@ def test_ctrl_c_while_writing_exits_130_and_leaves_nothing(work, capsys, monkeyp
     def interrupted(*args):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(files.os, "replace", interrupted)
+    monkeypatch.setattr(files, "_publish", interrupted)
     for argv, _ in (_writers(work)[3], _writers(work)[4]):
         assert_bad(argv, capsys, work, ["interrupted"], code=130)
 
