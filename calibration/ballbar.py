@@ -1,5 +1,10 @@
 """Ball-bar calibration (eq. 15–17): min_η Σ_j h_j(η)², solved with IPOPT.
 
+Campaigns of more than ``SYMBOLIC_MAX_POSES`` poses are solved by the vectorised
+bounded Gauss–Newton of :mod:`calibration.ballbar_lsq` instead (``solver="auto"``):
+its cost is linear in the poses (10^6 poses in seconds), IPOPT's per-pose symbolic
+problem is not; both end on the same KKT point.
+
 The fit variables are x = [s1, s2, θz, s3, θx, θy, δq (3) (, δl)] with
 s_i = 1 − cos γ_i ≥ 0 (see :mod:`calibration.ballbar_problem`): the nominal start
 γ = 0 is a zero-gradient saddle of the cost in γ (cos γ is even), but not in s,
@@ -26,11 +31,18 @@ from cpm_model.machine import BALL_CENTER_MM, D0_MM
 from cpm_model.params import ReducedParams
 
 from ._gauss_newton import gauss_newton
-from .ballbar_problem import GAMMA_SLOTS, build_ballbar_problem, pack_parameters
+from .ballbar_problem import (
+    GAMMA_SLOTS,
+    SYMBOLIC_MAX_POSES,
+    build_ballbar_problem,
+    pack_parameters,
+)
 from .measurements import BallbarMeasurements
 
 __all__ = [
     "BallbarFit",
+    "GAUSS_NEWTON_STATUS",
+    "SOLVERS",
     "fit_ballbar",
     "gamma_from_s",
     "params_from_fit_vector",
@@ -38,6 +50,12 @@ __all__ = [
 ]
 
 _SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+GAUSS_NEWTON_STATUS = "Gauss_Newton_Converged"
+"""``BallbarFit.status`` of a fit solved by the vectorised Gauss–Newton."""
+
+SOLVERS = ("auto", "ipopt", "gauss-newton")
+"""``fit_ballbar`` solvers: auto is IPOPT up to SYMBOLIC_MAX_POSES poses, else Gauss–Newton."""
 
 
 def gamma_from_s(s) -> np.ndarray:
@@ -72,6 +90,8 @@ class BallbarFit:
     status, iterations: IPOPT's return status and iteration count; polish_steps: the
     bounded Gauss–Newton steps that polish IPOPT's interior-point answer (exact on an
     active bound s_i = 0); solve_time_s: wall time of IPOPT + polish [s].
+    solver: "ipopt", or "gauss-newton" (then status is GAUSS_NEWTON_STATUS, iterations
+    the Gauss–Newton steps and polish_steps 0).
     """
 
     params: ReducedParams
@@ -88,6 +108,7 @@ class BallbarFit:
     iterations: int
     polish_steps: int
     solve_time_s: float
+    solver: str = "ipopt"
 
     @property
     def n_poses(self) -> int:
@@ -159,14 +180,18 @@ def fit_ballbar(
     d0_mm=D0_MM,
     fit_length_offset: bool = False,
     x0=None,
+    solver: str = "auto",
 ) -> BallbarFit:
     """Identify η = [β′, δq (, δl)] from a ball-bar campaign (eq. 17).
 
     center_mm: nominal fixed-ball centre q̄ (reduced frame) [mm]; d0_mm: d̄0 [mm];
-    x0: start in fit units (default: the nominal machine, x = 0).
-    Raises InputError for too few poses, ConvergenceError if IPOPT fails or the
+    x0: start in fit units (default: the nominal machine, x = 0); solver: one of
+    SOLVERS (module docstring).
+    Raises InputError for too few poses, ConvergenceError if the solver fails or the
     solution sits on a sanity bound (|θ| = 40°, γ = 60°: the data do not fit).
     """
+    if solver not in SOLVERS:
+        raise InputError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
     _check_inputs(meas, 10 if fit_length_offset else 9)
     problem = build_ballbar_problem(meas.n_poses, bool(fit_length_offset))
     centre = frozen_vector(center_mm, 3, "center_mm")
@@ -177,6 +202,8 @@ def fit_ballbar(
         if x0 is None
         else frozen_vector(x0, problem.n_params, "x0") / scale
     )
+    if solver == "gauss-newton" or (solver == "auto" and meas.n_poses > SYMBOLIC_MAX_POSES):
+        return _fit_gauss_newton(problem, meas, centre, d0, z0 * scale)
     z, status, iterations, seconds = solve_ipopt(problem, meas, centre, d0, z0)
     _check_sanity_bounds(problem, z)
     # IPOPT's barrier leaves a weakly active bound s_i ≥ 0 at s_i ~ tol / multiplier
@@ -220,4 +247,33 @@ def fit_ballbar(
         iterations=iterations,
         polish_steps=steps,
         solve_time_s=seconds,
+    )
+
+
+def _fit_gauss_newton(problem, meas: BallbarMeasurements, centre, d0, x0) -> BallbarFit:
+    """fit_ballbar by the vectorised bounded Gauss–Newton (calibration.ballbar_lsq)."""
+    from .ballbar_lsq import solve_lsq
+
+    result = solve_lsq(meas.d_mm, meas.length_mm, centre, d0, x0, bounded=True)
+    _check_sanity_bounds(problem, result.x / problem.scale)
+    x = result.x
+    at_zero = result.active[list(GAMMA_SLOTS)]
+    for arr in (x, result.residuals_mm, result.jacobian, at_zero):
+        arr.setflags(write=False)
+    return BallbarFit(
+        params=params_from_fit_vector(x, d0),
+        x=x,
+        names=problem.names,
+        residuals_mm=result.residuals_mm,
+        jacobian=result.jacobian,
+        gamma_at_zero=at_zero,
+        center_mm=centre,
+        d0_mm=d0,
+        measurements=meas,
+        fit_length_offset=problem.fit_length_offset,
+        status=GAUSS_NEWTON_STATUS,
+        iterations=result.steps,
+        polish_steps=0,
+        solve_time_s=result.seconds,
+        solver="gauss-newton",
     )

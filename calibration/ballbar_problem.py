@@ -16,7 +16,8 @@ reduced-frame intersection of the planes u_i2ᵀ p = (d_i + d̄0_i) cos γ_i
 
 Everything CasADi is cached per problem shape (number of poses m, whether δl is
 fitted): the measurements d [3 x m], l [m], q̄ [3] and d̄0 [3] are *parameters*,
-so one IPOPT instance serves every dataset of that shape.
+so one IPOPT instance serves every dataset of that shape. The IPOPT instance (its
+exact Hessian costs ~30 ms a pose to build) is built on its first call.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ __all__ = [
     "FIT_NAMES",
     "GAMMA_SLOTS",
     "IPOPT_OPTIONS",
+    "SYMBOLIC_MAX_POSES",
     "X_SCALE",
     "ballbar_nlp",
     "build_ballbar_problem",
@@ -48,6 +50,11 @@ FIT_NAMES = ("s1", "s2", "theta_z", "s3", "theta_x", "theta_y", "dq_x", "dq_y", 
 
 GAMMA_SLOTS = (0, 1, 3)
 """Indices of s1, s2, s3 in the fit vector."""
+
+SYMBOLIC_MAX_POSES = 100
+"""Largest campaign whose residual, Jacobian and IPOPT problem are expanded per pose
+(building them costs ~40 ms a pose); larger campaigns are evaluated and fitted by
+the vectorised ``calibration.ballbar_lsq`` (cost linear in the poses, ~1 µs a pose)."""
 
 X_SCALE = np.array([1e-5, 1e-5, 1e-3, 1e-5, 1e-3, 1e-3, 1.0, 1.0, 1.0, 1.0])
 """Typical magnitudes of the fit variables: IPOPT works on z = x / X_SCALE (s = 1e-5 is
@@ -97,14 +104,17 @@ class BallbarProblem:
     residual: (x[p], d_mm[3 x m], length_mm[m], center_mm[3], d0_mm[3]) → h_mm[m];
     jacobian: same inputs → (h_mm[m], J[m x p]) with J = ∂h/∂x in fit units;
     solver: IPOPT on z = x / X_SCALE, cost ½ Σ (h [µm])², parameters
-            ``pack_parameters(d, l, q̄, d̄0)``, bounds 0 ≤ s_i ≤ 1 − cos 60°, |θ| ≤ 40°.
+            ``pack_parameters(d, l, q̄, d̄0)``, bounds 0 ≤ s_i ≤ 1 − cos 60°, |θ| ≤ 40°
+            (built on its first call).
+    All three are built on first use; numeric residual and jacobian calls for more
+    than SYMBOLIC_MAX_POSES poses go to the vectorised ``calibration.ballbar_lsq``.
     """
 
     n_poses: int
     fit_length_offset: bool
-    residual: ca.Function
-    jacobian: ca.Function
-    solver: ca.Function
+    residual: ca.Function | _LazyFunction
+    jacobian: ca.Function | _LazyFunction
+    solver: ca.Function | _LazyIpopt
     lbz: np.ndarray
     ubz: np.ndarray
 
@@ -176,8 +186,69 @@ def build_ballbar_problem(n_poses: int, fit_length_offset: bool = False) -> Ball
     return _cached_problem(int(n_poses), bool(fit_length_offset))
 
 
+class _LazyIpopt:
+    """The IPOPT solver of one shape, built on first use (its symbolic Hessian takes
+    ~30 ms a pose to build, and most users of a problem only need its Jacobian)."""
+
+    def __init__(self, m: int, fit_length_offset: bool) -> None:
+        self._shape = (m, fit_length_offset)
+
+    def __call__(self, *args, **kwargs):
+        return _ipopt_solver(*self._shape)(*args, **kwargs)
+
+    def stats(self) -> dict:
+        """IPOPT's statistics of the last solve."""
+        return _ipopt_solver(*self._shape).stats()
+
+
 @lru_cache(maxsize=16)
-def _cached_problem(m: int, fit_length_offset: bool) -> BallbarProblem:
+def _ipopt_solver(m: int, fit_length_offset: bool) -> ca.Function:
+    return ca.nlpsol("ballbar_ipopt", "ipopt", ballbar_nlp(m, fit_length_offset), IPOPT_OPTIONS)
+
+
+def _numeric(value) -> bool:
+    return not isinstance(value, (ca.SX, ca.MX))
+
+
+class _LazyFunction:
+    """``residual`` or ``jacobian`` of one shape: the casadi.Function is built on first
+    use (~10 ms a pose); numeric calls for more than SYMBOLIC_MAX_POSES poses are
+    evaluated by ``calibration.ballbar_lsq`` instead (equal to ~1e-13 mm; numpy
+    arrays [m x 1] and [m x p] instead of DM), so that a large campaign never builds
+    per-pose expressions. Other attributes (``map``,
+    ``n_in``, …) are the Function's."""
+
+    def __init__(self, m: int, fit_length_offset: bool, jacobian: bool) -> None:
+        self._shape = (m, fit_length_offset)
+        self._jacobian = jacobian
+
+    def function(self) -> ca.Function:
+        """The casadi.Function itself (built once per shape)."""
+        return _sx_functions(*self._shape)[1 if self._jacobian else 0]
+
+    def __call__(self, *args):
+        if self._shape[0] > SYMBOLIC_MAX_POSES and len(args) == 5 and all(map(_numeric, args)):
+            from . import ballbar_lsq
+
+            x, d, length, centre, d0 = (np.asarray(a, dtype=float) for a in args)
+            if self._jacobian:
+                h, J = ballbar_lsq.ballbar_residuals_jacobian(
+                    x.ravel(), d.T, length.ravel(), centre, d0
+                )
+                return h[:, None], J
+            return ballbar_lsq.ballbar_residuals(x.ravel(), d.T, length.ravel(), centre, d0)[
+                :, None
+            ]
+        return self.function()(*args)
+
+    def __getattr__(self, name: str):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self.function(), name)
+
+
+@lru_cache(maxsize=16)
+def _sx_functions(m: int, fit_length_offset: bool) -> tuple[ca.Function, ca.Function]:
     nx = 10 if fit_length_offset else 9
     x = ca.SX.sym("x", nx)
     d = ca.SX.sym("d_mm", 3, m)
@@ -189,9 +260,15 @@ def _cached_problem(m: int, fit_length_offset: bool) -> BallbarProblem:
     names = ["x", "d_mm", "length_mm", "center_mm", "d0_mm"]
     residual = ca.Function("ballbar_residual", inputs, [h], names, ["h_mm"])
     jacobian = ca.Function("ballbar_jacobian", inputs, [h, ca.jacobian(h, x)], names, ["h_mm", "J"])
+    return residual, jacobian
 
-    solver = ca.nlpsol("ballbar_ipopt", "ipopt", ballbar_nlp(m, fit_length_offset), IPOPT_OPTIONS)
 
+@lru_cache(maxsize=16)
+def _cached_problem(m: int, fit_length_offset: bool) -> BallbarProblem:
+    nx = 10 if fit_length_offset else 9
+    fl = bool(fit_length_offset)
+    residual = _LazyFunction(m, fl, jacobian=False)
+    jacobian = _LazyFunction(m, fl, jacobian=True)
     lbx = np.array([0, 0, -_THETA_MAX_RAD, 0, -_THETA_MAX_RAD, -_THETA_MAX_RAD, -np.inf, -np.inf])
     ubx = np.array([_S_MAX, _S_MAX, _THETA_MAX_RAD, _S_MAX, _THETA_MAX_RAD, _THETA_MAX_RAD])
     lbx = np.concatenate([lbx, np.full(nx - lbx.size, -np.inf)])
@@ -199,10 +276,10 @@ def _cached_problem(m: int, fit_length_offset: bool) -> BallbarProblem:
     scale = X_SCALE[:nx]
     return BallbarProblem(
         n_poses=m,
-        fit_length_offset=bool(fit_length_offset),
+        fit_length_offset=fl,
         residual=residual,
         jacobian=jacobian,
-        solver=solver,
+        solver=_LazyIpopt(m, fl),
         lbz=lbx / scale,
         ubz=ubx / scale,
     )

@@ -59,6 +59,9 @@ _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
 _NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
 
+_PLAIN_BLOCK = 1 << 16
+"""Rows converted at a time by the plain-file fast path of ``_parse_rows``."""
+
 
 def _readings(value, name: str) -> np.ndarray:
     arr = np.array(value, dtype=float)
@@ -173,6 +176,9 @@ def _parse_rows(path: Path, text: str, header: tuple[str, ...]) -> np.ndarray:
     if not lines or all(not ln.strip() for ln in lines):
         raise InputError(f"{path}: line 1: empty file; expected the header {','.join(header)}")
     _check_header(path, lines[0], header)
+    plain = _plain_rows(lines, len(header))
+    if plain is not None:
+        return plain
     rows = []
     for lineno, line in enumerate(lines[1:], start=2):
         if not line.strip():
@@ -206,15 +212,45 @@ def _parse_rows(path: Path, text: str, header: tuple[str, ...]) -> np.ndarray:
     return np.array(rows, dtype=float)
 
 
+def _plain_rows(lines: list[str], n_columns: int) -> np.ndarray | None:
+    """The data of a file whose rows are all plain "number,number,…" (as the writer
+    prints them; blank lines allowed), converted by float() like ``_parse_rows`` but
+    in blocks; None as soon as a row is anything else (the checking loop then
+    reports it)."""
+    number = _NUMBER.pattern
+    row = re.compile(f"{number}(?:,{number}){{{n_columns - 1}}}")
+    blocks = []
+    for k in range(1, len(lines), _PLAIN_BLOCK):
+        block = lines[k : k + _PLAIN_BLOCK]
+        if not all(map(row.fullmatch, block)):
+            block = [ln for ln in block if ln.strip()]
+            if not all(map(row.fullmatch, block)):
+                return None
+        if block:
+            cells = ",".join(block).split(",")
+            blocks.append(np.fromiter(map(float, cells), dtype=float, count=len(cells)))
+    if not blocks:
+        return None
+    data = np.concatenate(blocks).reshape(-1, n_columns)
+    return data if np.all(np.isfinite(data)) else None
+
+
 def _row_lines(text: str) -> list[int]:
     """Physical line numbers of the data rows (blank lines skipped)."""
     return [k for k, ln in enumerate(text.splitlines(), start=1) if k > 1 and ln.strip()]
 
 
-def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int]) -> None:
+def _outside_strokes(d_mm: np.ndarray) -> np.ndarray | None:
+    """[n x 3] readings outside the strokes (with the tolerance), or None if none is."""
     strokes = np.array(STROKES_MM)
     bad = (d_mm < -STROKE_TOLERANCE_MM) | (d_mm > strokes + STROKE_TOLERANCE_MM)
-    if np.any(bad):
+    return bad if np.any(bad) else None
+
+
+def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int]) -> None:
+    strokes = np.array(STROKES_MM)
+    bad = _outside_strokes(d_mm)
+    if bad is not None:
         j, i = np.argwhere(bad)[0]
         raise InputError(
             f"{path}: line {lines[j]}: column d{i + 1}_mm = {d_mm[j, i]:.6g} mm is outside the "
@@ -227,9 +263,12 @@ def read_ballbar_csv(path) -> BallbarMeasurements:
     path = Path(path)
     text = _read_text(path)
     data = _parse_rows(path, text, BALLBAR_HEADER)
-    lines = _row_lines(text)
     length = data[:, 3]
-    for j, value in enumerate(length):
+    suspect = np.flatnonzero((length < MIN_LENGTH_MM) | (length > MAX_LENGTH_MM))
+    bad_reading = _outside_strokes(data[:, :3]) is not None
+    lines = _row_lines(text) if suspect.size or bad_reading else []
+    for j in suspect[:1]:
+        value = length[j]
         if value <= 0:
             raise InputError(
                 f"{path}: line {lines[j]}: column length_mm = {value:.6g}, "

@@ -27,7 +27,7 @@ import numpy as np
 
 from cpm_model.machine import BALLBAR_ACCURACY_UM
 
-from .ballbar import BallbarFit
+from .ballbar import GAUSS_NEWTON_STATUS, BallbarFit
 from .ballbar_problem import GAMMA_SLOTS
 from .identifiability import CORRELATION_LIMIT, Identifiability, linearised_statistics
 from .montecarlo import MonteCarloResult
@@ -179,7 +179,7 @@ def ballbar_report(fit: BallbarFit, monte_carlo: MonteCarloResult | None = None)
             )
     flags += _sensitivity_flags(sens_names, scaled)
     flags += _common_flags(ident, _BALLBAR_LABELS)
-    if fit.status != "Solve_Succeeded":
+    if fit.status not in ("Solve_Succeeded", GAUSS_NEWTON_STATUS):
         flags.append(f"solver: {fit.status}")
     if fit.rms_um > 2.0 * BALLBAR_ACCURACY_UM:
         flags.append(
@@ -200,7 +200,7 @@ def ballbar_report(fit: BallbarFit, monte_carlo: MonteCarloResult | None = None)
             "sigma_um": _num(ident.sigma_residual * 1e3),
         },
         "solver": {
-            "name": "ipopt",
+            "name": fit.solver,
             "status": fit.status,
             "iterations": fit.iterations,
             "polish_steps": fit.polish_steps,
