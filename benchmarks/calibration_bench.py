@@ -1,7 +1,11 @@
-"""Calibration figures: fast path vs scipy and IPOPT, Monte Carlo, the physical floor."""
+"""Calibration figures: fast path vs scipy and IPOPT, Monte Carlo, the physical floor,
+large campaigns (``fit_ballbar`` on 10^4 and 10^6 poses; 10^5 instead of 10^6 in quick
+mode)."""
 
 from __future__ import annotations
 
+import math
+import resource
 import time
 
 import numpy as np
@@ -10,6 +14,7 @@ from scipy.optimize import least_squares
 from calibration.ballbar import fit_ballbar, solve_ipopt
 from calibration.ballbar_problem import X_SCALE, build_ballbar_problem
 from calibration.batch import batch_engine, compile_function, fit_ballbar_batch, monte_carlo_batch
+from calibration.report import ballbar_report
 from calibration.simulate import simulate_ballbar
 from cpm_model.machine import BALL_CENTER_MM, D0_MM
 
@@ -213,4 +218,48 @@ def calibration_results(quick: bool) -> list[Result]:
             },
         )
     )
+    out += _large_campaign_results(quick)
+    return out
+
+
+_LARGE_TARGETS_S = {10_000: 1.0, 100_000: 3.0, 1_000_000: 20.0}
+"""Targets of the large-campaign figures (lower is better): 10^6 well under a minute."""
+
+
+def _large_campaign_results(quick: bool) -> list[Result]:
+    """fit_ballbar (auto: the vectorised Gauss–Newton) + its report on simulated campaigns."""
+    out = []
+    for n in (10_000, 100_000) if quick else (10_000, 1_000_000):
+        meas = simulate_ballbar(n=n, seed=1)
+        repeats = (3 if quick else 5) if n <= 10_000 else 1
+        times, report_times, fit = [], [], None
+        fit_ballbar(simulate_ballbar(n=n // 100, seed=2))  # warm-up: caches of the path
+        for _ in range(repeats):
+            start = time.perf_counter()
+            fit = fit_ballbar(meas)
+            mid = time.perf_counter()
+            ballbar_report(fit)
+            times.append(mid - start)
+            report_times.append(time.perf_counter() - mid)
+        out.append(
+            Result(
+                f"calibration_1e{round(math.log10(n))}_poses_s",
+                float(np.median(times)),
+                "s",
+                _LARGE_TARGETS_S[n],
+                False,
+                repeats,
+                notes={
+                    "poses": n,
+                    "solver": fit.solver,
+                    "status": fit.status,
+                    "iterations": fit.iterations,
+                    "rms_um": fit.rms_um,
+                    "report_s": float(np.median(report_times)),
+                    "per_pose_us": float(np.median(times)) / n * 1e6,
+                    "process_peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+                    / 1024,
+                },
+            )
+        )
     return out

@@ -193,6 +193,10 @@ class _LazyIpopt:
     def __init__(self, m: int, fit_length_offset: bool) -> None:
         self._shape = (m, fit_length_offset)
 
+    def function(self) -> ca.Function:
+        """The IPOPT casadi.Function itself (built once per shape)."""
+        return _ipopt_solver(*self._shape)
+
     def __call__(self, *args, **kwargs):
         return _ipopt_solver(*self._shape)(*args, **kwargs)
 

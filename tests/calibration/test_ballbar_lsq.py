@@ -1,0 +1,147 @@
+"""Large ball-bar campaigns: the vectorised residuals and Jacobian against the
+symbolic (CasADi SX) problem, the Gauss–Newton fit against IPOPT on the default
+campaign, recovery of known machines from large simulated campaigns, and no
+per-pose symbolic work for large campaigns."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import calibration.ballbar_problem as ballbar_problem
+from calibration.ballbar import GAUSS_NEWTON_STATUS, fit_ballbar
+from calibration.ballbar_lsq import ballbar_residuals, ballbar_residuals_jacobian, solve_lsq
+from calibration.ballbar_problem import SYMBOLIC_MAX_POSES, build_ballbar_problem, fit_vector
+from calibration.identifiability import linearised_statistics
+from calibration.measurements import BallbarMeasurements, _parse_rows, ballbar_csv_text
+from calibration.report import ballbar_report
+from calibration.simulate import simulate_ballbar
+from cpm_model.errors import ConvergenceError, InputError
+from cpm_model.machine import BALL_CENTER_MM, D0_MM
+from cpm_model.params import ReducedParams
+
+CENTRE, D0 = np.array(BALL_CENTER_MM), np.array(D0_MM)
+THETA_SLOTS, DQ_SLOTS = [2, 4, 5], [6, 7, 8]
+TILTED = ReducedParams(
+    np.radians([0.3, 0.2, 0.5]), np.radians([-0.061, 0.133, 0.113]), D0_MM, dq_mm=[0.5, -0.4, 1.0]
+)
+
+
+@pytest.mark.parametrize("with_dl", [False, True])
+def test_vectorised_residuals_and_jacobian_equal_the_symbolic_problem(with_dl):
+    meas = simulate_ballbar(TILTED, seed=1)
+    problem = build_ballbar_problem(meas.n_poses, with_dl)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        x = rng.normal(0.0, 1.0, problem.n_params) * problem.scale
+        x[[0, 1, 3]] = np.abs(x[[0, 1, 3]])
+        h_sx, j_sx = problem.jacobian(x, meas.d_mm.T, meas.length_mm, CENTRE, D0)
+        h, J = ballbar_residuals_jacobian(x, meas.d_mm, meas.length_mm, CENTRE, D0)
+        np.testing.assert_allclose(h, np.array(h_sx).ravel(), rtol=0, atol=1e-11)
+        np.testing.assert_allclose(J, np.array(j_sx), rtol=1e-10, atol=1e-10)
+        np.testing.assert_array_equal(
+            ballbar_residuals(x, meas.d_mm, meas.length_mm, CENTRE, D0), h
+        )
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("with_dl", [False, True])
+def test_gauss_newton_ends_where_ipopt_ends_on_the_default_campaign(seed, with_dl):
+    meas = simulate_ballbar(seed=seed)  # the default 32-pose campaign
+    ipopt = fit_ballbar(meas, fit_length_offset=with_dl, solver="ipopt")
+    gn = fit_ballbar(meas, fit_length_offset=with_dl, solver="gauss-newton")
+    assert ipopt.solver == "ipopt" and gn.solver == "gauss-newton"
+    assert gn.status == GAUSS_NEWTON_STATUS
+    dtheta_deg = np.degrees(np.abs(gn.x[THETA_SLOTS] - ipopt.x[THETA_SLOTS]))
+    assert dtheta_deg.max() < 1e-6
+    assert np.abs(gn.x[DQ_SLOTS] - ipopt.x[DQ_SLOTS]).max() < 1e-6
+    gamma = np.degrees(np.abs(gn.params.gamma_rad - ipopt.params.gamma_rad))
+    assert gamma.max() < 1e-4
+    np.testing.assert_array_equal(gn.gamma_at_zero, ipopt.gamma_at_zero)
+    assert abs(gn.rms_um - ipopt.rms_um) < 1e-9
+
+
+def test_the_default_campaign_still_goes_through_ipopt():
+    fit = fit_ballbar(simulate_ballbar(seed=0))
+    assert fit.solver == "ipopt" and fit.status == "Solve_Succeeded"
+    assert ballbar_report(fit)["solver"]["name"] == "ipopt"
+
+
+@pytest.mark.parametrize("with_dl", [False, True])
+def test_a_large_noise_free_campaign_recovers_the_true_machine(with_dl):
+    n = 20 * SYMBOLIC_MAX_POSES
+    meas = simulate_ballbar(TILTED, n=n, noise_um=0.0, seed=5)
+    fit = fit_ballbar(meas, fit_length_offset=with_dl)  # auto: Gauss–Newton
+    assert fit.solver == "gauss-newton" and fit.n_poses == n
+    truth = fit_vector(TILTED.gamma_rad, TILTED.theta_rad, TILTED.dq_mm, 0.0, with_dl)
+    assert np.degrees(np.abs(fit.x[THETA_SLOTS] - truth[THETA_SLOTS])).max() < 1e-9
+    assert np.abs(fit.x[DQ_SLOTS] - truth[DQ_SLOTS]).max() < 1e-8
+    np.testing.assert_allclose(fit.params.gamma_rad, TILTED.gamma_rad, rtol=1e-6)
+    assert fit.rms_um < 1e-6
+    report = ballbar_report(fit)
+    assert report["solver"]["name"] == "gauss-newton"
+    assert not any(flag.startswith("solver:") for flag in report["flags"])
+
+
+def test_a_large_noisy_campaign_is_within_its_linearised_uncertainty():
+    meas = simulate_ballbar(TILTED, n=50_000, noise_um=0.5, seed=7)
+    fit = fit_ballbar(meas)
+    sigma = linearised_statistics(fit.jacobian, fit.residuals_mm, fit.names).std
+    truth = fit_vector(TILTED.gamma_rad, TILTED.theta_rad, TILTED.dq_mm, 0.0, False)
+    assert np.all(np.abs(fit.x - truth) < 5.0 * sigma)
+    assert abs(fit.rms_um - 0.5 / np.sqrt(3.0)) < 0.01  # uniform ±0.5 µm: σ = 0.289 µm
+
+
+def test_a_large_campaign_builds_no_per_pose_symbolic_expression():
+    before = ballbar_problem._sx_functions.cache_info().currsize
+    ipopt_before = ballbar_problem._ipopt_solver.cache_info().currsize
+    n = 200_000
+    meas = simulate_ballbar(n=n, seed=2)
+    problem = build_ballbar_problem(n)
+    h, J = problem.jacobian(np.zeros(9), meas.d_mm.T, meas.length_mm, CENTRE, D0)
+    assert np.array(J).shape == (n, 9) and np.array(h).shape == (n, 1)
+    ref_h, ref_j = ballbar_residuals_jacobian(np.zeros(9), meas.d_mm, meas.length_mm, CENTRE, D0)
+    np.testing.assert_array_equal(np.array(J), ref_j)
+    fit_ballbar(meas)
+    assert ballbar_problem._sx_functions.cache_info().currsize == before
+    assert ballbar_problem._ipopt_solver.cache_info().currsize == ipopt_before
+
+
+@pytest.mark.parametrize("factor", [0.5, 2.0])
+def test_lengths_that_fit_no_machine_raise_convergence_error(factor):
+    meas = simulate_ballbar(n=2 * SYMBOLIC_MAX_POSES, seed=0)
+    with pytest.raises(ConvergenceError, match="sanity bound|no descent|did not converge"):
+        fit_ballbar(BallbarMeasurements(meas.d_mm, meas.length_mm * factor))
+
+
+def test_solve_lsq_without_bounds_may_take_negative_s():
+    meas = simulate_ballbar(seed=0)  # default truth: γ1 = 0, so s1 < 0 fits the noise better
+    free = solve_lsq(meas.d_mm, meas.length_mm, CENTRE, D0, np.zeros(9), bounded=False)
+    bounded = solve_lsq(meas.d_mm, meas.length_mm, CENTRE, D0, np.zeros(9))
+    assert free.residuals_mm @ free.residuals_mm <= bounded.residuals_mm @ bounded.residuals_mm
+    assert np.all(bounded.x[[0, 1, 3]] >= 0.0) and not free.active.any()
+
+
+def test_an_unknown_solver_is_refused():
+    with pytest.raises(InputError, match="solver: expected one of auto, ipopt, gauss-newton"):
+        fit_ballbar(simulate_ballbar(seed=0), solver="newton")
+
+
+def test_the_plain_csv_fast_path_equals_the_checking_loop(monkeypatch, tmp_path):
+    meas = simulate_ballbar(TILTED, n=300, seed=4)
+    text = ballbar_csv_text(meas)
+    header = ("d1_mm", "d2_mm", "d3_mm", "length_mm")
+    fast = _parse_rows(tmp_path / "bb.csv", text, header)
+    import calibration.measurements as measurements
+
+    monkeypatch.setattr(measurements, "_plain_rows", lambda lines, n: None)
+    slow = _parse_rows(tmp_path / "bb.csv", text, header)
+    assert fast.view(np.int64).tolist() == slow.view(np.int64).tolist()
+    np.testing.assert_array_equal(fast[:, :3], meas.d_mm)
+    np.testing.assert_array_equal(fast[:, 3], meas.length_mm)
+    monkeypatch.undo()
+    spaced = text.replace(",", ", ", 5) + "\n\n"  # not plain: the checking loop reads it
+    np.testing.assert_array_equal(_parse_rows(tmp_path / "bb.csv", spaced, header), slow)
+    overflow = text.replace(repr(float(meas.length_mm[3])), "1e999", 1)
+    with pytest.raises(InputError, match="line 5: column length_mm: '1e999', expected a finite"):
+        _parse_rows(tmp_path / "bb.csv", overflow, header)
