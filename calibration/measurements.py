@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from cpm_model.errors import InputError
-from cpm_model.files import atomic_write_text, read_input_text
+from cpm_model.files import atomic_write_text, read_input_text, shorten
 from cpm_model.machine import STROKES_MM
 
 __all__ = [
@@ -202,7 +202,7 @@ def _parse_rows(path: Path, text: str, header: tuple[str, ...]) -> np.ndarray:
                 raise InputError(f"{path}: line {lineno}: column {name}: {shown!r} is not a number")
             if not math.isfinite(value):
                 raise InputError(
-                    f"{path}: line {lineno}: column {name}: {text_value!r}, "
+                    f"{path}: line {lineno}: column {name}: {shorten(repr(text_value))}, "
                     "expected a finite number"
                 )
             row.append(value)

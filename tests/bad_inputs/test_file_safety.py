@@ -349,3 +349,16 @@ def test_a_multi_file_write_that_loses_a_race_removes_what_it_published(tmp_path
     assert {p.name: p.read_text() for p in (tmp_path / "d").iterdir()} == {
         "b.txt": "the other program's b\n"
     }
+
+
+# ------------------------------------------------------------ echoed values are short
+@pytest.mark.parametrize("digits", [10_000, 1_000_000])
+def test_a_huge_number_in_a_csv_is_echoed_shortened(tmp_path, capsys, digits):
+    """bb_huge_number.csv: a 10,000-digit length (overflows to inf); also 1,000,000 digits."""
+    meas = tmp_path / "bb.csv"
+    text = (CORPUS / "bb_huge_number.csv").read_text()
+    meas.write_text(text.replace("9" * 10_000, "9" * digits))
+    argv = ["calibrate", "ballbar", str(meas), "--out", str(tmp_path / "fit.json")]
+    line = assert_bad(argv, capsys, tmp_path, [str(meas), "line 2", "column length_mm"])
+    assert f"({digits + 2} characters)" in line and "expected a finite number" in line
+    assert len(line) < 200 + len(str(meas))

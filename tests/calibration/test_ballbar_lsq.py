@@ -12,6 +12,7 @@ import calibration.ballbar_problem as ballbar_problem
 from calibration.ballbar import GAUSS_NEWTON_STATUS, fit_ballbar
 from calibration.ballbar_lsq import ballbar_residuals, ballbar_residuals_jacobian, solve_lsq
 from calibration.ballbar_problem import SYMBOLIC_MAX_POSES, build_ballbar_problem, fit_vector
+from calibration.campaign_checks import duplicate_rows, tall_svd
 from calibration.identifiability import linearised_statistics
 from calibration.measurements import BallbarMeasurements, _parse_rows, ballbar_csv_text
 from calibration.report import ballbar_report
@@ -145,3 +146,35 @@ def test_the_plain_csv_fast_path_equals_the_checking_loop(monkeypatch, tmp_path)
     overflow = text.replace(repr(float(meas.length_mm[3])), "1e999", 1)
     with pytest.raises(InputError, match="line 5: column length_mm: '1e999', expected a finite"):
         _parse_rows(tmp_path / "bb.csv", overflow, header)
+
+
+def _duplicate_rows_by_unique(rows):
+    """The reference: numpy.unique over rows, first repeat in file order."""
+    _, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+    for j, k in enumerate(np.asarray(inverse).reshape(-1)):
+        if first[k] != j:
+            return len(first), (int(first[k]) + 1, j + 1)
+    return len(first), None
+
+
+def test_duplicate_rows_agrees_with_numpy_unique():
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        n, k = int(rng.integers(1, 40)), int(rng.integers(1, 5))
+        rows = rng.integers(0, 3, (n, k)).astype(float) * 0.5
+        assert duplicate_rows(rows) == _duplicate_rows_by_unique(rows), rows
+    rows = rng.uniform(0, 300, (100_000, 3))
+    assert duplicate_rows(rows) == (100_000, None)
+    rows[77_000] = rows[12]
+    rows[99_999] = rows[5]
+    assert duplicate_rows(rows) == (99_998, (13, 77_001))
+
+
+def test_tall_svd_equals_the_plain_svd():
+    rng = np.random.default_rng(1)
+    for shape in ((10_000, 9), (20, 9), (9, 9)):
+        a = rng.normal(size=shape) * np.logspace(0, 6, shape[1])
+        _, s, vt = tall_svd(a)
+        _, s_ref, vt_ref = np.linalg.svd(a, full_matrices=False)
+        np.testing.assert_allclose(s, s_ref, rtol=1e-12)
+        np.testing.assert_allclose(np.abs(vt @ vt_ref.T), np.eye(shape[1]), atol=1e-8)
