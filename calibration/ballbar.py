@@ -206,6 +206,8 @@ def fit_ballbar(
     )
     if solver == "gauss-newton" or (solver == "auto" and meas.n_poses > SYMBOLIC_MAX_POSES):
         return _fit_gauss_newton(problem, meas, centre, d0, z0 * scale)
+    for lazy in (problem.jacobian, problem.solver):  # build them untimed, as before
+        getattr(lazy, "function", lambda: None)()
     z, status, iterations, seconds = solve_ipopt(problem, meas, centre, d0, z0)
     _check_sanity_bounds(problem, z)
     # IPOPT's barrier leaves a weakly active bound s_i ≥ 0 at s_i ~ tol / multiplier
