@@ -22,7 +22,7 @@ import numpy as np
 
 from cpm_model.checks import check_fields, frozen_rows, read_only
 from cpm_model.errors import InputError
-from cpm_model.files import atomic_write_text, read_input_text
+from cpm_model.files import MAX_INPUT_BYTES, atomic_write_text, read_input_text, shorten
 from cpm_model.machine import STROKES_MM
 
 __all__ = [
@@ -60,6 +60,9 @@ _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 """A decimal number as the writer prints it (no '_', no hex, ASCII digits only)."""
 
 _NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+
+_PLAIN_BLOCK = 1 << 16
+"""Rows converted at a time by the plain-file fast path of ``_parse_rows``."""
 
 
 @dataclass(frozen=True)
@@ -138,11 +141,14 @@ def _csv_cells(path: Path, first_line: int, lines: list[str]) -> list[tuple[int,
     """Rows of `lines` split by the csv module, each with its line number."""
     reader = csv.reader(lines)
     out = []
+    limit = csv.field_size_limit(MAX_INPUT_BYTES)  # a cell may be as long as the file
     try:
         for cells in reader:
             out.append((first_line - 1 + reader.line_num, cells))
     except csv.Error as exc:
         raise InputError(f"{path}: line {first_line - 1 + reader.line_num}: {exc}") from None
+    finally:
+        csv.field_size_limit(limit)
     return out
 
 
@@ -176,12 +182,18 @@ def _check_header(path: Path, line: str, expected: tuple[str, ...]) -> None:
     raise InputError(f"{path}: line 1: bad header ({'; '.join(wrong)}); expected columns {want}")
 
 
-def _parse_rows(path: Path, text: str, header: tuple[str, ...]) -> tuple[np.ndarray, list[int]]:
-    """The data rows [n x columns] and the line number of each (blank lines skipped)."""
+def _parse_rows(
+    path: Path, text: str, header: tuple[str, ...]
+) -> tuple[np.ndarray, list[int] | None]:
+    """The data rows [n x columns] and the line number of each (blank lines skipped);
+    None for the line numbers of a plain file (``_row_lines`` gives them on demand)."""
     lines = text.splitlines()
     if not lines or all(not ln.strip() for ln in lines):
         raise InputError(f"{path}: line 1: empty file; expected the header {','.join(header)}")
     _check_header(path, lines[0], header)
+    plain = _plain_rows(lines, len(header))
+    if plain is not None:
+        return plain, None
     rows, row_lines = [], []
     for lineno, cells in _csv_cells(path, 2, lines[1:]):
         if len(cells) <= 1 and not "".join(cells).strip():
@@ -204,7 +216,7 @@ def _parse_rows(path: Path, text: str, header: tuple[str, ...]) -> tuple[np.ndar
                 raise InputError(f"{path}: line {lineno}: column {name}: {shown!r} is not a number")
             if not math.isfinite(value):
                 raise InputError(
-                    f"{path}: line {lineno}: column {name}: {text_value!r}, "
+                    f"{path}: line {lineno}: column {name}: {shorten(repr(text_value))}, "
                     "expected a finite number"
                 )
             row.append(value)
@@ -215,10 +227,45 @@ def _parse_rows(path: Path, text: str, header: tuple[str, ...]) -> tuple[np.ndar
     return np.array(rows, dtype=float), row_lines
 
 
-def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int]) -> None:
+def _plain_rows(lines: list[str], n_columns: int) -> np.ndarray | None:
+    """The data of a file whose rows are all plain "number,number,…" (as the writer
+    prints them; blank lines allowed), converted by float() like ``_parse_rows`` but
+    in blocks; None as soon as a row is anything else (the checking loop then
+    reports it)."""
+    number = _NUMBER.pattern
+    row = re.compile(f"{number}(?:,{number}){{{n_columns - 1}}}")
+    blocks = []
+    for k in range(1, len(lines), _PLAIN_BLOCK):
+        block = lines[k : k + _PLAIN_BLOCK]
+        if not all(map(row.fullmatch, block)):
+            block = [ln for ln in block if ln.strip()]
+            if not all(map(row.fullmatch, block)):
+                return None
+        if block:
+            cells = ",".join(block).split(",")
+            blocks.append(np.fromiter(map(float, cells), dtype=float, count=len(cells)))
+    if not blocks:
+        return None
+    data = np.concatenate(blocks).reshape(-1, n_columns)
+    return data if np.all(np.isfinite(data)) else None
+
+
+def _row_lines(text: str) -> list[int]:
+    """Physical line numbers of the data rows (blank lines skipped)."""
+    return [k for k, ln in enumerate(text.splitlines(), start=1) if k > 1 and ln.strip()]
+
+
+def _outside_strokes(d_mm: np.ndarray) -> np.ndarray | None:
+    """[n x 3] readings outside the strokes (with the tolerance), or None if none is."""
     strokes = np.array(STROKES_MM)
     bad = (d_mm < -STROKE_TOLERANCE_MM) | (d_mm > strokes + STROKE_TOLERANCE_MM)
-    if np.any(bad):
+    return bad if np.any(bad) else None
+
+
+def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int]) -> None:
+    strokes = np.array(STROKES_MM)
+    bad = _outside_strokes(d_mm)
+    if bad is not None:
         j, i = np.argwhere(bad)[0]
         raise InputError(
             f"{path}: line {lines[j]}: column d{i + 1}_mm = {d_mm[j, i]:.6g} mm is outside the "
@@ -230,9 +277,15 @@ def read_ballbar_csv(path) -> BallbarMeasurements:
     """Read and validate a ball-bar measurement CSV (header ``d1_mm,d2_mm,d3_mm,length_mm``)."""
     path = Path(path)
     text = _read_text(path)
-    data, lines = _parse_rows(path, text, BALLBAR_HEADER)
+    data, row_lines = _parse_rows(path, text, BALLBAR_HEADER)
     length = data[:, 3]
-    for j, value in enumerate(length):
+    suspect = np.flatnonzero((length < MIN_LENGTH_MM) | (length > MAX_LENGTH_MM))
+    bad_reading = _outside_strokes(data[:, :3]) is not None
+    lines = row_lines if row_lines is not None else []
+    if not lines and (suspect.size or bad_reading):
+        lines = _row_lines(text)
+    for j in suspect[:1]:
+        value = length[j]
         if value <= 0:
             raise InputError(
                 f"{path}: line {lines[j]}: column length_mm = {value:.6g}, "
@@ -257,6 +310,8 @@ def read_position_csv(path) -> PositionMeasurements:
     path = Path(path)
     text = _read_text(path)
     data, lines = _parse_rows(path, text, POSITION_HEADER)
+    if lines is None:
+        lines = _row_lines(text)
     _check_strokes(path, data[:, :3], lines)
     d, p = data[:, :3], data[:, 3:]
     span_d, span_p = float(np.ptp(d, axis=0).max()), float(np.ptp(p, axis=0).max())
