@@ -7,11 +7,12 @@ SPEC: {"world_points": [[x, y, z], ...]          G1 moves (world frame, mm),
                                                  a G1 to the first, then G2/G3 arcs
                                                  (XY plane) through the others,
        "joint_targets": [[d1, d2, d3], ...],     joint-mode moves (mm),
-       "refused_points": [[x, y, z], ...],       moves LinuxCNC must refuse,
+       "limit_points": [[x, y, z], ...],         moves near the stroke ends, each
+                                                 recorded with LinuxCNC's messages,
        "feed_mm_min": F}
-RESULT: one record per reached point with the commanded and actual world positions
-and joint positions as LinuxCNC's status channel reports them (full doubles), the
-error messages of refused moves, and the HAL error-count pins are read by the caller.
+RESULT: one record per point with the commanded and actual world positions and
+joint positions as LinuxCNC's status channel reports them (full doubles), and the
+operator messages (errors) of each limit move.
 Standard library and the `linuxcnc` module only: this file does not import cpm.
 """
 
@@ -87,7 +88,8 @@ def main(spec_path, result_path):
     def g(value):
         return repr(float(value))
 
-    out = {"kinematics_type": poll().kinematics_type, "points": [], "refused": []}
+    wait_until(lambda s: s.kinematics_type != 0, "the status channel")
+    out = {"kinematics_type": poll().kinematics_type, "points": [], "limits": []}
     cmd.state(linuxcnc.STATE_ESTOP_RESET)
     cmd.wait_complete(TIMEOUT_S)
     cmd.state(linuxcnc.STATE_ON)
@@ -114,8 +116,8 @@ def main(spec_path, result_path):
         out["points"].append(dict(record("circle"), target=[x, y, z]))
         prev = (x, y, z)
     drain_errors()
-    out["messages_before_refused"] = list(messages)
-    for x, y, z in spec["refused_points"]:
+    out["messages_before_limits"] = list(messages)
+    for x, y, z in spec["limit_points"]:
         messages.clear()
         before = record("before")
         cmd.mode(linuxcnc.MODE_MDI)
@@ -126,7 +128,7 @@ def main(spec_path, result_path):
         settle()
         drain_errors()
         after = record("after")
-        out["refused"].append(
+        out["limits"].append(
             {"target": [x, y, z], "before": before, "after": after, "messages": list(messages)}
         )
     # Joint mode: each joint moved on its own, the world position from kinematicsForward.
