@@ -12,11 +12,14 @@ __all__ = ["register"]
 
 def _cmd_codegen(args) -> int:
     from analysis.codegen import GENERATED_FILES, write_sources
+    from analysis.linuxcnc import component_files, write_linuxcnc_component
 
     out = Path(args.out)
-    check_not_inputs([out, *(out / name for name in GENERATED_FILES)], [args.params])
+    names = GENERATED_FILES if args.target == "c" else component_files()
+    check_not_inputs([out, *(out / name for name in names)], [args.params])
     params = load_params(args.params)
-    paths = write_sources(params, args.out, force=args.force, source=Path(args.params).name)
+    write = write_sources if args.target == "c" else write_linuxcnc_component
+    paths = write(params, args.out, force=args.force, source=Path(args.params).name)
     for path in paths:
         print(path)
     return 0
@@ -30,7 +33,9 @@ def register(sub) -> None:
         description=(
             "Write cpm_kinematics.c/.h (cpm_fk, cpm_ik, their parameterised variants, "
             "the ball-bar residual and its Jacobian), example.c and README.md into DIR; "
-            "they build with `cc -O2 *.c -lm`."
+            "they build with `cc -O2 *.c -lm`. With --target linuxcnc: a LinuxCNC 2.9 "
+            "kinematics module cpmkins.comp (halcompile), its README and a sample sim "
+            "configuration."
         ),
     )
     p.add_argument(
@@ -40,5 +45,11 @@ def register(sub) -> None:
         help="parameter file (reduced or plane; a calibration result works too)",
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
+    p.add_argument(
+        "--target",
+        choices=("c", "linuxcnc"),
+        default="c",
+        help="c: CasADi C sources (default); linuxcnc: a LinuxCNC 2.9 kinematics module",
+    )
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.set_defaults(func=_cmd_codegen)

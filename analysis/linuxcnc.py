@@ -333,9 +333,9 @@ linuxcnc ${name}_sim.ini              # as an ordinary user (rtapi_app refuses r
 - Joints 0, 1, 2 are the actuator readings d1, d2, d3 in **mm**, measured from the
   nominal offsets d̄0 = ($d0_mm) mm, as in every cpm file (a reading of 0 is the
   start of the stroke). Strokes of this configuration: ($strokes_mm) mm.
-- World X, Y, Z are in **mm** in the **$frame** frame ($frame_note). G-code
-  coordinates are therefore $frame-frame coordinates; a work offset (G54, G92)
-  moves the program origin as usual.
+- World X, Y, Z are in **mm** in the **$frame** frame ($frame_note).
+  G-code machine coordinates are therefore $frame-frame coordinates; a work
+  offset (G54, G92) moves the program origin as usual.
 
 ## Entry points
 
@@ -357,8 +357,12 @@ parameter checks exclude coplanar normals and |γ| ≥ 90°.
 other (the linear model extends beyond it); the stroke is enforced by LinuxCNC's
 joint limits `[JOINT_n]MIN_LIMIT = 0`, `MAX_LIMIT = stroke`: a move whose end
 needs a reading beyond them is refused ("would exceed joint N's positive limit").
-The `[AXIS_*]` limits of the sample configuration are the bounding box of the
-stroke box's image, so some world points inside them are still out of stroke.
+LinuxCNC compares with no tolerance, and the inverse of a point computed from a
+reading exactly at a stroke end can land ~1e-13 mm outside it by rounding: such a
+move may be refused. Program 1 µm inside the stroke, or set the joint limits that
+much beyond it. The `[AXIS_*]` limits of the sample configuration are the bounding
+box of the stroke box's image, so some world points inside them are still out of
+stroke (LinuxCNC then names the joint).
 
 ## INI
 
@@ -387,7 +391,10 @@ world point ($home_world_mm) mm.
 `${name}_sim.ini` and `${name}_sim.hal`: three looped-back joints, the module,
 `DISPLAY = linuxcncrsh` (headless; telnet-style server on port 5007: `hello EMC x 1.0`,
 `set enable EMCTOO`, `set estop off`, `set machine on`, `set home -1`,
-`set mode mdi`, `set mdi G1 X.. Y.. Z..`). Set `DISPLAY = axis` for a GUI.
+`set mode mdi`, `set mdi G1 X.. Y.. Z..`; it prints positions with 6 decimals, the
+`linuxcnc` Python module gives full doubles). linuxcncrsh listens on every network
+interface with its default passwords: use it on a simulator or a closed network.
+Set `DISPLAY = axis` for a GUI.
 """
 )
 

@@ -11,10 +11,11 @@ the forward, eq. 7 for the inverse; the module holds CasADi's closed form):
   inside and just outside each stroke end; the joint and world positions read back
   from LinuxCNC's status channel are compared with cpm's inverse and forward.
 
-Needs LinuxCNC 2.9 (`.ci/install-linuxcnc`: Debian packages linuxcnc-uspace and
-linuxcnc-uspace-dev, and the user that runs it) and root (halcompile --install into
-LinuxCNC's module folder, su to that user). Skipped, with the missing binary named,
-where LinuxCNC is not installed.
+Those tests are marked `linuxcnc`; they need LinuxCNC 2.9 (`.ci/install-linuxcnc`:
+Debian packages linuxcnc-uspace and linuxcnc-uspace-dev, and the user that runs it)
+and root (halcompile --install into LinuxCNC's module folder, su to that user), and
+are skipped, with the missing binary named, where LinuxCNC is not installed. The
+CLI contract tests at the end need neither.
 """
 
 from __future__ import annotations
@@ -35,12 +36,18 @@ import numpy as np
 import pytest
 
 from analysis.circle import CircleSpec
-from analysis.linuxcnc import SIM_HOME_FRACTION, component_files, write_linuxcnc_component
+from analysis.cli import main
+from analysis.linuxcnc import (
+    SIM_HOME_FRACTION,
+    component_files,
+    sim_limits_mm,
+    write_linuxcnc_component,
+)
 from analysis.model_commands import model_of
+from cpm_model.errors import InputError
 from cpm_model.machine import STROKES_MM, default_truth
+from cpm_model.param_files import save_params
 from tests.conftest import random_plane
-
-pytestmark = pytest.mark.linuxcnc
 
 TOL_MM = 1e-6
 """LinuxCNC vs cpm, joints and world positions [mm]."""
@@ -142,6 +149,7 @@ def include_dir():
     return _require_linuxcnc()
 
 
+@pytest.mark.linuxcnc
 @pytest.mark.parametrize("which", ["reduced", "plane"])
 def test_module_matches_cpm_and_refuses_invalid_inputs(include_dir, which, tmp_path):
     params = default_truth() if which == "reduced" else random_plane(np.random.default_rng(15))
@@ -175,6 +183,7 @@ def test_module_matches_cpm_and_refuses_invalid_inputs(include_dir, which, tmp_p
     assert np.all(got[:, 1:] == 12345.0), "outputs must stay untouched on failure"
 
 
+@pytest.mark.linuxcnc
 def test_inverse_call_time(include_dir, tmp_path):
     """One kinematicsInverse call of the built module, well inside a 1 ms servo period."""
     write_linuxcnc_component(default_truth(), tmp_path, name="cpmkins")
@@ -347,6 +356,7 @@ def _records(run, tag):
     return {key: np.array([p[key] for p in points]) for key in points[0] if key != "tag"}
 
 
+@pytest.mark.linuxcnc
 def test_linuxcnc_uses_the_module_and_homes_to_its_forward(linuxcnc_run):
     run = linuxcnc_run
     assert run["result"]["kinematics_type"] == 4  # KINEMATICS_BOTH
@@ -359,6 +369,7 @@ def test_linuxcnc_uses_the_module_and_homes_to_its_forward(linuxcnc_run):
     assert run["result"]["messages_before_limits"] == []
 
 
+@pytest.mark.linuxcnc
 @pytest.mark.parametrize("tag", ["grid", "circle"])
 def test_linuxcnc_joints_match_cpm_inverse(linuxcnc_run, tag):
     run, model = linuxcnc_run, linuxcnc_run["model"]
@@ -369,6 +380,7 @@ def test_linuxcnc_joints_match_cpm_inverse(linuxcnc_run, tag):
     assert err <= TOL_MM
 
 
+@pytest.mark.linuxcnc
 @pytest.mark.parametrize("tag", ["grid", "circle", "joint"])
 def test_linuxcnc_world_matches_cpm_forward(linuxcnc_run, tag):
     run, model = linuxcnc_run, linuxcnc_run["model"]
@@ -380,6 +392,7 @@ def test_linuxcnc_world_matches_cpm_forward(linuxcnc_run, tag):
         np.testing.assert_allclose(rec["joint_position"], rec["target"], rtol=0, atol=1e-3)
 
 
+@pytest.mark.linuxcnc
 def test_linuxcnc_enforces_the_strokes(linuxcnc_run):
     run, model = linuxcnc_run, linuxcnc_run["model"]
     for item, (k, side, outside) in zip(run["result"]["limits"], run["limit_expect"], strict=True):
@@ -394,3 +407,47 @@ def test_linuxcnc_enforces_the_strokes(linuxcnc_run):
             np.testing.assert_allclose(
                 item["after"]["joint_position"], model.inverse(item["target"]), atol=TOL_MM
             )
+
+
+# --- the CLI and the generator's contract (no LinuxCNC needed) ---------------------
+
+
+def test_cli_target_linuxcnc_writes_the_component_folder(tmp_path, capsys):
+    params_file = tmp_path / "fit.json"
+    save_params(default_truth(), params_file)
+    out = tmp_path / "kins"
+    code = main(
+        ["codegen", "--target", "linuxcnc", "--params", str(params_file), "--out", str(out)]
+    )
+    assert code == 0
+    assert capsys.readouterr().out.split() == [str(out / name) for name in component_files()]
+    comp = (out / "cpmkins.comp").read_text(encoding="utf-8")
+    assert comp.startswith("component cpmkins ")
+    assert "KINEMATICS_BOTH" in comp and "KINS_NOT_SWITCHABLE" in comp
+    ini = (out / "cpmkins_sim.ini").read_text(encoding="utf-8")
+    assert "KINEMATICS = cpmkins" in ini and "JOINTS = 3" in ini
+    for k, stroke in enumerate(STROKES_MM):  # the joint limits are the strokes
+        section = ini.split(f"[JOINT_{k}]")[1].split("[")[0]
+        assert "MIN_LIMIT = 0.0" in section and f"MAX_LIMIT = {stroke:.6f}" in section
+    # existing files are refused without --force (exit code 2, one line on stderr)
+    assert (
+        main(["codegen", "--target", "linuxcnc", "--params", str(params_file), "--out", str(out)])
+        == 2
+    )
+    assert "--force" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["", "CpmKins", "1kins", "cpm-kins", "k" * 32, "a/b"])
+def test_component_name_is_checked(tmp_path, name):
+    with pytest.raises(InputError, match="component name"):
+        write_linuxcnc_component(default_truth(), tmp_path, name=name)
+    assert not any(tmp_path.iterdir())
+
+
+def test_sim_axis_limits_bound_the_stroke_box_image():
+    """Every forward image of a stroke-box point lies inside the sample's world limits."""
+    params = random_plane(np.random.default_rng(3))
+    model = model_of(params)
+    lower, upper = sim_limits_mm(params)
+    inside = model.forward(np.random.default_rng(4).uniform(0, 1, (500, 3)) * STROKES_MM)
+    assert np.all(inside >= lower) and np.all(inside <= upper)
