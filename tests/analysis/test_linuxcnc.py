@@ -5,7 +5,8 @@ the forward, eq. 7 for the inverse; the module holds CasADi's closed form):
 
 - outside LinuxCNC, the built module is called through a small C harness on poses
   inside and beyond the stroke box, and on invalid inputs (NaN, ±inf, overflow);
-- inside LinuxCNC (headless sim configuration written beside the module, run as an
+- inside LinuxCNC (the module of a ball-bar fit of cpm's simulated campaign, the
+  headless sim configuration written beside the module, run as an
   unprivileged user because rtapi_app refuses root), MDI moves over a grid and along
   the circle-test path (G2 arcs, radius 150 mm, XY), joint-mode moves, and moves just
   inside and just outside each stroke end; the joint and world positions read back
@@ -44,9 +45,11 @@ from analysis.linuxcnc import (
     write_linuxcnc_component,
 )
 from analysis.model_commands import model_of
+from calibration.ballbar import fit_ballbar
+from calibration.simulate import simulate_ballbar
 from cpm_model.errors import InputError
 from cpm_model.machine import STROKES_MM, default_truth
-from cpm_model.param_files import save_params
+from cpm_model.param_files import load_params, save_params
 from tests.conftest import random_plane
 
 TOL_MM = 1e-6
@@ -290,16 +293,18 @@ def _spec(model) -> dict:
 
 @pytest.fixture(scope="module")
 def linuxcnc_run(include_dir):
-    """Build and install the module, run the sample configuration, drive it; the results."""
-    params = default_truth()
-    model = model_of(params)
+    """Build and install the module of a calibration (a ball-bar fit of cpm's simulated
+    campaign, through its parameter file), run the sample configuration, drive it."""
     name = f"cpmkt{os.getpid() % 100000}"
     work = _workdir()
     installed = None
     proc = None
     log = None
     try:
-        write_linuxcnc_component(params, work, name=name, source="default truth")
+        save_params(fit_ballbar(simulate_ballbar(seed=0)).params, work / "fit.json")
+        params = load_params(work / "fit.json")
+        model = model_of(params)
+        write_linuxcnc_component(params, work, name=name, source="fit.json")
         out = _run(["halcompile", "--install", f"{name}.comp"], work)
         match = re.search(rf"cp {name}\.so (\S+)", out)
         assert match, f"halcompile --install: no install folder in its output:\n{out}"
