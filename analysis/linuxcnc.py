@@ -347,11 +347,14 @@ linuxcnc ${name}_sim.ini              # as an ordinary user (rtapi_app refuses r
 | `kinematicsSwitchable`, `kinematicsSwitch` | not switchable (`KINS_NOT_SWITCHABLE`) |
 
 Both calls return -1 and leave their outputs untouched when an input or a result is
-not finite (NaN, ±inf, overflow); LinuxCNC then refuses the move or stops with a
-kinematics error, and the HAL pins `$name.forward-errors` and
-`$name.inverse-errors` count the refused calls. The model is linear in the joints
-(the planes of eq. 5 with constant normals), so no configuration is singular; the
-parameter checks exclude coplanar normals and |γ| ≥ 90°.
+not finite (NaN, ±inf, overflow); they never return NaN joints. LinuxCNC 2.9 then
+refuses a planned move ("... fails kinematicsInverse") or, in motion, reports
+"kinematicsInverse failed" and drops the machine out of the enabled state. The HAL
+pins `$name.forward-errors` and `$name.inverse-errors` count the refused calls.
+
+The model is linear in the joints (the planes of eq. 5 with constant normals), so
+no configuration is singular; the parameter checks exclude coplanar normals and
+|γ| ≥ 90°.
 
 **Stroke limits.** The module computes readings outside the stroke like any
 other (the linear model extends beyond it); the stroke is enforced by LinuxCNC's
