@@ -1,0 +1,739 @@
+"""Machine files: a 3-PRRR CPM stated in TOML (base frame, millimetres, unit vectors).
+
+A machine file holds what `cpm_model.machine` holds as Python constants for the
+embedded default: strokes, nominal offsets d̄0, the three limbs (rail, axes,
+carriage, links, attachment point, elbow side), the ball-bar set-up, and the
+material and sections of the links for inertia and stiffness. `load_machine`
+reads and validates a file; every error is one line naming the file and the key
+path, e.g. ``machine.toml: limb[2].prismatic_axis: expected a unit vector (norm
+1 ± 1e-09), got norm 1.2``. Limbs are numbered 1, 2, 3 in actuator order:
+``limb[1]`` is the first ``[[limb]]`` table. `default_machine_toml` writes the
+embedded default with comments; parsed back it gives exactly
+`cpm_model.machine.default_designs()`.
+
+Schema (keys, units; defaults in brackets, keys without a default are required):
+
+- ``name`` (string), ``strokes_mm`` (3 numbers > 0: readings d_i lie in
+  [0, Δd_i]), ``d0_mm`` (3 numbers: the nominal model is p = d + d̄0).
+- ``[[limb]]`` x3: ``rail_point_mm``, ``prismatic_axis`` (unit u_i1),
+  ``revolute_axis`` (unit u_i2, within 60 deg of u_i1), ``carriage_mm``,
+  ``link_lengths_mm`` (2 numbers > 0), ``attach_mm`` (P → B_i), ``elbow``
+  (1 or -1) [1], ``axial_offsets_mm`` (2 numbers) [0, 0], ``d0_error_mm`` [0].
+- ``[ballbar]`` [the embedded default]: ``pivot_mm``, ``lengths_mm`` (numbers
+  > 0), ``range_mm`` (> 0, measuring range ± about each length) [1.0],
+  ``accuracy_um`` (> 0) [0.5], ``poses`` (integer >= 1) [32].
+- ``[material]`` [aluminium, assumed]: ``density_kg_m3`` [2700],
+  ``youngs_modulus_gpa`` [69].
+- ``[sections]`` [assumed]: ``link_outer_diameter_mm`` [30], ``link_wall_mm``
+  (<= half the diameter: solid) [3], ``platform_thickness_mm`` [20].
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+from .files import read_input_text
+from .geometry import FullGeometry, LimbDesign, assemble
+from .params import NominalParams, PlaneParams
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
+__all__ = [
+    "AXIS_TOLERANCE",
+    "BallbarSpec",
+    "LimbSpec",
+    "MachineSpec",
+    "MaterialSpec",
+    "SectionSpec",
+    "default_machine",
+    "default_machine_toml",
+    "load_machine",
+    "parse_machine",
+]
+
+AXIS_TOLERANCE = 1e-9
+"""Accepted |norm − 1| of an axis in a machine file."""
+
+_MIN_COS_GAMMA = 0.5  # revolute axis within 60 deg of the prismatic axis (as LimbGeometry)
+_MIN_SIGMA = 1e-6  # smallest singular value of the revolute-axis matrix accepted
+
+_TOP_KEYS = ("name", "strokes_mm", "d0_mm", "limb", "ballbar", "material", "sections")
+_LIMB_REQUIRED = (
+    "rail_point_mm",
+    "prismatic_axis",
+    "revolute_axis",
+    "carriage_mm",
+    "link_lengths_mm",
+    "attach_mm",
+)
+_LIMB_OPTIONAL = ("elbow", "axial_offsets_mm", "d0_error_mm")
+_BALLBAR_REQUIRED = ("pivot_mm", "lengths_mm")
+_BALLBAR_OPTIONAL = ("range_mm", "accuracy_um", "poses")
+_MATERIAL_KEYS = ("density_kg_m3", "youngs_modulus_gpa")
+_SECTION_KEYS = ("link_outer_diameter_mm", "link_wall_mm", "platform_thickness_mm")
+
+
+# ---------------------------------------------------------------- value checks
+def _type_name(value) -> str:
+    names = {bool: "a boolean", str: "a string", int: "an integer", float: "a number"}
+    for kind, label in names.items():
+        if type(value) is kind:
+            return label
+    if isinstance(value, (list, tuple)):
+        return f"an array of {len(value)}"
+    if isinstance(value, dict):
+        return "a table"
+    return type(value).__name__
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    )
+
+
+def _float(value, key: str) -> float:
+    """A finite float from a number (booleans and strings refused)."""
+    if not _is_number(value):
+        raise InputError(f"{key}: expected a number, got {_type_name(value)} {_short(value)}")
+    try:
+        out = float(value)
+    except OverflowError:
+        out = math.inf
+    if not math.isfinite(out):
+        raise InputError(f"{key}: expected a finite number, got {_short(value)}")
+    return out + 0.0  # -0.0 → 0.0, for a stable fingerprint
+
+
+def _positive(value, key: str, unit: str) -> float:
+    out = _float(value, key)
+    if out <= 0.0:
+        raise InputError(f"{key}: expected a number > 0 {unit}, got {out:g}")
+    return out
+
+
+def _numbers(value, key: str, size: int | None) -> tuple[float, ...]:
+    """A tuple of `size` finite floats (any size ≥ 1 if None)."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if not isinstance(value, (list, tuple)):
+        what = f"{size} numbers" if size else "an array of numbers"
+        raise InputError(f"{key}: expected {what}, got {_type_name(value)} {_short(value)}")
+    if (size is not None and len(value) != size) or not value:
+        what = f"{size} numbers" if size else "at least one number"
+        raise InputError(f"{key}: expected {what}, got {len(value)}")
+    return tuple(_float(v, f"{key}[{k}]") for k, v in enumerate(value))
+
+
+def _unit(value, key: str) -> tuple[float, float, float]:
+    vec = _numbers(value, key, 3)
+    norm = math.sqrt(sum(v * v for v in vec))
+    if abs(norm - 1.0) > AXIS_TOLERANCE:
+        raise InputError(
+            f"{key}: expected a unit vector (norm 1 ± {AXIS_TOLERANCE:g}), got norm {norm:.9g}"
+        )
+    return vec
+
+
+def _short(value, limit: int = 60) -> str:
+    text = " ".join(repr(value).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _fmt(values) -> str:
+    return "(" + ", ".join(f"{v:g}" for v in values) + ")"
+
+
+# ---------------------------------------------------------------- specs
+@dataclass(frozen=True)
+class LimbSpec:
+    """One PRRR limb of a machine file (base frame [mm], unit axes).
+
+    rail_point_mm: rail point where d_i + d̄0_i = 0. prismatic_axis: unit u_i1.
+    revolute_axis: unit u_i2 (within 60 deg of u_i1). carriage_mm: slider → A_i.
+    link_lengths_mm: in-plane lengths (A→M, M→B) > 0. attach_mm: P → B_i.
+    elbow: +1 or −1, side of A→B on which M sits about u_i2.
+    axial_offsets_mm: offsets of M and B along u_i2. d0_error_mm: slider offset error δd0_i.
+    """
+
+    rail_point_mm: tuple[float, float, float]
+    prismatic_axis: tuple[float, float, float]
+    revolute_axis: tuple[float, float, float]
+    carriage_mm: tuple[float, float, float]
+    link_lengths_mm: tuple[float, float]
+    attach_mm: tuple[float, float, float]
+    elbow: int = 1
+    axial_offsets_mm: tuple[float, float] = (0.0, 0.0)
+    d0_error_mm: float = 0.0
+
+    def __post_init__(self) -> None:
+        for key in ("rail_point_mm", "carriage_mm", "attach_mm"):
+            object.__setattr__(self, key, _numbers(getattr(self, key), key, 3))
+        for key in ("prismatic_axis", "revolute_axis"):
+            object.__setattr__(self, key, _unit(getattr(self, key), key))
+        lengths = _numbers(self.link_lengths_mm, "link_lengths_mm", 2)
+        for k, v in enumerate(lengths):
+            if v <= 0.0:
+                raise InputError(f"link_lengths_mm[{k}]: expected a length > 0 mm, got {v:g}")
+        object.__setattr__(self, "link_lengths_mm", lengths)
+        object.__setattr__(
+            self, "axial_offsets_mm", _numbers(self.axial_offsets_mm, "axial_offsets_mm", 2)
+        )
+        object.__setattr__(self, "d0_error_mm", _float(self.d0_error_mm, "d0_error_mm"))
+        if (
+            isinstance(self.elbow, (bool, np.bool_))
+            or not isinstance(self.elbow, (int, np.integer))
+            or self.elbow not in (1, -1)
+        ):
+            raise InputError(f"elbow: expected 1 or -1, got {_short(self.elbow)}")
+        object.__setattr__(self, "elbow", int(self.elbow))
+        cos_gamma = float(np.dot(self.prismatic_axis, self.revolute_axis))
+        if cos_gamma < _MIN_COS_GAMMA:
+            angle = math.degrees(math.acos(max(-1.0, min(1.0, cos_gamma))))
+            raise InputError(
+                f"revolute_axis: expected within 60 deg of prismatic_axis, got {angle:.6g} deg"
+            )
+
+    def design(self, d0_mm: float) -> LimbDesign:
+        """The `LimbDesign` of this limb with nominal offset d0_mm."""
+        return LimbDesign(
+            rail_point_mm=self.rail_point_mm,
+            prismatic_axis=self.prismatic_axis,
+            d0_mm=d0_mm,
+            d0_error_mm=self.d0_error_mm,
+            revolute_axis=self.revolute_axis,
+            carriage_mm=self.carriage_mm,
+            link_lengths_mm=self.link_lengths_mm,
+            axial_offsets_mm=self.axial_offsets_mm,
+            attach_mm=self.attach_mm,
+            elbow=self.elbow,
+        )
+
+    @classmethod
+    def from_design(cls, design: LimbDesign) -> LimbSpec:
+        """The spec of a `LimbDesign` (its d0_mm goes to the machine's d0_mm)."""
+        return cls(
+            rail_point_mm=tuple(design.rail_point_mm.tolist()),
+            prismatic_axis=tuple(design.prismatic_axis.tolist()),
+            revolute_axis=tuple(design.revolute_axis.tolist()),
+            carriage_mm=tuple(design.carriage_mm.tolist()),
+            link_lengths_mm=tuple(design.link_lengths_mm.tolist()),
+            attach_mm=tuple(design.attach_mm.tolist()),
+            elbow=design.elbow,
+            axial_offsets_mm=tuple(design.axial_offsets_mm.tolist()),
+            d0_error_mm=design.d0_error_mm,
+        )
+
+
+@dataclass(frozen=True)
+class BallbarSpec:
+    """The ball-bar instrument and its set-up.
+
+    pivot_mm: nominal fixed-ball centre q̄, base frame [mm]. lengths_mm: the bar
+    lengths (hemisphere radii) of a campaign [mm]. range_mm: measuring range ± about
+    each nominal length [mm]. accuracy_um: instrument accuracy ± [µm].
+    poses: number of poses of a campaign.
+    """
+
+    pivot_mm: tuple[float, float, float] = (430.0, 430.0, -530.0)
+    lengths_mm: tuple[float, ...] = (100.0, 150.0)
+    range_mm: float = 1.0
+    accuracy_um: float = 0.5
+    poses: int = 32
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pivot_mm", _numbers(self.pivot_mm, "pivot_mm", 3))
+        lengths = _numbers(self.lengths_mm, "lengths_mm", None)
+        for k, v in enumerate(lengths):
+            if v <= 0.0:
+                raise InputError(f"lengths_mm[{k}]: expected a length > 0 mm, got {v:g}")
+        object.__setattr__(self, "lengths_mm", lengths)
+        object.__setattr__(self, "range_mm", _positive(self.range_mm, "range_mm", "mm"))
+        object.__setattr__(self, "accuracy_um", _positive(self.accuracy_um, "accuracy_um", "um"))
+        if (
+            isinstance(self.poses, (bool, np.bool_))
+            or not isinstance(self.poses, (int, np.integer))
+            or self.poses < 1
+        ):
+            raise InputError(f"poses: expected an integer >= 1, got {_short(self.poses)}")
+        object.__setattr__(self, "poses", int(self.poses))
+
+
+@dataclass(frozen=True)
+class MaterialSpec:
+    """Material of links and platform: density [kg/m³], Young's modulus [GPa]."""
+
+    density_kg_m3: float = 2700.0
+    youngs_modulus_gpa: float = 69.0
+
+    def __post_init__(self) -> None:
+        for key, unit in (("density_kg_m3", "kg/m^3"), ("youngs_modulus_gpa", "GPa")):
+            object.__setattr__(self, key, _positive(getattr(self, key), key, unit))
+
+
+@dataclass(frozen=True)
+class SectionSpec:
+    """Link and platform sections [mm]: links are round tubes (solid when the wall
+    is half the outer diameter); the platform is a plate of the given thickness."""
+
+    link_outer_diameter_mm: float = 30.0
+    link_wall_mm: float = 3.0
+    platform_thickness_mm: float = 20.0
+
+    def __post_init__(self) -> None:
+        for key in _SECTION_KEYS:
+            object.__setattr__(self, key, _positive(getattr(self, key), key, "mm"))
+        if self.link_wall_mm > self.link_outer_diameter_mm / 2.0:
+            raise InputError(
+                f"link_wall_mm: expected <= link_outer_diameter_mm / 2 = "
+                f"{self.link_outer_diameter_mm / 2.0:g} mm (solid), got {self.link_wall_mm:g}"
+            )
+
+    @property
+    def link_area_mm2(self) -> float:
+        """Cross-section area of a link [mm²]."""
+        r_out = self.link_outer_diameter_mm / 2.0
+        r_in = r_out - self.link_wall_mm
+        return math.pi * (r_out**2 - r_in**2)
+
+    @property
+    def link_second_moment_mm4(self) -> float:
+        """Second moment of area of a link section about a diameter [mm⁴]."""
+        r_out = self.link_outer_diameter_mm / 2.0
+        r_in = r_out - self.link_wall_mm
+        return math.pi * (r_out**4 - r_in**4) / 4.0
+
+
+@dataclass(frozen=True)
+class MachineSpec:
+    """A 3-PRRR CPM: strokes, nominal offsets, three limbs, instrument, material.
+
+    strokes_mm: Δd_i, readings d_i in [0, Δd_i] [mm]. d0_mm: nominal offsets d̄0 [mm].
+    limbs: three `LimbSpec`, actuator order. source: where it was read (messages only;
+    not part of equality or of the fingerprint). Validated at construction: the
+    revolute axes are independent and every limb reaches at the home reading d = 0.
+    """
+
+    name: str
+    strokes_mm: tuple[float, float, float]
+    d0_mm: tuple[float, float, float]
+    limbs: tuple[LimbSpec, LimbSpec, LimbSpec]
+    ballbar: BallbarSpec = field(default_factory=BallbarSpec)
+    material: MaterialSpec = field(default_factory=MaterialSpec)
+    sections: SectionSpec = field(default_factory=SectionSpec)
+    source: str = field(default="<machine>", compare=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name.strip() or "\n" in self.name:
+            raise InputError(f"name: expected a one-line non-empty string, got {_short(self.name)}")
+        strokes = _numbers(self.strokes_mm, "strokes_mm", 3)
+        for k, v in enumerate(strokes):
+            if v <= 0.0:
+                raise InputError(f"strokes_mm[{k}]: expected a stroke > 0 mm, got {v:g}")
+        object.__setattr__(self, "strokes_mm", strokes)
+        object.__setattr__(self, "d0_mm", _numbers(self.d0_mm, "d0_mm", 3))
+        limbs = tuple(self.limbs)
+        if len(limbs) != 3 or not all(isinstance(x, LimbSpec) for x in limbs):
+            raise InputError(f"limb: expected three [[limb]] tables, got {len(limbs)}")
+        object.__setattr__(self, "limbs", limbs)
+        for key, kind in (
+            ("ballbar", BallbarSpec),
+            ("material", MaterialSpec),
+            ("sections", SectionSpec),
+        ):
+            if not isinstance(getattr(self, key), kind):
+                raise InputError(f"{key}: expected a {kind.__name__}")
+        sigma = float(np.linalg.svd(self.normals, compute_uv=False)[-1])
+        if sigma < _MIN_SIGMA:
+            raise InputError(
+                f"limb[*].revolute_axis: the three revolute axes are (nearly) coplanar "
+                f"(smallest singular value {sigma:.3g}); expected independent directions"
+            )
+        reach = self.reach_mm(np.zeros(3))
+        for i, limb in enumerate(limbs):
+            l1, l2 = limb.link_lengths_mm
+            if not abs(l1 - l2) < reach[i] < l1 + l2:
+                raise InputError(
+                    f"limb[{i + 1}].link_lengths_mm: links {l1:g} + {l2:g} mm cannot join A "
+                    f"and B at the home reading d_mm = (0, 0, 0): A→B distance "
+                    f"{reach[i]:.6g} mm, expected between {abs(l1 - l2):g} and {l1 + l2:g} mm"
+                )
+
+    # ------------------------------------------------------------ kinematics
+    @property
+    def normals(self) -> np.ndarray:
+        """[3 x 3] rows u_i2, the revolute-axis directions (base frame)."""
+        return np.array([limb.revolute_axis for limb in self.limbs])
+
+    def designs(self) -> tuple[LimbDesign, LimbDesign, LimbDesign]:
+        """The three `LimbDesign` of this machine, actuator order."""
+        return tuple(limb.design(d0) for limb, d0 in zip(self.limbs, self.d0_mm, strict=True))
+
+    def geometry(self) -> FullGeometry:
+        """Full-chain geometry at home (`geometry.assemble` of the designs)."""
+        return assemble(self.designs())
+
+    def nominal_params(self) -> NominalParams:
+        """Nominal model p = d + d̄0 of this machine."""
+        return NominalParams(d0_mm=self.d0_mm)
+
+    def plane_params(self) -> PlaneParams:
+        """The exact plane model of this machine (from the design, without assembling):
+        n_i = δd0_i cos γ_i + u_i2ᵀ(rail_point + carriage − attach) + axial offsets."""
+        cos_gamma, offsets = [], []
+        for limb in self.limbs:
+            u = np.array(limb.revolute_axis)
+            c = float(np.dot(limb.prismatic_axis, u))
+            r = np.array(limb.rail_point_mm) + limb.carriage_mm - np.array(limb.attach_mm)
+            cos_gamma.append(c)
+            offsets.append(limb.d0_error_mm * c + float(u @ r) + sum(limb.axial_offsets_mm))
+        return PlaneParams(
+            normals=self.normals,
+            gamma_rad=np.arccos(np.clip(cos_gamma, -1.0, 1.0)),
+            n_mm=offsets,
+            d0_mm=self.d0_mm,
+        )
+
+    def stroke_box_mm(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper corners of the actuator-reading box [mm]."""
+        return np.zeros(3), np.array(self.strokes_mm)
+
+    def platform_mm(self, d_mm) -> np.ndarray:
+        """Platform point P (..., 3), base frame [mm], at readings d_mm (..., 3):
+        the plane model, exact for this chain."""
+        prm = self.plane_params()
+        d = np.asarray(d_mm, dtype=float)
+        rhs = (d + prm.d0_mm) * np.cos(prm.gamma_rad) + prm.n_mm
+        return np.linalg.solve(prm.normals, rhs.reshape(-1, 3).T).T.reshape(d.shape)
+
+    def elbow_vectors_mm(self, d_mm) -> np.ndarray:
+        """In-plane vectors A_i → B_i (..., 3 limbs, 3), base frame [mm], at readings
+        d_mm (..., 3): B_i = P + attach_i, minus the axial offsets, projected on the
+        plane normal to u_i2 (the two links of limb i must span this vector)."""
+        d = np.asarray(d_mm, dtype=float)
+        p = self.platform_mm(d)
+        out = np.empty(d.shape[:-1] + (3, 3))
+        for i, limb in enumerate(self.limbs):
+            u = np.array(limb.revolute_axis)
+            slide = d[..., i] + self.d0_mm[i] + limb.d0_error_mm
+            a_point = (
+                np.array(limb.rail_point_mm)
+                + slide[..., None] * np.array(limb.prismatic_axis)
+                + limb.carriage_mm
+            )
+            w = p + limb.attach_mm - a_point
+            out[..., i, :] = w - (w @ u)[..., None] * u
+        return out
+
+    def reach_mm(self, d_mm) -> np.ndarray:
+        """In-plane distances |A_i → B_i| (..., 3) [mm] at readings d_mm (..., 3)."""
+        return np.linalg.norm(self.elbow_vectors_mm(d_mm), axis=-1)
+
+    # ------------------------------------------------------------ files
+    def to_dict(self) -> dict:
+        """The machine-file content (every key, defaults filled in), TOML/JSON-ready."""
+        return {
+            "name": self.name,
+            "strokes_mm": list(self.strokes_mm),
+            "d0_mm": list(self.d0_mm),
+            "limb": [
+                {key: _plain(getattr(limb, key)) for key in _LIMB_REQUIRED + _LIMB_OPTIONAL}
+                for limb in self.limbs
+            ],
+            "ballbar": {
+                key: _plain(getattr(self.ballbar, key))
+                for key in _BALLBAR_REQUIRED + _BALLBAR_OPTIONAL
+            },
+            "material": {key: getattr(self.material, key) for key in _MATERIAL_KEYS},
+            "sections": {key: getattr(self.sections, key) for key in _SECTION_KEYS},
+        }
+
+    def fingerprint(self) -> str:
+        """Stable 16-hex-digit hash of the kinematics (strokes, d̄0, limbs).
+
+        The name, ball-bar, material and sections do not enter: two files that
+        describe the same chain share the fingerprint. SHA-256 of canonical JSON
+        with floats in shortest round-trip form.
+        """
+        content = {key: self.to_dict()[key] for key in ("strokes_mm", "d0_mm", "limb")}
+        text = json.dumps(content, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+    def to_toml(self, header: str = "") -> str:
+        """Machine-file text with explanatory comments; `header` lines go on top
+        (each prefixed with "# ")."""
+        return _render_toml(self, header)
+
+    @classmethod
+    def from_designs(
+        cls,
+        name: str,
+        strokes_mm,
+        designs,
+        ballbar: BallbarSpec | None = None,
+        material: MaterialSpec | None = None,
+        sections: SectionSpec | None = None,
+    ) -> MachineSpec:
+        """A machine from three `LimbDesign` (d̄0 taken from the designs)."""
+        designs = tuple(designs)
+        if len(designs) != 3 or not all(isinstance(ds, LimbDesign) for ds in designs):
+            raise InputError("designs: expected three LimbDesign")
+        return cls(
+            name=name,
+            strokes_mm=strokes_mm,
+            d0_mm=tuple(ds.d0_mm for ds in designs),
+            limbs=tuple(LimbSpec.from_design(ds) for ds in designs),
+            ballbar=ballbar or BallbarSpec(),
+            material=material or MaterialSpec(),
+            sections=sections or SectionSpec(),
+            source="<built-in default>",
+        )
+
+
+def _plain(value):
+    return list(value) if isinstance(value, tuple) else value
+
+
+# ---------------------------------------------------------------- the default
+_DEFAULT_HEADER = """\
+The embedded default machine: the prototype CPM of the paper (cpm_model/machine.py).
+Table 1 of the paper lost its labels; its values are used as
+  225.0, 226.8 d0 of X and Y; 223.9, 0.0 the X, Y position of the Z rail;
+  400.0 the drop of the Y rail below the X rail (and of the X limb's first axis);
+  373.0, 406.0, 384.0 the link lengths of the X, Y, Z limbs; 105.0 the radius of
+  the attachment circle about the platform point P.
+d0 of Z is -680.0 (not Table 1's 914.4) so the Z stroke spans both hemispheres of
+the ball-bar experiment. Numbers are written in full (e.g. -1.93e-14 mm, which is 105 cos 270
+deg in floating point) so that this file is exactly the built-in machine."""
+
+
+def default_machine() -> MachineSpec:
+    """The embedded default machine of `cpm_model.machine` as a `MachineSpec`."""
+    from . import machine
+
+    return MachineSpec.from_designs(
+        name="cpm-prototype",
+        strokes_mm=machine.STROKES_MM,
+        designs=machine.default_designs(),
+        ballbar=BallbarSpec(
+            pivot_mm=machine.BALL_CENTER_MM,
+            lengths_mm=machine.BALL_RADII_MM,
+            range_mm=1.0,
+            accuracy_um=machine.BALLBAR_ACCURACY_UM,
+            poses=machine.BALLBAR_POSES,
+        ),
+    )
+
+
+def default_machine_toml() -> str:
+    """Text of the embedded default machine file, with comments (`cpm machine init`)."""
+    return default_machine().to_toml(_DEFAULT_HEADER)
+
+
+# ---------------------------------------------------------------- writing
+def _toml_value(value) -> str:
+    if isinstance(value, bool):  # never written, but never as 1/0 either
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value + 0.0)
+    if isinstance(value, str):
+        return json.dumps(value)  # a TOML basic string
+    return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+
+
+_LIMB_COMMENTS = {
+    "rail_point_mm": "rail point where d + d0 = 0 [mm]",
+    "prismatic_axis": "unit direction u1 of the slider",
+    "revolute_axis": "unit direction u2 of the revolute axes",
+    "carriage_mm": "slider point -> first revolute axis A [mm]",
+    "link_lengths_mm": "lengths A->M, M->B > 0 [mm]",
+    "attach_mm": "platform point P -> last axis B [mm]",
+    "elbow": "1 or -1: side of A->B where M sits",
+    "axial_offsets_mm": "M, B offsets along u2 [mm] (optional, 0)",
+    "d0_error_mm": "slider offset error [mm] (optional, 0)",
+}
+
+_LIMB_NAMES = ("X", "Y", "Z")
+
+
+def _render_toml(spec: MachineSpec, header: str) -> str:
+    content = spec.to_dict()
+    lines = [f"# {line}".rstrip() for line in header.splitlines()]
+    if lines:
+        lines.append("#")
+    lines += [
+        "# cpm machine file (TOML) of a 3-PRRR Cartesian parallel manipulator.",
+        "# Units: millimetres (keys *_mm), micrometres (*_um); axes are unit vectors.",
+        "# Frame: every position and direction is in the base frame (Z up).",
+        "# Check it with `cpm machine check FILE`; show it with `cpm machine show FILE`.",
+        "",
+        f"name = {_toml_value(content['name'])}",
+        "# Actuator strokes: reading d_i lies in [0, stroke_i] [mm].",
+        f"strokes_mm = {_toml_value(content['strokes_mm'])}",
+        "# Nominal actuator offsets d0: the nominal model is p = d + d0 [mm].",
+        f"d0_mm = {_toml_value(content['d0_mm'])}",
+        "",
+        "# Three [[limb]] tables, actuator order 1, 2, 3. Limb i: a slider on its rail,",
+        "# then revolute joints A, M, B about parallel axes u2, then the platform point P:",
+        "#   slider = rail_point + (d_i + d0_i + d0_error) u1,  A = slider + carriage,",
+        "#   |A->M| = link_lengths[0], |M->B| = link_lengths[1] (in the plane normal to u2),",
+        "#   P = B - attach.  The platform keeps the base orientation.",
+    ]
+    for i, limb in enumerate(content["limb"]):
+        label = _LIMB_NAMES[i] if np.argmax(np.abs(limb["prismatic_axis"])) == i else str(i + 1)
+        lines += ["", f"[[limb]]  # limb {i + 1} ({label} actuator)"]
+        width = max(len(f"{key} = {_toml_value(v)}") for key, v in limb.items())
+        for key, value in limb.items():
+            text = f"{key} = {_toml_value(value)}"
+            if i == 0:
+                text = f"{text:<{width}}  # {_LIMB_COMMENTS[key]}"
+            lines.append(text)
+    bb, mat, sec = content["ballbar"], content["material"], content["sections"]
+    lines += [
+        "",
+        "# The ball-bar instrument and set-up of a calibration campaign.",
+        "[ballbar]",
+        f"pivot_mm = {_toml_value(bb['pivot_mm'])}  # nominal fixed-ball centre [mm]",
+        f"lengths_mm = {_toml_value(bb['lengths_mm'])}  # bar lengths (hemisphere radii) [mm]",
+        f"range_mm = {_toml_value(bb['range_mm'])}  # measuring range +/- about each length [mm]",
+        f"accuracy_um = {_toml_value(bb['accuracy_um'])}  # instrument accuracy +/- [um]",
+        f"poses = {_toml_value(bb['poses'])}  # poses of a campaign",
+        "",
+        "# Material of links and platform, for masses, inertias and stiffness",
+        "# (the built-in values are assumed: aluminium).",
+        "[material]",
+        f"density_kg_m3 = {_toml_value(mat['density_kg_m3'])}",
+        f"youngs_modulus_gpa = {_toml_value(mat['youngs_modulus_gpa'])}",
+        "",
+        "# Sections (assumed): links are round tubes (solid when the wall is half the",
+        "# diameter); the platform is a plate over the attachment points.",
+        "[sections]",
+        f"link_outer_diameter_mm = {_toml_value(sec['link_outer_diameter_mm'])}",
+        f"link_wall_mm = {_toml_value(sec['link_wall_mm'])}",
+        f"platform_thickness_mm = {_toml_value(sec['platform_thickness_mm'])}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------- reading
+_LINE_RE = re.compile(r"\(at line (\d+), column (\d+)\)")
+
+
+def _table(obj, key: str, allowed: tuple[str, ...]) -> dict:
+    if not isinstance(obj, dict):
+        raise InputError(f"{key}: expected a table, got {_type_name(obj)} {_short(obj)}")
+    for name in obj:
+        if name not in allowed:
+            path = f"{key}.{name}" if key else name
+            raise InputError(f"{path}: unknown key (expected one of {', '.join(allowed)})")
+    return obj
+
+
+def _require(obj: dict, key: str, path: str, what: str) -> None:
+    if key not in obj:
+        where = f"{path}.{key}" if path else key
+        raise InputError(f"{where}: missing key (expected {what})")
+
+
+_WHAT = {
+    "name": "a string",
+    "strokes_mm": "3 strokes in mm",
+    "d0_mm": "3 offsets in mm",
+    "limb": "three [[limb]] tables",
+    "rail_point_mm": "3 numbers in mm",
+    "prismatic_axis": "a unit vector",
+    "revolute_axis": "a unit vector",
+    "carriage_mm": "3 numbers in mm",
+    "link_lengths_mm": "2 lengths in mm",
+    "attach_mm": "3 numbers in mm",
+    "pivot_mm": "3 numbers in mm",
+    "lengths_mm": "bar lengths in mm",
+}
+
+
+def _build(kind, obj: dict, path: str):
+    """kind(**obj); errors are prefixed with the table's key path."""
+    try:
+        return kind(**obj)
+    except InputError as exc:
+        raise InputError(f"{path}.{exc}") from None
+
+
+def machine_from_dict(obj, source: str = "<machine>") -> MachineSpec:
+    """A `MachineSpec` from parsed TOML content; InputError naming `source` and the key."""
+    try:
+        top = _table(obj, "", _TOP_KEYS)
+        for key in ("name", "strokes_mm", "d0_mm", "limb"):
+            _require(top, key, "", _WHAT[key])
+        if not isinstance(top["name"], str):
+            raise InputError(f"name: expected a string, got {_type_name(top['name'])}")
+        limbs_raw = top["limb"]
+        if not isinstance(limbs_raw, list) or not all(isinstance(t, dict) for t in limbs_raw):
+            raise InputError(
+                f"limb: expected three [[limb]] tables, got {_type_name(limbs_raw)} "
+                f"{_short(limbs_raw)}"
+            )
+        if len(limbs_raw) != 3:
+            raise InputError(f"limb: expected three [[limb]] tables, got {len(limbs_raw)}")
+        limbs = []
+        for i, raw in enumerate(limbs_raw):
+            path = f"limb[{i + 1}]"
+            _table(raw, path, _LIMB_REQUIRED + _LIMB_OPTIONAL)
+            for key in _LIMB_REQUIRED:
+                _require(raw, key, path, _WHAT[key])
+            limbs.append(_build(LimbSpec, raw, path))
+        extra = {}
+        if "ballbar" in top:
+            raw = _table(top["ballbar"], "ballbar", _BALLBAR_REQUIRED + _BALLBAR_OPTIONAL)
+            for key in _BALLBAR_REQUIRED:
+                _require(raw, key, "ballbar", _WHAT[key])
+            extra["ballbar"] = _build(BallbarSpec, raw, "ballbar")
+        if "material" in top:
+            raw = _table(top["material"], "material", _MATERIAL_KEYS)
+            extra["material"] = _build(MaterialSpec, raw, "material")
+        if "sections" in top:
+            raw = _table(top["sections"], "sections", _SECTION_KEYS)
+            extra["sections"] = _build(SectionSpec, raw, "sections")
+        return MachineSpec(
+            name=top["name"],
+            strokes_mm=top["strokes_mm"],
+            d0_mm=top["d0_mm"],
+            limbs=tuple(limbs),
+            source=source,
+            **extra,
+        )
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
+
+
+def parse_machine(text: str, source: str = "<machine>") -> MachineSpec:
+    """A `MachineSpec` from machine-file text; InputError (one line) naming `source`,
+    the line for malformed TOML, and the key path for bad content."""
+    try:
+        obj = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        msg = str(exc)
+        match = _LINE_RE.search(msg)
+        reason = _LINE_RE.sub("", msg).strip() or "syntax error"
+        where = f"line {match.group(1)}: " if match else ""
+        raise InputError(f"{source}: {where}not valid TOML ({reason})") from None
+    return machine_from_dict(obj, source)
+
+
+def load_machine(path) -> MachineSpec:
+    """Read and validate a machine file (UTF-8 TOML); InputError names the file."""
+    text = read_input_text(path, "a UTF-8 TOML machine file")
+    return parse_machine(text, str(path))
