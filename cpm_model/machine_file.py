@@ -366,7 +366,7 @@ class MachineSpec:
             if not abs(l1 - l2) < reach[i] < l1 + l2:
                 raise InputError(
                     f"limb[{i + 1}].link_lengths_mm: links {l1:g} + {l2:g} mm cannot join A "
-                    f"and B at the home reading d_mm = (0, 0, 0): A→B distance "
+                    f"and B at the home reading d_mm = (0, 0, 0): A->B distance "
                     f"{reach[i]:.6g} mm, expected between {abs(l1 - l2):g} and {l1 + l2:g} mm"
                 )
 
