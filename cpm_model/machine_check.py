@@ -41,8 +41,8 @@ from .machine_file import MachineSpec
 __all__ = [
     "LimbMargins",
     "MachineCheck",
-    "check_machine",
     "chain_deviation_mm",
+    "check_machine",
     "machine_summary",
     "require_assembly",
 ]

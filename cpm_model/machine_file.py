@@ -59,6 +59,7 @@ __all__ = [
     "default_machine",
     "default_machine_toml",
     "load_machine",
+    "machine_from_dict",
     "parse_machine",
 ]
 
@@ -269,6 +270,15 @@ class BallbarSpec:
             raise InputError(f"poses: expected an integer >= 1, got {_short(self.poses)}")
         object.__setattr__(self, "poses", int(self.poses))
 
+    def length_deviation_mm(self, length_mm) -> np.ndarray:
+        """Signed deviation [mm] of measured bar lengths (...) from the nearest
+        nominal length; a reading is inside the instrument's range when
+        |deviation| <= range_mm."""
+        length = np.asarray(length_mm, dtype=float)
+        nominal = np.array(self.lengths_mm)
+        dev = length[..., None] - nominal
+        return np.take_along_axis(dev, np.abs(dev).argmin(axis=-1)[..., None], axis=-1)[..., 0]
+
 
 @dataclass(frozen=True)
 class MaterialSpec:
@@ -440,6 +450,32 @@ class MachineSpec:
         """In-plane distances |A_i → B_i| (..., 3) [mm] at readings d_mm (..., 3)."""
         return np.linalg.norm(self.elbow_vectors_mm(d_mm), axis=-1)
 
+    def link_mass_kg(self, length_mm: float) -> float:
+        """Mass [kg] of a link of the given length [mm] (section and material)."""
+        volume_m3 = self.sections.link_area_mm2 * _float(length_mm, "length_mm") * 1e-9
+        return self.material.density_kg_m3 * volume_m3
+
+    # ------------------------------------------------------------ records
+    def record(self) -> dict:
+        """{"name", "fingerprint"} to store in parameter files and campaign reports."""
+        return {"name": self.name, "fingerprint": self.fingerprint()}
+
+    def check_record(self, record, where: str) -> None:
+        """InputError naming `where` unless `record` (from `record()`, e.g. read from
+        a parameter file's "machine" key) belongs to this machine."""
+        if not isinstance(record, dict) or not isinstance(record.get("fingerprint"), str):
+            raise InputError(
+                f"{where}: machine: expected an object with a string 'fingerprint', "
+                f"got {_short(record)}"
+            )
+        if record["fingerprint"] != self.fingerprint():
+            raise InputError(
+                f"{where}: machine: recorded for machine {_short(record.get('name'))} "
+                f"(fingerprint {record['fingerprint']}), but this run uses {self.name!r} "
+                f"(fingerprint {self.fingerprint()}) from {self.source}; pass the matching "
+                "--machine file"
+            )
+
     # ------------------------------------------------------------ files
     def to_dict(self) -> dict:
         """The machine-file content (every key, defaults filled in), TOML/JSON-ready."""
@@ -484,6 +520,7 @@ class MachineSpec:
         ballbar: BallbarSpec | None = None,
         material: MaterialSpec | None = None,
         sections: SectionSpec | None = None,
+        source: str = "<machine>",
     ) -> MachineSpec:
         """A machine from three `LimbDesign` (d̄0 taken from the designs)."""
         designs = tuple(designs)
@@ -497,7 +534,7 @@ class MachineSpec:
             ballbar=ballbar or BallbarSpec(),
             material=material or MaterialSpec(),
             sections=sections or SectionSpec(),
-            source="<built-in default>",
+            source=source,
         )
 
 
@@ -533,6 +570,7 @@ def default_machine() -> MachineSpec:
             accuracy_um=machine.BALLBAR_ACCURACY_UM,
             poses=machine.BALLBAR_POSES,
         ),
+        source="<built-in default>",
     )
 
 

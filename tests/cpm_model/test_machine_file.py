@@ -202,3 +202,31 @@ def test_every_machine_file_in_the_corpus_is_tested():
 def test_missing_machine_file_is_named(tmp_path):
     with pytest.raises(InputError, match="nope.toml: file not found"):
         load_machine(tmp_path / "nope.toml")
+
+
+def test_ballbar_length_deviation_from_the_nearest_nominal_length():
+    bb = default_machine().ballbar  # lengths 100 and 150 mm
+    dev = bb.length_deviation_mm([99.2, 100.0, 124.0, 126.0, 151.5])
+    np.testing.assert_allclose(dev, [-0.8, 0.0, 24.0, -24.0, 1.5], atol=1e-12)
+    assert (np.abs(dev) <= bb.range_mm).tolist() == [True, True, False, False, False]
+
+
+def test_link_mass_from_section_and_material():
+    spec = default_machine()  # aluminium 2700 kg/m^3, tube 30 x 3 mm
+    area_m2 = math.pi * (0.015**2 - 0.012**2)
+    assert spec.link_mass_kg(373.0) == pytest.approx(2700.0 * area_m2 * 0.373, rel=1e-12)
+
+
+def test_record_and_check_record():
+    spec = default_machine()
+    record = spec.record()
+    assert record == {"name": "cpm-prototype", "fingerprint": spec.fingerprint()}
+    spec.check_record(record, "fit.json")  # the same machine: no error
+    other = load_machine(MACHINES / "long_strokes.toml")
+    with pytest.raises(InputError) as info:
+        other.check_record(record, "fit.json")
+    message = str(info.value)
+    assert message.startswith("fit.json: machine: recorded for machine 'cpm-prototype'")
+    assert other.fingerprint() in message and "\n" not in message
+    with pytest.raises(InputError, match="fit.json: machine: expected an object"):
+        spec.check_record("cpm-prototype", "fit.json")
