@@ -261,3 +261,27 @@ def test_flipping_an_elbow_mirrors_the_links_and_keeps_the_plane_model():
     np.testing.assert_allclose(a.link1_mm + a.link2_mm, b.link1_mm + b.link2_mm, atol=1e-9)
     np.testing.assert_allclose(flipped.plane_params().n_mm, straight.plane_params().n_mm)
     assert check_machine(flipped).limbs[1] == check_machine(straight).limbs[1]
+
+
+def test_machine_modules_work_without_pinocchio_and_casadi():
+    """Load and check a machine file with pinocchio and casadi unimportable (the
+    package __init__ is bypassed: it imports the Pinocchio solver)."""
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[2]
+    code = f"""
+import sys, types
+for blocked in ("pinocchio", "casadi"):
+    sys.modules[blocked] = None
+package = types.ModuleType("cpm_model")
+package.__path__ = [{str(root / "cpm_model")!r}]
+sys.modules["cpm_model"] = package
+from cpm_model.machine_check import check_machine
+from cpm_model.machine_file import default_machine, load_machine
+assert check_machine(load_machine({str(MACHINES / "unequal_links.toml")!r})).assembles
+assert check_machine(default_machine()).assembles
+print("ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
