@@ -102,7 +102,10 @@ def test_urdf_numbers_are_the_geometry_exactly():
     for j in root.findall("joint"):
         assert j.find("origin").get("rpy") == "0 0 0"
     for link in root.findall("link"):
-        assert float(link.find("inertial/mass").get("value")) > 0
+        if link.get("name").startswith("closedloop"):  # frames only
+            assert link.find("inertial") is None
+        else:
+            assert float(link.find("inertial/mass").get("value")) > 0
 
 
 def test_loop_yaml_content():
