@@ -43,6 +43,7 @@ from .units import mm_to_m
 
 __all__ = [
     "BODY_NAMES",
+    "ROLE_RGBA",
     "SHAPE_KINDS",
     "Shape",
     "body_inertia",
@@ -60,6 +61,17 @@ BODY_NAMES = (
     "platform",
 )
 """Bodies that carry shapes, in tree order."""
+
+ROLE_RGBA = {
+    "rail": "0.6 0.6 0.65 1",
+    "pivot": "0.8 0.1 0.1 1",
+    "carriage": "0.2 0.4 0.8 1",
+    "strut": "0.2 0.4 0.8 1",
+    "axle": "0.25 0.25 0.25 1",
+    "link": "0.9 0.55 0.1 1",
+    "plate": "0.2 0.65 0.3 1",
+}
+"""Colour (URDF/MJCF rgba text) of each shape role."""
 
 _CARRIAGE_LENGTH = 3.0  # x D, along the prismatic axis
 _CARRIAGE_WIDTH = 2.0  # x D

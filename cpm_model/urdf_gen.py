@@ -35,7 +35,7 @@ from .files import write_files
 from .geometry import FullGeometry
 from .machine import STROKES_MM
 from .machine_file import MachineSpec, MaterialSpec, SectionSpec
-from .robot_shapes import BODY_NAMES, body_inertia, machine_shapes
+from .robot_shapes import BODY_NAMES, ROLE_RGBA, body_inertia, machine_shapes
 from .units import mm_to_m
 
 __all__ = [
@@ -98,16 +98,6 @@ SERVO_KV_N_S_M = 4.0e3
 HINGE_DAMPING_NMS = 1.0e-3
 """Viscous damping of the nine revolute joints [N m s/rad]: small, so it does not
 load the chain while the servos move it; the servo damping settles the loop."""
-
-_RGBA = {
-    "rail": "0.6 0.6 0.65 1",
-    "pivot": "0.8 0.1 0.1 1",
-    "carriage": "0.2 0.4 0.8 1",
-    "strut": "0.2 0.4 0.8 1",
-    "axle": "0.25 0.25 0.25 1",
-    "link": "0.9 0.55 0.1 1",
-    "plate": "0.2 0.65 0.3 1",
-}
 
 
 def format_number(x) -> str:
@@ -300,7 +290,7 @@ def generate_urdf(
     zero = np.zeros(3)
     out = ['<?xml version="1.0"?>', f"<!-- {_HEADER} -->", f'<robot name="{name}">']
     for role in dict.fromkeys(shape.role for shape in shapes):
-        out.append(f'  <material name="{role}"><color rgba="{_RGBA[role]}"/></material>')
+        out.append(f'  <material name="{role}"><color rgba="{ROLE_RGBA[role]}"/></material>')
     out += link("base_link")
     for i, (slider0, u1, carriage, link1, link2, u2, _attach) in enumerate(frames, start=1):
         p = f"limb{i}"
@@ -369,7 +359,7 @@ def _mjcf_geoms(indent: str, shapes, body: str, density: float) -> list[str]:
             f'{indent}<geom name="{shape.name}" class="{cls}" type="{shape.kind}" '
             f'size="{format_vector(size)}" pos="{format_vector(shape.center_m)}" '
             f'quat="{format_vector(_quat(shape.rotation))}" density="{format_number(density)}" '
-            f'rgba="{_RGBA[shape.role]}"/>'
+            f'rgba="{ROLE_RGBA[shape.role]}"/>'
         )
     return out
 
