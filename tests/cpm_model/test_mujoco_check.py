@@ -1,0 +1,177 @@
+"""MuJoCo as an independent consumer of the generated MJCF.
+
+Ground truth: the plane model of each machine (exact for these chains), MuJoCo's
+own inertia of the geoms (inertiafromgeom), yourdfpy's reading of the URDF.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+import yourdfpy
+
+from cpm_model.errors import ConvergenceError, InputError
+from cpm_model.machine_file import default_machine, load_machine
+from cpm_model.mujoco_check import compile_mjcf, hold_readings, hold_summary, stroke_box_readings
+from cpm_model.robot_shapes import machine_shapes
+from cpm_model.urdf_gen import MOTOR_JOINTS, generate_mjcf, generate_urdf
+
+MACHINES = Path(__file__).resolve().parents[1] / "machines"
+HELD = ("default", "long_strokes", "flipped_elbow")
+
+
+def _spec(name):
+    return default_machine() if name == "default" else load_machine(MACHINES / f"{name}.toml")
+
+
+def _mjcf(spec) -> str:
+    return generate_mjcf(spec.geometry(), machine=spec)
+
+
+def _body_inertia(model, body: int) -> pin.Inertia:
+    """MuJoCo's inertia of a body about its frame origin (body frame)."""
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.body_iquat[body])
+    rot = rot.reshape(3, 3)
+    about_com = rot @ np.diag(model.body_inertia[body]) @ rot.T
+    return pin.Inertia(model.body_mass[body], model.body_ipos[body].copy(), about_com)
+
+
+def _geom_frame(model, geom: int) -> np.ndarray:
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.geom_quat[geom])
+    out = np.eye(4)
+    out[:3, :3] = rot.reshape(3, 3)
+    out[:3, 3] = model.geom_pos[geom]
+    return out
+
+
+@pytest.mark.parametrize("name", HELD)
+def test_mjcf_loads_without_warnings_with_stroke_limits(name):
+    spec = _spec(name)
+    model = compile_mjcf(_mjcf(spec))
+    assert (model.nq, model.nv, model.nu, model.neq) == (12, 12, 3, 2)
+    assert all(t == mujoco.mjtEq.mjEQ_WELD for t in model.eq_type)
+    for i, joint in enumerate(MOTOR_JOINTS):
+        j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint)
+        stroke_m = spec.strokes_mm[i] / 1000.0
+        np.testing.assert_allclose(model.jnt_range[j], [0.0, stroke_m], rtol=1e-15)
+        np.testing.assert_allclose(model.actuator_ctrlrange[i], [0.0, stroke_m], rtol=1e-15)
+        assert model.actuator_trnid[i, 0] == j
+    assert model.opt.gravity[2] < 0  # MuJoCo's default gravity is kept in the file
+
+
+@pytest.mark.parametrize("name", HELD)
+def test_held_readings_without_gravity_equal_the_plane_model(name):
+    spec = _spec(name)
+    results = hold_readings(spec)
+    print(hold_summary(spec, results))
+    np.testing.assert_array_equal([r.d_mm for r in results], stroke_box_readings(spec))
+    for r in results:
+        expected = spec.platform_mm(r.d_mm)  # the machine's own plane-model solve
+        assert np.linalg.norm(r.platform_mm - expected) * 1000.0 < 1.0, r
+        assert r.error_um < 1.0 and r.slide_error_um < 1.0 and r.weld_residual_um < 1.0
+
+
+def test_gravity_sag_of_the_default_machine_is_below_50_um():
+    spec = default_machine()
+    results = hold_readings(spec, gravity=True)
+    print(hold_summary(spec, results))
+    for r in results:
+        assert r.sag_um < 50.0 and r.error_um < 50.0 and r.weld_residual_um < 50.0, r
+    # gravity acted: the Z servo (vertical slide) droops under the weight
+    assert max(r.slide_error_um for r in results) > 1.0
+
+
+def test_an_unstable_servo_is_reported_not_settled():
+    spec = default_machine()
+    text = re.sub(r'kp="[^"]*"', 'kp="1e9"', _mjcf(spec))
+    with pytest.raises(ConvergenceError, match="not settled"):
+        hold_readings(spec, readings_mm=[[0.0, 0.0, 300.0]], mjcf_text=text, max_hold_s=0.2)
+
+
+def test_readings_outside_the_stroke_box_are_refused():
+    with pytest.raises(InputError, match="stroke box"):
+        hold_readings(default_machine(), readings_mm=[[0.0, 0.0, 301.0]])
+
+
+def test_mujoco_refusal_is_an_input_error():
+    with pytest.raises(InputError, match="MuJoCo cannot load"):
+        compile_mjcf(_mjcf(default_machine()).replace('joint="limb3_P"/>', 'joint="ghost"/>'))
+
+
+@pytest.mark.parametrize("name", ["default", "unequal_links"])
+def test_inertials_equal_mujoco_inertia_of_the_geoms(name):
+    """MuJoCo's inertia from the geoms (solid cylinders) equals the file's inertial
+    plus the inertia of the tube bores (none for the solid links of unequal_links)."""
+    spec = _spec(name)
+    text = _mjcf(spec)
+    explicit = compile_mjcf(text)
+    geom_text = re.sub(r"\n *<inertial [^>]*/>", "", text).replace(
+        'inertiafromgeom="false"', 'inertiafromgeom="true"'
+    )
+    from_geoms = compile_mjcf(geom_text)
+    density = spec.material.density_kg_m3
+    bores: dict[str, pin.Inertia] = {}
+    for shape in machine_shapes(spec.geometry(), spec.strokes_mm, spec.sections):
+        if shape.bore_radius_m > 0:
+            r, length = shape.bore_radius_m, shape.size_m[1]
+            core = pin.Inertia.FromCylinder(density * np.pi * r**2 * length, r, length)
+            placed = pin.SE3(shape.rotation, shape.center_m).act(core)
+            bores[shape.body] = bores.get(shape.body, pin.Inertia.Zero()) + placed
+    assert (len(bores) > 0) == (name == "default")
+    for body in range(1, explicit.nbody):
+        body_name = mujoco.mj_id2name(explicit, mujoco.mjtObj.mjOBJ_BODY, body)
+        ours = _body_inertia(explicit, body) + bores.get(body_name, pin.Inertia.Zero())
+        theirs = _body_inertia(from_geoms, body)
+        assert ours.mass > 0.1, body_name
+        np.testing.assert_allclose(ours.mass, theirs.mass, rtol=1e-9, err_msg=body_name)
+        np.testing.assert_allclose(ours.matrix(), theirs.matrix(), rtol=1e-7, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", HELD)
+def test_urdf_inertials_and_visuals_match_the_mjcf(tmp_path, name):
+    spec = _spec(name)
+    path = tmp_path / "robot.urdf"
+    path.write_text(generate_urdf(spec.geometry(), machine=spec))
+    robot = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False)
+    model = compile_mjcf(_mjcf(spec))
+    visuals = 0
+    for link in robot.robot.links:
+        if link.name.startswith("closedloop"):
+            assert link.inertial is None and not link.visuals
+            continue
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, link.name)
+        ref = _body_inertia(model, body)
+        inertial = link.inertial
+        assert inertial.mass == pytest.approx(ref.mass, rel=1e-12)
+        np.testing.assert_allclose(inertial.origin[:3, 3], ref.lever, atol=1e-15)
+        np.testing.assert_allclose(inertial.inertia, ref.inertia, rtol=1e-9, atol=1e-15)
+        for visual in link.visuals:
+            visuals += 1
+            geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, visual.name)
+            assert model.geom_bodyid[geom] == body
+            np.testing.assert_allclose(visual.origin, _geom_frame(model, geom), atol=1e-12)
+            size = model.geom_size[geom]
+            g = visual.geometry
+            if g.box is not None:
+                np.testing.assert_allclose(g.box.size, 2.0 * size, rtol=1e-15)
+            elif g.cylinder is not None:
+                assert (g.cylinder.radius, g.cylinder.length) == pytest.approx(
+                    (size[0], 2.0 * size[1]), rel=1e-15
+                )
+            else:
+                assert g.sphere.radius == pytest.approx(size[0], rel=1e-15)
+    assert visuals == model.ngeom
+
+
+def test_default_machine_gives_the_checked_in_descriptions():
+    spec = default_machine()
+    g = spec.geometry()
+    assert generate_urdf(g, machine=spec) == generate_urdf(g)
+    assert generate_mjcf(g, machine=spec) == generate_mjcf(g)
