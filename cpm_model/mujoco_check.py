@@ -8,7 +8,9 @@ machine (`PlaneModel(spec.plane_params())`, base frame). With gravity off the
 difference measures how well MuJoCo's dynamics and weld closures reproduce the
 kinematics; with gravity on it is the sag of the platform under the weight of
 the machine (weld compliance plus servo droop). `stroke_box_readings` gives
-the corners and the centre of the stroke box. MuJoCo is imported lazily.
+the corners and the centre of the stroke box. `render_png` draws MuJoCo's own
+picture of the held machine (offscreen OpenGL: headless, set MUJOCO_GL=egl
+before MuJoCo is first imported). MuJoCo is imported lazily.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ __all__ = [
     "compile_mjcf",
     "hold_readings",
     "hold_summary",
+    "render_png",
     "stroke_box_readings",
 ]
 
@@ -153,7 +156,7 @@ def _hold_one(mujoco, model, ids, d_mm, max_hold_s):
         sin_angle = 0.5 * float(np.linalg.norm([skew[2, 1], skew[0, 2], skew[1, 0]]))
         weld_rad = max(weld_rad, float(np.arctan2(sin_angle, 0.5 * (np.trace(rel) - 1.0))))
     slides_mm = data.qpos[slides] * 1000.0
-    return data.xpos[platform] * 1000.0, slides_mm, weld_m, weld_rad, data.time, speed
+    return data.xpos[platform] * 1000.0, slides_mm, weld_m, weld_rad, data.time, speed, data
 
 
 def hold_readings(
@@ -191,7 +194,7 @@ def hold_readings(
     out = []
     for d in readings:
         with _collect_warnings(mujoco) as messages:
-            p_mm, slides_mm, weld_m, weld_rad, t, speed = _hold_one(
+            p_mm, slides_mm, weld_m, weld_rad, t, speed, _ = _hold_one(
                 mujoco, model, ids, d, max_hold_s
             )
         if messages or speed >= _STILL_M_S:
@@ -232,3 +235,56 @@ def hold_summary(spec: MachineSpec, results) -> str:
         f"{max(r.weld_residual_urad for r in results):.3g} urad, "
         f"settled in <= {max(r.settled_s for r in results):.2f} s"
     )
+
+
+def render_png(
+    spec: MachineSpec,
+    d_mm,
+    path,
+    force: bool = False,
+    width: int = 800,
+    height: int = 600,
+    azimuth_deg: float = -120.0,
+    elevation_deg: float = -20.0,
+):
+    """MuJoCo's offscreen picture of the machine held at readings d_mm [mm]
+    (gravity off, as `hold_readings`), written as PNG to `path` (atomic; refuses
+    to overwrite unless `force`). InputError if MuJoCo has no OpenGL context
+    (headless: set MUJOCO_GL=egl or osmesa before MuJoCo is imported)."""
+    import io
+
+    from matplotlib.image import imsave
+
+    from .files import atomic_write_text, check_output_path
+    from .urdf_gen import generate_mjcf
+
+    check_output_path(path, force)
+    d = np.asarray(d_mm, dtype=float).reshape(-1)
+    lower, upper = spec.stroke_box_mm()
+    if d.shape != (3,) or np.any(d < lower) or np.any(d > upper):
+        raise InputError(f"reading: expected 3 readings in the stroke box, got {d_mm!r}")
+    mujoco = _mujoco()
+    model = compile_mjcf(generate_mjcf(spec.geometry(), spec.strokes_mm, machine=spec))
+    model.opt.gravity[:] = 0.0
+    with _collect_warnings(mujoco):
+        data = _hold_one(mujoco, model, _ids(mujoco, model), d, _MAX_HOLD_S)[-1]
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+    camera.lookat[:] = model.stat.center
+    camera.distance = 1.6 * model.stat.extent
+    camera.azimuth, camera.elevation = azimuth_deg, elevation_deg
+    try:
+        renderer = mujoco.Renderer(model, height, width)
+    except Exception as exc:  # no OpenGL context (MuJoCo raises several kinds)
+        raise InputError(
+            f"MuJoCo rendering: no OpenGL context ({' '.join(str(exc).split())}); "
+            "headless, set MUJOCO_GL=egl or osmesa"
+        ) from exc
+    try:
+        renderer.update_scene(data, camera=camera)
+        image = renderer.render()
+    finally:
+        renderer.close()
+    buffer = io.BytesIO()
+    imsave(buffer, image, format="png")
+    return atomic_write_text(path, buffer.getvalue(), force=force)

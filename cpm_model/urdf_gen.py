@@ -396,7 +396,12 @@ def generate_mjcf(
         '    <default class="fixed"><geom contype="2" conaffinity="0" group="0"/></default>',
         '    <default class="moving"><geom contype="1" conaffinity="0" group="0"/></default>',
         "  </default>",
+        "  <visual>",
+        '    <global offwidth="1280" offheight="960"/>',
+        '    <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/>',
+        "  </visual>",
         "  <worldbody>",
+        '    <light name="top" pos="0 0 2" dir="0 0 -1" directional="true" diffuse="0.5 0.5 0.5"/>',
         '    <body name="base_link" pos="0 0 0">',
     ]
     out += _mjcf_inertial("      ", inertias["base_link"])

@@ -7,7 +7,12 @@
     <default class="fixed"><geom contype="2" conaffinity="0" group="0"/></default>
     <default class="moving"><geom contype="1" conaffinity="0" group="0"/></default>
   </default>
+  <visual>
+    <global offwidth="1280" offheight="960"/>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/>
+  </visual>
   <worldbody>
+    <light name="top" pos="0 0 2" dir="0 0 -1" directional="true" diffuse="0.5 0.5 0.5"/>
     <body name="base_link" pos="0 0 0">
       <inertial pos="0.21817398197830704 0.15579503757493593 -0.2966174918723006" mass="3.367270350741116" fullinertia="0.3495852683718906 0.31671800258366495 0.2995503998284892 0.10739724815006993 -0.09675053317456368 0.05636860101871431"/>
       <geom name="limb1_rail" class="fixed" type="box" size="0.015 0.015 0.245" pos="0.42500000000000004 0 0" quat="0.7071067811865476 0 0.7071067811865475 0" density="2700.0" rgba="0.6 0.6 0.65 1"/>

@@ -6,7 +6,10 @@ own inertia of the geoms (inertiafromgeom), yourdfpy's reading of the URDF.
 
 from __future__ import annotations
 
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import mujoco
@@ -14,6 +17,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yourdfpy
+from matplotlib.image import imread
 
 from cpm_model.errors import ConvergenceError, InputError
 from cpm_model.machine_file import default_machine, load_machine
@@ -21,7 +25,8 @@ from cpm_model.mujoco_check import compile_mjcf, hold_readings, hold_summary, st
 from cpm_model.robot_shapes import machine_shapes
 from cpm_model.urdf_gen import MOTOR_JOINTS, generate_mjcf, generate_urdf
 
-MACHINES = Path(__file__).resolve().parents[1] / "machines"
+REPO = Path(__file__).resolve().parents[2]
+MACHINES = REPO / "tests" / "machines"
 HELD = ("default", "long_strokes", "flipped_elbow")
 
 
@@ -175,3 +180,31 @@ def test_default_machine_gives_the_checked_in_descriptions():
     g = spec.geometry()
     assert generate_urdf(g, machine=spec) == generate_urdf(g)
     assert generate_mjcf(g, machine=spec) == generate_mjcf(g)
+
+
+def test_offscreen_render_gives_a_picture_or_names_the_missing_opengl(tmp_path):
+    """In a fresh process with MUJOCO_GL=egl: a non-black PNG where EGL exists,
+    else the one-line InputError that says what to set."""
+    script = (
+        "import sys\n"
+        "from cpm_model.errors import InputError\n"
+        "from cpm_model.machine_file import default_machine\n"
+        "from cpm_model.mujoco_check import render_png\n"
+        "try:\n"
+        f"    render_png(default_machine(), [0.0, 400.0, 300.0], {str(tmp_path / 'm.png')!r},"
+        " width=320, height=240)\n"
+        "except InputError as exc:\n"
+        "    print(exc)\n"
+        "    sys.exit(2)\n"
+    )
+    env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(REPO)}
+    run = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120
+    )
+    if run.returncode == 2:
+        assert "MUJOCO_GL" in run.stdout and "\n" not in run.stdout.strip()
+        return
+    assert run.returncode == 0, run.stderr
+    image = imread(tmp_path / "m.png")
+    assert image.shape[:2] == (240, 320)
+    assert (image[..., :3].max(axis=-1) > 0.2).mean() > 0.01  # the machine is lit and visible

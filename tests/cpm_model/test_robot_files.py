@@ -104,7 +104,7 @@ URDF_CASES = {
         GOOD_URDF.replace(
             '<?xml version="1.0"?>',
             '<?xml version="1.0"?>\n<!DOCTYPE robot [<!ENTITY big "0.1">]>',
-        ).replace('<mass value="0.01"/>', '<mass value="&big;"/>', 1),
+        ).replace('<mass value="', '<mass value="&big;" old="', 1),
         GOOD_YAML,
         ["robot.urdf", "DOCTYPE"],
     ),
