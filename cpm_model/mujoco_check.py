@@ -24,6 +24,7 @@ from .errors import ConvergenceError, InputError
 from .machine_file import MachineSpec
 from .plane import PlaneModel
 from .units import mm_to_m
+from .urdf_gen import CLOSURE_PAIRS, MOTOR_JOINTS, generate_mjcf
 
 __all__ = [
     "HoldResult",
@@ -120,8 +121,6 @@ def _ids(mujoco, model):
     body = mujoco.mjtObj.mjOBJ_BODY
     site = mujoco.mjtObj.mjOBJ_SITE
     joint = mujoco.mjtObj.mjOBJ_JOINT
-    from .urdf_gen import CLOSURE_PAIRS, MOTOR_JOINTS
-
     return (
         one(body, "platform"),
         [(one(site, a), one(site, b)) for a, b in CLOSURE_PAIRS],
@@ -178,8 +177,6 @@ def hold_readings(
         raise InputError(f"spec: expected a MachineSpec, got {type(spec).__name__}")
     mujoco = _mujoco()
     if mjcf_text is None:
-        from .urdf_gen import generate_mjcf
-
         mjcf_text = generate_mjcf(spec.geometry(), spec.strokes_mm, machine=spec)
     model = compile_mjcf(mjcf_text)
     if not gravity:
@@ -256,7 +253,6 @@ def render_png(
     from matplotlib.image import imsave
 
     from .files import atomic_write_text, check_output_path
-    from .urdf_gen import generate_mjcf
 
     check_output_path(path, force)
     d = np.asarray(d_mm, dtype=float).reshape(-1)

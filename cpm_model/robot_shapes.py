@@ -4,13 +4,15 @@ Every body of the generated URDF/MJCF tree (`cpm_model.urdf_gen`) carries a few
 primitives sized from the machine; the same `Shape` list feeds the URDF
 ``<visual>``/``<collision>``, the MJCF ``<geom>`` and the matplotlib drawing, and
 the inertial of each body is the sum of its shapes' inertias (uniform density
-of the declared material). With D the link outer diameter and t its wall:
+of the declared material, all solid except the tubes; the base link is fixed,
+so its mass only makes the file complete). With D the link outer diameter and
+t its wall:
 
 =============  =========  ====================================================
 body           shape      size
 =============  =========  ====================================================
 base_link      rail i     box along u_i1 over the stroke plus one carriage
-                          length (3 D), section D x D (fixed, no mass used)
+                          length (3 D), section D x D
 base_link      pivot      sphere of diameter D at the ball-bar pivot
 limb{i}_slider carriage   box 3 D along u_i1, 2 D x 2 D section, at the slider
 limb{i}_slider strut      tube (D, t) slider → A, when |carriage| > 1.5 D

@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from cpm_model.machine_file import SectionSpec, default_machine, load_machine
-from cpm_model.robot_shapes import BODY_NAMES, Shape, body_inertia, body_origins_m, machine_shapes
+from cpm_model.robot_shapes import (
+    BODY_NAMES,
+    Shape,
+    body_inertia,
+    body_origins_m,
+    machine_shapes,
+    shape_inertia,
+)
 
 MACHINES = Path(__file__).resolve().parents[1] / "machines"
 NAMES = ("default", "long_strokes", "unequal_links", "flipped_elbow")
@@ -85,3 +92,15 @@ def test_every_body_has_mass_and_solid_links_weigh_more():
     )
     tube_mass = body_inertia(shapes, "limb1_link2").mass
     assert body_inertia(solid, "limb1_link2").mass > tube_mass
+
+
+@pytest.mark.parametrize("name", ["default", "unequal_links"])
+def test_link_tube_masses_equal_the_machine_file_link_mass(name):
+    spec = _spec(name)
+    density = spec.material.density_kg_m3
+    tubes = [s for s in _shapes(spec) if s.role == "link"]
+    assert len(tubes) == 6
+    for tube in tubes:
+        length_mm = tube.size_m[1] * 1000.0
+        mass = shape_inertia(tube, density).mass
+        assert mass == pytest.approx(spec.link_mass_kg(length_mm), rel=1e-12)
