@@ -83,6 +83,17 @@ class MonteCarloResult:
         """std_bounded / sigma_linear, per parameter."""
         return self.std_bounded / self.sigma_linear
 
+    @property
+    def bias_bounded(self) -> np.ndarray:
+        """[p] bias of the bounded estimator about the fitted machine (mean refit − fit)."""
+        return self.mean_shift_bounded
+
+    @property
+    def rms_error_bounded(self) -> np.ndarray:
+        """[p] RMS of (bounded refit − fit): √(bias² + (N − 1)/N · std²)."""
+        spread2 = self.std_bounded**2 * (self.n_runs - 1) / self.n_runs
+        return np.sqrt(self.mean_shift_bounded**2 + spread2)
+
 
 def _refit(fit, lengths, bounded: bool) -> np.ndarray:
     """Refit the datasets lengths [m x N] from the fit (its Jacobian norms as scaling)."""

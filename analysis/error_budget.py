@@ -1,0 +1,518 @@
+"""Error budget of a ball-bar campaign: non-kinematic errors with declared magnitudes.
+
+A real machine adds, to the kinematics the calibration identifies, errors the
+reduced model does not hold. :class:`ErrorBudget` declares them (per axis i = the
+X, Y, Z limbs' actuators; µm, mm, ppm/K, K as named):
+
+- backlash_um: reversal lost motion b_i of the screw drive, the centred play of
+  :class:`analysis.error_sources.Backlash` (the carriage lags b_i/2 behind the
+  reading in the direction of the last move);
+- periodic_amplitude_um, periodic_pitch_mm: a sinusoidal screw error a_i sin(2π d_i /
+  λ_i + φ_i) (:class:`analysis.error_sources.CyclicError`), phase φ_i unknown;
+- straightness_um: each guide bows by a parabola of sag A_i over its stroke,
+  e_i(d_i) = 4 A_i u (1 − u), u = d_i / Δd_i, moving the platform along the next
+  axis (X guide → Y, Y → Z, Z → X; the ISO 230-1 E_YX, E_ZY, E_XZ of a serial
+  Cartesian machine), sign unknown. A PRRR limb transmits a translation of its
+  carriage perpendicular to its axis only through sin γ_i; what reaches the
+  platform is the guide's angular error times its arm, so this Cartesian model is
+  an upper bound of the same order;
+- thermal_ppm_per_K, thermal_delta_K: the screws warm up linearly in time over the
+  campaign by ΔT, so the carriage of axis i is at d_i (1 + κ_i ΔT t) at time fraction
+  t ∈ [0, 1] (the screw's fixed bearing at d_i = 0; t = 0 at the set-up, t = 1 at the
+  last pose);
+- noise_um: the instrument, uniform in ±noise_um (the QC10's ±0.5 µm).
+
+Servo following error does not enter: the ball bar is read with the machine at rest.
+
+The campaign's motion sequence (it matters for backlash): the machine starts at the
+set-up position (the readings of the located pivot, see :mod:`calibration.setup`)
+and visits the poses in the pattern's order (hemisphere by hemisphere, spiral order),
+moving straight from pose to pose (``approach = "direct"``), or approaching every
+pose from below on every axis after an overtravel of 1 mm
+(``approach = "unidirectional"``: the backlash is then a constant offset b_i/2,
+which δq absorbs). Pose j of n is read at time fraction t_j = j / n.
+
+Default magnitudes (:func:`default_error_budget`, typical catalogue and standard
+values for a precision machine of this size):
+
+- backlash 2 µm: lost motion of a preloaded ground ball screw with its support
+  bearings (preload removes the play; friction and elastic lost motion remain,
+  typically 1–3 µm);
+- periodic error 3 µm amplitude at a 10 mm lead: a ground screw of accuracy class
+  C3 (ISO 3408-3 / JIS B 1192) allows a travel variation within one revolution
+  v_2π of 6 µm peak to peak (C5: 8 µm);
+- straightness 3 µm over the stroke: precision-grade profile rail guides on ground
+  mounting faces run straight to a few µm over 400 mm (of the order of 5–10 µm/m);
+- thermal 11.5 ppm/K (steel ball screw; an aluminium frame would be 23 ppm/K) and
+  a drift of 0.5 K over the campaign (a ~20 min campaign in a workshop drifting
+  1–2 K/h);
+- instrument ±0.5 µm (the QC10's accuracy).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from calibration.ballbar import params_from_fit_vector
+from calibration.ballbar_problem import build_ballbar_problem, fit_vector
+from calibration.batch import fit_ballbar_batch
+from calibration.identifiability import linearised_statistics
+from calibration.measurements import BallbarMeasurements
+from calibration.setup import setup_truth
+from calibration.simulate import BallbarPattern, ballbar_pattern
+from cpm_model.checks import bounded_float, frozen_vector, integer
+from cpm_model.errors import InputError
+from cpm_model.machine import (
+    BALL_CENTER_MM,
+    BALL_RADII_MM,
+    BALLBAR_ACCURACY_UM,
+    BALLBAR_POSES,
+    STROKES_MM,
+    default_truth,
+)
+from cpm_model.params import ReducedParams
+from cpm_model.reduced import ReducedModel
+
+from .circle import CircleSpec, run_circle_test
+from .error_sources import Backlash, CyclicError
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+__all__ = [
+    "APPROACHES",
+    "BudgetDraw",
+    "BudgetMonteCarlo",
+    "ErrorBudget",
+    "budget_lengths_mm",
+    "budget_measurements",
+    "budget_monte_carlo",
+    "campaign_sequence",
+    "carriage_mm",
+    "default_error_budget",
+    "error_budget_toml",
+    "read_error_budget",
+    "straightness_mm",
+]
+
+APPROACHES = ("direct", "unidirectional")
+"""How the campaign approaches each pose (module docstring)."""
+
+_UM_PER_MM = 1000.0
+_OVERTRAVEL_MM = 1.0
+_VECTOR_KEYS = (
+    "backlash_um",
+    "periodic_amplitude_um",
+    "periodic_pitch_mm",
+    "straightness_um",
+    "thermal_ppm_per_K",
+)
+_SCALAR_KEYS = ("thermal_delta_K", "noise_um")
+
+
+def _nonneg_vector(value, name: str) -> np.ndarray:
+    arr = frozen_vector(value, 3, name)
+    if np.any(arr < 0):
+        raise InputError(f"{name}: expected 3 values >= 0, got {arr.tolist()}")
+    return arr
+
+
+@dataclass(frozen=True)
+class ErrorBudget:
+    """Declared non-kinematic errors of a ball-bar campaign (module docstring)."""
+
+    backlash_um: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    periodic_amplitude_um: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    periodic_pitch_mm: np.ndarray = field(default_factory=lambda: np.full(3, 10.0))
+    straightness_um: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    thermal_ppm_per_K: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    thermal_delta_K: float = 0.0
+    noise_um: float = BALLBAR_ACCURACY_UM
+    approach: str = "direct"
+
+    def __post_init__(self) -> None:
+        for name in ("backlash_um", "periodic_amplitude_um", "straightness_um"):
+            object.__setattr__(self, name, _nonneg_vector(getattr(self, name), name))
+        pitch = frozen_vector(self.periodic_pitch_mm, 3, "periodic_pitch_mm")
+        if np.any(pitch <= 0):
+            raise InputError(f"periodic_pitch_mm: expected values > 0 mm, got {pitch.tolist()}")
+        object.__setattr__(self, "periodic_pitch_mm", pitch)
+        object.__setattr__(
+            self, "thermal_ppm_per_K", frozen_vector(self.thermal_ppm_per_K, 3, "thermal_ppm_per_K")
+        )
+        delta = bounded_float(self.thermal_delta_K, "thermal_delta_K", -math.inf)
+        object.__setattr__(self, "thermal_delta_K", delta)
+        object.__setattr__(self, "noise_um", bounded_float(self.noise_um, "noise_um", 0.0))
+        if self.approach not in APPROACHES:
+            raise InputError(f"approach: expected one of {APPROACHES}, got {self.approach!r}")
+
+    @property
+    def backlash(self) -> Backlash:
+        """The backlash as an :class:`~analysis.error_sources.Backlash`."""
+        return Backlash(self.backlash_um)
+
+    def to_dict(self) -> dict:
+        """JSON/TOML-ready description (units in the keys)."""
+        out = {key: getattr(self, key).tolist() for key in _VECTOR_KEYS}
+        out.update({key: getattr(self, key) for key in _SCALAR_KEYS})
+        out["approach"] = self.approach
+        return out
+
+
+def default_error_budget() -> ErrorBudget:
+    """A realistic budget for the default machine (sources in the module docstring)."""
+    return ErrorBudget(
+        backlash_um=(2.0, 2.0, 2.0),
+        periodic_amplitude_um=(3.0, 3.0, 3.0),
+        periodic_pitch_mm=(10.0, 10.0, 10.0),
+        straightness_um=(3.0, 3.0, 3.0),
+        thermal_ppm_per_K=(11.5, 11.5, 11.5),
+        thermal_delta_K=0.5,
+        noise_um=BALLBAR_ACCURACY_UM,
+        approach="direct",
+    )
+
+
+def error_budget_toml(budget: ErrorBudget) -> str:
+    """The budget as TOML text (top-level keys, units in the names)."""
+    lines = []
+    for key, value in budget.to_dict().items():
+        if isinstance(value, list):
+            lines.append(f"{key} = [{', '.join(repr(float(v)) for v in value)}]")
+        elif isinstance(value, str):
+            lines.append(f'{key} = "{value}"')
+        else:
+            lines.append(f"{key} = {float(value)!r}")
+    return "\n".join(lines) + "\n"
+
+
+def read_error_budget(path) -> ErrorBudget:
+    """An ErrorBudget from a TOML file; keys not given are zero (noise: ±0.5 µm).
+
+    One-line InputError naming the file and the key for unknown keys, wrong types
+    or values.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read the error budget ({exc})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML ({exc})") from None
+    known = set(_VECTOR_KEYS) | set(_SCALAR_KEYS) | {"approach"}
+    for key in data:
+        if key not in known:
+            raise InputError(f"{path}: unknown key {key!r} (expected one of {sorted(known)})")
+    for key in _VECTOR_KEYS:
+        if key in data and not isinstance(data[key], list):
+            raise InputError(f"{path}: {key}: expected a list of 3 numbers, got {data[key]!r}")
+    for key in _SCALAR_KEYS:
+        if key in data and (isinstance(data[key], bool) or not isinstance(data[key], (int, float))):
+            raise InputError(f"{path}: {key}: expected a number, got {data[key]!r}")
+    if "approach" in data and not isinstance(data["approach"], str):
+        raise InputError(f"{path}: approach: expected a string, got {data['approach']!r}")
+    try:
+        return ErrorBudget(**data)
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class BudgetDraw:
+    """The unknowns of one campaign: periodic phases φ_i [rad] and bow signs ±1."""
+
+    periodic_phase_rad: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    straightness_sign: np.ndarray = field(default_factory=lambda: np.ones(3))
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self, "periodic_phase_rad", frozen_vector(self.periodic_phase_rad, 3, "phase")
+        )
+        sign = frozen_vector(self.straightness_sign, 3, "straightness_sign")
+        if not np.all(np.isin(sign, (-1.0, 1.0))):
+            raise InputError(f"straightness_sign: expected ±1 per axis, got {sign.tolist()}")
+        object.__setattr__(self, "straightness_sign", sign)
+
+
+def campaign_sequence(d_mm, start_mm, approach: str = "direct") -> tuple[np.ndarray, np.ndarray]:
+    """Readings in visiting order and the index of each pose in them.
+
+    d_mm [n x 3] the poses in visiting order, start_mm [3] the set-up position.
+    Returns (path [M x 3] starting at start_mm, index [n] of pose j in path). With
+    ``unidirectional`` every pose is preceded by a point 1 mm below it on every axis.
+    """
+    d = np.asarray(d_mm, dtype=float)
+    start = frozen_vector(start_mm, 3, "start_mm")
+    if approach not in APPROACHES:
+        raise InputError(f"approach: expected one of {APPROACHES}, got {approach!r}")
+    if approach == "direct":
+        return np.vstack([start, d]), np.arange(1, d.shape[0] + 1)
+    path = np.empty((2 * d.shape[0] + 1, 3))
+    path[0] = start
+    path[1::2] = d - _OVERTRAVEL_MM
+    path[2::2] = d
+    return path, np.arange(2, path.shape[0], 2)
+
+
+def carriage_mm(
+    budget: ErrorBudget,
+    d_mm,
+    start_mm,
+    draw: BudgetDraw | None = None,
+) -> np.ndarray:
+    """Carriage positions [n x 3] [mm] of the poses d_mm [n x 3] read in visiting order.
+
+    d + backlash (the play along the campaign's path) + periodic error (phase from
+    draw) + thermal growth d κ ΔT t_j, t_j = j / n.
+    """
+    draw = BudgetDraw() if draw is None else draw
+    d = np.asarray(d_mm, dtype=float)
+    n = d.shape[0]
+    path, index = campaign_sequence(d, start_mm, budget.approach)
+    out = budget.backlash.apply(path)[index] if np.any(budget.backlash_um) else d.copy()
+    shift = draw.periodic_phase_rad * budget.periodic_pitch_mm / (2.0 * np.pi)
+    cyclic = CyclicError(budget.periodic_amplitude_um, budget.periodic_pitch_mm)
+    out = out + (cyclic.apply(d + shift) - (d + shift))
+    t = np.arange(1, n + 1)[:, None] / n
+    return out + d * budget.thermal_ppm_per_K * 1e-6 * budget.thermal_delta_K * t
+
+
+def straightness_mm(budget: ErrorBudget, d_mm, draw: BudgetDraw | None = None) -> np.ndarray:
+    """Platform displacement [..., 3] [mm] of the guides' bows at readings d_mm [..., 3]."""
+    draw = BudgetDraw() if draw is None else draw
+    d = np.asarray(d_mm, dtype=float)
+    u = np.clip(d / np.array(STROKES_MM), 0.0, 1.0)
+    bow = 4.0 * u * (1.0 - u) * budget.straightness_um * draw.straightness_sign / _UM_PER_MM
+    return np.roll(bow, 1, axis=-1)  # bow of axis i acts along axis i + 1
+
+
+def budget_lengths_mm(
+    truth: ReducedParams,
+    budget: ErrorBudget,
+    d_mm,
+    center_mm=BALL_CENTER_MM,
+    start_mm=None,
+    draw: BudgetDraw | None = None,
+) -> np.ndarray:
+    """Noise-free bar lengths [n] [mm] under the budget, poses d_mm read in order.
+
+    truth: the true machine with its located pivot q̄ + δq (reduced frame); start_mm:
+    the set-up position (default: the first pose).
+    """
+    if not isinstance(truth, ReducedParams):
+        raise InputError(f"truth: expected ReducedParams, got {type(truth).__name__}")
+    d = np.asarray(d_mm, dtype=float)
+    start = d[0] if start_mm is None else start_mm
+    carriage = carriage_mm(budget, d, start, draw)
+    p = ReducedModel(truth).forward(carriage) + straightness_mm(budget, d, draw)
+    pivot = np.asarray(center_mm, dtype=float) + truth.dq_mm
+    return np.linalg.norm(p - pivot, axis=-1) - truth.dl_mm
+
+
+# --------------------------------------------------------------------------- Monte Carlo
+_UNITS = {"s": ("ppm", 1e6), "theta": ("deg", math.degrees(1.0)), "dq": ("um", 1e3)}
+
+
+def _unit(name: str) -> tuple[str, float]:
+    for prefix, unit in _UNITS.items():
+        if name.startswith(prefix):
+            return unit
+    return "mm", 1.0
+
+
+@dataclass(frozen=True)
+class BudgetMonteCarlo:
+    """Campaigns simulated under a budget, each calibrated (fit units, ``names`` order).
+
+    truth: the true machine with its located pivot; x_true [p]; x [k x p] the
+    converged refits; rms_um [k] their residual RMS; sigma_instrument [p] the
+    linearised σ with the instrument's noise only (uniform ±noise_um, σ = noise/√3);
+    sigma_residual [p] the linearised σ scaled by each fit's residual
+    √(SSR/(m − p)), averaged over the runs (what a report of one campaign states);
+    circle_max_um [k] max |radial error| of the R = 150 mm XY circle after
+    compensation with each fit (kinematic part: pivot at the machine's centre).
+    """
+
+    budget: ErrorBudget
+    truth: ReducedParams
+    names: tuple[str, ...]
+    x_true: np.ndarray
+    x: np.ndarray
+    rms_um: np.ndarray
+    sigma_instrument: np.ndarray
+    sigma_residual: np.ndarray
+    circle_max_um: np.ndarray
+    n_failed: int
+    seed: int | None
+
+    @property
+    def bias(self) -> np.ndarray:
+        """[p] mean of the refits minus the truth."""
+        return self.x.mean(axis=0) - self.x_true
+
+    @property
+    def std(self) -> np.ndarray:
+        """[p] sample standard deviation (ddof = 1) of the refits."""
+        return self.x.std(axis=0, ddof=1)
+
+    @property
+    def rms_error(self) -> np.ndarray:
+        """[p] root mean square of (refit − truth)."""
+        return np.sqrt(np.mean((self.x - self.x_true) ** 2, axis=0))
+
+    def rows(self) -> list[dict]:
+        """One dict a parameter: value, bias, spread, RMS error and both σ in ``unit``."""
+        out = []
+        for k, name in enumerate(self.names):
+            unit, factor = _unit(name)
+            out.append(
+                {
+                    "parameter": name,
+                    "unit": unit,
+                    "truth": float(self.x_true[k] * factor),
+                    "bias": float(self.bias[k] * factor),
+                    "std": float(self.std[k] * factor),
+                    "rms_error": float(self.rms_error[k] * factor),
+                    "sigma_instrument": float(self.sigma_instrument[k] * factor),
+                    "sigma_residual": float(self.sigma_residual[k] * factor),
+                }
+            )
+        return out
+
+    def summary(self) -> dict:
+        """Residuals and the post-compensation circle error over the runs [µm]."""
+        circle = self.circle_max_um
+        return {
+            "n_runs": int(self.x.shape[0]),
+            "n_failed": self.n_failed,
+            "residual_rms_um_mean": float(np.mean(self.rms_um)),
+            "circle_after_max_abs_radial_error_um_mean": float(np.mean(circle)),
+            "circle_after_max_abs_radial_error_um_p95": float(np.percentile(circle, 95)),
+            "budget": self.budget.to_dict(),
+        }
+
+
+def _sigma_unit(jacobian: np.ndarray, names) -> np.ndarray:
+    """√diag((JᵀJ)⁻¹) through the report's linearised statistics (σ of the residual = 1)."""
+    m, p = jacobian.shape
+    unit = np.full(m, math.sqrt((m - p) / m))
+    return linearised_statistics(jacobian, unit, names).std
+
+
+def _campaign(truth, controller, center_mm, radii_mm, n, pattern):
+    """(truth with its located pivot, pattern, set-up position of the readings [mm])."""
+    truth = setup_truth(default_truth() if truth is None else truth, controller, center_mm)
+    if pattern is None:
+        pattern = ballbar_pattern(center_mm, radii_mm, n, truth.d0_mm)
+    centre = np.asarray(center_mm, dtype=float)
+    start = centre - truth.d0_mm if controller is None else controller.inverse(centre)
+    return truth, pattern, np.asarray(start, dtype=float)
+
+
+def _draw_run(rng, budget: ErrorBudget, m: int) -> tuple[BudgetDraw, np.ndarray]:
+    """One run's unknowns: phases, bow signs, noise [m] [mm], in this order from rng."""
+    phases = rng.uniform(0.0, 2.0 * np.pi, 3)
+    signs = rng.choice([-1.0, 1.0], 3)
+    noise = rng.uniform(-budget.noise_um, budget.noise_um, m) / _UM_PER_MM
+    return BudgetDraw(phases, signs), noise
+
+
+def budget_monte_carlo(
+    budget: ErrorBudget | None = None,
+    truth: ReducedParams | None = None,
+    n_runs: int = 200,
+    seed: int | None = 0,
+    controller=None,
+    center_mm=BALL_CENTER_MM,
+    radii_mm=BALL_RADII_MM,
+    n: int = BALLBAR_POSES,
+    bounded: bool = True,
+    circle_points: int = 360,
+    pattern: BallbarPattern | None = None,
+) -> BudgetMonteCarlo:
+    """Simulate n_runs campaigns under the budget and calibrate each (module docstring).
+
+    The pivot is located with ``controller`` (default nominal) as in
+    :func:`calibration.setup.setup_truth`; each run draws the periodic phases
+    (uniform), the bow signs (±1) and the instrument noise from ``default_rng(seed)``;
+    the fits are the batch Gauss–Newton of :func:`calibration.batch.fit_ballbar_batch`
+    from the nominal machine. circle_points = 0 skips the circle tests.
+    """
+    budget = default_error_budget() if budget is None else budget
+    if not isinstance(budget, ErrorBudget):
+        raise InputError(f"budget: expected ErrorBudget, got {budget!r}")
+    n_runs = integer(n_runs, "n_runs", minimum=2)
+    truth, pattern, start = _campaign(truth, controller, center_mm, radii_mm, n, pattern)
+    d = pattern.d_mm
+    m = d.shape[0]
+    rng = np.random.default_rng(seed)
+    lengths = np.empty((n_runs, m))
+    for k in range(n_runs):
+        draw, noise = _draw_run(rng, budget, m)
+        lengths[k] = budget_lengths_mm(truth, budget, d, center_mm, start, draw) + noise
+    fits = fit_ballbar_batch(d, lengths, center_mm, truth.d0_mm, bounded=bounded)
+    ok = np.asarray(fits.converged)
+    x = np.array(fits.x)[ok]
+    x_true = fit_vector(np.abs(truth.gamma_rad), truth.theta_rad, truth.dq_mm, 0.0, False)
+    problem = build_ballbar_problem(m, False)
+    _, jac = problem.jacobian(x_true, d.T, np.zeros(m), np.asarray(center_mm), truth.d0_mm)
+    unit_sigma = _sigma_unit(np.array(jac), problem.names)
+    p = x_true.size
+    rms_um = np.asarray(fits.rms_um)[ok]
+    sigma_res = np.mean(rms_um[:, None] * math.sqrt(m / (m - p)) / _UM_PER_MM, axis=0)
+    circle = np.full(x.shape[0], np.nan)
+    if circle_points:
+        truth_model = ReducedModel(truth)
+        spec = CircleSpec(points=integer(circle_points, "circle_points", minimum=16))
+        for k in range(x.shape[0]):
+            ctrl = ReducedModel(params_from_fit_vector(x[k], truth.d0_mm))
+            test = run_circle_test(truth_model, ctrl, spec)
+            circle[k] = max(np.max(np.abs(t.radial_um)) for t in test.traces)
+    arrays = [x, x_true, rms_um, unit_sigma, circle]
+    for arr in arrays:
+        arr.setflags(write=False)
+    sigma_instr = unit_sigma * budget.noise_um / math.sqrt(3.0) / _UM_PER_MM
+    sigma_residual = unit_sigma * sigma_res
+    for arr in (sigma_instr, sigma_residual):
+        arr.setflags(write=False)
+    return BudgetMonteCarlo(
+        budget=budget,
+        truth=truth,
+        names=problem.names,
+        x_true=x_true,
+        x=x,
+        rms_um=rms_um,
+        sigma_instrument=sigma_instr,
+        sigma_residual=sigma_residual,
+        circle_max_um=circle,
+        n_failed=int(np.sum(~ok)),
+        seed=seed,
+    )
+
+
+def budget_measurements(
+    budget: ErrorBudget,
+    truth: ReducedParams | None = None,
+    seed: int | None = 0,
+    controller=None,
+    center_mm=BALL_CENTER_MM,
+    radii_mm=BALL_RADII_MM,
+    n: int = BALLBAR_POSES,
+) -> tuple[BallbarMeasurements, ReducedParams]:
+    """One simulated campaign under the budget: (measurements, truth with its pivot).
+
+    The same draws as run 0 of :func:`budget_monte_carlo` with this seed.
+    """
+    truth, pattern, start = _campaign(truth, controller, center_mm, radii_mm, n, None)
+    rng = np.random.default_rng(seed)
+    draw, noise = _draw_run(rng, budget, pattern.d_mm.shape[0])
+    lengths = budget_lengths_mm(truth, budget, pattern.d_mm, center_mm, start, draw) + noise
+    return BallbarMeasurements(d_mm=pattern.d_mm, length_mm=lengths), truth
