@@ -39,8 +39,8 @@ from .circle_metrics import CircleMetrics, circle_metrics, ls_circle
 from .error_sources import ErrorSources
 
 __all__ = [
-    "PLACEMENTS",
     "CentringAnalysis",
+    "PLACEMENTS",
     "centring_analysis",
     "placed_pivot_mm",
     "repivot",

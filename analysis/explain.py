@@ -45,11 +45,12 @@ from .reproduce import PAPER_AFTER_UM, PAPER_BEFORE_UM
 
 __all__ = [
     "BACKLASH_GRID_UM",
+    "ExplanationSearch",
     "METRICS",
     "PERIODIC_GRID_UM",
     "SCENARIOS",
     "SERVO_GRID_UM",
-    "ExplanationSearch",
+    "explanation_paragraph",
     "explanation_search",
     "required_offsets",
 ]
@@ -249,3 +250,32 @@ def required_offsets(seed: int = 0, points: int = 360, step_um: float = 0.5) -> 
         "paper_ball_in_plane_offset_um": float(np.linalg.norm(nominal_landing[:2]) * 1000.0),
         "step_um": float(step_um),
     }
+
+
+def explanation_paragraph(search: ExplanationSearch, offsets: dict) -> str:
+    """A report paragraph stating what the search found, with its numbers."""
+    s = search.summary()
+    kin = offsets["before_centred_um"]
+
+    def rng(key: str, which: str) -> str:
+        lo, hi = s[key][f"{which}_um_range"]
+        return f"{lo:.0f}–{hi:.0f}"
+
+    return (
+        f"The paper measured {search.paper_before_um:.0f} µm before and "
+        f"{search.paper_after_um:.0f} µm after calibration. The default truth's kinematics "
+        f"alone give {kin:.1f} µm before and {offsets['after_centred_um']:.2f} µm after with the "
+        f"ball bar centred on the machine. Errors present in both tests cannot make the drop "
+        f"exceed the kinematic correction: over {s['combinations']} combinations of pivot "
+        f"placement ({len(SCENARIOS)} scenarios), reading of the figure ({len(METRICS)}) and "
+        f"backlash {list(BACKLASH_GRID_UM)} µm, servo mismatch {list(SERVO_GRID_UM)} µm and "
+        f"periodic error {list(PERIODIC_GRID_UM)} µm, {s['reproducing']} reproduce both figures "
+        f"within {search.tolerance:.0%}. With the ball re-centred, max |radial error| reads "
+        f"{rng('recentred/about_pivot', 'before')} µm before and "
+        f"{rng('recentred/about_pivot', 'after')} µm after; with the ball left at the paper's "
+        f"q̄ + δq, the nominal circle about q̄ is {offsets['paper_ball_in_plane_offset_um']:.0f} µm "
+        f"off-centre in the plane and reads {rng('paper_ball_q/about_pivot', 'before')} µm "
+        f"before. A pivot offset of {offsets['offset_for_534_before_um']:.0f} µm before and "
+        f"{offsets['offset_for_128_after_um']:.0f} µm after (kinematics only) would give the "
+        f"paper's figures; no set-up in the search implies those offsets."
+    )

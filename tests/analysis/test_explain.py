@@ -56,3 +56,17 @@ def test_required_offsets_obey_the_triangle_bound():
     assert 534 - k - 1.0 <= need <= 534 + k + 1.0
     assert out["offset_for_128_after_um"] == pytest.approx(128, abs=out["after_centred_um"] + 1.5)
     assert np.isclose(out["paper_ball_in_plane_offset_um"], 832.1, atol=0.1)
+
+
+def test_paragraph_states_the_numbers(search):
+    from analysis.explain import explanation_paragraph
+
+    offsets = {
+        "before_centred_um": 148.6,
+        "after_centred_um": 0.15,
+        "paper_ball_in_plane_offset_um": 832.1,
+        "offset_for_534_before_um": 460.0,
+        "offset_for_128_after_um": 130.0,
+    }
+    text = explanation_paragraph(search, offsets)
+    assert "0 reproduce both figures" in text and "832 µm" in text and "460 µm" in text
