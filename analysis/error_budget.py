@@ -78,7 +78,7 @@ from cpm_model.params import ReducedParams
 from cpm_model.reduced import ReducedModel
 
 from .circle import CircleSpec, run_circle_test
-from .error_sources import Backlash, CyclicError
+from .error_sources import Backlash, CyclicError, ErrorSources
 
 try:
     import tomllib
@@ -156,6 +156,13 @@ class ErrorBudget:
     def backlash(self) -> Backlash:
         """The backlash as an :class:`~analysis.error_sources.Backlash`."""
         return Backlash(self.backlash_um)
+
+    def circle_sources(self) -> ErrorSources:
+        """Backlash and periodic error as circular-test sources (the rest are not in time)."""
+        return ErrorSources(
+            backlash=self.backlash,
+            cyclic=CyclicError(self.periodic_amplitude_um, self.periodic_pitch_mm),
+        )
 
     def to_dict(self) -> dict:
         """JSON/TOML-ready description (units in the keys)."""

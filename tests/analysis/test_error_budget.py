@@ -175,3 +175,17 @@ def test_budget_spread_matches_linear_propagation():
     np.testing.assert_allclose(mc.std / errors.std(axis=0, ddof=1), 1.0, atol=0.2)
     se = np.sqrt(mc.std**2 / 300 + errors.std(axis=0) ** 2 / 300)
     assert np.all(np.abs(mc.bias - errors.mean(axis=0)) < 4.5 * se)
+
+
+def test_default_budget_campaign_stays_in_the_bar_range():
+    from calibration.setup import BallbarInstrument
+
+    for seed in range(5):
+        meas, _ = budget_measurements(default_error_budget(), seed=seed)
+        BallbarInstrument().check(meas)
+
+
+def test_circle_sources_carry_the_budget():
+    sources = default_error_budget().circle_sources()
+    np.testing.assert_array_equal(sources.backlash.backlash_um, [2.0, 2.0, 2.0])
+    np.testing.assert_array_equal(sources.cyclic.amplitude_um, [3.0, 3.0, 3.0])
