@@ -63,7 +63,7 @@ from calibration.batch import fit_ballbar_batch
 from calibration.identifiability import linearised_statistics
 from calibration.measurements import BallbarMeasurements
 from calibration.setup import setup_truth
-from calibration.simulate import BallbarPattern, ballbar_pattern
+from calibration.simulate import ballbar_pattern
 from cpm_model.checks import bounded_float, frozen_vector, integer
 from cpm_model.errors import InputError
 from cpm_model.machine import (
@@ -414,14 +414,22 @@ def _sigma_unit(jacobian: np.ndarray, names) -> np.ndarray:
     return linearised_statistics(jacobian, unit, names).std
 
 
-def _campaign(truth, controller, center_mm, radii_mm, n, pattern):
-    """(truth with its located pivot, pattern, set-up position of the readings [mm])."""
-    truth = setup_truth(default_truth() if truth is None else truth, controller, center_mm)
-    if pattern is None:
-        pattern = ballbar_pattern(center_mm, radii_mm, n, truth.d0_mm)
+def _campaign(truth, controller, center_mm, radii_mm, n, d_mm, locate_pivot):
+    """(truth with its pivot, poses d [n x 3] in visiting order, set-up position [mm])."""
+    truth = default_truth() if truth is None else truth
+    if not isinstance(truth, ReducedParams):
+        raise InputError(f"truth: expected ReducedParams, got {type(truth).__name__}")
+    if locate_pivot:
+        truth = setup_truth(truth, controller, center_mm)
+    if d_mm is None:
+        d = ballbar_pattern(center_mm, radii_mm, n, truth.d0_mm).d_mm
+    else:
+        d = np.array(d_mm, dtype=float)
+        if d.ndim != 2 or d.shape[1] != 3 or not np.all(np.isfinite(d)):
+            raise InputError(f"d_mm: expected finite [n x 3] readings, got shape {d.shape}")
     centre = np.asarray(center_mm, dtype=float)
     start = centre - truth.d0_mm if controller is None else controller.inverse(centre)
-    return truth, pattern, np.asarray(start, dtype=float)
+    return truth, d, np.asarray(start, dtype=float)
 
 
 def _draw_run(rng, budget: ErrorBudget, m: int) -> tuple[BudgetDraw, np.ndarray]:
@@ -443,12 +451,16 @@ def budget_monte_carlo(
     n: int = BALLBAR_POSES,
     bounded: bool = True,
     circle_points: int = 360,
-    pattern: BallbarPattern | None = None,
+    d_mm=None,
+    locate_pivot: bool = True,
 ) -> BudgetMonteCarlo:
     """Simulate n_runs campaigns under the budget and calibrate each (module docstring).
 
     The pivot is located with ``controller`` (default nominal) as in
-    :func:`calibration.setup.setup_truth`; each run draws the periodic phases
+    :func:`calibration.setup.setup_truth` (locate_pivot=False keeps truth's δq: the
+    Monte Carlo about a fitted machine); d_mm: the poses [n x 3] in visiting order
+    (default the pattern of center_mm, radii_mm, n; e.g. a measured file's readings,
+    in file order); the machine starts at controller.inverse(q̄). Each run draws the periodic phases
     (uniform), the bow signs (±1) and the instrument noise from ``default_rng(seed)``;
     the fits are the batch Gauss–Newton of :func:`calibration.batch.fit_ballbar_batch`
     from the nominal machine. circle_points = 0 skips the circle tests.
@@ -457,8 +469,7 @@ def budget_monte_carlo(
     if not isinstance(budget, ErrorBudget):
         raise InputError(f"budget: expected ErrorBudget, got {budget!r}")
     n_runs = integer(n_runs, "n_runs", minimum=2)
-    truth, pattern, start = _campaign(truth, controller, center_mm, radii_mm, n, pattern)
-    d = pattern.d_mm
+    truth, d, start = _campaign(truth, controller, center_mm, radii_mm, n, d_mm, locate_pivot)
     m = d.shape[0]
     rng = np.random.default_rng(seed)
     lengths = np.empty((n_runs, m))
@@ -518,8 +529,8 @@ def budget_measurements(
 
     The same draws as run 0 of :func:`budget_monte_carlo` with this seed.
     """
-    truth, pattern, start = _campaign(truth, controller, center_mm, radii_mm, n, None)
+    truth, d, start = _campaign(truth, controller, center_mm, radii_mm, n, None, True)
     rng = np.random.default_rng(seed)
-    draw, noise = _draw_run(rng, budget, pattern.d_mm.shape[0])
-    lengths = budget_lengths_mm(truth, budget, pattern.d_mm, center_mm, start, draw) + noise
-    return BallbarMeasurements(d_mm=pattern.d_mm, length_mm=lengths), truth
+    draw, noise = _draw_run(rng, budget, d.shape[0])
+    lengths = budget_lengths_mm(truth, budget, d, center_mm, start, draw) + noise
+    return BallbarMeasurements(d_mm=d, length_mm=lengths), truth

@@ -189,3 +189,21 @@ def test_circle_sources_carry_the_budget():
     sources = default_error_budget().circle_sources()
     np.testing.assert_array_equal(sources.backlash.backlash_um, [2.0, 2.0, 2.0])
     np.testing.assert_array_equal(sources.cyclic.amplitude_um, [3.0, 3.0, 3.0])
+
+
+def test_monte_carlo_about_a_fitted_machine_keeps_its_pivot_and_poses():
+    """locate_pivot=False with a file's readings: the truth's δq and the given poses are used."""
+    meas, _ = budget_measurements(default_error_budget(), seed=0)
+    fit = fit_ballbar(meas)
+    mc = budget_monte_carlo(
+        default_error_budget(),
+        truth=fit.params,
+        n_runs=20,
+        d_mm=meas.d_mm[::-1],
+        locate_pivot=False,
+        circle_points=0,
+    )
+    np.testing.assert_array_equal(mc.truth.dq_mm, fit.params.dq_mm)
+    np.testing.assert_allclose(mc.x_true[6:9], fit.params.dq_mm)
+    with pytest.raises(InputError, match="d_mm"):
+        budget_monte_carlo(n_runs=2, d_mm=np.zeros((4, 2)), circle_points=0)
