@@ -34,11 +34,11 @@ import casadi as ca
 import numpy as np
 
 from analysis.codegen import codegen_functions
-from analysis.model_commands import model_of
 from cpm_model.checks import frozen_vector
 from cpm_model.errors import InputError
 from cpm_model.files import write_files
 from cpm_model.machine import STROKES_MM
+from cpm_model.param_files import model_of
 from cpm_model.params import PlaneParams, ReducedParams
 
 __all__ = [

@@ -13,8 +13,8 @@ __all__ = ["COMMANDS"]
 
 def _cmd_codegen(args) -> int:
     from analysis.codegen import GENERATED_FILES, write_sources
-    from cpm_model.param_files import load_params
     from analysis.linuxcnc import component_files, write_linuxcnc_component
+    from cpm_model.param_files import load_params
 
     out = Path(args.out)
     names = GENERATED_FILES if args.target == "c" else component_files()

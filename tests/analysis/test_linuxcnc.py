@@ -37,20 +37,19 @@ import numpy as np
 import pytest
 
 from analysis.circle import CircleSpec
-from analysis.cli import main
 from analysis.linuxcnc import (
     SIM_HOME_FRACTION,
     component_files,
     sim_limits_mm,
     write_linuxcnc_component,
 )
-from analysis.model_commands import model_of
 from calibration.ballbar import fit_ballbar
 from calibration.simulate import simulate_ballbar
+from cpm_cli.main import main
 from cpm_model.errors import InputError
 from cpm_model.machine import STROKES_MM, default_truth
-from cpm_model.param_files import load_params, save_params
-from tests.conftest import random_plane
+from cpm_model.param_files import load_params, model_of, save_params
+from tests.helpers import random_plane
 
 TOL_MM = 1e-6
 """LinuxCNC vs cpm, joints and world positions [mm]."""
