@@ -23,7 +23,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from cpm_model.errors import ConvergenceError
+from cpm_model.errors import ConvergenceError, CpmError
 from cpm_model.fit_layout import FIT_LAYOUT
 
 __all__ = [
@@ -32,11 +32,28 @@ __all__ = [
     "bounded_lsq_expr",
     "gauss_newton",
     "gn_update_expr",
+    "physical_bound",
     "update_function",
 ]
 
 STEP_TOL = 1e-10
 """Stop when every scaled step (≈ mm of residual) is below this; round-off is ~1e-12."""
+
+
+def physical_bound(layout) -> bool:
+    """Whether the layout's axis variables carry a physical bound (held at 0 here).
+
+    Raises CpmError for a physical bound other than 0, which these solvers do not handle.
+    """
+    axes = layout.axes
+    if not axes.bounded:
+        return False
+    if axes.lower != 0.0:
+        raise CpmError(
+            f"Gauss–Newton: the axis bound {axes.lower!r} of {type(axes).__name__} is not 0; "
+            "only a physical bound at 0 is supported"
+        )
+    return True
 
 
 def _masks(n_params: int, bounded: bool) -> list[np.ndarray]:

@@ -14,6 +14,14 @@ of γ_i cannot be identified from lengths. When the data push s_i against its bo
 (γ_i = 0 fits best), the bound is active and γ_i is reported as "at zero, within
 noise".
 
+That is the paper's model (``layout=FIT_LAYOUT``, the default of this function). The
+scale model (``layout=SCALE_LAYOUT``, the default of ``cpm calibrate ballbar``) fits
+e_i = 1 − k_i cos γ_i unbounded in the same slots and reads it back as a per-axis
+scale k_i = 1 − e_i with γ_i = 0: lengths identify only the product k_i cos γ_i, and a
+real axis (lead screw, encoder) has scale errors of either sign, which the bound
+s_i ≥ 0 cannot fit (it then invents an incident angle). The start e = 0 (k = 1) is
+no saddle: ∂h/∂e_i is the same non-zero derivative as ∂h/∂s_i.
+
 δl is fixed at 0 by default, as in the paper (the bar is calibrated against a
 length standard); ``fit_length_offset=True`` fits it too.
 """
@@ -27,11 +35,11 @@ import numpy as np
 
 from cpm_model.checks import frozen_vector
 from cpm_model.errors import ConvergenceError, InputError
-from cpm_model.fit_layout import FIT_LAYOUT
+from cpm_model.fit_layout import FIT_LAYOUT, LAYOUTS, FitLayout
 from cpm_model.machine import BALL_CENTER_MM, D0_MM
 from cpm_model.params import ReducedParams
 
-from ._gauss_newton import gauss_newton
+from ._gauss_newton import gauss_newton, physical_bound
 from .ballbar_problem import SYMBOLIC_MAX_POSES, build_ballbar_problem, pack_parameters
 from .measurements import BallbarMeasurements
 
@@ -57,9 +65,10 @@ class BallbarFit:
     """Result of a ball-bar calibration.
 
     params: fitted ReducedParams (reduced frame), γ_i ≥ 0.
-    x: [p] fit variables (``cpm_model.fit_layout.FIT_LAYOUT``), names: their names.
+    x: [p] fit variables (in ``layout``), names: their names.
     residuals_mm: [n] h_j at the fit [mm]; jacobian: [n x p] ∂h/∂x (fit units).
-    gamma_at_zero: [3] the bound s_i ≥ 0 is active (γ_i = 0 fits best).
+    gamma_at_zero: [3] the bound s_i ≥ 0 is active (γ_i = 0 fits best); always False
+    for an unbounded layout (the scale model).
     center_mm: nominal fixed-ball centre q̄ used [mm]; d0_mm: d̄0 used [mm].
     measurements: the campaign that was fitted.
     status, iterations: IPOPT's return status and iteration count; polish_steps: the
@@ -67,6 +76,7 @@ class BallbarFit:
     active bound s_i = 0); solve_time_s: wall time of IPOPT + polish [s].
     solver: "ipopt", or "gauss-newton" (then status is GAUSS_NEWTON_STATUS, iterations
     the Gauss–Newton steps and polish_steps 0).
+    layout: the fit layout (``FIT_LAYOUT``, the paper's γ model, or ``SCALE_LAYOUT``).
     """
 
     params: ReducedParams
@@ -84,6 +94,17 @@ class BallbarFit:
     polish_steps: int
     solve_time_s: float
     solver: str = "ipopt"
+    layout: FitLayout = FIT_LAYOUT
+
+    @property
+    def model(self) -> str:
+        """The fit model's name: "scale" or "paper" (the keys of ``LAYOUTS``)."""
+        return next((k for k, v in LAYOUTS.items() if v == self.layout), "custom")
+
+    @property
+    def scale(self) -> np.ndarray:
+        """[3] the identified products k_i cos γ_i [1] (1 = nominal axis)."""
+        return np.asarray(self.layout.factors(self.x), dtype=float)
 
     @property
     def n_poses(self) -> int:
@@ -121,7 +142,7 @@ def solve_ipopt(problem, meas: BallbarMeasurements, center_mm, d0_mm, z0, free_s
     par = pack_parameters(meas.d_mm, meas.length_mm, center_mm, d0_mm)
     lbz = np.array(problem.lbz)
     if free_s:
-        slots = FIT_LAYOUT.axis_slots
+        slots = problem.layout.axis_slots
         lbz[slots] = -problem.ubz[slots]
     build = getattr(problem.solver, "function", None)  # build a lazy solver untimed
     solver = build() if build is not None else problem.solver
@@ -140,9 +161,10 @@ def solve_ipopt(problem, meas: BallbarMeasurements, center_mm, d0_mm, z0, free_s
 
 
 def _check_sanity_bounds(problem, z: np.ndarray) -> None:
-    """ConvergenceError if a variable ended on a finite bound other than s_i ≥ 0."""
+    """ConvergenceError if a variable ended on a finite bound other than a physical one."""
     lower = np.isfinite(problem.lbz) & (z - problem.lbz < 1e-6)
-    lower[FIT_LAYOUT.axis_slots] = False
+    if problem.layout.axes.bounded:
+        lower[problem.layout.axis_slots] = False
     upper = np.isfinite(problem.ubz) & (problem.ubz - z < 1e-6)
     if np.any(lower | upper):
         k = int(np.argmax(lower | upper))
@@ -159,19 +181,24 @@ def fit_ballbar(
     fit_length_offset: bool = False,
     x0=None,
     solver: str = "auto",
+    layout: FitLayout = FIT_LAYOUT,
 ) -> BallbarFit:
     """Identify η = [β′, δq (, δl)] from a ball-bar campaign (eq. 17).
 
     center_mm: nominal fixed-ball centre q̄ (reduced frame) [mm]; d0_mm: d̄0 [mm];
     x0: start in fit units (default: the nominal machine, x = 0); solver: one of
-    SOLVERS (module docstring).
+    SOLVERS; layout: FIT_LAYOUT (the paper's γ model) or SCALE_LAYOUT (module
+    docstring).
     Raises InputError for too few poses, ConvergenceError if the solver fails or the
     solution sits on a sanity bound (|θ| = 40°, γ = 60°: the data do not fit).
     """
     if solver not in SOLVERS:
         raise InputError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
-    _check_inputs(meas, FIT_LAYOUT.size(fit_length_offset))
-    problem = build_ballbar_problem(meas.n_poses, bool(fit_length_offset))
+    if not isinstance(layout, FitLayout):
+        raise InputError(f"layout: expected a FitLayout, got {type(layout).__name__}")
+    _check_inputs(meas, layout.size(fit_length_offset))
+    problem = build_ballbar_problem(meas.n_poses, bool(fit_length_offset), layout)
+    bounded = physical_bound(layout)
     centre = frozen_vector(center_mm, 3, "center_mm")
     d0 = frozen_vector(d0_mm, 3, "d0_mm")
     scale = problem.scale
@@ -201,19 +228,19 @@ def fit_ballbar(
         centre,
         d0,
         norms,
-        bounded=True,
+        bounded=bounded,
         max_iter=10,
     )
     seconds += time.perf_counter() - start
     x = x[0]
-    at_zero = active[0, FIT_LAYOUT.axis_slots]
+    at_zero = active[0, layout.axis_slots] & bounded
     h, J = problem.jacobian(x, meas.d_mm.T, meas.length_mm, centre, d0)
     residuals = np.array(h, dtype=float).reshape(-1)
     jacobian = np.array(J, dtype=float)
     for arr in (x, residuals, jacobian, at_zero):
         arr.setflags(write=False)
     return BallbarFit(
-        params=FIT_LAYOUT.to_params(x, d0),
+        params=layout.to_params(x, d0),
         x=x,
         names=problem.names,
         residuals_mm=residuals,
@@ -227,6 +254,7 @@ def fit_ballbar(
         iterations=iterations,
         polish_steps=steps,
         solve_time_s=seconds,
+        layout=layout,
     )
 
 
@@ -234,14 +262,15 @@ def _fit_gauss_newton(problem, meas: BallbarMeasurements, centre, d0, x0) -> Bal
     """fit_ballbar by the vectorised bounded Gauss–Newton (calibration.ballbar_lsq)."""
     from .ballbar_lsq import solve_lsq
 
-    result = solve_lsq(meas.d_mm, meas.length_mm, centre, d0, x0, bounded=True)
+    layout = problem.layout
+    result = solve_lsq(meas.d_mm, meas.length_mm, centre, d0, x0, layout=layout)
     _check_sanity_bounds(problem, result.x / problem.scale)
     x = result.x
-    at_zero = result.active[list(FIT_LAYOUT.axis_slots)]
+    at_zero = result.active[list(layout.axis_slots)] & physical_bound(layout)
     for arr in (x, result.residuals_mm, result.jacobian, at_zero):
         arr.setflags(write=False)
     return BallbarFit(
-        params=FIT_LAYOUT.to_params(x, d0),
+        params=layout.to_params(x, d0),
         x=x,
         names=problem.names,
         residuals_mm=result.residuals_mm,
@@ -256,4 +285,5 @@ def _fit_gauss_newton(problem, meas: BallbarMeasurements, centre, d0, x0) -> Bal
         polish_steps=0,
         solve_time_s=result.seconds,
         solver="gauss-newton",
+        layout=layout,
     )

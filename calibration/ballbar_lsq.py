@@ -28,9 +28,9 @@ import casadi as ca
 import numpy as np
 
 from cpm_model.errors import ConvergenceError, CpmError
-from cpm_model.fit_layout import FIT_LAYOUT
+from cpm_model.fit_layout import FIT_LAYOUT, FitLayout
 
-from ._gauss_newton import STEP_TOL, bounded_lsq
+from ._gauss_newton import STEP_TOL, bounded_lsq, physical_bound
 from .ballbar_problem import FIT_NAMES, position_expr
 
 __all__ = ["LsqResult", "ballbar_residuals", "ballbar_residuals_jacobian", "solve_lsq"]
@@ -40,13 +40,13 @@ _STEP_POSES = 32
 """STEP_TOL holds for this many poses; round-off in the step grows like √m."""
 
 
-@lru_cache(maxsize=2)
-def _terms(n_params: int) -> ca.Function:
+@lru_cache(maxsize=4)
+def _terms(n_params: int, layout: FitLayout) -> ca.Function:
     """(x [p], d0 [3]) → (M [3 x 3], ∂vec_r(M)/∂x [9 x p], b [3], ∂b/∂x [3 x p])."""
     x = ca.SX.sym("x", n_params)
     d = ca.SX.sym("d_mm", 3)
     d0 = ca.SX.sym("d0_mm", 3)
-    p = position_expr(x, d, d0)
+    p = position_expr(x, d, d0, layout)
     M = ca.jacobian(p, d)
     if ca.depends_on(M, d):
         raise CpmError("ballbar_lsq: the position model is not linear in the readings")
@@ -72,10 +72,12 @@ class _Model:
     derivatives of M, b, δq and δl, so JᵀJ = Bᵀ (WᵀW) B needs one pass over the poses.
     """
 
-    def __init__(self, x, center_mm, d0_mm) -> None:
+    def __init__(self, x, center_mm, d0_mm, layout: FitLayout = FIT_LAYOUT) -> None:
         self.x = np.asarray(x, dtype=float)
+        self.layout = layout
         p = self.x.size
-        M, dM, b, db = (np.array(v) for v in _terms(p)(self.x, np.asarray(d0_mm, dtype=float)))
+        terms = _terms(p, layout)(self.x, np.asarray(d0_mm, dtype=float))
+        M, dM, b, db = (np.array(v) for v in terms)
         dq, dl = _offset_slots(p)
         self.M = M
         self.offset = b.reshape(-1) - np.asarray(center_mm, dtype=float) - self.x[dq]
@@ -128,16 +130,16 @@ def _as_arrays(d_mm, length_mm):
     return d_t, np.asarray(length_mm, dtype=float)
 
 
-def ballbar_residuals(x, d_mm, length_mm, center_mm, d0_mm) -> np.ndarray:
+def ballbar_residuals(x, d_mm, length_mm, center_mm, d0_mm, layout=FIT_LAYOUT) -> np.ndarray:
     """h_mm [m] of eq. 16 at fit variables x [p] (9 or 10); d_mm [m x 3], length_mm [m]."""
     d, length = _as_arrays(d_mm, length_mm)
-    return _Model(x, center_mm, d0_mm).residuals(d, length)[0]
+    return _Model(x, center_mm, d0_mm, layout).residuals(d, length)[0]
 
 
-def ballbar_residuals_jacobian(x, d_mm, length_mm, center_mm, d0_mm):
+def ballbar_residuals_jacobian(x, d_mm, length_mm, center_mm, d0_mm, layout=FIT_LAYOUT):
     """(h_mm [m], J [m x p] = ∂h/∂x in fit units) at x [p]; d_mm [m x 3] (module docstring)."""
     d, length = _as_arrays(d_mm, length_mm)
-    return _Model(x, center_mm, d0_mm).residuals_jacobian(d, length)
+    return _Model(x, center_mm, d0_mm, layout).residuals_jacobian(d, length)
 
 
 def _gram(model: _Model, d, length) -> np.ndarray:
@@ -184,25 +186,34 @@ class LsqResult:
 
 
 def solve_lsq(
-    d_mm, length_mm, center_mm, d0_mm, x0, bounded: bool = True, max_iter: int = 50
+    d_mm,
+    length_mm,
+    center_mm,
+    d0_mm,
+    x0,
+    bounded: bool | None = None,
+    max_iter: int = 50,
+    layout: FitLayout = FIT_LAYOUT,
 ) -> LsqResult:
-    """min Σ h_j² from x0 [p] (fit units), s_i ≥ 0 when ``bounded`` (module docstring).
+    """min Σ h_j² from x0 [p] (fit units), the axis variables ≥ 0 when ``bounded``
+    (default: the layout's ``axes.bounded``; module docstring).
 
     Stops when the column-scaled step (≈ mm of residual-vector norm) is below
     STEP_TOL √(m / 32). Raises ConvergenceError when no descent step exists or
     after ``max_iter`` steps.
     """
     start = time.perf_counter()
+    bounded = physical_bound(layout) if bounded is None else bool(bounded)
     d, length = _as_arrays(d_mm, length_mm)
     x = np.array(x0, dtype=float)
     p = x.size
-    slots = list(FIT_LAYOUT.axis_slots)
+    slots = list(layout.axis_slots)
     on_slots = np.zeros(p)
     on_slots[slots] = 1.0
     if bounded:
         x[slots] = np.clip(x[slots], 0.0, None)
     tol = STEP_TOL * max(1.0, math.sqrt(d.shape[1] / _STEP_POSES))
-    model = _Model(x, center_mm, d0_mm)
+    model = _Model(x, center_mm, d0_mm, layout)
     G = _gram(model, d, length)
     norms = np.sqrt(np.diag(G)[:p])
     norms = np.where(norms > 0, norms, 1.0)
@@ -218,7 +229,7 @@ def solve_lsq(
             x_try = x + t * delta / norms
             if bounded:
                 x_try[slots] = np.where(active[0, slots], 0.0, np.fmax(x_try[slots], 0.0))
-            trial = _Model(x_try, center_mm, d0_mm)
+            trial = _Model(x_try, center_mm, d0_mm, layout)
             G_try = _gram(trial, d, length)
             ssr_try = G_try[p, p]
             if ssr_try <= ssr or t * step_max < tol:

@@ -15,8 +15,11 @@ The residual is eq. 16, h_j(x) = ‖p(d_j; x) − (q̄ + δq)‖ − (l_j + δl)
 reduced-frame intersection of the planes u_i2ᵀ p = (d_i + d̄0_i) cos γ_i
 (``cpm_model.plane.forward_expr`` with the normals of ``cpm_model.reduced``).
 
+The scale model (``cpm_model.fit_layout.SCALE_LAYOUT``) has e_i = 1 − k_i cos γ_i in
+the s slots, unbounded: the same residual functions, other bounds.
+
 Everything CasADi is cached per problem shape (number of poses m, whether δl is
-fitted): the measurements d [3 x m], l [m], q̄ [3] and d̄0 [3] are *parameters*,
+fitted, the layout): the measurements d [3 x m], l [m], q̄ [3] and d̄0 [3] are *parameters*,
 so one IPOPT instance serves every dataset of that shape. The IPOPT instance (its
 exact Hessian costs ~30 ms a pose to build) is built on its first call.
 """
@@ -30,7 +33,8 @@ import casadi as ca
 import numpy as np
 
 from cpm_model import plane
-from cpm_model.fit_layout import FIT_LAYOUT
+from cpm_model.errors import InputError
+from cpm_model.fit_layout import FIT_LAYOUT, FitLayout
 from cpm_model.reduced import normals_expr
 
 __all__ = [
@@ -113,27 +117,29 @@ class BallbarProblem:
     solver: ca.Function | _LazyIpopt
     lbz: np.ndarray
     ubz: np.ndarray
+    layout: FitLayout = FIT_LAYOUT
 
     @property
     def n_params(self) -> int:
         """Number of fit variables p (9, or 10 with δl)."""
-        return FIT_LAYOUT.size(self.fit_length_offset)
+        return self.layout.size(self.fit_length_offset)
 
     @property
     def names(self) -> tuple[str, ...]:
         """Names of the fit variables in order."""
-        return FIT_LAYOUT.names(self.fit_length_offset)
+        return self.layout.names(self.fit_length_offset)
 
     @property
     def scale(self) -> np.ndarray:
-        """X_SCALE for this problem's variables."""
-        return FIT_LAYOUT.typical(self.fit_length_offset)
+        """Typical magnitudes of this problem's variables (z = x / scale)."""
+        return self.layout.typical(self.fit_length_offset)
 
 
-def position_expr(x, d_mm, d0_mm):
-    """p_reduced_mm [3] at fit variables x (s_i, θ; the rest unused), readings d_mm [3]."""
-    c = FIT_LAYOUT.factors(x)
-    theta = FIT_LAYOUT.theta_rad(x)
+def position_expr(x, d_mm, d0_mm, layout: FitLayout = FIT_LAYOUT):
+    """p_reduced_mm [3] at fit variables x (axis variables, θ; the rest unused), readings
+    d_mm [3], in the given layout."""
+    c = layout.factors(x)
+    theta = layout.theta_rad(x)
     normals = normals_expr(theta[0], theta[1], theta[2])
     zero = ca.DM.zeros(3)
     # plane.forward_expr applies rhs = (d + d̄0) cos γ + n; passing γ = 0, n = 0,
@@ -141,13 +147,13 @@ def position_expr(x, d_mm, d0_mm):
     return plane.forward_expr(normals, zero, zero, zero, (d_mm + d0_mm) * c)
 
 
-def _residual_expr(x, d, length, centre, d0, fit_length_offset: bool):
+def _residual_expr(x, d, length, centre, d0, fit_length_offset: bool, layout: FitLayout):
     """h_mm [m] of eq. 16 (one per pose) for symbolic x (fit units) and poses d [3 x m]."""
-    dq = FIT_LAYOUT.dq_mm(x)
-    dl = FIT_LAYOUT.dl_mm(x) if fit_length_offset else 0
+    dq = layout.dq_mm(x)
+    dl = layout.dl_mm(x) if fit_length_offset else 0
     out = []
     for j in range(d.shape[1]):
-        p = position_expr(x, d[:, j], d0)
+        p = position_expr(x, d[:, j], d0, layout)
         out.append(ca.norm_2(p - (centre + dq)) - (length[j] + dl))
     return ca.vertcat(*out)
 
@@ -160,35 +166,41 @@ def pack_parameters(d_mm, length_mm, center_mm, d0_mm) -> np.ndarray:
     )
 
 
-def ballbar_nlp(n_poses: int, fit_length_offset: bool = False) -> dict:
-    """The NLP {x: z, p: parameters, f: ½ Σ (h [µm])²} of eq. 17 on z = x / X_SCALE."""
+def ballbar_nlp(n_poses: int, fit_length_offset: bool = False, layout: FitLayout = FIT_LAYOUT):
+    """The NLP {x: z, p: parameters, f: ½ Σ (h [µm])²} of eq. 17 on z = x / typical."""
     m = int(n_poses)
-    nx = FIT_LAYOUT.size(fit_length_offset)
+    nx = layout.size(fit_length_offset)
     z = ca.SX.sym("z", nx)
     par = ca.SX.sym("p", 3 * m + m + 6)
     d_par = ca.reshape(par[: 3 * m], 3, m)  # vec(dᵀ) row-major → columns are poses
     h_z = _residual_expr(
-        z * ca.DM(X_SCALE[:nx]),
+        z * ca.DM(layout.typical(fit_length_offset)),
         d_par,
         par[3 * m : 4 * m],
         par[4 * m : 4 * m + 3],
         par[4 * m + 3 :],
         fit_length_offset,
+        layout,
     )
     return {"x": z, "p": par, "f": 0.5 * ca.sumsqr(_UM_PER_MM * h_z)}
 
 
-def build_ballbar_problem(n_poses: int, fit_length_offset: bool = False) -> BallbarProblem:
-    """The problem for n_poses poses, built once per shape (n_poses, fit_length_offset)."""
-    return _cached_problem(int(n_poses), bool(fit_length_offset))
+def build_ballbar_problem(
+    n_poses: int, fit_length_offset: bool = False, layout: FitLayout = FIT_LAYOUT
+) -> BallbarProblem:
+    """The problem for n_poses poses in a fit layout (default: the paper's s_i ≥ 0),
+    built once per (n_poses, fit_length_offset, layout)."""
+    if not isinstance(layout, FitLayout):
+        raise InputError(f"layout: expected a FitLayout, got {type(layout).__name__}")
+    return _cached_problem(int(n_poses), bool(fit_length_offset), layout)
 
 
 class _LazyIpopt:
     """The IPOPT solver of one shape, built on first use (its symbolic Hessian takes
     ~30 ms a pose to build, and most users of a problem only need its Jacobian)."""
 
-    def __init__(self, m: int, fit_length_offset: bool) -> None:
-        self._shape = (m, fit_length_offset)
+    def __init__(self, m: int, fit_length_offset: bool, layout: FitLayout) -> None:
+        self._shape = (m, fit_length_offset, layout)
 
     def function(self) -> ca.Function:
         """The IPOPT casadi.Function itself (built once per shape)."""
@@ -203,8 +215,9 @@ class _LazyIpopt:
 
 
 @lru_cache(maxsize=16)
-def _ipopt_solver(m: int, fit_length_offset: bool) -> ca.Function:
-    return ca.nlpsol("ballbar_ipopt", "ipopt", ballbar_nlp(m, fit_length_offset), IPOPT_OPTIONS)
+def _ipopt_solver(m: int, fit_length_offset: bool, layout: FitLayout) -> ca.Function:
+    nlp = ballbar_nlp(m, fit_length_offset, layout)
+    return ca.nlpsol("ballbar_ipopt", "ipopt", nlp, IPOPT_OPTIONS)
 
 
 def _numeric(value) -> bool:
@@ -219,8 +232,8 @@ class _LazyFunction:
     per-pose expressions. Other attributes (``map``,
     ``n_in``, …) are the Function's."""
 
-    def __init__(self, m: int, fit_length_offset: bool, jacobian: bool) -> None:
-        self._shape = (m, fit_length_offset)
+    def __init__(self, m: int, fit_length_offset: bool, layout: FitLayout, jacobian: bool):
+        self._shape = (m, fit_length_offset, layout)
         self._jacobian = jacobian
 
     def function(self) -> ca.Function:
@@ -232,14 +245,14 @@ class _LazyFunction:
             from . import ballbar_lsq
 
             x, d, length, centre, d0 = (np.asarray(a, dtype=float) for a in args)
+            layout = self._shape[2]
             if self._jacobian:
                 h, J = ballbar_lsq.ballbar_residuals_jacobian(
-                    x.ravel(), d.T, length.ravel(), centre, d0
+                    x.ravel(), d.T, length.ravel(), centre, d0, layout
                 )
                 return h[:, None], J
-            return ballbar_lsq.ballbar_residuals(x.ravel(), d.T, length.ravel(), centre, d0)[
-                :, None
-            ]
+            h = ballbar_lsq.ballbar_residuals(x.ravel(), d.T, length.ravel(), centre, d0, layout)
+            return h[:, None]
         return self.function()(*args)
 
     def __getattr__(self, name: str):
@@ -249,14 +262,16 @@ class _LazyFunction:
 
 
 @lru_cache(maxsize=16)
-def _sx_functions(m: int, fit_length_offset: bool) -> tuple[ca.Function, ca.Function]:
-    nx = FIT_LAYOUT.size(fit_length_offset)
+def _sx_functions(
+    m: int, fit_length_offset: bool, layout: FitLayout
+) -> tuple[ca.Function, ca.Function]:
+    nx = layout.size(fit_length_offset)
     x = ca.SX.sym("x", nx)
     d = ca.SX.sym("d_mm", 3, m)
     length = ca.SX.sym("length_mm", m)
     centre = ca.SX.sym("center_mm", 3)
     d0 = ca.SX.sym("d0_mm", 3)
-    h = _residual_expr(x, d, length, centre, d0, fit_length_offset)
+    h = _residual_expr(x, d, length, centre, d0, fit_length_offset, layout)
     inputs = [x, d, length, centre, d0]
     names = ["x", "d_mm", "length_mm", "center_mm", "d0_mm"]
     residual = ca.Function("ballbar_residual", inputs, [h], names, ["h_mm"])
@@ -265,21 +280,21 @@ def _sx_functions(m: int, fit_length_offset: bool) -> tuple[ca.Function, ca.Func
 
 
 @lru_cache(maxsize=16)
-def _cached_problem(m: int, fit_length_offset: bool) -> BallbarProblem:
-    nx = FIT_LAYOUT.size(fit_length_offset)
+def _cached_problem(m: int, fit_length_offset: bool, layout: FitLayout) -> BallbarProblem:
     fl = bool(fit_length_offset)
-    residual = _LazyFunction(m, fl, jacobian=False)
-    jacobian = _LazyFunction(m, fl, jacobian=True)
-    axes = FIT_LAYOUT.axes
-    lbx = FIT_LAYOUT.vector(axes.lower, -_THETA_MAX_RAD, -np.inf, -np.inf, fit_length_offset)
-    ubx = FIT_LAYOUT.vector(axes.upper, _THETA_MAX_RAD, np.inf, np.inf, fit_length_offset)
-    scale = X_SCALE[:nx]
+    residual = _LazyFunction(m, fl, layout, jacobian=False)
+    jacobian = _LazyFunction(m, fl, layout, jacobian=True)
+    axes = layout.axes
+    lbx = layout.vector(axes.lower, -_THETA_MAX_RAD, -np.inf, -np.inf, fit_length_offset)
+    ubx = layout.vector(axes.upper, _THETA_MAX_RAD, np.inf, np.inf, fit_length_offset)
+    scale = layout.typical(fit_length_offset)
     return BallbarProblem(
         n_poses=m,
         fit_length_offset=fl,
         residual=residual,
         jacobian=jacobian,
-        solver=_LazyIpopt(m, fl),
+        solver=_LazyIpopt(m, fl, layout),
         lbz=lbx / scale,
         ubz=ubx / scale,
+        layout=layout,
     )

@@ -9,9 +9,17 @@ and the bar offset (eq. 15). The slots below index β′ and η alike:
     δq         → DQ_SLOTS = (6, 7, 8);   δl → DL_SLOT = 9
 
 The fit vector x of the ball-bar identification has the same slots, with a per-axis
-fit variable in the γ slots instead of γ (:class:`FitLayout`); today that variable
-is s_i = 1 − cos γ_i (:class:`IncidentAngleAxes`), regular at γ = 0 where γ itself
-is a zero-gradient saddle of the cost. Another per-axis parameterisation is another
+fit variable in the γ slots instead of γ (:class:`FitLayout`). Two are defined:
+
+- :class:`IncidentAngleAxes` (the paper's model, ``FIT_LAYOUT``): s_i = 1 − cos γ_i ≥ 0,
+  regular at γ = 0 where γ itself is a zero-gradient saddle of the cost;
+- :class:`ScaleAxes` (``SCALE_LAYOUT``): e_i = 1 − k_i cos γ_i, unbounded, k_i the
+  per-axis reading scale. Lengths identify only the product k_i cos γ_i; the fit
+  reports it as a scale k_i (γ_i = 0) and γ_i = arccos k_i only as an interpretation.
+
+Both share the factor c_i = 1 − v_i of the reading, so the residuals of the two models
+are the same function of x: the models differ only in the bound (s_i ≥ 0) and in how
+x is read back into parameters. Another per-axis parameterisation is another
 :class:`AxisParameterisation`; callers go through :class:`FitLayout` and do not change.
 
 The accessors (``beta_gamma``, ``eta_dq``, ``FitLayout.theta_rad``, …) and the γ ↔ s
@@ -42,6 +50,9 @@ __all__ = [
     "FitLayout",
     "GAMMA_SLOTS",
     "IncidentAngleAxes",
+    "LAYOUTS",
+    "SCALE_LAYOUT",
+    "ScaleAxes",
     "THETA_SLOTS",
     "beta_from_params",
     "beta_gamma",
@@ -209,7 +220,9 @@ class AxisParameterisation:
 
     symbol: the fit variables are named symbol1..3; unit, definition: for reports;
     typical: typical magnitude (the solver works on x / typical);
-    lower, upper: the bounds of the fit variable (``lower`` is the physical one).
+    lower, upper: the bounds of the fit variable; bounded: ``lower`` is a physical
+    bound (an active one is reported, and the Gauss–Newton solvers hold it exactly;
+    they support a physical bound at 0 only), otherwise both are sanity bounds only.
     """
 
     symbol: str
@@ -218,6 +231,7 @@ class AxisParameterisation:
     typical: float
     lower: float
     upper: float
+    bounded: bool = True
 
     def factor(self, v):
         """c_i of the fit variables v [..., 3] (numpy or CasADi)."""
@@ -252,8 +266,8 @@ class IncidentAngleAxes(AxisParameterisation):
         return 1 - v
 
     def from_params(self, params) -> np.ndarray:
-        """s_i = 1 − cos γ_i of the parameters' γ (even in γ)."""
-        return s_from_gamma(params.gamma_rad)
+        """s_i = 1 − k_i cos γ_i of the parameters (even in γ; < 0 when k_i cos γ_i > 1)."""
+        return _deficit(params)
 
     def params_fields(self, v) -> dict:
         """γ_i = arccos(1 − s_i) ≥ 0 (s clipped at 0)."""
@@ -262,6 +276,48 @@ class IncidentAngleAxes(AxisParameterisation):
     def gamma_rad(self, v):
         """γ_i = arccos(1 − s_i) ≥ 0 (s clipped at 0)."""
         return gamma_from_s(v)
+
+
+def _deficit(params) -> np.ndarray:
+    """1 − k_i cos γ_i [3] of a ReducedParams, as k (1 − cos γ) − (k − 1) (no cancellation)."""
+    k = np.asarray(params.scale, dtype=float)
+    return k * s_from_gamma(params.gamma_rad) - (k - 1.0)
+
+
+@dataclass(frozen=True)
+class ScaleAxes(AxisParameterisation):
+    """e_i = 1 − k_i cos γ_i, unbounded (so c_i = 1 − e_i); read back as a scale k_i = 1 − e_i
+    with γ_i = 0. |e_i| ≤ 0.5 is a sanity bound only."""
+
+    symbol: str = "e"
+    unit: str = "1"
+    definition: str = "e_i = 1 - k_i cos(gamma_i) [1], unbounded (scale k_i = 1 - e_i)"
+    typical: float = 1e-5
+    lower: float = -0.5
+    upper: float = 0.5
+    bounded: bool = False
+
+    def factor(self, v):
+        """c_i = k_i cos γ_i = 1 − e_i."""
+        return 1 - v
+
+    def from_params(self, params) -> np.ndarray:
+        """e_i = 1 − k_i cos γ_i of the parameters."""
+        return _deficit(params)
+
+    def params_fields(self, v) -> dict:
+        """k_i = 1 − e_i, γ_i = 0 (the product is all the lengths identify)."""
+        v = np.asarray(v, dtype=float)
+        return {"gamma_rad": np.zeros(3), "scale": 1.0 - v}
+
+    def gamma_rad(self, v):
+        """γ_i = arccos k_i [rad] when k_i = 1 − e_i ≤ 1 and the lead is assumed exact;
+        NaN where k_i > 1 (a long lead or scale, no γ stands for it)."""
+        ca = _casadi(v)
+        if ca is not None:
+            return gamma_from_s(v)
+        v = np.asarray(v, dtype=float)
+        return np.where(v >= 0.0, gamma_from_s(v), np.nan)
 
 
 @dataclass(frozen=True)
@@ -352,7 +408,8 @@ class FitLayout:
         return self.axes.factor(self.axis_values(x))
 
     def gamma_rad(self, x):
-        """γ_i ≥ 0 [rad] [..., 3] of x."""
+        """γ_i ≥ 0 [rad] [..., 3] of x (for the scale model: the interpretation
+        arccos k_i, NaN where k_i > 1)."""
         return self.axes.gamma_rad(self.axis_values(x))
 
     def theta_rad(self, x):
@@ -373,4 +430,10 @@ class FitLayout:
 
 
 FIT_LAYOUT = FitLayout()
-"""The layout of the ball-bar fit (s_i = 1 − cos γ_i)."""
+"""The layout of the paper's ball-bar fit (s_i = 1 − cos γ_i ≥ 0)."""
+
+SCALE_LAYOUT = FitLayout(axes=ScaleAxes())
+"""The layout of the scale fit (e_i = 1 − k_i cos γ_i unbounded; k_i reported)."""
+
+LAYOUTS = {"scale": SCALE_LAYOUT, "paper": FIT_LAYOUT}
+"""The ball-bar fit models by name (``--model``): the scale model and the paper's γ model."""

@@ -1,7 +1,9 @@
 """Parameter files (DESIGN.md §5): JSON in millimetres and degrees.
 
 reduced: {"model": "reduced", "gamma_deg": [g1, g2, g3], "theta_deg": [tx, ty, tz],
-          "dq_mm": [x, y, z], "dl_mm": 0.0, "d0_mm": [..3]}   (dq, dl, d0 optional)
+          "dq_mm": [x, y, z], "dl_mm": 0.0, "d0_mm": [..3], "scale": [k1, k2, k3]}
+         (dq, dl, d0, scale optional; scale: per-axis reading scale k_i,
+         dimensionless, 1 = nominal, default [1, 1, 1])
 plane:   {"model": "plane", "limbs": [{"u": [ux, uy, uz], "gamma_deg": g, "n_mm": n} x3],
           "d0_mm": [..3]}                                        (d0 optional)
 A calibration result is a parameter file plus a "report" object, kept as it is.
@@ -29,7 +31,16 @@ __all__ = [
     "save_params",
 ]
 
-_REDUCED_KEYS = {"model", "gamma_deg", "theta_deg", "dq_mm", "dl_mm", "d0_mm", "report"}
+_REDUCED_KEYS = {
+    "model",
+    "gamma_deg",
+    "theta_deg",
+    "dq_mm",
+    "dl_mm",
+    "d0_mm",
+    "scale",
+    "report",
+}
 _PLANE_KEYS = {"model", "limbs", "d0_mm", "report"}
 _LIMB_KEYS = {"u", "gamma_deg", "n_mm"}
 
@@ -115,6 +126,7 @@ def params_from_dict(obj, source: str = "<params>") -> PlaneParams | ReducedPara
                 dq_mm=_numbers(obj, "dq_mm", 3, source, default=(0.0, 0.0, 0.0)),
                 dl_mm=_number(obj, "dl_mm", source, default=0.0),
                 d0_mm=_numbers(obj, "d0_mm", 3, source, default=D0_MM),
+                scale=_numbers(obj, "scale", 3, source, default=(1.0, 1.0, 1.0)),
             )
         if model == "plane":
             _check_keys(obj, _PLANE_KEYS, source)
@@ -152,6 +164,7 @@ def params_to_dict(params: PlaneParams | ReducedParams, report: dict | None = No
             "dq_mm": params.dq_mm.tolist(),
             "dl_mm": params.dl_mm,
             "d0_mm": params.d0_mm.tolist(),
+            "scale": params.scale.tolist(),
         }
     elif isinstance(params, PlaneParams):
         out = {

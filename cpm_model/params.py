@@ -18,6 +18,17 @@ from .errors import InputError
 __all__ = ["NominalParams", "PlaneParams", "ReducedParams", "reduced_normals"]
 
 
+_SCALE_LIMITS = (0.5, 2.0)
+
+
+def _scale(value, name: str) -> np.ndarray:
+    scale = frozen_vector(value, 3, name)
+    low, high = _SCALE_LIMITS
+    if np.any(~((scale > low) & (scale < high))):
+        raise InputError(f"scale: expected {low:g} < k < {high:g} per axis, got {scale.tolist()}")
+    return scale
+
+
 @dataclass(frozen=True)
 class NominalParams:
     """Nominal model (eq. 1): p_base_mm = d_mm + d0_mm."""
@@ -98,7 +109,10 @@ class ReducedParams:
 
     gamma_rad: (γ1, γ2, γ3) [rad]; theta_rad: (θx, θy, θz) [rad];
     dq_mm: fixed-ball centre error δq [mm]; dl_mm: bar length offset δl [mm];
-    d0_mm: nominal actuator offsets d̄0 [mm].
+    d0_mm: nominal actuator offsets d̄0 [mm];
+    scale: per-axis reading scale k_i [1] (1 = nominal): the reading d_i + d̄0_i is
+    multiplied by k_i cos γ_i, so lead-screw and encoder scale errors of either sign
+    are represented (lengths identify only the product k_i cos γ_i).
     """
 
     gamma_rad: np.ndarray
@@ -106,6 +120,7 @@ class ReducedParams:
     d0_mm: np.ndarray
     dq_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
     dl_mm: float = 0.0
+    scale: np.ndarray = field(default_factory=lambda: np.ones(3))
 
     def __post_init__(self) -> None:
         check_fields(
@@ -115,7 +130,18 @@ class ReducedParams:
             d0_mm=vector3,
             dq_mm=vector3,
             dl_mm=finite_float,
+            scale=_scale,
         )
+
+    @property
+    def factors(self) -> np.ndarray:
+        """c_i = k_i cos γ_i [1], the factor of the reading d_i + d̄0_i (eq. 14)."""
+        return self.scale * np.cos(self.gamma_rad)
+
+    @property
+    def has_scale(self) -> bool:
+        """True when some k_i differs from 1."""
+        return bool(np.any(self.scale != 1.0))
 
     @property
     def beta_rad(self) -> np.ndarray:
@@ -133,7 +159,16 @@ class ReducedParams:
         return reduced_normals(self.theta_rad)
 
     def to_plane(self) -> PlaneParams:
-        """The same kinematics as a plane model in the reduced frame (n_i = 0)."""
+        """The same kinematics as a plane model in the reduced frame (n_i = 0).
+
+        Raises InputError when a scale k_i ≠ 1: a per-axis scale belongs to the axis
+        drive (lead, encoder), not to the geometry a plane model or a chain describes.
+        """
+        if self.has_scale:
+            raise InputError(
+                f"scale = {self.scale.tolist()}: a per-axis scale k != 1 has no plane-model "
+                "or full-chain geometry; apply it in the axis drive (or set scale to 1)"
+            )
         return PlaneParams(
             normals=self.normals, gamma_rad=self.gamma_rad, n_mm=np.zeros(3), d0_mm=self.d0_mm
         )
