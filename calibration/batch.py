@@ -44,7 +44,7 @@ import numpy as np
 
 from cpm_model.checks import noise_level_um, positive_int
 from cpm_model.errors import ConvergenceError, InputError
-from cpm_model.fit_layout import FIT_LAYOUT
+from cpm_model.fit_layout import FIT_LAYOUT, FitLayout
 from cpm_model.machine import (
     BALL_CENTER_MM,
     BALL_RADII_MM,
@@ -55,7 +55,7 @@ from cpm_model.machine import (
 )
 from cpm_model.params import PlaneParams, ReducedParams
 
-from ._gauss_newton import STEP_TOL, gn_update_expr
+from ._gauss_newton import STEP_TOL, gn_update_expr, physical_bound
 from .ballbar_problem import build_ballbar_problem
 from .simulate import ballbar_lengths_mm, ballbar_pattern
 
@@ -276,7 +276,8 @@ class BatchFit:
     converged: [k] the last step was below the tolerance; iterations: [k] Gauss–Newton
     steps to convergence (``max_iter`` + 1 if not converged); gamma_at_zero: [k x 3]
     the bound s_i ≥ 0 is active; rms_um: [k] residual RMS at x [µm];
-    bounded: s_i ≥ 0 imposed; compiled: the C path was used; seconds: wall time.
+    bounded: s_i ≥ 0 imposed; compiled: the C path was used; seconds: wall time;
+    layout: the fit layout x is in.
     """
 
     x: np.ndarray
@@ -289,6 +290,7 @@ class BatchFit:
     bounded: bool
     compiled: bool
     seconds: float
+    layout: FitLayout = FIT_LAYOUT
 
     @property
     def n_fits(self) -> int:
@@ -297,12 +299,13 @@ class BatchFit:
 
     @property
     def gamma_rad(self) -> np.ndarray:
-        """[k x 3] γ_i = arccos(1 − s_i) ≥ 0 [rad] (s clipped at 0)."""
-        return FIT_LAYOUT.gamma_rad(self.x)
+        """[k x 3] γ_i = arccos(1 − s_i) ≥ 0 [rad] (s clipped at 0; the scale model:
+        the interpretation arccos k_i, NaN where k_i > 1)."""
+        return self.layout.gamma_rad(self.x)
 
     def params(self, index: int) -> ReducedParams:
         """ReducedParams of fit ``index`` (reduced frame)."""
-        return FIT_LAYOUT.to_params(self.x[index], self.d0_mm)
+        return self.layout.to_params(self.x[index], self.d0_mm)
 
 
 @dataclass(frozen=True)
@@ -377,14 +380,30 @@ def _inputs(d_mm, length_mm, center_mm, d0_mm, x0, n_params):
     return d, lengths, centre, d0, start
 
 
-def _solve(engine, d, lengths, centre, d0, start, bounded, max_iter):
+def _check_layout(layout) -> None:
+    """InputError unless the layout's reading factor is the engine's c_i = 1 − v_i.
+
+    The engine is built from the paper's layout; layouts with that factor (the paper's
+    and the scale model) share its residuals and differ only in bounds.
+    """
+    if not isinstance(layout, FitLayout):
+        raise InputError(f"layout: expected a FitLayout, got {type(layout).__name__}")
+    probe = np.array([-0.25, 1e-3, 0.125])
+    if not np.allclose(layout.axes.factor(probe), FIT_LAYOUT.axes.factor(probe), rtol=0, atol=0):
+        raise InputError(
+            f"layout: {type(layout.axes).__name__} has another reading factor than the "
+            "batch engine's c = 1 - v; fit it with fit_ballbar"
+        )
+
+
+def _solve(engine, d, lengths, centre, d0, start, bounded, max_iter, layout=FIT_LAYOUT):
     """Chained Gauss–Newton calls until every dataset converged or max_iter steps.
 
     Arrays are dataset-major and C-ordered, which is CasADi's column-major layout of
     the mapped inputs: x [k x p] ≡ [p x k], d [k x m x 3] ≡ [3 x m k].
     """
     k, m = lengths.shape
-    slots = FIT_LAYOUT.axis_slots
+    slots = layout.axis_slots
     x = np.array(start, dtype=float)
     if bounded:
         x[:, slots] = np.clip(x[:, slots], 0.0, None)
@@ -428,33 +447,37 @@ def fit_ballbar_batch(
     center_mm=BALL_CENTER_MM,
     d0_mm=D0_MM,
     x0=None,
-    bounded: bool = True,
+    bounded: bool | None = None,
     fit_length_offset: bool = False,
     compiled=None,
     max_iter: int = _MAX_ITER,
+    layout: FitLayout = FIT_LAYOUT,
 ) -> BatchFit:
     """Fit k ball-bar datasets of one shape at once (module docstring).
 
     d_mm: [n x 3] readings shared by every dataset, or [k x n x 3]; length_mm: [n]
     (k = 1) or [k x n] [mm]; center_mm: nominal fixed-ball centre q̄ [mm]; d0_mm:
     d̄0 [mm]; x0: start, [p] or [k x p] fit units (default 0, the nominal machine);
-    bounded: impose s_i = 1 − cos γ_i ≥ 0 (as ``fit_ballbar``); compiled: see
-    :func:`batch_engine`. Non-converged datasets are flagged, not raised.
+    bounded: impose s_i = 1 − cos γ_i ≥ 0 (default: as the layout, i.e. as
+    ``fit_ballbar``: bounded for the paper's FIT_LAYOUT, free for SCALE_LAYOUT);
+    compiled: see :func:`batch_engine`. Non-converged datasets are flagged, not raised.
     """
     max_iter = positive_int(max_iter, "max_iter")
+    _check_layout(layout)
+    bounded = physical_bound(layout) if bounded is None else bool(bounded)
     start_time = time.perf_counter()
-    n_params = FIT_LAYOUT.size(fit_length_offset)
+    n_params = layout.size(fit_length_offset)
     d, lengths, centre, d0, start = _inputs(d_mm, length_mm, center_mm, d0_mm, x0, n_params)
     m = lengths.shape[1]
     engine = batch_engine(m, fit_length_offset, compiled)
     x, converged, iterations, active, ssr = _solve(
-        engine, d, lengths, centre, d0, start, bool(bounded), max_iter
+        engine, d, lengths, centre, d0, start, bounded, max_iter, layout
     )
     rms_um = np.sqrt(ssr / m) * 1e3
-    at_zero = active[:, FIT_LAYOUT.axis_slots]
+    at_zero = active[:, layout.axis_slots] & bounded
     for arr in (x, converged, iterations, at_zero, rms_um, d0):
         arr.setflags(write=False)
-    problem = build_ballbar_problem(m, fit_length_offset)
+    problem = build_ballbar_problem(m, fit_length_offset, layout)
     return BatchFit(
         x=x,
         converged=converged,
@@ -466,6 +489,7 @@ def fit_ballbar_batch(
         bounded=bool(bounded),
         compiled=engine.compiled,
         seconds=time.perf_counter() - start_time,
+        layout=layout,
     )
 
 
@@ -478,9 +502,10 @@ def monte_carlo_batch(
     radii_mm=BALL_RADII_MM,
     n: int = BALLBAR_POSES,
     x0=None,
-    bounded: bool = True,
+    bounded: bool | None = None,
     fit_length_offset: bool = False,
     compiled=None,
+    layout: FitLayout = FIT_LAYOUT,
 ) -> BatchMonteCarlo:
     """Simulate n_runs ball-bar campaigns of ``truth`` and calibrate each one.
 
@@ -507,10 +532,11 @@ def monte_carlo_batch(
         bounded=bounded,
         fit_length_offset=fit_length_offset,
         compiled=compiled,
+        layout=layout,
     )
     x_true = None
     if isinstance(truth, ReducedParams):
-        x_true = FIT_LAYOUT.from_params(truth, fit_length_offset)
+        x_true = layout.from_params(truth, fit_length_offset)
         x_true.setflags(write=False)
     return BatchMonteCarlo(
         fits=fits,

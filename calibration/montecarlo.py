@@ -8,7 +8,9 @@ standard deviation of the fit's residuals, σ̂ = √(SSR/(m − p)), i.e. half-
 Two estimators are refitted on every dataset, warm-started from the fit:
 
 - ``free``: s_i = 1 − cos γ_i unbounded (c_i = cos γ_i may exceed 1). This is the
-  estimator the linearisation describes; its spread checks the linearised σ.
+  estimator the linearisation describes; its spread checks the linearised σ. It is
+  also the scale model's estimator (e_i = 1 − k_i cos γ_i unbounded, the same
+  residuals): ``bias_free`` and ``rms_error_free`` are that model's bias and RMS error.
 - ``bounded``: s_i ≥ 0, the estimator ``fit_ballbar`` actually uses. Away from the
   bound it equals ``free``. When a γ_i is at zero within noise, s_i is truncated at 0
   in about half the refits, and parameters correlated with s_i (on the paper's
@@ -57,9 +59,11 @@ class MonteCarloResult:
 
     sigma_linear: [p] linearised σ of the fit; std_free, std_bounded: [p] sample
     standard deviations (ddof = 1) of the two estimators; mean_shift_bounded: [p]
-    mean of the bounded refits minus the fit; gamma_std_bounded_rad: [3] spread of
-    γ_i = arccos(1 − s_i) of the bounded refits; check_max_rel_diff: the largest
-    |x_GN − x_IPOPT| / σ on the checked datasets.
+    mean of the bounded refits minus the fit (mean_shift_free: of the free ones);
+    gamma_std_bounded_rad: [3] spread of γ_i = arccos(1 − s_i) of the bounded refits;
+    check_max_rel_diff: the largest |x_GN − x_IPOPT| / σ on the checked datasets.
+    Free and bounded refits both start from the fit's x; for a scale-model fit
+    (e_i may be < 0) the bounded refits start from it clipped at e_i = 0.
     """
 
     n_runs: int
@@ -74,6 +78,7 @@ class MonteCarloResult:
     n_checked: int
     check_max_rel_diff: float
     seconds: float
+    mean_shift_free: np.ndarray | None = None
 
     @property
     def ratio_free(self) -> np.ndarray:
@@ -89,6 +94,17 @@ class MonteCarloResult:
     def bias_bounded(self) -> np.ndarray:
         """[p] bias of the bounded estimator about the fitted machine (mean refit − fit)."""
         return self.mean_shift_bounded
+
+    @property
+    def bias_free(self) -> np.ndarray:
+        """[p] bias of the free (scale-model) estimator about the fitted machine."""
+        return self.mean_shift_free
+
+    @property
+    def rms_error_free(self) -> np.ndarray:
+        """[p] RMS of (free refit − fit): √(bias² + (N − 1)/N · std²)."""
+        spread2 = self.std_free**2 * (self.n_runs - 1) / self.n_runs
+        return np.sqrt(self.mean_shift_free**2 + spread2)
 
     @property
     def rms_error_bounded(self) -> np.ndarray:
@@ -129,6 +145,8 @@ def monte_carlo_ballbar(
     n_runs = integer(n_runs, "n_runs", 2)
     start = time.perf_counter()
     meas = fit.measurements
+    # the paper's problem: its bound s_i >= 0 defines the bounded estimator, and its
+    # residuals are those of the scale model too (the same function of x)
     problem = build_ballbar_problem(fit.n_poses, fit.fit_length_offset)
     ident = linearised_statistics(fit.jacobian, fit.residuals_mm, fit.names)
     sigma = ident.std
@@ -155,13 +173,14 @@ def monte_carlo_ballbar(
             progress(done, n_runs)
     free = np.vstack(free_runs)
     bounded = np.vstack(bounded_runs)
-    gamma = FIT_LAYOUT.gamma_rad(bounded)
+    gamma = FIT_LAYOUT.gamma_rad(bounded)  # the bounded refits are the paper's estimator
     out = [
         sigma,
         free.std(axis=0, ddof=1),
         bounded.std(axis=0, ddof=1),
         bounded.mean(axis=0) - fit.x,
         gamma.std(axis=0, ddof=1),
+        free.mean(axis=0) - fit.x,
     ]
     for arr in out:
         arr.setflags(write=False)
@@ -178,6 +197,7 @@ def monte_carlo_ballbar(
         n_checked=checked,
         check_max_rel_diff=worst,
         seconds=time.perf_counter() - start,
+        mean_shift_free=out[5],
     )
 
 

@@ -7,10 +7,15 @@ indices O1–O5 on the column-scaled Jacobian (unit-norm columns, see
 variance (σ² = SSR/(m − p), cov = σ² (JᵀJ)⁻¹ in the fit's own units, reported in
 deg / mm at the interface), the correlation matrix, flags, and the solver's status.
 
-Incident angles γ_i are fitted through s_i = 1 − cos γ_i ≥ 0. Their σ is the delta
-method σ_γ = σ_s / sin γ where γ is clearly non-zero (s > 3 σ_s); otherwise it is
-``null`` and the one-sided 95 % bound γ ≤ arccos(1 − (max(s, 0) + 1.645 σ_s)) is what
-the data say. ``gamma_upper_95_deg`` is given for every γ.
+Ball-bar fits come in two models (``report["model"]``). The scale model fits
+e_i = 1 − k_i cos γ_i unbounded and reports the per-axis scale k_i (``scale``
+section: k − 1 in ppm ± σ); its γ_i = arccos k_i is an interpretation only, valid
+when k_i ≤ 1 and the lead is exact, and absent when k_i > 1 (a long lead or scale).
+In the paper's model incident angles γ_i are fitted through s_i = 1 − cos γ_i ≥ 0.
+Their σ is the delta method σ_γ = σ_s / sin γ where γ is clearly non-zero
+(s > 3 σ_s); otherwise it is ``null`` and the one-sided 95 % bound
+γ ≤ arccos(1 − (max(s, 0) + 1.645 σ_s)) is what the data say.
+``gamma_upper_95_deg`` is given for every γ.
 
 First-order sensitivity: the 2-norm of the residuals' derivative with respect to each
 physical parameter (γ_i by the chain rule ∂r/∂γ = ∂r/∂s · sin γ, which vanishes at
@@ -31,6 +36,7 @@ from cpm_model.fit_layout import (
     ETA_NAMES,
     FIT_LAYOUT,
     GAMMA_SLOTS,
+    SCALE_LAYOUT,
     THETA_SLOTS,
     gamma_from_s,
 )
@@ -140,15 +146,55 @@ def _sensitivity_flags(names: list[str], scaled: np.ndarray) -> list[str]:
 _BALLBAR_LABELS = {
     name: f"gamma{i} (1 - cos)" for i, name in enumerate(FIT_LAYOUT.axis_names, start=1)
 }
+_SCALE_LABELS = {
+    name: f"scale{i} (1 - k)" for i, name in enumerate(SCALE_LAYOUT.axis_names, start=1)
+}
+_SCALE_NOTE = (
+    "scale model: the fit identifies the per-axis product k_i = scale_i * cos(gamma_i), "
+    "unbounded; gamma = 0 is written and gamma_i = acos(k_i) is an interpretation only "
+    "(k_i <= 1 and an exact lead)"
+)
+
+
+_NO_GAMMA = "k > 1: a long lead/scale, no gamma"
+
+
+def _scale_section(fit: BallbarFit, sd: np.ndarray) -> dict:
+    """k_i = 1 − v_i (the identified product k_i cos γ_i), in ppm, with its γ reading."""
+    slots = fit.layout.axis_slots
+    k = 1.0 - fit.x[slots]
+    interpretation = []
+    for ki in k:
+        if ki <= 1.0:
+            interpretation.append(math.degrees(math.acos(ki)))
+        else:
+            interpretation.append(_NO_GAMMA)
+    return {
+        "k": _nums(k),
+        "k_minus_1_ppm": _nums((k - 1.0) * 1e6),
+        "sigma_ppm": _nums(sd[slots] * 1e6),
+        "gamma_interpretation_deg": interpretation,
+        "note": (
+            "k_i is the identified product scale_i * cos(gamma_i) of axis i (lengths "
+            "identify only the product). gamma_i = acos(k_i) holds only when k_i <= 1 and "
+            "the lead (scale) is assumed exact; k_i > 1 is a long lead or scale, no gamma"
+            if fit.layout.axes.bounded is False
+            else "paper model: k_i = cos(gamma_i) <= 1 (the scale is assumed exact)"
+        ),
+    }
 
 
 def ballbar_report(fit: BallbarFit, monte_carlo: MonteCarloResult | None = None) -> dict:
     """The report of a ball-bar fit (module docstring), JSON-able."""
     ident = linearised_statistics(fit.jacobian, fit.residuals_mm, fit.names)
     x, sd = fit.x, ident.std
-    slots, theta_idx, dq_idx = FIT_LAYOUT.axis_slots, list(THETA_SLOTS), list(DQ_SLOTS)
+    slots, theta_idx, dq_idx = fit.layout.axis_slots, list(THETA_SLOTS), list(DQ_SLOTS)
+    paper = fit.layout.axes.bounded
     gamma, sigma_gamma, upper = _gamma_stats(x[slots], sd[slots])
+    if not paper:  # the scale model: γ = 0, no γ statistics
+        gamma, sigma_gamma, upper = [0.0] * 3, [None] * 3, [None] * 3
     sigma = {
+        "scale": _nums(sd[slots]),
         "gamma_deg": sigma_gamma,
         "theta_deg": _nums(np.degrees(sd[theta_idx])),
         "dq_mm": _nums(sd[dq_idx]),
@@ -159,10 +205,14 @@ def ballbar_report(fit: BallbarFit, monte_carlo: MonteCarloResult | None = None)
     g = np.radians(gamma)
     cols = ident.column_norms
     sens_names = [ETA_NAMES[k] for k in (*GAMMA_SLOTS, *THETA_SLOTS, *DQ_SLOTS)]
-    raw = np.concatenate([cols[slots] * np.sin(g), cols[theta_idx], cols[dq_idx]])
+    axis_sens = cols[slots] * np.sin(g)
+    if not paper:  # ∂r/∂k_i = −∂r/∂e_i: first order, no saddle
+        sens_names[:3] = [f"scale{i}" for i in (1, 2, 3)]
+        axis_sens = cols[slots]
+    raw = np.concatenate([axis_sens, cols[theta_idx], cols[dq_idx]])
     scaled = np.concatenate([raw[:6] / length_scale, raw[6:]])
     flags = []
-    for i in range(3):
+    for i in range(3 if paper else 0):
         s_i, sd_i = x[slots[i]], sd[slots[i]]
         if fit.gamma_at_zero[i]:
             flags.append(
@@ -175,7 +225,7 @@ def ballbar_report(fit: BallbarFit, monte_carlo: MonteCarloResult | None = None)
                 f"+/- {sd_i:.2g}); gamma{i + 1} <= {_fmt(upper[i], '.4f')} deg (95 %)"
             )
     flags += _sensitivity_flags(sens_names, scaled)
-    flags += _common_flags(ident, _BALLBAR_LABELS)
+    flags += _common_flags(ident, _BALLBAR_LABELS if paper else _SCALE_LABELS)
     if fit.status not in ("Solve_Succeeded", GAUSS_NEWTON_STATUS):
         flags.append(f"solver: {fit.status}")
     if fit.rms_um > 2.0 * BALLBAR_ACCURACY_UM:
@@ -185,6 +235,7 @@ def ballbar_report(fit: BallbarFit, monte_carlo: MonteCarloResult | None = None)
         )
     report = {
         "method": "ballbar",
+        "model": fit.model,
         "equations": "paper eq. 15-17; reduced frame (eq. 14)",
         "frame": "reduced",
         "n_poses": fit.n_poses,
@@ -204,11 +255,17 @@ def ballbar_report(fit: BallbarFit, monte_carlo: MonteCarloResult | None = None)
             "time_ms": fit.solve_time_s * 1e3,
         },
         "sigma": sigma,
+        "scale": _scale_section(fit, sd),
+        "bounds_active": [
+            f"{name} at 0 (gamma{i + 1} = 0)"
+            for i, name in enumerate(fit.layout.axis_names)
+            if fit.gamma_at_zero[i]
+        ],
         "gamma_at_zero": [bool(v) for v in fit.gamma_at_zero],
         "gamma_upper_95_deg": upper,
         "fit_variables": {
             "names": list(fit.names),
-            "definition": FIT_LAYOUT.definition,
+            "definition": fit.layout.definition,
             "values": _nums(x),
             "sigma": _nums(sd),
         },
@@ -216,21 +273,21 @@ def ballbar_report(fit: BallbarFit, monte_carlo: MonteCarloResult | None = None)
             "characteristic_length_mm": length_scale,
             "names": sens_names,
             "norm_mm_per_unit": _nums(raw),
-            "units": ["rad"] * 6 + ["mm"] * 3,
+            "units": ["rad" if paper else "1"] * 3 + ["rad"] * 3 + ["mm"] * 3,
             "scaled": _nums(scaled),
         },
         "jacobian": _jacobian_section(ident),
         "correlation": _correlation_section(ident),
         "flags": flags,
-        "notes": [SIGN_NOTE],
+        "notes": [SIGN_NOTE] if paper else [_SCALE_NOTE],
     }
     if monte_carlo is not None:
-        report["monte_carlo"] = _monte_carlo_section(monte_carlo)
-        report["flags"] += _monte_carlo_flags(monte_carlo)
+        report["monte_carlo"] = _monte_carlo_section(monte_carlo, fit.model)
+        report["flags"] += _monte_carlo_flags(monte_carlo, bounded=paper)
     return report
 
 
-def _monte_carlo_section(mc: MonteCarloResult) -> dict:
+def _monte_carlo_section(mc: MonteCarloResult, model: str = "paper") -> dict:
     return {
         "n_runs": mc.n_runs,
         "seed": mc.seed,
@@ -243,28 +300,34 @@ def _monte_carlo_section(mc: MonteCarloResult) -> dict:
         "ratio_free": _nums(mc.ratio_free),
         "ratio_bounded": _nums(mc.ratio_bounded),
         "mean_shift_bounded_over_sigma": _nums(mc.mean_shift_bounded / mc.sigma_linear),
+        "bias_free": _nums(mc.bias_free),
+        "bias_bounded": _nums(mc.bias_bounded),
+        "rms_error_free": _nums(mc.rms_error_free),
+        "rms_error_bounded": _nums(mc.rms_error_bounded),
+        "estimator_of_the_fit": "free" if model == "scale" else "bounded",
         "gamma_std_bounded_deg": _nums(np.degrees(mc.gamma_std_bounded_rad)),
         "ipopt_checks": mc.n_checked,
         "ipopt_check_max_diff_over_sigma": _num(mc.check_max_rel_diff),
         "seconds": mc.seconds,
         "explanation": (
-            "free: refits with 1 - cos gamma unbounded (checks the linearisation); bounded: "
-            "the estimator actually used (1 - cos gamma >= 0). Near an active bound the "
-            "bounded spread is the uncertainty of the result."
+            "free: refits with the axis variable unbounded (the scale model's estimator; "
+            "checks the linearisation); bounded: 1 - cos gamma >= 0 (the paper model's "
+            "estimator). Near an active bound the bounded spread is that model's "
+            "uncertainty. bias = mean refit - fit; rms_error = sqrt(bias^2 + spread^2)."
         ),
     }
 
 
-def _monte_carlo_flags(mc: MonteCarloResult) -> list[str]:
+def _monte_carlo_flags(mc: MonteCarloResult, bounded: bool = True) -> list[str]:
     flags = []
     for name, rf, rb in zip(mc.names, mc.ratio_free, mc.ratio_bounded, strict=True):
-        label = _BALLBAR_LABELS.get(name, name)
+        label = _BALLBAR_LABELS.get(name, _SCALE_LABELS.get(name, name))
         if abs(rf - 1.0) > _MC_TOLERANCE:
             flags.append(
                 f"{label}: Monte Carlo spread {rf:.3f} x the linearised sigma "
                 "(the linearisation is poor here)"
             )
-        elif abs(rb - 1.0) > _MC_TOLERANCE:
+        elif bounded and abs(rb - 1.0) > _MC_TOLERANCE:
             flags.append(
                 f"{label}: with the bound 1 - cos gamma >= 0 the Monte Carlo spread is "
                 f"{rb:.3f} x the linearised sigma (a gamma at zero within noise); "
@@ -400,6 +463,20 @@ def format_summary(report: dict, params_dict: dict | None = None) -> str:
     )
     if params_dict is not None:
         lines += _parameter_lines(report, params_dict)
+    scale = report.get("scale")
+    if scale is not None:
+        parts = []
+        for ppm, sd, g in zip(
+            scale["k_minus_1_ppm"],
+            scale["sigma_ppm"],
+            scale["gamma_interpretation_deg"],
+            strict=True,
+        ):
+            gamma = g if isinstance(g, str) else f"gamma = acos k = {g:.4f} deg"
+            parts.append(f"{ppm:+.2f} +/- {_fmt(sd, '.2f')} ({gamma})")
+        lines.append(f"  model {report.get('model')}: k - 1 [ppm]: " + ", ".join(parts))
+    for bound in report.get("bounds_active", []):
+        lines.append(f"  bound active: {bound}")
     jac = report["jacobian"]
     obs = jac["observability"]
     lines.append(
@@ -409,9 +486,26 @@ def format_summary(report: dict, params_dict: dict | None = None) -> str:
     lines.append("  observability: " + ", ".join(f"{k} {_fmt(v, '.3g')}" for k, v in obs.items()))
     mc = report.get("monte_carlo")
     if mc is not None:
-        lines.append(f"  Monte Carlo ({mc['n_runs']} runs, {mc['noise']}): std / linearised sigma")
-        for name, rf, rb in zip(mc["names"], mc["ratio_free"], mc["ratio_bounded"], strict=True):
-            lines.append(f"    {name:8s} free {_fmt(rf, '.3f')}  bounded {_fmt(rb, '.3f')}")
+        lines.append(
+            f"  Monte Carlo ({mc['n_runs']} runs, {mc['noise']}): std / linearised sigma; "
+            "bias and RMS error (fit units)"
+        )
+        rows = zip(
+            mc["names"],
+            mc["ratio_free"],
+            mc["ratio_bounded"],
+            mc.get("bias_free") or [None] * len(mc["names"]),
+            mc.get("rms_error_free") or [None] * len(mc["names"]),
+            mc.get("bias_bounded") or [None] * len(mc["names"]),
+            mc.get("rms_error_bounded") or [None] * len(mc["names"]),
+            strict=True,
+        )
+        for name, rf, rb, bf, ef, bb, eb in rows:
+            lines.append(
+                f"    {name:8s} free {_fmt(rf, '.3f')}  bounded {_fmt(rb, '.3f')}  "
+                f"bias free {_fmt(bf, '+.3g')} bounded {_fmt(bb, '+.3g')}  "
+                f"rms error free {_fmt(ef, '.3g')} bounded {_fmt(eb, '.3g')}"
+            )
     for note in report.get("notes", []):
         lines.append(f"  note: {note}")
     for flag in report.get("flags", []):

@@ -139,6 +139,7 @@ def _cmd_calibrate_ballbar(args) -> int:
     from calibration.measurements import read_ballbar_csv
     from calibration.montecarlo import monte_carlo_ballbar
     from calibration.report import ballbar_report, format_summary
+    from cpm_model.fit_layout import LAYOUTS
     from cpm_model.machine import D0_MM
     from cpm_model.param_files import params_to_dict, save_params
 
@@ -153,6 +154,7 @@ def _cmd_calibrate_ballbar(args) -> int:
         center_mm=args.center,
         d0_mm=D0_MM,
         fit_length_offset=args.fit_length_offset,
+        layout=LAYOUTS[args.model],
     )
     mc = None
     if args.monte_carlo is not None:
@@ -223,6 +225,13 @@ def _add_calibrate(cal) -> None:
         "--center", type=center_mm, default=list(BALL_CENTER_MM), help="nominal fixed ball [mm]"
     )
     p.add_argument("--fit-length-offset", action="store_true", help="also fit the bar offset δl")
+    p.add_argument(
+        "--model",
+        choices=("scale", "paper"),
+        default="scale",
+        help="scale: per-axis scale k_i = scale_i cos(gamma_i), unbounded (default); "
+        "paper: the paper's incident angles, 1 - cos(gamma_i) >= 0",
+    )
     p.add_argument(
         "--monte-carlo",
         type=monte_carlo_runs,
