@@ -80,14 +80,15 @@ EXAMPLE_D_MM = (200.0, 200.0, 150.0)
 def param_names(params: PlaneParams | ReducedParams) -> tuple[str, ...]:
     """Names (with units) of the `params` input of cpm_fk_param / cpm_ik_param.
 
-    reduced, 9: β′ = [γ1, γ2, θz, γ3, θx, θy] (eq. 14 order) [rad], d̄0 [mm].
+    reduced, 12: β′ = [γ1, γ2, θz, γ3, θx, θy] (eq. 14 order) [rad], d̄0 [mm],
+    the per-axis reading scales k1..3 [1].
     plane, 18: rows u_12, u_22, u_32 (x, y, z each; normalised inside, so only
     their directions count: with γ and n the 12 plane parameters), γ1..3 [rad],
     n1..3 [mm], d̄0 [mm].
     """
     d0 = tuple(f"d0_{i}_mm" for i in (1, 2, 3))
     if isinstance(params, ReducedParams):
-        return tuple(f"{name}_rad" for name in BETA_NAMES) + d0
+        return tuple(f"{name}_rad" for name in BETA_NAMES) + d0 + _SCALE_NAMES
     if isinstance(params, PlaneParams):
         normals = tuple(f"u{i}2_{axis}" for i in (1, 2, 3) for axis in "xyz")
         gamma = tuple(f"gamma{i}_rad" for i in (1, 2, 3))
@@ -96,10 +97,14 @@ def param_names(params: PlaneParams | ReducedParams) -> tuple[str, ...]:
     raise InputError(f"codegen: expected reduced or plane parameters, got {type(params).__name__}")
 
 
+_SCALE_NAMES = ("scale1", "scale2", "scale3")
+"""Names of the per-axis reading scales k_i [1] at the end of the reduced parameters."""
+
+
 def param_vector(params: PlaneParams | ReducedParams) -> np.ndarray:
     """The `params` input of the *_param functions equal to `params` (see param_names)."""
     if isinstance(params, ReducedParams):
-        return np.concatenate([params.beta_rad, params.d0_mm])
+        return np.concatenate([params.beta_rad, params.d0_mm, params.scale])
     if isinstance(params, PlaneParams):
         return np.concatenate([params.normals.ravel(), params.gamma_rad, params.n_mm, params.d0_mm])
     raise InputError(f"codegen: expected reduced or plane parameters, got {type(params).__name__}")
@@ -113,8 +118,8 @@ def eta_names() -> tuple[str, ...]:
 def _param_exprs(params, vec: ca.SX, d: ca.SX, p: ca.SX) -> tuple[ca.SX, ca.SX]:
     """(p_mm(d, vec), d_mm(p, vec)) of the parameterised variants."""
     if isinstance(params, ReducedParams):
-        beta, d0 = vec[0:6], vec[6:9]
-        return reduced_forward_expr(beta, d0, d), reduced_inverse_expr(beta, d0, p)
+        beta, d0, k = vec[0:6], vec[6:9], vec[9:12]
+        return reduced_forward_expr(beta, d0, d, k), reduced_inverse_expr(beta, d0, p, k)
     rows = [vec[3 * i : 3 * i + 3].T / ca.norm_2(vec[3 * i : 3 * i + 3]) for i in range(3)]
     normals = ca.vertcat(*rows)
     gamma, offsets, d0 = vec[9:12], vec[12:15], vec[15:18]
@@ -135,7 +140,8 @@ def codegen_functions(params: PlaneParams | ReducedParams) -> dict[str, ca.Funct
     eta = ca.SX.sym("eta", len(ETA_NAMES))
     ball = ca.SX.sym("q_nominal_mm", 3)
     length = ca.SX.sym("length_mm")
-    residual = bar_length_expr(eta, ca.DM(params.d0_mm), ball, d) - length
+    scale = ca.DM(params.scale) if isinstance(params, ReducedParams) and params.has_scale else None
+    residual = bar_length_expr(eta, ca.DM(params.d0_mm), ball, d, scale) - length
     jacobian = ca.densify(ca.jacobian(residual, eta))
     bar_in = [eta, d, ball, length]
     bar_names = ["eta", "d_mm", "q_nominal_mm", "length_mm"]

@@ -339,6 +339,23 @@ def _monte_carlo_flags(mc: MonteCarloResult, bounded: bool = True) -> list[str]:
 # --------------------------------------------------------------------------- position
 
 
+def _position_scale_section(fit: PositionFit, sigma_c) -> dict:
+    """k_i = the unconstrained c_i = scale_i cos γ_i of each limb's plane (eq. 10)."""
+    k = np.array([limb.cos_gamma for limb in fit.limbs])
+    interpretation = [math.degrees(math.acos(ki)) if ki <= 1.0 else _NO_GAMMA for ki in k]
+    return {
+        "k": _nums(k),
+        "k_minus_1_ppm": _nums((k - 1.0) * 1e6),
+        "sigma_ppm": _nums(np.asarray(sigma_c) * 1e6),
+        "gamma_interpretation_deg": interpretation,
+        "note": (
+            "k_i is the closed form's unconstrained product scale_i * cos(gamma_i) of limb i; "
+            "gamma_i = acos(k_i) only when k_i <= 1 and the lead is assumed exact. The plane "
+            "parameters written hold cos(gamma_i) = min(k_i, 1)"
+        ),
+    }
+
+
 def position_report(fit: PositionFit) -> dict:
     """The report of a full-position fit (module docstring), JSON-able."""
     residuals = np.asarray(fit.plane_residuals_mm).T.reshape(-1)  # limb-major like J
@@ -414,6 +431,13 @@ def position_report(fit: PositionFit) -> dict:
             for limb in fit.limbs
         ],
         "sigma": {"limbs": limbs_sigma},
+        "scale": _position_scale_section(fit, sd[2::4]),
+        "bounds_active": [
+            f"cos gamma{i + 1} at 1 (unconstrained k = {limb.cos_gamma:.9f} > 1; the plane "
+            "model cannot hold a scale > 1)"
+            for i, limb in enumerate(fit.limbs)
+            if limb.gamma_at_zero
+        ],
         "gamma_upper_95_deg": upper,
         "fit_variables": {
             "names": list(fit.names),
@@ -474,7 +498,8 @@ def format_summary(report: dict, params_dict: dict | None = None) -> str:
         ):
             gamma = g if isinstance(g, str) else f"gamma = acos k = {g:.4f} deg"
             parts.append(f"{ppm:+.2f} +/- {_fmt(sd, '.2f')} ({gamma})")
-        lines.append(f"  model {report.get('model')}: k - 1 [ppm]: " + ", ".join(parts))
+        label = report.get("model", report["method"])
+        lines.append(f"  {label}: k - 1 [ppm]: " + ", ".join(parts))
     for bound in report.get("bounds_active", []):
         lines.append(f"  bound active: {bound}")
     jac = report["jacobian"]

@@ -26,7 +26,7 @@ def test_ballbar_report_keys_and_json():
     assert report["n_poses"] == 32 and report["n_parameters"] == 9
     assert set(report["residuals"]) == {"rms_um", "max_abs_um", "sigma_um"}
     assert report["residuals"]["rms_um"] == fit.rms_um
-    assert set(report["sigma"]) == {"gamma_deg", "theta_deg", "dq_mm", "dl_mm"}
+    assert set(report["sigma"]) == {"scale", "gamma_deg", "theta_deg", "dq_mm", "dl_mm"}
     assert report["solver"]["name"] == "ipopt" and report["solver"]["iterations"] > 0
     assert report["solver"]["status"] == "Solve_Succeeded"
     jac = report["jacobian"]
