@@ -57,8 +57,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.ballbar import params_from_fit_vector
-from calibration.ballbar_problem import build_ballbar_problem, fit_vector
+from calibration.ballbar_problem import build_ballbar_problem
 from calibration.batch import fit_ballbar_batch
 from calibration.identifiability import linearised_statistics
 from calibration.measurements import BallbarMeasurements
@@ -66,6 +65,7 @@ from calibration.setup import setup_truth
 from calibration.simulate import ballbar_pattern
 from cpm_model.checks import bounded_float, frozen_vector, integer
 from cpm_model.errors import InputError
+from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import (
     BALL_CENTER_MM,
     BALL_RADII_MM,
@@ -479,7 +479,7 @@ def budget_monte_carlo(
     fits = fit_ballbar_batch(d, lengths, center_mm, truth.d0_mm, bounded=bounded)
     ok = np.asarray(fits.converged)
     x = np.array(fits.x)[ok]
-    x_true = fit_vector(np.abs(truth.gamma_rad), truth.theta_rad, truth.dq_mm, 0.0, False)
+    x_true = FIT_LAYOUT.from_params(truth, False)
     problem = build_ballbar_problem(m, False)
     _, jac = problem.jacobian(x_true, d.T, np.zeros(m), np.asarray(center_mm), truth.d0_mm)
     unit_sigma = _sigma_unit(np.array(jac), problem.names)
@@ -491,7 +491,7 @@ def budget_monte_carlo(
         truth_model = ReducedModel(truth)
         spec = CircleSpec(points=integer(circle_points, "circle_points", minimum=16))
         for k in range(x.shape[0]):
-            ctrl = ReducedModel(params_from_fit_vector(x[k], truth.d0_mm))
+            ctrl = ReducedModel(FIT_LAYOUT.to_params(x[k], truth.d0_mm))
             test = run_circle_test(truth_model, ctrl, spec)
             circle[k] = max(np.max(np.abs(t.radial_um)) for t in test.traces)
     arrays = [x, x_true, rms_um, unit_sigma, circle]

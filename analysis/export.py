@@ -18,7 +18,7 @@ the rest by these conventions:
 - Prismatic axes: u_i1 at the angle |γ_i| from u_i2, tilted towards the nominal
   rail direction a_i (in the plane of u_i2 and a_i), i.e. the rail as close to
   nominal as the identified γ_i allows. The direction of the tilt about u_i2 and
-  the sign of γ_i are not identifiable (cos γ is even, DESIGN.md §6.7), so the
+  the sign of γ_i are not identifiable (cos γ is even), so the
   description's γ_i is |γ_i|. If u_i2 is within 1e-9 rad of a_i, the tilt is
   towards the next base axis instead (X limb → Y, Y → Z, Z → X; the one after
   that if u_i2 is parallel to it too).

@@ -1,4 +1,4 @@
-"""Ball-bar calibration with twist angles (issue 5 item 4; paper, section 6).
+"""Ball-bar calibration with twist angles (paper, section 6).
 
 Model (first order in the six twists τ = vec(twist_rad) [rad], limb-major):
 

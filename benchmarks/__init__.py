@@ -1,4 +1,4 @@
-"""Benchmarks of cpm (issue 6, item 4): ``python -m benchmarks [--quick] [--json FILE]``.
+"""Benchmarks of cpm: ``python -m benchmarks [--quick] [--json FILE]``.
 
 Every figure is the median over repeats, measured side by side in one run, printed
 as a table (name, median, unit, target, ratio, pass) and optionally written as JSON:

@@ -7,7 +7,7 @@ Fit variables x (the "fit units"), in the paper's β′ order (eq. 14):
 with s_i = 1 − cos γ_i (dimensionless, s_i ≥ 0), θ in rad, δq and δl in mm (the
 layout is ``cpm_model.fit_layout.FIT_LAYOUT``). Why s and not γ: cos γ is even, so
 ∂h/∂γ_i = 0 at γ_i = 0 and the nominal start γ = 0 is a zero-gradient saddle of Σh²
-(DESIGN.md §6 item 7). In s the residual is smooth with a non-zero gradient at the
+(IPOPT stays at γ = 0 from there). In s the residual is smooth with a non-zero gradient at the
 nominal start, the sign ambiguity of γ is removed (γ_i = arccos(1 − s_i) ≥ 0), and
 "γ_i = 0" becomes the honest bound s_i ≥ 0.
 

@@ -1,4 +1,4 @@
-"""Measurement files (DESIGN.md §5): ball-bar and position campaigns as CSV.
+"""Measurement files: ball-bar and position campaigns as CSV.
 
 Ball-bar CSV, header ``d1_mm,d2_mm,d3_mm,length_mm``: one row a pose, the three
 actuator readings d_i (measured from d̄0_i, eq. 1) and the measured bar length.

@@ -10,9 +10,10 @@ kept only if every reading lies in [margin, Δd_i − margin] (default margin 1 
 from each stroke end: the poles of the 150 mm sphere leave the 300 mm Z stroke).
 
 Linearisation point. x of the true machine (``truth``, default
-``default_truth()``, the paper's section 5 result). It is *not* the γ = 0 saddle
-issue of DESIGN.md §6 item 7: in s the residual is regular at s = 0 (∂h/∂s_i =
-−(d_i + d̄0_i)·∂‖·‖/∂rhs_i ≠ 0), only the map s → γ is singular there. The rows
+``default_truth()``, the paper's section 5 result). It is *not* hit by the γ = 0
+saddle of the γ parameterisation (∂h/∂γ_i = 0 there, cos γ being even): in s the
+residual is regular at s = 0 (∂h/∂s_i = −(d_i + d̄0_i)·∂‖·‖/∂rhs_i ≠ 0), only the
+map s → γ is singular there. The rows
 depend on x only through the plane normals and cos γ_i, i.e. to O(θ, s) ≈ 1e-3
 relative for the small errors of a real machine, so a plan made for any such
 machine is practically the plan for every other (the tests plan at the nominal

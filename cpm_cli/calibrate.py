@@ -9,7 +9,7 @@
                           [--monte-carlo N] [--seed S] --out FIT.json [--force]
 
 The default truth is ``cpm_model.machine.default_truth()`` (the paper's section 5
-result). FIT.json is a parameter file plus its ``report`` (DESIGN.md §5); the
+result). FIT.json is a parameter file plus its ``report`` (README, file formats); the
 summary goes to stdout. Bad input exits 2 with one line on stderr and writes nothing.
 """
 

@@ -1,4 +1,4 @@
-"""The embedded default machine: the prototype CPM of the paper (DESIGN.md §3).
+"""The embedded default machine: the prototype CPM of the paper.
 
 Table 1 of the paper lost its labels; its values are assigned here as follows
 (all mm, base frame, Z up, the platform hanging below the rails):

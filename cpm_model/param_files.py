@@ -1,4 +1,4 @@
-"""Parameter files (DESIGN.md §5): JSON in millimetres and degrees.
+"""Parameter files: JSON in millimetres and degrees.
 
 reduced: {"model": "reduced", "gamma_deg": [g1, g2, g3], "theta_deg": [tx, ty, tz],
           "dq_mm": [x, y, z], "dl_mm": 0.0, "d0_mm": [..3]}   (dq, dl, d0 optional)

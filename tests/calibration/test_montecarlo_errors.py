@@ -7,7 +7,7 @@ import numpy as np
 from calibration.ballbar import fit_ballbar
 from calibration.montecarlo import monte_carlo_ballbar
 from calibration.simulate import simulate_ballbar
-from tests.calibration.conftest import tilted_truth
+from tests.helpers import tilted_truth
 
 N = 1000
 
