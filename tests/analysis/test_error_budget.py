@@ -21,10 +21,11 @@ from analysis.error_budget import (
     straightness_mm,
 )
 from calibration.ballbar import fit_ballbar
-from calibration.ballbar_problem import build_ballbar_problem, fit_vector
+from calibration.ballbar_problem import build_ballbar_problem
 from calibration.setup import setup_truth
 from calibration.simulate import ballbar_lengths_mm, ballbar_pattern
 from cpm_model.errors import InputError
+from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import BALL_CENTER_MM, STROKES_MM, default_truth
 
 _START = np.zeros(3)
@@ -113,7 +114,7 @@ def test_toml_round_trip_and_errors(tmp_path):
 def _pinv_at_truth(truth, d):
     m = d.shape[0]
     problem = build_ballbar_problem(m, False)
-    x = fit_vector(np.abs(truth.gamma_rad), truth.theta_rad, truth.dq_mm, 0.0, False)
+    x = FIT_LAYOUT.from_params(truth, False)
     _, jac = problem.jacobian(x, d.T, np.zeros(m), np.array(BALL_CENTER_MM), truth.d0_mm)
     return np.linalg.pinv(np.array(jac))
 
