@@ -250,7 +250,7 @@ def test_ballbar_jacobian_matches_central_differences(build):
 def test_generated_functions_have_the_documented_layout(build):
     functions = codegen_functions(build.params)
     assert tuple(functions) == FUNCTION_NAMES
-    n_params = 9 if isinstance(build.params, ReducedParams) else 18
+    n_params = 12 if isinstance(build.params, ReducedParams) else 18
     assert len(param_names(build.params)) == n_params == param_vector(build.params).size
     assert functions["cpm_fk_param"].size1_in(1) == n_params
     assert functions["cpm_ballbar_jacobian"].size_out(0) == (1, 10)
