@@ -55,7 +55,7 @@ SENSITIVITY_LIMIT = 1e-3
 _Z95 = 1.6448536269514722  # one-sided 95 % quantile of N(0, 1)
 _MC_TOLERANCE = 0.10
 
-SIGN_NOTE = (
+_SIGN_NOTE = (
     "the sign of gamma_i cannot be identified from ball-bar lengths (cos gamma is even): "
     "gamma_i >= 0 is reported"
 )
@@ -222,7 +222,7 @@ def ballbar_report(fit: BallbarFit, monte_carlo: MonteCarloResult | None = None)
         "jacobian": _jacobian_section(ident),
         "correlation": _correlation_section(ident),
         "flags": flags,
-        "notes": [SIGN_NOTE],
+        "notes": [_SIGN_NOTE],
     }
     if monte_carlo is not None:
         report["monte_carlo"] = _monte_carlo_section(monte_carlo)

@@ -22,12 +22,6 @@ PACKAGES = tuple(
     sorted(p.parent.name for p in REPO.glob("*/__init__.py") if p.parent.name != "tests")
 )
 
-# Public names a module defines but does not list yet (strict: the test fails once fixed).
-KNOWN_UNLISTED = {
-    "calibration.report": "SIGN_NOTE",
-}
-
-
 def _modules() -> list[str]:
     out = []
     for name in PACKAGES:
@@ -97,20 +91,7 @@ def test_all_is_sorted_unique_and_resolves(module_name):
     assert not missing, f"{module_name}.__all__ names missing {missing}"
 
 
-@pytest.mark.parametrize(
-    "module_name",
-    [
-        pytest.param(
-            m,
-            marks=pytest.mark.xfail(
-                strict=True, reason=f"{m}.{KNOWN_UNLISTED[m]} is public but not in __all__"
-            ),
-        )
-        if m in KNOWN_UNLISTED
-        else m
-        for m in MODULES
-    ],
-)
+@pytest.mark.parametrize("module_name", MODULES)
 def test_every_public_definition_is_listed(module_name):
     module, names = _public_all(module_name)
     defined = _definitions(module)
