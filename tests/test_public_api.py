@@ -113,7 +113,7 @@ def test_package_face_re_exports_its_modules_and_documents_constants(package_nam
     modules = [
         importlib.import_module(f"{package_name}.{info.name}")
         for info in pkgutil.iter_modules(package.__path__)
-        if not info.name.startswith("_")  # __main__ runs the command line
+        if info.name != "__main__"  # running it would run the command line
     ]
     for name in names:
         obj = getattr(package, name)
