@@ -22,6 +22,7 @@ PACKAGES = tuple(
     sorted(p.parent.name for p in REPO.glob("*/__init__.py") if p.parent.name != "tests")
 )
 
+
 def _modules() -> list[str]:
     out = []
     for name in PACKAGES:
