@@ -1,0 +1,229 @@
+"""Per-joint error parameters of the full 3-PRRR chain and the error-model file.
+
+Joints (names as in the generated URDF): ``limb{i}_P`` prismatic (reading d_i),
+``limb{i}_A``, ``limb{i}_M``, ``limb{i}_B`` revolute, and the two platform welds
+``closedloop2``, ``closedloop3`` (where limbs 2 and 3 meet the platform; the platform
+is part of limb 1).
+
+Each joint has a local basis: its home axis a and two unit vectors b_x, b_y ⟂ a
+(b_y = a × b_x). For a revolute joint b_x is the direction of its link in the plane
+normal to a (A: A→M, M: M→B, B: M→B). For a prismatic joint b_x is the unit
+e_k × a of the base axis e_k least aligned with a. Parameters (angles [rad] inside,
+[deg] in files; offsets [mm]):
+
+- revolute, group ``axis``: ``twist`` (axis rotated about b_x, the twist between
+  adjacent axes) and ``tilt`` (about b_y: in the plane of the link, Hayati's β);
+  group ``offset``: ``offset_x``, ``offset_y`` (the axis line moved along b_x, b_y).
+- prismatic, group ``axis``: ``dir_x``, ``dir_y`` (direction rotated about b_x, b_y);
+  group ``offset``: ``d0`` (reading offset δd0 along the direction).
+- every joint, group ``placement``: ``rot_x``, ``rot_y``, ``rot_z`` [rad] and
+  ``pos_x``, ``pos_y``, ``pos_z`` [mm]: a constant rigid error of the joint's frame
+  (base-frame components, rotation about the joint's home point) that moves the joint
+  and everything after it. The welds have only this group.
+
+Error-model file (TOML)::
+
+    name = "revolute-parallelism"      # optional, one line
+    [[errors]]
+    joints = "limb*_[AMB]"             # fnmatch pattern(s) on joint names (str or list)
+    params = ["axis"]                  # groups and/or parameter names
+
+The selected parameters are the union over the tables, in joint order then parameter
+order. Built-in presets: ``all`` (groups ``axis`` and ``offset`` of every joint:
+3 × (3 + 3 × 4) = 45 parameters) and ``all+placement`` (also ``placement`` of every
+joint and weld: + 14 × 6 = 84).
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import InputError
+
+__all__ = [
+    "JOINT_NAMES",
+    "PARAMETER_GROUPS",
+    "PRESETS",
+    "ErrorModel",
+    "ErrorParameter",
+    "error_model",
+    "joint_kind",
+    "load_error_model",
+    "parse_error_model",
+]
+
+JOINT_NAMES = (
+    *(f"limb{i}_{j}" for i in (1, 2, 3) for j in ("P", "A", "M", "B")),
+    "closedloop2",
+    "closedloop3",
+)
+"""Every joint that carries error parameters, chain order."""
+
+_PLACEMENT = ("rot_x", "rot_y", "rot_z", "pos_x", "pos_y", "pos_z")
+
+PARAMETER_GROUPS = {
+    "revolute": {"axis": ("twist", "tilt"), "offset": ("offset_x", "offset_y")},
+    "prismatic": {"axis": ("dir_x", "dir_y"), "offset": ("d0",)},
+    "weld": {},
+}
+"""Parameter groups per joint kind (``placement`` is common to all kinds)."""
+
+_ANGLES = {"twist", "tilt", "dir_x", "dir_y", "rot_x", "rot_y", "rot_z"}
+
+PRESETS = {
+    "all": ((("*",), ("axis", "offset")),),
+    "all+placement": ((("*",), ("axis", "offset", "placement")),),
+}
+"""Built-in error models: name → ((patterns, groups-or-names), ...)."""
+
+
+def joint_kind(joint: str) -> str:
+    """'prismatic', 'revolute' or 'weld' of a joint name of `JOINT_NAMES`."""
+    if joint.startswith("closedloop"):
+        return "weld"
+    return "prismatic" if joint.endswith("_P") else "revolute"
+
+
+def _groups(kind: str) -> dict:
+    return {**PARAMETER_GROUPS[kind], "placement": _PLACEMENT}
+
+
+@dataclass(frozen=True)
+class ErrorParameter:
+    """One error parameter: joint name, parameter name; `is_angle` → rad, else mm."""
+
+    joint: str
+    name: str
+
+    @property
+    def is_angle(self) -> bool:
+        """True for an angle [rad], False for an offset [mm]."""
+        return self.name in _ANGLES
+
+    @property
+    def label(self) -> str:
+        """``joint.name`` as in reports."""
+        return f"{self.joint}.{self.name}"
+
+    @property
+    def unit(self) -> str:
+        """'deg' (file and report unit of angles) or 'mm'."""
+        return "deg" if self.is_angle else "mm"
+
+
+@dataclass(frozen=True)
+class ErrorModel:
+    """A named selection of per-joint error parameters (chain order, no repeats)."""
+
+    name: str
+    parameters: tuple[ErrorParameter, ...]
+
+    def __post_init__(self) -> None:
+        params = tuple(self.parameters)
+        if not params or not all(isinstance(p, ErrorParameter) for p in params):
+            raise InputError(f"error model {self.name!r}: expected at least one parameter")
+        if len(set(params)) != len(params):
+            raise InputError(f"error model {self.name!r}: repeated parameters")
+        object.__setattr__(self, "parameters", params)
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """``joint.name`` of every parameter."""
+        return tuple(p.label for p in self.parameters)
+
+    def __len__(self) -> int:
+        return len(self.parameters)
+
+
+def _select(rules, name: str, where: str) -> ErrorModel:
+    chosen: set[tuple[str, str]] = set()
+    for k, (patterns, wanted) in enumerate(rules):
+        joints = [j for j in JOINT_NAMES if any(fnmatch.fnmatchcase(j, p) for p in patterns)]
+        if not joints:
+            raise InputError(
+                f"{where}: errors[{k}].joints {list(patterns)} matches no joint; "
+                f"joints are {', '.join(JOINT_NAMES)}"
+            )
+        used = set()
+        for joint in joints:
+            groups = _groups(joint_kind(joint))
+            for item in wanted:
+                if item in groups:
+                    chosen.update((joint, p) for p in groups[item])
+                    used.add(item)
+                elif any(item in g for g in groups.values()):
+                    chosen.add((joint, item))
+                    used.add(item)
+        unknown = [w for w in wanted if w not in used]
+        if unknown:
+            raise InputError(
+                f"{where}: errors[{k}].params {unknown} apply to none of {joints}; groups "
+                "are axis, offset, placement; names twist, tilt, offset_x, offset_y, "
+                "dir_x, dir_y, d0, rot_x, rot_y, rot_z, pos_x, pos_y, pos_z"
+            )
+    ordered = []
+    for joint in JOINT_NAMES:
+        for names in _groups(joint_kind(joint)).values():
+            ordered += [ErrorParameter(joint, p) for p in names if (joint, p) in chosen]
+    return ErrorModel(name=name, parameters=tuple(ordered))
+
+
+def _strings(value, where: str) -> tuple[str, ...]:
+    items = [value] if isinstance(value, str) else value
+    if (
+        not isinstance(items, list | tuple)
+        or not items
+        or not all(isinstance(x, str) for x in items)
+    ):
+        raise InputError(
+            f"{where}: expected a string or a non-empty list of strings, got {value!r}"
+        )
+    return tuple(items)
+
+
+def parse_error_model(text: str, source: str = "<error model>") -> ErrorModel:
+    """An `ErrorModel` from the text of an error-model file (module docstring)."""
+    try:
+        obj = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{source}: not valid TOML: {exc}") from exc
+    unknown = sorted(set(obj) - {"name", "errors"})
+    if unknown:
+        raise InputError(f"{source}: unknown keys {unknown}; expected name, [[errors]]")
+    name = obj.get("name", Path(source).stem)
+    if not isinstance(name, str) or "\n" in name:
+        raise InputError(f"{source}: name: expected a one-line string, got {name!r}")
+    tables = obj.get("errors")
+    if not isinstance(tables, list) or not tables:
+        raise InputError(f"{source}: expected at least one [[errors]] table")
+    rules = []
+    for k, table in enumerate(tables):
+        extra = sorted(set(table) - {"joints", "params"})
+        if extra or "joints" not in table or "params" not in table:
+            raise InputError(f"{source}: errors[{k}]: expected keys joints and params only")
+        rules.append(
+            (
+                _strings(table["joints"], f"{source}: errors[{k}].joints"),
+                _strings(table["params"], f"{source}: errors[{k}].params"),
+            )
+        )
+    return _select(rules, name, source)
+
+
+def load_error_model(path) -> ErrorModel:
+    """`parse_error_model` of a file; InputError if it cannot be read."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the error-model file: {exc.strerror}") from exc
+    return parse_error_model(text, str(path))
+
+
+def error_model(spec: str) -> ErrorModel:
+    """A preset name of `PRESETS` or the path of an error-model file."""
+    if spec in PRESETS:
+        return _select(PRESETS[spec], spec, f"preset {spec}")
+    return load_error_model(spec)
