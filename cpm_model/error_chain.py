@@ -271,7 +271,8 @@ class ErrorChain:
         d = np.asarray(d_mm, dtype=float).ravel()
         q = np.zeros(9) if q_init is None else np.array(q_init, dtype=float).ravel()
         previous = np.inf
-        for iteration in range(_MAX_ITERATIONS):
+        iterations = 0
+        for iterations in range(_MAX_ITERATIONS):  # noqa: B007 (count reported)
             r, jq = (np.asarray(x) for x in self._residual(q, d, e))
             r = r.ravel()
             norm = float(np.linalg.norm(r))
@@ -301,5 +302,5 @@ class ErrorChain:
             residual_mm=float(np.linalg.norm(np.asarray(r))),
             platform_position_mm=read_only(np.asarray(p).ravel()),
             platform_rotation=read_only(np.asarray(rot).reshape(3, 3, order="F")),
-            iterations=iteration,
+            iterations=iterations,
         )

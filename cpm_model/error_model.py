@@ -37,9 +37,10 @@ joint and weld: + 14 × 6 = 84).
 from __future__ import annotations
 
 import fnmatch
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+
+import tomllib
 
 from .errors import InputError
 
