@@ -1,0 +1,328 @@
+"""Rigid compatibility and identifiability of a per-joint error model (first order).
+
+At each pose (readings d [mm]) of a set spanning the stroke box, the error chain
+(`cpm_model.error_chain`) is assembled with zero errors and linearised: closure
+Jacobians J_q [12 x 9] (passive angles) and J_e [12 x m] (errors). An error direction
+e keeps the rigid chain assemblable to first order at that pose when J_e e ∈ range(J_q);
+at every pose when e is in the null space of the stacked (I − J_q J_q⁺) J_e. On that
+compatible subspace N [m x c] the platform moves (readings fixed) by
+D = P_q dq + P_e with dq = −J_q⁺ J_e; the rank of the stacked D N is
+`compatible_platform_rank`. The plane model's 12 parameters (per limb two normal
+angles, γ, n) give the stacked plane Jacobian S; platform motions of the full chain
+outside range(S) are modes the plane model cannot represent (reported with the
+joints that carry them). Identifiability: over the ball-bar pattern, the length
+Jacobian [n_jᵀ D_j N, −n_jᵀ] (the last 3 columns: the fixed-ball centre error δq),
+or for position data the stacked D_j N; its rank is `identifiable_rank`; the base
+parameters are named by QR with column pivoting in the error parameters.
+
+Units: angle parameters are scaled by `ROTATION_SCALE_MM` (1 rad ≙ 400 mm), so every
+column is in mm per mm; ranks use SVD with the relative tolerance `RANK_RTOL`
+(singular values below RANK_RTOL · the largest count as zero) and the singular
+values are reported. At γ = 0 the γ directions have no first-order effect (a saddle
+of the length cost), so the study also runs at a perturbed design (seeded
+`geometry.perturb_design`), off that point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "RANK_RTOL",
+    "ErrorStudy",
+    "LinearisationResult",
+    "compatibility_poses",
+    "nonlinear_check",
+    "perturbed_geometry",
+    "run_error_study",
+]
+
+RANK_RTOL = 1e-8
+"""Relative singular-value tolerance of every rank [-]."""
+
+_GRID = 3
+
+
+def compatibility_poses(strokes_mm, n_per_axis: int = _GRID) -> np.ndarray:
+    """Grid of readings [n³ x 3, mm] spanning the stroke box (corners included)."""
+    axes = [np.linspace(0.0, s, n_per_axis) for s in strokes_mm]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def perturbed_geometry(machine, seed: int = 0, angle_deg: float = 0.3):
+    """A random actual chain near `machine`'s design (`geometry.perturb_design`)."""
+    from cpm_model.geometry import assemble, perturb_design
+
+    rng = np.random.default_rng(seed)
+    designs = [
+        perturb_design(ds, rng, angle_rad=np.radians(angle_deg), offset_mm=1.0, length_mm=0.5)
+        for ds in machine.designs()
+    ]
+    return assemble(designs)
+
+
+def _rank(s: np.ndarray, reference: float | None = None) -> int:
+    """Singular values above RANK_RTOL · reference (default: the largest)."""
+    ref = (s[0] if s.size else 0.0) if reference is None else reference
+    if s.size == 0 or ref == 0.0:
+        return 0
+    return int(np.sum(s > RANK_RTOL * ref))
+
+
+def _svd(a: np.ndarray):
+    u, s, vt = np.linalg.svd(a, full_matrices=True)
+    return u, s, vt
+
+
+def _scale(model) -> np.ndarray:
+    from cpm_model.error_chain import ROTATION_SCALE_MM
+
+    return np.array([1.0 / ROTATION_SCALE_MM if p.is_angle else 1.0 for p in model.parameters])
+
+
+def _linearise(chain, d_rows, scale):
+    """Per pose: closure projection [12 x m], platform motion D [3 x m] and rotation
+    W [3 x m] (×ROTATION_SCALE_MM: mm), per scaled error unit."""
+    from cpm_model.error_chain import ROTATION_SCALE_MM
+
+    bind, motion, rotation = [], [], []
+    for d in d_rows:
+        sol = chain.assemble(d)
+        jac = chain.jacobians(sol.q, d)
+        jq_pinv = np.linalg.pinv(jac["J_q"])
+        je = jac["J_e"] * scale
+        bind.append(je - jac["J_q"] @ (jq_pinv @ je))
+        dq = -jq_pinv @ je
+        motion.append(jac["P_q"] @ dq + jac["P_e"] * scale)
+        rotation.append((jac["W_q"] @ dq + jac["W_e"] * scale) * ROTATION_SCALE_MM)
+    return np.array(bind), np.array(motion), np.array(rotation)
+
+
+def _plane_jacobian(geometry, d_rows) -> np.ndarray:
+    """[K x 3 x 12] platform position w.r.t. the plane parameters (per limb: two
+    normal angles, γ [rad, ×ROTATION_SCALE_MM], n [mm]) at the geometry's plane model."""
+    import casadi as ca
+
+    from cpm_model.error_chain import ROTATION_SCALE_MM
+    from cpm_model.plane import forward_expr
+
+    prm = geometry.plane_params()
+    x = ca.SX.sym("x", 12)
+    d = ca.SX.sym("d", 3)
+    rows = []
+    for i in range(3):
+        u = prm.normals[i]
+        k = int(np.argmin(np.abs(u)))
+        t1 = np.cross(np.eye(3)[k], u)
+        t1 /= np.linalg.norm(t1)
+        t2 = np.cross(u, t1)
+        v = ca.DM(u) + x[4 * i] * ca.DM(t1) + x[4 * i + 1] * ca.DM(t2)
+        rows.append((v / ca.norm_2(v)).T)
+    normals = ca.vertcat(*rows)
+    gamma = ca.vertcat(*[prm.gamma_rad[i] + x[4 * i + 2] for i in range(3)])
+    n = ca.vertcat(*[prm.n_mm[i] + x[4 * i + 3] for i in range(3)])
+    p = forward_expr(normals, gamma, n, ca.DM(prm.d0_mm), d)
+    scale = np.tile([1 / ROTATION_SCALE_MM] * 3 + [1.0], 3)
+    fun = ca.Function("plane_jac", [x, d], [ca.jacobian(p, x)])
+    return np.array([np.asarray(fun(np.zeros(12), row)) * scale for row in d_rows])
+
+
+def _combination(vector, labels, top: int = 4) -> list[dict]:
+    order = np.argsort(-np.abs(vector))[:top]
+    return [{"parameter": labels[k], "weight": round(float(vector[k]), 4)} for k in order]
+
+
+@dataclass(frozen=True)
+class LinearisationResult:
+    """Ranks and singular values at one linearisation point (module docstring)."""
+
+    label: str
+    gamma_deg: list
+    n_parameters: int
+    binding_rank: int
+    compatible_dimension: int
+    compatible_platform_rank: int
+    compatible_rotation_rank: int
+    plane_rank: int
+    plane_missing_rank: int
+    identifiable_rank: int
+    plane_identifiable_rank: int
+    platform_singular_values: list
+    identifiable_singular_values: list
+    binding_singular_values_tail: list
+    base_parameters: list
+    missing_modes: list = field(default_factory=list)
+
+    def record(self) -> dict:
+        """JSON-ready dict."""
+        return dict(self.__dict__)
+
+
+def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid):
+    from cpm_model.error_chain import ROTATION_SCALE_MM, ErrorChain
+
+    chain = ErrorChain(geometry, model)
+    scale = _scale(model)
+    labels = list(model.labels)
+    m = len(model)
+    poses = compatibility_poses(machine.strokes_mm, grid)
+    bind, motion, rotation = _linearise(chain, poses, scale)
+    _, s_bind, vt = _svd(bind.reshape(-1, m))
+    binding_rank = _rank(s_bind)
+    # platform ranks relative to the largest platform motion of any error
+    ref = float(np.linalg.svd(motion.reshape(-1, m), compute_uv=False)[0])
+    null = vt[binding_rank:].T  # [m x c] compatible directions (scaled units)
+    c = null.shape[1]
+    stacked = motion.reshape(-1, m) @ null
+    s_motion = np.linalg.svd(stacked, compute_uv=False)
+    s_rot = np.linalg.svd(rotation.reshape(-1, m) @ null, compute_uv=False)
+    plane = _plane_jacobian(geometry, poses).reshape(-1, 12)
+    u_p, s_p, _ = np.linalg.svd(plane, full_matrices=False)
+    plane_rank = _rank(s_p, ref)
+    # full-chain motions outside the plane model's range
+    basis = u_p[:, :plane_rank]
+    outside = stacked - basis @ (basis.T @ stacked)
+    _, s_out, vt_out = np.linalg.svd(outside, full_matrices=False)
+    both = np.linalg.svd(np.hstack([plane, stacked]), compute_uv=False)
+    missing = _rank(both, ref) - plane_rank
+    modes = []
+    for k in range(missing):
+        e_dir = null @ vt_out[k]  # scaled parameter units
+        mode_motion = (motion.reshape(-1, m) @ e_dir).reshape(-1, 3)
+        mode_rot = (rotation.reshape(-1, m) @ e_dir).reshape(-1, 3)
+        modes.append(
+            {
+                "singular_value_outside_plane": float(s_out[k]),
+                "parameters": _combination(e_dir, labels),
+                "max_platform_shift_mm_per_unit": float(
+                    np.max(np.linalg.norm(mode_motion, axis=1))
+                ),
+                "max_platform_rotation_rad_per_unit": float(
+                    np.max(np.linalg.norm(mode_rot, axis=1)) / ROTATION_SCALE_MM
+                ),
+            }
+        )
+    # identification over the measurement pattern
+    _, pmotion, _ = _linearise(chain, pattern_d, scale)
+    p_points = np.array([chain.assemble(d).platform_position_mm for d in pattern_d])
+    plane_pat = _plane_jacobian(geometry, pattern_d)
+    if measure == "ballbar":
+        n_dir = p_points - np.asarray(pivot_mm)
+        n_dir /= np.linalg.norm(n_dir, axis=1)[:, None]
+        ident = np.einsum("ki,kij->kj", n_dir, pmotion)  # [K x m] per unit error
+        ident_plane = np.einsum("ki,kij->kj", n_dir, plane_pat)
+        extra = -n_dir
+        extra_labels = ["ball_centre.dq_x", "ball_centre.dq_y", "ball_centre.dq_z"]
+    else:
+        ident = pmotion.reshape(-1, m)
+        ident_plane = plane_pat.reshape(-1, 12)
+        extra = np.zeros((ident.shape[0], 0))
+        extra_labels = []
+    a_comp = np.hstack([ident @ null, extra])
+    s_ident = np.linalg.svd(a_comp, compute_uv=False)
+    ident_rank = _rank(s_ident)
+    s_plane_ident = np.linalg.svd(np.hstack([ident_plane, extra]), compute_uv=False)
+    # base parameters: QR with pivoting on the compatible part in parameter coordinates
+    import scipy.linalg
+
+    a_named = np.hstack([ident @ null @ null.T, extra])
+    _, _, piv = scipy.linalg.qr(a_named, pivoting=True, mode="economic")
+    names = labels + extra_labels
+    base = [names[k] for k in piv[:ident_rank]]
+    gamma = [float(np.degrees(limb.gamma_rad)) for limb in geometry.limbs]
+    return LinearisationResult(
+        label=label,
+        gamma_deg=[round(g, 6) for g in gamma],
+        n_parameters=m,
+        binding_rank=binding_rank,
+        compatible_dimension=c,
+        compatible_platform_rank=_rank(s_motion, ref),
+        compatible_rotation_rank=_rank(s_rot, ref),
+        plane_rank=plane_rank,
+        plane_missing_rank=missing,
+        identifiable_rank=ident_rank,
+        plane_identifiable_rank=_rank(s_plane_ident),
+        platform_singular_values=[float(x) for x in s_motion[:16]],
+        identifiable_singular_values=[float(x) for x in s_ident[:16]],
+        binding_singular_values_tail=[float(x) for x in s_bind[max(binding_rank - 3, 0) :][:6]],
+        base_parameters=base,
+        missing_modes=modes,
+    )
+
+
+def _pattern(machine):
+    """Ball-bar pattern readings [K x 3] and pivot [mm] of the machine's ball-bar spec."""
+    from calibration.simulate import ballbar_pattern
+
+    spec = machine.ballbar
+    pattern = ballbar_pattern(spec.pivot_mm, spec.lengths_mm, spec.poses, machine.d0_mm)
+    return pattern.d_mm, np.asarray(spec.pivot_mm)
+
+
+@dataclass(frozen=True)
+class ErrorStudy:
+    """The study at the machine's own geometry and at a perturbed one."""
+
+    machine: str
+    error_model: str
+    measure: str
+    points: tuple
+
+    @property
+    def headline(self) -> LinearisationResult:
+        """The off-saddle point (the perturbed design): the ranks to quote."""
+        return self.points[-1]
+
+    def record(self) -> dict:
+        """JSON-ready dict; top-level ranks from `headline`."""
+        head = self.headline
+        return {
+            "machine": self.machine,
+            "error_model": self.error_model,
+            "measure": self.measure,
+            "rank_rtol": RANK_RTOL,
+            "linearisation_point": head.label,
+            "compatible_platform_rank": head.compatible_platform_rank,
+            "identifiable_rank": head.identifiable_rank,
+            "plane_missing_rank": head.plane_missing_rank,
+            "points": [p.record() for p in self.points],
+        }
+
+
+def run_error_study(
+    machine, model, measure: str = "ballbar", seed: int = 0, grid: int = _GRID
+) -> ErrorStudy:
+    """The study of `model` on `machine` (a MachineSpec) at its design geometry and at
+    a perturbed design (seed), for ball-bar or position measurements; compatibility
+    over a grid^3 grid of readings spanning the stroke box."""
+    from cpm_model.errors import InputError
+
+    if measure not in ("ballbar", "position"):
+        raise InputError(f"measure: expected 'ballbar' or 'position', got {measure!r}")
+    pattern_d, pivot = _pattern(machine)
+    points = []
+    for label, geometry in (
+        ("design", machine.geometry()),
+        (f"perturbed(seed={seed})", perturbed_geometry(machine, seed)),
+    ):
+        points.append(_analyse(label, machine, geometry, model, measure, pattern_d, pivot, grid))
+    return ErrorStudy(machine.name, model.name, measure, tuple(points))
+
+
+def nonlinear_check(geometry, model, direction, sizes, d_rows) -> list[float]:
+    """Largest least-squares closure residual [mm] over poses d_rows for the error
+    direction (parameter units rad/mm) scaled to each of `sizes`."""
+    from cpm_model.error_chain import ErrorChain
+
+    chain = ErrorChain(geometry, model)
+    direction = np.asarray(direction, dtype=float)
+    out = []
+    for size in sizes:
+        worst = 0.0
+        for d in d_rows:
+            q0 = chain.assemble(d).q
+            worst = max(worst, chain.solve(d, size * direction, q0).residual_mm)
+        out.append(worst)
+    return out
