@@ -42,6 +42,14 @@ __all__ = [
 RANK_RTOL = 1e-8
 """Relative singular-value tolerance of every rank [-]."""
 
+WEAK_BINDING_RATIO = 1e-2
+"""Binding directions whose singular value is below this fraction of the largest are
+reported as weakly binding (nearly compatible) modes [-]."""
+
+MODE_SIZE_DEG = 0.01
+"""Size of a reported mode: its scaled error vector has norm MODE_SIZE_DEG [deg] ×
+ROTATION_SCALE_MM (0.01° ≙ 69.8 µm)."""
+
 _GRID = 3
 
 
@@ -134,6 +142,47 @@ def _combination(vector, labels, top: int = 4) -> list[dict]:
     return [{"parameter": labels[k], "weight": round(float(vector[k]), 4)} for k in order]
 
 
+class _Signature:
+    """What one error direction does at MODE_SIZE_DEG: first-order platform shift and
+    rotation over the compatibility poses, its measurement signature on the pattern
+    and what a plane-model fit leaves of it, and the nonlinear closure residual."""
+
+    def __init__(self, chain, scale, poses, pattern_motion, plane_fit, bar_dirs):
+        from cpm_model.error_chain import ROTATION_SCALE_MM
+
+        self.chain, self.scale, self.poses = chain, scale, poses
+        self.pattern_motion, self.bar_dirs = pattern_motion, bar_dirs
+        self.plane_fit = plane_fit
+        self.size = np.radians(MODE_SIZE_DEG) * ROTATION_SCALE_MM
+        self.rot_scale = ROTATION_SCALE_MM
+
+    def record(self, kind, direction, labels, motion, rotation) -> dict:
+        m = len(labels)
+        v = direction / np.linalg.norm(direction) * self.size
+        shift = (motion.reshape(-1, m) @ v).reshape(-1, 3)
+        turn = (rotation.reshape(-1, m) @ v).reshape(-1, 3) / self.rot_scale
+        meas = np.einsum("kij,j->ki", self.pattern_motion, v)
+        if self.bar_dirs is not None:
+            meas = np.einsum("ki,ki->k", self.bar_dirs, meas)
+        meas = meas.ravel()
+        fitted = self.plane_fit @ np.linalg.lstsq(self.plane_fit, meas, rcond=None)[0]
+        physical = v * self.scale
+        corners = self.poses[[0, -1]]
+        residual = max(
+            self.chain.solve(d, physical, self.chain.assemble(d).q).residual_mm for d in corners
+        )
+        return {
+            "kind": kind,
+            "size_deg": MODE_SIZE_DEG,
+            "parameters": _combination(v / self.size, labels),
+            "max_platform_shift_um": 1e3 * float(np.max(np.linalg.norm(shift, axis=1))),
+            "max_platform_rotation_urad": 1e6 * float(np.max(np.linalg.norm(turn, axis=1))),
+            "measurement_rms_um": 1e3 * float(np.sqrt(np.mean(meas**2))),
+            "after_plane_fit_rms_um": 1e3 * float(np.sqrt(np.mean((meas - fitted) ** 2))),
+            "nonlinear_closure_residual_um": 1e3 * residual,
+        }
+
+
 @dataclass(frozen=True)
 class LinearisationResult:
     """Ranks and singular values at one linearisation point (module docstring)."""
@@ -153,7 +202,7 @@ class LinearisationResult:
     identifiable_singular_values: list
     binding_singular_values_tail: list
     base_parameters: list
-    missing_modes: list = field(default_factory=list)
+    modes: list = field(default_factory=list)
 
     def record(self) -> dict:
         """JSON-ready dict."""
@@ -161,7 +210,7 @@ class LinearisationResult:
 
 
 def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid):
-    from cpm_model.error_chain import ROTATION_SCALE_MM, ErrorChain
+    from cpm_model.error_chain import ErrorChain
 
     chain = ErrorChain(geometry, model)
     scale = _scale(model)
@@ -187,29 +236,12 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
     _, s_out, vt_out = np.linalg.svd(outside, full_matrices=False)
     both = np.linalg.svd(np.hstack([plane, stacked]), compute_uv=False)
     missing = _rank(both, ref) - plane_rank
-    modes = []
-    for k in range(missing):
-        e_dir = null @ vt_out[k]  # scaled parameter units
-        mode_motion = (motion.reshape(-1, m) @ e_dir).reshape(-1, 3)
-        mode_rot = (rotation.reshape(-1, m) @ e_dir).reshape(-1, 3)
-        modes.append(
-            {
-                "singular_value_outside_plane": float(s_out[k]),
-                "parameters": _combination(e_dir, labels),
-                "max_platform_shift_mm_per_unit": float(
-                    np.max(np.linalg.norm(mode_motion, axis=1))
-                ),
-                "max_platform_rotation_rad_per_unit": float(
-                    np.max(np.linalg.norm(mode_rot, axis=1)) / ROTATION_SCALE_MM
-                ),
-            }
-        )
     # identification over the measurement pattern
     _, pmotion, _ = _linearise(chain, pattern_d, scale)
     p_points = np.array([chain.assemble(d).platform_position_mm for d in pattern_d])
     plane_pat = _plane_jacobian(geometry, pattern_d)
     if measure == "ballbar":
-        n_dir = p_points - np.asarray(pivot_mm)
+        n_dir = p_points - np.asarray(pivot_mm)  # unit bar directions [K x 3]
         n_dir /= np.linalg.norm(n_dir, axis=1)[:, None]
         ident = np.einsum("ki,kij->kj", n_dir, pmotion)  # [K x m] per unit error
         ident_plane = np.einsum("ki,kij->kj", n_dir, plane_pat)
@@ -224,6 +256,23 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
     s_ident = np.linalg.svd(a_comp, compute_uv=False)
     ident_rank = _rank(s_ident)
     s_plane_ident = np.linalg.svd(np.hstack([ident_plane, extra]), compute_uv=False)
+    plane_fit = np.hstack([ident_plane, extra])
+    signature = _Signature(
+        chain, scale, poses, pmotion, plane_fit, n_dir if measure == "ballbar" else None
+    )
+    modes = [
+        signature.record(
+            "compatible, outside the plane model", null @ vt_out[k], labels, motion, rotation
+        )
+        for k in range(missing)
+    ]
+    weak = [k for k in range(binding_rank) if s_bind[k] < WEAK_BINDING_RATIO * s_bind[0]]
+    modes += [
+        signature.record(
+            f"weakly binding (singular value {s_bind[k]:.3g})", vt[k], labels, motion, rotation
+        )
+        for k in weak
+    ]
     # base parameters: QR with pivoting on the compatible part in parameter coordinates
     import scipy.linalg
 
@@ -248,7 +297,7 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
         identifiable_singular_values=[float(x) for x in s_ident[:16]],
         binding_singular_values_tail=[float(x) for x in s_bind[max(binding_rank - 3, 0) :][:6]],
         base_parameters=base,
-        missing_modes=modes,
+        modes=modes,
     )
 
 
