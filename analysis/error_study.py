@@ -34,9 +34,11 @@ __all__ = [
     "ErrorStudy",
     "LinearisationResult",
     "compatibility_poses",
+    "error_study_markdown",
     "nonlinear_check",
     "perturbed_geometry",
     "run_error_study",
+    "write_error_study",
 ]
 
 RANK_RTOL = 1e-8
@@ -375,3 +377,65 @@ def nonlinear_check(geometry, model, direction, sizes, d_rows) -> list[float]:
             worst = max(worst, chain.solve(d, size * direction, q0).residual_mm)
         out.append(worst)
     return out
+
+
+def _fmt(values, digits: int = 4) -> str:
+    return ", ".join(f"{v:.{digits}g}" for v in values)
+
+
+def error_study_markdown(study: ErrorStudy) -> str:
+    """report.md of a study: ranks per linearisation point, singular values, base
+    parameters, and the modes the plane model misses or that bind only weakly."""
+    lines = [
+        f"# Error-model study: {study.error_model} on {study.machine} ({study.measure})",
+        "",
+        "First-order ranks of the closed-chain error model (SVD, singular values below "
+        f"{RANK_RTOL:g} × the largest count as zero; angles scaled by 400 mm). "
+        f"Quoted ranks: at `{study.headline.label}` (off the γ = 0 saddle).",
+        "",
+        "| point | γ [deg] | parameters | binding | compatible | platform-moving "
+        "| plane rank | outside plane | identifiable | plane identifiable |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for p in study.points:
+        lines.append(
+            f"| {p.label} | {_fmt(p.gamma_deg, 3)} | {p.n_parameters} | {p.binding_rank} "
+            f"| {p.compatible_dimension} | {p.compatible_platform_rank} | {p.plane_rank} "
+            f"| {p.plane_missing_rank} | {p.identifiable_rank} | {p.plane_identifiable_rank} |"
+        )
+    for p in study.points:
+        lines += [
+            "",
+            f"## {p.label}",
+            "",
+            f"- platform-motion singular values (compatible subspace): "
+            f"{_fmt(p.platform_singular_values)}",
+            f"- identification singular values: {_fmt(p.identifiable_singular_values)}",
+            f"- smallest binding / largest null singular values: "
+            f"{_fmt(p.binding_singular_values_tail)}",
+            f"- base parameters (QR with column pivoting): {', '.join(p.base_parameters)}",
+        ]
+        for mode in p.modes:
+            params = ", ".join(f"{x['parameter']} {x['weight']:+.3f}" for x in mode["parameters"])
+            lines += [
+                f"- mode ({mode['kind']}), size {mode['size_deg']}°: {params}; platform shift "
+                f"≤ {mode['max_platform_shift_um']:.3g} µm, rotation ≤ "
+                f"{mode['max_platform_rotation_urad']:.3g} µrad; measurements "
+                f"{mode['measurement_rms_um']:.3g} µm RMS, "
+                f"{mode['after_plane_fit_rms_um']:.3g} µm RMS left after a plane-model fit; "
+                f"nonlinear closure residual {mode['nonlinear_closure_residual_um']:.3g} µm",
+            ]
+    return "\n".join(lines) + "\n"
+
+
+def write_error_study(study: ErrorStudy, directory, force: bool = False) -> list:
+    """Write errors.json and report.md into `directory`, all or nothing."""
+    import json
+
+    from cpm_model.files import write_files
+
+    texts = {
+        "errors.json": json.dumps(study.record(), indent=2, allow_nan=False) + "\n",
+        "report.md": error_study_markdown(study),
+    }
+    return write_files(directory, texts, force=force)

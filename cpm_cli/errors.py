@@ -1,0 +1,74 @@
+"""CLI command group `errors`: per-joint error models of the full closed chain."""
+
+from __future__ import annotations
+
+from .command import Command
+
+__all__ = ["COMMANDS"]
+
+OUTPUT_FILES = ("errors.json", "report.md")
+
+
+def _cmd_study(args) -> int:
+    from analysis.error_study import run_error_study, write_error_study
+    from cpm_model.error_model import error_model
+    from cpm_model.files import check_output_folder
+    from cpm_model.machine_file import default_machine, load_machine
+
+    check_output_folder(args.out, OUTPUT_FILES, force=args.force)
+    machine = default_machine() if args.machine is None else load_machine(args.machine)
+    model = error_model(args.errors)
+    study = run_error_study(machine, model, args.measure, seed=args.seed, grid=args.grid)
+    paths = write_error_study(study, args.out, force=args.force)
+    if args.json:
+        from .output import print_json
+
+        print_json(study.record())
+    else:
+        head = study.headline
+        print(f"compatible_platform_rank {head.compatible_platform_rank}")
+        print(f"identifiable_rank {head.identifiable_rank}")
+        for path in paths:
+            print(path)
+    return 0
+
+
+def _add_errors(p) -> None:
+    from .values import int_at_least
+
+    p.description = "Per-joint error models of the full closed chain."
+    sub = p.add_subparsers(dest="errors_command", metavar="SUBCOMMAND")
+    sub.required = True
+    s = sub.add_parser(
+        "study",
+        help="rigid compatibility and identifiability of an error model",
+        description=(
+            "Linearise the closed chain with the error parameters of MODEL (a preset: all, "
+            "all+placement; or an error-model TOML file) over a grid spanning the stroke box, "
+            "at the machine's design and at a perturbed design (off the gamma = 0 saddle): "
+            "compatible errors, those that move the platform, modes outside the plane model, "
+            "and the rank identifiable from ball-bar lengths or positions. Writes errors.json "
+            "and report.md into DIR."
+        ),
+    )
+    s.add_argument("--errors", required=True, metavar="MODEL", help="preset or error-model file")
+    s.add_argument("--machine", metavar="FILE", help="machine file (default: built-in machine)")
+    s.add_argument("--measure", choices=("ballbar", "position"), default="ballbar")
+    s.add_argument("--seed", type=int, default=0, help="seed of the perturbed design")
+    s.add_argument(
+        "--grid",
+        type=int_at_least(2),
+        default=3,
+        metavar="N",
+        help="N per axis of the reading grid (N^3 poses, corners included)",
+    )
+    s.add_argument("--json", action="store_true", help="print the JSON record")
+    s.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    s.add_argument("--force", action="store_true", help="overwrite existing files")
+    s.set_defaults(func=_cmd_study)
+
+
+COMMANDS = (
+    Command("errors", "per-joint error models: compatibility, identifiability", _add_errors),
+)
+"""The `errors` command group."""
