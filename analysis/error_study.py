@@ -35,6 +35,7 @@ __all__ = [
     "LinearisationResult",
     "compatibility_poses",
     "error_study_markdown",
+    "first_order_binding_mm",
     "nonlinear_check",
     "perturbed_geometry",
     "run_error_study",
@@ -304,12 +305,28 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
 
 
 def _pattern(machine):
-    """Ball-bar pattern readings [K x 3] and pivot [mm] of the machine's ball-bar spec."""
+    """Ball-bar pattern readings [K x 3] and pivot [mm] of the machine's ball-bar spec:
+    the upper-hemisphere spiral of `calibration.simulate.ballbar_pattern` (same
+    directions), with readings checked against this machine's strokes."""
     from calibration.simulate import ballbar_pattern
+    from cpm_model.errors import InputError
 
     spec = machine.ballbar
-    pattern = ballbar_pattern(spec.pivot_mm, spec.lengths_mm, spec.poses, machine.d0_mm)
-    return pattern.d_mm, np.asarray(spec.pivot_mm)
+    # the pattern's directions do not depend on the centre: build it inside the default
+    # stroke box (radii up to 200 mm), then move it to the machine's pivot
+    inside = np.array([200.0, 200.0, 100.0])
+    unit = ballbar_pattern(inside, spec.lengths_mm, spec.poses, d0_mm=(0.0, 0.0, 0.0))
+    p = unit.p_mm - inside + np.asarray(spec.pivot_mm)
+    d = p - np.asarray(machine.d0_mm)
+    strokes = np.asarray(machine.strokes_mm)
+    bad = (d < -1e-9) | (d > strokes + 1e-9)
+    if np.any(bad):
+        j, i = np.argwhere(bad)[0]
+        raise InputError(
+            f"ball-bar pose {j + 1}: d{i + 1} = {d[j, i]:.3f} mm is outside the stroke "
+            f"[0, {strokes[i]:g}] mm of {machine.name}; move [ballbar].pivot_mm"
+        )
+    return d, np.asarray(spec.pivot_mm)
 
 
 @dataclass(frozen=True)
@@ -439,3 +456,14 @@ def write_error_study(study: ErrorStudy, directory, force: bool = False) -> list
         "report.md": error_study_markdown(study),
     }
     return write_files(directory, texts, force=force)
+
+
+def first_order_binding_mm(geometry, model, direction, d_rows) -> float:
+    """Largest first-order closure mismatch [mm] over poses d_rows of the error
+    `direction` (parameter units rad/mm): ‖(I − J_q J_q⁺) J_e e‖ (0 ⇔ compatible)."""
+    from cpm_model.error_chain import ErrorChain
+
+    chain = ErrorChain(geometry, model)
+    ones = np.ones(len(model))
+    bind, _, _ = _linearise(chain, np.asarray(d_rows, dtype=float), ones)
+    return float(np.max(np.linalg.norm(bind @ np.asarray(direction, dtype=float), axis=1)))

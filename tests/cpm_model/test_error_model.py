@@ -1,0 +1,68 @@
+"""Error-model files and presets: selection by joint pattern and parameter group."""
+
+from __future__ import annotations
+
+import pytest
+
+from cpm_model.error_model import (
+    JOINT_NAMES,
+    ErrorParameter,
+    error_model,
+    load_error_model,
+    parse_error_model,
+)
+from cpm_model.errors import InputError
+
+
+def test_presets_count_every_joint_set():
+    # 3 prismatic × 3 + 9 revolute × 4 = 45; placement adds 6 for each of 14 joints
+    assert len(error_model("all")) == 3 * 3 + 9 * 4
+    assert len(error_model("all+placement")) == 45 + 6 * len(JOINT_NAMES)
+
+
+def test_glob_and_group_selection_in_chain_order():
+    model = parse_error_model(
+        '[[errors]]\njoints = "limb*_[AB]"\nparams = ["tilt"]\n'
+        '[[errors]]\njoints = ["limb2_P"]\nparams = ["offset", "dir_x"]\n'
+    )
+    assert model.labels == (
+        "limb1_A.tilt",
+        "limb1_B.tilt",
+        "limb2_P.dir_x",
+        "limb2_P.d0",
+        "limb2_A.tilt",
+        "limb2_B.tilt",
+        "limb3_A.tilt",
+        "limb3_B.tilt",
+    )
+    assert ErrorParameter("limb1_A", "tilt").is_angle
+    assert not ErrorParameter("limb2_P", "d0").is_angle
+
+
+def test_file_round_trip(tmp_path):
+    path = tmp_path / "weld.toml"
+    path.write_text('name = "welds"\n[[errors]]\njoints = "closedloop*"\nparams = ["placement"]\n')
+    model = load_error_model(path)
+    assert model.name == "welds" and len(model) == 12
+    assert error_model(str(path)) == model
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ('[[errors]]\njoints = "limb9_*"\nparams = ["axis"]\n', "matches no joint"),
+        ('[[errors]]\njoints = "limb1_P"\nparams = ["twist"]\n', "apply to none"),
+        ('[[errors]]\njoints = "limb1_P"\n', "joints and params"),
+        ("name = 3\n[[errors]]\n", "name"),
+        ("bogus = 1\n", "unknown keys"),
+        ("[[errors\n", "not valid TOML"),
+    ],
+)
+def test_bad_files_name_the_problem(text, words):
+    with pytest.raises(InputError, match=words):
+        parse_error_model(text, "bad.toml")
+
+
+def test_missing_file_is_input_error(tmp_path):
+    with pytest.raises(InputError, match="cannot read"):
+        error_model(str(tmp_path / "none.toml"))
