@@ -43,11 +43,13 @@ __all__ = [
 ]
 
 RANK_RTOL = 1e-8
-"""Relative singular-value tolerance of every rank [-]."""
+"""Relative singular-value tolerance of every rank [-]: relative to the stacked J_e
+(binding rank), to the platform motion of all errors (platform ranks), to the
+matrix itself (identification)."""
 
 WEAK_BINDING_RATIO = 1e-2
-"""Binding directions whose singular value is below this fraction of the largest are
-reported as weakly binding (nearly compatible) modes [-]."""
+"""Binding directions whose singular value is below this fraction of the stacked J_e's
+largest are reported as weakly binding (nearly compatible) modes [-]."""
 
 MODE_SIZE_DEG = 0.01
 """Size of a reported mode: its scaled error vector has norm MODE_SIZE_DEG [deg] ×
@@ -95,20 +97,24 @@ def _scale(model) -> np.ndarray:
 
 def _linearise(chain, d_rows, scale):
     """Per pose: closure projection [12 x m], platform motion D [3 x m] and rotation
-    W [3 x m] (×ROTATION_SCALE_MM: mm), per scaled error unit."""
+    W [3 x m] (×ROTATION_SCALE_MM: mm), per scaled error unit; and the largest singular
+    value of the stacked J_e (the reference of the binding rank)."""
     from cpm_model.error_chain import ROTATION_SCALE_MM
 
-    bind, motion, rotation = [], [], []
+    bind, motion, rotation, raw = [], [], [], []
     for d in d_rows:
         sol = chain.assemble(d)
         jac = chain.jacobians(sol.q, d)
         jq_pinv = np.linalg.pinv(jac["J_q"])
         je = jac["J_e"] * scale
         bind.append(je - jac["J_q"] @ (jq_pinv @ je))
+        raw.append(je)
         dq = -jq_pinv @ je
         motion.append(jac["P_q"] @ dq + jac["P_e"] * scale)
         rotation.append((jac["W_q"] @ dq + jac["W_e"] * scale) * ROTATION_SCALE_MM)
-    return np.array(bind), np.array(motion), np.array(rotation)
+    # reference scale of the closure rows: the largest singular value of the stacked J_e
+    reference = float(np.linalg.svd(np.vstack(raw), compute_uv=False)[0])
+    return np.array(bind), np.array(motion), np.array(rotation), reference
 
 
 def _plane_jacobian(geometry, d_rows) -> np.ndarray:
@@ -220,9 +226,9 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
     labels = list(model.labels)
     m = len(model)
     poses = compatibility_poses(machine.strokes_mm, grid)
-    bind, motion, rotation = _linearise(chain, poses, scale)
+    bind, motion, rotation, closure_ref = _linearise(chain, poses, scale)
     _, s_bind, vt = _svd(bind.reshape(-1, m))
-    binding_rank = _rank(s_bind)
+    binding_rank = _rank(s_bind, closure_ref)
     # platform ranks relative to the largest platform motion of any error
     ref = float(np.linalg.svd(motion.reshape(-1, m), compute_uv=False)[0])
     null = vt[binding_rank:].T  # [m x c] compatible directions (scaled units)
@@ -240,7 +246,7 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
     both = np.linalg.svd(np.hstack([plane, stacked]), compute_uv=False)
     missing = _rank(both, ref) - plane_rank
     # identification over the measurement pattern
-    _, pmotion, _ = _linearise(chain, pattern_d, scale)
+    _, pmotion, _, _ = _linearise(chain, pattern_d, scale)
     p_points = np.array([chain.assemble(d).platform_position_mm for d in pattern_d])
     plane_pat = _plane_jacobian(geometry, pattern_d)
     if measure == "ballbar":
@@ -269,7 +275,7 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
         )
         for k in range(missing)
     ]
-    weak = [k for k in range(binding_rank) if s_bind[k] < WEAK_BINDING_RATIO * s_bind[0]]
+    weak = [k for k in range(binding_rank) if s_bind[k] < WEAK_BINDING_RATIO * closure_ref]
     modes += [
         signature.record(
             f"weakly binding (singular value {s_bind[k]:.3g})", vt[k], labels, motion, rotation
@@ -465,5 +471,5 @@ def first_order_binding_mm(geometry, model, direction, d_rows) -> float:
 
     chain = ErrorChain(geometry, model)
     ones = np.ones(len(model))
-    bind, _, _ = _linearise(chain, np.asarray(d_rows, dtype=float), ones)
+    bind, _, _, _ = _linearise(chain, np.asarray(d_rows, dtype=float), ones)
     return float(np.max(np.linalg.norm(bind @ np.asarray(direction, dtype=float), axis=1)))
