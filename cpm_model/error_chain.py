@@ -87,7 +87,7 @@ def joint_frames(geometry: FullGeometry) -> dict[str, JointFrame]:
         )
         for name, point, link in (
             ("A", a_point, limb.link1_mm),
-            ("M", m_point, limb.link2_mm),
+            ("M", m_point, limb.link1_mm),
             ("B", b_point, limb.link2_mm),
         ):
             bx = _unit(_perp(link, u2))

@@ -6,8 +6,10 @@ Joints (names as in the generated URDF): ``limb{i}_P`` prismatic (reading d_i),
 is part of limb 1).
 
 Each joint has a local basis: its home axis a and two unit vectors b_x, b_y ⟂ a
-(b_y = a × b_x). For a revolute joint b_x is the direction of its link in the plane
-normal to a (A: A→M, M: M→B, B: M→B). For a prismatic joint b_x is the unit
+(b_y = a × b_x). For a revolute joint b_x is the direction, in the plane normal to
+a, of the link that arrives at it (as in Denavit–Hartenberg, the twist between two
+axes is taken about the link between them): M: A→M, B: M→B; A (no link before it
+in that plane): A→M. For a prismatic joint b_x is the unit
 e_k × a of the base axis e_k least aligned with a. Parameters (angles [rad] inside,
 [deg] in files; offsets [mm]):
 
