@@ -30,9 +30,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = [
-    "RANK_RTOL",
     "ErrorStudy",
     "LinearisationResult",
+    "MODE_SIZE_DEG",
+    "RANK_RTOL",
+    "WEAK_BINDING_RATIO",
     "compatibility_poses",
     "error_study_markdown",
     "first_order_binding_mm",

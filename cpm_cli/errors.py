@@ -6,7 +6,7 @@ from .command import Command
 
 __all__ = ["COMMANDS"]
 
-OUTPUT_FILES = ("errors.json", "report.md")
+_OUTPUT_FILES = ("errors.json", "report.md")
 
 
 def _cmd_study(args) -> int:
@@ -15,7 +15,7 @@ def _cmd_study(args) -> int:
     from cpm_model.files import check_output_folder
     from cpm_model.machine_file import default_machine, load_machine
 
-    check_output_folder(args.out, OUTPUT_FILES, force=args.force)
+    check_output_folder(args.out, _OUTPUT_FILES, force=args.force)
     machine = default_machine() if args.machine is None else load_machine(args.machine)
     model = error_model(args.errors)
     study = run_error_study(machine, model, args.measure, seed=args.seed, grid=args.grid)

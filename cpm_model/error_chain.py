@@ -32,7 +32,13 @@ from .error_model import ErrorModel
 from .errors import ConvergenceError, InputError
 from .geometry import FullGeometry
 
-__all__ = ["ROTATION_SCALE_MM", "ChainSolution", "ErrorChain", "joint_frames"]
+__all__ = [
+    "ChainSolution",
+    "ErrorChain",
+    "JointFrame",
+    "ROTATION_SCALE_MM",
+    "joint_frames",
+]
 
 ROTATION_SCALE_MM = 400.0
 """Length [mm] that turns rotation residuals [rad] and angle parameters into mm

@@ -47,11 +47,11 @@ import tomllib
 from .errors import InputError
 
 __all__ = [
+    "ErrorModel",
+    "ErrorParameter",
     "JOINT_NAMES",
     "PARAMETER_GROUPS",
     "PRESETS",
-    "ErrorModel",
-    "ErrorParameter",
     "error_model",
     "joint_kind",
     "load_error_model",
