@@ -167,6 +167,15 @@ class _Signature:
         self.size = np.radians(MODE_SIZE_DEG) * ROTATION_SCALE_MM
         self.rot_scale = ROTATION_SCALE_MM
 
+    def closure_um(self, direction) -> float:
+        """Largest nonlinear closure residual [µm] at the first and last pose of the
+        direction (scaled units) at MODE_SIZE_DEG."""
+        physical = direction / np.linalg.norm(direction) * self.size * self.scale
+        return 1e3 * max(
+            self.chain.solve(d, physical, self.chain.assemble(d).q).residual_mm
+            for d in self.poses[[0, -1]]
+        )
+
     def record(self, kind, direction, labels, motion, rotation) -> dict:
         m = len(labels)
         v = direction / np.linalg.norm(direction) * self.size
@@ -177,11 +186,7 @@ class _Signature:
             meas = np.einsum("ki,ki->k", self.bar_dirs, meas)
         meas = meas.ravel()
         fitted = self.plane_fit @ np.linalg.lstsq(self.plane_fit, meas, rcond=None)[0]
-        physical = v * self.scale
-        corners = self.poses[[0, -1]]
-        residual = max(
-            self.chain.solve(d, physical, self.chain.assemble(d).q).residual_mm for d in corners
-        )
+        residual = self.closure_um(direction) / 1e3
         return {
             "kind": kind,
             "size_deg": MODE_SIZE_DEG,
@@ -214,6 +219,7 @@ class LinearisationResult:
     binding_singular_values_tail: list
     base_parameters: list
     modes: list = field(default_factory=list)
+    nonlinear: dict = field(default_factory=dict)
 
     def record(self) -> dict:
         """JSON-ready dict."""
@@ -284,6 +290,14 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
         )
         for k in weak
     ]
+    # nonlinear confirmation at MODE_SIZE_DEG: a random compatible combination closes
+    # (to second order), the most binding direction does not
+    rng = np.random.default_rng(0)
+    confirm = {
+        "size_deg": MODE_SIZE_DEG,
+        "binding_residual_um": signature.closure_um(vt[0]),
+        "compatible_residual_um": (signature.closure_um(null @ rng.normal(size=c)) if c else None),
+    }
     # base parameters: QR with pivoting on the compatible part in parameter coordinates
     import scipy.linalg
 
@@ -309,6 +323,7 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
         binding_singular_values_tail=[float(x) for x in s_bind[max(binding_rank - 3, 0) :][:6]],
         base_parameters=base,
         modes=modes,
+        nonlinear=confirm,
     )
 
 
@@ -439,6 +454,9 @@ def error_study_markdown(study: ErrorStudy) -> str:
             f"- smallest binding / largest null singular values: "
             f"{_fmt(p.binding_singular_values_tail)}",
             f"- base parameters (QR with column pivoting): {', '.join(p.base_parameters)}",
+            f"- nonlinear closure residual at {p.nonlinear.get('size_deg')}°: most binding "
+            f"direction {p.nonlinear.get('binding_residual_um', float('nan')):.3g} µm, a random "
+            f"compatible combination {p.nonlinear.get('compatible_residual_um') or 0.0:.3g} µm",
         ]
         for mode in p.modes:
             params = ", ".join(f"{x['parameter']} {x['weight']:+.3f}" for x in mode["parameters"])
