@@ -1,4 +1,5 @@
-"""Kinematics figures: generated-C plane FK (C loop), numpy plane FK, Pinocchio closed loop."""
+"""Kinematics figures: generated-C plane FK (C loop), numpy plane FK, Pinocchio closed loop,
+the compiled closure solve against it."""
 
 from __future__ import annotations
 
@@ -124,6 +125,54 @@ def _closed_loop(n_points: int, repeats: int) -> Result:
     )
 
 
+def _closed_loop_compiled(n_points: int, repeats: int) -> Result:
+    """Compiled closure Gauss–Newton along the `_closed_loop` path against the
+    Pinocchio loop on the same poses, as a ratio; the answers must agree to 1e-9 mm."""
+    from cpm_model.error_chain import ErrorChain, PathSolver
+    from cpm_model.error_model import parse_error_model
+
+    geometry = nominal_geometry()
+    solver = ClosedLoopSolver.from_geometry(geometry)
+    angle = np.linspace(0.0, 2 * np.pi, n_points, endpoint=False)
+    centre = np.array(STROKES_MM) / 2
+    path = centre + np.column_stack([150 * np.cos(angle), 150 * np.sin(angle), 50 * np.sin(angle)])
+    start = solver.solve(path[0]).q
+    chain = ErrorChain(geometry, parse_error_model('[[errors]]\njoints = "limb1_P"\nparams = "d0"'))
+    fast = PathSolver(chain, n_points)
+    q_chain0 = chain.assemble(path[0]).q
+
+    def pinocchio():
+        q, out = start, []
+        for d in path:
+            sol = solver.solve(d, q_init=q)
+            q = sol.q
+            out.append(sol.platform_position_mm)
+        return np.array(out)
+
+    t_pin = median_seconds(pinocchio, repeats)
+    t_fast = median_seconds(lambda: fast(q_chain0, path), repeats)
+    q_fast, residual = fast(q_chain0, path)
+    p_fast = np.array([chain.platform_mm(q, d) for d, q in zip(path, q_fast, strict=True)])
+    diff = float(np.max(np.abs(p_fast - pinocchio())))
+    return Result(
+        "closed_loop_compiled_speedup",
+        t_pin / t_fast,
+        "x",
+        20.0,
+        True,
+        repeats,
+        notes={
+            "path_points": n_points,
+            "compiled": fast.compiled,
+            "compiled_us_per_pose": 1e6 * t_fast / n_points,
+            "pinocchio_us_per_pose": 1e6 * t_pin / n_points,
+            "max_position_difference_mm": diff,
+            "same_answer_1e-9": bool(diff <= 1e-9 and np.max(residual) <= 1e-9),
+            "max_residual_mm": float(np.max(residual)),
+        },
+    )
+
+
 def kinematics_results(quick: bool) -> list[Result]:
     """All kinematics figures (module docstring)."""
     repeats = 3 if quick else 9
@@ -131,4 +180,5 @@ def kinematics_results(quick: bool) -> list[Result]:
         _plane_fk_c(2_000_000 if quick else 20_000_000, repeats),
         _plane_fk_numpy(10_000 if quick else 200_000, repeats),
         _closed_loop(40 if quick else 400, repeats),
+        _closed_loop_compiled(40 if quick else 400, repeats),
     ]

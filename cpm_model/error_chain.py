@@ -36,6 +36,7 @@ __all__ = [
     "ChainSolution",
     "ErrorChain",
     "JointFrame",
+    "PathSolver",
     "ROTATION_SCALE_MM",
     "joint_frames",
 ]
@@ -249,6 +250,11 @@ class ErrorChain:
         r, _ = self._residual(q, d_mm, self._e(e))
         return np.asarray(r).ravel()
 
+    def platform_mm(self, q, d_mm, e=None) -> np.ndarray:
+        """Platform point P [3, mm] of F_1 (base frame) at (q, d_mm, e)."""
+        p, _ = self._platform(q, d_mm, self._e(e))
+        return np.asarray(p).ravel()
+
     def jacobians(self, q, d_mm, e=None) -> dict[str, np.ndarray]:
         """r [12], J_q [12 x 9], J_e [12 x m], P_q [3 x 9], P_e [3 x m] (platform
         position, mm), W_q [3 x 9], W_e [3 x m] (platform rotation vector [rad], frame
@@ -310,3 +316,46 @@ class ErrorChain:
             platform_rotation=read_only(np.asarray(rot).reshape(3, 3, order="F")),
             iterations=iterations,
         )
+
+
+class PathSolver:
+    """Closed-loop solves along a path of readings in one CasADi function: from a
+    warm start q0, each pose takes `iterations` Gauss–Newton steps on the closure
+    residual (q ← q − (J_qᵀJ_q + μI)⁻¹ J_qᵀ r, μ = 1e-12) starting from the previous
+    pose's answer, folded over the n poses (`mapaccum`); compiled to C with the
+    toolchain of `calibration.batch.compile_function` when a compiler works, else run
+    in CasADi's virtual machine. Every call returns the final residuals: check them.
+    """
+
+    def __init__(self, chain: ErrorChain, n_poses: int, iterations: int = 5, compiled=None):
+        q = ca.MX.sym("q", 9)
+        d = ca.MX.sym("d_mm", 3)
+        e = ca.MX.sym("e", chain.n_errors)
+        x = q
+        for _ in range(int(iterations)):
+            r, jq = chain._residual(x, d, e)
+            normal = ca.mtimes(jq.T, jq) + _LM_DAMPING * ca.MX.eye(9)
+            x = x - ca.solve(normal, ca.mtimes(jq.T, r))
+        r, _ = chain._residual(x, d, e)
+        step = ca.Function("closure_step", [q, d, e], [x, ca.norm_2(r)])
+        fold = step.mapaccum("closure_path", int(n_poses), [0], [0])
+        self.n_poses = int(n_poses)
+        self.compiled = False
+        self._fun = fold
+        if compiled is not False:
+            from calibration.batch import compile_function
+
+            library = compile_function([fold], f"cpm_closure_path_{chain.n_errors}_{n_poses}")
+            if library is not None:
+                self._fun, self.compiled = library["closure_path"], True
+        self._n_errors = chain.n_errors
+
+    def __call__(self, q0, d_path_mm, e=None) -> tuple[np.ndarray, np.ndarray]:
+        """(q [n x 9], residual_mm [n]) along d_path_mm [n x 3] from the warm start q0."""
+        d = np.asarray(d_path_mm, dtype=float)
+        if d.shape != (self.n_poses, 3):
+            raise InputError(f"d_path_mm: expected shape ({self.n_poses}, 3), got {d.shape}")
+        e = np.zeros(self._n_errors) if e is None else np.asarray(e, dtype=float)
+        e_rows = np.tile(e.reshape(-1, 1), (1, self.n_poses))
+        q, res = self._fun(np.asarray(q0, dtype=float), d.T, e_rows)
+        return np.asarray(q).T, np.asarray(res).ravel()

@@ -16,6 +16,7 @@ KEYS = (
     "plane_fk_c_per_s",
     "plane_fk_numpy_per_s",
     "closed_loop_fk_us",
+    "closed_loop_compiled_speedup",
     "cli_help_s",
     "cli_help_ratio",
 )
@@ -38,4 +39,5 @@ def test_quick_benchmarks_write_finite_positive_figures(tmp_path):
         assert isinstance(value, (int, float)) and math.isfinite(value) and value > 0, (key, value)
         assert key in run.stdout  # and in the printed table
     assert data["details"]["calibration_speedup_vs_scipy"]["notes"]["same_answer_1e-9"] is True
+    assert data["details"]["closed_loop_compiled_speedup"]["notes"]["same_answer_1e-9"] is True
     assert data["quick"] is True

@@ -119,3 +119,19 @@ def test_compatible_and_binding_errors_first_order_and_nonlinear(tilted, machine
     assert max(free) < 1e-10
     assert bound[0] > 1e-4  # mm: a 0.01 deg in-plane tilt cannot be assembled
     assert bound[1] / bound[0] == pytest.approx(2.0, rel=0.02)  # first order in its size
+
+
+def test_path_solver_matches_pinocchio_along_a_path(tilted):
+    from cpm_model.error_chain import PathSolver
+
+    chain = ErrorChain(tilted, error_model("all"))
+    angle = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
+    path = np.array([200.0, 200.0, 150.0]) + np.column_stack(
+        [150 * np.cos(angle), 150 * np.sin(angle), 50 * np.sin(angle)]
+    )
+    q, residual = PathSolver(chain, len(path), compiled=False)(chain.assemble(path[0]).q, path)
+    assert np.max(residual) < 1e-9
+    pin_solver = ClosedLoopSolver.from_geometry(tilted)
+    for d, qk in zip(path, q, strict=True):
+        pin_p = pin_solver.solve(d).platform_position_mm
+        assert np.max(np.abs(chain.platform_mm(qk, d) - pin_p)) < TOL_MM
