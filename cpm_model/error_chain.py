@@ -327,7 +327,7 @@ class PathSolver:
     in CasADi's virtual machine. Every call returns the final residuals: check them.
     """
 
-    def __init__(self, chain: ErrorChain, n_poses: int, iterations: int = 5, compiled=None):
+    def __init__(self, chain: ErrorChain, n_poses: int, iterations: int = 4, compiled=None):
         q = ca.MX.sym("q", 9)
         d = ca.MX.sym("d_mm", 3)
         e = ca.MX.sym("e", chain.n_errors)
