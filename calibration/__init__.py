@@ -10,7 +10,7 @@ one submodule does not load the others.
 
 from __future__ import annotations
 
-import importlib
+from cpm_model._lazy import lazy_exports
 
 __all__ = [
     "BALLBAR_HEADER",
@@ -86,14 +86,4 @@ _SOURCES = {
 """Public name → the submodule that defines it."""
 
 
-def __getattr__(name: str):
-    module = _SOURCES.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
+__getattr__, __dir__ = lazy_exports(__name__, _SOURCES)

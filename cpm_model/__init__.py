@@ -6,9 +6,7 @@ one submodule, e.g. cpm_model.errors, does not load Pinocchio, CasADi or lxml.
 
 from __future__ import annotations
 
-import importlib
-import sys
-import types
+from cpm_model._lazy import lazy_exports
 
 __all__ = [
     "ClosedLoopModel",
@@ -86,27 +84,4 @@ _SOURCES = {
 """Public name → the submodule that defines it."""
 
 
-def __getattr__(name: str):
-    module = _SOURCES.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
-
-
-class _Package(types.ModuleType):
-    """The package module: a submodule of the same name as a public function
-    (`verify`) does not replace the function when it is imported."""
-
-    def __setattr__(self, name: str, value) -> None:
-        if isinstance(value, types.ModuleType) and _SOURCES.get(name) == name:
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package
+__getattr__, __dir__ = lazy_exports(__name__, _SOURCES)
