@@ -41,37 +41,50 @@ ROBOTS = {
     "kinova": ("kinova_description/robots/kinova.urdf", False),  # continuous joints
 }
 
-HANDWRITTEN = """<?xml version="1.0"?>
-<robot name="test">
-  <link name="base"/><link name="slider"/><link name="arm"/><link name="tip"/>
-  <link name="side"/><link name="wheel"/>
-  <joint name="j_slide" type="prismatic">
-    <parent link="base"/><child link="slider"/>
-    <origin xyz="0.1 -0.2 0.3" rpy="0.3 -0.7 1.1"/>
-    <axis xyz="0.1 0.99 0.05"/>
-    <limit lower="-0.5" upper="0.5" effort="1" velocity="1"/>
-  </joint>
-  <joint name="j_side" type="fixed">
-    <parent link="base"/><child link="side"/>
-    <origin xyz="-0.4 0.05 0.2" rpy="1.2 0.4 -2.0"/>
-  </joint>
-  <joint name="j_arm" type="revolute">
-    <parent link="slider"/><child link="arm"/>
-    <origin xyz="0.0 0.25 -0.1" rpy="-0.5 0.2 0.9"/>
-    <axis xyz="0.3 -0.4 0.866"/>
-    <limit lower="-2" upper="2" effort="1" velocity="1"/>
-  </joint>
-  <joint name="j_tip" type="fixed">
-    <parent link="arm"/><child link="tip"/>
-    <origin xyz="0.5 0.1 0.02" rpy="2.5 -1.3 0.4"/>
-  </joint>
-  <joint name="j_wheel" type="continuous">
-    <parent link="side"/><child link="wheel"/>
-    <origin xyz="0.0 0.0 0.1" rpy="0.0 1.5707963267948966 0.0"/>
-    <axis xyz="-0.2 0.7 0.3"/>
-  </joint>
-</robot>
-"""
+
+def _joint(name: str, kind: str, parent: str, child: str, xyz: str, rpy: str, axis: str) -> str:
+    """One URDF <joint> element; a revolute or prismatic joint gets limits of +-2 or +-0.5."""
+    lines = [
+        f'  <joint name="{name}" type="{kind}">',
+        f'    <parent link="{parent}"/><child link="{child}"/>',
+        f'    <origin xyz="{xyz}" rpy="{rpy}"/>',
+    ]
+    if axis:
+        lines.append(f'    <axis xyz="{axis}"/>')
+    limit = {"prismatic": 0.5, "revolute": 2}.get(kind)
+    if limit is not None:
+        lines.append(f'    <limit lower="{-limit}" upper="{limit}" effort="1" velocity="1"/>')
+    return "\n".join([*lines, "  </joint>"])
+
+
+# A tree with every joint type the chain reads, at general origins and axes:
+# (name, type, parent, child, origin xyz, origin rpy, axis).
+_HANDWRITTEN_JOINTS = [
+    ("j_slide", "prismatic", "base", "slider", "0.1 -0.2 0.3", "0.3 -0.7 1.1", "0.1 0.99 0.05"),
+    ("j_side", "fixed", "base", "side", "-0.4 0.05 0.2", "1.2 0.4 -2.0", ""),
+    ("j_arm", "revolute", "slider", "arm", "0.0 0.25 -0.1", "-0.5 0.2 0.9", "0.3 -0.4 0.866"),
+    ("j_tip", "fixed", "arm", "tip", "0.5 0.1 0.02", "2.5 -1.3 0.4", ""),
+    (
+        "j_wheel",
+        "continuous",
+        "side",
+        "wheel",
+        "0.0 0.0 0.1",
+        f"0.0 {math.pi / 2!r} 0.0",
+        "-0.2 0.7 0.3",
+    ),
+]
+HANDWRITTEN = "\n".join(
+    [
+        '<?xml version="1.0"?>',
+        '<robot name="test">',
+        '  <link name="base"/><link name="slider"/><link name="arm"/><link name="tip"/>',
+        '  <link name="side"/><link name="wheel"/>',
+        *(_joint(*joint) for joint in _HANDWRITTEN_JOINTS),
+        "</robot>",
+        "",
+    ]
+)
 
 
 def _load(xml: str) -> tuple[UrdfChain, pin.Model]:
