@@ -125,6 +125,19 @@ def _check_folder(path: str, folder: str, make_dirs: bool) -> None:
         raise InputError(f"{path}: {folder} is a file, expected an output folder")
 
 
+def _check_existing(path: Path, mode: int, force: bool) -> None:
+    """Refuse an existing output `path` (`mode`: its stat mode, a link's target's): a
+    directory, anything but a regular file, or (unless `force`) a regular file."""
+    if stat.S_ISDIR(mode):
+        raise InputError(f"{path}: is a directory, expected a file path to write")
+    if not stat.S_ISREG(mode):
+        raise InputError(
+            f"{path}: exists and is not a regular file ({_kind(mode)}); expected a file path"
+        )
+    if not force:
+        raise InputError(f"{path}: exists; pass --force to overwrite it")
+
+
 def check_output_path(path, force: bool = False, make_dirs: bool = False) -> Path:
     """Refuse an output path that cannot or may not be written; returns it as a Path.
 
@@ -154,26 +167,9 @@ def check_output_path(path, force: bool = False, make_dirs: bool = False) -> Pat
         if broken and not force:
             raise InputError(f"{path}: {broken}; pass --force to replace the link")
         if not broken:
-            target = os.stat(path)
-            if stat.S_ISDIR(target.st_mode):
-                raise InputError(f"{path}: is a directory, expected a file path to write")
-            if not stat.S_ISREG(target.st_mode):
-                raise InputError(
-                    f"{path}: exists and is not a regular file ({_kind(target.st_mode)}); "
-                    "expected a file path"
-                )
-            if not force:
-                raise InputError(f"{path}: exists; pass --force to overwrite it")
+            _check_existing(path, os.stat(path).st_mode, force)
     elif lst is not None:
-        if stat.S_ISDIR(lst.st_mode):
-            raise InputError(f"{path}: is a directory, expected a file path to write")
-        if not stat.S_ISREG(lst.st_mode):
-            raise InputError(
-                f"{path}: exists and is not a regular file ({_kind(lst.st_mode)}); "
-                "expected a file path"
-            )
-        if not force:
-            raise InputError(f"{path}: exists; pass --force to overwrite it")
+        _check_existing(path, lst.st_mode, force)
     _check_folder(str(path), str(path.parent), make_dirs)
     return path
 
