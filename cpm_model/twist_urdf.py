@@ -54,11 +54,17 @@ def _replace_once(pattern: str, repl, text: str, what: str) -> str:
     return out
 
 
-def _twisted_axes(tg: TwistGeometry):
+def _twist_axes(tg: TwistGeometry, text: str, axis_pattern, what: str) -> str:
+    """`text` with the axis of each joint limb{i}_M and limb{i}_B set to its twisted axis.
+
+    `axis_pattern(joint)`: a regex whose groups 1 and 2 enclose that joint's axis value.
+    """
     for i in range(3):
         _, m_axis, b_axis = tg.joint_axes(i)
-        yield f"limb{i + 1}_M", m_axis
-        yield f"limb{i + 1}_B", b_axis
+        for joint, axis in ((f"limb{i + 1}_M", m_axis), (f"limb{i + 1}_B", b_axis)):
+            repl = rf"\g<1>{format_vector(axis)}\g<2>"
+            text = _replace_once(axis_pattern(joint), repl, text, f"{what} {joint}")
+    return text
 
 
 def generate_twist_urdf(tg: TwistGeometry, strokes_mm=STROKES_MM, name: str = "cpm") -> str:
@@ -68,10 +74,14 @@ def generate_twist_urdf(tg: TwistGeometry, strokes_mm=STROKES_MM, name: str = "c
     text = generate_urdf(tg.geometry, strokes_mm, name=name)
     if tg.is_zero:
         return text
-    for joint, axis in _twisted_axes(tg):
-        pattern = rf'(<joint name="{joint}" type="revolute">(?:(?!</joint>).)*?<axis xyz=")[^"]*(")'
-        text = _replace_once(pattern, rf"\g<1>{format_vector(axis)}\g<2>", text, f"joint {joint}")
-    return text
+    return _twist_axes(
+        tg,
+        text,
+        lambda joint: (
+            rf'(<joint name="{joint}" type="revolute">(?:(?!</joint>).)*?<axis xyz=")[^"]*(")'
+        ),
+        "joint",
+    )
 
 
 def generate_twist_mjcf(tg: TwistGeometry, strokes_mm=STROKES_MM, name: str = "cpm") -> str:
@@ -80,10 +90,9 @@ def generate_twist_mjcf(tg: TwistGeometry, strokes_mm=STROKES_MM, name: str = "c
     text = generate_mjcf(tg.geometry, strokes_mm, name=name)
     if tg.is_zero:
         return text
-    for joint, axis in _twisted_axes(tg):
-        pattern = rf'(<joint name="{joint}" type="hinge" axis=")[^"]*(")'
-        text = _replace_once(pattern, rf"\g<1>{format_vector(axis)}\g<2>", text, f"hinge {joint}")
-    return text
+    return _twist_axes(
+        tg, text, lambda joint: rf'(<joint name="{joint}" type="hinge" axis=")[^"]*(")', "hinge"
+    )
 
 
 def bending_axes(tg: TwistGeometry) -> dict[str, tuple[np.ndarray, np.ndarray]]:
