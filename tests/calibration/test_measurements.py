@@ -81,16 +81,6 @@ BALLBAR_CASES = [
 ]
 
 
-@pytest.mark.parametrize("content, fragment", BALLBAR_CASES)
-def test_bad_ballbar_file_is_one_line_naming_file_and_line(tmp_path, content, fragment):
-    path = tmp_path / "bad.csv"
-    path.write_text(content)
-    with pytest.raises(InputError) as info:
-        read_ballbar_csv(path)
-    msg = str(info.value)
-    assert "\n" not in msg and msg.startswith(str(path)) and fragment in msg, msg
-
-
 def test_readings_on_the_stroke_limits_are_accepted(tmp_path):
     path = tmp_path / "m.csv"
     path.write_text("d1_mm,d2_mm,d3_mm,length_mm\n0,400,300.0000001,100\n")
@@ -126,12 +116,16 @@ POSITION_CASES = [
 ]
 
 
-@pytest.mark.parametrize("content, fragment", POSITION_CASES)
-def test_bad_position_file_is_one_line(tmp_path, content, fragment):
+@pytest.mark.parametrize(
+    "read, content, fragment",
+    [(read_ballbar_csv, *case) for case in BALLBAR_CASES]
+    + [(read_position_csv, *case) for case in POSITION_CASES],
+)
+def test_bad_file_is_one_line_naming_file_and_line(tmp_path, read, content, fragment):
     path = tmp_path / "bad.csv"
     path.write_text(content)
     with pytest.raises(InputError) as info:
-        read_position_csv(path)
+        read(path)
     msg = str(info.value)
     assert "\n" not in msg and msg.startswith(str(path)) and fragment in msg, msg
 
