@@ -27,9 +27,7 @@ from cpm_model.machine_check import (
 from cpm_model.machine_file import default_machine, load_machine
 from cpm_model.plane import PlaneModel
 
-MACHINES = Path(__file__).resolve().parents[1] / "machines"
-CORPUS = Path(__file__).resolve().parents[1] / "bad_inputs" / "corpus"
-EXAMPLES = ("long_strokes", "unequal_links", "flipped_elbow")
+from .test_machine_file import CORPUS, EXAMPLES, MACHINES
 
 
 def _spec(name):
