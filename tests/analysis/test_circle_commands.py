@@ -11,6 +11,7 @@ import pytest
 from cpm_cli.main import main
 from cpm_model.machine import default_truth
 from cpm_model.param_files import params_to_dict, save_params
+from tests.cli_checks import one_error_line
 from tests.helpers import analytic_radial_um, reduced_circle_matrix
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -119,10 +120,7 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(
 ):
     out = tmp_path / "out"
     assert main(["circle-test", "--truth", truth_file, "--out", str(out), *extra]) == 2
-    captured = capsys.readouterr()
-    lines = captured.err.strip().splitlines()
-    assert len(lines) == 1 and fragment in lines[0], lines
-    assert captured.out == ""
+    one_error_line(capsys, fragment)
     assert not out.exists()
 
 

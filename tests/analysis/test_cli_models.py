@@ -11,6 +11,7 @@ from cpm_cli.main import main
 from cpm_model.machine import D0_MM, default_truth
 from cpm_model.param_files import save_params
 from cpm_model.params import reduced_normals
+from tests.cli_checks import one_error_line
 
 
 @pytest.fixture
@@ -48,10 +49,7 @@ def test_bad_parameter_file_exits_2_with_one_line(tmp_path, capsys, content, fra
     path = tmp_path / "bad.json"
     path.write_text(content)
     assert main(["fk", "--params", str(path), "1", "2", "3"]) == 2
-    captured = capsys.readouterr()
-    assert captured.out == ""
-    lines = captured.err.strip().splitlines()
-    assert len(lines) == 1 and fragment in lines[0] and str(path) in lines[0]
+    one_error_line(capsys, fragment, str(path))
 
 
 def test_bad_numbers_exit_2(truth_file, capsys):

@@ -31,6 +31,7 @@ from cpm_model.param_files import params_to_dict, save_params
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
+from tests.cli_checks import one_error_line
 from tests.helpers import random_plane, random_readings, random_reduced
 
 TOL_MM = 1e-12
@@ -334,10 +335,7 @@ def test_cli_bad_params_exit_2_and_write_nothing(tmp_path, capsys, content, frag
     path.write_text(content)
     out = tmp_path / "gen"
     assert main(["codegen", "--params", str(path), "--out", str(out)]) == 2
-    captured = capsys.readouterr()
-    lines = captured.err.strip().splitlines()
-    assert captured.out == ""
-    assert len(lines) == 1 and fragment in lines[0] and str(path) in lines[0]
+    one_error_line(capsys, fragment, str(path))
     assert not out.exists()
 
 

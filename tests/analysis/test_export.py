@@ -21,6 +21,7 @@ from cpm_model.param_files import save_params
 from cpm_model.params import PlaneParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
+from tests.cli_checks import one_error_line
 from tests.helpers import random_plane, random_readings, random_reduced
 
 TOL_MM = 1e-9
@@ -117,13 +118,6 @@ def fit_file(tmp_path, rng):
     return save_params(random_plane(rng), tmp_path / "fit.json", report=report)
 
 
-def _one_error_line(capsys, fragment: str) -> None:
-    captured = capsys.readouterr()
-    lines = captured.err.strip().splitlines()
-    assert captured.out == ""
-    assert len(lines) == 1 and fragment in lines[0], captured.err
-
-
 def test_cli_urdf_and_mjcf(tmp_path, fit_file, capsys, rng):
     from cpm_model.param_files import load_params
 
@@ -147,7 +141,7 @@ def test_cli_existing_output_needs_force(tmp_path, fit_file, capsys):
     yaml.write_text("keep\n")
     args = ["export", "--params", str(fit_file), "--format", "urdf", "--out", str(urdf)]
     assert main(args) == 2
-    _one_error_line(capsys, "--force")
+    one_error_line(capsys, "--force")
     assert yaml.read_text() == "keep\n" and not urdf.exists()
     assert main([*args, "--force"]) == 0
     assert "closed_loop" in yaml.read_text() and urdf.exists()
@@ -167,20 +161,20 @@ def test_cli_bad_params_file(tmp_path, capsys, content, fragment):
     bad.write_text(content)
     out = tmp_path / "fit.urdf"
     assert main(["export", "--params", str(bad), "--format", "urdf", "--out", str(out)]) == 2
-    _one_error_line(capsys, fragment)
+    one_error_line(capsys, fragment)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.json"]
 
 
 def test_cli_unknown_format_and_bad_paths(tmp_path, fit_file, capsys):
     base = ["export", "--params", str(fit_file)]
     assert main([*base, "--format", "sdf", "--out", str(tmp_path / "x.sdf")]) == 2
-    _one_error_line(capsys, "--format")
+    one_error_line(capsys, "--format")
     assert main([*base, "--format", "urdf", "--out", str(tmp_path / "x.mjcf.xml")]) == 2
-    _one_error_line(capsys, ".urdf")
+    one_error_line(capsys, ".urdf")
     assert main([*base, "--format", "mjcf", "--out", str(fit_file), "--force"]) == 2
-    _one_error_line(capsys, ".xml")
+    one_error_line(capsys, ".xml")
     assert main([*base, "--format", "mjcf", "--out", str(tmp_path / "nope" / "x.xml")]) == 2
-    _one_error_line(capsys, "does not exist")
+    one_error_line(capsys, "does not exist")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fit.json"]
 
 

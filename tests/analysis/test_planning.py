@@ -22,6 +22,7 @@ from cpm_cli.main import main
 from cpm_model.errors import InputError
 from cpm_model.machine import D0_MM, STROKES_MM
 from cpm_model.params import ReducedParams
+from tests.cli_checks import one_error_line
 
 
 @pytest.fixture(scope="module")
@@ -181,8 +182,7 @@ def test_cli_end_to_end(tmp_path, capsys):
 def test_cli_bad_input_exits_2_one_line_nothing_written(tmp_path, capsys, extra, fragment):
     out = tmp_path / "poses.csv"
     assert main(["plan", "ballbar", "--out", str(out), *extra]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and fragment in err[0], err
+    one_error_line(capsys, fragment)
     assert list(tmp_path.iterdir()) == []
 
 

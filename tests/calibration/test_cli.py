@@ -12,15 +12,7 @@ from cpm_model.machine import D0_MM, PAPER_BETA_DEG, PAPER_DQ_MM
 from cpm_model.param_files import load_params, save_params
 from cpm_model.params import PlaneParams, ReducedParams
 from tests.calibration.test_measurements import BALLBAR_CASES, POSITION_CASES
-
-
-def _one_line_error(capsys, *fragments: str) -> str:
-    captured = capsys.readouterr()
-    lines = captured.err.strip().splitlines()
-    assert len(lines) == 1, captured.err
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
-    return lines[0]
+from tests.cli_checks import one_error_line
 
 
 def test_ballbar_simulate_then_calibrate(tmp_path, capsys):
@@ -77,21 +69,16 @@ def test_position_closed_form_without_redundancy(tmp_path, capsys):
     assert report["sigma"]["limbs"][0]["n_mm"] is None
 
 
-@pytest.mark.parametrize("content, fragment", BALLBAR_CASES[:14])
-def test_bad_ballbar_csv_exits_2_and_writes_nothing(tmp_path, capsys, content, fragment):
+@pytest.mark.parametrize(
+    "method, content, fragment",
+    [("ballbar", *case) for case in BALLBAR_CASES[:14]]
+    + [("position", *case) for case in POSITION_CASES],
+)
+def test_bad_csv_exits_2_and_writes_nothing(tmp_path, capsys, method, content, fragment):
     bad, out = tmp_path / "bad.csv", tmp_path / "fit.json"
     bad.write_text(content)
-    assert main(["calibrate", "ballbar", str(bad), "--out", str(out)]) == 2
-    _one_line_error(capsys, str(bad), fragment)
-    assert not out.exists()
-
-
-@pytest.mark.parametrize("content, fragment", POSITION_CASES)
-def test_bad_position_csv_exits_2_and_writes_nothing(tmp_path, capsys, content, fragment):
-    bad, out = tmp_path / "bad.csv", tmp_path / "fit.json"
-    bad.write_text(content)
-    assert main(["calibrate", "position", str(bad), "--out", str(out)]) == 2
-    _one_line_error(capsys, str(bad), fragment)
+    assert main(["calibrate", method, str(bad), "--out", str(out)]) == 2
+    one_error_line(capsys, str(bad), fragment)
     assert not out.exists()
 
 
@@ -114,7 +101,7 @@ def test_bad_position_csv_exits_2_and_writes_nothing(tmp_path, capsys, content, 
 def test_bad_simulate_arguments_exit_2(tmp_path, capsys, extra, fragment):
     out = tmp_path / "m.csv"
     assert main(["simulate", "ballbar", "--out", str(out), *extra]) == 2
-    _one_line_error(capsys, fragment)
+    one_error_line(capsys, fragment)
     assert not out.exists()
 
 
@@ -123,20 +110,21 @@ def test_bad_calibrate_arguments_exit_2(tmp_path, capsys):
     main(["simulate", "ballbar", "--out", str(meas)])
     capsys.readouterr()
     assert main(["calibrate", "ballbar", str(meas), "--out", str(out), "--center", "1,2"]) == 2
-    _one_line_error(capsys, "--center")
+    one_error_line(capsys, "--center")
     assert main(["calibrate", "ballbar", str(meas), "--out", str(out), "--monte-carlo", "1"]) == 2
-    _one_line_error(capsys, "--monte-carlo")
+    one_error_line(capsys, "--monte-carlo")
     assert main(["simulate", "position", "--out", str(out), "--noise-um", "-2"]) == 2
-    _one_line_error(capsys, "--noise-um")
+    one_error_line(capsys, "--noise-um")
     assert not out.exists()
 
 
 def test_existing_output_needs_force(tmp_path, capsys):
     meas, out = tmp_path / "m.csv", tmp_path / "fit.json"
     main(["simulate", "ballbar", "--out", str(meas)])
+    capsys.readouterr()
     out.write_text("keep")
     assert main(["calibrate", "ballbar", str(meas), "--out", str(out)]) == 2
-    _one_line_error(capsys, "exists; pass --force")
+    one_error_line(capsys, "exists; pass --force")
     assert out.read_text() == "keep"
     assert main(["simulate", "ballbar", "--out", str(meas)]) == 2
     assert main(["calibrate", "ballbar", str(meas), "--out", str(out), "--force"]) == 0
@@ -151,5 +139,5 @@ def test_data_that_do_not_fit_exit_3_and_write_nothing(tmp_path, capsys):
     meas.write_text("\n".join([lines[0], *rows]) + "\n")
     capsys.readouterr()
     assert main(["calibrate", "ballbar", str(meas), "--out", str(out)]) == 3
-    _one_line_error(capsys, "not converged", "sanity bound")
+    one_error_line(capsys, "not converged", "sanity bound")
     assert not out.exists()
