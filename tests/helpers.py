@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+from scipy.optimize import least_squares
 
 from cpm_model.fit_layout import ETA_NAMES
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, PAPER_BETA_DEG, STROKES_MM
@@ -25,6 +26,7 @@ __all__ = [
     "reduced_circle_matrix",
     "eta_of",
     "paper_bar_lengths",
+    "paper_ballbar_lsq",
     "paper_normals",
     "plane_linear_parts",
     "random_plane",
@@ -106,6 +108,20 @@ def paper_bar_lengths(eta, d_mm, center_mm=BALL_CENTER_MM, d0_mm=D0_MM) -> np.nd
     rhs = (np.asarray(d_mm) + np.asarray(d0_mm)) * np.cos([g1, g2, g3])
     p = np.linalg.solve(normals, rhs.T).T
     return np.linalg.norm(p - (np.asarray(center_mm) + dq), axis=1) - dl
+
+
+def paper_ballbar_lsq(meas, eta0):
+    """scipy least_squares of eq. 16 in the paper's η (see paper_bar_lengths) from
+    `eta0`: Levenberg-Marquardt, 3-point Jacobian, tolerances 1e-15; residuals in mm."""
+    return least_squares(
+        lambda e: paper_bar_lengths(e, meas.d_mm) - meas.length_mm,
+        eta0,
+        jac="3-point",
+        method="lm",
+        xtol=1e-15,
+        ftol=1e-15,
+        gtol=1e-15,
+    )
 
 
 def eta_of(params: ReducedParams, with_dl: bool = False) -> np.ndarray:

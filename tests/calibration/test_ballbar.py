@@ -18,7 +18,13 @@ from cpm_model.errors import ConvergenceError, InputError
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, PAPER_BETA_DEG, PAPER_DQ_MM
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.reduction import reduce_plane
-from tests.helpers import eta_of, paper_bar_lengths, random_plane, tilted_truth
+from tests.helpers import (
+    eta_of,
+    paper_ballbar_lsq,
+    paper_bar_lengths,
+    random_plane,
+    tilted_truth,
+)
 
 
 def _eta_fit(fit) -> np.ndarray:
@@ -94,16 +100,7 @@ def _scipy_fit(meas, fit_dl=False):
     size = 10 if fit_dl else 9
     start = np.zeros(size)
     start[[0, 1, 3]] = 0.01
-    sol = least_squares(
-        lambda e: paper_bar_lengths(e, meas.d_mm) - meas.length_mm,
-        start,
-        jac="3-point",
-        method="lm",
-        xtol=1e-15,
-        ftol=1e-15,
-        gtol=1e-15,
-    )
-    eta = sol.x.copy()
+    eta = paper_ballbar_lsq(meas, start).x.copy()
     eta[[0, 1, 3]] = np.abs(eta[[0, 1, 3]])
     return eta
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from calibration.ballbar import fit_ballbar
 from calibration.montecarlo import monte_carlo_ballbar
@@ -13,7 +12,7 @@ from calibration.position import fit_position
 from calibration.report import ballbar_report, format_summary, position_report
 from calibration.simulate import simulate_ballbar, simulate_position
 from cpm_model.param_files import params_to_dict
-from tests.helpers import paper_bar_lengths, random_plane, tilted_truth
+from tests.helpers import paper_ballbar_lsq, random_plane, tilted_truth
 
 
 def _json_round_trip(report: dict) -> dict:
@@ -63,15 +62,7 @@ def test_sigma_equals_an_independent_finite_difference_computation():
     fit = fit_ballbar(meas)
     report = ballbar_report(fit)
     eta = np.r_[fit.params.beta_rad, fit.params.dq_mm]
-    sol = least_squares(
-        lambda e: paper_bar_lengths(e, meas.d_mm) - meas.length_mm,
-        eta,
-        jac="3-point",
-        method="lm",
-        xtol=1e-15,
-        ftol=1e-15,
-        gtol=1e-15,
-    )
+    sol = paper_ballbar_lsq(meas, eta)
     J = sol.jac
     sigma2 = np.sum(sol.fun**2) / (32 - 9)
     sd = np.sqrt(np.diag(sigma2 * np.linalg.inv(J.T @ J)))
