@@ -93,21 +93,25 @@ def test_zero_budget_lengths_are_the_kinematic_lengths():
     )
 
 
-def test_toml_round_trip_and_errors(tmp_path):
+def test_toml_round_trip(tmp_path):
     path = tmp_path / "budget.toml"
     path.write_text(error_budget_toml(default_error_budget()))
     assert read_error_budget(path).to_dict() == default_error_budget().to_dict()
-    path.write_text("backlash_um = [1.0, 2.0]\n")
-    with pytest.raises(InputError, match="backlash_um: expected 3 numbers"):
-        read_error_budget(path)
-    path.write_text("backlash = [1.0, 2.0, 3.0]\n")
-    with pytest.raises(InputError, match="unknown key 'backlash'"):
-        read_error_budget(path)
-    path.write_text('noise_um = "half"\n')
-    with pytest.raises(InputError, match="noise_um: expected a number"):
-        read_error_budget(path)
-    path.write_text("straightness_um = [1.0, -2.0, 3.0]\n")
-    with pytest.raises(InputError, match="straightness_um: expected 3 values >= 0"):
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("backlash_um = [1.0, 2.0]\n", "backlash_um: expected 3 numbers"),
+        ("backlash = [1.0, 2.0, 3.0]\n", "unknown key 'backlash'"),
+        ('noise_um = "half"\n', "noise_um: expected a number"),
+        ("straightness_um = [1.0, -2.0, 3.0]\n", "straightness_um: expected 3 values >= 0"),
+    ],
+)
+def test_bad_toml_is_refused(tmp_path, content, message):
+    path = tmp_path / "budget.toml"
+    path.write_text(content)
+    with pytest.raises(InputError, match=message):
         read_error_budget(path)
 
 
