@@ -63,7 +63,7 @@ from calibration.identifiability import linearised_statistics
 from calibration.measurements import BallbarMeasurements
 from calibration.setup import setup_truth
 from calibration.simulate import ballbar_pattern
-from cpm_model.checks import bounded_float, frozen_vector, integer
+from cpm_model.checks import bounded_float, frozen_vector, integer, read_only
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import (
@@ -494,23 +494,16 @@ def budget_monte_carlo(
             ctrl = ReducedModel(FIT_LAYOUT.to_params(x[k], truth.d0_mm))
             test = run_circle_test(truth_model, ctrl, spec)
             circle[k] = max(np.max(np.abs(t.radial_um)) for t in test.traces)
-    arrays = [x, x_true, rms_um, unit_sigma, circle]
-    for arr in arrays:
-        arr.setflags(write=False)
-    sigma_instr = unit_sigma * budget.noise_um / math.sqrt(3.0) / _UM_PER_MM
-    sigma_residual = unit_sigma * sigma_res
-    for arr in (sigma_instr, sigma_residual):
-        arr.setflags(write=False)
     return BudgetMonteCarlo(
         budget=budget,
         truth=truth,
         names=problem.names,
-        x_true=x_true,
-        x=x,
-        rms_um=rms_um,
-        sigma_instrument=sigma_instr,
-        sigma_residual=sigma_residual,
-        circle_max_um=circle,
+        x_true=read_only(x_true),
+        x=read_only(x),
+        rms_um=read_only(rms_um),
+        sigma_instrument=read_only(unit_sigma * budget.noise_um / math.sqrt(3.0) / _UM_PER_MM),
+        sigma_residual=read_only(unit_sigma * sigma_res),
+        circle_max_um=read_only(circle),
         n_failed=int(np.sum(~ok)),
         seed=seed,
     )
