@@ -47,7 +47,23 @@ def rotate_about(v, axis, angle_rad: float) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class LimbGeometry:
+class _LimbRail:
+    """The fields a limb's geometry and its design share: rail, offsets, axes, carriage."""
+
+    rail_point_mm: np.ndarray
+    prismatic_axis: np.ndarray
+    d0_mm: float
+    d0_error_mm: float
+    revolute_axis: np.ndarray
+    carriage_mm: np.ndarray
+
+    def slider_mm(self, d_mm: float) -> np.ndarray:
+        """Slider point s_i for actuator reading d_mm (base frame)."""
+        return self.rail_point_mm + (d_mm + self.d0_mm + self.d0_error_mm) * self.prismatic_axis
+
+
+@dataclass(frozen=True)
+class LimbGeometry(_LimbRail):
     """One PRRR limb at the home configuration, base frame [mm].
 
     rail_point_mm: point of the prismatic axis where d_i + d0_i = 0.
@@ -57,12 +73,6 @@ class LimbGeometry:
     attach_mm: P → B_i in the platform frame.
     """
 
-    rail_point_mm: np.ndarray
-    prismatic_axis: np.ndarray
-    d0_mm: float
-    d0_error_mm: float
-    revolute_axis: np.ndarray
-    carriage_mm: np.ndarray
     link1_mm: np.ndarray
     link2_mm: np.ndarray
     attach_mm: np.ndarray
@@ -92,10 +102,6 @@ class LimbGeometry:
     def gamma_rad(self) -> float:
         """Incident angle γ_i ≥ 0 between u_i1 and u_i2 [rad]."""
         return float(np.arccos(np.clip(self.cos_gamma, -1.0, 1.0)))
-
-    def slider_mm(self, d_mm: float) -> np.ndarray:
-        """Slider point s_i for actuator reading d_mm (base frame)."""
-        return self.rail_point_mm + (d_mm + self.d0_mm + self.d0_error_mm) * self.prismatic_axis
 
     def home_platform_mm(self) -> np.ndarray:
         """Platform point P reached by this limb at the home configuration."""
@@ -161,7 +167,7 @@ class FullGeometry:
 
 
 @dataclass(frozen=True)
-class LimbDesign:
+class LimbDesign(_LimbRail):
     """A limb stated by lengths and offsets; `assemble` finds its home pose.
 
     link_lengths_mm: (ℓ_i1, ℓ_i2), the in-plane lengths A→M and M→B.
@@ -170,12 +176,6 @@ class LimbDesign:
     Other fields as in `LimbGeometry`.
     """
 
-    rail_point_mm: np.ndarray
-    prismatic_axis: np.ndarray
-    d0_mm: float
-    d0_error_mm: float
-    revolute_axis: np.ndarray
-    carriage_mm: np.ndarray
     link_lengths_mm: np.ndarray
     axial_offsets_mm: np.ndarray
     attach_mm: np.ndarray
@@ -205,8 +205,10 @@ def _plane_point(designs) -> np.ndarray:
     rhs = []
     for ds in designs:
         u = ds.revolute_axis
-        slider = ds.rail_point_mm + (ds.d0_mm + ds.d0_error_mm) * ds.prismatic_axis
-        rhs.append(float(u @ (slider + ds.carriage_mm - ds.attach_mm)) + ds.axial_offsets_mm.sum())
+        rhs.append(
+            float(u @ (ds.slider_mm(0.0) + ds.carriage_mm - ds.attach_mm))
+            + ds.axial_offsets_mm.sum()
+        )
     return np.linalg.solve(normals, np.array(rhs))
 
 
