@@ -57,20 +57,19 @@ class PlaneModel:
         prm = self.params
         return (p @ prm.normals.T - prm.n_mm) / np.cos(prm.gamma_rad) - prm.d0_mm
 
+    def _constants(self) -> tuple[ca.DM, ca.DM, ca.DM, ca.DM]:
+        """(normals, gamma_rad, n_mm, d0_mm) as CasADi constants, for the *_expr functions."""
+        prm = self.params
+        return ca.DM(prm.normals), ca.DM(prm.gamma_rad), ca.DM(prm.n_mm), ca.DM(prm.d0_mm)
+
     def forward_fun(self) -> ca.Function:
         """casadi.Function plane_fk: d_mm[3] → p_mm[3], parameters as constants."""
-        prm = self.params
         d = ca.SX.sym("d_mm", 3)
-        p = forward_expr(
-            ca.DM(prm.normals), ca.DM(prm.gamma_rad), ca.DM(prm.n_mm), ca.DM(prm.d0_mm), d
-        )
+        p = forward_expr(*self._constants(), d)
         return ca.Function("plane_fk", [d], [p], ["d_mm"], ["p_mm"])
 
     def inverse_fun(self) -> ca.Function:
         """casadi.Function plane_ik: p_mm[3] → d_mm[3], parameters as constants."""
-        prm = self.params
         p = ca.SX.sym("p_mm", 3)
-        d = inverse_expr(
-            ca.DM(prm.normals), ca.DM(prm.gamma_rad), ca.DM(prm.n_mm), ca.DM(prm.d0_mm), p
-        )
+        d = inverse_expr(*self._constants(), p)
         return ca.Function("plane_ik", [p], [d], ["p_mm"], ["d_mm"])
