@@ -178,6 +178,16 @@ def _content(geometry, strokes_m, machine):
     return shapes, inertias, material.density_kg_m3
 
 
+def _prepare(geometry, strokes_mm, name, machine):
+    """The checked inputs of a description and what it is built from: (geometry, name,
+    strokes [m], limb frames [m], shapes, inertias, density [kg/m³]), checked in order."""
+    geometry = _check_geometry(geometry)
+    name = _check_name(name)
+    machine = _check_machine(machine)
+    strokes = _resolve_strokes(strokes_mm, machine)
+    return geometry, name, strokes, _limb_frames_m(geometry), *_content(geometry, strokes, machine)
+
+
 def _inertia_numbers(inertia):
     """(mass, com, [ixx, iyy, izz, ixy, ixz, iyz] about the com, body axes)."""
     c = np.asarray(inertia.inertia)
@@ -277,12 +287,9 @@ def generate_urdf(
     visual/collision shapes and inertials (`cpm_model.robot_shapes`); None: the
     default sections and material. The closure frames carry no inertial.
     """
-    geometry = _check_geometry(geometry)
-    name = _check_name(name)
-    machine = _check_machine(machine)
-    strokes = _resolve_strokes(strokes_mm, machine)
-    frames = _limb_frames_m(geometry)
-    shapes, inertias, _ = _content(geometry, strokes, machine)
+    geometry, name, strokes, frames, shapes, inertias, _ = _prepare(
+        geometry, strokes_mm, name, machine
+    )
 
     def link(body):
         return _urdf_link(body, [s for s in shapes if s.body == body], inertias[body])
@@ -380,12 +387,9 @@ def generate_mjcf(
     objects with conaffinity bit 1 touch the moving parts, bit 2 the rails;
     the pivot is visual only. strokes_mm, machine: as `generate_urdf`.
     """
-    geometry = _check_geometry(geometry)
-    name = _check_name(name)
-    machine = _check_machine(machine)
-    strokes = _resolve_strokes(strokes_mm, machine)
-    frames = _limb_frames_m(geometry)
-    shapes, inertias, density = _content(geometry, strokes, machine)
+    geometry, name, strokes, frames, shapes, inertias, density = _prepare(
+        geometry, strokes_mm, name, machine
+    )
     out = [
         f"<!-- {_HEADER} -->",
         f'<mujoco model="{name}">',
