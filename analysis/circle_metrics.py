@@ -48,7 +48,7 @@ mismatch show in H and in v, h, not in the kinematic (scale, squareness) terms.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -127,14 +127,8 @@ class DirectionMetrics:
     ls_center_um: tuple[float, float]
 
     def to_dict(self) -> dict:
-        """JSON-ready values."""
-        return {
-            "max_abs_radial_error_um": self.max_abs_radial_error_um,
-            "circular_deviation_G_um": self.circular_deviation_G_um,
-            "F_max_um": self.F_max_um,
-            "F_min_um": self.F_min_um,
-            "ls_center_um": list(self.ls_center_um),
-        }
+        """JSON-ready values, in field order."""
+        return {**asdict(self), "ls_center_um": list(self.ls_center_um)}
 
 
 def trace_metrics(angle_rad, radial_um, radius_mm: float) -> DirectionMetrics:
