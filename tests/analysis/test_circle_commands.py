@@ -11,8 +11,8 @@ import pytest
 from cpm_cli.main import main
 from cpm_model.machine import default_truth
 from cpm_model.param_files import params_to_dict, save_params
-from tests.cli_checks import one_error_line
 from tests.helpers import analytic_radial_um, reduced_circle_matrix
+from tests.refusals import one_error_line
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FILES = ("metrics.json", "trace.csv", "polar.png")

@@ -11,7 +11,7 @@ from cpm_cli.main import main
 from cpm_model.machine import D0_MM, default_truth
 from cpm_model.param_files import save_params
 from cpm_model.params import reduced_normals
-from tests.cli_checks import one_error_line
+from tests.refusals import one_error_line
 
 
 @pytest.fixture

@@ -31,8 +31,8 @@ from cpm_model.param_files import params_to_dict, save_params
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
-from tests.cli_checks import one_error_line
 from tests.helpers import random_plane, random_readings, random_reduced
+from tests.refusals import one_error_line
 
 TOL_MM = 1e-12
 POSES = 100

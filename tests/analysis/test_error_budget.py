@@ -27,6 +27,7 @@ from calibration.simulate import ballbar_lengths_mm, ballbar_pattern
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import BALL_CENTER_MM, STROKES_MM, default_truth
+from tests.refusals import file_refusal
 
 _START = np.zeros(3)
 
@@ -109,10 +110,7 @@ def test_toml_round_trip(tmp_path):
     ],
 )
 def test_bad_toml_is_refused(tmp_path, content, message):
-    path = tmp_path / "budget.toml"
-    path.write_text(content)
-    with pytest.raises(InputError, match=message):
-        read_error_budget(path)
+    assert message in file_refusal(read_error_budget, tmp_path / "budget.toml", content)
 
 
 def _pinv_at_truth(truth, d):

@@ -22,7 +22,7 @@ from cpm_cli.main import main
 from cpm_model.errors import InputError
 from cpm_model.machine import D0_MM, STROKES_MM
 from cpm_model.params import ReducedParams
-from tests.cli_checks import one_error_line
+from tests.refusals import one_error_line
 
 
 @pytest.fixture(scope="module")

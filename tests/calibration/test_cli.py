@@ -12,7 +12,7 @@ from cpm_model.machine import D0_MM, PAPER_BETA_DEG, PAPER_DQ_MM
 from cpm_model.param_files import load_params, save_params
 from cpm_model.params import PlaneParams, ReducedParams
 from tests.calibration.test_measurements import BALLBAR_CASES, POSITION_CASES
-from tests.cli_checks import one_error_line
+from tests.refusals import one_error_line
 
 
 def test_ballbar_simulate_then_calibrate(tmp_path, capsys):

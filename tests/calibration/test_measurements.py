@@ -14,6 +14,7 @@ from calibration.measurements import (
     write_position_csv,
 )
 from cpm_model.errors import InputError
+from tests.refusals import file_refusal
 
 GOOD_BALLBAR = "d1_mm,d2_mm,d3_mm,length_mm\n205,203.2,250,100.0005\n100,150,200,149.9997\n"
 GOOD_POSITION = "d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm\n10,20,30,235,246.8,-650\n"
@@ -123,10 +124,7 @@ POSITION_CASES = [
 )
 def test_bad_file_is_one_line_naming_file_and_line(tmp_path, read, content, fragment):
     path = tmp_path / "bad.csv"
-    path.write_text(content)
-    with pytest.raises(InputError) as info:
-        read(path)
-    msg = str(info.value)
+    msg = file_refusal(read, path, content)
     assert "\n" not in msg and msg.startswith(str(path)) and fragment in msg, msg
 
 

@@ -12,6 +12,7 @@ from cpm_model.machine import D0_MM, default_truth
 from cpm_model.param_files import load_params, params_from_dict, params_to_dict, save_params
 from cpm_model.params import PlaneParams, ReducedParams
 from tests.helpers import random_plane, random_reduced
+from tests.refusals import file_refusal
 
 
 def test_reduced_round_trip(tmp_path, rng):
@@ -105,10 +106,8 @@ def test_bad_objects_name_the_key(obj, fragment):
 )
 def test_bad_files(tmp_path, text, fragment):
     path = tmp_path / "bad.json"
-    path.write_text(text)
-    with pytest.raises(InputError) as info:
-        load_params(path)
-    assert str(path) in str(info.value) and fragment in str(info.value)
+    message = file_refusal(load_params, path, text)
+    assert str(path) in message and fragment in message
 
 
 def test_missing_file_and_directory(tmp_path):

@@ -1,8 +1,20 @@
-"""Checks of what a `cpm` command printed when it refused its input."""
+"""Checks of how the library and the `cpm` command refuse bad input."""
 
 from __future__ import annotations
 
-__all__ = ["one_error_line"]
+import pytest
+
+from cpm_model.errors import InputError
+
+__all__ = ["file_refusal", "one_error_line"]
+
+
+def file_refusal(read, path, content: str) -> str:
+    """The InputError message `read(path)` raises once `content` is written to `path`."""
+    path.write_text(content)
+    with pytest.raises(InputError) as info:
+        read(path)
+    return str(info.value)
 
 
 def one_error_line(capsys, *fragments: str) -> str:
