@@ -35,16 +35,17 @@ def test_ik_inverts_fk(truth_file, capsys):
     np.testing.assert_allclose(d, [100, -5, 250], atol=1e-10)
 
 
-@pytest.mark.parametrize(
-    "content, fragment",
-    [
-        ("[1, 2]", "JSON object"),
-        ('{"model": "reduced", "theta_deg": [0, 0, 0]}', "'gamma_deg'"),
-        ('{"model": "reduced", "gamma_deg": [0, "a", 0], "theta_deg": [0, 0, 0]}', "'gamma_deg'"),
-        ('{"model": "serial"}', "'model'"),
-        ("not json", "not valid JSON"),
-    ],
-)
+BAD_PARAMETER_FILES = [
+    ("[1, 2]", "JSON object"),
+    ('{"model": "reduced", "theta_deg": [0, 0, 0]}', "'gamma_deg'"),
+    ('{"model": "reduced", "gamma_deg": [0, "a", 0], "theta_deg": [0, 0, 0]}', "'gamma_deg'"),
+    ('{"model": "serial"}', "'model'"),
+    ("not json", "not valid JSON"),
+]
+"""(file content, a fragment of the one-line error) of parameter files every command refuses."""
+
+
+@pytest.mark.parametrize("content, fragment", BAD_PARAMETER_FILES)
 def test_bad_parameter_file_exits_2_with_one_line(tmp_path, capsys, content, fragment):
     path = tmp_path / "bad.json"
     path.write_text(content)

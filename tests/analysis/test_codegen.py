@@ -31,6 +31,7 @@ from cpm_model.param_files import params_to_dict, save_params
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
+from tests.analysis.test_cli_models import BAD_PARAMETER_FILES
 from tests.helpers import random_plane, random_readings, random_reduced
 from tests.refusals import one_error_line
 
@@ -322,14 +323,7 @@ def test_cli_accepts_a_calibration_result(tmp_path, capsys):
     assert "plane model" in (tmp_path / "gen" / "README.md").read_text()
 
 
-@pytest.mark.parametrize(
-    "content, fragment",
-    [
-        ("not json", "not valid JSON"),
-        ('{"model": "serial"}', "'model'"),
-        ('{"model": "reduced", "theta_deg": [0, 0, 0]}', "'gamma_deg'"),
-    ],
-)
+@pytest.mark.parametrize("content, fragment", BAD_PARAMETER_FILES)
 def test_cli_bad_params_exit_2_and_write_nothing(tmp_path, capsys, content, fragment):
     path = tmp_path / "bad.json"
     path.write_text(content)
