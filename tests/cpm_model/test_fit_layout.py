@@ -8,8 +8,6 @@ eq. 15 the bar length ‖p − (q̄ + δq)‖ − δl. The fit variables are s_i
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import casadi as ca
 import numpy as np
 import pytest
@@ -216,16 +214,8 @@ def test_casadi_accessors_match_numpy(rng):
     assert float(got[3][0]) == x_num[9]
 
 
-@dataclass(frozen=True)
 class _CosineAxes(AxisParameterisation):
     """A second parameterisation for the test: the fit variable is c_i = cos γ_i itself."""
-
-    symbol: str = "c"
-    unit: str = "1"
-    definition: str = "c_i = cos(gamma_i) [1]"
-    typical: float = 1e-5
-    lower: float = 0.5
-    upper: float = 1.0
 
     def factor(self, v):
         return v
@@ -240,9 +230,14 @@ class _CosineAxes(AxisParameterisation):
         return np.arccos(np.clip(v, None, 1.0))
 
 
+_COSINE_AXES = _CosineAxes(
+    symbol="c", unit="1", definition="c_i = cos(gamma_i) [1]", typical=1e-5, lower=0.5, upper=1.0
+)
+
+
 def test_a_second_axis_parameterisation_is_a_variant(rng):
     """Another per-axis variable plugs in without changing the layout's callers."""
-    layout = FitLayout(axes=_CosineAxes())
+    layout = FitLayout(axes=_COSINE_AXES)
     g1, g2, g3, tx, ty, tz, dq, dl = _paper_parts(rng)
     prm = ReducedParams(
         gamma_rad=(g1, g2, g3), theta_rad=(tx, ty, tz), d0_mm=D0_MM, dq_mm=dq, dl_mm=dl
