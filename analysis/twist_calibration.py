@@ -34,7 +34,7 @@ from dataclasses import dataclass, replace
 import casadi as ca
 import numpy as np
 
-from calibration import gauss_newton
+from calibration import gauss_newton_campaign
 from calibration.ballbar import fit_ballbar
 from calibration.ballbar_problem import position_expr
 from calibration.measurements import BallbarMeasurements
@@ -439,25 +439,11 @@ def fit_ballbar_twist(
         return np.array(h), np.hstack([jac[:, :_N_X], jac[:, _N_X:] @ basis])
 
     z0 = np.concatenate([standard.x, np.zeros(n_obs)])
-    _, j_start = jac_fun(z0, meas.d_mm.T, meas.length_mm, centre, d0)
-    norms = np.linalg.norm(j_start, axis=0)
-    norms = np.where(norms > 0, norms, 1.0)
-    z, active, steps = gauss_newton(
-        jac_fun,
-        z0[None, :],
-        meas.d_mm,
-        meas.length_mm[:, None],
-        centre,
-        d0,
-        norms,
-        bounded=True,
-        max_iter=max_iter,
-    )
-    z = z[0]
+    z, active, steps = gauss_newton_campaign(jac_fun, z0, meas, centre, d0, max_iter)
     h, jz = jac_fun(z, meas.d_mm.T, meas.length_mm, centre, d0)
     free = np.ones(z.size, bool)
     slots = FIT_LAYOUT.axis_slots
-    free[slots] = ~active[0, slots]
+    free[slots] = ~active[slots]
     sigma = combos.noise_sigma_um * 1e-3
     cov = np.zeros((z.size, z.size))
     cov[np.ix_(free, free)] = sigma**2 * np.linalg.inv(jz[:, free].T @ jz[:, free])

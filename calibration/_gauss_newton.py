@@ -31,6 +31,7 @@ __all__ = [
     "bounded_lsq",
     "bounded_lsq_expr",
     "gauss_newton",
+    "gauss_newton_campaign",
     "gn_update_expr",
     "physical_bound",
     "update_function",
@@ -220,3 +221,31 @@ def gauss_newton(
         if np.max(step_max) < STEP_TOL:
             return x, np.array(active).T > 0.5, step
     raise ConvergenceError(f"Gauss–Newton did not converge in {max_iter} steps")
+
+
+def gauss_newton_campaign(
+    fun, x0, meas, center_mm, d0_mm, max_iter: int = 30, bounded: bool = True
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Gauss–Newton (`gauss_newton`) of one campaign `meas` from x0 [p] (fit units).
+
+    fun: the problem's jacobian Function (or a function of the same arguments); the
+    Jacobian is scaled by its column norms at x0 (a zero column by 1); bounded: hold
+    the axis variables ≥ 0. Returns x [p], the active mask [p] of the last step and
+    the number of steps.
+    """
+    x0 = np.asarray(x0, dtype=float)
+    _, jac0 = fun(x0, meas.d_mm.T, meas.length_mm, center_mm, d0_mm)
+    norms = np.linalg.norm(np.array(jac0), axis=0)
+    norms = np.where(norms > 0, norms, 1.0)
+    x, active, steps = gauss_newton(
+        fun,
+        x0[None, :],
+        meas.d_mm,
+        meas.length_mm[:, None],
+        center_mm,
+        d0_mm,
+        norms,
+        bounded=bounded,
+        max_iter=max_iter,
+    )
+    return x[0], active[0], steps
