@@ -11,6 +11,7 @@ from cpm_cli.main import main
 from cpm_model.machine import D0_MM, default_truth
 from cpm_model.param_files import save_params
 from cpm_model.params import reduced_normals
+from tests.refusals import one_error_line
 
 
 @pytest.fixture
@@ -34,24 +35,22 @@ def test_ik_inverts_fk(truth_file, capsys):
     np.testing.assert_allclose(d, [100, -5, 250], atol=1e-10)
 
 
-@pytest.mark.parametrize(
-    "content, fragment",
-    [
-        ("[1, 2]", "JSON object"),
-        ('{"model": "reduced", "theta_deg": [0, 0, 0]}', "'gamma_deg'"),
-        ('{"model": "reduced", "gamma_deg": [0, "a", 0], "theta_deg": [0, 0, 0]}', "'gamma_deg'"),
-        ('{"model": "serial"}', "'model'"),
-        ("not json", "not valid JSON"),
-    ],
-)
+BAD_PARAMETER_FILES = [
+    ("[1, 2]", "JSON object"),
+    ('{"model": "reduced", "theta_deg": [0, 0, 0]}', "'gamma_deg'"),
+    ('{"model": "reduced", "gamma_deg": [0, "a", 0], "theta_deg": [0, 0, 0]}', "'gamma_deg'"),
+    ('{"model": "serial"}', "'model'"),
+    ("not json", "not valid JSON"),
+]
+"""(file content, a fragment of the one-line error) of parameter files every command refuses."""
+
+
+@pytest.mark.parametrize("content, fragment", BAD_PARAMETER_FILES)
 def test_bad_parameter_file_exits_2_with_one_line(tmp_path, capsys, content, fragment):
     path = tmp_path / "bad.json"
     path.write_text(content)
     assert main(["fk", "--params", str(path), "1", "2", "3"]) == 2
-    captured = capsys.readouterr()
-    assert captured.out == ""
-    lines = captured.err.strip().splitlines()
-    assert len(lines) == 1 and fragment in lines[0] and str(path) in lines[0]
+    one_error_line(capsys, fragment, str(path))
 
 
 def test_bad_numbers_exit_2(truth_file, capsys):

@@ -27,6 +27,7 @@ from calibration.simulate import ballbar_lengths_mm, ballbar_pattern
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import BALL_CENTER_MM, STROKES_MM, default_truth
+from tests.refusals import file_refusal
 
 _START = np.zeros(3)
 
@@ -93,22 +94,23 @@ def test_zero_budget_lengths_are_the_kinematic_lengths():
     )
 
 
-def test_toml_round_trip_and_errors(tmp_path):
+def test_toml_round_trip(tmp_path):
     path = tmp_path / "budget.toml"
     path.write_text(error_budget_toml(default_error_budget()))
     assert read_error_budget(path).to_dict() == default_error_budget().to_dict()
-    path.write_text("backlash_um = [1.0, 2.0]\n")
-    with pytest.raises(InputError, match="backlash_um: expected 3 numbers"):
-        read_error_budget(path)
-    path.write_text("backlash = [1.0, 2.0, 3.0]\n")
-    with pytest.raises(InputError, match="unknown key 'backlash'"):
-        read_error_budget(path)
-    path.write_text('noise_um = "half"\n')
-    with pytest.raises(InputError, match="noise_um: expected a number"):
-        read_error_budget(path)
-    path.write_text("straightness_um = [1.0, -2.0, 3.0]\n")
-    with pytest.raises(InputError, match="straightness_um: expected 3 values >= 0"):
-        read_error_budget(path)
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("backlash_um = [1.0, 2.0]\n", "backlash_um: expected 3 numbers"),
+        ("backlash = [1.0, 2.0, 3.0]\n", "unknown key 'backlash'"),
+        ('noise_um = "half"\n', "noise_um: expected a number"),
+        ("straightness_um = [1.0, -2.0, 3.0]\n", "straightness_um: expected 3 values >= 0"),
+    ],
+)
+def test_bad_toml_is_refused(tmp_path, content, message):
+    assert message in file_refusal(read_error_budget, tmp_path / "budget.toml", content)
 
 
 def _pinv_at_truth(truth, d):

@@ -14,6 +14,7 @@ from calibration.measurements import (
     write_position_csv,
 )
 from cpm_model.errors import InputError
+from tests.refusals import file_refusal
 
 GOOD_BALLBAR = "d1_mm,d2_mm,d3_mm,length_mm\n205,203.2,250,100.0005\n100,150,200,149.9997\n"
 GOOD_POSITION = "d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm\n10,20,30,235,246.8,-650\n"
@@ -81,16 +82,6 @@ BALLBAR_CASES = [
 ]
 
 
-@pytest.mark.parametrize("content, fragment", BALLBAR_CASES)
-def test_bad_ballbar_file_is_one_line_naming_file_and_line(tmp_path, content, fragment):
-    path = tmp_path / "bad.csv"
-    path.write_text(content)
-    with pytest.raises(InputError) as info:
-        read_ballbar_csv(path)
-    msg = str(info.value)
-    assert "\n" not in msg and msg.startswith(str(path)) and fragment in msg, msg
-
-
 def test_readings_on_the_stroke_limits_are_accepted(tmp_path):
     path = tmp_path / "m.csv"
     path.write_text("d1_mm,d2_mm,d3_mm,length_mm\n0,400,300.0000001,100\n")
@@ -126,13 +117,14 @@ POSITION_CASES = [
 ]
 
 
-@pytest.mark.parametrize("content, fragment", POSITION_CASES)
-def test_bad_position_file_is_one_line(tmp_path, content, fragment):
+@pytest.mark.parametrize(
+    "read, content, fragment",
+    [(read_ballbar_csv, *case) for case in BALLBAR_CASES]
+    + [(read_position_csv, *case) for case in POSITION_CASES],
+)
+def test_bad_file_is_one_line_naming_file_and_line(tmp_path, read, content, fragment):
     path = tmp_path / "bad.csv"
-    path.write_text(content)
-    with pytest.raises(InputError) as info:
-        read_position_csv(path)
-    msg = str(info.value)
+    msg = file_refusal(read, path, content)
     assert "\n" not in msg and msg.startswith(str(path)) and fragment in msg, msg
 
 

@@ -1,0 +1,29 @@
+"""Checks of how the library and the `cpm` command refuse bad input."""
+
+from __future__ import annotations
+
+import pytest
+
+from cpm_model.errors import InputError
+
+__all__ = ["file_refusal", "one_error_line"]
+
+
+def file_refusal(read, path, content: str) -> str:
+    """The InputError message `read(path)` raises once `content` is written to `path`."""
+    path.write_text(content)
+    with pytest.raises(InputError) as info:
+        read(path)
+    return str(info.value)
+
+
+def one_error_line(capsys, *fragments: str) -> str:
+    """The one line the command wrote on stderr, checked to hold every fragment, with
+    nothing written on stdout; consumes the captured output."""
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert captured.out == "", captured.out
+    assert len(lines) == 1, captured.err
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+    return lines[0]
