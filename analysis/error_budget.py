@@ -414,13 +414,14 @@ def _sigma_unit(jacobian: np.ndarray, names) -> np.ndarray:
     return linearised_statistics(jacobian, unit, names).std
 
 
-def _campaign(truth, controller, center_mm, radii_mm, n, d_mm, locate_pivot):
+def _campaign(truth, controller, center_mm, radii_mm, n, d_mm, locate_pivot, centring_um=None):
     """(truth with its pivot, poses d [n x 3] in visiting order, set-up position [mm])."""
     truth = default_truth() if truth is None else truth
     if not isinstance(truth, ReducedParams):
         raise InputError(f"truth: expected ReducedParams, got {type(truth).__name__}")
     if locate_pivot:
-        truth = setup_truth(truth, controller, center_mm)
+        centring = (0.0, 0.0, 0.0) if centring_um is None else centring_um
+        truth = setup_truth(truth, controller, center_mm, centring)
     if d_mm is None:
         d = ballbar_pattern(center_mm, radii_mm, n, truth.d0_mm).d_mm
     else:
@@ -524,12 +525,19 @@ def budget_measurements(
     center_mm=BALL_CENTER_MM,
     radii_mm=BALL_RADII_MM,
     n: int = BALLBAR_POSES,
+    locate_pivot: bool = True,
+    centring_error_um=(0.0, 0.0, 0.0),
 ) -> tuple[BallbarMeasurements, ReducedParams]:
     """One simulated campaign under the budget: (measurements, truth with its pivot).
 
-    The same draws as run 0 of :func:`budget_monte_carlo` with this seed.
+    The same draws as run 0 of :func:`budget_monte_carlo` with this seed. The pivot is
+    located with ``controller`` plus the operator's centring_error_um [µm] (truth
+    frame) as in :func:`calibration.setup.setup_truth`; locate_pivot=False keeps
+    truth's δq (the ball at q̄ + δq).
     """
-    truth, d, start = _campaign(truth, controller, center_mm, radii_mm, n, None, True)
+    truth, d, start = _campaign(
+        truth, controller, center_mm, radii_mm, n, None, locate_pivot, centring_error_um
+    )
     rng = np.random.default_rng(seed)
     draw, noise = _draw_run(rng, budget, d.shape[0])
     lengths = budget_lengths_mm(truth, budget, d, center_mm, start, draw) + noise

@@ -17,11 +17,20 @@ from __future__ import annotations
 
 import sys
 
-from cpm_model.errors import CpmError
+from cpm_model.errors import CpmError, InputError
 from cpm_model.files import check_not_inputs, check_output_path
 
 from .command import Command
-from .values import center_mm, int_at_least, monte_carlo_runs, noise_um, radii_mm, seed
+from .values import (
+    center_mm,
+    int_at_least,
+    monte_carlo_runs,
+    noise_um,
+    nonnegative_float,
+    per_axis_um,
+    radii_mm,
+    seed,
+)
 
 __all__ = ["COMMANDS"]
 
@@ -47,22 +56,133 @@ def _truth_label(args) -> str:
 
 def _cmd_simulate_ballbar(args) -> int:
     from calibration.measurements import write_ballbar_csv
-    from calibration.simulate import simulate_ballbar
 
     check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.truth])
+    check_not_inputs([args.out], [args.truth, args.error_budget])
     truth = _truth(args)
-    meas = simulate_ballbar(
-        truth, args.center, args.radii, args.n, noise_um=args.noise_um, seed=args.seed
-    )
+    meas, instrument, pivot_text, noise_text = _simulated_campaign(args, truth)
     path = write_ballbar_csv(meas, args.out, force=args.force)
     radii = ", ".join(f"{r:g}" for r in args.radii)
     centre = ", ".join(f"{c:g}" for c in args.center)
+    deviation = float(abs(instrument.deviation_mm(meas.length_mm)).max())
     print(
         f"wrote {path}: {meas.n_poses} ball-bar poses on hemispheres of radius {radii} mm about "
-        f"({centre}) mm; truth {_truth_label(args)}; noise uniform +/-{args.noise_um:g} um; "
-        f"seed {args.seed}"
+        f"({centre}) mm; truth {_truth_label(args)}; {noise_text}; seed {args.seed}"
     )
+    print(
+        f"  pivot: {pivot_text}; max |length - nominal| {deviation:.4f} mm within the bar's "
+        f"range +/-{instrument.range_mm + args.widen_range_mm:g} mm"
+    )
+    return 0
+
+
+# --- set-up, instrument range and error budget of a simulated ball-bar campaign -------------
+def _simulated_campaign(args, truth):
+    """(measurements, instrument, pivot description, noise description) of `simulate ballbar`.
+
+    --pivot setup: the fixed ball is located with the nominal controller at q̄ before the
+    run, plus the operator's --centring-error-um (calibration.setup); --pivot paper: the
+    ball at q̄ + δq of the truth. With --error-budget the non-kinematic errors and the
+    budget's instrument noise are simulated (analysis.error_budget). The readings are
+    checked against the bar's range (widened by --widen-range-mm).
+    """
+    import numpy as np
+
+    from calibration.measurements import BallbarMeasurements
+    from calibration.setup import BallbarInstrument, setup_truth
+    from calibration.simulate import ballbar_lengths_mm, ballbar_pattern, simulate_ballbar
+    from cpm_model.machine import BALLBAR_ACCURACY_UM
+    from cpm_model.params import ReducedParams
+
+    centring = _per_axis3(args.centring_error_um)
+    if args.pivot == "paper" and args.centring_error_um is not None:
+        raise InputError("--centring-error-um: applies to --pivot setup only")
+    if args.error_budget is not None:
+        from analysis.error_budget import budget_measurements, read_error_budget
+
+        if args.noise_um is not None:
+            raise InputError("--noise-um: with --error-budget the noise is the budget's noise_um")
+        if not isinstance(truth, ReducedParams):
+            raise InputError(f"{args.truth}: --error-budget needs a reduced truth")
+        budget = read_error_budget(args.error_budget)
+        meas, _ = budget_measurements(
+            budget,
+            truth,
+            seed=args.seed,
+            center_mm=args.center,
+            radii_mm=args.radii,
+            n=args.n,
+            locate_pivot=args.pivot == "setup",
+            centring_error_um=centring,
+        )
+        noise = budget.noise_um
+        noise_text = f"error budget {args.error_budget} (noise uniform +/-{noise:g} um)"
+    else:
+        noise = BALLBAR_ACCURACY_UM if args.noise_um is None else args.noise_um
+        noise_text = f"noise uniform +/-{noise:g} um"
+        if args.pivot == "paper":
+            meas = simulate_ballbar(
+                truth, args.center, args.radii, args.n, noise_um=noise, seed=args.seed
+            )
+        elif isinstance(truth, ReducedParams):
+            placed = setup_truth(truth, None, args.center, centring)
+            meas = simulate_ballbar(
+                placed, args.center, args.radii, args.n, noise_um=noise, seed=args.seed
+            )
+        else:  # a plane truth: the located pivot in its base frame
+            pivot = _plane_located_pivot_mm(truth, args.center, centring)
+            pattern = ballbar_pattern(args.center, args.radii, args.n, d0_mm=truth.d0_mm)
+            lengths = ballbar_lengths_mm(truth, pattern.d_mm, pivot)
+            rng = np.random.default_rng(args.seed)
+            lengths = lengths + rng.uniform(-noise, noise, lengths.shape) * 1e-3
+            meas = BallbarMeasurements(d_mm=pattern.d_mm, length_mm=lengths)
+    instrument = BallbarInstrument(args.radii, accuracy_um=noise)
+    instrument.check(meas, args.widen_range_mm)
+    if args.pivot == "paper":
+        pivot_text = "ball at q + dq of the truth (--pivot paper)"
+    else:
+        pivot_text = (
+            "located with the nominal controller at q before the run (--pivot setup), "
+            f"centring error {', '.join(f'{v:g}' for v in centring)} um"
+        )
+    return meas, instrument, pivot_text, noise_text
+
+
+def _per_axis3(values) -> list[float]:
+    """One value or three [µm] as three (default zeros)."""
+    if values is None:
+        return [0.0, 0.0, 0.0]
+    return list(values) * 3 if len(values) == 1 else list(values)
+
+
+def _plane_located_pivot_mm(truth, center_mm, centring_um):
+    """The located pivot of a plane truth (base frame) [mm]: as calibration.setup."""
+    import numpy as np
+
+    from cpm_model.nominal import NominalModel
+    from cpm_model.params import NominalParams
+    from cpm_model.plane import PlaneModel
+
+    d = NominalModel(NominalParams(d0_mm=truth.d0_mm)).inverse(np.asarray(center_mm))
+    return PlaneModel(truth).forward(d) + np.asarray(centring_um) / 1000.0
+
+
+def _cmd_simulate_budget(args) -> int:
+    from analysis.error_budget import default_error_budget, error_budget_toml
+    from cpm_model.files import atomic_write_text
+
+    check_output_path(args.out, args.force)
+    header = (
+        "# cpm error budget of a ball-bar campaign (per axis X, Y, Z of the actuators).\n"
+        "# Defaults: preloaded ground ball screws (backlash 2 um, C3 periodic error 3 um at a\n"
+        "# 10 mm lead), precision profile rails (straightness 3 um over the stroke), steel\n"
+        "# screws 11.5 ppm/K with a 0.5 K drift over the campaign, QC10 noise +/-0.5 um.\n"
+        '# approach: "direct" (pose to pose) or "unidirectional" (from below after 1 mm).\n'
+    )
+    path = atomic_write_text(
+        args.out, header + error_budget_toml(default_error_budget()), force=args.force
+    )
+    print(f"wrote {path}: the default error budget (edit it, then --error-budget {path})")
     return 0
 
 
@@ -182,12 +302,20 @@ def _add_simulate(sim) -> None:
     )
     p.add_argument("--n", type=_poses, default=BALLBAR_POSES, help="number of poses")
     p.add_argument(
-        "--noise-um", type=noise_um, default=BALLBAR_ACCURACY_UM, help="uniform ±noise [µm]"
+        "--noise-um",
+        type=noise_um,
+        help=f"uniform ±noise [µm] (default {BALLBAR_ACCURACY_UM:g}, the QC10's accuracy)",
     )
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output CSV")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    _add_setup_options(p)
     p.set_defaults(func=_cmd_simulate_ballbar)
+
+    p = sim_sub.add_parser("budget", help="write the default error budget (TOML) to edit")
+    p.add_argument("--out", required=True, help="output budget.toml")
+    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    p.set_defaults(func=_cmd_simulate_budget)
 
     p = sim_sub.add_parser("position", help="laser-tracker points at random readings")
     p.add_argument("--truth", help="true machine: parameter file (default: the paper's result)")
@@ -203,6 +331,36 @@ def _add_simulate(sim) -> None:
     p.add_argument("--out", required=True, help="output CSV")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     p.set_defaults(func=_cmd_simulate_position)
+
+
+def _add_setup_options(p) -> None:
+    """The set-up, instrument-range and error-budget options of `simulate ballbar`."""
+    p.add_argument(
+        "--pivot",
+        choices=("setup", "paper"),
+        default="setup",
+        help="setup (default): the fixed ball is located with the nominal controller at the "
+        "centre before the run; paper: the ball at q + dq of the truth (outside a real bar's "
+        "range for the default truth: needs --widen-range-mm)",
+    )
+    p.add_argument(
+        "--centring-error-um",
+        type=per_axis_um(nonnegative=False),
+        metavar="E",
+        help="operator's centring error of the located ball [µm, truth frame]: E or EX,EY,EZ",
+    )
+    p.add_argument(
+        "--widen-range-mm",
+        type=nonnegative_float("a widening >= 0 mm"),
+        default=0.0,
+        metavar="W",
+        help="accept readings up to W mm beyond the bar's range (±1 mm about each radius)",
+    )
+    p.add_argument(
+        "--error-budget",
+        metavar="FILE",
+        help="simulate the non-kinematic errors of this TOML budget (cpm simulate budget)",
+    )
 
 
 def _add_calibrate(cal) -> None:

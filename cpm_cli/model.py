@@ -10,7 +10,7 @@ from .command import Command
 from .output import print_json
 from .values import positive_float, positive_int, seed
 
-__all__ = ["COMMANDS", "verify_summary"]
+__all__ = ["COMMANDS", "frame_of", "verify_summary"]
 
 
 def _finite3(values, name: str):
@@ -22,12 +22,20 @@ def _finite3(values, name: str):
     return arr
 
 
+def frame_of(params) -> str:
+    """The frame the positions of a parameter set's model are in: "reduced" for a
+    reduced parameter file (eq. 14), "base" for a plane one."""
+    from cpm_model.params import ReducedParams
+
+    return "reduced" if isinstance(params, ReducedParams) else "base"
+
+
 def _cmd_fk(args) -> int:
     from cpm_model.param_files import load_params, model_of
 
     d = _finite3([args.d1, args.d2, args.d3], "D1 D2 D3")
-    model = model_of(load_params(args.params))
-    print_json({"p_mm": model.forward(d)})
+    params = load_params(args.params)
+    print_json({"p_mm": model_of(params).forward(d), "frame": frame_of(params)})
     return 0
 
 
@@ -35,8 +43,8 @@ def _cmd_ik(args) -> int:
     from cpm_model.param_files import load_params, model_of
 
     p = _finite3([args.x, args.y, args.z], "X Y Z")
-    model = model_of(load_params(args.params))
-    print_json({"d_mm": model.inverse(p)})
+    params = load_params(args.params)
+    print_json({"d_mm": model_of(params).inverse(p), "frame": frame_of(params)})
     return 0
 
 
@@ -98,7 +106,7 @@ def _add_fk(p) -> None:
 
 def _add_ik(p) -> None:
     p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
-    _add_point(p, ("X", "Y", "Z"), "platform point [mm]")
+    _add_point(p, ("X", "Y", "Z"), "platform point [mm] (frame: reduced or base, by the file)")
     p.set_defaults(func=_cmd_ik)
 
 
