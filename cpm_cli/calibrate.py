@@ -263,9 +263,10 @@ def _cmd_calibrate_ballbar(args) -> int:
     from cpm_model.param_files import params_to_dict, save_params
 
     check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.meas])
+    check_not_inputs([args.out], [args.meas, args.error_budget])
     meas = read_ballbar_csv(args.meas)
     check_ballbar_campaign(meas, args.meas, args.center, args.fit_length_offset)
+    _check_range(args, meas)
     fit = _in_file(
         args.meas,
         fit_ballbar,
@@ -280,10 +281,90 @@ def _cmd_calibrate_ballbar(args) -> int:
             fit, args.monte_carlo, seed=args.seed, progress=_progress_printer(args.monte_carlo)
         )
     report = ballbar_report(fit, mc)
+    extra = _monte_carlo_extras(args, fit, mc, report)
     save_params(fit.params, args.out, report=report, force=args.force)
     print(format_summary(report, params_to_dict(fit.params)))
+    for line in extra:
+        print(line)
     print(f"wrote {args.out}")
     return 0
+
+
+# --- instrument range and error-budget Monte Carlo of a ball-bar calibration ---------------
+def _check_range(args, meas) -> None:
+    """Refuse readings outside the bar's range about its nominal lengths (InputError, row named)."""
+    from calibration.setup import BallbarInstrument
+
+    if args.error_budget is not None and args.monte_carlo is None:
+        raise InputError("--error-budget: give --monte-carlo N too (the runs of the budget)")
+    if args.error_budget is not None and args.fit_length_offset:
+        raise InputError("--error-budget: the budget Monte Carlo fits without the bar offset δl")
+    instrument = BallbarInstrument(args.bar_lengths_mm)
+    _in_file(args.meas, instrument.check, meas, args.widen_range_mm)
+
+
+def _monte_carlo_extras(args, fit, mc, report: dict) -> list[str]:
+    """Bias and RMS error of the noise Monte Carlo and, with --error-budget, the budget
+    Monte Carlo (bias, spread, RMS error beside the instrument-only and residual-based σ,
+    and the XY circle after compensation), added to the report; the lines to print."""
+    import numpy as np
+
+    from cpm_model.jsonable import to_json_builtin
+
+    lines = []
+    if mc is not None:
+        sigma = np.asarray(mc.sigma_linear)
+        section = report["monte_carlo"]
+        section["bias_bounded"] = to_json_builtin(np.asarray(mc.bias_bounded))
+        section["rms_error_bounded"] = to_json_builtin(np.asarray(mc.rms_error_bounded))
+        lines.append("  Monte Carlo bias / sigma and RMS error / sigma (bounded estimator):")
+        for name, b, r, sd in zip(
+            mc.names, mc.bias_bounded, mc.rms_error_bounded, sigma, strict=True
+        ):
+            lines.append(f"    {name:8s} bias {b / sd:+.3f}  rms error {r / sd:.3f}")
+    if args.error_budget is None:
+        return lines
+    from analysis.error_budget import budget_monte_carlo, read_error_budget
+
+    budget = read_error_budget(args.error_budget)
+    bmc = budget_monte_carlo(
+        budget,
+        truth=fit.params,
+        n_runs=args.monte_carlo,
+        seed=args.seed,
+        center_mm=args.center,
+        d_mm=fit.measurements.d_mm,
+        locate_pivot=False,
+    )
+    rows, summary = bmc.rows(), bmc.summary()
+    report["error_budget_monte_carlo"] = {
+        "budget_file": str(args.error_budget),
+        "about": "the fitted machine, the file's readings in file order, the budget's errors",
+        "parameters": rows,
+        **summary,
+        "explanation": (
+            "bias, std, rms_error: of the refits about the fitted machine under the budget; "
+            "sigma_instrument: linearised with the instrument noise only; sigma_residual: "
+            "linearised and scaled by each run's residual (what one campaign's report says)"
+        ),
+    }
+    lines.append(
+        f"  error budget Monte Carlo ({summary['n_runs']} runs, {args.error_budget}): residual "
+        f"RMS mean {summary['residual_rms_um_mean']:.3f} um; XY circle after compensation "
+        f"max |dr| mean {summary['circle_after_max_abs_radial_error_um_mean']:.3f} um, "
+        f"95 % {summary['circle_after_max_abs_radial_error_um_p95']:.3f} um"
+    )
+    lines.append(
+        f"    {'parameter':10s}{'unit':>5s}{'bias':>11s}{'std':>10s}{'rms err':>10s}"
+        f"{'sigma instr':>13s}{'sigma resid':>13s}"
+    )
+    for row in rows:
+        lines.append(
+            f"    {row['parameter']:10s}{row['unit']:>5s}{row['bias']:>+11.4g}{row['std']:>10.4g}"
+            f"{row['rms_error']:>10.4g}{row['sigma_instrument']:>13.4g}"
+            f"{row['sigma_residual']:>13.4g}"
+        )
+    return lines
 
 
 def _add_simulate(sim) -> None:
@@ -390,7 +471,34 @@ def _add_calibrate(cal) -> None:
     p.add_argument("--seed", type=seed, default=0, help="Monte Carlo random seed")
     p.add_argument("--out", required=True, help="output FIT.json (reduced parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    _add_instrument_options(p)
     p.set_defaults(func=_cmd_calibrate_ballbar)
+
+
+def _add_instrument_options(p) -> None:
+    """The instrument-range and error-budget options of `calibrate ballbar`."""
+    from cpm_model.machine import BALL_RADII_MM
+
+    p.add_argument(
+        "--bar-lengths-mm",
+        type=radii_mm,
+        default=list(BALL_RADII_MM),
+        metavar="L1,L2",
+        help="nominal (calibrated) lengths of the bar [mm] (default 100,150)",
+    )
+    p.add_argument(
+        "--widen-range-mm",
+        type=nonnegative_float("a widening >= 0 mm"),
+        default=0.0,
+        metavar="W",
+        help="accept readings up to W mm beyond the bar's range (±1 mm about each length)",
+    )
+    p.add_argument(
+        "--error-budget",
+        metavar="FILE",
+        help="with --monte-carlo N: bias, spread and RMS error of every parameter under this "
+        "TOML error budget (cpm simulate budget), and the XY circle after compensation",
+    )
 
 
 COMMANDS = (
