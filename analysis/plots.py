@@ -167,13 +167,17 @@ def save_polar_png(test: CircleTest, metrics: CircleMetrics, path, force: bool =
     return save_figure_png(polar_figure(test, metrics), path, force=force)
 
 
-def trace_csv_text(test: CircleTest) -> str:
+def trace_csv_text(test: CircleTest, frame: str | None = None) -> str:
     """The trace CSV: CCW rows then CW rows, each in travel order.
 
     Columns (TRACE_CSV_HEADER): commanded angle φ [deg, 0–360), direction (ccw/cw),
-    radial deviation Δr [µm], commanded point x, y, z [mm, controller frame].
+    radial deviation Δr [µm], commanded point x, y, z [mm, controller frame]. With
+    ``frame`` (the controller's frame, e.g. "base" or "reduced") a first comment line
+    ``# frame: …`` names it.
     """
     lines = [TRACE_CSV_HEADER]
+    if frame is not None:
+        lines.insert(0, f"# frame: {frame} (x_mm,y_mm,z_mm: commanded points, controller frame)")
     for tr in test.traces:
         deg = np.degrees(tr.angle_rad)
         for j in range(deg.size):

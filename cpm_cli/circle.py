@@ -19,7 +19,7 @@ from cpm_model.files import check_not_inputs, check_output_folder, write_files
 from .command import Command
 from .values import center_mm, int_at_least, per_axis_um, positive_float
 
-__all__ = ["COMMANDS", "OUTPUT_FILES"]
+__all__ = ["COMMANDS", "OUTPUT_FILES", "add_pivot_options", "per_axis_offset_um"]
 
 OUTPUT_FILES = ("metrics.json", "trace.csv", "polar.png")
 """Files `circle-test` writes into its output folder."""
@@ -87,9 +87,13 @@ def _cmd_circle_test(args) -> int:
     check_not_inputs([Path(args.out), *paths.values()], [args.truth, args.controller])
 
     test = run_circle_test(truth, controller, spec, sources)
+    centring = _centring(args, truth, controller, spec, test)
+    test = centring.test  # the test as the bar reads it at its pivot
     metrics = circle_metrics(test)
     report = metrics.to_dict()
     report["center_actual_mm"] = test.center_actual_mm.tolist()
+    report["centring"] = _centring_dict(args, centring)
+    report["frames"] = _frames(args)
     report["inputs"] = {
         "truth": str(args.truth),
         "controller": "nominal" if args.controller is None else str(args.controller),
@@ -98,7 +102,7 @@ def _cmd_circle_test(args) -> int:
     }
     report["conventions"] = _CONVENTIONS
     metrics_text = json.dumps(report, indent=2, allow_nan=False) + "\n"
-    trace_text = trace_csv_text(test)
+    trace_text = trace_csv_text(test, frame=_frames(args)["commanded"])
     png = figure_png_bytes(polar_figure(test, metrics))
 
     texts = {"metrics.json": metrics_text, "trace.csv": trace_text, "polar.png": png}
@@ -110,9 +114,83 @@ def _cmd_circle_test(args) -> int:
         f"G(b) {_one(m.bidirectional_G_um)} um, H {_one(m.hysteresis_H_um)} um, "
         f"squareness {_one(m.squareness_um_per_m)} um/m"
     )
+    print(_centring_line(centring))
     for path in paths.values():
         print(path)
     return 0
+
+
+# --- pivot placement and the centring contribution (ISO 230-4 centre offset) --------------
+def _centring(args, truth, controller, spec, test):
+    """The test read at the pivot placed as --pivot/--pivot-offset-um/--pivot-at-mm say."""
+    from analysis.centring import centring_analysis
+    from cpm_model.errors import InputError
+    from cpm_model.machine import nominal_params
+    from cpm_model.nominal import NominalModel
+
+    if args.pivot == "fixed" and args.pivot_at_mm is None:
+        raise InputError("--pivot fixed: give the ball's true position with --pivot-at-mm X,Y,Z")
+    if args.pivot != "fixed" and args.pivot_at_mm is not None:
+        raise InputError("--pivot-at-mm: applies to --pivot fixed only")
+    if args.pivot == "calibrated" and args.controller is None:
+        raise InputError("--pivot calibrated: give the calibrated controller with --controller")
+    offset = [0.0, 0.0, 0.0] if args.pivot_offset_um is None else args.pivot_offset_um
+    return centring_analysis(
+        truth,
+        controller,
+        spec,
+        placement=args.pivot,
+        nominal=NominalModel(nominal_params()),
+        calibrated=controller,
+        fixed_mm=args.pivot_at_mm,
+        offset_um=offset,
+        test=test,
+    )
+
+
+def _centring_dict(args, centring) -> dict:
+    out = centring.to_dict()
+    out["placement"] = args.pivot
+    out["pivot_mm"] = centring.test.center_actual_mm.tolist()
+    out["pivot_frame"] = "truth"
+    out["explanation"] = (
+        "pivot_offset_mm: the pivot minus the machine's own position for the commanded centre "
+        "(truth frame); centring contribution: the change of the radial trace it causes (first "
+        "order -e.u, peak-to-valley 2|e_ab|); iso_centre_pivot_offset_um: the offset ISO 230-4's "
+        "least-squares centre reports (plane axes); the metrics above are read at the pivot, "
+        "max_abs_radial_error_centred_um with the pivot at the machine's own centre"
+    )
+    return out
+
+
+def _frames(args) -> dict:
+    from cpm_model.param_files import load_params
+
+    from .model import frame_of
+
+    truth_frame = frame_of(load_params(args.truth))
+    ctrl_frame = "base" if args.controller is None else frame_of(load_params(args.controller))
+    return {
+        "commanded": ctrl_frame,
+        "center_actual_mm": truth_frame,
+        "pivot_mm": truth_frame,
+        "note": "commanded: the controller's frame (trace.csv x_mm,y_mm,z_mm, the circle's "
+        "centre); center_actual_mm and the pivot: the true machine's frame",
+    }
+
+
+def _centring_line(centring) -> str:
+    d = centring.to_dict()
+    a, b = d["in_plane_offset_um"]
+    ia, ib = d["iso_centre_pivot_offset_um"]
+    return (
+        f"centring: pivot offset ({_one(a)}, {_one(b)}) um in plane, "
+        f"{_one(d['out_of_plane_offset_um'])} um out of plane; contribution max "
+        f"{_one(d['centring_contribution_max_abs_um'])} um (p-v "
+        f"{_one(d['centring_contribution_ptp_um'])} um); ISO 230-4 centre offset "
+        f"({_one(ia)}, {_one(ib)}) um; centred max |radial error| "
+        f"{_one(d['max_abs_radial_error_centred_um'])} um"
+    )
 
 
 def _add_circle_test(p) -> None:
@@ -177,7 +255,39 @@ def _add_circle_test(p) -> None:
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_pivot_options(p)
     p.set_defaults(func=_cmd_circle_test)
+
+
+def add_pivot_options(p) -> None:
+    """--pivot, --pivot-offset-um, --pivot-at-mm (circle-test and reproduce)."""
+    p.add_argument(
+        "--pivot",
+        choices=("controller", "nominal", "calibrated", "fixed"),
+        default="controller",
+        help="where the bar's pivot is: centred with the controller under test (default), "
+        "with the nominal or the calibrated controller at the centre, or fixed at --pivot-at-mm",
+    )
+    p.add_argument(
+        "--pivot-offset-um",
+        type=per_axis_offset_um,
+        metavar="EX,EY,EZ",
+        help="operator's offset of the pivot [µm, truth frame] (write --pivot-offset-um=-5,0,0 "
+        "when EX is negative)",
+    )
+    p.add_argument(
+        "--pivot-at-mm",
+        type=center_mm,
+        metavar="X,Y,Z",
+        help="true pivot position for --pivot fixed [mm, truth frame]",
+    )
+
+
+def per_axis_offset_um(text: str) -> list[float]:
+    """Three comma-separated offsets [µm]."""
+    from .values import float_list
+
+    return float_list(text, "three comma-separated offsets EX,EY,EZ in µm", (3,))
 
 
 COMMANDS = (

@@ -48,7 +48,8 @@ def test_writes_the_three_files(tmp_path, truth_file, capsys):
     assert set(metrics["per_direction"]) == {"ccw", "cw"}
     assert "squareness_um" in metrics["diagnostics"]
     assert metrics["inputs"]["controller"] == "nominal"
-    rows = list(csv.reader((out / "trace.csv").open()))
+    comment, *rows = list(csv.reader((out / "trace.csv").open()))
+    assert comment[0].startswith("# frame: base")  # the nominal controller's commands
     assert rows[0] == ["angle_deg", "direction", "radial_error_um", "x_mm", "y_mm", "z_mm"]
     assert len(rows) == 1 + 240
     # the default truth under the nominal controller: the affine trace, in closed form
