@@ -20,6 +20,7 @@ import numpy as np
 from calibration.ballbar import BallbarFit, fit_ballbar
 from calibration.measurements import BallbarMeasurements, ballbar_csv_text
 from calibration.report import ballbar_report
+from calibration.setup import BallbarInstrument, simulate_ballbar_setup
 from calibration.simulate import simulate_ballbar
 from cpm_model.files import write_files
 from cpm_model.fit_layout import BETA_SYMBOLS, GAMMA_SLOTS, beta_items
@@ -36,6 +37,7 @@ from cpm_model.param_files import params_to_dict
 from cpm_model.reduced import ReducedModel
 from cpm_model.verify import VerifyReport, verify
 
+from .centring import CentringAnalysis, centring_analysis
 from .circle import CircleSpec, CircleTest, run_circle_test
 from .circle_metrics import CircleMetrics, circle_metrics
 from .error_map import WorkspaceMap, fit_sigma_map, map_slices_figure, position_error_map
@@ -46,7 +48,10 @@ __all__ = [
     "PAPER_AFTER_UM",
     "PAPER_BEFORE_UM",
     "Reproduction",
+    "kinematic_correction_um",
+    "paper_ball_pivot",
     "reproduce",
+    "setup_variant",
     "write_reproduction",
 ]
 
@@ -86,12 +91,19 @@ class Reproduction:
     workspace: tuple[WorkspaceMap, WorkspaceMap, WorkspaceMap]
     seed: int
     elapsed_s: float
+    centring: tuple[CentringAnalysis, CentringAnalysis] | None = None
+    placement: dict | None = None
+    setup_variant: dict | None = None
+    paper_ball: dict | None = None
+    explanation: dict | None = None
 
-    def parameter_rows(self) -> list[tuple[str, float, float, str, float]]:
-        """(label, paper, identified, σ text, identified − paper) in deg or mm.
+    def parameter_rows(self) -> list[tuple[str, float, float | None, float, str, float]]:
+        """(label, paper, |paper| or None, identified, σ text, identified − compared) in deg or mm.
 
-        γ_i are compared in magnitude: their sign cannot be identified from lengths;
-        where γ_i is not distinguishable from zero its σ is replaced by the 95 % bound.
+        paper: the paper's signed value; γ_i are compared in magnitude (|paper|, the third
+        item; None for the other parameters): their sign cannot be identified from
+        lengths; where γ_i is not distinguishable from zero its σ is replaced by the
+        95 % bound.
         """
         sigma = self.report["sigma"]
         beta = np.degrees(self.fit.params.beta_rad)
@@ -100,18 +112,18 @@ class Reproduction:
         rows = []
         for k, label in enumerate(_BETA_LABELS):
             paper = PAPER_BETA_DEG[k]
-            if k in GAMMA_SLOTS:
-                paper = abs(paper)
+            magnitude = abs(paper) if k in GAMMA_SLOTS else None
+            compared = paper if magnitude is None else magnitude
             if beta_sd[k] is not None:
                 sd = f"{beta_sd[k]:.5f}"
             else:
                 upper = self.report["gamma_upper_95_deg"][GAMMA_SLOTS.index(k)]
                 sd = f"γ ≤ {upper:.4f} (95 %)"
-            rows.append((label, paper, float(beta[k]), sd, float(beta[k]) - paper))
+            rows.append((label, paper, magnitude, float(beta[k]), sd, float(beta[k]) - compared))
         for k, label in enumerate(_DQ_LABELS):
             value = float(self.fit.params.dq_mm[k])
             sd = f"{sigma['dq_mm'][k]:.5f}"
-            rows.append((label, PAPER_DQ_MM[k], value, sd, value - PAPER_DQ_MM[k]))
+            rows.append((label, PAPER_DQ_MM[k], None, value, sd, value - PAPER_DQ_MM[k]))
         return rows
 
     def summary(self) -> dict:
@@ -140,9 +152,32 @@ class Reproduction:
                 "grid_spacing_mm": _MAP_SPACING_MM,
             },
             "paper_max_abs_radial_error_um": {"before": PAPER_BEFORE_UM, "after": PAPER_AFTER_UM},
+            **self._setup_summary(),
+            "frames": {
+                "fit": "reduced",
+                "circle_commanded": "nominal controller: base; calibrated: reduced",
+                "pivots_and_centring": "truth frame (reduced)",
+            },
             "seed": self.seed,
             "elapsed_s": self.elapsed_s,
         }
+
+    def _setup_summary(self) -> dict:
+        """The centring diagnostics, the set-up variant, the paper's ball and the search."""
+        out: dict = {}
+        if self.centring is not None:
+            out["centring"] = {
+                "placement": self.placement,
+                "before": self.centring[0].to_dict(),
+                "after": self.centring[1].to_dict(),
+            }
+        if self.setup_variant is not None:
+            out["setup_variant"] = self.setup_variant
+        if self.paper_ball is not None:
+            out["paper_ball_pivot"] = self.paper_ball
+        if self.explanation is not None:
+            out["explanation_search"] = self.explanation
+        return out
 
 
 def _circle(truth_model, controller) -> tuple[CircleTest, CircleMetrics]:
@@ -151,8 +186,25 @@ def _circle(truth_model, controller) -> tuple[CircleTest, CircleMetrics]:
     return test, circle_metrics(test)
 
 
-def reproduce(seed: int = 0, verify_samples: int = 500) -> Reproduction:
-    """Run the paper's experiment in simulation on the default machine."""
+def reproduce(
+    seed: int = 0,
+    verify_samples: int = 500,
+    pivot: str = "controller",
+    pivot_offset_um=(0.0, 0.0, 0.0),
+    pivot_at_mm=None,
+    explain: bool = False,
+) -> Reproduction:
+    """Run the paper's experiment in simulation on the default machine.
+
+    The campaign keeps the paper's data convention (the ball at q̄ + δq of the paper);
+    the set-up variant (:func:`setup_variant`) is computed beside it. pivot,
+    pivot_offset_um [µm], pivot_at_mm [mm] (truth frame): where the ball bar's pivot is
+    in the two circular tests (:mod:`analysis.centring`; "nominal": the ball centred
+    with the nominal controller at q̄ and left in place for both, "calibrated": centred
+    with the calibrated controller, "fixed": at pivot_at_mm); the circle metrics are
+    read at that pivot. explain: also run the 534 → 128 µm search of
+    :mod:`analysis.explain` (about a minute).
+    """
     start = time.perf_counter()
     verification = verify(samples=verify_samples, seed=seed)
     truth = default_truth()
@@ -163,6 +215,28 @@ def reproduce(seed: int = 0, verify_samples: int = 500) -> Reproduction:
     nominal, calibrated = NominalModel(nominal_params()), ReducedModel(fit.params)
     before = _circle(truth_model, nominal)
     after = _circle(truth_model, calibrated)
+    placement = {
+        "pivot": pivot,
+        "pivot_offset_um": [float(v) for v in pivot_offset_um],
+        "pivot_at_mm": None if pivot_at_mm is None else [float(v) for v in pivot_at_mm],
+        "frame": "truth (reduced)",
+    }
+    centring = tuple(
+        centring_analysis(
+            truth_model,
+            ctrl,
+            test.spec,
+            placement=pivot,
+            nominal=nominal,
+            calibrated=calibrated,
+            fixed_mm=pivot_at_mm,
+            offset_um=pivot_offset_um,
+            test=test,
+        )
+        for ctrl, (test, _) in ((nominal, before), (calibrated, after))
+    )
+    before = (centring[0].test, centring[0].metrics)
+    after = (centring[1].test, centring[1].metrics)
     workspace = tuple(
         position_error_map(truth_model, ctrl, _MAP_SPACING_MM, align="rigid", label=label)
         for ctrl, label in ((nominal, "before: |p_act - p_cmd|"), (calibrated, "after"))
@@ -177,7 +251,84 @@ def reproduce(seed: int = 0, verify_samples: int = 500) -> Reproduction:
         workspace=workspace,
         seed=seed,
         elapsed_s=time.perf_counter() - start,
+        centring=centring,
+        placement=placement,
+        setup_variant=setup_variant(truth, seed),
+        paper_ball=paper_ball_pivot(truth_model, nominal, calibrated),
+        explanation=_explanation(seed) if explain else None,
     )
+
+
+def setup_variant(truth, seed: int = 0) -> dict:
+    """The same experiment with the pivot located as a real campaign does (JSON-ready).
+
+    The ball is located with the nominal controller at q̄ before the campaign
+    (:func:`calibration.setup.simulate_ballbar_setup`: every reading within the bar's
+    range), the campaign is calibrated, and the XY circle is run before (nominal
+    controller about q̄, the ball where it was located) and after (calibrated
+    controller about the identified ball q̄ + δq̂, the ball not moved). Lengths [mm],
+    errors [µm]; positions in the truth (reduced) frame.
+    """
+    instrument = BallbarInstrument()
+    meas, placed = simulate_ballbar_setup(truth, instrument=instrument, seed=seed)
+    fit = fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=truth.d0_mm)
+    q = np.array(BALL_CENTER_MM)
+    ball = q + placed.dq_mm
+    truth_model = ReducedModel(truth)
+    nominal, calibrated = NominalModel(nominal_params()), ReducedModel(fit.params)
+    spec_q = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=q, plane="XY")
+    spec_ball = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=q + fit.params.dq_mm, plane="XY")
+    before = centring_analysis(truth_model, nominal, spec_q, placement="fixed", fixed_mm=ball)
+    after = centring_analysis(truth_model, calibrated, spec_ball, placement="fixed", fixed_mm=ball)
+    return {
+        "procedure": "ball located with the nominal controller at q before the run "
+        "(calibration.setup); after calibration the circle is commanded about the "
+        "identified ball q + dq_hat and the ball is not moved",
+        "bar_range_mm": instrument.range_mm,
+        "max_abs_length_deviation_mm": float(
+            np.max(np.abs(instrument.deviation_mm(meas.length_mm)))
+        ),
+        "located_ball_mm": ball.tolist(),
+        "dq_true_mm": placed.dq_mm.tolist(),
+        "fit": {
+            "rms_um": fit.rms_um,
+            "theta_deg": np.degrees(fit.params.theta_rad).tolist(),
+            "dq_mm": fit.params.dq_mm.tolist(),
+            "dq_error_um": ((fit.params.dq_mm - placed.dq_mm) * 1e3).tolist(),
+        },
+        "circle_xy_before": before.to_dict(),
+        "circle_xy_after": after.to_dict(),
+    }
+
+
+def paper_ball_pivot(truth_model, nominal, calibrated) -> dict:
+    """The XY circles read with the ball at the paper's q̄ + δq, left in place (JSON-ready).
+
+    Before: nominal controller about q̄; after: calibrated controller about q̄. This is
+    where the paper's data convention puts the ball; its offset from where the nominal
+    controller lands is centring error a real set-up does not have.
+    """
+    q = np.array(BALL_CENTER_MM)
+    ball = q + np.array(PAPER_DQ_MM)
+    spec = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=q, plane="XY")
+    before = centring_analysis(truth_model, nominal, spec, placement="fixed", fixed_mm=ball)
+    after = centring_analysis(truth_model, calibrated, spec, placement="fixed", fixed_mm=ball)
+    return {"ball_mm": ball.tolist(), "before": before.to_dict(), "after": after.to_dict()}
+
+
+def _explanation(seed: int) -> dict:
+    """The search of :mod:`analysis.explain` and the required offsets (JSON-ready)."""
+    from .explain import explanation_paragraph, explanation_search, required_offsets
+
+    search = explanation_search(seed=seed)
+    offsets = required_offsets(seed=seed)
+    return {
+        "paragraph": explanation_paragraph(search, offsets),
+        "summary": search.summary(),
+        "best": search.best(10),
+        "required_offsets": offsets,
+        "tolerance": search.tolerance,
+    }
 
 
 def _fmt(value: float, digits: int = 4) -> str:
@@ -185,10 +336,17 @@ def _fmt(value: float, digits: int = 4) -> str:
 
 
 def _tables(rep: Reproduction) -> tuple[list[str], list[list[str]], list[str], list[list[str]]]:
-    par_head = ["parameter", "paper (simulated truth)", "identified", "σ", "identified − paper"]
+    par_head = [
+        "parameter",
+        "paper (simulated truth)",
+        "|paper|",
+        "identified",
+        "σ",
+        "identified − paper (|γ| for γ)",
+    ]
     par_rows = [
-        [label, f"{paper:+.3f}", _fmt(value), sd, _fmt(err, 5)]
-        for label, paper, value, sd, err in rep.parameter_rows()
+        [label, f"{paper:+.3f}", "" if mag is None else f"{mag:.3f}", _fmt(value), sd, _fmt(err, 5)]
+        for label, paper, mag, value, sd, err in rep.parameter_rows()
     ]
     b, a = rep.before[1], rep.after[1]
     circ_head = ["XY circle, R = 150 mm", "before", "after", "paper before", "paper after"]
@@ -211,22 +369,137 @@ def _tables(rep: Reproduction) -> tuple[list[str], list[list[str]], list[str], l
     return par_head, par_rows, circ_head, circ_rows
 
 
+def _setup_table(rep: Reproduction) -> tuple[list[str], list[list[str]]]:
+    """Pivot placements: before / after max |radial error| and the centring part [µm]."""
+    head = [
+        "XY circle, pivot",
+        "before [µm]",
+        "after [µm]",
+        "centring before [µm]",
+        "centring after [µm]",
+        "ISO 230-4 centre offset before / after [µm]",
+    ]
+    rows = []
+
+    def row(label: str, before: dict, after: dict) -> list[str]:
+        iso = [before["iso_centre_pivot_offset_um"], after["iso_centre_pivot_offset_um"]]
+        return [
+            label,
+            f"{before['max_abs_radial_error_um']:.2f}",
+            f"{after['max_abs_radial_error_um']:.2f}",
+            f"{before['centring_contribution_max_abs_um']:.2f}",
+            f"{after['centring_contribution_max_abs_um']:.2f}",
+            " / ".join(f"({a:.1f}, {b:.1f})" for a, b in iso),
+        ]
+
+    if rep.centring is not None:
+        label = f"this run: {rep.placement['pivot'] if rep.placement else 'controller'}"
+        rows.append(row(label, rep.centring[0].to_dict(), rep.centring[1].to_dict()))
+    if rep.setup_variant is not None:
+        sv = rep.setup_variant
+        rows.append(row("set-up variant: ball located by the machine", sv["circle_xy_before"],
+                        sv["circle_xy_after"]))  # fmt: skip
+    if rep.paper_ball is not None:
+        rows.append(row("ball at the paper's q̄ + δq", rep.paper_ball["before"],
+                        rep.paper_ball["after"]))  # fmt: skip
+    return head, rows
+
+
+def _explain_tables(rep: Reproduction) -> list[tuple[list[str], list[list[str]]]]:
+    """The --explain search: ranges per scenario and reading, and the nearest rows."""
+    if rep.explanation is None:
+        return []
+    summary = rep.explanation["summary"]
+    head = ["scenario / reading", "before range [µm]", "after range [µm]", "reproducing"]
+    rows = []
+    for key, value in summary.items():
+        if not isinstance(value, dict):
+            continue
+        lo_b, hi_b = value["before_um_range"]
+        lo_a, hi_a = value["after_um_range"]
+        rows.append([key, f"{lo_b:.0f}–{hi_b:.0f}", f"{lo_a:.1f}–{hi_a:.1f}",
+                     str(value["reproducing"])])  # fmt: skip
+    best_head = ["scenario", "reading", "backlash", "servo", "periodic", "before", "after", "miss"]
+    best = [
+        [r["scenario"], r["metric"], f"{r['backlash_um']:g}", f"{r['servo_mismatch_um']:g}",
+         f"{r['periodic_um']:g}", f"{r['before_um']:.0f}", f"{r['after_um']:.1f}",
+         f"{r['worst_relative_miss']:.0%}"]
+        for r in rep.explanation["best"]
+    ]  # fmt: skip
+    return [(head, rows), (best_head, best)]
+
+
+def kinematic_correction_um(rep: Reproduction) -> float:
+    """max over the circle of |Δr_before − Δr_after| of the centred tests [µm].
+
+    By the triangle inequality max|before| − max|after| cannot exceed it for errors
+    that are the same in both tests.
+    """
+    if rep.centring is None:
+        traces = [
+            (b.radial_um, a.radial_um)
+            for b, a in zip(rep.before[0].traces, rep.after[0].traces, strict=True)
+        ]
+    else:
+        cb, ca = rep.centring
+        traces = [
+            (tb.radial_um - kb, ta.radial_um - ka)
+            for tb, kb, ta, ka in zip(
+                cb.test.traces, cb.contribution_um, ca.test.traces, ca.contribution_um, strict=True
+            )
+        ]
+    return float(max(np.max(np.abs(b - a)) for b, a in traces))
+
+
 def _comparison_paragraph(rep: Reproduction) -> str:
-    b = rep.before[1].max_abs_radial_error_um
-    a = rep.after[1].max_abs_radial_error_um
-    return (
+    if rep.centring is None:
+        b, a = rep.before[1].max_abs_radial_error_um, rep.after[1].max_abs_radial_error_um
+    else:
+        b = rep.centring[0].centred_metrics.max_abs_radial_error_um
+        a = rep.centring[1].centred_metrics.max_abs_radial_error_um
+    corr = kinematic_correction_um(rep)
+    text = (
         f"The paper measured a maximum radial error of {PAPER_BEFORE_UM:.0f} µm before and "
-        f"{PAPER_AFTER_UM:.0f} µm after calibration. In this simulation the true machine "
-        f"is the paper's identified kinematics and nothing else, so the error before "
-        f"compensation is the kinematic part alone, {b:.1f} µm (mostly the squareness θz "
-        f"= {PAPER_BETA_DEG[2]:.3f}° of the X and Y axes, which gives a 45° ellipse), and "
-        f"compensation with the identified parameters leaves {a:.2f} µm, set by the ±0.5 µm "
-        f"QC10 noise of the 32-pose campaign. The measured {PAPER_BEFORE_UM:.0f} µm and "
-        f"{PAPER_AFTER_UM:.0f} µm also contain errors the kinematic model does not hold — "
-        f"servo following error, backlash, twist between revolute axes, compliance, thermal "
-        f"drift — which calibration of β′ cannot remove (see `cpm circle-test --backlash-um` "
-        f"and `cpm twist-study`). The simulation is not tuned to the paper's figures."
+        f"{PAPER_AFTER_UM:.0f} µm after calibration, a drop of "
+        f"{PAPER_BEFORE_UM - PAPER_AFTER_UM:.0f} µm. In this simulation the true machine is the "
+        f"paper's identified kinematics and nothing else: with the ball bar centred on the "
+        f"machine the XY circle reads {b:.1f} µm before (mostly the squareness θz = "
+        f"{PAPER_BETA_DEG[2]:.3f}° of the X and Y axes, a 45° ellipse) and {a:.2f} µm after "
+        f"(the ±0.5 µm QC10 noise of the 32-pose campaign). Calibration changes the reading at "
+        f"no point of the circle by more than {corr:.1f} µm, so errors present in both tests "
+        f"(servo mismatch, backlash, periodic screw error, twist, compliance, thermal drift) "
+        f"cannot make max|before| − max|after| exceed {corr:.1f} µm."
     )
+    pb = rep.paper_ball
+    if pb is not None:
+        off_a, off_b = pb["before"]["in_plane_offset_um"]
+        text += (
+            f" Centring is not the same in both tests: with the ball left at the paper's "
+            f"q̄ + δq, the nominal circle about q̄ runs {float(np.hypot(off_a, off_b)):.0f} µm off "
+            f"the ball in the plane and reads {pb['before']['max_abs_radial_error_um']:.0f} µm "
+            f"before, of which {pb['before']['centring_contribution_max_abs_um']:.0f} µm is "
+            f"centring (the ISO 230-4 least-squares circle removes it), and the "
+            f"calibrated circle about q̄ reads {pb['after']['max_abs_radial_error_um']:.0f} µm "
+            f"after: neither pair is 534 / 128 µm."
+        )
+    sv = rep.setup_variant
+    if sv is not None:
+        text += (
+            f" With the ball located by the machine as a real set-up does (all readings within "
+            f"{sv['max_abs_length_deviation_mm']:.3f} mm of the bar's nominal lengths, range "
+            f"±{sv['bar_range_mm']:g} mm), the test reads "
+            f"{sv['circle_xy_before']['max_abs_radial_error_um']:.1f} µm before and "
+            f"{sv['circle_xy_after']['max_abs_radial_error_um']:.2f} µm after (circle about the "
+            f"identified ball, the ball not moved)."
+        )
+    if rep.explanation is not None:
+        text += " " + rep.explanation["paragraph"]
+    else:
+        text += (
+            " `cpm reproduce --explain` adds the search over pivot placement, reading of the "
+            "figure and non-kinematic errors (analysis/explain.py, about a minute)."
+        )
+    return text + " The simulation is not tuned to the paper's figures."
 
 
 def _workspace_sentence(rep: Reproduction) -> str:
@@ -279,8 +552,17 @@ def _markdown(rep: Reproduction) -> str:
             "",
             "![workspace error](workspace_error.png)",
             "",
+            "## Set-up, centring and the paper's 534 → 128 µm",
+            "",
+            table(*_setup_table(rep)),
+            "",
+            "Centring: the largest change of the radial trace caused by the pivot's offset "
+            "from the machine's own centre (first order −e·u); ISO 230-4 centre offset: the "
+            "pivot offset its least-squares circle reports (plane axes, truth frame).",
+            "",
             _comparison_paragraph(rep),
             "",
+            *[line for t in _explain_tables(rep) for line in (table(*t), "")],
             f"Elapsed: {rep.elapsed_s:.1f} s.",
             "",
         ]
@@ -317,7 +599,11 @@ def _html(rep: Reproduction) -> str:
         "alt='after'></p>"
         f"<p>{html.escape(_workspace_sentence(rep))}</p>"
         "<p><img style='width:90%' src='workspace_error.png' alt='workspace error'></p>"
-        f"<p>{html.escape(_comparison_paragraph(rep))}</p></body></html>\n"
+        "<h2>Set-up, centring and the paper's 534 → 128 µm</h2>"
+        + table(*_setup_table(rep))
+        + f"<p>{html.escape(_comparison_paragraph(rep))}</p>"
+        + "".join(table(*t) for t in _explain_tables(rep))
+        + "</body></html>\n"
     )
 
 

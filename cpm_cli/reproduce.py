@@ -14,7 +14,14 @@ def _cmd_reproduce(args) -> int:
     from analysis.reproduce import OUTPUT_FILES, reproduce, write_reproduction
 
     check_output_folder(args.out, OUTPUT_FILES, force=args.force)
-    rep = reproduce(seed=args.seed, verify_samples=args.verify_samples)
+    rep = reproduce(
+        seed=args.seed,
+        verify_samples=args.verify_samples,
+        pivot=args.pivot,
+        pivot_offset_um=[0.0, 0.0, 0.0] if args.pivot_offset_um is None else args.pivot_offset_um,
+        pivot_at_mm=args.pivot_at_mm,
+        explain=args.explain,
+    )
     paths = write_reproduction(rep, args.out, force=args.force)
     before, after = rep.before[1], rep.after[1]
     v = rep.verification
@@ -26,16 +33,59 @@ def _cmd_reproduce(args) -> int:
         f"ball-bar calibration: {rep.fit.n_poses} poses, IPOPT {rep.fit.status} in "
         f"{rep.fit.iterations} iterations, residual RMS {rep.fit.rms_um:.3f} um"
     )
-    print(f"{'parameter':<12}{'paper':>10}{'identified':>12}  sigma")
-    for label, paper, value, sd, _ in rep.parameter_rows():
-        print(f"{label:<12}{paper:>+10.3f}{value:>+12.4f}  {sd}")
+    print(f"{'parameter':<12}{'paper':>10}{'|paper|':>9}{'identified':>12}  sigma")
+    for label, paper, magnitude, value, sd, _ in rep.parameter_rows():
+        mag = "" if magnitude is None else f"{magnitude:.3f}"
+        print(f"{label:<12}{paper:>+10.3f}{mag:>9}{value:>+12.4f}  {sd}")
     print(
         f"XY circle R=150 mm, max |radial error|: before {before.max_abs_radial_error_um:.1f} um, "
         f"after {after.max_abs_radial_error_um:.2f} um (paper: 534 -> 128 um, which includes "
         f"non-kinematic errors)"
     )
+    for line in _setup_lines(rep):
+        print(line)
     print(f"wrote {len(paths)} files to {args.out} in {rep.elapsed_s:.1f} s")
     return 0 if v.passed else 1
+
+
+def _setup_lines(rep) -> list[str]:
+    """The centring diagnostics, the set-up variant and, with --explain, the search."""
+    lines = []
+    for name, c in zip(("before", "after"), rep.centring, strict=True):
+        d = c.to_dict()
+        a, b = d["iso_centre_pivot_offset_um"]
+        lines.append(
+            f"centring {name} (pivot {args_pivot(rep)}): contribution max "
+            f"{d['centring_contribution_max_abs_um']:.1f} um, ISO 230-4 centre offset "
+            f"({a:.1f}, {b:.1f}) um, centred {d['max_abs_radial_error_centred_um']:.2f} um"
+        )
+    sv = rep.setup_variant
+    lines.append(
+        f"set-up variant (ball located with the nominal controller): readings within "
+        f"{sv['max_abs_length_deviation_mm']:.3f} mm of nominal, fit RMS {sv['fit']['rms_um']:.3f} "
+        f"um, XY circle before {sv['circle_xy_before']['max_abs_radial_error_um']:.1f} um, after "
+        f"{sv['circle_xy_after']['max_abs_radial_error_um']:.2f} um"
+    )
+    pb = rep.paper_ball
+    lines.append(
+        f"ball left at the paper's q+dq: before {pb['before']['max_abs_radial_error_um']:.0f} um, "
+        f"after {pb['after']['max_abs_radial_error_um']:.0f} um"
+    )
+    if rep.explanation is not None:
+        s = rep.explanation["summary"]
+        o = rep.explanation["required_offsets"]
+        lines.append(
+            f"explanation search: {s['reproducing']} of {s['combinations']} combinations "
+            f"reproduce 534 and 128 um within {rep.explanation['tolerance']:.0%}; a centred "
+            f"test needs a pivot offset of {o['offset_for_534_before_um']:.0f} um before and "
+            f"{o['offset_for_128_after_um']:.0f} um after"
+        )
+    return lines
+
+
+def args_pivot(rep) -> str:
+    """The placement of the run's pivots, as given."""
+    return rep.placement["pivot"] if rep.placement else "controller"
 
 
 def _add_reproduce(p) -> None:
@@ -48,7 +98,21 @@ def _add_reproduce(p) -> None:
         help="poses of the full-chain verification",
     )
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    _add_setup_options(p)
     p.set_defaults(func=_cmd_reproduce)
+
+
+def _add_setup_options(p) -> None:
+    """Pivot placement of the circular tests and the 534 -> 128 um search."""
+    from .circle import add_pivot_options
+
+    add_pivot_options(p)
+    p.add_argument(
+        "--explain",
+        action="store_true",
+        help="also search the set-up, centring and non-kinematic combinations for the paper's "
+        "534 -> 128 um (about a minute; results in report.md and summary.json)",
+    )
 
 
 COMMANDS = (
