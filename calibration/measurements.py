@@ -5,7 +5,8 @@ actuator readings d_i (measured from d̄0_i, eq. 1) and the measured bar length.
 Position CSV, header ``d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm``: the readings and the
 measured platform point in the base frame (the frame the fit takes as its base).
 
-Reading validates everything before any computation and raises one-line
+Comment lines starting with ``#`` before the header (the writers' ``# frame: …``) are
+skipped. Reading validates everything before any computation and raises one-line
 :class:`~cpm_model.errors.InputError` messages naming the file, the line and what
 was expected. Writing is atomic and refuses to overwrite without ``force``.
 """
@@ -152,9 +153,9 @@ def _csv_cells(path: Path, first_line: int, lines: list[str]) -> list[tuple[int,
     return out
 
 
-def _check_header(path: Path, line: str, expected: tuple[str, ...]) -> None:
-    _check_delimiter(path, 1, line)
-    rows = _csv_cells(path, 1, [line])
+def _check_header(path: Path, line: str, expected: tuple[str, ...], lineno: int = 1) -> None:
+    _check_delimiter(path, lineno, line)
+    rows = _csv_cells(path, lineno, [line])
     cells = [_cell(c) for c in (rows[0][1] if rows and rows[0][1] else [""])]
     if tuple(cells) == expected:
         return
@@ -162,16 +163,18 @@ def _check_header(path: Path, line: str, expected: tuple[str, ...]) -> None:
     other = POSITION_HEADER if expected == BALLBAR_HEADER else BALLBAR_HEADER
     if tuple(cells) == other:
         kind = "position" if other == POSITION_HEADER else "ball-bar"
-        raise InputError(f"{path}: line 1: this is a {kind} file; expected the header {want}")
+        raise InputError(
+            f"{path}: line {lineno}: this is a {kind} file; expected the header {want}"
+        )
     try:
         float(cells[0])
     except ValueError:
         pass
     else:
-        raise InputError(f"{path}: line 1: no header row; expected the header {want}")
+        raise InputError(f"{path}: line {lineno}: no header row; expected the header {want}")
     if len(cells) != len(expected):
         raise InputError(
-            f"{path}: line 1: header has {len(cells)} columns {cells}; "
+            f"{path}: line {lineno}: header has {len(cells)} columns {cells}; "
             f"expected {len(expected)} columns {want}"
         )
     wrong = [
@@ -179,7 +182,9 @@ def _check_header(path: Path, line: str, expected: tuple[str, ...]) -> None:
         for k, (c, e) in enumerate(zip(cells, expected, strict=True))
         if c != e
     ]
-    raise InputError(f"{path}: line 1: bad header ({'; '.join(wrong)}); expected columns {want}")
+    raise InputError(
+        f"{path}: line {lineno}: bad header ({'; '.join(wrong)}); expected columns {want}"
+    )
 
 
 def _parse_rows(
@@ -188,17 +193,21 @@ def _parse_rows(
     """The data rows [n x columns] and the line number of each (blank lines skipped);
     None for the line numbers of a plain file (``_row_lines`` gives them on demand)."""
     lines = text.splitlines()
+    skip = _comment_lines(lines)
+    lines = lines[skip:]
     if not lines or all(not ln.strip() for ln in lines):
-        raise InputError(f"{path}: line 1: empty file; expected the header {','.join(header)}")
-    _check_header(path, lines[0], header)
+        raise InputError(
+            f"{path}: line {skip + 1}: empty file; expected the header {','.join(header)}"
+        )
+    _check_header(path, lines[0], header, skip + 1)
     plain = _plain_rows(lines, len(header))
     if plain is not None:
         return plain, None
     rows, row_lines = [], []
-    for lineno, cells in _csv_cells(path, 2, lines[1:]):
+    for lineno, cells in _csv_cells(path, skip + 2, lines[1:]):
         if len(cells) <= 1 and not "".join(cells).strip():
             continue
-        _check_delimiter(path, lineno, lines[lineno - 1])
+        _check_delimiter(path, lineno, lines[lineno - 1 - skip])
         if len(cells) != len(header):
             raise InputError(
                 f"{path}: line {lineno}: {len(cells)} values, expected {len(header)} "
@@ -250,9 +259,19 @@ def _plain_rows(lines: list[str], n_columns: int) -> np.ndarray | None:
     return data if np.all(np.isfinite(data)) else None
 
 
+def _comment_lines(lines: list[str]) -> int:
+    """How many lines before the header are comments (``#`` first, e.g. ``# frame: base``)."""
+    count = 0
+    while count < len(lines) and lines[count].lstrip().startswith("#"):
+        count += 1
+    return count
+
+
 def _row_lines(text: str) -> list[int]:
-    """Physical line numbers of the data rows (blank lines skipped)."""
-    return [k for k, ln in enumerate(text.splitlines(), start=1) if k > 1 and ln.strip()]
+    """Physical line numbers of the data rows (leading comments, header, blank lines skipped)."""
+    lines = text.splitlines()
+    first = _comment_lines(lines) + 1
+    return [k for k, ln in enumerate(lines, start=1) if k > first and ln.strip()]
 
 
 def _outside_strokes(d_mm: np.ndarray) -> np.ndarray | None:
@@ -348,7 +367,16 @@ def write_ballbar_csv(meas: BallbarMeasurements, path, force: bool = False) -> P
     return atomic_write_text(path, ballbar_csv_text(meas), force=force)
 
 
-def write_position_csv(meas: PositionMeasurements, path, force: bool = False) -> Path:
-    """Write a position campaign atomically (exact float round trip); refuses to overwrite."""
+def write_position_csv(
+    meas: PositionMeasurements, path, force: bool = False, frame: str | None = None
+) -> Path:
+    """Write a position campaign atomically (exact float round trip); refuses to overwrite.
+
+    frame: the frame of x_mm, y_mm, z_mm (e.g. "base" or "reduced"), written as a first
+    comment line ``# frame: …`` (the readers skip comment lines before the header).
+    """
     data = np.column_stack([meas.d_mm, meas.p_mm])
-    return atomic_write_text(path, _csv_text(POSITION_HEADER, data), force=force)
+    text = _csv_text(POSITION_HEADER, data)
+    if frame is not None:
+        text = f"# frame: {frame} (x_mm,y_mm,z_mm)\n" + text
+    return atomic_write_text(path, text, force=force)

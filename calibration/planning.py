@@ -399,8 +399,9 @@ def plan_ballbar(spec: PlanSpec | None = None, truth: ReducedParams | None = Non
 
 
 def plan_csv_text(plan: BallbarPlan) -> str:
-    """POSES.csv: ``d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm`` (commands, nominal base-frame points)."""
-    rows = ["d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm"]
+    """POSES.csv: ``d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm`` (commands, nominal base-frame points)
+    after a first comment line ``# frame: base`` (the position readers skip it)."""
+    rows = ["# frame: base (x_mm,y_mm,z_mm: nominal points)", "d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm"]
     for d, p in zip(plan.poses.d_mm, plan.poses.p_mm, strict=True):
         rows.append(",".join(repr(round(float(v), 6)) for v in (*d, *p)))
     return "\n".join(rows) + "\n"

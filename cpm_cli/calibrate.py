@@ -196,7 +196,9 @@ def _cmd_simulate_position(args) -> int:
     meas = simulate_position(
         truth, n=args.n, noise_um=args.noise_um, noise=args.noise_dist, seed=args.seed
     )
-    path = write_position_csv(meas, args.out, force=args.force)
+    from .model import frame_of
+
+    path = write_position_csv(meas, args.out, force=args.force, frame=frame_of(truth))
     print(
         f"wrote {path}: {meas.n_poses} positions uniform in the stroke box; truth "
         f"{_truth_label(args)}; noise {args.noise_dist} {args.noise_um:g} um; seed {args.seed}"

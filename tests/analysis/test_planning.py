@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from analysis.circle_metrics import xy_circle_error_um
+from calibration.measurements import read_position_csv
 from calibration.optimal_design import (
     d_optimal_bound,
     design_stats,
@@ -156,7 +157,9 @@ def test_cli_end_to_end(tmp_path, capsys):
     assert main([*argv, "--compare-monte-carlo", "40", "--figures"]) == 0
     assert "vs paper-style" in capsys.readouterr().out
     lines = out.read_text().splitlines()
-    assert lines[0] == "d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm" and len(lines) == 33
+    assert lines[0].startswith("# frame: base")  # nominal base-frame points
+    assert lines[1] == "d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm" and len(lines) == 34
+    assert read_position_csv(out).n_poses == 32  # the position reader skips the comment
     report = json.loads((tmp_path / "poses.json").read_text())
     assert len(report["parameters"]) == 9 and report["improvement"]["D"] >= 1.0
     assert report["monte_carlo"]["n_runs"] == 40
