@@ -241,6 +241,9 @@ def reproduce(
         position_error_map(truth_model, ctrl, _MAP_SPACING_MM, align="rigid", label=label)
         for ctrl, label in ((nominal, "before: |p_act - p_cmd|"), (calibrated, "after"))
     ) + (fit_sigma_map(fit, _MAP_SPACING_MM, label="after: predicted σ of p − p_centre"),)
+    variant = setup_variant(truth, seed)
+    paper_ball = paper_ball_pivot(truth_model, nominal, calibrated)
+    explanation = _explanation(seed) if explain else None
     return Reproduction(
         verification=verification,
         measurements=meas,
@@ -253,9 +256,9 @@ def reproduce(
         elapsed_s=time.perf_counter() - start,
         centring=centring,
         placement=placement,
-        setup_variant=setup_variant(truth, seed),
-        paper_ball=paper_ball_pivot(truth_model, nominal, calibrated),
-        explanation=_explanation(seed) if explain else None,
+        setup_variant=variant,
+        paper_ball=paper_ball,
+        explanation=explanation,
     )
 
 
