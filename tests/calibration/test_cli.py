@@ -7,8 +7,9 @@ import json
 import numpy as np
 import pytest
 
+from calibration.setup import setup_truth
 from cpm_cli.main import main
-from cpm_model.machine import D0_MM, PAPER_BETA_DEG, PAPER_DQ_MM
+from cpm_model.machine import D0_MM, PAPER_BETA_DEG, PAPER_DQ_MM, default_truth
 from cpm_model.param_files import load_params, save_params
 from cpm_model.params import PlaneParams, ReducedParams
 from tests.calibration.test_measurements import BALLBAR_CASES, POSITION_CASES
@@ -34,7 +35,10 @@ def test_ballbar_simulate_then_calibrate(tmp_path, capsys):
     assert isinstance(params, ReducedParams)
     theta_true = np.radians(np.array(PAPER_BETA_DEG)[[4, 5, 2]])
     assert np.all(np.abs(np.degrees(params.theta_rad - theta_true)) < 0.002)
-    assert np.all(np.abs(params.dq_mm - PAPER_DQ_MM) < 5e-3)
+    # the default campaign locates the ball with the nominal controller (--pivot setup)
+    located = setup_truth(default_truth()).dq_mm
+    assert np.all(np.abs(params.dq_mm - located) < 5e-3)
+    assert np.all(np.abs(params.dq_mm - PAPER_DQ_MM) > 1e-2)  # not the paper's ball
     report = json.loads(fit.read_text())["report"]
     assert report["method"] == "ballbar" and report["residuals"]["rms_um"] < 0.5
 
@@ -150,6 +154,9 @@ def test_data_that_do_not_fit_exit_3_and_write_nothing(tmp_path, capsys):
     rows = [",".join([*r.split(",")[:3], str(2 * float(r.split(",")[3]))]) for r in lines[1:]]
     meas.write_text("\n".join([lines[0], *rows]) + "\n")
     capsys.readouterr()
-    assert main(["calibrate", "ballbar", str(meas), "--out", str(out)]) == 3
+    assert main(["calibrate", "ballbar", str(meas), "--out", str(out)]) == 2  # bar's range
+    _one_line_error(capsys, "row 1", "outside the bar's range")
+    wide = ["--widen-range-mm", "200"]  # past the range check: the fit itself fails
+    assert main(["calibrate", "ballbar", str(meas), "--out", str(out), *wide]) == 3
     _one_line_error(capsys, "not converged", "sanity bound")
     assert not out.exists()
