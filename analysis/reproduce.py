@@ -164,7 +164,7 @@ class Reproduction:
 
     def _setup_summary(self) -> dict:
         """The centring diagnostics, the set-up variant, the paper's ball and the search."""
-        out: dict = {}
+        out: dict = {"kinematic_correction_max_um": kinematic_correction_um(self)}
         if self.centring is not None:
             out["centring"] = {
                 "placement": self.placement,
