@@ -408,6 +408,27 @@ def _setup_table(rep: Reproduction) -> tuple[list[str], list[list[str]]]:
     return head, rows
 
 
+def _explain_markdown(rep: Reproduction, table) -> list[str]:
+    """The --explain search as markdown lines (nothing without it)."""
+    if rep.explanation is None:
+        return []
+    (head, rows), (best_head, best) = _explain_tables(rep)
+    return [
+        "### Search",
+        "",
+        rep.explanation["paragraph"],
+        "",
+        "Ranges over the non-kinematic grid, per pivot scenario and reading of the figure:",
+        "",
+        table(head, rows),
+        "",
+        "The ten combinations nearest to the paper (miss: the larger relative miss of the two):",
+        "",
+        table(best_head, best),
+        "",
+    ]
+
+
 def _explain_tables(rep: Reproduction) -> list[tuple[list[str], list[list[str]]]]:
     """The --explain search: ranges per scenario and reading, and the nearest rows."""
     if rep.explanation is None:
@@ -496,7 +517,7 @@ def _comparison_paragraph(rep: Reproduction) -> str:
             f"identified ball, the ball not moved)."
         )
     if rep.explanation is not None:
-        text += " " + rep.explanation["paragraph"]
+        text += " The search below (analysis/explain.py) covers the combinations."
     else:
         text += (
             " `cpm reproduce --explain` adds the search over pivot placement, reading of the "
@@ -565,7 +586,7 @@ def _markdown(rep: Reproduction) -> str:
             "",
             _comparison_paragraph(rep),
             "",
-            *[line for t in _explain_tables(rep) for line in (table(*t), "")],
+            *_explain_markdown(rep, table),
             f"Elapsed: {rep.elapsed_s:.1f} s.",
             "",
         ]
@@ -605,6 +626,11 @@ def _html(rep: Reproduction) -> str:
         "<h2>Set-up, centring and the paper's 534 → 128 µm</h2>"
         + table(*_setup_table(rep))
         + f"<p>{html.escape(_comparison_paragraph(rep))}</p>"
+        + (
+            ""
+            if rep.explanation is None
+            else f"<h3>Search</h3><p>{html.escape(rep.explanation['paragraph'])}</p>"
+        )
         + "".join(table(*t) for t in _explain_tables(rep))
         + "</body></html>\n"
     )
