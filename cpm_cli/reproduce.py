@@ -55,7 +55,7 @@ def _setup_lines(rep) -> list[str]:
         d = c.to_dict()
         a, b = d["iso_centre_pivot_offset_um"]
         lines.append(
-            f"centring {name} (pivot {args_pivot(rep)}): contribution max "
+            f"centring {name} (pivot {_pivot_of(rep)}): contribution max "
             f"{d['centring_contribution_max_abs_um']:.1f} um, ISO 230-4 centre offset "
             f"({a:.1f}, {b:.1f}) um, centred {d['max_abs_radial_error_centred_um']:.2f} um"
         )
@@ -83,7 +83,7 @@ def _setup_lines(rep) -> list[str]:
     return lines
 
 
-def args_pivot(rep) -> str:
+def _pivot_of(rep) -> str:
     """The placement of the run's pivots, as given."""
     return rep.placement["pivot"] if rep.placement else "controller"
 
