@@ -392,7 +392,7 @@ def _setup_table(rep: Reproduction) -> tuple[list[str], list[list[str]]]:
             f"{after['max_abs_radial_error_um']:.2f}",
             f"{before['centring_contribution_max_abs_um']:.2f}",
             f"{after['centring_contribution_max_abs_um']:.2f}",
-            " / ".join(f"({a:.1f}, {b:.1f})" for a, b in iso),
+            " / ".join(f"({round(a, 1) + 0.0:.1f}, {round(b, 1) + 0.0:.1f})" for a, b in iso),
         ]
 
     if rep.centring is not None:

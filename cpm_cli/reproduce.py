@@ -53,7 +53,7 @@ def _setup_lines(rep) -> list[str]:
     lines = []
     for name, c in zip(("before", "after"), rep.centring, strict=True):
         d = c.to_dict()
-        a, b = d["iso_centre_pivot_offset_um"]
+        a, b = (round(v, 1) + 0.0 for v in d["iso_centre_pivot_offset_um"])  # no "-0.0"
         lines.append(
             f"centring {name} (pivot {_pivot_of(rep)}): contribution max "
             f"{d['centring_contribution_max_abs_um']:.1f} um, ISO 230-4 centre offset "
