@@ -65,7 +65,7 @@ from calibration.setup import setup_truth
 from calibration.simulate import ballbar_pattern
 from cpm_model.checks import bounded_float, frozen_vector, integer, read_only
 from cpm_model.errors import InputError
-from cpm_model.fit_layout import FIT_LAYOUT
+from cpm_model.fit_layout import FIT_LAYOUT, FitLayout
 from cpm_model.machine import (
     BALL_CENTER_MM,
     BALL_RADII_MM,
@@ -325,7 +325,12 @@ def budget_lengths_mm(
 
 
 # --------------------------------------------------------------------------- Monte Carlo
-_UNITS = {"s": ("ppm", 1e6), "theta": ("deg", math.degrees(1.0)), "dq": ("um", 1e3)}
+_UNITS = {
+    "s": ("ppm", 1e6),
+    "e": ("ppm", 1e6),
+    "theta": ("deg", math.degrees(1.0)),
+    "dq": ("um", 1e3),
+}
 
 
 def _unit(name: str) -> tuple[str, float]:
@@ -450,10 +455,11 @@ def budget_monte_carlo(
     center_mm=BALL_CENTER_MM,
     radii_mm=BALL_RADII_MM,
     n: int = BALLBAR_POSES,
-    bounded: bool = True,
+    bounded: bool | None = None,
     circle_points: int = 360,
     d_mm=None,
     locate_pivot: bool = True,
+    layout: FitLayout = FIT_LAYOUT,
 ) -> BudgetMonteCarlo:
     """Simulate n_runs campaigns under the budget and calibrate each (module docstring).
 
@@ -464,7 +470,9 @@ def budget_monte_carlo(
     in file order); the machine starts at controller.inverse(q̄). Each run draws the periodic phases
     (uniform), the bow signs (±1) and the instrument noise from ``default_rng(seed)``;
     the fits are the batch Gauss–Newton of :func:`calibration.batch.fit_ballbar_batch`
-    from the nominal machine. circle_points = 0 skips the circle tests.
+    from the nominal machine, in ``layout`` (FIT_LAYOUT: the paper's γ model;
+    SCALE_LAYOUT: per-axis scale), bounded as the layout is unless ``bounded`` says
+    otherwise. circle_points = 0 skips the circle tests.
     """
     budget = default_error_budget() if budget is None else budget
     if not isinstance(budget, ErrorBudget):
@@ -477,11 +485,11 @@ def budget_monte_carlo(
     for k in range(n_runs):
         draw, noise = _draw_run(rng, budget, m)
         lengths[k] = budget_lengths_mm(truth, budget, d, center_mm, start, draw) + noise
-    fits = fit_ballbar_batch(d, lengths, center_mm, truth.d0_mm, bounded=bounded)
+    fits = fit_ballbar_batch(d, lengths, center_mm, truth.d0_mm, bounded=bounded, layout=layout)
     ok = np.asarray(fits.converged)
     x = np.array(fits.x)[ok]
-    x_true = FIT_LAYOUT.from_params(truth, False)
-    problem = build_ballbar_problem(m, False)
+    x_true = layout.from_params(truth, False)
+    problem = build_ballbar_problem(m, False, layout)
     _, jac = problem.jacobian(x_true, d.T, np.zeros(m), np.asarray(center_mm), truth.d0_mm)
     unit_sigma = _sigma_unit(np.array(jac), problem.names)
     p = x_true.size
@@ -492,7 +500,7 @@ def budget_monte_carlo(
         truth_model = ReducedModel(truth)
         spec = CircleSpec(points=integer(circle_points, "circle_points", minimum=16))
         for k in range(x.shape[0]):
-            ctrl = ReducedModel(FIT_LAYOUT.to_params(x[k], truth.d0_mm))
+            ctrl = ReducedModel(layout.to_params(x[k], truth.d0_mm))
             test = run_circle_test(truth_model, ctrl, spec)
             circle[k] = max(np.max(np.abs(t.radial_um)) for t in test.traces)
     return BudgetMonteCarlo(

@@ -339,6 +339,7 @@ def _monte_carlo_extras(args, fit, mc, report: dict) -> list[str]:
         center_mm=args.center,
         d_mm=fit.measurements.d_mm,
         locate_pivot=False,
+        layout=fit.layout,
     )
     rows, summary = bmc.rows(), bmc.summary()
     report["error_budget_monte_carlo"] = {
