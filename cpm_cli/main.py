@@ -40,6 +40,7 @@ _COMMAND_MODULES = (
     "cpm_cli.calibrate",
     "cpm_cli.plan",
     "cpm_cli.twist",
+    "cpm_cli.machine",
 )
 
 

@@ -30,6 +30,7 @@ Schema (keys, units; defaults in brackets, keys without a default are required):
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -60,6 +61,7 @@ __all__ = [
     "default_machine_toml",
     "load_machine",
     "machine_from_dict",
+    "machine_record",
     "parse_machine",
 ]
 
@@ -572,6 +574,24 @@ def default_machine() -> MachineSpec:
         ),
         source="<built-in default>",
     )
+
+
+@functools.lru_cache(maxsize=1)
+def _default_fingerprint() -> str:
+    return default_machine().fingerprint()
+
+
+def machine_record(machine: MachineSpec | None) -> dict | None:
+    """The record a file written for `machine` carries (`MachineSpec.record()`), or
+    None for None and for the embedded default kinematics: files of the default
+    machine stay exactly as they were before machine files existed."""
+    if machine is None:
+        return None
+    if not isinstance(machine, MachineSpec):
+        raise InputError(f"machine: expected a MachineSpec or None, got {type(machine).__name__}")
+    if machine.fingerprint() == _default_fingerprint():
+        return None
+    return machine.record()
 
 
 def default_machine_toml() -> str:
