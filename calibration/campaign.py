@@ -56,8 +56,9 @@ def _too_few_distinct(path: str, n: int, distinct: int, dup, need: int, what: st
     )
 
 
-def check_ballbar_campaign(meas, path: str, center_mm, fit_length_offset: bool) -> None:
-    """Enough distinct poses, and a full-rank Jacobian at the nominal machine (eq. 16).
+def check_ballbar_campaign(meas, path: str, center_mm, fit_length_offset: bool, d0_mm=None) -> None:
+    """Enough distinct poses, and a full-rank Jacobian at the nominal machine (eq. 16)
+    of nominal offsets d0_mm (default: the embedded machine's `D0_MM`).
 
     Raises InputError naming the file and the parameters the poses cannot identify.
     """
@@ -71,7 +72,11 @@ def check_ballbar_campaign(meas, path: str, center_mm, fit_length_offset: bool) 
     _too_few_distinct(path, meas.n_poses, distinct, dup, n_params + 1, "the ball-bar calibration")
     problem = build_ballbar_problem(meas.n_poses, bool(fit_length_offset))
     _, jac = problem.jacobian(
-        np.zeros(n_params), meas.d_mm.T, meas.length_mm, np.asarray(center_mm), np.array(D0_MM)
+        np.zeros(n_params),
+        meas.d_mm.T,
+        meas.length_mm,
+        np.asarray(center_mm),
+        np.array(D0_MM if d0_mm is None else d0_mm, dtype=float),
     )
     names = [_BALLBAR_LABELS[name] for name in problem.names]
     _check_rank(np.array(jac, dtype=float), names, path, "ball-bar")

@@ -5,6 +5,13 @@ actuator readings d_i (measured from d̄0_i, eq. 1) and the measured bar length.
 Position CSV, header ``d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm``: the readings and the
 measured platform point in the base frame (the frame the fit takes as its base).
 
+A campaign made on a machine other than the embedded default starts with one
+comment line recording it, ``# machine: {"name": "...", "fingerprint": "..."}``
+(`MachineSpec.record`), before the header; files of the default machine have no
+such line, exactly as before. Reading takes the machine the campaign is for (the
+embedded default when None): a recorded machine must match it, and every reading
+must lie in its strokes.
+
 Reading validates everything before any computation and raises one-line
 :class:`~cpm_model.errors.InputError` messages naming the file, the line and what
 was expected. Writing is atomic and refuses to overwrite without ``force``.
@@ -13,6 +20,7 @@ was expected. Writing is atomic and refuses to overwrite without ``force``.
 from __future__ import annotations
 
 import csv
+import json
 import math
 import re
 from dataclasses import dataclass
@@ -23,11 +31,11 @@ import numpy as np
 from cpm_model.checks import check_fields, frozen_rows, read_only
 from cpm_model.errors import InputError
 from cpm_model.files import MAX_INPUT_BYTES, atomic_write_text, read_input_text, shorten
-from cpm_model.machine import STROKES_MM
 
 __all__ = [
     "BALLBAR_HEADER",
     "BallbarMeasurements",
+    "MACHINE_PREFIX",
     "MAX_LENGTH_MM",
     "MIN_LENGTH_MM",
     "POSITION_HEADER",
@@ -53,7 +61,10 @@ MAX_LENGTH_MM = 10000.0
 """Longest plausible ball-bar length [mm]; longer values look like micrometres."""
 
 STROKE_TOLERANCE_MM = 1e-3
-"""Readings may lie this far outside the strokes [0, STROKES_MM] (rounding) [mm]."""
+"""Readings may lie this far outside the machine's strokes [0, Δd] (rounding) [mm]."""
+
+MACHINE_PREFIX = "# machine: "
+"""Start of the optional first line recording the campaign's machine (a JSON object)."""
 
 
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
@@ -152,9 +163,9 @@ def _csv_cells(path: Path, first_line: int, lines: list[str]) -> list[tuple[int,
     return out
 
 
-def _check_header(path: Path, line: str, expected: tuple[str, ...]) -> None:
-    _check_delimiter(path, 1, line)
-    rows = _csv_cells(path, 1, [line])
+def _check_header(path: Path, line: str, expected: tuple[str, ...], at: int = 1) -> None:
+    _check_delimiter(path, at, line)
+    rows = _csv_cells(path, at, [line])
     cells = [_cell(c) for c in (rows[0][1] if rows and rows[0][1] else [""])]
     if tuple(cells) == expected:
         return
@@ -162,16 +173,16 @@ def _check_header(path: Path, line: str, expected: tuple[str, ...]) -> None:
     other = POSITION_HEADER if expected == BALLBAR_HEADER else BALLBAR_HEADER
     if tuple(cells) == other:
         kind = "position" if other == POSITION_HEADER else "ball-bar"
-        raise InputError(f"{path}: line 1: this is a {kind} file; expected the header {want}")
+        raise InputError(f"{path}: line {at}: this is a {kind} file; expected the header {want}")
     try:
         float(cells[0])
     except ValueError:
         pass
     else:
-        raise InputError(f"{path}: line 1: no header row; expected the header {want}")
+        raise InputError(f"{path}: line {at}: no header row; expected the header {want}")
     if len(cells) != len(expected):
         raise InputError(
-            f"{path}: line 1: header has {len(cells)} columns {cells}; "
+            f"{path}: line {at}: header has {len(cells)} columns {cells}; "
             f"expected {len(expected)} columns {want}"
         )
     wrong = [
@@ -179,7 +190,7 @@ def _check_header(path: Path, line: str, expected: tuple[str, ...]) -> None:
         for k, (c, e) in enumerate(zip(cells, expected, strict=True))
         if c != e
     ]
-    raise InputError(f"{path}: line 1: bad header ({'; '.join(wrong)}); expected columns {want}")
+    raise InputError(f"{path}: line {at}: bad header ({'; '.join(wrong)}); expected columns {want}")
 
 
 def _parse_rows(
@@ -188,14 +199,17 @@ def _parse_rows(
     """The data rows [n x columns] and the line number of each (blank lines skipped);
     None for the line numbers of a plain file (``_row_lines`` gives them on demand)."""
     lines = text.splitlines()
-    if not lines or all(not ln.strip() for ln in lines):
-        raise InputError(f"{path}: line 1: empty file; expected the header {','.join(header)}")
-    _check_header(path, lines[0], header)
-    plain = _plain_rows(lines, len(header))
+    skip = _record_lines(lines)
+    if not lines[skip:] or all(not ln.strip() for ln in lines[skip:]):
+        raise InputError(
+            f"{path}: line {skip + 1}: empty file; expected the header {','.join(header)}"
+        )
+    _check_header(path, lines[skip], header, at=skip + 1)
+    plain = _plain_rows(lines[skip:], len(header))
     if plain is not None:
         return plain, None
     rows, row_lines = [], []
-    for lineno, cells in _csv_cells(path, 2, lines[1:]):
+    for lineno, cells in _csv_cells(path, skip + 2, lines[skip + 1 :]):
         if len(cells) <= 1 and not "".join(cells).strip():
             continue
         _check_delimiter(path, lineno, lines[lineno - 1])
@@ -223,7 +237,9 @@ def _parse_rows(
         rows.append(row)
         row_lines.append(lineno)
     if not rows:
-        raise InputError(f"{path}: line 2: no data rows after the header; expected one row a pose")
+        raise InputError(
+            f"{path}: line {skip + 2}: no data rows after the header; expected one row a pose"
+        )
     return np.array(rows, dtype=float), row_lines
 
 
@@ -252,19 +268,51 @@ def _plain_rows(lines: list[str], n_columns: int) -> np.ndarray | None:
 
 def _row_lines(text: str) -> list[int]:
     """Physical line numbers of the data rows (blank lines skipped)."""
-    return [k for k, ln in enumerate(text.splitlines(), start=1) if k > 1 and ln.strip()]
+    lines = text.splitlines()
+    first = _record_lines(lines) + 1  # the header line
+    return [k for k, ln in enumerate(lines, start=1) if k > first and ln.strip()]
 
 
-def _outside_strokes(d_mm: np.ndarray) -> np.ndarray | None:
+def _record_lines(lines: list[str]) -> int:
+    """1 when the file starts with a machine record line, else 0."""
+    return 1 if lines and lines[0].startswith(MACHINE_PREFIX) else 0
+
+
+def _check_machine_record(path: Path, text: str, machine) -> None:
+    """InputError unless the campaign's recorded machine (if any) is `machine`."""
+    first = text.split("\n", 1)[0].rstrip("\r")
+    if not first.startswith(MACHINE_PREFIX):
+        return
+    try:
+        record = json.loads(first[len(MACHINE_PREFIX) :])
+    except json.JSONDecodeError as exc:
+        raise InputError(
+            f"{path}: line 1: machine record is not valid JSON ({exc.msg}); expected "
+            f'{MACHINE_PREFIX}{{"name": ..., "fingerprint": ...}}'
+        ) from None
+    machine.check_record(record, f"{path}: line 1")
+
+
+def _machine(machine):
+    from cpm_model.machine_file import MachineSpec, default_machine
+
+    if machine is None:
+        return default_machine()
+    if not isinstance(machine, MachineSpec):
+        raise InputError(f"machine: expected a MachineSpec or None, got {type(machine).__name__}")
+    return machine
+
+
+def _outside_strokes(d_mm: np.ndarray, strokes_mm) -> np.ndarray | None:
     """[n x 3] readings outside the strokes (with the tolerance), or None if none is."""
-    strokes = np.array(STROKES_MM)
+    strokes = np.array(strokes_mm)
     bad = (d_mm < -STROKE_TOLERANCE_MM) | (d_mm > strokes + STROKE_TOLERANCE_MM)
     return bad if np.any(bad) else None
 
 
-def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int]) -> None:
-    strokes = np.array(STROKES_MM)
-    bad = _outside_strokes(d_mm)
+def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int], strokes_mm) -> None:
+    strokes = np.array(strokes_mm)
+    bad = _outside_strokes(d_mm, strokes)
     if bad is not None:
         j, i = np.argwhere(bad)[0]
         raise InputError(
@@ -273,14 +321,17 @@ def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int]) -> None:
         )
 
 
-def read_ballbar_csv(path) -> BallbarMeasurements:
-    """Read and validate a ball-bar measurement CSV (header ``d1_mm,d2_mm,d3_mm,length_mm``)."""
+def read_ballbar_csv(path, machine=None) -> BallbarMeasurements:
+    """Read and validate a ball-bar measurement CSV (header ``d1_mm,d2_mm,d3_mm,length_mm``)
+    of `machine` (a `MachineSpec`; None: the embedded default)."""
     path = Path(path)
+    machine = _machine(machine)
     text = _read_text(path)
     data, row_lines = _parse_rows(path, text, BALLBAR_HEADER)
+    _check_machine_record(path, text, machine)
     length = data[:, 3]
     suspect = np.flatnonzero((length < MIN_LENGTH_MM) | (length > MAX_LENGTH_MM))
-    bad_reading = _outside_strokes(data[:, :3]) is not None
+    bad_reading = _outside_strokes(data[:, :3], machine.strokes_mm) is not None
     lines = row_lines if row_lines is not None else []
     if not lines and (suspect.size or bad_reading):
         lines = _row_lines(text)
@@ -301,18 +352,21 @@ def read_ballbar_csv(path) -> BallbarMeasurements:
                 f"{path}: line {lines[j]}: column length_mm = {value:.6g} looks like "
                 f"micrometres; expected millimetres (<= {MAX_LENGTH_MM:g} mm)"
             )
-    _check_strokes(path, data[:, :3], lines)
+    _check_strokes(path, data[:, :3], lines, machine.strokes_mm)
     return BallbarMeasurements(d_mm=data[:, :3], length_mm=length)
 
 
-def read_position_csv(path) -> PositionMeasurements:
-    """Read and validate a position measurement CSV (header ``d1_mm,...,x_mm,y_mm,z_mm``)."""
+def read_position_csv(path, machine=None) -> PositionMeasurements:
+    """Read and validate a position measurement CSV (header ``d1_mm,...,x_mm,y_mm,z_mm``)
+    of `machine` (a `MachineSpec`; None: the embedded default)."""
     path = Path(path)
+    machine = _machine(machine)
     text = _read_text(path)
     data, lines = _parse_rows(path, text, POSITION_HEADER)
+    _check_machine_record(path, text, machine)
     if lines is None:
         lines = _row_lines(text)
-    _check_strokes(path, data[:, :3], lines)
+    _check_strokes(path, data[:, :3], lines, machine.strokes_mm)
     d, p = data[:, :3], data[:, 3:]
     span_d, span_p = float(np.ptp(d, axis=0).max()), float(np.ptp(p, axis=0).max())
     if len(d) > 1 and span_d > 10.0 and span_p < 1e-2 * span_d:
@@ -332,23 +386,30 @@ def read_position_csv(path) -> PositionMeasurements:
 # --------------------------------------------------------------------------- writing
 
 
-def _csv_text(header: tuple[str, ...], data: np.ndarray) -> str:
-    rows = [",".join(header)]
+def _csv_text(header: tuple[str, ...], data: np.ndarray, machine=None) -> str:
+    from cpm_model.machine_file import machine_record
+
+    record = machine_record(machine)
+    rows = [] if record is None else [MACHINE_PREFIX + json.dumps(record, sort_keys=True)]
+    rows.append(",".join(header))
     rows += [",".join(repr(float(v)) for v in row) for row in data]
     return "\n".join(rows) + "\n"
 
 
-def ballbar_csv_text(meas: BallbarMeasurements) -> str:
-    """The CSV text of a ball-bar campaign (exact float round trip)."""
-    return _csv_text(BALLBAR_HEADER, np.column_stack([meas.d_mm, meas.length_mm]))
+def ballbar_csv_text(meas: BallbarMeasurements, machine=None) -> str:
+    """The CSV text of a ball-bar campaign (exact float round trip), with the record
+    line of `machine` unless it is None or the embedded default."""
+    return _csv_text(BALLBAR_HEADER, np.column_stack([meas.d_mm, meas.length_mm]), machine)
 
 
-def write_ballbar_csv(meas: BallbarMeasurements, path, force: bool = False) -> Path:
-    """Write a ball-bar campaign atomically (exact float round trip); refuses to overwrite."""
-    return atomic_write_text(path, ballbar_csv_text(meas), force=force)
+def write_ballbar_csv(meas: BallbarMeasurements, path, force: bool = False, machine=None) -> Path:
+    """Write a ball-bar campaign atomically (exact float round trip); refuses to overwrite.
+    machine: recorded as in `ballbar_csv_text`."""
+    return atomic_write_text(path, ballbar_csv_text(meas, machine), force=force)
 
 
-def write_position_csv(meas: PositionMeasurements, path, force: bool = False) -> Path:
-    """Write a position campaign atomically (exact float round trip); refuses to overwrite."""
+def write_position_csv(meas: PositionMeasurements, path, force: bool = False, machine=None) -> Path:
+    """Write a position campaign atomically (exact float round trip); refuses to overwrite.
+    machine: recorded as in `ballbar_csv_text`."""
     data = np.column_stack([meas.d_mm, meas.p_mm])
-    return atomic_write_text(path, _csv_text(POSITION_HEADER, data), force=force)
+    return atomic_write_text(path, _csv_text(POSITION_HEADER, data, machine), force=force)

@@ -89,11 +89,13 @@ def ballbar_pattern(
     radii_mm=BALL_RADII_MM,
     n: int = BALLBAR_POSES,
     d0_mm=None,
+    strokes_mm=None,
 ) -> BallbarPattern:
     """The upper-hemisphere spiral pattern (module docstring), checked against the strokes.
 
     The n poses are split over the radii as evenly as possible (the first radii get
-    the extra ones). Raises InputError naming the first pose outside [0, STROKES_MM].
+    the extra ones). Raises InputError naming the first pose outside [0, strokes_mm]
+    (default: the embedded machine's `STROKES_MM`).
     """
     centre = point_mm(center_mm, "center")
     radii = _radii(radii_mm)
@@ -110,7 +112,7 @@ def ballbar_pattern(
     direction = np.column_stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     p = centre + rad[:, None] * direction
     d = p - d0
-    strokes = np.array(STROKES_MM)
+    strokes = np.array(STROKES_MM if strokes_mm is None else strokes_mm, dtype=float)
     bad = (d < -1e-9) | (d > strokes + 1e-9)
     if np.any(bad):
         j, i = np.argwhere(bad)[0]
@@ -158,15 +160,17 @@ def simulate_ballbar(
     n: int = BALLBAR_POSES,
     noise_um: float = BALLBAR_ACCURACY_UM,
     seed: int | None = 0,
+    strokes_mm=None,
 ) -> BallbarMeasurements:
     """A simulated ball-bar campaign: pattern readings and noisy true lengths.
 
     truth: the true machine (default ``default_truth()``, the paper's result);
-    noise: uniform in ±noise_um [µm] (QC10), generator ``default_rng(seed)``.
+    noise: uniform in ±noise_um [µm] (QC10), generator ``default_rng(seed)``;
+    strokes_mm: the machine's strokes the poses must lie in (default `STROKES_MM`).
     """
     truth = default_truth() if truth is None else truth
     noise = noise_level_um(noise_um)
-    pattern = ballbar_pattern(center_mm, radii_mm, n, d0_mm=truth.d0_mm)
+    pattern = ballbar_pattern(center_mm, radii_mm, n, d0_mm=truth.d0_mm, strokes_mm=strokes_mm)
     length = ballbar_lengths_mm(truth, pattern.d_mm, center_mm)
     rng = np.random.default_rng(seed)
     length = length + rng.uniform(-noise, noise, length.shape) * 1e-3
@@ -179,8 +183,10 @@ def simulate_position(
     noise_um: float = 10.0,
     noise: str = "gaussian",
     seed: int | None = 0,
+    strokes_mm=None,
 ) -> PositionMeasurements:
-    """A simulated laser-tracker campaign: n readings uniform in the stroke box.
+    """A simulated laser-tracker campaign: n readings uniform in the stroke box
+    [0, strokes_mm] (default `STROKES_MM`).
 
     p = true model (plane: base frame; reduced: reduced frame) plus noise on every
     coordinate: ``noise="gaussian"`` (σ = noise_um) or ``"uniform"`` (±noise_um) [µm].
@@ -191,7 +197,8 @@ def simulate_position(
     if noise not in ("gaussian", "uniform"):
         raise InputError(f"noise: expected 'gaussian' or 'uniform', got {noise!r}")
     rng = np.random.default_rng(seed)
-    d = rng.uniform(0.0, 1.0, (n, 3)) * np.array(STROKES_MM)
+    strokes = STROKES_MM if strokes_mm is None else strokes_mm
+    d = rng.uniform(0.0, 1.0, (n, 3)) * np.array(strokes, dtype=float)
     p = positions_mm(truth, d)
     if noise == "gaussian":
         p = p + rng.normal(0.0, level, p.shape) * 1e-3

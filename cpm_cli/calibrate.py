@@ -21,6 +21,7 @@ from cpm_model.errors import CpmError
 from cpm_model.files import check_not_inputs, check_output_path
 
 from .command import Command
+from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
 from .values import center_mm, int_at_least, monte_carlo_runs, noise_um, radii_mm, seed
 
 __all__ = ["COMMANDS"]
@@ -34,11 +35,17 @@ _MAX_POSES = 1_000_000
 _poses = int_at_least(1, _MAX_POSES, "poses")
 
 
-def _truth(args):
+def _truth(args, machine):
+    """The --truth file read for `machine`, or the paper's result on the machine's d̄0."""
+    from dataclasses import replace
+
     from cpm_model.machine import default_truth
     from cpm_model.param_files import load_params
 
-    return default_truth() if args.truth is None else load_params(args.truth)
+    if args.truth is not None:
+        return load_params(args.truth, machine)
+    truth = default_truth()
+    return replace(truth, d0_mm=machine.d0_mm) if machine.d0_mm != tuple(truth.d0_mm) else truth
 
 
 def _truth_label(args) -> str:
@@ -50,12 +57,24 @@ def _cmd_simulate_ballbar(args) -> int:
     from calibration.simulate import simulate_ballbar
 
     check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.truth])
-    truth = _truth(args)
+    check_not_inputs([args.out], [args.truth, *machine_inputs(args)])
+    machine = machine_of(args)
+    bb = machine.ballbar
+    args.center = or_machine(args.center, list(bb.pivot_mm))
+    args.radii = or_machine(args.radii, list(bb.lengths_mm))
+    args.n = or_machine(args.n, bb.poses)
+    args.noise_um = or_machine(args.noise_um, bb.accuracy_um)
+    truth = _truth(args, machine)
     meas = simulate_ballbar(
-        truth, args.center, args.radii, args.n, noise_um=args.noise_um, seed=args.seed
+        truth,
+        args.center,
+        args.radii,
+        args.n,
+        noise_um=args.noise_um,
+        seed=args.seed,
+        strokes_mm=machine.strokes_mm,
     )
-    path = write_ballbar_csv(meas, args.out, force=args.force)
+    path = write_ballbar_csv(meas, args.out, force=args.force, machine=machine)
     radii = ", ".join(f"{r:g}" for r in args.radii)
     centre = ", ".join(f"{c:g}" for c in args.center)
     print(
@@ -71,12 +90,18 @@ def _cmd_simulate_position(args) -> int:
     from calibration.simulate import simulate_position
 
     check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.truth])
-    truth = _truth(args)
+    check_not_inputs([args.out], [args.truth, *machine_inputs(args)])
+    machine = machine_of(args)
+    truth = _truth(args, machine)
     meas = simulate_position(
-        truth, n=args.n, noise_um=args.noise_um, noise=args.noise_dist, seed=args.seed
+        truth,
+        n=args.n,
+        noise_um=args.noise_um,
+        noise=args.noise_dist,
+        seed=args.seed,
+        strokes_mm=machine.strokes_mm,
     )
-    path = write_position_csv(meas, args.out, force=args.force)
+    path = write_position_csv(meas, args.out, force=args.force, machine=machine)
     print(
         f"wrote {path}: {meas.n_poses} positions uniform in the stroke box; truth "
         f"{_truth_label(args)}; noise {args.noise_dist} {args.noise_um:g} um; seed {args.seed}"
@@ -89,16 +114,16 @@ def _cmd_calibrate_position(args) -> int:
     from calibration.measurements import read_position_csv
     from calibration.position import fit_position
     from calibration.report import format_summary, position_report
-    from cpm_model.machine import D0_MM
     from cpm_model.param_files import params_to_dict, save_params
 
     check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.meas])
-    meas = read_position_csv(args.meas)
+    check_not_inputs([args.out], [args.meas, *machine_inputs(args)])
+    machine = machine_of(args)
+    meas = read_position_csv(args.meas, machine)
     check_position_campaign(meas, args.meas)
-    fit = _in_file(args.meas, fit_position, meas, d0_mm=D0_MM)
+    fit = _in_file(args.meas, fit_position, meas, d0_mm=machine.d0_mm)
     report = position_report(fit)
-    save_params(fit.params, args.out, report=report, force=args.force)
+    save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params)))
     print(f"wrote {args.out}")
     return 0
@@ -139,19 +164,22 @@ def _cmd_calibrate_ballbar(args) -> int:
     from calibration.measurements import read_ballbar_csv
     from calibration.montecarlo import monte_carlo_ballbar
     from calibration.report import ballbar_report, format_summary
-    from cpm_model.machine import D0_MM
     from cpm_model.param_files import params_to_dict, save_params
 
     check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.meas])
-    meas = read_ballbar_csv(args.meas)
-    check_ballbar_campaign(meas, args.meas, args.center, args.fit_length_offset)
+    check_not_inputs([args.out], [args.meas, *machine_inputs(args)])
+    machine = machine_of(args)
+    args.center = or_machine(args.center, list(machine.ballbar.pivot_mm))
+    meas = read_ballbar_csv(args.meas, machine)
+    check_ballbar_campaign(
+        meas, args.meas, args.center, args.fit_length_offset, d0_mm=machine.d0_mm
+    )
     fit = _in_file(
         args.meas,
         fit_ballbar,
         meas,
         center_mm=args.center,
-        d0_mm=D0_MM,
+        d0_mm=machine.d0_mm,
         fit_length_offset=args.fit_length_offset,
     )
     mc = None
@@ -160,30 +188,29 @@ def _cmd_calibrate_ballbar(args) -> int:
             fit, args.monte_carlo, seed=args.seed, progress=_progress_printer(args.monte_carlo)
         )
     report = ballbar_report(fit, mc)
-    save_params(fit.params, args.out, report=report, force=args.force)
+    save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params)))
     print(f"wrote {args.out}")
     return 0
 
 
 def _add_simulate(sim) -> None:
-    from cpm_model.machine import BALL_CENTER_MM, BALL_RADII_MM, BALLBAR_ACCURACY_UM, BALLBAR_POSES
-
     sim_sub = sim.add_subparsers(dest="campaign", metavar="CAMPAIGN")
     sim_sub.required = True
 
     p = sim_sub.add_parser("ballbar", help="ball-bar lengths on two upper hemispheres (section 5)")
     p.add_argument("--truth", help="true machine: parameter file (default: the paper's result)")
     p.add_argument(
-        "--center", type=center_mm, default=list(BALL_CENTER_MM), help="fixed ball X,Y,Z [mm]"
+        "--center", type=center_mm, help="fixed ball X,Y,Z [mm] (default: the machine's pivot)"
     )
     p.add_argument(
-        "--radii", type=radii_mm, default=list(BALL_RADII_MM), help="hemisphere radii [mm]"
+        "--radii", type=radii_mm, help="hemisphere radii [mm] (default: the machine's lengths)"
     )
-    p.add_argument("--n", type=_poses, default=BALLBAR_POSES, help="number of poses")
+    p.add_argument("--n", type=_poses, help="number of poses (default: the machine's)")
     p.add_argument(
-        "--noise-um", type=noise_um, default=BALLBAR_ACCURACY_UM, help="uniform ±noise [µm]"
+        "--noise-um", type=noise_um, help="uniform ±noise [µm] (default: the machine's accuracy)"
     )
+    add_machine_option(p)
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output CSV")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
@@ -199,6 +226,7 @@ def _add_simulate(sim) -> None:
         default="gaussian",
         help="gaussian: σ = noise; uniform: ±noise",
     )
+    add_machine_option(p)
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output CSV")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
@@ -206,8 +234,6 @@ def _add_simulate(sim) -> None:
 
 
 def _add_calibrate(cal) -> None:
-    from cpm_model.machine import BALL_CENTER_MM
-
     cal_sub = cal.add_subparsers(dest="campaign", metavar="CAMPAIGN")
     cal_sub.required = True
 
@@ -215,12 +241,13 @@ def _add_calibrate(cal) -> None:
     p.add_argument("meas", metavar="MEAS.csv", help="position measurements")
     p.add_argument("--out", required=True, help="output FIT.json (plane parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_calibrate_position)
 
     p = cal_sub.add_parser("ballbar", help="ball-bar calibration (eq. 15-17, IPOPT)")
     p.add_argument("meas", metavar="MEAS.csv", help="ball-bar measurements")
     p.add_argument(
-        "--center", type=center_mm, default=list(BALL_CENTER_MM), help="nominal fixed ball [mm]"
+        "--center", type=center_mm, help="nominal fixed ball [mm] (default: the machine's pivot)"
     )
     p.add_argument("--fit-length-offset", action="store_true", help="also fit the bar offset δl")
     p.add_argument(
@@ -232,6 +259,7 @@ def _add_calibrate(cal) -> None:
     p.add_argument("--seed", type=seed, default=0, help="Monte Carlo random seed")
     p.add_argument("--out", required=True, help="output FIT.json (reduced parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_calibrate_ballbar)
 
 

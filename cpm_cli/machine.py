@@ -107,7 +107,5 @@ def _add_machine(p) -> None:
     q.set_defaults(func=_cmd_draw)
 
 
-COMMANDS = (
-    Command("machine", "machine files: init, check, show, draw", _add_machine),
-)
+COMMANDS = (Command("machine", "machine files: init, check, show, draw", _add_machine),)
 """The `machine` command group."""

@@ -15,8 +15,7 @@ def add_machine_option(p) -> None:
     p.add_argument(
         "--machine",
         metavar="FILE",
-        help="machine file (TOML, `cpm machine init` writes one; default: the built-in "
-        "prototype)",
+        help="machine file (TOML, `cpm machine init` writes one; default: the built-in prototype)",
     )
 
 

@@ -5,6 +5,11 @@ reduced: {"model": "reduced", "gamma_deg": [g1, g2, g3], "theta_deg": [tx, ty, t
 plane:   {"model": "plane", "limbs": [{"u": [ux, uy, uz], "gamma_deg": g, "n_mm": n} x3],
           "d0_mm": [..3]}                                        (d0 optional)
 A calibration result is a parameter file plus a "report" object, kept as it is.
+
+A file made for a machine other than the embedded default carries
+"machine": {"name", "fingerprint"} (`MachineSpec.record`); reading it for another
+machine (the embedded default when none is given) is an InputError. A file
+without the key is accepted for any machine, and a missing d0_mm is the machine's d̄0.
 """
 
 from __future__ import annotations
@@ -17,7 +22,6 @@ import numpy as np
 
 from .errors import CpmError, InputError
 from .files import atomic_write_text, read_input_text
-from .machine import D0_MM
 from .params import PlaneParams, ReducedParams
 
 __all__ = [
@@ -29,8 +33,17 @@ __all__ = [
     "save_params",
 ]
 
-_REDUCED_KEYS = {"model", "gamma_deg", "theta_deg", "dq_mm", "dl_mm", "d0_mm", "report"}
-_PLANE_KEYS = {"model", "limbs", "d0_mm", "report"}
+_REDUCED_KEYS = {
+    "model",
+    "gamma_deg",
+    "theta_deg",
+    "dq_mm",
+    "dl_mm",
+    "d0_mm",
+    "report",
+    "machine",
+}
+_PLANE_KEYS = {"model", "limbs", "d0_mm", "report", "machine"}
 _LIMB_KEYS = {"u", "gamma_deg", "n_mm"}
 
 
@@ -93,8 +106,23 @@ def _check_keys(obj: dict, allowed: set[str], where: str) -> None:
         raise InputError(f"{where}: unknown key '{unknown[0]}' (expected one of {sorted(allowed)})")
 
 
-def params_from_dict(obj, source: str = "<params>") -> PlaneParams | ReducedParams:
-    """Parse a parameter-file object; InputError naming `source` and the key."""
+def _machine(machine):
+    from .machine_file import MachineSpec, default_machine
+
+    if machine is None:
+        return default_machine()
+    if not isinstance(machine, MachineSpec):
+        raise InputError(f"machine: expected a MachineSpec or None, got {type(machine).__name__}")
+    return machine
+
+
+def params_from_dict(obj, source: str = "<params>", machine=None) -> PlaneParams | ReducedParams:
+    """Parse a parameter-file object; InputError naming `source` and the key.
+
+    machine: the `MachineSpec` the file is read for (None: the embedded default): a
+    "machine" record must match it; its d̄0 is the default of a missing d0_mm.
+    """
+    machine = _machine(machine)
     if not isinstance(obj, dict):
         raise InputError(f"{source}: expected a JSON object, got {type(obj).__name__}")
     model = obj.get("model")
@@ -104,6 +132,8 @@ def params_from_dict(obj, source: str = "<params>") -> PlaneParams | ReducedPara
         raise InputError(
             f"{source}: key 'report': expected an object, got {type(obj['report']).__name__}"
         )
+    if "machine" in obj:
+        machine.check_record(obj["machine"], source)
     try:
         if model == "reduced":
             _check_keys(obj, _REDUCED_KEYS, source)
@@ -114,7 +144,7 @@ def params_from_dict(obj, source: str = "<params>") -> PlaneParams | ReducedPara
                 theta_rad=np.radians(theta),
                 dq_mm=_numbers(obj, "dq_mm", 3, source, default=(0.0, 0.0, 0.0)),
                 dl_mm=_number(obj, "dl_mm", source, default=0.0),
-                d0_mm=_numbers(obj, "d0_mm", 3, source, default=D0_MM),
+                d0_mm=_numbers(obj, "d0_mm", 3, source, default=machine.d0_mm),
             )
         if model == "plane":
             _check_keys(obj, _PLANE_KEYS, source)
@@ -134,7 +164,7 @@ def params_from_dict(obj, source: str = "<params>") -> PlaneParams | ReducedPara
                 normals=normals,
                 gamma_rad=np.radians(gamma),
                 n_mm=offsets,
-                d0_mm=_numbers(obj, "d0_mm", 3, source, default=D0_MM),
+                d0_mm=_numbers(obj, "d0_mm", 3, source, default=machine.d0_mm),
             )
     except InputError as exc:
         msg = str(exc)
@@ -142,8 +172,13 @@ def params_from_dict(obj, source: str = "<params>") -> PlaneParams | ReducedPara
     raise InputError(f'{source}: key \'model\': expected "reduced" or "plane", got {_short(model)}')
 
 
-def params_to_dict(params: PlaneParams | ReducedParams, report: dict | None = None) -> dict:
-    """Parameter-file object (mm, deg) of a parameter set, with an optional report."""
+def params_to_dict(
+    params: PlaneParams | ReducedParams, report: dict | None = None, machine=None
+) -> dict:
+    """Parameter-file object (mm, deg) of a parameter set, with an optional report;
+    "machine" holds the record of `machine` unless it is None or the embedded default."""
+    from .machine_file import machine_record
+
     if isinstance(params, ReducedParams):
         out = {
             "model": "reduced",
@@ -168,6 +203,9 @@ def params_to_dict(params: PlaneParams | ReducedParams, report: dict | None = No
         }
     else:
         raise CpmError(f"params_to_dict: unsupported parameter type {type(params).__name__}")
+    record = machine_record(machine)
+    if record is not None:
+        out["machine"] = record
     if report is not None:
         out["report"] = report
     return out
@@ -202,14 +240,15 @@ def _no_duplicates(pairs: list) -> dict:
     return obj
 
 
-def load_params(path) -> PlaneParams | ReducedParams:
-    """Load a `reduced` or `plane` parameter file (a calibration result works too)."""
+def load_params(path, machine=None) -> PlaneParams | ReducedParams:
+    """Load a `reduced` or `plane` parameter file (a calibration result works too)
+    for `machine` (None: the embedded default; see `params_from_dict`)."""
     try:
         obj = read_param_file(path)
     except InputError as exc:
         msg = str(exc)
         raise InputError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
-    return params_from_dict(obj, source=str(path))
+    return params_from_dict(obj, source=str(path), machine=machine)
 
 
 def model_of(params: PlaneParams | ReducedParams):
@@ -220,7 +259,10 @@ def model_of(params: PlaneParams | ReducedParams):
     return PlaneModel(params) if isinstance(params, PlaneParams) else ReducedModel(params)
 
 
-def save_params(params, path, report: dict | None = None, force: bool = False) -> Path:
-    """Write a parameter file atomically (refuses to overwrite unless `force`)."""
-    text = json.dumps(params_to_dict(params, report), indent=2, allow_nan=False) + "\n"
+def save_params(
+    params, path, report: dict | None = None, force: bool = False, machine=None
+) -> Path:
+    """Write a parameter file atomically (refuses to overwrite unless `force`),
+    recording `machine` (see `params_to_dict`)."""
+    text = json.dumps(params_to_dict(params, report, machine), indent=2, allow_nan=False) + "\n"
     return atomic_write_text(path, text, force=force)
