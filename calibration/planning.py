@@ -121,7 +121,8 @@ class PlanSpec:
     length_scale_mm: characteristic length L of the A/E scaling (None: max radius);
     candidates_per_sphere: lattice size per full sphere; starts: exchange starts;
     seed: random starts; fit_length_offset: also identify δl (10 parameters);
-    kinematic_only: A and E on the six β′ variables only (δq, δl as nuisance).
+    kinematic_only: A and E on the six β′ variables only (δq, δl as nuisance);
+    strokes_mm: the machine's strokes Δd the readings lie in [mm].
     """
 
     center_mm: np.ndarray = BALL_CENTER_MM
@@ -137,6 +138,7 @@ class PlanSpec:
     seed: int = 0
     fit_length_offset: bool = False
     kinematic_only: bool = False
+    strokes_mm: tuple[float, float, float] = STROKES_MM
 
     def __post_init__(self) -> None:
         check_fields(
@@ -162,6 +164,10 @@ class PlanSpec:
             fit_length_offset=_flag,
             kinematic_only=_flag,
         )
+        strokes = point_mm(self.strokes_mm, "strokes_mm")
+        if np.any(strokes <= 0.0):
+            raise InputError(f"strokes_mm: expected strokes > 0 mm, got {strokes.tolist()}")
+        object.__setattr__(self, "strokes_mm", tuple(strokes.tolist()))
 
     def _pose_count(self, value, name: str) -> int:
         n = integer(value, name, 1)
@@ -210,8 +216,8 @@ def _fibonacci_directions(count: int) -> np.ndarray:
     return np.column_stack([r * np.cos(az), r * np.sin(az), z])
 
 
-def _inside(d_mm: np.ndarray, margin_mm: float) -> np.ndarray:
-    strokes = np.array(STROKES_MM)
+def _inside(d_mm: np.ndarray, margin_mm: float, strokes_mm) -> np.ndarray:
+    strokes = np.array(strokes_mm)
     return np.all((d_mm >= margin_mm - 1e-9) & (d_mm <= strokes - margin_mm + 1e-9), axis=-1)
 
 
@@ -228,7 +234,7 @@ def candidate_poses(spec: PlanSpec, d0_mm) -> BallbarPattern:
     direction = np.tile(unit, (len(spec.radii_mm), 1))
     p = spec.center_mm + rad[:, None] * direction
     d = p - d0
-    keep = _inside(d, spec.margin_mm)
+    keep = _inside(d, spec.margin_mm, spec.strokes_mm)
     if np.count_nonzero(keep) < spec.n:
         raise InputError(
             f"only {np.count_nonzero(keep)} candidate poses on the {spec.hemisphere} spheres of "
@@ -254,7 +260,9 @@ def even_pattern(spec: PlanSpec, d0_mm) -> BallbarPattern:
     """
     d0 = point_mm(d0_mm, "d0_mm")
     if spec.hemisphere == "upper":
-        return ballbar_pattern(spec.center_mm, spec.radii_mm, spec.n, d0_mm=d0)
+        return ballbar_pattern(
+            spec.center_mm, spec.radii_mm, spec.n, d0_mm=d0, strokes_mm=spec.strokes_mm
+        )
     radii = spec.radii_mm
     counts = [spec.n // len(radii) + (k < spec.n % len(radii)) for k in range(len(radii))]
     ps, rs, dirs = [], [], []
@@ -268,11 +276,12 @@ def even_pattern(spec: PlanSpec, d0_mm) -> BallbarPattern:
         ps.append(spec.center_mm + radius * u)
     p, rad, direction = np.vstack(ps), np.concatenate(rs), np.vstack(dirs)
     d = p - d0
-    if not np.all(_inside(d, 0.0)):
-        j = int(np.argmin(_inside(d, 0.0)))
+    if not np.all(_inside(d, 0.0, spec.strokes_mm)):
+        j = int(np.argmin(_inside(d, 0.0, spec.strokes_mm)))
         raise InputError(
             f"paper-style full-sphere pattern: pose {j + 1} (radius {rad[j]:g} mm) needs "
-            f"readings {np.round(d[j], 3).tolist()} mm outside the strokes {list(STROKES_MM)} mm"
+            f"readings {np.round(d[j], 3).tolist()} mm outside the strokes "
+            f"{list(spec.strokes_mm)} mm"
         )
     return _pattern(p, d, rad, direction)
 

@@ -17,6 +17,7 @@ from pathlib import Path
 from cpm_model.files import check_not_inputs, check_output_folder, write_files
 
 from .command import Command
+from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
 from .values import center_mm, int_at_least, per_axis_um, positive_float
 
 __all__ = ["COMMANDS", "OUTPUT_FILES"]
@@ -56,13 +57,12 @@ def _sources(args, axes: tuple[int, int]):
     )
 
 
-def _spec(args):
+def _spec(args, machine):
     import numpy as np
 
     from analysis.circle import CircleSpec
-    from cpm_model.machine import BALL_CENTER_MM
 
-    center = BALL_CENTER_MM if args.center is None else args.center
+    center = or_machine(args.center, machine.ballbar.pivot_mm)
     return CircleSpec(
         radius_mm=args.radius, center_mm=np.array(center), plane=args.plane, points=args.points
     )
@@ -72,21 +72,25 @@ def _cmd_circle_test(args) -> int:
     from analysis.circle import run_circle_test
     from analysis.circle_metrics import circle_metrics
     from analysis.plots import figure_png_bytes, polar_figure, trace_csv_text
-    from cpm_model.machine import nominal_params
+    from cpm_model.machine_file import machine_record
     from cpm_model.nominal import NominalModel
     from cpm_model.param_files import load_params, model_of
 
-    spec = _spec(args)
+    machine = machine_of(args)
+    spec = _spec(args, machine)
     sources = _sources(args, spec.axes)
-    truth = model_of(load_params(args.truth))
+    truth = model_of(load_params(args.truth, machine))
     if args.controller is None:
-        controller = NominalModel(nominal_params())
+        controller = NominalModel(machine.nominal_params())
     else:
-        controller = model_of(load_params(args.controller))
+        controller = model_of(load_params(args.controller, machine))
     paths = check_output_folder(args.out, OUTPUT_FILES, force=args.force)
-    check_not_inputs([Path(args.out), *paths.values()], [args.truth, args.controller])
+    check_not_inputs(
+        [Path(args.out), *paths.values()],
+        [args.truth, args.controller, *machine_inputs(args)],
+    )
 
-    test = run_circle_test(truth, controller, spec, sources)
+    test = run_circle_test(truth, controller, spec, sources, strokes_mm=machine.strokes_mm)
     metrics = circle_metrics(test)
     report = metrics.to_dict()
     report["center_actual_mm"] = test.center_actual_mm.tolist()
@@ -96,6 +100,9 @@ def _cmd_circle_test(args) -> int:
         "circle": spec.to_dict(),
         "error_sources": {} if sources is None else sources.to_dict(),
     }
+    record = machine_record(machine)
+    if record is not None:
+        report["inputs"]["machine"] = record
     report["conventions"] = _CONVENTIONS
     metrics_text = json.dumps(report, indent=2, allow_nan=False) + "\n"
     trace_text = trace_csv_text(test)
@@ -152,8 +159,8 @@ def _add_circle_test(p) -> None:
         "--center",
         type=center_mm,
         metavar="X,Y,Z",
-        help="centre [mm, controller frame] (default the fixed ball 430,430,-530; "
-        "write --center=X,Y,Z when X is negative)",
+        help="centre [mm, controller frame] (default the machine's ball-bar pivot, "
+        "430,430,-530 built in; write --center=X,Y,Z when X is negative)",
     )
     p.add_argument(
         "--points",
@@ -177,6 +184,7 @@ def _add_circle_test(p) -> None:
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_circle_test)
 
 

@@ -23,6 +23,7 @@ from cpm_model.errors import InputError
 from cpm_model.files import check_output_folder, write_files
 
 from .command import Command
+from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
 from .values import (
     center_mm,
     monte_carlo_runs,
@@ -53,35 +54,44 @@ def _output_paths(out: str, figures: bool) -> dict[str, Path]:
 
 
 def _cmd_plan_ballbar(args) -> int:
+    from dataclasses import replace
+
     from analysis.circle_metrics import xy_circle_error_um
     from calibration.plan_comparison import compare_monte_carlo
     from calibration.plan_report import plan_figures, plan_report
     from calibration.planning import PlanSpec, plan_ballbar, plan_csv_text
+    from cpm_model.files import check_not_inputs
+    from cpm_model.machine import default_truth
     from cpm_model.param_files import load_params
     from cpm_model.params import ReducedParams
 
     paths = _output_paths(args.out, args.figures)
     folder = paths["csv"].parent
     check_output_folder(folder, [path.name for path in paths.values()], force=args.force)
-    truth = None
+    check_not_inputs(paths.values(), machine_inputs(args))
+    machine = machine_of(args)
+    bb = machine.ballbar
     if args.truth is not None:
-        truth = load_params(args.truth)
+        truth = load_params(args.truth, machine)
         if not isinstance(truth, ReducedParams):
             raise InputError(f"{args.truth}: expected a reduced parameter file for --truth")
+    else:  # the paper's result on the machine's d̄0
+        truth = replace(default_truth(), d0_mm=machine.d0_mm)
     spec = PlanSpec(
-        center_mm=args.center,
-        radii_mm=args.radii,
-        n=args.n,
+        center_mm=or_machine(args.center, list(bb.pivot_mm)),
+        radii_mm=or_machine(args.radii, list(bb.lengths_mm)),
+        n=or_machine(args.n, bb.poses),
         hemisphere=args.hemisphere,
         criterion=args.criterion,
         margin_mm=args.margin_mm,
-        noise_um=args.noise_um,
+        noise_um=or_machine(args.noise_um, bb.accuracy_um),
         length_scale_mm=args.length_scale_mm,
         candidates_per_sphere=args.candidates,
         starts=args.starts,
         seed=args.seed,
         fit_length_offset=args.fit_length_offset,
         kinematic_only=args.kinematic_only,
+        strokes_mm=machine.strokes_mm,
     )
     plan = plan_ballbar(spec, truth)
     comparison = None
@@ -123,16 +133,12 @@ def _cmd_plan_ballbar(args) -> int:
 
 
 def _add_plan(plan) -> None:
-    from cpm_model.machine import BALL_CENTER_MM, BALL_RADII_MM, BALLBAR_ACCURACY_UM, BALLBAR_POSES
-
     plan_sub = plan.add_subparsers(dest="campaign", metavar="CAMPAIGN")
     plan_sub.required = True
     p = plan_sub.add_parser("ballbar", help="optimal ball-bar poses (Fedorov exchange)")
-    p.add_argument("--n", type=positive_int, default=BALLBAR_POSES, help="number of poses")
-    p.add_argument(
-        "--center", type=center_mm, default=list(BALL_CENTER_MM), help="pivot X,Y,Z [mm]"
-    )
-    p.add_argument("--radii", type=radii_mm, default=list(BALL_RADII_MM), help="bar lengths [mm]")
+    p.add_argument("--n", type=positive_int, help="number of poses (default: the machine's)")
+    p.add_argument("--center", type=center_mm, help="pivot X,Y,Z [mm] (default: the machine's)")
+    p.add_argument("--radii", type=radii_mm, help="bar lengths [mm] (default: the machine's)")
     p.add_argument("--hemisphere", choices=("upper", "full"), default="upper")
     p.add_argument(
         "--criterion",
@@ -149,7 +155,7 @@ def _add_plan(plan) -> None:
     p.add_argument("--seed", type=seed, default=0, help="random seed (starts, Monte Carlo)")
     p.add_argument("--margin-mm", type=_finite_nonneg, default=1.0, help="stroke-end margin [mm]")
     p.add_argument(
-        "--noise-um", type=noise_um, default=BALLBAR_ACCURACY_UM, help="uniform ±noise [µm]"
+        "--noise-um", type=noise_um, help="uniform ±noise [µm] (default: the machine's accuracy)"
     )
     p.add_argument("--length-scale-mm", type=float, help="A/E characteristic length [mm]")
     p.add_argument("--candidates", type=positive_int, default=2000, help="lattice per sphere")
@@ -161,6 +167,7 @@ def _add_plan(plan) -> None:
     p.add_argument("--figures", action="store_true", help="also write the PNG figures")
     p.add_argument("--out", required=True, help="output POSES.csv (POSES.json beside it)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_plan_ballbar)
 
 
