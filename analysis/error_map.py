@@ -118,18 +118,25 @@ def _rigid_fit(p_from: np.ndarray, p_to: np.ndarray) -> np.ndarray:
 
 
 def position_error_map(
-    truth, controller, spacing_mm: float = 20.0, align: str = "none", label: str | None = None
+    truth,
+    controller,
+    spacing_mm: float = 20.0,
+    align: str = "none",
+    label: str | None = None,
+    strokes_mm=STROKES_MM,
+    d0_mm=D0_MM,
 ) -> WorkspaceMap:
     """|p_act − p_cmd| [µm] over the stroke box, p_act = truth.forward(controller.inverse(p_cmd)).
 
     align: "none" (raw, common frame), "centre" (translate so the box centre has no
     error) or "rigid" (remove the least-squares rigid motion over the grid). The
-    controller's readings are not checked against the strokes.
+    controller's readings are not checked against the strokes. strokes_mm, d0_mm: the
+    machine's stroke box and nominal offsets the commanded grid p = d + d̄0 spans.
     """
     if align not in ALIGNMENTS:
         raise InputError(f"align: expected one of {ALIGNMENTS}, got {align!r}")
-    axes = stroke_grid(spacing_mm)
-    p_cmd = commanded_grid_mm(axes)
+    axes = stroke_grid(spacing_mm, strokes_mm)
+    p_cmd = commanded_grid_mm(axes, d0_mm)
     flat = p_cmd.reshape(-1, 3)
     p_act = np.asarray(truth.forward(controller.inverse(flat)), dtype=float)
     if align == "centre":
@@ -174,18 +181,21 @@ def fit_position_covariance_mm2(x, cov_x, d0_mm, d_mm, reference_d_mm=None) -> n
     return cov_p.reshape(d.shape[:-1] + (3, 3))
 
 
-def fit_sigma_map(fit, spacing_mm: float = 20.0, label: str | None = None) -> WorkspaceMap:
+def fit_sigma_map(
+    fit, spacing_mm: float = 20.0, label: str | None = None, strokes_mm=STROKES_MM, d0_mm=D0_MM
+) -> WorkspaceMap:
     """Predicted accuracy √trace(Σ) [µm] over the stroke box after a ball-bar fit.
 
     Σ is the covariance of the compensated displacement from the box centre,
     p(d) − p(d_centre) (a ball bar sees no rigid offset of the whole workspace).
     fit: a ``calibration.ballbar.BallbarFit``; Σ_x is its linearised covariance
     (residual variance, ``calibration.identifiability``); evaluated at the readings
-    the calibrated controller uses for the commanded points.
+    the calibrated controller uses for the commanded points. strokes_mm, d0_mm: as in
+    `position_error_map`.
     """
     stats = linearised_statistics(fit.jacobian, fit.residuals_mm, fit.names)
-    axes = stroke_grid(spacing_mm)
-    p_cmd = commanded_grid_mm(axes)
+    axes = stroke_grid(spacing_mm, strokes_mm)
+    p_cmd = commanded_grid_mm(axes, d0_mm)
     d = ReducedModel(fit.params).inverse(p_cmd)
     centre = ReducedModel(fit.params).inverse(p_cmd[tuple(n // 2 for n in p_cmd.shape[:3])])
     cov_p = fit_position_covariance_mm2(fit.x, stats.covariance, fit.d0_mm, d, centre)

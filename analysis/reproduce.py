@@ -1,6 +1,7 @@
 """`cpm reproduce`: the paper's experiment (section 5) end to end, in simulation.
 
-On the embedded default machine: verify the plane model against the full chain,
+On the embedded default machine (or a machine file's): verify the plane model against
+the full chain,
 simulate the 32-pose QC10 ball-bar campaign on the default truth (the paper's
 identified machine), calibrate with IPOPT, tabulate β′ and δq beside the paper's
 values with σ, run XY circular tests (R = 150 mm, CW and CCW) before (nominal
@@ -13,7 +14,7 @@ from __future__ import annotations
 import html
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -23,14 +24,8 @@ from calibration.report import ballbar_report
 from calibration.simulate import simulate_ballbar
 from cpm_model.files import write_files
 from cpm_model.fit_layout import BETA_SYMBOLS, GAMMA_SLOTS, beta_items
-from cpm_model.machine import (
-    BALL_CENTER_MM,
-    CIRCLE_RADIUS_MM,
-    PAPER_BETA_DEG,
-    PAPER_DQ_MM,
-    default_truth,
-    nominal_params,
-)
+from cpm_model.machine import CIRCLE_RADIUS_MM, PAPER_BETA_DEG, PAPER_DQ_MM, default_truth
+from cpm_model.machine_file import MachineSpec, default_machine
 from cpm_model.nominal import NominalModel
 from cpm_model.param_files import params_to_dict
 from cpm_model.reduced import ReducedModel
@@ -86,6 +81,7 @@ class Reproduction:
     workspace: tuple[WorkspaceMap, WorkspaceMap, WorkspaceMap]
     seed: int
     elapsed_s: float
+    machine: MachineSpec | None = None
 
     def parameter_rows(self) -> list[tuple[str, float, float, str, float]]:
         """(label, paper, identified, σ text, identified − paper) in deg or mm.
@@ -145,28 +141,46 @@ class Reproduction:
         }
 
 
-def _circle(truth_model, controller) -> tuple[CircleTest, CircleMetrics]:
-    spec = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=BALL_CENTER_MM, plane="XY")
-    test = run_circle_test(truth_model, controller, spec)
+def _circle(truth_model, controller, machine) -> tuple[CircleTest, CircleMetrics]:
+    spec = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=machine.ballbar.pivot_mm, plane="XY")
+    test = run_circle_test(truth_model, controller, spec, strokes_mm=machine.strokes_mm)
     return test, circle_metrics(test)
 
 
-def reproduce(seed: int = 0, verify_samples: int = 500) -> Reproduction:
-    """Run the paper's experiment in simulation on the default machine."""
+def reproduce(seed: int = 0, verify_samples: int = 500, machine=None) -> Reproduction:
+    """Run the paper's experiment in simulation on `machine` (a `MachineSpec`; None:
+    the embedded default): its designs and strokes, its ball-bar set-up, and the
+    paper's identified errors on its d̄0 as the truth."""
+    machine = default_machine() if machine is None else machine
     start = time.perf_counter()
-    verification = verify(samples=verify_samples, seed=seed)
-    truth = default_truth()
-    meas = simulate_ballbar(truth, seed=seed)
-    fit = fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=truth.d0_mm)
+    verification = verify(
+        samples=verify_samples,
+        seed=seed,
+        strokes_mm=machine.strokes_mm,
+        designs=machine.designs(),
+    )
+    truth = replace(default_truth(), d0_mm=machine.d0_mm)
+    bb = machine.ballbar
+    meas = simulate_ballbar(
+        truth,
+        bb.pivot_mm,
+        bb.lengths_mm,
+        bb.poses,
+        noise_um=bb.accuracy_um,
+        seed=seed,
+        strokes_mm=machine.strokes_mm,
+    )
+    fit = fit_ballbar(meas, center_mm=bb.pivot_mm, d0_mm=truth.d0_mm)
     report = ballbar_report(fit)
     truth_model = ReducedModel(truth)
-    nominal, calibrated = NominalModel(nominal_params()), ReducedModel(fit.params)
-    before = _circle(truth_model, nominal)
-    after = _circle(truth_model, calibrated)
+    nominal, calibrated = NominalModel(machine.nominal_params()), ReducedModel(fit.params)
+    before = _circle(truth_model, nominal, machine)
+    after = _circle(truth_model, calibrated, machine)
+    box = {"strokes_mm": machine.strokes_mm, "d0_mm": machine.d0_mm}
     workspace = tuple(
-        position_error_map(truth_model, ctrl, _MAP_SPACING_MM, align="rigid", label=label)
+        position_error_map(truth_model, ctrl, _MAP_SPACING_MM, align="rigid", label=label, **box)
         for ctrl, label in ((nominal, "before: |p_act - p_cmd|"), (calibrated, "after"))
-    ) + (fit_sigma_map(fit, _MAP_SPACING_MM, label="after: predicted σ of p − p_centre"),)
+    ) + (fit_sigma_map(fit, _MAP_SPACING_MM, label="after: predicted σ of p − p_centre", **box),)
     return Reproduction(
         verification=verification,
         measurements=meas,
@@ -177,6 +191,7 @@ def reproduce(seed: int = 0, verify_samples: int = 500) -> Reproduction:
         workspace=workspace,
         seed=seed,
         elapsed_s=time.perf_counter() - start,
+        machine=machine,
     )
 
 
@@ -240,9 +255,16 @@ def _workspace_sentence(rep: Reproduction) -> str:
     )
 
 
+def _lengths(values) -> str:
+    text = [f"{v:g}" for v in values]
+    return text[0] if len(text) == 1 else ", ".join(text[:-1]) + " and " + text[-1]
+
+
 def _markdown(rep: Reproduction) -> str:
     ph, pr, ch, cr = _tables(rep)
     v = rep.verification
+    machine = default_machine() if rep.machine is None else rep.machine
+    bb = machine.ballbar
 
     def table(head, rows):
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -257,8 +279,9 @@ def _markdown(rep: Reproduction) -> str:
             f"geometries, max |P_chain − P_plane| = {v.max_position_error_mm:.2e} mm, "
             f"{v.failures} failures ({'PASS' if v.passed else 'FAIL'}).",
             "",
-            f"Campaign: {rep.fit.n_poses} poses on the upper hemispheres of radius 100 and "
-            f"150 mm about q̄ = {list(BALL_CENTER_MM)} mm, QC10 noise ±0.5 µm, seed {rep.seed}. "
+            f"Campaign: {rep.fit.n_poses} poses on the upper hemispheres of radius "
+            f"{_lengths(bb.lengths_mm)} mm about q̄ = {list(bb.pivot_mm)} mm, QC10 noise "
+            f"±{bb.accuracy_um:g} µm, seed {rep.seed}. "
             f"IPOPT: {rep.fit.status}, {rep.fit.iterations} iterations, residual RMS "
             f"{rep.fit.rms_um:.3f} µm.",
             "",
@@ -332,8 +355,9 @@ def write_reproduction(rep: Reproduction, directory, force: bool = False):
         "polar_after.png": figure_png_bytes(
             polar_figure(*rep.after, title="XY circle after calibration (compensated)")
         ),
-        "fit.json": json.dumps(params_to_dict(rep.fit.params, rep.report), indent=2) + "\n",
-        "ballbar.csv": ballbar_csv_text(rep.measurements),
+        "fit.json": json.dumps(params_to_dict(rep.fit.params, rep.report, rep.machine), indent=2)
+        + "\n",
+        "ballbar.csv": ballbar_csv_text(rep.measurements, rep.machine),
         "summary.json": json.dumps(rep.summary(), indent=2, allow_nan=False) + "\n",
         "workspace_error.png": figure_png_bytes(map_slices_figure(rep.workspace)),
     }

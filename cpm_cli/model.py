@@ -7,6 +7,7 @@ import re
 from cpm_model.errors import InputError
 
 from .command import Command
+from .machine_option import add_machine_option, machine_of
 from .output import print_json
 from .values import positive_float, positive_int, seed
 
@@ -22,11 +23,27 @@ def _finite3(values, name: str):
     return arr
 
 
+def _check_strokes(args, d, what: str) -> None:
+    """With --machine: InputError unless readings d [mm] lie in the machine's strokes."""
+    if getattr(args, "machine", None) is None:
+        return
+    from calibration.measurements import STROKE_TOLERANCE_MM
+
+    machine = machine_of(args)
+    for i, (value, stroke) in enumerate(zip(d, machine.strokes_mm, strict=True)):
+        if not -STROKE_TOLERANCE_MM <= value <= stroke + STROKE_TOLERANCE_MM:
+            raise InputError(
+                f"{what} d{i + 1} = {value:.6g} mm is outside the stroke [0, {stroke:g}] mm "
+                f"of machine {machine.name!r} ({args.machine})"
+            )
+
+
 def _cmd_fk(args) -> int:
     from cpm_model.param_files import load_params, model_of
 
     d = _finite3([args.d1, args.d2, args.d3], "D1 D2 D3")
-    model = model_of(load_params(args.params))
+    model = model_of(load_params(args.params, machine_of(args)))
+    _check_strokes(args, d, "reading")
     print_json({"p_mm": model.forward(d)})
     return 0
 
@@ -35,15 +52,24 @@ def _cmd_ik(args) -> int:
     from cpm_model.param_files import load_params, model_of
 
     p = _finite3([args.x, args.y, args.z], "X Y Z")
-    model = model_of(load_params(args.params))
-    print_json({"d_mm": model.inverse(p)})
+    model = model_of(load_params(args.params, machine_of(args)))
+    d = model.inverse(p)
+    _check_strokes(args, d, "the point needs the reading")
+    print_json({"d_mm": d})
     return 0
 
 
 def _cmd_verify(args) -> int:
     from cpm_model.verify import verify
 
-    report = verify(samples=args.samples, seed=args.seed, tolerance_mm=args.tolerance_mm)
+    machine = machine_of(args)
+    report = verify(
+        samples=args.samples,
+        seed=args.seed,
+        tolerance_mm=args.tolerance_mm,
+        strokes_mm=machine.strokes_mm,
+        designs=machine.designs(),
+    )
     if args.json:
         print_json(report.to_dict())
     else:
@@ -75,7 +101,12 @@ def _cmd_urdf(args) -> int:
             f"--stem: expected a file name stem of letters, digits, '_', '.', '-' "
             f"(starting with a letter or '_'), got {args.stem!r}"
         )
-    paths = write_robot_files(nominal_geometry(), args.out, stem=args.stem, force=args.force)
+    if args.machine is None:  # the embedded default, as the checked-in urdf/ files
+        geometry, machine = nominal_geometry(), None
+    else:
+        machine = machine_of(args)
+        geometry = machine.geometry()
+    paths = write_robot_files(geometry, args.out, stem=args.stem, force=args.force, machine=machine)
     for path in paths.values():
         print(path)
     return 0
@@ -93,12 +124,14 @@ def _add_point(p, names: tuple[str, str, str], help_text: str) -> None:
 def _add_fk(p) -> None:
     p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
     _add_point(p, ("D1", "D2", "D3"), "actuator reading [mm] (from d0)")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_fk)
 
 
 def _add_ik(p) -> None:
     p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
     _add_point(p, ("X", "Y", "Z"), "platform point [mm]")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_ik)
 
 
@@ -116,6 +149,7 @@ def _add_verify(p) -> None:
         default=TOLERANCE_MM,
         help="max position error accepted [mm] (exit 1 above it)",
     )
+    add_machine_option(p)
     p.set_defaults(func=_cmd_verify)
 
 
@@ -123,6 +157,7 @@ def _add_urdf(p) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--stem", default="cpm", help="file name stem")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_urdf)
 
 
@@ -130,6 +165,6 @@ COMMANDS = (
     Command("fk", "forward kinematics: actuator readings → platform point", _add_fk),
     Command("ik", "inverse kinematics: platform point → actuator readings", _add_ik),
     Command("verify", "prove the plane model against the Pinocchio full closed chain", _add_verify),
-    Command("urdf", "write the default machine's URDF, loop YAML and MJCF", _add_urdf),
+    Command("urdf", "write the machine's URDF, loop YAML and MJCF", _add_urdf),
 )
 """The model commands."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 from cpm_model.files import check_output_folder
 
 from .command import Command
+from .machine_option import add_machine_option, machine_of
 from .values import positive_int, seed
 
 __all__ = ["COMMANDS"]
@@ -14,7 +15,7 @@ def _cmd_reproduce(args) -> int:
     from analysis.reproduce import OUTPUT_FILES, reproduce, write_reproduction
 
     check_output_folder(args.out, OUTPUT_FILES, force=args.force)
-    rep = reproduce(seed=args.seed, verify_samples=args.verify_samples)
+    rep = reproduce(seed=args.seed, verify_samples=args.verify_samples, machine=machine_of(args))
     paths = write_reproduction(rep, args.out, force=args.force)
     before, after = rep.before[1], rep.after[1]
     v = rep.verification
@@ -48,6 +49,7 @@ def _add_reproduce(p) -> None:
         help="poses of the full-chain verification",
     )
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_reproduce)
 
 

@@ -74,13 +74,15 @@ def verify(
     length_mm: float = 1.0,
     strokes_mm=STROKES_MM,
     tolerance_mm: float = TOLERANCE_MM,
+    designs=None,
 ) -> VerifyReport:
     """Compare full-chain and plane-model forward kinematics on random machines.
 
     angle_rad, offset_mm, length_mm: perturbation bounds passed to
     `perturb_design`. mjcf_every: run one pose in that many through the MJCF
     route (0: never). strokes_mm: the stroke box [0, Δd] the readings span.
-    tolerance_mm: the acceptance bound of `passed`.
+    tolerance_mm: the acceptance bound of `passed`. designs: the three nominal
+    `LimbDesign` perturbed (default: the embedded machine's `default_designs()`).
     """
     samples = integer(samples, "samples")
     poses_per_geometry = integer(poses_per_geometry, "poses_per_geometry")
@@ -88,7 +90,7 @@ def verify(
     upper = np.array(strokes_mm, dtype=float)
     start = time.perf_counter()
     rng = np.random.default_rng(seed)
-    designs = default_designs()
+    designs = tuple(default_designs() if designs is None else designs)
     done = geometries = failures = mjcf_samples = mjcf_failures = 0
     max_err = max_rot = mjcf_err = 0.0
     iterations: list[int] = []
