@@ -4,7 +4,7 @@ or MJCF) whose exact plane model (eq. 3–5) is an identified parameter set.
 A calibration identifies only the plane model: per limb the revolute-axis
 direction u_i2, the incident angle γ_i (through cos γ_i) and the total offset n_i.
 The full chain also needs what the plane model does not depend on; the export
-takes it from the default machine (`cpm_model.machine.default_designs`) and fixes
+takes it from the machine (default: `cpm_model.machine.default_designs`) and fixes
 the rest by these conventions:
 
 - Frame. A ``plane`` file is exported in the ``base`` frame. A ``reduced`` file is
@@ -26,8 +26,8 @@ the rest by these conventions:
   δd0_i = (n_i − u_i2ᵀ(rail_i + carriage_i − attach_i) − axial_i1 − axial_i2) / cos γ_i,
   which makes n_i = δd0_i cos γ_i + u_i2ᵀ r_i (eq. 3) hold exactly even though the
   design's r_i is orthogonal to the nominal axis only, not to u_i2.
-- d̄0 and the strokes: d̄0 from the parameter file, the strokes of the default
-  machine (prismatic limits [0, Δd_i]).
+- d̄0 and the strokes: d̄0 from the parameter file, the strokes of the machine
+  (the default machine unless one is given; prismatic limits [0, Δd_i]).
 
 `calibrated_geometry` builds the geometry, checks its plane model against the
 parameters and that the chain assembles at the corners of the stroke box;
@@ -113,13 +113,16 @@ def _check_plane(geometry: FullGeometry, plane: PlaneParams) -> None:
             )
 
 
-def calibrated_geometry(params: PlaneParams | ReducedParams, designs=None) -> FullGeometry:
+def calibrated_geometry(
+    params: PlaneParams | ReducedParams, designs=None, strokes_mm=STROKES_MM
+) -> FullGeometry:
     """Full-chain geometry whose exact plane model is `params` (module docstring).
 
     params: a plane set (base frame) or a reduced set (its reduced frame, n_i = 0).
     designs: the three nominal `LimbDesign`s to start from (default: the default
-    machine's). Raises GeometryError if a limb's |γ_i| ≥ 60° or the chain cannot
-    assemble at home; the result's `plane_params()` equals the plane form of
+    machine's); strokes_mm: the stroke box whose corners must assemble (default: the
+    default machine's). Raises GeometryError if a limb's |γ_i| ≥ 60° or the chain cannot
+    assemble; the result's `plane_params()` equals the plane form of
     `params` with γ_i → |γ_i| (checked to 1e-12 on axes, 1e-9 mm on offsets).
     """
     plane = _plane_of(params)
@@ -147,17 +150,17 @@ def calibrated_geometry(params: PlaneParams | ReducedParams, designs=None) -> Fu
     ]
     geometry = assemble(limbs)
     _check_plane(geometry, plane)
-    _check_assembles(geometry)
+    _check_assembles(geometry, strokes_mm)
     return geometry
 
 
-def _check_assembles(geometry: FullGeometry) -> None:
+def _check_assembles(geometry: FullGeometry, strokes_mm) -> None:
     """The chain closes at the 8 corners of the stroke box (Pinocchio, warm-started)."""
     from cpm_model.closed_loop import ClosedLoopSolver  # Pinocchio: only when exporting
 
-    solver = ClosedLoopSolver.from_geometry(geometry)
+    solver = ClosedLoopSolver.from_geometry(geometry, strokes_mm)
     q = None
-    for corner in itertools.product(*((0.0, s) for s in STROKES_MM)):
+    for corner in itertools.product(*((0.0, float(s)) for s in strokes_mm)):
         try:
             q = solver.solve(np.array(corner), q_init=q).q
         except ConvergenceError:
@@ -188,9 +191,18 @@ def _robot_name(path: Path) -> str:
 
 
 def export_robot(
-    params: PlaneParams | ReducedParams, path, fmt: str, force: bool = False, designs=None
+    params: PlaneParams | ReducedParams,
+    path,
+    fmt: str,
+    force: bool = False,
+    designs=None,
+    machine=None,
 ) -> list[Path]:
     """Write the robot description of `calibrated_geometry(params, designs)`.
+
+    machine: a `MachineSpec` whose designs (unless `designs` is given) and strokes the
+    export starts from, and whose sections, material and pivot size the shapes; None:
+    the default machine's designs and strokes, default shapes.
 
     fmt "urdf": PATH (.urdf) and its loop YAML (same stem, .yaml);
     fmt "mjcf": PATH (.xml). All files are written or none; existing ones are
@@ -199,13 +211,16 @@ def export_robot(
     paths = export_paths(path, fmt)
     for out in paths.values():
         check_output_path(out, force=force)
-    geometry = calibrated_geometry(params, designs)
+    strokes = STROKES_MM if machine is None else machine.strokes_mm
+    if designs is None and machine is not None:
+        designs = machine.designs()
+    geometry = calibrated_geometry(params, designs, strokes)
     name = _robot_name(paths[fmt])
     if fmt == "urdf":
         texts = {
-            paths["urdf"].name: generate_urdf(geometry, STROKES_MM, name=name),
+            paths["urdf"].name: generate_urdf(geometry, strokes, name=name, machine=machine),
             paths["yaml"].name: generate_loop_yaml(geometry),
         }
     else:
-        texts = {paths["mjcf"].name: generate_mjcf(geometry, STROKES_MM, name=name)}
+        texts = {paths["mjcf"].name: generate_mjcf(geometry, strokes, name=name, machine=machine)}
     return write_files(paths[fmt].parent, texts, force=force)

@@ -7,6 +7,7 @@ from pathlib import Path
 from cpm_model.files import check_not_inputs
 
 from .command import Command
+from .machine_option import add_machine_option, machine_inputs, machine_of
 
 __all__ = ["COMMANDS"]
 
@@ -18,10 +19,16 @@ def _cmd_codegen(args) -> int:
 
     out = Path(args.out)
     names = GENERATED_FILES if args.target == "c" else component_files()
-    check_not_inputs([out, *(out / name for name in names)], [args.params])
-    params = load_params(args.params)
-    write = write_sources if args.target == "c" else write_linuxcnc_component
-    paths = write(params, args.out, force=args.force, source=Path(args.params).name)
+    check_not_inputs([out, *(out / name for name in names)], [args.params, *machine_inputs(args)])
+    machine = machine_of(args)
+    params = load_params(args.params, machine)
+    source = Path(args.params).name
+    if args.target == "c":
+        paths = write_sources(params, args.out, force=args.force, source=source)
+    else:  # the sample configuration's joint limits are the machine's strokes
+        paths = write_linuxcnc_component(
+            params, args.out, strokes_mm=machine.strokes_mm, force=args.force, source=source
+        )
     for path in paths:
         print(path)
     return 0
@@ -49,6 +56,7 @@ def _add_codegen(p) -> None:
         help="c: CasADi C sources (default); linuxcnc: a LinuxCNC 2.9 kinematics module",
     )
     p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_codegen)
 
 

@@ -8,6 +8,7 @@ from cpm_model.errors import GeometryError, InputError
 from cpm_model.files import check_not_inputs
 
 from .command import Command
+from .machine_option import add_machine_option, machine_inputs, machine_of
 
 __all__ = ["COMMANDS"]
 
@@ -18,10 +19,17 @@ def _cmd_export(args) -> int:
 
     paths = export_paths(args.out, args.format)
     params_path = Path(args.params)
-    check_not_inputs(paths.values(), [params_path])
-    params = load_params(params_path)
+    check_not_inputs(paths.values(), [params_path, *machine_inputs(args)])
+    machine = machine_of(args)
+    params = load_params(params_path, machine)
     try:
-        written = export_robot(params, args.out, args.format, force=args.force)
+        written = export_robot(
+            params,
+            args.out,
+            args.format,
+            force=args.force,
+            machine=None if args.machine is None else machine,
+        )
     except GeometryError as exc:
         raise InputError(f"{params_path}: cannot build a full chain: {exc}") from None
     for path in written:
@@ -49,6 +57,7 @@ def _add_export(p) -> None:
     p.add_argument("--format", required=True, choices=EXPORT_FORMATS, help="description format")
     p.add_argument("--out", required=True, metavar="PATH", help="output file (.urdf or .xml)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_export)
 
 

@@ -33,7 +33,7 @@ def _check_strokes(args, d, what: str) -> None:
     for i, (value, stroke) in enumerate(zip(d, machine.strokes_mm, strict=True)):
         if not -STROKE_TOLERANCE_MM <= value <= stroke + STROKE_TOLERANCE_MM:
             raise InputError(
-                f"{what} d{i + 1} = {value:.6g} mm is outside the stroke [0, {stroke:g}] mm "
+                f"{what} d{i + 1} = {value:.6g} mm, outside the stroke [0, {stroke:g}] mm "
                 f"of machine {machine.name!r} ({args.machine})"
             )
 
@@ -54,7 +54,7 @@ def _cmd_ik(args) -> int:
     p = _finite3([args.x, args.y, args.z], "X Y Z")
     model = model_of(load_params(args.params, machine_of(args)))
     d = model.inverse(p)
-    _check_strokes(args, d, "the point needs the reading")
+    _check_strokes(args, d, "the point needs")
     print_json({"d_mm": d})
     return 0
 

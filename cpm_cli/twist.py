@@ -2,18 +2,37 @@
 
 from __future__ import annotations
 
+from cpm_model.errors import InputError
 from cpm_model.files import check_output_folder
 
 from .command import Command
+from .machine_option import add_machine_option, machine_of
 from .values import positive_float
 
 __all__ = ["COMMANDS"]
+
+
+def _default_machine_only(args) -> None:
+    """The twist study is built on the default machine's geometry, ball-bar set-up and
+    compliance model throughout; refuse another machine rather than mix the two."""
+    if args.machine is None:
+        return
+    from cpm_model.machine_file import machine_record
+
+    machine = machine_of(args)
+    if machine_record(machine) is not None:
+        raise InputError(
+            f"{args.machine}: twist-study runs on the built-in machine only (its twist "
+            f"geometry, compliance and ball-bar set-up are those of the prototype); "
+            f"machine {machine.name!r} (fingerprint {machine.fingerprint()}) differs"
+        )
 
 
 def _cmd_twist_study(args) -> int:
     from analysis.twist_report import FIGURES, write_twist_study
     from analysis.twist_study import run_twist_study
 
+    _default_machine_only(args)
     check_output_folder(args.out, ("twist.json", "twist.md", *FIGURES), force=args.force)
     study = run_twist_study(args.max_twist_deg, args.stiffness, quick=args.quick)
     for path in write_twist_study(study, args.out, force=args.force):
@@ -47,6 +66,7 @@ def _add_twist_study(p) -> None:
     p.add_argument("--quick", action="store_true", help="coarser workspace grid")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_twist_study)
 
 
