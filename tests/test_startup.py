@@ -92,7 +92,7 @@ def test_a_command_has_the_same_options_alone_as_in_the_full_parser(capsys):
     from cpm_cli.main import _COMMAND_MODULES, build_parser, main
 
     names = [c.name for m in _COMMAND_MODULES for c in importlib.import_module(m).COMMANDS]
-    assert len(names) == 12
+    assert len(names) == 13  # 12 commands and the machine group
     full = build_parser()
     for name in names:
         alone = _help_text(main, [name, "--help"], capsys)
