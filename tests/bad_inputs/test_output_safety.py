@@ -177,7 +177,7 @@ def test_write_errors_exit_2_with_one_line_and_leave_nothing(work, capsys, monke
 def test_oserror_escaping_a_command_is_one_line(work, capsys, monkeypatch):
     import calibration.measurements as measurements
 
-    def boom(path):
+    def boom(path, *args, **kwargs):
         raise OSError(errno.EIO, "Input/output error", str(path))
 
     monkeypatch.setattr(measurements, "read_position_csv", boom)
