@@ -95,7 +95,7 @@ def _plane_fk_numpy(n: int, repeats: int) -> Result:
 
 
 def _closed_loop(n_points: int, repeats: int) -> Result:
-    solver = ClosedLoopSolver.from_geometry(nominal_geometry())
+    solver = ClosedLoopSolver.from_geometry(nominal_geometry(), STROKES_MM)
     angle = np.linspace(0.0, 2 * np.pi, n_points, endpoint=False)
     centre = np.array(STROKES_MM) / 2
     path = centre + np.column_stack([150 * np.cos(angle), 150 * np.sin(angle), 50 * np.sin(angle)])

@@ -101,12 +101,17 @@ def _cmd_urdf(args) -> int:
             f"--stem: expected a file name stem of letters, digits, '_', '.', '-' "
             f"(starting with a letter or '_'), got {args.stem!r}"
         )
-    if args.machine is None:  # the embedded default, as the checked-in urdf/ files
-        geometry, machine = nominal_geometry(), None
-    else:
-        machine = machine_of(args)
-        geometry = machine.geometry()
-    paths = write_robot_files(geometry, args.out, stem=args.stem, force=args.force, machine=machine)
+    machine = machine_of(args)
+    # the embedded default: its geometry and default shapes, as the checked-in urdf/ files
+    geometry = nominal_geometry() if args.machine is None else machine.geometry()
+    paths = write_robot_files(
+        geometry,
+        args.out,
+        stem=args.stem,
+        strokes_mm=machine.strokes_mm,
+        force=args.force,
+        machine=None if args.machine is None else machine,
+    )
     for path in paths.values():
         print(path)
     return 0

@@ -24,7 +24,6 @@ import pinocchio as pin
 from .checks import frozen_vector, read_only
 from .errors import ConvergenceError, InputError, ModelFileError
 from .geometry import FullGeometry
-from .machine import STROKES_MM
 from .robot_files import (
     ClosedLoopModel,
     load_closed_loop_model,
@@ -140,10 +139,10 @@ class ClosedLoopSolver:
 
     # ------------------------------------------------------------ constructors
     @classmethod
-    def from_geometry(
-        cls, geometry: FullGeometry, strokes_mm=STROKES_MM, **options
-    ) -> ClosedLoopSolver:
-        """Generate the URDF/YAML of `geometry` in memory and build the solver."""
+    def from_geometry(cls, geometry: FullGeometry, strokes_mm, **options) -> ClosedLoopSolver:
+        """Generate the URDF/YAML of `geometry` in memory and build the solver;
+        strokes_mm: the machine's strokes Δd [mm], the prismatic limits written into it
+        (the solve does not use them)."""
         loop = parse_closed_loop_model(
             generate_urdf(geometry, strokes_mm),
             generate_loop_yaml(geometry),

@@ -32,6 +32,7 @@ import numpy as np
 from .chain import UrdfChain
 from .checks import bounded_float, check_fields, frozen_vector, read_only
 from .errors import ConvergenceError, InputError
+from .machine import STROKES_MM
 from .twist_closure import closure_log6_expr, rotation_vector_small_expr
 from .twist_geometry import TwistGeometry
 from .twist_rigid import RigidTwistModel
@@ -144,7 +145,8 @@ class CompliantTwistModel:
         self.closure = closure
         self.length_unit = length_unit
         self.rigid = RigidTwistModel(tg)
-        self.chain = UrdfChain.from_string(generate_compliant_urdf(tg), "<compliant URDF>")
+        text = generate_compliant_urdf(tg, STROKES_MM)  # limits do not enter the model
+        self.chain = UrdfChain.from_string(text, "<compliant URDF>")
         self._build()
 
     def _build(self) -> None:

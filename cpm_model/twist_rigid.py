@@ -28,6 +28,7 @@ from .chain import UrdfChain
 from .checks import read_only
 from .closed_loop import ClosedLoopSolver
 from .errors import ConvergenceError, InputError
+from .machine import STROKES_MM
 from .robot_files import parse_closed_loop_model
 from .twist_closure import closure_log6_expr
 from .twist_geometry import TwistGeometry
@@ -87,7 +88,7 @@ class RigidTwistModel:
             raise InputError(f"length_scale_mm: expected > 0 mm, got {length_scale_mm!r}")
         self.twist = tg
         self.length_scale_mm = scale
-        urdf = generate_twist_urdf(tg)
+        urdf = generate_twist_urdf(tg, STROKES_MM)  # joint limits only: the solve ignores them
         loop = parse_closed_loop_model(
             urdf, generate_loop_yaml(tg.geometry), "<twisted URDF>", "<loop YAML>"
         )

@@ -25,7 +25,6 @@ import re
 import numpy as np
 
 from .errors import InputError
-from .machine import STROKES_MM
 from .twist_geometry import TwistGeometry
 from .urdf_gen import PASSIVE_JOINTS, format_vector, generate_mjcf, generate_urdf
 
@@ -61,7 +60,7 @@ def _twisted_axes(tg: TwistGeometry):
         yield f"limb{i + 1}_B", b_axis
 
 
-def generate_twist_urdf(tg: TwistGeometry, strokes_mm=STROKES_MM, name: str = "cpm") -> str:
+def generate_twist_urdf(tg: TwistGeometry, strokes_mm, name: str = "cpm") -> str:
     """Tree URDF (metres) of the twisted chain; the loop YAML is today's
     (`generate_loop_yaml(tg.geometry)`)."""
     tg = _check(tg)
@@ -74,7 +73,7 @@ def generate_twist_urdf(tg: TwistGeometry, strokes_mm=STROKES_MM, name: str = "c
     return text
 
 
-def generate_twist_mjcf(tg: TwistGeometry, strokes_mm=STROKES_MM, name: str = "cpm") -> str:
+def generate_twist_mjcf(tg: TwistGeometry, strokes_mm, name: str = "cpm") -> str:
     """MJCF of the twisted chain (today's MJCF with the M and B hinge axes tilted)."""
     tg = _check(tg)
     text = generate_mjcf(tg.geometry, strokes_mm, name=name)
@@ -120,7 +119,7 @@ def _bend_block(joint: str, child: str, axes) -> str:
     return "".join(out)
 
 
-def generate_compliant_urdf(tg: TwistGeometry, strokes_mm=STROKES_MM, name: str = "cpm") -> str:
+def generate_compliant_urdf(tg: TwistGeometry, strokes_mm, name: str = "cpm") -> str:
     """Tree URDF of the twisted chain with two bending DOF after every revolute
     joint (module docstring); for `UrdfChain` (a tree, no loop YAML needed)."""
     tg = _check(tg)

@@ -33,7 +33,6 @@ import pinocchio as pin
 from .errors import InputError
 from .files import write_files
 from .geometry import FullGeometry
-from .machine import STROKES_MM
 from .machine_file import MachineSpec, MaterialSpec, SectionSpec
 from .robot_shapes import BODY_NAMES, ROLE_RGBA, body_inertia, machine_shapes
 from .units import mm_to_m
@@ -163,7 +162,9 @@ def _check_machine(machine):
 
 def _resolve_strokes(strokes_mm, machine):
     if strokes_mm is None:
-        strokes_mm = machine.strokes_mm if machine is not None else STROKES_MM
+        if machine is None:
+            raise InputError("strokes_mm: expected the machine's 3 strokes in mm, or a machine")
+        strokes_mm = machine.strokes_mm
     return _strokes_m(strokes_mm)
 
 
@@ -272,7 +273,7 @@ def generate_urdf(
 ) -> str:
     """Tree URDF (metres) of `geometry`; prismatic limits [0, stroke_i].
 
-    strokes_mm: Δd_i [mm] (default: the machine's, else `STROKES_MM`).
+    strokes_mm: Δd_i [mm] (default: the machine's; one of the two is required).
     machine: a `MachineSpec` whose sections, material and ball-bar pivot size the
     visual/collision shapes and inertials (`cpm_model.robot_shapes`); None: the
     default sections and material. The closure frames carry no inertial.

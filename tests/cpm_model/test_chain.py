@@ -294,12 +294,14 @@ def test_from_file_equals_from_string() -> None:
 def test_cpm_urdf_matches_pinocchio(seed):
     """The checked-in CPM tree URDF (and a perturbed one): every link, 1e-12."""
     from cpm_model.geometry import assemble, perturb_design
-    from cpm_model.machine import default_designs
+    from cpm_model.machine import STROKES_MM, default_designs
     from cpm_model.urdf_gen import generate_urdf
 
     checked_in = Path(__file__).resolve().parents[2] / "urdf" / "cpm.urdf"
     rng = np.random.default_rng(seed)
-    perturbed = generate_urdf(assemble([perturb_design(d, rng) for d in default_designs()]))
+    perturbed = generate_urdf(
+        assemble([perturb_design(d, rng) for d in default_designs()]), STROKES_MM
+    )
     for xml in (checked_in.read_text(), perturbed):
         chain, model = _load(xml)
         assert chain.nq == 12

@@ -61,7 +61,7 @@ def test_home_needs_no_iteration_and_is_the_geometry_home(nominal_solver):
 @pytest.mark.parametrize("seed", [1, 2, 3, 4])
 def test_solve_matches_plane_model_on_perturbed_geometries(rng, seed):
     geometry = _geometry(seed)
-    solver = ClosedLoopSolver.from_geometry(geometry)
+    solver = ClosedLoopSolver.from_geometry(geometry, STROKES_MM)
     plane = PlaneModel(geometry.plane_params())
     q = None
     for d in random_readings(rng, 40):
@@ -75,7 +75,7 @@ def test_solve_matches_plane_model_on_perturbed_geometries(rng, seed):
 
 
 def test_closure_jacobian_matches_finite_differences(rng):
-    solver = ClosedLoopSolver.from_geometry(_geometry(7))
+    solver = ClosedLoopSolver.from_geometry(_geometry(7), STROKES_MM)
     for _ in range(3):
         q = solver.solve(random_readings(rng, 1)[0]).q + rng.normal(scale=0.05, size=12)
         jac = solver.closure_jacobian(q)
@@ -90,7 +90,7 @@ def test_closure_jacobian_matches_finite_differences(rng):
 
 
 def test_closure_error_is_log6_of_the_relative_frame_placement(rng):
-    solver = ClosedLoopSolver.from_geometry(_geometry(8))
+    solver = ClosedLoopSolver.from_geometry(_geometry(8), STROKES_MM)
     model, data = solver.model, solver.model.createData()
     q = rng.normal(scale=0.2, size=12)
     pin.framesForwardKinematics(model, data, q)
@@ -126,7 +126,7 @@ def test_warm_start_reduces_iterations(nominal_solver, rng):
 @pytest.mark.parametrize("seed", [None, 21, 22, 23])
 def test_assembles_over_the_whole_stroke_box(seed):
     geometry = _geometry(seed)
-    solver = ClosedLoopSolver.from_geometry(geometry)
+    solver = ClosedLoopSolver.from_geometry(geometry, STROKES_MM)
     plane = PlaneModel(geometry.plane_params())
     corners = _grid(2)
     assert len(corners) == 8
@@ -148,7 +148,10 @@ def test_link_lengths_do_not_change_p(rng):
         max(np.abs(a.link1_mm - b.link1_mm).max() for a, b in zip(g1.limbs, g2.limbs, strict=True))
         > 1.0
     )
-    s1, s2 = ClosedLoopSolver.from_geometry(g1), ClosedLoopSolver.from_geometry(g2)
+    s1, s2 = (
+        ClosedLoopSolver.from_geometry(g1, STROKES_MM),
+        ClosedLoopSolver.from_geometry(g2, STROKES_MM),
+    )
     for d in random_readings(rng, 20):
         np.testing.assert_allclose(
             s1.solve(d).platform_position_mm, s2.solve(d).platform_position_mm, atol=TOL_MM
@@ -168,7 +171,9 @@ def test_prismatic_direction_matters_only_through_gamma(rng):
     tilted[i] = replace(
         designs[i], prismatic_axis=rotate_about(u1, np.cross(u1, u2) / np.sin(gamma), 0.01)
     )
-    solvers = [ClosedLoopSolver.from_geometry(assemble(x)) for x in (designs, turned, tilted)]
+    solvers = [
+        ClosedLoopSolver.from_geometry(assemble(x), STROKES_MM) for x in (designs, turned, tilted)
+    ]
     moved = 0.0
     for d in random_readings(rng, 20):
         p0, p_turned, p_tilted = (s.solve(d).platform_position_mm for s in solvers)
@@ -178,7 +183,7 @@ def test_prismatic_direction_matters_only_through_gamma(rng):
 
 
 def test_platform_keeps_its_orientation(rng):
-    solver = ClosedLoopSolver.from_geometry(_geometry(33))
+    solver = ClosedLoopSolver.from_geometry(_geometry(33), STROKES_MM)
     q = None
     for d in random_readings(rng, 100):
         sol = solver.solve(d, q_init=q)
@@ -189,8 +194,8 @@ def test_platform_keeps_its_orientation(rng):
 @pytest.mark.parametrize("seed", [None, 41])
 def test_mjcf_route_agrees_with_urdf_route(rng, seed):
     geometry = _geometry(seed)
-    urdf = ClosedLoopSolver.from_geometry(geometry)
-    mjcf = ClosedLoopSolver.from_mjcf(generate_mjcf(geometry))
+    urdf = ClosedLoopSolver.from_geometry(geometry, STROKES_MM)
+    mjcf = ClosedLoopSolver.from_mjcf(generate_mjcf(geometry, STROKES_MM))
     assert mjcf.motor_joints == urdf.motor_joints
     plane = PlaneModel(geometry.plane_params())
     for d in random_readings(rng, 20):
@@ -203,7 +208,7 @@ def test_mjcf_route_agrees_with_urdf_route(rng, seed):
 @pytest.mark.parametrize("seed", [None, 51])
 def test_yourdfpy_tree_fk_agrees_at_solved_configurations(tmp_path, rng, seed):
     geometry = _geometry(seed)
-    paths = write_robot_files(geometry, tmp_path)
+    paths = write_robot_files(geometry, tmp_path, strokes_mm=STROKES_MM)
     solver = ClosedLoopSolver.from_files(paths["urdf"], paths["yaml"])
     robot = yourdfpy.URDF.load(str(paths["urdf"]), build_scene_graph=True, load_meshes=False)
     model = solver.model
@@ -231,7 +236,7 @@ def test_yourdfpy_tree_fk_agrees_at_solved_configurations(tmp_path, rng, seed):
 
 
 def test_from_files_and_from_geometry_agree(nominal_solver, rng):
-    generated = ClosedLoopSolver.from_geometry(nominal_geometry())
+    generated = ClosedLoopSolver.from_geometry(nominal_geometry(), STROKES_MM)
     for d in random_readings(rng, 5):
         np.testing.assert_array_equal(
             generated.solve(d).platform_position_mm, nominal_solver.solve(d).platform_position_mm
@@ -246,7 +251,7 @@ def test_bad_inputs_raise_input_error(nominal_solver):
     with pytest.raises(InputError, match="q"):
         nominal_solver.solve([1.0, 2.0, 3.0], q_init=np.zeros(5))
     with pytest.raises(InputError):
-        ClosedLoopSolver.from_geometry(nominal_geometry(), tol_mm=0.0)
+        ClosedLoopSolver.from_geometry(nominal_geometry(), STROKES_MM, tol_mm=0.0)
 
 
 def test_configuration_places_the_motors(nominal_solver):
@@ -274,7 +279,7 @@ def test_reported_residuals_are_those_of_the_returned_configuration(nominal_solv
 
 
 def test_a_nan_jacobian_gives_no_silent_answer(monkeypatch):
-    solver = ClosedLoopSolver.from_geometry(nominal_geometry())
+    solver = ClosedLoopSolver.from_geometry(nominal_geometry(), STROKES_MM)
     fill = solver._fill_jacobian
 
     def poisoned():

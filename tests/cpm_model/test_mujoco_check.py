@@ -178,8 +178,8 @@ def test_urdf_inertials_and_visuals_match_the_mjcf(tmp_path, name):
 def test_default_machine_gives_the_checked_in_descriptions():
     spec = default_machine()
     g = spec.geometry()
-    assert generate_urdf(g, machine=spec) == generate_urdf(g)
-    assert generate_mjcf(g, machine=spec) == generate_mjcf(g)
+    assert generate_urdf(g, machine=spec) == generate_urdf(g, spec.strokes_mm)
+    assert generate_mjcf(g, machine=spec) == generate_mjcf(g, spec.strokes_mm)
 
 
 def test_offscreen_render_gives_a_picture_or_names_the_missing_opengl(tmp_path):

@@ -9,7 +9,7 @@ import pytest
 from lxml import etree
 
 from cpm_model.errors import ModelFileError
-from cpm_model.machine import nominal_geometry
+from cpm_model.machine import STROKES_MM, nominal_geometry
 from cpm_model.robot_files import (
     ClosedLoopModel,
     load_closed_loop_model,
@@ -21,8 +21,8 @@ from cpm_model.urdf_gen import generate_loop_yaml, generate_mjcf, generate_urdf
 
 REPO = Path(__file__).resolve().parents[2]
 GOOD_YAML = generate_loop_yaml(nominal_geometry())
-GOOD_URDF = generate_urdf(nominal_geometry())
-GOOD_MJCF = generate_mjcf(nominal_geometry())
+GOOD_URDF = generate_urdf(nominal_geometry(), STROKES_MM)
+GOOD_MJCF = generate_mjcf(nominal_geometry(), STROKES_MM)
 
 
 def _write(tmp_path: Path, urdf: str = GOOD_URDF, loop: str = GOOD_YAML):

@@ -46,8 +46,13 @@ def test_zero_twist_descriptions_close_on_the_plane_model(seed):
     for i in range(3):
         for axis in zero.joint_axes(i):
             assert np.array_equal(axis, geometry.limbs[i].revolute_axis)
-    loop = parse_closed_loop_model(generate_twist_urdf(zero), generate_loop_yaml(geometry))
-    solvers = (ClosedLoopSolver(loop), ClosedLoopSolver.from_mjcf(generate_twist_mjcf(zero)))
+    loop = parse_closed_loop_model(
+        generate_twist_urdf(zero, STROKES_MM), generate_loop_yaml(geometry)
+    )
+    solvers = (
+        ClosedLoopSolver(loop),
+        ClosedLoopSolver.from_mjcf(generate_twist_mjcf(zero, STROKES_MM)),
+    )
     plane = PlaneModel(geometry.plane_params())
     readings = rng.uniform(0.0, 1.0, (8, 3)) * np.array(STROKES_MM)
     for solver in solvers:
@@ -71,10 +76,10 @@ def test_twist_angles_between_adjacent_axes(geometry):
 
 def test_twisted_urdf_axes_and_unchanged_home(geometry):
     tg = twist_from_deg(geometry, 0.05)
-    urdf = generate_twist_urdf(tg)
+    urdf = generate_twist_urdf(tg, STROKES_MM)
     model = pin.buildModelFromXML(urdf)
     chain = UrdfChain.from_string(urdf)
-    nominal = UrdfChain.from_string(generate_urdf(geometry))
+    nominal = UrdfChain.from_string(generate_urdf(geometry, STROKES_MM))
     q0 = np.zeros(chain.nq)
     for link in ("platform", "closedloop2_A", "closedloop3_B"):
         assert np.allclose(chain.placement(q0, link), nominal.placement(q0, link), atol=1e-15)
@@ -90,10 +95,10 @@ def test_twisted_urdf_axes_and_unchanged_home(geometry):
 
 def test_compliant_urdf_structure(geometry):
     tg = twist_from_deg(geometry, 0.02)
-    text = generate_compliant_urdf(tg)
+    text = generate_compliant_urdf(tg, STROKES_MM)
     chain = UrdfChain.from_string(text)
     assert chain.nq == 30 and set(BENDING_JOINTS) <= set(chain.joint_names)
-    rigid = UrdfChain.from_string(generate_twist_urdf(tg))
+    rigid = UrdfChain.from_string(generate_twist_urdf(tg, STROKES_MM))
     model = pin.buildModelFromXML(text)
     assert model.nq == 30
     q_rigid = np.random.default_rng(0).uniform(-0.3, 0.3, rigid.nq)

@@ -59,9 +59,9 @@ def _home_points_m(geometry):
 @pytest.mark.parametrize(
     ("fname", "make"),
     [
-        ("cpm.urdf", lambda g: generate_urdf(g)),
+        ("cpm.urdf", lambda g: generate_urdf(g, STROKES_MM)),
         ("cpm.yaml", lambda g: generate_loop_yaml(g)),
-        ("cpm.mjcf.xml", lambda g: generate_mjcf(g)),
+        ("cpm.mjcf.xml", lambda g: generate_mjcf(g, STROKES_MM)),
     ],
 )
 def test_checked_in_files_equal_generator_output(fname, make):
@@ -74,14 +74,14 @@ def test_checked_in_files_equal_generator_output(fname, make):
 def test_generation_is_deterministic_and_has_no_negative_zero():
     g = _perturbed(3)
     for make in (generate_urdf, generate_mjcf):
-        text = make(g)
-        assert text == make(_perturbed(3))
+        text = make(g, STROKES_MM)
+        assert text == make(_perturbed(3), STROKES_MM)
         assert "-0 " not in text and '-0"' not in text and "-0.0 " not in text
 
 
 def test_urdf_numbers_are_the_geometry_exactly():
     g = _perturbed(5)
-    root = etree.fromstring(generate_urdf(g).encode())
+    root = etree.fromstring(generate_urdf(g, STROKES_MM).encode())
     joints = {j.get("name"): j for j in root.findall("joint")}
 
     def vec(el, attr):
@@ -112,7 +112,7 @@ def test_urdf_numbers_are_the_geometry_exactly():
 @pytest.mark.parametrize("seed", [None, 13])
 def test_loop_yaml_names_the_motors_and_frames_that_pinocchio_closes(seed):
     g = nominal_geometry() if seed is None else _perturbed(seed)
-    urdf, loop_yaml = generate_urdf(g), generate_loop_yaml(g)
+    urdf, loop_yaml = generate_urdf(g, STROKES_MM), generate_loop_yaml(g)
     doc = yaml.safe_load(loop_yaml)
     root = etree.fromstring(urdf.encode())
     prismatic = [j.get("name") for j in root.findall("joint") if j.get("type") == "prismatic"]
@@ -143,7 +143,7 @@ def test_loop_yaml_names_the_motors_and_frames_that_pinocchio_closes(seed):
 @pytest.mark.parametrize("seed", [None, 11])
 def test_yourdfpy_tree_fk_at_home_matches_the_geometry(tmp_path, seed):
     g = nominal_geometry() if seed is None else _perturbed(seed)
-    path = write_robot_files(g, tmp_path)["urdf"]
+    path = write_robot_files(g, tmp_path, strokes_mm=STROKES_MM)["urdf"]
     robot = yourdfpy.URDF.load(str(path), build_scene_graph=True, load_meshes=False)
     assert robot.validate()
     robot.update_cfg(np.zeros(len(robot.actuated_joint_names)))
@@ -156,7 +156,7 @@ def test_yourdfpy_tree_fk_at_home_matches_the_geometry(tmp_path, seed):
 @pytest.mark.parametrize("seed", [None, 12])
 def test_pinocchio_loads_urdf_and_mjcf_with_the_same_home_frames(tmp_path, seed):
     g = nominal_geometry() if seed is None else _perturbed(seed)
-    paths = write_robot_files(g, tmp_path)
+    paths = write_robot_files(g, tmp_path, strokes_mm=STROKES_MM)
     urdf_model = pin.buildModelFromUrdf(str(paths["urdf"]))
     mjcf_model, points, welds = pin.buildModelAndConstraintsFromMJCF(str(paths["mjcf"]))
     assert len(points) == 0 and len(welds) == 2
@@ -178,29 +178,30 @@ def test_pinocchio_loads_urdf_and_mjcf_with_the_same_home_frames(tmp_path, seed)
 def test_write_robot_files_is_atomic_and_returns_paths(tmp_path):
     g = nominal_geometry()
     out = tmp_path / "new" / "dir"
-    paths = write_robot_files(g, out, stem="robot")
+    paths = write_robot_files(g, out, stem="robot", strokes_mm=STROKES_MM)
     assert {k: p.name for k, p in paths.items()} == {
         "urdf": "robot.urdf",
         "yaml": "robot.yaml",
         "mjcf": "robot.mjcf.xml",
     }
-    assert paths["urdf"].read_text() == generate_urdf(g, name="robot")
-    assert paths["mjcf"].read_text() == generate_mjcf(g, name="robot")
+    assert paths["urdf"].read_text() == generate_urdf(g, STROKES_MM, name="robot")
+    assert paths["mjcf"].read_text() == generate_mjcf(g, STROKES_MM, name="robot")
     with pytest.raises(InputError, match="--force"):
-        write_robot_files(_perturbed(1), out, stem="robot")
-    assert paths["urdf"].read_text() == generate_urdf(g, name="robot")
-    write_robot_files(_perturbed(1), out, stem="robot", force=True)
-    assert paths["urdf"].read_text() == generate_urdf(_perturbed(1), name="robot")
+        write_robot_files(_perturbed(1), out, stem="robot", strokes_mm=STROKES_MM)
+    assert paths["urdf"].read_text() == generate_urdf(g, STROKES_MM, name="robot")
+    write_robot_files(_perturbed(1), out, stem="robot", strokes_mm=STROKES_MM, force=True)
+    assert paths["urdf"].read_text() == generate_urdf(_perturbed(1), STROKES_MM, name="robot")
     assert sorted(p.name for p in out.iterdir()) == ["robot.mjcf.xml", "robot.urdf", "robot.yaml"]
 
 
 @pytest.mark.parametrize(
     ("call", "needle"),
     [
-        (lambda: generate_urdf("not a geometry"), "geometry"),
+        (lambda: generate_urdf("not a geometry", STROKES_MM), "geometry"),
+        (lambda: generate_urdf(nominal_geometry()), "strokes_mm"),
         (lambda: generate_urdf(nominal_geometry(), strokes_mm=(400, 400)), "strokes_mm"),
         (lambda: generate_mjcf(nominal_geometry(), strokes_mm=(400, -1, 300)), "strokes_mm"),
-        (lambda: generate_urdf(nominal_geometry(), name='x" evil="1'), "name"),
+        (lambda: generate_urdf(nominal_geometry(), STROKES_MM, name='x" evil="1'), "name"),
     ],
 )
 def test_bad_inputs_raise_input_error(call, needle):
