@@ -1,7 +1,9 @@
 """Parameter files: JSON in millimetres and degrees.
 
 reduced: {"model": "reduced", "gamma_deg": [g1, g2, g3], "theta_deg": [tx, ty, tz],
-          "dq_mm": [x, y, z], "dl_mm": 0.0, "d0_mm": [..3]}   (dq, dl, d0 optional)
+          "dq_mm": [x, y, z], "dl_mm": 0.0, "d0_mm": [..3], "scale": [k1, k2, k3]}
+         (dq, dl, d0, scale optional; scale: per-axis reading scale k_i,
+         dimensionless, 1 = nominal, default [1, 1, 1])
 plane:   {"model": "plane", "limbs": [{"u": [ux, uy, uz], "gamma_deg": g, "n_mm": n} x3],
           "d0_mm": [..3]}                                        (d0 optional)
 A calibration result is a parameter file plus a "report" object, kept as it is.
@@ -40,6 +42,7 @@ _REDUCED_KEYS = {
     "dq_mm",
     "dl_mm",
     "d0_mm",
+    "scale",
     "report",
     "machine",
 }
@@ -145,6 +148,7 @@ def params_from_dict(obj, source: str = "<params>", machine=None) -> PlaneParams
                 dq_mm=_numbers(obj, "dq_mm", 3, source, default=(0.0, 0.0, 0.0)),
                 dl_mm=_number(obj, "dl_mm", source, default=0.0),
                 d0_mm=_numbers(obj, "d0_mm", 3, source, default=machine.d0_mm),
+                scale=_numbers(obj, "scale", 3, source, default=(1.0, 1.0, 1.0)),
             )
         if model == "plane":
             _check_keys(obj, _PLANE_KEYS, source)
@@ -187,6 +191,7 @@ def params_to_dict(
             "dq_mm": params.dq_mm.tolist(),
             "dl_mm": params.dl_mm,
             "d0_mm": params.d0_mm.tolist(),
+            "scale": params.scale.tolist(),
         }
     elif isinstance(params, PlaneParams):
         out = {

@@ -22,11 +22,6 @@ PACKAGES = tuple(
     sorted(p.parent.name for p in REPO.glob("*/__init__.py") if p.parent.name != "tests")
 )
 
-# Public names a module defines but does not list yet (strict: the test fails once fixed).
-KNOWN_UNLISTED = {
-    "calibration.report": "SIGN_NOTE",
-}
-
 
 def _modules() -> list[str]:
     out = []
@@ -97,20 +92,7 @@ def test_all_is_sorted_unique_and_resolves(module_name):
     assert not missing, f"{module_name}.__all__ names missing {missing}"
 
 
-@pytest.mark.parametrize(
-    "module_name",
-    [
-        pytest.param(
-            m,
-            marks=pytest.mark.xfail(
-                strict=True, reason=f"{m}.{KNOWN_UNLISTED[m]} is public but not in __all__"
-            ),
-        )
-        if m in KNOWN_UNLISTED
-        else m
-        for m in MODULES
-    ],
-)
+@pytest.mark.parametrize("module_name", MODULES)
 def test_every_public_definition_is_listed(module_name):
     module, names = _public_all(module_name)
     defined = _definitions(module)
@@ -132,6 +114,7 @@ def test_package_face_re_exports_its_modules_and_documents_constants(package_nam
     modules = [
         importlib.import_module(f"{package_name}.{info.name}")
         for info in pkgutil.iter_modules(package.__path__)
+        if info.name != "__main__"  # running it would run the command line
     ]
     for name in names:
         obj = getattr(package, name)
