@@ -132,7 +132,7 @@ def _closed_loop_compiled(n_points: int, repeats: int) -> Result:
     from cpm_model.error_model import parse_error_model
 
     geometry = nominal_geometry()
-    solver = ClosedLoopSolver.from_geometry(geometry)
+    solver = ClosedLoopSolver.from_geometry(geometry, STROKES_MM)
     angle = np.linspace(0.0, 2 * np.pi, n_points, endpoint=False)
     centre = np.array(STROKES_MM) / 2
     path = centre + np.column_stack([150 * np.cos(angle), 150 * np.sin(angle), 50 * np.sin(angle)])

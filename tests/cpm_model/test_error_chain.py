@@ -36,7 +36,7 @@ def test_zero_errors_equal_plane_model_and_pinocchio(machine, tilted, rng):
     for geometry in (machine.geometry(), tilted):
         chain = ErrorChain(geometry, error_model("all"))
         plane = PlaneModel(geometry.plane_params())
-        pin_solver = ClosedLoopSolver.from_geometry(geometry)
+        pin_solver = ClosedLoopSolver.from_geometry(geometry, machine.strokes_mm)
         for d in [np.array(machine.strokes_mm), *_poses(rng, machine, 4)]:
             sol = chain.assemble(d)
             assert sol.residual_mm < 1e-10
@@ -131,7 +131,7 @@ def test_path_solver_matches_pinocchio_along_a_path(tilted):
     )
     q, residual = PathSolver(chain, len(path), compiled=False)(chain.assemble(path[0]).q, path)
     assert np.max(residual) < 1e-9
-    pin_solver = ClosedLoopSolver.from_geometry(tilted)
+    pin_solver = ClosedLoopSolver.from_geometry(tilted, default_machine().strokes_mm)
     for d, qk in zip(path, q, strict=True):
         pin_p = pin_solver.solve(d).platform_position_mm
         assert np.max(np.abs(chain.platform_mm(qk, d) - pin_p)) < TOL_MM
