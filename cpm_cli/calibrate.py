@@ -21,6 +21,7 @@ from cpm_model.errors import CpmError, InputError
 from cpm_model.files import check_not_inputs, check_output_path
 
 from .command import Command
+from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
 from .values import (
     center_mm,
     int_at_least,
@@ -43,11 +44,17 @@ _MAX_POSES = 1_000_000
 _poses = int_at_least(1, _MAX_POSES, "poses")
 
 
-def _truth(args):
+def _truth(args, machine):
+    """The --truth file read for `machine`, or the paper's result on the machine's d̄0."""
+    from dataclasses import replace
+
     from cpm_model.machine import default_truth
     from cpm_model.param_files import load_params
 
-    return default_truth() if args.truth is None else load_params(args.truth)
+    if args.truth is not None:
+        return load_params(args.truth, machine)
+    truth = default_truth()
+    return replace(truth, d0_mm=machine.d0_mm) if machine.d0_mm != tuple(truth.d0_mm) else truth
 
 
 def _truth_label(args) -> str:
@@ -58,10 +65,15 @@ def _cmd_simulate_ballbar(args) -> int:
     from calibration.measurements import write_ballbar_csv
 
     check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.truth, args.error_budget])
-    truth = _truth(args)
-    meas, instrument, pivot_text, noise_text = _simulated_campaign(args, truth)
-    path = write_ballbar_csv(meas, args.out, force=args.force)
+    check_not_inputs([args.out], [args.truth, args.error_budget, *machine_inputs(args)])
+    machine = machine_of(args)
+    bb = machine.ballbar
+    args.center = or_machine(args.center, list(bb.pivot_mm))
+    args.radii = or_machine(args.radii, list(bb.lengths_mm))
+    args.n = or_machine(args.n, bb.poses)
+    truth = _truth(args, machine)
+    meas, instrument, pivot_text, noise_text = _simulated_campaign(args, truth, machine)
+    path = write_ballbar_csv(meas, args.out, force=args.force, machine=machine)
     radii = ", ".join(f"{r:g}" for r in args.radii)
     centre = ", ".join(f"{c:g}" for c in args.center)
     deviation = float(abs(instrument.deviation_mm(meas.length_mm)).max())
@@ -77,7 +89,7 @@ def _cmd_simulate_ballbar(args) -> int:
 
 
 # --- set-up, instrument range and error budget of a simulated ball-bar campaign -------------
-def _simulated_campaign(args, truth):
+def _simulated_campaign(args, truth, machine):
     """(measurements, instrument, pivot description, noise description) of `simulate ballbar`.
 
     --pivot setup: the fixed ball is located with the nominal controller at q̄ before the
@@ -91,7 +103,6 @@ def _simulated_campaign(args, truth):
     from calibration.measurements import BallbarMeasurements
     from calibration.setup import BallbarInstrument, setup_truth
     from calibration.simulate import ballbar_lengths_mm, ballbar_pattern, simulate_ballbar
-    from cpm_model.machine import BALLBAR_ACCURACY_UM
     from cpm_model.params import ReducedParams
 
     centring = _per_axis3(args.centring_error_um)
@@ -118,25 +129,39 @@ def _simulated_campaign(args, truth):
         noise = budget.noise_um
         noise_text = f"error budget {args.error_budget} (noise uniform +/-{noise:g} um)"
     else:
-        noise = BALLBAR_ACCURACY_UM if args.noise_um is None else args.noise_um
+        noise = machine.ballbar.accuracy_um if args.noise_um is None else args.noise_um
         noise_text = f"noise uniform +/-{noise:g} um"
         if args.pivot == "paper":
             meas = simulate_ballbar(
-                truth, args.center, args.radii, args.n, noise_um=noise, seed=args.seed
+                truth,
+                args.center,
+                args.radii,
+                args.n,
+                noise_um=noise,
+                seed=args.seed,
+                strokes_mm=machine.strokes_mm,
             )
         elif isinstance(truth, ReducedParams):
             placed = setup_truth(truth, None, args.center, centring)
             meas = simulate_ballbar(
-                placed, args.center, args.radii, args.n, noise_um=noise, seed=args.seed
+                placed,
+                args.center,
+                args.radii,
+                args.n,
+                noise_um=noise,
+                seed=args.seed,
+                strokes_mm=machine.strokes_mm,
             )
         else:  # a plane truth: the located pivot in its base frame
             pivot = _plane_located_pivot_mm(truth, args.center, centring)
-            pattern = ballbar_pattern(args.center, args.radii, args.n, d0_mm=truth.d0_mm)
+            pattern = ballbar_pattern(
+                args.center, args.radii, args.n, d0_mm=truth.d0_mm, strokes_mm=machine.strokes_mm
+            )
             lengths = ballbar_lengths_mm(truth, pattern.d_mm, pivot)
             rng = np.random.default_rng(args.seed)
             lengths = lengths + rng.uniform(-noise, noise, lengths.shape) * 1e-3
             meas = BallbarMeasurements(d_mm=pattern.d_mm, length_mm=lengths)
-    instrument = BallbarInstrument(args.radii, accuracy_um=noise)
+    instrument = BallbarInstrument(args.radii, range_mm=machine.ballbar.range_mm, accuracy_um=noise)
     instrument.check(meas, args.widen_range_mm)
     if args.pivot == "paper":
         pivot_text = "ball at q + dq of the truth (--pivot paper)"
@@ -191,14 +216,22 @@ def _cmd_simulate_position(args) -> int:
     from calibration.simulate import simulate_position
 
     check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.truth])
-    truth = _truth(args)
+    check_not_inputs([args.out], [args.truth, *machine_inputs(args)])
+    machine = machine_of(args)
+    truth = _truth(args, machine)
     meas = simulate_position(
-        truth, n=args.n, noise_um=args.noise_um, noise=args.noise_dist, seed=args.seed
+        truth,
+        n=args.n,
+        noise_um=args.noise_um,
+        noise=args.noise_dist,
+        seed=args.seed,
+        strokes_mm=machine.strokes_mm,
     )
     from .model import frame_of
 
-    path = write_position_csv(meas, args.out, force=args.force, frame=frame_of(truth))
+    path = write_position_csv(
+        meas, args.out, force=args.force, frame=frame_of(truth), machine=machine
+    )
     print(
         f"wrote {path}: {meas.n_poses} positions uniform in the stroke box; truth "
         f"{_truth_label(args)}; noise {args.noise_dist} {args.noise_um:g} um; seed {args.seed}"
@@ -211,16 +244,16 @@ def _cmd_calibrate_position(args) -> int:
     from calibration.measurements import read_position_csv
     from calibration.position import fit_position
     from calibration.report import format_summary, position_report
-    from cpm_model.machine import D0_MM
     from cpm_model.param_files import params_to_dict, save_params
 
     check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.meas])
-    meas = read_position_csv(args.meas)
+    check_not_inputs([args.out], [args.meas, *machine_inputs(args)])
+    machine = machine_of(args)
+    meas = read_position_csv(args.meas, machine)
     check_position_campaign(meas, args.meas)
-    fit = _in_file(args.meas, fit_position, meas, d0_mm=D0_MM)
+    fit = _in_file(args.meas, fit_position, meas, d0_mm=machine.d0_mm)
     report = position_report(fit)
-    save_params(fit.params, args.out, report=report, force=args.force)
+    save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params)))
     print(f"wrote {args.out}")
     return 0
@@ -262,20 +295,24 @@ def _cmd_calibrate_ballbar(args) -> int:
     from calibration.montecarlo import monte_carlo_ballbar
     from calibration.report import ballbar_report, format_summary
     from cpm_model.fit_layout import LAYOUTS
-    from cpm_model.machine import D0_MM
     from cpm_model.param_files import params_to_dict, save_params
 
     check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.meas, args.error_budget])
-    meas = read_ballbar_csv(args.meas)
-    check_ballbar_campaign(meas, args.meas, args.center, args.fit_length_offset)
-    _check_range(args, meas)
+    check_not_inputs([args.out], [args.meas, args.error_budget, *machine_inputs(args)])
+    machine = machine_of(args)
+    args.center = or_machine(args.center, list(machine.ballbar.pivot_mm))
+    args.bar_lengths_mm = or_machine(args.bar_lengths_mm, list(machine.ballbar.lengths_mm))
+    meas = read_ballbar_csv(args.meas, machine)
+    check_ballbar_campaign(
+        meas, args.meas, args.center, args.fit_length_offset, d0_mm=machine.d0_mm
+    )
+    _check_range(args, meas, machine)
     fit = _in_file(
         args.meas,
         fit_ballbar,
         meas,
         center_mm=args.center,
-        d0_mm=D0_MM,
+        d0_mm=machine.d0_mm,
         fit_length_offset=args.fit_length_offset,
         layout=LAYOUTS[args.model],
     )
@@ -286,7 +323,7 @@ def _cmd_calibrate_ballbar(args) -> int:
         )
     report = ballbar_report(fit, mc)
     extra = _monte_carlo_extras(args, fit, mc, report)
-    save_params(fit.params, args.out, report=report, force=args.force)
+    save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params)))
     for line in extra:
         print(line)
@@ -295,7 +332,7 @@ def _cmd_calibrate_ballbar(args) -> int:
 
 
 # --- instrument range and error-budget Monte Carlo of a ball-bar calibration ---------------
-def _check_range(args, meas) -> None:
+def _check_range(args, meas, machine) -> None:
     """Refuse readings outside the bar's range about its nominal lengths (InputError, row named)."""
     from calibration.setup import BallbarInstrument
 
@@ -303,7 +340,11 @@ def _check_range(args, meas) -> None:
         raise InputError("--error-budget: give --monte-carlo N too (the runs of the budget)")
     if args.error_budget is not None and args.fit_length_offset:
         raise InputError("--error-budget: the budget Monte Carlo fits without the bar offset δl")
-    instrument = BallbarInstrument(args.bar_lengths_mm)
+    instrument = BallbarInstrument(
+        args.bar_lengths_mm,
+        range_mm=machine.ballbar.range_mm,
+        accuracy_um=machine.ballbar.accuracy_um,
+    )
     _in_file(args.meas, instrument.check, meas, args.widen_range_mm)
 
 
@@ -373,25 +414,22 @@ def _monte_carlo_extras(args, fit, mc, report: dict) -> list[str]:
 
 
 def _add_simulate(sim) -> None:
-    from cpm_model.machine import BALL_CENTER_MM, BALL_RADII_MM, BALLBAR_ACCURACY_UM, BALLBAR_POSES
-
     sim_sub = sim.add_subparsers(dest="campaign", metavar="CAMPAIGN")
     sim_sub.required = True
 
     p = sim_sub.add_parser("ballbar", help="ball-bar lengths on two upper hemispheres (section 5)")
     p.add_argument("--truth", help="true machine: parameter file (default: the paper's result)")
     p.add_argument(
-        "--center", type=center_mm, default=list(BALL_CENTER_MM), help="fixed ball X,Y,Z [mm]"
+        "--center", type=center_mm, help="fixed ball X,Y,Z [mm] (default: the machine's pivot)"
     )
     p.add_argument(
-        "--radii", type=radii_mm, default=list(BALL_RADII_MM), help="hemisphere radii [mm]"
+        "--radii", type=radii_mm, help="hemisphere radii [mm] (default: the machine's lengths)"
     )
-    p.add_argument("--n", type=_poses, default=BALLBAR_POSES, help="number of poses")
+    p.add_argument("--n", type=_poses, help="number of poses (default: the machine's)")
     p.add_argument(
-        "--noise-um",
-        type=noise_um,
-        help=f"uniform ±noise [µm] (default {BALLBAR_ACCURACY_UM:g}, the QC10's accuracy)",
+        "--noise-um", type=noise_um, help="uniform ±noise [µm] (default: the machine's accuracy)"
     )
+    add_machine_option(p)
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output CSV")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
@@ -413,6 +451,7 @@ def _add_simulate(sim) -> None:
         default="gaussian",
         help="gaussian: σ = noise; uniform: ±noise",
     )
+    add_machine_option(p)
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output CSV")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
@@ -450,8 +489,6 @@ def _add_setup_options(p) -> None:
 
 
 def _add_calibrate(cal) -> None:
-    from cpm_model.machine import BALL_CENTER_MM
-
     cal_sub = cal.add_subparsers(dest="campaign", metavar="CAMPAIGN")
     cal_sub.required = True
 
@@ -459,12 +496,13 @@ def _add_calibrate(cal) -> None:
     p.add_argument("meas", metavar="MEAS.csv", help="position measurements")
     p.add_argument("--out", required=True, help="output FIT.json (plane parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_calibrate_position)
 
     p = cal_sub.add_parser("ballbar", help="ball-bar calibration (eq. 15-17, IPOPT)")
     p.add_argument("meas", metavar="MEAS.csv", help="ball-bar measurements")
     p.add_argument(
-        "--center", type=center_mm, default=list(BALL_CENTER_MM), help="nominal fixed ball [mm]"
+        "--center", type=center_mm, help="nominal fixed ball [mm] (default: the machine's pivot)"
     )
     p.add_argument("--fit-length-offset", action="store_true", help="also fit the bar offset δl")
     p.add_argument(
@@ -484,19 +522,18 @@ def _add_calibrate(cal) -> None:
     p.add_argument("--out", required=True, help="output FIT.json (reduced parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     _add_instrument_options(p)
+    add_machine_option(p)
     p.set_defaults(func=_cmd_calibrate_ballbar)
 
 
 def _add_instrument_options(p) -> None:
     """The instrument-range and error-budget options of `calibrate ballbar`."""
-    from cpm_model.machine import BALL_RADII_MM
 
     p.add_argument(
         "--bar-lengths-mm",
         type=radii_mm,
-        default=list(BALL_RADII_MM),
         metavar="L1,L2",
-        help="nominal (calibrated) lengths of the bar [mm] (default 100,150)",
+        help="nominal (calibrated) lengths of the bar [mm] (default: the machine's lengths)",
     )
     p.add_argument(
         "--widen-range-mm",

@@ -7,6 +7,7 @@ import re
 from cpm_model.errors import InputError
 
 from .command import Command
+from .machine_option import add_machine_option, machine_of
 from .output import print_json
 from .values import positive_float, positive_int, seed
 
@@ -30,11 +31,27 @@ def frame_of(params) -> str:
     return "reduced" if isinstance(params, ReducedParams) else "base"
 
 
+def _check_strokes(args, d, what: str) -> None:
+    """With --machine: InputError unless readings d [mm] lie in the machine's strokes."""
+    if getattr(args, "machine", None) is None:
+        return
+    from calibration.measurements import STROKE_TOLERANCE_MM
+
+    machine = machine_of(args)
+    for i, (value, stroke) in enumerate(zip(d, machine.strokes_mm, strict=True)):
+        if not -STROKE_TOLERANCE_MM <= value <= stroke + STROKE_TOLERANCE_MM:
+            raise InputError(
+                f"{what} d{i + 1} = {value:.6g} mm, outside the stroke [0, {stroke:g}] mm "
+                f"of machine {machine.name!r} ({args.machine})"
+            )
+
+
 def _cmd_fk(args) -> int:
     from cpm_model.param_files import load_params, model_of
 
     d = _finite3([args.d1, args.d2, args.d3], "D1 D2 D3")
-    params = load_params(args.params)
+    params = load_params(args.params, machine_of(args))
+    _check_strokes(args, d, "reading")
     print_json({"p_mm": model_of(params).forward(d), "frame": frame_of(params)})
     return 0
 
@@ -43,15 +60,24 @@ def _cmd_ik(args) -> int:
     from cpm_model.param_files import load_params, model_of
 
     p = _finite3([args.x, args.y, args.z], "X Y Z")
-    params = load_params(args.params)
-    print_json({"d_mm": model_of(params).inverse(p), "frame": frame_of(params)})
+    params = load_params(args.params, machine_of(args))
+    d = model_of(params).inverse(p)
+    _check_strokes(args, d, "the point needs")
+    print_json({"d_mm": d, "frame": frame_of(params)})
     return 0
 
 
 def _cmd_verify(args) -> int:
     from cpm_model.verify import verify
 
-    report = verify(samples=args.samples, seed=args.seed, tolerance_mm=args.tolerance_mm)
+    machine = machine_of(args)
+    report = verify(
+        samples=args.samples,
+        seed=args.seed,
+        tolerance_mm=args.tolerance_mm,
+        strokes_mm=machine.strokes_mm,
+        designs=machine.designs(),
+    )
     if args.json:
         print_json(report.to_dict())
     else:
@@ -83,7 +109,17 @@ def _cmd_urdf(args) -> int:
             f"--stem: expected a file name stem of letters, digits, '_', '.', '-' "
             f"(starting with a letter or '_'), got {args.stem!r}"
         )
-    paths = write_robot_files(nominal_geometry(), args.out, stem=args.stem, force=args.force)
+    machine = machine_of(args)
+    # the embedded default: its geometry and default shapes, as the checked-in urdf/ files
+    geometry = nominal_geometry() if args.machine is None else machine.geometry()
+    paths = write_robot_files(
+        geometry,
+        args.out,
+        stem=args.stem,
+        strokes_mm=machine.strokes_mm,
+        force=args.force,
+        machine=None if args.machine is None else machine,
+    )
     for path in paths.values():
         print(path)
     return 0
@@ -101,12 +137,14 @@ def _add_point(p, names: tuple[str, str, str], help_text: str) -> None:
 def _add_fk(p) -> None:
     p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
     _add_point(p, ("D1", "D2", "D3"), "actuator reading [mm] (from d0)")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_fk)
 
 
 def _add_ik(p) -> None:
     p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
     _add_point(p, ("X", "Y", "Z"), "platform point [mm] (frame: reduced or base, by the file)")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_ik)
 
 
@@ -124,6 +162,7 @@ def _add_verify(p) -> None:
         default=TOLERANCE_MM,
         help="max position error accepted [mm] (exit 1 above it)",
     )
+    add_machine_option(p)
     p.set_defaults(func=_cmd_verify)
 
 
@@ -131,6 +170,7 @@ def _add_urdf(p) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--stem", default="cpm", help="file name stem")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_urdf)
 
 
@@ -138,6 +178,6 @@ COMMANDS = (
     Command("fk", "forward kinematics: actuator readings → platform point", _add_fk),
     Command("ik", "inverse kinematics: platform point → actuator readings", _add_ik),
     Command("verify", "prove the plane model against the Pinocchio full closed chain", _add_verify),
-    Command("urdf", "write the default machine's URDF, loop YAML and MJCF", _add_urdf),
+    Command("urdf", "write the machine's URDF, loop YAML and MJCF", _add_urdf),
 )
 """The model commands."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 from cpm_model.files import check_output_folder
 
 from .command import Command
+from .machine_option import add_machine_option, machine_of
 from .values import positive_int, seed
 
 __all__ = ["COMMANDS"]
@@ -21,6 +22,7 @@ def _cmd_reproduce(args) -> int:
         pivot_offset_um=[0.0, 0.0, 0.0] if args.pivot_offset_um is None else args.pivot_offset_um,
         pivot_at_mm=args.pivot_at_mm,
         explain=args.explain,
+        machine=machine_of(args),
     )
     paths = write_reproduction(rep, args.out, force=args.force)
     before, after = rep.before[1], rep.after[1]
@@ -99,6 +101,7 @@ def _add_reproduce(p) -> None:
     )
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
     _add_setup_options(p)
+    add_machine_option(p)
     p.set_defaults(func=_cmd_reproduce)
 
 
