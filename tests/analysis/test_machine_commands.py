@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from lxml import etree
 
+from calibration.setup import setup_truth
 from cpm_cli.main import main
 from cpm_model.machine import default_truth
 from cpm_model.machine_file import default_machine, load_machine
@@ -200,7 +201,9 @@ def test_simulated_campaign_calibrates_back_to_its_truth(tmp_path, capsys, path)
     result = json.loads(fit.read_text())
     assert result["machine"] == {"name": spec.name, "fingerprint": spec.fingerprint()}
     assert result["d0_mm"] == list(spec.d0_mm)
-    truth = replace(default_truth(), d0_mm=spec.d0_mm)  # what `simulate` used
+    # what `simulate` used: the paper's errors on the machine's d̄0, the fixed ball located
+    # with the nominal controller at the machine's pivot (--pivot setup)
+    truth = setup_truth(replace(default_truth(), d0_mm=spec.d0_mm), None, spec.ballbar.pivot_mm)
     sigma = result["report"]["sigma"]
     theta_err = np.array(result["theta_deg"]) - np.degrees(truth.theta_rad)
     dq_err = np.array(result["dq_mm"]) - truth.dq_mm
