@@ -18,7 +18,7 @@ from __future__ import annotations
 import sys
 
 from cpm_model.errors import CpmError
-from cpm_model.files import check_not_inputs, check_output_path
+from cpm_model.files import check_outputs_writable
 
 from .command import Command
 from .values import center_mm, int_at_least, monte_carlo_runs, noise_um, radii_mm, seed
@@ -46,11 +46,10 @@ def _truth_label(args) -> str:
 
 
 def _cmd_simulate_ballbar(args) -> int:
+    check_outputs_writable([args.out], args.force, inputs=[args.truth])
     from calibration.measurements import write_ballbar_csv
     from calibration.simulate import simulate_ballbar
 
-    check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.truth])
     truth = _truth(args)
     meas = simulate_ballbar(
         truth, args.center, args.radii, args.n, noise_um=args.noise_um, seed=args.seed
@@ -67,11 +66,10 @@ def _cmd_simulate_ballbar(args) -> int:
 
 
 def _cmd_simulate_position(args) -> int:
+    check_outputs_writable([args.out], args.force, inputs=[args.truth])
     from calibration.measurements import write_position_csv
     from calibration.simulate import simulate_position
 
-    check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.truth])
     truth = _truth(args)
     meas = simulate_position(
         truth, n=args.n, noise_um=args.noise_um, noise=args.noise_dist, seed=args.seed
@@ -85,6 +83,7 @@ def _cmd_simulate_position(args) -> int:
 
 
 def _cmd_calibrate_position(args) -> int:
+    check_outputs_writable([args.out], args.force, inputs=[args.meas])
     from calibration.campaign import check_position_campaign
     from calibration.measurements import read_position_csv
     from calibration.position import fit_position
@@ -92,8 +91,6 @@ def _cmd_calibrate_position(args) -> int:
     from cpm_model.machine import D0_MM
     from cpm_model.param_files import params_to_dict, save_params
 
-    check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.meas])
     meas = read_position_csv(args.meas)
     check_position_campaign(meas, args.meas)
     fit = _in_file(args.meas, fit_position, meas, d0_mm=D0_MM)
@@ -134,6 +131,7 @@ def _progress_printer(total: int):
 
 
 def _cmd_calibrate_ballbar(args) -> int:
+    check_outputs_writable([args.out], args.force, inputs=[args.meas])
     from calibration.ballbar import fit_ballbar
     from calibration.campaign import check_ballbar_campaign
     from calibration.measurements import read_ballbar_csv
@@ -142,8 +140,6 @@ def _cmd_calibrate_ballbar(args) -> int:
     from cpm_model.machine import D0_MM
     from cpm_model.param_files import params_to_dict, save_params
 
-    check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.meas])
     meas = read_ballbar_csv(args.meas)
     check_ballbar_campaign(meas, args.meas, args.center, args.fit_length_offset)
     fit = _in_file(

@@ -12,9 +12,8 @@ atomically and nothing is written when an input is bad).
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
-from cpm_model.files import check_not_inputs, check_output_folder, write_files
+from cpm_model.files import check_folder_outputs_writable, write_files
 
 from .command import Command
 from .values import center_mm, int_at_least, per_axis_um, positive_float
@@ -69,6 +68,9 @@ def _spec(args):
 
 
 def _cmd_circle_test(args) -> int:
+    paths = check_folder_outputs_writable(
+        args.out, OUTPUT_FILES, args.force, inputs=[args.truth, args.controller]
+    )
     from analysis.circle import run_circle_test
     from analysis.circle_metrics import circle_metrics
     from analysis.plots import figure_png_bytes, polar_figure, trace_csv_text
@@ -83,8 +85,6 @@ def _cmd_circle_test(args) -> int:
         controller = NominalModel(nominal_params())
     else:
         controller = model_of(load_params(args.controller))
-    paths = check_output_folder(args.out, OUTPUT_FILES, force=args.force)
-    check_not_inputs([Path(args.out), *paths.values()], [args.truth, args.controller])
 
     test = run_circle_test(truth, controller, spec, sources)
     metrics = circle_metrics(test)

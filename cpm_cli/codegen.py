@@ -4,21 +4,32 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cpm_model.files import check_not_inputs
+from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
 
-__all__ = ["COMMANDS"]
+__all__ = ["COMMANDS", "output_names"]
+
+
+def output_names(target: str) -> tuple[str, ...]:
+    """The files `codegen --target TARGET` writes into its folder."""
+    if target == "c":
+        from analysis.codegen import GENERATED_FILES
+
+        return GENERATED_FILES
+    from analysis.linuxcnc import component_files
+
+    return component_files()
 
 
 def _cmd_codegen(args) -> int:
-    from analysis.codegen import GENERATED_FILES, write_sources
-    from analysis.linuxcnc import component_files, write_linuxcnc_component
+    check_folder_outputs_writable(
+        args.out, output_names(args.target), args.force, inputs=[args.params]
+    )
+    from analysis.codegen import write_sources
+    from analysis.linuxcnc import write_linuxcnc_component
     from cpm_model.param_files import load_params
 
-    out = Path(args.out)
-    names = GENERATED_FILES if args.target == "c" else component_files()
-    check_not_inputs([out, *(out / name for name in names)], [args.params])
     params = load_params(args.params)
     write = write_sources if args.target == "c" else write_linuxcnc_component
     paths = write(params, args.out, force=args.force, source=Path(args.params).name)

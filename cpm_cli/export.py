@@ -5,20 +5,26 @@ from __future__ import annotations
 from pathlib import Path
 
 from cpm_model.errors import GeometryError, InputError
-from cpm_model.files import check_not_inputs
+from cpm_model.files import check_outputs_writable
 
 from .command import Command
 
 __all__ = ["COMMANDS"]
 
 
-def _cmd_export(args) -> int:
-    from analysis.export import export_paths, export_robot
-    from cpm_model.param_files import load_params
+def _check_outputs(args) -> None:
+    from analysis.export import export_paths
 
     paths = export_paths(args.out, args.format)
+    check_outputs_writable(paths.values(), args.force, inputs=[args.params])
+
+
+def _cmd_export(args) -> int:
+    _check_outputs(args)
+    from analysis.export import export_robot
+    from cpm_model.param_files import load_params
+
     params_path = Path(args.params)
-    check_not_inputs(paths.values(), [params_path])
     params = load_params(params_path)
     try:
         written = export_robot(params, args.out, args.format, force=args.force)

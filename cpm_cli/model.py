@@ -5,12 +5,13 @@ from __future__ import annotations
 import re
 
 from cpm_model.errors import InputError
+from cpm_model.files import check_folder_outputs_writable, shorten
 
 from .command import Command
 from .output import print_json
 from .values import positive_float, positive_int, seed
 
-__all__ = ["COMMANDS", "verify_summary"]
+__all__ = ["COMMANDS", "robot_file_names", "verify_summary"]
 
 
 def _finite3(values, name: str):
@@ -66,19 +67,29 @@ def verify_summary(report) -> str:
     )
 
 
+def robot_file_names(stem: str) -> tuple[str, ...]:
+    """The files `urdf --stem STEM` writes into its folder."""
+    return (f"{stem}.urdf", f"{stem}.yaml", f"{stem}.mjcf.xml")
+
+
 def _cmd_urdf(args) -> int:
+    _check_stem(args.stem)
+    check_folder_outputs_writable(args.out, robot_file_names(args.stem), args.force)
     from cpm_model.machine import nominal_geometry
     from cpm_model.urdf_gen import write_robot_files
 
-    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.-]*", args.stem):
-        raise InputError(
-            f"--stem: expected a file name stem of letters, digits, '_', '.', '-' "
-            f"(starting with a letter or '_'), got {args.stem!r}"
-        )
     paths = write_robot_files(nominal_geometry(), args.out, stem=args.stem, force=args.force)
     for path in paths.values():
         print(path)
     return 0
+
+
+def _check_stem(stem: str) -> None:
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.-]*", stem):
+        raise InputError(
+            f"--stem: expected a file name stem of letters, digits, '_', '.', '-' "
+            f"(starting with a letter or '_'), got {shorten(repr(stem))}"
+        )
 
 
 _positive_tol = positive_float("a tolerance > 0 mm")

@@ -20,7 +20,7 @@ import json
 from pathlib import Path
 
 from cpm_model.errors import InputError
-from cpm_model.files import check_output_folder, write_files
+from cpm_model.files import check_outputs_writable, write_files
 
 from .command import Command
 from .values import (
@@ -33,7 +33,7 @@ from .values import (
     seed,
 )
 
-__all__ = ["COMMANDS"]
+__all__ = ["COMMANDS", "check_plan_outputs", "output_paths"]
 
 _CRITERIA = ("D", "A", "E")
 """Optimality criteria of `--criterion`."""
@@ -41,7 +41,8 @@ _CRITERIA = ("D", "A", "E")
 _finite_nonneg = nonnegative_float("a finite number >= 0 mm")
 
 
-def _output_paths(out: str, figures: bool) -> dict[str, Path]:
+def output_paths(out: str, figures: bool) -> dict[str, Path]:
+    """Every file `plan ballbar --out OUT` writes: {"csv", "json"[, "poses", "sigma"]}."""
     path = Path(out)
     if path.suffix.lower() != ".csv":
         raise InputError(f"{out}: expected a .csv path for the poses (POSES.csv)")
@@ -52,7 +53,15 @@ def _output_paths(out: str, figures: bool) -> dict[str, Path]:
     return paths
 
 
+def check_plan_outputs(args) -> dict[str, Path]:
+    """Pre-flight: every output of the plan may be written and none is the --truth file."""
+    paths = output_paths(args.out, args.figures)
+    check_outputs_writable(paths.values(), args.force, inputs=[args.truth], make_dirs=True)
+    return paths
+
+
 def _cmd_plan_ballbar(args) -> int:
+    paths = check_plan_outputs(args)
     from analysis.circle_metrics import xy_circle_error_um
     from calibration.plan_comparison import compare_monte_carlo
     from calibration.plan_report import plan_figures, plan_report
@@ -60,9 +69,7 @@ def _cmd_plan_ballbar(args) -> int:
     from cpm_model.param_files import load_params
     from cpm_model.params import ReducedParams
 
-    paths = _output_paths(args.out, args.figures)
     folder = paths["csv"].parent
-    check_output_folder(folder, [path.name for path in paths.values()], force=args.force)
     truth = None
     if args.truth is not None:
         truth = load_params(args.truth)

@@ -2,18 +2,25 @@
 
 from __future__ import annotations
 
-from cpm_model.files import check_output_folder
+from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
 from .values import positive_int, seed
 
-__all__ = ["COMMANDS"]
+__all__ = ["COMMANDS", "output_names"]
+
+
+def output_names() -> tuple[str, ...]:
+    """The files `reproduce` writes into its folder."""
+    from analysis.reproduce import OUTPUT_FILES
+
+    return OUTPUT_FILES
 
 
 def _cmd_reproduce(args) -> int:
-    from analysis.reproduce import OUTPUT_FILES, reproduce, write_reproduction
+    check_folder_outputs_writable(args.out, output_names(), args.force)
+    from analysis.reproduce import reproduce, write_reproduction
 
-    check_output_folder(args.out, OUTPUT_FILES, force=args.force)
     rep = reproduce(seed=args.seed, verify_samples=args.verify_samples)
     paths = write_reproduction(rep, args.out, force=args.force)
     before, after = rep.before[1], rep.after[1]

@@ -2,19 +2,26 @@
 
 from __future__ import annotations
 
-from cpm_model.files import check_output_folder
+from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
 from .values import positive_float
 
-__all__ = ["COMMANDS"]
+__all__ = ["COMMANDS", "output_names"]
+
+
+def output_names() -> tuple[str, ...]:
+    """The files `twist-study` writes into its folder."""
+    from analysis.twist_report import FIGURES
+
+    return ("twist.json", "twist.md", *FIGURES)
 
 
 def _cmd_twist_study(args) -> int:
-    from analysis.twist_report import FIGURES, write_twist_study
+    check_folder_outputs_writable(args.out, output_names(), args.force)
+    from analysis.twist_report import write_twist_study
     from analysis.twist_study import run_twist_study
 
-    check_output_folder(args.out, ("twist.json", "twist.md", *FIGURES), force=args.force)
     study = run_twist_study(args.max_twist_deg, args.stiffness, quick=args.quick)
     for path in write_twist_study(study, args.out, force=args.force):
         print(path)

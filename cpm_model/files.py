@@ -38,6 +38,7 @@ __all__ = [
     "MAX_INPUT_BYTES",
     "atomic_write_text",
     "check_not_inputs",
+    "check_folder_outputs_writable",
     "check_output_folder",
     "check_output_path",
     "check_outputs_writable",
@@ -268,6 +269,19 @@ def check_outputs_writable(paths, force: bool = False, inputs=(), make_dirs: boo
             seen.add(folder)
             _probe_folder(os.fspath(p), make_dirs)
     return out
+
+
+def check_folder_outputs_writable(directory, names, force: bool = False, inputs=()):
+    """Pre-flight check of the files `names` a command writes into `directory`.
+
+    `check_output_folder` (the folder may be missing: it will be created) and
+    `check_outputs_writable(..., make_dirs=True)` on every file; neither the folder
+    nor any file may be one of `inputs`. Returns {name: directory / name}.
+    """
+    paths = check_output_folder(directory, names, force=force)
+    check_not_inputs([directory], inputs)
+    check_outputs_writable(paths.values(), force=force, inputs=inputs, make_dirs=True)
+    return paths
 
 
 def _file_mode() -> int:
