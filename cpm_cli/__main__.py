@@ -4,6 +4,6 @@ from __future__ import annotations
 
 import sys
 
-from cpm_cli.main import main
+from cpm_cli.console import run
 
-sys.exit(main())
+sys.exit(run())

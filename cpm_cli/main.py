@@ -1,8 +1,10 @@
 """The `cpm` command line.
 
 Exit codes: 0 success, 2 bad input or an unreadable/unwritable file (one line
-on stderr), 3 a solver did not converge, 130 interrupted (Ctrl-C). `--debug`
-shows the traceback of an error instead of one line.
+on stderr), 3 a solver did not converge, 130 interrupted (Ctrl-C), 141 standard
+output closed early (e.g. `cpm ... | head -1`: nothing printed, as other Unix
+tools killed by SIGPIPE). `--debug` shows the traceback of an error instead of
+one line.
 Each module of this package listed in `_COMMAND_MODULES` lists its subcommands in
 `COMMANDS`; a command's options are added only when it runs (so `cpm --help` loads
 no numerical library), and the command functions import the libraries they run.
@@ -12,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import io
+import os
 import signal
 import sys
 
@@ -19,6 +23,7 @@ from cpm_model.errors import ConvergenceError, CpmError, InputError
 
 __all__ = [
     "EXIT_BAD_INPUT",
+    "EXIT_BROKEN_PIPE",
     "EXIT_INTERRUPTED",
     "EXIT_NOT_CONVERGED",
     "EXIT_OK",
@@ -30,6 +35,8 @@ EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_NOT_CONVERGED = 3
 EXIT_INTERRUPTED = 130
+EXIT_BROKEN_PIPE = 141
+"""128 + SIGPIPE: what a shell reports for a program that wrote to a closed pipe."""
 
 _COMMAND_MODULES = (
     "cpm_cli.model",
@@ -100,8 +107,25 @@ class _SigintSeen:
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit code."""
     argv = sys.argv[1:] if argv is None else argv
-    with _SigintSeen() as sigint:
-        return _run(argv, sigint)
+    try:
+        with _SigintSeen() as sigint:
+            try:
+                return _run(argv, sigint)
+            finally:
+                sys.stdout.flush()  # a closed pipe is found here, not at exit
+    except BrokenPipeError:
+        _discard_stdout()
+        return EXIT_BROKEN_PIPE
+
+
+def _discard_stdout() -> None:
+    """Point standard output at the null device, so the exit flush cannot fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
+        pass
 
 
 def _run(argv: list[str], sigint: _SigintSeen) -> int:
@@ -122,6 +146,8 @@ def _run(argv: list[str], sigint: _SigintSeen) -> int:
             raise
         print(f"cpm: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:  # stdout closed by the reader: main() exits quietly
+        raise
     except OSError as exc:  # reading or writing failed: permission, disk full, ...
         if debug:
             raise

@@ -1,0 +1,97 @@
+"""Ctrl-C from the first moments of a run and a reader that closes the pipe early.
+
+Fresh `cpm` processes started as the console script starts them
+(`cpm_cli.console.run`): an interrupt at any moment never shows a traceback of
+the package's code; once the package's first module runs it is "cpm:
+interrupted", exit 130, nothing written. Writing to a closed pipe exits 141
+quietly.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from .test_cli_corpus import CORPUS
+
+ROOT = Path(__file__).resolve().parents[2]
+_CONSOLE = "import sys; from cpm_cli.console import run; sys.exit(run())"
+
+
+def _env() -> dict[str, str]:
+    return {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+    }
+
+
+def _interrupt_after(delay_s: float, argv: list[str], cwd: Path) -> tuple[int, str]:
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _CONSOLE, *argv],
+        cwd=cwd,
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(delay_s)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    return proc.returncode, err
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.5])
+def test_ctrl_c_in_the_first_moments_prints_no_traceback(tmp_path, delay_s):
+    code, err = _interrupt_after(delay_s, ["twist-study", "--quick", "--out", "t"], tmp_path)
+    assert not (tmp_path / "t").exists()
+    if code == -signal.SIGINT and err == "":
+        return  # killed before the interpreter installed any handler
+    if err == "cpm: interrupted\n":
+        assert code == 130
+        return
+    # Only the interpreter's own start-up (site, before the package runs) may remain.
+    assert str(ROOT) not in err and "cpm_cli" not in err, err
+
+
+def test_ctrl_c_once_the_package_runs_is_exit_130_with_one_line(tmp_path):
+    code, err = _interrupt_after(0.8, ["twist-study", "--quick", "--out", "t"], tmp_path)
+    assert (code, err) == (130, "cpm: interrupted\n")
+    assert not (tmp_path / "t").exists()
+
+
+def _closed_pipe_run(argv: list[str], cwd: Path) -> tuple[int, str]:
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _CONSOLE, *argv],
+        cwd=cwd,
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    proc.stdout.close()  # the reader is gone before the command prints
+    err = proc.stderr.read()
+    return proc.wait(timeout=60), err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--help"],
+        ["fk", "--params", "p.json", "10", "20", "30"],
+        ["simulate", "ballbar", "--out", "o.csv"],
+    ],
+    ids=["help", "fk", "simulate"],
+)
+def test_a_closed_pipe_exits_141_quietly(tmp_path, argv):
+    shutil.copyfile(CORPUS / "params_good.json", tmp_path / "p.json")
+    code, err = _closed_pipe_run(argv, tmp_path)
+    assert err == ""
+    # argparse itself ignores write errors of --help (then exit 0); the commands exit 141
+    assert code == (0 if argv == ["--help"] else 141)
