@@ -17,21 +17,27 @@ from __future__ import annotations
 
 import sys
 
-from cpm_model.errors import CpmError
+from cpm_model.errors import CpmError, InputError
 from cpm_model.files import check_outputs_writable
 
 from .command import Command
-from .values import center_mm, int_at_least, monte_carlo_runs, noise_um, radii_mm, seed
+from .values import (
+    MAX_MONTE_CARLO_POSES,
+    MAX_POSES,
+    center_mm,
+    int_at_least,
+    monte_carlo_runs,
+    noise_um,
+    radii_mm,
+    seed,
+)
 
 __all__ = ["COMMANDS"]
 
 _PROGRESS_MIN_RUNS = 20000
 """Without a terminal on stderr, Monte Carlo progress is shown only from this many runs."""
 
-_MAX_POSES = 1_000_000
-"""Largest campaign `simulate` writes (--n)."""
-
-_poses = int_at_least(1, _MAX_POSES, "poses")
+_poses = int_at_least(1, MAX_POSES, "poses")
 
 
 def _truth(args):
@@ -141,6 +147,12 @@ def _cmd_calibrate_ballbar(args) -> int:
     from cpm_model.param_files import params_to_dict, save_params
 
     meas = read_ballbar_csv(args.meas)
+    if args.monte_carlo is not None and meas.n_poses > MAX_MONTE_CARLO_POSES:
+        raise InputError(
+            f"--monte-carlo: at most {MAX_MONTE_CARLO_POSES} poses, {args.meas} has "
+            f"{meas.n_poses}; the report's linearised sigma holds for large campaigns "
+            "(or run the Monte Carlo check on a subset)"
+        )
     check_ballbar_campaign(meas, args.meas, args.center, args.fit_length_offset)
     fit = _in_file(
         args.meas,

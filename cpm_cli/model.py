@@ -9,7 +9,7 @@ from cpm_model.files import check_folder_outputs_writable, shorten
 
 from .command import Command
 from .output import print_json
-from .values import positive_float, positive_int, seed
+from .values import positive_float, samples, seed
 
 __all__ = ["COMMANDS", "robot_file_names", "verify_summary"]
 
@@ -116,9 +116,7 @@ def _add_ik(p) -> None:
 def _add_verify(p) -> None:
     from cpm_model.verify import TOLERANCE_MM
 
-    p.add_argument(
-        "--samples", type=positive_int, default=2000, help="random (geometry, pose) samples"
-    )
+    p.add_argument("--samples", type=samples, default=2000, help="random (geometry, pose) samples")
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument(

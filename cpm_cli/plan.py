@@ -24,11 +24,16 @@ from cpm_model.files import check_outputs_writable, write_files
 
 from .command import Command
 from .values import (
+    MAX_CANDIDATE_POSES,
+    MAX_CANDIDATES_PER_SPHERE,
+    MAX_PLAN_POSES,
+    MAX_STARTS,
     center_mm,
-    monte_carlo_runs,
+    compare_runs,
+    int_at_least,
     noise_um,
     nonnegative_float,
-    positive_int,
+    positive_float,
     radii_mm,
     seed,
 )
@@ -53,6 +58,33 @@ def output_paths(out: str, figures: bool) -> dict[str, Path]:
     return paths
 
 
+_FLAGS = {
+    "center": "--center",
+    "radii": "--radii",
+    "n": "--n",
+    "hemisphere": "--hemisphere",
+    "criterion": "--criterion",
+    "margin_mm": "--margin-mm",
+    "noise_um": "--noise-um",
+    "length_scale_mm": "--length-scale-mm",
+    "candidates": "--candidates",
+    "starts": "--starts",
+    "seed": "--seed",
+}
+"""PlanSpec field names in its messages → the options that set them."""
+
+
+def _flag_names(make, **fields):
+    """make(**fields); an InputError about a field names the option instead."""
+    try:
+        return make(**fields)
+    except InputError as exc:
+        name, sep, rest = str(exc).partition(":")
+        if sep and name in _FLAGS:
+            raise InputError(f"{_FLAGS[name]}:{rest}") from None
+        raise
+
+
 def check_plan_outputs(args) -> dict[str, Path]:
     """Pre-flight: every output of the plan may be written and none is the --truth file."""
     paths = output_paths(args.out, args.figures)
@@ -75,7 +107,14 @@ def _cmd_plan_ballbar(args) -> int:
         truth = load_params(args.truth)
         if not isinstance(truth, ReducedParams):
             raise InputError(f"{args.truth}: expected a reduced parameter file for --truth")
-    spec = PlanSpec(
+    poses = args.candidates * len(args.radii) // (1 if args.hemisphere == "full" else 2)
+    if poses > MAX_CANDIDATE_POSES:
+        raise InputError(
+            f"--candidates: {args.candidates} per sphere on {len(args.radii)} radii "
+            f"({args.hemisphere}) give {poses} candidate poses, at most {MAX_CANDIDATE_POSES}"
+        )
+    spec = _flag_names(
+        PlanSpec,
         center_mm=args.center,
         radii_mm=args.radii,
         n=args.n,
@@ -135,7 +174,9 @@ def _add_plan(plan) -> None:
     plan_sub = plan.add_subparsers(dest="campaign", metavar="CAMPAIGN")
     plan_sub.required = True
     p = plan_sub.add_parser("ballbar", help="optimal ball-bar poses (Fedorov exchange)")
-    p.add_argument("--n", type=positive_int, default=BALLBAR_POSES, help="number of poses")
+    p.add_argument(
+        "--n", type=int_at_least(1, MAX_PLAN_POSES, "poses"), default=BALLBAR_POSES, help="poses"
+    )
     p.add_argument(
         "--center", type=center_mm, default=list(BALL_CENTER_MM), help="pivot X,Y,Z [mm]"
     )
@@ -158,13 +199,25 @@ def _add_plan(plan) -> None:
     p.add_argument(
         "--noise-um", type=noise_um, default=BALLBAR_ACCURACY_UM, help="uniform ±noise [µm]"
     )
-    p.add_argument("--length-scale-mm", type=float, help="A/E characteristic length [mm]")
-    p.add_argument("--candidates", type=positive_int, default=2000, help="lattice per sphere")
-    p.add_argument("--starts", type=positive_int, default=4, help="exchange starts")
-    p.add_argument("--fit-length-offset", action="store_true", help="also identify δl")
     p.add_argument(
-        "--compare-monte-carlo", type=monte_carlo_runs, metavar="N", help="Monte Carlo runs"
+        "--length-scale-mm",
+        type=positive_float("a finite length > 0 mm"),
+        help="A/E characteristic length [mm]",
     )
+    p.add_argument(
+        "--candidates",
+        type=int_at_least(16, MAX_CANDIDATES_PER_SPHERE, "candidates per sphere"),
+        default=2000,
+        help="lattice per sphere",
+    )
+    p.add_argument(
+        "--starts",
+        type=int_at_least(1, MAX_STARTS, "starts"),
+        default=4,
+        help="exchange starts",
+    )
+    p.add_argument("--fit-length-offset", action="store_true", help="also identify δl")
+    p.add_argument("--compare-monte-carlo", type=compare_runs, metavar="N", help="Monte Carlo runs")
     p.add_argument("--figures", action="store_true", help="also write the PNG figures")
     p.add_argument("--out", required=True, help="output POSES.csv (POSES.json beside it)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")

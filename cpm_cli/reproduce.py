@@ -5,7 +5,7 @@ from __future__ import annotations
 from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
-from .values import positive_int, seed
+from .values import samples, seed
 
 __all__ = ["COMMANDS", "output_names"]
 
@@ -50,7 +50,7 @@ def _add_reproduce(p) -> None:
     p.add_argument("--seed", type=seed, default=0, help="random seed of the simulation")
     p.add_argument(
         "--verify-samples",
-        type=positive_int,
+        type=samples,
         default=500,
         help="poses of the full-chain verification",
     )

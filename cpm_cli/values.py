@@ -11,8 +11,18 @@ import math
 from collections.abc import Callable
 
 __all__ = [
+    "MAX_CANDIDATES_PER_SPHERE",
+    "MAX_CANDIDATE_POSES",
+    "MAX_COMPARE_RUNS",
+    "MAX_MONTE_CARLO_POSES",
+    "MAX_MONTE_CARLO_RUNS",
+    "MAX_PLAN_POSES",
+    "MAX_POSES",
+    "MAX_SAMPLES",
+    "MAX_STARTS",
     "MIN_RADIUS_MM",
     "center_mm",
+    "compare_runs",
     "float_list",
     "int_at_least",
     "monte_carlo_runs",
@@ -22,11 +32,41 @@ __all__ = [
     "positive_float",
     "positive_int",
     "radii_mm",
+    "samples",
     "seed",
 ]
 
 MIN_RADIUS_MM = 10.0
 """Smallest accepted ball-bar radius: shorter values suggest metres [mm]."""
+
+# Caps of the work-size options: the largest run of each fits in about 1 GB of memory.
+MAX_POSES = 1_000_000
+"""simulate --n: poses written (~0.2 kB each in memory, ~40 B each on disk)."""
+
+MAX_CANDIDATES_PER_SPHERE = 100_000
+"""plan --candidates: lattice directions per sphere."""
+
+MAX_CANDIDATE_POSES = 400_000
+"""plan: candidates per sphere × radii (× 2 for the full sphere) at most; ~1 kB each."""
+
+MAX_PLAN_POSES = 10_000
+"""plan --n: poses of the plan."""
+
+MAX_STARTS = 1_000
+"""plan --starts: exchange starts (each a full exchange on the candidates: time, not memory)."""
+
+MAX_COMPARE_RUNS = 100_000
+"""plan --compare-monte-carlo: simulated calibrations per design (~1 kB each kept)."""
+
+MAX_MONTE_CARLO_RUNS = 1_000_000
+"""calibrate ballbar --monte-carlo: refits (2 estimates of ≤ 10 parameters kept, 160 B each)."""
+
+MAX_MONTE_CARLO_POSES = 100
+"""calibrate ballbar --monte-carlo: largest campaign whose refits are run (the Monte Carlo
+refits build a symbolic problem of the size of the campaign)."""
+
+MAX_SAMPLES = 1_000_000
+"""verify --samples, reproduce --verify-samples: full-chain poses checked (~0.1 kB each)."""
 
 
 def _fail(what: str, text: str):
@@ -120,8 +160,14 @@ positive_int = int_at_least(1)
 seed = int_at_least(0)
 """A random seed, an integer ≥ 0."""
 
-monte_carlo_runs = int_at_least(2)
-"""A number of Monte Carlo runs, at least 2."""
+monte_carlo_runs = int_at_least(2, MAX_MONTE_CARLO_RUNS, "runs")
+"""A number of Monte Carlo runs, 2 to MAX_MONTE_CARLO_RUNS."""
+
+compare_runs = int_at_least(2, MAX_COMPARE_RUNS, "runs")
+"""A number of Monte Carlo runs of `plan --compare-monte-carlo`, 2 to MAX_COMPARE_RUNS."""
+
+samples = int_at_least(1, MAX_SAMPLES, "samples")
+"""A number of verification samples, 1 to MAX_SAMPLES."""
 
 noise_um = nonnegative_float("a finite noise level >= 0 µm")
 """A noise level ≥ 0 [µm]."""
