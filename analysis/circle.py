@@ -33,6 +33,7 @@ import numpy as np
 
 from cpm_model.checks import check_fields, finite_float, frozen_vector, read_only, vector3
 from cpm_model.errors import InputError
+from cpm_model.files import shorten
 from cpm_model.machine import BALL_CENTER_MM, CIRCLE_RADIUS_MM, STROKES_MM
 
 from .error_sources import ErrorSources, fine_samples_needed
@@ -93,13 +94,13 @@ def _radius(value, name: str) -> float:
 def _plane(value, name: str) -> str:
     plane = str(value).upper()
     if plane not in PLANES:
-        raise InputError(f"{name}: expected one of {sorted(PLANES)}, got {value!r}")
+        raise InputError(f"{name}: expected one of {sorted(PLANES)}, got {shorten(repr(value))}")
     return plane
 
 
 def _points_a_revolution(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise InputError(f"{name}: expected an integer, got {value!r}")
+        raise InputError(f"{name}: expected an integer, got {shorten(repr(value))}")
     if not MIN_POINTS <= value <= MAX_POINTS:
         raise InputError(
             f"{name}: expected {MIN_POINTS} to {MAX_POINTS} points a revolution, got {value}"

@@ -171,11 +171,11 @@ def _check_header(path: Path, line: str, expected: tuple[str, ...]) -> None:
         raise InputError(f"{path}: line 1: no header row; expected the header {want}")
     if len(cells) != len(expected):
         raise InputError(
-            f"{path}: line 1: header has {len(cells)} columns {cells}; "
+            f"{path}: line 1: header has {len(cells)} columns {shorten(cells)}; "
             f"expected {len(expected)} columns {want}"
         )
     wrong = [
-        f"column {k + 1} {c!r} should be {e!r}"
+        f"column {k + 1} {shorten(repr(c))} should be {e!r}"
         for k, (c, e) in enumerate(zip(cells, expected, strict=True))
         if c != e
     ]
@@ -212,8 +212,8 @@ def _parse_rows(
             elif _NUMBER.fullmatch(text_value):
                 value = float(text_value)
             else:
-                shown = text_value if len(text_value) <= 40 else text_value[:37] + "..."
-                raise InputError(f"{path}: line {lineno}: column {name}: {shown!r} is not a number")
+                shown = shorten(repr(text_value))
+                raise InputError(f"{path}: line {lineno}: column {name}: {shown} is not a number")
             if not math.isfinite(value):
                 raise InputError(
                     f"{path}: line {lineno}: column {name}: {shorten(repr(text_value))}, "

@@ -37,6 +37,7 @@ import numpy as np
 
 from cpm_model.checks import bounded_float, check_fields, integer, point_mm
 from cpm_model.errors import InputError
+from cpm_model.files import shorten
 from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import (
     BALL_CENTER_MM,
@@ -96,13 +97,14 @@ def _radii(value, name: str) -> tuple[float, ...]:
     try:
         radii = tuple(float(r) for r in np.array(value, dtype=float).reshape(-1))
     except (TypeError, ValueError):
-        raise InputError(f"{name}: expected radii in mm, got {value!r}") from None
+        raise InputError(f"{name}: expected radii in mm, got {shorten(repr(value))}") from None
     if not radii or not all(math.isfinite(r) and r >= MIN_LENGTH_MM for r in radii):
         raise InputError(
-            f"{name}: expected finite bar lengths >= {MIN_LENGTH_MM:g} mm, got {value!r}"
+            f"{name}: expected finite bar lengths >= {MIN_LENGTH_MM:g} mm, "
+            f"got {shorten(repr(value))}"
         )
     if len(set(radii)) != len(radii):
-        raise InputError(f"{name}: expected distinct bar lengths, got {value!r}")
+        raise InputError(f"{name}: expected distinct bar lengths, got {shorten(repr(value))}")
     return radii
 
 

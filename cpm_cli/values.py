@@ -70,7 +70,9 @@ MAX_SAMPLES = 1_000_000
 
 
 def _fail(what: str, text: str):
-    return argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+    from cpm_model.files import shorten  # only when a value is refused
+
+    return argparse.ArgumentTypeError(f"expected {what}, got {shorten(repr(text))}")
 
 
 def float_list(text: str, what: str, sizes: tuple[int, ...] | None = None) -> list[float]:

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
+from .files import shorten
 
 __all__ = [
     "bounded_float",
@@ -57,7 +58,7 @@ def frozen_vector(value, size: int, name: str) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"{name}: expected {size} numbers, got {value!r}") from exc
+        raise InputError(f"{name}: expected {size} numbers, got {shorten(repr(value))}") from exc
     if arr.shape != (size,):
         raise InputError(f"{name}: expected {size} numbers, got {arr.size}")
     if not np.all(np.isfinite(arr)):
@@ -102,7 +103,9 @@ def frozen_rows(value, name: str) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise InputError(f"{name}: expected an [n x 3] array of numbers, got {value!r}") from None
+        raise InputError(
+            f"{name}: expected an [n x 3] array of numbers, got {shorten(repr(value))}"
+        ) from None
     if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 1:
         raise InputError(f"{name}: expected an [n x 3] array with n >= 1, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -116,7 +119,7 @@ def finite_float(value, name: str) -> float:
     try:
         out = float(value)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"{name}: expected a number, got {value!r}") from exc
+        raise InputError(f"{name}: expected a number, got {shorten(repr(value))}") from exc
     if not math.isfinite(out):
         raise InputError(f"{name}: expected a finite number, got {out}")
     return out
@@ -141,14 +144,14 @@ def _is_int(value, minimum: int) -> bool:
 def integer(value, name: str, minimum: int = 1) -> int:
     """An integer ≥ `minimum` (bool refused)."""
     if not _is_int(value, minimum):
-        raise InputError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+        raise InputError(f"{name}: expected an integer >= {minimum}, got {shorten(repr(value))}")
     return int(value)
 
 
 def positive_int(value, name: str) -> int:
     """An integer ≥ 1 (bool refused)."""
     if not _is_int(value, 1):
-        raise InputError(f"{name}: expected a positive integer, got {value!r}")
+        raise InputError(f"{name}: expected a positive integer, got {shorten(repr(value))}")
     return int(value)
 
 
@@ -157,9 +160,11 @@ def noise_level_um(value, name: str = "noise_um") -> float:
     try:
         out = float(value)
     except (TypeError, ValueError):
-        raise InputError(f"{name}: expected a number of µm, got {value!r}") from None
+        raise InputError(f"{name}: expected a number of µm, got {shorten(repr(value))}") from None
     if not math.isfinite(out) or out < 0:
-        raise InputError(f"{name}: expected a finite noise level >= 0 µm, got {value!r}")
+        raise InputError(
+            f"{name}: expected a finite noise level >= 0 µm, got {shorten(repr(value))}"
+        )
     return out
 
 
@@ -168,10 +173,12 @@ def bounded_float(value, name: str, low: float, strict: bool = False) -> float:
     try:
         out = float(value)
     except (TypeError, ValueError):
-        raise InputError(f"{name}: expected a number, got {value!r}") from None
+        raise InputError(f"{name}: expected a number, got {shorten(repr(value))}") from None
     if not math.isfinite(out) or out < low or (strict and out == low):
         sign = ">" if strict else ">="
-        raise InputError(f"{name}: expected a finite number {sign} {low:g}, got {value!r}")
+        raise InputError(
+            f"{name}: expected a finite number {sign} {low:g}, got {shorten(repr(value))}"
+        )
     return out
 
 
@@ -180,8 +187,12 @@ def point_mm(value, name: str) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
-        raise InputError(f"{name}: expected 3 numbers x,y,z in mm, got {value!r}") from None
+        raise InputError(
+            f"{name}: expected 3 numbers x,y,z in mm, got {shorten(repr(value))}"
+        ) from None
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise InputError(f"{name}: expected 3 finite numbers x,y,z in mm, got {value!r}")
+        raise InputError(
+            f"{name}: expected 3 finite numbers x,y,z in mm, got {shorten(repr(value))}"
+        )
     arr.setflags(write=False)
     return arr

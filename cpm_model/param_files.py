@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CpmError, InputError
-from .files import atomic_write_text, read_input_text
+from .files import atomic_write_text, read_input_text, shorten
 from .machine import D0_MM
 from .params import PlaneParams, ReducedParams
 
@@ -61,10 +61,9 @@ def _finite(value) -> bool:
         return False
 
 
-def _short(value, limit: int = 80) -> str:
+def _short(value) -> str:
     """repr(value) cut to one short line."""
-    text = " ".join(repr(value).split())
-    return text if len(text) <= limit else text[: limit - 3] + "..."
+    return shorten(repr(value))
 
 
 def _bounded(values: list[float], key: str, limit_deg: float, where: str) -> list[float]:
