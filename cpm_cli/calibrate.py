@@ -21,6 +21,7 @@ from cpm_model.errors import CpmError, InputError
 from cpm_model.files import check_outputs_writable
 
 from .command import Command
+from .plausible import add_allow_implausible, checked, params_flags
 from .values import (
     MAX_MONTE_CARLO_POSES,
     MAX_POSES,
@@ -44,7 +45,11 @@ def _truth(args):
     from cpm_model.machine import default_truth
     from cpm_model.param_files import load_params
 
-    return default_truth() if args.truth is None else load_params(args.truth)
+    if args.truth is None:
+        return default_truth()
+    truth = load_params(args.truth)
+    params_flags(truth, args.truth, args)
+    return truth
 
 
 def _truth_label(args) -> str:
@@ -96,11 +101,15 @@ def _cmd_calibrate_position(args) -> int:
     from calibration.report import format_summary, position_report
     from cpm_model.machine import D0_MM
     from cpm_model.param_files import params_to_dict, save_params
+    from cpm_model.plausibility import scale_findings
 
     meas = read_position_csv(args.meas)
     check_position_campaign(meas, args.meas)
     fit = _in_file(args.meas, fit_position, meas, d0_mm=D0_MM)
     report = position_report(fit)
+    cos_gamma = [limb.cos_gamma for limb in fit.limbs]
+    report["flags"] += checked(scale_findings(cos_gamma), args.meas, args)
+    report["flags"] += params_flags(fit.params, args.meas, args)
     save_params(fit.params, args.out, report=report, force=args.force)
     print(format_summary(report, params_to_dict(fit.params)))
     print(f"wrote {args.out}")
@@ -145,6 +154,7 @@ def _cmd_calibrate_ballbar(args) -> int:
     from calibration.report import ballbar_report, format_summary
     from cpm_model.machine import D0_MM
     from cpm_model.param_files import params_to_dict, save_params
+    from cpm_model.plausibility import centre_findings
 
     meas = read_ballbar_csv(args.meas)
     if args.monte_carlo is not None and meas.n_poses > MAX_MONTE_CARLO_POSES:
@@ -168,6 +178,8 @@ def _cmd_calibrate_ballbar(args) -> int:
             fit, args.monte_carlo, seed=args.seed, progress=_progress_printer(args.monte_carlo)
         )
     report = ballbar_report(fit, mc)
+    report["flags"] += params_flags(fit.params, args.meas, args)
+    report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
     save_params(fit.params, args.out, report=report, force=args.force)
     print(format_summary(report, params_to_dict(fit.params)))
     print(f"wrote {args.out}")
@@ -195,6 +207,7 @@ def _add_simulate(sim) -> None:
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output CSV")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_simulate_ballbar)
 
     p = sim_sub.add_parser("position", help="laser-tracker points at random readings")
@@ -210,6 +223,7 @@ def _add_simulate(sim) -> None:
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output CSV")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_simulate_position)
 
 
@@ -223,6 +237,7 @@ def _add_calibrate(cal) -> None:
     p.add_argument("meas", metavar="MEAS.csv", help="position measurements")
     p.add_argument("--out", required=True, help="output FIT.json (plane parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_calibrate_position)
 
     p = cal_sub.add_parser("ballbar", help="ball-bar calibration (eq. 15-17, IPOPT)")
@@ -240,6 +255,7 @@ def _add_calibrate(cal) -> None:
     p.add_argument("--seed", type=seed, default=0, help="Monte Carlo random seed")
     p.add_argument("--out", required=True, help="output FIT.json (reduced parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_calibrate_ballbar)
 
 

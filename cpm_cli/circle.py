@@ -16,6 +16,7 @@ import json
 from cpm_model.files import check_folder_outputs_writable, write_files
 
 from .command import Command
+from .plausible import add_allow_implausible, params_flags
 from .values import center_mm, int_at_least, per_axis_um, positive_float
 
 __all__ = ["COMMANDS", "OUTPUT_FILES"]
@@ -80,11 +81,15 @@ def _cmd_circle_test(args) -> int:
 
     spec = _spec(args)
     sources = _sources(args, spec.axes)
-    truth = model_of(load_params(args.truth))
+    truth_params = load_params(args.truth)
+    flags = params_flags(truth_params, args.truth, args)
+    truth = model_of(truth_params)
     if args.controller is None:
         controller = NominalModel(nominal_params())
     else:
-        controller = model_of(load_params(args.controller))
+        controller_params = load_params(args.controller)
+        flags += params_flags(controller_params, args.controller, args)
+        controller = model_of(controller_params)
 
     test = run_circle_test(truth, controller, spec, sources)
     metrics = circle_metrics(test)
@@ -97,6 +102,8 @@ def _cmd_circle_test(args) -> int:
         "error_sources": {} if sources is None else sources.to_dict(),
     }
     report["conventions"] = _CONVENTIONS
+    if flags:
+        report["flags"] = flags
     metrics_text = json.dumps(report, indent=2, allow_nan=False) + "\n"
     trace_text = trace_csv_text(test)
     png = figure_png_bytes(polar_figure(test, metrics))
@@ -177,6 +184,7 @@ def _add_circle_test(p) -> None:
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_circle_test)
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
+from .plausible import add_allow_implausible, params_flags
 
 __all__ = ["COMMANDS", "output_names"]
 
@@ -31,6 +32,7 @@ def _cmd_codegen(args) -> int:
     from cpm_model.param_files import load_params
 
     params = load_params(args.params)
+    params_flags(params, args.params, args)
     write = write_sources if args.target == "c" else write_linuxcnc_component
     paths = write(params, args.out, force=args.force, source=Path(args.params).name)
     for path in paths:
@@ -60,6 +62,7 @@ def _add_codegen(p) -> None:
         help="c: CasADi C sources (default); linuxcnc: a LinuxCNC 2.9 kinematics module",
     )
     p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_codegen)
 
 

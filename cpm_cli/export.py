@@ -8,6 +8,7 @@ from cpm_model.errors import GeometryError, InputError
 from cpm_model.files import check_outputs_writable
 
 from .command import Command
+from .plausible import add_allow_implausible, params_flags
 
 __all__ = ["COMMANDS"]
 
@@ -26,6 +27,7 @@ def _cmd_export(args) -> int:
 
     params_path = Path(args.params)
     params = load_params(params_path)
+    params_flags(params, params_path, args)
     try:
         written = export_robot(params, args.out, args.format, force=args.force)
     except GeometryError as exc:
@@ -55,6 +57,7 @@ def _add_export(p) -> None:
     p.add_argument("--format", required=True, choices=EXPORT_FORMATS, help="description format")
     p.add_argument("--out", required=True, metavar="PATH", help="output file (.urdf or .xml)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_export)
 
 

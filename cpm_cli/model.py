@@ -9,6 +9,7 @@ from cpm_model.files import check_folder_outputs_writable, shorten
 
 from .command import Command
 from .output import print_json
+from .plausible import add_allow_implausible, checked, params_flags
 from .values import positive_float, samples, seed
 
 __all__ = ["COMMANDS", "robot_file_names", "verify_summary"]
@@ -24,20 +25,31 @@ def _finite3(values, name: str):
 
 
 def _cmd_fk(args) -> int:
+    from cpm_model.machine import STROKES_MM
     from cpm_model.param_files import load_params, model_of
+    from cpm_model.plausibility import readings_findings
 
     d = _finite3([args.d1, args.d2, args.d3], "D1 D2 D3")
-    model = model_of(load_params(args.params))
+    params = load_params(args.params)
+    params_flags(params, args.params, args)
+    checked(readings_findings(d, STROKES_MM), None, args)
+    model = model_of(params)
     print_json({"p_mm": model.forward(d)})
     return 0
 
 
 def _cmd_ik(args) -> int:
+    from cpm_model.machine import STROKES_MM
     from cpm_model.param_files import load_params, model_of
+    from cpm_model.plausibility import readings_findings
 
     p = _finite3([args.x, args.y, args.z], "X Y Z")
-    model = model_of(load_params(args.params))
-    print_json({"d_mm": model.inverse(p)})
+    params = load_params(args.params)
+    params_flags(params, args.params, args)
+    model = model_of(params)
+    d = model.inverse(p)
+    checked(readings_findings(d, STROKES_MM, key="X Y Z: reading d"), None, args)
+    print_json({"d_mm": d})
     return 0
 
 
@@ -104,12 +116,14 @@ def _add_point(p, names: tuple[str, str, str], help_text: str) -> None:
 def _add_fk(p) -> None:
     p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
     _add_point(p, ("D1", "D2", "D3"), "actuator reading [mm] (from d0)")
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_fk)
 
 
 def _add_ik(p) -> None:
     p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
     _add_point(p, ("X", "Y", "Z"), "platform point [mm]")
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_ik)
 
 

@@ -23,6 +23,7 @@ from cpm_model.errors import InputError
 from cpm_model.files import check_outputs_writable, write_files
 
 from .command import Command
+from .plausible import add_allow_implausible, params_flags
 from .values import (
     MAX_CANDIDATE_POSES,
     MAX_CANDIDATES_PER_SPHERE,
@@ -105,6 +106,7 @@ def _cmd_plan_ballbar(args) -> int:
     truth = None
     if args.truth is not None:
         truth = load_params(args.truth)
+        params_flags(truth, args.truth, args)
         if not isinstance(truth, ReducedParams):
             raise InputError(f"{args.truth}: expected a reduced parameter file for --truth")
     poses = args.candidates * len(args.radii) // (1 if args.hemisphere == "full" else 2)
@@ -221,6 +223,7 @@ def _add_plan(plan) -> None:
     p.add_argument("--figures", action="store_true", help="also write the PNG figures")
     p.add_argument("--out", required=True, help="output POSES.csv (POSES.json beside it)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_plan_ballbar)
 
 
