@@ -175,7 +175,7 @@ def test_cli_end_to_end(tmp_path, capsys):
         (["--center", "1,2"], "center"),
         (["--center", "a,b,c"], "center"),
         (["--hemisphere", "lower"], "hemisphere"),
-        (["--noise-um", "0"], "noise_um"),
+        (["--noise-um", "0"], "--noise-um"),
     ],
 )
 def test_cli_bad_input_exits_2_one_line_nothing_written(tmp_path, capsys, extra, fragment):
