@@ -171,5 +171,12 @@ compare_runs = int_at_least(2, MAX_COMPARE_RUNS, "runs")
 samples = int_at_least(1, MAX_SAMPLES, "samples")
 """A number of verification samples, 1 to MAX_SAMPLES."""
 
-noise_um = nonnegative_float("a finite noise level >= 0 µm")
-"""A noise level ≥ 0 [µm]."""
+
+def noise_um(text: str) -> float:
+    """A noise level [µm], 0 to `cpm_model.plausibility.MAX_NOISE_UM`."""
+    value = _number(text, "a finite noise level >= 0 µm", lambda v: v >= 0)
+    from cpm_model.plausibility import MAX_NOISE_UM  # numpy: only when a value is given
+
+    if value > MAX_NOISE_UM:
+        raise _fail(f"a noise level of at most {MAX_NOISE_UM:g} µm", text)
+    return value

@@ -34,6 +34,7 @@ import pinocchio as pin
 from lxml import etree
 
 from cpm_model.errors import InputError, ModelFileError
+from cpm_model.files import read_input_bytes
 
 __all__ = ["UrdfChain"]
 
@@ -77,10 +78,7 @@ class UrdfChain:
     @classmethod
     def from_file(cls, path: str | Path) -> UrdfChain:
         """Read a URDF file."""
-        try:
-            data = Path(path).read_bytes()
-        except OSError as exc:
-            raise ModelFileError(f"{path}: cannot read URDF file ({exc.strerror})") from exc
+        data = read_input_bytes(path, "a URDF file", error=ModelFileError)
         return cls._from_bytes(data, str(path))
 
     @classmethod

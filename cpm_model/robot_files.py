@@ -29,6 +29,7 @@ import yaml
 from lxml import etree
 
 from .errors import ModelFileError
+from .files import read_input_bytes
 
 __all__ = [
     "ClosedLoopModel",
@@ -73,10 +74,8 @@ def _fail(where: str, what: str) -> ModelFileError:
 
 
 def _read_bytes(path, kind: str) -> bytes:
-    try:
-        return Path(path).read_bytes()
-    except OSError as exc:
-        raise _fail(str(path), f"cannot read the {kind} file ({exc.strerror})") from exc
+    """The bytes of a regular file (no FIFO, device or link loop; size-capped)."""
+    return read_input_bytes(path, f"a {kind} file", error=ModelFileError)
 
 
 def _yaml_text(data: bytes, where: str) -> str:

@@ -3,6 +3,8 @@ and the frame, link, key or declaration (URDF + loop YAML, MJCF, URDF → CasADi
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from cpm_model.chain import UrdfChain
@@ -26,7 +28,7 @@ PAIRS = [
     ("robot_not_xml.urdf", "loop_good.yaml", "robot_not_xml.urdf", "not well-formed XML"),
     ("garbage.bin", "loop_good.yaml", "garbage.bin", "XML"),
     ("robot_good.urdf", "garbage.bin", "garbage.bin", "YAML"),
-    ("robot_good.urdf", "no_such.yaml", "no_such.yaml", "cannot read"),
+    ("robot_good.urdf", "no_such.yaml", "no_such.yaml", "file not found"),
 ]
 
 
@@ -63,3 +65,28 @@ def test_bad_urdf_for_the_casadi_chain(name, what):
 def test_mjcf_with_entities_is_refused():
     with pytest.raises(ModelFileError, match="DOCTYPE/entity declarations are not allowed"):
         load_mjcf_model(CORPUS / "mjcf_entities.xml")
+
+
+@pytest.mark.parametrize("kind", ["fifo", "directory", "loop"])
+@pytest.mark.parametrize("which", ["urdf", "yaml", "chain"])
+def test_robot_files_are_read_only_when_regular(tmp_path, kind, which):
+    """A FIFO (would block), a directory or a link loop as a robot file: one line, at once."""
+
+    bad = tmp_path / f"bad.{'yaml' if which == 'yaml' else 'urdf'}"
+    if kind == "fifo":
+        os.mkfifo(bad)
+    elif kind == "directory":
+        bad.mkdir()
+    else:
+        bad.symlink_to(bad.name)
+    with pytest.raises(ModelFileError) as info:
+        if which == "chain":
+            UrdfChain.from_file(bad)
+        elif which == "urdf":
+            load_closed_loop_model(bad, GOOD_YAML)
+        else:
+            load_closed_loop_model(GOOD_URDF, bad)
+    message = str(info.value)
+    expected = {"fifo": "a FIFO", "directory": "is a directory", "loop": "symbolic link loop"}
+    assert message.startswith(f"{bad}: ") and expected[kind] in message, message
+    assert "\n" not in message

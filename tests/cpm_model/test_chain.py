@@ -279,7 +279,7 @@ def test_bad_files_raise_model_file_error(xml: str, pattern: str) -> None:
 
 
 def test_missing_file_raises_model_file_error(tmp_path: Path) -> None:
-    with pytest.raises(ModelFileError, match="cannot read"):
+    with pytest.raises(ModelFileError, match="absent.urdf: file not found"):
         UrdfChain.from_file(tmp_path / "absent.urdf")
 
 
