@@ -149,6 +149,17 @@ _AXES = "XYZ"
 def _normal_findings(normals) -> list[Finding]:
     """Each revolute axis u_i2 near its nominal direction e_i; the normals independent."""
     normals = np.asarray(normals, dtype=float)
+    sigma_min = float(np.linalg.svd(normals, compute_uv=False)[-1])
+    # two unit rows at 90° − α have singular values √(1 ± sin α)
+    worst = math.sqrt(1.0 - math.sin(math.radians(IMPOSSIBLE_ANGLE_DEG)))
+    if sigma_min < worst:
+        return [
+            Finding(
+                "limbs[*].u",
+                f"nearly parallel normals (smallest singular value {sigma_min:.3g} < {worst:.3g})",
+                True,
+            )
+        ]
     out = []
     for i, u in enumerate(normals):
         cos = min(abs(u[i]) / max(np.linalg.norm(u), 1e-300), 1.0)
@@ -168,17 +179,6 @@ def _normal_findings(normals) -> list[Finding]:
             out.append(Finding(name, f"{angle:.3g} deg from {_AXES[i]}", True))
         elif angle > IMPLAUSIBLE_ANGLE_DEG:
             out.append(Finding(name, f"{angle:.3g} deg from {_AXES[i]}", False))
-    sigma_min = float(np.linalg.svd(normals, compute_uv=False)[-1])
-    # two unit rows at 90° − α have singular values √(1 ± sin α)
-    worst = math.sqrt(1.0 - math.sin(math.radians(IMPOSSIBLE_ANGLE_DEG)))
-    if not out and sigma_min < worst:
-        out.append(
-            Finding(
-                "limbs[*].u",
-                f"nearly parallel normals (smallest singular value {sigma_min:.3g} < {worst:.3g})",
-                True,
-            )
-        )
     return out
 
 

@@ -1,0 +1,297 @@
+"""Work-size caps, messages that name the culprit, and the plausibility limits.
+
+Caps: every work-size option refuses a value above its limit with one line
+naming the option and the limit. Messages: option names instead of internal
+names, echoed values shortened, impossible magnitudes refused before any
+computation (no numpy warning). Plausibility: parameter files, readings and
+fit results a real machine cannot have are refused (file and key named) unless
+--allow-implausible; implausible ones are warned about on stderr and flagged in
+the report. The unit errors are made from a simulated campaign by the known
+factor (inches, metres, swapped columns) and must be recognised as such.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import cpm_cli.values as values
+import cpm_model.plausibility as plaus
+from cpm_cli.main import main
+
+from .test_cli_corpus import CORPUS, assert_bad
+
+
+# ------------------------------------------------------------ caps
+def _cap_cases():
+    big = "1000000000"
+    return [
+        (["plan", "ballbar", "--candidates", big], ["--candidates", "at most 100000"]),
+        (["plan", "ballbar", "--starts", big], ["--starts", f"at most {values.MAX_STARTS}"]),
+        (["plan", "ballbar", "--n", big], ["--n", f"at most {values.MAX_PLAN_POSES}"]),
+        (
+            ["plan", "ballbar", "--compare-monte-carlo", big],
+            ["--compare-monte-carlo", f"at most {values.MAX_COMPARE_RUNS}"],
+        ),
+        (
+            ["plan", "ballbar", "--candidates", "100000", "--radii", "100,150,200,250,300"]
+            + ["--hemisphere", "full"],
+            ["--candidates", f"at most {values.MAX_CANDIDATE_POSES}"],
+        ),
+        (["simulate", "ballbar", "--n", big], ["--n", f"at most {values.MAX_POSES}"]),
+        (["simulate", "position", "--n", big], ["--n", f"at most {values.MAX_POSES}"]),
+        (
+            ["calibrate", "ballbar", "{bb}", "--monte-carlo", big],
+            ["--monte-carlo", f"at most {values.MAX_MONTE_CARLO_RUNS}"],
+        ),
+        (["verify", "--samples", big], ["--samples", f"at most {values.MAX_SAMPLES}"]),
+        (
+            ["reproduce", "--verify-samples", big],
+            ["--verify-samples", f"at most {values.MAX_SAMPLES}"],
+        ),
+        (["circle-test", "--truth", "{params}", "--points", big], ["--points", "at most"]),
+        (["simulate", "ballbar", "--noise-um", "1e12"], ["--noise-um", "at most 10000 µm"]),
+        (["plan", "ballbar", "--noise-um", "1e12"], ["--noise-um", "at most 10000 µm"]),
+    ]
+
+
+def _fill(argv, w: Path) -> list[str]:
+    shutil.copyfile(CORPUS / "bb_good.csv", w / "bb.csv")
+    shutil.copyfile(CORPUS / "params_good.json", w / "p.json")
+    out = [
+        a.replace("{bb}", str(w / "bb.csv")).replace("{params}", str(w / "p.json")) for a in argv
+    ]
+    suffix = ".csv" if argv[0] in ("plan", "simulate") else ".json"
+    if argv[0] in ("verify",):
+        return out
+    if argv[0] in ("reproduce", "circle-test"):
+        return [*out, "--out", str(w / "o")]
+    return [*out, "--out", str(w / f"o{suffix}")]
+
+
+@pytest.mark.parametrize("argv, fragments", _cap_cases(), ids=lambda v: " ".join(v[:3]))
+def test_every_work_size_option_is_capped(tmp_path, capsys, argv, fragments):
+    assert_bad(_fill(argv, tmp_path), capsys, tmp_path, fragments)
+
+
+def test_monte_carlo_is_refused_on_more_than_100_poses_before_fitting(tmp_path, capsys):
+    big = tmp_path / "big.csv"
+    n = values.MAX_MONTE_CARLO_POSES + 1
+    assert main(["simulate", "ballbar", "--n", str(n), "--out", str(big)]) == 0
+    capsys.readouterr()
+    argv = ["calibrate", "ballbar", str(big), "--monte-carlo", "10", "--out", str(tmp_path / "f")]
+    assert_bad(argv, capsys, tmp_path, ["--monte-carlo", f"at most {n - 1} poses", f"has {n}"])
+
+
+# ------------------------------------------------------------ messages
+@pytest.mark.parametrize(
+    "extra, fragments",
+    [
+        (["--length-scale-mm", "0"], ["--length-scale-mm", "> 0 mm"]),
+        (["--n", "5"], ["--n:", "5 poses for 9 parameters"]),
+        (["--n", "9"], ["--n:", "at least 10"]),
+        (["--margin-mm=-1"], ["--margin-mm"]),
+    ],
+)
+def test_plan_messages_name_the_option(tmp_path, capsys, extra, fragments):
+    argv = ["plan", "ballbar", *extra, "--out", str(tmp_path / "p.csv")]
+    line = assert_bad(argv, capsys, tmp_path, fragments)
+    assert "length_scale_mm" not in line and "candidates_per_sphere" not in line
+
+
+def test_a_huge_center_value_is_echoed_shortened(tmp_path, capsys):
+    center = "1," * 60_000 + "1"
+    argv = ["simulate", "ballbar", f"--center={center}", "--out", str(tmp_path / "o.csv")]
+    line = assert_bad(argv, capsys, tmp_path, ["--center", "characters)"])
+    assert len(line) < 300
+
+
+def test_an_impossible_truth_names_file_and_key_with_no_numpy_warning(tmp_path, capsys):
+    truth = tmp_path / "dq.json"
+    shutil.copyfile(CORPUS / "params_dq_huge.json", truth)
+    argv = ["simulate", "ballbar", "--truth", str(truth), "--out", str(tmp_path / "o.csv")]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a numpy RuntimeWarning would fail the run
+        assert_bad(argv, capsys, tmp_path, [str(truth), "key 'dq_mm[0]'", "1e+308 mm"])
+
+
+# ------------------------------------------------------------ plausibility of parameter files
+IMPOSSIBLE_FILES = [
+    ("params_gamma_89.json", "gamma_deg[1]"),
+    ("params_theta_44.json", "theta_deg[1]"),
+    ("params_d0_huge.json", "d0_mm[0]"),
+    ("params_dq_huge.json", "dq_mm[0]"),
+    ("params_plane_parallel.json", "limbs[*].u"),
+    ("params_plane_swapped.json", "limbs[0].u"),
+]
+
+COMMANDS = {
+    "fk": ["fk", "--params", "{p}", "10", "20", "30"],
+    "ik": ["ik", "--params", "{p}", "430", "430", "-530"],
+    "codegen": ["codegen", "--params", "{p}", "--out", "{w}/c"],
+    "simulate": ["simulate", "ballbar", "--truth", "{p}", "--out", "{w}/o.csv"],
+    "circle-test": ["circle-test", "--truth", "{p}", "--out", "{w}/d"],
+    "circle-controller": ["circle-test", "--truth", "{good}", "--controller", "{p}"]
+    + ["--out", "{w}/d"],
+    "export": ["export", "--params", "{p}", "--format", "mjcf", "--out", "{w}/r.xml"],
+}
+
+
+def _argv(template, w: Path, params: Path) -> list[str]:
+    shutil.copyfile(CORPUS / "params_good.json", w / "good.json")
+    return [a.format(p=params, w=w, good=w / "good.json") for a in template]
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+@pytest.mark.parametrize("name, key", IMPOSSIBLE_FILES, ids=[f[0] for f in IMPOSSIBLE_FILES])
+def test_impossible_parameters_are_refused_everywhere(tmp_path, capsys, command, name, key):
+    params = tmp_path / name
+    shutil.copyfile(CORPUS / name, params)
+    argv = _argv(COMMANDS[command], tmp_path, params)
+    line = assert_bad(argv, capsys, tmp_path, [str(params)])
+    if not (command == "simulate" and name.startswith("params_plane")):  # needs a reduced truth
+        assert f"key '{key}'" in line and "--allow-implausible" in line, line
+
+
+def test_implausible_parameters_are_warned_about_on_stderr(tmp_path, capsys):
+    params = tmp_path / "g.json"
+    shutil.copyfile(CORPUS / "params_gamma_2_5.json", params)
+    code = main(["fk", "--params", str(params), "10", "20", "30"])
+    captured = capsys.readouterr()
+    assert code == 0
+    assert json.loads(captured.out)["p_mm"]  # the result is still given
+    assert captured.err.startswith(f"cpm: warning: {params}: key 'gamma_deg[1]': 2.5 deg")
+
+
+def test_the_override_turns_a_refusal_into_a_warning_and_a_report_flag(tmp_path, capsys):
+    params = tmp_path / "t.json"
+    shutil.copyfile(CORPUS / "params_theta_44.json", params)
+    out = tmp_path / "d"
+    argv = ["circle-test", "--truth", str(params), "--out", str(out), "--allow-implausible"]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert f"cpm: warning: {params}: key 'theta_deg[1]': 44.9 deg" in err
+    flags = json.loads((out / "metrics.json").read_text())["flags"]
+    assert any("theta_deg[1]" in f and "impossible" in f for f in flags), flags
+
+
+@pytest.mark.parametrize(
+    "readings, fragment, code",
+    [
+        (["1e308", "0", "0"], "D1: 1e+308 mm", 2),
+        (["500", "0", "0"], "cpm: warning: D1: 500 mm, outside the stroke [0, 400] mm", 0),
+        (["0", "0", "-40"], "cpm: warning: D3: -40 mm, outside the stroke [0, 300] mm", 0),
+    ],
+)
+def test_fk_readings_far_outside_the_strokes(tmp_path, capsys, readings, fragment, code):
+    shutil.copyfile(CORPUS / "params_good.json", tmp_path / "p.json")
+    got = main(["fk", "--params", str(tmp_path / "p.json"), *readings])
+    captured = capsys.readouterr()
+    assert got == code and fragment in captured.err, captured.err
+    assert len(captured.err.strip().splitlines()) == 1
+
+
+def test_readings_within_the_strokes_are_not_flagged():
+    assert plaus.readings_findings([0.0, 400.0, 300.0]) == []
+    assert plaus.readings_findings([-39.0, 439.0, 329.0]) == []  # within the 10 % margin
+
+
+def test_the_normals_limit_is_the_angle_limit():
+    """Two unit rows at 90° − α have σ_min = √(1 − sin α): just inside the 10° limit is
+    not "nearly parallel", just outside is."""
+    for alpha_deg, parallel in ((9.9, False), (10.1, True)):
+        # limb 2's axis tilted towards X by 90° - alpha from X: alpha from being parallel
+        a = math.radians(90.0 - alpha_deg)
+        normals = np.array([[1.0, 0.0, 0.0], [math.cos(a), math.sin(a), 0.0], [0.0, 0.0, 1.0]])
+        sigma = np.linalg.svd(normals, compute_uv=False)[-1]
+        assert sigma == pytest.approx(math.sqrt(1 - math.sin(math.radians(alpha_deg))))
+        found = [f.key for f in plaus._normal_findings(normals)]
+        assert ("limbs[*].u" in found) == parallel, found
+
+
+# ------------------------------------------------------------ fit results: units, columns, pivot
+@pytest.fixture(scope="module")
+def position_campaign(tmp_path_factory):
+    w = tmp_path_factory.mktemp("pos")
+    assert main(["simulate", "position", "--n", "50", "--out", str(w / "pos.csv")]) == 0
+    rows = list(csv.reader((w / "pos.csv").open()))
+    return rows[0], [[float(x) for x in r] for r in rows[1:]]
+
+
+def _write(path: Path, header, rows) -> Path:
+    path.write_text(",".join(header) + "\n" + "".join(",".join(map(repr, r)) + "\n" for r in rows))
+    return path
+
+
+@pytest.mark.parametrize(
+    "convert, fragment",
+    [
+        (lambda r: r[:3] + [v / 25.4 for v in r[3:]], "(x_mm, y_mm, z_mm) look like inches"),
+        (lambda r: [v / 25.4 for v in r[:3]] + r[3:], "(d1_mm, d2_mm, d3_mm) look like inches"),
+        (lambda r: [v / 1000 for v in r[:3]] + r[3:], "(d1_mm, d2_mm, d3_mm) look like metres"),
+        (lambda r: r[:3] + [r[4], r[3], r[5]], "limb 1's axis is along Y, expected X"),
+    ],
+    ids=["positions-inches", "readings-inches", "readings-metres", "x-y-swapped"],
+)  # fmt: skip
+def test_position_campaigns_in_wrong_units_are_refused(
+    tmp_path, capsys, position_campaign, convert, fragment
+):
+    header, rows = position_campaign
+    meas = _write(tmp_path / "bad.csv", header, [convert(r) for r in rows])
+    argv = ["calibrate", "position", str(meas), "--out", str(tmp_path / "fit.json")]
+    assert_bad(argv, capsys, tmp_path, [str(meas), fragment, "--allow-implausible"])
+
+
+def test_a_position_campaign_in_mm_passes(tmp_path, capsys, position_campaign):
+    header, rows = position_campaign
+    meas = _write(tmp_path / "ok.csv", header, rows)
+    assert main(["calibrate", "position", str(meas), "--out", str(tmp_path / "fit.json")]) == 0
+    assert "cpm: warning" not in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def ballbar_campaign(tmp_path_factory):
+    w = tmp_path_factory.mktemp("bb")
+    assert main(["simulate", "ballbar", "--out", str(w / "bb.csv")]) == 0
+    return w / "bb.csv"
+
+
+def test_a_ball_bar_centre_far_from_the_pivot_is_refused(tmp_path, capsys, ballbar_campaign):
+    argv = ["calibrate", "ballbar", str(ballbar_campaign), "--center=0,0,0"]
+    argv += ["--out", str(tmp_path / "fit.json")]
+    assert_bad(argv, capsys, tmp_path, ["--center:", "fitted pivot is", "not the pivot"])
+
+
+def test_a_ball_bar_centre_20_mm_off_is_flagged(tmp_path, capsys, ballbar_campaign):
+    """The simulated pivot is the default 430,430,-530 plus the paper's δq (1.03 mm in z):
+    a --center 20 mm lower gives a fitted |δq| ≈ 21 mm, above the 10 mm flag."""
+    fit = tmp_path / "fit.json"
+    argv = ["calibrate", "ballbar", str(ballbar_campaign), "--center=430,430,-550"]
+    code = main([*argv, "--out", str(fit)])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert "cpm: warning: --center: the fitted pivot is 2" in captured.err
+    report = json.loads(fit.read_text())["report"]
+    assert any(f.startswith("--center: the fitted pivot") for f in report["flags"])
+    assert np.linalg.norm(json.loads(fit.read_text())["dq_mm"]) == pytest.approx(21.03, abs=0.1)
+
+
+def test_implausible_truth_shows_in_the_calibration_report(tmp_path, capsys):
+    truth = tmp_path / "t.json"
+    shutil.copyfile(CORPUS / "params_gamma_2_5.json", truth)
+    meas = tmp_path / "bb.csv"
+    assert main(["simulate", "ballbar", "--truth", str(truth), "--out", str(meas)]) == 0
+    assert "gamma_deg[1]" in capsys.readouterr().err  # warned when simulating
+    fit = tmp_path / "fit.json"
+    assert main(["calibrate", "ballbar", str(meas), "--out", str(fit)]) == 0
+    err = capsys.readouterr().err
+    assert f"cpm: warning: {meas}: key 'gamma_deg[1]'" in err
+    flags = json.loads(fit.read_text())["report"]["flags"]
+    assert any("gamma_deg[1]" in f and "implausible" in f for f in flags), flags
