@@ -12,6 +12,7 @@ from cpm_model.errors import InputError
 from cpm_model.machine import D0_MM
 
 from .ballbar_problem import build_ballbar_problem
+from .campaign_checks import duplicate_rows, tall_svd
 
 __all__ = ["check_ballbar_campaign", "check_position_campaign"]
 
@@ -36,16 +37,6 @@ _BALLBAR_LABELS = {
 """Parameter names (file units) of the ball-bar fit variables."""
 
 
-def _duplicate_rows(d_mm: np.ndarray) -> tuple[int, tuple[int, int] | None]:
-    """(number of distinct poses, the first two data-row numbers of a repeated pose)."""
-    _, first, inverse = np.unique(d_mm, axis=0, return_index=True, return_inverse=True)
-    inverse = np.asarray(inverse).reshape(-1)
-    for j, k in enumerate(inverse):
-        if first[k] != j:
-            return len(first), (int(first[k]) + 1, j + 1)
-    return len(first), None
-
-
 def _too_few_distinct(path: str, n: int, distinct: int, dup, need: int, what: str) -> None:
     if distinct >= need:
         return
@@ -67,7 +58,7 @@ def check_ballbar_campaign(meas, path: str, center_mm, fit_length_offset: bool) 
             f"{path}: {meas.n_poses} poses for {n_params} unknowns; the ball-bar calibration "
             f"needs more poses than unknowns (at least {n_params + 1})"
         )
-    distinct, dup = _duplicate_rows(meas.d_mm)
+    distinct, dup = duplicate_rows(meas.d_mm)
     _too_few_distinct(path, meas.n_poses, distinct, dup, n_params + 1, "the ball-bar calibration")
     problem = build_ballbar_problem(meas.n_poses, bool(fit_length_offset))
     _, jac = problem.jacobian(
@@ -81,7 +72,7 @@ def _check_rank(jac: np.ndarray, names: list[str], path: str, what: str) -> None
     """InputError naming the parameters in the null space of the column-scaled J."""
     norms = np.linalg.norm(jac, axis=0)
     scaled = jac / np.where(norms > 0, norms, 1.0)
-    _, sv, vt = np.linalg.svd(scaled, full_matrices=False)
+    _, sv, vt = tall_svd(scaled)
     null = sv <= _RANK_TOL * sv[0] if sv[0] > 0 else np.ones(sv.size, dtype=bool)
     if not np.any(null) and np.all(norms > 0):
         return
@@ -96,7 +87,7 @@ def _check_rank(jac: np.ndarray, names: list[str], path: str, what: str) -> None
 
 def check_position_campaign(meas, path: str) -> None:
     """At least 4 distinct poses, and per limb a differenced eq. 11 system of rank 3."""
-    distinct, dup = _duplicate_rows(np.column_stack([meas.d_mm, meas.p_mm]))
+    distinct, dup = duplicate_rows(np.column_stack([meas.d_mm, meas.p_mm]))
     if meas.n_poses < 4:
         raise InputError(
             f"{path}: {meas.n_poses} poses; the position calibration needs at least 4 "
@@ -112,7 +103,7 @@ def check_position_campaign(meas, path: str) -> None:
                 f"d{i + 1}); move actuator {i + 1} between poses"
             )
         system = np.column_stack([p - p.mean(0), -(d[:, i] - d[:, i].mean())])
-        sv = np.linalg.svd(system / np.maximum(np.abs(system).max(0), 1e-300), compute_uv=False)
+        _, sv, _ = tall_svd(system / np.maximum(np.abs(system).max(0), 1e-300))
         if sv[2] <= _RANK_TOL * sv[0]:  # rank 3: one solution [u; cos γ] up to scale
             raise InputError(
                 f"{path}: degenerate poses for limb {i + 1} ({axis}): the differenced eq. 11 "
