@@ -37,8 +37,8 @@ from .errors import InputError
 __all__ = [
     "MAX_INPUT_BYTES",
     "atomic_write_text",
-    "check_not_inputs",
     "check_folder_outputs_writable",
+    "check_not_inputs",
     "check_output_folder",
     "check_output_path",
     "check_outputs_writable",

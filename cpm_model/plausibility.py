@@ -29,6 +29,7 @@ from .machine import STROKES_MM
 from .params import PlaneParams, ReducedParams
 
 __all__ = [
+    "Finding",
     "IMPLAUSIBLE_ANGLE_DEG",
     "IMPLAUSIBLE_CENTRE_ERROR_MM",
     "IMPLAUSIBLE_LENGTH_MM",
@@ -38,7 +39,6 @@ __all__ = [
     "IMPOSSIBLE_LENGTH_MM",
     "INCH_MM",
     "MAX_NOISE_UM",
-    "Finding",
     "centre_findings",
     "check_findings",
     "params_findings",
