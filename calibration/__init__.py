@@ -10,7 +10,7 @@ one submodule does not load the others.
 
 from __future__ import annotations
 
-import importlib
+from cpm_model._lazy import lazy_exports
 
 __all__ = [
     "BALLBAR_HEADER",
@@ -33,6 +33,7 @@ __all__ = [
     "fit_position",
     "format_summary",
     "gauss_newton",
+    "gauss_newton_campaign",
     "limb_closed_form",
     "limb_least_squares",
     "linearised_statistics",
@@ -69,6 +70,7 @@ _SOURCES = {
     "fit_position": "position",
     "format_summary": "report",
     "gauss_newton": "_gauss_newton",
+    "gauss_newton_campaign": "_gauss_newton",
     "limb_closed_form": "position",
     "limb_least_squares": "position",
     "linearised_statistics": "identifiability",
@@ -86,14 +88,4 @@ _SOURCES = {
 """Public name → the submodule that defines it."""
 
 
-def __getattr__(name: str):
-    module = _SOURCES.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
+__getattr__, __dir__ = lazy_exports(__name__, _SOURCES)

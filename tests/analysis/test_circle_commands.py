@@ -12,6 +12,7 @@ from cpm_cli.main import main
 from cpm_model.machine import default_truth
 from cpm_model.param_files import params_to_dict, save_params
 from tests.helpers import analytic_radial_um, reduced_circle_matrix
+from tests.refusals import one_error_line
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FILES = ("metrics.json", "trace.csv", "polar.png")
@@ -119,10 +120,7 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(
 ):
     out = tmp_path / "out"
     assert main(["circle-test", "--truth", truth_file, "--out", str(out), *extra]) == 2
-    captured = capsys.readouterr()
-    lines = captured.err.strip().splitlines()
-    assert len(lines) == 1 and fragment in lines[0], lines
-    assert captured.out == ""
+    one_error_line(capsys, fragment)
     assert not out.exists()
 
 

@@ -31,7 +31,9 @@ from cpm_model.param_files import params_to_dict, save_params
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
+from tests.analysis.test_cli_models import BAD_PARAMETER_FILES
 from tests.helpers import random_plane, random_readings, random_reduced
+from tests.refusals import one_error_line
 
 TOL_MM = 1e-12
 POSES = 100
@@ -250,7 +252,7 @@ def test_ballbar_jacobian_matches_central_differences(build):
 def test_generated_functions_have_the_documented_layout(build):
     functions = codegen_functions(build.params)
     assert tuple(functions) == FUNCTION_NAMES
-    n_params = 9 if isinstance(build.params, ReducedParams) else 18
+    n_params = 12 if isinstance(build.params, ReducedParams) else 18
     assert len(param_names(build.params)) == n_params == param_vector(build.params).size
     assert functions["cpm_fk_param"].size1_in(1) == n_params
     assert functions["cpm_ballbar_jacobian"].size_out(0) == (1, 10)
@@ -321,23 +323,13 @@ def test_cli_accepts_a_calibration_result(tmp_path, capsys):
     assert "plane model" in (tmp_path / "gen" / "README.md").read_text()
 
 
-@pytest.mark.parametrize(
-    "content, fragment",
-    [
-        ("not json", "not valid JSON"),
-        ('{"model": "serial"}', "'model'"),
-        ('{"model": "reduced", "theta_deg": [0, 0, 0]}', "'gamma_deg'"),
-    ],
-)
+@pytest.mark.parametrize("content, fragment", BAD_PARAMETER_FILES)
 def test_cli_bad_params_exit_2_and_write_nothing(tmp_path, capsys, content, fragment):
     path = tmp_path / "bad.json"
     path.write_text(content)
     out = tmp_path / "gen"
     assert main(["codegen", "--params", str(path), "--out", str(out)]) == 2
-    captured = capsys.readouterr()
-    lines = captured.err.strip().splitlines()
-    assert captured.out == ""
-    assert len(lines) == 1 and fragment in lines[0] and str(path) in lines[0]
+    one_error_line(capsys, fragment, str(path))
     assert not out.exists()
 
 
