@@ -3,12 +3,14 @@
 Two levels, both named by the parameter-file key they concern:
 
 - *impossible*: no assembled machine of this design can have it (a rail 10° off
-  its axis, an offset of 100 m, readings 100 m long, normals that leave the
-  platform nearly undetermined). Refused (InputError, one line naming the file
-  and key) unless the caller overrides (the CLI's ``--allow-implausible``), in
-  which case it is reported like an implausible finding.
+  its axis, a reading scale off 1 by 1 − cos 10° = 1.5 %, an offset of 100 m,
+  readings 100 m long, normals that leave the platform nearly undetermined).
+  Refused (InputError, one line naming the file and key) unless the caller
+  overrides (the CLI's ``--allow-implausible``), in which case it is reported
+  like an implausible finding.
 - *implausible*: possible, but far outside what a real machine shows (assembly
-  angles above 1°: the paper's identified angles are ≤ 0.13°; offsets above
+  angles above 1°: the paper's identified angles are ≤ 0.13°; a reading scale k
+  off 1 by more than 1 − cos 1° = 152 ppm; offsets above
   10 m; readings outside the strokes; a ball-bar pivot 10 mm from its nominal
   centre). Reported as flags (the CLI prints them on stderr as
   "cpm: warning: ..." and adds them to the report's flags).
@@ -182,6 +184,28 @@ def _normal_findings(normals) -> list[Finding]:
     return out
 
 
+def _scale_findings(scale) -> list[Finding]:
+    """Per-axis reading scales k_i: a k off 1 by what a γ beyond the angle limits does."""
+    impossible = 1.0 - math.cos(math.radians(IMPOSSIBLE_ANGLE_DEG))
+    implausible = 1.0 - math.cos(math.radians(IMPLAUSIBLE_ANGLE_DEG))
+    out = []
+    for k, value in enumerate(np.asarray(scale, dtype=float)):
+        ppm = (value - 1.0) * 1e6
+        if abs(value - 1.0) >= impossible:
+            out.append(
+                Finding(f"scale[{k}]", f"k - 1 = {ppm:+.0f} ppm; |k - 1| >= {impossible:.4g}", True)
+            )
+        elif abs(value - 1.0) > implausible:
+            out.append(
+                Finding(
+                    f"scale[{k}]",
+                    f"k - 1 = {ppm:+.0f} ppm; |k - 1| > {implausible * 1e6:.0f} ppm",
+                    False,
+                )
+            )
+    return out
+
+
 def params_findings(params: PlaneParams | ReducedParams) -> list[Finding]:
     """Every finding about a parameter set (reduced or plane), keys as in its file."""
     if isinstance(params, ReducedParams):
@@ -189,6 +213,8 @@ def params_findings(params: PlaneParams | ReducedParams) -> list[Finding]:
         out += _angle_findings(params.theta_rad, "theta_deg")
         out += _length_findings(params.dq_mm, "dq_mm", None)
         out += _length_findings(params.dl_mm, "dl_mm", None)
+        if getattr(params, "scale", None) is not None:
+            out += _scale_findings(params.scale)
     else:
         out = [
             Finding(f"limbs[{i}].gamma_deg", f.message, f.impossible)

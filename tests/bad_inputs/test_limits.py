@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 import shutil
 import warnings
 from pathlib import Path
@@ -292,6 +293,18 @@ def test_implausible_truth_shows_in_the_calibration_report(tmp_path, capsys):
     fit = tmp_path / "fit.json"
     assert main(["calibrate", "ballbar", str(meas), "--out", str(fit)]) == 0
     err = capsys.readouterr().err
-    assert f"cpm: warning: {meas}: key 'gamma_deg[1]'" in err
+    # γ2 = 2.5° shows as γ2 or, with the reading-scale model, as k2 = cos 2.5° (-952 ppm)
+    assert re.search(rf"cpm: warning: {re.escape(str(meas))}: key '(gamma_deg|scale)\[1\]'", err)
     flags = json.loads(fit.read_text())["report"]["flags"]
-    assert any("gamma_deg[1]" in f and "implausible" in f for f in flags), flags
+    assert any(("gamma_deg[1]" in f or "scale[1]" in f) and "implausible" in f for f in flags)
+
+
+def test_the_scale_limits_are_the_angle_limits():
+    """A reading scale k acts as cos γ: k = cos 9.9° is only implausible, cos 10.1°
+    impossible; k = cos 0.9° passes."""
+    found = {
+        a: plaus._scale_findings([1.0, math.cos(math.radians(a)), 1.0]) for a in (0.9, 9.9, 10.1)
+    }
+    assert found[0.9] == []
+    assert [(f.key, f.impossible) for f in found[9.9]] == [("scale[1]", False)]
+    assert [(f.key, f.impossible) for f in found[10.1]] == [("scale[1]", True)]
