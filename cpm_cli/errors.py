@@ -2,20 +2,27 @@
 
 from __future__ import annotations
 
+from cpm_model.files import check_folder_outputs_writable
+
 from .command import Command
 
-__all__ = ["COMMANDS"]
+__all__ = ["COMMANDS", "MAX_GRID", "OUTPUT_FILES"]
 
-_OUTPUT_FILES = ("errors.json", "report.md")
+OUTPUT_FILES = ("errors.json", "report.md")
+"""Files `errors study` writes into its output folder."""
+
+MAX_GRID = 20
+"""errors study --grid: readings per axis at most (20^3 = 8000 poses; 6^3 takes ~50 s)."""
 
 
 def _cmd_study(args) -> int:
+    check_folder_outputs_writable(
+        args.out, OUTPUT_FILES, args.force, inputs=[args.machine, args.errors]
+    )
     from analysis.error_study import run_error_study, write_error_study
     from cpm_model.error_model import error_model
-    from cpm_model.files import check_output_folder
     from cpm_model.machine_file import default_machine, load_machine
 
-    check_output_folder(args.out, _OUTPUT_FILES, force=args.force)
     machine = default_machine() if args.machine is None else load_machine(args.machine)
     model = error_model(args.errors)
     study = run_error_study(machine, model, args.measure, seed=args.seed, grid=args.grid)
@@ -57,7 +64,7 @@ def _add_errors(p) -> None:
     s.add_argument("--seed", type=int, default=0, help="seed of the perturbed design")
     s.add_argument(
         "--grid",
-        type=int_at_least(2),
+        type=int_at_least(2, MAX_GRID, "readings per axis"),
         default=3,
         metavar="N",
         help="N per axis of the reading grid (N^3 poses, corners included)",

@@ -58,6 +58,7 @@ def _cap_cases():
             ["--verify-samples", f"at most {values.MAX_SAMPLES}"],
         ),
         (["circle-test", "--truth", "{params}", "--points", big], ["--points", "at most"]),
+        (["errors", "study", "--errors", "all", "--grid", "1000"], ["--grid", "at most 20"]),
         (["simulate", "ballbar", "--noise-um", "1e12"], ["--noise-um", "at most 10000 µm"]),
         (["plan", "ballbar", "--noise-um", "1e12"], ["--noise-um", "at most 10000 µm"]),
     ]
@@ -72,7 +73,7 @@ def _fill(argv, w: Path) -> list[str]:
     suffix = ".csv" if argv[0] in ("plan", "simulate") else ".json"
     if argv[0] in ("verify",):
         return out
-    if argv[0] in ("reproduce", "circle-test"):
+    if argv[0] in ("reproduce", "circle-test", "errors"):
         return [*out, "--out", str(w / "o")]
     return [*out, "--out", str(w / f"o{suffix}")]
 

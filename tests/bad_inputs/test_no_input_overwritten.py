@@ -18,11 +18,19 @@ import pytest
 
 from cpm_cli.circle import OUTPUT_FILES as CIRCLE_FILES
 from cpm_cli.codegen import output_names as codegen_names
+from cpm_cli.errors import OUTPUT_FILES as ERRORS_FILES
 from cpm_cli.plan import output_paths as plan_paths
 
 from .test_cli_corpus import CORPUS, _snapshot, run_cli
 
-_GOOD = {"params": "params_good.json", "bb": "bb_good.csv", "pos": "pos_good.csv"}
+ROOT = Path(__file__).resolve().parents[2]
+_GOOD = {
+    "params": CORPUS / "params_good.json",
+    "bb": CORPUS / "bb_good.csv",
+    "pos": CORPUS / "pos_good.csv",
+    "machine": ROOT / "tests" / "machines" / "long_strokes.toml",
+    "errors": ROOT / "error_models" / "twist.toml",
+}
 
 
 def _export_paths(out: str, fmt: str) -> list[Path]:
@@ -61,6 +69,9 @@ def _commands():
         ("export-mjcf",
          ["export", "--params", "{params}", "--format", "mjcf", "--out", "{w}/r.xml"],
          [p.name for p in _export_paths("r.xml", "mjcf")], {"params": "params"}),
+        ("errors-study",
+         ["errors", "study", "--errors", "{errors}", "--machine", "{machine}", "--out", folder_out],
+         [f"o/{name}" for name in ERRORS_FILES], {"errors": "errors", "machine": "machine"}),
     ]  # fmt: skip
     return cases
 
@@ -84,7 +95,7 @@ def _cases():
 
 def test_the_property_covers_every_writing_command_with_inputs():
     ids = {c[0] for c in _commands()}
-    assert len(ids) == 10
+    assert len(ids) == 11
     assert len(list(_cases())) >= 150
 
 
@@ -95,8 +106,8 @@ def test_no_output_is_an_input(tmp_path, capsys, argv, output, role, roles, link
     target.parent.mkdir(parents=True, exist_ok=True)
     inputs = {}
     for r, kind in roles.items():
-        inputs[r] = w / f"in_{r}{Path(_GOOD[kind]).suffix}"
-        shutil.copyfile(CORPUS / _GOOD[kind], inputs[r])
+        inputs[r] = w / f"in_{r}{_GOOD[kind].suffix}"
+        shutil.copyfile(_GOOD[kind], inputs[r])
     if link == "same":
         inputs[role].rename(target)
         inputs[role] = target
@@ -114,4 +125,4 @@ def test_no_output_is_an_input(tmp_path, capsys, argv, output, role, roles, link
     else:
         assert "is the input file" in line or "pass --force" in line, line
     assert _snapshot(w) == before
-    assert inputs[role].read_bytes() == (CORPUS / _GOOD[roles[role]]).read_bytes()
+    assert inputs[role].read_bytes() == _GOOD[roles[role]].read_bytes()
