@@ -18,11 +18,14 @@ from __future__ import annotations
 import sys
 
 from cpm_model.errors import CpmError, InputError
-from cpm_model.files import check_not_inputs, check_output_path
+from cpm_model.files import check_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
+from .plausible import add_allow_implausible, checked, params_flags
 from .values import (
+    MAX_MONTE_CARLO_POSES,
+    MAX_POSES,
     center_mm,
     int_at_least,
     monte_carlo_runs,
@@ -38,10 +41,7 @@ __all__ = ["COMMANDS"]
 _PROGRESS_MIN_RUNS = 20000
 """Without a terminal on stderr, Monte Carlo progress is shown only from this many runs."""
 
-_MAX_POSES = 1_000_000
-"""Largest campaign `simulate` writes (--n)."""
-
-_poses = int_at_least(1, _MAX_POSES, "poses")
+_poses = int_at_least(1, MAX_POSES, "poses")
 
 
 def _truth(args, machine):
@@ -52,7 +52,9 @@ def _truth(args, machine):
     from cpm_model.param_files import load_params
 
     if args.truth is not None:
-        return load_params(args.truth, machine)
+        truth = load_params(args.truth, machine)
+        params_flags(truth, args.truth, args)
+        return truth
     truth = default_truth()
     return replace(truth, d0_mm=machine.d0_mm) if machine.d0_mm != tuple(truth.d0_mm) else truth
 
@@ -62,10 +64,11 @@ def _truth_label(args) -> str:
 
 
 def _cmd_simulate_ballbar(args) -> int:
+    check_outputs_writable(
+        [args.out], args.force, inputs=[args.truth, args.error_budget, *machine_inputs(args)]
+    )
     from calibration.measurements import write_ballbar_csv
 
-    check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.truth, args.error_budget, *machine_inputs(args)])
     machine = machine_of(args)
     bb = machine.ballbar
     args.center = or_machine(args.center, list(bb.pivot_mm))
@@ -196,7 +199,7 @@ def _cmd_simulate_budget(args) -> int:
     from analysis.error_budget import default_error_budget, error_budget_toml
     from cpm_model.files import atomic_write_text
 
-    check_output_path(args.out, args.force)
+    check_outputs_writable([args.out], args.force, inputs=[])
     header = (
         "# cpm error budget of a ball-bar campaign (per axis X, Y, Z of the actuators).\n"
         "# Defaults: preloaded ground ball screws (backlash 2 um, C3 periodic error 3 um at a\n"
@@ -212,11 +215,10 @@ def _cmd_simulate_budget(args) -> int:
 
 
 def _cmd_simulate_position(args) -> int:
+    check_outputs_writable([args.out], args.force, inputs=[args.truth, *machine_inputs(args)])
     from calibration.measurements import write_position_csv
     from calibration.simulate import simulate_position
 
-    check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.truth, *machine_inputs(args)])
     machine = machine_of(args)
     truth = _truth(args, machine)
     meas = simulate_position(
@@ -240,19 +242,22 @@ def _cmd_simulate_position(args) -> int:
 
 
 def _cmd_calibrate_position(args) -> int:
+    check_outputs_writable([args.out], args.force, inputs=[args.meas, *machine_inputs(args)])
     from calibration.campaign import check_position_campaign
     from calibration.measurements import read_position_csv
     from calibration.position import fit_position
     from calibration.report import format_summary, position_report
     from cpm_model.param_files import params_to_dict, save_params
+    from cpm_model.plausibility import scale_findings
 
-    check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.meas, *machine_inputs(args)])
     machine = machine_of(args)
     meas = read_position_csv(args.meas, machine)
     check_position_campaign(meas, args.meas)
     fit = _in_file(args.meas, fit_position, meas, d0_mm=machine.d0_mm)
     report = position_report(fit)
+    cos_gamma = [limb.cos_gamma for limb in fit.limbs]
+    report["flags"] += checked(scale_findings(cos_gamma), args.meas, args)
+    report["flags"] += params_flags(fit.params, args.meas, args)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params)))
     print(f"wrote {args.out}")
@@ -289,6 +294,9 @@ def _progress_printer(total: int):
 
 
 def _cmd_calibrate_ballbar(args) -> int:
+    check_outputs_writable(
+        [args.out], args.force, inputs=[args.meas, args.error_budget, *machine_inputs(args)]
+    )
     from calibration.ballbar import fit_ballbar
     from calibration.campaign import check_ballbar_campaign
     from calibration.measurements import read_ballbar_csv
@@ -296,13 +304,18 @@ def _cmd_calibrate_ballbar(args) -> int:
     from calibration.report import ballbar_report, format_summary
     from cpm_model.fit_layout import LAYOUTS
     from cpm_model.param_files import params_to_dict, save_params
+    from cpm_model.plausibility import centre_findings
 
-    check_output_path(args.out, args.force)
-    check_not_inputs([args.out], [args.meas, args.error_budget, *machine_inputs(args)])
     machine = machine_of(args)
     args.center = or_machine(args.center, list(machine.ballbar.pivot_mm))
     args.bar_lengths_mm = or_machine(args.bar_lengths_mm, list(machine.ballbar.lengths_mm))
     meas = read_ballbar_csv(args.meas, machine)
+    if args.monte_carlo is not None and meas.n_poses > MAX_MONTE_CARLO_POSES:
+        raise InputError(
+            f"--monte-carlo: at most {MAX_MONTE_CARLO_POSES} poses, {args.meas} has "
+            f"{meas.n_poses}; the report's linearised sigma holds for large campaigns "
+            "(or run the Monte Carlo check on a subset)"
+        )
     check_ballbar_campaign(
         meas, args.meas, args.center, args.fit_length_offset, d0_mm=machine.d0_mm
     )
@@ -322,6 +335,8 @@ def _cmd_calibrate_ballbar(args) -> int:
             fit, args.monte_carlo, seed=args.seed, progress=_progress_printer(args.monte_carlo)
         )
     report = ballbar_report(fit, mc)
+    report["flags"] += params_flags(fit.params, args.meas, args)
+    report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
     extra = _monte_carlo_extras(args, fit, mc, report)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params)))
@@ -434,6 +449,7 @@ def _add_simulate(sim) -> None:
     p.add_argument("--out", required=True, help="output CSV")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     _add_setup_options(p)
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_simulate_ballbar)
 
     p = sim_sub.add_parser("budget", help="write the default error budget (TOML) to edit")
@@ -455,6 +471,7 @@ def _add_simulate(sim) -> None:
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output CSV")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_simulate_position)
 
 
@@ -497,6 +514,7 @@ def _add_calibrate(cal) -> None:
     p.add_argument("--out", required=True, help="output FIT.json (plane parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     add_machine_option(p)
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_calibrate_position)
 
     p = cal_sub.add_parser("ballbar", help="ball-bar calibration (eq. 15-17, IPOPT)")
@@ -523,6 +541,7 @@ def _add_calibrate(cal) -> None:
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     _add_instrument_options(p)
     add_machine_option(p)
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_calibrate_ballbar)
 
 

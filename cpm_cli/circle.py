@@ -12,12 +12,12 @@ atomically and nothing is written when an input is bad).
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
-from cpm_model.files import check_not_inputs, check_output_folder, write_files
+from cpm_model.files import check_folder_outputs_writable, write_files
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
+from .plausible import add_allow_implausible, params_flags
 from .values import center_mm, int_at_least, per_axis_um, positive_float
 
 __all__ = ["COMMANDS", "OUTPUT_FILES", "add_pivot_options", "per_axis_offset_um"]
@@ -69,6 +69,12 @@ def _spec(args, machine):
 
 
 def _cmd_circle_test(args) -> int:
+    paths = check_folder_outputs_writable(
+        args.out,
+        OUTPUT_FILES,
+        args.force,
+        inputs=[args.truth, args.controller, *machine_inputs(args)],
+    )
     from analysis.circle import run_circle_test
     from analysis.circle_metrics import circle_metrics
     from analysis.plots import figure_png_bytes, polar_figure, trace_csv_text
@@ -79,16 +85,15 @@ def _cmd_circle_test(args) -> int:
     machine = machine_of(args)
     spec = _spec(args, machine)
     sources = _sources(args, spec.axes)
-    truth = model_of(load_params(args.truth, machine))
+    truth_params = load_params(args.truth, machine)
+    flags = params_flags(truth_params, args.truth, args)
+    truth = model_of(truth_params)
     if args.controller is None:
         controller = NominalModel(machine.nominal_params())
     else:
-        controller = model_of(load_params(args.controller, machine))
-    paths = check_output_folder(args.out, OUTPUT_FILES, force=args.force)
-    check_not_inputs(
-        [Path(args.out), *paths.values()],
-        [args.truth, args.controller, *machine_inputs(args)],
-    )
+        controller_params = load_params(args.controller, machine)
+        flags += params_flags(controller_params, args.controller, args)
+        controller = model_of(controller_params)
 
     test = run_circle_test(truth, controller, spec, sources, strokes_mm=machine.strokes_mm)
     centring = _centring(args, truth, controller, spec, test)
@@ -108,6 +113,8 @@ def _cmd_circle_test(args) -> int:
     if record is not None:
         report["inputs"]["machine"] = record
     report["conventions"] = _CONVENTIONS
+    if flags:
+        report["flags"] = flags
     metrics_text = json.dumps(report, indent=2, allow_nan=False) + "\n"
     trace_text = trace_csv_text(test, frame=_frames(args)["commanded"])
     png = figure_png_bytes(polar_figure(test, metrics))
@@ -264,6 +271,7 @@ def _add_circle_test(p) -> None:
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     add_pivot_options(p)
     add_machine_option(p)
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_circle_test)
 
 

@@ -5,23 +5,31 @@ from __future__ import annotations
 from pathlib import Path
 
 from cpm_model.errors import GeometryError, InputError
-from cpm_model.files import check_not_inputs
+from cpm_model.files import check_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of
+from .plausible import add_allow_implausible, params_flags
 
 __all__ = ["COMMANDS"]
 
 
-def _cmd_export(args) -> int:
-    from analysis.export import export_paths, export_robot
-    from cpm_model.param_files import load_params
+def _check_outputs(args) -> None:
+    from analysis.export import export_paths
 
     paths = export_paths(args.out, args.format)
+    check_outputs_writable(paths.values(), args.force, inputs=[args.params, *machine_inputs(args)])
+
+
+def _cmd_export(args) -> int:
+    _check_outputs(args)
+    from analysis.export import export_robot
+    from cpm_model.param_files import load_params
+
     params_path = Path(args.params)
-    check_not_inputs(paths.values(), [params_path, *machine_inputs(args)])
     machine = machine_of(args)
     params = load_params(params_path, machine)
+    params_flags(params, params_path, args)
     try:
         written = export_robot(
             params,
@@ -58,6 +66,7 @@ def _add_export(p) -> None:
     p.add_argument("--out", required=True, metavar="PATH", help="output file (.urdf or .xml)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     add_machine_option(p)
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_export)
 
 

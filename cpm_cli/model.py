@@ -5,13 +5,15 @@ from __future__ import annotations
 import re
 
 from cpm_model.errors import InputError
+from cpm_model.files import check_folder_outputs_writable, shorten
 
 from .command import Command
 from .machine_option import add_machine_option, machine_of
 from .output import print_json
-from .values import positive_float, positive_int, seed
+from .plausible import add_allow_implausible, checked, params_flags
+from .values import positive_float, samples, seed
 
-__all__ = ["COMMANDS", "frame_of", "verify_summary"]
+__all__ = ["COMMANDS", "frame_of", "robot_file_names", "verify_summary"]
 
 
 def _finite3(values, name: str):
@@ -48,9 +50,13 @@ def _check_strokes(args, d, what: str) -> None:
 
 def _cmd_fk(args) -> int:
     from cpm_model.param_files import load_params, model_of
+    from cpm_model.plausibility import readings_findings
 
     d = _finite3([args.d1, args.d2, args.d3], "D1 D2 D3")
-    params = load_params(args.params, machine_of(args))
+    machine = machine_of(args)
+    params = load_params(args.params, machine)
+    params_flags(params, args.params, args)
+    checked(readings_findings(d, machine.strokes_mm), None, args)
     _check_strokes(args, d, "reading")
     print_json({"p_mm": model_of(params).forward(d), "frame": frame_of(params)})
     return 0
@@ -58,10 +64,14 @@ def _cmd_fk(args) -> int:
 
 def _cmd_ik(args) -> int:
     from cpm_model.param_files import load_params, model_of
+    from cpm_model.plausibility import readings_findings
 
     p = _finite3([args.x, args.y, args.z], "X Y Z")
-    params = load_params(args.params, machine_of(args))
+    machine = machine_of(args)
+    params = load_params(args.params, machine)
+    params_flags(params, args.params, args)
     d = model_of(params).inverse(p)
+    checked(readings_findings(d, machine.strokes_mm, key="X Y Z: reading d"), None, args)
     _check_strokes(args, d, "the point needs")
     print_json({"d_mm": d, "frame": frame_of(params)})
     return 0
@@ -100,7 +110,14 @@ def verify_summary(report) -> str:
     )
 
 
+def robot_file_names(stem: str) -> tuple[str, ...]:
+    """The files `urdf --stem STEM` writes into its folder."""
+    return (f"{stem}.urdf", f"{stem}.yaml", f"{stem}.mjcf.xml")
+
+
 def _cmd_urdf(args) -> int:
+    _check_stem(args.stem)
+    check_folder_outputs_writable(args.out, robot_file_names(args.stem), args.force)
     from cpm_model.machine import nominal_geometry
     from cpm_model.urdf_gen import write_robot_files
 
@@ -125,6 +142,14 @@ def _cmd_urdf(args) -> int:
     return 0
 
 
+def _check_stem(stem: str) -> None:
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.-]*", stem):
+        raise InputError(
+            f"--stem: expected a file name stem of letters, digits, '_', '.', '-' "
+            f"(starting with a letter or '_'), got {shorten(repr(stem))}"
+        )
+
+
 _positive_tol = positive_float("a tolerance > 0 mm")
 
 
@@ -138,6 +163,7 @@ def _add_fk(p) -> None:
     p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
     _add_point(p, ("D1", "D2", "D3"), "actuator reading [mm] (from d0)")
     add_machine_option(p)
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_fk)
 
 
@@ -145,15 +171,15 @@ def _add_ik(p) -> None:
     p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
     _add_point(p, ("X", "Y", "Z"), "platform point [mm] (frame: reduced or base, by the file)")
     add_machine_option(p)
+    _add_point(p, ("X", "Y", "Z"), "platform point [mm]")
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_ik)
 
 
 def _add_verify(p) -> None:
     from cpm_model.verify import TOLERANCE_MM
 
-    p.add_argument(
-        "--samples", type=positive_int, default=2000, help="random (geometry, pose) samples"
-    )
+    p.add_argument("--samples", type=samples, default=2000, help="random (geometry, pose) samples")
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument(

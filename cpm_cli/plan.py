@@ -20,21 +20,27 @@ import json
 from pathlib import Path
 
 from cpm_model.errors import InputError
-from cpm_model.files import check_output_folder, write_files
+from cpm_model.files import check_outputs_writable, write_files
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
+from .plausible import add_allow_implausible, params_flags
 from .values import (
+    MAX_CANDIDATE_POSES,
+    MAX_CANDIDATES_PER_SPHERE,
+    MAX_PLAN_POSES,
+    MAX_STARTS,
     center_mm,
-    monte_carlo_runs,
+    compare_runs,
+    int_at_least,
     noise_um,
     nonnegative_float,
-    positive_int,
+    positive_float,
     radii_mm,
     seed,
 )
 
-__all__ = ["COMMANDS"]
+__all__ = ["COMMANDS", "check_plan_outputs", "output_paths"]
 
 _CRITERIA = ("D", "A", "E")
 """Optimality criteria of `--criterion`."""
@@ -42,7 +48,8 @@ _CRITERIA = ("D", "A", "E")
 _finite_nonneg = nonnegative_float("a finite number >= 0 mm")
 
 
-def _output_paths(out: str, figures: bool) -> dict[str, Path]:
+def output_paths(out: str, figures: bool) -> dict[str, Path]:
+    """Every file `plan ballbar --out OUT` writes: {"csv", "json"[, "poses", "sigma"]}."""
     path = Path(out)
     if path.suffix.lower() != ".csv":
         raise InputError(f"{out}: expected a .csv path for the poses (POSES.csv)")
@@ -53,33 +60,75 @@ def _output_paths(out: str, figures: bool) -> dict[str, Path]:
     return paths
 
 
+_FLAGS = {
+    "center": "--center",
+    "radii": "--radii",
+    "n": "--n",
+    "hemisphere": "--hemisphere",
+    "criterion": "--criterion",
+    "margin_mm": "--margin-mm",
+    "noise_um": "--noise-um",
+    "length_scale_mm": "--length-scale-mm",
+    "candidates": "--candidates",
+    "starts": "--starts",
+    "seed": "--seed",
+}
+"""PlanSpec field names in its messages → the options that set them."""
+
+
+def _flag_names(make, **fields):
+    """make(**fields); an InputError about a field names the option instead."""
+    try:
+        return make(**fields)
+    except InputError as exc:
+        name, sep, rest = str(exc).partition(":")
+        if sep and name in _FLAGS:
+            raise InputError(f"{_FLAGS[name]}:{rest}") from None
+        raise
+
+
+def check_plan_outputs(args) -> dict[str, Path]:
+    """Pre-flight: every output of the plan may be written and none is the --truth file."""
+    paths = output_paths(args.out, args.figures)
+    check_outputs_writable(
+        paths.values(), args.force, inputs=[args.truth, *machine_inputs(args)], make_dirs=True
+    )
+    return paths
+
+
 def _cmd_plan_ballbar(args) -> int:
     from dataclasses import replace
 
+    paths = check_plan_outputs(args)
     from analysis.circle_metrics import xy_circle_error_um
     from calibration.plan_comparison import compare_monte_carlo
     from calibration.plan_report import plan_figures, plan_report
     from calibration.planning import PlanSpec, plan_ballbar, plan_csv_text
-    from cpm_model.files import check_not_inputs
     from cpm_model.machine import default_truth
     from cpm_model.param_files import load_params
     from cpm_model.params import ReducedParams
 
-    paths = _output_paths(args.out, args.figures)
     folder = paths["csv"].parent
-    check_output_folder(folder, [path.name for path in paths.values()], force=args.force)
-    check_not_inputs(paths.values(), machine_inputs(args))
     machine = machine_of(args)
     bb = machine.ballbar
     if args.truth is not None:
         truth = load_params(args.truth, machine)
+        params_flags(truth, args.truth, args)
         if not isinstance(truth, ReducedParams):
             raise InputError(f"{args.truth}: expected a reduced parameter file for --truth")
     else:  # the paper's result on the machine's d̄0
         truth = replace(default_truth(), d0_mm=machine.d0_mm)
-    spec = PlanSpec(
+    radii = or_machine(args.radii, list(bb.lengths_mm))
+    poses = args.candidates * len(radii) // (1 if args.hemisphere == "full" else 2)
+    if poses > MAX_CANDIDATE_POSES:
+        raise InputError(
+            f"--candidates: {args.candidates} per sphere on {len(radii)} radii "
+            f"({args.hemisphere}) give {poses} candidate poses, at most {MAX_CANDIDATE_POSES}"
+        )
+    spec = _flag_names(
+        PlanSpec,
         center_mm=or_machine(args.center, list(bb.pivot_mm)),
-        radii_mm=or_machine(args.radii, list(bb.lengths_mm)),
+        radii_mm=radii,
         n=or_machine(args.n, bb.poses),
         hemisphere=args.hemisphere,
         criterion=args.criterion,
@@ -136,7 +185,11 @@ def _add_plan(plan) -> None:
     plan_sub = plan.add_subparsers(dest="campaign", metavar="CAMPAIGN")
     plan_sub.required = True
     p = plan_sub.add_parser("ballbar", help="optimal ball-bar poses (Fedorov exchange)")
-    p.add_argument("--n", type=positive_int, help="number of poses (default: the machine's)")
+    p.add_argument(
+        "--n",
+        type=int_at_least(1, MAX_PLAN_POSES, "poses"),
+        help="number of poses (default: the machine's)",
+    )
     p.add_argument("--center", type=center_mm, help="pivot X,Y,Z [mm] (default: the machine's)")
     p.add_argument("--radii", type=radii_mm, help="bar lengths [mm] (default: the machine's)")
     p.add_argument("--hemisphere", choices=("upper", "full"), default="upper")
@@ -157,17 +210,30 @@ def _add_plan(plan) -> None:
     p.add_argument(
         "--noise-um", type=noise_um, help="uniform ±noise [µm] (default: the machine's accuracy)"
     )
-    p.add_argument("--length-scale-mm", type=float, help="A/E characteristic length [mm]")
-    p.add_argument("--candidates", type=positive_int, default=2000, help="lattice per sphere")
-    p.add_argument("--starts", type=positive_int, default=4, help="exchange starts")
-    p.add_argument("--fit-length-offset", action="store_true", help="also identify δl")
     p.add_argument(
-        "--compare-monte-carlo", type=monte_carlo_runs, metavar="N", help="Monte Carlo runs"
+        "--length-scale-mm",
+        type=positive_float("a finite length > 0 mm"),
+        help="A/E characteristic length [mm]",
     )
+    p.add_argument(
+        "--candidates",
+        type=int_at_least(16, MAX_CANDIDATES_PER_SPHERE, "candidates per sphere"),
+        default=2000,
+        help="lattice per sphere",
+    )
+    p.add_argument(
+        "--starts",
+        type=int_at_least(1, MAX_STARTS, "starts"),
+        default=4,
+        help="exchange starts",
+    )
+    p.add_argument("--fit-length-offset", action="store_true", help="also identify δl")
+    p.add_argument("--compare-monte-carlo", type=compare_runs, metavar="N", help="Monte Carlo runs")
     p.add_argument("--figures", action="store_true", help="also write the PNG figures")
     p.add_argument("--out", required=True, help="output POSES.csv (POSES.json beside it)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     add_machine_option(p)
+    add_allow_implausible(p)
     p.set_defaults(func=_cmd_plan_ballbar)
 
 

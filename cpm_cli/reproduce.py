@@ -2,19 +2,26 @@
 
 from __future__ import annotations
 
-from cpm_model.files import check_output_folder
+from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, machine_of
-from .values import positive_int, seed
+from .values import samples, seed
 
-__all__ = ["COMMANDS"]
+__all__ = ["COMMANDS", "output_names"]
+
+
+def output_names() -> tuple[str, ...]:
+    """The files `reproduce` writes into its folder."""
+    from analysis.reproduce import OUTPUT_FILES
+
+    return OUTPUT_FILES
 
 
 def _cmd_reproduce(args) -> int:
-    from analysis.reproduce import OUTPUT_FILES, reproduce, write_reproduction
+    check_folder_outputs_writable(args.out, output_names(), args.force)
+    from analysis.reproduce import reproduce, write_reproduction
 
-    check_output_folder(args.out, OUTPUT_FILES, force=args.force)
     rep = reproduce(
         seed=args.seed,
         verify_samples=args.verify_samples,
@@ -95,7 +102,7 @@ def _add_reproduce(p) -> None:
     p.add_argument("--seed", type=seed, default=0, help="random seed of the simulation")
     p.add_argument(
         "--verify-samples",
-        type=positive_int,
+        type=samples,
         default=500,
         help="poses of the full-chain verification",
     )

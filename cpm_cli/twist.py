@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 from cpm_model.errors import InputError
-from cpm_model.files import check_output_folder
+from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, machine_of
 from .values import positive_float
 
-__all__ = ["COMMANDS"]
+__all__ = ["COMMANDS", "output_names"]
+
+
+def output_names() -> tuple[str, ...]:
+    """The files `twist-study` writes into its folder."""
+    from analysis.twist_report import FIGURES
+
+    return ("twist.json", "twist.md", *FIGURES)
 
 
 def _default_machine_only(args) -> None:
@@ -29,11 +36,11 @@ def _default_machine_only(args) -> None:
 
 
 def _cmd_twist_study(args) -> int:
-    from analysis.twist_report import FIGURES, write_twist_study
+    check_folder_outputs_writable(args.out, output_names(), args.force)
+    from analysis.twist_report import write_twist_study
     from analysis.twist_study import run_twist_study
 
     _default_machine_only(args)
-    check_output_folder(args.out, ("twist.json", "twist.md", *FIGURES), force=args.force)
     study = run_twist_study(args.max_twist_deg, args.stiffness, quick=args.quick)
     for path in write_twist_study(study, args.out, force=args.force):
         print(path)
