@@ -56,8 +56,8 @@ def _cmd_fk(args) -> int:
     machine = machine_of(args)
     params = load_params(args.params, machine)
     params_flags(params, args.params, args)
+    _check_strokes(args, d, "reading")  # with --machine: refused outside its strokes
     checked(readings_findings(d, machine.strokes_mm), None, args)
-    _check_strokes(args, d, "reading")
     print_json({"p_mm": model_of(params).forward(d), "frame": frame_of(params)})
     return 0
 
@@ -71,8 +71,8 @@ def _cmd_ik(args) -> int:
     params = load_params(args.params, machine)
     params_flags(params, args.params, args)
     d = model_of(params).inverse(p)
+    _check_strokes(args, d, "the point needs")  # with --machine: refused outside its strokes
     checked(readings_findings(d, machine.strokes_mm, key="X Y Z: reading d"), None, args)
-    _check_strokes(args, d, "the point needs")
     print_json({"d_mm": d, "frame": frame_of(params)})
     return 0
 
@@ -171,7 +171,6 @@ def _add_ik(p) -> None:
     p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
     _add_point(p, ("X", "Y", "Z"), "platform point [mm] (frame: reduced or base, by the file)")
     add_machine_option(p)
-    _add_point(p, ("X", "Y", "Z"), "platform point [mm]")
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_ik)
 

@@ -25,7 +25,9 @@ import pytest
 
 import cpm_cli.values as values
 import cpm_model.plausibility as plaus
+from calibration.setup import setup_truth
 from cpm_cli.main import main
+from cpm_model.machine import default_truth
 
 from .test_cli_corpus import CORPUS, assert_bad
 
@@ -223,7 +225,7 @@ def test_the_normals_limit_is_the_angle_limit():
 def position_campaign(tmp_path_factory):
     w = tmp_path_factory.mktemp("pos")
     assert main(["simulate", "position", "--n", "50", "--out", str(w / "pos.csv")]) == 0
-    rows = list(csv.reader((w / "pos.csv").open()))
+    rows = [r for r in csv.reader((w / "pos.csv").open()) if r and not r[0].startswith("#")]
     return rows[0], [[float(x) for x in r] for r in rows[1:]]
 
 
@@ -272,17 +274,19 @@ def test_a_ball_bar_centre_far_from_the_pivot_is_refused(tmp_path, capsys, ballb
 
 
 def test_a_ball_bar_centre_20_mm_off_is_flagged(tmp_path, capsys, ballbar_campaign):
-    """The simulated pivot is the default 430,430,-530 plus the paper's δq (1.03 mm in z):
-    a --center 20 mm lower gives a fitted |δq| ≈ 21 mm, above the 10 mm flag."""
+    """The simulated pivot is where the nominal controller puts 430,430,-530 (the set-up
+    procedure): a --center 20 mm lower gives a fitted |δq| ≈ 20 mm, above the 10 mm flag."""
     fit = tmp_path / "fit.json"
     argv = ["calibrate", "ballbar", str(ballbar_campaign), "--center=430,430,-550"]
     code = main([*argv, "--out", str(fit)])
     captured = capsys.readouterr()
     assert code == 0, captured.err
-    assert "cpm: warning: --center: the fitted pivot is 2" in captured.err
+    located = setup_truth(default_truth()).dq_mm  # the simulated ball relative to q̄
+    expected = float(np.linalg.norm(located + np.array([0.0, 0.0, 20.0])))
+    assert f"cpm: warning: --center: the fitted pivot is {expected:.2f} mm" in captured.err
     report = json.loads(fit.read_text())["report"]
     assert any(f.startswith("--center: the fitted pivot") for f in report["flags"])
-    assert np.linalg.norm(json.loads(fit.read_text())["dq_mm"]) == pytest.approx(21.03, abs=0.1)
+    assert np.linalg.norm(json.loads(fit.read_text())["dq_mm"]) == pytest.approx(expected, abs=0.01)
 
 
 def test_implausible_truth_shows_in_the_calibration_report(tmp_path, capsys):

@@ -10,6 +10,7 @@ quietly.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -47,6 +48,10 @@ def _interrupt_after(delay_s: float, argv: list[str], cwd: Path) -> tuple[int, s
     return proc.returncode, err
 
 
+_PACKAGES = ("cpm_cli", "cpm_model", "calibration", "analysis")
+"""The package's source folders below ROOT."""
+
+
 @pytest.mark.parametrize("delay_s", [0.0, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.5])
 def test_ctrl_c_in_the_first_moments_prints_no_traceback(tmp_path, delay_s):
     code, err = _interrupt_after(delay_s, ["twist-study", "--quick", "--out", "t"], tmp_path)
@@ -56,8 +61,11 @@ def test_ctrl_c_in_the_first_moments_prints_no_traceback(tmp_path, delay_s):
     if err == "cpm: interrupted\n":
         assert code == 130
         return
-    # Only the interpreter's own start-up (site, before the package runs) may remain.
-    assert str(ROOT) not in err and "cpm_cli" not in err, err
+    # Only the interpreter's own start-up may remain (site and the installer's import
+    # hook, before any module of the package runs): no frame in the package's sources.
+    frames = re.findall(r'File "([^"]+)"', err)
+    ours = [f for f in frames if any(f.startswith(str(ROOT / p)) for p in _PACKAGES)]
+    assert not ours, err
 
 
 def test_ctrl_c_once_the_package_runs_is_exit_130_with_one_line(tmp_path):
