@@ -148,6 +148,7 @@ def _without_times(obj):
     return obj
 
 
+@pytest.mark.slow  # two full `cpm reproduce` runs; CI runs it
 def test_reproduce_with_the_initialised_machine_equals_the_default(tmp_path, capsys):
     machine = tmp_path / "m.toml"
     assert _run(capsys, "machine", "init", "--out", machine)[0] == 0

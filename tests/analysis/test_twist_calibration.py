@@ -26,6 +26,8 @@ from cpm_model.reduced import ReducedModel
 from cpm_model.twist_compliant import CompliantTwistModel
 from cpm_model.twist_geometry import TwistGeometry
 
+pytestmark = pytest.mark.slow  # compliant-model campaigns: about 40 s of CPU; CI runs them
+
 TAU_RAD = np.radians(0.05 * np.array([0.6, -1.0, 0.8, 0.4, -0.6, 1.0]))
 NOISE_SIGMA_UM = 0.5 / np.sqrt(3.0)  # QC10: uniform in ±0.5 µm
 
