@@ -491,18 +491,21 @@ def _add_setup_options(p) -> None:
         metavar="E",
         help="operator's centring error of the located ball [µm, truth frame]: E or EX,EY,EZ",
     )
+    _add_range_and_budget(
+        p, "simulate the non-kinematic errors of this TOML budget (cpm simulate budget)"
+    )
+
+
+def _add_range_and_budget(p, budget_help: str) -> None:
+    """--widen-range-mm (the bar's measuring range) and --error-budget FILE."""
     p.add_argument(
         "--widen-range-mm",
         type=nonnegative_float("a widening >= 0 mm"),
         default=0.0,
         metavar="W",
-        help="accept readings up to W mm beyond the bar's range (±1 mm about each radius)",
+        help="accept readings up to W mm beyond the bar's range (±1 mm about each length)",
     )
-    p.add_argument(
-        "--error-budget",
-        metavar="FILE",
-        help="simulate the non-kinematic errors of this TOML budget (cpm simulate budget)",
-    )
+    p.add_argument("--error-budget", metavar="FILE", help=budget_help)
 
 
 def _add_calibrate(cal) -> None:
@@ -554,17 +557,9 @@ def _add_instrument_options(p) -> None:
         metavar="L1,L2",
         help="nominal (calibrated) lengths of the bar [mm] (default: the machine's lengths)",
     )
-    p.add_argument(
-        "--widen-range-mm",
-        type=nonnegative_float("a widening >= 0 mm"),
-        default=0.0,
-        metavar="W",
-        help="accept readings up to W mm beyond the bar's range (±1 mm about each length)",
-    )
-    p.add_argument(
-        "--error-budget",
-        metavar="FILE",
-        help="with --monte-carlo N: bias, spread and RMS error of every parameter under this "
+    _add_range_and_budget(
+        p,
+        "with --monte-carlo N: bias, spread and RMS error of every parameter under this "
         "TOML error budget (cpm simulate budget), and the XY circle after compensation",
     )
 

@@ -159,20 +159,22 @@ def _add_point(p, names: tuple[str, str, str], help_text: str) -> None:
         p.add_argument(name.lower(), type=float, metavar=name, help=f"{name} {help_text}")
 
 
-def _add_fk(p) -> None:
+def _add_kinematics(p, names: tuple[str, str, str], what: str, func) -> None:
+    """The options of fk and ik: --params, the three values, --machine, --allow-implausible."""
     p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
-    _add_point(p, ("D1", "D2", "D3"), "actuator reading [mm] (from d0)")
+    _add_point(p, names, what)
     add_machine_option(p)
     add_allow_implausible(p)
-    p.set_defaults(func=_cmd_fk)
+    p.set_defaults(func=func)
+
+
+def _add_fk(p) -> None:
+    _add_kinematics(p, ("D1", "D2", "D3"), "actuator reading [mm] (from d0)", _cmd_fk)
 
 
 def _add_ik(p) -> None:
-    p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
-    _add_point(p, ("X", "Y", "Z"), "platform point [mm] (frame: reduced or base, by the file)")
-    add_machine_option(p)
-    add_allow_implausible(p)
-    p.set_defaults(func=_cmd_ik)
+    what = "platform point [mm] (frame: reduced or base, by the file)"
+    _add_kinematics(p, ("X", "Y", "Z"), what, _cmd_ik)
 
 
 def _add_verify(p) -> None:
