@@ -299,13 +299,9 @@ def _check_machine_record(path: Path, text: str, machine) -> None:
 
 
 def _machine(machine):
-    from cpm_model.machine_file import MachineSpec, default_machine
+    from cpm_model.machine_file import machine_or_default
 
-    if machine is None:
-        return default_machine()
-    if not isinstance(machine, MachineSpec):
-        raise InputError(f"machine: expected a MachineSpec or None, got {type(machine).__name__}")
-    return machine
+    return machine_or_default(machine)
 
 
 def _outside_strokes(d_mm: np.ndarray, strokes_mm) -> np.ndarray | None:
@@ -326,14 +322,21 @@ def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int], strokes_mm) -
         )
 
 
-def read_ballbar_csv(path, machine=None) -> BallbarMeasurements:
-    """Read and validate a ball-bar measurement CSV (header ``d1_mm,d2_mm,d3_mm,length_mm``)
-    of `machine` (a `MachineSpec`; None: the embedded default)."""
+def _read_campaign(path, machine, header: tuple[str, ...]):
+    """(path, machine, text, data [n x columns], row line numbers or None) of a campaign
+    CSV: read, parsed, and its machine record checked against `machine`."""
     path = Path(path)
     machine = _machine(machine)
     text = _read_text(path)
-    data, row_lines = _parse_rows(path, text, BALLBAR_HEADER)
+    data, lines = _parse_rows(path, text, header)
     _check_machine_record(path, text, machine)
+    return path, machine, text, data, lines
+
+
+def read_ballbar_csv(path, machine=None) -> BallbarMeasurements:
+    """Read and validate a ball-bar measurement CSV (header ``d1_mm,d2_mm,d3_mm,length_mm``)
+    of `machine` (a `MachineSpec`; None: the embedded default)."""
+    path, machine, text, data, row_lines = _read_campaign(path, machine, BALLBAR_HEADER)
     length = data[:, 3]
     suspect = np.flatnonzero((length < MIN_LENGTH_MM) | (length > MAX_LENGTH_MM))
     bad_reading = _outside_strokes(data[:, :3], machine.strokes_mm) is not None
@@ -364,11 +367,7 @@ def read_ballbar_csv(path, machine=None) -> BallbarMeasurements:
 def read_position_csv(path, machine=None) -> PositionMeasurements:
     """Read and validate a position measurement CSV (header ``d1_mm,...,x_mm,y_mm,z_mm``)
     of `machine` (a `MachineSpec`; None: the embedded default)."""
-    path = Path(path)
-    machine = _machine(machine)
-    text = _read_text(path)
-    data, lines = _parse_rows(path, text, POSITION_HEADER)
-    _check_machine_record(path, text, machine)
+    path, machine, text, data, lines = _read_campaign(path, machine, POSITION_HEADER)
     if lines is None:
         lines = _row_lines(text)
     _check_strokes(path, data[:, :3], lines, machine.strokes_mm)

@@ -134,20 +134,11 @@ def _simulated_campaign(args, truth, machine):
     else:
         noise = machine.ballbar.accuracy_um if args.noise_um is None else args.noise_um
         noise_text = f"noise uniform +/-{noise:g} um"
-        if args.pivot == "paper":
+        if args.pivot == "paper" or isinstance(truth, ReducedParams):
+            if args.pivot != "paper":  # the ball located with the nominal controller
+                truth = setup_truth(truth, None, args.center, centring)
             meas = simulate_ballbar(
                 truth,
-                args.center,
-                args.radii,
-                args.n,
-                noise_um=noise,
-                seed=args.seed,
-                strokes_mm=machine.strokes_mm,
-            )
-        elif isinstance(truth, ReducedParams):
-            placed = setup_truth(truth, None, args.center, centring)
-            meas = simulate_ballbar(
-                placed,
                 args.center,
                 args.radii,
                 args.n,

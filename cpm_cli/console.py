@@ -1,16 +1,17 @@
 """The `cpm` console entry point (`cpm` and `python -m cpm_cli` start here).
 
-Ctrl-C is handled from the first statement of :func:`run`, before the command
-line's modules are imported: until :func:`cpm_cli.main.main` installs its own
-handler, an interrupt ends the process at once with "cpm: interrupted" and exit
-code 130 (nothing has been written yet). Only the interpreter's own start-up
-(the `site` module) comes before this and cannot be covered here.
+Ctrl-C is handled from the import of this module (the console script's first
+statement), before the command line's modules are imported: until
+:func:`cpm_cli.main.main` installs its own handler, an interrupt ends the process at
+once with "cpm: interrupted" and exit code 130 (nothing has been written yet). Only
+the interpreter's own start-up (the `site` module) comes before this and cannot be
+covered here.
 """
 
 from __future__ import annotations
 
-import os
-import signal
+import _signal  # the C module: no import time in which an interrupt could land
+import os  # loaded by the interpreter's start-up already
 
 __all__ = ["run"]
 
@@ -22,12 +23,19 @@ def _interrupted_early(signum, frame) -> None:
     os._exit(_EXIT_INTERRUPTED)
 
 
-def run() -> int:
-    """Install the early Ctrl-C handler, then run the CLI; returns the exit code."""
+def _install_early_handler() -> None:
     try:
-        signal.signal(signal.SIGINT, _interrupted_early)
+        _signal.signal(_signal.SIGINT, _interrupted_early)
     except ValueError:  # not the main thread
         pass
+
+
+_install_early_handler()  # at import: the console script imports this module first
+
+
+def run() -> int:
+    """Run the CLI with the early Ctrl-C handler in place; returns the exit code."""
+    _install_early_handler()
     from cpm_cli.main import main
 
     return main()

@@ -61,6 +61,7 @@ __all__ = [
     "default_machine_toml",
     "load_machine",
     "machine_from_dict",
+    "machine_or_default",
     "machine_record",
     "parse_machine",
 ]
@@ -795,3 +796,12 @@ def load_machine(path) -> MachineSpec:
     """Read and validate a machine file (UTF-8 TOML); InputError names the file."""
     text = read_input_text(path, "a UTF-8 TOML machine file")
     return parse_machine(text, str(path))
+
+
+def machine_or_default(machine) -> MachineSpec:
+    """`machine` itself, or the embedded default when None; InputError for anything else."""
+    if machine is None:
+        return default_machine()
+    if not isinstance(machine, MachineSpec):
+        raise InputError(f"machine: expected a MachineSpec or None, got {type(machine).__name__}")
+    return machine

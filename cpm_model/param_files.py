@@ -109,13 +109,9 @@ def _check_keys(obj: dict, allowed: set[str], where: str) -> None:
 
 
 def _machine(machine):
-    from .machine_file import MachineSpec, default_machine
+    from .machine_file import machine_or_default
 
-    if machine is None:
-        return default_machine()
-    if not isinstance(machine, MachineSpec):
-        raise InputError(f"machine: expected a MachineSpec or None, got {type(machine).__name__}")
-    return machine
+    return machine_or_default(machine)
 
 
 def params_from_dict(obj, source: str = "<params>", machine=None) -> PlaneParams | ReducedParams:
