@@ -33,8 +33,9 @@ def _env() -> dict[str, str]:
     }
 
 
-def _interrupt_after(delay_s: float, argv: list[str], cwd: Path) -> tuple[int, str]:
-    proc = subprocess.Popen(
+def _start(argv: list[str], cwd: Path) -> subprocess.Popen:
+    """`cpm ARGV` through the console entry point, stdout and stderr piped."""
+    return subprocess.Popen(
         [sys.executable, "-c", _CONSOLE, *argv],
         cwd=cwd,
         env=_env(),
@@ -42,6 +43,10 @@ def _interrupt_after(delay_s: float, argv: list[str], cwd: Path) -> tuple[int, s
         stderr=subprocess.PIPE,
         text=True,
     )
+
+
+def _interrupt_after(delay_s: float, argv: list[str], cwd: Path) -> tuple[int, str]:
+    proc = _start(argv, cwd)
     time.sleep(delay_s)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
@@ -75,14 +80,7 @@ def test_ctrl_c_once_the_package_runs_is_exit_130_with_one_line(tmp_path):
 
 
 def _closed_pipe_run(argv: list[str], cwd: Path) -> tuple[int, str]:
-    proc = subprocess.Popen(
-        [sys.executable, "-c", _CONSOLE, *argv],
-        cwd=cwd,
-        env=_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = _start(argv, cwd)
     proc.stdout.close()  # the reader is gone before the command prints
     err = proc.stderr.read()
     return proc.wait(timeout=60), err
