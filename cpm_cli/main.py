@@ -160,3 +160,10 @@ def _run(argv: list[str], sigint: _SigintSeen) -> int:
     except KeyboardInterrupt:
         print("cpm: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Exception:
+        # An interrupt raised inside an extension module's import (numpy turns it into
+        # ImportError) still ends as an interrupt; any other error is a bug: re-raised.
+        if sigint.seen and not debug:
+            print("cpm: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        raise

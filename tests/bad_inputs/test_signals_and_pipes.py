@@ -101,3 +101,44 @@ def test_a_closed_pipe_exits_141_quietly(tmp_path, argv):
     assert err == ""
     # argparse itself ignores write errors of --help (then exit 0); the commands exit 141
     assert code == (0 if argv == ["--help"] else 141)
+
+
+def test_an_interrupt_that_an_extension_turns_into_import_error_is_still_an_interrupt(
+    monkeypatch, capsys
+):
+    """numpy re-raises a Ctrl-C landing inside its C import as ImportError."""
+    import argparse
+
+    import cpm_cli.main as cli_main
+
+    def import_like_numpy(args):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)  # the handler raises here
+        except KeyboardInterrupt as exc:
+            raise ImportError('PyCapsule_Import could not import module "datetime"') from exc
+
+    class _Parser:
+        def parse_args(self, argv):
+            return argparse.Namespace(func=import_like_numpy)
+
+    monkeypatch.setattr(cli_main, "build_parser", lambda command: _Parser())
+    assert cli_main.main(["model"]) == 130
+    assert capsys.readouterr().err == "cpm: interrupted\n"
+
+
+def test_an_import_error_without_an_interrupt_is_not_hidden(monkeypatch):
+    import argparse
+
+    import cpm_cli.main as cli_main
+
+    def broken(args):
+        raise ImportError("no module named x")
+
+    class _Parser:
+        def parse_args(self, argv):
+            return argparse.Namespace(func=broken)
+
+    monkeypatch.setattr(cli_main, "build_parser", lambda command: _Parser())
+    with pytest.raises(ImportError):
+        cli_main.main(["model"])
