@@ -184,7 +184,12 @@ def _scale_section(fit: BallbarFit, sd: np.ndarray) -> dict:
     }
 
 
-def ballbar_report(fit: BallbarFit, monte_carlo: MonteCarloResult | None = None) -> dict:
+def ballbar_report(
+    fit: BallbarFit,
+    monte_carlo: MonteCarloResult | None = None,
+    *,
+    accuracy_um: float = BALLBAR_ACCURACY_UM,
+) -> dict:
     """The report of a ball-bar fit (module docstring), JSON-able."""
     ident = linearised_statistics(fit.jacobian, fit.residuals_mm, fit.names)
     x, sd = fit.x, ident.std
@@ -228,10 +233,10 @@ def ballbar_report(fit: BallbarFit, monte_carlo: MonteCarloResult | None = None)
     flags += _common_flags(ident, _BALLBAR_LABELS if paper else _SCALE_LABELS)
     if fit.status not in ("Solve_Succeeded", GAUSS_NEWTON_STATUS):
         flags.append(f"solver: {fit.status}")
-    if fit.rms_um > 2.0 * BALLBAR_ACCURACY_UM:
+    if fit.rms_um > 2.0 * accuracy_um:
         flags.append(
-            f"residual RMS {fit.rms_um:.3g} um exceeds twice the QC10 accuracy "
-            f"(+/-{BALLBAR_ACCURACY_UM} um): errors the reduced model does not hold?"
+            f"residual RMS {fit.rms_um:.3g} um exceeds twice the ball bar's accuracy "
+            f"(+/-{accuracy_um:g} um): errors the reduced model does not hold?"
         )
     report = {
         "method": "ballbar",

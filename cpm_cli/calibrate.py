@@ -325,7 +325,7 @@ def _cmd_calibrate_ballbar(args) -> int:
         mc = monte_carlo_ballbar(
             fit, args.monte_carlo, seed=args.seed, progress=_progress_printer(args.monte_carlo)
         )
-    report = ballbar_report(fit, mc)
+    report = ballbar_report(fit, mc, accuracy_um=machine.ballbar.accuracy_um)
     report["flags"] += params_flags(fit.params, args.meas, args)
     report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
     extra = _monte_carlo_extras(args, fit, mc, report)

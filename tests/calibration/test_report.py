@@ -89,3 +89,17 @@ def test_ballbar_summary_lists_parameters_and_flags():
     text = format_summary(report, params_to_dict(fit.params))
     assert "theta [deg]" in text and "dq [um]" in text and "condition number" in text
     assert "flag: gamma1: at zero, within noise" in text
+
+
+def test_the_rms_flag_uses_the_instruments_accuracy():
+    """Uniform ±0.5 µm noise leaves an RMS ≤ 0.5 µm: not flagged against a ±0.5 µm
+    instrument (threshold 1 µm), flagged against a declared ±0.05 µm one (0.1 µm)."""
+    fit = fit_ballbar(simulate_ballbar(seed=0, noise_um=0.5))
+    assert 0.1 < fit.rms_um <= 0.5
+
+    def rms_flags(report):
+        return [f for f in report["flags"] if f.startswith("residual RMS")]
+
+    assert rms_flags(ballbar_report(fit)) == []
+    (flag,) = rms_flags(ballbar_report(fit, accuracy_um=0.05))
+    assert "+/-0.05 um" in flag
