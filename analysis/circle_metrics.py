@@ -170,7 +170,7 @@ class CircleDiagnostics:
     """Joint harmonic fit of both directions (see the module docstring for the model).
 
     Plane axes (a, b) are named in `axes` (e.g. ("X", "Y")); all values in µm except
-    the *_um_per_m ones (µm/m = µrad).
+    the ``*_um_per_m`` ones (µm/m = µrad).
     """
 
     axes: tuple[str, str]

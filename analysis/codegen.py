@@ -102,7 +102,7 @@ _SCALE_NAMES = ("scale1", "scale2", "scale3")
 
 
 def param_vector(params: PlaneParams | ReducedParams) -> np.ndarray:
-    """The `params` input of the *_param functions equal to `params` (see param_names)."""
+    """The `params` input of the ``*_param`` functions equal to `params` (see param_names)."""
     if isinstance(params, ReducedParams):
         return np.concatenate([params.beta_rad, params.d0_mm, params.scale])
     if isinstance(params, PlaneParams):

@@ -104,8 +104,8 @@ class BallbarProblem:
     residual: (x[p], d_mm[3 x m], length_mm[m], center_mm[3], d0_mm[3]) → h_mm[m];
     jacobian: same inputs → (h_mm[m], J[m x p]) with J = ∂h/∂x in fit units;
     solver: IPOPT on z = x / X_SCALE, cost ½ Σ (h [µm])², parameters
-            ``pack_parameters(d, l, q̄, d̄0)``, bounds 0 ≤ s_i ≤ 1 − cos 60°, |θ| ≤ 40°
-            (built on its first call).
+    ``pack_parameters(d, l, q̄, d̄0)``, bounds 0 ≤ s_i ≤ 1 − cos 60°, |θ| ≤ 40°
+    (built on its first call).
     All three are built on first use; numeric residual and jacobian calls for more
     than SYMBOLIC_MAX_POSES poses go to the vectorised ``calibration.ballbar_lsq``.
     """

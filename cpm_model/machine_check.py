@@ -366,7 +366,7 @@ def _hemisphere_margins(spec: MachineSpec) -> tuple[np.ndarray, tuple[float, ...
 
 def check_machine(spec: MachineSpec, grid: int = 11) -> MachineCheck:
     """Check a machine: assembly over the stroke box (corners, exact extremes, and a
-    grid of `grid`³ readings), elbow and axis margins, workspace and ball-bar set-up."""
+    grid of `grid` ³ readings), elbow and axis margins, workspace and ball-bar set-up."""
     if isinstance(grid, bool) or not isinstance(grid, int) or grid < 2:
         raise GeometryError(f"grid: expected an integer >= 2, got {grid!r}")
     c, g = _affine_elbows(spec)

@@ -1,11 +1,14 @@
 """Parameter files: JSON in millimetres and degrees.
 
-reduced: {"model": "reduced", "gamma_deg": [g1, g2, g3], "theta_deg": [tx, ty, tz],
-          "dq_mm": [x, y, z], "dl_mm": 0.0, "d0_mm": [..3], "scale": [k1, k2, k3]}
-         (dq, dl, d0, scale optional; scale: per-axis reading scale k_i,
-         dimensionless, 1 = nominal, default [1, 1, 1])
-plane:   {"model": "plane", "limbs": [{"u": [ux, uy, uz], "gamma_deg": g, "n_mm": n} x3],
-          "d0_mm": [..3]}                                        (d0 optional)
+The two models' objects::
+
+    reduced: {"model": "reduced", "gamma_deg": [g1, g2, g3], "theta_deg": [tx, ty, tz],
+              "dq_mm": [x, y, z], "dl_mm": 0.0, "d0_mm": [..3], "scale": [k1, k2, k3]}
+             (dq, dl, d0, scale optional; scale: per-axis reading scale k_i,
+             dimensionless, 1 = nominal, default [1, 1, 1])
+    plane:   {"model": "plane", "limbs": [{"u": [ux, uy, uz], "gamma_deg": g, "n_mm": n} x3],
+              "d0_mm": [..3]}                                        (d0 optional)
+
 A calibration result is a parameter file plus a "report" object, kept as it is.
 
 A file made for a machine other than the embedded default carries

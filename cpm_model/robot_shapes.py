@@ -8,21 +8,21 @@ of the declared material, all solid except the tubes; the base link is fixed,
 so its mass only makes the file complete). With D the link outer diameter and
 t its wall:
 
-=============  =========  ====================================================
-body           shape      size
-=============  =========  ====================================================
-base_link      rail i     box along u_i1 over the stroke plus one carriage
-                          length (3 D), section D x D
-base_link      pivot      sphere of diameter D at the ball-bar pivot
-limb{i}_slider carriage   box 3 D along u_i1, 2 D x 2 D section, at the slider
-limb{i}_slider strut      tube (D, t) slider → A, when |carriage| > 1.5 D
-limb{i}_link1  axle A     cylinder along u_i2, diameter 1.5 D, length 1.5 D
-limb{i}_link1  link       tube (D, t) A → M
-limb{i}_link2  axle M     as axle A; link tube M → B
-limb{i}_link3  axle B     as axle A
-platform       plate      cylinder along base Z at P, radius = the largest
-                          horizontal |attach_i|, thickness from the sections
-=============  =========  ====================================================
+==============  =========  ====================================================
+body            shape      size
+==============  =========  ====================================================
+base_link       rail i     box along u_i1 over the stroke plus one carriage
+                           length (3 D), section D x D
+base_link       pivot      sphere of diameter D at the ball-bar pivot
+limb{i}_slider  carriage   box 3 D along u_i1, 2 D x 2 D section, at the slider
+limb{i}_slider  strut      tube (D, t) slider → A, when |carriage| > 1.5 D
+limb{i}_link1   axle A     cylinder along u_i2, diameter 1.5 D, length 1.5 D
+limb{i}_link1   link       tube (D, t) A → M
+limb{i}_link2   axle M     as axle A; link tube M → B
+limb{i}_link3   axle B     as axle A
+platform        plate      cylinder along base Z at P, radius = the largest
+                           horizontal |attach_i|, thickness from the sections
+==============  =========  ====================================================
 
 A shape's frame: local z is its axis (box length, cylinder axis), obtained by
 the minimal rotation from base Z; positions and rotations are in the body
