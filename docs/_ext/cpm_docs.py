@@ -1,0 +1,57 @@
+"""Files the documentation includes, rendered by the code that reads them.
+
+At the start of every build this writes ``docs/_generated/``: the embedded default
+machine file (``cpm machine init``), the default error budget (``cpm simulate
+budget``), the parameter file of the default truth and the head of its simulated
+ball-bar campaign, so the file-format pages show what the code writes today.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+
+def _write(directory: Path, name: str, text: str) -> None:
+    path = directory / name
+    if not path.exists() or path.read_text(encoding="utf-8") != text:
+        path.write_text(text, encoding="utf-8")
+
+
+def generate(app) -> None:
+    """Write the generated files of ``docs/_generated`` (unchanged ones are kept)."""
+    import json
+
+    from analysis.error_budget import default_error_budget, error_budget_toml
+    from calibration.measurements import ballbar_csv_text
+    from calibration.simulate import simulate_ballbar
+    from cpm_model.machine import default_truth
+    from cpm_model.machine_file import default_machine_toml
+    from cpm_model.param_files import params_to_dict
+
+    out = Path(app.srcdir) / "_generated"
+    out.mkdir(exist_ok=True)
+    _write(out, "machine.toml", default_machine_toml())
+    _write(out, "budget.toml", error_budget_toml(default_error_budget()))
+    truth = default_truth()
+    _write(out, "truth.json", json.dumps(params_to_dict(truth), indent=2) + "\n")
+    csv = ballbar_csv_text(simulate_ballbar(truth, n=32, seed=0)).splitlines()
+    _write(out, "ballbar_head.csv", "\n".join(csv[:6]) + "\n")
+
+
+_BAR = re.compile(r"(?<!\\)\|")
+
+
+def escape_bars(app, what, name, obj, options, lines: list[str]) -> None:
+    """Let docstrings write |x| for an absolute value: a bar is a literal bar, not
+    the start of a reStructuredText substitution (the docstrings have no grid
+    tables or line blocks)."""
+    for k, line in enumerate(lines):
+        lines[k] = _BAR.sub(r"\\|", line)
+
+
+def setup(app):
+    """Register the generator and the docstring filter; safe for parallel reads."""
+    app.connect("builder-inited", generate)
+    app.connect("autodoc-process-docstring", escape_bars, priority=100)
+    return {"parallel_read_safe": True, "parallel_write_safe": True}

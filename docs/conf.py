@@ -1,0 +1,68 @@
+"""Sphinx configuration of the cpm documentation.
+
+Build (warnings are errors; the tutorials run on every build):
+    python -m sphinx -W --keep-going -b html docs docs/_build/html
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+DOCS = Path(__file__).resolve().parent
+REPO = DOCS.parent
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(DOCS / "_ext"))
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+project = "cpm"
+author = "the cpm authors"
+copyright = "the cpm authors"  # noqa: A001 (Sphinx's name)
+release = "0.1.0"
+
+extensions = [
+    "myst_parser",
+    "sphinx.ext.autodoc",
+    "sphinx.ext.napoleon",
+    "sphinx_autodoc_typehints",
+    "sphinx.ext.mathjax",
+    "sphinx.ext.viewcode",
+    "sphinxarg.ext",
+    "sphinx_gallery.gen_gallery",
+    "cpm_docs",
+]
+
+source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+exclude_patterns = ["_build", "tutorials", "**/*.ipynb"]
+html_theme = "furo"
+html_title = "cpm"
+html_static_path: list[str] = []
+
+myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
+myst_heading_anchors = 3
+
+# API reference: members from each module's __all__, in source order, with type hints.
+autodoc_default_options = {"members": True, "member-order": "bysource"}
+autodoc_typehints = "description"
+autodoc_preserve_defaults = True
+typehints_use_signature = False
+always_document_param_types = False
+napoleon_google_docstring = True
+napoleon_numpy_docstring = False
+
+# Tutorials: every script in docs/tutorials runs on every build; an error fails it.
+sphinx_gallery_conf = {
+    "examples_dirs": "tutorials",
+    "gallery_dirs": "auto_tutorials",
+    "filename_pattern": r".*\.py$",
+    "abort_on_example_error": True,
+    "only_warn_on_example_error": False,
+    "within_subsection_order": "FileNameSortKey",
+    "download_all_examples": False,
+    "remove_config_comments": True,
+    "matplotlib_animations": False,
+    "image_scrapers": ("matplotlib",),
+    "show_memory": False,
+    "capture_repr": ("_repr_html_",),
+}
