@@ -62,7 +62,7 @@ sphinx_gallery_conf = {
     "download_all_examples": False,
     "remove_config_comments": True,
     "matplotlib_animations": False,
-    "image_scrapers": ("matplotlib",),
+    "image_scrapers": ("cpm_docs.figure_scraper", "matplotlib"),
     "show_memory": False,
     "capture_repr": ("_repr_html_",),
 }

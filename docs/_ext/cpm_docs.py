@@ -50,6 +50,34 @@ def escape_bars(app, what, name, obj, options, lines: list[str]) -> None:
         lines[k] = _BAR.sub(r"\\|", line)
 
 
+_SHOWN: dict[str, list] = {}
+
+
+def figure_scraper(block, block_vars, gallery_conf):
+    """Show the matplotlib Figures a tutorial block leaves in its globals.
+
+    cpm's figure functions (``analysis.plots.new_figure``) return a Figure on its own
+    Agg canvas, outside pyplot, so sphinx-gallery's pyplot scraper does not see them;
+    this one saves every such Figure bound to a global name that no earlier block of
+    the same tutorial showed. It runs before the pyplot scraper, while the pyplot
+    figures of the block are still open, and leaves those to it.
+    """
+    from matplotlib.figure import Figure
+    from sphinx_gallery.scrapers import figure_rst
+
+    shown = _SHOWN.setdefault(block_vars["src_file"], [])
+    paths = []
+    for value in list(block_vars["example_globals"].values()):
+        if isinstance(value, Figure) and not any(value is f for f in shown):
+            shown.append(value)
+            if value.canvas.manager is not None:  # a pyplot figure: the pyplot scraper's
+                continue
+            path = next(block_vars["image_path_iterator"])
+            value.savefig(path, dpi=90)
+            paths.append(path)
+    return figure_rst(paths, gallery_conf["src_dir"])
+
+
 def setup(app):
     """Register the generator and the docstring filter; safe for parallel reads."""
     app.connect("builder-inited", generate)

@@ -1,0 +1,139 @@
+"""
+Calibrate your machine
+======================
+
+Plan the poses of a ball-bar campaign, simulate the campaign on a known machine with
+a budget of the errors a real one has, calibrate it with the per-axis scale model,
+read the report, and run the circular test before and after compensation.
+
+The machine here is simulated so that every identified number can be compared with
+the truth; with a real machine the campaign CSV comes from the instrument
+(``calibration.measurements.read_ballbar_csv``) and the rest is the same.
+Frames: ``base`` for commanded nominal points, ``reduced`` for a ball-bar
+calibration (lengths fix the shape of the workspace, not its placement).
+"""
+
+# %%
+# Plan the poses
+# --------------
+# ``plan_ballbar`` chooses n poses on the spheres about the fixed ball (the bar
+# lengths, 100 and 150 mm by default) that maximise the information of the
+# identification (here the D criterion), and compares them with the evenly spread
+# pattern of the same size. A small candidate lattice keeps this example fast;
+# ``cpm plan`` uses 2000 candidates a sphere.
+from calibration.planning import PlanSpec, plan_ballbar
+
+plan = plan_ballbar(PlanSpec(n=32, candidates_per_sphere=300, starts=2))
+gain = plan.stats.improvement_over(plan.reference_stats)
+print(f"{plan.poses.d_mm.shape[0]} poses chosen from {plan.n_candidates} candidates")
+print(f"D criterion: {gain['D']:.2f} x the even pattern's")
+ratio = gain["sigma_ratio_geometric_mean"]
+print(f"predicted sigma, geometric mean over the parameters: {ratio:.2f} x smaller")
+
+# %%
+# Where the planned poses are, beside the even pattern, in the base frame:
+import matplotlib.pyplot as plt
+import numpy as np
+
+fig = plt.figure(figsize=(9, 4))
+for k, (label, pattern) in enumerate([("planned", plan.poses), ("even", plan.reference)]):
+    ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+    ax.scatter(*pattern.p_mm.T, c=pattern.radius_mm, cmap="viridis", s=12)
+    ax.set_title(f"{label}: {pattern.p_mm.shape[0]} poses")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z [mm]")
+fig.tight_layout()
+
+# %%
+# A simulated campaign with an error budget
+# -----------------------------------------
+# The true machine: the default simulated truth (small axis misalignments) whose
+# lead screws are 30, −20 and 10 ppm off. The error budget adds what a kinematic
+# model does not hold: backlash, periodic screw error, guide straightness, thermal
+# drift over the campaign and the instrument's noise (the default budget is what
+# ``cpm simulate budget`` writes). The fixed ball is located with the machine before
+# the run, as on a real machine: the nominal controller is driven to the nominal
+# pivot q̄ and the ball clamped there, so the true pivot is where the truth puts
+# that command.
+import dataclasses
+
+from analysis.error_budget import budget_measurements, default_error_budget
+from cpm_model.machine import default_truth
+
+budget = default_error_budget()
+truth0 = dataclasses.replace(default_truth(), scale=(1 + 30e-6, 1 - 20e-6, 1 + 10e-6))
+meas, truth = budget_measurements(budget, truth0, seed=1)
+for key, value in budget.to_dict().items():
+    print(f"  {key:22s} {value}")
+print(
+    f"{meas.n_poses} readings, lengths {meas.length_mm.min():.3f} .. {meas.length_mm.max():.3f} mm"
+)
+
+# %%
+# Calibrate with scale
+# --------------------
+# A ball bar measures only lengths: in the reduced model the reading d_i enters as
+# (d_i + d̄0_i) cos γ_i, so lengths identify the product k_i cos γ_i of a per-axis
+# scale k_i and an incident angle γ_i, never the two apart. The scale model
+# (``SCALE_LAYOUT``, the default of ``cpm calibrate ballbar``) fits that product as a
+# scale and leaves γ = 0; it can be > 1, which the paper's γ model cannot represent.
+from calibration.ballbar import fit_ballbar
+from calibration.report import ballbar_report, format_summary
+from cpm_model.fit_layout import SCALE_LAYOUT
+from cpm_model.param_files import params_to_dict
+
+fit = fit_ballbar(meas, layout=SCALE_LAYOUT)
+report = ballbar_report(fit)
+print(format_summary(report, params_to_dict(fit.params)))
+
+# %%
+# Reading the report
+# ------------------
+# The report gives, per parameter, the linearised standard deviation σ (from the
+# residuals and the Jacobian), the condition number and observability indices of
+# the campaign, and flags for anything a user must know. Because this campaign is
+# simulated, the error of each identified value against the truth can be set beside
+# its σ: differences larger than a few σ are the bias of the budget's
+# non-kinematic errors, which the σ of a kinematic fit does not contain
+# (``cpm calibrate ballbar --monte-carlo N --error-budget FILE`` estimates it).
+true_k = np.array(truth.scale) * np.cos(truth.gamma_rad)
+fit_k = np.array(fit.params.scale) * np.cos(fit.params.gamma_rad)
+sigma_k = np.array(report["sigma"]["scale"], dtype=float)
+print("axis  k_true - 1 [ppm]  k_fit - 1 [ppm]  sigma [ppm]")
+for i in range(3):
+    true_ppm, fit_ppm, sigma_ppm = 1e6 * (true_k[i] - 1), 1e6 * (fit_k[i] - 1), 1e6 * sigma_k[i]
+    print(f"  {i + 1}   {true_ppm:14.2f}  {fit_ppm:15.2f}  {sigma_ppm:10.2f}")
+theta_err = np.degrees(fit.params.theta_rad - truth.theta_rad)
+print("theta error [deg]:", np.round(theta_err, 5), "sigma:", report["sigma"]["theta_deg"])
+print("flags:", report["flags"] or "none")
+
+# %%
+# The circular test before and after
+# ----------------------------------
+# A 150 mm circle in the XY plane about q̄, commanded CCW and CW, first with the
+# nominal controller, then with the calibrated one; the ball bar reads the radial
+# error at the pivot. The budget's backlash and periodic screw error act on the
+# readings during the test too (``budget.circle_sources()``): the calibration removes
+# the kinematic part only. ``circle_metrics`` gives the ISO 230-4 figures.
+from analysis.circle import run_circle_test
+from analysis.circle_metrics import circle_metrics
+from analysis.plots import polar_figure
+from cpm_model.machine import nominal_params
+from cpm_model.nominal import NominalModel
+from cpm_model.reduced import ReducedModel
+
+true_model = ReducedModel(truth)
+controllers = {"nominal": NominalModel(nominal_params()), "calibrated": ReducedModel(fit.params)}
+metrics = {}
+for name, controller in controllers.items():
+    test = run_circle_test(true_model, controller, sources=budget.circle_sources())
+    metrics[name] = circle_metrics(test)
+    print(
+        f"{name:10s}: max |radial error| {metrics[name].max_abs_radial_error_um:7.2f} um, "
+        f"G {metrics[name].circular_deviation_G_um:7.2f} um"
+    )
+    if name == "nominal":
+        fig_before = polar_figure(test, metrics[name], title="nominal controller")
+    else:
+        fig_after = polar_figure(test, metrics[name], title="calibrated controller")

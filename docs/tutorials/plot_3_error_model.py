@@ -1,0 +1,131 @@
+"""
+Research an error model
+=======================
+
+The plane model holds when the three revolute axes of each limb are parallel. A real
+limb's axes are not: each can be twisted about the link that arrives at it and
+tilted in the plane of that link. An error-model file declares which such per-joint
+errors to study; ``analysis.error_study`` then says, to first order and over the
+stroke box, which of them the rigid chain can absorb (compatibility), how the
+platform moves under them, which of these motions the plane model cannot represent,
+and how many of them a ball-bar campaign identifies.
+
+Angles are in degrees in files and reports, radians inside; offsets in mm; frame
+``base``.
+"""
+
+# %%
+# An error-model file
+# -------------------
+# One ``[[errors]]`` table selects joints by name pattern (the joint names of the
+# generated URDF: ``limb{i}_P`` prismatic, ``limb{i}_A``, ``limb{i}_M``,
+# ``limb{i}_B`` revolute) and parameters by group or name. This file selects the
+# ``axis`` group, twist and tilt, of every revolute joint:
+from pathlib import Path
+
+import cpm_model
+from cpm_model.error_model import load_error_model
+
+REPO = Path(cpm_model.__file__).resolve().parents[1]  # this checkout of cpm
+path = REPO / "error_models" / "revolute_parallelism.toml"
+print(path.read_text(encoding="utf-8"))
+model = load_error_model(path)
+print(f"{model.name}: {len(model)} parameters")
+print(", ".join(model.labels))
+
+# %%
+# Compatibility and identifiability
+# ---------------------------------
+# ``run_error_study`` linearises the closed chain with these errors at a grid of
+# readings over the stroke box, twice: at the machine's own design, where every
+# incident angle γ is 0, and at a perturbed design off that point (at γ = 0 the γ
+# directions have no first-order effect on lengths, so ranks counted there are low).
+# Per point it reports
+#
+# - *binding*: the rank of the error directions that the rigid chain cannot follow
+#   (they would have to bend the links); the rest are *compatible*;
+# - *platform-moving*: the rank of the platform motions the compatible errors cause,
+#   readings fixed, and how many of them lie *outside* what the plane model can
+#   represent;
+# - *identifiable*: the rank of the ball-bar length Jacobian (with the fixed-ball
+#   centre error δq), beside that of the plane model alone.
+from analysis.error_study import run_error_study
+from cpm_model.machine_file import default_machine
+
+study = run_error_study(default_machine(), model, measure="ballbar")
+print(f"{'point':22s} params binding compatible platform outside identifiable plane-ident.")
+for point in study.points:
+    print(
+        f"{point.label:22s} {point.n_parameters:6d} {point.binding_rank:7d} "
+        f"{point.compatible_dimension:10d} {point.compatible_platform_rank:8d} "
+        f"{point.plane_missing_rank:7d} {point.identifiable_rank:12d} "
+        f"{point.plane_identifiable_rank:14d}"
+    )
+
+# %%
+# The singular values behind the identifiable ranks: a gap of many decades
+# separates the identifiable directions from the null space (the relative tolerance
+# is ``RANK_RTOL``). At the design point the ball bar sees fewer directions than
+# off it.
+import matplotlib.pyplot as plt
+import numpy as np
+
+from analysis.error_study import RANK_RTOL
+
+fig, ax = plt.subplots(figsize=(6, 3.2))
+for point in study.points:
+    s = np.asarray(point.identifiable_singular_values, dtype=float)
+    ax.semilogy(np.arange(1, s.size + 1), np.maximum(s, 1e-18), "o-", ms=4, label=point.label)
+    ax.axhline(RANK_RTOL * s[0], color="grey", lw=0.8, ls=":")
+ax.set_xlabel("index")
+ax.set_ylabel("singular value [mm/mm]")
+ax.set_title("ball-bar identification Jacobian")
+ax.legend()
+fig.tight_layout()
+
+# %%
+# Modes and base parameters
+# -------------------------
+# A mode is a combination of errors worth knowing about: compatible but outside the
+# plane model at the design point, or nearly compatible (weakly binding) off it. The
+# study sizes each to 0.01° and reports which joints carry it, how far it moves the
+# platform, and what it does to ball-bar lengths before and after a plane-model fit.
+# The base parameters are a set of error parameters (and δq) whose columns span the
+# identifiable space, chosen by QR with column pivoting.
+for point in study.points:
+    print(f"{point.label}:")
+    for mode in point.modes:
+        carriers = ", ".join(f"{p['parameter']} {p['weight']:+.3f}" for p in mode["parameters"])
+        print(f"  mode ({mode['kind']}): {carriers}")
+        print(
+            f"    platform shift <= {mode['max_platform_shift_um']:.1f} um, rotation <= "
+            f"{mode['max_platform_rotation_urad']:.0f} urad; lengths "
+            f"{mode['measurement_rms_um']:.2f} um RMS, "
+            f"{mode['after_plane_fit_rms_um']:.3f} um RMS after a plane-model fit"
+        )
+    print("  base parameters:", ", ".join(point.base_parameters))
+
+# %%
+# ``error_study_markdown`` renders the same study as the report ``cpm errors study``
+# writes; ``write_error_study`` writes it with its JSON record.
+from analysis.error_study import error_study_markdown
+
+print(error_study_markdown(study).split("\n## ")[0])
+
+# %%
+# Beyond first order
+# ------------------
+# The ranks above are first-order statements. ``nonlinear_check`` assembles the chain
+# with an error direction at finite sizes and returns the largest least-squares
+# closure residual over a set of readings: near zero for a compatible direction,
+# growing with the size for a binding one. Here a single twist, of the middle joint
+# of limb 1, at three sizes over the corners of the stroke box:
+from analysis.error_study import compatibility_poses, nonlinear_check
+
+machine = default_machine()
+direction = np.array([1.0 if label == "limb1_M.twist" else 0.0 for label in model.labels])
+sizes_rad = np.radians([0.01, 0.03, 0.1])
+corners = compatibility_poses(machine.strokes_mm, n_per_axis=2)
+residual_mm = nonlinear_check(machine.geometry(), model, direction, sizes_rad, corners)
+for size, res in zip(np.degrees(sizes_rad), residual_mm, strict=True):
+    print(f"limb1_M.twist = {size:.2f} deg: closure residual {1e3 * res:.2f} um")
