@@ -18,7 +18,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 project = "cpm"
 author = "the cpm authors"
-copyright = "the cpm authors"  # noqa: A001 (Sphinx's name)
+copyright = "the cpm authors"
 release = "0.1.0"
 
 extensions = [
