@@ -35,6 +35,8 @@ extensions = [
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 exclude_patterns = ["_build", "tutorials", "**/*.ipynb"]
+# Option names (--machine) and quotes stay as typed, not typographic dashes.
+smartquotes = False
 html_theme = "furo"
 html_title = "cpm"
 html_static_path: list[str] = []
