@@ -13,11 +13,19 @@ axis and offset errors (`error_model` module docstring). With e = 0 this is the
 geometry's chain exactly (the plane model holds). The platform frame is F_1 (the
 platform is part of limb 1). The closure residual [12] is, for k = 2, 3,
 
-    [p_k − p_1 [mm];  L · vee((R_1ᵀ R_k − R_kᵀ R_1) / 2)]   (rotation rows in the F_1 frame)
+    [F_k(x_k) − F_1(x_k) [mm];  L · vee((R_1ᵀ R_k − R_kᵀ R_1) / 2)]   (rotation rows in F_1)
 
-with L = `ROTATION_SCALE_MM` so that all rows are in mm; it vanishes exactly when
-the chain is closed. q: the nine passive angles [rad], order limb1_A, limb1_M,
-limb1_B, limb2_A, …; e: the model's parameters [rad or mm] in its order.
+with F(x) the image of a home point x [mm] under the end motion, x_k the home platform
+point P (``closure_points="platform"``, default) or the home point B_k where limb k
+meets the platform (``"limb_ends"``, the closure frames of the generated URDF), and
+L = `rotation_scale_mm` (default `ROTATION_SCALE_MM`) so that all rows are in mm; it
+vanishes exactly when the chain is closed. With ``"limb_ends"`` and L = 1000 mm, the
+least-squares assembly minimises the metric of `closed_loop.ClosedLoopSolver` (Pinocchio
+log6 of the URDF's closure frames, m and rad) up to terms of relative size |ω| ≲ 1e-5.
+With ``axis_reference = "previous"`` the axis errors of M and B act on the actual
+previous axis (`error_model` module docstring). q: the nine passive angles [rad], order
+limb1_A, limb1_M, limb1_B, limb2_A, …; e: the model's parameters [rad or mm] in its
+order.
 """
 
 from __future__ import annotations
@@ -33,6 +41,7 @@ from .errors import ConvergenceError, InputError
 from .geometry import FullGeometry
 
 __all__ = [
+    "CLOSURE_POINTS",
     "ChainSolution",
     "ErrorChain",
     "JointFrame",
@@ -44,6 +53,9 @@ __all__ = [
 ROTATION_SCALE_MM = 400.0
 """Length [mm] that turns rotation residuals [rad] and angle parameters into mm
 (about one link length)."""
+
+CLOSURE_POINTS = ("platform", "limb_ends")
+"""Where the translation rows of the closure residual compare the limbs (module docstring)."""
 
 _LM_DAMPING = 1e-12
 _MAX_ITERATIONS = 100
@@ -140,7 +152,7 @@ class ChainSolution:
     """A least-squares assembly of the error chain at readings d_mm.
 
     q: passive angles [9, rad]; residual_mm: ‖closure residual‖ [mm, rotation rows
-    scaled by ROTATION_SCALE_MM]; platform_position_mm [3] and platform_rotation
+    scaled by the chain's rotation_scale_mm]; platform_position_mm [3] and platform_rotation
     [3 x 3] of F_1, base frame; iterations of Levenberg–Marquardt.
     """
 
@@ -153,15 +165,36 @@ class ChainSolution:
 
 
 class ErrorChain:
-    """The closed chain of `geometry` with the error parameters of `model`."""
+    """The closed chain of `geometry` with the error parameters of `model`.
 
-    def __init__(self, geometry: FullGeometry, model: ErrorModel):
+    rotation_scale_mm: L [mm/rad] of the rotation rows; closure_points: one of
+    CLOSURE_POINTS (module docstring).
+    """
+
+    def __init__(
+        self,
+        geometry: FullGeometry,
+        model: ErrorModel,
+        *,
+        rotation_scale_mm: float = ROTATION_SCALE_MM,
+        closure_points: str = "platform",
+    ):
         if not isinstance(geometry, FullGeometry):
             raise InputError(f"geometry: expected a FullGeometry, got {type(geometry).__name__}")
         if not isinstance(model, ErrorModel):
             raise InputError(f"model: expected an ErrorModel, got {type(model).__name__}")
+        scale = float(rotation_scale_mm)
+        if not np.isfinite(scale) or scale <= 0:
+            raise InputError(f"rotation_scale_mm: expected > 0 mm/rad, got {rotation_scale_mm!r}")
+        if closure_points not in CLOSURE_POINTS:
+            raise InputError(
+                f"closure_points: expected one of {', '.join(CLOSURE_POINTS)}, "
+                f"got {closure_points!r}"
+            )
         self.geometry = geometry
         self.model = model
+        self.rotation_scale_mm = scale
+        self.closure_points = closure_points
         self.frames = joint_frames(geometry)
         q = ca.SX.sym("q", 9)
         d = ca.SX.sym("d_mm", 3)
@@ -169,9 +202,15 @@ class ErrorChain:
         values = {(p.joint, p.name): e[k] for k, p in enumerate(model.parameters)}
         ends = [self._limb(i, q[3 * i : 3 * i + 3], d[i], values) for i in range(3)]
         (r1, p1) = ends[0]
+        platform_mm = np.asarray(geometry.home_platform_mm, dtype=float)
         residual = []
-        for rk, pk in ends[1:]:
-            residual += [pk - p1, ROTATION_SCALE_MM * _vee_skew(ca.mtimes(r1.T, rk))]
+        for k, (rk, pk) in enumerate(ends[1:], start=2):
+            if closure_points == "platform":
+                gap = pk - p1
+            else:  # B_k at home: F(x) = p + R (x − P_home)
+                lever = ca.DM(self.frames[f"limb{k}_B"].point_mm - platform_mm)
+                gap = pk + ca.mtimes(rk, lever) - p1 - ca.mtimes(r1, lever)
+            residual += [gap, scale * _vee_skew(ca.mtimes(r1.T, rk))]
         r = ca.vertcat(*residual)
         self._residual = ca.Function("closure", [q, d, e], [r, ca.jacobian(r, q)])
         rotation = ca.reshape(r1, 9, 1)
@@ -212,6 +251,20 @@ class ErrorChain:
         )
         return ca.mtimes(r, ca.DM(f.axis))
 
+    def _relative_axis(self, joint, values, reference, k):
+        """Axis of revolute joint number k (1: M, 2: B) of its limb rotated from the
+        actual previous axis `reference` (error_model: axis_reference "previous")."""
+        limb = self.geometry.limbs[int(joint[4]) - 1]
+        link = ca.DM(np.asarray(limb.link1_mm if k == 1 else limb.link2_mm, dtype=float))
+        w = link - ca.dot(link, reference) * reference
+        b_x = w / ca.norm_2(w)
+        b_y = ca.cross(reference, b_x)
+        r = ca.mtimes(
+            _rot(b_y, values.get((joint, "tilt"), 0.0)),
+            _rot(b_x, values.get((joint, "twist"), 0.0)),
+        )
+        return ca.mtimes(r, reference)
+
     def _limb(self, i, q, d, values):
         limb = i + 1
         joint = f"limb{limb}_P"
@@ -219,11 +272,17 @@ class ErrorChain:
         u1 = self._axis(joint, values, ("dir_x", "dir_y"))
         travel = d + values.get((joint, "d0"), 0.0)
         t = _compose(t, (ca.SX.eye(3), u1 * travel))
+        previous = None  # the actual previous revolute axis ("previous" reference)
         for k, name in enumerate(("A", "M", "B")):
             joint = f"limb{limb}_{name}"
             f = self.frames[joint]
             t = _compose(t, self._placement(joint, values))
-            axis = self._axis(joint, values, ("twist", "tilt"))
+            if previous is None:
+                axis = self._axis(joint, values, ("twist", "tilt"))
+            else:
+                axis = self._relative_axis(joint, values, previous, k)
+            if self.model.axis_reference == "previous":
+                previous = axis
             point = (
                 ca.DM(f.point_mm)
                 + values.get((joint, "offset_x"), 0.0) * ca.DM(f.b_x)

@@ -23,9 +23,22 @@ e_k × a of the base axis e_k least aligned with a. Parameters (angles [rad] ins
   (base-frame components, rotation about the joint's home point) that moves the joint
   and everything after it. The welds have only this group.
 
+Axis reference (``axis_reference``, default ``"home"``): with ``"home"`` the two angle
+errors of every axis are rotations of its home axis, as above. With ``"previous"`` the
+angle errors of a revolute joint are taken relative to the previous revolute axis of
+its limb as it is after its own errors (Denavit–Hartenberg sense: the twist between
+two adjacent axes, about the common normal of the two): for A the reference is its
+home axis; for M the actual A axis a_A', for B the actual M axis a_M'. The local basis
+then follows the reference: b_x' is the arriving link (M: A→M, B: M→B) made
+perpendicular to the reference axis, b_y' = a' × b_x'; the axis is R(b_y', tilt)
+R(b_x', twist) a' (offsets and prismatic joints keep their home basis). To first order
+the two references are related by an invertible linear map of the angles of each limb,
+so first-order ranks do not depend on the choice; values do.
+
 Error-model file (TOML)::
 
     name = "revolute-parallelism"      # optional, one line
+    axis_reference = "home"            # optional: "home" (default) or "previous"
     [[errors]]
     joints = "limb*_[AMB]"             # fnmatch pattern(s) on joint names (str or list)
     params = ["axis"]                  # groups and/or parameter names
@@ -47,6 +60,7 @@ import tomllib
 from .errors import InputError
 
 __all__ = [
+    "AXIS_REFERENCES",
     "ErrorModel",
     "ErrorParameter",
     "JOINT_NAMES",
@@ -73,6 +87,9 @@ PARAMETER_GROUPS = {
     "weld": {},
 }
 """Parameter groups per joint kind (``placement`` is common to all kinds)."""
+
+AXIS_REFERENCES = ("home", "previous")
+"""What the angle errors of a revolute axis rotate (module docstring)."""
 
 _ANGLES = {"twist", "tilt", "dir_x", "dir_y", "rot_x", "rot_y", "rot_z"}
 
@@ -119,12 +136,19 @@ class ErrorParameter:
 
 @dataclass(frozen=True)
 class ErrorModel:
-    """A named selection of per-joint error parameters (chain order, no repeats)."""
+    """A named selection of per-joint error parameters (chain order, no repeats);
+    axis_reference: one of AXIS_REFERENCES (module docstring)."""
 
     name: str
     parameters: tuple[ErrorParameter, ...]
+    axis_reference: str = "home"
 
     def __post_init__(self) -> None:
+        if self.axis_reference not in AXIS_REFERENCES:
+            raise InputError(
+                f"error model {self.name!r}: axis_reference must be one of "
+                f"{', '.join(AXIS_REFERENCES)}, got {self.axis_reference!r}"
+            )
         params = tuple(self.parameters)
         if not params or not all(isinstance(p, ErrorParameter) for p in params):
             raise InputError(f"error model {self.name!r}: expected at least one parameter")
@@ -141,7 +165,7 @@ class ErrorModel:
         return len(self.parameters)
 
 
-def _select(rules, name: str, where: str) -> ErrorModel:
+def _select(rules, name: str, where: str, axis_reference: str = "home") -> ErrorModel:
     chosen: set[tuple[str, str]] = set()
     for k, (patterns, wanted) in enumerate(rules):
         joints = [j for j in JOINT_NAMES if any(fnmatch.fnmatchcase(j, p) for p in patterns)]
@@ -171,7 +195,7 @@ def _select(rules, name: str, where: str) -> ErrorModel:
     for joint in JOINT_NAMES:
         for names in _groups(joint_kind(joint)).values():
             ordered += [ErrorParameter(joint, p) for p in names if (joint, p) in chosen]
-    return ErrorModel(name=name, parameters=tuple(ordered))
+    return ErrorModel(name=name, parameters=tuple(ordered), axis_reference=axis_reference)
 
 
 def _strings(value, where: str) -> tuple[str, ...]:
@@ -193,9 +217,17 @@ def parse_error_model(text: str, source: str = "<error model>") -> ErrorModel:
         obj = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{source}: not valid TOML: {exc}") from exc
-    unknown = sorted(set(obj) - {"name", "errors"})
+    unknown = sorted(set(obj) - {"name", "axis_reference", "errors"})
     if unknown:
-        raise InputError(f"{source}: unknown keys {unknown}; expected name, [[errors]]")
+        raise InputError(
+            f"{source}: unknown keys {unknown}; expected name, axis_reference, [[errors]]"
+        )
+    reference = obj.get("axis_reference", "home")
+    if reference not in AXIS_REFERENCES:
+        raise InputError(
+            f"{source}: axis_reference: expected one of {', '.join(AXIS_REFERENCES)}, "
+            f"got {reference!r}"
+        )
     name = obj.get("name", Path(source).stem)
     if not isinstance(name, str) or "\n" in name:
         raise InputError(f"{source}: name: expected a one-line string, got {name!r}")
@@ -213,7 +245,7 @@ def parse_error_model(text: str, source: str = "<error model>") -> ErrorModel:
                 _strings(table["params"], f"{source}: errors[{k}].params"),
             )
         )
-    return _select(rules, name, source)
+    return _select(rules, name, source, reference)
 
 
 def load_error_model(path) -> ErrorModel:

@@ -153,6 +153,36 @@ def _limb_frames_m(geometry: FullGeometry):
     return out
 
 
+def _joint_axes(frames, joint_axes) -> dict[str, np.ndarray]:
+    """{joint: unit axis, base frame} of the twelve limb joints: the geometry's u_i1
+    (prismatic) and u_i2 (revolute), replaced by the entries of `joint_axes`."""
+    axes = {}
+    for i, (_, u1, _, _, _, u2, _) in enumerate(frames, start=1):
+        axes[f"limb{i}_P"] = u1
+        for j in "AMB":
+            axes[f"limb{i}_{j}"] = u2
+    if joint_axes is None:
+        return axes
+    if not isinstance(joint_axes, dict):
+        raise InputError(f"joint_axes: expected a {{joint: axis}} mapping, got {joint_axes!r}")
+    for joint, value in joint_axes.items():
+        if joint not in axes:
+            raise InputError(f"joint_axes: unknown joint {joint!r}; joints are {', '.join(axes)}")
+        try:
+            axis = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            axis = np.full(1, np.nan)
+        if axis.shape != (3,) or not np.all(np.isfinite(axis)):
+            raise InputError(f"joint_axes[{joint!r}]: expected 3 finite numbers, got {value!r}")
+        if abs(float(np.linalg.norm(axis)) - 1.0) > 1e-9:
+            raise InputError(
+                f"joint_axes[{joint!r}]: expected a unit vector, got norm "
+                f"{float(np.linalg.norm(axis)):.12g}"
+            )
+        axes[joint] = axis
+    return axes
+
+
 # ---------------------------------------------------------------- content
 def _check_machine(machine):
     if machine is not None and not isinstance(machine, MachineSpec):
@@ -279,7 +309,7 @@ def _urdf_joint(name, kind, parent, child, xyz, axis=None, limit=None) -> list[s
 
 
 def generate_urdf(
-    geometry: FullGeometry, strokes_mm=None, name: str = "cpm", *, machine=None
+    geometry: FullGeometry, strokes_mm=None, name: str = "cpm", *, machine=None, joint_axes=None
 ) -> str:
     """Tree URDF (metres) of `geometry`; prismatic limits [0, stroke_i].
 
@@ -287,10 +317,14 @@ def generate_urdf(
     machine: a `MachineSpec` whose sections, material and ball-bar pivot size the
     visual/collision shapes and inertials (`cpm_model.robot_shapes`); None: the
     default sections and material. The closure frames carry no inertial.
+    joint_axes: optional {joint name (limb{i}_P/A/M/B): unit axis [3], base frame at
+    home} replacing the geometry's axis of those joints (e.g. misaligned revolute
+    axes); the joint origins do not move.
     """
     geometry, name, strokes, frames, shapes, inertias, _ = _prepare(
         geometry, strokes_mm, name, machine
     )
+    axes = _joint_axes(frames, joint_axes)
 
     def link(body):
         return _urdf_link(body, [s for s in shapes if s.body == body], inertias[body])
@@ -300,18 +334,30 @@ def generate_urdf(
     for role in dict.fromkeys(shape.role for shape in shapes):
         out.append(f'  <material name="{role}"><color rgba="{ROLE_RGBA[role]}"/></material>')
     out += link("base_link")
-    for i, (slider0, u1, carriage, link1, link2, u2, _attach) in enumerate(frames, start=1):
+    for i, (slider0, _u1, carriage, link1, link2, _u2, _attach) in enumerate(frames, start=1):
         p = f"limb{i}"
         out += link(f"{p}_slider")
         out += _urdf_joint(
-            f"{p}_P", "prismatic", "base_link", f"{p}_slider", slider0, u1, (0.0, strokes[i - 1])
+            f"{p}_P",
+            "prismatic",
+            "base_link",
+            f"{p}_slider",
+            slider0,
+            axes[f"{p}_P"],
+            (0.0, strokes[i - 1]),
         )
         parents = (f"{p}_slider", f"{p}_link1", f"{p}_link2")
         for j, (jname, xyz) in enumerate(zip("AMB", (carriage, link1, link2), strict=True)):
             child = f"{p}_link{j + 1}"
             out += link(child)
             out += _urdf_joint(
-                f"{p}_{jname}", "revolute", parents[j], child, xyz, u2, (-math.pi, math.pi)
+                f"{p}_{jname}",
+                "revolute",
+                parents[j],
+                child,
+                xyz,
+                axes[f"{p}_{jname}"],
+                (-math.pi, math.pi),
             )
     out += link("platform")
     out += _urdf_joint("platform_fixed", "fixed", "limb1_link3", "platform", -frames[0][6])
@@ -373,7 +419,7 @@ def _mjcf_geoms(indent: str, shapes, body: str, density: float) -> list[str]:
 
 
 def generate_mjcf(
-    geometry: FullGeometry, strokes_mm=None, name: str = "cpm", *, machine=None
+    geometry: FullGeometry, strokes_mm=None, name: str = "cpm", *, machine=None, joint_axes=None
 ) -> str:
     """MJCF (metres, radians) of `geometry`, ready for MuJoCo: nested bodies with
     geoms and explicit inertials (as the URDF), closure sites with 6D welds, one
@@ -386,11 +432,12 @@ def generate_mjcf(
     `HINGE_DAMPING_NMS`. Contacts: none between the machine's own geoms (the
     rails and links are idealised on the kinematic axes and overlap); scene
     objects with conaffinity bit 1 touch the moving parts, bit 2 the rails;
-    the pivot is visual only. strokes_mm, machine: as `generate_urdf`.
+    the pivot is visual only. strokes_mm, machine, joint_axes: as `generate_urdf`.
     """
     geometry, name, strokes, frames, shapes, inertias, density = _prepare(
         geometry, strokes_mm, name, machine
     )
+    axes = _joint_axes(frames, joint_axes)
     out = [
         f"<!-- {_HEADER} -->",
         f'<mujoco model="{name}">',
@@ -413,13 +460,13 @@ def generate_mjcf(
     out += _mjcf_geoms("      ", shapes, "base_link", density)
     hinge = f"{format_number(-math.pi)} {format_number(math.pi)}"
     damping = format_number(HINGE_DAMPING_NMS)
-    for i, (slider0, u1, carriage, link1, link2, u2, _attach) in enumerate(frames, start=1):
+    for i, (slider0, _u1, carriage, link1, link2, _u2, _attach) in enumerate(frames, start=1):
         p = f"limb{i}"
         ind = "      "
         out.append(f'{ind}<body name="{p}_slider" pos="{format_vector(slider0)}">')
         out += _mjcf_inertial(ind + "  ", inertias[f"{p}_slider"])
         out.append(
-            f'{ind}  <joint name="{p}_P" type="slide" axis="{format_vector(u1)}" '
+            f'{ind}  <joint name="{p}_P" type="slide" axis="{format_vector(axes[f"{p}_P"])}" '
             f'range="0 {format_number(strokes[i - 1])}"/>'
         )
         out += _mjcf_geoms(ind + "  ", shapes, f"{p}_slider", density)
@@ -429,7 +476,8 @@ def generate_mjcf(
             out.append(f'{ind}<body name="{body}" pos="{format_vector(xyz)}">')
             out += _mjcf_inertial(ind + "  ", inertias[body])
             out.append(
-                f'{ind}  <joint name="{p}_{jname}" type="hinge" axis="{format_vector(u2)}" '
+                f'{ind}  <joint name="{p}_{jname}" type="hinge" '
+                f'axis="{format_vector(axes[f"{p}_{jname}"])}" '
                 f'range="{hinge}" damping="{damping}"/>'
             )
             out += _mjcf_geoms(ind + "  ", shapes, body, density)
