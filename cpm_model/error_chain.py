@@ -226,6 +226,16 @@ class ErrorChain:
             ["q", "d_mm", "e", "R0"],
             ["r", "J_q", "J_e", "P_q", "P_e", "W_q", "W_e"],
         )
+        # joint axes at home from the end frames: ∂R_i/∂q_j R_iᵀ = [a_j]×, ∂p_i/∂d_i = u_i1
+        zero_q, zero_d = ca.DM.zeros(9), ca.DM.zeros(3)
+        columns = []
+        for i, (rot, pos) in enumerate(ends):
+            columns.append(ca.jacobian(pos, d[i]))
+            for k in range(3):
+                spin = ca.jacobian(ca.reshape(rot, 9, 1), q[3 * i + k])
+                columns.append(_vee_skew(ca.mtimes(ca.reshape(spin, 3, 3), rot.T)))
+        axes = ca.substitute([ca.horzcat(*columns)], [q, d], [zero_q, zero_d])[0]
+        self._axes = ca.Function("joint_axes", [e], [axes])
         self.n_errors = len(model)
 
     # ------------------------------------------------------------ construction
@@ -308,6 +318,16 @@ class ErrorChain:
         """Closure residual [12, mm] at passive angles q [9, rad], readings d_mm [3]."""
         r, _ = self._residual(q, d_mm, self._e(e))
         return np.asarray(r).ravel()
+
+    def joint_axes(self, e=None) -> dict[str, np.ndarray]:
+        """{joint: unit axis [3], base frame at home} of the twelve limb joints
+        (limb{i}_P, _A, _M, _B) with errors e: the axes after their angle errors and the
+        rotations of the placement errors before them (joint points not included)."""
+        axes = np.asarray(self._axes(self._e(e)))
+        names = [f"limb{i}_{j}" for i in (1, 2, 3) for j in "PAMB"]
+        return {
+            name: read_only(axes[:, k] / np.linalg.norm(axes[:, k])) for k, name in enumerate(names)
+        }
 
     def platform_mm(self, q, d_mm, e=None) -> np.ndarray:
         """Platform point P [3, mm] of F_1 (base frame) at (q, d_mm, e)."""

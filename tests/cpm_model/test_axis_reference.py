@@ -93,6 +93,16 @@ def test_zero_errors_are_the_plane_model_exactly(geometry, model):
         assert np.abs(sol.platform_position_mm - plane.forward(np.array(d))).max() < 1e-9
 
 
+def test_joint_axes_are_the_dh_axes(geometry, model, values):
+    chain = ErrorChain(geometry, model)
+    axes = chain.joint_axes(values.reshape(-1))
+    for joint, axis in _dh_axes(geometry, values).items():
+        np.testing.assert_allclose(axes[joint], axis, rtol=0, atol=1e-15)
+    for i, limb in enumerate(geometry.limbs, start=1):
+        np.testing.assert_allclose(axes[f"limb{i}_A"], limb.revolute_axis, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(axes[f"limb{i}_P"], limb.prismatic_axis, rtol=0, atol=1e-15)
+
+
 def test_closure_residual_is_pinocchio_log6_of_the_generated_urdf(geometry, model, values, rng):
     """At arbitrary passive angles: per pair, |translation| of ᴬM_B equals the chain's
     limb-end gap and sin|ω| the norm of its rotation rows / L (both exact)."""
