@@ -212,7 +212,28 @@ class ErrorChain:
         )
         return ca.mtimes(r, ca.DM(f.axis))
 
-    def _limb(self, i, q, d, values):
+    def limb_ends_expr(self, q, d_mm, e, bending=None) -> list:
+        """CasADi end frames (R [3 x 3], p [3, mm], base frame) of the three limbs at
+        passive angles q [9], readings d_mm [3], errors e [m] (symbols or numbers).
+
+        bending: None (rigid) or [18] small rotations [rad] after each revolute joint,
+        joint order limb1_A, limb1_M, …, limb3_B, two per joint: about the joint's home
+        b_x, then b_y (`joint_frames`), through the point on its axis; they are fixed in
+        the link after the bearing (they turn with the joint angle).
+        """
+        values = {(p.joint, p.name): e[k] for k, p in enumerate(self.model.parameters)}
+        return [
+            self._limb(
+                i,
+                q[3 * i : 3 * i + 3],
+                d_mm[i],
+                values,
+                None if bending is None else bending[6 * i : 6 * i + 6],
+            )
+            for i in range(3)
+        ]
+
+    def _limb(self, i, q, d, values, bending=None):
         limb = i + 1
         joint = f"limb{limb}_P"
         t = self._placement(joint, values)
@@ -231,6 +252,10 @@ class ErrorChain:
             )
             rot = _rot(axis, q[k])
             t = _compose(t, (rot, point - ca.mtimes(rot, point)))
+            if bending is not None:
+                for b, angle in ((f.b_x, bending[2 * k]), (f.b_y, bending[2 * k + 1])):
+                    bend = _rot(ca.DM(b), angle)
+                    t = _compose(t, (bend, point - ca.mtimes(bend, point)))
         t = _compose(t, (ca.SX.eye(3), ca.DM(self.geometry.home_platform_mm)))
         if limb > 1:
             # the weld error acts in the end frame (origin P_home, base orientation)

@@ -31,7 +31,10 @@ Error-model file (TOML)::
     params = ["axis"]                  # groups and/or parameter names
 
 The selected parameters are the union over the tables, in joint order then parameter
-order. Built-in presets: ``all`` (groups ``axis`` and ``offset`` of every joint:
+order. An optional ``[stiffness]`` table declares the compliance of the chain; it is
+read by `cpm_model.error_compliance` (format in its module docstring).
+
+Built-in presets: ``all`` (groups ``axis`` and ``offset`` of every joint:
 3 × (3 + 3 × 4) = 45 parameters) and ``all+placement`` (also ``placement`` of every
 joint and weld: + 14 × 6 = 84).
 """
@@ -193,9 +196,11 @@ def parse_error_model(text: str, source: str = "<error model>") -> ErrorModel:
         obj = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{source}: not valid TOML: {exc}") from exc
-    unknown = sorted(set(obj) - {"name", "errors"})
+    unknown = sorted(set(obj) - {"name", "errors", "stiffness"})
     if unknown:
-        raise InputError(f"{source}: unknown keys {unknown}; expected name, [[errors]]")
+        raise InputError(
+            f"{source}: unknown keys {unknown}; expected name, [[errors]], [stiffness]"
+        )
     name = obj.get("name", Path(source).stem)
     if not isinstance(name, str) or "\n" in name:
         raise InputError(f"{source}: name: expected a one-line string, got {name!r}")

@@ -1,0 +1,603 @@
+"""Compliant equilibrium of the error chain: bending of the revolute joints and links.
+
+Binding errors (those the rigid chain cannot assemble with) are taken up by small
+elastic rotations. Every revolute joint J gets two bending DOF θ_J = (θ_x, θ_y) [rad]
+about its home b_x, b_y (`error_chain.joint_frames`), through the point on its axis,
+fixed in the link after the bearing (`ErrorChain.limb_ends_expr`). At readings d the
+equilibrium minimises the elastic energy
+
+    E = ½ Σ_J θ_Jᵀ K_J θ_J   [J]
+
+over the nine passive angles and the eighteen θ, subject to the exact closure of both
+loops (12 equations), by Newton steps on the KKT conditions (CasADi derivatives,
+exact Hessian). The moment carried through joint J is τ_J = K_J θ_J [N·m].
+
+Stiffness K_J [2 x 2, N·m/rad, basis (b_x, b_y)] is the series combination, at the
+joint's point, of the bearing's bending stiffness (isotropic) and of lumped springs at
+the ends of the links that meet there (A: link A→M; M: A→M and M→B; B: M→B). A
+link of length L (the machine geometry) gets at each end a bending spring
+2EI/L about n = a × t (out of the limb's plane; a the joint axis, t the link
+direction) and a torsion spring 2GJ/L about t: two ends in series give the beam's
+rotation L/(EI) under a uniform moment and L/(GJ) under a uniform torque. In-plane
+bending (about a) is taken up by the joint itself. Carriages, guides, actuators and
+the platform are rigid, readings are exact (no actuator compliance), and gravity is
+left out (the equilibrium is the closure-stress state only).
+
+Stress-free pose: readings d_sf [mm] at which the chain is assembled without stress.
+There the rigid least-squares assembly (`ErrorChain.assemble`) leaves a closure
+misfit, which the welds absorb: the weld of limb k (k = 2, 3) is the relative
+placement of its end in the platform frame F_1 at d_sf, (w_p [mm], w_r [rad]), and
+the closure at any d is [R_1ᵀ(p_k − p_1) − w_p; L · vee(skew(R(w_r)ᵀ R_1ᵀ R_k))] = 0
+(L = `ROTATION_SCALE_MM`). With d_sf = 0 and only axis errors (joint points exact at
+home) the welds are exact (w = 0).
+
+``[stiffness]`` table of the error-model file (TOML; all keys but the bearing value
+optional)::
+
+    [stiffness]
+    bearing_Nm_per_rad = 5.0e4        # bending stiffness of every revolute bearing
+    bearing_source = "preloaded angular-contact pair, 1e4–1e5 N·m/rad class"
+    stress_free_mm = [0.0, 0.0, 0.0]  # readings of the stress-free assembly
+    [stiffness.links]                 # beam bending and torsion of the links
+    material = "aluminium"            # aluminium (E 70 GPa, ν 0.33) or steel (210, 0.30),
+    # or E_GPa = 70.0, poisson = 0.33, material_source = "..." for another material
+    shape = "rectangular"             # or "round" (diameter_mm)
+    width_mm = 40.0                   # in the limb's plane, across the link
+    depth_mm = 40.0                   # along the joint axis
+    wall_mm = 0.0                     # tube wall; 0 = solid section
+
+Without ``[stiffness.links]`` every bending DOF has the one bearing value (uniform
+stiffness: then the minimiser does not depend on that value; energies and moments
+scale with it). Section constants: round I = π(D⁴ − D_i⁴)/64, J = 2I; rectangular
+I = (w h³ − w_i h_i³)/12 (h the depth, i the inner hole), J from Roark's
+a b³ [1/3 − 0.21 (b/a)(1 − b⁴/(12 a⁴))] (solid) or Bredt's 4 A_m² t / s_m (tube).
+
+`CompliantErrorChain.response` is the first-order response at e = 0,
+G(d) = ∂P/∂e [mm per unit of e: rad or mm], from the closure Jacobians: the KKT
+system [[H, Aᵀ], [A, 0]] with H = diag(0, K), A = ∂c/∂(q, θ), and the closure
+perturbation C_e(d) − Π⊥(d_sf) C_e(d_sf) (Π⊥ the projector off the rigid
+assembly's range at d_sf, which the welds absorb).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import tomllib
+
+from .checks import frozen_vector, read_only
+from .error_chain import ROTATION_SCALE_MM, ErrorChain
+from .errors import ConvergenceError, InputError
+from .geometry import FullGeometry
+
+__all__ = [
+    "ChainStiffness",
+    "CompliantErrorChain",
+    "CompliantResponse",
+    "CompliantSolution",
+    "LINK_END_FACTOR",
+    "LinkSection",
+    "MATERIALS",
+    "Material",
+    "REVOLUTE_JOINTS",
+    "load_stiffness",
+    "parse_stiffness",
+]
+
+REVOLUTE_JOINTS = tuple(f"limb{i}_{j}" for i in (1, 2, 3) for j in ("A", "M", "B"))
+"""The nine revolute joints, order of the bending DOF (two each: b_x, b_y)."""
+
+LINK_END_FACTOR = 2.0
+"""Each link end's spring is LINK_END_FACTOR · EI/L (bending) or · GJ/L (torsion)."""
+
+MATERIALS = {
+    "aluminium": (70.0, 0.33, "aluminium alloy: E = 70 GPa, ν = 0.33 (handbook value)"),
+    "steel": (210.0, 0.30, "structural steel: E = 210 GPa, ν = 0.30 (handbook value)"),
+}
+"""Built-in materials: name → (E [GPa], Poisson's ratio, source)."""
+
+_NEWTON_ITERATIONS = 30
+_CLOSURE_TOL_MM = 1e-9
+_MAX_WELD_RAD = 0.05
+
+
+def _positive(value, name: str) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected a number, got {value!r}") from None
+    if not math.isfinite(x) or x <= 0:
+        raise InputError(f"{name}: expected a finite value > 0, got {value!r}")
+    return x
+
+
+@dataclass(frozen=True)
+class Material:
+    """Link material: Young's modulus E_GPa, Poisson's ratio, where the values come from."""
+
+    name: str
+    E_GPa: float
+    poisson: float
+    source: str
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "E_GPa", _positive(self.E_GPa, "E_GPa"))
+        nu = float(self.poisson)
+        if not (0.0 <= nu < 0.5):
+            raise InputError(f"poisson: expected 0 <= ν < 0.5, got {self.poisson!r}")
+        object.__setattr__(self, "poisson", nu)
+
+    @property
+    def shear_GPa(self) -> float:
+        """G = E / (2 (1 + ν)) [GPa]."""
+        return self.E_GPa / (2.0 * (1.0 + self.poisson))
+
+
+@dataclass(frozen=True)
+class LinkSection:
+    """Cross-section of the links: ``round`` (width = depth = diameter) or
+    ``rectangular`` (width in the limb's plane, depth along the joint axis) [mm];
+    wall_mm = 0 for a solid section."""
+
+    shape: str
+    width_mm: float
+    depth_mm: float
+    wall_mm: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.shape not in ("round", "rectangular"):
+            raise InputError(f"shape: expected 'round' or 'rectangular', got {self.shape!r}")
+        w = _positive(self.width_mm, "width_mm")
+        h = _positive(self.depth_mm, "depth_mm")
+        t = float(self.wall_mm)
+        if not math.isfinite(t) or t < 0 or 2 * t >= min(w, h):
+            raise InputError(f"wall_mm: expected 0 <= wall < half the section, got {t!r}")
+        if self.shape == "round" and w != h:
+            raise InputError("round section: width_mm and depth_mm are the one diameter")
+        object.__setattr__(self, "width_mm", w)
+        object.__setattr__(self, "depth_mm", h)
+        object.__setattr__(self, "wall_mm", t)
+
+    @property
+    def bending_I_mm4(self) -> float:
+        """Second moment of area about n (deflection along the joint axis) [mm⁴]."""
+        w, h, t = self.width_mm, self.depth_mm, self.wall_mm
+        if self.shape == "round":
+            inner = w - 2 * t if t > 0 else 0.0
+            return math.pi * (w**4 - inner**4) / 64.0
+        solid = w * h**3 / 12.0
+        return solid - ((w - 2 * t) * (h - 2 * t) ** 3 / 12.0 if t > 0 else 0.0)
+
+    @property
+    def torsion_J_mm4(self) -> float:
+        """Torsion constant [mm⁴] (module docstring)."""
+        w, h, t = self.width_mm, self.depth_mm, self.wall_mm
+        if self.shape == "round":
+            return 2.0 * self.bending_I_mm4
+        if t > 0:
+            am = (w - t) * (h - t)
+            return 4.0 * am**2 * t / (2.0 * ((w - t) + (h - t)))
+        a, b = max(w, h), min(w, h)
+        return a * b**3 * (1.0 / 3.0 - 0.21 * (b / a) * (1.0 - b**4 / (12.0 * a**4)))
+
+
+@dataclass(frozen=True)
+class ChainStiffness:
+    """Stiffness of the chain: bearing bending [N·m/rad] (with its source) and optional
+    link material and section (module docstring); stress_free_mm: readings d_sf [3]."""
+
+    bearing_Nm_per_rad: float
+    bearing_source: str
+    material: Material | None = None
+    section: LinkSection | None = None
+    stress_free_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        k = _positive(self.bearing_Nm_per_rad, "bearing_Nm_per_rad")
+        object.__setattr__(self, "bearing_Nm_per_rad", k)
+        if not isinstance(self.bearing_source, str) or not self.bearing_source.strip():
+            raise InputError("bearing_source: say where the bearing stiffness comes from")
+        if (self.material is None) != (self.section is None):
+            raise InputError("links: give both the material and the section, or neither")
+        object.__setattr__(
+            self, "stress_free_mm", frozen_vector(self.stress_free_mm, 3, "stress_free_mm")
+        )
+
+    @property
+    def uniform(self) -> bool:
+        """True when every bending DOF has the bearing value (no link compliance)."""
+        return self.material is None
+
+    def with_values(self, **changes) -> ChainStiffness:
+        """A copy with some fields changed (`dataclasses.replace`)."""
+        return replace(self, **changes)
+
+    def link_springs_Nm_per_rad(self, length_mm: float) -> tuple[float, float]:
+        """(bending, torsion) spring at each end of a link of length_mm [N·m/rad]."""
+        if self.uniform:
+            return math.inf, math.inf
+        length_m = length_mm * 1e-3
+        ei = self.material.E_GPa * 1e9 * self.section.bending_I_mm4 * 1e-12
+        gj = self.material.shear_GPa * 1e9 * self.section.torsion_J_mm4 * 1e-12
+        return LINK_END_FACTOR * ei / length_m, LINK_END_FACTOR * gj / length_m
+
+    def joint_matrices(self, geometry: FullGeometry) -> np.ndarray:
+        """K_J [9 x 2 x 2] N·m/rad in each joint's (b_x, b_y) basis, `REVOLUTE_JOINTS`
+        order (series combination of bearing and link ends)."""
+        from .error_chain import joint_frames
+
+        frames = joint_frames(geometry)
+        out = np.zeros((9, 2, 2))
+        for i, limb in enumerate(geometry.limbs, start=1):
+            links = {"A": [limb.link1_mm], "M": [limb.link1_mm, limb.link2_mm]}
+            links["B"] = [limb.link2_mm]
+            for j, name in enumerate(("A", "M", "B")):
+                f = frames[f"limb{i}_{name}"]
+                basis = np.vstack([f.b_x, f.b_y])
+                compliance = np.eye(2) / self.bearing_Nm_per_rad
+                for link in links[name]:
+                    length = float(np.linalg.norm(link))
+                    k_bend, k_tors = self.link_springs_Nm_per_rad(length)
+                    t = basis @ (np.asarray(link) / length)
+                    n = basis @ np.cross(f.axis, np.asarray(link) / length)
+                    compliance = compliance + np.outer(t, t) / k_tors + np.outer(n, n) / k_bend
+                out[3 * (i - 1) + j] = np.linalg.inv(compliance)
+        return out
+
+    def summary(self, geometry: FullGeometry) -> dict:
+        """JSON-ready description: every value with its source, the link springs and
+        the joint stiffness range."""
+        k = self.joint_matrices(geometry)
+        eig = np.linalg.eigvalsh(k)
+        out = {
+            "bearing_Nm_per_rad": self.bearing_Nm_per_rad,
+            "bearing_source": self.bearing_source,
+            "stress_free_mm": self.stress_free_mm.tolist(),
+            "uniform": self.uniform,
+            "joint_stiffness_min_Nm_per_rad": float(eig.min()),
+            "joint_stiffness_max_Nm_per_rad": float(eig.max()),
+        }
+        if not self.uniform:
+            lengths = sorted(
+                {
+                    round(float(np.linalg.norm(v)), 6)
+                    for lg in geometry.limbs
+                    for v in (lg.link1_mm, lg.link2_mm)
+                }
+            )
+            out["links"] = {
+                "material": self.material.name,
+                "E_GPa": self.material.E_GPa,
+                "poisson": self.material.poisson,
+                "material_source": self.material.source,
+                "shape": self.section.shape,
+                "width_mm": self.section.width_mm,
+                "depth_mm": self.section.depth_mm,
+                "wall_mm": self.section.wall_mm,
+                "I_mm4": self.section.bending_I_mm4,
+                "J_mm4": self.section.torsion_J_mm4,
+                "EI_over_L_Nm_per_rad": {
+                    f"{length:g}": self.link_springs_Nm_per_rad(length)[0] / LINK_END_FACTOR
+                    for length in lengths
+                },
+            }
+        return out
+
+
+def _material(table: dict, where: str) -> Material:
+    if "material" in table and table["material"] in MATERIALS and "E_GPa" not in table:
+        e, nu, source = MATERIALS[table["material"]]
+        return Material(table["material"], e, nu, source)
+    if "E_GPa" not in table:
+        raise InputError(
+            f"{where}: material: expected one of {sorted(MATERIALS)} or E_GPa (with "
+            f"poisson and material_source), got {table.get('material')!r}"
+        )
+    source = table.get("material_source")
+    if not isinstance(source, str) or not source.strip():
+        raise InputError(f"{where}: material_source: say where E_GPa and poisson come from")
+    return Material(
+        str(table.get("material", "declared")), table["E_GPa"], table.get("poisson", 0.3), source
+    )
+
+
+def _section(table: dict, where: str) -> LinkSection:
+    shape = table.get("shape")
+    wall = table.get("wall_mm", 0.0)
+    if shape == "round":
+        if "diameter_mm" not in table:
+            raise InputError(f"{where}: round section: expected diameter_mm")
+        return LinkSection("round", table["diameter_mm"], table["diameter_mm"], wall)
+    if shape == "rectangular":
+        if "width_mm" not in table or "depth_mm" not in table:
+            raise InputError(f"{where}: rectangular section: expected width_mm and depth_mm")
+        return LinkSection("rectangular", table["width_mm"], table["depth_mm"], wall)
+    raise InputError(f"{where}: shape: expected 'round' or 'rectangular', got {shape!r}")
+
+
+_STIFFNESS_KEYS = {"bearing_Nm_per_rad", "bearing_source", "stress_free_mm", "links"}
+_LINK_KEYS = {
+    "material",
+    "E_GPa",
+    "poisson",
+    "material_source",
+    "shape",
+    "diameter_mm",
+    "width_mm",
+    "depth_mm",
+    "wall_mm",
+}
+
+
+def parse_stiffness(table, source: str = "<stiffness>") -> ChainStiffness:
+    """`ChainStiffness` from the ``[stiffness]`` table (a dict; module docstring)."""
+    where = f"{source}: [stiffness]"
+    if not isinstance(table, dict):
+        raise InputError(f"{where}: expected a table")
+    unknown = sorted(set(table) - _STIFFNESS_KEYS)
+    if unknown:
+        raise InputError(f"{where}: unknown keys {unknown}; expected {sorted(_STIFFNESS_KEYS)}")
+    if "bearing_Nm_per_rad" not in table or "bearing_source" not in table:
+        raise InputError(f"{where}: expected bearing_Nm_per_rad and bearing_source")
+    material = section = None
+    links = table.get("links")
+    if links is not None:
+        lw = f"{where}.links"
+        if not isinstance(links, dict):
+            raise InputError(f"{lw}: expected a table")
+        extra = sorted(set(links) - _LINK_KEYS)
+        if extra:
+            raise InputError(f"{lw}: unknown keys {extra}; expected {sorted(_LINK_KEYS)}")
+        material, section = _material(links, lw), _section(links, lw)
+    return ChainStiffness(
+        bearing_Nm_per_rad=table["bearing_Nm_per_rad"],
+        bearing_source=table["bearing_source"],
+        material=material,
+        section=section,
+        stress_free_mm=table.get("stress_free_mm", (0.0, 0.0, 0.0)),
+    )
+
+
+def load_stiffness(path) -> ChainStiffness | None:
+    """The ``[stiffness]`` table of an error-model file, or None if it has none."""
+    try:
+        obj = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the error-model file: {exc.strerror}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML: {exc}") from exc
+    if "stiffness" not in obj:
+        return None
+    return parse_stiffness(obj["stiffness"], str(path))
+
+
+# ------------------------------------------------------------------ equilibrium
+@dataclass(frozen=True)
+class CompliantSolution:
+    """Compliant equilibrium at readings d_mm [3] (base frame).
+
+    platform_position_mm [3]; displacement_mm [3]: minus the error-free chain's
+    platform (the plane model of the geometry); platform_rotation_rad [3]: rotation
+    vector of the platform, base frame; q [9] passive angles; bending_rad [9 x 2]
+    and joint_moment_Nm [9 x 2] = K_J θ_J (`REVOLUTE_JOINTS`, basis b_x, b_y);
+    energy_J; closure_mm: largest closure row left; iterations of Newton.
+    """
+
+    d_mm: np.ndarray
+    platform_position_mm: np.ndarray
+    displacement_mm: np.ndarray
+    platform_rotation_rad: np.ndarray
+    q: np.ndarray
+    bending_rad: np.ndarray
+    joint_moment_Nm: np.ndarray
+    energy_J: float
+    closure_mm: float
+    iterations: int
+
+    @property
+    def max_joint_moment_Nm(self) -> float:
+        """Largest |τ_J| over the nine joints [N·m]."""
+        return float(np.max(np.linalg.norm(self.joint_moment_Nm, axis=1)))
+
+
+@dataclass(frozen=True)
+class CompliantResponse:
+    """First-order response at e = 0 and readings d_mm [3], per unit of each error
+    parameter (rad or mm): position_mm [3 x m] = ∂P/∂e (base frame), rotation_rad
+    [3 x m] (platform rotation vector, base frame), joint_moment_Nm [9 x 2 x m]."""
+
+    d_mm: np.ndarray
+    position_mm: np.ndarray
+    rotation_rad: np.ndarray
+    joint_moment_Nm: np.ndarray
+
+
+def _rotvec_matrix(w):
+    """R(w) [3 x 3] of a small rotation vector w (series to θ⁴, |w| ≤ 0.05 rad)."""
+    k = ca.skew(w)
+    t2 = ca.dot(w, w)
+    a = 1 - t2 / 6 + t2**2 / 120
+    b = 0.5 - t2 / 24 + t2**2 / 720
+    return ca.SX.eye(3) + a * k + b * ca.mtimes(k, k)
+
+
+def _vee_skew(r):
+    return 0.5 * ca.vertcat(r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1])
+
+
+def _log_rotation(r: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(r).as_rotvec()
+
+
+class CompliantErrorChain:
+    """Compliant equilibria of `chain` with `stiffness` (module docstring)."""
+
+    def __init__(self, chain: ErrorChain, stiffness: ChainStiffness):
+        if not isinstance(chain, ErrorChain):
+            raise InputError(f"chain: expected an ErrorChain, got {type(chain).__name__}")
+        if not isinstance(stiffness, ChainStiffness):
+            raise InputError(
+                f"stiffness: expected a ChainStiffness, got {type(stiffness).__name__}"
+            )
+        self.chain = chain
+        self.stiffness = stiffness
+        k = stiffness.joint_matrices(chain.geometry)
+        self.joint_stiffness_Nm_per_rad = read_only(k)
+        self._k_ref = float(np.mean(np.trace(k, axis1=1, axis2=2)) / 2.0)
+        self._k_matrix = np.zeros((18, 18))
+        for j in range(9):
+            self._k_matrix[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = k[j]
+        from .plane import PlaneModel
+
+        self._plane = PlaneModel(chain.geometry.plane_params())
+        self._build()
+
+    def _build(self) -> None:
+        m = self.chain.n_errors
+        q, th, lam = ca.SX.sym("q", 9), ca.SX.sym("theta", 18), ca.SX.sym("lambda", 12)
+        d, e, w = ca.SX.sym("d_mm", 3), ca.SX.sym("e", m), ca.SX.sym("weld", 12)
+        kvec = ca.SX.sym("k", 27)
+        x = ca.vertcat(q, th)
+
+        def closure(bending, welds):
+            ends = self.chain.limb_ends_expr(q, d, e, bending)
+            r1, p1 = ends[0]
+            rows, rel = [], []
+            for n, (rk, pk) in enumerate(ends[1:]):
+                p_rel = ca.mtimes(r1.T, pk - p1)
+                r_rel = ca.mtimes(r1.T, rk)
+                rel += [p_rel, ca.reshape(r_rel, 9, 1)]
+                wp, wr = welds[6 * n : 6 * n + 3], welds[6 * n + 3 : 6 * n + 6]
+                rot = ca.mtimes(_rotvec_matrix(wr).T, r_rel)
+                rows += [p_rel - wp, ROTATION_SCALE_MM * _vee_skew(rot)]
+            return ca.vertcat(*rows), ca.vertcat(*rel), ends[0]
+
+        c, _, (r1, p1) = closure(th, w)
+        energy = 0
+        for j in range(9):
+            t = th[2 * j : 2 * j + 2]
+            kj = ca.vertcat(
+                ca.horzcat(kvec[3 * j], kvec[3 * j + 1]),
+                ca.horzcat(kvec[3 * j + 1], kvec[3 * j + 2]),
+            )
+            energy = energy + 0.5 * ca.dot(t, ca.mtimes(kj, t))
+        lagrangian = energy + ca.dot(lam, c)
+        f = ca.vertcat(ca.gradient(lagrangian, x), c)
+        z = ca.vertcat(x, lam)
+        self._kkt = ca.Function("compliant_kkt", [z, d, e, w, kvec], [f, ca.jacobian(f, z)])
+        self._out = ca.Function("compliant_platform", [x, d, e], [p1, ca.reshape(r1, 9, 1)])
+        self._energy = ca.Function("compliant_energy", [th, kvec], [energy])
+        _, rel, _ = closure(ca.DM.zeros(18), w)
+        self._rel = ca.Function("weld_placements", [q, d, e], [rel])
+        rot = _vee_skew(r1)  # rotation vector to first order at R_1 = I
+        self._lin = ca.Function(
+            "compliant_linear",
+            [x, d, e, w],
+            [ca.jacobian(c, x), ca.jacobian(c, e), ca.jacobian(p1, x), ca.jacobian(p1, e)]
+            + [ca.jacobian(rot, x), ca.jacobian(rot, e)],
+        )
+        kk = self.joint_stiffness_Nm_per_rad / self._k_ref
+        self._kvec = np.concatenate([[k[0, 0], k[0, 1], k[1, 1]] for k in kk])
+
+    # ------------------------------------------------------------ stress-free welds
+    def weld_offsets(self, e=None, stress_free_mm=None) -> np.ndarray:
+        """Weld placements [12]: (w_p [mm], w_r [rad]) of limbs 2, 3 in F_1 at the
+        rigid least-squares assembly at the stress-free readings (default: the
+        stiffness's stress_free_mm) with errors e."""
+        e = self.chain._e(e)
+        d_sf = self._stress_free(stress_free_mm)
+        q = self.chain.assemble(d_sf, e).q
+        rel = np.asarray(self._rel(q, d_sf, e)).ravel()
+        out = []
+        for n in range(2):
+            block = rel[12 * n : 12 * n + 12]
+            wr = _log_rotation(block[3:].reshape(3, 3, order="F"))
+            if np.linalg.norm(wr) > _MAX_WELD_RAD:
+                raise InputError(
+                    f"stress-free assembly at d_mm = {d_sf.tolist()}: weld rotation "
+                    f"{np.linalg.norm(wr):.3g} rad exceeds {_MAX_WELD_RAD} (small-error model)"
+                )
+            out += [block[:3], wr]
+        return np.concatenate(out)
+
+    def _stress_free(self, stress_free_mm) -> np.ndarray:
+        if stress_free_mm is None:
+            return np.array(self.stiffness.stress_free_mm)
+        return np.array(frozen_vector(stress_free_mm, 3, "stress_free_mm"))
+
+    # ------------------------------------------------------------ nonlinear solve
+    def solve(self, d_mm, e=None, stress_free_mm=None, *, welds=None) -> CompliantSolution:
+        """Equilibrium at readings d_mm [3] with errors e; stress-free readings
+        stress_free_mm (default: the stiffness's); `welds` [12] from `weld_offsets`
+        skips recomputing them. Raises ConvergenceError if Newton does not settle."""
+        e = self.chain._e(e)
+        d = np.array(frozen_vector(d_mm, 3, "d_mm"))
+        w = self.weld_offsets(e, stress_free_mm) if welds is None else np.asarray(welds, float)
+        q0 = self.chain.assemble(d, e).q
+        z = np.concatenate([q0, np.zeros(18), np.zeros(12)])
+        iterations = 0
+        for iterations in range(1, _NEWTON_ITERATIONS + 1):  # noqa: B007 (count reported)
+            f, jac = (np.asarray(v) for v in self._kkt(z, d, e, w, self._kvec))
+            step = np.linalg.solve(jac, -f.ravel())
+            z = z + step
+            if np.max(np.abs(step[:27])) < 1e-15:
+                break
+        f, _ = self._kkt(z, d, e, w, self._kvec)
+        closure = float(np.max(np.abs(np.asarray(f).ravel()[27:])))
+        if not closure <= _CLOSURE_TOL_MM:
+            raise ConvergenceError(
+                f"compliant equilibrium: closure {closure:.3g} mm left at d_mm = {d.tolist()}"
+            )
+        x = z[:27]
+        p, r = (np.asarray(v).ravel() for v in self._out(x, d, e))
+        theta = x[9:].reshape(9, 2)
+        moment = np.einsum("jab,jb->ja", self.joint_stiffness_Nm_per_rad, theta)
+        return CompliantSolution(
+            d_mm=read_only(d),
+            platform_position_mm=read_only(p),
+            displacement_mm=read_only(p - self._plane.forward(d)),
+            platform_rotation_rad=read_only(_log_rotation(r.reshape(3, 3, order="F"))),
+            q=read_only(x[:9]),
+            bending_rad=read_only(theta),
+            joint_moment_Nm=read_only(moment),
+            energy_J=float(self._energy(x[9:], self._kvec)) * self._k_ref,
+            closure_mm=closure,
+            iterations=iterations,
+        )
+
+    def equilibria(self, d_rows_mm, e=None, stress_free_mm=None) -> list[CompliantSolution]:
+        """`solve` at every row of d_rows_mm [n x 3], welds computed once."""
+        w = self.weld_offsets(e, stress_free_mm)
+        return [self.solve(d, e, welds=w) for d in np.atleast_2d(d_rows_mm)]
+
+    # ------------------------------------------------------------ first order
+    def response(self, d_mm, stress_free_mm=None) -> CompliantResponse:
+        """First-order response at e = 0 (module docstring), readings d_mm [3]."""
+        d = np.array(frozen_vector(d_mm, 3, "d_mm"))
+        d_sf = self._stress_free(stress_free_mm)
+        e0, w0 = np.zeros(self.chain.n_errors), np.zeros(12)
+        x_sf = np.concatenate([self.chain.assemble(d_sf, e0).q, np.zeros(18)])
+        a_sf, c_sf, *_ = (np.asarray(v) for v in self._lin(x_sf, d_sf, e0, w0))
+        a_q = a_sf[:, :9]
+        absorbed = a_q @ np.linalg.lstsq(a_q, c_sf, rcond=None)[0]
+        x0 = np.concatenate([self.chain.assemble(d, e0).q, np.zeros(18)])
+        a, c_e, p_x, p_e, w_x, w_e = (np.asarray(v) for v in self._lin(x0, d, e0, w0))
+        rhs = c_e - (c_sf - absorbed)
+        kkt = np.zeros((39, 39))
+        kkt[9:27, 9:27] = self._k_matrix / self._k_ref
+        kkt[:27, 27:] = a.T
+        kkt[27:, :27] = a
+        dx = np.linalg.solve(kkt, np.vstack([np.zeros((27, rhs.shape[1])), -rhs]))[:27]
+        moment = (self._k_matrix @ dx[9:]).reshape(9, 2, -1)
+        return CompliantResponse(
+            d_mm=read_only(d),
+            position_mm=read_only(p_x @ dx + p_e),
+            rotation_rad=read_only(w_x @ dx + w_e),
+            joint_moment_Nm=read_only(moment),
+        )

@@ -1,0 +1,195 @@
+"""Compliant equilibrium of the error chain against finite differences, the rigid chain,
+the scaling law, section tables and the twist model's own compliant IPOPT solve."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cpm_model.error_chain import ErrorChain, joint_frames
+from cpm_model.error_compliance import (
+    LINK_END_FACTOR,
+    MATERIALS,
+    ChainStiffness,
+    CompliantErrorChain,
+    LinkSection,
+    Material,
+    parse_stiffness,
+)
+from cpm_model.error_model import error_model, parse_error_model
+from cpm_model.errors import InputError
+from cpm_model.machine import nominal_geometry
+from cpm_model.twist_compliant import CompliantTwistModel
+from cpm_model.twist_geometry import twist_from_deg
+
+CENTRE_MM = (200.0, 200.0, 150.0)
+TWIST = parse_error_model('[[errors]]\njoints = "limb*_[AMB]"\nparams = ["axis"]\n')
+
+
+def _aluminium(width_mm=40.0, depth_mm=40.0, wall_mm=0.0, bearing=5e4, sf=(0, 0, 0)):
+    return ChainStiffness(
+        bearing,
+        "test bearing",
+        Material("aluminium", *MATERIALS["aluminium"]),
+        LinkSection("rectangular", width_mm, depth_mm, wall_mm),
+        stress_free_mm=sf,
+    )
+
+
+@pytest.fixture(scope="module")
+def geometry():
+    return nominal_geometry()
+
+
+@pytest.fixture(scope="module")
+def full_chain(geometry):
+    return ErrorChain(geometry, error_model("all"))
+
+
+@pytest.fixture(scope="module")
+def axis_chain(geometry):
+    return ErrorChain(geometry, TWIST)
+
+
+def _old_twist_as_axis_errors(geometry, twist_deg):
+    """The twist model's axes (B twisted about the link M→B relative to the twisted M
+    axis) as exact twist/tilt parameters of `TWIST` (each axis relative to home)."""
+    tg = twist_from_deg(geometry, twist_deg)
+    frames = joint_frames(geometry)
+    e = np.zeros(len(TWIST))
+    for i in range(3):
+        _, a_m, a_b = tg.joint_axes(i)
+        for name, axis in (("M", a_m), ("B", a_b)):
+            f = frames[f"limb{i + 1}_{name}"]
+            e[TWIST.labels.index(f"limb{i + 1}_{name}.twist")] = -np.arcsin(axis @ f.b_y)
+            e[TWIST.labels.index(f"limb{i + 1}_{name}.tilt")] = np.arctan2(
+                axis @ f.b_x, axis @ f.axis
+            )
+    return tg, e
+
+
+def test_matches_the_twist_models_ipopt_equilibrium(geometry, axis_chain):
+    tg, e = _old_twist_as_axis_errors(geometry, 0.01)
+    old = CompliantTwistModel(tg, 5e4)
+    new = CompliantErrorChain(axis_chain, ChainStiffness(5e4, "uniform, as the twist model"))
+    for d in ([400.0, 400.0, 300.0], [400.0, 0.0, 300.0], [100.0, 300.0, 50.0]):
+        s, o = new.solve(d, e), old.solve(d)
+        assert np.linalg.norm(s.displacement_mm) > 0.019  # a real signal (≥ 19 µm)
+        np.testing.assert_allclose(s.platform_position_mm, o.platform_position_mm, atol=1e-9)
+        np.testing.assert_allclose(s.platform_rotation_rad, o.platform_rotation_rad, atol=1e-11)
+        assert s.max_joint_moment_Nm == pytest.approx(o.max_joint_torque_Nm, rel=1e-6)
+        assert s.energy_J == pytest.approx(o.energy_J, rel=1e-6)
+
+
+def test_first_order_response_equals_finite_differences(full_chain, rng):
+    model = CompliantErrorChain(full_chain, _aluminium(sf=CENTRE_MM))
+    d = np.array([350.0, 100.0, 250.0])
+    r = model.response(d)
+    h = 1e-6
+    binding = [full_chain.model.labels.index(n) for n in ("limb2_A.twist", "limb1_B.tilt")]
+    for k in [*binding, *rng.choice(full_chain.n_errors, 3, replace=False)]:
+        e = np.zeros(full_chain.n_errors)
+        e[k] = h
+        plus, minus = model.solve(d, e), model.solve(d, -e)
+        fd = (plus.platform_position_mm - minus.platform_position_mm) / (2 * h)
+        np.testing.assert_allclose(r.position_mm[:, k], fd, atol=1e-6)
+        fr = (plus.platform_rotation_rad - minus.platform_rotation_rad) / (2 * h)
+        np.testing.assert_allclose(r.rotation_rad[:, k], fr, atol=1e-9)
+        fm = (plus.joint_moment_Nm - minus.joint_moment_Nm) / (2 * h)
+        np.testing.assert_allclose(
+            r.joint_moment_Nm[:, :, k], fm, atol=1e-4 * max(1, abs(fm).max())
+        )
+    assert np.abs(r.joint_moment_Nm[:, :, binding]).max() > 100.0  # binding: moments
+
+
+def test_uniform_stiffness_scaling_law(axis_chain):
+    e = np.radians(0.01) * np.ones(len(TWIST))
+    d = [300.0, 150.0, 280.0]
+    soft = CompliantErrorChain(axis_chain, ChainStiffness(1e3, "a")).solve(d, e)
+    stiff = CompliantErrorChain(axis_chain, ChainStiffness(5e4, "b")).solve(d, e)
+    np.testing.assert_allclose(soft.platform_position_mm, stiff.platform_position_mm, atol=1e-10)
+    np.testing.assert_allclose(soft.bending_rad, stiff.bending_rad, atol=1e-14)
+    np.testing.assert_allclose(stiff.joint_moment_Nm, 50.0 * soft.joint_moment_Nm, rtol=1e-8)
+    # with link compliance the joint/link ratio changes the answer
+    mixed = CompliantErrorChain(axis_chain, _aluminium()).solve(d, e)
+    assert np.abs(mixed.platform_position_mm - stiff.platform_position_mm).max() > 1e-4
+
+
+def test_zero_errors_are_exact_and_stress_free(full_chain, geometry):
+    from cpm_model.plane import PlaneModel
+
+    model = CompliantErrorChain(full_chain, _aluminium(sf=CENTRE_MM))
+    plane = PlaneModel(geometry.plane_params())
+    for d in ([0.0, 0.0, 0.0], [400.0, 400.0, 300.0], [123.0, 321.0, 77.0]):
+        s = model.solve(d)
+        np.testing.assert_allclose(s.platform_position_mm, plane.forward(np.array(d)), atol=1e-9)
+        assert np.abs(s.joint_moment_Nm).max() < 1e-9
+        assert np.abs(s.platform_rotation_rad).max() < 1e-13
+
+
+def test_compatible_errors_move_the_platform_rigidly_without_moments(full_chain):
+    model = CompliantErrorChain(full_chain, _aluminium(sf=CENTRE_MM))
+    e = np.zeros(full_chain.n_errors)
+    for label, value in (("limb1_P.d0", 0.2), ("limb2_A.offset_y", 0.1), ("limb3_P.dir_x", 1e-3)):
+        e[full_chain.model.labels.index(label)] = value
+    d = [250.0, 60.0, 210.0]
+    s = model.solve(d, e)
+    rigid = full_chain.assemble(d, e)
+    assert rigid.residual_mm < 1e-9
+    np.testing.assert_allclose(s.platform_position_mm, rigid.platform_position_mm, atol=1e-8)
+    assert np.abs(s.joint_moment_Nm).max() < 1e-6
+
+
+def test_chain_is_stress_free_at_the_stress_free_pose(full_chain, rng):
+    model = CompliantErrorChain(full_chain, _aluminium(sf=CENTRE_MM))
+    e = rng.normal(0.0, 1e-4, full_chain.n_errors)
+    at_sf, elsewhere = model.solve(CENTRE_MM, e), model.solve([20.0, 380.0, 10.0], e)
+    assert np.abs(at_sf.joint_moment_Nm).max() < 1e-7
+    assert elsewhere.max_joint_moment_Nm > 1e-2
+
+
+def test_section_constants_against_tables():
+    square = LinkSection("rectangular", 40.0, 40.0)
+    assert square.bending_I_mm4 == pytest.approx(40.0**4 / 12.0)
+    assert square.torsion_J_mm4 == pytest.approx(0.1406 * 40.0**4, rel=2e-3)  # Roark, square
+    thin = LinkSection("round", 100.0, 100.0, 1.0)
+    r, t = 49.5, 1.0  # mid-wall radius: thin tube I ≈ π r³ t, J ≈ 2π r³ t
+    assert thin.bending_I_mm4 == pytest.approx(np.pi * r**3 * t, rel=1e-3)
+    assert thin.torsion_J_mm4 == pytest.approx(2 * np.pi * r**3 * t, rel=1e-3)
+    box = LinkSection("rectangular", 100.0, 100.0, 1.0)
+    assert box.torsion_J_mm4 == pytest.approx(99.0**3 * 1.0, rel=1e-9)  # Bredt, square tube
+
+
+def test_joint_stiffness_is_the_series_of_bearing_and_link_ends(geometry):
+    link = _aluminium(bearing=1e15)
+    k = link.joint_matrices(geometry)
+    length = float(np.linalg.norm(geometry.limbs[0].link1_mm))
+    bend, tors = link.link_springs_Nm_per_rad(length)
+    e_mod, nu = MATERIALS["aluminium"][:2]
+    assert bend == pytest.approx(LINK_END_FACTOR * e_mod * 1e9 * 40**4 / 12 * 1e-12 / 0.373)
+    assert np.sort(np.linalg.eigvalsh(k[0])) == pytest.approx(np.sort([bend, tors]), rel=1e-9)
+    # M joint: the ends of both (equal-length) links in series: compliances add
+    assert np.trace(np.linalg.inv(k[1])) == pytest.approx(2 / bend + 2 / tors, rel=1e-9)
+    uniform = ChainStiffness(5e4, "u").joint_matrices(geometry)
+    np.testing.assert_allclose(uniform, np.tile(5e4 * np.eye(2), (9, 1, 1)))
+
+
+def test_stiffness_table_parsing():
+    table = {
+        "bearing_Nm_per_rad": 5e4,
+        "bearing_source": "catalogue",
+        "stress_free_mm": [200, 200, 150],
+        "links": {"material": "steel", "shape": "round", "diameter_mm": 30.0},
+    }
+    s = parse_stiffness(table)
+    assert s.material.E_GPa == 210.0 and s.section.width_mm == 30.0
+    assert s.stress_free_mm.tolist() == [200, 200, 150]
+    for bad, message in (
+        ({"bearing_Nm_per_rad": 5e4}, "bearing_source"),
+        ({**table, "bogus": 1}, "unknown keys"),
+        ({**table, "links": {"E_GPa": 70, "shape": "round", "diameter_mm": 3}}, "source"),
+        ({**table, "links": {"material": "steel", "shape": "hex"}}, "shape"),
+        ({**table, "bearing_Nm_per_rad": -1.0}, "> 0"),
+    ):
+        with pytest.raises(InputError, match=message):
+            parse_stiffness(bad)
