@@ -44,7 +44,10 @@ Error-model file (TOML)::
     params = ["axis"]                  # groups and/or parameter names
 
 The selected parameters are the union over the tables, in joint order then parameter
-order. Built-in presets: ``all`` (groups ``axis`` and ``offset`` of every joint:
+order. An optional ``[stiffness]`` table declares the compliance of the chain; it is
+read by `cpm_model.error_compliance` (format in its module docstring).
+
+Built-in presets: ``all`` (groups ``axis`` and ``offset`` of every joint:
 3 × (3 + 3 × 4) = 45 parameters) and ``all+placement`` (also ``placement`` of every
 joint and weld: + 14 × 6 = 84).
 """
@@ -217,10 +220,11 @@ def parse_error_model(text: str, source: str = "<error model>") -> ErrorModel:
         obj = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{source}: not valid TOML: {exc}") from exc
-    unknown = sorted(set(obj) - {"name", "axis_reference", "errors"})
+    unknown = sorted(set(obj) - {"name", "axis_reference", "errors", "stiffness"})
     if unknown:
         raise InputError(
-            f"{source}: unknown keys {unknown}; expected name, axis_reference, [[errors]]"
+            f"{source}: unknown keys {unknown}; expected name, axis_reference, [[errors]], "
+            "[stiffness]"
         )
     reference = obj.get("axis_reference", "home")
     if reference not in AXIS_REFERENCES:
