@@ -176,3 +176,40 @@ def test_generator_axes_default_and_bad_input(geometry):
             ErrorChain(geometry, error_model("all"), rotation_scale_mm=bad)
     with pytest.raises(InputError, match="closure_points"):
         ErrorChain(geometry, error_model("all"), closure_points="B")
+
+
+def test_generated_urdf_carries_the_axes_pinocchio_sees(geometry, values):
+    """Pinocchio's world Jacobian column of a joint at home is the axis given to the
+    generator (URDF and MJCF)."""
+    axes = _dh_axes(geometry, values)
+    urdf = pin.buildModelFromXML(generate_urdf(geometry, STROKES_MM, joint_axes=axes))
+    mjcf = _pinocchio_solver(geometry, axes, "mjcf").model
+    for model in (urdf, mjcf):
+        data = model.createData()
+        pin.computeJointJacobians(model, data, pin.neutral(model))
+        for joint, axis in axes.items():
+            jid = model.getJointId(joint)
+            column = pin.getJointJacobian(model, data, jid, pin.WORLD)[:, model.joints[jid].idx_v]
+            np.testing.assert_allclose(column[3:], axis, rtol=0, atol=1e-15)
+
+
+def test_least_squares_point_is_stationary_and_linear_in_the_error(geometry, model, values):
+    """Finite differences of Pinocchio's weighted closure cost vanish at the chain's
+    least-squares point; the residual is linear in the error size (first order)."""
+    chain = ErrorChain(geometry, model, rotation_scale_mm=1000.0, closure_points="limb_ends")
+    solver = _pinocchio_solver(geometry, _dh_axes(geometry, values))
+    d = READINGS[1]
+    sol = chain.assemble(d, values.reshape(-1))
+
+    def cost(passive):
+        q = solver.configuration(d)
+        q[solver.passive_q_indices] = passive
+        r = 1e3 * solver.closure_error(q)
+        return float(r @ r)
+
+    h = 1e-6
+    for v in np.eye(9):
+        grad = (cost(sol.q + h * v) - cost(sol.q - h * v)) / (2 * h)
+        assert abs(grad) < 1e-6 * cost(sol.q) / h
+    half = chain.assemble(d, 0.5 * values.reshape(-1)).residual_mm
+    assert sol.residual_mm / half == pytest.approx(2.0, rel=1e-2)
