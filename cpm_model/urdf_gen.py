@@ -168,19 +168,45 @@ def _joint_axes(frames, joint_axes) -> dict[str, np.ndarray]:
     for joint, value in joint_axes.items():
         if joint not in axes:
             raise InputError(f"joint_axes: unknown joint {joint!r}; joints are {', '.join(axes)}")
-        try:
-            axis = np.array(value, dtype=float)
-        except (TypeError, ValueError):
-            axis = np.full(1, np.nan)
-        if axis.shape != (3,) or not np.all(np.isfinite(axis)):
-            raise InputError(f"joint_axes[{joint!r}]: expected 3 finite numbers, got {value!r}")
-        if abs(float(np.linalg.norm(axis)) - 1.0) > 1e-9:
-            raise InputError(
-                f"joint_axes[{joint!r}]: expected a unit vector, got norm "
-                f"{float(np.linalg.norm(axis)):.12g}"
-            )
-        axes[joint] = axis
+        axes[joint] = _unit_axis(value, f"joint_axes[{joint!r}]")
     return axes
+
+
+_BEND_LIMIT_RAD = (-0.1, 0.1)
+
+
+def _unit_axis(value, where: str) -> np.ndarray:
+    try:
+        axis = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        axis = np.full(1, np.nan)
+    if axis.shape != (3,) or not np.all(np.isfinite(axis)):
+        raise InputError(f"{where}: expected 3 finite numbers, got {value!r}")
+    if abs(float(np.linalg.norm(axis)) - 1.0) > 1e-9:
+        raise InputError(
+            f"{where}: expected a unit vector, got norm {float(np.linalg.norm(axis)):.12g}"
+        )
+    return axis
+
+
+def _bending_axes(bending_axes) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    if bending_axes is None:
+        return {}
+    if not isinstance(bending_axes, dict):
+        raise InputError(
+            f"bending_axes: expected a {{joint: (b1, b2)}} mapping, got {bending_axes!r}"
+        )
+    out = {}
+    for joint, pair in bending_axes.items():
+        if joint not in PASSIVE_JOINTS:
+            raise InputError(
+                f"bending_axes: {joint!r} is not a revolute joint; joints are "
+                f"{', '.join(PASSIVE_JOINTS)}"
+            )
+        if not isinstance(pair, list | tuple) or len(pair) != 2:
+            raise InputError(f"bending_axes[{joint!r}]: expected two axes, got {pair!r}")
+        out[joint] = tuple(_unit_axis(b, f"bending_axes[{joint!r}]") for b in pair)
+    return out
 
 
 # ---------------------------------------------------------------- content
@@ -309,7 +335,13 @@ def _urdf_joint(name, kind, parent, child, xyz, axis=None, limit=None) -> list[s
 
 
 def generate_urdf(
-    geometry: FullGeometry, strokes_mm=None, name: str = "cpm", *, machine=None, joint_axes=None
+    geometry: FullGeometry,
+    strokes_mm=None,
+    name: str = "cpm",
+    *,
+    machine=None,
+    joint_axes=None,
+    bending_axes=None,
 ) -> str:
     """Tree URDF (metres) of `geometry`; prismatic limits [0, stroke_i].
 
@@ -320,11 +352,16 @@ def generate_urdf(
     joint_axes: optional {joint name (limb{i}_P/A/M/B): unit axis [3], base frame at
     home} replacing the geometry's axis of those joints (e.g. misaligned revolute
     axes); the joint origins do not move.
+    bending_axes: optional {revolute joint (limb{i}_A/M/B): (b1, b2) unit axes [3], base
+    frame at home}: two bending DOF after that joint, at its point and turning with it,
+    ``J_bend1`` (axis b1) then ``J_bend2`` (axis b2), through the massless links
+    ``{child}_bend0`` and ``{child}_bend1`` (limits ±0.1 rad); for compliance models.
     """
     geometry, name, strokes, frames, shapes, inertias, _ = _prepare(
         geometry, strokes_mm, name, machine
     )
     axes = _joint_axes(frames, joint_axes)
+    bends = _bending_axes(bending_axes)
 
     def link(body):
         return _urdf_link(body, [s for s in shapes if s.body == body], inertias[body])
@@ -349,16 +386,20 @@ def generate_urdf(
         parents = (f"{p}_slider", f"{p}_link1", f"{p}_link2")
         for j, (jname, xyz) in enumerate(zip("AMB", (carriage, link1, link2), strict=True)):
             child = f"{p}_link{j + 1}"
+            joint = f"{p}_{jname}"
             out += link(child)
+            bend = bends.get(joint)
+            first = child if bend is None else f"{child}_bend0"
             out += _urdf_joint(
-                f"{p}_{jname}",
-                "revolute",
-                parents[j],
-                child,
-                xyz,
-                axes[f"{p}_{jname}"],
-                (-math.pi, math.pi),
+                joint, "revolute", parents[j], first, xyz, axes[joint], (-math.pi, math.pi)
             )
+            if bend is not None:
+                ends = ((first, f"{child}_bend1"), (f"{child}_bend1", child))
+                for k, ((parent, kid), axis) in enumerate(zip(ends, bend, strict=True), start=1):
+                    out += _urdf_link(parent)
+                    out += _urdf_joint(
+                        f"{joint}_bend{k}", "revolute", parent, kid, zero, axis, _BEND_LIMIT_RAD
+                    )
     out += link("platform")
     out += _urdf_joint("platform_fixed", "fixed", "limb1_link3", "platform", -frames[0][6])
     for k in (2, 3):
