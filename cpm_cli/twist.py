@@ -1,6 +1,9 @@
-"""CLI command `twist-study`: the twist-angle error model study (paper section 6)."""
+"""CLI command `twist-study`: the twist-angle error model study (paper section 6), run
+on the error-model framework with the error-model file error_models/twist.toml."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 from cpm_model.errors import InputError
 from cpm_model.files import check_folder_outputs_writable
@@ -11,10 +14,12 @@ from .values import positive_float
 
 __all__ = ["COMMANDS", "output_names"]
 
+_DEFAULT_ERRORS = Path(__file__).resolve().parents[1] / "error_models" / "twist.toml"
+
 
 def output_names() -> tuple[str, ...]:
     """The files `twist-study` writes into its folder."""
-    from analysis.twist_report import FIGURES
+    from analysis.parallelism_report import FIGURES
 
     return ("twist.json", "twist.md", *FIGURES)
 
@@ -36,39 +41,49 @@ def _default_machine_only(args) -> None:
 
 
 def _cmd_twist_study(args) -> int:
-    check_folder_outputs_writable(args.out, output_names(), args.force)
-    from analysis.twist_report import write_twist_study
-    from analysis.twist_study import run_twist_study
+    errors = Path(args.errors) if args.errors is not None else _DEFAULT_ERRORS
+    check_folder_outputs_writable(args.out, output_names(), args.force, inputs=[errors])
+    from analysis.parallelism_report import write_twist_study
+    from analysis.parallelism_study import run_parallelism_study
 
     _default_machine_only(args)
-    study = run_twist_study(args.max_twist_deg, args.stiffness, quick=args.quick)
+    study = run_parallelism_study(
+        args.max_twist_deg, args.stiffness, quick=args.quick, model_path=errors
+    )
     for path in write_twist_study(study, args.out, force=args.force):
         print(path)
     return 0
 
 
 def _add_twist_study(p) -> None:
-    from cpm_model.twist_compliant import DEFAULT_BENDING_STIFFNESS_NM_PER_RAD
-
     p.description = (
-        "Sweep twists up to T deg (all six equal) over the stroke box: rigid least-squares "
-        "closure residual (Pinocchio and CasADi/IPOPT), compliant equilibrium (platform "
-        "error, joint torques), ball-bar observability; writes twist.json, twist.md and "
-        "PNG figures into DIR."
+        "Sweep twists, and in-plane tilts, up to T deg (all six equal) over the stroke box on "
+        "the error-model framework: rigid least-squares closure residual (CasADi error chain "
+        "and Pinocchio), compliant equilibrium (platform error, joint moments; link stiffness "
+        "and stress-free pose varied), ball-bar observability in the fit's own parameters, "
+        "calibration with twist; writes twist.json, twist.md and PNG figures into DIR."
     )
     p.add_argument(
         "--max-twist-deg",
         type=positive_float("a finite twist > 0 deg"),
         default=0.05,
         metavar="T",
-        help="largest twist [deg]",
+        help="largest twist (and tilt) [deg]",
     )
     p.add_argument(
         "--stiffness",
         type=positive_float("a finite stiffness > 0 N·m/rad"),
-        default=DEFAULT_BENDING_STIFFNESS_NM_PER_RAD,
+        default=None,
         metavar="K",
-        help="bending stiffness per bending DOF [N·m/rad]",
+        help="bending stiffness of every joint bearing [N·m/rad] (default: the error-model "
+        "file's bearing_Nm_per_rad, 5e4 in error_models/twist.toml)",
+    )
+    p.add_argument(
+        "--errors",
+        default=None,
+        metavar="FILE",
+        help="error-model file with twist and/or tilt parameters and a [stiffness] table "
+        "(default: error_models/twist.toml)",
     )
     p.add_argument("--quick", action="store_true", help="coarser workspace grid")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
@@ -80,7 +95,7 @@ def _add_twist_study(p) -> None:
 COMMANDS = (
     Command(
         "twist-study",
-        "twist angles between revolute axes: rigid binding, compliant error, observability",
+        "twist and tilt of the revolute axes: rigid binding, compliant error, observability",
         _add_twist_study,
     ),
 )

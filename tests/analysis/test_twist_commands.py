@@ -1,5 +1,9 @@
 """`cpm twist-study`: files, JSON contract, bad input.
 
+The study runs on the error-model framework with error_models/twist.toml; the figures
+themselves are checked against independent references in the framework's tests
+(tests/cpm_model/test_axis_reference.py, test_compliance_reference.py).
+
 The end-to-end study (several minutes on two cores) is marked `slow`: CI runs it with
 `pytest -m slow`; the default run deselects it.
 """
@@ -7,10 +11,13 @@ The end-to-end study (several minutes on two cores) is marked `slow`: CI runs it
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
 from cpm_cli.main import main
+
+ERROR_MODELS = Path(__file__).resolve().parents[2] / "error_models"
 
 
 @pytest.fixture(scope="module")
@@ -36,8 +43,17 @@ def test_files_and_contract(study_dir):
     ):
         values = [r[key] for r in sweep]
         assert all(v > 0 for v in values) and values == sorted(values)
+    tilt = [r for r in data["tilt"]["sweep"] if r["twist_deg"] > 0]
+    values = [r["rigid_closure_residual_mm"] for r in tilt]
+    assert len(tilt) >= 4 and all(v > 0 for v in values) and values == sorted(values)
+    assert data["error_model"]["axis_reference"] == "previous"
+    assert data["observability"]["fit_variables"][:2] == ["s1", "s2"]
+    poses = data["sensitivity"]["stress_free_pose"]["twist"]
+    assert poses["box_centre"]["stress_free_mm"] == [200.0, 200.0, 150.0]
+    assert data["stiffness"]["bearings_only"]["bearing_source"]
     assert (study_dir / "twist_sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "Conclusions" in (study_dir / "twist.md").read_text()
+    text = (study_dir / "twist.md").read_text()
+    assert "Conclusions" in text and "In-plane tilt" in text
 
 
 @pytest.mark.slow
@@ -59,7 +75,14 @@ def test_refuses_an_existing_output_before_the_study(tmp_path, capsys, name):
 
 
 @pytest.mark.parametrize(
-    "args", [["--stiffness", "-1"], ["--max-twist-deg", "-0.01"], ["--max-twist-deg", "5"]]
+    "args",
+    [
+        ["--stiffness", "-1"],
+        ["--max-twist-deg", "-0.01"],
+        ["--max-twist-deg", "5"],
+        ["--errors", str(ERROR_MODELS / "revolute_parallelism.toml")],  # no [stiffness]
+        ["--errors", "no_such_model.toml"],
+    ],
 )
 def test_bad_input_exit_2(tmp_path, capsys, args):
     assert main(["twist-study", *args, "--out", str(tmp_path / "x")]) == 2

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cpm_model.error_chain import ErrorChain, joint_frames
+from cpm_model.error_chain import ErrorChain
 from cpm_model.error_compliance import (
     LINK_END_FACTOR,
     MATERIALS,
@@ -19,8 +19,6 @@ from cpm_model.error_compliance import (
 from cpm_model.error_model import error_model, parse_error_model
 from cpm_model.errors import InputError
 from cpm_model.machine import nominal_geometry
-from cpm_model.twist_compliant import CompliantTwistModel
-from cpm_model.twist_geometry import twist_from_deg
 
 CENTRE_MM = (200.0, 200.0, 150.0)
 TWIST = parse_error_model('[[errors]]\njoints = "limb*_[AMB]"\nparams = ["axis"]\n')
@@ -49,36 +47,6 @@ def full_chain(geometry):
 @pytest.fixture(scope="module")
 def axis_chain(geometry):
     return ErrorChain(geometry, TWIST)
-
-
-def _old_twist_as_axis_errors(geometry, twist_deg):
-    """The twist model's axes (B twisted about the link M→B relative to the twisted M
-    axis) as exact twist/tilt parameters of `TWIST` (each axis relative to home)."""
-    tg = twist_from_deg(geometry, twist_deg)
-    frames = joint_frames(geometry)
-    e = np.zeros(len(TWIST))
-    for i in range(3):
-        _, a_m, a_b = tg.joint_axes(i)
-        for name, axis in (("M", a_m), ("B", a_b)):
-            f = frames[f"limb{i + 1}_{name}"]
-            e[TWIST.labels.index(f"limb{i + 1}_{name}.twist")] = -np.arcsin(axis @ f.b_y)
-            e[TWIST.labels.index(f"limb{i + 1}_{name}.tilt")] = np.arctan2(
-                axis @ f.b_x, axis @ f.axis
-            )
-    return tg, e
-
-
-def test_matches_the_twist_models_ipopt_equilibrium(geometry, axis_chain):
-    tg, e = _old_twist_as_axis_errors(geometry, 0.01)
-    old = CompliantTwistModel(tg, 5e4)
-    new = CompliantErrorChain(axis_chain, ChainStiffness(5e4, "uniform, as the twist model"))
-    for d in ([400.0, 400.0, 300.0], [400.0, 0.0, 300.0], [100.0, 300.0, 50.0]):
-        s, o = new.solve(d, e), old.solve(d)
-        assert np.linalg.norm(s.displacement_mm) > 0.019  # a real signal (≥ 19 µm)
-        np.testing.assert_allclose(s.platform_position_mm, o.platform_position_mm, atol=1e-9)
-        np.testing.assert_allclose(s.platform_rotation_rad, o.platform_rotation_rad, atol=1e-11)
-        assert s.max_joint_moment_Nm == pytest.approx(o.max_joint_torque_Nm, rel=1e-6)
-        assert s.energy_J == pytest.approx(o.energy_J, rel=1e-6)
 
 
 def test_first_order_response_equals_finite_differences(full_chain, rng):

@@ -1,16 +1,17 @@
-"""Ball-bar calibration with twist angles (paper, section 6).
+"""Ball-bar calibration with twist angles on the error-model framework.
 
-Model (first order in the six twists τ = vec(twist_rad) [rad], limb-major):
+Model (first order in the fitted parameters τ [rad] of an error model, default its
+``twist`` parameters, chain order):
 
     p(d; x, τ) = p_reduced(d; x) + G(d) τ,   h_j = ‖p(d_j; x, τ) − (q̄ + δq)‖ − l_j
 
 with x = [s1, s2, θz, s3, θx, θy, δq (3)] the fit vector of
-:mod:`calibration.ballbar_problem` and G(d) = ∂p/∂τ [3 x 6] [mm/rad] per pose,
-computed once per campaign by central differences through the compliant model
-(`CompliantTwistModel`) of the nominal geometry (`twist_response`). τ = 0 gives
-the standard residual exactly. Twists enter only through G, which is
-independent of a uniform stiffness k (the constrained minimiser does not change
-when every k is scaled), so only stiffness *ratios* can matter.
+:mod:`calibration.ballbar_problem` and G(d) = ∂P/∂τ [3 x m] [mm/rad] per pose, the
+first-order response of the compliant error chain
+(`error_compliance.CompliantErrorChain.response`) of a geometry (`twist_response`).
+τ = 0 gives the standard residual exactly. With bearings-only stiffness G does not
+depend on the bearing value (the constrained minimiser does not change when every
+stiffness is scaled); the links' beam stiffness changes the ratios, and G with it.
 
 Not all of τ is seen by the bars: after the fit of x absorbs what it can, the
 twist information is the Schur complement S = J_τᵀ (I − P_x) J_τ. Its
@@ -21,9 +22,10 @@ combinations with σ_k ≤ `max_sigma_deg` (the rest held at 0) and reports τ̂
 Σ ĉ_k v_k, i.e. the part of τ in the observable subspace.
 
 Ground truth (`TwistTruth`): a full 3-PRRR geometry whose plane model reduces
-exactly to the default simulated truth (the paper's β′, δq), twisted, and solved
-with the *full* compliant model; its bar lengths are ‖P_base − c_base‖ with the
-actual fixed-ball centre c_base = the reduced-frame q̄ + δq mapped to base.
+exactly to the default simulated truth (the paper's β′, δq), with errors e of the whole
+error model (twists, and tilts where a case puts them), solved with the *nonlinear*
+compliant equilibrium; its bar lengths are ‖P_base − c_base‖ with the actual
+fixed-ball centre c_base = the reduced-frame q̄ + δq mapped to base.
 """
 
 from __future__ import annotations
@@ -41,6 +43,9 @@ from calibration.measurements import BallbarMeasurements
 from calibration.simulate import ballbar_pattern
 from cpm_model import plane
 from cpm_model.checks import frozen_rows, frozen_vector, noise_level_um, positive_int, read_only
+from cpm_model.error_chain import ErrorChain
+from cpm_model.error_compliance import ChainStiffness, CompliantErrorChain
+from cpm_model.error_model import ErrorModel
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.geometry import FullGeometry, assemble, rotate_about
@@ -48,31 +53,29 @@ from cpm_model.machine import (
     BALL_CENTER_MM,
     BALLBAR_ACCURACY_UM,
     D0_MM,
+    STROKES_MM,
     default_designs,
     default_truth,
     nominal_geometry,
 )
 from cpm_model.params import ReducedParams
 from cpm_model.reduction import reduce_plane
-from cpm_model.twist_compliant import DEFAULT_BENDING_STIFFNESS_NM_PER_RAD, CompliantTwistModel
-from cpm_model.twist_geometry import MAX_TWIST_RAD, TwistGeometry
-from cpm_model.twist_urdf import BENDING_JOINTS
 
 __all__ = [
-    "DEFAULT_FD_STEP_DEG",
     "DEFAULT_MAX_SIGMA_DEG",
-    "RATIO_STIFFNESS_FACTORS",
+    "TILT_PATTERN",
     "TWIST_PATTERN",
     "TwistBallbarFit",
     "TwistCombinations",
     "TwistResponse",
     "TwistTruth",
+    "bearings_only",
     "calibrate_ballbar_twist",
     "default_twist_truth",
+    "error_vector",
     "extended_residual",
     "fit_ballbar_twist",
     "geometry_from_reduced",
-    "ratio_stiffness_Nm_per_rad",
     "run_twist_calibration_study",
     "true_fit_vector",
     "twist_combinations",
@@ -80,14 +83,10 @@ __all__ = [
     "uniform_noise_sigma_um",
 ]
 
-DEFAULT_FD_STEP_DEG = 0.01
-"""Central-difference step of G = ∂p/∂τ [deg]."""
-
 DEFAULT_MAX_SIGMA_DEG = 0.005
 """A twist combination is fitted when its σ is at most this [deg] (1/10 of 0.05°)."""
 
 _N_X = FIT_LAYOUT.size(False)
-_N_TWIST = 6
 
 
 def uniform_noise_sigma_um(half_width_um: float = BALLBAR_ACCURACY_UM) -> float:
@@ -95,76 +94,72 @@ def uniform_noise_sigma_um(half_width_um: float = BALLBAR_ACCURACY_UM) -> float:
     return float(half_width_um) / np.sqrt(3.0)
 
 
-def _twist_vector(twist_rad) -> np.ndarray:
-    return frozen_vector(twist_rad, _N_TWIST, "twist_rad")
+def bearings_only(stiffness: ChainStiffness) -> ChainStiffness:
+    """`stiffness` without the links' beam compliance, stress-free at d = 0."""
+    return stiffness.with_values(material=None, section=None, stress_free_mm=np.zeros(3))
+
+
+def _columns(model: ErrorModel, name: str) -> np.ndarray:
+    cols = np.array([k for k, p in enumerate(model.parameters) if p.name == name], dtype=int)
+    if cols.size == 0:
+        raise InputError(f"error model {model.name!r}: no {name} parameter to fit")
+    return cols
+
+
+def error_vector(model: ErrorModel, **values_rad) -> np.ndarray:
+    """e [m] of `model` from per-name vectors in chain order, e.g. twist=[6], tilt=[6]."""
+    e = np.zeros(len(model))
+    for name, vals in values_rad.items():
+        cols = _columns(model, name)
+        e[cols] = frozen_vector(vals, cols.size, name)
+    return e
 
 
 @dataclass(frozen=True)
 class TwistResponse:
-    """G = ∂p_base/∂τ of a campaign.
+    """G = ∂P_base/∂τ of a campaign.
 
-    d_mm: [n x 3] readings; g_mm_per_rad: [n x 3 x 6] (τ limb-major: τ11, τ12, τ21, ...);
-    curvature_mm_per_rad2: [n x 3 x 6] the diagonal second derivatives ∂²p/∂τ_k²
-    (from the same differences; the size of the neglected second-order term);
-    step_deg: difference step; stiffness_Nm_per_rad: [18] stiffness used.
+    d_mm: [n x 3] readings; g_mm_per_rad: [n x 3 x m] (τ: the fitted parameters,
+    chain order); labels: [m] their ``joint.name``.
     """
 
     d_mm: np.ndarray
     g_mm_per_rad: np.ndarray
-    curvature_mm_per_rad2: np.ndarray
-    step_deg: float
-    stiffness_Nm_per_rad: np.ndarray
+    labels: tuple[str, ...]
+
+    @property
+    def n_twists(self) -> int:
+        """Number m of fitted parameters."""
+        return int(self.g_mm_per_rad.shape[2])
 
     def displacement_mm(self, twist_rad) -> np.ndarray:
         """First-order platform displacement G τ [n x 3] [mm]."""
-        return self.g_mm_per_rad @ _twist_vector(twist_rad)
+        return self.g_mm_per_rad @ frozen_vector(twist_rad, self.n_twists, "twist_rad")
 
 
 def twist_response(
     geometry: FullGeometry,
     d_mm,
-    stiffness_Nm_per_rad=DEFAULT_BENDING_STIFFNESS_NM_PER_RAD,
-    step_deg: float = DEFAULT_FD_STEP_DEG,
+    model: ErrorModel,
+    stiffness: ChainStiffness,
+    name: str = "twist",
+    stress_free_mm=None,
 ) -> TwistResponse:
-    """G(d) by central differences of the compliant model (12 models, 12 n solves).
-
-    The τ = 0 point is the plane model exactly (not solved); it is used only for
-    the curvature estimate.
-    """
+    """G(d) of the parameters of `model` called `name`: the first-order response of the
+    compliant error chain of `geometry` (`CompliantErrorChain.response`)."""
     if not isinstance(geometry, FullGeometry):
         raise InputError(f"geometry: expected a FullGeometry, got {type(geometry).__name__}")
     d = frozen_rows(d_mm, "d_mm")
-    h = float(np.radians(step_deg))
-    if not np.isfinite(h) or h <= 0 or h > MAX_TWIST_RAD:
-        raise InputError(f"step_deg: expected 0 < step <= 1 deg, got {step_deg!r}")
-    p0 = plane.PlaneModel(geometry.plane_params()).forward(d)
-    g = np.zeros((len(d), 3, _N_TWIST))
-    curv = np.zeros_like(g)
-    stiffness = None
-    for k in range(_N_TWIST):
-        shots = []
-        for sign in (1.0, -1.0):
-            tw = np.zeros(_N_TWIST)
-            tw[k] = sign * h
-            model = CompliantTwistModel(
-                TwistGeometry(geometry, tw.reshape(3, 2)), stiffness_Nm_per_rad
-            )
-            stiffness = model.stiffness_Nm_per_rad
-            shots.append(np.array([model.solve(di).platform_position_mm for di in d]))
-        g[:, :, k] = (shots[0] - shots[1]) / (2.0 * h)
-        curv[:, :, k] = (shots[0] - 2.0 * p0 + shots[1]) / h**2
-    return TwistResponse(
-        d_mm=read_only(d),
-        g_mm_per_rad=read_only(g),
-        curvature_mm_per_rad2=read_only(curv),
-        step_deg=float(step_deg),
-        stiffness_Nm_per_rad=read_only(stiffness),
-    )
+    cols = _columns(model, name)
+    compliant = CompliantErrorChain(ErrorChain(geometry, model), stiffness)
+    g = np.array([compliant.response(di, stress_free_mm).position_mm[:, cols] for di in d])
+    labels = tuple(model.labels[k] for k in cols)
+    return TwistResponse(d_mm=read_only(d), g_mm_per_rad=read_only(g), labels=labels)
 
 
 @dataclass(frozen=True)
 class TwistTruth:
-    """A simulated actual machine: full geometry reducing to `reduced`, plus twists.
+    """A simulated actual machine: full geometry reducing to `reduced`, plus errors.
 
     geometry: home geometry (base frame = reduced-frame orientation here);
     reduced: its reduced parameters (β′ of the default truth) with δq;
@@ -177,36 +172,35 @@ class TwistTruth:
     ball_center_base_mm: np.ndarray
     ball_nominal_mm: np.ndarray
 
-    def bar_lengths_mm(
-        self,
-        d_mm,
-        twist_rad,
-        stiffness_Nm_per_rad=DEFAULT_BENDING_STIFFNESS_NM_PER_RAD,
-    ) -> np.ndarray:
-        """Noise-free bar lengths [n] of the FULL compliant twisted machine [mm]."""
+    def positions_mm(self, d_mm, model, e, stiffness, stress_free_mm=None) -> np.ndarray:
+        """Platform points P [n x 3] of the compliant machine with errors e [mm]."""
         d = frozen_rows(d_mm, "d_mm")
-        tw = _twist_vector(twist_rad)
-        if not np.any(tw):
-            p = plane.PlaneModel(self.geometry.plane_params()).forward(d)
-        else:
-            model = CompliantTwistModel(
-                TwistGeometry(self.geometry, tw.reshape(3, 2)), stiffness_Nm_per_rad
-            )
-            p = np.array([model.solve(di).platform_position_mm for di in d])
+        e = frozen_vector(e, len(model), "e")
+        if not np.any(e):
+            return plane.PlaneModel(self.geometry.plane_params()).forward(d)
+        compliant = CompliantErrorChain(ErrorChain(self.geometry, model), stiffness)
+        sols = compliant.equilibria(d, e, stress_free_mm)
+        return np.array([s.platform_position_mm for s in sols])
+
+    def bar_lengths_mm(self, d_mm, model, e, stiffness, stress_free_mm=None) -> np.ndarray:
+        """Noise-free bar lengths [n] of the FULL compliant machine [mm]."""
+        p = self.positions_mm(d_mm, model, e, stiffness, stress_free_mm)
         return np.linalg.norm(p - self.ball_center_base_mm, axis=1)
 
     def simulate(
         self,
         d_mm,
-        twist_rad,
+        model,
+        e,
+        stiffness,
         noise_um: float = BALLBAR_ACCURACY_UM,
         seed: int | None = 0,
-        stiffness_Nm_per_rad=DEFAULT_BENDING_STIFFNESS_NM_PER_RAD,
+        stress_free_mm=None,
     ) -> BallbarMeasurements:
         """A campaign: true lengths plus noise uniform in ±noise_um [µm] (QC10)."""
         noise = noise_level_um(noise_um)
         d = frozen_rows(d_mm, "d_mm")
-        length = self.bar_lengths_mm(d, twist_rad, stiffness_Nm_per_rad)
+        length = self.bar_lengths_mm(d, model, e, stiffness, stress_free_mm)
         rng = np.random.default_rng(seed)
         length = length + rng.uniform(-noise, noise, length.shape) * 1e-3
         return BallbarMeasurements(d_mm=d, length_mm=length)
@@ -255,33 +249,34 @@ def default_twist_truth() -> TwistTruth:
 def _residual_expr(x, tau, d, length, g_cols, centre, d0):
     """h [m]: the residual of `calibration.ballbar_problem` plus G τ (same p)."""
     out = []
+    k = tau.shape[0]
     for j in range(d.shape[1]):
         p = position_expr(x, d[:, j], d0)
-        p = p + ca.mtimes(g_cols[:, _N_TWIST * j : _N_TWIST * (j + 1)], tau)
+        p = p + ca.mtimes(g_cols[:, k * j : k * (j + 1)], tau)
         out.append(ca.norm_2(p - (centre + FIT_LAYOUT.dq_mm(x))) - length[j])
     return ca.vertcat(*out)
 
 
-_FUNCTIONS: dict[int, ca.Function] = {}
+_FUNCTIONS: dict[tuple[int, int], ca.Function] = {}
 
 
-def _functions(m: int) -> ca.Function:
-    """(x[9], τ[6], d[3 x m], l[m], G[3 x 6m], q̄, d̄0) → (h[m], ∂h/∂[x, τ] [m x 15])."""
-    if m not in _FUNCTIONS:
+def _functions(m: int, k: int) -> ca.Function:
+    """(x[9], τ[k], d[3 x m], l[m], G[3 x km], q̄, d̄0) → (h[m], ∂h/∂[x, τ] [m x (9+k)])."""
+    if (m, k) not in _FUNCTIONS:
         x = ca.SX.sym("x", _N_X)
-        tau = ca.SX.sym("tau", _N_TWIST)
+        tau = ca.SX.sym("tau", k)
         d = ca.SX.sym("d_mm", 3, m)
         length = ca.SX.sym("length_mm", m)
-        g_cols = ca.SX.sym("g", 3, _N_TWIST * m)
+        g_cols = ca.SX.sym("g", 3, k * m)
         centre = ca.SX.sym("center_mm", 3)
         d0 = ca.SX.sym("d0_mm", 3)
         h = _residual_expr(x, tau, d, length, g_cols, centre, d0)
-        _FUNCTIONS[m] = ca.Function(
+        _FUNCTIONS[(m, k)] = ca.Function(
             "ballbar_twist",
             [x, tau, d, length, g_cols, centre, d0],
             [h, ca.jacobian(h, ca.vertcat(x, tau))],
         )
-    return _FUNCTIONS[m]
+    return _FUNCTIONS[(m, k)]
 
 
 def _g_cols(response: TwistResponse) -> np.ndarray:
@@ -307,15 +302,16 @@ def extended_residual(
     center_mm=BALL_CENTER_MM,
     d0_mm=D0_MM,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """h [n] [mm] and ∂h/∂[x (9), τ (6)] [n x 15] of the twist-extended model."""
+    """h [n] [mm] and ∂h/∂[x (9), τ (m)] [n x (9 + m)] of the twist-extended model."""
     _check_campaign(meas, response)
     x = np.asarray(x, dtype=float).reshape(-1)
     if x.shape != (_N_X,):
         raise InputError(f"x: expected the 9 fit variables, got {x.size}")
-    fun = _functions(meas.n_poses)
+    k = response.n_twists
+    fun = _functions(meas.n_poses, k)
     h, jac = fun(
         x,
-        _twist_vector(twist_rad),
+        frozen_vector(twist_rad, k, "twist_rad"),
         meas.d_mm.T,
         meas.length_mm,
         _g_cols(response),
@@ -329,8 +325,8 @@ def extended_residual(
 class TwistCombinations:
     """Eigen-decomposition of the twist information left after fitting x.
 
-    vectors: [6 x 6] columns v_k (unit, τ space), strongest first;
-    sigma_deg: [6] σ of c_k = v_kᵀ τ [deg] at noise σ `noise_sigma_um`.
+    vectors: [m x m] columns v_k (unit, τ space), strongest first;
+    sigma_deg: [m] σ of c_k = v_kᵀ τ [deg] at noise σ `noise_sigma_um`.
     """
 
     vectors: np.ndarray
@@ -338,21 +334,22 @@ class TwistCombinations:
     noise_sigma_um: float
 
     def observable(self, max_sigma_deg: float = DEFAULT_MAX_SIGMA_DEG) -> np.ndarray:
-        """Boolean [6]: the combinations with σ_k ≤ max_sigma_deg."""
+        """Boolean [m]: the combinations with σ_k ≤ max_sigma_deg."""
         return self.sigma_deg <= float(max_sigma_deg)
 
 
 def twist_combinations(
     jacobian, free_x=None, noise_sigma_um: float | None = None
 ) -> TwistCombinations:
-    """Combinations of τ from J = ∂h/∂[x (9), τ (6)] [n x 15] (h in mm, τ in rad).
+    """Combinations of τ from J = ∂h/∂[x (9), τ (m)] [n x (9 + m)] (h in mm, τ in rad).
 
     free_x: [9] bool, the x columns that are free (default all; an s_i held at
     its bound 0 is not). noise_sigma_um: default the QC10 uniform σ.
     """
     jac = np.asarray(jacobian, dtype=float)
-    if jac.ndim != 2 or jac.shape[1] != _N_X + _N_TWIST:
-        raise InputError(f"jacobian: expected [n x 15], got shape {jac.shape}")
+    if jac.ndim != 2 or jac.shape[1] <= _N_X:
+        raise InputError(f"jacobian: expected [n x (9 + m)], got shape {jac.shape}")
+    k = jac.shape[1] - _N_X
     free = np.ones(_N_X, bool) if free_x is None else np.asarray(free_x, bool)
     sigma_um = uniform_noise_sigma_um() if noise_sigma_um is None else float(noise_sigma_um)
     jx, jt = jac[:, :_N_X][:, free], jac[:, _N_X:]
@@ -362,7 +359,7 @@ def twist_combinations(
     lam, vec = np.linalg.eigh(perp.T @ perp)
     order = np.argsort(lam)[::-1]
     lam, vec = np.clip(lam[order], 1e-300, None), vec[:, order]
-    vec = vec * np.where(vec[np.argmax(np.abs(vec), axis=0), range(_N_TWIST)] < 0, -1.0, 1.0)
+    vec = vec * np.where(vec[np.argmax(np.abs(vec), axis=0), range(k)] < 0, -1.0, 1.0)
     sigma_deg = np.degrees(sigma_um * 1e-3 / np.sqrt(lam))
     return TwistCombinations(
         vectors=read_only(vec), sigma_deg=read_only(sigma_deg), noise_sigma_um=sigma_um
@@ -374,10 +371,10 @@ class TwistBallbarFit:
     """Result of the twist-extended ball-bar fit.
 
     x: [9] fit variables (as `BallbarFit.x`); params: the reduced parameters;
-    twist_rad: [6] fitted τ = V_obs ĉ (observable part only, limb-major);
-    combinations: the decomposition used; fitted: [6] bool, which c_k were free;
-    coefficient_rad / coefficient_sigma_rad: [6] ĉ_k (0 if not fitted) and σ_k;
-    twist_sigma_rad: [6] σ of τ̂ (from the fitted combinations);
+    twist_rad: [m] fitted τ = V_obs ĉ (observable part only, chain order);
+    combinations: the decomposition used; fitted: [m] bool, which c_k were free;
+    coefficient_rad / coefficient_sigma_rad: [m] ĉ_k (0 if not fitted) and σ_k;
+    twist_sigma_rad: [m] σ of τ̂ (from the fitted combinations);
     residuals_mm: [n]; standard_rms_um: RMS of the 9-parameter fit [µm];
     iterations: Gauss–Newton steps.
     """
@@ -400,8 +397,9 @@ class TwistBallbarFit:
         return float(np.sqrt(np.mean(self.residuals_mm**2)) * 1e3)
 
     def project(self, twist_rad) -> np.ndarray:
-        """Coefficients v_kᵀ τ [6] [rad] of any τ (e.g. the truth) in this fit's basis."""
-        return self.combinations.vectors.T @ _twist_vector(twist_rad)
+        """Coefficients v_kᵀ τ [m] [rad] of any τ (e.g. the truth) in this fit's basis."""
+        vectors = self.combinations.vectors
+        return vectors.T @ frozen_vector(twist_rad, vectors.shape[0], "twist_rad")
 
 
 def fit_ballbar_twist(
@@ -422,14 +420,15 @@ def fit_ballbar_twist(
     _check_campaign(meas, response)
     standard = fit_ballbar(meas, center_mm=center_mm, d0_mm=d0_mm)
     centre, d0 = np.ravel(center_mm).astype(float), np.ravel(d0_mm).astype(float)
-    _, jac0 = extended_residual(standard.x, np.zeros(_N_TWIST), meas, response, centre, d0)
+    k = response.n_twists
+    _, jac0 = extended_residual(standard.x, np.zeros(k), meas, response, centre, d0)
     combos = twist_combinations(jac0, ~_at_bound(standard), noise_sigma_um)
     fitted = combos.observable(max_sigma_deg)
     n_obs = int(fitted.sum())
     if meas.n_poses <= _N_X + n_obs:
         raise InputError(f"{meas.n_poses} poses for {_N_X + n_obs} parameters: too few")
-    basis = combos.vectors[:, fitted]  # [6 x r]
-    fun = _functions(meas.n_poses)
+    basis = combos.vectors[:, fitted]  # [m x r]
+    fun = _functions(meas.n_poses, k)
     g_cols = _g_cols(response)
 
     def jac_fun(z, d_t, lengths, c_mm, d0v):
@@ -447,9 +446,9 @@ def fit_ballbar_twist(
     sigma = combos.noise_sigma_um * 1e-3
     cov = np.zeros((z.size, z.size))
     cov[np.ix_(free, free)] = sigma**2 * np.linalg.inv(jz[:, free].T @ jz[:, free])
-    coef = np.zeros(_N_TWIST)
+    coef = np.zeros(k)
     coef[fitted] = z[_N_X:]
-    coef_sigma = np.full(_N_TWIST, np.nan)
+    coef_sigma = np.full(k, np.nan)
     coef_sigma[fitted] = np.sqrt(np.diag(cov)[_N_X:])
     coef_sigma[~fitted] = np.radians(combos.sigma_deg[~fitted])
     cov_tau = basis @ cov[_N_X:, _N_X:] @ basis.T
@@ -484,14 +483,17 @@ def true_fit_vector(truth: TwistTruth) -> np.ndarray:
 
 def calibrate_ballbar_twist(
     meas: BallbarMeasurements,
+    model: ErrorModel,
+    stiffness: ChainStiffness,
     center_mm=BALL_CENTER_MM,
     d0_mm=D0_MM,
-    stiffness_Nm_per_rad=DEFAULT_BENDING_STIFFNESS_NM_PER_RAD,
     passes: int = 2,
     max_sigma_deg: float = DEFAULT_MAX_SIGMA_DEG,
+    name: str = "twist",
 ) -> tuple[TwistBallbarFit, TwistResponse]:
-    """The whole campaign: G at the geometry of the standard fit, extended fit, and
-    (passes = 2) G again at the geometry of the extended fit and a refit.
+    """The whole campaign: G of the parameters of `model` called `name` at the geometry
+    of the standard fit, extended fit, and (passes = 2) G again at the geometry of the
+    extended fit and a refit.
 
     Returns the last fit and the G it used.
     """
@@ -499,36 +501,56 @@ def calibrate_ballbar_twist(
     params = fit_ballbar(meas, center_mm=center_mm, d0_mm=d0_mm).params
     fit = response = None
     for _ in range(passes):
-        response = twist_response(geometry_from_reduced(params), meas.d_mm, stiffness_Nm_per_rad)
+        geometry = geometry_from_reduced(params)
+        response = twist_response(geometry, meas.d_mm, model, stiffness, name)
         fit = fit_ballbar_twist(meas, response, center_mm, d0_mm, max_sigma_deg)
         params = fit.params
     return fit, response
 
 
 TWIST_PATTERN = (0.6, -1.0, 0.8, 0.4, -0.6, 1.0)
-"""True twists of the study, as fractions of the largest twist (τ11, τ12, τ21, ...)."""
+"""True twists of the study, as fractions of the largest twist (chain order: limb1_M,
+limb1_B, limb2_M, ...)."""
 
-RATIO_STIFFNESS_FACTORS = {"A": 4.0, "M": 1.0, "B": 1.0}
-"""Stiffness-ratio case of the study: the carriage joints A 4× stiffer than M and B."""
+TILT_PATTERN = (-0.4, 0.8, 1.0, -0.6, 0.2, -1.0)
+"""In-plane tilts of the mis-specified case (fractions of `_TILT_DEG`, chain order)."""
 
-
-def ratio_stiffness_Nm_per_rad(k_Nm_per_rad: float) -> np.ndarray:
-    """[18] bending stiffness of the ratio case (`RATIO_STIFFNESS_FACTORS` × k)."""
-    return np.array(
-        [k_Nm_per_rad * RATIO_STIFFNESS_FACTORS[name.split("_")[1]] for name in BENDING_JOINTS]
-    )
+_TILT_DEG = 0.01
 
 
 def _deg(a) -> list:
     return np.degrees(np.asarray(a, dtype=float)).tolist()
 
 
-def _campaign(truth, n_poses, tau, stiffness, truth_stiffness, seed) -> dict:
+@dataclass(frozen=True)
+class _Case:
+    """One simulated campaign: the truth's errors, stiffness and stress-free pose, and
+    the fit's stiffness."""
+
+    e_true: np.ndarray
+    truth_stiffness: ChainStiffness
+    fit_stiffness: ChainStiffness
+    truth_stress_free_mm: np.ndarray | None = None
+
+
+def _campaign(truth, model, n_poses, tau, case: _Case, seed) -> dict:
     start = time.perf_counter()
     d = ballbar_pattern(n=n_poses).d_mm
-    meas = truth.simulate(d, tau, seed=seed, stiffness_Nm_per_rad=truth_stiffness)
-    fit, response = calibrate_ballbar_twist(meas, stiffness_Nm_per_rad=stiffness)
-    exact = BallbarMeasurements(d, truth.bar_lengths_mm(d, tau, truth_stiffness))
+    meas = truth.simulate(
+        d,
+        model,
+        case.e_true,
+        case.truth_stiffness,
+        seed=seed,
+        stress_free_mm=case.truth_stress_free_mm,
+    )
+    fit, response = calibrate_ballbar_twist(meas, model, case.fit_stiffness)
+    exact = BallbarMeasurements(
+        d,
+        truth.bar_lengths_mm(
+            d, model, case.e_true, case.truth_stiffness, case.truth_stress_free_mm
+        ),
+    )
     h_lin, _ = extended_residual(true_fit_vector(truth), tau, exact, response)
     true_c = fit.project(tau)
     z_c = (fit.coefficient_rad - true_c) / fit.coefficient_sigma_rad
@@ -539,7 +561,7 @@ def _campaign(truth, n_poses, tau, stiffness, truth_stiffness, seed) -> dict:
         "standard_rms_um": fit.standard_rms_um,
         "extended_rms_um": fit.rms_um,
         # the extended model's error at the true parameters on noiseless data:
-        # linearisation, plus any stiffness-ratio mismatch between truth and model
+        # linearisation, plus any mismatch between the truth and the fitted model
         "model_error_at_truth_max_um": float(np.abs(h_lin).max() * 1e3),
         "fitted_combinations": int(fit.fitted.sum()),
         "combination_sigma_deg": fit.combinations.sigma_deg.tolist(),
@@ -556,59 +578,77 @@ def _campaign(truth, n_poses, tau, stiffness, truth_stiffness, seed) -> dict:
 
 
 def run_twist_calibration_study(
-    max_twist_deg: float = 0.05,
-    stiffness_Nm_per_rad: float = DEFAULT_BENDING_STIFFNESS_NM_PER_RAD,
+    max_twist_deg: float,
+    model: ErrorModel,
+    stiffness: ChainStiffness,
     pose_counts: tuple[int, ...] = (32, 96),
     seed: int = 1,
 ) -> dict:
     """The `calibration_with_twist` section of twist.json (JSON-ready dict).
 
-    Truth: `default_twist_truth` with τ = TWIST_PATTERN × max_twist_deg, full
-    compliant model, QC10 noise; one campaign per pose count (the paper's
-    hemisphere spiral, 2 radii), fitted by `calibrate_ballbar_twist`. Also: G at
-    the nominal vs the truth geometry, G under a uniform stiffness scale (×10)
-    and under the stiffness ratio RATIO_STIFFNESS_FACTORS, and a campaign whose
-    truth has that ratio fitted with the uniform-k model.
+    Truth: `default_twist_truth` with the twists of `model` = TWIST_PATTERN ×
+    max_twist_deg (tilts 0), nonlinear compliant equilibrium with the bearings-only
+    stiffness of `stiffness`, stress-free at d = 0, QC10 noise; one campaign per pose
+    count, fitted by `calibrate_ballbar_twist` with the same stiffness. Also: G at the
+    nominal vs the truth geometry, the remainder of the first-order model, G under a
+    uniform stiffness scale (×10) and with the links' beam stiffness; mis-specified
+    campaigns (first pose count): truth with link compliance, truth stress-free at the
+    box centre, truth with in-plane tilts (TILT_PATTERN × 0.01°), each fitted with the
+    bearings-only, corner-stress-free, twist-only model.
     """
     start = time.perf_counter()
-    k = float(stiffness_Nm_per_rad)
+    bearings = bearings_only(stiffness)
+    links = stiffness.with_values(stress_free_mm=np.zeros(3))
     tau = np.radians(float(max_twist_deg) * np.array(TWIST_PATTERN))
+    e_true = error_vector(model, twist=tau)
     truth = default_twist_truth()
     d32 = ballbar_pattern().d_mm
-    g_truth = twist_response(truth.geometry, d32, k)
-    g_nominal = twist_response(nominal_geometry(), d32, k)
-    g_scaled = twist_response(truth.geometry, d32, 10.0 * k)
-    g_ratio = twist_response(truth.geometry, d32, ratio_stiffness_Nm_per_rad(k))
-    exact = BallbarMeasurements(d32, truth.bar_lengths_mm(d32, tau, k))
+    g_truth = twist_response(truth.geometry, d32, model, bearings)
+    g_nominal = twist_response(nominal_geometry(), d32, model, bearings)
+    scaled = bearings.with_values(bearing_Nm_per_rad=10.0 * bearings.bearing_Nm_per_rad)
+    g_scaled = twist_response(truth.geometry, d32, model, scaled)
+    g_links = twist_response(truth.geometry, d32, model, links)
+    p_true = truth.positions_mm(d32, model, e_true, bearings)
+    p0 = plane.PlaneModel(truth.geometry.plane_params()).forward(d32)
+    exact = BallbarMeasurements(d32, np.linalg.norm(p_true - truth.ball_center_base_mm, axis=1))
     x_true = true_fit_vector(truth)
 
     def lin_err_um(response):
         h, _ = extended_residual(x_true, tau, exact, response)
         return float(np.abs(h).max() * 1e3)
 
-    def disp_um(response):
-        return np.linalg.norm(response.displacement_mm(tau), axis=1)
-
-    base = disp_um(g_truth)
-    campaigns = [_campaign(truth, n, tau, k, k, seed) for n in pose_counts]
-    ratio_case = _campaign(truth, pose_counts[0], tau, k, ratio_stiffness_Nm_per_rad(k), seed)
+    base = np.linalg.norm(g_truth.displacement_mm(tau), axis=1)
+    plain = _Case(e_true, bearings, bearings)
+    campaigns = [_campaign(truth, model, n, tau, plain, seed) for n in pose_counts]
+    centre = np.asarray(STROKES_MM, dtype=float) / 2.0
+    tilt = error_vector(model, twist=tau, tilt=np.radians(_TILT_DEG * np.array(TILT_PATTERN)))
+    misspecified = {
+        "links_truth_bearings_fit": _Case(e_true, links, bearings),
+        "stress_free_centre_truth_corner_fit": _Case(e_true, bearings, bearings, centre),
+        "tilt_in_truth_twist_fit": _Case(tilt, bearings, bearings),
+    }
+    cases = {
+        label: _campaign(truth, model, pose_counts[0], tau, case, seed)
+        for label, case in misspecified.items()
+    }
     return {
         "method": (
-            "p = p_reduced(d; x) + G(d) tau, G by central differences "
-            f"({DEFAULT_FD_STEP_DEG} deg) of the compliant model at the geometry of the "
-            "standard fit, then of the extended fit (2 passes); Gauss-Newton on [x (9), "
-            "observable twist combinations] with s_i >= 0, from the standard fit"
+            "p = p_reduced(d; x) + G(d) tau, G the first-order response of the compliant "
+            "error chain (error_compliance) at the geometry of the standard fit, then of "
+            "the extended fit (2 passes); Gauss-Newton on [x (9), observable twist "
+            "combinations] with s_i >= 0, from the standard fit"
         ),
         "twist_true_deg": _deg(tau),
+        "twist_labels": list(g_truth.labels),
         "noise_um": BALLBAR_ACCURACY_UM,
         "noise_sigma_um": uniform_noise_sigma_um(),
         "max_sigma_deg_fitted": DEFAULT_MAX_SIGMA_DEG,
         "linearisation_error_max_um": {
             "truth_geometry": lin_err_um(g_truth),
             "nominal_geometry": lin_err_um(g_nominal),
+            # the remainder p(τ) − p(0) − G τ of the nonlinear compliant equilibrium
             "second_order_term": float(
-                np.abs(0.5 * np.einsum("nik,k->ni", g_truth.curvature_mm_per_rad2, tau**2)).max()
-                * 1e3
+                np.abs(p_true - p0 - g_truth.displacement_mm(tau)).max() * 1e3
             ),
             "twist_displacement_max_um": float(base.max() * 1e3),
         },
@@ -616,11 +656,15 @@ def run_twist_calibration_study(
             "uniform_scale_x10_max_change_um": float(
                 np.abs(g_scaled.displacement_mm(tau) - g_truth.displacement_mm(tau)).max() * 1e3
             ),
-            "ratio_factors": dict(RATIO_STIFFNESS_FACTORS),
-            "ratio_displacement_change_max_um": float(
-                np.abs(g_ratio.displacement_mm(tau) - g_truth.displacement_mm(tau)).max() * 1e3
+            "links": links.summary(truth.geometry).get("links"),
+            "links_displacement_change_max_um": float(
+                np.abs(g_links.displacement_mm(tau) - g_truth.displacement_mm(tau)).max() * 1e3
             ),
-            "ratio_truth_uniform_fit": ratio_case,
+            "links_truth_bearings_fit": cases["links_truth_bearings_fit"],
+        },
+        "misspecified": {
+            "tilt_true_deg": _deg(np.radians(_TILT_DEG * np.array(TILT_PATTERN))),
+            **cases,
         },
         "campaigns": campaigns,
         "elapsed_s": round(time.perf_counter() - start, 2),

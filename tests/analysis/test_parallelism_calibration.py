@@ -1,35 +1,53 @@
-"""Ball-bar calibration with twist angles (analysis.twist_calibration)."""
+"""Ball-bar calibration with twist angles on the error-model framework
+(analysis.parallelism_calibration)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from analysis.twist_calibration import (
+from analysis.parallelism_calibration import (
     TwistResponse,
+    bearings_only,
     calibrate_ballbar_twist,
     default_twist_truth,
+    error_vector,
     extended_residual,
     fit_ballbar_twist,
-    ratio_stiffness_Nm_per_rad,
     true_fit_vector,
     twist_combinations,
     twist_response,
 )
+from analysis.parallelism_study import DEFAULT_MODEL_PATH
 from calibration.ballbar_problem import build_ballbar_problem
 from calibration.measurements import BallbarMeasurements
 from calibration.simulate import ballbar_pattern
+from cpm_model.error_compliance import load_stiffness
+from cpm_model.error_model import load_error_model
 from cpm_model.errors import InputError
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
-from cpm_model.twist_compliant import CompliantTwistModel
-from cpm_model.twist_geometry import TwistGeometry
 
-pytestmark = pytest.mark.slow  # compliant-model campaigns: about 40 s of CPU; CI runs them
+pytestmark = pytest.mark.slow  # compliant campaigns: about a minute of CPU; CI runs them
 
 TAU_RAD = np.radians(0.05 * np.array([0.6, -1.0, 0.8, 0.4, -0.6, 1.0]))
 NOISE_SIGMA_UM = 0.5 / np.sqrt(3.0)  # QC10: uniform in ±0.5 µm
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_error_model(DEFAULT_MODEL_PATH)
+
+
+@pytest.fixture(scope="module")
+def stiffness():
+    return load_stiffness(DEFAULT_MODEL_PATH)
+
+
+@pytest.fixture(scope="module")
+def bearings(stiffness):
+    return bearings_only(stiffness)
 
 
 @pytest.fixture(scope="module")
@@ -43,36 +61,35 @@ def few_poses_mm():
 
 
 @pytest.fixture(scope="module")
-def response(truth, few_poses_mm):
-    """G at the default bending stiffness on a few poses (12 compliant models)."""
-    return twist_response(truth.geometry, few_poses_mm)
+def response(truth, few_poses_mm, model, bearings):
+    return twist_response(truth.geometry, few_poses_mm, model, bearings)
 
 
 @pytest.fixture(scope="module")
-def campaign(truth):
+def campaign(truth, model, bearings):
     d = ballbar_pattern().d_mm
-    meas = truth.simulate(d, TAU_RAD, seed=3)
-    fit, response = calibrate_ballbar_twist(meas)
+    meas = truth.simulate(d, model, error_vector(model, twist=TAU_RAD), bearings, seed=3)
+    fit, response = calibrate_ballbar_twist(meas, model, bearings)
     return meas, fit, response
 
 
 def _fake_response(d_mm, seed=0):
     g = np.random.default_rng(seed).normal(0.0, 100.0, (len(d_mm), 3, 6))
-    return TwistResponse(d_mm, g, np.zeros_like(g), 0.01, np.full(18, 5e4))
+    return TwistResponse(d_mm, g, tuple(f"t{k}" for k in range(6)))
 
 
-def test_truth_geometry_reduces_to_default_truth(truth):
+def test_truth_geometry_reduces_to_default_truth(truth, model, bearings):
     ref = default_truth()
     assert np.allclose(np.abs(truth.reduced.beta_rad), np.abs(ref.beta_rad), atol=1e-12)
     assert np.allclose(truth.reduced.dq_mm, ref.dq_mm, atol=1e-9)
     d = ballbar_pattern().d_mm
-    lengths = truth.bar_lengths_mm(d, np.zeros(6))
+    lengths = truth.bar_lengths_mm(d, model, np.zeros(len(model)), bearings)
     assert np.abs(lengths - ReducedModel(ref).bar_length(d, BALL_CENTER_MM)).max() < 1e-9
 
 
-def test_zero_twist_equals_standard_model_exactly(truth):
+def test_zero_twist_equals_standard_model_exactly(truth, model, bearings):
     d = ballbar_pattern().d_mm
-    meas = truth.simulate(d, np.zeros(6), seed=0)
+    meas = truth.simulate(d, model, np.zeros(len(model)), bearings, seed=0)
     x = true_fit_vector(truth) + 1e-4
     h, jac = extended_residual(x, np.zeros(6), meas, _fake_response(d), BALL_CENTER_MM, D0_MM)
     problem = build_ballbar_problem(len(d))
@@ -81,14 +98,13 @@ def test_zero_twist_equals_standard_model_exactly(truth):
     assert np.array_equal(jac[:, :9], np.array(j0))
 
 
-def test_linear_twist_term_matches_compliant_model(truth, response, few_poses_mm):
-    """G τ is the first-order term of the compliant model: it equals the odd part
-    ½(p(τ) − p(−τ)) up to third-order terms (≲ |τ|² relative), and what it leaves
-    (the even, second-order part) is below the ball-bar noise σ."""
+def test_linear_twist_term_matches_compliant_model(truth, response, few_poses_mm, model, bearings):
+    """G τ is the first-order term of the nonlinear compliant equilibrium: it equals the
+    odd part ½(p(τ) − p(−τ)) up to third-order terms (≲ |τ|² relative), and what it
+    leaves (the even, second-order part) is below the ball-bar noise σ."""
 
     def positions(tau_rad):
-        model = CompliantTwistModel(TwistGeometry(truth.geometry, tau_rad.reshape(3, 2)))
-        return np.array([model.solve(di).platform_position_mm for di in few_poses_mm])
+        return truth.positions_mm(few_poses_mm, model, error_vector(model, twist=tau_rad), bearings)
 
     p_plus, p_minus = positions(TAU_RAD), positions(-TAU_RAD)
     p0 = PlaneModel(truth.geometry.plane_params()).forward(few_poses_mm)
@@ -100,13 +116,17 @@ def test_linear_twist_term_matches_compliant_model(truth, response, few_poses_mm
     assert np.abs(p_plus - p0 - linear).max() * 1e3 < NOISE_SIGMA_UM
 
 
-def test_geometry_independent_of_uniform_stiffness_but_not_of_ratio(truth, response):
+def test_independent_of_uniform_stiffness_but_not_of_the_links(
+    truth, response, model, bearings, stiffness
+):
     d = response.d_mm[:2]
-    g1 = response.g_mm_per_rad[:2]  # at the default 5e4 N·m/rad
-    g10 = twist_response(truth.geometry, d, 5e5).g_mm_per_rad
-    g_ratio = twist_response(truth.geometry, d, ratio_stiffness_Nm_per_rad(5e4)).g_mm_per_rad
+    g1 = response.g_mm_per_rad[:2]
+    scaled = bearings.with_values(bearing_Nm_per_rad=10 * bearings.bearing_Nm_per_rad)
+    g10 = twist_response(truth.geometry, d, model, scaled).g_mm_per_rad
+    links = stiffness.with_values(stress_free_mm=np.zeros(3))
+    g_links = twist_response(truth.geometry, d, model, links).g_mm_per_rad
     assert np.abs(g10 - g1).max() < 1e-6 * np.abs(g1).max()
-    assert np.abs(g_ratio - g1).max() > 1e-2 * np.abs(g1).max()
+    assert np.abs(g_links - g1).max() > 1e-2 * np.abs(g1).max()
 
 
 def test_recovery_within_4_sigma(campaign):
@@ -134,16 +154,18 @@ def test_combinations_are_orthonormal_and_ordered(campaign):
     assert np.all(np.diff(combos.sigma_deg) >= 0)
 
 
-def test_bad_inputs(truth):
+def test_bad_inputs(truth, model, bearings):
     d = ballbar_pattern().d_mm
-    meas = BallbarMeasurements(d, truth.bar_lengths_mm(d, np.zeros(6)))
+    meas = BallbarMeasurements(d, truth.bar_lengths_mm(d, model, np.zeros(len(model)), bearings))
     with pytest.raises(InputError, match="other readings"):
         fit_ballbar_twist(meas, _fake_response(d + 1.0))
     with pytest.raises(InputError, match="twist_rad: expected 6 numbers"):
         extended_residual(np.zeros(9), np.zeros(5), meas, _fake_response(d))
     with pytest.raises(InputError, match="FullGeometry"):
-        twist_response("geometry", d)
+        twist_response("geometry", d, model, bearings)
+    with pytest.raises(InputError, match="no offset_x"):
+        twist_response(truth.geometry, d, model, bearings, name="offset_x")
     with pytest.raises(InputError, match="passes"):
-        calibrate_ballbar_twist(meas, passes=0)
-    with pytest.raises(InputError, match=r"\[n x 15\]"):
+        calibrate_ballbar_twist(meas, model, bearings, passes=0)
+    with pytest.raises(InputError, match=r"\[n x \(9 \+ m\)\]"):
         twist_combinations(np.zeros((32, 9)))
