@@ -45,6 +45,8 @@ optional)::
     width_mm = 40.0                   # in the limb's plane, across the link
     depth_mm = 40.0                   # along the joint axis
     wall_mm = 0.0                     # tube wall; 0 = solid section
+    # or: from_machine = true (and optionally poisson): the machine file's [material]
+    # E and [sections] round tube (link_outer_diameter_mm, link_wall_mm)
 
 Without ``[stiffness.links]`` every bending DOF has the one bearing value (uniform
 stiffness: then the minimiser does not depend on that value; energies and moments
@@ -320,7 +322,9 @@ def _section(table: dict, where: str) -> LinkSection:
 
 
 _STIFFNESS_KEYS = {"bearing_Nm_per_rad", "bearing_source", "stress_free_mm", "links"}
+_MACHINE_POISSON = 0.33  # the machine file's material has no Poisson's ratio: aluminium's
 _LINK_KEYS = {
+    "from_machine",
     "material",
     "E_GPa",
     "poisson",
@@ -333,8 +337,29 @@ _LINK_KEYS = {
 }
 
 
-def parse_stiffness(table, source: str = "<stiffness>") -> ChainStiffness:
-    """`ChainStiffness` from the ``[stiffness]`` table (a dict; module docstring)."""
+def _from_machine(links: dict, machine, where: str) -> tuple[Material, LinkSection]:
+    if machine is None:
+        raise InputError(f"{where}: from_machine needs a machine (material and sections)")
+    extra = sorted(set(links) - {"from_machine", "poisson"})
+    if extra:
+        raise InputError(f"{where}: from_machine takes only poisson besides, got {extra}")
+    nu = links.get("poisson", _MACHINE_POISSON)
+    e_gpa = machine.material.youngs_modulus_gpa
+    material = Material(
+        "machine file",
+        e_gpa,
+        nu,
+        f"machine {machine.name}: [material] youngs_modulus_gpa = {e_gpa:g}, ν = {nu:g}"
+        + ("" if "poisson" in links else " (aluminium value, assumed)"),
+    )
+    sec = machine.sections
+    outer, wall = sec.link_outer_diameter_mm, sec.link_wall_mm
+    return material, LinkSection("round", outer, outer, 0.0 if 2 * wall >= outer else wall)
+
+
+def parse_stiffness(table, source: str = "<stiffness>", machine=None) -> ChainStiffness:
+    """`ChainStiffness` from the ``[stiffness]`` table (a dict; module docstring);
+    `machine` (a `MachineSpec`) for ``from_machine = true``."""
     where = f"{source}: [stiffness]"
     if not isinstance(table, dict):
         raise InputError(f"{where}: expected a table")
@@ -352,7 +377,12 @@ def parse_stiffness(table, source: str = "<stiffness>") -> ChainStiffness:
         extra = sorted(set(links) - _LINK_KEYS)
         if extra:
             raise InputError(f"{lw}: unknown keys {extra}; expected {sorted(_LINK_KEYS)}")
-        material, section = _material(links, lw), _section(links, lw)
+        if links.get("from_machine") is True:
+            material, section = _from_machine(links, machine, lw)
+        elif "from_machine" in links and links["from_machine"] is not False:
+            raise InputError(f"{lw}: from_machine: expected true or false")
+        else:
+            material, section = _material(links, lw), _section(links, lw)
     return ChainStiffness(
         bearing_Nm_per_rad=table["bearing_Nm_per_rad"],
         bearing_source=table["bearing_source"],
@@ -362,8 +392,9 @@ def parse_stiffness(table, source: str = "<stiffness>") -> ChainStiffness:
     )
 
 
-def load_stiffness(path) -> ChainStiffness | None:
-    """The ``[stiffness]`` table of an error-model file, or None if it has none."""
+def load_stiffness(path, machine=None) -> ChainStiffness | None:
+    """The ``[stiffness]`` table of an error-model file, or None if it has none;
+    `machine` as in `parse_stiffness`."""
     try:
         obj = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
@@ -372,7 +403,7 @@ def load_stiffness(path) -> ChainStiffness | None:
         raise InputError(f"{path}: not valid TOML: {exc}") from exc
     if "stiffness" not in obj:
         return None
-    return parse_stiffness(obj["stiffness"], str(path))
+    return parse_stiffness(obj["stiffness"], str(path), machine)
 
 
 # ------------------------------------------------------------------ equilibrium
@@ -532,14 +563,22 @@ class CompliantErrorChain:
         return np.array(frozen_vector(stress_free_mm, 3, "stress_free_mm"))
 
     # ------------------------------------------------------------ nonlinear solve
-    def solve(self, d_mm, e=None, stress_free_mm=None, *, welds=None) -> CompliantSolution:
+    def _rigid_q(self, d, e, q_init) -> np.ndarray:
+        if q_init is None:
+            return self.chain.assemble(d, e).q
+        return self.chain.solve(d, e, q_init).q
+
+    def solve(
+        self, d_mm, e=None, stress_free_mm=None, *, welds=None, q_init=None
+    ) -> CompliantSolution:
         """Equilibrium at readings d_mm [3] with errors e; stress-free readings
         stress_free_mm (default: the stiffness's); `welds` [12] from `weld_offsets`
-        skips recomputing them. Raises ConvergenceError if Newton does not settle."""
+        skips recomputing them; q_init [9] warm-starts the rigid assembly that starts
+        Newton (default: from home). Raises ConvergenceError if Newton does not settle."""
         e = self.chain._e(e)
         d = np.array(frozen_vector(d_mm, 3, "d_mm"))
         w = self.weld_offsets(e, stress_free_mm) if welds is None else np.asarray(welds, float)
-        q0 = self.chain.assemble(d, e).q
+        q0 = self._rigid_q(d, e, q_init)
         z = np.concatenate([q0, np.zeros(18), np.zeros(12)])
         iterations = 0
         for iterations in range(1, _NEWTON_ITERATIONS + 1):  # noqa: B007 (count reported)
@@ -572,23 +611,41 @@ class CompliantErrorChain:
         )
 
     def equilibria(self, d_rows_mm, e=None, stress_free_mm=None) -> list[CompliantSolution]:
-        """`solve` at every row of d_rows_mm [n x 3], welds computed once."""
+        """`solve` at every row of d_rows_mm [n x 3], welds computed once, each rigid
+        start warm-started from the previous pose's answer."""
         w = self.weld_offsets(e, stress_free_mm)
-        return [self.solve(d, e, welds=w) for d in np.atleast_2d(d_rows_mm)]
+        out, q = [], None
+        for d in np.atleast_2d(d_rows_mm):
+            out.append(self.solve(d, e, welds=w, q_init=q))
+            q = out[-1].q
+        return out
 
     # ------------------------------------------------------------ first order
     def response(self, d_mm, stress_free_mm=None) -> CompliantResponse:
         """First-order response at e = 0 (module docstring), readings d_mm [3]."""
-        d = np.array(frozen_vector(d_mm, 3, "d_mm"))
+        return self.responses(np.reshape(d_mm, (1, 3)), stress_free_mm)[0]
+
+    def responses(self, d_rows_mm, stress_free_mm=None) -> list[CompliantResponse]:
+        """`response` at every row of d_rows_mm [n x 3] (stress-free term computed once,
+        rigid assemblies warm-started from the previous pose)."""
+        d_rows = np.atleast_2d(np.asarray(d_rows_mm, dtype=float))
         d_sf = self._stress_free(stress_free_mm)
         e0, w0 = np.zeros(self.chain.n_errors), np.zeros(12)
         x_sf = np.concatenate([self.chain.assemble(d_sf, e0).q, np.zeros(18)])
         a_sf, c_sf, *_ = (np.asarray(v) for v in self._lin(x_sf, d_sf, e0, w0))
         a_q = a_sf[:, :9]
-        absorbed = a_q @ np.linalg.lstsq(a_q, c_sf, rcond=None)[0]
-        x0 = np.concatenate([self.chain.assemble(d, e0).q, np.zeros(18)])
+        unabsorbed = c_sf - a_q @ np.linalg.lstsq(a_q, c_sf, rcond=None)[0]
+        out, q = [], None
+        for d in d_rows:
+            q = self._rigid_q(np.array(frozen_vector(d, 3, "d_mm")), e0, q)
+            out.append(self._response_at(d, q, c_sf_unabsorbed=unabsorbed))
+        return out
+
+    def _response_at(self, d, q, c_sf_unabsorbed) -> CompliantResponse:
+        e0, w0 = np.zeros(self.chain.n_errors), np.zeros(12)
+        x0 = np.concatenate([q, np.zeros(18)])
         a, c_e, p_x, p_e, w_x, w_e = (np.asarray(v) for v in self._lin(x0, d, e0, w0))
-        rhs = c_e - (c_sf - absorbed)
+        rhs = c_e - c_sf_unabsorbed
         kkt = np.zeros((39, 39))
         kkt[9:27, 9:27] = self._k_matrix / self._k_ref
         kkt[:27, 27:] = a.T
