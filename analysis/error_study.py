@@ -15,6 +15,11 @@ Jacobian [n_jᵀ D_j N, −n_jᵀ] (the last 3 columns: the fixed-ball centre er
 or for position data the stacked D_j N; its rank is `identifiable_rank`; the base
 parameters are named by QR with column pivoting in the error parameters.
 
+With a stiffness (the error-model file's ``[stiffness]``) the study adds the compliant
+equilibrium over the stroke box and its sensitivity (`analysis.compliance_study`,
+key ``compliance``), and on request the calibration with the extended model and its
+mis-specifications (`analysis.error_misspec`, key ``misspecification``).
+
 Units: angle parameters are scaled by `ROTATION_SCALE_MM` (1 rad ≙ 400 mm), so every
 column is in mm per mm; ranks use SVD with the relative tolerance `RANK_RTOL`
 (singular values below RANK_RTOL · the largest count as zero) and the singular
@@ -360,6 +365,8 @@ class ErrorStudy:
     error_model: str
     measure: str
     points: tuple
+    compliance: dict | None = None
+    misspecification: dict | None = None
 
     @property
     def headline(self) -> LinearisationResult:
@@ -379,19 +386,37 @@ class ErrorStudy:
             "identifiable_rank": head.identifiable_rank,
             "plane_missing_rank": head.plane_missing_rank,
             "points": [p.record() for p in self.points],
+            **({} if self.compliance is None else {"compliance": self.compliance}),
+            **(
+                {} if self.misspecification is None else {"misspecification": self.misspecification}
+            ),
         }
 
 
 def run_error_study(
-    machine, model, measure: str = "ballbar", seed: int = 0, grid: int = _GRID
+    machine,
+    model,
+    measure: str = "ballbar",
+    seed: int = 0,
+    grid: int = _GRID,
+    stiffness=None,
+    stress_free_mm=None,
+    misspec: bool = False,
 ) -> ErrorStudy:
     """The study of `model` on `machine` (a MachineSpec) at its design geometry and at
     a perturbed design (seed), for ball-bar or position measurements; compatibility
-    over a grid^3 grid of readings spanning the stroke box."""
+    over a grid^3 grid of readings spanning the stroke box. With `stiffness` (a
+    `ChainStiffness`; stress_free_mm overrides its stress-free readings) also the
+    compliance section, and with misspec the mis-specification section."""
     from cpm_model.errors import InputError
 
     if measure not in ("ballbar", "position"):
         raise InputError(f"measure: expected 'ballbar' or 'position', got {measure!r}")
+    if stiffness is None and (stress_free_mm is not None or misspec):
+        raise InputError(
+            "--stress-free-mm and --misspec need the stiffness: add a [stiffness] table to "
+            "the error-model file (format: cpm_model.error_compliance)"
+        )
     pattern_d, pivot = _pattern(machine)
     points = []
     for label, geometry in (
@@ -399,7 +424,18 @@ def run_error_study(
         (f"perturbed(seed={seed})", perturbed_geometry(machine, seed)),
     ):
         points.append(_analyse(label, machine, geometry, model, measure, pattern_d, pivot, grid))
-    return ErrorStudy(machine.name, model.name, measure, tuple(points))
+    compliance = mis = None
+    if stiffness is not None:
+        from .compliance_study import run_compliance_study
+
+        compliance = run_compliance_study(machine, model, stiffness, stress_free_mm, grid)
+    if misspec:
+        from .error_misspec import run_misspecification
+
+        mis = run_misspecification(
+            model, stiffness, stress_free_mm, accuracy_um=machine.ballbar.accuracy_um, grid=grid
+        )
+    return ErrorStudy(machine.name, model.name, measure, tuple(points), compliance, mis)
 
 
 def nonlinear_check(geometry, model, direction, sizes, d_rows) -> list[float]:
@@ -468,7 +504,16 @@ def error_study_markdown(study: ErrorStudy) -> str:
                 f"{mode['after_plane_fit_rms_um']:.3g} µm RMS left after a plane-model fit; "
                 f"nonlinear closure residual {mode['nonlinear_closure_residual_um']:.3g} µm",
             ]
-    return "\n".join(lines) + "\n"
+    text = "\n".join(lines) + "\n"
+    if study.compliance is not None:
+        from .compliance_study import compliance_markdown
+
+        text += "\n" + compliance_markdown(study.compliance)
+    if study.misspecification is not None:
+        from .error_misspec import misspecification_markdown
+
+        text += "\n" + misspecification_markdown(study.misspecification)
+    return text
 
 
 def write_error_study(study: ErrorStudy, directory, force: bool = False) -> list:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
+from .machine_option import add_machine_option, machine_inputs, machine_of
 
 __all__ = ["COMMANDS", "MAX_GRID", "OUTPUT_FILES"]
 
@@ -17,15 +18,25 @@ MAX_GRID = 20
 
 def _cmd_study(args) -> int:
     check_folder_outputs_writable(
-        args.out, OUTPUT_FILES, args.force, inputs=[args.machine, args.errors]
+        args.out, OUTPUT_FILES, args.force, inputs=[*machine_inputs(args), args.errors]
     )
     from analysis.error_study import run_error_study, write_error_study
-    from cpm_model.error_model import error_model
-    from cpm_model.machine_file import default_machine, load_machine
+    from cpm_model.error_compliance import load_stiffness
+    from cpm_model.error_model import PRESETS, error_model
 
-    machine = default_machine() if args.machine is None else load_machine(args.machine)
+    machine = machine_of(args)
     model = error_model(args.errors)
-    study = run_error_study(machine, model, args.measure, seed=args.seed, grid=args.grid)
+    stiffness = None if args.errors in PRESETS else load_stiffness(args.errors, machine)
+    study = run_error_study(
+        machine,
+        model,
+        args.measure,
+        seed=args.seed,
+        grid=args.grid,
+        stiffness=stiffness,
+        stress_free_mm=args.stress_free_mm,
+        misspec=args.misspec,
+    )
     paths = write_error_study(study, args.out, force=args.force)
     if args.json:
         from .output import print_json
@@ -41,7 +52,7 @@ def _cmd_study(args) -> int:
 
 
 def _add_errors(p) -> None:
-    from .values import int_at_least
+    from .values import center_mm, int_at_least
 
     p.description = "Per-joint error models of the full closed chain."
     sub = p.add_subparsers(dest="errors_command", metavar="SUBCOMMAND")
@@ -54,12 +65,15 @@ def _add_errors(p) -> None:
             "all+placement; or an error-model TOML file) over a grid spanning the stroke box, "
             "at the machine's design and at a perturbed design (off the gamma = 0 saddle): "
             "compatible errors, those that move the platform, modes outside the plane model, "
-            "and the rank identifiable from ball-bar lengths or positions. Writes errors.json "
-            "and report.md into DIR."
+            "and the rank identifiable from ball-bar lengths or positions. When the file has a "
+            "[stiffness] table, also the compliant equilibrium (platform displacement, tilt, "
+            "joint moments) and its sensitivity to the stress-free pose and the joint/link "
+            "stiffness ratio; --misspec adds ball-bar calibration with the extended model and "
+            "mis-specified ones. Writes errors.json and report.md into DIR."
         ),
     )
     s.add_argument("--errors", required=True, metavar="MODEL", help="preset or error-model file")
-    s.add_argument("--machine", metavar="FILE", help="machine file (default: built-in machine)")
+    add_machine_option(s)
     s.add_argument("--measure", choices=("ballbar", "position"), default="ballbar")
     s.add_argument("--seed", type=int, default=0, help="seed of the perturbed design")
     s.add_argument(
@@ -68,6 +82,17 @@ def _add_errors(p) -> None:
         default=3,
         metavar="N",
         help="N per axis of the reading grid (N^3 poses, corners included)",
+    )
+    s.add_argument(
+        "--stress-free-mm",
+        type=center_mm,
+        metavar="D1,D2,D3",
+        help="readings of the stress-free assembly (default: the [stiffness] table's, or 0,0,0)",
+    )
+    s.add_argument(
+        "--misspec",
+        action="store_true",
+        help="add calibration with the extended model and mis-specified ones (~1 min)",
     )
     s.add_argument("--json", action="store_true", help="print the JSON record")
     s.add_argument("--out", required=True, metavar="DIR", help="output folder")

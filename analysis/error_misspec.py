@@ -1,0 +1,487 @@
+"""Ball-bar calibration with a compliant per-joint error model, and its robustness.
+
+Truth (`CompliantTruth`): the default machine's plane-model truth as a full geometry
+(`analysis.twist_calibration.default_twist_truth`: the paper's β′ and δq) plus an
+error vector e of an error model, solved as the compliant equilibrium of
+`cpm_model.error_compliance` with a stiffness and a stress-free pose; bar lengths
+‖P_base − c_base‖, optionally with noise uniform in ±`accuracy_um` (the QC10's
+±0.5 µm, `cpm_model.machine.BALLBAR_ACCURACY_UM`).
+
+Extended fit (`fit_extended`): to first order in e,
+
+    p(d; x, e) = p_reduced(d; x) + G(d) e,   h_j = ‖p(d_j) − (q̄ + δq)‖ − l_j
+
+with x = [s1, s2, θz, s3, θx, θy, δq] (`calibration.ballbar_problem`, FIT_LAYOUT) and
+G = ∂P/∂e of the fit's assumed compliant model (`CompliantErrorChain.responses`) at
+the geometry of the standard fit. Only the combinations of e that the bars see after
+x has absorbed what it can are fitted: eigenvectors v_k of the Schur complement
+J_eᵀ (I − P_x) J_e, angles scaled by `ROTATION_SCALE_MM` (so c_k is in mm), kept when
+σ_k ≤ `MAX_SIGMA_MM`. Gauss–Newton (`calibration.gauss_newton_campaign`) on [x, c].
+
+Robustness (`run_misspecification`): the same truth fitted by the model that made it
+and by mis-specified ones (stress-free pose, joint-to-link stiffness ratio, in-plane
+tilt present in the truth and absent from the fit); for every fitted parameter the
+bias (noise-free fit − truth) in units of its σ (noise σ = accuracy/√3), and the
+residual RMS [µm] with and without noise. The truth's platform tilt (rotation about
+base x and y) over the stroke box is what an inclinometer would see: the bars do not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "CompliantTruth",
+    "ExtendedFit",
+    "FitAssumptions",
+    "MAX_SIGMA_MM",
+    "TRUTH_PATTERN",
+    "TRUTH_SIZE_DEG",
+    "fit_extended",
+    "misspecification_markdown",
+    "pattern_vector",
+    "run_misspecification",
+    "with_tilt",
+    "without_tilt",
+]
+
+MAX_SIGMA_MM = 0.005 * np.pi / 180 * 400.0
+"""A combination is fitted when its σ is at most this [mm-equivalent]: 0.005° at
+ROTATION_SCALE_MM (34.9 µm)."""
+
+TRUTH_PATTERN = (0.6, -1.0, 0.8, 0.4, -0.6, 1.0)
+"""Fractions of the truth's size, repeated over the error parameters in order."""
+
+TRUTH_SIZE_DEG = 0.01
+"""Largest truth angle [deg]; offsets get the same number in mm."""
+
+
+def pattern_vector(model, size_deg: float = TRUTH_SIZE_DEG) -> np.ndarray:
+    """[m] the truth's error vector: TRUTH_PATTERN × size (rad for angles, mm)."""
+    frac = np.resize(np.array(TRUTH_PATTERN), len(model))
+    unit = np.array([np.radians(size_deg) if p.is_angle else size_deg for p in model.parameters])
+    return frac * unit
+
+
+def _model_with(model, keep, name):
+    from cpm_model.error_model import ErrorModel
+
+    return ErrorModel(name=name, parameters=tuple(p for p in model.parameters if keep(p)))
+
+
+def without_tilt(model):
+    """The model less its ``tilt`` parameters (None when nothing would be left)."""
+    params = [p for p in model.parameters if p.name != "tilt"]
+    if not params or len(params) == len(model):
+        return None
+    return _model_with(model, lambda p: p.name != "tilt", f"{model.name} without tilt")
+
+
+def with_tilt(model):
+    """The model plus the ``tilt`` of every revolute joint that has a ``twist``
+    (None when it has them all already)."""
+    from cpm_model.error_model import JOINT_NAMES, PARAMETER_GROUPS, ErrorModel, ErrorParameter
+
+    have = set(model.parameters)
+    extra = {ErrorParameter(p.joint, "tilt") for p in model.parameters if p.name == "twist"}
+    if extra <= have:
+        return None
+    wanted = have | extra
+    ordered = []
+    for joint in JOINT_NAMES:
+        for names in (
+            *PARAMETER_GROUPS["revolute"].values(),
+            *PARAMETER_GROUPS["prismatic"].values(),
+        ):
+            ordered += [
+                ErrorParameter(joint, n) for n in names if ErrorParameter(joint, n) in wanted
+            ]
+        for n in ("rot_x", "rot_y", "rot_z", "pos_x", "pos_y", "pos_z"):
+            if ErrorParameter(joint, n) in wanted:
+                ordered.append(ErrorParameter(joint, n))
+    return ErrorModel(name=f"{model.name} with tilt", parameters=tuple(ordered))
+
+
+@dataclass(frozen=True)
+class FitAssumptions:
+    """What a fit (or the truth) assumes: error model, stiffness, stress-free readings."""
+
+    label: str
+    model: object
+    stiffness: object
+    stress_free_mm: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class CompliantTruth:
+    """A simulated machine: the default plane-model truth as a full geometry, plus
+    errors e [m] of `assumptions.model`, compliant (`cpm_model.error_compliance`)."""
+
+    assumptions: FitAssumptions
+    e: np.ndarray
+
+    @property
+    def base(self):
+        """`analysis.twist_calibration.default_twist_truth()` (geometry, ball centre)."""
+        from analysis.twist_calibration import default_twist_truth
+
+        return default_twist_truth()
+
+    def solutions(self, d_rows_mm) -> list:
+        """Compliant equilibria at the rows of d_rows_mm [n x 3]."""
+        from cpm_model.error_chain import ErrorChain
+        from cpm_model.error_compliance import CompliantErrorChain
+
+        a = self.assumptions
+        chain = ErrorChain(self.base.geometry, a.model)
+        return CompliantErrorChain(chain, a.stiffness).equilibria(
+            d_rows_mm, self.e, a.stress_free_mm
+        )
+
+    def lengths_mm(self, d_rows_mm) -> np.ndarray:
+        """Noise-free bar lengths [n] [mm]."""
+        p = np.array([s.platform_position_mm for s in self.solutions(d_rows_mm)])
+        return np.linalg.norm(p - self.base.ball_center_base_mm, axis=1)
+
+
+@dataclass(frozen=True)
+class ExtendedFit:
+    """Result of `fit_extended`: x [9] (FIT_LAYOUT), x_sigma [9] (nan for an s_i held
+    at 0); basis [m x r] (scaled error space) of the fitted combinations, c [r] and
+    c_sigma [r] [mm-equivalent]; combination_sigma_mm [m] of all; residuals_mm [n];
+    standard: the plane-model fit it started from."""
+
+    x: np.ndarray
+    x_sigma: np.ndarray
+    basis: np.ndarray
+    c: np.ndarray
+    c_sigma: np.ndarray
+    combination_sigma_mm: np.ndarray
+    residuals_mm: np.ndarray
+    standard: object
+
+    @property
+    def rms_um(self) -> float:
+        """RMS of the residuals [µm]."""
+        return float(np.sqrt(np.mean(self.residuals_mm**2)) * 1e3)
+
+
+def _scale(model) -> np.ndarray:
+    from cpm_model.error_chain import ROTATION_SCALE_MM
+
+    return np.array([ROTATION_SCALE_MM if p.is_angle else 1.0 for p in model.parameters])
+
+
+_FUNCTIONS: dict = {}
+
+
+def _function(n: int, r: int):
+    """(x [9], c [r], d [3 x n], l [n], GB [3 x r n], q̄, d̄0) → (h [n], ∂h/∂[x, c])."""
+    import casadi as ca
+
+    from calibration.ballbar_problem import position_expr
+    from cpm_model.fit_layout import FIT_LAYOUT
+
+    key = (n, r)
+    if key not in _FUNCTIONS:
+        x = ca.SX.sym("x", FIT_LAYOUT.size(False))
+        c = ca.SX.sym("c", r)
+        d = ca.SX.sym("d_mm", 3, n)
+        length = ca.SX.sym("length_mm", n)
+        gb = ca.SX.sym("gb", 3, r * n)
+        centre, d0 = ca.SX.sym("center_mm", 3), ca.SX.sym("d0_mm", 3)
+        h = []
+        for j in range(n):
+            p = position_expr(x, d[:, j], d0) + ca.mtimes(gb[:, r * j : r * (j + 1)], c)
+            h.append(ca.norm_2(p - (centre + FIT_LAYOUT.dq_mm(x))) - length[j])
+        h = ca.vertcat(*h)
+        z = ca.vertcat(x, c)
+        _FUNCTIONS[key] = ca.Function(
+            "ballbar_extended", [x, c, d, length, gb, centre, d0], [h, ca.jacobian(h, z)]
+        )
+    return _FUNCTIONS[key]
+
+
+def _responses(assumptions, geometry, d_rows) -> np.ndarray:
+    """G [n x 3 x m] in scaled units (mm per mm-equivalent)."""
+    from cpm_model.error_chain import ErrorChain
+    from cpm_model.error_compliance import CompliantErrorChain
+
+    chain = ErrorChain(geometry, assumptions.model)
+    compliant = CompliantErrorChain(chain, assumptions.stiffness)
+    rs = compliant.responses(d_rows, assumptions.stress_free_mm)
+    return np.array([r.position_mm for r in rs]) / _scale(assumptions.model)
+
+
+def fit_extended(
+    meas, assumptions: FitAssumptions, noise_sigma_um: float, center_mm, d0_mm, errors=True
+):
+    """The extended fit of a campaign `meas` under `assumptions` (module docstring);
+    errors=False fits x alone (the plane model, same σ and layout)."""
+    from analysis.twist_calibration import geometry_from_reduced
+    from calibration import gauss_newton_campaign
+    from calibration.ballbar import fit_ballbar
+    from cpm_model.fit_layout import FIT_LAYOUT
+
+    n_x = FIT_LAYOUT.size(False)
+    centre, d0 = np.ravel(center_mm).astype(float), np.ravel(d0_mm).astype(float)
+    standard = fit_ballbar(meas, center_mm=centre, d0_mm=d0)
+    g = _responses(assumptions, geometry_from_reduced(standard.params), meas.d_mm)
+    m = g.shape[2]
+    fun_all = _function(meas.n_poses, m)
+    gcols = g.transpose(1, 0, 2).reshape(3, -1)
+    _, jac = fun_all(standard.x, np.zeros(m), meas.d_mm.T, meas.length_mm, gcols, centre, d0)
+    jac = np.array(jac)
+    free_x = np.ones(n_x, bool)
+    free_x[FIT_LAYOUT.axis_slots] = ~np.asarray(standard.gamma_at_zero, bool)
+    jx, je = jac[:, :n_x][:, free_x], jac[:, n_x:]
+    u, s, _ = np.linalg.svd(jx, full_matrices=False)
+    q = u[:, s > 1e-10 * s.max()]
+    perp = je - q @ (q.T @ je)
+    lam, vec = np.linalg.eigh(perp.T @ perp)
+    order = np.argsort(lam)[::-1]
+    lam, vec = np.clip(lam[order], 1e-300, None), vec[:, order]
+    sigma = noise_sigma_um * 1e-3
+    combo_sigma = sigma / np.sqrt(lam)
+    keep = (combo_sigma <= MAX_SIGMA_MM) & bool(errors)
+    basis = vec[:, keep]
+    r = basis.shape[1]
+    gb = np.einsum("nim,mr->nir", g, basis).transpose(1, 0, 2).reshape(3, -1)
+    fun = _function(meas.n_poses, r)
+
+    def jac_fun(z, d_t, lengths, c_mm, d0v):
+        z = np.asarray(z, dtype=float).reshape(-1)
+        h, jz = fun(z[:n_x], z[n_x:], d_t, lengths, gb, c_mm, d0v)
+        return np.array(h), np.array(jz)
+
+    z0 = np.concatenate([standard.x, np.zeros(r)])
+    z, active, _ = gauss_newton_campaign(jac_fun, z0, meas, centre, d0)
+    h, jz = jac_fun(z, meas.d_mm.T, meas.length_mm, centre, d0)
+    free = np.ones(z.size, bool)
+    slots = FIT_LAYOUT.axis_slots
+    free[slots] = ~active[slots]
+    cov = np.full((z.size, z.size), np.nan)
+    cov[np.ix_(free, free)] = sigma**2 * np.linalg.inv(jz[:, free].T @ jz[:, free])
+    sd = np.sqrt(np.diag(cov))
+    return ExtendedFit(
+        x=z[:n_x],
+        x_sigma=sd[:n_x],
+        basis=basis,
+        c=z[n_x:],
+        c_sigma=sd[n_x:],
+        combination_sigma_mm=combo_sigma,
+        residuals_mm=np.asarray(h).ravel(),
+        standard=standard,
+    )
+
+
+def _true_combinations(fit: ExtendedFit, truth: CompliantTruth, model) -> np.ndarray:
+    """Bᵀ (scaled truth e restricted to the fit model's parameters) [r]."""
+    labels = truth.assumptions.model.labels
+    e = np.array([truth.e[labels.index(lb)] if lb in labels else 0.0 for lb in model.labels])
+    return fit.basis.T @ (e * _scale(model))
+
+
+def _case(
+    label, truth, assumptions, meas, exact, x_true, sigma_um, centre, d0, errors=True
+) -> dict:
+    from cpm_model.fit_layout import FIT_LAYOUT
+
+    clean = fit_extended(exact, assumptions, sigma_um, centre, d0, errors)
+    noisy = fit_extended(meas, assumptions, sigma_um, centre, d0, errors)
+    names = FIT_LAYOUT.names(False)
+    bias = (clean.x - x_true) / clean.x_sigma
+    c_true = _true_combinations(clean, truth, assumptions.model)
+    c_bias = (clean.c - c_true) / clean.c_sigma
+    return {
+        "case": label,
+        "fit_model": assumptions.model.name if errors else "plane model only",
+        "fit_stress_free_mm": [float(v) for v in assumptions.stress_free_mm],
+        "fit_stiffness": assumptions.label,
+        "fitted_combinations": int(clean.basis.shape[1]),
+        "standard_rms_um": float(clean.standard.rms_um),
+        "rms_um": clean.rms_um,
+        "noisy_rms_um": noisy.rms_um,
+        "bias_sigma": {
+            n: (None if np.isnan(b) else float(b)) for n, b in zip(names, bias, strict=True)
+        },
+        "combination_bias_sigma": [float(b) for b in c_bias],
+        "max_abs_bias_sigma": float(np.nanmax(np.abs(np.concatenate([bias, c_bias])))),
+        "x_fitted": [float(v) for v in clean.x],
+        "x_sigma": [None if np.isnan(v) else float(v) for v in clean.x_sigma],
+        "noisy_max_abs_z": float(
+            np.nanmax(
+                np.abs(
+                    np.concatenate(
+                        [
+                            (noisy.x - x_true) / noisy.x_sigma,
+                            (noisy.c - _true_combinations(noisy, truth, assumptions.model))
+                            / noisy.c_sigma,
+                        ]
+                    )
+                )
+            )
+        ),
+    }
+
+
+def _tilt_signature(truth: CompliantTruth, strokes_mm, n_per_axis: int) -> dict:
+    from analysis.compliance_study import compliance_poses
+
+    sols = truth.solutions(compliance_poses(strokes_mm, n_per_axis))
+    rot = np.array([s.platform_rotation_rad for s in sols]) * 1e6
+    return {
+        "poses": len(sols),
+        "tilt_x_range_urad": float(np.ptp(rot[:, 0])),
+        "tilt_y_range_urad": float(np.ptp(rot[:, 1])),
+        "max_tilt_urad": float(np.linalg.norm(rot[:, :2], axis=1).max()),
+        "rotation_z_range_urad": float(np.ptp(rot[:, 2])),
+    }
+
+
+def run_misspecification(
+    model,
+    stiffness,
+    stress_free_mm=None,
+    n_poses: int = 32,
+    accuracy_um: float | None = None,
+    seed: int = 1,
+    grid: int = 3,
+) -> dict:
+    """The mis-specification section (module docstring) as a JSON-ready dict, for the
+    default machine's truth with `model`'s errors at `pattern_vector`."""
+    from calibration.measurements import BallbarMeasurements
+    from calibration.simulate import ballbar_pattern
+    from cpm_model.error_compliance import parse_stiffness
+    from cpm_model.fit_layout import FIT_LAYOUT
+    from cpm_model.machine import BALL_CENTER_MM, BALLBAR_ACCURACY_UM, D0_MM, STROKES_MM
+
+    from .compliance_study import REFERENCE_LINKS
+
+    accuracy = BALLBAR_ACCURACY_UM if accuracy_um is None else float(accuracy_um)
+    sigma_um = accuracy / np.sqrt(3.0)
+    sf = tuple(
+        float(v) for v in (stiffness.stress_free_mm if stress_free_mm is None else stress_free_mm)
+    )
+    centre_sf = tuple(float(v) / 2.0 for v in STROKES_MM)
+    other_sf = (0.0, 0.0, 0.0) if np.allclose(sf, centre_sf) else centre_sf
+    declared = FitAssumptions("declared", model, stiffness, sf)
+    truth = CompliantTruth(declared, pattern_vector(model))
+    base = truth.base
+    x_true = FIT_LAYOUT.from_params(base.reduced, fit_length_offset=False)
+    d = ballbar_pattern(n=n_poses).d_mm
+    exact = BallbarMeasurements(d, truth.lengths_mm(d))
+    rng = np.random.default_rng(seed)
+    noisy = BallbarMeasurements(
+        d, exact.length_mm + rng.uniform(-accuracy, accuracy, len(d)) * 1e-3
+    )
+    centre, d0 = np.array(BALL_CENTER_MM), np.array(D0_MM)
+
+    def case(label, assumptions, truth_=truth, exact_=exact, noisy_=noisy, errors=True):
+        return _case(
+            label, truth_, assumptions, noisy_, exact_, x_true, sigma_um, centre, d0, errors
+        )
+
+    if stiffness.uniform:
+        table = {
+            "bearing_Nm_per_rad": stiffness.bearing_Nm_per_rad,
+            "bearing_source": stiffness.bearing_source,
+            "links": REFERENCE_LINKS,
+        }
+        ratio = parse_stiffness(table, "reference links")
+        ratio_label = "reference links 40 mm square aluminium (assumed)"
+    else:
+        ratio = stiffness.with_values(bearing_Nm_per_rad=10.0 * stiffness.bearing_Nm_per_rad)
+        ratio_label = "bearing x 10 vs links"
+    cases = [
+        case("plane model only", declared, errors=False),
+        case("as the truth", declared),
+        case(
+            "wrong stress-free pose",
+            FitAssumptions("declared", model, stiffness, other_sf),
+        ),
+        case("wrong stiffness ratio", FitAssumptions(ratio_label, model, ratio, sf)),
+    ]
+    tilted = with_tilt(model)
+    signatures = {"truth": _tilt_signature(truth, STROKES_MM, grid)}
+    if tilted is not None:
+        e_t = pattern_vector(tilted)
+        t_truth = CompliantTruth(FitAssumptions("declared", tilted, stiffness, sf), e_t)
+        t_exact = BallbarMeasurements(d, t_truth.lengths_mm(d))
+        t_noisy = BallbarMeasurements(
+            d, t_exact.length_mm + rng.uniform(-accuracy, accuracy, len(d)) * 1e-3
+        )
+        t_fit = FitAssumptions("declared", tilted, stiffness, sf)
+        cases.append(case("tilt in the truth and the fit", t_fit, t_truth, t_exact, t_noisy))
+        cases.append(
+            case("tilt in the truth, absent from the fit", declared, t_truth, t_exact, t_noisy)
+        )
+        signatures["truth_with_tilt"] = _tilt_signature(t_truth, STROKES_MM, grid)
+    else:
+        less = without_tilt(model)
+        if less is not None:
+            cases.append(
+                case(
+                    "tilt in the truth, absent from the fit",
+                    FitAssumptions("declared", less, stiffness, sf),
+                )
+            )
+    return {
+        "truth": {
+            "geometry": "default machine, plane-model truth (paper's beta', dq) as a full chain",
+            "error_model": model.name,
+            "errors": {
+                p.label: float(np.degrees(v) if p.is_angle else v)
+                for p, v in zip(model.parameters, truth.e, strict=True)
+            },
+            "errors_unit": "deg (angles), mm (offsets)",
+            "stress_free_mm": list(sf),
+            "stiffness": stiffness.summary(base.geometry),
+        },
+        "poses": int(n_poses),
+        "noise_um": accuracy,
+        "noise_sigma_um": sigma_um,
+        "max_sigma_mm": MAX_SIGMA_MM,
+        "parameters": list(FIT_LAYOUT.names(False)),
+        "cases": cases,
+        "platform_tilt": signatures,
+    }
+
+
+def misspecification_markdown(section: dict) -> str:
+    """The report.md section of `run_misspecification`'s dict."""
+    names = section["parameters"]
+    lines = [
+        "## Calibration with the extended model, and mis-specification",
+        "",
+        f"Truth: {section['truth']['geometry']}, errors of `{section['truth']['error_model']}` "
+        f"(pattern, {section['truth']['errors_unit']}), compliant, stress-free at "
+        f"{section['truth']['stress_free_mm']} mm. {section['poses']} ball-bar poses, noise "
+        f"±{section['noise_um']:g} µm (σ {section['noise_sigma_um']:.3g} µm). Bias = "
+        "(noise-free fit − truth) / σ; s_i held at 0 have no σ (–).",
+        "",
+        "| case | fit model | combos | standard RMS [µm] | RMS [µm] | noisy RMS [µm] | "
+        + " | ".join(names)
+        + " | combinations | max |bias| [σ] |",
+        "|---|---|---|---|---|---|" + "---|" * len(names) + "---|---|",
+    ]
+    for c in section["cases"]:
+        bias = " | ".join(
+            "–" if c["bias_sigma"][n] is None else f"{c['bias_sigma'][n]:+.2g}" for n in names
+        )
+        combos = ", ".join(f"{b:+.2g}" for b in c["combination_bias_sigma"])
+        lines.append(
+            f"| {c['case']} | {c['fit_model']} | {c['fitted_combinations']} | "
+            f"{c['standard_rms_um']:.3g} | {c['rms_um']:.3g} | {c['noisy_rms_um']:.3g} | {bias} "
+            f"| {combos} | {c['max_abs_bias_sigma']:.3g} |"
+        )
+    lines += ["", "Platform tilt over the stroke box (an inclinometer's signal; bars miss it):", ""]
+    for name, s in section["platform_tilt"].items():
+        lines.append(
+            f"- {name}: tilt about x ranges {s['tilt_x_range_urad']:.3g} µrad, about y "
+            f"{s['tilt_y_range_urad']:.3g} µrad, max |tilt| {s['max_tilt_urad']:.3g} µrad "
+            f"({s['poses']} poses)"
+        )
+    return "\n".join(lines) + "\n"
