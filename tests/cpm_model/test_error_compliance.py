@@ -184,7 +184,14 @@ def test_stiffness_table_parsing():
     s = parse_stiffness(table)
     assert s.material.E_GPa == 210.0 and s.section.width_mm == 30.0
     assert s.stress_free_mm.tolist() == [200, 200, 150]
+    from cpm_model.machine_file import default_machine
+
+    machine = default_machine()
+    tube = parse_stiffness({**table, "links": {"from_machine": True}}, "m", machine)
+    assert tube.material.E_GPa == machine.material.youngs_modulus_gpa
+    assert tube.section.bending_I_mm4 == pytest.approx(machine.sections.link_second_moment_mm4)
     for bad, message in (
+        ({**table, "links": {"from_machine": True}}, "needs a machine"),
         ({"bearing_Nm_per_rad": 5e4}, "bearing_source"),
         ({**table, "bogus": 1}, "unknown keys"),
         ({**table, "links": {"E_GPa": 70, "shape": "round", "diameter_mm": 3}}, "source"),
