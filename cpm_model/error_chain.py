@@ -212,7 +212,7 @@ class ErrorChain:
         )
         return ca.mtimes(r, ca.DM(f.axis))
 
-    def limb_ends_expr(self, q, d_mm, e, bending=None) -> list:
+    def limb_ends_expr(self, q, d_mm, e, bending=None, guides=None) -> list:
         """CasADi end frames (R [3 x 3], p [3, mm], base frame) of the three limbs at
         passive angles q [9], readings d_mm [3], errors e [m] (symbols or numbers).
 
@@ -220,6 +220,10 @@ class ErrorChain:
         joint order limb1_A, limb1_M, …, limb3_B, two per joint: about the joint's home
         b_x, then b_y (`joint_frames`), through the point on its axis; they are fixed in
         the link after the bearing (they turn with the joint angle).
+        guides: None (rigid) or [12], four per limb: the actuator's axial deflection
+        [mm] along the prismatic axis (added to the reading) and small rotations [rad]
+        of the carriage about the prismatic joint's home b_x, b_y and axis, through
+        the slider point (they travel with the carriage).
         """
         values = {(p.joint, p.name): e[k] for k, p in enumerate(self.model.parameters)}
         return [
@@ -229,17 +233,26 @@ class ErrorChain:
                 d_mm[i],
                 values,
                 None if bending is None else bending[6 * i : 6 * i + 6],
+                None if guides is None else guides[4 * i : 4 * i + 4],
             )
             for i in range(3)
         ]
 
-    def _limb(self, i, q, d, values, bending=None):
+    def _limb(self, i, q, d, values, bending=None, guide=None):
         limb = i + 1
         joint = f"limb{limb}_P"
         t = self._placement(joint, values)
         u1 = self._axis(joint, values, ("dir_x", "dir_y"))
         travel = d + values.get((joint, "d0"), 0.0)
+        if guide is not None:
+            travel = travel + guide[0]
         t = _compose(t, (ca.SX.eye(3), u1 * travel))
+        if guide is not None:
+            f = self.frames[joint]
+            for axis, angle in ((f.b_x, guide[1]), (f.b_y, guide[2]), (f.axis, guide[3])):
+                tilt = _rot(ca.DM(axis), angle)
+                home = ca.DM(f.point_mm)
+                t = _compose(t, (tilt, home - ca.mtimes(tilt, home)))
         for k, name in enumerate(("A", "M", "B")):
             joint = f"limb{limb}_{name}"
             f = self.frames[joint]

@@ -19,9 +19,12 @@ link of length L (the machine geometry) gets at each end a bending spring
 2EI/L about n = a × t (out of the limb's plane; a the joint axis, t the link
 direction) and a torsion spring 2GJ/L about t: two ends in series give the beam's
 rotation L/(EI) under a uniform moment and L/(GJ) under a uniform torque. In-plane
-bending (about a) is taken up by the joint itself. Carriages, guides, actuators and
-the platform are rigid, readings are exact (no actuator compliance), and gravity is
-left out (the equilibrium is the closure-stress state only).
+bending (about a) is taken up by the joint itself. Optionally (``[stiffness.guides]``)
+each carriage rotates about its prismatic joint's b_x, b_y and axis through the slider
+point (guide stiffness [N·m/rad]) and each actuator deflects along its axis (axial
+stiffness [N/µm]; the reading is that of the motor, the carriage moves by d + δ);
+otherwise carriages, guides and actuators are rigid. The platform is rigid, and
+gravity is left out (the equilibrium is the closure-stress state only).
 
 Stress-free pose: readings d_sf [mm] at which the chain is assembled without stress.
 There the rigid least-squares assembly (`ErrorChain.assemble`) leaves a closure
@@ -47,6 +50,10 @@ optional)::
     wall_mm = 0.0                     # tube wall; 0 = solid section
     # or: from_machine = true (and optionally poisson): the machine file's [material]
     # E and [sections] round tube (link_outer_diameter_mm, link_wall_mm)
+    [stiffness.guides]                # optional, either value or both
+    actuator_N_per_um = 200.0         # axial stiffness of each actuator (screw, nut)
+    guide_Nm_per_rad = 1.0e5          # angular stiffness of each carriage on its rail
+    source = "catalogue values of the screw and the rail"
 
 Without ``[stiffness.links]`` every bending DOF has the one bearing value (uniform
 stiffness: then the minimiser does not depend on that value; energies and moments
@@ -197,10 +204,19 @@ class ChainStiffness:
     material: Material | None = None
     section: LinkSection | None = None
     stress_free_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    actuator_N_per_um: float | None = None
+    guide_Nm_per_rad: float | None = None
+    guide_source: str = ""
 
     def __post_init__(self) -> None:
         k = _positive(self.bearing_Nm_per_rad, "bearing_Nm_per_rad")
         object.__setattr__(self, "bearing_Nm_per_rad", k)
+        for name in ("actuator_N_per_um", "guide_Nm_per_rad"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, _positive(getattr(self, name), name))
+        declared = self.actuator_N_per_um is not None or self.guide_Nm_per_rad is not None
+        if declared and not (isinstance(self.guide_source, str) and self.guide_source.strip()):
+            raise InputError("guides: source: say where the guide/actuator stiffness comes from")
         if not isinstance(self.bearing_source, str) or not self.bearing_source.strip():
             raise InputError("bearing_source: say where the bearing stiffness comes from")
         if (self.material is None) != (self.section is None):
@@ -213,6 +229,18 @@ class ChainStiffness:
     def uniform(self) -> bool:
         """True when every bending DOF has the bearing value (no link compliance)."""
         return self.material is None
+
+    def guide_slots(self) -> list[tuple[int, float]]:
+        """Declared guide DOF: (4 · limb + k, stiffness), k = 0 the actuator's axial
+        deflection (stiffness [N/µm] = [J/mm²]), 1–3 the carriage rotations about b_x,
+        b_y, axis [N·m/rad]; limb 0-based."""
+        out = []
+        for limb in range(3):
+            if self.actuator_N_per_um is not None:
+                out.append((4 * limb, self.actuator_N_per_um))
+            if self.guide_Nm_per_rad is not None:
+                out += [(4 * limb + k, self.guide_Nm_per_rad) for k in (1, 2, 3)]
+        return out
 
     def with_values(self, **changes) -> ChainStiffness:
         """A copy with some fields changed (`dataclasses.replace`)."""
@@ -263,6 +291,12 @@ class ChainStiffness:
             "joint_stiffness_min_Nm_per_rad": float(eig.min()),
             "joint_stiffness_max_Nm_per_rad": float(eig.max()),
         }
+        if self.guide_slots():
+            out["guides"] = {
+                "actuator_N_per_um": self.actuator_N_per_um,
+                "guide_Nm_per_rad": self.guide_Nm_per_rad,
+                "source": self.guide_source,
+            }
         if not self.uniform:
             lengths = sorted(
                 {
@@ -321,7 +355,8 @@ def _section(table: dict, where: str) -> LinkSection:
     raise InputError(f"{where}: shape: expected 'round' or 'rectangular', got {shape!r}")
 
 
-_STIFFNESS_KEYS = {"bearing_Nm_per_rad", "bearing_source", "stress_free_mm", "links"}
+_STIFFNESS_KEYS = {"bearing_Nm_per_rad", "bearing_source", "stress_free_mm", "links", "guides"}
+_GUIDE_KEYS = {"actuator_N_per_um", "guide_Nm_per_rad", "source"}
 _MACHINE_POISSON = 0.33  # the machine file's material has no Poisson's ratio: aluminium's
 _LINK_KEYS = {
     "from_machine",
@@ -383,7 +418,15 @@ def parse_stiffness(table, source: str = "<stiffness>", machine=None) -> ChainSt
             raise InputError(f"{lw}: from_machine: expected true or false")
         else:
             material, section = _material(links, lw), _section(links, lw)
+    guides = table.get("guides", {})
+    if not isinstance(guides, dict) or not set(guides) <= _GUIDE_KEYS:
+        raise InputError(f"{where}.guides: expected a table with keys {sorted(_GUIDE_KEYS)}")
+    if guides and "source" not in guides:
+        raise InputError(f"{where}.guides: source: say where the values come from")
     return ChainStiffness(
+        actuator_N_per_um=guides.get("actuator_N_per_um"),
+        guide_Nm_per_rad=guides.get("guide_Nm_per_rad"),
+        guide_source=guides.get("source", ""),
         bearing_Nm_per_rad=table["bearing_Nm_per_rad"],
         bearing_source=table["bearing_source"],
         material=material,
@@ -415,7 +458,9 @@ class CompliantSolution:
     platform (the plane model of the geometry); platform_rotation_rad [3]: rotation
     vector of the platform, base frame; q [9] passive angles; bending_rad [9 x 2]
     and joint_moment_Nm [9 x 2] = K_J θ_J (`REVOLUTE_JOINTS`, basis b_x, b_y);
-    energy_J; closure_mm: largest closure row left; iterations of Newton.
+    energy_J; closure_mm: largest closure row left; iterations of Newton;
+    actuator_force_N [3] along each prismatic axis and guide_moment_Nm [3 x 3] of each
+    carriage about its b_x, b_y, axis (zero where the guides are rigid).
     """
 
     d_mm: np.ndarray
@@ -428,6 +473,8 @@ class CompliantSolution:
     energy_J: float
     closure_mm: float
     iterations: int
+    actuator_force_N: np.ndarray
+    guide_moment_Nm: np.ndarray
 
     @property
     def max_joint_moment_Nm(self) -> float:
@@ -481,9 +528,16 @@ class CompliantErrorChain:
         k = stiffness.joint_matrices(chain.geometry)
         self.joint_stiffness_Nm_per_rad = read_only(k)
         self._k_ref = float(np.mean(np.trace(k, axis1=1, axis2=2)) / 2.0)
-        self._k_matrix = np.zeros((18, 18))
+        # elastic DOF y = [θ (18), guide DOF (axial δ [mm] x3 if declared, carriage
+        # rotations [rad] x9 if declared)]; energy ½ yᵀ K y [J]
+        self._guide_slots = stiffness.guide_slots()
+        n_el = 18 + len(self._guide_slots)
+        self._k_matrix = np.zeros((n_el, n_el))
         for j in range(9):
             self._k_matrix[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = k[j]
+        for n, (_, value) in enumerate(self._guide_slots):
+            self._k_matrix[18 + n, 18 + n] = value
+        self._n_x = 9 + n_el
         from .plane import PlaneModel
 
         self._plane = PlaneModel(chain.geometry.plane_params())
@@ -491,13 +545,19 @@ class CompliantErrorChain:
 
     def _build(self) -> None:
         m = self.chain.n_errors
-        q, th, lam = ca.SX.sym("q", 9), ca.SX.sym("theta", 18), ca.SX.sym("lambda", 12)
+        n_el = self._n_x - 9
+        q, y, lam = ca.SX.sym("q", 9), ca.SX.sym("y", n_el), ca.SX.sym("lambda", 12)
         d, e, w = ca.SX.sym("d_mm", 3), ca.SX.sym("e", m), ca.SX.sym("weld", 12)
-        kvec = ca.SX.sym("k", 27)
-        x = ca.vertcat(q, th)
+        x = ca.vertcat(q, y)
+        guide = None
+        if self._guide_slots:
+            entries = [ca.SX(0)] * 12
+            for n, (slot, _) in enumerate(self._guide_slots):
+                entries[slot] = y[18 + n]
+            guide = ca.vertcat(*entries)
 
-        def closure(bending, welds):
-            ends = self.chain.limb_ends_expr(q, d, e, bending)
+        def closure(bending, guides, welds):
+            ends = self.chain.limb_ends_expr(q, d, e, bending, guides)
             r1, p1 = ends[0]
             rows, rel = [], []
             for n, (rk, pk) in enumerate(ends[1:]):
@@ -509,22 +569,15 @@ class CompliantErrorChain:
                 rows += [p_rel - wp, ROTATION_SCALE_MM * _vee_skew(rot)]
             return ca.vertcat(*rows), ca.vertcat(*rel), ends[0]
 
-        c, _, (r1, p1) = closure(th, w)
-        energy = 0
-        for j in range(9):
-            t = th[2 * j : 2 * j + 2]
-            kj = ca.vertcat(
-                ca.horzcat(kvec[3 * j], kvec[3 * j + 1]),
-                ca.horzcat(kvec[3 * j + 1], kvec[3 * j + 2]),
-            )
-            energy = energy + 0.5 * ca.dot(t, ca.mtimes(kj, t))
+        c, _, (r1, p1) = closure(y[:18], guide, w)
+        k_scaled = ca.DM(self._k_matrix / self._k_ref)
+        energy = 0.5 * ca.dot(y, ca.mtimes(k_scaled, y))
         lagrangian = energy + ca.dot(lam, c)
         f = ca.vertcat(ca.gradient(lagrangian, x), c)
         z = ca.vertcat(x, lam)
-        self._kkt = ca.Function("compliant_kkt", [z, d, e, w, kvec], [f, ca.jacobian(f, z)])
+        self._kkt = ca.Function("compliant_kkt", [z, d, e, w], [f, ca.jacobian(f, z)])
         self._out = ca.Function("compliant_platform", [x, d, e], [p1, ca.reshape(r1, 9, 1)])
-        self._energy = ca.Function("compliant_energy", [th, kvec], [energy])
-        _, rel, _ = closure(ca.DM.zeros(18), w)
+        _, rel, _ = closure(ca.DM.zeros(18), None, w)
         self._rel = ca.Function("weld_placements", [q, d, e], [rel])
         rot = _vee_skew(r1)  # rotation vector to first order at R_1 = I
         self._lin = ca.Function(
@@ -533,8 +586,17 @@ class CompliantErrorChain:
             [ca.jacobian(c, x), ca.jacobian(c, e), ca.jacobian(p1, x), ca.jacobian(p1, e)]
             + [ca.jacobian(rot, x), ca.jacobian(rot, e)],
         )
-        kk = self.joint_stiffness_Nm_per_rad / self._k_ref
-        self._kvec = np.concatenate([[k[0, 0], k[0, 1], k[1, 1]] for k in kk])
+
+    def _guide_loads(self, g) -> tuple[np.ndarray, np.ndarray]:
+        """(actuator force [3, N], carriage moments [3 x 3, N·m] about b_x, b_y, axis)."""
+        force, moment = np.zeros(3), np.zeros((3, 3))
+        for n, (slot, value) in enumerate(self._guide_slots):
+            limb, k = divmod(slot, 4)
+            if k == 0:
+                force[limb] = value * g[n] * 1e3  # k [N/µm] · δ [µm]
+            else:
+                moment[limb, k - 1] = value * g[n]
+        return force, moment
 
     # ------------------------------------------------------------ stress-free welds
     def weld_offsets(self, e=None, stress_free_mm=None) -> np.ndarray:
@@ -579,24 +641,26 @@ class CompliantErrorChain:
         d = np.array(frozen_vector(d_mm, 3, "d_mm"))
         w = self.weld_offsets(e, stress_free_mm) if welds is None else np.asarray(welds, float)
         q0 = self._rigid_q(d, e, q_init)
-        z = np.concatenate([q0, np.zeros(18), np.zeros(12)])
+        nx = self._n_x
+        z = np.concatenate([q0, np.zeros(nx - 9), np.zeros(12)])
         iterations = 0
         for iterations in range(1, _NEWTON_ITERATIONS + 1):  # noqa: B007 (count reported)
-            f, jac = (np.asarray(v) for v in self._kkt(z, d, e, w, self._kvec))
+            f, jac = (np.asarray(v) for v in self._kkt(z, d, e, w))
             step = np.linalg.solve(jac, -f.ravel())
             z = z + step
-            if np.max(np.abs(step[:27])) < 1e-15:
+            if np.max(np.abs(step[:nx])) < 1e-15:
                 break
-        f, _ = self._kkt(z, d, e, w, self._kvec)
-        closure = float(np.max(np.abs(np.asarray(f).ravel()[27:])))
+        f, _ = self._kkt(z, d, e, w)
+        closure = float(np.max(np.abs(np.asarray(f).ravel()[nx:])))
         if not closure <= _CLOSURE_TOL_MM:
             raise ConvergenceError(
                 f"compliant equilibrium: closure {closure:.3g} mm left at d_mm = {d.tolist()}"
             )
-        x = z[:27]
+        x = z[:nx]
         p, r = (np.asarray(v).ravel() for v in self._out(x, d, e))
-        theta = x[9:].reshape(9, 2)
+        theta = x[9:27].reshape(9, 2)
         moment = np.einsum("jab,jb->ja", self.joint_stiffness_Nm_per_rad, theta)
+        guide = self._guide_loads(x[27:])
         return CompliantSolution(
             d_mm=read_only(d),
             platform_position_mm=read_only(p),
@@ -605,7 +669,9 @@ class CompliantErrorChain:
             q=read_only(x[:9]),
             bending_rad=read_only(theta),
             joint_moment_Nm=read_only(moment),
-            energy_J=float(self._energy(x[9:], self._kvec)) * self._k_ref,
+            energy_J=float(0.5 * x[9:] @ self._k_matrix @ x[9:]),
+            actuator_force_N=read_only(guide[0]),
+            guide_moment_Nm=read_only(guide[1]),
             closure_mm=closure,
             iterations=iterations,
         )
@@ -631,7 +697,7 @@ class CompliantErrorChain:
         d_rows = np.atleast_2d(np.asarray(d_rows_mm, dtype=float))
         d_sf = self._stress_free(stress_free_mm)
         e0, w0 = np.zeros(self.chain.n_errors), np.zeros(12)
-        x_sf = np.concatenate([self.chain.assemble(d_sf, e0).q, np.zeros(18)])
+        x_sf = np.concatenate([self.chain.assemble(d_sf, e0).q, np.zeros(self._n_x - 9)])
         a_sf, c_sf, *_ = (np.asarray(v) for v in self._lin(x_sf, d_sf, e0, w0))
         a_q = a_sf[:, :9]
         unabsorbed = c_sf - a_q @ np.linalg.lstsq(a_q, c_sf, rcond=None)[0]
@@ -643,15 +709,16 @@ class CompliantErrorChain:
 
     def _response_at(self, d, q, c_sf_unabsorbed) -> CompliantResponse:
         e0, w0 = np.zeros(self.chain.n_errors), np.zeros(12)
-        x0 = np.concatenate([q, np.zeros(18)])
+        nx = self._n_x
+        x0 = np.concatenate([q, np.zeros(nx - 9)])
         a, c_e, p_x, p_e, w_x, w_e = (np.asarray(v) for v in self._lin(x0, d, e0, w0))
         rhs = c_e - c_sf_unabsorbed
-        kkt = np.zeros((39, 39))
-        kkt[9:27, 9:27] = self._k_matrix / self._k_ref
-        kkt[:27, 27:] = a.T
-        kkt[27:, :27] = a
-        dx = np.linalg.solve(kkt, np.vstack([np.zeros((27, rhs.shape[1])), -rhs]))[:27]
-        moment = (self._k_matrix @ dx[9:]).reshape(9, 2, -1)
+        kkt = np.zeros((nx + 12, nx + 12))
+        kkt[9:nx, 9:nx] = self._k_matrix / self._k_ref
+        kkt[:nx, nx:] = a.T
+        kkt[nx:, :nx] = a
+        dx = np.linalg.solve(kkt, np.vstack([np.zeros((nx, rhs.shape[1])), -rhs]))[:nx]
+        moment = (self._k_matrix[:18, :18] @ dx[9:27]).reshape(9, 2, -1)
         return CompliantResponse(
             d_mm=read_only(d),
             position_mm=read_only(p_x @ dx + p_e),

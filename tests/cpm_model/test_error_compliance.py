@@ -190,7 +190,10 @@ def test_stiffness_table_parsing():
     tube = parse_stiffness({**table, "links": {"from_machine": True}}, "m", machine)
     assert tube.material.E_GPa == machine.material.youngs_modulus_gpa
     assert tube.section.bending_I_mm4 == pytest.approx(machine.sections.link_second_moment_mm4)
+    guided = parse_stiffness({**table, "guides": {"guide_Nm_per_rad": 1e5, "source": "rail"}})
+    assert [slot for slot, _ in guided.guide_slots()] == [1, 2, 3, 5, 6, 7, 9, 10, 11]
     for bad, message in (
+        ({**table, "guides": {"guide_Nm_per_rad": 1e5}}, "source"),
         ({**table, "links": {"from_machine": True}}, "needs a machine"),
         ({"bearing_Nm_per_rad": 5e4}, "bearing_source"),
         ({**table, "bogus": 1}, "unknown keys"),
@@ -200,3 +203,28 @@ def test_stiffness_table_parsing():
     ):
         with pytest.raises(InputError, match=message):
             parse_stiffness(bad)
+
+
+def test_guides_and_actuators_finite_differences_and_rigid_limit(full_chain):
+    soft = _aluminium(sf=CENTRE_MM).with_values(
+        actuator_N_per_um=50.0, guide_Nm_per_rad=2e4, guide_source="test"
+    )
+    model = CompliantErrorChain(full_chain, soft)
+    d = np.array([50.0, 330.0, 120.0])
+    k = full_chain.model.labels.index("limb2_A.twist")
+    e = np.zeros(full_chain.n_errors)
+    e[k] = h = 1e-6
+    plus, minus = model.solve(d, e), model.solve(d, -e)
+    fd = (plus.platform_position_mm - minus.platform_position_mm) / (2 * h)
+    np.testing.assert_allclose(model.response(d).position_mm[:, k], fd, atol=1e-6)
+    e[k] = np.radians(0.01)
+    loaded = model.solve(d, e)
+    assert np.abs(loaded.guide_moment_Nm).max() > 1e-3
+    assert np.abs(loaded.actuator_force_N).max() > 1e-5  # mostly moments, small forces
+    stiff = _aluminium(sf=CENTRE_MM).with_values(
+        actuator_N_per_um=1e9, guide_Nm_per_rad=1e13, guide_source="test"
+    )
+    rigid = CompliantErrorChain(full_chain, _aluminium(sf=CENTRE_MM)).solve(d, e)
+    limit = CompliantErrorChain(full_chain, stiff).solve(d, e)
+    np.testing.assert_allclose(limit.platform_position_mm, rigid.platform_position_mm, atol=1e-7)
+    assert np.abs(loaded.platform_position_mm - rigid.platform_position_mm).max() > 1e-4
