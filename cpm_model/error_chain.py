@@ -38,6 +38,7 @@ __all__ = [
     "JointFrame",
     "PathSolver",
     "ROTATION_SCALE_MM",
+    "axis_angles",
     "joint_frames",
 ]
 
@@ -106,6 +107,15 @@ def joint_frames(geometry: FullGeometry) -> dict[str, JointFrame]:
             f"closedloop{k}", "weld", platform, np.eye(3)[2], np.eye(3)[0], np.eye(3)[1]
         )
     return frames
+
+
+def axis_angles(frame: JointFrame, axis) -> tuple[float, float]:
+    """The two axis-error angles [rad] that turn `frame`'s home axis into the unit
+    `axis` (base frame): (twist about b_x, then tilt about b_y), as `ErrorChain`
+    applies them (``twist``/``tilt`` of a revolute joint, ``dir_x``/``dir_y`` of a
+    prismatic one); exact, for |angles| < 90°."""
+    t = _unit(axis)
+    return float(-np.arcsin(t @ frame.b_y)), float(np.arctan2(t @ frame.b_x, t @ frame.axis))
 
 
 # ---------------------------------------------------------------- CasADi transforms

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cpm_model.error_chain import ErrorChain, joint_frames
+from cpm_model.error_chain import ErrorChain, axis_angles, joint_frames
 from cpm_model.error_compliance import (
     LINK_END_FACTOR,
     MATERIALS,
@@ -60,12 +60,21 @@ def _old_twist_as_axis_errors(geometry, twist_deg):
     for i in range(3):
         _, a_m, a_b = tg.joint_axes(i)
         for name, axis in (("M", a_m), ("B", a_b)):
-            f = frames[f"limb{i + 1}_{name}"]
-            e[TWIST.labels.index(f"limb{i + 1}_{name}.twist")] = -np.arcsin(axis @ f.b_y)
-            e[TWIST.labels.index(f"limb{i + 1}_{name}.tilt")] = np.arctan2(
-                axis @ f.b_x, axis @ f.axis
-            )
+            twist, tilt = axis_angles(frames[f"limb{i + 1}_{name}"], axis)
+            e[TWIST.labels.index(f"limb{i + 1}_{name}.twist")] = twist
+            e[TWIST.labels.index(f"limb{i + 1}_{name}.tilt")] = tilt
     return tg, e
+
+
+def test_axis_angles_invert_rotations_about_b_x_then_b_y(geometry, rng):
+    from cpm_model.geometry import rotate_about
+
+    frames = joint_frames(geometry)
+    for joint in ("limb1_A", "limb2_M", "limb3_B", "limb1_P"):
+        f = frames[joint]
+        twist, tilt = rng.uniform(-0.3, 0.3, 2)
+        axis = rotate_about(rotate_about(f.axis, f.b_x, twist), f.b_y, tilt)
+        assert axis_angles(f, axis) == pytest.approx((twist, tilt), abs=1e-12)
 
 
 def test_matches_the_twist_models_ipopt_equilibrium(geometry, axis_chain):
