@@ -95,8 +95,15 @@ def uniform_noise_sigma_um(half_width_um: float = BALLBAR_ACCURACY_UM) -> float:
 
 
 def bearings_only(stiffness: ChainStiffness) -> ChainStiffness:
-    """`stiffness` without the links' beam compliance, stress-free at d = 0."""
-    return stiffness.with_values(material=None, section=None, stress_free_mm=np.zeros(3))
+    """`stiffness` with the bearings only (no link, guide or actuator compliance: every
+    bending DOF the bearing value), stress-free at d = 0."""
+    return stiffness.with_values(
+        material=None,
+        section=None,
+        guide_Nm_per_rad=None,
+        actuator_N_per_um=None,
+        stress_free_mm=np.zeros(3),
+    )
 
 
 def _columns(model: ErrorModel, name: str) -> np.ndarray:

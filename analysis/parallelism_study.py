@@ -14,10 +14,11 @@ positions in the base frame [mm].
   Pinocchio's closed loop on a URDF generated with the actual axes
   (`urdf_gen.generate_urdf(joint_axes=...)`) every `_PIN_CHECK_EVERY` grid points.
 - Compliant: `error_compliance.CompliantErrorChain` (bending of the joints and, when
-  declared, of the links); |ΔP| from the error-free plane model, joint moments,
-  platform rotation. Headline sweep under the bearings-only stiffness (every bending DOF
-  the bearing value) and stress-free at d = 0; sensitivity to the links' beam stiffness
-  and to the stress-free pose (corner d = 0, box centre, far corner).
+  declared, of the links, guides and actuators); |ΔP| from the error-free plane model,
+  joint moments, platform rotation. Headline sweep under the bearings-only stiffness
+  (every bending DOF the bearing value) and stress-free at d = 0; sensitivity to the
+  file's declared stiffness (``bearings_and_links``: links, and guides and actuators if
+  declared) and to the stress-free pose (corner d = 0, box centre, far corner).
 - Observability (first order, default simulated truth): bar lengths of the paper's
   32-pose pattern; the fit's own Jacobian ∂h/∂x (x = [s1, s2, θz, s3, θx, θy, δq],
   `fit_layout.FIT_LAYOUT`, s_i = 1 − cos γ_i, regular at γ = 0) and the parameters'
@@ -323,16 +324,19 @@ def run_parallelism_study(
     from cpm_model.error_model import load_error_model
     from cpm_model.errors import InputError
     from cpm_model.machine import STROKES_MM, nominal_geometry
+    from cpm_model.machine_file import default_machine
+
+    from .parallelism_calibration import bearings_only
 
     t_max, k_override = _check(max_twist_deg, bearing_Nm_per_rad)
     start = time.perf_counter()
     model = load_error_model(model_path)
-    stiffness = load_stiffness(model_path)
+    stiffness = load_stiffness(model_path, default_machine())
     if stiffness is None:
         raise InputError(f"{model_path}: the study needs a [stiffness] table")
     if k_override is not None:
         stiffness = stiffness.with_values(bearing_Nm_per_rad=k_override)
-    bearings = stiffness.with_values(material=None, section=None, stress_free_mm=np.zeros(3))
+    bearings = bearings_only(stiffness)
     geometry = nominal_geometry()
     grid = workspace_grid_mm(3, 3, STROKES_MM) if quick else workspace_grid_mm(5, 4, STROKES_MM)
     rigid = _Rigid(geometry, model, grid, STROKES_MM)
