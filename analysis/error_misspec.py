@@ -16,7 +16,8 @@ G = ∂P/∂e of the fit's assumed compliant model (`CompliantErrorChain.respons
 the geometry of the standard fit. Only the combinations of e that the bars see after
 x has absorbed what it can are fitted: eigenvectors v_k of the Schur complement
 J_eᵀ (I − P_x) J_e, angles scaled by `ROTATION_SCALE_MM` (so c_k is in mm), kept when
-σ_k ≤ `MAX_SIGMA_MM`. Gauss–Newton (`calibration.gauss_newton_campaign`) on [x, c].
+σ_k ≤ `MAX_SIGMA_MM`. Gauss–Newton (`calibration.gauss_newton_campaign`) on [x, c];
+optional further passes replace G e by the nonlinear displacement at the fitted ê.
 
 Robustness (`run_misspecification`): the same truth fitted by the model that made it
 and by mis-specified ones (stress-free pose, joint-to-link stiffness ratio, in-plane
@@ -47,9 +48,10 @@ __all__ = [
     "without_tilt",
 ]
 
-MAX_SIGMA_MM = 0.005 * np.pi / 180 * 400.0
-"""A combination is fitted when its σ is at most this [mm-equivalent]: 0.005° at
-ROTATION_SCALE_MM (34.9 µm)."""
+MAX_SIGMA_MM = 0.01 * np.pi / 180 * 400.0
+"""A combination is fitted when its σ is at most this [mm-equivalent]: the truth's
+size, 0.01° at ROTATION_SCALE_MM (69.8 µm); weaker ones are held at 0 and what of the
+truth lies along them biases the fit."""
 
 TRUTH_PATTERN = (0.6, -1.0, 0.8, 0.4, -0.6, 1.0)
 """Fractions of the truth's size, repeated over the error parameters in order."""
@@ -178,7 +180,8 @@ _FUNCTIONS: dict = {}
 
 
 def _function(n: int, r: int):
-    """(x [9], c [r], d [3 x n], l [n], GB [3 x r n], q̄, d̄0) → (h [n], ∂h/∂[x, c])."""
+    """(x [9], c [r], d [3 x n], l [n], GB [3 x r n], offset [3 x n], q̄, d̄0) →
+    (h [n], ∂h/∂[x, c])."""
     import casadi as ca
 
     from calibration.ballbar_problem import position_expr
@@ -191,35 +194,43 @@ def _function(n: int, r: int):
         d = ca.SX.sym("d_mm", 3, n)
         length = ca.SX.sym("length_mm", n)
         gb = ca.SX.sym("gb", 3, r * n)
+        offset = ca.SX.sym("offset_mm", 3, n)
         centre, d0 = ca.SX.sym("center_mm", 3), ca.SX.sym("d0_mm", 3)
         h = []
         for j in range(n):
             p = position_expr(x, d[:, j], d0) + ca.mtimes(gb[:, r * j : r * (j + 1)], c)
+            p = p + offset[:, j]
             h.append(ca.norm_2(p - (centre + FIT_LAYOUT.dq_mm(x))) - length[j])
         h = ca.vertcat(*h)
         z = ca.vertcat(x, c)
         _FUNCTIONS[key] = ca.Function(
-            "ballbar_extended", [x, c, d, length, gb, centre, d0], [h, ca.jacobian(h, z)]
+            "ballbar_extended",
+            [x, c, d, length, gb, offset, centre, d0],
+            [h, ca.jacobian(h, z)],
         )
     return _FUNCTIONS[key]
 
 
-def _responses(assumptions, geometry, d_rows) -> np.ndarray:
-    """G [n x 3 x m] in scaled units (mm per mm-equivalent)."""
+def _compliant(assumptions, geometry):
     from cpm_model.error_chain import ErrorChain
     from cpm_model.error_compliance import CompliantErrorChain
 
-    chain = ErrorChain(geometry, assumptions.model)
-    compliant = CompliantErrorChain(chain, assumptions.stiffness)
-    rs = compliant.responses(d_rows, assumptions.stress_free_mm)
-    return np.array([r.position_mm for r in rs]) / _scale(assumptions.model)
+    return CompliantErrorChain(ErrorChain(geometry, assumptions.model), assumptions.stiffness)
 
 
 def fit_extended(
-    meas, assumptions: FitAssumptions, noise_sigma_um: float, center_mm, d0_mm, errors=True
+    meas,
+    assumptions: FitAssumptions,
+    noise_sigma_um: float,
+    center_mm,
+    d0_mm,
+    errors=True,
+    passes: int = 1,
 ):
     """The extended fit of a campaign `meas` under `assumptions` (module docstring);
-    errors=False fits x alone (the plane model, same σ and layout)."""
+    errors=False fits x alone (the plane model, same σ and layout). Each pass after
+    the first replaces G e by the nonlinear compliant displacement at the fitted ê
+    plus G (e − ê) (same G, same combinations), removing the linearisation error."""
     from analysis.twist_calibration import geometry_from_reduced
     from calibration import gauss_newton_campaign
     from calibration.ballbar import fit_ballbar
@@ -228,11 +239,17 @@ def fit_extended(
     n_x = FIT_LAYOUT.size(False)
     centre, d0 = np.ravel(center_mm).astype(float), np.ravel(d0_mm).astype(float)
     standard = fit_ballbar(meas, center_mm=centre, d0_mm=d0)
-    g = _responses(assumptions, geometry_from_reduced(standard.params), meas.d_mm)
+    compliant = _compliant(assumptions, geometry_from_reduced(standard.params))
+    scale = _scale(assumptions.model)
+    rs = compliant.responses(meas.d_mm, assumptions.stress_free_mm)
+    g = np.array([r.position_mm for r in rs]) / scale  # [n x 3 x m], mm per scaled unit
     m = g.shape[2]
     fun_all = _function(meas.n_poses, m)
     gcols = g.transpose(1, 0, 2).reshape(3, -1)
-    _, jac = fun_all(standard.x, np.zeros(m), meas.d_mm.T, meas.length_mm, gcols, centre, d0)
+    offset = np.zeros((3, meas.n_poses))
+    _, jac = fun_all(
+        standard.x, np.zeros(m), meas.d_mm.T, meas.length_mm, gcols, offset, centre, d0
+    )
     jac = np.array(jac)
     free_x = np.ones(n_x, bool)
     free_x[FIT_LAYOUT.axis_slots] = ~np.asarray(standard.gamma_at_zero, bool)
@@ -253,11 +270,21 @@ def fit_extended(
 
     def jac_fun(z, d_t, lengths, c_mm, d0v):
         z = np.asarray(z, dtype=float).reshape(-1)
-        h, jz = fun(z[:n_x], z[n_x:], d_t, lengths, gb, c_mm, d0v)
+        h, jz = fun(z[:n_x], z[n_x:], d_t, lengths, gb, offset, c_mm, d0v)
         return np.array(h), np.array(jz)
 
-    z0 = np.concatenate([standard.x, np.zeros(r)])
-    z, active, _ = gauss_newton_campaign(jac_fun, z0, meas, centre, d0)
+    z = np.concatenate([standard.x, np.zeros(r)])
+    for k in range(max(1, int(passes)) if r else 1):
+        if k > 0:
+            c_hat = z[n_x:]
+            e_hat = basis @ c_hat / scale
+            sols = compliant.equilibria(meas.d_mm, e_hat, assumptions.stress_free_mm)
+            disp = np.array([s.displacement_mm for s in sols])
+            linear = np.einsum(
+                "nir,r->ni", gb.reshape(3, meas.n_poses, r).transpose(1, 0, 2), c_hat
+            )
+            offset = (disp - linear).T
+        z, active, _ = gauss_newton_campaign(jac_fun, z, meas, centre, d0)
     h, jz = jac_fun(z, meas.d_mm.T, meas.length_mm, centre, d0)
     free = np.ones(z.size, bool)
     slots = FIT_LAYOUT.axis_slots
