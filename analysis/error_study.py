@@ -417,6 +417,18 @@ def run_error_study(
             "--stress-free-mm and --misspec need the stiffness: add a [stiffness] table to "
             "the error-model file (format: cpm_model.error_compliance)"
         )
+    sf = (
+        None
+        if stiffness is None
+        else (stiffness.stress_free_mm if stress_free_mm is None else stress_free_mm)
+    )
+    if sf is not None:
+        sf, strokes = np.asarray(sf, dtype=float), np.asarray(machine.strokes_mm)
+        if sf.shape != (3,) or np.any(sf < 0) or np.any(sf > strokes):
+            raise InputError(
+                f"stress-free readings {np.ravel(sf).tolist()} mm: expected three values "
+                f"inside the stroke box [0, {strokes.tolist()}] mm"
+            )
     pattern_d, pivot = _pattern(machine)
     points = []
     for label, geometry in (

@@ -113,3 +113,14 @@ def test_errors_study_adds_compliance_and_misspecification(tmp_path, capsys):
     )
     text = (out / "report.md").read_text()
     assert "## Compliance" in text and "mis-specification" in text
+
+
+def test_stress_free_pose_outside_the_strokes_is_refused(tmp_path, capsys):
+    path = tmp_path / "twist.toml"
+    path.write_text(TWIST_TEXT + STIFFNESS_TEXT.format(k=5e4))
+    code = main(
+        ["errors", "study", "--errors", str(path), "--grid", "2", "--stress-free-mm", "0,0,900"]
+        + ["--out", str(tmp_path / "o")]
+    )
+    assert code == 2
+    assert "stroke box" in capsys.readouterr().err
