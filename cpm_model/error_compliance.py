@@ -34,8 +34,8 @@ the closure at any d is [R_1ᵀ(p_k − p_1) − w_p; L · vee(skew(R(w_r)ᵀ R_
 (L = `ROTATION_SCALE_MM`). With d_sf = 0 and only axis errors (joint points exact at
 home) the welds are exact (w = 0).
 
-``[stiffness]`` table of the error-model file (TOML; all keys but the bearing value
-optional)::
+``[stiffness]`` table of the error-model file (TOML; bearing_Nm_per_rad and
+bearing_source required, the rest optional)::
 
     [stiffness]
     bearing_Nm_per_rad = 5.0e4        # bending stiffness of every revolute bearing
@@ -58,8 +58,9 @@ optional)::
 Without ``[stiffness.links]`` every bending DOF has the one bearing value (uniform
 stiffness: then the minimiser does not depend on that value; energies and moments
 scale with it). Section constants: round I = π(D⁴ − D_i⁴)/64, J = 2I; rectangular
-I = (w h³ − w_i h_i³)/12 (h the depth, i the inner hole), J from Roark's
-a b³ [1/3 − 0.21 (b/a)(1 − b⁴/(12 a⁴))] (solid) or Bredt's 4 A_m² t / s_m (tube).
+I = (w h³ − w_i h_i³)/12 (h the depth, i the inner hole), J ≈ a b³ [1/3 − 0.21 (b/a)
+(1 − b⁴/(12 a⁴))] (solid, a ≥ b the sides) or 4 A_m² t / s_m (thin-walled tube, A_m
+and s_m the area and perimeter of the wall's mid-line).
 
 `CompliantErrorChain.response` is the first-order response at e = 0,
 G(d) = ∂P/∂e [mm per unit of e: rad or mm], from the closure Jacobians: the KKT
