@@ -81,7 +81,7 @@ def _variants(stiffness, machine) -> list[tuple[str, object]]:
 
     out = [("declared", stiffness)]
     links = stiffness
-    if stiffness.uniform:
+    if stiffness.material is None:
         table = {
             "bearing_Nm_per_rad": stiffness.bearing_Nm_per_rad,
             "bearing_source": stiffness.bearing_source,

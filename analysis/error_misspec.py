@@ -411,7 +411,7 @@ def run_misspecification(
             label, truth_, assumptions, noisy_, exact_, x_true, sigma_um, centre, d0, errors
         )
 
-    if stiffness.uniform:
+    if stiffness.material is None:
         table = {
             "bearing_Nm_per_rad": stiffness.bearing_Nm_per_rad,
             "bearing_source": stiffness.bearing_source,

@@ -41,6 +41,7 @@ bearing_source required, the rest optional)::
     bearing_Nm_per_rad = 5.0e4        # bending stiffness of every revolute bearing
     bearing_source = "preloaded angular-contact pair, 1e4–1e5 N·m/rad class"
     stress_free_mm = [0.0, 0.0, 0.0]  # readings of the stress-free assembly
+    bearing_factors = { "limb*_A" = 4.0 }  # joint pattern (fnmatch) = factor
     [stiffness.links]                 # beam bending and torsion of the links
     material = "aluminium"            # aluminium (E 70 GPa, ν 0.33) or steel (210, 0.30),
     # or E_GPa = 70.0, poisson = 0.33, material_source = "..." for another material
@@ -208,6 +209,7 @@ class ChainStiffness:
     actuator_N_per_um: float | None = None
     guide_Nm_per_rad: float | None = None
     guide_source: str = ""
+    bearing_factors: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         k = _positive(self.bearing_Nm_per_rad, "bearing_Nm_per_rad")
@@ -218,6 +220,12 @@ class ChainStiffness:
         declared = self.actuator_N_per_um is not None or self.guide_Nm_per_rad is not None
         if declared and not (isinstance(self.guide_source, str) and self.guide_source.strip()):
             raise InputError("guides: source: say where the guide/actuator stiffness comes from")
+        factors = []
+        for item in tuple(self.bearing_factors):
+            if not (isinstance(item, tuple | list) and len(item) == 2 and isinstance(item[0], str)):
+                raise InputError(f"bearing_factors: expected (joint pattern, factor), got {item!r}")
+            factors.append((item[0], _positive(item[1], f"bearing_factors[{item[0]!r}]")))
+        object.__setattr__(self, "bearing_factors", tuple(factors))
         if not isinstance(self.bearing_source, str) or not self.bearing_source.strip():
             raise InputError("bearing_source: say where the bearing stiffness comes from")
         if (self.material is None) != (self.section is None):
@@ -228,8 +236,9 @@ class ChainStiffness:
 
     @property
     def uniform(self) -> bool:
-        """True when every bending DOF has the bearing value (no link compliance)."""
-        return self.material is None
+        """True when every bending DOF has the bearing value (no link compliance, no
+        bearing factors)."""
+        return self.material is None and not self.bearing_factors
 
     def guide_slots(self) -> list[tuple[int, float]]:
         """Declared guide DOF: (4 · limb + k, stiffness), k = 0 the actuator's axial
@@ -247,9 +256,20 @@ class ChainStiffness:
         """A copy with some fields changed (`dataclasses.replace`)."""
         return replace(self, **changes)
 
+    def bearing_of(self, joint: str) -> float:
+        """Bearing stiffness of a revolute joint [N·m/rad]: the bearing value times the
+        factors of every `bearing_factors` pattern (fnmatch) that matches `joint`."""
+        import fnmatch
+
+        k = self.bearing_Nm_per_rad
+        for pattern, factor in self.bearing_factors:
+            if fnmatch.fnmatchcase(joint, pattern):
+                k *= factor
+        return k
+
     def link_springs_Nm_per_rad(self, length_mm: float) -> tuple[float, float]:
         """(bending, torsion) spring at each end of a link of length_mm [N·m/rad]."""
-        if self.uniform:
+        if self.material is None:
             return math.inf, math.inf
         length_m = length_mm * 1e-3
         ei = self.material.E_GPa * 1e9 * self.section.bending_I_mm4 * 1e-12
@@ -269,7 +289,7 @@ class ChainStiffness:
             for j, name in enumerate(("A", "M", "B")):
                 f = frames[f"limb{i}_{name}"]
                 basis = np.vstack([f.b_x, f.b_y])
-                compliance = np.eye(2) / self.bearing_Nm_per_rad
+                compliance = np.eye(2) / self.bearing_of(f"limb{i}_{name}")
                 for link in links[name]:
                     length = float(np.linalg.norm(link))
                     k_bend, k_tors = self.link_springs_Nm_per_rad(length)
@@ -289,6 +309,7 @@ class ChainStiffness:
             "bearing_source": self.bearing_source,
             "stress_free_mm": self.stress_free_mm.tolist(),
             "uniform": self.uniform,
+            "bearing_factors": {p: f for p, f in self.bearing_factors},
             "joint_stiffness_min_Nm_per_rad": float(eig.min()),
             "joint_stiffness_max_Nm_per_rad": float(eig.max()),
         }
@@ -298,7 +319,7 @@ class ChainStiffness:
                 "guide_Nm_per_rad": self.guide_Nm_per_rad,
                 "source": self.guide_source,
             }
-        if not self.uniform:
+        if self.material is not None:
             lengths = sorted(
                 {
                     round(float(np.linalg.norm(v)), 6)
@@ -356,7 +377,14 @@ def _section(table: dict, where: str) -> LinkSection:
     raise InputError(f"{where}: shape: expected 'round' or 'rectangular', got {shape!r}")
 
 
-_STIFFNESS_KEYS = {"bearing_Nm_per_rad", "bearing_source", "stress_free_mm", "links", "guides"}
+_STIFFNESS_KEYS = {
+    "bearing_Nm_per_rad",
+    "bearing_source",
+    "bearing_factors",
+    "stress_free_mm",
+    "links",
+    "guides",
+}
 _GUIDE_KEYS = {"actuator_N_per_um", "guide_Nm_per_rad", "source"}
 _MACHINE_POISSON = 0.33  # the machine file's material has no Poisson's ratio: aluminium's
 _LINK_KEYS = {
@@ -391,6 +419,22 @@ def _from_machine(links: dict, machine, where: str) -> tuple[Material, LinkSecti
     sec = machine.sections
     outer, wall = sec.link_outer_diameter_mm, sec.link_wall_mm
     return material, LinkSection("round", outer, outer, 0.0 if 2 * wall >= outer else wall)
+
+
+def _factors(table, where: str) -> list[tuple[str, float]]:
+    import fnmatch
+
+    if not isinstance(table, dict):
+        raise InputError(f"{where}.bearing_factors: expected a table pattern = factor")
+    out = []
+    for pattern, factor in table.items():
+        if not any(fnmatch.fnmatchcase(j, pattern) for j in REVOLUTE_JOINTS):
+            raise InputError(
+                f"{where}.bearing_factors: {pattern!r} matches no revolute joint; joints "
+                f"are {', '.join(REVOLUTE_JOINTS)}"
+            )
+        out.append((pattern, factor))
+    return out
 
 
 def parse_stiffness(table, source: str = "<stiffness>", machine=None) -> ChainStiffness:
@@ -428,6 +472,7 @@ def parse_stiffness(table, source: str = "<stiffness>", machine=None) -> ChainSt
         actuator_N_per_um=guides.get("actuator_N_per_um"),
         guide_Nm_per_rad=guides.get("guide_Nm_per_rad"),
         guide_source=guides.get("source", ""),
+        bearing_factors=tuple(_factors(table.get("bearing_factors", {}), where)),
         bearing_Nm_per_rad=table["bearing_Nm_per_rad"],
         bearing_source=table["bearing_source"],
         material=material,

@@ -179,6 +179,11 @@ def test_joint_stiffness_is_the_series_of_bearing_and_link_ends(geometry):
     assert np.sort(np.linalg.eigvalsh(k[0])) == pytest.approx(np.sort([bend, tors]), rel=1e-9)
     # M joint: the ends of both (equal-length) links in series: compliances add
     assert np.trace(np.linalg.inv(k[1])) == pytest.approx(2 / bend + 2 / tors, rel=1e-9)
+    factored = ChainStiffness(5e4, "u", bearing_factors=(("limb*_A", 4.0),))
+    k_f = factored.joint_matrices(geometry)
+    np.testing.assert_allclose(k_f[[0, 3, 6]], np.tile(2e5 * np.eye(2), (3, 1, 1)))
+    np.testing.assert_allclose(k_f[[1, 2, 4, 5, 7, 8]], np.tile(5e4 * np.eye(2), (6, 1, 1)))
+    assert not factored.uniform
     uniform = ChainStiffness(5e4, "u").joint_matrices(geometry)
     np.testing.assert_allclose(uniform, np.tile(5e4 * np.eye(2), (9, 1, 1)))
 
@@ -201,7 +206,11 @@ def test_stiffness_table_parsing():
     assert tube.section.bending_I_mm4 == pytest.approx(machine.sections.link_second_moment_mm4)
     guided = parse_stiffness({**table, "guides": {"guide_Nm_per_rad": 1e5, "source": "rail"}})
     assert [slot for slot, _ in guided.guide_slots()] == [1, 2, 3, 5, 6, 7, 9, 10, 11]
+    ratio = parse_stiffness({**table, "bearing_factors": {"limb*_A": 4}})
+    assert ratio.bearing_of("limb2_A") == 2e5 and ratio.bearing_of("limb2_M") == 5e4
     for bad, message in (
+        ({**table, "bearing_factors": {"limb*_Q": 4}}, "matches no revolute joint"),
+        ({**table, "bearing_factors": {"limb*_A": 0}}, "> 0"),
         ({**table, "guides": {"guide_Nm_per_rad": 1e5}}, "source"),
         ({**table, "links": {"from_machine": True}}, "needs a machine"),
         ({"bearing_Nm_per_rad": 5e4}, "bearing_source"),
