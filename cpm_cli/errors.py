@@ -92,7 +92,7 @@ def _add_errors(p) -> None:
     s.add_argument(
         "--misspec",
         action="store_true",
-        help="add calibration with the extended model and mis-specified ones (~1 min)",
+        help="add calibration with the extended model and mis-specified ones (1-3 min)",
     )
     s.add_argument("--json", action="store_true", help="print the JSON record")
     s.add_argument("--out", required=True, metavar="DIR", help="output folder")
