@@ -34,13 +34,14 @@ the closure at any d is [R_1ᵀ(p_k − p_1) − w_p; L · vee(skew(R(w_r)ᵀ R_
 (L = `ROTATION_SCALE_MM`). With d_sf = 0 and only axis errors (joint points exact at
 home) the welds are exact (w = 0).
 
-``[stiffness]`` table of the error-model file (TOML; all keys but the bearing value
-optional)::
+``[stiffness]`` table of the error-model file (TOML; bearing_Nm_per_rad and
+bearing_source required, the rest optional)::
 
     [stiffness]
     bearing_Nm_per_rad = 5.0e4        # bending stiffness of every revolute bearing
     bearing_source = "preloaded angular-contact pair, 1e4–1e5 N·m/rad class"
     stress_free_mm = [0.0, 0.0, 0.0]  # readings of the stress-free assembly
+    bearing_factors = { "limb*_A" = 4.0 }  # joint pattern (fnmatch) = factor
     [stiffness.links]                 # beam bending and torsion of the links
     material = "aluminium"            # aluminium (E 70 GPa, ν 0.33) or steel (210, 0.30),
     # or E_GPa = 70.0, poisson = 0.33, material_source = "..." for another material
@@ -58,8 +59,9 @@ optional)::
 Without ``[stiffness.links]`` every bending DOF has the one bearing value (uniform
 stiffness: then the minimiser does not depend on that value; energies and moments
 scale with it). Section constants: round I = π(D⁴ − D_i⁴)/64, J = 2I; rectangular
-I = (w h³ − w_i h_i³)/12 (h the depth, i the inner hole), J from Roark's
-a b³ [1/3 − 0.21 (b/a)(1 − b⁴/(12 a⁴))] (solid) or Bredt's 4 A_m² t / s_m (tube).
+I = (w h³ − w_i h_i³)/12 (h the depth, i the inner hole), J ≈ a b³ [1/3 − 0.21 (b/a)
+(1 − b⁴/(12 a⁴))] (solid, a ≥ b the sides) or 4 A_m² t / s_m (thin-walled tube, A_m
+and s_m the area and perimeter of the wall's mid-line).
 
 `CompliantErrorChain.response` is the first-order response at e = 0,
 G(d) = ∂P/∂e [mm per unit of e: rad or mm], from the closure Jacobians: the KKT
@@ -207,6 +209,7 @@ class ChainStiffness:
     actuator_N_per_um: float | None = None
     guide_Nm_per_rad: float | None = None
     guide_source: str = ""
+    bearing_factors: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         k = _positive(self.bearing_Nm_per_rad, "bearing_Nm_per_rad")
@@ -217,6 +220,12 @@ class ChainStiffness:
         declared = self.actuator_N_per_um is not None or self.guide_Nm_per_rad is not None
         if declared and not (isinstance(self.guide_source, str) and self.guide_source.strip()):
             raise InputError("guides: source: say where the guide/actuator stiffness comes from")
+        factors = []
+        for item in tuple(self.bearing_factors):
+            if not (isinstance(item, tuple | list) and len(item) == 2 and isinstance(item[0], str)):
+                raise InputError(f"bearing_factors: expected (joint pattern, factor), got {item!r}")
+            factors.append((item[0], _positive(item[1], f"bearing_factors[{item[0]!r}]")))
+        object.__setattr__(self, "bearing_factors", tuple(factors))
         if not isinstance(self.bearing_source, str) or not self.bearing_source.strip():
             raise InputError("bearing_source: say where the bearing stiffness comes from")
         if (self.material is None) != (self.section is None):
@@ -227,8 +236,9 @@ class ChainStiffness:
 
     @property
     def uniform(self) -> bool:
-        """True when every bending DOF has the bearing value (no link compliance)."""
-        return self.material is None
+        """True when every bending DOF has the bearing value (no link compliance, no
+        bearing factors)."""
+        return self.material is None and not self.bearing_factors
 
     def guide_slots(self) -> list[tuple[int, float]]:
         """Declared guide DOF: (4 · limb + k, stiffness), k = 0 the actuator's axial
@@ -246,9 +256,20 @@ class ChainStiffness:
         """A copy with some fields changed (`dataclasses.replace`)."""
         return replace(self, **changes)
 
+    def bearing_of(self, joint: str) -> float:
+        """Bearing stiffness of a revolute joint [N·m/rad]: the bearing value times the
+        factors of every `bearing_factors` pattern (fnmatch) that matches `joint`."""
+        import fnmatch
+
+        k = self.bearing_Nm_per_rad
+        for pattern, factor in self.bearing_factors:
+            if fnmatch.fnmatchcase(joint, pattern):
+                k *= factor
+        return k
+
     def link_springs_Nm_per_rad(self, length_mm: float) -> tuple[float, float]:
         """(bending, torsion) spring at each end of a link of length_mm [N·m/rad]."""
-        if self.uniform:
+        if self.material is None:
             return math.inf, math.inf
         length_m = length_mm * 1e-3
         ei = self.material.E_GPa * 1e9 * self.section.bending_I_mm4 * 1e-12
@@ -268,7 +289,7 @@ class ChainStiffness:
             for j, name in enumerate(("A", "M", "B")):
                 f = frames[f"limb{i}_{name}"]
                 basis = np.vstack([f.b_x, f.b_y])
-                compliance = np.eye(2) / self.bearing_Nm_per_rad
+                compliance = np.eye(2) / self.bearing_of(f"limb{i}_{name}")
                 for link in links[name]:
                     length = float(np.linalg.norm(link))
                     k_bend, k_tors = self.link_springs_Nm_per_rad(length)
@@ -288,6 +309,7 @@ class ChainStiffness:
             "bearing_source": self.bearing_source,
             "stress_free_mm": self.stress_free_mm.tolist(),
             "uniform": self.uniform,
+            "bearing_factors": {p: f for p, f in self.bearing_factors},
             "joint_stiffness_min_Nm_per_rad": float(eig.min()),
             "joint_stiffness_max_Nm_per_rad": float(eig.max()),
         }
@@ -297,7 +319,7 @@ class ChainStiffness:
                 "guide_Nm_per_rad": self.guide_Nm_per_rad,
                 "source": self.guide_source,
             }
-        if not self.uniform:
+        if self.material is not None:
             lengths = sorted(
                 {
                     round(float(np.linalg.norm(v)), 6)
@@ -355,7 +377,14 @@ def _section(table: dict, where: str) -> LinkSection:
     raise InputError(f"{where}: shape: expected 'round' or 'rectangular', got {shape!r}")
 
 
-_STIFFNESS_KEYS = {"bearing_Nm_per_rad", "bearing_source", "stress_free_mm", "links", "guides"}
+_STIFFNESS_KEYS = {
+    "bearing_Nm_per_rad",
+    "bearing_source",
+    "bearing_factors",
+    "stress_free_mm",
+    "links",
+    "guides",
+}
 _GUIDE_KEYS = {"actuator_N_per_um", "guide_Nm_per_rad", "source"}
 _MACHINE_POISSON = 0.33  # the machine file's material has no Poisson's ratio: aluminium's
 _LINK_KEYS = {
@@ -390,6 +419,22 @@ def _from_machine(links: dict, machine, where: str) -> tuple[Material, LinkSecti
     sec = machine.sections
     outer, wall = sec.link_outer_diameter_mm, sec.link_wall_mm
     return material, LinkSection("round", outer, outer, 0.0 if 2 * wall >= outer else wall)
+
+
+def _factors(table, where: str) -> list[tuple[str, float]]:
+    import fnmatch
+
+    if not isinstance(table, dict):
+        raise InputError(f"{where}.bearing_factors: expected a table pattern = factor")
+    out = []
+    for pattern, factor in table.items():
+        if not any(fnmatch.fnmatchcase(j, pattern) for j in REVOLUTE_JOINTS):
+            raise InputError(
+                f"{where}.bearing_factors: {pattern!r} matches no revolute joint; joints "
+                f"are {', '.join(REVOLUTE_JOINTS)}"
+            )
+        out.append((pattern, factor))
+    return out
 
 
 def parse_stiffness(table, source: str = "<stiffness>", machine=None) -> ChainStiffness:
@@ -427,6 +472,7 @@ def parse_stiffness(table, source: str = "<stiffness>", machine=None) -> ChainSt
         actuator_N_per_um=guides.get("actuator_N_per_um"),
         guide_Nm_per_rad=guides.get("guide_Nm_per_rad"),
         guide_source=guides.get("source", ""),
+        bearing_factors=tuple(_factors(table.get("bearing_factors", {}), where)),
         bearing_Nm_per_rad=table["bearing_Nm_per_rad"],
         bearing_source=table["bearing_source"],
         material=material,
