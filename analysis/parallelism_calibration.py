@@ -63,6 +63,7 @@ from cpm_model.reduction import reduce_plane
 
 __all__ = [
     "DEFAULT_MAX_SIGMA_DEG",
+    "RATIO_STIFFNESS_FACTORS",
     "TILT_PATTERN",
     "TWIST_PATTERN",
     "TwistBallbarFit",
@@ -76,6 +77,7 @@ __all__ = [
     "extended_residual",
     "fit_ballbar_twist",
     "geometry_from_reduced",
+    "ratio_stiffness",
     "run_twist_calibration_study",
     "true_fit_vector",
     "twist_combinations",
@@ -102,6 +104,7 @@ def bearings_only(stiffness: ChainStiffness) -> ChainStiffness:
         section=None,
         guide_Nm_per_rad=None,
         actuator_N_per_um=None,
+        bearing_factors=(),
         stress_free_mm=np.zeros(3),
     )
 
@@ -524,6 +527,16 @@ TILT_PATTERN = (-0.4, 0.8, 1.0, -0.6, 0.2, -1.0)
 
 _TILT_DEG = 0.01
 
+RATIO_STIFFNESS_FACTORS = {"A": 4.0, "M": 1.0, "B": 1.0}
+"""Stiffness-ratio case of the study: the carriage joints A 4× stiffer than M and B."""
+
+
+def ratio_stiffness(stiffness: ChainStiffness) -> ChainStiffness:
+    """The bearings-only stiffness of `stiffness` with the bearing factors
+    `RATIO_STIFFNESS_FACTORS` (joint letter → factor)."""
+    factors = tuple((f"limb*_{j}", f) for j, f in RATIO_STIFFNESS_FACTORS.items() if f != 1.0)
+    return bearings_only(stiffness).with_values(bearing_factors=factors)
+
 
 def _deg(a) -> list:
     return np.degrees(np.asarray(a, dtype=float)).tolist()
@@ -598,8 +611,9 @@ def run_twist_calibration_study(
     stiffness of `stiffness`, stress-free at d = 0, QC10 noise; one campaign per pose
     count, fitted by `calibrate_ballbar_twist` with the same stiffness. Also: G at the
     nominal vs the truth geometry, the remainder of the first-order model, G under a
-    uniform stiffness scale (×10) and with the links' beam stiffness; mis-specified
-    campaigns (first pose count): truth with link compliance, truth stress-free at the
+    uniform stiffness scale (×10), under the bearing ratio RATIO_STIFFNESS_FACTORS and
+    with the declared links' beam stiffness; mis-specified campaigns (first pose count):
+    truth with that ratio, truth with link compliance, truth stress-free at the
     box centre, truth with in-plane tilts (TILT_PATTERN × 0.01°), each fitted with the
     bearings-only, corner-stress-free, twist-only model.
     """
@@ -615,6 +629,8 @@ def run_twist_calibration_study(
     scaled = bearings.with_values(bearing_Nm_per_rad=10.0 * bearings.bearing_Nm_per_rad)
     g_scaled = twist_response(truth.geometry, d32, model, scaled)
     g_links = twist_response(truth.geometry, d32, model, links)
+    ratio = ratio_stiffness(stiffness)
+    g_ratio = twist_response(truth.geometry, d32, model, ratio)
     p_true = truth.positions_mm(d32, model, e_true, bearings)
     p0 = plane.PlaneModel(truth.geometry.plane_params()).forward(d32)
     exact = BallbarMeasurements(d32, np.linalg.norm(p_true - truth.ball_center_base_mm, axis=1))
@@ -630,6 +646,7 @@ def run_twist_calibration_study(
     centre = np.asarray(STROKES_MM, dtype=float) / 2.0
     tilt = error_vector(model, twist=tau, tilt=np.radians(_TILT_DEG * np.array(TILT_PATTERN)))
     misspecified = {
+        "ratio_truth_uniform_fit": _Case(e_true, ratio, bearings),
         "links_truth_bearings_fit": _Case(e_true, links, bearings),
         "stress_free_centre_truth_corner_fit": _Case(e_true, bearings, bearings, centre),
         "tilt_in_truth_twist_fit": _Case(tilt, bearings, bearings),
@@ -638,6 +655,7 @@ def run_twist_calibration_study(
         label: _campaign(truth, model, pose_counts[0], tau, case, seed)
         for label, case in misspecified.items()
     }
+    ratio_case = cases.pop("ratio_truth_uniform_fit")
     return {
         "method": (
             "p = p_reduced(d; x) + G(d) tau, G the first-order response of the compliant "
@@ -663,6 +681,11 @@ def run_twist_calibration_study(
             "uniform_scale_x10_max_change_um": float(
                 np.abs(g_scaled.displacement_mm(tau) - g_truth.displacement_mm(tau)).max() * 1e3
             ),
+            "ratio_factors": dict(RATIO_STIFFNESS_FACTORS),
+            "ratio_displacement_change_max_um": float(
+                np.abs(g_ratio.displacement_mm(tau) - g_truth.displacement_mm(tau)).max() * 1e3
+            ),
+            "ratio_truth_uniform_fit": ratio_case,
             "links": links.summary(truth.geometry).get("links"),
             "links_displacement_change_max_um": float(
                 np.abs(g_links.displacement_mm(tau) - g_truth.displacement_mm(tau)).max() * 1e3

@@ -114,11 +114,13 @@ def _calibration_lines(cal: dict | None) -> list[str]:
         "stress_free_centre_truth_corner_fit": "stress-free at the centre",
         "tilt_in_truth_twist_fit": "with in-plane tilt",
     }
+    lines.append(_campaign_row("bearing ratio", stiff["ratio_truth_uniform_fit"]))
     lines += [_campaign_row(text, mis[key]) for key, text in labels.items()]
     first = cal["campaigns"][0]
     tilt = mis["tilt_in_truth_twist_fit"]
     centre = mis["stress_free_centre_truth_corner_fit"]
     links = stiff["links_truth_bearings_fit"]
+    ratio = stiff["ratio_truth_uniform_fit"]
     lines += [
         "",
         "Recovered τ [deg] ("
@@ -143,7 +145,12 @@ def _calibration_lines(cal: dict | None) -> list[str]:
         "fitted, individual twists at σ ≈ "
         f"{min(first['twist_sigma_deg']):.4f}–{max(first['twist_sigma_deg']):.4f}°. "
         "Stiffness: a uniform scale of the bearings changes nothing (×10: "
-        f"{stiff['uniform_scale_x10_max_change_um']:.1e} µm); the links' beam stiffness moves "
+        f"{stiff['uniform_scale_x10_max_change_um']:.1e} µm); the bearing ratio "
+        + "/".join(f"{k} {v:g}" for k, v in stiff["ratio_factors"].items())
+        + f" moves the twisted platform by up to {stiff['ratio_displacement_change_max_um']:.0f}"
+        " µm, and data of that machine fitted with the uniform G leave "
+        f"{ratio['extended_rms_um']:.2f} µm RMS with twists off by up to "
+        f"{ratio['max_abs_z_twists']:.0f} σ; the links' beam stiffness moves "
         f"the twisted platform by up to {stiff['links_displacement_change_max_um']:.0f} µm, "
         f"and data of that machine fitted with the bearings-only G leave "
         f"{links['extended_rms_um']:.2f} µm RMS with twists off by up to "
@@ -155,6 +162,7 @@ def _calibration_lines(cal: dict | None) -> list[str]:
         f"{tilt['max_abs_z_twists']:.0f} σ. "
         + _verdict(
             {
+                "the bearing ratio": ratio,
                 "the links' compliance": links,
                 "the stress-free pose": centre,
                 "the in-plane tilts": tilt,
@@ -165,15 +173,19 @@ def _calibration_lines(cal: dict | None) -> list[str]:
     return lines
 
 
+def _join(names: list[str]) -> str:
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
 def _verdict(cases: dict) -> str:
     """Which mis-specifications bias the twists by more than 3 σ (must be modelled)."""
     biased = [name for name, c in cases.items() if c["max_abs_z_twists"] > 3.0]
     absorbed = [name for name, c in cases.items() if c["max_abs_z_twists"] <= 3.0]
     out = []
     if biased:
-        out.append(" and ".join(biased) + " must be known or fitted (bias above 3 σ)")
+        out.append(_join(biased) + " must be known or fitted (bias above 3 σ)")
     if absorbed:
-        out.append(" and ".join(absorbed) + " left out stays within 3 σ")
+        out.append(_join(absorbed) + " left out stays within 3 σ")
     text = "; ".join(out)
     return text[:1].upper() + text[1:] + "."
 
