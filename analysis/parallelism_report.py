@@ -245,6 +245,18 @@ def _sensitivity_lines(s: dict) -> list[str]:
     return lines
 
 
+def _model_line(model: dict) -> str:
+    labels = model["parameters"]
+    joints = sorted({label.split(".")[0] for label in labels})
+    names = sorted({label.split(".")[1] for label in labels})
+    reference = (
+        "each relative to the previous axis"
+        if model["axis_reference"] == "previous"
+        else "each relative to its home axis"
+    )
+    return f"{len(labels)} parameters: {', '.join(names)} of {', '.join(joints)}, {reference}"
+
+
 def _links_change(s: dict) -> str:
     cal = s.get("calibration_with_twist")
     if not cal:
@@ -268,8 +280,7 @@ def twist_markdown(study: ParallelismStudy) -> str:
         "# Twist-angle error model of the CPM (paper section 6)",
         "",
         f"Machine: the default prototype; error model `{s['error_model']['name']}` "
-        f"({len(s['error_model']['parameters'])} parameters: twist and in-plane tilt of the M "
-        "and B axes, each relative to the previous axis); all six twists equal to τ (A–M about "
+        f"({_model_line(s['error_model'])}); all six twists equal to τ (A–M about "
         "the link A→M, M–B about M→B), and separately all six tilts; stress-free at home "
         f"d = 0; bending stiffness k = {s['stiffness_Nm_per_rad']:.3g} N·m/rad per bending DOF "
         f"(two per revolute joint; links rigid unless stated); {s['grid_points']} readings on a "

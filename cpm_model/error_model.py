@@ -31,9 +31,10 @@ two adjacent axes, about the common normal of the two): for A the reference is i
 home axis; for M the actual A axis a_A', for B the actual M axis a_M'. The local basis
 then follows the reference: b_x' is the arriving link (M: A→M, B: M→B) made
 perpendicular to the reference axis, b_y' = a' × b_x'; the axis is R(b_y', tilt)
-R(b_x', twist) a' (offsets and prismatic joints keep their home basis). To first order
-the two references are related by an invertible linear map of the angles of each limb,
-so first-order ranks do not depend on the choice; values do.
+R(b_x', twist) a' (offsets and prismatic joints keep their home basis). When both
+angles of the joints are selected, the two references are related to first order by an
+invertible linear map of each limb's angles, so first-order ranks do not depend on the
+choice (values do); with one angle alone they can differ.
 
 Error-model file (TOML)::
 
