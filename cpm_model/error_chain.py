@@ -13,11 +13,19 @@ axis and offset errors (`error_model` module docstring). With e = 0 this is the
 geometry's chain exactly (the plane model holds). The platform frame is F_1 (the
 platform is part of limb 1). The closure residual [12] is, for k = 2, 3,
 
-    [p_k − p_1 [mm];  L · vee((R_1ᵀ R_k − R_kᵀ R_1) / 2)]   (rotation rows in the F_1 frame)
+    [F_k(x_k) − F_1(x_k) [mm];  L · vee((R_1ᵀ R_k − R_kᵀ R_1) / 2)]   (rotation rows in F_1)
 
-with L = `ROTATION_SCALE_MM` so that all rows are in mm; it vanishes exactly when
-the chain is closed. q: the nine passive angles [rad], order limb1_A, limb1_M,
-limb1_B, limb2_A, …; e: the model's parameters [rad or mm] in its order.
+with F(x) the image of a home point x [mm] under the end motion, x_k the home platform
+point P (``closure_points="platform"``, default) or the home point B_k where limb k
+meets the platform (``"limb_ends"``, the closure frames of the generated URDF), and
+L = `rotation_scale_mm` (default `ROTATION_SCALE_MM`) so that all rows are in mm; it
+vanishes exactly when the chain is closed. With ``"limb_ends"`` and L = 1000 mm, the
+least-squares assembly minimises the metric of `closed_loop.ClosedLoopSolver` (Pinocchio
+log6 of the URDF's closure frames, m and rad) up to terms of relative size |ω| ≲ 1e-5.
+With ``axis_reference = "previous"`` the axis errors of M and B act on the actual
+previous axis (`error_model` module docstring). q: the nine passive angles [rad], order
+limb1_A, limb1_M, limb1_B, limb2_A, …; e: the model's parameters [rad or mm] in its
+order.
 """
 
 from __future__ import annotations
@@ -33,17 +41,22 @@ from .errors import ConvergenceError, InputError
 from .geometry import FullGeometry
 
 __all__ = [
+    "CLOSURE_POINTS",
     "ChainSolution",
     "ErrorChain",
     "JointFrame",
     "PathSolver",
     "ROTATION_SCALE_MM",
+    "axis_angles",
     "joint_frames",
 ]
 
 ROTATION_SCALE_MM = 400.0
 """Length [mm] that turns rotation residuals [rad] and angle parameters into mm
 (about one link length)."""
+
+CLOSURE_POINTS = ("platform", "limb_ends")
+"""Where the translation rows of the closure residual compare the limbs (module docstring)."""
 
 _LM_DAMPING = 1e-12
 _MAX_ITERATIONS = 100
@@ -108,6 +121,15 @@ def joint_frames(geometry: FullGeometry) -> dict[str, JointFrame]:
     return frames
 
 
+def axis_angles(frame: JointFrame, axis) -> tuple[float, float]:
+    """The two axis-error angles [rad] that turn `frame`'s home axis into the unit
+    `axis` (base frame): (twist about b_x, then tilt about b_y), as `ErrorChain`
+    applies them (``twist``/``tilt`` of a revolute joint, ``dir_x``/``dir_y`` of a
+    prismatic one); exact, for |angles| < 90°."""
+    t = _unit(axis)
+    return float(-np.arcsin(t @ frame.b_y)), float(np.arctan2(t @ frame.b_x, t @ frame.axis))
+
+
 # ---------------------------------------------------------------- CasADi transforms
 def _skew(k):
     return ca.vertcat(
@@ -140,7 +162,7 @@ class ChainSolution:
     """A least-squares assembly of the error chain at readings d_mm.
 
     q: passive angles [9, rad]; residual_mm: ‖closure residual‖ [mm, rotation rows
-    scaled by ROTATION_SCALE_MM]; platform_position_mm [3] and platform_rotation
+    scaled by the chain's rotation_scale_mm]; platform_position_mm [3] and platform_rotation
     [3 x 3] of F_1, base frame; iterations of Levenberg–Marquardt.
     """
 
@@ -153,15 +175,36 @@ class ChainSolution:
 
 
 class ErrorChain:
-    """The closed chain of `geometry` with the error parameters of `model`."""
+    """The closed chain of `geometry` with the error parameters of `model`.
 
-    def __init__(self, geometry: FullGeometry, model: ErrorModel):
+    rotation_scale_mm: L [mm/rad] of the rotation rows; closure_points: one of
+    CLOSURE_POINTS (module docstring).
+    """
+
+    def __init__(
+        self,
+        geometry: FullGeometry,
+        model: ErrorModel,
+        *,
+        rotation_scale_mm: float = ROTATION_SCALE_MM,
+        closure_points: str = "platform",
+    ):
         if not isinstance(geometry, FullGeometry):
             raise InputError(f"geometry: expected a FullGeometry, got {type(geometry).__name__}")
         if not isinstance(model, ErrorModel):
             raise InputError(f"model: expected an ErrorModel, got {type(model).__name__}")
+        scale = float(rotation_scale_mm)
+        if not np.isfinite(scale) or scale <= 0:
+            raise InputError(f"rotation_scale_mm: expected > 0 mm/rad, got {rotation_scale_mm!r}")
+        if closure_points not in CLOSURE_POINTS:
+            raise InputError(
+                f"closure_points: expected one of {', '.join(CLOSURE_POINTS)}, "
+                f"got {closure_points!r}"
+            )
         self.geometry = geometry
         self.model = model
+        self.rotation_scale_mm = scale
+        self.closure_points = closure_points
         self.frames = joint_frames(geometry)
         q = ca.SX.sym("q", 9)
         d = ca.SX.sym("d_mm", 3)
@@ -169,9 +212,15 @@ class ErrorChain:
         values = {(p.joint, p.name): e[k] for k, p in enumerate(model.parameters)}
         ends = [self._limb(i, q[3 * i : 3 * i + 3], d[i], values) for i in range(3)]
         (r1, p1) = ends[0]
+        platform_mm = np.asarray(geometry.home_platform_mm, dtype=float)
         residual = []
-        for rk, pk in ends[1:]:
-            residual += [pk - p1, ROTATION_SCALE_MM * _vee_skew(ca.mtimes(r1.T, rk))]
+        for k, (rk, pk) in enumerate(ends[1:], start=2):
+            if closure_points == "platform":
+                gap = pk - p1
+            else:  # B_k at home: F(x) = p + R (x − P_home)
+                lever = ca.DM(self.frames[f"limb{k}_B"].point_mm - platform_mm)
+                gap = pk + ca.mtimes(rk, lever) - p1 - ca.mtimes(r1, lever)
+            residual += [gap, scale * _vee_skew(ca.mtimes(r1.T, rk))]
         r = ca.vertcat(*residual)
         self._residual = ca.Function("closure", [q, d, e], [r, ca.jacobian(r, q)])
         rotation = ca.reshape(r1, 9, 1)
@@ -187,6 +236,16 @@ class ErrorChain:
             ["q", "d_mm", "e", "R0"],
             ["r", "J_q", "J_e", "P_q", "P_e", "W_q", "W_e"],
         )
+        # joint axes at home from the end frames: ∂R_i/∂q_j R_iᵀ = [a_j]×, ∂p_i/∂d_i = u_i1
+        zero_q, zero_d = ca.DM.zeros(9), ca.DM.zeros(3)
+        columns = []
+        for i, (rot, pos) in enumerate(ends):
+            columns.append(ca.jacobian(pos, d[i]))
+            for k in range(3):
+                spin = ca.jacobian(ca.reshape(rot, 9, 1), q[3 * i + k])
+                columns.append(_vee_skew(ca.mtimes(ca.reshape(spin, 3, 3), rot.T)))
+        axes = ca.substitute([ca.horzcat(*columns)], [q, d], [zero_q, zero_d])[0]
+        self._axes = ca.Function("joint_axes", [e], [axes])
         self.n_errors = len(model)
 
     # ------------------------------------------------------------ construction
@@ -212,18 +271,72 @@ class ErrorChain:
         )
         return ca.mtimes(r, ca.DM(f.axis))
 
-    def _limb(self, i, q, d, values):
+    def _relative_axis(self, joint, values, reference, k):
+        """Axis of revolute joint number k (1: M, 2: B) of its limb rotated from the
+        actual previous axis `reference` (error_model: axis_reference "previous")."""
+        limb = self.geometry.limbs[int(joint[4]) - 1]
+        link = ca.DM(np.asarray(limb.link1_mm if k == 1 else limb.link2_mm, dtype=float))
+        w = link - ca.dot(link, reference) * reference
+        b_x = w / ca.norm_2(w)
+        b_y = ca.cross(reference, b_x)
+        r = ca.mtimes(
+            _rot(b_y, values.get((joint, "tilt"), 0.0)),
+            _rot(b_x, values.get((joint, "twist"), 0.0)),
+        )
+        return ca.mtimes(r, reference)
+
+    def limb_ends_expr(self, q, d_mm, e, bending=None, guides=None) -> list:
+        """CasADi end frames (R [3 x 3], p [3, mm], base frame) of the three limbs at
+        passive angles q [9], readings d_mm [3], errors e [m] (symbols or numbers).
+
+        bending: None (rigid) or [18] small rotations [rad] after each revolute joint,
+        joint order limb1_A, limb1_M, …, limb3_B, two per joint: about the joint's home
+        b_x, then b_y (`joint_frames`), through the point on its axis; they are fixed in
+        the link after the bearing (they turn with the joint angle).
+        guides: None (rigid) or [12], four per limb: the actuator's axial deflection
+        [mm] along the prismatic axis (added to the reading) and small rotations [rad]
+        of the carriage about the prismatic joint's home b_x, b_y and axis, through
+        the slider point (they travel with the carriage).
+        """
+        values = {(p.joint, p.name): e[k] for k, p in enumerate(self.model.parameters)}
+        return [
+            self._limb(
+                i,
+                q[3 * i : 3 * i + 3],
+                d_mm[i],
+                values,
+                None if bending is None else bending[6 * i : 6 * i + 6],
+                None if guides is None else guides[4 * i : 4 * i + 4],
+            )
+            for i in range(3)
+        ]
+
+    def _limb(self, i, q, d, values, bending=None, guide=None):
         limb = i + 1
         joint = f"limb{limb}_P"
         t = self._placement(joint, values)
         u1 = self._axis(joint, values, ("dir_x", "dir_y"))
         travel = d + values.get((joint, "d0"), 0.0)
+        if guide is not None:
+            travel = travel + guide[0]
         t = _compose(t, (ca.SX.eye(3), u1 * travel))
+        if guide is not None:
+            f = self.frames[joint]
+            for axis, angle in ((f.b_x, guide[1]), (f.b_y, guide[2]), (f.axis, guide[3])):
+                tilt = _rot(ca.DM(axis), angle)
+                home = ca.DM(f.point_mm)
+                t = _compose(t, (tilt, home - ca.mtimes(tilt, home)))
+        previous = None  # the actual previous revolute axis ("previous" reference)
         for k, name in enumerate(("A", "M", "B")):
             joint = f"limb{limb}_{name}"
             f = self.frames[joint]
             t = _compose(t, self._placement(joint, values))
-            axis = self._axis(joint, values, ("twist", "tilt"))
+            if previous is None:
+                axis = self._axis(joint, values, ("twist", "tilt"))
+            else:
+                axis = self._relative_axis(joint, values, previous, k)
+            if self.model.axis_reference == "previous":
+                previous = axis
             point = (
                 ca.DM(f.point_mm)
                 + values.get((joint, "offset_x"), 0.0) * ca.DM(f.b_x)
@@ -231,6 +344,10 @@ class ErrorChain:
             )
             rot = _rot(axis, q[k])
             t = _compose(t, (rot, point - ca.mtimes(rot, point)))
+            if bending is not None:
+                for b, angle in ((f.b_x, bending[2 * k]), (f.b_y, bending[2 * k + 1])):
+                    bend = _rot(ca.DM(b), angle)
+                    t = _compose(t, (bend, point - ca.mtimes(bend, point)))
         t = _compose(t, (ca.SX.eye(3), ca.DM(self.geometry.home_platform_mm)))
         if limb > 1:
             # the weld error acts in the end frame (origin P_home, base orientation)
@@ -249,6 +366,16 @@ class ErrorChain:
         """Closure residual [12, mm] at passive angles q [9, rad], readings d_mm [3]."""
         r, _ = self._residual(q, d_mm, self._e(e))
         return np.asarray(r).ravel()
+
+    def joint_axes(self, e=None) -> dict[str, np.ndarray]:
+        """{joint: unit axis [3], base frame at home} of the twelve limb joints
+        (limb{i}_P, _A, _M, _B) with errors e: the axes after their angle errors and the
+        rotations of the placement errors before them (joint points not included)."""
+        axes = np.asarray(self._axes(self._e(e)))
+        names = [f"limb{i}_{j}" for i in (1, 2, 3) for j in "PAMB"]
+        return {
+            name: read_only(axes[:, k] / np.linalg.norm(axes[:, k])) for k, name in enumerate(names)
+        }
 
     def platform_mm(self, q, d_mm, e=None) -> np.ndarray:
         """Platform point P [3, mm] of F_1 (base frame) at (q, d_mm, e)."""
