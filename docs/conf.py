@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
@@ -68,3 +69,9 @@ sphinx_gallery_conf = {
     "show_memory": False,
     "capture_repr": ("_repr_html_",),
 }
+
+# sphinx-autodoc-typehints calls an API that Sphinx 10 removes; the notice is the
+# plug-in's, not the documentation's (Sphinx's own warnings stay errors).
+warnings.filterwarnings(
+    "ignore", message=".*set_application.* is deprecated", module="sphinx_autodoc_typehints"
+)
