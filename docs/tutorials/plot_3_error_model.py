@@ -129,3 +129,95 @@ corners = compatibility_poses(machine.strokes_mm, n_per_axis=2)
 residual_mm = nonlinear_check(machine.geometry(), model, direction, sizes_rad, corners)
 for size, res in zip(np.degrees(sizes_rad), residual_mm, strict=True):
     print(f"limb1_M.twist = {size:.2f} deg: closure residual {1e3 * res:.2f} um")
+
+# %%
+# Compliance: what the binding errors do to a machine that is assembled anyway
+# ----------------------------------------------------------------------------
+# A real machine with binding errors is assembled all the same: the bearings and the
+# links bend a little. The error model of ``cpm twist-study`` declares twist and
+# in-plane tilt of the M and B axes, each relative to the previous axis of its limb,
+# and a ``[stiffness]`` table: every value has its source (a bearing class, a
+# material and a link section), and the stress-free assembly pose is a parameter.
+from cpm_model.error_chain import ErrorChain
+from cpm_model.error_compliance import CompliantErrorChain, load_stiffness
+
+twist_path = REPO / "error_models" / "twist.toml"
+twist_model = load_error_model(twist_path)
+stiffness = load_stiffness(twist_path, machine)
+print(twist_path.read_text(encoding="utf-8"))
+summary = stiffness.summary(machine.geometry())
+print(
+    f"joint stiffness (bearing and link ends in series): "
+    f"{summary['joint_stiffness_min_Nm_per_rad']:.3g} to "
+    f"{summary['joint_stiffness_max_Nm_per_rad']:.3g} N·m/rad"
+)
+
+# %%
+# ``CompliantErrorChain.solve`` finds the equilibrium at one set of readings: the
+# platform displacement from the plane model [mm, base frame], the platform's
+# rotation [rad, base frame] and the moment every joint carries [N·m]. Here every
+# parameter at 0.01°, stress-free at the stroke box's corner d = 0:
+compliant = CompliantErrorChain(ErrorChain(machine.geometry(), twist_model), stiffness)
+e = np.full(len(twist_model), np.radians(0.01))
+sol = compliant.solve(np.asarray(machine.strokes_mm) * 0.75, e, stress_free_mm=np.zeros(3))
+print(f"readings {sol.d_mm} mm")
+print(f"platform displacement {1e3 * sol.displacement_mm} um (base frame)")
+print(f"platform rotation {1e6 * sol.platform_rotation_rad} urad (base frame)")
+print(f"largest joint moment {sol.max_joint_moment_Nm:.3f} N·m, closure {sol.closure_mm:.1e} mm")
+
+# %%
+# ``run_compliance_study`` repeats this over a grid of readings, for the declared
+# stiffness and for variants (bearings only, stiffer or softer links), and for the
+# stress-free pose at the corner and at the box centre: which conclusions depend on
+# the stiffness ratios and on the (unknown) stress-free pose?
+from analysis.compliance_study import run_compliance_study
+
+section = run_compliance_study(machine, twist_model, stiffness, grid=2)
+print(section["assumptions"])
+print(
+    f"{'stiffness':28s} {'stress-free':12s} {'|dP| um':>8s} {'from sf um':>10s} {'moment N·m':>10s}"
+)
+for row in section["cases"]:
+    print(
+        f"{row['stiffness']:28s} {row['stress_free']:12s} {row['max_displacement_um']:8.1f} "
+        f"{row['max_displacement_from_stress_free_um']:10.1f} {row['max_joint_moment_Nm']:10.3f}"
+    )
+
+# %%
+# Calibration with the extended model, and with mis-specified ones
+# ----------------------------------------------------------------
+# ``run_misspecification`` simulates a 32-pose ball-bar campaign of the default
+# machine with this error model's errors (compliant equilibrium, the ball bar's
+# noise), then fits it with the plane model alone, with the model that generated the
+# data (plane model plus the error combinations the bars can see) and with wrong
+# assumptions: stress-free pose, stiffness ratio, in-plane tilt left out of the fit.
+# Each fitted parameter's bias is given in units of its σ.
+from analysis.error_misspec import run_misspecification
+
+misspec = run_misspecification(twist_model, stiffness, grid=2)
+for case in misspec["cases"]:
+    print(
+        f"{case['case']:40s} fitted combinations {case['fitted_combinations']:2d}  "
+        f"RMS {case['rms_um']:.3f} um (noise-free)  max |bias| "
+        f"{case['max_abs_bias_sigma']:.1f} sigma"
+    )
+
+fig, ax = plt.subplots(figsize=(6, 3.2))
+names = [case["case"] for case in misspec["cases"]]
+ax.barh(names, [case["max_abs_bias_sigma"] for case in misspec["cases"]])
+ax.axvline(3.0, color="grey", lw=0.8, ls=":")
+ax.set_xscale("log")
+ax.set_xlabel("largest |bias| of a fitted parameter [sigma]")
+ax.invert_yaxis()
+fig.tight_layout()
+
+# %%
+# What the bars cannot see, an inclinometer can: the platform tilt that the truth's
+# errors cause, about the base x and y axes, over the stroke box.
+for name, signature in misspec["platform_tilt"].items():
+    print(
+        f"{name}: tilt about x varies by {signature['tilt_x_range_urad']:.0f} urad, about y "
+        f"by {signature['tilt_y_range_urad']:.0f} urad over {signature['poses']} poses"
+    )
+# The same study from the command line, with its report.md and errors.json:
+# ``cpm errors study --errors error_models/twist.toml --misspec --out DIR``.
