@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 KEYS = (
     "calibration_speedup_vs_scipy",
@@ -22,6 +24,7 @@ KEYS = (
 )
 
 
+@pytest.mark.slow  # the whole timed benchmark suite, about 15 s of one core; CI runs it
 def test_quick_benchmarks_write_finite_positive_figures(tmp_path):
     out = tmp_path / "bench.json"
     run = subprocess.run(

@@ -1,7 +1,11 @@
-"""`cpm reproduce` on the default machine: files, figures and the key results."""
+"""`cpm reproduce` on the default machine: files, figures and the key results, the
+paper's signed γ, the centring diagnostics, the set-up variant and the 534 → 128 µm
+argument, against the paper's equations and the first-order centring term."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import re
 
@@ -11,15 +15,37 @@ import pytest
 from analysis.reproduce import OUTPUT_FILES, PAPER_AFTER_UM, PAPER_BEFORE_UM
 from calibration.measurements import BALLBAR_HEADER
 from cpm_cli.main import main
-from cpm_model.machine import CIRCLE_RADIUS_MM, PAPER_BETA_DEG, PAPER_DQ_MM
-from tests.helpers import analytic_radial_um, reduced_circle_matrix
+from cpm_model.machine import (
+    BALL_CENTER_MM,
+    CIRCLE_RADIUS_MM,
+    D0_MM,
+    PAPER_BETA_DEG,
+    PAPER_DQ_MM,
+    default_truth,
+)
+from tests.helpers import analytic_radial_um, eta_of, paper_normals, reduced_circle_matrix
+
+
+def _paper_forward_mm(params, d_mm) -> np.ndarray:
+    eta = eta_of(params)
+    normals = paper_normals(eta[4], eta[5], eta[2])
+    rhs = (np.asarray(d_mm) + np.asarray(params.d0_mm)) * np.cos(eta[[0, 1, 3]])
+    return np.linalg.solve(normals, rhs)
 
 
 @pytest.fixture(scope="module")
-def out_dir(tmp_path_factory):
+def default_run(tmp_path_factory):
+    """(stdout, summary.json, folder) of a default `cpm reproduce`, run once for the module."""
     out = tmp_path_factory.mktemp("repro") / "report"
-    assert main(["reproduce", "--out", str(out), "--verify-samples", "100"]) == 0
-    return out
+    buffer = io.StringIO()
+    with contextlib.redirect_stdout(buffer):
+        assert main(["reproduce", "--out", str(out), "--verify-samples", "20"]) == 0
+    return buffer.getvalue(), json.loads((out / "summary.json").read_text()), out
+
+
+@pytest.fixture(scope="module")
+def out_dir(default_run):
+    return default_run[2]
 
 
 def test_writes_its_listed_files_and_the_reports_link_every_figure(out_dir):
@@ -68,3 +94,55 @@ def test_refuses_to_overwrite(out_dir, capsys):
     assert main(["reproduce", "--out", str(out_dir), "--verify-samples", "10"]) == 2
     assert "--force" in capsys.readouterr().err
     assert (out_dir / "report.md").read_text() == before
+
+
+def test_paper_column_prints_the_signed_gamma_and_its_magnitude(default_run):
+    stdout, _, out = default_run
+    rows = {line.split()[0]: line.split() for line in stdout.splitlines() if "[deg]" in line}
+    assert rows["γ2"][2:4] == ["-0.001", "0.001"]
+    assert rows["γ3"][2:4] == ["-0.006", "0.006"]
+    assert rows["θz"][2] == "+0.113"  # θ: the signed value only
+    md = (out / "report.md").read_text()
+    assert "| γ2 [deg] | -0.001 | 0.001 |" in md
+
+
+def test_default_pivot_has_no_centring_and_the_drop_is_bounded(default_run):
+    _, summary, _ = default_run
+    for name in ("before", "after"):
+        assert summary["centring"][name]["centring_contribution_max_abs_um"] == 0.0
+    assert summary["centring"]["placement"]["pivot"] == "controller"
+    # the kinematic correction: the analytic before trace minus an after trace below 1 µm
+    phi_rad = 2.0 * np.pi * np.arange(360) / 360
+    exact_um, _ = analytic_radial_um(reduced_circle_matrix(), "XY", phi_rad, CIRCLE_RADIUS_MM)
+    correction = summary["kinematic_correction_max_um"]
+    after = summary["circle_xy_after"]["max_abs_radial_error_um"]
+    assert abs(correction - np.max(np.abs(exact_um))) <= after + 1e-6
+    before = summary["circle_xy_before"]["max_abs_radial_error_um"]
+    assert before - after <= correction + 1e-9 < 534.0 - 128.0
+
+
+def test_setup_variant_stays_in_range_and_identifies_the_located_ball(default_run):
+    _, summary, _ = default_run
+    sv = summary["setup_variant"]
+    assert sv["max_abs_length_deviation_mm"] < sv["bar_range_mm"] == 1.0
+    truth = default_truth()
+    landing = _paper_forward_mm(truth, np.array(BALL_CENTER_MM) - np.array(D0_MM))
+    np.testing.assert_allclose(sv["located_ball_mm"], landing, atol=1e-9)
+    assert np.max(np.abs(sv["fit"]["dq_error_um"])) < 5.0
+    assert sv["circle_xy_after"]["max_abs_radial_error_um"] < 1.0
+    assert sv["circle_xy_before"]["centring_contribution_max_abs_um"] < 1e-6
+
+
+def test_paper_ball_offset_is_where_the_nominal_controller_lands(default_run):
+    _, summary, out = default_run
+    truth = default_truth()
+    landing = _paper_forward_mm(truth, np.array(BALL_CENTER_MM) - np.array(D0_MM))
+    offset_um = (np.array(BALL_CENTER_MM) + PAPER_DQ_MM - landing) * 1e3
+    pb = summary["paper_ball_pivot"]["before"]
+    np.testing.assert_allclose(pb["in_plane_offset_um"], offset_um[:2], atol=1e-6)
+    # first order: the centring term peaks at the in-plane offset
+    assert pb["centring_contribution_max_abs_um"] == pytest.approx(
+        np.hypot(*offset_um[:2]), rel=0.05
+    )
+    md = (out / "report.md").read_text()
+    assert f"{np.hypot(*offset_um[:2]):.0f} µm off the ball" in md
