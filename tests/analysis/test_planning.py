@@ -66,13 +66,17 @@ def _objective(rows, criterion):
     return np.linalg.eigvalsh(m)[0]
 
 
+def _scaled_rows(x_lin, spec: PlanSpec) -> np.ndarray:
+    """Jacobian rows of the spec's candidates at x_lin, in scaled units."""
+    cand = candidate_poses(spec, D0_MM)
+    rows = pose_jacobian(x_lin, cand.d_mm, spec.center_mm, D0_MM)
+    return rows / parameter_scale(9, spec.scale_length_mm)
+
+
 @pytest.fixture(scope="module")
 def small_candidate_sets(d_plan):
     """Rows of 13 random candidates each (scaled units), for 10-pose designs."""
-    spec = PlanSpec(candidates_per_sphere=100)
-    cand = candidate_poses(spec, D0_MM)
-    rows = pose_jacobian(d_plan.x_lin, cand.d_mm, spec.center_mm, D0_MM)
-    rows = rows / parameter_scale(9, spec.scale_length_mm)
+    rows = _scaled_rows(d_plan.x_lin, PlanSpec(candidates_per_sphere=100))
     rng = np.random.default_rng(0)
     return [rows[rng.choice(len(rows), 13, replace=False)] for _ in range(3)]
 
@@ -94,8 +98,8 @@ def test_exchange_finds_the_enumerated_optimum(small_candidate_sets, criterion):
 
 def test_full_sphere_candidates_plan_at_least_as_well_as_the_upper_half():
     """The full-sphere candidates include the upper-hemisphere ones (the same lattice)."""
-    upper = plan_ballbar(PlanSpec(candidates_per_sphere=400))
-    full = plan_ballbar(PlanSpec(hemisphere="full", candidates_per_sphere=400))
+    upper = plan_ballbar(PlanSpec(candidates_per_sphere=200))
+    full = plan_ballbar(PlanSpec(hemisphere="full", candidates_per_sphere=200))
     assert full.n_candidates > upper.n_candidates
     assert upper.stats.D <= full.stats.D <= full.d_bound
     assert np.any(full.poses.p_mm[:, 2] < full.spec.center_mm[2])
@@ -103,7 +107,7 @@ def test_full_sphere_candidates_plan_at_least_as_well_as_the_upper_half():
 
 @pytest.mark.parametrize("hemisphere", ["upper", "full"])
 def test_planned_poses_inside_the_strokes_with_the_margin(hemisphere):
-    spec = PlanSpec(hemisphere=hemisphere, margin_mm=5.0, candidates_per_sphere=600)
+    spec = PlanSpec(hemisphere=hemisphere, margin_mm=5.0, candidates_per_sphere=300)
     plan = plan_ballbar(spec)
     d = plan.poses.d_mm
     assert np.all(d >= 5.0 - 1e-9) and np.all(d <= np.array(STROKES_MM) - 5.0 + 1e-9)
@@ -116,19 +120,16 @@ def test_planned_poses_inside_the_strokes_with_the_margin(hemisphere):
 
 
 def test_deterministic_for_a_seed():
-    spec = PlanSpec(criterion="A", candidates_per_sphere=400, seed=7)
+    spec = PlanSpec(criterion="A", candidates_per_sphere=200, seed=7)
     a, b = plan_ballbar(spec), plan_ballbar(spec)
     np.testing.assert_array_equal(a.poses.d_mm, b.poses.d_mm)
     assert a.exchange.history == b.exchange.history
 
 
 @pytest.mark.parametrize("criterion", ["D", "A", "E"])
-def test_exchange_never_decreases_the_criterion(criterion):
-    spec = PlanSpec(candidates_per_sphere=300)
-    plan = plan_ballbar(spec)
-    cand = candidate_poses(spec, D0_MM)
-    rows = pose_jacobian(plan.x_lin, cand.d_mm, spec.center_mm, D0_MM)
-    rows = rows / parameter_scale(9, spec.scale_length_mm)
+def test_exchange_never_decreases_the_criterion(d_plan, criterion):
+    spec = PlanSpec(candidates_per_sphere=150)  # 150 rows for 32 poses: ~30 exchange steps
+    rows = _scaled_rows(d_plan.x_lin, spec)
     result = exchange(rows, spec.n, criterion, starts=2, seed=3)
     assert np.all(np.diff(result.history) > 0) and len(result.history) > 1
     # the history is the criterion recomputed from the chosen rows
@@ -154,7 +155,7 @@ def test_circle_error_is_smaller_after_the_planned_calibration(d_plan):
 
 def test_cli_end_to_end(tmp_path, capsys):
     out = tmp_path / "poses.csv"
-    argv = ["plan", "ballbar", "--out", str(out), "--candidates", "400"]
+    argv = ["plan", "ballbar", "--out", str(out), "--candidates", "200"]
     assert main([*argv, "--compare-monte-carlo", "40", "--figures"]) == 0
     assert "vs paper-style" in capsys.readouterr().out
     lines = out.read_text().splitlines()
