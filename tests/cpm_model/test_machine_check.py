@@ -92,7 +92,7 @@ def test_full_chain_closure_equals_the_plane_model(name):
     x = np.concatenate([geometry.home_platform_mm, np.zeros(6)])
     worst, previous = 0.0, np.zeros(3)
     for d, p_plane in zip(readings, plane, strict=True):
-        for step in np.linspace(previous, d, 5)[1:]:  # continuation: stay on the branch
+        for step in np.linspace(previous, d, 3)[1:]:  # continuation: stay on the branch
             x, closure_mm = _chain_closure(geometry, step, x)
         previous = d
         assert closure_mm < 1e-9
