@@ -237,25 +237,9 @@ def fit_ballbar(
     h, J = problem.jacobian(x, meas.d_mm.T, meas.length_mm, centre, d0)
     residuals = np.array(h, dtype=float).reshape(-1)
     jacobian = np.array(J, dtype=float)
-    for arr in (x, residuals, jacobian, at_zero):
-        arr.setflags(write=False)
-    return BallbarFit(
-        params=layout.to_params(x, d0),
-        x=x,
-        names=problem.names,
-        residuals_mm=residuals,
-        jacobian=jacobian,
-        gamma_at_zero=at_zero,
-        center_mm=centre,
-        d0_mm=d0,
-        measurements=meas,
-        fit_length_offset=bool(fit_length_offset),
-        status=status,
-        iterations=iterations,
-        polish_steps=steps,
-        solve_time_s=seconds,
-        layout=layout,
-    )
+    arrays = (x, residuals, jacobian, at_zero)
+    solve = {"status": status, "iterations": iterations, "polish_steps": steps}
+    return _ballbar_fit(problem, meas, centre, d0, arrays, solve_time_s=seconds, **solve)
 
 
 def _fit_gauss_newton(problem, meas: BallbarMeasurements, centre, d0, x0) -> BallbarFit:
@@ -265,25 +249,30 @@ def _fit_gauss_newton(problem, meas: BallbarMeasurements, centre, d0, x0) -> Bal
     layout = problem.layout
     result = solve_lsq(meas.d_mm, meas.length_mm, centre, d0, x0, layout=layout)
     _check_sanity_bounds(problem, result.x / problem.scale)
-    x = result.x
     at_zero = result.active[list(layout.axis_slots)] & physical_bound(layout)
-    for arr in (x, result.residuals_mm, result.jacobian, at_zero):
+    arrays = (result.x, result.residuals_mm, result.jacobian, at_zero)
+    solve = {"status": GAUSS_NEWTON_STATUS, "iterations": result.steps, "polish_steps": 0}
+    solve |= {"solve_time_s": result.seconds, "solver": "gauss-newton"}
+    return _ballbar_fit(problem, meas, centre, d0, arrays, **solve)
+
+
+def _ballbar_fit(problem, meas, centre, d0, arrays, **solve) -> BallbarFit:
+    """The read-only BallbarFit of (x, residuals [mm], Jacobian, γ-at-zero flags);
+    solve: status, iterations, polish_steps, solve_time_s (and solver)."""
+    x, residuals, jacobian, at_zero = arrays
+    for arr in arrays:
         arr.setflags(write=False)
     return BallbarFit(
-        params=layout.to_params(x, d0),
+        params=problem.layout.to_params(x, d0),
         x=x,
         names=problem.names,
-        residuals_mm=result.residuals_mm,
-        jacobian=result.jacobian,
+        residuals_mm=residuals,
+        jacobian=jacobian,
         gamma_at_zero=at_zero,
         center_mm=centre,
         d0_mm=d0,
         measurements=meas,
         fit_length_offset=problem.fit_length_offset,
-        status=GAUSS_NEWTON_STATUS,
-        iterations=result.steps,
-        polish_steps=0,
-        solve_time_s=result.seconds,
-        solver="gauss-newton",
-        layout=layout,
+        layout=problem.layout,
+        **solve,
     )

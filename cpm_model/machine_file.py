@@ -36,7 +36,7 @@ import json
 import math
 import re
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -155,6 +155,11 @@ def _short(value, limit: int = 60) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def _plain(value):
+    """A numpy array as a tuple of Python numbers; anything else unchanged."""
+    return tuple(value.tolist()) if isinstance(value, np.ndarray) else value
+
+
 def _fmt(values) -> str:
     return "(" + ", ".join(f"{v:g}" for v in values) + ")"
 
@@ -211,33 +216,16 @@ class LimbSpec:
 
     def design(self, d0_mm: float) -> LimbDesign:
         """The `LimbDesign` of this limb with nominal offset d0_mm."""
-        return LimbDesign(
-            rail_point_mm=self.rail_point_mm,
-            prismatic_axis=self.prismatic_axis,
-            d0_mm=d0_mm,
-            d0_error_mm=self.d0_error_mm,
-            revolute_axis=self.revolute_axis,
-            carriage_mm=self.carriage_mm,
-            link_lengths_mm=self.link_lengths_mm,
-            axial_offsets_mm=self.axial_offsets_mm,
-            attach_mm=self.attach_mm,
-            elbow=self.elbow,
-        )
+        return LimbDesign(d0_mm=d0_mm, **{name: getattr(self, name) for name in _LIMB_FIELDS})
 
     @classmethod
     def from_design(cls, design: LimbDesign) -> LimbSpec:
         """The spec of a `LimbDesign` (its d0_mm goes to the machine's d0_mm)."""
-        return cls(
-            rail_point_mm=tuple(design.rail_point_mm.tolist()),
-            prismatic_axis=tuple(design.prismatic_axis.tolist()),
-            revolute_axis=tuple(design.revolute_axis.tolist()),
-            carriage_mm=tuple(design.carriage_mm.tolist()),
-            link_lengths_mm=tuple(design.link_lengths_mm.tolist()),
-            attach_mm=tuple(design.attach_mm.tolist()),
-            elbow=design.elbow,
-            axial_offsets_mm=tuple(design.axial_offsets_mm.tolist()),
-            d0_error_mm=design.d0_error_mm,
-        )
+        return cls(**{name: _plain(getattr(design, name)) for name in _LIMB_FIELDS})
+
+
+# every field of a LimbSpec is a LimbDesign field (the design adds d0_mm)
+_LIMB_FIELDS = tuple(f.name for f in fields(LimbSpec))
 
 
 @dataclass(frozen=True)
