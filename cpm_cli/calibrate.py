@@ -22,7 +22,7 @@ from cpm_model.files import check_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
-from .plausible import add_allow_implausible, checked, params_flags
+from .plausible import add_allow_implausible, checked, checked_params, params_flags
 from .values import (
     MAX_MONTE_CARLO_POSES,
     MAX_POSES,
@@ -49,12 +49,9 @@ def _truth(args, machine):
     from dataclasses import replace
 
     from cpm_model.machine import default_truth
-    from cpm_model.param_files import load_params
 
     if args.truth is not None:
-        truth = load_params(args.truth, machine)
-        params_flags(truth, args.truth, args)
-        return truth
+        return checked_params(args.truth, machine, args)
     truth = default_truth()
     return replace(truth, d0_mm=machine.d0_mm) if machine.d0_mm != tuple(truth.d0_mm) else truth
 

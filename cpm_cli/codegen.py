@@ -8,7 +8,7 @@ from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of
-from .plausible import add_allow_implausible, params_flags
+from .plausible import add_allow_implausible, checked_params
 
 __all__ = ["COMMANDS", "output_names"]
 
@@ -30,11 +30,9 @@ def _cmd_codegen(args) -> int:
     )
     from analysis.codegen import write_sources
     from analysis.linuxcnc import write_linuxcnc_component
-    from cpm_model.param_files import load_params
 
     machine = machine_of(args)
-    params = load_params(args.params, machine)
-    params_flags(params, args.params, args)
+    params = checked_params(args.params, machine, args)
     source = Path(args.params).name
     if args.target == "c":
         paths = write_sources(params, args.out, force=args.force, source=source)

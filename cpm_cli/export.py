@@ -9,7 +9,7 @@ from cpm_model.files import check_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of
-from .plausible import add_allow_implausible, params_flags
+from .plausible import add_allow_implausible, checked_params
 
 __all__ = ["COMMANDS"]
 
@@ -24,12 +24,10 @@ def _check_outputs(args) -> None:
 def _cmd_export(args) -> int:
     _check_outputs(args)
     from analysis.export import export_robot
-    from cpm_model.param_files import load_params
 
     params_path = Path(args.params)
     machine = machine_of(args)
-    params = load_params(params_path, machine)
-    params_flags(params, params_path, args)
+    params = checked_params(params_path, machine, args)
     try:
         written = export_robot(
             params,

@@ -10,7 +10,7 @@ from cpm_model.files import check_folder_outputs_writable, shorten
 from .command import Command
 from .machine_option import add_machine_option, machine_of
 from .output import print_json
-from .plausible import add_allow_implausible, checked, params_flags
+from .plausible import add_allow_implausible, checked, checked_params
 from .values import positive_float, samples, seed
 
 __all__ = ["COMMANDS", "frame_of", "robot_file_names", "verify_summary"]
@@ -49,13 +49,12 @@ def _check_strokes(args, d, what: str) -> None:
 
 
 def _cmd_fk(args) -> int:
-    from cpm_model.param_files import load_params, model_of
+    from cpm_model.param_files import model_of
     from cpm_model.plausibility import readings_findings
 
     d = _finite3([args.d1, args.d2, args.d3], "D1 D2 D3")
     machine = machine_of(args)
-    params = load_params(args.params, machine)
-    params_flags(params, args.params, args)
+    params = checked_params(args.params, machine, args)
     _check_strokes(args, d, "reading")  # with --machine: refused outside its strokes
     checked(readings_findings(d, machine.strokes_mm), None, args)
     print_json({"p_mm": model_of(params).forward(d), "frame": frame_of(params)})
@@ -63,13 +62,12 @@ def _cmd_fk(args) -> int:
 
 
 def _cmd_ik(args) -> int:
-    from cpm_model.param_files import load_params, model_of
+    from cpm_model.param_files import model_of
     from cpm_model.plausibility import readings_findings
 
     p = _finite3([args.x, args.y, args.z], "X Y Z")
     machine = machine_of(args)
-    params = load_params(args.params, machine)
-    params_flags(params, args.params, args)
+    params = checked_params(args.params, machine, args)
     d = model_of(params).inverse(p)
     _check_strokes(args, d, "the point needs")  # with --machine: refused outside its strokes
     checked(readings_findings(d, machine.strokes_mm, key="X Y Z: reading d"), None, args)

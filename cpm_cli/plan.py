@@ -24,7 +24,7 @@ from cpm_model.files import check_outputs_writable, write_files
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
-from .plausible import add_allow_implausible, params_flags
+from .plausible import add_allow_implausible, checked_params
 from .values import (
     MAX_CANDIDATE_POSES,
     MAX_CANDIDATES_PER_SPHERE,
@@ -105,15 +105,13 @@ def _cmd_plan_ballbar(args) -> int:
     from calibration.plan_report import plan_figures, plan_report
     from calibration.planning import PlanSpec, plan_ballbar, plan_csv_text
     from cpm_model.machine import default_truth
-    from cpm_model.param_files import load_params
     from cpm_model.params import ReducedParams
 
     folder = paths["csv"].parent
     machine = machine_of(args)
     bb = machine.ballbar
     if args.truth is not None:
-        truth = load_params(args.truth, machine)
-        params_flags(truth, args.truth, args)
+        truth = checked_params(args.truth, machine, args)
         if not isinstance(truth, ReducedParams):
             raise InputError(f"{args.truth}: expected a reduced parameter file for --truth")
     else:  # the paper's result on the machine's d̄0
