@@ -303,20 +303,24 @@ def test_from_file_equals_from_string() -> None:
     assert a == b and a.source == str(path)
 
 
+@pytest.fixture(scope="module")
+def checked_in_cpm():
+    """(UrdfChain, pin.Model) of the checked-in CPM tree URDF, loaded once for the module."""
+    return _load((Path(__file__).resolve().parents[2] / "urdf" / "cpm.urdf").read_text())
+
+
 @pytest.mark.parametrize("seed", range(3))
-def test_cpm_urdf_matches_pinocchio(seed):
+def test_cpm_urdf_matches_pinocchio(checked_in_cpm, seed):
     """The checked-in CPM tree URDF (and a perturbed one): every link, 1e-12."""
     from cpm_model.geometry import assemble, perturb_design
     from cpm_model.machine import STROKES_MM, default_designs
     from cpm_model.urdf_gen import generate_urdf
 
-    checked_in = Path(__file__).resolve().parents[2] / "urdf" / "cpm.urdf"
     rng = np.random.default_rng(seed)
     perturbed = generate_urdf(
         assemble([perturb_design(d, rng) for d in default_designs()]), STROKES_MM
     )
-    for xml in (checked_in.read_text(), perturbed):
-        chain, model = _load(xml)
+    for chain, model in (checked_in_cpm, _load(perturbed)):
         assert chain.nq == 12
         max_t, max_j = _compare_with_pinocchio(chain, model, seed)
         assert max_t <= 1e-12 and max_j <= 1e-12
