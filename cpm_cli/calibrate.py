@@ -21,8 +21,14 @@ from cpm_model.errors import CpmError, InputError
 from cpm_model.files import check_outputs_writable
 
 from .command import Command
-from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
-from .plausible import add_allow_implausible, checked, checked_params, params_flags
+from .machine_option import (
+    add_machine_option,
+    checked_params,
+    machine_inputs,
+    machine_of,
+    or_machine,
+)
+from .plausible import add_allow_implausible, checked, params_flags
 from .values import (
     MAX_MONTE_CARLO_POSES,
     MAX_POSES,

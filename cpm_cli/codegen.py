@@ -7,8 +7,8 @@ from pathlib import Path
 from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
-from .machine_option import add_machine_option, machine_inputs, machine_of
-from .plausible import add_allow_implausible, checked_params
+from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
+from .plausible import add_allow_implausible
 
 __all__ = ["COMMANDS", "output_names"]
 

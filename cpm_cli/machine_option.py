@@ -7,7 +7,15 @@ exactly as before machine files existed; with it, on the machine of the TOML fil
 
 from __future__ import annotations
 
-__all__ = ["add_machine_option", "machine_inputs", "machine_of", "or_machine"]
+from .plausible import params_flags
+
+__all__ = [
+    "add_machine_option",
+    "checked_params",
+    "machine_inputs",
+    "machine_of",
+    "or_machine",
+]
 
 
 def add_machine_option(p) -> None:
@@ -36,3 +44,12 @@ def machine_inputs(args) -> list:
 def or_machine(value, machine_value):
     """`value` (an option given on the command line) or else the machine's value."""
     return machine_value if value is None else value
+
+
+def checked_params(path, machine, args):
+    """The parameter file at `path` read for `machine`, after `params_flags` on it."""
+    from cpm_model.param_files import load_params
+
+    params = load_params(path, machine)
+    params_flags(params, path, args)
+    return params

@@ -8,9 +8,9 @@ from cpm_model.errors import InputError
 from cpm_model.files import check_folder_outputs_writable, shorten
 
 from .command import Command
-from .machine_option import add_machine_option, machine_of
+from .machine_option import add_machine_option, checked_params, machine_of
 from .output import print_json
-from .plausible import add_allow_implausible, checked, checked_params
+from .plausible import add_allow_implausible, checked
 from .values import positive_float, samples, seed
 
 __all__ = ["COMMANDS", "frame_of", "robot_file_names", "verify_summary"]

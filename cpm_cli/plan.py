@@ -23,8 +23,14 @@ from cpm_model.errors import InputError
 from cpm_model.files import check_outputs_writable, write_files
 
 from .command import Command
-from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
-from .plausible import add_allow_implausible, checked_params
+from .machine_option import (
+    add_machine_option,
+    checked_params,
+    machine_inputs,
+    machine_of,
+    or_machine,
+)
+from .plausible import add_allow_implausible
 from .values import (
     MAX_CANDIDATE_POSES,
     MAX_CANDIDATES_PER_SPHERE,

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 
-__all__ = ["add_allow_implausible", "checked", "checked_params", "params_flags"]
+__all__ = ["add_allow_implausible", "checked", "params_flags"]
 
 
 def add_allow_implausible(p) -> None:
@@ -37,12 +37,3 @@ def params_flags(params, source, args) -> list[str]:
     from cpm_model.plausibility import params_findings
 
     return checked(params_findings(params), str(source), args)
-
-
-def checked_params(path, machine, args):
-    """The parameter file at `path` read for `machine`, after `params_flags` on it."""
-    from cpm_model.param_files import load_params
-
-    params = load_params(path, machine)
-    params_flags(params, path, args)
-    return params
