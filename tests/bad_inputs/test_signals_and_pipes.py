@@ -33,6 +33,12 @@ def _env() -> dict[str, str]:
     }
 
 
+def _default_sigint() -> None:
+    # A shell's background job inherits SIGINT ignored; a terminal's foreground
+    # process, which these tests stand for, has the default disposition.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(argv: list[str], cwd: Path) -> subprocess.Popen:
     """`cpm ARGV` through the console entry point, stdout and stderr piped."""
     return subprocess.Popen(
@@ -42,14 +48,20 @@ def _start(argv: list[str], cwd: Path) -> subprocess.Popen:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_default_sigint,
     )
 
 
 def _interrupt_after(delay_s: float, argv: list[str], cwd: Path) -> tuple[int, str]:
     proc = _start(argv, cwd)
-    time.sleep(delay_s)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    try:
+        time.sleep(delay_s)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:  # never left running behind a failed test
+            proc.kill()
+            proc.communicate()
     return proc.returncode, err
 
 
