@@ -49,8 +49,9 @@ __all__ = ["MonteCarloResult", "monte_carlo_ballbar"]
 _CHUNK = 250
 _CHECKS = 3
 _CHECK_TOL = 1e-3
-"""GN and IPOPT must agree to this fraction of the linearised σ on the checked datasets
-(IPOPT's barrier leaves a weakly active bound ~1e-4 σ inside; see ``fit_ballbar``)."""
+"""GN and IPOPT must agree to this fraction of the linearised σ on the checked datasets,
+unless GN's sum of squares is the lower one (IPOPT's barrier leaves a weakly active
+bound inside, up to ~1e-3 σ; see ``fit_ballbar``): then GN is the better minimiser."""
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,8 @@ class MonteCarloResult:
     standard deviations (ddof = 1) of the two estimators; mean_shift_bounded: [p]
     mean of the bounded refits minus the fit (mean_shift_free: of the free ones);
     gamma_std_bounded_rad: [3] spread of γ_i = arccos(1 − s_i) of the bounded refits;
-    check_max_rel_diff: the largest |x_GN − x_IPOPT| / σ on the checked datasets.
+    check_max_rel_diff: the largest |x_GN − x_IPOPT| / σ on the checked datasets (above
+    1e-3 only where GN reaches the lower sum of squares).
     Free and bounded refits both start from the fit's x; for a scale-model fit
     (e_i may be < 0) the bounded refits start from it clipped at e_i = 0.
     """
@@ -202,9 +204,18 @@ def monte_carlo_ballbar(
 
 
 def _check_with_ipopt(problem, fit, meas, lengths, free, bounded, sigma) -> tuple[int, float]:
-    """Solve the first datasets with IPOPT too; ConvergenceError if GN disagrees."""
+    """Solve the first datasets with IPOPT too; ConvergenceError if GN disagrees and
+    does not reach the lower sum of squares. Returns (datasets checked, the largest
+    difference [σ])."""
     count = min(_CHECKS, lengths.shape[1])
-    worst = 0.0
+    worst, worst_gn_higher = 0.0, 0.0
+
+    def sum_of_squares(x, sample) -> float:
+        r = np.array(
+            problem.residual(x, meas.d_mm.T, sample.length_mm, fit.center_mm, fit.d0_mm)
+        ).reshape(-1)
+        return float(r @ r)
+
     for k in range(count):
         sample = BallbarMeasurements(d_mm=meas.d_mm, length_mm=lengths[:, k])
         for gn, free_s in ((free[k], True), (bounded[k], False)):
@@ -212,9 +223,13 @@ def _check_with_ipopt(problem, fit, meas, lengths, free, bounded, sigma) -> tupl
                 problem, sample, fit.center_mm, fit.d0_mm, fit.x / problem.scale, free_s=free_s
             )
             x = z * problem.scale
-            worst = max(worst, float(np.max(np.abs(x - gn) / sigma)))
-    if worst > _CHECK_TOL:
+            diff = float(np.max(np.abs(x - gn) / sigma))
+            worst = max(worst, diff)
+            if diff > _CHECK_TOL and sum_of_squares(gn, sample) > sum_of_squares(x, sample):
+                worst_gn_higher = max(worst_gn_higher, diff)  # else: IPOPT short of a bound
+    if worst_gn_higher > _CHECK_TOL:
         raise ConvergenceError(
-            f"Monte Carlo: Gauss–Newton and IPOPT disagree by {worst:.2g} σ on a check dataset"
+            f"Monte Carlo: Gauss–Newton and IPOPT disagree by {worst_gn_higher:.2g} σ on a "
+            "check dataset (Gauss–Newton's sum of squares the higher)"
         )
     return count, worst

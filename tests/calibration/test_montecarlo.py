@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from calibration.ballbar import fit_ballbar
 from calibration.montecarlo import monte_carlo_ballbar
@@ -48,3 +49,37 @@ def test_progress_rises_to_the_total_and_leaves_the_result_unchanged():
     assert watched.n_runs == plain.n_runs == 600
     np.testing.assert_array_equal(watched.std_free, plain.std_free)
     np.testing.assert_array_equal(watched.std_bounded, plain.std_bounded)
+
+
+def test_ipopt_short_of_an_active_bound_does_not_fail_the_check(tmp_path):
+    """`cpm simulate ballbar --seed 3`, scale model with δl: on a check dataset IPOPT's
+    barrier stops 1.3e-3 σ inside the bound e_3 ≥ 0; Gauss–Newton, on the bound, has
+    the lower sum of squares, so the check accepts it and reports the difference."""
+    from calibration.measurements import read_ballbar_csv
+    from cpm_cli.main import main
+    from cpm_model.fit_layout import LAYOUTS
+    from cpm_model.machine_file import default_machine
+
+    path = tmp_path / "bb.csv"
+    assert main(["simulate", "ballbar", "--seed", "3", "--out", str(path)]) == 0
+    meas = read_ballbar_csv(path, default_machine())
+    fit = fit_ballbar(meas, fit_length_offset=True, layout=LAYOUTS["scale"])
+    mc = monte_carlo_ballbar(fit, 50, seed=5)
+    assert mc.n_checked == 3 and 1e-3 < mc.check_max_rel_diff < 1e-2
+
+
+def test_a_gauss_newton_refit_short_of_the_minimum_fails_the_check(monkeypatch):
+    import calibration.montecarlo as montecarlo
+    from cpm_model.errors import ConvergenceError
+
+    fit = fit_ballbar(simulate_ballbar(seed=0))
+    real_refit = montecarlo._refit
+
+    def stopped_short(fit_, lengths, bounded):
+        x = real_refit(fit_, lengths, bounded).copy()
+        x[:, 6] += 0.01  # δq_x 10 µm off: far more than 1e-3 σ, a higher sum of squares
+        return x
+
+    monkeypatch.setattr(montecarlo, "_refit", stopped_short)
+    with pytest.raises(ConvergenceError, match="Gauss–Newton's sum of squares the higher"):
+        monte_carlo_ballbar(fit, 10, seed=1)
