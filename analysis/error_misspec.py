@@ -234,6 +234,7 @@ def fit_extended(
     from analysis.parallelism_calibration import geometry_from_reduced
     from calibration import gauss_newton_campaign
     from calibration.ballbar import fit_ballbar
+    from calibration.identifiability import schur_combinations
     from cpm_model.fit_layout import FIT_LAYOUT
 
     n_x = FIT_LAYOUT.size(False)
@@ -253,13 +254,7 @@ def fit_extended(
     jac = np.array(jac)
     free_x = np.ones(n_x, bool)
     free_x[FIT_LAYOUT.axis_slots] = ~np.asarray(standard.gamma_at_zero, bool)
-    jx, je = jac[:, :n_x][:, free_x], jac[:, n_x:]
-    u, s, _ = np.linalg.svd(jx, full_matrices=False)
-    q = u[:, s > 1e-10 * s.max()]
-    perp = je - q @ (q.T @ je)
-    lam, vec = np.linalg.eigh(perp.T @ perp)
-    order = np.argsort(lam)[::-1]
-    lam, vec = np.clip(lam[order], 1e-300, None), vec[:, order]
+    lam, vec = schur_combinations(jac[:, :n_x][:, free_x], jac[:, n_x:])
     sigma = noise_sigma_um * 1e-3
     combo_sigma = sigma / np.sqrt(lam)
     keep = (combo_sigma <= MAX_SIGMA_MM) & bool(errors)

@@ -39,6 +39,7 @@ import numpy as np
 from calibration import gauss_newton_campaign
 from calibration.ballbar import fit_ballbar
 from calibration.ballbar_problem import position_expr
+from calibration.identifiability import schur_combinations
 from calibration.measurements import BallbarMeasurements
 from calibration.simulate import ballbar_pattern
 from cpm_model import plane
@@ -359,17 +360,9 @@ def twist_combinations(
     jac = np.asarray(jacobian, dtype=float)
     if jac.ndim != 2 or jac.shape[1] <= _N_X:
         raise InputError(f"jacobian: expected [n x (9 + m)], got shape {jac.shape}")
-    k = jac.shape[1] - _N_X
     free = np.ones(_N_X, bool) if free_x is None else np.asarray(free_x, bool)
     sigma_um = uniform_noise_sigma_um() if noise_sigma_um is None else float(noise_sigma_um)
-    jx, jt = jac[:, :_N_X][:, free], jac[:, _N_X:]
-    u, s, _ = np.linalg.svd(jx, full_matrices=False)
-    q = u[:, s > 1e-10 * s.max()]
-    perp = jt - q @ (q.T @ jt)
-    lam, vec = np.linalg.eigh(perp.T @ perp)
-    order = np.argsort(lam)[::-1]
-    lam, vec = np.clip(lam[order], 1e-300, None), vec[:, order]
-    vec = vec * np.where(vec[np.argmax(np.abs(vec), axis=0), range(k)] < 0, -1.0, 1.0)
+    lam, vec = schur_combinations(jac[:, :_N_X][:, free], jac[:, _N_X:])
     sigma_deg = np.degrees(sigma_um * 1e-3 / np.sqrt(lam))
     return TwistCombinations(
         vectors=read_only(vec), sigma_deg=read_only(sigma_deg), noise_sigma_um=sigma_um

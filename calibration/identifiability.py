@@ -43,6 +43,7 @@ __all__ = [
     "Identifiability",
     "linearised_statistics",
     "observability_indices",
+    "schur_combinations",
 ]
 
 CORRELATION_LIMIT = 0.95
@@ -164,3 +165,25 @@ def linearised_statistics(jacobian, residuals, names) -> Identifiability:
         column_norms=norms,
         singular_values=sv,
     )
+
+
+def schur_combinations(j_fit, j_extra, rtol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+    """The information on extra parameters left once the fitted ones absorb theirs.
+
+    j_fit [n x p], j_extra [n x m]: Jacobian columns of the fitted and of the extra
+    parameters (same rows and units). Returns (λ [m], V [m x m]): the eigenvalues,
+    largest first (clipped at 1e-300), and unit eigenvectors of the Schur complement
+    J_eᵀ (I − P) J_e, P the projector on the range of j_fit (its singular values
+    above rtol × the largest). The combination c_k = v_kᵀ e is estimated with
+    σ_k = σ_noise / √λ_k; each v_k's largest component is positive.
+    """
+    jx = np.asarray(j_fit, dtype=float)
+    je = np.asarray(j_extra, dtype=float)
+    u, s, _ = np.linalg.svd(jx, full_matrices=False)
+    q = u[:, s > rtol * s.max()]
+    perp = je - q @ (q.T @ je)
+    lam, vec = np.linalg.eigh(perp.T @ perp)
+    order = np.argsort(lam)[::-1]
+    lam, vec = np.clip(lam[order], 1e-300, None), vec[:, order]
+    signs = np.where(vec[np.argmax(np.abs(vec), axis=0), np.arange(vec.shape[1])] < 0, -1.0, 1.0)
+    return lam, vec * signs

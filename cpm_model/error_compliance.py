@@ -437,26 +437,27 @@ def _factors(table, where: str) -> list[tuple[str, float]]:
     return out
 
 
+def _check_table(table, where: str, keys: set[str]) -> None:
+    """InputError unless `table` is a dict whose keys are among `keys`."""
+    if not isinstance(table, dict):
+        raise InputError(f"{where}: expected a table")
+    unknown = sorted(set(table) - keys)
+    if unknown:
+        raise InputError(f"{where}: unknown keys {unknown}; expected {sorted(keys)}")
+
+
 def parse_stiffness(table, source: str = "<stiffness>", machine=None) -> ChainStiffness:
     """`ChainStiffness` from the ``[stiffness]`` table (a dict; module docstring);
     `machine` (a `MachineSpec`) for ``from_machine = true``."""
     where = f"{source}: [stiffness]"
-    if not isinstance(table, dict):
-        raise InputError(f"{where}: expected a table")
-    unknown = sorted(set(table) - _STIFFNESS_KEYS)
-    if unknown:
-        raise InputError(f"{where}: unknown keys {unknown}; expected {sorted(_STIFFNESS_KEYS)}")
+    _check_table(table, where, _STIFFNESS_KEYS)
     if "bearing_Nm_per_rad" not in table or "bearing_source" not in table:
         raise InputError(f"{where}: expected bearing_Nm_per_rad and bearing_source")
     material = section = None
     links = table.get("links")
     if links is not None:
         lw = f"{where}.links"
-        if not isinstance(links, dict):
-            raise InputError(f"{lw}: expected a table")
-        extra = sorted(set(links) - _LINK_KEYS)
-        if extra:
-            raise InputError(f"{lw}: unknown keys {extra}; expected {sorted(_LINK_KEYS)}")
+        _check_table(links, lw, _LINK_KEYS)
         if links.get("from_machine") is True:
             material, section = _from_machine(links, machine, lw)
         elif "from_machine" in links and links["from_machine"] is not False:

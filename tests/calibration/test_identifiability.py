@@ -52,3 +52,18 @@ def test_without_redundancy_sigma_is_unknown():
     assert np.isnan(ident.sigma_residual) and np.all(np.isnan(ident.std))
     np.testing.assert_allclose(ident.singular_values, [1.0, 1.0, 1.0])
     np.testing.assert_allclose(ident.correlation, np.eye(3))
+
+
+def test_schur_combinations_invert_the_extra_block_of_the_covariance():
+    """[(JᵀJ)⁻¹]_ee = S⁻¹ (block inverse): V diag(1/λ) Vᵀ equals that block."""
+    from calibration.identifiability import schur_combinations
+
+    rng = np.random.default_rng(4)
+    jx, je = rng.normal(size=(40, 6)), rng.normal(size=(40, 3))
+    lam, vec = schur_combinations(jx, je)
+    j = np.hstack([jx, je])
+    block = np.linalg.inv(j.T @ j)[6:, 6:]
+    np.testing.assert_allclose(vec @ np.diag(1.0 / lam) @ vec.T, block, rtol=1e-9)
+    assert np.all(np.diff(lam) <= 0)
+    np.testing.assert_allclose(vec.T @ vec, np.eye(3), atol=1e-12)
+    assert np.all(vec[np.argmax(np.abs(vec), axis=0), range(3)] > 0)
