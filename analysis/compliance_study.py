@@ -157,6 +157,8 @@ def run_compliance_study(machine, model, stiffness, stress_free_mm=None, grid: i
 
 def compliance_markdown(section: dict) -> str:
     """The report.md section of `run_compliance_study`'s dict."""
+    from .markdown import markdown_table
+
     st = section["stiffness"]
     lines = [
         "## Compliance",
@@ -174,25 +176,29 @@ def compliance_markdown(section: dict) -> str:
             f"Links: {lk['shape']} {lk['width_mm']:g} × {lk['depth_mm']:g} mm, wall "
             f"{lk['wall_mm']:g} mm, {lk['material_source']}; EI/L = {eil} N·m/rad."
         )
-    lines += [
-        "",
-        "| stiffness | stress-free | d_sf [mm] | max ΔP [µm] | ΔP less ΔP(d_sf) [µm] "
-        "| max moment [N·m] | max tilt x,y [µrad] | max rotation [µrad] |",
-        "|---|---|---|---|---|---|---|---|",
+    header = ["stiffness", "stress-free", "d_sf [mm]", "max ΔP [µm]", "ΔP less ΔP(d_sf) [µm]"]
+    header += ["max moment [N·m]", "max tilt x,y [µrad]", "max rotation [µrad]"]
+    cases = [
+        [r["stiffness"], r["stress_free"], ", ".join(f"{v:g}" for v in r["stress_free_mm"])]
+        + [
+            f"{r[key]:.3g}"
+            for key in (
+                "max_displacement_um",
+                "max_displacement_from_stress_free_um",
+                "max_joint_moment_Nm",
+                "max_platform_tilt_urad",
+                "max_platform_rotation_urad",
+            )
+        ]
+        for r in section["cases"]
     ]
-    for r in section["cases"]:
-        sf = ", ".join(f"{v:g}" for v in r["stress_free_mm"])
-        lines.append(
-            f"| {r['stiffness']} | {r['stress_free']} | {sf} | {r['max_displacement_um']:.3g} "
-            f"| {r['max_displacement_from_stress_free_um']:.3g} | "
-            f"{r['max_joint_moment_Nm']:.3g} | {r['max_platform_tilt_urad']:.3g} | "
-            f"{r['max_platform_rotation_urad']:.3g} |"
-        )
+    lines += ["", *markdown_table(header, cases)]
     lines += ["", "First order, declared stiffness, per parameter at its size:", ""]
-    lines += ["| parameter | size | max ΔP [µm] | max moment [N·m] |", "|---|---|---|---|"]
-    for p in section["per_parameter"]:
-        lines.append(
-            f"| {p['parameter']} | {p['size']:g} {p['unit']} | {p['max_displacement_um']:.3g} "
-            f"| {p['max_joint_moment_Nm']:.3g} |"
-        )
+    per_parameter = [
+        [p["parameter"], f"{p['size']:g} {p['unit']}", f"{p['max_displacement_um']:.3g}"]
+        + [f"{p['max_joint_moment_Nm']:.3g}"]
+        for p in section["per_parameter"]
+    ]
+    header = ["parameter", "size", "max ΔP [µm]", "max moment [N·m]"]
+    lines += markdown_table(header, per_parameter)
     return "\n".join(lines) + "\n"

@@ -474,6 +474,8 @@ def run_misspecification(
 
 def misspecification_markdown(section: dict) -> str:
     """The report.md section of `run_misspecification`'s dict."""
+    from .markdown import markdown_table
+
     names = section["parameters"]
     lines = [
         "## Calibration with the extended model, and mis-specification",
@@ -484,21 +486,18 @@ def misspecification_markdown(section: dict) -> str:
         f"±{section['noise_um']:g} µm (σ {section['noise_sigma_um']:.3g} µm). Bias = "
         "(noise-free fit − truth) / σ; s_i held at 0 have no σ (–).",
         "",
-        "| case | fit model | combos | standard RMS [µm] | RMS [µm] | noisy RMS [µm] | "
-        + " | ".join(names)
-        + " | combinations | max |bias| [σ] |",
-        "|---|---|---|---|---|---|" + "---|" * len(names) + "---|---|",
     ]
-    for c in section["cases"]:
-        bias = " | ".join(
-            "–" if c["bias_sigma"][n] is None else f"{c['bias_sigma'][n]:+.2g}" for n in names
-        )
-        combos = ", ".join(f"{b:+.2g}" for b in c["combination_bias_sigma"])
-        lines.append(
-            f"| {c['case']} | {c['fit_model']} | {c['fitted_combinations']} | "
-            f"{c['standard_rms_um']:.3g} | {c['rms_um']:.3g} | {c['noisy_rms_um']:.3g} | {bias} "
-            f"| {combos} | {c['max_abs_bias_sigma']:.3g} |"
-        )
+    header = ["case", "fit model", "combos", "standard RMS [µm]", "RMS [µm]", "noisy RMS [µm]"]
+    header += [*names, "combinations", "max \\|bias\\| [σ]"]
+    rows = [
+        [c["case"], c["fit_model"], str(c["fitted_combinations"])]
+        + [f"{c[key]:.3g}" for key in ("standard_rms_um", "rms_um", "noisy_rms_um")]
+        + ["–" if c["bias_sigma"][n] is None else f"{c['bias_sigma'][n]:+.2g}" for n in names]
+        + [", ".join(f"{b:+.2g}" for b in c["combination_bias_sigma"])]
+        + [f"{c['max_abs_bias_sigma']:.3g}"]
+        for c in section["cases"]
+    ]
+    lines += markdown_table(header, rows)
     lines += ["", "Platform tilt over the stroke box (an inclinometer's signal; bars miss it):", ""]
     for name, s in section["platform_tilt"].items():
         lines.append(
