@@ -63,17 +63,10 @@ from calibration.identifiability import linearised_statistics
 from calibration.measurements import BallbarMeasurements
 from calibration.setup import setup_truth
 from calibration.simulate import ballbar_pattern
+from cpm_model import machine as builtin  # the built-in machine: the defaults
 from cpm_model.checks import bounded_float, frozen_vector, integer, read_only
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT, FitLayout
-from cpm_model.machine import (
-    BALL_CENTER_MM,
-    BALL_RADII_MM,
-    BALLBAR_ACCURACY_UM,
-    BALLBAR_POSES,
-    STROKES_MM,
-    default_truth,
-)
 from cpm_model.params import ReducedParams
 from cpm_model.reduced import ReducedModel
 
@@ -133,7 +126,7 @@ class ErrorBudget:
     straightness_um: np.ndarray = field(default_factory=lambda: np.zeros(3))
     thermal_ppm_per_K: np.ndarray = field(default_factory=lambda: np.zeros(3))
     thermal_delta_K: float = 0.0
-    noise_um: float = BALLBAR_ACCURACY_UM
+    noise_um: float = builtin.BALLBAR_ACCURACY_UM
     approach: str = "direct"
 
     def __post_init__(self) -> None:
@@ -181,7 +174,7 @@ def default_error_budget() -> ErrorBudget:
         straightness_um=(3.0, 3.0, 3.0),
         thermal_ppm_per_K=(11.5, 11.5, 11.5),
         thermal_delta_K=0.5,
-        noise_um=BALLBAR_ACCURACY_UM,
+        noise_um=builtin.BALLBAR_ACCURACY_UM,
         approach="direct",
     )
 
@@ -296,7 +289,7 @@ def straightness_mm(budget: ErrorBudget, d_mm, draw: BudgetDraw | None = None) -
     """Platform displacement [..., 3] [mm] of the guides' bows at readings d_mm [..., 3]."""
     draw = BudgetDraw() if draw is None else draw
     d = np.asarray(d_mm, dtype=float)
-    u = np.clip(d / np.array(STROKES_MM), 0.0, 1.0)
+    u = np.clip(d / np.array(builtin.STROKES_MM), 0.0, 1.0)
     bow = 4.0 * u * (1.0 - u) * budget.straightness_um * draw.straightness_sign / _UM_PER_MM
     return np.roll(bow, 1, axis=-1)  # bow of axis i acts along axis i + 1
 
@@ -305,7 +298,7 @@ def budget_lengths_mm(
     truth: ReducedParams,
     budget: ErrorBudget,
     d_mm,
-    center_mm=BALL_CENTER_MM,
+    center_mm=builtin.BALL_CENTER_MM,
     start_mm=None,
     draw: BudgetDraw | None = None,
 ) -> np.ndarray:
@@ -421,7 +414,7 @@ def _sigma_unit(jacobian: np.ndarray, names) -> np.ndarray:
 
 def _campaign(truth, controller, center_mm, radii_mm, n, d_mm, locate_pivot, centring_um=None):
     """(truth with its pivot, poses d [n x 3] in visiting order, set-up position [mm])."""
-    truth = default_truth() if truth is None else truth
+    truth = builtin.default_truth() if truth is None else truth
     if not isinstance(truth, ReducedParams):
         raise InputError(f"truth: expected ReducedParams, got {type(truth).__name__}")
     if locate_pivot:
@@ -452,9 +445,9 @@ def budget_monte_carlo(
     n_runs: int = 200,
     seed: int | None = 0,
     controller=None,
-    center_mm=BALL_CENTER_MM,
-    radii_mm=BALL_RADII_MM,
-    n: int = BALLBAR_POSES,
+    center_mm=builtin.BALL_CENTER_MM,
+    radii_mm=builtin.BALL_RADII_MM,
+    n: int = builtin.BALLBAR_POSES,
     bounded: bool | None = None,
     circle_points: int = 360,
     d_mm=None,
@@ -523,9 +516,9 @@ def budget_measurements(
     truth: ReducedParams | None = None,
     seed: int | None = 0,
     controller=None,
-    center_mm=BALL_CENTER_MM,
-    radii_mm=BALL_RADII_MM,
-    n: int = BALLBAR_POSES,
+    center_mm=builtin.BALL_CENTER_MM,
+    radii_mm=builtin.BALL_RADII_MM,
+    n: int = builtin.BALLBAR_POSES,
     locate_pivot: bool = True,
     centring_error_um=(0.0, 0.0, 0.0),
 ) -> tuple[BallbarMeasurements, ReducedParams]:

@@ -36,18 +36,11 @@ from functools import partial
 
 import numpy as np
 
+from cpm_model import machine as builtin  # the built-in machine: the defaults
 from cpm_model.checks import bounded_float, check_fields, integer, point_mm
 from cpm_model.errors import InputError
 from cpm_model.files import shorten
 from cpm_model.fit_layout import FIT_LAYOUT
-from cpm_model.machine import (
-    BALL_CENTER_MM,
-    BALL_RADII_MM,
-    BALLBAR_ACCURACY_UM,
-    BALLBAR_POSES,
-    STROKES_MM,
-    default_truth,
-)
 from cpm_model.params import ReducedParams
 
 from .measurements import MIN_LENGTH_MM
@@ -128,20 +121,20 @@ class PlanSpec:
     strokes_mm: the machine's strokes Δd the readings lie in [mm].
     """
 
-    center_mm: np.ndarray = BALL_CENTER_MM
-    radii_mm: tuple[float, ...] = BALL_RADII_MM
-    n: int = BALLBAR_POSES
+    center_mm: np.ndarray = builtin.BALL_CENTER_MM
+    radii_mm: tuple[float, ...] = builtin.BALL_RADII_MM
+    n: int = builtin.BALLBAR_POSES
     hemisphere: str = "upper"
     criterion: str = "D"
     margin_mm: float = DEFAULT_MARGIN_MM
-    noise_um: float = BALLBAR_ACCURACY_UM
+    noise_um: float = builtin.BALLBAR_ACCURACY_UM
     length_scale_mm: float | None = None
     candidates_per_sphere: int = DEFAULT_CANDIDATES_PER_SPHERE
     starts: int = DEFAULT_STARTS
     seed: int = 0
     fit_length_offset: bool = False
     kinematic_only: bool = False
-    strokes_mm: tuple[float, float, float] = STROKES_MM
+    strokes_mm: tuple[float, float, float] = builtin.STROKES_MM
 
     def __post_init__(self) -> None:
         check_fields(
@@ -346,7 +339,7 @@ def _snap(candidates: np.ndarray, targets: np.ndarray) -> np.ndarray:
 
 def _check_truth(truth) -> ReducedParams:
     if truth is None:
-        return default_truth()
+        return builtin.default_truth()
     if not isinstance(truth, ReducedParams):
         raise InputError(
             f"truth: expected reduced parameters (the ball-bar model), got {type(truth).__name__}"
