@@ -104,13 +104,15 @@ def _scale(model) -> np.ndarray:
 
 def _linearise(chain, d_rows, scale):
     """Per pose: closure projection [12 x m], platform motion D [3 x m] and rotation
-    W [3 x m] (×ROTATION_SCALE_MM: mm), per scaled error unit; and the largest singular
-    value of the stacked J_e (the reference of the binding rank)."""
+    W [3 x m] (×ROTATION_SCALE_MM: mm), per scaled error unit; the largest singular
+    value of the stacked J_e (the reference of the binding rank); and the assembled
+    platform positions [n x 3, mm, base frame]."""
     from cpm_model.error_chain import ROTATION_SCALE_MM
 
-    bind, motion, rotation, raw = [], [], [], []
+    bind, motion, rotation, raw, positions = [], [], [], [], []
     for d in d_rows:
         sol = chain.assemble(d)
+        positions.append(sol.platform_position_mm)
         jac = chain.jacobians(sol.q, d)
         jq_pinv = np.linalg.pinv(jac["J_q"])
         je = jac["J_e"] * scale
@@ -121,7 +123,7 @@ def _linearise(chain, d_rows, scale):
         rotation.append((jac["W_q"] @ dq + jac["W_e"] * scale) * ROTATION_SCALE_MM)
     # reference scale of the closure rows: the largest singular value of the stacked J_e
     reference = float(np.linalg.svd(np.vstack(raw), compute_uv=False)[0])
-    return np.array(bind), np.array(motion), np.array(rotation), reference
+    return np.array(bind), np.array(motion), np.array(rotation), reference, np.array(positions)
 
 
 def _plane_jacobian(geometry, d_rows) -> np.ndarray:
@@ -171,15 +173,13 @@ class _Signature:
         self.plane_fit = plane_fit
         self.size = np.radians(MODE_SIZE_DEG) * ROTATION_SCALE_MM
         self.rot_scale = ROTATION_SCALE_MM
+        self.ends = [(d, chain.assemble(d).q) for d in poses[[0, -1]]]  # error-free starts
 
     def closure_um(self, direction) -> float:
         """Largest nonlinear closure residual [µm] at the first and last pose of the
         direction (scaled units) at MODE_SIZE_DEG."""
         physical = direction / np.linalg.norm(direction) * self.size * self.scale
-        return 1e3 * max(
-            self.chain.solve(d, physical, self.chain.assemble(d).q).residual_mm
-            for d in self.poses[[0, -1]]
-        )
+        return 1e3 * max(self.chain.solve(d, physical, q).residual_mm for d, q in self.ends)
 
     def record(self, kind, direction, labels, motion, rotation) -> dict:
         m = len(labels)
@@ -239,7 +239,7 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
     labels = list(model.labels)
     m = len(model)
     poses = compatibility_poses(machine.strokes_mm, grid)
-    bind, motion, rotation, closure_ref = _linearise(chain, poses, scale)
+    bind, motion, rotation, closure_ref, _ = _linearise(chain, poses, scale)
     _, s_bind, vt = _svd(bind.reshape(-1, m))
     binding_rank = _rank(s_bind, closure_ref)
     # platform ranks relative to the largest platform motion of any error
@@ -259,8 +259,7 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
     both = np.linalg.svd(np.hstack([plane, stacked]), compute_uv=False)
     missing = _rank(both, ref) - plane_rank
     # identification over the measurement pattern
-    _, pmotion, _, _ = _linearise(chain, pattern_d, scale)
-    p_points = np.array([chain.assemble(d).platform_position_mm for d in pattern_d])
+    _, pmotion, _, _, p_points = _linearise(chain, pattern_d, scale)
     plane_pat = _plane_jacobian(geometry, pattern_d)
     if measure == "ballbar":
         n_dir = p_points - np.asarray(pivot_mm)  # unit bar directions [K x 3]
@@ -548,5 +547,5 @@ def first_order_binding_mm(geometry, model, direction, d_rows) -> float:
 
     chain = ErrorChain(geometry, model)
     ones = np.ones(len(model))
-    bind, _, _, _ = _linearise(chain, np.asarray(d_rows, dtype=float), ones)
+    bind, *_ = _linearise(chain, np.asarray(d_rows, dtype=float), ones)
     return float(np.max(np.linalg.norm(bind @ np.asarray(direction, dtype=float), axis=1)))
