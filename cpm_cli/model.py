@@ -8,7 +8,7 @@ from cpm_model.errors import InputError
 from cpm_model.files import check_folder_outputs_writable, shorten
 
 from .command import Command
-from .machine_option import add_machine_option, checked_params, machine_of
+from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
 from .output import print_json
 from .plausible import add_allow_implausible, checked
 from .values import positive_float, samples, seed
@@ -115,7 +115,9 @@ def robot_file_names(stem: str) -> tuple[str, ...]:
 
 def _cmd_urdf(args) -> int:
     _check_stem(args.stem)
-    check_folder_outputs_writable(args.out, robot_file_names(args.stem), args.force)
+    check_folder_outputs_writable(
+        args.out, robot_file_names(args.stem), args.force, inputs=machine_inputs(args)
+    )
     from cpm_model.machine import nominal_geometry
     from cpm_model.urdf_gen import write_robot_files
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
-from .machine_option import add_machine_option, machine_of
+from .machine_option import add_machine_option, machine_inputs, machine_of
 from .values import samples, seed
 
 __all__ = ["COMMANDS", "output_names"]
@@ -19,7 +19,7 @@ def output_names() -> tuple[str, ...]:
 
 
 def _cmd_reproduce(args) -> int:
-    check_folder_outputs_writable(args.out, output_names(), args.force)
+    check_folder_outputs_writable(args.out, output_names(), args.force, inputs=machine_inputs(args))
     from analysis.reproduce import reproduce, write_reproduction
 
     rep = reproduce(

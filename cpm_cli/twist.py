@@ -9,7 +9,7 @@ from cpm_model.errors import InputError
 from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
-from .machine_option import add_machine_option, machine_of
+from .machine_option import add_machine_option, machine_inputs, machine_of
 from .values import positive_float
 
 __all__ = ["COMMANDS", "output_names"]
@@ -42,7 +42,9 @@ def _default_machine_only(args) -> None:
 
 def _cmd_twist_study(args) -> int:
     errors = Path(args.errors) if args.errors is not None else _DEFAULT_ERRORS
-    check_folder_outputs_writable(args.out, output_names(), args.force, inputs=[errors])
+    check_folder_outputs_writable(
+        args.out, output_names(), args.force, inputs=[errors, *machine_inputs(args)]
+    )
     from analysis.parallelism_report import write_twist_study
     from analysis.parallelism_study import run_parallelism_study
 

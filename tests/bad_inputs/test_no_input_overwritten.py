@@ -3,7 +3,8 @@
 A property over every command that reads a file and every output it writes:
 the outputs are enumerated from the commands' own listings (plan's
 `output_paths`, circle-test's `OUTPUT_FILES`, codegen's `output_names`,
-export's `export_paths`), and for each output and each input the output path is
+export's `export_paths`, urdf's `robot_file_names`, reproduce's and twist-study's
+`output_names`), and for each output and each input the output path is
 made the input itself, a hard link to it or a symbolic link to it. Every run
 must exit 2 with one line, write nothing and leave the input byte for byte.
 """
@@ -19,7 +20,10 @@ import pytest
 from cpm_cli.circle import OUTPUT_FILES as CIRCLE_FILES
 from cpm_cli.codegen import output_names as codegen_names
 from cpm_cli.errors import OUTPUT_FILES as ERRORS_FILES
+from cpm_cli.model import robot_file_names
 from cpm_cli.plan import output_paths as plan_paths
+from cpm_cli.reproduce import output_names as reproduce_names
+from cpm_cli.twist import output_names as twist_names
 
 from .test_cli_corpus import CORPUS, _snapshot, run_cli
 
@@ -72,6 +76,14 @@ def _commands():
         ("errors-study",
          ["errors", "study", "--errors", "{errors}", "--machine", "{machine}", "--out", folder_out],
          [f"o/{name}" for name in ERRORS_FILES], {"errors": "errors", "machine": "machine"}),
+        ("urdf", ["urdf", "--machine", "{machine}", "--out", folder_out],
+         [f"o/{name}" for name in robot_file_names("cpm")], {"machine": "machine"}),
+        ("reproduce", ["reproduce", "--machine", "{machine}", "--out", folder_out],
+         [f"o/{name}" for name in reproduce_names()], {"machine": "machine"}),
+        ("twist-study",
+         ["twist-study", "--quick", "--errors", "{errors}", "--machine", "{machine}",
+          "--out", folder_out],
+         [f"o/{name}" for name in twist_names()], {"errors": "errors", "machine": "machine"}),
     ]  # fmt: skip
     return cases
 
@@ -95,7 +107,7 @@ def _cases():
 
 def test_the_property_covers_every_writing_command_with_inputs():
     ids = {c[0] for c in _commands()}
-    assert len(ids) == 11
+    assert len(ids) == 14
     assert len(list(_cases())) >= 150
 
 
