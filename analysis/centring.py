@@ -135,7 +135,7 @@ class CentringAnalysis:
 def centring_analysis(
     truth,
     controller,
-    spec: CircleSpec | None = None,
+    spec: CircleSpec,
     sources: ErrorSources | None = None,
     placement: str = "controller",
     nominal=None,
@@ -144,10 +144,10 @@ def centring_analysis(
     offset_um=(0.0, 0.0, 0.0),
     test: CircleTest | None = None,
 ) -> CentringAnalysis:
-    """Run (or take) a circular test and read it at the placed pivot (module docstring)."""
-    spec = CircleSpec() if spec is None else spec
+    """Run (or take) a circular test and read it at the placed pivot (module docstring);
+    the test is run without a stroke check (give `test` to read a checked one)."""
     if test is None:
-        test = run_circle_test(truth, controller, spec, sources)
+        test = run_circle_test(truth, controller, spec, sources, machine=None)
     pivot = placed_pivot_mm(
         truth, controller, test.spec, placement, nominal, calibrated, fixed_mm, offset_um
     )

@@ -26,15 +26,15 @@ are sampled at the same angles 2π j / N; each trace is the periodic steady stat
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
-from cpm_model.checks import check_fields, finite_float, frozen_vector, read_only, vector3
+from cpm_model.checks import check_fields, finite_float, read_only, vector3
 from cpm_model.errors import InputError
 from cpm_model.files import shorten
-from cpm_model.machine import BALL_CENTER_MM, CIRCLE_RADIUS_MM, STROKES_MM
+from cpm_model.machine_file import MachineSpec
 
 from .error_sources import ErrorSources, fine_samples_needed
 
@@ -64,7 +64,6 @@ MAX_POINTS = 100_000
 """Most points per revolution."""
 
 _UM_PER_MM = 1000.0
-_STROKE_TOL_MM = 1e-6
 
 
 class KinematicModel(Protocol):
@@ -116,12 +115,13 @@ def _read_only(value, name: str) -> np.ndarray:
 class CircleSpec:
     """A commanded circle, in the controller's frame.
 
-    radius_mm: R > 0 [mm]; center_mm: c_cmd (3,) [mm], default the fixed ball q̄;
-    plane: "XY", "YZ" or "ZX" (see :data:`PLANES`); points: N samples a revolution.
+    radius_mm: R > 0 [mm]; center_mm: c_cmd (3,) [mm] (the machine's ball-bar pivot
+    in a ball-bar test); plane: "XY", "YZ" or "ZX" (see :data:`PLANES`); points: N
+    samples a revolution.
     """
 
-    radius_mm: float = CIRCLE_RADIUS_MM
-    center_mm: np.ndarray = field(default_factory=lambda: np.array(BALL_CENTER_MM))
+    radius_mm: float
+    center_mm: np.ndarray
     plane: str = "XY"
     points: int = 360
 
@@ -216,17 +216,18 @@ class CircleTest:
         return self.ccw, self.cw
 
 
-def check_strokes(controller, spec: CircleSpec, strokes_mm=STROKES_MM) -> None:
+def check_strokes(controller, spec: CircleSpec, machine: MachineSpec) -> None:
     """Raise InputError naming the first commanded point (CCW order) outside the strokes.
 
-    The readings controller.inverse(p_cmd) must lie in [0, Δd_i] (1 nm tolerance).
+    The readings controller.inverse(p_cmd) must lie in the machine's stroke box
+    (`MachineSpec.outside_strokes`).
     """
     _check_model(controller, "controller")
-    strokes = frozen_vector(strokes_mm, 3, "strokes_mm")
+    strokes = machine.strokes_mm
     angle = spec.angles_rad("ccw")
     p_cmd = spec.points_mm(angle)
     d = np.asarray(controller.inverse(p_cmd), dtype=float)
-    bad = (d < -_STROKE_TOL_MM) | (d > strokes + _STROKE_TOL_MM)
+    bad = machine.outside_strokes(d)
     if not np.any(bad):
         return
     j = int(np.argmax(np.any(bad, axis=1)))
@@ -255,25 +256,27 @@ def _readings(controller, spec: CircleSpec, direction: str, sources: ErrorSource
 def run_circle_test(
     truth,
     controller,
-    spec: CircleSpec | None = None,
+    spec: CircleSpec,
     sources: ErrorSources | None = None,
-    strokes_mm=STROKES_MM,
+    *,
+    machine: MachineSpec | None,
 ) -> CircleTest:
     """Simulate a bidirectional circular test of `truth` driven by `controller`.
 
     truth, controller: kinematic models (see :class:`KinematicModel`).
-    spec: the commanded circle (default: XY, R = 150 mm about q̄, 360 points).
-    sources: non-kinematic error sources applied to the readings, or None.
-    strokes_mm: actuator strokes the commanded readings must respect, or None to
-    skip the check (InputError naming the first point outside).
+    spec: the commanded circle. sources: non-kinematic error sources applied to the
+    readings, or None. machine: the machine whose strokes the commanded readings
+    must respect (InputError naming the first point outside), or None to skip the
+    check (a model-only study).
     """
-    spec = CircleSpec() if spec is None else spec
+    if not isinstance(spec, CircleSpec):
+        raise InputError(f"spec: expected a CircleSpec, got {type(spec).__name__}")
     _check_model(truth, "truth")
     _check_model(controller, "controller")
     if sources is not None and not isinstance(sources, ErrorSources):
         raise InputError(f"sources: expected ErrorSources or None, got {sources!r}")
-    if strokes_mm is not None:
-        check_strokes(controller, spec, strokes_mm)
+    if machine is not None:
+        check_strokes(controller, spec, machine)
     center_act = np.asarray(truth.forward(controller.inverse(spec.center_mm)), dtype=float)
     traces = {}
     for direction in DIRECTIONS:

@@ -53,8 +53,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from cpm_model.errors import InputError
+from cpm_model.machine import CIRCLE_RADIUS_MM
+from cpm_model.machine_file import MachineSpec
 
-from .circle import CircleTest, run_circle_test
+from .circle import CircleSpec, CircleTest, run_circle_test
 
 __all__ = [
     "CircleDiagnostics",
@@ -331,11 +333,14 @@ def circle_metrics(test: CircleTest) -> CircleMetrics:
     )
 
 
-def xy_circle_error_um(truth_model, controller_model) -> float:
-    """Max |radial error| [µm] of the paper's XY circle (R = 150 mm about q̄, CW + CCW).
+def xy_circle_error_um(truth_model, controller_model, machine: MachineSpec) -> float:
+    """Max |radial error| [µm] of the paper's XY circle (R = `CIRCLE_RADIUS_MM` about
+    the machine's ball-bar pivot, CW + CCW, inside its strokes).
 
-    ``run_circle_test`` + ``circle_metrics``; the circle error that
-    ``calibration.plan_comparison.compare_monte_carlo`` is given (the calibration
-    package does not depend on analysis).
+    ``run_circle_test`` + ``circle_metrics``; with the machine bound (functools.partial)
+    the circle error that ``calibration.plan_comparison.compare_monte_carlo`` is given
+    (the calibration package does not depend on analysis).
     """
-    return circle_metrics(run_circle_test(truth_model, controller_model)).max_abs_radial_error_um
+    spec = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=machine.ballbar.pivot_mm)
+    test = run_circle_test(truth_model, controller_model, spec, machine=machine)
+    return circle_metrics(test).max_abs_radial_error_um

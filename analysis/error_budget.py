@@ -20,7 +20,8 @@ X, Y, Z limbs' actuators; µm, mm, ppm/K, K as named):
   campaign by ΔT, so the carriage of axis i is at d_i (1 + κ_i ΔT t) at time fraction
   t ∈ [0, 1] (the screw's fixed bearing at d_i = 0; t = 0 at the set-up, t = 1 at the
   last pose);
-- noise_um: the instrument, uniform in ±noise_um (the QC10's ±0.5 µm).
+- noise_um: the instrument, uniform in ±noise_um (absent: the machine's
+  ``[ballbar] accuracy_um``, ±0.5 µm for a QC10).
 
 Servo following error does not enter: the ball bar is read with the machine at rest.
 
@@ -51,6 +52,7 @@ values for a precision machine of this size):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,10 +65,11 @@ from calibration.identifiability import linearised_statistics
 from calibration.measurements import BallbarMeasurements
 from calibration.setup import setup_truth
 from calibration.simulate import ballbar_pattern
-from cpm_model import machine as builtin  # the built-in machine: the defaults
 from cpm_model.checks import bounded_float, frozen_vector, integer, read_only
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT, FitLayout
+from cpm_model.machine import CIRCLE_RADIUS_MM
+from cpm_model.machine_file import MachineSpec
 from cpm_model.params import ReducedParams
 from cpm_model.reduced import ReducedModel
 
@@ -126,7 +129,7 @@ class ErrorBudget:
     straightness_um: np.ndarray = field(default_factory=lambda: np.zeros(3))
     thermal_ppm_per_K: np.ndarray = field(default_factory=lambda: np.zeros(3))
     thermal_delta_K: float = 0.0
-    noise_um: float = builtin.BALLBAR_ACCURACY_UM
+    noise_um: float | None = None
     approach: str = "direct"
 
     def __post_init__(self) -> None:
@@ -141,7 +144,8 @@ class ErrorBudget:
         )
         delta = bounded_float(self.thermal_delta_K, "thermal_delta_K", -math.inf)
         object.__setattr__(self, "thermal_delta_K", delta)
-        object.__setattr__(self, "noise_um", bounded_float(self.noise_um, "noise_um", 0.0))
+        if self.noise_um is not None:
+            object.__setattr__(self, "noise_um", bounded_float(self.noise_um, "noise_um", 0.0))
         if self.approach not in APPROACHES:
             raise InputError(f"approach: expected one of {APPROACHES}, got {self.approach!r}")
 
@@ -157,8 +161,12 @@ class ErrorBudget:
             cyclic=CyclicError(self.periodic_amplitude_um, self.periodic_pitch_mm),
         )
 
+    def noise_of(self, machine: MachineSpec) -> float:
+        """The instrument's half-width [µm]: noise_um, or the machine's accuracy_um."""
+        return machine.ballbar.accuracy_um if self.noise_um is None else float(self.noise_um)
+
     def to_dict(self) -> dict:
-        """JSON/TOML-ready description (units in the keys)."""
+        """JSON/TOML-ready description (units in the keys; noise_um None: the machine's)."""
         out = {key: getattr(self, key).tolist() for key in _VECTOR_KEYS}
         out.update({key: getattr(self, key) for key in _SCALAR_KEYS})
         out["approach"] = self.approach
@@ -166,7 +174,8 @@ class ErrorBudget:
 
 
 def default_error_budget() -> ErrorBudget:
-    """A realistic budget for the default machine (sources in the module docstring)."""
+    """A realistic budget (sources in the module docstring); the noise is the
+    machine's instrument accuracy."""
     return ErrorBudget(
         backlash_um=(2.0, 2.0, 2.0),
         periodic_amplitude_um=(3.0, 3.0, 3.0),
@@ -174,7 +183,7 @@ def default_error_budget() -> ErrorBudget:
         straightness_um=(3.0, 3.0, 3.0),
         thermal_ppm_per_K=(11.5, 11.5, 11.5),
         thermal_delta_K=0.5,
-        noise_um=builtin.BALLBAR_ACCURACY_UM,
+        noise_um=None,
         approach="direct",
     )
 
@@ -183,7 +192,9 @@ def error_budget_toml(budget: ErrorBudget) -> str:
     """The budget as TOML text (top-level keys, units in the names)."""
     lines = []
     for key, value in budget.to_dict().items():
-        if isinstance(value, list):
+        if value is None:
+            lines.append(f"# {key}: absent, the machine's [ballbar] accuracy_um")
+        elif isinstance(value, list):
             lines.append(f"{key} = [{', '.join(repr(float(v)) for v in value)}]")
         elif isinstance(value, str):
             lines.append(f'{key} = "{value}"')
@@ -193,7 +204,8 @@ def error_budget_toml(budget: ErrorBudget) -> str:
 
 
 def read_error_budget(path) -> ErrorBudget:
-    """An ErrorBudget from a TOML file; keys not given are zero (noise: ±0.5 µm).
+    """An ErrorBudget from a TOML file; keys not given are zero (noise: the machine's
+    accuracy).
 
     One-line InputError naming the file and the key for unknown keys, wrong types
     or values.
@@ -285,11 +297,14 @@ def carriage_mm(
     return out + d * budget.thermal_ppm_per_K * 1e-6 * budget.thermal_delta_K * t
 
 
-def straightness_mm(budget: ErrorBudget, d_mm, draw: BudgetDraw | None = None) -> np.ndarray:
-    """Platform displacement [..., 3] [mm] of the guides' bows at readings d_mm [..., 3]."""
+def straightness_mm(
+    budget: ErrorBudget, d_mm, strokes_mm, draw: BudgetDraw | None = None
+) -> np.ndarray:
+    """Platform displacement [..., 3] [mm] of the guides' bows at readings d_mm [..., 3]
+    (a bow over each stroke Δd_i [mm])."""
     draw = BudgetDraw() if draw is None else draw
     d = np.asarray(d_mm, dtype=float)
-    u = np.clip(d / np.array(builtin.STROKES_MM), 0.0, 1.0)
+    u = np.clip(d / np.array(strokes_mm, dtype=float), 0.0, 1.0)
     bow = 4.0 * u * (1.0 - u) * budget.straightness_um * draw.straightness_sign / _UM_PER_MM
     return np.roll(bow, 1, axis=-1)  # bow of axis i acts along axis i + 1
 
@@ -298,21 +313,23 @@ def budget_lengths_mm(
     truth: ReducedParams,
     budget: ErrorBudget,
     d_mm,
-    center_mm=builtin.BALL_CENTER_MM,
+    center_mm,
+    strokes_mm,
     start_mm=None,
     draw: BudgetDraw | None = None,
 ) -> np.ndarray:
     """Noise-free bar lengths [n] [mm] under the budget, poses d_mm read in order.
 
-    truth: the true machine with its located pivot q̄ + δq (reduced frame); start_mm:
-    the set-up position (default: the first pose).
+    truth: the true machine with its located pivot q̄ + δq (reduced frame); center_mm:
+    q̄ [mm]; strokes_mm: the machine's Δd [mm]; start_mm: the set-up position
+    (default: the first pose).
     """
     if not isinstance(truth, ReducedParams):
         raise InputError(f"truth: expected ReducedParams, got {type(truth).__name__}")
     d = np.asarray(d_mm, dtype=float)
     start = d[0] if start_mm is None else start_mm
     carriage = carriage_mm(budget, d, start, draw)
-    p = ReducedModel(truth).forward(carriage) + straightness_mm(budget, d, draw)
+    p = ReducedModel(truth).forward(carriage) + straightness_mm(budget, d, strokes_mm, draw)
     pivot = np.asarray(center_mm, dtype=float) + truth.dq_mm
     return np.linalg.norm(p - pivot, axis=-1) - truth.dl_mm
 
@@ -412,16 +429,17 @@ def _sigma_unit(jacobian: np.ndarray, names) -> np.ndarray:
     return linearised_statistics(jacobian, unit, names).std
 
 
-def _campaign(truth, controller, center_mm, radii_mm, n, d_mm, locate_pivot, centring_um=None):
+def _campaign(
+    truth, machine, controller, center_mm, radii_mm, n, d_mm, locate_pivot, centring_um=None
+):
     """(truth with its pivot, poses d [n x 3] in visiting order, set-up position [mm])."""
-    truth = builtin.default_truth() if truth is None else truth
     if not isinstance(truth, ReducedParams):
         raise InputError(f"truth: expected ReducedParams, got {type(truth).__name__}")
     if locate_pivot:
         centring = (0.0, 0.0, 0.0) if centring_um is None else centring_um
         truth = setup_truth(truth, controller, center_mm, centring)
     if d_mm is None:
-        d = ballbar_pattern(center_mm, radii_mm, n, truth.d0_mm).d_mm
+        d = ballbar_pattern(machine, center_mm, radii_mm, n, truth.d0_mm).d_mm
     else:
         d = np.array(d_mm, dtype=float)
         if d.ndim != 2 or d.shape[1] != 3 or not np.all(np.isfinite(d)):
@@ -431,30 +449,32 @@ def _campaign(truth, controller, center_mm, radii_mm, n, d_mm, locate_pivot, cen
     return truth, d, np.asarray(start, dtype=float)
 
 
-def _draw_run(rng, budget: ErrorBudget, m: int) -> tuple[BudgetDraw, np.ndarray]:
+def _draw_run(rng, noise_um: float, m: int) -> tuple[BudgetDraw, np.ndarray]:
     """One run's unknowns: phases, bow signs, noise [m] [mm], in this order from rng."""
     phases = rng.uniform(0.0, 2.0 * np.pi, 3)
     signs = rng.choice([-1.0, 1.0], 3)
-    noise = rng.uniform(-budget.noise_um, budget.noise_um, m) / _UM_PER_MM
+    noise = rng.uniform(-noise_um, noise_um, m) / _UM_PER_MM
     return BudgetDraw(phases, signs), noise
 
 
 def budget_monte_carlo(
-    budget: ErrorBudget | None = None,
-    truth: ReducedParams | None = None,
+    budget: ErrorBudget,
+    truth: ReducedParams,
+    machine: MachineSpec,
     n_runs: int = 200,
     seed: int | None = 0,
     controller=None,
-    center_mm=builtin.BALL_CENTER_MM,
-    radii_mm=builtin.BALL_RADII_MM,
-    n: int = builtin.BALLBAR_POSES,
+    center_mm=None,
+    radii_mm=None,
+    n: int | None = None,
     bounded: bool | None = None,
     circle_points: int = 360,
     d_mm=None,
     locate_pivot: bool = True,
     layout: FitLayout = FIT_LAYOUT,
 ) -> BudgetMonteCarlo:
-    """Simulate n_runs campaigns under the budget and calibrate each (module docstring).
+    """Simulate n_runs campaigns on `machine` under the budget and calibrate each
+    (module docstring); center_mm, radii_mm, n: None for the machine's ``[ballbar]``.
 
     The pivot is located with ``controller`` (default nominal) as in
     :func:`calibration.setup.setup_truth` (locate_pivot=False keeps truth's δq: the
@@ -467,17 +487,21 @@ def budget_monte_carlo(
     SCALE_LAYOUT: per-axis scale), bounded as the layout is unless ``bounded`` says
     otherwise. circle_points = 0 skips the circle tests.
     """
-    budget = default_error_budget() if budget is None else budget
     if not isinstance(budget, ErrorBudget):
         raise InputError(f"budget: expected ErrorBudget, got {budget!r}")
     n_runs = integer(n_runs, "n_runs", minimum=2)
-    truth, d, start = _campaign(truth, controller, center_mm, radii_mm, n, d_mm, locate_pivot)
+    center_mm = machine.ballbar.pivot_mm if center_mm is None else center_mm
+    truth, d, start = _campaign(
+        truth, machine, controller, center_mm, radii_mm, n, d_mm, locate_pivot
+    )
     m = d.shape[0]
+    noise_um = budget.noise_of(machine)
+    strokes = machine.strokes_mm
     rng = np.random.default_rng(seed)
     lengths = np.empty((n_runs, m))
     for k in range(n_runs):
-        draw, noise = _draw_run(rng, budget, m)
-        lengths[k] = budget_lengths_mm(truth, budget, d, center_mm, start, draw) + noise
+        draw, noise = _draw_run(rng, noise_um, m)
+        lengths[k] = budget_lengths_mm(truth, budget, d, center_mm, strokes, start, draw) + noise
     fits = fit_ballbar_batch(d, lengths, center_mm, truth.d0_mm, bounded=bounded, layout=layout)
     ok = np.asarray(fits.converged)
     x = np.array(fits.x)[ok]
@@ -491,19 +515,23 @@ def budget_monte_carlo(
     circle = np.full(x.shape[0], np.nan)
     if circle_points:
         truth_model = ReducedModel(truth)
-        spec = CircleSpec(points=integer(circle_points, "circle_points", minimum=16))
+        spec = CircleSpec(
+            radius_mm=CIRCLE_RADIUS_MM,
+            center_mm=machine.ballbar.pivot_mm,
+            points=integer(circle_points, "circle_points", minimum=16),
+        )
         for k in range(x.shape[0]):
             ctrl = ReducedModel(layout.to_params(x[k], truth.d0_mm))
-            test = run_circle_test(truth_model, ctrl, spec)
+            test = run_circle_test(truth_model, ctrl, spec, machine=machine)
             circle[k] = max(np.max(np.abs(t.radial_um)) for t in test.traces)
     return BudgetMonteCarlo(
-        budget=budget,
+        budget=dataclasses.replace(budget, noise_um=noise_um),  # the noise used
         truth=truth,
         names=problem.names,
         x_true=read_only(x_true),
         x=read_only(x),
         rms_um=read_only(rms_um),
-        sigma_instrument=read_only(unit_sigma * budget.noise_um / math.sqrt(3.0) / _UM_PER_MM),
+        sigma_instrument=read_only(unit_sigma * noise_um / math.sqrt(3.0) / _UM_PER_MM),
         sigma_residual=read_only(unit_sigma * sigma_res),
         circle_max_um=read_only(circle),
         n_failed=int(np.sum(~ok)),
@@ -513,12 +541,13 @@ def budget_monte_carlo(
 
 def budget_measurements(
     budget: ErrorBudget,
-    truth: ReducedParams | None = None,
+    truth: ReducedParams,
+    machine: MachineSpec,
     seed: int | None = 0,
     controller=None,
-    center_mm=builtin.BALL_CENTER_MM,
-    radii_mm=builtin.BALL_RADII_MM,
-    n: int = builtin.BALLBAR_POSES,
+    center_mm=None,
+    radii_mm=None,
+    n: int | None = None,
     locate_pivot: bool = True,
     centring_error_um=(0.0, 0.0, 0.0),
 ) -> tuple[BallbarMeasurements, ReducedParams]:
@@ -529,10 +558,12 @@ def budget_measurements(
     frame) as in :func:`calibration.setup.setup_truth`; locate_pivot=False keeps
     truth's δq (the ball at q̄ + δq).
     """
+    center_mm = machine.ballbar.pivot_mm if center_mm is None else center_mm
     truth, d, start = _campaign(
-        truth, controller, center_mm, radii_mm, n, None, locate_pivot, centring_error_um
+        truth, machine, controller, center_mm, radii_mm, n, None, locate_pivot, centring_error_um
     )
     rng = np.random.default_rng(seed)
-    draw, noise = _draw_run(rng, budget, d.shape[0])
-    lengths = budget_lengths_mm(truth, budget, d, center_mm, start, draw) + noise
+    draw, noise = _draw_run(rng, budget.noise_of(machine), d.shape[0])
+    strokes = machine.strokes_mm
+    lengths = budget_lengths_mm(truth, budget, d, center_mm, strokes, start, draw) + noise
     return BallbarMeasurements(d_mm=d, length_mm=lengths), truth

@@ -30,7 +30,6 @@ from calibration.ballbar_problem import position_expr
 from calibration.identifiability import linearised_statistics
 from cpm_model.checks import frozen_vector
 from cpm_model.errors import InputError
-from cpm_model.machine import D0_MM, STROKES_MM
 from cpm_model.reduced import ReducedModel
 
 from .plots import new_figure, save_figure_png
@@ -53,7 +52,7 @@ ALIGNMENTS = ("none", "centre", "rigid")
 _UM_PER_MM = 1000.0
 
 
-def stroke_grid(spacing_mm: float = 20.0, strokes_mm=STROKES_MM) -> tuple[np.ndarray, ...]:
+def stroke_grid(spacing_mm: float = 20.0, *, strokes_mm) -> tuple[np.ndarray, ...]:
     """Reading grid axes (d1, d2, d3) [mm] over [0, Δd_i], ends included, step ≤ spacing_mm."""
     strokes = frozen_vector(strokes_mm, 3, "strokes_mm")
     spacing = float(spacing_mm)
@@ -67,7 +66,7 @@ def stroke_grid(spacing_mm: float = 20.0, strokes_mm=STROKES_MM) -> tuple[np.nda
     return tuple(axes)
 
 
-def commanded_grid_mm(d_axes_mm, d0_mm=D0_MM) -> np.ndarray:
+def commanded_grid_mm(d_axes_mm, d0_mm) -> np.ndarray:
     """Commanded points p_cmd = d + d̄0 (n1, n2, n3, 3) of a reading grid [mm, base frame]."""
     d = np.stack(np.meshgrid(*d_axes_mm, indexing="ij"), axis=-1)
     return d + np.asarray(d0_mm, dtype=float)
@@ -123,8 +122,9 @@ def position_error_map(
     spacing_mm: float = 20.0,
     align: str = "none",
     label: str | None = None,
-    strokes_mm=STROKES_MM,
-    d0_mm=D0_MM,
+    *,
+    strokes_mm,
+    d0_mm,
 ) -> WorkspaceMap:
     """|p_act − p_cmd| [µm] over the stroke box, p_act = truth.forward(controller.inverse(p_cmd)).
 
@@ -135,7 +135,7 @@ def position_error_map(
     """
     if align not in ALIGNMENTS:
         raise InputError(f"align: expected one of {ALIGNMENTS}, got {align!r}")
-    axes = stroke_grid(spacing_mm, strokes_mm)
+    axes = stroke_grid(spacing_mm, strokes_mm=strokes_mm)
     p_cmd = commanded_grid_mm(axes, d0_mm)
     flat = p_cmd.reshape(-1, 3)
     p_act = np.asarray(truth.forward(controller.inverse(flat)), dtype=float)
@@ -182,7 +182,7 @@ def fit_position_covariance_mm2(x, cov_x, d0_mm, d_mm, reference_d_mm=None) -> n
 
 
 def fit_sigma_map(
-    fit, spacing_mm: float = 20.0, label: str | None = None, strokes_mm=STROKES_MM, d0_mm=D0_MM
+    fit, spacing_mm: float = 20.0, label: str | None = None, *, strokes_mm, d0_mm
 ) -> WorkspaceMap:
     """Predicted accuracy √trace(Σ) [µm] over the stroke box after a ball-bar fit.
 
@@ -194,7 +194,7 @@ def fit_sigma_map(
     `position_error_map`.
     """
     stats = linearised_statistics(fit.jacobian, fit.residuals_mm, fit.names)
-    axes = stroke_grid(spacing_mm, strokes_mm)
+    axes = stroke_grid(spacing_mm, strokes_mm=strokes_mm)
     p_cmd = commanded_grid_mm(axes, d0_mm)
     d = ReducedModel(fit.params).inverse(p_cmd)
     centre = ReducedModel(fit.params).inverse(p_cmd[tuple(n // 2 for n in p_cmd.shape[:3])])

@@ -24,6 +24,7 @@ in-plane pivot offset that a centred test would need to read 534 µm (before) an
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from dataclasses import dataclass
 
@@ -33,7 +34,8 @@ from calibration.ballbar import fit_ballbar
 from calibration.setup import setup_truth
 from calibration.simulate import simulate_ballbar
 from cpm_model.errors import InputError
-from cpm_model.machine import BALL_CENTER_MM, CIRCLE_RADIUS_MM, default_truth, nominal_params
+from cpm_model.machine import CIRCLE_RADIUS_MM, default_truth
+from cpm_model.machine_file import MachineSpec
 from cpm_model.nominal import NominalModel
 from cpm_model.reduced import ReducedModel
 
@@ -134,19 +136,21 @@ class ExplanationSearch:
         return out
 
 
-def _fits(seed: int):
-    """(truth, ball of each scenario, calibrated controller and identified ball per ball)."""
-    truth = default_truth()
-    q = np.array(BALL_CENTER_MM)
-    placed = setup_truth(truth)
+def _fits(machine: MachineSpec, seed: int):
+    """(truth, ball of each scenario, calibrated controller and identified ball per ball):
+    the paper's identified result on the machine's d̄0, its pivot q̄."""
+    truth = dataclasses.replace(default_truth(), d0_mm=machine.d0_mm)
+    q = np.array(machine.ballbar.pivot_mm)
+    placed = setup_truth(truth, None, q)
     out = {}
     for name, t in (("paper", truth), ("setup", placed)):
-        fit = fit_ballbar(simulate_ballbar(t, seed=seed), d0_mm=t.d0_mm)
+        fit = fit_ballbar(simulate_ballbar(t, machine, seed=seed), q, t.d0_mm)
         out[name] = (q + t.dq_mm, ReducedModel(fit.params), q + fit.params.dq_mm)
     return truth, out
 
 
 def explanation_search(
+    machine: MachineSpec,
     seed: int = 0,
     backlash_um=BACKLASH_GRID_UM,
     servo_um=SERVO_GRID_UM,
@@ -154,13 +158,14 @@ def explanation_search(
     tolerance: float = 0.10,
     points: int = 360,
 ) -> ExplanationSearch:
-    """Evaluate every scenario × metric × non-kinematic combination (module docstring)."""
+    """Evaluate every scenario × metric × non-kinematic combination (module docstring)
+    on `machine` (the paper's figures belong to the built-in prototype)."""
     if not 0 < float(tolerance) < 1:
         raise InputError(f"tolerance: expected a fraction in (0, 1), got {tolerance!r}")
-    truth, balls = _fits(seed)
+    truth, balls = _fits(machine, seed)
     truth_model = ReducedModel(truth)
-    nominal = NominalModel(nominal_params())
-    q = np.array(BALL_CENTER_MM)
+    nominal = NominalModel(machine.nominal_params())
+    q = np.array(machine.ballbar.pivot_mm)
     spec_q = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=q, plane="XY", points=points)
     rows = []
     for b, e, a in itertools.product(backlash_um, servo_um, periodic_um):
@@ -169,12 +174,13 @@ def explanation_search(
             servo_lag=ServoLag((e, 0.0, 0.0)),
             cyclic=CyclicError((a, a, 0.0), (_PITCH_MM,) * 3),
         )
-        before = run_circle_test(truth_model, nominal, spec_q, sources)
+        before = run_circle_test(truth_model, nominal, spec_q, sources, machine=machine)
         after_tests = {}
         for ball_name, (_, ctrl, identified) in balls.items():
             spec_b = CircleSpec(CIRCLE_RADIUS_MM, identified, "XY", points)
-            after_tests[ball_name, "q"] = run_circle_test(truth_model, ctrl, spec_q, sources)
-            after_tests[ball_name, "ball"] = run_circle_test(truth_model, ctrl, spec_b, sources)
+            for key, sp in (("q", spec_q), ("ball", spec_b)):
+                test = run_circle_test(truth_model, ctrl, sp, sources, machine=machine)
+                after_tests[ball_name, key] = test
         for scenario in SCENARIOS:
             if scenario == "recentred":
                 pair = (before, after_tests["paper", "q"])
@@ -203,7 +209,9 @@ def explanation_search(
     return ExplanationSearch(tuple(rows), float(tolerance), PAPER_BEFORE_UM, PAPER_AFTER_UM)
 
 
-def required_offsets(seed: int = 0, points: int = 360, step_um: float = 0.5) -> dict:
+def required_offsets(
+    machine: MachineSpec, seed: int = 0, points: int = 360, step_um: float = 0.5
+) -> dict:
     """In-plane pivot offsets that make a centred test read the paper's figures about the pivot.
 
     Before (nominal controller) the offset runs along the in-plane direction of the
@@ -212,12 +220,13 @@ def required_offsets(seed: int = 0, points: int = 360, step_um: float = 0.5) -> 
     directions). Scanned from 0 to 2 mm in 10 µm steps, then in step_um steps within
     the first bracket that reaches the figure; kinematics only.
     """
-    truth, balls = _fits(seed)
+    truth, balls = _fits(machine, seed)
     truth_model = ReducedModel(truth)
-    q = np.array(BALL_CENTER_MM)
+    q = np.array(machine.ballbar.pivot_mm)
     spec = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=q, plane="XY", points=points)
-    before = run_circle_test(truth_model, NominalModel(nominal_params()), spec)
-    after = run_circle_test(truth_model, balls["paper"][1], spec)
+    nominal = NominalModel(machine.nominal_params())
+    before = run_circle_test(truth_model, nominal, spec, machine=machine)
+    after = run_circle_test(truth_model, balls["paper"][1], spec, machine=machine)
     direction = balls["paper"][0] - before.center_actual_mm
     direction[2] = 0.0
     direction /= np.linalg.norm(direction)

@@ -23,17 +23,11 @@ from calibration.measurements import BallbarMeasurements, ballbar_csv_text
 from calibration.report import ballbar_report
 from calibration.setup import BallbarInstrument, simulate_ballbar_setup
 from calibration.simulate import simulate_ballbar
+from cpm_model.errors import InputError
 from cpm_model.files import write_files
 from cpm_model.fit_layout import BETA_SYMBOLS, GAMMA_SLOTS, beta_items
-from cpm_model.machine import (
-    BALL_CENTER_MM,
-    CIRCLE_RADIUS_MM,
-    PAPER_BETA_DEG,
-    PAPER_DQ_MM,
-    default_truth,
-    nominal_params,
-)
-from cpm_model.machine_file import MachineSpec, default_machine
+from cpm_model.machine import CIRCLE_RADIUS_MM, PAPER_BETA_DEG, PAPER_DQ_MM, default_truth
+from cpm_model.machine_file import MachineSpec
 from cpm_model.nominal import NominalModel
 from cpm_model.param_files import params_to_dict
 from cpm_model.reduced import ReducedModel
@@ -133,6 +127,13 @@ class Reproduction:
         """Key figures, JSON-ready."""
         before, after = self.before[1], self.after[1]
         return {
+            "machine": {
+                **self.machine.record(),
+                "source": self.machine.source,
+                "strokes_mm": list(self.machine.strokes_mm),
+                "d0_mm": list(self.machine.d0_mm),
+                "frame": "base",
+            },
             "verify": {
                 "samples": self.verification.samples,
                 "max_position_error_mm": self.verification.max_position_error_mm,
@@ -185,7 +186,7 @@ class Reproduction:
 
 def _circle(truth_model, controller, machine) -> tuple[CircleTest, CircleMetrics]:
     spec = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=machine.ballbar.pivot_mm, plane="XY")
-    test = run_circle_test(truth_model, controller, spec, strokes_mm=machine.strokes_mm)
+    test = run_circle_test(truth_model, controller, spec, machine=machine)
     return test, circle_metrics(test)
 
 
@@ -196,11 +197,12 @@ def reproduce(
     pivot_offset_um=(0.0, 0.0, 0.0),
     pivot_at_mm=None,
     explain: bool = False,
-    machine=None,
+    *,
+    machine: MachineSpec,
 ) -> Reproduction:
-    """Run the paper's experiment in simulation on `machine` (a `MachineSpec`; None:
-    the embedded default): its designs and strokes, its ball-bar set-up, and the
-    paper's identified errors on its d̄0 as the truth.
+    """Run the paper's experiment in simulation on `machine` (a `MachineSpec`): its
+    designs and strokes, its ball-bar set-up, and the paper's identified errors on
+    its d̄0 as the truth.
 
     The campaign keeps the paper's data convention (the ball at q̄ + δq of the paper);
     the set-up variant (:func:`setup_variant`) is computed beside it. pivot,
@@ -211,7 +213,8 @@ def reproduce(
     read at that pivot. explain: also run the 534 → 128 µm search of
     :mod:`analysis.explain` (about a minute).
     """
-    machine = default_machine() if machine is None else machine
+    if not isinstance(machine, MachineSpec):
+        raise InputError(f"machine: expected a MachineSpec, got {type(machine).__name__}")
     start = time.perf_counter()
     verification = verify(
         samples=verify_samples,
@@ -221,17 +224,9 @@ def reproduce(
     )
     truth = replace(default_truth(), d0_mm=machine.d0_mm)
     bb = machine.ballbar
-    meas = simulate_ballbar(
-        truth,
-        bb.pivot_mm,
-        bb.lengths_mm,
-        bb.poses,
-        noise_um=bb.accuracy_um,
-        seed=seed,
-        strokes_mm=machine.strokes_mm,
-    )
+    meas = simulate_ballbar(truth, machine, seed=seed)
     fit = fit_ballbar(meas, center_mm=bb.pivot_mm, d0_mm=truth.d0_mm)
-    report = ballbar_report(fit)
+    report = ballbar_report(fit, accuracy_um=bb.accuracy_um)
     truth_model = ReducedModel(truth)
     nominal, calibrated = NominalModel(machine.nominal_params()), ReducedModel(fit.params)
     before = _circle(truth_model, nominal, machine)
@@ -263,9 +258,9 @@ def reproduce(
         position_error_map(truth_model, ctrl, _MAP_SPACING_MM, align="rigid", label=label, **box)
         for ctrl, label in ((nominal, "before: |p_act - p_cmd|"), (calibrated, "after"))
     ) + (fit_sigma_map(fit, _MAP_SPACING_MM, label="after: predicted σ of p − p_centre", **box),)
-    variant = setup_variant(truth, seed)
-    paper_ball = paper_ball_pivot(truth_model, nominal, calibrated)
-    explanation = _explanation(seed) if explain else None
+    variant = setup_variant(truth, machine, seed)
+    paper_ball = paper_ball_pivot(truth_model, nominal, calibrated, machine)
+    explanation = _explanation(machine, seed) if explain else None
     return Reproduction(
         verification=verification,
         measurements=meas,
@@ -285,7 +280,7 @@ def reproduce(
     )
 
 
-def setup_variant(truth, seed: int = 0) -> dict:
+def setup_variant(truth, machine: MachineSpec, seed: int = 0) -> dict:
     """The same experiment with the pivot located as a real campaign does (JSON-ready).
 
     The ball is located with the nominal controller at q̄ before the campaign
@@ -295,13 +290,13 @@ def setup_variant(truth, seed: int = 0) -> dict:
     controller about the identified ball q̄ + δq̂, the ball not moved). Lengths [mm],
     errors [µm]; positions in the truth (reduced) frame.
     """
-    instrument = BallbarInstrument()
-    meas, placed = simulate_ballbar_setup(truth, instrument=instrument, seed=seed)
-    fit = fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=truth.d0_mm)
-    q = np.array(BALL_CENTER_MM)
+    instrument = BallbarInstrument.of(machine)
+    meas, placed = simulate_ballbar_setup(truth, machine, instrument=instrument, seed=seed)
+    q = np.array(machine.ballbar.pivot_mm)
+    fit = fit_ballbar(meas, center_mm=q, d0_mm=truth.d0_mm)
     ball = q + placed.dq_mm
     truth_model = ReducedModel(truth)
-    nominal, calibrated = NominalModel(nominal_params()), ReducedModel(fit.params)
+    nominal, calibrated = NominalModel(machine.nominal_params()), ReducedModel(fit.params)
     spec_q = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=q, plane="XY")
     spec_ball = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=q + fit.params.dq_mm, plane="XY")
     before = centring_analysis(truth_model, nominal, spec_q, placement="fixed", fixed_mm=ball)
@@ -327,14 +322,14 @@ def setup_variant(truth, seed: int = 0) -> dict:
     }
 
 
-def paper_ball_pivot(truth_model, nominal, calibrated) -> dict:
+def paper_ball_pivot(truth_model, nominal, calibrated, machine: MachineSpec) -> dict:
     """The XY circles read with the ball at the paper's q̄ + δq, left in place (JSON-ready).
 
     Before: nominal controller about q̄; after: calibrated controller about q̄. This is
     where the paper's data convention puts the ball; its offset from where the nominal
     controller lands is centring error a real set-up does not have.
     """
-    q = np.array(BALL_CENTER_MM)
+    q = np.array(machine.ballbar.pivot_mm)
     ball = q + np.array(PAPER_DQ_MM)
     spec = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=q, plane="XY")
     before = centring_analysis(truth_model, nominal, spec, placement="fixed", fixed_mm=ball)
@@ -342,12 +337,12 @@ def paper_ball_pivot(truth_model, nominal, calibrated) -> dict:
     return {"ball_mm": ball.tolist(), "before": before.to_dict(), "after": after.to_dict()}
 
 
-def _explanation(seed: int) -> dict:
+def _explanation(machine: MachineSpec, seed: int) -> dict:
     """The search of :mod:`analysis.explain` and the required offsets (JSON-ready)."""
     from .explain import explanation_paragraph, explanation_search, required_offsets
 
-    search = explanation_search(seed=seed)
-    offsets = required_offsets(seed=seed)
+    search = explanation_search(machine, seed=seed)
+    offsets = required_offsets(machine, seed=seed)
     return {
         "paragraph": explanation_paragraph(search, offsets),
         "summary": search.summary(),
@@ -552,7 +547,8 @@ def _comparison_paragraph(rep: Reproduction) -> str:
 def _workspace_sentence(rep: Reproduction) -> str:
     before, after, sigma = (float(m.value_um.max()) for m in rep.workspace)
     return (
-        f"Over the whole 400 × 400 × 300 mm stroke box (grid {_MAP_SPACING_MM:g} mm, best "
+        f"Over the whole {rep.machine.stroke_box_text()} stroke box of machine "
+        f"{rep.machine.name!r} (grid {_MAP_SPACING_MM:g} mm, best "
         f"rigid motion removed), the max position error |p_act − p_cmd| is {before:.0f} µm "
         f"before and {after:.2f} µm after compensation; the calibration's covariance "
         f"predicts a standard deviation of the compensated displacement from the box "
@@ -568,7 +564,7 @@ def _lengths(values) -> str:
 def _markdown(rep: Reproduction) -> str:
     ph, pr, ch, cr = _tables(rep)
     v = rep.verification
-    machine = default_machine() if rep.machine is None else rep.machine
+    machine = rep.machine
     bb = machine.ballbar
 
     def table(head, rows):
@@ -580,6 +576,9 @@ def _markdown(rep: Reproduction) -> str:
         [
             "# cpm reproduce — the paper's ball-bar calibration in simulation",
             "",
+            f"Machine: {machine.name!r} ({machine.source}, fingerprint "
+            f"{machine.fingerprint()}), strokes {machine.stroke_box_text()}, base frame.",
+            ""
             f"Full chain vs plane model: {v.samples} poses on {v.geometries} perturbed "
             f"geometries, max |P_chain − P_plane| = {v.max_position_error_mm:.2e} mm, "
             f"{v.failures} failures ({'PASS' if v.passed else 'FAIL'}).",

@@ -36,7 +36,6 @@ import numpy as np
 from cpm_model.checks import frozen_vector
 from cpm_model.errors import ConvergenceError, InputError
 from cpm_model.fit_layout import FIT_LAYOUT, LAYOUTS, FitLayout
-from cpm_model.machine import BALL_CENTER_MM, D0_MM
 from cpm_model.params import ReducedParams
 
 from ._gauss_newton import gauss_newton, physical_bound
@@ -176,8 +175,8 @@ def _check_sanity_bounds(problem, z: np.ndarray) -> None:
 
 def fit_ballbar(
     meas: BallbarMeasurements,
-    center_mm=BALL_CENTER_MM,
-    d0_mm=D0_MM,
+    center_mm,
+    d0_mm,
     fit_length_offset: bool = False,
     x0=None,
     solver: str = "auto",

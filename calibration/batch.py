@@ -45,14 +45,7 @@ import numpy as np
 from cpm_model.checks import noise_level_um, positive_int
 from cpm_model.errors import ConvergenceError, InputError
 from cpm_model.fit_layout import FIT_LAYOUT, FitLayout
-from cpm_model.machine import (
-    BALL_CENTER_MM,
-    BALL_RADII_MM,
-    BALLBAR_ACCURACY_UM,
-    BALLBAR_POSES,
-    D0_MM,
-    default_truth,
-)
+from cpm_model.machine_file import MachineSpec
 from cpm_model.params import PlaneParams, ReducedParams
 
 from ._gauss_newton import STEP_TOL, gn_update_expr, physical_bound
@@ -444,8 +437,8 @@ def _solve(engine, d, lengths, centre, d0, start, bounded, max_iter, layout=FIT_
 def fit_ballbar_batch(
     d_mm,
     length_mm,
-    center_mm=BALL_CENTER_MM,
-    d0_mm=D0_MM,
+    center_mm,
+    d0_mm,
     x0=None,
     bounded: bool | None = None,
     fit_length_offset: bool = False,
@@ -494,32 +487,34 @@ def fit_ballbar_batch(
 
 
 def monte_carlo_batch(
-    truth: ReducedParams | PlaneParams | None = None,
+    truth: ReducedParams | PlaneParams,
+    machine: MachineSpec,
     n_runs: int = 10_000,
-    noise_um: float = BALLBAR_ACCURACY_UM,
+    noise_um: float | None = None,
     seed: int | None = 0,
-    center_mm=BALL_CENTER_MM,
-    radii_mm=BALL_RADII_MM,
-    n: int = BALLBAR_POSES,
+    center_mm=None,
+    radii_mm=None,
+    n: int | None = None,
     x0=None,
     bounded: bool | None = None,
     fit_length_offset: bool = False,
     compiled=None,
     layout: FitLayout = FIT_LAYOUT,
 ) -> BatchMonteCarlo:
-    """Simulate n_runs ball-bar campaigns of ``truth`` and calibrate each one.
+    """Simulate n_runs ball-bar campaigns of ``truth`` on `machine` and calibrate each one.
 
     The campaigns are those of :func:`calibration.simulate.simulate_ballbar` (the
-    pattern of ``ballbar_pattern(center_mm, radii_mm, n)``, noise uniform in
-    ±noise_um, drawn as one [n_runs x n] array from ``default_rng(seed)``, so run 0
-    is ``simulate_ballbar(truth, ..., seed=seed)``); each is fitted from x0 (default:
-    the nominal machine) by :func:`fit_ballbar_batch`.
+    pattern of ``ballbar_pattern(machine, center_mm, radii_mm, n)``, None for the
+    machine's ``[ballbar]``; noise uniform in ±noise_um, None for its accuracy,
+    drawn as one [n_runs x n] array from ``default_rng(seed)``, so run 0 is
+    ``simulate_ballbar(truth, machine, ..., seed=seed)``); each is fitted from x0
+    (default: the nominal machine) by :func:`fit_ballbar_batch`.
     """
     n_runs = positive_int(n_runs, "n_runs")
-    noise = noise_level_um(noise_um)
+    noise = noise_level_um(machine.ballbar.accuracy_um if noise_um is None else noise_um)
     start_time = time.perf_counter()
-    truth = default_truth() if truth is None else truth
-    pattern = ballbar_pattern(center_mm, radii_mm, n, d0_mm=truth.d0_mm)
+    center_mm = machine.ballbar.pivot_mm if center_mm is None else center_mm
+    pattern = ballbar_pattern(machine, center_mm, radii_mm, n, d0_mm=truth.d0_mm)
     exact = ballbar_lengths_mm(truth, pattern.d_mm, center_mm)
     rng = np.random.default_rng(seed)
     lengths = exact + rng.uniform(-noise, noise, (n_runs, exact.size)) * 1e-3

@@ -9,7 +9,6 @@ from __future__ import annotations
 import numpy as np
 
 from cpm_model.errors import InputError
-from cpm_model.machine import D0_MM
 
 from .ballbar_problem import build_ballbar_problem
 from .campaign_checks import duplicate_rows, tall_svd
@@ -47,9 +46,9 @@ def _too_few_distinct(path: str, n: int, distinct: int, dup, need: int, what: st
     )
 
 
-def check_ballbar_campaign(meas, path: str, center_mm, fit_length_offset: bool, d0_mm=None) -> None:
+def check_ballbar_campaign(meas, path: str, center_mm, fit_length_offset: bool, d0_mm) -> None:
     """Enough distinct poses, and a full-rank Jacobian at the nominal machine (eq. 16)
-    of nominal offsets d0_mm (default: the embedded machine's `D0_MM`).
+    of nominal offsets d0_mm [mm].
 
     Raises InputError naming the file and the parameters the poses cannot identify.
     """
@@ -67,7 +66,7 @@ def check_ballbar_campaign(meas, path: str, center_mm, fit_length_offset: bool, 
         meas.d_mm.T,
         meas.length_mm,
         np.asarray(center_mm),
-        np.array(D0_MM if d0_mm is None else d0_mm, dtype=float),
+        np.array(d0_mm, dtype=float),
     )
     names = [_BALLBAR_LABELS[name] for name in problem.names]
     _check_rank(np.array(jac, dtype=float), names, path, "ball-bar")

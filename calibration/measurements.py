@@ -41,7 +41,6 @@ __all__ = [
     "MIN_LENGTH_MM",
     "POSITION_HEADER",
     "PositionMeasurements",
-    "STROKE_TOLERANCE_MM",
     "ballbar_csv_text",
     "read_ballbar_csv",
     "read_position_csv",
@@ -60,9 +59,6 @@ MIN_LENGTH_MM = 10.0
 
 MAX_LENGTH_MM = 10000.0
 """Longest plausible ball-bar length [mm]; longer values look like micrometres."""
-
-STROKE_TOLERANCE_MM = 1e-3
-"""Readings may lie this far outside the machine's strokes [0, Δd] (rounding) [mm]."""
 
 MACHINE_PREFIX = "# machine: "
 """Start of the optional first line recording the campaign's machine (a JSON object)."""
@@ -299,26 +295,20 @@ def _check_machine_record(path: Path, text: str, machine) -> None:
 
 
 def _machine(machine):
-    from cpm_model.machine_file import machine_or_default
+    from cpm_model.machine_file import MachineSpec
 
-    return machine_or_default(machine)
-
-
-def _outside_strokes(d_mm: np.ndarray, strokes_mm) -> np.ndarray | None:
-    """[n x 3] readings outside the strokes (with the tolerance), or None if none is."""
-    strokes = np.array(strokes_mm)
-    bad = (d_mm < -STROKE_TOLERANCE_MM) | (d_mm > strokes + STROKE_TOLERANCE_MM)
-    return bad if np.any(bad) else None
+    if not isinstance(machine, MachineSpec):
+        raise InputError(f"machine: expected a MachineSpec, got {type(machine).__name__}")
+    return machine
 
 
-def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int], strokes_mm) -> None:
-    strokes = np.array(strokes_mm)
-    bad = _outside_strokes(d_mm, strokes)
-    if bad is not None:
+def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int], machine) -> None:
+    bad = machine.outside_strokes(d_mm)
+    if bad.any():
         j, i = np.argwhere(bad)[0]
         raise InputError(
             f"{path}: line {lines[j]}: column d{i + 1}_mm = {d_mm[j, i]:.6g} mm is outside the "
-            f"stroke [0, {strokes[i]:g}] mm"
+            f"stroke [0, {machine.strokes_mm[i]:g}] mm"
         )
 
 
@@ -333,13 +323,13 @@ def _read_campaign(path, machine, header: tuple[str, ...]):
     return path, machine, text, data, lines
 
 
-def read_ballbar_csv(path, machine=None) -> BallbarMeasurements:
+def read_ballbar_csv(path, machine) -> BallbarMeasurements:
     """Read and validate a ball-bar measurement CSV (header ``d1_mm,d2_mm,d3_mm,length_mm``)
     of `machine` (a `MachineSpec`; None: the embedded default)."""
     path, machine, text, data, row_lines = _read_campaign(path, machine, BALLBAR_HEADER)
     length = data[:, 3]
     suspect = np.flatnonzero((length < MIN_LENGTH_MM) | (length > MAX_LENGTH_MM))
-    bad_reading = _outside_strokes(data[:, :3], machine.strokes_mm) is not None
+    bad_reading = bool(machine.outside_strokes(data[:, :3]).any())
     lines = row_lines if row_lines is not None else []
     if not lines and (suspect.size or bad_reading):
         lines = _row_lines(text)
@@ -360,17 +350,17 @@ def read_ballbar_csv(path, machine=None) -> BallbarMeasurements:
                 f"{path}: line {lines[j]}: column length_mm = {value:.6g} looks like "
                 f"micrometres; expected millimetres (<= {MAX_LENGTH_MM:g} mm)"
             )
-    _check_strokes(path, data[:, :3], lines, machine.strokes_mm)
+    _check_strokes(path, data[:, :3], lines, machine)
     return BallbarMeasurements(d_mm=data[:, :3], length_mm=length)
 
 
-def read_position_csv(path, machine=None) -> PositionMeasurements:
+def read_position_csv(path, machine) -> PositionMeasurements:
     """Read and validate a position measurement CSV (header ``d1_mm,...,x_mm,y_mm,z_mm``)
     of `machine` (a `MachineSpec`; None: the embedded default)."""
     path, machine, text, data, lines = _read_campaign(path, machine, POSITION_HEADER)
     if lines is None:
         lines = _row_lines(text)
-    _check_strokes(path, data[:, :3], lines, machine.strokes_mm)
+    _check_strokes(path, data[:, :3], lines, machine)
     d, p = data[:, :3], data[:, 3:]
     span_d, span_p = float(np.ptp(d, axis=0).max()), float(np.ptp(p, axis=0).max())
     if len(d) > 1 and span_d > 10.0 and span_p < 1e-2 * span_d:

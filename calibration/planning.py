@@ -1,7 +1,7 @@
 """Optimal ball-bar measurement planning: poses that maximise the identification information.
 
-Candidates. For each bar length R (the sphere radius, default the paper's 100 and
-150 mm) about the fixed-ball pivot q̄ (default ``BALL_CENTER_MM``), a Fibonacci
+Candidates. For each bar length R (the sphere radius, default the machine's
+``[ballbar] lengths_mm``) about the fixed-ball pivot q̄ (default its ``pivot_mm``), a Fibonacci
 lattice of ``candidates_per_sphere`` directions over the whole sphere (≈ equal
 area each, 12 mm apart for 2000 points on R = 150 mm); ``hemisphere="upper"``
 keeps the directions with z ≥ z_q̄ (the paper's), ``"full"`` keeps all. A
@@ -9,8 +9,8 @@ candidate is commanded with the nominal inverse kinematics d = p − d̄0 (eq. 1
 kept only if every reading lies in [margin, Δd_i − margin] (default margin 1 mm
 from each stroke end: the poles of the 150 mm sphere leave the 300 mm Z stroke).
 
-Linearisation point. x of the true machine (``truth``, default
-``default_truth()``, the paper's section 5 result). It is *not* hit by the γ = 0
+Linearisation point. x of the true machine (``truth``; the CLI's default is the
+paper's section 5 result on the machine's d̄0). It is *not* hit by the γ = 0
 saddle of the γ parameterisation (∂h/∂γ_i = 0 there, cos γ being even): in s the
 residual is regular at s = 0 (∂h/∂s_i = −(d_i + d̄0_i)·∂‖·‖/∂rhs_i ≠ 0), only the
 map s → γ is singular there. The rows
@@ -36,11 +36,11 @@ from functools import partial
 
 import numpy as np
 
-from cpm_model import machine as builtin  # the built-in machine: the defaults
 from cpm_model.checks import bounded_float, check_fields, integer, point_mm
 from cpm_model.errors import InputError
 from cpm_model.files import shorten
 from cpm_model.fit_layout import FIT_LAYOUT
+from cpm_model.machine_file import MachineSpec
 from cpm_model.params import ReducedParams
 
 from .measurements import MIN_LENGTH_MM
@@ -110,33 +110,45 @@ def _flag(value, name: str) -> bool:
 class PlanSpec:
     """What to plan: n poses on the spheres of the given bar lengths about the pivot.
 
+    machine: the `MachineSpec` planned for (its strokes bound the readings; its
+    ``[ballbar]`` gives what the next four leave None):
     center_mm: pivot q̄ (base frame) [mm]; radii_mm: bar lengths [mm] (>= 10 mm);
     n: poses (> number of identified parameters); hemisphere: "upper" | "full";
     criterion: "D" | "A" | "E"; margin_mm: distance kept from both stroke ends [mm];
-    noise_um: QC10 half-width, noise uniform in ±noise_um [µm] (> 0);
+    noise_um: instrument half-width, noise uniform in ±noise_um [µm] (> 0);
     length_scale_mm: characteristic length L of the A/E scaling (None: max radius);
     candidates_per_sphere: lattice size per full sphere; starts: exchange starts;
     seed: random starts; fit_length_offset: also identify δl (10 parameters);
-    kinematic_only: A and E on the six β′ variables only (δq, δl as nuisance);
-    strokes_mm: the machine's strokes Δd the readings lie in [mm].
+    kinematic_only: A and E on the six β′ variables only (δq, δl as nuisance).
     """
 
-    center_mm: np.ndarray = builtin.BALL_CENTER_MM
-    radii_mm: tuple[float, ...] = builtin.BALL_RADII_MM
-    n: int = builtin.BALLBAR_POSES
+    machine: MachineSpec
+    center_mm: np.ndarray | None = None
+    radii_mm: tuple[float, ...] | None = None
+    n: int | None = None
     hemisphere: str = "upper"
     criterion: str = "D"
     margin_mm: float = DEFAULT_MARGIN_MM
-    noise_um: float = builtin.BALLBAR_ACCURACY_UM
+    noise_um: float | None = None
     length_scale_mm: float | None = None
     candidates_per_sphere: int = DEFAULT_CANDIDATES_PER_SPHERE
     starts: int = DEFAULT_STARTS
     seed: int = 0
     fit_length_offset: bool = False
     kinematic_only: bool = False
-    strokes_mm: tuple[float, float, float] = builtin.STROKES_MM
 
     def __post_init__(self) -> None:
+        if not isinstance(self.machine, MachineSpec):
+            raise InputError(f"machine: expected a MachineSpec, got {type(self.machine).__name__}")
+        bb = self.machine.ballbar
+        for key, value in (
+            ("center_mm", bb.pivot_mm),
+            ("radii_mm", bb.lengths_mm),
+            ("n", bb.poses),
+            ("noise_um", bb.accuracy_um),
+        ):
+            if getattr(self, key) is None:
+                object.__setattr__(self, key, value)
         check_fields(
             self, center_mm=(point_mm, "center"), radii_mm=(_radii, "radii"), n=self._pose_count
         )
@@ -160,10 +172,11 @@ class PlanSpec:
             fit_length_offset=_flag,
             kinematic_only=_flag,
         )
-        strokes = point_mm(self.strokes_mm, "strokes_mm")
-        if np.any(strokes <= 0.0):
-            raise InputError(f"strokes_mm: expected strokes > 0 mm, got {strokes.tolist()}")
-        object.__setattr__(self, "strokes_mm", tuple(strokes.tolist()))
+
+    @property
+    def strokes_mm(self) -> tuple[float, float, float]:
+        """The machine's strokes Δd the readings lie in [mm]."""
+        return self.machine.strokes_mm
 
     def _pose_count(self, value, name: str) -> int:
         n = integer(value, name, 1)
@@ -212,9 +225,8 @@ def _fibonacci_directions(count: int) -> np.ndarray:
     return np.column_stack([r * np.cos(az), r * np.sin(az), z])
 
 
-def _inside(d_mm: np.ndarray, margin_mm: float, strokes_mm) -> np.ndarray:
-    strokes = np.array(strokes_mm)
-    return np.all((d_mm >= margin_mm - 1e-9) & (d_mm <= strokes - margin_mm + 1e-9), axis=-1)
+def _inside(d_mm: np.ndarray, margin_mm: float, machine: MachineSpec) -> np.ndarray:
+    return machine.in_strokes(d_mm, margin_mm)
 
 
 def candidate_poses(spec: PlanSpec, d0_mm) -> BallbarPattern:
@@ -230,7 +242,7 @@ def candidate_poses(spec: PlanSpec, d0_mm) -> BallbarPattern:
     direction = np.tile(unit, (len(spec.radii_mm), 1))
     p = spec.center_mm + rad[:, None] * direction
     d = p - d0
-    keep = _inside(d, spec.margin_mm, spec.strokes_mm)
+    keep = _inside(d, spec.margin_mm, spec.machine)
     if np.count_nonzero(keep) < spec.n:
         raise InputError(
             f"only {np.count_nonzero(keep)} candidate poses on the {spec.hemisphere} spheres of "
@@ -256,9 +268,7 @@ def even_pattern(spec: PlanSpec, d0_mm) -> BallbarPattern:
     """
     d0 = point_mm(d0_mm, "d0_mm")
     if spec.hemisphere == "upper":
-        return ballbar_pattern(
-            spec.center_mm, spec.radii_mm, spec.n, d0_mm=d0, strokes_mm=spec.strokes_mm
-        )
+        return ballbar_pattern(spec.machine, spec.center_mm, spec.radii_mm, spec.n, d0_mm=d0)
     radii = spec.radii_mm
     counts = [spec.n // len(radii) + (k < spec.n % len(radii)) for k in range(len(radii))]
     ps, rs, dirs = [], [], []
@@ -272,8 +282,8 @@ def even_pattern(spec: PlanSpec, d0_mm) -> BallbarPattern:
         ps.append(spec.center_mm + radius * u)
     p, rad, direction = np.vstack(ps), np.concatenate(rs), np.vstack(dirs)
     d = p - d0
-    if not np.all(_inside(d, 0.0, spec.strokes_mm)):
-        j = int(np.argmin(_inside(d, 0.0, spec.strokes_mm)))
+    if not np.all(_inside(d, 0.0, spec.machine)):
+        j = int(np.argmin(_inside(d, 0.0, spec.machine)))
         raise InputError(
             f"paper-style full-sphere pattern: pose {j + 1} (radius {rad[j]:g} mm) needs "
             f"readings {np.round(d[j], 3).tolist()} mm outside the strokes "
@@ -338,8 +348,6 @@ def _snap(candidates: np.ndarray, targets: np.ndarray) -> np.ndarray:
 
 
 def _check_truth(truth) -> ReducedParams:
-    if truth is None:
-        return builtin.default_truth()
     if not isinstance(truth, ReducedParams):
         raise InputError(
             f"truth: expected reduced parameters (the ball-bar model), got {type(truth).__name__}"
@@ -347,13 +355,12 @@ def _check_truth(truth) -> ReducedParams:
     return truth
 
 
-def plan_ballbar(spec: PlanSpec | None = None, truth: ReducedParams | None = None) -> BallbarPlan:
+def plan_ballbar(spec: PlanSpec, truth: ReducedParams) -> BallbarPlan:
     """Plan n ball-bar poses maximising the spec's criterion, linearised at ``truth``.
 
-    truth: the machine the information is computed for (default ``default_truth()``).
+    truth: the machine the information is computed for (reduced parameters).
     """
     start_time = time.perf_counter()
-    spec = PlanSpec() if spec is None else spec
     if not isinstance(spec, PlanSpec):
         raise InputError(f"spec: expected a PlanSpec, got {type(spec).__name__}")
     truth = _check_truth(truth)

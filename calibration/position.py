@@ -31,7 +31,6 @@ import numpy as np
 
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import s_from_gamma
-from cpm_model.machine import D0_MM
 from cpm_model.params import PlaneParams
 from cpm_model.plane import PlaneModel
 
@@ -261,8 +260,10 @@ def position_fit_names(axes: list[str]) -> tuple[str, ...]:
     return tuple(names)
 
 
-def fit_position(meas: PositionMeasurements, d0_mm=D0_MM, method: str = "auto") -> PositionFit:
+def fit_position(meas: PositionMeasurements, d0_mm, method: str = "auto") -> PositionFit:
     """Identify the 12 plane parameters (eq. 6) from measured points (eq. 8, 10–13).
+
+    d0_mm: the machine's nominal offsets d̄0 [mm] (the plane model's d_i + d̄0_i).
 
     method: "closed-form" (exactly 4 poses, eq. 13), "least-squares" (≥ 4 poses) or
     "auto" (the closed form for 4 poses, least squares otherwise).

@@ -41,7 +41,6 @@ from cpm_model.fit_layout import (
     gamma_from_s,
 )
 from cpm_model.jsonable import to_json_builtin
-from cpm_model.machine import BALLBAR_ACCURACY_UM
 
 from .ballbar import GAUSS_NEWTON_STATUS, BallbarFit
 from .identifiability import CORRELATION_LIMIT, Identifiability, linearised_statistics
@@ -188,9 +187,10 @@ def ballbar_report(
     fit: BallbarFit,
     monte_carlo: MonteCarloResult | None = None,
     *,
-    accuracy_um: float = BALLBAR_ACCURACY_UM,
+    accuracy_um: float,
 ) -> dict:
-    """The report of a ball-bar fit (module docstring), JSON-able."""
+    """The report of a ball-bar fit (module docstring), JSON-able; accuracy_um: the
+    instrument's ± accuracy [µm] (the machine's ``[ballbar] accuracy_um``)."""
     ident = linearised_statistics(fit.jacobian, fit.residuals_mm, fit.names)
     x, sd = fit.x, ident.std
     slots, theta_idx, dq_idx = fit.layout.axis_slots, list(THETA_SLOTS), list(DQ_SLOTS)

@@ -27,36 +27,27 @@ q̄ + δq with δq unrelated to the machine.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from cpm_model.checks import bounded_float, frozen_vector, point_mm
 from cpm_model.errors import InputError
-from cpm_model.machine import (
-    BALL_CENTER_MM,
-    BALL_RADII_MM,
-    BALLBAR_ACCURACY_UM,
-    BALLBAR_POSES,
-    default_truth,
-)
 from cpm_model.nominal import NominalModel
-from cpm_model.params import NominalParams, ReducedParams
+from cpm_model.params import NominalParams, PlaneParams, ReducedParams
+from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
 
 from .measurements import MIN_LENGTH_MM, BallbarMeasurements
-from .simulate import simulate_ballbar
+from .simulate import ballbar_lengths_mm, ballbar_pattern, simulate_ballbar
 
 __all__ = [
-    "BALLBAR_RANGE_MM",
     "BallbarInstrument",
     "located_pivot_mm",
     "setup_truth",
     "simulate_ballbar_setup",
+    "simulate_located_campaign",
 ]
-
-BALLBAR_RANGE_MM = 1.0
-"""Default measuring range of the bar about each nominal length, ±[mm]."""
 
 _UM_PER_MM = 1000.0
 
@@ -82,9 +73,16 @@ class BallbarInstrument:
     accuracy_um: ±accuracy of a reading [µm] (uniform noise in simulations).
     """
 
-    nominal_lengths_mm: np.ndarray = field(default_factory=lambda: np.array(BALL_RADII_MM))
-    range_mm: float = BALLBAR_RANGE_MM
-    accuracy_um: float = BALLBAR_ACCURACY_UM
+    nominal_lengths_mm: np.ndarray
+    range_mm: float
+    accuracy_um: float
+
+    @classmethod
+    def of(cls, machine) -> BallbarInstrument:
+        """The ball bar of `machine` (a `MachineSpec`: its ``[ballbar]`` lengths,
+        range and accuracy)."""
+        bb = machine.ballbar
+        return cls(bb.lengths_mm, range_mm=bb.range_mm, accuracy_um=bb.accuracy_um)
 
     def __post_init__(self) -> None:
         lengths = _lengths(self.nominal_lengths_mm, "nominal_lengths_mm")
@@ -157,14 +155,15 @@ def _controller(truth: ReducedParams, controller):
 
 def located_pivot_mm(
     truth: ReducedParams,
-    controller=None,
-    center_mm=BALL_CENTER_MM,
+    controller,
+    center_mm,
     centring_error_um=(0.0, 0.0, 0.0),
 ) -> np.ndarray:
     """The true fixed-ball centre after the set-up (module docstring), truth frame [mm].
 
     truth.forward(controller.inverse(q̄)) + ε; controller: the model the operator
-    drives with (default: the nominal controller of truth's d̄0); centring_error_um:
+    drives with (None: the nominal controller of truth's d̄0); center_mm: q̄, the
+    nominal pivot (base frame) [mm]; centring_error_um:
     ε, the operator's centring error [µm] (truth frame).
     """
     if not isinstance(truth, ReducedParams):
@@ -178,8 +177,8 @@ def located_pivot_mm(
 
 def setup_truth(
     truth: ReducedParams,
-    controller=None,
-    center_mm=BALL_CENTER_MM,
+    controller,
+    center_mm,
     centring_error_um=(0.0, 0.0, 0.0),
 ) -> ReducedParams:
     """truth with δq replaced by the located pivot: δq = pivot_true − q̄ (reduced frame)."""
@@ -188,29 +187,33 @@ def setup_truth(
 
 
 def simulate_ballbar_setup(
-    truth: ReducedParams | None = None,
+    truth: ReducedParams,
+    machine,
     controller=None,
     centring_error_um=(0.0, 0.0, 0.0),
     instrument: BallbarInstrument | None = None,
-    center_mm=BALL_CENTER_MM,
-    n: int = BALLBAR_POSES,
+    center_mm=None,
+    n: int | None = None,
     seed: int | None = 0,
     widen_mm: float = 0.0,
 ) -> tuple[BallbarMeasurements, ReducedParams]:
-    """A simulated campaign with the pivot located by the machine (module docstring).
+    """A simulated campaign on `machine` (a `MachineSpec`) with the pivot located by
+    the machine (module docstring).
 
     Returns (measurements, the truth it was simulated from: ``setup_truth``). The
-    pattern radii are the instrument's nominal lengths; noise uniform in
-    ±instrument.accuracy_um; the readings are checked against the instrument's
-    range (InputError naming the row unless widened by widen_mm).
+    pattern radii are the instrument's nominal lengths (None: the machine's ball
+    bar, `BallbarInstrument.of`); center_mm, n: None for the machine's; noise
+    uniform in ±instrument.accuracy_um; the readings are checked against the
+    instrument's range (InputError naming the row unless widened by widen_mm).
     """
-    truth = default_truth() if truth is None else truth
-    instrument = BallbarInstrument() if instrument is None else instrument
+    instrument = BallbarInstrument.of(machine) if instrument is None else instrument
     if not isinstance(instrument, BallbarInstrument):
         raise InputError(f"instrument: expected BallbarInstrument, got {instrument!r}")
+    center_mm = machine.ballbar.pivot_mm if center_mm is None else center_mm
     placed = setup_truth(truth, controller, center_mm, centring_error_um)
     meas = simulate_ballbar(
         placed,
+        machine,
         center_mm=center_mm,
         radii_mm=instrument.nominal_lengths_mm,
         n=n,
@@ -219,3 +222,42 @@ def simulate_ballbar_setup(
     )
     instrument.check(meas, widen_mm)
     return meas, placed
+
+
+def simulate_located_campaign(
+    truth: ReducedParams | PlaneParams,
+    machine,
+    *,
+    center_mm,
+    radii_mm,
+    n: int,
+    noise_um: float,
+    seed: int | None,
+    locate_pivot: bool = True,
+    centring_error_um=(0.0, 0.0, 0.0),
+) -> BallbarMeasurements:
+    """A simulated campaign of a reduced or plane truth on `machine` (a `MachineSpec`).
+
+    The pattern about q̄ = center_mm [mm]; locate_pivot: the ball located with the
+    nominal controller at q̄ plus centring_error_um [µm] (truth frame), else at q̄ + δq
+    (reduced truth; a plane truth has no δq: the ball at q̄, base frame). Noise uniform
+    in ±noise_um [µm], ``default_rng(seed)``.
+    """
+    if isinstance(truth, ReducedParams):
+        if locate_pivot:
+            truth = setup_truth(truth, None, center_mm, centring_error_um)
+        return simulate_ballbar(
+            truth, machine, center_mm, radii_mm, n, noise_um=noise_um, seed=seed
+        )
+    if not isinstance(truth, PlaneParams):
+        raise InputError(f"truth: expected ReducedParams or PlaneParams, got {truth!r}")
+    pivot = point_mm(center_mm, "center_mm")
+    if locate_pivot:
+        d = NominalModel(NominalParams(d0_mm=truth.d0_mm)).inverse(pivot)
+        eps = frozen_vector(centring_error_um, 3, "centring_error_um") / _UM_PER_MM
+        pivot = PlaneModel(truth).forward(d) + eps
+    pattern = ballbar_pattern(machine, center_mm, radii_mm, n, d0_mm=truth.d0_mm)
+    lengths = ballbar_lengths_mm(truth, pattern.d_mm, pivot)
+    rng = np.random.default_rng(seed)
+    lengths = lengths + rng.uniform(-noise_um, noise_um, lengths.shape) / _UM_PER_MM
+    return BallbarMeasurements(d_mm=pattern.d_mm, length_mm=lengths)

@@ -1,7 +1,7 @@
 """Simulated measurement campaigns from a known ("true") machine.
 
 Ball-bar (the paper's section 5 pattern by default): the fixed ball sits at the
-nominal centre q̄ (``BALL_CENTER_MM``), the platform ball is commanded to points
+nominal centre q̄ (the machine's ``[ballbar] pivot_mm``), the platform ball is commanded to points
 on the *upper* hemispheres (z ≥ z_q̄) of radius 100 and 150 mm about q̄, 16 poses
 each, with the nominal inverse kinematics d = p − d̄0 (eq. 1). On each hemisphere
 the poses follow an equal-area golden-angle spiral: pose k of c has elevation
@@ -14,7 +14,7 @@ machine would show are computed from the true model:
   (:meth:`ReducedModel.bar_length`);
 - ``PlaneParams`` truth (base frame): l = ‖PlaneModel.forward(d) − q̄‖.
 
-QC10 noise is uniform in ±noise_um (default 0.5 µm), seeded.
+QC10 noise is uniform in ±noise_um (default: the machine's ``accuracy_um``), seeded.
 
 Position (laser tracker): n readings uniform over the stroke box, p from the true
 model (plane: base frame; reduced: reduced frame), noise Gaussian (σ = noise_um)
@@ -30,14 +30,7 @@ import numpy as np
 
 from cpm_model.checks import noise_level_um, point_mm, positive_int
 from cpm_model.errors import InputError
-from cpm_model.machine import (
-    BALL_CENTER_MM,
-    BALL_RADII_MM,
-    BALLBAR_ACCURACY_UM,
-    BALLBAR_POSES,
-    STROKES_MM,
-    default_truth,
-)
+from cpm_model.machine_file import MachineSpec
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
@@ -85,22 +78,25 @@ def _radii(value) -> np.ndarray:
 
 
 def ballbar_pattern(
-    center_mm=BALL_CENTER_MM,
-    radii_mm=BALL_RADII_MM,
-    n: int = BALLBAR_POSES,
+    machine: MachineSpec,
+    center_mm=None,
+    radii_mm=None,
+    n: int | None = None,
     d0_mm=None,
-    strokes_mm=None,
 ) -> BallbarPattern:
-    """The upper-hemisphere spiral pattern (module docstring), checked against the strokes.
+    """The upper-hemisphere spiral pattern (module docstring), checked against the
+    machine's strokes.
 
+    center_mm, radii_mm, n: pivot (base frame) [mm], bar lengths [mm] and pose count
+    (None: the machine's ``[ballbar]``); d0_mm: nominal offsets (None: the machine's).
     The n poses are split over the radii as evenly as possible (the first radii get
-    the extra ones). Raises InputError naming the first pose outside [0, strokes_mm]
-    (default: the embedded machine's `STROKES_MM`).
+    the extra ones). Raises InputError naming the first pose outside the strokes.
     """
-    centre = point_mm(center_mm, "center")
-    radii = _radii(radii_mm)
-    n = positive_int(n, "n")
-    d0 = np.array(default_truth().d0_mm if d0_mm is None else d0_mm, dtype=float)
+    bb = machine.ballbar
+    centre = point_mm(bb.pivot_mm if center_mm is None else center_mm, "center")
+    radii = _radii(bb.lengths_mm if radii_mm is None else radii_mm)
+    n = positive_int(bb.poses if n is None else n, "n")
+    d0 = np.array(machine.d0_mm if d0_mm is None else d0_mm, dtype=float)
     counts = [n // radii.size + (k < n % radii.size) for k in range(radii.size)]
     rad, az, el = [], [], []
     for r_index, (radius, count) in enumerate(zip(radii, counts, strict=True)):
@@ -112,14 +108,12 @@ def ballbar_pattern(
     direction = np.column_stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     p = centre + rad[:, None] * direction
     d = p - d0
-    strokes = np.array(STROKES_MM if strokes_mm is None else strokes_mm, dtype=float)
-    bad = (d < -1e-9) | (d > strokes + 1e-9)
-    if np.any(bad):
-        j, i = np.argwhere(bad)[0]
+    bad = machine.stroke_violation(d)
+    if bad is not None:
+        j, _, what = bad
         raise InputError(
             f"pose {j + 1} (radius {rad[j]:g} mm, azimuth {np.degrees(az[j]):.1f} deg, "
-            f"elevation {np.degrees(el[j]):.1f} deg): d{i + 1} = {d[j, i]:.3f} mm is outside "
-            f"the stroke [0, {strokes[i]:g}] mm; move the centre or shrink the radii"
+            f"elevation {np.degrees(el[j]):.1f} deg): {what}; move the centre or shrink the radii"
         )
     return BallbarPattern(
         p_mm=p,
@@ -154,23 +148,23 @@ def positions_mm(truth: ReducedParams | PlaneParams, d_mm) -> np.ndarray:
 
 
 def simulate_ballbar(
-    truth: ReducedParams | PlaneParams | None = None,
-    center_mm=BALL_CENTER_MM,
-    radii_mm=BALL_RADII_MM,
-    n: int = BALLBAR_POSES,
-    noise_um: float = BALLBAR_ACCURACY_UM,
+    truth: ReducedParams | PlaneParams,
+    machine: MachineSpec,
+    center_mm=None,
+    radii_mm=None,
+    n: int | None = None,
+    noise_um: float | None = None,
     seed: int | None = 0,
-    strokes_mm=None,
 ) -> BallbarMeasurements:
-    """A simulated ball-bar campaign: pattern readings and noisy true lengths.
+    """A simulated ball-bar campaign on `machine`: pattern readings and noisy true lengths.
 
-    truth: the true machine (default ``default_truth()``, the paper's result);
-    noise: uniform in ±noise_um [µm] (QC10), generator ``default_rng(seed)``;
-    strokes_mm: the machine's strokes the poses must lie in (default `STROKES_MM`).
+    truth: the true machine (its d̄0 places the pattern); center_mm, radii_mm, n:
+    as `ballbar_pattern` (None: the machine's ``[ballbar]``); noise: uniform in
+    ±noise_um [µm] (None: the machine's ``accuracy_um``), generator ``default_rng(seed)``.
     """
-    truth = default_truth() if truth is None else truth
-    noise = noise_level_um(noise_um)
-    pattern = ballbar_pattern(center_mm, radii_mm, n, d0_mm=truth.d0_mm, strokes_mm=strokes_mm)
+    center_mm = machine.ballbar.pivot_mm if center_mm is None else center_mm
+    noise = noise_level_um(machine.ballbar.accuracy_um if noise_um is None else noise_um)
+    pattern = ballbar_pattern(machine, center_mm, radii_mm, n, d0_mm=truth.d0_mm)
     length = ballbar_lengths_mm(truth, pattern.d_mm, center_mm)
     rng = np.random.default_rng(seed)
     length = length + rng.uniform(-noise, noise, length.shape) * 1e-3
@@ -178,27 +172,24 @@ def simulate_ballbar(
 
 
 def simulate_position(
-    truth: ReducedParams | PlaneParams | None = None,
+    truth: ReducedParams | PlaneParams,
+    machine: MachineSpec,
     n: int = 50,
     noise_um: float = 10.0,
     noise: str = "gaussian",
     seed: int | None = 0,
-    strokes_mm=None,
 ) -> PositionMeasurements:
-    """A simulated laser-tracker campaign: n readings uniform in the stroke box
-    [0, strokes_mm] (default `STROKES_MM`).
+    """A simulated laser-tracker campaign: n readings uniform in the machine's stroke box.
 
     p = true model (plane: base frame; reduced: reduced frame) plus noise on every
     coordinate: ``noise="gaussian"`` (σ = noise_um) or ``"uniform"`` (±noise_um) [µm].
     """
-    truth = default_truth() if truth is None else truth
     n = positive_int(n, "n")
     level = noise_level_um(noise_um)
     if noise not in ("gaussian", "uniform"):
         raise InputError(f"noise: expected 'gaussian' or 'uniform', got {noise!r}")
     rng = np.random.default_rng(seed)
-    strokes = STROKES_MM if strokes_mm is None else strokes_mm
-    d = rng.uniform(0.0, 1.0, (n, 3)) * np.array(strokes, dtype=float)
+    d = rng.uniform(0.0, 1.0, (n, 3)) * np.array(machine.strokes_mm, dtype=float)
     p = positions_mm(truth, d)
     if noise == "gaussian":
         p = p + rng.normal(0.0, level, p.shape) * 1e-3

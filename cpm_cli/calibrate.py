@@ -104,11 +104,7 @@ def _simulated_campaign(args, truth, machine):
     budget's instrument noise are simulated (analysis.error_budget). The readings are
     checked against the bar's range (widened by --widen-range-mm).
     """
-    import numpy as np
-
-    from calibration.measurements import BallbarMeasurements
-    from calibration.setup import BallbarInstrument, setup_truth
-    from calibration.simulate import ballbar_lengths_mm, ballbar_pattern, simulate_ballbar
+    from calibration.setup import BallbarInstrument, simulate_located_campaign
     from cpm_model.params import ReducedParams
 
     centring = _per_axis3(args.centring_error_um)
@@ -125,6 +121,7 @@ def _simulated_campaign(args, truth, machine):
         meas, _ = budget_measurements(
             budget,
             truth,
+            machine,
             seed=args.seed,
             center_mm=args.center,
             radii_mm=args.radii,
@@ -132,32 +129,22 @@ def _simulated_campaign(args, truth, machine):
             locate_pivot=args.pivot == "setup",
             centring_error_um=centring,
         )
-        noise = budget.noise_um
+        noise = budget.noise_of(machine)
         noise_text = f"error budget {args.error_budget} (noise uniform +/-{noise:g} um)"
     else:
         noise = machine.ballbar.accuracy_um if args.noise_um is None else args.noise_um
         noise_text = f"noise uniform +/-{noise:g} um"
-        if args.pivot == "paper" or isinstance(truth, ReducedParams):
-            if args.pivot != "paper":  # the ball located with the nominal controller
-                truth = setup_truth(truth, None, args.center, centring)
-            meas = simulate_ballbar(
-                truth,
-                args.center,
-                args.radii,
-                args.n,
-                noise_um=noise,
-                seed=args.seed,
-                strokes_mm=machine.strokes_mm,
-            )
-        else:  # a plane truth: the located pivot in its base frame
-            pivot = _plane_located_pivot_mm(truth, args.center, centring)
-            pattern = ballbar_pattern(
-                args.center, args.radii, args.n, d0_mm=truth.d0_mm, strokes_mm=machine.strokes_mm
-            )
-            lengths = ballbar_lengths_mm(truth, pattern.d_mm, pivot)
-            rng = np.random.default_rng(args.seed)
-            lengths = lengths + rng.uniform(-noise, noise, lengths.shape) * 1e-3
-            meas = BallbarMeasurements(d_mm=pattern.d_mm, length_mm=lengths)
+        meas = simulate_located_campaign(
+            truth,
+            machine,
+            center_mm=args.center,
+            radii_mm=args.radii,
+            n=args.n,
+            noise_um=noise,
+            seed=args.seed,
+            locate_pivot=args.pivot != "paper",
+            centring_error_um=centring,
+        )
     instrument = BallbarInstrument(args.radii, range_mm=machine.ballbar.range_mm, accuracy_um=noise)
     instrument.check(meas, args.widen_range_mm)
     if args.pivot == "paper":
@@ -175,18 +162,6 @@ def _per_axis3(values) -> list[float]:
     if values is None:
         return [0.0, 0.0, 0.0]
     return list(values) * 3 if len(values) == 1 else list(values)
-
-
-def _plane_located_pivot_mm(truth, center_mm, centring_um):
-    """The located pivot of a plane truth (base frame) [mm]: as calibration.setup."""
-    import numpy as np
-
-    from cpm_model.nominal import NominalModel
-    from cpm_model.params import NominalParams
-    from cpm_model.plane import PlaneModel
-
-    d = NominalModel(NominalParams(d0_mm=truth.d0_mm)).inverse(np.asarray(center_mm))
-    return PlaneModel(truth).forward(d) + np.asarray(centring_um) / 1000.0
 
 
 def _cmd_simulate_budget(args) -> int:
@@ -216,12 +191,7 @@ def _cmd_simulate_position(args) -> int:
     machine = machine_of(args)
     truth = _truth(args, machine)
     meas = simulate_position(
-        truth,
-        n=args.n,
-        noise_um=args.noise_um,
-        noise=args.noise_dist,
-        seed=args.seed,
-        strokes_mm=machine.strokes_mm,
+        truth, machine, n=args.n, noise_um=args.noise_um, noise=args.noise_dist, seed=args.seed
     )
     from .model import frame_of
 
@@ -331,7 +301,7 @@ def _cmd_calibrate_ballbar(args) -> int:
     report = ballbar_report(fit, mc, accuracy_um=machine.ballbar.accuracy_um)
     report["flags"] += params_flags(fit.params, args.meas, args)
     report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
-    extra = _monte_carlo_extras(args, fit, mc, report)
+    extra = _monte_carlo_extras(args, fit, mc, report, machine)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params)))
     for line in extra:
@@ -357,7 +327,7 @@ def _check_range(args, meas, machine) -> None:
     _in_file(args.meas, instrument.check, meas, args.widen_range_mm)
 
 
-def _monte_carlo_extras(args, fit, mc, report: dict) -> list[str]:
+def _monte_carlo_extras(args, fit, mc, report: dict, machine) -> list[str]:
     """Bias and RMS error of the noise Monte Carlo and, with --error-budget, the budget
     Monte Carlo (bias, spread, RMS error beside the instrument-only and residual-based σ,
     and the XY circle after compensation), added to the report; the lines to print."""
@@ -383,7 +353,8 @@ def _monte_carlo_extras(args, fit, mc, report: dict) -> list[str]:
     budget = read_error_budget(args.error_budget)
     bmc = budget_monte_carlo(
         budget,
-        truth=fit.params,
+        fit.params,
+        machine,
         n_runs=args.monte_carlo,
         seed=args.seed,
         center_mm=args.center,

@@ -182,8 +182,11 @@ def _frames(args) -> dict:
 
     from .model import frame_of
 
-    truth_frame = frame_of(load_params(args.truth))
-    ctrl_frame = "base" if args.controller is None else frame_of(load_params(args.controller))
+    machine = machine_of(args)
+    truth_frame = frame_of(load_params(args.truth, machine))
+    ctrl_frame = (
+        "base" if args.controller is None else frame_of(load_params(args.controller, machine))
+    )
     return {
         "commanded": ctrl_frame,
         "center_actual_mm": truth_frame,

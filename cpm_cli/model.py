@@ -37,15 +37,14 @@ def _check_strokes(args, d, what: str) -> None:
     """With --machine: InputError unless readings d [mm] lie in the machine's strokes."""
     if getattr(args, "machine", None) is None:
         return
-    from calibration.measurements import STROKE_TOLERANCE_MM
-
     machine = machine_of(args)
-    for i, (value, stroke) in enumerate(zip(d, machine.strokes_mm, strict=True)):
-        if not -STROKE_TOLERANCE_MM <= value <= stroke + STROKE_TOLERANCE_MM:
-            raise InputError(
-                f"{what} d{i + 1} = {value:.6g} mm, outside the stroke [0, {stroke:g}] mm "
-                f"of machine {machine.name!r} ({args.machine})"
-            )
+    bad = machine.outside_strokes(d)
+    if bad.any():
+        i = int(bad.argmax())
+        raise InputError(
+            f"{what} d{i + 1} = {d[i]:.6g} mm, outside the stroke [0, {machine.strokes_mm[i]:g}] "
+            f"mm of machine {machine.name!r} ({args.machine})"
+        )
 
 
 def _cmd_fk(args) -> int:

@@ -104,6 +104,7 @@ def check_plan_outputs(args) -> dict[str, Path]:
 
 def _cmd_plan_ballbar(args) -> int:
     from dataclasses import replace
+    from functools import partial
 
     paths = check_plan_outputs(args)
     from analysis.circle_metrics import xy_circle_error_um
@@ -144,13 +145,16 @@ def _cmd_plan_ballbar(args) -> int:
         seed=args.seed,
         fit_length_offset=args.fit_length_offset,
         kinematic_only=args.kinematic_only,
-        strokes_mm=machine.strokes_mm,
+        machine=machine,
     )
     plan = plan_ballbar(spec, truth)
     comparison = None
     if args.compare_monte_carlo is not None:
         comparison = compare_monte_carlo(
-            plan, args.compare_monte_carlo, seed=args.seed, circle_error=xy_circle_error_um
+            plan,
+            args.compare_monte_carlo,
+            seed=args.seed,
+            circle_error=partial(xy_circle_error_um, machine=machine),
         )
     label = "default (paper section 5)" if args.truth is None else args.truth
     report = plan_report(plan, comparison, truth_label=label)

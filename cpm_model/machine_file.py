@@ -19,13 +19,18 @@ Schema (keys, units; defaults in brackets, keys without a default are required):
   ``revolute_axis`` (unit u_i2, within 60 deg of u_i1), ``carriage_mm``,
   ``link_lengths_mm`` (2 numbers > 0), ``attach_mm`` (P → B_i), ``elbow``
   (1 or -1) [1], ``axial_offsets_mm`` (2 numbers) [0, 0], ``d0_error_mm`` [0].
-- ``[ballbar]`` [the embedded default]: ``pivot_mm``, ``lengths_mm`` (numbers
-  > 0), ``range_mm`` (> 0, measuring range ± about each length) [1.0],
-  ``accuracy_um`` (> 0) [0.5], ``poses`` (integer >= 1) [32].
+- ``[ballbar]`` [`derived_ballbar`: the pivot at the platform point of the
+  mid-stroke reading, lengths 1/3 and 1/2 of the smallest stroke]: ``pivot_mm``,
+  ``lengths_mm`` (numbers > 0), ``range_mm`` (> 0, measuring range ± about each
+  length) [1.0, QC10 class], ``accuracy_um`` (> 0) [0.5, QC10], ``poses``
+  (integer >= 1) [32].
 - ``[material]`` [aluminium, assumed]: ``density_kg_m3`` [2700],
   ``youngs_modulus_gpa`` [69].
 - ``[sections]`` [assumed]: ``link_outer_diameter_mm`` [30], ``link_wall_mm``
   (<= half the diameter: solid) [3], ``platform_thickness_mm`` [20].
+
+These defaults belong to the file format (`QC10_RANGE_MM`, `ASSUMED_MATERIAL`, …);
+the dataclasses themselves have none.
 """
 
 from __future__ import annotations
@@ -51,7 +56,13 @@ else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
 __all__ = [
+    "ASSUMED_MATERIAL",
+    "ASSUMED_SECTIONS",
     "AXIS_TOLERANCE",
+    "DEFAULT_POSES",
+    "QC10_ACCURACY_UM",
+    "QC10_RANGE_MM",
+    "STROKE_TOLERANCE_MM",
     "BallbarSpec",
     "LimbSpec",
     "MachineSpec",
@@ -59,6 +70,7 @@ __all__ = [
     "SectionSpec",
     "default_machine",
     "default_machine_toml",
+    "derived_ballbar",
     "load_machine",
     "machine_from_dict",
     "machine_or_default",
@@ -71,6 +83,20 @@ AXIS_TOLERANCE = 1e-9
 
 _MIN_COS_GAMMA = 0.5  # revolute axis within 60 deg of the prismatic axis (as LimbGeometry)
 _MIN_SIGMA = 1e-6  # smallest singular value of the revolute-axis matrix accepted
+
+STROKE_TOLERANCE_MM = 1e-3
+"""Readings may lie this far outside the strokes [0, Δd] (rounding of a written
+campaign) [mm]: the one tolerance of every stroke-box test."""
+
+QC10_RANGE_MM = 1.0
+"""Measuring range ± of a QC10/QC20-class ball bar about its length [mm]; a
+machine file's ``[ballbar] range_mm`` when the key is absent."""
+
+QC10_ACCURACY_UM = 0.5
+"""Accuracy ± of a QC10-class ball bar [µm]; ``[ballbar] accuracy_um`` when absent."""
+
+DEFAULT_POSES = 32
+"""Poses of a ball-bar campaign (two hemispheres of 16); ``[ballbar] poses`` when absent."""
 
 _TOP_KEYS = ("name", "strokes_mm", "d0_mm", "limb", "ballbar", "material", "sections")
 _LIMB_REQUIRED = (
@@ -230,7 +256,9 @@ _LIMB_FIELDS = tuple(f.name for f in fields(LimbSpec))
 
 @dataclass(frozen=True)
 class BallbarSpec:
-    """The ball-bar instrument and its set-up.
+    """The ball-bar instrument and its set-up (every field required; a machine file
+    that omits ``[ballbar]`` or one of its optional keys gets `derived_ballbar` or
+    the QC10-class values of `QC10_RANGE_MM`, `QC10_ACCURACY_UM`, `DEFAULT_POSES`).
 
     pivot_mm: nominal fixed-ball centre q̄, base frame [mm]. lengths_mm: the bar
     lengths (hemisphere radii) of a campaign [mm]. range_mm: measuring range ± about
@@ -238,11 +266,11 @@ class BallbarSpec:
     poses: number of poses of a campaign.
     """
 
-    pivot_mm: tuple[float, float, float] = (430.0, 430.0, -530.0)
-    lengths_mm: tuple[float, ...] = (100.0, 150.0)
-    range_mm: float = 1.0
-    accuracy_um: float = 0.5
-    poses: int = 32
+    pivot_mm: tuple[float, float, float]
+    lengths_mm: tuple[float, ...]
+    range_mm: float
+    accuracy_um: float
+    poses: int
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pivot_mm", _numbers(self.pivot_mm, "pivot_mm", 3))
@@ -273,10 +301,11 @@ class BallbarSpec:
 
 @dataclass(frozen=True)
 class MaterialSpec:
-    """Material of links and platform: density [kg/m³], Young's modulus [GPa]."""
+    """Material of links and platform: density [kg/m³], Young's modulus [GPa]
+    (a machine file without ``[material]`` gets `ASSUMED_MATERIAL`)."""
 
-    density_kg_m3: float = 2700.0
-    youngs_modulus_gpa: float = 69.0
+    density_kg_m3: float
+    youngs_modulus_gpa: float
 
     def __post_init__(self) -> None:
         for key, unit in (("density_kg_m3", "kg/m^3"), ("youngs_modulus_gpa", "GPa")):
@@ -286,11 +315,12 @@ class MaterialSpec:
 @dataclass(frozen=True)
 class SectionSpec:
     """Link and platform sections [mm]: links are round tubes (solid when the wall
-    is half the outer diameter); the platform is a plate of the given thickness."""
+    is half the outer diameter); the platform is a plate of the given thickness
+    (a machine file without ``[sections]`` gets `ASSUMED_SECTIONS`)."""
 
-    link_outer_diameter_mm: float = 30.0
-    link_wall_mm: float = 3.0
-    platform_thickness_mm: float = 20.0
+    link_outer_diameter_mm: float
+    link_wall_mm: float
+    platform_thickness_mm: float
 
     def __post_init__(self) -> None:
         for key in _SECTION_KEYS:
@@ -330,9 +360,9 @@ class MachineSpec:
     strokes_mm: tuple[float, float, float]
     d0_mm: tuple[float, float, float]
     limbs: tuple[LimbSpec, LimbSpec, LimbSpec]
-    ballbar: BallbarSpec = field(default_factory=BallbarSpec)
-    material: MaterialSpec = field(default_factory=MaterialSpec)
-    sections: SectionSpec = field(default_factory=SectionSpec)
+    ballbar: BallbarSpec | None = None
+    material: MaterialSpec | None = None
+    sections: SectionSpec | None = None
     source: str = field(default="<machine>", compare=False)
 
     def __post_init__(self) -> None:
@@ -348,13 +378,18 @@ class MachineSpec:
         if len(limbs) != 3 or not all(isinstance(x, LimbSpec) for x in limbs):
             raise InputError(f"limb: expected three [[limb]] tables, got {len(limbs)}")
         object.__setattr__(self, "limbs", limbs)
+        if self.material is None:
+            object.__setattr__(self, "material", ASSUMED_MATERIAL)
+        if self.sections is None:
+            object.__setattr__(self, "sections", ASSUMED_SECTIONS)
         for key, kind in (
-            ("ballbar", BallbarSpec),
             ("material", MaterialSpec),
             ("sections", SectionSpec),
         ):
             if not isinstance(getattr(self, key), kind):
                 raise InputError(f"{key}: expected a {kind.__name__}")
+        if self.ballbar is not None and not isinstance(self.ballbar, BallbarSpec):
+            raise InputError("ballbar: expected a BallbarSpec")
         sigma = float(np.linalg.svd(self.normals, compute_uv=False)[-1])
         if sigma < _MIN_SIGMA:
             raise InputError(
@@ -370,6 +405,8 @@ class MachineSpec:
                     f"and B at the home reading d_mm = (0, 0, 0): A->B distance "
                     f"{reach[i]:.6g} mm, expected between {abs(l1 - l2):g} and {l1 + l2:g} mm"
                 )
+        if self.ballbar is None:
+            object.__setattr__(self, "ballbar", derived_ballbar(self))
 
     # ------------------------------------------------------------ kinematics
     @property
@@ -409,6 +446,37 @@ class MachineSpec:
     def stroke_box_mm(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper corners of the actuator-reading box [mm]."""
         return np.zeros(3), np.array(self.strokes_mm)
+
+    def outside_strokes(self, d_mm, margin_mm: float = 0.0) -> np.ndarray:
+        """Mask (..., 3) of readings d_mm (..., 3) [mm] outside [margin, Δd − margin]
+        by more than `STROKE_TOLERANCE_MM` (the one stroke-box test)."""
+        d = np.asarray(d_mm, dtype=float)
+        strokes = np.array(self.strokes_mm)
+        tol = STROKE_TOLERANCE_MM
+        return (d < margin_mm - tol) | (d > strokes - margin_mm + tol)
+
+    def in_strokes(self, d_mm, margin_mm: float = 0.0) -> np.ndarray:
+        """Mask (...) of reading triples d_mm (..., 3) [mm] inside the stroke box."""
+        return ~np.any(self.outside_strokes(d_mm, margin_mm), axis=-1)
+
+    def stroke_violation(self, d_mm) -> tuple[int, int, str] | None:
+        """(row, axis, "d2 = 301.875 mm is outside the stroke [0, 300] mm") of the
+        first reading of d_mm (n, 3) [mm] outside the stroke box, or None."""
+        d = np.asarray(d_mm, dtype=float).reshape(-1, 3)
+        bad = self.outside_strokes(d)
+        if not np.any(bad):
+            return None
+        j, i = (int(v) for v in np.argwhere(bad)[0])
+        return (
+            j,
+            i,
+            f"d{i + 1} = {d[j, i]:.3f} mm is outside the stroke [0, {self.strokes_mm[i]:g}] mm"
+            f" of machine {self.name!r}",
+        )
+
+    def stroke_box_text(self) -> str:
+        """The strokes as "400 × 400 × 300 mm" (for reports)."""
+        return " × ".join(f"{s:g}" for s in self.strokes_mm) + " mm"
 
     def platform_mm(self, d_mm) -> np.ndarray:
         """Platform point P (..., 3), base frame [mm], at readings d_mm (..., 3):
@@ -522,15 +590,43 @@ class MachineSpec:
             strokes_mm=strokes_mm,
             d0_mm=tuple(ds.d0_mm for ds in designs),
             limbs=tuple(LimbSpec.from_design(ds) for ds in designs),
-            ballbar=ballbar or BallbarSpec(),
-            material=material or MaterialSpec(),
-            sections=sections or SectionSpec(),
+            ballbar=ballbar,
+            material=material,
+            sections=sections,
             source=source,
         )
 
 
 def _plain(value):
     return list(value) if isinstance(value, tuple) else value
+
+
+ASSUMED_MATERIAL = MaterialSpec(density_kg_m3=2700.0, youngs_modulus_gpa=69.0)
+"""Aluminium: the material of a machine file without ``[material]`` (an assumption
+that every report using masses or stiffness states)."""
+
+ASSUMED_SECTIONS = SectionSpec(
+    link_outer_diameter_mm=30.0, link_wall_mm=3.0, platform_thickness_mm=20.0
+)
+"""Round tubes 30 × 3 mm and a 20 mm plate: the sections of a machine file without
+``[sections]`` (an assumption that every report using them states)."""
+
+
+def derived_ballbar(machine: MachineSpec) -> BallbarSpec:
+    """The ball-bar set-up of a machine file without ``[ballbar]``, from its strokes:
+    the pivot at the platform point of the mid-stroke reading (base frame), bar
+    lengths 1/3 and 1/2 of the smallest stroke (the upper hemispheres then stay in
+    the strokes), a QC10-class instrument, `DEFAULT_POSES` poses."""
+    strokes = np.array(machine.strokes_mm)
+    mid = machine.platform_mm(strokes / 2.0)
+    short = float(strokes.min())
+    return BallbarSpec(
+        pivot_mm=tuple(float(v) for v in mid),
+        lengths_mm=(short / 3.0, short / 2.0),
+        range_mm=QC10_RANGE_MM,
+        accuracy_um=QC10_ACCURACY_UM,
+        poses=DEFAULT_POSES,
+    )
 
 
 # ---------------------------------------------------------------- the default
@@ -711,6 +807,10 @@ _WHAT = {
 }
 
 
+def _as_dict(spec) -> dict:
+    return {f.name: getattr(spec, f.name) for f in fields(spec)}
+
+
 def _build(kind, obj: dict, path: str):
     """kind(**obj); errors are prefixed with the table's key path."""
     try:
@@ -747,12 +847,20 @@ def machine_from_dict(obj, source: str = "<machine>") -> MachineSpec:
             raw = _table(top["ballbar"], "ballbar", _BALLBAR_REQUIRED + _BALLBAR_OPTIONAL)
             for key in _BALLBAR_REQUIRED:
                 _require(raw, key, "ballbar", _WHAT[key])
+            raw = {
+                "range_mm": QC10_RANGE_MM,
+                "accuracy_um": QC10_ACCURACY_UM,
+                "poses": DEFAULT_POSES,
+                **raw,
+            }
             extra["ballbar"] = _build(BallbarSpec, raw, "ballbar")
         if "material" in top:
             raw = _table(top["material"], "material", _MATERIAL_KEYS)
+            raw = {**_as_dict(ASSUMED_MATERIAL), **raw}
             extra["material"] = _build(MaterialSpec, raw, "material")
         if "sections" in top:
             raw = _table(top["sections"], "sections", _SECTION_KEYS)
+            raw = {**_as_dict(ASSUMED_SECTIONS), **raw}
             extra["sections"] = _build(SectionSpec, raw, "sections")
         return MachineSpec(
             name=top["name"],

@@ -112,15 +112,17 @@ def _check_keys(obj: dict, allowed: set[str], where: str) -> None:
 
 
 def _machine(machine):
-    from .machine_file import machine_or_default
+    from .machine_file import MachineSpec
 
-    return machine_or_default(machine)
+    if not isinstance(machine, MachineSpec):
+        raise InputError(f"machine: expected a MachineSpec, got {type(machine).__name__}")
+    return machine
 
 
-def params_from_dict(obj, source: str = "<params>", machine=None) -> PlaneParams | ReducedParams:
+def params_from_dict(obj, machine, source: str = "<params>") -> PlaneParams | ReducedParams:
     """Parse a parameter-file object; InputError naming `source` and the key.
 
-    machine: the `MachineSpec` the file is read for (None: the embedded default): a
+    machine: the `MachineSpec` the file is read for: a
     "machine" record must match it; its d̄0 is the default of a missing d0_mm.
     """
     machine = _machine(machine)
@@ -243,7 +245,7 @@ def _no_duplicates(pairs: list) -> dict:
     return obj
 
 
-def load_params(path, machine=None) -> PlaneParams | ReducedParams:
+def load_params(path, machine) -> PlaneParams | ReducedParams:
     """Load a `reduced` or `plane` parameter file (a calibration result works too)
     for `machine` (None: the embedded default; see `params_from_dict`)."""
     try:

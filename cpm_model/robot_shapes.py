@@ -40,7 +40,7 @@ import pinocchio as pin
 
 from .errors import InputError
 from .geometry import FullGeometry
-from .machine_file import BallbarSpec, MaterialSpec, SectionSpec
+from .machine_file import MaterialSpec, SectionSpec
 from .units import mm_to_m
 
 __all__ = [
@@ -171,18 +171,16 @@ def body_origins_m(geometry: FullGeometry) -> dict[str, np.ndarray]:
 def machine_shapes(
     geometry: FullGeometry,
     strokes_mm,
-    sections: SectionSpec | None = None,
+    sections: SectionSpec,
     pivot_mm=None,
 ) -> tuple[Shape, ...]:
     """The shapes of every body (module table), body frames, metres.
 
     geometry: the chain at home (base frame, mm). strokes_mm: Δd_i [mm] (rail
-    lengths). sections: link diameter, wall and platform thickness (default
-    `SectionSpec()`). pivot_mm: ball-bar pivot, base frame [mm] (default the
-    `BallbarSpec()` pivot).
+    lengths). sections: link diameter, wall and platform thickness. pivot_mm:
+    ball-bar pivot, base frame [mm] (None: no pivot sphere).
     """
-    sections = sections or SectionSpec()
-    pivot = mm_to_m(np.asarray(BallbarSpec().pivot_mm if pivot_mm is None else pivot_mm))
+    pivot = None if pivot_mm is None else mm_to_m(np.asarray(pivot_mm, dtype=float))
     strokes = mm_to_m(np.asarray(strokes_mm, dtype=float))
     dia = mm_to_m(sections.link_outer_diameter_mm)
     bore = max(0.0, dia / 2.0 - mm_to_m(sections.link_wall_mm))
@@ -245,6 +243,8 @@ def machine_shapes(
         np.eye(3),
         (radius, thickness),
     )
+    if pivot is None:
+        return tuple(shapes)
     add(
         "base_link",
         "ballbar_pivot",
@@ -277,10 +277,10 @@ def shape_inertia(shape: Shape, density_kg_m3: float) -> pin.Inertia:
     return pin.SE3(shape.rotation, shape.center_m).act(local)
 
 
-def body_inertia(shapes, body: str, material: MaterialSpec | None = None) -> pin.Inertia:
+def body_inertia(shapes, body: str, material: MaterialSpec) -> pin.Inertia:
     """Sum of the inertias of `body`'s shapes (`shape_inertia`), body frame;
-    zero inertia if the body has no shape. material: density (default `MaterialSpec()`)."""
-    density = (material or MaterialSpec()).density_kg_m3
+    zero inertia if the body has no shape. material: its density."""
+    density = material.density_kg_m3
     total = pin.Inertia.Zero()
     for shape in shapes:
         if shape.body == body:

@@ -33,7 +33,7 @@ import pinocchio as pin
 from .errors import InputError
 from .files import write_files
 from .geometry import FullGeometry
-from .machine_file import MachineSpec, MaterialSpec, SectionSpec
+from .machine_file import ASSUMED_MATERIAL, ASSUMED_SECTIONS, MachineSpec
 from .robot_shapes import BODY_NAMES, ROLE_RGBA, body_inertia, machine_shapes
 from .units import mm_to_m
 
@@ -226,9 +226,10 @@ def _resolve_strokes(strokes_mm, machine):
 
 def _content(geometry, strokes_m, machine):
     """(shapes, {body: pin.Inertia}) of `geometry` with the machine's sections,
-    material and ball-bar pivot (defaults when machine is None)."""
-    sections = machine.sections if machine is not None else SectionSpec()
-    material = machine.material if machine is not None else MaterialSpec()
+    material and ball-bar pivot; without a machine (a kinematics-only description),
+    the assumed `ASSUMED_SECTIONS` and `ASSUMED_MATERIAL` and no pivot."""
+    sections = machine.sections if machine is not None else ASSUMED_SECTIONS
+    material = machine.material if machine is not None else ASSUMED_MATERIAL
     pivot = machine.ballbar.pivot_mm if machine is not None else None
     shapes = machine_shapes(geometry, strokes_m * 1000.0, sections, pivot)
     inertias = {body: body_inertia(shapes, body, material) for body in BODY_NAMES}
