@@ -140,7 +140,7 @@ def position_error_map(
     flat = p_cmd.reshape(-1, 3)
     p_act = np.asarray(truth.forward(controller.inverse(flat)), dtype=float)
     if align == "centre":
-        centre = commanded_grid_mm([[0.5 * a[-1]] for a in axes]).reshape(3)
+        centre = commanded_grid_mm([[0.5 * a[-1]] for a in axes], d0_mm).reshape(3)
         centre_act = np.asarray(truth.forward(controller.inverse(centre)), dtype=float)
         p_act = p_act - centre_act + centre
     elif align == "rigid":

@@ -46,7 +46,7 @@ import numpy as np
 from cpm_model.errors import ConvergenceError, CpmError, GeometryError, InputError
 from cpm_model.files import check_output_path, write_files
 from cpm_model.geometry import FullGeometry, LimbDesign, assemble
-from cpm_model.machine import STROKES_MM, default_designs
+from cpm_model.machine_file import MachineSpec
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.urdf_gen import generate_loop_yaml, generate_mjcf, generate_urdf
 
@@ -113,20 +113,18 @@ def _check_plane(geometry: FullGeometry, plane: PlaneParams) -> None:
             )
 
 
-def calibrated_geometry(
-    params: PlaneParams | ReducedParams, designs=None, strokes_mm=STROKES_MM
-) -> FullGeometry:
+def calibrated_geometry(params: PlaneParams | ReducedParams, designs, strokes_mm) -> FullGeometry:
     """Full-chain geometry whose exact plane model is `params` (module docstring).
 
     params: a plane set (base frame) or a reduced set (its reduced frame, n_i = 0).
-    designs: the three nominal `LimbDesign`s to start from (default: the default
-    machine's); strokes_mm: the stroke box whose corners must assemble (default: the
-    default machine's). Raises GeometryError if a limb's |γ_i| ≥ 60° or the chain cannot
+    designs: the three nominal `LimbDesign`s to start from (a machine's
+    `MachineSpec.designs()`); strokes_mm: the stroke box whose corners must assemble.
+    Raises GeometryError if a limb's |γ_i| ≥ 60° or the chain cannot
     assemble; the result's `plane_params()` equals the plane form of
     `params` with γ_i → |γ_i| (checked to 1e-12 on axes, 1e-9 mm on offsets).
     """
     plane = _plane_of(params)
-    designs = tuple(default_designs() if designs is None else designs)
+    designs = tuple(designs)
     if len(designs) != 3 or not all(isinstance(ds, LimbDesign) for ds in designs):
         raise InputError("designs: expected three LimbDesign")
     gamma_deg = np.degrees(np.abs(plane.gamma_rad))
@@ -196,13 +194,13 @@ def export_robot(
     fmt: str,
     force: bool = False,
     designs=None,
-    machine=None,
+    *,
+    machine: MachineSpec,
 ) -> list[Path]:
     """Write the robot description of `calibrated_geometry(params, designs)`.
 
-    machine: a `MachineSpec` whose designs (unless `designs` is given) and strokes the
-    export starts from, and whose sections, material and pivot size the shapes; None:
-    the default machine's designs and strokes, default shapes.
+    machine: the `MachineSpec` whose designs (unless `designs` is given) and strokes
+    the export starts from, and whose sections, material and pivot size the shapes.
 
     fmt "urdf": PATH (.urdf) and its loop YAML (same stem, .yaml);
     fmt "mjcf": PATH (.xml). All files are written or none; existing ones are
@@ -211,8 +209,8 @@ def export_robot(
     paths = export_paths(path, fmt)
     for out in paths.values():
         check_output_path(out, force=force)
-    strokes = STROKES_MM if machine is None else machine.strokes_mm
-    if designs is None and machine is not None:
+    strokes = machine.strokes_mm
+    if designs is None:
         designs = machine.designs()
     geometry = calibrated_geometry(params, designs, strokes)
     name = _robot_name(paths[fmt])

@@ -37,7 +37,6 @@ from analysis.codegen import codegen_functions
 from cpm_model.checks import frozen_vector
 from cpm_model.errors import InputError
 from cpm_model.files import write_files
-from cpm_model.machine import STROKES_MM
 from cpm_model.param_files import model_of
 from cpm_model.params import PlaneParams, ReducedParams
 
@@ -82,7 +81,7 @@ def _frame(params) -> tuple[str, str]:
     raise InputError(f"linuxcnc: expected reduced or plane parameters, got {type(params).__name__}")
 
 
-def sim_limits_mm(params, strokes_mm=STROKES_MM) -> tuple[np.ndarray, np.ndarray]:
+def sim_limits_mm(params, strokes_mm) -> tuple[np.ndarray, np.ndarray]:
     """World-axis limits (lower, upper) [mm] of the sample configuration.
 
     The bounding box, in the parameter set's frame, of the forward image of the
@@ -405,7 +404,8 @@ Set `DISPLAY = axis` for a GUI.
 def generate_component(
     params: PlaneParams | ReducedParams,
     name: str = COMPONENT_NAME,
-    strokes_mm=STROKES_MM,
+    *,
+    strokes_mm,
     source: str | None = None,
 ) -> dict[str, str]:
     """All files of the component folder, name → text (component_files order).
@@ -460,7 +460,8 @@ def write_linuxcnc_component(
     params: PlaneParams | ReducedParams,
     out_dir,
     name: str = COMPONENT_NAME,
-    strokes_mm=STROKES_MM,
+    *,
+    strokes_mm,
     force: bool = False,
     source: str | None = None,
 ) -> list[Path]:

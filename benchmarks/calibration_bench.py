@@ -16,9 +16,12 @@ from calibration.ballbar_problem import X_SCALE, build_ballbar_problem
 from calibration.batch import batch_engine, compile_function, fit_ballbar_batch, monte_carlo_batch
 from calibration.report import ballbar_report
 from calibration.simulate import simulate_ballbar
-from cpm_model.machine import BALL_CENTER_MM, D0_MM
+from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
+from cpm_model.machine_file import default_machine
 
 from ._result import Result, median_seconds
+
+_BUILTIN = default_machine()
 
 __all__ = ["calibration_results"]
 
@@ -64,7 +67,9 @@ def _scipy_fit(residual, jacobian, n_params):
 def calibration_results(quick: bool) -> list[Result]:
     """All calibration figures (module docstring)."""
     repeats = 5 if quick else 21
-    meas = simulate_ballbar(seed=0)  # the default 32-pose campaign
+    meas = simulate_ballbar(
+        default_truth(), seed=0, machine=_BUILTIN
+    )  # the default 32-pose campaign
     centre, d0 = np.array(BALL_CENTER_MM), np.array(D0_MM)
     problem = build_ballbar_problem(meas.n_poses)
     engine = batch_engine(meas.n_poses)
@@ -73,10 +78,12 @@ def calibration_results(quick: bool) -> list[Result]:
 
     # --- fast path vs scipy LM (both unbounded: LM has no bounds) -----------------
     def fast_free():
-        return fit_ballbar_batch(meas.d_mm, lengths, bounded=False)
+        return fit_ballbar_batch(
+            meas.d_mm, lengths, bounded=False, center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+        )
 
     def fast_bounded():
-        return fit_ballbar_batch(meas.d_mm, lengths)
+        return fit_ballbar_batch(meas.d_mm, lengths, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
 
     def res_sx(x):
         return np.array(problem.residual(x, d_t, lengths, centre, d0)).reshape(-1)
@@ -171,8 +178,10 @@ def calibration_results(quick: bool) -> list[Result]:
     z0 = np.zeros(problem.n_params)
     t_ipopt = median_seconds(lambda: solve_ipopt(problem, meas, centre, d0, z0), repeats, inner=5)
     stats = problem.solver.stats()
-    t_fit = median_seconds(lambda: fit_ballbar(meas), repeats, inner=3)
-    ref = fit_ballbar(meas)
+    t_fit = median_seconds(
+        lambda: fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM), repeats, inner=3
+    )
+    ref = fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
     out.append(
         Result(
             "ipopt_calibration_ms",
@@ -199,7 +208,7 @@ def calibration_results(quick: bool) -> list[Result]:
     times, mc = [], None
     for _ in range(mc_repeats):
         start = time.perf_counter()
-        mc = monte_carlo_batch(n_runs=10_000, seed=len(times))
+        mc = monte_carlo_batch(default_truth(), n_runs=10_000, seed=len(times), machine=_BUILTIN)
         times.append(time.perf_counter() - start)
     t_mc = float(np.median(times))
     out.append(
@@ -230,15 +239,19 @@ def _large_campaign_results(quick: bool) -> list[Result]:
     """fit_ballbar (auto: the vectorised Gauss–Newton) + its report on simulated campaigns."""
     out = []
     for n in (10_000, 100_000) if quick else (10_000, 1_000_000):
-        meas = simulate_ballbar(n=n, seed=1)
+        meas = simulate_ballbar(default_truth(), n=n, seed=1, machine=_BUILTIN)
         repeats = (3 if quick else 5) if n <= 10_000 else 1
         times, report_times, fit = [], [], None
-        fit_ballbar(simulate_ballbar(n=n // 100, seed=2))  # warm-up: caches of the path
+        fit_ballbar(
+            simulate_ballbar(default_truth(), n=n // 100, seed=2, machine=_BUILTIN),
+            center_mm=BALL_CENTER_MM,
+            d0_mm=D0_MM,
+        )  # warm-up: caches of the path
         for _ in range(repeats):
             start = time.perf_counter()
-            fit = fit_ballbar(meas)
+            fit = fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
             mid = time.perf_counter()
-            ballbar_report(fit)
+            ballbar_report(fit, accuracy_um=0.5)
             times.append(mid - start)
             report_times.append(time.perf_counter() - mid)
         out.append(

@@ -165,20 +165,23 @@ def _per_axis3(values) -> list[float]:
 
 
 def _cmd_simulate_budget(args) -> int:
+    from dataclasses import replace
+
     from analysis.error_budget import default_error_budget, error_budget_toml
     from cpm_model.files import atomic_write_text
 
-    check_outputs_writable([args.out], args.force, inputs=[])
+    check_outputs_writable([args.out], args.force, inputs=machine_inputs(args))
+    machine = machine_of(args)
     header = (
         "# cpm error budget of a ball-bar campaign (per axis X, Y, Z of the actuators).\n"
         "# Defaults: preloaded ground ball screws (backlash 2 um, C3 periodic error 3 um at a\n"
         "# 10 mm lead), precision profile rails (straightness 3 um over the stroke), steel\n"
-        "# screws 11.5 ppm/K with a 0.5 K drift over the campaign, QC10 noise +/-0.5 um.\n"
+        "# screws 11.5 ppm/K with a 0.5 K drift over the campaign, the noise of the machine's\n"
+        f"# ball bar ({machine.name!r}: +/-{machine.ballbar.accuracy_um:g} um).\n"
         '# approach: "direct" (pose to pose) or "unidirectional" (from below after 1 mm).\n'
     )
-    path = atomic_write_text(
-        args.out, header + error_budget_toml(default_error_budget()), force=args.force
-    )
+    budget = replace(default_error_budget(), noise_um=machine.ballbar.accuracy_um)
+    path = atomic_write_text(args.out, header + error_budget_toml(budget), force=args.force)
     print(f"wrote {path}: the default error budget (edit it, then --error-budget {path})")
     return 0
 
@@ -420,6 +423,7 @@ def _add_simulate(sim) -> None:
     p = sim_sub.add_parser("budget", help="write the default error budget (TOML) to edit")
     p.add_argument("--out", required=True, help="output budget.toml")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_machine_option(p)
     p.set_defaults(func=_cmd_simulate_budget)
 
     p = sim_sub.add_parser("position", help="laser-tracker points at random readings")

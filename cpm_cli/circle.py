@@ -95,8 +95,8 @@ def _cmd_circle_test(args) -> int:
         flags += params_flags(controller_params, args.controller, args)
         controller = model_of(controller_params)
 
-    test = run_circle_test(truth, controller, spec, sources, strokes_mm=machine.strokes_mm)
-    centring = _centring(args, truth, controller, spec, test)
+    test = run_circle_test(truth, controller, spec, sources, machine=machine)
+    centring = _centring(args, truth, controller, spec, test, machine)
     test = centring.test  # the test as the bar reads it at its pivot
     metrics = circle_metrics(test)
     report = metrics.to_dict()
@@ -135,11 +135,10 @@ def _cmd_circle_test(args) -> int:
 
 
 # --- pivot placement and the centring contribution (ISO 230-4 centre offset) --------------
-def _centring(args, truth, controller, spec, test):
+def _centring(args, truth, controller, spec, test, machine):
     """The test read at the pivot placed as --pivot/--pivot-offset-um/--pivot-at-mm say."""
     from analysis.centring import centring_analysis
     from cpm_model.errors import InputError
-    from cpm_model.machine import nominal_params
     from cpm_model.nominal import NominalModel
 
     if args.pivot == "fixed" and args.pivot_at_mm is None:
@@ -154,7 +153,7 @@ def _centring(args, truth, controller, spec, test):
         controller,
         spec,
         placement=args.pivot,
-        nominal=NominalModel(nominal_params()),
+        nominal=NominalModel(machine.nominal_params()),
         calibrated=controller,
         fixed_mm=args.pivot_at_mm,
         offset_um=offset,

@@ -34,7 +34,7 @@ def _cmd_export(args) -> int:
             args.out,
             args.format,
             force=args.force,
-            machine=None if args.machine is None else machine,
+            machine=machine,
         )
     except GeometryError as exc:
         raise InputError(f"{params_path}: cannot build a full chain: {exc}") from None

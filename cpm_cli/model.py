@@ -117,8 +117,7 @@ def _cmd_urdf(args) -> int:
     check_folder_outputs_writable(
         args.out, robot_file_names(args.stem), args.force, inputs=machine_inputs(args)
     )
-    from cpm_model.machine import nominal_geometry
-    from cpm_model.urdf_gen import write_robot_files
+    from cpm_model.urdf_gen import robot_name, write_robot_files
 
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.-]*", args.stem):
         raise InputError(
@@ -126,15 +125,14 @@ def _cmd_urdf(args) -> int:
             f"(starting with a letter or '_'), got {args.stem!r}"
         )
     machine = machine_of(args)
-    # the embedded default: its geometry and default shapes, as the checked-in urdf/ files
-    geometry = nominal_geometry() if args.machine is None else machine.geometry()
     paths = write_robot_files(
-        geometry,
+        machine.geometry(),
         args.out,
         stem=args.stem,
         strokes_mm=machine.strokes_mm,
         force=args.force,
-        machine=None if args.machine is None else machine,
+        machine=machine,
+        name=robot_name(machine.name),
     )
     for path in paths.values():
         print(path)

@@ -15,7 +15,7 @@ Two levels, both named by the parameter-file key they concern:
   centre). Reported as flags (the CLI prints them on stderr as
   "cpm: warning: ..." and adds them to the report's flags).
 
-The strokes are an argument (default: the default machine's STROKES_MM), so a
+The strokes are an argument (the machine's), so a
 machine description can supply its own.
 """
 
@@ -27,7 +27,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .machine import STROKES_MM
 from .params import PlaneParams, ReducedParams
 
 __all__ = [
@@ -226,7 +225,7 @@ def params_findings(params: PlaneParams | ReducedParams) -> list[Finding]:
     return out
 
 
-def readings_findings(d_mm, strokes_mm=STROKES_MM, key: str = "D") -> list[Finding]:
+def readings_findings(d_mm, strokes_mm, key: str = "D") -> list[Finding]:
     """Actuator readings [mm, from d̄0]: impossible beyond 100 m, implausible when more
     than IMPLAUSIBLE_READING_MARGIN of the stroke outside [0, Δd_i]."""
     out = []

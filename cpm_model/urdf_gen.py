@@ -52,6 +52,7 @@ __all__ = [
     "generate_loop_yaml",
     "generate_mjcf",
     "generate_urdf",
+    "robot_name",
     "write_robot_files",
 ]
 
@@ -120,6 +121,13 @@ def _strokes_m(strokes_mm) -> np.ndarray:
     if s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
         raise InputError(f"strokes_mm: expected 3 finite numbers > 0, got {s.tolist()}")
     return mm_to_m(s)
+
+
+def robot_name(machine_name: str) -> str:
+    """A robot name for URDF/MJCF from a machine's name: letters, digits, '_', '.',
+    '-' kept, anything else '_', a leading '_' if it does not start with a letter."""
+    text = re.sub(r"[^A-Za-z0-9_.-]", "_", str(machine_name))[:200]
+    return text if re.match(r"[A-Za-z_]", text) else f"_{text}"
 
 
 def _check_name(name) -> str:
@@ -566,17 +574,19 @@ def write_robot_files(
     force=False,
     *,
     machine=None,
+    name: str | None = None,
 ) -> dict[str, Path]:
     """Write `<stem>.urdf`, `<stem>.yaml`, `<stem>.mjcf.xml` into `directory`
     (created if missing), all or nothing; returns {"urdf", "yaml", "mjcf"} → path.
     Existing files are refused unless `force`. strokes_mm, machine: as
-    `generate_urdf`."""
+    `generate_urdf`; name: the robot's name (default: the stem)."""
     _check_name(stem)
+    robot = stem if name is None else _check_name(name)
     names = {"urdf": f"{stem}.urdf", "yaml": f"{stem}.yaml", "mjcf": f"{stem}.mjcf.xml"}
     texts = {
-        names["urdf"]: generate_urdf(geometry, strokes_mm, name=stem, machine=machine),
+        names["urdf"]: generate_urdf(geometry, strokes_mm, name=robot, machine=machine),
         names["yaml"]: generate_loop_yaml(geometry),
-        names["mjcf"]: generate_mjcf(geometry, strokes_mm, name=stem, machine=machine),
+        names["mjcf"]: generate_mjcf(geometry, strokes_mm, name=robot, machine=machine),
     }
     write_files(directory, texts, force=force)
     return {key: Path(directory) / name for key, name in names.items()}

@@ -21,7 +21,6 @@ from .checks import integer
 from .closed_loop import ClosedLoopSolver
 from .errors import ConvergenceError
 from .geometry import assemble, perturb_design
-from .machine import STROKES_MM, default_designs
 from .plane import PlaneModel
 from .urdf_gen import generate_mjcf
 
@@ -72,9 +71,10 @@ def verify(
     angle_rad: float = math.radians(0.5),
     offset_mm: float = 2.0,
     length_mm: float = 1.0,
-    strokes_mm=STROKES_MM,
     tolerance_mm: float = TOLERANCE_MM,
-    designs=None,
+    *,
+    strokes_mm,
+    designs,
 ) -> VerifyReport:
     """Compare full-chain and plane-model forward kinematics on random machines.
 
@@ -82,7 +82,7 @@ def verify(
     `perturb_design`. mjcf_every: run one pose in that many through the MJCF
     route (0: never). strokes_mm: the stroke box [0, Δd] the readings span.
     tolerance_mm: the acceptance bound of `passed`. designs: the three nominal
-    `LimbDesign` perturbed (default: the embedded machine's `default_designs()`).
+    `LimbDesign` perturbed (a machine's `MachineSpec.designs()`).
     """
     samples = integer(samples, "samples")
     poses_per_geometry = integer(poses_per_geometry, "poses_per_geometry")
@@ -90,7 +90,7 @@ def verify(
     upper = np.array(strokes_mm, dtype=float)
     start = time.perf_counter()
     rng = np.random.default_rng(seed)
-    designs = tuple(default_designs() if designs is None else designs)
+    designs = tuple(designs)
     done = geometries = failures = mjcf_samples = mjcf_failures = 0
     max_err = max_rot = mjcf_err = 0.0
     iterations: list[int] = []

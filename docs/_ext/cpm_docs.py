@@ -26,7 +26,7 @@ def generate(app) -> None:
     from calibration.measurements import ballbar_csv_text
     from calibration.simulate import simulate_ballbar
     from cpm_model.machine import default_truth
-    from cpm_model.machine_file import default_machine_toml
+    from cpm_model.machine_file import default_machine, default_machine_toml
     from cpm_model.param_files import params_to_dict
 
     out = Path(app.srcdir) / "_generated"
@@ -35,7 +35,7 @@ def generate(app) -> None:
     _write(out, "budget.toml", error_budget_toml(default_error_budget()))
     truth = default_truth()
     _write(out, "truth.json", json.dumps(params_to_dict(truth), indent=2) + "\n")
-    csv = ballbar_csv_text(simulate_ballbar(truth, n=32, seed=0)).splitlines()
+    csv = ballbar_csv_text(simulate_ballbar(truth, default_machine(), n=32, seed=0)).splitlines()
     _write(out, "ballbar_head.csv", "\n".join(csv[:6]) + "\n")
 
 

@@ -126,14 +126,18 @@ fig.tight_layout()
 # is not the base frame), so the map with ``align="rigid"`` is the part that matters
 # for the shape of parts; ``align="none"`` keeps the offset between the frames.
 from analysis.error_map import map_slices_figure, position_error_map
-from cpm_model.machine import default_truth, nominal_params
+from cpm_model.machine import D0_MM, STROKES_MM, default_truth, nominal_params
 from cpm_model.nominal import NominalModel
 from cpm_model.reduced import ReducedModel
 
 truth = ReducedModel(default_truth())
 nominal = NominalModel(nominal_params())
-raw = position_error_map(truth, nominal, spacing_mm=50.0, align="none")
-rigid = position_error_map(truth, nominal, spacing_mm=50.0, align="rigid")
+raw = position_error_map(
+    truth, nominal, spacing_mm=50.0, align="none", strokes_mm=STROKES_MM, d0_mm=D0_MM
+)
+rigid = position_error_map(
+    truth, nominal, spacing_mm=50.0, align="rigid", strokes_mm=STROKES_MM, d0_mm=D0_MM
+)
 print(f"raw:   max {raw.max_um:8.1f} um, rms {raw.rms_um:8.1f} um")
 print(f"rigid: max {rigid.max_um:8.1f} um, rms {rigid.rms_um:8.1f} um")
 fig_maps = map_slices_figure([raw, rigid])

@@ -22,8 +22,12 @@ calibration (lengths fix the shape of the workspace, not its placement).
 # pattern of the same size. A small candidate lattice keeps this example fast;
 # ``cpm plan`` uses 2000 candidates a sphere.
 from calibration.planning import PlanSpec, plan_ballbar
+from cpm_model.machine import default_truth
+from cpm_model.machine_file import default_machine
 
-plan = plan_ballbar(PlanSpec(n=32, candidates_per_sphere=300, starts=2))
+machine = default_machine()  # or cpm_model.machine_file.load_machine("my_machine.toml")
+spec = PlanSpec(machine, n=32, candidates_per_sphere=300, starts=2)
+plan = plan_ballbar(spec, default_truth())
 gain = plan.stats.improvement_over(plan.reference_stats)
 print(f"{plan.poses.d_mm.shape[0]} poses chosen from {plan.n_candidates} candidates")
 print(f"D criterion: {gain['D']:.2f} x the even pattern's")
@@ -63,7 +67,7 @@ from cpm_model.machine import default_truth
 
 budget = default_error_budget()
 truth0 = dataclasses.replace(default_truth(), scale=(1 + 30e-6, 1 - 20e-6, 1 + 10e-6))
-meas, truth = budget_measurements(budget, truth0, seed=1)
+meas, truth = budget_measurements(budget, truth0, machine, seed=1)
 for key, value in budget.to_dict().items():
     print(f"  {key:22s} {value}")
 print(
@@ -83,8 +87,8 @@ from calibration.report import ballbar_report, format_summary
 from cpm_model.fit_layout import SCALE_LAYOUT
 from cpm_model.param_files import params_to_dict
 
-fit = fit_ballbar(meas, layout=SCALE_LAYOUT)
-report = ballbar_report(fit)
+fit = fit_ballbar(meas, machine.ballbar.pivot_mm, machine.d0_mm, layout=SCALE_LAYOUT)
+report = ballbar_report(fit, accuracy_um=machine.ballbar.accuracy_um)
 print(format_summary(report, params_to_dict(fit.params)))
 
 # %%
@@ -116,18 +120,21 @@ print("flags:", report["flags"] or "none")
 # error at the pivot. The budget's backlash and periodic screw error act on the
 # readings during the test too (``budget.circle_sources()``): the calibration removes
 # the kinematic part only. ``circle_metrics`` gives the ISO 230-4 figures.
-from analysis.circle import run_circle_test
+from analysis.circle import CircleSpec, run_circle_test
 from analysis.circle_metrics import circle_metrics
 from analysis.plots import polar_figure
-from cpm_model.machine import nominal_params
 from cpm_model.nominal import NominalModel
 from cpm_model.reduced import ReducedModel
 
 true_model = ReducedModel(truth)
-controllers = {"nominal": NominalModel(nominal_params()), "calibrated": ReducedModel(fit.params)}
+controllers = {
+    "nominal": NominalModel(machine.nominal_params()),
+    "calibrated": ReducedModel(fit.params),
+}
+circle = CircleSpec(radius_mm=150.0, center_mm=machine.ballbar.pivot_mm, plane="XY")
 metrics = {}
 for name, controller in controllers.items():
-    test = run_circle_test(true_model, controller, sources=budget.circle_sources())
+    test = run_circle_test(true_model, controller, circle, budget.circle_sources(), machine=machine)
     metrics[name] = circle_metrics(test)
     print(
         f"{name:10s}: max |radial error| {metrics[name].max_abs_radial_error_um:7.2f} um, "

@@ -18,7 +18,7 @@ from cpm_cli.main import main
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
 from cpm_model.param_files import save_params
 from cpm_model.params import PlaneParams, ReducedParams
-from tests.helpers import eta_of, paper_bar_lengths, paper_normals
+from tests.helpers import BUILTIN, eta_of, paper_bar_lengths, paper_normals
 
 RANGE_MM = 1.0  # the default bar's range about each nominal length
 NOMINAL_MM = np.array([100.0, 150.0])
@@ -49,7 +49,7 @@ def test_default_campaign_locates_the_pivot_and_stays_in_range(tmp_path, capsys)
     out = tmp_path / "m.csv"
     assert main(["simulate", "ballbar", "--out", str(out)]) == 0
     assert "--pivot setup" in capsys.readouterr().out
-    meas = read_ballbar_csv(out)
+    meas = read_ballbar_csv(out, machine=BUILTIN)
     assert np.max(np.abs(_deviation_mm(meas.length_mm))) < RANGE_MM
     # the ball sits where the true machine is when the nominal controller is at q̄
     truth = default_truth()
@@ -65,7 +65,7 @@ def test_centring_error_moves_the_located_ball(tmp_path):
     assert main(["simulate", "ballbar", "--noise-um", "0", "--out", str(a)]) == 0
     argv = ["simulate", "ballbar", "--noise-um", "0", "--centring-error-um=-20,0,0"]
     assert main([*argv, "--out", str(b)]) == 0
-    ma, mb = read_ballbar_csv(a), read_ballbar_csv(b)
+    ma, mb = read_ballbar_csv(a, machine=BUILTIN), read_ballbar_csv(b, machine=BUILTIN)
     truth = default_truth()
     pivot = _paper_forward_mm(truth, np.array(BALL_CENTER_MM) - np.array(D0_MM))[0]
     p = _paper_forward_mm(truth, ma.d_mm)
@@ -82,7 +82,7 @@ def test_paper_pivot_is_refused_by_the_range_unless_widened(tmp_path, capsys):
     assert not out.exists()
     argv = ["simulate", "ballbar", "--pivot", "paper", "--widen-range-mm", "2"]
     assert main([*argv, "--out", str(out)]) == 0
-    meas = read_ballbar_csv(out)
+    meas = read_ballbar_csv(out, machine=BUILTIN)
     assert np.sum(np.abs(_deviation_mm(meas.length_mm)) > RANGE_MM) == 21
 
 
@@ -94,7 +94,9 @@ def test_budget_file_round_trip_and_budget_campaign(tmp_path, capsys):
     out = tmp_path / "m.csv"
     assert main(["simulate", "ballbar", "--error-budget", str(budget), "--out", str(out)]) == 0
     assert "error budget" in capsys.readouterr().out
-    assert np.max(np.abs(_deviation_mm(read_ballbar_csv(out).length_mm))) < RANGE_MM
+    assert (
+        np.max(np.abs(_deviation_mm(read_ballbar_csv(out, machine=BUILTIN).length_mm))) < RANGE_MM
+    )
     argv = ["simulate", "ballbar", "--error-budget", str(budget), "--noise-um", "1"]
     assert main([*argv, "--out", str(tmp_path / "n.csv")]) == 2
     assert "noise" in _error_line(capsys)
@@ -268,9 +270,9 @@ def test_position_csv_names_its_frame_and_reads_back_with_or_without_it(tmp_path
     assert main(["simulate", "position", "--n", "8", "--noise-um", "0", "--out", str(out)]) == 0
     text = out.read_text()
     assert text.startswith("# frame: reduced")  # the default truth is a reduced file
-    new = read_position_csv(out)
+    new = read_position_csv(out, machine=BUILTIN)
     old = tmp_path / "old.csv"
     old.write_text(text.split("\n", 1)[1])  # the same file without the comment
-    back = read_position_csv(old)
+    back = read_position_csv(old, machine=BUILTIN)
     np.testing.assert_array_equal(new.p_mm, back.p_mm)
     np.testing.assert_allclose(new.p_mm, _paper_forward_mm(default_truth(), new.d_mm), atol=1e-9)

@@ -11,6 +11,7 @@ from cpm_model.errors import InputError
 from cpm_model.machine import BALL_CENTER_MM, default_truth, nominal_params
 from cpm_model.nominal import NominalModel
 from cpm_model.reduced import ReducedModel
+from tests.helpers import BUILTIN
 
 _TRUTH = ReducedModel(default_truth())
 _NOMINAL = NominalModel(nominal_params())
@@ -21,7 +22,12 @@ _R = 150.0
 def test_centring_contribution_is_first_order_cosine(offset_um):
     """Δr ≈ −(e_a cos φ + e_b sin φ): error ≤ |e|²/R (second order), ptp 2|e|."""
     e = np.array(offset_um)
-    ca = centring_analysis(_TRUTH, _NOMINAL, offset_um=offset_um)
+    ca = centring_analysis(
+        _TRUTH,
+        _NOMINAL,
+        offset_um=offset_um,
+        spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
+    )
     bound_um = (np.linalg.norm(e) * 1e-3) ** 2 / _R * 1e3 + 0.02  # + angle error of p_act
     expected = np.vstack(
         [-(e[0] * np.cos(t.angle_rad) + e[1] * np.sin(t.angle_rad)) for t in ca.test.traces]
@@ -36,7 +42,12 @@ def test_centring_contribution_is_first_order_cosine(offset_um):
 def test_out_of_plane_offset_adds_e_squared_over_2r():
     """Second order: −e·û + (|e|² − (e·û)²)/(2R); the tilted path adds −e_n û_n."""
     e_n_um = 2000.0
-    ca = centring_analysis(_TRUTH, _NOMINAL, offset_um=(0.0, 0.0, e_n_um))
+    ca = centring_analysis(
+        _TRUTH,
+        _NOMINAL,
+        offset_um=(0.0, 0.0, e_n_um),
+        spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
+    )
     first = ca.first_order_um
     expected = first + ((e_n_um**2 - first**2) / (2 * _R * 1e3))
     # ρ = R + Δr (Δr ≤ 149 µm) instead of R: ≤ 13.3 µm · 1e-3
@@ -48,7 +59,9 @@ def test_out_of_plane_offset_adds_e_squared_over_2r():
 def test_pure_offset_on_a_perfect_machine_is_exact():
     """Truth = controller: the trace is exactly ‖R u − e‖ − R about an offset pivot."""
     ctrl = _NOMINAL
-    test = run_circle_test(ctrl, ctrl, CircleSpec())
+    test = run_circle_test(
+        ctrl, ctrl, CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM), machine=BUILTIN
+    )
     e = np.array([0.3, -0.2, 0.1])
     moved = repivot(test, np.array(BALL_CENTER_MM) + e)
     for trace in moved.traces:
@@ -58,7 +71,7 @@ def test_pure_offset_on_a_perfect_machine_is_exact():
 
 
 def test_placements_name_where_the_ball_is():
-    spec = CircleSpec()
+    spec = CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM)
     q = np.array(BALL_CENTER_MM)
     by_nominal = placed_pivot_mm(_TRUTH, _TRUTH, spec, "nominal", nominal=_NOMINAL)
     np.testing.assert_allclose(by_nominal, _TRUTH.forward(q - np.array(nominal_params().d0_mm)))
@@ -78,7 +91,11 @@ def test_the_paper_ball_left_in_place_reads_909_um_before_calibration():
     """The ball at q̄ + δq of the paper, the nominal circle about q̄: ~909 µm, 832 of it offset."""
     truth = default_truth()
     ca = centring_analysis(
-        _TRUTH, _NOMINAL, placement="fixed", fixed_mm=np.array(BALL_CENTER_MM) + truth.dq_mm
+        _TRUTH,
+        _NOMINAL,
+        placement="fixed",
+        fixed_mm=np.array(BALL_CENTER_MM) + truth.dq_mm,
+        spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
     )
     assert ca.centred_metrics.max_abs_radial_error_um == pytest.approx(148.6, abs=0.1)
     np.testing.assert_allclose(ca.in_plane_um, (-18.0, -831.9), atol=0.1)

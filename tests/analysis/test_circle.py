@@ -24,6 +24,7 @@ from cpm_model.nominal import NominalModel
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
 from tests.helpers import (
+    BUILTIN,
     analytic_radial_um,
     plane_linear_parts,
     random_plane,
@@ -37,7 +38,12 @@ NOMINAL = NominalModel(nominal_params())
 
 @pytest.mark.parametrize("plane", sorted(PLANES))
 def test_trace_equals_the_analytic_affine_trace(plane):
-    test = run_circle_test(ReducedModel(default_truth()), NOMINAL, CircleSpec(plane=plane))
+    test = run_circle_test(
+        ReducedModel(default_truth()),
+        NOMINAL,
+        CircleSpec(plane=plane, radius_mm=150.0, center_mm=BALL_CENTER_MM),
+        machine=BUILTIN,
+    )
     a_mat = reduced_circle_matrix()
     # |‖(I + E)u‖ − 1 − uᵀEu| ≤ ‖E‖² (1 + O(‖E‖)) for a unit u
     bound = 1.01 * R_MM * np.linalg.norm(a_mat - np.eye(3), 2) ** 2 * 1000.0
@@ -49,8 +55,8 @@ def test_trace_equals_the_analytic_affine_trace(plane):
 
 def test_trace_with_plane_models_on_both_sides(rng):
     truth, ctrl = random_plane(rng), random_plane(rng)
-    spec = CircleSpec(plane="ZX", radius_mm=100.0, points=90)
-    test = run_circle_test(PlaneModel(truth), PlaneModel(ctrl), spec, strokes_mm=None)
+    spec = CircleSpec(plane="ZX", radius_mm=100.0, points=90, center_mm=BALL_CENTER_MM)
+    test = run_circle_test(PlaneModel(truth), PlaneModel(ctrl), spec, machine=None)
     fwd_t, _ = plane_linear_parts(truth.normals, truth.gamma_rad)
     _, inv_c = plane_linear_parts(ctrl.normals, ctrl.gamma_rad)
     for tr in test.traces:
@@ -62,17 +68,21 @@ def test_trace_with_plane_models_on_both_sides(rng):
 def test_perfect_compensation_leaves_nothing(plane, rng):
     truth = ReducedModel(default_truth())
     # YZ and ZX circles about q̄ need d3 ≈ 301.5 mm from the truth's own IK: smaller radius.
-    spec = CircleSpec(plane=plane, radius_mm=R_MM if plane == "XY" else 140.0)
-    test = run_circle_test(truth, truth, spec)
+    spec = CircleSpec(
+        plane=plane, radius_mm=R_MM if plane == "XY" else 140.0, center_mm=BALL_CENTER_MM
+    )
+    test = run_circle_test(truth, truth, spec, machine=BUILTIN)
     assert max(np.max(np.abs(tr.radial_um)) for tr in test.traces) < 0.01
     plane_truth = PlaneModel(random_plane(rng))
-    test = run_circle_test(plane_truth, plane_truth, spec, strokes_mm=None)
+    test = run_circle_test(plane_truth, plane_truth, spec, machine=None)
     assert max(np.max(np.abs(tr.radial_um)) for tr in test.traces) < 0.01
 
 
 def test_pivot_is_the_actual_centre_and_points_are_commanded():
     truth = ReducedModel(default_truth())
-    test = run_circle_test(truth, NOMINAL)
+    test = run_circle_test(
+        truth, NOMINAL, spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM), machine=BUILTIN
+    )
     c = np.array(BALL_CENTER_MM)
     np.testing.assert_allclose(test.center_actual_mm, truth.forward(c - nominal_params().d0_mm))
     ccw, cw = test.traces
@@ -83,13 +93,13 @@ def test_pivot_is_the_actual_centre_and_points_are_commanded():
 
 
 def test_circle_outside_the_strokes_names_the_first_point():
-    spec = CircleSpec(radius_mm=210.0)  # x reading spans 205 ± 210 mm
+    spec = CircleSpec(radius_mm=210.0, center_mm=BALL_CENTER_MM)  # x reading spans 205 ± 210 mm
     with pytest.raises(InputError, match=r"point 0 at 0\.000 deg.*d1 = 415\.0000 mm.*\[0, 400\]"):
-        check_strokes(NOMINAL, spec)
+        check_strokes(NOMINAL, spec, machine=BUILTIN)
     # YZ about z = -520: d3 = 160 + 150 sin φ first exceeds 300 at φ = 69° (160 + 140.0371 mm).
-    spec = CircleSpec(plane="YZ", center_mm=(430.0, 430.0, -520.0))
+    spec = CircleSpec(plane="YZ", center_mm=(430.0, 430.0, -520.0), radius_mm=150.0)
     with pytest.raises(InputError, match=r"point 69 at 69\.000 deg.*d3 = 300\.0371 mm"):
-        run_circle_test(ReducedModel(default_truth()), NOMINAL, spec)
+        run_circle_test(ReducedModel(default_truth()), NOMINAL, spec, machine=BUILTIN)
 
 
 @pytest.mark.parametrize(
@@ -105,7 +115,7 @@ def test_circle_outside_the_strokes_names_the_first_point():
 )
 def test_bad_circle_specs_raise(kwargs, fragment):
     with pytest.raises(InputError, match=fragment):
-        CircleSpec(**kwargs)
+        CircleSpec(**{"radius_mm": 150.0, "center_mm": BALL_CENTER_MM, **kwargs})
 
 
 def test_backlash_is_a_centred_play():
@@ -140,8 +150,16 @@ def test_servo_lag_is_a_first_order_loop():
 def test_equal_servo_lags_shrink_the_radius_by_the_first_order_gain():
     e_um = 300.0
     truth = ReducedModel(default_truth())
-    base = run_circle_test(truth, NOMINAL)
-    lagged = run_circle_test(truth, NOMINAL, sources=ErrorSources(servo_lag=ServoLag((e_um,) * 3)))
+    base = run_circle_test(
+        truth, NOMINAL, spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM), machine=BUILTIN
+    )
+    lagged = run_circle_test(
+        truth,
+        NOMINAL,
+        sources=ErrorSources(servo_lag=ServoLag((e_um,) * 3)),
+        spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
+        machine=BUILTIN,
+    )
     shrink_um = R_MM * (1.0 / np.hypot(1.0, e_um / 1000.0 / R_MM) - 1.0) * 1000.0  # -0.3 µm
     for a, b in zip(base.traces, lagged.traces, strict=True):
         # the trace is the base trace rotated by the lag angle and scaled: compare means
@@ -153,8 +171,16 @@ def test_cyclic_error_is_bounded_by_its_amplitude():
     d = np.array([[1.25, 2.0, 0.3]])
     np.testing.assert_allclose(cyc.apply(d), [[1.25 + 0.002, 2.0 + 0.003, 0.3]], atol=1e-12)
     truth = ReducedModel(default_truth())
-    base = run_circle_test(truth, NOMINAL)
-    cyclic = run_circle_test(truth, NOMINAL, sources=ErrorSources(cyclic=cyc))
+    base = run_circle_test(
+        truth, NOMINAL, spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM), machine=BUILTIN
+    )
+    cyclic = run_circle_test(
+        truth,
+        NOMINAL,
+        sources=ErrorSources(cyclic=cyc),
+        spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
+        machine=BUILTIN,
+    )
     for a, b in zip(base.traces, cyclic.traces, strict=True):
         diff = b.radial_um - a.radial_um
         assert 1.0 < np.max(np.abs(diff)) <= np.hypot(2.0, 3.0) + 1e-3
@@ -162,8 +188,8 @@ def test_cyclic_error_is_bounded_by_its_amplitude():
 
 def test_random_reduced_truth_against_analytic(rng):
     params = random_reduced(rng, angle_deg=0.2)
-    spec = CircleSpec(plane="YZ", radius_mm=120.0, points=64)
-    test = run_circle_test(ReducedModel(params), NOMINAL, spec)
+    spec = CircleSpec(plane="YZ", radius_mm=120.0, points=64, center_mm=BALL_CENTER_MM)
+    test = run_circle_test(ReducedModel(params), NOMINAL, spec, machine=BUILTIN)
     fwd = reduced_circle_matrix(np.degrees(params.beta_rad))
     exact, _ = analytic_radial_um(fwd, "YZ", test.cw.angle_rad, 120.0)
     np.testing.assert_allclose(test.cw.radial_um, exact, atol=1e-6)
@@ -171,6 +197,16 @@ def test_random_reduced_truth_against_analytic(rng):
 
 def test_models_must_have_forward_and_inverse():
     with pytest.raises(InputError, match="truth"):
-        run_circle_test(object(), NOMINAL)
+        run_circle_test(
+            object(),
+            NOMINAL,
+            spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
+            machine=BUILTIN,
+        )
     with pytest.raises(InputError, match="controller"):
-        run_circle_test(NOMINAL, "nominal")
+        run_circle_test(
+            NOMINAL,
+            "nominal",
+            spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
+            machine=BUILTIN,
+        )

@@ -14,12 +14,12 @@ from analysis.circle_metrics import (
     trace_metrics,
 )
 from analysis.error_sources import Backlash, ErrorSources, ServoLag
-from cpm_model.machine import D0_MM, default_truth, nominal_params
+from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth, nominal_params
 from cpm_model.nominal import NominalModel
 from cpm_model.params import PlaneParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
-from tests.helpers import reduced_circle_matrix
+from tests.helpers import BUILTIN, reduced_circle_matrix
 
 R_MM = 150.0
 NOMINAL = NominalModel(nominal_params())
@@ -37,7 +37,14 @@ def _squareness_plane(alpha_rad: float) -> PlaneModel:
 @pytest.mark.parametrize("plane", sorted(PLANES))
 def test_metrics_of_the_affine_trace(plane):
     n = 360
-    metrics = circle_metrics(run_circle_test(TRUTH, NOMINAL, CircleSpec(plane=plane, points=n)))
+    metrics = circle_metrics(
+        run_circle_test(
+            TRUTH,
+            NOMINAL,
+            CircleSpec(plane=plane, points=n, radius_mm=150.0, center_mm=BALL_CENTER_MM),
+            machine=BUILTIN,
+        )
+    )
     a, b = PLANES[plane]
     phi = 2 * np.pi * np.arange(n) / n
     u = np.zeros((n, 3))
@@ -73,7 +80,9 @@ def test_pure_squareness(alpha_urad):
     ey = truth.forward([0.0, 1.0, 0.0]) - truth.forward([0.0, 0.0, 0.0])
     angle = np.arccos(ex @ ey / np.linalg.norm(ex) / np.linalg.norm(ey))
     assert np.pi / 2 - angle == pytest.approx(alpha, rel=1e-9)
-    test = run_circle_test(truth, NOMINAL)
+    test = run_circle_test(
+        truth, NOMINAL, spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM), machine=BUILTIN
+    )
     for tr in test.traces:
         expected = R_MM * 1000.0 * alpha / 2 * np.sin(2 * tr.angle_rad)
         np.testing.assert_allclose(tr.radial_um, expected, atol=0.01)
@@ -93,7 +102,14 @@ def test_scale_error_of_one_axis():
         PlaneParams(normals=np.eye(3), gamma_rad=(gamma1, 0.0, 0.0), n_mm=np.zeros(3), d0_mm=D0_MM)
     )
     eps = np.cos(gamma1) - 1.0
-    diag = circle_metrics(run_circle_test(truth, NOMINAL)).diagnostics
+    diag = circle_metrics(
+        run_circle_test(
+            truth,
+            NOMINAL,
+            spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
+            machine=BUILTIN,
+        )
+    ).diagnostics
     assert diag.scale_mismatch_um_per_m == pytest.approx(eps * 1e6, abs=0.2)
     assert diag.radius_offset_um == pytest.approx(R_MM * 1000.0 * eps / 2, abs=0.01)
     assert abs(diag.squareness_um_per_m) < 1e-6
@@ -180,9 +196,17 @@ def _backlash_first_order_um(phi, s, b_um):
 
 def test_backlash_shows_in_h_and_not_in_the_kinematic_terms():
     b_um = (12.0, 8.0, 0.0)
-    base_test = run_circle_test(TRUTH, NOMINAL)
+    base_test = run_circle_test(
+        TRUTH, NOMINAL, spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM), machine=BUILTIN
+    )
     base = circle_metrics(base_test)
-    test = run_circle_test(TRUTH, NOMINAL, sources=ErrorSources(backlash=Backlash(b_um)))
+    test = run_circle_test(
+        TRUTH,
+        NOMINAL,
+        sources=ErrorSources(backlash=Backlash(b_um)),
+        spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
+        machine=BUILTIN,
+    )
     with_b = circle_metrics(test)
     phi = 2 * np.pi * np.arange(360) / 360
     diff = _backlash_first_order_um(phi, 1.0, b_um) - _backlash_first_order_um(phi, -1.0, b_um)
@@ -203,8 +227,16 @@ def test_backlash_shows_in_h_and_not_in_the_kinematic_terms():
 
 def test_servo_mismatch_is_direction_dependent_sin_2phi():
     e_um = 20.0  # X follows 20 µm late at the feed, Y not at all
-    base = run_circle_test(TRUTH, NOMINAL)
-    test = run_circle_test(TRUTH, NOMINAL, sources=ErrorSources(servo_lag=ServoLag((e_um, 0, 0))))
+    base = run_circle_test(
+        TRUTH, NOMINAL, spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM), machine=BUILTIN
+    )
+    test = run_circle_test(
+        TRUTH,
+        NOMINAL,
+        sources=ErrorSources(servo_lag=ServoLag((e_um, 0, 0))),
+        spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
+        machine=BUILTIN,
+    )
     for tr0, tr, s in zip(base.traces, test.traces, (1.0, -1.0), strict=True):
         expected = s * e_um / 2 * np.sin(2 * tr.angle_rad)
         np.testing.assert_allclose(tr.radial_um - tr0.radial_um, expected, atol=0.1)
@@ -215,7 +247,14 @@ def test_servo_mismatch_is_direction_dependent_sin_2phi():
 
 
 def test_metrics_dict_keys():
-    out = circle_metrics(run_circle_test(TRUTH, NOMINAL, CircleSpec(points=64))).to_dict()
+    out = circle_metrics(
+        run_circle_test(
+            TRUTH,
+            NOMINAL,
+            CircleSpec(points=64, radius_mm=150.0, center_mm=BALL_CENTER_MM),
+            machine=BUILTIN,
+        )
+    ).to_dict()
     for key in (
         "max_abs_radial_error_um",
         "circular_deviation_G_um",

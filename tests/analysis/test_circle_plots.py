@@ -21,6 +21,7 @@ from cpm_model.errors import InputError
 from cpm_model.machine import BALL_CENTER_MM, default_truth, nominal_params
 from cpm_model.nominal import NominalModel
 from cpm_model.reduced import ReducedModel
+from tests.helpers import BUILTIN
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -28,7 +29,10 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 @pytest.fixture(scope="module")
 def test_and_metrics():
     test = run_circle_test(
-        ReducedModel(default_truth()), NominalModel(nominal_params()), CircleSpec(points=72)
+        ReducedModel(default_truth()),
+        NominalModel(nominal_params()),
+        CircleSpec(points=72, radius_mm=150.0, center_mm=BALL_CENTER_MM),
+        machine=BUILTIN,
     )
     return test, circle_metrics(test)
 

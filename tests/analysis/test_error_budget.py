@@ -26,7 +26,8 @@ from calibration.setup import setup_truth
 from calibration.simulate import ballbar_lengths_mm, ballbar_pattern
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT
-from cpm_model.machine import BALL_CENTER_MM, STROKES_MM, default_truth
+from cpm_model.machine import BALL_CENTER_MM, D0_MM, STROKES_MM, default_truth
+from tests.helpers import BUILTIN
 from tests.refusals import file_refusal
 
 _START = np.zeros(3)
@@ -45,7 +46,7 @@ def test_backlash_after_a_reversal_is_b():
 
 def test_unidirectional_approach_makes_backlash_a_constant_offset():
     budget = ErrorBudget(backlash_um=(2.0, 4.0, 6.0), approach="unidirectional")
-    d = ballbar_pattern().d_mm
+    d = ballbar_pattern(BUILTIN).d_mm
     carriage = carriage_mm(budget, d, d[0])
     np.testing.assert_allclose(carriage - d, np.tile([-1e-3, -2e-3, -3e-3], (d.shape[0], 1)))
     path, index = campaign_sequence(d, d[0], "unidirectional")
@@ -77,18 +78,24 @@ def test_straightness_bow_is_zero_at_the_ends_and_sag_at_mid_stroke():
     budget = ErrorBudget(straightness_um=(3.0, 2.0, 1.0))
     mid = np.array(STROKES_MM) / 2
     sign = (-1.0, 1.0, 1.0)
-    shift = straightness_mm(budget, mid, BudgetDraw((0, 0, 0), sign))
+    shift = straightness_mm(budget, mid, STROKES_MM, BudgetDraw((0, 0, 0), sign))
     # X guide's bow along Y, Y's along Z, Z's along X
     np.testing.assert_allclose(shift, [1e-3, -3e-3, 2e-3], atol=1e-15)
-    np.testing.assert_allclose(straightness_mm(budget, np.zeros(3)), 0.0, atol=0)
-    np.testing.assert_allclose(straightness_mm(budget, np.array(STROKES_MM)), 0.0, atol=1e-18)
+    np.testing.assert_allclose(
+        straightness_mm(budget, np.zeros(3), strokes_mm=STROKES_MM), 0.0, atol=0
+    )
+    np.testing.assert_allclose(
+        straightness_mm(budget, np.array(STROKES_MM), strokes_mm=STROKES_MM), 0.0, atol=1e-18
+    )
 
 
 def test_zero_budget_lengths_are_the_kinematic_lengths():
-    truth = setup_truth(default_truth())
-    d = ballbar_pattern().d_mm
+    truth = setup_truth(default_truth(), controller=None, center_mm=BALL_CENTER_MM)
+    d = ballbar_pattern(BUILTIN).d_mm
     np.testing.assert_allclose(
-        budget_lengths_mm(truth, ErrorBudget(noise_um=0.0), d),
+        budget_lengths_mm(
+            truth, ErrorBudget(noise_um=0.0), d, center_mm=BALL_CENTER_MM, strokes_mm=STROKES_MM
+        ),
         ballbar_lengths_mm(truth, d, BALL_CENTER_MM),
         atol=1e-12,
     )
@@ -126,10 +133,19 @@ def test_deterministic_bias_equals_linear_propagation():
     budget = ErrorBudget(
         backlash_um=(3.0, 2.0, 4.0), thermal_ppm_per_K=(11.5,) * 3, thermal_delta_K=1.0, noise_um=0
     )
-    mc = budget_monte_carlo(budget, n_runs=2, bounded=False, circle_points=0)
+    mc = budget_monte_carlo(
+        budget, n_runs=2, bounded=False, circle_points=0, truth=default_truth(), machine=BUILTIN
+    )
     truth = mc.truth
-    d = ballbar_pattern().d_mm
-    delta = budget_lengths_mm(truth, budget, d, start_mm=np.array(BALL_CENTER_MM) - truth.d0_mm)
+    d = ballbar_pattern(BUILTIN).d_mm
+    delta = budget_lengths_mm(
+        truth,
+        budget,
+        d,
+        start_mm=np.array(BALL_CENTER_MM) - truth.d0_mm,
+        center_mm=BALL_CENTER_MM,
+        strokes_mm=STROKES_MM,
+    )
     delta = delta - ballbar_lengths_mm(truth, d, BALL_CENTER_MM)
     pinv = _pinv_at_truth(truth, d)
     predicted = pinv @ delta
@@ -141,7 +157,14 @@ def test_deterministic_bias_equals_linear_propagation():
 def test_zero_budget_gives_instrument_only_results():
     """Instrument noise only, free fit: spread = linearised σ, no bias (statistical bounds)."""
     n_runs = 400
-    mc = budget_monte_carlo(ErrorBudget(), n_runs=n_runs, bounded=False, circle_points=0)
+    mc = budget_monte_carlo(
+        ErrorBudget(),
+        n_runs=n_runs,
+        bounded=False,
+        circle_points=0,
+        truth=default_truth(),
+        machine=BUILTIN,
+    )
     ratio = mc.std / mc.sigma_instrument
     assert np.all(np.abs(ratio - 1.0) < 0.15), ratio
     assert np.all(np.abs(mc.bias) < 4.0 * mc.sigma_instrument / math.sqrt(n_runs))
@@ -152,17 +175,27 @@ def test_fast_path_matches_ipopt_on_full_simulations():
     """Batch Gauss–Newton refits equal IPOPT fits of the same simulated campaigns."""
     budget = default_error_budget()
     for seed in (0, 1, 2):
-        mc = budget_monte_carlo(budget, n_runs=2, seed=seed, circle_points=0)
-        meas, truth = budget_measurements(budget, seed=seed)
-        fit = fit_ballbar(meas, d0_mm=truth.d0_mm)
+        mc = budget_monte_carlo(
+            budget, n_runs=2, seed=seed, circle_points=0, truth=default_truth(), machine=BUILTIN
+        )
+        meas, truth = budget_measurements(budget, seed=seed, truth=default_truth(), machine=BUILTIN)
+        fit = fit_ballbar(meas, d0_mm=truth.d0_mm, center_mm=BALL_CENTER_MM)
         np.testing.assert_allclose((fit.x - mc.x[0]) / mc.sigma_instrument, 0.0, atol=1e-3)
 
 
 def test_budget_spread_matches_linear_propagation():
     """Random sources: the refits' spread equals pinv(J) applied to the simulated δl."""
     budget = default_error_budget()
-    mc = budget_monte_carlo(budget, n_runs=300, seed=5, bounded=False, circle_points=0)
-    d = ballbar_pattern().d_mm
+    mc = budget_monte_carlo(
+        budget,
+        n_runs=300,
+        seed=5,
+        bounded=False,
+        circle_points=0,
+        truth=default_truth(),
+        machine=BUILTIN,
+    )
+    d = ballbar_pattern(BUILTIN).d_mm
     pinv = _pinv_at_truth(mc.truth, d)
     exact = ballbar_lengths_mm(mc.truth, d, BALL_CENTER_MM)
     rng = np.random.default_rng(11)
@@ -171,7 +204,18 @@ def test_budget_spread_matches_linear_propagation():
     for _ in range(300):
         draw = BudgetDraw(rng.uniform(0, 2 * np.pi, 3), rng.choice([-1.0, 1.0], 3))
         noise = rng.uniform(-0.5e-3, 0.5e-3, d.shape[0])
-        lengths = budget_lengths_mm(mc.truth, budget, d, start_mm=start, draw=draw) + noise
+        lengths = (
+            budget_lengths_mm(
+                mc.truth,
+                budget,
+                d,
+                start_mm=start,
+                draw=draw,
+                center_mm=BALL_CENTER_MM,
+                strokes_mm=STROKES_MM,
+            )
+            + noise
+        )
         errors.append(pinv @ (lengths - exact))
     errors = np.array(errors)
     # independent draws: std within ~4 standard errors (≈ 4 %) plus nonlinearity
@@ -184,8 +228,10 @@ def test_default_budget_campaign_stays_in_the_bar_range():
     from calibration.setup import BallbarInstrument
 
     for seed in range(5):
-        meas, _ = budget_measurements(default_error_budget(), seed=seed)
-        BallbarInstrument().check(meas)
+        meas, _ = budget_measurements(
+            default_error_budget(), seed=seed, truth=default_truth(), machine=BUILTIN
+        )
+        BallbarInstrument.of(BUILTIN).check(meas)
 
 
 def test_circle_sources_carry_the_budget():
@@ -196,8 +242,10 @@ def test_circle_sources_carry_the_budget():
 
 def test_monte_carlo_about_a_fitted_machine_keeps_its_pivot_and_poses():
     """locate_pivot=False with a file's readings: the truth's δq and the given poses are used."""
-    meas, _ = budget_measurements(default_error_budget(), seed=0)
-    fit = fit_ballbar(meas)
+    meas, _ = budget_measurements(
+        default_error_budget(), seed=0, truth=default_truth(), machine=BUILTIN
+    )
+    fit = fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
     mc = budget_monte_carlo(
         default_error_budget(),
         truth=fit.params,
@@ -205,8 +253,16 @@ def test_monte_carlo_about_a_fitted_machine_keeps_its_pivot_and_poses():
         d_mm=meas.d_mm[::-1],
         locate_pivot=False,
         circle_points=0,
+        machine=BUILTIN,
     )
     np.testing.assert_array_equal(mc.truth.dq_mm, fit.params.dq_mm)
     np.testing.assert_allclose(mc.x_true[6:9], fit.params.dq_mm)
     with pytest.raises(InputError, match="d_mm"):
-        budget_monte_carlo(n_runs=2, d_mm=np.zeros((4, 2)), circle_points=0)
+        budget_monte_carlo(
+            default_error_budget(),
+            default_truth(),
+            BUILTIN,
+            n_runs=2,
+            d_mm=np.zeros((4, 2)),
+            circle_points=0,
+        )

@@ -55,24 +55,26 @@ def _rotation(axis, angle_rad) -> np.ndarray:
 
 
 def test_grid_shapes_and_commanded_points():
-    axes = stroke_grid(50.0)
+    axes = stroke_grid(50.0, strokes_mm=STROKES_MM)
     assert [len(a) for a in axes] == [9, 9, 7]
-    assert [len(a) for a in stroke_grid(30.0)] == [15, 15, 11]
-    wmap = position_error_map(ReducedModel(default_truth()), NOMINAL, spacing_mm=50.0)
+    assert [len(a) for a in stroke_grid(30.0, strokes_mm=STROKES_MM)] == [15, 15, 11]
+    wmap = position_error_map(
+        ReducedModel(default_truth()), NOMINAL, spacing_mm=50.0, strokes_mm=STROKES_MM, d0_mm=D0_MM
+    )
     assert wmap.value_um.shape == (9, 9, 7)
     assert wmap.p_cmd_mm.shape == (9, 9, 7, 3)
     np.testing.assert_allclose(wmap.p_cmd_mm[0, 0, 0], D0_MM)
     np.testing.assert_allclose(wmap.p_cmd_mm[-1, -1, -1], np.add(D0_MM, STROKES_MM))
     np.testing.assert_allclose(wmap.p_cmd_mm[2, 3, 4], np.add(D0_MM, [100.0, 150.0, 200.0]))
     with pytest.raises(InputError, match="spacing"):
-        stroke_grid(0.0)
+        stroke_grid(0.0, strokes_mm=STROKES_MM)
     with pytest.raises(InputError, match="align"):
-        position_error_map(NOMINAL, NOMINAL, align="best")
+        position_error_map(NOMINAL, NOMINAL, align="best", strokes_mm=STROKES_MM, d0_mm=D0_MM)
 
 
 def test_before_map_is_the_affine_error_and_after_is_zero():
     truth = ReducedModel(default_truth())
-    wmap = position_error_map(truth, NOMINAL, spacing_mm=50.0)
+    wmap = position_error_map(truth, NOMINAL, spacing_mm=50.0, strokes_mm=STROKES_MM, d0_mm=D0_MM)
     # p_act = N⁻¹ diag(cos γ) p for the nominal controller (n = 0), N from section 4.2
     g1, g2, g3 = default_truth().gamma_rad
     tx, ty, tz = default_truth().theta_rad
@@ -87,7 +89,7 @@ def test_before_map_is_the_affine_error_and_after_is_zero():
     p = wmap.p_cmd_mm
     expected = np.linalg.norm(p @ (a_mat - np.eye(3)).T, axis=-1) * 1000.0
     np.testing.assert_allclose(wmap.value_um, expected, rtol=1e-9)
-    after = position_error_map(truth, truth, spacing_mm=50.0)
+    after = position_error_map(truth, truth, spacing_mm=50.0, strokes_mm=STROKES_MM, d0_mm=D0_MM)
     assert after.max_um < 1e-6
 
 
@@ -100,15 +102,22 @@ def test_alignment_removes_a_rigid_frame_change(rng):
         normals=normals, gamma_rad=ctrl.gamma_rad, n_mm=ctrl.n_mm + normals @ t, d0_mm=D0_MM
     )
     args = (PlaneModel(truth), PlaneModel(ctrl))
-    raw = position_error_map(*args, spacing_mm=100.0)
+    raw = position_error_map(*args, spacing_mm=100.0, strokes_mm=STROKES_MM, d0_mm=D0_MM)
     p = raw.p_cmd_mm
     expected = np.linalg.norm(p @ (q - np.eye(3)).T + t, axis=-1) * 1000.0
     np.testing.assert_allclose(raw.value_um, expected, rtol=1e-8)
     centre = np.add(D0_MM, np.array(STROKES_MM) / 2)
-    centred = position_error_map(*args, spacing_mm=100.0, align="centre")
+    centred = position_error_map(
+        *args, spacing_mm=100.0, align="centre", strokes_mm=STROKES_MM, d0_mm=D0_MM
+    )
     expected = np.linalg.norm((p - centre) @ (q - np.eye(3)).T, axis=-1) * 1000.0
     np.testing.assert_allclose(centred.value_um, expected, rtol=1e-7, atol=1e-6)
-    assert position_error_map(*args, spacing_mm=100.0, align="rigid").max_um < 1e-6
+    assert (
+        position_error_map(
+            *args, spacing_mm=100.0, align="rigid", strokes_mm=STROKES_MM, d0_mm=D0_MM
+        ).max_um
+        < 1e-6
+    )
 
 
 def test_jacobian_matches_finite_differences(rng):
@@ -208,13 +217,25 @@ def test_sigma_matches_the_spread_of_simulated_ballbar_calibrations(rng):
 
 
 def test_slices_png(tmp_path):
-    before = position_error_map(ReducedModel(default_truth()), NOMINAL, spacing_mm=100.0)
+    before = position_error_map(
+        ReducedModel(default_truth()), NOMINAL, spacing_mm=100.0, strokes_mm=STROKES_MM, d0_mm=D0_MM
+    )
     centred = position_error_map(
-        ReducedModel(default_truth()), NOMINAL, spacing_mm=100.0, align="centre"
+        ReducedModel(default_truth()),
+        NOMINAL,
+        spacing_mm=100.0,
+        align="centre",
+        strokes_mm=STROKES_MM,
+        d0_mm=D0_MM,
     )
     assert before.value_um.shape == (5, 5, 4)
     path = save_map_slices_png([before, centred], tmp_path / "maps.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(InputError, match="exists"):
         save_map_slices_png([before], path)
-    assert commanded_grid_mm(stroke_grid(200.0)).shape == (3, 3, 3, 3)
+    assert commanded_grid_mm(stroke_grid(200.0, strokes_mm=STROKES_MM), d0_mm=D0_MM).shape == (
+        3,
+        3,
+        3,
+        3,
+    )

@@ -27,6 +27,7 @@ from cpm_model.error_model import error_model, parse_error_model
 from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import BALL_CENTER_MM, D0_MM
 from cpm_model.machine_file import default_machine
+from tests.helpers import BUILTIN
 
 TWIST_TEXT = '[[errors]]\njoints = "limb*_[MB]"\nparams = ["twist"]\n'
 STIFFNESS_TEXT = (
@@ -44,7 +45,7 @@ def twist():
 def test_truth_model_recovers_its_parameters_within_sigma(twist):
     assumptions = FitAssumptions("uniform", twist, ChainStiffness(5e4, "u"), (0.0, 0.0, 0.0))
     truth = CompliantTruth(assumptions, pattern_vector(twist))
-    d = ballbar_pattern().d_mm
+    d = ballbar_pattern(BUILTIN).d_mm
     exact = BallbarMeasurements(d, truth.lengths_mm(d))
     rng = np.random.default_rng(7)
     noisy = BallbarMeasurements(d, exact.length_mm + rng.uniform(-0.5, 0.5, len(d)) * 1e-3)

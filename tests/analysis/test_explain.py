@@ -6,11 +6,14 @@ import numpy as np
 import pytest
 
 from analysis.explain import SCENARIOS, explanation_search, required_offsets
+from tests.helpers import BUILTIN
 
 
 @pytest.fixture(scope="module")
 def search():
-    return explanation_search(backlash_um=(0.0, 20.0), servo_um=(0.0, 40.0), periodic_um=(0.0,))
+    return explanation_search(
+        BUILTIN, backlash_um=(0.0, 20.0), servo_um=(0.0, 40.0), periodic_um=(0.0,)
+    )
 
 
 def _row(search, scenario, metric, b=0.0, e=0.0):
@@ -50,7 +53,7 @@ def test_no_combination_of_the_grid_reproduces_the_paper(search):
 
 def test_required_offsets_obey_the_triangle_bound():
     """A pivot offset |e| reads between |e| − K and |e| + K + |e|²/R, K the kinematic part."""
-    out = required_offsets(step_um=1.0)
+    out = required_offsets(BUILTIN, step_um=1.0)
     k = out["before_centred_um"]
     need = out["offset_for_534_before_um"]
     assert 534 - k - 1.0 <= need <= 534 + k + 1.0

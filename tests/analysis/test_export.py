@@ -16,12 +16,12 @@ from analysis.export import EXPORT_FORMATS, calibrated_geometry, export_paths, e
 from cpm_cli.main import main
 from cpm_model.closed_loop import ClosedLoopSolver
 from cpm_model.errors import GeometryError, InputError
-from cpm_model.machine import D0_MM, default_designs, default_truth
+from cpm_model.machine import D0_MM, STROKES_MM, default_designs, default_truth
 from cpm_model.param_files import save_params
 from cpm_model.params import PlaneParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
-from tests.helpers import random_plane, random_readings, random_reduced
+from tests.helpers import BUILTIN, random_plane, random_readings, random_reduced
 from tests.refusals import one_error_line
 
 TOL_MM = 1e-9
@@ -54,8 +54,8 @@ def test_exported_files_reproduce_the_plane_model(tmp_path, index):
     rng, sets = _param_sets(20261212 + index)
     params = sets[index]
     readings = random_readings(rng, READINGS)
-    export_robot(params, tmp_path / "fit.urdf", "urdf")
-    export_robot(params, tmp_path / "fit.mjcf.xml", "mjcf")
+    export_robot(params, tmp_path / "fit.urdf", "urdf", machine=BUILTIN)
+    export_robot(params, tmp_path / "fit.mjcf.xml", "mjcf", machine=BUILTIN)
     urdf = ClosedLoopSolver.from_files(tmp_path / "fit.urdf", tmp_path / "fit.yaml")
     mjcf = ClosedLoopSolver.from_mjcf(tmp_path / "fit.mjcf.xml")
     assert _max_error_mm(urdf, params, readings) < TOL_MM
@@ -65,7 +65,9 @@ def test_exported_files_reproduce_the_plane_model(tmp_path, index):
 def test_geometry_plane_params_equal_the_identified_ones(rng):
     for params in (random_plane(rng, n_mm=10.0), random_reduced(rng)):
         plane = params if isinstance(params, PlaneParams) else params.to_plane()
-        got = calibrated_geometry(params).plane_params()
+        got = calibrated_geometry(
+            params, designs=BUILTIN.designs(), strokes_mm=STROKES_MM
+        ).plane_params()
         np.testing.assert_allclose(got.normals, plane.normals, rtol=0, atol=1e-15)
         np.testing.assert_allclose(got.gamma_rad, np.abs(plane.gamma_rad), rtol=0, atol=1e-12)
         np.testing.assert_allclose(got.n_mm, plane.n_mm, rtol=0, atol=1e-12)
@@ -74,7 +76,7 @@ def test_geometry_plane_params_equal_the_identified_ones(rng):
 
 def test_prismatic_axis_convention(rng):
     params = random_plane(rng, angle_deg=1.0)
-    geometry = calibrated_geometry(params)
+    geometry = calibrated_geometry(params, designs=BUILTIN.designs(), strokes_mm=STROKES_MM)
     for limb, design in zip(geometry.limbs, default_designs(), strict=True):
         u1, u2, a = limb.prismatic_axis, limb.revolute_axis, design.prismatic_axis
         assert abs(np.linalg.det(np.vstack([u1, u2, a]))) < 1e-15  # coplanar
@@ -89,7 +91,7 @@ def test_prismatic_axis_convention(rng):
 
 def test_reduced_limb1_parallel_to_nominal_uses_the_fallback_tilt(rng):
     params = random_reduced(rng)  # u12 = [1, 0, 0] exactly
-    limb = calibrated_geometry(params).limbs[0]
+    limb = calibrated_geometry(params, designs=BUILTIN.designs(), strokes_mm=STROKES_MM).limbs[0]
     assert limb.prismatic_axis[2] == pytest.approx(0.0, abs=1e-18)  # tilted towards Y
     assert limb.prismatic_axis @ limb.revolute_axis == pytest.approx(
         np.cos(params.gamma_rad[0]), abs=1e-15
@@ -104,10 +106,10 @@ def test_library_input_errors(tmp_path, rng):
     with pytest.raises(InputError, match=r"\.urdf"):
         export_paths(tmp_path / "x.xml", "urdf")
     with pytest.raises(InputError, match="does not exist"):
-        export_robot(params, tmp_path / "missing" / "x.urdf", "urdf")
+        export_robot(params, tmp_path / "missing" / "x.urdf", "urdf", machine=BUILTIN)
     steep = PlaneParams(np.eye(3), np.radians([0.0, 70.0, 0.0]), np.zeros(3), D0_MM)
     with pytest.raises(GeometryError, match=r"limbs\[1\]"):
-        calibrated_geometry(steep)
+        calibrated_geometry(steep, designs=BUILTIN.designs(), strokes_mm=STROKES_MM)
     assert not any(tmp_path.iterdir())
 
 
@@ -121,7 +123,7 @@ def fit_file(tmp_path, rng):
 def test_cli_urdf_and_mjcf(tmp_path, fit_file, capsys, rng):
     from cpm_model.param_files import load_params
 
-    params = load_params(fit_file)
+    params = load_params(fit_file, machine=BUILTIN)
     urdf = tmp_path / "out" / "fit.urdf"
     urdf.parent.mkdir()
     assert main(["export", "--params", str(fit_file), "--format", "urdf", "--out", str(urdf)]) == 0
@@ -189,4 +191,4 @@ def test_a_chain_that_cannot_reach_the_stroke_corners_is_refused():
 
     far = PlaneParams(normals=np.eye(3), gamma_rad=np.zeros(3), n_mm=[0, 150, 0], d0_mm=D0_MM)
     with pytest.raises(GeometryError, match="stroke corner"):
-        calibrated_geometry(far)
+        calibrated_geometry(far, designs=BUILTIN.designs(), strokes_mm=STROKES_MM)

@@ -9,10 +9,10 @@ from calibration.ballbar import fit_ballbar
 from calibration.batch import fit_ballbar_batch
 from calibration.simulate import ballbar_lengths_mm, simulate_ballbar
 from cpm_model.fit_layout import FIT_LAYOUT
-from cpm_model.machine import BALL_CENTER_MM, D0_MM
+from cpm_model.machine import BALL_CENTER_MM, D0_MM, STROKES_MM, default_truth
 from cpm_model.params import ReducedParams
 from cpm_model.reduced import ReducedModel
-from tests.helpers import eta_position_covariance_mm2, random_readings
+from tests.helpers import BUILTIN, eta_position_covariance_mm2, random_readings
 
 TILTED = ReducedParams(
     gamma_rad=np.radians([0.3, 0.2, 0.5]),
@@ -28,7 +28,9 @@ def _jtj_covariance(fit) -> np.ndarray:
 
 
 def test_fit_route_equals_the_eta_route_where_gamma_is_clearly_non_zero(rng):
-    fit = fit_ballbar(simulate_ballbar(TILTED, seed=3))
+    fit = fit_ballbar(
+        simulate_ballbar(TILTED, seed=3, machine=BUILTIN), center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+    )
     cov_x = _jtj_covariance(fit)
     # η = [γ1, γ2, θz, γ3, θx, θy, δq, δl] from x = [s1, s2, θz, s3, θx, θy, δq]:
     # dγ/ds = 1 / sin γ (γ = arccos(1 − s)), identity elsewhere.
@@ -45,11 +47,15 @@ def test_fit_route_equals_the_eta_route_where_gamma_is_clearly_non_zero(rng):
 
 def test_predicted_sigma_matches_the_monte_carlo_spread(rng):
     """400 simulated campaigns refitted: spread of p(d) vs Σ_p; sampling error ≈ 3.5 %."""
-    base = fit_ballbar(simulate_ballbar(TILTED, seed=0))
+    base = fit_ballbar(
+        simulate_ballbar(TILTED, seed=0, machine=BUILTIN), center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+    )
     d_meas = base.measurements.d_mm
     true_lengths = ballbar_lengths_mm(TILTED, d_meas, BALL_CENTER_MM)
     noise = np.random.default_rng(7).uniform(-0.5e-3, 0.5e-3, (400, d_meas.shape[0]))
-    batch = fit_ballbar_batch(d_meas, true_lengths[None, :] + noise, x0=base.x)
+    batch = fit_ballbar_batch(
+        d_meas, true_lengths[None, :] + noise, x0=base.x, center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+    )
     assert batch.converged.all()
     held_out = random_readings(rng, 6)
     p_true = ReducedModel(TILTED).forward(held_out)
@@ -63,14 +69,20 @@ def test_predicted_sigma_matches_the_monte_carlo_spread(rng):
 
 
 def test_sigma_map_of_the_paper_campaign_is_finite_and_small():
-    fit = fit_ballbar(simulate_ballbar(seed=0))  # default truth: γ1 at its bound
-    workspace = fit_sigma_map(fit, spacing_mm=50.0)
+    fit = fit_ballbar(
+        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )  # default truth: γ1 at its bound
+    workspace = fit_sigma_map(fit, spacing_mm=50.0, strokes_mm=STROKES_MM, d0_mm=D0_MM)
     assert np.all(np.isfinite(workspace.value_um))
     assert 0.0 < workspace.value_um.max() < 5.0
 
 
 def test_displacement_covariance_is_the_difference_of_the_jacobians(rng):
-    fit = fit_ballbar(simulate_ballbar(TILTED, seed=5))
+    fit = fit_ballbar(
+        simulate_ballbar(TILTED, seed=5, machine=BUILTIN), center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+    )
     cov_x = _jtj_covariance(fit)
     d, ref = random_readings(rng, 4), np.array([200.0, 200.0, 150.0])
     rel = fit_position_covariance_mm2(fit.x, cov_x, D0_MM, d, reference_d_mm=ref)

@@ -47,9 +47,9 @@ from calibration.ballbar import fit_ballbar
 from calibration.simulate import simulate_ballbar
 from cpm_cli.main import main
 from cpm_model.errors import InputError
-from cpm_model.machine import STROKES_MM, default_truth
+from cpm_model.machine import BALL_CENTER_MM, D0_MM, STROKES_MM, default_truth
 from cpm_model.param_files import load_params, model_of, save_params
-from tests.helpers import random_plane
+from tests.helpers import BUILTIN, random_plane
 
 TOL_MM = 1e-6
 """LinuxCNC vs cpm, joints and world positions [mm]."""
@@ -156,7 +156,7 @@ def include_dir():
 def test_module_matches_cpm_and_refuses_invalid_inputs(include_dir, which, tmp_path):
     params = default_truth() if which == "reduced" else random_plane(np.random.default_rng(15))
     model = model_of(params)
-    write_linuxcnc_component(params, tmp_path, name="cpmkins")
+    write_linuxcnc_component(params, tmp_path, name="cpmkins", strokes_mm=STROKES_MM)
     _run(["halcompile", "--compile", "cpmkins.comp"], tmp_path)
     module = tmp_path / "cpmkins.so"
     harness = _compile_harness(include_dir, tmp_path)
@@ -188,7 +188,7 @@ def test_module_matches_cpm_and_refuses_invalid_inputs(include_dir, which, tmp_p
 @pytest.mark.linuxcnc
 def test_inverse_call_time(include_dir, tmp_path):
     """One kinematicsInverse call of the built module, well inside a 1 ms servo period."""
-    write_linuxcnc_component(default_truth(), tmp_path, name="cpmkins")
+    write_linuxcnc_component(default_truth(), tmp_path, name="cpmkins", strokes_mm=STROKES_MM)
     _run(["halcompile", "--compile", "cpmkins.comp"], tmp_path)
     harness = _compile_harness(include_dir, tmp_path)
     runs = [
@@ -265,7 +265,9 @@ def _spec(model) -> dict:
         np.array([[a, b, c] for a in (0.1, 0.5, 0.9) for b in (0.1, 0.9) for c in (0.1, 0.9)])
         * strokes
     )
-    circle = CircleSpec(points=16)  # cpm's circle test: radius 150 mm about q̄, XY plane
+    circle = CircleSpec(
+        points=16, radius_mm=150.0, center_mm=BALL_CENTER_MM
+    )  # cpm's circle test: radius 150 mm about q̄, XY plane
     arc = circle.points_mm(circle.angles_rad("cw"))
     limit_d, expect = [], []
     for k in range(3):
@@ -300,10 +302,17 @@ def linuxcnc_run(include_dir):
     proc = None
     log = None
     try:
-        save_params(fit_ballbar(simulate_ballbar(seed=0)).params, work / "fit.json")
-        params = load_params(work / "fit.json")
+        save_params(
+            fit_ballbar(
+                simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
+                center_mm=BALL_CENTER_MM,
+                d0_mm=D0_MM,
+            ).params,
+            work / "fit.json",
+        )
+        params = load_params(work / "fit.json", machine=BUILTIN)
         model = model_of(params)
-        write_linuxcnc_component(params, work, name=name, source="fit.json")
+        write_linuxcnc_component(params, work, name=name, source="fit.json", strokes_mm=STROKES_MM)
         out = _run(["halcompile", "--install", f"{name}.comp"], work)
         match = re.search(rf"cp {name}\.so (\S+)", out)
         assert match, f"halcompile --install: no install folder in its output:\n{out}"
@@ -444,7 +453,7 @@ def test_cli_target_linuxcnc_writes_the_component_folder(tmp_path, capsys):
 @pytest.mark.parametrize("name", ["", "CpmKins", "1kins", "cpm-kins", "k" * 32, "a/b"])
 def test_component_name_is_checked(tmp_path, name):
     with pytest.raises(InputError, match="component name"):
-        write_linuxcnc_component(default_truth(), tmp_path, name=name)
+        write_linuxcnc_component(default_truth(), tmp_path, name=name, strokes_mm=STROKES_MM)
     assert not any(tmp_path.iterdir())
 
 
@@ -452,6 +461,6 @@ def test_sim_axis_limits_bound_the_stroke_box_image():
     """Every forward image of a stroke-box point lies inside the sample's world limits."""
     params = random_plane(np.random.default_rng(3))
     model = model_of(params)
-    lower, upper = sim_limits_mm(params)
+    lower, upper = sim_limits_mm(params, strokes_mm=STROKES_MM)
     inside = model.forward(np.random.default_rng(4).uniform(0, 1, (500, 3)) * STROKES_MM)
     assert np.all(inside >= lower) and np.all(inside <= upper)

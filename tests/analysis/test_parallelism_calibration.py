@@ -28,6 +28,7 @@ from cpm_model.errors import InputError
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
+from tests.helpers import BUILTIN
 
 pytestmark = pytest.mark.slow  # compliant campaigns: about a minute of CPU; CI runs them
 
@@ -57,7 +58,7 @@ def truth():
 
 @pytest.fixture(scope="module")
 def few_poses_mm():
-    return ballbar_pattern().d_mm[::5]
+    return ballbar_pattern(BUILTIN).d_mm[::5]
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +68,7 @@ def response(truth, few_poses_mm, model, bearings):
 
 @pytest.fixture(scope="module")
 def campaign(truth, model, bearings):
-    d = ballbar_pattern().d_mm
+    d = ballbar_pattern(BUILTIN).d_mm
     meas = truth.simulate(d, model, error_vector(model, twist=TAU_RAD), bearings, seed=3)
     fit, response = calibrate_ballbar_twist(meas, model, bearings)
     return meas, fit, response
@@ -82,13 +83,13 @@ def test_truth_geometry_reduces_to_default_truth(truth, model, bearings):
     ref = default_truth()
     assert np.allclose(np.abs(truth.reduced.beta_rad), np.abs(ref.beta_rad), atol=1e-12)
     assert np.allclose(truth.reduced.dq_mm, ref.dq_mm, atol=1e-9)
-    d = ballbar_pattern().d_mm
+    d = ballbar_pattern(BUILTIN).d_mm
     lengths = truth.bar_lengths_mm(d, model, np.zeros(len(model)), bearings)
     assert np.abs(lengths - ReducedModel(ref).bar_length(d, BALL_CENTER_MM)).max() < 1e-9
 
 
 def test_zero_twist_equals_standard_model_exactly(truth, model, bearings):
-    d = ballbar_pattern().d_mm
+    d = ballbar_pattern(BUILTIN).d_mm
     meas = truth.simulate(d, model, np.zeros(len(model)), bearings, seed=0)
     x = true_fit_vector(truth) + 1e-4
     h, jac = extended_residual(x, np.zeros(6), meas, _fake_response(d), BALL_CENTER_MM, D0_MM)
@@ -155,7 +156,7 @@ def test_combinations_are_orthonormal_and_ordered(campaign):
 
 
 def test_bad_inputs(truth, model, bearings):
-    d = ballbar_pattern().d_mm
+    d = ballbar_pattern(BUILTIN).d_mm
     meas = BallbarMeasurements(d, truth.bar_lengths_mm(d, model, np.zeros(len(model)), bearings))
     with pytest.raises(InputError, match="other readings"):
         fit_ballbar_twist(meas, _fake_response(d + 1.0))

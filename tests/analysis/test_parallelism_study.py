@@ -19,6 +19,7 @@ from cpm_model.error_model import load_error_model
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT, GAMMA_SLOTS
 from cpm_model.machine import STROKES_MM, nominal_geometry
+from tests.helpers import BUILTIN
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +64,7 @@ def test_fit_jacobian_has_regular_axis_columns_at_zero_gamma():
     from cpm_model.machine import BALL_CENTER_MM, default_truth
     from cpm_model.reduced import ReducedModel
 
-    d = ballbar_pattern().d_mm[:6]
+    d = ballbar_pattern(BUILTIN).d_mm[:6]
     jac = bar_jacobian_mm(d)
     assert np.linalg.norm(jac[:, GAMMA_SLOTS], axis=0).min() > 10.0
     truth = default_truth()

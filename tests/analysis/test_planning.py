@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+from functools import partial
 
 import numpy as np
 import pytest
@@ -21,14 +22,15 @@ from calibration.plan_comparison import compare_monte_carlo
 from calibration.planning import PlanSpec, candidate_poses, plan_ballbar
 from cpm_cli.main import main
 from cpm_model.errors import InputError
-from cpm_model.machine import D0_MM, STROKES_MM
+from cpm_model.machine import D0_MM, STROKES_MM, default_truth
 from cpm_model.params import ReducedParams
+from tests.helpers import BUILTIN
 from tests.refusals import one_error_line
 
 
 @pytest.fixture(scope="module")
 def d_plan():
-    return plan_ballbar(PlanSpec())
+    return plan_ballbar(PlanSpec(machine=BUILTIN), truth=default_truth())
 
 
 # Relative standard error of a sample std at N runs is ≈ 1/√(2(N − 1)) for the
@@ -76,7 +78,7 @@ def _scaled_rows(x_lin, spec: PlanSpec) -> np.ndarray:
 @pytest.fixture(scope="module")
 def small_candidate_sets(d_plan):
     """Rows of 13 random candidates each (scaled units), for 10-pose designs."""
-    rows = _scaled_rows(d_plan.x_lin, PlanSpec(candidates_per_sphere=100))
+    rows = _scaled_rows(d_plan.x_lin, PlanSpec(candidates_per_sphere=100, machine=BUILTIN))
     rng = np.random.default_rng(0)
     return [rows[rng.choice(len(rows), 13, replace=False)] for _ in range(3)]
 
@@ -98,8 +100,13 @@ def test_exchange_finds_the_enumerated_optimum(small_candidate_sets, criterion):
 
 def test_full_sphere_candidates_plan_at_least_as_well_as_the_upper_half():
     """The full-sphere candidates include the upper-hemisphere ones (the same lattice)."""
-    upper = plan_ballbar(PlanSpec(candidates_per_sphere=200))
-    full = plan_ballbar(PlanSpec(hemisphere="full", candidates_per_sphere=200))
+    upper = plan_ballbar(
+        PlanSpec(candidates_per_sphere=200, machine=BUILTIN), truth=default_truth()
+    )
+    full = plan_ballbar(
+        PlanSpec(hemisphere="full", candidates_per_sphere=200, machine=BUILTIN),
+        truth=default_truth(),
+    )
     assert full.n_candidates > upper.n_candidates
     assert upper.stats.D <= full.stats.D <= full.d_bound
     assert np.any(full.poses.p_mm[:, 2] < full.spec.center_mm[2])
@@ -107,8 +114,10 @@ def test_full_sphere_candidates_plan_at_least_as_well_as_the_upper_half():
 
 @pytest.mark.parametrize("hemisphere", ["upper", "full"])
 def test_planned_poses_inside_the_strokes_with_the_margin(hemisphere):
-    spec = PlanSpec(hemisphere=hemisphere, margin_mm=5.0, candidates_per_sphere=300)
-    plan = plan_ballbar(spec)
+    spec = PlanSpec(
+        hemisphere=hemisphere, margin_mm=5.0, candidates_per_sphere=300, machine=BUILTIN
+    )
+    plan = plan_ballbar(spec, truth=default_truth())
     d = plan.poses.d_mm
     assert np.all(d >= 5.0 - 1e-9) and np.all(d <= np.array(STROKES_MM) - 5.0 + 1e-9)
     np.testing.assert_allclose(plan.poses.p_mm, d + np.array(D0_MM))
@@ -120,15 +129,17 @@ def test_planned_poses_inside_the_strokes_with_the_margin(hemisphere):
 
 
 def test_deterministic_for_a_seed():
-    spec = PlanSpec(criterion="A", candidates_per_sphere=200, seed=7)
-    a, b = plan_ballbar(spec), plan_ballbar(spec)
+    spec = PlanSpec(criterion="A", candidates_per_sphere=200, seed=7, machine=BUILTIN)
+    a, b = plan_ballbar(spec, truth=default_truth()), plan_ballbar(spec, truth=default_truth())
     np.testing.assert_array_equal(a.poses.d_mm, b.poses.d_mm)
     assert a.exchange.history == b.exchange.history
 
 
 @pytest.mark.parametrize("criterion", ["D", "A", "E"])
 def test_exchange_never_decreases_the_criterion(d_plan, criterion):
-    spec = PlanSpec(candidates_per_sphere=150)  # 150 rows for 32 poses: ~30 exchange steps
+    spec = PlanSpec(
+        candidates_per_sphere=150, machine=BUILTIN
+    )  # 150 rows for 32 poses: ~30 exchange steps
     rows = _scaled_rows(d_plan.x_lin, spec)
     result = exchange(rows, spec.n, criterion, starts=2, seed=3)
     assert np.all(np.diff(result.history) > 0) and len(result.history) > 1
@@ -141,14 +152,16 @@ def test_exchange_never_decreases_the_criterion(d_plan, criterion):
 
 def test_plan_barely_depends_on_the_linearisation_point(d_plan):
     nominal = ReducedParams(gamma_rad=(0, 0, 0), theta_rad=(0, 0, 0), d0_mm=D0_MM)
-    other = plan_ballbar(PlanSpec(), nominal)
+    other = plan_ballbar(PlanSpec(machine=BUILTIN), nominal)
     J = pose_jacobian(d_plan.x_lin, other.poses.d_mm, d_plan.spec.center_mm, D0_MM)
     stats = design_stats(J, d_plan.spec.noise_sigma_mm, d_plan.spec.scale_length_mm)
     assert stats.D / d_plan.stats.D > 0.995
 
 
 def test_circle_error_is_smaller_after_the_planned_calibration(d_plan):
-    mc = compare_monte_carlo(d_plan, 60, seed=2, circle_error=xy_circle_error_um)
+    mc = compare_monte_carlo(
+        d_plan, 60, seed=2, circle_error=partial(xy_circle_error_um, machine=BUILTIN)
+    )
     assert mc.plan.circle_error_um.shape == (60,)
     assert mc.plan.circle_error_um.mean() < mc.reference.circle_error_um.mean()
 
@@ -161,7 +174,9 @@ def test_cli_end_to_end(tmp_path, capsys):
     lines = out.read_text().splitlines()
     assert lines[0].startswith("# frame: base")  # nominal base-frame points
     assert lines[1] == "d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm" and len(lines) == 34
-    assert read_position_csv(out).n_poses == 32  # the position reader skips the comment
+    assert (
+        read_position_csv(out, machine=BUILTIN).n_poses == 32
+    )  # the position reader skips the comment
     report = json.loads((tmp_path / "poses.json").read_text())
     assert len(report["parameters"]) == 9 and report["improvement"]["D"] >= 1.0
     assert report["monte_carlo"]["n_runs"] == 40
@@ -192,6 +207,6 @@ def test_cli_bad_input_exits_2_one_line_nothing_written(tmp_path, capsys, extra,
 
 def test_spec_rejects_bad_values():
     with pytest.raises(InputError, match="radii"):
-        PlanSpec(radii_mm=(100.0, 100.0))
+        PlanSpec(radii_mm=(100.0, 100.0), machine=BUILTIN)
     with pytest.raises(InputError, match="only"):
-        plan_ballbar(PlanSpec(margin_mm=140.0))
+        plan_ballbar(PlanSpec(margin_mm=140.0, machine=BUILTIN), truth=default_truth())

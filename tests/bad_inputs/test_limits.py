@@ -27,7 +27,7 @@ import cpm_cli.values as values
 import cpm_model.plausibility as plaus
 from calibration.setup import setup_truth
 from cpm_cli.main import main
-from cpm_model.machine import default_truth
+from cpm_model.machine import BALL_CENTER_MM, STROKES_MM, default_truth
 
 from .test_cli_corpus import CORPUS, assert_bad
 
@@ -203,8 +203,10 @@ def test_fk_readings_far_outside_the_strokes(tmp_path, capsys, readings, fragmen
 
 
 def test_readings_within_the_strokes_are_not_flagged():
-    assert plaus.readings_findings([0.0, 400.0, 300.0]) == []
-    assert plaus.readings_findings([-39.0, 439.0, 329.0]) == []  # within the 10 % margin
+    assert plaus.readings_findings([0.0, 400.0, 300.0], strokes_mm=STROKES_MM) == []
+    assert (
+        plaus.readings_findings([-39.0, 439.0, 329.0], strokes_mm=STROKES_MM) == []
+    )  # within the 10 % margin
 
 
 def test_the_normals_limit_is_the_angle_limit():
@@ -281,7 +283,9 @@ def test_a_ball_bar_centre_20_mm_off_is_flagged(tmp_path, capsys, ballbar_campai
     code = main([*argv, "--out", str(fit)])
     captured = capsys.readouterr()
     assert code == 0, captured.err
-    located = setup_truth(default_truth()).dq_mm  # the simulated ball relative to q̄
+    located = setup_truth(
+        default_truth(), controller=None, center_mm=BALL_CENTER_MM
+    ).dq_mm  # the simulated ball relative to q̄
     expected = float(np.linalg.norm(located + np.array([0.0, 0.0, 20.0])))
     assert f"cpm: warning: --center: the fitted pivot is {expected:.2f} mm" in captured.err
     report = json.loads(fit.read_text())["report"]

@@ -21,6 +21,7 @@ from cpm_model.nominal import NominalModel
 from cpm_model.param_files import load_params, model_of, save_params
 from cpm_model.plane import PlaneModel
 from tests.cpm_model.test_properties import plane_params, reading, reduced_params
+from tests.helpers import BUILTIN
 
 any_params = st.one_of(reduced_params(), plane_params())
 
@@ -55,7 +56,7 @@ def test_reduced_model_is_its_plane_form(prm, d):
 @given(prm=any_params, d=reading)
 def test_parameter_file_round_trip_keeps_the_kinematics_exactly(prm, d):
     with tempfile.TemporaryDirectory() as tmp:
-        again = load_params(save_params(prm, Path(tmp) / "p.json"))
+        again = load_params(save_params(prm, Path(tmp) / "p.json"), machine=BUILTIN)
     np.testing.assert_array_equal(model_of(again).forward(d), model_of(prm).forward(d))
 
 

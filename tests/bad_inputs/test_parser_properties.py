@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import tempfile
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 from random import Random
 
@@ -33,6 +34,7 @@ from cpm_model.errors import InputError
 from cpm_model.machine import STROKES_MM
 from cpm_model.param_files import load_params, params_from_dict, params_to_dict
 from cpm_model.params import PlaneParams, ReducedParams
+from tests.helpers import BUILTIN
 
 SETTINGS = settings(
     max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
@@ -60,7 +62,7 @@ def test_ballbar_csv_round_trip_is_exact(rows):
     meas = BallbarMeasurements(d_mm=d, length_mm=[r[1] for r in rows])
     with _scratch() as tmp:
         path = write_ballbar_csv(meas, tmp / "bb.csv")
-        back = read_ballbar_csv(path)
+        back = read_ballbar_csv(path, machine=BUILTIN)
         np.testing.assert_array_equal(back.d_mm, meas.d_mm)
         np.testing.assert_array_equal(back.length_mm, meas.length_mm)
         assert ballbar_csv_text(back) == path.read_text()
@@ -80,7 +82,7 @@ def test_position_csv_round_trip_is_exact(rows, origin):
     meas = PositionMeasurements(d_mm=d, p_mm=p)
     with _scratch() as tmp:
         path = write_position_csv(meas, tmp / "pos.csv")
-        back = read_position_csv(path)
+        back = read_position_csv(path, machine=BUILTIN)
     np.testing.assert_array_equal(back.d_mm, meas.d_mm)
     np.testing.assert_array_equal(back.p_mm, meas.p_mm)
 
@@ -103,7 +105,7 @@ def test_ballbar_csv_formatting_variants_read_the_same_numbers(rows, bom, crlf, 
     with _scratch() as tmp:
         path = tmp / "bb.csv"
         path.write_bytes((b"\xef\xbb\xbf" if bom else b"") + text.encode())
-        back = read_ballbar_csv(path)
+        back = read_ballbar_csv(path, machine=BUILTIN)
         np.testing.assert_array_equal(back.d_mm, [r[0] for r in rows])
         np.testing.assert_array_equal(back.length_mm, [r[1] for r in rows])
 
@@ -138,7 +140,10 @@ def test_garbage_csv_text_raises_only_input_error(header, body, sep):
     with _scratch() as tmp:
         path = tmp / "g.csv"
         path.write_text(sep.join([header, *body]), encoding="utf-8", errors="surrogatepass")
-        for reader in (read_ballbar_csv, read_position_csv):
+        for reader in (
+            partial(read_ballbar_csv, machine=BUILTIN),
+            partial(read_position_csv, machine=BUILTIN),
+        ):
             _only_input_error(reader, path)
 
 
@@ -148,7 +153,11 @@ def test_garbage_bytes_raise_only_input_error(data):
     with _scratch() as tmp:
         path = tmp / "g.bin"
         path.write_bytes(data)
-        for reader in (read_ballbar_csv, read_position_csv, load_params):
+        for reader in (
+            partial(read_ballbar_csv, machine=BUILTIN),
+            partial(read_position_csv, machine=BUILTIN),
+            partial(load_params, machine=BUILTIN),
+        ):
             _only_input_error(reader, path)
 
 
@@ -230,12 +239,15 @@ models = st.one_of(mixed_models, reduced_models, plane_models)
 def test_random_parameter_objects_raise_only_input_error(obj):
     """Anything else is refused with one line; what is accepted saves and reloads as itself."""
     try:
-        params = params_from_dict(obj, source="random.json")
+        params = params_from_dict(obj, source="random.json", machine=BUILTIN)
     except InputError as exc:
         assert str(exc).startswith("random.json") and "\n" not in str(exc)
     else:
         saved = params_to_dict(params)
-        assert params_to_dict(params_from_dict(json.loads(json.dumps(saved)))) == saved
+        assert (
+            params_to_dict(params_from_dict(json.loads(json.dumps(saved)), machine=BUILTIN))
+            == saved
+        )
 
 
 @settings(max_examples=100, deadline=None)
@@ -244,7 +256,7 @@ def test_random_json_text_raises_only_input_error(text):
     with _scratch() as tmp:
         path = tmp / "g.json"
         path.write_text(text, encoding="utf-8", errors="surrogatepass")
-        _only_input_error(load_params, path)
+        _only_input_error(partial(load_params, machine=BUILTIN), path)
 
 
 def _accepted(reader, text: str) -> bool:
@@ -262,12 +274,12 @@ def read_ballbar_csv_text(header: str, rows):
     with _scratch() as tmp:
         path = tmp / "f.csv"
         path.write_text("\n".join([header, *rows]), encoding="utf-8")
-        return read_ballbar_csv(path)
+        return read_ballbar_csv(path, machine=BUILTIN)
 
 
 def _loads(obj) -> bool:
     try:
-        params_from_dict(obj, source="random.json")
+        params_from_dict(obj, source="random.json", machine=BUILTIN)
     except InputError:
         return False
     return True
@@ -286,11 +298,11 @@ def test_the_garbage_strategies_also_reach_valid_inputs():
             settings=FIND,
             random=Random(0),
         )
-        assert isinstance(params_from_dict(obj), cls)
+        assert isinstance(params_from_dict(obj, machine=BUILTIN), cls)
     header = ",".join(BALLBAR_HEADER)
     rows = find(
         csv_bodies,
-        lambda b: _accepted(read_ballbar_csv, "\n".join([header, *b])),
+        lambda b: _accepted(partial(read_ballbar_csv, machine=BUILTIN), "\n".join([header, *b])),
         settings=FIND,
         random=Random(0),
     )

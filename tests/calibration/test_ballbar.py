@@ -15,10 +15,11 @@ from calibration.identifiability import linearised_statistics
 from calibration.measurements import BallbarMeasurements
 from calibration.simulate import simulate_ballbar
 from cpm_model.errors import ConvergenceError, InputError
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, PAPER_BETA_DEG, PAPER_DQ_MM
+from cpm_model.machine import BALL_CENTER_MM, D0_MM, PAPER_BETA_DEG, PAPER_DQ_MM, default_truth
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.reduction import reduce_plane
 from tests.helpers import (
+    BUILTIN,
     eta_of,
     paper_ballbar_lsq,
     paper_bar_lengths,
@@ -46,7 +47,11 @@ def _sigma_eta(fit) -> np.ndarray:
 
 def test_paper_section5_result_is_recovered():
     """Default truth (the paper's identified machine), the paper's 32-pose campaign."""
-    fit = fit_ballbar(simulate_ballbar(seed=0))
+    fit = fit_ballbar(
+        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
     theta_true = np.radians(np.array(PAPER_BETA_DEG)[[4, 5, 2]])
     err_theta_deg = np.degrees(fit.params.theta_rad - theta_true)
     err_dq_um = (fit.params.dq_mm - np.array(PAPER_DQ_MM)) * 1e3
@@ -59,7 +64,7 @@ def test_paper_section5_result_is_recovered():
 def test_gamma_is_a_zero_gradient_saddle_in_gamma_but_not_in_s():
     """cos γ is even: h(γ) = h(−γ), so ∂h/∂γ = 0 at γ = 0; ∂h/∂(1 − cos γ) is not zero."""
     truth = ReducedParams(np.radians([0.3, -0.2, 0.5]), np.zeros(3), D0_MM)
-    meas = simulate_ballbar(truth, noise_um=0.0)
+    meas = simulate_ballbar(truth, noise_um=0.0, machine=BUILTIN)
     eta0 = np.zeros(9)
     for k in (0, 1, 3):
         plus, minus = eta0.copy(), eta0.copy()
@@ -79,8 +84,8 @@ def test_start_at_gamma_zero_does_not_end_at_the_saddle():
     truth = ReducedParams(
         np.radians([0.3, -0.2, 0.5]), np.radians([-0.061, 0.133, 0.113]), D0_MM, dq_mm=[1, -1, 1]
     )
-    meas = simulate_ballbar(truth, seed=3)
-    fit = fit_ballbar(meas)  # x0 = 0: the nominal machine
+    meas = simulate_ballbar(truth, seed=3, machine=BUILTIN)
+    fit = fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)  # x0 = 0: the nominal machine
     sd = _sigma_eta(fit)
     err = _eta_fit(fit) - eta_of(truth)
     assert np.all(np.abs(err) < 3 * sd), err / sd
@@ -108,8 +113,8 @@ def _scipy_fit(meas, fit_dl=False):
 @pytest.mark.parametrize("seed", range(4))
 def test_ipopt_equals_scipy_least_squares(seed):
     rng = np.random.default_rng(100 + seed)
-    meas = simulate_ballbar(tilted_truth(rng), seed=seed)
-    fit = fit_ballbar(meas)
+    meas = simulate_ballbar(tilted_truth(rng), seed=seed, machine=BUILTIN)
+    fit = fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
     np.testing.assert_allclose(_eta_fit(fit), _scipy_fit(meas), rtol=0, atol=1e-8)
 
 
@@ -117,15 +122,15 @@ def test_ipopt_equals_scipy_with_length_offset():
     rng = np.random.default_rng(7)
     truth = tilted_truth(rng)
     truth = ReducedParams(truth.gamma_rad, truth.theta_rad, D0_MM, truth.dq_mm, dl_mm=0.05)
-    meas = simulate_ballbar(truth, seed=1)
-    fit = fit_ballbar(meas, fit_length_offset=True)
+    meas = simulate_ballbar(truth, seed=1, machine=BUILTIN)
+    fit = fit_ballbar(meas, fit_length_offset=True, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
     np.testing.assert_allclose(_eta_fit(fit), _scipy_fit(meas, fit_dl=True), rtol=0, atol=1e-8)
 
 
 def test_bounded_solution_equals_scipy_bounded_least_squares():
     """Default truth (γ ≈ 0): some 1 − cos γ_i end on the bound; scipy 'trf' with bounds."""
-    meas = simulate_ballbar(seed=0)
-    fit = fit_ballbar(meas)
+    meas = simulate_ballbar(default_truth(), seed=0, machine=BUILTIN)
+    fit = fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
     assert np.any(fit.gamma_at_zero)
 
     def resid(x):  # x = [s1, s2, θz, s3, θx, θy, δq], γ_i = arccos(1 − s_i)
@@ -165,7 +170,11 @@ def test_recovery_over_many_seeds_is_within_the_reported_sigma():
     z = []
     for seed in range(40):
         truth = tilted_truth(rng)
-        fit = fit_ballbar(simulate_ballbar(truth, seed=seed))
+        fit = fit_ballbar(
+            simulate_ballbar(truth, seed=seed, machine=BUILTIN),
+            center_mm=BALL_CENTER_MM,
+            d0_mm=D0_MM,
+        )
         z.append((_eta_fit(fit) - eta_of(truth)) / _sigma_eta(fit))
     z = np.abs(np.array(z))
     assert np.mean(z > 3) < 0.03 and np.all(z < 5), (np.sum(z > 3), z.max())
@@ -178,7 +187,11 @@ def test_plane_truth_is_recovered_through_the_exact_reduction():
     plane = random_plane(rng, angle_deg=0.5, n_mm=1.0)
     plane = PlaneParams(plane.normals, np.abs(plane.gamma_rad) + np.radians(0.2), plane.n_mm, D0_MM)
     expected, _ = reduce_plane(plane, BALL_CENTER_MM, BALL_CENTER_MM)
-    fit = fit_ballbar(simulate_ballbar(plane, noise_um=0.0))
+    fit = fit_ballbar(
+        simulate_ballbar(plane, noise_um=0.0, machine=BUILTIN),
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
     np.testing.assert_allclose(_eta_fit(fit), eta_of(expected), rtol=0, atol=1e-8)
     assert fit.rms_um < 1e-6
 
@@ -187,9 +200,9 @@ def test_length_offset_is_fitted_only_on_request():
     rng = np.random.default_rng(11)
     base = tilted_truth(rng)
     truth = ReducedParams(base.gamma_rad, base.theta_rad, D0_MM, base.dq_mm, dl_mm=0.02)
-    meas = simulate_ballbar(truth, seed=2)
-    fixed = fit_ballbar(meas)
-    fitted = fit_ballbar(meas, fit_length_offset=True)
+    meas = simulate_ballbar(truth, seed=2, machine=BUILTIN)
+    fixed = fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
+    fitted = fit_ballbar(meas, fit_length_offset=True, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
     assert fixed.params.dl_mm == 0.0 and len(fixed.names) == 9
     assert len(fitted.names) == 10
     sd = linearised_statistics(fitted.jacobian, fitted.residuals_mm, fitted.names).std[9]
@@ -205,24 +218,36 @@ def test_problem_is_built_once_per_shape(monkeypatch):
     real = module.ca.nlpsol
     monkeypatch.setattr(module.ca, "nlpsol", lambda *a, **k: built.append(a[0]) or real(*a, **k))
     for seed in range(3):
-        fit_ballbar(simulate_ballbar(n=23, seed=seed))
-    fit_ballbar(simulate_ballbar(n=24, seed=0))
+        fit_ballbar(
+            simulate_ballbar(default_truth(), n=23, seed=seed, machine=BUILTIN),
+            center_mm=BALL_CENTER_MM,
+            d0_mm=D0_MM,
+        )
+    fit_ballbar(
+        simulate_ballbar(default_truth(), n=24, seed=0, machine=BUILTIN),
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
     assert len(built) == 2
     assert build_ballbar_problem(23) is build_ballbar_problem(23, False)
 
 
 def test_too_few_poses_is_an_input_error():
-    meas = simulate_ballbar(n=9)
+    meas = simulate_ballbar(default_truth(), n=9, machine=BUILTIN)
     with pytest.raises(InputError, match="at least 10"):
-        fit_ballbar(meas)
+        fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
 
 
 @pytest.mark.parametrize("factor", [0.5, 2.0])
 def test_data_that_do_not_fit_raise_convergence_error(factor):
     """Lengths scaled by 0.5 or 2 fit no machine near the nominal one: a sanity bound."""
-    meas = simulate_ballbar(seed=0)
+    meas = simulate_ballbar(default_truth(), seed=0, machine=BUILTIN)
     with pytest.raises(ConvergenceError, match="sanity bound"):
-        fit_ballbar(BallbarMeasurements(meas.d_mm, meas.length_mm * factor))
+        fit_ballbar(
+            BallbarMeasurements(meas.d_mm, meas.length_mm * factor),
+            center_mm=BALL_CENTER_MM,
+            d0_mm=D0_MM,
+        )
 
 
 def test_ipopt_failure_raises_convergence_error():
@@ -232,4 +257,10 @@ def test_ipopt_failure_raises_convergence_error():
         problem, solver=ca.nlpsol("short", "ipopt", ballbar_nlp(32), options)
     )
     with pytest.raises(ConvergenceError, match="Maximum_Iterations_Exceeded"):
-        solve_ipopt(short, simulate_ballbar(seed=0), BALL_CENTER_MM, D0_MM, np.zeros(9))
+        solve_ipopt(
+            short,
+            simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
+            BALL_CENTER_MM,
+            D0_MM,
+            np.zeros(9),
+        )

@@ -19,8 +19,9 @@ from calibration.report import ballbar_report
 from calibration.simulate import simulate_ballbar
 from cpm_model.errors import ConvergenceError, InputError
 from cpm_model.fit_layout import FIT_LAYOUT
-from cpm_model.machine import BALL_CENTER_MM, D0_MM
+from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
 from cpm_model.params import ReducedParams
+from tests.helpers import BUILTIN
 
 CENTRE, D0 = np.array(BALL_CENTER_MM), np.array(D0_MM)
 THETA_SLOTS, DQ_SLOTS = [2, 4, 5], [6, 7, 8]
@@ -31,7 +32,7 @@ TILTED = ReducedParams(
 
 @pytest.mark.parametrize("with_dl", [False, True])
 def test_vectorised_residuals_and_jacobian_equal_the_symbolic_problem(with_dl):
-    meas = simulate_ballbar(TILTED, seed=1)
+    meas = simulate_ballbar(TILTED, seed=1, machine=BUILTIN)
     problem = build_ballbar_problem(meas.n_poses, with_dl)
     rng = np.random.default_rng(0)
     for _ in range(5):
@@ -49,9 +50,19 @@ def test_vectorised_residuals_and_jacobian_equal_the_symbolic_problem(with_dl):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("with_dl", [False, True])
 def test_gauss_newton_ends_where_ipopt_ends_on_the_default_campaign(seed, with_dl):
-    meas = simulate_ballbar(seed=seed)  # the default 32-pose campaign
-    ipopt = fit_ballbar(meas, fit_length_offset=with_dl, solver="ipopt")
-    gn = fit_ballbar(meas, fit_length_offset=with_dl, solver="gauss-newton")
+    meas = simulate_ballbar(
+        default_truth(), seed=seed, machine=BUILTIN
+    )  # the default 32-pose campaign
+    ipopt = fit_ballbar(
+        meas, fit_length_offset=with_dl, solver="ipopt", center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+    )
+    gn = fit_ballbar(
+        meas,
+        fit_length_offset=with_dl,
+        solver="gauss-newton",
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
     assert ipopt.solver == "ipopt" and gn.solver == "gauss-newton"
     assert gn.status == GAUSS_NEWTON_STATUS
     dtheta_deg = np.degrees(np.abs(gn.x[THETA_SLOTS] - ipopt.x[THETA_SLOTS]))
@@ -64,30 +75,36 @@ def test_gauss_newton_ends_where_ipopt_ends_on_the_default_campaign(seed, with_d
 
 
 def test_the_default_campaign_still_goes_through_ipopt():
-    fit = fit_ballbar(simulate_ballbar(seed=0))
+    fit = fit_ballbar(
+        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
     assert fit.solver == "ipopt" and fit.status == "Solve_Succeeded"
-    assert ballbar_report(fit)["solver"]["name"] == "ipopt"
+    assert ballbar_report(fit, accuracy_um=0.5)["solver"]["name"] == "ipopt"
 
 
 @pytest.mark.parametrize("with_dl", [False, True])
 def test_a_large_noise_free_campaign_recovers_the_true_machine(with_dl):
     n = 20 * SYMBOLIC_MAX_POSES
-    meas = simulate_ballbar(TILTED, n=n, noise_um=0.0, seed=5)
-    fit = fit_ballbar(meas, fit_length_offset=with_dl)  # auto: Gauss–Newton
+    meas = simulate_ballbar(TILTED, n=n, noise_um=0.0, seed=5, machine=BUILTIN)
+    fit = fit_ballbar(
+        meas, fit_length_offset=with_dl, center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+    )  # auto: Gauss–Newton
     assert fit.solver == "gauss-newton" and fit.n_poses == n
     truth = FIT_LAYOUT.from_params(TILTED, with_dl)
     assert np.degrees(np.abs(fit.x[THETA_SLOTS] - truth[THETA_SLOTS])).max() < 1e-9
     assert np.abs(fit.x[DQ_SLOTS] - truth[DQ_SLOTS]).max() < 1e-8
     np.testing.assert_allclose(fit.params.gamma_rad, TILTED.gamma_rad, rtol=1e-6)
     assert fit.rms_um < 1e-6
-    report = ballbar_report(fit)
+    report = ballbar_report(fit, accuracy_um=0.5)
     assert report["solver"]["name"] == "gauss-newton"
     assert not any(flag.startswith("solver:") for flag in report["flags"])
 
 
 def test_a_large_noisy_campaign_is_within_its_linearised_uncertainty():
-    meas = simulate_ballbar(TILTED, n=50_000, noise_um=0.5, seed=7)
-    fit = fit_ballbar(meas)
+    meas = simulate_ballbar(TILTED, n=50_000, noise_um=0.5, seed=7, machine=BUILTIN)
+    fit = fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
     sigma = linearised_statistics(fit.jacobian, fit.residuals_mm, fit.names).std
     truth = FIT_LAYOUT.from_params(TILTED, False)
     assert np.all(np.abs(fit.x - truth) < 5.0 * sigma)
@@ -98,26 +115,32 @@ def test_a_large_campaign_builds_no_per_pose_symbolic_expression():
     before = ballbar_problem._sx_functions.cache_info().currsize
     ipopt_before = ballbar_problem._ipopt_solver.cache_info().currsize
     n = 200_000
-    meas = simulate_ballbar(n=n, seed=2)
+    meas = simulate_ballbar(default_truth(), n=n, seed=2, machine=BUILTIN)
     problem = build_ballbar_problem(n)
     h, J = problem.jacobian(np.zeros(9), meas.d_mm.T, meas.length_mm, CENTRE, D0)
     assert np.array(J).shape == (n, 9) and np.array(h).shape == (n, 1)
     ref_h, ref_j = ballbar_residuals_jacobian(np.zeros(9), meas.d_mm, meas.length_mm, CENTRE, D0)
     np.testing.assert_array_equal(np.array(J), ref_j)
-    fit_ballbar(meas)
+    fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
     assert ballbar_problem._sx_functions.cache_info().currsize == before
     assert ballbar_problem._ipopt_solver.cache_info().currsize == ipopt_before
 
 
 @pytest.mark.parametrize("factor", [0.5, 2.0])
 def test_lengths_that_fit_no_machine_raise_convergence_error(factor):
-    meas = simulate_ballbar(n=2 * SYMBOLIC_MAX_POSES, seed=0)
+    meas = simulate_ballbar(default_truth(), n=2 * SYMBOLIC_MAX_POSES, seed=0, machine=BUILTIN)
     with pytest.raises(ConvergenceError, match="sanity bound|no descent|did not converge"):
-        fit_ballbar(BallbarMeasurements(meas.d_mm, meas.length_mm * factor))
+        fit_ballbar(
+            BallbarMeasurements(meas.d_mm, meas.length_mm * factor),
+            center_mm=BALL_CENTER_MM,
+            d0_mm=D0_MM,
+        )
 
 
 def test_solve_lsq_without_bounds_may_take_negative_s():
-    meas = simulate_ballbar(seed=0)  # default truth: γ1 = 0, so s1 < 0 fits the noise better
+    meas = simulate_ballbar(
+        default_truth(), seed=0, machine=BUILTIN
+    )  # default truth: γ1 = 0, so s1 < 0 fits the noise better
     free = solve_lsq(meas.d_mm, meas.length_mm, CENTRE, D0, np.zeros(9), bounded=False)
     bounded = solve_lsq(meas.d_mm, meas.length_mm, CENTRE, D0, np.zeros(9))
     assert free.residuals_mm @ free.residuals_mm <= bounded.residuals_mm @ bounded.residuals_mm
@@ -126,11 +149,16 @@ def test_solve_lsq_without_bounds_may_take_negative_s():
 
 def test_an_unknown_solver_is_refused():
     with pytest.raises(InputError, match="solver: expected one of auto, ipopt, gauss-newton"):
-        fit_ballbar(simulate_ballbar(seed=0), solver="newton")
+        fit_ballbar(
+            simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
+            solver="newton",
+            center_mm=BALL_CENTER_MM,
+            d0_mm=D0_MM,
+        )
 
 
 def test_the_plain_csv_fast_path_equals_the_checking_loop(monkeypatch, tmp_path):
-    meas = simulate_ballbar(TILTED, n=300, seed=4)
+    meas = simulate_ballbar(TILTED, n=300, seed=4, machine=BUILTIN)
     text = ballbar_csv_text(meas)
     header = ("d1_mm", "d2_mm", "d3_mm", "length_mm")
     fast, fast_lines = _parse_rows(tmp_path / "bb.csv", text, header)

@@ -17,9 +17,9 @@ from calibration.batch import (
 )
 from calibration.simulate import simulate_ballbar
 from cpm_model.errors import InputError
-from cpm_model.machine import BALL_CENTER_MM, D0_MM
+from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
 from cpm_model.params import ReducedParams
-from tests.helpers import tilted_truth
+from tests.helpers import BUILTIN, tilted_truth
 
 REL_TOL = 1e-9
 """Agreement required of the batch path with IPOPT (+ its polish), per variable,
@@ -34,18 +34,28 @@ def _rel(x, ref) -> float:
 
 def _campaigns():
     rng = np.random.default_rng(11)
-    yield "default truth (γ at the bound)", simulate_ballbar(seed=0), False
-    yield "γ ≈ 0.2–0.5°", simulate_ballbar(tilted_truth(rng), seed=1), False
-    yield "γ ≈ 0.4–0.6°, with δl", simulate_ballbar(tilted_truth(rng, (0.4, 0.6)), seed=2), True
+    yield (
+        "default truth (γ at the bound)",
+        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
+        False,
+    )
+    yield "γ ≈ 0.2–0.5°", simulate_ballbar(tilted_truth(rng), seed=1, machine=BUILTIN), False
+    yield (
+        "γ ≈ 0.4–0.6°, with δl",
+        simulate_ballbar(tilted_truth(rng, (0.4, 0.6)), seed=2, machine=BUILTIN),
+        True,
+    )
     mixed = ReducedParams(np.radians([0.0, 0.4, -0.3]), np.radians([0.05, -0.1, 0.1]), D0_MM)
-    yield "γ1 = 0, γ2, γ3 ≠ 0", simulate_ballbar(mixed, seed=3), False
-    yield "48 poses", simulate_ballbar(tilted_truth(rng), n=48, seed=4), False
+    yield "γ1 = 0, γ2, γ3 ≠ 0", simulate_ballbar(mixed, seed=3, machine=BUILTIN), False
+    yield "48 poses", simulate_ballbar(tilted_truth(rng), n=48, seed=4, machine=BUILTIN), False
 
 
 @pytest.mark.parametrize("label, meas, with_dl", list(_campaigns()), ids=lambda v: str(v)[:20])
 def test_same_answer_as_ipopt(label, meas, with_dl):
-    ref = fit_ballbar(meas, fit_length_offset=with_dl)
-    out = fit_ballbar_batch(meas.d_mm, meas.length_mm, fit_length_offset=with_dl)
+    ref = fit_ballbar(meas, fit_length_offset=with_dl, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
+    out = fit_ballbar_batch(
+        meas.d_mm, meas.length_mm, fit_length_offset=with_dl, center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+    )
     assert out.converged.all() and out.x.shape == (1, ref.x.size), label
     assert _rel(out.x[0], ref.x) < REL_TOL, (label, _rel(out.x[0], ref.x))
     np.testing.assert_array_equal(out.gamma_at_zero[0], ref.gamma_at_zero)
@@ -55,38 +65,56 @@ def test_same_answer_as_ipopt(label, meas, with_dl):
 
 
 def test_the_default_campaign_has_gamma_at_the_bound_and_the_tilted_one_not():
-    at_bound = fit_ballbar_batch(simulate_ballbar(seed=0).d_mm, simulate_ballbar(seed=0).length_mm)
+    at_bound = fit_ballbar_batch(
+        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN).d_mm,
+        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN).length_mm,
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
     assert at_bound.gamma_at_zero[0, 0] and at_bound.x[0, 0] == 0.0
-    meas = simulate_ballbar(tilted_truth(np.random.default_rng(3), (0.4, 0.6)), seed=2)
-    tilted = fit_ballbar_batch(meas.d_mm, meas.length_mm)
+    meas = simulate_ballbar(
+        tilted_truth(np.random.default_rng(3), (0.4, 0.6)), seed=2, machine=BUILTIN
+    )
+    tilted = fit_ballbar_batch(meas.d_mm, meas.length_mm, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
     assert not tilted.gamma_at_zero.any() and np.all(tilted.gamma_rad > np.radians(0.2))
 
 
 def test_many_datasets_at_once_equal_one_at_a_time():
     rng = np.random.default_rng(5)
-    campaigns = [simulate_ballbar(tilted_truth(rng), seed=k) for k in range(4)]
-    campaigns.append(simulate_ballbar(seed=9))  # γ at the bound among them
+    campaigns = [simulate_ballbar(tilted_truth(rng), seed=k, machine=BUILTIN) for k in range(4)]
+    campaigns.append(
+        simulate_ballbar(default_truth(), seed=9, machine=BUILTIN)
+    )  # γ at the bound among them
     d = np.stack([c.d_mm for c in campaigns])
     lengths = np.stack([c.length_mm for c in campaigns])
-    together = fit_ballbar_batch(d, lengths)
+    together = fit_ballbar_batch(d, lengths, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
     for k, meas in enumerate(campaigns):
-        alone = fit_ballbar_batch(meas.d_mm, meas.length_mm)
+        alone = fit_ballbar_batch(meas.d_mm, meas.length_mm, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
         np.testing.assert_array_equal(together.x[k], alone.x[0])
         assert together.iterations[k] == alone.iterations[0]
-        assert _rel(together.x[k], fit_ballbar(meas).x) < REL_TOL
+        assert (
+            _rel(together.x[k], fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM).x)
+            < REL_TOL
+        )
 
 
 def test_shared_readings_broadcast():
-    meas = simulate_ballbar(seed=0)
+    meas = simulate_ballbar(default_truth(), seed=0, machine=BUILTIN)
     lengths = meas.length_mm + np.array([[0.0], [1e-4], [-2e-4]])
-    shared = fit_ballbar_batch(meas.d_mm, lengths)
-    stacked = fit_ballbar_batch(np.stack([meas.d_mm] * 3), lengths)
+    shared = fit_ballbar_batch(meas.d_mm, lengths, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
+    stacked = fit_ballbar_batch(
+        np.stack([meas.d_mm] * 3), lengths, center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+    )
     np.testing.assert_array_equal(shared.x, stacked.x)
 
 
 def test_unbounded_matches_ipopt_with_free_s():
-    meas = simulate_ballbar(seed=0)  # γ1 at zero: the free estimator has s1 < 0
-    out = fit_ballbar_batch(meas.d_mm, meas.length_mm, bounded=False)
+    meas = simulate_ballbar(
+        default_truth(), seed=0, machine=BUILTIN
+    )  # γ1 at zero: the free estimator has s1 < 0
+    out = fit_ballbar_batch(
+        meas.d_mm, meas.length_mm, bounded=False, center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+    )
     problem = build_ballbar_problem(meas.n_poses)
     z, *_ = solve_ipopt(problem, meas, BALL_CENTER_MM, D0_MM, np.zeros(9), free_s=True)
     assert out.x[0, 0] < 0 and not out.gamma_at_zero.any()
@@ -95,13 +123,21 @@ def test_unbounded_matches_ipopt_with_free_s():
 
 
 def test_functions_are_built_once_per_shape():
-    meas = simulate_ballbar(seed=0)
+    meas = simulate_ballbar(default_truth(), seed=0, machine=BUILTIN)
     engine = batch_engine(meas.n_poses)
     batch._symbolic_solve(meas.n_poses, False)
     built = batch._symbolic_solve.cache_info().misses
     for k in (1, 3, 70, 3):
-        fit_ballbar_batch(meas.d_mm, np.tile(meas.length_mm, (k, 1)))
-        fit_ballbar_batch(meas.d_mm, np.tile(meas.length_mm, (k, 1)), bounded=False)
+        fit_ballbar_batch(
+            meas.d_mm, np.tile(meas.length_mm, (k, 1)), center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+        )
+        fit_ballbar_batch(
+            meas.d_mm,
+            np.tile(meas.length_mm, (k, 1)),
+            bounded=False,
+            center_mm=BALL_CENTER_MM,
+            d0_mm=D0_MM,
+        )
     assert batch_engine(meas.n_poses) is engine
     assert batch._symbolic_solve.cache_info().misses == built
     assert engine.mapped(3) is engine.mapped(3)
@@ -112,14 +148,18 @@ def test_compiled_and_virtual_machine_paths_agree():
     if not engine.compiled:
         pytest.skip("no C compiler: only the virtual-machine path exists here")
     rng = np.random.default_rng(8)
-    campaigns = [simulate_ballbar(seed=0)] + [
-        simulate_ballbar(tilted_truth(rng), seed=k) for k in range(3)
+    campaigns = [simulate_ballbar(default_truth(), seed=0, machine=BUILTIN)] + [
+        simulate_ballbar(tilted_truth(rng), seed=k, machine=BUILTIN) for k in range(3)
     ]
     d = np.stack([c.d_mm for c in campaigns])
     lengths = np.stack([c.length_mm for c in campaigns])
     for bounded in (True, False):
-        fast = fit_ballbar_batch(d, lengths, bounded=bounded, compiled=True)
-        slow = fit_ballbar_batch(d, lengths, bounded=bounded, compiled=False)
+        fast = fit_ballbar_batch(
+            d, lengths, bounded=bounded, compiled=True, center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+        )
+        slow = fit_ballbar_batch(
+            d, lengths, bounded=bounded, compiled=False, center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+        )
         assert fast.compiled and not slow.compiled
         assert max(_rel(a, b) for a, b in zip(fast.x, slow.x, strict=True)) < 1e-12
         np.testing.assert_array_equal(fast.iterations, slow.iterations)
@@ -149,16 +189,18 @@ def test_no_compiler_falls_back(monkeypatch):
 
 def test_monte_carlo_batch_run_zero_is_simulate_ballbar():
     truth = tilted_truth(np.random.default_rng(3), (0.4, 0.6))
-    mc = monte_carlo_batch(truth, n_runs=200, seed=4)
+    mc = monte_carlo_batch(truth, n_runs=200, seed=4, machine=BUILTIN)
     assert mc.fits.converged.all() and mc.fits.n_fits == 200
-    ref = fit_ballbar(simulate_ballbar(truth, seed=4))
+    ref = fit_ballbar(
+        simulate_ballbar(truth, seed=4, machine=BUILTIN), center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+    )
     assert _rel(mc.fits.x[0], ref.x) < REL_TOL
     # unbiased to within a few standard errors of the mean
     assert np.all(np.abs(mc.mean - mc.x_true) < 5 * mc.std / np.sqrt(200))
 
 
 def test_gauss_newton_driver_uses_the_same_step():
-    meas = simulate_ballbar(seed=0)
+    meas = simulate_ballbar(default_truth(), seed=0, machine=BUILTIN)
     problem = build_ballbar_problem(meas.n_poses)
     norms = np.ones(9)
     x, active, steps = gauss_newton(
@@ -171,7 +213,15 @@ def test_gauss_newton_driver_uses_the_same_step():
         norms,
         bounded=True,
     )
-    assert _rel(x[0], fit_ballbar_batch(meas.d_mm, meas.length_mm).x[0]) < REL_TOL
+    assert (
+        _rel(
+            x[0],
+            fit_ballbar_batch(meas.d_mm, meas.length_mm, center_mm=BALL_CENTER_MM, d0_mm=D0_MM).x[
+                0
+            ],
+        )
+        < REL_TOL
+    )
     rng = np.random.default_rng(0)
     A, b = rng.normal(size=(20, 12, 9)), rng.normal(size=(20, 12))
     y, mask = bounded_lsq(A, b, bounded=True)
@@ -195,13 +245,19 @@ def test_gauss_newton_driver_uses_the_same_step():
     ],
 )
 def test_bad_inputs_raise_input_error(kwargs, message):
-    meas = simulate_ballbar(seed=0)
-    args = {"d_mm": meas.d_mm, "length_mm": meas.length_mm, **kwargs}
+    meas = simulate_ballbar(default_truth(), seed=0, machine=BUILTIN)
+    args = {
+        "d_mm": meas.d_mm,
+        "length_mm": meas.length_mm,
+        "center_mm": BALL_CENTER_MM,
+        "d0_mm": D0_MM,
+        **kwargs,
+    }
     with pytest.raises(InputError, match=message):
         fit_ballbar_batch(**args)
 
 
 def test_too_few_poses():
-    meas = simulate_ballbar(seed=0)
+    meas = simulate_ballbar(default_truth(), seed=0, machine=BUILTIN)
     with pytest.raises(InputError, match="at least 10"):
-        fit_ballbar_batch(meas.d_mm[:9], meas.length_mm[:9])
+        fit_ballbar_batch(meas.d_mm[:9], meas.length_mm[:9], center_mm=BALL_CENTER_MM, d0_mm=D0_MM)

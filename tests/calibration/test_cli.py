@@ -9,10 +9,11 @@ import pytest
 
 from calibration.setup import setup_truth
 from cpm_cli.main import main
-from cpm_model.machine import D0_MM, PAPER_BETA_DEG, PAPER_DQ_MM, default_truth
+from cpm_model.machine import BALL_CENTER_MM, D0_MM, PAPER_BETA_DEG, PAPER_DQ_MM, default_truth
 from cpm_model.param_files import load_params, save_params
 from cpm_model.params import PlaneParams, ReducedParams
 from tests.calibration.test_measurements import BALLBAR_CASES, POSITION_CASES
+from tests.helpers import BUILTIN
 from tests.refusals import one_error_line
 
 
@@ -23,12 +24,12 @@ def test_ballbar_simulate_then_calibrate(tmp_path, capsys):
     assert main(["calibrate", "ballbar", str(meas), "--out", str(fit)]) == 0
     out = capsys.readouterr().out
     assert "ballbar calibration" in out and "RMS" in out and "theta [deg]" in out
-    params = load_params(fit)
+    params = load_params(fit, machine=BUILTIN)
     assert isinstance(params, ReducedParams)
     theta_true = np.radians(np.array(PAPER_BETA_DEG)[[4, 5, 2]])
     assert np.all(np.abs(np.degrees(params.theta_rad - theta_true)) < 0.002)
     # the default campaign locates the ball with the nominal controller (--pivot setup)
-    located = setup_truth(default_truth()).dq_mm
+    located = setup_truth(default_truth(), controller=None, center_mm=BALL_CENTER_MM).dq_mm
     assert np.all(np.abs(params.dq_mm - located) < 5e-3)
     assert np.all(np.abs(params.dq_mm - PAPER_DQ_MM) > 1e-2)  # not the paper's ball
     report = json.loads(fit.read_text())["report"]
@@ -56,7 +57,7 @@ def test_position_simulate_then_calibrate_exact(tmp_path, capsys):
     assert main([*argv, "--out", str(meas)]) == 0
     assert main(["calibrate", "position", str(meas), "--out", str(fit)]) == 0
     assert "position calibration" in capsys.readouterr().out
-    params = load_params(fit)
+    params = load_params(fit, machine=BUILTIN)
     np.testing.assert_allclose(params.normals, truth.normals, atol=1e-9)
     np.testing.assert_allclose(params.gamma_rad, truth.gamma_rad, atol=1e-9)
     np.testing.assert_allclose(params.n_mm, truth.n_mm, atol=1e-9)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import pytest
 
@@ -14,6 +16,7 @@ from calibration.measurements import (
     write_position_csv,
 )
 from cpm_model.errors import InputError
+from tests.helpers import BUILTIN
 from tests.refusals import file_refusal
 
 GOOD_BALLBAR = "d1_mm,d2_mm,d3_mm,length_mm\n205,203.2,250,100.0005\n100,150,200,149.9997\n"
@@ -24,7 +27,7 @@ def test_ballbar_round_trip_is_exact(tmp_path, rng):
     d = rng.uniform(0, 1, (32, 3)) * [400, 400, 300]
     meas = BallbarMeasurements(d, rng.uniform(99, 151, 32))
     path = write_ballbar_csv(meas, tmp_path / "m.csv")
-    back = read_ballbar_csv(path)
+    back = read_ballbar_csv(path, machine=BUILTIN)
     np.testing.assert_array_equal(back.d_mm, meas.d_mm)
     np.testing.assert_array_equal(back.length_mm, meas.length_mm)
     assert path.read_text().splitlines()[0] == "d1_mm,d2_mm,d3_mm,length_mm"
@@ -33,7 +36,7 @@ def test_ballbar_round_trip_is_exact(tmp_path, rng):
 def test_position_round_trip_is_exact(tmp_path, rng):
     d = rng.uniform(0, 1, (10, 3)) * [400, 400, 300]
     meas = PositionMeasurements(d, d + [225.0, 226.8, -680.0] + rng.normal(0, 0.01, (10, 3)))
-    back = read_position_csv(write_position_csv(meas, tmp_path / "p.csv"))
+    back = read_position_csv(write_position_csv(meas, tmp_path / "p.csv"), machine=BUILTIN)
     np.testing.assert_array_equal(back.d_mm, meas.d_mm)
     np.testing.assert_array_equal(back.p_mm, meas.p_mm)
     assert (tmp_path / "p.csv").read_text().startswith("d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm\n")
@@ -47,7 +50,7 @@ def test_writing_refuses_to_overwrite_without_force(tmp_path):
         write_ballbar_csv(meas, path)
     assert path.read_text() == "keep me"
     write_ballbar_csv(meas, path, force=True)
-    assert read_ballbar_csv(path).n_poses == 1
+    assert read_ballbar_csv(path, machine=BUILTIN).n_poses == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.csv"]  # no temporary left
 
 
@@ -55,7 +58,7 @@ def test_bom_crlf_spaces_and_blank_lines_are_accepted(tmp_path):
     path = tmp_path / "m.csv"
     text = GOOD_BALLBAR.replace(",", " , ").replace("\n", "\r\n") + "\r\n\r\n"
     path.write_bytes(b"\xef\xbb\xbf" + text.encode())
-    meas = read_ballbar_csv(path)
+    meas = read_ballbar_csv(path, machine=BUILTIN)
     np.testing.assert_array_equal(meas.length_mm, [100.0005, 149.9997])
 
 
@@ -85,22 +88,22 @@ BALLBAR_CASES = [
 def test_readings_on_the_stroke_limits_are_accepted(tmp_path):
     path = tmp_path / "m.csv"
     path.write_text("d1_mm,d2_mm,d3_mm,length_mm\n0,400,300.0000001,100\n")
-    assert read_ballbar_csv(path).n_poses == 1
+    assert read_ballbar_csv(path, machine=BUILTIN).n_poses == 1
 
 
 def test_binary_garbage_missing_file_and_directory(tmp_path):
     garbage = tmp_path / "g.csv"
     garbage.write_bytes(bytes(range(256)) * 4)
     with pytest.raises(InputError, match=r"g\.csv: line 1: binary data"):
-        read_ballbar_csv(garbage)
+        read_ballbar_csv(garbage, machine=BUILTIN)
     latin = tmp_path / "l.csv"
     latin.write_bytes(b"d1_mm,d2_mm,d3_mm,length_mm\n1,2,3,100\xb5\n")
     with pytest.raises(InputError, match=r"l\.csv: line 2: not UTF-8 text"):
-        read_ballbar_csv(latin)
+        read_ballbar_csv(latin, machine=BUILTIN)
     with pytest.raises(InputError, match=r"nope\.csv: file not found"):
-        read_ballbar_csv(tmp_path / "nope.csv")
+        read_ballbar_csv(tmp_path / "nope.csv", machine=BUILTIN)
     with pytest.raises(InputError, match="is a directory"):
-        read_position_csv(tmp_path)
+        read_position_csv(tmp_path, machine=BUILTIN)
 
 
 POSITION_CASES = [
@@ -119,8 +122,8 @@ POSITION_CASES = [
 
 @pytest.mark.parametrize(
     "read, content, fragment",
-    [(read_ballbar_csv, *case) for case in BALLBAR_CASES]
-    + [(read_position_csv, *case) for case in POSITION_CASES],
+    [(partial(read_ballbar_csv, machine=BUILTIN), *case) for case in BALLBAR_CASES]
+    + [(partial(read_position_csv, machine=BUILTIN), *case) for case in POSITION_CASES],
 )
 def test_bad_file_is_one_line_naming_file_and_line(tmp_path, read, content, fragment):
     path = tmp_path / "bad.csv"

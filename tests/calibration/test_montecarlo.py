@@ -8,7 +8,8 @@ import pytest
 from calibration.ballbar import fit_ballbar
 from calibration.montecarlo import monte_carlo_ballbar
 from calibration.simulate import simulate_ballbar
-from tests.helpers import tilted_truth
+from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
+from tests.helpers import BUILTIN, tilted_truth
 
 # The relative standard error of a sample standard deviation is ≈ √((κ − 1)/(4N)) for
 # kurtosis κ; the refitted parameters are near-Gaussian (κ ≈ 3), so at N = 1000 it is
@@ -19,7 +20,11 @@ TOL = 0.10
 
 
 def test_sigma_agrees_with_monte_carlo_on_the_default_machine():
-    fit = fit_ballbar(simulate_ballbar(seed=0))
+    fit = fit_ballbar(
+        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
     mc = monte_carlo_ballbar(fit, N, seed=1)
     assert np.all(np.abs(mc.ratio_free - 1) < TOL), mc.ratio_free
     # the bounded estimator (1 − cos γ ≥ 0, γ ≈ 0 here) can only scatter less
@@ -30,7 +35,13 @@ def test_sigma_agrees_with_monte_carlo_on_the_default_machine():
 
 
 def test_sigma_agrees_with_monte_carlo_away_from_the_bound():
-    fit = fit_ballbar(simulate_ballbar(tilted_truth(np.random.default_rng(3), (0.4, 0.6)), seed=2))
+    fit = fit_ballbar(
+        simulate_ballbar(
+            tilted_truth(np.random.default_rng(3), (0.4, 0.6)), seed=2, machine=BUILTIN
+        ),
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
     assert not np.any(fit.gamma_at_zero)
     mc = monte_carlo_ballbar(fit, N, seed=2)
     assert np.all(np.abs(mc.ratio_free - 1) < TOL), mc.ratio_free
@@ -39,7 +50,11 @@ def test_sigma_agrees_with_monte_carlo_away_from_the_bound():
 
 
 def test_progress_rises_to_the_total_and_leaves_the_result_unchanged():
-    fit = fit_ballbar(simulate_ballbar(seed=0))
+    fit = fit_ballbar(
+        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
     calls = []
     watched = monte_carlo_ballbar(fit, 600, seed=0, progress=lambda d, t: calls.append((d, t)))
     done = [d for d, _ in calls]
@@ -63,7 +78,9 @@ def test_ipopt_short_of_an_active_bound_does_not_fail_the_check(tmp_path):
     path = tmp_path / "bb.csv"
     assert main(["simulate", "ballbar", "--seed", "3", "--out", str(path)]) == 0
     meas = read_ballbar_csv(path, default_machine())
-    fit = fit_ballbar(meas, fit_length_offset=True, layout=LAYOUTS["scale"])
+    fit = fit_ballbar(
+        meas, fit_length_offset=True, layout=LAYOUTS["scale"], center_mm=BALL_CENTER_MM, d0_mm=D0_MM
+    )
     mc = monte_carlo_ballbar(fit, 50, seed=5)
     assert mc.n_checked == 3 and 1e-3 < mc.check_max_rel_diff < 1e-2
 
@@ -72,7 +89,11 @@ def test_a_gauss_newton_refit_short_of_the_minimum_fails_the_check(monkeypatch):
     import calibration.montecarlo as montecarlo
     from cpm_model.errors import ConvergenceError
 
-    fit = fit_ballbar(simulate_ballbar(seed=0))
+    fit = fit_ballbar(
+        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
     real_refit = montecarlo._refit
 
     def stopped_short(fit_, lengths, bounded):

@@ -10,9 +10,9 @@ from calibration.measurements import PositionMeasurements
 from calibration.position import fit_position, limb_closed_form, limb_least_squares
 from calibration.simulate import simulate_position
 from cpm_model.errors import InputError
-from cpm_model.machine import D0_MM, STROKES_MM
+from cpm_model.machine import D0_MM, STROKES_MM, default_truth
 from cpm_model.params import PlaneParams
-from tests.helpers import random_plane, random_readings
+from tests.helpers import BUILTIN, random_plane, random_readings
 
 
 def _exact(truth: PlaneParams, d_mm) -> PositionMeasurements:
@@ -31,7 +31,7 @@ def _assert_plane_equal(fit, truth: PlaneParams, atol: float) -> None:
 def test_exact_data_give_the_plane_parameters(seed):
     rng = np.random.default_rng(seed)
     truth = random_plane(rng, angle_deg=0.5, n_mm=2.0)
-    fit = fit_position(_exact(truth, random_readings(rng, 30)))
+    fit = fit_position(_exact(truth, random_readings(rng, 30)), d0_mm=D0_MM)
     assert fit.method == "least-squares"
     _assert_plane_equal(fit, truth, 1e-9)
     assert fit.max_abs_um < 1e-6
@@ -42,7 +42,7 @@ def test_four_point_closed_form_equals_least_squares_on_exact_data(seed):
     rng = np.random.default_rng(50 + seed)
     truth = random_plane(rng, angle_deg=1.0, n_mm=2.0)
     meas = _exact(truth, random_readings(rng, 4))
-    closed = fit_position(meas)
+    closed = fit_position(meas, d0_mm=D0_MM)
     assert closed.method == "closed-form"
     _assert_plane_equal(closed, truth, 1e-9)
     for i in range(3):
@@ -57,7 +57,7 @@ def test_closed_form_handles_u_z_zero_where_the_papers_divisor_fails():
     normals = np.array([[1.0, 0.0, 0.0], [-np.sin(0.002), np.cos(0.002), 0.0], [0.0, 0.0, 1.0]])
     truth = PlaneParams(normals, np.radians([0.3, 0.2, 0.1]), [0.5, -0.3, 0.2], D0_MM)
     rng = np.random.default_rng(1)
-    fit = fit_position(_exact(truth, random_readings(rng, 4)))
+    fit = fit_position(_exact(truth, random_readings(rng, 4)), d0_mm=D0_MM)
     _assert_plane_equal(fit, truth, 1e-9)
 
 
@@ -90,7 +90,9 @@ def test_noisy_recovery_is_within_the_reported_sigma():
         base = random_plane(rng, angle_deg=1.0, n_mm=2.0)
         gamma = np.radians(rng.uniform(0.5, 1.0, 3)) * rng.choice([-1, 1], 3)
         truth = PlaneParams(base.normals, gamma, base.n_mm, D0_MM)
-        fit = fit_position(simulate_position(truth, n=200, noise_um=10.0, seed=seed))
+        fit = fit_position(
+            simulate_position(truth, n=200, noise_um=10.0, seed=seed, machine=BUILTIN), d0_mm=D0_MM
+        )
         resid = fit.plane_residuals_mm.T.reshape(-1)
         sd = linearised_statistics(fit.jacobian, resid, fit.names).std
         for i in range(3):
@@ -114,7 +116,9 @@ def test_noise_making_cos_gamma_above_one_is_flagged_and_refitted():
     truth = PlaneParams(np.eye(3), np.zeros(3), [0.1, 0.2, 0.3], D0_MM)
     seen = 0
     for seed in range(6):
-        fit = fit_position(simulate_position(truth, n=60, noise_um=5.0, seed=seed))
+        fit = fit_position(
+            simulate_position(truth, n=60, noise_um=5.0, seed=seed, machine=BUILTIN), d0_mm=D0_MM
+        )
         for limb, gamma in zip(fit.limbs, fit.params.gamma_rad, strict=True):
             if limb.gamma_at_zero:
                 seen += 1
@@ -130,7 +134,7 @@ def test_coplanar_poses_name_the_limb_and_the_condition_number():
     d = random_readings(rng, 20)
     d[:, 2] = 150.0  # every point on one Z plane
     with pytest.raises(InputError, match=r"limb 1 \(X\).*condition number"):
-        fit_position(_exact(truth, d))
+        fit_position(_exact(truth, d), d0_mm=D0_MM)
 
 
 def test_repeated_poses_are_degenerate():
@@ -138,7 +142,7 @@ def test_repeated_poses_are_degenerate():
     truth = random_plane(rng)
     d = np.repeat(random_readings(rng, 3), 4, axis=0)
     with pytest.raises(InputError, match=r"limb 1 \(X\): degenerate.*condition number"):
-        fit_position(_exact(truth, d))
+        fit_position(_exact(truth, d), d0_mm=D0_MM)
 
 
 def test_noisy_coplanar_poses_are_degenerate_too():
@@ -149,23 +153,23 @@ def test_noisy_coplanar_poses_are_degenerate_too():
     meas = _exact(truth, d)
     noisy = PositionMeasurements(d, meas.p_mm + rng.normal(0, 0.01, meas.p_mm.shape))
     with pytest.raises(InputError, match="condition number"):
-        fit_position(noisy)
+        fit_position(noisy, d0_mm=D0_MM)
 
 
 def test_fewer_than_four_poses():
     rng = np.random.default_rng(7)
     meas = _exact(random_plane(rng), random_readings(rng, 3))
     with pytest.raises(InputError, match=r"limb 1 \(X\): 3 poses.*at least 4.*condition number"):
-        fit_position(meas)
+        fit_position(meas, d0_mm=D0_MM)
 
 
 def test_closed_form_rejects_other_pose_counts():
     rng = np.random.default_rng(8)
     meas = _exact(random_plane(rng), random_readings(rng, 5))
     with pytest.raises(InputError, match="exactly 4 poses"):
-        fit_position(meas, method="closed-form")
+        fit_position(meas, method="closed-form", d0_mm=D0_MM)
 
 
 def test_fit_frame_and_readings_stay_in_the_stroke_box():
-    meas = simulate_position(n=100, noise_um=0.0, seed=1)
+    meas = simulate_position(default_truth(), n=100, noise_um=0.0, seed=1, machine=BUILTIN)
     assert np.all(meas.d_mm >= 0) and np.all(meas.d_mm <= np.array(STROKES_MM))

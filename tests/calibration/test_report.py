@@ -11,8 +11,9 @@ from calibration.montecarlo import monte_carlo_ballbar
 from calibration.position import fit_position
 from calibration.report import ballbar_report, format_summary, position_report
 from calibration.simulate import simulate_ballbar, simulate_position
+from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
 from cpm_model.param_files import params_to_dict
-from tests.helpers import paper_ballbar_lsq, random_plane, tilted_truth
+from tests.helpers import BUILTIN, paper_ballbar_lsq, random_plane, tilted_truth
 
 
 def _json_round_trip(report: dict) -> dict:
@@ -20,8 +21,12 @@ def _json_round_trip(report: dict) -> dict:
 
 
 def test_ballbar_report_keys_and_json():
-    fit = fit_ballbar(simulate_ballbar(seed=0))
-    report = _json_round_trip(ballbar_report(fit, monte_carlo_ballbar(fit, 50)))
+    fit = fit_ballbar(
+        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
+    report = _json_round_trip(ballbar_report(fit, monte_carlo_ballbar(fit, 50), accuracy_um=0.5))
     assert report["n_poses"] == 32 and report["n_parameters"] == 9
     assert set(report["residuals"]) == {"rms_um", "max_abs_um", "sigma_um"}
     assert report["residuals"]["rms_um"] == fit.rms_um
@@ -45,9 +50,13 @@ def test_ballbar_report_keys_and_json():
 
 
 def test_default_machine_flags_gamma_at_zero_and_the_correlation():
-    fit = fit_ballbar(simulate_ballbar(seed=0))
+    fit = fit_ballbar(
+        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
     assert fit.gamma_at_zero[0]
-    report = ballbar_report(fit)
+    report = ballbar_report(fit, accuracy_um=0.5)
     flags = " | ".join(report["flags"])
     assert "gamma1: at zero, within noise" in flags
     assert "gamma1: (near) zero first-order sensitivity" in flags
@@ -58,9 +67,9 @@ def test_default_machine_flags_gamma_at_zero_and_the_correlation():
 
 def test_sigma_equals_an_independent_finite_difference_computation():
     """σ of θ, δq and γ against scipy's Jacobian of eq. 16 in the paper's η."""
-    meas = simulate_ballbar(tilted_truth(np.random.default_rng(9)), seed=4)
-    fit = fit_ballbar(meas)
-    report = ballbar_report(fit)
+    meas = simulate_ballbar(tilted_truth(np.random.default_rng(9)), seed=4, machine=BUILTIN)
+    fit = fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
+    report = ballbar_report(fit, accuracy_um=0.5)
     eta = np.r_[fit.params.beta_rad, fit.params.dq_mm]
     sol = paper_ballbar_lsq(meas, eta)
     J = sol.jac
@@ -73,7 +82,9 @@ def test_sigma_equals_an_independent_finite_difference_computation():
 
 def test_position_report_and_summary():
     truth = random_plane(np.random.default_rng(2), angle_deg=1.0)
-    fit = fit_position(simulate_position(truth, n=80, noise_um=5.0, seed=3))
+    fit = fit_position(
+        simulate_position(truth, n=80, noise_um=5.0, seed=3, machine=BUILTIN), d0_mm=D0_MM
+    )
     report = _json_round_trip(position_report(fit))
     assert report["method"] == "position" and report["n_parameters"] == 12
     assert len(report["sigma"]["limbs"]) == 3
@@ -84,8 +95,12 @@ def test_position_report_and_summary():
 
 
 def test_ballbar_summary_lists_parameters_and_flags():
-    fit = fit_ballbar(simulate_ballbar(seed=0))
-    report = ballbar_report(fit)
+    fit = fit_ballbar(
+        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
+    report = ballbar_report(fit, accuracy_um=0.5)
     text = format_summary(report, params_to_dict(fit.params))
     assert "theta [deg]" in text and "dq [um]" in text and "condition number" in text
     assert "flag: gamma1: at zero, within noise" in text
@@ -94,12 +109,16 @@ def test_ballbar_summary_lists_parameters_and_flags():
 def test_the_rms_flag_uses_the_instruments_accuracy():
     """Uniform ±0.5 µm noise leaves an RMS ≤ 0.5 µm: not flagged against a ±0.5 µm
     instrument (threshold 1 µm), flagged against a declared ±0.05 µm one (0.1 µm)."""
-    fit = fit_ballbar(simulate_ballbar(seed=0, noise_um=0.5))
+    fit = fit_ballbar(
+        simulate_ballbar(default_truth(), seed=0, noise_um=0.5, machine=BUILTIN),
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
     assert 0.1 < fit.rms_um <= 0.5
 
     def rms_flags(report):
         return [f for f in report["flags"] if f.startswith("residual RMS")]
 
-    assert rms_flags(ballbar_report(fit)) == []
+    assert rms_flags(ballbar_report(fit, accuracy_um=0.5)) == []
     (flag,) = rms_flags(ballbar_report(fit, accuracy_um=0.05))
     assert "+/-0.05 um" in flag

@@ -21,7 +21,7 @@ from calibration.report import ballbar_report
 from calibration.simulate import ballbar_pattern, simulate_ballbar
 from cpm_model.fit_layout import DQ_SLOTS, FIT_LAYOUT, SCALE_LAYOUT, THETA_SLOTS
 from cpm_model.machine import BALL_CENTER_MM, default_truth
-from tests.helpers import eta_of, paper_bar_lengths
+from tests.helpers import BUILTIN, eta_of, paper_bar_lengths
 
 NOISE_UM = 0.5
 _AXES = [0, 1, 3]  # slots of the axis variables in x
@@ -32,7 +32,7 @@ def _campaign(k, seed: int, truth=None, n: int = 32) -> tuple[BallbarMeasurement
     """The paper's pattern measured on ``truth`` (default: the paper's machine) with scale k."""
     truth = default_truth() if truth is None else truth
     k = np.asarray(k, dtype=float)
-    pattern = ballbar_pattern(BALL_CENTER_MM, n=n, d0_mm=truth.d0_mm)
+    pattern = ballbar_pattern(BUILTIN, BALL_CENTER_MM, n=n, d0_mm=truth.d0_mm)
     exact = paper_bar_lengths(eta_of(truth), pattern.d_mm * k, BALL_CENTER_MM, truth.d0_mm * k)
     rng = np.random.default_rng(seed)
     lengths = exact + rng.uniform(-NOISE_UM, NOISE_UM, exact.shape) * 1e-3
@@ -54,7 +54,7 @@ CASES_PPM = [(50, 50, 50), (-50, -50, -50), (50, -50, 50), (30, -20, 10)]
 def test_simulation_applies_the_scale_like_the_reference():
     k = 1 + np.array([50.0, -20.0, 10.0]) * 1e-6
     truth = dataclasses.replace(default_truth(), scale=k)
-    meas = simulate_ballbar(truth, noise_um=0.0)
+    meas = simulate_ballbar(truth, noise_um=0.0, machine=BUILTIN)
     ref = paper_bar_lengths(eta_of(truth), meas.d_mm * k, BALL_CENTER_MM, truth.d0_mm * k)
     np.testing.assert_allclose(meas.length_mm, ref, rtol=0, atol=1e-9)
 
@@ -63,7 +63,7 @@ def test_simulation_applies_the_scale_like_the_reference():
 def test_scale_model_recovers_scale_errors(ppm):
     k = 1 + np.array(ppm, dtype=float) * 1e-6
     meas, truth = _campaign(k, seed=3)
-    fit = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT)
+    fit = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT, center_mm=BALL_CENTER_MM)
     sd = _sigma(fit)
     product = k * np.cos(truth.gamma_rad)  # what lengths identify
     err = fit.scale - product
@@ -76,7 +76,7 @@ def test_scale_model_recovers_scale_errors(ppm):
     np.testing.assert_array_equal(fit.params.gamma_rad, 0.0)
     np.testing.assert_allclose(fit.params.scale, fit.scale, rtol=0, atol=1e-15)
     assert not fit.gamma_at_zero.any()
-    report = ballbar_report(fit)
+    report = ballbar_report(fit, accuracy_um=0.5)
     assert report["model"] == "scale" and report["bounds_active"] == []
     for ki, reading in zip(fit.scale, report["scale"]["gamma_interpretation_deg"], strict=True):
         if ki > 1.0:
@@ -90,10 +90,10 @@ def test_paper_model_fails_on_a_long_axis(ppm):
     """A scale > 1 cannot be fitted with 1 − cos γ ≥ 0: worse RMS or a bound held."""
     k = 1 + np.array(ppm, dtype=float) * 1e-6
     meas, truth = _campaign(k, seed=3)
-    scale = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT)
-    paper = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=FIT_LAYOUT)
+    scale = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT, center_mm=BALL_CENTER_MM)
+    paper = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=FIT_LAYOUT, center_mm=BALL_CENTER_MM)
     assert paper.rms_um > 2.0 * scale.rms_um or paper.gamma_at_zero.any()
-    assert ballbar_report(paper)["bounds_active"] == [
+    assert ballbar_report(paper, accuracy_um=0.5)["bounds_active"] == [
         f"s{i + 1} at 0 (gamma{i + 1} = 0)" for i in np.flatnonzero(paper.gamma_at_zero)
     ]
     # the paper model invents incident angles for the short axes to absorb the long ones
@@ -108,8 +108,8 @@ def test_short_axes_are_an_incident_angle_for_the_paper_model():
     """k < 1 on every axis: both models fit; the paper's γ_i is acos k_i (exact lead)."""
     k = 1 - np.full(3, 50e-6)
     meas, truth = _campaign(k, seed=3)
-    scale = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT)
-    paper = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=FIT_LAYOUT)
+    scale = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT, center_mm=BALL_CENTER_MM)
+    paper = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=FIT_LAYOUT, center_mm=BALL_CENTER_MM)
     assert not paper.gamma_at_zero.any()
     sd = _sigma(scale)
     assert np.all(np.abs(paper.x - scale.x) < 1e-6 * sd)
@@ -121,8 +121,8 @@ def test_models_agree_without_scale_error(seed):
     """No scale error, incident angles clear of zero: the same θ and δq within σ/10."""
     truth = dataclasses.replace(default_truth(), gamma_rad=np.radians([0.3, 0.2, 0.5]))
     meas, _ = _campaign(np.ones(3), seed=seed, truth=truth)
-    scale = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT)
-    paper = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=FIT_LAYOUT)
+    scale = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT, center_mm=BALL_CENTER_MM)
+    paper = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=FIT_LAYOUT, center_mm=BALL_CENTER_MM)
     sd = _sigma(scale)
     assert not paper.gamma_at_zero.any()
     assert np.all(np.abs(scale.x[_FIT] - paper.x[_FIT]) < 0.1 * sd[_FIT])
@@ -135,8 +135,8 @@ def test_models_agree_on_the_paper_machine_unless_a_bound_holds():
     """Default truth (γ1 = 0): equal where no bound is active; the bound moves δq by < 2σ."""
     for seed in range(4):
         meas, truth = _campaign(np.ones(3), seed=seed)
-        scale = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT)
-        paper = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=FIT_LAYOUT)
+        scale = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT, center_mm=BALL_CENTER_MM)
+        paper = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=FIT_LAYOUT, center_mm=BALL_CENTER_MM)
         sd = _sigma(scale)
         diff = np.abs(scale.x[_FIT] - paper.x[_FIT]) / sd[_FIT]
         if paper.gamma_at_zero.any():
@@ -150,8 +150,12 @@ def test_gauss_newton_path_agrees_with_ipopt_on_the_scale_model():
     k = 1 + np.array([30.0, -20.0, 10.0]) * 1e-6
     meas, truth = _campaign(k, seed=5, n=128)
     assert meas.n_poses > 100
-    gn = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT)  # auto: Gauss–Newton
-    ipopt = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT, solver="ipopt")
+    gn = fit_ballbar(
+        meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT, center_mm=BALL_CENTER_MM
+    )  # auto: Gauss–Newton
+    ipopt = fit_ballbar(
+        meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT, solver="ipopt", center_mm=BALL_CENTER_MM
+    )
     assert gn.solver == "gauss-newton" and ipopt.solver == "ipopt"
     sd = _sigma(gn)
     assert np.all(np.abs(gn.x - ipopt.x) < 1e-4 * sd), np.abs(gn.x - ipopt.x) / sd
@@ -182,7 +186,7 @@ def test_no_saddle_at_unit_scale():
     have scale errors (γ = 0 is a saddle of the γ model, k = 1 is not one of this)."""
     k = 1 + np.array([50.0, -50.0, 30.0]) * 1e-6
     truth = dataclasses.replace(default_truth(), gamma_rad=np.zeros(3))
-    pattern = ballbar_pattern(BALL_CENTER_MM, d0_mm=truth.d0_mm)
+    pattern = ballbar_pattern(BUILTIN, BALL_CENTER_MM, d0_mm=truth.d0_mm)
     exact = paper_bar_lengths(eta_of(truth), pattern.d_mm * k, BALL_CENTER_MM, truth.d0_mm * k)
     problem = build_ballbar_problem(len(pattern.d_mm), False, SCALE_LAYOUT)
     args = (pattern.d_mm.T, exact, np.array(BALL_CENTER_MM), truth.d0_mm)

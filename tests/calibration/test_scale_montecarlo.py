@@ -18,14 +18,16 @@ from calibration.report import ballbar_report, format_summary
 from calibration.simulate import simulate_ballbar
 from cpm_cli.main import main
 from cpm_model.fit_layout import DQ_SLOTS, FIT_LAYOUT, SCALE_LAYOUT
+from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
 from cpm_model.param_files import load_params, params_to_dict
+from tests.helpers import BUILTIN
 
 N_RUNS = 600
 
 
 def _dq_bias(layout):
     """(bias [3], standard error [3]) of δq about the truth [mm]."""
-    mc = monte_carlo_batch(n_runs=N_RUNS, seed=1, layout=layout)
+    mc = monte_carlo_batch(default_truth(), n_runs=N_RUNS, seed=1, layout=layout, machine=BUILTIN)
     assert np.all(mc.fits.converged)
     err = np.asarray(mc.fits.x)[:, list(DQ_SLOTS)] - mc.x_true[list(DQ_SLOTS)]
     return err.mean(axis=0), err.std(axis=0, ddof=1) / np.sqrt(N_RUNS)
@@ -39,9 +41,14 @@ def test_scale_model_is_unbiased_where_the_bounded_model_is_not():
 
 
 def test_monte_carlo_report_gives_bias_and_rms_error_of_both_estimators():
-    fit = fit_ballbar(simulate_ballbar(seed=0), layout=SCALE_LAYOUT)
+    fit = fit_ballbar(
+        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
+        layout=SCALE_LAYOUT,
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
     mc = monte_carlo_ballbar(fit, 60, seed=0)
-    report = ballbar_report(fit, mc)
+    report = ballbar_report(fit, mc, accuracy_um=0.5)
     section = report["monte_carlo"]
     assert section["estimator_of_the_fit"] == "free"
     for key in ("bias_free", "bias_bounded", "rms_error_free", "rms_error_bounded"):
@@ -65,7 +72,7 @@ def test_cli_model_option(tmp_path, capsys, model):
     text = capsys.readouterr().out
     obj = json.loads(out.read_text())
     assert obj["report"]["model"] == model and len(obj["scale"]) == 3
-    params = load_params(out)
+    params = load_params(out, machine=BUILTIN)
     if model == "scale":
         assert params.gamma_rad.tolist() == [0.0, 0.0, 0.0]
         assert obj["report"]["bounds_active"] == []

@@ -134,11 +134,17 @@ def test_optional_keys_take_their_defaults():
     )
     body = body.split("\n# The ball-bar instrument")[0]
     spec = parse_machine(body)
-    assert spec == default_machine()
+    builtin = default_machine()
+    assert spec.fingerprint() == builtin.fingerprint()
+    assert (spec.material, spec.sections) == (builtin.material, builtin.sections)
+    # without [ballbar] the set-up is derived from the strokes: the pivot at the platform
+    # point of the mid-stroke reading, the bars 1/3 and 1/2 of the smallest stroke
+    assert spec.ballbar.lengths_mm == (100.0, 150.0)
+    np.testing.assert_allclose(spec.ballbar.pivot_mm, spec.platform_mm([200.0, 200.0, 150.0]))
 
 
 def test_section_properties_of_a_solid_round_link():
-    sec = SectionSpec(link_outer_diameter_mm=20.0, link_wall_mm=10.0)
+    sec = SectionSpec(link_outer_diameter_mm=20.0, link_wall_mm=10.0, platform_thickness_mm=20.0)
     assert math.isclose(sec.link_area_mm2, math.pi * 20.0**2 / 4)
     assert math.isclose(sec.link_second_moment_mm4, math.pi * 20.0**4 / 64)
 

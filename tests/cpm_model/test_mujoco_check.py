@@ -175,11 +175,14 @@ def test_urdf_inertials_and_visuals_match_the_mjcf(tmp_path, name):
     assert visuals == model.ngeom
 
 
-def test_default_machine_gives_the_checked_in_descriptions():
+def test_a_description_without_a_machine_has_no_pivot_and_the_assumed_sections():
     spec = default_machine()
     g = spec.geometry()
-    assert generate_urdf(g, machine=spec) == generate_urdf(g, spec.strokes_mm)
-    assert generate_mjcf(g, machine=spec) == generate_mjcf(g, spec.strokes_mm)
+    bare, full = generate_urdf(g, spec.strokes_mm), generate_urdf(g, machine=spec)
+    assert "ballbar_pivot" in full and "ballbar_pivot" not in bare
+    # the built-in machine's sections and material are the assumed ones: same inertias
+    masses = [re.findall(r'<mass value="([^"]+)"', text) for text in (bare, full)]
+    assert masses[0][1:] == masses[1][1:] and len(masses[0]) > 10  # [0]: the base with the pivot
 
 
 def test_offscreen_render_gives_a_picture_or_names_the_missing_opengl(tmp_path):

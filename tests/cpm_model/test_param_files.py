@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from functools import partial
 
 import numpy as np
 import pytest
@@ -11,14 +12,14 @@ from cpm_model.errors import InputError
 from cpm_model.machine import D0_MM, default_truth
 from cpm_model.param_files import load_params, params_from_dict, params_to_dict, save_params
 from cpm_model.params import PlaneParams, ReducedParams
-from tests.helpers import random_plane, random_reduced
+from tests.helpers import BUILTIN, random_plane, random_reduced
 from tests.refusals import file_refusal
 
 
 def test_reduced_round_trip(tmp_path, rng):
     prm = random_reduced(rng)
     path = save_params(prm, tmp_path / "r.json")
-    back = load_params(path)
+    back = load_params(path, machine=BUILTIN)
     assert isinstance(back, ReducedParams)
     for name in ("gamma_rad", "theta_rad", "dq_mm", "d0_mm"):
         np.testing.assert_allclose(getattr(back, name), getattr(prm, name), rtol=1e-15)
@@ -27,7 +28,7 @@ def test_reduced_round_trip(tmp_path, rng):
 
 def test_plane_round_trip(tmp_path, rng):
     prm = random_plane(rng)
-    back = load_params(save_params(prm, tmp_path / "p.json"))
+    back = load_params(save_params(prm, tmp_path / "p.json"), machine=BUILTIN)
     assert isinstance(back, PlaneParams)
     np.testing.assert_allclose(back.normals, prm.normals, rtol=1e-15)
     np.testing.assert_allclose(back.gamma_rad, prm.gamma_rad, rtol=1e-14)
@@ -42,7 +43,9 @@ def test_file_uses_degrees_and_mm():
 
 
 def test_optional_keys_default():
-    prm = params_from_dict({"model": "reduced", "gamma_deg": [0, 0, 0], "theta_deg": [0, 0, 0]})
+    prm = params_from_dict(
+        {"model": "reduced", "gamma_deg": [0, 0, 0], "theta_deg": [0, 0, 0]}, machine=BUILTIN
+    )
     np.testing.assert_array_equal(prm.d0_mm, D0_MM)
     np.testing.assert_array_equal(prm.dq_mm, [0, 0, 0])
     assert prm.dl_mm == 0.0
@@ -51,7 +54,7 @@ def test_optional_keys_default():
 def test_report_is_accepted_and_kept(tmp_path):
     path = save_params(default_truth(), tmp_path / "fit.json", report={"rms_um": 0.3})
     assert json.loads(path.read_text())["report"] == {"rms_um": 0.3}
-    assert isinstance(load_params(path), ReducedParams)
+    assert isinstance(load_params(path, machine=BUILTIN), ReducedParams)
 
 
 def test_save_refuses_to_overwrite(tmp_path):
@@ -89,7 +92,7 @@ GOOD_LIMB = {"u": [1, 0, 0], "gamma_deg": 0.0, "n_mm": 0.0}
 )
 def test_bad_objects_name_the_key(obj, fragment):
     with pytest.raises(InputError) as info:
-        params_from_dict(obj, source="f.json")
+        params_from_dict(obj, source="f.json", machine=BUILTIN)
     message = str(info.value)
     assert message.startswith("f.json")
     assert fragment in message
@@ -106,19 +109,19 @@ def test_bad_objects_name_the_key(obj, fragment):
 )
 def test_bad_files(tmp_path, text, fragment):
     path = tmp_path / "bad.json"
-    message = file_refusal(load_params, path, text)
+    message = file_refusal(partial(load_params, machine=BUILTIN), path, text)
     assert str(path) in message and fragment in message
 
 
 def test_missing_file_and_directory(tmp_path):
     with pytest.raises(InputError, match="not found"):
-        load_params(tmp_path / "none.json")
+        load_params(tmp_path / "none.json", machine=BUILTIN)
     with pytest.raises(InputError, match="directory"):
-        load_params(tmp_path)
+        load_params(tmp_path, machine=BUILTIN)
 
 
 def test_bom_is_accepted(tmp_path):
     path = tmp_path / "bom.json"
     text = json.dumps({"model": "reduced", "gamma_deg": [0, 0, 0], "theta_deg": [0, 0, 0]})
     path.write_bytes(b"\xef\xbb\xbf" + text.encode())
-    assert isinstance(load_params(path), ReducedParams)
+    assert isinstance(load_params(path, machine=BUILTIN), ReducedParams)

@@ -13,6 +13,7 @@ from cpm_model.param_files import params_from_dict, params_to_dict
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
+from tests.helpers import BUILTIN
 
 small_deg = st.floats(min_value=-1.0, max_value=1.0, allow_nan=False)
 offset_mm = st.floats(min_value=-5.0, max_value=5.0, allow_nan=False)
@@ -61,5 +62,5 @@ def test_plane_forward_then_inverse_returns_the_reading(prm, d):
 @given(prm=st.one_of(reduced_params(), plane_params()))
 def test_parameter_files_load_and_save_unchanged(prm):
     obj = json.loads(json.dumps(params_to_dict(prm)))
-    again = params_to_dict(params_from_dict(obj))
+    again = params_to_dict(params_from_dict(obj, machine=BUILTIN))
     assert again == obj

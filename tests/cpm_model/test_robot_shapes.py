@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from cpm_model.machine_file import SectionSpec, default_machine, load_machine
+from cpm_model.machine_file import default_machine, load_machine
 from cpm_model.robot_shapes import (
     BODY_NAMES,
     Shape,
@@ -16,6 +17,7 @@ from cpm_model.robot_shapes import (
     machine_shapes,
     shape_inertia,
 )
+from tests.helpers import BUILTIN
 
 MACHINES = Path(__file__).resolve().parents[1] / "machines"
 NAMES = ("default", "long_strokes", "unequal_links", "flipped_elbow")
@@ -37,7 +39,7 @@ def _local_m(shape, body_origin_m, point_m):
 def test_tube_inertia_is_the_textbook_formula():
     r_out, r_in, length, rho = 0.015, 0.012, 0.4, 2700.0
     tube = Shape("b", "t", "link", "cylinder", np.zeros(3), np.eye(3), (r_out, length), r_in)
-    inertia = body_inertia([tube], "b", material=None)
+    inertia = body_inertia([tube], "b", material=BUILTIN.material)
     mass = rho * np.pi * (r_out**2 - r_in**2) * length
     assert inertia.mass == pytest.approx(mass, rel=1e-12)
     axial = mass * (r_out**2 + r_in**2) / 2.0
@@ -86,12 +88,15 @@ def test_every_body_has_mass_and_solid_links_weigh_more():
     spec = default_machine()
     shapes = _shapes(spec)
     for body in BODY_NAMES:
-        assert body_inertia(shapes, body).mass > 0.05, body
+        assert body_inertia(shapes, body, material=BUILTIN.material).mass > 0.05, body
     solid = machine_shapes(
-        spec.geometry(), spec.strokes_mm, SectionSpec(link_wall_mm=15.0), spec.ballbar.pivot_mm
+        spec.geometry(),
+        spec.strokes_mm,
+        dataclasses.replace(spec.sections, link_wall_mm=15.0),
+        spec.ballbar.pivot_mm,
     )
-    tube_mass = body_inertia(shapes, "limb1_link2").mass
-    assert body_inertia(solid, "limb1_link2").mass > tube_mass
+    tube_mass = body_inertia(shapes, "limb1_link2", material=BUILTIN.material).mass
+    assert body_inertia(solid, "limb1_link2", material=BUILTIN.material).mass > tube_mass
 
 
 @pytest.mark.parametrize("name", ["default", "unequal_links"])

@@ -18,11 +18,11 @@ from analysis.codegen import codegen_functions, param_names, param_vector
 from analysis.export import calibrated_geometry
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT, SCALE_LAYOUT
-from cpm_model.machine import BALL_CENTER_MM, D0_MM
+from cpm_model.machine import BALL_CENTER_MM, D0_MM, STROKES_MM
 from cpm_model.param_files import load_params, params_from_dict, params_to_dict, save_params
 from cpm_model.params import ReducedParams
 from cpm_model.reduced import ReducedModel
-from tests.helpers import eta_of, paper_bar_lengths, random_readings, random_reduced
+from tests.helpers import BUILTIN, eta_of, paper_bar_lengths, random_readings, random_reduced
 
 SHORT = 1 - np.array([40e-6, 25e-6, 60e-6])
 MIXED = 1 + np.array([50e-6, -20e-6, 10e-6])
@@ -78,14 +78,14 @@ def test_parameter_files_round_trip_the_scale(tmp_path, rng):
     path = save_params(params, tmp_path / "p.json")
     obj = json.loads(path.read_text())
     assert obj["scale"] == MIXED.tolist()
-    back = load_params(path)
+    back = load_params(path, machine=BUILTIN)
     np.testing.assert_array_equal(back.scale, MIXED)
     assert params_to_dict(back) == obj
 
 
 def test_files_without_scale_load_with_unit_scale():
     obj = {"model": "reduced", "gamma_deg": [0, 0, 0], "theta_deg": [0, 0, 0]}
-    np.testing.assert_array_equal(params_from_dict(obj).scale, 1.0)
+    np.testing.assert_array_equal(params_from_dict(obj, machine=BUILTIN).scale, 1.0)
 
 
 @pytest.mark.parametrize(
@@ -95,7 +95,7 @@ def test_files_without_scale_load_with_unit_scale():
 def test_bad_scale_is_refused(value, fragment):
     obj = {"model": "reduced", "gamma_deg": [0, 0, 0], "theta_deg": [0, 0, 0], "scale": value}
     with pytest.raises(InputError, match=fragment):
-        params_from_dict(obj, "f.json")
+        params_from_dict(obj, BUILTIN, "f.json")
 
 
 def test_a_scale_has_no_plane_or_chain_geometry():
@@ -103,7 +103,7 @@ def test_a_scale_has_no_plane_or_chain_geometry():
     with pytest.raises(InputError, match="axis drive"):
         params.to_plane()
     with pytest.raises(InputError, match="axis drive"):
-        calibrated_geometry(params)
+        calibrated_geometry(params, designs=BUILTIN.designs(), strokes_mm=STROKES_MM)
     unit = dataclasses.replace(params, scale=np.ones(3))
     assert unit.to_plane().gamma_rad.tolist() == [0.0, 0.0, 0.0]
 

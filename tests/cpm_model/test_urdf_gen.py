@@ -28,6 +28,7 @@ from cpm_model.urdf_gen import (
     generate_urdf,
     write_robot_files,
 )
+from tests.helpers import BUILTIN
 
 REPO = Path(__file__).resolve().parents[2]
 URDF_DIR = REPO / "urdf"
@@ -59,14 +60,14 @@ def _home_points_m(geometry):
 @pytest.mark.parametrize(
     ("fname", "make"),
     [
-        ("cpm.urdf", lambda g: generate_urdf(g, STROKES_MM)),
+        ("cpm.urdf", lambda g: generate_urdf(g, name="cpm-prototype", machine=BUILTIN)),
         ("cpm.yaml", lambda g: generate_loop_yaml(g)),
-        ("cpm.mjcf.xml", lambda g: generate_mjcf(g, STROKES_MM)),
+        ("cpm.mjcf.xml", lambda g: generate_mjcf(g, name="cpm-prototype", machine=BUILTIN)),
     ],
 )
 def test_checked_in_files_equal_generator_output(fname, make):
     text = (URDF_DIR / fname).read_text(encoding="utf-8")
-    assert text == make(nominal_geometry()), (
+    assert text == make(BUILTIN.geometry()), (
         f"urdf/{fname} is stale: run `cpm urdf --out urdf --force`"
     )
 

@@ -8,10 +8,11 @@ import pytest
 
 from cpm_model.errors import InputError
 from cpm_model.verify import TOLERANCE_MM, VerifyReport, verify
+from tests.helpers import BUILTIN
 
 
 def test_verify_200_samples_meets_the_tolerance():
-    report = verify(samples=200)
+    report = verify(samples=200, strokes_mm=BUILTIN.strokes_mm, designs=BUILTIN.designs())
     assert isinstance(report, VerifyReport)
     assert report.samples == 200 and report.geometries == 10
     assert report.failures == 0 and report.mjcf_failures == 0
@@ -27,7 +28,14 @@ def test_verify_200_samples_meets_the_tolerance():
 
 
 def test_verify_partial_last_geometry_and_mjcf_subset():
-    report = verify(samples=25, seed=3, poses_per_geometry=10, mjcf_every=4)
+    report = verify(
+        samples=25,
+        seed=3,
+        poses_per_geometry=10,
+        mjcf_every=4,
+        strokes_mm=BUILTIN.strokes_mm,
+        designs=BUILTIN.designs(),
+    )
     assert report.samples == 25 and report.geometries == 3
     assert report.mjcf_samples == 7  # poses 0, 4, ..., 24
     assert report.passed
@@ -38,7 +46,7 @@ def test_verify_partial_last_geometry_and_mjcf_subset():
 )
 def test_verify_rejects_bad_counts(kwargs):
     with pytest.raises(InputError):
-        verify(**kwargs)
+        verify(**kwargs, strokes_mm=BUILTIN.strokes_mm, designs=BUILTIN.designs())
 
 
 def test_cli_verify_json_has_the_contract_keys(capsys):
