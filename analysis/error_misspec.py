@@ -1,11 +1,11 @@
 """Ball-bar calibration with a compliant per-joint error model, and its robustness.
 
-Truth (`CompliantTruth`): the default machine's plane-model truth as a full geometry
-(`analysis.parallelism_calibration.default_twist_truth`: the paper's β′ and δq) plus an
-error vector e of an error model, solved as the compliant equilibrium of
+Truth (`CompliantTruth`): a machine's plane-model truth as a full geometry
+(`analysis.parallelism_calibration.twist_truth(machine)`: the paper's β′ and δq on the
+machine's d̄0, with its link lengths, carriages and attachments, the fixed ball at its
+pivot) plus an error vector e of an error model, solved as the compliant equilibrium of
 `cpm_model.error_compliance` with a stiffness and a stress-free pose; bar lengths
-‖P_base − c_base‖, optionally with noise uniform in ±`accuracy_um` (the QC10's
-±0.5 µm, `cpm_model.machine.BALLBAR_ACCURACY_UM`).
+‖P_base − c_base‖, optionally with noise uniform in ± the machine's ball-bar accuracy.
 
 Extended fit (`fit_extended`): to first order in e,
 
@@ -118,18 +118,14 @@ class FitAssumptions:
 
 @dataclass(frozen=True)
 class CompliantTruth:
-    """A simulated machine: the default plane-model truth as a full geometry, plus
-    errors e [m] of `assumptions.model`, compliant (`cpm_model.error_compliance`)."""
+    """A simulated machine: `base` (a `parallelism_calibration.TwistTruth`, e.g.
+    `twist_truth(machine)`: the plane-model truth as a full geometry and the ball
+    centre), plus errors e [m] of `assumptions.model`, compliant
+    (`cpm_model.error_compliance`)."""
 
     assumptions: FitAssumptions
     e: np.ndarray
-
-    @property
-    def base(self):
-        """`analysis.parallelism_calibration.default_twist_truth()` (geometry, ball centre)."""
-        from analysis.parallelism_calibration import default_twist_truth
-
-        return default_twist_truth()
+    base: object
 
     def solutions(self, d_rows_mm) -> list:
         """Compliant equilibria at the rows of d_rows_mm [n x 3]."""
@@ -224,11 +220,15 @@ def fit_extended(
     noise_sigma_um: float,
     center_mm,
     d0_mm,
+    machine,
     errors=True,
     passes: int = 1,
 ):
     """The extended fit of a campaign `meas` under `assumptions` (module docstring);
-    errors=False fits x alone (the plane model, same σ and layout). Each pass after
+    center_mm: nominal fixed-ball centre q̄ (reduced frame) [mm]; d0_mm: d̄0 [mm];
+    machine: the `MachineSpec` whose link lengths, carriages and attachments make the
+    fit's full geometry (`geometry_from_reduced`); errors=False fits x alone (the
+    plane model, same σ and layout). Each pass after
     the first replaces G e by the nonlinear compliant displacement at the fitted ê
     plus G (e − ê) (same G, same combinations), removing the linearisation error."""
     from analysis.parallelism_calibration import geometry_from_reduced
@@ -240,7 +240,7 @@ def fit_extended(
     n_x = FIT_LAYOUT.size(False)
     centre, d0 = np.ravel(center_mm).astype(float), np.ravel(d0_mm).astype(float)
     standard = fit_ballbar(meas, center_mm=centre, d0_mm=d0)
-    compliant = _compliant(assumptions, geometry_from_reduced(standard.params))
+    compliant = _compliant(assumptions, geometry_from_reduced(standard.params, machine))
     scale = _scale(assumptions.model)
     rs = compliant.responses(meas.d_mm, assumptions.stress_free_mm)
     g = np.array([r.position_mm for r in rs]) / scale  # [n x 3 x m], mm per scaled unit
@@ -307,12 +307,12 @@ def _true_combinations(fit: ExtendedFit, truth: CompliantTruth, model) -> np.nda
 
 
 def _case(
-    label, truth, assumptions, meas, exact, x_true, sigma_um, centre, d0, errors=True
+    label, truth, assumptions, meas, exact, x_true, sigma_um, centre, d0, machine, errors=True
 ) -> dict:
     from cpm_model.fit_layout import FIT_LAYOUT
 
-    clean = fit_extended(exact, assumptions, sigma_um, centre, d0, errors)
-    noisy = fit_extended(meas, assumptions, sigma_um, centre, d0, errors)
+    clean = fit_extended(exact, assumptions, sigma_um, centre, d0, machine, errors)
+    noisy = fit_extended(meas, assumptions, sigma_um, centre, d0, machine, errors)
     names = FIT_LAYOUT.names(False)
     bias = (clean.x - x_true) / clean.x_sigma
     c_true = _true_combinations(clean, truth, assumptions.model)
@@ -364,46 +364,69 @@ def _tilt_signature(truth: CompliantTruth, strokes_mm, n_per_axis: int) -> dict:
 
 
 def run_misspecification(
+    machine,
     model,
     stiffness,
     stress_free_mm=None,
-    n_poses: int = 32,
-    accuracy_um: float | None = None,
+    n_poses: int | None = None,
     seed: int = 1,
     grid: int = 3,
 ) -> dict:
     """The mis-specification section (module docstring) as a JSON-ready dict, for the
-    default machine's truth with `model`'s errors at `pattern_vector`."""
+    truth `twist_truth(machine)` with `model`'s errors at `pattern_vector`: a campaign
+    of the machine's ball-bar pattern (n_poses, None: its ``[ballbar] poses``) with
+    noise of its ``[ballbar] accuracy_um``; the stress-free alternative is the centre
+    of its stroke box."""
+    from analysis.parallelism_calibration import TRUTH_TEXT, twist_truth
     from calibration.measurements import BallbarMeasurements
     from calibration.simulate import ballbar_pattern
     from cpm_model.error_compliance import parse_stiffness
+    from cpm_model.errors import InputError
     from cpm_model.fit_layout import FIT_LAYOUT
-    from cpm_model.machine import BALL_CENTER_MM, BALLBAR_ACCURACY_UM, D0_MM, STROKES_MM
+    from cpm_model.machine_file import MachineSpec
 
     from .compliance_study import REFERENCE_LINKS
 
-    accuracy = BALLBAR_ACCURACY_UM if accuracy_um is None else float(accuracy_um)
+    if not isinstance(machine, MachineSpec):
+        raise InputError(f"machine: expected a MachineSpec, got {type(machine).__name__}")
+    accuracy = machine.ballbar.accuracy_um
     sigma_um = accuracy / np.sqrt(3.0)
     sf = tuple(
         float(v) for v in (stiffness.stress_free_mm if stress_free_mm is None else stress_free_mm)
     )
-    centre_sf = tuple(float(v) / 2.0 for v in STROKES_MM)
+    centre_sf = tuple(float(v) / 2.0 for v in machine.strokes_mm)
     other_sf = (0.0, 0.0, 0.0) if np.allclose(sf, centre_sf) else centre_sf
     declared = FitAssumptions("declared", model, stiffness, sf)
-    truth = CompliantTruth(declared, pattern_vector(model))
-    base = truth.base
+    base = twist_truth(machine)
+    truth = CompliantTruth(declared, pattern_vector(model), base)
     x_true = FIT_LAYOUT.from_params(base.reduced, fit_length_offset=False)
-    d = ballbar_pattern(n=n_poses).d_mm
+    try:
+        d = ballbar_pattern(machine, n=n_poses).d_mm
+    except InputError as exc:
+        raise InputError(
+            f"{machine.source}: [ballbar] pivot_mm, lengths_mm: the mis-specification "
+            f"campaign must stay inside the strokes_mm: {exc}"
+        ) from None
     exact = BallbarMeasurements(d, truth.lengths_mm(d))
     rng = np.random.default_rng(seed)
     noisy = BallbarMeasurements(
         d, exact.length_mm + rng.uniform(-accuracy, accuracy, len(d)) * 1e-3
     )
-    centre, d0 = np.array(BALL_CENTER_MM), np.array(D0_MM)
+    centre, d0 = np.array(base.ball_nominal_mm), np.array(machine.d0_mm)
 
     def case(label, assumptions, truth_=truth, exact_=exact, noisy_=noisy, errors=True):
         return _case(
-            label, truth_, assumptions, noisy_, exact_, x_true, sigma_um, centre, d0, errors
+            label,
+            truth_,
+            assumptions,
+            noisy_,
+            exact_,
+            x_true,
+            sigma_um,
+            centre,
+            d0,
+            machine,
+            errors,
         )
 
     if stiffness.material is None:
@@ -412,7 +435,7 @@ def run_misspecification(
             "bearing_source": stiffness.bearing_source,
             "links": REFERENCE_LINKS,
         }
-        ratio = parse_stiffness(table, "reference links")
+        ratio = parse_stiffness(table, "reference links", machine)
         ratio_label = "reference links 40 mm square aluminium (assumed)"
     else:
         ratio = stiffness.with_values(bearing_Nm_per_rad=10.0 * stiffness.bearing_Nm_per_rad)
@@ -427,10 +450,10 @@ def run_misspecification(
         case("wrong stiffness ratio", FitAssumptions(ratio_label, model, ratio, sf)),
     ]
     tilted = with_tilt(model)
-    signatures = {"truth": _tilt_signature(truth, STROKES_MM, grid)}
+    signatures = {"truth": _tilt_signature(truth, machine.strokes_mm, grid)}
     if tilted is not None:
         e_t = pattern_vector(tilted)
-        t_truth = CompliantTruth(FitAssumptions("declared", tilted, stiffness, sf), e_t)
+        t_truth = CompliantTruth(FitAssumptions("declared", tilted, stiffness, sf), e_t, base)
         t_exact = BallbarMeasurements(d, t_truth.lengths_mm(d))
         t_noisy = BallbarMeasurements(
             d, t_exact.length_mm + rng.uniform(-accuracy, accuracy, len(d)) * 1e-3
@@ -440,7 +463,7 @@ def run_misspecification(
         cases.append(
             case("tilt in the truth, absent from the fit", declared, t_truth, t_exact, t_noisy)
         )
-        signatures["truth_with_tilt"] = _tilt_signature(t_truth, STROKES_MM, grid)
+        signatures["truth_with_tilt"] = _tilt_signature(t_truth, machine.strokes_mm, grid)
     else:
         less = without_tilt(model)
         if less is not None:
@@ -452,7 +475,8 @@ def run_misspecification(
             )
     return {
         "truth": {
-            "geometry": "default machine, plane-model truth (paper's beta', dq) as a full chain",
+            "machine": {**machine.record(), "strokes_mm": list(machine.strokes_mm)},
+            "geometry": f"machine {machine.name!r}: {TRUTH_TEXT}",
             "error_model": model.name,
             "errors": {
                 p.label: float(np.degrees(v) if p.is_angle else v)
@@ -462,7 +486,9 @@ def run_misspecification(
             "stress_free_mm": list(sf),
             "stiffness": stiffness.summary(base.geometry),
         },
-        "poses": int(n_poses),
+        "poses": int(len(d)),
+        "readings_min_mm": d.min(axis=0).tolist(),
+        "readings_max_mm": d.max(axis=0).tolist(),
         "noise_um": accuracy,
         "noise_sigma_um": sigma_um,
         "max_sigma_mm": MAX_SIGMA_MM,
@@ -480,7 +506,9 @@ def misspecification_markdown(section: dict) -> str:
     lines = [
         "## Calibration with the extended model, and mis-specification",
         "",
-        f"Truth: {section['truth']['geometry']}, errors of `{section['truth']['error_model']}` "
+        f"Truth: {section['truth']['geometry']} (strokes "
+        + " × ".join(f"{v:g}" for v in section["truth"]["machine"]["strokes_mm"])
+        + f" mm), errors of `{section['truth']['error_model']}` "
         f"(pattern, {section['truth']['errors_unit']}), compliant, stress-free at "
         f"{section['truth']['stress_free_mm']} mm. {section['poses']} ball-bar poses, noise "
         f"±{section['noise_um']:g} µm (σ {section['noise_sigma_um']:.3g} µm). Bias = "

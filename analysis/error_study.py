@@ -333,27 +333,16 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
 
 def _pattern(machine):
     """Ball-bar pattern readings [K x 3] and pivot [mm] of the machine's ball-bar spec:
-    the upper-hemisphere spiral of `calibration.simulate.ballbar_pattern` (same
-    directions), with readings checked against this machine's strokes."""
+    the upper-hemisphere spiral of `calibration.simulate.ballbar_pattern`, checked
+    against this machine's strokes."""
     from calibration.simulate import ballbar_pattern
     from cpm_model.errors import InputError
 
-    spec = machine.ballbar
-    # the pattern's directions do not depend on the centre: build it inside the default
-    # stroke box (radii up to 200 mm), then move it to the machine's pivot
-    inside = np.array([200.0, 200.0, 100.0])
-    unit = ballbar_pattern(inside, spec.lengths_mm, spec.poses, d0_mm=(0.0, 0.0, 0.0))
-    p = unit.p_mm - inside + np.asarray(spec.pivot_mm)
-    d = p - np.asarray(machine.d0_mm)
-    strokes = np.asarray(machine.strokes_mm)
-    bad = (d < -1e-9) | (d > strokes + 1e-9)
-    if np.any(bad):
-        j, i = np.argwhere(bad)[0]
-        raise InputError(
-            f"ball-bar pose {j + 1}: d{i + 1} = {d[j, i]:.3f} mm is outside the stroke "
-            f"[0, {strokes[i]:g}] mm of {machine.name}; move [ballbar].pivot_mm"
-        )
-    return d, np.asarray(spec.pivot_mm)
+    try:
+        d = ballbar_pattern(machine).d_mm
+    except InputError as exc:
+        raise InputError(f"{machine.source}: [ballbar] pivot_mm: {exc}") from None
+    return d, np.asarray(machine.ballbar.pivot_mm)
 
 
 @dataclass(frozen=True)
@@ -443,9 +432,7 @@ def run_error_study(
     if misspec:
         from .error_misspec import run_misspecification
 
-        mis = run_misspecification(
-            model, stiffness, stress_free_mm, accuracy_um=machine.ballbar.accuracy_um, grid=grid
-        )
+        mis = run_misspecification(machine, model, stiffness, stress_free_mm, grid=grid)
     return ErrorStudy(machine.name, model.name, measure, tuple(points), compliance, mis)
 
 

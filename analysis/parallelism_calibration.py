@@ -21,11 +21,13 @@ estimated independently of each other with σ_k = σ_noise / √λ_k
 combinations with σ_k ≤ `max_sigma_deg` (the rest held at 0) and reports τ̂ as
 Σ ĉ_k v_k, i.e. the part of τ in the observable subspace.
 
-Ground truth (`TwistTruth`): a full 3-PRRR geometry whose plane model reduces
-exactly to the default simulated truth (the paper's β′, δq), with errors e of the whole
-error model (twists, and tilts where a case puts them), solved with the *nonlinear*
-compliant equilibrium; its bar lengths are ‖P_base − c_base‖ with the actual
-fixed-ball centre c_base = the reduced-frame q̄ + δq mapped to base.
+Ground truth (`TwistTruth`, `twist_truth(machine)`): a full 3-PRRR geometry with the
+machine's link lengths, carriages and attachments whose plane model reduces exactly to
+the paper's identified β′ and δq on the machine's d̄0 (`paper_truth`), with errors e of
+the whole error model (twists, and tilts where a case puts them), solved with the
+*nonlinear* compliant equilibrium; its bar lengths are ‖P_base − c_base‖ with the
+actual fixed-ball centre c_base = the reduced-frame q̄ + δq mapped to base, q̄ the
+machine's ``[ballbar] pivot_mm``.
 """
 
 from __future__ import annotations
@@ -50,15 +52,8 @@ from cpm_model.error_model import ErrorModel
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.geometry import FullGeometry, assemble, rotate_about
-from cpm_model.machine import (
-    BALL_CENTER_MM,
-    BALLBAR_ACCURACY_UM,
-    D0_MM,
-    STROKES_MM,
-    default_designs,
-    default_truth,
-    nominal_geometry,
-)
+from cpm_model.machine import default_truth
+from cpm_model.machine_file import MachineSpec
 from cpm_model.params import ReducedParams
 from cpm_model.reduction import reduce_plane
 
@@ -66,6 +61,7 @@ __all__ = [
     "DEFAULT_MAX_SIGMA_DEG",
     "RATIO_STIFFNESS_FACTORS",
     "TILT_PATTERN",
+    "TRUTH_TEXT",
     "TWIST_PATTERN",
     "TwistBallbarFit",
     "TwistCombinations",
@@ -73,16 +69,17 @@ __all__ = [
     "TwistTruth",
     "bearings_only",
     "calibrate_ballbar_twist",
-    "default_twist_truth",
     "error_vector",
     "extended_residual",
     "fit_ballbar_twist",
     "geometry_from_reduced",
+    "paper_truth",
     "ratio_stiffness",
     "run_twist_calibration_study",
     "true_fit_vector",
     "twist_combinations",
     "twist_response",
+    "twist_truth",
     "uniform_noise_sigma_um",
 ]
 
@@ -92,9 +89,16 @@ DEFAULT_MAX_SIGMA_DEG = 0.005
 _N_X = FIT_LAYOUT.size(False)
 
 
-def uniform_noise_sigma_um(half_width_um: float = BALLBAR_ACCURACY_UM) -> float:
-    """σ of noise uniform in ±half_width_um [µm]: half_width / √3."""
+def uniform_noise_sigma_um(half_width_um: float) -> float:
+    """σ of noise uniform in ±half_width_um [µm] (e.g. a ball bar's accuracy):
+    half_width / √3."""
     return float(half_width_um) / np.sqrt(3.0)
+
+
+def _check_machine(machine) -> MachineSpec:
+    if not isinstance(machine, MachineSpec):
+        raise InputError(f"machine: expected a MachineSpec, got {type(machine).__name__}")
+    return machine
 
 
 def bearings_only(stiffness: ChainStiffness) -> ChainStiffness:
@@ -172,12 +176,14 @@ def twist_response(
 class TwistTruth:
     """A simulated actual machine: full geometry reducing to `reduced`, plus errors.
 
-    geometry: home geometry (base frame = reduced-frame orientation here);
-    reduced: its reduced parameters (β′ of the default truth) with δq;
+    machine: the machine it is built on (link lengths, carriages, attachments,
+    strokes, ball bar); geometry: home geometry (base frame = reduced-frame
+    orientation here); reduced: its reduced parameters (`paper_truth`) with δq;
     ball_center_base_mm: actual fixed-ball centre in the base frame [mm];
-    ball_nominal_mm: the q̄ the calibration uses [mm].
+    ball_nominal_mm: the q̄ the calibration uses, the machine's pivot [mm].
     """
 
+    machine: MachineSpec
     geometry: FullGeometry
     reduced: ReducedParams
     ball_center_base_mm: np.ndarray
@@ -204,12 +210,13 @@ class TwistTruth:
         model,
         e,
         stiffness,
-        noise_um: float = BALLBAR_ACCURACY_UM,
+        noise_um: float | None = None,
         seed: int | None = 0,
         stress_free_mm=None,
     ) -> BallbarMeasurements:
-        """A campaign: true lengths plus noise uniform in ±noise_um [µm] (QC10)."""
-        noise = noise_level_um(noise_um)
+        """A campaign: true lengths plus noise uniform in ±noise_um [µm] (None: the
+        machine's ``[ballbar] accuracy_um``)."""
+        noise = noise_level_um(self.machine.ballbar.accuracy_um if noise_um is None else noise_um)
         d = frozen_rows(d_mm, "d_mm")
         length = self.bar_lengths_mm(d, model, e, stiffness, stress_free_mm)
         rng = np.random.default_rng(seed)
@@ -217,19 +224,25 @@ class TwistTruth:
         return BallbarMeasurements(d_mm=d, length_mm=length)
 
 
-def geometry_from_reduced(params: ReducedParams) -> FullGeometry:
+def paper_truth(machine: MachineSpec) -> ReducedParams:
+    """The simulated truth of the twist studies: the paper's identified β′ and δq
+    (`cpm_model.machine.default_truth`) on the machine's d̄0."""
+    return replace(default_truth(), d0_mm=_check_machine(machine).d0_mm)
+
+
+def geometry_from_reduced(params: ReducedParams, machine: MachineSpec) -> FullGeometry:
     """A full geometry whose plane model reduces exactly to `params` (β′; base axes =
     reduced axes, δq ignored).
 
     Revolute axes u_i2 are the reduced-frame normals, the prismatic axes are tilted
-    from them by γ_i; link lengths, carriages and attachments are the default
-    machine's (`default_designs`), d̄0 is params.d0_mm.
+    from them by γ_i; rail points, link lengths, carriages and attachments are the
+    machine's (`MachineSpec.designs`), d̄0 is params.d0_mm.
     """
     if not isinstance(params, ReducedParams):
         raise InputError(f"params: expected ReducedParams, got {type(params).__name__}")
     normals = params.normals
     designs = []
-    for i, ds in enumerate(default_designs()):
+    for i, ds in enumerate(_check_machine(machine).designs()):
         u2 = normals[i]
         perp = np.cross(u2, np.eye(3)[(i + 1) % 3])
         perp /= np.linalg.norm(perp)
@@ -240,16 +253,18 @@ def geometry_from_reduced(params: ReducedParams) -> FullGeometry:
     return assemble(designs)
 
 
-def default_twist_truth() -> TwistTruth:
-    """The default truth (paper's β′, δq) as a full geometry (`geometry_from_reduced`)."""
-    truth = default_truth()
-    geometry = geometry_from_reduced(truth)
+def twist_truth(machine: MachineSpec) -> TwistTruth:
+    """`paper_truth(machine)` as a full geometry of the machine (`geometry_from_reduced`),
+    the fixed ball at the machine's pivot q̄ + δq (reduced frame)."""
+    truth = paper_truth(machine)
+    geometry = geometry_from_reduced(truth, machine)
     plane_params = geometry.plane_params()
     _, frame = reduce_plane(plane_params)
-    nominal = np.array(BALL_CENTER_MM, dtype=float)
+    nominal = np.array(machine.ballbar.pivot_mm, dtype=float)
     centre = frame.to_base(nominal + np.asarray(truth.dq_mm))
     reduced, _ = reduce_plane(plane_params, centre, nominal)
     return TwistTruth(
+        machine=machine,
         geometry=geometry,
         reduced=reduced,
         ball_center_base_mm=read_only(centre),
@@ -310,10 +325,11 @@ def extended_residual(
     twist_rad,
     meas: BallbarMeasurements,
     response: TwistResponse,
-    center_mm=BALL_CENTER_MM,
-    d0_mm=D0_MM,
+    center_mm,
+    d0_mm,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """h [n] [mm] and ∂h/∂[x (9), τ (m)] [n x (9 + m)] of the twist-extended model."""
+    """h [n] [mm] and ∂h/∂[x (9), τ (m)] [n x (9 + m)] of the twist-extended model;
+    center_mm: nominal fixed-ball centre q̄ (reduced frame) [mm], d0_mm: d̄0 [mm]."""
     _check_campaign(meas, response)
     x = np.asarray(x, dtype=float).reshape(-1)
     if x.shape != (_N_X,):
@@ -349,19 +365,20 @@ class TwistCombinations:
         return self.sigma_deg <= float(max_sigma_deg)
 
 
-def twist_combinations(
-    jacobian, free_x=None, noise_sigma_um: float | None = None
-) -> TwistCombinations:
+def twist_combinations(jacobian, noise_sigma_um: float, free_x=None) -> TwistCombinations:
     """Combinations of τ from J = ∂h/∂[x (9), τ (m)] [n x (9 + m)] (h in mm, τ in rad).
 
-    free_x: [9] bool, the x columns that are free (default all; an s_i held at
-    its bound 0 is not). noise_sigma_um: default the QC10 uniform σ.
+    noise_sigma_um: σ of the bar-length noise [µm] (`uniform_noise_sigma_um` of the
+    instrument's accuracy); free_x: [9] bool, the x columns that are free (default
+    all; an s_i held at its bound 0 is not).
     """
     jac = np.asarray(jacobian, dtype=float)
     if jac.ndim != 2 or jac.shape[1] <= _N_X:
         raise InputError(f"jacobian: expected [n x (9 + m)], got shape {jac.shape}")
     free = np.ones(_N_X, bool) if free_x is None else np.asarray(free_x, bool)
-    sigma_um = uniform_noise_sigma_um() if noise_sigma_um is None else float(noise_sigma_um)
+    sigma_um = float(noise_sigma_um)
+    if not np.isfinite(sigma_um) or sigma_um <= 0:
+        raise InputError(f"noise_sigma_um: expected a noise sigma > 0 um, got {sigma_um}")
     lam, vec = schur_combinations(jac[:, :_N_X][:, free], jac[:, _N_X:])
     sigma_deg = np.degrees(sigma_um * 1e-3 / np.sqrt(lam))
     return TwistCombinations(
@@ -408,24 +425,26 @@ class TwistBallbarFit:
 def fit_ballbar_twist(
     meas: BallbarMeasurements,
     response: TwistResponse,
-    center_mm=BALL_CENTER_MM,
-    d0_mm=D0_MM,
+    center_mm,
+    d0_mm,
+    noise_sigma_um: float,
     max_sigma_deg: float = DEFAULT_MAX_SIGMA_DEG,
-    noise_sigma_um: float | None = None,
     max_iter: int = 30,
 ) -> TwistBallbarFit:
     """Fit [x (9), the observable twist combinations] from the standard fit (GN, s_i ≥ 0).
 
-    The combinations are those of `twist_combinations` at the standard fit; the
-    fitted ones (σ_k ≤ max_sigma_deg) are the coefficients of a Gauss–Newton fit
-    of [x, c_obs] with τ = V_obs c_obs; the bounded steps keep s_i ≥ 0.
+    center_mm: nominal fixed-ball centre q̄ (reduced frame) [mm]; d0_mm: d̄0 [mm];
+    noise_sigma_um: σ of the bar-length noise [µm]. The combinations are those of
+    `twist_combinations` at the standard fit; the fitted ones (σ_k ≤ max_sigma_deg)
+    are the coefficients of a Gauss–Newton fit of [x, c_obs] with τ = V_obs c_obs;
+    the bounded steps keep s_i ≥ 0.
     """
     _check_campaign(meas, response)
     standard = fit_ballbar(meas, center_mm=center_mm, d0_mm=d0_mm)
     centre, d0 = np.ravel(center_mm).astype(float), np.ravel(d0_mm).astype(float)
     k = response.n_twists
     _, jac0 = extended_residual(standard.x, np.zeros(k), meas, response, centre, d0)
-    combos = twist_combinations(jac0, ~_at_bound(standard), noise_sigma_um)
+    combos = twist_combinations(jac0, noise_sigma_um, ~_at_bound(standard))
     fitted = combos.observable(max_sigma_deg)
     n_obs = int(fitted.sum())
     if meas.n_poses <= _N_X + n_obs:
@@ -488,25 +507,29 @@ def calibrate_ballbar_twist(
     meas: BallbarMeasurements,
     model: ErrorModel,
     stiffness: ChainStiffness,
-    center_mm=BALL_CENTER_MM,
-    d0_mm=D0_MM,
+    machine: MachineSpec,
     passes: int = 2,
     max_sigma_deg: float = DEFAULT_MAX_SIGMA_DEG,
     name: str = "twist",
 ) -> tuple[TwistBallbarFit, TwistResponse]:
-    """The whole campaign: G of the parameters of `model` called `name` at the geometry
-    of the standard fit, extended fit, and (passes = 2) G again at the geometry of the
-    extended fit and a refit.
+    """The whole campaign of `machine` (q̄ its ``[ballbar] pivot_mm``, noise its
+    ``accuracy_um``, d̄0 and the link geometry its own): G of the parameters of `model`
+    called `name` at the geometry of the standard fit, extended fit, and (passes = 2)
+    G again at the geometry of the extended fit and a refit.
 
     Returns the last fit and the G it used.
     """
     passes = positive_int(passes, "passes")
-    params = fit_ballbar(meas, center_mm=center_mm, d0_mm=d0_mm).params
+    machine = _check_machine(machine)
+    centre = np.array(machine.ballbar.pivot_mm, dtype=float)
+    d0 = np.array(machine.d0_mm, dtype=float)
+    sigma_um = uniform_noise_sigma_um(machine.ballbar.accuracy_um)
+    params = fit_ballbar(meas, center_mm=centre, d0_mm=d0).params
     fit = response = None
     for _ in range(passes):
-        geometry = geometry_from_reduced(params)
+        geometry = geometry_from_reduced(params, machine)
         response = twist_response(geometry, meas.d_mm, model, stiffness, name)
-        fit = fit_ballbar_twist(meas, response, center_mm, d0_mm, max_sigma_deg)
+        fit = fit_ballbar_twist(meas, response, centre, d0, sigma_um, max_sigma_deg)
         params = fit.params
     return fit, response
 
@@ -519,6 +542,13 @@ TILT_PATTERN = (-0.4, 0.8, 1.0, -0.6, 0.2, -1.0)
 """In-plane tilts of the mis-specified case (fractions of `_TILT_DEG`, chain order)."""
 
 _TILT_DEG = 0.01
+
+TRUTH_TEXT = (
+    "the paper's identified beta' and dq on the machine's d0, as a full chain with the "
+    "machine's rail points, link lengths, carriages and attachments (base axes = reduced "
+    "axes); fixed ball at the machine's pivot + dq"
+)
+"""How the simulated truth is made (stated in twist.json and the report)."""
 
 RATIO_STIFFNESS_FACTORS = {"A": 4.0, "M": 1.0, "B": 1.0}
 """Stiffness-ratio case of the study: the carriage joints A 4× stiffer than M and B."""
@@ -546,9 +576,10 @@ class _Case:
     truth_stress_free_mm: np.ndarray | None = None
 
 
-def _campaign(truth, model, n_poses, tau, case: _Case, seed) -> dict:
+def _campaign(truth: TwistTruth, model, n_poses, tau, case: _Case, seed) -> dict:
     start = time.perf_counter()
-    d = ballbar_pattern(n=n_poses).d_mm
+    machine = truth.machine
+    d = ballbar_pattern(machine, n=n_poses).d_mm
     meas = truth.simulate(
         d,
         model,
@@ -557,20 +588,24 @@ def _campaign(truth, model, n_poses, tau, case: _Case, seed) -> dict:
         seed=seed,
         stress_free_mm=case.truth_stress_free_mm,
     )
-    fit, response = calibrate_ballbar_twist(meas, model, case.fit_stiffness)
+    fit, response = calibrate_ballbar_twist(meas, model, case.fit_stiffness, machine)
     exact = BallbarMeasurements(
         d,
         truth.bar_lengths_mm(
             d, model, case.e_true, case.truth_stiffness, case.truth_stress_free_mm
         ),
     )
-    h_lin, _ = extended_residual(true_fit_vector(truth), tau, exact, response)
+    h_lin, _ = extended_residual(
+        true_fit_vector(truth), tau, exact, response, truth.ball_nominal_mm, machine.d0_mm
+    )
     true_c = fit.project(tau)
     z_c = (fit.coefficient_rad - true_c) / fit.coefficient_sigma_rad
     z_t = (fit.twist_rad - tau) / fit.twist_sigma_rad
     return {
         "poses": int(n_poses),
         "seed": seed,
+        "readings_min_mm": d.min(axis=0).tolist(),
+        "readings_max_mm": d.max(axis=0).tolist(),
         "standard_rms_um": fit.standard_rms_um,
         "extended_rms_um": fit.rms_um,
         # the extended model's error at the true parameters on noiseless data:
@@ -591,18 +626,21 @@ def _campaign(truth, model, n_poses, tau, case: _Case, seed) -> dict:
 
 
 def run_twist_calibration_study(
+    machine: MachineSpec,
     max_twist_deg: float,
     model: ErrorModel,
     stiffness: ChainStiffness,
-    pose_counts: tuple[int, ...] = (32, 96),
+    pose_counts: tuple[int, ...] | None = None,
     seed: int = 1,
 ) -> dict:
     """The `calibration_with_twist` section of twist.json (JSON-ready dict).
 
-    Truth: `default_twist_truth` with the twists of `model` = TWIST_PATTERN ×
+    Truth: `twist_truth(machine)` with the twists of `model` = TWIST_PATTERN ×
     max_twist_deg (tilts 0), nonlinear compliant equilibrium with the bearings-only
-    stiffness of `stiffness`, stress-free at d = 0, QC10 noise; one campaign per pose
-    count, fitted by `calibrate_ballbar_twist` with the same stiffness. Also: G at the
+    stiffness of `stiffness`, stress-free at d = 0, noise of the machine's ball bar;
+    one campaign of the machine's ball-bar pattern per pose count (None: its
+    ``[ballbar] poses`` and three times as many), fitted by `calibrate_ballbar_twist`
+    with the same stiffness. Also: G at the
     nominal vs the truth geometry, the remainder of the first-order model, G under a
     uniform stiffness scale (×10), under the bearing ratio RATIO_STIFFNESS_FACTORS and
     with the declared links' beam stiffness; mis-specified campaigns (first pose count):
@@ -611,14 +649,17 @@ def run_twist_calibration_study(
     bearings-only, corner-stress-free, twist-only model.
     """
     start = time.perf_counter()
+    machine = _check_machine(machine)
+    poses = machine.ballbar.poses
+    pose_counts = (poses, 3 * poses) if pose_counts is None else tuple(pose_counts)
     bearings = bearings_only(stiffness)
     links = stiffness.with_values(stress_free_mm=np.zeros(3))
     tau = np.radians(float(max_twist_deg) * np.array(TWIST_PATTERN))
     e_true = error_vector(model, twist=tau)
-    truth = default_twist_truth()
-    d32 = ballbar_pattern().d_mm
+    truth = twist_truth(machine)
+    d32 = ballbar_pattern(machine).d_mm
     g_truth = twist_response(truth.geometry, d32, model, bearings)
-    g_nominal = twist_response(nominal_geometry(), d32, model, bearings)
+    g_nominal = twist_response(machine.geometry(), d32, model, bearings)
     scaled = bearings.with_values(bearing_Nm_per_rad=10.0 * bearings.bearing_Nm_per_rad)
     g_scaled = twist_response(truth.geometry, d32, model, scaled)
     g_links = twist_response(truth.geometry, d32, model, links)
@@ -630,13 +671,13 @@ def run_twist_calibration_study(
     x_true = true_fit_vector(truth)
 
     def lin_err_um(response):
-        h, _ = extended_residual(x_true, tau, exact, response)
+        h, _ = extended_residual(x_true, tau, exact, response, truth.ball_nominal_mm, machine.d0_mm)
         return float(np.abs(h).max() * 1e3)
 
     base = np.linalg.norm(g_truth.displacement_mm(tau), axis=1)
     plain = _Case(e_true, bearings, bearings)
     campaigns = [_campaign(truth, model, n, tau, plain, seed) for n in pose_counts]
-    centre = np.asarray(STROKES_MM, dtype=float) / 2.0
+    centre = np.asarray(machine.strokes_mm, dtype=float) / 2.0
     tilt = error_vector(model, twist=tau, tilt=np.radians(_TILT_DEG * np.array(TILT_PATTERN)))
     misspecified = {
         "ratio_truth_uniform_fit": _Case(e_true, ratio, bearings),
@@ -656,10 +697,11 @@ def run_twist_calibration_study(
             "the extended fit (2 passes); Gauss-Newton on [x (9), observable twist "
             "combinations] with s_i >= 0, from the standard fit"
         ),
+        "truth": TRUTH_TEXT,
         "twist_true_deg": _deg(tau),
         "twist_labels": list(g_truth.labels),
-        "noise_um": BALLBAR_ACCURACY_UM,
-        "noise_sigma_um": uniform_noise_sigma_um(),
+        "noise_um": machine.ballbar.accuracy_um,
+        "noise_sigma_um": uniform_noise_sigma_um(machine.ballbar.accuracy_um),
         "max_sigma_deg_fitted": DEFAULT_MAX_SIGMA_DEG,
         "linearisation_error_max_um": {
             "truth_geometry": lin_err_um(g_truth),

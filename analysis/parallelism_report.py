@@ -86,18 +86,22 @@ def _calibration_lines(cal: dict | None) -> list[str]:
     lin = cal["linearisation_error_max_um"]
     stiff = cal["stiffness"]
     mis = cal["misspecified"]
+    first = cal["campaigns"][0]
     lines = [
         "## Calibration with twist",
         "",
         "Model: p(d; x, τ) = p_reduced(d; x) + G(d) τ, G = ∂P/∂τ the first-order response of "
         "the compliant error chain at the geometry of the standard fit, recomputed once at "
         "the extended fit; Gauss–Newton on x (9) and the observable twist combinations, from "
-        "the standard fit. Truth: the default truth as a full geometry with τ = "
+        "the standard fit. Truth: the paper's identified β′ and δq on the machine's d̄0, as "
+        "a full geometry of the machine, with τ = "
         + ", ".join(f"{v:.3g}" for v in cal["twist_true_deg"])
         + "° ("
         + ", ".join(cal["twist_labels"][:2])
-        + ", …), nonlinear compliant equilibrium (bearings only, stress-free at d = 0), QC10 "
-        f"noise ±{cal['noise_um']} µm (σ = {cal['noise_sigma_um']:.3f} µm). Linearisation "
+        + ", …), nonlinear compliant equilibrium (bearings only, stress-free at d = 0), "
+        f"ball-bar noise ±{cal['noise_um']} µm (σ = {cal['noise_sigma_um']:.3f} µm); readings "
+        f"of the {first['poses']}-pose campaign d = {_span(first)} mm, inside the stroke box. "
+        "Linearisation "
         f"error of the bars (true x, τ; twist displacement up to "
         f"{lin['twist_displacement_max_um']:.0f} µm): {lin['truth_geometry']:.2f} µm with G "
         f"at the true geometry (remainder of the first-order model "
@@ -116,7 +120,6 @@ def _calibration_lines(cal: dict | None) -> list[str]:
     }
     lines.append(_campaign_row("bearing ratio", stiff["ratio_truth_uniform_fit"]))
     lines += [_campaign_row(text, mis[key]) for key, text in labels.items()]
-    first = cal["campaigns"][0]
     tilt = mis["tilt_in_truth_twist_fit"]
     centre = mis["stress_free_centre_truth_corner_fit"]
     links = stiff["links_truth_bearings_fit"]
@@ -171,6 +174,29 @@ def _calibration_lines(cal: dict | None) -> list[str]:
         "",
     ]
     return lines
+
+
+def _span(campaign: dict) -> str:
+    """The readings' range per axis, "[a, b] × [c, d] × [e, f]" [mm]."""
+    return " × ".join(
+        f"[{lo:.0f}, {hi:.0f}]"
+        for lo, hi in zip(campaign["readings_min_mm"], campaign["readings_max_mm"], strict=True)
+    )
+
+
+def _machine_line(m: dict) -> str:
+    """The machine a study ran on, its stroke box and ball-bar set-up."""
+    return (
+        f"Machine: {m['name']!r} ({m['source']}, fingerprint {m['fingerprint']}), strokes "
+        + " × ".join(f"{v:g}" for v in m["strokes_mm"])
+        + " mm, d̄0 = "
+        + ", ".join(f"{v:g}" for v in m["d0_mm"])
+        + " mm, ball-bar pivot q̄ = "
+        + ", ".join(f"{v:g}" for v in m["ballbar_pivot_mm"])
+        + " mm (base frame), bars "
+        + ", ".join(f"{v:g}" for v in m["ballbar_lengths_mm"])
+        + f" mm, ±{m['ballbar_accuracy_um']:g} µm."
+    )
 
 
 def _join(names: list[str]) -> str:
@@ -279,12 +305,16 @@ def twist_markdown(study: ParallelismStudy) -> str:
     lines = [
         "# Twist-angle error model of the CPM (paper section 6)",
         "",
-        f"Machine: the default prototype; error model `{s['error_model']['name']}` "
+        _machine_line(s["machine"]),
+        "",
+        f"Error model `{s['error_model']['name']}` "
         f"({_model_line(s['error_model'])}); all six twists equal to τ (A–M about "
         "the link A→M, M–B about M→B), and separately all six tilts; stress-free at home "
         f"d = 0; bending stiffness k = {s['stiffness_Nm_per_rad']:.3g} N·m/rad per bending DOF "
         f"(two per revolute joint; links rigid unless stated); {s['grid_points']} readings on a "
-        "grid of the stroke box. Rigid residual metric: √(Σ‖v‖² + L²‖ω‖²) with "
+        "grid of the stroke box "
+        + " × ".join(f"[0, {v:g}]" for v in s["machine"]["strokes_mm"])
+        + " mm. Rigid residual metric: √(Σ‖v‖² + L²‖ω‖²) with "
         f"L = {s['length_scale_mm']:g} mm.",
         "",
         "## Checks",
@@ -386,12 +416,14 @@ def twist_markdown(study: ParallelismStudy) -> str:
         "so raw "
         "twists of that size could explain it; but the part a β′/δq calibration cannot absorb "
         f"shows in the bars as ≤ {obs['bar_residual_after_fit_max_um']:.0f} µm. Twists of "
-        "≤ 0.05° are therefore a plausible contributor to, not a sole explanation of, the "
+        f"≤ {obs['plausible_twist_deg']}° are therefore a plausible contributor to, not a "
+        "sole explanation of, the "
         "128 µm (which is a circular-test radial error and includes servo and backlash).",
         "",
         *_calibration_lines(s.get("calibration_with_twist")),
         "Limits: the sweep patterns are all-equal twists or tilts; linear observability "
-        "analysis at the default truth; carriages, guides, actuators and platform rigid; no "
+        "analysis at the simulated truth (the paper's β′ and δq on this machine's d̄0); "
+        "carriages, guides, actuators and platform rigid; no "
         "gravity; the stress-free pose is swept, not fitted.",
         "",
     ]

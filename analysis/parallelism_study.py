@@ -5,8 +5,10 @@ The error model is a file of `cpm_model.error_model` (default `DEFAULT_MODEL_PAT
 error_models/twist.toml: twist and tilt of the M and B axes relative to the previous
 axis, ``axis_reference = "previous"``, with its ``[stiffness]`` table). Two patterns
 are swept up to T deg: every ``twist`` parameter equal (the six twists τ_ij = T; tilts
-zero) and every ``tilt`` parameter equal. Readings on a grid of the stroke box,
-positions in the base frame [mm].
+zero) and every ``tilt`` parameter equal. Readings on a grid of the machine's
+stroke box, positions in the base frame [mm]. Everything runs on one `MachineSpec`: its
+geometry, strokes, ball-bar set-up (pivot, bar lengths, poses, accuracy) and material
+(for a ``[stiffness.links] from_machine`` table).
 
 - Rigid: the least-squares assembly of `ErrorChain` with the closure compared at the
   limb ends and rotations weighted by `LENGTH_SCALE_MM` (the metric of
@@ -19,11 +21,12 @@ positions in the base frame [mm].
   (every bending DOF the bearing value) and stress-free at d = 0; sensitivity to the
   file's declared stiffness (``bearings_and_links``: links, and guides and actuators if
   declared) and to the stress-free pose (corner d = 0, box centre, far corner).
-- Observability (first order, default simulated truth): bar lengths of the paper's
-  32-pose pattern; the fit's own Jacobian ∂h/∂x (x = [s1, s2, θz, s3, θx, θy, δq],
-  `fit_layout.FIT_LAYOUT`, s_i = 1 − cos γ_i, regular at γ = 0) and the parameters'
-  columns n̂ᵀ G(d), G = ∂P/∂e the compliant first-order response; the part of the
-  parameter columns outside range(∂h/∂x) is what a standard fit leaves in the bars.
+- Observability (first order, at the simulated truth: the paper's β′ and δq on the
+  machine's d̄0): bar lengths of the machine's ball-bar pattern; the fit's own
+  Jacobian ∂h/∂x (x = [s1, s2, θz, s3, θx, θy, δq], `fit_layout.FIT_LAYOUT`,
+  s_i = 1 − cos γ_i, regular at γ = 0) and the parameters' columns n̂ᵀ G(d),
+  G = ∂P/∂e the compliant first-order response; the part of the parameter columns
+  outside range(∂h/∂x) is what a standard fit leaves in the bars.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ __all__ = [
     "PATTERNS",
     "ParallelismStudy",
     "bar_jacobian_mm",
+    "machine_summary",
     "observability",
     "pattern_vector",
     "run_parallelism_study",
@@ -183,16 +187,15 @@ def _per_step(values, rows, key) -> float:
 
 
 # ---------------------------------------------------------------- observability
-def bar_jacobian_mm(d_mm, truth=None, center_mm=None) -> np.ndarray:
-    """∂h/∂x [n x 9] [mm per fit unit] of the standard ball-bar fit at the truth's x
-    (`FIT_LAYOUT`: s_i = 1 − cos γ_i, θ [rad], δq [mm]; default: the default truth)."""
+def bar_jacobian_mm(d_mm, truth, center_mm) -> np.ndarray:
+    """∂h/∂x [n x 9] [mm per fit unit] of the standard ball-bar fit at the x of the
+    reduced parameters `truth` (`FIT_LAYOUT`: s_i = 1 − cos γ_i, θ [rad], δq [mm]),
+    readings d_mm [n x 3], nominal fixed-ball centre center_mm (reduced frame) [mm]."""
     from calibration.ballbar_problem import build_ballbar_problem
     from cpm_model.fit_layout import FIT_LAYOUT
-    from cpm_model.machine import BALL_CENTER_MM, default_truth
     from cpm_model.reduced import ReducedModel
 
-    truth = default_truth() if truth is None else truth
-    centre = np.asarray(BALL_CENTER_MM if center_mm is None else center_mm, dtype=float)
+    centre = np.asarray(center_mm, dtype=float)
     d = np.asarray(d_mm, dtype=float)
     x = FIT_LAYOUT.from_params(truth, fit_length_offset=False)
     lengths = ReducedModel(truth).bar_length(d, centre)
@@ -200,19 +203,17 @@ def bar_jacobian_mm(d_mm, truth=None, center_mm=None) -> np.ndarray:
     return np.asarray(jac)
 
 
-def _gamma_jacobian_mm(d_mm) -> np.ndarray:
-    """∂l/∂[β′ (rad), δq (mm)] [n x 9] of the reduced model at the default truth, with γ
-    itself as the variable (its columns vanish at γ = 0: not the fit's own variables)."""
+def _gamma_jacobian_mm(d_mm, truth, center_mm) -> np.ndarray:
+    """∂l/∂[β′ (rad), δq (mm)] [n x 9] of the reduced model at `truth`, with γ itself as
+    the variable (its columns vanish at γ = 0: not the fit's own variables)."""
     import casadi as ca
 
     from cpm_model.fit_layout import BETA_SLOTS, DQ_SLOTS, ETA_NAMES, eta_from_params
-    from cpm_model.machine import BALL_CENTER_MM, default_truth
     from cpm_model.reduced import bar_length_expr
 
-    truth = default_truth()
     eta = ca.SX.sym("eta", len(ETA_NAMES))
     d = ca.SX.sym("d", 3)
-    lexpr = bar_length_expr(eta, ca.DM(truth.d0_mm), ca.DM(BALL_CENTER_MM), d)
+    lexpr = bar_length_expr(eta, ca.DM(truth.d0_mm), ca.DM(np.asarray(center_mm, float)), d)
     fun = ca.Function("l", [eta, d], [ca.jacobian(lexpr, eta)[:, [*BETA_SLOTS, *DQ_SLOTS]]])
     e0 = eta_from_params(truth)
     return np.vstack([np.asarray(fun(e0, di)).reshape(1, -1) for di in d_mm])
@@ -251,32 +252,35 @@ def observability(j_fit, j_par, scale_rad: float, noise_um: float) -> dict:
     }
 
 
-def _observability_section(geometry, model, compliant, plausible_deg) -> tuple[dict, np.ndarray]:
-    from calibration.simulate import ballbar_pattern
+def _observability_section(
+    machine, geometry, model, compliant, plausible_deg, d
+) -> tuple[dict, np.ndarray]:
     from cpm_model.fit_layout import FIT_LAYOUT
-    from cpm_model.machine import BALL_CENTER_MM, BALLBAR_ACCURACY_UM
     from cpm_model.plane import PlaneModel
 
-    d = ballbar_pattern().d_mm
-    centre = np.asarray(BALL_CENTER_MM, dtype=float)
+    from .parallelism_calibration import paper_truth
+
+    truth = paper_truth(machine)
+    noise_um = machine.ballbar.accuracy_um
+    centre = np.asarray(machine.ballbar.pivot_mm, dtype=float)
     p = PlaneModel(geometry.plane_params()).forward(d)
     n_hat = (p - centre) / np.linalg.norm(p - centre, axis=1, keepdims=True)
     g = np.array([compliant.response(di).position_mm for di in d])  # [n x 3 x m]
     j_all = np.einsum("ni,nim->nm", n_hat, g)
-    j_fit = bar_jacobian_mm(d)
+    j_fit = bar_jacobian_mm(d, truth, centre)
     scale = np.radians(plausible_deg)
     names = np.array([p.name for p in model.parameters])
-    twist = observability(j_fit, j_all[:, names == "twist"], scale, BALLBAR_ACCURACY_UM)
-    tilt = observability(j_fit, j_all[:, names == "tilt"], scale, BALLBAR_ACCURACY_UM)
+    twist = observability(j_fit, j_all[:, names == "twist"], scale, noise_um)
+    tilt = observability(j_fit, j_all[:, names == "tilt"], scale, noise_um)
     # for comparison: β′ with γ itself (columns ≈ 0 at γ ≈ 0) instead of the fit's s
     gamma_cols = observability(
-        _gamma_jacobian_mm(d), j_all[:, names == "twist"], scale, BALLBAR_ACCURACY_UM
+        _gamma_jacobian_mm(d, truth, centre), j_all[:, names == "twist"], scale, noise_um
     )
     dp = np.einsum("nim,mv->niv", g[:, :, names == "twist"], _signs(int(sum(names == "twist"))))
     section = {
         "plausible_twist_deg": plausible_deg,
         "poses": int(len(d)),
-        "noise_um": BALLBAR_ACCURACY_UM,
+        "noise_um": noise_um,
         "fit_variables": list(FIT_LAYOUT.names(False)),
         "fit_definition": FIT_LAYOUT.definition,
         "extended_singular_values_um": twist["extended_singular_values_um"],
@@ -309,37 +313,74 @@ def _stress_free_poses(strokes_mm) -> dict[str, np.ndarray]:
     return {"corner_d0": np.zeros(3), "box_centre": strokes / 2.0, "far_corner": strokes}
 
 
+def _study_pattern(machine) -> np.ndarray:
+    """Readings [n x 3] of the machine's ball-bar pattern; InputError naming the
+    machine file's keys when it leaves the strokes."""
+    from calibration.simulate import ballbar_pattern
+    from cpm_model.errors import InputError
+
+    try:
+        return ballbar_pattern(machine).d_mm
+    except InputError as exc:
+        raise InputError(
+            f"{machine.source}: [ballbar] pivot_mm, lengths_mm: the study's ball-bar campaign "
+            f"must stay inside the strokes_mm: {exc}"
+        ) from None
+
+
+def machine_summary(machine) -> dict:
+    """The machine a study ran on: name, fingerprint, source, strokes, d̄0, pivot,
+    instrument accuracy (base frame), JSON-ready."""
+    bb = machine.ballbar
+    return {
+        **machine.record(),
+        "source": machine.source,
+        "strokes_mm": list(machine.strokes_mm),
+        "d0_mm": list(machine.d0_mm),
+        "ballbar_pivot_mm": list(bb.pivot_mm),
+        "ballbar_lengths_mm": list(bb.lengths_mm),
+        "ballbar_poses": bb.poses,
+        "ballbar_accuracy_um": bb.accuracy_um,
+        "frame": "base",
+    }
+
+
 def run_parallelism_study(
+    machine,
     max_twist_deg: float = 0.05,
     bearing_Nm_per_rad: float | None = None,
     quick: bool = False,
     model_path=DEFAULT_MODEL_PATH,
     calibration: bool = True,
 ) -> ParallelismStudy:
-    """Run the study (module docstring) on the default machine; `bearing_Nm_per_rad`
-    overrides the file's bearing stiffness; `quick` uses a coarser grid and one
-    calibration campaign size."""
+    """Run the study (module docstring) on `machine` (a `MachineSpec`: geometry,
+    strokes, ball-bar set-up and accuracy, material); `bearing_Nm_per_rad` overrides
+    the file's bearing stiffness; `quick` uses a coarser grid and one calibration
+    campaign size (the machine's ``[ballbar] poses``; else also three times as many)."""
     from cpm_model.error_chain import ErrorChain
     from cpm_model.error_compliance import CompliantErrorChain, load_stiffness
     from cpm_model.error_model import load_error_model
     from cpm_model.errors import InputError
-    from cpm_model.machine import STROKES_MM, nominal_geometry
-    from cpm_model.machine_file import default_machine
+    from cpm_model.machine_file import MachineSpec
 
     from .parallelism_calibration import bearings_only
 
+    if not isinstance(machine, MachineSpec):
+        raise InputError(f"machine: expected a MachineSpec, got {type(machine).__name__}")
     t_max, k_override = _check(max_twist_deg, bearing_Nm_per_rad)
     start = time.perf_counter()
     model = load_error_model(model_path)
-    stiffness = load_stiffness(model_path, default_machine())
+    stiffness = load_stiffness(model_path, machine)
     if stiffness is None:
         raise InputError(f"{model_path}: the study needs a [stiffness] table")
     if k_override is not None:
         stiffness = stiffness.with_values(bearing_Nm_per_rad=k_override)
+    pattern_d = _study_pattern(machine)
     bearings = bearings_only(stiffness)
-    geometry = nominal_geometry()
-    grid = workspace_grid_mm(3, 3, STROKES_MM) if quick else workspace_grid_mm(5, 4, STROKES_MM)
-    rigid = _Rigid(geometry, model, grid, STROKES_MM)
+    geometry = machine.geometry()
+    strokes = machine.strokes_mm
+    grid = workspace_grid_mm(3, 3, strokes) if quick else workspace_grid_mm(5, 4, strokes)
+    rigid = _Rigid(geometry, model, grid, strokes)
     compliant = CompliantErrorChain(ErrorChain(geometry, model), bearings)
     with_links = CompliantErrorChain(
         ErrorChain(geometry, model), stiffness.with_values(stress_free_mm=np.zeros(3))
@@ -390,7 +431,7 @@ def run_parallelism_study(
             }
         sensitivity["stiffness"][name] = cases
         poses = {}
-        for label, d_sf in _stress_free_poses(STROKES_MM).items():
+        for label, d_sf in _stress_free_poses(strokes).items():
             p, tau, rot, disp = _compliant_point(compliant, e, grid, d_sf)
             at_sf = compliant.solve(d_sf, e, d_sf).displacement_mm
             poses[label] = {
@@ -405,9 +446,10 @@ def run_parallelism_study(
             }
         sensitivity["stress_free_pose"][name] = poses
 
-    obs, sv = _observability_section(geometry, model, compliant, t_max)
+    obs, sv = _observability_section(machine, geometry, model, compliant, t_max, pattern_d)
     twist_rows = sweeps["twist"]
     summary = {
+        "machine": machine_summary(machine),
         "max_twist_deg": t_max,
         "stiffness_Nm_per_rad": bearings.bearing_Nm_per_rad,
         "stiffness": {
@@ -443,8 +485,9 @@ def run_parallelism_study(
     if calibration:
         from .parallelism_calibration import run_twist_calibration_study
 
+        poses = machine.ballbar.poses
         summary["calibration_with_twist"] = run_twist_calibration_study(
-            t_max, model, stiffness, pose_counts=(32,) if quick else (32, 96)
+            machine, t_max, model, stiffness, pose_counts=(poses,) if quick else None
         )
     summary["elapsed_s"] = round(time.perf_counter() - start, 2)
     return ParallelismStudy(

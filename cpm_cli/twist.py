@@ -1,11 +1,11 @@
 """CLI command `twist-study`: the twist-angle error model study (paper section 6), run
-on the error-model framework with the error-model file error_models/twist.toml."""
+on the error-model framework with the error-model file error_models/twist.toml, on the
+`--machine` file's machine (default: the built-in prototype)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from cpm_model.errors import InputError
 from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
@@ -24,22 +24,6 @@ def output_names() -> tuple[str, ...]:
     return ("twist.json", "twist.md", *FIGURES)
 
 
-def _default_machine_only(args) -> None:
-    """The twist study is built on the default machine's geometry, ball-bar set-up and
-    compliance model throughout; refuse another machine rather than mix the two."""
-    if args.machine is None:
-        return
-    from cpm_model.machine_file import machine_record
-
-    machine = machine_of(args)
-    if machine_record(machine) is not None:
-        raise InputError(
-            f"{args.machine}: twist-study runs on the built-in machine only (its twist "
-            f"geometry, compliance and ball-bar set-up are those of the prototype); "
-            f"machine {machine.name!r} (fingerprint {machine.fingerprint()}) differs"
-        )
-
-
 def _cmd_twist_study(args) -> int:
     errors = Path(args.errors) if args.errors is not None else _DEFAULT_ERRORS
     check_folder_outputs_writable(
@@ -48,9 +32,8 @@ def _cmd_twist_study(args) -> int:
     from analysis.parallelism_report import write_twist_study
     from analysis.parallelism_study import run_parallelism_study
 
-    _default_machine_only(args)
     study = run_parallelism_study(
-        args.max_twist_deg, args.stiffness, quick=args.quick, model_path=errors
+        machine_of(args), args.max_twist_deg, args.stiffness, quick=args.quick, model_path=errors
     )
     for path in write_twist_study(study, args.out, force=args.force):
         print(path)
@@ -63,7 +46,9 @@ def _add_twist_study(p) -> None:
         "the error-model framework: rigid least-squares closure residual (CasADi error chain "
         "and Pinocchio), compliant equilibrium (platform error, joint moments; link stiffness "
         "and stress-free pose varied), ball-bar observability in the fit's own parameters, "
-        "calibration with twist; writes twist.json, twist.md and PNG figures into DIR."
+        "calibration with twist, all on the machine (its geometry, strokes, ball-bar set-up and "
+        "accuracy; truth: the paper's beta', dq on its d0); writes twist.json, twist.md and "
+        "PNG figures into DIR."
     )
     p.add_argument(
         "--max-twist-deg",

@@ -15,10 +15,12 @@ from scipy.optimize import least_squares
 
 from cpm_model.fit_layout import ETA_NAMES
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, PAPER_BETA_DEG, STROKES_MM
+from cpm_model.machine_file import default_machine
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.reduced import ReducedModel, forward_expr
 
 __all__ = [
+    "BUILTIN",
     "eta_jacobian_fun",
     "eta_position_covariance_mm2",
     "eta_position_sigma_mm",
@@ -36,6 +38,9 @@ __all__ = [
 ]
 
 _PLANE_AXES = {"XY": (0, 1), "YZ": (1, 2), "ZX": (2, 0)}
+
+BUILTIN = default_machine()
+"""The built-in machine, passed explicitly to the library functions that need one."""
 
 
 # ----------------------------------------------------------------- random machines

@@ -186,15 +186,15 @@ for row in section["cases"]:
 # %%
 # Calibration with the extended model, and with mis-specified ones
 # ----------------------------------------------------------------
-# ``run_misspecification`` simulates a 32-pose ball-bar campaign of the default
-# machine with this error model's errors (compliant equilibrium, the ball bar's
-# noise), then fits it with the plane model alone, with the model that generated the
+# ``run_misspecification`` simulates a ball-bar campaign of the machine (its own
+# pattern, 32 poses here) with this error model's errors (compliant equilibrium,
+# the ball bar's noise), then fits it with the plane model alone, with the model that generated the
 # data (plane model plus the error combinations the bars can see) and with wrong
 # assumptions: stress-free pose, stiffness ratio, in-plane tilt left out of the fit.
 # Each fitted parameter's bias is given in units of its σ.
 from analysis.error_misspec import run_misspecification
 
-misspec = run_misspecification(twist_model, stiffness, grid=2)
+misspec = run_misspecification(machine, twist_model, stiffness, grid=2)
 for case in misspec["cases"]:
     print(
         f"{case['case']:40s} fitted combinations {case['fitted_combinations']:2d}  "

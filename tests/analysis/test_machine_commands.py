@@ -293,15 +293,6 @@ def test_fk_and_ik_check_the_machine_strokes(tmp_path, capsys):
     assert _run(capsys, "fk", "--params", params, "550", "10", "10")[0] == 0
 
 
-def test_twist_study_refuses_another_machine(tmp_path, capsys):
-    out = tmp_path / "twist"
-    code, _, err = _run(
-        capsys, "twist-study", "--machine", MACHINES / "long_strokes.toml", "--out", out
-    )
-    assert code == 2 and "built-in machine only" in _one_line_error(err)
-    assert not out.exists()
-
-
 def test_linuxcnc_limits_are_the_machine_strokes(tmp_path, capsys):
     path = MACHINES / "long_strokes.toml"
     params = tmp_path / "nominal.json"

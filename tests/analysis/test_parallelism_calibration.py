@@ -10,13 +10,13 @@ from analysis.parallelism_calibration import (
     TwistResponse,
     bearings_only,
     calibrate_ballbar_twist,
-    default_twist_truth,
     error_vector,
     extended_residual,
     fit_ballbar_twist,
     true_fit_vector,
     twist_combinations,
     twist_response,
+    twist_truth,
 )
 from analysis.parallelism_study import DEFAULT_MODEL_PATH
 from calibration.ballbar_problem import build_ballbar_problem
@@ -28,6 +28,7 @@ from cpm_model.errors import InputError
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
+from tests.helpers import BUILTIN
 
 pytestmark = pytest.mark.slow  # compliant campaigns: about a minute of CPU; CI runs them
 
@@ -42,7 +43,7 @@ def model():
 
 @pytest.fixture(scope="module")
 def stiffness():
-    return load_stiffness(DEFAULT_MODEL_PATH)
+    return load_stiffness(DEFAULT_MODEL_PATH, BUILTIN)
 
 
 @pytest.fixture(scope="module")
@@ -52,12 +53,12 @@ def bearings(stiffness):
 
 @pytest.fixture(scope="module")
 def truth():
-    return default_twist_truth()
+    return twist_truth(BUILTIN)
 
 
 @pytest.fixture(scope="module")
 def few_poses_mm():
-    return ballbar_pattern().d_mm[::5]
+    return ballbar_pattern(BUILTIN).d_mm[::5]
 
 
 @pytest.fixture(scope="module")
@@ -67,9 +68,9 @@ def response(truth, few_poses_mm, model, bearings):
 
 @pytest.fixture(scope="module")
 def campaign(truth, model, bearings):
-    d = ballbar_pattern().d_mm
+    d = ballbar_pattern(BUILTIN).d_mm
     meas = truth.simulate(d, model, error_vector(model, twist=TAU_RAD), bearings, seed=3)
-    fit, response = calibrate_ballbar_twist(meas, model, bearings)
+    fit, response = calibrate_ballbar_twist(meas, model, bearings, BUILTIN)
     return meas, fit, response
 
 
@@ -82,13 +83,13 @@ def test_truth_geometry_reduces_to_default_truth(truth, model, bearings):
     ref = default_truth()
     assert np.allclose(np.abs(truth.reduced.beta_rad), np.abs(ref.beta_rad), atol=1e-12)
     assert np.allclose(truth.reduced.dq_mm, ref.dq_mm, atol=1e-9)
-    d = ballbar_pattern().d_mm
+    d = ballbar_pattern(BUILTIN).d_mm
     lengths = truth.bar_lengths_mm(d, model, np.zeros(len(model)), bearings)
     assert np.abs(lengths - ReducedModel(ref).bar_length(d, BALL_CENTER_MM)).max() < 1e-9
 
 
 def test_zero_twist_equals_standard_model_exactly(truth, model, bearings):
-    d = ballbar_pattern().d_mm
+    d = ballbar_pattern(BUILTIN).d_mm
     meas = truth.simulate(d, model, np.zeros(len(model)), bearings, seed=0)
     x = true_fit_vector(truth) + 1e-4
     h, jac = extended_residual(x, np.zeros(6), meas, _fake_response(d), BALL_CENTER_MM, D0_MM)
@@ -147,25 +148,29 @@ def test_fit_reduces_residual_to_noise_level(campaign):
 
 def test_combinations_are_orthonormal_and_ordered(campaign):
     meas, fit, response = campaign
-    _, jac = extended_residual(fit.x, fit.twist_rad, meas, response)
-    combos = twist_combinations(jac)
+    _, jac = extended_residual(fit.x, fit.twist_rad, meas, response, BALL_CENTER_MM, D0_MM)
+    combos = twist_combinations(jac, NOISE_SIGMA_UM)
     v = combos.vectors
     assert np.allclose(v.T @ v, np.eye(6), atol=1e-12)
     assert np.all(np.diff(combos.sigma_deg) >= 0)
 
 
 def test_bad_inputs(truth, model, bearings):
-    d = ballbar_pattern().d_mm
+    d = ballbar_pattern(BUILTIN).d_mm
     meas = BallbarMeasurements(d, truth.bar_lengths_mm(d, model, np.zeros(len(model)), bearings))
     with pytest.raises(InputError, match="other readings"):
-        fit_ballbar_twist(meas, _fake_response(d + 1.0))
+        fit_ballbar_twist(meas, _fake_response(d + 1.0), BALL_CENTER_MM, D0_MM, NOISE_SIGMA_UM)
     with pytest.raises(InputError, match="twist_rad: expected 6 numbers"):
-        extended_residual(np.zeros(9), np.zeros(5), meas, _fake_response(d))
+        extended_residual(np.zeros(9), np.zeros(5), meas, _fake_response(d), BALL_CENTER_MM, D0_MM)
     with pytest.raises(InputError, match="FullGeometry"):
         twist_response("geometry", d, model, bearings)
     with pytest.raises(InputError, match="no offset_x"):
         twist_response(truth.geometry, d, model, bearings, name="offset_x")
     with pytest.raises(InputError, match="passes"):
-        calibrate_ballbar_twist(meas, model, bearings, passes=0)
+        calibrate_ballbar_twist(meas, model, bearings, BUILTIN, passes=0)
+    with pytest.raises(InputError, match="MachineSpec"):
+        calibrate_ballbar_twist(meas, model, bearings, "machine.toml")
     with pytest.raises(InputError, match=r"\[n x \(9 \+ m\)\]"):
-        twist_combinations(np.zeros((32, 9)))
+        twist_combinations(np.zeros((32, 9)), NOISE_SIGMA_UM)
+    with pytest.raises(InputError, match="noise_sigma_um"):
+        twist_combinations(np.zeros((32, 15)), 0.0)

@@ -3,9 +3,12 @@ projection against a constructed ground truth, the rigid sweep against Pinocchio
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from analysis.parallelism_calibration import twist_truth
 from analysis.parallelism_study import (
     DEFAULT_MODEL_PATH,
     _Rigid,
@@ -15,10 +18,15 @@ from analysis.parallelism_study import (
     workspace_grid_mm,
 )
 from calibration.simulate import ballbar_pattern
+from cpm_model.error_compliance import ChainStiffness
 from cpm_model.error_model import load_error_model
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT, GAMMA_SLOTS
-from cpm_model.machine import STROKES_MM, nominal_geometry
+from cpm_model.machine import default_truth
+from cpm_model.machine_file import load_machine
+from tests.helpers import BUILTIN, eta_of, paper_bar_lengths
+
+LONG = load_machine(Path(__file__).resolve().parents[1] / "machines" / "long_strokes.toml")
 
 
 @pytest.fixture(scope="module")
@@ -60,13 +68,13 @@ def test_observability_of_a_constructed_jacobian(rng):
 def test_fit_jacobian_has_regular_axis_columns_at_zero_gamma():
     """The fit's s columns do not vanish at γ ≈ 0 (the γ columns of β′ do) and match
     finite differences of the bar lengths of the fit's own model."""
-    from cpm_model.machine import BALL_CENTER_MM, default_truth
+    from cpm_model.machine import BALL_CENTER_MM
     from cpm_model.reduced import ReducedModel
 
-    d = ballbar_pattern().d_mm[:6]
-    jac = bar_jacobian_mm(d)
-    assert np.linalg.norm(jac[:, GAMMA_SLOTS], axis=0).min() > 10.0
+    d = ballbar_pattern(BUILTIN).d_mm[:6]
     truth = default_truth()
+    jac = bar_jacobian_mm(d, truth, BALL_CENTER_MM)
+    assert np.linalg.norm(jac[:, GAMMA_SLOTS], axis=0).min() > 10.0
     x = FIT_LAYOUT.from_params(truth, fit_length_offset=False)
     h = 1e-7  # forward differences: s_i = 1 − cos γ_i ≥ 0 is at its bound here
 
@@ -81,11 +89,33 @@ def test_fit_jacobian_has_regular_axis_columns_at_zero_gamma():
 
 
 def test_rigid_sweep_zero_and_pinocchio(model):
-    geometry = nominal_geometry()
-    grid = workspace_grid_mm(2, 2, STROKES_MM)
-    rigid = _Rigid(geometry, model, grid, STROKES_MM)
+    geometry = BUILTIN.geometry()
+    grid = workspace_grid_mm(2, 2, BUILTIN.strokes_mm)
+    rigid = _Rigid(geometry, model, grid, BUILTIN.strokes_mm)
     res, agree = rigid.sweep_point(np.zeros(len(model)), 1)
     assert res.max() < 1e-10 and agree < 1e-10
     res, agree = rigid.sweep_point(pattern_vector(model, "twist", np.radians(0.01)), 1)
     assert res[0] < 1e-10 < res.max()  # stress-free at home, binds elsewhere
     assert agree < 1e-9 * res.max() + 1e-12
+
+
+@pytest.mark.parametrize("machine", [BUILTIN, LONG], ids=["builtin", "long_strokes"])
+def test_twist_truth_is_the_papers_truth_on_the_machine(machine, model):
+    """The studies' truth: a full chain with the machine's links whose error-free bar
+    lengths are eq. 15 (numpy reference) with the paper's β′, δq, the machine's d̄0 and
+    pivot, over the machine's ball-bar pattern."""
+    truth = twist_truth(machine)
+    d = ballbar_pattern(machine).d_mm
+    lengths = truth.bar_lengths_mm(d, model, np.zeros(len(model)), ChainStiffness(5e4, "u"))
+    ref = paper_bar_lengths(eta_of(default_truth()), d, machine.ballbar.pivot_mm, machine.d0_mm)
+    assert np.abs(lengths - ref).max() < 1e-9
+    for limb, spec in zip(truth.geometry.limbs, machine.limbs, strict=True):
+        got = [np.linalg.norm(limb.link1_mm), np.linalg.norm(limb.link2_mm)]
+        np.testing.assert_allclose(got, spec.link_lengths_mm, rtol=1e-12)
+
+
+def test_study_needs_a_machine():
+    from analysis.parallelism_study import run_parallelism_study
+
+    with pytest.raises(InputError, match="MachineSpec"):
+        run_parallelism_study("long_strokes.toml", quick=True)

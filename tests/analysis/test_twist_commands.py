@@ -5,19 +5,32 @@ themselves are checked against independent references in the framework's tests
 (tests/cpm_model/test_axis_reference.py, test_compliance_reference.py).
 
 The end-to-end study (several minutes on two cores) is marked `slow`: CI runs it with
-`pytest -m slow`; the default run deselects it.
+`pytest -m slow`; the default run deselects it. On another machine
+(tests/machines/long_strokes.toml) the ground truth is the machine file itself, read
+here with tomllib: its strokes, ball-bar pivot, bar lengths, poses and accuracy, and the
+twists the campaign was simulated with.
 """
 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cpm_cli.main import main
+from cpm_model.machine_file import load_machine
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
 
 ERROR_MODELS = Path(__file__).resolve().parents[2] / "error_models"
+LONG = Path(__file__).resolve().parents[1] / "machines" / "long_strokes.toml"
+TWIST_FRACTIONS = (0.6, -1.0, 0.8, 0.4, -0.6, 1.0)  # the study's twist pattern × T
 
 
 @pytest.fixture(scope="module")
@@ -89,3 +102,66 @@ def test_bad_input_exit_2(tmp_path, capsys, args):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "error" in err
     assert not (tmp_path / "x").exists()
+
+
+@pytest.fixture(scope="module")
+def long_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("twist_long")
+    assert main(["twist-study", "--quick", "--machine", str(LONG), "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.slow
+def test_study_on_another_machine_is_that_machines(long_dir):
+    """twist-study --machine: the grid, the campaign and the instrument are the machine
+    file's, and the calibration with twist recovers the simulated twists within σ."""
+    spec = tomllib.loads(LONG.read_text())
+    strokes = np.array(spec["strokes_mm"])
+    bb = spec["ballbar"]
+    data = json.loads((long_dir / "twist.json").read_text())
+    assert data["machine"]["name"] == spec["name"]
+    assert data["machine"]["fingerprint"] == load_machine(LONG).fingerprint()
+    assert data["machine"]["strokes_mm"] == spec["strokes_mm"]
+    poses = data["sensitivity"]["stress_free_pose"]["twist"]
+    assert poses["far_corner"]["stress_free_mm"] == spec["strokes_mm"]
+    assert poses["box_centre"]["stress_free_mm"] == (strokes / 2).tolist()
+    assert data["zero_twist"]["max_position_error_mm"] < 1e-9
+    obs = data["observability"]
+    assert obs["poses"] == bb["poses"] and obs["noise_um"] == bb["accuracy_um"]
+    cal = data["calibration_with_twist"]
+    assert cal["noise_um"] == bb["accuracy_um"]
+    campaign = cal["campaigns"][0]
+    assert campaign["poses"] == bb["poses"]
+    # readings: upper hemispheres of radius <= the longest bar about the pivot, d = p - d0,
+    # inside this machine's strokes and beyond the built-in 400 mm X stroke
+    lo, hi = np.array(campaign["readings_min_mm"]), np.array(campaign["readings_max_mm"])
+    centre = np.array(bb["pivot_mm"]) - np.array(spec["d0_mm"])
+    reach = max(bb["lengths_mm"])
+    assert np.all(lo >= 0.0) and np.all(hi <= strokes)
+    assert np.all(lo >= centre - [reach, reach, 0.0]) and np.all(hi <= centre + reach)
+    assert hi[0] > 400.0
+    true_deg = 0.05 * np.array(TWIST_FRACTIONS)  # --max-twist-deg default
+    np.testing.assert_allclose(campaign["twist_true_deg"], true_deg, rtol=1e-12)
+    z = (np.array(campaign["twist_fitted_deg"]) - true_deg) / campaign["twist_sigma_deg"]
+    assert np.abs(z).max() < 4.0
+    noise_sigma_um = bb["accuracy_um"] / np.sqrt(3.0)
+    assert campaign["standard_rms_um"] > 5.0  # the twists are in the bars
+    assert campaign["extended_rms_um"] < 1.15 * noise_sigma_um
+    text = (long_dir / "twist.md").read_text()
+    assert f"Machine: {spec['name']!r}" in text and data["machine"]["fingerprint"] in text
+    assert "strokes 500 × 500 × 400 mm" in text and "[0, 500] × [0, 500] × [0, 400] mm" in text
+
+
+def test_campaign_outside_the_strokes_names_the_keys(tmp_path, capsys):
+    """A [ballbar] pivot whose hemispheres leave the strokes: exit 2 before the study."""
+    text = LONG.read_text().replace(
+        "pivot_mm = [510.0, 500.0, -560.0]", "pivot_mm = [510, 500, -400]"
+    )
+    assert "-400" in text
+    path = tmp_path / "high_pivot.toml"
+    path.write_text(text)
+    code = main(["twist-study", "--quick", "--machine", str(path), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert "[ballbar] pivot_mm" in err and "outside the stroke [0, 400] mm" in err
+    assert not (tmp_path / "o").exists()
