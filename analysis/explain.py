@@ -17,9 +17,11 @@ A search over stated combinations, nothing fitted to the two figures:
   about the nominal radius), and the bidirectional circular deviation G(b).
 
 A combination reproduces the paper when both figures are within ``tolerance`` (10 %
-by default) of 534 and 128 µm. :func:`required_offsets` gives, separately, the
-in-plane pivot offset that a centred test would need to read 534 µm (before) and
-128 µm (after) about the pivot, for comparison with the offsets the scenarios imply.
+by default) of 534 and 128 µm. The grid is finite: a count of reproducing points
+is a search result, not an exclusion of what lies between or beyond its points.
+:func:`required_offsets` gives, separately, the in-plane pivot offset that a centred
+test would need to read 534 µm (before) and 128 µm (after) about the pivot, and
+what the test reads at those offsets: centring alone reproduces both figures.
 """
 
 from __future__ import annotations
@@ -210,7 +212,8 @@ def required_offsets(seed: int = 0, points: int = 360, step_um: float = 0.5) -> 
     paper ball's offset from the nominal landing point; after (calibrated controller)
     the worst direction is taken (the magnitude that first reaches 128 µm over 36
     directions). Scanned from 0 to 2 mm in 10 µm steps, then in step_um steps within
-    the first bracket that reaches the figure; kinematics only.
+    the first bracket that reaches the figure; kinematics only. before_at_offset_um,
+    after_at_offset_um: max |radial error| about the pivot at those offsets [µm].
     """
     truth, balls = _fits(seed)
     truth_model = ReducedModel(truth)
@@ -236,46 +239,76 @@ def required_offsets(seed: int = 0, points: int = 360, step_um: float = 0.5) -> 
                 return float(next(m for m in fine if reading(m) >= target_um))
         return float("nan")
 
+    def reading_at(test: CircleTest, unit: np.ndarray, mag_um: float) -> float:
+        moved = repivot(test, test.center_actual_mm + unit * mag_um / 1000.0)
+        return _metrics(moved)["about_pivot"]
+
     need_before = first_reaching(before, direction, PAPER_BEFORE_UM)
-    worst_after = np.inf
+    worst_after, worst_unit = np.inf, direction
     for angle in np.radians(np.arange(0.0, 360.0, 10.0)):
         unit = np.array([np.cos(angle), np.sin(angle), 0.0])
-        worst_after = min(worst_after, first_reaching(after, unit, PAPER_AFTER_UM))
+        need = first_reaching(after, unit, PAPER_AFTER_UM)
+        if need < worst_after:
+            worst_after, worst_unit = need, unit
     nominal_landing = balls["paper"][0] - before.center_actual_mm
     return {
         "before_centred_um": _metrics(before)["about_pivot"],
         "after_centred_um": _metrics(after)["about_pivot"],
         "offset_for_534_before_um": need_before,
         "offset_for_128_after_um": float(worst_after),
+        "before_at_offset_um": reading_at(before, direction, need_before),
+        "after_at_offset_um": reading_at(after, worst_unit, float(worst_after)),
         "paper_ball_in_plane_offset_um": float(np.linalg.norm(nominal_landing[:2]) * 1000.0),
         "step_um": float(step_um),
     }
 
 
 def explanation_paragraph(search: ExplanationSearch, offsets: dict) -> str:
-    """A report paragraph stating what the search found, with its numbers."""
+    """A report paragraph stating what the search found, with its numbers.
+
+    offsets: :func:`required_offsets`' dict.
+    """
     s = search.summary()
     kin = offsets["before_centred_um"]
+    tol = search.tolerance
+    reads_b, reads_a = offsets["before_at_offset_um"], offsets["after_at_offset_um"]
+    both = (
+        abs(reads_b / search.paper_before_um - 1) <= tol
+        and abs(reads_a / search.paper_after_um - 1) <= tol
+    )
 
     def rng(key: str, which: str) -> str:
         lo, hi = s[key][f"{which}_um_range"]
         return f"{lo:.0f}–{hi:.0f}"
 
+    centring = (
+        f"Centring alone suffices: with the kinematics only, a pivot offset of "
+        f"{offsets['offset_for_534_before_um']:.0f} µm in the plane before and "
+        f"{offsets['offset_for_128_after_um']:.0f} µm after reads {reads_b:.0f} µm and "
+        f"{reads_a:.0f} µm about the pivot, both within {tol:.0%} of the paper's figures. "
+        if both
+        else f"With the kinematics only, a pivot offset of "
+        f"{offsets['offset_for_534_before_um']:.0f} µm before and "
+        f"{offsets['offset_for_128_after_um']:.0f} µm after reads {reads_b:.0f} µm and "
+        f"{reads_a:.0f} µm about the pivot. "
+    )
     return (
         f"The paper measured {search.paper_before_um:.0f} µm before and "
         f"{search.paper_after_um:.0f} µm after calibration. The default truth's kinematics "
         f"alone give {kin:.1f} µm before and {offsets['after_centred_um']:.2f} µm after with the "
         f"ball bar centred on the machine. Errors present in both tests cannot make the drop "
-        f"exceed the kinematic correction: over {s['combinations']} combinations of pivot "
-        f"placement ({len(SCENARIOS)} scenarios), reading of the figure ({len(METRICS)}) and "
-        f"backlash {list(BACKLASH_GRID_UM)} µm, servo mismatch {list(SERVO_GRID_UM)} µm and "
-        f"periodic error {list(PERIODIC_GRID_UM)} µm, {s['reproducing']} reproduce both figures "
-        f"within {search.tolerance:.0%}. With the ball re-centred, max |radial error| reads "
-        f"{rng('recentred/about_pivot', 'before')} µm before and "
-        f"{rng('recentred/about_pivot', 'after')} µm after; with the ball left at the paper's "
-        f"q̄ + δq, the nominal circle about q̄ is {offsets['paper_ball_in_plane_offset_um']:.0f} µm "
-        f"off-centre in the plane and reads {rng('paper_ball_q/about_pivot', 'before')} µm "
-        f"before. A pivot offset of {offsets['offset_for_534_before_um']:.0f} µm before and "
-        f"{offsets['offset_for_128_after_um']:.0f} µm after (kinematics only) would give the "
-        f"paper's figures; no set-up in the search implies those offsets."
+        f"exceed the kinematic correction. A grid search over {s['combinations']} combinations "
+        f"of pivot placement ({len(SCENARIOS)} scenarios), reading of the figure "
+        f"({len(METRICS)}) and backlash {list(BACKLASH_GRID_UM)} µm, servo mismatch "
+        f"{list(SERVO_GRID_UM)} µm and periodic error {list(PERIODIC_GRID_UM)} µm found "
+        f"{s['reproducing']} of {s['combinations']} that reproduce both figures within "
+        f"{tol:.0%}; a finite grid, it excludes nothing between or beyond its points. With the "
+        f"ball re-centred, max |radial error| reads {rng('recentred/about_pivot', 'before')} µm "
+        f"before and {rng('recentred/about_pivot', 'after')} µm after; with the ball left at the "
+        f"paper's q̄ + δq, the nominal circle about q̄ is "
+        f"{offsets['paper_ball_in_plane_offset_um']:.0f} µm off-centre in the plane and reads "
+        f"{rng('paper_ball_q/about_pivot', 'before')} µm before. {centring}None of the "
+        f"searched set-ups implies that pair of offsets, but the paper reports neither where "
+        f"the ball was in either test nor how its figure was read, so it does not report enough "
+        f"to decide between centring, errors outside the grid and other causes."
     )

@@ -48,9 +48,14 @@ def test_no_combination_of_the_grid_reproduces_the_paper(search):
     assert search.best(1)[0]["worst_relative_miss"] > search.tolerance
 
 
-def test_required_offsets_obey_the_triangle_bound():
+@pytest.fixture(scope="module")
+def offsets():
+    return required_offsets(step_um=1.0)
+
+
+def test_required_offsets_obey_the_triangle_bound(offsets):
     """A pivot offset |e| reads between |e| − K and |e| + K + |e|²/R, K the kinematic part."""
-    out = required_offsets(step_um=1.0)
+    out = offsets
     k = out["before_centred_um"]
     need = out["offset_for_534_before_um"]
     assert 534 - k - 1.0 <= need <= 534 + k + 1.0
@@ -58,15 +63,30 @@ def test_required_offsets_obey_the_triangle_bound():
     assert np.isclose(out["paper_ball_in_plane_offset_um"], 832.1, atol=0.1)
 
 
-def test_paragraph_states_the_numbers(search):
+def test_centring_offsets_alone_reproduce_both_figures(offsets):
+    """At the required offsets the test reads the paper's figures (first reaching, 1 µm steps)."""
+    assert 534.0 <= offsets["before_at_offset_um"] <= 534.0 + 2.0
+    assert 128.0 <= offsets["after_at_offset_um"] <= 128.0 + 2.0
+
+
+def test_paragraph_states_the_computed_numbers_as_a_search_result(search, offsets):
     from analysis.explain import explanation_paragraph
 
-    offsets = {
-        "before_centred_um": 148.6,
-        "after_centred_um": 0.15,
-        "paper_ball_in_plane_offset_um": 832.1,
-        "offset_for_534_before_um": 460.0,
-        "offset_for_128_after_um": 130.0,
-    }
     text = explanation_paragraph(search, offsets)
-    assert "0 reproduce both figures" in text and "832 µm" in text and "460 µm" in text
+    n = len(search.rows)
+    assert f"found {len(search.reproducing)} of {n} that reproduce both figures" in text
+    assert "finite grid" in text and "excludes nothing" in text
+    need_b = f"{offsets['offset_for_534_before_um']:.0f} µm in the plane before"
+    need_a = f"{offsets['offset_for_128_after_um']:.0f} µm after reads"
+    assert "Centring alone suffices" in text and need_b in text and need_a in text
+    reads = f"{offsets['before_at_offset_um']:.0f} µm and {offsets['after_at_offset_um']:.0f} µm"
+    assert reads + " about the pivot" in text
+    assert "does not report enough to decide" in text
+    assert f"{offsets['paper_ball_in_plane_offset_um']:.0f} µm off-centre" in text
+
+
+def test_paragraph_does_not_claim_sufficiency_when_the_offsets_miss(search, offsets):
+    from analysis.explain import explanation_paragraph
+
+    missed = dict(offsets, before_at_offset_um=0.5 * offsets["before_at_offset_um"])
+    assert "Centring alone suffices" not in explanation_paragraph(search, missed)
