@@ -9,8 +9,11 @@ deg / mm at the interface), the correlation matrix, flags, and the solver's stat
 
 Ball-bar fits come in two models (``report["model"]``). The scale model fits
 e_i = 1 − k_i cos γ_i unbounded and reports the per-axis scale k_i (``scale``
-section: k − 1 in ppm ± σ); its γ_i = arccos k_i is an interpretation only, valid
-when k_i ≤ 1 and the lead is exact, and absent when k_i > 1 (a long lead or scale).
+section: ``scale_ppm`` = (k − 1)·1e6 ± σ). Lead (scale) error and cos γ cannot be
+told apart by any position measurement (:data:`SCALE_GAMMA_SENTENCE`); the reading
+γ_i = arccos k_i is an interpretation only, valid when k_i ≤ 1 and the lead is
+exact, and absent when k_i > 1 (a long lead or scale). It stays in the JSON
+(``gamma_interpretation_deg``); the text summary prints it only on request.
 In the paper's model incident angles γ_i are fitted through s_i = 1 − cos γ_i ≥ 0.
 Their σ is the delta method σ_γ = σ_s / sin γ where γ is clearly non-zero
 (s > 3 σ_s); otherwise it is ``null`` and the one-sided 95 % bound
@@ -49,6 +52,7 @@ from .montecarlo import MonteCarloResult
 from .position import PositionFit
 
 __all__ = [
+    "SCALE_GAMMA_SENTENCE",
     "SENSITIVITY_LIMIT",
     "ballbar_report",
     "format_summary",
@@ -149,10 +153,16 @@ _BALLBAR_LABELS = {
 _SCALE_LABELS = {
     name: f"scale{i} (1 - k)" for i, name in enumerate(SCALE_LAYOUT.axis_names, start=1)
 }
+SCALE_GAMMA_SENTENCE = (
+    "lead (scale) error and cos(gamma) cannot be told apart by any position measurement: "
+    "axis i moves the platform by k_i = scale_i * cos(gamma_i) per unit reading, whatever "
+    "the split"
+)
+"""Why a per-axis scale k is reported as scale, and its γ reading only on request."""
+
 _SCALE_NOTE = (
     "scale model: the fit identifies the per-axis product k_i = scale_i * cos(gamma_i), "
-    "unbounded; gamma = 0 is written and gamma_i = acos(k_i) is an interpretation only "
-    "(k_i <= 1 and an exact lead)"
+    "unbounded, reported as k_i - 1 in ppm with gamma = 0 written"
 )
 
 
@@ -171,13 +181,16 @@ def _scale_section(fit: BallbarFit, sd: np.ndarray) -> dict:
             interpretation.append(_NO_GAMMA)
     return {
         "k": _nums(k),
+        "scale_ppm": _nums((k - 1.0) * 1e6),
         "k_minus_1_ppm": _nums((k - 1.0) * 1e6),
         "sigma_ppm": _nums(sd[slots] * 1e6),
         "gamma_interpretation_deg": interpretation,
         "note": (
             "k_i is the identified product scale_i * cos(gamma_i) of axis i (lengths "
-            "identify only the product). gamma_i = acos(k_i) holds only when k_i <= 1 and "
-            "the lead (scale) is assumed exact; k_i > 1 is a long lead or scale, no gamma"
+            "identify only the product); "
+            + SCALE_GAMMA_SENTENCE
+            + ". gamma_i = acos(k_i) holds only when k_i <= 1 and the lead (scale) is "
+            "assumed exact; k_i > 1 is a long lead or scale, no gamma"
             if fit.layout.axes.bounded is False
             else "paper model: k_i = cos(gamma_i) <= 1 (the scale is assumed exact)"
         ),
@@ -350,13 +363,15 @@ def _position_scale_section(fit: PositionFit, sigma_c) -> dict:
     interpretation = [math.degrees(math.acos(ki)) if ki <= 1.0 else _NO_GAMMA for ki in k]
     return {
         "k": _nums(k),
+        "scale_ppm": _nums((k - 1.0) * 1e6),
         "k_minus_1_ppm": _nums((k - 1.0) * 1e6),
         "sigma_ppm": _nums(np.asarray(sigma_c) * 1e6),
         "gamma_interpretation_deg": interpretation,
         "note": (
             "k_i is the closed form's unconstrained product scale_i * cos(gamma_i) of limb i; "
-            "gamma_i = acos(k_i) only when k_i <= 1 and the lead is assumed exact. The plane "
-            "parameters written hold cos(gamma_i) = min(k_i, 1)"
+            + SCALE_GAMMA_SENTENCE
+            + ". gamma_i = acos(k_i) only when k_i <= 1 and the lead is assumed exact. The "
+            "plane parameters written hold cos(gamma_i) = min(k_i, 1)"
         ),
     }
 
@@ -473,8 +488,14 @@ def position_report(fit: PositionFit) -> dict:
 # --------------------------------------------------------------------------- summary
 
 
-def format_summary(report: dict, params_dict: dict | None = None) -> str:
-    """A human-readable multi-line summary of a report (and of the fitted parameters)."""
+def format_summary(
+    report: dict, params_dict: dict | None = None, *, gamma_reading: bool = False
+) -> str:
+    """A human-readable multi-line summary of a report (and of the fitted parameters).
+
+    The per-axis scale prints as k − 1 [ppm] ± σ; gamma_reading: also its reading as an
+    incident angle γ = acos k (exact lead assumed), with :data:`SCALE_GAMMA_SENTENCE`.
+    """
     lines = []
     res, sol = report["residuals"], report["solver"]
     lines.append(
@@ -494,17 +515,20 @@ def format_summary(report: dict, params_dict: dict | None = None) -> str:
         lines += _parameter_lines(report, params_dict)
     scale = report.get("scale")
     if scale is not None:
-        parts = []
-        for ppm, sd, g in zip(
-            scale["k_minus_1_ppm"],
-            scale["sigma_ppm"],
-            scale["gamma_interpretation_deg"],
-            strict=True,
-        ):
-            gamma = g if isinstance(g, str) else f"gamma = acos k = {g:.4f} deg"
-            parts.append(f"{ppm:+.2f} +/- {_fmt(sd, '.2f')} ({gamma})")
+        ppm_values = scale.get("scale_ppm", scale["k_minus_1_ppm"])
+        parts = [
+            f"{ppm:+.2f} +/- {_fmt(sd, '.2f')}"
+            for ppm, sd in zip(ppm_values, scale["sigma_ppm"], strict=True)
+        ]
         label = report.get("model", report["method"])
         lines.append(f"  {label}: k - 1 [ppm]: " + ", ".join(parts))
+        if gamma_reading:
+            readings = [
+                g if isinstance(g, str) else f"gamma{i} = acos k{i} = {g:.4f} deg"
+                for i, g in enumerate(scale["gamma_interpretation_deg"], start=1)
+            ]
+            lines.append("  gamma reading (exact lead assumed): " + ", ".join(readings))
+            lines.append(f"    {SCALE_GAMMA_SENTENCE}")
     for bound in report.get("bounds_active", []):
         lines.append(f"  bound active: {bound}")
     jac = report["jacobian"]

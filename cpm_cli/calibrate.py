@@ -253,7 +253,7 @@ def _cmd_calibrate_position(args) -> int:
     report["flags"] += checked(scale_findings(cos_gamma), args.meas, args)
     report["flags"] += params_flags(fit.params, args.meas, args)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
-    print(format_summary(report, params_to_dict(fit.params)))
+    print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
     print(f"wrote {args.out}")
     return 0
 
@@ -333,7 +333,7 @@ def _cmd_calibrate_ballbar(args) -> int:
     report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
     extra = _monte_carlo_extras(args, fit, mc, report)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
-    print(format_summary(report, params_to_dict(fit.params)))
+    print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
     for line in extra:
         print(line)
     print(f"wrote {args.out}")
@@ -510,6 +510,7 @@ def _add_calibrate(cal) -> None:
     p.add_argument("meas", metavar="MEAS.csv", help="position measurements")
     p.add_argument("--out", required=True, help="output FIT.json (plane parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    _add_gamma_reading(p)
     add_machine_option(p)
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_calibrate_position)
@@ -536,10 +537,21 @@ def _add_calibrate(cal) -> None:
     p.add_argument("--seed", type=seed, default=0, help="Monte Carlo random seed")
     p.add_argument("--out", required=True, help="output FIT.json (reduced parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    _add_gamma_reading(p)
     _add_instrument_options(p)
     add_machine_option(p)
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_calibrate_ballbar)
+
+
+def _add_gamma_reading(p) -> None:
+    p.add_argument(
+        "--gamma-reading",
+        action="store_true",
+        help="also print each scale k_i read as an incident angle gamma_i = acos k_i (exact "
+        "lead assumed; lead error and cos gamma cannot be told apart by any position "
+        "measurement)",
+    )
 
 
 def _add_instrument_options(p) -> None:

@@ -197,3 +197,58 @@ def test_no_saddle_at_unit_scale():
     predicted = J.T @ (J @ (at_one - at_truth))
     np.testing.assert_allclose(grad[_AXES], predicted[_AXES], rtol=1e-3)
     assert np.all(np.abs(grad[_AXES]) > 1e-3 * np.abs(predicted).max())
+
+
+def test_scale_is_reported_in_ppm_and_gamma_only_on_request():
+    """A lead 20 ppm short: k − 1 = −20 ppm within 3σ; γ = acos k ≈ 0.362° only with the option."""
+    from calibration.report import SCALE_GAMMA_SENTENCE, format_summary
+    from cpm_model.param_files import params_to_dict
+
+    ppm = np.array([-20.0, 0.0, 0.0])
+    k = 1 + ppm * 1e-6
+    truth = dataclasses.replace(default_truth(), gamma_rad=np.zeros(3))
+    meas, truth = _campaign(k, seed=4, truth=truth)
+    fit = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT)
+    report = ballbar_report(fit)
+    scale = report["scale"]
+    assert scale["scale_ppm"] == scale["k_minus_1_ppm"]  # the old key kept
+    sd_ppm = np.asarray(scale["sigma_ppm"])
+    assert np.all(np.abs(np.asarray(scale["scale_ppm"]) - ppm) < 3.0 * sd_ppm)
+    assert SCALE_GAMMA_SENTENCE in scale["note"]
+    text = format_summary(report, params_to_dict(fit.params))
+    assert "k - 1 [ppm]" in text and "acos" not in text
+    shown = format_summary(report, params_to_dict(fit.params), gamma_reading=True)
+    assert SCALE_GAMMA_SENTENCE in shown
+    g1 = scale["gamma_interpretation_deg"][0]
+    # acos(1 − ε) = √(2ε) (1 + ε/12 + …): 0.3624° for ε = 20 ppm
+    assert g1 == pytest.approx(math.degrees(math.sqrt(2 * 20e-6)), rel=2 * sd_ppm[0] / 20 + 1e-5)
+    assert f"gamma1 = acos k1 = {g1:.4f} deg" in shown
+
+
+def test_lead_error_and_cos_gamma_give_the_same_lengths():
+    """The paper's eq. 14–15: a lead k with γ = 0 and an exact lead with γ = acos k give
+    the same bar lengths (and positions) at every reading."""
+    k = 1 - np.array([20e-6, 50e-6, 5e-6])
+    truth = default_truth()
+    eta_lead = eta_of(dataclasses.replace(truth, gamma_rad=np.zeros(3)))
+    eta_gamma = eta_of(dataclasses.replace(truth, gamma_rad=np.arccos(k)))
+    d = ballbar_pattern(BALL_CENTER_MM, d0_mm=truth.d0_mm).d_mm
+    lead = paper_bar_lengths(eta_lead, d * k, BALL_CENTER_MM, truth.d0_mm * k)
+    gamma = paper_bar_lengths(eta_gamma, d, BALL_CENTER_MM, truth.d0_mm)
+    np.testing.assert_allclose(lead, gamma, rtol=0, atol=1e-9)
+
+
+def test_cli_prints_the_gamma_reading_only_with_the_option(tmp_path, capsys):
+    from cpm_cli.main import main
+
+    meas = tmp_path / "m.csv"
+    assert main(["simulate", "ballbar", "--out", str(meas)]) == 0
+    capsys.readouterr()
+    args = ["calibrate", "ballbar", str(meas)]
+    assert main([*args, "--out", str(tmp_path / "a.json")]) == 0
+    plain = capsys.readouterr().out
+    assert main([*args, "--out", str(tmp_path / "b.json"), "--gamma-reading"]) == 0
+    shown = capsys.readouterr().out
+    assert "k - 1 [ppm]" in plain and "acos" not in plain
+    assert "gamma1 = acos k1" in shown or "no gamma" in shown
+    assert "cannot be told apart by any position measurement" in shown
