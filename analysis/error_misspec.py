@@ -472,6 +472,23 @@ def run_misspecification(
     }
 
 
+def _bias_sentences(section: dict) -> list[str]:
+    """Where each case's largest bias sits: a kinematic parameter or an error combination."""
+    out = [
+        "Largest bias per case, in this model (nonlinear compliant fit of "
+        f"`{section['truth']['error_model']}`, noise-free lengths, every parameter):"
+    ]
+    for c in section["cases"]:
+        kin = {n: abs(b) for n, b in c["bias_sigma"].items() if b is not None}
+        name = max(kin, key=kin.get) if kin else None
+        combos = [abs(b) for b in c["combination_bias_sigma"]]
+        text = f"- {c['case']}: kinematic parameters up to "
+        text += f"{kin[name]:.3g} σ ({name})" if name is not None else "– (none fitted)"
+        text += f", error combinations up to {max(combos):.3g} σ" if combos else ""
+        out.append(text)
+    return out
+
+
 def misspecification_markdown(section: dict) -> str:
     """The report.md section of `run_misspecification`'s dict."""
     from .markdown import markdown_table
@@ -498,7 +515,13 @@ def misspecification_markdown(section: dict) -> str:
         for c in section["cases"]
     ]
     lines += markdown_table(header, rows)
-    lines += ["", "Platform tilt over the stroke box (an inclinometer's signal; bars miss it):", ""]
+    lines += [
+        "",
+        *_bias_sentences(section),
+        "",
+        "Platform tilt over the stroke box (an inclinometer's signal; bars miss it):",
+        "",
+    ]
     for name, s in section["platform_tilt"].items():
         lines.append(
             f"- {name}: tilt about x ranges {s['tilt_x_range_urad']:.3g} µrad, about y "

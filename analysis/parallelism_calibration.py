@@ -48,7 +48,7 @@ from cpm_model.error_chain import ErrorChain
 from cpm_model.error_compliance import ChainStiffness, CompliantErrorChain
 from cpm_model.error_model import ErrorModel
 from cpm_model.errors import InputError
-from cpm_model.fit_layout import FIT_LAYOUT
+from cpm_model.fit_layout import DQ_SLOTS, FIT_LAYOUT, THETA_SLOTS
 from cpm_model.geometry import FullGeometry, assemble, rotate_about
 from cpm_model.machine import (
     BALL_CENTER_MM,
@@ -568,6 +568,7 @@ def _campaign(truth, model, n_poses, tau, case: _Case, seed) -> dict:
     true_c = fit.project(tau)
     z_c = (fit.coefficient_rad - true_c) / fit.coefficient_sigma_rad
     z_t = (fit.twist_rad - tau) / fit.twist_sigma_rad
+    dx = fit.x - true_fit_vector(truth)
     return {
         "poses": int(n_poses),
         "seed": seed,
@@ -586,6 +587,11 @@ def _campaign(truth, model, n_poses, tau, case: _Case, seed) -> dict:
         "twist_sigma_deg": _deg(fit.twist_sigma_rad),
         "max_abs_z_combinations": float(np.nanmax(np.abs(z_c[fit.fitted]))),
         "max_abs_z_twists": float(np.max(np.abs(z_t))),
+        # fit − truth of the kinematic parameters (the truth's rigid reduced parameters)
+        "kinematic_error_max_abs": {
+            "theta_deg": float(np.degrees(np.abs(dx[list(THETA_SLOTS)]).max())),
+            "dq_um": float(np.abs(dx[list(DQ_SLOTS)]).max() * 1e3),
+        },
         "elapsed_s": round(time.perf_counter() - start, 2),
     }
 

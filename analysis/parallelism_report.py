@@ -166,7 +166,8 @@ def _calibration_lines(cal: dict | None) -> list[str]:
                 "the links' compliance": links,
                 "the stress-free pose": centre,
                 "the in-plane tilts": tilt,
-            }
+            },
+            first,
         ),
         "",
     ]
@@ -177,17 +178,39 @@ def _join(names: list[str]) -> str:
     return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
 
 
-def _verdict(cases: dict) -> str:
-    """Which mis-specifications bias the twists by more than 3 σ (must be modelled)."""
+def _verdict(cases: dict, reference: dict) -> str:
+    """Which mis-specifications bias the twists by more than 3 σ, judged by the twists
+    of this first-order twist-only model on one noisy campaign; what those within 3 σ
+    do to the kinematic parameters, beside the correctly modelled `reference` campaign."""
     biased = [name for name, c in cases.items() if c["max_abs_z_twists"] > 3.0]
     absorbed = [name for name, c in cases.items() if c["max_abs_z_twists"] <= 3.0]
     out = []
     if biased:
-        out.append(_join(biased) + " must be known or fitted (bias above 3 σ)")
+        out.append(_join(biased) + " must be known or fitted (twists off by more than 3 σ)")
     if absorbed:
-        out.append(_join(absorbed) + " left out stays within 3 σ")
+        worst_theta = max(cases[n]["kinematic_error_max_abs"]["theta_deg"] for n in absorbed)
+        worst_dq = max(cases[n]["kinematic_error_max_abs"]["dq_um"] for n in absorbed)
+        ref = reference["kinematic_error_max_abs"]
+        out.append(
+            f"{_join(absorbed)} left out keeps the twists within 3 σ but moves the kinematic "
+            f"parameters by up to {worst_theta:.2g}° (θ) and {worst_dq:.2g} µm (δq) from the "
+            f"truth's rigid reduced parameters "
+            f"({ref['theta_deg']:.2g}° and {ref['dq_um']:.2g} µm when the fit model is "
+            f"the truth's)"
+        )
     text = "; ".join(out)
-    return text[:1].upper() + text[1:] + "."
+    scope = (
+        f"Judged by the twists of this first-order, twist-only model ({reference['poses']} "
+        f"poses, one noisy campaign, seed {reference['seed']}): "
+    )
+    return (
+        scope
+        + text
+        + ". A different error model judges differently: the mis-specification table of "
+        "`cpm errors study --errors FILE --misspec` gives the bias in σ of every parameter, "
+        "kinematic ones included, for the nonlinear compliant fit of the whole error model "
+        "(tilts and twists) on noise-free lengths."
+    )
 
 
 def _sensitivity_lines(s: dict) -> list[str]:
