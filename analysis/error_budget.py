@@ -12,10 +12,10 @@ X, Y, Z limbs' actuators; µm, mm, ppm/K, K as named):
 - straightness_um: each guide bows by a parabola of sag A_i over its stroke,
   e_i(d_i) = 4 A_i u (1 − u), u = d_i / Δd_i, moving the platform along the next
   axis (X guide → Y, Y → Z, Z → X; the ISO 230-1 E_YX, E_ZY, E_XZ of a serial
-  Cartesian machine), sign unknown. A PRRR limb transmits a translation of its
-  carriage perpendicular to its axis only through sin γ_i; what reaches the
-  platform is the guide's angular error times its arm, so this Cartesian model is
-  an upper bound of the same order;
+  Cartesian machine), sign unknown. Through the PRRR chain the carriage's lateral
+  offset does not reach the platform, while its pitch and yaw (the bow's slope) act
+  through their arms and move the platform several times more than this term
+  (`cpm_model.guide_errors`, figures from `analysis.guide_transfer`);
 - thermal_ppm_per_K, thermal_delta_K: the screws warm up linearly in time over the
   campaign by ΔT, so the carriage of axis i is at d_i (1 + κ_i ΔT t) at time fraction
   t ∈ [0, 1] (the screw's fixed bearing at d_i = 0; t = 0 at the set-up, t = 1 at the

@@ -754,6 +754,35 @@ class CompliantErrorChain:
             out.append(self._response_at(d, q, c_sf_unabsorbed=unabsorbed))
         return out
 
+    def split_responses(
+        self, d_rows_mm, stress_free_mm=None
+    ) -> list[tuple[CompliantResponse, CompliantResponse]]:
+        """`responses` split for errors that change with the reading: at each row of
+        d_rows_mm [n x 3], (the response to the error present at d, the response to
+        the error present at the stress-free pose, which the welds absorb). For
+        errors e(d), δP(d) = first.position_mm @ e(d) + second.position_mm @ e(d_sf);
+        for a constant e the sum is `responses`."""
+        d_rows = np.atleast_2d(np.asarray(d_rows_mm, dtype=float))
+        d_sf = self._stress_free(stress_free_mm)
+        e0, w0 = np.zeros(self.chain.n_errors), np.zeros(12)
+        x_sf = np.concatenate([self.chain.assemble(d_sf, e0).q, np.zeros(self._n_x - 9)])
+        a_sf, c_sf, *_ = (np.asarray(v) for v in self._lin(x_sf, d_sf, e0, w0))
+        a_q = a_sf[:, :9]
+        unabsorbed = c_sf - a_q @ np.linalg.lstsq(a_q, c_sf, rcond=None)[0]
+        out, q = [], None
+        for d in d_rows:
+            q = self._rigid_q(np.array(frozen_vector(d, 3, "d_mm")), e0, q)
+            at_d = self._response_at(d, q, c_sf_unabsorbed=np.zeros_like(unabsorbed))
+            full = self._response_at(d, q, c_sf_unabsorbed=unabsorbed)
+            at_sf = CompliantResponse(
+                d_mm=at_d.d_mm,
+                position_mm=read_only(full.position_mm - at_d.position_mm),
+                rotation_rad=read_only(full.rotation_rad - at_d.rotation_rad),
+                joint_moment_Nm=read_only(full.joint_moment_Nm - at_d.joint_moment_Nm),
+            )
+            out.append((at_d, at_sf))
+        return out
+
     def _response_at(self, d, q, c_sf_unabsorbed) -> CompliantResponse:
         e0, w0 = np.zeros(self.chain.n_errors), np.zeros(12)
         nx = self._n_x
