@@ -212,8 +212,8 @@ def test_scale_is_reported_in_ppm_and_gamma_only_on_request():
     k = 1 + ppm * 1e-6
     truth = dataclasses.replace(default_truth(), gamma_rad=np.zeros(3))
     meas, truth = _campaign(k, seed=4, truth=truth)
-    fit = fit_ballbar(meas, d0_mm=truth.d0_mm, layout=SCALE_LAYOUT)
-    report = ballbar_report(fit)
+    fit = fit_ballbar(meas, BALL_CENTER_MM, truth.d0_mm, layout=SCALE_LAYOUT)
+    report = ballbar_report(fit, accuracy_um=BUILTIN.ballbar.accuracy_um)
     scale = report["scale"]
     assert scale["scale_ppm"] == scale["k_minus_1_ppm"]  # the old key kept
     sd_ppm = np.asarray(scale["sigma_ppm"])
@@ -236,7 +236,7 @@ def test_lead_error_and_cos_gamma_give_the_same_lengths():
     truth = default_truth()
     eta_lead = eta_of(dataclasses.replace(truth, gamma_rad=np.zeros(3)))
     eta_gamma = eta_of(dataclasses.replace(truth, gamma_rad=np.arccos(k)))
-    d = ballbar_pattern(BALL_CENTER_MM, d0_mm=truth.d0_mm).d_mm
+    d = ballbar_pattern(BUILTIN, BALL_CENTER_MM, d0_mm=truth.d0_mm).d_mm
     lead = paper_bar_lengths(eta_lead, d * k, BALL_CENTER_MM, truth.d0_mm * k)
     gamma = paper_bar_lengths(eta_gamma, d, BALL_CENTER_MM, truth.d0_mm)
     np.testing.assert_allclose(lead, gamma, rtol=0, atol=1e-9)
