@@ -43,6 +43,7 @@ __all__ = [
     "MachineCheck",
     "chain_deviation_mm",
     "check_machine",
+    "limb_margins",
     "machine_summary",
     "require_assembly",
 ]
@@ -364,13 +365,19 @@ def _hemisphere_margins(spec: MachineSpec) -> tuple[np.ndarray, tuple[float, ...
     return d_pivot, tuple(margins)
 
 
+def limb_margins(spec: MachineSpec) -> tuple[LimbMargins, LimbMargins, LimbMargins]:
+    """The elbow margins of the three limbs over the stroke box (exact, see the module
+    docstring), limb order."""
+    c, g = _affine_elbows(spec)
+    return tuple(_limb_margins(spec, i, c[i], g[i]) for i in range(3))
+
+
 def check_machine(spec: MachineSpec, grid: int = 11) -> MachineCheck:
     """Check a machine: assembly over the stroke box (corners, exact extremes, and a
     grid of `grid` ³ readings), elbow and axis margins, workspace and ball-bar set-up."""
     if isinstance(grid, bool) or not isinstance(grid, int) or grid < 2:
         raise GeometryError(f"grid: expected an integer >= 2, got {grid!r}")
-    c, g = _affine_elbows(spec)
-    margins = tuple(_limb_margins(spec, i, c[i], g[i]) for i in range(3))
+    margins = limb_margins(spec)
     failure, failure_d = _failure(spec, margins)
     upper = np.array(spec.strokes_mm)
     axes = [np.linspace(0.0, s, grid) for s in upper]

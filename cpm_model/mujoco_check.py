@@ -11,10 +11,28 @@ the machine (weld compliance plus servo droop). `stroke_box_readings` gives
 the corners and the centre of the stroke box. `render_png` draws MuJoCo's own
 picture of the held machine (offscreen OpenGL: headless, set MUJOCO_GL=egl
 before MuJoCo is first imported). MuJoCo is imported lazily.
+
+Commanding the MJCF. The controls are the readings d_i [m] (the actuator gear
+1/k_i makes the slide travel k_i d_i). The position servos are stiff and
+force-limited (F = m_moving (10 m/s² + g), `urdf_gen.force_limit_n`; 160.6 N on
+the default machine), so command a motion the force limit can follow: a ramp
+(a cosine ramp of duration T over a distance Δ needs a peak acceleration
+Δ/2 (π/T)²: 7.9 m/s² for 400 mm in 0.5 s, `command_readings` with ramp_s=0.5)
+or a rate-limited set point (advance ctrl by at most v_max · timestep per
+step). A step (ctrl set straight to the target) still ends at the target: the
+servos saturate at the force limit, the elbow hinges keep their elbow side
+(limited by `urdf_gen.elbow_ranges_rad`), but on the way the slides overshoot
+into their stroke ends. Measured by `command_readings` on the default machine
+from home to the far corner d = (400, 400, 300) mm, gravity off: a step settles
+in 0.40 s, 6 pm from the plane model, the slides at most 3.28 mm past their
+range on the way, the elbows never nearer than 14 deg to their limits; a 0.5 s
+cosine ramp peaks at 135 N and settles in 0.67 s without passing a stroke end.
+With gravity on the platform ends 25.1 µm off (the droop of the P servos).
 """
 
 from __future__ import annotations
 
+import math
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -28,6 +46,8 @@ from .urdf_gen import CLOSURE_PAIRS, MOTOR_JOINTS, generate_mjcf
 
 __all__ = [
     "HoldResult",
+    "MotionResult",
+    "command_readings",
     "compile_mjcf",
     "hold_readings",
     "hold_summary",
@@ -35,7 +55,7 @@ __all__ = [
     "stroke_box_readings",
 ]
 
-_RAMP_S = 0.25  # cosine ramp of the servo set points from d = 0 [s]
+_RAMP_S = 0.5  # cosine ramp of the set points from d = 0 [s] (default machine: unsaturated)
 _MAX_HOLD_S = 2.0  # longest hold after the ramp [s]
 _STILL_M_S = 1e-8  # settled when every joint speed is below this [m/s or rad/s]
 _CHECK_EVERY = 50  # steps between stillness checks
@@ -128,19 +148,29 @@ def _ids(mujoco, model):
     )
 
 
-def _hold_one(mujoco, model, ids, d_mm, max_hold_s):
+def _hold_one(mujoco, model, ids, d_mm, max_hold_s, ramp_s=_RAMP_S, watch=None):
+    """Command the servos from home to the reading d_mm [mm]: a cosine ramp of ramp_s
+    [s] (0: a step), then hold until still or max_hold_s [s]. watch(data), if given,
+    is called after every step."""
     platform, pairs, slides = ids
     data = mujoco.MjData(model)
     target = mm_to_m(np.asarray(d_mm, dtype=float))
     dt = model.opt.timestep
-    ramp_steps = max(1, round(_RAMP_S / dt))
+    ramp_steps = round(ramp_s / dt)
     for k in range(1, ramp_steps + 1):
         data.ctrl[:] = target * 0.5 * (1.0 - np.cos(np.pi * k / ramp_steps))
         mujoco.mj_step(model, data)
+        if watch is not None:
+            watch(data)
     data.ctrl[:] = target
     speed = np.inf
     for _ in range(max(1, round(max_hold_s / dt / _CHECK_EVERY))):
-        mujoco.mj_step(model, data, nstep=_CHECK_EVERY)
+        if watch is None:
+            mujoco.mj_step(model, data, nstep=_CHECK_EVERY)
+        else:
+            for _ in range(_CHECK_EVERY):
+                mujoco.mj_step(model, data)
+                watch(data)
         speed = float(np.max(np.abs(data.qvel)))
         if np.any(data.warning.number):  # e.g. MuJoCo reset an unstable simulation
             speed = np.inf
@@ -156,6 +186,115 @@ def _hold_one(mujoco, model, ids, d_mm, max_hold_s):
         weld_rad = max(weld_rad, float(np.arctan2(sin_angle, 0.5 * (np.trace(rel) - 1.0))))
     slides_mm = data.qpos[slides] * 1000.0
     return data.xpos[platform] * 1000.0, slides_mm, weld_m, weld_rad, data.time, speed, data
+
+
+@dataclass(frozen=True)
+class MotionResult:
+    """One commanded motion from home (d = 0) to the readings d_mm, as MuJoCo ran it
+    (the MJCF's base frame, mm; `command_readings`).
+
+    d_mm: commanded readings (control = reading). ramp_s: ramp duration [s], 0 for a
+    step. platform_mm: the platform point P at the end. slides_mm: the slide joint
+    positions at the end (slider travel k_i d_i) [mm]. overrun_mm: the largest
+    excursion of a slide beyond its range [0, k_i Δd_i] during the motion (MuJoCo's
+    limits are soft) [mm]. elbow_clearance_deg: the smallest distance of an elbow
+    hinge ``limb{i}_M`` to an end of its range during the motion (negative: into the
+    limit) [deg]. peak_force: largest |actuator force| [N in actuator units; the
+    slide force is gear × this]. force_limit: the actuators' largest force limit
+    (inf if one is not force-limited).
+    settled_s: simulated time to stillness; max_speed: largest joint speed at the end.
+    """
+
+    d_mm: np.ndarray
+    ramp_s: float
+    platform_mm: np.ndarray
+    slides_mm: np.ndarray
+    overrun_mm: float
+    elbow_clearance_deg: float
+    peak_force: float
+    force_limit: float
+    settled_s: float
+    max_speed: float
+
+
+def command_readings(
+    mjcf_text: str,
+    d_mm,
+    ramp_s: float = _RAMP_S,
+    gravity: bool = False,
+    max_hold_s: float = _MAX_HOLD_S,
+) -> MotionResult:
+    """Run the MJCF from home to the readings d_mm [mm] (controls in reading units):
+    a cosine ramp of ramp_s [s] (0: a step), then held until still; the largest
+    slide overrun, elbow-limit approach and actuator force on the way (`MotionResult`).
+
+    gravity: MuJoCo's −9.81 m/s² along base Z if True, else none. ConvergenceError if
+    not still after max_hold_s [s] or MuJoCo warns; InputError if d_mm is outside the
+    control ranges or ramp_s < 0.
+    """
+    mujoco = _mujoco()
+    model = compile_mjcf(mjcf_text)
+    if not gravity:
+        model.opt.gravity[:] = 0.0
+    d = np.asarray(d_mm, dtype=float).reshape(-1)
+    ramp_s = float(ramp_s)
+    if not (math.isfinite(ramp_s) and ramp_s >= 0.0):
+        raise InputError(f"ramp_s: expected a duration >= 0 s, got {ramp_s!r}")
+    ids = _ids(mujoco, model)
+    actuators = [
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{j}_motor") for j in MOTOR_JOINTS
+    ]
+    ctrl_mm = model.actuator_ctrlrange[actuators] * 1000.0
+    if d.shape != (3,) or np.any(d < ctrl_mm[:, 0]) or np.any(d > ctrl_mm[:, 1]):
+        raise InputError(
+            f"d_mm: expected 3 readings in the control ranges {ctrl_mm.tolist()} mm, got {d_mm!r}"
+        )
+    joint = mujoco.mjtObj.mjOBJ_JOINT
+    slide_ids = [mujoco.mj_name2id(model, joint, name) for name in MOTOR_JOINTS]
+    elbow_ids = [mujoco.mj_name2id(model, joint, f"limb{i}_M") for i in (1, 2, 3)]
+    slide_adr, slide_range = model.jnt_qposadr[slide_ids], model.jnt_range[slide_ids]
+    elbow_adr, elbow_range = model.jnt_qposadr[elbow_ids], model.jnt_range[elbow_ids]
+    peaks = {"overrun": 0.0, "clearance": math.inf, "force": 0.0}
+
+    def watch(data):
+        q = data.qpos[slide_adr]
+        over = max(float(np.max(slide_range[:, 0] - q)), float(np.max(q - slide_range[:, 1])))
+        e = data.qpos[elbow_adr]
+        clear = min(float(np.min(e - elbow_range[:, 0])), float(np.min(elbow_range[:, 1] - e)))
+        peaks["overrun"] = max(peaks["overrun"], over)
+        peaks["clearance"] = min(peaks["clearance"], clear)
+        peaks["force"] = max(peaks["force"], float(np.max(np.abs(data.actuator_force))))
+
+    with _collect_warnings(mujoco) as messages:
+        p_mm, slides_mm, _, _, t, speed, _ = _hold_one(
+            mujoco, model, ids, d, max_hold_s, ramp_s=ramp_s, watch=watch
+        )
+    if messages or speed >= _STILL_M_S:
+        why = f"warning: {' '.join(messages[0].split())}" if messages else "still moving"
+        raise ConvergenceError(
+            f"MuJoCo: not settled at d_mm = {d.tolist()} after {t:.2f} s "
+            f"(joint speed {speed:.2g}; {why})"
+        )
+    return MotionResult(
+        d_mm=d.copy(),
+        ramp_s=ramp_s,
+        platform_mm=np.array(p_mm),
+        slides_mm=np.array(slides_mm),
+        overrun_mm=peaks["overrun"] * 1000.0,
+        elbow_clearance_deg=math.degrees(peaks["clearance"]),
+        peak_force=peaks["force"],
+        force_limit=float(
+            np.max(
+                np.where(
+                    model.actuator_forcelimited[actuators],
+                    np.max(np.abs(model.actuator_forcerange[actuators]), axis=1),
+                    np.inf,
+                )
+            )
+        ),
+        settled_s=float(t),
+        max_speed=speed,
+    )
 
 
 def hold_readings(

@@ -21,22 +21,22 @@
       <geom name="ballbar_pivot" class="visual" type="sphere" size="0.015" pos="0.43 0.43 -0.53" quat="1.0 0 0 0" density="2700.0" rgba="0.8 0.1 0.1 1"/>
       <body name="limb1_slider" pos="0.225 0 0">
         <inertial pos="0 0 -0.04781144472213764" mass="1.149626525336035" fullinertia="0.012579676786694588 0.012907726786694588 0.0009036354939244984 0 0 0"/>
-        <joint name="limb1_P" type="slide" axis="1.0 0 0" range="0 0.4"/>
+        <joint name="limb1_P" type="slide" axis="1.0 0 0" range="0 0.4" solreflimit="0.002 1.0"/>
         <geom name="limb1_carriage" class="moving" type="box" size="0.03 0.03 0.045" pos="0 0 0" quat="0.7071067811865476 0 0.7071067811865475 0" density="2700.0" rgba="0.2 0.4 0.8 1"/>
         <geom name="limb1_strut" class="moving" type="cylinder" size="0.015 0.2" pos="0 0 -0.2" quat="0 1.0 0 0" density="2700.0" rgba="0.2 0.4 0.8 1"/>
         <body name="limb1_link1" pos="0 0 -0.4">
           <inertial pos="0 0.10632019956192751 -0.0012106516697361672" mass="0.4495131355027524" fullinertia="0.006875735051344251 0.00010522721569194152 0.006883008331448481 0 0 7.718755352216212e-05"/>
-          <joint name="limb1_A" type="hinge" axis="1.0 0 0" range="-3.141592653589793 3.141592653589793" damping="0.001"/>
+          <joint name="limb1_A" type="hinge" axis="1.0 0 0" range="-3.141592653589793 3.141592653589793" solreflimit="0.002 1.0" damping="0.001"/>
           <geom name="limb1_axle_A" class="moving" type="cylinder" size="0.0225 0.0225" pos="0 0 0" quat="0.7071067811865476 0 0.7071067811865475 0" density="2700.0" rgba="0.25 0.25 0.25 1"/>
           <geom name="limb1_link1_tube" class="moving" type="cylinder" size="0.015 0.1865" pos="0 0.18648791035761686 -0.002123508994436696" quat="0.703069659703512 -0.7111209838026071 0 0" density="2700.0" rgba="0.9 0.55 0.1 1"/>
           <body name="limb1_link2" pos="0 0.3729758207152337 -0.004247017988873328">
-            <inertial pos="0 -0.07159998557644796 -0.07860593220492952" mass="0.4495131355027523" fullinertia="0.006875735051344246 0.003809644505849594 0.0031785910412908337 0 0 -0.0033750525940957335"/>
-            <joint name="limb1_M" type="hinge" axis="1.0 0 0" range="-3.141592653589793 3.141592653589793" damping="0.001"/>
+            <inertial pos="0 -0.07159998557644795 -0.07860593220492951" mass="0.4495131355027524" fullinertia="0.006875735051344246 0.0038096445058495936 0.0031785910412908333 0 0 -0.0033750525940957335"/>
+            <joint name="limb1_M" type="hinge" axis="1.0 0 0" range="-0.6793880041958285 1.6444431381512277" solreflimit="0.002 1.0" damping="0.001"/>
             <geom name="limb1_axle_M" class="moving" type="cylinder" size="0.0225 0.0225" pos="0 0 0" quat="0.7071067811865476 0 0.7071067811865475 0" density="2700.0" rgba="0.25 0.25 0.25 1"/>
-            <geom name="limb1_link2_tube" class="moving" type="cylinder" size="0.015 0.18649999999999997" pos="0 -0.12558791035761685 -0.13787649100556337" quat="0.36105115006181066 0.9325460133629033 0 0" density="2700.0" rgba="0.9 0.55 0.1 1"/>
+            <geom name="limb1_link2_tube" class="moving" type="cylinder" size="0.015 0.1865" pos="0 -0.12558791035761685 -0.13787649100556337" quat="0.36105115006181066 0.9325460133629033 0 0" density="2700.0" rgba="0.9 0.55 0.1 1"/>
             <body name="limb1_link3" pos="0 -0.25117582071523376 -0.2757529820111267">
               <inertial pos="0 0 0" mass="0.19323740062689967" fullinertia="4.891321703368398e-05 5.706541987263131e-05 5.706541987263131e-05 0 0 0"/>
-              <joint name="limb1_B" type="hinge" axis="1.0 0 0" range="-3.141592653589793 3.141592653589793" damping="0.001"/>
+              <joint name="limb1_B" type="hinge" axis="1.0 0 0" range="-3.141592653589793 3.141592653589793" solreflimit="0.002 1.0" damping="0.001"/>
               <geom name="limb1_axle_B" class="moving" type="cylinder" size="0.0225 0.0225" pos="0 0 0" quat="0.7071067811865476 0 0.7071067811865475 0" density="2700.0" rgba="0.25 0.25 0.25 1"/>
               <body name="platform" pos="1.928818708657081e-17 0.105 0">
                 <inertial pos="0 0 0" mass="1.8703471863146832" fullinertia="0.0052174893384903335 0.0052174893384903335 0.01031028886455969 0 0 0"/>
@@ -50,21 +50,21 @@
       </body>
       <body name="limb2_slider" pos="0 0.22680000000000003 -0.4">
         <inertial pos="0 0 0" mass="0.8747999999999999" fullinertia="0.0008529299999999999 0.0005248799999999999 0.0008529299999999999 0 0 0"/>
-        <joint name="limb2_P" type="slide" axis="0 1.0 0" range="0 0.4"/>
+        <joint name="limb2_P" type="slide" axis="0 1.0 0" range="0 0.4" solreflimit="0.002 1.0"/>
         <geom name="limb2_carriage" class="moving" type="box" size="0.03 0.03 0.045" pos="0 0 0" quat="0.7071067811865476 -0.7071067811865475 0 0" density="2700.0" rgba="0.2 0.4 0.8 1"/>
         <body name="limb2_link1" pos="0 0 0">
-          <inertial pos="-0.08445395924022346 0 -0.08514326258141264" mass="0.4721863238429753" fullinertia="0.004398268471619841 0.008610676645256412 0.004329091872681514 0 -0.004255008096811757 0"/>
-          <joint name="limb2_A" type="hinge" axis="0 1.0 0" range="-3.141592653589793 3.141592653589793" damping="0.001"/>
+          <inertial pos="-0.08445395924022348 0 -0.08514326258141265" mass="0.4721863238429753" fullinertia="0.0043982684716198425 0.008610676645256414 0.004329091872681516 0 -0.004255008096811758 0"/>
+          <joint name="limb2_A" type="hinge" axis="0 1.0 0" range="-3.141592653589793 3.141592653589793" solreflimit="0.002 1.0" damping="0.001"/>
           <geom name="limb2_axle_A" class="moving" type="cylinder" size="0.0225 0.0225" pos="0 0 0" quat="0.7071067811865476 -0.7071067811865475 0 0" density="2700.0" rgba="0.25 0.25 0.25 1"/>
-          <geom name="limb2_link1_tube" class="moving" type="cylinder" size="0.015 0.20300000000000004" pos="-0.1429580874084817 0 -0.1441248946036351" quat="0.38080516654569424 0 -0.9246553007105438 0" density="2700.0" rgba="0.9 0.55 0.1 1"/>
+          <geom name="limb2_link1_tube" class="moving" type="cylinder" size="0.015 0.20300000000000007" pos="-0.1429580874084817 0 -0.1441248946036351" quat="0.38080516654569424 0 -0.9246553007105438 0" density="2700.0" rgba="0.9 0.55 0.1 1"/>
           <body name="limb2_link2" pos="-0.2859161748169634 0 -0.2882497892072701">
             <inertial pos="0.11989957582807359 0 0.0024368238764290156" mass="0.4721863238429752" fullinertia="0.00011204530699002225 0.008610676645256408 0.008615315037311333 0 -0.00017289079716431352 0"/>
-            <joint name="limb2_M" type="hinge" axis="0 1.0 0" range="-3.141592653589793 3.141592653589793" damping="0.001"/>
+            <joint name="limb2_M" type="hinge" axis="0 1.0 0" range="-0.6208148837184808 1.6160800254144467" solreflimit="0.002 1.0" damping="0.001"/>
             <geom name="limb2_axle_M" class="moving" type="cylinder" size="0.0225 0.0225" pos="0 0 0" quat="0.7071067811865476 -0.7071067811865475 0 0" density="2700.0" rgba="0.25 0.25 0.25 1"/>
             <geom name="limb2_link2_tube" class="moving" type="cylinder" size="0.015 0.203" pos="0.20295808740848173 0 0.004124894603635076" quat="0.7142547437190805 0 0.6998858200269461 0" density="2700.0" rgba="0.9 0.55 0.1 1"/>
             <body name="limb2_link3" pos="0.40591617481696346 0 0.008249789207270113">
               <inertial pos="0 0 0" mass="0.19323740062689967" fullinertia="5.706541987263131e-05 4.891321703368398e-05 5.706541987263131e-05 0 0 0"/>
-              <joint name="limb2_B" type="hinge" axis="0 1.0 0" range="-3.141592653589793 3.141592653589793" damping="0.001"/>
+              <joint name="limb2_B" type="hinge" axis="0 1.0 0" range="-3.141592653589793 3.141592653589793" solreflimit="0.002 1.0" damping="0.001"/>
               <geom name="limb2_axle_B" class="moving" type="cylinder" size="0.0225 0.0225" pos="0 0 0" quat="0.7071067811865476 -0.7071067811865475 0 0" density="2700.0" rgba="0.25 0.25 0.25 1"/>
               <site name="closedloop2_A" pos="0 0 0"/>
             </body>
@@ -73,21 +73,21 @@
       </body>
       <body name="limb3_slider" pos="0.22390000000000002 0 -0.68">
         <inertial pos="0 0 0" mass="0.8747999999999999" fullinertia="0.0008529299999999999 0.0008529299999999999 0.0005248799999999999 0 0 0"/>
-        <joint name="limb3_P" type="slide" axis="0 0 1.0" range="0 0.3"/>
+        <joint name="limb3_P" type="slide" axis="0 0 1.0" range="0 0.3" solreflimit="0.002 1.0"/>
         <geom name="limb3_carriage" class="moving" type="box" size="0.03 0.03 0.045" pos="0 0 0" quat="1.0 0 0 0" density="2700.0" rgba="0.2 0.4 0.8 1"/>
         <body name="limb3_link1" pos="0 0 0">
           <inertial pos="-0.10803442016690606 -0.024724495741009576 0" mass="0.45707086494949334" fullinertia="0.0004705264099190364 0.0070704817238364855 0.0074271132368764255 -0.0015939333058242505 -8.131516293641283e-20 1.0842021724855044e-19"/>
-          <joint name="limb3_A" type="hinge" axis="0 0 1.0" range="-3.141592653589793 3.141592653589793" damping="0.001"/>
+          <joint name="limb3_A" type="hinge" axis="0 0 1.0" range="-3.141592653589793 3.141592653589793" solreflimit="0.002 1.0" damping="0.001"/>
           <geom name="limb3_axle_A" class="moving" type="cylinder" size="0.0225 0.0225" pos="0 0 0" quat="1.0 0 0 0" density="2700.0" rgba="0.25 0.25 0.25 1"/>
           <geom name="limb3_link1_tube" class="moving" type="cylinder" size="0.015 0.19200000000000003" pos="-0.18716119275008924 -0.04283325727006933 0" quat="0.7071067811865476 0.15774836810403128 -0.689286190461201 0" density="2700.0" rgba="0.9 0.55 0.1 1"/>
           <body name="limb3_link2" pos="-0.3743223855001785 -0.08566651454013866 0">
             <inertial pos="0.08692345029284249 0.06875354841486032 0" mass="0.45707086494949334" fullinertia="0.0029265329310286174 0.0046144752027269045 0.0074271132368764255 -0.0035662569511598747 -2.168404344971009e-19 -4.336808689942018e-19"/>
-            <joint name="limb3_M" type="hinge" axis="0 0 1.0" range="-3.141592653589793 3.141592653589793" damping="0.001"/>
+            <joint name="limb3_M" type="hinge" axis="0 0 1.0" range="-0.24425760106602734 2.1163821652034995" solreflimit="0.002 1.0" damping="0.001"/>
             <geom name="limb3_axle_M" class="moving" type="cylinder" size="0.0225 0.0225" pos="0 0 0" quat="1.0 0 0 0" density="2700.0" rgba="0.25 0.25 0.25 1"/>
             <geom name="limb3_link2_tube" class="moving" type="cylinder" size="0.015 0.19200000000000003" pos="0.1505880867377955 0.1191101512577756 0" quat="0.7071067811865476 -0.43866456074233595 0.5545930067614749 0" density="2700.0" rgba="0.9 0.55 0.1 1"/>
             <body name="limb3_link3" pos="0.301176173475591 0.2382203025155512 0">
               <inertial pos="0 0 0" mass="0.19323740062689967" fullinertia="5.706541987263131e-05 5.706541987263131e-05 4.891321703368398e-05 0 0 0"/>
-              <joint name="limb3_B" type="hinge" axis="0 0 1.0" range="-3.141592653589793 3.141592653589793" damping="0.001"/>
+              <joint name="limb3_B" type="hinge" axis="0 0 1.0" range="-3.141592653589793 3.141592653589793" solreflimit="0.002 1.0" damping="0.001"/>
               <geom name="limb3_axle_B" class="moving" type="cylinder" size="0.0225 0.0225" pos="0 0 0" quat="1.0 0 0 0" density="2700.0" rgba="0.25 0.25 0.25 1"/>
               <site name="closedloop3_A" pos="0 0 0"/>
             </body>
@@ -101,8 +101,8 @@
     <weld name="closure3" site1="closedloop3_A" site2="closedloop3_B" solref="0.002 1.0" solimp="0.9999 0.9999 0.001 0.5 2.0"/>
   </equality>
   <actuator>
-    <position name="limb1_P_motor" kp="2000000.0" kv="4000.0" ctrlrange="0 0.4" joint="limb1_P"/>
-    <position name="limb2_P_motor" kp="2000000.0" kv="4000.0" ctrlrange="0 0.4" joint="limb2_P"/>
-    <position name="limb3_P_motor" kp="2000000.0" kv="4000.0" ctrlrange="0 0.3" joint="limb3_P"/>
+    <position name="limb1_P_motor" kp="2000000.0" kv="20000.0" gear="1.0" ctrlrange="0 0.4" forcerange="-160.59623419563403 160.59623419563403" joint="limb1_P"/>
+    <position name="limb2_P_motor" kp="2000000.0" kv="20000.0" gear="1.0" ctrlrange="0 0.4" forcerange="-160.59623419563403 160.59623419563403" joint="limb2_P"/>
+    <position name="limb3_P_motor" kp="2000000.0" kv="20000.0" gear="1.0" ctrlrange="0 0.3" forcerange="-160.59623419563403 160.59623419563403" joint="limb3_P"/>
   </actuator>
 </mujoco>

@@ -77,7 +77,7 @@
     <child link="limb1_slider"/>
     <origin xyz="0.225 0 0" rpy="0 0 0"/>
     <axis xyz="1.0 0 0"/>
-    <limit lower="0" upper="0.4" effort="1000.0" velocity="1.0"/>
+    <limit lower="0" upper="0.4" effort="160.59623419563403" velocity="1.0"/>
   </joint>
   <link name="limb1_link1">
     <inertial>
@@ -113,9 +113,9 @@
   </joint>
   <link name="limb1_link2">
     <inertial>
-      <origin xyz="0 -0.07159998557644796 -0.07860593220492952" rpy="0 0 0"/>
-      <mass value="0.4495131355027523"/>
-      <inertia ixx="0.006875735051344246" ixy="0" ixz="0" iyy="0.003809644505849594" iyz="-0.0033750525940957335" izz="0.0031785910412908337"/>
+      <origin xyz="0 -0.07159998557644795 -0.07860593220492951" rpy="0 0 0"/>
+      <mass value="0.4495131355027524"/>
+      <inertia ixx="0.006875735051344246" ixy="0" ixz="0" iyy="0.0038096445058495936" iyz="-0.0033750525940957335" izz="0.0031785910412908333"/>
     </inertial>
     <visual name="limb1_axle_M">
       <origin xyz="0 0 0" rpy="0 1.5707963267948966 0"/>
@@ -128,12 +128,12 @@
     </collision>
     <visual name="limb1_link2_tube">
       <origin xyz="0 -0.12558791035761685 -0.13787649100556337" rpy="2.4028029918322615 0 0"/>
-      <geometry><cylinder radius="0.015" length="0.37299999999999994"/></geometry>
+      <geometry><cylinder radius="0.015" length="0.373"/></geometry>
       <material name="link"/>
     </visual>
     <collision name="limb1_link2_tube">
       <origin xyz="0 -0.12558791035761685 -0.13787649100556337" rpy="2.4028029918322615 0 0"/>
-      <geometry><cylinder radius="0.015" length="0.37299999999999994"/></geometry>
+      <geometry><cylinder radius="0.015" length="0.373"/></geometry>
     </collision>
   </link>
   <joint name="limb1_M" type="revolute">
@@ -141,7 +141,7 @@
     <child link="limb1_link2"/>
     <origin xyz="0 0.3729758207152337 -0.004247017988873328" rpy="0 0 0"/>
     <axis xyz="1.0 0 0"/>
-    <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000.0" velocity="1.0"/>
+    <limit lower="-0.6793880041958285" upper="1.6444431381512277" effort="1000.0" velocity="1.0"/>
   </joint>
   <link name="limb1_link3">
     <inertial>
@@ -187,13 +187,13 @@
     <child link="limb2_slider"/>
     <origin xyz="0 0.22680000000000003 -0.4" rpy="0 0 0"/>
     <axis xyz="0 1.0 0"/>
-    <limit lower="0" upper="0.4" effort="1000.0" velocity="1.0"/>
+    <limit lower="0" upper="0.4" effort="160.59623419563403" velocity="1.0"/>
   </joint>
   <link name="limb2_link1">
     <inertial>
-      <origin xyz="-0.08445395924022346 0 -0.08514326258141264" rpy="0 0 0"/>
+      <origin xyz="-0.08445395924022348 0 -0.08514326258141265" rpy="0 0 0"/>
       <mass value="0.4721863238429753"/>
-      <inertia ixx="0.004398268471619841" ixy="0" ixz="-0.004255008096811757" iyy="0.008610676645256412" iyz="0" izz="0.004329091872681514"/>
+      <inertia ixx="0.0043982684716198425" ixy="0" ixz="-0.004255008096811758" iyy="0.008610676645256414" iyz="0" izz="0.004329091872681516"/>
     </inertial>
     <visual name="limb2_axle_A">
       <origin xyz="0 0 0" rpy="-1.5707963267948966 0 0"/>
@@ -206,12 +206,12 @@
     </collision>
     <visual name="limb2_link1_tube">
       <origin xyz="-0.1429580874084817 0 -0.1441248946036351" rpy="-3.141592653589793 -0.7813338306313032 3.141592653589793"/>
-      <geometry><cylinder radius="0.015" length="0.4060000000000001"/></geometry>
+      <geometry><cylinder radius="0.015" length="0.40600000000000014"/></geometry>
       <material name="link"/>
     </visual>
     <collision name="limb2_link1_tube">
       <origin xyz="-0.1429580874084817 0 -0.1441248946036351" rpy="-3.141592653589793 -0.7813338306313032 3.141592653589793"/>
-      <geometry><cylinder radius="0.015" length="0.4060000000000001"/></geometry>
+      <geometry><cylinder radius="0.015" length="0.40600000000000014"/></geometry>
     </collision>
   </link>
   <joint name="limb2_A" type="revolute">
@@ -251,7 +251,7 @@
     <child link="limb2_link2"/>
     <origin xyz="-0.2859161748169634 0 -0.2882497892072701" rpy="0 0 0"/>
     <axis xyz="0 1.0 0"/>
-    <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000.0" velocity="1.0"/>
+    <limit lower="-0.6208148837184808" upper="1.6160800254144467" effort="1000.0" velocity="1.0"/>
   </joint>
   <link name="limb2_link3">
     <inertial>
@@ -297,7 +297,7 @@
     <child link="limb3_slider"/>
     <origin xyz="0.22390000000000002 0 -0.68" rpy="0 0 0"/>
     <axis xyz="0 0 1.0"/>
-    <limit lower="0" upper="0.3" effort="1000.0" velocity="1.0"/>
+    <limit lower="0" upper="0.3" effort="160.59623419563403" velocity="1.0"/>
   </joint>
   <link name="limb3_link1">
     <inertial>
@@ -361,7 +361,7 @@
     <child link="limb3_link2"/>
     <origin xyz="-0.3743223855001785 -0.08566651454013866 0" rpy="0 0 0"/>
     <axis xyz="0 0 1.0"/>
-    <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000.0" velocity="1.0"/>
+    <limit lower="-0.24425760106602734" upper="2.1163821652034995" effort="1000.0" velocity="1.0"/>
   </joint>
   <link name="limb3_link3">
     <inertial>
@@ -435,4 +435,31 @@
     <child link="closedloop3_B"/>
     <origin xyz="-0.0742462120245875 -0.07424621202458748 0" rpy="0 0 0"/>
   </joint>
+  <transmission name="limb1_P_transmission">
+    <type>transmission_interface/SimpleTransmission</type>
+    <joint name="limb1_P">
+      <hardwareInterface>hardware_interface/PositionJointInterface</hardwareInterface>
+    </joint>
+    <actuator name="limb1_P_motor">
+      <mechanicalReduction>1.0</mechanicalReduction>
+    </actuator>
+  </transmission>
+  <transmission name="limb2_P_transmission">
+    <type>transmission_interface/SimpleTransmission</type>
+    <joint name="limb2_P">
+      <hardwareInterface>hardware_interface/PositionJointInterface</hardwareInterface>
+    </joint>
+    <actuator name="limb2_P_motor">
+      <mechanicalReduction>1.0</mechanicalReduction>
+    </actuator>
+  </transmission>
+  <transmission name="limb3_P_transmission">
+    <type>transmission_interface/SimpleTransmission</type>
+    <joint name="limb3_P">
+      <hardwareInterface>hardware_interface/PositionJointInterface</hardwareInterface>
+    </joint>
+    <actuator name="limb3_P_motor">
+      <mechanicalReduction>1.0</mechanicalReduction>
+    </actuator>
+  </transmission>
 </robot>

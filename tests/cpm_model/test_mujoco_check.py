@@ -1,7 +1,8 @@
 """MuJoCo as an independent consumer of the generated MJCF.
 
 Ground truth: the plane model of each machine (exact for these chains), MuJoCo's
-own inertia of the geoms (inertiafromgeom), yourdfpy's reading of the URDF.
+own inertia of the geoms (inertiafromgeom) and body masses, yourdfpy's reading of
+the URDF, Pinocchio's closed-loop solve (elbow hinge angles over the stroke box).
 """
 
 from __future__ import annotations
@@ -19,11 +20,24 @@ import pytest
 import yourdfpy
 from matplotlib.image import imread
 
+from cpm_model.closed_loop import ClosedLoopSolver
 from cpm_model.errors import ConvergenceError, InputError
 from cpm_model.machine_file import default_machine, load_machine
-from cpm_model.mujoco_check import compile_mjcf, hold_readings, hold_summary, stroke_box_readings
+from cpm_model.mujoco_check import (
+    command_readings,
+    compile_mjcf,
+    hold_readings,
+    hold_summary,
+    stroke_box_readings,
+)
 from cpm_model.robot_shapes import machine_shapes
-from cpm_model.urdf_gen import MOTOR_JOINTS, generate_mjcf, generate_urdf
+from cpm_model.urdf_gen import (
+    ACTUATOR_ACCELERATION_M_S2,
+    MOTOR_JOINTS,
+    elbow_ranges_rad,
+    generate_mjcf,
+    generate_urdf,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 MACHINES = REPO / "tests" / "machines"
@@ -208,3 +222,99 @@ def test_offscreen_render_gives_a_picture_or_names_the_missing_opengl(tmp_path):
     image = imread(tmp_path / "m.png")
     assert image.shape[:2] == (240, 320)
     assert (image[..., :3].max(axis=-1) > 0.2).mean() > 0.01  # the machine is lit and visible
+
+
+# ---------------------------------------------------------------- commanding the MJCF
+STEP_TOL_UM = 1.0
+"""A step, gravity off, once settled: no load on the servos (no droop), so what is
+left is the welds' steady violation (< 1 µm, as for `hold_readings`)."""
+STROKE_END_TOL_MM = 1e-6  # settled slides at a stroke end: the servo target is the end
+
+
+def _far_corner(spec) -> np.ndarray:
+    return np.array(spec.strokes_mm)
+
+
+def _without_limits(text: str) -> str:
+    """The MJCF as generated before force limits, elbow ranges, stiff limits and kv 2e4."""
+    text = re.sub(r' forcerange="[^"]*"', "", text)
+    text = re.sub(r'kv="[^"]*"', 'kv="4000.0"', text)
+    text = re.sub(r' solreflimit="[^"]*"', "", text)
+    free = f'{-np.pi!r} {np.pi!r}"'
+    return re.sub(r'(limb\d_M" type="hinge" axis="[^"]*" range=")[^"]*"', rf"\g<1>{free}", text)
+
+
+@pytest.mark.parametrize("name", HELD)
+def test_a_step_to_the_far_corner_ends_on_the_plane_model_inside_the_strokes(name):
+    spec = _spec(name)
+    d = _far_corner(spec)
+    run = command_readings(_mjcf(spec), d, ramp_s=0.0)
+    error_um = np.linalg.norm(run.platform_mm - spec.platform_mm(d)) * 1000.0
+    assert error_um < STEP_TOL_UM, run
+    assert np.all(run.slides_mm >= -STROKE_END_TOL_MM), run
+    assert np.all(run.slides_mm <= d + STROKE_END_TOL_MM), run
+    assert run.elbow_clearance_deg > 0.0  # no elbow reached its limit on the way
+    assert run.peak_force == pytest.approx(run.force_limit, rel=1e-12)  # the step saturated
+
+
+def test_steps_to_every_corner_and_the_centre_settle_on_the_plane_model():
+    """Mid-stroke targets have no stroke end to stop an overshoot: the saturated servo
+    must brake by itself (with kv = 4e3 N s/m the step to the centre oscillated)."""
+    spec = default_machine()
+    text = _mjcf(spec)
+    lower, upper = spec.stroke_box_mm()
+    for d in stroke_box_readings(spec)[1:]:  # [0] is home
+        run = command_readings(text, d, ramp_s=0.0)
+        assert np.linalg.norm(run.platform_mm - spec.platform_mm(d)) * 1000.0 < STEP_TOL_UM
+        np.testing.assert_allclose(run.slides_mm, d, rtol=0, atol=STROKE_END_TOL_MM)
+        assert run.elbow_clearance_deg > 0.0 and run.settled_s < 1.5, run
+
+
+def test_without_the_limits_the_step_jams_in_the_other_elbow_mode():
+    """The check above can fail: the unlimited servos flip an elbow and end mm off."""
+    spec = default_machine()
+    d = _far_corner(spec)
+    run = command_readings(_without_limits(_mjcf(spec)), d, ramp_s=0.0)
+    assert np.linalg.norm(run.platform_mm - spec.platform_mm(d)) > 1.0  # mm
+    assert np.max(run.slides_mm - d) > 1.0  # a slide held past its stroke end [mm]
+
+
+def test_force_limit_is_the_moving_mass_at_the_design_acceleration_plus_g():
+    spec = default_machine()
+    model = compile_mjcf(_mjcf(spec))
+    base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "base_link")
+    moving_kg = float(model.body_mass.sum() - model.body_mass[base])  # world has 0
+    limit_n = moving_kg * (ACTUATOR_ACCELERATION_M_S2 + 9.81)
+    for i in range(3):
+        np.testing.assert_allclose(model.actuator_forcerange[i], [-limit_n, limit_n], rtol=1e-12)
+        assert model.actuator_forcelimited[i]
+    # the limit carries the weight of the whole moving machine with margin
+    assert limit_n > 2.0 * moving_kg * 9.81
+
+
+@pytest.mark.parametrize("name", HELD)
+def test_elbow_ranges_contain_the_box_and_exclude_the_other_elbow_mode(name):
+    """Pinocchio's closed-loop solve over the stroke box puts each elbow hinge inside its
+    range; the range ends keep the bend strictly between stretched and folded on the
+    home side, so the mirror assembly (bend -psi) is outside."""
+    spec = _spec(name)
+    geometry = spec.geometry()
+    ranges = elbow_ranges_rad(geometry, spec.strokes_mm)
+    solver = ClosedLoopSolver.from_geometry(geometry, spec.strokes_mm)
+    model = solver.model
+    idx = [model.joints[model.getJointId(f"limb{i}_M")].idx_q for i in (1, 2, 3)]
+    lower, upper = spec.stroke_box_mm()
+    grid = np.stack(
+        np.meshgrid(*[np.linspace(lo, hi, 4) for lo, hi in zip(lower, upper, strict=True)])
+    )
+    q = None
+    for d in grid.reshape(3, -1).T:
+        q = solver.solve(d, q_init=q).q
+        assert np.all(q[idx] > ranges[:, 0]) and np.all(q[idx] < ranges[:, 1]), (d, q[idx])
+    for limb, (lo, hi) in zip(geometry.limbs, ranges, strict=True):
+        u = limb.revolute_axis
+        e1, e2 = (v - (v @ u) * u for v in (limb.link1_mm, limb.link2_mm))
+        psi0 = np.arctan2(np.cross(e1, e2) @ u, e1 @ e2)  # signed home bend
+        for end in (psi0 + lo, psi0 + hi):
+            assert np.sign(end) == np.sign(psi0) and 0.0 < abs(end) < np.pi
+        assert not lo < -2.0 * psi0 < hi  # the mirror pose at home
