@@ -28,6 +28,16 @@ the rest by these conventions:
   design's r_i is orthogonal to the nominal axis only, not to u_i2.
 - d̄0 and the strokes: d̄0 from the parameter file, the strokes of the machine
   (the default machine unless one is given; prismatic limits [0, Δd_i]).
+- Scale. A reduced file with a per-axis reading scale k_i ≠ 1 (the scale model
+  of ``cpm calibrate ballbar``) is exported as a chain in slider travel
+  q_i = k_i d_i (its plane model: the reduced one with d̄0_i → k_i d̄0_i, n_i = 0;
+  prismatic limits [0, k_i Δd_i]) driven through a transmission of ratio k_i:
+  joint position = k_i × actuator reading (no offset; the joint origin holds
+  the slider at d_i = 0). The URDF writes it as a SimpleTransmission per motor
+  joint with ``mechanicalReduction`` 1/k_i (joint = actuator / reduction), the
+  MJCF as the actuator ``gear`` 1/k_i (control = reading). Readers that ignore
+  transmissions (Pinocchio) see the joint coordinates q = k d. Plane files and
+  reduced files with k = 1 have reduction and gear 1.
 
 `calibrated_geometry` builds the geometry, checks its plane model against the
 parameters and that the chain assembles at the corners of the stroke box;
@@ -50,7 +60,13 @@ from cpm_model.machine import STROKES_MM, default_designs
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.urdf_gen import generate_loop_yaml, generate_mjcf, generate_urdf
 
-__all__ = ["EXPORT_FORMATS", "calibrated_geometry", "export_paths", "export_robot"]
+__all__ = [
+    "EXPORT_FORMATS",
+    "calibrated_geometry",
+    "export_paths",
+    "export_robot",
+    "reading_scale",
+]
 
 EXPORT_FORMATS = ("mjcf", "urdf")
 """Robot-description formats of `export_robot`."""
@@ -88,12 +104,27 @@ def _calibrated_design(design: LimbDesign, u2, gamma_rad, n_mm, d0_mm, towards) 
     return replace(out, d0_error_mm=d0_error)
 
 
-def _plane_of(params) -> PlaneParams:
+def reading_scale(params: PlaneParams | ReducedParams) -> np.ndarray:
+    """The per-axis reading scale k [3] the export puts in the transmission (ones for a
+    plane file): slider travel q_i = k_i d_i."""
     if isinstance(params, ReducedParams):
-        return params.to_plane()
+        return np.array(params.scale, dtype=float)
     if isinstance(params, PlaneParams):
-        return params
+        return np.ones(3)
     raise InputError(f"params: expected PlaneParams or ReducedParams, got {type(params).__name__}")
+
+
+def _plane_of(params) -> PlaneParams:
+    """The plane model of the exported chain in slider travel q = k d (module docstring)."""
+    k = reading_scale(params)
+    if isinstance(params, ReducedParams) and params.has_scale:
+        return PlaneParams(
+            normals=params.normals,
+            gamma_rad=params.gamma_rad,
+            n_mm=np.zeros(3),
+            d0_mm=params.d0_mm * k,
+        )
+    return params.to_plane() if isinstance(params, ReducedParams) else params
 
 
 def _check_plane(geometry: FullGeometry, plane: PlaneParams) -> None:
@@ -118,14 +149,17 @@ def calibrated_geometry(
 ) -> FullGeometry:
     """Full-chain geometry whose exact plane model is `params` (module docstring).
 
-    params: a plane set (base frame) or a reduced set (its reduced frame, n_i = 0).
+    params: a plane set (base frame) or a reduced set (its reduced frame, n_i = 0;
+    with a scale k ≠ 1 the chain is in slider travel q = k d, d̄0_i → k_i d̄0_i).
     designs: the three nominal `LimbDesign`s to start from (default: the default
-    machine's); strokes_mm: the stroke box whose corners must assemble (default: the
-    default machine's). Raises GeometryError if a limb's |γ_i| ≥ 60° or the chain cannot
-    assemble; the result's `plane_params()` equals the plane form of
-    `params` with γ_i → |γ_i| (checked to 1e-12 on axes, 1e-9 mm on offsets).
+    machine's); strokes_mm: the reading strokes Δd whose box (in slider travel
+    k_i Δd_i) must assemble at its corners (default: the default machine's). Raises
+    GeometryError if a limb's |γ_i| ≥ 60° or the chain cannot assemble; the result's
+    `plane_params()` equals the plane form of `params` with γ_i → |γ_i| (checked to
+    1e-12 on axes, 1e-9 mm on offsets).
     """
     plane = _plane_of(params)
+    travel_mm = reading_scale(params) * np.asarray(strokes_mm, dtype=float)
     designs = tuple(default_designs() if designs is None else designs)
     if len(designs) != 3 or not all(isinstance(ds, LimbDesign) for ds in designs):
         raise InputError("designs: expected three LimbDesign")
@@ -150,7 +184,7 @@ def calibrated_geometry(
     ]
     geometry = assemble(limbs)
     _check_plane(geometry, plane)
-    _check_assembles(geometry, strokes_mm)
+    _check_assembles(geometry, travel_mm)
     return geometry
 
 
@@ -205,8 +239,10 @@ def export_robot(
     the default machine's designs and strokes, default shapes.
 
     fmt "urdf": PATH (.urdf) and its loop YAML (same stem, .yaml);
-    fmt "mjcf": PATH (.xml). All files are written or none; existing ones are
-    refused unless `force`, and the folder must exist. Returns the paths written.
+    fmt "mjcf": PATH (.xml). A scale k ≠ 1 goes to the transmission (URDF
+    mechanicalReduction, MJCF gear, both 1/k_i; module docstring). All files are
+    written or none; existing ones are refused unless `force`, and the folder must
+    exist. Returns the paths written.
     """
     paths = export_paths(path, fmt)
     for out in paths.values():
@@ -216,11 +252,11 @@ def export_robot(
         designs = machine.designs()
     geometry = calibrated_geometry(params, designs, strokes)
     name = _robot_name(paths[fmt])
+    k = reading_scale(params)
     if fmt == "urdf":
-        texts = {
-            paths["urdf"].name: generate_urdf(geometry, strokes, name=name, machine=machine),
-            paths["yaml"].name: generate_loop_yaml(geometry),
-        }
+        urdf = generate_urdf(geometry, strokes, name=name, machine=machine, scale=k)
+        texts = {paths["urdf"].name: urdf, paths["yaml"].name: generate_loop_yaml(geometry)}
     else:
-        texts = {paths["mjcf"].name: generate_mjcf(geometry, strokes, name=name, machine=machine)}
+        mjcf = generate_mjcf(geometry, strokes, name=name, machine=machine, scale=k)
+        texts = {paths["mjcf"].name: mjcf}
     return write_files(paths[fmt].parent, texts, force=force)

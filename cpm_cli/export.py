@@ -50,7 +50,10 @@ def _add_export(p) -> None:
         "Write a robot description whose exact plane model is the parameter file's "
         "(a plane file: base frame; a reduced file: its reduced frame). "
         "--format urdf writes PATH (.urdf) and its loop YAML next to it (same stem, "
-        ".yaml); --format mjcf writes PATH (.xml, e.g. .mjcf.xml). Unidentifiable "
+        ".yaml); --format mjcf writes PATH (.xml, e.g. .mjcf.xml). A per-axis "
+        "reading scale k_i (the scale model) goes to the transmission: joint position = "
+        "k_i x reading (URDF SimpleTransmission mechanicalReduction 1/k_i, MJCF actuator "
+        "gear 1/k_i). Unidentifiable "
         "parts (link lengths, tilt of the rails about the revolute axes, which "
         "offset carries n_i) follow the conventions of analysis.export."
     )

@@ -162,12 +162,14 @@ class ReducedParams:
         """The same kinematics as a plane model in the reduced frame (n_i = 0).
 
         Raises InputError when a scale k_i ≠ 1: a per-axis scale belongs to the axis
-        drive (lead, encoder), not to the geometry a plane model or a chain describes.
+        drive (lead, encoder), not to the geometry a plane model describes (a
+        robot description carries it in its transmission, `analysis.export`).
         """
         if self.has_scale:
             raise InputError(
                 f"scale = {self.scale.tolist()}: a per-axis scale k != 1 has no plane-model "
-                "or full-chain geometry; apply it in the axis drive (or set scale to 1)"
+                "geometry; apply it in the axis drive (cpm export writes it as the "
+                "transmission) or set scale to 1"
             )
         return PlaneParams(
             normals=self.normals, gamma_rad=self.gamma_rad, n_mm=np.zeros(3), d0_mm=self.d0_mm

@@ -77,13 +77,31 @@ def test_cli_model_option(tmp_path, capsys, model):
         assert ("bound active" in text) == any(active)
 
 
-def test_export_refuses_a_fitted_scale(tmp_path, capsys):
+def test_export_writes_a_fitted_scale_in_the_transmission(tmp_path, capsys):
+    """The default (scale-model) calibration exports; the URDF's transmissions hold
+    the fitted k (joint = actuator / reduction) and its chain, solved at the slider
+    travel k d, puts the platform where `cpm fk` does."""
+    from lxml import etree
+
+    from cpm_model.closed_loop import ClosedLoopSolver
+
     meas, fit = tmp_path / "m.csv", tmp_path / "fit.json"
     assert main(["simulate", "ballbar", "--out", str(meas)]) == 0
     assert main(["calibrate", "ballbar", str(meas), "--out", str(fit)]) == 0
     capsys.readouterr()
+    k = np.array(json.loads(fit.read_text())["scale"])
+    assert np.all(k != 1.0)
     urdf = tmp_path / "fit.urdf"
-    assert main(["export", "--params", str(fit), "--format", "urdf", "--out", str(urdf)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "axis drive" in err[0]
-    assert not urdf.exists()
+    assert main(["export", "--params", str(fit), "--format", "urdf", "--out", str(urdf)]) == 0
+    capsys.readouterr()
+    root = etree.parse(str(urdf)).getroot()
+    reductions = [
+        float(t.findtext("actuator/mechanicalReduction")) for t in root.iter("transmission")
+    ]
+    np.testing.assert_allclose(1.0 / np.array(reductions), k, rtol=1e-15)
+    solver = ClosedLoopSolver.from_files(urdf, urdf.with_suffix(".yaml"))
+    d = np.array([300.0, 100.0, 250.0])
+    assert main(["fk", "--params", str(fit), *(str(v) for v in d)]) == 0
+    expected = np.array(json.loads(capsys.readouterr().out)["p_mm"])
+    got = solver.solve(k * d).platform_position_mm
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)

@@ -1,4 +1,4 @@
-"""The per-axis reading scale k of the reduced model: kinematics, files, export refusal.
+"""The per-axis reading scale k of the reduced model: kinematics, files, exported chain.
 
 Ground truth: for k_i ≤ 1 and γ_i = 0 the scale is the incident angle γ'_i = acos k_i
 of the unscaled model (rows u_i2ᵀ p = (d_i + d̄0_i) cos γ'_i), an independent path;
@@ -98,14 +98,26 @@ def test_bad_scale_is_refused(value, fragment):
         params_from_dict(obj, "f.json")
 
 
-def test_a_scale_has_no_plane_or_chain_geometry():
+def test_a_scale_has_no_plane_geometry_and_exports_a_chain_in_slider_travel(rng):
+    """The exported chain's plane model, read at the slider travel q = k d, is the
+    scaled reduced model at the readings d (the paper's equations written out)."""
     params = ReducedParams(np.zeros(3), np.zeros(3), D0_MM, scale=MIXED)
     with pytest.raises(InputError, match="axis drive"):
         params.to_plane()
-    with pytest.raises(InputError, match="axis drive"):
-        calibrated_geometry(params)
     unit = dataclasses.replace(params, scale=np.ones(3))
     assert unit.to_plane().gamma_rad.tolist() == [0.0, 0.0, 0.0]
+    params = dataclasses.replace(random_reduced(rng), scale=MIXED)
+    chain = calibrated_geometry(params).plane_params()
+    np.testing.assert_array_equal(chain.d0_mm, MIXED * params.d0_mm)
+    np.testing.assert_allclose(chain.n_mm, 0.0, rtol=0, atol=1e-12)
+    for d in random_readings(rng, 10):
+        rows = (MIXED * d + chain.d0_mm) * np.cos(chain.gamma_rad)  # eq. 5 at q = k d
+        p_chain = np.linalg.solve(chain.normals, rows)
+        np.testing.assert_allclose(p_chain, ReducedModel(params).forward(d), rtol=0, atol=1e-9)
+        paper = np.linalg.solve(
+            params.normals, MIXED * (d + params.d0_mm) * np.cos(params.gamma_rad)
+        )  # eq. 14 with the scale
+        np.testing.assert_allclose(p_chain, paper, rtol=0, atol=1e-9)
 
 
 def test_fit_layouts_read_the_product_back(rng):
