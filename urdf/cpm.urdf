@@ -77,7 +77,7 @@
     <child link="limb1_slider"/>
     <origin xyz="0.225 0 0" rpy="0 0 0"/>
     <axis xyz="1.0 0 0"/>
-    <limit lower="0" upper="0.4" effort="1000.0" velocity="1.0"/>
+    <limit lower="0" upper="0.4" effort="160.59623419563403" velocity="1.0"/>
   </joint>
   <link name="limb1_link1">
     <inertial>
@@ -141,7 +141,7 @@
     <child link="limb1_link2"/>
     <origin xyz="0 0.3729758207152337 -0.004247017988873328" rpy="0 0 0"/>
     <axis xyz="1.0 0 0"/>
-    <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000.0" velocity="1.0"/>
+    <limit lower="-0.6793880041958285" upper="1.6444431381512277" effort="1000.0" velocity="1.0"/>
   </joint>
   <link name="limb1_link3">
     <inertial>
@@ -187,7 +187,7 @@
     <child link="limb2_slider"/>
     <origin xyz="0 0.22680000000000003 -0.4" rpy="0 0 0"/>
     <axis xyz="0 1.0 0"/>
-    <limit lower="0" upper="0.4" effort="1000.0" velocity="1.0"/>
+    <limit lower="0" upper="0.4" effort="160.59623419563403" velocity="1.0"/>
   </joint>
   <link name="limb2_link1">
     <inertial>
@@ -251,7 +251,7 @@
     <child link="limb2_link2"/>
     <origin xyz="-0.2859161748169634 0 -0.2882497892072701" rpy="0 0 0"/>
     <axis xyz="0 1.0 0"/>
-    <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000.0" velocity="1.0"/>
+    <limit lower="-0.6208148837184808" upper="1.6160800254144467" effort="1000.0" velocity="1.0"/>
   </joint>
   <link name="limb2_link3">
     <inertial>
@@ -297,7 +297,7 @@
     <child link="limb3_slider"/>
     <origin xyz="0.22390000000000002 0 -0.68" rpy="0 0 0"/>
     <axis xyz="0 0 1.0"/>
-    <limit lower="0" upper="0.3" effort="1000.0" velocity="1.0"/>
+    <limit lower="0" upper="0.3" effort="160.59623419563403" velocity="1.0"/>
   </joint>
   <link name="limb3_link1">
     <inertial>
@@ -361,7 +361,7 @@
     <child link="limb3_link2"/>
     <origin xyz="-0.3743223855001785 -0.08566651454013866 0" rpy="0 0 0"/>
     <axis xyz="0 0 1.0"/>
-    <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000.0" velocity="1.0"/>
+    <limit lower="-0.24425760106602734" upper="2.1163821652034995" effort="1000.0" velocity="1.0"/>
   </joint>
   <link name="limb3_link3">
     <inertial>
@@ -435,4 +435,31 @@
     <child link="closedloop3_B"/>
     <origin xyz="-0.0742462120245875 -0.07424621202458748 0" rpy="0 0 0"/>
   </joint>
+  <transmission name="limb1_P_transmission">
+    <type>transmission_interface/SimpleTransmission</type>
+    <joint name="limb1_P">
+      <hardwareInterface>hardware_interface/PositionJointInterface</hardwareInterface>
+    </joint>
+    <actuator name="limb1_P_motor">
+      <mechanicalReduction>1.0</mechanicalReduction>
+    </actuator>
+  </transmission>
+  <transmission name="limb2_P_transmission">
+    <type>transmission_interface/SimpleTransmission</type>
+    <joint name="limb2_P">
+      <hardwareInterface>hardware_interface/PositionJointInterface</hardwareInterface>
+    </joint>
+    <actuator name="limb2_P_motor">
+      <mechanicalReduction>1.0</mechanicalReduction>
+    </actuator>
+  </transmission>
+  <transmission name="limb3_P_transmission">
+    <type>transmission_interface/SimpleTransmission</type>
+    <joint name="limb3_P">
+      <hardwareInterface>hardware_interface/PositionJointInterface</hardwareInterface>
+    </joint>
+    <actuator name="limb3_P_motor">
+      <mechanicalReduction>1.0</mechanicalReduction>
+    </actuator>
+  </transmission>
 </robot>
