@@ -107,7 +107,7 @@ def test_a_scale_has_no_plane_geometry_and_exports_a_chain_in_slider_travel(rng)
     unit = dataclasses.replace(params, scale=np.ones(3))
     assert unit.to_plane().gamma_rad.tolist() == [0.0, 0.0, 0.0]
     params = dataclasses.replace(random_reduced(rng), scale=MIXED)
-    chain = calibrated_geometry(params).plane_params()
+    chain = calibrated_geometry(params, BUILTIN.designs(), BUILTIN.strokes_mm).plane_params()
     np.testing.assert_array_equal(chain.d0_mm, MIXED * params.d0_mm)
     np.testing.assert_allclose(chain.n_mm, 0.0, rtol=0, atol=1e-12)
     for d in random_readings(rng, 10):
