@@ -4,6 +4,7 @@
                          [--noise-um 0.5] [--seed S] --out MEAS.csv [--force]
     cpm simulate position [--truth FILE] [--n N] [--noise-um S] [--noise-dist gaussian]
                           [--seed S] --out MEAS.csv [--force]
+    cpm simulate truth [--seed S] [--machine FILE] --out TRUTH.json [--force]
     cpm calibrate position MEAS.csv --out FIT.json [--force]
     cpm calibrate ballbar MEAS.csv [--center X,Y,Z] [--fit-length-offset]
                           [--monte-carlo N] [--seed S] --out FIT.json [--force]
@@ -52,12 +53,17 @@ _poses = int_at_least(1, MAX_POSES, "poses")
 
 def _truth(args, machine):
     """The --truth file read for `machine`, or the paper's result on the machine's d̄0."""
+    if args.truth is not None:
+        return checked_params(args.truth, machine, args)
+    return _default_truth(machine)
+
+
+def _default_truth(machine):
+    """The paper's result (`default_truth()`) on the d̄0 of `machine`."""
     from dataclasses import replace
 
     from cpm_model.machine import default_truth
 
-    if args.truth is not None:
-        return checked_params(args.truth, machine, args)
     truth = default_truth()
     return replace(truth, d0_mm=machine.d0_mm) if machine.d0_mm != tuple(truth.d0_mm) else truth
 
@@ -232,6 +238,30 @@ def _cmd_simulate_position(args) -> int:
         f"wrote {path}: {meas.n_poses} positions uniform in the stroke box; truth "
         f"{_truth_label(args)}; noise {args.noise_dist} {args.noise_um:g} um; seed {args.seed}"
     )
+    return 0
+
+
+def _cmd_simulate_truth(args) -> int:
+    check_outputs_writable([args.out], args.force, inputs=machine_inputs(args))
+    from cpm_model.machine import RANDOM_TRUTH_ANGLE_DEG, RANDOM_TRUTH_DQ_MM, random_truth
+    from cpm_model.param_files import save_params
+
+    machine = machine_of(args)
+    if args.seed is None:
+        truth = _default_truth(machine)
+        origin = "the paper's identified result (section 5)"
+        report = {"simulated_truth": "default (paper section 5)", "seed": None}
+    else:
+        truth = random_truth(args.seed, machine.d0_mm)
+        origin = (
+            f"random (seed {args.seed}): gamma, theta uniform in +/-{RANDOM_TRUTH_ANGLE_DEG:g} "
+            f"deg, dq uniform in +/-{RANDOM_TRUTH_DQ_MM:g} mm, dl 0, scale 1"
+        )
+        report = {"simulated_truth": origin, "seed": args.seed}
+    report["frame"] = "reduced"
+    path = save_params(truth, args.out, report=report, force=args.force, machine=machine)
+    d0 = ", ".join(f"{v:g}" for v in truth.d0_mm)
+    print(f"wrote {path}: a simulated true machine, {origin}; d0 ({d0}) mm")
     return 0
 
 
@@ -467,6 +497,23 @@ def _add_simulate(sim) -> None:
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_simulate_position)
+
+    p = sim_sub.add_parser(
+        "truth", help="write a simulated true machine (parameter file) for --truth"
+    )
+    p.description = (
+        "Write a reduced parameter file to use as --truth (circle-test, simulate ballbar, "
+        "simulate position). Without --seed: the paper's identified result (section 5) "
+        "on the machine's d0. With --seed S: a random plausible machine, gamma_i and "
+        "theta_k uniform in +/-0.15 deg, dq_k uniform in +/-1 mm, dl = 0, scale 1."
+    )
+    p.add_argument(
+        "--seed", type=seed, help="random plausible machine of this seed (default: the paper's)"
+    )
+    add_machine_option(p)
+    p.add_argument("--out", required=True, help="output TRUTH.json (reduced parameters)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    p.set_defaults(func=_cmd_simulate_truth)
 
 
 def _add_setup_options(p) -> None:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import InputError
 from .geometry import FullGeometry, LimbDesign, assemble
 from .params import NominalParams, ReducedParams
 
@@ -41,12 +42,15 @@ __all__ = [
     "D0_MM",
     "PAPER_BETA_DEG",
     "PAPER_DQ_MM",
+    "RANDOM_TRUTH_ANGLE_DEG",
+    "RANDOM_TRUTH_DQ_MM",
     "STROKES_MM",
     "TABLE1_MM",
     "default_designs",
     "default_truth",
     "nominal_geometry",
     "nominal_params",
+    "random_truth",
     "stroke_box_mm",
 ]
 
@@ -79,6 +83,14 @@ PAPER_BETA_DEG = (0.000, -0.001, 0.113, -0.006, -0.061, 0.133)
 
 PAPER_DQ_MM = (-0.018, 0.017, 1.030)
 """Identified fixed-ball centre error δq of section 5 [mm]."""
+
+RANDOM_TRUTH_ANGLE_DEG = 0.15
+"""Half-width of the uniform γ_i and θ_k of `random_truth` [deg]: the paper's largest
+identified angle (θy = 0.133°) rounded up."""
+
+RANDOM_TRUTH_DQ_MM = 1.0
+"""Half-width of the uniform δq_k of `random_truth` [mm]: a fixed ball set up to about a
+millimetre (the paper's identified δq_z is 1.03 mm)."""
 
 _E_X, _E_Y, _E_Z = TABLE1_MM[3], TABLE1_MM[4], TABLE1_MM[5]
 _LINKS = TABLE1_MM[6:9]
@@ -134,4 +146,28 @@ def default_truth() -> ReducedParams:
     """Default simulated truth: the paper's identified result (section 5), δl = 0."""
     return ReducedParams.from_beta(
         np.radians(PAPER_BETA_DEG), d0_mm=D0_MM, dq_mm=PAPER_DQ_MM, dl_mm=0.0
+    )
+
+
+def random_truth(seed: int, d0_mm) -> ReducedParams:
+    """A random plausible machine (reduced model, reduced frame), reproducible by `seed`.
+
+    γ_i and θ_k uniform in ±RANDOM_TRUTH_ANGLE_DEG, δq_k uniform in
+    ±RANDOM_TRUTH_DQ_MM, δl = 0 and scale k = 1 (drawn from
+    ``numpy.random.default_rng(seed)`` in the order γ, θ, δq), so every angle stays far
+    below the plausibility limit of 1°.
+
+    Args:
+        seed: random seed, an integer >= 0.
+        d0_mm: the machine's nominal actuator offsets d̄0 [mm] (not drawn).
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"seed: expected an integer >= 0, got {seed!r}")
+    rng = np.random.default_rng(int(seed))
+    angle_rad = np.radians(RANDOM_TRUTH_ANGLE_DEG)
+    return ReducedParams(
+        gamma_rad=rng.uniform(-angle_rad, angle_rad, 3),
+        theta_rad=rng.uniform(-angle_rad, angle_rad, 3),
+        d0_mm=d0_mm,
+        dq_mm=rng.uniform(-RANDOM_TRUTH_DQ_MM, RANDOM_TRUTH_DQ_MM, 3),
     )

@@ -9,7 +9,9 @@ path, e.g. ``machine.toml: limb[2].prismatic_axis: expected a unit vector (norm
 1 ± 1e-09), got norm 1.2``. Limbs are numbered 1, 2, 3 in actuator order:
 ``limb[1]`` is the first ``[[limb]]`` table. `default_machine_toml` writes the
 embedded default with comments; parsed back it gives exactly
-`cpm_model.machine.default_designs()`.
+`cpm_model.machine.default_designs()`. Example machines that differ from the
+prototype ship with cpm as package data: `example_machine_names`,
+`example_machine_path` (a path to pass as ``--machine``) and `load_example_machine`.
 
 Schema (keys, units; defaults in brackets, keys without a default are required):
 
@@ -59,6 +61,9 @@ __all__ = [
     "SectionSpec",
     "default_machine",
     "default_machine_toml",
+    "example_machine_names",
+    "example_machine_path",
+    "load_example_machine",
     "load_machine",
     "machine_from_dict",
     "machine_or_default",
@@ -784,6 +789,34 @@ def load_machine(path) -> MachineSpec:
     """Read and validate a machine file (UTF-8 TOML); InputError names the file."""
     text = read_input_text(path, "a UTF-8 TOML machine file")
     return parse_machine(text, str(path))
+
+
+def example_machine_names() -> tuple[str, ...]:
+    """Names of the example machine files shipped with cpm (package data
+    ``cpm_model/machines/NAME.toml``), sorted: machines that differ from the built-in
+    prototype in strokes, links, attachments and elbow sides."""
+    from importlib.resources import files
+
+    folder = files(__package__) / "machines"
+    return tuple(sorted(f.name[:-5] for f in folder.iterdir() if f.name.endswith(".toml")))
+
+
+def example_machine_path(name: str):
+    """Path of the example machine file `name` (see `example_machine_names`) in the
+    installed package, e.g. to pass as ``cpm ... --machine PATH``; InputError naming
+    the known names for any other name."""
+    from importlib.resources import files
+    from pathlib import Path
+
+    names = example_machine_names()
+    if name not in names:
+        raise InputError(f"example machine {name!r}: expected one of {', '.join(names)}")
+    return Path(str(files(__package__) / "machines" / f"{name}.toml"))
+
+
+def load_example_machine(name: str) -> MachineSpec:
+    """The example machine `name` (`load_machine` of `example_machine_path(name)`)."""
+    return load_machine(example_machine_path(name))
 
 
 def machine_or_default(machine) -> MachineSpec:

@@ -19,14 +19,14 @@ from lxml import etree
 from calibration.setup import setup_truth
 from cpm_cli.main import main
 from cpm_model.machine import default_truth
-from cpm_model.machine_file import default_machine, load_machine
+from cpm_model.machine_file import default_machine, example_machine_path, load_machine
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-MACHINES = Path(__file__).resolve().parents[1] / "machines"
+MACHINES = example_machine_path("long_strokes").parent  # the example machines cpm ships
 EXAMPLES = sorted(MACHINES.glob("*.toml"))
 CORPUS = Path(__file__).resolve().parents[1] / "bad_inputs" / "corpus"
 

@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from matplotlib.image import imread
 
 from analysis.machine_drawing import body_placements, draw_machine, shape_polygons_mm
 from cpm_model.errors import InputError
-from cpm_model.machine_file import default_machine, load_machine
+from cpm_model.machine_file import default_machine, example_machine_path, load_machine
 
-MACHINES = Path(__file__).resolve().parents[1] / "machines"
+MACHINES = example_machine_path("long_strokes").parent  # the example machines cpm ships
 
 
 @pytest.mark.parametrize("name", ["default", "flipped_elbow"])

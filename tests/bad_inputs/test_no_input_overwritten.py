@@ -24,6 +24,7 @@ from cpm_cli.model import robot_file_names
 from cpm_cli.plan import output_paths as plan_paths
 from cpm_cli.reproduce import output_names as reproduce_names
 from cpm_cli.twist import output_names as twist_names
+from cpm_model.machine_file import example_machine_path
 
 from .test_cli_corpus import CORPUS, _snapshot, run_cli
 
@@ -32,7 +33,7 @@ _GOOD = {
     "params": CORPUS / "params_good.json",
     "bb": CORPUS / "bb_good.csv",
     "pos": CORPUS / "pos_good.csv",
-    "machine": ROOT / "tests" / "machines" / "long_strokes.toml",
+    "machine": example_machine_path("long_strokes"),
     "errors": ROOT / "error_models" / "twist.toml",
 }
 
@@ -52,6 +53,9 @@ def _commands():
          ["o.csv"], {"truth": "params"}),
         ("simulate-position", ["simulate", "position", "--truth", "{truth}", "--out", "{w}/o.csv"],
          ["o.csv"], {"truth": "params"}),
+        ("simulate-truth",
+         ["simulate", "truth", "--seed", "1", "--machine", "{machine}", "--out", "{w}/o.json"],
+         ["o.json"], {"machine": "machine"}),
         ("calibrate-ballbar", ["calibrate", "ballbar", "{meas}", "--out", "{w}/o.json"],
          ["o.json"], {"meas": "bb"}),
         ("calibrate-position", ["calibrate", "position", "{meas}", "--out", "{w}/o.json"],
@@ -107,7 +111,7 @@ def _cases():
 
 def test_the_property_covers_every_writing_command_with_inputs():
     ids = {c[0] for c in _commands()}
-    assert len(ids) == 14
+    assert len(ids) == 15
     assert len(list(_cases())) >= 150
 
 

@@ -16,11 +16,14 @@ from cpm_model.machine_file import (
     SectionSpec,
     default_machine,
     default_machine_toml,
+    example_machine_names,
+    example_machine_path,
+    load_example_machine,
     load_machine,
     parse_machine,
 )
 
-MACHINES = Path(__file__).resolve().parents[1] / "machines"
+MACHINES = example_machine_path("long_strokes").parent  # the example machines cpm ships
 CORPUS = Path(__file__).resolve().parents[1] / "bad_inputs" / "corpus"
 EXAMPLES = ("long_strokes", "unequal_links", "flipped_elbow")
 
@@ -90,6 +93,36 @@ def test_plane_model_from_the_design_equals_the_assembled_geometry(name):
     np.testing.assert_allclose(ours.normals, assembled.normals, atol=1e-15)
     np.testing.assert_allclose(ours.gamma_rad, assembled.gamma_rad, atol=1e-12)
     np.testing.assert_allclose(ours.n_mm, assembled.n_mm, atol=1e-9)
+
+
+def test_example_machines_are_package_data_reachable_by_name():
+    """The files in cpm_model/machines (listed here with a glob, and named in
+    pyproject.toml's package data, so an installed cpm has them) by their names."""
+    import fnmatch
+    import sys
+
+    import cpm_model
+
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+
+    folder = Path(cpm_model.__file__).parent / "machines"
+    on_disk = sorted(f.stem for f in folder.glob("*.toml"))
+    assert list(example_machine_names()) == on_disk and set(EXAMPLES) <= set(on_disk)
+    repo = Path(__file__).resolve().parents[2]
+    config = tomllib.loads((repo / "pyproject.toml").read_text(encoding="utf-8"))
+    patterns = config["tool"]["setuptools"]["package-data"]["cpm_model"]
+    for name in on_disk:
+        path = example_machine_path(name)
+        assert path == folder / f"{name}.toml" and path.is_file()
+        assert any(fnmatch.fnmatch(f"machines/{path.name}", pat) for pat in patterns)
+        spec = load_example_machine(name)
+        assert spec == load_machine(path) and spec.source == str(path)
+        assert spec.name == tomllib.loads(path.read_text(encoding="utf-8"))["name"]
+    with pytest.raises(InputError, match="example machine 'nope': expected one of .*long_strokes"):
+        example_machine_path("nope")
 
 
 def test_example_machines_differ_from_the_default_where_the_tests_need_it():

@@ -20,13 +20,13 @@ import yourdfpy
 from matplotlib.image import imread
 
 from cpm_model.errors import ConvergenceError, InputError
-from cpm_model.machine_file import default_machine, load_machine
+from cpm_model.machine_file import default_machine, example_machine_path, load_machine
 from cpm_model.mujoco_check import compile_mjcf, hold_readings, hold_summary, stroke_box_readings
 from cpm_model.robot_shapes import machine_shapes
 from cpm_model.urdf_gen import MOTOR_JOINTS, generate_mjcf, generate_urdf
 
 REPO = Path(__file__).resolve().parents[2]
-MACHINES = REPO / "tests" / "machines"
+MACHINES = example_machine_path("long_strokes").parent  # the example machines cpm ships
 HELD = ("default", "long_strokes", "flipped_elbow")
 
 

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from cpm_model.machine_file import SectionSpec, default_machine, load_machine
+from cpm_model.machine_file import SectionSpec, default_machine, example_machine_path, load_machine
 from cpm_model.robot_shapes import (
     BODY_NAMES,
     Shape,
@@ -17,7 +15,7 @@ from cpm_model.robot_shapes import (
     shape_inertia,
 )
 
-MACHINES = Path(__file__).resolve().parents[1] / "machines"
+MACHINES = example_machine_path("long_strokes").parent  # the example machines cpm ships
 NAMES = ("default", "long_strokes", "unequal_links", "flipped_elbow")
 
 
