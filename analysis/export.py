@@ -206,11 +206,12 @@ def export_robot(
 
     fmt "urdf": PATH (.urdf) and its loop YAML (same stem, .yaml);
     fmt "mjcf": PATH (.xml). All files are written or none; existing ones are
-    refused unless `force`, and the folder must exist. Returns the paths written.
+    refused unless `force`; a missing folder is created when the files are written.
+    Returns the paths written.
     """
     paths = export_paths(path, fmt)
     for out in paths.values():
-        check_output_path(out, force=force)
+        check_output_path(out, force=force, make_dirs=True)
     strokes = STROKES_MM if machine is None else machine.strokes_mm
     if designs is None and machine is not None:
         designs = machine.designs()

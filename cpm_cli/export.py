@@ -18,7 +18,9 @@ def _check_outputs(args) -> None:
     from analysis.export import export_paths
 
     paths = export_paths(args.out, args.format)
-    check_outputs_writable(paths.values(), args.force, inputs=[args.params, *machine_inputs(args)])
+    check_outputs_writable(
+        paths.values(), args.force, inputs=[args.params, *machine_inputs(args)], make_dirs=True
+    )
 
 
 def _cmd_export(args) -> int:
@@ -50,7 +52,8 @@ def _add_export(p) -> None:
         "Write a robot description whose exact plane model is the parameter file's "
         "(a plane file: base frame; a reduced file: its reduced frame). "
         "--format urdf writes PATH (.urdf) and its loop YAML next to it (same stem, "
-        ".yaml); --format mjcf writes PATH (.xml, e.g. .mjcf.xml). Unidentifiable "
+        ".yaml); --format mjcf writes PATH (.xml, e.g. .mjcf.xml); a missing folder of "
+        "PATH is created. Unidentifiable "
         "parts (link lengths, tilt of the rails about the revolute axes, which "
         "offset carries n_i) follow the conventions of analysis.export."
     )

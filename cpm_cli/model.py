@@ -204,7 +204,11 @@ def _add_urdf(p) -> None:
 COMMANDS = (
     Command("fk", "forward kinematics: actuator readings → platform point", _add_fk),
     Command("ik", "inverse kinematics: platform point → actuator readings", _add_ik),
-    Command("verify", "prove the plane model against the Pinocchio full closed chain", _add_verify),
+    Command(
+        "verify",
+        "verify the plane model numerically against the Pinocchio full closed chain",
+        _add_verify,
+    ),
     Command("urdf", "write the machine's URDF, loop YAML and MJCF", _add_urdf),
 )
 """The model commands."""

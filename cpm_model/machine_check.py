@@ -244,20 +244,18 @@ class MachineCheck:
         if self.failure:
             lines.append(f"  {self.failure}")
         worst = self.elbow_margin
-        lines += [
-            f"smallest elbow margin: {worst.elbow_margin_deg:.3f} deg (limb {worst.limb} at "
-            f"d_mm = {_fmt_d(worst.elbow_margin_d_mm)}); revolute-axis matrix sigma_min "
-            f"{self.normals_sigma_min:.6g}",
-            "limb  links [mm]        reach min..max [mm]   stretch / fold margin [mm]"
-            "   bend min..max [deg]",
-        ]
-        for m in self.limbs:
-            lines.append(
-                f"  {m.limb}   {m.link_lengths_mm[0]:g} + {m.link_lengths_mm[1]:g}"
-                f"   {m.reach_min_mm:9.3f} .. {m.reach_max_mm:9.3f}"
-                f"   {m.stretch_margin_mm:9.3f} / {m.fold_margin_mm:9.3f}"
-                f"   {m.bend_min_deg:7.3f} .. {m.bend_max_deg:7.3f}"
+        where = f"d_mm = {_fmt_d(worst.elbow_margin_d_mm)}"
+        if math.isnan(worst.elbow_margin_deg):
+            margin = f"smallest elbow margin: none, limb {worst.limb} cannot assemble at {where}"
+        else:
+            margin = (
+                f"smallest elbow margin: {worst.elbow_margin_deg:.3f} deg (limb {worst.limb} "
+                f"at {where})"
             )
+        lines += [
+            f"{margin}; revolute-axis matrix sigma_min {self.normals_sigma_min:.6g}",
+            *_limb_table(self.limbs),
+        ]
         lo, hi = self.workspace_min_mm, self.workspace_max_mm
         lines += [
             f"workspace (base frame): x {lo[0]:.3f} .. {hi[0]:.3f}, y {lo[1]:.3f} .. {hi[1]:.3f},"
@@ -274,6 +272,42 @@ class MachineCheck:
             + ("" if self.ballbar_fits else " (OUTSIDE the strokes)"),
         ]
         return "\n".join(lines)
+
+
+_LIMB_COLUMNS = (
+    ("limb", 5),
+    ("links [mm]", 17),
+    ("reach min..max [mm]", 22),
+    ("stretch / fold margin [mm]", 26),
+    ("bend min..max [deg]", 20),
+)
+
+
+def _bend_text(bend_deg: float) -> str:
+    return f"{'-' if math.isnan(bend_deg) else f'{bend_deg:.3f}':>8}"
+
+
+def _limb_table(limbs) -> list[str]:
+    """The per-limb margin table of `MachineCheck.text`: right-aligned columns under
+    their headers; a bend the links cannot reach is "-" (the limb cannot assemble)."""
+
+    def row(cells) -> str:
+        return "  ".join(f"{c:>{w}}" for c, (_, w) in zip(cells, _LIMB_COLUMNS, strict=True))
+
+    lines = [row([name for name, _ in _LIMB_COLUMNS])]
+    for m in limbs:
+        cells = [
+            str(m.limb),
+            f"{m.link_lengths_mm[0]:g} + {m.link_lengths_mm[1]:g}",
+            f"{m.reach_min_mm:9.3f} .. {m.reach_max_mm:9.3f}",
+            f"{m.stretch_margin_mm:9.3f} / {m.fold_margin_mm:9.3f}",
+            f"{_bend_text(m.bend_min_deg)} .. {_bend_text(m.bend_max_deg)}",
+        ]
+        cells[0] += " " if m.assembles else "*"
+        lines.append(row(cells))
+    if not all(m.assembles for m in limbs):
+        lines.append("  * cannot assemble somewhere in the stroke box (negative margin)")
+    return lines
 
 
 def _limb_margins(spec: MachineSpec, i: int, c: np.ndarray, g: np.ndarray) -> LimbMargins:

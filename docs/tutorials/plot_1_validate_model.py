@@ -2,8 +2,8 @@
 Validate a model
 ================
 
-Describe a machine in a machine file, build its full closed chain, prove that the
-plane model is exact for it against Pinocchio, and look at what the kinematic errors
+Describe a machine in a machine file, build its full closed chain, verify numerically
+that the plane model is exact for it against Pinocchio, and look at what the kinematic errors
 of a real machine do over the workspace.
 
 Everything here is in the ``base`` frame (the nominal machine frame, Z up), in

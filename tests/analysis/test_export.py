@@ -103,12 +103,13 @@ def test_library_input_errors(tmp_path, rng):
     assert all(repr(fmt) in str(info.value) for fmt in EXPORT_FORMATS)  # names the choices
     with pytest.raises(InputError, match=r"\.urdf"):
         export_paths(tmp_path / "x.xml", "urdf")
-    with pytest.raises(InputError, match="does not exist"):
-        export_robot(params, tmp_path / "missing" / "x.urdf", "urdf")
+    (tmp_path / "file").write_text("")
+    with pytest.raises(InputError, match="is a file"):
+        export_robot(params, tmp_path / "file" / "x.urdf", "urdf")
     steep = PlaneParams(np.eye(3), np.radians([0.0, 70.0, 0.0]), np.zeros(3), D0_MM)
     with pytest.raises(GeometryError, match=r"limbs\[1\]"):
         calibrated_geometry(steep)
-    assert not any(tmp_path.iterdir())
+    assert [p.name for p in tmp_path.iterdir()] == ["file"]
 
 
 # ---------------------------------------------------------------- CLI
@@ -173,9 +174,25 @@ def test_cli_unknown_format_and_bad_paths(tmp_path, fit_file, capsys):
     one_error_line(capsys, ".urdf")
     assert main([*base, "--format", "mjcf", "--out", str(fit_file), "--force"]) == 2
     one_error_line(capsys, ".xml")
-    assert main([*base, "--format", "mjcf", "--out", str(tmp_path / "nope" / "x.xml")]) == 2
-    one_error_line(capsys, "does not exist")
+    assert main([*base, "--format", "mjcf", "--out", f"{fit_file}/x.xml"]) == 2
+    one_error_line(capsys, "is a file")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fit.json"]
+
+
+def test_cli_creates_a_missing_folder_as_circle_test_and_plan_do(tmp_path, fit_file, capsys):
+    base = ["export", "--params", str(fit_file)]
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    new = tmp_path / "new" / "robot"
+    assert main(["export", "--params", str(bad), "--format", "urdf", "--out", f"{new}/x.urdf"]) == 2
+    one_error_line(capsys, "bad.json")
+    assert not (tmp_path / "new").exists()  # nothing created for a bad input
+    assert main([*base, "--format", "urdf", "--out", str(new / "cpm.urdf")]) == 0
+    printed = capsys.readouterr().out.split()
+    assert printed == [str(new / "cpm.urdf"), str(new / "cpm.yaml")]
+    assert sorted(p.name for p in new.iterdir()) == ["cpm.urdf", "cpm.yaml"]
+    assert main([*base, "--format", "mjcf", "--out", str(tmp_path / "m" / "cpm.mjcf.xml")]) == 0
+    assert (tmp_path / "m" / "cpm.mjcf.xml").read_text().lstrip().startswith("<")
 
 
 def test_a_chain_that_cannot_reach_the_stroke_corners_is_refused():

@@ -231,6 +231,62 @@ def test_a_fold_inside_the_box_is_found_between_the_corners():
     assert report.limbs[1].fold_margin_mm == pytest.approx(-1.0, abs=1e-9)
 
 
+def _table(text: str) -> list[str]:
+    lines = text.splitlines()
+    start = next(k for k, line in enumerate(lines) if line.split()[:2] == ["limb", "links"])
+    return lines[start : start + 4]
+
+
+def _assert_aligned(table: list[str]) -> None:
+    """Every row ends where the header does, and each separator (+, .., /) of a column
+    sits at the same place in every row."""
+    assert len({len(line) for line in table}) == 1, table
+    for sep in (" + ", " .. ", " / "):
+        starts = {tuple(k for k in range(len(r)) if r.startswith(sep, k)) for r in table[1:]}
+        assert len(starts) == 1, (sep, table)
+
+
+@pytest.mark.parametrize("case", ["corner", "fold"])
+def test_a_chain_that_cannot_assemble_is_reported_in_words_not_nan(case):
+    """Where the links cannot span A→B the elbow bend does not exist: the report names
+    the limb and the reading (those of `failure`) instead of printing NaN."""
+    if case == "corner":
+        spec = load_machine(CORPUS / "machine_corner_unreachable.toml")
+        limb, d_text = 3, "(400, 400, 0)"
+    else:
+        spec = default_machine()
+        limbs = list(spec.limbs)
+        limbs[1] = dataclasses.replace(limbs[1], link_lengths_mm=(406.0, 285.0))
+        spec = dataclasses.replace(spec, limbs=tuple(limbs), source="fold.toml")
+        limb, d_text = 2, None
+    report = check_machine(spec)
+    text = report.text()
+    assert "nan" not in text.lower()
+    line = next(x for x in text.splitlines() if x.startswith("smallest elbow margin"))
+    assert line.startswith(f"smallest elbow margin: none, limb {limb} cannot assemble at d_mm")
+    if d_text is not None:
+        assert f"at d_mm = {d_text}" in line and f"d_mm = {d_text}" in report.failure
+    table = _table(text)
+    _assert_aligned(table)
+    assert table[limb].split()[0] == f"{limb}*" and "-" in table[limb].split()
+    assert "cannot assemble somewhere in the stroke box" in text
+    assert report.to_json()["elbow_margin_deg"] is None
+
+
+def test_an_assembling_machine_prints_an_aligned_table_of_its_margins():
+    spec = load_machine(MACHINES / "unequal_links.toml")
+    report = check_machine(spec)
+    table = _table(report.text())
+    _assert_aligned(table)
+    for row, m in zip(table[1:], report.limbs, strict=True):
+        cells = row.split()
+        assert cells[0] == str(m.limb) and float(cells[-1]) == pytest.approx(
+            m.bend_max_deg, abs=5e-4
+        )
+        assert float(cells[-3]) == pytest.approx(m.bend_min_deg, abs=5e-4)
+    assert f"smallest elbow margin: {report.elbow_margin.elbow_margin_deg:.3f} deg" in report.text()
+
+
 def test_report_json_and_text():
     report = check_machine(load_machine(MACHINES / "flipped_elbow.toml"))
     obj = json.loads(json.dumps(report.to_json(), allow_nan=False))
