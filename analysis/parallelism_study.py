@@ -30,9 +30,10 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
+
+from cpm_model.error_model import example_error_model_path
 
 __all__ = [
     "DEFAULT_MODEL_PATH",
@@ -48,7 +49,7 @@ __all__ = [
     "workspace_grid_mm",
 ]
 
-DEFAULT_MODEL_PATH = Path(__file__).resolve().parents[1] / "error_models" / "twist.toml"
+DEFAULT_MODEL_PATH = example_error_model_path("twist")
 """The study's error-model file (twist and tilt of M and B, relative to the previous axis)."""
 
 LENGTH_SCALE_MM = 1000.0

@@ -14,7 +14,8 @@ from .values import positive_float
 
 __all__ = ["COMMANDS", "output_names"]
 
-_DEFAULT_ERRORS = Path(__file__).resolve().parents[1] / "error_models" / "twist.toml"
+# cpm_model.error_model.example_error_model_path("twist"), without importing it for --help
+_DEFAULT_ERRORS = Path(__file__).resolve().parents[1] / "cpm_model" / "error_models" / "twist.toml"
 
 
 def output_names() -> tuple[str, ...]:
@@ -85,7 +86,7 @@ def _add_twist_study(p) -> None:
         default=None,
         metavar="FILE",
         help="error-model file with twist and/or tilt parameters and a [stiffness] table "
-        "(default: error_models/twist.toml)",
+        "(default: the twist.toml cpm ships, error_models/twist.toml in a clone)",
     )
     p.add_argument("--quick", action="store_true", help="coarser workspace grid")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")

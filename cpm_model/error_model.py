@@ -71,6 +71,8 @@ __all__ = [
     "PARAMETER_GROUPS",
     "PRESETS",
     "error_model",
+    "example_error_model_names",
+    "example_error_model_path",
     "joint_kind",
     "load_error_model",
     "parse_error_model",
@@ -267,3 +269,23 @@ def error_model(spec: str) -> ErrorModel:
     if spec in PRESETS:
         return _select(PRESETS[spec], spec, f"preset {spec}")
     return load_error_model(spec)
+
+
+def example_error_model_names() -> tuple[str, ...]:
+    """Names of the error-model files shipped with cpm (package data
+    ``cpm_model/error_models/NAME.toml``; in a clone also ``error_models/``), sorted."""
+    from importlib.resources import files
+
+    folder = files(__package__) / "error_models"
+    return tuple(sorted(f.name[:-5] for f in folder.iterdir() if f.name.endswith(".toml")))
+
+
+def example_error_model_path(name: str) -> Path:
+    """Path of the shipped error-model file `name` (see `example_error_model_names`),
+    e.g. for ``cpm errors study --errors PATH``; InputError naming the known names."""
+    from importlib.resources import files
+
+    names = example_error_model_names()
+    if name not in names:
+        raise InputError(f"error model {name!r}: expected one of {', '.join(names)}")
+    return Path(str(files(__package__) / "error_models" / f"{name}.toml"))

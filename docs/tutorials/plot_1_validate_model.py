@@ -18,20 +18,19 @@ millimetres and degrees; metres appear only inside Pinocchio.
 # carriage, the two link lengths and the platform attachment point.
 # ``default_machine_toml`` writes the embedded prototype, commented; it is what
 # ``cpm machine init`` writes. Its head:
-from pathlib import Path
-
-import cpm_model
-from cpm_model.machine_file import default_machine_toml, load_machine
+from cpm_model.machine_file import default_machine_toml, example_machine_path, load_machine
 
 print("\n".join(default_machine_toml().splitlines()[:16]))
 
 # %%
-# The repository ships test machines that differ from the prototype. This one has
-# shorter strokes, unequal links, asymmetric attachment points and axial offsets.
-# ``load_machine`` validates the file: a bad key is an ``InputError`` of one line
-# that names the file and the key.
-REPO = Path(cpm_model.__file__).resolve().parents[1]  # this checkout of cpm
-spec = load_machine(REPO / "tests" / "machines" / "unequal_links.toml")
+# cpm ships example machines that differ from the prototype
+# (``example_machine_names``); this one has shorter strokes, unequal links,
+# asymmetric attachment points and axial offsets. ``example_machine_path`` gives the
+# path of its file (to pass as ``cpm ... --machine PATH``), and ``load_machine``
+# validates a file: a bad key is an ``InputError`` of one line that names the file
+# and the key.
+path = example_machine_path("unequal_links")
+spec = load_machine(path)
 print(spec.name, "strokes", spec.strokes_mm, "mm, d0", spec.d0_mm, "mm")
 
 # %%
@@ -142,3 +141,26 @@ fig_maps = map_slices_figure([raw, rigid])
 # After a calibration the controller is the fitted model; the map of the same truth
 # driven by its own parameters is zero, and by a fit from measurements it is the
 # residual error. Tutorial 2 fits one from a simulated ball-bar campaign.
+
+# sphinx_gallery_start_ignore
+# Run on its own (``python docs/tutorials/plot_1_validate_model.py``), the tutorial saves its
+# figures as PNG files in a folder of the current directory and prints the folder;
+# the documentation shows them instead.
+import sys
+
+if "sphinx_gallery" not in sys.modules:
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
+
+    figures = {f"pyplot_{n}": plt.figure(n) for n in plt.get_fignums()}
+    for name, value in list(globals().items()):
+        if isinstance(value, Figure) and value.canvas.manager is None:  # outside pyplot
+            figures.setdefault(name, value)
+    folder = Path("cpm_tutorial_figures") / "plot_1_validate_model"
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, figure in figures.items():
+        figure.savefig(folder / f"{name}.png", dpi=110)
+    print(f"saved {len(figures)} figure(s) as PNG files in {folder.resolve()}")
+# sphinx_gallery_end_ignore

@@ -137,3 +137,26 @@ for name, controller in controllers.items():
         fig_before = polar_figure(test, metrics[name], title="nominal controller")
     else:
         fig_after = polar_figure(test, metrics[name], title="calibrated controller")
+
+# sphinx_gallery_start_ignore
+# Run on its own (``python docs/tutorials/plot_2_calibrate_machine.py``), the tutorial saves its
+# figures as PNG files in a folder of the current directory and prints the folder;
+# the documentation shows them instead.
+import sys
+
+if "sphinx_gallery" not in sys.modules:
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
+
+    figures = {f"pyplot_{n}": plt.figure(n) for n in plt.get_fignums()}
+    for name, value in list(globals().items()):
+        if isinstance(value, Figure) and value.canvas.manager is None:  # outside pyplot
+            figures.setdefault(name, value)
+    folder = Path("cpm_tutorial_figures") / "plot_2_calibrate_machine"
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, figure in figures.items():
+        figure.savefig(folder / f"{name}.png", dpi=110)
+    print(f"saved {len(figures)} figure(s) as PNG files in {folder.resolve()}")
+# sphinx_gallery_end_ignore

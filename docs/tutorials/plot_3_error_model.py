@@ -20,14 +20,11 @@ Angles are in degrees in files and reports, radians inside; offsets in mm; frame
 # One ``[[errors]]`` table selects joints by name pattern (the joint names of the
 # generated URDF: ``limb{i}_P`` prismatic, ``limb{i}_A``, ``limb{i}_M``,
 # ``limb{i}_B`` revolute) and parameters by group or name. This file selects the
-# ``axis`` group, twist and tilt, of every revolute joint:
-from pathlib import Path
+# ``axis`` group, twist and tilt, of every revolute joint. It ships with cpm
+# (``example_error_model_names`` lists the shipped files):
+from cpm_model.error_model import example_error_model_path, load_error_model
 
-import cpm_model
-from cpm_model.error_model import load_error_model
-
-REPO = Path(cpm_model.__file__).resolve().parents[1]  # this checkout of cpm
-path = REPO / "error_models" / "revolute_parallelism.toml"
+path = example_error_model_path("revolute_parallelism")
 print(path.read_text(encoding="utf-8"))
 model = load_error_model(path)
 print(f"{model.name}: {len(model)} parameters")
@@ -141,7 +138,7 @@ for size, res in zip(np.degrees(sizes_rad), residual_mm, strict=True):
 from cpm_model.error_chain import ErrorChain
 from cpm_model.error_compliance import CompliantErrorChain, load_stiffness
 
-twist_path = REPO / "error_models" / "twist.toml"
+twist_path = example_error_model_path("twist")
 twist_model = load_error_model(twist_path)
 stiffness = load_stiffness(twist_path, machine)
 print(twist_path.read_text(encoding="utf-8"))
@@ -220,4 +217,28 @@ for name, signature in misspec["platform_tilt"].items():
         f"by {signature['tilt_y_range_urad']:.0f} urad over {signature['poses']} poses"
     )
 # The same study from the command line, with its report.md and errors.json:
-# ``cpm errors study --errors error_models/twist.toml --misspec --out DIR``.
+# ``cpm errors study --errors PATH --misspec --out DIR`` with PATH the file above
+# (``error_models/twist.toml`` in a clone of the repository).
+
+# sphinx_gallery_start_ignore
+# Run on its own (``python docs/tutorials/plot_3_error_model.py``), the tutorial saves its
+# figures as PNG files in a folder of the current directory and prints the folder;
+# the documentation shows them instead.
+import sys
+
+if "sphinx_gallery" not in sys.modules:
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
+
+    figures = {f"pyplot_{n}": plt.figure(n) for n in plt.get_fignums()}
+    for name, value in list(globals().items()):
+        if isinstance(value, Figure) and value.canvas.manager is None:  # outside pyplot
+            figures.setdefault(name, value)
+    folder = Path("cpm_tutorial_figures") / "plot_3_error_model"
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, figure in figures.items():
+        figure.savefig(folder / f"{name}.png", dpi=110)
+    print(f"saved {len(figures)} figure(s) as PNG files in {folder.resolve()}")
+# sphinx_gallery_end_ignore

@@ -1,6 +1,6 @@
 """`cpm twist-study`: files, JSON contract, bad input.
 
-The study runs on the error-model framework with error_models/twist.toml; the figures
+The study runs on the error-model framework with the shipped twist.toml; the figures
 themselves are checked against independent references in the framework's tests
 (tests/cpm_model/test_axis_reference.py, test_compliance_reference.py).
 
@@ -11,13 +11,13 @@ The end-to-end study (several minutes on two cores) is marked `slow`: CI runs it
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 
 from cpm_cli.main import main
+from cpm_model.error_model import example_error_model_path
 
-ERROR_MODELS = Path(__file__).resolve().parents[2] / "error_models"
+ERROR_MODELS = example_error_model_path("twist").parent  # the error models cpm ships
 
 
 @pytest.fixture(scope="module")

@@ -24,17 +24,17 @@ from cpm_cli.model import robot_file_names
 from cpm_cli.plan import output_paths as plan_paths
 from cpm_cli.reproduce import output_names as reproduce_names
 from cpm_cli.twist import output_names as twist_names
+from cpm_model.error_model import example_error_model_path
 from cpm_model.machine_file import example_machine_path
 
 from .test_cli_corpus import CORPUS, _snapshot, run_cli
 
-ROOT = Path(__file__).resolve().parents[2]
 _GOOD = {
     "params": CORPUS / "params_good.json",
     "bb": CORPUS / "bb_good.csv",
     "pos": CORPUS / "pos_good.csv",
     "machine": example_machine_path("long_strokes"),
-    "errors": ROOT / "error_models" / "twist.toml",
+    "errors": example_error_model_path("twist"),
 }
 
 

@@ -66,3 +66,34 @@ def test_bad_files_name_the_problem(text, words):
 def test_missing_file_is_input_error(tmp_path):
     with pytest.raises(InputError, match="cannot read"):
         error_model(str(tmp_path / "none.toml"))
+
+
+def test_shipped_error_models_are_package_data_reachable_by_name():
+    """The files in cpm_model/error_models (listed with a glob; pyproject's package data
+    names them, so an installed cpm has them; error_models/ of a clone links there)."""
+    import fnmatch
+    import sys
+    from pathlib import Path
+
+    import cpm_model
+    from cpm_model.error_model import example_error_model_names, example_error_model_path
+
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+
+    folder = Path(cpm_model.__file__).parent / "error_models"
+    names = sorted(f.stem for f in folder.glob("*.toml"))
+    assert list(example_error_model_names()) == names and "twist" in names
+    repo = Path(__file__).resolve().parents[2]
+    config = tomllib.loads((repo / "pyproject.toml").read_text(encoding="utf-8"))
+    patterns = config["tool"]["setuptools"]["package-data"]["cpm_model"]
+    for name in names:
+        path = example_error_model_path(name)
+        assert path == folder / f"{name}.toml"
+        assert any(fnmatch.fnmatch(f"error_models/{path.name}", pat) for pat in patterns)
+        assert (repo / "error_models" / path.name).resolve() == path.resolve()
+        assert len(load_error_model(path)) > 0
+    with pytest.raises(InputError, match="error model 'nope': expected one of .*twist"):
+        example_error_model_path("nope")
