@@ -2,6 +2,10 @@
 
 Build (warnings are errors; the tutorials run on every build):
     python -m sphinx -W --keep-going -b html docs docs/_build/html
+
+The site works offline: MathJax is served from the site itself (the
+sphinx-mathjax-offline package's copy, a docs extra), and the build fails when a page
+loads a script from another site (`cpm_docs.check_offline`).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ extensions = [
     "sphinx.ext.napoleon",
     "sphinx_autodoc_typehints",
     "sphinx.ext.mathjax",
+    "sphinx-mathjax-offline",  # sets mathjax_path to the copy it adds to _static/mathjax
     "sphinx.ext.viewcode",
     "sphinxarg.ext",
     "sphinx_gallery.gen_gallery",
@@ -40,7 +45,8 @@ exclude_patterns = ["_build", "tutorials", "**/*.ipynb"]
 smartquotes = False
 html_theme = "furo"
 html_title = "cpm"
-html_static_path: list[str] = []
+html_static_path = ["_static"]
+html_css_files = ["cpm.css"]  # wide tables scroll
 
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3
@@ -67,6 +73,8 @@ sphinx_gallery_conf = {
     "matplotlib_animations": False,
     "image_scrapers": ("cpm_docs.figure_scraper", "matplotlib"),
     "show_memory": False,
+    # The timing pages load jQuery and DataTables from other sites: not written.
+    "write_computation_times": False,
     "capture_repr": ("_repr_html_",),
 }
 

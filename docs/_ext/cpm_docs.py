@@ -4,6 +4,9 @@ At the start of every build this writes ``docs/_generated/``: the embedded defau
 machine file (``cpm machine init``), the default error budget (``cpm simulate
 budget``), the parameter file of the default truth and the head of its simulated
 ball-bar campaign, so the file-format pages show what the code writes today.
+At the end of an HTML build it checks that the site works offline: no page loads a
+script or a stylesheet from another site, and every one a page loads is in the site
+(a warning per page otherwise, so an error under ``-W``).
 """
 
 from __future__ import annotations
@@ -78,8 +81,53 @@ def figure_scraper(block, block_vars, gallery_conf):
     return figure_rst(paths, gallery_conf["src_dir"])
 
 
+_TAG = re.compile(r"<(script|link)\b([^>]*)>", re.IGNORECASE)
+_ATTR = re.compile(r"\b(src|href|rel)\s*=\s*[\"']([^\"']*)[\"']", re.IGNORECASE)
+_REMOTE = re.compile(r"^(?:[a-z][a-z0-9+.-]*:|//)", re.IGNORECASE)
+
+
+def _loaded(text: str) -> list[str]:
+    """What a page loads: the src of its scripts and the href of its stylesheets."""
+    out = []
+    for tag, attrs in _TAG.findall(text):
+        values = {k.lower(): v for k, v in _ATTR.findall(attrs)}
+        if tag.lower() == "script" and values.get("src"):
+            out.append(values["src"])
+        elif tag.lower() == "link" and "stylesheet" in values.get("rel", "").lower():
+            out.append(values.get("href", ""))
+    return [src for src in out if src]
+
+
+def offline_problems(html_dir: Path) -> list[str]:
+    """Scripts and stylesheets the pages under `html_dir` load from elsewhere (a URL
+    with a scheme or starting with //) or that are missing from the site."""
+    problems = []
+    for page in sorted(html_dir.rglob("*.html")):
+        for src in _loaded(page.read_text(encoding="utf-8", errors="replace")):
+            where = f"{page.relative_to(html_dir)}: {src}"
+            if _REMOTE.match(src):
+                problems.append(f"{where} (from another site)")
+            elif not (page.parent / src.split("?")[0].split("#")[0]).is_file():
+                problems.append(f"{where} (missing from the site)")
+    return problems
+
+
+def check_offline(app, exc) -> None:
+    """After a successful HTML build, warn (an error under -W) for every page that needs
+    the network for a script or a stylesheet."""
+    if exc is not None or app.builder.format != "html":
+        return
+    from sphinx.util import logging
+
+    logger = logging.getLogger(__name__)
+    for problem in offline_problems(Path(app.outdir)):
+        logger.warning("the site needs the network: %s", problem, type="cpm", subtype="offline")
+
+
 def setup(app):
-    """Register the generator and the docstring filter; safe for parallel reads."""
+    """Register the generator, the docstring filter and the offline check; safe for
+    parallel reads."""
     app.connect("builder-inited", generate)
     app.connect("autodoc-process-docstring", escape_bars, priority=100)
+    app.connect("build-finished", check_offline, priority=900)  # after the MathJax copy
     return {"parallel_read_safe": True, "parallel_write_safe": True}
