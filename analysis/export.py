@@ -239,12 +239,12 @@ def export_robot(
     fmt "urdf": PATH (.urdf) and its loop YAML (same stem, .yaml);
     fmt "mjcf": PATH (.xml). A scale k ≠ 1 goes to the transmission (URDF
     mechanicalReduction, MJCF gear, both 1/k_i; module docstring). All files are
-    written or none; existing ones are refused unless `force`, and the folder must
-    exist. Returns the paths written.
+    written or none; existing ones are refused unless `force`; a missing folder is
+    created when the files are written. Returns the paths written.
     """
     paths = export_paths(path, fmt)
     for out in paths.values():
-        check_output_path(out, force=force)
+        check_output_path(out, force=force, make_dirs=True)
     strokes = machine.strokes_mm
     if designs is None:
         designs = machine.designs()

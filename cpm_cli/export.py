@@ -18,7 +18,9 @@ def _check_outputs(args) -> None:
     from analysis.export import export_paths
 
     paths = export_paths(args.out, args.format)
-    check_outputs_writable(paths.values(), args.force, inputs=[args.params, *machine_inputs(args)])
+    check_outputs_writable(
+        paths.values(), args.force, inputs=[args.params, *machine_inputs(args)], make_dirs=True
+    )
 
 
 def _cmd_export(args) -> int:
@@ -53,7 +55,7 @@ def _add_export(p) -> None:
         ".yaml); --format mjcf writes PATH (.xml, e.g. .mjcf.xml). A per-axis "
         "reading scale k_i (the scale model) goes to the transmission: joint position = "
         "k_i x reading (URDF SimpleTransmission mechanicalReduction 1/k_i, MJCF actuator "
-        "gear 1/k_i). Unidentifiable "
+        "gear 1/k_i); a missing folder of PATH is created. Unidentifiable "
         "parts (link lengths, tilt of the rails about the revolute axes, which "
         "offset carries n_i) follow the conventions of analysis.export."
     )

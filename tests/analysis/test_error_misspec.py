@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,6 +28,7 @@ from cpm_model.error_compliance import ChainStiffness
 from cpm_model.error_model import error_model, parse_error_model
 from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import BALL_CENTER_MM, D0_MM
+from cpm_model.machine_file import example_machine_path
 from tests.helpers import BUILTIN
 
 if sys.version_info >= (3, 11):
@@ -36,7 +36,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-LONG = Path(__file__).resolve().parents[1] / "machines" / "long_strokes.toml"
+LONG = example_machine_path("long_strokes")
 TWIST_TEXT = '[[errors]]\njoints = "limb*_[MB]"\nparams = ["twist"]\n'
 STIFFNESS_TEXT = (
     "[stiffness]\nbearing_Nm_per_rad = {k}\n"

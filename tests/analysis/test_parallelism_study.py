@@ -3,8 +3,6 @@ projection against a constructed ground truth, the rigid sweep against Pinocchio
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -23,10 +21,10 @@ from cpm_model.error_model import load_error_model
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT, GAMMA_SLOTS
 from cpm_model.machine import default_truth
-from cpm_model.machine_file import load_machine
+from cpm_model.machine_file import example_machine_path, load_machine
 from tests.helpers import BUILTIN, eta_of, paper_bar_lengths
 
-LONG = load_machine(Path(__file__).resolve().parents[1] / "machines" / "long_strokes.toml")
+LONG = load_machine(example_machine_path("long_strokes"))
 
 
 @pytest.fixture(scope="module")

@@ -1,12 +1,12 @@
 """`cpm twist-study`: files, JSON contract, bad input.
 
-The study runs on the error-model framework with error_models/twist.toml; the figures
+The study runs on the error-model framework with the shipped twist.toml; the figures
 themselves are checked against independent references in the framework's tests
 (tests/cpm_model/test_axis_reference.py, test_compliance_reference.py).
 
 The end-to-end study (several minutes on two cores) is marked `slow`: CI runs it with
 `pytest -m slow`; the default run deselects it. On another machine
-(tests/machines/long_strokes.toml) the ground truth is the machine file itself, read
+(cpm_model/machines/long_strokes.toml) the ground truth is the machine file itself, read
 here with tomllib: its strokes, ball-bar pivot, bar lengths, poses and accuracy, and the
 twists the campaign was simulated with.
 """
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,8 +27,11 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-ERROR_MODELS = Path(__file__).resolve().parents[2] / "error_models"
-LONG = Path(__file__).resolve().parents[1] / "machines" / "long_strokes.toml"
+from cpm_model.error_model import example_error_model_path
+from cpm_model.machine_file import example_machine_path
+
+ERROR_MODELS = example_error_model_path("twist").parent  # the error models cpm ships
+LONG = example_machine_path("long_strokes")
 TWIST_FRACTIONS = (0.6, -1.0, 0.8, 0.4, -0.6, 1.0)  # the study's twist pattern × T
 
 

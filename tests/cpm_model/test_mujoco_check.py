@@ -22,7 +22,7 @@ from matplotlib.image import imread
 
 from cpm_model.closed_loop import ClosedLoopSolver
 from cpm_model.errors import ConvergenceError, InputError
-from cpm_model.machine_file import default_machine, load_machine
+from cpm_model.machine_file import default_machine, example_machine_path, load_machine
 from cpm_model.mujoco_check import (
     command_readings,
     compile_mjcf,
@@ -40,7 +40,7 @@ from cpm_model.urdf_gen import (
 )
 
 REPO = Path(__file__).resolve().parents[2]
-MACHINES = REPO / "tests" / "machines"
+MACHINES = example_machine_path("long_strokes").parent  # the example machines cpm ships
 HELD = ("default", "long_strokes", "flipped_elbow")
 
 

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from cpm_model.machine_file import default_machine, load_machine
+from cpm_model.machine_file import default_machine, example_machine_path, load_machine
 from cpm_model.robot_shapes import (
     BODY_NAMES,
     Shape,
@@ -19,7 +18,7 @@ from cpm_model.robot_shapes import (
 )
 from tests.helpers import BUILTIN
 
-MACHINES = Path(__file__).resolve().parents[1] / "machines"
+MACHINES = example_machine_path("long_strokes").parent  # the example machines cpm ships
 NAMES = ("default", "long_strokes", "unequal_links", "flipped_elbow")
 
 
