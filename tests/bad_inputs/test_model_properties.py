@@ -54,10 +54,13 @@ def test_reduced_model_is_its_plane_form(prm, d):
 
 @settings(max_examples=60, deadline=None)
 @given(prm=any_params, d=reading)
-def test_parameter_file_round_trip_keeps_the_kinematics_exactly(prm, d):
+def test_parameter_file_round_trip_keeps_the_kinematics(prm, d):
+    # the file holds degrees: rad -> deg -> rad is exact to an ulp, not bit for bit
     with tempfile.TemporaryDirectory() as tmp:
         again = load_params(save_params(prm, Path(tmp) / "p.json"), machine=BUILTIN)
-    np.testing.assert_array_equal(model_of(again).forward(d), model_of(prm).forward(d))
+    np.testing.assert_allclose(
+        model_of(again).forward(d), model_of(prm).forward(d), rtol=0, atol=1e-9
+    )
 
 
 @settings(max_examples=20, deadline=None)

@@ -29,7 +29,7 @@ from cpm_model.machine_file import load_example_machine
 from cpm_model.param_files import load_params
 from cpm_model.params import ReducedParams
 from cpm_model.plausibility import params_findings
-from tests.helpers import analytic_radial_um, reduced_circle_matrix
+from tests.helpers import BUILTIN, analytic_radial_um, reduced_circle_matrix
 from tests.refusals import one_error_line
 
 if sys.version_info >= (3, 11):
@@ -52,7 +52,7 @@ def _beta_deg(params: ReducedParams) -> np.ndarray:
 
 def test_the_default_is_the_papers_result_and_drives_a_circle_test(tmp_path, capsys):
     path, _ = _write(tmp_path, "truth.json")
-    truth = load_params(path)
+    truth = load_params(path, machine=BUILTIN)
     assert isinstance(truth, ReducedParams)
     np.testing.assert_allclose(_beta_deg(truth), PAPER_BETA_DEG, atol=1e-12)
     np.testing.assert_allclose(truth.dq_mm, PAPER_DQ_MM, atol=1e-12)
@@ -71,9 +71,9 @@ def test_the_default_is_the_papers_result_and_drives_a_circle_test(tmp_path, cap
 
 
 def test_a_seed_draws_a_reproducible_plausible_machine_in_the_documented_bounds(tmp_path):
-    first = load_params(_write(tmp_path, "a.json", "--seed", 7)[0])
-    again = load_params(_write(tmp_path, "b.json", "--seed", 7)[0])
-    other = load_params(_write(tmp_path, "c.json", "--seed", 8)[0])
+    first = load_params(_write(tmp_path, "a.json", "--seed", 7)[0], machine=BUILTIN)
+    again = load_params(_write(tmp_path, "b.json", "--seed", 7)[0], machine=BUILTIN)
+    other = load_params(_write(tmp_path, "c.json", "--seed", 8)[0], machine=BUILTIN)
     for name in ("gamma_rad", "theta_rad", "dq_mm"):
         np.testing.assert_array_equal(getattr(first, name), getattr(again, name))
         assert np.all(getattr(first, name) != getattr(other, name))
