@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from cpm_model.errors import InputError
-from cpm_model.files import write_files
+from cpm_model.files import read_input_text, write_files
 from cpm_model.fit_layout import BETA_NAMES, ETA_NAMES, ETA_UNITS
 from cpm_model.param_files import model_of
 from cpm_model.params import PlaneParams, ReducedParams
@@ -171,7 +171,7 @@ def _casadi_sources(functions: dict[str, ca.Function]) -> dict[str, str]:
     with tempfile.TemporaryDirectory(prefix="cpm_codegen_") as tmp:
         generator.generate(tmp + os.sep)
         return {
-            name: (Path(tmp) / name).read_text(encoding="utf-8")
+            name: read_input_text(Path(tmp) / name, "generated C text")
             for name in (f"{SOURCE_STEM}.c", f"{SOURCE_STEM}.h")
         }
 

@@ -66,17 +66,14 @@ from calibration.simulate import ballbar_pattern
 from cpm_model import machine as builtin  # the built-in machine: the defaults
 from cpm_model.checks import bounded_float, frozen_vector, integer, read_only
 from cpm_model.errors import InputError
+from cpm_model.files import read_input_toml, shorten
 from cpm_model.fit_layout import FIT_LAYOUT, FitLayout
 from cpm_model.params import ReducedParams
+from cpm_model.plausibility import MAX_NOISE_UM
 from cpm_model.reduced import ReducedModel
 
 from .circle import CircleSpec, run_circle_test
 from .error_sources import Backlash, CyclicError, ErrorSources
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
 
 __all__ = [
     "APPROACHES",
@@ -192,33 +189,62 @@ def error_budget_toml(budget: ErrorBudget) -> str:
     return "\n".join(lines) + "\n"
 
 
+# (low, high) of each number of a budget file, in the key's unit: low <= value <= high
+_BUDGET_RANGES = {
+    "backlash_um": (0.0, MAX_NOISE_UM),
+    "periodic_amplitude_um": (0.0, MAX_NOISE_UM),
+    "periodic_pitch_mm": (0.0, 1.0e5),
+    "straightness_um": (0.0, MAX_NOISE_UM),
+    "thermal_ppm_per_K": (-1.0e3, 1.0e3),
+    "thermal_delta_K": (-1.0e3, 1.0e3),
+    "noise_um": (0.0, MAX_NOISE_UM),
+}
+
+
+def _budget_number(value, key: str, path) -> None:
+    low, high = _BUDGET_RANGES[key.split("[")[0]]
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InputError(f"{path}: {key}: expected a number, got {shorten(repr(value))}")
+    try:
+        x = float(value)
+    except OverflowError:
+        x = math.inf
+    if not (math.isfinite(x) and low <= x <= high):
+        raise InputError(
+            f"{path}: {key}: expected a number in [{low:g}, {high:g}], got {shorten(repr(value))}"
+        )
+
+
 def read_error_budget(path) -> ErrorBudget:
     """An ErrorBudget from a TOML file; keys not given are zero (noise: ±0.5 µm).
 
-    One-line InputError naming the file and the key for unknown keys, wrong types
-    or values.
+    Read by the guarded input layer (`cpm_model.files.read_input_toml`: regular
+    file, size cap, UTF-8, nesting cap). One-line InputError naming the file and
+    the key for unknown keys, wrong types or values out of range.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read the error budget ({exc})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})") from None
+    data = read_input_toml(path, "a UTF-8 TOML error budget")
     known = set(_VECTOR_KEYS) | set(_SCALAR_KEYS) | {"approach"}
     for key in data:
         if key not in known:
-            raise InputError(f"{path}: unknown key {key!r} (expected one of {sorted(known)})")
+            raise InputError(
+                f"{path}: unknown key {shorten(repr(key))} (expected one of {sorted(known)})"
+            )
     for key in _VECTOR_KEYS:
-        if key in data and not isinstance(data[key], list):
-            raise InputError(f"{path}: {key}: expected a list of 3 numbers, got {data[key]!r}")
+        if key in data:
+            if not isinstance(data[key], list) or len(data[key]) != 3:
+                raise InputError(
+                    f"{path}: {key}: expected a list of 3 numbers, got {shorten(repr(data[key]))}"
+                )
+            for k, value in enumerate(data[key]):
+                _budget_number(value, f"{key}[{k}]", path)
     for key in _SCALAR_KEYS:
-        if key in data and (isinstance(data[key], bool) or not isinstance(data[key], (int, float))):
-            raise InputError(f"{path}: {key}: expected a number, got {data[key]!r}")
+        if key in data:
+            _budget_number(data[key], key, path)
     if "approach" in data and not isinstance(data["approach"], str):
-        raise InputError(f"{path}: approach: expected a string, got {data['approach']!r}")
+        raise InputError(
+            f"{path}: approach: expected a string, got {shorten(repr(data['approach']))}"
+        )
     try:
         return ErrorBudget(**data)
     except InputError as exc:

@@ -36,7 +36,7 @@ import numpy as np
 from analysis.codegen import codegen_functions
 from cpm_model.checks import frozen_vector
 from cpm_model.errors import InputError
-from cpm_model.files import write_files
+from cpm_model.files import read_input_text, write_files
 from cpm_model.machine import STROKES_MM
 from cpm_model.param_files import model_of
 from cpm_model.params import PlaneParams, ReducedParams
@@ -108,7 +108,7 @@ def _casadi_source(params, name: str) -> tuple[str, dict[str, tuple[int, int, in
         generator.add(function)
     with tempfile.TemporaryDirectory(prefix="cpm_linuxcnc_") as tmp:
         generator.generate(tmp + os.sep)
-        text = (Path(tmp) / f"{name}_casadi.c").read_text(encoding="utf-8")
+        text = read_input_text(Path(tmp) / f"{name}_casadi.c", "generated C text")
     sizes = {
         key: (f.sz_arg(), f.sz_res(), max(f.sz_iw(), 1), max(f.sz_w(), 1))
         for key, f in functions.items()

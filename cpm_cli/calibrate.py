@@ -304,6 +304,11 @@ def _cmd_calibrate_ballbar(args) -> int:
     args.center = or_machine(args.center, list(machine.ballbar.pivot_mm))
     args.bar_lengths_mm = or_machine(args.bar_lengths_mm, list(machine.ballbar.lengths_mm))
     meas = read_ballbar_csv(args.meas, machine)
+    budget = None
+    if args.error_budget is not None:  # read before any work: a bad file costs nothing
+        from analysis.error_budget import read_error_budget
+
+        budget = read_error_budget(args.error_budget)
     if args.monte_carlo is not None and meas.n_poses > MAX_MONTE_CARLO_POSES:
         raise InputError(
             f"--monte-carlo: at most {MAX_MONTE_CARLO_POSES} poses, {args.meas} has "
@@ -331,7 +336,7 @@ def _cmd_calibrate_ballbar(args) -> int:
     report = ballbar_report(fit, mc, accuracy_um=machine.ballbar.accuracy_um)
     report["flags"] += params_flags(fit.params, args.meas, args)
     report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
-    extra = _monte_carlo_extras(args, fit, mc, report)
+    extra = _monte_carlo_extras(args, fit, mc, report, budget)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params)))
     for line in extra:
@@ -357,7 +362,7 @@ def _check_range(args, meas, machine) -> None:
     _in_file(args.meas, instrument.check, meas, args.widen_range_mm)
 
 
-def _monte_carlo_extras(args, fit, mc, report: dict) -> list[str]:
+def _monte_carlo_extras(args, fit, mc, report: dict, budget=None) -> list[str]:
     """Bias and RMS error of the noise Monte Carlo and, with --error-budget, the budget
     Monte Carlo (bias, spread, RMS error beside the instrument-only and residual-based σ,
     and the XY circle after compensation), added to the report; the lines to print."""
@@ -376,11 +381,10 @@ def _monte_carlo_extras(args, fit, mc, report: dict) -> list[str]:
             mc.names, mc.bias_bounded, mc.rms_error_bounded, sigma, strict=True
         ):
             lines.append(f"    {name:8s} bias {b / sd:+.3f}  rms error {r / sd:.3f}")
-    if args.error_budget is None:
+    if budget is None:
         return lines
-    from analysis.error_budget import budget_monte_carlo, read_error_budget
+    from analysis.error_budget import budget_monte_carlo
 
-    budget = read_error_budget(args.error_budget)
     bmc = budget_monte_carlo(
         budget,
         truth=fit.params,

@@ -74,15 +74,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
-import tomllib
 
 from .checks import frozen_vector, read_only
 from .error_chain import ROTATION_SCALE_MM, ErrorChain
 from .errors import ConvergenceError, InputError
+from .files import read_input_toml, shorten
 from .geometry import FullGeometry
 
 __all__ = [
@@ -401,6 +400,69 @@ _LINK_KEYS = {
 }
 
 
+# (low, high, unit) of every number of the [stiffness] table: low < value < high
+# (or low <= value when low is 0 and the key may be 0); values outside are refused
+_RANGES = {
+    "bearing_Nm_per_rad": (0.0, 1.0e10, "N·m/rad"),
+    "actuator_N_per_um": (0.0, 1.0e6, "N/µm"),
+    "guide_Nm_per_rad": (0.0, 1.0e10, "N·m/rad"),
+    "E_GPa": (0.0, 1.0e4, "GPa"),
+    "diameter_mm": (0.0, 1.0e5, "mm"),
+    "width_mm": (0.0, 1.0e5, "mm"),
+    "depth_mm": (0.0, 1.0e5, "mm"),
+}
+_NONNEGATIVE = {"wall_mm": (1.0e5, "mm"), "poisson": (0.5, "")}
+_STRINGS = ("bearing_source", "material", "material_source", "shape", "source")
+_BOOLEANS = ("from_machine",)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _check_number(value, key: str, low: float, high: float, unit: str, strict_low: bool) -> None:
+    """InputError naming `key` unless `value` is a finite number in (low, high)."""
+    if not _is_number(value):
+        raise InputError(f"{key}: expected a number, got {shorten(repr(value))}")
+    try:
+        x = float(value)
+    except OverflowError:
+        x = math.inf
+    bad_low = x <= low if strict_low else x < low
+    if not math.isfinite(x) or bad_low or x >= high:
+        sign = ">" if strict_low else ">="
+        raise InputError(
+            f"{key}: expected a number {sign} {low:g} and < {high:g} {unit}".rstrip()
+            + f", got {shorten(repr(value))}"
+        )
+
+
+def _check_values(table: dict, where: str) -> None:
+    """Types and magnitudes of the numbers, strings and booleans of one table, each
+    refused with its key named (`where`.key)."""
+    for key, value in table.items():
+        name = f"{where}.{key}"
+        if key in _RANGES:
+            low, high, unit = _RANGES[key]
+            _check_number(value, name, low, high, unit, strict_low=True)
+        elif key in _NONNEGATIVE:
+            high, unit = _NONNEGATIVE[key]
+            _check_number(value, name, 0.0, high, unit, strict_low=False)
+        elif key in _STRINGS and not isinstance(value, str):
+            raise InputError(f"{name}: expected a string, got {shorten(repr(value))}")
+        elif key in _BOOLEANS and not isinstance(value, bool):
+            raise InputError(f"{name}: expected true or false, got {shorten(repr(value))}")
+        elif key == "stress_free_mm":
+            if not isinstance(value, list) or len(value) != 3:
+                raise InputError(f"{name}: expected 3 readings in mm, got {shorten(repr(value))}")
+            for k, v in enumerate(value):
+                _check_number(v, f"{name}[{k}]", -1.0e5, 1.0e5, "mm", strict_low=True)
+        elif key == "bearing_factors" and isinstance(value, dict):
+            for pattern, factor in value.items():
+                fname = f"{name}[{pattern!r}]"
+                _check_number(factor, fname, 0.0, 1.0e6, "", strict_low=True)
+
+
 def _from_machine(links: dict, machine, where: str) -> tuple[Material, LinkSection]:
     if machine is None:
         raise InputError(f"{where}: from_machine needs a machine (material and sections)")
@@ -453,6 +515,18 @@ def parse_stiffness(table, source: str = "<stiffness>", machine=None) -> ChainSt
     _check_table(table, where, _STIFFNESS_KEYS)
     if "bearing_Nm_per_rad" not in table or "bearing_source" not in table:
         raise InputError(f"{where}: expected bearing_Nm_per_rad and bearing_source")
+    _check_values(table, where)
+    for key in ("links", "guides"):
+        if isinstance(table.get(key), dict):
+            _check_values(table[key], f"{where}.{key}")
+    try:
+        return _parse_stiffness(table, where, machine)
+    except InputError as exc:
+        message = str(exc)
+        raise InputError(message if message.startswith(source) else f"{where}: {message}") from None
+
+
+def _parse_stiffness(table: dict, where: str, machine) -> ChainStiffness:
     material = section = None
     links = table.get("links")
     if links is not None:
@@ -484,13 +558,9 @@ def parse_stiffness(table, source: str = "<stiffness>", machine=None) -> ChainSt
 
 def load_stiffness(path, machine=None) -> ChainStiffness | None:
     """The ``[stiffness]`` table of an error-model file, or None if it has none;
-    `machine` as in `parse_stiffness`."""
-    try:
-        obj = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read the error-model file: {exc.strerror}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML: {exc}") from exc
+    `machine` as in `parse_stiffness`. The file is read by the guarded input layer
+    (`cpm_model.files.read_input_toml`: regular file, size cap, UTF-8, nesting cap)."""
+    obj = read_input_toml(path, "a UTF-8 TOML error-model file")
     if "stiffness" not in obj:
         return None
     return parse_stiffness(obj["stiffness"], str(path), machine)

@@ -59,12 +59,12 @@ import fnmatch
 from dataclasses import dataclass
 from pathlib import Path
 
-import tomllib
-
 from .errors import InputError
+from .files import parse_toml, read_input_text, shorten
 
 __all__ = [
     "AXIS_REFERENCES",
+    "MAX_NAME_CHARS",
     "ErrorModel",
     "ErrorParameter",
     "JOINT_NAMES",
@@ -75,6 +75,9 @@ __all__ = [
     "load_error_model",
     "parse_error_model",
 ]
+
+MAX_NAME_CHARS = 200
+"""Longest error-model name accepted (it is echoed in reports) [characters]."""
 
 JOINT_NAMES = (
     *(f"limb{i}_{j}" for i in (1, 2, 3) for j in ("P", "A", "M", "B")),
@@ -175,7 +178,7 @@ def _select(rules, name: str, where: str, axis_reference: str = "home") -> Error
         joints = [j for j in JOINT_NAMES if any(fnmatch.fnmatchcase(j, p) for p in patterns)]
         if not joints:
             raise InputError(
-                f"{where}: errors[{k}].joints {list(patterns)} matches no joint; "
+                f"{where}: errors[{k}].joints {shorten(list(patterns))} matches no joint; "
                 f"joints are {', '.join(JOINT_NAMES)}"
             )
         used = set()
@@ -191,7 +194,7 @@ def _select(rules, name: str, where: str, axis_reference: str = "home") -> Error
         unknown = [w for w in wanted if w not in used]
         if unknown:
             raise InputError(
-                f"{where}: errors[{k}].params {unknown} apply to none of {joints}; groups "
+                f"{where}: errors[{k}].params {shorten(unknown)} apply to none of {joints}; groups "
                 "are axis, offset, placement; names twist, tilt, offset_x, offset_y, "
                 "dir_x, dir_y, d0, rot_x, rot_y, rot_z, pos_x, pos_y, pos_z"
             )
@@ -210,17 +213,14 @@ def _strings(value, where: str) -> tuple[str, ...]:
         or not all(isinstance(x, str) for x in items)
     ):
         raise InputError(
-            f"{where}: expected a string or a non-empty list of strings, got {value!r}"
+            f"{where}: expected a string or a non-empty list of strings, got {shorten(repr(value))}"
         )
     return tuple(items)
 
 
 def parse_error_model(text: str, source: str = "<error model>") -> ErrorModel:
     """An `ErrorModel` from the text of an error-model file (module docstring)."""
-    try:
-        obj = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{source}: not valid TOML: {exc}") from exc
+    obj = parse_toml(text, source)
     unknown = sorted(set(obj) - {"name", "axis_reference", "errors", "stiffness"})
     if unknown:
         raise InputError(
@@ -228,19 +228,27 @@ def parse_error_model(text: str, source: str = "<error model>") -> ErrorModel:
             "[stiffness]"
         )
     reference = obj.get("axis_reference", "home")
-    if reference not in AXIS_REFERENCES:
+    if not isinstance(reference, str) or reference not in AXIS_REFERENCES:
         raise InputError(
             f"{source}: axis_reference: expected one of {', '.join(AXIS_REFERENCES)}, "
-            f"got {reference!r}"
+            f"got {shorten(repr(reference))}"
         )
     name = obj.get("name", Path(source).stem)
-    if not isinstance(name, str) or "\n" in name:
-        raise InputError(f"{source}: name: expected a one-line string, got {name!r}")
+    if not isinstance(name, str) or "\n" in name or len(name) > MAX_NAME_CHARS:
+        raise InputError(
+            f"{source}: name: expected a one-line string of at most {MAX_NAME_CHARS} "
+            f"characters, got {shorten(repr(name))}"
+        )
     tables = obj.get("errors")
     if not isinstance(tables, list) or not tables:
         raise InputError(f"{source}: expected at least one [[errors]] table")
     rules = []
     for k, table in enumerate(tables):
+        if not isinstance(table, dict):
+            raise InputError(
+                f"{source}: errors[{k}]: expected a table with keys joints and params, "
+                f"got {shorten(repr(table))}"
+            )
         extra = sorted(set(table) - {"joints", "params"})
         if extra or "joints" not in table or "params" not in table:
             raise InputError(f"{source}: errors[{k}]: expected keys joints and params only")
@@ -254,11 +262,9 @@ def parse_error_model(text: str, source: str = "<error model>") -> ErrorModel:
 
 
 def load_error_model(path) -> ErrorModel:
-    """`parse_error_model` of a file; InputError if it cannot be read."""
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read the error-model file: {exc.strerror}") from exc
+    """`parse_error_model` of a file read by the guarded input layer
+    (`cpm_model.files.read_input_text`: regular file, size cap, UTF-8)."""
+    text = read_input_text(path, "a UTF-8 TOML error-model file")
     return parse_error_model(text, str(path))
 
 

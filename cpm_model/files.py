@@ -10,7 +10,9 @@ to replace anything (`renameat2(RENAME_NOREPLACE)`, else a hard link of the
 temporary file), so of several runs racing for one new output exactly one wins
 and the others get InputError. With `force` an existing output (or a symbolic
 link at its path) is replaced by `os.replace`. An input is never an output,
-with or without `force`.
+with or without `force`, and nothing is written into /dev, /proc or /sys
+(`SYSTEM_FOLDERS`: the real path and every hop of a link chain are checked), so
+``--out /dev/stdout --force`` cannot replace a system link.
 
 Guarantees of a multi-file write (`write_files`): without `force`, all files are
 published or none (files this call published are removed again if a later one
@@ -27,23 +29,35 @@ from __future__ import annotations
 import ctypes
 import errno
 import os
+import re
 import secrets
 import stat
+import sys
 import tempfile
 from pathlib import Path
 
 from .errors import InputError
 
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
 __all__ = [
     "MAX_INPUT_BYTES",
+    "MAX_NESTING",
+    "SYSTEM_FOLDERS",
     "atomic_write_text",
     "check_folder_outputs_writable",
     "check_not_inputs",
     "check_output_folder",
     "check_output_path",
     "check_outputs_writable",
+    "check_nesting",
+    "parse_toml",
     "read_input_bytes",
     "read_input_text",
+    "read_input_toml",
     "shorten",
     "write_files",
 ]
@@ -58,14 +72,38 @@ def shorten(text: object, limit: int = 80) -> str:
     """`text` (str() of it) on one line, cut to about `limit` characters.
 
     Whitespace runs become one space; a longer text keeps its head and ends with
-    "..." and its full length, e.g. "1234...(1000000 characters)", for echoing
-    user values in error messages.
+    "..." and its length, e.g. "1234...(1000000 characters)", for echoing user
+    values in error messages. Bounded work: of a long str only the head is
+    copied, and a list or tuple is rendered item by item until the limit is
+    reached (its length is then given in items).
     """
-    one_line = " ".join(str(text).split())
-    if len(one_line) <= limit:
+    if isinstance(text, list | tuple) and not isinstance(text, str):
+        return _shorten_items(text, limit)
+    if not isinstance(text, str):
+        text = str(text)
+    head = text[: 4 * limit + 64]
+    one_line = " ".join(head.split())
+    if len(text) == len(head) and len(one_line) <= limit:
         return one_line
-    tail = f"... ({len(one_line)} characters)"
+    size = len(one_line) if len(text) == len(head) else len(text)
+    tail = f"... ({size} characters)"
     return one_line[: max(limit - len(tail), 8)] + tail
+
+
+def _shorten_items(items, limit: int) -> str:
+    """repr of a list or tuple on one line, about `limit` characters, built item by item."""
+    opening, closing = ("[", "]") if isinstance(items, list) else ("(", ")")
+    text = opening
+    for k, item in enumerate(items):
+        if isinstance(item, str):
+            piece = repr(item[: limit + 1])
+        else:
+            piece = shorten(item, limit)
+        text += (", " if k else "") + piece
+        if len(text) > limit:
+            tail = f"... ({len(items)} items)"
+            return " ".join(text.split())[: max(limit - len(tail), 8)] + tail
+    return shorten(text + closing, limit)
 
 
 def _reason(exc: OSError) -> str:
@@ -104,6 +142,41 @@ def _dangling(path: str) -> str:
             target = "?"
         return f"is a dangling symbolic link to {shorten(target)}"
     return ""
+
+
+SYSTEM_FOLDERS = ("/dev", "/proc", "/sys")
+"""Folders no output is written into, directly, through a folder link or a link chain."""
+
+
+def _in_system(path: str) -> bool:
+    return any(path == top or path.startswith(top + os.sep) for top in SYSTEM_FOLDERS)
+
+
+def _system_place(path: str) -> str | None:
+    """The first place in /dev, /proc or /sys that the output `path` leads to: its
+    real path, or any hop of the symbolic link chain at it (e.g. /dev/stdout ->
+    /proc/self/fd/1 -> a regular file); None if there is none."""
+    try:
+        real = os.path.realpath(path)
+    except (OSError, ValueError, RuntimeError):
+        real = os.path.abspath(path)
+    current = os.path.abspath(path)
+    for place in (real, current):
+        if _in_system(place):
+            return place
+    for _ in range(40):  # the kernel's limit on a link chain
+        try:
+            target = os.readlink(current)
+        except (OSError, ValueError):
+            return None
+        try:
+            folder = os.path.realpath(os.path.dirname(current))
+        except (OSError, ValueError, RuntimeError):
+            folder = os.path.dirname(current)
+        current = os.path.normpath(os.path.join(folder, target))
+        if _in_system(current):
+            return current
+    return None
 
 
 def _check_folder(path: str, folder: str, make_dirs: bool) -> None:
@@ -172,6 +245,12 @@ def check_output_path(path, force: bool = False, make_dirs: bool = False) -> Pat
     elif lst is not None:
         _check_existing(path, lst.st_mode, force)
     _check_folder(str(path), str(path.parent), make_dirs)
+    system = _system_place(text)
+    if system is not None:
+        raise InputError(
+            f"{path}: leads into {shorten(system)}; cpm writes no output into /dev, /proc or "
+            "/sys (even with --force): choose a regular file elsewhere"
+        )
     return path
 
 
@@ -551,3 +630,57 @@ def read_input_text(path, expected: str, limit: int = MAX_INPUT_BYTES) -> str:
             f"{path}: line {line}: not UTF-8 text (byte 0x{raw[exc.start]:02x}), "
             f"expected {expected}"
         ) from None
+
+
+# ------------------------------------------------------------------ structured inputs
+MAX_NESTING = 32
+"""Deepest nesting of arrays and tables accepted in a TOML or JSON input file."""
+
+
+def _too_deep(source: str, limit: int) -> str:
+    return f"{source}: nested too deeply (more than {limit} levels of arrays or tables)"
+
+
+def check_nesting(obj, source: str, limit: int = MAX_NESTING) -> None:
+    """InputError (one line naming `source`) if lists/dicts in `obj` nest deeper than
+    `limit` levels; iterative, so any depth is measured without recursion."""
+    stack = [(obj, 1)]
+    while stack:
+        value, depth = stack.pop()
+        if isinstance(value, dict):
+            children = value.values()
+        elif isinstance(value, list | tuple):
+            children = value
+        else:
+            continue
+        if depth > limit:
+            raise InputError(_too_deep(source, limit))
+        stack.extend((child, depth + 1) for child in children)
+
+
+_TOML_LINE = re.compile(r"\s*\(at line (\d+), column (\d+)\)|\s*\(at end of document\)")
+
+
+def parse_toml(text: str, source: str, limit: int = MAX_NESTING) -> dict:
+    """The TOML document `text` as a dict; InputError naming `source` (and the line)
+    for malformed TOML or nesting deeper than `limit` (`check_nesting`)."""
+    try:
+        obj = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        msg = str(exc)
+        match = _TOML_LINE.search(msg)
+        reason = shorten(_TOML_LINE.sub("", msg).strip() or "syntax error", 120)
+        where = ""
+        if match:
+            where = f"line {match.group(1)}: " if match.group(1) else "end of file: "
+        raise InputError(f"{source}: {where}not valid TOML ({reason})") from None
+    except RecursionError:
+        raise InputError(_too_deep(source, limit)) from None
+    check_nesting(obj, source, limit)
+    return obj
+
+
+def read_input_toml(path, expected: str, limit: int = MAX_INPUT_BYTES) -> dict:
+    """`parse_toml` of the input file `path` read by `read_input_text` (regular file,
+    size cap, UTF-8); `expected` names what the file should be."""
+    return parse_toml(read_input_text(path, expected, limit), os.fspath(path))

@@ -26,6 +26,12 @@ Schema (keys, units; defaults in brackets, keys without a default are required):
   ``youngs_modulus_gpa`` [69].
 - ``[sections]`` [assumed]: ``link_outer_diameter_mm`` [30], ``link_wall_mm``
   (<= half the diameter: solid) [3], ``platform_thickness_mm`` [20].
+
+Magnitudes (refused with the key named): every value in mm below `MAX_MM`
+(100 m) in size, density below `MAX_DENSITY_KG_M3`, Young's modulus below
+`MAX_YOUNGS_MODULUS_GPA`; ``[ballbar]`` ``poses`` at most `MAX_POSES`,
+at most `MAX_BAR_LENGTHS` bar lengths, ``accuracy_um`` at most
+`cpm_model.plausibility.MAX_NOISE_UM`.
 """
 
 from __future__ import annotations
@@ -34,24 +40,23 @@ import functools
 import hashlib
 import json
 import math
-import re
-import sys
 from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from .errors import InputError
-from .files import read_input_text
+from .files import parse_toml, read_input_text, shorten
 from .geometry import FullGeometry, LimbDesign, assemble
 from .params import NominalParams, PlaneParams
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
+from .plausibility import MAX_NOISE_UM
 
 __all__ = [
     "AXIS_TOLERANCE",
+    "MAX_BAR_LENGTHS",
+    "MAX_DENSITY_KG_M3",
+    "MAX_MM",
+    "MAX_POSES",
+    "MAX_YOUNGS_MODULUS_GPA",
     "BallbarSpec",
     "LimbSpec",
     "MachineSpec",
@@ -68,6 +73,23 @@ __all__ = [
 
 AXIS_TOLERANCE = 1e-9
 """Accepted |norm − 1| of an axis in a machine file."""
+
+MAX_MM = 1.0e5
+"""Every length, position or stroke of a machine file is below this in size (100 m) [mm]."""
+
+MAX_DENSITY_KG_M3 = 1.0e5
+"""Largest material density accepted (the densest metals are ~2.3e4) [kg/m³]."""
+
+MAX_YOUNGS_MODULUS_GPA = 1.0e4
+"""Largest Young's modulus accepted (diamond ~1.2e3) [GPa]."""
+
+MAX_POSES = 1_000_000
+"""[ballbar] poses at most: the cap of ``cpm simulate --n`` (cpm_cli.values.MAX_POSES)."""
+
+MAX_BAR_LENGTHS = 64
+"""[ballbar] lengths_mm: bar lengths at most (each gets its share of the poses)."""
+
+_LIMITS = (("_mm", MAX_MM), ("_kg_m3", MAX_DENSITY_KG_M3), ("_gpa", MAX_YOUNGS_MODULUS_GPA))
 
 _MIN_COS_GAMMA = 0.5  # revolute axis within 60 deg of the prismatic axis (as LimbGeometry)
 _MIN_SIGMA = 1e-6  # smallest singular value of the revolute-axis matrix accepted
@@ -117,6 +139,13 @@ def _float(value, key: str) -> float:
         out = math.inf
     if not math.isfinite(out):
         raise InputError(f"{key}: expected a finite number, got {_short(value)}")
+    name = key.split("[")[0].lower()
+    for suffix, limit in _LIMITS:
+        if name.endswith(suffix) and abs(out) >= limit:
+            unit = suffix[1:].replace("_", "/").replace("kg/m3", "kg/m^3").replace("gpa", "GPa")
+            raise InputError(
+                f"{key}: {out:.6g} {unit} is implausible; expected |value| < {limit:g}"
+            )
     return out + 0.0  # -0.0 → 0.0, for a stable fingerprint
 
 
@@ -151,8 +180,9 @@ def _unit(value, key: str) -> tuple[float, float, float]:
 
 
 def _short(value, limit: int = 60) -> str:
-    text = " ".join(repr(value).split())
-    return text if len(text) <= limit else text[: limit - 3] + "..."
+    if isinstance(value, str):
+        return shorten(repr(value[: limit + 1]), limit)
+    return shorten(value if isinstance(value, list | tuple) else repr(value), limit)
 
 
 def _plain(value):
@@ -246,19 +276,31 @@ class BallbarSpec:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pivot_mm", _numbers(self.pivot_mm, "pivot_mm", 3))
+        if isinstance(self.lengths_mm, list | tuple) and len(self.lengths_mm) > MAX_BAR_LENGTHS:
+            raise InputError(
+                f"lengths_mm: {len(self.lengths_mm)} bar lengths; expected at most "
+                f"{MAX_BAR_LENGTHS}"
+            )
         lengths = _numbers(self.lengths_mm, "lengths_mm", None)
         for k, v in enumerate(lengths):
             if v <= 0.0:
                 raise InputError(f"lengths_mm[{k}]: expected a length > 0 mm, got {v:g}")
         object.__setattr__(self, "lengths_mm", lengths)
         object.__setattr__(self, "range_mm", _positive(self.range_mm, "range_mm", "mm"))
-        object.__setattr__(self, "accuracy_um", _positive(self.accuracy_um, "accuracy_um", "um"))
+        accuracy = _positive(self.accuracy_um, "accuracy_um", "um")
+        if accuracy > MAX_NOISE_UM:
+            raise InputError(
+                f"accuracy_um: {accuracy:.6g} um; expected at most {MAX_NOISE_UM:g} um (10 mm)"
+            )
+        object.__setattr__(self, "accuracy_um", accuracy)
         if (
             isinstance(self.poses, (bool, np.bool_))
             or not isinstance(self.poses, (int, np.integer))
             or self.poses < 1
         ):
             raise InputError(f"poses: expected an integer >= 1, got {_short(self.poses)}")
+        if self.poses > MAX_POSES:
+            raise InputError(f"poses: {_short(self.poses)}; expected at most {MAX_POSES}")
         object.__setattr__(self, "poses", int(self.poses))
 
     def length_deviation_mm(self, length_mm) -> np.ndarray:
@@ -676,7 +718,6 @@ def _render_toml(spec: MachineSpec, header: str) -> str:
 
 
 # ---------------------------------------------------------------- reading
-_LINE_RE = re.compile(r"\(at line (\d+), column (\d+)\)")
 
 
 def _table(obj, key: str, allowed: tuple[str, ...]) -> dict:
@@ -769,15 +810,7 @@ def machine_from_dict(obj, source: str = "<machine>") -> MachineSpec:
 def parse_machine(text: str, source: str = "<machine>") -> MachineSpec:
     """A `MachineSpec` from machine-file text; InputError (one line) naming `source`,
     the line for malformed TOML, and the key path for bad content."""
-    try:
-        obj = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        msg = str(exc)
-        match = _LINE_RE.search(msg)
-        reason = _LINE_RE.sub("", msg).strip() or "syntax error"
-        where = f"line {match.group(1)}: " if match else ""
-        raise InputError(f"{source}: {where}not valid TOML ({reason})") from None
-    return machine_from_dict(obj, source)
+    return machine_from_dict(parse_toml(text, source), source)
 
 
 def load_machine(path) -> MachineSpec:

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CpmError, InputError
-from .files import atomic_write_text, read_input_text, shorten
+from .files import atomic_write_text, check_nesting, read_input_text, shorten
 from .params import PlaneParams, ReducedParams
 
 __all__ = [
@@ -219,7 +219,7 @@ def read_param_file(path) -> dict:
     path = Path(path)
     text = read_input_text(path, "a JSON parameter file")
     try:
-        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_no_duplicates)
+        obj = json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_no_duplicates)
     except json.JSONDecodeError as exc:
         raise InputError(f"{path}: line {exc.lineno}: not valid JSON ({exc.msg})") from None
     except InputError as exc:  # a duplicate key or a non-finite constant
@@ -228,6 +228,8 @@ def read_param_file(path) -> dict:
         raise InputError(f"{path}: JSON nested too deeply; expected a parameter file") from None
     except ValueError as exc:  # e.g. an integer of more than 4300 digits
         raise InputError(f"{path}: not a usable JSON number ({_short(str(exc))})") from None
+    check_nesting(obj, str(path))
+    return obj
 
 
 def _reject_constant(name: str):

@@ -103,10 +103,10 @@ def test_toml_round_trip(tmp_path):
 @pytest.mark.parametrize(
     "content, message",
     [
-        ("backlash_um = [1.0, 2.0]\n", "backlash_um: expected 3 numbers"),
+        ("backlash_um = [1.0, 2.0]\n", "backlash_um: expected a list of 3 numbers"),
         ("backlash = [1.0, 2.0, 3.0]\n", "unknown key 'backlash'"),
         ('noise_um = "half"\n', "noise_um: expected a number"),
-        ("straightness_um = [1.0, -2.0, 3.0]\n", "straightness_um: expected 3 values >= 0"),
+        ("straightness_um = [1.0, -2.0, 3.0]\n", "straightness_um[1]: expected a number in [0,"),
     ],
 )
 def test_bad_toml_is_refused(tmp_path, content, message):

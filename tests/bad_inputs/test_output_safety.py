@@ -139,6 +139,41 @@ def test_a_device_is_not_replaced_even_with_force(work, capsys):
     assert stat.S_ISCHR(os.stat(os.devnull).st_mode)
 
 
+@pytest.mark.parametrize("target", ["/dev/null", "/dev/stdout", "proc-fd"])
+def test_force_never_replaces_a_link_into_dev_proc_or_sys(work, capsys, target):
+    """A link in tmp_path to /dev/null, to /dev/stdout (-> /proc/self/fd/1) or to
+    /proc/self/fd/N of an open regular file (what /dev/stdout is when the output is
+    redirected): refused with --force, the link kept; the real /dev is not touched."""
+    redirected = work / "redirected.txt"
+    with redirected.open("w") as fh:
+        if target == "proc-fd":
+            target = f"/proc/self/fd/{fh.fileno()}"
+        link = work / "out.csv"
+        link.symlink_to(target)
+        argv = ["simulate", "ballbar", "--n", "5", "--out", str(link), "--force"]
+        assert_bad(argv, capsys, work, [str(link)])
+        assert os.readlink(link) == target
+    assert redirected.read_text() == ""
+
+
+def test_no_output_goes_through_a_folder_link_into_dev(work, capsys):
+    (work / "d").symlink_to("/dev")
+    out = work / "d" / "cpm-test-output.csv"
+    argv = ["simulate", "ballbar", "--n", "5", "--out", str(out), "--force"]
+    assert_bad(argv, capsys, work, [str(out), "leads into /dev/cpm-test-output.csv"])
+    assert not os.path.lexists("/dev/cpm-test-output.csv")
+
+
+def test_force_still_replaces_a_regular_file_and_a_link_to_one(work, capsys):
+    out, link = work / "old.csv", work / "link.csv"
+    out.write_text("old\n")
+    link.symlink_to(out)
+    for path in (out, link):
+        assert main(["simulate", "ballbar", "--n", "5", "--out", str(path), "--force"]) == 0
+        assert path.read_text().startswith("d1_mm,d2_mm,d3_mm,length_mm")
+    capsys.readouterr()
+
+
 # ------------------------------------------------------------ OSError, Ctrl-C, failures
 def _permission_denied(*args, **kwargs):
     raise PermissionError(errno.EACCES, "Permission denied")

@@ -64,5 +64,5 @@ def test_bad_files_name_the_problem(text, words):
 
 
 def test_missing_file_is_input_error(tmp_path):
-    with pytest.raises(InputError, match="cannot read"):
+    with pytest.raises(InputError, match="none.toml: file not found$"):
         error_model(str(tmp_path / "none.toml"))

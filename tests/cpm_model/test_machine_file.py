@@ -180,6 +180,13 @@ BAD_FILES = [
     ("machine_poses_fraction.toml", "ballbar.poses", "integer"),
     ("machine_negative_range.toml", "ballbar.range_mm", "> 0 mm"),
     ("machine_wall_too_thick.toml", "sections.link_wall_mm", "solid"),
+    ("machine_huge_stroke.toml", "strokes_mm[0]", "1e+120 mm is implausible"),
+    ("machine_poses_too_many.toml", "ballbar.poses", "at most 1000000"),
+    ("machine_poses_float_huge.toml", "ballbar.poses", "expected an integer"),
+    ("machine_many_lengths.toml", "ballbar.lengths_mm", "65 bar lengths; expected at most 64"),
+    ("machine_accuracy_huge.toml", "ballbar.accuracy_um", "at most 10000 um"),
+    ("machine_density_huge.toml", "material.density_kg_m3", "implausible"),
+    ("machine_nested.toml", "nested too deeply", "more than 32 levels"),
 ]
 
 

@@ -1,0 +1,224 @@
+"""Every reader goes through the guarded input layer (`cpm_model.files`).
+
+The library source holds no file read outside the layer; every CLI option that
+names an input file refuses a FIFO, /dev/zero, a directory, a latin-1 byte and
+deep nesting with exit 2 and one line, without blocking; the error-model,
+``[stiffness]`` and error-budget files refuse wrong types and implausible
+magnitudes with the file and the key named.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import time
+import tracemalloc
+from pathlib import Path
+
+import pytest
+
+import cpm_model.files as files
+from analysis.error_budget import read_error_budget
+from cpm_model.error_compliance import load_stiffness
+from cpm_model.error_model import load_error_model
+from cpm_model.errors import InputError
+
+from .test_cli_corpus import BB, CORPUS, FK, POS, SIM, _fill, assert_bad
+from .test_file_safety import no_hang  # noqa: F401  (fixture)
+
+ROOT = Path(__file__).resolve().parents[2]
+LIBRARY = ("cpm_model", "calibration", "analysis", "cpm_cli")
+LAYER = ROOT / "cpm_model" / "files.py"
+
+# a file opened or read by anything but the layer: open(), Path.open/read_text/read_bytes,
+# io/codecs/os.fdopen, numpy/pandas loaders, json/tomllib/yaml/pickle.load of a handle
+_READ = re.compile(
+    r"(?<![\w.])open\(|\bio\.open\(|\bcodecs\.open\(|(?<!\bos)\.open\(|\.read_text\(|"
+    r"\.read_bytes\(|\bnp\.(loadtxt|genfromtxt|load|fromfile)\(|\bpd\.read_\w+\(|"
+    r"\b(json|tomllib|tomli|yaml|pickle)\.load\(|\byaml\.(safe_)?load_all\("
+)
+
+
+def test_no_library_module_reads_a_file_outside_the_input_layer():
+    found = []
+    for package in LIBRARY:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            if path == LAYER:
+                continue
+            for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+                code = line.split("#", 1)[0]
+                if _READ.search(code):
+                    found.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()}")
+    assert not found, "reads outside cpm_model.files:\n" + "\n".join(found)
+
+
+def test_the_reader_pattern_catches_the_usual_spellings():
+    for code in (
+        "open(p)",
+        "with open(p, 'rb') as f:",
+        "Path(p).read_text(encoding='utf-8')",
+        "p.read_bytes()",
+        "path.open()",
+        "np.loadtxt(p)",
+        "json.load(fh)",
+        "tomllib.load(fh)",
+    ):
+        assert _READ.search(code), code
+    for code in ("os.open(os.devnull, os.O_WRONLY)", "read_input_text(p)", "json.loads(t)"):
+        assert not _READ.search(code), code
+
+
+# ------------------------------------------------------------ special files, every option
+ERRORS = ["errors", "study", "--errors", "{in}", "--out", "{out}/study"]
+TWIST = ["twist-study", "--errors", "{in}", "--quick", "--out", "{out}/twist"]
+BUDGET = ["simulate", "ballbar", "--error-budget", "{in}", "--out", "{out}/bb.csv"]
+BB_BUDGET = [
+    "calibrate",
+    "ballbar",
+    str(CORPUS / "bb_good.csv"),
+    "--monte-carlo",
+    "3",
+    "--error-budget",
+    "{in}",
+    "--out",
+    "{out}/fit.json",
+]
+MACHINE = ["simulate", "ballbar", "--machine", "{in}", "--out", "{out}/bb.csv"]
+MACHINE_CHECK = ["machine", "check", "--json", "{in}"]
+
+# (label, argv, format of the file: toml, json or csv)
+READERS = [
+    ("errors-study--errors", ERRORS, "toml"),
+    ("twist-study--errors", TWIST, "toml"),
+    ("simulate--error-budget", BUDGET, "toml"),
+    ("calibrate--error-budget", BB_BUDGET, "toml"),
+    ("simulate--machine", MACHINE, "toml"),
+    ("machine-check", MACHINE_CHECK, "toml"),
+    ("fk--params", FK, "json"),
+    ("simulate--truth", SIM, "json"),
+    ("calibrate-ballbar-csv", BB, "csv"),
+    ("calibrate-position-csv", POS, "csv"),
+]
+
+_DEEP = {"toml": "a = " + "[" * 100 + "]" * 100 + "\n", "json": "[" * 100 + "]" * 100}
+_VERY_DEEP = {"toml": "a = " + "[" * 100_000, "json": "[" * 100_000}
+
+
+def _special(kind: str, fmt: str, tmp_path: Path) -> tuple[str, str]:
+    """(path, fragment of the message) of one special input."""
+    if kind == "fifo":
+        path = tmp_path / f"fifo.{fmt}"
+        os.mkfifo(path)
+        return str(path), "FIFO"
+    if kind == "dev-zero":
+        return "/dev/zero", "character device"
+    if kind == "directory":
+        path = tmp_path / f"folder.{fmt}"
+        path.mkdir()
+        return str(path), "is a directory"
+    if kind == "latin-1":
+        path = tmp_path / f"latin1.{fmt}"
+        path.write_bytes(b'name = "\xb5m"\n' if fmt == "toml" else b"\xb5\n")
+        return str(path), "not UTF-8 text (byte 0xb5)"
+    path = tmp_path / f"{kind}.{fmt}"
+    path.write_text((_DEEP if kind == "deep" else _VERY_DEEP)[fmt])
+    return str(path), "nested too deeply"
+
+
+KINDS = ["fifo", "dev-zero", "directory", "latin-1", "deep", "very-deep"]
+CASES = [
+    (label, argv, fmt, kind)
+    for label, argv, fmt in READERS
+    for kind in KINDS
+    if fmt != "csv" or "deep" not in kind  # nesting: TOML and JSON only
+]
+
+
+@pytest.mark.usefixtures("no_hang")
+@pytest.mark.parametrize("label, argv, fmt, kind", CASES, ids=[f"{c[0]}-{c[3]}" for c in CASES])
+def test_every_reader_option_refuses_special_files_in_a_few_seconds(
+    tmp_path, capsys, label, argv, fmt, kind
+):
+    path, fragment = _special(kind, fmt, tmp_path)
+    start = time.perf_counter()
+    assert_bad(_fill(argv, path, tmp_path), capsys, tmp_path, [path, fragment])
+    assert time.perf_counter() - start < 8.0
+
+
+# ------------------------------------------------------------ bounded message shortening
+def test_shortening_a_200_MB_header_copies_only_its_head():
+    cells = ["x" * 200_000_000, "d2_mm"]
+    tracemalloc.start()
+    try:
+        short = files.shorten(cells)
+        text = files.shorten(cells[0])
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 1_000_000, peak  # bytes: the 200 MB cell is never copied
+    assert len(short) <= 80 and short.startswith("['xxx") and short.endswith("(2 items)")
+    assert len(text) <= 80 and text.endswith("... (200000000 characters)")
+
+
+def test_a_csv_with_a_50_MB_header_line_is_one_short_line(tmp_path, capsys):
+    meas = tmp_path / "bb.csv"
+    meas.write_text("d1_mm," + "x" * 50_000_000 + ",d3\n1,2,3\n")
+    argv = ["calibrate", "ballbar", str(meas), "--out", str(tmp_path / "fit.json")]
+    line = assert_bad(argv, capsys, tmp_path, [str(meas), "line 1", "header has 3 columns"])
+    assert len(line) < 300 + len(str(meas))
+
+
+# ------------------------------------------------------------ wrong types and magnitudes
+# (corpus file, reader, key named, what the message says)
+CONTENT_CASES = [
+    ("errors_not_tables.toml", load_error_model, "errors[0]", "expected a table"),
+    ("errors_bearing_string.toml", load_stiffness, "bearing_Nm_per_rad", "got '5e4'"),
+    ("errors_bearing_bool.toml", load_stiffness, "bearing_Nm_per_rad", "number, got True"),
+    ("errors_bearing_huge.toml", load_stiffness, "bearing_Nm_per_rad", "< 1e+10 N·m/rad"),
+    ("errors_poisson_string.toml", load_stiffness, "links.poisson", "number, got 'abc'"),
+    ("errors_poisson_list.toml", load_stiffness, "links.poisson", "number, got [0.3]"),
+    ("errors_wall_string.toml", load_stiffness, "links.wall_mm", "number, got 'thin'"),
+    ("errors_material_list.toml", load_stiffness, "links.material", "a string, got ['steel']"),
+    ("errors_nested.toml", load_stiffness, "nested too deeply", "32 levels"),
+    ("budget_backlash_bools.toml", read_error_budget, "backlash_um[0]", "number, got True"),
+    ("budget_noise_huge.toml", read_error_budget, "noise_um", "in [0, 10000]"),
+    ("budget_string_number.toml", read_error_budget, "thermal_delta_K", "number, got '0.5'"),
+    ("budget_nested.toml", read_error_budget, "nested too deeply", "32 levels"),
+]
+
+
+@pytest.mark.parametrize("name, read, key, what", CONTENT_CASES, ids=[c[0] for c in CONTENT_CASES])
+def test_wrong_types_and_magnitudes_name_the_file_and_the_key(tmp_path, name, read, key, what):
+    path = tmp_path / name
+    shutil.copyfile(CORPUS / name, path)
+    with pytest.raises(InputError) as info:
+        read(path)
+    message = str(info.value)
+    assert "\n" not in message and message.startswith(f"{path}: "), message
+    assert key in message and what in message, message
+
+
+@pytest.mark.parametrize(
+    "name, argv",
+    [
+        ("errors_poisson_list.toml", ERRORS),
+        ("errors_not_tables.toml", ERRORS),
+        ("budget_backlash_bools.toml", BUDGET),
+    ],
+)
+def test_wrong_types_through_the_cli_exit_2_with_one_line(tmp_path, capsys, name, argv):
+    path = tmp_path / name
+    shutil.copyfile(CORPUS / name, path)
+    assert_bad(_fill(argv, path, tmp_path), capsys, tmp_path, [str(path)])
+
+
+def test_the_largest_accepted_stiffness_and_budget_values_are_read(tmp_path):
+    """The caps are inclusive-exclusive as stated: just below them the files are read."""
+    model = tmp_path / "m.toml"
+    model.write_text((CORPUS / "errors_bearing_huge.toml").read_text().replace("1e300", "9.99e9"))
+    assert load_stiffness(model).bearing_Nm_per_rad == 9.99e9
+    budget = tmp_path / "b.toml"
+    budget.write_text("noise_um = 10000.0\nbacklash_um = [10000, 0, 0]\n")
+    got = read_error_budget(budget)
+    assert got.noise_um == 1.0e4 and got.backlash_um.tolist() == [1.0e4, 0.0, 0.0]
