@@ -21,6 +21,7 @@ rad; positions are in the ``reduced`` frame for a reduced parameter set and in t
 from __future__ import annotations
 
 import os
+import re
 import string
 import tempfile
 from pathlib import Path
@@ -51,6 +52,7 @@ __all__ = [
     "generate_sources",
     "param_names",
     "param_vector",
+    "source_label",
     "write_sources",
 ]
 
@@ -386,13 +388,33 @@ def _example_output(functions: dict[str, ca.Function], params) -> str:
     )
 
 
+_LABEL_UNSAFE = re.compile(r"[^A-Za-z0-9 ._,+=@%:/()\[\]-]")
+_LABEL_CHARS = 120
+
+
+def source_label(source: str | None) -> str | None:
+    """`source` (a user string: a file name) made safe for every generated text.
+
+    Characters outside letters, digits, space and ``._,+=@%:/()[]-`` become ``_``, so
+    the label can end no C comment (``*/``), C string, comp description (``\"\"\"``),
+    Markdown code span or line; cut to 120 characters. None stays None.
+    """
+    if source is None:
+        return None
+    text = _LABEL_UNSAFE.sub("_", str(source)[: 4 * _LABEL_CHARS])
+    return text if len(text) <= _LABEL_CHARS else text[: _LABEL_CHARS - 3] + "..."
+
+
 def generate_sources(
     params: PlaneParams | ReducedParams, source: str | None = None
 ) -> dict[str, str]:
     """All generated files, name → text (GENERATED_FILES order).
 
-    `source` names the input (a parameter file name) in the README and example.c.
+    `source` names the input (a parameter file name) in the README and example.c;
+    it is written as `source_label` of it (no user character can end a comment or
+    a code span).
     """
+    source = source_label(source)
     functions = codegen_functions(params)
     model, frame = _model_facts(params)
     vector = param_vector(params)

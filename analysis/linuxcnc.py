@@ -33,7 +33,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from analysis.codegen import codegen_functions
+from analysis.codegen import codegen_functions, source_label
 from cpm_model.checks import frozen_vector
 from cpm_model.errors import InputError
 from cpm_model.files import read_input_text, write_files
@@ -411,9 +411,12 @@ def generate_component(
     """All files of the component folder, name → text (component_files order).
 
     strokes_mm: Δd_i [mm], the joint limits of the sample configuration.
-    `source` names the parameter file in the README and the component's description.
+    `source` names the parameter file in the README and the component's description
+    (as `analysis.codegen.source_label` of it: no user character can end the
+    description string or add a declaration).
     """
     name = _check_name(name)
+    source = source_label(source)
     model, frame = _frame(params)
     strokes = frozen_vector(strokes_mm, 3, "strokes_mm")
     if np.any(strokes <= 0):
