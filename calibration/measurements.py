@@ -283,19 +283,37 @@ def _row_lines(text: str) -> list[int]:
     return [k for k, ln in enumerate(lines, start=1) if k > first and ln.strip()]
 
 
+_RECORD = re.compile(r"\s*#\s*machine\s*:", re.IGNORECASE)
+
+
 def _check_machine_record(path: Path, text: str, machine) -> None:
-    """InputError unless the campaign's recorded machine (if any) is `machine`."""
-    first = text.split("\n", 1)[0].rstrip("\r")
-    if not first.startswith(MACHINE_PREFIX):
-        return
-    try:
-        record = json.loads(first[len(MACHINE_PREFIX) :])
-    except json.JSONDecodeError as exc:
-        raise InputError(
-            f"{path}: line 1: machine record is not valid JSON ({exc.msg}); expected "
-            f'{MACHINE_PREFIX}{{"name": ..., "fingerprint": ...}}'
-        ) from None
-    machine.check_record(record, f"{path}: line 1")
+    """InputError unless every machine record among the comment lines before the header
+    (any number of them, anywhere among those lines) is `machine`'s; two records that
+    differ are refused as conflicting."""
+    lines = text.splitlines()
+    records = []
+    for lineno, line in enumerate(lines[: _comment_lines(lines)], start=1):
+        match = _RECORD.match(line)
+        if match is None:
+            continue
+        body = line[match.end() :].strip()
+        try:
+            record = json.loads(body)
+        except (json.JSONDecodeError, RecursionError) as exc:
+            reason = f" ({exc.msg})" if isinstance(exc, json.JSONDecodeError) else ""
+            raise InputError(
+                f"{path}: line {lineno}: machine record is not valid JSON{reason}; expected "
+                f'{MACHINE_PREFIX}{{"name": ..., "fingerprint": ...}}'
+            ) from None
+        records.append((lineno, record))
+    for (first, a), (later, b) in zip(records, records[1:]):
+        if a != b:
+            raise InputError(
+                f"{path}: line {later}: machine record {shorten(b)} conflicts with the "
+                f"record on line {first} {shorten(a)}; expected one machine per campaign"
+            )
+    for lineno, record in records[:1]:
+        machine.check_record(record, f"{path}: line {lineno}")
 
 
 def _machine(machine):

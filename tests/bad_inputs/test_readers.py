@@ -9,6 +9,7 @@ magnitudes with the file and the key named.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -222,3 +223,49 @@ def test_the_largest_accepted_stiffness_and_budget_values_are_read(tmp_path):
     budget.write_text("noise_um = 10000.0\nbacklash_um = [10000, 0, 0]\n")
     got = read_error_budget(budget)
     assert got.noise_um == 1.0e4 and got.backlash_um.tolist() == [1.0e4, 0.0, 0.0]
+
+
+# ------------------------------------------------------------ the campaign's machine record
+def _record(path) -> str:
+    from cpm_model.machine_file import load_machine
+
+    return "# machine: " + json.dumps(load_machine(path).record())
+
+
+OTHER = ROOT / "tests" / "machines" / "flipped_elbow.toml"
+
+
+def _campaign(tmp_path, name: str, comments: list[str]) -> Path:
+    path = tmp_path / name
+    body = (CORPUS / name).read_text()
+    path.write_text("".join(c + "\n" for c in comments) + body)
+    return path
+
+
+@pytest.mark.parametrize("name", ["bb_good.csv", "pos_good.csv"])
+@pytest.mark.parametrize("above", [0, 1, 5])
+def test_a_foreign_machine_record_is_found_below_any_number_of_comments(tmp_path, name, above):
+    from calibration.measurements import read_ballbar_csv, read_position_csv
+
+    read = read_ballbar_csv if name.startswith("bb") else read_position_csv
+    comments = [f"# note {k}: set up by hand" for k in range(above)] + [_record(OTHER)]
+    path = _campaign(tmp_path, name, [*comments, "# frame: base"])
+    with pytest.raises(InputError) as info:
+        read(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: line {above + 1}: machine: recorded for machine")
+    assert "flipped-elbow-cpm" in message and "--machine" in message
+
+
+def test_conflicting_machine_records_are_refused(tmp_path, capsys):
+    from calibration.measurements import read_ballbar_csv
+    from cpm_model.machine_file import default_machine
+
+    own = "# machine: " + json.dumps(default_machine().record())
+    path = _campaign(tmp_path, "bb_good.csv", [own, "# checked twice", _record(OTHER)])
+    with pytest.raises(InputError, match=r"line 3: machine record .* conflicts with the record"):
+        read_ballbar_csv(path)
+    argv = ["calibrate", "ballbar", str(path), "--out", str(tmp_path / "fit.json")]
+    assert_bad(argv, capsys, tmp_path, [str(path), "line 3", "conflicts", "line 1"])
+    same = _campaign(tmp_path, "bb_good.csv", ["# a", own, "# b", own])
+    assert read_ballbar_csv(same).n_poses == read_ballbar_csv(CORPUS / "bb_good.csv").n_poses
