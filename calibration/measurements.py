@@ -306,7 +306,8 @@ def _check_machine_record(path: Path, text: str, machine) -> None:
                 f'{MACHINE_PREFIX}{{"name": ..., "fingerprint": ...}}'
             ) from None
         records.append((lineno, record))
-    for (first, a), (later, b) in zip(records, records[1:]):
+    for later, b in records[1:]:
+        first, a = records[0]
         if a != b:
             raise InputError(
                 f"{path}: line {later}: machine record {shorten(b)} conflicts with the "

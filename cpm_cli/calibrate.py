@@ -251,7 +251,7 @@ def _cmd_calibrate_position(args) -> int:
     report = position_report(fit)
     cos_gamma = [limb.cos_gamma for limb in fit.limbs]
     report["flags"] += checked(scale_findings(cos_gamma), args.meas, args)
-    report["flags"] += params_flags(fit.params, args.meas, args)
+    report["flags"] += params_flags(fit.params, args.meas, args, machine)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params)))
     print(f"wrote {args.out}")
@@ -334,7 +334,7 @@ def _cmd_calibrate_ballbar(args) -> int:
             fit, args.monte_carlo, seed=args.seed, progress=_progress_printer(args.monte_carlo)
         )
     report = ballbar_report(fit, mc, accuracy_um=machine.ballbar.accuracy_um)
-    report["flags"] += params_flags(fit.params, args.meas, args)
+    report["flags"] += params_flags(fit.params, args.meas, args, machine)
     report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
     extra = _monte_carlo_extras(args, fit, mc, report, budget)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)

@@ -51,5 +51,5 @@ def checked_params(path, machine, args):
     from cpm_model.param_files import load_params
 
     params = load_params(path, machine)
-    params_flags(params, path, args)
+    params_flags(params, path, args, machine)
     return params

@@ -32,8 +32,10 @@ def checked(findings, source: str | None, args) -> list[str]:
     return flags
 
 
-def params_flags(params, source, args) -> list[str]:
-    """`checked` on a parameter set loaded from the file `source`."""
+def params_flags(params, source, args, machine=None) -> list[str]:
+    """`checked` on a parameter set loaded from the file `source` (or fitted from it);
+    `machine` (a `MachineSpec`) gives the actuator directions of the reversed-axis check."""
     from cpm_model.plausibility import params_findings
 
-    return checked(params_findings(params), str(source), args)
+    axes = None if machine is None else [limb.prismatic_axis for limb in machine.limbs]
+    return checked(params_findings(params, axes), str(source), args)

@@ -148,9 +148,13 @@ def scale_findings(cos_gamma, key: str = "limbs[*].gamma_deg") -> list[Finding]:
 _AXES = "XYZ"
 
 
-def _normal_findings(normals) -> list[Finding]:
-    """Each revolute axis u_i2 near its nominal direction e_i; the normals independent."""
+def _normal_findings(normals, actuator_axes=None) -> list[Finding]:
+    """Each revolute axis u_i2 near its nominal direction e_i and not reversed against
+    its actuator's direction u_i1 (rows of `actuator_axes`, base frame; None: e_i, the
+    convention of these checks): u_i2 · u_i1 < 0 means +d_i moves the platform
+    backwards (an axis or a column negated); the normals independent."""
     normals = np.asarray(normals, dtype=float)
+    axes = np.eye(3) if actuator_axes is None else np.asarray(actuator_axes, dtype=float)
     sigma_min = float(np.linalg.svd(normals, compute_uv=False)[-1])
     # two unit rows at 90° − α have singular values √(1 ± sin α)
     worst = math.sqrt(1.0 - math.sin(math.radians(IMPOSSIBLE_ANGLE_DEG)))
@@ -174,6 +178,17 @@ def _normal_findings(normals) -> list[Finding]:
                     name,
                     f"limb {i + 1}'s axis is along {_AXES[closest]}, expected {_AXES[i]} "
                     "(columns swapped?)",
+                    True,
+                )
+            )
+        elif float(np.dot(u, axes[i])) < 0.0:
+            shown = ", ".join(f"{v:.6g}" for v in u)
+            out.append(
+                Finding(
+                    name,
+                    f"limb {i + 1}'s axis ({shown}) points against its actuator's direction: "
+                    f"+d{i + 1} would move the platform backwards (axis reversed or a "
+                    "column negated?)",
                     True,
                 )
             )
@@ -206,8 +221,10 @@ def _scale_findings(scale) -> list[Finding]:
     return out
 
 
-def params_findings(params: PlaneParams | ReducedParams) -> list[Finding]:
-    """Every finding about a parameter set (reduced or plane), keys as in its file."""
+def params_findings(params: PlaneParams | ReducedParams, actuator_axes=None) -> list[Finding]:
+    """Every finding about a parameter set (reduced or plane), keys as in its file;
+    actuator_axes [3 x 3]: the machine's prismatic axes u_i1 (base frame) for the
+    reversed-axis check of a plane set (None: e_i)."""
     if isinstance(params, ReducedParams):
         out = _angle_findings(params.gamma_rad, "gamma_deg")
         out += _angle_findings(params.theta_rad, "theta_deg")
@@ -220,7 +237,7 @@ def params_findings(params: PlaneParams | ReducedParams) -> list[Finding]:
             Finding(f"limbs[{i}].gamma_deg", f.message, f.impossible)
             for i, f in enumerate(_angle_findings(params.gamma_rad, "gamma_deg"))
         ]
-        out += _normal_findings(params.normals)
+        out += _normal_findings(params.normals, actuator_axes)
         out += _length_findings(params.n_mm, "limbs[*].n_mm", IMPLAUSIBLE_LENGTH_MM)
     out += _length_findings(params.d0_mm, "d0_mm", IMPLAUSIBLE_LENGTH_MM)
     return out

@@ -253,6 +253,50 @@ def test_position_campaigns_in_wrong_units_are_refused(
     assert_bad(argv, capsys, tmp_path, [str(meas), fragment, "--allow-implausible"])
 
 
+def test_a_position_campaign_with_z_negated_is_refused_as_a_reversed_axis(
+    tmp_path, capsys, position_campaign
+):
+    """z negated: the fit gives limb 3 the normal (0, 0, -1), +d3 moving the platform down."""
+    header, rows = position_campaign
+    meas = _write(tmp_path / "neg.csv", header, [r[:5] + [-r[5]] for r in rows])
+    out = tmp_path / "fit.json"
+    argv = ["calibrate", "position", str(meas), "--out", str(out)]
+    fragments = [str(meas), "key 'limbs[2].u'", "points against its actuator", "--allow-impl"]
+    assert_bad(argv, capsys, tmp_path, fragments)
+    assert main([*argv, "--allow-implausible"]) == 0
+    assert "limbs[2].u" in capsys.readouterr().err
+    assert json.loads(out.read_text())["limbs"][2]["u"][2] == pytest.approx(-1.0, abs=1e-4)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fk", "--params", "{in}", "10", "20", "30"],
+        ["ik", "--params", "{in}", "300", "300", "-500"],
+        ["codegen", "--params", "{in}", "--out", "{out}/c"],
+        ["codegen", "--target", "linuxcnc", "--params", "{in}", "--out", "{out}/k"],
+    ],
+    ids=["fk", "ik", "codegen-c", "codegen-linuxcnc"],
+)
+def test_a_parameter_file_with_a_reversed_axis_is_refused(tmp_path, capsys, argv):
+    params = tmp_path / "rev.json"
+    shutil.copyfile(CORPUS / "params_plane_reversed_z.json", params)
+    filled = [a.replace("{in}", str(params)).replace("{out}", str(tmp_path)) for a in argv]
+    assert_bad(filled, capsys, tmp_path, [str(params), "limbs[2].u", "points against"])
+    assert main([*filled, "--allow-implausible"]) == 0
+    assert "limbs[2].u" in capsys.readouterr().err
+
+
+def test_reversal_is_measured_against_the_actuator_direction():
+    """u_i2 · u_i1 < 0 is refused, whatever u_i1 is; 80 deg away but on its side is not a
+    reversal (it is the angle check's)."""
+    tilted = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    axes = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
+    keys = [f.key for f in plaus._normal_findings(tilted, axes) if "against" in f.message]
+    assert keys == ["limbs[2].u"]
+    assert not [f for f in plaus._normal_findings(tilted) if "against" in f.message]
+
+
 def test_a_position_campaign_in_mm_passes(tmp_path, capsys, position_campaign):
     header, rows = position_campaign
     meas = _write(tmp_path / "ok.csv", header, rows)
