@@ -77,6 +77,11 @@ def _cmd_simulate_ballbar(args) -> int:
     args.center = or_machine(args.center, list(bb.pivot_mm))
     args.radii = or_machine(args.radii, list(bb.lengths_mm))
     args.n = or_machine(args.n, bb.poses)
+    if args.n < len(args.radii):  # (the machine file's own poses are checked when read)
+        raise InputError(
+            f"--n: {args.n} poses for {len(args.radii)} bar lengths; expected at least one "
+            "pose per bar length"
+        )
     truth = _truth(args, machine)
     meas, instrument, pivot_text, noise_text = _simulated_campaign(args, truth, machine)
     path = write_ballbar_csv(meas, args.out, force=args.force, machine=machine)

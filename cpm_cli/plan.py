@@ -122,6 +122,11 @@ def _cmd_plan_ballbar(args) -> int:
             raise InputError(f"{args.truth}: expected a reduced parameter file for --truth")
     else:  # the paper's result on the machine's d̄0
         truth = replace(default_truth(), d0_mm=machine.d0_mm)
+    if args.n is None and bb.poses > MAX_PLAN_POSES:  # --n itself is capped by its type
+        raise InputError(
+            f"{args.machine}: ballbar.poses: {bb.poses} poses to plan, at most "
+            f"{MAX_PLAN_POSES} (give --n)"
+        )
     radii = or_machine(args.radii, list(bb.lengths_mm))
     poses = args.candidates * len(radii) // (1 if args.hemisphere == "full" else 2)
     if poses > MAX_CANDIDATE_POSES:

@@ -11,6 +11,7 @@ import math
 from collections.abc import Callable
 
 __all__ = [
+    "MAX_BAR_LENGTHS",
     "MAX_CANDIDATES_PER_SPHERE",
     "MAX_CANDIDATE_POSES",
     "MAX_COMPARE_RUNS",
@@ -48,6 +49,9 @@ MAX_CANDIDATES_PER_SPHERE = 100_000
 
 MAX_CANDIDATE_POSES = 400_000
 """plan: candidates per sphere × radii (× 2 for the full sphere) at most; ~1 kB each."""
+
+MAX_BAR_LENGTHS = 64
+"""--radii: bar lengths at most (as a machine file's [ballbar] lengths_mm)."""
 
 MAX_PLAN_POSES = 10_000
 """plan --n: poses of the plan."""
@@ -92,8 +96,10 @@ def center_mm(text: str) -> list[float]:
 
 
 def radii_mm(text: str) -> list[float]:
-    """Comma-separated ball-bar radii ≥ MIN_RADIUS_MM [mm]."""
+    """Comma-separated ball-bar radii ≥ MIN_RADIUS_MM [mm], at most MAX_BAR_LENGTHS."""
     values = float_list(text, "comma-separated radii in mm, e.g. 100,150")
+    if len(values) > MAX_BAR_LENGTHS:
+        raise _fail(f"at most {MAX_BAR_LENGTHS} radii", f"{len(values)} radii")
     if any(v <= 0 for v in values):
         raise _fail("positive radii in mm", text)
     if any(v < MIN_RADIUS_MM for v in values):

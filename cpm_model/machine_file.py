@@ -301,6 +301,11 @@ class BallbarSpec:
             raise InputError(f"poses: expected an integer >= 1, got {_short(self.poses)}")
         if self.poses > MAX_POSES:
             raise InputError(f"poses: {_short(self.poses)}; expected at most {MAX_POSES}")
+        if self.poses < len(lengths):
+            raise InputError(
+                f"poses: {self.poses} poses for {len(lengths)} bar lengths; expected at least "
+                "one pose per bar length"
+            )
         object.__setattr__(self, "poses", int(self.poses))
 
     def length_deviation_mm(self, length_mm) -> np.ndarray:

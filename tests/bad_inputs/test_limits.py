@@ -63,6 +63,11 @@ def _cap_cases():
         (["errors", "study", "--errors", "all", "--grid", "1000"], ["--grid", "at most 20"]),
         (["simulate", "ballbar", "--noise-um", "1e12"], ["--noise-um", "at most 10000 µm"]),
         (["plan", "ballbar", "--noise-um", "1e12"], ["--noise-um", "at most 10000 µm"]),
+        (["simulate", "ballbar", "--n", "1"], ["--n: 1 poses for 2 bar lengths"]),
+        (
+            ["simulate", "ballbar", "--radii", ",".join(str(100 + k) for k in range(65))],
+            ["--radii", f"at most {values.MAX_BAR_LENGTHS} radii", "'65 radii'"],
+        ),
     ]
 
 
@@ -92,6 +97,59 @@ def test_monte_carlo_is_refused_on_more_than_100_poses_before_fitting(tmp_path, 
     capsys.readouterr()
     argv = ["calibrate", "ballbar", str(big), "--monte-carlo", "10", "--out", str(tmp_path / "f")]
     assert_bad(argv, capsys, tmp_path, ["--monte-carlo", f"at most {n - 1} poses", f"has {n}"])
+
+
+def _machine_with(w: Path, old: str, new: str) -> Path:
+    """The built-in machine file (a corpus copy) with one line changed."""
+    text = (
+        (CORPUS / "machine_poses_fraction.toml").read_text().replace("poses = 32.5", "poses = 32")
+    )
+    assert old in text
+    path = w / "m.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+_SIM = ["simulate", "ballbar"]
+_MACHINE_CAPS = {
+    "poses-2e6": ("poses = 32", "poses = 2000000", _SIM, ["ballbar.poses", "at most 1000000"]),
+    "poses-1e29": ("poses = 32", "poses = 1e29", _SIM, ["ballbar.poses", "integer"]),
+    "poses-below-lengths": ("poses = 32", "poses = 1", _SIM, ["ballbar.poses", "1 poses for 2"]),
+    "plan-poses": (
+        "poses = 32",
+        "poses = 20000",
+        ["plan", "ballbar"],
+        ["ballbar.poses", "at most 10000 (give --n)"],
+    ),
+    "1e5-lengths": (
+        "lengths_mm = [100.0, 150.0]",
+        "lengths_mm = [" + ", ".join(f"{100 + k}.0" for k in range(100_000)) + "]",
+        _SIM,
+        ["ballbar.lengths_mm", "100000 bar lengths; expected at most 64"],
+    ),
+    "accuracy": (
+        "accuracy_um = 0.5",
+        "accuracy_um = 1e5",
+        _SIM,
+        ["ballbar.accuracy_um", "at most 10000 um"],
+    ),
+    "density": (
+        "density_kg_m3 = 2700.0",
+        "density_kg_m3 = 1e308",
+        ["urdf"],
+        ["material.density_kg_m3", "implausible"],
+    ),
+}
+
+
+@pytest.mark.parametrize(
+    "old, new, argv, fragments", _MACHINE_CAPS.values(), ids=list(_MACHINE_CAPS)
+)
+def test_machine_file_values_cannot_bypass_the_caps(tmp_path, capsys, old, new, argv, fragments):
+    machine = _machine_with(tmp_path, old, new)
+    out = ["--out", str(tmp_path / ("o" if argv[0] == "urdf" else "o.csv"))]
+    line = assert_bad([*argv, "--machine", str(machine), *out], capsys, tmp_path, fragments)
+    assert line.startswith(f"cpm: error: {machine}: ") and len(line) < 300 + len(str(machine))
 
 
 # ------------------------------------------------------------ messages
