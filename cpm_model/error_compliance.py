@@ -56,6 +56,11 @@ bearing_source required, the rest optional)::
     guide_Nm_per_rad = 1.0e5          # angular stiffness of each carriage on its rail
     source = "catalogue values of the screw and the rail"
 
+Every value is checked for its type and magnitude, the key named in the message:
+bearing and guide stiffness 1e-3 to 1e10 N·m/rad, actuator 1e-6 to 1e6 N/µm, E_GPa
+1e-3 to 1e4, section sizes 1e-3 mm to 100 m, wall_mm 0 or at least 1e-3 mm, poisson
+in [0, 0.5), bearing factors 1e-6 to 1e6, stress_free_mm below 100 m in size.
+
 Without ``[stiffness.links]`` every bending DOF has the one bearing value (uniform
 stiffness: then the minimiser does not depend on that value; energies and moments
 scale with it). Section constants: round I = π(D⁴ − D_i⁴)/64, J = 2I; rectangular
@@ -400,18 +405,21 @@ _LINK_KEYS = {
 }
 
 
-# (low, high, unit) of every number of the [stiffness] table: low < value < high
-# (or low <= value when low is 0 and the key may be 0); values outside are refused
+# (low, high, unit) of every number of the [stiffness] table: low <= value < high
 _RANGES = {
-    "bearing_Nm_per_rad": (0.0, 1.0e10, "N·m/rad"),
-    "actuator_N_per_um": (0.0, 1.0e6, "N/µm"),
-    "guide_Nm_per_rad": (0.0, 1.0e10, "N·m/rad"),
-    "E_GPa": (0.0, 1.0e4, "GPa"),
-    "diameter_mm": (0.0, 1.0e5, "mm"),
-    "width_mm": (0.0, 1.0e5, "mm"),
-    "depth_mm": (0.0, 1.0e5, "mm"),
+    "bearing_Nm_per_rad": (1.0e-3, 1.0e10, "N·m/rad"),
+    "actuator_N_per_um": (1.0e-6, 1.0e6, "N/µm"),
+    "guide_Nm_per_rad": (1.0e-3, 1.0e10, "N·m/rad"),
+    "E_GPa": (1.0e-3, 1.0e4, "GPa"),
+    "diameter_mm": (1.0e-3, 1.0e5, "mm"),
+    "width_mm": (1.0e-3, 1.0e5, "mm"),
+    "depth_mm": (1.0e-3, 1.0e5, "mm"),
+    "wall_mm": (0.0, 1.0e5, "mm"),
+    "poisson": (0.0, 0.5, ""),
 }
-_NONNEGATIVE = {"wall_mm": (1.0e5, "mm"), "poisson": (0.5, "")}
+_FACTOR_RANGE = (1.0e-6, 1.0e6)
+_MIN_WALL_MM = 1.0e-3
+_STRESS_FREE_MM = 1.0e5
 _STRINGS = ("bearing_source", "material", "material_source", "shape", "source")
 _BOOLEANS = ("from_machine",)
 
@@ -420,19 +428,17 @@ def _is_number(value) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
-def _check_number(value, key: str, low: float, high: float, unit: str, strict_low: bool) -> None:
-    """InputError naming `key` unless `value` is a finite number in (low, high)."""
+def _check_number(value, key: str, low: float, high: float, unit: str) -> None:
+    """InputError naming `key` unless `value` is a finite number with low <= value < high."""
     if not _is_number(value):
         raise InputError(f"{key}: expected a number, got {shorten(repr(value))}")
     try:
         x = float(value)
     except OverflowError:
         x = math.inf
-    bad_low = x <= low if strict_low else x < low
-    if not math.isfinite(x) or bad_low or x >= high:
-        sign = ">" if strict_low else ">="
+    if not (math.isfinite(x) and low <= x < high):
         raise InputError(
-            f"{key}: expected a number {sign} {low:g} and < {high:g} {unit}".rstrip()
+            f"{key}: expected a number >= {low:g} and < {high:g} {unit}".rstrip()
             + f", got {shorten(repr(value))}"
         )
 
@@ -443,11 +449,12 @@ def _check_values(table: dict, where: str) -> None:
     for key, value in table.items():
         name = f"{where}.{key}"
         if key in _RANGES:
-            low, high, unit = _RANGES[key]
-            _check_number(value, name, low, high, unit, strict_low=True)
-        elif key in _NONNEGATIVE:
-            high, unit = _NONNEGATIVE[key]
-            _check_number(value, name, 0.0, high, unit, strict_low=False)
+            _check_number(value, name, *_RANGES[key])
+            if key == "wall_mm" and 0.0 < value < _MIN_WALL_MM:
+                raise InputError(
+                    f"{name}: expected 0 (a solid section) or >= {_MIN_WALL_MM:g} mm, got "
+                    f"{value!r}"
+                )
         elif key in _STRINGS and not isinstance(value, str):
             raise InputError(f"{name}: expected a string, got {shorten(repr(value))}")
         elif key in _BOOLEANS and not isinstance(value, bool):
@@ -456,11 +463,10 @@ def _check_values(table: dict, where: str) -> None:
             if not isinstance(value, list) or len(value) != 3:
                 raise InputError(f"{name}: expected 3 readings in mm, got {shorten(repr(value))}")
             for k, v in enumerate(value):
-                _check_number(v, f"{name}[{k}]", -1.0e5, 1.0e5, "mm", strict_low=True)
+                _check_number(v, f"{name}[{k}]", -_STRESS_FREE_MM, _STRESS_FREE_MM, "mm")
         elif key == "bearing_factors" and isinstance(value, dict):
             for pattern, factor in value.items():
-                fname = f"{name}[{pattern!r}]"
-                _check_number(factor, fname, 0.0, 1.0e6, "", strict_low=True)
+                _check_number(factor, f"{name}[{pattern!r}]", *_FACTOR_RANGE, "")
 
 
 def _from_machine(links: dict, machine, where: str) -> tuple[Material, LinkSection]:

@@ -13,11 +13,16 @@ import json
 import os
 import re
 import shutil
+import tempfile
 import time
 import tracemalloc
+import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import cpm_model.files as files
 from analysis.error_budget import read_error_budget
@@ -269,3 +274,93 @@ def test_conflicting_machine_records_are_refused(tmp_path, capsys):
     assert_bad(argv, capsys, tmp_path, [str(path), "line 3", "conflicts", "line 1"])
     same = _campaign(tmp_path, "bb_good.csv", ["# a", own, "# b", own])
     assert read_ballbar_csv(same).n_poses == read_ballbar_csv(CORPUS / "bb_good.csv").n_poses
+
+
+# ------------------------------------------------------------ random values for every key
+_VALUE = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(2**70), 2**70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=8),
+    st.lists(st.one_of(st.booleans(), st.floats(-1e6, 1e6), st.text(max_size=3)), max_size=4),
+    st.dictionaries(st.text(max_size=8), st.floats(-10, 10), max_size=2),
+)
+_GOOD_STIFFNESS = {
+    "bearing_Nm_per_rad": 5.0e4,
+    "bearing_source": "assumed",
+    "stress_free_mm": [0.0, 0.0, 0.0],
+    "bearing_factors": {"limb*_A": 2.0},
+    "links": {
+        "material": "steel",
+        "shape": "rectangular",
+        "width_mm": 40.0,
+        "depth_mm": 30.0,
+        "wall_mm": 2.0,
+    },
+    "guides": {"actuator_N_per_um": 200.0, "guide_Nm_per_rad": 1e5, "source": "catalogue"},
+}
+_PLACES = [(None, k) for k in _GOOD_STIFFNESS] + [
+    (table, k) for table in ("links", "guides") for k in _GOOD_STIFFNESS[table]
+]
+_PLACES += [("links", k) for k in ("E_GPa", "poisson", "material_source", "diameter_mm")]
+_PLACES += [("links", "from_machine")]
+
+
+@settings(max_examples=300, deadline=None)
+@given(changes=st.lists(st.tuples(st.sampled_from(_PLACES), _VALUE), min_size=1, max_size=3))
+def test_random_stiffness_values_give_a_stiffness_or_one_line_naming_the_file(changes):
+    """Any value at any key: a valid ChainStiffness whose joint matrices are finite, or
+    an InputError of one line naming the file; never another exception or a warning."""
+    from cpm_model.error_compliance import parse_stiffness
+    from cpm_model.machine_file import default_machine
+
+    table = json.loads(json.dumps(_GOOD_STIFFNESS))
+    for (inner, key), value in changes:
+        target = table if inner is None else table.get(inner)
+        if isinstance(target, dict):  # (a sub-table replaced earlier takes no keys)
+            target[key] = value
+    machine = default_machine()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            stiffness = parse_stiffness(table, "s.toml", machine)
+        except InputError as exc:
+            assert "\n" not in str(exc) and str(exc).startswith("s.toml: [stiffness]"), exc
+            return
+        k = stiffness.joint_matrices(machine.geometry())
+    assert np.all(np.isfinite(k)) and np.all(np.linalg.eigvalsh(k) > 0)
+
+
+_BUDGET_KEYS = [
+    "backlash_um",
+    "periodic_amplitude_um",
+    "periodic_pitch_mm",
+    "straightness_um",
+    "thermal_ppm_per_K",
+    "thermal_delta_K",
+    "noise_um",
+    "approach",
+]
+_TOML_VALUE = st.sampled_from(
+    ["1", "0", "-1", "1e300", "true", '"abc"', "[1, 2, 3]", "[true, true, true]", "[0, 0, 0]"]
+    + ["[1e400, 0, 0]", "{a = 1}", "[[1]]", '"direct"', "inf", "nan", "[nan, 0, 0]", "[1, 2]"]
+    + ["[10000.5, 0, 0]", "10000.0", "2e4", "[-0.0, 5, 1e-300]"]
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(items=st.dictionaries(st.sampled_from(_BUDGET_KEYS), _TOML_VALUE, min_size=1, max_size=4))
+def test_random_budget_files_give_a_budget_or_one_line_naming_the_file(items):
+    text = "".join(f"{k} = {v}\n" for k, v in items.items())
+    with tempfile.TemporaryDirectory(prefix="cpm_budget_") as tmp:
+        path = Path(tmp) / "b.toml"
+        path.write_text(text)
+        try:
+            budget = read_error_budget(path)
+        except InputError as exc:
+            assert "\n" not in str(exc) and str(exc).startswith(f"{path}: "), exc
+            return
+    for key, value in budget.to_dict().items():
+        if key != "approach":
+            assert np.all(np.isfinite(value)), (key, value)

@@ -180,14 +180,17 @@ def test_stiffness_table_parsing():
     assert ratio.bearing_of("limb2_A") == 2e5 and ratio.bearing_of("limb2_M") == 5e4
     for bad, message in (
         ({**table, "bearing_factors": {"limb*_Q": 4}}, "matches no revolute joint"),
-        ({**table, "bearing_factors": {"limb*_A": 0}}, "> 0"),
+        (
+            {**table, "bearing_factors": {"limb*_A": 0}},
+            r"\['limb\*_A'\]: expected a number >= 1e-06",
+        ),
         ({**table, "guides": {"guide_Nm_per_rad": 1e5}}, "source"),
         ({**table, "links": {"from_machine": True}}, "needs a machine"),
         ({"bearing_Nm_per_rad": 5e4}, "bearing_source"),
         ({**table, "bogus": 1}, "unknown keys"),
         ({**table, "links": {"E_GPa": 70, "shape": "round", "diameter_mm": 3}}, "source"),
         ({**table, "links": {"material": "steel", "shape": "hex"}}, "shape"),
-        ({**table, "bearing_Nm_per_rad": -1.0}, "> 0"),
+        ({**table, "bearing_Nm_per_rad": -1.0}, "bearing_Nm_per_rad: expected a number >= 0.001"),
     ):
         with pytest.raises(InputError, match=message):
             parse_stiffness(bad)
