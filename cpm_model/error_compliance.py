@@ -452,8 +452,7 @@ def _check_values(table: dict, where: str) -> None:
             _check_number(value, name, *_RANGES[key])
             if key == "wall_mm" and 0.0 < value < _MIN_WALL_MM:
                 raise InputError(
-                    f"{name}: expected 0 (a solid section) or >= {_MIN_WALL_MM:g} mm, got "
-                    f"{value!r}"
+                    f"{name}: expected 0 (a solid section) or >= {_MIN_WALL_MM:g} mm, got {value!r}"
                 )
         elif key in _STRINGS and not isinstance(value, str):
             raise InputError(f"{name}: expected a string, got {shorten(repr(value))}")

@@ -643,8 +643,10 @@ def _too_deep(source: str, limit: int) -> str:
 
 def check_nesting(obj, source: str, limit: int = MAX_NESTING) -> None:
     """InputError (one line naming `source`) if lists/dicts in `obj` nest deeper than
-    `limit` levels; iterative, so any depth is measured without recursion."""
+    `limit` levels; iterative, so any depth is measured without recursion, and shared
+    nodes (YAML aliases, cycles) are visited at most once per depth."""
     stack = [(obj, 1)]
+    deepest: dict[int, int] = {}  # id of a container -> deepest level it was seen at
     while stack:
         value, depth = stack.pop()
         if isinstance(value, dict):
@@ -655,6 +657,9 @@ def check_nesting(obj, source: str, limit: int = MAX_NESTING) -> None:
             continue
         if depth > limit:
             raise InputError(_too_deep(source, limit))
+        if deepest.get(id(value), 0) >= depth:
+            continue  # a shared node (YAML alias) seen at this depth or deeper: done
+        deepest[id(value)] = depth
         stack.extend((child, depth + 1) for child in children)
 
 

@@ -28,8 +28,8 @@ import pinocchio as pin
 import yaml
 from lxml import etree
 
-from .errors import ModelFileError
-from .files import read_input_bytes
+from .errors import InputError, ModelFileError
+from .files import MAX_NESTING, check_nesting, read_input_bytes
 
 __all__ = [
     "ClosedLoopModel",
@@ -213,6 +213,12 @@ def _check_loop_yaml(text: str, where: str, urdf: _UrdfInfo, urdf_where: str):
         at = f" at line {mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or exc
         raise _fail(where, f"not valid YAML{at}: {problem}") from exc
+    except RecursionError:
+        raise _fail(where, f"nested too deeply (more than {MAX_NESTING} levels)") from None
+    try:
+        check_nesting(doc, where)
+    except InputError as exc:
+        raise ModelFileError(str(exc)) from None
     if not isinstance(doc, dict):
         raise _fail(
             where,

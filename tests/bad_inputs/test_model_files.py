@@ -29,6 +29,8 @@ PAIRS = [
     ("garbage.bin", "loop_good.yaml", "garbage.bin", "XML"),
     ("robot_good.urdf", "garbage.bin", "garbage.bin", "YAML"),
     ("robot_good.urdf", "no_such.yaml", "no_such.yaml", "file not found"),
+    ("robot_good.urdf", "loop_nested.yaml", "loop_nested.yaml", "nested too deeply"),
+    ("robot_good.urdf", "loop_alias_cycle.yaml", "loop_alias_cycle.yaml", "nested too deeply"),
 ]
 
 

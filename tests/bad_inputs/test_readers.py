@@ -364,3 +364,16 @@ def test_random_budget_files_give_a_budget_or_one_line_naming_the_file(items):
     for key, value in budget.to_dict().items():
         if key != "approach":
             assert np.all(np.isfinite(value)), (key, value)
+
+
+def test_the_nesting_check_visits_shared_nodes_once_per_depth():
+    """9 references to the level below, 31 levels (a YAML alias bomb): 9^31 paths, checked
+    in well under a second; one level more is refused."""
+    node: list = [1.0] * 9
+    for _ in range(files.MAX_NESTING - 1):
+        node = [node] * 9
+    start = time.perf_counter()
+    files.check_nesting(node, "bomb.yaml")
+    assert time.perf_counter() - start < 1.0
+    with pytest.raises(InputError, match=r"^bomb.yaml: nested too deeply \(more than 32"):
+        files.check_nesting([node], "bomb.yaml")
