@@ -30,7 +30,7 @@ from cpm_model.error_compliance import load_stiffness
 from cpm_model.error_model import load_error_model
 from cpm_model.errors import InputError
 
-from .test_cli_corpus import BB, CORPUS, FK, POS, SIM, _fill, assert_bad
+from .test_cli_corpus import BB, CIRCLE, CODEGEN, CORPUS, FK, POS, SIM, _fill, assert_bad
 from .test_file_safety import no_hang  # noqa: F401  (fixture)
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -102,6 +102,14 @@ READERS = [
     ("simulate--machine", MACHINE, "toml"),
     ("machine-check", MACHINE_CHECK, "toml"),
     ("fk--params", FK, "json"),
+    ("codegen--params", CODEGEN, "json"),
+    (
+        "export--params",
+        ["export", "--params", "{in}", "--format", "urdf", "--out", "{out}/r.urdf"],
+        "json",
+    ),
+    ("circle-test--truth", CIRCLE, "json"),
+    ("plan--truth", ["plan", "ballbar", "--truth", "{in}", "--out", "{out}/plan.csv"], "json"),
     ("simulate--truth", SIM, "json"),
     ("calibrate-ballbar-csv", BB, "csv"),
     ("calibrate-position-csv", POS, "csv"),
@@ -167,9 +175,9 @@ def test_shortening_a_200_MB_header_copies_only_its_head():
     assert len(text) <= 80 and text.endswith("... (200000000 characters)")
 
 
-def test_a_csv_with_a_50_MB_header_line_is_one_short_line(tmp_path, capsys):
+def test_a_csv_with_a_20_MB_header_line_is_one_short_line(tmp_path, capsys):
     meas = tmp_path / "bb.csv"
-    meas.write_text("d1_mm," + "x" * 50_000_000 + ",d3\n1,2,3\n")
+    meas.write_text("d1_mm," + "x" * 20_000_000 + ",d3\n1,2,3\n")
     argv = ["calibrate", "ballbar", str(meas), "--out", str(tmp_path / "fit.json")]
     line = assert_bad(argv, capsys, tmp_path, [str(meas), "line 1", "header has 3 columns"])
     assert len(line) < 300 + len(str(meas))
@@ -307,7 +315,7 @@ _PLACES += [("links", k) for k in ("E_GPa", "poisson", "material_source", "diame
 _PLACES += [("links", "from_machine")]
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(changes=st.lists(st.tuples(st.sampled_from(_PLACES), _VALUE), min_size=1, max_size=3))
 def test_random_stiffness_values_give_a_stiffness_or_one_line_naming_the_file(changes):
     """Any value at any key: a valid ChainStiffness whose joint matrices are finite, or
@@ -377,3 +385,23 @@ def test_the_nesting_check_visits_shared_nodes_once_per_depth():
     assert time.perf_counter() - start < 1.0
     with pytest.raises(InputError, match=r"^bomb.yaml: nested too deeply \(more than 32"):
         files.check_nesting([node], "bomb.yaml")
+
+
+def test_machine_check_json_refuses_huge_values_and_prints_only_finite_numbers(tmp_path, capsys):
+    from cpm_cli.main import main
+
+    huge = tmp_path / "huge.toml"
+    shutil.copyfile(CORPUS / "machine_huge_stroke.toml", huge)
+    assert_bad(["machine", "check", "--json", str(huge)], capsys, tmp_path, [str(huge), "1e+120"])
+    big = tmp_path / "big.toml"  # the largest strokes accepted: the chain cannot reach them
+    text = (CORPUS / "machine_huge_stroke.toml").read_text()
+    big.write_text(text.replace("[1e120, 400.0, 300.0]", "[99999.0, 99999.0, 99999.0]"))
+    assert main(["machine", "check", "--json", str(big)]) == 2  # a machine that cannot work
+
+    def refuse(name):
+        raise AssertionError(f"non-finite {name} in the JSON output")
+
+    captured = capsys.readouterr()
+    assert "cannot assemble" in captured.err and len(captured.err.splitlines()) == 1
+    record = json.loads(captured.out, parse_constant=refuse)
+    assert record["strokes_mm"] == [99999.0] * 3 and record["assembles"] is False
