@@ -17,12 +17,15 @@ MAX_GRID = 20
 
 
 def _cmd_study(args) -> int:
+    from cpm_model.error_model import PRESETS
+
+    errors_file = None if args.errors in PRESETS else args.errors  # a preset is no file
     check_folder_outputs_writable(
-        args.out, OUTPUT_FILES, args.force, inputs=[*machine_inputs(args), args.errors]
+        args.out, OUTPUT_FILES, args.force, inputs=[*machine_inputs(args), errors_file]
     )
     from analysis.error_study import run_error_study, write_error_study
     from cpm_model.error_compliance import load_stiffness
-    from cpm_model.error_model import PRESETS, error_model
+    from cpm_model.error_model import error_model
 
     machine = machine_of(args)
     model = error_model(args.errors)

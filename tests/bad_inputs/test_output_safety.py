@@ -276,3 +276,14 @@ def test_ctrl_c_swallowed_by_a_solver_still_exits_130(work, capsys, monkeypatch)
     monkeypatch.setattr(ballbar, "fit_ballbar", solver_swallowing_ctrl_c)
     argv, _ = _writers(work)[2]
     assert_bad(argv, capsys, work, ["interrupted"], code=130)
+
+
+def test_an_error_model_preset_is_not_an_input_file(work, capsys, monkeypatch):
+    """`--errors all --out all`: the preset names no file, so the folder `all` is not "the
+    input file all"; the run goes on to read the next input (a bad machine file here)."""
+    monkeypatch.chdir(work)
+    (work / "all").mkdir()
+    shutil.copyfile(CORPUS / "machine_nan.toml", work / "m.toml")
+    argv = ["errors", "study", "--errors", "all", "--out", "all", "--force", "--machine", "m.toml"]
+    line = assert_bad(argv, capsys, work, ["m.toml: d0_mm[0]"])
+    assert "input file" not in line

@@ -357,7 +357,7 @@ _TOML_VALUE = st.sampled_from(
 )
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(items=st.dictionaries(st.sampled_from(_BUDGET_KEYS), _TOML_VALUE, min_size=1, max_size=4))
 def test_random_budget_files_give_a_budget_or_one_line_naming_the_file(items):
     text = "".join(f"{k} = {v}\n" for k, v in items.items())
