@@ -18,6 +18,7 @@ __all__ = [
     "MAX_MONTE_CARLO_POSES",
     "MAX_MONTE_CARLO_RUNS",
     "MAX_PLAN_POSES",
+    "MAX_POINT_MM",
     "MAX_POSES",
     "MAX_SAMPLES",
     "MAX_STARTS",
@@ -36,6 +37,9 @@ __all__ = [
     "samples",
     "seed",
 ]
+
+MAX_POINT_MM = 1.0e5
+"""Largest |coordinate| of a point option (--center, --pivot-at-mm), as machine files [mm]."""
 
 MIN_RADIUS_MM = 10.0
 """Smallest accepted ball-bar radius: shorter values suggest metres [mm]."""
@@ -91,8 +95,11 @@ def float_list(text: str, what: str, sizes: tuple[int, ...] | None = None) -> li
 
 
 def center_mm(text: str) -> list[float]:
-    """A point X,Y,Z [mm]."""
-    return float_list(text, "three comma-separated numbers X,Y,Z in mm", (3,))
+    """A point X,Y,Z [mm], each coordinate below MAX_POINT_MM in size."""
+    values = float_list(text, "three comma-separated numbers X,Y,Z in mm", (3,))
+    if any(abs(v) >= MAX_POINT_MM for v in values):
+        raise _fail(f"a point X,Y,Z in mm with |coordinates| < {MAX_POINT_MM:g} (100 m)", text)
+    return values
 
 
 def radii_mm(text: str) -> list[float]:

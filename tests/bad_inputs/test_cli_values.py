@@ -31,6 +31,11 @@ CASES = [
     (["circle-test", "--truth", "{params}", "--backlash-um=-1", *OUT], ["--backlash-um", ">= 0"]),
     (["circle-test", "--truth", "{params}", "--points", "3", *OUT], ["--points", "16"]),
     (["circle-test", "--truth", "{params}", "--radius", "1e6", *OUT], ["outside the stroke"]),
+    (
+        ["circle-test", "--truth", "{params}", "--pivot", "fixed", "--pivot-at-mm=1e9,0,0", *OUT],
+        ["--pivot-at-mm", "< 100000 (100 m)", "'1e9,0,0'"],
+    ),
+    (["plan", "ballbar", "--center=0,0,1e5", *OUT], ["--center", "< 100000"]),
     (["fk", "--params", "{params}", "1", "2"], ["required", "D3"]),
     (["fk", "--params", "{params}", "1", "x", "3"], ["D2", "invalid float value: 'x'"]),
     (["ik", "--params", "{params}", "1", "inf", "3"], ["X Y Z", "finite"]),
