@@ -31,7 +31,7 @@ Magnitudes (refused with the key named): every value in mm below `MAX_MM`
 (100 m) in size, density below `MAX_DENSITY_KG_M3`, Young's modulus below
 `MAX_YOUNGS_MODULUS_GPA`; ``[ballbar]`` ``poses`` at most `MAX_POSES`,
 at most `MAX_BAR_LENGTHS` bar lengths, ``accuracy_um`` at most
-`cpm_model.plausibility.MAX_NOISE_UM`.
+`cpm_model.plausibility.MAX_NOISE_UM`; ``name`` at most `MAX_NAME_CHARS` characters.
 """
 
 from __future__ import annotations
@@ -55,6 +55,7 @@ __all__ = [
     "MAX_BAR_LENGTHS",
     "MAX_DENSITY_KG_M3",
     "MAX_MM",
+    "MAX_NAME_CHARS",
     "MAX_POSES",
     "MAX_YOUNGS_MODULUS_GPA",
     "BallbarSpec",
@@ -88,6 +89,9 @@ MAX_POSES = 1_000_000
 
 MAX_BAR_LENGTHS = 64
 """[ballbar] lengths_mm: bar lengths at most (each gets its share of the poses)."""
+
+MAX_NAME_CHARS = 200
+"""Longest machine name accepted (it labels reports, drawings and records) [characters]."""
 
 _LIMITS = (("_mm", MAX_MM), ("_kg_m3", MAX_DENSITY_KG_M3), ("_gpa", MAX_YOUNGS_MODULUS_GPA))
 
@@ -181,7 +185,10 @@ def _unit(value, key: str) -> tuple[float, float, float]:
 
 def _short(value, limit: int = 60) -> str:
     if isinstance(value, str):
-        return shorten(repr(value[: limit + 1]), limit)
+        if len(value) > limit:  # the head only: a long name is never copied whole
+            head = " ".join(repr(value[: limit // 2]).split())
+            return f"{head[:-1]}... ({len(value)} characters)"
+        return shorten(repr(value), limit)
     return shorten(value if isinstance(value, list | tuple) else repr(value), limit)
 
 
@@ -385,6 +392,11 @@ class MachineSpec:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.strip() or "\n" in self.name:
             raise InputError(f"name: expected a one-line non-empty string, got {_short(self.name)}")
+        if len(self.name) > MAX_NAME_CHARS:
+            raise InputError(
+                f"name: {len(self.name)} characters, expected at most {MAX_NAME_CHARS} "
+                f"(it labels reports and drawings), got {_short(self.name)}"
+            )
         strokes = _numbers(self.strokes_mm, "strokes_mm", 3)
         for k, v in enumerate(strokes):
             if v <= 0.0:

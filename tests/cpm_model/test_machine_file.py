@@ -187,6 +187,7 @@ BAD_FILES = [
     ("machine_accuracy_huge.toml", "ballbar.accuracy_um", "at most 10000 um"),
     ("machine_density_huge.toml", "material.density_kg_m3", "implausible"),
     ("machine_nested.toml", "nested too deeply", "more than 32 levels"),
+    ("machine_long_name.toml", "name", "201 characters, expected at most 200"),
 ]
 
 
