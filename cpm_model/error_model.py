@@ -64,10 +64,10 @@ from .files import parse_toml, read_input_text, shorten
 
 __all__ = [
     "AXIS_REFERENCES",
-    "MAX_NAME_CHARS",
     "ErrorModel",
     "ErrorParameter",
     "JOINT_NAMES",
+    "MAX_NAME_CHARS",
     "PARAMETER_GROUPS",
     "PRESETS",
     "error_model",

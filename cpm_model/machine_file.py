@@ -52,14 +52,14 @@ from .plausibility import MAX_NOISE_UM
 
 __all__ = [
     "AXIS_TOLERANCE",
+    "BallbarSpec",
+    "LimbSpec",
     "MAX_BAR_LENGTHS",
     "MAX_DENSITY_KG_M3",
     "MAX_MM",
     "MAX_NAME_CHARS",
     "MAX_POSES",
     "MAX_YOUNGS_MODULUS_GPA",
-    "BallbarSpec",
-    "LimbSpec",
     "MachineSpec",
     "MaterialSpec",
     "SectionSpec",
