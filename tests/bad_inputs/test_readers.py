@@ -405,3 +405,46 @@ def test_machine_check_json_refuses_huge_values_and_prints_only_finite_numbers(t
     assert "cannot assemble" in captured.err and len(captured.err.splitlines()) == 1
     record = json.loads(captured.out, parse_constant=refuse)
     assert record["strokes_mm"] == [99999.0] * 3 and record["assembles"] is False
+
+
+_TOML_PIECES = st.sampled_from(
+    [
+        "name = ",
+        "errors",
+        "[[errors]]\n",
+        "[stiffness]\n",
+        "[stiffness.links]\n",
+        "joints = ",
+        "params = ",
+    ]
+    + ['"limb*_[MB]"', '["axis"]', '"x"', "1", "1e300", "true", "[", "]", "{", "}", ",", "\n", "="]
+    + [
+        "strokes_mm = ",
+        "[[limb]]\n",
+        "[ballbar]\n",
+        "poses = ",
+        "bearing_Nm_per_rad = ",
+        '"\\u00b5"',
+    ]
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(pieces=st.lists(_TOML_PIECES, max_size=30))
+def test_random_toml_documents_give_a_model_or_one_line(pieces):
+    """Random TOML-ish text into the error-model, stiffness and machine parsers: a result
+    or one InputError line naming the source, never another exception."""
+    from cpm_model.error_compliance import parse_stiffness
+    from cpm_model.error_model import parse_error_model
+    from cpm_model.machine_file import parse_machine
+
+    text = "".join(pieces)
+    for parse in (
+        lambda t: parse_error_model(t, "e.toml"),
+        lambda t: parse_machine(t, "e.toml"),
+        lambda t: parse_stiffness(files.parse_toml(t, "e.toml").get("stiffness", {}), "e.toml"),
+    ):
+        try:
+            parse(text)
+        except InputError as exc:
+            assert "\n" not in str(exc) and str(exc).startswith("e.toml: "), exc
