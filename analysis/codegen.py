@@ -21,6 +21,7 @@ rad; positions are in the ``reduced`` frame for a reduced parameter set and in t
 from __future__ import annotations
 
 import os
+import re
 import string
 import tempfile
 from pathlib import Path
@@ -30,7 +31,7 @@ import casadi as ca
 import numpy as np
 
 from cpm_model.errors import InputError
-from cpm_model.files import write_files
+from cpm_model.files import read_input_text, write_files
 from cpm_model.fit_layout import BETA_NAMES, ETA_NAMES, ETA_UNITS
 from cpm_model.param_files import model_of
 from cpm_model.params import PlaneParams, ReducedParams
@@ -51,6 +52,7 @@ __all__ = [
     "generate_sources",
     "param_names",
     "param_vector",
+    "source_label",
     "write_sources",
 ]
 
@@ -171,7 +173,7 @@ def _casadi_sources(functions: dict[str, ca.Function]) -> dict[str, str]:
     with tempfile.TemporaryDirectory(prefix="cpm_codegen_") as tmp:
         generator.generate(tmp + os.sep)
         return {
-            name: (Path(tmp) / name).read_text(encoding="utf-8")
+            name: read_input_text(Path(tmp) / name, "generated C text")
             for name in (f"{SOURCE_STEM}.c", f"{SOURCE_STEM}.h")
         }
 
@@ -386,13 +388,33 @@ def _example_output(functions: dict[str, ca.Function], params) -> str:
     )
 
 
+_LABEL_UNSAFE = re.compile(r"[^A-Za-z0-9 ._,+=@%:/()\[\]-]")
+_LABEL_CHARS = 120
+
+
+def source_label(source: str | None) -> str | None:
+    """`source` (a user string: a file name) made safe for every generated text.
+
+    Characters outside letters, digits, space and ``._,+=@%:/()[]-`` become ``_``, so
+    the label can end no C comment (``*/``), C string, comp description (``\"\"\"``),
+    Markdown code span or line; cut to 120 characters. None stays None.
+    """
+    if source is None:
+        return None
+    text = _LABEL_UNSAFE.sub("_", str(source)[: 4 * _LABEL_CHARS])
+    return text if len(text) <= _LABEL_CHARS else text[: _LABEL_CHARS - 3] + "..."
+
+
 def generate_sources(
     params: PlaneParams | ReducedParams, source: str | None = None
 ) -> dict[str, str]:
     """All generated files, name → text (GENERATED_FILES order).
 
-    `source` names the input (a parameter file name) in the README and example.c.
+    `source` names the input (a parameter file name) in the README and example.c;
+    it is written as `source_label` of it (no user character can end a comment or
+    a code span).
     """
+    source = source_label(source)
     functions = codegen_functions(params)
     model, frame = _model_facts(params)
     vector = param_vector(params)

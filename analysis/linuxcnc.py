@@ -33,10 +33,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from analysis.codegen import codegen_functions
+from analysis.codegen import codegen_functions, source_label
 from cpm_model.checks import frozen_vector
 from cpm_model.errors import InputError
-from cpm_model.files import write_files
+from cpm_model.files import read_input_text, write_files
 from cpm_model.param_files import model_of
 from cpm_model.params import PlaneParams, ReducedParams
 
@@ -107,7 +107,7 @@ def _casadi_source(params, name: str) -> tuple[str, dict[str, tuple[int, int, in
         generator.add(function)
     with tempfile.TemporaryDirectory(prefix="cpm_linuxcnc_") as tmp:
         generator.generate(tmp + os.sep)
-        text = (Path(tmp) / f"{name}_casadi.c").read_text(encoding="utf-8")
+        text = read_input_text(Path(tmp) / f"{name}_casadi.c", "generated C text")
     sizes = {
         key: (f.sz_arg(), f.sz_res(), max(f.sz_iw(), 1), max(f.sz_w(), 1))
         for key, f in functions.items()
@@ -411,9 +411,12 @@ def generate_component(
     """All files of the component folder, name → text (component_files order).
 
     strokes_mm: Δd_i [mm], the joint limits of the sample configuration.
-    `source` names the parameter file in the README and the component's description.
+    `source` names the parameter file in the README and the component's description
+    (as `analysis.codegen.source_label` of it: no user character can end the
+    description string or add a declaration).
     """
     name = _check_name(name)
+    source = source_label(source)
     model, frame = _frame(params)
     strokes = frozen_vector(strokes_mm, 3, "strokes_mm")
     if np.any(strokes <= 0):

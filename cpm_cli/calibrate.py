@@ -83,6 +83,11 @@ def _cmd_simulate_ballbar(args) -> int:
     args.center = or_machine(args.center, list(bb.pivot_mm))
     args.radii = or_machine(args.radii, list(bb.lengths_mm))
     args.n = or_machine(args.n, bb.poses)
+    if args.n < len(args.radii):  # (the machine file's own poses are checked when read)
+        raise InputError(
+            f"--n: {args.n} poses for {len(args.radii)} bar lengths; expected at least one "
+            "pose per bar length"
+        )
     truth = _truth(args, machine)
     meas, instrument, pivot_text, noise_text = _simulated_campaign(args, truth, machine)
     path = write_ballbar_csv(meas, args.out, force=args.force, machine=machine)
@@ -254,7 +259,7 @@ def _cmd_calibrate_position(args) -> int:
     report = position_report(fit)
     cos_gamma = [limb.cos_gamma for limb in fit.limbs]
     report["flags"] += checked(scale_findings(cos_gamma), args.meas, args)
-    report["flags"] += params_flags(fit.params, args.meas, args)
+    report["flags"] += params_flags(fit.params, args.meas, args, machine)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
     print(f"wrote {args.out}")
@@ -307,6 +312,11 @@ def _cmd_calibrate_ballbar(args) -> int:
     args.center = or_machine(args.center, list(machine.ballbar.pivot_mm))
     args.bar_lengths_mm = or_machine(args.bar_lengths_mm, list(machine.ballbar.lengths_mm))
     meas = read_ballbar_csv(args.meas, machine)
+    budget = None
+    if args.error_budget is not None:  # read before any work: a bad file costs nothing
+        from analysis.error_budget import read_error_budget
+
+        budget = read_error_budget(args.error_budget)
     if args.monte_carlo is not None and meas.n_poses > MAX_MONTE_CARLO_POSES:
         raise InputError(
             f"--monte-carlo: at most {MAX_MONTE_CARLO_POSES} poses, {args.meas} has "
@@ -332,9 +342,9 @@ def _cmd_calibrate_ballbar(args) -> int:
             fit, args.monte_carlo, seed=args.seed, progress=_progress_printer(args.monte_carlo)
         )
     report = ballbar_report(fit, mc, accuracy_um=machine.ballbar.accuracy_um)
-    report["flags"] += params_flags(fit.params, args.meas, args)
+    report["flags"] += params_flags(fit.params, args.meas, args, machine)
     report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
-    extra = _monte_carlo_extras(args, fit, mc, report, machine)
+    extra = _monte_carlo_extras(args, fit, mc, report, machine, budget)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
     for line in extra:
@@ -360,7 +370,7 @@ def _check_range(args, meas, machine) -> None:
     _in_file(args.meas, instrument.check, meas, args.widen_range_mm)
 
 
-def _monte_carlo_extras(args, fit, mc, report: dict, machine) -> list[str]:
+def _monte_carlo_extras(args, fit, mc, report: dict, machine, budget=None) -> list[str]:
     """Bias and RMS error of the noise Monte Carlo and, with --error-budget, the budget
     Monte Carlo (bias, spread, RMS error beside the instrument-only and residual-based σ,
     and the XY circle after compensation), added to the report; the lines to print."""
@@ -379,11 +389,10 @@ def _monte_carlo_extras(args, fit, mc, report: dict, machine) -> list[str]:
             mc.names, mc.bias_bounded, mc.rms_error_bounded, sigma, strict=True
         ):
             lines.append(f"    {name:8s} bias {b / sd:+.3f}  rms error {r / sd:.3f}")
-    if args.error_budget is None:
+    if budget is None:
         return lines
-    from analysis.error_budget import budget_monte_carlo, read_error_budget
+    from analysis.error_budget import budget_monte_carlo
 
-    budget = read_error_budget(args.error_budget)
     bmc = budget_monte_carlo(
         budget,
         fit.params,

@@ -11,12 +11,14 @@ import math
 from collections.abc import Callable
 
 __all__ = [
+    "MAX_BAR_LENGTHS",
     "MAX_CANDIDATES_PER_SPHERE",
     "MAX_CANDIDATE_POSES",
     "MAX_COMPARE_RUNS",
     "MAX_MONTE_CARLO_POSES",
     "MAX_MONTE_CARLO_RUNS",
     "MAX_PLAN_POSES",
+    "MAX_POINT_MM",
     "MAX_POSES",
     "MAX_SAMPLES",
     "MAX_STARTS",
@@ -36,6 +38,9 @@ __all__ = [
     "seed",
 ]
 
+MAX_POINT_MM = 1.0e5
+"""Largest |coordinate| of a point option (--center, --pivot-at-mm), as machine files [mm]."""
+
 MIN_RADIUS_MM = 10.0
 """Smallest accepted ball-bar radius: shorter values suggest metres [mm]."""
 
@@ -48,6 +53,9 @@ MAX_CANDIDATES_PER_SPHERE = 100_000
 
 MAX_CANDIDATE_POSES = 400_000
 """plan: candidates per sphere × radii (× 2 for the full sphere) at most; ~1 kB each."""
+
+MAX_BAR_LENGTHS = 64
+"""--radii: bar lengths at most (as a machine file's [ballbar] lengths_mm)."""
 
 MAX_PLAN_POSES = 10_000
 """plan --n: poses of the plan."""
@@ -87,13 +95,18 @@ def float_list(text: str, what: str, sizes: tuple[int, ...] | None = None) -> li
 
 
 def center_mm(text: str) -> list[float]:
-    """A point X,Y,Z [mm]."""
-    return float_list(text, "three comma-separated numbers X,Y,Z in mm", (3,))
+    """A point X,Y,Z [mm], each coordinate below MAX_POINT_MM in size."""
+    values = float_list(text, "three comma-separated numbers X,Y,Z in mm", (3,))
+    if any(abs(v) >= MAX_POINT_MM for v in values):
+        raise _fail(f"a point X,Y,Z in mm with |coordinates| < {MAX_POINT_MM:g} (100 m)", text)
+    return values
 
 
 def radii_mm(text: str) -> list[float]:
-    """Comma-separated ball-bar radii ≥ MIN_RADIUS_MM [mm]."""
+    """Comma-separated ball-bar radii ≥ MIN_RADIUS_MM [mm], at most MAX_BAR_LENGTHS."""
     values = float_list(text, "comma-separated radii in mm, e.g. 100,150")
+    if len(values) > MAX_BAR_LENGTHS:
+        raise _fail(f"at most {MAX_BAR_LENGTHS} radii", f"{len(values)} radii")
     if any(v <= 0 for v in values):
         raise _fail("positive radii in mm", text)
     if any(v < MIN_RADIUS_MM for v in values):

@@ -56,6 +56,11 @@ bearing_source required, the rest optional)::
     guide_Nm_per_rad = 1.0e5          # angular stiffness of each carriage on its rail
     source = "catalogue values of the screw and the rail"
 
+Every value is checked for its type and magnitude, the key named in the message:
+bearing and guide stiffness 1e-3 to 1e10 N·m/rad, actuator 1e-6 to 1e6 N/µm, E_GPa
+1e-3 to 1e4, section sizes 1e-3 mm to 100 m, wall_mm 0 or at least 1e-3 mm, poisson
+in [0, 0.5), bearing factors 1e-6 to 1e6, stress_free_mm below 100 m in size.
+
 Without ``[stiffness.links]`` every bending DOF has the one bearing value (uniform
 stiffness: then the minimiser does not depend on that value; energies and moments
 scale with it). Section constants: round I = π(D⁴ − D_i⁴)/64, J = 2I; rectangular
@@ -74,15 +79,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
-import tomllib
 
 from .checks import frozen_vector, read_only
 from .error_chain import ROTATION_SCALE_MM, ErrorChain
 from .errors import ConvergenceError, InputError
+from .files import read_input_toml, shorten
 from .geometry import FullGeometry
 
 __all__ = [
@@ -401,6 +405,69 @@ _LINK_KEYS = {
 }
 
 
+# (low, high, unit) of every number of the [stiffness] table: low <= value < high
+_RANGES = {
+    "bearing_Nm_per_rad": (1.0e-3, 1.0e10, "N·m/rad"),
+    "actuator_N_per_um": (1.0e-6, 1.0e6, "N/µm"),
+    "guide_Nm_per_rad": (1.0e-3, 1.0e10, "N·m/rad"),
+    "E_GPa": (1.0e-3, 1.0e4, "GPa"),
+    "diameter_mm": (1.0e-3, 1.0e5, "mm"),
+    "width_mm": (1.0e-3, 1.0e5, "mm"),
+    "depth_mm": (1.0e-3, 1.0e5, "mm"),
+    "wall_mm": (0.0, 1.0e5, "mm"),
+    "poisson": (0.0, 0.5, ""),
+}
+_FACTOR_RANGE = (1.0e-6, 1.0e6)
+_MIN_WALL_MM = 1.0e-3
+_STRESS_FREE_MM = 1.0e5
+_STRINGS = ("bearing_source", "material", "material_source", "shape", "source")
+_BOOLEANS = ("from_machine",)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _check_number(value, key: str, low: float, high: float, unit: str) -> None:
+    """InputError naming `key` unless `value` is a finite number with low <= value < high."""
+    if not _is_number(value):
+        raise InputError(f"{key}: expected a number, got {shorten(repr(value))}")
+    try:
+        x = float(value)
+    except OverflowError:
+        x = math.inf
+    if not (math.isfinite(x) and low <= x < high):
+        raise InputError(
+            f"{key}: expected a number >= {low:g} and < {high:g} {unit}".rstrip()
+            + f", got {shorten(repr(value))}"
+        )
+
+
+def _check_values(table: dict, where: str) -> None:
+    """Types and magnitudes of the numbers, strings and booleans of one table, each
+    refused with its key named (`where`.key)."""
+    for key, value in table.items():
+        name = f"{where}.{key}"
+        if key in _RANGES:
+            _check_number(value, name, *_RANGES[key])
+            if key == "wall_mm" and 0.0 < value < _MIN_WALL_MM:
+                raise InputError(
+                    f"{name}: expected 0 (a solid section) or >= {_MIN_WALL_MM:g} mm, got {value!r}"
+                )
+        elif key in _STRINGS and not isinstance(value, str):
+            raise InputError(f"{name}: expected a string, got {shorten(repr(value))}")
+        elif key in _BOOLEANS and not isinstance(value, bool):
+            raise InputError(f"{name}: expected true or false, got {shorten(repr(value))}")
+        elif key == "stress_free_mm":
+            if not isinstance(value, list) or len(value) != 3:
+                raise InputError(f"{name}: expected 3 readings in mm, got {shorten(repr(value))}")
+            for k, v in enumerate(value):
+                _check_number(v, f"{name}[{k}]", -_STRESS_FREE_MM, _STRESS_FREE_MM, "mm")
+        elif key == "bearing_factors" and isinstance(value, dict):
+            for pattern, factor in value.items():
+                _check_number(factor, f"{name}[{pattern!r}]", *_FACTOR_RANGE, "")
+
+
 def _from_machine(links: dict, machine, where: str) -> tuple[Material, LinkSection]:
     if machine is None:
         raise InputError(f"{where}: from_machine needs a machine (material and sections)")
@@ -453,6 +520,18 @@ def parse_stiffness(table, source: str = "<stiffness>", machine=None) -> ChainSt
     _check_table(table, where, _STIFFNESS_KEYS)
     if "bearing_Nm_per_rad" not in table or "bearing_source" not in table:
         raise InputError(f"{where}: expected bearing_Nm_per_rad and bearing_source")
+    _check_values(table, where)
+    for key in ("links", "guides"):
+        if isinstance(table.get(key), dict):
+            _check_values(table[key], f"{where}.{key}")
+    try:
+        return _parse_stiffness(table, where, machine)
+    except InputError as exc:
+        message = str(exc)
+        raise InputError(message if message.startswith(source) else f"{where}: {message}") from None
+
+
+def _parse_stiffness(table: dict, where: str, machine) -> ChainStiffness:
     material = section = None
     links = table.get("links")
     if links is not None:
@@ -484,13 +563,9 @@ def parse_stiffness(table, source: str = "<stiffness>", machine=None) -> ChainSt
 
 def load_stiffness(path, machine=None) -> ChainStiffness | None:
     """The ``[stiffness]`` table of an error-model file, or None if it has none;
-    `machine` as in `parse_stiffness`."""
-    try:
-        obj = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read the error-model file: {exc.strerror}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML: {exc}") from exc
+    `machine` as in `parse_stiffness`. The file is read by the guarded input layer
+    (`cpm_model.files.read_input_toml`: regular file, size cap, UTF-8, nesting cap)."""
+    obj = read_input_toml(path, "a UTF-8 TOML error-model file")
     if "stiffness" not in obj:
         return None
     return parse_stiffness(obj["stiffness"], str(path), machine)

@@ -63,6 +63,11 @@ def _cap_cases():
         (["errors", "study", "--errors", "all", "--grid", "1000"], ["--grid", "at most 20"]),
         (["simulate", "ballbar", "--noise-um", "1e12"], ["--noise-um", "at most 10000 µm"]),
         (["plan", "ballbar", "--noise-um", "1e12"], ["--noise-um", "at most 10000 µm"]),
+        (["simulate", "ballbar", "--n", "1"], ["--n: 1 poses for 2 bar lengths"]),
+        (
+            ["simulate", "ballbar", "--radii", ",".join(str(100 + k) for k in range(65))],
+            ["--radii", f"at most {values.MAX_BAR_LENGTHS} radii", "'65 radii'"],
+        ),
     ]
 
 
@@ -92,6 +97,59 @@ def test_monte_carlo_is_refused_on_more_than_100_poses_before_fitting(tmp_path, 
     capsys.readouterr()
     argv = ["calibrate", "ballbar", str(big), "--monte-carlo", "10", "--out", str(tmp_path / "f")]
     assert_bad(argv, capsys, tmp_path, ["--monte-carlo", f"at most {n - 1} poses", f"has {n}"])
+
+
+def _machine_with(w: Path, old: str, new: str) -> Path:
+    """The built-in machine file (a corpus copy) with one line changed."""
+    text = (
+        (CORPUS / "machine_poses_fraction.toml").read_text().replace("poses = 32.5", "poses = 32")
+    )
+    assert old in text
+    path = w / "m.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+_SIM = ["simulate", "ballbar"]
+_MACHINE_CAPS = {
+    "poses-2e6": ("poses = 32", "poses = 2000000", _SIM, ["ballbar.poses", "at most 1000000"]),
+    "poses-1e29": ("poses = 32", "poses = 1e29", _SIM, ["ballbar.poses", "integer"]),
+    "poses-below-lengths": ("poses = 32", "poses = 1", _SIM, ["ballbar.poses", "1 poses for 2"]),
+    "plan-poses": (
+        "poses = 32",
+        "poses = 20000",
+        ["plan", "ballbar"],
+        ["ballbar.poses", "at most 10000 (give --n)"],
+    ),
+    "1e5-lengths": (
+        "lengths_mm = [100.0, 150.0]",
+        "lengths_mm = [" + ", ".join(f"{100 + k}.0" for k in range(100_000)) + "]",
+        _SIM,
+        ["ballbar.lengths_mm", "100000 bar lengths; expected at most 64"],
+    ),
+    "accuracy": (
+        "accuracy_um = 0.5",
+        "accuracy_um = 1e5",
+        _SIM,
+        ["ballbar.accuracy_um", "at most 10000 um"],
+    ),
+    "density": (
+        "density_kg_m3 = 2700.0",
+        "density_kg_m3 = 1e308",
+        ["urdf"],
+        ["material.density_kg_m3", "implausible"],
+    ),
+}
+
+
+@pytest.mark.parametrize(
+    "old, new, argv, fragments", _MACHINE_CAPS.values(), ids=list(_MACHINE_CAPS)
+)
+def test_machine_file_values_cannot_bypass_the_caps(tmp_path, capsys, old, new, argv, fragments):
+    machine = _machine_with(tmp_path, old, new)
+    out = ["--out", str(tmp_path / ("o" if argv[0] == "urdf" else "o.csv"))]
+    line = assert_bad([*argv, "--machine", str(machine), *out], capsys, tmp_path, fragments)
+    assert line.startswith(f"cpm: error: {machine}: ") and len(line) < 300 + len(str(machine))
 
 
 # ------------------------------------------------------------ messages
@@ -253,6 +311,50 @@ def test_position_campaigns_in_wrong_units_are_refused(
     meas = _write(tmp_path / "bad.csv", header, [convert(r) for r in rows])
     argv = ["calibrate", "position", str(meas), "--out", str(tmp_path / "fit.json")]
     assert_bad(argv, capsys, tmp_path, [str(meas), fragment, "--allow-implausible"])
+
+
+def test_a_position_campaign_with_z_negated_is_refused_as_a_reversed_axis(
+    tmp_path, capsys, position_campaign
+):
+    """z negated: the fit gives limb 3 the normal (0, 0, -1), +d3 moving the platform down."""
+    header, rows = position_campaign
+    meas = _write(tmp_path / "neg.csv", header, [r[:5] + [-r[5]] for r in rows])
+    out = tmp_path / "fit.json"
+    argv = ["calibrate", "position", str(meas), "--out", str(out)]
+    fragments = [str(meas), "key 'limbs[2].u'", "points against its actuator", "--allow-impl"]
+    assert_bad(argv, capsys, tmp_path, fragments)
+    assert main([*argv, "--allow-implausible"]) == 0
+    assert "limbs[2].u" in capsys.readouterr().err
+    assert json.loads(out.read_text())["limbs"][2]["u"][2] == pytest.approx(-1.0, abs=1e-4)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fk", "--params", "{in}", "10", "20", "30"],
+        ["ik", "--params", "{in}", "300", "300", "-500"],
+        ["codegen", "--params", "{in}", "--out", "{out}/c"],
+        ["codegen", "--target", "linuxcnc", "--params", "{in}", "--out", "{out}/k"],
+    ],
+    ids=["fk", "ik", "codegen-c", "codegen-linuxcnc"],
+)
+def test_a_parameter_file_with_a_reversed_axis_is_refused(tmp_path, capsys, argv):
+    params = tmp_path / "rev.json"
+    shutil.copyfile(CORPUS / "params_plane_reversed_z.json", params)
+    filled = [a.replace("{in}", str(params)).replace("{out}", str(tmp_path)) for a in argv]
+    assert_bad(filled, capsys, tmp_path, [str(params), "limbs[2].u", "points against"])
+    assert main([*filled, "--allow-implausible"]) == 0
+    assert "limbs[2].u" in capsys.readouterr().err
+
+
+def test_reversal_is_measured_against_the_actuator_direction():
+    """u_i2 · u_i1 < 0 is refused, whatever u_i1 is; 80 deg away but on its side is not a
+    reversal (it is the angle check's)."""
+    tilted = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    axes = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
+    keys = [f.key for f in plaus._normal_findings(tilted, axes) if "against" in f.message]
+    assert keys == ["limbs[2].u"]
+    assert not [f for f in plaus._normal_findings(tilted) if "against" in f.message]
 
 
 def test_a_position_campaign_in_mm_passes(tmp_path, capsys, position_campaign):
