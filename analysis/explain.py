@@ -36,7 +36,7 @@ from calibration.ballbar import fit_ballbar
 from calibration.setup import setup_truth
 from calibration.simulate import simulate_ballbar
 from cpm_model.errors import InputError
-from cpm_model.machine import CIRCLE_RADIUS_MM, default_truth
+from cpm_model.machine import CIRCLE_RADIUS_MM, PAPER_AFTER_UM, PAPER_BEFORE_UM, default_truth
 from cpm_model.machine_file import MachineSpec
 from cpm_model.nominal import NominalModel
 from cpm_model.reduced import ReducedModel
@@ -45,7 +45,6 @@ from .centring import repivot
 from .circle import CircleSpec, CircleTest, run_circle_test
 from .circle_metrics import ls_circle
 from .error_sources import Backlash, CyclicError, ErrorSources, ServoLag
-from .reproduce import PAPER_AFTER_UM, PAPER_BEFORE_UM
 
 __all__ = [
     "BACKLASH_GRID_UM",

@@ -26,7 +26,14 @@ from calibration.simulate import simulate_ballbar
 from cpm_model.errors import InputError
 from cpm_model.files import write_files
 from cpm_model.fit_layout import BETA_SYMBOLS, GAMMA_SLOTS, beta_items
-from cpm_model.machine import CIRCLE_RADIUS_MM, PAPER_BETA_DEG, PAPER_DQ_MM, default_truth
+from cpm_model.machine import (
+    CIRCLE_RADIUS_MM,
+    PAPER_AFTER_UM,
+    PAPER_BEFORE_UM,
+    PAPER_BETA_DEG,
+    PAPER_DQ_MM,
+    default_truth,
+)
 from cpm_model.machine_file import MachineSpec
 from cpm_model.nominal import NominalModel
 from cpm_model.param_files import params_to_dict
@@ -37,6 +44,7 @@ from .centring import CentringAnalysis, centring_analysis
 from .circle import CircleSpec, CircleTest, run_circle_test
 from .circle_metrics import CircleMetrics, circle_metrics
 from .error_map import WorkspaceMap, fit_sigma_map, map_slices_figure, position_error_map
+from .explain import explanation_paragraph, explanation_search, required_offsets
 from .plots import figure_png_bytes, polar_figure
 
 __all__ = [
@@ -63,11 +71,6 @@ OUTPUT_FILES = (
 )
 """Files `write_reproduction` writes into its folder."""
 
-PAPER_BEFORE_UM = 534.0
-"""Max |radial error| of the paper's XY circle before calibration (Fig. 7) [µm]."""
-
-PAPER_AFTER_UM = 128.0
-"""Max |radial error| of the paper's XY circle after calibration (Fig. 8) [µm]."""
 
 _MAP_SPACING_MM = 25.0
 _BETA_LABELS = tuple(f"{symbol} [deg]" for symbol in BETA_SYMBOLS)
@@ -339,8 +342,6 @@ def paper_ball_pivot(truth_model, nominal, calibrated, machine: MachineSpec) -> 
 
 def _explanation(machine: MachineSpec, seed: int) -> dict:
     """The search of :mod:`analysis.explain` and the required offsets (JSON-ready)."""
-    from .explain import explanation_paragraph, explanation_search, required_offsets
-
     search = explanation_search(machine, seed=seed)
     offsets = required_offsets(machine, seed=seed)
     return {

@@ -31,7 +31,7 @@ from cpm_model.errors import ConvergenceError, CpmError
 from cpm_model.fit_layout import FIT_LAYOUT, FitLayout
 
 from ._gauss_newton import STEP_TOL, bounded_lsq, physical_bound
-from .ballbar_problem import FIT_NAMES, position_expr
+from .ballbar_position import position_expr
 
 __all__ = ["LsqResult", "ballbar_residuals", "ballbar_residuals_jacobian", "solve_lsq"]
 
@@ -60,7 +60,7 @@ def _terms(n_params: int, layout: FitLayout) -> ca.Function:
 
 
 def _offset_slots(n_params: int) -> tuple[list[int], int | None]:
-    names = FIT_NAMES[:n_params]
+    names = FIT_LAYOUT.names(n_params > FIT_LAYOUT.size(False))
     dq = [names.index(n) for n in ("dq_x", "dq_y", "dq_z")]
     return dq, (names.index("dl") if "dl" in names else None)
 

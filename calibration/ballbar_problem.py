@@ -32,10 +32,11 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from cpm_model import plane
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT, FitLayout
-from cpm_model.reduced import normals_expr
+
+from . import ballbar_lsq
+from .ballbar_position import position_expr
 
 __all__ = [
     "BallbarProblem",
@@ -135,18 +136,6 @@ class BallbarProblem:
         return self.layout.typical(self.fit_length_offset)
 
 
-def position_expr(x, d_mm, d0_mm, layout: FitLayout = FIT_LAYOUT):
-    """p_reduced_mm [3] at fit variables x (axis variables, θ; the rest unused), readings
-    d_mm [3], in the given layout."""
-    c = layout.factors(x)
-    theta = layout.theta_rad(x)
-    normals = normals_expr(theta[0], theta[1], theta[2])
-    zero = ca.DM.zeros(3)
-    # plane.forward_expr applies rhs = (d + d̄0) cos γ + n; passing γ = 0, n = 0,
-    # d̄0 = 0 and d = (d + d̄0) ⊙ c gives rhs_i = (d_i + d̄0_i) c_i.
-    return plane.forward_expr(normals, zero, zero, zero, (d_mm + d0_mm) * c)
-
-
 def _residual_expr(x, d, length, centre, d0, fit_length_offset: bool, layout: FitLayout):
     """h_mm [m] of eq. 16 (one per pose) for symbolic x (fit units) and poses d [3 x m]."""
     dq = layout.dq_mm(x)
@@ -242,8 +231,6 @@ class _LazyFunction:
 
     def __call__(self, *args):
         if self._shape[0] > SYMBOLIC_MAX_POSES and len(args) == 5 and all(map(_numeric, args)):
-            from . import ballbar_lsq
-
             x, d, length, centre, d0 = (np.asarray(a, dtype=float) for a in args)
             layout = self._shape[2]
             if self._jacobian:

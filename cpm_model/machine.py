@@ -40,6 +40,8 @@ __all__ = [
     "BALL_RADII_MM",
     "CIRCLE_RADIUS_MM",
     "D0_MM",
+    "PAPER_AFTER_UM",
+    "PAPER_BEFORE_UM",
     "PAPER_BETA_DEG",
     "PAPER_DQ_MM",
     "RANDOM_TRUTH_ANGLE_DEG",
@@ -83,6 +85,12 @@ PAPER_BETA_DEG = (0.000, -0.001, 0.113, -0.006, -0.061, 0.133)
 
 PAPER_DQ_MM = (-0.018, 0.017, 1.030)
 """Identified fixed-ball centre error δq of section 5 [mm]."""
+
+PAPER_BEFORE_UM = 534.0
+"""Max |radial error| of the paper's XY circle before calibration (Fig. 7) [µm]."""
+
+PAPER_AFTER_UM = 128.0
+"""Max |radial error| of the paper's XY circle after calibration (Fig. 8) [µm]."""
 
 RANDOM_TRUTH_ANGLE_DEG = 0.15
 """Half-width of the uniform γ_i and θ_k of `random_truth` [deg]: the paper's largest

@@ -41,7 +41,6 @@ from .machine_file import MachineSpec
 __all__ = [
     "LimbMargins",
     "MachineCheck",
-    "chain_deviation_mm",
     "check_machine",
     "limb_margins",
     "machine_summary",
@@ -451,23 +450,6 @@ def require_assembly(spec: MachineSpec, grid: int = 11) -> MachineCheck:
     report = check_machine(spec, grid)
     report.raise_if_failed()
     return report
-
-
-def chain_deviation_mm(spec: MachineSpec, d_mm) -> float:
-    """max |P_chain − P_plane| [mm] over readings d_mm [n x 3], the chain solved by
-    Pinocchio's closed-loop solver (warm-started along the readings) on the URDF
-    generated from the machine's geometry. Needs pinocchio (imported here)."""
-    from .closed_loop import ClosedLoopSolver
-
-    solver = ClosedLoopSolver.from_geometry(spec.geometry(), spec.strokes_mm)
-    d_all = np.atleast_2d(np.asarray(d_mm, dtype=float))
-    p_plane = spec.platform_mm(d_all)
-    worst, q = 0.0, None
-    for d, p_ref in zip(d_all, p_plane, strict=True):
-        sol = solver.solve(d, q_init=q)
-        q = sol.q
-        worst = max(worst, float(np.max(np.abs(sol.platform_position_mm - p_ref))))
-    return worst
 
 
 def machine_summary(spec: MachineSpec) -> str:

@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import fit_layout
 from .checks import check_fields, finite_float, frozen_matrix, frozen_vector, vector3
 from .errors import InputError
+from .eta_slots import beta_from_params, beta_gamma, beta_theta
 
 __all__ = ["NominalParams", "PlaneParams", "ReducedParams", "reduced_normals"]
 
@@ -146,12 +146,15 @@ class ReducedParams:
     @property
     def beta_rad(self) -> np.ndarray:
         """β′ in the paper's order [γ1, γ2, θz, γ3, θx, θy] (eq. 14) [rad]."""
-        return fit_layout.beta_from_params(self)
+        return beta_from_params(self)
 
     @classmethod
     def from_beta(cls, beta_rad, d0_mm, dq_mm=(0.0, 0.0, 0.0), dl_mm: float = 0.0):
         """Build from β′ = [γ1, γ2, θz, γ3, θx, θy] [rad] (eq. 14)."""
-        return fit_layout.params_from_beta(beta_rad, d0_mm, dq_mm, dl_mm)
+        b = frozen_vector(beta_rad, 6, "beta_rad")
+        return cls(
+            gamma_rad=beta_gamma(b), theta_rad=beta_theta(b), d0_mm=d0_mm, dq_mm=dq_mm, dl_mm=dl_mm
+        )
 
     @property
     def normals(self) -> np.ndarray:

@@ -24,7 +24,12 @@ from .geometry import assemble, perturb_design
 from .plane import PlaneModel
 from .urdf_gen import generate_mjcf
 
-__all__ = ["TOLERANCE_MM", "VerifyReport", "verify"]
+__all__ = [
+    "TOLERANCE_MM",
+    "VerifyReport",
+    "chain_deviation_mm",
+    "verify",
+]
 
 TOLERANCE_MM = 1e-9
 """Acceptance bound on |P_chain − P_plane| [mm]."""
@@ -148,3 +153,18 @@ def verify(
         elapsed_s=time.perf_counter() - start,
         passed=passed,
     )
+
+
+def chain_deviation_mm(spec, d_mm) -> float:
+    """max |P_chain − P_plane| [mm] over readings d_mm [n x 3], the chain solved by
+    Pinocchio's closed-loop solver (warm-started along the readings) on the URDF
+    generated from the machine's geometry (a `MachineSpec`)."""
+    solver = ClosedLoopSolver.from_geometry(spec.geometry(), spec.strokes_mm)
+    d_all = np.atleast_2d(np.asarray(d_mm, dtype=float))
+    p_plane = spec.platform_mm(d_all)
+    worst, q = 0.0, None
+    for d, p_ref in zip(d_all, p_plane, strict=True):
+        sol = solver.solve(d, q_init=q)
+        q = sol.q
+        worst = max(worst, float(np.max(np.abs(sol.platform_position_mm - p_ref))))
+    return worst

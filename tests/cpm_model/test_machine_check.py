@@ -19,13 +19,13 @@ from scipy.spatial import ConvexHull
 from cpm_model.errors import ConvergenceError, GeometryError, InputError
 from cpm_model.geometry import rotate_about
 from cpm_model.machine_check import (
-    chain_deviation_mm,
     check_machine,
     machine_summary,
     require_assembly,
 )
 from cpm_model.machine_file import default_machine, load_machine
 from cpm_model.plane import PlaneModel
+from cpm_model.verify import chain_deviation_mm
 
 from .test_machine_file import CORPUS, EXAMPLES, MACHINES
 
