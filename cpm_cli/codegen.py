@@ -13,33 +13,23 @@ from .plausible import add_allow_implausible
 __all__ = ["COMMANDS", "output_names"]
 
 
-def output_names(target: str) -> tuple[str, ...]:
-    """The files `codegen --target TARGET` writes into its folder."""
-    if target == "c":
-        from analysis.codegen import GENERATED_FILES
+def output_names(name: str) -> tuple[str, ...]:
+    """The files `codegen --target NAME` writes into its folder."""
+    from analysis.targets import target
 
-        return GENERATED_FILES
-    from analysis.linuxcnc import component_files
-
-    return component_files()
+    return target(name).files()
 
 
 def _cmd_codegen(args) -> int:
     check_folder_outputs_writable(
         args.out, output_names(args.target), args.force, inputs=[args.params, *machine_inputs(args)]
     )
-    from analysis.codegen import write_sources
-    from analysis.linuxcnc import write_linuxcnc_component
+    from analysis.targets import target
 
     machine = machine_of(args)
     params = checked_params(args.params, machine, args)
     source = Path(args.params).name
-    if args.target == "c":
-        paths = write_sources(params, args.out, force=args.force, source=source)
-    else:  # the sample configuration's joint limits are the machine's strokes
-        paths = write_linuxcnc_component(
-            params, args.out, strokes_mm=machine.strokes_mm, force=args.force, source=source
-        )
+    paths = target(args.target).write(params, args.out, machine, args.force, source)
     for path in paths:
         print(path)
     return 0
@@ -62,9 +52,10 @@ def _add_codegen(p) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
     p.add_argument(
         "--target",
-        choices=("c", "linuxcnc"),
         default="c",
-        help="c: CasADi C sources (default); linuxcnc: a LinuxCNC 2.9 kinematics module",
+        metavar="NAME",
+        help="a controller target (analysis.targets): c, CasADi C sources (default); "
+        "linuxcnc, a LinuxCNC 2.9 kinematics module; or one a package registers",
     )
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     add_machine_option(p)

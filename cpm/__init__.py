@@ -1,0 +1,55 @@
+"""cpm: model and calibrate a 3-PRRR Cartesian parallel manipulator from Python.
+
+The face of the library for a validation script: load a machine, read or simulate a
+campaign, calibrate, run a circular test, export a robot description and generate
+code. Every function takes the machine (`MachineSpec`) it works on; the built-in
+prototype is `builtin_machine()`. Units: mm, deg, µm in names; frames named in the
+docstrings (base, reduced).
+
+>>> import cpm
+>>> machine = cpm.builtin_machine()
+>>> machine.strokes_mm
+(400.0, 400.0, 300.0)
+"""
+
+from __future__ import annotations
+
+from .api import (
+    Calibration,
+    MachineSpec,
+    builtin_machine,
+    calibrate_ballbar,
+    calibrate_position,
+    circle_test,
+    export_robot,
+    generate_c,
+    linuxcnc_component,
+    load_machine,
+    load_params,
+    paper_truth,
+    read_ballbar,
+    read_position,
+    save_params,
+    simulate_ballbar,
+    simulate_position,
+)
+
+__all__ = [
+    "Calibration",
+    "MachineSpec",
+    "builtin_machine",
+    "calibrate_ballbar",
+    "calibrate_position",
+    "circle_test",
+    "export_robot",
+    "generate_c",
+    "linuxcnc_component",
+    "load_machine",
+    "load_params",
+    "paper_truth",
+    "read_ballbar",
+    "read_position",
+    "save_params",
+    "simulate_ballbar",
+    "simulate_position",
+]
