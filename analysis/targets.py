@@ -19,8 +19,8 @@ from pathlib import Path
 from cpm_model.errors import InputError
 
 __all__ = [
-    "ENTRY_POINT_GROUP",
     "ControllerTarget",
+    "ENTRY_POINT_GROUP",
     "available_targets",
     "register_target",
     "target",

@@ -7,6 +7,8 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from analysis.circle import CircleSpec, run_circle_test
 from analysis.circle_metrics import CircleMetrics, circle_metrics
 from analysis.codegen import write_sources
@@ -54,7 +56,7 @@ __all__ = [
 MachineSpec = machine_file.MachineSpec
 """A machine: strokes, d̄0, limbs, ball bar, material, sections (`cpm_model.machine_file`)."""
 
-Params = PlaneParams | ReducedParams
+_Params = PlaneParams | ReducedParams
 
 
 @dataclass(frozen=True)
@@ -63,7 +65,7 @@ class Calibration:
     base frame for a position campaign), its report (the FIT.json ``report`` object:
     residual RMS [µm], σ, flags) and the fit itself."""
 
-    params: Params
+    params: _Params
     report: dict
     fit: BallbarFit | PositionFit
 
@@ -78,13 +80,13 @@ def load_machine(path: str | Path) -> MachineSpec:
     return machine_file.load_machine(path)
 
 
-def load_params(path: str | Path, machine: MachineSpec) -> Params:
+def load_params(path: str | Path, machine: MachineSpec) -> _Params:
     """A parameter file (JSON) read for `machine` (its record must match)."""
     return param_files.load_params(path, machine)
 
 
 def save_params(
-    calibration: Calibration | Params, path: str | Path, machine: MachineSpec, force: bool = False
+    calibration: Calibration | _Params, path: str | Path, machine: MachineSpec, force: bool = False
 ) -> Path:
     """Write a parameter file (with the report of a `Calibration`) recorded for `machine`."""
     if isinstance(calibration, Calibration):
@@ -96,11 +98,11 @@ def save_params(
 
 def paper_truth(machine: MachineSpec) -> ReducedParams:
     """The paper's identified β′, δq (section 5) on the machine's d̄0: a simulated truth."""
-    return dataclasses.replace(default_truth(), d0_mm=machine.d0_mm)
+    return dataclasses.replace(default_truth(), d0_mm=np.array(machine.d0_mm))
 
 
 def simulate_ballbar(
-    truth: Params, machine: MachineSpec, seed: int | None = 0, noise_um: float | None = None
+    truth: _Params, machine: MachineSpec, seed: int | None = 0, noise_um: float | None = None
 ) -> BallbarMeasurements:
     """The machine's ball-bar campaign on `truth`, as ``cpm simulate ballbar``: its
     ``[ballbar]`` bars and poses about the pivot, the ball located with the nominal
@@ -119,7 +121,7 @@ def simulate_ballbar(
 
 
 def simulate_position(
-    truth: Params, machine: MachineSpec, n: int = 50, noise_um: float = 10.0, seed: int | None = 0
+    truth: _Params, machine: MachineSpec, n: int = 50, noise_um: float = 10.0, seed: int | None = 0
 ) -> PositionMeasurements:
     """n laser-tracker points uniform in the stroke box, Gaussian noise σ = noise_um [µm]."""
     return _simulate.simulate_position(truth, machine, n=n, noise_um=noise_um, seed=seed)
@@ -164,9 +166,9 @@ def calibrate_position(meas: PositionMeasurements, machine: MachineSpec) -> Cali
 
 
 def circle_test(
-    truth: Params,
+    truth: _Params,
     machine: MachineSpec,
-    controller: Params | None = None,
+    controller: _Params | None = None,
     radius_mm: float = CIRCLE_RADIUS_MM,
     plane: str = "XY",
 ) -> CircleMetrics:
@@ -178,26 +180,27 @@ def circle_test(
         if controller is None
         else param_files.model_of(controller)
     )
-    spec = CircleSpec(radius_mm=radius_mm, center_mm=machine.ballbar.pivot_mm, plane=plane)
+    pivot = np.array(machine.ballbar.pivot_mm)
+    spec = CircleSpec(radius_mm=radius_mm, center_mm=pivot, plane=plane)
     test = run_circle_test(param_files.model_of(truth), ctrl, spec, machine=machine)
     return circle_metrics(test)
 
 
 def export_robot(
-    params: Params, path: str | Path, machine: MachineSpec, fmt: str = "urdf", force: bool = False
+    params: _Params, path: str | Path, machine: MachineSpec, fmt: str = "urdf", force: bool = False
 ) -> list[Path]:
     """A full-chain URDF (+ loop YAML) or MJCF whose plane model is `params` (a
     scale in the transmission); the machine's design fills what `params` lacks."""
     return _export_robot(params, path, fmt, force=force, machine=machine)
 
 
-def generate_c(params: Params, out_dir: str | Path, force: bool = False) -> list[Path]:
+def generate_c(params: _Params, out_dir: str | Path, force: bool = False) -> list[Path]:
     """C code (CasADi) of the calibrated kinematics: cpm_kinematics.c/.h and a README."""
     return write_sources(params, out_dir, force=force)
 
 
 def linuxcnc_component(
-    params: Params, out_dir: str | Path, machine: MachineSpec, force: bool = False
+    params: _Params, out_dir: str | Path, machine: MachineSpec, force: bool = False
 ) -> list[Path]:
     """A LinuxCNC 2.9 kinematics component and a sample configuration whose joint
     limits are the machine's strokes."""

@@ -47,7 +47,7 @@ def compile_function(functions: list[ca.Function], stem: str) -> dict[str, ca.Fu
     for fun in functions:
         gen.add(fun)
     source = gen.dump()
-    key = "\n".join([source, compiler, " ".join(_CC_FLAGS), ca.__version__])
+    key = "\n".join([source, compiler, " ".join(_CC_FLAGS), getattr(ca, "__version__", "")])
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     folder = _cache_dir()
     library = folder / f"{stem}-{digest}.so"

@@ -418,9 +418,10 @@ class MachineSpec:
     strokes_mm: tuple[float, float, float]
     d0_mm: tuple[float, float, float]
     limbs: tuple[LimbSpec, LimbSpec, LimbSpec]
-    ballbar: BallbarSpec | None = None
-    material: MaterialSpec | None = None
-    sections: SectionSpec | None = None
+    # None at construction: derived / assumed in __post_init__, never None after it
+    ballbar: BallbarSpec = None  # type: ignore[assignment]
+    material: MaterialSpec = None  # type: ignore[assignment]
+    sections: SectionSpec = None  # type: ignore[assignment]
     source: str = field(default="<machine>", compare=False)
 
     def __post_init__(self) -> None:

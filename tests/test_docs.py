@@ -25,7 +25,7 @@ else:
     import tomli as tomllib
 
 REPO = Path(__file__).resolve().parents[1]
-LIBRARY = ("analysis", "calibration", "cpm_model")
+LIBRARY = ("analysis", "calibration", "cpm", "cpm_model")
 _AUTOMODULE = re.compile(r"^\.\. automodule:: ([\w.]+)\s*$", re.MULTILINE)
 
 
