@@ -8,6 +8,7 @@ import contextlib
 import io
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -146,3 +147,34 @@ def test_paper_ball_offset_is_where_the_nominal_controller_lands(default_run):
     )
     md = (out / "report.md").read_text()
     assert f"{np.hypot(*offset_um[:2]):.0f} µm off the ball" in md
+
+
+def _leaves(obj, path=""):
+    if isinstance(obj, dict):
+        for key, value in obj.items():
+            yield from _leaves(value, f"{path}.{key}")
+    elif isinstance(obj, list):
+        for k, value in enumerate(obj):
+            yield from _leaves(value, f"{path}[{k}]")
+    else:
+        yield path, obj
+
+
+def test_the_builtin_machine_gives_the_results_of_cpm_before_the_machine_object(default_run):
+    """Every figure of summary.json equals what cpm wrote before the machine became one
+    object (the data file), except the verification (20 samples here, 500 there), the
+    fit's solver time and the new record of the machine."""
+    recorded = json.loads(
+        (Path(__file__).parent / "data" / "reproduce_builtin_summary_dd240e6.json").read_text()
+    )
+    before = dict(_leaves(recorded["summary"]))
+    now = dict(_leaves(default_run[1]))
+    assert now.pop(".machine.name") == "cpm-prototype" and now.pop(".machine.frame") == "base"
+    compared = {k for k in before if not k.startswith(".verify.")}
+    assert compared <= set(now), sorted(compared - set(now))
+    for key in sorted(compared):
+        if isinstance(before[key], float):
+            assert now[key] == pytest.approx(before[key], rel=1e-9, abs=1e-12), key
+        else:
+            assert now[key] == before[key], key
+    assert now[".verify.passed"] is True
