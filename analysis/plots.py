@@ -28,6 +28,7 @@ __all__ = [
     "polar_figure",
     "save_figure_png",
     "save_polar_png",
+    "save_script_figures",
     "save_trace_csv",
     "trace_csv_text",
 ]
@@ -77,6 +78,26 @@ def save_figure_png(fig: Figure, path, force: bool = False, dpi: int = 110) -> P
     """Write a figure as PNG atomically (refuses to overwrite unless `force`)."""
     check_output_path(path, force)
     return atomic_write_bytes(path, figure_png_bytes(fig, dpi=dpi), force=force)
+
+
+def save_script_figures(namespace: dict, folder) -> Path:
+    """Save every open pyplot figure and every `Figure` bound in `namespace` (a
+    script's ``globals()``) as PNG files in `folder` (created); print and return it.
+
+    What a tutorial does when it runs on its own rather than in the documentation.
+    """
+    import matplotlib.pyplot as plt
+
+    figures = {f"pyplot_{n}": plt.figure(n) for n in plt.get_fignums()}
+    for name, value in list(namespace.items()):
+        if isinstance(value, Figure) and value.canvas.manager is None:  # outside pyplot
+            figures.setdefault(name, value)
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, figure in figures.items():
+        figure.savefig(out / f"{name}.png", dpi=110)
+    print(f"saved {len(figures)} figure(s) as PNG files in {out.resolve()}")
+    return out
 
 
 def _nice_span(value: float) -> float:

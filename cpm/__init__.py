@@ -14,42 +14,7 @@ docstrings (base, reduced).
 
 from __future__ import annotations
 
-from .api import (
-    Calibration,
-    MachineSpec,
-    builtin_machine,
-    calibrate_ballbar,
-    calibrate_position,
-    circle_test,
-    export_robot,
-    generate_c,
-    linuxcnc_component,
-    load_machine,
-    load_params,
-    paper_truth,
-    read_ballbar,
-    read_position,
-    save_params,
-    simulate_ballbar,
-    simulate_position,
-)
+from . import api
+from .api import *  # noqa: F403  (the face is the names of cpm.api)
 
-__all__ = [
-    "Calibration",
-    "MachineSpec",
-    "builtin_machine",
-    "calibrate_ballbar",
-    "calibrate_position",
-    "circle_test",
-    "export_robot",
-    "generate_c",
-    "linuxcnc_component",
-    "load_machine",
-    "load_params",
-    "paper_truth",
-    "read_ballbar",
-    "read_position",
-    "save_params",
-    "simulate_ballbar",
-    "simulate_position",
-]
+__all__ = api.__all__

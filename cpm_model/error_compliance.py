@@ -813,21 +813,32 @@ class CompliantErrorChain:
         """First-order response at e = 0 (module docstring), readings d_mm [3]."""
         return self.responses(np.reshape(d_mm, (1, 3)), stress_free_mm)[0]
 
-    def responses(self, d_rows_mm, stress_free_mm=None) -> list[CompliantResponse]:
-        """`response` at every row of d_rows_mm [n x 3] (stress-free term computed once,
-        rigid assemblies warm-started from the previous pose)."""
-        d_rows = np.atleast_2d(np.asarray(d_rows_mm, dtype=float))
+    def _stress_free_misfit(self, stress_free_mm) -> np.ndarray:
+        """The part of the stress-free pose's closure misfit the rigid joints cannot
+        take up (what the welds absorb), the same for every reading."""
         d_sf = self._stress_free(stress_free_mm)
         e0, w0 = np.zeros(self.chain.n_errors), np.zeros(12)
         x_sf = np.concatenate([self.chain.assemble(d_sf, e0).q, np.zeros(self._n_x - 9)])
         a_sf, c_sf, *_ = (np.asarray(v) for v in self._lin(x_sf, d_sf, e0, w0))
         a_q = a_sf[:, :9]
-        unabsorbed = c_sf - a_q @ np.linalg.lstsq(a_q, c_sf, rcond=None)[0]
-        out, q = [], None
-        for d in d_rows:
+        return c_sf - a_q @ np.linalg.lstsq(a_q, c_sf, rcond=None)[0]
+
+    def _rigid_path(self, d_rows_mm):
+        """(reading [3], rigid assembly q) along the rows of d_rows_mm [n x 3], each
+        assembly warm-started from the previous one."""
+        q, e0 = None, np.zeros(self.chain.n_errors)
+        for d in np.atleast_2d(np.asarray(d_rows_mm, dtype=float)):
             q = self._rigid_q(np.array(frozen_vector(d, 3, "d_mm")), e0, q)
-            out.append(self._response_at(d, q, c_sf_unabsorbed=unabsorbed))
-        return out
+            yield d, q
+
+    def responses(self, d_rows_mm, stress_free_mm=None) -> list[CompliantResponse]:
+        """`response` at every row of d_rows_mm [n x 3] (stress-free term computed once,
+        rigid assemblies warm-started from the previous pose)."""
+        unabsorbed = self._stress_free_misfit(stress_free_mm)
+        return [
+            self._response_at(d, q, c_sf_unabsorbed=unabsorbed)
+            for d, q in self._rigid_path(d_rows_mm)
+        ]
 
     def split_responses(
         self, d_rows_mm, stress_free_mm=None
@@ -837,16 +848,9 @@ class CompliantErrorChain:
         the error present at the stress-free pose, which the welds absorb). For
         errors e(d), δP(d) = first.position_mm @ e(d) + second.position_mm @ e(d_sf);
         for a constant e the sum is `responses`."""
-        d_rows = np.atleast_2d(np.asarray(d_rows_mm, dtype=float))
-        d_sf = self._stress_free(stress_free_mm)
-        e0, w0 = np.zeros(self.chain.n_errors), np.zeros(12)
-        x_sf = np.concatenate([self.chain.assemble(d_sf, e0).q, np.zeros(self._n_x - 9)])
-        a_sf, c_sf, *_ = (np.asarray(v) for v in self._lin(x_sf, d_sf, e0, w0))
-        a_q = a_sf[:, :9]
-        unabsorbed = c_sf - a_q @ np.linalg.lstsq(a_q, c_sf, rcond=None)[0]
-        out, q = [], None
-        for d in d_rows:
-            q = self._rigid_q(np.array(frozen_vector(d, 3, "d_mm")), e0, q)
+        unabsorbed = self._stress_free_misfit(stress_free_mm)
+        out = []
+        for d, q in self._rigid_path(d_rows_mm):
             at_d = self._response_at(d, q, c_sf_unabsorbed=np.zeros_like(unabsorbed))
             full = self._response_at(d, q, c_sf_unabsorbed=unabsorbed)
             at_sf = CompliantResponse(

@@ -227,18 +227,7 @@ for name, signature in misspec["platform_tilt"].items():
 import sys
 
 if "sphinx_gallery" not in sys.modules:
-    from pathlib import Path
+    from analysis.plots import save_script_figures
 
-    import matplotlib.pyplot as plt
-    from matplotlib.figure import Figure
-
-    figures = {f"pyplot_{n}": plt.figure(n) for n in plt.get_fignums()}
-    for name, value in list(globals().items()):
-        if isinstance(value, Figure) and value.canvas.manager is None:  # outside pyplot
-            figures.setdefault(name, value)
-    folder = Path("cpm_tutorial_figures") / "plot_3_error_model"
-    folder.mkdir(parents=True, exist_ok=True)
-    for name, figure in figures.items():
-        figure.savefig(folder / f"{name}.png", dpi=110)
-    print(f"saved {len(figures)} figure(s) as PNG files in {folder.resolve()}")
+    folder = save_script_figures(globals(), "cpm_tutorial_figures/plot_3_error_model")
 # sphinx_gallery_end_ignore
