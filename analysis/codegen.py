@@ -31,8 +31,8 @@ import casadi as ca
 import numpy as np
 
 from cpm_model.errors import InputError
+from cpm_model.eta_slots import BETA_NAMES, ETA_NAMES, ETA_UNITS
 from cpm_model.files import read_input_text, write_files
-from cpm_model.fit_layout import BETA_NAMES, ETA_NAMES, ETA_UNITS
 from cpm_model.param_files import model_of
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.plane import forward_expr as plane_forward_expr

@@ -50,7 +50,8 @@ from cpm_model.error_chain import ErrorChain
 from cpm_model.error_compliance import ChainStiffness, CompliantErrorChain
 from cpm_model.error_model import ErrorModel
 from cpm_model.errors import InputError
-from cpm_model.fit_layout import DQ_SLOTS, FIT_LAYOUT, THETA_SLOTS
+from cpm_model.eta_slots import DQ_SLOTS, THETA_SLOTS
+from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.geometry import FullGeometry, assemble, rotate_about
 from cpm_model.machine import default_truth
 from cpm_model.machine_file import MachineSpec

@@ -209,7 +209,7 @@ def _gamma_jacobian_mm(d_mm, truth, center_mm) -> np.ndarray:
     the variable (its columns vanish at γ = 0: not the fit's own variables)."""
     import casadi as ca
 
-    from cpm_model.fit_layout import BETA_SLOTS, DQ_SLOTS, ETA_NAMES, eta_from_params
+    from cpm_model.eta_slots import BETA_SLOTS, DQ_SLOTS, ETA_NAMES, eta_from_params
     from cpm_model.reduced import bar_length_expr
 
     eta = ca.SX.sym("eta", len(ETA_NAMES))

@@ -24,8 +24,8 @@ from calibration.report import ballbar_report
 from calibration.setup import BallbarInstrument, simulate_ballbar_setup
 from calibration.simulate import simulate_ballbar
 from cpm_model.errors import InputError
+from cpm_model.eta_slots import BETA_SYMBOLS, GAMMA_SLOTS, beta_items
 from cpm_model.files import write_files
-from cpm_model.fit_layout import BETA_SYMBOLS, GAMMA_SLOTS, beta_items
 from cpm_model.machine import (
     CIRCLE_RADIUS_MM,
     PAPER_AFTER_UM,

@@ -50,7 +50,7 @@ import numpy as np
 
 from cpm_model.checks import integer
 from cpm_model.errors import InputError
-from cpm_model.fit_layout import BETA_SLOTS
+from cpm_model.eta_slots import BETA_SLOTS
 
 from .ballbar_problem import build_ballbar_problem
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cpm_model.errors import InputError
-from cpm_model.fit_layout import s_from_gamma
+from cpm_model.eta_slots import s_from_gamma
 from cpm_model.params import PlaneParams
 from cpm_model.plane import PlaneModel
 

@@ -33,16 +33,8 @@ import math
 
 import numpy as np
 
-from cpm_model.fit_layout import (
-    DL_SLOT,
-    DQ_SLOTS,
-    ETA_NAMES,
-    FIT_LAYOUT,
-    GAMMA_SLOTS,
-    SCALE_LAYOUT,
-    THETA_SLOTS,
-    gamma_from_s,
-)
+from cpm_model.eta_slots import DL_SLOT, DQ_SLOTS, ETA_NAMES, GAMMA_SLOTS, THETA_SLOTS, gamma_from_s
+from cpm_model.fit_layout import FIT_LAYOUT, SCALE_LAYOUT
 from cpm_model.jsonable import to_json_builtin
 
 from .ballbar import GAUSS_NEWTON_STATUS, BallbarFit

@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from . import plane
-from .fit_layout import beta_gamma, beta_theta, eta_beta, eta_dl, eta_dq, eta_from_params
+from .eta_slots import beta_gamma, beta_theta, eta_beta, eta_dl, eta_dq, eta_from_params
 from .params import PlaneParams, ReducedParams
 
 __all__ = [

@@ -13,7 +13,7 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import least_squares
 
-from cpm_model.fit_layout import ETA_NAMES
+from cpm_model.eta_slots import ETA_NAMES
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, PAPER_BETA_DEG, STROKES_MM
 from cpm_model.machine_file import default_machine
 from cpm_model.params import PlaneParams, ReducedParams

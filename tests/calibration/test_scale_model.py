@@ -19,7 +19,8 @@ from calibration.identifiability import linearised_statistics
 from calibration.measurements import BallbarMeasurements
 from calibration.report import ballbar_report
 from calibration.simulate import ballbar_pattern, simulate_ballbar
-from cpm_model.fit_layout import DQ_SLOTS, FIT_LAYOUT, SCALE_LAYOUT, THETA_SLOTS
+from cpm_model.eta_slots import DQ_SLOTS, THETA_SLOTS
+from cpm_model.fit_layout import FIT_LAYOUT, SCALE_LAYOUT
 from cpm_model.machine import BALL_CENTER_MM, default_truth
 from tests.helpers import BUILTIN, eta_of, paper_bar_lengths
 

@@ -17,7 +17,8 @@ from calibration.montecarlo import monte_carlo_ballbar
 from calibration.report import ballbar_report, format_summary
 from calibration.simulate import simulate_ballbar
 from cpm_cli.main import main
-from cpm_model.fit_layout import DQ_SLOTS, FIT_LAYOUT, SCALE_LAYOUT
+from cpm_model.eta_slots import DQ_SLOTS
+from cpm_model.fit_layout import FIT_LAYOUT, SCALE_LAYOUT
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
 from cpm_model.param_files import load_params, params_to_dict
 from tests.helpers import BUILTIN

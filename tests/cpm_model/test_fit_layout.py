@@ -13,23 +13,25 @@ import numpy as np
 import pytest
 
 from calibration.ballbar_problem import build_ballbar_problem
-from cpm_model.fit_layout import (
+from cpm_model.eta_slots import (
     BETA_NAMES,
     DL_SLOT,
     DQ_SLOTS,
     ETA_NAMES,
-    FIT_LAYOUT,
     GAMMA_SLOTS,
     THETA_SLOTS,
-    AxisParameterisation,
-    FitLayout,
     beta_from_params,
     beta_items,
     eta_from_params,
     gamma_from_s,
+    s_from_gamma,
+)
+from cpm_model.fit_layout import (
+    FIT_LAYOUT,
+    AxisParameterisation,
+    FitLayout,
     params_from_beta,
     params_from_eta,
-    s_from_gamma,
 )
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, STROKES_MM
 from cpm_model.params import ReducedParams
