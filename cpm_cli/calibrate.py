@@ -528,7 +528,7 @@ def _add_range_and_budget(p, budget_help: str) -> None:
         type=nonnegative_float("a widening >= 0 mm"),
         default=0.0,
         metavar="W",
-        help="accept readings up to W mm beyond the bar's range (±1 mm about each length)",
+        help="accept readings up to W mm beyond the bar's range (the machine's [ballbar] range_mm)",
     )
     p.add_argument("--error-budget", metavar="FILE", help=budget_help)
 
