@@ -3,7 +3,8 @@
 Ball-bar (the paper's section 5 pattern): the fixed ball sits at the nominal centre
 q̄ (the machine's ``[ballbar] pivot_mm``), the platform ball is commanded to points on
 the *upper* hemispheres (z ≥ z_q̄) of the bar lengths about q̄ (``lengths_mm``; 100 and
-150 mm on the built-in machine), the poses split evenly between them (16 each of 32), with the nominal inverse kinematics d = p − d̄0 (eq. 1). On each hemisphere
+150 mm on the built-in machine), the poses split evenly between them (16 each of 32),
+with the nominal inverse kinematics d = p − d̄0 (eq. 1). On each hemisphere
 the poses follow an equal-area golden-angle spiral: pose k of c has elevation
 asin((k + ½)/c) (1.8° … 75.5° for c = 16, equal-area bands, so no cluster at the
 pole) and azimuth k·137.5° (the golden angle) plus a stagger of 180°/c · r for
