@@ -49,6 +49,7 @@ _COMMAND_MODULES = (
     "cpm_cli.twist",
     "cpm_cli.errors",
     "cpm_cli.machine",
+    "cpm_cli.campaign",
 )
 
 

@@ -1,0 +1,118 @@
+"""CLI command group `campaign`: run a measurement campaign with the controller.
+
+    cpm campaign program --poses POSES.csv --target linuxcnc --out campaign.ngc
+        [--params FIT.json] [--dwell-s S] [--approach-mm MM] [--approach-dir=-z]
+        [--feed-mm-min F] [--machine FILE] [--force]
+    cpm campaign merge --joints LOG.csv --readings READINGS.csv --out MEAS.csv
+        [--settle-um UM] [--min-samples N] [--machine FILE] [--force]
+    cpm campaign import EXPORT --out READINGS.csv (--layout NAME | --columns SPEC)
+        [--units um|mm|inch] [--decimal-comma] [--delimiter C] [--skip-lines N]
+
+The file layouts are in `calibration.campaign_program`, `calibration.campaign_merge`
+and `calibration.instrument_import`; the walk-through is docs/campaign.md.
+"""
+
+from __future__ import annotations
+
+from .command import Command
+from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
+from .plausible import add_allow_implausible
+from .values import nonnegative_float, positive_float
+
+__all__ = ["COMMANDS"]
+
+
+def _cmd_program(args) -> int:
+    from calibration.campaign_program import (
+        INDEX_PIN,
+        ProgramSpec,
+        approach_direction,
+        campaign_program,
+        read_poses,
+    )
+    from cpm_model.files import atomic_write_text, check_outputs_writable
+
+    inputs = [args.poses, *([args.params] if args.params else []), *machine_inputs(args)]
+    check_outputs_writable([args.out], args.force, inputs=inputs)
+    machine = machine_of(args)
+    spec = ProgramSpec(
+        dwell_s=args.dwell_s,
+        approach_mm=args.approach_mm,
+        approach_dir=approach_direction(args.approach_dir),
+        feed_mm_min=args.feed_mm_min,
+    )
+    params = None if args.params is None else checked_params(args.params, machine, args)
+    poses = read_poses(args.poses, machine)
+    program = campaign_program(
+        poses, machine, spec, params, source=str(args.poses), params_source=args.params
+    )
+    path = atomic_write_text(args.out, program.text, force=args.force)
+    print(
+        f"wrote {path}: {program.n_poses} poses, {program.kinematics} kinematics, world frame "
+        f"{program.frame}; pose index on {INDEX_PIN} (M68 E0 Q<pose>, 0 between poses)"
+    )
+    return 0
+
+
+def _add_program(q) -> None:
+    q.description = (
+        "Write a LinuxCNC G-code program that visits the poses of a plan (cpm plan's "
+        "POSES.csv) in order, in the controller's world coordinates (nominal p = d + d0, "
+        "or the calibrated model of --params), with a unidirectional approach, a dwell and "
+        "the pose index on motion.analog-out-00 (M68 E0 Q<pose>). Refuses a pose or an "
+        "approach point outside the strokes."
+    )
+    q.add_argument("--poses", required=True, metavar="CSV", help="the plan's POSES.csv")
+    q.add_argument("--out", required=True, metavar="NGC", help="output program (.ngc)")
+    q.add_argument("--target", choices=("linuxcnc",), default="linuxcnc", help="controller dialect")
+    q.add_argument(
+        "--params",
+        metavar="FILE",
+        help="the parameter file the controller runs (default: nominal kinematics)",
+    )
+    q.add_argument(
+        "--dwell-s",
+        type=positive_float("a dwell > 0 s"),
+        default=2.0,
+        help="dwell at each pose [s] (2)",
+    )
+    q.add_argument(
+        "--approach-mm",
+        type=nonnegative_float("an approach length >= 0 mm"),
+        default=0.5,
+        help="length of the final approach [mm] (0.5: inside the 1 mm stroke margin of cpm plan)",
+    )
+    q.add_argument(
+        "--approach-dir",
+        default="-z",
+        metavar="DIR",
+        help="direction of the final approach, world frame: x, -y, +z or UX,UY,UZ "
+        "(default -z; write --approach-dir=-x for a value that starts with '-')",
+    )
+    q.add_argument(
+        "--feed-mm-min",
+        type=positive_float("a feed > 0 mm/min"),
+        default=1000.0,
+        help="feed of every move [mm/min] (1000)",
+    )
+    q.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_machine_option(q)
+    add_allow_implausible(q)
+    q.set_defaults(func=_cmd_program)
+
+
+def _add_campaign(p) -> None:
+    p.description = (
+        "Run a measurement campaign with the controller: the program that visits the "
+        "planned poses, the merge of the controller's joint log with the instrument's "
+        "readings, and the import of instrument exports."
+    )
+    sub = p.add_subparsers(dest="action", metavar="ACTION")
+    sub.required = True
+    _add_program(sub.add_parser("program", help="G-code that visits the planned poses"))
+
+
+COMMANDS = (
+    Command("campaign", "campaigns with the controller: program, merge, import", _add_campaign),
+)
+"""The `campaign` command group."""
