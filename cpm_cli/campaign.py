@@ -17,7 +17,7 @@ from __future__ import annotations
 from .command import Command
 from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
 from .plausible import add_allow_implausible
-from .values import nonnegative_float, positive_float
+from .values import int_at_least, nonnegative_float, positive_float
 
 __all__ = ["COMMANDS"]
 
@@ -101,6 +101,59 @@ def _add_program(q) -> None:
     q.set_defaults(func=_cmd_program)
 
 
+def _cmd_merge(args) -> int:
+    from calibration.campaign_merge import (
+        SettleSpec,
+        merge_campaign,
+        read_joint_log,
+        read_pose_readings,
+    )
+    from calibration.measurements import write_ballbar_csv
+    from cpm_model.files import check_outputs_writable
+
+    inputs = [args.joints, args.readings, *machine_inputs(args)]
+    check_outputs_writable([args.out], args.force, inputs=inputs)
+    machine = machine_of(args)
+    settle = SettleSpec(settle_um=args.settle_um, min_samples=args.min_samples)
+    log = read_joint_log(args.joints, machine)
+    readings = read_pose_readings(args.readings, machine)
+    merged = merge_campaign(log, readings, machine, settle)
+    path = write_ballbar_csv(merged.measurements, args.out, force=args.force, machine=machine)
+    print(
+        f"wrote {path}: {merged.n_poses} poses; settled samples a pose "
+        f"{int(merged.samples.min())}-{int(merged.samples.max())}, their spread at most "
+        f"{float(merged.spread_um.max()):.3g} um"
+    )
+    return 0
+
+
+def _add_merge(q) -> None:
+    q.description = (
+        "Merge the controller's joint log (t_s,pose_index,j0_mm,j1_mm,j2_mm) with the "
+        "instrument's readings (pose_index,length_mm) into a ball-bar campaign CSV: the "
+        "joints are the mean of each pose's settled samples (the reached joints, not the "
+        "commanded ones)."
+    )
+    q.add_argument("--joints", required=True, metavar="LOG", help="joint log CSV")
+    q.add_argument("--readings", required=True, metavar="CSV", help="readings per pose CSV")
+    q.add_argument("--out", required=True, metavar="CSV", help="output ball-bar campaign CSV")
+    q.add_argument(
+        "--settle-um",
+        type=positive_float("a spread > 0 um"),
+        default=1.0,
+        help="largest spread of a pose's settled samples, each joint [um] (1)",
+    )
+    q.add_argument(
+        "--min-samples",
+        type=int_at_least(1),
+        default=5,
+        help="fewest settled samples a pose needs (5)",
+    )
+    q.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_machine_option(q)
+    q.set_defaults(func=_cmd_merge)
+
+
 def _add_campaign(p) -> None:
     p.description = (
         "Run a measurement campaign with the controller: the program that visits the "
@@ -110,6 +163,7 @@ def _add_campaign(p) -> None:
     sub = p.add_subparsers(dest="action", metavar="ACTION")
     sub.required = True
     _add_program(sub.add_parser("program", help="G-code that visits the planned poses"))
+    _add_merge(sub.add_parser("merge", help="joint log + readings -> ball-bar campaign CSV"))
 
 
 COMMANDS = (
