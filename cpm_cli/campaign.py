@@ -154,6 +154,81 @@ def _add_merge(q) -> None:
     q.set_defaults(func=_cmd_merge)
 
 
+_DELIMITERS = {",": ",", ";": ";", "tab": "\t", "space": " "}
+
+
+def _cmd_import(args) -> int:
+    from calibration.instrument_import import (
+        ImportSpec,
+        import_export,
+        imported_csv_text,
+        layout_spec,
+        parse_columns,
+    )
+    from cpm_model.errors import InputError
+    from cpm_model.files import atomic_write_text, check_outputs_writable
+
+    if (args.layout is None) == (args.columns is None):
+        raise InputError("cpm campaign import: expected one of --layout NAME or --columns SPEC")
+    check_outputs_writable([args.out], args.force, inputs=[args.export])
+    options = {
+        "units": args.units,
+        "decimal_comma": args.decimal_comma,
+        "delimiter": None if args.delimiter is None else _DELIMITERS[args.delimiter],
+        "header_lines": args.header_lines,
+        "nominal_mm": args.nominal_mm,
+    }
+    if args.layout is not None:
+        spec = layout_spec(args.layout, **options)
+    else:
+        spec = ImportSpec(
+            columns=parse_columns(args.columns),
+            **{k: v for k, v in options.items() if v is not None},
+        )
+    table = import_export(args.export, spec)
+    path = atomic_write_text(args.out, imported_csv_text(table), force=args.force)
+    what = "readings (pose_index,length_mm)" if table.kind == "readings" else "points"
+    print(f"wrote {path}: {table.pose_index.size} {what} from {args.export}, units {spec.units}")
+    return 0
+
+
+def _add_import(q) -> None:
+    q.description = (
+        "Read an instrument export (ball-bar readings or tracker points) with a declared "
+        "column mapping, units and number format, and write cpm's readings file "
+        "(pose_index,length_mm, for `cpm campaign merge`) or points file "
+        "(pose_index,x_mm,y_mm,z_mm[,t_s], the instrument's frame)."
+    )
+    q.add_argument("export", metavar="EXPORT", help="the instrument's export (text)")
+    q.add_argument("--out", required=True, metavar="CSV", help="output CSV")
+    q.add_argument(
+        "--layout",
+        metavar="NAME",
+        help="a named layout: tracker-points, tracker-points-eu, ballbar-readings",
+    )
+    q.add_argument(
+        "--columns",
+        metavar="SPEC",
+        help="FIELD=COLUMN pairs, COLUMN a 1-based number or a header name: "
+        "pose=1,length=3 or name=Name,x=X,y=Y,z=Z,time=Time",
+    )
+    q.add_argument("--units", metavar="UNIT", help="um, mm or inch: lengths/coordinates (mm)")
+    q.add_argument("--decimal-comma", action="store_true", default=None, help="numbers written 1,5")
+    q.add_argument("--delimiter", choices=tuple(_DELIMITERS), help="cell separator (,)")
+    q.add_argument(
+        "--header-lines",
+        type=int_at_least(0),
+        help="lines before the data; names are looked up in the last (1)",
+    )
+    q.add_argument(
+        "--nominal-mm",
+        type=nonnegative_float("a nominal bar length >= 0 mm"),
+        help="add this length [mm] to each reading (an export of deviations from nominal)",
+    )
+    q.add_argument("--force", action="store_true", help="overwrite an existing file")
+    q.set_defaults(func=_cmd_import)
+
+
 def _add_campaign(p) -> None:
     p.description = (
         "Run a measurement campaign with the controller: the program that visits the "
@@ -164,6 +239,7 @@ def _add_campaign(p) -> None:
     sub.required = True
     _add_program(sub.add_parser("program", help="G-code that visits the planned poses"))
     _add_merge(sub.add_parser("merge", help="joint log + readings -> ball-bar campaign CSV"))
+    _add_import(sub.add_parser("import", help="instrument export -> readings or points CSV"))
 
 
 COMMANDS = (

@@ -92,7 +92,7 @@ def test_a_command_has_the_same_options_alone_as_in_the_full_parser(capsys):
     from cpm_cli.main import _COMMAND_MODULES, build_parser, main
 
     names = [c.name for m in _COMMAND_MODULES for c in importlib.import_module(m).COMMANDS]
-    assert len(names) == 14  # 13 commands and the machine group
+    assert len(names) == 15  # 13 commands, the machine and campaign groups
     full = build_parser()
     for name in names:
         alone = _help_text(main, [name, "--help"], capsys)
