@@ -203,6 +203,8 @@ COMMANDS = {
     "circle-controller": ["circle-test", "--truth", "{good}", "--controller", "{p}"]
     + ["--out", "{w}/d"],
     "export": ["export", "--params", "{p}", "--format", "mjcf", "--out", "{w}/r.xml"],
+    "campaign-program": ["campaign", "program", "--poses", "{w}/poses.csv", "--params", "{p}"]
+    + ["--out", "{w}/c.ngc"],
 }
 
 
