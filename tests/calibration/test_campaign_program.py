@@ -160,3 +160,33 @@ def test_cli_refusals_are_one_line_and_write_nothing(plan_csv, tmp_path, capsys)
 )
 def test_approach_direction(text, expected):
     np.testing.assert_allclose(approach_direction(text), expected, atol=1e-15)
+
+
+def test_program_of_a_machine_file_records_it(tmp_path, capsys):
+    from cpm_model.machine_file import example_machine_path, load_machine
+
+    path = example_machine_path("long_strokes")
+    machine = load_machine(path)
+    plan = tmp_path / "poses.csv"
+    argv = ["plan", "ballbar", "--out", plan, "--candidates", "200", "--starts", "1"]
+    assert main([str(a) for a in [*argv, "--machine", path]]) == 0
+    out = tmp_path / "c.ngc"
+    argv = ["campaign", "program", "--poses", plan, "--out", out, "--machine", path]
+    assert main([str(a) for a in argv]) == 0
+    text = out.read_text()
+    assert f"fingerprint {machine.fingerprint()}" in text
+    d0 = np.array(machine.d0_mm)
+    strokes = np.array(machine.strokes_mm)
+    for pose, d in zip(_poses(_parse(text)), _plan_readings(plan), strict=True):
+        np.testing.assert_allclose(pose["pose"] - d0, d, rtol=0, atol=1e-6)
+        assert np.all(pose["approach"] - d0 >= 0) and np.all(pose["approach"] - d0 <= strokes)
+    # the built-in machine's plan is not this machine's
+    capsys.readouterr()
+    other = tmp_path / "builtin.csv"
+    assert (
+        main(["plan", "ballbar", "--out", str(other), "--candidates", "200", "--starts", "1"]) == 0
+    )
+    capsys.readouterr()
+    argv = ["campaign", "program", "--poses", other, "--out", tmp_path / "x.ngc", "--machine", path]
+    assert main([str(a) for a in argv]) == 2
+    one_error_line(capsys, "builtin.csv")
