@@ -6,6 +6,10 @@ indices O1–O5 on the column-scaled Jacobian (unit-norm columns, see
 :mod:`calibration.identifiability`), the standard deviations from the residual
 variance (σ² = SSR/(m − p), cov = σ² (JᵀJ)⁻¹ in the fit's own units, reported in
 deg / mm at the interface), the correlation matrix, flags, and the solver's status.
+``cross_validation``: the k-fold prediction RMS on held-out poses beside the fit RMS,
+their ratio and its white-noise expectation (:mod:`calibration.crossval`; folds
+interleaved by pose index); a ratio above CROSS_VALIDATION_LIMIT times the
+expectation is flagged.
 
 Ball-bar fits come in two models (``report["model"]``). The scale model fits
 e_i = 1 − k_i cos γ_i unbounded and reports the per-axis scale k_i (``scale``
@@ -46,11 +50,18 @@ from cpm_model.fit_layout import (
 from cpm_model.jsonable import to_json_builtin
 
 from .ballbar import GAUSS_NEWTON_STATUS, BallbarFit
+from .crossval import (
+    CrossValidation,
+    cross_validate_ballbar,
+    cross_validate_position,
+    cross_validation_section,
+)
 from .identifiability import CORRELATION_LIMIT, Identifiability, linearised_statistics
 from .montecarlo import MonteCarloResult
 from .position import PositionFit
 
 __all__ = [
+    "CROSS_VALIDATION_LIMIT",
     "SCALE_GAMMA_SENTENCE",
     "SENSITIVITY_LIMIT",
     "ballbar_report",
@@ -60,6 +71,10 @@ __all__ = [
 
 SENSITIVITY_LIMIT = 1e-3
 """Scaled first-order sensitivities below this fraction of the largest are flagged."""
+
+CROSS_VALIDATION_LIMIT = 1.3
+"""A cross-validation ratio above this multiple of its white-noise expectation is flagged
+(noise alone: 1 % of simulated default ball-bar campaigns; see calibration.crossval)."""
 
 _Z95 = 1.6448536269514722  # one-sided 95 % quantile of N(0, 1)
 _MC_TOLERANCE = 0.10
@@ -201,9 +216,11 @@ def ballbar_report(
     monte_carlo: MonteCarloResult | None = None,
     *,
     accuracy_um: float,
+    folds: int | None = None,
 ) -> dict:
     """The report of a ball-bar fit (module docstring), JSON-able; accuracy_um: the
-    instrument's ± accuracy [µm] (the machine's ``[ballbar] accuracy_um``)."""
+    instrument's ± accuracy [µm] (the machine's ``[ballbar] accuracy_um``); folds: of
+    the cross-validation (default :data:`calibration.crossval.DEFAULT_FOLDS`)."""
     ident = linearised_statistics(fit.jacobian, fit.residuals_mm, fit.names)
     x, sd = fit.x, ident.std
     slots, theta_idx, dq_idx = fit.layout.axis_slots, list(THETA_SLOTS), list(DQ_SLOTS)
@@ -246,6 +263,8 @@ def ballbar_report(
     flags += _common_flags(ident, _BALLBAR_LABELS if paper else _SCALE_LABELS)
     if fit.status not in ("Solve_Succeeded", GAUSS_NEWTON_STATUS):
         flags.append(f"solver: {fit.status}")
+    cv = cross_validate_ballbar(fit, folds)
+    flags += _cross_validation_flags(cv)
     if fit.rms_um > 2.0 * accuracy_um:
         flags.append(
             f"residual RMS {fit.rms_um:.3g} um exceeds twice the ball bar's accuracy "
@@ -272,6 +291,7 @@ def ballbar_report(
             "polish_steps": fit.polish_steps,
             "time_ms": fit.solve_time_s * 1e3,
         },
+        "cross_validation": cross_validation_section(cv, _BALLBAR_PREDICTION),
         "sigma": sigma,
         "scale": _scale_section(fit, sd),
         "bounds_active": [
@@ -303,6 +323,26 @@ def ballbar_report(
         report["monte_carlo"] = _monte_carlo_section(monte_carlo, fit.model)
         report["flags"] += _monte_carlo_flags(monte_carlo, bounded=paper)
     return report
+
+
+_BALLBAR_PREDICTION = "bar length of each held-out pose minus the length its fold predicts"
+_POSITION_PREDICTION = "3-D distance of each held-out point from the point its fold predicts"
+
+
+def _cross_validation_flags(cv: CrossValidation | None) -> list[str]:
+    if cv is None or not math.isfinite(cv.ratio):
+        return []
+    flags = []
+    if cv.failed:
+        flags.append(f"cross-validation: the refits of folds {list(cv.failed)} failed")
+    if cv.ratio > CROSS_VALIDATION_LIMIT * cv.expected_ratio:
+        flags.append(
+            f"cross-validation: prediction RMS {cv.prediction_rms_um:.3g} um is "
+            f"{cv.ratio:.2f} x the fit RMS, above {CROSS_VALIDATION_LIMIT:g} x its white-noise "
+            f"expectation {cv.expected_ratio:.2f}: the residuals carry structure the model "
+            "lacks?"
+        )
+    return flags
 
 
 def _monte_carlo_section(mc: MonteCarloResult, model: str = "paper") -> dict:
@@ -376,8 +416,9 @@ def _position_scale_section(fit: PositionFit, sigma_c) -> dict:
     }
 
 
-def position_report(fit: PositionFit) -> dict:
-    """The report of a full-position fit (module docstring), JSON-able."""
+def position_report(fit: PositionFit, *, folds: int | None = None) -> dict:
+    """The report of a full-position fit (module docstring), JSON-able; folds: of the
+    cross-validation (default :data:`calibration.crossval.DEFAULT_FOLDS`)."""
     residuals = np.asarray(fit.plane_residuals_mm).T.reshape(-1)  # limb-major like J
     ident = linearised_statistics(fit.jacobian, residuals, fit.names)
     sd, cov = ident.std, ident.covariance
@@ -424,6 +465,8 @@ def position_report(fit: PositionFit) -> dict:
     flags += _common_flags(ident, labels)
     if fit.n_poses * 3 <= 12:
         flags.append("no redundancy (4 poses): the noise and the standard deviations are unknown")
+    cv = cross_validate_position(fit, folds)
+    flags += _cross_validation_flags(cv)
     return {
         "method": "position",
         "equations": f"paper eq. 10-13 ({fit.method})",
@@ -450,6 +493,7 @@ def position_report(fit: PositionFit) -> dict:
             }
             for limb in fit.limbs
         ],
+        "cross_validation": cross_validation_section(cv, _POSITION_PREDICTION),
         "sigma": {"limbs": limbs_sigma},
         "scale": _position_scale_section(fit, sd[2::4]),
         "bounds_active": [
@@ -511,6 +555,13 @@ def format_summary(
         f"  residuals: RMS {res['rms_um']:.3f} um, max |r| {res['max_abs_um']:.3f} um, "
         f"sigma {_fmt(res.get('sigma_um'), '.3f')} um"
     )
+    cv = report.get("cross_validation")
+    if cv is not None and cv.get("k") is not None:
+        lines.append(
+            f"  cross-validation ({cv['k']} folds interleaved by pose index): prediction RMS "
+            f"{_fmt(cv['prediction_rms_um'], '.3f')} um, {_fmt(cv['ratio'], '.2f')} x the fit "
+            f"RMS (white noise alone: {_fmt(cv['expected_ratio_white_noise'], '.2f')} x)"
+        )
     if params_dict is not None:
         lines += _parameter_lines(report, params_dict)
     scale = report.get("scale")
