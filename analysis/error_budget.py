@@ -456,7 +456,16 @@ def _sigma_unit(jacobian: np.ndarray, names) -> np.ndarray:
 
 
 def _campaign(
-    truth, machine, controller, center_mm, radii_mm, n, d_mm, locate_pivot, centring_um=None
+    truth,
+    machine,
+    controller,
+    center_mm,
+    radii_mm,
+    n,
+    d_mm,
+    locate_pivot,
+    centring_um=None,
+    order=("spiral", 0, 0),
 ):
     """(truth with its pivot, poses d [n x 3] in visiting order, set-up position [mm])."""
     if not isinstance(truth, ReducedParams):
@@ -465,7 +474,10 @@ def _campaign(
         centring = (0.0, 0.0, 0.0) if centring_um is None else centring_um
         truth = setup_truth(truth, controller, center_mm, centring)
     if d_mm is None:
-        d = ballbar_pattern(machine, center_mm, radii_mm, n, truth.d0_mm).d_mm
+        kind, repeats, seed = order
+        d = ballbar_pattern(
+            machine, center_mm, radii_mm, n, truth.d0_mm, order=kind, repeats=repeats, seed=seed
+        ).d_mm
     else:
         d = np.array(d_mm, dtype=float)
         if d.ndim != 2 or d.shape[1] != 3 or not np.all(np.isfinite(d)):
@@ -576,8 +588,14 @@ def budget_measurements(
     n: int | None = None,
     locate_pivot: bool = True,
     centring_error_um=(0.0, 0.0, 0.0),
+    order: str = "spiral",
+    repeats: int = 0,
 ) -> tuple[BallbarMeasurements, ReducedParams]:
     """One simulated campaign under the budget: (measurements, truth with its pivot).
+
+    order, repeats: the pattern's visiting order and repeated reference poses
+    (:func:`calibration.simulate.ballbar_pattern`; a random order drawn with `seed`);
+    pose j of the rows is read at time fraction j / n.
 
     The same draws as run 0 of :func:`budget_monte_carlo` with this seed. The pivot is
     located with ``controller`` plus the operator's centring_error_um [µm] (truth
@@ -586,7 +604,16 @@ def budget_measurements(
     """
     center_mm = machine.ballbar.pivot_mm if center_mm is None else center_mm
     truth, d, start = _campaign(
-        truth, machine, controller, center_mm, radii_mm, n, None, locate_pivot, centring_error_um
+        truth,
+        machine,
+        controller,
+        center_mm,
+        radii_mm,
+        n,
+        None,
+        locate_pivot,
+        centring_error_um,
+        (order, repeats, seed),
     )
     rng = np.random.default_rng(seed)
     draw, noise = _draw_run(rng, budget.noise_of(machine), d.shape[0])

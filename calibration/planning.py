@@ -68,6 +68,7 @@ __all__ = [
     "even_pattern",
     "plan_ballbar",
     "plan_csv_text",
+    "plan_visiting_rows",
 ]
 
 
@@ -409,10 +410,35 @@ def plan_ballbar(spec: PlanSpec, truth: ReducedParams) -> BallbarPlan:
     )
 
 
-def plan_csv_text(plan: BallbarPlan) -> str:
+def plan_visiting_rows(
+    plan: BallbarPlan, order: str = "spiral", repeats: int = 0, seed: int | None = 0
+) -> np.ndarray:
+    """Indices into ``plan.poses`` in visiting order (:mod:`calibration.pose_order`).
+
+    ``spiral`` keeps the plan's sorted order (radius, then azimuth); ``balanced`` is
+    computed on the plan's Jacobian rows; repeats: reference poses read again in the
+    middle and at the end.
+    """
+    from .pose_order import visiting_rows
+
+    return visiting_rows(
+        plan.poses.d_mm,
+        order,
+        repeats,
+        seed,
+        jacobian=plan.jacobian,
+        axis_slots=FIT_LAYOUT.axis_slots,
+    )
+
+
+def plan_csv_text(
+    plan: BallbarPlan, order: str = "spiral", repeats: int = 0, seed: int | None = 0
+) -> str:
     """POSES.csv: ``d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm`` (commands, nominal base-frame points)
-    after a first comment line ``# frame: base`` (the position readers skip it)."""
+    after a first comment line ``# frame: base`` (the position readers skip it), in the
+    visiting order of :func:`plan_visiting_rows` (the default: the plan's own order)."""
     rows = ["# frame: base (x_mm,y_mm,z_mm: nominal points)", "d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm"]
-    for d, p in zip(plan.poses.d_mm, plan.poses.p_mm, strict=True):
+    index = plan_visiting_rows(plan, order, repeats, seed)
+    for d, p in zip(plan.poses.d_mm[index], plan.poses.p_mm[index], strict=True):
         rows.append(",".join(repr(round(float(v), 6)) for v in (*d, *p)))
     return "\n".join(rows) + "\n"

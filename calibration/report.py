@@ -9,7 +9,9 @@ deg / mm at the interface), the correlation matrix, flags, and the solver's stat
 ``cross_validation``: the k-fold prediction RMS on held-out poses beside the fit RMS,
 their ratio and its white-noise expectation (:mod:`calibration.crossval`; folds
 interleaved by pose index); a ratio above CROSS_VALIDATION_LIMIT times the
-expectation is flagged.
+expectation is flagged. ``drift``: a campaign with identical readings at different
+rows (repeated reference poses) gets the change of their lengths from first to last
+visit, flagged when it exceeds the instrument noise (:mod:`calibration.pose_order`).
 
 Ball-bar fits come in two models (``report["model"]``). The scale model fits
 e_i = 1 − k_i cos γ_i unbounded and reports the per-axis scale k_i (``scale``
@@ -58,6 +60,7 @@ from .crossval import (
 )
 from .identifiability import CORRELATION_LIMIT, Identifiability, linearised_statistics
 from .montecarlo import MonteCarloResult
+from .pose_order import RepeatDrift, repeat_drift
 from .position import PositionFit
 
 __all__ = [
@@ -265,6 +268,17 @@ def ballbar_report(
         flags.append(f"solver: {fit.status}")
     cv = cross_validate_ballbar(fit, folds)
     flags += _cross_validation_flags(cv)
+    noise_sigma_um = accuracy_um / math.sqrt(3.0)
+    drift = repeat_drift(fit.measurements.d_mm, fit.measurements.length_mm, noise_sigma_um)
+    if drift is not None and drift.flagged:
+        flags.append(
+            f"drift: {drift.change_um.size} repeated readings changed by "
+            f"{drift.rms_change_um:.3g} um RMS (mean {drift.mean_change_um:+.3g} um) from first "
+            f"to last visit, above the instrument noise (chi2 {drift.chi2:.2f} > "
+            f"{drift.limit:.2f}): the machine drifted during the campaign; the fitted "
+            "parameters, the scale k most, may be biased by it unless the order is "
+            "drift-proof (cpm plan --order balanced)"
+        )
     if fit.rms_um > 2.0 * accuracy_um:
         flags.append(
             f"residual RMS {fit.rms_um:.3g} um exceeds twice the ball bar's accuracy "
@@ -292,6 +306,7 @@ def ballbar_report(
             "time_ms": fit.solve_time_s * 1e3,
         },
         "cross_validation": cross_validation_section(cv, _BALLBAR_PREDICTION),
+        "drift": _drift_section(drift, noise_sigma_um),
         "sigma": sigma,
         "scale": _scale_section(fit, sd),
         "bounds_active": [
@@ -327,6 +342,30 @@ def ballbar_report(
 
 _BALLBAR_PREDICTION = "bar length of each held-out pose minus the length its fold predicts"
 _POSITION_PREDICTION = "3-D distance of each held-out point from the point its fold predicts"
+
+
+def _drift_section(drift: RepeatDrift | None, sigma_um: float) -> dict:
+    """The ``report.drift`` object: the repeated readings' change from first to last visit."""
+    explanation = (
+        "readings repeated at different rows (e.g. cpm plan --repeats N: reference poses "
+        "at the start, middle and end); change = length at the last visit minus the "
+        "first; chi2 = sum((change / (sigma sqrt 2))^2) / N with sigma the instrument "
+        "noise (accuracy / sqrt 3); flagged when chi2 > 1 + 3 sqrt(2 / N)"
+    )
+    if drift is None:
+        return {"repeated_readings": 0, "noise_sigma_um": sigma_um, "explanation": explanation}
+    return {
+        "repeated_readings": int(drift.change_um.size),
+        "rows": [list(r) for r in drift.rows],
+        "change_um": _nums(drift.change_um),
+        "mean_change_um": _num(drift.mean_change_um),
+        "rms_change_um": _num(drift.rms_change_um),
+        "noise_sigma_um": sigma_um,
+        "chi2": _num(drift.chi2),
+        "limit": drift.limit,
+        "flagged": drift.flagged,
+        "explanation": explanation,
+    }
 
 
 def _cross_validation_flags(cv: CrossValidation | None) -> list[str]:
@@ -562,6 +601,17 @@ def format_summary(
             f"{_fmt(cv['prediction_rms_um'], '.3f')} um, {_fmt(cv['ratio'], '.2f')} x the fit "
             f"RMS (white noise alone: {_fmt(cv['expected_ratio_white_noise'], '.2f')} x)"
         )
+    drift = report.get("drift")
+    if drift is not None and drift.get("repeated_readings"):
+        lines.append(
+            f"  drift: {drift['repeated_readings']} repeated readings, change first to last "
+            f"visit RMS {_fmt(drift['rms_change_um'], '.3f')} um (noise sigma "
+            f"{drift['noise_sigma_um']:.3f} um per reading; chi2 {_fmt(drift['chi2'], '.2f')}, "
+            f"limit {drift['limit']:.2f})"
+        )
+    bar = report.get("bar_length")
+    if bar is not None:
+        lines += _bar_length_lines(bar)
     if params_dict is not None:
         lines += _parameter_lines(report, params_dict)
     scale = report.get("scale")
@@ -616,6 +666,31 @@ def format_summary(
     for flag in report.get("flags", []):
         lines.append(f"  flag: {flag}")
     return "\n".join(lines)
+
+
+def _ppm_list(values) -> str:
+    return ", ".join(_fmt(v, ".2f") for v in values)
+
+
+def _bar_length_lines(bar: dict) -> list[str]:
+    """The bar's calibration: shift per µm, σ with U, and what δl does to σ(k)."""
+    common = bar["shift_per_um_longer"]["common"]["scale_ppm"]
+    offset = bar["length_offset"]
+    lines = [
+        f"  bar length: 1 um longer than assumed (all lengths) shifts k by "
+        f"{_ppm_list(common)} ppm; sigma(k) {_ppm_list(offset['sigma_without_dl']['scale_ppm'])}"
+        f" ppm without dl fitted, {_ppm_list(offset['sigma_with_dl']['scale_ppm'])} ppm with "
+        "(--fit-length-offset absorbs a common length error, not independent ones)"
+    ]
+    if bar.get("sigma_combined") is not None:
+        lines.append(
+            f"  bar uncertainty {bar['uncertainty_um']:g} um per length: sigma_bar(k) "
+            f"{_ppm_list(bar['sigma_bar']['scale_ppm'])} ppm; combined sigma(k) "
+            f"{_ppm_list(bar['sigma_combined']['scale_ppm'])} ppm, sigma(dq) "
+            + ", ".join(_fmt(v * 1e3, ".3g") for v in bar["sigma_combined"]["dq_mm"])
+            + " um"
+        )
+    return lines
 
 
 def _fmt(value, spec: str) -> str:

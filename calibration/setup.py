@@ -235,8 +235,13 @@ def simulate_located_campaign(
     seed: int | None,
     locate_pivot: bool = True,
     centring_error_um=(0.0, 0.0, 0.0),
+    order: str = "spiral",
+    repeats: int = 0,
 ) -> BallbarMeasurements:
     """A simulated campaign of a reduced or plane truth on `machine` (a `MachineSpec`).
+
+    order, repeats: the visiting order and repeated reference poses of the pattern
+    (:func:`calibration.simulate.ballbar_pattern`; a random order drawn with `seed`).
 
     The pattern about q̄ = center_mm [mm]; locate_pivot: the ball located with the
     nominal controller at q̄ plus centring_error_um [µm] (truth frame), else at q̄ + δq
@@ -247,7 +252,15 @@ def simulate_located_campaign(
         if locate_pivot:
             truth = setup_truth(truth, None, center_mm, centring_error_um)
         return simulate_ballbar(
-            truth, machine, center_mm, radii_mm, n, noise_um=noise_um, seed=seed
+            truth,
+            machine,
+            center_mm,
+            radii_mm,
+            n,
+            noise_um=noise_um,
+            seed=seed,
+            order=order,
+            repeats=repeats,
         )
     if not isinstance(truth, PlaneParams):
         raise InputError(f"truth: expected ReducedParams or PlaneParams, got {truth!r}")
@@ -256,7 +269,16 @@ def simulate_located_campaign(
         d = NominalModel(NominalParams(d0_mm=truth.d0_mm)).inverse(pivot)
         eps = frozen_vector(centring_error_um, 3, "centring_error_um") / _UM_PER_MM
         pivot = PlaneModel(truth).forward(d) + eps
-    pattern = ballbar_pattern(machine, center_mm, radii_mm, n, d0_mm=truth.d0_mm)
+    pattern = ballbar_pattern(
+        machine,
+        center_mm,
+        radii_mm,
+        n,
+        d0_mm=truth.d0_mm,
+        order=order,
+        repeats=repeats,
+        seed=seed,
+    )
     lengths = ballbar_lengths_mm(truth, pattern.d_mm, pivot)
     rng = np.random.default_rng(seed)
     lengths = lengths + rng.uniform(-noise_um, noise_um, lengths.shape) / _UM_PER_MM

@@ -83,6 +83,9 @@ def ballbar_pattern(
     radii_mm=None,
     n: int | None = None,
     d0_mm=None,
+    order: str = "spiral",
+    repeats: int = 0,
+    seed: int | None = 0,
 ) -> BallbarPattern:
     """The upper-hemisphere spiral pattern (module docstring), checked against the
     machine's strokes.
@@ -91,6 +94,9 @@ def ballbar_pattern(
     (None: the machine's ``[ballbar]``); d0_mm: nominal offsets (None: the machine's).
     The n poses are split over the radii as evenly as possible (the first radii get
     the extra ones). Raises InputError naming the first pose outside the strokes.
+    order, repeats, seed: the visiting order and the reference poses read again in the
+    middle and at the end (:mod:`calibration.pose_order`; ``balanced`` is computed on
+    the nominal machine's Jacobian); the default keeps the spiral order.
     """
     bb = machine.ballbar
     centre = point_mm(bb.pivot_mm if center_mm is None else center_mm, "center")
@@ -115,13 +121,18 @@ def ballbar_pattern(
             f"pose {j + 1} (radius {rad[j]:g} mm, azimuth {np.degrees(az[j]):.1f} deg, "
             f"elevation {np.degrees(el[j]):.1f} deg): {what}; move the centre or shrink the radii"
         )
-    return BallbarPattern(
+    pattern = BallbarPattern(
         p_mm=p,
         d_mm=d,
         radius_mm=rad,
         azimuth_deg=np.degrees(az),
         elevation_deg=np.degrees(el),
     )
+    if order == "spiral" and not repeats:
+        return pattern
+    from .pose_order import order_campaign
+
+    return order_campaign(pattern, order, repeats, seed, center_mm=centre, d0_mm=d0)
 
 
 def ballbar_lengths_mm(truth: ReducedParams | PlaneParams, d_mm, center_mm) -> np.ndarray:
@@ -155,16 +166,28 @@ def simulate_ballbar(
     n: int | None = None,
     noise_um: float | None = None,
     seed: int | None = 0,
+    order: str = "spiral",
+    repeats: int = 0,
 ) -> BallbarMeasurements:
     """A simulated ball-bar campaign on `machine`: pattern readings and noisy true lengths.
 
-    truth: the true machine (its d̄0 places the pattern); center_mm, radii_mm, n:
-    as `ballbar_pattern` (None: the machine's ``[ballbar]``); noise: uniform in
-    ±noise_um [µm] (None: the machine's ``accuracy_um``), generator ``default_rng(seed)``.
+    truth: the true machine (its d̄0 places the pattern); center_mm, radii_mm, n,
+    order, repeats: as `ballbar_pattern` (None: the machine's ``[ballbar]``; a random
+    order is drawn with `seed`); noise: uniform in ±noise_um [µm] (None: the machine's
+    ``accuracy_um``), generator ``default_rng(seed)``.
     """
     center_mm = machine.ballbar.pivot_mm if center_mm is None else center_mm
     noise = noise_level_um(machine.ballbar.accuracy_um if noise_um is None else noise_um)
-    pattern = ballbar_pattern(machine, center_mm, radii_mm, n, d0_mm=truth.d0_mm)
+    pattern = ballbar_pattern(
+        machine,
+        center_mm,
+        radii_mm,
+        n,
+        d0_mm=truth.d0_mm,
+        order=order,
+        repeats=repeats,
+        seed=seed,
+    )
     length = ballbar_lengths_mm(truth, pattern.d_mm, center_mm)
     rng = np.random.default_rng(seed)
     length = length + rng.uniform(-noise, noise, length.shape) * 1e-3

@@ -1,13 +1,15 @@
 """CLI commands `simulate` and `calibrate` (the calibration package).
 
     cpm simulate ballbar [--truth FILE] [--center X,Y,Z] [--radii 100,150] [--n 32]
-                         [--noise-um 0.5] [--seed S] --out MEAS.csv [--force]
+                         [--noise-um 0.5] [--order spiral|balanced|interleaved|random]
+                         [--repeats N] [--seed S] --out MEAS.csv [--force]
     cpm simulate position [--truth FILE] [--n N] [--noise-um S] [--noise-dist gaussian]
                           [--seed S] --out MEAS.csv [--force]
     cpm simulate truth [--seed S] [--machine FILE] --out TRUTH.json [--force]
     cpm calibrate position MEAS.csv --out FIT.json [--force]
     cpm calibrate ballbar MEAS.csv [--center X,Y,Z] [--fit-length-offset]
-                          [--monte-carlo N] [--seed S] --out FIT.json [--force]
+                          [--bar-uncertainty-um U] [--monte-carlo N] [--seed S]
+                          --out FIT.json [--force]
 
 The default truth is ``cpm_model.machine.default_truth()`` (the paper's section 5
 result). FIT.json is a parameter file plus its ``report`` (README, file formats); the
@@ -29,6 +31,7 @@ from .machine_option import (
     machine_of,
     or_machine,
 )
+from .plan import add_order_options
 from .plausible import add_allow_implausible, checked, params_flags
 from .values import (
     MAX_MONTE_CARLO_POSES,
@@ -83,6 +86,10 @@ def _cmd_simulate_ballbar(args) -> int:
     args.center = or_machine(args.center, list(bb.pivot_mm))
     args.radii = or_machine(args.radii, list(bb.lengths_mm))
     args.n = or_machine(args.n, bb.poses)
+    if args.repeats and args.repeats > args.n - 2:
+        raise InputError(
+            f"--repeats: {args.repeats} reference poses of {args.n}; expected at most {args.n - 2}"
+        )
     if args.n < len(args.radii):  # (the machine file's own poses are checked when read)
         raise InputError(
             f"--n: {args.n} poses for {len(args.radii)} bar lengths; expected at least one "
@@ -139,6 +146,8 @@ def _simulated_campaign(args, truth, machine):
             n=args.n,
             locate_pivot=args.pivot == "setup",
             centring_error_um=centring,
+            order=args.order,
+            repeats=args.repeats,
         )
         noise = budget.noise_of(machine)
         noise_text = f"error budget {args.error_budget} (noise uniform +/-{noise:g} um)"
@@ -155,6 +164,8 @@ def _simulated_campaign(args, truth, machine):
             seed=args.seed,
             locate_pivot=args.pivot != "paper",
             centring_error_um=centring,
+            order=args.order,
+            repeats=args.repeats,
         )
     instrument = BallbarInstrument(args.radii, range_mm=machine.ballbar.range_mm, accuracy_um=noise)
     instrument.check(meas, args.widen_range_mm)
@@ -300,6 +311,7 @@ def _cmd_calibrate_ballbar(args) -> int:
         [args.out], args.force, inputs=[args.meas, args.error_budget, *machine_inputs(args)]
     )
     from calibration.ballbar import fit_ballbar
+    from calibration.bar_length import bar_length_propagation, bar_length_section
     from calibration.campaign import check_ballbar_campaign
     from calibration.measurements import read_ballbar_csv
     from calibration.montecarlo import monte_carlo_ballbar
@@ -342,6 +354,10 @@ def _cmd_calibrate_ballbar(args) -> int:
             fit, args.monte_carlo, seed=args.seed, progress=_progress_printer(args.monte_carlo)
         )
     report = ballbar_report(fit, mc, accuracy_um=machine.ballbar.accuracy_um)
+    report["bar_length"] = bar_length_section(
+        bar_length_propagation(fit, args.bar_lengths_mm, args.bar_uncertainty_um),
+        fit.layout.axis_slots,
+    )
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
     report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
     extra = _monte_carlo_extras(args, fit, mc, report, machine, budget)
@@ -455,6 +471,7 @@ def _add_simulate(sim) -> None:
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output CSV")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_order_options(p, default="spiral")
     _add_setup_options(p)
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_simulate_ballbar)
@@ -593,6 +610,13 @@ def _add_instrument_options(p) -> None:
         type=radii_mm,
         metavar="L1,L2",
         help="nominal (calibrated) lengths of the bar [mm] (default: the machine's lengths)",
+    )
+    p.add_argument(
+        "--bar-uncertainty-um",
+        type=nonnegative_float("a standard uncertainty >= 0 um"),
+        metavar="U",
+        help="standard uncertainty of each calibrated bar length [µm] (its certificate): "
+        "propagated into sigma(k), sigma(theta), sigma(dq) of the report's bar_length",
     )
     _add_range_and_budget(
         p,

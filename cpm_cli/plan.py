@@ -1,6 +1,7 @@
 """CLI command `plan ballbar`: optimal ball-bar poses (see :mod:`calibration.planning`).
 
     cpm plan ballbar [--n 32] [--center X,Y,Z] [--radii 100,150] [--hemisphere upper|full]
+                     [--order balanced|interleaved|random|spiral] [--repeats N]
                      [--criterion D|A|E] [--kinematic-only] [--truth FILE] [--seed S]
                      [--margin-mm 1] [--noise-um 0.5] [--length-scale-mm L]
                      [--candidates 2000] [--starts 4] [--fit-length-offset]
@@ -10,7 +11,10 @@ Writes POSES.csv (``d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm``: actuator commands and th
 nominal base-frame points) and POSES.json beside it (predicted σ of every parameter
 and the criteria for the plan and the paper-style pattern, their ratios, and with
 ``--compare-monte-carlo N`` the Monte Carlo comparison including the post-compensation
-XY circle error); ``--figures`` adds POSES_poses.png and POSES_sigma.png. All files
+XY circle error); ``--figures`` adds POSES_poses.png and POSES_sigma.png. The CSV
+lists the poses in visiting order (``--order``, default ``balanced``: no kinematic
+parameter confounded with a drift in time; ``--repeats N``: N reference poses read
+again in the middle and at the end, see :mod:`calibration.pose_order`). All files
 are written together or not at all. Bad input exits 2 with one line, nothing written.
 """
 
@@ -46,7 +50,7 @@ from .values import (
     seed,
 )
 
-__all__ = ["COMMANDS", "check_plan_outputs", "output_paths"]
+__all__ = ["COMMANDS", "add_order_options", "check_plan_outputs", "output_paths"]
 
 _CRITERIA = ("D", "A", "E")
 """Optimality criteria of `--criterion`."""
@@ -110,7 +114,7 @@ def _cmd_plan_ballbar(args) -> int:
     from analysis.circle_metrics import xy_circle_error_um
     from calibration.plan_comparison import compare_monte_carlo
     from calibration.plan_report import plan_figures, plan_report
-    from calibration.planning import PlanSpec, plan_ballbar, plan_csv_text
+    from calibration.planning import PlanSpec, plan_ballbar, plan_csv_text, plan_visiting_rows
     from cpm_model.machine import default_truth
     from cpm_model.params import ReducedParams
 
@@ -152,6 +156,10 @@ def _cmd_plan_ballbar(args) -> int:
         kinematic_only=args.kinematic_only,
         machine=machine,
     )
+    if args.repeats > spec.n - 2:
+        raise InputError(
+            f"--repeats: {args.repeats} reference poses of {spec.n}; expected at most {spec.n - 2}"
+        )
     plan = plan_ballbar(spec, truth)
     comparison = None
     if args.compare_monte_carlo is not None:
@@ -163,8 +171,21 @@ def _cmd_plan_ballbar(args) -> int:
         )
     label = "default (paper section 5)" if args.truth is None else args.truth
     report = plan_report(plan, comparison, truth_label=label)
+    visit = plan_visiting_rows(plan, args.order, args.repeats, args.seed)
+    report["visiting_order"] = {
+        "order": args.order,
+        "repeats": args.repeats,
+        "rows": int(visit.size),
+        "pose_of_row": [int(v) for v in visit],
+        "explanation": (
+            "CSV rows in visiting order; pose_of_row: index of each row's pose in the plan's "
+            "sorted list (radius, then azimuth: the 'spiral' order); the repeats are "
+            "reference poses read at the start, middle and end (drift, see the "
+            "calibration report's drift section)"
+        ),
+    }
     texts: dict[str, str | bytes] = {
-        paths["csv"].name: plan_csv_text(plan),
+        paths["csv"].name: plan_csv_text(plan, args.order, args.repeats, args.seed),
         paths["json"].name: json.dumps(report, indent=2, allow_nan=False) + "\n",
     }
     if args.figures:
@@ -206,6 +227,7 @@ def _add_plan(plan) -> None:
     p.add_argument("--center", type=center_mm, help="pivot X,Y,Z [mm] (default: the machine's)")
     p.add_argument("--radii", type=radii_mm, help="bar lengths [mm] (default: the machine's)")
     p.add_argument("--hemisphere", choices=("upper", "full"), default="upper")
+    add_order_options(p, default="balanced")
     p.add_argument(
         "--criterion",
         type=lambda text: text.strip().upper(),
@@ -248,6 +270,25 @@ def _add_plan(plan) -> None:
     add_machine_option(p)
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_plan_ballbar)
+
+
+def add_order_options(p, default: str) -> None:
+    """--order and --repeats (calibration.pose_order)."""
+    p.add_argument(
+        "--order",
+        choices=("balanced", "interleaved", "random", "spiral"),
+        default=default,
+        help=f"visiting order of the poses (default {default}): balanced (swaps until no "
+        "parameter is confounded with a linear drift in time), interleaved (bit-reversed "
+        "index), random (--seed), spiral (as generated)",
+    )
+    p.add_argument(
+        "--repeats",
+        type=int_at_least(0, MAX_PLAN_POSES, "repeats"),
+        default=0,
+        metavar="N",
+        help="N reference poses read at the start, middle and end (drift check)",
+    )
 
 
 COMMANDS = (Command("plan", "plan a measurement campaign (optimal poses)", _add_plan),)
