@@ -38,7 +38,9 @@ Position: each fold is refitted by :func:`calibration.position.fit_position`
 (least squares) and the held-out 3-D positions are predicted with the fold's
 plane model; the ratio is to the fit's 3-D position RMS. The expectation is
 given for the plane residuals the fit minimises (leverage formula on the plane
-Jacobian, all three limbs' rows of a pose held out together).
+Jacobian, all three limbs' rows of a pose held out together); for the 3-D error it
+is approximate: over 100 simulated campaigns (Gaussian 10 µm) the ratio of the mean
+squared errors is 1.08 against 1.09 expected at 50 poses, 1.47 against 1.58 at 12.
 """
 
 from __future__ import annotations

@@ -5,7 +5,8 @@ by ΔT over the campaign) adds an error that grows with the row's time. In the
 spiral order of :func:`calibration.simulate.ballbar_pattern` (hemisphere by
 hemisphere, elevation rising) time is tied to the bar length and the elevation, and
 the drift aliases into the per-axis scale: 0.5 K (11.5 ppm/K) biases k3 by several
-residual σ (tests/calibration/test_pose_order.py). Orders (:data:`ORDERS`):
+residual σ (+22 ppm, 4.5σ; tests/calibration/test_pose_order.py). Orders
+(:data:`ORDERS`):
 
 - ``spiral``: the pattern's own order (kept for comparison and old campaigns);
 - ``interleaved``: deterministic, the van der Corput (base-2 radical inverse)
@@ -13,7 +14,14 @@ residual σ (tests/calibration/test_pose_order.py). Orders (:data:`ORDERS`):
   of the bit-reversed j, so consecutive rows alternate between the bar lengths and
   jump across elevations, and every half, quarter, … of the campaign samples the
   whole pattern;
-- ``random``: a permutation drawn from ``numpy.random.default_rng(seed)``.
+- ``random``: a permutation drawn from ``numpy.random.default_rng(seed)``;
+- ``balanced`` (the default of ``cpm plan ballbar``): from the interleaved order,
+  pairwise swaps of poses until no swap lowers Σ_i ‖B_i‖², B_i the first-order bias
+  of the fit (each parameter in units of its σ) from a drift of axis i's scale
+  linear in time, B_i = (JᵀJ)⁻¹ Jᵀ (τ ∘ J_{k_i}) with τ the centred time of each row
+  and J_{k_i} the column of axis i's scale (a screw's thermal growth d_i κ ΔT t moves
+  the platform as the scale k_i does). What no order removes is the mean: the fit
+  returns the machine at its mid-campaign temperature (k_i + κ_i ΔT / 2).
 
 Repeats (``repeats = N``): N reference poses, the N poses of largest reading norm
 ‖d‖ (the drift of a screw grows with its reading; ties by index), are taken out of

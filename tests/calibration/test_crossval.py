@@ -142,3 +142,19 @@ def test_position_cross_validation_noise_free_and_noisy():
     report = position_report(fit_position(noisy, truth.d0_mm))
     section = report["cross_validation"]
     assert section["prediction_rms_um"] > section["fit_rms_um"] > 5.0
+
+
+def test_position_white_noise_ratio_near_its_expectation():
+    """40 campaigns of 50 poses, Gaussian 10 µm: √(mean prediction MS / mean fit MS)
+    within 5 % of the plane-residual expectation (approximate for 3-D errors: measured
+    1.3 % low over 100 campaigns)."""
+    truth = default_truth()
+    pred, fit_ms, expected = [], [], []
+    for seed in range(40):
+        meas = simulate_position(truth, BUILTIN, n=50, noise_um=10.0, seed=seed)
+        cv = cross_validate_position(fit_position(meas, truth.d0_mm))
+        pred.append(cv.prediction_rms_um**2)
+        fit_ms.append(cv.fit_rms_um**2)
+        expected.append(cv.expected_ratio)
+    ratio = math.sqrt(np.mean(pred) / np.mean(fit_ms))
+    assert ratio == pytest.approx(np.mean(expected), rel=0.05)
