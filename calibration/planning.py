@@ -419,16 +419,11 @@ def plan_visiting_rows(
     computed on the plan's Jacobian rows; repeats: reference poses read again in the
     middle and at the end.
     """
-    from .pose_order import visiting_rows
+    from .pose_order import thermal_drift_columns, visiting_rows
 
-    return visiting_rows(
-        plan.poses.d_mm,
-        order,
-        repeats,
-        seed,
-        jacobian=plan.jacobian,
-        axis_slots=FIT_LAYOUT.axis_slots,
-    )
+    d = plan.poses.d_mm
+    drift = thermal_drift_columns(d, plan.spec.center_mm, plan.truth.d0_mm)
+    return visiting_rows(d, order, repeats, seed, jacobian=plan.jacobian, drift=drift)
 
 
 def plan_csv_text(

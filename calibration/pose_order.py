@@ -17,11 +17,11 @@ residual σ (+22 ppm, 4.5σ; tests/calibration/test_pose_order.py). Orders
 - ``random``: a permutation drawn from ``numpy.random.default_rng(seed)``;
 - ``balanced`` (the default of ``cpm plan ballbar``): from the interleaved order,
   pairwise swaps of poses until no swap lowers Σ_i ‖B_i‖², B_i the first-order bias
-  of the fit (each parameter in units of its σ) from a drift of axis i's scale
-  linear in time, B_i = (JᵀJ)⁻¹ Jᵀ (τ ∘ J_{k_i}) with τ the centred time of each row
-  and J_{k_i} the column of axis i's scale (a screw's thermal growth d_i κ ΔT t moves
-  the platform as the scale k_i does). What no order removes is the mean: the fit
-  returns the machine at its mid-campaign temperature (k_i + κ_i ΔT / 2).
+  of the fit (each parameter in units of its σ) from a thermal drift of screw i
+  linear in time, B_i = (JᵀJ)⁻¹ Jᵀ (τ ∘ w_i) with τ the centred time of each row and
+  w_i the bar lengths' change per unit strain of screw i (carriage at d_i (1 + ε),
+  :func:`thermal_drift_columns`). What no order removes is the mean: the fit
+  returns the machine near its mid-campaign temperature (k_i + κ_i ΔT / 2).
 
 Repeats (``repeats = N``): N reference poses, the N poses of largest reading norm
 ‖d‖ (the drift of a screw grows with its reading; ties by index), are taken out of
@@ -55,6 +55,7 @@ __all__ = [
     "order_indices",
     "order_pattern",
     "repeat_drift",
+    "thermal_drift_columns",
     "visiting_rows",
 ]
 
@@ -88,9 +89,18 @@ def order_indices(n: int, order: str, seed: int | None = 0) -> np.ndarray:
     return np.random.default_rng(seed).permutation(n)
 
 
-def _drift_vectors(jacobian: np.ndarray, axis_slots) -> np.ndarray:
-    """c_j [m x 3p]: pose j's share of the fit's bias per unit centred time, for a drift
-    of each axis's scale, in units of each parameter's σ (module docstring)."""
+def thermal_drift_columns(d_mm, center_mm, d0_mm) -> np.ndarray:
+    """w [n x 3] [mm]: the change of each bar length per unit thermal strain of screw i
+    (carriage at d_i (1 + ε_i), fixed bearing at d_i = 0), on the nominal machine
+    (p = d + d̄0 [mm], pivot center_mm): w_ji = u_ji d_ji, u_j the unit bar direction."""
+    d = np.asarray(d_mm, dtype=float)
+    r = d + np.asarray(d0_mm, dtype=float) - np.asarray(center_mm, dtype=float)
+    return r / np.linalg.norm(r, axis=1)[:, None] * d
+
+
+def _drift_vectors(jacobian: np.ndarray, drift: np.ndarray) -> np.ndarray:
+    """c_j [m x 3p]: pose j's share of the fit's first-order bias per unit centred time,
+    for a drift of each screw (columns of `drift`), each parameter in units of its σ."""
     J = np.asarray(jacobian, dtype=float)
     norms = np.linalg.norm(J, axis=0)
     norms = np.where(norms > 0, norms, 1.0)
@@ -98,7 +108,9 @@ def _drift_vectors(jacobian: np.ndarray, axis_slots) -> np.ndarray:
     G_inv = np.linalg.pinv(Js.T @ Js)
     sigma = np.sqrt(np.clip(np.diag(G_inv), 1e-300, None))
     base = (Js @ G_inv) / sigma  # row j: (G⁻¹ J_jᵀ)ᵀ / σ
-    return np.hstack([base * Js[:, [k]] for k in axis_slots])
+    w = np.asarray(drift, dtype=float)
+    w = w / np.where(np.linalg.norm(w, axis=0) > 0, np.linalg.norm(w, axis=0), 1.0)
+    return np.hstack([base * w[:, [i]] for i in range(w.shape[1])])
 
 
 def _balance(c: np.ndarray, tau: np.ndarray, fixed: np.ndarray, perm: np.ndarray) -> np.ndarray:
@@ -129,12 +141,12 @@ def visiting_rows(
     seed: int | None = 0,
     *,
     jacobian=None,
-    axis_slots=None,
+    drift=None,
 ) -> np.ndarray:
     """Row indices into d_mm [n x 3] in visiting order, with N = repeats reference poses
     read at the start, middle and end (m + 2N rows; module docstring). ``balanced``
-    needs jacobian [n x p] (fit units, rows of d_mm) and the axis_slots of the scale
-    (or 1 − cos γ) variables."""
+    needs jacobian [n x p] (fit units, rows of d_mm) and drift [n x 3], the length
+    change per unit thermal strain of each screw (:func:`thermal_drift_columns`)."""
     d = np.asarray(d_mm, dtype=float)
     n = d.shape[0]
     repeats = integer(repeats, "repeats", minimum=0)
@@ -146,7 +158,7 @@ def visiting_rows(
     ref = np.sort(np.argsort(-np.linalg.norm(d, axis=1), kind="stable")[:repeats])
     rest = np.setdiff1d(np.arange(n), ref)
     if order == "balanced":
-        rest = _balanced(rest, ref, jacobian, axis_slots, n)
+        rest = _balanced(rest, ref, jacobian, drift, n)
     else:
         rest = rest[order_indices(rest.size, order, seed)]
     return _with_repeats(rest, ref)
@@ -159,14 +171,17 @@ def _with_repeats(rest: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return np.concatenate([ref, rest[:half], ref, rest[half:], ref])
 
 
-def _balanced(rest, ref, jacobian, axis_slots, n) -> np.ndarray:
+def _balanced(rest, ref, jacobian, drift, n) -> np.ndarray:
     """The non-reference poses ordered by :func:`_balance` from the interleaved order."""
-    if jacobian is None or axis_slots is None:
-        raise InputError("order 'balanced': needs the campaign's Jacobian and axis slots")
+    if jacobian is None or drift is None:
+        raise InputError("order 'balanced': needs the campaign's Jacobian and drift columns")
     J = np.asarray(jacobian, dtype=float)
-    if J.ndim != 2 or J.shape[0] != n:
-        raise InputError(f"jacobian: expected [{n} x p] rows, got shape {J.shape}")
-    c = _drift_vectors(J, list(axis_slots))
+    w = np.asarray(drift, dtype=float)
+    if J.ndim != 2 or J.shape[0] != n or w.shape != (n, 3):
+        raise InputError(
+            f"jacobian, drift: expected [{n} x p] and [{n} x 3] rows, got {J.shape}, {w.shape}"
+        )
+    c = _drift_vectors(J, w)
     rows = _with_repeats(np.arange(rest.size), np.full(ref.size, -1))
     t = np.arange(1, rows.size + 1) / rows.size  # time fraction of each row
     tau = t - t.mean()
@@ -186,13 +201,11 @@ def order_pattern(
     seed: int | None = 0,
     *,
     jacobian=None,
-    axis_slots=None,
+    drift=None,
 ) -> BallbarPattern:
     """The pattern's poses in visiting order, reference poses repeated (module docstring;
-    jacobian, axis_slots: for ``balanced``, see :func:`visiting_rows`)."""
-    rows = visiting_rows(
-        pattern.d_mm, order, repeats, seed, jacobian=jacobian, axis_slots=axis_slots
-    )
+    jacobian, drift: for ``balanced``, see :func:`visiting_rows`)."""
+    rows = visiting_rows(pattern.d_mm, order, repeats, seed, jacobian=jacobian, drift=drift)
     return BallbarPattern(
         p_mm=pattern.p_mm[rows],
         d_mm=pattern.d_mm[rows],
@@ -213,7 +226,7 @@ def order_campaign(
 ) -> BallbarPattern:
     """order_pattern with ``balanced`` linearised at the nominal machine (x = 0) about
     the pivot center_mm with offsets d0_mm [mm] (both needed for ``balanced`` only)."""
-    jacobian = axis_slots = None
+    jacobian = drift = None
     if order == "balanced":
         from cpm_model.fit_layout import FIT_LAYOUT
 
@@ -223,8 +236,8 @@ def order_campaign(
             raise InputError("order 'balanced': needs center_mm and d0_mm")
         n_params = FIT_LAYOUT.size(False)
         jacobian = pose_jacobian(np.zeros(n_params), pattern.d_mm, center_mm, d0_mm)
-        axis_slots = FIT_LAYOUT.axis_slots
-    return order_pattern(pattern, order, repeats, seed, jacobian=jacobian, axis_slots=axis_slots)
+        drift = thermal_drift_columns(pattern.d_mm, center_mm, d0_mm)
+    return order_pattern(pattern, order, repeats, seed, jacobian=jacobian, drift=drift)
 
 
 @dataclass(frozen=True)

@@ -141,3 +141,23 @@ def test_cli_plan_and_simulate_write_the_visiting_order(tmp_path, capsys):
     assert drift["repeated_readings"] == 2 and not drift["flagged"]  # no drift simulated
     assert main(["simulate", "ballbar", "--repeats", "31", "--out", str(tmp_path / "x.csv")]) == 2
     assert "--repeats" in capsys.readouterr().err
+
+
+def test_thermal_drift_columns_against_finite_differences():
+    """w_i: the bar lengths' change per unit strain of screw i on the nominal machine."""
+    from calibration.pose_order import thermal_drift_columns
+    from calibration.simulate import ballbar_lengths_mm
+    from cpm_model.fit_layout import FIT_LAYOUT
+
+    d0 = np.asarray(BUILTIN.d0_mm)
+    nominal = FIT_LAYOUT.to_params(np.zeros(9), d0)
+    d = ballbar_pattern(BUILTIN).d_mm
+    pivot = BUILTIN.ballbar.pivot_mm
+    w = thermal_drift_columns(d, pivot, d0)
+    eps = 1e-6
+    for i in range(3):  # central differences (a bar across axis i: zero first order)
+        up, down = d.copy(), d.copy()
+        up[:, i] *= 1.0 + eps
+        down[:, i] *= 1.0 - eps
+        fd = ballbar_lengths_mm(nominal, up, pivot) - ballbar_lengths_mm(nominal, down, pivot)
+        assert fd / (2 * eps) == pytest.approx(w[:, i], rel=1e-6, abs=1e-6)
