@@ -105,6 +105,11 @@ def _cmd_simulate_ballbar(args) -> int:
         f"wrote {path}: {meas.n_poses} ball-bar poses on hemispheres of radius {radii} mm about "
         f"({centre}) mm; truth {_truth_label(args)}; {noise_text}; seed {args.seed}"
     )
+    if args.order != "spiral" or args.repeats:
+        print(
+            f"  order: {args.order}; {args.repeats} reference poses read at the start, middle "
+            f"and end ({meas.n_poses} rows for {meas.n_poses - 2 * args.repeats} poses)"
+        )
     print(
         f"  pivot: {pivot_text}; max |length - nominal| {deviation:.4f} mm within the bar's "
         f"range +/-{instrument.range_mm + args.widen_range_mm:g} mm"

@@ -196,7 +196,9 @@ def _cmd_plan_ballbar(args) -> int:
     line = (
         f"wrote {paths['csv']} and {paths['json'].name}: {spec.n} poses "
         f"({spec.criterion}-optimal, {spec.hemisphere}, {plan.n_candidates} candidates, "
-        f"{plan.seconds:.1f} s)"
+        f"{plan.seconds:.1f} s; visiting order {args.order}"
+        + (f", {args.repeats} reference poses repeated" if args.repeats else "")
+        + ")"
     )
     if imp is not None:
         line += (
