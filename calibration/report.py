@@ -52,6 +52,7 @@ from cpm_model.fit_layout import (
 from cpm_model.jsonable import to_json_builtin
 
 from .ballbar import GAUSS_NEWTON_STATUS, BallbarFit
+from .bar_length import bar_length_propagation, bar_length_section
 from .crossval import (
     CrossValidation,
     cross_validate_ballbar,
@@ -220,10 +221,14 @@ def ballbar_report(
     *,
     accuracy_um: float,
     folds: int | None = None,
+    bar_lengths_mm=None,
+    bar_uncertainty_um: float | None = None,
 ) -> dict:
     """The report of a ball-bar fit (module docstring), JSON-able; accuracy_um: the
     instrument's ± accuracy [µm] (the machine's ``[ballbar] accuracy_um``); folds: of
-    the cross-validation (default :data:`calibration.crossval.DEFAULT_FOLDS`)."""
+    the cross-validation (default :data:`calibration.crossval.DEFAULT_FOLDS`);
+    bar_lengths_mm: the bar's nominal lengths [mm], which add ``bar_length``
+    (:mod:`calibration.bar_length`) with the certificate's bar_uncertainty_um [µm]."""
     ident = linearised_statistics(fit.jacobian, fit.residuals_mm, fit.names)
     x, sd = fit.x, ident.std
     slots, theta_idx, dq_idx = fit.layout.axis_slots, list(THETA_SLOTS), list(DQ_SLOTS)
@@ -334,6 +339,9 @@ def ballbar_report(
         "flags": flags,
         "notes": [_SIGN_NOTE] if paper else [_SCALE_NOTE],
     }
+    if bar_lengths_mm is not None:
+        prop = bar_length_propagation(fit, bar_lengths_mm, bar_uncertainty_um)
+        report["bar_length"] = bar_length_section(prop, fit.layout.axis_slots)
     if monte_carlo is not None:
         report["monte_carlo"] = _monte_carlo_section(monte_carlo, fit.model)
         report["flags"] += _monte_carlo_flags(monte_carlo, bounded=paper)

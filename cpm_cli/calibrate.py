@@ -316,7 +316,6 @@ def _cmd_calibrate_ballbar(args) -> int:
         [args.out], args.force, inputs=[args.meas, args.error_budget, *machine_inputs(args)]
     )
     from calibration.ballbar import fit_ballbar
-    from calibration.bar_length import bar_length_propagation, bar_length_section
     from calibration.campaign import check_ballbar_campaign
     from calibration.measurements import read_ballbar_csv
     from calibration.montecarlo import monte_carlo_ballbar
@@ -358,10 +357,12 @@ def _cmd_calibrate_ballbar(args) -> int:
         mc = monte_carlo_ballbar(
             fit, args.monte_carlo, seed=args.seed, progress=_progress_printer(args.monte_carlo)
         )
-    report = ballbar_report(fit, mc, accuracy_um=machine.ballbar.accuracy_um)
-    report["bar_length"] = bar_length_section(
-        bar_length_propagation(fit, args.bar_lengths_mm, args.bar_uncertainty_um),
-        fit.layout.axis_slots,
+    report = ballbar_report(
+        fit,
+        mc,
+        accuracy_um=machine.ballbar.accuracy_um,
+        bar_lengths_mm=args.bar_lengths_mm,
+        bar_uncertainty_um=args.bar_uncertainty_um,
     )
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
     report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
