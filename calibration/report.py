@@ -6,6 +6,12 @@ indices O1–O5 on the column-scaled Jacobian (unit-norm columns, see
 :mod:`calibration.identifiability`), the standard deviations from the residual
 variance (σ² = SSR/(m − p), cov = σ² (JᵀJ)⁻¹ in the fit's own units, reported in
 deg / mm at the interface), the correlation matrix, flags, and the solver's status.
+``cross_validation``: the k-fold prediction RMS on held-out poses beside the fit RMS,
+their ratio and its white-noise expectation (:mod:`calibration.crossval`; folds
+interleaved by pose index); a ratio above CROSS_VALIDATION_LIMIT times the
+expectation is flagged. ``drift``: a campaign with identical readings at different
+rows (repeated reference poses) gets the change of their lengths from first to last
+visit, flagged when it exceeds the instrument noise (:mod:`calibration.pose_order`).
 
 Ball-bar fits come in two models (``report["model"]``). The scale model fits
 e_i = 1 − k_i cos γ_i unbounded and reports the per-axis scale k_i (``scale``
@@ -38,11 +44,20 @@ from cpm_model.fit_layout import FIT_LAYOUT, SCALE_LAYOUT
 from cpm_model.jsonable import to_json_builtin
 
 from .ballbar import GAUSS_NEWTON_STATUS, BallbarFit
+from .bar_length import bar_length_propagation, bar_length_section
+from .crossval import (
+    CrossValidation,
+    cross_validate_ballbar,
+    cross_validate_position,
+    cross_validation_section,
+)
 from .identifiability import CORRELATION_LIMIT, Identifiability, linearised_statistics
 from .montecarlo import MonteCarloResult
+from .pose_order import RepeatDrift, repeat_drift
 from .position import PositionFit
 
 __all__ = [
+    "CROSS_VALIDATION_LIMIT",
     "SCALE_GAMMA_SENTENCE",
     "SENSITIVITY_LIMIT",
     "ballbar_report",
@@ -52,6 +67,10 @@ __all__ = [
 
 SENSITIVITY_LIMIT = 1e-3
 """Scaled first-order sensitivities below this fraction of the largest are flagged."""
+
+CROSS_VALIDATION_LIMIT = 1.3
+"""A cross-validation ratio above this multiple of its white-noise expectation is flagged
+(noise alone: 1 % of simulated default ball-bar campaigns; see calibration.crossval)."""
 
 _Z95 = 1.6448536269514722  # one-sided 95 % quantile of N(0, 1)
 _MC_TOLERANCE = 0.10
@@ -193,9 +212,15 @@ def ballbar_report(
     monte_carlo: MonteCarloResult | None = None,
     *,
     accuracy_um: float,
+    folds: int | None = None,
+    bar_lengths_mm=None,
+    bar_uncertainty_um: float | None = None,
 ) -> dict:
     """The report of a ball-bar fit (module docstring), JSON-able; accuracy_um: the
-    instrument's ± accuracy [µm] (the machine's ``[ballbar] accuracy_um``)."""
+    instrument's ± accuracy [µm] (the machine's ``[ballbar] accuracy_um``); folds: of
+    the cross-validation (default :data:`calibration.crossval.DEFAULT_FOLDS`);
+    bar_lengths_mm: the bar's nominal lengths [mm], which add ``bar_length``
+    (:mod:`calibration.bar_length`) with the certificate's bar_uncertainty_um [µm]."""
     ident = linearised_statistics(fit.jacobian, fit.residuals_mm, fit.names)
     x, sd = fit.x, ident.std
     slots, theta_idx, dq_idx = fit.layout.axis_slots, list(THETA_SLOTS), list(DQ_SLOTS)
@@ -238,6 +263,19 @@ def ballbar_report(
     flags += _common_flags(ident, _BALLBAR_LABELS if paper else _SCALE_LABELS)
     if fit.status not in ("Solve_Succeeded", GAUSS_NEWTON_STATUS):
         flags.append(f"solver: {fit.status}")
+    cv = cross_validate_ballbar(fit, folds)
+    flags += _cross_validation_flags(cv)
+    noise_sigma_um = accuracy_um / math.sqrt(3.0)
+    drift = repeat_drift(fit.measurements.d_mm, fit.measurements.length_mm, noise_sigma_um)
+    if drift is not None and drift.flagged:
+        flags.append(
+            f"drift: {drift.change_um.size} repeated readings changed by "
+            f"{drift.rms_change_um:.3g} um RMS (mean {drift.mean_change_um:+.3g} um) from first "
+            f"to last visit, above the instrument noise (chi2 {drift.chi2:.2f} > "
+            f"{drift.limit:.2f}): the machine drifted during the campaign; the fitted "
+            "parameters, the scale k most, may be biased by it unless the order is "
+            "drift-proof (cpm plan --order balanced)"
+        )
     if fit.rms_um > 2.0 * accuracy_um:
         flags.append(
             f"residual RMS {fit.rms_um:.3g} um exceeds twice the ball bar's accuracy "
@@ -264,6 +302,8 @@ def ballbar_report(
             "polish_steps": fit.polish_steps,
             "time_ms": fit.solve_time_s * 1e3,
         },
+        "cross_validation": cross_validation_section(cv, _BALLBAR_PREDICTION),
+        "drift": _drift_section(drift, noise_sigma_um),
         "sigma": sigma,
         "scale": _scale_section(fit, sd),
         "bounds_active": [
@@ -291,10 +331,57 @@ def ballbar_report(
         "flags": flags,
         "notes": [_SIGN_NOTE] if paper else [_SCALE_NOTE],
     }
+    if bar_lengths_mm is not None:
+        prop = bar_length_propagation(fit, bar_lengths_mm, bar_uncertainty_um)
+        report["bar_length"] = bar_length_section(prop, fit.layout.axis_slots)
     if monte_carlo is not None:
         report["monte_carlo"] = _monte_carlo_section(monte_carlo, fit.model)
         report["flags"] += _monte_carlo_flags(monte_carlo, bounded=paper)
     return report
+
+
+_BALLBAR_PREDICTION = "bar length of each held-out pose minus the length its fold predicts"
+_POSITION_PREDICTION = "3-D distance of each held-out point from the point its fold predicts"
+
+
+def _drift_section(drift: RepeatDrift | None, sigma_um: float) -> dict:
+    """The ``report.drift`` object: the repeated readings' change from first to last visit."""
+    explanation = (
+        "readings repeated at different rows (e.g. cpm plan --repeats N: reference poses "
+        "at the start, middle and end); change = length at the last visit minus the "
+        "first; chi2 = sum((change / (sigma sqrt 2))^2) / N with sigma the instrument "
+        "noise (accuracy / sqrt 3); flagged when chi2 > 1 + 3 sqrt(2 / N)"
+    )
+    if drift is None:
+        return {"repeated_readings": 0, "noise_sigma_um": sigma_um, "explanation": explanation}
+    return {
+        "repeated_readings": int(drift.change_um.size),
+        "rows": [list(r) for r in drift.rows],
+        "change_um": _nums(drift.change_um),
+        "mean_change_um": _num(drift.mean_change_um),
+        "rms_change_um": _num(drift.rms_change_um),
+        "noise_sigma_um": sigma_um,
+        "chi2": _num(drift.chi2),
+        "limit": drift.limit,
+        "flagged": drift.flagged,
+        "explanation": explanation,
+    }
+
+
+def _cross_validation_flags(cv: CrossValidation | None) -> list[str]:
+    if cv is None or not math.isfinite(cv.ratio):
+        return []
+    flags = []
+    if cv.failed:
+        flags.append(f"cross-validation: the refits of folds {list(cv.failed)} failed")
+    if cv.ratio > CROSS_VALIDATION_LIMIT * cv.expected_ratio:
+        flags.append(
+            f"cross-validation: prediction RMS {cv.prediction_rms_um:.3g} um is "
+            f"{cv.ratio:.2f} x the fit RMS, above {CROSS_VALIDATION_LIMIT:g} x its white-noise "
+            f"expectation {cv.expected_ratio:.2f}: the residuals carry structure the model "
+            "lacks?"
+        )
+    return flags
 
 
 def _monte_carlo_section(mc: MonteCarloResult, model: str = "paper") -> dict:
@@ -368,8 +455,9 @@ def _position_scale_section(fit: PositionFit, sigma_c) -> dict:
     }
 
 
-def position_report(fit: PositionFit) -> dict:
-    """The report of a full-position fit (module docstring), JSON-able."""
+def position_report(fit: PositionFit, *, folds: int | None = None) -> dict:
+    """The report of a full-position fit (module docstring), JSON-able; folds: of the
+    cross-validation (default :data:`calibration.crossval.DEFAULT_FOLDS`)."""
     residuals = np.asarray(fit.plane_residuals_mm).T.reshape(-1)  # limb-major like J
     ident = linearised_statistics(fit.jacobian, residuals, fit.names)
     sd, cov = ident.std, ident.covariance
@@ -416,6 +504,8 @@ def position_report(fit: PositionFit) -> dict:
     flags += _common_flags(ident, labels)
     if fit.n_poses * 3 <= 12:
         flags.append("no redundancy (4 poses): the noise and the standard deviations are unknown")
+    cv = cross_validate_position(fit, folds)
+    flags += _cross_validation_flags(cv)
     return {
         "method": "position",
         "equations": f"paper eq. 10-13 ({fit.method})",
@@ -442,6 +532,7 @@ def position_report(fit: PositionFit) -> dict:
             }
             for limb in fit.limbs
         ],
+        "cross_validation": cross_validation_section(cv, _POSITION_PREDICTION),
         "sigma": {"limbs": limbs_sigma},
         "scale": _position_scale_section(fit, sd[2::4]),
         "bounds_active": [
@@ -503,6 +594,24 @@ def format_summary(
         f"  residuals: RMS {res['rms_um']:.3f} um, max |r| {res['max_abs_um']:.3f} um, "
         f"sigma {_fmt(res.get('sigma_um'), '.3f')} um"
     )
+    cv = report.get("cross_validation")
+    if cv is not None and cv.get("k") is not None:
+        lines.append(
+            f"  cross-validation ({cv['k']} folds interleaved by pose index): prediction RMS "
+            f"{_fmt(cv['prediction_rms_um'], '.3f')} um, {_fmt(cv['ratio'], '.2f')} x the fit "
+            f"RMS (white noise alone: {_fmt(cv['expected_ratio_white_noise'], '.2f')} x)"
+        )
+    drift = report.get("drift")
+    if drift is not None and drift.get("repeated_readings"):
+        lines.append(
+            f"  drift: {drift['repeated_readings']} repeated readings, change first to last "
+            f"visit RMS {_fmt(drift['rms_change_um'], '.3f')} um (noise sigma "
+            f"{drift['noise_sigma_um']:.3f} um per reading; chi2 {_fmt(drift['chi2'], '.2f')}, "
+            f"limit {drift['limit']:.2f})"
+        )
+    bar = report.get("bar_length")
+    if bar is not None:
+        lines += _bar_length_lines(bar)
     if params_dict is not None:
         lines += _parameter_lines(report, params_dict)
     scale = report.get("scale")
@@ -557,6 +666,31 @@ def format_summary(
     for flag in report.get("flags", []):
         lines.append(f"  flag: {flag}")
     return "\n".join(lines)
+
+
+def _ppm_list(values) -> str:
+    return ", ".join(_fmt(v, ".2f") for v in values)
+
+
+def _bar_length_lines(bar: dict) -> list[str]:
+    """The bar's calibration: shift per µm, σ with U, and what δl does to σ(k)."""
+    common = bar["shift_per_um_longer"]["common"]["scale_ppm"]
+    offset = bar["length_offset"]
+    lines = [
+        f"  bar length: 1 um longer than assumed (all lengths) shifts k by "
+        f"{_ppm_list(common)} ppm; sigma(k) {_ppm_list(offset['sigma_without_dl']['scale_ppm'])}"
+        f" ppm without dl fitted, {_ppm_list(offset['sigma_with_dl']['scale_ppm'])} ppm with "
+        "(--fit-length-offset absorbs a common length error, not independent ones)"
+    ]
+    if bar.get("sigma_combined") is not None:
+        lines.append(
+            f"  bar uncertainty {bar['uncertainty_um']:g} um per length: sigma_bar(k) "
+            f"{_ppm_list(bar['sigma_bar']['scale_ppm'])} ppm; combined sigma(k) "
+            f"{_ppm_list(bar['sigma_combined']['scale_ppm'])} ppm, sigma(dq) "
+            + ", ".join(_fmt(v * 1e3, ".3g") for v in bar["sigma_combined"]["dq_mm"])
+            + " um"
+        )
+    return lines
 
 
 def _fmt(value, spec: str) -> str:
