@@ -46,7 +46,7 @@ import numpy as np
 from cpm_model.checks import integer
 from cpm_model.errors import InputError
 
-from .simulate import BallbarPattern
+from .ballbar_poses import BallbarPattern
 
 __all__ = [
     "ORDERS",

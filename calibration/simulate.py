@@ -25,7 +25,6 @@ or uniform (±noise_um) on every coordinate, seeded.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -36,6 +35,7 @@ from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
 
+from .ballbar_poses import BallbarPattern
 from .measurements import MIN_LENGTH_MM, BallbarMeasurements, PositionMeasurements
 
 __all__ = [
@@ -48,22 +48,6 @@ __all__ = [
 ]
 
 _GOLDEN_ANGLE_RAD = math.pi * (3.0 - math.sqrt(5.0))
-
-
-@dataclass(frozen=True)
-class BallbarPattern:
-    """Commanded ball-bar poses about a fixed-ball centre.
-
-    p_mm: [n x 3] commanded platform points (nominal frame) [mm];
-    d_mm: [n x 3] commanded readings d = p − d̄0 [mm];
-    radius_mm, azimuth_deg, elevation_deg: [n] spherical coordinates about the centre.
-    """
-
-    p_mm: np.ndarray
-    d_mm: np.ndarray
-    radius_mm: np.ndarray
-    azimuth_deg: np.ndarray
-    elevation_deg: np.ndarray
 
 
 def _radii(value) -> np.ndarray:
