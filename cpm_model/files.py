@@ -14,11 +14,17 @@ with or without `force`, and nothing is written into /dev, /proc or /sys
 (`SYSTEM_FOLDERS`: the real path and every hop of a link chain are checked), so
 ``--out /dev/stdout --force`` cannot replace a system link.
 
-Guarantees of a multi-file write (`write_files`): without `force`, all files are
-published or none (files this call published are removed again if a later one
-fails). With `force`, replaced files are kept as hard-linked backups until every
-file is published and are put back on failure; only on a file system without
-hard links can a failure part-way leave some files replaced.
+Guarantees of a multi-file write (`write_files`), also when the run is killed: a
+new output folder is built in a hidden temporary folder beside it and published
+with one rename, so it appears whole or not at all. Into an existing folder the
+files are staged first, a journal records each publish (and a hard-linked
+backup of each file `force` replaces), and the files are published one by one;
+a failure undoes what was published, and a run killed in between is rolled back
+from its journal by the next cpm run that writes there (`clean_stale_temporaries`),
+so the folder holds the old set or the new set. Every temporary is named
+``.cpm-tmp-<host>-<pid>-<token>...``; those of dead processes are removed by the
+next run that writes into the folder, those of live ones are left alone.
+Assumption: process kills, not power loss (nothing is fsynced).
 
 Every failure is an InputError whose one-line message names the path; a symbolic
 link loop anywhere in a path is reported as such, never as a traceback.
@@ -28,12 +34,18 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import fcntl
+import hashlib
+import json
 import os
 import re
 import secrets
+import shutil
+import socket
 import stat
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from .errors import InputError
@@ -47,12 +59,14 @@ __all__ = [
     "MAX_INPUT_BYTES",
     "MAX_NESTING",
     "SYSTEM_FOLDERS",
+    "TEMP_PREFIX",
     "atomic_write_text",
     "check_folder_outputs_writable",
     "check_nesting",
     "check_not_inputs",
     "check_output_folder",
     "check_output_path",
+    "clean_stale_temporaries",
     "check_outputs_writable",
     "parse_toml",
     "read_input_bytes",
@@ -212,6 +226,13 @@ def _check_existing(path: Path, mode: int, force: bool) -> None:
         raise InputError(f"{path}: exists; pass --force to overwrite it")
 
 
+def _is_folder(path: Path) -> bool:
+    try:
+        return os.path.isdir(path)
+    except (OSError, ValueError):
+        return False
+
+
 def check_output_path(path, force: bool = False, make_dirs: bool = False) -> Path:
     """Refuse an output path that cannot or may not be written; returns it as a Path.
 
@@ -227,6 +248,8 @@ def check_output_path(path, force: bool = False, make_dirs: bool = False) -> Pat
             f"{text}: ends with '{os.sep}', so it names a folder; expected a file path"
         )
     path = Path(text)
+    if _is_folder(path.parent):  # a killed run's outputs are rolled back before the checks
+        clean_stale_temporaries(path.parent)
     try:
         lst = os.lstat(path)
     except FileNotFoundError:
@@ -316,7 +339,7 @@ def _probe_folder(path: str, make_dirs: bool) -> None:
     while make_dirs and not os.path.isdir(folder):
         folder = os.path.dirname(folder)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".cpm-write-check.", suffix=".tmp", dir=folder)
+        fd, tmp = tempfile.mkstemp(prefix=_temp_base() + ".check.", suffix=".tmp", dir=folder)
     except OSError as exc:
         raise InputError(f"{path}: cannot write in folder {folder} ({_reason(exc)})") from None
     os.close(fd)
@@ -366,9 +389,129 @@ def _file_mode() -> int:
     return 0o666 & ~umask
 
 
+# ------------------------------------------------------------------ temporaries
+TEMP_PREFIX = ".cpm-tmp-"
+"""Start of the name of every temporary file or folder cpm creates beside an output."""
+
+_HOST = hashlib.sha256(socket.gethostname().encode("utf-8", "replace")).hexdigest()[:8]
+_TEMP_NAME = re.compile(r"^\.cpm-tmp-([0-9a-f]{8})-(\d+)-([0-9a-f]{12})(\..*)?$", re.DOTALL)
+_PAUSE_ENV = "CPM_TEST_PUBLISH_PAUSE_S"  # tests only: seconds to sleep between two publishes
+
+
+def _temp_base() -> str:
+    """A fresh temporary-name stem: prefix, host tag, this process's id, a random token."""
+    return f"{TEMP_PREFIX}{_HOST}-{os.getpid()}-{secrets.token_hex(6)}"
+
+
+def _pid_alive(pid: int) -> bool:
+    """False only when no process `pid` exists (this host); True when unsure."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (OSError, OverflowError):
+        return True
+    return True
+
+
+def _remove_entry(path: str) -> None:
+    """Remove the file, link or folder tree `path` (links are not followed); best effort."""
+    try:
+        if stat.S_ISDIR(os.lstat(path).st_mode):
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            os.unlink(path)
+    except OSError:
+        pass
+
+
+def _roll_back(folder: str, journal: str) -> None:
+    """Undo the publishes recorded in the journal file `journal` of a killed run.
+
+    Each entry names an output, the (device, inode) of the file the run staged
+    for it and its backup of the file it replaced (or None): an output that is
+    still the staged file gets its backup back, or is removed; any other file at
+    the name (the old one, or one written since) is left alone. Idempotent.
+    """
+    try:
+        record = json.loads(read_input_bytes(journal, "a cpm journal", limit=16 * _MIB))
+        entries = record["entries"]
+    except (InputError, ValueError, KeyError, TypeError):
+        return  # unreadable: written only before the first publish, so nothing to undo
+    for entry in entries:
+        try:
+            path = os.path.join(folder, entry["name"])
+            ident = (int(entry["dev"]), int(entry["ino"]))
+            backup = entry["backup"]
+        except (KeyError, TypeError, ValueError):
+            continue
+        if os.sep in entry["name"] or not _same_inode(Path(path), ident):
+            continue
+        try:
+            if backup is not None:
+                os.replace(os.path.join(folder, os.path.basename(backup)), path)
+            else:
+                os.unlink(path)
+        except OSError:
+            pass
+
+
+def clean_stale_temporaries(folder) -> list[str]:
+    """Remove cpm's temporaries in `folder` left by killed runs; returns their names.
+
+    Only entries named `TEMP_PREFIX` + this host's tag + a process id that no
+    longer exists, owned by this user, are touched (a live run's are ignored). A
+    killed multi-file publish is rolled back first from its journal (outputs it
+    had published are removed or get the replaced file back), then its staged
+    files, backups and folders are removed. Cleaners take turns through a lock
+    on the folder; a busy or unreadable folder is left for the next run.
+    """
+    folder = os.fspath(folder) or "."
+    groups: dict[str, list[str]] = {}
+    try:
+        with os.scandir(folder) as it:
+            for entry in it:
+                match = _TEMP_NAME.match(entry.name)
+                if match is None or match.group(1) != _HOST:
+                    continue
+                try:
+                    if entry.stat(follow_symlinks=False).st_uid != os.geteuid():
+                        continue
+                except OSError:
+                    continue
+                if not _pid_alive(int(match.group(2))):
+                    base = f"{TEMP_PREFIX}{_HOST}-{match.group(2)}-{match.group(3)}"
+                    groups.setdefault(base, []).append(entry.name)
+    except OSError:
+        return []
+    if not groups:
+        return []
+    try:
+        lock = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return []
+    removed: list[str] = []
+    try:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return []  # another run is cleaning this folder
+        for base, names in groups.items():
+            if base + ".journal" in names:
+                _roll_back(folder, os.path.join(folder, base + ".journal"))
+            for name in sorted(names, key=lambda n: n.endswith(".journal")):  # journal last
+                _remove_entry(os.path.join(folder, name))
+                removed.append(name)
+    finally:
+        os.close(lock)
+    return removed
+
+
 def _stage(path: Path, text: str | bytes, mode: int) -> str:
     """Write `text` (str as UTF-8, or bytes) to a new temporary file next to `path`."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=_temp_base() + ".", suffix=".tmp", dir=path.parent)
     try:
         os.chmod(tmp, mode)
         if isinstance(text, bytes):
@@ -403,19 +546,34 @@ _NO_LINKS = (errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EMLINK)
 
 
 def _rename_noreplace(tmp: str, path: Path) -> None:
-    """Move `tmp` to `path`; FileExistsError if anything exists at `path`, atomically.
+    """Move `tmp` (a file or a folder) to `path`; FileExistsError if anything exists at
+    `path`, atomically.
 
-    renameat2(RENAME_NOREPLACE) where the kernel and the file system have it, else
-    a hard link (fails if the name exists) and removal of `tmp`; on a file system
-    without hard links, an exclusive-create placeholder claims the name first.
+    renameat2(RENAME_NOREPLACE) where the kernel and the file system have it; else
+    for a folder an empty folder claims the name (mkdir fails if it exists) and
+    the rename replaces it; for a file a hard link (fails if the name exists) and
+    removal of `tmp`, or on a file system without hard links an exclusive-create
+    placeholder claims the name first.
     """
     if _RENAMEAT2 is not None:
         src, dst = os.fsencode(tmp), os.fsencode(path)
         if _RENAMEAT2(_AT_FDCWD, src, _AT_FDCWD, dst, _RENAME_NOREPLACE) == 0:
             return
         err = ctypes.get_errno()
+        if err == errno.ENOTEMPTY:
+            err = errno.EEXIST
+        if err == errno.EEXIST:
+            raise FileExistsError(err, os.strerror(err), str(path))
         if err not in _NO_FLAG:
             raise OSError(err, os.strerror(err), str(path))
+    if os.path.isdir(tmp) and not os.path.islink(tmp):
+        os.mkdir(path, 0o700)
+        try:
+            os.rename(tmp, path)
+        except BaseException:
+            os.rmdir(path)
+            raise
+        return
     try:
         os.link(tmp, path)
     except OSError as exc:
@@ -433,7 +591,7 @@ def _rename_noreplace(tmp: str, path: Path) -> None:
 
 
 def _publish(tmp: str, path: Path, force: bool) -> None:
-    """Give the staged file `tmp` its final name: replace only when `force`."""
+    """Give the staged file (or folder) `tmp` its final name: replace only when `force`."""
     if force:
         os.replace(tmp, path)
         return
@@ -446,8 +604,12 @@ def _publish(tmp: str, path: Path, force: bool) -> None:
 
 
 def atomic_write_text(path, text: str | bytes, force: bool = False) -> Path:
-    """Write `text` (str or bytes) to `path` via a temporary file; no-clobber unless `force`."""
+    """Write `text` (str or bytes) to `path` via a temporary file; no-clobber unless `force`.
+
+    Stale temporaries of killed runs in the folder are removed first
+    (`clean_stale_temporaries`)."""
     path = check_output_path(path, force)
+    clean_stale_temporaries(path.parent)
     try:
         tmp = _stage(path, text, _file_mode())
     except OSError as exc:
@@ -473,16 +635,19 @@ def _missing_dirs(directory: Path) -> list[Path]:
     return missing
 
 
-def _backup(path: Path) -> str | None:
-    """A hard link to the existing file `path` (None if there is none or links fail)."""
+def _backup(path: Path, name: str) -> str | None:
+    """A copy of the existing regular file `path` under `name` in its folder: a hard
+    link, else a copy of its bytes and mode (None if there is no such file)."""
     if not path.is_file() or path.is_symlink():
         return None
-    name = path.with_name(f".{path.name}.{secrets.token_hex(6)}.bak")
+    backup = str(path.with_name(name))
     try:
-        os.link(path, name)
-    except OSError:
-        return None
-    return str(name)
+        os.link(path, backup)
+    except OSError as exc:
+        if exc.errno not in _NO_LINKS:
+            raise
+        shutil.copy2(path, backup)
+    return backup
 
 
 def _same_inode(path: Path, ident: tuple[int, int]) -> bool:
@@ -493,57 +658,144 @@ def _same_inode(path: Path, ident: tuple[int, int]) -> bool:
     return (st.st_dev, st.st_ino) == ident
 
 
-def write_files(directory, texts: dict[str, str | bytes], force: bool = False) -> list[Path]:
-    """Write {file name: text or bytes} into `directory` (created if missing), all or nothing.
+def _pause() -> None:
+    """Tests only: sleep CPM_TEST_PUBLISH_PAUSE_S seconds between two staged files (new
+    folder) or two publishes (existing folder), so a test can kill a run in between."""
+    delay = os.environ.get(_PAUSE_ENV)
+    if delay:
+        time.sleep(float(delay))
 
-    Every path is checked (`check_output_path`) before anything is written; all
-    files are staged as temporary files, then published (no-clobber unless
-    `force`, see the module docstring for what is guaranteed); on failure the
-    staged files, the files this call published and any folders it created are
-    removed, and files replaced under `force` are restored.
+
+def write_files(directory, texts: dict[str, str | bytes], force: bool = False) -> list[Path]:
+    """Write {file name: text or bytes} into `directory` (created if missing), whole or
+    not at all.
+
+    Every path is checked (`check_output_path`) before anything is written, and
+    stale temporaries of killed runs are cleaned (`clean_stale_temporaries`).
+
+    - `directory` missing: the files (and the missing folders) are written into a
+      fresh temporary folder beside the first missing folder and published with
+      one rename, so the folder appears whole or not at all, even if the run is
+      killed.
+    - `directory` exists: all files are staged as temporaries in it, replaced files
+      get backups (hard links) and a journal of the publishes is written, then each
+      file is published (no-clobber unless `force`). A failure removes what this
+      call published and puts the replaced files back; a run killed part-way is
+      rolled back from its journal by the next cpm run that writes into the folder,
+      so the folder holds the old set or the new set of these files, whole.
     """
     directory = Path(directory)
     check_output_folder(directory, texts, force=force)
-    created = _missing_dirs(directory)
+    missing = _missing_dirs(directory)
+    if missing:
+        written = _write_new_folder(directory, missing, texts, force)
+        if written is not None:
+            return written
+    return _write_into_folder(directory, texts, force)
+
+
+def _write_error(directory: Path, exc: BaseException) -> None:
+    if isinstance(exc, InputError):
+        raise exc
+    if isinstance(exc, OSError):
+        raise InputError(f"{directory}: cannot write output files ({_reason(exc)})") from None
+    raise exc
+
+
+def _write_new_folder(directory: Path, missing: list[Path], texts, force) -> list[Path] | None:
+    """Publish `directory` (whose missing folders are `missing`, deepest first) with one
+    rename of a finished temporary folder; None if the first missing folder was
+    created meanwhile (then the files go in one by one)."""
+    top = missing[-1]
+    parent = top.parent
+    parts = directory.parts[len(parent.parts) :]
+    if ".." in parts:
+        raise InputError(
+            f"{directory}: '..' after a folder that does not exist; expected a plain folder path"
+        )
+    clean_stale_temporaries(parent)
+    staging = parent / (_temp_base() + ".d")
     mode = _file_mode()
-    staged: list[tuple[str, Path]] = []
-    published: list[tuple[Path, tuple[int, int], str | None]] = []
     try:
-        directory.mkdir(parents=True, exist_ok=True)
-        for name, text in texts.items():
-            staged.append((_stage(directory / name, text, mode), directory / name))
-        for tmp, path in staged:
-            st = os.lstat(tmp)
-            backup = _backup(path) if force else None
-            try:
-                _publish(tmp, path, force)
-            except BaseException:
-                if backup is not None:
-                    os.unlink(backup)
+        os.mkdir(staging, 0o700)
+        inner = staging.joinpath(*parts)
+        for k in range(1, len(parts) + 1):
+            os.mkdir(staging.joinpath(*parts[:k]), 0o777)
+        for k, (name, text) in enumerate(texts.items()):
+            if k:
+                _pause()
+            os.rename(_stage(inner / name, text, mode), inner / name)
+        try:
+            _publish(str(staging / parts[0]), top, False)
+        except InputError:
+            if not os.path.isdir(top):
                 raise
-            published.append((path, (st.st_dev, st.st_ino), backup))
+            return None  # the folder appeared meanwhile: fill it file by file
     except BaseException as exc:
-        for path, ident, backup in reversed(published):
+        shutil.rmtree(staging, ignore_errors=True)
+        _write_error(directory, exc)
+    finally:
+        if os.path.isdir(staging):
+            shutil.rmtree(staging, ignore_errors=True)
+    return [directory / name for name in texts]
+
+
+def _write_into_folder(directory: Path, texts, force) -> list[Path]:
+    """Publish `texts` into the existing folder `directory` file by file, journalled."""
+    clean_stale_temporaries(directory)
+    mode = _file_mode()
+    base = _temp_base()
+    staged: list[tuple[str, Path, tuple[int, int]]] = []
+    backups: dict[Path, str | None] = {}
+    published: list[tuple[Path, tuple[int, int]]] = []
+    journal = directory / (base + ".journal")
+    try:
+        for name, text in texts.items():
+            tmp = _stage(directory / name, text, mode)
+            st = os.lstat(tmp)
+            staged.append((tmp, directory / name, (st.st_dev, st.st_ino)))
+        for k, (_, path, _) in enumerate(staged):
+            backups[path] = _backup(path, f"{base}.{k}.bak") if force else None
+        record = {
+            "entries": [
+                {
+                    "name": path.name,
+                    "dev": ident[0],
+                    "ino": ident[1],
+                    "backup": None if backups[path] is None else os.path.basename(backups[path]),
+                }
+                for _, path, ident in staged
+            ]
+        }
+        part = directory / (base + ".part")
+        with open(part, "x", encoding="utf-8") as fh:
+            json.dump(record, fh)
+        os.rename(part, journal)
+        for k, (tmp, path, ident) in enumerate(staged):
+            if k:
+                _pause()
+            _publish(tmp, path, force)
+            published.append((path, ident))
+        os.unlink(journal)  # the commit: from here on the new set stays
+    except BaseException as exc:
+        for path, ident in reversed(published):
+            backup = backups.get(path)
+            if not _same_inode(path, ident):
+                continue
             if backup is not None:
                 os.replace(backup, path)
-            elif _same_inode(path, ident):
+            else:
                 path.unlink(missing_ok=True)
-        for tmp, _ in staged:
+        for tmp, _, _ in staged:
             Path(tmp).unlink(missing_ok=True)
-        for folder in created:
-            try:
-                folder.rmdir()
-            except OSError:
-                break
-        if isinstance(exc, InputError):
-            raise
-        if isinstance(exc, OSError):
-            raise InputError(f"{directory}: cannot write output files ({_reason(exc)})") from None
-        raise
-    for _, _, backup in published:
+        for name in (journal, directory / (base + ".part"), *backups.values()):
+            if name is not None:
+                Path(name).unlink(missing_ok=True)
+        _write_error(directory, exc)
+    for backup in backups.values():
         if backup is not None:
             Path(backup).unlink(missing_ok=True)
-    return [path for _, path in staged]
+    return [path for _, path, _ in staged]
 
 
 # ------------------------------------------------------------------ inputs

@@ -335,12 +335,22 @@ def test_a_failed_forced_multi_file_write_restores_the_replaced_files(tmp_path, 
     assert {p.name: p.read_text() for p in tmp_path.iterdir()} == texts
 
 
-def test_a_multi_file_write_that_loses_a_race_removes_what_it_published(tmp_path, monkeypatch):
+@pytest.mark.parametrize("folder", ["existing", "new"])
+def test_a_multi_file_write_that_loses_a_race_removes_what_it_published(
+    tmp_path, monkeypatch, folder
+):
+    """Another program writes b.txt while the files are published: into the existing
+    folder, or (new folder) it creates the folder with b.txt just before the rename."""
     real = files._publish
+    if folder == "existing":
+        (tmp_path / "d").mkdir()
 
     def other_program_writes_b_first(tmp, path, force):
-        if path.name == "b.txt":
+        if path.name == "b.txt" and folder == "existing":
             path.write_text("the other program's b\n")
+        if path.name == "d":
+            path.mkdir()
+            (path / "b.txt").write_text("the other program's b\n")
         return real(tmp, path, force)
 
     monkeypatch.setattr(files, "_publish", other_program_writes_b_first)
