@@ -34,6 +34,15 @@ def _check(spec, d_mm) -> np.ndarray:
             f"reading: d_mm = {d.tolist()} is outside the stroke box "
             f"[0, {list(spec.strokes_mm)}] mm"
         )
+    reach = spec.reach_mm(d)
+    for i, limb in enumerate(spec.limbs):
+        l1, l2 = limb.link_lengths_mm
+        if not abs(l1 - l2) < reach[i] < l1 + l2:
+            raise InputError(
+                f"reading: d_mm = {d.tolist()}: the chain cannot close there: limb {i + 1}'s "
+                f"links {l1:g} + {l2:g} mm cannot join A and B {reach[i]:.6g} mm apart "
+                f"(expected between {abs(l1 - l2):g} and {l1 + l2:g} mm); choose another reading"
+            )
     return d
 
 

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import sys
 
+from cpm_model.errors import InputError
+
 from .command import Command
 from .output import print_json
 from .values import float_list
@@ -66,7 +68,12 @@ def _cmd_draw(args) -> int:
     check_output_path(args.out, args.force)
     check_not_inputs([args.out], [args.file])
     spec = load_machine(args.file)
-    path = draw_machine(spec, args.reading, args.out, force=args.force)
+    try:
+        path = draw_machine(spec, args.reading, args.out, force=args.force)
+    except InputError as exc:
+        if str(exc).startswith("reading:"):  # the reading does not suit this machine
+            raise InputError(f"{args.file}: --{exc}") from None
+        raise
     print(path)
     return 0
 

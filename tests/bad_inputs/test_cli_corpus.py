@@ -183,3 +183,16 @@ def test_bom_is_accepted(tmp_path, capsys):
     params.write_bytes(b"\xef\xbb\xbf" + (CORPUS / "params_good.json").read_bytes())
     capsys.readouterr()
     assert main(["fk", "--params", str(params), "1", "2", "3"]) == 0
+
+
+def test_drawing_a_machine_at_a_reading_where_its_chain_cannot_close_is_bad_input(tmp_path, capsys):
+    """machine_corner_unreachable.toml: limb 3's links 310 + 310 mm are 641.988 mm short of
+    joining A and B at the corner (400, 400, 300) (|A->B| from the file's geometry): exit 2
+    with the file and --reading named, not a solver failure (exit 3)."""
+    machine = tmp_path / "m.toml"
+    shutil.copyfile(CORPUS / "machine_corner_unreachable.toml", machine)
+    argv = ["machine", "draw", str(machine), "--reading", "400,400,300", "--out"]
+    line = assert_bad([*argv, str(tmp_path / "m.png")], capsys, tmp_path, [str(machine)])
+    for fragment in ("--reading", "cannot close", "limb 3", "310 + 310 mm", "620 mm"):
+        assert fragment in line, line
+    assert main([*argv[:3], "--reading", "0,0,300", "--out", str(tmp_path / "ok.png")]) == 0
