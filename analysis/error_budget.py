@@ -548,7 +548,14 @@ def budget_monte_carlo(
         )
         for k in range(x.shape[0]):
             ctrl = ReducedModel(layout.to_params(x[k], truth.d0_mm))
-            test = run_circle_test(truth_model, ctrl, spec, machine=machine)
+            try:
+                test = run_circle_test(truth_model, ctrl, spec, machine=machine)
+            except InputError as exc:  # a refit so far off that the circle leaves the strokes
+                why = str(exc).removesuffix(" (reduce --radius or move --center)")
+                raise InputError(
+                    f"run {k + 1}: the compensated R = {CIRCLE_RADIUS_MM:g} mm XY circle about "
+                    f"the pivot cannot be run: {why}; the budget's errors are too large"
+                ) from None
             circle[k] = max(np.max(np.abs(t.radial_um)) for t in test.traces)
     return BudgetMonteCarlo(
         budget=dataclasses.replace(budget, noise_um=noise_um),  # the noise used

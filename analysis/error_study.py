@@ -92,8 +92,10 @@ def _rank(s: np.ndarray, reference: float | None = None) -> int:
 
 
 def _svd(a: np.ndarray):
-    u, s, vt = np.linalg.svd(a, full_matrices=True)
-    return u, s, vt
+    """Singular values and the full [m x m] V^T of `a` [r x m], without forming U
+    (full U of the stacked closure rows would be r^2 floats: 69 GiB at 8000 poses)."""
+    _, s, vt = np.linalg.svd(a, full_matrices=a.shape[0] < a.shape[1])
+    return s, vt
 
 
 def _scale(model) -> np.ndarray:
@@ -240,7 +242,7 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
     m = len(model)
     poses = compatibility_poses(machine.strokes_mm, grid)
     bind, motion, rotation, closure_ref, _ = _linearise(chain, poses, scale)
-    _, s_bind, vt = _svd(bind.reshape(-1, m))
+    s_bind, vt = _svd(bind.reshape(-1, m))
     binding_rank = _rank(s_bind, closure_ref)
     # platform ranks relative to the largest platform motion of any error
     ref = float(np.linalg.svd(motion.reshape(-1, m), compute_uv=False)[0])
@@ -413,8 +415,9 @@ def run_error_study(
     if sf is not None:
         sf, strokes = np.asarray(sf, dtype=float), np.asarray(machine.strokes_mm)
         if sf.shape != (3,) or np.any(sf < 0) or np.any(sf > strokes):
+            key = "--stress-free-mm" if stress_free_mm is not None else "[stiffness] stress_free_mm"
             raise InputError(
-                f"stress-free readings {np.ravel(sf).tolist()} mm: expected three values "
+                f"{key}: stress-free readings {np.ravel(sf).tolist()} mm: expected three values "
                 f"inside the stroke box [0, {strokes.tolist()}] mm"
             )
     pattern_d, pivot = _pattern(machine)

@@ -157,7 +157,12 @@ def _simulated_campaign(args, truth, machine):
             centring_error_um=centring,
         )
     instrument = BallbarInstrument(args.radii, range_mm=machine.ballbar.range_mm, accuracy_um=noise)
-    instrument.check(meas, args.widen_range_mm)
+    try:
+        instrument.check(meas, args.widen_range_mm)
+    except InputError as exc:  # rows of the simulated campaign: name what moved them
+        source = args.error_budget or args.truth or getattr(args, "machine", None)
+        where = f"{source}: " if source else ""
+        raise InputError(f"{where}the simulated campaign leaves the bar's range: {exc}") from None
     if args.pivot == "paper":
         pivot_text = "ball at q + dq of the truth (--pivot paper)"
     else:
@@ -393,17 +398,20 @@ def _monte_carlo_extras(args, fit, mc, report: dict, machine, budget=None) -> li
         return lines
     from analysis.error_budget import budget_monte_carlo
 
-    bmc = budget_monte_carlo(
-        budget,
-        fit.params,
-        machine,
-        n_runs=args.monte_carlo,
-        seed=args.seed,
-        center_mm=args.center,
-        d_mm=fit.measurements.d_mm,
-        locate_pivot=False,
-        layout=fit.layout,
-    )
+    try:
+        bmc = budget_monte_carlo(
+            budget,
+            fit.params,
+            machine,
+            n_runs=args.monte_carlo,
+            seed=args.seed,
+            center_mm=args.center,
+            d_mm=fit.measurements.d_mm,
+            locate_pivot=False,
+            layout=fit.layout,
+        )
+    except InputError as exc:
+        raise InputError(f"{args.error_budget}: budget Monte Carlo {exc}") from None
     rows, summary = bmc.rows(), bmc.summary()
     report["error_budget_monte_carlo"] = {
         "budget_file": str(args.error_budget),

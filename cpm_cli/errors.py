@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from cpm_model.errors import InputError
 from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
@@ -30,16 +31,21 @@ def _cmd_study(args) -> int:
     machine = machine_of(args)
     model = error_model(args.errors)
     stiffness = None if args.errors in PRESETS else load_stiffness(args.errors, machine)
-    study = run_error_study(
-        machine,
-        model,
-        args.measure,
-        seed=args.seed,
-        grid=args.grid,
-        stiffness=stiffness,
-        stress_free_mm=args.stress_free_mm,
-        misspec=args.misspec,
-    )
+    try:
+        study = run_error_study(
+            machine,
+            model,
+            args.measure,
+            seed=args.seed,
+            grid=args.grid,
+            stiffness=stiffness,
+            stress_free_mm=args.stress_free_mm,
+            misspec=args.misspec,
+        )
+    except InputError as exc:
+        if str(exc).startswith("[stiffness]"):  # a value of the error-model file
+            raise InputError(f"{args.errors}: {exc}") from None
+        raise
     paths = write_error_study(study, args.out, force=args.force)
     if args.json:
         from .output import print_json

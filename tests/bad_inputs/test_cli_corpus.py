@@ -196,3 +196,50 @@ def test_drawing_a_machine_at_a_reading_where_its_chain_cannot_close_is_bad_inpu
     for fragment in ("--reading", "cannot close", "limb 3", "310 + 310 mm", "620 mm"):
         assert fragment in line, line
     assert main([*argv[:3], "--reading", "0,0,300", "--out", str(tmp_path / "ok.png")]) == 0
+
+
+_BUDGET_AND_MODEL_CASES = [
+    (
+        "budget_backlash_10mm.toml",
+        ["simulate", "ballbar", "--error-budget", "{in}", "--out", "{out}/sim.csv"],
+        ["the simulated campaign leaves the bar's range", "row 1", "±1 mm"],
+    ),
+    (
+        "budget_noise_10mm.toml",
+        ["calibrate", "ballbar", "{bb}", "--monte-carlo", "3", "--error-budget", "{in}"]
+        + ["--out", "{out}/fit.json"],
+        ["budget Monte Carlo run 1", "R = 150 mm XY circle", "outside the stroke"],
+    ),
+    (
+        "errors_stress_free_outside.toml",
+        ["errors", "study", "--errors", "{in}", "--grid", "2", "--out", "{out}/e"],
+        ["[stiffness] stress_free_mm", "[90000.0, 0.0, 0.0]", "inside the stroke box"],
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    "name, argv, fragments", _BUDGET_AND_MODEL_CASES, ids=[c[0] for c in _BUDGET_AND_MODEL_CASES]
+)
+def test_budget_and_error_model_values_that_fail_later_name_the_file(
+    tmp_path, capsys, name, argv, fragments
+):
+    """Values accepted by the reader that make the simulated campaign, the budget Monte
+    Carlo or the compliance study fail: the message names the file, not a bare "row 1"
+    or another command's options."""
+    path = tmp_path / name
+    shutil.copyfile(CORPUS / name, path)
+    shutil.copyfile(CORPUS / "bb_good.csv", tmp_path / "bb.csv")
+    filled = [a.replace("{in}", str(path)).replace("{out}", str(tmp_path)) for a in argv]
+    filled = [a.replace("{bb}", str(tmp_path / "bb.csv")) for a in filled]
+    line = assert_bad(filled, capsys, tmp_path, [f"cpm: error: {path}: ", *fragments])
+    assert "--radius" not in line
+
+
+def test_stress_free_readings_outside_the_strokes_name_the_option(tmp_path, capsys):
+    model = tmp_path / "m.toml"
+    shutil.copyfile(CORPUS / "errors_stress_free_outside.toml", model)
+    model.write_text(model.read_text().replace("[90000.0, 0.0, 0.0]", "[0.0, 0.0, 0.0]"))
+    argv = ["errors", "study", "--errors", str(model), "--stress-free-mm", "5000,0,0"]
+    argv += ["--grid", "2", "--out", str(tmp_path / "e")]
+    assert_bad(argv, capsys, tmp_path, ["cpm: error: --stress-free-mm: ", "[5000.0, 0.0, 0.0]"])
