@@ -136,8 +136,9 @@ def test_urdf_runs_killed_at_random_times_leave_a_whole_set(tmp_path):
     rng = random.Random(21)
     outcomes = []
     for k in range(24):
-        start = time.monotonic()
-        _run(["urdf", "--out", str(tmp_path / f"forced{k}")])  # also times a run
+        start = time.monotonic()  # an undisturbed subprocess run: the kill times' scale
+        proc = _cpm(["urdf", "--out", str(tmp_path / f"forced{k}")])
+        assert proc.wait(timeout=120) == 0
         duration = time.monotonic() - start
         fresh = tmp_path / f"fresh{k}" / "d"
         proc = _cpm([*long, "--out", str(fresh)])
