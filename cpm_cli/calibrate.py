@@ -36,6 +36,7 @@ from .values import (
     center_mm,
     int_at_least,
     monte_carlo_runs,
+    monte_carlo_size,
     noise_um,
     nonnegative_float,
     per_axis_um,
@@ -328,6 +329,8 @@ def _cmd_calibrate_ballbar(args) -> int:
             f"{meas.n_poses}; the report's linearised sigma holds for large campaigns "
             "(or run the Monte Carlo check on a subset)"
         )
+    if args.monte_carlo is not None:
+        monte_carlo_size(args.monte_carlo, meas.n_poses, args.meas)
     check_ballbar_campaign(
         meas, args.meas, args.center, args.fit_length_offset, d0_mm=machine.d0_mm
     )

@@ -8,13 +8,34 @@ from cpm_model.files import check_folder_outputs_writable
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of
 
-__all__ = ["COMMANDS", "MAX_GRID", "OUTPUT_FILES"]
+__all__ = ["COMMANDS", "MAX_COMPLIANCE_GRID", "MAX_GRID", "OUTPUT_FILES", "study_poses"]
 
 OUTPUT_FILES = ("errors.json", "report.md")
 """Files `errors study` writes into its output folder."""
 
-MAX_GRID = 20
-"""errors study --grid: readings per axis at most (20^3 = 8000 poses; 6^3 takes ~50 s)."""
+MAX_GRID = 14
+"""errors study --grid: readings per axis at most (14^3 = 2744 poses). Measured with
+``--errors all+placement`` (129 parameters, the largest model): 121 s of CPU and 0.38 GB
+at 14, 60 s and 0.22 GB at 10; 20 (8000 poses) would take about 6 min."""
+
+MAX_COMPLIANCE_GRID = 10
+"""errors study --grid with a [stiffness] table: readings per axis at most (10^3 = 1000
+poses). The compliant equilibria take ~0.13 s of CPU per pose: measured with the
+parallelism_compliant example, 7 s at 3, 31 s at 6, 130 s and 0.16 GB at 10; 14 would
+take about 6 min."""
+
+
+def study_poses(grid: int, stiffness, source: str) -> int:
+    """The poses of an `errors study` run (grid^3); InputError naming --grid beyond the
+    cap of the run's kind (`MAX_GRID` rigid, `MAX_COMPLIANCE_GRID` with a stiffness)."""
+    cap = MAX_GRID if stiffness is None else MAX_COMPLIANCE_GRID
+    if grid > cap:
+        why = f" with the [stiffness] table of {source}" if stiffness is not None else ""
+        raise InputError(
+            f"--grid: {grid} readings per axis ({grid**3} poses){why}: at most {cap} "
+            f"({cap**3} poses)"
+        )
+    return grid**3
 
 
 def _cmd_study(args) -> int:
@@ -31,6 +52,7 @@ def _cmd_study(args) -> int:
     machine = machine_of(args)
     model = error_model(args.errors)
     stiffness = None if args.errors in PRESETS else load_stiffness(args.errors, machine)
+    study_poses(args.grid, stiffness, args.errors)  # refused before any work
     try:
         study = run_error_study(
             machine,

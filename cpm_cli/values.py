@@ -10,12 +10,15 @@ import argparse
 import math
 from collections.abc import Callable
 
+from cpm_model.errors import InputError
+
 __all__ = [
     "MAX_BAR_LENGTHS",
     "MAX_CANDIDATES_PER_SPHERE",
     "MAX_CANDIDATE_POSES",
     "MAX_COMPARE_RUNS",
     "MAX_MONTE_CARLO_POSES",
+    "MAX_MONTE_CARLO_POSE_RUNS",
     "MAX_MONTE_CARLO_RUNS",
     "MAX_PLAN_POSES",
     "MAX_POINT_MM",
@@ -28,6 +31,7 @@ __all__ = [
     "float_list",
     "int_at_least",
     "monte_carlo_runs",
+    "monte_carlo_size",
     "noise_um",
     "nonnegative_float",
     "per_axis_um",
@@ -63,18 +67,25 @@ MAX_PLAN_POSES = 10_000
 MAX_STARTS = 1_000
 """plan --starts: exchange starts (each a full exchange on the candidates: time, not memory)."""
 
-MAX_COMPARE_RUNS = 100_000
-"""plan --compare-monte-carlo: simulated calibrations per design (~1 kB each kept)."""
+MAX_COMPARE_RUNS = 20_000
+"""plan --compare-monte-carlo: simulated calibrations per design (~1 kB each kept). At the
+cap (default plan): 176 s of CPU, 0.07 GB peak; 10^5 took over 5 min."""
 
 MAX_MONTE_CARLO_RUNS = 1_000_000
 """calibrate ballbar --monte-carlo: refits (2 estimates of ≤ 10 parameters kept, 160 B each)."""
+
+MAX_MONTE_CARLO_POSE_RUNS = 4_000_000
+"""calibrate ballbar --monte-carlo: runs × poses of the campaign at most (the work and the
+memory grow with both: ~14 µs of CPU per pose-run for the noise Monte Carlo, ~32 µs and
+~0.3 kB with --error-budget; 10^6 runs on 100 poses would take ~25 min)."""
 
 MAX_MONTE_CARLO_POSES = 100
 """calibrate ballbar --monte-carlo: largest campaign whose refits are run (the Monte Carlo
 refits build a symbolic problem of the size of the campaign)."""
 
-MAX_SAMPLES = 1_000_000
-"""verify --samples, reproduce --verify-samples: full-chain poses checked (~0.1 kB each)."""
+MAX_SAMPLES = 50_000
+"""verify --samples, reproduce --verify-samples: full-chain poses checked (~0.1 kB each).
+At the cap: 160 s of CPU, 0.12 GB peak (verify); 10^6 took over 10 min."""
 
 
 def _fail(what: str, text: str):
@@ -177,6 +188,21 @@ seed = int_at_least(0)
 
 monte_carlo_runs = int_at_least(2, MAX_MONTE_CARLO_RUNS, "runs")
 """A number of Monte Carlo runs, 2 to MAX_MONTE_CARLO_RUNS."""
+
+
+def monte_carlo_size(runs: int, poses: int, source) -> int:
+    """The size (runs × poses) of a `calibrate ballbar --monte-carlo` run on the campaign
+    `source` of `poses` poses; InputError naming --monte-carlo beyond
+    `MAX_MONTE_CARLO_POSE_RUNS`, before any work."""
+    size = int(runs) * int(poses)
+    if size > MAX_MONTE_CARLO_POSE_RUNS:
+        raise InputError(
+            f"--monte-carlo: {runs} runs on the {poses} poses of {source} are {size} "
+            f"pose-runs, at most {MAX_MONTE_CARLO_POSE_RUNS} (at most "
+            f"{MAX_MONTE_CARLO_POSE_RUNS // poses} runs on this campaign)"
+        )
+    return size
+
 
 compare_runs = int_at_least(2, MAX_COMPARE_RUNS, "runs")
 """A number of Monte Carlo runs of `plan --compare-monte-carlo`, 2 to MAX_COMPARE_RUNS."""

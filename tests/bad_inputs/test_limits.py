@@ -26,6 +26,7 @@ import pytest
 import cpm_cli.values as values
 import cpm_model.plausibility as plaus
 from calibration.setup import setup_truth
+from cpm_cli.errors import MAX_GRID
 from cpm_cli.main import main
 from cpm_model.machine import BALL_CENTER_MM, STROKES_MM, default_truth
 
@@ -60,7 +61,10 @@ def _cap_cases():
             ["--verify-samples", f"at most {values.MAX_SAMPLES}"],
         ),
         (["circle-test", "--truth", "{params}", "--points", big], ["--points", "at most"]),
-        (["errors", "study", "--errors", "all", "--grid", "1000"], ["--grid", "at most 20"]),
+        (
+            ["errors", "study", "--errors", "all", "--grid", "1000"],
+            ["--grid", f"at most {MAX_GRID}"],
+        ),
         (["simulate", "ballbar", "--noise-um", "1e12"], ["--noise-um", "at most 10000 µm"]),
         (["plan", "ballbar", "--noise-um", "1e12"], ["--noise-um", "at most 10000 µm"]),
         (["simulate", "ballbar", "--n", "1"], ["--n: 1 poses for 2 bar lengths"]),
@@ -419,3 +423,37 @@ def test_the_scale_limits_are_the_angle_limits():
     assert found[0.9] == []
     assert [(f.key, f.impossible) for f in found[9.9]] == [("scale[1]", False)]
     assert [(f.key, f.impossible) for f in found[10.1]] == [("scale[1]", True)]
+
+
+def test_the_grid_of_a_compliance_study_is_capped_before_any_work(tmp_path, capsys):
+    """A [stiffness] table makes each grid pose a compliant equilibrium (~0.13 s each):
+    its --grid cap is MAX_COMPLIANCE_GRID, refused with the file named before any work."""
+    from cpm_cli.errors import MAX_COMPLIANCE_GRID
+    from cpm_model.error_model import example_error_model_path
+
+    model = tmp_path / "m.toml"
+    shutil.copyfile(example_error_model_path("parallelism_compliant"), model)
+    argv = ["errors", "study", "--errors", str(model), "--out", str(tmp_path / "o")]
+    grid = str(MAX_COMPLIANCE_GRID + 1)
+    assert_bad(
+        [*argv, "--grid", grid],
+        capsys,
+        tmp_path,
+        ["--grid", f"{grid} readings per axis", str(model), f"at most {MAX_COMPLIANCE_GRID}"],
+    )
+
+
+def test_monte_carlo_runs_times_poses_are_capped_before_fitting(tmp_path, capsys):
+    """The Monte Carlo's work is runs × poses: beyond MAX_MONTE_CARLO_POSE_RUNS it is
+    refused with the option, the file and the largest run count for this campaign."""
+    bb = tmp_path / "bb.csv"
+    shutil.copyfile(CORPUS / "bb_good.csv", bb)
+    poses = sum(1 for line in bb.read_text().splitlines() if line[:1].isdigit())
+    runs = values.MAX_MONTE_CARLO_POSE_RUNS // poses
+    argv = ["calibrate", "ballbar", str(bb), "--out", str(tmp_path / "fit.json")]
+    assert_bad(
+        [*argv, "--monte-carlo", str(runs + 1)],
+        capsys,
+        tmp_path,
+        ["--monte-carlo", str(bb), f"{poses} poses", f"at most {runs} runs on this campaign"],
+    )
