@@ -76,8 +76,8 @@ MAX_MONTE_CARLO_RUNS = 1_000_000
 
 MAX_MONTE_CARLO_POSE_RUNS = 4_000_000
 """calibrate ballbar --monte-carlo: runs × poses of the campaign at most (the work and the
-memory grow with both: ~14 µs of CPU per pose-run for the noise Monte Carlo, ~32 µs and
-~0.3 kB with --error-budget; 10^6 runs on 100 poses would take ~25 min)."""
+memory grow with both). At the cap, 4·10^4 runs on 100 poses with --error-budget: 118 s of
+CPU, 0.78 GB peak; 10^6 runs on 100 poses would take ~25 min."""
 
 MAX_MONTE_CARLO_POSES = 100
 """calibrate ballbar --monte-carlo: largest campaign whose refits are run (the Monte Carlo
