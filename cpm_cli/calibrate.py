@@ -39,6 +39,7 @@ from .values import (
     center_mm,
     int_at_least,
     monte_carlo_runs,
+    monte_carlo_size,
     noise_um,
     nonnegative_float,
     per_axis_um,
@@ -173,7 +174,12 @@ def _simulated_campaign(args, truth, machine):
             repeats=args.repeats,
         )
     instrument = BallbarInstrument(args.radii, range_mm=machine.ballbar.range_mm, accuracy_um=noise)
-    instrument.check(meas, args.widen_range_mm)
+    try:
+        instrument.check(meas, args.widen_range_mm)
+    except InputError as exc:  # rows of the simulated campaign: name what moved them
+        source = args.error_budget or args.truth or getattr(args, "machine", None)
+        where = f"{source}: " if source else ""
+        raise InputError(f"{where}the simulated campaign leaves the bar's range: {exc}") from None
     if args.pivot == "paper":
         pivot_text = "ball at q + dq of the truth (--pivot paper)"
     else:
@@ -339,6 +345,8 @@ def _cmd_calibrate_ballbar(args) -> int:
             f"{meas.n_poses}; the report's linearised sigma holds for large campaigns "
             "(or run the Monte Carlo check on a subset)"
         )
+    if args.monte_carlo is not None:
+        monte_carlo_size(args.monte_carlo, meas.n_poses, args.meas)
     check_ballbar_campaign(
         meas, args.meas, args.center, args.fit_length_offset, d0_mm=machine.d0_mm
     )
@@ -415,17 +423,20 @@ def _monte_carlo_extras(args, fit, mc, report: dict, machine, budget=None) -> li
         return lines
     from analysis.error_budget import budget_monte_carlo
 
-    bmc = budget_monte_carlo(
-        budget,
-        fit.params,
-        machine,
-        n_runs=args.monte_carlo,
-        seed=args.seed,
-        center_mm=args.center,
-        d_mm=fit.measurements.d_mm,
-        locate_pivot=False,
-        layout=fit.layout,
-    )
+    try:
+        bmc = budget_monte_carlo(
+            budget,
+            fit.params,
+            machine,
+            n_runs=args.monte_carlo,
+            seed=args.seed,
+            center_mm=args.center,
+            d_mm=fit.measurements.d_mm,
+            locate_pivot=False,
+            layout=fit.layout,
+        )
+    except InputError as exc:
+        raise InputError(f"{args.error_budget}: budget Monte Carlo {exc}") from None
     rows, summary = bmc.rows(), bmc.summary()
     report["error_budget_monte_carlo"] = {
         "budget_file": str(args.error_budget),
