@@ -10,12 +10,15 @@ X, Y, Z limbs' actuators; µm, mm, ppm/K, K as named):
 - periodic_amplitude_um, periodic_pitch_mm: a sinusoidal screw error a_i sin(2π d_i /
   λ_i + φ_i) (:class:`analysis.error_sources.CyclicError`), phase φ_i unknown;
 - straightness_um: each guide bows by a parabola of sag A_i over its stroke,
-  e_i(d_i) = 4 A_i u (1 − u), u = d_i / Δd_i, moving the platform along the next
-  axis (X guide → Y, Y → Z, Z → X; the ISO 230-1 E_YX, E_ZY, E_XZ of a serial
-  Cartesian machine), sign unknown. Through the PRRR chain the carriage's lateral
-  offset does not reach the platform, while its pitch and yaw (the bow's slope) act
-  through their arms and move the platform several times more than this term
-  (`cpm_model.guide_errors`, figures from `analysis.guide_transfer`);
+  e_i(d_i) = 4 A_i u (1 − u), u = d_i / Δd_i, towards the next axis (X guide → Y,
+  Y → Z, Z → X; `cpm_model.guide_errors.next_axis_directions`), sign unknown. The
+  carriage follows the bow (its lateral offset and its pitch/yaw, the bow's slope) and
+  the platform moves as the closed chain makes it (`straightness_mm`: first order,
+  `cpm_model.guide_errors.GuideResponse` on the machine's nominal geometry, guides
+  rigid, uniform bearings, whose value does not matter, stress-free at d = 0): up to
+  4–8 µm per µm of sag over the stroke box (`analysis.guide_transfer`), where a serial
+  Cartesian machine moves 1 µm per µm (`cartesian_straightness_mm`, the model of
+  earlier versions);
 - thermal_ppm_per_K, thermal_delta_K: the screws warm up linearly in time over the
   campaign by ΔT, so the carriage of axis i is at d_i (1 + κ_i ΔT t) at time fraction
   t ∈ [0, 1] (the screw's fixed bearing at d_i = 0; t = 0 at the set-up, t = 1 at the
@@ -53,6 +56,7 @@ values for a precision machine of this size):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -88,6 +92,7 @@ __all__ = [
     "budget_monte_carlo",
     "campaign_sequence",
     "carriage_mm",
+    "cartesian_straightness_mm",
     "default_error_budget",
     "error_budget_toml",
     "read_error_budget",
@@ -323,11 +328,12 @@ def carriage_mm(
     return out + d * budget.thermal_ppm_per_K * 1e-6 * budget.thermal_delta_K * t
 
 
-def straightness_mm(
+def cartesian_straightness_mm(
     budget: ErrorBudget, d_mm, strokes_mm, draw: BudgetDraw | None = None
 ) -> np.ndarray:
     """Platform displacement [..., 3] [mm] of the guides' bows at readings d_mm [..., 3]
-    (a bow over each stroke Δd_i [mm])."""
+    as on a serial Cartesian machine: bow i along axis i + 1, 1 µm per µm (over each
+    stroke Δd_i [mm]). The budget uses `straightness_mm`; this is for comparison."""
     draw = BudgetDraw() if draw is None else draw
     d = np.asarray(d_mm, dtype=float)
     u = np.clip(d / np.array(strokes_mm, dtype=float), 0.0, 1.0)
@@ -335,19 +341,55 @@ def straightness_mm(
     return np.roll(bow, 1, axis=-1)  # bow of axis i acts along axis i + 1
 
 
+@functools.lru_cache(maxsize=32)
+def _unit_bow_responses(machine: MachineSpec, d_bytes: bytes) -> np.ndarray:
+    """[3 guides x n x 3] platform displacement [mm] of 1 µm of sag of each guide alone
+    at the readings (d_bytes: the float64 [n x 3] readings)."""
+    from cpm_model.error_compliance import ChainStiffness
+    from cpm_model.guide_errors import GuideResponse, GuideStraightness, next_axis_directions
+
+    d = np.frombuffer(d_bytes, dtype=float).reshape(-1, 3)
+    geometry = machine.geometry()
+    response = GuideResponse(geometry, ChainStiffness(5e4, "uniform: its value does not matter"))
+    directions = next_axis_directions(geometry)
+    out = np.empty((3,) + d.shape)
+    for i in range(3):
+        bow = GuideStraightness(np.eye(3)[i], machine.strokes_mm, directions)
+        out[i] = response.displacement_mm(bow, d, np.zeros(3))
+    out.setflags(write=False)
+    return out
+
+
+def straightness_mm(
+    budget: ErrorBudget, d_mm, machine: MachineSpec, draw: BudgetDraw | None = None
+) -> np.ndarray:
+    """Platform displacement [n x 3] [mm] (base frame) of the guides' bows at readings
+    d_mm [n x 3], through the closed chain of `machine` (module docstring): the sum over
+    the guides of sag_i × sign_i × the response to 1 µm of sag of guide i alone (the
+    first-order response is linear in the sags)."""
+    draw = BudgetDraw() if draw is None else draw
+    d = np.ascontiguousarray(np.atleast_2d(np.asarray(d_mm, dtype=float)))
+    sag_um = budget.straightness_um * draw.straightness_sign
+    if not np.any(sag_um):
+        return np.zeros(d.shape)
+    unit = _unit_bow_responses(machine, d.tobytes())
+    return np.tensordot(sag_um, unit, axes=1)
+
+
 def budget_lengths_mm(
     truth: ReducedParams,
     budget: ErrorBudget,
     d_mm,
     center_mm,
-    strokes_mm,
+    machine: MachineSpec,
     start_mm=None,
     draw: BudgetDraw | None = None,
 ) -> np.ndarray:
     """Noise-free bar lengths [n] [mm] under the budget, poses d_mm read in order.
 
     truth: the true machine with its located pivot q̄ + δq (reduced frame); center_mm:
-    q̄ [mm]; strokes_mm: the machine's Δd [mm]; start_mm: the set-up position
+    q̄ [mm]; machine: its `MachineSpec` (the guides' bows through its chain); start_mm:
+    the set-up position
     (default: the first pose).
     """
     if not isinstance(truth, ReducedParams):
@@ -355,7 +397,7 @@ def budget_lengths_mm(
     d = np.asarray(d_mm, dtype=float)
     start = d[0] if start_mm is None else start_mm
     carriage = carriage_mm(budget, d, start, draw)
-    p = ReducedModel(truth).forward(carriage) + straightness_mm(budget, d, strokes_mm, draw)
+    p = ReducedModel(truth).forward(carriage) + straightness_mm(budget, d, machine, draw)
     pivot = np.asarray(center_mm, dtype=float) + truth.dq_mm
     return np.linalg.norm(p - pivot, axis=-1) - truth.dl_mm
 
@@ -534,12 +576,11 @@ def budget_monte_carlo(
     )
     m = d.shape[0]
     noise_um = budget.noise_of(machine)
-    strokes = machine.strokes_mm
     rng = np.random.default_rng(seed)
     lengths = np.empty((n_runs, m))
     for k in range(n_runs):
         draw, noise = _draw_run(rng, noise_um, m)
-        lengths[k] = budget_lengths_mm(truth, budget, d, center_mm, strokes, start, draw) + noise
+        lengths[k] = budget_lengths_mm(truth, budget, d, center_mm, machine, start, draw) + noise
     fits = fit_ballbar_batch(d, lengths, center_mm, truth.d0_mm, bounded=bounded, layout=layout)
     ok = np.asarray(fits.converged)
     x = np.array(fits.x)[ok]
@@ -624,6 +665,5 @@ def budget_measurements(
     )
     rng = np.random.default_rng(seed)
     draw, noise = _draw_run(rng, budget.noise_of(machine), d.shape[0])
-    strokes = machine.strokes_mm
-    lengths = budget_lengths_mm(truth, budget, d, center_mm, strokes, start, draw) + noise
+    lengths = budget_lengths_mm(truth, budget, d, center_mm, machine, start, draw) + noise
     return BallbarMeasurements(d_mm=d, length_mm=lengths), truth

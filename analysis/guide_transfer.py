@@ -13,8 +13,9 @@ per µm of sag]:
   readings (least squares over the grid), a lower bound of what a calibration of the
   reduced model (whose positions are affine in d) leaves.
 
-The error budget (`analysis.error_budget`) adds the bow as a platform translation of
-1 µm per µm along the next axis (a serial Cartesian machine's straightness).
+The error budget (`analysis.error_budget.straightness_mm`) drives its straightness
+term through the same response (its `cartesian_straightness_mm` is the serial
+Cartesian machine's 1 µm per µm along the next axis, for comparison).
 Assumptions: guides imposed rigid (the carriage follows the rail), the machine's
 geometry at nominal, the bearings (and links) of `stiffness`; with one bearing value
 for every bending DOF the result does not depend on that value.

@@ -15,6 +15,7 @@ from analysis.error_budget import (
     budget_monte_carlo,
     campaign_sequence,
     carriage_mm,
+    cartesian_straightness_mm,
     default_error_budget,
     error_budget_toml,
     read_error_budget,
@@ -66,6 +67,31 @@ def test_periodic_error_at_a_known_phase():
     np.testing.assert_allclose(error, expected, atol=1e-13)
 
 
+def test_the_bows_reach_the_platform_through_the_closed_chain():
+    """The budget's term is the sum of one-guide responses with their signs; the
+    chain's response to all three bows at once (GuideResponse, finite-difference
+    checked in tests/cpm_model/test_guide_errors.py) is the same by linearity; and a
+    bow moves the platform more than on a serial Cartesian machine."""
+    from cpm_model.error_compliance import ChainStiffness
+    from cpm_model.guide_errors import GuideResponse, GuideStraightness, next_axis_directions
+
+    budget = ErrorBudget(straightness_um=(3.0, 2.0, 1.0))
+    sign = np.array([-1.0, 1.0, 1.0])
+    d = np.array([[200.0, 200.0, 150.0], [50.0, 350.0, 280.0], [0.0, 0.0, 0.0]])
+    ours = straightness_mm(budget, d, BUILTIN, BudgetDraw((0, 0, 0), sign))
+    geometry = BUILTIN.geometry()
+    bows = GuideStraightness(
+        np.array([-3.0, 2.0, 1.0]), BUILTIN.strokes_mm, next_axis_directions(geometry)
+    )
+    direct = GuideResponse(geometry, ChainStiffness(1e5, "other value")).displacement_mm(
+        bows, d, np.zeros(3)
+    )
+    np.testing.assert_allclose(ours, direct, rtol=1e-6, atol=1e-12)
+    cartesian = cartesian_straightness_mm(budget, d, STROKES_MM, BudgetDraw((0, 0, 0), sign))
+    assert np.linalg.norm(ours[0]) > 1.5 * np.linalg.norm(cartesian[0])  # 1.9x at mid-stroke
+    assert not np.any(straightness_mm(ErrorBudget(), d, BUILTIN))
+
+
 def test_thermal_drift_is_linear_in_time():
     budget = ErrorBudget(thermal_ppm_per_K=(11.5, 23.0, 0.0), thermal_delta_K=2.0)
     d = np.tile([200.0, 100.0, 50.0], (4, 1))  # the same reading, read 4 times
@@ -78,14 +104,16 @@ def test_straightness_bow_is_zero_at_the_ends_and_sag_at_mid_stroke():
     budget = ErrorBudget(straightness_um=(3.0, 2.0, 1.0))
     mid = np.array(STROKES_MM) / 2
     sign = (-1.0, 1.0, 1.0)
-    shift = straightness_mm(budget, mid, STROKES_MM, BudgetDraw((0, 0, 0), sign))
+    shift = cartesian_straightness_mm(budget, mid, STROKES_MM, BudgetDraw((0, 0, 0), sign))
     # X guide's bow along Y, Y's along Z, Z's along X
     np.testing.assert_allclose(shift, [1e-3, -3e-3, 2e-3], atol=1e-15)
     np.testing.assert_allclose(
-        straightness_mm(budget, np.zeros(3), strokes_mm=STROKES_MM), 0.0, atol=0
+        cartesian_straightness_mm(budget, np.zeros(3), strokes_mm=STROKES_MM), 0.0, atol=0
     )
     np.testing.assert_allclose(
-        straightness_mm(budget, np.array(STROKES_MM), strokes_mm=STROKES_MM), 0.0, atol=1e-18
+        cartesian_straightness_mm(budget, np.array(STROKES_MM), strokes_mm=STROKES_MM),
+        0.0,
+        atol=1e-18,
     )
 
 
@@ -94,7 +122,7 @@ def test_zero_budget_lengths_are_the_kinematic_lengths():
     d = ballbar_pattern(BUILTIN).d_mm
     np.testing.assert_allclose(
         budget_lengths_mm(
-            truth, ErrorBudget(noise_um=0.0), d, center_mm=BALL_CENTER_MM, strokes_mm=STROKES_MM
+            truth, ErrorBudget(noise_um=0.0), d, center_mm=BALL_CENTER_MM, machine=BUILTIN
         ),
         ballbar_lengths_mm(truth, d, BALL_CENTER_MM),
         atol=1e-12,
@@ -144,7 +172,7 @@ def test_deterministic_bias_equals_linear_propagation():
         d,
         start_mm=np.array(BALL_CENTER_MM) - truth.d0_mm,
         center_mm=BALL_CENTER_MM,
-        strokes_mm=STROKES_MM,
+        machine=BUILTIN,
     )
     delta = delta - ballbar_lengths_mm(truth, d, BALL_CENTER_MM)
     pinv = _pinv_at_truth(truth, d)
@@ -212,7 +240,7 @@ def test_budget_spread_matches_linear_propagation():
                 start_mm=start,
                 draw=draw,
                 center_mm=BALL_CENTER_MM,
-                strokes_mm=STROKES_MM,
+                machine=BUILTIN,
             )
             + noise
         )

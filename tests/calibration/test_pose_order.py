@@ -93,7 +93,7 @@ def test_repeats_estimate_the_simulated_drift_and_flag_it():
         _DRIFT,
         meas.d_mm,
         BUILTIN.ballbar.pivot_mm,
-        BUILTIN.strokes_mm,
+        BUILTIN,
         start_mm=np.asarray(BUILTIN.ballbar.pivot_mm) - truth.d0_mm,
     )
     true_change = np.array([(exact[r[-1]] - exact[r[0]]) * 1e3 for r in drift.rows])
