@@ -142,7 +142,11 @@ def _numbers(summary: dict) -> dict:
 
 def _without_times(obj):
     if isinstance(obj, dict):
-        return {k: _without_times(v) for k, v in obj.items() if not k.startswith("time")}
+        return {
+            k: _without_times(v)
+            for k, v in obj.items()
+            if not (k.startswith("time") or k in ("seconds", "elapsed_s"))
+        }
     if isinstance(obj, list):
         return [_without_times(v) for v in obj]
     return obj
