@@ -10,12 +10,10 @@ problem shape (m poses, δl fitted or not). This module solves them all at once:
 - ``_STEPS_PER_CALL`` steps are chained into one function, so a call runs a whole
   fit without returning to Python, and ``Function.map`` spreads the datasets over
   the cores (``"thread"``);
-- by default the functions are generated as C (CasADi's code generator), compiled
-  with ``cc -O2`` into a shared library and loaded with ``casadi.external``. The
-  library lives in ``<system temp dir>/cpm-casadi-<uid>/``, named by the SHA-256 of
-  its source, compiler and flags, so it is built once per shape and machine; without
-  a compiler (or when the build fails) the same functions run in CasADi's virtual
-  machine (``compiled=False`` forces that path).
+- by default the functions are generated as C and compiled into a cached shared
+  library (`cpm_model.compiled.compile_function`, re-exported here), built once per
+  shape and machine; without a compiler (or when the build fails) the same functions
+  run in CasADi's virtual machine (``compiled=False`` forces that path).
 
 Everything symbolic is built once per problem shape (cached), never per dataset.
 The answer is the same as :func:`calibration.ballbar.fit_ballbar` (IPOPT + the
@@ -28,22 +26,18 @@ machine) by default; in s = 1 − cos γ that start is not a saddle (see
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
-import shutil
-import subprocess
-import tempfile
 import time
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from cpm_model.checks import noise_level_um, positive_int
-from cpm_model.errors import ConvergenceError, InputError
+from cpm_model.compiled import compile_function, evaluate
+from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT, FitLayout
 from cpm_model.machine_file import MachineSpec
 from cpm_model.params import PlaneParams, ReducedParams
@@ -66,58 +60,8 @@ _STEPS_PER_CALL = 6
 """Gauss–Newton steps chained in one call (a fit from the nominal machine takes ~5)."""
 
 _MAX_ITER = 30
-_CC_FLAGS = ("-O2", "-fPIC", "-shared")
 _SERIAL_BELOW = 64
 """Datasets below this count are solved on one thread (thread start-up dominates)."""
-
-
-# ---------------------------------------------------------------- compilation
-def _cache_dir() -> Path:
-    uid = os.getuid() if hasattr(os, "getuid") else "user"
-    return Path(tempfile.gettempdir()) / f"cpm-casadi-{uid}"
-
-
-def _compiler() -> str | None:
-    return shutil.which(os.environ.get("CC", "cc"))
-
-
-def compile_function(functions: list[ca.Function], stem: str) -> dict[str, ca.Function] | None:
-    """The functions as C in a shared library, loaded with ``casadi.external``.
-
-    The library is ``<temp>/cpm-casadi-<uid>/<stem>-<sha256[:16]>.so``, the hash
-    taken over the generated source, the compiler path and flags; an existing one
-    is reused (the build writes a temporary file and renames it, so concurrent
-    builds are safe). Returns {name: external Function}, or None when there is no
-    C compiler (``$CC`` or ``cc``) or the build fails.
-    """
-    compiler = _compiler()
-    if compiler is None:
-        return None
-    gen = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
-    for fun in functions:
-        gen.add(fun)
-    source = gen.dump()
-    key = "\n".join([source, compiler, " ".join(_CC_FLAGS), ca.__version__])
-    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
-    folder = _cache_dir()
-    library = folder / f"{stem}-{digest}.so"
-    if not library.exists():
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=folder) as work:
-                src = Path(work) / f"{stem}.c"
-                src.write_text(source)
-                out = Path(work) / "lib.so"
-                subprocess.run(
-                    [compiler, *_CC_FLAGS, str(src), "-o", str(out), "-lm"],
-                    check=True,
-                    capture_output=True,
-                    timeout=600,
-                )
-                os.replace(out, library)
-        except (OSError, subprocess.SubprocessError):
-            return None
-    return {fun.name(): ca.external(fun.name(), str(library)) for fun in functions}
 
 
 # ---------------------------------------------------------------- the engine
@@ -232,32 +176,7 @@ def _mapped(engine: BatchEngine, n: int) -> ca.Function:
     return engine.solve.map(n, "thread", threads)
 
 
-@lru_cache(maxsize=128)
-def _sizes(fun: ca.Function) -> tuple[tuple[int, ...], tuple[int, ...]]:
-    return (
-        tuple(fun.nnz_in(i) for i in range(fun.n_in())),
-        tuple(fun.nnz_out(i) for i in range(fun.n_out())),
-    )
-
-
-def _evaluate(fun: ca.Function, *inputs) -> list[np.ndarray]:
-    """fun on float arrays, C-ordered so that their flat order is CasADi's column-major
-    nonzeros, through a FunctionBuffer: no DM conversion (that costs ~15 µs an
-    argument, more than a compiled Gauss–Newton step)."""
-    sizes_in, sizes_out = _sizes(fun)
-    buffer, run = fun.buffer()
-    held = [np.ascontiguousarray(a, dtype=float).reshape(-1) for a in inputs]
-    outputs = [np.empty(size) for size in sizes_out]
-    for i, arr in enumerate(held):
-        if arr.size != sizes_in[i]:
-            raise InputError(f"{fun.name()}: input {i} has {arr.size} values, not {sizes_in[i]}")
-        buffer.set_arg(i, arr)
-    for i, arr in enumerate(outputs):
-        buffer.set_res(i, arr)
-    run()
-    if buffer.ret() != 0:
-        raise ConvergenceError(f"{fun.name()}: evaluation failed (code {buffer.ret()})")
-    return outputs
+_evaluate = evaluate
 
 
 # ---------------------------------------------------------------- results

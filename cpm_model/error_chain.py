@@ -450,7 +450,7 @@ class PathSolver:
     warm start q0, each pose takes `iterations` Gauss–Newton steps on the closure
     residual (q ← q − (J_qᵀJ_q + μI)⁻¹ J_qᵀ r, μ = 1e-12) starting from the previous
     pose's answer, folded over the n poses (`mapaccum`); compiled to C with the
-    toolchain of `calibration.batch.compile_function` when a compiler works, else run
+    toolchain of `cpm_model.compiled.compile_function` when a compiler works, else run
     in CasADi's virtual machine. Every call returns the final residuals: check them.
     """
 
@@ -470,7 +470,7 @@ class PathSolver:
         self.compiled = False
         self._fun = fold
         if compiled is not False:
-            from calibration.batch import compile_function
+            from .compiled import compile_function
 
             library = compile_function([fold], f"cpm_closure_path_{chain.n_errors}_{n_poses}")
             if library is not None:

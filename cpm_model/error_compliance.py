@@ -11,6 +11,10 @@ equilibrium minimises the elastic energy
 over the nine passive angles and the eighteen θ, subject to the exact closure of both
 loops (12 equations), by Newton steps on the KKT conditions (CasADi derivatives,
 exact Hessian). The moment carried through joint J is τ_J = K_J θ_J [N·m].
+`CompliantErrorChain.solve` is that reference solver; `CompliantErrorChain.equilibria`
+runs the compiled equilibrium (`CompliantErrorChain.equilibrium_function`: the whole
+fixed-step loop as generated C, the same equilibrium to 1e-9 mm) and falls back to
+`solve` for a pose it leaves unsettled.
 
 Stiffness K_J [2 x 2, N·m/rad, basis (b_x, b_y)] is the series combination, at the
 joint's point, of the bearing's bending stiffness (isotropic) and of lumped springs at
@@ -84,6 +88,8 @@ import casadi as ca
 import numpy as np
 
 from .checks import frozen_vector, read_only
+from .error_chain import _LM_DAMPING as _RIGID_DAMPING
+from .error_chain import _MAX_STEP_RAD as _RIGID_MAX_STEP_RAD
 from .error_chain import ROTATION_SCALE_MM, ErrorChain
 from .errors import ConvergenceError, InputError
 from .files import read_input_toml, shorten
@@ -118,6 +124,19 @@ MATERIALS = {
 _NEWTON_ITERATIONS = 30
 _CLOSURE_TOL_MM = 1e-9
 _MAX_WELD_RAD = 0.05
+_RIGID_STEPS = 6
+"""Damped Gauss–Newton steps of the rigid start in the compiled equilibrium."""
+_KKT_STEPS = 12
+"""Quasi-Newton KKT steps of the compiled equilibrium (linear rate ≈ 1e-3 to 1e-2)."""
+_SETTLED_STEP = 1e-12
+"""A compiled equilibrium is settled when its last step is below this [rad or mm]."""
+_SKIP_STEP = 1e-13
+_RIGID_SKIP_RAD = 1e-8
+"""The rigid start stops after a step below this [rad] (the KKT steps polish it)."""
+"""A step of the compiled equilibrium is skipped once the previous one was below this."""
+_RHO = 1e-4
+"""Augmentation ρ of the compiled KKT step [scaled energy per mm²]."""
+_COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")
 
 
 def _positive(value, name: str) -> float:
@@ -616,6 +635,54 @@ class CompliantResponse:
     joint_moment_Nm: np.ndarray
 
 
+def _skippable(name, inputs, outputs, below: float) -> ca.Function:
+    """(x, size, *data) → (x', size') of `outputs`, or (x, −1) without evaluating them
+    when size ≤ below (CasADi conditional: only the branch taken runs)."""
+    x, size, *data = inputs
+    run = ca.Function(f"{name}_run", inputs, outputs)
+    skip = ca.Function(f"{name}_skip", inputs, [x, ca.MX(-1.0)])
+    switch = ca.Function.if_else(f"{name}_switch", skip, run)
+    syms = [ca.MX.sym(f"in{k}", v.sparsity()) for k, v in enumerate(inputs)]
+    return ca.Function(name, syms, switch(syms[1] <= below, *syms))
+
+
+def _cholesky(m):
+    """Lower Cholesky factor [n x n] of a symmetric positive definite SX matrix m."""
+    n = m.shape[0]
+    low = [[ca.SX(0)] * n for _ in range(n)]
+    for j in range(n):
+        diag = m[j, j] - sum((low[j][k] * low[j][k] for k in range(j)), ca.SX(0))
+        low[j][j] = ca.sqrt(diag)
+        for i in range(j + 1, n):
+            off = m[i, j] - sum((low[i][k] * low[j][k] for k in range(j)), ca.SX(0))
+            low[i][j] = off / low[j][j]
+    return low
+
+
+def _lower_solve(low, b):
+    """L⁻¹ b for the factor `low` of `_cholesky` and b [n x k] (SX)."""
+    n = len(low)
+    rows = []
+    for i in range(n):
+        acc = b[i, :]
+        for k in range(i):
+            acc = acc - low[i][k] * rows[k]
+        rows.append(acc / low[i][i])
+    return ca.vertcat(*rows)
+
+
+def _upper_solve(low, b):
+    """L⁻ᵀ b for the factor `low` of `_cholesky` and b [n x k] (SX)."""
+    n = len(low)
+    rows = [None] * n
+    for i in reversed(range(n)):
+        acc = b[i, :]
+        for k in range(i + 1, n):
+            acc = acc - low[k][i] * rows[k]
+        rows[i] = acc / low[i][i]
+    return ca.vertcat(*rows)
+
+
 def _rotvec_matrix(w):
     """R(w) [3 x 3] of a small rotation vector w (series to θ⁴, |w| ≤ 0.05 rad)."""
     k = ca.skew(w)
@@ -633,6 +700,17 @@ def _log_rotation(r: np.ndarray) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_matrix(r).as_rotvec()
+
+
+def _small_log_rotation(r: np.ndarray) -> np.ndarray:
+    """Rotation vector of a rotation matrix r [3 x 3] of angle < 60°: v = vee(r − rᵀ)/2
+    = sin φ · n, φ = arcsin |v| (exact, no cancellation at small angles); larger
+    angles through `_log_rotation`."""
+    v = 0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    s = float(np.linalg.norm(v))
+    if np.trace(r) < 2.0 or not np.isfinite(s):
+        return _log_rotation(r)
+    return v if s == 0.0 else v * (math.asin(s) / s)
 
 
 class CompliantErrorChain:
@@ -699,6 +777,13 @@ class CompliantErrorChain:
         z = ca.vertcat(x, lam)
         self._kkt = ca.Function("compliant_kkt", [z, d, e, w], [f, ca.jacobian(f, z)])
         self._out = ca.Function("compliant_platform", [x, d, e], [p1, ca.reshape(r1, 9, 1)])
+        self._closure = ca.Function(
+            "compliant_closure",
+            [x, d, e, w],
+            [c, ca.jacobian(c, x), p1, ca.reshape(r1, 9, 1)],
+        )
+        self._compiled = {}
+        self._kkt_step = self._kkt_step_function(x, lam, d, e, w, c)
         _, rel, _ = closure(ca.DM.zeros(18), None, w)
         self._rel = ca.Function("weld_placements", [q, d, e], [rel])
         rot = _vee_skew(r1)  # rotation vector to first order at R_1 = I
@@ -708,6 +793,28 @@ class CompliantErrorChain:
             [ca.jacobian(c, x), ca.jacobian(c, e), ca.jacobian(p1, x), ca.jacobian(p1, e)]
             + [ca.jacobian(rot, x), ca.jacobian(rot, e)],
         )
+
+    def _kkt_step_function(self, x, lam, d, e, w, c) -> ca.Function:
+        """One quasi-Newton step on the KKT conditions (SX, dense Cholesky factors):
+        (z, d, e, weld) → (z + Δz, max |Δx|); `equilibrium_function`."""
+        nx = self._n_x
+        a = ca.densify(ca.jacobian(c, x))
+        h = np.zeros((nx, nx))
+        h[9:, 9:] = self._k_matrix / self._k_ref
+        # H + ρAᵀA is positive definite (A_q has full column rank) and A Δx = −c
+        # makes the ρ terms cancel: the step is the exact KKT step of H, by the
+        # Schur complement S = A (H + ρAᵀA)⁻¹ Aᵀ
+        chol = _cholesky(ca.DM(h) + _RHO * ca.mtimes(a.T, a))
+        grad = ca.mtimes(ca.DM(h), x) + ca.mtimes(a.T, lam) + _RHO * ca.mtimes(a.T, c)
+        y = _lower_solve(chol, a.T)
+        u = _lower_solve(chol, -grad)
+        s_chol = _cholesky(ca.mtimes(y.T, y))
+        rhs = ca.mtimes(y.T, u) + c
+        d_lam = _upper_solve(s_chol, _lower_solve(s_chol, rhs))
+        d_x = _upper_solve(chol, u - ca.mtimes(y, d_lam))
+        z = ca.vertcat(x, lam)
+        step = ca.vertcat(d_x, d_lam)
+        return ca.Function("compliant_kkt_step", [z, d, e, w], [z + step, ca.mmax(ca.fabs(d_x))])
 
     def _guide_loads(self, g) -> tuple[np.ndarray, np.ndarray]:
         """(actuator force [3, N], carriage moments [3 x 3, N·m] about b_x, b_y, axis)."""
@@ -780,6 +887,11 @@ class CompliantErrorChain:
             )
         x = z[:nx]
         p, r = (np.asarray(v).ravel() for v in self._out(x, d, e))
+        return self._solution(
+            d, x, p, _log_rotation(r.reshape(3, 3, order="F")), closure, iterations
+        )
+
+    def _solution(self, d, x, p, rotation, closure, iterations) -> CompliantSolution:
         theta = x[9:27].reshape(9, 2)
         moment = np.einsum("jab,jb->ja", self.joint_stiffness_Nm_per_rad, theta)
         guide = self._guide_loads(x[27:])
@@ -787,7 +899,7 @@ class CompliantErrorChain:
             d_mm=read_only(d),
             platform_position_mm=read_only(p),
             displacement_mm=read_only(p - self._plane.forward(d)),
-            platform_rotation_rad=read_only(_log_rotation(r.reshape(3, 3, order="F"))),
+            platform_rotation_rad=read_only(rotation),
             q=read_only(x[:9]),
             bending_rad=read_only(theta),
             joint_moment_Nm=read_only(moment),
@@ -795,18 +907,124 @@ class CompliantErrorChain:
             actuator_force_N=read_only(guide[0]),
             guide_moment_Nm=read_only(guide[1]),
             closure_mm=closure,
-            iterations=iterations,
+            iterations=int(iterations),
         )
 
-    def equilibria(self, d_rows_mm, e=None, stress_free_mm=None) -> list[CompliantSolution]:
-        """`solve` at every row of d_rows_mm [n x 3], welds computed once, each rigid
-        start warm-started from the previous pose's answer."""
+    def equilibria(
+        self, d_rows_mm, e=None, stress_free_mm=None, *, compiled=None
+    ) -> list[CompliantSolution]:
+        """`solve` at every row of d_rows_mm [n x 3], welds computed once, each start
+        warm-started from the previous pose's answer.
+
+        compiled: None (default) uses the compiled equilibrium (`equilibrium_function`)
+        when a C compiler works, else `solve`; False always `solve` (the reference);
+        True requires the compiled path. A compiled pose that has not settled (last
+        step above 1e-12 or closure above 1e-9 mm) is solved again by `solve`, which
+        raises ConvergenceError as it does alone. On the compiled path `iterations`
+        counts the quasi-Newton steps taken (they stop after a step below 1e-13).
+        """
+        if compiled is not None and not isinstance(compiled, bool):
+            raise InputError(f"compiled: expected None, True or False, got {compiled!r}")
+        e = self.chain._e(e)
         w = self.weld_offsets(e, stress_free_mm)
+        fun = None if compiled is False else self.equilibrium_function(True)
+        if compiled is True and fun is None:
+            raise InputError(
+                "compiled=True: no working C compiler (tried $CC, then cc); install one "
+                "or pass compiled=None to fall back to the reference solver"
+            )
+        rows = [np.array(frozen_vector(d, 3, "d_mm")) for d in np.atleast_2d(d_rows_mm)]
         out, q = [], None
-        for d in np.atleast_2d(d_rows_mm):
-            out.append(self.solve(d, e, welds=w, q_init=q))
+        if fun is None:
+            for d in rows:
+                out.append(self.solve(d, e, welds=w, q_init=q))
+                q = out[-1].q
+            return out
+        from .compiled import evaluate
+
+        nx = self._n_x
+        for d in rows:
+            if q is None:  # from home along the straight path, as `ErrorChain.assemble`
+                q = np.zeros(9)
+                for t in np.linspace(0.0, 1.0, 9)[1:-1]:
+                    q = evaluate(fun, q, t * d, e, w)[0][:9]
+            z, steps, closure, p, r = evaluate(fun, q, d, e, w)
+            taken = steps[steps >= 0.0]
+            settled = np.isfinite(z).all() and taken.size > 0 and taken[-1] <= _SETTLED_STEP
+            if settled and closure[0] <= _CLOSURE_TOL_MM:
+                iterations = taken.size
+                rotation = _small_log_rotation(r.reshape(3, 3, order="F"))
+                out.append(self._solution(d, z[:nx], p, rotation, float(closure[0]), iterations))
+            else:
+                out.append(self.solve(d, e, welds=w, q_init=q))
             q = out[-1].q
         return out
+
+    def equilibrium_function(self, compiled: bool = True) -> ca.Function | None:
+        """The compliant equilibrium as one CasADi function (built once per chain):
+        (q0 [9], d_mm [3], e [m], weld [12]) → (z [n_x + 12] = passive angles, elastic
+        DOF, scaled multipliers; step_max [K] per quasi-Newton step, −1 where skipped;
+        closure_mm [1]; platform_position_mm [3]; platform rotation [9, column-major],
+        base frame).
+
+        From the warm start q0, `_RIGID_STEPS` damped Gauss–Newton steps assemble the
+        rigid chain (Levenberg–Marquardt damping and step cap of `ErrorChain.solve`),
+        then up to `_KKT_STEPS` Newton steps on the KKT conditions of `solve` start
+        from zero bending and multipliers, with the Hessian of the Lagrangian replaced
+        by that of the energy, diag(0, K): the residual is exact, so the fixed point is
+        `solve`'s equilibrium; the rate is linear (≈ |λ ∇²c| / K, measured 1e-3 to
+        1e-2 a step for 0.1–1° twists). Each step is skipped once the previous one was
+        below 1e-13 (rigid: 1e-8 rad), and the step solves the KKT system by dense
+        Cholesky factors of H + ρAᵀA and of its Schur complement. compiled: generated C
+        (`cpm_model.compiled.compile_function`, cached); None when no compiler works.
+        False: the same function in CasADi's virtual machine.
+        """
+        key = bool(compiled)
+        if key not in self._compiled:
+            fun = self._equilibrium_symbolic()
+            if key:
+                from .compiled import compile_function
+
+                stem = f"cpm_compliant_equilibrium_{self.chain.n_errors}_{self._n_x}"
+                library = compile_function([fun], stem, _COMPILE_FLAGS)
+                fun = None if library is None else library[fun.name()]
+            self._compiled[key] = fun
+        return self._compiled[key]
+
+    def _equilibrium_symbolic(self) -> ca.Function:
+        nx, m = self._n_x, self.chain.n_errors
+        q0, d = ca.MX.sym("q0", 9), ca.MX.sym("d_mm", 3)
+        e, w = ca.MX.sym("e", m), ca.MX.sym("weld", 12)
+        data = [d, e, w]
+        # one rigid step and one KKT step, each skipped (identity) once the previous
+        # step was below _SKIP_STEP: a conditional, only the branch taken runs
+        q, size = ca.MX.sym("q", 9), ca.MX.sym("size")
+        r, jq = self.chain._residual(q, d, e)
+        mu = _RIGID_DAMPING + 1e-6 * ca.sumsqr(r)
+        step = ca.solve(ca.mtimes(jq.T, jq) + mu * ca.MX.eye(9), ca.mtimes(jq.T, r))
+        biggest = ca.mmax(ca.fabs(step))
+        scale = ca.fmin(1.0, _RIGID_MAX_STEP_RAD / ca.fmax(biggest, 1e-300))
+        rigid = _skippable(
+            "rigid_step", [q, size, *data], [q - scale * step, biggest * scale], _RIGID_SKIP_RAD
+        )
+        z = ca.MX.sym("z", nx + 12)
+        newton = _skippable("kkt_step", [z, size, *data], self._kkt_step(z, *data), _SKIP_STEP)
+
+        q, size = q0, ca.MX(1.0)
+        for _ in range(_RIGID_STEPS):
+            q, size = rigid(q, size, *data)
+        z, size, steps = ca.vertcat(q, ca.MX.zeros(nx - 9 + 12)), ca.MX(1.0), []
+        for _ in range(_KKT_STEPS):
+            z, size = newton(z, size, *data)
+            steps.append(size)
+        c, _, p, r = self._closure(z[:nx], d, e, w)
+        return ca.Function(
+            "compliant_equilibrium",
+            [q0, d, e, w],
+            [z, ca.vertcat(*steps), ca.mmax(ca.fabs(c)), p, r],
+            ["q0", "d_mm", "e", "weld"],
+            ["z", "step_max", "closure_mm", "platform_position_mm", "platform_rotation"],
+        )
 
     # ------------------------------------------------------------ first order
     def response(self, d_mm, stress_free_mm=None) -> CompliantResponse:

@@ -16,6 +16,8 @@ from calibration.batch import (
     monte_carlo_batch,
 )
 from calibration.simulate import simulate_ballbar
+from cpm_model import compiled
+from cpm_model.compiled import cache_dir
 from cpm_model.errors import InputError
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
 from cpm_model.params import ReducedParams
@@ -171,9 +173,9 @@ def test_compiled_library_is_cached_by_source_hash(monkeypatch):
         pytest.skip("no C compiler: the compiled library and its cache do not exist here")
     solve = batch._symbolic_solve(32, False)
     first = compile_function([solve], f"cpm_{solve.name()}")
-    libraries = sorted(batch._cache_dir().glob(f"cpm_{solve.name()}-*.so"))
+    libraries = sorted(cache_dir().glob(f"cpm_{solve.name()}-*.so"))
     assert first is not None and len(libraries) >= 1
-    monkeypatch.setattr(batch.subprocess, "run", _no_compiler_call)
+    monkeypatch.setattr(compiled.subprocess, "run", _no_compiler_call)
     again = compile_function([solve], f"cpm_{solve.name()}")  # reuses the library
     assert again is not None
 
