@@ -432,9 +432,7 @@ def run_error_study(
     if misspec:
         from .error_misspec import run_misspecification
 
-        mis = run_misspecification(
-            model, stiffness, stress_free_mm, accuracy_um=machine.ballbar.accuracy_um, grid=grid
-        )
+        mis = run_misspecification(machine, model, stiffness, stress_free_mm, grid=grid)
     return ErrorStudy(machine.name, model.name, measure, tuple(points), compliance, mis)
 
 

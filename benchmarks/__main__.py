@@ -1,4 +1,4 @@
-"""``python -m benchmarks [--quick] [--json FILE]``."""
+"""``python -m benchmarks [--quick] [--only GROUP ...] [--json FILE]``."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from .runner import format_table, run_benchmarks, write_json
+from .runner import GROUPS, format_table, machine_line, run_benchmarks, write_json
 
 __all__ = ["main"]
 
@@ -17,8 +17,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer repeats (smoke test)")
     parser.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     parser.add_argument("--details", action="store_true", help="also print every note")
+    parser.add_argument(
+        "--only", nargs="+", choices=tuple(GROUPS), help="run only these groups of figures"
+    )
     args = parser.parse_args(argv)
-    results = run_benchmarks(quick=args.quick)
+    results = run_benchmarks(quick=args.quick, only=None if args.only is None else tuple(args.only))
+    print(machine_line())
     print(format_table(results))
     if args.details:
         for r in results:

@@ -14,14 +14,45 @@ import numpy as np
 from ._result import Result
 from .calibration_bench import calibration_results
 from .cli_bench import cli_results
+from .compliance_bench import compliance_results
 from .kinematics_bench import kinematics_results
 
-__all__ = ["format_table", "run_benchmarks", "to_json", "write_json"]
+__all__ = ["GROUPS", "cpu_model", "format_table", "machine_line", "run_benchmarks", "to_json"]
+__all__ += ["write_json"]
+
+GROUPS = {
+    "calibration": calibration_results,
+    "kinematics": kinematics_results,
+    "compliance": compliance_results,
+    "cli": cli_results,
+}
+"""Benchmark groups in table order (``--only`` selects some)."""
 
 
-def run_benchmarks(quick: bool = False) -> list[Result]:
-    """Every figure, measured in this process, in table order."""
-    return [*calibration_results(quick), *kinematics_results(quick), *cli_results(quick)]
+def run_benchmarks(quick: bool = False, only: tuple[str, ...] | None = None) -> list[Result]:
+    """Every figure (or those of the groups `only`), measured in this process, in table
+    order."""
+    names = tuple(GROUPS) if only is None else only
+    return [r for name in GROUPS if name in names for r in GROUPS[name](quick)]
+
+
+def cpu_model() -> str:
+    """The CPU model name (``/proc/cpuinfo``, else `platform.processor`), or "unknown"."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def machine_line() -> str:
+    """One line naming the machine: CPU model, cores, Python, CasADi."""
+    return (
+        f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"casadi {ca.__version__}"
+    )
 
 
 def format_table(results: list[Result]) -> str:
@@ -69,6 +100,7 @@ def to_json(results: list[Result], quick: bool) -> dict:
         for r in results
     }
     out["machine"] = {
+        "cpu_model": cpu_model(),
         "cpus": os.cpu_count(),
         "python": platform.python_version(),
         "casadi": ca.__version__,

@@ -911,10 +911,11 @@ class CompliantErrorChain:
         )
 
     def equilibria(
-        self, d_rows_mm, e=None, stress_free_mm=None, *, compiled=None
+        self, d_rows_mm, e=None, stress_free_mm=None, *, compiled=None, welds=None
     ) -> list[CompliantSolution]:
-        """`solve` at every row of d_rows_mm [n x 3], welds computed once, each start
-        warm-started from the previous pose's answer.
+        """`solve` at every row of d_rows_mm [n x 3], welds computed once (or given:
+        `welds` [12] from `weld_offsets`), each start warm-started from the previous
+        pose's answer.
 
         compiled: None (default) uses the compiled equilibrium (`equilibrium_function`)
         when a C compiler works, else `solve`; False always `solve` (the reference);
@@ -926,7 +927,7 @@ class CompliantErrorChain:
         if compiled is not None and not isinstance(compiled, bool):
             raise InputError(f"compiled: expected None, True or False, got {compiled!r}")
         e = self.chain._e(e)
-        w = self.weld_offsets(e, stress_free_mm)
+        w = self.weld_offsets(e, stress_free_mm) if welds is None else np.asarray(welds, float)
         fun = None if compiled is False else self.equilibrium_function(True)
         if compiled is True and fun is None:
             raise InputError(
@@ -947,8 +948,8 @@ class CompliantErrorChain:
             if q is None:  # from home along the straight path, as `ErrorChain.assemble`
                 q = np.zeros(9)
                 for t in np.linspace(0.0, 1.0, 9)[1:-1]:
-                    q = evaluate(fun, q, t * d, e, w)[0][:9]
-            z, steps, closure, p, r = evaluate(fun, q, d, e, w)
+                    q = evaluate(fun, q, t * d, e, w, 0.0)[0][:9]
+            z, steps, closure, p, r = evaluate(fun, q, d, e, w, 1.0)
             taken = steps[steps >= 0.0]
             settled = np.isfinite(z).all() and taken.size > 0 and taken[-1] <= _SETTLED_STEP
             if settled and closure[0] <= _CLOSURE_TOL_MM:
@@ -962,10 +963,10 @@ class CompliantErrorChain:
 
     def equilibrium_function(self, compiled: bool = True) -> ca.Function | None:
         """The compliant equilibrium as one CasADi function (built once per chain):
-        (q0 [9], d_mm [3], e [m], weld [12]) → (z [n_x + 12] = passive angles, elastic
-        DOF, scaled multipliers; step_max [K] per quasi-Newton step, −1 where skipped;
-        closure_mm [1]; platform_position_mm [3]; platform rotation [9, column-major],
-        base frame).
+        (q0 [9], d_mm [3], e [m], weld [12], newton [1]: 0 skips every KKT step) →
+        (z [n_x + 12] = passive angles, elastic DOF, scaled multipliers; step_max [K]
+        per quasi-Newton step, −1 where skipped; closure_mm [1]; platform_position_mm
+        [3]; platform rotation [9, column-major], base frame).
 
         From the warm start q0, `_RIGID_STEPS` damped Gauss–Newton steps assemble the
         rigid chain (Levenberg–Marquardt damping and step cap of `ErrorChain.solve`),
@@ -1013,16 +1014,18 @@ class CompliantErrorChain:
         q, size = q0, ca.MX(1.0)
         for _ in range(_RIGID_STEPS):
             q, size = rigid(q, size, *data)
-        z, size, steps = ca.vertcat(q, ca.MX.zeros(nx - 9 + 12)), ca.MX(1.0), []
+        newton_on = ca.MX.sym("newton")  # 0: the rigid start only (every KKT step skipped)
+        z, steps = ca.vertcat(q, ca.MX.zeros(nx - 9 + 12)), []
+        size = ca.if_else(newton_on > 0, 1.0, -1.0)
         for _ in range(_KKT_STEPS):
             z, size = newton(z, size, *data)
             steps.append(size)
         c, _, p, r = self._closure(z[:nx], d, e, w)
         return ca.Function(
             "compliant_equilibrium",
-            [q0, d, e, w],
+            [q0, d, e, w, newton_on],
             [z, ca.vertcat(*steps), ca.mmax(ca.fabs(c)), p, r],
-            ["q0", "d_mm", "e", "weld"],
+            ["q0", "d_mm", "e", "weld", "newton"],
             ["z", "step_max", "closure_mm", "platform_position_mm", "platform_rotation"],
         )
 

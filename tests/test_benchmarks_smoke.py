@@ -1,4 +1,4 @@
-"""`python -m benchmarks --quick --json FILE` runs (< 60 s) and writes every figure."""
+"""`python -m benchmarks --quick --json FILE` runs (< 120 s) and writes every figure."""
 
 from __future__ import annotations
 
@@ -21,6 +21,8 @@ KEYS = (
     "closed_loop_compiled_speedup",
     "cli_help_s",
     "cli_help_ratio",
+    "compliant_equilibrium_ms",
+    "compliant_speedup",
 )
 
 
@@ -32,7 +34,7 @@ def test_quick_benchmarks_write_finite_positive_figures(tmp_path):
         cwd=ROOT,
         capture_output=True,
         text=True,
-        timeout=60,
+        timeout=120,
     )
     assert run.returncode == 0, run.stderr
     data = json.loads(out.read_text(encoding="utf-8"))
@@ -43,4 +45,6 @@ def test_quick_benchmarks_write_finite_positive_figures(tmp_path):
         assert key in run.stdout  # and in the printed table
     assert data["details"]["calibration_speedup_vs_scipy"]["notes"]["same_answer_1e-9"] is True
     assert data["details"]["closed_loop_compiled_speedup"]["notes"]["same_answer_1e-9"] is True
+    assert data["details"]["compliant_speedup"]["notes"]["same_answer_1e-9"] is True
+    assert data["machine"]["cpu_model"] and "cores" in run.stdout.splitlines()[0]
     assert data["quick"] is True
