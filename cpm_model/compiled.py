@@ -41,7 +41,11 @@ def _compiler() -> str | None:
 
 
 def compile_function(
-    functions: list[ca.Function], stem: str, flags: tuple[str, ...] = CC_FLAGS
+    functions: list[ca.Function],
+    stem: str,
+    flags: tuple[str, ...] = CC_FLAGS,
+    *,
+    build: bool = True,
 ) -> dict[str, ca.Function] | None:
     """The functions as C in a shared library, loaded with ``casadi.external``.
 
@@ -49,7 +53,8 @@ def compile_function(
     taken over the generated source, the compiler path, `flags` and the CasADi
     version; an existing one is reused (the build writes a temporary file and renames
     it, so concurrent builds are safe). Returns {name: external Function}, or None
-    when there is no C compiler (``$CC`` or ``cc``) or the build fails.
+    when there is no C compiler (``$CC`` or ``cc``), the build fails, or `build` is
+    False and the library is not in the cache yet.
     """
     compiler = _compiler()
     if compiler is None:
@@ -63,6 +68,8 @@ def compile_function(
     folder = cache_dir()
     library = folder / f"{stem}-{digest}.so"
     if not library.exists():
+        if not build:
+            return None
         try:
             folder.mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryDirectory(dir=folder) as work:

@@ -137,6 +137,8 @@ _RIGID_SKIP_RAD = 1e-8
 _RHO = 1e-4
 """Augmentation ρ of the compiled KKT step [scaled energy per mm²]."""
 _COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")
+_COMPILE_AFTER_POSES = 20000
+"""`equilibria` builds the C library once a chain has solved this many poses."""
 
 
 def _positive(value, name: str) -> float:
@@ -778,12 +780,12 @@ class CompliantErrorChain:
         self._kkt = ca.Function("compliant_kkt", [z, d, e, w], [f, ca.jacobian(f, z)])
         self._out = ca.Function("compliant_platform", [x, d, e], [p1, ca.reshape(r1, 9, 1)])
         self._closure = ca.Function(
-            "compliant_closure",
-            [x, d, e, w],
-            [c, ca.jacobian(c, x), p1, ca.reshape(r1, 9, 1)],
+            "compliant_closure", [x, d, e, w], [c, p1, ca.reshape(r1, 9, 1)]
         )
-        self._compiled = {}
-        self._kkt_step = self._kkt_step_function(x, lam, d, e, w, c)
+        self._symbols = (x, lam, d, e, w, c)  # for the compiled equilibrium, built on demand
+        self._symbolic = self._library = None
+        self._cache_checked = False
+        self._poses_solved = 0
         _, rel, _ = closure(ca.DM.zeros(18), None, w)
         self._rel = ca.Function("weld_placements", [q, d, e], [rel])
         rot = _vee_skew(r1)  # rotation vector to first order at R_1 = I
@@ -917,9 +919,11 @@ class CompliantErrorChain:
         `welds` [12] from `weld_offsets`), each start warm-started from the previous
         pose's answer.
 
-        compiled: None (default) uses the compiled equilibrium (`equilibrium_function`)
-        when a C compiler works, else `solve`; False always `solve` (the reference);
-        True requires the compiled path. A compiled pose that has not settled (last
+        compiled: None (default) runs the steps of `equilibrium_function` as C when
+        its library is in the cache or once this chain has solved `_COMPILE_AFTER_POSES`
+        poses (a build takes 5–30 s, the C steps save ≈ 0.5 ms a pose), else the same
+        steps in CasADi's virtual machine; True requires the C library (built now);
+        False always `solve` (the reference). A pose these steps leave unsettled (last
         step above 1e-12 or closure above 1e-9 mm) is solved again by `solve`, which
         raises ConvergenceError as it does alone. On the compiled path `iterations`
         counts the quasi-Newton steps taken (they stop after a step below 1e-13).
@@ -928,12 +932,21 @@ class CompliantErrorChain:
             raise InputError(f"compiled: expected None, True or False, got {compiled!r}")
         e = self.chain._e(e)
         w = self.weld_offsets(e, stress_free_mm) if welds is None else np.asarray(welds, float)
-        fun = None if compiled is False else self.equilibrium_function(True)
-        if compiled is True and fun is None:
-            raise InputError(
-                "compiled=True: no working C compiler (tried $CC, then cc); install one "
-                "or pass compiled=None to fall back to the reference solver"
-            )
+        n_rows = len(np.atleast_2d(d_rows_mm))
+        fun = None
+        if compiled is True:
+            fun = self.equilibrium_function(True)
+            if fun is None:
+                raise InputError(
+                    "compiled=True: no working C compiler (tried $CC, then cc); install "
+                    "one or pass compiled=None to fall back to the virtual machine"
+                )
+        elif compiled is None:
+            self._poses_solved += n_rows
+            build = self._poses_solved >= _COMPILE_AFTER_POSES
+            fun = self.equilibrium_function(True, build=build)
+            if fun is None:
+                fun = self.equilibrium_function(False)
         rows = [np.array(frozen_vector(d, 3, "d_mm")) for d in np.atleast_2d(d_rows_mm)]
         out, q = [], None
         if fun is None:
@@ -961,7 +974,7 @@ class CompliantErrorChain:
             q = out[-1].q
         return out
 
-    def equilibrium_function(self, compiled: bool = True) -> ca.Function | None:
+    def equilibrium_function(self, compiled: bool = True, *, build: bool = True):
         """The compliant equilibrium as one CasADi function (built once per chain):
         (q0 [9], d_mm [3], e [m], weld [12], newton [1]: 0 skips every KKT step) →
         (z [n_x + 12] = passive angles, elastic DOF, scaled multipliers; step_max [K]
@@ -977,20 +990,23 @@ class CompliantErrorChain:
         1e-2 a step for 0.1–1° twists). Each step is skipped once the previous one was
         below 1e-13 (rigid: 1e-8 rad), and the step solves the KKT system by dense
         Cholesky factors of H + ρAᵀA and of its Schur complement. compiled: generated C
-        (`cpm_model.compiled.compile_function`, cached); None when no compiler works.
-        False: the same function in CasADi's virtual machine.
+        (`cpm_model.compiled.compile_function`, cached; with build False only a library
+        already in the cache); None when there is none. False: the same function in
+        CasADi's virtual machine.
         """
-        key = bool(compiled)
-        if key not in self._compiled:
-            fun = self._equilibrium_symbolic()
-            if key:
-                from .compiled import compile_function
+        if self._symbolic is None:
+            self._symbolic = self._equilibrium_symbolic()
+        fun = self._symbolic
+        if not compiled:
+            return fun
+        if self._library is None and (build or not self._cache_checked):
+            from .compiled import compile_function
 
-                stem = f"cpm_compliant_equilibrium_{self.chain.n_errors}_{self._n_x}"
-                library = compile_function([fun], stem, _COMPILE_FLAGS)
-                fun = None if library is None else library[fun.name()]
-            self._compiled[key] = fun
-        return self._compiled[key]
+            self._cache_checked = True
+            stem = f"cpm_compliant_equilibrium_{self.chain.n_errors}_{self._n_x}"
+            library = compile_function([fun], stem, _COMPILE_FLAGS, build=build)
+            self._library = None if library is None else library[fun.name()]
+        return self._library
 
     def _equilibrium_symbolic(self) -> ca.Function:
         nx, m = self._n_x, self.chain.n_errors
@@ -1009,7 +1025,8 @@ class CompliantErrorChain:
             "rigid_step", [q, size, *data], [q - scale * step, biggest * scale], _RIGID_SKIP_RAD
         )
         z = ca.MX.sym("z", nx + 12)
-        newton = _skippable("kkt_step", [z, size, *data], self._kkt_step(z, *data), _SKIP_STEP)
+        kkt_step = self._kkt_step_function(*self._symbols)
+        newton = _skippable("kkt_step", [z, size, *data], kkt_step(z, *data), _SKIP_STEP)
 
         q, size = q0, ca.MX(1.0)
         for _ in range(_RIGID_STEPS):
@@ -1020,7 +1037,7 @@ class CompliantErrorChain:
         for _ in range(_KKT_STEPS):
             z, size = newton(z, size, *data)
             steps.append(size)
-        c, _, p, r = self._closure(z[:nx], d, e, w)
+        c, p, r = self._closure(z[:nx], d, e, w)
         return ca.Function(
             "compliant_equilibrium",
             [q0, d, e, w, newton_on],

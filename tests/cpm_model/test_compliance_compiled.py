@@ -118,3 +118,21 @@ def test_unsettled_compiled_pose_is_solved_by_the_reference(monkeypatch):
     with pytest.raises(ConvergenceError):
         model.equilibria([[100.0, 100.0, 100.0]], size_vector(errors))
     assert len(calls) == 1
+
+
+def test_virtual_machine_steps_equal_reference_without_a_library(rng, monkeypatch):
+    """Without a C library (none cached, too few poses to build one) `equilibria` runs
+    the same steps in CasADi's virtual machine: the same equilibria."""
+    import cpm_model.compiled as compiled
+
+    model, errors = _twist(BUILTIN)
+    monkeypatch.setattr(compiled, "compile_function", lambda *args, **kwargs: None)
+    d_rows = compliance_poses(BUILTIN.strokes_mm, 3)
+    e = 10.0 * size_vector(errors)
+    ref = model.equilibria(d_rows, e, compiled=False)
+    monkeypatch.setattr(model, "solve", _no_reference)
+    new = model.equilibria(d_rows, e)
+    assert model.equilibrium_function(True, build=False) is None
+    for a, b in zip(ref, new, strict=True):
+        assert np.abs(a.platform_position_mm - b.platform_position_mm).max() < POSITION_TOL_MM
+        assert b.closure_mm <= 1e-9
