@@ -83,6 +83,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -648,6 +649,22 @@ def _skippable(name, inputs, outputs, below: float) -> ca.Function:
     return ca.Function(name, syms, switch(syms[1] <= below, *syms))
 
 
+@lru_cache(maxsize=8)
+def _schur_solve(n: int) -> ca.Function:
+    """(M [n x n] positive definite, A [12 x n], g [n], c [12]) → (Δx, Δλ) solving
+    [[M, Aᵀ], [A, 0]] [Δx; Δλ] = −[g; c] with the Cholesky factor L of M and that of
+    the Schur complement S = A M⁻¹ Aᵀ (SX, dense; built once per size)."""
+    m, a = ca.SX.sym("M", n, n), ca.SX.sym("A", 12, n)
+    g, c = ca.SX.sym("g", n), ca.SX.sym("c", 12)
+    chol = _cholesky(m)
+    y = _lower_solve(chol, a.T)
+    u = _lower_solve(chol, -g)
+    s_chol = _cholesky(ca.mtimes(y.T, y))
+    d_lam = _upper_solve(s_chol, _lower_solve(s_chol, ca.mtimes(y.T, u) + c))
+    d_x = _upper_solve(chol, u - ca.mtimes(y, d_lam))
+    return ca.Function(f"schur_solve_{n}", [m, a, g, c], [d_x, d_lam])
+
+
 def _cholesky(m):
     """Lower Cholesky factor [n x n] of a symmetric positive definite SX matrix m."""
     n = m.shape[0]
@@ -806,14 +823,8 @@ class CompliantErrorChain:
         # H + ρAᵀA is positive definite (A_q has full column rank) and A Δx = −c
         # makes the ρ terms cancel: the step is the exact KKT step of H, by the
         # Schur complement S = A (H + ρAᵀA)⁻¹ Aᵀ
-        chol = _cholesky(ca.DM(h) + _RHO * ca.mtimes(a.T, a))
         grad = ca.mtimes(ca.DM(h), x) + ca.mtimes(a.T, lam) + _RHO * ca.mtimes(a.T, c)
-        y = _lower_solve(chol, a.T)
-        u = _lower_solve(chol, -grad)
-        s_chol = _cholesky(ca.mtimes(y.T, y))
-        rhs = ca.mtimes(y.T, u) + c
-        d_lam = _upper_solve(s_chol, _lower_solve(s_chol, rhs))
-        d_x = _upper_solve(chol, u - ca.mtimes(y, d_lam))
+        d_x, d_lam = _schur_solve(nx)(ca.DM(h) + _RHO * ca.mtimes(a.T, a), a, grad, c)
         z = ca.vertcat(x, lam)
         step = ca.vertcat(d_x, d_lam)
         return ca.Function("compliant_kkt_step", [z, d, e, w], [z + step, ca.mmax(ca.fabs(d_x))])
