@@ -7,10 +7,14 @@ aluminium links), every twist and tilt at 0.1°, stress-free at the box centre, 
 solvers run `CompliantErrorChain.equilibria` on the same path with the welds computed
 once beforehand (they are per path and error vector, not per pose; the rigid start
 from home of the first pose is included), the compiled one after its library is
-built (warm). The notes also give both per-pose times with the welds included.
+built (warm), alternately (one call of each per repeat): the speed-up is the median
+of the per-repeat ratios. The notes also give both per-pose times with the welds
+included.
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 
@@ -53,8 +57,17 @@ def compliance_results(quick: bool) -> list[Result]:
     def old(w=welds):
         return compliant.equilibria(d_path, e, centre, compiled=False, welds=w)
 
-    t_new = median_seconds(new, repeats)
-    t_old = median_seconds(old, max(3, repeats // 3))
+    new(), old()  # warm-up
+    pairs = []  # interleaved, so that a change of the machine's load hits both alike
+    for _ in range(repeats):
+        start = time.perf_counter()
+        new()
+        middle = time.perf_counter()
+        old()
+        pairs.append((middle - start, time.perf_counter() - middle))
+    t_new = float(np.median([a for a, _ in pairs]))
+    t_old = float(np.median([b for _, b in pairs]))
+    speedup = float(np.median([b / a for a, b in pairs]))
     t_new_w = median_seconds(lambda: new(None), repeats)
     t_old_w = median_seconds(lambda: old(None), max(3, repeats // 3))
     a, b = old(), new()
@@ -76,5 +89,5 @@ def compliance_results(quick: bool) -> list[Result]:
     per_pose_ms = 1e3 * t_new / _N_POSES
     return [
         Result("compliant_equilibrium_ms", per_pose_ms, "ms", 1.0, False, repeats, notes),
-        Result("compliant_speedup", t_old / t_new, "x", 30.0, True, repeats, notes),
+        Result("compliant_speedup", speedup, "x", 30.0, True, repeats, notes),
     ]
