@@ -10,12 +10,10 @@ problem shape (m poses, δl fitted or not). This module solves them all at once:
 - ``_STEPS_PER_CALL`` steps are chained into one function, so a call runs a whole
   fit without returning to Python, and ``Function.map`` spreads the datasets over
   the cores (``"thread"``);
-- by default the functions are generated as C (CasADi's code generator), compiled
-  with ``cc -O2`` into a shared library and loaded with ``casadi.external``. The
-  library lives in ``<system temp dir>/cpm-casadi-<uid>/``, named by the SHA-256 of
-  its source, compiler and flags, so it is built once per shape and machine; without
-  a compiler (or when the build fails) the same functions run in CasADi's virtual
-  machine (``compiled=False`` forces that path).
+- by default the functions are generated as C and compiled into a cached shared
+  library (`cpm_model.compiled.compile_function`, re-exported here), built once per
+  shape and machine; without a compiler (or when the build fails) the same functions
+  run in CasADi's virtual machine (``compiled=False`` forces that path).
 
 Everything symbolic is built once per problem shape (cached), never per dataset.
 The answer is the same as :func:`calibration.ballbar.fit_ballbar` (IPOPT + the
@@ -38,8 +36,8 @@ import casadi as ca
 import numpy as np
 
 from cpm_model.checks import noise_level_um, positive_int
-from cpm_model.compiled import compile_function
-from cpm_model.errors import ConvergenceError, InputError
+from cpm_model.compiled import compile_function, evaluate
+from cpm_model.errors import InputError
 from cpm_model.fit_layout import FIT_LAYOUT, FitLayout
 from cpm_model.machine_file import MachineSpec
 from cpm_model.params import PlaneParams, ReducedParams
@@ -178,32 +176,7 @@ def _mapped(engine: BatchEngine, n: int) -> ca.Function:
     return engine.solve.map(n, "thread", threads)
 
 
-@lru_cache(maxsize=128)
-def _sizes(fun: ca.Function) -> tuple[tuple[int, ...], tuple[int, ...]]:
-    return (
-        tuple(fun.nnz_in(i) for i in range(fun.n_in())),
-        tuple(fun.nnz_out(i) for i in range(fun.n_out())),
-    )
-
-
-def _evaluate(fun: ca.Function, *inputs) -> list[np.ndarray]:
-    """fun on float arrays, C-ordered so that their flat order is CasADi's column-major
-    nonzeros, through a FunctionBuffer: no DM conversion (that costs ~15 µs an
-    argument, more than a compiled Gauss–Newton step)."""
-    sizes_in, sizes_out = _sizes(fun)
-    buffer, run = fun.buffer()
-    held = [np.ascontiguousarray(a, dtype=float).reshape(-1) for a in inputs]
-    outputs = [np.empty(size) for size in sizes_out]
-    for i, arr in enumerate(held):
-        if arr.size != sizes_in[i]:
-            raise InputError(f"{fun.name()}: input {i} has {arr.size} values, not {sizes_in[i]}")
-        buffer.set_arg(i, arr)
-    for i, arr in enumerate(outputs):
-        buffer.set_res(i, arr)
-    run()
-    if buffer.ret() != 0:
-        raise ConvergenceError(f"{fun.name()}: evaluation failed (code {buffer.ret()})")
-    return outputs
+_evaluate = evaluate
 
 
 # ---------------------------------------------------------------- results
