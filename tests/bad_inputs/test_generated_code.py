@@ -10,6 +10,7 @@ component must still preprocess.
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 
@@ -101,5 +102,7 @@ def test_the_hostile_component_still_preprocesses_with_halcompile(tmp_path):
     )
     assert result.returncode == 0, result.stderr
     c_text = (tmp_path / "cpmkins.c").read_text()
-    assert "injected" not in c_text.split("description")[0]
+    # the hostile name stays text inside the module's description string, nowhere else
+    outside = re.sub(r'MODULE_INFO\(linuxcnc, "descr:.*?"\);', "", c_text, flags=re.S)
+    assert "injected" in c_text and "injected" not in outside
     assert "pin_injected" not in c_text and "->injected" not in c_text
