@@ -39,7 +39,7 @@ from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
 
 from .measurements import MIN_LENGTH_MM, BallbarMeasurements
-from .simulate import ballbar_lengths_mm, ballbar_pattern, simulate_ballbar
+from .simulate import simulate_ballbar
 
 __all__ = [
     "BallbarInstrument",
@@ -269,17 +269,15 @@ def simulate_located_campaign(
         d = NominalModel(NominalParams(d0_mm=truth.d0_mm)).inverse(pivot)
         eps = frozen_vector(centring_error_um, 3, "centring_error_um") / _UM_PER_MM
         pivot = PlaneModel(truth).forward(d) + eps
-    pattern = ballbar_pattern(
+    return simulate_ballbar(
+        truth,
         machine,
         center_mm,
         radii_mm,
         n,
-        d0_mm=truth.d0_mm,
+        noise_um=noise_um,
+        seed=seed,
         order=order,
         repeats=repeats,
-        seed=seed,
+        ball_mm=pivot,
     )
-    lengths = ballbar_lengths_mm(truth, pattern.d_mm, pivot)
-    rng = np.random.default_rng(seed)
-    lengths = lengths + rng.uniform(-noise_um, noise_um, lengths.shape) / _UM_PER_MM
-    return BallbarMeasurements(d_mm=pattern.d_mm, length_mm=lengths)

@@ -153,13 +153,15 @@ def simulate_ballbar(
     seed: int | None = 0,
     order: str = "spiral",
     repeats: int = 0,
+    ball_mm=None,
 ) -> BallbarMeasurements:
     """A simulated ball-bar campaign on `machine`: pattern readings and noisy true lengths.
 
     truth: the true machine (its d̄0 places the pattern); center_mm, radii_mm, n,
     order, repeats: as `ballbar_pattern` (None: the machine's ``[ballbar]``; a random
     order is drawn with `seed`); noise: uniform in ±noise_um [µm] (None: the machine's
-    ``accuracy_um``), generator ``default_rng(seed)``.
+    ``accuracy_um``), generator ``default_rng(seed)``; ball_mm: where the fixed ball
+    is, as `ballbar_lengths_mm` takes it (None: at center_mm, the pattern's centre).
     """
     center_mm = machine.ballbar.pivot_mm if center_mm is None else center_mm
     noise = noise_level_um(machine.ballbar.accuracy_um if noise_um is None else noise_um)
@@ -173,7 +175,7 @@ def simulate_ballbar(
         repeats=repeats,
         seed=seed,
     )
-    length = ballbar_lengths_mm(truth, pattern.d_mm, center_mm)
+    length = ballbar_lengths_mm(truth, pattern.d_mm, center_mm if ball_mm is None else ball_mm)
     rng = np.random.default_rng(seed)
     length = length + rng.uniform(-noise, noise, length.shape) * 1e-3
     return BallbarMeasurements(d_mm=pattern.d_mm, length_mm=length)
