@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import functools
 import importlib
 import inspect
 import pkgutil
@@ -57,6 +58,7 @@ def _imported(module: str, node) -> list[str]:
     return out
 
 
+@functools.cache
 def _graph() -> dict[str, set[str]]:
     graph = {}
     for module, path in MODULES.items():

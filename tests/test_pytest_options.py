@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -23,6 +25,7 @@ def test_addopts_set_no_verbosity():
     assert not {"-q", "--quiet", "-v", "--verbose"} & set(addopts), addopts
 
 
+@pytest.mark.slow  # a pytest subprocess (5 s); CI runs it with -m slow
 def test_dash_v_lists_the_tests_by_name(tmp_path):
     probe = tmp_path / "test_probe.py"
     probe.write_text("def test_probe():\n    pass\n")

@@ -21,7 +21,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 TUTORIALS = sorted((REPO / "docs" / "tutorials").glob("plot_*.py"))
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-SLOW = {"plot_1_validate_model", "plot_3_error_model"}  # 4 s and 20 s on an idle machine
+# every run is a subprocess of 2–20 s on an idle machine: CI runs them with -m slow
+SLOW = {"plot_1_validate_model", "plot_2_calibrate_machine", "plot_3_error_model", "plot_4_deploy"}
 
 
 def _expected_figures(source: str) -> int:
