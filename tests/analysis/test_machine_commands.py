@@ -168,6 +168,11 @@ def test_reproduce_with_the_initialised_machine_equals_the_default(tmp_path, cap
     assert "machine" not in fit_a and "machine" not in fit_b
     assert _without_times(fit_a) == _without_times(fit_b)
     sum_a, sum_b = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    # the machine's record says where it was read: the built-in one, or the file
+    assert (sum_a["machine"].pop("source"), sum_b["machine"].pop("source")) == (
+        "<built-in default>",
+        str(machine),
+    )
     assert _numbers(sum_a) == _numbers(sum_b)
 
 
