@@ -248,27 +248,18 @@ def simulate_located_campaign(
     (reduced truth; a plane truth has no δq: the ball at q̄, base frame). Noise uniform
     in ±noise_um [µm], ``default_rng(seed)``.
     """
+    ball = None  # the ball at q̄ (a reduced truth adds its δq)
     if isinstance(truth, ReducedParams):
         if locate_pivot:
             truth = setup_truth(truth, None, center_mm, centring_error_um)
-        return simulate_ballbar(
-            truth,
-            machine,
-            center_mm,
-            radii_mm,
-            n,
-            noise_um=noise_um,
-            seed=seed,
-            order=order,
-            repeats=repeats,
-        )
-    if not isinstance(truth, PlaneParams):
+    elif isinstance(truth, PlaneParams):
+        if locate_pivot:
+            q = point_mm(center_mm, "center_mm")
+            d = NominalModel(NominalParams(d0_mm=truth.d0_mm)).inverse(q)
+            eps = frozen_vector(centring_error_um, 3, "centring_error_um") / _UM_PER_MM
+            ball = PlaneModel(truth).forward(d) + eps
+    else:
         raise InputError(f"truth: expected ReducedParams or PlaneParams, got {truth!r}")
-    pivot = point_mm(center_mm, "center_mm")
-    if locate_pivot:
-        d = NominalModel(NominalParams(d0_mm=truth.d0_mm)).inverse(pivot)
-        eps = frozen_vector(centring_error_um, 3, "centring_error_um") / _UM_PER_MM
-        pivot = PlaneModel(truth).forward(d) + eps
     return simulate_ballbar(
         truth,
         machine,
@@ -279,5 +270,5 @@ def simulate_located_campaign(
         seed=seed,
         order=order,
         repeats=repeats,
-        ball_mm=pivot,
+        ball_mm=ball,
     )
