@@ -29,20 +29,19 @@ def _check(spec, d_mm) -> np.ndarray:
     d = 0.5 * (lower + upper) if d_mm is None else np.asarray(d_mm, dtype=float).reshape(-1)
     if d.shape != (3,) or not np.all(np.isfinite(d)):
         raise InputError(f"reading: expected 3 finite numbers d1,d2,d3 in mm, got {d_mm!r}")
-    if np.any(d < lower) or np.any(d > upper):
+    if spec.outside_strokes(d).any():
         raise InputError(
             f"reading: d_mm = {d.tolist()} is outside the stroke box "
             f"[0, {list(spec.strokes_mm)}] mm"
         )
-    reach = spec.reach_mm(d)
-    for i, limb in enumerate(spec.limbs):
-        l1, l2 = limb.link_lengths_mm
-        if not abs(l1 - l2) < reach[i] < l1 + l2:
-            raise InputError(
-                f"reading: d_mm = {d.tolist()}: the chain cannot close there: limb {i + 1}'s "
-                f"links {l1:g} + {l2:g} mm cannot join A and B {reach[i]:.6g} mm apart "
-                f"(expected between {abs(l1 - l2):g} and {l1 + l2:g} mm); choose another reading"
-            )
+    i = spec.unclosed_limb(d)
+    if i is not None:
+        l1, l2 = spec.limbs[i].link_lengths_mm
+        raise InputError(
+            f"reading: d_mm = {d.tolist()}: the chain cannot close there: limb {i + 1}'s "
+            f"links {l1:g} + {l2:g} mm cannot join A and B {spec.reach_mm(d)[i]:.6g} mm apart "
+            f"(expected between {abs(l1 - l2):g} and {l1 + l2:g} mm); choose another reading"
+        )
     return d
 
 

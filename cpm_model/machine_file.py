@@ -460,15 +460,15 @@ class MachineSpec:
                 f"limb[*].revolute_axis: the three revolute axes are (nearly) coplanar "
                 f"(smallest singular value {sigma:.3g}); expected independent directions"
             )
-        reach = self.reach_mm(np.zeros(3))
-        for i, limb in enumerate(limbs):
-            l1, l2 = limb.link_lengths_mm
-            if not abs(l1 - l2) < reach[i] < l1 + l2:
-                raise InputError(
-                    f"limb[{i + 1}].link_lengths_mm: links {l1:g} + {l2:g} mm cannot join A "
-                    f"and B at the home reading d_mm = (0, 0, 0): A->B distance "
-                    f"{reach[i]:.6g} mm, expected between {abs(l1 - l2):g} and {l1 + l2:g} mm"
-                )
+        i = self.unclosed_limb(np.zeros(3))
+        if i is not None:
+            l1, l2 = limbs[i].link_lengths_mm
+            raise InputError(
+                f"limb[{i + 1}].link_lengths_mm: links {l1:g} + {l2:g} mm cannot join A "
+                f"and B at the home reading d_mm = (0, 0, 0): A->B distance "
+                f"{self.reach_mm(np.zeros(3))[i]:.6g} mm, expected between {abs(l1 - l2):g} "
+                f"and {l1 + l2:g} mm"
+            )
         if self.ballbar is None:
             object.__setattr__(self, "ballbar", derived_ballbar(self))
 
@@ -568,6 +568,16 @@ class MachineSpec:
             w = p + limb.attach_mm - a_point
             out[..., i, :] = w - (w @ u)[..., None] * u
         return out
+
+    def unclosed_limb(self, d_mm) -> int | None:
+        """Index of the first limb whose two links cannot join A and B at readings d_mm
+        [3] [mm] (|l1 − l2| < |AB| < l1 + l2 fails), or None when the chain closes."""
+        reach = self.reach_mm(d_mm)
+        for i, limb in enumerate(self.limbs):
+            l1, l2 = limb.link_lengths_mm
+            if not abs(l1 - l2) < reach[i] < l1 + l2:
+                return i
+        return None
 
     def reach_mm(self, d_mm) -> np.ndarray:
         """In-plane distances |A_i → B_i| (..., 3) [mm] at readings d_mm (..., 3)."""
