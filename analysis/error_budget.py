@@ -384,13 +384,15 @@ def budget_lengths_mm(
     machine: MachineSpec,
     start_mm=None,
     draw: BudgetDraw | None = None,
+    deflection_mm=None,
 ) -> np.ndarray:
     """Noise-free bar lengths [n] [mm] under the budget, poses d_mm read in order.
 
     truth: the true machine with its located pivot q̄ + δq (reduced frame); center_mm:
     q̄ [mm]; machine: its `MachineSpec` (the guides' bows through its chain); start_mm:
     the set-up position
-    (default: the first pose).
+    (default: the first pose); deflection_mm: the platform's deflection [n x 3] (e.g.
+    under gravity, `cpm_model.gravity`), truth frame, added at every pose.
     """
     if not isinstance(truth, ReducedParams):
         raise InputError(f"truth: expected ReducedParams, got {type(truth).__name__}")
@@ -398,6 +400,8 @@ def budget_lengths_mm(
     start = d[0] if start_mm is None else start_mm
     carriage = carriage_mm(budget, d, start, draw)
     p = ReducedModel(truth).forward(carriage) + straightness_mm(budget, d, machine, draw)
+    if deflection_mm is not None:
+        p = p + np.asarray(deflection_mm, dtype=float).reshape(p.shape)
     pivot = np.asarray(center_mm, dtype=float) + truth.dq_mm
     return np.linalg.norm(p - pivot, axis=-1) - truth.dl_mm
 
@@ -638,6 +642,7 @@ def budget_measurements(
     centring_error_um=(0.0, 0.0, 0.0),
     order: str = "spiral",
     repeats: int = 0,
+    deflection=None,
 ) -> tuple[BallbarMeasurements, ReducedParams]:
     """One simulated campaign under the budget: (measurements, truth with its pivot).
 
@@ -648,7 +653,9 @@ def budget_measurements(
     The same draws as run 0 of :func:`budget_monte_carlo` with this seed. The pivot is
     located with ``controller`` plus the operator's centring_error_um [µm] (truth
     frame) as in :func:`calibration.setup.setup_truth`; locate_pivot=False keeps
-    truth's δq (the ball at q̄ + δq).
+    truth's δq (the ball at q̄ + δq). deflection: None or a function readings [n x 3]
+    → platform deflection [n x 3] mm (truth frame) added at every pose; a located
+    ball also sits where the deflected platform put it.
     """
     center_mm = machine.ballbar.pivot_mm if center_mm is None else center_mm
     truth, d, start = _campaign(
@@ -663,7 +670,15 @@ def budget_measurements(
         centring_error_um,
         (order, repeats, seed),
     )
+    sag = None
+    if deflection is not None:
+        sag = deflection(d)
+        if locate_pivot:
+            q = np.asarray(center_mm, dtype=float)
+            d_q = q - np.asarray(truth.d0_mm) if controller is None else controller.inverse(q)
+            at_pivot = deflection(np.reshape(d_q, (1, 3)))[0]
+            truth = dataclasses.replace(truth, dq_mm=np.asarray(truth.dq_mm) + at_pivot)
     rng = np.random.default_rng(seed)
     draw, noise = _draw_run(rng, budget.noise_of(machine), d.shape[0])
-    lengths = budget_lengths_mm(truth, budget, d, center_mm, machine, start, draw) + noise
+    lengths = budget_lengths_mm(truth, budget, d, center_mm, machine, start, draw, sag) + noise
     return BallbarMeasurements(d_mm=d, length_mm=lengths), truth

@@ -237,6 +237,7 @@ def simulate_located_campaign(
     centring_error_um=(0.0, 0.0, 0.0),
     order: str = "spiral",
     repeats: int = 0,
+    deflection=None,
 ) -> BallbarMeasurements:
     """A simulated campaign of a reduced or plane truth on `machine` (a `MachineSpec`).
 
@@ -246,18 +247,22 @@ def simulate_located_campaign(
     The pattern about q̄ = center_mm [mm]; locate_pivot: the ball located with the
     nominal controller at q̄ plus centring_error_um [µm] (truth frame), else at q̄ + δq
     (reduced truth; a plane truth has no δq: the ball at q̄, base frame). Noise uniform
-    in ±noise_um [µm], ``default_rng(seed)``.
+    in ±noise_um [µm], ``default_rng(seed)``. deflection: as
+    `calibration.simulate.simulate_ballbar`; a located ball also sits where the
+    deflected platform put it.
     """
     ball = None  # the ball at q̄ (a reduced truth adds its δq)
+    q = point_mm(center_mm, "center_mm")
+    d_q = NominalModel(NominalParams(d0_mm=truth.d0_mm)).inverse(q)
+    sag = np.zeros(3) if deflection is None or not locate_pivot else deflection(d_q[None, :])[0]
     if isinstance(truth, ReducedParams):
         if locate_pivot:
             truth = setup_truth(truth, None, center_mm, centring_error_um)
+            truth = dataclasses.replace(truth, dq_mm=np.asarray(truth.dq_mm) + sag)
     elif isinstance(truth, PlaneParams):
         if locate_pivot:
-            q = point_mm(center_mm, "center_mm")
-            d = NominalModel(NominalParams(d0_mm=truth.d0_mm)).inverse(q)
             eps = frozen_vector(centring_error_um, 3, "centring_error_um") / _UM_PER_MM
-            ball = PlaneModel(truth).forward(d) + eps
+            ball = PlaneModel(truth).forward(d_q) + sag + eps
     else:
         raise InputError(f"truth: expected ReducedParams or PlaneParams, got {truth!r}")
     return simulate_ballbar(
@@ -271,4 +276,5 @@ def simulate_located_campaign(
         order=order,
         repeats=repeats,
         ball_mm=ball,
+        deflection=deflection,
     )

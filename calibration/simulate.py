@@ -120,18 +120,23 @@ def ballbar_pattern(
     return order_campaign(pattern, order, repeats, seed, center_mm=centre, d0_mm=d0)
 
 
-def ballbar_lengths_mm(truth: ReducedParams | PlaneParams, d_mm, center_mm) -> np.ndarray:
+def ballbar_lengths_mm(
+    truth: ReducedParams | PlaneParams, d_mm, center_mm, deflection_mm=None
+) -> np.ndarray:
     """Noise-free bar lengths [n] [mm] the true machine shows at readings d_mm [n x 3].
 
-    Reduced truth: ‖p(d) − (q̄ + δq)‖ − δl in the reduced frame (eq. 15);
-    plane truth: ‖p_base(d) − q̄‖, the ball at q̄ in the base frame.
+    Reduced truth: ‖p(d) + δ − (q̄ + δq)‖ − δl in the reduced frame (eq. 15);
+    plane truth: ‖p_base(d) + δ − q̄‖, the ball at q̄ in the base frame; δ the
+    platform's deflection deflection_mm [n x 3] (e.g. under gravity,
+    `cpm_model.gravity`; default 0), in the truth's frame.
     """
     centre = point_mm(center_mm, "center")
+    p = positions_mm(truth, d_mm)
+    if deflection_mm is not None:
+        p = p + np.asarray(deflection_mm, dtype=float).reshape(p.shape)
     if isinstance(truth, ReducedParams):
-        return ReducedModel(truth).bar_length(d_mm, centre)
-    if isinstance(truth, PlaneParams):
-        return np.linalg.norm(PlaneModel(truth).forward(d_mm) - centre, axis=-1)
-    raise InputError(f"truth: expected ReducedParams or PlaneParams, got {type(truth).__name__}")
+        return np.linalg.norm(p - (centre + truth.dq_mm), axis=-1) - truth.dl_mm
+    return np.linalg.norm(p - centre, axis=-1)
 
 
 def positions_mm(truth: ReducedParams | PlaneParams, d_mm) -> np.ndarray:
@@ -154,6 +159,7 @@ def simulate_ballbar(
     order: str = "spiral",
     repeats: int = 0,
     ball_mm=None,
+    deflection=None,
 ) -> BallbarMeasurements:
     """A simulated ball-bar campaign on `machine`: pattern readings and noisy true lengths.
 
@@ -161,7 +167,9 @@ def simulate_ballbar(
     order, repeats: as `ballbar_pattern` (None: the machine's ``[ballbar]``; a random
     order is drawn with `seed`); noise: uniform in ±noise_um [µm] (None: the machine's
     ``accuracy_um``), generator ``default_rng(seed)``; ball_mm: where the fixed ball
-    is, as `ballbar_lengths_mm` takes it (None: at center_mm, the pattern's centre).
+    is, as `ballbar_lengths_mm` takes it (None: at center_mm, the pattern's centre);
+    deflection: None or a function readings [n x 3] → platform deflection [n x 3] mm
+    (truth frame) added at every pose (e.g. `cpm_model.gravity.gravity_deflection`).
     """
     center_mm = machine.ballbar.pivot_mm if center_mm is None else center_mm
     noise = noise_level_um(machine.ballbar.accuracy_um if noise_um is None else noise_um)
@@ -175,7 +183,9 @@ def simulate_ballbar(
         repeats=repeats,
         seed=seed,
     )
-    length = ballbar_lengths_mm(truth, pattern.d_mm, center_mm if ball_mm is None else ball_mm)
+    sag = None if deflection is None else deflection(pattern.d_mm)
+    ball = center_mm if ball_mm is None else ball_mm
+    length = ballbar_lengths_mm(truth, pattern.d_mm, ball, sag)
     rng = np.random.default_rng(seed)
     length = length + rng.uniform(-noise, noise, length.shape) * 1e-3
     return BallbarMeasurements(d_mm=pattern.d_mm, length_mm=length)
@@ -188,11 +198,13 @@ def simulate_position(
     noise_um: float = 10.0,
     noise: str = "gaussian",
     seed: int | None = 0,
+    deflection=None,
 ) -> PositionMeasurements:
     """A simulated laser-tracker campaign: n readings uniform in the machine's stroke box.
 
     p = true model (plane: base frame; reduced: reduced frame) plus noise on every
-    coordinate: ``noise="gaussian"`` (σ = noise_um) or ``"uniform"`` (±noise_um) [µm].
+    coordinate: ``noise="gaussian"`` (σ = noise_um) or ``"uniform"`` (±noise_um) [µm];
+    deflection: as `simulate_ballbar`, added to every point.
     """
     n = positive_int(n, "n")
     level = noise_level_um(noise_um)
@@ -201,6 +213,8 @@ def simulate_position(
     rng = np.random.default_rng(seed)
     d = rng.uniform(0.0, 1.0, (n, 3)) * np.array(machine.strokes_mm, dtype=float)
     p = positions_mm(truth, d)
+    if deflection is not None:
+        p = p + np.asarray(deflection(d), dtype=float).reshape(p.shape)
     if noise == "gaussian":
         p = p + rng.normal(0.0, level, p.shape) * 1e-3
     else:

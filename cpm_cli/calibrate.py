@@ -24,6 +24,7 @@ from cpm_model.errors import CpmError, InputError
 from cpm_model.files import check_outputs_writable
 
 from .command import Command
+from .gravity import add_gravity_options, deflection_function, sag_sentence
 from .machine_option import (
     add_machine_option,
     checked_params,
@@ -97,7 +98,8 @@ def _cmd_simulate_ballbar(args) -> int:
             "pose per bar length"
         )
     truth = _truth(args, machine)
-    meas, instrument, pivot_text, noise_text = _simulated_campaign(args, truth, machine)
+    deflection = deflection_function(args, machine)
+    meas, instrument, pivot_text, noise_text = _simulated_campaign(args, truth, machine, deflection)
     path = write_ballbar_csv(meas, args.out, force=args.force, machine=machine)
     radii = ", ".join(f"{r:g}" for r in args.radii)
     centre = ", ".join(f"{c:g}" for c in args.center)
@@ -115,18 +117,21 @@ def _cmd_simulate_ballbar(args) -> int:
         f"  pivot: {pivot_text}; max |length - nominal| {deviation:.4f} mm within the bar's "
         f"range +/-{instrument.range_mm + args.widen_range_mm:g} mm"
     )
+    if deflection is not None:
+        print(sag_sentence(deflection.last))
     return 0
 
 
 # --- set-up, instrument range and error budget of a simulated ball-bar campaign -------------
-def _simulated_campaign(args, truth, machine):
+def _simulated_campaign(args, truth, machine, deflection=None):
     """(measurements, instrument, pivot description, noise description) of `simulate ballbar`.
 
     --pivot setup: the fixed ball is located with the nominal controller at q̄ before the
     run, plus the operator's --centring-error-um (calibration.setup); --pivot paper: the
     ball at q̄ + δq of the truth. With --error-budget the non-kinematic errors and the
     budget's instrument noise are simulated (analysis.error_budget). The readings are
-    checked against the bar's range (widened by --widen-range-mm).
+    checked against the bar's range (widened by --widen-range-mm). deflection: the
+    platform's deflection under gravity (--gravity), added at every reading.
     """
     from calibration.setup import BallbarInstrument, simulate_located_campaign
     from cpm_model.params import ReducedParams
@@ -154,6 +159,7 @@ def _simulated_campaign(args, truth, machine):
             centring_error_um=centring,
             order=args.order,
             repeats=args.repeats,
+            deflection=deflection,
         )
         noise = budget.noise_of(machine)
         noise_text = f"error budget {args.error_budget} (noise uniform +/-{noise:g} um)"
@@ -172,6 +178,7 @@ def _simulated_campaign(args, truth, machine):
             centring_error_um=centring,
             order=args.order,
             repeats=args.repeats,
+            deflection=deflection,
         )
     instrument = BallbarInstrument(args.radii, range_mm=machine.ballbar.range_mm, accuracy_um=noise)
     try:
@@ -226,8 +233,15 @@ def _cmd_simulate_position(args) -> int:
 
     machine = machine_of(args)
     truth = _truth(args, machine)
+    deflection = deflection_function(args, machine)
     meas = simulate_position(
-        truth, machine, n=args.n, noise_um=args.noise_um, noise=args.noise_dist, seed=args.seed
+        truth,
+        machine,
+        n=args.n,
+        noise_um=args.noise_um,
+        noise=args.noise_dist,
+        seed=args.seed,
+        deflection=deflection,
     )
     from .model import frame_of
 
@@ -238,6 +252,8 @@ def _cmd_simulate_position(args) -> int:
         f"wrote {path}: {meas.n_poses} positions uniform in the stroke box; truth "
         f"{_truth_label(args)}; noise {args.noise_dist} {args.noise_um:g} um; seed {args.seed}"
     )
+    if deflection is not None:
+        print(sag_sentence(deflection.last))
     return 0
 
 
@@ -277,8 +293,20 @@ def _cmd_calibrate_position(args) -> int:
     machine = machine_of(args)
     meas = read_position_csv(args.meas, machine)
     check_position_campaign(meas, args.meas)
+    deflection = deflection_function(args, machine)
+    if deflection is not None:  # the weightless machine's points: p − δ(d)
+        from dataclasses import replace
+
+        from cpm_model.checks import read_only
+
+        sag = deflection(meas.d_mm)
+        meas = replace(meas, p_mm=read_only(meas.p_mm - sag))
     fit = _in_file(args.meas, fit_position, meas, d0_mm=machine.d0_mm)
     report = position_report(fit)
+    if deflection is not None:
+        from .gravity import gravity_section
+
+        report["gravity"] = gravity_section(deflection.last)
     cos_gamma = [limb.cos_gamma for limb in fit.limbs]
     report["flags"] += checked(scale_findings(cos_gamma), args.meas, args)
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
@@ -351,15 +379,17 @@ def _cmd_calibrate_ballbar(args) -> int:
         meas, args.meas, args.center, args.fit_length_offset, d0_mm=machine.d0_mm
     )
     _check_range(args, meas, machine)
-    fit = _in_file(
-        args.meas,
-        fit_ballbar,
-        meas,
-        center_mm=args.center,
-        d0_mm=machine.d0_mm,
-        fit_length_offset=args.fit_length_offset,
-        layout=LAYOUTS[args.model],
-    )
+    options = {"fit_length_offset": args.fit_length_offset, "layout": LAYOUTS[args.model]}
+    gravity = None
+    if args.gravity:
+        from .gravity import fit_ballbar_gravity
+
+        fit, gravity = _in_file(args.meas, fit_ballbar_gravity, args, machine, meas, **options)
+    else:
+        deflection_function(args, machine)  # the option checks
+        fit = _in_file(
+            args.meas, fit_ballbar, meas, center_mm=args.center, d0_mm=machine.d0_mm, **options
+        )
     mc = None
     if args.monte_carlo is not None:
         mc = monte_carlo_ballbar(
@@ -374,6 +404,7 @@ def _cmd_calibrate_ballbar(args) -> int:
     )
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
     report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
+    _gravity_records(args, fit, machine, report, gravity)
     extra = _monte_carlo_extras(args, fit, mc, report, machine, budget)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
@@ -381,6 +412,27 @@ def _cmd_calibrate_ballbar(args) -> int:
         print(line)
     print(f"wrote {args.out}")
     return 0
+
+
+def _gravity_records(args, fit, machine, report: dict, gravity) -> None:
+    """The report's gravity record (--gravity) and gravity-signature test (one line on
+    stderr when it flags the fit)."""
+    from .gravity import signature_record, wants_signature_check
+
+    if gravity is not None:
+        report["gravity"] = gravity
+    if not wants_signature_check(args, machine):
+        report["gravity_signature"] = {
+            "checked": False,
+            "reason": "the machine file declares no [stiffness] or [payload]; "
+            "--gravity-check runs the test",
+        }
+        return
+    record, flags = signature_record(fit, machine)
+    report["gravity_signature"] = {"checked": True, **record}
+    report["flags"] += flags
+    for line in flags:
+        print(f"{args.meas}: {line}", file=sys.stderr)
 
 
 # --- instrument range and error-budget Monte Carlo of a ball-bar calibration ---------------
@@ -490,6 +542,7 @@ def _add_simulate(sim) -> None:
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     add_order_options(p, default="spiral")
     _add_setup_options(p)
+    add_gravity_options(p)
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_simulate_ballbar)
 
@@ -513,6 +566,7 @@ def _add_simulate(sim) -> None:
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output CSV")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_gravity_options(p)
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_simulate_position)
 
@@ -577,6 +631,7 @@ def _add_calibrate(cal) -> None:
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     _add_gamma_reading(p)
     add_machine_option(p)
+    add_gravity_options(p, calibrate=True)
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_calibrate_position)
 
@@ -605,6 +660,7 @@ def _add_calibrate(cal) -> None:
     _add_gamma_reading(p)
     _add_instrument_options(p)
     add_machine_option(p)
+    add_gravity_options(p, calibrate=True, ballbar=True)
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_calibrate_ballbar)
 

@@ -311,7 +311,30 @@ class ErrorChain:
             for i in range(3)
         ]
 
-    def _limb(self, i, q, d, values, bending=None, guide=None):
+    def body_motions_expr(self, q, d_mm, e, bending=None, guides=None) -> dict:
+        """CasADi rigid motions (R [3 x 3], t [3, mm]) of the moving bodies at passive
+        angles q [9], readings d_mm [3], errors e [m] (arguments as in
+        `limb_ends_expr`): a point x of a body at home (base frame, mm) is at
+        R x + t. Bodies as in the robot descriptions (`robot_shapes.BODY_NAMES`):
+        limb{i}_slider (the carriage, after the prismatic joint), limb{i}_link1 (after
+        A and its bending), limb{i}_link2 (after M), limb{i}_link3 (after B), and the
+        platform, which moves with limb1_link3."""
+        values = {(p.joint, p.name): e[k] for k, p in enumerate(self.model.parameters)}
+        out: dict = {}
+        for i in range(3):
+            self._limb(
+                i,
+                q[3 * i : 3 * i + 3],
+                d_mm[i],
+                values,
+                None if bending is None else bending[6 * i : 6 * i + 6],
+                None if guides is None else guides[4 * i : 4 * i + 4],
+                bodies=out,
+            )
+        out["platform"] = out["limb1_link3"]
+        return out
+
+    def _limb(self, i, q, d, values, bending=None, guide=None, bodies=None):
         limb = i + 1
         joint = f"limb{limb}_P"
         t = self._placement(joint, values)
@@ -326,6 +349,8 @@ class ErrorChain:
                 tilt = _rot(ca.DM(axis), angle)
                 home = ca.DM(f.point_mm)
                 t = _compose(t, (tilt, home - ca.mtimes(tilt, home)))
+        if bodies is not None:
+            bodies[f"limb{limb}_slider"] = t
         previous = None  # the actual previous revolute axis ("previous" reference)
         for k, name in enumerate(("A", "M", "B")):
             joint = f"limb{limb}_{name}"
@@ -348,6 +373,8 @@ class ErrorChain:
                 for b, angle in ((f.b_x, bending[2 * k]), (f.b_y, bending[2 * k + 1])):
                     bend = _rot(ca.DM(b), angle)
                     t = _compose(t, (bend, point - ca.mtimes(bend, point)))
+            if bodies is not None:
+                bodies[f"limb{limb}_link{k + 1}"] = t
         t = _compose(t, (ca.SX.eye(3), ca.DM(self.geometry.home_platform_mm)))
         if limb > 1:
             # the weld error acts in the end frame (origin P_home, base orientation)

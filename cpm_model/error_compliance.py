@@ -16,19 +16,10 @@ runs the compiled equilibrium (`CompliantErrorChain.equilibrium_function`: the w
 fixed-step loop as generated C, the same equilibrium to 1e-9 mm) and falls back to
 `solve` for a pose it leaves unsettled.
 
-Stiffness K_J [2 x 2, N·m/rad, basis (b_x, b_y)] is the series combination, at the
-joint's point, of the bearing's bending stiffness (isotropic) and of lumped springs at
-the ends of the links that meet there (A: link A→M; M: A→M and M→B; B: M→B). A
-link of length L (the machine geometry) gets at each end a bending spring
-2EI/L about n = a × t (out of the limb's plane; a the joint axis, t the link
-direction) and a torsion spring 2GJ/L about t: two ends in series give the beam's
-rotation L/(EI) under a uniform moment and L/(GJ) under a uniform torque. In-plane
-bending (about a) is taken up by the joint itself. Optionally (``[stiffness.guides]``)
-each carriage rotates about its prismatic joint's b_x, b_y and axis through the slider
-point (guide stiffness [N·m/rad]) and each actuator deflects along its axis (axial
-stiffness [N/µm]; the reading is that of the motor, the carriage moves by d + δ);
-otherwise carriages, guides and actuators are rigid. The platform is rigid, and
-gravity is left out (the equilibrium is the closure-stress state only).
+Stiffness K_J [2 x 2, N·m/rad, basis (b_x, b_y)] per joint, the optional guide and
+actuator DOF, and the ``[stiffness]`` table: `cpm_model.stiffness`. Loads (the
+weights of the bodies and the payload, `cpm_model.loads`) add their potential
+energy V to E when given.
 
 Stress-free pose: readings d_sf [mm] at which the chain is assembled without stress.
 There the rigid least-squares assembly (`ErrorChain.assemble`) leaves a closure
@@ -37,40 +28,6 @@ placement of its end in the platform frame F_1 at d_sf, (w_p [mm], w_r [rad]), a
 the closure at any d is [R_1ᵀ(p_k − p_1) − w_p; L · vee(skew(R(w_r)ᵀ R_1ᵀ R_k))] = 0
 (L = `ROTATION_SCALE_MM`). With d_sf = 0 and only axis errors (joint points exact at
 home) the welds are exact (w = 0).
-
-``[stiffness]`` table of the error-model file (TOML; bearing_Nm_per_rad and
-bearing_source required, the rest optional)::
-
-    [stiffness]
-    bearing_Nm_per_rad = 5.0e4        # bending stiffness of every revolute bearing
-    bearing_source = "preloaded angular-contact pair, 1e4–1e5 N·m/rad class"
-    stress_free_mm = [0.0, 0.0, 0.0]  # readings of the stress-free assembly
-    bearing_factors = { "limb*_A" = 4.0 }  # joint pattern (fnmatch) = factor
-    [stiffness.links]                 # beam bending and torsion of the links
-    material = "aluminium"            # aluminium (E 70 GPa, ν 0.33) or steel (210, 0.30),
-    # or E_GPa = 70.0, poisson = 0.33, material_source = "..." for another material
-    shape = "rectangular"             # or "round" (diameter_mm)
-    width_mm = 40.0                   # in the limb's plane, across the link
-    depth_mm = 40.0                   # along the joint axis
-    wall_mm = 0.0                     # tube wall; 0 = solid section
-    # or: from_machine = true (and optionally poisson): the machine file's [material]
-    # E and [sections] round tube (link_outer_diameter_mm, link_wall_mm)
-    [stiffness.guides]                # optional, either value or both
-    actuator_N_per_um = 200.0         # axial stiffness of each actuator (screw, nut)
-    guide_Nm_per_rad = 1.0e5          # angular stiffness of each carriage on its rail
-    source = "catalogue values of the screw and the rail"
-
-Every value is checked for its type and magnitude, the key named in the message:
-bearing and guide stiffness 1e-3 to 1e10 N·m/rad, actuator 1e-6 to 1e6 N/µm, E_GPa
-1e-3 to 1e4, section sizes 1e-3 mm to 100 m, wall_mm 0 or at least 1e-3 mm, poisson
-in [0, 0.5), bearing factors 1e-6 to 1e6, stress_free_mm below 100 m in size.
-
-Without ``[stiffness.links]`` every bending DOF has the one bearing value (uniform
-stiffness: then the minimiser does not depend on that value; energies and moments
-scale with it). Section constants: round I = π(D⁴ − D_i⁴)/64, J = 2I; rectangular
-I = (w h³ − w_i h_i³)/12 (h the depth, i the inner hole), J ≈ a b³ [1/3 − 0.21 (b/a)
-(1 − b⁴/(12 a⁴))] (solid, a ≥ b the sides) or 4 A_m² t / s_m (thin-walled tube, A_m
-and s_m the area and perimeter of the wall's mid-line).
 
 `CompliantErrorChain.response` is the first-order response at e = 0,
 G(d) = ∂P/∂e [mm per unit of e: rad or mm], from the closure Jacobians: the KKT
@@ -82,7 +39,7 @@ assembly's range at d_sf, which the welds absorb).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from functools import lru_cache
 
 import casadi as ca
@@ -93,8 +50,16 @@ from .error_chain import _LM_DAMPING as _RIGID_DAMPING
 from .error_chain import _MAX_STEP_RAD as _RIGID_MAX_STEP_RAD
 from .error_chain import ROTATION_SCALE_MM, ErrorChain
 from .errors import ConvergenceError, InputError
-from .files import read_input_toml, shorten
-from .geometry import FullGeometry
+from .stiffness import (
+    LINK_END_FACTOR,
+    MATERIALS,
+    REVOLUTE_JOINTS,
+    ChainStiffness,
+    LinkSection,
+    Material,
+    load_stiffness,
+    parse_stiffness,
+)
 
 __all__ = [
     "ChainStiffness",
@@ -109,18 +74,6 @@ __all__ = [
     "load_stiffness",
     "parse_stiffness",
 ]
-
-REVOLUTE_JOINTS = tuple(f"limb{i}_{j}" for i in (1, 2, 3) for j in ("A", "M", "B"))
-"""The nine revolute joints, order of the bending DOF (two each: b_x, b_y)."""
-
-LINK_END_FACTOR = 2.0
-"""Each link end's spring is LINK_END_FACTOR · EI/L (bending) or · GJ/L (torsion)."""
-
-MATERIALS = {
-    "aluminium": (70.0, 0.33, "aluminium alloy: E = 70 GPa, ν = 0.33 (handbook value)"),
-    "steel": (210.0, 0.30, "structural steel: E = 210 GPa, ν = 0.30 (handbook value)"),
-}
-"""Built-in materials: name → (E [GPa], Poisson's ratio, source)."""
 
 _NEWTON_ITERATIONS = 30
 _CLOSURE_TOL_MM = 1e-9
@@ -140,457 +93,6 @@ _RHO = 1e-4
 _COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")
 _COMPILE_AFTER_POSES = 20000
 """`equilibria` builds the C library once a chain has solved this many poses."""
-
-
-def _positive(value, name: str) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}: expected a number, got {value!r}") from None
-    if not math.isfinite(x) or x <= 0:
-        raise InputError(f"{name}: expected a finite value > 0, got {value!r}")
-    return x
-
-
-@dataclass(frozen=True)
-class Material:
-    """Link material: Young's modulus E_GPa, Poisson's ratio, where the values come from."""
-
-    name: str
-    E_GPa: float
-    poisson: float
-    source: str
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "E_GPa", _positive(self.E_GPa, "E_GPa"))
-        nu = float(self.poisson)
-        if not (0.0 <= nu < 0.5):
-            raise InputError(f"poisson: expected 0 <= ν < 0.5, got {self.poisson!r}")
-        object.__setattr__(self, "poisson", nu)
-
-    @property
-    def shear_GPa(self) -> float:
-        """G = E / (2 (1 + ν)) [GPa]."""
-        return self.E_GPa / (2.0 * (1.0 + self.poisson))
-
-
-@dataclass(frozen=True)
-class LinkSection:
-    """Cross-section of the links: ``round`` (width = depth = diameter) or
-    ``rectangular`` (width in the limb's plane, depth along the joint axis) [mm];
-    wall_mm = 0 for a solid section."""
-
-    shape: str
-    width_mm: float
-    depth_mm: float
-    wall_mm: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.shape not in ("round", "rectangular"):
-            raise InputError(f"shape: expected 'round' or 'rectangular', got {self.shape!r}")
-        w = _positive(self.width_mm, "width_mm")
-        h = _positive(self.depth_mm, "depth_mm")
-        t = float(self.wall_mm)
-        if not math.isfinite(t) or t < 0 or 2 * t >= min(w, h):
-            raise InputError(f"wall_mm: expected 0 <= wall < half the section, got {t!r}")
-        if self.shape == "round" and w != h:
-            raise InputError("round section: width_mm and depth_mm are the one diameter")
-        object.__setattr__(self, "width_mm", w)
-        object.__setattr__(self, "depth_mm", h)
-        object.__setattr__(self, "wall_mm", t)
-
-    @property
-    def bending_I_mm4(self) -> float:
-        """Second moment of area about n (deflection along the joint axis) [mm⁴]."""
-        w, h, t = self.width_mm, self.depth_mm, self.wall_mm
-        if self.shape == "round":
-            inner = w - 2 * t if t > 0 else 0.0
-            return math.pi * (w**4 - inner**4) / 64.0
-        solid = w * h**3 / 12.0
-        return solid - ((w - 2 * t) * (h - 2 * t) ** 3 / 12.0 if t > 0 else 0.0)
-
-    @property
-    def torsion_J_mm4(self) -> float:
-        """Torsion constant [mm⁴] (module docstring)."""
-        w, h, t = self.width_mm, self.depth_mm, self.wall_mm
-        if self.shape == "round":
-            return 2.0 * self.bending_I_mm4
-        if t > 0:
-            am = (w - t) * (h - t)
-            return 4.0 * am**2 * t / (2.0 * ((w - t) + (h - t)))
-        a, b = max(w, h), min(w, h)
-        return a * b**3 * (1.0 / 3.0 - 0.21 * (b / a) * (1.0 - b**4 / (12.0 * a**4)))
-
-
-@dataclass(frozen=True)
-class ChainStiffness:
-    """Stiffness of the chain: bearing bending [N·m/rad] (with its source) and optional
-    link material and section (module docstring); stress_free_mm: readings d_sf [3]."""
-
-    bearing_Nm_per_rad: float
-    bearing_source: str
-    material: Material | None = None
-    section: LinkSection | None = None
-    stress_free_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    actuator_N_per_um: float | None = None
-    guide_Nm_per_rad: float | None = None
-    guide_source: str = ""
-    bearing_factors: tuple[tuple[str, float], ...] = ()
-
-    def __post_init__(self) -> None:
-        k = _positive(self.bearing_Nm_per_rad, "bearing_Nm_per_rad")
-        object.__setattr__(self, "bearing_Nm_per_rad", k)
-        for name in ("actuator_N_per_um", "guide_Nm_per_rad"):
-            if getattr(self, name) is not None:
-                object.__setattr__(self, name, _positive(getattr(self, name), name))
-        declared = self.actuator_N_per_um is not None or self.guide_Nm_per_rad is not None
-        if declared and not (isinstance(self.guide_source, str) and self.guide_source.strip()):
-            raise InputError("guides: source: say where the guide/actuator stiffness comes from")
-        factors = []
-        for item in tuple(self.bearing_factors):
-            if not (isinstance(item, tuple | list) and len(item) == 2 and isinstance(item[0], str)):
-                raise InputError(f"bearing_factors: expected (joint pattern, factor), got {item!r}")
-            factors.append((item[0], _positive(item[1], f"bearing_factors[{item[0]!r}]")))
-        object.__setattr__(self, "bearing_factors", tuple(factors))
-        if not isinstance(self.bearing_source, str) or not self.bearing_source.strip():
-            raise InputError("bearing_source: say where the bearing stiffness comes from")
-        if (self.material is None) != (self.section is None):
-            raise InputError("links: give both the material and the section, or neither")
-        object.__setattr__(
-            self, "stress_free_mm", frozen_vector(self.stress_free_mm, 3, "stress_free_mm")
-        )
-
-    @property
-    def uniform(self) -> bool:
-        """True when every bending DOF has the bearing value (no link compliance, no
-        bearing factors)."""
-        return self.material is None and not self.bearing_factors
-
-    def guide_slots(self) -> list[tuple[int, float]]:
-        """Declared guide DOF: (4 · limb + k, stiffness), k = 0 the actuator's axial
-        deflection (stiffness [N/µm] = [J/mm²]), 1–3 the carriage rotations about b_x,
-        b_y, axis [N·m/rad]; limb 0-based."""
-        out = []
-        for limb in range(3):
-            if self.actuator_N_per_um is not None:
-                out.append((4 * limb, self.actuator_N_per_um))
-            if self.guide_Nm_per_rad is not None:
-                out += [(4 * limb + k, self.guide_Nm_per_rad) for k in (1, 2, 3)]
-        return out
-
-    def with_values(self, **changes) -> ChainStiffness:
-        """A copy with some fields changed (`dataclasses.replace`)."""
-        return replace(self, **changes)
-
-    def bearing_of(self, joint: str) -> float:
-        """Bearing stiffness of a revolute joint [N·m/rad]: the bearing value times the
-        factors of every `bearing_factors` pattern (fnmatch) that matches `joint`."""
-        import fnmatch
-
-        k = self.bearing_Nm_per_rad
-        for pattern, factor in self.bearing_factors:
-            if fnmatch.fnmatchcase(joint, pattern):
-                k *= factor
-        return k
-
-    def link_springs_Nm_per_rad(self, length_mm: float) -> tuple[float, float]:
-        """(bending, torsion) spring at each end of a link of length_mm [N·m/rad]."""
-        if self.material is None:
-            return math.inf, math.inf
-        length_m = length_mm * 1e-3
-        ei = self.material.E_GPa * 1e9 * self.section.bending_I_mm4 * 1e-12
-        gj = self.material.shear_GPa * 1e9 * self.section.torsion_J_mm4 * 1e-12
-        return LINK_END_FACTOR * ei / length_m, LINK_END_FACTOR * gj / length_m
-
-    def joint_matrices(self, geometry: FullGeometry) -> np.ndarray:
-        """K_J [9 x 2 x 2] N·m/rad in each joint's (b_x, b_y) basis, `REVOLUTE_JOINTS`
-        order (series combination of bearing and link ends)."""
-        from .error_chain import joint_frames
-
-        frames = joint_frames(geometry)
-        out = np.zeros((9, 2, 2))
-        for i, limb in enumerate(geometry.limbs, start=1):
-            links = {"A": [limb.link1_mm], "M": [limb.link1_mm, limb.link2_mm]}
-            links["B"] = [limb.link2_mm]
-            for j, name in enumerate(("A", "M", "B")):
-                f = frames[f"limb{i}_{name}"]
-                basis = np.vstack([f.b_x, f.b_y])
-                compliance = np.eye(2) / self.bearing_of(f"limb{i}_{name}")
-                for link in links[name]:
-                    length = float(np.linalg.norm(link))
-                    k_bend, k_tors = self.link_springs_Nm_per_rad(length)
-                    t = basis @ (np.asarray(link) / length)
-                    n = basis @ np.cross(f.axis, np.asarray(link) / length)
-                    compliance = compliance + np.outer(t, t) / k_tors + np.outer(n, n) / k_bend
-                out[3 * (i - 1) + j] = np.linalg.inv(compliance)
-        return out
-
-    def summary(self, geometry: FullGeometry) -> dict:
-        """JSON-ready description: every value with its source, the link springs and
-        the joint stiffness range."""
-        k = self.joint_matrices(geometry)
-        eig = np.linalg.eigvalsh(k)
-        out = {
-            "bearing_Nm_per_rad": self.bearing_Nm_per_rad,
-            "bearing_source": self.bearing_source,
-            "stress_free_mm": self.stress_free_mm.tolist(),
-            "uniform": self.uniform,
-            "bearing_factors": {p: f for p, f in self.bearing_factors},
-            "joint_stiffness_min_Nm_per_rad": float(eig.min()),
-            "joint_stiffness_max_Nm_per_rad": float(eig.max()),
-        }
-        if self.guide_slots():
-            out["guides"] = {
-                "actuator_N_per_um": self.actuator_N_per_um,
-                "guide_Nm_per_rad": self.guide_Nm_per_rad,
-                "source": self.guide_source,
-            }
-        if self.material is not None:
-            lengths = sorted(
-                {
-                    round(float(np.linalg.norm(v)), 6)
-                    for lg in geometry.limbs
-                    for v in (lg.link1_mm, lg.link2_mm)
-                }
-            )
-            out["links"] = {
-                "material": self.material.name,
-                "E_GPa": self.material.E_GPa,
-                "poisson": self.material.poisson,
-                "material_source": self.material.source,
-                "shape": self.section.shape,
-                "width_mm": self.section.width_mm,
-                "depth_mm": self.section.depth_mm,
-                "wall_mm": self.section.wall_mm,
-                "I_mm4": self.section.bending_I_mm4,
-                "J_mm4": self.section.torsion_J_mm4,
-                "EI_over_L_Nm_per_rad": {
-                    f"{length:g}": self.link_springs_Nm_per_rad(length)[0] / LINK_END_FACTOR
-                    for length in lengths
-                },
-            }
-        return out
-
-
-def _material(table: dict, where: str) -> Material:
-    if "material" in table and table["material"] in MATERIALS and "E_GPa" not in table:
-        e, nu, source = MATERIALS[table["material"]]
-        return Material(table["material"], e, nu, source)
-    if "E_GPa" not in table:
-        raise InputError(
-            f"{where}: material: expected one of {sorted(MATERIALS)} or E_GPa (with "
-            f"poisson and material_source), got {table.get('material')!r}"
-        )
-    source = table.get("material_source")
-    if not isinstance(source, str) or not source.strip():
-        raise InputError(f"{where}: material_source: say where E_GPa and poisson come from")
-    return Material(
-        str(table.get("material", "declared")), table["E_GPa"], table.get("poisson", 0.3), source
-    )
-
-
-def _section(table: dict, where: str) -> LinkSection:
-    shape = table.get("shape")
-    wall = table.get("wall_mm", 0.0)
-    if shape == "round":
-        if "diameter_mm" not in table:
-            raise InputError(f"{where}: round section: expected diameter_mm")
-        return LinkSection("round", table["diameter_mm"], table["diameter_mm"], wall)
-    if shape == "rectangular":
-        if "width_mm" not in table or "depth_mm" not in table:
-            raise InputError(f"{where}: rectangular section: expected width_mm and depth_mm")
-        return LinkSection("rectangular", table["width_mm"], table["depth_mm"], wall)
-    raise InputError(f"{where}: shape: expected 'round' or 'rectangular', got {shape!r}")
-
-
-_STIFFNESS_KEYS = {
-    "bearing_Nm_per_rad",
-    "bearing_source",
-    "bearing_factors",
-    "stress_free_mm",
-    "links",
-    "guides",
-}
-_GUIDE_KEYS = {"actuator_N_per_um", "guide_Nm_per_rad", "source"}
-_MACHINE_POISSON = 0.33  # the machine file's material has no Poisson's ratio: aluminium's
-_LINK_KEYS = {
-    "from_machine",
-    "material",
-    "E_GPa",
-    "poisson",
-    "material_source",
-    "shape",
-    "diameter_mm",
-    "width_mm",
-    "depth_mm",
-    "wall_mm",
-}
-
-
-# (low, high, unit) of every number of the [stiffness] table: low <= value < high
-_RANGES = {
-    "bearing_Nm_per_rad": (1.0e-3, 1.0e10, "N·m/rad"),
-    "actuator_N_per_um": (1.0e-6, 1.0e6, "N/µm"),
-    "guide_Nm_per_rad": (1.0e-3, 1.0e10, "N·m/rad"),
-    "E_GPa": (1.0e-3, 1.0e4, "GPa"),
-    "diameter_mm": (1.0e-3, 1.0e5, "mm"),
-    "width_mm": (1.0e-3, 1.0e5, "mm"),
-    "depth_mm": (1.0e-3, 1.0e5, "mm"),
-    "wall_mm": (0.0, 1.0e5, "mm"),
-    "poisson": (0.0, 0.5, ""),
-}
-_FACTOR_RANGE = (1.0e-6, 1.0e6)
-_MIN_WALL_MM = 1.0e-3
-_STRESS_FREE_MM = 1.0e5
-_STRINGS = ("bearing_source", "material", "material_source", "shape", "source")
-_BOOLEANS = ("from_machine",)
-
-
-def _is_number(value) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-def _check_number(value, key: str, low: float, high: float, unit: str) -> None:
-    """InputError naming `key` unless `value` is a finite number with low <= value < high."""
-    if not _is_number(value):
-        raise InputError(f"{key}: expected a number, got {shorten(repr(value))}")
-    try:
-        x = float(value)
-    except OverflowError:
-        x = math.inf
-    if not (math.isfinite(x) and low <= x < high):
-        raise InputError(
-            f"{key}: expected a number >= {low:g} and < {high:g} {unit}".rstrip()
-            + f", got {shorten(repr(value))}"
-        )
-
-
-def _check_values(table: dict, where: str) -> None:
-    """Types and magnitudes of the numbers, strings and booleans of one table, each
-    refused with its key named (`where`.key)."""
-    for key, value in table.items():
-        name = f"{where}.{key}"
-        if key in _RANGES:
-            _check_number(value, name, *_RANGES[key])
-            if key == "wall_mm" and 0.0 < value < _MIN_WALL_MM:
-                raise InputError(
-                    f"{name}: expected 0 (a solid section) or >= {_MIN_WALL_MM:g} mm, got {value!r}"
-                )
-        elif key in _STRINGS and not isinstance(value, str):
-            raise InputError(f"{name}: expected a string, got {shorten(repr(value))}")
-        elif key in _BOOLEANS and not isinstance(value, bool):
-            raise InputError(f"{name}: expected true or false, got {shorten(repr(value))}")
-        elif key == "stress_free_mm":
-            if not isinstance(value, list) or len(value) != 3:
-                raise InputError(f"{name}: expected 3 readings in mm, got {shorten(repr(value))}")
-            for k, v in enumerate(value):
-                _check_number(v, f"{name}[{k}]", -_STRESS_FREE_MM, _STRESS_FREE_MM, "mm")
-        elif key == "bearing_factors" and isinstance(value, dict):
-            for pattern, factor in value.items():
-                _check_number(factor, f"{name}[{pattern!r}]", *_FACTOR_RANGE, "")
-
-
-def _from_machine(links: dict, machine, where: str) -> tuple[Material, LinkSection]:
-    if machine is None:
-        raise InputError(f"{where}: from_machine needs a machine (material and sections)")
-    extra = sorted(set(links) - {"from_machine", "poisson"})
-    if extra:
-        raise InputError(f"{where}: from_machine takes only poisson besides, got {extra}")
-    nu = links.get("poisson", _MACHINE_POISSON)
-    e_gpa = machine.material.youngs_modulus_gpa
-    material = Material(
-        "machine file",
-        e_gpa,
-        nu,
-        f"machine {machine.name}: [material] youngs_modulus_gpa = {e_gpa:g}, ν = {nu:g}"
-        + ("" if "poisson" in links else " (aluminium value, assumed)"),
-    )
-    sec = machine.sections
-    outer, wall = sec.link_outer_diameter_mm, sec.link_wall_mm
-    return material, LinkSection("round", outer, outer, 0.0 if 2 * wall >= outer else wall)
-
-
-def _factors(table, where: str) -> list[tuple[str, float]]:
-    import fnmatch
-
-    if not isinstance(table, dict):
-        raise InputError(f"{where}.bearing_factors: expected a table pattern = factor")
-    out = []
-    for pattern, factor in table.items():
-        if not any(fnmatch.fnmatchcase(j, pattern) for j in REVOLUTE_JOINTS):
-            raise InputError(
-                f"{where}.bearing_factors: {pattern!r} matches no revolute joint; joints "
-                f"are {', '.join(REVOLUTE_JOINTS)}"
-            )
-        out.append((pattern, factor))
-    return out
-
-
-def _check_table(table, where: str, keys: set[str]) -> None:
-    """InputError unless `table` is a dict whose keys are among `keys`."""
-    if not isinstance(table, dict):
-        raise InputError(f"{where}: expected a table")
-    unknown = sorted(set(table) - keys)
-    if unknown:
-        raise InputError(f"{where}: unknown keys {unknown}; expected {sorted(keys)}")
-
-
-def parse_stiffness(table, source: str = "<stiffness>", machine=None) -> ChainStiffness:
-    """`ChainStiffness` from the ``[stiffness]`` table (a dict; module docstring);
-    `machine` (a `MachineSpec`) for ``from_machine = true``."""
-    where = f"{source}: [stiffness]"
-    _check_table(table, where, _STIFFNESS_KEYS)
-    if "bearing_Nm_per_rad" not in table or "bearing_source" not in table:
-        raise InputError(f"{where}: expected bearing_Nm_per_rad and bearing_source")
-    _check_values(table, where)
-    for key in ("links", "guides"):
-        if isinstance(table.get(key), dict):
-            _check_values(table[key], f"{where}.{key}")
-    try:
-        return _parse_stiffness(table, where, machine)
-    except InputError as exc:
-        message = str(exc)
-        raise InputError(message if message.startswith(source) else f"{where}: {message}") from None
-
-
-def _parse_stiffness(table: dict, where: str, machine) -> ChainStiffness:
-    material = section = None
-    links = table.get("links")
-    if links is not None:
-        lw = f"{where}.links"
-        _check_table(links, lw, _LINK_KEYS)
-        if links.get("from_machine") is True:
-            material, section = _from_machine(links, machine, lw)
-        elif "from_machine" in links and links["from_machine"] is not False:
-            raise InputError(f"{lw}: from_machine: expected true or false")
-        else:
-            material, section = _material(links, lw), _section(links, lw)
-    guides = table.get("guides", {})
-    if not isinstance(guides, dict) or not set(guides) <= _GUIDE_KEYS:
-        raise InputError(f"{where}.guides: expected a table with keys {sorted(_GUIDE_KEYS)}")
-    if guides and "source" not in guides:
-        raise InputError(f"{where}.guides: source: say where the values come from")
-    return ChainStiffness(
-        actuator_N_per_um=guides.get("actuator_N_per_um"),
-        guide_Nm_per_rad=guides.get("guide_Nm_per_rad"),
-        guide_source=guides.get("source", ""),
-        bearing_factors=tuple(_factors(table.get("bearing_factors", {}), where)),
-        bearing_Nm_per_rad=table["bearing_Nm_per_rad"],
-        bearing_source=table["bearing_source"],
-        material=material,
-        section=section,
-        stress_free_mm=table.get("stress_free_mm", (0.0, 0.0, 0.0)),
-    )
-
-
-def load_stiffness(path, machine=None) -> ChainStiffness | None:
-    """The ``[stiffness]`` table of an error-model file, or None if it has none;
-    `machine` as in `parse_stiffness`. The file is read by the guarded input layer
-    (`cpm_model.files.read_input_toml`: regular file, size cap, UTF-8, nesting cap)."""
-    obj = read_input_toml(path, "a UTF-8 TOML error-model file")
-    if "stiffness" not in obj:
-        return None
-    return parse_stiffness(obj["stiffness"], str(path), machine)
 
 
 # ------------------------------------------------------------------ equilibrium
@@ -735,7 +237,12 @@ def _small_log_rotation(r: np.ndarray) -> np.ndarray:
 class CompliantErrorChain:
     """Compliant equilibria of `chain` with `stiffness` (module docstring)."""
 
-    def __init__(self, chain: ErrorChain, stiffness: ChainStiffness):
+    def __init__(self, chain: ErrorChain, stiffness: ChainStiffness, loads=None):
+        from .loads import MachineLoads
+
+        if loads is not None and not isinstance(loads, MachineLoads):
+            raise InputError(f"loads: expected MachineLoads or None, got {type(loads).__name__}")
+        self.loads = loads
         if not isinstance(chain, ErrorChain):
             raise InputError(f"chain: expected an ErrorChain, got {type(chain).__name__}")
         if not isinstance(stiffness, ChainStiffness):
@@ -791,6 +298,17 @@ class CompliantErrorChain:
         c, _, (r1, p1) = closure(y[:18], guide, w)
         k_scaled = ca.DM(self._k_matrix / self._k_ref)
         energy = 0.5 * ca.dot(y, ca.mtimes(k_scaled, y))
+        if self.loads is not None:  # the weights' potential, scaled as the energy
+            motions = self.chain.body_motions_expr(q, d, e, y[:18], guide)
+            potential = self.loads.potential_J(motions) / self._k_ref
+            energy = energy + potential
+        else:
+            potential = ca.SX(0)
+        self._grad_potential = ca.gradient(potential, x)
+        self._potential = ca.Function("weight_potential", [x, d, e], [potential * self._k_ref])
+        self._potential_gradient = ca.Function(
+            "weight_potential_gradient", [x, d, e], [self._grad_potential]
+        )
         lagrangian = energy + ca.dot(lam, c)
         f = ca.vertcat(ca.gradient(lagrangian, x), c)
         z = ca.vertcat(x, lam)
@@ -823,7 +341,8 @@ class CompliantErrorChain:
         # H + ρAᵀA is positive definite (A_q has full column rank) and A Δx = −c
         # makes the ρ terms cancel: the step is the exact KKT step of H, by the
         # Schur complement S = A (H + ρAᵀA)⁻¹ Aᵀ
-        grad = ca.mtimes(ca.DM(h), x) + ca.mtimes(a.T, lam) + _RHO * ca.mtimes(a.T, c)
+        grad = ca.mtimes(ca.DM(h), x) + self._grad_potential
+        grad = grad + ca.mtimes(a.T, lam) + _RHO * ca.mtimes(a.T, c)
         d_x, d_lam = _schur_solve(nx)(ca.DM(h) + _RHO * ca.mtimes(a.T, a), a, grad, c)
         z = ca.vertcat(x, lam)
         step = ca.vertcat(d_x, d_lam)
@@ -1109,6 +628,63 @@ class CompliantErrorChain:
                 joint_moment_Nm=read_only(full.joint_moment_Nm - at_d.joint_moment_Nm),
             )
             out.append((at_d, at_sf))
+        return out
+
+    def _first_order(self, d_rows_mm, columns):
+        """At every row of d_rows_mm, (p_x δx, w_x δx) for the KKT solves
+        [[H, Aᵀ], [A, 0]] [δx; λ] = [b; 0] at the rigid assembly (e = 0), b the columns
+        of columns(x0, d, p_x, w_x) [n_x x k] (scaled energy units)."""
+        e0, w0 = np.zeros(self.chain.n_errors), np.zeros(12)
+        nx = self._n_x
+        out = []
+        for d, q in self._rigid_path(d_rows_mm):
+            x0 = np.concatenate([q, np.zeros(nx - 9)])
+            a, _, p_x, _, w_x, _ = (np.asarray(v) for v in self._lin(x0, d, e0, w0))
+            b = np.asarray(columns(x0, d, p_x, w_x), dtype=float).reshape(nx, -1)
+            kkt = np.zeros((nx + 12, nx + 12))
+            kkt[9:nx, 9:nx] = self._k_matrix / self._k_ref
+            kkt[:nx, nx:] = a.T
+            kkt[nx:, :nx] = a
+            rhs = np.vstack([b, np.zeros((12, b.shape[1]))])
+            dx = np.linalg.solve(kkt, rhs)[:nx]
+            out.append((p_x @ dx, w_x @ dx))
+        return out
+
+    def weight_responses(self, d_rows_mm) -> list[tuple[np.ndarray, np.ndarray]]:
+        """First-order deflection under the chain's loads at e = 0: at every row of
+        d_rows_mm [n x 3], (position [3, mm], rotation vector [3, rad]) of the platform,
+        base frame, from one KKT solve [[H, Aᵀ], [A, 0]] [δx; λ] = [−∇V; 0] at the
+        rigid assembly (H = diag(0, K), V the weights' potential). Linear in the loads:
+        the terms of second order (|δ| times the rotations, ~1e-3 relative) are left
+        out; `equilibria` solves the full equilibrium."""
+        if self.loads is None:
+            raise InputError("weight_responses: the chain has no loads (pass loads=)")
+        e0 = np.zeros(self.chain.n_errors)
+
+        def gradient(x0, d, p_x, w_x):
+            return -np.asarray(self._potential_gradient(x0, d, e0)).ravel()
+
+        return [(p[:, 0], w[:, 0]) for p, w in self._first_order(d_rows_mm, gradient)]
+
+    def platform_compliance(self, d_rows_mm, *, with_weight: bool = False) -> list:
+        """First-order compliance of the platform at e = 0 and every row of d_rows_mm
+        [n x 3]: C [6 x 6] with [δp [mm]; δω [rad]] = C [F [N]; M [N·m]] for a force F
+        at the platform point P and a moment M (all base frame), the readings held
+        (actuators and guides as the stiffness declares). with_weight: (C, the
+        `weight_responses` position [3, mm]) at every row, from the same solves."""
+        e0 = np.zeros(self.chain.n_errors)
+
+        def wrench(x0, d, p_x, w_x):  # −∇V of V = −(1e-3 F·p + M·ω) [J], scaled
+            cols = np.hstack([1e-3 * p_x.T, w_x.T]) / self._k_ref
+            if not with_weight:
+                return cols
+            grad = np.asarray(self._potential_gradient(x0, d, e0)).reshape(-1, 1)
+            return np.hstack([cols, -grad])
+
+        out = []
+        for p, w in self._first_order(d_rows_mm, wrench):
+            c = np.vstack([p[:, :6], w[:, :6]])
+            out.append((c, p[:, 6]) if with_weight else c)
         return out
 
     def _response_at(self, d, q, c_sf_unabsorbed) -> CompliantResponse:

@@ -30,6 +30,18 @@ Schema (keys, units; defaults in brackets, keys without a default are required):
   ``youngs_modulus_gpa`` [69].
 - ``[sections]`` [assumed]: ``link_outer_diameter_mm`` [30], ``link_wall_mm``
   (<= half the diameter: solid) [3], ``platform_thickness_mm`` [20].
+- ``[payload]`` [none]: ``mass_kg`` (>= 0, below `MAX_PAYLOAD_KG`), ``com_mm`` (its
+  centre of mass in the platform frame: origin at the platform point P, axes
+  parallel to the base frame) [0, 0, 0], ``source`` (what it is) [""].
+- ``[gravity]`` [standard gravity along −Z of the base frame]: ``vector_m_s2``
+  (3 numbers, base frame, |g| below `MAX_GRAVITY_M_S2`): a machine mounted on a
+  wall or upside down states its own.
+- ``[stiffness]`` [none: the machine is rigid]: the compliant chain, the table of
+  the error-model files (`cpm_model.error_compliance` module docstring:
+  ``bearing_Nm_per_rad`` and ``bearing_source`` required, ``[stiffness.links]``
+  with ``from_machine = true`` for this file's material and sections, optional
+  ``[stiffness.guides]``); with it, gravity and the payload deflect the machine
+  (`cpm_model.loads`).
 
 These defaults belong to the file format (`QC10_RANGE_MM`, `ASSUMED_MATERIAL`, …);
 the dataclasses themselves have none.
@@ -66,14 +78,18 @@ __all__ = [
     "LimbSpec",
     "MAX_BAR_LENGTHS",
     "MAX_DENSITY_KG_M3",
+    "MAX_GRAVITY_M_S2",
     "MAX_MM",
     "MAX_NAME_CHARS",
+    "MAX_PAYLOAD_KG",
     "MAX_POSES",
     "MAX_YOUNGS_MODULUS_GPA",
     "MachineSpec",
     "MaterialSpec",
+    "PayloadSpec",
     "QC10_ACCURACY_UM",
     "QC10_RANGE_MM",
+    "STANDARD_GRAVITY_M_S2",
     "STROKE_TOLERANCE_MM",
     "SectionSpec",
     "default_machine",
@@ -99,6 +115,16 @@ MAX_DENSITY_KG_M3 = 1.0e5
 
 MAX_YOUNGS_MODULUS_GPA = 1.0e4
 """Largest Young's modulus accepted (diamond ~1.2e3) [GPa]."""
+
+MAX_PAYLOAD_KG = 1.0e4
+"""Largest payload accepted in a machine file [kg]."""
+
+MAX_GRAVITY_M_S2 = 100.0
+"""Largest |gravity| accepted in a machine file [m/s²] (10 g)."""
+
+STANDARD_GRAVITY_M_S2 = (0.0, 0.0, -9.80665)
+"""Gravity of a machine file without ``[gravity]``: standard gravity along −Z of the
+base frame [m/s²]."""
 
 MAX_POSES = 1_000_000
 """[ballbar] poses at most: the cap of ``cpm simulate --n`` (cpm_cli.values.MAX_POSES)."""
@@ -128,7 +154,20 @@ QC10_ACCURACY_UM = 0.5
 DEFAULT_POSES = 32
 """Poses of a ball-bar campaign (two hemispheres of 16); ``[ballbar] poses`` when absent."""
 
-_TOP_KEYS = ("name", "strokes_mm", "d0_mm", "limb", "ballbar", "material", "sections")
+_TOP_KEYS = (
+    "name",
+    "strokes_mm",
+    "d0_mm",
+    "limb",
+    "ballbar",
+    "material",
+    "sections",
+    "payload",
+    "gravity",
+    "stiffness",
+)
+_PAYLOAD_KEYS = ("mass_kg", "com_mm", "source")
+_GRAVITY_KEYS = ("vector_m_s2",)
 _LIMB_REQUIRED = (
     "rail_point_mm",
     "prismatic_axis",
@@ -232,6 +271,40 @@ def _fmt(values) -> str:
 
 
 # ---------------------------------------------------------------- specs
+@dataclass(frozen=True)
+class PayloadSpec:
+    """A payload carried by the platform: mass_kg [kg], com_mm [3]: its centre of
+    mass in the platform frame (origin at the platform point P, axes parallel to the
+    base frame) [mm]; source: what it is (reports state it)."""
+
+    mass_kg: float
+    com_mm: tuple[float, float, float]
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        mass = _float(self.mass_kg, "mass_kg")
+        if not 0.0 <= mass < MAX_PAYLOAD_KG:
+            raise InputError(f"mass_kg: expected 0 <= mass < {MAX_PAYLOAD_KG:g} kg, got {mass:g}")
+        object.__setattr__(self, "mass_kg", mass)
+        object.__setattr__(self, "com_mm", _numbers(self.com_mm, "com_mm", 3))
+        if not isinstance(self.source, str) or "\n" in self.source:
+            raise InputError(f"source: expected a one-line string, got {_short(self.source)}")
+        if len(self.source) > MAX_NAME_CHARS:
+            raise InputError(
+                f"source: {len(self.source)} characters, expected at most {MAX_NAME_CHARS}"
+            )
+
+
+def _gravity(value) -> tuple[float, float, float]:
+    vec = _numbers(value, "vector_m_s2", 3)
+    size = math.sqrt(sum(v * v for v in vec))
+    if size >= MAX_GRAVITY_M_S2:
+        raise InputError(
+            f"vector_m_s2: |g| = {size:.6g} m/s^2 is implausible; expected < {MAX_GRAVITY_M_S2:g}"
+        )
+    return vec
+
+
 @dataclass(frozen=True)
 class LimbSpec:
     """One PRRR limb of a machine file (base frame [mm], unit axes).
@@ -422,6 +495,10 @@ class MachineSpec:
     ballbar: BallbarSpec = None  # type: ignore[assignment]
     material: MaterialSpec = None  # type: ignore[assignment]
     sections: SectionSpec = None  # type: ignore[assignment]
+    payload: PayloadSpec | None = None
+    gravity_m_s2: tuple[float, float, float] = STANDARD_GRAVITY_M_S2
+    stiffness_table: str | None = None
+    """The ``[stiffness]`` table as canonical JSON (hashable), or None: rigid."""
     source: str = field(default="<machine>", compare=False)
 
     def __post_init__(self) -> None:
@@ -454,6 +531,11 @@ class MachineSpec:
                 raise InputError(f"{key}: expected a {kind.__name__}")
         if self.ballbar is not None and not isinstance(self.ballbar, BallbarSpec):
             raise InputError("ballbar: expected a BallbarSpec")
+        if self.payload is not None and not isinstance(self.payload, PayloadSpec):
+            raise InputError("payload: expected a PayloadSpec")
+        object.__setattr__(self, "gravity_m_s2", _gravity(self.gravity_m_s2))
+        if self.stiffness_table is not None and not isinstance(self.stiffness_table, str):
+            raise InputError("stiffness_table: expected the [stiffness] table as JSON text")
         sigma = float(np.linalg.svd(self.normals, compute_uv=False)[-1])
         if sigma < _MIN_SIGMA:
             raise InputError(
@@ -588,6 +670,21 @@ class MachineSpec:
         volume_m3 = self.sections.link_area_mm2 * _float(length_mm, "length_mm") * 1e-9
         return self.material.density_kg_m3 * volume_m3
 
+    # ------------------------------------------------------------ loads
+    def stiffness(self):
+        """The machine's compliant chain (`cpm_model.error_compliance.ChainStiffness`)
+        from its ``[stiffness]`` table, or None when the file declares none (rigid)."""
+        if self.stiffness_table is None:
+            return None
+        from .stiffness import parse_stiffness
+
+        return parse_stiffness(json.loads(self.stiffness_table), self.source, self)
+
+    @property
+    def payload_kg(self) -> float:
+        """Payload mass [kg] (0 without ``[payload]``)."""
+        return 0.0 if self.payload is None else self.payload.mass_kg
+
     # ------------------------------------------------------------ records
     def record(self) -> dict:
         """{"name", "fingerprint"} to store in parameter files and campaign reports."""
@@ -626,7 +723,19 @@ class MachineSpec:
             },
             "material": {key: getattr(self.material, key) for key in _MATERIAL_KEYS},
             "sections": {key: getattr(self.sections, key) for key in _SECTION_KEYS},
+            **self._load_tables(),
         }
+
+    def _load_tables(self) -> dict:
+        """The optional tables ([payload], [gravity] when not standard, [stiffness])."""
+        out: dict = {}
+        if self.payload is not None:
+            out["payload"] = {key: _plain(getattr(self.payload, key)) for key in _PAYLOAD_KEYS}
+        if self.gravity_m_s2 != STANDARD_GRAVITY_M_S2:
+            out["gravity"] = {"vector_m_s2": list(self.gravity_m_s2)}
+        if self.stiffness_table is not None:
+            out["stiffness"] = json.loads(self.stiffness_table)
+        return out
 
     def fingerprint(self) -> str:
         """Stable 16-hex-digit hash of the kinematics (strokes, d̄0, limbs).
@@ -842,7 +951,44 @@ def _render_toml(spec: MachineSpec, header: str) -> str:
         f"link_wall_mm = {_toml_value(sec['link_wall_mm'])}",
         f"platform_thickness_mm = {_toml_value(sec['platform_thickness_mm'])}",
     ]
+    if "payload" in content:
+        pay = content["payload"]
+        lines += [
+            "",
+            "# The payload on the platform (its weight deflects a compliant machine).",
+            "[payload]",
+            f"mass_kg = {_toml_value(pay['mass_kg'])}",
+            f"com_mm = {_toml_value(pay['com_mm'])}  # centre of mass, platform frame [mm]",
+            f"source = {_toml_value(pay['source'])}",
+        ]
+    if "gravity" in content:
+        lines += [
+            "",
+            "[gravity]",
+            f"vector_m_s2 = {_toml_value(content['gravity']['vector_m_s2'])}  # base frame",
+        ]
+    if "stiffness" in content:
+        lines += ["", "# The compliant chain (cpm_model.error_compliance)."]
+        lines += _toml_table("stiffness", content["stiffness"])
     return "\n".join(lines) + "\n"
+
+
+def _toml_table(name: str, table: dict) -> list[str]:
+    """Lines of a TOML table `name` (sub-tables after the values; inline tables for
+    tables of numbers)."""
+    lines, subs = [f"[{name}]"], []
+    for key, value in table.items():
+        if isinstance(value, dict) and all(not isinstance(v, dict) for v in value.values()):
+            if key == "bearing_factors":
+                inner = ", ".join(f"{json.dumps(k)} = {_toml_value(v)}" for k, v in value.items())
+                lines.append(f"{key} = {{ {inner} }}")
+            else:
+                subs.append((key, value))
+        else:
+            lines.append(f"{key} = {_toml_value(value)}")
+    for key, value in subs:
+        lines += ["", *_toml_table(f"{name}.{key}", value)]
+    return lines
 
 
 # ---------------------------------------------------------------- reading
@@ -935,7 +1081,21 @@ def machine_from_dict(obj, source: str = "<machine>") -> MachineSpec:
             raw = _table(top["sections"], "sections", _SECTION_KEYS)
             raw = {**_as_dict(ASSUMED_SECTIONS), **raw}
             extra["sections"] = _build(SectionSpec, raw, "sections")
-        return MachineSpec(
+        if "payload" in top:
+            raw = _table(top["payload"], "payload", _PAYLOAD_KEYS)
+            _require(raw, "mass_kg", "payload", "the payload mass in kg")
+            raw = {"com_mm": (0.0, 0.0, 0.0), "source": "", **raw}
+            extra["payload"] = _build(PayloadSpec, raw, "payload")
+        if "gravity" in top:
+            raw = _table(top["gravity"], "gravity", _GRAVITY_KEYS)
+            _require(raw, "vector_m_s2", "gravity", "3 numbers in m/s^2, base frame")
+            try:
+                extra["gravity_m_s2"] = _gravity(raw["vector_m_s2"])
+            except InputError as exc:
+                raise InputError(f"gravity.{exc}") from None
+        if "stiffness" in top:
+            extra["stiffness_table"] = json.dumps(top["stiffness"], sort_keys=True)
+        spec = MachineSpec(
             name=top["name"],
             strokes_mm=top["strokes_mm"],
             d0_mm=top["d0_mm"],
@@ -945,6 +1105,9 @@ def machine_from_dict(obj, source: str = "<machine>") -> MachineSpec:
         )
     except InputError as exc:
         raise InputError(f"{source}: {exc}") from None
+    if spec.stiffness_table is not None:
+        spec.stiffness()  # checked now: one line naming the file and the key
+    return spec
 
 
 def parse_machine(text: str, source: str = "<machine>") -> MachineSpec:
