@@ -29,6 +29,8 @@ from .machine_file import MachineSpec
 
 __all__ = ["GravityDeflection", "compliant_machine", "gravity_deflection", "stiffness_of"]
 
+_COMPILE_FROM_POSES = 500
+
 
 @dataclass(frozen=True)
 class GravityDeflection:
@@ -91,8 +93,9 @@ def gravity_deflection(
 ) -> GravityDeflection:
     """The platform's deflection under `loads` (default: the machine's bodies and
     payload, `machine_loads`) at every row of d_rows_mm [n x 3] [mm] (module
-    docstring): the full equilibrium (`CompliantErrorChain.equilibria`, compiled as
-    there), or with first_order its linearisation in the loads
+    docstring): the full equilibrium (`CompliantErrorChain.equilibria`; compiled None:
+    generated C from `_COMPILE_FROM_POSES` readings when a C compiler works, else the
+    reference Newton solve), or with first_order its linearisation in the loads
     (`CompliantErrorChain.weight_responses`: ~1e-4 relative at 300 µm, 10× faster)."""
     loads = machine_loads(machine) if loads is None else loads
     d = np.atleast_2d(np.asarray(d_rows_mm, dtype=float))
@@ -109,6 +112,8 @@ def gravity_deflection(
         position = np.array([p for p, _ in pairs])
         rotation = np.array([w for _, w in pairs])
     else:
+        if compiled is None:  # C pays for its build (5–30 s) from a few hundred poses
+            compiled = len(d) >= _COMPILE_FROM_POSES and chain.equilibrium_function() is not None
         sols = chain.equilibria(d, compiled=compiled)
         position = np.array([s.displacement_mm for s in sols])
         rotation = np.array([s.platform_rotation_rad for s in sols])
