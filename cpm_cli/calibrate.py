@@ -6,7 +6,7 @@
     cpm simulate position [--truth FILE] [--n N] [--noise-um S] [--noise-dist gaussian]
                           [--seed S] --out MEAS.csv [--force]
     cpm simulate truth [--seed S] [--machine FILE] --out TRUTH.json [--force]
-    cpm calibrate position MEAS.csv --out FIT.json [--force]
+    cpm calibrate position MEAS.csv [--frame base|tracker] --out FIT.json [--force]
     cpm calibrate ballbar MEAS.csv [--center X,Y,Z] [--fit-length-offset]
                           [--bar-uncertainty-um U] [--monte-carlo N] [--seed S]
                           --out FIT.json [--force]
@@ -277,6 +277,8 @@ def _cmd_calibrate_position(args) -> int:
     machine = machine_of(args)
     meas = read_position_csv(args.meas, machine)
     check_position_campaign(meas, args.meas)
+    if args.frame == "tracker":
+        return _calibrate_tracker(args, meas, machine)
     fit = _in_file(args.meas, fit_position, meas, d0_mm=machine.d0_mm)
     report = position_report(fit)
     cos_gamma = [limb.cos_gamma for limb in fit.limbs]
@@ -284,6 +286,23 @@ def _cmd_calibrate_position(args) -> int:
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _calibrate_tracker(args, meas, machine) -> int:
+    """`calibrate position --frame tracker`: kinematics and registration fitted together."""
+    from calibration.tracker import fit_tracker_position
+    from calibration.tracker_report import tracker_report, tracker_summary
+    from cpm_model.param_files import params_to_dict, save_params
+    from cpm_model.plausibility import scale_findings
+
+    fit = _in_file(args.meas, fit_tracker_position, meas, d0_mm=machine.d0_mm)
+    report = tracker_report(fit)
+    report["flags"] += checked(scale_findings(fit.factors), args.meas, args)
+    report["flags"] += params_flags(fit.params, args.meas, args, machine)
+    save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
+    print(tracker_summary(report, params_to_dict(fit.params)))
     print(f"wrote {args.out}")
     return 0
 
@@ -573,6 +592,14 @@ def _add_calibrate(cal) -> None:
 
     p = cal_sub.add_parser("position", help="full-position calibration (eq. 10-13)")
     p.add_argument("meas", metavar="MEAS.csv", help="position measurements")
+    p.add_argument(
+        "--frame",
+        choices=("base", "tracker"),
+        default="base",
+        help="frame of x_mm,y_mm,z_mm: base (the machine's, default: plane parameters) or "
+        "tracker (an unknown rigid frame: the registration is fitted with the kinematics, "
+        "reduced parameters written)",
+    )
     p.add_argument("--out", required=True, help="output FIT.json (plane parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     _add_gamma_reading(p)
