@@ -235,6 +235,8 @@ def fit_tracker_position(meas: PositionMeasurements, d0_mm) -> TrackerFit:
     """
     if not isinstance(meas, PositionMeasurements):
         raise InputError(f"expected PositionMeasurements, got {type(meas).__name__}")
+    import pinocchio  # noqa: F401  (loaded before the clock starts)
+
     d0 = np.array(d0_mm, dtype=float).reshape(3)
     start_time = time.perf_counter()
     start = fit_position(meas, d0, method="least-squares" if meas.n_poses > 4 else "auto")

@@ -8,7 +8,11 @@ registration tracker → reduced frame with its σ (the rotation vector's σ thr
 d log3(exp3(ω) R)/dω = Jlog3(R) Rᵀ), the correlation of every kinematic parameter
 with the registration, and the gauge: rank and null space of the 18-variable problem
 (:func:`calibration.tracker.tracker_gauge`), what it leaves identifiable and what the
-reduced-frame convention fixes.
+reduced-frame convention fixes. ``cross_validation``: the k-fold prediction of
+held-out points, each fold refitted by the plane fit in the tracker frame (a plane
+model in any rigid frame is the reduced model with a registration; that fit minimises
+the plane distances instead of the 3-D errors, which moves the estimates by far less
+than σ).
 """
 
 from __future__ import annotations
@@ -17,12 +21,14 @@ import math
 
 import numpy as np
 
+from .crossval import cross_validate_position, cross_validation_section
 from .identifiability import linearised_statistics
 from .report import (
     _NO_GAMMA,
     SCALE_GAMMA_SENTENCE,
     _common_flags,
     _correlation_section,
+    _cross_validation_flags,
     _fmt,
     _gamma_stats,
     _jacobian_section,
@@ -39,6 +45,11 @@ GAUGE_CONVENTION = (
     "planes meet (n_i = 0)"
 )
 """How the 6 free directions of a tracker campaign are fixed."""
+
+_PREDICTION = (
+    "3-D distance (tracker frame) of each held-out point from the point its fold predicts; "
+    "folds refitted by the plane fit in the tracker frame (the same model family)"
+)
 
 _LABELS = {f"s{i}": f"gamma{i} (1 - cos)" for i in (1, 2, 3)}
 
@@ -101,8 +112,9 @@ def _kinematic_registration_correlation(corr: np.ndarray, names) -> dict:
     }
 
 
-def tracker_report(fit: TrackerFit) -> dict:
-    """The report of a free-frame position fit (module docstring), JSON-able."""
+def tracker_report(fit: TrackerFit, *, folds: int | None = None) -> dict:
+    """The report of a free-frame position fit (module docstring), JSON-able; folds: of
+    the cross-validation (default :data:`calibration.crossval.DEFAULT_FOLDS`)."""
     residuals = (fit.residuals_tracker_mm @ fit.registration.rotation.T).reshape(-1)
     ident = linearised_statistics(fit.jacobian, residuals, fit.names)
     sd, cov = ident.std, ident.covariance
@@ -119,6 +131,8 @@ def tracker_report(fit: TrackerFit) -> dict:
     flags += _common_flags(ident, _LABELS)
     if fit.n_poses * 3 <= 12:
         flags.append("no redundancy (4 poses): the noise and the standard deviations are unknown")
+    cv = cross_validate_position(fit.start, folds)
+    flags += _cross_validation_flags(cv)
     return {
         "method": "position",
         "equations": "paper eq. 10 and 14, free tracker frame (Gauss-Newton)",
@@ -139,6 +153,7 @@ def tracker_report(fit: TrackerFit) -> dict:
             "iterations": fit.iterations,
             "time_ms": fit.solve_time_s * 1e3,
         },
+        "cross_validation": cross_validation_section(cv, _PREDICTION),
         "sigma": {
             "gamma_deg": sigma_gamma,
             "theta_deg": _nums(np.degrees(sd[3:6])),

@@ -116,6 +116,8 @@ def test_rotated_shifted_frame_gives_the_base_frame_kinematics_and_the_registrat
     assert abs(fit.rms_um / (np.sqrt(3) * NOISE_UM) - 1.0) < 0.2
     assert report["frame"] == "reduced" and report["measurement_frame"] == "tracker"
     assert report["gauge"]["rank"] == 12 and report["gauge"]["n_variables"] == 18
+    cv = report["cross_validation"]
+    assert cv["ratio"] < 1.3 * cv["expected_ratio_white_noise"]
     corr = np.array(report["correlation"]["matrix"])
     assert corr.shape == (12, 12) and np.allclose(corr, corr.T)
 
