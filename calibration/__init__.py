@@ -1,8 +1,9 @@
 """calibration: measurement simulation and parameter identification of the CPM.
 
-Ball-bar (eq. 15-17, IPOPT) and full-position (eq. 10-13, closed form / SVD)
-calibration, simulated campaigns, measurement CSV files, identifiability reports
-and a Monte Carlo check of the linearised uncertainty.
+Ball-bar (eq. 15-17, IPOPT) and full-position (eq. 10-13, closed form / SVD; or in a
+laser tracker's own frame, registration fitted) calibration, simulated campaigns,
+measurement CSV files, identifiability reports and a Monte Carlo check of the
+linearised uncertainty.
 
 The names below load their submodule on first use (PEP 562), so importing
 one submodule does not load the others.
@@ -25,12 +26,14 @@ __all__ = [
     "POSITION_HEADER",
     "PositionFit",
     "PositionMeasurements",
+    "TrackerFit",
     "ballbar_lengths_mm",
     "ballbar_pattern",
     "ballbar_report",
     "build_ballbar_problem",
     "fit_ballbar",
     "fit_position",
+    "fit_tracker_position",
     "format_summary",
     "gauss_newton",
     "gauss_newton_campaign",
@@ -45,6 +48,7 @@ __all__ = [
     "read_position_csv",
     "simulate_ballbar",
     "simulate_position",
+    "tracker_report",
     "write_ballbar_csv",
     "write_position_csv",
 ]
@@ -62,12 +66,14 @@ _SOURCES = {
     "POSITION_HEADER": "measurements",
     "PositionFit": "position",
     "PositionMeasurements": "measurements",
+    "TrackerFit": "tracker",
     "ballbar_lengths_mm": "simulate",
     "ballbar_pattern": "simulate",
     "ballbar_report": "report",
     "build_ballbar_problem": "ballbar_problem",
     "fit_ballbar": "ballbar",
     "fit_position": "position",
+    "fit_tracker_position": "tracker",
     "format_summary": "report",
     "gauss_newton": "_gauss_newton",
     "gauss_newton_campaign": "_gauss_newton",
@@ -82,6 +88,7 @@ _SOURCES = {
     "read_position_csv": "measurements",
     "simulate_ballbar": "simulate",
     "simulate_position": "simulate",
+    "tracker_report": "tracker_report",
     "write_ballbar_csv": "measurements",
     "write_position_csv": "measurements",
 }
