@@ -31,7 +31,9 @@ from cpm_cli.main import main
 from cpm_model.param_files import load_params
 from cpm_model.params import PlaneParams, ReducedParams
 from cpm_model.reduction import reduce_plane
+from tests.calibration.test_measurements import POSITION_CASES
 from tests.helpers import BUILTIN, random_plane
+from tests.refusals import one_error_line
 
 AXIS_ANGLE_DEG = np.array([4.0, -3.0, 7.0])  # 8.6 deg about (0.46, -0.35, 0.81)
 SHIFT_MM = np.array([400.0, -300.0, 800.0])
@@ -215,3 +217,13 @@ def test_linearised_sigma_matches_the_spread_over_noise_draws():
         sigmas.append(report["fit_variables"]["sigma"][:9] + reg_sigma)
     ratio = np.std(np.array(values), axis=0, ddof=1) / np.mean(np.array(sigmas), axis=0)
     assert np.all(np.abs(ratio - 1.0) < 0.15), ratio
+
+
+@pytest.mark.parametrize("content, fragment", POSITION_CASES)
+def test_cli_tracker_refuses_bad_files_with_one_line(tmp_path, capsys, content, fragment):
+    bad, out = tmp_path / "bad.csv", tmp_path / "fit.json"
+    bad.write_text(content)
+    argv = ["calibrate", "position", str(bad), "--frame", "tracker", "--out", str(out)]
+    assert main(argv) == 2
+    one_error_line(capsys, str(bad), fragment)
+    assert not out.exists()
