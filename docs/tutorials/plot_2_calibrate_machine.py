@@ -145,6 +145,100 @@ for name, controller in controllers.items():
     else:
         fig_after = polar_figure(test, metrics[name], title="calibrated controller")
 
+# %%
+# A machine with weight
+# ---------------------
+# A real platform carries a spindle, a probe or a print head, and its links weigh
+# kilograms: through the bearings' compliance the platform sags. The machine file
+# states what the model needs (``[stiffness]`` with its source, ``[payload]``,
+# optionally ``[gravity]``); here 30 N at the platform point on 5e4 N·m/rad bearings
+# (links and guides rigid, the links' own weight left out to isolate the payload).
+# ``gravity_deflection`` solves the compliant equilibrium at every reading: the
+# platform's position minus the weightless one, base frame.
+import dataclasses
+import json
+
+from calibration.ballbar import fit_ballbar
+from calibration.gravity_signature import gravity_signature_test
+from calibration.loaded_fit import fit_ballbar_loaded
+from calibration.setup import simulate_located_campaign
+from cpm_model.fit_layout import SCALE_LAYOUT
+from cpm_model.gravity import gravity_deflection
+from cpm_model.loads import machine_loads
+
+stiffness = {"bearing_Nm_per_rad": 5.0e4, "bearing_source": "preloaded pair class"}
+heavy = dataclasses.replace(machine, stiffness_table=json.dumps(stiffness))
+loads = machine_loads(heavy, payload_kg=30.0 / 9.80665, bodies=False)
+
+
+def sag(d_mm):
+    return gravity_deflection(heavy, d_mm, loads=loads).position_mm
+
+
+# the sag map over the XY plane of the readings at mid-Z stroke
+xs = np.linspace(0.0, machine.strokes_mm[0], 9)
+ys = np.linspace(0.0, machine.strokes_mm[1], 9)
+grid = np.array([[x, y, machine.strokes_mm[2] / 2] for y in ys for x in xs])
+sag_um = sag(grid).reshape(len(ys), len(xs), 3) * 1e3
+fig_sag, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+for ax, values, title in (
+    (axes[0], -sag_um[..., 2], "sag -dz [um]"),
+    (axes[1], np.hypot(sag_um[..., 0], sag_um[..., 1]), "horizontal |dxy| [um]"),
+):
+    image = ax.pcolormesh(xs, ys, values, shading="auto", cmap="viridis")
+    fig_sag.colorbar(image, ax=ax)
+    ax.set_title(title)
+    ax.set_xlabel("d1 [mm]")
+    ax.set_ylabel("d2 [mm]")
+fig_sag.tight_layout()
+horizontal = np.hypot(sag_um[..., 0], sag_um[..., 1]).max()
+print(
+    f"sag at mid-Z: {np.abs(sag_um[..., 2]).min():.0f} to {np.abs(sag_um[..., 2]).max():.0f} um"
+    f" down, up to {horizontal:.0f} um horizontally"
+)
+
+# %%
+# The same campaign on the loaded machine, fitted twice: the kinematic-only fit
+# absorbs the sag into biased parameters and still shows a near-perfect residual; the
+# gravity-aware fit (``cpm calibrate ballbar --gravity``) puts the predicted
+# deflection in the model and recovers the weightless kinematics. The
+# gravity-signature test (run by ``cpm calibrate ballbar`` whenever the machine
+# declares ``[stiffness]`` or ``[payload]``, or with ``--gravity-check``) flags the
+# first. Box errors: the controller's prediction against the loaded machine over the
+# stroke box's corners and centre, after the best rigid motion (two reduced frames).
+from scipy.spatial.transform import Rotation
+
+plain = dict(center_mm=machine.ballbar.pivot_mm, radii_mm=machine.ballbar.lengths_mm, seed=0)
+loaded = simulate_located_campaign(
+    default_truth(), heavy, n=32, noise_um=0.5, deflection=sag, **plain
+)
+kinematic = fit_ballbar(
+    loaded, center_mm=machine.ballbar.pivot_mm, d0_mm=machine.d0_mm, layout=SCALE_LAYOUT
+)
+aware = fit_ballbar_loaded(
+    loaded, machine.ballbar.pivot_mm, machine.d0_mm, sag(loaded.d_mm), layout=SCALE_LAYOUT
+).fit
+corners = np.array(
+    [[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)] + [[0.5, 0.5, 0.5]]
+) * np.array(machine.strokes_mm)
+actual = ReducedModel(default_truth()).forward(corners) + sag(corners)
+
+
+def box_error_um(predicted):
+    rot, _ = Rotation.align_vectors(actual - actual.mean(0), predicted - predicted.mean(0))
+    moved = rot.apply(predicted - predicted.mean(0)) + actual.mean(0)
+    return np.linalg.norm(moved - actual, axis=1).max() * 1e3
+
+
+for name, f, offset in (("kinematic only", kinematic, 0.0), ("gravity-aware", aware, 1.0)):
+    predicted = ReducedModel(f.params).forward(corners) + offset * sag(corners)
+    flagged = gravity_signature_test(f, heavy).flagged
+    print(
+        f"{name:15s}: residual RMS {f.rms_um:.2f} um, k - 1 = "
+        f"{np.round((f.scale - 1) * 1e6, 1)} ppm, box error {box_error_um(predicted):.1f} um, "
+        f"flagged {flagged}"
+    )
+
 # sphinx_gallery_start_ignore
 # Run on its own (``python docs/tutorials/plot_2_calibrate_machine.py``), the tutorial saves its
 # figures as PNG files in a folder of the current directory and prints the folder;
