@@ -137,7 +137,7 @@ def _bending_axes(geometry) -> dict:
 
 
 class PinocchioStatics:
-    """The compliant chain of `machine` with its loads, as a Pinocchio model.
+    """The compliant chain of the machine with its loads, as a Pinocchio model.
 
     bearing_Nm_per_rad: stiffness k of every bending DOF [N·m/rad, > 0];
     payload_kg [≥ 0] at payload_com_mm [mm, platform frame]; gravity_m_s2 [3, base
@@ -146,7 +146,7 @@ class PinocchioStatics:
 
     def __init__(
         self,
-        machine: MachineSpec,
+        machine,
         *,
         bearing_Nm_per_rad,
         payload_kg=0.0,
