@@ -5,6 +5,11 @@ actuator readings d_i (measured from d̄0_i, eq. 1) and the measured bar length.
 Position CSV, header ``d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm``: the readings and the
 measured platform point in the base frame (the frame the fit takes as its base).
 
+Optional time and temperature columns may follow the required ones, by name
+(``t_s``, ``temp_C`` or ``temp1_C,temp2_C,temp3_C``, and ``bar_temp_C`` for the ball
+bar; :mod:`calibration.campaign_columns`); the measurement objects carry them as
+arrays, None when absent, and the writers write them back.
+
 Comment lines starting with ``#`` before the header (the writers' ``# frame: …``) are
 skipped. A campaign made on a machine other than the embedded default starts with one
 comment line recording it, ``# machine: {"name": "...", "fingerprint": "..."}``
@@ -32,6 +37,16 @@ import numpy as np
 from cpm_model.checks import check_fields, frozen_rows, read_only
 from cpm_model.errors import InputError
 from cpm_model.files import MAX_INPUT_BYTES, atomic_write_text, read_input_text, shorten
+
+from .campaign_columns import (
+    AXIS_TEMP_COLUMNS,
+    BALLBAR_OPTIONAL_COLUMNS,
+    POSITION_OPTIONAL_COLUMNS,
+    checked_temperatures,
+    checked_times,
+    column_values,
+    optional_columns,
+)
 
 __all__ = [
     "BALLBAR_HEADER",
@@ -79,13 +94,26 @@ class BallbarMeasurements:
 
     d_mm: [n x 3] actuator readings d_i [mm] (from d̄0_i, eq. 1).
     length_mm: [n] measured bar lengths l_j [mm].
+    t_s: [n] time since the start [s], non-decreasing; temp_C: [n] one machine
+    temperature [°C]; axis_temp_C: [n x 3] the temperature of each axis's scale [°C];
+    bar_temp_C: [n] the bar's temperature [°C]. Each None when the campaign has none
+    (:mod:`calibration.campaign_columns`).
     """
 
     d_mm: np.ndarray
     length_mm: np.ndarray
+    t_s: np.ndarray | None = None
+    temp_C: np.ndarray | None = None
+    axis_temp_C: np.ndarray | None = None
+    bar_temp_C: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         check_fields(self, d_mm=frozen_rows, length_mm=self._lengths)
+        _check_conditions(self)
+        n = self.d_mm.shape[0]
+        object.__setattr__(
+            self, "bar_temp_C", checked_temperatures(self.bar_temp_C, "bar_temp_C", n)
+        )
 
     def _lengths(self, value, name: str) -> np.ndarray:
         length = read_only(np.asarray(value, dtype=float).reshape(-1))
@@ -107,10 +135,14 @@ class PositionMeasurements:
 
     d_mm: [n x 3] actuator readings d_i [mm] (from d̄0_i, eq. 1).
     p_mm: [n x 3] measured platform points in the base frame [mm].
+    t_s, temp_C, axis_temp_C: as `BallbarMeasurements` (None when absent).
     """
 
     d_mm: np.ndarray
     p_mm: np.ndarray
+    t_s: np.ndarray | None = None
+    temp_C: np.ndarray | None = None
+    axis_temp_C: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         check_fields(self, d_mm=frozen_rows, p_mm=frozen_rows)
@@ -118,11 +150,23 @@ class PositionMeasurements:
             raise InputError(
                 f"p_mm: expected shape {self.d_mm.shape} like d_mm, got {self.p_mm.shape}"
             )
+        _check_conditions(self)
 
     @property
     def n_poses(self) -> int:
         """Number of poses n."""
         return int(self.d_mm.shape[0])
+
+
+def _check_conditions(meas) -> None:
+    """Check and freeze t_s, temp_C and axis_temp_C of a measurement object."""
+    n = meas.d_mm.shape[0]
+    object.__setattr__(meas, "t_s", checked_times(meas.t_s, "t_s", n))
+    object.__setattr__(meas, "temp_C", checked_temperatures(meas.temp_C, "temp_C", n))
+    axis = checked_temperatures(meas.axis_temp_C, "axis_temp_C", n, width=3)
+    object.__setattr__(meas, "axis_temp_C", axis)
+    if meas.temp_C is not None and axis is not None:
+        raise InputError("temp_C, axis_temp_C: expected one machine temperature or one per axis")
 
 
 # --------------------------------------------------------------------------- reading
@@ -331,21 +375,55 @@ def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int], machine) -> N
         )
 
 
-def _read_campaign(path, machine, header: tuple[str, ...]):
-    """(path, machine, text, data [n x columns], row line numbers or None) of a campaign
-    CSV: read, parsed, and its machine record checked against `machine`."""
+def _columns(path: Path, text: str, required: tuple[str, ...], allowed: tuple[str, ...]):
+    """The header's columns: `required` plus the optional ones named after them
+    (:func:`calibration.campaign_columns.optional_columns`); just `required` when the
+    header's first columns are something else (``_check_header`` then says what)."""
+    lines = text.splitlines()
+    skip = _comment_lines(lines)
+    if skip >= len(lines) or ";" in lines[skip] or "\t" in lines[skip]:
+        return required
+    rows = _csv_cells(path, skip + 1, [lines[skip]])
+    cells = [_cell(c) for c in (rows[0][1] if rows else [])]
+    if len(cells) <= len(required) or tuple(cells[: len(required)]) != required:
+        known = all(c in allowed for c in cells[len(required) :])
+        return required + tuple(cells[len(required) :]) if known else required
+    return required + optional_columns(path, cells, required, allowed, skip + 1)
+
+
+def _read_campaign(path, machine, header: tuple[str, ...], allowed: tuple[str, ...] = ()):
+    """(path, machine, text, data [n x columns], row line numbers or None, columns) of a
+    campaign CSV: read, parsed, and its machine record checked against `machine`."""
     path = Path(path)
     machine = _machine(machine)
     text = _read_text(path)
-    data, lines = _parse_rows(path, text, header)
+    columns = _columns(path, text, header, allowed)
+    data, lines = _parse_rows(path, text, columns)
     _check_machine_record(path, text, machine)
-    return path, machine, text, data, lines
+    return path, machine, text, data, lines, columns
+
+
+def _conditions(path: Path, text: str, data, lines, columns, required) -> dict:
+    """The optional columns' measurement fields, checked with the file's line numbers."""
+    cache = []
+
+    def line_numbers() -> list[int]:
+        if not cache:
+            cache.append(lines if lines is not None else _row_lines(text))
+        return cache[0]
+
+    extra = columns[len(required) :]
+    return column_values(path, extra, data[:, len(required) :], line_numbers)
 
 
 def read_ballbar_csv(path, machine) -> BallbarMeasurements:
-    """Read and validate a ball-bar measurement CSV (header ``d1_mm,d2_mm,d3_mm,length_mm``)
-    of `machine` (a `MachineSpec`; None: the embedded default)."""
-    path, machine, text, data, row_lines = _read_campaign(path, machine, BALLBAR_HEADER)
+    """Read and validate a ball-bar measurement CSV (header ``d1_mm,d2_mm,d3_mm,length_mm``,
+    then any optional columns of ``BALLBAR_OPTIONAL_COLUMNS``) of `machine` (a
+    `MachineSpec`)."""
+    path, machine, text, data, row_lines, columns = _read_campaign(
+        path, machine, BALLBAR_HEADER, BALLBAR_OPTIONAL_COLUMNS
+    )
+    conditions = _conditions(path, text, data, row_lines, columns, BALLBAR_HEADER)
     length = data[:, 3]
     suspect = np.flatnonzero((length < MIN_LENGTH_MM) | (length > MAX_LENGTH_MM))
     bad_reading = bool(machine.outside_strokes(data[:, :3]).any())
@@ -370,17 +448,21 @@ def read_ballbar_csv(path, machine) -> BallbarMeasurements:
                 f"micrometres; expected millimetres (<= {MAX_LENGTH_MM:g} mm)"
             )
     _check_strokes(path, data[:, :3], lines, machine)
-    return BallbarMeasurements(d_mm=data[:, :3], length_mm=length)
+    return BallbarMeasurements(d_mm=data[:, :3], length_mm=length, **conditions)
 
 
 def read_position_csv(path, machine) -> PositionMeasurements:
-    """Read and validate a position measurement CSV (header ``d1_mm,...,x_mm,y_mm,z_mm``)
-    of `machine` (a `MachineSpec`; None: the embedded default)."""
-    path, machine, text, data, lines = _read_campaign(path, machine, POSITION_HEADER)
+    """Read and validate a position measurement CSV (header ``d1_mm,...,x_mm,y_mm,z_mm``,
+    then any optional columns of ``POSITION_OPTIONAL_COLUMNS``) of `machine` (a
+    `MachineSpec`)."""
+    path, machine, text, data, lines, columns = _read_campaign(
+        path, machine, POSITION_HEADER, POSITION_OPTIONAL_COLUMNS
+    )
     if lines is None:
         lines = _row_lines(text)
+    conditions = _conditions(path, text, data, lines, columns, POSITION_HEADER)
     _check_strokes(path, data[:, :3], lines, machine)
-    d, p = data[:, :3], data[:, 3:]
+    d, p = data[:, :3], data[:, 3:6]
     span_d, span_p = float(np.ptp(d, axis=0).max()), float(np.ptp(p, axis=0).max())
     if len(d) > 1 and span_d > 10.0 and span_p < 1e-2 * span_d:
         raise InputError(
@@ -393,7 +475,7 @@ def read_position_csv(path, machine) -> PositionMeasurements:
             f"readings span {span_d:.3g} mm: positions look like micrometres; expected "
             "millimetres"
         )
-    return PositionMeasurements(d_mm=d, p_mm=p)
+    return PositionMeasurements(d_mm=d, p_mm=p, **conditions)
 
 
 # --------------------------------------------------------------------------- writing
@@ -409,10 +491,28 @@ def _csv_text(header: tuple[str, ...], data: np.ndarray, machine=None) -> str:
     return "\n".join(rows) + "\n"
 
 
+def _optional_data(meas, allowed: tuple[str, ...]) -> tuple[tuple[str, ...], list]:
+    """The optional columns `meas` carries, in the writer's order, and their values."""
+    names, values = [], []
+    for name in allowed:
+        if name in AXIS_TEMP_COLUMNS:
+            axis = meas.axis_temp_C
+            if axis is not None:
+                names.append(name)
+                values.append(axis[:, AXIS_TEMP_COLUMNS.index(name)])
+        elif getattr(meas, name) is not None:
+            names.append(name)
+            values.append(getattr(meas, name))
+    return tuple(names), values
+
+
 def ballbar_csv_text(meas: BallbarMeasurements, machine=None) -> str:
-    """The CSV text of a ball-bar campaign (exact float round trip), with the record
-    line of `machine` unless it is None or the embedded default."""
-    return _csv_text(BALLBAR_HEADER, np.column_stack([meas.d_mm, meas.length_mm]), machine)
+    """The CSV text of a ball-bar campaign (exact float round trip; its optional columns
+    when present), with the record line of `machine` unless it is None or the embedded
+    default."""
+    names, values = _optional_data(meas, BALLBAR_OPTIONAL_COLUMNS)
+    data = np.column_stack([meas.d_mm, meas.length_mm, *values])
+    return _csv_text(BALLBAR_HEADER + names, data, machine)
 
 
 def write_ballbar_csv(meas: BallbarMeasurements, path, force: bool = False, machine=None) -> Path:
@@ -434,8 +534,9 @@ def write_position_csv(
     line ``# frame: …`` (the readers skip comment lines before the header); machine:
     recorded as in `ballbar_csv_text` (its record stays the first line).
     """
-    data = np.column_stack([meas.d_mm, meas.p_mm])
-    text = _csv_text(POSITION_HEADER, data, machine)
+    names, values = _optional_data(meas, POSITION_OPTIONAL_COLUMNS)
+    data = np.column_stack([meas.d_mm, meas.p_mm, *values])
+    text = _csv_text(POSITION_HEADER + names, data, machine)
     if frame is not None:
         first, _, rest = text.partition("\n")
         line = f"# frame: {frame} (x_mm,y_mm,z_mm)\n"

@@ -53,6 +53,15 @@ FILE_CASES = [
     ("bb_zero_length.csv", BB, ["line 2", "expected a positive length"]),
     ("bb_out_of_stroke.csv", BB, ["line 3", "d1_mm = 410.5", "outside the stroke [0, 400]"]),
     ("bb_negative_reading.csv", BB, ["line 3", "d3_mm = -5", "outside the stroke [0, 300]"]),
+    # ball-bar CSV: the optional time and temperature columns
+    ("bb_time_backwards.csv", BB, ["line 7", "column t_s", "200 s is before", "240 s"]),
+    ("bb_temp_below_absolute_zero.csv", BB, ["line 5", "column temp_C", "below absolute zero"]),
+    ("bb_temp_axes_incomplete.csv", BB, ["line 1", "temp1_C,temp2_C,temp3_C", "missing temp3_C"]),
+    ("bb_temp_and_axes.csv", BB, ["line 1", "both temp_C and temp1_C"]),
+    ("bb_unknown_column.csv", BB, ["line 1", "column 5 'temp_F'", "t_s,temp_C"]),
+    ("bb_temp_twice.csv", BB, ["line 1", "column 6 'temp_C' appears twice"]),
+    ("pos_bar_temp.csv", POS, ["line 1", "column 7 'bar_temp_C'", "t_s,temp_C,temp1_C"]),
+    ("bb_good.csv", [*BB, "--fit-alpha"], ["fitting alpha needs temperature columns"]),
     # ball-bar CSV: identifiability
     ("bb_too_few_rows.csv", BB, ["6 poses for 9 unknowns", "more poses than unknowns"]),
     ("bb_duplicated_poses.csv", BB, ["only 2 distinct poses", "rows 1 and 2 are the same"]),
