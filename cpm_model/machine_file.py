@@ -25,7 +25,13 @@ Schema (keys, units; defaults in brackets, keys without a default are required):
   mid-stroke reading, lengths 1/3 and 1/2 of the smallest stroke]: ``pivot_mm``,
   ``lengths_mm`` (numbers > 0), ``range_mm`` (> 0, measuring range ± about each
   length) [1.0, QC10 class], ``accuracy_um`` (> 0) [0.5, QC10], ``poses``
-  (integer >= 1) [32].
+  (integer >= 1) [32], ``bar_alpha_ppm_per_K`` (the bar's thermal expansion
+  coefficient [ppm/K]) with ``bar_alpha_source`` (where the value comes from, a
+  string; required with it) [absent: the bar's length is not compensated].
+- ``[thermal]`` [absent: no thermal model]: ``scale_alpha_ppm_per_K`` (3 numbers: the
+  expansion coefficient of each axis's scale or screw [ppm/K]) and ``source`` (a
+  string: where the values come from). The reference temperature is
+  `REFERENCE_TEMP_C` (20 °C).
 - ``[material]`` [aluminium, assumed]: ``density_kg_m3`` [2700],
   ``youngs_modulus_gpa`` [69].
 - ``[sections]`` [assumed]: ``link_outer_diameter_mm`` [30], ``link_wall_mm``
@@ -36,7 +42,8 @@ the dataclasses themselves have none.
 
 Magnitudes (refused with the key named): every value in mm below `MAX_MM`
 (100 m) in size, density below `MAX_DENSITY_KG_M3`, Young's modulus below
-`MAX_YOUNGS_MODULUS_GPA`; ``[ballbar]`` ``poses`` at most `MAX_POSES`,
+`MAX_YOUNGS_MODULUS_GPA`, expansion coefficients below `MAX_ALPHA_PPM_PER_K`
+in size; ``[ballbar]`` ``poses`` at most `MAX_POSES`,
 at most `MAX_BAR_LENGTHS` bar lengths, ``accuracy_um`` at most
 `cpm_model.plausibility.MAX_NOISE_UM`; ``name`` at most `MAX_NAME_CHARS` characters.
 """
@@ -64,6 +71,7 @@ __all__ = [
     "BallbarSpec",
     "DEFAULT_POSES",
     "LimbSpec",
+    "MAX_ALPHA_PPM_PER_K",
     "MAX_BAR_LENGTHS",
     "MAX_DENSITY_KG_M3",
     "MAX_MM",
@@ -74,8 +82,10 @@ __all__ = [
     "MaterialSpec",
     "QC10_ACCURACY_UM",
     "QC10_RANGE_MM",
+    "REFERENCE_TEMP_C",
     "STROKE_TOLERANCE_MM",
     "SectionSpec",
+    "ThermalSpec",
     "default_machine",
     "default_machine_toml",
     "derived_ballbar",
@@ -109,6 +119,13 @@ MAX_BAR_LENGTHS = 64
 MAX_NAME_CHARS = 200
 """Longest machine name accepted (it labels reports, drawings and records) [characters]."""
 
+MAX_ALPHA_PPM_PER_K = 100.0
+"""|thermal expansion coefficient| below this [ppm/K] (metals 1-25, plastics up to ~100)."""
+
+REFERENCE_TEMP_C = 20.0
+"""The reference temperature of lengths and scales [°C] (ISO 1): a fit with a thermal
+model is the machine at this temperature."""
+
 _LIMITS = (("_mm", MAX_MM), ("_kg_m3", MAX_DENSITY_KG_M3), ("_gpa", MAX_YOUNGS_MODULUS_GPA))
 
 _MIN_COS_GAMMA = 0.5  # revolute axis within 60 deg of the prismatic axis (as LimbGeometry)
@@ -128,7 +145,7 @@ QC10_ACCURACY_UM = 0.5
 DEFAULT_POSES = 32
 """Poses of a ball-bar campaign (two hemispheres of 16); ``[ballbar] poses`` when absent."""
 
-_TOP_KEYS = ("name", "strokes_mm", "d0_mm", "limb", "ballbar", "material", "sections")
+_TOP_KEYS = ("name", "strokes_mm", "d0_mm", "limb", "ballbar", "material", "sections", "thermal")
 _LIMB_REQUIRED = (
     "rail_point_mm",
     "prismatic_axis",
@@ -140,6 +157,8 @@ _LIMB_REQUIRED = (
 _LIMB_OPTIONAL = ("elbow", "axial_offsets_mm", "d0_error_mm")
 _BALLBAR_REQUIRED = ("pivot_mm", "lengths_mm")
 _BALLBAR_OPTIONAL = ("range_mm", "accuracy_um", "poses")
+_BALLBAR_THERMAL = ("bar_alpha_ppm_per_K", "bar_alpha_source")
+_THERMAL_KEYS = ("scale_alpha_ppm_per_K", "source")
 _MATERIAL_KEYS = ("density_kg_m3", "youngs_modulus_gpa")
 _SECTION_KEYS = ("link_outer_diameter_mm", "link_wall_mm", "platform_thickness_mm")
 
@@ -201,6 +220,27 @@ def _numbers(value, key: str, size: int | None) -> tuple[float, ...]:
         what = f"{size} numbers" if size else "at least one number"
         raise InputError(f"{key}: expected {what}, got {len(value)}")
     return tuple(_float(v, f"{key}[{k}]") for k, v in enumerate(value))
+
+
+def _alpha(value, key: str) -> float:
+    out = _float(value, key)
+    if abs(out) >= MAX_ALPHA_PPM_PER_K:
+        raise InputError(
+            f"{key}: {out:.6g} ppm/K is implausible; expected |value| < {MAX_ALPHA_PPM_PER_K:g} "
+            "ppm/K (steel 11.5)"
+        )
+    return out
+
+
+def _source(value, key: str) -> str:
+    if not isinstance(value, str) or not value.strip() or "\n" in value:
+        raise InputError(
+            f"{key}: expected a one-line non-empty string saying where the value comes from, "
+            f"got {_short(value)}"
+        )
+    if len(value) > MAX_NAME_CHARS:
+        raise InputError(f"{key}: {len(value)} characters, expected at most {MAX_NAME_CHARS}")
+    return value
 
 
 def _unit(value, key: str) -> tuple[float, float, float]:
@@ -304,7 +344,9 @@ class BallbarSpec:
     pivot_mm: nominal fixed-ball centre q̄, base frame [mm]. lengths_mm: the bar
     lengths (hemisphere radii) of a campaign [mm]. range_mm: measuring range ± about
     each nominal length [mm]. accuracy_um: instrument accuracy ± [µm].
-    poses: number of poses of a campaign.
+    poses: number of poses of a campaign. bar_alpha_ppm_per_K: the bar's thermal
+    expansion coefficient [ppm/K] and bar_alpha_source where it comes from (both None:
+    no bar compensation).
     """
 
     pivot_mm: tuple[float, float, float]
@@ -312,8 +354,19 @@ class BallbarSpec:
     range_mm: float
     accuracy_um: float
     poses: int
+    bar_alpha_ppm_per_K: float | None = None
+    bar_alpha_source: str | None = None
 
     def __post_init__(self) -> None:
+        if (self.bar_alpha_ppm_per_K is None) != (self.bar_alpha_source is None):
+            raise InputError(
+                "bar_alpha_ppm_per_K, bar_alpha_source: expected both (the value and where it "
+                "comes from) or neither"
+            )
+        if self.bar_alpha_ppm_per_K is not None:
+            alpha = _alpha(self.bar_alpha_ppm_per_K, "bar_alpha_ppm_per_K")
+            object.__setattr__(self, "bar_alpha_ppm_per_K", alpha)
+            _source(self.bar_alpha_source, "bar_alpha_source")
         object.__setattr__(self, "pivot_mm", _numbers(self.pivot_mm, "pivot_mm", 3))
         if isinstance(self.lengths_mm, list | tuple) and len(self.lengths_mm) > MAX_BAR_LENGTHS:
             raise InputError(
@@ -371,6 +424,27 @@ class MaterialSpec:
 
 
 @dataclass(frozen=True)
+class ThermalSpec:
+    """The thermal expansion of the axes' scales (a machine file's ``[thermal]``).
+
+    scale_alpha_ppm_per_K: [3] expansion coefficient α_i of each axis's scale or screw
+    [ppm/K]; source: where the values come from. A reading d_i taken with the scale at
+    T_i is the displacement d_i (1 + α_i (T_i − REFERENCE_TEMP_C)) from the scale's
+    datum (calibration.thermal).
+    """
+
+    scale_alpha_ppm_per_K: tuple[float, float, float]
+    source: str
+
+    def __post_init__(self) -> None:
+        key = "scale_alpha_ppm_per_K"
+        values = _numbers(self.scale_alpha_ppm_per_K, key, 3)
+        alpha = tuple(_alpha(v, f"{key}[{k}]") for k, v in enumerate(values))
+        object.__setattr__(self, key, alpha)
+        _source(self.source, "source")
+
+
+@dataclass(frozen=True)
 class SectionSpec:
     """Link and platform sections [mm]: links are round tubes (solid when the wall
     is half the outer diameter); the platform is a plate of the given thickness
@@ -410,8 +484,10 @@ class MachineSpec:
 
     strokes_mm: Δd_i, readings d_i in [0, Δd_i] [mm]. d0_mm: nominal offsets d̄0 [mm].
     limbs: three `LimbSpec`, actuator order. source: where it was read (messages only;
-    not part of equality or of the fingerprint). Validated at construction: the
-    revolute axes are independent and every limb reaches at the home reading d = 0.
+    not part of equality or of the fingerprint). thermal: the scales' expansion
+    (`ThermalSpec`), None without a ``[thermal]`` table (no thermal model). Validated
+    at construction: the revolute axes are independent and every limb reaches at the
+    home reading d = 0.
     """
 
     name: str
@@ -423,6 +499,7 @@ class MachineSpec:
     material: MaterialSpec = None  # type: ignore[assignment]
     sections: SectionSpec = None  # type: ignore[assignment]
     source: str = field(default="<machine>", compare=False)
+    thermal: ThermalSpec | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.strip() or "\n" in self.name:
@@ -454,6 +531,8 @@ class MachineSpec:
                 raise InputError(f"{key}: expected a {kind.__name__}")
         if self.ballbar is not None and not isinstance(self.ballbar, BallbarSpec):
             raise InputError("ballbar: expected a BallbarSpec")
+        if self.thermal is not None and not isinstance(self.thermal, ThermalSpec):
+            raise InputError("thermal: expected a ThermalSpec or None")
         sigma = float(np.linalg.svd(self.normals, compute_uv=False)[-1])
         if sigma < _MIN_SIGMA:
             raise InputError(
@@ -611,8 +690,9 @@ class MachineSpec:
 
     # ------------------------------------------------------------ files
     def to_dict(self) -> dict:
-        """The machine-file content (every key, defaults filled in), TOML/JSON-ready."""
-        return {
+        """The machine-file content (every key, defaults filled in; the optional thermal
+        keys only when present), TOML/JSON-ready."""
+        content = {
             "name": self.name,
             "strokes_mm": list(self.strokes_mm),
             "d0_mm": list(self.d0_mm),
@@ -622,11 +702,15 @@ class MachineSpec:
             ],
             "ballbar": {
                 key: _plain(getattr(self.ballbar, key))
-                for key in _BALLBAR_REQUIRED + _BALLBAR_OPTIONAL
+                for key in _BALLBAR_REQUIRED + _BALLBAR_OPTIONAL + _BALLBAR_THERMAL
+                if getattr(self.ballbar, key) is not None
             },
             "material": {key: getattr(self.material, key) for key in _MATERIAL_KEYS},
             "sections": {key: getattr(self.sections, key) for key in _SECTION_KEYS},
         }
+        if self.thermal is not None:
+            content["thermal"] = {key: _plain(getattr(self.thermal, key)) for key in _THERMAL_KEYS}
+        return content
 
     def fingerprint(self) -> str:
         """Stable 16-hex-digit hash of the kinematics (strokes, d̄0, limbs).
@@ -654,6 +738,7 @@ class MachineSpec:
         material: MaterialSpec | None = None,
         sections: SectionSpec | None = None,
         source: str = "<machine>",
+        thermal: ThermalSpec | None = None,
     ) -> MachineSpec:
         """A machine from three `LimbDesign` (d̄0 taken from the designs)."""
         designs = tuple(designs)
@@ -668,6 +753,7 @@ class MachineSpec:
             material=material,
             sections=sections,
             source=source,
+            thermal=thermal,
         )
 
 
@@ -828,6 +914,14 @@ def _render_toml(spec: MachineSpec, header: str) -> str:
         f"range_mm = {_toml_value(bb['range_mm'])}  # measuring range +/- about each length [mm]",
         f"accuracy_um = {_toml_value(bb['accuracy_um'])}  # instrument accuracy +/- [um]",
         f"poses = {_toml_value(bb['poses'])}  # poses of a campaign",
+    ]
+    if "bar_alpha_ppm_per_K" in bb:
+        lines += [
+            f"bar_alpha_ppm_per_K = {_toml_value(bb['bar_alpha_ppm_per_K'])}  # bar expansion "
+            "[ppm/K]",
+            f"bar_alpha_source = {_toml_value(bb['bar_alpha_source'])}",
+        ]
+    lines += [
         "",
         "# Material of links and platform, for masses, inertias and stiffness",
         "# (the built-in values are assumed: aluminium).",
@@ -842,6 +936,16 @@ def _render_toml(spec: MachineSpec, header: str) -> str:
         f"link_wall_mm = {_toml_value(sec['link_wall_mm'])}",
         f"platform_thickness_mm = {_toml_value(sec['platform_thickness_mm'])}",
     ]
+    if "thermal" in content:
+        th = content["thermal"]
+        lines += [
+            "",
+            "# Thermal expansion of the axes' scales (reference 20 C): a reading d_i taken",
+            "# with scale i at T_i is the displacement d_i (1 + alpha_i (T_i - 20)).",
+            "[thermal]",
+            f"scale_alpha_ppm_per_K = {_toml_value(th['scale_alpha_ppm_per_K'])}  # [ppm/K]",
+            f"source = {_toml_value(th['source'])}",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -877,6 +981,8 @@ _WHAT = {
     "attach_mm": "3 numbers in mm",
     "pivot_mm": "3 numbers in mm",
     "lengths_mm": "bar lengths in mm",
+    "scale_alpha_ppm_per_K": "3 expansion coefficients in ppm/K",
+    "source": "a string: where the values come from",
 }
 
 
@@ -917,7 +1023,9 @@ def machine_from_dict(obj, source: str = "<machine>") -> MachineSpec:
             limbs.append(_build(LimbSpec, raw, path))
         extra = {}
         if "ballbar" in top:
-            raw = _table(top["ballbar"], "ballbar", _BALLBAR_REQUIRED + _BALLBAR_OPTIONAL)
+            raw = _table(
+                top["ballbar"], "ballbar", _BALLBAR_REQUIRED + _BALLBAR_OPTIONAL + _BALLBAR_THERMAL
+            )
             for key in _BALLBAR_REQUIRED:
                 _require(raw, key, "ballbar", _WHAT[key])
             raw = {
@@ -935,6 +1043,11 @@ def machine_from_dict(obj, source: str = "<machine>") -> MachineSpec:
             raw = _table(top["sections"], "sections", _SECTION_KEYS)
             raw = {**_as_dict(ASSUMED_SECTIONS), **raw}
             extra["sections"] = _build(SectionSpec, raw, "sections")
+        if "thermal" in top:
+            raw = _table(top["thermal"], "thermal", _THERMAL_KEYS)
+            for key in _THERMAL_KEYS:
+                _require(raw, key, "thermal", _WHAT[key])
+            extra["thermal"] = _build(ThermalSpec, raw, "thermal")
         return MachineSpec(
             name=top["name"],
             strokes_mm=top["strokes_mm"],
