@@ -6,10 +6,15 @@
     cpm simulate position [--truth FILE] [--n N] [--noise-um S] [--noise-dist gaussian]
                           [--seed S] --out MEAS.csv [--force]
     cpm simulate truth [--seed S] [--machine FILE] --out TRUTH.json [--force]
-    cpm calibrate position MEAS.csv --out FIT.json [--force]
+    cpm calibrate position MEAS.csv [--fit-alpha [axis|common]] --out FIT.json [--force]
     cpm calibrate ballbar MEAS.csv [--center X,Y,Z] [--fit-length-offset]
                           [--bar-uncertainty-um U] [--monte-carlo N] [--seed S]
-                          --out FIT.json [--force]
+                          [--fit-alpha [axis|common]] --out FIT.json [--force]
+
+A campaign with temperature columns is compensated to 20 C with the machine file's
+``[thermal]`` and ``[ballbar] bar_alpha_ppm_per_K`` (calibration.thermal); --fit-alpha
+fits the scales' α too (calibration.thermal_fit). The report's ``thermal`` section says
+which.
 
 The default truth is ``cpm_model.machine.default_truth()`` (the paper's section 5
 result). FIT.json is a parameter file plus its ``report`` (README, file formats); the
@@ -269,7 +274,6 @@ def _cmd_calibrate_position(args) -> int:
     check_outputs_writable([args.out], args.force, inputs=[args.meas, *machine_inputs(args)])
     from calibration.campaign import check_position_campaign
     from calibration.measurements import read_position_csv
-    from calibration.position import fit_position
     from calibration.report import format_summary, position_report
     from cpm_model.param_files import params_to_dict, save_params
     from cpm_model.plausibility import scale_findings
@@ -277,15 +281,56 @@ def _cmd_calibrate_position(args) -> int:
     machine = machine_of(args)
     meas = read_position_csv(args.meas, machine)
     check_position_campaign(meas, args.meas)
-    fit = _in_file(args.meas, fit_position, meas, d0_mm=machine.d0_mm)
+    fit, thermal = _thermal_fit(args, meas, machine)
     report = position_report(fit)
+    thermal_lines = _add_thermal(args, report, meas, thermal)
     cos_gamma = [limb.cos_gamma for limb in fit.limbs]
     report["flags"] += checked(scale_findings(cos_gamma), args.meas, args)
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
+    for line in thermal_lines:
+        print(line)
     print(f"wrote {args.out}")
     return 0
+
+
+def _thermal_fit(args, meas, machine, **fit_options):
+    """(fit, (ThermalCompensation, AlphaFit or None)) of a campaign: compensated to 20 C
+    with the machine's thermal model, and with α fitted under --fit-alpha."""
+    from calibration.ballbar import fit_ballbar
+    from calibration.measurements import BallbarMeasurements
+    from calibration.position import fit_position
+    from calibration.thermal import compensate_campaign
+    from calibration.thermal_fit import fit_ballbar_alpha, fit_position_alpha
+
+    compensated, comp = compensate_campaign(meas, machine)
+    ballbar = isinstance(meas, BallbarMeasurements)
+    if args.fit_alpha is None:
+        if ballbar:
+            return _in_file(args.meas, fit_ballbar, compensated, **fit_options), (comp, None)
+        return _in_file(args.meas, fit_position, compensated, d0_mm=machine.d0_mm), (comp, None)
+    alpha0 = None if machine.thermal is None else machine.thermal.scale_alpha_ppm_per_K
+    options = {"alpha0_ppm_per_K": alpha0, "common": args.fit_alpha == "common"}
+    if ballbar:
+        options["bar_alpha_ppm_per_K"] = comp.bar_alpha_ppm_per_K
+        af = _in_file(args.meas, fit_ballbar_alpha, meas, **fit_options, **options)
+    else:
+        af = _in_file(args.meas, fit_position_alpha, meas, machine.d0_mm, **options)
+    return af.fit, (comp, af)
+
+
+def _add_thermal(args, report: dict, meas, thermal) -> list[str]:
+    """Add the thermal section and its flags (and the implausible temperatures) to the
+    report; the summary lines to print."""
+    from calibration.campaign_columns import temperature_findings
+    from calibration.thermal_report import thermal_flags, thermal_lines, thermal_section
+
+    section = thermal_section(meas, *thermal)
+    report["thermal"] = section
+    report["flags"] += checked(temperature_findings(meas), args.meas, args)
+    report["flags"] += thermal_flags(section)
+    return thermal_lines(section)
 
 
 def _in_file(path: str, fn, *args, **kwargs):
@@ -321,7 +366,6 @@ def _cmd_calibrate_ballbar(args) -> int:
     check_outputs_writable(
         [args.out], args.force, inputs=[args.meas, args.error_budget, *machine_inputs(args)]
     )
-    from calibration.ballbar import fit_ballbar
     from calibration.campaign import check_ballbar_campaign
     from calibration.measurements import read_ballbar_csv
     from calibration.montecarlo import monte_carlo_ballbar
@@ -351,10 +395,10 @@ def _cmd_calibrate_ballbar(args) -> int:
         meas, args.meas, args.center, args.fit_length_offset, d0_mm=machine.d0_mm
     )
     _check_range(args, meas, machine)
-    fit = _in_file(
-        args.meas,
-        fit_ballbar,
+    fit, thermal = _thermal_fit(
+        args,
         meas,
+        machine,
         center_mm=args.center,
         d0_mm=machine.d0_mm,
         fit_length_offset=args.fit_length_offset,
@@ -374,7 +418,8 @@ def _cmd_calibrate_ballbar(args) -> int:
     )
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
     report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
-    extra = _monte_carlo_extras(args, fit, mc, report, machine, budget)
+    extra = _add_thermal(args, report, meas, thermal)
+    extra += _monte_carlo_extras(args, fit, mc, report, machine, budget)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
     for line in extra:
@@ -575,6 +620,7 @@ def _add_calibrate(cal) -> None:
     p.add_argument("meas", metavar="MEAS.csv", help="position measurements")
     p.add_argument("--out", required=True, help="output FIT.json (plane parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    _add_fit_alpha(p)
     _add_gamma_reading(p)
     add_machine_option(p)
     add_allow_implausible(p)
@@ -602,11 +648,24 @@ def _add_calibrate(cal) -> None:
     p.add_argument("--seed", type=seed, default=0, help="Monte Carlo random seed")
     p.add_argument("--out", required=True, help="output FIT.json (reduced parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    _add_fit_alpha(p)
     _add_gamma_reading(p)
     _add_instrument_options(p)
     add_machine_option(p)
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_calibrate_ballbar)
+
+
+def _add_fit_alpha(p) -> None:
+    p.add_argument(
+        "--fit-alpha",
+        nargs="?",
+        const="axis",
+        choices=("axis", "common"),
+        help="also fit the scales' thermal expansion alpha [ppm/K] from the campaign's "
+        "temperature columns: one per axis (axis, the default) or one common; the report "
+        "gives its sigma, its correlation with k and whether the span identifies it",
+    )
 
 
 def _add_gamma_reading(p) -> None:
