@@ -5,10 +5,17 @@ from __future__ import annotations
 
 from cpm_model.jsonable import to_json_builtin
 
+from .pose_order import repeat_drift
 from .thermal import REFERENCE_TEMP_C, ThermalCompensation, axis_temperatures_C, span_summary
 from .thermal_fit import ALPHA_SIGMA_LIMIT_PPM_PER_K, AlphaFit
 
-__all__ = ["THERMAL_MODEL", "thermal_flags", "thermal_lines", "thermal_section"]
+__all__ = [
+    "THERMAL_MODEL",
+    "compensated_drift",
+    "thermal_flags",
+    "thermal_lines",
+    "thermal_section",
+]
 
 THERMAL_MODEL = (
     "reading d_i taken with scale i at T_i = displacement d_i (1 + alpha_i (T_i - 20)) "
@@ -145,3 +152,40 @@ def thermal_lines(section: dict) -> list[str]:
         if "not compensated" not in note:  # those are flags already
             lines.append(f"    note: {note}")
     return lines
+
+
+def compensated_drift(raw_d_mm, residuals_mm, sigma_um: float) -> tuple[dict | None, list[str]]:
+    """(the ``report.drift`` object, its flags) of a compensated ball-bar fit: repeated
+    poses are found by their raw readings (compensation makes them differ), and the
+    change from first to last visit is that of the fit residual [µm], the drift the
+    thermal model left. (None, []) without repeated readings."""
+    drift = repeat_drift(raw_d_mm, residuals_mm, sigma_um)
+    if drift is None:
+        return None, []
+    section = {
+        "repeated_readings": int(drift.change_um.size),
+        "rows": [list(r) for r in drift.rows],
+        "change_um": to_json_builtin(drift.change_um),
+        "mean_change_um": drift.mean_change_um,
+        "rms_change_um": drift.rms_change_um,
+        "noise_sigma_um": sigma_um,
+        "chi2": drift.chi2,
+        "limit": drift.limit,
+        "flagged": drift.flagged,
+        "explanation": (
+            "after the thermal compensation to 20 C: readings repeated at different rows "
+            "(identical raw readings); change = fit residual at the last visit minus the "
+            "first, the drift the thermal model did not explain; chi2 = "
+            "sum((change / (sigma sqrt 2))^2) / N with sigma the instrument noise "
+            "(accuracy / sqrt 3); flagged when chi2 > 1 + 3 sqrt(2 / N)"
+        ),
+    }
+    flags = []
+    if drift.flagged:
+        flags.append(
+            f"drift: {drift.change_um.size} repeated readings changed by "
+            f"{drift.rms_change_um:.3g} um RMS (mean {drift.mean_change_um:+.3g} um) after the "
+            f"thermal compensation, above the instrument noise (chi2 {drift.chi2:.2f} > "
+            f"{drift.limit:.2f}): drift the thermal model does not explain"
+        )
+    return section, flags

@@ -419,6 +419,13 @@ def _cmd_calibrate_ballbar(args) -> int:
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
     report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
     extra = _add_thermal(args, report, meas, thermal)
+    if report["thermal"]["compensated"]:  # repeated poses by their raw readings
+        from calibration.thermal_report import compensated_drift
+
+        noise_um = machine.ballbar.accuracy_um / 3**0.5
+        drift, flags = compensated_drift(meas.d_mm, fit.residuals_mm, noise_um)
+        if drift is not None:
+            report["drift"], report["flags"] = drift, report["flags"] + flags
     extra += _monte_carlo_extras(args, fit, mc, report, machine, budget)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))

@@ -3,7 +3,8 @@ simulated machines whose scales and bar expand with known α.
 
 Ground truth, written here from the physics and sharing no code with
 ``calibration.thermal``: a scale at T counts pitches of length P₂₀ (1 + α (T − 20)),
-so a true displacement D (from the scale's datum) reads D / (1 + α (T − 20)); a bar
+so a commanded reading d (counts of pitches at 20 °C) is the true displacement
+D = d (1 + α (T − 20)) from the scale's datum; a bar
 body at T_b shows the distance L between the balls as L / (1 + α_b (T_b − 20)). The
 true lengths come from the paper's equations in numpy (``tests.helpers``) on a truth
 with per-axis scale k (rows u_i2ᵀ p = k_i (d_i + d̄0_i) cos γ_i) and uniform ±0.5 µm
@@ -30,10 +31,11 @@ from calibration.measurements import (
     write_ballbar_csv,
     write_position_csv,
 )
+from calibration.pose_order import repeat_drift
 from calibration.simulate import ballbar_pattern
 from calibration.thermal import compensate_ballbar, compensate_campaign
 from calibration.thermal_fit import fit_ballbar_alpha, fit_position_alpha
-from calibration.thermal_report import thermal_flags, thermal_section
+from calibration.thermal_report import compensated_drift, thermal_flags, thermal_section
 from cpm_model.errors import InputError
 from cpm_model.fit_layout import SCALE_LAYOUT
 from cpm_model.machine import BALL_CENTER_MM, default_truth
@@ -61,25 +63,26 @@ def _truth():
     return dataclasses.replace(default_truth(), scale=1 + K_PPM * 1e-6)
 
 
-def _campaign(span_K: float, seed: int = 3, n: int = 32):
-    """(raw campaign, the same poses' true lengths and displacements): a random-order
-    pattern, axis temperatures ramping by span_K (a little differently per axis), the
-    bar warming by half as much."""
+def _campaign(span_K: float, seed: int = 3, n: int = 32, order="random", repeats=0):
+    """(raw campaign, the same poses' true lengths and displacements): a pattern in the
+    given order, axis temperatures ramping by span_K (a little differently per axis),
+    the bar warming by half as much."""
     truth = _truth()
     pattern = ballbar_pattern(
-        BUILTIN, BALL_CENTER_MM, n=n, d0_mm=truth.d0_mm, order="random", seed=1
+        BUILTIN, BALL_CENTER_MM, n=n, d0_mm=truth.d0_mm, order=order, repeats=repeats, seed=1
     )
-    D = pattern.d_mm  # true displacements from the scales' datum [mm]
-    ramp = np.linspace(0.0, 1.0, D.shape[0])
+    reading = pattern.d_mm  # the commanded readings (counts x pitch at 20 °C) [mm]
+    ramp = np.linspace(0.0, 1.0, reading.shape[0])
     temps = 20.5 + span_K * np.column_stack([ramp, ramp**1.2, ramp**0.8])
     bar_temp = 20.3 + 0.5 * span_K * ramp
+    pitch = 1.0 + ALPHA * 1e-6 * (temps - 20.0)  # warm pitch / pitch at 20 °C
+    D = reading * pitch  # the true displacements from the scales' datum [mm]
     k = truth.scale
     exact = paper_bar_lengths(eta_of(truth), D * k, BALL_CENTER_MM, truth.d0_mm * k)
     rng = np.random.default_rng(seed)
     L = exact + rng.uniform(-NOISE_UM, NOISE_UM, exact.shape) * 1e-3
-    pitch = 1.0 + ALPHA * 1e-6 * (temps - 20.0)  # warm pitch / pitch at 20 °C
     raw = BallbarMeasurements(
-        d_mm=D / pitch,
+        d_mm=reading,
         length_mm=L / (1.0 + BAR_ALPHA * 1e-6 * (bar_temp - 20.0)),
         t_s=np.arange(D.shape[0]) * 60.0,
         axis_temp_C=temps,
@@ -274,3 +277,30 @@ def test_cli_calibrates_a_campaign_with_temperatures_to_20C(tmp_path, capsys):
     assert fitted["alpha_fit"]["identified"] == [True, True, True]
     got = np.array(fitted["alpha_fit"]["alpha_ppm_per_K"])
     assert np.all(np.abs(got - ALPHA) < 4 * np.array(fitted["alpha_fit"]["sigma_ppm_per_K"]))
+
+
+def test_repeated_poses_drift_raw_but_not_after_compensation():
+    """Reference poses read at the start, middle and end of a 3 K ramp: their raw bar
+    lengths drift far above the noise; the compensated fit's residuals do not."""
+    raw, _ = _campaign(span_K=3.0, order="balanced", repeats=3)
+    sigma_um = NOISE_UM / math.sqrt(3.0)
+    assert repeat_drift(raw.d_mm, raw.length_mm, sigma_um).flagged
+    comp, _ = compensate_campaign(raw, MACHINE)
+    fit = fit_ballbar(comp, BALL_CENTER_MM, _truth().d0_mm, **FIT)
+    assert repeat_drift(comp.d_mm, comp.length_mm, sigma_um) is None  # readings differ now
+    section, flags = compensated_drift(raw.d_mm, fit.residuals_mm, sigma_um)
+    assert section["repeated_readings"] == 3 and not section["flagged"] and flags == []
+
+
+def test_thermal_keys_round_trip_through_the_machine_file():
+    from cpm_model.machine_file import parse_machine
+
+    text = MACHINE.to_toml()
+    assert "[thermal]" in text and "bar_alpha_ppm_per_K = 11.5" in text
+    back = parse_machine(text, "m.toml")
+    assert back == MACHINE and back.thermal == THERMAL
+    assert back.fingerprint() == BUILTIN.fingerprint()  # kinematics only
+    assert "[thermal]" not in BUILTIN.to_toml() and parse_machine(BUILTIN.to_toml()).thermal is None
+    bad = text.replace('source = "the simulated truth"', "")
+    with pytest.raises(InputError, match=r"m\.toml: thermal\.source: missing key"):
+        parse_machine(bad, "m.toml")
