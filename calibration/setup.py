@@ -237,6 +237,7 @@ def simulate_located_campaign(
     centring_error_um=(0.0, 0.0, 0.0),
     order: str = "spiral",
     repeats: int = 0,
+    thermal=None,
 ) -> BallbarMeasurements:
     """A simulated campaign of a reduced or plane truth on `machine` (a `MachineSpec`).
 
@@ -246,7 +247,8 @@ def simulate_located_campaign(
     The pattern about q̄ = center_mm [mm]; locate_pivot: the ball located with the
     nominal controller at q̄ plus centring_error_um [µm] (truth frame), else at q̄ + δq
     (reduced truth; a plane truth has no δq: the ball at q̄, base frame). Noise uniform
-    in ±noise_um [µm], ``default_rng(seed)``.
+    in ±noise_um [µm], ``default_rng(seed)``. thermal: a
+    `calibration.thermal.TemperatureRamp` of the campaign (None: at 20 °C).
     """
     ball = None  # the ball at q̄ (a reduced truth adds its δq)
     if isinstance(truth, ReducedParams):
@@ -271,4 +273,5 @@ def simulate_located_campaign(
         order=order,
         repeats=repeats,
         ball_mm=ball,
+        thermal=thermal,
     )

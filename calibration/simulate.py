@@ -16,6 +16,10 @@ machine would show are computed from the true model:
 - ``PlaneParams`` truth (base frame): l = ‖PlaneModel.forward(d) − q̄‖.
 
 QC10 noise is uniform in ±noise_um (default: the machine's ``accuracy_um``), seeded.
+With a temperature ramp (`calibration.thermal.TemperatureRamp`) the readings stay the
+commanded counts while the true displacements expand, D = d (1 + α (T − 20)); the
+lengths are the truth's at D, and with a bar α the bar reads L / (1 + α_b (T − 20));
+the campaign carries ``t_s``, ``temp_C`` (and ``bar_temp_C``).
 
 Position (laser tracker): n readings uniform over the stroke box, p from the true
 model (plane: base frame; reduced: reduced frame), noise Gaussian (σ = noise_um)
@@ -37,6 +41,7 @@ from cpm_model.reduced import ReducedModel
 
 from .ballbar_poses import BallbarPattern
 from .measurements import MIN_LENGTH_MM, BallbarMeasurements, PositionMeasurements
+from .thermal import TemperatureRamp, expansion_factors
 
 __all__ = [
     "BallbarPattern",
@@ -154,6 +159,7 @@ def simulate_ballbar(
     order: str = "spiral",
     repeats: int = 0,
     ball_mm=None,
+    thermal: TemperatureRamp | None = None,
 ) -> BallbarMeasurements:
     """A simulated ball-bar campaign on `machine`: pattern readings and noisy true lengths.
 
@@ -161,7 +167,9 @@ def simulate_ballbar(
     order, repeats: as `ballbar_pattern` (None: the machine's ``[ballbar]``; a random
     order is drawn with `seed`); noise: uniform in ±noise_um [µm] (None: the machine's
     ``accuracy_um``), generator ``default_rng(seed)``; ball_mm: where the fixed ball
-    is, as `ballbar_lengths_mm` takes it (None: at center_mm, the pattern's centre).
+    is, as `ballbar_lengths_mm` takes it (None: at center_mm, the pattern's centre);
+    thermal: a temperature ramp over the rows (module docstring; None: all at 20 °C,
+    no time or temperature columns).
     """
     center_mm = machine.ballbar.pivot_mm if center_mm is None else center_mm
     noise = noise_level_um(machine.ballbar.accuracy_um if noise_um is None else noise_um)
@@ -175,10 +183,30 @@ def simulate_ballbar(
         repeats=repeats,
         seed=seed,
     )
-    length = ballbar_lengths_mm(truth, pattern.d_mm, center_mm if ball_mm is None else ball_mm)
+    ball = center_mm if ball_mm is None else ball_mm
+    if thermal is None:
+        length = ballbar_lengths_mm(truth, pattern.d_mm, ball)
+        rng = np.random.default_rng(seed)
+        length = length + rng.uniform(-noise, noise, length.shape) * 1e-3
+        return BallbarMeasurements(d_mm=pattern.d_mm, length_mm=length)
+    n_rows = pattern.d_mm.shape[0]
+    temp = thermal.temperatures_C(n_rows)
+    alpha = np.asarray(thermal.scale_alpha_ppm_per_K)
+    displacement = pattern.d_mm * expansion_factors(temp[:, None], alpha)
+    length = ballbar_lengths_mm(truth, displacement, ball)
     rng = np.random.default_rng(seed)
     length = length + rng.uniform(-noise, noise, length.shape) * 1e-3
-    return BallbarMeasurements(d_mm=pattern.d_mm, length_mm=length)
+    bar_temp = None
+    if thermal.bar_alpha_ppm_per_K is not None:
+        bar_temp = temp
+        length = length / expansion_factors(temp, thermal.bar_alpha_ppm_per_K)
+    return BallbarMeasurements(
+        d_mm=pattern.d_mm,
+        length_mm=length,
+        t_s=thermal.times_s(n_rows),
+        temp_C=temp,
+        bar_temp_C=bar_temp,
+    )
 
 
 def simulate_position(

@@ -35,6 +35,7 @@ from .measurements import BallbarMeasurements, PositionMeasurements
 
 __all__ = [
     "REFERENCE_TEMP_C",
+    "TemperatureRamp",
     "ThermalCompensation",
     "axis_temperatures_C",
     "compensate_ballbar",
@@ -97,6 +98,42 @@ def _compensated_readings(meas, alpha_ppm_per_K) -> np.ndarray:
         )
     alpha = np.asarray(alpha_ppm_per_K, dtype=float).reshape(3)
     return meas.d_mm * expansion_factors(temp, alpha)
+
+
+@dataclass(frozen=True)
+class TemperatureRamp:
+    """The temperatures of a simulated campaign: every scale and the bar at start_C [°C]
+    at the first row and end_C at the last, linear in the row; row j read at
+    t = j · seconds_per_row [s]. scale_alpha_ppm_per_K: [3] the true scales' α [ppm/K];
+    bar_alpha_ppm_per_K: the true bar's α (None: the bar's temperature is not recorded
+    and its length does not change)."""
+
+    start_C: float
+    end_C: float
+    scale_alpha_ppm_per_K: tuple[float, float, float]
+    bar_alpha_ppm_per_K: float | None
+    seconds_per_row: float
+
+    def __post_init__(self) -> None:
+        for key in ("start_C", "end_C", "seconds_per_row"):
+            value = float(getattr(self, key))
+            if not np.isfinite(value) or (key != "seconds_per_row" and value < -273.15):
+                raise InputError(f"{key}: expected a finite temperature >= -273.15 C, got {value}")
+            if key == "seconds_per_row" and value < 0:
+                raise InputError(f"seconds_per_row: expected a time >= 0 s, got {value}")
+            object.__setattr__(self, key, value)
+        alpha = np.asarray(self.scale_alpha_ppm_per_K, dtype=float)
+        if alpha.shape != (3,) or not np.all(np.isfinite(alpha)):
+            raise InputError("scale_alpha_ppm_per_K: expected 3 finite numbers [ppm/K]")
+        object.__setattr__(self, "scale_alpha_ppm_per_K", tuple(float(a) for a in alpha))
+
+    def temperatures_C(self, n: int) -> np.ndarray:
+        """[n] the temperature at each row [°C]."""
+        return np.linspace(self.start_C, self.end_C, n) if n > 1 else np.array([self.start_C])
+
+    def times_s(self, n: int) -> np.ndarray:
+        """[n] the time of each row since the start [s]."""
+        return np.arange(n) * self.seconds_per_row
 
 
 def span_summary(values) -> dict:

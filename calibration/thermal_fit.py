@@ -113,10 +113,8 @@ def _project_step(Jx: np.ndarray, Ja: np.ndarray, h: np.ndarray) -> np.ndarray:
 def _solve(inner, jac_alpha, alpha0: np.ndarray, common: bool):
     """(fit, α [3], joint Jacobian, residuals, steps) of the variable projection."""
     alpha = alpha0.mean() * np.ones(3) if common else alpha0.copy()
-    x0 = None
     for steps in range(1, _MAX_STEPS + 1):
-        fit, h, Jx = inner(alpha, x0)
-        x0 = getattr(fit, "x", None)
+        fit, h, Jx = inner(alpha)
         Ja = jac_alpha(fit, alpha)
         if common:
             Ja = Ja.sum(axis=1, keepdims=True)
@@ -126,7 +124,7 @@ def _solve(inner, jac_alpha, alpha0: np.ndarray, common: bool):
         sd = linearised_statistics(J, h, [f"v{k}" for k in range(J.shape[1])]).std[-Ja.shape[1] :]
         alpha = alpha + (np.repeat(step, 3) if common else step)
         if np.all(np.abs(step) <= _STEP_TOL * np.maximum(sd, 1e-12)):
-            fit, h, Jx = inner(alpha, x0)
+            fit, h, Jx = inner(alpha)
             Ja = jac_alpha(fit, alpha)
             Ja = Ja.sum(axis=1, keepdims=True) if common else Ja
             return fit, alpha, np.column_stack([Jx, Ja]), h, steps
@@ -201,9 +199,9 @@ def fit_ballbar_alpha(
     d0 = np.asarray(d0_mm, dtype=float)
     options = dict(fit_options)
 
-    def inner(alpha, x0):
+    def inner(alpha):
         comp = compensate_ballbar(meas, alpha, bar_alpha_ppm_per_K)
-        fit = fit_ballbar(comp, centre, d0, x0=x0, **options)
+        fit = fit_ballbar(comp, centre, d0, **options)
         return fit, fit.residuals_mm, fit.jacobian
 
     def jac_alpha(fit, alpha):
@@ -237,7 +235,7 @@ def fit_position_alpha(
     dT = temps - REFERENCE_TEMP_C
     d0 = np.asarray(d0_mm, dtype=float)
 
-    def inner(alpha, _x0):
+    def inner(alpha):
         comp = dataclasses.replace(meas, d_mm=meas.d_mm * expansion_factors(temps, alpha))
         fit = fit_position(comp, d0, method=method)
         return fit, fit.plane_residuals_mm.T.reshape(-1), fit.jacobian

@@ -2,7 +2,8 @@
 
     cpm simulate ballbar [--truth FILE] [--center X,Y,Z] [--radii 100,150] [--n 32]
                          [--noise-um 0.5] [--order spiral|balanced|interleaved|random]
-                         [--repeats N] [--seed S] --out MEAS.csv [--force]
+                         [--repeats N] [--temp-C START,END [--seconds-per-row S]]
+                         [--seed S] --out MEAS.csv [--force]
     cpm simulate position [--truth FILE] [--n N] [--noise-um S] [--noise-dist gaussian]
                           [--seed S] --out MEAS.csv [--force]
     cpm simulate truth [--seed S] [--machine FILE] --out TRUTH.json [--force]
@@ -139,6 +140,7 @@ def _simulated_campaign(args, truth, machine):
     centring = _per_axis3(args.centring_error_um)
     if args.pivot == "paper" and args.centring_error_um is not None:
         raise InputError("--centring-error-um: applies to --pivot setup only")
+    thermal = _temperature_ramp(args, machine)
     if args.error_budget is not None:
         from analysis.error_budget import budget_measurements, read_error_budget
 
@@ -177,7 +179,18 @@ def _simulated_campaign(args, truth, machine):
             centring_error_um=centring,
             order=args.order,
             repeats=args.repeats,
+            thermal=thermal,
         )
+        if thermal is not None:
+            noise_text += (
+                f"; temperature {thermal.start_C:g} to {thermal.end_C:g} C, scales alpha "
+                f"{', '.join(f'{a:g}' for a in thermal.scale_alpha_ppm_per_K)} ppm/K"
+                + (
+                    ""
+                    if thermal.bar_alpha_ppm_per_K is None
+                    else f", bar {thermal.bar_alpha_ppm_per_K:g} ppm/K"
+                )
+            )
     instrument = BallbarInstrument(args.radii, range_mm=machine.ballbar.range_mm, accuracy_um=noise)
     try:
         instrument.check(meas, args.widen_range_mm)
@@ -193,6 +206,32 @@ def _simulated_campaign(args, truth, machine):
             f"centring error {', '.join(f'{v:g}' for v in centring)} um"
         )
     return meas, instrument, pivot_text, noise_text
+
+
+def _temperature_ramp(args, machine):
+    """The TemperatureRamp of --temp-C START,END (the machine's [thermal] α for the true
+    scales, its [ballbar] bar α for the bar), or None."""
+    if args.temp_C is None:
+        if args.seconds_per_row is not None:
+            raise InputError("--seconds-per-row: give --temp-C START,END too")
+        return None
+    from calibration.thermal import TemperatureRamp
+
+    if args.error_budget is not None:
+        raise InputError("--temp-C: not with --error-budget (the budget has its own thermal term)")
+    if machine.thermal is None:
+        raise InputError(
+            "--temp-C: the machine file has no [thermal] table (scale_alpha_ppm_per_K): "
+            "pass --machine FILE with one"
+        )
+    start, end = args.temp_C
+    return TemperatureRamp(
+        start_C=start,
+        end_C=end,
+        scale_alpha_ppm_per_K=machine.thermal.scale_alpha_ppm_per_K,
+        bar_alpha_ppm_per_K=machine.ballbar.bar_alpha_ppm_per_K,
+        seconds_per_row=60.0 if args.seconds_per_row is None else args.seconds_per_row,
+    )
 
 
 def _per_axis3(values) -> list[float]:
@@ -605,6 +644,34 @@ def _add_setup_options(p) -> None:
     _add_range_and_budget(
         p, "simulate the non-kinematic errors of this TOML budget (cpm simulate budget)"
     )
+    p.add_argument(
+        "--temp-C",
+        type=_temperature_pair,
+        metavar="START,END",
+        help="machine and bar temperature [C] at the first and last row, linear in between: "
+        "the true scales expand with the machine file's [thermal] alpha (the bar with its "
+        "[ballbar] bar_alpha_ppm_per_K); writes t_s, temp_C (and bar_temp_C)",
+    )
+    p.add_argument(
+        "--seconds-per-row",
+        type=nonnegative_float("a time >= 0 s"),
+        metavar="S",
+        help="time between rows with --temp-C [s] (default 60)",
+    )
+
+
+def _temperature_pair(text: str) -> list[float]:
+    """START,END [°C], neither below absolute zero (an argparse type)."""
+    import argparse
+
+    from .values import float_list
+
+    values = float_list(text, "two comma-separated temperatures START,END in C", (2,))
+    if min(values) < -273.15:
+        raise argparse.ArgumentTypeError(
+            f"expected temperatures >= -273.15 C (absolute zero), got {text!r}"
+        )
+    return values
 
 
 def _add_range_and_budget(p, budget_help: str) -> None:

@@ -32,8 +32,8 @@ from calibration.measurements import (
     write_position_csv,
 )
 from calibration.pose_order import repeat_drift
-from calibration.simulate import ballbar_pattern
-from calibration.thermal import compensate_ballbar, compensate_campaign
+from calibration.simulate import ballbar_pattern, simulate_ballbar
+from calibration.thermal import TemperatureRamp, compensate_ballbar, compensate_campaign
 from calibration.thermal_fit import fit_ballbar_alpha, fit_position_alpha
 from calibration.thermal_report import compensated_drift, thermal_flags, thermal_section
 from cpm_model.errors import InputError
@@ -259,6 +259,11 @@ def test_cli_calibrates_a_campaign_with_temperatures_to_20C(tmp_path, capsys):
     csv = write_ballbar_csv(raw, tmp_path / "bb.csv")
     toml = tmp_path / "machine.toml"
     toml.write_text(MACHINE.to_toml())
+    sim = ["simulate", "ballbar", "--machine", str(toml), "--temp-C", "20.5,25.5"]
+    assert main([*sim, "--out", str(tmp_path / "sim.csv")]) == 0
+    simulated = read_ballbar_csv(tmp_path / "sim.csv", MACHINE)
+    assert simulated.temp_C[0] == 20.5 and simulated.temp_C[-1] == 25.5
+    assert simulated.bar_temp_C is not None and simulated.t_s[1] == 60.0
     base = ["calibrate", "ballbar", str(csv), "--machine", str(toml), "--widen-range-mm", "3"]
     assert main([*base, "--out", str(tmp_path / "fit.json")]) == 0
     assert main([*base, "--fit-alpha", "--out", str(tmp_path / "fit_alpha.json")]) == 0
@@ -304,3 +309,22 @@ def test_thermal_keys_round_trip_through_the_machine_file():
     bad = text.replace('source = "the simulated truth"', "")
     with pytest.raises(InputError, match=r"m\.toml: thermal\.source: missing key"):
         parse_machine(bad, "m.toml")
+
+
+def test_simulated_ramp_reads_the_commanded_counts_of_expanded_displacements():
+    """simulate_ballbar with a ramp: the readings are the pattern's, the lengths are the
+    paper's equations at the expanded displacements, divided by the bar's expansion."""
+    ramp = TemperatureRamp(21.0, 24.0, tuple(ALPHA), BAR_ALPHA, seconds_per_row=30.0)
+    truth = _truth()
+    meas = simulate_ballbar(truth, BUILTIN, noise_um=0.0, thermal=ramp)
+    plain = simulate_ballbar(truth, BUILTIN, noise_um=0.0)
+    np.testing.assert_array_equal(meas.d_mm, plain.d_mm)
+    temps = np.linspace(21.0, 24.0, meas.n_poses)
+    D = meas.d_mm * (1.0 + ALPHA * 1e-6 * (temps[:, None] - 20.0))
+    k = truth.scale
+    L = paper_bar_lengths(eta_of(truth), D * k, BALL_CENTER_MM, truth.d0_mm * k)
+    expected = L / (1.0 + BAR_ALPHA * 1e-6 * (temps - 20.0))
+    np.testing.assert_allclose(meas.length_mm, expected, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(meas.temp_C, temps)
+    np.testing.assert_array_equal(meas.bar_temp_C, temps)
+    assert meas.t_s[-1] == 30.0 * (meas.n_poses - 1) and meas.axis_temp_C is None
