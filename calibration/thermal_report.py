@@ -10,6 +10,7 @@ from .thermal import REFERENCE_TEMP_C, ThermalCompensation, axis_temperatures_C,
 from .thermal_fit import ALPHA_SIGMA_LIMIT_PPM_PER_K, AlphaFit
 
 __all__ = [
+    "ALPHA_SIGMA_RATIO_LIMIT",
     "THERMAL_MODEL",
     "compensated_drift",
     "thermal_flags",
@@ -84,10 +85,28 @@ def thermal_section(meas, comp: ThermalCompensation, alpha_fit: AlphaFit | None 
     }
 
 
-def thermal_flags(section: dict) -> list[str]:
-    """Flags of a thermal section: temperatures without a model, α not identified."""
+ALPHA_SIGMA_RATIO_LIMIT = 1.5
+"""With α fitted, σ(k) with α free above this multiple of the report's σ(k) (α held) is
+flagged: the report's σ(k) then understates the scale's uncertainty."""
+
+
+def thermal_flags(section: dict, sigma_k_ppm=None) -> list[str]:
+    """Flags of a thermal section: temperatures without a model, α not identified, and
+    (given the report's σ(k) [ppm], α held fixed) a σ(k) that α's freedom inflates."""
     flags = [f"thermal: {n}" for n in section["notes"] if "not compensated" in n]
     fit = section["alpha_fit"]
+    if fit is not None and sigma_k_ppm is not None:
+        free = fit["sigma_k_ppm_alpha_fitted"]
+        ratio = [f / h if h else float("inf") for f, h in zip(free, sigma_k_ppm, strict=True)]
+        if max(ratio) > ALPHA_SIGMA_RATIO_LIMIT:
+            flags.append(
+                "thermal: with alpha fitted sigma(k) is "
+                f"{_list(free, '.3g')} ppm, {_list(ratio, '.2f')} x the scale sigma of this "
+                "report (which holds alpha fixed; corr(alpha, k) "
+                f"{_list(fit['corr_alpha_k'], '+.2f')}):"
+                " read sigma_k_ppm_alpha_fitted; temperatures spread over the poses separate "
+                "alpha from k (for a ball bar: cpm plan --order balanced)"
+            )
     if fit is not None:
         for name, a, sd, ok in zip(
             fit["names"],

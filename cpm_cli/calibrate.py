@@ -368,7 +368,7 @@ def _add_thermal(args, report: dict, meas, thermal) -> list[str]:
     section = thermal_section(meas, *thermal)
     report["thermal"] = section
     report["flags"] += checked(temperature_findings(meas), args.meas, args)
-    report["flags"] += thermal_flags(section)
+    report["flags"] += thermal_flags(section, report["scale"]["sigma_ppm"])
     return thermal_lines(section)
 
 

@@ -328,3 +328,22 @@ def test_simulated_ramp_reads_the_commanded_counts_of_expanded_displacements():
     np.testing.assert_array_equal(meas.temp_C, temps)
     np.testing.assert_array_equal(meas.bar_temp_C, temps)
     assert meas.t_s[-1] == 30.0 * (meas.n_poses - 1) and meas.axis_temp_C is None
+
+
+def test_spiral_order_confounds_alpha_with_k3_and_the_flag_says_so():
+    """A 5 K ramp over the spiral order (time follows the elevation): α3 and k3 correlate
+    and σ(k3) with α free is several times the σ that holds α fixed."""
+    raw, _ = _campaign(span_K=5.0, order="spiral")
+    af = fit_ballbar_alpha(
+        raw, BALL_CENTER_MM, _truth().d0_mm, bar_alpha_ppm_per_K=BAR_ALPHA, **FIT
+    )
+    held = np.sqrt(np.diag(np.linalg.inv(af.fit.jacobian.T @ af.fit.jacobian)))
+    free = np.sqrt(np.diag(np.linalg.inv(af.jacobian.T @ af.jacobian)))
+    slots = list(af.fit.layout.axis_slots)
+    ratio = free[slots] / held[slots]
+    assert ratio[2] > 3.0 and abs(af.corr_alpha_k[2]) > 0.9
+    _, comp = compensate_campaign(raw, MACHINE)
+    section = thermal_section(raw, comp, af)
+    sigma_held_ppm = af.sigma_k_ppm / ratio  # the report's σ(k), α held (same residuals)
+    flags = thermal_flags(section, sigma_held_ppm)
+    assert any("with alpha fitted sigma(k)" in f for f in flags)
