@@ -28,6 +28,7 @@ def generate(app) -> None:
     from analysis.error_budget import default_error_budget, error_budget_toml
     from calibration.measurements import ballbar_csv_text
     from calibration.simulate import simulate_ballbar
+    from calibration.thermal import TemperatureRamp
     from cpm_model.machine import default_truth
     from cpm_model.machine_file import default_machine, default_machine_toml
     from cpm_model.param_files import params_to_dict
@@ -40,6 +41,11 @@ def generate(app) -> None:
     _write(out, "truth.json", json.dumps(params_to_dict(truth), indent=2) + "\n")
     csv = ballbar_csv_text(simulate_ballbar(truth, default_machine(), n=32, seed=0)).splitlines()
     _write(out, "ballbar_head.csv", "\n".join(csv[:6]) + "\n")
+    ramp = TemperatureRamp(20.5, 22.0, (11.5, 11.5, 11.5), 11.5, seconds_per_row=60.0)
+    warm = simulate_ballbar(truth, default_machine(), n=32, seed=0, thermal=ramp)
+    _write(
+        out, "ballbar_thermal_head.csv", "\n".join(ballbar_csv_text(warm).splitlines()[:4]) + "\n"
+    )
 
 
 _BAR = re.compile(r"(?<!\\)\|")
