@@ -238,6 +238,7 @@ def simulate_located_campaign(
     order: str = "spiral",
     repeats: int = 0,
     deflection=None,
+    thermal=None,
 ) -> BallbarMeasurements:
     """A simulated campaign of a reduced or plane truth on `machine` (a `MachineSpec`).
 
@@ -249,7 +250,8 @@ def simulate_located_campaign(
     (reduced truth; a plane truth has no δq: the ball at q̄, base frame). Noise uniform
     in ±noise_um [µm], ``default_rng(seed)``. deflection: as
     `calibration.simulate.simulate_ballbar`; a located ball also sits where the
-    deflected platform put it.
+    deflected platform put it. thermal: a `calibration.thermal.TemperatureRamp` of the
+    campaign (None: at 20 °C).
     """
     ball = None  # the ball at q̄ (a reduced truth adds its δq)
     q = point_mm(center_mm, "center_mm")
@@ -277,4 +279,5 @@ def simulate_located_campaign(
         repeats=repeats,
         ball_mm=ball,
         deflection=deflection,
+        thermal=thermal,
     )

@@ -2,14 +2,21 @@
 
     cpm simulate ballbar [--truth FILE] [--center X,Y,Z] [--radii 100,150] [--n 32]
                          [--noise-um 0.5] [--order spiral|balanced|interleaved|random]
-                         [--repeats N] [--seed S] --out MEAS.csv [--force]
+                         [--repeats N] [--temp-C START,END [--seconds-per-row S]]
+                         [--seed S] --out MEAS.csv [--force]
     cpm simulate position [--truth FILE] [--n N] [--noise-um S] [--noise-dist gaussian]
                           [--seed S] --out MEAS.csv [--force]
     cpm simulate truth [--seed S] [--machine FILE] --out TRUTH.json [--force]
-    cpm calibrate position MEAS.csv [--frame base|tracker] --out FIT.json [--force]
+    cpm calibrate position MEAS.csv [--frame base|tracker] [--fit-alpha [axis|common]]
+                           --out FIT.json [--force]
     cpm calibrate ballbar MEAS.csv [--center X,Y,Z] [--fit-length-offset]
                           [--bar-uncertainty-um U] [--monte-carlo N] [--seed S]
-                          --out FIT.json [--force]
+                          [--fit-alpha [axis|common]] --out FIT.json [--force]
+
+A campaign with temperature columns is compensated to 20 C with the machine file's
+``[thermal]`` and ``[ballbar] bar_alpha_ppm_per_K`` (calibration.thermal); --fit-alpha
+fits the scales' α too (calibration.thermal_fit). The report's ``thermal`` section says
+which.
 
 The default truth is ``cpm_model.machine.default_truth()`` (the paper's section 5
 result). FIT.json is a parameter file plus its ``report`` (README, file formats); the
@@ -139,6 +146,7 @@ def _simulated_campaign(args, truth, machine, deflection=None):
     centring = _per_axis3(args.centring_error_um)
     if args.pivot == "paper" and args.centring_error_um is not None:
         raise InputError("--centring-error-um: applies to --pivot setup only")
+    thermal = _temperature_ramp(args, machine)
     if args.error_budget is not None:
         from analysis.error_budget import budget_measurements, read_error_budget
 
@@ -179,7 +187,18 @@ def _simulated_campaign(args, truth, machine, deflection=None):
             order=args.order,
             repeats=args.repeats,
             deflection=deflection,
+            thermal=thermal,
         )
+        if thermal is not None:
+            noise_text += (
+                f"; temperature {thermal.start_C:g} to {thermal.end_C:g} C, scales alpha "
+                f"{', '.join(f'{a:g}' for a in thermal.scale_alpha_ppm_per_K)} ppm/K"
+                + (
+                    ""
+                    if thermal.bar_alpha_ppm_per_K is None
+                    else f", bar {thermal.bar_alpha_ppm_per_K:g} ppm/K"
+                )
+            )
     instrument = BallbarInstrument(args.radii, range_mm=machine.ballbar.range_mm, accuracy_um=noise)
     try:
         instrument.check(meas, args.widen_range_mm)
@@ -195,6 +214,32 @@ def _simulated_campaign(args, truth, machine, deflection=None):
             f"centring error {', '.join(f'{v:g}' for v in centring)} um"
         )
     return meas, instrument, pivot_text, noise_text
+
+
+def _temperature_ramp(args, machine):
+    """The TemperatureRamp of --temp-C START,END (the machine's [thermal] α for the true
+    scales, its [ballbar] bar α for the bar), or None."""
+    if args.temp_C is None:
+        if args.seconds_per_row is not None:
+            raise InputError("--seconds-per-row: give --temp-C START,END too")
+        return None
+    from calibration.thermal import TemperatureRamp
+
+    if args.error_budget is not None:
+        raise InputError("--temp-C: not with --error-budget (the budget has its own thermal term)")
+    if machine.thermal is None:
+        raise InputError(
+            "--temp-C: the machine file has no [thermal] table (scale_alpha_ppm_per_K): "
+            "pass --machine FILE with one"
+        )
+    start, end = args.temp_C
+    return TemperatureRamp(
+        start_C=start,
+        end_C=end,
+        scale_alpha_ppm_per_K=machine.thermal.scale_alpha_ppm_per_K,
+        bar_alpha_ppm_per_K=machine.ballbar.bar_alpha_ppm_per_K,
+        seconds_per_row=60.0 if args.seconds_per_row is None else args.seconds_per_row,
+    )
 
 
 def _per_axis3(values) -> list[float]:
@@ -285,7 +330,6 @@ def _cmd_calibrate_position(args) -> int:
     check_outputs_writable([args.out], args.force, inputs=[args.meas, *machine_inputs(args)])
     from calibration.campaign import check_position_campaign
     from calibration.measurements import read_position_csv
-    from calibration.position import fit_position
     from calibration.report import format_summary, position_report
     from cpm_model.param_files import params_to_dict, save_params
     from cpm_model.plausibility import scale_findings
@@ -294,11 +338,12 @@ def _cmd_calibrate_position(args) -> int:
     meas = read_position_csv(args.meas, machine)
     check_position_campaign(meas, args.meas)
     if args.frame == "tracker":
-        if args.gravity:
-            raise InputError(
-                "--gravity: not with --frame tracker (the predicted deflection is in the "
-                "base frame; calibrate in the base frame)"
-            )
+        for flag, used in (("--gravity", args.gravity), ("--fit-alpha", args.fit_alpha)):
+            if used:
+                raise InputError(
+                    f"{flag}: not with --frame tracker (the temperature and deflection models "
+                    "are in the base frame; calibrate in the base frame)"
+                )
         return _calibrate_tracker(args, meas, machine)
     deflection = deflection_function(args, machine)
     if deflection is not None:  # the weightless machine's points: p − δ(d)
@@ -308,17 +353,20 @@ def _cmd_calibrate_position(args) -> int:
 
         sag = deflection(meas.d_mm)
         meas = replace(meas, p_mm=read_only(meas.p_mm - sag))
-    fit = _in_file(args.meas, fit_position, meas, d0_mm=machine.d0_mm)
+    fit, thermal = _thermal_fit(args, meas, machine)
     report = position_report(fit)
     if deflection is not None:
         from .gravity import gravity_section
 
         report["gravity"] = gravity_section(deflection.last)
+    thermal_lines = _add_thermal(args, report, meas, thermal)
     cos_gamma = [limb.cos_gamma for limb in fit.limbs]
     report["flags"] += checked(scale_findings(cos_gamma), args.meas, args)
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
+    for line in thermal_lines:
+        print(line)
     print(f"wrote {args.out}")
     return 0
 
@@ -338,6 +386,44 @@ def _calibrate_tracker(args, meas, machine) -> int:
     print(tracker_summary(report, params_to_dict(fit.params)))
     print(f"wrote {args.out}")
     return 0
+
+
+def _thermal_fit(args, meas, machine, **fit_options):
+    """(fit, (ThermalCompensation, AlphaFit or None)) of a campaign: compensated to 20 C
+    with the machine's thermal model, and with α fitted under --fit-alpha."""
+    from calibration.ballbar import fit_ballbar
+    from calibration.measurements import BallbarMeasurements
+    from calibration.position import fit_position
+    from calibration.thermal import compensate_campaign
+    from calibration.thermal_fit import fit_ballbar_alpha, fit_position_alpha
+
+    compensated, comp = compensate_campaign(meas, machine)
+    ballbar = isinstance(meas, BallbarMeasurements)
+    if args.fit_alpha is None:
+        if ballbar:
+            return _in_file(args.meas, fit_ballbar, compensated, **fit_options), (comp, None)
+        return _in_file(args.meas, fit_position, compensated, d0_mm=machine.d0_mm), (comp, None)
+    alpha0 = None if machine.thermal is None else machine.thermal.scale_alpha_ppm_per_K
+    options = {"alpha0_ppm_per_K": alpha0, "common": args.fit_alpha == "common"}
+    if ballbar:
+        options["bar_alpha_ppm_per_K"] = comp.bar_alpha_ppm_per_K
+        af = _in_file(args.meas, fit_ballbar_alpha, meas, **fit_options, **options)
+    else:
+        af = _in_file(args.meas, fit_position_alpha, meas, machine.d0_mm, **options)
+    return af.fit, (comp, af)
+
+
+def _add_thermal(args, report: dict, meas, thermal) -> list[str]:
+    """Add the thermal section and its flags (and the implausible temperatures) to the
+    report; the summary lines to print."""
+    from calibration.campaign_columns import temperature_findings
+    from calibration.thermal_report import thermal_flags, thermal_lines, thermal_section
+
+    section = thermal_section(meas, *thermal)
+    report["thermal"] = section
+    report["flags"] += checked(temperature_findings(meas), args.meas, args)
+    report["flags"] += thermal_flags(section, report["scale"]["sigma_ppm"])
+    return thermal_lines(section)
 
 
 def _in_file(path: str, fn, *args, **kwargs):
@@ -373,7 +459,6 @@ def _cmd_calibrate_ballbar(args) -> int:
     check_outputs_writable(
         [args.out], args.force, inputs=[args.meas, args.error_budget, *machine_inputs(args)]
     )
-    from calibration.ballbar import fit_ballbar
     from calibration.campaign import check_ballbar_campaign
     from calibration.measurements import read_ballbar_csv
     from calibration.montecarlo import monte_carlo_ballbar
@@ -406,13 +491,21 @@ def _cmd_calibrate_ballbar(args) -> int:
     options = {"fit_length_offset": args.fit_length_offset, "layout": LAYOUTS[args.model]}
     gravity = None
     if args.gravity:
+        from calibration.thermal import compensate_campaign
+
         from .gravity import fit_ballbar_gravity
 
-        fit, gravity = _in_file(args.meas, fit_ballbar_gravity, args, machine, meas, **options)
+        if args.fit_alpha is not None:
+            raise InputError("--fit-alpha: not with --gravity (fit alpha without --gravity)")
+        compensated, comp = compensate_campaign(meas, machine)
+        fit, gravity = _in_file(
+            args.meas, fit_ballbar_gravity, args, machine, compensated, **options
+        )
+        thermal = (comp, None)
     else:
         deflection_function(args, machine)  # the option checks
-        fit = _in_file(
-            args.meas, fit_ballbar, meas, center_mm=args.center, d0_mm=machine.d0_mm, **options
+        fit, thermal = _thermal_fit(
+            args, meas, machine, center_mm=args.center, d0_mm=machine.d0_mm, **options
         )
     mc = None
     if args.monte_carlo is not None:
@@ -429,7 +522,15 @@ def _cmd_calibrate_ballbar(args) -> int:
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
     report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
     _gravity_records(args, fit, machine, report, gravity)
-    extra = _monte_carlo_extras(args, fit, mc, report, machine, budget)
+    extra = _add_thermal(args, report, meas, thermal)
+    if report["thermal"]["compensated"]:  # repeated poses by their raw readings
+        from calibration.thermal_report import compensated_drift
+
+        noise_um = machine.ballbar.accuracy_um / 3**0.5
+        drift, flags = compensated_drift(meas.d_mm, fit.residuals_mm, noise_um)
+        if drift is not None:
+            report["drift"], report["flags"] = drift, report["flags"] + flags
+    extra += _monte_carlo_extras(args, fit, mc, report, machine, budget)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
     for line in extra:
@@ -631,6 +732,34 @@ def _add_setup_options(p) -> None:
     _add_range_and_budget(
         p, "simulate the non-kinematic errors of this TOML budget (cpm simulate budget)"
     )
+    p.add_argument(
+        "--temp-C",
+        type=_temperature_pair,
+        metavar="START,END",
+        help="machine and bar temperature [C] at the first and last row, linear in between: "
+        "the true scales expand with the machine file's [thermal] alpha (the bar with its "
+        "[ballbar] bar_alpha_ppm_per_K); writes t_s, temp_C (and bar_temp_C)",
+    )
+    p.add_argument(
+        "--seconds-per-row",
+        type=nonnegative_float("a time >= 0 s"),
+        metavar="S",
+        help="time between rows with --temp-C [s] (default 60)",
+    )
+
+
+def _temperature_pair(text: str) -> list[float]:
+    """START,END [°C], neither below absolute zero (an argparse type)."""
+    import argparse
+
+    from .values import float_list
+
+    values = float_list(text, "two comma-separated temperatures START,END in C", (2,))
+    if min(values) < -273.15:
+        raise argparse.ArgumentTypeError(
+            f"expected temperatures >= -273.15 C (absolute zero), got {text!r}"
+        )
+    return values
 
 
 def _add_range_and_budget(p, budget_help: str) -> None:
@@ -661,6 +790,7 @@ def _add_calibrate(cal) -> None:
     )
     p.add_argument("--out", required=True, help="output FIT.json (plane parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    _add_fit_alpha(p)
     _add_gamma_reading(p)
     add_machine_option(p)
     add_gravity_options(p, calibrate=True)
@@ -689,12 +819,25 @@ def _add_calibrate(cal) -> None:
     p.add_argument("--seed", type=seed, default=0, help="Monte Carlo random seed")
     p.add_argument("--out", required=True, help="output FIT.json (reduced parameters + report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    _add_fit_alpha(p)
     _add_gamma_reading(p)
     _add_instrument_options(p)
     add_machine_option(p)
     add_gravity_options(p, calibrate=True, ballbar=True)
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_calibrate_ballbar)
+
+
+def _add_fit_alpha(p) -> None:
+    p.add_argument(
+        "--fit-alpha",
+        nargs="?",
+        const="axis",
+        choices=("axis", "common"),
+        help="also fit the scales' thermal expansion alpha [ppm/K] from the campaign's "
+        "temperature columns: one per axis (axis, the default) or one common; the report "
+        "gives its sigma, its correlation with k and whether the span identifies it",
+    )
 
 
 def _add_gamma_reading(p) -> None:
