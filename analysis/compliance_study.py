@@ -77,7 +77,7 @@ def _case(compliant, d_rows, e, d_sf) -> dict:
 
 
 def _variants(stiffness, machine) -> list[tuple[str, object]]:
-    from cpm_model.error_compliance import parse_stiffness
+    from cpm_model.stiffness import parse_stiffness
 
     out = [("declared", stiffness)]
     links = stiffness

@@ -345,8 +345,8 @@ def cartesian_straightness_mm(
 def _unit_bow_responses(machine: MachineSpec, d_bytes: bytes) -> np.ndarray:
     """[3 guides x n x 3] platform displacement [mm] of 1 µm of sag of each guide alone
     at the readings (d_bytes: the float64 [n x 3] readings)."""
-    from cpm_model.error_compliance import ChainStiffness
     from cpm_model.guide_errors import GuideResponse, GuideStraightness, next_axis_directions
+    from cpm_model.stiffness import ChainStiffness
 
     d = np.frombuffer(d_bytes, dtype=float).reshape(-1, 3)
     geometry = machine.geometry()

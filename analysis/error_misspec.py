@@ -380,10 +380,10 @@ def run_misspecification(
     from analysis.parallelism_calibration import TRUTH_TEXT, twist_truth
     from calibration.measurements import BallbarMeasurements
     from calibration.simulate import ballbar_pattern
-    from cpm_model.error_compliance import parse_stiffness
     from cpm_model.errors import InputError
     from cpm_model.fit_layout import FIT_LAYOUT
     from cpm_model.machine_file import MachineSpec
+    from cpm_model.stiffness import parse_stiffness
 
     from .compliance_study import REFERENCE_LINKS
 

@@ -27,10 +27,10 @@ import itertools
 
 import numpy as np
 
-from cpm_model.error_compliance import ChainStiffness
 from cpm_model.errors import InputError
 from cpm_model.guide_errors import GuideResponse, GuideStraightness
 from cpm_model.machine_file import MachineSpec
+from cpm_model.stiffness import ChainStiffness
 
 __all__ = ["straightness_transfer", "straightness_transfer_sentence"]
 

@@ -47,7 +47,7 @@ from calibration.simulate import ballbar_pattern
 from cpm_model import plane
 from cpm_model.checks import frozen_rows, frozen_vector, noise_level_um, positive_int, read_only
 from cpm_model.error_chain import ErrorChain
-from cpm_model.error_compliance import ChainStiffness, CompliantErrorChain
+from cpm_model.error_compliance import CompliantErrorChain
 from cpm_model.error_model import ErrorModel
 from cpm_model.errors import InputError
 from cpm_model.eta_slots import DQ_SLOTS, THETA_SLOTS
@@ -57,6 +57,7 @@ from cpm_model.machine import default_truth
 from cpm_model.machine_file import MachineSpec
 from cpm_model.params import ReducedParams
 from cpm_model.reduction import reduce_plane
+from cpm_model.stiffness import ChainStiffness
 
 __all__ = [
     "DEFAULT_MAX_SIGMA_DEG",

@@ -359,10 +359,11 @@ def run_parallelism_study(
     the file's bearing stiffness; `quick` uses a coarser grid and one calibration
     campaign size (the machine's ``[ballbar] poses``; else also three times as many)."""
     from cpm_model.error_chain import ErrorChain
-    from cpm_model.error_compliance import CompliantErrorChain, load_stiffness
+    from cpm_model.error_compliance import CompliantErrorChain
     from cpm_model.error_model import load_error_model
     from cpm_model.errors import InputError
     from cpm_model.machine_file import MachineSpec
+    from cpm_model.stiffness import load_stiffness
 
     from .parallelism_calibration import bearings_only
 

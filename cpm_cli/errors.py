@@ -46,8 +46,8 @@ def _cmd_study(args) -> int:
         args.out, OUTPUT_FILES, args.force, inputs=[*machine_inputs(args), errors_file]
     )
     from analysis.error_study import run_error_study, write_error_study
-    from cpm_model.error_compliance import load_stiffness
     from cpm_model.error_model import error_model
+    from cpm_model.stiffness import load_stiffness
 
     machine = machine_of(args)
     model = error_model(args.errors)

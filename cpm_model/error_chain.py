@@ -298,18 +298,7 @@ class ErrorChain:
         of the carriage about the prismatic joint's home b_x, b_y and axis, through
         the slider point (they travel with the carriage).
         """
-        values = {(p.joint, p.name): e[k] for k, p in enumerate(self.model.parameters)}
-        return [
-            self._limb(
-                i,
-                q[3 * i : 3 * i + 3],
-                d_mm[i],
-                values,
-                None if bending is None else bending[6 * i : 6 * i + 6],
-                None if guides is None else guides[4 * i : 4 * i + 4],
-            )
-            for i in range(3)
-        ]
+        return self._limbs(q, d_mm, e, bending, guides)
 
     def body_motions_expr(self, q, d_mm, e, bending=None, guides=None) -> dict:
         """CasADi rigid motions (R [3 x 3], t [3, mm]) of the moving bodies at passive
@@ -319,9 +308,15 @@ class ErrorChain:
         limb{i}_slider (the carriage, after the prismatic joint), limb{i}_link1 (after
         A and its bending), limb{i}_link2 (after M), limb{i}_link3 (after B), and the
         platform, which moves with limb1_link3."""
-        values = {(p.joint, p.name): e[k] for k, p in enumerate(self.model.parameters)}
         out: dict = {}
-        for i in range(3):
+        self._limbs(q, d_mm, e, bending, guides, bodies=out)
+        out["platform"] = out["limb1_link3"]
+        return out
+
+    def _limbs(self, q, d_mm, e, bending, guides, bodies=None) -> list:
+        """The three end frames (`limb_ends_expr`); `bodies` collects the body motions."""
+        values = {(p.joint, p.name): e[k] for k, p in enumerate(self.model.parameters)}
+        return [
             self._limb(
                 i,
                 q[3 * i : 3 * i + 3],
@@ -329,10 +324,10 @@ class ErrorChain:
                 values,
                 None if bending is None else bending[6 * i : 6 * i + 6],
                 None if guides is None else guides[4 * i : 4 * i + 4],
-                bodies=out,
+                bodies=bodies,
             )
-        out["platform"] = out["limb1_link3"]
-        return out
+            for i in range(3)
+        ]
 
     def _limb(self, i, q, d, values, bending=None, guide=None, bodies=None):
         limb = i + 1

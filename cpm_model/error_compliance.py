@@ -50,30 +50,9 @@ from .error_chain import _LM_DAMPING as _RIGID_DAMPING
 from .error_chain import _MAX_STEP_RAD as _RIGID_MAX_STEP_RAD
 from .error_chain import ROTATION_SCALE_MM, ErrorChain
 from .errors import ConvergenceError, InputError
-from .stiffness import (
-    LINK_END_FACTOR,
-    MATERIALS,
-    REVOLUTE_JOINTS,
-    ChainStiffness,
-    LinkSection,
-    Material,
-    load_stiffness,
-    parse_stiffness,
-)
+from .stiffness import ChainStiffness
 
-__all__ = [
-    "ChainStiffness",
-    "CompliantErrorChain",
-    "CompliantResponse",
-    "CompliantSolution",
-    "LINK_END_FACTOR",
-    "LinkSection",
-    "MATERIALS",
-    "Material",
-    "REVOLUTE_JOINTS",
-    "load_stiffness",
-    "parse_stiffness",
-]
+__all__ = ["CompliantErrorChain", "CompliantResponse", "CompliantSolution"]
 
 _NEWTON_ITERATIONS = 30
 _CLOSURE_TOL_MM = 1e-9
@@ -103,7 +82,7 @@ class CompliantSolution:
     platform_position_mm [3]; displacement_mm [3]: minus the error-free chain's
     platform (the plane model of the geometry); platform_rotation_rad [3]: rotation
     vector of the platform, base frame; q [9] passive angles; bending_rad [9 x 2]
-    and joint_moment_Nm [9 x 2] = K_J θ_J (`REVOLUTE_JOINTS`, basis b_x, b_y);
+    and joint_moment_Nm [9 x 2] = K_J θ_J (`stiffness.REVOLUTE_JOINTS`, basis b_x, b_y);
     energy_J; closure_mm: largest closure row left; iterations of Newton;
     actuator_force_N [3] along each prismatic axis and guide_moment_Nm [3 x 3] of each
     carriage about its b_x, b_y, axis (zero where the guides are rigid).

@@ -34,10 +34,11 @@ import numpy as np
 
 from .checks import frozen_rows, frozen_vector, read_only
 from .error_chain import ErrorChain, joint_frames
-from .error_compliance import ChainStiffness, CompliantErrorChain
+from .error_compliance import CompliantErrorChain
 from .error_model import ErrorModel, parse_error_model
 from .errors import InputError
 from .geometry import FullGeometry
+from .stiffness import ChainStiffness
 
 __all__ = [
     "CARRIAGE_COMPONENTS",

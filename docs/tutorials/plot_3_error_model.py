@@ -136,7 +136,8 @@ for size, res in zip(np.degrees(sizes_rad), residual_mm, strict=True):
 # and a ``[stiffness]`` table: every value has its source (a bearing class, a
 # material and a link section), and the stress-free assembly pose is a parameter.
 from cpm_model.error_chain import ErrorChain
-from cpm_model.error_compliance import CompliantErrorChain, load_stiffness
+from cpm_model.error_compliance import CompliantErrorChain
+from cpm_model.stiffness import load_stiffness
 
 twist_path = example_error_model_path("twist")
 twist_model = load_error_model(twist_path)

@@ -72,8 +72,8 @@ def test_the_bows_reach_the_platform_through_the_closed_chain():
     chain's response to all three bows at once (GuideResponse, finite-difference
     checked in tests/cpm_model/test_guide_errors.py) is the same by linearity; and a
     bow moves the platform more than on a serial Cartesian machine."""
-    from cpm_model.error_compliance import ChainStiffness
     from cpm_model.guide_errors import GuideResponse, GuideStraightness, next_axis_directions
+    from cpm_model.stiffness import ChainStiffness
 
     budget = ErrorBudget(straightness_um=(3.0, 2.0, 1.0))
     sign = np.array([-1.0, 1.0, 1.0])

@@ -24,11 +24,11 @@ from analysis.parallelism_calibration import twist_truth
 from calibration.measurements import BallbarMeasurements
 from calibration.simulate import ballbar_pattern
 from cpm_cli.main import main
-from cpm_model.error_compliance import ChainStiffness
 from cpm_model.error_model import error_model, parse_error_model
 from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import BALL_CENTER_MM, D0_MM
 from cpm_model.machine_file import example_machine_path
+from cpm_model.stiffness import ChainStiffness
 from tests.helpers import BUILTIN
 
 if sys.version_info >= (3, 11):

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from analysis.guide_transfer import straightness_transfer, straightness_transfer_sentence
-from cpm_model.error_compliance import ChainStiffness
 from cpm_model.errors import InputError
 from cpm_model.machine_file import default_machine
+from cpm_model.stiffness import ChainStiffness
 
 
 @pytest.fixture(scope="module")

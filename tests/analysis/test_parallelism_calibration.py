@@ -22,12 +22,12 @@ from analysis.parallelism_study import DEFAULT_MODEL_PATH
 from calibration.ballbar_problem import build_ballbar_problem
 from calibration.measurements import BallbarMeasurements
 from calibration.simulate import ballbar_pattern
-from cpm_model.error_compliance import load_stiffness
 from cpm_model.error_model import load_error_model
 from cpm_model.errors import InputError
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
 from cpm_model.plane import PlaneModel
 from cpm_model.reduced import ReducedModel
+from cpm_model.stiffness import load_stiffness
 from tests.helpers import BUILTIN
 
 pytestmark = pytest.mark.slow  # compliant campaigns: about a minute of CPU; CI runs them

@@ -16,13 +16,13 @@ from analysis.parallelism_study import (
     workspace_grid_mm,
 )
 from calibration.simulate import ballbar_pattern
-from cpm_model.error_compliance import ChainStiffness
 from cpm_model.error_model import load_error_model
 from cpm_model.errors import InputError
 from cpm_model.eta_slots import GAMMA_SLOTS
 from cpm_model.fit_layout import FIT_LAYOUT
 from cpm_model.machine import default_truth
 from cpm_model.machine_file import example_machine_path, load_machine
+from cpm_model.stiffness import ChainStiffness
 from tests.helpers import BUILTIN, eta_of, paper_bar_lengths
 
 LONG = load_machine(example_machine_path("long_strokes"))

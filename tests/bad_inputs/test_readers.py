@@ -26,10 +26,10 @@ from hypothesis import strategies as st
 
 import cpm_model.files as files
 from analysis.error_budget import read_error_budget
-from cpm_model.error_compliance import load_stiffness
 from cpm_model.error_model import load_error_model
 from cpm_model.errors import InputError
 from cpm_model.machine_file import example_machine_path
+from cpm_model.stiffness import load_stiffness
 
 from .test_cli_corpus import BB, CIRCLE, CODEGEN, CORPUS, FK, POS, SIM, _fill, assert_bad
 from .test_file_safety import no_hang  # noqa: F401  (fixture)
@@ -325,8 +325,8 @@ _PLACES += [("links", "from_machine")]
 def test_random_stiffness_values_give_a_stiffness_or_one_line_naming_the_file(changes):
     """Any value at any key: a valid ChainStiffness whose joint matrices are finite, or
     an InputError of one line naming the file; never another exception or a warning."""
-    from cpm_model.error_compliance import parse_stiffness
     from cpm_model.machine_file import default_machine
+    from cpm_model.stiffness import parse_stiffness
 
     table = json.loads(json.dumps(_GOOD_STIFFNESS))
     for (inner, key), value in changes:
@@ -439,9 +439,9 @@ _TOML_PIECES = st.sampled_from(
 def test_random_toml_documents_give_a_model_or_one_line(pieces):
     """Random TOML-ish text into the error-model, stiffness and machine parsers: a result
     or one InputError line naming the source, never another exception."""
-    from cpm_model.error_compliance import parse_stiffness
     from cpm_model.error_model import parse_error_model
     from cpm_model.machine_file import parse_machine
+    from cpm_model.stiffness import parse_stiffness
 
     text = "".join(pieces)
     for parse in (

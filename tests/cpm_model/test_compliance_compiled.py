@@ -9,10 +9,11 @@ import pytest
 
 from analysis.compliance_study import compliance_poses, size_vector
 from cpm_model.error_chain import ErrorChain
-from cpm_model.error_compliance import CompliantErrorChain, load_stiffness
+from cpm_model.error_compliance import CompliantErrorChain
 from cpm_model.error_model import error_model, example_error_model_path, load_error_model
 from cpm_model.errors import ConvergenceError
 from cpm_model.machine_file import example_machine_path, load_machine
+from cpm_model.stiffness import load_stiffness
 from tests.helpers import BUILTIN
 
 POSITION_TOL_MM = 1e-9
@@ -80,7 +81,7 @@ def test_compiled_equals_reference_on_long_strokes(rng, monkeypatch):
 
 @pytest.mark.slow
 def test_compiled_equals_reference_with_guides_and_every_error(rng, monkeypatch):
-    from cpm_model.error_compliance import parse_stiffness
+    from cpm_model.stiffness import parse_stiffness
 
     stiffness = parse_stiffness(
         {

@@ -11,16 +11,11 @@ import pytest
 
 from cpm_model.closed_loop import ClosedLoopSolver
 from cpm_model.error_chain import ErrorChain, joint_frames
-from cpm_model.error_compliance import (
-    MATERIALS,
-    ChainStiffness,
-    CompliantErrorChain,
-    LinkSection,
-    Material,
-)
+from cpm_model.error_compliance import CompliantErrorChain
 from cpm_model.error_model import parse_error_model
 from cpm_model.machine import STROKES_MM, nominal_geometry
 from cpm_model.robot_files import parse_closed_loop_model
+from cpm_model.stiffness import MATERIALS, ChainStiffness, LinkSection, Material
 from cpm_model.urdf_gen import PASSIVE_JOINTS, generate_loop_yaml, generate_urdf
 
 MODEL = parse_error_model(

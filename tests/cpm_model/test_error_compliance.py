@@ -7,18 +7,18 @@ import numpy as np
 import pytest
 
 from cpm_model.error_chain import ErrorChain, axis_angles, joint_frames
-from cpm_model.error_compliance import (
+from cpm_model.error_compliance import CompliantErrorChain
+from cpm_model.error_model import error_model, parse_error_model
+from cpm_model.errors import InputError
+from cpm_model.machine import nominal_geometry
+from cpm_model.stiffness import (
     LINK_END_FACTOR,
     MATERIALS,
     ChainStiffness,
-    CompliantErrorChain,
     LinkSection,
     Material,
     parse_stiffness,
 )
-from cpm_model.error_model import error_model, parse_error_model
-from cpm_model.errors import InputError
-from cpm_model.machine import nominal_geometry
 
 CENTRE_MM = (200.0, 200.0, 150.0)
 TWIST = parse_error_model('[[errors]]\njoints = "limb*_[AMB]"\nparams = ["axis"]\n')

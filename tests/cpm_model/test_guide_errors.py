@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cpm_model.error_chain import ErrorChain, joint_frames
-from cpm_model.error_compliance import ChainStiffness, CompliantErrorChain
+from cpm_model.error_compliance import CompliantErrorChain
 from cpm_model.error_model import parse_error_model
 from cpm_model.errors import InputError
 from cpm_model.guide_errors import (
@@ -21,6 +21,7 @@ from cpm_model.guide_errors import (
     next_axis_directions,
 )
 from cpm_model.machine_file import default_machine
+from cpm_model.stiffness import ChainStiffness
 
 SF_MM = (50.0, 80.0, 40.0)
 
