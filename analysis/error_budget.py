@@ -407,6 +407,10 @@ def budget_lengths_mm(
 
 
 # --------------------------------------------------------------------------- Monte Carlo
+_GRAVITY_ROUNDS = 3
+"""Rounds of length correction and batch refit in a gravity-aware budget Monte Carlo
+(the correction settles to 1e-9 mm in two or three, `calibration.loaded_fit`)."""
+
 _UNITS = {
     "s": ("ppm", 1e6),
     "e": ("ppm", 1e6),
@@ -556,9 +560,15 @@ def budget_monte_carlo(
     d_mm=None,
     locate_pivot: bool = True,
     layout: FitLayout = FIT_LAYOUT,
+    deflection_mm=None,
+    gravity_fit: bool = False,
 ) -> BudgetMonteCarlo:
     """Simulate n_runs campaigns on `machine` under the budget and calibrate each
     (module docstring); center_mm, radii_mm, n: None for the machine's ``[ballbar]``.
+    deflection_mm: the platform's deflection at every pose [n x 3] mm (e.g. under
+    gravity, `cpm_model.gravity`), truth frame, in every run; gravity_fit: each run is
+    fitted with it in the model, as `calibration.loaded_fit` does (the length
+    correction at each run's fit, `_GRAVITY_ROUNDS` rounds of the batch fit).
 
     The pivot is located with ``controller`` (default nominal) as in
     :func:`calibration.setup.setup_truth` (locate_pivot=False keeps truth's δq: the
@@ -582,10 +592,30 @@ def budget_monte_carlo(
     noise_um = budget.noise_of(machine)
     rng = np.random.default_rng(seed)
     lengths = np.empty((n_runs, m))
+    sag = None if deflection_mm is None else np.asarray(deflection_mm, dtype=float)
+    if sag is not None and sag.shape != (m, 3):
+        raise InputError(f"deflection_mm: expected [{m} x 3] mm, got shape {sag.shape}")
     for k in range(n_runs):
         draw, noise = _draw_run(rng, noise_um, m)
-        lengths[k] = budget_lengths_mm(truth, budget, d, center_mm, machine, start, draw) + noise
+        lengths[k] = (
+            budget_lengths_mm(truth, budget, d, center_mm, machine, start, draw, sag) + noise
+        )
     fits = fit_ballbar_batch(d, lengths, center_mm, truth.d0_mm, bounded=bounded, layout=layout)
+    if sag is not None and gravity_fit:
+        from calibration.loaded_fit import length_correction_mm
+
+        for _ in range(_GRAVITY_ROUNDS):
+            correction = np.array(
+                [
+                    length_correction_mm(layout.to_params(x_k, truth.d0_mm), d, center_mm, sag)
+                    if np.all(np.isfinite(x_k))
+                    else np.zeros(m)
+                    for x_k in np.asarray(fits.x)
+                ]
+            )
+            fits = fit_ballbar_batch(
+                d, lengths - correction, center_mm, truth.d0_mm, bounded=bounded, layout=layout
+            )
     ok = np.asarray(fits.converged)
     x = np.array(fits.x)[ok]
     x_true = layout.from_params(truth, False)

@@ -577,6 +577,15 @@ def _check_range(args, meas, machine) -> None:
     _in_file(args.meas, instrument.check, meas, args.widen_range_mm)
 
 
+def _gravity_runs(args, machine, fit) -> dict:
+    """With --gravity: the budget Monte Carlo's runs deflect as the fit predicted, and
+    each is fitted with the deflection (keyword arguments of budget_monte_carlo)."""
+    if not args.gravity:
+        return {}
+    deflection = deflection_function(args, machine)
+    return {"deflection_mm": deflection(fit.measurements.d_mm), "gravity_fit": True}
+
+
 def _monte_carlo_extras(args, fit, mc, report: dict, machine, budget=None) -> list[str]:
     """Bias and RMS error of the noise Monte Carlo and, with --error-budget, the budget
     Monte Carlo (bias, spread, RMS error beside the instrument-only and residual-based σ,
@@ -611,6 +620,7 @@ def _monte_carlo_extras(args, fit, mc, report: dict, machine, budget=None) -> li
             d_mm=fit.measurements.d_mm,
             locate_pivot=False,
             layout=fit.layout,
+            **_gravity_runs(args, machine, fit),
         )
     except InputError as exc:
         raise InputError(f"{args.error_budget}: budget Monte Carlo {exc}") from None

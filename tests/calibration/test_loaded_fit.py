@@ -177,3 +177,33 @@ def test_signature_false_alarm_rate_on_weightless_campaigns():
             shapes, declared, what = signature_deflections_mm(MACHINE, meas.d_mm)
         flagged += gravity_signature_test(fit, MACHINE, shapes, declared=declared).flagged
     assert flagged / runs <= 0.05
+
+
+@pytest.mark.slow
+def test_budget_monte_carlo_with_the_deflection_fitted_matches_the_weightless_runs():
+    """Same draws with and without the sag: the gravity-aware refits of the loaded runs
+    are the weightless refits (within 0.1 σ); the kinematic-only refits are not."""
+    from analysis.error_budget import budget_monte_carlo, default_error_budget
+
+    truth = default_truth()
+    common = dict(n_runs=12, seed=4, circle_points=0, layout=SCALE_LAYOUT)
+    weightless = budget_monte_carlo(default_error_budget(), truth, MACHINE, **common)
+    sag = _field_mm(weightless_poses := _budget_poses(truth))
+    aware = budget_monte_carlo(
+        default_error_budget(), truth, MACHINE, deflection_mm=sag, gravity_fit=True, **common
+    )
+    plain = budget_monte_carlo(default_error_budget(), truth, MACHINE, deflection_mm=sag, **common)
+    assert weightless_poses.shape == (BB.poses, 3)
+    sigma = np.asarray(weightless.sigma_instrument)
+    # the correction is taken at each run's own fit (as a real fit does), not at the
+    # truth: the fits differ by |δ| · (fit − truth direction) ≈ 0.1 µm, below 0.1 σ
+    gap = np.abs(np.asarray(aware.x) - np.asarray(weightless.x)).max(axis=0)
+    assert np.all(gap < 0.1 * sigma), gap / sigma
+    assert np.any(np.abs(np.asarray(plain.x) - np.asarray(weightless.x)).max(axis=0) > 3 * sigma)
+
+
+def _budget_poses(truth) -> np.ndarray:
+    """The poses of the budget Monte Carlo's default campaign (the machine's pattern)."""
+    from calibration.simulate import ballbar_pattern
+
+    return ballbar_pattern(MACHINE, BB.pivot_mm, None, None, d0_mm=truth.d0_mm).d_mm
