@@ -374,7 +374,12 @@ def run_parallelism_study(
     model = load_error_model(model_path)
     stiffness = load_stiffness(model_path, machine)
     if stiffness is None:
-        raise InputError(f"{model_path}: the study needs a [stiffness] table")
+        stiffness = machine.stiffness()  # the machine file's [stiffness], if it has one
+    if stiffness is None:
+        raise InputError(
+            f"{model_path}: the study needs a [stiffness] table (in the error-model file or "
+            f"the machine file {machine.source})"
+        )
     if k_override is not None:
         stiffness = stiffness.with_values(bearing_Nm_per_rad=k_override)
     pattern_d = _study_pattern(machine)

@@ -52,7 +52,10 @@ def _cmd_study(args) -> int:
     machine = machine_of(args)
     model = error_model(args.errors)
     stiffness = None if args.errors in PRESETS else load_stiffness(args.errors, machine)
-    study_poses(args.grid, stiffness, args.errors)  # refused before any work
+    source = args.errors
+    if stiffness is None and machine.stiffness_table is not None:  # the machine's own
+        stiffness, source = machine.stiffness(), machine.source
+    study_poses(args.grid, stiffness, source)  # refused before any work
     try:
         study = run_error_study(
             machine,
@@ -96,8 +99,9 @@ def _add_errors(p) -> None:
             "all+placement; or an error-model TOML file) over a grid spanning the stroke box, "
             "at the machine's design and at a perturbed design (off the gamma = 0 saddle): "
             "compatible errors, those that move the platform, modes outside the plane model, "
-            "and the rank identifiable from ball-bar lengths or positions. When the file has a "
-            "[stiffness] table, also the compliant equilibrium (platform displacement, tilt, "
+            "and the rank identifiable from ball-bar lengths or positions. When the file (or, "
+            "without one there, the machine file) has a [stiffness] table, also the compliant "
+            "equilibrium (platform displacement, tilt, "
             "joint moments) and its sensitivity to the stress-free pose and the joint/link "
             "stiffness ratio; --misspec adds ball-bar calibration with the extended model and "
             "mis-specified ones. Writes errors.json and report.md into DIR."
