@@ -477,5 +477,33 @@ def machine_summary(spec: MachineSpec) -> str:
         f"{sec.link_outer_diameter_mm:g} x {sec.link_wall_mm:g} mm; platform "
         f"{sec.platform_thickness_mm:g} mm thick",
         f"home platform point P = {_fmt_d(np.round(spec.platform_mm(np.zeros(3)), 9))} mm",
+        *_load_lines(spec),
     ]
     return "\n".join(lines)
+
+
+def _load_lines(spec: MachineSpec) -> list[str]:
+    """The machine's weight, payload, gravity and stiffness (`cpm_model.loads`)."""
+    from .loads import machine_loads
+
+    loads = machine_loads(spec)
+    pay = spec.payload
+    payload = (
+        "none"
+        if pay is None
+        else f"{pay.mass_kg:g} kg at {_fmt_d(pay.com_mm)} mm (platform frame)"
+        + (f", {pay.source}" if pay.source else "")
+    )
+    stiffness = spec.stiffness()
+    compliance = (
+        "none declared (rigid: no deflection under gravity)"
+        if stiffness is None
+        else f"bearings {stiffness.bearing_Nm_per_rad:g} N*m/rad ({stiffness.bearing_source})"
+        + ("" if stiffness.material is None else ", links bending and torsion")
+        + ("" if not stiffness.guide_slots() else f", guides ({stiffness.guide_source})")
+    )
+    return [
+        f"loads: moving bodies and payload {loads.total_mass_kg:.4g} kg; payload {payload}; "
+        f"gravity {_fmt_d(spec.gravity_m_s2)} m/s^2 (base frame)",
+        f"stiffness: {compliance}",
+    ]
