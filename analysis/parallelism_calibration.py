@@ -169,7 +169,7 @@ def twist_response(
     d = frozen_rows(d_mm, "d_mm")
     cols = _columns(model, name)
     compliant = CompliantErrorChain(ErrorChain(geometry, model), stiffness)
-    g = np.array([compliant.response(di, stress_free_mm).position_mm[:, cols] for di in d])
+    g = np.array([r.position_mm[:, cols] for r in compliant.responses(d, stress_free_mm)])
     labels = tuple(model.labels[k] for k in cols)
     return TwistResponse(d_mm=read_only(d), g_mm_per_rad=read_only(g), labels=labels)
 
