@@ -205,6 +205,19 @@ class _Signature:
             "nonlinear_closure_residual_um": 1e3 * residual,
         }
 
+    def character(self, direction, motion, rotation, positions, plane_basis) -> dict:
+        """`analysis.error_mode.characterise_mode` of the direction at MODE_SIZE_DEG over
+        the compatibility poses (positions [n x 3, mm]; plane_basis: the plane model's
+        range, stacked like the platform shifts)."""
+        from .error_mode import characterise_mode
+
+        m = motion.shape[-1]
+        v = direction / np.linalg.norm(direction) * self.size
+        shift = (motion.reshape(-1, m) @ v).reshape(-1, 3)
+        turn = (rotation.reshape(-1, m) @ v).reshape(-1, 3) / self.rot_scale
+        found = characterise_mode(self.chain, v * self.scale, shift, turn, positions, plane_basis)
+        return found.record()
+
 
 @dataclass(frozen=True)
 class LinearisationResult:
@@ -241,7 +254,7 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
     labels = list(model.labels)
     m = len(model)
     poses = compatibility_poses(machine.strokes_mm, grid)
-    bind, motion, rotation, closure_ref, _ = _linearise(chain, poses, scale)
+    bind, motion, rotation, closure_ref, positions = _linearise(chain, poses, scale)
     s_bind, vt = _svd(bind.reshape(-1, m))
     binding_rank = _rank(s_bind, closure_ref)
     # platform ranks relative to the largest platform motion of any error
@@ -283,12 +296,14 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
     signature = _Signature(
         chain, scale, poses, pmotion, plane_fit, n_dir if measure == "ballbar" else None
     )
-    modes = [
-        signature.record(
-            "compatible, outside the plane model", null @ vt_out[k], labels, motion, rotation
+    modes = []
+    for k in range(missing):
+        direction = null @ vt_out[k]
+        mode = signature.record(
+            "compatible, outside the plane model", direction, labels, motion, rotation
         )
-        for k in range(missing)
-    ]
+        mode["character"] = signature.character(direction, motion, rotation, positions, basis)
+        modes.append(mode)
     weak = [k for k in range(binding_rank) if s_bind[k] < WEAK_BINDING_RATIO * closure_ref]
     modes += [
         signature.record(
@@ -460,6 +475,34 @@ def _fmt(values, digits: int = 4) -> str:
     return ", ".join(f"{v:.{digits}g}" for v in values)
 
 
+def _character_lines(c: dict) -> list[str]:
+    """Markdown sub-items of a mode's characterisation (`analysis.error_mode`)."""
+    zero = c["zero_rotation_point_mm"]
+    share = c["outside_plane_share"]
+    rates = ", ".join(
+        f"{x['limb']}:{x['link']} {x['twist_per_length_urad_per_mm']:.5g}" for x in c["links"]
+    )
+    return [
+        f"  - rotation law (base frame, over {c['poses']} poses): "
+        f"ω(p) = −K (p − p̄) + b, k = trace(K)/3 = {c['gain_k_urad_per_mm']:.5g} µrad/mm, "
+        f"‖K − kI‖/‖K‖ = {c['isotropic_residual'] or 0.0:.2g}, fit residual "
+        f"{c['rotation_fit_residual'] or 0.0:.2g} (relative RMS); ω = 0 at p0 = "
+        + ("—" if zero is None else f"({_fmt(zero, 6)}) mm")
+        + f" (home platform ({_fmt(c['home_platform_mm'], 6)}) mm)",
+        f"  - displacement {c['displacement_rms_um']:.3g} µm RMS, "
+        f"{c['outside_plane_rms_um']:.3g} µm RMS outside the plane model: share "
+        + (
+            "—"
+            if share is None
+            else f"{100 * share:.3g} % (RMS), {100 * share**2:.3g} % (sum of squares)"
+        ),
+        f"  - twist per unit link length [µrad/mm] (limb:link): {rates}; spread "
+        f"{c['twist_per_length_spread'] or 0.0:.2g}, relative tilt "
+        f"{c['relative_tilt'] or 0.0:.2g}, −k/κ = {c['gain_over_twist_per_length'] or 0.0:.6g}",
+        f"  - physical meaning: {c['reading']}",
+    ]
+
+
 def error_study_markdown(study: ErrorStudy) -> str:
     """report.md of a study: ranks per linearisation point, singular values, base
     parameters, and the modes the plane model misses or that bind only weakly."""
@@ -505,6 +548,8 @@ def error_study_markdown(study: ErrorStudy) -> str:
                 f"{mode['after_plane_fit_rms_um']:.3g} µm RMS left after a plane-model fit; "
                 f"nonlinear closure residual {mode['nonlinear_closure_residual_um']:.3g} µm",
             ]
+            if "character" in mode:
+                lines += _character_lines(mode["character"])
     text = "\n".join(lines) + "\n"
     if study.compliance is not None:
         from .compliance_study import compliance_markdown

@@ -54,3 +54,10 @@ def test_full_per_joint_set_gives_the_plane_model_counts():
     assert mode["max_platform_rotation_urad"] > 10.0
     assert mode["nonlinear_closure_residual_um"] < 1e-3 * mode["max_platform_shift_um"]
     assert np.isfinite(study.record()["points"][0]["platform_singular_values"]).all()
+    # and it is the equal-twist mode (tests/analysis/test_error_mode.py: its analytic
+    # law ω = κ (p − p_home) on a constructed mode)
+    character = mode["character"]
+    assert all(character["laws"].values()), character["laws"]
+    assert character["reading"].startswith("Equal twist per unit link length")
+    assert 0.0 < character["outside_plane_share"] < 1.0
+    assert not any("character" in m for m in tilted.modes)
