@@ -428,7 +428,9 @@ class BudgetMonteCarlo:
     sigma_residual [p] the linearised σ scaled by each fit's residual
     √(SSR/(m − p)), averaged over the runs (what a report of one campaign states);
     circle_max_um [k] max |radial error| of the R = 150 mm XY circle after
-    compensation with each fit (kinematic part: pivot at the machine's centre).
+    compensation with each fit (kinematic part: pivot at the machine's centre);
+    lengths_mm [k x m] the converged runs' readings; kinematic_lengths_mm [m] the
+    truth's lengths without the budget's errors and noise.
     """
 
     budget: ErrorBudget
@@ -442,6 +444,8 @@ class BudgetMonteCarlo:
     circle_max_um: np.ndarray
     n_failed: int
     seed: int | None
+    lengths_mm: np.ndarray | None = None
+    kinematic_lengths_mm: np.ndarray | None = None
 
     @property
     def bias(self) -> np.ndarray:
@@ -622,6 +626,10 @@ def budget_monte_carlo(
         circle_max_um=read_only(circle),
         n_failed=int(np.sum(~ok)),
         seed=seed,
+        lengths_mm=read_only(lengths[ok]),
+        kinematic_lengths_mm=read_only(
+            budget_lengths_mm(truth, ErrorBudget(), d, center_mm, machine, start)
+        ),
     )
 
 

@@ -55,6 +55,12 @@ from .identifiability import CORRELATION_LIMIT, Identifiability, linearised_stat
 from .montecarlo import MonteCarloResult
 from .pose_order import RepeatDrift, repeat_drift
 from .position import PositionFit
+from .uncertainty_budget import (
+    SystematicTerm,
+    UncertaintyBudget,
+    uncertainty_budget,
+    uncertainty_section,
+)
 
 __all__ = [
     "CROSS_VALIDATION_LIMIT",
@@ -215,12 +221,22 @@ def ballbar_report(
     folds: int | None = None,
     bar_lengths_mm=None,
     bar_uncertainty_um: float | None = None,
+    centring_uncertainty_um=None,
+    temperature_uncertainty_K: float | None = None,
+    thermal_alpha_ppm_per_K=None,
+    systematic_terms: tuple[SystematicTerm, ...] = (),
+    uncertainty: UncertaintyBudget | None = None,
 ) -> dict:
     """The report of a ball-bar fit (module docstring), JSON-able; accuracy_um: the
     instrument's ± accuracy [µm] (the machine's ``[ballbar] accuracy_um``); folds: of
     the cross-validation (default :data:`calibration.crossval.DEFAULT_FOLDS`);
     bar_lengths_mm: the bar's nominal lengths [mm], which add ``bar_length``
-    (:mod:`calibration.bar_length`) with the certificate's bar_uncertainty_um [µm]."""
+    (:mod:`calibration.bar_length`) with the certificate's bar_uncertainty_um [µm].
+    The ``uncertainty`` section (:mod:`calibration.uncertainty_budget`) takes those,
+    centring_uncertainty_um [µm], temperature_uncertainty_K [K] with the machine's
+    thermal_alpha_ppm_per_K (None: no thermal model) and declared systematic_terms;
+    its circle is the XY circle of the longest bar length about the pivot; uncertainty:
+    a budget already computed (then those arguments are not used for it)."""
     ident = linearised_statistics(fit.jacobian, fit.residuals_mm, fit.names)
     x, sd = fit.x, ident.std
     slots, theta_idx, dq_idx = fit.layout.axis_slots, list(THETA_SLOTS), list(DQ_SLOTS)
@@ -334,6 +350,23 @@ def ballbar_report(
     if bar_lengths_mm is not None:
         prop = bar_length_propagation(fit, bar_lengths_mm, bar_uncertainty_um)
         report["bar_length"] = bar_length_section(prop, fit.layout.axis_slots)
+    if uncertainty is not None:
+        report["uncertainty"] = uncertainty_section(uncertainty)
+    elif fit.n_poses > len(fit.names):
+        budget = uncertainty_budget(
+            fit,
+            accuracy_um=accuracy_um,
+            bar_lengths_mm=bar_lengths_mm,
+            bar_uncertainty_um=bar_uncertainty_um,
+            centring_uncertainty_um=centring_uncertainty_um,
+            temperature_uncertainty_K=temperature_uncertainty_K,
+            thermal_alpha_ppm_per_K=thermal_alpha_ppm_per_K,
+            drift=drift,
+            terms=tuple(systematic_terms),
+            circle_radius_mm=None if bar_lengths_mm is None else max(bar_lengths_mm),
+            circle_center_mm=fit.center_mm,
+        )
+        report["uncertainty"] = uncertainty_section(budget)
     if monte_carlo is not None:
         report["monte_carlo"] = _monte_carlo_section(monte_carlo, fit.model)
         report["flags"] += _monte_carlo_flags(monte_carlo, bounded=paper)
@@ -639,6 +672,9 @@ def format_summary(
         f"condition number {_fmt(jac['condition_number'], '.4g')}"
     )
     lines.append("  observability: " + ", ".join(f"{k} {_fmt(v, '.3g')}" for k, v in obs.items()))
+    unc = report.get("uncertainty")
+    if unc is not None:
+        lines += _uncertainty_lines(unc)
     mc = report.get("monte_carlo")
     if mc is not None:
         lines.append(
@@ -666,6 +702,73 @@ def format_summary(
     for flag in report.get("flags", []):
         lines.append(f"  flag: {flag}")
     return "\n".join(lines)
+
+
+_SHORT = {
+    "instrument": "instr",
+    "residual_non_kinematic": "resid",
+    "bar_calibration": "bar",
+    "centring": "centr",
+    "temperature_measurement": "temp",
+    "drift": "drift",
+    "thermal_drift": "thermal",
+    "straightness": "straight",
+}
+
+
+def _uncertainty_lines(unc: dict) -> list[str]:
+    """The uncertainty budget as a table: standard uncertainties, u_c, k, U95."""
+    names = [c["name"] for c in unc["contributions"]]
+    heads = [_SHORT.get(n, n.replace("periodic", "period"))[:10] for n in names]
+    lines = [
+        "  uncertainty budget (standard uncertainties in the parameter's unit; "
+        f"{unc['expanded']}):",
+        "    "
+        + f"{'parameter':22s}{'unit':>5s}"
+        + "".join(f"{h:>11s}" for h in heads)
+        + f"{'u_c':>11s}{'k':>6s}{'U95':>11s}{'corr':>11s}",
+    ]
+    for row in unc["parameters"]:
+        unit = row["unit"]
+        c = row[f"contributions_{unit}"]
+        lines.append(
+            "    "
+            + f"{row['parameter']:22s}{unit:>5s}"
+            + "".join(f"{_fmt(c[n], '.3g'):>11s}" for n in names)
+            + f"{_fmt(row[f'u_c_{unit}'], '.3g'):>11s}{_fmt(row['k'], '.2f'):>6s}"
+            + f"{_fmt(row[f'U95_{unit}'], '.3g'):>11s}{_correction(row[f'correction_{unit}']):>11s}"
+        )
+    circle = unc.get("circle_after_compensation")
+    if circle:
+        lines.append(
+            f"    circle after compensation ({circle['plane']} R = {circle['radius_mm']:g} mm "
+            f"about the pivot): u_c <= {circle['u_c_max_um']:.3g} um, U95 <= "
+            f"{circle['U95_max_um']:.3g} um pointwise; max |radial error| <= "
+            f"{circle['max_abs_radial_error_95_um']:.3g} um (95 %)"
+        )
+    zero = [f"{c['name']} ({c['reason']})" for c in unc["contributions"] if not c["evaluated"]]
+    if zero:
+        lines.append("    set to 0: " + ", ".join(zero))
+    cov = unc.get("coverage_95")
+    if cov is not None:
+        lines.append(
+            f"    coverage of the 95 % intervals over {cov['n_runs']} simulated campaigns "
+            f"({cov['budget_file']}; binomial sd {cov['binomial_sd']:.3f}); in brackets the "
+            "white-noise interval t sigma sqrt(diag((J^T J)^-1)):"
+        )
+        lines.append(
+            "      "
+            + ", ".join(
+                f"{r['parameter'].split(' ')[0]} {r['coverage']:.3f} "
+                f"({r['coverage_white_noise_interval']:.3f})"
+                for r in cov["parameters"]
+            )
+        )
+    return lines
+
+
+def _correction(value) -> str:
+    return "0" if value == 0 else _fmt(value, "+.3g")
 
 
 def _ppm_list(values) -> str:

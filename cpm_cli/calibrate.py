@@ -8,8 +8,9 @@
     cpm simulate truth [--seed S] [--machine FILE] --out TRUTH.json [--force]
     cpm calibrate position MEAS.csv --out FIT.json [--force]
     cpm calibrate ballbar MEAS.csv [--center X,Y,Z] [--fit-length-offset]
-                          [--bar-uncertainty-um U] [--monte-carlo N] [--seed S]
-                          --out FIT.json [--force]
+                          [--bar-uncertainty-um U] [--centring-uncertainty-um U]
+                          [--temperature-uncertainty-K U] [--monte-carlo N [--error-budget FILE]]
+                          [--seed S] --out FIT.json [--force]
 
 The default truth is ``cpm_model.machine.default_truth()`` (the paper's section 5
 result). FIT.json is a parameter file plus its ``report`` (README, file formats); the
@@ -365,16 +366,18 @@ def _cmd_calibrate_ballbar(args) -> int:
         mc = monte_carlo_ballbar(
             fit, args.monte_carlo, seed=args.seed, progress=_progress_printer(args.monte_carlo)
         )
+    uncertainty = _uncertainty(args, fit, machine, budget)
     report = ballbar_report(
         fit,
         mc,
         accuracy_um=machine.ballbar.accuracy_um,
         bar_lengths_mm=args.bar_lengths_mm,
         bar_uncertainty_um=args.bar_uncertainty_um,
+        uncertainty=uncertainty,
     )
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
     report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
-    extra = _monte_carlo_extras(args, fit, mc, report, machine, budget)
+    extra = _monte_carlo_extras(args, fit, mc, report, machine, budget, uncertainty)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
     for line in extra:
@@ -383,7 +386,52 @@ def _cmd_calibrate_ballbar(args) -> int:
     return 0
 
 
-# --- instrument range and error-budget Monte Carlo of a ball-bar calibration ---------------
+# --- uncertainty budget, instrument range and error-budget Monte Carlo of a ball-bar fit ----
+def _thermal_alpha(machine):
+    """The machine's thermal expansion per axis [ppm/K] (its ``[thermal]`` table), or
+    None when the machine has no thermal model."""
+    thermal = getattr(machine, "thermal", None)
+    return None if thermal is None else getattr(thermal, "alpha_ppm_per_K", None)
+
+
+def _uncertainty(args, fit, machine, budget):
+    """The report's uncertainty budget; with --error-budget its sources are declared
+    terms and its noise is the instrument's accuracy."""
+    from calibration.uncertainty_budget import uncertainty_budget
+
+    terms, accuracy = (), machine.ballbar.accuracy_um
+    if budget is not None:
+        import numpy as np
+
+        from analysis.uncertainty_coverage import budget_terms
+
+        centre = np.asarray(args.center, dtype=float)
+        terms = budget_terms(
+            budget, fit.params, machine, fit.measurements.d_mm, centre, centre - fit.d0_mm
+        )
+        accuracy = budget.noise_of(machine)
+    from calibration.pose_order import repeat_drift
+
+    drift = repeat_drift(fit.measurements.d_mm, fit.measurements.length_mm, accuracy / 3**0.5)
+    if fit.n_poses <= len(fit.names):
+        return None
+    return _in_file(
+        args.meas,
+        uncertainty_budget,
+        fit,
+        accuracy_um=accuracy,
+        bar_lengths_mm=args.bar_lengths_mm,
+        bar_uncertainty_um=args.bar_uncertainty_um,
+        centring_uncertainty_um=args.centring_uncertainty_um,
+        temperature_uncertainty_K=args.temperature_uncertainty_K,
+        thermal_alpha_ppm_per_K=_thermal_alpha(machine),
+        drift=drift,
+        terms=terms,
+        circle_radius_mm=max(args.bar_lengths_mm),
+        circle_center_mm=fit.center_mm,
+    )
+
+
 def _check_range(args, meas, machine) -> None:
     """Refuse readings outside the bar's range about its nominal lengths (InputError, row named)."""
     from calibration.setup import BallbarInstrument
@@ -400,10 +448,13 @@ def _check_range(args, meas, machine) -> None:
     _in_file(args.meas, instrument.check, meas, args.widen_range_mm)
 
 
-def _monte_carlo_extras(args, fit, mc, report: dict, machine, budget=None) -> list[str]:
+def _monte_carlo_extras(
+    args, fit, mc, report: dict, machine, budget=None, uncertainty=None
+) -> list[str]:
     """Bias and RMS error of the noise Monte Carlo and, with --error-budget, the budget
     Monte Carlo (bias, spread, RMS error beside the instrument-only and residual-based σ,
-    and the XY circle after compensation), added to the report; the lines to print."""
+    the XY circle after compensation, and the coverage of the report's 95 % intervals:
+    ``report.uncertainty.coverage_95``), added to the report; the lines to print."""
     import numpy as np
 
     from cpm_model.jsonable import to_json_builtin
@@ -437,6 +488,20 @@ def _monte_carlo_extras(args, fit, mc, report: dict, machine, budget=None) -> li
         )
     except InputError as exc:
         raise InputError(f"{args.error_budget}: budget Monte Carlo {exc}") from None
+    if uncertainty is not None:
+        from analysis.uncertainty_coverage import coverage_95
+
+        coverage = coverage_95(bmc, uncertainty)
+        report["uncertainty"]["coverage_95"] = {
+            "budget_file": str(args.error_budget),
+            **coverage.to_dict(),
+            "explanation": (
+                "fraction of the simulated campaigns (the fitted machine, the file's readings, "
+                "the budget's errors) whose interval value + correction +/- U95 holds the "
+                "truth; coverage_white_noise_interval: of t sigma sqrt(diag((J^T J)^-1)), "
+                "the interval without the declared terms"
+            ),
+        }
     rows, summary = bmc.rows(), bmc.summary()
     report["error_budget_monte_carlo"] = {
         "budget_file": str(args.error_budget),
@@ -635,10 +700,25 @@ def _add_instrument_options(p) -> None:
         help="standard uncertainty of each calibrated bar length [µm] (its certificate): "
         "propagated into sigma(k), sigma(theta), sigma(dq) of the report's bar_length",
     )
+    p.add_argument(
+        "--centring-uncertainty-um",
+        type=per_axis_um(nonnegative=True),
+        metavar="U",
+        help="standard uncertainty of the located ball's centring [µm]: U or UX,UY,UZ "
+        "(enters dq of the uncertainty budget)",
+    )
+    p.add_argument(
+        "--temperature-uncertainty-K",
+        type=nonnegative_float("a standard uncertainty >= 0 K"),
+        metavar="U",
+        help="standard uncertainty of the measured machine temperature [K] (with the "
+        "machine's thermal model)",
+    )
     _add_range_and_budget(
         p,
         "with --monte-carlo N: bias, spread and RMS error of every parameter under this "
-        "TOML error budget (cpm simulate budget), and the XY circle after compensation",
+        "TOML error budget (cpm simulate budget), the XY circle after compensation, the "
+        "budget's sources in the uncertainty budget and the coverage of its 95 %% intervals",
     )
 
 

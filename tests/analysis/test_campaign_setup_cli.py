@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 
 import numpy as np
 import pytest
 
 from calibration.measurements import read_ballbar_csv, read_position_csv
+from calibration.report import format_summary
 from cpm_cli.main import main
 from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
 from cpm_model.param_files import save_params
@@ -184,6 +186,22 @@ def test_zero_budget_equals_the_instrument_only_figures(zero_budget_fit):
             assert by_name[name]["sigma_instrument"] == pytest.approx(sd * ratio * factor, rel=0.05)
             checked += 1
     assert checked == 6
+
+
+def test_pure_noise_intervals_cover_95_percent_within_binomial_limits(zero_budget_fit):
+    coverage = zero_budget_fit["uncertainty"]["coverage_95"]
+    n = coverage["n_runs"]
+    assert n == 400
+    # instrument noise only: each parameter's coverage is a binomial fraction of n
+    # campaigns about 0.95; 3.5 sd: about 1 false alarm in 2000 per parameter
+    tolerance = 3.5 * math.sqrt(0.95 * 0.05 / n)
+    for row in coverage["parameters"]:
+        assert abs(row["coverage"] - 0.95) <= tolerance, row
+    rows = zero_budget_fit["uncertainty"]["parameters"]
+    assert {row["unit"] for row in rows} == {"ppm", "deg", "um"}
+    assert all(f"U95_{row['unit']}" in row for row in rows)
+    text = format_summary(zero_budget_fit)
+    assert "uncertainty budget" in text and "coverage of the 95 % intervals over 400" in text
 
 
 # --------------------------------------------------------------------------- circle test
