@@ -12,6 +12,8 @@ interleaved by pose index); a ratio above CROSS_VALIDATION_LIMIT times the
 expectation is flagged. ``drift``: a campaign with identical readings at different
 rows (repeated reference poses) gets the change of their lengths from first to last
 visit, flagged when it exceeds the instrument noise (:mod:`calibration.pose_order`).
+``uncertainty``: the uncertainty budget (:mod:`calibration.uncertainty_budget`): per
+parameter and for the compensated circle the contributions, u_c, k and U95.
 
 Ball-bar fits come in two models (``report["model"]``). The scale model fits
 e_i = 1 − k_i cos γ_i unbounded and reports the per-axis scale k_i (``scale``

@@ -9,7 +9,8 @@ has covariance C_L adds J⁺ C_L J⁺ᵀ to the covariance of x. Contributions:
   one type-A estimate σ_w² = ‖r‖²/ν_w of the residuals r: without declared terms
   σ̂² = SSR/(m − p), ν_w = m − p; with them, r's part outside the span of the
   declared terms' vectors too (their shapes fitted out, ν_w = m − p − their rank), so
-  that their effect is not counted twice. Of σ_w², the instrument holds at most its
+  that their effect is not counted twice (unless that leaves no dof: then σ̂ and
+  ν = m − p, which counts part of it twice). Of σ_w², the instrument holds at most its
   accuracy/√3 (uniform ± accuracy); the rest is non-kinematic error the model lacks,
   treated as white (uncorrelated from pose to pose): cov = σ² (JᵀJ)⁻¹. Correlated
   errors (a bowed guide, a screw's periodic error) are mostly absorbed by the
@@ -434,21 +435,21 @@ def uncertainty_budget(
         declared.append(_Contribution(term.name, P @ term.covariance_mm2() @ P.T, None, term.note))
         shapes.append(term.vectors_mm)
     white_basis = _white_basis(J, shapes)
+    crowded = white_basis.shape[1] < 1  # the shapes leave no dof: the plain residuals
+    if crowded:
+        white_basis = _white_basis(J, [])
     dof_w = white_basis.shape[1]
-    if dof_w < 1:
-        raise InputError(
-            f"uncertainty: {m} poses for {p} parameters and the declared terms' "
-            f"{m - p} shapes; no residual dof left for the white scatter"
-        )
     sigma_w = float(np.linalg.norm(white_basis.T @ res)) / math.sqrt(dof_w)
     sw2 = sigma_w**2
     s_instr2 = min(sw2, sigma_instr**2)
-    white_how = (
-        f"residual sigma {sigma_hat * 1e3:.4g} um (type A, nu = {dof})"
-        if not terms
-        else f"residual sigma {sigma_w * 1e3:.4g} um after the declared terms' {m - p - dof_w} "
-        f"shapes are fitted out too (type A, nu = {dof_w})"
-    )
+    white_how = f"residual sigma {sigma_hat * 1e3:.4g} um (type A, nu = {dof})"
+    if terms and crowded:
+        white_how += "; the declared terms' shapes leave no dof, so they are not fitted out"
+    elif terms:
+        white_how = (
+            f"residual sigma {sigma_w * 1e3:.4g} um after the declared terms' "
+            f"{m - p - dof_w} shapes are fitted out too (type A, nu = {dof_w})"
+        )
     contrib["instrument"] = _Contribution(
         "instrument",
         s_instr2 * unit_cov,
@@ -463,8 +464,7 @@ def uncertainty_budget(
         "white scatter beyond the instrument, uncorrelated from pose to pose; " + white_how,
     )
     if bar_lengths_mm is None or bar_uncertainty_um is None:
-        why = "not given (--bar-uncertainty-um)" if bar_lengths_mm is not None else "not given"
-        contrib["bar_calibration"] = _Contribution("bar_calibration", zero, why, "")
+        contrib["bar_calibration"] = _Contribution("bar_calibration", zero, "not given", "")
     else:
         prop = bar_length_propagation(fit, bar_lengths_mm, bar_uncertainty_um)
         S = prop.sensitivity  # [n_lengths x p] per mm

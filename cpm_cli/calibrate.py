@@ -397,8 +397,11 @@ def _thermal_alpha(machine):
 def _uncertainty(args, fit, machine, budget):
     """The report's uncertainty budget; with --error-budget its sources are declared
     terms and its noise is the instrument's accuracy."""
+    from calibration.pose_order import repeat_drift
     from calibration.uncertainty_budget import uncertainty_budget
 
+    if fit.n_poses <= len(fit.names):
+        return None  # no residual dof: the report has no uncertainty budget
     terms, accuracy = (), machine.ballbar.accuracy_um
     if budget is not None:
         import numpy as np
@@ -410,11 +413,7 @@ def _uncertainty(args, fit, machine, budget):
             budget, fit.params, machine, fit.measurements.d_mm, centre, centre - fit.d0_mm
         )
         accuracy = budget.noise_of(machine)
-    from calibration.pose_order import repeat_drift
-
     drift = repeat_drift(fit.measurements.d_mm, fit.measurements.length_mm, accuracy / 3**0.5)
-    if fit.n_poses <= len(fit.names):
-        return None
     return _in_file(
         args.meas,
         uncertainty_budget,
