@@ -55,6 +55,7 @@ of max |radial error|, come from the same covariances and samples.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -101,7 +102,7 @@ _GAUSS_NODES = 64
 _NEWTON_STEPS = 6
 _CORNISH_FISHER_NU = 1e4
 _CIRCLE_POINTS = 72
-_CIRCLE_SAMPLES = 4000  # draws for max |radial error| when U95 needs no sampling
+_CIRCLE_SAMPLES = 2000  # draws for max |radial error| when U95 needs no sampling
 _STEP = 1e-7  # forward-difference step of the circle's sensitivity [fit units]
 _STRAIN_STEP = 1e-6
 
@@ -228,12 +229,17 @@ def _student_k(var, var_w, dof) -> np.ndarray:
     return np.where(np.isfinite(nu), student_t_975(np.where(np.isfinite(nu), nu, 1.0)), _Z975)
 
 
+@functools.cache
+def _gauss_legendre() -> tuple[np.ndarray, np.ndarray]:
+    return np.polynomial.legendre.leggauss(_GAUSS_NODES)
+
+
 def _newton_t(v: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Newton steps on the t distribution function at 0.975 from t (ν = v ≥ 1)."""
     if not v.size:
         return t
     t = np.minimum(t, 12.7062047361747)  # ν = 1: tan(0.475 π), the largest
-    nodes, weights = np.polynomial.legendre.leggauss(_GAUSS_NODES)
+    nodes, weights = _gauss_legendre()
     log_c = np.array([math.lgamma((a + 1) / 2) - math.lgamma(a / 2) for a in v])
     log_c -= 0.5 * np.log(v * math.pi)
 
@@ -606,7 +612,7 @@ def _circle_section(fit, radius_mm, center_mm, contributions, total, draws, corr
     R = _circle_sensitivity(fit.layout, fit.x, fit.d0_mm, float(radius_mm), center_mm)
 
     def pointwise(cov):  # [points] u of the radial error [mm]
-        return np.sqrt(np.clip(np.einsum("ij,jk,ik->i", R, cov, R), 0.0, None))
+        return np.sqrt(np.clip(np.sum((R @ cov) * R, axis=1), 0.0, None))
 
     per = {c.name: float(np.max(pointwise(c.covariance))) * 1e3 for c in contributions}
     u_point = pointwise(total)
