@@ -5,12 +5,14 @@ program (`calibration.campaign_program`) ran: leading comment lines (``#``; a ma
 record ``# machine: {"name": ..., "fingerprint": ...}`` among them as in cpm's campaign
 files, required to match the machine when present), then the header and one row a sample::
 
-    t_s,pose_index,j0_mm,j1_mm,j2_mm
+    t_s,pose_index,j0_mm,j1_mm,j2_mm[,settled]
 
 t_s: time [s], strictly increasing. pose_index: the value of ``motion.analog-out-00``
 (the program's ``M68 E0 Q<k>``): k >= 1 at pose k, 0 between poses; a whole number
 (``3.000000`` as a sampler prints it is 3). j0_mm, j1_mm, j2_mm: the joint positions
 LinuxCNC reached (``joint.N.pos-fb``), the actuator readings d_1, d_2, d_3 [mm].
+settled (optional): 1 where the controller reported the machine in position
+(``motion.in-position``), else 0; the log `analysis.linuxcnc_log` configures writes it.
 
 The readings (READINGS.csv): comment lines, then the header ``pose_index,length_mm`` and
 one row a pose: the instrument's bar length [mm] at pose k (`calibration.instrument_import`
@@ -18,7 +20,8 @@ writes it from an instrument export).
 
 Merging, per pose k: the samples of k form one run of consecutive rows (k in two runs is
 refused: a pose logged twice). Its settled samples are the longest tail of the run
-whose spread (max − min of each joint) is at most ``settle_um``; at least
+whose spread (max − min of each joint) is at most ``settle_um`` (and, with a settled
+column, whose samples are all flagged settled); at least
 ``min_samples`` of them are required (else the pose is unsettled). The reached
 joints are their mean. Every logged pose needs exactly one reading and every reading a
 logged pose; a reading must lie in the instrument's range (`BallbarInstrument`) and the
@@ -48,6 +51,7 @@ from .setup import BallbarInstrument
 __all__ = [
     "JointLog",
     "LOG_HEADER",
+    "LOG_SETTLED",
     "MergedCampaign",
     "PoseReadings",
     "READINGS_HEADER",
@@ -62,6 +66,9 @@ __all__ = [
 LOG_HEADER = ("t_s", "pose_index", "j0_mm", "j1_mm", "j2_mm")
 """Columns of a joint log, in order."""
 
+LOG_SETTLED = "settled"
+"""The optional last column of a joint log: 1 in position, 0 not (a whole number)."""
+
 READINGS_HEADER = ("pose_index", "length_mm")
 """Columns of a readings file, in order."""
 
@@ -72,8 +79,9 @@ _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
 
 def _frozen(value, key: str) -> np.ndarray:
-    """A read-only 1-D copy: integers for pose indices, line numbers and counts."""
-    dtype = int if key in _INTEGER_FIELDS else float
+    """A read-only 1-D copy: integers for pose indices, line numbers and counts,
+    booleans for the settled flags."""
+    dtype = int if key in _INTEGER_FIELDS else bool if key == "settled" else float
     arr = np.array(value, dtype=dtype).reshape(-1)
     arr.setflags(write=False)
     return arr
@@ -100,17 +108,21 @@ class SettleSpec:
 @dataclass(frozen=True)
 class JointLog:
     """A joint log: t_s [n] [s], pose_index [n] (0 between poses), joints_mm [n x 3]
-    reached readings d_i [mm], lines [n] the file line of each sample, source the file."""
+    reached readings d_i [mm], lines [n] the file line of each sample, source the file;
+    settled [n] booleans (in position) when the log has the settled column, else None."""
 
     t_s: np.ndarray
     pose_index: np.ndarray
     joints_mm: np.ndarray
     lines: np.ndarray
     source: str
+    settled: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         check_fields(self, joints_mm=frozen_rows)
-        for key in ("t_s", "pose_index", "lines"):
+        for key in ("t_s", "pose_index", "lines", "settled"):
+            if getattr(self, key) is None:
+                continue
             value = _frozen(getattr(self, key), key)
             if value.shape != (self.joints_mm.shape[0],):
                 raise InputError(f"{key}: expected {self.joints_mm.shape[0]} values")
@@ -166,9 +178,10 @@ def _check_records(path: str, lines: list[str], n_comments: int, machine: Machin
         machine.check_record(record, f"{path}: line {lineno}")
 
 
-def _read_table(path, header: tuple[str, ...], machine: MachineSpec):
+def _read_table(path, header: tuple[str, ...], machine: MachineSpec, optional=()):
     """(data [n x columns], line numbers [n]) of a comma-separated table with `header`
-    after leading ``#`` comment lines (machine records checked); blank lines skipped."""
+    (or `header` + `optional`) after leading ``#`` comment lines (machine records
+    checked); blank lines skipped."""
     if not isinstance(machine, MachineSpec):
         raise InputError(f"machine: expected a MachineSpec, got {type(machine).__name__}")
     source = str(path)
@@ -180,9 +193,13 @@ def _read_table(path, header: tuple[str, ...], machine: MachineSpec):
     if skip == len(lines):
         raise InputError(f"{source}: line {skip + 1}: empty file; expected the header {want}")
     got = tuple(c.strip() for c in lines[skip].split(","))
-    if got != header:
+    if optional and got == (*header, *optional):
+        header = got
+        want = ",".join(header)
+    elif got != header:
+        extra = "".join(f"[,{name}]" for name in optional)
         raise InputError(
-            f"{source}: line {skip + 1}: header {shorten(lines[skip])!r}; expected {want}"
+            f"{source}: line {skip + 1}: header {shorten(lines[skip])!r}; expected {want}{extra}"
         )
     _check_records(source, lines, skip, machine)
     rows, numbers = [], []
@@ -225,7 +242,7 @@ def _indices(source: str, values: np.ndarray, lines: np.ndarray, low: int) -> np
 
 def read_joint_log(path, machine: MachineSpec) -> JointLog:
     """Read and validate a joint log (layout in the module docstring) of `machine`."""
-    data, lines = _read_table(path, LOG_HEADER, machine)
+    data, lines = _read_table(path, LOG_HEADER, machine, optional=(LOG_SETTLED,))
     source = str(path)
     step = np.diff(data[:, 0])
     back = np.flatnonzero(step <= 0.0)
@@ -236,8 +253,24 @@ def read_joint_log(path, machine: MachineSpec) -> JointLog:
             f"sample's {data[j - 1, 0]:.6g} s; expected increasing times"
         )
     index = _indices(source, data[:, 1], lines, 0)
+    settled = None
+    if data.shape[1] > len(LOG_HEADER):
+        flag = data[:, len(LOG_HEADER)]
+        bad = np.flatnonzero((flag != 0.0) & (flag != 1.0))
+        if bad.size:
+            j = int(bad[0])
+            raise InputError(
+                f"{source}: line {lines[j]}: column {LOG_SETTLED} = {flag[j]:.6g}, expected "
+                "0 (moving) or 1 (in position)"
+            )
+        settled = flag == 1.0
     return JointLog(
-        t_s=data[:, 0], pose_index=index, joints_mm=data[:, 2:], lines=lines, source=source
+        t_s=data[:, 0],
+        pose_index=index,
+        joints_mm=data[:, 2:5],
+        lines=lines,
+        source=source,
+        settled=settled,
     )
 
 
@@ -272,12 +305,18 @@ def read_pose_readings(path, machine: MachineSpec) -> PoseReadings:
 # --------------------------------------------------------------------------- merging
 
 
-def _tail_start(joints: np.ndarray, tol_mm: float) -> int:
-    """First row of the longest tail of `joints` [m x 3] whose spread is <= tol_mm."""
+def _tail_start(joints: np.ndarray, tol_mm: float, settled: np.ndarray | None) -> int:
+    """First row of the longest tail of `joints` [m x 3] whose spread is <= tol_mm and,
+    with `settled` [m], whose rows are all settled (m: none qualifies)."""
     low = np.minimum.accumulate(joints[::-1], axis=0)[::-1]
     high = np.maximum.accumulate(joints[::-1], axis=0)[::-1]
     ok = np.flatnonzero(np.max(high - low, axis=1) <= tol_mm)
-    return int(ok[0])  # the last row alone always qualifies
+    start = int(ok[0])  # the last row alone always qualifies
+    if settled is not None:
+        moving = np.flatnonzero(~settled)
+        if moving.size:
+            start = max(start, int(moving[-1]) + 1)
+    return start
 
 
 def settled_joints(log: JointLog, settle: SettleSpec) -> dict[int, tuple]:
@@ -301,16 +340,20 @@ def settled_joints(log: JointLog, settle: SettleSpec) -> dict[int, tuple]:
                 "own index)"
             )
         joints = log.joints_mm[a:b]
-        start = _tail_start(joints, tol_mm)
+        flags = None if log.settled is None else log.settled[a:b]
+        start = _tail_start(joints, tol_mm, flags)
         count = joints.shape[0] - start
         if count < settle.min_samples:
+            n_last = min(settle.min_samples, joints.shape[0])
             tail = joints[-settle.min_samples :]
             spread = float(np.max(np.ptp(tail, axis=0))) * 1e3
+            moving = 0 if flags is None else int(np.count_nonzero(~flags[-n_last:]))
+            flagged = f", {moving} of them not flagged {LOG_SETTLED}" if moving else ""
             raise InputError(
                 f"{log.source}: lines {first}-{last}: pose {k} unsettled: its last "
-                f"{min(settle.min_samples, joints.shape[0])} samples spread {spread:.3g} um, "
+                f"{n_last} samples spread {spread:.3g} um{flagged}, "
                 f"expected at most --settle-um {settle.settle_um:g} um over at least "
-                f"{settle.min_samples} samples (a longer dwell settles it)"
+                f"{settle.min_samples} settled samples (a longer dwell settles it)"
             )
         tail = joints[start:]
         spread = float(np.max(np.ptp(tail, axis=0))) * 1e3

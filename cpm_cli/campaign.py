@@ -129,7 +129,7 @@ def _cmd_merge(args) -> int:
 
 def _add_merge(q) -> None:
     q.description = (
-        "Merge the controller's joint log (t_s,pose_index,j0_mm,j1_mm,j2_mm) with the "
+        "Merge the controller's joint log (t_s,pose_index,j0_mm,j1_mm,j2_mm[,settled]) with the "
         "instrument's readings (pose_index,length_mm) into a ball-bar campaign CSV: the "
         "joints are the mean of each pose's settled samples (the reached joints, not the "
         "commanded ones)."

@@ -215,3 +215,59 @@ def test_bad_readings_are_refused_with_one_line(tmp_path, capsys, campaign):
         assert code == 2, name
         one_error_line(capsys, "readings.csv", *fragments)
         assert not out.exists(), name
+
+
+def _with_settled(log: str, moving: int) -> str:
+    """`log` with the settled column: 0 on index-0 rows and on the first `moving`
+    samples of each pose (the transient), 1 on the rest."""
+    rows = _lines(log)
+    out, previous, run = [rows[0] + ",settled"], None, 0
+    for row in rows[1:]:
+        k = int(float(row.split(",")[1]))
+        run = run + 1 if k == previous else 0
+        previous = k
+        out.append(f"{row},{int(k != 0 and run >= moving)}")
+    return _joined(out)
+
+
+def test_the_settled_column_keeps_only_samples_in_position(tmp_path, capsys, campaign):
+    """With the settled flag, the transient samples are dropped even where the spread
+    test alone would keep them (a settle tolerance wider than the transient)."""
+    _, reached, lengths = campaign
+    log = _log_text(reached[:8], seed=5, settle_samples=60)
+    code, out = _merge(tmp_path, _with_settled(log, 45), _readings_text(lengths[:8]), "--force")
+    assert code == 0, capsys.readouterr().err
+    assert "settled samples a pose 15-15" in capsys.readouterr().out
+    meas = read_ballbar_csv(out, BUILTIN)
+    # the last 15 samples decayed to 20 um * exp(-45/8) = 0.07 um: within noise of the truth
+    assert np.abs(meas.d_mm - reached[:8]).max() * 1e3 < NOISE_UM + 0.1
+    (tmp_path / "wide").mkdir()
+    code, out = _merge(tmp_path / "wide", log, _readings_text(lengths[:8]), "--settle-um", "100")
+    assert code == 0  # without the flag a 100 um tolerance keeps the whole transient
+    assert np.abs(read_ballbar_csv(out, BUILTIN).d_mm - reached[:8]).max() * 1e3 > 0.3
+
+
+def test_bad_settled_columns_are_refused_with_one_line(tmp_path, capsys, campaign):
+    _, reached, lengths = campaign
+    log = _with_settled(_log_text(reached[:8], settle_samples=40), 10)
+    readings = _readings_text(lengths[:8])
+    p4 = _pose_lines(log, 4)
+    never = _lines(log)
+    for n in p4[-8:]:  # pose 4 in position on fewer samples than --min-samples 5 needs
+        never[n - 1] = never[n - 1][: -len("1")] + "0"
+    cases = [
+        ("flag", _replace_row(log, 30, settled="2"), ["line 30", "column settled", "0 (moving)"]),
+        ("never", _joined(never), ["pose 4 unsettled", "not flagged settled"]),
+        (
+            "header",
+            _joined(["t_s,pose_index,j0_mm,j1_mm,j2_mm,inpos", *_lines(log)[1:]]),
+            ["line 1: header", "[,settled]"],
+        ),
+    ]
+    for name, text, fragments in cases:
+        folder = tmp_path / name
+        folder.mkdir()
+        code, out = _merge(folder, text, readings)
+        assert code == 2, name
+        one_error_line(capsys, "log.csv", *fragments)
+        assert not out.exists(), name
