@@ -19,7 +19,8 @@ an input or a result is not finite. Stroke limits are LinuxCNC's joint limits
 stroke like any other, and LinuxCNC refuses the moves that would reach them.
 
 Beside the component the folder gets a README (units, frames, homing, the INI
-``[KINS]`` lines) and a sample headless sim configuration (INI + HAL).
+``[KINS]`` lines), a sample headless sim configuration (INI + HAL) and the campaign's
+HAL logging configuration (`analysis.linuxcnc_log`).
 """
 
 from __future__ import annotations
@@ -39,6 +40,8 @@ from cpm_model.errors import InputError
 from cpm_model.files import read_input_text, write_files
 from cpm_model.param_files import model_of
 from cpm_model.params import PlaneParams, ReducedParams
+
+from .linuxcnc_log import LOG_FILES, log_files
 
 __all__ = [
     "COMPONENT_NAME",
@@ -61,7 +64,7 @@ _AXES = "XYZ"
 
 def component_files(name: str = COMPONENT_NAME) -> tuple[str, ...]:
     """File names written for component `name`, in the order written."""
-    return (f"{name}.comp", "README.md", f"{name}_sim.ini", f"{name}_sim.hal")
+    return (f"{name}.comp", "README.md", f"{name}_sim.ini", f"{name}_sim.hal", *LOG_FILES)
 
 
 def _check_name(name: str) -> str:
@@ -397,6 +400,16 @@ world point ($home_world_mm) mm.
 `linuxcnc` Python module gives full doubles). linuxcncrsh listens on every network
 interface with its default passwords: use it on a simulator or a closed network.
 Set `DISPLAY = axis` for a GUI.
+
+## Campaign log
+
+`campaign_log.hal` and `campaign_log.py` record what the controller did while a
+`cpm campaign program` runs: with LinuxCNC running, `halcmd -f campaign_log.hal`
+(or `HALFILE = campaign_log.hal` after the first HALFILE of the INI), then
+`python3 campaign_log.py log.csv` until the program has ended (Ctrl-C). While the
+pose index `motion.analog-out-00` is above 0.5 the servo thread samples the time,
+the pose index, `joint.0..2.pos-fb` and `motion.in-position`; `log.csv` is the
+joint log of `cpm campaign merge --joints log.csv`.
 """
 )
 
@@ -407,10 +420,13 @@ def generate_component(
     *,
     strokes_mm,
     source: str | None = None,
+    machine_record: dict | None = None,
 ) -> dict[str, str]:
     """All files of the component folder, name → text (component_files order).
 
     strokes_mm: Δd_i [mm], the joint limits of the sample configuration.
+    machine_record: `MachineSpec.record()` of the machine, written into the campaign
+    log (`analysis.linuxcnc_log`) so that `cpm campaign merge` checks it (None: not).
     `source` names the parameter file in the README and the component's description
     (as `analysis.codegen.source_label` of it: no user character can end the
     description string or add a declaration).
@@ -455,7 +471,13 @@ def generate_component(
         home_mm="(" + ", ".join(f"{v:g}" for v in home) + ")",
         home_world_mm=", ".join(f"{v:.3f}" for v in home_world),
     )
-    files = (comp, readme, _sim_ini(name, params, strokes, home), _SIM_HAL.substitute(common))
+    files = (
+        comp,
+        readme,
+        _sim_ini(name, params, strokes, home),
+        _SIM_HAL.substitute(common),
+        *log_files(machine_record).values(),
+    )
     return dict(zip(component_files(name), files, strict=True))
 
 
@@ -467,11 +489,14 @@ def write_linuxcnc_component(
     strokes_mm,
     force: bool = False,
     source: str | None = None,
+    machine_record: dict | None = None,
 ) -> list[Path]:
     """Write the component folder into `out_dir` (created if missing); the written paths.
 
     All or nothing (`cpm_model.files.write_files`): existing files are refused
-    unless `force`, before anything is written.
+    unless `force`, before anything is written. machine_record: as `generate_component`.
     """
-    texts = generate_component(params, name=name, strokes_mm=strokes_mm, source=source)
+    texts = generate_component(
+        params, name=name, strokes_mm=strokes_mm, source=source, machine_record=machine_record
+    )
     return write_files(out_dir, texts, force=force)

@@ -74,7 +74,12 @@ def _linuxcnc_write(params, out_dir, machine, force: bool = False, source: str |
 
     # the sample configuration's joint limits are the machine's strokes
     return write_linuxcnc_component(
-        params, out_dir, strokes_mm=machine.strokes_mm, force=force, source=source
+        params,
+        out_dir,
+        strokes_mm=machine.strokes_mm,
+        force=force,
+        source=source,
+        machine_record=machine.record(),
     )
 
 

@@ -1,0 +1,103 @@
+"""Run G-code programs in a running LinuxCNC, each logged by the campaign logger.
+
+Usage: python3 linuxcnc_programs.py SPEC.json RESULT.json   (LinuxCNC's python3)
+
+SPEC: {"hal": "campaign_log.hal",                  loaded once with halcmd -f
+       "logger": "campaign_log.py",                the script that writes each log
+       "runs": [{"program": "campaign.ngc", "log": "log.csv"}, ...]}
+What an operator does: home, load the logging configuration, start the logger, run
+the program (cycle start), wait for M2, stop the logger (Ctrl-C). RESULT: per run the
+program's run time [s], the operator messages and the logger's exit status and output.
+Standard library and the `linuxcnc` module only: this file does not import cpm.
+"""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import linuxcnc
+
+TIMEOUT_S = 30.0
+PROGRAM_TIMEOUT_S = 600.0
+DRAIN_S = 1.0  # after M2: halsampler has read the FIFO (it polls every few ms)
+
+
+def main(spec_path, result_path):
+    with open(spec_path, encoding="utf-8") as fh:
+        spec = json.load(fh)
+    stat, cmd, err = linuxcnc.stat(), linuxcnc.command(), linuxcnc.error_channel()
+
+    def poll():
+        stat.poll()
+        return stat
+
+    def wait_until(predicate, what, timeout=TIMEOUT_S):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate(poll()):
+                return
+            time.sleep(0.01)
+        raise RuntimeError(f"timeout waiting for {what}")
+
+    def messages():
+        out = []
+        while True:
+            item = err.poll()
+            if not item:
+                return out
+            out.append(item[1])
+
+    wait_until(lambda s: s.kinematics_type != 0, "the status channel")
+    cmd.state(linuxcnc.STATE_ESTOP_RESET)
+    cmd.wait_complete(TIMEOUT_S)
+    cmd.state(linuxcnc.STATE_ON)
+    cmd.wait_complete(TIMEOUT_S)
+    cmd.mode(linuxcnc.MODE_MANUAL)
+    cmd.wait_complete(TIMEOUT_S)
+    cmd.home(-1)
+    wait_until(lambda s: all(s.homed[:3]) and s.inpos, "homing")
+    cmd.teleop_enable(1)
+    cmd.wait_complete(TIMEOUT_S)
+    subprocess.run(["halcmd", "-f", spec["hal"]], check=True, timeout=TIMEOUT_S)
+    result = {"runs": [], "messages_before": messages()}
+    for run in spec["runs"]:
+        logger = subprocess.Popen(
+            [sys.executable, spec["logger"], run["log"]],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        time.sleep(0.5)  # halsampler attached
+        cmd.mode(linuxcnc.MODE_AUTO)
+        cmd.wait_complete(TIMEOUT_S)
+        cmd.program_open(run["program"])
+        cmd.wait_complete(TIMEOUT_S)
+        start = time.monotonic()
+        cmd.auto(linuxcnc.AUTO_RUN, 0)
+        wait_until(lambda s: s.interp_state != linuxcnc.INTERP_IDLE, "the program to start")
+        wait_until(
+            lambda s: s.interp_state == linuxcnc.INTERP_IDLE and s.queue == 0 and s.inpos,
+            f"{run['program']} to end",
+            PROGRAM_TIMEOUT_S,
+        )
+        seconds = time.monotonic() - start
+        time.sleep(DRAIN_S)
+        logger.send_signal(signal.SIGINT)
+        output, _ = logger.communicate(timeout=TIMEOUT_S)
+        result["runs"].append(
+            {
+                "program": run["program"],
+                "seconds": seconds,
+                "messages": messages(),
+                "logger_status": logger.returncode,
+                "logger_output": output,
+            }
+        )
+    with open(result_path, "w", encoding="utf-8") as fh:
+        json.dump(result, fh)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2])
