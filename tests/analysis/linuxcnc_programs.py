@@ -69,7 +69,10 @@ def main(spec_path, result_path):
             stderr=subprocess.STDOUT,
             text=True,
         )
-        time.sleep(0.5)  # halsampler attached
+        ready = logger.stdout.readline()  # the logger's first line: it is ready
+        if not ready.startswith("campaign_log.py: logging into"):
+            raise RuntimeError(f"the logger did not start: {ready!r}")
+        time.sleep(0.5)  # halsampler attached to the FIFO
         cmd.mode(linuxcnc.MODE_AUTO)
         cmd.wait_complete(TIMEOUT_S)
         cmd.program_open(run["program"])

@@ -51,7 +51,8 @@ def _fake_halsampler(folder, wait: bool) -> dict:
     script.write_text(
         f"#!{sys.executable}\nimport sys, time\n"
         f"assert sys.argv[1:] == ['-c', '0', '-t'], sys.argv\n"
-        f"print({chr(10).join(lines)!r}, flush=True)\n" + ("time.sleep(60)\n" if wait else ""),
+        f"print({chr(10).join(lines)!r}, flush=True)\n"
+        f"open({str(folder / 'printed')!r}, 'w').close()\n" + ("time.sleep(60)\n" if wait else ""),
         encoding="utf-8",
     )
     script.chmod(0o755)
@@ -103,7 +104,11 @@ def test_the_logger_stops_on_ctrl_c_and_writes_the_whole_log(tmp_path, logger):
     proc = subprocess.Popen(
         [sys.executable, str(logger), str(out)], env=env, stderr=subprocess.PIPE, text=True
     )
-    time.sleep(0.5)
+    assert proc.stderr.readline().startswith(f"campaign_log.py: logging into {out}")
+    end = time.monotonic() + 20.0
+    while not (tmp_path / "printed").exists() and time.monotonic() < end:
+        time.sleep(0.02)  # the stand-in has printed its samples
+    time.sleep(0.1)
     assert proc.poll() is None and not out.exists()  # nothing before it stops
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)
