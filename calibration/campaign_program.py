@@ -14,9 +14,11 @@ plan is visited, and indexed, each time):
 1. ``G1`` to the approach point a_k = w_k − approach_mm · u (u the unit approach
    direction in the world frame), then ``G1`` to w_k: the last move always runs
    along +u, so backlash is taken up the same way at every pose;
-2. ``M68 E0 Q<k>``: ``motion.analog-out-00`` = k (an immediate analog output; a HAL
-   sampler of that pin aligns the log on the pose), then ``G4 P<dwell_s>`` to settle
-   and be sampled;
+2. ``G4 P<SETTLE_S>`` (the interpreter ends a move about one servo period before the
+   joints' last step: measured in headless LinuxCNC 2.9, a pose's first sample lagged
+   by up to 0.475 µm without it), then ``M68 E0 Q<k>``: ``motion.analog-out-00`` = k (an
+   immediate analog output; a HAL sampler of that pin aligns the log on the pose), then
+   ``G4 P<dwell_s>`` to settle and be sampled;
 3. ``M68 E0 Q0``: 0 means "between poses" while the machine moves on.
 
 The program starts with ``G21 G90 G94 G17 G40 G49 G80`` (mm, absolute, feed per minute)
@@ -54,6 +56,7 @@ __all__ = [
     "INDEX_PIN",
     "NOMINAL_MATCH_MM",
     "ProgramSpec",
+    "SETTLE_S",
     "approach_direction",
     "campaign_program",
     "read_poses",
@@ -62,6 +65,9 @@ __all__ = [
 
 INDEX_PIN = "motion.analog-out-00"
 """The HAL pin ``M68 E0 Q<k>`` sets to the pose index k (0 between poses)."""
+
+SETTLE_S = 0.05
+"""Wait after each move before the pose index is set [s] (module docstring, step 2)."""
 
 NOMINAL_MATCH_MM = 1e-3
 """Largest |x,y,z − (d + d̄0)| [mm] of a plan row: the plan was made for this machine's d̄0."""
@@ -285,6 +291,6 @@ def _program_text(world, approach, d, spec, machine, frame, kinematics, source, 
             lines.append(_move(world[k]))
         else:
             lines.append(_move(world[k], spec.feed_mm_min))
-        lines += [f"M68 E0 Q{k + 1}", f"G4 P{spec.dwell_s:.6g}", "M68 E0 Q0"]
+        lines += [f"G4 P{SETTLE_S:g}", f"M68 E0 Q{k + 1}", f"G4 P{spec.dwell_s:.6g}", "M68 E0 Q0"]
     lines.append("M2")
     return "\n".join(lines) + "\n"

@@ -52,13 +52,16 @@ def _parse(text: str) -> list[tuple]:
 
 def _poses(events) -> list[dict]:
     """Per pose: its approach and pose points, index and dwell, checked to come in the
-    order move, move, index k, dwell, index 0."""
+    order move, move, settling wait, index k, dwell, index 0."""
+    from calibration.campaign_program import SETTLE_S
+
     assert events[0] == ("index", 0.0) and events[-1] == ("end",)
     body, out = events[1:-1], []
-    assert len(body) % 5 == 0
-    for k in range(len(body) // 5):
-        a, p, q, g, z = body[5 * k : 5 * k + 5]
+    assert len(body) % 6 == 0
+    for k in range(len(body) // 6):
+        a, p, w, q, g, z = body[6 * k : 6 * k + 6]
         assert a[0] == "move" and p[0] == "move" and g[0] == "dwell"
+        assert w == ("dwell", SETTLE_S)  # before the index: the log never sees the way in
         assert q == ("index", float(k + 1)) and z == ("index", 0.0)
         out.append({"approach": a[1], "pose": p[1], "feed": p[2], "dwell": g[1]})
     return out
