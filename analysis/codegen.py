@@ -9,7 +9,11 @@ the project's CasADi models into one self-contained C file plus its header:
   second input (layout: :func:`param_names`);
 - ``cpm_ballbar_residual`` (η[10], d_mm[3], q_nominal_mm[3], length_mm) → h_mm, with
   h = model bar length (eq. 15) − measured length, and ``cpm_ballbar_jacobian``
-  → dh/dη [1 x 10]; d̄0 of the parameter set is baked in.
+  → dh/dη [1 x 10]; d̄0 of the parameter set is baked in;
+- with a `cpm_model.loaded_kinematics.LoadedKinematics` (``cpm codegen --gravity``):
+  ``cpm_fk_loaded`` (d_mm[3], payload_kg) → p_mm[3] and ``cpm_ik_loaded`` (p_mm[3],
+  payload_kg) → d_mm[3], the kinematics with the tabulated gravity deflection applied
+  (its B-spline tables baked in).
 
 ``with_mem`` is off on purpose: with it CasADi emits ``#include <casadi/mem.h>``,
 and the sources must build with a plain ``cc -O2 *.c -lm``. The folder also gets an
@@ -46,10 +50,12 @@ __all__ = [
     "EXAMPLE_D_MM",
     "FUNCTION_NAMES",
     "GENERATED_FILES",
+    "LOADED_FUNCTION_NAMES",
     "SOURCE_STEM",
     "codegen_functions",
     "eta_names",
     "generate_sources",
+    "loaded_readme_section",
     "param_names",
     "param_vector",
     "source_label",
@@ -71,6 +77,9 @@ FUNCTION_NAMES = (
     "cpm_ballbar_jacobian",
 )
 """C entry points of the generated file (CasADi's calling convention)."""
+
+LOADED_FUNCTION_NAMES = ("cpm_fk_loaded", "cpm_ik_loaded")
+"""C entry points added with the gravity deflection (`generate_sources` ``loaded``)."""
 
 CODEGEN_OPTIONS = MappingProxyType({"with_header": True, "with_mem": False})
 """casadi.CodeGenerator options (casadi 3.8.2): a header, no casadi/mem.h include."""
@@ -406,9 +415,12 @@ def source_label(source: str | None) -> str | None:
 
 
 def generate_sources(
-    params: PlaneParams | ReducedParams, source: str | None = None
+    params: PlaneParams | ReducedParams, source: str | None = None, loaded=None
 ) -> dict[str, str]:
     """All generated files, name → text (GENERATED_FILES order).
+
+    loaded: a `LoadedKinematics` of `params`: adds LOADED_FUNCTION_NAMES and their
+    README section.
 
     `source` names the input (a parameter file name) in the README and example.c;
     it is written as `source_label` of it (no user character can end a comment or
@@ -416,6 +428,11 @@ def generate_sources(
     """
     source = source_label(source)
     functions = codegen_functions(params)
+    if loaded is not None:
+        if loaded.params is not params:
+            raise InputError("loaded: expected the LoadedKinematics of these parameters")
+        functions["cpm_fk_loaded"] = loaded.forward_fun
+        functions["cpm_ik_loaded"] = loaded.inverse_fun
     model, frame = _model_facts(params)
     vector = param_vector(params)
     names = param_names(params)
@@ -453,6 +470,8 @@ def generate_sources(
         ),
         eta_rows="\n".join(f"| {i} | `{name}` |" for i, name in enumerate(eta_names())),
     )
+    if loaded is not None:
+        readme += loaded_readme_section(loaded)
     example = _EXAMPLE_C.substitute(common, d_mm=_c_array(EXAMPLE_D_MM))
     return {
         "README.md": readme,
@@ -462,12 +481,51 @@ def generate_sources(
     }
 
 
+def loaded_readme_section(loaded) -> str:
+    """The README section on the gravity-compensated functions of `loaded`."""
+    table = loaded.table
+    mass = loaded.max_payload_kg
+    if loaded.frame == "reduced":
+        frame = (
+            f"δ is a base-frame deflection added unrotated in the reduced frame (a rotation "
+            f"of the base frame by about θ): an error <= |θ| · |δ| = "
+            f"{loaded.frame_error_um(table.reference_kg):.2f} µm at {table.reference_kg:g} kg"
+        )
+    else:
+        frame = "δ is a base-frame deflection, the frame of this plane parameter set"
+    return f"""
+## Gravity compensation (`cpm codegen --gravity`)
+
+| function | inputs | output |
+|---|---|---|
+| `cpm_fk_loaded` | `d_mm[3]`, `payload_kg` | `p_mm[3]` |
+| `cpm_ik_loaded` | `p_mm[3]`, `payload_kg` | `d_mm[3]` |
+
+- `cpm_fk_loaded`: p = fk(d) + δ(d, m), δ the platform's deflection under the weight of
+  the moving bodies (always) and of `payload_kg` = m kg of payload at
+  ({", ".join(f"{v:g}" for v in table.payload_com_mm)}) mm in the platform frame:
+  δ(d, m) = bodies(d) + m · per_kg(d), tables of the machine's full compliant
+  equilibrium on {"x".join(str(n) for n in table.shape)} readings over the stroke box
+  (cubic B-spline; readings outside the stroke box use its edge values).
+- `cpm_ik_loaded`: the readings d with `cpm_fk_loaded(d, m)` = p: {loaded.ik_steps}
+  fixed-point steps d ← ik(p − δ(d, m)) from d = ik(p); contraction
+  {loaded.contraction:.2g} a step, chosen for 1e-9 mm up to m = {mass:g} kg.
+- {frame}.
+- Assumptions: {_LABEL_UNSAFE.sub("_", table.assumptions)}.
+"""
+
+
 def write_sources(
-    params: PlaneParams | ReducedParams, out_dir, force: bool = False, source: str | None = None
+    params: PlaneParams | ReducedParams,
+    out_dir,
+    force: bool = False,
+    source: str | None = None,
+    loaded=None,
 ) -> list[Path]:
     """Generate into `out_dir` (created if missing); returns the written paths.
 
     All or nothing (`cpm_model.files.write_files`): existing files are refused
-    unless `force`, before anything is written.
+    unless `force`, before anything is written. loaded: as `generate_sources`.
     """
-    return write_files(out_dir, generate_sources(params, source=source), force=force)
+    texts = generate_sources(params, source=source, loaded=loaded)
+    return write_files(out_dir, texts, force=force)

@@ -18,6 +18,12 @@ an input or a result is not finite. Stroke limits are LinuxCNC's joint limits
 (``[JOINT_n]MIN_LIMIT/MAX_LIMIT``): the component computes readings outside the
 stroke like any other, and LinuxCNC refuses the moves that would reach them.
 
+With a `cpm_model.loaded_kinematics.LoadedKinematics` (``cpm codegen --target linuxcnc
+--gravity``) both entry points are its ``cpm_fk_loaded`` / ``cpm_ik_loaded`` instead,
+and the HAL input pin ``payload-kg`` (float, default 0) is their payload mass [kg]:
+the bodies' weight is always compensated, the payload's as the pin says; a pin value
+that is not finite, negative or above the map's design payload makes the calls fail.
+
 Beside the component the folder gets a README (units, frames, homing, the INI
 ``[KINS]`` lines) and a sample headless sim configuration (INI + HAL).
 """
@@ -93,8 +99,19 @@ def sim_limits_mm(params, strokes_mm) -> tuple[np.ndarray, np.ndarray]:
     return world.min(axis=0), world.max(axis=0)
 
 
-def _casadi_source(params, name: str) -> tuple[str, dict[str, tuple[int, int, int, int]]]:
-    """C text of {name}_fk / {name}_ik (the cpm_fk / cpm_ik expressions) and work sizes."""
+def _casadi_source(
+    params, name: str, loaded=None
+) -> tuple[str, dict[str, tuple[int, int, int, int]]]:
+    """C text of {name}_fk / {name}_ik (the cpm_fk / cpm_ik expressions, or with
+    `loaded` cpm_fk_loaded / cpm_ik_loaded: a second input, payload_kg) and work sizes."""
+    if loaded is not None:
+        x, mass = ca.MX.sym("x_mm", 3), ca.MX.sym("payload_kg")
+        fk, ik = loaded.forward_fun, loaded.inverse_fun
+        functions = {
+            f"{name}_fk": ca.Function(f"{name}_fk", [x, mass], [fk(x, mass)]),
+            f"{name}_ik": ca.Function(f"{name}_ik", [x, mass], [ik(x, mass)]),
+        }
+        return _generated(functions, name)
     base = codegen_functions(params)
     d = ca.SX.sym("d_mm", 3)
     p = ca.SX.sym("p_mm", 3)
@@ -102,6 +119,10 @@ def _casadi_source(params, name: str) -> tuple[str, dict[str, tuple[int, int, in
         f"{name}_fk": ca.Function(f"{name}_fk", [d], [base["cpm_fk"](d)], ["d_mm"], ["p_mm"]),
         f"{name}_ik": ca.Function(f"{name}_ik", [p], [base["cpm_ik"](p)], ["p_mm"], ["d_mm"]),
     }
+    return _generated(functions, name)
+
+
+def _generated(functions: dict, name: str) -> tuple[str, dict[str, tuple[int, int, int, int]]]:
     generator = ca.CodeGenerator(f"{name}_casadi.c", {"with_header": False, "with_mem": False})
     for function in functions.values():
         generator.add(function)
@@ -132,7 +153,7 @@ LinuxCNC's [JOINT_n]MIN_LIMIT/MAX_LIMIT, not by this module.
 $tq;
 pin out u32 forward_errors "kinematicsForward calls refused (a non-finite joint or result)";
 pin out u32 inverse_errors "kinematicsInverse calls refused (a non-finite pose or result)";
-option singleton yes;
+$payload_pinoption singleton yes;
 option extra_setup yes;
 option period no;
 license "GPL";
@@ -162,7 +183,7 @@ static int ${name}_eval(int inverse, const double in[3], double out[3]) {
     casadi_int iw[$sz_iw];
     casadi_real w[$sz_w];
     arg[0] = in;
-    res[0] = out;
+    res[0] = out;$payload_arg
     return inverse ? ${name}_ik(arg, res, iw, w, 0) : ${name}_fk(arg, res, iw, w, 0);
 }
 
@@ -224,6 +245,39 @@ int kinematicsInverse(const EmcPose *pos, double *joints,
 }
 """
 )
+
+
+def _payload_parts(name: str, loaded) -> dict[str, str]:
+    """Template parts of the payload-kg pin (empty without `loaded`)."""
+    if loaded is None:
+        return {"payload_pin": "", "payload_arg": ""}
+    pin = (
+        'pin in float payload_kg "payload mass [kg] of the gravity compensation (0: none; the '
+        f"bodies' weight is always compensated; refused when not finite, < 0 or > "
+        f'{loaded.max_payload_kg:g})";\n'
+    )
+    arg = f"""
+    struct __comp_state *__comp_inst = {name}_inst; /* the payload-kg pin, 0 before load */
+    double payload = __comp_inst ? payload_kg : 0.0;
+    if (!isfinite(payload) || payload < 0.0 || payload > {loaded.max_payload_kg!r}) return 1;
+    arg[1] = &payload;"""
+    return {"payload_pin": pin, "payload_arg": arg}
+
+
+def _payload_readme(name: str, loaded) -> str:
+    from analysis.codegen import loaded_readme_section
+
+    return f"""
+## Gravity compensation: the `{name}.payload-kg` pin
+
+Generated with `--gravity`: `kinematicsForward` and `kinematicsInverse` are
+`cpm_fk_loaded` / `cpm_ik_loaded` of `cpm codegen --gravity`, with the HAL input pin
+`{name}.payload-kg` (float, default 0) as their payload mass [kg]. Set it before
+homing and whenever the tool changes, e.g. `halcmd setp {name}.payload-kg 3.0` or
+`net tool-mass some.signal => {name}.payload-kg`. The weight of the machine's own
+moving bodies is compensated at every value. A value that is not finite, below 0 or
+above {loaded.max_payload_kg:g} kg makes both calls fail (counted by the error pins).
+{loaded_readme_section(loaded).split(chr(10), 2)[2]}"""
 
 
 def _ini_number(value: float) -> str:
@@ -407,8 +461,11 @@ def generate_component(
     *,
     strokes_mm,
     source: str | None = None,
+    loaded=None,
 ) -> dict[str, str]:
     """All files of the component folder, name → text (component_files order).
+
+    loaded: a `LoadedKinematics` of `params` (module docstring: the ``payload-kg`` pin).
 
     strokes_mm: Δd_i [mm], the joint limits of the sample configuration.
     `source` names the parameter file in the README and the component's description
@@ -421,7 +478,7 @@ def generate_component(
     strokes = frozen_vector(strokes_mm, 3, "strokes_mm")
     if np.any(strokes <= 0):
         raise InputError(f"strokes_mm: expected strokes > 0 mm, got {strokes}")
-    casadi_text, sizes = _casadi_source(params, name)
+    casadi_text, sizes = _casadi_source(params, name, loaded)
     sz_arg, sz_res, sz_iw, sz_w = (max(a, b) for a, b in zip(*sizes.values(), strict=True))
     home = SIM_HOME_FRACTION * strokes
     home_world = model_of(params).forward(home)
@@ -446,6 +503,7 @@ def generate_component(
         sz_res=sz_res,
         sz_iw=sz_iw,
         sz_w=sz_w,
+        **_payload_parts(name, loaded),
     )
     readme = _README.substitute(
         common,
@@ -455,6 +513,8 @@ def generate_component(
         home_mm="(" + ", ".join(f"{v:g}" for v in home) + ")",
         home_world_mm=", ".join(f"{v:.3f}" for v in home_world),
     )
+    if loaded is not None:
+        readme += _payload_readme(name, loaded)
     files = (comp, readme, _sim_ini(name, params, strokes, home), _SIM_HAL.substitute(common))
     return dict(zip(component_files(name), files, strict=True))
 
@@ -467,11 +527,15 @@ def write_linuxcnc_component(
     strokes_mm,
     force: bool = False,
     source: str | None = None,
+    loaded=None,
 ) -> list[Path]:
     """Write the component folder into `out_dir` (created if missing); the written paths.
+    loaded: as `generate_component`.
 
     All or nothing (`cpm_model.files.write_files`): existing files are refused
     unless `force`, before anything is written.
     """
-    texts = generate_component(params, name=name, strokes_mm=strokes_mm, source=source)
+    texts = generate_component(
+        params, name=name, strokes_mm=strokes_mm, source=source, loaded=loaded
+    )
     return write_files(out_dir, texts, force=force)

@@ -38,13 +38,15 @@ class ControllerTarget:
     of the files it writes into its folder (checked before anything is computed);
     write(params, out_dir, machine, force, source): writes them, returns the paths
     (params: PlaneParams or ReducedParams; machine: the `MachineSpec`; source: the
-    parameter file's name, a label for comments).
+    parameter file's name, a label for comments). gravity: write also takes
+    ``loaded=`` (a `cpm_model.loaded_kinematics.LoadedKinematics`: ``--gravity``).
     """
 
     name: str
     summary: str
     files: Callable[[], tuple[str, ...]]
     write: Callable[..., list[Path]]
+    gravity: bool = False
 
     def __post_init__(self) -> None:
         if not self.name.isidentifier() or not self.name.islower():
@@ -57,10 +59,10 @@ def _c_files() -> tuple[str, ...]:
     return GENERATED_FILES
 
 
-def _c_write(params, out_dir, machine, force: bool = False, source: str | None = None):
+def _c_write(params, out_dir, machine, force: bool = False, source: str | None = None, loaded=None):
     from .codegen import write_sources
 
-    return write_sources(params, out_dir, force=force, source=source)
+    return write_sources(params, out_dir, force=force, source=source, loaded=loaded)
 
 
 def _linuxcnc_files() -> tuple[str, ...]:
@@ -69,24 +71,29 @@ def _linuxcnc_files() -> tuple[str, ...]:
     return component_files()
 
 
-def _linuxcnc_write(params, out_dir, machine, force: bool = False, source: str | None = None):
+def _linuxcnc_write(
+    params, out_dir, machine, force: bool = False, source: str | None = None, loaded=None
+):
     from .linuxcnc import write_linuxcnc_component
 
     # the sample configuration's joint limits are the machine's strokes
     return write_linuxcnc_component(
-        params, out_dir, strokes_mm=machine.strokes_mm, force=force, source=source
+        params, out_dir, strokes_mm=machine.strokes_mm, force=force, source=source, loaded=loaded
     )
 
 
 _REGISTRY: dict[str, ControllerTarget] = {
     t.name: t
     for t in (
-        ControllerTarget("c", "CasADi C sources (cc -O2 *.c -lm)", _c_files, _c_write),
+        ControllerTarget(
+            "c", "CasADi C sources (cc -O2 *.c -lm)", _c_files, _c_write, gravity=True
+        ),
         ControllerTarget(
             "linuxcnc",
             "a LinuxCNC 2.9 kinematics module (halcompile) and a sample configuration",
             _linuxcnc_files,
             _linuxcnc_write,
+            gravity=True,
         ),
     )
 }

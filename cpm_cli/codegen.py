@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from cpm_model.errors import InputError
 from cpm_model.files import check_folder_outputs_writable
 
 from .command import Command
@@ -26,10 +27,17 @@ def _cmd_codegen(args) -> int:
     )
     from analysis.targets import target
 
+    from .gravity import loaded_of
+
+    chosen = target(args.target)
+    if args.gravity and not chosen.gravity:
+        raise InputError(f"--gravity: target {chosen.name!r} has no gravity compensation")
     machine = machine_of(args)
     params = checked_params(args.params, machine, args)
     source = Path(args.params).name
-    paths = target(args.target).write(params, args.out, machine, args.force, source)
+    loaded = loaded_of(args, machine, params)
+    extra = {} if loaded is None else {"loaded": loaded[0]}
+    paths = chosen.write(params, args.out, machine, args.force, source, **extra)
     for path in paths:
         print(path)
     return 0
@@ -60,6 +68,9 @@ def _add_codegen(p) -> None:
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     add_machine_option(p)
     add_allow_implausible(p)
+    from .gravity import add_compensation_options
+
+    add_compensation_options(p, codegen=True)
     p.set_defaults(func=_cmd_codegen)
 
 

@@ -9,6 +9,9 @@
 --gravity-check           (calibrate ballbar) test the residual for an unmodelled
                           load (runs anyway when the machine declares [stiffness]
                           or [payload])
+
+`fk`, `ik` and `codegen` take --gravity too (`add_compensation_options`): the
+kinematics with the tabulated deflection (`cpm_model.loaded_kinematics`).
 """
 
 from __future__ import annotations
@@ -18,10 +21,12 @@ from cpm_model.errors import InputError
 from .values import center_mm, nonnegative_float
 
 __all__ = [
+    "add_compensation_options",
     "add_gravity_options",
     "deflection_function",
     "fit_ballbar_gravity",
     "gravity_section",
+    "loaded_of",
     "loads_of",
     "sag_sentence",
     "signature_record",
@@ -192,3 +197,64 @@ def signature_record(fit, machine) -> tuple[dict, list[str]]:
     test = gravity_signature_test(fit, machine)
     flags = [test.sentence()] if test.flagged else []
     return test.to_dict(), flags
+
+
+def add_compensation_options(p, *, codegen: bool = False) -> None:
+    """--gravity and its payload options for fk/ik (--payload-kg, --payload-com-mm) or
+    codegen (--payload-com-mm, --max-payload-kg)."""
+    if codegen:
+        what = (
+            "add the gravity compensation (cpm_fk_loaded/cpm_ik_loaded; linuxcnc: the "
+            "payload-kg pin) from a deflection map of the machine (needs its [stiffness])"
+        )
+    else:
+        what = (
+            "apply the platform's deflection under the machine's weight and the payload "
+            "(a deflection map of the machine; needs its [stiffness])"
+        )
+    p.add_argument("--gravity", action="store_true", help=what)
+    if not codegen:
+        p.add_argument(
+            "--payload-kg",
+            type=_payload_kg,
+            metavar="M",
+            help="payload mass [kg] (default: the machine file's [payload], else 0)",
+        )
+    p.add_argument(
+        "--payload-com-mm",
+        type=center_mm,
+        metavar="X,Y,Z",
+        help="payload centre of mass in the platform frame [mm] (default: the machine's, else 0)",
+    )
+    if codegen:
+        p.add_argument(
+            "--max-payload-kg",
+            type=_payload_kg,
+            metavar="M",
+            help="largest payload the generated inverse is designed for [kg] (default: twice "
+            "the machine file's payload, else 2)",
+        )
+
+
+def loaded_of(args, machine, params):
+    """(LoadedKinematics, payload_kg) of the run, or None without --gravity (its
+    options refused then); the machine's [stiffness] required (InputError naming the
+    file)."""
+    names = ("payload_kg", "payload_com_mm", "max_payload_kg")
+    if not args.gravity:
+        for name in names:
+            if getattr(args, name, None) is not None:
+                raise InputError(f"--{name.replace('_', '-')}: applies with --gravity")
+        return None
+    from cpm_model.deflection_map import deflection_map
+    from cpm_model.gravity import stiffness_of
+    from cpm_model.loaded_kinematics import loaded_kinematics
+
+    stiffness_of(machine)
+    payload = getattr(args, "payload_kg", None)
+    payload = machine.payload_kg if payload is None else payload
+    table = deflection_map(machine, payload_com_mm=args.payload_com_mm)
+    top = getattr(args, "max_payload_kg", None)
+    if top is None:
+        top = max(2.0 * table.reference_kg, payload)
+    return loaded_kinematics(params, table, max_payload_kg=top), payload

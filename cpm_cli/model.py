@@ -47,16 +47,37 @@ def _check_strokes(args, d, what: str) -> None:
         )
 
 
+def _gravity_record(loaded, payload_kg: float, d) -> dict:
+    """The `gravity` record of fk/ik --gravity at readings d [3] mm."""
+    return {
+        "payload_kg": payload_kg,
+        "deflection_mm": loaded.table.deflection_mm(d, payload_kg)[0],
+        "deflection_frame": "base (platform point P, loaded minus weightless)",
+        "frame_error_bound_um": loaded.frame_error_um(payload_kg),
+        "ik_steps": loaded.ik_steps,
+        "assumptions": loaded.table.assumptions,
+    }
+
+
 def _cmd_fk(args) -> int:
     from cpm_model.param_files import model_of
     from cpm_model.plausibility import readings_findings
+
+    from .gravity import loaded_of
 
     d = _finite3([args.d1, args.d2, args.d3], "D1 D2 D3")
     machine = machine_of(args)
     params = checked_params(args.params, machine, args)
     _check_strokes(args, d, "reading")  # with --machine: refused outside its strokes
     checked(readings_findings(d, machine.strokes_mm), None, args)
-    print_json({"p_mm": model_of(params).forward(d), "frame": frame_of(params)})
+    loaded = loaded_of(args, machine, params)
+    if loaded is None:
+        print_json({"p_mm": model_of(params).forward(d), "frame": frame_of(params)})
+        return 0
+    kin, payload = loaded
+    p = kin.forward(d, payload)[0]
+    record = {"p_mm": p, "frame": frame_of(params), "gravity": _gravity_record(kin, payload, d)}
+    print_json(record)
     return 0
 
 
@@ -64,13 +85,22 @@ def _cmd_ik(args) -> int:
     from cpm_model.param_files import model_of
     from cpm_model.plausibility import readings_findings
 
+    from .gravity import loaded_of
+
     p = _finite3([args.x, args.y, args.z], "X Y Z")
     machine = machine_of(args)
     params = checked_params(args.params, machine, args)
-    d = model_of(params).inverse(p)
+    loaded = loaded_of(args, machine, params)
+    if loaded is None:
+        d = model_of(params).inverse(p)
+    else:
+        d = loaded[0].inverse(p, loaded[1])[0]
     _check_strokes(args, d, "the point needs")  # with --machine: refused outside its strokes
     checked(readings_findings(d, machine.strokes_mm, key="X Y Z: reading d"), None, args)
-    print_json({"d_mm": d, "frame": frame_of(params)})
+    record = {"d_mm": d, "frame": frame_of(params)}
+    if loaded is not None:
+        record["gravity"] = _gravity_record(loaded[0], loaded[1], d)
+    print_json(record)
     return 0
 
 
@@ -157,11 +187,15 @@ def _add_point(p, names: tuple[str, str, str], help_text: str) -> None:
 
 
 def _add_kinematics(p, names: tuple[str, str, str], what: str, func) -> None:
-    """The options of fk and ik: --params, the three values, --machine, --allow-implausible."""
+    """The options of fk and ik: --params, the three values, --machine, --allow-implausible,
+    --gravity and its payload."""
+    from .gravity import add_compensation_options
+
     p.add_argument("--params", required=True, help="parameter file (reduced or plane)")
     _add_point(p, names, what)
     add_machine_option(p)
     add_allow_implausible(p)
+    add_compensation_options(p)
     p.set_defaults(func=func)
 
 
