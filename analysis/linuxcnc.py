@@ -153,7 +153,7 @@ LinuxCNC's [JOINT_n]MIN_LIMIT/MAX_LIMIT, not by this module.
 $tq;
 pin out u32 forward_errors "kinematicsForward calls refused (a non-finite joint or result)";
 pin out u32 inverse_errors "kinematicsInverse calls refused (a non-finite pose or result)";
-$payload_pinoption singleton yes;
+${payload_pin}option singleton yes;
 option extra_setup yes;
 option period no;
 license "GPL";
@@ -183,7 +183,7 @@ static int ${name}_eval(int inverse, const double in[3], double out[3]) {
     casadi_int iw[$sz_iw];
     casadi_real w[$sz_w];
     arg[0] = in;
-    res[0] = out;$payload_arg
+    res[0] = out;${payload_arg}
     return inverse ? ${name}_ik(arg, res, iw, w, 0) : ${name}_fk(arg, res, iw, w, 0);
 }
 
@@ -284,8 +284,9 @@ def _ini_number(value: float) -> str:
     return f"{float(value):.6f}"
 
 
-def _sim_ini(name: str, params, strokes, home) -> str:
+def _sim_ini(name: str, params, strokes, home, margin_mm: float = 0.0) -> str:
     lower, upper = sim_limits_mm(params, strokes)
+    lower, upper = lower - margin_mm, upper + margin_mm  # the loaded platform's reach
     lines = [
         "# Sample headless sim configuration for the generated kinematics module.",
         f"# Build and install the module first: halcompile --install {name}.comp",
@@ -481,7 +482,11 @@ def generate_component(
     casadi_text, sizes = _casadi_source(params, name, loaded)
     sz_arg, sz_res, sz_iw, sz_w = (max(a, b) for a, b in zip(*sizes.values(), strict=True))
     home = SIM_HOME_FRACTION * strokes
-    home_world = model_of(params).forward(home)
+    if loaded is None:
+        home_world, margin = model_of(params).forward(home), 0.0
+    else:  # at payload-kg = 0; the world limits widened by the largest deflection
+        home_world = loaded.forward(home, 0.0)[0]
+        margin = loaded.table.max_deflection_mm(loaded.max_payload_kg)
     d0 = ", ".join(f"{v:g}" for v in params.d0_mm)
     if frame == "reduced":
         frame_note = "of the calibration: u12 on X, u22 in the XY plane, the plane offsets removed"
@@ -515,7 +520,8 @@ def generate_component(
     )
     if loaded is not None:
         readme += _payload_readme(name, loaded)
-    files = (comp, readme, _sim_ini(name, params, strokes, home), _SIM_HAL.substitute(common))
+    ini = _sim_ini(name, params, strokes, home, margin)
+    files = (comp, readme, ini, _SIM_HAL.substitute(common))
     return dict(zip(component_files(name), files, strict=True))
 
 

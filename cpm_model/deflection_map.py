@@ -205,7 +205,7 @@ def deflection_map(
     com = machine_loads(machine, payload_kg=1.0, payload_com_mm=payload_com_mm, bodies=False)
     centre = np.array(com.bodies[0].com_home_mm) - machine.geometry().home_platform_mm
     spacing = ", ".join(f"{g[-1] / (len(g) - 1):.4g}" for g in grids)
-    loads_text = sag_loaded.assumptions.replace(f"payload {reference_kg:g} kg at", "payload m kg at")
+    loads_text = sag_loaded.assumptions.replace(f"payload {reference_kg:g} kg", "payload m kg")
     assumptions = (
         f"{loads_text}; tabulated on {'x'.join(str(len(g)) for g in grids)} "
         f"readings (mean spacing {spacing} mm), cubic B-spline; the payload's share per kg "
