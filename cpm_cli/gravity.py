@@ -239,21 +239,21 @@ def add_compensation_options(p, *, codegen: bool = False) -> None:
 def loaded_of(args, machine, params):
     """(LoadedKinematics, payload_kg) of the run, or None without --gravity (its
     options refused then); the machine's [stiffness] required (InputError naming the
-    file)."""
+    file). The map is built once per machine and kept (`cpm_model.deflection_cache`)."""
     names = ("payload_kg", "payload_com_mm", "max_payload_kg")
     if not args.gravity:
         for name in names:
             if getattr(args, name, None) is not None:
                 raise InputError(f"--{name.replace('_', '-')}: applies with --gravity")
         return None
-    from cpm_model.deflection_map import deflection_map
+    from cpm_model.deflection_cache import cached_deflection_map
     from cpm_model.gravity import stiffness_of
     from cpm_model.loaded_kinematics import loaded_kinematics
 
     stiffness_of(machine)
     payload = getattr(args, "payload_kg", None)
     payload = machine.payload_kg if payload is None else payload
-    table = deflection_map(machine, payload_com_mm=args.payload_com_mm)
+    table = cached_deflection_map(machine, payload_com_mm=args.payload_com_mm)
     top = getattr(args, "max_payload_kg", None)
     if top is None:
         top = max(2.0 * table.reference_kg, payload)

@@ -34,9 +34,9 @@ def _run(capsys, *args) -> dict:
 
 
 def test_fk_ik_gravity_apply_the_map(files, capsys, monkeypatch):
-    import cpm_model.deflection_map as maps
+    import cpm_model.deflection_cache as maps
 
-    monkeypatch.setattr(maps, "deflection_map", lambda machine, **kw: synthetic_map(machine))
+    monkeypatch.setattr(maps, "cached_deflection_map", lambda machine, **kw: synthetic_map(machine))
     machine = ["--machine", str(files / "m.toml"), "--gravity"]
     d = np.array([120.0, 250.0, 80.0])
     out = _run(capsys, "fk", "--params", str(files / "truth.json"), *map(str, d), *machine,

@@ -193,12 +193,12 @@ def test_linuxcnc_homes_to_the_loaded_forward(loaded_run):
 def test_cli_gravity_comp_has_the_payload_pin(tmp_path, capsys, monkeypatch):
     """`cpm codegen --target linuxcnc --gravity` with the stiff machine (its map built
     on a coarse grid here: the map's accuracy is tested in test_deflection_map)."""
-    import cpm_model.deflection_map as maps
+    import cpm_model.deflection_cache as maps
 
     def coarse(machine, **options):
         return synthetic_map(machine)
 
-    monkeypatch.setattr(maps, "deflection_map", coarse)
+    monkeypatch.setattr(maps, "cached_deflection_map", coarse)
     (tmp_path / "m.toml").write_text(STIFF_TOML, encoding="utf-8")
     save_params(default_truth(), tmp_path / "p.json")
     out = tmp_path / "kins"

@@ -218,3 +218,34 @@ def test_loaded_kinematics_put_the_platform_where_the_equilibrium_does(stiff_map
     truth = machine.platform_mm(d) + gravity_deflection(machine, d, loads=loads).position_mm
     assert np.abs(kin.forward(d, 4.0) - truth).max() <= 1e-4
     assert np.abs(kin.inverse(kin.forward(d, 4.0), 4.0) - d).max() <= IK_TOLERANCE_MM
+
+
+def test_cache_returns_the_stored_map_and_rebuilds_a_broken_file(monkeypatch, tmp_path):
+    import cpm_model.deflection_cache as cache
+    import cpm_model.deflection_map as maps
+
+    builds = []
+
+    def build(machine, **options):
+        builds.append(options)
+        return synthetic_map(machine)
+
+    monkeypatch.setattr(cache, "cache_dir", lambda: tmp_path)
+    monkeypatch.setattr(maps, "deflection_map", build)
+    machine = stiff_machine()
+    first = cache.cached_deflection_map(machine)
+    second = cache.cached_deflection_map(machine)
+    assert len(builds) == 1
+    arrays = [(*t.grid_mm, t.bodies_mm, t.per_kg_mm) for t in (first, second)]
+    for x, y in zip(*arrays, strict=True):
+        np.testing.assert_array_equal(x, y)
+    for key in ("assumptions", "reference_kg", "payload_com_mm"):
+        assert getattr(second, key) == getattr(first, key)
+    cache.cached_deflection_map(machine, payload_com_mm=(0.0, 0.0, 50.0))  # another key
+    assert len(builds) == 2
+    path = cache.map_cache_path(
+        machine, spacing_mm=maps.DEFAULT_SPACING_MM, payload_com_mm=None, reference_kg=None
+    )
+    path.write_bytes(b"not a map")
+    cache.cached_deflection_map(machine)
+    assert len(builds) == 3
