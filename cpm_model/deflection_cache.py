@@ -1,7 +1,7 @@
 """Deflection maps kept on disk, so that a command builds a machine's map once.
 
 `cached_deflection_map` returns `deflection_map.deflection_map` of its arguments,
-read from ``<compiled.cache_dir()>/deflection-maps/<key>.npz`` when an earlier run
+read from ``<compiled.cache_dir()>/deflection-maps/<key>.json`` when an earlier run
 stored it. The key is the SHA-256 of the machine file's content (name and ball bar
 left out: they do not change the deflection), the map's options, the CasADi version and
 the source of the modules the equilibrium comes from, so a change to any of them builds
@@ -12,16 +12,15 @@ cannot be read is built again.
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 from pathlib import Path
 
 import casadi as ca
-import numpy as np
 
 from .checks import read_only
 from .compiled import cache_dir
 from .deflection_map import DEFAULT_SPACING_MM, DeflectionMap
+from .files import read_input_bytes, read_input_text
 from .machine_file import MachineSpec
 
 __all__ = ["cached_deflection_map", "map_cache_path"]
@@ -44,21 +43,21 @@ def map_cache_path(machine: MachineSpec, **options) -> Path:
     digest.update(json.dumps([content, options, ca.__version__], sort_keys=True).encode())
     here = Path(__file__).parent
     for name in _SOURCES:
-        digest.update((here / name).read_bytes())
-    return cache_dir() / "deflection-maps" / f"{digest.hexdigest()[:32]}.npz"
+        digest.update(read_input_bytes(here / name, "a cpm source file"))
+    return cache_dir() / "deflection-maps" / f"{digest.hexdigest()[:32]}.json"
 
 
 def _read(path: Path) -> DeflectionMap | None:
     try:
-        with np.load(path, allow_pickle=False) as data:
-            return DeflectionMap(
-                grid_mm=tuple(read_only(data[f"grid{i}"]) for i in range(3)),
-                bodies_mm=read_only(data["bodies_mm"]),
-                per_kg_mm=read_only(data["per_kg_mm"]),
-                reference_kg=float(data["reference_kg"]),
-                payload_com_mm=tuple(float(v) for v in data["payload_com_mm"]),
-                assumptions=str(data["assumptions"]),
-            )
+        data = json.loads(read_input_text(path, "a cached deflection map (JSON)"))
+        return DeflectionMap(
+            grid_mm=tuple(read_only(g) for g in data["grid_mm"]),
+            bodies_mm=read_only(data["bodies_mm"]),
+            per_kg_mm=read_only(data["per_kg_mm"]),
+            reference_kg=float(data["reference_kg"]),
+            payload_com_mm=tuple(float(v) for v in data["payload_com_mm"]),
+            assumptions=str(data["assumptions"]),
+        )
     except Exception:  # a missing, partial or foreign file: build the map again
         return None
 
@@ -66,19 +65,17 @@ def _read(path: Path) -> DeflectionMap | None:
 def _write(path: Path, table: DeflectionMap) -> None:
     from .files import atomic_write_text
 
-    buffer = io.BytesIO()
-    np.savez(
-        buffer,
-        **{f"grid{i}": g for i, g in enumerate(table.grid_mm)},
-        bodies_mm=table.bodies_mm,
-        per_kg_mm=table.per_kg_mm,
-        reference_kg=table.reference_kg,
-        payload_com_mm=np.array(table.payload_com_mm),
-        assumptions=np.array(table.assumptions),
-    )
+    record = {
+        "grid_mm": [g.tolist() for g in table.grid_mm],
+        "bodies_mm": table.bodies_mm.tolist(),
+        "per_kg_mm": table.per_kg_mm.tolist(),
+        "reference_kg": table.reference_kg,
+        "payload_com_mm": list(table.payload_com_mm),
+        "assumptions": table.assumptions,
+    }
     try:
         path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-        atomic_write_text(path, buffer.getvalue(), force=True)
+        atomic_write_text(path, json.dumps(record, allow_nan=False), force=True)
     except OSError:  # no cache: the map is still returned
         pass
 
