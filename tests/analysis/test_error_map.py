@@ -147,6 +147,7 @@ def _empirical_sigma(eta_draws, p_cmd) -> np.ndarray:
     return errors.std(axis=0)
 
 
+@pytest.mark.slow
 def test_sigma_matches_the_spread_of_parameter_draws(rng):
     sd = np.concatenate(
         [np.radians([0.015, 0.015, 0.0002, 0.015, 0.0002, 0.0002]), [1e-3, 2e-3, 1e-3, 0.0]]
@@ -192,6 +193,7 @@ def _bar_jacobian(eta9, d) -> np.ndarray:
     return np.column_stack(cols)
 
 
+@pytest.mark.slow
 def test_sigma_matches_the_spread_of_simulated_ballbar_calibrations(rng):
     noise_mm = 0.5e-3
     d = _ballbar_poses()
@@ -216,6 +218,7 @@ def test_sigma_matches_the_spread_of_simulated_ballbar_calibrations(rng):
     assert np.mean(empirical / predicted) == pytest.approx(1.0, abs=0.06)
 
 
+@pytest.mark.slow
 def test_slices_png(tmp_path):
     before = position_error_map(
         ReducedModel(default_truth()), NOMINAL, spacing_mm=100.0, strokes_mm=STROKES_MM, d0_mm=D0_MM

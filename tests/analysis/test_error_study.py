@@ -15,6 +15,7 @@ from cpm_model.machine_file import default_machine
 RAILS = 'name = "rails"\n[[errors]]\njoints = "limb*_P"\nparams = ["axis", "offset"]\n'
 
 
+@pytest.mark.slow
 def test_rail_errors_by_hand(tmp_path, capsys):
     """Rail errors only (u1 directions, δd0) are all compatible (the tilted-rail chain
     is a plane model); the plane sees u1 only through cos γ, flat at γ = 0: platform

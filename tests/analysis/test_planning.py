@@ -40,6 +40,7 @@ N_RUNS = 1000
 TOL = 0.10
 
 
+@pytest.mark.slow
 def test_predicted_sigma_agrees_with_monte_carlo(d_plan):
     mc = compare_monte_carlo(d_plan, N_RUNS, seed=1)
     for spread in (mc.plan, mc.reference):

@@ -11,6 +11,7 @@ import pytest
 from cpm_cli.main import main
 
 
+@pytest.mark.slow
 def test_pivot_offset_shows_in_both_tests(tmp_path, capsys):
     out = tmp_path / "r"
     argv = ["reproduce", "--out", str(out), "--verify-samples", "20"]

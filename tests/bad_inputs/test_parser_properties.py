@@ -14,6 +14,7 @@ from pathlib import Path
 from random import Random
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, Phase, find, given, settings
 from hypothesis import strategies as st
 
@@ -234,6 +235,7 @@ plane_models = st.fixed_dictionaries(
 models = st.one_of(mixed_models, reduced_models, plane_models)
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(obj=st.one_of(json_values, models))
 def test_random_parameter_objects_raise_only_input_error(obj):

@@ -36,6 +36,7 @@ def test_ballbar_simulate_then_calibrate(tmp_path, capsys):
     assert report["method"] == "ballbar" and report["residuals"]["rms_um"] < 0.5
 
 
+@pytest.mark.slow
 def test_ballbar_calibrate_with_monte_carlo_and_length_offset(tmp_path, capsys):
     meas, fit = tmp_path / "m.csv", tmp_path / "fit.json"
     main(["simulate", "ballbar", "--out", str(meas), "--seed", "3"])

@@ -57,6 +57,7 @@ def _noisy_campaigns(n_runs: int, seed: int):
     return truth, pattern.d_mm, exact + noise
 
 
+@pytest.mark.slow
 def test_white_noise_prediction_matches_least_squares_leave_out():
     """Over 300 campaigns: mean fit MS and mean prediction MS against σ²(m − p)/m and
     σ²(1 + mean leverage) within 4 standard errors."""

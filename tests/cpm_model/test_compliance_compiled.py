@@ -62,6 +62,7 @@ def _skip_without_compiler(model):
         pytest.skip("no C compiler: the compiled equilibrium does not exist here")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scale", [10.0, 100.0])
 def test_compiled_equals_reference_on_the_builtin_machine(scale, rng, monkeypatch):
     model, errors = _twist(BUILTIN)

@@ -196,6 +196,7 @@ def test_stiffness_table_parsing():
             parse_stiffness(bad)
 
 
+@pytest.mark.slow
 def test_guides_and_actuators_finite_differences_and_rigid_limit(full_chain):
     soft = _aluminium(sf=CENTRE_MM).with_values(
         actuator_N_per_um=50.0, guide_Nm_per_rad=2e4, guide_source="test"

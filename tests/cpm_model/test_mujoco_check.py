@@ -199,6 +199,7 @@ def test_a_description_without_a_machine_has_no_pivot_and_the_assumed_sections()
     assert masses[0][1:] == masses[1][1:] and len(masses[0]) > 10  # [0]: the base with the pivot
 
 
+@pytest.mark.slow
 def test_offscreen_render_gives_a_picture_or_names_the_missing_opengl(tmp_path):
     """In a fresh process with MUJOCO_GL=egl: a non-black PNG where EGL exists,
     else the one-line InputError that says what to set."""
