@@ -36,6 +36,7 @@ __all__ = [
     "GravitySignatureTest",
     "SIGNATURE_ALPHA",
     "SIGNATURE_BEARING_NM_PER_RAD",
+    "SIGNATURE_MAX_POSES",
     "gravity_signature_test",
     "signature_deflections_mm",
 ]
@@ -46,19 +47,25 @@ SIGNATURE_ALPHA = 0.01
 SIGNATURE_BEARING_NM_PER_RAD = 1.0e5
 """Bearing stiffness of the signatures' shapes when the machine declares none [N·m/rad]."""
 
+SIGNATURE_MAX_POSES = 2000
+"""A larger campaign is tested on this many evenly spaced poses (the test solves the
+compliant chain at every pose it uses: ~3 ms each)."""
+
 _RANK_TOL = 1e-9
 
 
 @dataclass(frozen=True)
 class GravitySignatureTest:
-    """F and p_value of the test (module docstring), rank k of the visible
-    signatures, flagged (p_value < `SIGNATURE_ALPHA`); explained_rms_um: RMS of the
-    residual along the signatures (Π r); declared: the machine's own stiffness (True)
-    or the assumed one (False); assumptions: the deflections' assumptions."""
+    """F and p_value of the test (module docstring) on `poses` poses (all, or
+    `SIGNATURE_MAX_POSES` evenly spaced ones), rank k of the visible signatures,
+    flagged (p_value < `SIGNATURE_ALPHA`); explained_rms_um: RMS of the residual along
+    the signatures (Π r); declared: the machine's own stiffness (True) or the assumed
+    one (False); assumptions: the deflections' assumptions."""
 
     F: float
     p_value: float
     rank: int
+    poses: int
     flagged: bool
     explained_rms_um: float
     declared: bool
@@ -128,18 +135,24 @@ def gravity_signature_test(
     from scipy.stats import f as f_dist
 
     meas = fit.measurements
+    rows = np.arange(meas.n_poses)
+    if meas.n_poses > SIGNATURE_MAX_POSES:
+        rows = np.unique(np.linspace(0, meas.n_poses - 1, SIGNATURE_MAX_POSES).astype(int))
+    d = meas.d_mm[rows]
     if deflections_mm is None:
-        deflections_mm, declared, assumptions = signature_deflections_mm(machine, meas.d_mm)
-    p = ReducedModel(fit.params).forward(meas.d_mm)
+        deflections_mm, declared, assumptions = signature_deflections_mm(machine, d)
+    elif len(deflections_mm) == meas.n_poses:
+        deflections_mm = np.asarray(deflections_mm)[rows]
+    p = ReducedModel(fit.params).forward(d)
     u = p - (np.asarray(fit.center_mm) + fit.params.dq_mm)
     u = u / np.linalg.norm(u, axis=1, keepdims=True)
     sig = np.einsum("nk,nkc->nc", u, np.asarray(deflections_mm, dtype=float))
-    jac = np.asarray(fit.jacobian, dtype=float)
+    jac = np.asarray(fit.jacobian, dtype=float)[rows]
     sig_perp = sig - jac @ np.linalg.lstsq(jac, sig, rcond=None)[0]
     basis, values, _ = np.linalg.svd(sig_perp, full_matrices=False)
     rank = int(np.sum(values > _RANK_TOL * max(values.max(initial=0.0), 1e-300)))
     basis = basis[:, :rank]
-    r = np.asarray(fit.residuals_mm, dtype=float)
+    r = np.asarray(fit.residuals_mm, dtype=float)[rows]
     m, n_params = jac.shape
     dof = m - n_params - rank
     along = basis @ (basis.T @ r)
@@ -153,6 +166,7 @@ def gravity_signature_test(
         F=f_value,
         p_value=p_value,
         rank=rank,
+        poses=int(rows.size),
         flagged=bool(p_value < SIGNATURE_ALPHA),
         explained_rms_um=_rms_um(along),
         declared=bool(declared),

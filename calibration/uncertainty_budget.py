@@ -194,7 +194,7 @@ class UncertaintyBudget:
     sigma_instrument_mm: float
     dof: int
     dof_white: int
-    _white_basis: np.ndarray
+    _white_basis: _WhiteSpace
     _unit_cov: np.ndarray
     _other_cov: np.ndarray
     _samples: np.ndarray | None
@@ -209,7 +209,7 @@ class UncertaintyBudget:
         """σ_w [mm] of residuals [m] (another campaign's, same readings): their scatter
         beyond the fit and the declared terms' shapes."""
         r = np.asarray(residuals_mm, dtype=float)
-        return float(np.linalg.norm(self._white_basis.T @ r)) / math.sqrt(self.dof_white)
+        return self._white_basis.norm(r) / math.sqrt(self.dof_white)
 
     def expanded_95(self, sigma_white_mm: float) -> np.ndarray:
         """[p] U95 (fit units) with σ_w = sigma_white_mm in place of the fit's."""
@@ -354,13 +354,29 @@ def _unit_columns(A: np.ndarray) -> np.ndarray:
     return A / np.where(norms > 0, norms, 1.0)
 
 
-def _white_basis(J: np.ndarray, shapes) -> np.ndarray:
-    """[m x ν_w] orthonormal basis of the residual space left by J's columns and the
-    declared shapes (their span removed: what remains of a residual is white scatter)."""
+@dataclass(frozen=True)
+class _WhiteSpace:
+    """The residual space left by J's columns and the declared shapes (their span
+    removed: what remains of a residual is white scatter), held as an orthonormal basis
+    `span` [m x rank] of the removed span (thin: memory O(m · rank), not O(m²));
+    dof = m − rank."""
+
+    span: np.ndarray
+    dof: int
+
+    def norm(self, r: np.ndarray) -> float:
+        """‖r projected on the white space‖ = √(‖r‖² − ‖spanᵀ r‖²)."""
+        r = np.asarray(r, dtype=float)
+        along = self.span.T @ r
+        return math.sqrt(max(float(r @ r) - float(along @ along), 0.0))
+
+
+def _white_basis(J: np.ndarray, shapes) -> _WhiteSpace:
+    """The `_WhiteSpace` of the fit's Jacobian J [m x p] and the declared shapes."""
     cols = np.column_stack([_unit_columns(J)] + [_unit_columns(v.T) for v in shapes])
-    u, sv, _ = np.linalg.svd(cols, full_matrices=True)
+    u, sv, _ = np.linalg.svd(cols, full_matrices=False)
     rank = int(np.sum(sv > sv[0] * 1e-9)) if sv.size else 0
-    return u[:, rank:]
+    return _WhiteSpace(u[:, :rank], cols.shape[0] - rank)
 
 
 def _psd_draws(cov: np.ndarray, rng, size: int) -> np.ndarray:
@@ -441,11 +457,11 @@ def uncertainty_budget(
         declared.append(_Contribution(term.name, P @ term.covariance_mm2() @ P.T, None, term.note))
         shapes.append(term.vectors_mm)
     white_basis = _white_basis(J, shapes)
-    crowded = white_basis.shape[1] < 1  # the shapes leave no dof: the plain residuals
+    crowded = white_basis.dof < 1  # the shapes leave no dof: the plain residuals
     if crowded:
         white_basis = _white_basis(J, [])
-    dof_w = white_basis.shape[1]
-    sigma_w = float(np.linalg.norm(white_basis.T @ res)) / math.sqrt(dof_w)
+    dof_w = white_basis.dof
+    sigma_w = white_basis.norm(res) / math.sqrt(dof_w)
     sw2 = sigma_w**2
     s_instr2 = min(sw2, sigma_instr**2)
     white_how = f"residual sigma {sigma_hat * 1e3:.4g} um (type A, nu = {dof})"

@@ -21,6 +21,8 @@ CLI contract tests at the end need neither.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
 import pwd
@@ -200,6 +202,29 @@ def test_inverse_call_time(include_dir, tmp_path):
 
 
 # --- LinuxCNC running the module ----------------------------------------------------
+
+
+LOCK_PATH = Path(tempfile.gettempdir()) / "cpm-linuxcnc-tests.lock"
+"""The lock every LinuxCNC test module holds while it runs (`linuxcnc_exclusive`)."""
+
+
+@contextlib.contextmanager
+def linuxcnc_exclusive():
+    """One LinuxCNC test module at a time, across pytest-xdist workers: they share the
+    linuxcncrsh port and LinuxCNC's module folder (an exclusive lock on `LOCK_PATH`)."""
+    with open(LOCK_PATH, "a", encoding="utf-8") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_linuxcnc_module_at_a_time():
+    """Autouse in every LinuxCNC test module (imported there): holds `linuxcnc_exclusive`."""
+    with linuxcnc_exclusive():
+        yield
 
 
 def _port_open() -> bool:

@@ -45,6 +45,7 @@ from tests.analysis.test_linuxcnc import (
     _stop,
     _workdir,
     include_dir,  # noqa: F401  (the fixture)
+    one_linuxcnc_module_at_a_time,  # noqa: F401  (autouse: one LinuxCNC module at a time)
 )
 from tests.cpm_model.test_deflection_map import STIFF_TOML, stiff_machine, synthetic_map
 

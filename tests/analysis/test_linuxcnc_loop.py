@@ -52,6 +52,7 @@ from tests.analysis.test_linuxcnc import (
     _run,
     _stop,
     _workdir,
+    one_linuxcnc_module_at_a_time,  # noqa: F401  (autouse: one LinuxCNC module at a time)
 )
 from tests.helpers import BUILTIN
 
