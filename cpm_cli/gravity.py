@@ -45,6 +45,23 @@ def _payload_kg(text: str) -> float:
     return value
 
 
+def _add_payload_options(p, *, mass: bool = True) -> None:
+    """--payload-kg (unless mass is False) and --payload-com-mm."""
+    if mass:
+        p.add_argument(
+            "--payload-kg",
+            type=_payload_kg,
+            metavar="M",
+            help="payload mass [kg] (default: the machine file's [payload], else 0)",
+        )
+    p.add_argument(
+        "--payload-com-mm",
+        type=center_mm,
+        metavar="X,Y,Z",
+        help="payload centre of mass in the platform frame [mm] (default: the machine's, else 0)",
+    )
+
+
 def add_gravity_options(p, *, calibrate: bool = False, ballbar: bool = False) -> None:
     """--gravity, --payload-kg, --payload-com-mm (and for calibrate ballbar
     --fit-compliance, --gravity-check)."""
@@ -56,18 +73,7 @@ def add_gravity_options(p, *, calibrate: bool = False, ballbar: bool = False) ->
         "(needs the machine file's [stiffness])"
     )
     p.add_argument("--gravity", action="store_true", help=what)
-    p.add_argument(
-        "--payload-kg",
-        type=_payload_kg,
-        metavar="M",
-        help="payload mass [kg] (default: the machine file's [payload], else 0)",
-    )
-    p.add_argument(
-        "--payload-com-mm",
-        type=center_mm,
-        metavar="X,Y,Z",
-        help="payload centre of mass in the platform frame [mm] (default: the machine's, else 0)",
-    )
+    _add_payload_options(p)
     if calibrate and ballbar:
         p.add_argument(
             "--fit-compliance",
@@ -213,19 +219,7 @@ def add_compensation_options(p, *, codegen: bool = False) -> None:
             "(a deflection map of the machine; needs its [stiffness])"
         )
     p.add_argument("--gravity", action="store_true", help=what)
-    if not codegen:
-        p.add_argument(
-            "--payload-kg",
-            type=_payload_kg,
-            metavar="M",
-            help="payload mass [kg] (default: the machine file's [payload], else 0)",
-        )
-    p.add_argument(
-        "--payload-com-mm",
-        type=center_mm,
-        metavar="X,Y,Z",
-        help="payload centre of mass in the platform frame [mm] (default: the machine's, else 0)",
-    )
+    _add_payload_options(p, mass=not codegen)
     if codegen:
         p.add_argument(
             "--max-payload-kg",

@@ -41,6 +41,7 @@ from .machine_file import MachineSpec
 __all__ = [
     "DEFAULT_SPACING_MM",
     "DeflectionMap",
+    "checked_payload_kg",
     "deflection_map",
     "interpolation_error_um",
     "superposition_error_um",
@@ -115,7 +116,7 @@ class DeflectionMap:
         d = np.atleast_2d(np.asarray(d_rows_mm, dtype=float))
         if d.ndim != 2 or d.shape[1] != 3:
             raise InputError(f"d_rows_mm: expected readings [n x 3] mm, got shape {d.shape}")
-        mass = _payload(payload_kg)
+        mass = checked_payload_kg(payload_kg)
         if len(d) == 0:
             return np.zeros((0, 3))
         out = self.function.map(len(d))(d.T, mass)
@@ -125,7 +126,7 @@ class DeflectionMap:
         """max of the spectral norm of ∂δ/∂d at payload_kg [1] over the grid points and
         the cells' centres: the rate of the fixed point of `loaded_kinematics` (times
         |∂d/∂p| of the model)."""
-        mass = _payload(payload_kg)
+        mass = checked_payload_kg(payload_kg)
         d = ca.MX.sym("d", 3)
         jac = ca.Function("d_delta_dd", [d], [ca.jacobian(self.function(d, mass), d)])
         # at the grid points (moved 1e-6 of a cell inwards: the clamp has no derivative
@@ -140,11 +141,12 @@ class DeflectionMap:
 
     def max_deflection_mm(self, payload_kg: float) -> float:
         """max |δ(d, m)| over the grid [mm]."""
-        total = self.bodies_mm + _payload(payload_kg) * self.per_kg_mm
+        total = self.bodies_mm + checked_payload_kg(payload_kg) * self.per_kg_mm
         return float(np.linalg.norm(total, axis=3).max())
 
 
-def _payload(payload_kg) -> float:
+def checked_payload_kg(payload_kg) -> float:
+    """payload_kg as a finite mass >= 0 [kg]; InputError otherwise."""
     try:
         mass = float(payload_kg)
     except (TypeError, ValueError):
@@ -191,7 +193,7 @@ def deflection_map(
     grids = _grid(machine, float(spacing_mm))
     if reference_kg is None:
         reference_kg = machine.payload_kg if machine.payload_kg > 0 else 1.0
-    reference_kg = _payload(reference_kg)
+    reference_kg = checked_payload_kg(reference_kg)
     if reference_kg <= 0:
         raise InputError(f"reference_kg: expected a mass > 0 kg, got {reference_kg!r}")
     bodies = machine_loads(machine, payload_kg=0.0)

@@ -26,7 +26,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .deflection_map import DeflectionMap
+from .deflection_map import DeflectionMap, checked_payload_kg
 from .errors import InputError
 from .param_files import model_of
 from .params import PlaneParams, ReducedParams
@@ -92,21 +92,11 @@ class LoadedKinematics:
         return _rows(self.inverse_fun, p_rows_mm, payload_kg, "p_rows_mm")
 
 
-def _mass(payload_kg) -> float:
-    try:
-        mass = float(payload_kg)
-    except (TypeError, ValueError):
-        raise InputError(f"payload_kg: expected a mass >= 0 kg, got {payload_kg!r}") from None
-    if not (math.isfinite(mass) and mass >= 0.0):
-        raise InputError(f"payload_kg: expected a mass >= 0 kg, got {payload_kg!r}")
-    return mass
-
-
 def _rows(fun: ca.Function, rows, payload_kg, name: str) -> np.ndarray:
     x = np.atleast_2d(np.asarray(rows, dtype=float))
     if x.ndim != 2 or x.shape[1] != 3 or not np.all(np.isfinite(x)):
         raise InputError(f"{name}: expected finite rows [n x 3] mm, got shape {x.shape}")
-    mass = _mass(payload_kg)
+    mass = checked_payload_kg(payload_kg)
     if len(x) == 0:
         return np.zeros((0, 3))
     return np.array(fun.map(len(x))(x.T, mass)).T
@@ -126,7 +116,9 @@ def loaded_kinematics(
         raise InputError(f"params: expected reduced or plane parameters, got {type(params)}")
     if not isinstance(table, DeflectionMap):
         raise InputError(f"table: expected a DeflectionMap, got {type(table).__name__}")
-    mass = _mass(2.0 * table.reference_kg if max_payload_kg is None else max_payload_kg)
+    mass = checked_payload_kg(
+        2.0 * table.reference_kg if max_payload_kg is None else max_payload_kg
+    )
     ik = model_of(params).inverse_fun()
     p = ca.MX.sym("p", 3)
     jacobian = ca.Function("d_ik_dp", [p], [ca.jacobian(ik(p), p)])(np.zeros(3))
