@@ -129,12 +129,10 @@ class CompliantTruth:
 
     def solutions(self, d_rows_mm) -> list:
         """Compliant equilibria at the rows of d_rows_mm [n x 3]."""
-        from cpm_model.error_chain import ErrorChain
-        from cpm_model.error_compliance import CompliantErrorChain
+        from cpm_model.error_compliance import compliant_chain
 
         a = self.assumptions
-        chain = ErrorChain(self.base.geometry, a.model)
-        return CompliantErrorChain(chain, a.stiffness).equilibria(
+        return compliant_chain(self.base.geometry, a.model, a.stiffness).equilibria(
             d_rows_mm, self.e, a.stress_free_mm
         )
 
@@ -208,10 +206,9 @@ def _function(n: int, r: int):
 
 
 def _compliant(assumptions, geometry):
-    from cpm_model.error_chain import ErrorChain
-    from cpm_model.error_compliance import CompliantErrorChain
+    from cpm_model.error_compliance import compliant_chain
 
-    return CompliantErrorChain(ErrorChain(geometry, assumptions.model), assumptions.stiffness)
+    return compliant_chain(geometry, assumptions.model, assumptions.stiffness)
 
 
 def fit_extended(

@@ -46,8 +46,7 @@ from calibration.measurements import BallbarMeasurements
 from calibration.simulate import ballbar_pattern
 from cpm_model import plane
 from cpm_model.checks import frozen_rows, frozen_vector, noise_level_um, positive_int, read_only
-from cpm_model.error_chain import ErrorChain
-from cpm_model.error_compliance import CompliantErrorChain
+from cpm_model.error_compliance import compliant_chain
 from cpm_model.error_model import ErrorModel
 from cpm_model.errors import InputError
 from cpm_model.eta_slots import DQ_SLOTS, THETA_SLOTS
@@ -168,7 +167,7 @@ def twist_response(
         raise InputError(f"geometry: expected a FullGeometry, got {type(geometry).__name__}")
     d = frozen_rows(d_mm, "d_mm")
     cols = _columns(model, name)
-    compliant = CompliantErrorChain(ErrorChain(geometry, model), stiffness)
+    compliant = compliant_chain(geometry, model, stiffness)
     g = np.array([r.position_mm[:, cols] for r in compliant.responses(d, stress_free_mm)])
     labels = tuple(model.labels[k] for k in cols)
     return TwistResponse(d_mm=read_only(d), g_mm_per_rad=read_only(g), labels=labels)
@@ -197,7 +196,7 @@ class TwistTruth:
         e = frozen_vector(e, len(model), "e")
         if not np.any(e):
             return plane.PlaneModel(self.geometry.plane_params()).forward(d)
-        compliant = CompliantErrorChain(ErrorChain(self.geometry, model), stiffness)
+        compliant = compliant_chain(self.geometry, model, stiffness)
         sols = compliant.equilibria(d, e, stress_free_mm)
         return np.array([s.platform_position_mm for s in sols])
 

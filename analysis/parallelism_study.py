@@ -358,8 +358,7 @@ def run_parallelism_study(
     strokes, ball-bar set-up and accuracy, material); `bearing_Nm_per_rad` overrides
     the file's bearing stiffness; `quick` uses a coarser grid and one calibration
     campaign size (the machine's ``[ballbar] poses``; else also three times as many)."""
-    from cpm_model.error_chain import ErrorChain
-    from cpm_model.error_compliance import CompliantErrorChain
+    from cpm_model.error_compliance import compliant_chain
     from cpm_model.error_model import load_error_model
     from cpm_model.errors import InputError
     from cpm_model.machine_file import MachineSpec
@@ -388,10 +387,8 @@ def run_parallelism_study(
     strokes = machine.strokes_mm
     grid = workspace_grid_mm(3, 3, strokes) if quick else workspace_grid_mm(5, 4, strokes)
     rigid = _Rigid(geometry, model, grid, strokes)
-    compliant = CompliantErrorChain(ErrorChain(geometry, model), bearings)
-    with_links = CompliantErrorChain(
-        ErrorChain(geometry, model), stiffness.with_values(stress_free_mm=np.zeros(3))
-    )
+    compliant = compliant_chain(geometry, model, bearings)
+    with_links = compliant_chain(geometry, model, stiffness.with_values(stress_free_mm=np.zeros(3)))
 
     zero = np.zeros(len(model))
     res0, agree0 = rigid.sweep_point(zero, 1)

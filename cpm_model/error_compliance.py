@@ -50,9 +50,10 @@ from .error_chain import _LM_DAMPING as _RIGID_DAMPING
 from .error_chain import _MAX_STEP_RAD as _RIGID_MAX_STEP_RAD
 from .error_chain import ROTATION_SCALE_MM, ErrorChain
 from .errors import ConvergenceError, InputError
+from .geometry import FullGeometry
 from .stiffness import ChainStiffness
 
-__all__ = ["CompliantErrorChain", "CompliantResponse", "CompliantSolution"]
+__all__ = ["CompliantErrorChain", "CompliantResponse", "CompliantSolution", "compliant_chain"]
 
 _NEWTON_ITERATIONS = 30
 _CLOSURE_TOL_MM = 1e-9
@@ -684,3 +685,26 @@ class CompliantErrorChain:
             rotation_rad=read_only(w_x @ dx + w_e),
             joint_moment_Nm=read_only(moment),
         )
+
+
+_CHAIN_CACHE: dict = {}
+_CHAIN_CACHE_SIZE = 16
+"""Compliant chains kept by `compliant_chain` (each holds its CasADi functions)."""
+
+
+def compliant_chain(geometry: FullGeometry, model, stiffness: ChainStiffness, loads=None):
+    """`CompliantErrorChain` of `ErrorChain(geometry, model)` with `stiffness` and `loads`,
+    built once per distinct content (building one takes about 0.5 s; the studies ask
+    for the same chain many times): a small cache keyed on the SHA-256 of the pickled
+    inputs, the oldest dropped beyond `_CHAIN_CACHE_SIZE`."""
+    import hashlib
+    import pickle
+
+    key = hashlib.sha256(pickle.dumps((geometry, model, stiffness, loads))).hexdigest()
+    chain = _CHAIN_CACHE.pop(key, None)
+    if chain is None:
+        chain = CompliantErrorChain(ErrorChain(geometry, model), stiffness, loads)
+    _CHAIN_CACHE[key] = chain  # most recent last
+    while len(_CHAIN_CACHE) > _CHAIN_CACHE_SIZE:
+        _CHAIN_CACHE.pop(next(iter(_CHAIN_CACHE)))
+    return chain

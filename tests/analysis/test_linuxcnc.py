@@ -204,6 +204,27 @@ def test_inverse_call_time(include_dir, tmp_path):
 # --- LinuxCNC running the module ----------------------------------------------------
 
 
+def start_linuxcnc(cwd: Path, ini: Path, log) -> subprocess.Popen:
+    """LinuxCNC on `ini` as USER from `cwd`, output to the open file `log`, returned once
+    linuxcncrsh answers (AssertionError with the log's tail if it does not start)."""
+    if _port_open():
+        pytest.fail(f"port {PORT} is in use: another LinuxCNC (linuxcncrsh) is running")
+    proc = subprocess.Popen(
+        ["su", USER, "-c", f"cd {cwd} && exec linuxcnc {ini}"],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+    end = time.monotonic() + START_TIMEOUT_S
+    while not _port_open():
+        if proc.poll() is not None or time.monotonic() > end:
+            log.flush()
+            text = Path(log.name).read_text(encoding="utf-8")[-3000:]
+            raise AssertionError(f"LinuxCNC did not start:\n{text}")
+        time.sleep(0.5)
+    return proc
+
+
 LOCK_PATH = Path(tempfile.gettempdir()) / "cpm-linuxcnc-tests.lock"
 """The lock every LinuxCNC test module holds while it runs (`linuxcnc_exclusive`)."""
 
@@ -347,23 +368,8 @@ def linuxcnc_run(include_dir):
         (work / "spec.json").write_text(json.dumps(planned["spec"]), encoding="utf-8")
         shutil.copy(HERE / "linuxcnc_driver.py", work / "driver.py")
         _chown_tree(work)
-        if _port_open():
-            pytest.fail(f"port {PORT} is in use: another LinuxCNC (linuxcncrsh) is running")
         log = open(work / "linuxcnc.log", "w", encoding="utf-8")
-        ini = work / component_files(name)[2]
-        proc = subprocess.Popen(
-            ["su", USER, "-c", f"cd {work} && exec linuxcnc {ini}"],
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-        end = time.monotonic() + START_TIMEOUT_S
-        while not _port_open():
-            if proc.poll() is not None or time.monotonic() > end:
-                raise AssertionError(
-                    "LinuxCNC did not start:\n" + (work / "linuxcnc.log").read_text()[-3000:]
-                )
-            time.sleep(0.5)
+        proc = start_linuxcnc(work, work / component_files(name)[2], log)
         drive = subprocess.run(
             ["su", USER, "-c", f"cd {work} && {LINUXCNC_PYTHON} driver.py spec.json result.json"],
             capture_output=True,

@@ -16,7 +16,6 @@ import os
 import re
 import shutil
 import subprocess
-import time
 from pathlib import Path
 
 import numpy as np
@@ -33,19 +32,17 @@ from tests.analysis.test_linuxcnc import (
     HARNESS_TOL_MM,
     HERE,
     LINUXCNC_PYTHON,
-    PORT,
-    START_TIMEOUT_S,
     TOL_MM,
     USER,
     _chown_tree,
     _compile_harness,
     _evaluate,
-    _port_open,
     _run,
     _stop,
     _workdir,
     include_dir,  # noqa: F401  (the fixture)
     one_linuxcnc_module_at_a_time,  # noqa: F401  (autouse: one LinuxCNC module at a time)
+    start_linuxcnc,
 )
 from tests.cpm_model.test_deflection_map import STIFF_TOML, stiff_machine, synthetic_map
 
@@ -101,23 +98,8 @@ def loaded_run(include_dir):  # noqa: F811
         (work / "spec.json").write_text(json.dumps(spec), encoding="utf-8")
         shutil.copy(HERE / "linuxcnc_driver.py", work / "driver.py")
         _chown_tree(work)
-        if _port_open():
-            pytest.fail(f"port {PORT} is in use: another LinuxCNC (linuxcncrsh) is running")
         log = open(work / "linuxcnc.log", "w", encoding="utf-8")
-        ini = work / component_files(name)[2]
-        proc = subprocess.Popen(
-            ["su", USER, "-c", f"cd {work} && exec linuxcnc {ini}"],
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-        end = time.monotonic() + START_TIMEOUT_S
-        while not _port_open():
-            if proc.poll() is not None or time.monotonic() > end:
-                raise AssertionError(
-                    "LinuxCNC did not start:\n" + (work / "linuxcnc.log").read_text()[-3000:]
-                )
-            time.sleep(0.5)
+        proc = start_linuxcnc(work, work / component_files(name)[2], log)
         pin = f"{name}.payload-kg"
         _run(["su", USER, "-c", f"halcmd setp {pin} {PAYLOAD_KG!r}"], work, timeout=30)
         drive = subprocess.run(

@@ -30,7 +30,6 @@ import re
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -44,15 +43,14 @@ from calibration.simulate import ballbar_lengths_mm, positions_mm
 from cpm_model.param_files import load_params, model_of
 from tests.analysis.test_linuxcnc import (
     LINUXCNC_PYTHON,
-    START_TIMEOUT_S,
     USER,
     _chown_tree,
-    _port_open,
     _require_linuxcnc,
     _run,
     _stop,
     _workdir,
     one_linuxcnc_module_at_a_time,  # noqa: F401  (autouse: one LinuxCNC module at a time)
+    start_linuxcnc,
 )
 from tests.helpers import BUILTIN
 
@@ -179,23 +177,10 @@ def _linuxcnc(work: Path, kins: Path, runs: list[dict]) -> dict:
     (work / f"{name}_spec.json").write_text(json.dumps(spec), encoding="utf-8")
     shutil.copy(HERE / "linuxcnc_programs.py", work / "linuxcnc_programs.py")
     _chown_tree(work)
-    if _port_open():
-        pytest.fail("port 5007 is in use: another LinuxCNC (linuxcncrsh) is running")
     proc = None
     with open(work / f"{name}_linuxcnc.log", "w", encoding="utf-8") as log:
         try:
-            proc = subprocess.Popen(
-                ["su", USER, "-c", f"cd {kins} && exec linuxcnc {kins / 'cpmkins_sim.ini'}"],
-                stdout=log,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-            )
-            end = time.monotonic() + START_TIMEOUT_S
-            while not _port_open():
-                if proc.poll() is not None or time.monotonic() > end:
-                    text = (work / f"{name}_linuxcnc.log").read_text()[-3000:]
-                    raise AssertionError(f"LinuxCNC did not start:\n{text}")
-                time.sleep(0.5)
+            proc = start_linuxcnc(kins, kins / "cpmkins_sim.ini", log)
             drive = subprocess.run(
                 [
                     "su",

@@ -220,3 +220,14 @@ def test_guides_and_actuators_finite_differences_and_rigid_limit(full_chain):
     limit = CompliantErrorChain(full_chain, stiff).solve(d, e)
     np.testing.assert_allclose(limit.platform_position_mm, rigid.platform_position_mm, atol=1e-7)
     assert np.abs(loaded.platform_position_mm - rigid.platform_position_mm).max() > 1e-4
+
+
+def test_compliant_chain_is_built_once_per_content(geometry):
+    from cpm_model.error_compliance import compliant_chain
+
+    stiffness = ChainStiffness(5e4, "test bearing")
+    first = compliant_chain(geometry, TWIST, stiffness)
+    again = compliant_chain(geometry, TWIST, ChainStiffness(5e4, "test bearing"))  # equal content
+    assert again is first
+    other = compliant_chain(geometry, TWIST, stiffness.with_values(bearing_Nm_per_rad=1e5))
+    assert other is not first and other.stiffness.bearing_Nm_per_rad == 1e5
