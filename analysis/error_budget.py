@@ -710,12 +710,12 @@ def budget_measurements(
     )
     sag = None
     if deflection is not None:
-        sag = deflection(d)
         if locate_pivot:
             q = np.asarray(center_mm, dtype=float)
             d_q = q - np.asarray(truth.d0_mm) if controller is None else controller.inverse(q)
             at_pivot = deflection(np.reshape(d_q, (1, 3)))[0]
             truth = dataclasses.replace(truth, dq_mm=np.asarray(truth.dq_mm) + at_pivot)
+        sag = deflection(d)  # last: what a caller reports of the campaign
     rng = np.random.default_rng(seed)
     draw, noise = _draw_run(rng, budget.noise_of(machine), d.shape[0])
     lengths = budget_lengths_mm(truth, budget, d, center_mm, machine, start, draw, sag) + noise
