@@ -385,13 +385,19 @@ def linuxcnc_run(include_dir):
         result = json.loads((work / "result.json").read_text(encoding="utf-8"))
         yield {"model": model, "result": result, "pins": pins, **planned}
     finally:
-        if proc is not None:
-            _stop(proc, str(work))
-        if log is not None:
-            log.close()
-        if installed is not None:
-            installed.unlink(missing_ok=True)
-        shutil.rmtree(work, ignore_errors=True)
+        clean_up_run(proc, work, log, installed)
+
+
+def clean_up_run(proc, work: Path, log, installed: Path | None) -> None:
+    """After a LinuxCNC run: stop it, close its log, remove the installed module and the
+    work folder (each step only if it was reached)."""
+    if proc is not None:
+        _stop(proc, str(work))
+    if log is not None:
+        log.close()
+    if installed is not None:
+        installed.unlink(missing_ok=True)
+    shutil.rmtree(work, ignore_errors=True)
 
 
 def _records(run, tag):

@@ -37,9 +37,10 @@ from tests.analysis.test_linuxcnc import (
     _chown_tree,
     _compile_harness,
     _evaluate,
+    _records,
     _run,
-    _stop,
     _workdir,
+    clean_up_run,
     include_dir,  # noqa: F401  (the fixture)
     one_linuxcnc_module_at_a_time,  # noqa: F401  (autouse: one LinuxCNC module at a time)
     start_linuxcnc,
@@ -116,19 +117,7 @@ def loaded_run(include_dir):  # noqa: F811
         result = json.loads((work / "result.json").read_text(encoding="utf-8"))
         yield {"kin": kin, "result": result, "pins": pins, "targets": targets}
     finally:
-        if proc is not None:
-            _stop(proc, str(work))
-        if log is not None:
-            log.close()
-        if installed is not None:
-            installed.unlink(missing_ok=True)
-        shutil.rmtree(work, ignore_errors=True)
-
-
-def _records(run, tag):
-    points = [p for p in run["result"]["points"] if p["tag"] == tag]
-    assert points, f"no {tag} points"
-    return {key: np.array([p[key] for p in points]) for key in points[0] if key != "tag"}
+        clean_up_run(proc, work, log, installed)
 
 
 @pytest.mark.linuxcnc
