@@ -362,7 +362,7 @@ def run_parallelism_study(
     from cpm_model.error_model import load_error_model
     from cpm_model.errors import InputError
     from cpm_model.machine_file import MachineSpec
-    from cpm_model.stiffness import load_stiffness
+    from cpm_model.stiffness import study_stiffness
 
     from .parallelism_calibration import bearings_only
 
@@ -371,9 +371,7 @@ def run_parallelism_study(
     t_max, k_override = _check(max_twist_deg, bearing_Nm_per_rad)
     start = time.perf_counter()
     model = load_error_model(model_path)
-    stiffness = load_stiffness(model_path, machine)
-    if stiffness is None:
-        stiffness = machine.stiffness()  # the machine file's [stiffness], if it has one
+    stiffness, _ = study_stiffness(model_path, machine)
     if stiffness is None:
         raise InputError(
             f"{model_path}: the study needs a [stiffness] table (in the error-model file or "

@@ -490,7 +490,7 @@ def _cmd_calibrate_ballbar(args) -> int:
     )
     _check_range(args, meas, machine)
     options = {"fit_length_offset": args.fit_length_offset, "layout": LAYOUTS[args.model]}
-    gravity = None
+    gravity = sag = None
     if args.gravity:
         from calibration.thermal import compensate_campaign
 
@@ -499,9 +499,10 @@ def _cmd_calibrate_ballbar(args) -> int:
         if args.fit_alpha is not None:
             raise InputError("--fit-alpha: not with --gravity (fit alpha without --gravity)")
         compensated, comp = compensate_campaign(meas, machine)
-        fit, gravity = _in_file(
+        loaded, gravity = _in_file(
             args.meas, fit_ballbar_gravity, args, machine, compensated, **options
         )
+        fit, sag = loaded.fit, loaded.factor * loaded.deflection_mm  # c δ: what the fit holds
         thermal = (comp, None)
     else:
         deflection_function(args, machine)  # the option checks
@@ -533,7 +534,7 @@ def _cmd_calibrate_ballbar(args) -> int:
         drift, flags = compensated_drift(meas.d_mm, fit.residuals_mm, noise_um)
         if drift is not None:
             report["drift"], report["flags"] = drift, report["flags"] + flags
-    extra += _monte_carlo_extras(args, fit, mc, report, machine, budget, uncertainty)
+    extra += _monte_carlo_extras(args, fit, mc, report, machine, budget, uncertainty, sag)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
     print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
     for line in extra:
@@ -624,22 +625,15 @@ def _check_range(args, meas, machine) -> None:
     _in_file(args.meas, instrument.check, meas, args.widen_range_mm)
 
 
-def _gravity_runs(args, machine, fit) -> dict:
-    """With --gravity: the budget Monte Carlo's runs deflect as the fit predicted, and
-    each is fitted with the deflection (keyword arguments of budget_monte_carlo)."""
-    if not args.gravity:
-        return {}
-    deflection = deflection_function(args, machine)
-    return {"deflection_mm": deflection(fit.measurements.d_mm), "gravity_fit": True}
-
-
 def _monte_carlo_extras(
-    args, fit, mc, report: dict, machine, budget=None, uncertainty=None
+    args, fit, mc, report: dict, machine, budget=None, uncertainty=None, deflection_mm=None
 ) -> list[str]:
     """Bias and RMS error of the noise Monte Carlo and, with --error-budget, the budget
     Monte Carlo (bias, spread, RMS error beside the instrument-only and residual-based σ,
     the XY circle after compensation, and the coverage of the report's 95 % intervals:
-    ``report.uncertainty.coverage_95``), added to the report; the lines to print."""
+    ``report.uncertainty.coverage_95``), added to the report; the lines to print.
+    deflection_mm: the deflection a gravity-aware fit held at its poses (--gravity).
+    """
     import numpy as np
 
     from cpm_model.jsonable import to_json_builtin
@@ -670,7 +664,12 @@ def _monte_carlo_extras(
             d_mm=fit.measurements.d_mm,
             locate_pivot=False,
             layout=fit.layout,
-            **_gravity_runs(args, machine, fit),
+            # --gravity: every run deflects as the fit predicted and is fitted with it
+            **(
+                {}
+                if deflection_mm is None
+                else {"deflection_mm": deflection_mm, "gravity_fit": True}
+            ),
         )
     except InputError as exc:
         raise InputError(f"{args.error_budget}: budget Monte Carlo {exc}") from None

@@ -47,14 +47,11 @@ def _cmd_study(args) -> int:
     )
     from analysis.error_study import run_error_study, write_error_study
     from cpm_model.error_model import error_model
-    from cpm_model.stiffness import load_stiffness
+    from cpm_model.stiffness import study_stiffness
 
     machine = machine_of(args)
     model = error_model(args.errors)
-    stiffness = None if args.errors in PRESETS else load_stiffness(args.errors, machine)
-    source = args.errors
-    if stiffness is None and machine.stiffness_table is not None:  # the machine's own
-        stiffness, source = machine.stiffness(), machine.source
+    stiffness, source = study_stiffness(errors_file, machine)
     study_poses(args.grid, stiffness, source)  # refused before any work
     try:
         study = run_error_study(

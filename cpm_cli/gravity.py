@@ -168,7 +168,7 @@ def sag_sentence(sag) -> str:
 
 
 def fit_ballbar_gravity(args, machine, meas, **options):
-    """(fit, report records) of `calibrate ballbar --gravity`: the fit with the
+    """(`LoadedFit`, report record) of `calibrate ballbar --gravity`: the fit with the
     predicted deflection (`calibration.loaded_fit`)."""
     from calibration.loaded_fit import fit_ballbar_loaded
 
@@ -193,7 +193,7 @@ def fit_ballbar_gravity(args, machine, meas, **options):
         "sigma": loaded.factor_sigma,
         "correlation": loaded.factor_correlation,
     }
-    return loaded.fit, record
+    return loaded, record
 
 
 def signature_record(fit, machine) -> tuple[dict, list[str]]:

@@ -18,7 +18,6 @@ gravity as `loads.machine_loads` (module docstring).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
@@ -65,22 +64,17 @@ def stiffness_of(machine: MachineSpec):
     return stiffness
 
 
-@lru_cache(maxsize=8)
-def _compliant(machine: MachineSpec, loads: MachineLoads):
-    from .error_chain import ErrorChain
-    from .error_compliance import CompliantErrorChain
+def compliant_machine(machine: MachineSpec, loads: MachineLoads | None = None):
+    """The `CompliantErrorChain` of the machine's nominal chain with its stiffness and
+    `loads` (default: `machine_loads(machine)`), built once per content
+    (`error_compliance.compliant_chain`)."""
+    from .error_compliance import compliant_chain
     from .error_model import ErrorModel, ErrorParameter
 
     # the nominal chain: one error parameter (the CasADi chain needs one), held at 0
     model = ErrorModel("nominal", (ErrorParameter("limb1_A", "twist"),))
-    chain = ErrorChain(machine.geometry(), model)
-    return CompliantErrorChain(chain, stiffness_of(machine), loads)
-
-
-def compliant_machine(machine: MachineSpec, loads: MachineLoads | None = None):
-    """The `CompliantErrorChain` of the machine's nominal chain with its stiffness and
-    `loads` (default: `machine_loads(machine)`), built once per (machine, loads)."""
-    return _compliant(machine, machine_loads(machine) if loads is None else loads)
+    loads = machine_loads(machine) if loads is None else loads
+    return compliant_chain(machine.geometry(), model, stiffness_of(machine), loads)
 
 
 def gravity_deflection(

@@ -69,6 +69,7 @@ __all__ = [
     "REVOLUTE_JOINTS",
     "load_stiffness",
     "parse_stiffness",
+    "study_stiffness",
 ]
 
 REVOLUTE_JOINTS = tuple(f"limb{i}_{j}" for i in (1, 2, 3) for j in ("A", "M", "B"))
@@ -533,3 +534,15 @@ def load_stiffness(path, machine=None) -> ChainStiffness | None:
     if "stiffness" not in obj:
         return None
     return parse_stiffness(obj["stiffness"], str(path), machine)
+
+
+def study_stiffness(path, machine) -> tuple[ChainStiffness | None, str]:
+    """(stiffness, where it was read) of a study: the ``[stiffness]`` table of the
+    error-model file `path` (None: no file, e.g. a preset), else the machine file's
+    (`MachineSpec.stiffness`), else (None, ""): every command sees the same compliant
+    machine."""
+    stiffness = None if path is None else load_stiffness(path, machine)
+    if stiffness is not None:
+        return stiffness, str(path)
+    stiffness = machine.stiffness()
+    return stiffness, (machine.source if stiffness is not None else "")

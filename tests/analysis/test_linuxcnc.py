@@ -370,13 +370,7 @@ def linuxcnc_run(include_dir):
         _chown_tree(work)
         log = open(work / "linuxcnc.log", "w", encoding="utf-8")
         proc = start_linuxcnc(work, work / component_files(name)[2], log)
-        drive = subprocess.run(
-            ["su", USER, "-c", f"cd {work} && {LINUXCNC_PYTHON} driver.py spec.json result.json"],
-            capture_output=True,
-            text=True,
-            timeout=DRIVER_TIMEOUT_S,
-        )
-        assert drive.returncode == 0, f"driver failed:\n{drive.stdout}{drive.stderr}"
+        run_driver(work)
         pins = {}
         for pin in ("forward-errors", "inverse-errors"):
             pins[pin] = int(
@@ -386,6 +380,17 @@ def linuxcnc_run(include_dir):
         yield {"model": model, "result": result, "pins": pins, **planned}
     finally:
         clean_up_run(proc, work, log, installed)
+
+
+def run_driver(work: Path) -> None:
+    """Run the copied driver.py on spec.json as USER in `work` (it writes result.json)."""
+    drive = subprocess.run(
+        ["su", USER, "-c", f"cd {work} && {LINUXCNC_PYTHON} driver.py spec.json result.json"],
+        capture_output=True,
+        text=True,
+        timeout=DRIVER_TIMEOUT_S,
+    )
+    assert drive.returncode == 0, f"driver failed:\n{drive.stdout}{drive.stderr}"
 
 
 def clean_up_run(proc, work: Path, log, installed: Path | None) -> None:

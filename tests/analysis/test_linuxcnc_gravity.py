@@ -15,7 +15,6 @@ import json
 import os
 import re
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -28,10 +27,8 @@ from cpm_model.loaded_kinematics import loaded_kinematics
 from cpm_model.machine import STROKES_MM, default_truth
 from cpm_model.param_files import model_of, save_params
 from tests.analysis.test_linuxcnc import (
-    DRIVER_TIMEOUT_S,
     HARNESS_TOL_MM,
     HERE,
-    LINUXCNC_PYTHON,
     TOL_MM,
     USER,
     _chown_tree,
@@ -43,6 +40,7 @@ from tests.analysis.test_linuxcnc import (
     clean_up_run,
     include_dir,  # noqa: F401  (the fixture)
     one_linuxcnc_module_at_a_time,  # noqa: F401  (autouse: one LinuxCNC module at a time)
+    run_driver,
     start_linuxcnc,
 )
 from tests.cpm_model.test_deflection_map import STIFF_TOML, stiff_machine, synthetic_map
@@ -103,13 +101,7 @@ def loaded_run(include_dir):  # noqa: F811
         proc = start_linuxcnc(work, work / component_files(name)[2], log)
         pin = f"{name}.payload-kg"
         _run(["su", USER, "-c", f"halcmd setp {pin} {PAYLOAD_KG!r}"], work, timeout=30)
-        drive = subprocess.run(
-            ["su", USER, "-c", f"cd {work} && {LINUXCNC_PYTHON} driver.py spec.json result.json"],
-            capture_output=True,
-            text=True,
-            timeout=DRIVER_TIMEOUT_S,
-        )
-        assert drive.returncode == 0, f"driver failed:\n{drive.stdout}{drive.stderr}"
+        run_driver(work)
         pins = {
             key: float(_run(["su", USER, "-c", f"halcmd getp {name}.{key}"], work, 30).strip())
             for key in ("payload-kg", "forward-errors", "inverse-errors")

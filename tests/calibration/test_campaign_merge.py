@@ -196,6 +196,12 @@ def test_bad_logs_are_refused_with_one_line(tmp_path, capsys, campaign):
     readings = _readings_text(lengths[:8])
     cases = _log_cases(log)
     assert len(cases) >= 12
+    _assert_logs_refused(tmp_path, capsys, cases, readings)
+
+
+def _assert_logs_refused(tmp_path, capsys, cases, readings) -> None:
+    """Each (name, log text, message fragments) is refused: exit 2, one line naming
+    log.csv with the fragments, no output written."""
     for name, text, fragments in cases:
         folder = tmp_path / name
         folder.mkdir()
@@ -264,10 +270,4 @@ def test_bad_settled_columns_are_refused_with_one_line(tmp_path, capsys, campaig
             ["line 1: header", "[,settled]"],
         ),
     ]
-    for name, text, fragments in cases:
-        folder = tmp_path / name
-        folder.mkdir()
-        code, out = _merge(folder, text, readings)
-        assert code == 2, name
-        one_error_line(capsys, "log.csv", *fragments)
-        assert not out.exists(), name
+    _assert_logs_refused(tmp_path, capsys, cases, readings)
