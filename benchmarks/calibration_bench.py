@@ -11,13 +11,18 @@ import time
 import numpy as np
 from scipy.optimize import least_squares
 
-from calibration.ballbar import fit_ballbar, solve_ipopt
-from calibration.ballbar_problem import X_SCALE, build_ballbar_problem
-from calibration.batch import batch_engine, compile_function, fit_ballbar_batch, monte_carlo_batch
-from calibration.report import ballbar_report
-from calibration.simulate import simulate_ballbar
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
-from cpm_model.machine_file import default_machine
+from calibration.ballbar_fits.batch import (
+    batch_engine,
+    compile_function,
+    fit_ballbar_batch,
+    monte_carlo_batch,
+)
+from calibration.ballbar_fits.fit import fit_ballbar, solve_ipopt
+from calibration.ballbar_fits.problem import X_SCALE, build_ballbar_problem
+from calibration.campaigns.simulation import simulate_ballbar
+from calibration.reports.fit_report import ballbar_report
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
+from cpm_model.machines.machine_file import default_machine
 
 from ._result import Result, median_seconds
 

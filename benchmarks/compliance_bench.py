@@ -27,11 +27,11 @@ _TWIST_DEG = 0.1
 
 
 def _case():
-    from cpm_model.error_chain import ErrorChain
-    from cpm_model.error_compliance import CompliantErrorChain
-    from cpm_model.error_model import example_error_model_path, load_error_model
-    from cpm_model.machine_file import default_machine
-    from cpm_model.stiffness import load_stiffness
+    from cpm_model.joint_errors.chain import ErrorChain
+    from cpm_model.joint_errors.compliance import CompliantErrorChain
+    from cpm_model.joint_errors.model import example_error_model_path, load_error_model
+    from cpm_model.machines.machine_file import default_machine
+    from cpm_model.machines.stiffness import load_stiffness
 
     machine = default_machine()
     path = example_error_model_path("twist")

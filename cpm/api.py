@@ -9,29 +9,30 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.circle import CircleSpec, run_circle_test
-from analysis.circle_metrics import CircleMetrics, circle_metrics
-from analysis.codegen import write_sources
-from analysis.export import export_robot as _export_robot
-from analysis.linuxcnc import write_linuxcnc_component
-from calibration import simulate as _simulate
-from calibration.ballbar import BallbarFit, fit_ballbar
-from calibration.campaign import check_ballbar_campaign
-from calibration.measurements import (
+from analysis.circle_tests.metrics import CircleMetrics, circle_metrics
+from analysis.circle_tests.simulation import CircleSpec, run_circle_test
+from analysis.deployment.c_code import write_sources
+from analysis.deployment.linuxcnc import write_linuxcnc_component
+from analysis.deployment.robot_export import export_robot as _export_robot
+from calibration.ballbar_fits.fit import BallbarFit, fit_ballbar
+from calibration.campaigns import simulation as _simulate
+from calibration.campaigns.instrument_setup import BallbarInstrument, simulate_located_campaign
+from calibration.campaigns.measurements import (
     BallbarMeasurements,
     PositionMeasurements,
     read_ballbar_csv,
     read_position_csv,
 )
-from calibration.position import PositionFit, fit_position
-from calibration.report import ballbar_report, position_report
-from calibration.setup import BallbarInstrument, simulate_located_campaign
-from cpm_model import machine_file, param_files
-from cpm_model.errors import InputError
-from cpm_model.fit_layout import LAYOUTS
-from cpm_model.machine import CIRCLE_RADIUS_MM, default_truth
-from cpm_model.nominal import NominalModel
-from cpm_model.params import PlaneParams, ReducedParams
+from calibration.campaigns.pre_fit_checks import check_ballbar_campaign
+from calibration.position_fits.fit import PositionFit, fit_position
+from calibration.reports.fit_report import ballbar_report, position_report
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics import param_files
+from cpm_model.kinematics.fit_layout import LAYOUTS
+from cpm_model.kinematics.nominal_model import NominalModel
+from cpm_model.kinematics.params import PlaneParams, ReducedParams
+from cpm_model.machines import machine_file
+from cpm_model.machines.builtin import CIRCLE_RADIUS_MM, default_truth
 
 __all__ = [
     "Calibration",
@@ -54,7 +55,8 @@ __all__ = [
 ]
 
 MachineSpec = machine_file.MachineSpec
-"""A machine: strokes, d̄0, limbs, ball bar, material, sections (`cpm_model.machine_file`)."""
+"""A machine: strokes, d̄0, limbs, ball bar, material, sections
+(`cpm_model.machines.machine_file`)."""
 
 _Params = PlaneParams | ReducedParams
 

@@ -15,11 +15,11 @@
                           [--fit-alpha [axis|common]] [--seed S] --out FIT.json [--force]
 
 A campaign with temperature columns is compensated to 20 C with the machine file's
-``[thermal]`` and ``[ballbar] bar_alpha_ppm_per_K`` (calibration.thermal); --fit-alpha
-fits the scales' α too (calibration.thermal_fit). The report's ``thermal`` section says
+``[thermal]`` and ``[ballbar] bar_alpha_ppm_per_K`` (calibration.campaigns.thermal); --fit-alpha
+fits the scales' α too (calibration.ballbar_fits.thermal_fit). The report's ``thermal`` section says
 which.
 
-The default truth is ``cpm_model.machine.default_truth()`` (the paper's section 5
+The default truth is ``cpm_model.machines.builtin.default_truth()`` (the paper's section 5
 result). FIT.json is a parameter file plus its ``report`` (README, file formats); the
 summary goes to stdout. Bad input exits 2 with one line on stderr and writes nothing.
 """
@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import sys
 
-from cpm_model.errors import CpmError, InputError
-from cpm_model.files import check_outputs_writable
+from cpm_model.core.exceptions import CpmError, InputError
+from cpm_model.core.guarded_files import check_outputs_writable
 
 from .command import Command
 from .gravity import add_gravity_options, deflection_function, sag_sentence
@@ -75,7 +75,7 @@ def _default_truth(machine):
     """The paper's result (`default_truth()`) on the d̄0 of `machine`."""
     from dataclasses import replace
 
-    from cpm_model.machine import default_truth
+    from cpm_model.machines.builtin import default_truth
 
     truth = default_truth()
     return replace(truth, d0_mm=machine.d0_mm) if machine.d0_mm != tuple(truth.d0_mm) else truth
@@ -89,7 +89,7 @@ def _cmd_simulate_ballbar(args) -> int:
     check_outputs_writable(
         [args.out], args.force, inputs=[args.truth, args.error_budget, *machine_inputs(args)]
     )
-    from calibration.measurements import write_ballbar_csv
+    from calibration.campaigns.measurements import write_ballbar_csv
 
     machine = machine_of(args)
     bb = machine.ballbar
@@ -135,21 +135,22 @@ def _simulated_campaign(args, truth, machine, deflection=None):
     """(measurements, instrument, pivot description, noise description) of `simulate ballbar`.
 
     --pivot setup: the fixed ball is located with the nominal controller at q̄ before the
-    run, plus the operator's --centring-error-um (calibration.setup); --pivot paper: the
+    run, plus the operator's --centring-error-um (calibration.campaigns.instrument_setup);
+    --pivot paper: the
     ball at q̄ + δq of the truth. With --error-budget the non-kinematic errors and the
-    budget's instrument noise are simulated (analysis.error_budget). The readings are
+    budget's instrument noise are simulated (analysis.accuracy.error_budget). The readings are
     checked against the bar's range (widened by --widen-range-mm). deflection: the
     platform's deflection under gravity (--gravity), added at every reading.
     """
-    from calibration.setup import BallbarInstrument, simulate_located_campaign
-    from cpm_model.params import ReducedParams
+    from calibration.campaigns.instrument_setup import BallbarInstrument, simulate_located_campaign
+    from cpm_model.kinematics.params import ReducedParams
 
     centring = _per_axis3(args.centring_error_um)
     if args.pivot == "paper" and args.centring_error_um is not None:
         raise InputError("--centring-error-um: applies to --pivot setup only")
     thermal = _temperature_ramp(args, machine)
     if args.error_budget is not None:
-        from analysis.error_budget import budget_measurements, read_error_budget
+        from analysis.accuracy.error_budget import budget_measurements, read_error_budget
 
         if args.noise_um is not None:
             raise InputError("--noise-um: with --error-budget the noise is the budget's noise_um")
@@ -224,7 +225,7 @@ def _temperature_ramp(args, machine):
         if args.seconds_per_row is not None:
             raise InputError("--seconds-per-row: give --temp-C START,END too")
         return None
-    from calibration.thermal import TemperatureRamp
+    from calibration.campaigns.thermal import TemperatureRamp
 
     if args.error_budget is not None:
         raise InputError("--temp-C: not with --error-budget (the budget has its own thermal term)")
@@ -253,8 +254,8 @@ def _per_axis3(values) -> list[float]:
 def _cmd_simulate_budget(args) -> int:
     from dataclasses import replace
 
-    from analysis.error_budget import default_error_budget, error_budget_toml
-    from cpm_model.files import atomic_write_text
+    from analysis.accuracy.error_budget import default_error_budget, error_budget_toml
+    from cpm_model.core.guarded_files import atomic_write_text
 
     check_outputs_writable([args.out], args.force, inputs=machine_inputs(args))
     machine = machine_of(args)
@@ -274,8 +275,8 @@ def _cmd_simulate_budget(args) -> int:
 
 def _cmd_simulate_position(args) -> int:
     check_outputs_writable([args.out], args.force, inputs=[args.truth, *machine_inputs(args)])
-    from calibration.measurements import write_position_csv
-    from calibration.simulate import simulate_position
+    from calibration.campaigns.measurements import write_position_csv
+    from calibration.campaigns.simulation import simulate_position
 
     machine = machine_of(args)
     truth = _truth(args, machine)
@@ -305,8 +306,8 @@ def _cmd_simulate_position(args) -> int:
 
 def _cmd_simulate_truth(args) -> int:
     check_outputs_writable([args.out], args.force, inputs=machine_inputs(args))
-    from cpm_model.machine import RANDOM_TRUTH_ANGLE_DEG, RANDOM_TRUTH_DQ_MM, random_truth
-    from cpm_model.param_files import save_params
+    from cpm_model.kinematics.param_files import save_params
+    from cpm_model.machines.builtin import RANDOM_TRUTH_ANGLE_DEG, RANDOM_TRUTH_DQ_MM, random_truth
 
     machine = machine_of(args)
     if args.seed is None:
@@ -329,11 +330,11 @@ def _cmd_simulate_truth(args) -> int:
 
 def _cmd_calibrate_position(args) -> int:
     check_outputs_writable([args.out], args.force, inputs=[args.meas, *machine_inputs(args)])
-    from calibration.campaign import check_position_campaign
-    from calibration.measurements import read_position_csv
-    from calibration.report import format_summary, position_report
-    from cpm_model.param_files import params_to_dict, save_params
-    from cpm_model.plausibility import scale_findings
+    from calibration.campaigns.measurements import read_position_csv
+    from calibration.campaigns.pre_fit_checks import check_position_campaign
+    from calibration.reports.fit_report import format_summary, position_report
+    from cpm_model.kinematics.param_files import params_to_dict, save_params
+    from cpm_model.verification.plausibility import scale_findings
 
     machine = machine_of(args)
     meas = read_position_csv(args.meas, machine)
@@ -350,7 +351,7 @@ def _cmd_calibrate_position(args) -> int:
     if deflection is not None:  # the weightless machine's points: p − δ(d)
         from dataclasses import replace
 
-        from cpm_model.checks import read_only
+        from cpm_model.core.validation import read_only
 
         sag = deflection(meas.d_mm)
         meas = replace(meas, p_mm=read_only(meas.p_mm - sag))
@@ -374,10 +375,10 @@ def _cmd_calibrate_position(args) -> int:
 
 def _calibrate_tracker(args, meas, machine) -> int:
     """`calibrate position --frame tracker`: kinematics and registration fitted together."""
-    from calibration.tracker import fit_tracker_position
-    from calibration.tracker_report import tracker_report, tracker_summary
-    from cpm_model.param_files import params_to_dict, save_params
-    from cpm_model.plausibility import scale_findings
+    from calibration.position_fits.tracker import fit_tracker_position
+    from calibration.reports.tracker_report import tracker_report, tracker_summary
+    from cpm_model.kinematics.param_files import params_to_dict, save_params
+    from cpm_model.verification.plausibility import scale_findings
 
     fit = _in_file(args.meas, fit_tracker_position, meas, d0_mm=machine.d0_mm)
     report = tracker_report(fit)
@@ -392,11 +393,11 @@ def _calibrate_tracker(args, meas, machine) -> int:
 def _thermal_fit(args, meas, machine, **fit_options):
     """(fit, (ThermalCompensation, AlphaFit or None)) of a campaign: compensated to 20 C
     with the machine's thermal model, and with α fitted under --fit-alpha."""
-    from calibration.ballbar import fit_ballbar
-    from calibration.measurements import BallbarMeasurements
-    from calibration.position import fit_position
-    from calibration.thermal import compensate_campaign
-    from calibration.thermal_fit import fit_ballbar_alpha, fit_position_alpha
+    from calibration.ballbar_fits.fit import fit_ballbar
+    from calibration.ballbar_fits.thermal_fit import fit_ballbar_alpha, fit_position_alpha
+    from calibration.campaigns.measurements import BallbarMeasurements
+    from calibration.campaigns.thermal import compensate_campaign
+    from calibration.position_fits.fit import fit_position
 
     compensated, comp = compensate_campaign(meas, machine)
     ballbar = isinstance(meas, BallbarMeasurements)
@@ -417,8 +418,8 @@ def _thermal_fit(args, meas, machine, **fit_options):
 def _add_thermal(args, report: dict, meas, thermal) -> list[str]:
     """Add the thermal section and its flags (and the implausible temperatures) to the
     report; the summary lines to print."""
-    from calibration.campaign_columns import temperature_findings
-    from calibration.thermal_report import thermal_flags, thermal_lines, thermal_section
+    from calibration.campaigns.columns import temperature_findings
+    from calibration.reports.thermal_report import thermal_flags, thermal_lines, thermal_section
 
     section = thermal_section(meas, *thermal)
     report["thermal"] = section
@@ -460,13 +461,13 @@ def _cmd_calibrate_ballbar(args) -> int:
     check_outputs_writable(
         [args.out], args.force, inputs=[args.meas, args.error_budget, *machine_inputs(args)]
     )
-    from calibration.campaign import check_ballbar_campaign
-    from calibration.measurements import read_ballbar_csv
-    from calibration.montecarlo import monte_carlo_ballbar
-    from calibration.report import ballbar_report, format_summary
-    from cpm_model.fit_layout import LAYOUTS
-    from cpm_model.param_files import params_to_dict, save_params
-    from cpm_model.plausibility import centre_findings
+    from calibration.campaigns.measurements import read_ballbar_csv
+    from calibration.campaigns.pre_fit_checks import check_ballbar_campaign
+    from calibration.reports.fit_report import ballbar_report, format_summary
+    from calibration.uncertainty.montecarlo import monte_carlo_ballbar
+    from cpm_model.kinematics.fit_layout import LAYOUTS
+    from cpm_model.kinematics.param_files import params_to_dict, save_params
+    from cpm_model.verification.plausibility import centre_findings
 
     machine = machine_of(args)
     args.center = or_machine(args.center, list(machine.ballbar.pivot_mm))
@@ -474,7 +475,7 @@ def _cmd_calibrate_ballbar(args) -> int:
     meas = read_ballbar_csv(args.meas, machine)
     budget = None
     if args.error_budget is not None:  # read before any work: a bad file costs nothing
-        from analysis.error_budget import read_error_budget
+        from analysis.accuracy.error_budget import read_error_budget
 
         budget = read_error_budget(args.error_budget)
     if args.monte_carlo is not None and meas.n_poses > MAX_MONTE_CARLO_POSES:
@@ -492,7 +493,7 @@ def _cmd_calibrate_ballbar(args) -> int:
     options = {"fit_length_offset": args.fit_length_offset, "layout": LAYOUTS[args.model]}
     gravity = sag = None
     if args.gravity:
-        from calibration.thermal import compensate_campaign
+        from calibration.campaigns.thermal import compensate_campaign
 
         from .gravity import fit_ballbar_gravity
 
@@ -528,7 +529,7 @@ def _cmd_calibrate_ballbar(args) -> int:
     _gravity_records(args, fit, machine, report, gravity)
     extra = _add_thermal(args, report, meas, thermal)
     if report["thermal"]["compensated"]:  # repeated poses by their raw readings
-        from calibration.thermal_report import compensated_drift
+        from calibration.reports.thermal_report import compensated_drift
 
         noise_um = machine.ballbar.accuracy_um / 3**0.5
         drift, flags = compensated_drift(meas.d_mm, fit.residuals_mm, noise_um)
@@ -575,8 +576,8 @@ def _thermal_alpha(machine):
 def _uncertainty(args, fit, machine, budget):
     """The report's uncertainty budget; with --error-budget its sources are declared
     terms and its noise is the instrument's accuracy."""
-    from calibration.pose_order import repeat_drift
-    from calibration.uncertainty_budget import uncertainty_budget
+    from calibration.plans.pose_order import repeat_drift
+    from calibration.uncertainty.budget import uncertainty_budget
 
     if fit.n_poses <= len(fit.names):
         return None  # no residual dof: the report has no uncertainty budget
@@ -584,7 +585,7 @@ def _uncertainty(args, fit, machine, budget):
     if budget is not None:
         import numpy as np
 
-        from analysis.uncertainty_coverage import budget_terms
+        from analysis.accuracy.uncertainty_coverage import budget_terms
 
         centre = np.asarray(args.center, dtype=float)
         terms = budget_terms(
@@ -611,7 +612,7 @@ def _uncertainty(args, fit, machine, budget):
 
 def _check_range(args, meas, machine) -> None:
     """Refuse readings outside the bar's range about its nominal lengths (InputError, row named)."""
-    from calibration.setup import BallbarInstrument
+    from calibration.campaigns.instrument_setup import BallbarInstrument
 
     if args.error_budget is not None and args.monte_carlo is None:
         raise InputError("--error-budget: give --monte-carlo N too (the runs of the budget)")
@@ -636,7 +637,7 @@ def _monte_carlo_extras(
     """
     import numpy as np
 
-    from cpm_model.jsonable import to_json_builtin
+    from cpm_model.core.jsonable import to_json_builtin
 
     lines = []
     if mc is not None:
@@ -651,7 +652,7 @@ def _monte_carlo_extras(
             lines.append(f"    {name:8s} bias {b / sd:+.3f}  rms error {r / sd:.3f}")
     if budget is None:
         return lines
-    from analysis.error_budget import budget_monte_carlo
+    from analysis.accuracy.error_budget import budget_monte_carlo
 
     try:
         bmc = budget_monte_carlo(
@@ -674,7 +675,7 @@ def _monte_carlo_extras(
     except InputError as exc:
         raise InputError(f"{args.error_budget}: budget Monte Carlo {exc}") from None
     if uncertainty is not None:
-        from analysis.uncertainty_coverage import coverage_95
+        from analysis.accuracy.uncertainty_coverage import coverage_95
 
         coverage = coverage_95(bmc, uncertainty)
         report["uncertainty"]["coverage_95"] = {

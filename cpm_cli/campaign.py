@@ -8,8 +8,8 @@
     cpm campaign import EXPORT --out READINGS.csv (--layout NAME | --columns SPEC)
         [--units um|mm|inch] [--decimal-comma] [--delimiter C] [--skip-lines N]
 
-The file layouts are in `calibration.campaign_program`, `calibration.campaign_merge`
-and `calibration.instrument_import`; the walk-through is docs/campaign.md.
+The file layouts are in `calibration.campaigns.program`, `calibration.campaigns.log_merge`
+and `calibration.campaigns.instrument_import`; the walk-through is docs/campaign.md.
 """
 
 from __future__ import annotations
@@ -23,14 +23,14 @@ __all__ = ["COMMANDS"]
 
 
 def _cmd_program(args) -> int:
-    from calibration.campaign_program import (
+    from calibration.campaigns.program import (
         INDEX_PIN,
         ProgramSpec,
         approach_direction,
         campaign_program,
         read_poses,
     )
-    from cpm_model.files import atomic_write_text, check_outputs_writable
+    from cpm_model.core.guarded_files import atomic_write_text, check_outputs_writable
 
     inputs = [args.poses, *([args.params] if args.params else []), *machine_inputs(args)]
     check_outputs_writable([args.out], args.force, inputs=inputs)
@@ -102,14 +102,14 @@ def _add_program(q) -> None:
 
 
 def _cmd_merge(args) -> int:
-    from calibration.campaign_merge import (
+    from calibration.campaigns.log_merge import (
         SettleSpec,
         merge_campaign,
         read_joint_log,
         read_pose_readings,
     )
-    from calibration.measurements import write_ballbar_csv
-    from cpm_model.files import check_outputs_writable
+    from calibration.campaigns.measurements import write_ballbar_csv
+    from cpm_model.core.guarded_files import check_outputs_writable
 
     inputs = [args.joints, args.readings, *machine_inputs(args)]
     check_outputs_writable([args.out], args.force, inputs=inputs)
@@ -158,15 +158,15 @@ _DELIMITERS = {",": ",", ";": ";", "tab": "\t", "space": " "}
 
 
 def _cmd_import(args) -> int:
-    from calibration.instrument_import import (
+    from calibration.campaigns.instrument_import import (
         ImportSpec,
         import_export,
         imported_csv_text,
         layout_spec,
         parse_columns,
     )
-    from cpm_model.errors import InputError
-    from cpm_model.files import atomic_write_text, check_outputs_writable
+    from cpm_model.core.exceptions import InputError
+    from cpm_model.core.guarded_files import atomic_write_text, check_outputs_writable
 
     if (args.layout is None) == (args.columns is None):
         raise InputError("cpm campaign import: expected one of --layout NAME or --columns SPEC")

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 
-from cpm_model.files import check_folder_outputs_writable, write_files
+from cpm_model.core.guarded_files import check_folder_outputs_writable, write_files
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
@@ -40,7 +40,7 @@ def _one(value: float) -> str:
 
 
 def _sources(args, axes: tuple[int, int]):
-    from analysis.error_sources import Backlash, ErrorSources, ServoLag
+    from analysis.circle_tests.error_sources import Backlash, ErrorSources, ServoLag
 
     backlash, lag = args.backlash_um, args.servo_lag_um
     if backlash is None and lag is None:
@@ -60,7 +60,7 @@ def _sources(args, axes: tuple[int, int]):
 def _spec(args, machine):
     import numpy as np
 
-    from analysis.circle import CircleSpec
+    from analysis.circle_tests.simulation import CircleSpec
 
     center = or_machine(args.center, machine.ballbar.pivot_mm)
     return CircleSpec(
@@ -75,12 +75,12 @@ def _cmd_circle_test(args) -> int:
         args.force,
         inputs=[args.truth, args.controller, *machine_inputs(args)],
     )
-    from analysis.circle import run_circle_test
-    from analysis.circle_metrics import circle_metrics
-    from analysis.plots import figure_png_bytes, polar_figure, trace_csv_text
-    from cpm_model.machine_file import machine_record
-    from cpm_model.nominal import NominalModel
-    from cpm_model.param_files import load_params, model_of
+    from analysis.circle_tests.metrics import circle_metrics
+    from analysis.circle_tests.plots import figure_png_bytes, polar_figure, trace_csv_text
+    from analysis.circle_tests.simulation import run_circle_test
+    from cpm_model.kinematics.nominal_model import NominalModel
+    from cpm_model.kinematics.param_files import load_params, model_of
+    from cpm_model.machines.machine_file import machine_record
 
     machine = machine_of(args)
     spec = _spec(args, machine)
@@ -137,9 +137,9 @@ def _cmd_circle_test(args) -> int:
 # --- pivot placement and the centring contribution (ISO 230-4 centre offset) --------------
 def _centring(args, truth, controller, spec, test, machine):
     """The test read at the pivot placed as --pivot/--pivot-offset-um/--pivot-at-mm say."""
-    from analysis.centring import centring_analysis
-    from cpm_model.errors import InputError
-    from cpm_model.nominal import NominalModel
+    from analysis.circle_tests.centring import centring_analysis
+    from cpm_model.core.exceptions import InputError
+    from cpm_model.kinematics.nominal_model import NominalModel
 
     if args.pivot == "fixed" and args.pivot_at_mm is None:
         raise InputError("--pivot fixed: give the ball's true position with --pivot-at-mm X,Y,Z")
@@ -177,7 +177,7 @@ def _centring_dict(args, centring) -> dict:
 
 
 def _frames(args) -> dict:
-    from cpm_model.param_files import load_params
+    from cpm_model.kinematics.param_files import load_params
 
     from .model import frame_of
 
@@ -210,8 +210,8 @@ def _centring_line(centring) -> str:
 
 
 def _add_circle_test(p) -> None:
-    from analysis.circle import MAX_POINTS, MIN_POINTS, PLANES
-    from cpm_model.machine import CIRCLE_RADIUS_MM
+    from analysis.circle_tests.simulation import MAX_POINTS, MIN_POINTS, PLANES
+    from cpm_model.machines.builtin import CIRCLE_RADIUS_MM
 
     p.description = (
         "Drive a commanded circle through a controller (nominal, or a calibration "

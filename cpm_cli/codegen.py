@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cpm_model.errors import InputError
-from cpm_model.files import check_folder_outputs_writable
+from cpm_model.core.exceptions import InputError
+from cpm_model.core.guarded_files import check_folder_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
@@ -16,7 +16,7 @@ __all__ = ["COMMANDS", "output_names"]
 
 def output_names(name: str) -> tuple[str, ...]:
     """The files `codegen --target NAME` writes into its folder."""
-    from analysis.targets import target
+    from analysis.deployment.targets import target
 
     return target(name).files()
 
@@ -25,7 +25,7 @@ def _cmd_codegen(args) -> int:
     check_folder_outputs_writable(
         args.out, output_names(args.target), args.force, inputs=[args.params, *machine_inputs(args)]
     )
-    from analysis.targets import target
+    from analysis.deployment.targets import target
 
     from .gravity import loaded_of
 
@@ -62,7 +62,7 @@ def _add_codegen(p) -> None:
         "--target",
         default="c",
         metavar="NAME",
-        help="a controller target (analysis.targets): c, CasADi C sources (default); "
+        help="a controller target (analysis.deployment.targets): c, CasADi C sources (default); "
         "linuxcnc, a LinuxCNC 2.9 kinematics module; or one a package registers",
     )
     p.add_argument("--force", action="store_true", help="overwrite existing files")

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from cpm_model.errors import InputError
-from cpm_model.files import check_folder_outputs_writable
+from cpm_model.core.exceptions import InputError
+from cpm_model.core.guarded_files import check_folder_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of
@@ -39,15 +39,15 @@ def study_poses(grid: int, stiffness, source: str) -> int:
 
 
 def _cmd_study(args) -> int:
-    from cpm_model.error_model import PRESETS
+    from cpm_model.joint_errors.model import PRESETS
 
     errors_file = None if args.errors in PRESETS else args.errors  # a preset is no file
     check_folder_outputs_writable(
         args.out, OUTPUT_FILES, args.force, inputs=[*machine_inputs(args), errors_file]
     )
-    from analysis.error_study import run_error_study, write_error_study
-    from cpm_model.error_model import error_model
-    from cpm_model.stiffness import study_stiffness
+    from analysis.error_studies.rigid_study import run_error_study, write_error_study
+    from cpm_model.joint_errors.model import error_model
+    from cpm_model.machines.stiffness import study_stiffness
 
     machine = machine_of(args)
     model = error_model(args.errors)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cpm_model.errors import GeometryError, InputError
-from cpm_model.files import check_outputs_writable
+from cpm_model.core.exceptions import GeometryError, InputError
+from cpm_model.core.guarded_files import check_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
@@ -15,7 +15,7 @@ __all__ = ["COMMANDS"]
 
 
 def _check_outputs(args) -> None:
-    from analysis.export import export_paths
+    from analysis.deployment.robot_export import export_paths
 
     paths = export_paths(args.out, args.format)
     check_outputs_writable(
@@ -25,7 +25,7 @@ def _check_outputs(args) -> None:
 
 def _cmd_export(args) -> int:
     _check_outputs(args)
-    from analysis.export import export_robot
+    from analysis.deployment.robot_export import export_robot
 
     params_path = Path(args.params)
     machine = machine_of(args)
@@ -46,7 +46,7 @@ def _cmd_export(args) -> int:
 
 
 def _add_export(p) -> None:
-    from analysis.export import EXPORT_FORMATS
+    from analysis.deployment.robot_export import EXPORT_FORMATS
 
     p.description = (
         "Write a robot description whose exact plane model is the parameter file's "
@@ -57,7 +57,7 @@ def _add_export(p) -> None:
         "k_i x reading (URDF SimpleTransmission mechanicalReduction 1/k_i, MJCF actuator "
         "gear 1/k_i); a missing folder of PATH is created. Unidentifiable "
         "parts (link lengths, tilt of the rails about the revolute axes, which "
-        "offset carries n_i) follow the conventions of analysis.export."
+        "offset carries n_i) follow the conventions of analysis.deployment.robot_export."
     )
     p.add_argument(
         "--params",

@@ -11,12 +11,12 @@
                           or [payload])
 
 `fk`, `ik` and `codegen` take --gravity too (`add_compensation_options`): the
-kinematics with the tabulated deflection (`cpm_model.loaded_kinematics`).
+kinematics with the tabulated deflection (`cpm_model.weight.loaded_kinematics`).
 """
 
 from __future__ import annotations
 
-from cpm_model.errors import InputError
+from cpm_model.core.exceptions import InputError
 
 from .values import center_mm, nonnegative_float
 
@@ -91,7 +91,7 @@ def add_gravity_options(p, *, calibrate: bool = False, ballbar: bool = False) ->
 
 def loads_of(args, machine):
     """The `MachineLoads` of the run (InputError for payload options without a use)."""
-    from cpm_model.loads import machine_loads
+    from cpm_model.weight.loads import machine_loads
 
     used = args.gravity or getattr(args, "gravity_check", False)
     if not used and (args.payload_kg is not None or args.payload_com_mm is not None):
@@ -110,7 +110,7 @@ def deflection_function(args, machine):
         return None
     import numpy as np
 
-    from cpm_model.gravity import gravity_deflection, stiffness_of
+    from cpm_model.weight.deflection import gravity_deflection, stiffness_of
 
     stiffness_of(machine)
     loads = loads_of(args, machine)
@@ -169,8 +169,8 @@ def sag_sentence(sag) -> str:
 
 def fit_ballbar_gravity(args, machine, meas, **options):
     """(`LoadedFit`, report record) of `calibrate ballbar --gravity`: the fit with the
-    predicted deflection (`calibration.loaded_fit`)."""
-    from calibration.loaded_fit import fit_ballbar_loaded
+    predicted deflection (`calibration.ballbar_fits.loaded_fit`)."""
+    from calibration.ballbar_fits.loaded_fit import fit_ballbar_loaded
 
     deflection = deflection_function(args, machine)
     sag = deflection(meas.d_mm)
@@ -198,7 +198,7 @@ def fit_ballbar_gravity(args, machine, meas, **options):
 
 def signature_record(fit, machine) -> tuple[dict, list[str]]:
     """(report record, flags) of the gravity-signature test of `fit`."""
-    from calibration.gravity_signature import gravity_signature_test
+    from calibration.ballbar_fits.gravity_signature import gravity_signature_test
 
     test = gravity_signature_test(fit, machine)
     flags = [test.sentence()] if test.flagged else []
@@ -233,16 +233,16 @@ def add_compensation_options(p, *, codegen: bool = False) -> None:
 def loaded_of(args, machine, params):
     """(LoadedKinematics, payload_kg) of the run, or None without --gravity (its
     options refused then); the machine's [stiffness] required (InputError naming the
-    file). The map is built once per machine and kept (`cpm_model.deflection_cache`)."""
+    file). The map is built once per machine and kept (`cpm_model.weight.deflection_cache`)."""
     names = ("payload_kg", "payload_com_mm", "max_payload_kg")
     if not args.gravity:
         for name in names:
             if getattr(args, name, None) is not None:
                 raise InputError(f"--{name.replace('_', '-')}: applies with --gravity")
         return None
-    from cpm_model.deflection_cache import cached_deflection_map
-    from cpm_model.gravity import stiffness_of
-    from cpm_model.loaded_kinematics import loaded_kinematics
+    from cpm_model.weight.deflection import stiffness_of
+    from cpm_model.weight.deflection_cache import cached_deflection_map
+    from cpm_model.weight.loaded_kinematics import loaded_kinematics
 
     stiffness_of(machine)
     payload = getattr(args, "payload_kg", None)

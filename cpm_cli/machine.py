@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import sys
 
-from cpm_model.errors import InputError
+from cpm_model.core.exceptions import InputError
 
 from .command import Command
 from .output import print_json
@@ -28,8 +28,8 @@ def _reading_mm(text: str) -> list[float]:
 
 
 def _cmd_init(args) -> int:
-    from cpm_model.files import atomic_write_text, check_output_path
-    from cpm_model.machine_file import default_machine_toml
+    from cpm_model.core.guarded_files import atomic_write_text, check_output_path
+    from cpm_model.machines.machine_file import default_machine_toml
 
     check_output_path(args.out, args.force)
     path = atomic_write_text(args.out, default_machine_toml(), force=args.force)
@@ -38,8 +38,8 @@ def _cmd_init(args) -> int:
 
 
 def _cmd_check(args) -> int:
-    from cpm_model.machine_check import check_machine
-    from cpm_model.machine_file import load_machine
+    from cpm_model.machines.machine_file import load_machine
+    from cpm_model.verification.machine_check import check_machine
 
     result = check_machine(load_machine(args.file))
     if args.json:
@@ -53,17 +53,17 @@ def _cmd_check(args) -> int:
 
 
 def _cmd_show(args) -> int:
-    from cpm_model.machine_check import machine_summary
-    from cpm_model.machine_file import load_machine
+    from cpm_model.machines.machine_file import load_machine
+    from cpm_model.verification.machine_check import machine_summary
 
     print(machine_summary(load_machine(args.file)))
     return 0
 
 
 def _cmd_draw(args) -> int:
-    from analysis.machine_drawing import draw_machine
-    from cpm_model.files import check_not_inputs, check_output_path
-    from cpm_model.machine_file import load_machine
+    from analysis.drawings.machine_drawing import draw_machine
+    from cpm_model.core.guarded_files import check_not_inputs, check_output_path
+    from cpm_model.machines.machine_file import load_machine
 
     check_output_path(args.out, args.force)
     check_not_inputs([args.out], [args.file])

@@ -1,8 +1,8 @@
 """The `--machine FILE` option the machine-dependent `cpm` commands share.
 
-Without it a command runs on the embedded default machine (`cpm_model.machine`),
+Without it a command runs on the embedded default machine (`cpm_model.machines.builtin`),
 exactly as before machine files existed; with it, on the machine of the TOML file
-(`cpm_model.machine_file`; `cpm machine init` writes a starting point).
+(`cpm_model.machines.machine_file`; `cpm machine init` writes a starting point).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ def add_machine_option(p) -> None:
 
 def machine_of(args):
     """The `MachineSpec` of `args.machine` (validated), or the embedded default."""
-    from cpm_model.machine_file import default_machine, load_machine
+    from cpm_model.machines.machine_file import default_machine, load_machine
 
     path = getattr(args, "machine", None)
     return default_machine() if path is None else load_machine(path)
@@ -48,7 +48,7 @@ def or_machine(value, machine_value):
 
 def checked_params(path, machine, args):
     """The parameter file at `path` read for `machine`, after `params_flags` on it."""
-    from cpm_model.param_files import load_params
+    from cpm_model.kinematics.param_files import load_params
 
     params = load_params(path, machine)
     params_flags(params, path, args, machine)

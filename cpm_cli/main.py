@@ -19,7 +19,7 @@ import os
 import signal
 import sys
 
-from cpm_model.errors import ConvergenceError, CpmError, InputError
+from cpm_model.core.exceptions import ConvergenceError, CpmError, InputError
 
 __all__ = [
     "EXIT_BAD_INPUT",

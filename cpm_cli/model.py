@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import re
 
-from cpm_model.errors import InputError
-from cpm_model.files import check_folder_outputs_writable, shorten
+from cpm_model.core.exceptions import InputError
+from cpm_model.core.guarded_files import check_folder_outputs_writable, shorten
 
 from .command import Command
 from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
@@ -28,7 +28,7 @@ def _finite3(values, name: str):
 def frame_of(params) -> str:
     """The frame the positions of a parameter set's model are in: "reduced" for a
     reduced parameter file (eq. 14), "base" for a plane one."""
-    from cpm_model.params import ReducedParams
+    from cpm_model.kinematics.params import ReducedParams
 
     return "reduced" if isinstance(params, ReducedParams) else "base"
 
@@ -60,8 +60,8 @@ def _gravity_record(loaded, payload_kg: float, d) -> dict:
 
 
 def _cmd_fk(args) -> int:
-    from cpm_model.param_files import model_of
-    from cpm_model.plausibility import readings_findings
+    from cpm_model.kinematics.param_files import model_of
+    from cpm_model.verification.plausibility import readings_findings
 
     from .gravity import loaded_of
 
@@ -82,8 +82,8 @@ def _cmd_fk(args) -> int:
 
 
 def _cmd_ik(args) -> int:
-    from cpm_model.param_files import model_of
-    from cpm_model.plausibility import readings_findings
+    from cpm_model.kinematics.param_files import model_of
+    from cpm_model.verification.plausibility import readings_findings
 
     from .gravity import loaded_of
 
@@ -105,7 +105,7 @@ def _cmd_ik(args) -> int:
 
 
 def _cmd_verify(args) -> int:
-    from cpm_model.verify import verify
+    from cpm_model.verification.plane_vs_closed_loop import verify
 
     machine = machine_of(args)
     report = verify(
@@ -147,7 +147,7 @@ def _cmd_urdf(args) -> int:
     check_folder_outputs_writable(
         args.out, robot_file_names(args.stem), args.force, inputs=machine_inputs(args)
     )
-    from cpm_model.urdf_gen import robot_name, write_robot_files
+    from cpm_model.descriptions.generation import robot_name, write_robot_files
 
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.-]*", args.stem):
         raise InputError(
@@ -209,7 +209,7 @@ def _add_ik(p) -> None:
 
 
 def _add_verify(p) -> None:
-    from cpm_model.verify import TOLERANCE_MM
+    from cpm_model.verification.plane_vs_closed_loop import TOLERANCE_MM
 
     p.add_argument("--samples", type=samples, default=2000, help="random (geometry, pose) samples")
     p.add_argument("--seed", type=seed, default=0, help="random seed")

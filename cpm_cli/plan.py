@@ -1,4 +1,4 @@
-"""CLI command `plan ballbar`: optimal ball-bar poses (see :mod:`calibration.planning`).
+"""CLI command `plan ballbar`: optimal ball-bar poses (see :mod:`calibration.plans.planning`).
 
     cpm plan ballbar [--n 32] [--center X,Y,Z] [--radii 100,150] [--hemisphere upper|full]
                      [--order balanced|interleaved|random|spiral] [--repeats N]
@@ -14,7 +14,7 @@ and the criteria for the plan and the paper-style pattern, their ratios, and wit
 XY circle error); ``--figures`` adds POSES_poses.png and POSES_sigma.png. The CSV
 lists the poses in visiting order (``--order``, default ``balanced``: no kinematic
 parameter confounded with a drift in time; ``--repeats N``: N reference poses read
-again in the middle and at the end, see :mod:`calibration.pose_order`). All files
+again in the middle and at the end, see :mod:`calibration.plans.pose_order`). All files
 are written together or not at all. Bad input exits 2 with one line, nothing written.
 """
 
@@ -23,8 +23,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from cpm_model.errors import InputError
-from cpm_model.files import check_outputs_writable, write_files
+from cpm_model.core.exceptions import InputError
+from cpm_model.core.guarded_files import check_outputs_writable, write_files
 
 from .command import Command
 from .machine_option import (
@@ -111,12 +111,12 @@ def _cmd_plan_ballbar(args) -> int:
     from functools import partial
 
     paths = check_plan_outputs(args)
-    from analysis.circle_metrics import xy_circle_error_um
-    from calibration.plan_comparison import compare_monte_carlo
-    from calibration.plan_report import plan_figures, plan_report
-    from calibration.planning import PlanSpec, plan_ballbar, plan_csv_text, plan_visiting_rows
-    from cpm_model.machine import default_truth
-    from cpm_model.params import ReducedParams
+    from analysis.circle_tests.metrics import xy_circle_error_um
+    from calibration.plans.comparison import compare_monte_carlo
+    from calibration.plans.planning import PlanSpec, plan_ballbar, plan_csv_text, plan_visiting_rows
+    from calibration.plans.report import plan_figures, plan_report
+    from cpm_model.kinematics.params import ReducedParams
+    from cpm_model.machines.builtin import default_truth
 
     folder = paths["csv"].parent
     machine = machine_of(args)
@@ -275,7 +275,7 @@ def _add_plan(plan) -> None:
 
 
 def add_order_options(p, default: str) -> None:
-    """--order and --repeats (calibration.pose_order)."""
+    """--order and --repeats (calibration.plans.pose_order)."""
     p.add_argument(
         "--order",
         choices=("balanced", "interleaved", "random", "spiral"),

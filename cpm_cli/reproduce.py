@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from cpm_model.files import check_folder_outputs_writable
+from cpm_model.core.guarded_files import check_folder_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of
@@ -13,14 +13,14 @@ __all__ = ["COMMANDS", "output_names"]
 
 def output_names() -> tuple[str, ...]:
     """The files `reproduce` writes into its folder."""
-    from analysis.reproduce import OUTPUT_FILES
+    from analysis.reproduction.pipeline import OUTPUT_FILES
 
     return OUTPUT_FILES
 
 
 def _cmd_reproduce(args) -> int:
     check_folder_outputs_writable(args.out, output_names(), args.force, inputs=machine_inputs(args))
-    from analysis.reproduce import reproduce, write_reproduction
+    from analysis.reproduction.pipeline import reproduce, write_reproduction
 
     rep = reproduce(
         seed=args.seed,

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cpm_model.files import check_folder_outputs_writable
+from cpm_model.core.guarded_files import check_folder_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of
@@ -14,13 +14,13 @@ from .values import positive_float
 
 __all__ = ["COMMANDS", "output_names"]
 
-# cpm_model.error_model.example_error_model_path("twist"), without importing it for --help
+# cpm_model.joint_errors.model.example_error_model_path("twist"), without importing it for --help
 _DEFAULT_ERRORS = Path(__file__).resolve().parents[1] / "cpm_model" / "error_models" / "twist.toml"
 
 
 def output_names() -> tuple[str, ...]:
     """The files `twist-study` writes into its folder."""
-    from analysis.parallelism_report import FIGURES
+    from analysis.error_studies.parallelism_report import FIGURES
 
     return ("twist.json", "twist.md", *FIGURES)
 
@@ -30,8 +30,8 @@ def _cmd_twist_study(args) -> int:
     check_folder_outputs_writable(
         args.out, output_names(), args.force, inputs=[errors, *machine_inputs(args)]
     )
-    from analysis.parallelism_report import write_twist_study
-    from analysis.parallelism_study import run_parallelism_study
+    from analysis.error_studies.parallelism_report import write_twist_study
+    from analysis.error_studies.parallelism_study import run_parallelism_study
 
     study = run_parallelism_study(
         machine_of(args), args.max_twist_deg, args.stiffness, quick=args.quick, model_path=errors

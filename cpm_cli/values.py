@@ -10,7 +10,7 @@ import argparse
 import math
 from collections.abc import Callable
 
-from cpm_model.errors import InputError
+from cpm_model.core.exceptions import InputError
 
 __all__ = [
     "MAX_BAR_LENGTHS",
@@ -89,7 +89,7 @@ At the cap: 160 s of CPU, 0.12 GB peak (verify); 10^6 took over 10 min."""
 
 
 def _fail(what: str, text: str):
-    from cpm_model.files import shorten  # only when a value is refused
+    from cpm_model.core.guarded_files import shorten  # only when a value is refused
 
     return argparse.ArgumentTypeError(f"expected {what}, got {shorten(repr(text))}")
 
@@ -212,9 +212,11 @@ samples = int_at_least(1, MAX_SAMPLES, "samples")
 
 
 def noise_um(text: str) -> float:
-    """A noise level [µm], 0 to `cpm_model.plausibility.MAX_NOISE_UM`."""
+    """A noise level [µm], 0 to `cpm_model.verification.plausibility.MAX_NOISE_UM`."""
     value = _number(text, "a finite noise level >= 0 µm", lambda v: v >= 0)
-    from cpm_model.plausibility import MAX_NOISE_UM  # numpy: only when a value is given
+    from cpm_model.verification.plausibility import (
+        MAX_NOISE_UM,  # numpy: only when a value is given
+    )
 
     if value > MAX_NOISE_UM:
         raise _fail(f"a noise level of at most {MAX_NOISE_UM:g} µm", text)

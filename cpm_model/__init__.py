@@ -1,7 +1,7 @@
 """cpm_model: geometry, parameters and kinematic models of the 3-PRRR CPM.
 
 The names below load their submodule on first use (PEP 562), so importing
-one submodule, e.g. cpm_model.errors, does not load Pinocchio, CasADi or lxml.
+one submodule, e.g. cpm_model.core.exceptions, does not load Pinocchio, CasADi or lxml.
 """
 
 from __future__ import annotations
@@ -46,40 +46,40 @@ __all__ = [
 ]
 
 _SOURCES = {
-    "ClosedLoopModel": "robot_files",
-    "ClosedLoopSolution": "closed_loop",
-    "ClosedLoopSolver": "closed_loop",
-    "ConvergenceError": "errors",
-    "CpmError": "errors",
-    "FullGeometry": "geometry",
-    "GeometryError": "errors",
-    "InputError": "errors",
-    "LimbDesign": "geometry",
-    "LimbGeometry": "geometry",
-    "ModelFileError": "errors",
-    "NominalModel": "nominal",
-    "NominalParams": "params",
-    "PlaneModel": "plane",
-    "PlaneParams": "params",
-    "ReducedFrame": "reduction",
-    "ReducedModel": "reduced",
-    "ReducedParams": "params",
-    "UrdfChain": "chain",
-    "VerifyReport": "verify",
-    "assemble": "geometry",
-    "generate_loop_yaml": "urdf_gen",
-    "generate_mjcf": "urdf_gen",
-    "generate_urdf": "urdf_gen",
-    "load_closed_loop_model": "robot_files",
-    "load_params": "param_files",
-    "params_from_dict": "param_files",
-    "params_to_dict": "param_files",
-    "perturb_design": "geometry",
-    "reduce_plane": "reduction",
-    "save_params": "param_files",
-    "validate_robot_files": "robot_files",
-    "verify": "verify",
-    "write_robot_files": "urdf_gen",
+    "ClosedLoopModel": "descriptions.loading",
+    "ClosedLoopSolution": "kinematics.closed_loop",
+    "ClosedLoopSolver": "kinematics.closed_loop",
+    "ConvergenceError": "core.exceptions",
+    "CpmError": "core.exceptions",
+    "FullGeometry": "kinematics.geometry",
+    "GeometryError": "core.exceptions",
+    "InputError": "core.exceptions",
+    "LimbDesign": "kinematics.geometry",
+    "LimbGeometry": "kinematics.geometry",
+    "ModelFileError": "core.exceptions",
+    "NominalModel": "kinematics.nominal_model",
+    "NominalParams": "kinematics.params",
+    "PlaneModel": "kinematics.plane_model",
+    "PlaneParams": "kinematics.params",
+    "ReducedFrame": "kinematics.plane_to_reduced",
+    "ReducedModel": "kinematics.reduced_model",
+    "ReducedParams": "kinematics.params",
+    "UrdfChain": "kinematics.urdf_chain",
+    "VerifyReport": "verification.plane_vs_closed_loop",
+    "assemble": "kinematics.geometry",
+    "generate_loop_yaml": "descriptions.generation",
+    "generate_mjcf": "descriptions.generation",
+    "generate_urdf": "descriptions.generation",
+    "load_closed_loop_model": "descriptions.loading",
+    "load_params": "kinematics.param_files",
+    "params_from_dict": "kinematics.param_files",
+    "params_to_dict": "kinematics.param_files",
+    "perturb_design": "kinematics.geometry",
+    "reduce_plane": "kinematics.plane_to_reduced",
+    "save_params": "kinematics.param_files",
+    "validate_robot_files": "descriptions.loading",
+    "verify": "verification.plane_vs_closed_loop",
+    "write_robot_files": "descriptions.generation",
 }
 """Public name → the submodule that defines it."""
 

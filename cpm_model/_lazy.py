@@ -16,7 +16,8 @@ __all__ = ["lazy_exports"]
 
 class _LazyPackage(types.ModuleType):
     """A package module on which a submodule of the same name as a public name
-    (`cpm_model.verify`) does not replace that name when the submodule is imported."""
+    (`cpm_model.verification.plane_vs_closed_loop`) does not replace that name when the
+    submodule is imported."""
 
     def __setattr__(self, name: str, value) -> None:
         if isinstance(value, types.ModuleType) and name in self.__dict__.get("__all__", ()):

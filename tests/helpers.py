@@ -13,11 +13,11 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import least_squares
 
-from cpm_model.eta_slots import ETA_NAMES
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, PAPER_BETA_DEG, STROKES_MM
-from cpm_model.machine_file import default_machine
-from cpm_model.params import PlaneParams, ReducedParams
-from cpm_model.reduced import ReducedModel, forward_expr
+from cpm_model.kinematics.eta_slots import ETA_NAMES
+from cpm_model.kinematics.params import PlaneParams, ReducedParams
+from cpm_model.kinematics.reduced_model import ReducedModel, forward_expr
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, PAPER_BETA_DEG, STROKES_MM
+from cpm_model.machines.machine_file import default_machine
 
 __all__ = [
     "BUILTIN",

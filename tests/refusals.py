@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from cpm_model.errors import InputError
+from cpm_model.core.exceptions import InputError
 
 __all__ = ["file_refusal", "one_error_line"]
 

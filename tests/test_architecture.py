@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cpm_model import machine as builtin
+from cpm_model.machines import builtin
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYER = {"cpm_model": 0, "calibration": 1, "analysis": 2, "cpm_cli": 3, "cpm": 3}
@@ -73,8 +73,12 @@ def _graph() -> dict[str, set[str]]:
 
 
 def test_the_layout_is_found():
-    assert {"cpm_model.machine_file", "calibration.ballbar", "analysis.reproduce"} <= set(MODULES)
-    assert "calibration.batch" in _graph()["analysis.error_budget"]
+    assert {
+        "cpm_model.machines.machine_file",
+        "calibration.ballbar_fits.fit",
+        "analysis.reproduction.pipeline",
+    } <= set(MODULES)
+    assert "calibration.ballbar_fits.batch" in _graph()["analysis.accuracy.error_budget"]
 
 
 def test_no_import_runs_up_a_layer():

@@ -33,10 +33,14 @@ def _module_paths() -> dict[str, str]:
     """Public module name → its path relative to the repository."""
     out = {}
     for package in LIBRARY:
-        out[package] = f"{package}/__init__.py"
-        for path in sorted((REPO / package).glob("*.py")):
-            if not path.name.startswith("_"):
-                out[f"{package}.{path.stem}"] = f"{package}/{path.name}"
+        for path in sorted((REPO / package).rglob("*.py")):
+            relative = path.relative_to(REPO)
+            parts = relative.with_suffix("").parts
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            elif any(part.startswith("_") for part in parts):
+                continue
+            out[".".join(parts)] = relative.as_posix()
     return out
 
 
@@ -73,7 +77,8 @@ def test_every_page_documents_an_existing_module():
 
 
 def test_every_api_page_is_in_a_toctree():
-    index_pages = [REPO / "docs" / "api" / f"{p}.md" for p in ("index", *LIBRARY)]
+    packages = [name for name, path in _module_paths().items() if path.endswith("__init__.py")]
+    index_pages = [REPO / "docs" / "api" / f"{p}.md" for p in ("index", *packages)]
     listed = set()
     for page in index_pages:
         text = page.read_text(encoding="utf-8")

@@ -112,9 +112,10 @@ def test_listed_classes_and_functions_are_documented(module_name):
 def test_package_face_re_exports_its_modules_and_documents_constants(package_name):
     package, names = _public_all(package_name)
     modules = [
-        importlib.import_module(f"{package_name}.{info.name}")
-        for info in pkgutil.iter_modules(package.__path__)
-        if info.name != "__main__"  # running it would run the command line
+        importlib.import_module(info.name)
+        for info in pkgutil.walk_packages(package.__path__, prefix=f"{package_name}.")
+        if not info.name.endswith(".__main__")  # running it would run the command line
+        and "mujoco" not in info.name  # the optional MuJoCo check loads on demand
     ]
     for name in names:
         obj = getattr(package, name)

@@ -34,8 +34,12 @@ def _loaded_after(code: str) -> list[str]:
 @pytest.mark.parametrize(
     "code, loaded",
     [
-        ("import cpm_model.errors", []),
-        ("import cpm_model.files, cpm_model.machine, calibration.measurements", ["numpy"]),
+        ("import cpm_model.core.exceptions", []),
+        (
+            "import cpm_model.core.guarded_files, cpm_model.machines.builtin, "
+            "calibration.campaigns.measurements",
+            ["numpy"],
+        ),
         ("from cpm_model import InputError, params_to_dict", ["numpy"]),
     ],
 )
@@ -60,8 +64,8 @@ def test_help_loads_no_heavy_library():
 def test_fk_loads_only_casadi(tmp_path):
     params = tmp_path / "p.json"
     code = (
-        "from cpm_model.machine import default_truth\n"
-        "from cpm_model.param_files import save_params\n"
+        "from cpm_model.machines.builtin import default_truth\n"
+        "from cpm_model.kinematics.param_files import save_params\n"
         f"save_params(default_truth(), {str(params)!r})\n"
         "from cpm_cli.main import main\n"
         f"assert main(['fk', '--params', {str(params)!r}, '10', '20', '30']) == 0\n"
@@ -72,9 +76,10 @@ def test_fk_loads_only_casadi(tmp_path):
 def test_package_face_keeps_the_function_verify():
     code = (
         "import sys\n"
-        "import cpm_model.verify\n"
+        "import cpm_model.verification.plane_vs_closed_loop\n"
         "from cpm_model import verify\n"
-        "assert verify is sys.modules['cpm_model.verify'].verify, verify\n"
+        "module = sys.modules['cpm_model.verification.plane_vs_closed_loop']\n"
+        "assert verify is module.verify, verify\n"
     )
     assert "pinocchio" in _loaded_after(code)  # the assertion above ran in that process
 

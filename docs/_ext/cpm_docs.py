@@ -25,13 +25,13 @@ def generate(app) -> None:
     """Write the generated files of ``docs/_generated`` (unchanged ones are kept)."""
     import json
 
-    from analysis.error_budget import default_error_budget, error_budget_toml
-    from calibration.measurements import ballbar_csv_text
-    from calibration.simulate import simulate_ballbar
-    from calibration.thermal import TemperatureRamp
-    from cpm_model.machine import default_truth
-    from cpm_model.machine_file import default_machine, default_machine_toml
-    from cpm_model.param_files import params_to_dict
+    from analysis.accuracy.error_budget import default_error_budget, error_budget_toml
+    from calibration.campaigns.measurements import ballbar_csv_text
+    from calibration.campaigns.simulation import simulate_ballbar
+    from calibration.campaigns.thermal import TemperatureRamp
+    from cpm_model.kinematics.param_files import params_to_dict
+    from cpm_model.machines.builtin import default_truth
+    from cpm_model.machines.machine_file import default_machine, default_machine_toml
 
     out = Path(app.srcdir) / "_generated"
     out.mkdir(exist_ok=True)
@@ -65,7 +65,7 @@ _SHOWN: dict[str, list] = {}
 def figure_scraper(block, block_vars, gallery_conf):
     """Show the matplotlib Figures a tutorial block leaves in its globals.
 
-    cpm's figure functions (``analysis.plots.new_figure``) return a Figure on its own
+    cpm's figure functions (``analysis.circle_tests.plots.new_figure``) return a Figure on its own
     Agg canvas, outside pyplot, so sphinx-gallery's pyplot scraper does not see them;
     this one saves every such Figure bound to a global name that no earlier block of
     the same tutorial showed. It runs before the pyplot scraper, while the pyplot

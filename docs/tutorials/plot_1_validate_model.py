@@ -18,7 +18,7 @@ millimetres and degrees; metres appear only inside Pinocchio.
 # carriage, the two link lengths and the platform attachment point.
 # ``default_machine_toml`` writes the embedded prototype, commented; it is what
 # ``cpm machine init`` writes. Its head:
-from cpm_model.machine_file import default_machine_toml, example_machine_path, load_machine
+from cpm_model.machines.machine_file import default_machine_toml, example_machine_path, load_machine
 
 print("\n".join(default_machine_toml().splitlines()[:16]))
 
@@ -38,7 +38,7 @@ print(spec.name, "strokes", spec.strokes_mm, "mm, d0", spec.d0_mm, "mm")
 # exactly (the extremes of each limb's reach are solved over the box, not only on a
 # grid) and reports the singularity margins, the workspace and the ball-bar set-up;
 # it is ``cpm machine check``.
-from cpm_model.machine_check import check_machine
+from cpm_model.verification.machine_check import check_machine
 
 check = check_machine(spec, grid=5)
 print(check.text())
@@ -48,7 +48,7 @@ print(check.text())
 # description (the same shapes the URDF and MJCF carry):
 import numpy as np
 
-from analysis.machine_drawing import machine_figure
+from analysis.drawings.machine_drawing import machine_figure
 
 fig_machine = machine_figure(spec, 0.5 * np.array(spec.strokes_mm))
 
@@ -65,8 +65,8 @@ fig_machine = machine_figure(spec, 0.5 * np.array(spec.strokes_mm))
 # limb, u_i2ᵀ p = (d_i + d̄0_i) cos γ_i + n_i, and the three planes give p by a 3 × 3
 # linear solve: the plane model. ``spec.plane_params()`` computes its 12 parameters
 # from the design, without assembling anything.
-from cpm_model.closed_loop import ClosedLoopSolver
-from cpm_model.plane import PlaneModel
+from cpm_model.kinematics.closed_loop import ClosedLoopSolver
+from cpm_model.kinematics.plane_model import PlaneModel
 
 solver = ClosedLoopSolver.from_geometry(spec.geometry(), spec.strokes_mm)
 plane = PlaneModel(spec.plane_params())
@@ -86,7 +86,7 @@ print(f"max |P_chain - P_plane| over {len(d_mm)} readings: {deviation_mm.max():.
 # compares both routes to the full chain (URDF + loop YAML and the MJCF with its weld
 # constraints, read by Pinocchio's own parser) with the plane model of each perturbed
 # geometry. ``cpm verify`` runs the same check with 2000 samples.
-from cpm_model.verify import verify
+from cpm_model.verification.plane_vs_closed_loop import verify
 
 report = verify(
     samples=60, poses_per_geometry=20, designs=spec.designs(), strokes_mm=spec.strokes_mm
@@ -124,10 +124,10 @@ fig.tight_layout()
 # A ball bar cannot see a rigid motion of the whole workspace (and the reduced frame
 # is not the base frame), so the map with ``align="rigid"`` is the part that matters
 # for the shape of parts; ``align="none"`` keeps the offset between the frames.
-from analysis.error_map import map_slices_figure, position_error_map
-from cpm_model.machine import D0_MM, STROKES_MM, default_truth, nominal_params
-from cpm_model.nominal import NominalModel
-from cpm_model.reduced import ReducedModel
+from analysis.accuracy.workspace_map import map_slices_figure, position_error_map
+from cpm_model.kinematics.nominal_model import NominalModel
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import D0_MM, STROKES_MM, default_truth, nominal_params
 
 truth = ReducedModel(default_truth())
 nominal = NominalModel(nominal_params())
@@ -153,7 +153,7 @@ fig_maps = map_slices_figure([raw, rigid])
 import sys
 
 if "sphinx_gallery" not in sys.modules:
-    from analysis.plots import save_script_figures
+    from analysis.circle_tests.plots import save_script_figures
 
     folder = save_script_figures(globals(), "cpm_tutorial_figures/plot_1_validate_model")
 # sphinx_gallery_end_ignore

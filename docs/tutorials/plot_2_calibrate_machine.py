@@ -8,7 +8,7 @@ read the report, and run the circular test before and after compensation.
 
 The machine here is simulated so that every identified number can be compared with
 the truth; with a real machine the campaign CSV comes from the instrument
-(``calibration.measurements.read_ballbar_csv``) and the rest is the same.
+(``calibration.campaigns.measurements.read_ballbar_csv``) and the rest is the same.
 Frames: ``base`` for commanded nominal points, ``reduced`` for a ball-bar
 calibration (lengths fix the shape of the workspace, not its placement).
 """
@@ -21,11 +21,11 @@ calibration (lengths fix the shape of the workspace, not its placement).
 # identification (here the D criterion), and compares them with the evenly spread
 # pattern of the same size. A small candidate lattice keeps this example fast;
 # ``cpm plan`` uses 2000 candidates a sphere.
-from calibration.planning import PlanSpec, plan_ballbar
-from cpm_model.machine import default_truth
-from cpm_model.machine_file import default_machine
+from calibration.plans.planning import PlanSpec, plan_ballbar
+from cpm_model.machines.builtin import default_truth
+from cpm_model.machines.machine_file import default_machine
 
-machine = default_machine()  # or cpm_model.machine_file.load_machine("my_machine.toml")
+machine = default_machine()  # or cpm_model.machines.machine_file.load_machine("my_machine.toml")
 spec = PlanSpec(machine, n=32, candidates_per_sphere=300, starts=2)
 plan = plan_ballbar(spec, default_truth())
 gain = plan.stats.improvement_over(plan.reference_stats)
@@ -62,8 +62,8 @@ fig.tight_layout()
 # that command.
 import dataclasses
 
-from analysis.error_budget import budget_measurements, default_error_budget
-from cpm_model.machine import default_truth
+from analysis.accuracy.error_budget import budget_measurements, default_error_budget
+from cpm_model.machines.builtin import default_truth
 
 budget = default_error_budget()
 truth0 = dataclasses.replace(default_truth(), scale=(1 + 30e-6, 1 - 20e-6, 1 + 10e-6))
@@ -82,10 +82,10 @@ print(
 # scale k_i and an incident angle γ_i, never the two apart. The scale model
 # (``SCALE_LAYOUT``, the default of ``cpm calibrate ballbar``) fits that product as a
 # scale and leaves γ = 0; it can be > 1, which the paper's γ model cannot represent.
-from calibration.ballbar import fit_ballbar
-from calibration.report import ballbar_report, format_summary
-from cpm_model.fit_layout import SCALE_LAYOUT
-from cpm_model.param_files import params_to_dict
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.reports.fit_report import ballbar_report, format_summary
+from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
+from cpm_model.kinematics.param_files import params_to_dict
 
 fit = fit_ballbar(meas, machine.ballbar.pivot_mm, machine.d0_mm, layout=SCALE_LAYOUT)
 report = ballbar_report(fit, accuracy_um=machine.ballbar.accuracy_um)
@@ -120,11 +120,11 @@ print("flags:", report["flags"] or "none")
 # error at the pivot. The budget's backlash and periodic screw error act on the
 # readings during the test too (``budget.circle_sources()``): the calibration removes
 # the kinematic part only. ``circle_metrics`` gives the ISO 230-4 figures.
-from analysis.circle import CircleSpec, run_circle_test
-from analysis.circle_metrics import circle_metrics
-from analysis.plots import polar_figure
-from cpm_model.nominal import NominalModel
-from cpm_model.reduced import ReducedModel
+from analysis.circle_tests.metrics import circle_metrics
+from analysis.circle_tests.plots import polar_figure
+from analysis.circle_tests.simulation import CircleSpec, run_circle_test
+from cpm_model.kinematics.nominal_model import NominalModel
+from cpm_model.kinematics.reduced_model import ReducedModel
 
 true_model = ReducedModel(truth)
 controllers = {
@@ -158,13 +158,13 @@ for name, controller in controllers.items():
 import dataclasses
 import json
 
-from calibration.ballbar import fit_ballbar
-from calibration.gravity_signature import gravity_signature_test
-from calibration.loaded_fit import fit_ballbar_loaded
-from calibration.setup import simulate_located_campaign
-from cpm_model.fit_layout import SCALE_LAYOUT
-from cpm_model.gravity import gravity_deflection
-from cpm_model.loads import machine_loads
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.ballbar_fits.gravity_signature import gravity_signature_test
+from calibration.ballbar_fits.loaded_fit import fit_ballbar_loaded
+from calibration.campaigns.instrument_setup import simulate_located_campaign
+from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
+from cpm_model.weight.deflection import gravity_deflection
+from cpm_model.weight.loads import machine_loads
 
 stiffness = {"bearing_Nm_per_rad": 5.0e4, "bearing_source": "preloaded pair class"}
 heavy = dataclasses.replace(machine, stiffness_table=json.dumps(stiffness))
@@ -246,7 +246,7 @@ for name, f, offset in (("kinematic only", kinematic, 0.0), ("gravity-aware", aw
 import sys
 
 if "sphinx_gallery" not in sys.modules:
-    from analysis.plots import save_script_figures
+    from analysis.circle_tests.plots import save_script_figures
 
     folder = save_script_figures(globals(), "cpm_tutorial_figures/plot_2_calibrate_machine")
 # sphinx_gallery_end_ignore

@@ -5,7 +5,7 @@ Research an error model
 The plane model holds when the three revolute axes of each limb are parallel. A real
 limb's axes are not: each can be twisted about the link that arrives at it and
 tilted in the plane of that link. An error-model file declares which such per-joint
-errors to study; ``analysis.error_study`` then says, to first order and over the
+errors to study; ``analysis.error_studies.rigid_study`` then says, to first order and over the
 stroke box, which of them the rigid chain can absorb (compatibility), how the
 platform moves under them, which of these motions the plane model cannot represent,
 and how many of them a ball-bar campaign identifies.
@@ -22,7 +22,7 @@ Angles are in degrees in files and reports, radians inside; offsets in mm; frame
 # ``limb{i}_B`` revolute) and parameters by group or name. This file selects the
 # ``axis`` group, twist and tilt, of every revolute joint. It ships with cpm
 # (``example_error_model_names`` lists the shipped files):
-from cpm_model.error_model import example_error_model_path, load_error_model
+from cpm_model.joint_errors.model import example_error_model_path, load_error_model
 
 path = example_error_model_path("revolute_parallelism")
 print(path.read_text(encoding="utf-8"))
@@ -46,8 +46,8 @@ print(", ".join(model.labels))
 #   represent;
 # - *identifiable*: the rank of the ball-bar length Jacobian (with the fixed-ball
 #   centre error δq), beside that of the plane model alone.
-from analysis.error_study import run_error_study
-from cpm_model.machine_file import default_machine
+from analysis.error_studies.rigid_study import run_error_study
+from cpm_model.machines.machine_file import default_machine
 
 study = run_error_study(default_machine(), model, measure="ballbar")
 print(f"{'point':22s} params binding compatible platform outside identifiable plane-ident.")
@@ -67,7 +67,7 @@ for point in study.points:
 import matplotlib.pyplot as plt
 import numpy as np
 
-from analysis.error_study import RANK_RTOL
+from analysis.error_studies.rigid_study import RANK_RTOL
 
 fig, ax = plt.subplots(figsize=(6, 3.2))
 for point in study.points:
@@ -105,7 +105,7 @@ for point in study.points:
 # %%
 # ``error_study_markdown`` renders the same study as the report ``cpm errors study``
 # writes; ``write_error_study`` writes it with its JSON record.
-from analysis.error_study import error_study_markdown
+from analysis.error_studies.rigid_study import error_study_markdown
 
 print(error_study_markdown(study).split("\n## ")[0])
 
@@ -117,7 +117,7 @@ print(error_study_markdown(study).split("\n## ")[0])
 # closure residual over a set of readings: near zero for a compatible direction,
 # growing with the size for a binding one. Here a single twist, of the middle joint
 # of limb 1, at three sizes over the corners of the stroke box:
-from analysis.error_study import compatibility_poses, nonlinear_check
+from analysis.error_studies.rigid_study import compatibility_poses, nonlinear_check
 
 machine = default_machine()
 direction = np.array([1.0 if label == "limb1_M.twist" else 0.0 for label in model.labels])
@@ -135,9 +135,9 @@ for size, res in zip(np.degrees(sizes_rad), residual_mm, strict=True):
 # in-plane tilt of the M and B axes, each relative to the previous axis of its limb,
 # and a ``[stiffness]`` table: every value has its source (a bearing class, a
 # material and a link section), and the stress-free assembly pose is a parameter.
-from cpm_model.error_chain import ErrorChain
-from cpm_model.error_compliance import CompliantErrorChain
-from cpm_model.stiffness import load_stiffness
+from cpm_model.joint_errors.chain import ErrorChain
+from cpm_model.joint_errors.compliance import CompliantErrorChain
+from cpm_model.machines.stiffness import load_stiffness
 
 twist_path = example_error_model_path("twist")
 twist_model = load_error_model(twist_path)
@@ -168,7 +168,7 @@ print(f"largest joint moment {sol.max_joint_moment_Nm:.3f} N·m, closure {sol.cl
 # stiffness and for variants (bearings only, stiffer or softer links), and for the
 # stress-free pose at the corner and at the box centre: which conclusions depend on
 # the stiffness ratios and on the (unknown) stress-free pose?
-from analysis.compliance_study import run_compliance_study
+from analysis.error_studies.compliance_study import run_compliance_study
 
 section = run_compliance_study(machine, twist_model, stiffness, grid=2)
 print(section["assumptions"])
@@ -190,7 +190,7 @@ for row in section["cases"]:
 # data (plane model plus the error combinations the bars can see) and with wrong
 # assumptions: stress-free pose, stiffness ratio, in-plane tilt left out of the fit.
 # Each fitted parameter's bias is given in units of its σ.
-from analysis.error_misspec import run_misspecification
+from analysis.error_studies.misspecification import run_misspecification
 
 misspec = run_misspecification(machine, twist_model, stiffness, grid=2)
 for case in misspec["cases"]:
@@ -228,7 +228,7 @@ for name, signature in misspec["platform_tilt"].items():
 import sys
 
 if "sphinx_gallery" not in sys.modules:
-    from analysis.plots import save_script_figures
+    from analysis.circle_tests.plots import save_script_figures
 
     folder = save_script_figures(globals(), "cpm_tutorial_figures/plot_3_error_model")
 # sphinx_gallery_end_ignore

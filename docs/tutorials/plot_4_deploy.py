@@ -20,8 +20,8 @@ plane one.
 # simulated truth stands in for one. ``load_params`` would read a file.
 import numpy as np
 
-from cpm_model.machine import STROKES_MM, default_truth
-from cpm_model.reduced import ReducedModel
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import STROKES_MM, default_truth
 
 params = default_truth()
 model = ReducedModel(params)
@@ -39,7 +39,7 @@ print("beta' [deg]:", np.round(np.degrees(params.beta_rad), 4), "d0 [mm]:", para
 import tempfile
 from pathlib import Path
 
-from analysis.codegen import FUNCTION_NAMES, write_sources
+from analysis.deployment.c_code import FUNCTION_NAMES, write_sources
 
 work = Path(tempfile.mkdtemp(prefix="cpm-deploy-"))
 written = write_sources(params, work / "c", source="default truth")
@@ -118,7 +118,7 @@ else:
 # ``kinematicsInverse``), a README, and a headless sim configuration whose joint
 # limits are the strokes; it is ``cpm codegen --target linuxcnc``. A non-finite or
 # singular input makes the component return an error, never NaN joints.
-from analysis.linuxcnc import write_linuxcnc_component
+from analysis.deployment.linuxcnc import write_linuxcnc_component
 
 component = write_linuxcnc_component(params, work / "kins", strokes_mm=STROKES_MM)
 print("files:", ", ".join(p.name for p in component))
@@ -145,7 +145,7 @@ shutil.rmtree(work)
 import sys
 
 if "sphinx_gallery" not in sys.modules:
-    from analysis.plots import save_script_figures
+    from analysis.circle_tests.plots import save_script_figures
 
     folder = save_script_figures(globals(), "cpm_tutorial_figures/plot_4_deploy")
 # sphinx_gallery_end_ignore

@@ -14,12 +14,12 @@ import math
 import numpy as np
 import pytest
 
-from calibration.measurements import read_ballbar_csv, read_position_csv
-from calibration.report import format_summary
+from calibration.campaigns.measurements import read_ballbar_csv, read_position_csv
+from calibration.reports.fit_report import format_summary
 from cpm_cli.main import main
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
-from cpm_model.param_files import save_params
-from cpm_model.params import PlaneParams, ReducedParams
+from cpm_model.kinematics.param_files import save_params
+from cpm_model.kinematics.params import PlaneParams, ReducedParams
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
 from tests.helpers import BUILTIN, eta_of, paper_bar_lengths, paper_normals
 
 RANGE_MM = 1.0  # the default bar's range about each nominal length

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.centring import centring_analysis, placed_pivot_mm, repivot
-from analysis.circle import CircleSpec, run_circle_test
-from cpm_model.errors import InputError
-from cpm_model.machine import BALL_CENTER_MM, default_truth, nominal_params
-from cpm_model.nominal import NominalModel
-from cpm_model.reduced import ReducedModel
+from analysis.circle_tests.centring import centring_analysis, placed_pivot_mm, repivot
+from analysis.circle_tests.simulation import CircleSpec, run_circle_test
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.nominal_model import NominalModel
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import BALL_CENTER_MM, default_truth, nominal_params
 from tests.helpers import BUILTIN
 
 _TRUTH = ReducedModel(default_truth())

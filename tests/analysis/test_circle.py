@@ -12,17 +12,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.circle import PLANES, CircleSpec, check_strokes, run_circle_test
-from analysis.error_sources import Backlash, CyclicError, ErrorSources, ServoLag
-from cpm_model.errors import InputError
-from cpm_model.machine import (
+from analysis.circle_tests.error_sources import Backlash, CyclicError, ErrorSources, ServoLag
+from analysis.circle_tests.simulation import PLANES, CircleSpec, check_strokes, run_circle_test
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.nominal_model import NominalModel
+from cpm_model.kinematics.plane_model import PlaneModel
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import (
     BALL_CENTER_MM,
     default_truth,
     nominal_params,
 )
-from cpm_model.nominal import NominalModel
-from cpm_model.plane import PlaneModel
-from cpm_model.reduced import ReducedModel
 from tests.helpers import (
     BUILTIN,
     analytic_radial_um,

@@ -5,20 +5,20 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.circle import PLANES, CircleSpec, run_circle_test
-from analysis.circle_metrics import (
+from analysis.circle_tests.error_sources import Backlash, ErrorSources, ServoLag
+from analysis.circle_tests.metrics import (
     circle_metrics,
     fit_diagnostics,
     hysteresis_um,
     ls_circle,
     trace_metrics,
 )
-from analysis.error_sources import Backlash, ErrorSources, ServoLag
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth, nominal_params
-from cpm_model.nominal import NominalModel
-from cpm_model.params import PlaneParams
-from cpm_model.plane import PlaneModel
-from cpm_model.reduced import ReducedModel
+from analysis.circle_tests.simulation import PLANES, CircleSpec, run_circle_test
+from cpm_model.kinematics.nominal_model import NominalModel
+from cpm_model.kinematics.params import PlaneParams
+from cpm_model.kinematics.plane_model import PlaneModel
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth, nominal_params
 from tests.helpers import BUILTIN, reduced_circle_matrix
 
 R_MM = 150.0

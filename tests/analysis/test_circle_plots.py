@@ -8,19 +8,19 @@ import io
 import numpy as np
 import pytest
 
-from analysis.circle import CircleSpec, run_circle_test
-from analysis.circle_metrics import circle_metrics
-from analysis.plots import (
+from analysis.circle_tests.metrics import circle_metrics
+from analysis.circle_tests.plots import (
     TRACE_CSV_HEADER,
     polar_figure,
     save_polar_png,
     save_trace_csv,
     trace_csv_text,
 )
-from cpm_model.errors import InputError
-from cpm_model.machine import BALL_CENTER_MM, default_truth, nominal_params
-from cpm_model.nominal import NominalModel
-from cpm_model.reduced import ReducedModel
+from analysis.circle_tests.simulation import CircleSpec, run_circle_test
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.nominal_model import NominalModel
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import BALL_CENTER_MM, default_truth, nominal_params
 from tests.helpers import BUILTIN
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

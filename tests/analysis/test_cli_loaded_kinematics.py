@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from cpm_cli.main import main
-from cpm_model.gravity import gravity_deflection
-from cpm_model.loads import machine_loads
-from cpm_model.machine import default_truth
-from cpm_model.param_files import model_of, save_params
+from cpm_model.kinematics.param_files import model_of, save_params
+from cpm_model.machines.builtin import default_truth
+from cpm_model.weight.deflection import gravity_deflection
+from cpm_model.weight.loads import machine_loads
 from tests.cpm_model.test_deflection_map import STIFF_TOML, _field, stiff_machine, synthetic_map
 from tests.refusals import one_error_line
 
@@ -34,7 +34,7 @@ def _run(capsys, *args) -> dict:
 
 
 def test_fk_ik_gravity_apply_the_map(files, capsys, monkeypatch):
-    import cpm_model.deflection_cache as maps
+    import cpm_model.weight.deflection_cache as maps
 
     monkeypatch.setattr(maps, "cached_deflection_map", lambda machine, **kw: synthetic_map(machine))
     machine = ["--machine", str(files / "m.toml"), "--gravity"]

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import cpm_model.files as files
-from analysis.codegen import (
+import cpm_model.core.guarded_files as files
+from analysis.deployment.c_code import (
     EXAMPLE_D_MM,
     FUNCTION_NAMES,
     GENERATED_FILES,
@@ -26,11 +26,11 @@ from analysis.codegen import (
     write_sources,
 )
 from cpm_cli.main import main
-from cpm_model.machine import BALL_CENTER_MM, default_truth
-from cpm_model.param_files import params_to_dict, save_params
-from cpm_model.params import PlaneParams, ReducedParams
-from cpm_model.plane import PlaneModel
-from cpm_model.reduced import ReducedModel
+from cpm_model.kinematics.param_files import params_to_dict, save_params
+from cpm_model.kinematics.params import PlaneParams, ReducedParams
+from cpm_model.kinematics.plane_model import PlaneModel
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import BALL_CENTER_MM, default_truth
 from tests.analysis.test_cli_models import BAD_PARAMETER_FILES
 from tests.helpers import random_plane, random_readings, random_reduced
 from tests.refusals import one_error_line

@@ -11,11 +11,11 @@ import subprocess
 import numpy as np
 import pytest
 
-from analysis.codegen import LOADED_FUNCTION_NAMES, SOURCE_STEM, write_sources
-from analysis.targets import ControllerTarget, register_target
+from analysis.deployment.c_code import LOADED_FUNCTION_NAMES, SOURCE_STEM, write_sources
+from analysis.deployment.targets import ControllerTarget, register_target
 from cpm_cli.main import main
-from cpm_model.loaded_kinematics import loaded_kinematics
-from cpm_model.param_files import save_params
+from cpm_model.kinematics.param_files import save_params
+from cpm_model.weight.loaded_kinematics import loaded_kinematics
 from tests.analysis.test_codegen import _DRIVER_C, _Build
 from tests.cpm_model.test_deflection_map import STIFF_TOML, _inside, synthetic_map
 from tests.helpers import BUILTIN, random_plane, random_reduced
@@ -100,7 +100,7 @@ def test_cli_gravity_needs_the_machine_stiffness(tmp_path, capsys):
 
 
 def test_cli_gravity_refused_for_a_target_without_it(tmp_path, capsys, monkeypatch):
-    import analysis.targets as targets
+    import analysis.deployment.targets as targets
 
     def write(params, out_dir, machine, force=False, source=None):
         raise AssertionError("not reached")

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from analysis.error_budget import (
+from analysis.accuracy.error_budget import (
     BudgetDraw,
     ErrorBudget,
     budget_lengths_mm,
@@ -21,13 +21,13 @@ from analysis.error_budget import (
     read_error_budget,
     straightness_mm,
 )
-from calibration.ballbar import fit_ballbar
-from calibration.ballbar_problem import build_ballbar_problem
-from calibration.setup import setup_truth
-from calibration.simulate import ballbar_lengths_mm, ballbar_pattern
-from cpm_model.errors import InputError
-from cpm_model.fit_layout import FIT_LAYOUT
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, STROKES_MM, default_truth
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.ballbar_fits.problem import build_ballbar_problem
+from calibration.campaigns.instrument_setup import setup_truth
+from calibration.campaigns.simulation import ballbar_lengths_mm, ballbar_pattern
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.fit_layout import FIT_LAYOUT
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, STROKES_MM, default_truth
 from tests.helpers import BUILTIN
 from tests.refusals import file_refusal
 
@@ -72,8 +72,12 @@ def test_the_bows_reach_the_platform_through_the_closed_chain():
     chain's response to all three bows at once (GuideResponse, finite-difference
     checked in tests/cpm_model/test_guide_errors.py) is the same by linearity; and a
     bow moves the platform more than on a serial Cartesian machine."""
-    from cpm_model.guide_errors import GuideResponse, GuideStraightness, next_axis_directions
-    from cpm_model.stiffness import ChainStiffness
+    from cpm_model.joint_errors.guide_errors import (
+        GuideResponse,
+        GuideStraightness,
+        next_axis_directions,
+    )
+    from cpm_model.machines.stiffness import ChainStiffness
 
     budget = ErrorBudget(straightness_um=(3.0, 2.0, 1.0))
     sign = np.array([-1.0, 1.0, 1.0])
@@ -253,7 +257,7 @@ def test_budget_spread_matches_linear_propagation():
 
 
 def test_default_budget_campaign_stays_in_the_bar_range():
-    from calibration.setup import BallbarInstrument
+    from calibration.campaigns.instrument_setup import BallbarInstrument
 
     for seed in range(5):
         meas, _ = budget_measurements(

@@ -13,18 +13,24 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.error_map import (
+from analysis.accuracy.workspace_map import (
     commanded_grid_mm,
     position_error_map,
     save_map_slices_png,
     stroke_grid,
 )
-from cpm_model.errors import InputError
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, STROKES_MM, default_truth, nominal_params
-from cpm_model.nominal import NominalModel
-from cpm_model.params import PlaneParams, ReducedParams
-from cpm_model.plane import PlaneModel
-from cpm_model.reduced import ReducedModel
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.nominal_model import NominalModel
+from cpm_model.kinematics.params import PlaneParams, ReducedParams
+from cpm_model.kinematics.plane_model import PlaneModel
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import (
+    BALL_CENTER_MM,
+    D0_MM,
+    STROKES_MM,
+    default_truth,
+    nominal_params,
+)
 from tests.helpers import (
     eta_jacobian_fun,
     eta_position_sigma_mm,

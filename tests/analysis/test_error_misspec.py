@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from analysis.compliance_study import run_compliance_study
-from analysis.error_misspec import (
+from analysis.error_studies.compliance_study import run_compliance_study
+from analysis.error_studies.misspecification import (
     CompliantTruth,
     FitAssumptions,
     _true_combinations,
@@ -20,15 +20,15 @@ from analysis.error_misspec import (
     with_tilt,
     without_tilt,
 )
-from analysis.parallelism_calibration import twist_truth
-from calibration.measurements import BallbarMeasurements
-from calibration.simulate import ballbar_pattern
+from analysis.error_studies.parallelism_fit import twist_truth
+from calibration.campaigns.measurements import BallbarMeasurements
+from calibration.campaigns.simulation import ballbar_pattern
 from cpm_cli.main import main
-from cpm_model.error_model import error_model, parse_error_model
-from cpm_model.fit_layout import FIT_LAYOUT
-from cpm_model.machine import BALL_CENTER_MM, D0_MM
-from cpm_model.machine_file import example_machine_path
-from cpm_model.stiffness import ChainStiffness
+from cpm_model.joint_errors.model import error_model, parse_error_model
+from cpm_model.kinematics.fit_layout import FIT_LAYOUT
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM
+from cpm_model.machines.machine_file import example_machine_path
+from cpm_model.machines.stiffness import ChainStiffness
 from tests.helpers import BUILTIN
 
 if sys.version_info >= (3, 11):

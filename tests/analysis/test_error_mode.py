@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.error_mode import characterise_mode
-from analysis.error_study import compatibility_poses
-from cpm_model.error_chain import ErrorChain
-from cpm_model.error_model import parse_error_model
-from cpm_model.machine_file import default_machine
+from analysis.error_studies.compatible_mode import characterise_mode
+from analysis.error_studies.rigid_study import compatibility_poses
+from cpm_model.joint_errors.chain import ErrorChain
+from cpm_model.joint_errors.model import parse_error_model
+from cpm_model.machines.machine_file import default_machine
 
 # every angle of every revolute axis, relative to the previous axis of its limb
 _AXES = (
@@ -145,7 +145,7 @@ def test_a_single_twist_is_not_read_as_the_equal_twist_mode(setting):
 def test_the_equal_twist_mode_binds_off_gamma_zero(setting):
     """At a perturbed design (γ ≈ 0.3°, the study's off-saddle point) the sliders move
     in the plane of the axis fan and the same twists no longer close the chain."""
-    from analysis.error_study import perturbed_geometry
+    from analysis.error_studies.rigid_study import perturbed_geometry
 
     machine, _, poses, _ = setting
     chain = ErrorChain(perturbed_geometry(machine), parse_error_model(_AXES))

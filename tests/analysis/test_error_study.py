@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from analysis.error_study import run_error_study
+from analysis.error_studies.rigid_study import run_error_study
 from cpm_cli.main import main
-from cpm_model.error_model import error_model
-from cpm_model.machine_file import default_machine
+from cpm_model.joint_errors.model import error_model
+from cpm_model.machines.machine_file import default_machine
 
 RAILS = 'name = "rails"\n[[errors]]\njoints = "limb*_P"\nparams = ["axis", "offset"]\n'
 

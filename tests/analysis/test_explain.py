@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.explain import SCENARIOS, explanation_search, required_offsets
+from analysis.reproduction.explain import SCENARIOS, explanation_search, required_offsets
 from tests.helpers import BUILTIN
 
 
@@ -73,7 +73,7 @@ def test_centring_offsets_alone_reproduce_both_figures(offsets):
 
 
 def test_paragraph_states_the_computed_numbers_as_a_search_result(search, offsets):
-    from analysis.explain import explanation_paragraph
+    from analysis.reproduction.explain import explanation_paragraph
 
     text = explanation_paragraph(search, offsets)
     n = len(search.rows)
@@ -89,7 +89,7 @@ def test_paragraph_states_the_computed_numbers_as_a_search_result(search, offset
 
 
 def test_paragraph_does_not_claim_sufficiency_when_the_offsets_miss(search, offsets):
-    from analysis.explain import explanation_paragraph
+    from analysis.reproduction.explain import explanation_paragraph
 
     missed = dict(offsets, before_at_offset_um=0.5 * offsets["before_at_offset_um"])
     assert "Centring alone suffices" not in explanation_paragraph(search, missed)

@@ -12,15 +12,20 @@ import json
 import numpy as np
 import pytest
 
-from analysis.export import EXPORT_FORMATS, calibrated_geometry, export_paths, export_robot
+from analysis.deployment.robot_export import (
+    EXPORT_FORMATS,
+    calibrated_geometry,
+    export_paths,
+    export_robot,
+)
 from cpm_cli.main import main
-from cpm_model.closed_loop import ClosedLoopSolver
-from cpm_model.errors import GeometryError, InputError
-from cpm_model.machine import D0_MM, STROKES_MM, default_designs, default_truth
-from cpm_model.param_files import save_params
-from cpm_model.params import PlaneParams
-from cpm_model.plane import PlaneModel
-from cpm_model.reduced import ReducedModel
+from cpm_model.core.exceptions import GeometryError, InputError
+from cpm_model.kinematics.closed_loop import ClosedLoopSolver
+from cpm_model.kinematics.param_files import save_params
+from cpm_model.kinematics.params import PlaneParams
+from cpm_model.kinematics.plane_model import PlaneModel
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import D0_MM, STROKES_MM, default_designs, default_truth
 from tests.helpers import BUILTIN, random_plane, random_readings, random_reduced
 from tests.refusals import one_error_line
 
@@ -122,7 +127,7 @@ def fit_file(tmp_path, rng):
 
 
 def test_cli_urdf_and_mjcf(tmp_path, fit_file, capsys, rng):
-    from cpm_model.param_files import load_params
+    from cpm_model.kinematics.param_files import load_params
 
     params = load_params(fit_file, machine=BUILTIN)
     urdf = tmp_path / "out" / "fit.urdf"
@@ -201,10 +206,10 @@ def test_a_chain_that_cannot_reach_the_stroke_corners_is_refused():
     """A 150 mm offset n_2 moves the platform so far that the chain cannot close at a corner."""
     import numpy as np
 
-    from analysis.export import calibrated_geometry
-    from cpm_model.errors import GeometryError
-    from cpm_model.machine import D0_MM
-    from cpm_model.params import PlaneParams
+    from analysis.deployment.robot_export import calibrated_geometry
+    from cpm_model.core.exceptions import GeometryError
+    from cpm_model.kinematics.params import PlaneParams
+    from cpm_model.machines.builtin import D0_MM
 
     far = PlaneParams(normals=np.eye(3), gamma_rad=np.zeros(3), n_mm=[0, 150, 0], d0_mm=D0_MM)
     with pytest.raises(GeometryError, match="stroke corner"):

@@ -18,12 +18,12 @@ import yourdfpy
 from lxml import etree
 
 from cpm_cli.main import main
-from cpm_model.closed_loop import ClosedLoopSolver
-from cpm_model.machine import D0_MM, STROKES_MM
-from cpm_model.mujoco_check import command_readings
-from cpm_model.param_files import save_params
-from cpm_model.params import ReducedParams
-from cpm_model.urdf_gen import MOTOR_JOINTS
+from cpm_model.descriptions.generation import MOTOR_JOINTS
+from cpm_model.kinematics.closed_loop import ClosedLoopSolver
+from cpm_model.kinematics.param_files import save_params
+from cpm_model.kinematics.params import ReducedParams
+from cpm_model.machines.builtin import D0_MM, STROKES_MM
+from cpm_model.verification.mujoco_check import command_readings
 
 K = np.array([1 + 200e-6, 1 - 150e-6, 1 + 80e-6])
 READINGS_MM = np.array([[400.0, 400.0, 300.0], [100.0, 250.0, 50.0], [0.0, 0.0, 300.0]])

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis.error_map import fit_position_covariance_mm2, fit_sigma_map
-from calibration.ballbar import fit_ballbar
-from calibration.batch import fit_ballbar_batch
-from calibration.simulate import ballbar_lengths_mm, simulate_ballbar
-from cpm_model.fit_layout import FIT_LAYOUT
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, STROKES_MM, default_truth
-from cpm_model.params import ReducedParams
-from cpm_model.reduced import ReducedModel
+from analysis.accuracy.workspace_map import fit_position_covariance_mm2, fit_sigma_map
+from calibration.ballbar_fits.batch import fit_ballbar_batch
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.campaigns.simulation import ballbar_lengths_mm, simulate_ballbar
+from cpm_model.kinematics.fit_layout import FIT_LAYOUT
+from cpm_model.kinematics.params import ReducedParams
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, STROKES_MM, default_truth
 from tests.helpers import BUILTIN, eta_position_covariance_mm2, random_readings
 
 TILTED = ReducedParams(

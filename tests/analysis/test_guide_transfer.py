@@ -6,10 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.guide_transfer import straightness_transfer, straightness_transfer_sentence
-from cpm_model.errors import InputError
-from cpm_model.machine_file import default_machine
-from cpm_model.stiffness import ChainStiffness
+from analysis.error_studies.guide_transfer import (
+    straightness_transfer,
+    straightness_transfer_sentence,
+)
+from cpm_model.core.exceptions import InputError
+from cpm_model.machines.machine_file import default_machine
+from cpm_model.machines.stiffness import ChainStiffness
 
 
 @pytest.fixture(scope="module")

@@ -38,19 +38,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.circle import CircleSpec
-from analysis.linuxcnc import (
+from analysis.circle_tests.simulation import CircleSpec
+from analysis.deployment.linuxcnc import (
     SIM_HOME_FRACTION,
     component_files,
     sim_limits_mm,
     write_linuxcnc_component,
 )
-from calibration.ballbar import fit_ballbar
-from calibration.simulate import simulate_ballbar
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.campaigns.simulation import simulate_ballbar
 from cpm_cli.main import main
-from cpm_model.errors import InputError
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, STROKES_MM, default_truth
-from cpm_model.param_files import load_params, model_of, save_params
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.param_files import load_params, model_of, save_params
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, STROKES_MM, default_truth
 from tests.helpers import BUILTIN, random_plane
 
 TOL_MM = 1e-6

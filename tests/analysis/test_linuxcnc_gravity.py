@@ -1,6 +1,6 @@
 """The LinuxCNC module with gravity compensation (`cpm codegen --target linuxcnc --gravity`).
 
-Ground truth: cpm's loaded kinematics (`cpm_model.loaded_kinematics`) of the same
+Ground truth: cpm's loaded kinematics (`cpm_model.weight.loaded_kinematics`) of the same
 parameter set and deflection map. The built module is called directly (the harness of
 `test_linuxcnc`: outside LinuxCNC the pin is absent and reads as 0 kg), and run in
 LinuxCNC with ``halcmd setp NAME.payload-kg 3.0``: the joints LinuxCNC commands for MDI
@@ -20,12 +20,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.linuxcnc import SIM_HOME_FRACTION, component_files, write_linuxcnc_component
+from analysis.deployment.linuxcnc import (
+    SIM_HOME_FRACTION,
+    component_files,
+    write_linuxcnc_component,
+)
 from cpm_cli.main import main
-from cpm_model.deflection_map import deflection_map
-from cpm_model.loaded_kinematics import loaded_kinematics
-from cpm_model.machine import STROKES_MM, default_truth
-from cpm_model.param_files import model_of, save_params
+from cpm_model.kinematics.param_files import model_of, save_params
+from cpm_model.machines.builtin import STROKES_MM, default_truth
+from cpm_model.weight.deflection_map import deflection_map
+from cpm_model.weight.loaded_kinematics import loaded_kinematics
 from tests.analysis.test_linuxcnc import (
     HARNESS_TOL_MM,
     HERE,
@@ -157,7 +161,7 @@ def test_linuxcnc_homes_to_the_loaded_forward(loaded_run):
 def test_cli_gravity_comp_has_the_payload_pin(tmp_path, capsys, monkeypatch):
     """`cpm codegen --target linuxcnc --gravity` with the stiff machine (its map built
     on a coarse grid here: the map's accuracy is tested in test_deflection_map)."""
-    import cpm_model.deflection_cache as maps
+    import cpm_model.weight.deflection_cache as maps
 
     def coarse(machine, **options):
         return synthetic_map(machine)

@@ -18,12 +18,12 @@ import time
 import numpy as np
 import pytest
 
-from analysis.linuxcnc import component_files
-from analysis.linuxcnc_log import log_files, log_script_text
-from calibration.campaign_merge import SettleSpec, read_joint_log, settled_joints
+from analysis.deployment.linuxcnc import component_files
+from analysis.deployment.linuxcnc_log import log_files, log_script_text
+from calibration.campaigns.log_merge import SettleSpec, read_joint_log, settled_joints
 from cpm_cli.main import main
-from cpm_model.errors import InputError
-from cpm_model.machine_file import example_machine_path, load_example_machine, load_machine
+from cpm_model.core.exceptions import InputError
+from cpm_model.machines.machine_file import example_machine_path, load_example_machine, load_machine
 from tests.helpers import BUILTIN
 
 # t_s, pose index, j0, j1, j2 [mm], settled: pose 1 settling, pose 2 in position

@@ -35,12 +35,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calibration.campaign_merge import LOG_HEADER
-from calibration.campaign_program import read_poses
-from calibration.measurements import read_ballbar_csv
-from calibration.setup import BallbarInstrument, setup_truth
-from calibration.simulate import ballbar_lengths_mm, positions_mm
-from cpm_model.param_files import load_params, model_of
+from calibration.campaigns.instrument_setup import BallbarInstrument, setup_truth
+from calibration.campaigns.log_merge import LOG_HEADER
+from calibration.campaigns.measurements import read_ballbar_csv
+from calibration.campaigns.program import read_poses
+from calibration.campaigns.simulation import ballbar_lengths_mm, positions_mm
+from cpm_model.kinematics.param_files import load_params, model_of
 from tests.analysis.test_linuxcnc import (
     LINUXCNC_PYTHON,
     USER,

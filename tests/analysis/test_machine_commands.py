@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 from lxml import etree
 
-from calibration.setup import setup_truth
+from calibration.campaigns.instrument_setup import setup_truth
 from cpm_cli.main import main
-from cpm_model.machine import default_truth
-from cpm_model.machine_file import default_machine, example_machine_path, load_machine
+from cpm_model.machines.builtin import default_truth
+from cpm_model.machines.machine_file import default_machine, example_machine_path, load_machine
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from analysis.machine_drawing import body_placements, draw_machine, shape_polygons_mm
-from cpm_model.errors import InputError
-from cpm_model.machine_file import default_machine, example_machine_path, load_machine
+from analysis.drawings.machine_drawing import body_placements, draw_machine, shape_polygons_mm
+from cpm_model.core.exceptions import InputError
+from cpm_model.machines.machine_file import default_machine, example_machine_path, load_machine
 
 MACHINES = example_machine_path("long_strokes").parent  # the example machines cpm ships
 

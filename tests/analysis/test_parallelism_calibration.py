@@ -1,12 +1,12 @@
 """Ball-bar calibration with twist angles on the error-model framework
-(analysis.parallelism_calibration)."""
+(analysis.error_studies.parallelism_fit)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from analysis.parallelism_calibration import (
+from analysis.error_studies.parallelism_fit import (
     TwistResponse,
     bearings_only,
     calibrate_ballbar_twist,
@@ -18,16 +18,16 @@ from analysis.parallelism_calibration import (
     twist_response,
     twist_truth,
 )
-from analysis.parallelism_study import DEFAULT_MODEL_PATH
-from calibration.ballbar_problem import build_ballbar_problem
-from calibration.measurements import BallbarMeasurements
-from calibration.simulate import ballbar_pattern
-from cpm_model.error_model import load_error_model
-from cpm_model.errors import InputError
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
-from cpm_model.plane import PlaneModel
-from cpm_model.reduced import ReducedModel
-from cpm_model.stiffness import load_stiffness
+from analysis.error_studies.parallelism_study import DEFAULT_MODEL_PATH
+from calibration.ballbar_fits.problem import build_ballbar_problem
+from calibration.campaigns.measurements import BallbarMeasurements
+from calibration.campaigns.simulation import ballbar_pattern
+from cpm_model.core.exceptions import InputError
+from cpm_model.joint_errors.model import load_error_model
+from cpm_model.kinematics.plane_model import PlaneModel
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
+from cpm_model.machines.stiffness import load_stiffness
 from tests.helpers import BUILTIN
 
 pytestmark = pytest.mark.slow  # compliant campaigns: about a minute of CPU; CI runs them

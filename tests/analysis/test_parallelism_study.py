@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.parallelism_calibration import twist_truth
-from analysis.parallelism_study import (
+from analysis.error_studies.parallelism_fit import twist_truth
+from analysis.error_studies.parallelism_study import (
     DEFAULT_MODEL_PATH,
     _Rigid,
     bar_jacobian_mm,
@@ -15,14 +15,14 @@ from analysis.parallelism_study import (
     pattern_vector,
     workspace_grid_mm,
 )
-from calibration.simulate import ballbar_pattern
-from cpm_model.error_model import load_error_model
-from cpm_model.errors import InputError
-from cpm_model.eta_slots import GAMMA_SLOTS
-from cpm_model.fit_layout import FIT_LAYOUT
-from cpm_model.machine import default_truth
-from cpm_model.machine_file import example_machine_path, load_machine
-from cpm_model.stiffness import ChainStiffness
+from calibration.campaigns.simulation import ballbar_pattern
+from cpm_model.core.exceptions import InputError
+from cpm_model.joint_errors.model import load_error_model
+from cpm_model.kinematics.eta_slots import GAMMA_SLOTS
+from cpm_model.kinematics.fit_layout import FIT_LAYOUT
+from cpm_model.machines.builtin import default_truth
+from cpm_model.machines.machine_file import example_machine_path, load_machine
+from cpm_model.machines.stiffness import ChainStiffness
 from tests.helpers import BUILTIN, eta_of, paper_bar_lengths
 
 LONG = load_machine(example_machine_path("long_strokes"))
@@ -67,8 +67,8 @@ def test_observability_of_a_constructed_jacobian(rng):
 def test_fit_jacobian_has_regular_axis_columns_at_zero_gamma():
     """The fit's s columns do not vanish at γ ≈ 0 (the γ columns of β′ do) and match
     finite differences of the bar lengths of the fit's own model."""
-    from cpm_model.machine import BALL_CENTER_MM
-    from cpm_model.reduced import ReducedModel
+    from cpm_model.kinematics.reduced_model import ReducedModel
+    from cpm_model.machines.builtin import BALL_CENTER_MM
 
     d = ballbar_pattern(BUILTIN).d_mm[:6]
     truth = default_truth()
@@ -114,7 +114,7 @@ def test_twist_truth_is_the_papers_truth_on_the_machine(machine, model):
 
 
 def test_study_needs_a_machine():
-    from analysis.parallelism_study import run_parallelism_study
+    from analysis.error_studies.parallelism_study import run_parallelism_study
 
     with pytest.raises(InputError, match="MachineSpec"):
         run_parallelism_study("long_strokes.toml", quick=True)

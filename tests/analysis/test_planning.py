@@ -9,21 +9,21 @@ from functools import partial
 import numpy as np
 import pytest
 
-from analysis.circle_metrics import xy_circle_error_um
-from calibration.measurements import read_position_csv
-from calibration.optimal_design import (
+from analysis.circle_tests.metrics import xy_circle_error_um
+from calibration.campaigns.measurements import read_position_csv
+from calibration.plans.comparison import compare_monte_carlo
+from calibration.plans.optimal_design import (
     d_optimal_bound,
     design_stats,
     exchange,
     parameter_scale,
     pose_jacobian,
 )
-from calibration.plan_comparison import compare_monte_carlo
-from calibration.planning import PlanSpec, candidate_poses, plan_ballbar
+from calibration.plans.planning import PlanSpec, candidate_poses, plan_ballbar
 from cpm_cli.main import main
-from cpm_model.errors import InputError
-from cpm_model.machine import D0_MM, STROKES_MM, default_truth
-from cpm_model.params import ReducedParams
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.params import ReducedParams
+from cpm_model.machines.builtin import D0_MM, STROKES_MM, default_truth
 from tests.helpers import BUILTIN
 from tests.refusals import one_error_line
 

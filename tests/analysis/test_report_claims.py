@@ -3,8 +3,8 @@ draw it from, and say which error model and which measure of bias they belong to
 
 from __future__ import annotations
 
-from analysis.error_misspec import _bias_sentences
-from analysis.parallelism_report import _verdict
+from analysis.error_studies.misspecification import _bias_sentences
+from analysis.error_studies.parallelism_report import _verdict
 
 
 def _campaign(z_twists: float, theta_deg: float, dq_um: float) -> dict:

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.reproduce import OUTPUT_FILES, PAPER_AFTER_UM, PAPER_BEFORE_UM
-from calibration.measurements import BALLBAR_HEADER
+from analysis.reproduction.pipeline import OUTPUT_FILES, PAPER_AFTER_UM, PAPER_BEFORE_UM
+from calibration.campaigns.measurements import BALLBAR_HEADER
 from cpm_cli.main import main
-from cpm_model.machine import (
+from cpm_model.machines.builtin import (
     BALL_CENTER_MM,
     CIRCLE_RADIUS_MM,
     D0_MM,

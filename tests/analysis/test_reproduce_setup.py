@@ -26,7 +26,7 @@ def test_pivot_offset_shows_in_both_tests(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_explain_adds_the_search_to_the_report(tmp_path):
-    from analysis.explain import (
+    from analysis.reproduction.explain import (
         BACKLASH_GRID_UM,
         METRICS,
         PERIODIC_GRID_UM,

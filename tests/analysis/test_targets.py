@@ -8,12 +8,12 @@ import json
 import numpy as np
 import pytest
 
-from analysis.targets import ControllerTarget, available_targets, register_target, target
+from analysis.deployment.targets import ControllerTarget, available_targets, register_target, target
 from cpm_cli.main import main
-from cpm_model.errors import InputError
-from cpm_model.files import write_files
-from cpm_model.machine import default_truth
-from cpm_model.param_files import load_params, model_of, save_params
+from cpm_model.core.exceptions import InputError
+from cpm_model.core.guarded_files import write_files
+from cpm_model.kinematics.param_files import load_params, model_of, save_params
+from cpm_model.machines.builtin import default_truth
 from tests.helpers import BUILTIN
 
 

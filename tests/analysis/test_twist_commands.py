@@ -20,15 +20,15 @@ import numpy as np
 import pytest
 
 from cpm_cli.main import main
-from cpm_model.machine_file import load_machine
+from cpm_model.machines.machine_file import load_machine
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-from cpm_model.error_model import example_error_model_path
-from cpm_model.machine_file import example_machine_path
+from cpm_model.joint_errors.model import example_error_model_path
+from cpm_model.machines.machine_file import example_machine_path
 
 ERROR_MODELS = example_error_model_path("twist").parent  # the error models cpm ships
 LONG = example_machine_path("long_strokes")

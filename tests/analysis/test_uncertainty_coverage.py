@@ -8,8 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from analysis.circle import CircleSpec, run_circle_test
-from analysis.error_budget import (
+from analysis.accuracy.error_budget import (
     BudgetDraw,
     ErrorBudget,
     budget_lengths_mm,
@@ -17,14 +16,15 @@ from analysis.error_budget import (
     budget_monte_carlo,
     default_error_budget,
 )
-from analysis.uncertainty_coverage import budget_terms, coverage_95
-from calibration.ballbar import fit_ballbar
-from calibration.setup import setup_truth
-from calibration.simulate import ballbar_pattern
-from calibration.uncertainty_budget import _circle_sensitivity, uncertainty_budget
-from cpm_model.fit_layout import SCALE_LAYOUT
-from cpm_model.machine import default_truth
-from cpm_model.reduced import ReducedModel
+from analysis.accuracy.uncertainty_coverage import budget_terms, coverage_95
+from analysis.circle_tests.simulation import CircleSpec, run_circle_test
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.campaigns.instrument_setup import setup_truth
+from calibration.campaigns.simulation import ballbar_pattern
+from calibration.uncertainty.budget import _circle_sensitivity, uncertainty_budget
+from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import default_truth
 from tests.helpers import BUILTIN
 
 _BB = BUILTIN.ballbar

@@ -18,7 +18,7 @@ import pytest
 import cpm_cli.values as values
 from cpm_cli.errors import MAX_COMPLIANCE_GRID, MAX_GRID
 from cpm_cli.main import main
-from cpm_model.error_model import example_error_model_path
+from cpm_model.joint_errors.model import example_error_model_path
 
 _LIMIT_S = 300.0
 _LIMIT_KB = 2 * 2**20  # ru_maxrss is in kB on Linux

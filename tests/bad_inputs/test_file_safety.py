@@ -1,4 +1,4 @@
-"""cpm_model.files against real file-system behaviour (in tmp_path).
+"""cpm_model.core.guarded_files against real file-system behaviour (in tmp_path).
 
 Symbolic link loops and dangling links as inputs and outputs, trailing slashes,
 unwritable folders found before the work, FIFOs and devices as inputs, the input
@@ -19,8 +19,8 @@ from pathlib import Path
 
 import pytest
 
-import cpm_model.files as files
-from cpm_model.errors import InputError
+import cpm_model.core.guarded_files as files
+from cpm_model.core.exceptions import InputError
 
 from .test_cli_corpus import CORPUS, _snapshot, assert_bad
 
@@ -180,8 +180,8 @@ def test_the_pre_flight_passes_good_outputs_and_leaves_nothing(tmp_path):
 
 _READ_ONLY_CHECK = """
 import sys
-import cpm_model.files as files
-from cpm_model.errors import InputError
+import cpm_model.core.guarded_files as files
+from cpm_model.core.exceptions import InputError
 try:
     files.check_outputs_writable([sys.argv[1] + "/fit.json"])
 except InputError as exc:

@@ -24,11 +24,11 @@ import numpy as np
 import pytest
 
 import cpm_cli.values as values
-import cpm_model.plausibility as plaus
-from calibration.setup import setup_truth
+import cpm_model.verification.plausibility as plaus
+from calibration.campaigns.instrument_setup import setup_truth
 from cpm_cli.errors import MAX_GRID
 from cpm_cli.main import main
-from cpm_model.machine import BALL_CENTER_MM, STROKES_MM, default_truth
+from cpm_model.machines.builtin import BALL_CENTER_MM, STROKES_MM, default_truth
 
 from .test_cli_corpus import CORPUS, assert_bad
 
@@ -431,7 +431,7 @@ def test_the_grid_of_a_compliance_study_is_capped_before_any_work(tmp_path, caps
     """A [stiffness] table makes each grid pose a compliant equilibrium (~0.13 s each):
     its --grid cap is MAX_COMPLIANCE_GRID, refused with the file named before any work."""
     from cpm_cli.errors import MAX_COMPLIANCE_GRID
-    from cpm_model.error_model import example_error_model_path
+    from cpm_model.joint_errors.model import example_error_model_path
 
     model = tmp_path / "m.toml"
     shutil.copyfile(example_error_model_path("parallelism_compliant"), model)

@@ -24,8 +24,8 @@ from cpm_cli.model import robot_file_names
 from cpm_cli.plan import output_paths as plan_paths
 from cpm_cli.reproduce import output_names as reproduce_names
 from cpm_cli.twist import output_names as twist_names
-from cpm_model.error_model import example_error_model_path
-from cpm_model.machine_file import example_machine_path
+from cpm_model.joint_errors.model import example_error_model_path
+from cpm_model.machines.machine_file import example_machine_path
 
 from .test_cli_corpus import CORPUS, _snapshot, run_cli
 
@@ -39,7 +39,7 @@ _GOOD = {
 
 
 def _export_paths(out: str, fmt: str) -> list[Path]:
-    from analysis.export import export_paths
+    from analysis.deployment.robot_export import export_paths
 
     return list(export_paths(out, fmt).values())
 

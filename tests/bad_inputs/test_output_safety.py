@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-import cpm_model.files as files
+import cpm_model.core.guarded_files as files
 from cpm_cli.main import main
 
 from .test_cli_corpus import CORPUS, assert_bad
@@ -210,7 +210,7 @@ def test_write_errors_exit_2_with_one_line_and_leave_nothing(work, capsys, monke
 
 
 def test_oserror_escaping_a_command_is_one_line(work, capsys, monkeypatch):
-    import calibration.measurements as measurements
+    import calibration.campaigns.measurements as measurements
 
     def boom(path, *args, **kwargs):
         raise OSError(errno.EIO, "Input/output error", str(path))
@@ -230,7 +230,7 @@ def test_ctrl_c_while_writing_exits_130_and_leaves_nothing(work, capsys, monkeyp
 
 
 def test_ctrl_c_while_computing_exits_130(work, capsys, monkeypatch):
-    import calibration.position as position
+    import calibration.position_fits.fit as position
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
@@ -263,8 +263,8 @@ def test_ctrl_c_swallowed_by_a_solver_still_exits_130(work, capsys, monkeypatch)
     """IPOPT (CasADi) catches Ctrl-C and reports a failed solve: still exit 130."""
     import signal
 
-    import calibration.ballbar as ballbar
-    from cpm_model.errors import ConvergenceError
+    import calibration.ballbar_fits.fit as ballbar
+    from cpm_model.core.exceptions import ConvergenceError
 
     def solver_swallowing_ctrl_c(*args, **kwargs):
         try:

@@ -18,7 +18,7 @@ import pytest
 from hypothesis import HealthCheck, Phase, find, given, settings
 from hypothesis import strategies as st
 
-from calibration.measurements import (
+from calibration.campaigns.measurements import (
     BALLBAR_HEADER,
     MAX_LENGTH_MM,
     MIN_LENGTH_MM,
@@ -31,10 +31,10 @@ from calibration.measurements import (
     write_ballbar_csv,
     write_position_csv,
 )
-from cpm_model.errors import InputError
-from cpm_model.machine import STROKES_MM
-from cpm_model.param_files import load_params, params_from_dict, params_to_dict
-from cpm_model.params import PlaneParams, ReducedParams
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.param_files import load_params, params_from_dict, params_to_dict
+from cpm_model.kinematics.params import PlaneParams, ReducedParams
+from cpm_model.machines.builtin import STROKES_MM
 from tests.helpers import BUILTIN
 
 SETTINGS = settings(

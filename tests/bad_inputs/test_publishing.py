@@ -18,9 +18,9 @@ from pathlib import Path
 
 import pytest
 
-import cpm_model.files as files
+import cpm_model.core.guarded_files as files
 from cpm_cli.main import main
-from cpm_model.machine_file import example_machine_path
+from cpm_model.machines.machine_file import example_machine_path
 
 URDF_FILES = ("cpm.urdf", "cpm.yaml", "cpm.mjcf.xml")
 PLAN_FILES = ("plan.csv", "plan.json")

@@ -1,4 +1,4 @@
-"""Every reader goes through the guarded input layer (`cpm_model.files`).
+"""Every reader goes through the guarded input layer (`cpm_model.core.guarded_files`).
 
 The library source holds no file read outside the layer; every CLI option that
 names an input file refuses a FIFO, /dev/zero, a directory, a latin-1 byte and
@@ -24,19 +24,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import cpm_model.files as files
-from analysis.error_budget import read_error_budget
-from cpm_model.error_model import load_error_model
-from cpm_model.errors import InputError
-from cpm_model.machine_file import example_machine_path
-from cpm_model.stiffness import load_stiffness
+import cpm_model.core.guarded_files as files
+from analysis.accuracy.error_budget import read_error_budget
+from cpm_model.core.exceptions import InputError
+from cpm_model.joint_errors.model import load_error_model
+from cpm_model.machines.machine_file import example_machine_path
+from cpm_model.machines.stiffness import load_stiffness
 
 from .test_cli_corpus import BB, CIRCLE, CODEGEN, CORPUS, FK, POS, SIM, _fill, assert_bad
 from .test_file_safety import no_hang  # noqa: F401  (fixture)
 
 ROOT = Path(__file__).resolve().parents[2]
 LIBRARY = ("cpm_model", "calibration", "analysis", "cpm_cli")
-LAYER = ROOT / "cpm_model" / "files.py"
+LAYER = ROOT / "cpm_model" / "core" / "guarded_files.py"
 
 # a file opened or read by anything but the layer: open(), Path.open/read_text/read_bytes,
 # io/codecs/os.fdopen, numpy/pandas loaders, json/tomllib/yaml/pickle.load of a handle
@@ -57,7 +57,7 @@ def test_no_library_module_reads_a_file_outside_the_input_layer():
                 code = line.split("#", 1)[0]
                 if _READ.search(code):
                     found.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()}")
-    assert not found, "reads outside cpm_model.files:\n" + "\n".join(found)
+    assert not found, "reads outside cpm_model.core.guarded_files:\n" + "\n".join(found)
 
 
 def test_the_reader_pattern_catches_the_usual_spellings():
@@ -241,7 +241,7 @@ def test_the_largest_accepted_stiffness_and_budget_values_are_read(tmp_path):
 
 # ------------------------------------------------------------ the campaign's machine record
 def _record(path) -> str:
-    from cpm_model.machine_file import load_machine
+    from cpm_model.machines.machine_file import load_machine
 
     return "# machine: " + json.dumps(load_machine(path).record())
 
@@ -259,8 +259,8 @@ def _campaign(tmp_path, name: str, comments: list[str]) -> Path:
 @pytest.mark.parametrize("name", ["bb_good.csv", "pos_good.csv"])
 @pytest.mark.parametrize("above", [0, 1, 5])
 def test_a_foreign_machine_record_is_found_below_any_number_of_comments(tmp_path, name, above):
-    from calibration.measurements import read_ballbar_csv, read_position_csv
-    from cpm_model.machine_file import default_machine
+    from calibration.campaigns.measurements import read_ballbar_csv, read_position_csv
+    from cpm_model.machines.machine_file import default_machine
 
     read = read_ballbar_csv if name.startswith("bb") else read_position_csv
     comments = [f"# note {k}: set up by hand" for k in range(above)] + [_record(OTHER)]
@@ -273,8 +273,8 @@ def test_a_foreign_machine_record_is_found_below_any_number_of_comments(tmp_path
 
 
 def test_conflicting_machine_records_are_refused(tmp_path, capsys):
-    from calibration.measurements import read_ballbar_csv
-    from cpm_model.machine_file import default_machine
+    from calibration.campaigns.measurements import read_ballbar_csv
+    from cpm_model.machines.machine_file import default_machine
 
     own = "# machine: " + json.dumps(default_machine().record())
     path = _campaign(tmp_path, "bb_good.csv", [own, "# checked twice", _record(OTHER)])
@@ -325,8 +325,8 @@ _PLACES += [("links", "from_machine")]
 def test_random_stiffness_values_give_a_stiffness_or_one_line_naming_the_file(changes):
     """Any value at any key: a valid ChainStiffness whose joint matrices are finite, or
     an InputError of one line naming the file; never another exception or a warning."""
-    from cpm_model.machine_file import default_machine
-    from cpm_model.stiffness import parse_stiffness
+    from cpm_model.machines.machine_file import default_machine
+    from cpm_model.machines.stiffness import parse_stiffness
 
     table = json.loads(json.dumps(_GOOD_STIFFNESS))
     for (inner, key), value in changes:
@@ -439,9 +439,9 @@ _TOML_PIECES = st.sampled_from(
 def test_random_toml_documents_give_a_model_or_one_line(pieces):
     """Random TOML-ish text into the error-model, stiffness and machine parsers: a result
     or one InputError line naming the source, never another exception."""
-    from cpm_model.error_model import parse_error_model
-    from cpm_model.machine_file import parse_machine
-    from cpm_model.stiffness import parse_stiffness
+    from cpm_model.joint_errors.model import parse_error_model
+    from cpm_model.machines.machine_file import parse_machine
+    from cpm_model.machines.stiffness import parse_stiffness
 
     text = "".join(pieces)
     for parse in (

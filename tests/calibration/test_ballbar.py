@@ -9,15 +9,21 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from calibration.ballbar import fit_ballbar, solve_ipopt
-from calibration.ballbar_problem import IPOPT_OPTIONS, ballbar_nlp, build_ballbar_problem
-from calibration.identifiability import linearised_statistics
-from calibration.measurements import BallbarMeasurements
-from calibration.simulate import simulate_ballbar
-from cpm_model.errors import ConvergenceError, InputError
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, PAPER_BETA_DEG, PAPER_DQ_MM, default_truth
-from cpm_model.params import PlaneParams, ReducedParams
-from cpm_model.reduction import reduce_plane
+from calibration.ballbar_fits.fit import fit_ballbar, solve_ipopt
+from calibration.ballbar_fits.problem import IPOPT_OPTIONS, ballbar_nlp, build_ballbar_problem
+from calibration.campaigns.measurements import BallbarMeasurements
+from calibration.campaigns.simulation import simulate_ballbar
+from calibration.uncertainty.identifiability import linearised_statistics
+from cpm_model.core.exceptions import ConvergenceError, InputError
+from cpm_model.kinematics.params import PlaneParams, ReducedParams
+from cpm_model.kinematics.plane_to_reduced import reduce_plane
+from cpm_model.machines.builtin import (
+    BALL_CENTER_MM,
+    D0_MM,
+    PAPER_BETA_DEG,
+    PAPER_DQ_MM,
+    default_truth,
+)
 from tests.helpers import (
     BUILTIN,
     eta_of,
@@ -212,7 +218,7 @@ def test_length_offset_is_fitted_only_on_request():
 
 def test_problem_is_built_once_per_shape(monkeypatch):
     """Three datasets of 23 poses and one of 24 (shapes no other test uses): 2 builds."""
-    import calibration.ballbar_problem as module
+    import calibration.ballbar_fits.problem as module
 
     built = []
     real = module.ca.nlpsol

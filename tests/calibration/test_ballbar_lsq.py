@@ -8,19 +8,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import calibration.ballbar_problem as ballbar_problem
-from calibration.ballbar import GAUSS_NEWTON_STATUS, fit_ballbar
-from calibration.ballbar_lsq import ballbar_residuals, ballbar_residuals_jacobian, solve_lsq
-from calibration.ballbar_problem import SYMBOLIC_MAX_POSES, build_ballbar_problem
-from calibration.campaign_checks import duplicate_rows, tall_svd
-from calibration.identifiability import linearised_statistics
-from calibration.measurements import BallbarMeasurements, _parse_rows, ballbar_csv_text
-from calibration.report import ballbar_report
-from calibration.simulate import simulate_ballbar
-from cpm_model.errors import ConvergenceError, InputError
-from cpm_model.fit_layout import FIT_LAYOUT
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
-from cpm_model.params import ReducedParams
+import calibration.ballbar_fits.problem as ballbar_problem
+from calibration.ballbar_fits.fit import GAUSS_NEWTON_STATUS, fit_ballbar
+from calibration.ballbar_fits.lsq import ballbar_residuals, ballbar_residuals_jacobian, solve_lsq
+from calibration.ballbar_fits.problem import SYMBOLIC_MAX_POSES, build_ballbar_problem
+from calibration.campaigns.fast_checks import duplicate_rows, tall_svd
+from calibration.campaigns.measurements import BallbarMeasurements, _parse_rows, ballbar_csv_text
+from calibration.campaigns.simulation import simulate_ballbar
+from calibration.reports.fit_report import ballbar_report
+from calibration.uncertainty.identifiability import linearised_statistics
+from cpm_model.core.exceptions import ConvergenceError, InputError
+from cpm_model.kinematics.fit_layout import FIT_LAYOUT
+from cpm_model.kinematics.params import ReducedParams
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
 from tests.helpers import BUILTIN
 
 CENTRE, D0 = np.array(BALL_CENTER_MM), np.array(D0_MM)
@@ -162,7 +162,7 @@ def test_the_plain_csv_fast_path_equals_the_checking_loop(monkeypatch, tmp_path)
     text = ballbar_csv_text(meas)
     header = ("d1_mm", "d2_mm", "d3_mm", "length_mm")
     fast, fast_lines = _parse_rows(tmp_path / "bb.csv", text, header)
-    import calibration.measurements as measurements
+    import calibration.campaigns.measurements as measurements
 
     monkeypatch.setattr(measurements, "_plain_rows", lambda lines, n: None)
     slow, slow_lines = _parse_rows(tmp_path / "bb.csv", text, header)

@@ -12,13 +12,13 @@ import math
 import numpy as np
 import pytest
 
-from calibration.ballbar import fit_ballbar
-from calibration.bar_length import bar_length_propagation, bar_length_section
-from calibration.batch import fit_ballbar_batch
-from calibration.measurements import BallbarMeasurements
-from calibration.simulate import ballbar_lengths_mm, ballbar_pattern
-from cpm_model.fit_layout import SCALE_LAYOUT
-from cpm_model.machine import default_truth
+from calibration.ballbar_fits.bar_length import bar_length_propagation, bar_length_section
+from calibration.ballbar_fits.batch import fit_ballbar_batch
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.campaigns.measurements import BallbarMeasurements
+from calibration.campaigns.simulation import ballbar_lengths_mm, ballbar_pattern
+from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
+from cpm_model.machines.builtin import default_truth
 from tests.helpers import BUILTIN
 
 _PIVOT = BUILTIN.ballbar.pivot_mm

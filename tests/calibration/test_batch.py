@@ -5,22 +5,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration import batch
-from calibration._gauss_newton import bounded_lsq, gauss_newton
-from calibration.ballbar import fit_ballbar, solve_ipopt
-from calibration.ballbar_problem import X_SCALE, build_ballbar_problem
-from calibration.batch import (
+from calibration.ballbar_fits import batch
+from calibration.ballbar_fits._gauss_newton import bounded_lsq, gauss_newton
+from calibration.ballbar_fits.batch import (
     batch_engine,
     compile_function,
     fit_ballbar_batch,
     monte_carlo_batch,
 )
-from calibration.simulate import simulate_ballbar
-from cpm_model import compiled
-from cpm_model.compiled import cache_dir
-from cpm_model.errors import InputError
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
-from cpm_model.params import ReducedParams
+from calibration.ballbar_fits.fit import fit_ballbar, solve_ipopt
+from calibration.ballbar_fits.problem import X_SCALE, build_ballbar_problem
+from calibration.campaigns.simulation import simulate_ballbar
+from cpm_model.core import compiled_c as compiled
+from cpm_model.core.compiled_c import cache_dir
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.params import ReducedParams
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
 from tests.helpers import BUILTIN, tilted_truth
 
 REL_TOL = 1e-9

@@ -16,11 +16,11 @@ import json
 import numpy as np
 import pytest
 
-from calibration.measurements import read_ballbar_csv
-from calibration.simulate import simulate_ballbar
+from calibration.campaigns.measurements import read_ballbar_csv
+from calibration.campaigns.simulation import simulate_ballbar
 from cpm_cli.main import main
-from cpm_model.machine_file import load_example_machine
-from cpm_model.reduced import ReducedModel
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.machine_file import load_example_machine
 from tests.helpers import BUILTIN, random_reduced
 from tests.refusals import one_error_line
 

@@ -14,15 +14,15 @@ import re
 import numpy as np
 import pytest
 
-from calibration.campaign_program import (
+from calibration.campaigns.measurements import PositionMeasurements
+from calibration.campaigns.program import (
     ProgramSpec,
     approach_direction,
     campaign_program,
 )
-from calibration.measurements import PositionMeasurements
 from cpm_cli.main import main
-from cpm_model.errors import InputError
-from cpm_model.param_files import save_params
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.param_files import save_params
 from tests.helpers import BUILTIN, paper_normals, random_reduced
 from tests.refusals import one_error_line
 
@@ -53,7 +53,7 @@ def _parse(text: str) -> list[tuple]:
 def _poses(events) -> list[dict]:
     """Per pose: its approach and pose points, index and dwell, checked to come in the
     order move, move, settling wait, index k, dwell, index 0."""
-    from calibration.campaign_program import SETTLE_S
+    from calibration.campaigns.program import SETTLE_S
 
     assert events[0] == ("index", 0.0) and events[-1] == ("end",)
     body, out = events[1:-1], []
@@ -166,7 +166,7 @@ def test_approach_direction(text, expected):
 
 
 def test_program_of_a_machine_file_records_it(tmp_path, capsys):
-    from cpm_model.machine_file import example_machine_path, load_machine
+    from cpm_model.machines.machine_file import example_machine_path, load_machine
 
     path = example_machine_path("long_strokes")
     machine = load_machine(path)

@@ -7,11 +7,17 @@ import json
 import numpy as np
 import pytest
 
-from calibration.setup import setup_truth
+from calibration.campaigns.instrument_setup import setup_truth
 from cpm_cli.main import main
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, PAPER_BETA_DEG, PAPER_DQ_MM, default_truth
-from cpm_model.param_files import load_params, save_params
-from cpm_model.params import PlaneParams, ReducedParams
+from cpm_model.kinematics.param_files import load_params, save_params
+from cpm_model.kinematics.params import PlaneParams, ReducedParams
+from cpm_model.machines.builtin import (
+    BALL_CENTER_MM,
+    D0_MM,
+    PAPER_BETA_DEG,
+    PAPER_DQ_MM,
+    default_truth,
+)
 from tests.calibration.test_measurements import BALLBAR_CASES, POSITION_CASES
 from tests.helpers import BUILTIN
 from tests.refusals import one_error_line

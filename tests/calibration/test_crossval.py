@@ -18,22 +18,22 @@ import math
 import numpy as np
 import pytest
 
-from analysis.error_budget import budget_measurements, default_error_budget
-from calibration.ballbar import fit_ballbar
-from calibration.crossval import (
+from analysis.accuracy.error_budget import budget_measurements, default_error_budget
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.campaigns.measurements import BallbarMeasurements
+from calibration.campaigns.simulation import ballbar_lengths_mm, ballbar_pattern, simulate_position
+from calibration.position_fits.fit import fit_position
+from calibration.reports.fit_report import CROSS_VALIDATION_LIMIT, ballbar_report, position_report
+from calibration.uncertainty.crossval import (
     cross_validate_ballbar,
     cross_validate_batch,
     cross_validate_position,
     expected_ratio,
     interleaved_folds,
 )
-from calibration.measurements import BallbarMeasurements
-from calibration.position import fit_position
-from calibration.report import CROSS_VALIDATION_LIMIT, ballbar_report, position_report
-from calibration.simulate import ballbar_lengths_mm, ballbar_pattern, simulate_position
-from cpm_model.errors import InputError
-from cpm_model.fit_layout import SCALE_LAYOUT
-from cpm_model.machine import default_truth
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
+from cpm_model.machines.builtin import default_truth
 from tests.helpers import BUILTIN
 
 _NOISE_UM = 0.5  # uniform ±0.5 µm: σ² = a² / 3

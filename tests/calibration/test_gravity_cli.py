@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from cpm_cli.main import main
-from cpm_model.machine_file import default_machine_toml, load_machine
-from cpm_model.param_files import load_params
-from cpm_model.reduced import ReducedModel
+from cpm_model.kinematics.param_files import load_params
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.machine_file import default_machine_toml, load_machine
 from tests.refusals import one_error_line
 
 LOADED = (
@@ -75,7 +75,7 @@ def test_loaded_campaign_kinematic_fit_is_flagged_and_the_gravity_fit_is_not(
     # fit of the same campaign without weight (the simulation's truth, the paper's)
     spec = load_machine(loaded_machine)
     fit = load_params(aware, machine=spec)
-    from cpm_model.machine import default_truth
+    from cpm_model.machines.builtin import default_truth
 
     truth = default_truth()
     d = np.array([[0.0, 0.0, 0.0], [400.0, 400.0, 300.0], [200.0, 200.0, 150.0]])

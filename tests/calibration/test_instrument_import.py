@@ -1,7 +1,7 @@
 """`cpm campaign import`: instrument exports with declared columns, units and number format.
 
 Ground truth: points and lengths drawn here, written into exports the way the layouts
-are described in `calibration.instrument_import` (header row Name,X,Y,Z,Time; the
+are described in `calibration.campaigns.instrument_import` (header row Name,X,Y,Z,Time; the
 European variant with ';' and decimal commas; a title block; inches; deviations in
 µm from a nominal length), and read back to the drawn values within the rounding of
 the written digits. Then the import feeds `cpm campaign merge`, and a bad-export
@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.instrument_import import ImportSpec, import_export, parse_columns
+from calibration.campaigns.instrument_import import ImportSpec, import_export, parse_columns
 from cpm_cli.main import main
-from cpm_model.errors import InputError
+from cpm_model.core.exceptions import InputError
 from tests.refusals import one_error_line
 
 

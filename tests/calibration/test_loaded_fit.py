@@ -10,16 +10,19 @@ import json
 import numpy as np
 import pytest
 
-from calibration.ballbar import fit_ballbar
-from calibration.gravity_signature import gravity_signature_test, signature_deflections_mm
-from calibration.identifiability import linearised_statistics
-from calibration.loaded_fit import fit_ballbar_loaded, length_correction_mm
-from calibration.setup import setup_truth, simulate_located_campaign
-from cpm_model.errors import InputError
-from cpm_model.fit_layout import SCALE_LAYOUT
-from cpm_model.machine import default_truth
-from cpm_model.machine_file import default_machine
-from cpm_model.reduced import ReducedModel
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.ballbar_fits.gravity_signature import (
+    gravity_signature_test,
+    signature_deflections_mm,
+)
+from calibration.ballbar_fits.loaded_fit import fit_ballbar_loaded, length_correction_mm
+from calibration.campaigns.instrument_setup import setup_truth, simulate_located_campaign
+from calibration.uncertainty.identifiability import linearised_statistics
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import default_truth
+from cpm_model.machines.machine_file import default_machine
 
 MACHINE = default_machine()
 BB = MACHINE.ballbar
@@ -112,8 +115,8 @@ def test_loaded_fit_refuses_a_deflection_of_the_wrong_shape():
 # ----------------------------------------------------------------- the compliant machine
 def _compliant_case():
     """The 30 N case: the built-in machine, 5e4 N·m/rad bearings, links rigid, 30 N at P."""
-    from cpm_model.gravity import gravity_deflection
-    from cpm_model.loads import machine_loads
+    from cpm_model.weight.deflection import gravity_deflection
+    from cpm_model.weight.loads import machine_loads
 
     table = {"bearing_Nm_per_rad": 5.0e4, "bearing_source": "preloaded pair class"}
     machine = dataclasses.replace(MACHINE, stiffness_table=json.dumps(table))
@@ -183,7 +186,7 @@ def test_signature_false_alarm_rate_on_weightless_campaigns():
 def test_budget_monte_carlo_with_the_deflection_fitted_matches_the_weightless_runs():
     """Same draws with and without the sag: the gravity-aware refits of the loaded runs
     are the weightless refits (within 0.1 σ); the kinematic-only refits are not."""
-    from analysis.error_budget import budget_monte_carlo, default_error_budget
+    from analysis.accuracy.error_budget import budget_monte_carlo, default_error_budget
 
     truth = default_truth()
     common = dict(n_runs=12, seed=4, circle_points=0, layout=SCALE_LAYOUT)
@@ -204,6 +207,6 @@ def test_budget_monte_carlo_with_the_deflection_fitted_matches_the_weightless_ru
 
 def _budget_poses(truth) -> np.ndarray:
     """The poses of the budget Monte Carlo's default campaign (the machine's pattern)."""
-    from calibration.simulate import ballbar_pattern
+    from calibration.campaigns.simulation import ballbar_pattern
 
     return ballbar_pattern(MACHINE, BB.pivot_mm, None, None, d0_mm=truth.d0_mm).d_mm

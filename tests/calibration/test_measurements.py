@@ -7,7 +7,7 @@ from functools import partial
 import numpy as np
 import pytest
 
-from calibration.measurements import (
+from calibration.campaigns.measurements import (
     BallbarMeasurements,
     PositionMeasurements,
     read_ballbar_csv,
@@ -15,7 +15,7 @@ from calibration.measurements import (
     write_ballbar_csv,
     write_position_csv,
 )
-from cpm_model.errors import InputError
+from cpm_model.core.exceptions import InputError
 from tests.helpers import BUILTIN
 from tests.refusals import file_refusal
 

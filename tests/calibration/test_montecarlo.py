@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.ballbar import fit_ballbar
-from calibration.montecarlo import monte_carlo_ballbar
-from calibration.simulate import simulate_ballbar
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.campaigns.simulation import simulate_ballbar
+from calibration.uncertainty.montecarlo import monte_carlo_ballbar
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
 from tests.helpers import BUILTIN, tilted_truth
 
 # The relative standard error of a sample standard deviation is ≈ √((κ − 1)/(4N)) for
@@ -70,10 +70,10 @@ def test_ipopt_short_of_an_active_bound_does_not_fail_the_check(tmp_path):
     """`cpm simulate ballbar --seed 3`, scale model with δl: on a check dataset IPOPT's
     barrier stops 1.3e-3 σ inside the bound e_3 ≥ 0; Gauss–Newton, on the bound, has
     the lower sum of squares, so the check accepts it and reports the difference."""
-    from calibration.measurements import read_ballbar_csv
+    from calibration.campaigns.measurements import read_ballbar_csv
     from cpm_cli.main import main
-    from cpm_model.fit_layout import LAYOUTS
-    from cpm_model.machine_file import default_machine
+    from cpm_model.kinematics.fit_layout import LAYOUTS
+    from cpm_model.machines.machine_file import default_machine
 
     path = tmp_path / "bb.csv"
     assert main(["simulate", "ballbar", "--seed", "3", "--out", str(path)]) == 0
@@ -86,8 +86,8 @@ def test_ipopt_short_of_an_active_bound_does_not_fail_the_check(tmp_path):
 
 
 def test_a_gauss_newton_refit_short_of_the_minimum_fails_the_check(monkeypatch):
-    import calibration.montecarlo as montecarlo
-    from cpm_model.errors import ConvergenceError
+    import calibration.uncertainty.montecarlo as montecarlo
+    from cpm_model.core.exceptions import ConvergenceError
 
     fit = fit_ballbar(
         simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),

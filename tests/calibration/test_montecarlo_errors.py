@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from calibration.ballbar import fit_ballbar
-from calibration.montecarlo import monte_carlo_ballbar
-from calibration.simulate import simulate_ballbar
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.campaigns.simulation import simulate_ballbar
+from calibration.uncertainty.montecarlo import monte_carlo_ballbar
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
 from tests.helpers import BUILTIN, tilted_truth
 
 N = 1000

@@ -14,19 +14,19 @@ import math
 import numpy as np
 import pytest
 
-from analysis.error_budget import (
+from analysis.accuracy.error_budget import (
     budget_lengths_mm,
     budget_measurements,
     budget_monte_carlo,
     default_error_budget,
 )
-from calibration.ballbar import fit_ballbar
-from calibration.pose_order import order_indices, repeat_drift, visiting_rows
-from calibration.report import ballbar_report
-from calibration.simulate import ballbar_pattern
-from cpm_model.errors import InputError
-from cpm_model.fit_layout import SCALE_LAYOUT
-from cpm_model.machine import default_truth
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.campaigns.simulation import ballbar_pattern
+from calibration.plans.pose_order import order_indices, repeat_drift, visiting_rows
+from calibration.reports.fit_report import ballbar_report
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
+from cpm_model.machines.builtin import default_truth
 from tests.helpers import BUILTIN
 
 _ZERO = np.zeros(3)
@@ -120,7 +120,7 @@ def test_no_drift_no_flag():
 def test_cli_plan_and_simulate_write_the_visiting_order(tmp_path, capsys):
     import json
 
-    from calibration.measurements import read_ballbar_csv, read_position_csv
+    from calibration.campaigns.measurements import read_ballbar_csv, read_position_csv
     from cpm_cli.main import main
 
     poses = tmp_path / "poses.csv"
@@ -145,9 +145,9 @@ def test_cli_plan_and_simulate_write_the_visiting_order(tmp_path, capsys):
 
 def test_thermal_drift_columns_against_finite_differences():
     """w_i: the bar lengths' change per unit strain of screw i on the nominal machine."""
-    from calibration.pose_order import thermal_drift_columns
-    from calibration.simulate import ballbar_lengths_mm
-    from cpm_model.fit_layout import FIT_LAYOUT
+    from calibration.campaigns.simulation import ballbar_lengths_mm
+    from calibration.plans.pose_order import thermal_drift_columns
+    from cpm_model.kinematics.fit_layout import FIT_LAYOUT
 
     d0 = np.asarray(BUILTIN.d0_mm)
     nominal = FIT_LAYOUT.to_params(np.zeros(9), d0)

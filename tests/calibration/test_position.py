@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.identifiability import linearised_statistics
-from calibration.measurements import PositionMeasurements
-from calibration.position import fit_position, limb_closed_form, limb_least_squares
-from calibration.simulate import simulate_position
-from cpm_model.errors import InputError
-from cpm_model.machine import D0_MM, STROKES_MM, default_truth
-from cpm_model.params import PlaneParams
+from calibration.campaigns.measurements import PositionMeasurements
+from calibration.campaigns.simulation import simulate_position
+from calibration.position_fits.fit import fit_position, limb_closed_form, limb_least_squares
+from calibration.uncertainty.identifiability import linearised_statistics
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.params import PlaneParams
+from cpm_model.machines.builtin import D0_MM, STROKES_MM, default_truth
 from tests.helpers import BUILTIN, random_plane, random_readings
 
 

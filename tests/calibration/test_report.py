@@ -6,13 +6,13 @@ import json
 
 import numpy as np
 
-from calibration.ballbar import fit_ballbar
-from calibration.montecarlo import monte_carlo_ballbar
-from calibration.position import fit_position
-from calibration.report import ballbar_report, format_summary, position_report
-from calibration.simulate import simulate_ballbar, simulate_position
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
-from cpm_model.param_files import params_to_dict
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.campaigns.simulation import simulate_ballbar, simulate_position
+from calibration.position_fits.fit import fit_position
+from calibration.reports.fit_report import ballbar_report, format_summary, position_report
+from calibration.uncertainty.montecarlo import monte_carlo_ballbar
+from cpm_model.kinematics.param_files import params_to_dict
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
 from tests.helpers import BUILTIN, paper_ballbar_lsq, random_plane, tilted_truth
 
 

@@ -13,15 +13,15 @@ import math
 import numpy as np
 import pytest
 
-from calibration.ballbar import fit_ballbar
-from calibration.ballbar_problem import build_ballbar_problem
-from calibration.identifiability import linearised_statistics
-from calibration.measurements import BallbarMeasurements
-from calibration.report import ballbar_report
-from calibration.simulate import ballbar_pattern, simulate_ballbar
-from cpm_model.eta_slots import DQ_SLOTS, THETA_SLOTS
-from cpm_model.fit_layout import FIT_LAYOUT, SCALE_LAYOUT
-from cpm_model.machine import BALL_CENTER_MM, default_truth
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.ballbar_fits.problem import build_ballbar_problem
+from calibration.campaigns.measurements import BallbarMeasurements
+from calibration.campaigns.simulation import ballbar_pattern, simulate_ballbar
+from calibration.reports.fit_report import ballbar_report
+from calibration.uncertainty.identifiability import linearised_statistics
+from cpm_model.kinematics.eta_slots import DQ_SLOTS, THETA_SLOTS
+from cpm_model.kinematics.fit_layout import FIT_LAYOUT, SCALE_LAYOUT
+from cpm_model.machines.builtin import BALL_CENTER_MM, default_truth
 from tests.helpers import BUILTIN, eta_of, paper_bar_lengths
 
 NOISE_UM = 0.5
@@ -206,8 +206,8 @@ def test_no_saddle_at_unit_scale():
 
 def test_scale_is_reported_in_ppm_and_gamma_only_on_request():
     """A lead 20 ppm short: k − 1 = −20 ppm within 3σ; γ = acos k ≈ 0.362° only with the option."""
-    from calibration.report import SCALE_GAMMA_SENTENCE, format_summary
-    from cpm_model.param_files import params_to_dict
+    from calibration.reports.fit_report import SCALE_GAMMA_SENTENCE, format_summary
+    from cpm_model.kinematics.param_files import params_to_dict
 
     ppm = np.array([-20.0, 0.0, 0.0])
     k = 1 + ppm * 1e-6

@@ -11,16 +11,16 @@ import json
 import numpy as np
 import pytest
 
-from calibration.ballbar import fit_ballbar
-from calibration.batch import monte_carlo_batch
-from calibration.montecarlo import monte_carlo_ballbar
-from calibration.report import ballbar_report, format_summary
-from calibration.simulate import simulate_ballbar
+from calibration.ballbar_fits.batch import monte_carlo_batch
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.campaigns.simulation import simulate_ballbar
+from calibration.reports.fit_report import ballbar_report, format_summary
+from calibration.uncertainty.montecarlo import monte_carlo_ballbar
 from cpm_cli.main import main
-from cpm_model.eta_slots import DQ_SLOTS
-from cpm_model.fit_layout import FIT_LAYOUT, SCALE_LAYOUT
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
-from cpm_model.param_files import load_params, params_to_dict
+from cpm_model.kinematics.eta_slots import DQ_SLOTS
+from cpm_model.kinematics.fit_layout import FIT_LAYOUT, SCALE_LAYOUT
+from cpm_model.kinematics.param_files import load_params, params_to_dict
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
 from tests.helpers import BUILTIN
 
 N_RUNS = 600
@@ -91,7 +91,7 @@ def test_export_writes_a_fitted_scale_in_the_transmission(tmp_path, capsys):
     travel k d, puts the platform where `cpm fk` does."""
     from lxml import etree
 
-    from cpm_model.closed_loop import ClosedLoopSolver
+    from cpm_model.kinematics.closed_loop import ClosedLoopSolver
 
     meas, fit = tmp_path / "m.csv", tmp_path / "fit.json"
     assert main(["simulate", "ballbar", "--out", str(meas)]) == 0

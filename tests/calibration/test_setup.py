@@ -5,17 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.ballbar import fit_ballbar
-from calibration.setup import (
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.campaigns.instrument_setup import (
     BallbarInstrument,
     located_pivot_mm,
     setup_truth,
     simulate_ballbar_setup,
 )
-from calibration.simulate import ballbar_pattern, simulate_ballbar
-from cpm_model.errors import InputError
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, default_truth
-from cpm_model.reduced import ReducedModel
+from calibration.campaigns.simulation import ballbar_pattern, simulate_ballbar
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
 from tests.helpers import BUILTIN
 
 

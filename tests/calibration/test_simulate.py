@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.simulate import ballbar_pattern, simulate_ballbar, simulate_position
-from cpm_model.errors import InputError
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, STROKES_MM, default_truth
-from cpm_model.params import PlaneParams
+from calibration.campaigns.simulation import ballbar_pattern, simulate_ballbar, simulate_position
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.params import PlaneParams
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, STROKES_MM, default_truth
 from tests.helpers import BUILTIN, eta_of, paper_bar_lengths, random_plane
 
 

@@ -17,7 +17,9 @@ import numpy as np
 import pytest
 
 from cpm_cli.main import main
-from cpm_model.machine import (
+from cpm_model.kinematics.param_files import load_params
+from cpm_model.kinematics.params import ReducedParams
+from cpm_model.machines.builtin import (
     PAPER_BETA_DEG,
     PAPER_DQ_MM,
     RANDOM_TRUTH_ANGLE_DEG,
@@ -25,10 +27,8 @@ from cpm_model.machine import (
     default_truth,
     random_truth,
 )
-from cpm_model.machine_file import load_example_machine
-from cpm_model.param_files import load_params
-from cpm_model.params import ReducedParams
-from cpm_model.plausibility import params_findings
+from cpm_model.machines.machine_file import load_example_machine
+from cpm_model.verification.plausibility import params_findings
 from tests.helpers import BUILTIN, analytic_radial_um, reduced_circle_matrix
 from tests.refusals import one_error_line
 

@@ -2,7 +2,7 @@
 simulated machines whose scales and bar expand with known α.
 
 Ground truth, written here from the physics and sharing no code with
-``calibration.thermal``: a scale at T counts pitches of length P₂₀ (1 + α (T − 20)),
+``calibration.campaigns.thermal``: a scale at T counts pitches of length P₂₀ (1 + α (T − 20)),
 so a commanded reading d (counts of pitches at 20 °C) is the true displacement
 D = d (1 + α (T − 20)) from the scale's datum; a bar
 body at T_b shows the distance L between the balls as L / (1 + α_b (T_b − 20)). The
@@ -19,10 +19,11 @@ import math
 import numpy as np
 import pytest
 
-from calibration.ballbar import fit_ballbar
-from calibration.ballbar_lsq import ballbar_residuals
-from calibration.campaign_columns import temperature_findings
-from calibration.measurements import (
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.ballbar_fits.lsq import ballbar_residuals
+from calibration.ballbar_fits.thermal_fit import fit_ballbar_alpha, fit_position_alpha
+from calibration.campaigns.columns import temperature_findings
+from calibration.campaigns.measurements import (
     BallbarMeasurements,
     PositionMeasurements,
     ballbar_csv_text,
@@ -31,15 +32,14 @@ from calibration.measurements import (
     write_ballbar_csv,
     write_position_csv,
 )
-from calibration.pose_order import repeat_drift
-from calibration.simulate import ballbar_pattern, simulate_ballbar
-from calibration.thermal import TemperatureRamp, compensate_ballbar, compensate_campaign
-from calibration.thermal_fit import fit_ballbar_alpha, fit_position_alpha
-from calibration.thermal_report import compensated_drift, thermal_flags, thermal_section
-from cpm_model.errors import InputError
-from cpm_model.fit_layout import SCALE_LAYOUT
-from cpm_model.machine import BALL_CENTER_MM, default_truth
-from cpm_model.machine_file import BallbarSpec, ThermalSpec
+from calibration.campaigns.simulation import ballbar_pattern, simulate_ballbar
+from calibration.campaigns.thermal import TemperatureRamp, compensate_ballbar, compensate_campaign
+from calibration.plans.pose_order import repeat_drift
+from calibration.reports.thermal_report import compensated_drift, thermal_flags, thermal_section
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
+from cpm_model.machines.builtin import BALL_CENTER_MM, default_truth
+from cpm_model.machines.machine_file import BallbarSpec, ThermalSpec
 from tests.helpers import BUILTIN, eta_of, paper_bar_lengths, random_plane
 
 NOISE_UM = 0.5
@@ -298,7 +298,7 @@ def test_repeated_poses_drift_raw_but_not_after_compensation():
 
 
 def test_thermal_keys_round_trip_through_the_machine_file():
-    from cpm_model.machine_file import parse_machine
+    from cpm_model.machines.machine_file import parse_machine
 
     text = MACHINE.to_toml()
     assert "[thermal]" in text and "bar_alpha_ppm_per_K = 11.5" in text

@@ -15,22 +15,22 @@ import json
 import numpy as np
 import pytest
 
-from calibration.identifiability import linearised_statistics
-from calibration.measurements import PositionMeasurements, write_position_csv
-from calibration.position import fit_position
-from calibration.simulate import simulate_position
-from calibration.tracker import (
+from calibration.campaigns.measurements import PositionMeasurements, write_position_csv
+from calibration.campaigns.simulation import simulate_position
+from calibration.position_fits.fit import fit_position
+from calibration.position_fits.tracker import (
     Registration,
     fit_tracker_position,
     tracker_gauge,
     tracker_jacobian,
     tracker_residuals,
 )
-from calibration.tracker_report import tracker_report
+from calibration.reports.tracker_report import tracker_report
+from calibration.uncertainty.identifiability import linearised_statistics
 from cpm_cli.main import main
-from cpm_model.param_files import load_params
-from cpm_model.params import PlaneParams, ReducedParams
-from cpm_model.reduction import reduce_plane
+from cpm_model.kinematics.param_files import load_params
+from cpm_model.kinematics.params import PlaneParams, ReducedParams
+from cpm_model.kinematics.plane_to_reduced import reduce_plane
 from tests.calibration.test_measurements import POSITION_CASES
 from tests.helpers import BUILTIN, random_plane
 from tests.refusals import one_error_line

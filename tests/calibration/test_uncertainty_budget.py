@@ -10,19 +10,19 @@ import numpy as np
 import pytest
 from scipy.stats import t as student
 
-from calibration.ballbar import fit_ballbar
-from calibration.measurements import BallbarMeasurements
-from calibration.setup import setup_truth, simulate_located_campaign
-from calibration.simulate import ballbar_lengths_mm
-from calibration.uncertainty_budget import (
+from calibration.ballbar_fits.fit import fit_ballbar
+from calibration.campaigns.instrument_setup import setup_truth, simulate_located_campaign
+from calibration.campaigns.measurements import BallbarMeasurements
+from calibration.campaigns.simulation import ballbar_lengths_mm
+from calibration.uncertainty.budget import (
     CONTRIBUTIONS,
     SystematicTerm,
     student_t_975,
     uncertainty_budget,
 )
-from cpm_model.errors import InputError
-from cpm_model.fit_layout import SCALE_LAYOUT
-from cpm_model.machine import default_truth
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
+from cpm_model.machines.builtin import default_truth
 from tests.helpers import BUILTIN
 
 _BB = BUILTIN.ballbar
@@ -141,7 +141,7 @@ def test_drift_contribution_is_the_bias_of_a_known_drift():
     lengths = ballbar_lengths_mm(placed, meas.d_mm * (1.0 + strain[:, None]), _BB.pivot_mm)
     drifted = BallbarMeasurements(d_mm=meas.d_mm, length_mm=lengths)
     fit = _fit(drifted)
-    from calibration.pose_order import repeat_drift
+    from calibration.plans.pose_order import repeat_drift
 
     drift = repeat_drift(drifted.d_mm, drifted.length_mm, 0.001 / math.sqrt(3.0))
     budget = uncertainty_budget(fit, accuracy_um=0.001, drift=drift)

@@ -13,8 +13,8 @@ import pinocchio as pin
 import pytest
 from lxml import etree
 
-from cpm_model.chain import UrdfChain
-from cpm_model.errors import InputError, ModelFileError
+from cpm_model.core.exceptions import InputError, ModelFileError
+from cpm_model.kinematics.urdf_chain import UrdfChain
 
 _ROBOTS_SUBDIR = Path("cmeel.prefix", "share", "example-robot-data", "robots")
 
@@ -312,9 +312,9 @@ def checked_in_cpm():
 @pytest.mark.parametrize("seed", range(3))
 def test_cpm_urdf_matches_pinocchio(checked_in_cpm, seed):
     """The checked-in CPM tree URDF (and a perturbed one): every link, 1e-12."""
-    from cpm_model.geometry import assemble, perturb_design
-    from cpm_model.machine import STROKES_MM, default_designs
-    from cpm_model.urdf_gen import generate_urdf
+    from cpm_model.descriptions.generation import generate_urdf
+    from cpm_model.kinematics.geometry import assemble, perturb_design
+    from cpm_model.machines.builtin import STROKES_MM, default_designs
 
     rng = np.random.default_rng(seed)
     perturbed = generate_urdf(

@@ -1,4 +1,5 @@
-"""cpm_model.checks: checked values, read-only arrays and one-line messages naming the input."""
+"""cpm_model.core.validation: checked values, read-only arrays and one-line messages naming the
+input."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ from functools import partial
 import numpy as np
 import pytest
 
-from cpm_model.checks import (
+from cpm_model.core.exceptions import InputError
+from cpm_model.core.validation import (
     bounded_vector,
     check_fields,
     frozen_rows,
@@ -17,7 +19,6 @@ from cpm_model.checks import (
     read_only,
     vector3,
 )
-from cpm_model.errors import InputError
 
 
 @dataclass(frozen=True)

@@ -16,13 +16,13 @@ import pinocchio as pin
 import pytest
 import yourdfpy
 
-from cpm_model.closed_loop import ClosedLoopSolution, ClosedLoopSolver
-from cpm_model.errors import ConvergenceError, InputError
-from cpm_model.geometry import assemble, perturb_design, rotate_about
-from cpm_model.machine import STROKES_MM, default_designs, nominal_geometry
-from cpm_model.plane import PlaneModel
-from cpm_model.units import m_to_mm
-from cpm_model.urdf_gen import CLOSURE_PAIRS, generate_mjcf, write_robot_files
+from cpm_model.core.exceptions import ConvergenceError, InputError
+from cpm_model.core.units import m_to_mm
+from cpm_model.descriptions.generation import CLOSURE_PAIRS, generate_mjcf, write_robot_files
+from cpm_model.kinematics.closed_loop import ClosedLoopSolution, ClosedLoopSolver
+from cpm_model.kinematics.geometry import assemble, perturb_design, rotate_about
+from cpm_model.kinematics.plane_model import PlaneModel
+from cpm_model.machines.builtin import STROKES_MM, default_designs, nominal_geometry
 from tests.helpers import random_readings
 
 REPO = Path(__file__).resolve().parents[2]

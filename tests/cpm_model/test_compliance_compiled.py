@@ -7,13 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.compliance_study import compliance_poses, size_vector
-from cpm_model.error_chain import ErrorChain
-from cpm_model.error_compliance import CompliantErrorChain
-from cpm_model.error_model import error_model, example_error_model_path, load_error_model
-from cpm_model.errors import ConvergenceError
-from cpm_model.machine_file import example_machine_path, load_machine
-from cpm_model.stiffness import load_stiffness
+from analysis.error_studies.compliance_study import compliance_poses, size_vector
+from cpm_model.core.exceptions import ConvergenceError
+from cpm_model.joint_errors.chain import ErrorChain
+from cpm_model.joint_errors.compliance import CompliantErrorChain
+from cpm_model.joint_errors.model import error_model, example_error_model_path, load_error_model
+from cpm_model.machines.machine_file import example_machine_path, load_machine
+from cpm_model.machines.stiffness import load_stiffness
 from tests.helpers import BUILTIN
 
 POSITION_TOL_MM = 1e-9
@@ -82,7 +82,7 @@ def test_compiled_equals_reference_on_long_strokes(rng, monkeypatch):
 
 @pytest.mark.slow
 def test_compiled_equals_reference_with_guides_and_every_error(rng, monkeypatch):
-    from cpm_model.stiffness import parse_stiffness
+    from cpm_model.machines.stiffness import parse_stiffness
 
     stiffness = parse_stiffness(
         {
@@ -105,7 +105,7 @@ def test_compiled_equals_reference_with_guides_and_every_error(rng, monkeypatch)
 def test_unsettled_compiled_pose_is_solved_by_the_reference(monkeypatch):
     """A pose the compiled steps leave unsettled goes to `solve`, which raises
     ConvergenceError as it does alone."""
-    import cpm_model.error_compliance as ec
+    import cpm_model.joint_errors.compliance as ec
 
     model, errors = _twist(BUILTIN)
     _skip_without_compiler(model)
@@ -125,7 +125,7 @@ def test_unsettled_compiled_pose_is_solved_by_the_reference(monkeypatch):
 def test_virtual_machine_steps_equal_reference_without_a_library(rng, monkeypatch):
     """Without a C library (none cached, too few poses to build one) `equilibria` runs
     the same steps in CasADi's virtual machine: the same equilibria."""
-    import cpm_model.compiled as compiled
+    import cpm_model.core.compiled_c as compiled
 
     model, errors = _twist(BUILTIN)
     monkeypatch.setattr(compiled, "compile_function", lambda *args, **kwargs: None)

@@ -9,14 +9,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cpm_model.closed_loop import ClosedLoopSolver
-from cpm_model.error_chain import ErrorChain, joint_frames
-from cpm_model.error_compliance import CompliantErrorChain
-from cpm_model.error_model import parse_error_model
-from cpm_model.machine import STROKES_MM, nominal_geometry
-from cpm_model.robot_files import parse_closed_loop_model
-from cpm_model.stiffness import MATERIALS, ChainStiffness, LinkSection, Material
-from cpm_model.urdf_gen import PASSIVE_JOINTS, generate_loop_yaml, generate_urdf
+from cpm_model.descriptions.generation import PASSIVE_JOINTS, generate_loop_yaml, generate_urdf
+from cpm_model.descriptions.loading import parse_closed_loop_model
+from cpm_model.joint_errors.chain import ErrorChain, joint_frames
+from cpm_model.joint_errors.compliance import CompliantErrorChain
+from cpm_model.joint_errors.model import parse_error_model
+from cpm_model.kinematics.closed_loop import ClosedLoopSolver
+from cpm_model.machines.builtin import STROKES_MM, nominal_geometry
+from cpm_model.machines.stiffness import MATERIALS, ChainStiffness, LinkSection, Material
 
 MODEL = parse_error_model(
     'axis_reference = "previous"\n[[errors]]\njoints = "limb*_[MB]"\nparams = ["axis"]\n'

@@ -11,8 +11,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cpm_model.checks import read_only
-from cpm_model.deflection_map import (
+from cpm_model.core.exceptions import InputError
+from cpm_model.core.validation import read_only
+from cpm_model.kinematics.param_files import model_of
+from cpm_model.machines.machine_file import default_machine_toml, parse_machine
+from cpm_model.weight.deflection import gravity_deflection
+from cpm_model.weight.deflection_map import (
     DEFAULT_SPACING_MM,
     DeflectionMap,
     _grid,
@@ -20,12 +24,8 @@ from cpm_model.deflection_map import (
     interpolation_error_um,
     superposition_error_um,
 )
-from cpm_model.errors import InputError
-from cpm_model.gravity import gravity_deflection
-from cpm_model.loaded_kinematics import IK_TOLERANCE_MM, loaded_kinematics
-from cpm_model.loads import machine_loads
-from cpm_model.machine_file import default_machine_toml, parse_machine
-from cpm_model.param_files import model_of
+from cpm_model.weight.loaded_kinematics import IK_TOLERANCE_MM, loaded_kinematics
+from cpm_model.weight.loads import machine_loads
 from tests.helpers import BUILTIN, random_plane, random_reduced
 
 PAYLOAD_KG = 3.0
@@ -221,8 +221,8 @@ def test_loaded_kinematics_put_the_platform_where_the_equilibrium_does(stiff_map
 
 
 def test_cache_returns_the_stored_map_and_rebuilds_a_broken_file(monkeypatch, tmp_path):
-    import cpm_model.deflection_cache as cache
-    import cpm_model.deflection_map as maps
+    import cpm_model.weight.deflection_cache as cache
+    import cpm_model.weight.deflection_map as maps
 
     builds = []
 

@@ -7,13 +7,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from analysis.error_study import first_order_binding_mm, nonlinear_check, perturbed_geometry
-from cpm_model.closed_loop import ClosedLoopSolver
-from cpm_model.error_chain import ErrorChain
-from cpm_model.error_model import error_model, parse_error_model
-from cpm_model.geometry import FullGeometry
-from cpm_model.machine_file import default_machine
-from cpm_model.plane import PlaneModel
+from analysis.error_studies.rigid_study import (
+    first_order_binding_mm,
+    nonlinear_check,
+    perturbed_geometry,
+)
+from cpm_model.joint_errors.chain import ErrorChain
+from cpm_model.joint_errors.model import error_model, parse_error_model
+from cpm_model.kinematics.closed_loop import ClosedLoopSolver
+from cpm_model.kinematics.geometry import FullGeometry
+from cpm_model.kinematics.plane_model import PlaneModel
+from cpm_model.machines.machine_file import default_machine
 
 TOL_MM = 1e-9
 
@@ -122,7 +126,7 @@ def test_compatible_and_binding_errors_first_order_and_nonlinear(tilted, machine
 
 
 def test_path_solver_matches_pinocchio_along_a_path(tilted):
-    from cpm_model.error_chain import PathSolver
+    from cpm_model.joint_errors.chain import PathSolver
 
     chain = ErrorChain(tilted, error_model("all"))
     angle = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)

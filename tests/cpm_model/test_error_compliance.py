@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cpm_model.error_chain import ErrorChain, axis_angles, joint_frames
-from cpm_model.error_compliance import CompliantErrorChain
-from cpm_model.error_model import error_model, parse_error_model
-from cpm_model.errors import InputError
-from cpm_model.machine import nominal_geometry
-from cpm_model.stiffness import (
+from cpm_model.core.exceptions import InputError
+from cpm_model.joint_errors.chain import ErrorChain, axis_angles, joint_frames
+from cpm_model.joint_errors.compliance import CompliantErrorChain
+from cpm_model.joint_errors.model import error_model, parse_error_model
+from cpm_model.machines.builtin import nominal_geometry
+from cpm_model.machines.stiffness import (
     LINK_END_FACTOR,
     MATERIALS,
     ChainStiffness,
@@ -50,7 +50,7 @@ def axis_chain(geometry):
 
 
 def test_axis_angles_invert_rotations_about_b_x_then_b_y(geometry, rng):
-    from cpm_model.geometry import rotate_about
+    from cpm_model.kinematics.geometry import rotate_about
 
     frames = joint_frames(geometry)
     for joint in ("limb1_A", "limb2_M", "limb3_B", "limb1_P"):
@@ -95,7 +95,7 @@ def test_uniform_stiffness_scaling_law(axis_chain):
 
 
 def test_zero_errors_are_exact_and_stress_free(full_chain, geometry):
-    from cpm_model.plane import PlaneModel
+    from cpm_model.kinematics.plane_model import PlaneModel
 
     model = CompliantErrorChain(full_chain, _aluminium(sf=CENTRE_MM))
     plane = PlaneModel(geometry.plane_params())
@@ -168,7 +168,7 @@ def test_stiffness_table_parsing():
     s = parse_stiffness(table)
     assert s.material.E_GPa == 210.0 and s.section.width_mm == 30.0
     assert s.stress_free_mm.tolist() == [200, 200, 150]
-    from cpm_model.machine_file import default_machine
+    from cpm_model.machines.machine_file import default_machine
 
     machine = default_machine()
     tube = parse_stiffness({**table, "links": {"from_machine": True}}, "m", machine)
@@ -223,7 +223,7 @@ def test_guides_and_actuators_finite_differences_and_rigid_limit(full_chain):
 
 
 def test_compliant_chain_is_built_once_per_content(geometry):
-    from cpm_model.error_compliance import compliant_chain
+    from cpm_model.joint_errors.compliance import compliant_chain
 
     stiffness = ChainStiffness(5e4, "test bearing")
     first = compliant_chain(geometry, TWIST, stiffness)

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from cpm_model.error_model import (
+from cpm_model.core.exceptions import InputError
+from cpm_model.joint_errors.model import (
     JOINT_NAMES,
     ErrorParameter,
     error_model,
     load_error_model,
     parse_error_model,
 )
-from cpm_model.errors import InputError
 
 
 def test_presets_count_every_joint_set():
@@ -76,7 +76,7 @@ def test_shipped_error_models_are_package_data_reachable_by_name():
     from pathlib import Path
 
     import cpm_model
-    from cpm_model.error_model import example_error_model_names, example_error_model_path
+    from cpm_model.joint_errors.model import example_error_model_names, example_error_model_path
 
     if sys.version_info >= (3, 11):
         import tomllib

@@ -12,8 +12,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from calibration.ballbar_problem import build_ballbar_problem
-from cpm_model.eta_slots import (
+from calibration.ballbar_fits.problem import build_ballbar_problem
+from cpm_model.kinematics.eta_slots import (
     BETA_NAMES,
     DL_SLOT,
     DQ_SLOTS,
@@ -26,16 +26,21 @@ from cpm_model.eta_slots import (
     gamma_from_s,
     s_from_gamma,
 )
-from cpm_model.fit_layout import (
+from cpm_model.kinematics.fit_layout import (
     FIT_LAYOUT,
     AxisParameterisation,
     FitLayout,
     params_from_beta,
     params_from_eta,
 )
-from cpm_model.machine import BALL_CENTER_MM, D0_MM, STROKES_MM
-from cpm_model.params import ReducedParams
-from cpm_model.reduced import ReducedModel, bar_length_expr, forward_expr, inverse_expr
+from cpm_model.kinematics.params import ReducedParams
+from cpm_model.kinematics.reduced_model import (
+    ReducedModel,
+    bar_length_expr,
+    forward_expr,
+    inverse_expr,
+)
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, STROKES_MM
 
 
 def _paper_parts(rng):
@@ -257,7 +262,7 @@ def test_a_second_axis_parameterisation_is_a_variant(rng):
 
 @pytest.mark.parametrize("bad", [np.zeros(5), np.zeros(7)])
 def test_params_from_beta_checks_the_length(bad):
-    from cpm_model.errors import InputError
+    from cpm_model.core.exceptions import InputError
 
     with pytest.raises(InputError, match="beta_rad"):
         params_from_beta(bad, D0_MM)

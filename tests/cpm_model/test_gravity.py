@@ -11,15 +11,15 @@ import json
 import numpy as np
 import pytest
 
-from cpm_model.errors import InputError
-from cpm_model.gravity import compliant_machine, gravity_deflection, stiffness_of
-from cpm_model.loads import machine_loads
-from cpm_model.machine_file import (
+from cpm_model.core.exceptions import InputError
+from cpm_model.machines.machine_file import (
     STANDARD_GRAVITY_M_S2,
     PayloadSpec,
     default_machine,
     parse_machine,
 )
+from cpm_model.weight.deflection import compliant_machine, gravity_deflection, stiffness_of
+from cpm_model.weight.loads import machine_loads
 
 BEARING = 5.0e4
 PAYLOAD_KG = 30.0 / 9.80665  # 30 N

@@ -1,5 +1,6 @@
-"""The compliant equilibrium under gravity (CasADi, `cpm_model.gravity`) against the
-independent Pinocchio implementation (`cpm_model.pinocchio_statics`: the generated URDF's
+"""The compliant equilibrium under gravity (CasADi, `cpm_model.weight.deflection`) against the
+independent Pinocchio implementation (`cpm_model.verification.pinocchio_statics`: the generated
+URDF's
 bending DOF, its inertials, Newton on the KKT conditions), to 1e-6 of the deflection
 (they agree to about 1e-11: the same physics, two codes)."""
 
@@ -12,10 +13,10 @@ import json
 import numpy as np
 import pytest
 
-from cpm_model.gravity import gravity_deflection
-from cpm_model.loads import machine_loads
-from cpm_model.machine_file import default_machine, load_example_machine
-from cpm_model.pinocchio_statics import pinocchio_deflection_mm
+from cpm_model.machines.machine_file import default_machine, load_example_machine
+from cpm_model.verification.pinocchio_statics import pinocchio_deflection_mm
+from cpm_model.weight.deflection import gravity_deflection
+from cpm_model.weight.loads import machine_loads
 
 BEARING = 5.0e4
 PAYLOAD_KG = 30.0 / 9.80665

@@ -9,19 +9,19 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from cpm_model.error_chain import ErrorChain, joint_frames
-from cpm_model.error_compliance import CompliantErrorChain
-from cpm_model.error_model import parse_error_model
-from cpm_model.errors import InputError
-from cpm_model.guide_errors import (
+from cpm_model.core.exceptions import InputError
+from cpm_model.joint_errors.chain import ErrorChain, joint_frames
+from cpm_model.joint_errors.compliance import CompliantErrorChain
+from cpm_model.joint_errors.guide_errors import (
     GuideResponse,
     GuideStraightness,
     carriage_placement_map,
     guide_error_model,
     next_axis_directions,
 )
-from cpm_model.machine_file import default_machine
-from cpm_model.stiffness import ChainStiffness
+from cpm_model.joint_errors.model import parse_error_model
+from cpm_model.machines.machine_file import default_machine
+from cpm_model.machines.stiffness import ChainStiffness
 
 SF_MM = (50.0, 80.0, 40.0)
 

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from cpm_model.jsonable import to_json_builtin
+from cpm_model.core.jsonable import to_json_builtin
 
 
 def test_numpy_values_become_python_numbers_and_lists():

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cpm_model import machine
-from cpm_model.errors import InputError
-from cpm_model.machine_file import (
+from cpm_model.core.exceptions import InputError
+from cpm_model.machines import builtin as machine
+from cpm_model.machines.machine_file import (
     MachineSpec,
     SectionSpec,
     default_machine,

@@ -7,12 +7,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cpm_model.errors import InputError
-from cpm_model.machine import D0_MM, default_truth, nominal_params
-from cpm_model.nominal import NominalModel
-from cpm_model.params import PlaneParams, ReducedParams, reduced_normals
-from cpm_model.plane import PlaneModel
-from cpm_model.reduced import ReducedModel, bar_length_expr
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.nominal_model import NominalModel
+from cpm_model.kinematics.params import PlaneParams, ReducedParams, reduced_normals
+from cpm_model.kinematics.plane_model import PlaneModel
+from cpm_model.kinematics.reduced_model import ReducedModel, bar_length_expr
+from cpm_model.machines.builtin import D0_MM, default_truth, nominal_params
 from tests.helpers import random_plane, random_readings, random_reduced
 
 

@@ -20,23 +20,23 @@ import pytest
 import yourdfpy
 from matplotlib.image import imread
 
-from cpm_model.closed_loop import ClosedLoopSolver
-from cpm_model.errors import ConvergenceError, InputError
-from cpm_model.machine_file import default_machine, example_machine_path, load_machine
-from cpm_model.mujoco_check import (
-    command_readings,
-    compile_mjcf,
-    hold_readings,
-    hold_summary,
-    stroke_box_readings,
-)
-from cpm_model.robot_shapes import machine_shapes
-from cpm_model.urdf_gen import (
+from cpm_model.core.exceptions import ConvergenceError, InputError
+from cpm_model.descriptions.generation import (
     ACTUATOR_ACCELERATION_M_S2,
     MOTOR_JOINTS,
     elbow_ranges_rad,
     generate_mjcf,
     generate_urdf,
+)
+from cpm_model.descriptions.shapes import machine_shapes
+from cpm_model.kinematics.closed_loop import ClosedLoopSolver
+from cpm_model.machines.machine_file import default_machine, example_machine_path, load_machine
+from cpm_model.verification.mujoco_check import (
+    command_readings,
+    compile_mjcf,
+    hold_readings,
+    hold_summary,
+    stroke_box_readings,
 )
 
 REPO = Path(__file__).resolve().parents[2]
@@ -205,9 +205,9 @@ def test_offscreen_render_gives_a_picture_or_names_the_missing_opengl(tmp_path):
     else the one-line InputError that says what to set."""
     script = (
         "import sys\n"
-        "from cpm_model.errors import InputError\n"
-        "from cpm_model.machine_file import default_machine\n"
-        "from cpm_model.mujoco_check import render_png\n"
+        "from cpm_model.core.exceptions import InputError\n"
+        "from cpm_model.machines.machine_file import default_machine\n"
+        "from cpm_model.verification.mujoco_check import render_png\n"
         "try:\n"
         f"    render_png(default_machine(), [0.0, 400.0, 300.0], {str(tmp_path / 'm.png')!r},"
         " width=320, height=240)\n"

@@ -7,9 +7,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cpm_model.errors import InputError
-from cpm_model.machine_file import default_machine
-from cpm_model.pinocchio_statics import PinocchioStatics, pinocchio_deflection_mm
+from cpm_model.core.exceptions import InputError
+from cpm_model.machines.machine_file import default_machine
+from cpm_model.verification.pinocchio_statics import PinocchioStatics, pinocchio_deflection_mm
 
 G = 9.80665
 K = 5.0e4  # N·m/rad

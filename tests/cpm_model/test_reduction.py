@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cpm_model.plane import PlaneModel
-from cpm_model.reduced import ReducedModel
-from cpm_model.reduction import reduce_plane
+from cpm_model.kinematics.plane_model import PlaneModel
+from cpm_model.kinematics.plane_to_reduced import reduce_plane
+from cpm_model.kinematics.reduced_model import ReducedModel
 from tests.helpers import random_plane, random_readings
 
 Q_NOMINAL = np.array([430.0, 430.0, -530.0])

@@ -8,16 +8,16 @@ import pinocchio as pin
 import pytest
 from lxml import etree
 
-from cpm_model.errors import ModelFileError
-from cpm_model.machine import STROKES_MM, nominal_geometry
-from cpm_model.robot_files import (
+from cpm_model.core.exceptions import ModelFileError
+from cpm_model.descriptions.generation import generate_loop_yaml, generate_mjcf, generate_urdf
+from cpm_model.descriptions.loading import (
     ClosedLoopModel,
     load_closed_loop_model,
     load_mjcf_model,
     parse_closed_loop_model,
     validate_robot_files,
 )
-from cpm_model.urdf_gen import generate_loop_yaml, generate_mjcf, generate_urdf
+from cpm_model.machines.builtin import STROKES_MM, nominal_geometry
 
 REPO = Path(__file__).resolve().parents[2]
 GOOD_YAML = generate_loop_yaml(nominal_geometry())

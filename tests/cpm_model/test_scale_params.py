@@ -14,14 +14,19 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from analysis.codegen import codegen_functions, param_names, param_vector
-from analysis.export import calibrated_geometry
-from cpm_model.errors import InputError
-from cpm_model.fit_layout import FIT_LAYOUT, SCALE_LAYOUT
-from cpm_model.machine import BALL_CENTER_MM, D0_MM
-from cpm_model.param_files import load_params, params_from_dict, params_to_dict, save_params
-from cpm_model.params import ReducedParams
-from cpm_model.reduced import ReducedModel
+from analysis.deployment.c_code import codegen_functions, param_names, param_vector
+from analysis.deployment.robot_export import calibrated_geometry
+from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.fit_layout import FIT_LAYOUT, SCALE_LAYOUT
+from cpm_model.kinematics.param_files import (
+    load_params,
+    params_from_dict,
+    params_to_dict,
+    save_params,
+)
+from cpm_model.kinematics.params import ReducedParams
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM
 from tests.helpers import BUILTIN, eta_of, paper_bar_lengths, random_readings, random_reduced
 
 SHORT = 1 - np.array([40e-6, 25e-6, 60e-6])

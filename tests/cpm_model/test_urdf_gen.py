@@ -15,19 +15,19 @@ import yaml
 import yourdfpy
 from lxml import etree
 
-from cpm_model.closed_loop import ClosedLoopSolver
-from cpm_model.errors import InputError
-from cpm_model.geometry import assemble, perturb_design
-from cpm_model.machine import STROKES_MM, default_designs, nominal_geometry
-from cpm_model.robot_files import parse_closed_loop_model
-from cpm_model.units import mm_to_m
-from cpm_model.urdf_gen import (
+from cpm_model.core.exceptions import InputError
+from cpm_model.core.units import mm_to_m
+from cpm_model.descriptions.generation import (
     MOTOR_JOINTS,
     generate_loop_yaml,
     generate_mjcf,
     generate_urdf,
     write_robot_files,
 )
+from cpm_model.descriptions.loading import parse_closed_loop_model
+from cpm_model.kinematics.closed_loop import ClosedLoopSolver
+from cpm_model.kinematics.geometry import assemble, perturb_design
+from cpm_model.machines.builtin import STROKES_MM, default_designs, nominal_geometry
 from tests.helpers import BUILTIN
 
 REPO = Path(__file__).resolve().parents[2]

@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from cpm_model.errors import InputError
-from cpm_model.verify import TOLERANCE_MM, VerifyReport, verify
+from cpm_model.core.exceptions import InputError
+from cpm_model.verification.plane_vs_closed_loop import TOLERANCE_MM, VerifyReport, verify
 from tests.helpers import BUILTIN
 
 

@@ -1,0 +1,7 @@
+"""cpm_model.descriptions: Robot descriptions of a machine: tree URDF + loop YAML and MJCF
+generated from the geometry, their loading and validation, the solid shapes.
+"""
+
+from __future__ import annotations
+
+__all__: list[str] = []

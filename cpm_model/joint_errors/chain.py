@@ -1,0 +1,510 @@
+"""Symbolic (CasADi) closed 3-PRRR chain with per-joint error parameters.
+
+Built from a `FullGeometry` directly (no robot-description text): each limb is a
+product of rigid transforms in the base frame at the home configuration (d = 0,
+passive angles q = 0), in the order of `error_model.JOINT_NAMES`:
+
+    F_i(d, q, e) = E_P · Trans(u1'(d + δd0)) · E_A · Rot(a_A', c_A', q_A) · E_M · Rot(...)
+                   · E_B · Rot(a_B', c_B', q_B) · (I, P_home) [· E_weld for limbs 2, 3]
+
+E_j is joint j's placement error (rotation about its home point, then a translation,
+base-frame components); a' and c' are the joint axis and the point on it after the
+axis and offset errors (`error_model` module docstring). With e = 0 this is the
+geometry's chain exactly (the plane model holds). The platform frame is F_1 (the
+platform is part of limb 1). The closure residual [12] is, for k = 2, 3,
+
+    [F_k(x_k) − F_1(x_k) [mm];  L · vee((R_1ᵀ R_k − R_kᵀ R_1) / 2)]   (rotation rows in F_1)
+
+with F(x) the image of a home point x [mm] under the end motion, x_k the home platform
+point P (``closure_points="platform"``, default) or the home point B_k where limb k
+meets the platform (``"limb_ends"``, the closure frames of the generated URDF), and
+L = `rotation_scale_mm` (default `ROTATION_SCALE_MM`) so that all rows are in mm; it
+vanishes exactly when the chain is closed. With ``"limb_ends"`` and L = 1000 mm, the
+least-squares assembly minimises the metric of `closed_loop.ClosedLoopSolver` (Pinocchio
+log6 of the URDF's closure frames, m and rad) up to terms of relative size |ω| ≲ 1e-5.
+With ``axis_reference = "previous"`` the axis errors of M and B act on the actual
+previous axis (`error_model` module docstring). q: the nine passive angles [rad], order
+limb1_A, limb1_M, limb1_B, limb2_A, …; e: the model's parameters [rad or mm] in its
+order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from cpm_model.core.exceptions import ConvergenceError, InputError
+from cpm_model.core.validation import read_only
+from cpm_model.joint_errors.model import ErrorModel
+from cpm_model.kinematics.geometry import FullGeometry
+
+__all__ = [
+    "CLOSURE_POINTS",
+    "ChainSolution",
+    "ErrorChain",
+    "JointFrame",
+    "PathSolver",
+    "ROTATION_SCALE_MM",
+    "axis_angles",
+    "joint_frames",
+]
+
+ROTATION_SCALE_MM = 400.0
+"""Length [mm] that turns rotation residuals [rad] and angle parameters into mm
+(about one link length)."""
+
+CLOSURE_POINTS = ("platform", "limb_ends")
+"""Where the translation rows of the closure residual compare the limbs (module docstring)."""
+
+_LM_DAMPING = 1e-12
+_MAX_ITERATIONS = 100
+_MAX_STEP_RAD = 0.2
+_PATH_STEPS = 8
+
+
+def _unit(v) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+def _perp(v, axis) -> np.ndarray:
+    axis = np.asarray(axis, dtype=float)
+    return np.asarray(v, dtype=float) - float(np.dot(v, axis)) * axis
+
+
+@dataclass(frozen=True)
+class JointFrame:
+    """A joint at home, base frame: point on the axis [mm], axis a, b_x, b_y = a × b_x."""
+
+    name: str
+    kind: str
+    point_mm: np.ndarray
+    axis: np.ndarray
+    b_x: np.ndarray
+    b_y: np.ndarray
+
+
+def _prismatic_bx(axis) -> np.ndarray:
+    k = int(np.argmin(np.abs(axis)))
+    return _unit(np.cross(np.eye(3)[k], axis))
+
+
+def joint_frames(geometry: FullGeometry) -> dict[str, JointFrame]:
+    """The home frame of every joint of `JOINT_NAMES` (module docstring of `error_model`)."""
+    frames = {}
+    platform = geometry.home_platform_mm
+    for i, limb in enumerate(geometry.limbs, start=1):
+        slider = limb.slider_mm(0.0)
+        a_point = slider + limb.carriage_mm
+        m_point = a_point + limb.link1_mm
+        b_point = m_point + limb.link2_mm
+        u1, u2 = limb.prismatic_axis, limb.revolute_axis
+        bx = _prismatic_bx(u1)
+        frames[f"limb{i}_P"] = JointFrame(
+            f"limb{i}_P", "prismatic", slider, u1, bx, np.cross(u1, bx)
+        )
+        for name, point, link in (
+            ("A", a_point, limb.link1_mm),
+            ("M", m_point, limb.link1_mm),
+            ("B", b_point, limb.link2_mm),
+        ):
+            bx = _unit(_perp(link, u2))
+            frames[f"limb{i}_{name}"] = JointFrame(
+                f"limb{i}_{name}", "revolute", point, u2, bx, np.cross(u2, bx)
+            )
+    for k in (2, 3):
+        frames[f"closedloop{k}"] = JointFrame(
+            f"closedloop{k}", "weld", platform, np.eye(3)[2], np.eye(3)[0], np.eye(3)[1]
+        )
+    return frames
+
+
+def axis_angles(frame: JointFrame, axis) -> tuple[float, float]:
+    """The two axis-error angles [rad] that turn `frame`'s home axis into the unit
+    `axis` (base frame): (twist about b_x, then tilt about b_y), as `ErrorChain`
+    applies them (``twist``/``tilt`` of a revolute joint, ``dir_x``/``dir_y`` of a
+    prismatic one); exact, for |angles| < 90°."""
+    t = _unit(axis)
+    return float(-np.arcsin(t @ frame.b_y)), float(np.arctan2(t @ frame.b_x, t @ frame.axis))
+
+
+# ---------------------------------------------------------------- CasADi transforms
+def _skew(k):
+    return ca.vertcat(
+        ca.horzcat(0, -k[2], k[1]), ca.horzcat(k[2], 0, -k[0]), ca.horzcat(-k[1], k[0], 0)
+    )
+
+
+def _rot(axis, angle):
+    """Rotation matrix about the unit `axis` by `angle` (Rodrigues)."""
+    k = _skew(axis)
+    return ca.SX.eye(3) + ca.sin(angle) * k + (1 - ca.cos(angle)) * ca.mtimes(k, k)
+
+
+def _compose(a, b):
+    return (ca.mtimes(a[0], b[0]), a[1] + ca.mtimes(a[0], b[1]))
+
+
+def _about(rotation, point, shift):
+    """Rigid motion: `rotation` about `point`, then translation `shift` (base frame)."""
+    point = ca.DM(point)
+    return (rotation, point - ca.mtimes(rotation, point) + shift)
+
+
+def _vee_skew(r):
+    return 0.5 * ca.vertcat(r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1])
+
+
+@dataclass(frozen=True)
+class ChainSolution:
+    """A least-squares assembly of the error chain at readings d_mm.
+
+    q: passive angles [9, rad]; residual_mm: ‖closure residual‖ [mm, rotation rows
+    scaled by the chain's rotation_scale_mm]; platform_position_mm [3] and platform_rotation
+    [3 x 3] of F_1, base frame; iterations of Levenberg–Marquardt.
+    """
+
+    d_mm: np.ndarray
+    q: np.ndarray
+    residual_mm: float
+    platform_position_mm: np.ndarray
+    platform_rotation: np.ndarray
+    iterations: int
+
+
+class ErrorChain:
+    """The closed chain of `geometry` with the error parameters of `model`.
+
+    rotation_scale_mm: L [mm/rad] of the rotation rows; closure_points: one of
+    CLOSURE_POINTS (module docstring).
+    """
+
+    def __init__(
+        self,
+        geometry: FullGeometry,
+        model: ErrorModel,
+        *,
+        rotation_scale_mm: float = ROTATION_SCALE_MM,
+        closure_points: str = "platform",
+    ):
+        if not isinstance(geometry, FullGeometry):
+            raise InputError(f"geometry: expected a FullGeometry, got {type(geometry).__name__}")
+        if not isinstance(model, ErrorModel):
+            raise InputError(f"model: expected an ErrorModel, got {type(model).__name__}")
+        scale = float(rotation_scale_mm)
+        if not np.isfinite(scale) or scale <= 0:
+            raise InputError(f"rotation_scale_mm: expected > 0 mm/rad, got {rotation_scale_mm!r}")
+        if closure_points not in CLOSURE_POINTS:
+            raise InputError(
+                f"closure_points: expected one of {', '.join(CLOSURE_POINTS)}, "
+                f"got {closure_points!r}"
+            )
+        self.geometry = geometry
+        self.model = model
+        self.rotation_scale_mm = scale
+        self.closure_points = closure_points
+        self.frames = joint_frames(geometry)
+        q = ca.SX.sym("q", 9)
+        d = ca.SX.sym("d_mm", 3)
+        e = ca.SX.sym("e", len(model))
+        values = {(p.joint, p.name): e[k] for k, p in enumerate(model.parameters)}
+        ends = [self._limb(i, q[3 * i : 3 * i + 3], d[i], values) for i in range(3)]
+        (r1, p1) = ends[0]
+        platform_mm = np.asarray(geometry.home_platform_mm, dtype=float)
+        residual = []
+        for k, (rk, pk) in enumerate(ends[1:], start=2):
+            if closure_points == "platform":
+                gap = pk - p1
+            else:  # B_k at home: F(x) = p + R (x − P_home)
+                lever = ca.DM(self.frames[f"limb{k}_B"].point_mm - platform_mm)
+                gap = pk + ca.mtimes(rk, lever) - p1 - ca.mtimes(r1, lever)
+            residual += [gap, scale * _vee_skew(ca.mtimes(r1.T, rk))]
+        r = ca.vertcat(*residual)
+        self._residual = ca.Function("closure", [q, d, e], [r, ca.jacobian(r, q)])
+        rotation = ca.reshape(r1, 9, 1)
+        self._platform = ca.Function("platform", [q, d, e], [p1, rotation])
+        # platform rotation as a vector, linearised about the current rotation R0
+        r0 = ca.SX.sym("R0", 3, 3)
+        w = _vee_skew(ca.mtimes(r0.T, r1))
+        self._jacobians = ca.Function(
+            "closure_jacobians",
+            [q, d, e, r0],
+            [r, ca.jacobian(r, q), ca.jacobian(r, e), ca.jacobian(p1, q), ca.jacobian(p1, e)]
+            + [ca.jacobian(w, q), ca.jacobian(w, e)],
+            ["q", "d_mm", "e", "R0"],
+            ["r", "J_q", "J_e", "P_q", "P_e", "W_q", "W_e"],
+        )
+        # joint axes at home from the end frames: ∂R_i/∂q_j R_iᵀ = [a_j]×, ∂p_i/∂d_i = u_i1
+        zero_q, zero_d = ca.DM.zeros(9), ca.DM.zeros(3)
+        columns = []
+        for i, (rot, pos) in enumerate(ends):
+            columns.append(ca.jacobian(pos, d[i]))
+            for k in range(3):
+                spin = ca.jacobian(ca.reshape(rot, 9, 1), q[3 * i + k])
+                columns.append(_vee_skew(ca.mtimes(ca.reshape(spin, 3, 3), rot.T)))
+        axes = ca.substitute([ca.horzcat(*columns)], [q, d], [zero_q, zero_d])[0]
+        self._axes = ca.Function("joint_axes", [e], [axes])
+        self.n_errors = len(model)
+
+    # ------------------------------------------------------------ construction
+    def _placement_parts(self, joint, values):
+        ang = [values.get((joint, n), 0.0) for n in ("rot_x", "rot_y", "rot_z")]
+        pos = ca.vertcat(*[values.get((joint, n), 0.0) for n in ("pos_x", "pos_y", "pos_z")])
+        eye = np.eye(3)
+        rot = ca.mtimes(
+            [_rot(ca.DM(eye[0]), ang[0]), _rot(ca.DM(eye[1]), ang[1]), _rot(ca.DM(eye[2]), ang[2])]
+        )
+        return rot, pos
+
+    def _placement(self, joint, values):
+        rot, pos = self._placement_parts(joint, values)
+        return _about(rot, self.frames[joint].point_mm, pos)
+
+    def _axis(self, joint, values, names):
+        """Axis after its two angle errors (rotation about b_x, then about b_y)."""
+        f = self.frames[joint]
+        r = ca.mtimes(
+            _rot(ca.DM(f.b_y), values.get((joint, names[1]), 0.0)),
+            _rot(ca.DM(f.b_x), values.get((joint, names[0]), 0.0)),
+        )
+        return ca.mtimes(r, ca.DM(f.axis))
+
+    def _relative_axis(self, joint, values, reference, k):
+        """Axis of revolute joint number k (1: M, 2: B) of its limb rotated from the
+        actual previous axis `reference` (error_model: axis_reference "previous")."""
+        limb = self.geometry.limbs[int(joint[4]) - 1]
+        link = ca.DM(np.asarray(limb.link1_mm if k == 1 else limb.link2_mm, dtype=float))
+        w = link - ca.dot(link, reference) * reference
+        b_x = w / ca.norm_2(w)
+        b_y = ca.cross(reference, b_x)
+        r = ca.mtimes(
+            _rot(b_y, values.get((joint, "tilt"), 0.0)),
+            _rot(b_x, values.get((joint, "twist"), 0.0)),
+        )
+        return ca.mtimes(r, reference)
+
+    def limb_ends_expr(self, q, d_mm, e, bending=None, guides=None) -> list:
+        """CasADi end frames (R [3 x 3], p [3, mm], base frame) of the three limbs at
+        passive angles q [9], readings d_mm [3], errors e [m] (symbols or numbers).
+
+        bending: None (rigid) or [18] small rotations [rad] after each revolute joint,
+        joint order limb1_A, limb1_M, …, limb3_B, two per joint: about the joint's home
+        b_x, then b_y (`joint_frames`), through the point on its axis; they are fixed in
+        the link after the bearing (they turn with the joint angle).
+        guides: None (rigid) or [12], four per limb: the actuator's axial deflection
+        [mm] along the prismatic axis (added to the reading) and small rotations [rad]
+        of the carriage about the prismatic joint's home b_x, b_y and axis, through
+        the slider point (they travel with the carriage).
+        """
+        return self._limbs(q, d_mm, e, bending, guides)
+
+    def body_motions_expr(self, q, d_mm, e, bending=None, guides=None) -> dict:
+        """CasADi rigid motions (R [3 x 3], t [3, mm]) of the moving bodies at passive
+        angles q [9], readings d_mm [3], errors e [m] (arguments as in
+        `limb_ends_expr`): a point x of a body at home (base frame, mm) is at
+        R x + t. Bodies as in the robot descriptions (`robot_shapes.BODY_NAMES`):
+        limb{i}_slider (the carriage, after the prismatic joint), limb{i}_link1 (after
+        A and its bending), limb{i}_link2 (after M), limb{i}_link3 (after B), and the
+        platform, which moves with limb1_link3."""
+        out: dict = {}
+        self._limbs(q, d_mm, e, bending, guides, bodies=out)
+        out["platform"] = out["limb1_link3"]
+        return out
+
+    def _limbs(self, q, d_mm, e, bending, guides, bodies=None) -> list:
+        """The three end frames (`limb_ends_expr`); `bodies` collects the body motions."""
+        values = {(p.joint, p.name): e[k] for k, p in enumerate(self.model.parameters)}
+        return [
+            self._limb(
+                i,
+                q[3 * i : 3 * i + 3],
+                d_mm[i],
+                values,
+                None if bending is None else bending[6 * i : 6 * i + 6],
+                None if guides is None else guides[4 * i : 4 * i + 4],
+                bodies=bodies,
+            )
+            for i in range(3)
+        ]
+
+    def _limb(self, i, q, d, values, bending=None, guide=None, bodies=None):
+        limb = i + 1
+        joint = f"limb{limb}_P"
+        t = self._placement(joint, values)
+        u1 = self._axis(joint, values, ("dir_x", "dir_y"))
+        travel = d + values.get((joint, "d0"), 0.0)
+        if guide is not None:
+            travel = travel + guide[0]
+        t = _compose(t, (ca.SX.eye(3), u1 * travel))
+        if guide is not None:
+            f = self.frames[joint]
+            for axis, angle in ((f.b_x, guide[1]), (f.b_y, guide[2]), (f.axis, guide[3])):
+                tilt = _rot(ca.DM(axis), angle)
+                home = ca.DM(f.point_mm)
+                t = _compose(t, (tilt, home - ca.mtimes(tilt, home)))
+        if bodies is not None:
+            bodies[f"limb{limb}_slider"] = t
+        previous = None  # the actual previous revolute axis ("previous" reference)
+        for k, name in enumerate(("A", "M", "B")):
+            joint = f"limb{limb}_{name}"
+            f = self.frames[joint]
+            t = _compose(t, self._placement(joint, values))
+            if previous is None:
+                axis = self._axis(joint, values, ("twist", "tilt"))
+            else:
+                axis = self._relative_axis(joint, values, previous, k)
+            if self.model.axis_reference == "previous":
+                previous = axis
+            point = (
+                ca.DM(f.point_mm)
+                + values.get((joint, "offset_x"), 0.0) * ca.DM(f.b_x)
+                + values.get((joint, "offset_y"), 0.0) * ca.DM(f.b_y)
+            )
+            rot = _rot(axis, q[k])
+            t = _compose(t, (rot, point - ca.mtimes(rot, point)))
+            if bending is not None:
+                for b, angle in ((f.b_x, bending[2 * k]), (f.b_y, bending[2 * k + 1])):
+                    bend = _rot(ca.DM(b), angle)
+                    t = _compose(t, (bend, point - ca.mtimes(bend, point)))
+            if bodies is not None:
+                bodies[f"limb{limb}_link{k + 1}"] = t
+        t = _compose(t, (ca.SX.eye(3), ca.DM(self.geometry.home_platform_mm)))
+        if limb > 1:
+            # the weld error acts in the end frame (origin P_home, base orientation)
+            rot, pos = self._placement_parts(f"closedloop{limb}", values)
+            t = _compose(t, (rot, pos))
+        return t
+
+    # ------------------------------------------------------------ evaluation
+    def _e(self, e) -> np.ndarray:
+        e = np.zeros(self.n_errors) if e is None else np.asarray(e, dtype=float).ravel()
+        if e.shape != (self.n_errors,) or not np.all(np.isfinite(e)):
+            raise InputError(f"e: expected {self.n_errors} finite error values, got {e.shape}")
+        return e
+
+    def residual(self, q, d_mm, e=None) -> np.ndarray:
+        """Closure residual [12, mm] at passive angles q [9, rad], readings d_mm [3]."""
+        r, _ = self._residual(q, d_mm, self._e(e))
+        return np.asarray(r).ravel()
+
+    def joint_axes(self, e=None) -> dict[str, np.ndarray]:
+        """{joint: unit axis [3], base frame at home} of the twelve limb joints
+        (limb{i}_P, _A, _M, _B) with errors e: the axes after their angle errors and the
+        rotations of the placement errors before them (joint points not included)."""
+        axes = np.asarray(self._axes(self._e(e)))
+        names = [f"limb{i}_{j}" for i in (1, 2, 3) for j in "PAMB"]
+        return {
+            name: read_only(axes[:, k] / np.linalg.norm(axes[:, k])) for k, name in enumerate(names)
+        }
+
+    def platform_mm(self, q, d_mm, e=None) -> np.ndarray:
+        """Platform point P [3, mm] of F_1 (base frame) at (q, d_mm, e)."""
+        p, _ = self._platform(q, d_mm, self._e(e))
+        return np.asarray(p).ravel()
+
+    def jacobians(self, q, d_mm, e=None) -> dict[str, np.ndarray]:
+        """r [12], J_q [12 x 9], J_e [12 x m], P_q [3 x 9], P_e [3 x m] (platform
+        position, mm), W_q [3 x 9], W_e [3 x m] (platform rotation vector [rad], frame
+        F_1) at (q, d_mm, e)."""
+        e = self._e(e)
+        _, rot = self._platform(q, d_mm, e)
+        r0 = np.asarray(rot).reshape(3, 3, order="F")
+        out = self._jacobians(q=q, d_mm=d_mm, e=e, R0=r0)
+        return {k: np.asarray(v) for k, v in out.items()}
+
+    def assemble(self, d_mm, e=None) -> ChainSolution:
+        """`solve` reached along the straight reading path from the home pose d = 0
+        (warm-started steps), for poses far from home."""
+        d = np.asarray(d_mm, dtype=float).ravel()
+        q = None
+        for t in np.linspace(0.0, 1.0, _PATH_STEPS + 1)[1:]:
+            solution = self.solve(t * d, e, q)
+            q = solution.q
+        return solution
+
+    def solve(self, d_mm, e=None, q_init=None, *, tol_mm: float = 1e-12) -> ChainSolution:
+        """Least-squares assembly (Levenberg–Marquardt on the closure residual) at
+        readings d_mm [3] with errors e; the residual is what remains (≈ 0 when the
+        errors are compatible). Raises ConvergenceError if the step does not settle."""
+        e = self._e(e)
+        d = np.asarray(d_mm, dtype=float).ravel()
+        q = np.zeros(9) if q_init is None else np.array(q_init, dtype=float).ravel()
+        previous = np.inf
+        iterations = 0
+        for iterations in range(_MAX_ITERATIONS):  # noqa: B007 (count reported)
+            r, jq = (np.asarray(x) for x in self._residual(q, d, e))
+            r = r.ravel()
+            norm = float(np.linalg.norm(r))
+            if norm <= tol_mm:
+                break
+            damping = np.sqrt(_LM_DAMPING + 1e-6 * norm**2)
+            step = np.linalg.lstsq(
+                np.vstack([jq, damping * np.eye(9)]), np.concatenate([r, np.zeros(9)]), rcond=None
+            )[0]
+            biggest = float(np.max(np.abs(step)))
+            if biggest > _MAX_STEP_RAD:
+                step *= _MAX_STEP_RAD / biggest
+            q = q - step
+            if float(np.max(np.abs(step))) < 1e-15 or abs(previous - norm) < 1e-15 * max(norm, 1):
+                break
+            previous = norm
+        else:
+            raise ConvergenceError(
+                f"error chain: no settled assembly at d_mm = {d.tolist()} after "
+                f"{_MAX_ITERATIONS} iterations (residual {norm:.3g} mm)"
+            )
+        r, _ = self._residual(q, d, e)
+        p, rot = self._platform(q, d, e)
+        return ChainSolution(
+            d_mm=read_only(d),
+            q=read_only(q),
+            residual_mm=float(np.linalg.norm(np.asarray(r))),
+            platform_position_mm=read_only(np.asarray(p).ravel()),
+            platform_rotation=read_only(np.asarray(rot).reshape(3, 3, order="F")),
+            iterations=iterations,
+        )
+
+
+class PathSolver:
+    """Closed-loop solves along a path of readings in one CasADi function: from a
+    warm start q0, each pose takes `iterations` Gauss–Newton steps on the closure
+    residual (q ← q − (J_qᵀJ_q + μI)⁻¹ J_qᵀ r, μ = 1e-12) starting from the previous
+    pose's answer, folded over the n poses (`mapaccum`); compiled to C with the
+    toolchain of `cpm_model.core.compiled_c.compile_function` when a compiler works, else run
+    in CasADi's virtual machine. Every call returns the final residuals: check them.
+    """
+
+    def __init__(self, chain: ErrorChain, n_poses: int, iterations: int = 4, compiled=None):
+        q = ca.MX.sym("q", 9)
+        d = ca.MX.sym("d_mm", 3)
+        e = ca.MX.sym("e", chain.n_errors)
+        x = q
+        for _ in range(int(iterations)):
+            r, jq = chain._residual(x, d, e)
+            normal = ca.mtimes(jq.T, jq) + _LM_DAMPING * ca.MX.eye(9)
+            x = x - ca.solve(normal, ca.mtimes(jq.T, r))
+        r, _ = chain._residual(x, d, e)
+        step = ca.Function("closure_step", [q, d, e], [x, ca.norm_2(r)])
+        fold = step.mapaccum("closure_path", int(n_poses), [0], [0])
+        self.n_poses = int(n_poses)
+        self.compiled = False
+        self._fun = fold
+        if compiled is not False:
+            from cpm_model.core.compiled_c import compile_function
+
+            library = compile_function([fold], f"cpm_closure_path_{chain.n_errors}_{n_poses}")
+            if library is not None:
+                self._fun, self.compiled = library["closure_path"], True
+        self._n_errors = chain.n_errors
+
+    def __call__(self, q0, d_path_mm, e=None) -> tuple[np.ndarray, np.ndarray]:
+        """(q [n x 9], residual_mm [n]) along d_path_mm [n x 3] from the warm start q0."""
+        d = np.asarray(d_path_mm, dtype=float)
+        if d.shape != (self.n_poses, 3):
+            raise InputError(f"d_path_mm: expected shape ({self.n_poses}, 3), got {d.shape}")
+        e = np.zeros(self._n_errors) if e is None else np.asarray(e, dtype=float)
+        e_rows = np.tile(e.reshape(-1, 1), (1, self.n_poses))
+        q, res = self._fun(np.asarray(q0, dtype=float), d.T, e_rows)
+        return np.asarray(q).T, np.asarray(res).ravel()

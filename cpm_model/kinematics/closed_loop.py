@@ -1,0 +1,303 @@
+"""Closed-loop forward kinematics of the full 3-PRRR chain with Pinocchio.
+
+The tree model (URDF + loop YAML, or MJCF) is closed by 6D frame-anchor
+constraints ``pin.FrameAnchorConstraintModel``: for a pair (A, B) the closure
+error is log6(ᴬM_B) = (v [m], ω [rad]), zero when the frames coincide. With the
+motor joints fixed at the actuator readings, the passive joints solve these
+equations (12 equations of rank 9 for the CPM: overconstrained) by damped
+Gauss-Newton (Levenberg-Marquardt with damping λ‖e‖²), warm-startable.
+
+Units: the solver's inputs and outputs are millimetres (readings, platform
+position, translation residual) and radians; the Pinocchio configuration ``q``
+is in Pinocchio units (prismatic joints in metres). Frame: ``base``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from operator import itemgetter
+
+import numpy as np
+import pinocchio as pin
+
+from cpm_model.core.exceptions import ConvergenceError, InputError, ModelFileError
+from cpm_model.core.units import M_PER_MM, MM_PER_M, mm_to_m
+from cpm_model.core.validation import frozen_vector, read_only
+from cpm_model.descriptions.generation import generate_loop_yaml, generate_urdf
+from cpm_model.descriptions.loading import (
+    ClosedLoopModel,
+    load_closed_loop_model,
+    load_mjcf_model,
+    parse_closed_loop_model,
+)
+from cpm_model.kinematics.geometry import FullGeometry
+
+__all__ = ["ClosedLoopSolution", "ClosedLoopSolver"]
+
+_MAX_STEP_RAD = 0.5
+_LM_LAMBDA = 1e-2
+_LM_FLOOR = 1e-14
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """`a` itself, made read-only: for arrays nothing else refers to."""
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class ClosedLoopSolution:
+    """One assembled configuration.
+
+    q: Pinocchio configuration [nq] (prismatic joints in m, revolute in rad).
+    d_mm: actuator readings [mm]. platform_position_mm: P in the base frame [mm].
+    platform_rotation: [3 x 3] platform orientation in the base frame.
+    residual_mm: max |v| component over the pairs' log6(ᴬM_B) = (v, ω), i.e. the
+    translation between the closure frames to first order [mm];
+    residual_rad: max |ω| component, the rotation between them [rad];
+    residual: max(residual_mm, residual_rad).
+    iterations: Gauss-Newton steps taken. converged: both residuals within tolerance.
+    """
+
+    q: np.ndarray
+    d_mm: np.ndarray
+    platform_position_mm: np.ndarray
+    platform_rotation: np.ndarray
+    residual: float
+    residual_mm: float
+    residual_rad: float
+    iterations: int
+    converged: bool
+
+
+class ClosedLoopSolver:
+    """Assemble the closed chain for given actuator readings.
+
+    Build it with :meth:`from_geometry`, :meth:`from_files` or :meth:`from_mjcf`.
+    tol_mm / tol_rad: convergence tolerances on the closure translation [mm] and
+    rotation [rad] (defaults 1e-11 mm, 1e-13 rad: about 50x the float64 floor of
+    this machine's ~1 m chain); max_iterations: default Gauss-Newton step limit.
+    A solver holds preallocated Pinocchio data: do not share one between threads.
+    """
+
+    def __init__(
+        self,
+        loop: ClosedLoopModel,
+        platform_frame: str = "platform",
+        tol_mm: float = 1e-11,
+        tol_rad: float = 1e-13,
+        max_iterations: int = 50,
+    ) -> None:
+        model = loop.model
+        if not model.existFrame(platform_frame):
+            raise ModelFileError(f"{loop.source}: no frame '{platform_frame}' for the platform")
+        for joint in model.joints[1:]:
+            if joint.nq != 1 or joint.nv != 1:
+                raise ModelFileError(
+                    f"{loop.source}: joint {joint.shortname()} has nq={joint.nq}; expected "
+                    "1-DoF revolute or prismatic joints only"
+                )
+        if not (tol_mm > 0 and tol_rad > 0 and int(max_iterations) >= 1):
+            raise InputError("tol_mm, tol_rad: expected > 0; max_iterations: expected >= 1")
+        self._loop = loop
+        self._model = model
+        self._data = model.createData()
+        self._constraints = tuple((cm, cm.createData()) for cm in loop.constraints)
+        self._platform_id = model.getFrameId(platform_frame)
+        motor = [model.joints[model.getJointId(name)].idx_q for name in loop.motor_joints]
+        self._motor_idx = np.array(motor, dtype=int)
+        passive = sorted(set(range(model.nq)) - set(motor))
+        self._passive_idx = np.array(passive, dtype=int)
+        self._n_res = 6 * len(self._constraints)
+        if self._n_res < len(passive):
+            raise ModelFileError(
+                f"{loop.source}: {self._n_res} closure equations for {len(passive)} passive "
+                "joints; expected at least as many equations as unknowns"
+            )
+        self.tol_mm = float(tol_mm)
+        self.tol_rad = float(tol_rad)
+        self.max_iterations = int(max_iterations)
+        self._neutral = pin.neutral(model)
+        # Work arrays reused by every solve (hence: one solver per thread), with views
+        # per closure pair made once: a Gauss-Newton iteration allocates little.
+        self._q = self._neutral.copy()
+        self._r = np.zeros(self._n_res)
+        self._r_pairs = self._r.reshape(-1, 6)
+        self._jac = np.zeros((self._n_res, model.nv))
+        self._left = np.zeros((6, 6))
+        self._pairs = tuple(
+            (cm, cd, self._r[6 * k : 6 * k + 6], self._jac[6 * k : 6 * k + 6])
+            for k, (cm, cd) in enumerate(self._constraints)
+        )
+        n_pairs = len(self._constraints)
+        self._pick_v = itemgetter(*[6 * k + i for k in range(n_pairs) for i in range(3)])
+        self._pick_w = itemgetter(*[6 * k + i for k in range(n_pairs) for i in range(3, 6)])
+        n_passive = len(passive)
+        self._normal = np.zeros((n_passive, n_passive))
+        self._normal_diag = self._normal.reshape(-1)[:: n_passive + 1]
+
+    # ------------------------------------------------------------ constructors
+    @classmethod
+    def from_geometry(cls, geometry: FullGeometry, strokes_mm, **options) -> ClosedLoopSolver:
+        """Generate the URDF/YAML of `geometry` in memory and build the solver;
+        strokes_mm: the machine's strokes Δd [mm], the prismatic limits written into it
+        (the solve does not use them)."""
+        loop = parse_closed_loop_model(
+            generate_urdf(geometry, strokes_mm),
+            generate_loop_yaml(geometry),
+            urdf_name="<generated URDF>",
+            yaml_name="<generated YAML>",
+        )
+        return cls(loop, **options)
+
+    @classmethod
+    def from_files(cls, urdf_path, yaml_path, **options) -> ClosedLoopSolver:
+        """Load a URDF and its loop YAML (validated) and build the solver."""
+        return cls(load_closed_loop_model(urdf_path, yaml_path), **options)
+
+    @classmethod
+    def from_mjcf(cls, path_or_text, **options) -> ClosedLoopSolver:
+        """Load an MJCF (path or XML text) through Pinocchio's native parser and its
+        weld constraints (the route independent of the URDF/YAML pair)."""
+        return cls(load_mjcf_model(path_or_text), **options)
+
+    # ------------------------------------------------------------ properties
+    @property
+    def model(self) -> pin.Model:
+        """The Pinocchio tree model (metres, radians)."""
+        return self._model
+
+    @property
+    def loop(self) -> ClosedLoopModel:
+        """The loaded description: closure pairs, constraints, motor joints."""
+        return self._loop
+
+    @property
+    def motor_joints(self) -> tuple[str, ...]:
+        """Motor joint names, in the order of d_mm."""
+        return self._loop.motor_joints
+
+    @property
+    def passive_q_indices(self) -> np.ndarray:
+        """Indices of the passive joints in q (read-only copy)."""
+        return self._passive_idx.copy()
+
+    # ------------------------------------------------------------ evaluation
+    def _check_d(self, d_mm) -> np.ndarray:
+        return frozen_vector(d_mm, len(self._motor_idx), "d_mm")
+
+    def _check_q(self, q) -> np.ndarray:
+        return frozen_vector(q, self._model.nq, "q")
+
+    def configuration(self, d_mm, q=None) -> np.ndarray:
+        """Configuration with the motor joints at d_mm [mm] and the passive joints
+        from q (default: neutral)."""
+        out = pin.neutral(self._model) if q is None else self._check_q(q).copy()
+        out[self._motor_idx] = mm_to_m(self._check_d(d_mm))
+        return out
+
+    def _evaluate(self, q: np.ndarray) -> tuple[float, float, float]:
+        """FK + joint Jacobians at q; fill the closure error; return the residuals
+        (max |v| [m], max |ω| [rad]) over the pairs' log6(ᴬM_B) = (v, ω), and ‖e‖²."""
+        model, data, r = self._model, self._data, self._r
+        pin.computeJointJacobians(model, data, q)
+        for cm, cd, r_pair, _ in self._pairs:
+            cm.calc(model, data, cd)
+            r_pair[:] = cd.constraint_position_error
+        squared = float(r.dot(r))
+        if not math.isfinite(squared):  # NaN/inf (or huge) components: numpy's reductions
+            err = np.abs(self._r_pairs)
+            return float(err[:, :3].max()), float(err[:, 3:].max()), squared
+        # A dozen numbers: Python's max over a list is cheaper than numpy reductions
+        # (and exact; NaN, which it would not propagate, is excluded just above).
+        values = r.tolist()
+        res_m = max(map(abs, self._pick_v(values)))
+        return res_m, max(map(abs, self._pick_w(values))), squared
+
+    def _fill_jacobian(self) -> None:
+        """Exact Jacobian of the closure error at the last evaluated q.
+
+        Pinocchio's constraint Jacobian maps q̇ to the relative twist of B with
+        respect to A expressed in frame A; d log6(ᴬM_B) = Jlog6 · Ad(ᴮM_A) · that.
+        """
+        model, data, left = self._model, self._data, self._left
+        for cm, cd, _, jac_pair in self._pairs:
+            a_m_b = cd.c1Mc2
+            np.dot(pin.Jlog6(a_m_b), a_m_b.toActionMatrixInverse(), out=left)
+            np.dot(left, cm.jacobian(model, data, cd), out=jac_pair)
+
+    def closure_error(self, q) -> np.ndarray:
+        """Closure error [6 n_closures]: per pair log6(ᴬM_B) = (v [m], ω [rad])."""
+        self._evaluate(self._check_q(q))
+        return self._r.copy()
+
+    def closure_jacobian(self, q) -> np.ndarray:
+        """Jacobian of :meth:`closure_error` w.r.t. q: [6 n_closures x nv]."""
+        self._evaluate(self._check_q(q))
+        self._fill_jacobian()
+        return self._jac.copy()
+
+    # ------------------------------------------------------------ solve
+    def solve(
+        self, d_mm, q_init=None, *, check: bool = True, max_iterations: int | None = None
+    ) -> ClosedLoopSolution:
+        """Assemble the chain for actuator readings d_mm [mm].
+
+        q_init: start configuration [nq] (e.g. the previous solution's q, for a
+        warm start); default: the home configuration (neutral). Raises
+        ConvergenceError if the residuals are not within tolerance after
+        max_iterations steps, unless check=False (then `converged` says so).
+        """
+        d = self._check_d(d_mm)
+        q = self._q
+        if q_init is None:
+            q[:] = self._neutral
+        else:
+            q[:] = self._check_q(q_init)
+        q[self._motor_idx] = d * M_PER_MM
+        passive, r = self._passive_idx, self._r
+        normal, normal_diag = self._normal, self._normal_diag
+        limit = self.max_iterations if max_iterations is None else int(max_iterations)
+        tol_m, tol_rad = self.tol_mm * M_PER_MM, self.tol_rad
+        iterations = 0
+        while True:
+            res_m, res_rad, squared = self._evaluate(q)
+            converged = res_m <= tol_m and res_rad <= tol_rad
+            if converged or iterations >= limit or not math.isfinite(res_m + res_rad):
+                break
+            self._fill_jacobian()
+            jp = self._jac[:, passive]
+            jp_t = jp.T
+            np.dot(jp_t, jp, out=normal)
+            normal_diag += _LM_LAMBDA * squared + _LM_FLOOR
+            try:
+                step = np.linalg.solve(normal, np.dot(jp_t, r))
+            except np.linalg.LinAlgError:
+                break
+            # Python's max (cheaper than numpy's for 9 numbers) misses NaN, where
+            # numpy's max would be NaN and not scale: the same choice, checked rarely.
+            biggest = max(map(abs, step.tolist()))
+            if biggest > _MAX_STEP_RAD and not np.isnan(step).any():
+                step *= _MAX_STEP_RAD / biggest
+            q[passive] -= step
+            iterations += 1
+        placement = pin.updateFramePlacement(self._model, self._data, self._platform_id)
+        res_mm = res_m * MM_PER_M
+        if check and not converged:
+            raise ConvergenceError(
+                f"closed-loop solve did not converge for d_mm = {d.tolist()}: residual "
+                f"{res_mm:.3g} mm / {res_rad:.3g} rad after {iterations} iterations "
+                f"(tolerance {self.tol_mm:.3g} mm / {self.tol_rad:.3g} rad)"
+            )
+        return ClosedLoopSolution(
+            q=read_only(q),
+            d_mm=_read_only(d),  # _check_d's own copy
+            platform_position_mm=_read_only(placement.translation * MM_PER_M),
+            platform_rotation=read_only(placement.rotation),
+            residual=max(res_mm, res_rad),
+            residual_mm=res_mm,
+            residual_rad=res_rad,
+            iterations=iterations,
+            converged=converged,
+        )
