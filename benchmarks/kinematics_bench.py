@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.deployment.c_code import SOURCE_STEM, generate_sources
-from cpm_model.kinematics.closed_loop import ClosedLoopSolver
+from cpm_model.descriptions.closed_loop import ClosedLoopSolver
 from cpm_model.kinematics.plane_model import PlaneModel
 from cpm_model.machines.builtin import STROKES_MM, default_truth, nominal_geometry
 

@@ -23,15 +23,14 @@ from calibration.campaigns.measurements import (
     read_ballbar_csv,
     read_position_csv,
 )
-from calibration.campaigns.pre_fit_checks import check_ballbar_campaign
 from calibration.position_fits.fit import PositionFit, fit_position
 from calibration.reports.fit_report import ballbar_report, position_report
+from calibration.uncertainty.pre_fit_checks import check_ballbar_campaign
 from cpm_model.core.exceptions import InputError
-from cpm_model.kinematics import param_files
 from cpm_model.kinematics.fit_layout import LAYOUTS
 from cpm_model.kinematics.nominal_model import NominalModel
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
-from cpm_model.machines import machine_file
+from cpm_model.machines import machine_file, param_files
 from cpm_model.machines.builtin import CIRCLE_RADIUS_MM, default_truth
 
 __all__ = [

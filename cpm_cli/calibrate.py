@@ -306,8 +306,8 @@ def _cmd_simulate_position(args) -> int:
 
 def _cmd_simulate_truth(args) -> int:
     check_outputs_writable([args.out], args.force, inputs=machine_inputs(args))
-    from cpm_model.kinematics.param_files import save_params
     from cpm_model.machines.builtin import RANDOM_TRUTH_ANGLE_DEG, RANDOM_TRUTH_DQ_MM, random_truth
+    from cpm_model.machines.param_files import save_params
 
     machine = machine_of(args)
     if args.seed is None:
@@ -331,10 +331,10 @@ def _cmd_simulate_truth(args) -> int:
 def _cmd_calibrate_position(args) -> int:
     check_outputs_writable([args.out], args.force, inputs=[args.meas, *machine_inputs(args)])
     from calibration.campaigns.measurements import read_position_csv
-    from calibration.campaigns.pre_fit_checks import check_position_campaign
     from calibration.reports.fit_report import format_summary, position_report
-    from cpm_model.kinematics.param_files import params_to_dict, save_params
-    from cpm_model.verification.plausibility import scale_findings
+    from calibration.uncertainty.pre_fit_checks import check_position_campaign
+    from cpm_model.machines.param_files import params_to_dict, save_params
+    from cpm_model.machines.plausibility import scale_findings
 
     machine = machine_of(args)
     meas = read_position_csv(args.meas, machine)
@@ -377,8 +377,8 @@ def _calibrate_tracker(args, meas, machine) -> int:
     """`calibrate position --frame tracker`: kinematics and registration fitted together."""
     from calibration.position_fits.tracker import fit_tracker_position
     from calibration.reports.tracker_report import tracker_report, tracker_summary
-    from cpm_model.kinematics.param_files import params_to_dict, save_params
-    from cpm_model.verification.plausibility import scale_findings
+    from cpm_model.machines.param_files import params_to_dict, save_params
+    from cpm_model.machines.plausibility import scale_findings
 
     fit = _in_file(args.meas, fit_tracker_position, meas, d0_mm=machine.d0_mm)
     report = tracker_report(fit)
@@ -462,12 +462,12 @@ def _cmd_calibrate_ballbar(args) -> int:
         [args.out], args.force, inputs=[args.meas, args.error_budget, *machine_inputs(args)]
     )
     from calibration.campaigns.measurements import read_ballbar_csv
-    from calibration.campaigns.pre_fit_checks import check_ballbar_campaign
     from calibration.reports.fit_report import ballbar_report, format_summary
     from calibration.uncertainty.montecarlo import monte_carlo_ballbar
+    from calibration.uncertainty.pre_fit_checks import check_ballbar_campaign
     from cpm_model.kinematics.fit_layout import LAYOUTS
-    from cpm_model.kinematics.param_files import params_to_dict, save_params
-    from cpm_model.verification.plausibility import centre_findings
+    from cpm_model.machines.param_files import params_to_dict, save_params
+    from cpm_model.machines.plausibility import centre_findings
 
     machine = machine_of(args)
     args.center = or_machine(args.center, list(machine.ballbar.pivot_mm))

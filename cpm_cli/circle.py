@@ -79,8 +79,8 @@ def _cmd_circle_test(args) -> int:
     from analysis.circle_tests.plots import figure_png_bytes, polar_figure, trace_csv_text
     from analysis.circle_tests.simulation import run_circle_test
     from cpm_model.kinematics.nominal_model import NominalModel
-    from cpm_model.kinematics.param_files import load_params, model_of
     from cpm_model.machines.machine_file import machine_record
+    from cpm_model.machines.param_files import load_params, model_of
 
     machine = machine_of(args)
     spec = _spec(args, machine)
@@ -177,7 +177,7 @@ def _centring_dict(args, centring) -> dict:
 
 
 def _frames(args) -> dict:
-    from cpm_model.kinematics.param_files import load_params
+    from cpm_model.machines.param_files import load_params
 
     from .model import frame_of
 

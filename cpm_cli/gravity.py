@@ -91,7 +91,7 @@ def add_gravity_options(p, *, calibrate: bool = False, ballbar: bool = False) ->
 
 def loads_of(args, machine):
     """The `MachineLoads` of the run (InputError for payload options without a use)."""
-    from cpm_model.weight.loads import machine_loads
+    from cpm_model.machines.loads import machine_loads
 
     used = args.gravity or getattr(args, "gravity_check", False)
     if not used and (args.payload_kg is not None or args.payload_com_mm is not None):

@@ -38,8 +38,8 @@ def _cmd_init(args) -> int:
 
 
 def _cmd_check(args) -> int:
+    from cpm_model.machines.machine_check import check_machine
     from cpm_model.machines.machine_file import load_machine
-    from cpm_model.verification.machine_check import check_machine
 
     result = check_machine(load_machine(args.file))
     if args.json:
@@ -53,8 +53,8 @@ def _cmd_check(args) -> int:
 
 
 def _cmd_show(args) -> int:
+    from cpm_model.machines.machine_check import machine_summary
     from cpm_model.machines.machine_file import load_machine
-    from cpm_model.verification.machine_check import machine_summary
 
     print(machine_summary(load_machine(args.file)))
     return 0

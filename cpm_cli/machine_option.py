@@ -48,7 +48,7 @@ def or_machine(value, machine_value):
 
 def checked_params(path, machine, args):
     """The parameter file at `path` read for `machine`, after `params_flags` on it."""
-    from cpm_model.kinematics.param_files import load_params
+    from cpm_model.machines.param_files import load_params
 
     params = load_params(path, machine)
     params_flags(params, path, args, machine)

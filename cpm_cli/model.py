@@ -60,8 +60,8 @@ def _gravity_record(loaded, payload_kg: float, d) -> dict:
 
 
 def _cmd_fk(args) -> int:
-    from cpm_model.kinematics.param_files import model_of
-    from cpm_model.verification.plausibility import readings_findings
+    from cpm_model.machines.param_files import model_of
+    from cpm_model.machines.plausibility import readings_findings
 
     from .gravity import loaded_of
 
@@ -82,8 +82,8 @@ def _cmd_fk(args) -> int:
 
 
 def _cmd_ik(args) -> int:
-    from cpm_model.kinematics.param_files import model_of
-    from cpm_model.verification.plausibility import readings_findings
+    from cpm_model.machines.param_files import model_of
+    from cpm_model.machines.plausibility import readings_findings
 
     from .gravity import loaded_of
 

@@ -1,4 +1,4 @@
-"""Plausibility checks of the `cpm` commands (limits in :mod:`cpm_model.verification.plausibility`).
+"""Plausibility checks of the `cpm` commands (limits in :mod:`cpm_model.machines.plausibility`).
 
 Impossible values are refused (exit 2, one line naming the file and key) unless
 ``--allow-implausible``; implausible ones are printed on stderr as
@@ -24,7 +24,7 @@ def add_allow_implausible(p) -> None:
 def checked(findings, source: str | None, args) -> list[str]:
     """Refuse impossible findings (unless --allow-implausible); warn about the others on
     stderr; return their flags."""
-    from cpm_model.verification.plausibility import check_findings
+    from cpm_model.machines.plausibility import check_findings
 
     flags = check_findings(findings, source, getattr(args, "allow_implausible", False))
     for flag in flags:
@@ -35,7 +35,7 @@ def checked(findings, source: str | None, args) -> list[str]:
 def params_flags(params, source, args, machine=None) -> list[str]:
     """`checked` on a parameter set loaded from the file `source` (or fitted from it);
     `machine` (a `MachineSpec`) gives the actuator directions of the reversed-axis check."""
-    from cpm_model.verification.plausibility import params_findings
+    from cpm_model.machines.plausibility import params_findings
 
     axes = None if machine is None else [limb.prismatic_axis for limb in machine.limbs]
     return checked(params_findings(params, axes), str(source), args)

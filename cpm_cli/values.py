@@ -212,9 +212,9 @@ samples = int_at_least(1, MAX_SAMPLES, "samples")
 
 
 def noise_um(text: str) -> float:
-    """A noise level [µm], 0 to `cpm_model.verification.plausibility.MAX_NOISE_UM`."""
+    """A noise level [µm], 0 to `cpm_model.machines.plausibility.MAX_NOISE_UM`."""
     value = _number(text, "a finite noise level >= 0 µm", lambda v: v >= 0)
-    from cpm_model.verification.plausibility import (
+    from cpm_model.machines.plausibility import (
         MAX_NOISE_UM,  # numpy: only when a value is given
     )
 

@@ -107,6 +107,50 @@ def test_no_module_imports_itself_back():
     assert cycles == []
 
 
+def test_every_library_module_lives_in_a_concept_subpackage():
+    loose = [
+        str(path.relative_to(ROOT))
+        for package in LIBRARY
+        for path in (ROOT / package).glob("*.py")
+        if path.name not in ("__init__.py", "_lazy.py")
+    ]
+    assert loose == []
+    for package in LIBRARY:
+        for init in (ROOT / package).glob("*/__init__.py"):
+            doc = ast.get_docstring(ast.parse(init.read_text(encoding="utf-8")))
+            name = f"{package}.{init.parent.name}"
+            assert doc and doc.startswith(f"{name}: "), f"{name}: says what lives there"
+
+
+def _subpackage(module: str) -> str | None:
+    parts = module.split(".")
+    return ".".join(parts[:2]) if parts[0] in LIBRARY and len(parts) > 2 else None
+
+
+# The one import between subpackages that closes a circle, by design: a simulated
+# campaign in the drift-balanced order needs the fit's Jacobian at its poses.
+_KNOWN_SUBPACKAGE_EDGES = {("calibration.campaigns.simulation", "calibration.plans.pose_order")}
+
+
+def test_subpackages_import_one_another_without_a_circle():
+    edges: dict[str, set[str]] = {}
+    for module, targets in _graph().items():
+        for target in targets:
+            a, b = _subpackage(module), _subpackage(target)
+            if a and b and a != b and (module, target) not in _KNOWN_SUBPACKAGE_EDGES:
+                edges.setdefault(a, set()).add(b)
+    order: list[str] = []  # a topological order exists exactly when there is no circle
+    remaining = {a for a in edges} | {b for bs in edges.values() for b in bs}
+    while remaining:
+        ready = sorted(a for a in remaining if not (edges.get(a, set()) & remaining))
+        assert ready, f"subpackages in a circle: {sorted(remaining)}"
+        order += ready
+        remaining -= set(ready)
+    assert order.index("cpm_model.core") < order.index("cpm_model.kinematics")
+    for module, target in _KNOWN_SUBPACKAGE_EDGES:
+        assert target in _graph()[module]  # the exception is still needed
+
+
 # ------------------------------------------------------------------ no built-in defaults
 _BUILTIN_VECTORS = {
     "strokes": builtin.STROKES_MM,

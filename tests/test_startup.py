@@ -65,7 +65,7 @@ def test_fk_loads_only_casadi(tmp_path):
     params = tmp_path / "p.json"
     code = (
         "from cpm_model.machines.builtin import default_truth\n"
-        "from cpm_model.kinematics.param_files import save_params\n"
+        "from cpm_model.machines.param_files import save_params\n"
         f"save_params(default_truth(), {str(params)!r})\n"
         "from cpm_cli.main import main\n"
         f"assert main(['fk', '--params', {str(params)!r}, '10', '20', '30']) == 0\n"

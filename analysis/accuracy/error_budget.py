@@ -71,7 +71,7 @@ from calibration.ballbar_fits.problem import build_ballbar_problem
 from calibration.campaigns.instrument_setup import setup_truth
 from calibration.campaigns.measurements import BallbarMeasurements
 from calibration.campaigns.simulation import ballbar_pattern
-from calibration.uncertainty.identifiability import linearised_statistics
+from calibration.statistics.identifiability import linearised_statistics
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import read_input_toml, shorten
 from cpm_model.core.validation import bounded_float, frozen_vector, integer, read_only
@@ -80,7 +80,7 @@ from cpm_model.kinematics.params import ReducedParams
 from cpm_model.kinematics.reduced_model import ReducedModel
 from cpm_model.machines.builtin import CIRCLE_RADIUS_MM
 from cpm_model.machines.machine_file import MachineSpec
-from cpm_model.verification.plausibility import MAX_NOISE_UM
+from cpm_model.machines.plausibility import MAX_NOISE_UM
 
 __all__ = [
     "APPROACHES",

@@ -28,7 +28,7 @@ import numpy as np
 
 from analysis.circle_tests.plots import new_figure, save_figure_png
 from calibration.ballbar_fits.problem import position_expr
-from calibration.uncertainty.identifiability import linearised_statistics
+from calibration.statistics.identifiability import linearised_statistics
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import frozen_vector
 from cpm_model.kinematics.reduced_model import ReducedModel
@@ -188,7 +188,7 @@ def fit_sigma_map(
     Σ is the covariance of the compensated displacement from the box centre,
     p(d) − p(d_centre) (a ball bar sees no rigid offset of the whole workspace).
     fit: a ``calibration.ballbar_fits.fit.BallbarFit``; Σ_x is its linearised covariance
-    (residual variance, ``calibration.uncertainty.identifiability``); evaluated at the readings
+    (residual variance, ``calibration.statistics.identifiability``); evaluated at the readings
     the calibrated controller uses for the commanded points. strokes_mm, d0_mm: as in
     `position_error_map`.
     """

@@ -37,13 +37,13 @@ import numpy as np
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import read_input_text, write_files
 from cpm_model.kinematics.eta_slots import BETA_NAMES, ETA_NAMES, ETA_UNITS
-from cpm_model.kinematics.param_files import model_of
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 from cpm_model.kinematics.plane_model import forward_expr as plane_forward_expr
 from cpm_model.kinematics.plane_model import inverse_expr as plane_inverse_expr
 from cpm_model.kinematics.reduced_model import bar_length_expr
 from cpm_model.kinematics.reduced_model import forward_expr as reduced_forward_expr
 from cpm_model.kinematics.reduced_model import inverse_expr as reduced_inverse_expr
+from cpm_model.machines.param_files import model_of
 
 __all__ = [
     "CODEGEN_OPTIONS",

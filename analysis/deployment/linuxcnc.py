@@ -45,8 +45,8 @@ from analysis.deployment.linuxcnc_log import LOG_FILES, log_files
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import read_input_text, write_files
 from cpm_model.core.validation import frozen_vector
-from cpm_model.kinematics.param_files import model_of
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
+from cpm_model.machines.param_files import model_of
 
 __all__ = [
     "COMPONENT_NAME",

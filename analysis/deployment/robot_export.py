@@ -188,7 +188,9 @@ def calibrated_geometry(params: PlaneParams | ReducedParams, designs, strokes_mm
 
 def _check_assembles(geometry: FullGeometry, strokes_mm) -> None:
     """The chain closes at the 8 corners of the stroke box (Pinocchio, warm-started)."""
-    from cpm_model.kinematics.closed_loop import ClosedLoopSolver  # Pinocchio: only when exporting
+    from cpm_model.descriptions.closed_loop import (
+        ClosedLoopSolver,  # Pinocchio: only when exporting
+    )
 
     solver = ClosedLoopSolver.from_geometry(geometry, strokes_mm)
     q = None

@@ -1,6 +1,6 @@
 """Drawing of a machine at a reading: the robot-description shapes in 3D (PNG).
 
-The shapes are those of the generated URDF/MJCF (`cpm_model.descriptions.shapes`),
+The shapes are those of the generated URDF/MJCF (`cpm_model.machines.shapes`),
 placed by the closed-loop solve of the chain at the readings d (Pinocchio,
 `ClosedLoopSolver`), and drawn as shaded polygons with matplotlib's 3D axes
 (Agg canvas; matplotlib is imported when a figure is made). Axes are the base
@@ -50,8 +50,8 @@ def body_placements(spec: MachineSpec, d_mm=None) -> dict:
     (default: the centre of the stroke box), from the closed-loop solve."""
     import pinocchio as pin
 
-    from cpm_model.descriptions.shapes import BODY_NAMES
-    from cpm_model.kinematics.closed_loop import ClosedLoopSolver
+    from cpm_model.descriptions.closed_loop import ClosedLoopSolver
+    from cpm_model.machines.shapes import BODY_NAMES
 
     d = _check(spec, d_mm)
     solver = ClosedLoopSolver.from_geometry(spec.geometry(), spec.strokes_mm)
@@ -98,7 +98,7 @@ def _local_polygons(shape) -> list[np.ndarray]:
 def shape_polygons_mm(spec: MachineSpec, d_mm=None):
     """(polygons, roles): every shape's facets in the base frame [mm] at readings
     d_mm, each polygon [k x 3], with the shape role of each polygon."""
-    from cpm_model.descriptions.shapes import machine_shapes
+    from cpm_model.machines.shapes import machine_shapes
 
     placements = body_placements(spec, d_mm)
     shapes = machine_shapes(spec.geometry(), spec.strokes_mm, spec.sections, spec.ballbar.pivot_mm)
@@ -114,7 +114,7 @@ def shape_polygons_mm(spec: MachineSpec, d_mm=None):
 
 
 def _shaded(polygons, roles) -> np.ndarray:
-    from cpm_model.descriptions.shapes import ROLE_RGBA
+    from cpm_model.machines.shapes import ROLE_RGBA
 
     colours = []
     for poly, role in zip(polygons, roles, strict=True):

@@ -157,7 +157,7 @@ def run_compliance_study(machine, model, stiffness, stress_free_mm=None, grid: i
 
 def compliance_markdown(section: dict) -> str:
     """The report.md section of `run_compliance_study`'s dict."""
-    from analysis.reproduction.markdown import markdown_table
+    from cpm_model.core.markdown import markdown_table
 
     st = section["stiffness"]
     lines = [

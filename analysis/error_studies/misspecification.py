@@ -236,7 +236,7 @@ def fit_extended(
     from analysis.error_studies.parallelism_fit import geometry_from_reduced
     from calibration import gauss_newton_campaign
     from calibration.ballbar_fits.fit import fit_ballbar
-    from calibration.uncertainty.identifiability import schur_combinations
+    from calibration.statistics.identifiability import schur_combinations
     from cpm_model.kinematics.fit_layout import FIT_LAYOUT
 
     n_x = FIT_LAYOUT.size(False)
@@ -518,7 +518,7 @@ def _bias_sentences(section: dict) -> list[str]:
 
 def misspecification_markdown(section: dict) -> str:
     """The report.md section of `run_misspecification`'s dict."""
-    from analysis.reproduction.markdown import markdown_table
+    from cpm_model.core.markdown import markdown_table
 
     names = section["parameters"]
     lines = [

@@ -43,7 +43,7 @@ from calibration.ballbar_fits.fit import fit_ballbar
 from calibration.ballbar_fits.problem import position_expr
 from calibration.campaigns.measurements import BallbarMeasurements
 from calibration.campaigns.simulation import ballbar_pattern
-from calibration.uncertainty.identifiability import schur_combinations
+from calibration.statistics.identifiability import schur_combinations
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import (
     frozen_rows,

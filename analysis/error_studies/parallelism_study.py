@@ -138,9 +138,9 @@ class _Rigid:
         self.q_home = [self.chain.assemble(d).q for d in grid]
 
     def _pinocchio(self, e):
+        from cpm_model.descriptions.closed_loop import ClosedLoopSolver
         from cpm_model.descriptions.generation import generate_loop_yaml, generate_urdf
         from cpm_model.descriptions.loading import parse_closed_loop_model
-        from cpm_model.kinematics.closed_loop import ClosedLoopSolver
 
         urdf = generate_urdf(self.geometry, self.strokes_mm, joint_axes=self.chain.joint_axes(e))
         loop = parse_closed_loop_model(urdf, generate_loop_yaml(self.geometry))

@@ -42,7 +42,6 @@ from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import write_files
 from cpm_model.kinematics.eta_slots import BETA_SYMBOLS, GAMMA_SLOTS, beta_items
 from cpm_model.kinematics.nominal_model import NominalModel
-from cpm_model.kinematics.param_files import params_to_dict
 from cpm_model.kinematics.reduced_model import ReducedModel
 from cpm_model.machines.builtin import (
     CIRCLE_RADIUS_MM,
@@ -53,6 +52,7 @@ from cpm_model.machines.builtin import (
     default_truth,
 )
 from cpm_model.machines.machine_file import MachineSpec
+from cpm_model.machines.param_files import params_to_dict
 from cpm_model.verification.plane_vs_closed_loop import VerifyReport, verify
 
 __all__ = [

@@ -93,8 +93,8 @@ def signature_deflections_mm(machine: MachineSpec, d_mm) -> tuple[np.ndarray, bo
     """(deflections [n x 3 x 4] mm at readings d_mm [n x 3] of the four load shapes:
     the bodies' weight, 1 N along gravity at P, 1 N·m about the two axes normal to
     gravity (base frame); declared; assumptions)."""
+    from cpm_model.machines.loads import machine_loads
     from cpm_model.weight.deflection import compliant_machine
-    from cpm_model.weight.loads import machine_loads
 
     declared = machine.stiffness_table is not None
     spec = machine

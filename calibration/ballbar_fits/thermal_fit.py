@@ -39,7 +39,7 @@ from calibration.campaigns.thermal import (
     expansion_factors,
 )
 from calibration.position_fits.fit import PositionFit, fit_position
-from calibration.uncertainty.identifiability import linearised_statistics
+from calibration.statistics.identifiability import linearised_statistics
 from cpm_model.core.exceptions import ConvergenceError, InputError
 
 __all__ = [

@@ -25,7 +25,7 @@ import numpy as np
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import shorten
 from cpm_model.core.validation import read_only
-from cpm_model.verification.plausibility import Finding
+from cpm_model.machines.plausibility import Finding
 
 __all__ = [
     "ABSOLUTE_ZERO_C",

@@ -6,7 +6,7 @@ x = [s1, s2, θz, s3, θx, θy, δq (3) (, δl)] of :mod:`calibration.ballbar_fi
 bar-length residual; the Fisher information of a design is M = Σ f_j f_jᵀ / σ²
 with σ = noise_um/√3 (QC10: uniform in ±noise_um). The predicted standard
 deviations are √diag(M⁻¹), exactly the linearised σ of
-:func:`calibration.uncertainty.identifiability.linearised_statistics` at the true noise.
+:func:`calibration.statistics.identifiability.linearised_statistics` at the true noise.
 
 Criteria (Kiefer's alphabet), on the *scaled* parameters x̃ = S x, where S
 multiplies the dimensionless variables (s_i, θ in rad) by a characteristic length

@@ -3,7 +3,7 @@
 Every report holds the residual RMS / max [µm], the number of poses, the
 identification Jacobian's singular values, condition number and observability
 indices O1–O5 on the column-scaled Jacobian (unit-norm columns, see
-:mod:`calibration.uncertainty.identifiability`), the standard deviations from the residual
+:mod:`calibration.statistics.identifiability`), the standard deviations from the residual
 variance (σ² = SSR/(m − p), cov = σ² (JᵀJ)⁻¹ in the fit's own units, reported in
 deg / mm at the interface), the correlation matrix, flags, and the solver's status.
 ``cross_validation``: the k-fold prediction RMS on held-out poses beside the fit RMS,
@@ -45,6 +45,11 @@ from calibration.ballbar_fits.bar_length import bar_length_propagation, bar_leng
 from calibration.ballbar_fits.fit import GAUSS_NEWTON_STATUS, BallbarFit
 from calibration.plans.pose_order import RepeatDrift, repeat_drift
 from calibration.position_fits.fit import PositionFit
+from calibration.statistics.identifiability import (
+    CORRELATION_LIMIT,
+    Identifiability,
+    linearised_statistics,
+)
 from calibration.uncertainty.budget import (
     SystematicTerm,
     UncertaintyBudget,
@@ -56,11 +61,6 @@ from calibration.uncertainty.crossval import (
     cross_validate_ballbar,
     cross_validate_position,
     cross_validation_section,
-)
-from calibration.uncertainty.identifiability import (
-    CORRELATION_LIMIT,
-    Identifiability,
-    linearised_statistics,
 )
 from calibration.uncertainty.montecarlo import MonteCarloResult
 from cpm_model.core.jsonable import to_json_builtin

@@ -2,7 +2,7 @@
 
 Like :func:`calibration.reports.fit_report.position_report`: residuals [µm], the column-scaled
 Jacobian's singular values and observability indices, σ from the residual variance
-(cov = σ² (JᵀJ)⁻¹, :mod:`calibration.uncertainty.identifiability`) and the 12 x 12 correlation
+(cov = σ² (JᵀJ)⁻¹, :mod:`calibration.statistics.identifiability`) and the 12 x 12 correlation
 matrix of the fit variables (:data:`calibration.position_fits.tracker.TRACKER_NAMES`). Added: the
 registration tracker → reduced frame with its σ (the rotation vector's σ through
 d log3(exp3(ω) R)/dω = Jlog3(R) Rᵀ), the correlation of every kinematic parameter
@@ -35,8 +35,8 @@ from calibration.reports.fit_report import (
     _nums,
     format_summary,
 )
+from calibration.statistics.identifiability import linearised_statistics
 from calibration.uncertainty.crossval import cross_validate_position, cross_validation_section
-from calibration.uncertainty.identifiability import linearised_statistics
 
 __all__ = ["GAUGE_CONVENTION", "tracker_report", "tracker_summary"]
 

@@ -38,7 +38,7 @@ from calibration.ballbar_fits.batch import fit_ballbar_batch
 from calibration.ballbar_fits.fit import BallbarFit, solve_ipopt
 from calibration.ballbar_fits.problem import build_ballbar_problem
 from calibration.campaigns.measurements import BallbarMeasurements
-from calibration.uncertainty.identifiability import linearised_statistics
+from calibration.statistics.identifiability import linearised_statistics
 from cpm_model.core.exceptions import ConvergenceError
 from cpm_model.core.validation import integer
 from cpm_model.kinematics.fit_layout import FIT_LAYOUT

@@ -34,7 +34,7 @@ F = m_moving (`ACTUATOR_ACCELERATION_M_S2` + g) (URDF joint ``effort``, MJCF
 but the base) accelerated at that rate while its weight is carried. The elbow
 hinge ``limb{i}_M`` is limited to the bends that keep the limb on its elbow
 side (`elbow_ranges_rad`, from the elbow margins of
-`cpm_model.verification.machine_check.limb_margins`); the other hinges keep (−π, π), the
+`cpm_model.machines.machine_check.limb_margins`); the other hinges keep (−π, π), the
 elbow side and the closed loop fix them.
 
 Numbers are printed as Python's shortest round-trip repr, so the files are
@@ -54,15 +54,15 @@ import pinocchio as pin
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import write_files
 from cpm_model.core.units import mm_to_m
-from cpm_model.descriptions.shapes import BODY_NAMES, ROLE_RGBA, body_inertia, machine_shapes
 from cpm_model.kinematics.geometry import FullGeometry
+from cpm_model.machines.machine_check import limb_margins
 from cpm_model.machines.machine_file import (
     ASSUMED_MATERIAL,
     ASSUMED_SECTIONS,
     LimbSpec,
     MachineSpec,
 )
-from cpm_model.verification.machine_check import limb_margins
+from cpm_model.machines.shapes import BODY_NAMES, ROLE_RGBA, body_inertia, machine_shapes
 
 __all__ = [
     "ACTUATOR_ACCELERATION_M_S2",
@@ -549,7 +549,7 @@ def generate_urdf(
     required). scale: per-axis reading scale k_i [3] (default 1): the slider travels
     k_i d_i for the reading d_i, the transmission's mechanicalReduction is 1/k_i.
     machine: a `MachineSpec` whose sections, material and ball-bar pivot size the
-    visual/collision shapes and inertials (`cpm_model.descriptions.shapes`); None: the
+    visual/collision shapes and inertials (`cpm_model.machines.shapes`); None: the
     default sections and material. The closure frames carry no inertial.
     joint_axes: optional {joint name (limb{i}_P/A/M/B): unit axis [3], base frame at
     home} replacing the geometry's axis of those joints (e.g. misaligned revolute

@@ -2,7 +2,7 @@
 
 Binding errors (those the rigid chain cannot assemble with) are taken up by small
 elastic rotations. Every revolute joint J gets two bending DOF θ_J = (θ_x, θ_y) [rad]
-about its home b_x, b_y (`error_chain.joint_frames`), through the point on its axis,
+about its home b_x, b_y (`cpm_model.kinematics.joint_frames`), through the point on its axis,
 fixed in the link after the bearing (`ErrorChain.limb_ends_expr`). At readings d the
 equilibrium minimises the elastic energy
 
@@ -18,7 +18,7 @@ fixed-step loop as generated C, the same equilibrium to 1e-9 mm) and falls back 
 
 Stiffness K_J [2 x 2, N·m/rad, basis (b_x, b_y)] per joint, the optional guide and
 actuator DOF, and the ``[stiffness]`` table: `cpm_model.machines.stiffness`. Loads (the
-weights of the bodies and the payload, `cpm_model.weight.loads`) add their potential
+weights of the bodies and the payload, `cpm_model.machines.loads`) add their potential
 energy V to E when given.
 
 Stress-free pose: readings d_sf [mm] at which the chain is assembled without stress.
@@ -218,7 +218,7 @@ class CompliantErrorChain:
     """Compliant equilibria of `chain` with `stiffness` (module docstring)."""
 
     def __init__(self, chain: ErrorChain, stiffness: ChainStiffness, loads=None):
-        from cpm_model.weight.loads import MachineLoads
+        from cpm_model.machines.loads import MachineLoads
 
         if loads is not None and not isinstance(loads, MachineLoads):
             raise InputError(f"loads: expected MachineLoads or None, got {type(loads).__name__}")

@@ -3,7 +3,7 @@
 A guide that is not straight moves its carriage off the ideal line as the reading
 d_i changes: laterally (perpendicular to the prismatic axis u_i1) and angularly
 (pitch and yaw, rotations about two axes perpendicular to u_i1). Per limb i the four
-carriage errors, in the prismatic joint's home basis (`error_chain.joint_frames`:
+carriage errors, in the prismatic joint's home basis (`cpm_model.kinematics.joint_frames`:
 b_x, b_y ⟂ u_i1), are
 
     g_i = [δ_x, δ_y [mm], ε_x, ε_y [rad]]   (`CARRIAGE_COMPONENTS`)
@@ -34,10 +34,11 @@ import numpy as np
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import frozen_rows, frozen_vector, read_only
-from cpm_model.joint_errors.chain import ErrorChain, joint_frames
+from cpm_model.joint_errors.chain import ErrorChain
 from cpm_model.joint_errors.compliance import CompliantErrorChain
 from cpm_model.joint_errors.model import ErrorModel, parse_error_model
 from cpm_model.kinematics.geometry import FullGeometry
+from cpm_model.kinematics.joint_frames import joint_frames
 from cpm_model.machines.stiffness import ChainStiffness
 
 __all__ = [

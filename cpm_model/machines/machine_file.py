@@ -47,7 +47,7 @@ Schema (keys, units; defaults in brackets, keys without a default are required):
   ``bearing_Nm_per_rad`` and ``bearing_source`` required, ``[stiffness.links]``
   with ``from_machine = true`` for this file's material and sections, optional
   ``[stiffness.guides]``); with it, gravity and the payload deflect the machine
-  (`cpm_model.weight.loads`).
+  (`cpm_model.machines.loads`).
 
 These defaults belong to the file format (`QC10_RANGE_MM`, `ASSUMED_MATERIAL`, …);
 the dataclasses themselves have none.
@@ -57,7 +57,7 @@ Magnitudes (refused with the key named): every value in mm below `MAX_MM`
 `MAX_YOUNGS_MODULUS_GPA`, expansion coefficients below `MAX_ALPHA_PPM_PER_K`
 in size; ``[ballbar]`` ``poses`` at most `MAX_POSES`,
 at most `MAX_BAR_LENGTHS` bar lengths, ``accuracy_um`` at most
-`cpm_model.verification.plausibility.MAX_NOISE_UM`; ``name`` at most `MAX_NAME_CHARS` characters.
+`cpm_model.machines.plausibility.MAX_NOISE_UM`; ``name`` at most `MAX_NAME_CHARS` characters.
 """
 
 from __future__ import annotations
@@ -74,7 +74,7 @@ from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import parse_toml, read_input_text, shorten
 from cpm_model.kinematics.geometry import FullGeometry, LimbDesign, assemble
 from cpm_model.kinematics.params import NominalParams, PlaneParams
-from cpm_model.verification.plausibility import MAX_NOISE_UM
+from cpm_model.machines.plausibility import MAX_NOISE_UM
 
 __all__ = [
     "ASSUMED_MATERIAL",

@@ -59,6 +59,7 @@ from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import read_input_toml, shorten
 from cpm_model.core.validation import frozen_vector
 from cpm_model.kinematics.geometry import FullGeometry
+from cpm_model.kinematics.joint_frames import joint_frames
 
 __all__ = [
     "ChainStiffness",
@@ -248,8 +249,6 @@ class ChainStiffness:
     def joint_matrices(self, geometry: FullGeometry) -> np.ndarray:
         """K_J [9 x 2 x 2] N·m/rad in each joint's (b_x, b_y) basis, `REVOLUTE_JOINTS`
         order (series combination of bearing and link ends)."""
-        from cpm_model.joint_errors.chain import joint_frames
-
         frames = joint_frames(geometry)
         out = np.zeros((9, 2, 2))
         for i, limb in enumerate(geometry.limbs, start=1):

@@ -3,7 +3,7 @@
 A second implementation of the gravity equilibrium, independent of the CasADi chain
 of `cpm_model.joint_errors.compliance`: it works on the robot description instead, the tree
 URDF of `urdf_gen.generate_urdf` with two bending revolute DOF after each of the nine
-revolute joints (axes b_x, b_y of `error_chain.joint_frames`, at the joint's point,
+revolute joints (axes b_x, b_y of `cpm_model.kinematics.joint_frames`, at the joint's point,
 turning with it), closed by the two 6-D loops of `urdf_gen.CLOSURE_PAIRS`.
 
 Model. The prismatic joints are fixed at the readings (rigid actuators and guides);
@@ -55,7 +55,7 @@ from cpm_model.descriptions.generation import (
     PASSIVE_JOINTS,
     generate_urdf,
 )
-from cpm_model.joint_errors.chain import joint_frames
+from cpm_model.kinematics.joint_frames import joint_frames
 from cpm_model.machines.machine_file import MachineSpec
 
 __all__ = [

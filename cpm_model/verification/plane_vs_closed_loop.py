@@ -19,8 +19,8 @@ import pinocchio as pin
 
 from cpm_model.core.exceptions import ConvergenceError
 from cpm_model.core.validation import integer
+from cpm_model.descriptions.closed_loop import ClosedLoopSolver
 from cpm_model.descriptions.generation import generate_mjcf
-from cpm_model.kinematics.closed_loop import ClosedLoopSolver
 from cpm_model.kinematics.geometry import assemble, perturb_design
 from cpm_model.kinematics.plane_model import PlaneModel
 

@@ -23,8 +23,8 @@ import numpy as np
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import read_only
+from cpm_model.machines.loads import MachineLoads, machine_loads
 from cpm_model.machines.machine_file import MachineSpec
-from cpm_model.weight.loads import MachineLoads, machine_loads
 
 __all__ = ["GravityDeflection", "compliant_machine", "gravity_deflection", "stiffness_of"]
 

@@ -28,11 +28,12 @@ __all__ = ["cached_deflection_map", "map_cache_path"]
 _SOURCES = (
     "weight/deflection_map.py",
     "weight/deflection.py",
-    "weight/loads.py",
+    "machines/loads.py",
     "joint_errors/compliance.py",
     "joint_errors/chain.py",
+    "kinematics/joint_frames.py",
     "machines/stiffness.py",
-    "descriptions/shapes.py",
+    "machines/shapes.py",
 )
 
 

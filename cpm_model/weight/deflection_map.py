@@ -34,9 +34,9 @@ import numpy as np
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import read_only
+from cpm_model.machines.loads import machine_loads
 from cpm_model.machines.machine_file import MachineSpec
 from cpm_model.weight.deflection import gravity_deflection, stiffness_of
-from cpm_model.weight.loads import machine_loads
 
 __all__ = [
     "DEFAULT_SPACING_MM",

@@ -27,8 +27,8 @@ import casadi as ca
 import numpy as np
 
 from cpm_model.core.exceptions import InputError
-from cpm_model.kinematics.param_files import model_of
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
+from cpm_model.machines.param_files import model_of
 from cpm_model.weight.deflection_map import DeflectionMap, checked_payload_kg
 
 __all__ = ["IK_TOLERANCE_MM", "LoadedKinematics", "MAX_IK_STEPS", "loaded_kinematics"]

@@ -29,9 +29,9 @@ def generate(app) -> None:
     from calibration.campaigns.measurements import ballbar_csv_text
     from calibration.campaigns.simulation import simulate_ballbar
     from calibration.campaigns.thermal import TemperatureRamp
-    from cpm_model.kinematics.param_files import params_to_dict
     from cpm_model.machines.builtin import default_truth
     from cpm_model.machines.machine_file import default_machine, default_machine_toml
+    from cpm_model.machines.param_files import params_to_dict
 
     out = Path(app.srcdir) / "_generated"
     out.mkdir(exist_ok=True)

@@ -38,7 +38,7 @@ print(spec.name, "strokes", spec.strokes_mm, "mm, d0", spec.d0_mm, "mm")
 # exactly (the extremes of each limb's reach are solved over the box, not only on a
 # grid) and reports the singularity margins, the workspace and the ball-bar set-up;
 # it is ``cpm machine check``.
-from cpm_model.verification.machine_check import check_machine
+from cpm_model.machines.machine_check import check_machine
 
 check = check_machine(spec, grid=5)
 print(check.text())
@@ -65,7 +65,7 @@ fig_machine = machine_figure(spec, 0.5 * np.array(spec.strokes_mm))
 # limb, u_i2ᵀ p = (d_i + d̄0_i) cos γ_i + n_i, and the three planes give p by a 3 × 3
 # linear solve: the plane model. ``spec.plane_params()`` computes its 12 parameters
 # from the design, without assembling anything.
-from cpm_model.kinematics.closed_loop import ClosedLoopSolver
+from cpm_model.descriptions.closed_loop import ClosedLoopSolver
 from cpm_model.kinematics.plane_model import PlaneModel
 
 solver = ClosedLoopSolver.from_geometry(spec.geometry(), spec.strokes_mm)

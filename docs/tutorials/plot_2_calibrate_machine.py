@@ -85,7 +85,7 @@ print(
 from calibration.ballbar_fits.fit import fit_ballbar
 from calibration.reports.fit_report import ballbar_report, format_summary
 from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
-from cpm_model.kinematics.param_files import params_to_dict
+from cpm_model.machines.param_files import params_to_dict
 
 fit = fit_ballbar(meas, machine.ballbar.pivot_mm, machine.d0_mm, layout=SCALE_LAYOUT)
 report = ballbar_report(fit, accuracy_um=machine.ballbar.accuracy_um)
@@ -163,8 +163,8 @@ from calibration.ballbar_fits.gravity_signature import gravity_signature_test
 from calibration.ballbar_fits.loaded_fit import fit_ballbar_loaded
 from calibration.campaigns.instrument_setup import simulate_located_campaign
 from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
+from cpm_model.machines.loads import machine_loads
 from cpm_model.weight.deflection import gravity_deflection
-from cpm_model.weight.loads import machine_loads
 
 stiffness = {"bearing_Nm_per_rad": 5.0e4, "bearing_source": "preloaded pair class"}
 heavy = dataclasses.replace(machine, stiffness_table=json.dumps(stiffness))

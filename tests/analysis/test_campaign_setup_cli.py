@@ -17,9 +17,9 @@ import pytest
 from calibration.campaigns.measurements import read_ballbar_csv, read_position_csv
 from calibration.reports.fit_report import format_summary
 from cpm_cli.main import main
-from cpm_model.kinematics.param_files import save_params
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
+from cpm_model.machines.param_files import save_params
 from tests.helpers import BUILTIN, eta_of, paper_bar_lengths, paper_normals
 
 RANGE_MM = 1.0  # the default bar's range about each nominal length

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from cpm_cli.main import main
-from cpm_model.kinematics.param_files import params_to_dict, save_params
 from cpm_model.machines.builtin import default_truth
+from cpm_model.machines.param_files import params_to_dict, save_params
 from tests.helpers import analytic_radial_um, reduced_circle_matrix
 from tests.refusals import one_error_line
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from cpm_cli.main import main
-from cpm_model.kinematics.param_files import model_of, save_params
 from cpm_model.machines.builtin import default_truth
+from cpm_model.machines.loads import machine_loads
+from cpm_model.machines.param_files import model_of, save_params
 from cpm_model.weight.deflection import gravity_deflection
-from cpm_model.weight.loads import machine_loads
 from tests.cpm_model.test_deflection_map import STIFF_TOML, _field, stiff_machine, synthetic_map
 from tests.refusals import one_error_line
 

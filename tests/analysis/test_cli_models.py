@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from cpm_cli.main import main
-from cpm_model.kinematics.param_files import save_params
 from cpm_model.kinematics.params import reduced_normals
 from cpm_model.machines.builtin import D0_MM, default_truth
+from cpm_model.machines.param_files import save_params
 from tests.refusals import one_error_line
 
 

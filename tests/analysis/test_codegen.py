@@ -26,11 +26,11 @@ from analysis.deployment.c_code import (
     write_sources,
 )
 from cpm_cli.main import main
-from cpm_model.kinematics.param_files import params_to_dict, save_params
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 from cpm_model.kinematics.plane_model import PlaneModel
 from cpm_model.kinematics.reduced_model import ReducedModel
 from cpm_model.machines.builtin import BALL_CENTER_MM, default_truth
+from cpm_model.machines.param_files import params_to_dict, save_params
 from tests.analysis.test_cli_models import BAD_PARAMETER_FILES
 from tests.helpers import random_plane, random_readings, random_reduced
 from tests.refusals import one_error_line

@@ -14,7 +14,7 @@ import pytest
 from analysis.deployment.c_code import LOADED_FUNCTION_NAMES, SOURCE_STEM, write_sources
 from analysis.deployment.targets import ControllerTarget, register_target
 from cpm_cli.main import main
-from cpm_model.kinematics.param_files import save_params
+from cpm_model.machines.param_files import save_params
 from cpm_model.weight.loaded_kinematics import loaded_kinematics
 from tests.analysis.test_codegen import _DRIVER_C, _Build
 from tests.cpm_model.test_deflection_map import STIFF_TOML, _inside, synthetic_map

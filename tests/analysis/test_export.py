@@ -20,12 +20,12 @@ from analysis.deployment.robot_export import (
 )
 from cpm_cli.main import main
 from cpm_model.core.exceptions import GeometryError, InputError
-from cpm_model.kinematics.closed_loop import ClosedLoopSolver
-from cpm_model.kinematics.param_files import save_params
+from cpm_model.descriptions.closed_loop import ClosedLoopSolver
 from cpm_model.kinematics.params import PlaneParams
 from cpm_model.kinematics.plane_model import PlaneModel
 from cpm_model.kinematics.reduced_model import ReducedModel
 from cpm_model.machines.builtin import D0_MM, STROKES_MM, default_designs, default_truth
+from cpm_model.machines.param_files import save_params
 from tests.helpers import BUILTIN, random_plane, random_readings, random_reduced
 from tests.refusals import one_error_line
 
@@ -127,7 +127,7 @@ def fit_file(tmp_path, rng):
 
 
 def test_cli_urdf_and_mjcf(tmp_path, fit_file, capsys, rng):
-    from cpm_model.kinematics.param_files import load_params
+    from cpm_model.machines.param_files import load_params
 
     params = load_params(fit_file, machine=BUILTIN)
     urdf = tmp_path / "out" / "fit.urdf"

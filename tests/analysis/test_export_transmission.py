@@ -18,11 +18,11 @@ import yourdfpy
 from lxml import etree
 
 from cpm_cli.main import main
+from cpm_model.descriptions.closed_loop import ClosedLoopSolver
 from cpm_model.descriptions.generation import MOTOR_JOINTS
-from cpm_model.kinematics.closed_loop import ClosedLoopSolver
-from cpm_model.kinematics.param_files import save_params
 from cpm_model.kinematics.params import ReducedParams
 from cpm_model.machines.builtin import D0_MM, STROKES_MM
+from cpm_model.machines.param_files import save_params
 from cpm_model.verification.mujoco_check import command_readings
 
 K = np.array([1 + 200e-6, 1 - 150e-6, 1 + 80e-6])

@@ -49,8 +49,8 @@ from calibration.ballbar_fits.fit import fit_ballbar
 from calibration.campaigns.simulation import simulate_ballbar
 from cpm_cli.main import main
 from cpm_model.core.exceptions import InputError
-from cpm_model.kinematics.param_files import load_params, model_of, save_params
 from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, STROKES_MM, default_truth
+from cpm_model.machines.param_files import load_params, model_of, save_params
 from tests.helpers import BUILTIN, random_plane
 
 TOL_MM = 1e-6

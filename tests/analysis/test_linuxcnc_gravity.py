@@ -26,8 +26,8 @@ from analysis.deployment.linuxcnc import (
     write_linuxcnc_component,
 )
 from cpm_cli.main import main
-from cpm_model.kinematics.param_files import model_of, save_params
 from cpm_model.machines.builtin import STROKES_MM, default_truth
+from cpm_model.machines.param_files import model_of, save_params
 from cpm_model.weight.deflection_map import deflection_map
 from cpm_model.weight.loaded_kinematics import loaded_kinematics
 from tests.analysis.test_linuxcnc import (

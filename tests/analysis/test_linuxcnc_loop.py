@@ -40,7 +40,7 @@ from calibration.campaigns.log_merge import LOG_HEADER
 from calibration.campaigns.measurements import read_ballbar_csv
 from calibration.campaigns.program import read_poses
 from calibration.campaigns.simulation import ballbar_lengths_mm, positions_mm
-from cpm_model.kinematics.param_files import load_params, model_of
+from cpm_model.machines.param_files import load_params, model_of
 from tests.analysis.test_linuxcnc import (
     LINUXCNC_PYTHON,
     USER,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from analysis.reproduction.markdown import markdown_table
+from cpm_model.core.markdown import markdown_table
 
 
 def test_header_rule_and_rows():

@@ -12,8 +12,8 @@ from analysis.deployment.targets import ControllerTarget, available_targets, reg
 from cpm_cli.main import main
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import write_files
-from cpm_model.kinematics.param_files import load_params, model_of, save_params
 from cpm_model.machines.builtin import default_truth
+from cpm_model.machines.param_files import load_params, model_of, save_params
 from tests.helpers import BUILTIN
 
 

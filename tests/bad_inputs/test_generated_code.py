@@ -19,7 +19,7 @@ import pytest
 from analysis.deployment.c_code import GENERATED_FILES, generate_sources, source_label
 from analysis.deployment.linuxcnc import component_files, generate_component
 from cpm_cli.main import main
-from cpm_model.kinematics.param_files import load_params
+from cpm_model.machines.param_files import load_params
 from tests.helpers import BUILTIN
 
 from .test_cli_corpus import CORPUS

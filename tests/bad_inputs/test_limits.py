@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 import cpm_cli.values as values
-import cpm_model.verification.plausibility as plaus
+import cpm_model.machines.plausibility as plaus
 from calibration.campaigns.instrument_setup import setup_truth
 from cpm_cli.errors import MAX_GRID
 from cpm_cli.main import main

@@ -9,7 +9,7 @@ import pytest
 
 from cpm_model.core.exceptions import InputError, ModelFileError
 from cpm_model.descriptions.loading import load_closed_loop_model, load_mjcf_model
-from cpm_model.kinematics.urdf_chain import UrdfChain
+from cpm_model.descriptions.urdf_chain import UrdfChain
 
 from .test_cli_corpus import CORPUS
 

@@ -17,9 +17,9 @@ from hypothesis import strategies as st
 
 from cpm_cli.main import main
 from cpm_model.kinematics.nominal_model import NominalModel
-from cpm_model.kinematics.param_files import load_params, model_of, save_params
 from cpm_model.kinematics.plane_model import PlaneModel
 from cpm_model.machines.builtin import nominal_params
+from cpm_model.machines.param_files import load_params, model_of, save_params
 from tests.cpm_model.test_properties import plane_params, reading, reduced_params
 from tests.helpers import BUILTIN
 

@@ -32,9 +32,9 @@ from calibration.campaigns.measurements import (
     write_position_csv,
 )
 from cpm_model.core.exceptions import InputError
-from cpm_model.kinematics.param_files import load_params, params_from_dict, params_to_dict
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 from cpm_model.machines.builtin import STROKES_MM
+from cpm_model.machines.param_files import load_params, params_from_dict, params_to_dict
 from tests.helpers import BUILTIN
 
 SETTINGS = settings(

@@ -13,7 +13,7 @@ from calibration.ballbar_fits.fit import fit_ballbar, solve_ipopt
 from calibration.ballbar_fits.problem import IPOPT_OPTIONS, ballbar_nlp, build_ballbar_problem
 from calibration.campaigns.measurements import BallbarMeasurements
 from calibration.campaigns.simulation import simulate_ballbar
-from calibration.uncertainty.identifiability import linearised_statistics
+from calibration.statistics.identifiability import linearised_statistics
 from cpm_model.core.exceptions import ConvergenceError, InputError
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 from cpm_model.kinematics.plane_to_reduced import reduce_plane

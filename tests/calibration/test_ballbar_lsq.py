@@ -16,7 +16,7 @@ from calibration.campaigns.fast_checks import duplicate_rows, tall_svd
 from calibration.campaigns.measurements import BallbarMeasurements, _parse_rows, ballbar_csv_text
 from calibration.campaigns.simulation import simulate_ballbar
 from calibration.reports.fit_report import ballbar_report
-from calibration.uncertainty.identifiability import linearised_statistics
+from calibration.statistics.identifiability import linearised_statistics
 from cpm_model.core.exceptions import ConvergenceError, InputError
 from cpm_model.kinematics.fit_layout import FIT_LAYOUT
 from cpm_model.kinematics.params import ReducedParams

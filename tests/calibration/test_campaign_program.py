@@ -22,7 +22,7 @@ from calibration.campaigns.program import (
 )
 from cpm_cli.main import main
 from cpm_model.core.exceptions import InputError
-from cpm_model.kinematics.param_files import save_params
+from cpm_model.machines.param_files import save_params
 from tests.helpers import BUILTIN, paper_normals, random_reduced
 from tests.refusals import one_error_line
 

@@ -9,7 +9,6 @@ import pytest
 
 from calibration.campaigns.instrument_setup import setup_truth
 from cpm_cli.main import main
-from cpm_model.kinematics.param_files import load_params, save_params
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 from cpm_model.machines.builtin import (
     BALL_CENTER_MM,
@@ -18,6 +17,7 @@ from cpm_model.machines.builtin import (
     PAPER_DQ_MM,
     default_truth,
 )
+from cpm_model.machines.param_files import load_params, save_params
 from tests.calibration.test_measurements import BALLBAR_CASES, POSITION_CASES
 from tests.helpers import BUILTIN
 from tests.refusals import one_error_line

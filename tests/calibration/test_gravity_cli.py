@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from cpm_cli.main import main
-from cpm_model.kinematics.param_files import load_params
 from cpm_model.kinematics.reduced_model import ReducedModel
 from cpm_model.machines.machine_file import default_machine_toml, load_machine
+from cpm_model.machines.param_files import load_params
 from tests.refusals import one_error_line
 
 LOADED = (

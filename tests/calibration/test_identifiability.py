@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.uncertainty.identifiability import linearised_statistics, observability_indices
+from calibration.statistics.identifiability import linearised_statistics, observability_indices
 
 
 def test_indices_of_known_singular_values():
@@ -56,7 +56,7 @@ def test_without_redundancy_sigma_is_unknown():
 
 def test_schur_combinations_invert_the_extra_block_of_the_covariance():
     """[(JᵀJ)⁻¹]_ee = S⁻¹ (block inverse): V diag(1/λ) Vᵀ equals that block."""
-    from calibration.uncertainty.identifiability import schur_combinations
+    from calibration.statistics.identifiability import schur_combinations
 
     rng = np.random.default_rng(4)
     jx, je = rng.normal(size=(40, 6)), rng.normal(size=(40, 3))

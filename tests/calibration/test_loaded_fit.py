@@ -17,7 +17,7 @@ from calibration.ballbar_fits.gravity_signature import (
 )
 from calibration.ballbar_fits.loaded_fit import fit_ballbar_loaded, length_correction_mm
 from calibration.campaigns.instrument_setup import setup_truth, simulate_located_campaign
-from calibration.uncertainty.identifiability import linearised_statistics
+from calibration.statistics.identifiability import linearised_statistics
 from cpm_model.core.exceptions import InputError
 from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
 from cpm_model.kinematics.reduced_model import ReducedModel
@@ -115,8 +115,8 @@ def test_loaded_fit_refuses_a_deflection_of_the_wrong_shape():
 # ----------------------------------------------------------------- the compliant machine
 def _compliant_case():
     """The 30 N case: the built-in machine, 5e4 N·m/rad bearings, links rigid, 30 N at P."""
+    from cpm_model.machines.loads import machine_loads
     from cpm_model.weight.deflection import gravity_deflection
-    from cpm_model.weight.loads import machine_loads
 
     table = {"bearing_Nm_per_rad": 5.0e4, "bearing_source": "preloaded pair class"}
     machine = dataclasses.replace(MACHINE, stiffness_table=json.dumps(table))

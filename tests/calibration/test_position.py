@@ -8,7 +8,7 @@ import pytest
 from calibration.campaigns.measurements import PositionMeasurements
 from calibration.campaigns.simulation import simulate_position
 from calibration.position_fits.fit import fit_position, limb_closed_form, limb_least_squares
-from calibration.uncertainty.identifiability import linearised_statistics
+from calibration.statistics.identifiability import linearised_statistics
 from cpm_model.core.exceptions import InputError
 from cpm_model.kinematics.params import PlaneParams
 from cpm_model.machines.builtin import D0_MM, STROKES_MM, default_truth

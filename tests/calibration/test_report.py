@@ -11,8 +11,8 @@ from calibration.campaigns.simulation import simulate_ballbar, simulate_position
 from calibration.position_fits.fit import fit_position
 from calibration.reports.fit_report import ballbar_report, format_summary, position_report
 from calibration.uncertainty.montecarlo import monte_carlo_ballbar
-from cpm_model.kinematics.param_files import params_to_dict
 from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
+from cpm_model.machines.param_files import params_to_dict
 from tests.helpers import BUILTIN, paper_ballbar_lsq, random_plane, tilted_truth
 
 

@@ -18,7 +18,7 @@ from calibration.ballbar_fits.problem import build_ballbar_problem
 from calibration.campaigns.measurements import BallbarMeasurements
 from calibration.campaigns.simulation import ballbar_pattern, simulate_ballbar
 from calibration.reports.fit_report import ballbar_report
-from calibration.uncertainty.identifiability import linearised_statistics
+from calibration.statistics.identifiability import linearised_statistics
 from cpm_model.kinematics.eta_slots import DQ_SLOTS, THETA_SLOTS
 from cpm_model.kinematics.fit_layout import FIT_LAYOUT, SCALE_LAYOUT
 from cpm_model.machines.builtin import BALL_CENTER_MM, default_truth
@@ -207,7 +207,7 @@ def test_no_saddle_at_unit_scale():
 def test_scale_is_reported_in_ppm_and_gamma_only_on_request():
     """A lead 20 ppm short: k − 1 = −20 ppm within 3σ; γ = acos k ≈ 0.362° only with the option."""
     from calibration.reports.fit_report import SCALE_GAMMA_SENTENCE, format_summary
-    from cpm_model.kinematics.param_files import params_to_dict
+    from cpm_model.machines.param_files import params_to_dict
 
     ppm = np.array([-20.0, 0.0, 0.0])
     k = 1 + ppm * 1e-6

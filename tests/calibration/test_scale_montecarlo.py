@@ -19,8 +19,8 @@ from calibration.uncertainty.montecarlo import monte_carlo_ballbar
 from cpm_cli.main import main
 from cpm_model.kinematics.eta_slots import DQ_SLOTS
 from cpm_model.kinematics.fit_layout import FIT_LAYOUT, SCALE_LAYOUT
-from cpm_model.kinematics.param_files import load_params, params_to_dict
 from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
+from cpm_model.machines.param_files import load_params, params_to_dict
 from tests.helpers import BUILTIN
 
 N_RUNS = 600
@@ -91,7 +91,7 @@ def test_export_writes_a_fitted_scale_in_the_transmission(tmp_path, capsys):
     travel k d, puts the platform where `cpm fk` does."""
     from lxml import etree
 
-    from cpm_model.kinematics.closed_loop import ClosedLoopSolver
+    from cpm_model.descriptions.closed_loop import ClosedLoopSolver
 
     meas, fit = tmp_path / "m.csv", tmp_path / "fit.json"
     assert main(["simulate", "ballbar", "--out", str(meas)]) == 0

@@ -17,7 +17,6 @@ import numpy as np
 import pytest
 
 from cpm_cli.main import main
-from cpm_model.kinematics.param_files import load_params
 from cpm_model.kinematics.params import ReducedParams
 from cpm_model.machines.builtin import (
     PAPER_BETA_DEG,
@@ -28,7 +27,8 @@ from cpm_model.machines.builtin import (
     random_truth,
 )
 from cpm_model.machines.machine_file import load_example_machine
-from cpm_model.verification.plausibility import params_findings
+from cpm_model.machines.param_files import load_params
+from cpm_model.machines.plausibility import params_findings
 from tests.helpers import BUILTIN, analytic_radial_um, reduced_circle_matrix
 from tests.refusals import one_error_line
 

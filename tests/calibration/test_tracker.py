@@ -26,11 +26,11 @@ from calibration.position_fits.tracker import (
     tracker_residuals,
 )
 from calibration.reports.tracker_report import tracker_report
-from calibration.uncertainty.identifiability import linearised_statistics
+from calibration.statistics.identifiability import linearised_statistics
 from cpm_cli.main import main
-from cpm_model.kinematics.param_files import load_params
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 from cpm_model.kinematics.plane_to_reduced import reduce_plane
+from cpm_model.machines.param_files import load_params
 from tests.calibration.test_measurements import POSITION_CASES
 from tests.helpers import BUILTIN, random_plane
 from tests.refusals import one_error_line

@@ -14,11 +14,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from cpm_model.core.exceptions import InputError
+from cpm_model.descriptions.closed_loop import ClosedLoopSolver
 from cpm_model.descriptions.generation import generate_loop_yaml, generate_mjcf, generate_urdf
 from cpm_model.descriptions.loading import parse_closed_loop_model
 from cpm_model.joint_errors.chain import ErrorChain
 from cpm_model.joint_errors.model import error_model, parse_error_model
-from cpm_model.kinematics.closed_loop import ClosedLoopSolver
 from cpm_model.kinematics.plane_model import PlaneModel
 from cpm_model.machines.builtin import STROKES_MM, nominal_geometry
 

@@ -14,7 +14,7 @@ import pytest
 from lxml import etree
 
 from cpm_model.core.exceptions import InputError, ModelFileError
-from cpm_model.kinematics.urdf_chain import UrdfChain
+from cpm_model.descriptions.urdf_chain import UrdfChain
 
 _ROBOTS_SUBDIR = Path("cmeel.prefix", "share", "example-robot-data", "robots")
 

@@ -18,8 +18,8 @@ import yourdfpy
 
 from cpm_model.core.exceptions import ConvergenceError, InputError
 from cpm_model.core.units import m_to_mm
+from cpm_model.descriptions.closed_loop import ClosedLoopSolution, ClosedLoopSolver
 from cpm_model.descriptions.generation import CLOSURE_PAIRS, generate_mjcf, write_robot_files
-from cpm_model.kinematics.closed_loop import ClosedLoopSolution, ClosedLoopSolver
 from cpm_model.kinematics.geometry import assemble, perturb_design, rotate_about
 from cpm_model.kinematics.plane_model import PlaneModel
 from cpm_model.machines.builtin import STROKES_MM, default_designs, nominal_geometry

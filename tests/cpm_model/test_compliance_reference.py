@@ -9,12 +9,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from cpm_model.descriptions.closed_loop import ClosedLoopSolver
 from cpm_model.descriptions.generation import PASSIVE_JOINTS, generate_loop_yaml, generate_urdf
 from cpm_model.descriptions.loading import parse_closed_loop_model
-from cpm_model.joint_errors.chain import ErrorChain, joint_frames
+from cpm_model.joint_errors.chain import ErrorChain
 from cpm_model.joint_errors.compliance import CompliantErrorChain
 from cpm_model.joint_errors.model import parse_error_model
-from cpm_model.kinematics.closed_loop import ClosedLoopSolver
+from cpm_model.kinematics.joint_frames import joint_frames
 from cpm_model.machines.builtin import STROKES_MM, nominal_geometry
 from cpm_model.machines.stiffness import MATERIALS, ChainStiffness, LinkSection, Material
 

@@ -13,8 +13,9 @@ import pytest
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import read_only
-from cpm_model.kinematics.param_files import model_of
+from cpm_model.machines.loads import machine_loads
 from cpm_model.machines.machine_file import default_machine_toml, parse_machine
+from cpm_model.machines.param_files import model_of
 from cpm_model.weight.deflection import gravity_deflection
 from cpm_model.weight.deflection_map import (
     DEFAULT_SPACING_MM,
@@ -25,7 +26,6 @@ from cpm_model.weight.deflection_map import (
     superposition_error_um,
 )
 from cpm_model.weight.loaded_kinematics import IK_TOLERANCE_MM, loaded_kinematics
-from cpm_model.weight.loads import machine_loads
 from tests.helpers import BUILTIN, random_plane, random_reduced
 
 PAYLOAD_KG = 3.0

@@ -12,9 +12,9 @@ from analysis.error_studies.rigid_study import (
     nonlinear_check,
     perturbed_geometry,
 )
+from cpm_model.descriptions.closed_loop import ClosedLoopSolver
 from cpm_model.joint_errors.chain import ErrorChain
 from cpm_model.joint_errors.model import error_model, parse_error_model
-from cpm_model.kinematics.closed_loop import ClosedLoopSolver
 from cpm_model.kinematics.geometry import FullGeometry
 from cpm_model.kinematics.plane_model import PlaneModel
 from cpm_model.machines.machine_file import default_machine

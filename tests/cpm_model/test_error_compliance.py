@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from cpm_model.core.exceptions import InputError
-from cpm_model.joint_errors.chain import ErrorChain, axis_angles, joint_frames
+from cpm_model.joint_errors.chain import ErrorChain
 from cpm_model.joint_errors.compliance import CompliantErrorChain
 from cpm_model.joint_errors.model import error_model, parse_error_model
+from cpm_model.kinematics.joint_frames import axis_angles, joint_frames
 from cpm_model.machines.builtin import nominal_geometry
 from cpm_model.machines.stiffness import (
     LINK_END_FACTOR,

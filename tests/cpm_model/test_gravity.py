@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from cpm_model.core.exceptions import InputError
+from cpm_model.machines.loads import machine_loads
 from cpm_model.machines.machine_file import (
     STANDARD_GRAVITY_M_S2,
     PayloadSpec,
@@ -19,7 +20,6 @@ from cpm_model.machines.machine_file import (
     parse_machine,
 )
 from cpm_model.weight.deflection import compliant_machine, gravity_deflection, stiffness_of
-from cpm_model.weight.loads import machine_loads
 
 BEARING = 5.0e4
 PAYLOAD_KG = 30.0 / 9.80665  # 30 N

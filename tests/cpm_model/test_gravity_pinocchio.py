@@ -13,10 +13,10 @@ import json
 import numpy as np
 import pytest
 
+from cpm_model.machines.loads import machine_loads
 from cpm_model.machines.machine_file import default_machine, load_example_machine
 from cpm_model.verification.pinocchio_statics import pinocchio_deflection_mm
 from cpm_model.weight.deflection import gravity_deflection
-from cpm_model.weight.loads import machine_loads
 
 BEARING = 5.0e4
 PAYLOAD_KG = 30.0 / 9.80665

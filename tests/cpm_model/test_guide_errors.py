@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cpm_model.core.exceptions import InputError
-from cpm_model.joint_errors.chain import ErrorChain, joint_frames
+from cpm_model.joint_errors.chain import ErrorChain
 from cpm_model.joint_errors.compliance import CompliantErrorChain
 from cpm_model.joint_errors.guide_errors import (
     GuideResponse,
@@ -20,6 +20,7 @@ from cpm_model.joint_errors.guide_errors import (
     next_axis_directions,
 )
 from cpm_model.joint_errors.model import parse_error_model
+from cpm_model.kinematics.joint_frames import joint_frames
 from cpm_model.machines.machine_file import default_machine
 from cpm_model.machines.stiffness import ChainStiffness
 

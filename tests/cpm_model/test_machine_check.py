@@ -19,12 +19,12 @@ from scipy.spatial import ConvexHull
 from cpm_model.core.exceptions import ConvergenceError, GeometryError, InputError
 from cpm_model.kinematics.geometry import rotate_about
 from cpm_model.kinematics.plane_model import PlaneModel
-from cpm_model.machines.machine_file import default_machine, load_machine
-from cpm_model.verification.machine_check import (
+from cpm_model.machines.machine_check import (
     check_machine,
     machine_summary,
     require_assembly,
 )
+from cpm_model.machines.machine_file import default_machine, load_machine
 from cpm_model.verification.plane_vs_closed_loop import chain_deviation_mm
 
 from .test_machine_file import CORPUS, EXAMPLES, MACHINES
@@ -116,8 +116,8 @@ def test_full_chain_closure_equals_the_plane_model(name):
 def test_pinocchio_chain_equals_the_plane_model(name):
     """Pinocchio's closed-loop solver (URDF route, warm start; MJCF route, cold start)
     on the machine's generated robot description equals the plane model ≤ 1e-9 mm."""
+    from cpm_model.descriptions.closed_loop import ClosedLoopSolver
     from cpm_model.descriptions.generation import generate_mjcf
-    from cpm_model.kinematics.closed_loop import ClosedLoopSolver
 
     spec = _spec(name)
     readings = _grid(spec, 3)
@@ -205,7 +205,7 @@ def test_a_machine_that_cannot_reach_a_corner_is_refused_naming_it():
     assert isinstance(info.value, InputError) and str(info.value) == report.failure
     json.dumps(report.to_json(), allow_nan=False)
     # ground truth: Pinocchio closes the chain at the corners before it, not at it
-    from cpm_model.kinematics.closed_loop import ClosedLoopSolver
+    from cpm_model.descriptions.closed_loop import ClosedLoopSolver
 
     solver = ClosedLoopSolver.from_geometry(spec.geometry(), spec.strokes_mm)
     q = None
@@ -331,7 +331,7 @@ for blocked in ("pinocchio", "casadi"):
 package = types.ModuleType("cpm_model")
 package.__path__ = [{str(root / "cpm_model")!r}]
 sys.modules["cpm_model"] = package
-from cpm_model.verification.machine_check import check_machine
+from cpm_model.machines.machine_check import check_machine
 from cpm_model.machines.machine_file import default_machine, load_machine
 assert check_machine(load_machine({str(MACHINES / "unequal_links.toml")!r})).assembles
 assert check_machine(default_machine()).assembles

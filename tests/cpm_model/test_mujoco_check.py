@@ -21,6 +21,7 @@ import yourdfpy
 from matplotlib.image import imread
 
 from cpm_model.core.exceptions import ConvergenceError, InputError
+from cpm_model.descriptions.closed_loop import ClosedLoopSolver
 from cpm_model.descriptions.generation import (
     ACTUATOR_ACCELERATION_M_S2,
     MOTOR_JOINTS,
@@ -28,9 +29,8 @@ from cpm_model.descriptions.generation import (
     generate_mjcf,
     generate_urdf,
 )
-from cpm_model.descriptions.shapes import machine_shapes
-from cpm_model.kinematics.closed_loop import ClosedLoopSolver
 from cpm_model.machines.machine_file import default_machine, example_machine_path, load_machine
+from cpm_model.machines.shapes import machine_shapes
 from cpm_model.verification.mujoco_check import (
     command_readings,
     compile_mjcf,

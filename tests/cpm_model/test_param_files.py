@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from cpm_model.core.exceptions import InputError
-from cpm_model.kinematics.param_files import (
+from cpm_model.kinematics.params import PlaneParams, ReducedParams
+from cpm_model.machines.builtin import D0_MM, default_truth
+from cpm_model.machines.param_files import (
     load_params,
     params_from_dict,
     params_to_dict,
     save_params,
 )
-from cpm_model.kinematics.params import PlaneParams, ReducedParams
-from cpm_model.machines.builtin import D0_MM, default_truth
 from tests.helpers import BUILTIN, random_plane, random_reduced
 from tests.refusals import file_refusal
 

@@ -8,11 +8,11 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cpm_model.kinematics.param_files import params_from_dict, params_to_dict
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 from cpm_model.kinematics.plane_model import PlaneModel
 from cpm_model.kinematics.reduced_model import ReducedModel
 from cpm_model.machines.builtin import D0_MM, STROKES_MM
+from cpm_model.machines.param_files import params_from_dict, params_to_dict
 from tests.helpers import BUILTIN
 
 small_deg = st.floats(min_value=-1.0, max_value=1.0, allow_nan=False)

@@ -7,7 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cpm_model.descriptions.shapes import (
+from cpm_model.machines.machine_file import default_machine, example_machine_path, load_machine
+from cpm_model.machines.shapes import (
     BODY_NAMES,
     Shape,
     body_inertia,
@@ -15,7 +16,6 @@ from cpm_model.descriptions.shapes import (
     machine_shapes,
     shape_inertia,
 )
-from cpm_model.machines.machine_file import default_machine, example_machine_path, load_machine
 from tests.helpers import BUILTIN
 
 MACHINES = example_machine_path("long_strokes").parent  # the example machines cpm ships

@@ -18,15 +18,15 @@ from analysis.deployment.c_code import codegen_functions, param_names, param_vec
 from analysis.deployment.robot_export import calibrated_geometry
 from cpm_model.core.exceptions import InputError
 from cpm_model.kinematics.fit_layout import FIT_LAYOUT, SCALE_LAYOUT
-from cpm_model.kinematics.param_files import (
+from cpm_model.kinematics.params import ReducedParams
+from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM
+from cpm_model.machines.param_files import (
     load_params,
     params_from_dict,
     params_to_dict,
     save_params,
 )
-from cpm_model.kinematics.params import ReducedParams
-from cpm_model.kinematics.reduced_model import ReducedModel
-from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM
 from tests.helpers import BUILTIN, eta_of, paper_bar_lengths, random_readings, random_reduced
 
 SHORT = 1 - np.array([40e-6, 25e-6, 60e-6])

@@ -17,6 +17,7 @@ from lxml import etree
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.units import mm_to_m
+from cpm_model.descriptions.closed_loop import ClosedLoopSolver
 from cpm_model.descriptions.generation import (
     MOTOR_JOINTS,
     generate_loop_yaml,
@@ -25,7 +26,6 @@ from cpm_model.descriptions.generation import (
     write_robot_files,
 )
 from cpm_model.descriptions.loading import parse_closed_loop_model
-from cpm_model.kinematics.closed_loop import ClosedLoopSolver
 from cpm_model.kinematics.geometry import assemble, perturb_design
 from cpm_model.machines.builtin import STROKES_MM, default_designs, nominal_geometry
 from tests.helpers import BUILTIN

@@ -483,8 +483,8 @@ def machine_summary(spec: MachineSpec) -> str:
 
 
 def _load_lines(spec: MachineSpec) -> list[str]:
-    """The machine's weight, payload, gravity and stiffness (`cpm_model.weight.loads`)."""
-    from cpm_model.weight.loads import machine_loads
+    """The machine's weight, payload, gravity and stiffness (`cpm_model.machines.loads`)."""
+    from cpm_model.machines.loads import machine_loads
 
     loads = machine_loads(spec)
     pay = spec.payload

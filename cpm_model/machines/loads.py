@@ -90,7 +90,7 @@ def machine_loads(
     if not isinstance(machine, MachineSpec):
         raise InputError(f"machine: expected a MachineSpec, got {type(machine).__name__}")
     from cpm_model.core.units import m_to_mm
-    from cpm_model.descriptions.shapes import (
+    from cpm_model.machines.shapes import (
         BODY_NAMES,
         body_inertia,
         body_origins_m,
