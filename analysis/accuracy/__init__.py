@@ -1,5 +1,5 @@
-"""analysis.accuracy: Accuracy of a calibrated machine: workspace error maps, the error budget of a
-campaign and the coverage of its uncertainty.
+"""analysis.accuracy: Accuracy of a calibrated machine: workspace error maps, the error budget
+of a campaign and the coverage of its uncertainty.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""analysis.circle_tests: Circular (ball-bar) tests: simulated through a controller into a truth,
-their metrics, the pivot's centring, non-kinematic error sources, figures.
+"""analysis.circle_tests: Circular (ball-bar) tests: simulated through a controller into a
+truth, their metrics, the pivot's centring, non-kinematic error sources, figures.
 """
 
 from __future__ import annotations

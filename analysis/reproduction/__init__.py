@@ -1,5 +1,5 @@
-"""analysis.reproduction: The paper's experiment end to end (`cpm reproduce`), the explanation of
-its figures, Markdown report tables.
+"""analysis.reproduction: The paper's experiment end to end (`cpm reproduce`) and the
+explanation of its figures.
 """
 
 from __future__ import annotations

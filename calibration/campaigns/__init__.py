@@ -1,6 +1,7 @@
 """calibration.campaigns: Measurement campaigns: the CSV files and their optional columns, the
-instrument and its set-up, simulated campaigns, thermal correction of the readings, campaigns
-run by a controller (program, log merge) and instrument imports, checks before a fit.
+ball-bar instrument and its set-up, simulated campaigns, thermal correction of the readings,
+campaigns run by a controller (program, log merge), instrument imports, fast checks of large
+campaigns.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""calibration.position_fits: Full-position calibration: each limb's plane from measured points, in
-the base frame or in a laser tracker's own frame.
+"""calibration.position_fits: Full-position calibration: each limb's plane from measured
+points, in the base frame or in a laser tracker's own frame.
 """
 
 from __future__ import annotations

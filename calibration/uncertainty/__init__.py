@@ -1,5 +1,5 @@
-"""calibration.uncertainty: Uncertainty of a calibration: identifiability, Monte Carlo check,
-cross-validation, the GUM budget.
+"""calibration.uncertainty: Uncertainty of a calibration: whether a campaign can identify the
+parameters (checks before a fit), the Monte Carlo check, cross-validation, the GUM budget.
 """
 
 from __future__ import annotations

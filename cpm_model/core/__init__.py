@@ -1,6 +1,6 @@
-"""cpm_model.core: Foundations shared by every package: the library's exceptions, argument checks,
-the guarded input and output files, JSON-ready values, units at the Pinocchio boundary, CasADi
-functions compiled to C.
+"""cpm_model.core: Foundations shared by every package: the library's exceptions, argument
+checks, the guarded input and output files, JSON-ready values, units at the Pinocchio
+boundary, CasADi functions compiled to C, Markdown tables.
 """
 
 from __future__ import annotations

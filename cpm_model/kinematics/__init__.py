@@ -1,6 +1,6 @@
 """cpm_model.kinematics: Kinematic models of the 3-PRRR CPM and their parameters: the nominal,
-plane and reduced models (numpy and CasADi, same names), the full-chain geometry, the Pinocchio
-closed loop, the parameter vectors' layout and the parameter files.
+plane and reduced models (numpy and CasADi, same names), the full-chain geometry and its
+joint frames, the layout of the parameter vectors.
 """
 
 from __future__ import annotations

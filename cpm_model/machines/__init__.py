@@ -1,5 +1,7 @@
-"""cpm_model.machines: The machine object: a machine file read into a `MachineSpec`, the built-in
-machine, the example machine files, and the machine's stiffness table.
+"""cpm_model.machines: The machine object: a machine file read into a `MachineSpec`, the
+built-in machine and the example files, its bodies (shapes, weights and payload), its
+stiffness table, the machine check, plausibility limits and the parameter files written for
+it.
 """
 
 from __future__ import annotations

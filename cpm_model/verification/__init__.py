@@ -1,6 +1,6 @@
-"""cpm_model.verification: Checks of a machine and of the models against independent
-implementations: plane model vs Pinocchio's closed loop, the machine check, plausibility limits,
-MuJoCo, Pinocchio statics.
+"""cpm_model.verification: The models against independent implementations: the plane model
+against Pinocchio's closed loop, the MJCF in MuJoCo, the gravity deflection against
+Pinocchio statics.
 """
 
 from __future__ import annotations

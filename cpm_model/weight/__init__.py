@@ -1,5 +1,5 @@
-"""cpm_model.weight: The machine's weight: the loads of its bodies and payload, the gravity
-deflection, its map over the stroke box and the kinematics with the deflection applied.
+"""cpm_model.weight: The machine's weight: the gravity deflection, its map over the stroke box
+(kept on disk) and the kinematics with the deflection applied.
 """
 
 from __future__ import annotations
