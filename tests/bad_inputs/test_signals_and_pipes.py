@@ -85,8 +85,28 @@ def test_ctrl_c_in_the_first_moments_prints_no_traceback(tmp_path, delay_s):
     assert not ours, err
 
 
+def _interrupt_once_loaded(library: str, argv: list[str], cwd: Path) -> tuple[int, str]:
+    """Ctrl-C as soon as the process has mapped `library` (so the package runs, however
+    loaded the machine is: a fixed delay could land in the interpreter's own start-up)."""
+    proc = _start(argv, cwd)
+    maps = Path(f"/proc/{proc.pid}/maps")
+    try:
+        end = time.monotonic() + 60
+        while library not in maps.read_text(errors="replace"):
+            assert proc.poll() is None and time.monotonic() < end, "never loaded " + library
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return proc.returncode, err
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs /proc (Linux)")
 def test_ctrl_c_once_the_package_runs_is_exit_130_with_one_line(tmp_path):
-    code, err = _interrupt_after(0.8, ["twist-study", "--quick", "--out", "t"], tmp_path)
+    code, err = _interrupt_once_loaded("casadi", ["twist-study", "--quick", "--out", "t"], tmp_path)
     assert (code, err) == (130, "cpm: interrupted\n")
     assert not (tmp_path / "t").exists()
 
