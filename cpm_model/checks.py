@@ -61,7 +61,10 @@ def frozen_vector(value, size: int, name: str) -> np.ndarray:
         raise InputError(f"{name}: expected {size} numbers, got {shorten(repr(value))}") from exc
     if arr.shape != (size,):
         raise InputError(f"{name}: expected {size} numbers, got {arr.size}")
-    if not np.all(np.isfinite(arr)):
+    # Short vectors (readings, configurations: called per solve) through Python's
+    # math.isfinite, a tenth of the cost of np.all(np.isfinite(.)) there.
+    finite = all(map(math.isfinite, arr.tolist())) if size <= 32 else np.isfinite(arr).all()
+    if not finite:
         raise InputError(f"{name}: expected finite numbers, got {arr.tolist()}")
     arr.setflags(write=False)
     return arr

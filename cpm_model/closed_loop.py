@@ -20,6 +20,7 @@ from operator import itemgetter
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from .checks import frozen_vector, read_only
 from .errors import ConvergenceError, InputError, ModelFileError
@@ -125,7 +126,6 @@ class ClosedLoopSolver:
         self._r = np.zeros(self._n_res)
         self._r_pairs = self._r.reshape(-1, 6)
         self._jac = np.zeros((self._n_res, model.nv))
-        self._left = np.zeros((6, 6))
         self._pairs = tuple(
             (cm, cd, self._r[6 * k : 6 * k + 6], self._jac[6 * k : 6 * k + 6])
             for k, (cm, cd) in enumerate(self._constraints)
@@ -198,10 +198,10 @@ class ClosedLoopSolver:
         return out
 
     def _evaluate(self, q: np.ndarray) -> tuple[float, float, float]:
-        """FK + joint Jacobians at q; fill the closure error; return the residuals
-        (max |v| [m], max |ω| [rad]) over the pairs' log6(ᴬM_B) = (v, ω), and ‖e‖²."""
+        """FK at q; fill the closure error; return the residuals (max |v| [m],
+        max |ω| [rad]) over the pairs' log6(ᴬM_B) = (v, ω), and ‖e‖²."""
         model, data, r = self._model, self._data, self._r
-        pin.computeJointJacobians(model, data, q)
+        pin.forwardKinematics(model, data, q)
         for cm, cd, r_pair, _ in self._pairs:
             cm.calc(model, data, cd)
             r_pair[:] = cd.constraint_position_error
@@ -219,13 +219,16 @@ class ClosedLoopSolver:
         """Exact Jacobian of the closure error at the last evaluated q.
 
         Pinocchio's constraint Jacobian maps q̇ to the relative twist of B with
-        respect to A expressed in frame A; d log6(ᴬM_B) = Jlog6 · Ad(ᴮM_A) · that.
+        respect to A expressed in frame A; d log6(ᴬM_B) = Jlog6(ᴬM_B) · Ad(ᴮM_A) · that,
+        and Jlog6(M) · Ad(M⁻¹) = Jlog6(M⁻¹) (the inverse left Jacobian of log(M) is the
+        inverse right Jacobian of −log(M)): one Pinocchio call instead of two and a
+        product. The joint Jacobians come from the placements of the last forward
+        kinematics (the final evaluation of a solve, which needs none, skips them).
         """
-        model, data, left = self._model, self._data, self._left
+        model, data = self._model, self._data
+        pin.computeJointJacobians(model, data)
         for cm, cd, _, jac_pair in self._pairs:
-            a_m_b = cd.c1Mc2
-            np.dot(pin.Jlog6(a_m_b), a_m_b.toActionMatrixInverse(), out=left)
-            np.dot(left, cm.jacobian(model, data, cd), out=jac_pair)
+            np.dot(pin.Jlog6(cd.c1Mc2.inverse()), cm.jacobian(model, data, cd), out=jac_pair)
 
     def closure_error(self, q) -> np.ndarray:
         """Closure error [6 n_closures]: per pair log6(ᴬM_B) = (v [m], ω [rad])."""
@@ -271,9 +274,10 @@ class ClosedLoopSolver:
             jp_t = jp.T
             np.dot(jp_t, jp, out=normal)
             normal_diag += _LM_LAMBDA * squared + _LM_FLOOR
-            try:
-                step = np.linalg.solve(normal, np.dot(jp_t, r))
-            except np.linalg.LinAlgError:
+            # LAPACK's LU solve (dgesv, as np.linalg.solve) called directly: a quarter
+            # of np.linalg.solve's cost on 9 unknowns; info != 0: singular.
+            _, _, step, info = _dgesv(normal, jp_t.dot(r))
+            if info != 0:
                 break
             # Python's max (cheaper than numpy's for 9 numbers) misses NaN, where
             # numpy's max would be NaN and not scale: the same choice, checked rarely.

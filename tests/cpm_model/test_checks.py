@@ -12,6 +12,7 @@ from cpm_model.checks import (
     bounded_vector,
     check_fields,
     frozen_rows,
+    frozen_vector,
     noise_level_um,
     positive_int,
     read_only,
@@ -65,3 +66,14 @@ def test_array_checks():
     copy = read_only(source)
     source[0] = 5.0
     assert copy.tolist() == [1.0, 1.0, 1.0] and not copy.flags.writeable
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_frozen_vector_finite(bad):
+    # Values whose squares overflow are finite and accepted; NaN and inf are refused.
+    big = frozen_vector([1e200, -1e300, 2.0], 3, "x")
+    assert big.tolist() == [1e200, -1e300, 2.0] and not big.flags.writeable
+    with pytest.raises(InputError, match=r"^x: expected finite numbers, got \[1e\+300, "):
+        frozen_vector([1e300, bad, 2.0], 3, "x")
+    with pytest.raises(InputError, match="^x: expected finite numbers"):
+        frozen_vector([0.0, bad], 2, "x")
