@@ -89,6 +89,22 @@ def test_closure_jacobian_matches_finite_differences(rng):
         np.testing.assert_allclose(jac, fd, rtol=0, atol=1e-8)
 
 
+def test_closure_jacobian_is_jlog6_times_the_relative_twist_jacobian(rng):
+    # The earlier formula, Jlog6(ᴬM_B) · Ad(ᴮM_A) · (Pinocchio's constraint Jacobian),
+    # on its own Pinocchio data: the solver's Jlog6(ᴬM_B⁻¹) route gives the same matrix.
+    solver = ClosedLoopSolver.from_geometry(_geometry(9), STROKES_MM)
+    model, data = solver.model, solver.model.createData()
+    pairs = [(cm, cm.createData()) for cm in solver.loop.constraints]
+    for _ in range(3):
+        q = rng.normal(scale=0.3, size=12)
+        pin.computeJointJacobians(model, data, q)
+        rows = []
+        for cm, cd in pairs:
+            cm.calc(model, data, cd)
+            left = pin.Jlog6(cd.c1Mc2) @ cd.c1Mc2.toActionMatrixInverse()
+            rows.append(left @ cm.jacobian(model, data, cd))
+        np.testing.assert_allclose(solver.closure_jacobian(q), np.vstack(rows), rtol=0, atol=1e-13)
+
 def test_closure_error_is_log6_of_the_relative_frame_placement(rng):
     solver = ClosedLoopSolver.from_geometry(_geometry(8), STROKES_MM)
     model, data = solver.model, solver.model.createData()
