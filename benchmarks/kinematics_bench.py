@@ -6,6 +6,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -110,6 +111,7 @@ def _closed_loop(n_points: int, repeats: int) -> Result:
         return iterations
 
     t = median_seconds(along_path, repeats) / n_points
+    mean_iterations = along_path() / n_points
     return Result(
         "closed_loop_fk_us",
         t * 1e6,
@@ -119,15 +121,44 @@ def _closed_loop(n_points: int, repeats: int) -> Result:
         repeats,
         notes={
             "path_points": n_points,
-            "mean_iterations": along_path() / n_points,
+            "mean_iterations": mean_iterations,
             "path": "circle r = 150 mm in d1-d2, +-50 mm in d3, about mid-stroke; warm-started",
+            "pinocchio_calls_us": _pinocchio_calls_us(solver, start, mean_iterations, repeats),
         },
     )
 
 
+def _pinocchio_calls_us(solver: ClosedLoopSolver, q: np.ndarray, iterations: float, repeats):
+    """The Pinocchio calls alone of one solve taking `iterations` steps [µs] (the floor
+    of a loop driven from Python): an evaluation (forward kinematics, per pair the
+    constraint's calc and error) per step and one more, per step the joint Jacobians
+    and per pair the constraint Jacobian and Jlog6 of the inverse placement."""
+    import pinocchio as pin
+
+    model, data = solver.model, solver.model.createData()
+    pairs = [(cm, cm.createData()) for cm in solver.loop.constraints]
+
+    def evaluation():
+        pin.forwardKinematics(model, data, q)
+        for cm, cd in pairs:
+            cm.calc(model, data, cd)
+            _ = cd.constraint_position_error
+
+    def jacobian():
+        pin.computeJointJacobians(model, data)
+        for cm, cd in pairs:
+            pin.Jlog6(cd.c1Mc2.inverse())
+            cm.jacobian(model, data, cd)
+
+    t_eval = median_seconds(evaluation, repeats, 2000)
+    t_jac = median_seconds(jacobian, repeats, 2000)
+    return 1e6 * ((iterations + 1) * t_eval + iterations * t_jac)
+
+
 def _closed_loop_compiled(n_points: int, repeats: int) -> Result:
     """Compiled closure Gauss–Newton along the `_closed_loop` path against the
-    Pinocchio loop on the same poses, as a ratio; the answers must agree to 1e-9 mm."""
+    Pinocchio loop on the same poses, as a ratio (median of per-repeat ratios, the two
+    timed alternately); the answers must agree to 1e-9 mm."""
     from cpm_model.error_chain import ErrorChain, PathSolver
     from cpm_model.error_model import parse_error_model
 
@@ -149,14 +180,27 @@ def _closed_loop_compiled(n_points: int, repeats: int) -> Result:
             out.append(sol.platform_position_mm)
         return np.array(out)
 
-    t_pin = median_seconds(pinocchio, repeats)
-    t_fast = median_seconds(lambda: fast(q_chain0, path), repeats)
+    # Timed alternately, one call of each per repeat, the figure the median of the
+    # per-repeat ratios: on a shared machine two medians taken a few seconds apart see
+    # different loads, and their ratio moved from 13x to 27x between runs.
+    pinocchio()
+    fast(q_chain0, path)
+    t_pin, t_fast, ratios = [], [], []
+    for _ in range(repeats):
+        start_pin = time.perf_counter()
+        pinocchio()
+        start_fast = time.perf_counter()
+        fast(q_chain0, path)
+        end = time.perf_counter()
+        t_pin.append(start_fast - start_pin)
+        t_fast.append(end - start_fast)
+        ratios.append(t_pin[-1] / t_fast[-1])
     q_fast, residual = fast(q_chain0, path)
     p_fast = np.array([chain.platform_mm(q, d) for d, q in zip(path, q_fast, strict=True)])
     diff = float(np.max(np.abs(p_fast - pinocchio())))
     return Result(
         "closed_loop_compiled_speedup",
-        t_pin / t_fast,
+        float(np.median(ratios)),
         "x",
         20.0,
         True,
@@ -164,8 +208,9 @@ def _closed_loop_compiled(n_points: int, repeats: int) -> Result:
         notes={
             "path_points": n_points,
             "compiled": fast.compiled,
-            "compiled_us_per_pose": 1e6 * t_fast / n_points,
-            "pinocchio_us_per_pose": 1e6 * t_pin / n_points,
+            "compiled_us_per_pose": 1e6 * float(np.median(t_fast)) / n_points,
+            "pinocchio_us_per_pose": 1e6 * float(np.median(t_pin)) / n_points,
+            "ratio_min_max": [float(np.min(ratios)), float(np.max(ratios))],
             "max_position_difference_mm": diff,
             "same_answer_1e-9": bool(diff <= 1e-9 and np.max(residual) <= 1e-9),
             "max_residual_mm": float(np.max(residual)),

@@ -18,7 +18,7 @@ from .compliance_bench import compliance_results
 from .kinematics_bench import kinematics_results
 
 __all__ = ["GROUPS", "cpu_model", "format_table", "machine_line", "run_benchmarks", "to_json"]
-__all__ += ["write_json"]
+__all__ += ["load_average", "write_json"]
 
 GROUPS = {
     "calibration": calibration_results,
@@ -47,11 +47,21 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def load_average() -> list[float] | None:
+    """The 1, 5 and 15 min load averages (None where the system has none): on a shared
+    machine, figures taken under a load near the core count are slower."""
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except (AttributeError, OSError):
+        return None
+
+
 def machine_line() -> str:
-    """One line naming the machine: CPU model, cores, Python, CasADi."""
+    """One line naming the machine: CPU model, cores, Python, CasADi, load averages."""
+    load = load_average()
     return (
         f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-        f"casadi {ca.__version__}"
+        f"casadi {ca.__version__}, load {'-' if load is None else ' '.join(map(str, load))}"
     )
 
 
@@ -106,6 +116,7 @@ def to_json(results: list[Result], quick: bool) -> dict:
         "casadi": ca.__version__,
         "numpy": np.__version__,
         "OPENBLAS_CORETYPE": os.environ.get("OPENBLAS_CORETYPE"),
+        "load_average": load_average(),
     }
     out["quick"] = bool(quick)
     return _clean(out)
