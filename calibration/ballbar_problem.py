@@ -46,6 +46,7 @@ __all__ = [
     "X_SCALE",
     "ballbar_nlp",
     "build_ballbar_problem",
+    "compiled_ipopt_solver",
     "pack_parameters",
     "position_expr",
 ]
@@ -205,8 +206,73 @@ class _LazyIpopt:
 
 @lru_cache(maxsize=16)
 def _ipopt_solver(m: int, fit_length_offset: bool, layout: FitLayout) -> ca.Function:
+    solver = compiled_ipopt_solver(m, fit_length_offset, layout)
+    if solver is not None:
+        return solver
     nlp = ballbar_nlp(m, fit_length_offset, layout)
     return ca.nlpsol("ballbar_ipopt", "ipopt", nlp, IPOPT_OPTIONS)
+
+
+def compiled_ipopt_solver(
+    m: int, fit_length_offset: bool = False, layout: FitLayout = FIT_LAYOUT
+) -> ca.Function | None:
+    """IPOPT on the problem of ``ballbar_nlp`` with compiled cost, gradient and Hessian,
+    or None without a working C compiler (then the solver is ``ballbar_nlp``'s, whose
+    functions run in CasADi's virtual machine).
+
+    One pose's ½ h², h ∇h and ∇h ∇hᵀ + h ∇²h (in µm, per unit of z) are summed over
+    the poses by a ``map`` compiled to C (``cpm_model.compiled``: built once per m and
+    machine, ~1 s, against ~1 s for the symbolic Hessian of ``ballbar_nlp`` at 32
+    poses); IPOPT gets them as ``grad_f`` and ``hess_lag``. The same exact Hessian: on
+    the default 32-pose campaign the same 11 iterations, z within ~1e-10, and the
+    Hessian evaluations (~2/3 of the time of the virtual machine's solve) a tenth.
+    """
+    from cpm_model.compiled import compile_function
+
+    nx = layout.size(fit_length_offset)
+    typical = ca.DM(layout.typical(fit_length_offset))
+    z, d, length = ca.SX.sym("z", nx), ca.SX.sym("d_mm", 3), ca.SX.sym("length_mm")
+    centre, d0 = ca.SX.sym("center_mm", 3), ca.SX.sym("d0_mm", 3)
+    h = _UM_PER_MM * _residual_expr(z * typical, d, length, centre, d0, fit_length_offset, layout)
+    grad = ca.gradient(h, z)
+    hess = ca.triu(ca.mtimes(grad, grad.T) + h * ca.hessian(h, z)[0])
+    inputs = [z, d, length, centre, d0]
+    tag = f"{m}_{nx}_{layout.axes.symbol}"
+    pose = ca.Function("ballbar_pose", inputs, [0.5 * h**2, h * grad, hess])
+    cost = ca.Function("ballbar_pose_cost", inputs, [0.5 * h**2])
+    sums = pose.map(f"ballbar_sums_{tag}", "serial", m, [0, 3, 4], [0, 1, 2])
+    cost_sum = cost.map(f"ballbar_cost_{tag}", "serial", m, [0, 3, 4], [0])
+    # Finite-difference derivatives only so that CasADi can build the NLP's (unused)
+    # sensitivity function; IPOPT calls the supplied gradient and Hessian.
+    loaded = compile_function(
+        [sums, cost_sum], f"cpm_ballbar_ipopt_{tag}", options={"enable_fd": True}
+    )
+    if loaded is None:
+        return None
+    zm, par = ca.MX.sym("z", nx), ca.MX.sym("p", 4 * m + 6)
+    args = (
+        zm,
+        ca.reshape(par[: 3 * m], 3, m),  # vec(dᵀ) row-major → columns are poses
+        ca.reshape(par[3 * m : 4 * m], 1, m),
+        par[4 * m : 4 * m + 3],
+        par[4 * m + 3 :],
+    )
+    f, g, triu_hess = loaded[sums.name()](*args)
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
+    options = {
+        **IPOPT_OPTIONS,
+        "grad_f": ca.Function("nlp_grad_f", [zm, par], [f, g], ["x", "p"], ["f", "grad_f_x"]),
+        "hess_lag": ca.Function(
+            "nlp_hess_l",
+            [zm, par, lam_f, lam_g],
+            [lam_f * triu_hess],
+            ["x", "p", "lam_f", "lam_g"],
+            ["triu_hess_gamma_x_x"],
+        ),
+        "calc_lam_p": False,
+    }
+    nlp = {"x": zm, "p": par, "f": loaded[cost_sum.name()](*args)}
+    return ca.nlpsol("ballbar_ipopt", "ipopt", nlp, options)
 
 
 def _numeric(value) -> bool:

@@ -46,6 +46,7 @@ def compile_function(
     flags: tuple[str, ...] = CC_FLAGS,
     *,
     build: bool = True,
+    options: dict | None = None,
 ) -> dict[str, ca.Function] | None:
     """The functions as C in a shared library, loaded with ``casadi.external``.
 
@@ -54,7 +55,9 @@ def compile_function(
     version; an existing one is reused (the build writes a temporary file and renames
     it, so concurrent builds are safe). Returns {name: external Function}, or None
     when there is no C compiler (``$CC`` or ``cc``), the build fails, or `build` is
-    False and the library is not in the cache yet.
+    False and the library is not in the cache yet. options: ``casadi.external``'s
+    (e.g. ``{"enable_fd": True}``: finite-difference derivatives, for a graph that must
+    be differentiable but whose derivatives are supplied otherwise).
     """
     compiler = _compiler()
     if compiler is None:
@@ -85,7 +88,7 @@ def compile_function(
                 os.replace(out, library)
         except (OSError, subprocess.SubprocessError):
             return None
-    return {fun.name(): ca.external(fun.name(), str(library)) for fun in functions}
+    return {fun.name(): ca.external(fun.name(), str(library), options or {}) for fun in functions}
 
 
 @lru_cache(maxsize=128)

@@ -264,3 +264,34 @@ def test_ipopt_failure_raises_convergence_error():
             D0_MM,
             np.zeros(9),
         )
+
+
+@pytest.mark.parametrize(
+    ("fit_length_offset", "layout_name", "seed"),
+    [(False, "paper", 0), (True, "paper", 3), (False, "scale", 5)],
+)
+def test_compiled_ipopt_matches_the_virtual_machine_solver(fit_length_offset, layout_name, seed):
+    # The compiled cost, gradient and Hessian against IPOPT on ballbar_nlp's SX
+    # functions (the earlier solver), on the same simulated campaign and start.
+    from calibration.ballbar_problem import compiled_ipopt_solver, pack_parameters
+    from cpm_model.fit_layout import LAYOUTS
+
+    layout = LAYOUTS[layout_name]
+    truth = tilted_truth(np.random.default_rng(seed))
+    meas = simulate_ballbar(truth, n=24, seed=seed, machine=BUILTIN)
+    problem = build_ballbar_problem(meas.n_poses, fit_length_offset, layout)
+    compiled = compiled_ipopt_solver(meas.n_poses, fit_length_offset, layout)
+    assert compiled is not None, "no C compiler: the compiled solver is not tested"
+    reference = ca.nlpsol("ref", "ipopt", ballbar_nlp(24, fit_length_offset, layout), IPOPT_OPTIONS)
+    args = {
+        "x0": np.zeros(problem.n_params),
+        "p": pack_parameters(meas.d_mm, meas.length_mm, BALL_CENTER_MM, D0_MM),
+        "lbx": problem.lbz,
+        "ubx": problem.ubz,
+    }
+    z_ref, z_new = (np.array(s(**args)["x"]).ravel() for s in (reference, compiled))
+    assert compiled.stats()["return_status"] == "Solve_Succeeded"
+    # Sums in another order round differently, and IPOPT's path may differ by an
+    # iteration or two (13 against 11 with δl); the optimum agrees.
+    assert abs(compiled.stats()["iter_count"] - reference.stats()["iter_count"]) <= 2
+    np.testing.assert_allclose(z_new, z_ref, rtol=0, atol=1e-8)
