@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time
 from dataclasses import dataclass
 from functools import lru_cache
@@ -37,7 +38,7 @@ import numpy as np
 
 from cpm_model.checks import noise_level_um, positive_int
 from cpm_model.compiled import compile_function, evaluate
-from cpm_model.errors import InputError
+from cpm_model.errors import ConvergenceError, InputError
 from cpm_model.fit_layout import FIT_LAYOUT, FitLayout
 from cpm_model.machine_file import MachineSpec
 from cpm_model.params import PlaneParams, ReducedParams
@@ -178,6 +179,37 @@ def _mapped(engine: BatchEngine, n: int) -> ca.Function:
 
 _evaluate = evaluate
 
+_PER_THREAD = threading.local()
+
+
+def _evaluate_one(fun: ca.Function, *inputs) -> list[np.ndarray]:
+    """`evaluate` for the one-dataset solve, through a FunctionBuffer with input and
+    output arrays kept per function and thread (making them, and pointing the buffer
+    at new arrays, costs as much as the compiled fit): the inputs are copied in, and
+    the outputs are overwritten by the next call on the same thread."""
+    runners = getattr(_PER_THREAD, "runners", None)
+    if runners is None:
+        runners = _PER_THREAD.runners = {}
+    runner = runners.get(fun)
+    if runner is None:
+        buffer, run = fun.buffer()
+        args = [np.empty(fun.nnz_in(i)) for i in range(fun.n_in())]
+        outputs = [np.empty(fun.nnz_out(i)) for i in range(fun.n_out())]
+        for i, arr in enumerate(args):
+            buffer.set_arg(i, arr)  # type: ignore[call-arg, arg-type]
+        for i, arr in enumerate(outputs):
+            buffer.set_res(i, arr)  # type: ignore[call-arg, arg-type]
+        runner = runners[fun] = (buffer, run, args, outputs)
+    buffer, run, args, outputs = runner
+    for i, (arg, value) in enumerate(zip(args, inputs, strict=True)):
+        if np.size(value) != arg.size:
+            raise InputError(f"{fun.name()}: input {i} has {np.size(value)} values, not {arg.size}")
+        arg[:] = np.ravel(value)  # C order: CasADi's column-major nonzeros
+    run()
+    if buffer.ret() != 0:
+        raise ConvergenceError(f"{fun.name()}: evaluation failed (code {buffer.ret()})")
+    return outputs
+
 
 # ---------------------------------------------------------------- results
 @dataclass(frozen=True)
@@ -252,7 +284,7 @@ def _array(value, name: str, what: str) -> np.ndarray:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise InputError(f"{name}: expected {what}, got {value!r}") from None
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise InputError(f"{name}: expected finite numbers ({what})")
     return arr
 
@@ -300,12 +332,19 @@ def _check_layout(layout) -> None:
     """
     if not isinstance(layout, FitLayout):
         raise InputError(f"layout: expected a FitLayout, got {type(layout).__name__}")
-    probe = np.array([-0.25, 1e-3, 0.125])
-    if not np.allclose(layout.axes.factor(probe), FIT_LAYOUT.axes.factor(probe), rtol=0, atol=0):
+    if not _engine_factor(layout):
         raise InputError(
             f"layout: {type(layout.axes).__name__} has another reading factor than the "
             "batch engine's c = 1 - v; fit it with fit_ballbar"
         )
+
+
+@lru_cache(maxsize=16)
+def _engine_factor(layout: FitLayout) -> bool:
+    """The layout's reading factor is the engine's (exactly, at three probe values);
+    cached per layout (the comparison costs more than a compiled fit's step)."""
+    probe = np.array([-0.25, 1e-3, 0.125])
+    return bool(np.array_equal(layout.axes.factor(probe), FIT_LAYOUT.axes.factor(probe)))
 
 
 def _solve(engine, d, lengths, centre, d0, start, bounded, max_iter, layout=FIT_LAYOUT):
@@ -315,6 +354,8 @@ def _solve(engine, d, lengths, centre, d0, start, bounded, max_iter, layout=FIT_
     the mapped inputs: x [k x p] ≡ [p x k], d [k x m x 3] ≡ [3 x m k].
     """
     k, m = lengths.shape
+    if k == 1 and d.ndim == 2:
+        return _solve_one(engine, d, lengths, centre, d0, start, bounded, max_iter, layout)
     slots = layout.axis_slots
     x = np.array(start, dtype=float)
     if bounded:
@@ -337,9 +378,8 @@ def _solve(engine, d, lengths, centre, d0, start, bounded, max_iter, layout=FIT_
                 np.broadcast_to(d0, (n, 3)),
                 np.full(n, flag),
             )
-        xs, act, steps, sums = _evaluate(
-            engine.mapped(n), x[sel], shared[0], lengths[sel], *shared[1:]
-        )
+        fun, run = (engine.solve, _evaluate_one) if n == 1 else (engine.mapped(n), _evaluate)
+        xs, act, steps, sums = run(fun, x[sel], shared[0], lengths[sel], *shared[1:])
         x[sel] = xs.reshape(n, -1)
         active[sel] = act.reshape(n, -1) > 0.5
         ssr[sel] = sums
@@ -351,6 +391,29 @@ def _solve(engine, d, lengths, centre, d0, start, bounded, max_iter, layout=FIT_
         if todo.size == 0:
             break
     return x, iterations <= max_iter, iterations, active, ssr
+
+
+def _solve_one(engine, d, lengths, centre, d0, start, bounded, max_iter, layout):
+    """`_solve` for one dataset: the same calls and answer, its bookkeeping on Python
+    scalars (two dozen numpy operations on arrays of one row cost as much as the
+    compiled fit)."""
+    x = np.array(start[0], dtype=float)
+    if bounded:
+        slots = layout.axis_slots
+        x[slots] = np.clip(x[slots], 0.0, None)
+    flag = np.array([1.0 if bounded else 0.0])
+    per_call = engine.steps_per_call
+    iterations = max_iter + 1
+    for call in range(math.ceil(max_iter / per_call)):
+        xs, act, steps, sums = _evaluate_one(engine.solve, x, d, lengths, centre, d0, flag)
+        x = xs.copy()  # the buffer's output: the next call overwrites it
+        below = [k for k, step in enumerate(steps.tolist()) if step < STEP_TOL]
+        if below and math.isfinite(sums[0]):
+            iterations = min(below[0] + 1 + call * per_call, max_iter + 1)
+            break
+    iterations_arr = np.array([iterations])
+    active = (act > 0.5).reshape(1, -1)
+    return x.reshape(1, -1), iterations_arr <= max_iter, iterations_arr, active, sums.copy()
 
 
 def fit_ballbar_batch(

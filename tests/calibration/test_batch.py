@@ -263,3 +263,18 @@ def test_too_few_poses():
     meas = simulate_ballbar(default_truth(), seed=0, machine=BUILTIN)
     with pytest.raises(InputError, match="at least 10"):
         fit_ballbar_batch(meas.d_mm[:9], meas.length_mm[:9], center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
+
+
+@pytest.mark.parametrize("max_iter", [30, 3])
+def test_one_dataset_path_equals_the_batched_path(max_iter):
+    # Shared readings [n x 3] with one dataset take the one-dataset path; the same
+    # readings as [1 x n x 3] take the batched one: every field the same, also when
+    # max_iter stops the fit before it converged.
+    meas = simulate_ballbar(default_truth(), seed=4, machine=BUILTIN)
+    common = {"center_mm": BALL_CENTER_MM, "d0_mm": D0_MM, "max_iter": max_iter}
+    one = fit_ballbar_batch(meas.d_mm, meas.length_mm, **common)
+    batched = fit_ballbar_batch(meas.d_mm[None], meas.length_mm[None], **common)
+    assert bool(one.converged[0]) is (max_iter == 30)
+    for field in ("x", "converged", "iterations", "gamma_at_zero", "rms_um"):
+        np.testing.assert_array_equal(getattr(one, field), getattr(batched, field))
+        assert getattr(one, field).shape == getattr(batched, field).shape
