@@ -187,13 +187,15 @@ def calibration_results(quick: bool) -> list[Result]:
         lambda: fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM), repeats, inner=3
     )
     ref = fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
-    # Target revised from 3 ms: IPOPT's own work (barrier steps, MUMPS on the KKT
-    # system; no function evaluation) for the 11 iterations of this fit, measured on a
-    # quadratic of the same size, bounds and options (`_ipopt_floor`), is ~2.5 ms on the
-    # 2-core AMD EPYC VM when quiet (5-6 ms under a load of 5), so ≤ 3 ms left no room
-    # for the cost, gradient and Hessian. The figure's target is now relative to that
-    # floor, measured in the same run: ≤ 1.5 x (the evaluations, compiled, take ~0.1 of
-    # the solve).
+    # Target revised from 3 ms to 1.5 x IPOPT's own cost of as many iterations, measured
+    # in the same run (`_ipopt_floor`: the same options and bounds on a quadratic of the
+    # same size, whose functions cost nothing). On the 2-core AMD EPYC VM under a load of
+    # ~4 (20 Dec 2026): floor 0.61 ms set-up + 11 x 0.46 ms = 5.7 ms, the solve 6.8 ms,
+    # of which the compiled cost, gradient and Hessian 0.76 ms (2.6 ms in the virtual
+    # machine before). IPOPT's own work, mostly its search-direction computation (its
+    # timing statistics), is the cost left: 3 ms is ~11 of its iterations with nothing
+    # else. Another barrier set-up (mu_init, decrease factors, Mehrotra, bound push)
+    # saved at most one iteration on the default campaign, and changed the path on others.
     out.append(
         Result(
             "ipopt_calibration_ms",
