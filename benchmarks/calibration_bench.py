@@ -193,8 +193,8 @@ def calibration_results(quick: bool) -> list[Result]:
     # ~4 (20 Dec 2026): floor 0.61 ms set-up + 11 x 0.46 ms = 5.7 ms, the solve 6.8 ms,
     # of which the compiled cost, gradient and Hessian 0.76 ms (2.6 ms in the virtual
     # machine before). IPOPT's own work, mostly its search-direction computation (its
-    # timing statistics), is the cost left: 3 ms is ~11 of its iterations with nothing
-    # else. Another barrier set-up (mu_init, decrease factors, Mehrotra, bound push)
+    # timing statistics), is the cost left, and at that load it alone exceeds 3 ms.
+    # Another barrier set-up (mu_init, decrease factors, Mehrotra, bound push)
     # saved at most one iteration on the default campaign, and changed the path on others.
     out.append(
         Result(
