@@ -20,8 +20,11 @@ the s slots, unbounded: the same residual functions, other bounds.
 
 Everything CasADi is cached per problem shape (number of poses m, whether δl is
 fitted, the layout): the measurements d [3 x m], l [m], q̄ [3] and d̄0 [3] are *parameters*,
-so one IPOPT instance serves every dataset of that shape. The IPOPT instance (its
-exact Hessian costs ~30 ms a pose to build) is built on its first call.
+so one IPOPT instance serves every dataset of that shape. The IPOPT instance is built
+on its first call: with a C compiler its cost, gradient and exact Hessian are a compiled
+per-pose map (``compiled_ipopt_solver``; the library is cached per shape and machine),
+else the SX functions of ``ballbar_nlp`` (whose exact Hessian costs ~30 ms a pose to
+build) run in CasADi's virtual machine.
 """
 
 from __future__ import annotations
