@@ -225,10 +225,10 @@ def compiled_ipopt_solver(
 
     One pose's ½ h², h ∇h and ∇h ∇hᵀ + h ∇²h (in µm, per unit of z) are summed over
     the poses by a ``map`` compiled to C (``cpm_model.compiled``: built once per m and
-    machine, ~1 s, against ~1 s for the symbolic Hessian of ``ballbar_nlp`` at 32
-    poses); IPOPT gets them as ``grad_f`` and ``hess_lag``. The same exact Hessian: on
-    the default 32-pose campaign the same 11 iterations, z within ~1e-10, and the
-    Hessian evaluations (~2/3 of the time of the virtual machine's solve) a tenth.
+    machine, ~1.5 s, then loaded from the cache); IPOPT gets them as ``grad_f`` and
+    ``hess_lag``. The same exact Hessian, summed in another order: on the default
+    32-pose campaign the same 11 iterations and z within 3e-11; its evaluations, a
+    quarter to a half of the virtual machine's solve, take a tenth of that time.
     """
     from cpm_model.compiled import compile_function
 

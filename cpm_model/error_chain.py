@@ -510,6 +510,10 @@ class PathSolver:
         if d.shape != (self.n_poses, 3):
             raise InputError(f"d_path_mm: expected shape ({self.n_poses}, 3), got {d.shape}")
         e = np.zeros(self._n_errors) if e is None else np.asarray(e, dtype=float)
-        e_rows = np.tile(e.reshape(-1, 1), (1, self.n_poses))
-        q, res = self._fun(np.asarray(q0, dtype=float), d.T, e_rows)
-        return np.asarray(q).T, np.asarray(res).ravel()
+        # Through a FunctionBuffer (no DM conversions, ~15 µs an argument): C-ordered
+        # [n x k] arrays are CasADi's column-major [k x n] inputs and outputs.
+        from cpm_model.compiled import evaluate
+
+        e_rows = np.tile(e.reshape(1, -1), (self.n_poses, 1))
+        q, res = evaluate(self._fun, np.asarray(q0, dtype=float), d, e_rows)
+        return q.reshape(self.n_poses, 9), res
