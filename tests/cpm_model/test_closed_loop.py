@@ -105,6 +105,7 @@ def test_closure_jacobian_is_jlog6_times_the_relative_twist_jacobian(rng):
             rows.append(left @ cm.jacobian(model, data, cd))
         np.testing.assert_allclose(solver.closure_jacobian(q), np.vstack(rows), rtol=0, atol=1e-13)
 
+
 def test_closure_error_is_log6_of_the_relative_frame_placement(rng):
     solver = ClosedLoopSolver.from_geometry(_geometry(8), STROKES_MM)
     model, data = solver.model, solver.model.createData()
