@@ -223,12 +223,13 @@ def compiled_ipopt_solver(
     or None without a working C compiler (then the solver is ``ballbar_nlp``'s, whose
     functions run in CasADi's virtual machine).
 
-    One pose's ½ h², h ∇h and ∇h ∇hᵀ + h ∇²h (in µm, per unit of z) are summed over
-    the poses by a ``map`` compiled to C (``cpm_model.compiled``: built once per m and
-    machine, ~1.5 s, then loaded from the cache); IPOPT gets them as ``grad_f`` and
-    ``hess_lag``. The same exact Hessian, summed in another order: on the default
-    32-pose campaign the same 11 iterations and z within 3e-11; its evaluations, a
-    quarter to a half of the virtual machine's solve, take a tenth of that time.
+    One pose's ½ h², h ∇h and ∇h ∇hᵀ + h ∇²h (in µm, per unit of z), compiled to C
+    (``cpm_model.compiled``: built once per number of fit variables, layout and
+    machine, ~1 s, then loaded from the cache), are summed over the m poses by a
+    ``map``; IPOPT gets them as ``grad_f`` and ``hess_lag``. The same exact Hessian,
+    summed in another order: on the default 32-pose campaign the same 11 iterations
+    and z within 3e-11; its evaluations, a quarter to a half of the virtual machine's
+    solve, take a tenth of that time.
     """
     from cpm_model.compiled import compile_function
 
@@ -240,18 +241,16 @@ def compiled_ipopt_solver(
     grad = ca.gradient(h, z)
     hess = ca.triu(ca.mtimes(grad, grad.T) + h * ca.hessian(h, z)[0])
     inputs = [z, d, length, centre, d0]
-    tag = f"{m}_{nx}_{layout.axes.symbol}"
-    pose = ca.Function("ballbar_pose", inputs, [0.5 * h**2, h * grad, hess])
-    cost = ca.Function("ballbar_pose_cost", inputs, [0.5 * h**2])
-    sums = pose.map(f"ballbar_sums_{tag}", "serial", m, [0, 3, 4], [0, 1, 2])
-    cost_sum = cost.map(f"ballbar_cost_{tag}", "serial", m, [0, 3, 4], [0])
+    tag = f"{nx}_{layout.axes.symbol}"
+    pose = ca.Function(f"ballbar_pose_{tag}", inputs, [0.5 * h**2, h * grad, hess])
+    cost = ca.Function(f"ballbar_pose_cost_{tag}", inputs, [0.5 * h**2])
     # Finite-difference derivatives only so that CasADi can build the NLP's (unused)
     # sensitivity function; IPOPT calls the supplied gradient and Hessian.
-    loaded = compile_function(
-        [sums, cost_sum], f"cpm_ballbar_ipopt_{tag}", options={"enable_fd": True}
-    )
+    loaded = compile_function([pose, cost], f"cpm_ballbar_pose_{tag}", options={"enable_fd": True})
     if loaded is None:
         return None
+    sums = loaded[pose.name()].map("ballbar_sums", "serial", m, [0, 3, 4], [0, 1, 2])
+    cost_sum = loaded[cost.name()].map("ballbar_cost", "serial", m, [0, 3, 4], [0])
     zm, par = ca.MX.sym("z", nx), ca.MX.sym("p", 4 * m + 6)
     args = (
         zm,
@@ -260,7 +259,7 @@ def compiled_ipopt_solver(
         par[4 * m : 4 * m + 3],
         par[4 * m + 3 :],
     )
-    f, g, triu_hess = loaded[sums.name()](*args)
+    f, g, triu_hess = sums(*args)
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
     options = {
         **IPOPT_OPTIONS,
@@ -274,7 +273,7 @@ def compiled_ipopt_solver(
         ),
         "calc_lam_p": False,
     }
-    nlp = {"x": zm, "p": par, "f": loaded[cost_sum.name()](*args)}
+    nlp = {"x": zm, "p": par, "f": cost_sum(*args)}
     return ca.nlpsol("ballbar_ipopt", "ipopt", nlp, options)
 
 
