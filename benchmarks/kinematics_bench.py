@@ -182,7 +182,7 @@ def _closed_loop_compiled(n_points: int, repeats: int) -> Result:
 
     # Timed alternately, one call of each per repeat, the figure the median of the
     # per-repeat ratios: on a shared machine two medians taken a few seconds apart see
-    # different loads, and their ratio moved from 13x to 27x between runs.
+    # different loads, and their ratio moved from 14x to 27x in three runs (20 Dec 2026).
     pinocchio()
     fast(q_chain0, path)
     t_pin, t_fast, ratios = [], [], []
