@@ -61,9 +61,10 @@ def frozen_vector(value, size: int, name: str) -> np.ndarray:
         raise InputError(f"{name}: expected {size} numbers, got {shorten(repr(value))}") from exc
     if arr.shape != (size,):
         raise InputError(f"{name}: expected {size} numbers, got {arr.size}")
-    # Short vectors (readings, configurations: called per solve) through Python's
-    # math.isfinite, a tenth of the cost of np.all(np.isfinite(.)) there.
-    finite = all(map(math.isfinite, arr.tolist())) if size <= 32 else np.isfinite(arr).all()
+    # Short vectors (readings, configurations: checked per solve) through Python's
+    # math.isfinite, about a tenth of the cost of np.all(np.isfinite(.)) up to a dozen
+    # values (0.7 of it at 32 values).
+    finite = all(map(math.isfinite, arr.tolist())) if size <= 16 else np.isfinite(arr).all()
     if not finite:
         raise InputError(f"{name}: expected finite numbers, got {arr.tolist()}")
     arr.setflags(write=False)
