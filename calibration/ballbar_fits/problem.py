@@ -21,8 +21,11 @@ the s slots, unbounded: the same residual functions, other bounds.
 
 Everything CasADi is cached per problem shape (number of poses m, whether δl is
 fitted, the layout): the measurements d [3 x m], l [m], q̄ [3] and d̄0 [3] are *parameters*,
-so one IPOPT instance serves every dataset of that shape. The IPOPT instance (its
-exact Hessian costs ~30 ms a pose to build) is built on its first call.
+so one IPOPT instance serves every dataset of that shape. The IPOPT instance is built
+on its first call: with a C compiler its cost, gradient and exact Hessian are a compiled
+per-pose map (``compiled_ipopt_solver``; the library is cached per shape and machine),
+else the SX functions of ``ballbar_nlp`` (whose exact Hessian costs ~30 ms a pose to
+build) run in CasADi's virtual machine.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ __all__ = [
     "X_SCALE",
     "ballbar_nlp",
     "build_ballbar_problem",
+    "compiled_ipopt_solver",
     "pack_parameters",
     "position_expr",
 ]
@@ -205,8 +209,72 @@ class _LazyIpopt:
 
 @lru_cache(maxsize=16)
 def _ipopt_solver(m: int, fit_length_offset: bool, layout: FitLayout) -> ca.Function:
+    solver = compiled_ipopt_solver(m, fit_length_offset, layout)
+    if solver is not None:
+        return solver
     nlp = ballbar_nlp(m, fit_length_offset, layout)
     return ca.nlpsol("ballbar_ipopt", "ipopt", nlp, IPOPT_OPTIONS)
+
+
+def compiled_ipopt_solver(
+    m: int, fit_length_offset: bool = False, layout: FitLayout = FIT_LAYOUT
+) -> ca.Function | None:
+    """IPOPT on the problem of ``ballbar_nlp`` with compiled cost, gradient and Hessian,
+    or None without a working C compiler (then the solver is ``ballbar_nlp``'s, whose
+    functions run in CasADi's virtual machine).
+
+    One pose's ½ h², h ∇h and ∇h ∇hᵀ + h ∇²h (in µm, per unit of z), compiled to C
+    (``cpm_model.core.compiled_c``: built once per number of fit variables, layout and
+    machine, ~1 s, then loaded from the cache), are summed over the m poses by a
+    ``map``; IPOPT gets them as ``grad_f`` and ``hess_lag``. The same exact Hessian,
+    summed in another order: on the default 32-pose campaign the same 11 iterations
+    and z within 3e-11; its evaluations, a quarter to a half of the virtual machine's
+    solve, take a tenth of that time.
+    """
+    from cpm_model.core.compiled_c import compile_function
+
+    nx = layout.size(fit_length_offset)
+    typical = ca.DM(layout.typical(fit_length_offset))
+    z, d, length = ca.SX.sym("z", nx), ca.SX.sym("d_mm", 3), ca.SX.sym("length_mm")
+    centre, d0 = ca.SX.sym("center_mm", 3), ca.SX.sym("d0_mm", 3)
+    h = _UM_PER_MM * _residual_expr(z * typical, d, length, centre, d0, fit_length_offset, layout)
+    grad = ca.gradient(h, z)
+    hess = ca.triu(ca.mtimes(grad, grad.T) + h * ca.hessian(h, z)[0])
+    inputs = [z, d, length, centre, d0]
+    tag = f"{nx}_{layout.axes.symbol}"
+    pose = ca.Function(f"ballbar_pose_{tag}", inputs, [0.5 * h**2, h * grad, hess])
+    cost = ca.Function(f"ballbar_pose_cost_{tag}", inputs, [0.5 * h**2])
+    # Finite-difference derivatives only so that CasADi can build the NLP's (unused)
+    # sensitivity function; IPOPT calls the supplied gradient and Hessian.
+    loaded = compile_function([pose, cost], f"cpm_ballbar_pose_{tag}", options={"enable_fd": True})
+    if loaded is None:
+        return None
+    sums = loaded[pose.name()].map("ballbar_sums", "serial", m, [0, 3, 4], [0, 1, 2])
+    cost_sum = loaded[cost.name()].map("ballbar_cost", "serial", m, [0, 3, 4], [0])
+    zm, par = ca.MX.sym("z", nx), ca.MX.sym("p", 4 * m + 6)
+    args = (
+        zm,
+        ca.reshape(par[: 3 * m], 3, m),  # vec(dᵀ) row-major → columns are poses
+        ca.reshape(par[3 * m : 4 * m], 1, m),
+        par[4 * m : 4 * m + 3],
+        par[4 * m + 3 :],
+    )
+    f, g, triu_hess = sums(*args)
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
+    options = {
+        **IPOPT_OPTIONS,
+        "grad_f": ca.Function("nlp_grad_f", [zm, par], [f, g], ["x", "p"], ["f", "grad_f_x"]),
+        "hess_lag": ca.Function(
+            "nlp_hess_l",
+            [zm, par, lam_f, lam_g],
+            [lam_f * triu_hess],
+            ["x", "p", "lam_f", "lam_g"],
+            ["triu_hess_gamma_x_x"],
+        ),
+        "calc_lam_p": False,
+    }
+    nlp = {"x": zm, "p": par, "f": cost_sum(*args)}
+    return ca.nlpsol("ballbar_ipopt", "ipopt", nlp, options)
 
 
 def _numeric(value) -> bool:

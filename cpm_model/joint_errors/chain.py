@@ -406,17 +406,22 @@ class PathSolver:
     pose's answer, folded over the n poses (`mapaccum`); compiled to C with the
     toolchain of `cpm_model.core.compiled_c.compile_function` when a compiler works, else run
     in CasADi's virtual machine. Every call returns the final residuals: check them.
+    The step is one scalar (SX) expression, the closure residual inlined and the 9 x 9
+    normal equations solved by an expanded Cholesky factorisation: its C runs in ~0.4
+    of the time of the earlier MX graph's (calls of the residual function and a QR
+    solve node), the same answer to rounding (~1e-15 in q).
     """
 
     def __init__(self, chain: ErrorChain, n_poses: int, iterations: int = 4, compiled=None):
-        q = ca.MX.sym("q", 9)
-        d = ca.MX.sym("d_mm", 3)
-        e = ca.MX.sym("e", chain.n_errors)
+        q = ca.SX.sym("q", 9)
+        d = ca.SX.sym("d_mm", 3)
+        e = ca.SX.sym("e", chain.n_errors)
         x = q
         for _ in range(int(iterations)):
             r, jq = chain._residual(x, d, e)
-            normal = ca.mtimes(jq.T, jq) + _LM_DAMPING * ca.MX.eye(9)
-            x = x - ca.solve(normal, ca.mtimes(jq.T, r))
+            normal = ca.mtimes(jq.T, jq) + _LM_DAMPING * ca.SX.eye(9)
+            upper = ca.chol(normal)  # normal = Rᵀ R, symmetric positive definite
+            x = x - ca.solve(upper, ca.solve(upper.T, ca.mtimes(jq.T, r)))
         r, _ = chain._residual(x, d, e)
         step = ca.Function("closure_step", [q, d, e], [x, ca.norm_2(r)])
         fold = step.mapaccum("closure_path", int(n_poses), [0], [0])
@@ -437,6 +442,10 @@ class PathSolver:
         if d.shape != (self.n_poses, 3):
             raise InputError(f"d_path_mm: expected shape ({self.n_poses}, 3), got {d.shape}")
         e = np.zeros(self._n_errors) if e is None else np.asarray(e, dtype=float)
-        e_rows = np.tile(e.reshape(-1, 1), (1, self.n_poses))
-        q, res = self._fun(np.asarray(q0, dtype=float), d.T, e_rows)
-        return np.asarray(q).T, np.asarray(res).ravel()
+        # Through a FunctionBuffer (no DM conversions, ~15 µs an argument): C-ordered
+        # [n x k] arrays are CasADi's column-major [k x n] inputs and outputs.
+        from cpm_model.core.compiled_c import evaluate
+
+        e_rows = np.tile(e.reshape(1, -1), (self.n_poses, 1))
+        q, res = evaluate(self._fun, np.asarray(q0, dtype=float), d, e_rows)
+        return q.reshape(self.n_poses, 9), res
