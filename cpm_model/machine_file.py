@@ -171,21 +171,7 @@ QC10_ACCURACY_UM = 0.5
 DEFAULT_POSES = 32
 """Poses of a ball-bar campaign (two hemispheres of 16); ``[ballbar] poses`` when absent."""
 
-_TOP_KEYS = (
-    "name",
-    "strokes_mm",
-    "d0_mm",
-    "limb",
-    "ballbar",
-    "material",
-    "sections",
-    "payload",
-    "gravity",
-    "stiffness",
-    "thermal",
-)
 _PAYLOAD_KEYS = ("mass_kg", "com_mm", "source")
-_GRAVITY_KEYS = ("vector_m_s2",)
 _LIMB_REQUIRED = (
     "rail_point_mm",
     "prismatic_axis",
@@ -1099,125 +1085,40 @@ def _toml_table(name: str, table: dict) -> list[str]:
 # ---------------------------------------------------------------- reading
 
 
-def _table(obj, key: str, allowed: tuple[str, ...]) -> dict:
-    if not isinstance(obj, dict):
-        raise InputError(f"{key}: expected a table, got {_type_name(obj)} {_short(obj)}")
-    for name in obj:
-        if name not in allowed:
-            path = f"{key}.{name}" if key else name
-            raise InputError(f"{path}: unknown key (expected one of {', '.join(allowed)})")
-    return obj
-
-
-def _require(obj: dict, key: str, path: str, what: str) -> None:
-    if key not in obj:
-        where = f"{path}.{key}" if path else key
-        raise InputError(f"{where}: missing key (expected {what})")
-
-
-_WHAT = {
-    "name": "a string",
-    "strokes_mm": "3 strokes in mm",
-    "d0_mm": "3 offsets in mm",
-    "limb": "three [[limb]] tables",
-    "rail_point_mm": "3 numbers in mm",
-    "prismatic_axis": "a unit vector",
-    "revolute_axis": "a unit vector",
-    "carriage_mm": "3 numbers in mm",
-    "link_lengths_mm": "2 lengths in mm",
-    "attach_mm": "3 numbers in mm",
-    "pivot_mm": "3 numbers in mm",
-    "lengths_mm": "bar lengths in mm",
-    "scale_alpha_ppm_per_K": "3 expansion coefficients in ppm/K",
-    "source": "a string: where the values come from",
-}
-
-
-def _as_dict(spec) -> dict:
-    return {f.name: getattr(spec, f.name) for f in fields(spec)}
-
-
-def _build(kind, obj: dict, path: str):
-    """kind(**obj); errors are prefixed with the table's key path."""
-    try:
-        return kind(**obj)
-    except InputError as exc:
-        raise InputError(f"{path}.{exc}") from None
-
-
 def machine_from_dict(obj, source: str = "<machine>") -> MachineSpec:
-    """A `MachineSpec` from parsed TOML content; InputError naming `source` and the key."""
+    """A `MachineSpec` from parsed TOML content; InputError naming `source` and the key.
+
+    The content is checked by the schema (`cpm_model.machine_schema.MachineFile`: types,
+    ranges, caps, unknown and missing keys); the chain's assembly by `MachineSpec`."""
+    from cpm_model.machine_schema import MachineFile
+    from cpm_model.schema import validate
+
+    top = validate(MachineFile, obj, source)
+    extra: dict = {}
+    for key, kind in (
+        ("ballbar", BallbarSpec),
+        ("material", MaterialSpec),
+        ("sections", SectionSpec),
+        ("payload", PayloadSpec),
+        ("thermal", ThermalSpec),
+    ):
+        table = getattr(top, key)
+        if table is not None:
+            extra[key] = kind(**table.model_dump())
+    if top.gravity is not None:
+        extra["gravity_m_s2"] = tuple(top.gravity.vector_m_s2)
+    if top.stiffness is not None:
+        extra["stiffness_table"] = json.dumps(top.stiffness, sort_keys=True)
     try:
-        top = _table(obj, "", _TOP_KEYS)
-        for key in ("name", "strokes_mm", "d0_mm", "limb"):
-            _require(top, key, "", _WHAT[key])
-        if not isinstance(top["name"], str):
-            raise InputError(f"name: expected a string, got {_type_name(top['name'])}")
-        limbs_raw = top["limb"]
-        if not isinstance(limbs_raw, list) or not all(isinstance(t, dict) for t in limbs_raw):
-            raise InputError(
-                f"limb: expected three [[limb]] tables, got {_type_name(limbs_raw)} "
-                f"{_short(limbs_raw)}"
-            )
-        if len(limbs_raw) != 3:
-            raise InputError(f"limb: expected three [[limb]] tables, got {len(limbs_raw)}")
-        limbs = []
-        for i, raw in enumerate(limbs_raw):
-            path = f"limb[{i + 1}]"
-            _table(raw, path, _LIMB_REQUIRED + _LIMB_OPTIONAL)
-            for key in _LIMB_REQUIRED:
-                _require(raw, key, path, _WHAT[key])
-            limbs.append(_build(LimbSpec, raw, path))
-        extra = {}
-        if "ballbar" in top:
-            raw = _table(
-                top["ballbar"], "ballbar", _BALLBAR_REQUIRED + _BALLBAR_OPTIONAL + _BALLBAR_THERMAL
-            )
-            for key in _BALLBAR_REQUIRED:
-                _require(raw, key, "ballbar", _WHAT[key])
-            raw = {
-                "range_mm": QC10_RANGE_MM,
-                "accuracy_um": QC10_ACCURACY_UM,
-                "poses": DEFAULT_POSES,
-                **raw,
-            }
-            extra["ballbar"] = _build(BallbarSpec, raw, "ballbar")
-        if "material" in top:
-            raw = _table(top["material"], "material", _MATERIAL_KEYS)
-            raw = {**_as_dict(ASSUMED_MATERIAL), **raw}
-            extra["material"] = _build(MaterialSpec, raw, "material")
-        if "sections" in top:
-            raw = _table(top["sections"], "sections", _SECTION_KEYS)
-            raw = {**_as_dict(ASSUMED_SECTIONS), **raw}
-            extra["sections"] = _build(SectionSpec, raw, "sections")
-        if "payload" in top:
-            raw = _table(top["payload"], "payload", _PAYLOAD_KEYS)
-            _require(raw, "mass_kg", "payload", "the payload mass in kg")
-            raw = {"com_mm": (0.0, 0.0, 0.0), "source": "", **raw}
-            extra["payload"] = _build(PayloadSpec, raw, "payload")
-        if "gravity" in top:
-            raw = _table(top["gravity"], "gravity", _GRAVITY_KEYS)
-            _require(raw, "vector_m_s2", "gravity", "3 numbers in m/s^2, base frame")
-            try:
-                extra["gravity_m_s2"] = _gravity(raw["vector_m_s2"])
-            except InputError as exc:
-                raise InputError(f"gravity.{exc}") from None
-        if "stiffness" in top:
-            extra["stiffness_table"] = json.dumps(top["stiffness"], sort_keys=True)
-        if "thermal" in top:
-            raw = _table(top["thermal"], "thermal", _THERMAL_KEYS)
-            for key in _THERMAL_KEYS:
-                _require(raw, key, "thermal", _WHAT[key])
-            extra["thermal"] = _build(ThermalSpec, raw, "thermal")
         spec = MachineSpec(
-            name=top["name"],
-            strokes_mm=top["strokes_mm"],
-            d0_mm=top["d0_mm"],
-            limbs=tuple(limbs),
+            name=top.name,
+            strokes_mm=top.strokes_mm,
+            d0_mm=top.d0_mm,
+            limbs=tuple(LimbSpec(**limb.model_dump()) for limb in top.limb),
             source=source,
             **extra,
         )
-    except InputError as exc:
+    except InputError as exc:  # the assembly: axes independent, limbs closing at home
         raise InputError(f"{source}: {exc}") from None
     if spec.stiffness_table is not None:
         spec.stiffness()  # checked now: one line naming the file and the key

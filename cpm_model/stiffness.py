@@ -57,7 +57,7 @@ import numpy as np
 
 from .checks import frozen_vector
 from .errors import InputError
-from .files import read_input_toml, shorten
+from .files import read_input_toml
 from .geometry import FullGeometry
 
 __all__ = [
@@ -315,215 +315,67 @@ class ChainStiffness:
         return out
 
 
-def _material(table: dict, where: str) -> Material:
-    if "material" in table and table["material"] in MATERIALS and "E_GPa" not in table:
-        e, nu, source = MATERIALS[table["material"]]
-        return Material(table["material"], e, nu, source)
-    if "E_GPa" not in table:
-        raise InputError(
-            f"{where}: material: expected one of {sorted(MATERIALS)} or E_GPa (with "
-            f"poisson and material_source), got {table.get('material')!r}"
-        )
-    source = table.get("material_source")
-    if not isinstance(source, str) or not source.strip():
-        raise InputError(f"{where}: material_source: say where E_GPa and poisson come from")
-    return Material(
-        str(table.get("material", "declared")), table["E_GPa"], table.get("poisson", 0.3), source
-    )
-
-
-def _section(table: dict, where: str) -> LinkSection:
-    shape = table.get("shape")
-    wall = table.get("wall_mm", 0.0)
-    if shape == "round":
-        if "diameter_mm" not in table:
-            raise InputError(f"{where}: round section: expected diameter_mm")
-        return LinkSection("round", table["diameter_mm"], table["diameter_mm"], wall)
-    if shape == "rectangular":
-        if "width_mm" not in table or "depth_mm" not in table:
-            raise InputError(f"{where}: rectangular section: expected width_mm and depth_mm")
-        return LinkSection("rectangular", table["width_mm"], table["depth_mm"], wall)
-    raise InputError(f"{where}: shape: expected 'round' or 'rectangular', got {shape!r}")
-
-
-_STIFFNESS_KEYS = {
-    "bearing_Nm_per_rad",
-    "bearing_source",
-    "bearing_factors",
-    "stress_free_mm",
-    "links",
-    "guides",
-}
-_GUIDE_KEYS = {"actuator_N_per_um", "guide_Nm_per_rad", "source"}
 _MACHINE_POISSON = 0.33  # the machine file's material has no Poisson's ratio: aluminium's
-_LINK_KEYS = {
-    "from_machine",
-    "material",
-    "E_GPa",
-    "poisson",
-    "material_source",
-    "shape",
-    "diameter_mm",
-    "width_mm",
-    "depth_mm",
-    "wall_mm",
-}
 
 
-# (low, high, unit) of every number of the [stiffness] table: low <= value < high
-_RANGES = {
-    "bearing_Nm_per_rad": (1.0e-3, 1.0e10, "N·m/rad"),
-    "actuator_N_per_um": (1.0e-6, 1.0e6, "N/µm"),
-    "guide_Nm_per_rad": (1.0e-3, 1.0e10, "N·m/rad"),
-    "E_GPa": (1.0e-3, 1.0e4, "GPa"),
-    "diameter_mm": (1.0e-3, 1.0e5, "mm"),
-    "width_mm": (1.0e-3, 1.0e5, "mm"),
-    "depth_mm": (1.0e-3, 1.0e5, "mm"),
-    "wall_mm": (0.0, 1.0e5, "mm"),
-    "poisson": (0.0, 0.5, ""),
-}
-_FACTOR_RANGE = (1.0e-6, 1.0e6)
-_MIN_WALL_MM = 1.0e-3
-_STRESS_FREE_MM = 1.0e5
-_STRINGS = ("bearing_source", "material", "material_source", "shape", "source")
-_BOOLEANS = ("from_machine",)
-
-
-def _is_number(value) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-def _check_number(value, key: str, low: float, high: float, unit: str) -> None:
-    """InputError naming `key` unless `value` is a finite number with low <= value < high."""
-    if not _is_number(value):
-        raise InputError(f"{key}: expected a number, got {shorten(repr(value))}")
-    try:
-        x = float(value)
-    except OverflowError:
-        x = math.inf
-    if not (math.isfinite(x) and low <= x < high):
-        raise InputError(
-            f"{key}: expected a number >= {low:g} and < {high:g} {unit}".rstrip()
-            + f", got {shorten(repr(value))}"
+def _links(links, machine, where: str) -> tuple[Material | None, LinkSection | None]:
+    """The material and section of a validated ``[stiffness.links]`` table (or None)."""
+    if links is None:
+        return None, None
+    if links.from_machine:
+        if machine is None:
+            raise InputError(f"{where}: from_machine needs a machine (material and sections)")
+        nu = _MACHINE_POISSON if links.poisson is None else links.poisson
+        e_gpa = machine.material.youngs_modulus_gpa
+        material = Material(
+            "machine file",
+            e_gpa,
+            nu,
+            f"machine {machine.name}: [material] youngs_modulus_gpa = {e_gpa:g}, ν = {nu:g}"
+            + ("" if links.poisson is not None else " (aluminium value, assumed)"),
         )
-
-
-def _check_values(table: dict, where: str) -> None:
-    """Types and magnitudes of the numbers, strings and booleans of one table, each
-    refused with its key named (`where`.key)."""
-    for key, value in table.items():
-        name = f"{where}.{key}"
-        if key in _RANGES:
-            _check_number(value, name, *_RANGES[key])
-            if key == "wall_mm" and 0.0 < value < _MIN_WALL_MM:
-                raise InputError(
-                    f"{name}: expected 0 (a solid section) or >= {_MIN_WALL_MM:g} mm, got {value!r}"
-                )
-        elif key in _STRINGS and not isinstance(value, str):
-            raise InputError(f"{name}: expected a string, got {shorten(repr(value))}")
-        elif key in _BOOLEANS and not isinstance(value, bool):
-            raise InputError(f"{name}: expected true or false, got {shorten(repr(value))}")
-        elif key == "stress_free_mm":
-            if not isinstance(value, list) or len(value) != 3:
-                raise InputError(f"{name}: expected 3 readings in mm, got {shorten(repr(value))}")
-            for k, v in enumerate(value):
-                _check_number(v, f"{name}[{k}]", -_STRESS_FREE_MM, _STRESS_FREE_MM, "mm")
-        elif key == "bearing_factors" and isinstance(value, dict):
-            for pattern, factor in value.items():
-                _check_number(factor, f"{name}[{pattern!r}]", *_FACTOR_RANGE, "")
-
-
-def _from_machine(links: dict, machine, where: str) -> tuple[Material, LinkSection]:
-    if machine is None:
-        raise InputError(f"{where}: from_machine needs a machine (material and sections)")
-    extra = sorted(set(links) - {"from_machine", "poisson"})
-    if extra:
-        raise InputError(f"{where}: from_machine takes only poisson besides, got {extra}")
-    nu = links.get("poisson", _MACHINE_POISSON)
-    e_gpa = machine.material.youngs_modulus_gpa
-    material = Material(
-        "machine file",
-        e_gpa,
-        nu,
-        f"machine {machine.name}: [material] youngs_modulus_gpa = {e_gpa:g}, ν = {nu:g}"
-        + ("" if "poisson" in links else " (aluminium value, assumed)"),
-    )
-    sec = machine.sections
-    outer, wall = sec.link_outer_diameter_mm, sec.link_wall_mm
-    return material, LinkSection("round", outer, outer, 0.0 if 2 * wall >= outer else wall)
-
-
-def _factors(table, where: str) -> list[tuple[str, float]]:
-    import fnmatch
-
-    if not isinstance(table, dict):
-        raise InputError(f"{where}.bearing_factors: expected a table pattern = factor")
-    out = []
-    for pattern, factor in table.items():
-        if not any(fnmatch.fnmatchcase(j, pattern) for j in REVOLUTE_JOINTS):
-            raise InputError(
-                f"{where}.bearing_factors: {pattern!r} matches no revolute joint; joints "
-                f"are {', '.join(REVOLUTE_JOINTS)}"
-            )
-        out.append((pattern, factor))
-    return out
-
-
-def _check_table(table, where: str, keys: set[str]) -> None:
-    """InputError unless `table` is a dict whose keys are among `keys`."""
-    if not isinstance(table, dict):
-        raise InputError(f"{where}: expected a table")
-    unknown = sorted(set(table) - keys)
-    if unknown:
-        raise InputError(f"{where}: unknown keys {unknown}; expected {sorted(keys)}")
+        sec = machine.sections
+        outer, wall = sec.link_outer_diameter_mm, sec.link_wall_mm
+        return material, LinkSection("round", outer, outer, 0.0 if 2 * wall >= outer else wall)
+    if links.E_GPa is None:
+        material = Material(links.material, *MATERIALS[links.material])
+    else:
+        nu = 0.3 if links.poisson is None else links.poisson
+        name = links.material or "declared"
+        material = Material(name, links.E_GPa, nu, links.material_source)
+    if links.shape == "round":
+        size = (links.diameter_mm, links.diameter_mm)
+    else:
+        size = (links.width_mm, links.depth_mm)
+    return material, LinkSection(links.shape, *size, links.wall_mm)
 
 
 def parse_stiffness(table, source: str = "<stiffness>", machine=None) -> ChainStiffness:
-    """`ChainStiffness` from the ``[stiffness]`` table (a dict; module docstring);
-    `machine` (a `MachineSpec`) for ``from_machine = true``."""
+    """`ChainStiffness` from the ``[stiffness]`` table (a dict; module docstring),
+    checked by `cpm_model.stiffness_schema.StiffnessTable`; `machine` (a `MachineSpec`)
+    for ``from_machine = true``. InputError naming `source` and the key."""
+    from cpm_model.schema import validate
+    from cpm_model.stiffness_schema import StiffnessTable
+
     where = f"{source}: [stiffness]"
-    _check_table(table, where, _STIFFNESS_KEYS)
-    if "bearing_Nm_per_rad" not in table or "bearing_source" not in table:
-        raise InputError(f"{where}: expected bearing_Nm_per_rad and bearing_source")
-    _check_values(table, where)
-    for key in ("links", "guides"):
-        if isinstance(table.get(key), dict):
-            _check_values(table[key], f"{where}.{key}")
+    checked = validate(StiffnessTable, table, source, prefix="[stiffness]")
+    guides = checked.guides
     try:
-        return _parse_stiffness(table, where, machine)
-    except InputError as exc:
+        material, section = _links(checked.links, machine, f"{where}.links")
+        return ChainStiffness(
+            actuator_N_per_um=None if guides is None else guides.actuator_N_per_um,
+            guide_Nm_per_rad=None if guides is None else guides.guide_Nm_per_rad,
+            guide_source="" if guides is None else guides.source or "",
+            bearing_factors=tuple(checked.bearing_factors.items()),
+            bearing_Nm_per_rad=checked.bearing_Nm_per_rad,
+            bearing_source=checked.bearing_source,
+            material=material,
+            section=section,
+            stress_free_mm=checked.stress_free_mm,
+        )
+    except InputError as exc:  # the dataclasses' checks across keys (wall within the section)
         message = str(exc)
         raise InputError(message if message.startswith(source) else f"{where}: {message}") from None
-
-
-def _parse_stiffness(table: dict, where: str, machine) -> ChainStiffness:
-    material = section = None
-    links = table.get("links")
-    if links is not None:
-        lw = f"{where}.links"
-        _check_table(links, lw, _LINK_KEYS)
-        if links.get("from_machine") is True:
-            material, section = _from_machine(links, machine, lw)
-        elif "from_machine" in links and links["from_machine"] is not False:
-            raise InputError(f"{lw}: from_machine: expected true or false")
-        else:
-            material, section = _material(links, lw), _section(links, lw)
-    guides = table.get("guides", {})
-    if not isinstance(guides, dict) or not set(guides) <= _GUIDE_KEYS:
-        raise InputError(f"{where}.guides: expected a table with keys {sorted(_GUIDE_KEYS)}")
-    if guides and "source" not in guides:
-        raise InputError(f"{where}.guides: source: say where the values come from")
-    return ChainStiffness(
-        actuator_N_per_um=guides.get("actuator_N_per_um"),
-        guide_Nm_per_rad=guides.get("guide_Nm_per_rad"),
-        guide_source=guides.get("source", ""),
-        bearing_factors=tuple(_factors(table.get("bearing_factors", {}), where)),
-        bearing_Nm_per_rad=table["bearing_Nm_per_rad"],
-        bearing_source=table["bearing_source"],
-        material=material,
-        section=section,
-        stress_free_mm=table.get("stress_free_mm", (0.0, 0.0, 0.0)),
-    )
 
 
 def load_stiffness(path, machine=None) -> ChainStiffness | None:

@@ -1,0 +1,137 @@
+"""Lines of input-validation code per file format, at a git revision (issue 21).
+
+Counted: the source lines (``end_lineno - lineno + 1``, docstrings and comments inside
+included) of the named top-level functions, assignments and classes, and of the named
+methods (``Class.method``), found with `ast` in the file as it is at the revision.
+Two groups per format: ``reader`` (the code that checks a parsed file's keys, types,
+ranges and caps, and the schema modules that replace it) and ``guards`` (the frozen
+dataclasses' ``__post_init__`` checks of programmatic input, kept unchanged).
+
+Run: ``python -m benchmarks.validator_lines REV`` (e.g. ``fbb1bde`` and ``HEAD``).
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+
+__all__ = ["FORMATS", "count", "main"]
+
+_GUARDS = "guards"
+_READER = "reader"
+
+FORMATS = {
+    "machine file": {
+        "cpm_model/machine_file.py": {
+            _READER: (
+                "_TOP_KEYS _PAYLOAD_KEYS _GRAVITY_KEYS _LIMB_REQUIRED _LIMB_OPTIONAL "
+                "_BALLBAR_REQUIRED _BALLBAR_OPTIONAL _BALLBAR_THERMAL _THERMAL_KEYS "
+                "_MATERIAL_KEYS _SECTION_KEYS _table _require _WHAT _as_dict _build "
+                "machine_from_dict _machine_extras"
+            ),
+            _GUARDS: (
+                "_LIMITS _type_name _is_number _float _positive _numbers _alpha _source "
+                "_unit _short _gravity PayloadSpec.__post_init__ LimbSpec.__post_init__ "
+                "BallbarSpec.__post_init__ MaterialSpec.__post_init__ "
+                "ThermalSpec.__post_init__ SectionSpec.__post_init__ "
+                "MachineSpec.__post_init__"
+            ),
+        },
+        "cpm_model/machine_schema.py": {_READER: "*"},
+    },
+    "stiffness table": {
+        "cpm_model/stiffness.py": {
+            _READER: (
+                "_material _section _STIFFNESS_KEYS _GUIDE_KEYS _LINK_KEYS _RANGES "
+                "_FACTOR_RANGE _MIN_WALL_MM _STRESS_FREE_MM _STRINGS _BOOLEANS _is_number "
+                "_check_number _check_values _from_machine _factors _check_table "
+                "parse_stiffness _parse_stiffness"
+            ),
+            _GUARDS: (
+                "_positive Material.__post_init__ LinkSection.__post_init__ "
+                "ChainStiffness.__post_init__"
+            ),
+        },
+        "cpm_model/stiffness_schema.py": {_READER: "*"},
+    },
+    "error-model file": {
+        "cpm_model/error_model.py": {
+            _READER: "_strings parse_error_model",
+            _GUARDS: "ErrorModel.__post_init__",
+        },
+        "cpm_model/error_model_schema.py": {_READER: "*"},
+    },
+    "error budget": {
+        "analysis/error_budget.py": {
+            _READER: "_BUDGET_RANGES _budget_number read_error_budget",
+            _GUARDS: "_nonneg_vector ErrorBudget.__post_init__",
+        },
+        "analysis/error_budget_schema.py": {_READER: "*"},
+    },
+    "parameter file": {
+        "cpm_model/param_files.py": {
+            _READER: (
+                "_REDUCED_KEYS _PLANE_KEYS _LIMB_KEYS _numbers _finite _short _bounded "
+                "_number _check_keys params_from_dict"
+            ),
+        },
+        "cpm_model/param_schema.py": {_READER: "*"},
+    },
+    "shared": {"cpm_model/schema.py": {_READER: "*"}},
+}
+"""format → {file: {group: names separated by spaces, or "*": the whole file}}."""
+
+
+def _source(rev: str, path: str) -> str | None:
+    run = subprocess.run(["git", "show", f"{rev}:{path}"], capture_output=True, text=True)
+    return run.stdout if run.returncode == 0 else None
+
+
+def _spans(tree: ast.Module) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for node in tree.body:
+        size = node.end_lineno - node.lineno + 1
+        if isinstance(node, ast.FunctionDef | ast.ClassDef):
+            out[node.name] = size
+            if isinstance(node, ast.ClassDef):
+                for item in node.body:
+                    if isinstance(item, ast.FunctionDef):
+                        out[f"{node.name}.{item.name}"] = item.end_lineno - item.lineno + 1
+        elif isinstance(node, ast.Assign | ast.AnnAssign):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for target in targets:
+                if isinstance(target, ast.Name):
+                    out[target.id] = size
+    return out
+
+
+def count(rev: str) -> dict[str, dict[str, int]]:
+    """{format: {group: lines}} at `rev` (a missing file or name counts 0)."""
+    out: dict[str, dict[str, int]] = {}
+    for fmt, files in FORMATS.items():
+        totals = out.setdefault(fmt, {_READER: 0, _GUARDS: 0})
+        for path, groups in files.items():
+            text = _source(rev, path)
+            if text is None:
+                continue
+            spans = _spans(ast.parse(text))
+            for group, names in groups.items():
+                if names == "*":
+                    totals[group] += len(text.splitlines())
+                else:
+                    totals[group] += sum(spans.get(name, 0) for name in names.split())
+    return out
+
+
+def main(argv: list[str]) -> int:
+    """Print the table of each revision in `argv`."""
+    for rev in argv or ["HEAD"]:
+        print(f"revision {rev}")
+        for fmt, groups in count(rev).items():
+            print(f"  {fmt:18s} reader {groups[_READER]:5d}   guards {groups[_GUARDS]:5d}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
