@@ -221,7 +221,7 @@ def _what(error: dict, model, loc: tuple, table: str) -> str:
         return f"unknown key (expected one of {known})"
     if kind in bounds:
         sign, name = bounds[kind]
-        what = "an integer" if isinstance(value, int) else "a number"
+        what = "an integer" if info is not None and info.annotation is int else "a number"
         return f"expected {what} {sign} {_bound(ctx[name])}{unit}, got {got(value)}"
     if kind == "finite_number":
         return f"expected a finite number{within}, got {got(value)}"

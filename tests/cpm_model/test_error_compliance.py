@@ -187,7 +187,7 @@ def test_stiffness_table_parsing():
         ({**table, "guides": {"guide_Nm_per_rad": 1e5}}, "source"),
         ({**table, "links": {"from_machine": True}}, "needs a machine"),
         ({"bearing_Nm_per_rad": 5e4}, "bearing_source"),
-        ({**table, "bogus": 1}, "unknown keys"),
+        ({**table, "bogus": 1}, r"\[stiffness\]\.bogus: unknown key \(expected one of bearing"),
         ({**table, "links": {"E_GPa": 70, "shape": "round", "diameter_mm": 3}}, "source"),
         ({**table, "links": {"material": "steel", "shape": "hex"}}, "shape"),
         ({**table, "bearing_Nm_per_rad": -1.0}, "bearing_Nm_per_rad: expected a number >= 0.001"),
