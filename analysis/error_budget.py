@@ -71,12 +71,11 @@ from calibration.setup import setup_truth
 from calibration.simulate import ballbar_pattern
 from cpm_model.checks import bounded_float, frozen_vector, integer, read_only
 from cpm_model.errors import InputError
-from cpm_model.files import read_input_toml, shorten
+from cpm_model.files import read_input_toml
 from cpm_model.fit_layout import FIT_LAYOUT, FitLayout
 from cpm_model.machine import CIRCLE_RADIUS_MM
 from cpm_model.machine_file import MachineSpec
 from cpm_model.params import ReducedParams
-from cpm_model.plausibility import MAX_NOISE_UM
 from cpm_model.reduced import ReducedModel
 
 from .circle import CircleSpec, run_circle_test
@@ -205,65 +204,24 @@ def error_budget_toml(budget: ErrorBudget) -> str:
     return "\n".join(lines) + "\n"
 
 
-# (low, high) of each number of a budget file, in the key's unit: low <= value <= high
-_BUDGET_RANGES = {
-    "backlash_um": (0.0, MAX_NOISE_UM),
-    "periodic_amplitude_um": (0.0, MAX_NOISE_UM),
-    "periodic_pitch_mm": (0.0, 1.0e5),
-    "straightness_um": (0.0, MAX_NOISE_UM),
-    "thermal_ppm_per_K": (-1.0e3, 1.0e3),
-    "thermal_delta_K": (-1.0e3, 1.0e3),
-    "noise_um": (0.0, MAX_NOISE_UM),
-}
-
-
-def _budget_number(value, key: str, path) -> None:
-    low, high = _BUDGET_RANGES[key.split("[")[0]]
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InputError(f"{path}: {key}: expected a number, got {shorten(repr(value))}")
-    try:
-        x = float(value)
-    except OverflowError:
-        x = math.inf
-    if not (math.isfinite(x) and low <= x <= high):
-        raise InputError(
-            f"{path}: {key}: expected a number in [{low:g}, {high:g}], got {shorten(repr(value))}"
-        )
-
-
 def read_error_budget(path) -> ErrorBudget:
-    """An ErrorBudget from a TOML file; keys not given are zero (noise: the machine's
-    accuracy).
+    """An ErrorBudget from a TOML file; keys not given keep their default (zero; the
+    noise: the machine's accuracy).
 
     Read by the guarded input layer (`cpm_model.files.read_input_toml`: regular
-    file, size cap, UTF-8, nesting cap). One-line InputError naming the file and
-    the key for unknown keys, wrong types or values out of range.
+    file, size cap, UTF-8, nesting cap) and checked by the schema
+    (`analysis.error_budget_schema.ErrorBudgetFile`): one-line InputError naming the
+    file and the key for unknown keys, wrong types or values out of range.
     """
+    from analysis.error_budget_schema import ErrorBudgetFile
+    from cpm_model.schema import validate
+
     path = Path(path)
-    data = read_input_toml(path, "a UTF-8 TOML error budget")
-    known = set(_VECTOR_KEYS) | set(_SCALAR_KEYS) | {"approach"}
-    for key in data:
-        if key not in known:
-            raise InputError(
-                f"{path}: unknown key {shorten(repr(key))} (expected one of {sorted(known)})"
-            )
-    for key in _VECTOR_KEYS:
-        if key in data:
-            if not isinstance(data[key], list) or len(data[key]) != 3:
-                raise InputError(
-                    f"{path}: {key}: expected a list of 3 numbers, got {shorten(repr(data[key]))}"
-                )
-            for k, value in enumerate(data[key]):
-                _budget_number(value, f"{key}[{k}]", path)
-    for key in _SCALAR_KEYS:
-        if key in data:
-            _budget_number(data[key], key, path)
-    if "approach" in data and not isinstance(data["approach"], str):
-        raise InputError(
-            f"{path}: approach: expected a string, got {shorten(repr(data['approach']))}"
-        )
+    checked = validate(
+        ErrorBudgetFile, read_input_toml(path, "a UTF-8 TOML error budget"), str(path)
+    )
     try:
-        return ErrorBudget(**data)
+        return ErrorBudget(**checked.model_dump(exclude_unset=True))
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
 

@@ -207,60 +207,17 @@ def _select(rules, name: str, where: str, axis_reference: str = "home") -> Error
     return ErrorModel(name=name, parameters=tuple(ordered), axis_reference=axis_reference)
 
 
-def _strings(value, where: str) -> tuple[str, ...]:
-    items = [value] if isinstance(value, str) else value
-    if (
-        not isinstance(items, list | tuple)
-        or not items
-        or not all(isinstance(x, str) for x in items)
-    ):
-        raise InputError(
-            f"{where}: expected a string or a non-empty list of strings, got {shorten(repr(value))}"
-        )
-    return tuple(items)
-
-
 def parse_error_model(text: str, source: str = "<error model>") -> ErrorModel:
-    """An `ErrorModel` from the text of an error-model file (module docstring)."""
-    obj = parse_toml(text, source)
-    unknown = sorted(set(obj) - {"name", "axis_reference", "errors", "stiffness"})
-    if unknown:
-        raise InputError(
-            f"{source}: unknown keys {unknown}; expected name, axis_reference, [[errors]], "
-            "[stiffness]"
-        )
-    reference = obj.get("axis_reference", "home")
-    if not isinstance(reference, str) or reference not in AXIS_REFERENCES:
-        raise InputError(
-            f"{source}: axis_reference: expected one of {', '.join(AXIS_REFERENCES)}, "
-            f"got {shorten(repr(reference))}"
-        )
-    name = obj.get("name", Path(source).stem)
-    if not isinstance(name, str) or "\n" in name or len(name) > MAX_NAME_CHARS:
-        raise InputError(
-            f"{source}: name: expected a one-line string of at most {MAX_NAME_CHARS} "
-            f"characters, got {shorten(repr(name))}"
-        )
-    tables = obj.get("errors")
-    if not isinstance(tables, list) or not tables:
-        raise InputError(f"{source}: expected at least one [[errors]] table")
-    rules = []
-    for k, table in enumerate(tables):
-        if not isinstance(table, dict):
-            raise InputError(
-                f"{source}: errors[{k}]: expected a table with keys joints and params, "
-                f"got {shorten(repr(table))}"
-            )
-        extra = sorted(set(table) - {"joints", "params"})
-        if extra or "joints" not in table or "params" not in table:
-            raise InputError(f"{source}: errors[{k}]: expected keys joints and params only")
-        rules.append(
-            (
-                _strings(table["joints"], f"{source}: errors[{k}].joints"),
-                _strings(table["params"], f"{source}: errors[{k}].params"),
-            )
-        )
-    return _select(rules, name, source, reference)
+    """An `ErrorModel` from the text of an error-model file (module docstring), checked
+    by `cpm_model.error_model_schema.ErrorModelFile`; InputError naming `source` and the
+    key."""
+    from cpm_model.error_model_schema import ErrorModelFile
+    from cpm_model.schema import validate
+
+    checked = validate(ErrorModelFile, parse_toml(text, source), source)
+    rules = [(tuple(table.joints), tuple(table.params)) for table in checked.errors]
+    name = Path(source).stem if checked.name is None else checked.name
+    return _select(rules, name, source, checked.axis_reference)
 
 
 def load_error_model(path) -> ErrorModel:

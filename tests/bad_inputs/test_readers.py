@@ -196,9 +196,9 @@ CONTENT_CASES = [
     ("errors_wall_string.toml", load_stiffness, "links.wall_mm", "number in mm, got a string 'thin'"),
     ("errors_material_list.toml", load_stiffness, "links.material", "a string, got an array ['steel']"),
     ("errors_nested.toml", load_stiffness, "nested too deeply", "32 levels"),
-    ("budget_backlash_bools.toml", read_error_budget, "backlash_um[0]", "number, got True"),
-    ("budget_noise_huge.toml", read_error_budget, "noise_um", "in [0, 10000]"),
-    ("budget_string_number.toml", read_error_budget, "thermal_delta_K", "number, got '0.5'"),
+    ("budget_backlash_bools.toml", read_error_budget, "backlash_um[0]", "number in um, got a boolean true"),
+    ("budget_noise_huge.toml", read_error_budget, "noise_um", "expected a number <= 10000 um, got"),
+    ("budget_string_number.toml", read_error_budget, "thermal_delta_K", "number in K, got a string '0.5'"),
     ("budget_nested.toml", read_error_budget, "nested too deeply", "32 levels"),
 ]
 

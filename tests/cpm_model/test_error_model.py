@@ -52,9 +52,9 @@ def test_file_round_trip(tmp_path):
     [
         ('[[errors]]\njoints = "limb9_*"\nparams = ["axis"]\n', "matches no joint"),
         ('[[errors]]\njoints = "limb1_P"\nparams = ["twist"]\n', "apply to none"),
-        ('[[errors]]\njoints = "limb1_P"\n', "joints and params"),
+        ('[[errors]]\njoints = "limb1_P"\n', r"errors\[0\]\.params: missing key"),
         ("name = 3\n[[errors]]\n", "name"),
-        ("bogus = 1\n", "unknown keys"),
+        ("bogus = 1\n", "bad.toml: bogus: unknown key"),
         ("[[errors\n", "not valid TOML"),
     ],
 )
