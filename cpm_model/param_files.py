@@ -20,7 +20,6 @@ without the key is accepted for any machine, and a missing d0_mm is the machine'
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -38,77 +37,10 @@ __all__ = [
     "save_params",
 ]
 
-_REDUCED_KEYS = {
-    "model",
-    "gamma_deg",
-    "theta_deg",
-    "dq_mm",
-    "dl_mm",
-    "d0_mm",
-    "scale",
-    "report",
-    "machine",
-}
-_PLANE_KEYS = {"model", "limbs", "d0_mm", "report", "machine"}
-_LIMB_KEYS = {"u", "gamma_deg", "n_mm"}
-
-
-def _numbers(obj: dict, key: str, size: int, where: str, default=None) -> list[float]:
-    if key not in obj:
-        if default is None:
-            raise InputError(f"{where}: missing key '{key}' (expected {size} numbers)")
-        return list(default)
-    value = obj[key]
-    if (
-        not isinstance(value, list)
-        or len(value) != size
-        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-    ):
-        raise InputError(
-            f"{where}: key '{key}': expected a list of {size} numbers, got {_short(value)}"
-        )
-    if not all(_finite(v) for v in value):
-        raise InputError(f"{where}: key '{key}': expected finite numbers, got {_short(value)}")
-    return [float(v) for v in value]
-
-
-def _finite(value) -> bool:
-    """math.isfinite that also rejects integers too large for a float."""
-    try:
-        return math.isfinite(value)
-    except OverflowError:
-        return False
-
 
 def _short(value) -> str:
     """repr(value) cut to one short line."""
     return shorten(repr(value))
-
-
-def _bounded(values: list[float], key: str, limit_deg: float, where: str) -> list[float]:
-    for k, v in enumerate(values):
-        if abs(v) >= limit_deg:
-            raise InputError(
-                f"{where}: key '{key}'[{k}] = {v:g} deg; expected |{key}| < {limit_deg:g} deg"
-            )
-    return values
-
-
-def _number(obj: dict, key: str, where: str, default=None) -> float:
-    if key not in obj:
-        if default is None:
-            raise InputError(f"{where}: missing key '{key}' (expected a number)")
-        return float(default)
-    value = obj[key]
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not _finite(value):
-        raise InputError(f"{where}: key '{key}': expected a finite number, got {_short(value)}")
-    return float(value)
-
-
-def _check_keys(obj: dict, allowed: set[str], where: str) -> None:
-    unknown = sorted(set(obj) - allowed)
-    if unknown:
-        raise InputError(f"{where}: unknown key '{unknown[0]}' (expected one of {sorted(allowed)})")
 
 
 def _machine(machine):
@@ -120,60 +52,45 @@ def _machine(machine):
 
 
 def params_from_dict(obj, machine, source: str = "<params>") -> PlaneParams | ReducedParams:
-    """Parse a parameter-file object; InputError naming `source` and the key.
+    """Parse a parameter-file object, checked by the schema (`cpm_model.param_schema`);
+    InputError naming `source` and the key.
 
     machine: the `MachineSpec` the file is read for: a
     "machine" record must match it; its d̄0 is the default of a missing d0_mm.
     """
+    from cpm_model.param_schema import PlaneFile, ReducedFile
+    from cpm_model.schema import got, validate
+
     machine = _machine(machine)
     if not isinstance(obj, dict):
-        raise InputError(f"{source}: expected a JSON object, got {type(obj).__name__}")
-    model = obj.get("model")
+        raise InputError(f"{source}: expected a JSON object, got {got(obj)}")
     if "model" not in obj:
-        raise InputError(f'{source}: missing key \'model\' (expected "reduced" or "plane")')
-    if "report" in obj and not isinstance(obj["report"], dict):
-        raise InputError(
-            f"{source}: key 'report': expected an object, got {type(obj['report']).__name__}"
-        )
+        raise InputError(f'{source}: model: missing key (expected "reduced" or "plane")')
+    schema = {"reduced": ReducedFile, "plane": PlaneFile}.get(obj["model"])
+    if schema is None:
+        raise InputError(f'{source}: model: expected "reduced" or "plane", got {got(obj["model"])}')
     if "machine" in obj:
         machine.check_record(obj["machine"], source)
+    checked = validate(schema, obj, source, table="an object")
+    d0_mm = machine.d0_mm if checked.d0_mm is None else checked.d0_mm
     try:
-        if model == "reduced":
-            _check_keys(obj, _REDUCED_KEYS, source)
-            gamma = _bounded(_numbers(obj, "gamma_deg", 3, source), "gamma_deg", 90.0, source)
-            theta = _bounded(_numbers(obj, "theta_deg", 3, source), "theta_deg", 45.0, source)
+        if isinstance(checked, ReducedFile):
             return ReducedParams(
-                gamma_rad=np.radians(gamma),
-                theta_rad=np.radians(theta),
-                dq_mm=_numbers(obj, "dq_mm", 3, source, default=(0.0, 0.0, 0.0)),
-                dl_mm=_number(obj, "dl_mm", source, default=0.0),
-                d0_mm=_numbers(obj, "d0_mm", 3, source, default=machine.d0_mm),
-                scale=_numbers(obj, "scale", 3, source, default=(1.0, 1.0, 1.0)),
+                gamma_rad=np.radians(checked.gamma_deg),
+                theta_rad=np.radians(checked.theta_deg),
+                dq_mm=checked.dq_mm,
+                dl_mm=checked.dl_mm,
+                d0_mm=d0_mm,
+                scale=checked.scale,
             )
-        if model == "plane":
-            _check_keys(obj, _PLANE_KEYS, source)
-            limbs = obj.get("limbs")
-            if not isinstance(limbs, list) or len(limbs) != 3:
-                raise InputError(f"{source}: key 'limbs': expected a list of 3 limb objects")
-            normals, gamma, offsets = [], [], []
-            for i, limb in enumerate(limbs):
-                where = f"{source}: limbs[{i}]"
-                if not isinstance(limb, dict):
-                    raise InputError(f"{where}: expected an object with keys u, gamma_deg, n_mm")
-                _check_keys(limb, _LIMB_KEYS, where)
-                normals.append(_numbers(limb, "u", 3, where))
-                gamma += _bounded([_number(limb, "gamma_deg", where)], "gamma_deg", 90.0, where)
-                offsets.append(_number(limb, "n_mm", where))
-            return PlaneParams(
-                normals=normals,
-                gamma_rad=np.radians(gamma),
-                n_mm=offsets,
-                d0_mm=_numbers(obj, "d0_mm", 3, source, default=machine.d0_mm),
-            )
-    except InputError as exc:
-        msg = str(exc)
-        raise InputError(msg if msg.startswith(source) else f"{source}: {msg}") from None
-    raise InputError(f'{source}: key \'model\': expected "reduced" or "plane", got {_short(model)}')
+        return PlaneParams(
+            normals=[limb.u for limb in checked.limbs],
+            gamma_rad=np.radians([limb.gamma_deg for limb in checked.limbs]),
+            n_mm=[limb.n_mm for limb in checked.limbs],
+            d0_mm=d0_mm,
+        )
+    except InputError as exc:  # the geometry: unit, independent directions; the scale
+        raise InputError(f"{source}: {exc}") from None
 
 
 def params_to_dict(

@@ -194,6 +194,27 @@ def got(value) -> str:
     return shorten(repr(value), 60)
 
 
+_KINDS = {float: "a number", int: "an integer", str: "a string", bool: "true or false"}
+
+
+def _described(info, within: str) -> str | None:
+    """What a field holds: its description (also one inside Optional[Annotated[...]]),
+    else its kind for a plain number, integer, string or boolean field."""
+    if info is None:
+        return None
+    if info.description:
+        return info.description
+    stack = [info.annotation]
+    while stack:
+        annotation = stack.pop()
+        for meta in getattr(annotation, "__metadata__", ()):
+            if getattr(meta, "description", None):
+                return meta.description
+        stack.extend(typing.get_args(annotation))
+    kind = _KINDS.get(info.annotation)
+    return kind + within if kind == "a number" else kind
+
+
 def _bound(value) -> str:
     """A range bound as written in a message: 100000, 0.5, 1e+10."""
     if float(value).is_integer() and abs(value) < 1e7:
@@ -204,9 +225,9 @@ def _bound(value) -> str:
 def _what(error: dict, model, loc: tuple, table: str) -> str:
     kind, ctx, value = error["type"], error.get("ctx", {}), error.get("input")
     holder, info = _walk(model, loc)
-    described = info.description if info is not None and info.description else None
     unit = _unit(loc)
     within = f" in {unit}" if unit else ""
+    described = _described(info, within)
     unit = f" {unit}" if unit else ""
     bounds = {
         "greater_than": (">", "gt"),

@@ -37,9 +37,9 @@ def test_ik_inverts_fk(truth_file, capsys):
 
 BAD_PARAMETER_FILES = [
     ("[1, 2]", "JSON object"),
-    ('{"model": "reduced", "theta_deg": [0, 0, 0]}', "'gamma_deg'"),
-    ('{"model": "reduced", "gamma_deg": [0, "a", 0], "theta_deg": [0, 0, 0]}', "'gamma_deg'"),
-    ('{"model": "serial"}', "'model'"),
+    ('{"model": "reduced", "theta_deg": [0, 0, 0]}', "json: gamma_deg"),
+    ('{"model": "reduced", "gamma_deg": [0, "a", 0], "theta_deg": [0, 0, 0]}', "json: gamma_deg"),
+    ('{"model": "serial"}', "json: model: expected"),
     ("not json", "not valid JSON"),
 ]
 """(file content, a fragment of the one-line error) of parameter files every command refuses."""

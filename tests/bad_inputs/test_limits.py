@@ -116,9 +116,9 @@ def _machine_with(w: Path, old: str, new: str) -> Path:
 
 _SIM = ["simulate", "ballbar"]
 _MACHINE_CAPS = {
-    "poses-2e6": ("poses = 32", "poses = 2000000", _SIM, ["ballbar.poses", "at most 1000000"]),
+    "poses-2e6": ("poses = 32", "poses = 2000000", _SIM, ["ballbar.poses", "expected an integer <= 1000000, got 2000000"]),
     "poses-1e29": ("poses = 32", "poses = 1e29", _SIM, ["ballbar.poses", "integer"]),
-    "poses-below-lengths": ("poses = 32", "poses = 1", _SIM, ["ballbar.poses", "1 poses for 2"]),
+    "poses-below-lengths": ("poses = 32", "poses = 1", _SIM, ["ballbar.poses", "at least one pose per bar length (2), got 1"]),
     "plan-poses": (
         "poses = 32",
         "poses = 20000",
@@ -129,19 +129,19 @@ _MACHINE_CAPS = {
         "lengths_mm = [100.0, 150.0]",
         "lengths_mm = [" + ", ".join(f"{100 + k}.0" for k in range(100_000)) + "]",
         _SIM,
-        ["ballbar.lengths_mm", "100000 bar lengths; expected at most 64"],
+        ["ballbar.lengths_mm", "expected 1 to 64 bar lengths > 0 mm, got 100000"],
     ),
     "accuracy": (
         "accuracy_um = 0.5",
         "accuracy_um = 1e5",
         _SIM,
-        ["ballbar.accuracy_um", "at most 10000 um"],
+        ["ballbar.accuracy_um", "expected a number <= 10000 um"],
     ),
     "density": (
         "density_kg_m3 = 2700.0",
         "density_kg_m3 = 1e308",
         ["urdf"],
-        ["material.density_kg_m3", "implausible"],
+        ["material.density_kg_m3", "expected a number < 100000 kg/m^3, got 1e+308"],
     ),
 }
 
