@@ -12,12 +12,13 @@ from pydantic import Field
 from cpm_model.plausibility import MAX_NOISE_UM
 from cpm_model.schema import Strict, Vector
 
-__all__ = ["ErrorBudgetFile"]
+__all__ = ["ErrorBudgetFile", "Signed", "Um"]
 
 Um = Annotated[float, Field(ge=0.0, le=MAX_NOISE_UM)]
 """An error of the machine or the instrument, 0 to `MAX_NOISE_UM` [µm]."""
 
 Signed = Annotated[float, Field(ge=-1.0e3, le=1.0e3)]
+"""An expansion coefficient [ppm/K] or a temperature drift [K], |value| <= 1000."""
 
 
 class ErrorBudgetFile(Strict):

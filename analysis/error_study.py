@@ -564,12 +564,10 @@ def error_study_markdown(study: ErrorStudy) -> str:
 
 def write_error_study(study: ErrorStudy, directory, force: bool = False) -> list:
     """Write errors.json and report.md into `directory`, all or nothing."""
-    import json
-
-    from cpm_model.files import write_files
+    from cpm_model.files import json_text, write_files
 
     texts = {
-        "errors.json": json.dumps(study.record(), indent=2, allow_nan=False) + "\n",
+        "errors.json": json_text(study.record(), "errors.json"),
         "report.md": error_study_markdown(study),
     }
     return write_files(directory, texts, force=force)

@@ -3,12 +3,11 @@ written all or nothing."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from cpm_model.files import write_files
+from cpm_model.files import json_text, write_files
 
 from .parallelism_study import ParallelismStudy
 from .plots import figure_png_bytes, new_figure
@@ -456,7 +455,7 @@ def twist_markdown(study: ParallelismStudy) -> str:
 def write_twist_study(study: ParallelismStudy, directory, force: bool = False) -> list[Path]:
     """Write twist.json, twist.md and FIGURES into `directory`, all or nothing."""
     texts: dict[str, str | bytes] = {
-        "twist.json": json.dumps(study.summary, indent=2, allow_nan=False) + "\n",
+        "twist.json": json_text(study.summary, "twist.json"),
         "twist.md": twist_markdown(study),
     }
     texts[FIGURES[0]] = _sweep_png(study)

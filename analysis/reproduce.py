@@ -12,7 +12,6 @@ controller) and after (calibrated controller) compensation, and write
 from __future__ import annotations
 
 import html
-import json
 import time
 from dataclasses import dataclass, replace
 
@@ -25,7 +24,7 @@ from calibration.setup import BallbarInstrument, simulate_ballbar_setup
 from calibration.simulate import simulate_ballbar
 from cpm_model.errors import InputError
 from cpm_model.eta_slots import BETA_SYMBOLS, GAMMA_SLOTS, beta_items
-from cpm_model.files import write_files
+from cpm_model.files import json_text, write_files
 from cpm_model.machine import (
     CIRCLE_RADIUS_MM,
     PAPER_AFTER_UM,
@@ -678,10 +677,9 @@ def write_reproduction(rep: Reproduction, directory, force: bool = False):
         "polar_after.png": figure_png_bytes(
             polar_figure(*rep.after, title="XY circle after calibration (compensated)")
         ),
-        "fit.json": json.dumps(params_to_dict(rep.fit.params, rep.report, rep.machine), indent=2)
-        + "\n",
+        "fit.json": json_text(params_to_dict(rep.fit.params, rep.report, rep.machine), "fit.json"),
         "ballbar.csv": ballbar_csv_text(rep.measurements, rep.machine),
-        "summary.json": json.dumps(rep.summary(), indent=2, allow_nan=False) + "\n",
+        "summary.json": json_text(rep.summary(), "summary.json"),
         "workspace_error.png": figure_png_bytes(map_slices_figure(rep.workspace)),
     }
     return write_files(directory, files, force=force)

@@ -11,9 +11,7 @@ atomically and nothing is written when an input is bad).
 
 from __future__ import annotations
 
-import json
-
-from cpm_model.files import check_folder_outputs_writable, write_files
+from cpm_model.files import check_folder_outputs_writable, json_text, write_files
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
@@ -115,7 +113,7 @@ def _cmd_circle_test(args) -> int:
     report["conventions"] = _CONVENTIONS
     if flags:
         report["flags"] = flags
-    metrics_text = json.dumps(report, indent=2, allow_nan=False) + "\n"
+    metrics_text = json_text(report, "metrics.json")
     trace_text = trace_csv_text(test, frame=_frames(args)["commanded"])
     png = figure_png_bytes(polar_figure(test, metrics))
 

@@ -20,11 +20,10 @@ are written together or not at all. Bad input exits 2 with one line, nothing wri
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from cpm_model.errors import InputError
-from cpm_model.files import check_outputs_writable, write_files
+from cpm_model.files import check_outputs_writable, json_text, write_files
 
 from .command import Command
 from .machine_option import (
@@ -186,7 +185,7 @@ def _cmd_plan_ballbar(args) -> int:
     }
     texts: dict[str, str | bytes] = {
         paths["csv"].name: plan_csv_text(plan, args.order, args.repeats, args.seed),
-        paths["json"].name: json.dumps(report, indent=2, allow_nan=False) + "\n",
+        paths["json"].name: json_text(report, paths["json"].name),
     }
     if args.figures:
         for key, data in plan_figures(plan, comparison).items():

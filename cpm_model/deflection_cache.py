@@ -17,10 +17,11 @@ from pathlib import Path
 
 import casadi as ca
 
+from cpm_model.files import json_text, read_input_bytes, read_input_text
+
 from .checks import read_only
 from .compiled import cache_dir
 from .deflection_map import DEFAULT_SPACING_MM, DeflectionMap
-from .files import read_input_bytes, read_input_text
 from .machine_file import MachineSpec
 
 __all__ = ["cached_deflection_map", "map_cache_path"]
@@ -75,7 +76,7 @@ def _write(path: Path, table: DeflectionMap) -> None:
     }
     try:
         path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-        atomic_write_text(path, json.dumps(record, allow_nan=False), force=True)
+        atomic_write_text(path, json_text(record, str(path), indent=None), force=True)
     except OSError:  # no cache: the map is still returned
         pass
 

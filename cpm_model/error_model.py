@@ -59,6 +59,8 @@ import fnmatch
 from dataclasses import dataclass
 from pathlib import Path
 
+from cpm_model.file_limits import MAX_NAME_CHARS  # the cap of the name, re-exported
+
 from .errors import InputError
 from .files import parse_toml, read_input_text, shorten
 
@@ -78,8 +80,6 @@ __all__ = [
     "parse_error_model",
 ]
 
-MAX_NAME_CHARS = 200
-"""Longest error-model name accepted (it is echoed in reports) [characters]."""
 
 JOINT_NAMES = (
     *(f"limb{i}_{j}" for i in (1, 2, 3) for j in ("P", "A", "M", "B")),

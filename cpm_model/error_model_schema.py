@@ -11,10 +11,10 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BeforeValidator, Field
 
-from cpm_model.error_model import MAX_NAME_CHARS
+from cpm_model.file_limits import MAX_NAME_CHARS
 from cpm_model.schema import Strict
 
-__all__ = ["ErrorModelFile", "ErrorsTable"]
+__all__ = ["ErrorModelFile", "ErrorsTable", "Strings"]
 
 
 def _listed(value):
@@ -45,9 +45,7 @@ class ErrorsTable(Strict):
 class ErrorModelFile(Strict):
     """An error-model file."""
 
-    name: Annotated[str, Field(max_length=MAX_NAME_CHARS), AfterValidator(_one_line)] | None = (
-        None
-    )
+    name: Annotated[str, Field(max_length=MAX_NAME_CHARS), AfterValidator(_one_line)] | None = None
     axis_reference: Literal["home", "previous"] = "home"
     errors: Annotated[
         list[ErrorsTable],

@@ -37,6 +37,7 @@ import errno
 import fcntl
 import hashlib
 import json
+import math
 import os
 import re
 import secrets
@@ -48,7 +49,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .errors import InputError
+from cpm_model.errors import CpmError, InputError
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -68,6 +69,7 @@ __all__ = [
     "check_output_path",
     "check_outputs_writable",
     "clean_stale_temporaries",
+    "json_text",
     "parse_toml",
     "read_input_bytes",
     "read_input_text",
@@ -601,6 +603,55 @@ def _publish(tmp: str, path: Path, force: bool) -> None:
         raise InputError(
             f"{path}: exists (written meanwhile by another program); pass --force to overwrite it"
         ) from None
+
+
+# ------------------------------------------------------------------ JSON outputs
+def json_text(obj, target: str = "JSON output", indent: int | None = 2) -> str:
+    """The JSON text of `obj` for a file or stdout: never a non-finite number.
+
+    numpy arrays and scalars are written as lists and numbers. NaN and ±inf have no
+    JSON form, and ``json.dumps`` would write them as the non-standard ``NaN`` and
+    ``Infinity``: a value that may be undefined is stored as None (null) by its
+    producer (`cpm_model.jsonable.to_json_builtin` does so for reports); any other
+    non-finite number is a CpmError naming `target` and its key path, e.g.
+    ``fit.json: report.rms_um: expected a finite number …, got nan``. A text with `indent` ends with
+    a newline.
+    """
+    try:
+        text = json.dumps(obj, indent=indent, allow_nan=False, default=_json_builtin)
+    except ValueError:
+        where, value = _non_finite_path(obj)
+        raise CpmError(
+            f"{target}: {where}: expected a finite number (or null for an undefined value) "
+            f"in a JSON output, got {value}"
+        ) from None
+    return text + "\n" if indent is not None else text
+
+
+def _json_builtin(value):
+    """numpy arrays and scalars as lists and Python numbers (json.dumps default)."""
+    if type(value).__module__ == "numpy" and hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _non_finite_path(obj) -> tuple[str, float]:
+    """(key path ``a.b[2]``, value) of the first non-finite number in `obj`."""
+    stack = [(obj, "")]
+    while stack:
+        value, path = stack.pop()
+        if type(value).__module__ == "numpy" and hasattr(value, "tolist"):
+            value = value.tolist()
+        if isinstance(value, float) and not math.isfinite(value):
+            return path or "value", value
+        if isinstance(value, dict):
+            items = [(v, f"{path}.{k}" if path else str(k)) for k, v in value.items()]
+        elif isinstance(value, list | tuple):
+            items = [(v, f"{path}[{k}]") for k, v in enumerate(value)]
+        else:
+            continue
+        stack.extend(reversed(items))
+    return "value", math.nan  # pragma: no cover - json.dumps refused a finite object
 
 
 def atomic_write_text(path, text: str | bytes, force: bool = False) -> Path:

@@ -70,6 +70,22 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from cpm_model.file_limits import (  # the caps of the file format, re-exported
+    AXIS_TOLERANCE,
+    DEFAULT_POSES,
+    MAX_ALPHA_PPM_PER_K,
+    MAX_BAR_LENGTHS,
+    MAX_DENSITY_KG_M3,
+    MAX_GRAVITY_M_S2,
+    MAX_MM,
+    MAX_NAME_CHARS,
+    MAX_PAYLOAD_KG,
+    MAX_POSES,
+    MAX_YOUNGS_MODULUS_GPA,
+    QC10_ACCURACY_UM,
+    QC10_RANGE_MM,
+)
+
 from .errors import InputError
 from .files import parse_toml, read_input_text, shorten
 from .geometry import FullGeometry, LimbDesign, assemble
@@ -114,39 +130,9 @@ __all__ = [
     "parse_machine",
 ]
 
-AXIS_TOLERANCE = 1e-9
-"""Accepted |norm − 1| of an axis in a machine file."""
-
-MAX_MM = 1.0e5
-"""Every length, position or stroke of a machine file is below this in size (100 m) [mm]."""
-
-MAX_DENSITY_KG_M3 = 1.0e5
-"""Largest material density accepted (the densest metals are ~2.3e4) [kg/m³]."""
-
-MAX_YOUNGS_MODULUS_GPA = 1.0e4
-"""Largest Young's modulus accepted (diamond ~1.2e3) [GPa]."""
-
-MAX_PAYLOAD_KG = 1.0e4
-"""Largest payload accepted in a machine file [kg]."""
-
-MAX_GRAVITY_M_S2 = 100.0
-"""Largest |gravity| accepted in a machine file [m/s²] (10 g)."""
-
 STANDARD_GRAVITY_M_S2 = (0.0, 0.0, -9.80665)
 """Gravity of a machine file without ``[gravity]``: standard gravity along −Z of the
 base frame [m/s²]."""
-
-MAX_POSES = 1_000_000
-"""[ballbar] poses at most: the cap of ``cpm simulate --n`` (cpm_cli.values.MAX_POSES)."""
-
-MAX_BAR_LENGTHS = 64
-"""[ballbar] lengths_mm: bar lengths at most (each gets its share of the poses)."""
-
-MAX_NAME_CHARS = 200
-"""Longest machine name accepted (it labels reports, drawings and records) [characters]."""
-
-MAX_ALPHA_PPM_PER_K = 100.0
-"""|thermal expansion coefficient| below this [ppm/K] (metals 1-25, plastics up to ~100)."""
 
 REFERENCE_TEMP_C = 20.0
 """The reference temperature of lengths and scales [°C] (ISO 1): a fit with a thermal
@@ -160,16 +146,6 @@ _MIN_SIGMA = 1e-6  # smallest singular value of the revolute-axis matrix accepte
 STROKE_TOLERANCE_MM = 1e-3
 """Readings may lie this far outside the strokes [0, Δd] (rounding of a written
 campaign) [mm]: the one tolerance of every stroke-box test."""
-
-QC10_RANGE_MM = 1.0
-"""Measuring range ± of a QC10/QC20-class ball bar about its length [mm]; a
-machine file's ``[ballbar] range_mm`` when the key is absent."""
-
-QC10_ACCURACY_UM = 0.5
-"""Accuracy ± of a QC10-class ball bar [µm]; ``[ballbar] accuracy_um`` when absent."""
-
-DEFAULT_POSES = 32
-"""Poses of a ball-bar campaign (two hemispheres of 16); ``[ballbar] poses`` when absent."""
 
 _PAYLOAD_KEYS = ("mass_kg", "com_mm", "source")
 _LIMB_REQUIRED = (
@@ -1085,6 +1061,10 @@ def _toml_table(name: str, table: dict) -> list[str]:
 # ---------------------------------------------------------------- reading
 
 
+def _as_dict(spec) -> dict:
+    return {f.name: getattr(spec, f.name) for f in fields(spec)}
+
+
 def machine_from_dict(obj, source: str = "<machine>") -> MachineSpec:
     """A `MachineSpec` from parsed TOML content; InputError naming `source` and the key.
 
@@ -1095,16 +1075,20 @@ def machine_from_dict(obj, source: str = "<machine>") -> MachineSpec:
 
     top = validate(MachineFile, obj, source)
     extra: dict = {}
-    for key, kind in (
-        ("ballbar", BallbarSpec),
-        ("material", MaterialSpec),
-        ("sections", SectionSpec),
-        ("payload", PayloadSpec),
-        ("thermal", ThermalSpec),
+    for key, kind, defaults in (
+        ("ballbar", BallbarSpec, {}),
+        ("material", MaterialSpec, _as_dict(ASSUMED_MATERIAL)),
+        ("sections", SectionSpec, _as_dict(ASSUMED_SECTIONS)),
+        ("payload", PayloadSpec, {}),
+        ("thermal", ThermalSpec, {}),
     ):
         table = getattr(top, key)
         if table is not None:
-            extra[key] = kind(**table.model_dump())
+            values = {**defaults, **table.model_dump(exclude_unset=defaults != {})}
+            try:  # the checks across keys of the dataclasses (the wall within the section)
+                extra[key] = kind(**values)
+            except InputError as exc:
+                raise InputError(f"{source}: {key}.{exc}") from None
     if top.gravity is not None:
         extra["gravity_m_s2"] = tuple(top.gravity.vector_m_s2)
     if top.stiffness is not None:

@@ -16,9 +16,7 @@ from typing import Annotated, Any
 
 from pydantic import AfterValidator, Field, model_validator
 
-from cpm_model.machine_file import (
-    ASSUMED_MATERIAL,
-    ASSUMED_SECTIONS,
+from cpm_model.file_limits import (
     AXIS_TOLERANCE,
     DEFAULT_POSES,
     MAX_ALPHA_PPM_PER_K,
@@ -37,13 +35,18 @@ from cpm_model.plausibility import MAX_NOISE_UM
 from cpm_model.schema import KeyError_, Strict, Vector
 
 __all__ = [
+    "Alpha",
+    "Axis",
     "BallbarTable",
     "GravityTable",
     "LimbTable",
     "MachineFile",
     "MaterialTable",
+    "Mm",
     "PayloadTable",
+    "PositiveMm",
     "SectionsTable",
+    "Source",
     "ThermalTable",
 ]
 
@@ -135,8 +138,7 @@ class BallbarTable(Strict):
         if (self.bar_alpha_ppm_per_K is None) != (self.bar_alpha_source is None):
             raise KeyError_(
                 "bar_alpha_ppm_per_K",
-                "expected it with bar_alpha_source (the value and where it comes from) or "
-                "neither",
+                "expected it with bar_alpha_source (the value and where it comes from) or neither",
             )
         if self.poses < len(self.lengths_mm):
             raise KeyError_(
@@ -155,33 +157,19 @@ class ThermalTable(Strict):
 
 
 class MaterialTable(Strict):
-    """``[material]`` of links and platform (defaults: `ASSUMED_MATERIAL`)."""
+    """``[material]`` of links and platform (a key not given: `ASSUMED_MATERIAL`'s)."""
 
-    density_kg_m3: Annotated[float, Field(gt=0.0, lt=MAX_DENSITY_KG_M3)] = (
-        ASSUMED_MATERIAL.density_kg_m3
-    )
-    youngs_modulus_gpa: Annotated[float, Field(gt=0.0, lt=MAX_YOUNGS_MODULUS_GPA)] = (
-        ASSUMED_MATERIAL.youngs_modulus_gpa
-    )
+    density_kg_m3: Annotated[float, Field(gt=0.0, lt=MAX_DENSITY_KG_M3)] | None = None
+    youngs_modulus_gpa: Annotated[float, Field(gt=0.0, lt=MAX_YOUNGS_MODULUS_GPA)] | None = None
 
 
 class SectionsTable(Strict):
-    """``[sections]`` (defaults: `ASSUMED_SECTIONS`)."""
+    """``[sections]`` (a key not given: `ASSUMED_SECTIONS`'s; the wall within the
+    diameter is checked by `cpm_model.machine_file.SectionSpec`)."""
 
-    link_outer_diameter_mm: PositiveMm = ASSUMED_SECTIONS.link_outer_diameter_mm
-    link_wall_mm: PositiveMm = ASSUMED_SECTIONS.link_wall_mm
-    platform_thickness_mm: PositiveMm = ASSUMED_SECTIONS.platform_thickness_mm
-
-    @model_validator(mode="after")
-    def _wall(self):
-        half = self.link_outer_diameter_mm / 2.0
-        if self.link_wall_mm > half:
-            raise KeyError_(
-                "link_wall_mm",
-                f"expected <= link_outer_diameter_mm / 2 = {half:g} mm (solid), "
-                f"got {self.link_wall_mm:g}",
-            )
-        return self
+    link_outer_diameter_mm: PositiveMm | None = None
+    link_wall_mm: PositiveMm | None = None
+    platform_thickness_mm: PositiveMm | None = None
 
 
 class PayloadTable(Strict):

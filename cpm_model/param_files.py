@@ -24,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from cpm_model.files import atomic_write_text, check_nesting, json_text, read_input_text, shorten
+
 from .errors import CpmError, InputError
-from .files import atomic_write_text, check_nesting, read_input_text, shorten
 from .params import PlaneParams, ReducedParams
 
 __all__ = [
@@ -188,5 +189,5 @@ def save_params(
 ) -> Path:
     """Write a parameter file atomically (refuses to overwrite unless `force`),
     recording `machine` (see `params_to_dict`)."""
-    text = json.dumps(params_to_dict(params, report, machine), indent=2, allow_nan=False) + "\n"
+    text = json_text(params_to_dict(params, report, machine), str(path))
     return atomic_write_text(path, text, force=force)

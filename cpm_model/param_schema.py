@@ -13,12 +13,13 @@ from pydantic import Field
 
 from cpm_model.schema import Strict, Vector
 
-__all__ = ["PlaneFile", "PlaneLimb", "ReducedFile"]
+__all__ = ["Gamma", "PlaneFile", "PlaneLimb", "ReducedFile", "Theta"]
 
 Gamma = Annotated[float, Field(gt=-90.0, lt=90.0)]
 """A revolute axis's tilt from its prismatic axis [deg]."""
 
 Theta = Annotated[float, Field(gt=-45.0, lt=45.0)]
+"""A rotation of the reduced model's frame [deg]."""
 
 
 class _ParamFile(Strict):

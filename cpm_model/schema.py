@@ -22,7 +22,6 @@ file, so importing the library stays light.
 
 from __future__ import annotations
 
-import math
 import typing
 from typing import Annotated, Any
 
@@ -36,6 +35,7 @@ __all__ = [
     "MAX_MESSAGE_CHARS",
     "Strict",
     "Vector",
+    "got",
     "render",
     "validate",
 ]
@@ -273,8 +273,3 @@ def _what(error: dict, model, loc: tuple, table: str) -> str:
     if kind == "value_error":
         return str(ctx.get("error", error["msg"]))
     return f"{error['msg']}, got {got(value)}"  # pragma: no cover - a type not used above
-
-
-def finite_size(values) -> float:
-    """Euclidean norm of a vector of finite floats."""
-    return math.sqrt(sum(v * v for v in values))

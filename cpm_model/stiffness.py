@@ -50,14 +50,16 @@ and s_m the area and perimeter of the wall's mid-line).
 
 from __future__ import annotations
 
+import fnmatch
 import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from cpm_model.files import read_input_toml, shorten
+
 from .checks import frozen_vector
 from .errors import InputError
-from .files import read_input_toml
 from .geometry import FullGeometry
 
 __all__ = [
@@ -338,6 +340,11 @@ def _links(links, machine, where: str) -> tuple[Material | None, LinkSection | N
         outer, wall = sec.link_outer_diameter_mm, sec.link_wall_mm
         return material, LinkSection("round", outer, outer, 0.0 if 2 * wall >= outer else wall)
     if links.E_GPa is None:
+        if links.material not in MATERIALS:
+            raise InputError(
+                f"{where}.material: expected one of {sorted(MATERIALS)} or E_GPa (with "
+                f"poisson and material_source), got {shorten(repr(links.material))}"
+            )
         material = Material(links.material, *MATERIALS[links.material])
     else:
         nu = 0.3 if links.poisson is None else links.poisson
@@ -360,6 +367,13 @@ def parse_stiffness(table, source: str = "<stiffness>", machine=None) -> ChainSt
     where = f"{source}: [stiffness]"
     checked = validate(StiffnessTable, table, source, prefix="[stiffness]")
     guides = checked.guides
+    for pattern in checked.bearing_factors:
+        if not any(fnmatch.fnmatchcase(j, pattern) for j in REVOLUTE_JOINTS):
+            raise InputError(
+                f"{where}.bearing_factors: expected patterns of revolute joints, got "
+                f"{shorten(repr(pattern))}, which matches no revolute joint; joints are "
+                f"{', '.join(REVOLUTE_JOINTS)}"
+            )
     try:
         material, section = _links(checked.links, machine, f"{where}.links")
         return ChainStiffness(

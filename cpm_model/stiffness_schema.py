@@ -1,23 +1,23 @@
 """The ``[stiffness]`` table's schema (`cpm_model.stiffness` module docstring): strict
 pydantic models whose fields declare each value's type, range and unit.
 
-Which keys go together (a built-in material or E_GPa with material_source, the keys of
-each section shape, ``from_machine`` with only ``poisson``, a source with the guide
-values) is checked by the models' validators; ``from_machine`` itself needs the
-machine and is resolved by `cpm_model.stiffness.parse_stiffness`.
+Which keys go together (E_GPa with material_source, the keys of each section shape,
+``from_machine`` with only ``poisson``, a source with the guide values) is checked by
+the models' validators. What needs the library's tables (a material name of
+`cpm_model.stiffness.MATERIALS`, joint patterns that match a revolute joint) and
+``from_machine`` (it needs the machine) are checked by
+`cpm_model.stiffness.parse_stiffness`.
 """
 
 from __future__ import annotations
 
-import fnmatch
 from typing import Annotated, Literal
 
 from pydantic import AfterValidator, Field, model_validator
 
 from cpm_model.schema import KeyError_, Strict, Vector
-from cpm_model.stiffness import MATERIALS, REVOLUTE_JOINTS
 
-__all__ = ["GuidesTable", "LinksTable", "StiffnessTable"]
+__all__ = ["BearingNmPerRad", "GuidesTable", "LinksTable", "StiffnessTable"]
 
 _MIN_WALL_MM = 1.0e-3
 _SIZE_MM = Field(ge=1.0e-3, lt=1.0e5)
@@ -29,17 +29,8 @@ def _wall(value: float) -> float:
     return value
 
 
-def _patterns(factors: dict[str, float]) -> dict[str, float]:
-    for pattern in factors:
-        if not any(fnmatch.fnmatchcase(j, pattern) for j in REVOLUTE_JOINTS):
-            raise ValueError(
-                f"expected patterns of revolute joints, got {pattern[:60]!r}, which matches no "
-                f"revolute joint; joints are {', '.join(REVOLUTE_JOINTS)}"
-            )
-    return factors
-
-
 BearingNmPerRad = Annotated[float, Field(ge=1.0e-3, lt=1.0e10)]
+"""An angular stiffness of a bearing or a guide [N·m/rad]."""
 
 
 class LinksTable(Strict):
@@ -66,14 +57,7 @@ class LinksTable(Strict):
                     "from_machine", f"expected only poisson besides from_machine, got {extra}"
                 )
             return self
-        if self.E_GPa is None:
-            if self.material not in MATERIALS:
-                raise KeyError_(
-                    "material",
-                    f"expected one of {sorted(MATERIALS)} or E_GPa (with poisson and "
-                    f"material_source), got {self.material!r}",
-                )
-        elif not (self.material_source or "").strip():
+        if self.E_GPa is not None and not (self.material_source or "").strip():
             raise KeyError_("material_source", "expected where E_GPa and poisson come from")
         if self.shape is None:
             raise KeyError_("shape", "expected 'round' or 'rectangular', got nothing")
@@ -105,11 +89,13 @@ class StiffnessTable(Strict):
     bearing_source: Annotated[
         str, Field(min_length=1, description="a string: where the bearing value comes from")
     ]
-    bearing_factors: Annotated[
-        dict[str, Annotated[float, Field(ge=1.0e-6, lt=1.0e6)]], AfterValidator(_patterns)
-    ] = Field(default_factory=dict, description="a table: joint pattern = factor")
-    stress_free_mm: Vector(
-        Annotated[float, Field(gt=-1.0e5, lt=1.0e5)], 3, "3 readings in mm"
-    ) = [0.0, 0.0, 0.0]
+    bearing_factors: dict[str, Annotated[float, Field(ge=1.0e-6, lt=1.0e6)]] = Field(
+        default_factory=dict, description="a table: joint pattern = factor"
+    )
+    stress_free_mm: Vector(Annotated[float, Field(gt=-1.0e5, lt=1.0e5)], 3, "3 readings in mm") = [
+        0.0,
+        0.0,
+        0.0,
+    ]
     links: LinksTable | None = None
     guides: GuidesTable | None = None
