@@ -4,8 +4,10 @@ Counted: the source lines (``end_lineno - lineno + 1``, docstrings and comments 
 included) of the named top-level functions, assignments and classes, and of the named
 methods (``Class.method``), found with `ast` in the file as it is at the revision.
 Two groups per format: ``reader`` (the code that checks a parsed file's keys, types,
-ranges and caps, and the schema modules that replace it) and ``guards`` (the frozen
-dataclasses' ``__post_init__`` checks of programmatic input, kept unchanged).
+ranges and caps, and the schema modules that replace it, counted whole: docstrings and
+imports included) and ``guards`` (the frozen dataclasses' ``__post_init__`` checks of
+programmatic input and their helpers, kept unchanged). Not counted: the caps themselves
+(constants, now in `cpm_model.file_limits`) and the key tuples the writers still use.
 
 Run: ``python -m benchmarks.validator_lines REV`` (e.g. ``fbb1bde`` and ``HEAD``).
 """
@@ -25,10 +27,7 @@ FORMATS = {
     "machine file": {
         "cpm_model/machine_file.py": {
             _READER: (
-                "_TOP_KEYS _PAYLOAD_KEYS _GRAVITY_KEYS _LIMB_REQUIRED _LIMB_OPTIONAL "
-                "_BALLBAR_REQUIRED _BALLBAR_OPTIONAL _BALLBAR_THERMAL _THERMAL_KEYS "
-                "_MATERIAL_KEYS _SECTION_KEYS _table _require _WHAT _as_dict _build "
-                "machine_from_dict _machine_extras"
+                "_TOP_KEYS _GRAVITY_KEYS _table _require _WHAT _as_dict _build machine_from_dict"
             ),
             _GUARDS: (
                 "_LIMITS _type_name _is_number _float _positive _numbers _alpha _source "
@@ -43,10 +42,10 @@ FORMATS = {
     "stiffness table": {
         "cpm_model/stiffness.py": {
             _READER: (
-                "_material _section _STIFFNESS_KEYS _GUIDE_KEYS _LINK_KEYS _RANGES "
-                "_FACTOR_RANGE _MIN_WALL_MM _STRESS_FREE_MM _STRINGS _BOOLEANS _is_number "
-                "_check_number _check_values _from_machine _factors _check_table "
-                "parse_stiffness _parse_stiffness"
+                "_material _section _STIFFNESS_KEYS _GUIDE_KEYS _MACHINE_POISSON _LINK_KEYS "
+                "_RANGES _FACTOR_RANGE _MIN_WALL_MM _STRESS_FREE_MM _STRINGS _BOOLEANS "
+                "_is_number _check_number _check_values _from_machine _factors _check_table "
+                "parse_stiffness _parse_stiffness _links"
             ),
             _GUARDS: (
                 "_positive Material.__post_init__ LinkSection.__post_init__ "

@@ -138,9 +138,10 @@ def _path(model, loc: tuple) -> str:
             continue
         if not isinstance(part, str):
             continue
-        out += (
-            (f".{part}" if out else part) if part.isidentifier() else f"[{shorten(repr(part), 60)}]"
-        )
+        if part.isidentifier() and len(part) <= 60:
+            out += f".{part}" if out else part
+        else:  # a pattern, or a long name from the file: quoted and cut
+            out += f"[{shorten(repr(part[:61]), 60)}]"
         one = part in getattr(current, "one_based", ())
         if isinstance(current, type) and issubclass(current, BaseModel):
             info = current.model_fields.get(part)
@@ -227,7 +228,7 @@ def _what(error: dict, model, loc: tuple, table: str) -> str:
     holder, info = _walk(model, loc)
     unit = _unit(loc)
     within = f" in {unit}" if unit else ""
-    described = _described(info, within)
+    described = _described(info, within) if not (loc and isinstance(loc[-1], int)) else None
     unit = f" {unit}" if unit else ""
     bounds = {
         "greater_than": (">", "gt"),

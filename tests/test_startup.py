@@ -43,6 +43,28 @@ def test_light_modules_load_no_heavy_library(code, loaded):
     assert _loaded_after(code) == loaded
 
 
+def test_the_file_schemas_load_pydantic_only_when_a_file_is_read():
+    """pydantic (the schemas of cpm_model.schema) is imported by the readers when they
+    read a file, not with the library nor by the built-in machine."""
+    code = (
+        "import sys\n"
+        "import cpm_model.machine_file as mf, cpm_model.error_model as em\n"
+        "import cpm_model.stiffness, cpm_model.param_files\n"
+        "mf.default_machine()\n"
+        "assert 'pydantic' not in sys.modules, 'loaded by an import or the built-in machine'\n"
+        'em.parse_error_model(\'[[errors]]\\njoints = "*"\\nparams = ["axis"]\\n\')\n'
+        "assert 'pydantic' in sys.modules\n"
+    )
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+    }
+    run = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stderr
+
+
 def test_help_loads_no_heavy_library():
     code = (
         "import contextlib, io\n"
