@@ -87,39 +87,61 @@ def _source(rev: str, path: str) -> str | None:
     return run.stdout if run.returncode == 0 else None
 
 
-def _spans(tree: ast.Module) -> dict[str, int]:
-    out: dict[str, int] = {}
+def _code_lines(text: str, tree: ast.Module) -> set[int]:
+    """Line numbers (1-based) holding code: not blank, not a comment, not a docstring."""
+    doc: set[int] = set()
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list):
+            for item in body:
+                if isinstance(item, ast.Expr) and isinstance(item.value, ast.Constant):
+                    if isinstance(item.value.value, str):
+                        doc.update(range(item.lineno, item.end_lineno + 1))
+    return {
+        k
+        for k, line in enumerate(text.splitlines(), start=1)
+        if line.strip() and not line.strip().startswith("#") and k not in doc
+    }
+
+
+def _spans(tree: ast.Module) -> dict[str, range]:
+    out: dict[str, range] = {}
     for node in tree.body:
-        size = node.end_lineno - node.lineno + 1
+        lines = range(node.lineno, node.end_lineno + 1)
         if isinstance(node, ast.FunctionDef | ast.ClassDef):
-            out[node.name] = size
+            out[node.name] = lines
             if isinstance(node, ast.ClassDef):
                 for item in node.body:
                     if isinstance(item, ast.FunctionDef):
-                        out[f"{node.name}.{item.name}"] = item.end_lineno - item.lineno + 1
+                        out[f"{node.name}.{item.name}"] = range(item.lineno, item.end_lineno + 1)
         elif isinstance(node, ast.Assign | ast.AnnAssign):
             targets = node.targets if isinstance(node, ast.Assign) else [node.target]
             for target in targets:
                 if isinstance(target, ast.Name):
-                    out[target.id] = size
+                    out[target.id] = lines
     return out
 
 
-def count(rev: str) -> dict[str, dict[str, int]]:
-    """{format: {group: lines}} at `rev` (a missing file or name counts 0)."""
-    out: dict[str, dict[str, int]] = {}
+def count(rev: str) -> dict[str, dict[str, tuple[int, int]]]:
+    """{format: {group: (lines, code lines)}} at `rev` (a missing file or name counts 0);
+    code lines: without blank, comment and docstring lines."""
+    out: dict[str, dict[str, tuple[int, int]]] = {}
     for fmt, files in FORMATS.items():
-        totals = out.setdefault(fmt, {_READER: 0, _GUARDS: 0})
+        totals = {_READER: [0, 0], _GUARDS: [0, 0]}
         for path, groups in files.items():
             text = _source(rev, path)
             if text is None:
                 continue
-            spans = _spans(ast.parse(text))
+            tree = ast.parse(text)
+            spans, code = _spans(tree), _code_lines(text, tree)
             for group, names in groups.items():
                 if names == "*":
-                    totals[group] += len(text.splitlines())
+                    lines = set(range(1, len(text.splitlines()) + 1))
                 else:
-                    totals[group] += sum(spans.get(name, 0) for name in names.split())
+                    lines = set().union(*(spans.get(name, ()) for name in names.split()))
+                totals[group][0] += len(lines)
+                totals[group][1] += len(lines & code)
+        out[fmt] = {group: tuple(pair) for group, pair in totals.items()}
     return out
 
 
@@ -127,8 +149,10 @@ def main(argv: list[str]) -> int:
     """Print the table of each revision in `argv`."""
     for rev in argv or ["HEAD"]:
         print(f"revision {rev}")
+        print(f"  {'format':18s} reader lines (code)   guards lines (code)")
         for fmt, groups in count(rev).items():
-            print(f"  {fmt:18s} reader {groups[_READER]:5d}   guards {groups[_GUARDS]:5d}")
+            (r_all, r_code), (g_all, g_code) = groups[_READER], groups[_GUARDS]
+            print(f"  {fmt:18s} {r_all:12d} ({r_code:4d})   {g_all:12d} ({g_code:4d})")
     return 0
 
 
