@@ -90,7 +90,10 @@ def test_files_without_scale_load_with_unit_scale():
 
 @pytest.mark.parametrize(
     "value, fragment",
-    [([1.0, 1.0], "expected a list of 3 numbers"), ([1.0, 0.0, 1.0], "0.5 < k < 2")],
+    [
+        ([1.0, 1.0], "f.json: scale: expected 3 reading scales k_i, got 2"),
+        ([1.0, 0.0, 1.0], "0.5 < k < 2"),
+    ],
 )
 def test_bad_scale_is_refused(value, fragment):
     obj = {"model": "reduced", "gamma_deg": [0, 0, 0], "theta_deg": [0, 0, 0], "scale": value}
