@@ -139,9 +139,15 @@ def test_toml_round_trip(tmp_path):
     "content, message",
     [
         ("backlash_um = [1.0, 2.0]\n", "backlash_um: expected 3 numbers in um, got 2"),
-        ("backlash = [1.0, 2.0, 3.0]\n", "budget.toml: backlash: unknown key (expected one of backlash_um,"),
+        (
+            "backlash = [1.0, 2.0, 3.0]\n",
+            "budget.toml: backlash: unknown key (expected one of backlash_um,",
+        ),
         ('noise_um = "half"\n', "noise_um: expected a number"),
-        ("straightness_um = [1.0, -2.0, 3.0]\n", "straightness_um[1]: expected a number >= 0 um, got -2"),
+        (
+            "straightness_um = [1.0, -2.0, 3.0]\n",
+            "straightness_um[1]: expected a number >= 0 um, got -2",
+        ),
     ],
 )
 def test_bad_toml_is_refused(tmp_path, content, message):

@@ -116,9 +116,19 @@ def _machine_with(w: Path, old: str, new: str) -> Path:
 
 _SIM = ["simulate", "ballbar"]
 _MACHINE_CAPS = {
-    "poses-2e6": ("poses = 32", "poses = 2000000", _SIM, ["ballbar.poses", "expected an integer <= 1000000, got 2000000"]),
+    "poses-2e6": (
+        "poses = 32",
+        "poses = 2000000",
+        _SIM,
+        ["ballbar.poses", "expected an integer <= 1000000, got 2000000"],
+    ),
     "poses-1e29": ("poses = 32", "poses = 1e29", _SIM, ["ballbar.poses", "integer"]),
-    "poses-below-lengths": ("poses = 32", "poses = 1", _SIM, ["ballbar.poses", "at least one pose per bar length (2), got 1"]),
+    "poses-below-lengths": (
+        "poses = 32",
+        "poses = 1",
+        _SIM,
+        ["ballbar.poses", "at least one pose per bar length (2), got 1"],
+    ),
     "plan-poses": (
         "poses = 32",
         "poses = 20000",

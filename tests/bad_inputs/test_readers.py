@@ -188,17 +188,47 @@ def test_a_csv_with_a_20_MB_header_line_is_one_short_line(tmp_path, capsys):
 # (corpus file, reader, key named, what the message says)
 CONTENT_CASES = [
     ("errors_not_tables.toml", load_error_model, "errors[0]", "expected a table"),
-    ("errors_bearing_string.toml", load_stiffness, "bearing_Nm_per_rad", "number in N·m/rad, got a string '5e4'"),
-    ("errors_bearing_bool.toml", load_stiffness, "bearing_Nm_per_rad", "number in N·m/rad, got a boolean true"),
+    (
+        "errors_bearing_string.toml",
+        load_stiffness,
+        "bearing_Nm_per_rad",
+        "number in N·m/rad, got a string '5e4'",
+    ),
+    (
+        "errors_bearing_bool.toml",
+        load_stiffness,
+        "bearing_Nm_per_rad",
+        "number in N·m/rad, got a boolean true",
+    ),
     ("errors_bearing_huge.toml", load_stiffness, "bearing_Nm_per_rad", "< 1e+10 N·m/rad"),
     ("errors_poisson_string.toml", load_stiffness, "links.poisson", "number, got a string 'abc'"),
     ("errors_poisson_list.toml", load_stiffness, "links.poisson", "number, got an array [0.3]"),
-    ("errors_wall_string.toml", load_stiffness, "links.wall_mm", "number in mm, got a string 'thin'"),
-    ("errors_material_list.toml", load_stiffness, "links.material", "a string, got an array ['steel']"),
+    (
+        "errors_wall_string.toml",
+        load_stiffness,
+        "links.wall_mm",
+        "number in mm, got a string 'thin'",
+    ),
+    (
+        "errors_material_list.toml",
+        load_stiffness,
+        "links.material",
+        "a string, got an array ['steel']",
+    ),
     ("errors_nested.toml", load_stiffness, "nested too deeply", "32 levels"),
-    ("budget_backlash_bools.toml", read_error_budget, "backlash_um[0]", "number in um, got a boolean true"),
+    (
+        "budget_backlash_bools.toml",
+        read_error_budget,
+        "backlash_um[0]",
+        "number in um, got a boolean true",
+    ),
     ("budget_noise_huge.toml", read_error_budget, "noise_um", "expected a number <= 10000 um, got"),
-    ("budget_string_number.toml", read_error_budget, "thermal_delta_K", "number in K, got a string '0.5'"),
+    (
+        "budget_string_number.toml",
+        read_error_budget,
+        "thermal_delta_K",
+        "number in K, got a string '0.5'",
+    ),
     ("budget_nested.toml", read_error_budget, "nested too deeply", "32 levels"),
 ]
 

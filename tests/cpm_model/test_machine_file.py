@@ -222,7 +222,11 @@ BAD_FILES = [
     ("machine_huge_stroke.toml", "strokes_mm[0]", "expected a number < 100000 mm, got 1e+120"),
     ("machine_poses_too_many.toml", "ballbar.poses", "expected an integer <= 1000000"),
     ("machine_poses_float_huge.toml", "ballbar.poses", "expected an integer"),
-    ("machine_many_lengths.toml", "ballbar.lengths_mm", "expected 1 to 64 bar lengths > 0 mm, got 65"),
+    (
+        "machine_many_lengths.toml",
+        "ballbar.lengths_mm",
+        "expected 1 to 64 bar lengths > 0 mm, got 65",
+    ),
     ("machine_accuracy_huge.toml", "ballbar.accuracy_um", "expected a number <= 10000 um"),
     ("machine_density_huge.toml", "material.density_kg_m3", "< 100000 kg/m^3"),
     ("machine_nested.toml", "nested too deeply", "more than 32 levels"),

@@ -78,12 +78,18 @@ GOOD_LIMB = {"u": [1, 0, 0], "gamma_deg": 0.0, "n_mm": 0.0}
         ({"model": "reduced", "theta_deg": [0, 0, 0]}, "f.json: gamma_deg"),
         ({"model": "reduced", "gamma_deg": [0, 0], "theta_deg": [0, 0, 0]}, "f.json: gamma_deg"),
         ({"model": "reduced", "gamma_deg": "0,0,0", "theta_deg": [0, 0, 0]}, "f.json: gamma_deg"),
-        ({"model": "reduced", "gamma_deg": [0, 0, 0], "theta_deg": [0, True, 0]}, "f.json: theta_deg"),
+        (
+            {"model": "reduced", "gamma_deg": [0, 0, 0], "theta_deg": [0, True, 0]},
+            "f.json: theta_deg",
+        ),
         (
             {"model": "reduced", "gamma_deg": [0, 0, 0], "theta_deg": [0, 0, 0], "dl_mm": "x"},
             "f.json: dl_mm",
         ),
-        ({"model": "reduced", "gamma_deg": [0, 0, 0], "theta_deg": [0, 0, 0], "gama": 1}, "f.json: gama"),
+        (
+            {"model": "reduced", "gamma_deg": [0, 0, 0], "theta_deg": [0, 0, 0], "gama": 1},
+            "f.json: gama",
+        ),
         ({"model": "plane", "limbs": [GOOD_LIMB] * 2}, "f.json: limbs"),
         ({"model": "plane", "limbs": [GOOD_LIMB, GOOD_LIMB, {"u": [0, 0, 1]}]}, "limbs[2]"),
         ({"model": "plane", "limbs": [GOOD_LIMB, GOOD_LIMB, 3]}, "limbs[2]"),
