@@ -45,7 +45,7 @@ Error-model file (TOML)::
     params = ["axis"]                  # groups and/or parameter names
 
 The selected parameters are the union over the tables, in joint order then parameter
-order. An optional ``[stiffness]`` table declares the compliance of the chain; it is
+order. The keys are declared by the schema `cpm_model.error_model_schema`. An optional ``[stiffness]`` table declares the compliance of the chain; it is
 read by `cpm_model.error_compliance` (format in its module docstring).
 
 Built-in presets: ``all`` (groups ``axis`` and ``offset`` of every joint:

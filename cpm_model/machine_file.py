@@ -4,7 +4,8 @@ A machine file holds what `cpm_model.machine` holds as Python constants for the
 embedded default: strokes, nominal offsets d̄0, the three limbs (rail, axes,
 carriage, links, attachment point, elbow side), the ball-bar set-up, and the
 material and sections of the links for inertia and stiffness. `load_machine`
-reads and validates a file; every error is one line naming the file and the key
+reads a file and validates it with its schema (`cpm_model.machine_schema`; the
+chain's assembly by `MachineSpec`); every error is one line naming the file and the key
 path, e.g. ``machine.toml: limb[2].prismatic_axis: expected a unit vector (norm
 1 ± 1e-09), got norm 1.2``. Limbs are numbered 1, 2, 3 in actuator order:
 ``limb[1]`` is the first ``[[limb]]`` table. `default_machine_toml` writes the

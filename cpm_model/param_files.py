@@ -10,6 +10,8 @@ The two models' objects::
               "d0_mm": [..3]}                                        (d0 optional)
 
 A calibration result is a parameter file plus a "report" object, kept as it is.
+The keys' types and ranges are declared by the schema (`cpm_model.param_schema`); a
+file is written by `cpm_model.files.json_text` (finite numbers only).
 
 A file made for a machine other than the embedded default carries
 "machine": {"name", "fingerprint"} (`MachineSpec.record`); reading it for another

@@ -35,7 +35,8 @@ bearing_source required, the rest optional)::
     guide_Nm_per_rad = 1.0e5          # angular stiffness of each carriage on its rail
     source = "catalogue values of the screw and the rail"
 
-Every value is checked for its type and magnitude, the key named in the message:
+Every value is checked for its type and magnitude by the schema
+(`cpm_model.stiffness_schema`), the key named in the message:
 bearing and guide stiffness 1e-3 to 1e10 N·m/rad, actuator 1e-6 to 1e6 N/µm, E_GPa
 1e-3 to 1e4, section sizes 1e-3 mm to 100 m, wall_mm 0 or at least 1e-3 mm, poisson
 in [0, 0.5), bearing factors 1e-6 to 1e6, stress_free_mm below 100 m in size.
