@@ -984,6 +984,8 @@ def parse_toml(text: str, source: str, limit: int = MAX_NESTING) -> dict:
         raise InputError(f"{source}: {where}not valid TOML ({reason})") from None
     except RecursionError:
         raise InputError(_too_deep(source, limit)) from None
+    except ValueError as exc:  # an integer of more than 4300 digits (int's str limit)
+        raise InputError(f"{source}: not a usable TOML number ({shorten(str(exc), 120)})") from None
     check_nesting(obj, source, limit)
     return obj
 

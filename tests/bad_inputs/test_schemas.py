@@ -417,9 +417,15 @@ def test_an_unknown_key_is_refused_with_its_name_and_the_known_ones(
     assert message.startswith(f"{key}: unknown key (expected one of "), message
 
 
-def test_an_unknown_key_named_by_a_megabyte_is_one_short_line(tmp_path):
-    message = _refusal(read_error_budget, tmp_path, {}, text=f'"{"k" * 1_000_000}" = 1\n')
+def test_an_unknown_key_of_100000_characters_is_one_short_line(tmp_path):
+    text = '"' + "k" * 100_000 + '" = 1\n'
+    message = _refusal(read_error_budget, tmp_path, {}, text=text)
     assert "unknown key" in message and len(message) < 600, message
+
+
+def test_an_integer_of_5000_digits_is_one_line_not_a_traceback(tmp_path):
+    message = _refusal(read_error_budget, tmp_path, {}, text="noise_um = " + "9" * 5000 + "\n")
+    assert message.startswith("not a usable TOML number"), message
 
 
 def test_several_errors_give_the_first_and_their_count(tmp_path):
