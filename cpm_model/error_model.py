@@ -45,8 +45,9 @@ Error-model file (TOML)::
     params = ["axis"]                  # groups and/or parameter names
 
 The selected parameters are the union over the tables, in joint order then parameter
-order. The keys are declared by the schema `cpm_model.error_model_schema`. An optional ``[stiffness]`` table declares the compliance of the chain; it is
-read by `cpm_model.error_compliance` (format in its module docstring).
+order. The keys are declared by the schema `cpm_model.error_model_schema`. An optional
+``[stiffness]`` table declares the compliance of the chain; it is read by
+`cpm_model.error_compliance` (format in its module docstring).
 
 Built-in presets: ``all`` (groups ``axis`` and ``offset`` of every joint:
 3 × (3 + 3 × 4) = 45 parameters) and ``all+placement`` (also ``placement`` of every

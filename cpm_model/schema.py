@@ -185,6 +185,8 @@ def got(value) -> str:
             return f"a string {shorten(repr(value[:30]), 40)}... ({len(value)} characters)"
         return f"a string {shorten(repr(value), 60)}"
     if isinstance(value, int):
+        if value.bit_length() > 10_000:  # str() refuses more than 4300 digits
+            return f"an integer of {value.bit_length()} bits"
         return shorten(str(value), 40)
     if isinstance(value, float):
         return f"{value:.6g}"
