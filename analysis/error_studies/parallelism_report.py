@@ -3,14 +3,13 @@ written all or nothing."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from analysis.circle_tests.plots import figure_png_bytes, new_figure
 from analysis.error_studies.parallelism_study import ParallelismStudy
-from cpm_model.core.guarded_files import write_files
+from cpm_model.core.guarded_files import json_text, write_files
 
 __all__ = ["FIGURES", "twist_markdown", "write_twist_study"]
 
@@ -455,7 +454,7 @@ def twist_markdown(study: ParallelismStudy) -> str:
 def write_twist_study(study: ParallelismStudy, directory, force: bool = False) -> list[Path]:
     """Write twist.json, twist.md and FIGURES into `directory`, all or nothing."""
     texts: dict[str, str | bytes] = {
-        "twist.json": json.dumps(study.summary, indent=2, allow_nan=False) + "\n",
+        "twist.json": json_text(study.summary, "twist.json"),
         "twist.md": twist_markdown(study),
     }
     texts[FIGURES[0]] = _sweep_png(study)

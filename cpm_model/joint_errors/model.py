@@ -45,8 +45,9 @@ Error-model file (TOML)::
     params = ["axis"]                  # groups and/or parameter names
 
 The selected parameters are the union over the tables, in joint order then parameter
-order. An optional ``[stiffness]`` table declares the compliance of the chain; it is
-read by `cpm_model.joint_errors.compliance` (format in its module docstring).
+order. The keys are declared by the schema `cpm_model.joint_errors.model_schema`. An optional
+``[stiffness]`` table declares the compliance of the chain; it is read by
+`cpm_model.joint_errors.compliance` (format in its module docstring).
 
 Built-in presets: ``all`` (groups ``axis`` and ``offset`` of every joint:
 3 × (3 + 3 × 4) = 45 parameters) and ``all+placement`` (also ``placement`` of every
@@ -60,6 +61,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cpm_model.core.exceptions import InputError
+from cpm_model.core.file_limits import MAX_NAME_CHARS  # the cap of the name, re-exported
 from cpm_model.core.guarded_files import parse_toml, read_input_text, shorten
 
 __all__ = [
@@ -78,8 +80,6 @@ __all__ = [
     "parse_error_model",
 ]
 
-MAX_NAME_CHARS = 200
-"""Longest error-model name accepted (it is echoed in reports) [characters]."""
 
 JOINT_NAMES = (
     *(f"limb{i}_{j}" for i in (1, 2, 3) for j in ("P", "A", "M", "B")),
@@ -207,60 +207,17 @@ def _select(rules, name: str, where: str, axis_reference: str = "home") -> Error
     return ErrorModel(name=name, parameters=tuple(ordered), axis_reference=axis_reference)
 
 
-def _strings(value, where: str) -> tuple[str, ...]:
-    items = [value] if isinstance(value, str) else value
-    if (
-        not isinstance(items, list | tuple)
-        or not items
-        or not all(isinstance(x, str) for x in items)
-    ):
-        raise InputError(
-            f"{where}: expected a string or a non-empty list of strings, got {shorten(repr(value))}"
-        )
-    return tuple(items)
-
-
 def parse_error_model(text: str, source: str = "<error model>") -> ErrorModel:
-    """An `ErrorModel` from the text of an error-model file (module docstring)."""
-    obj = parse_toml(text, source)
-    unknown = sorted(set(obj) - {"name", "axis_reference", "errors", "stiffness"})
-    if unknown:
-        raise InputError(
-            f"{source}: unknown keys {unknown}; expected name, axis_reference, [[errors]], "
-            "[stiffness]"
-        )
-    reference = obj.get("axis_reference", "home")
-    if not isinstance(reference, str) or reference not in AXIS_REFERENCES:
-        raise InputError(
-            f"{source}: axis_reference: expected one of {', '.join(AXIS_REFERENCES)}, "
-            f"got {shorten(repr(reference))}"
-        )
-    name = obj.get("name", Path(source).stem)
-    if not isinstance(name, str) or "\n" in name or len(name) > MAX_NAME_CHARS:
-        raise InputError(
-            f"{source}: name: expected a one-line string of at most {MAX_NAME_CHARS} "
-            f"characters, got {shorten(repr(name))}"
-        )
-    tables = obj.get("errors")
-    if not isinstance(tables, list) or not tables:
-        raise InputError(f"{source}: expected at least one [[errors]] table")
-    rules = []
-    for k, table in enumerate(tables):
-        if not isinstance(table, dict):
-            raise InputError(
-                f"{source}: errors[{k}]: expected a table with keys joints and params, "
-                f"got {shorten(repr(table))}"
-            )
-        extra = sorted(set(table) - {"joints", "params"})
-        if extra or "joints" not in table or "params" not in table:
-            raise InputError(f"{source}: errors[{k}]: expected keys joints and params only")
-        rules.append(
-            (
-                _strings(table["joints"], f"{source}: errors[{k}].joints"),
-                _strings(table["params"], f"{source}: errors[{k}].params"),
-            )
-        )
-    return _select(rules, name, source, reference)
+    """An `ErrorModel` from the text of an error-model file (module docstring), checked
+    by `cpm_model.joint_errors.model_schema.ErrorModelFile`; InputError naming `source` and the
+    key."""
+    from cpm_model.core.schema import validate
+    from cpm_model.joint_errors.model_schema import ErrorModelFile
+
+    checked = validate(ErrorModelFile, parse_toml(text, source), source)
+    rules = [(tuple(table.joints), tuple(table.params)) for table in checked.errors]
+    name = Path(source).stem if checked.name is None else checked.name
+    return _select(rules, name, source, checked.axis_reference)
 
 
 def load_error_model(path) -> ErrorModel:

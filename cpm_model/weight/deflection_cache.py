@@ -18,7 +18,7 @@ from pathlib import Path
 import casadi as ca
 
 from cpm_model.core.compiled_c import cache_dir
-from cpm_model.core.guarded_files import read_input_bytes, read_input_text
+from cpm_model.core.guarded_files import json_text, read_input_bytes, read_input_text
 from cpm_model.core.validation import read_only
 from cpm_model.machines.machine_file import MachineSpec
 from cpm_model.weight.deflection_map import DEFAULT_SPACING_MM, DeflectionMap
@@ -76,7 +76,7 @@ def _write(path: Path, table: DeflectionMap) -> None:
     }
     try:
         path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-        atomic_write_text(path, json.dumps(record, allow_nan=False), force=True)
+        atomic_write_text(path, json_text(record, str(path), indent=None), force=True)
     except OSError:  # no cache: the map is still returned
         pass
 
