@@ -14,20 +14,10 @@ from analysis.circle_tests.simulation import CircleSpec, run_circle_test
 from analysis.deployment.c_code import write_sources
 from analysis.deployment.linuxcnc import write_linuxcnc_component
 from analysis.deployment.robot_export import export_robot as _export_robot
-from calibration.ballbar_fits.fit import BallbarFit, fit_ballbar
-from calibration.campaigns import simulation as _simulate
-from calibration.campaigns.instrument_setup import BallbarInstrument, simulate_located_campaign
-from calibration.campaigns.measurements import (
-    BallbarMeasurements,
-    PositionMeasurements,
-    read_ballbar_csv,
-    read_position_csv,
-)
-from calibration.position_fits.fit import PositionFit, fit_position
-from calibration.reports.fit_report import ballbar_report, position_report
-from calibration.uncertainty.pre_fit_checks import check_ballbar_campaign
-from cpm_model.core.exceptions import InputError
-from cpm_model.kinematics.fit_layout import LAYOUTS
+from calibration.ballbar_fits.fit import BallbarFit
+from calibration.campaigns.measurements import BallbarMeasurements, PositionMeasurements
+from calibration.instruments.registry import instrument
+from calibration.position_fits.fit import PositionFit
 from cpm_model.kinematics.nominal_model import NominalModel
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 from cpm_model.machines import machine_file, param_files
@@ -109,33 +99,24 @@ def simulate_ballbar(
     ``[ballbar]`` bars and poses about the pivot, the ball located with the nominal
     controller (a real set-up), noise uniform in ±noise_um [µm] (None: the bar's
     accuracy)."""
-    bb = machine.ballbar
-    return simulate_located_campaign(
-        truth,
-        machine,
-        center_mm=bb.pivot_mm,
-        radii_mm=bb.lengths_mm,
-        n=bb.poses,
-        noise_um=bb.accuracy_um if noise_um is None else noise_um,
-        seed=seed,
-    )
+    return instrument("ballbar").simulate(truth, machine, seed=seed, noise_um=noise_um)
 
 
 def simulate_position(
     truth: _Params, machine: MachineSpec, n: int = 50, noise_um: float = 10.0, seed: int | None = 0
 ) -> PositionMeasurements:
     """n laser-tracker points uniform in the stroke box, Gaussian noise σ = noise_um [µm]."""
-    return _simulate.simulate_position(truth, machine, n=n, noise_um=noise_um, seed=seed)
+    return instrument("position").simulate(truth, machine, n=n, noise_um=noise_um, seed=seed)
 
 
 def read_ballbar(path: str | Path, machine: MachineSpec) -> BallbarMeasurements:
     """A ball-bar campaign CSV (``d1_mm,d2_mm,d3_mm,length_mm``) of `machine`."""
-    return read_ballbar_csv(path, machine)
+    return instrument("ballbar").read(path, machine)
 
 
 def read_position(path: str | Path, machine: MachineSpec) -> PositionMeasurements:
     """A position campaign CSV (``d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm``) of `machine`."""
-    return read_position_csv(path, machine)
+    return instrument("position").read(path, machine)
 
 
 def calibrate_ballbar(
@@ -148,22 +129,16 @@ def calibrate_ballbar(
     machine's pivot, as ``cpm calibrate ballbar``: the campaign's poses checked for
     identifiability, the readings for the bar's range, then the fit and its report.
     model: "scale" (per-axis scale k_i) or "paper" (the paper's γ_i)."""
-    if model not in LAYOUTS:
-        raise InputError(f"model: expected one of {', '.join(LAYOUTS)}, got {model!r}")
-    pivot = machine.ballbar.pivot_mm
-    check_ballbar_campaign(meas, "campaign", pivot, fit_length_offset, machine.d0_mm)
-    BallbarInstrument.of(machine).check(meas)
-    fit = fit_ballbar(
-        meas, pivot, machine.d0_mm, fit_length_offset=fit_length_offset, layout=LAYOUTS[model]
-    )
-    report = ballbar_report(fit, accuracy_um=machine.ballbar.accuracy_um)
-    return Calibration(params=fit.params, report=report, fit=fit)
+    bar = instrument("ballbar")
+    fit = bar.fit(meas, machine, model=model, fit_length_offset=fit_length_offset)
+    return Calibration(params=fit.params, report=bar.report(fit, machine), fit=fit)
 
 
 def calibrate_position(meas: PositionMeasurements, machine: MachineSpec) -> Calibration:
     """Identify the plane model (eq. 10–13) from a position campaign (base frame)."""
-    fit = fit_position(meas, machine.d0_mm)
-    return Calibration(params=fit.params, report=position_report(fit), fit=fit)
+    position = instrument("position")
+    fit = position.fit(meas, machine)
+    return Calibration(params=fit.params, report=position.report(fit, machine), fit=fit)
 
 
 def circle_test(

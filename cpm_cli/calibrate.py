@@ -89,7 +89,7 @@ def _cmd_simulate_ballbar(args) -> int:
     check_outputs_writable(
         [args.out], args.force, inputs=[args.truth, args.error_budget, *machine_inputs(args)]
     )
-    from calibration.campaigns.measurements import write_ballbar_csv
+    from calibration.instruments.registry import instrument as registered
 
     machine = machine_of(args)
     bb = machine.ballbar
@@ -108,7 +108,7 @@ def _cmd_simulate_ballbar(args) -> int:
     truth = _truth(args, machine)
     deflection = deflection_function(args, machine)
     meas, instrument, pivot_text, noise_text = _simulated_campaign(args, truth, machine, deflection)
-    path = write_ballbar_csv(meas, args.out, force=args.force, machine=machine)
+    path = registered("ballbar").write(meas, args.out, machine, force=args.force)
     radii = ", ".join(f"{r:g}" for r in args.radii)
     centre = ", ".join(f"{c:g}" for c in args.center)
     deviation = float(abs(instrument.deviation_mm(meas.length_mm)).max())
@@ -275,13 +275,13 @@ def _cmd_simulate_budget(args) -> int:
 
 def _cmd_simulate_position(args) -> int:
     check_outputs_writable([args.out], args.force, inputs=[args.truth, *machine_inputs(args)])
-    from calibration.campaigns.measurements import write_position_csv
-    from calibration.campaigns.simulation import simulate_position
+    from calibration.instruments.registry import instrument
 
+    position = instrument("position")
     machine = machine_of(args)
     truth = _truth(args, machine)
     deflection = deflection_function(args, machine)
-    meas = simulate_position(
+    meas = position.simulate(
         truth,
         machine,
         n=args.n,
@@ -292,9 +292,7 @@ def _cmd_simulate_position(args) -> int:
     )
     from .model import frame_of
 
-    path = write_position_csv(
-        meas, args.out, force=args.force, frame=frame_of(truth), machine=machine
-    )
+    path = position.write(meas, args.out, machine, force=args.force, frame=frame_of(truth))
     print(
         f"wrote {path}: {meas.n_poses} positions uniform in the stroke box; truth "
         f"{_truth_label(args)}; noise {args.noise_dist} {args.noise_um:g} um; seed {args.seed}"
@@ -330,14 +328,16 @@ def _cmd_simulate_truth(args) -> int:
 
 def _cmd_calibrate_position(args) -> int:
     check_outputs_writable([args.out], args.force, inputs=[args.meas, *machine_inputs(args)])
-    from calibration.campaigns.measurements import read_position_csv
-    from calibration.reports.fit_report import format_summary, position_report
+    from calibration.instruments.registry import instrument
+    from calibration.reports.fit_report import format_summary
     from calibration.uncertainty.pre_fit_checks import check_position_campaign
     from cpm_model.machines.param_files import params_to_dict, save_params
     from cpm_model.machines.plausibility import scale_findings
 
     machine = machine_of(args)
-    meas = read_position_csv(args.meas, machine)
+    # the same file of either instrument: --frame says which frame its points are in
+    position = instrument("tracker" if args.frame == "tracker" else "position")
+    meas = position.read(args.meas, machine)
     check_position_campaign(meas, args.meas)
     if args.frame == "tracker":
         for flag, used in (("--gravity", args.gravity), ("--fit-alpha", args.fit_alpha)):
@@ -346,7 +346,7 @@ def _cmd_calibrate_position(args) -> int:
                     f"{flag}: not with --frame tracker (the temperature and deflection models "
                     "are in the base frame; calibrate in the base frame)"
                 )
-        return _calibrate_tracker(args, meas, machine)
+        return _calibrate_tracker(args, meas, machine, position)
     deflection = deflection_function(args, machine)
     if deflection is not None:  # the weightless machine's points: p − δ(d)
         from dataclasses import replace
@@ -356,7 +356,7 @@ def _cmd_calibrate_position(args) -> int:
         sag = deflection(meas.d_mm)
         meas = replace(meas, p_mm=read_only(meas.p_mm - sag))
     fit, thermal = _thermal_fit(args, meas, machine)
-    report = position_report(fit)
+    report = position.report(fit, machine)
     if deflection is not None:
         from .gravity import gravity_section
 
@@ -373,15 +373,15 @@ def _cmd_calibrate_position(args) -> int:
     return 0
 
 
-def _calibrate_tracker(args, meas, machine) -> int:
-    """`calibrate position --frame tracker`: kinematics and registration fitted together."""
-    from calibration.position_fits.tracker import fit_tracker_position
-    from calibration.reports.tracker_report import tracker_report, tracker_summary
+def _calibrate_tracker(args, meas, machine, tracker) -> int:
+    """`calibrate position --frame tracker`: kinematics and registration fitted together
+    (tracker: the ``tracker`` instrument)."""
+    from calibration.reports.tracker_report import tracker_summary
     from cpm_model.machines.param_files import params_to_dict, save_params
     from cpm_model.machines.plausibility import scale_findings
 
-    fit = _in_file(args.meas, fit_tracker_position, meas, d0_mm=machine.d0_mm)
-    report = tracker_report(fit)
+    fit = _in_file(args.meas, tracker.fit, meas, machine)
+    report = tracker.report(fit, machine)
     report["flags"] += checked(scale_findings(fit.factors), args.meas, args)
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
     save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
@@ -461,8 +461,8 @@ def _cmd_calibrate_ballbar(args) -> int:
     check_outputs_writable(
         [args.out], args.force, inputs=[args.meas, args.error_budget, *machine_inputs(args)]
     )
-    from calibration.campaigns.measurements import read_ballbar_csv
-    from calibration.reports.fit_report import ballbar_report, format_summary
+    from calibration.instruments.registry import instrument
+    from calibration.reports.fit_report import format_summary
     from calibration.uncertainty.montecarlo import monte_carlo_ballbar
     from calibration.uncertainty.pre_fit_checks import check_ballbar_campaign
     from cpm_model.kinematics.fit_layout import LAYOUTS
@@ -472,7 +472,8 @@ def _cmd_calibrate_ballbar(args) -> int:
     machine = machine_of(args)
     args.center = or_machine(args.center, list(machine.ballbar.pivot_mm))
     args.bar_lengths_mm = or_machine(args.bar_lengths_mm, list(machine.ballbar.lengths_mm))
-    meas = read_ballbar_csv(args.meas, machine)
+    bar = instrument("ballbar")
+    meas = bar.read(args.meas, machine)
     budget = None
     if args.error_budget is not None:  # read before any work: a bad file costs nothing
         from analysis.accuracy.error_budget import read_error_budget
@@ -516,10 +517,10 @@ def _cmd_calibrate_ballbar(args) -> int:
             fit, args.monte_carlo, seed=args.seed, progress=_progress_printer(args.monte_carlo)
         )
     uncertainty = _uncertainty(args, fit, machine, budget)
-    report = ballbar_report(
+    report = bar.report(
         fit,
-        mc,
-        accuracy_um=machine.ballbar.accuracy_um,
+        machine,
+        monte_carlo=mc,
         bar_lengths_mm=args.bar_lengths_mm,
         bar_uncertainty_um=args.bar_uncertainty_um,
         uncertainty=uncertainty,
