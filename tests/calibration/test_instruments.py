@@ -221,6 +221,23 @@ def test_the_position_instrument_finds_the_factors_of_a_known_machine(tmp_path):
     assert report["residuals"]["rms_um"] == pytest.approx(3**0.5, rel=0.2)
 
 
+@pytest.mark.slow
+def test_the_ballbar_instrument_finds_the_factors_and_angles_of_a_known_machine():
+    """The machine's ball-bar campaign (the ball located with the nominal controller)
+    fitted and reported through the registry (2 to 7 s: IPOPT's first build and the
+    report's cross-validation): k_i and θ within 5 σ of the report, the residual the
+    bar's noise (uniform ±accuracy_um: σ = accuracy/√3)."""
+    bar = instrument("ballbar")
+    fit = bar.fit(bar.simulate(TRUTH, BUILTIN, seed=1), BUILTIN)
+    report = bar.report(fit, BUILTIN)
+    k_error_ppm = (np.array(report["scale"]["k"]) - TRUTH.factors) * 1e6
+    assert np.all(np.abs(k_error_ppm) < 5 * np.array(report["scale"]["sigma_ppm"]))
+    theta_error_deg = np.degrees(fit.params.theta_rad - TRUTH.theta_rad)
+    assert np.all(np.abs(theta_error_deg) < 5 * np.array(report["sigma"]["theta_deg"]))
+    sigma_um = BUILTIN.ballbar.accuracy_um / 3**0.5
+    assert report["residuals"]["sigma_um"] == pytest.approx(sigma_um, rel=0.3)
+
+
 def test_the_tracker_instrument_finds_a_known_registration():
     inst = instrument("tracker")
     truth = TRUTH
