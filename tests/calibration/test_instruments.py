@@ -197,11 +197,17 @@ def test_a_new_instrument_is_one_registration_and_recovers_a_known_machine(tmp_p
     assert np.all(np.abs(factor_error_ppm) < 5 * np.array(report["sigma_factors_ppm"]))
     theta_error_deg = np.array(report["theta_deg"]) - np.degrees(truth.theta_rad)
     assert np.all(np.abs(theta_error_deg) < 5 * np.array(report["sigma_theta_deg"]))
+    # σ itself is what the noise allows: σ_noise / (RMS spread of the readings, 115 mm) /
+    # √(20 poses) ≈ 0.56 ppm on a factor and 5.6e-7 rad = 3.2e-5 deg on an angle
+    assert max(report["sigma_factors_ppm"]) < 2.0
+    assert max(report["sigma_theta_deg"]) < 1e-4
     # what it finds is far from the nominal start (c = 1, θ = 0) in units of σ
     assert np.all(np.abs(truth.factors - 1) * 1e6 > 50 * np.array(report["sigma_factors_ppm"]))
     assert np.all(np.abs(np.degrees(truth.theta_rad)) > 50 * np.array(report["sigma_theta_deg"]))
-    # uniform noise ±a has σ = a/√3; the residual holds it (9 of 60 dof spent)
-    assert report["residuals"]["rms_um"] == pytest.approx(noise_um / 3**0.5, rel=0.25)
+    # uniform noise ±a has σ = a/√3; the residual's RMS is σ √((60 − 9)/60) (0.81 to 1.11
+    # of it over 30 seeds)
+    expected_rms_um = noise_um / 3**0.5 * (51 / 60) ** 0.5
+    assert report["residuals"]["rms_um"] == pytest.approx(expected_rms_um, rel=0.25)
 
     # the identified machine is a parameter file like any other, its report in FIT.json
     path = save_params(fit.params, tmp_path / "FIT.json", report=report, machine=BUILTIN)
