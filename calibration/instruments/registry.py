@@ -57,14 +57,14 @@ class Instrument:
     columns its campaign file starts with, in order (optional columns may follow);
     kind: the class of its measurements (what read and simulate return, fit takes).
 
-    read(path, machine) → measurements: the campaign file, validated for `machine` (a
-    `MachineSpec`; one-line InputError naming the file and line);
-    write(meas, path, machine, force=False, **options) → Path: the file read reads back;
-    simulate(truth, machine, **options) → measurements: a seeded campaign on the true
-    parameters `truth` (PlaneParams or ReducedParams);
-    fit(meas, machine, **options) → a fit object whose ``params`` are the identified
+    ``read(path, machine)`` → measurements: the campaign file, validated for `machine`
+    (a `MachineSpec`; one-line InputError naming the file and line);
+    ``write(meas, path, machine, force=False, **options)`` → Path: the file read reads
+    back; ``simulate(truth, machine, **options)`` → measurements: a seeded campaign on
+    the true parameters `truth` (PlaneParams or ReducedParams);
+    ``fit(meas, machine, **options)`` → a fit object whose ``params`` are the identified
     parameter set (what FIT.json holds);
-    report(fit, machine, **options) → dict: the FIT.json ``report`` object (JSON
+    ``report(fit, machine, **options)`` → dict: the FIT.json ``report`` object (JSON
     builtins, with a ``flags`` list).
     The options are each instrument's own keywords (documented on its functions).
     """
