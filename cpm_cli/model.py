@@ -27,10 +27,10 @@ def _finite3(values, name: str):
 
 def frame_of(params) -> str:
     """The frame the positions of a parameter set's model are in: "reduced" for a
-    reduced parameter file (eq. 14), "base" for a plane one."""
-    from cpm_model.kinematics.params import ReducedParams
+    reduced parameter file (eq. 14), "base" for a plane one (`ParameterFamily.frame`)."""
+    from cpm_model.kinematics.families import family_of
 
-    return "reduced" if isinstance(params, ReducedParams) else "base"
+    return family_of(params).frame
 
 
 def _check_strokes(args, d, what: str) -> None:

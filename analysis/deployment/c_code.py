@@ -36,14 +36,10 @@ import numpy as np
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import read_input_text, write_files
-from cpm_model.kinematics.eta_slots import BETA_NAMES, ETA_NAMES, ETA_UNITS
+from cpm_model.kinematics.eta_slots import ETA_NAMES, ETA_UNITS
+from cpm_model.kinematics.families import family_of
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
-from cpm_model.kinematics.plane_model import forward_expr as plane_forward_expr
-from cpm_model.kinematics.plane_model import inverse_expr as plane_inverse_expr
 from cpm_model.kinematics.reduced_model import bar_length_expr
-from cpm_model.kinematics.reduced_model import forward_expr as reduced_forward_expr
-from cpm_model.kinematics.reduced_model import inverse_expr as reduced_inverse_expr
-from cpm_model.machines.param_files import model_of
 
 __all__ = [
     "CODEGEN_OPTIONS",
@@ -96,29 +92,14 @@ def param_names(params: PlaneParams | ReducedParams) -> tuple[str, ...]:
     plane, 18: rows u_12, u_22, u_32 (x, y, z each; normalised inside, so only
     their directions count: with γ and n the 12 plane parameters), γ1..3 [rad],
     n1..3 [mm], d̄0 [mm].
+    Another family: its `ParameterFamily.vector_names`.
     """
-    d0 = tuple(f"d0_{i}_mm" for i in (1, 2, 3))
-    if isinstance(params, ReducedParams):
-        return tuple(f"{name}_rad" for name in BETA_NAMES) + d0 + _SCALE_NAMES
-    if isinstance(params, PlaneParams):
-        normals = tuple(f"u{i}2_{axis}" for i in (1, 2, 3) for axis in "xyz")
-        gamma = tuple(f"gamma{i}_rad" for i in (1, 2, 3))
-        offsets = tuple(f"n{i}_mm" for i in (1, 2, 3))
-        return normals + gamma + offsets + d0
-    raise InputError(f"codegen: expected reduced or plane parameters, got {type(params).__name__}")
-
-
-_SCALE_NAMES = ("scale1", "scale2", "scale3")
-"""Names of the per-axis reading scales k_i [1] at the end of the reduced parameters."""
+    return family_of(params).vector_names
 
 
 def param_vector(params: PlaneParams | ReducedParams) -> np.ndarray:
     """The `params` input of the ``*_param`` functions equal to `params` (see param_names)."""
-    if isinstance(params, ReducedParams):
-        return np.concatenate([params.beta_rad, params.d0_mm, params.scale])
-    if isinstance(params, PlaneParams):
-        return np.concatenate([params.normals.ravel(), params.gamma_rad, params.n_mm, params.d0_mm])
-    raise InputError(f"codegen: expected reduced or plane parameters, got {type(params).__name__}")
+    return family_of(params).to_vector(params)
 
 
 def eta_names() -> tuple[str, ...]:
@@ -126,32 +107,20 @@ def eta_names() -> tuple[str, ...]:
     return tuple(f"{name}_{unit}" for name, unit in zip(ETA_NAMES, ETA_UNITS, strict=True))
 
 
-def _param_exprs(params, vec: ca.SX, d: ca.SX, p: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """(p_mm(d, vec), d_mm(p, vec)) of the parameterised variants."""
-    if isinstance(params, ReducedParams):
-        beta, d0, k = vec[0:6], vec[6:9], vec[9:12]
-        return reduced_forward_expr(beta, d0, d, k), reduced_inverse_expr(beta, d0, p, k)
-    rows = [vec[3 * i : 3 * i + 3].T / ca.norm_2(vec[3 * i : 3 * i + 3]) for i in range(3)]
-    normals = ca.vertcat(*rows)
-    gamma, offsets, d0 = vec[9:12], vec[12:15], vec[15:18]
-    fk = plane_forward_expr(normals, gamma, offsets, d0, d)
-    ik = plane_inverse_expr(normals, gamma, offsets, d0, p)
-    return fk, ik
-
-
 def codegen_functions(params: PlaneParams | ReducedParams) -> dict[str, ca.Function]:
     """The casadi.Functions that are generated, keyed by FUNCTION_NAMES (in that order)."""
-    names = param_names(params)
-    model = model_of(params)
+    fam = family_of(params)
+    model = fam.model(params)
     d = ca.SX.sym("d_mm", 3)
     p = ca.SX.sym("p_mm", 3)
-    vec = ca.SX.sym("params", len(names))
-    fk_param, ik_param = _param_exprs(params, vec, d, p)
+    vec = ca.SX.sym("params", len(fam.vector_names))
+    fk_param, ik_param = fam.vector_exprs(vec, d, p)
 
     eta = ca.SX.sym("eta", len(ETA_NAMES))
     ball = ca.SX.sym("q_nominal_mm", 3)
     length = ca.SX.sym("length_mm")
-    scale = ca.DM(params.scale) if isinstance(params, ReducedParams) and params.has_scale else None
+    k = fam.reading_scale(params)
+    scale = ca.DM(k) if np.any(k != 1.0) else None
     residual = bar_length_expr(eta, ca.DM(params.d0_mm), ball, d, scale) - length
     jacobian = ca.densify(ca.jacobian(residual, eta))
     bar_in = [eta, d, ball, length]
@@ -192,10 +161,13 @@ def _c_array(values) -> str:
     return ", ".join(repr(float(v)) for v in values)
 
 
-def _model_facts(params) -> tuple[str, str]:
-    if isinstance(params, ReducedParams):
-        return "reduced", "reduced"
-    return "plane", "base"
+_FRAME_NOTES = MappingProxyType(
+    {
+        "reduced": "of eq. 14: u12 on X′, u22 in the X′Y′ plane, the plane offsets removed",
+        "base": "the nominal machine frame",
+    }
+)
+"""The README's note on each frame of `cpm_model.kinematics.families.FRAMES`."""
 
 
 _EXAMPLE_C = string.Template(
@@ -433,9 +405,10 @@ def generate_sources(
             raise InputError("loaded: expected the LoadedKinematics of these parameters")
         functions["cpm_fk_loaded"] = loaded.forward_fun
         functions["cpm_ik_loaded"] = loaded.inverse_fun
-    model, frame = _model_facts(params)
-    vector = param_vector(params)
-    names = param_names(params)
+    fam = family_of(params)
+    model, frame = fam.name, fam.frame
+    vector = fam.to_vector(params)
+    names = fam.vector_names
     sources = _casadi_sources(functions)
     common = {
         "model": model,
@@ -445,25 +418,15 @@ def generate_sources(
         "n_params": str(len(names)),
         "params": _c_array(vector),
     }
-    if model == "reduced":
-        frame_note = "of eq. 14: u12 on X′, u22 in the X′Y′ plane, the plane offsets removed"
-        param_note = "β′ = [γ1, γ2, θz, γ3, θx, θy] in the order of eq. 14 [rad], then d̄0 [mm]."
-    else:
-        frame_note = "the nominal machine frame"
-        param_note = (
-            "The three plane normals u_i2 row by row (each normalised inside, so only "
-            "its direction counts: with γ and n these are the 12 plane parameters), "
-            "the incident angles γ1..3 [rad], the offsets n1..3 [mm], then d̄0 [mm]."
-        )
     readme = _README.substitute(
         common,
         casadi_version=ca.__version__,
         source_md=f"`{source}`" if source else "a parameter set",
         example_output=_example_output(functions, params),
-        frame_note=frame_note,
+        frame_note=_FRAME_NOTES[frame],
         function_rows=_function_rows(functions),
         d0_mm=_c_array(params.d0_mm),
-        param_note=param_note,
+        param_note=fam.vector_doc,
         param_rows="\n".join(
             f"| {i} | `{name}` | {float(value)!r} |"
             for i, (name, value) in enumerate(zip(names, vector, strict=True))

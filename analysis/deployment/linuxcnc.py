@@ -45,6 +45,7 @@ from analysis.deployment.linuxcnc_log import LOG_FILES, log_files
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import read_input_text, write_files
 from cpm_model.core.validation import frozen_vector
+from cpm_model.kinematics.families import family_of
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 from cpm_model.machines.param_files import model_of
 
@@ -79,14 +80,6 @@ def _check_name(name: str) -> str:
             f"letter (at most 31), got {name!r}"
         )
     return name
-
-
-def _frame(params) -> tuple[str, str]:
-    if isinstance(params, ReducedParams):
-        return "reduced", "reduced"
-    if isinstance(params, PlaneParams):
-        return "plane", "base"
-    raise InputError(f"linuxcnc: expected reduced or plane parameters, got {type(params).__name__}")
 
 
 def sim_limits_mm(params, strokes_mm) -> tuple[np.ndarray, np.ndarray]:
@@ -490,7 +483,8 @@ def generate_component(
     """
     name = _check_name(name)
     source = source_label(source)
-    model, frame = _frame(params)
+    fam = family_of(params)
+    model, frame = fam.name, fam.frame
     strokes = frozen_vector(strokes_mm, 3, "strokes_mm")
     if np.any(strokes <= 0):
         raise InputError(f"strokes_mm: expected strokes > 0 mm, got {strokes}")

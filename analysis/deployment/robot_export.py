@@ -56,6 +56,7 @@ import numpy as np
 from cpm_model.core.exceptions import ConvergenceError, CpmError, GeometryError, InputError
 from cpm_model.core.guarded_files import check_output_path, write_files
 from cpm_model.descriptions.generation import generate_loop_yaml, generate_mjcf, generate_urdf
+from cpm_model.kinematics.families import family_of
 from cpm_model.kinematics.geometry import FullGeometry, LimbDesign, assemble
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 from cpm_model.machines.machine_file import MachineSpec
@@ -106,25 +107,16 @@ def _calibrated_design(design: LimbDesign, u2, gamma_rad, n_mm, d0_mm, towards) 
 
 def reading_scale(params: PlaneParams | ReducedParams) -> np.ndarray:
     """The per-axis reading scale k [3] the export puts in the transmission (ones for a
-    plane file): slider travel q_i = k_i d_i."""
-    if isinstance(params, ReducedParams):
-        return np.array(params.scale, dtype=float)
-    if isinstance(params, PlaneParams):
-        return np.ones(3)
-    raise InputError(f"params: expected PlaneParams or ReducedParams, got {type(params).__name__}")
+    plane file): slider travel q_i = k_i d_i (`ParameterFamily.reading_scale`)."""
+    return family_of(params).reading_scale(params)
 
 
 def _plane_of(params) -> PlaneParams:
     """The plane model of the exported chain in slider travel q = k d (module docstring)."""
-    k = reading_scale(params)
-    if isinstance(params, ReducedParams) and params.has_scale:
-        return PlaneParams(
-            normals=params.normals,
-            gamma_rad=params.gamma_rad,
-            n_mm=np.zeros(3),
-            d0_mm=params.d0_mm * k,
-        )
-    return params.to_plane() if isinstance(params, ReducedParams) else params
+    fam = family_of(params)
+    if fam.plane_of_travel is None:
+        raise InputError(f"params: the {fam.name} family has no plane model to export")
+    return fam.plane_of_travel(params)
 
 
 def _check_plane(geometry: FullGeometry, plane: PlaneParams) -> None:

@@ -35,9 +35,9 @@ from calibration.campaigns.measurements import MIN_LENGTH_MM, BallbarMeasurement
 from calibration.campaigns.simulation import simulate_ballbar
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import bounded_float, frozen_vector, point_mm
+from cpm_model.kinematics.families import family_of
 from cpm_model.kinematics.nominal_model import NominalModel
 from cpm_model.kinematics.params import NominalParams, PlaneParams, ReducedParams
-from cpm_model.kinematics.plane_model import PlaneModel
 from cpm_model.kinematics.reduced_model import ReducedModel
 
 __all__ = [
@@ -256,16 +256,13 @@ def simulate_located_campaign(
     q = point_mm(center_mm, "center_mm")
     d_q = NominalModel(NominalParams(d0_mm=truth.d0_mm)).inverse(q)
     sag = np.zeros(3) if deflection is None or not locate_pivot else deflection(d_q[None, :])[0]
-    if isinstance(truth, ReducedParams):
-        if locate_pivot:
-            truth = setup_truth(truth, None, center_mm, centring_error_um)
-            truth = dataclasses.replace(truth, dq_mm=np.asarray(truth.dq_mm) + sag)
-    elif isinstance(truth, PlaneParams):
-        if locate_pivot:
-            eps = frozen_vector(centring_error_um, 3, "centring_error_um") / _UM_PER_MM
-            ball = PlaneModel(truth).forward(d_q) + sag + eps
-    else:
-        raise InputError(f"truth: expected ReducedParams or PlaneParams, got {truth!r}")
+    fam = family_of(truth)  # InputError for anything but a registered parameter set
+    if locate_pivot and isinstance(truth, ReducedParams):  # the pivot in its fitted δq
+        truth = setup_truth(truth, None, center_mm, centring_error_um)
+        truth = dataclasses.replace(truth, dq_mm=np.asarray(truth.dq_mm) + sag)
+    elif locate_pivot:  # another family: the ball where its located platform put it
+        eps = frozen_vector(centring_error_um, 3, "centring_error_um") / _UM_PER_MM
+        ball = fam.model(truth).forward(d_q) + sag + eps
     return simulate_ballbar(
         truth,
         machine,

@@ -46,6 +46,7 @@ from calibration.campaigns.measurements import PositionMeasurements, read_positi
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import shorten
 from cpm_model.core.validation import bounded_float, check_fields, frozen_rows, read_only
+from cpm_model.kinematics.families import family_of
 from cpm_model.kinematics.nominal_model import NominalModel
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 from cpm_model.machines.machine_file import MachineSpec
@@ -174,15 +175,8 @@ def _model(params, machine: MachineSpec):
     """(model, frame, kinematics name) of the controller's kinematics."""
     if params is None:
         return NominalModel(machine.nominal_params()), "base", "nominal"
-    if isinstance(params, ReducedParams):
-        from cpm_model.kinematics.reduced_model import ReducedModel
-
-        return ReducedModel(params), "reduced", "reduced"
-    if isinstance(params, PlaneParams):
-        from cpm_model.kinematics.plane_model import PlaneModel
-
-        return PlaneModel(params), "base", "plane"
-    raise InputError(f"params: expected ReducedParams, PlaneParams or None, got {params!r}")
+    fam = family_of(params)
+    return fam.model(params), fam.frame, fam.name
 
 
 def _number(value: float) -> str:

@@ -41,9 +41,8 @@ from calibration.campaigns.measurements import (
 from calibration.campaigns.thermal import TemperatureRamp, expansion_factors
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import noise_level_um, point_mm, positive_int
+from cpm_model.kinematics.families import family_of
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
-from cpm_model.kinematics.plane_model import PlaneModel
-from cpm_model.kinematics.reduced_model import ReducedModel
 from cpm_model.machines.machine_file import MachineSpec
 
 __all__ = [
@@ -133,27 +132,24 @@ def ballbar_lengths_mm(
 ) -> np.ndarray:
     """Noise-free bar lengths [n] [mm] the true machine shows at readings d_mm [n x 3].
 
-    Reduced truth: ‖p(d) + δ − (q̄ + δq)‖ − δl in the reduced frame (eq. 15);
-    plane truth: ‖p_base(d) + δ − q̄‖, the ball at q̄ in the base frame; δ the
-    platform's deflection deflection_mm [n x 3] (e.g. under gravity,
-    `cpm_model.weight.deflection`; default 0), in the truth's frame.
+    ‖p(d) + δ − (q̄ + δq)‖ − δl in the truth's frame (eq. 15), with the δq, δl its
+    family carries (`ParameterFamily.ballbar_errors`: a reduced truth's; none for a
+    plane truth, the ball at q̄ in the base frame); δ the platform's deflection
+    deflection_mm [n x 3] (e.g. under gravity, `cpm_model.weight.deflection`;
+    default 0), in the truth's frame.
     """
     centre = point_mm(center_mm, "center")
     p = positions_mm(truth, d_mm)
     if deflection_mm is not None:
         p = p + np.asarray(deflection_mm, dtype=float).reshape(p.shape)
-    if isinstance(truth, ReducedParams):
-        return np.linalg.norm(p - (centre + truth.dq_mm), axis=-1) - truth.dl_mm
-    return np.linalg.norm(p - centre, axis=-1)
+    dq_mm, dl_mm = family_of(truth).ballbar_errors(truth)
+    return np.linalg.norm(p - (centre + dq_mm), axis=-1) - dl_mm
 
 
 def positions_mm(truth: ReducedParams | PlaneParams, d_mm) -> np.ndarray:
-    """Noise-free platform points [n x 3] [mm] of the true machine (its own frame)."""
-    if isinstance(truth, ReducedParams):
-        return ReducedModel(truth).forward(d_mm)
-    if isinstance(truth, PlaneParams):
-        return PlaneModel(truth).forward(d_mm)
-    raise InputError(f"truth: expected ReducedParams or PlaneParams, got {type(truth).__name__}")
+    """Noise-free platform points [n x 3] [mm] of the true machine (its own frame,
+    `ParameterFamily.frame`), by its family's model."""
+    return family_of(truth).model(truth).forward(d_mm)
 
 
 def simulate_ballbar(

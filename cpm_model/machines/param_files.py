@@ -27,6 +27,7 @@ import numpy as np
 
 from cpm_model.core.exceptions import CpmError, InputError
 from cpm_model.core.guarded_files import atomic_write_text, check_nesting, read_input_text, shorten
+from cpm_model.kinematics.families import family_of
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 
 __all__ = [
@@ -183,37 +184,45 @@ def params_to_dict(
     "machine" holds the record of `machine` unless it is None or the embedded default."""
     from cpm_model.machines.machine_file import machine_record
 
-    if isinstance(params, ReducedParams):
-        out = {
-            "model": "reduced",
-            "gamma_deg": np.degrees(params.gamma_rad).tolist(),
-            "theta_deg": np.degrees(params.theta_rad).tolist(),
-            "dq_mm": params.dq_mm.tolist(),
-            "dl_mm": params.dl_mm,
-            "d0_mm": params.d0_mm.tolist(),
-            "scale": params.scale.tolist(),
-        }
-    elif isinstance(params, PlaneParams):
-        out = {
-            "model": "plane",
-            "limbs": [
-                {
-                    "u": params.normals[i].tolist(),
-                    "gamma_deg": float(np.degrees(params.gamma_rad[i])),
-                    "n_mm": float(params.n_mm[i]),
-                }
-                for i in range(3)
-            ],
-            "d0_mm": params.d0_mm.tolist(),
-        }
-    else:
-        raise CpmError(f"params_to_dict: unsupported parameter type {type(params).__name__}")
+    name = family_of(params).name
+    if name not in _WRITERS:
+        raise CpmError(f"params_to_dict: the {name} family has no parameter-file format")
+    out = {"model": name, **_WRITERS[name](params)}
     record = machine_record(machine)
     if record is not None:
         out["machine"] = record
     if report is not None:
         out["report"] = report
     return out
+
+
+def _reduced_dict(params: ReducedParams) -> dict:
+    return {
+        "gamma_deg": np.degrees(params.gamma_rad).tolist(),
+        "theta_deg": np.degrees(params.theta_rad).tolist(),
+        "dq_mm": params.dq_mm.tolist(),
+        "dl_mm": params.dl_mm,
+        "d0_mm": params.d0_mm.tolist(),
+        "scale": params.scale.tolist(),
+    }
+
+
+def _plane_dict(params: PlaneParams) -> dict:
+    return {
+        "limbs": [
+            {
+                "u": params.normals[i].tolist(),
+                "gamma_deg": float(np.degrees(params.gamma_rad[i])),
+                "n_mm": float(params.n_mm[i]),
+            }
+            for i in range(3)
+        ],
+        "d0_mm": params.d0_mm.tolist(),
+    }
+
+
+_WRITERS = {"reduced": _reduced_dict, "plane": _plane_dict}
+"""The parameter-file object (but its "model" key) of each family that has a file format."""
 
 
 def read_param_file(path) -> dict:
@@ -259,13 +268,9 @@ def load_params(path, machine) -> PlaneParams | ReducedParams:
 
 
 def model_of(params: PlaneParams | ReducedParams):
-    """The kinematic model of a parameter set: PlaneModel of plane, ReducedModel of reduced."""
-    from cpm_model.kinematics.plane_model import (
-        PlaneModel,  # CasADi is loaded when a model is built, not with the files
-    )
-    from cpm_model.kinematics.reduced_model import ReducedModel
-
-    return PlaneModel(params) if isinstance(params, PlaneParams) else ReducedModel(params)
+    """The kinematic model of a parameter set (`ParameterFamily.model`): PlaneModel of
+    plane, ReducedModel of reduced (CasADi is loaded then, not with the files)."""
+    return family_of(params).model(params)
 
 
 def save_params(

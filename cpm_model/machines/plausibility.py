@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.families import family_of
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 
 __all__ = [
@@ -223,23 +224,36 @@ def _scale_findings(scale) -> list[Finding]:
 def params_findings(params: PlaneParams | ReducedParams, actuator_axes=None) -> list[Finding]:
     """Every finding about a parameter set (reduced or plane), keys as in its file;
     actuator_axes [3 x 3]: the machine's prismatic axes u_i1 (base frame) for the
-    reversed-axis check of a plane set (None: e_i)."""
-    if isinstance(params, ReducedParams):
-        out = _angle_findings(params.gamma_rad, "gamma_deg")
-        out += _angle_findings(params.theta_rad, "theta_deg")
-        out += _length_findings(params.dq_mm, "dq_mm", None)
-        out += _length_findings(params.dl_mm, "dl_mm", None)
-        if getattr(params, "scale", None) is not None:
-            out += _scale_findings(params.scale)
-    else:
-        out = [
-            Finding(f"limbs[{i}].gamma_deg", f.message, f.impossible)
-            for i, f in enumerate(_angle_findings(params.gamma_rad, "gamma_deg"))
-        ]
-        out += _normal_findings(params.normals, actuator_axes)
-        out += _length_findings(params.n_mm, "limbs[*].n_mm", IMPLAUSIBLE_LENGTH_MM)
+    reversed-axis check of a plane set (None: e_i). A family without checks of its
+    own (`cpm_model.kinematics.families`) gets the d0_mm check only."""
+    own = _FAMILY_FINDINGS.get(family_of(params).name)
+    out = [] if own is None else own(params, actuator_axes)
     out += _length_findings(params.d0_mm, "d0_mm", IMPLAUSIBLE_LENGTH_MM)
     return out
+
+
+def _reduced_findings(params: ReducedParams, actuator_axes) -> list[Finding]:
+    out = _angle_findings(params.gamma_rad, "gamma_deg")
+    out += _angle_findings(params.theta_rad, "theta_deg")
+    out += _length_findings(params.dq_mm, "dq_mm", None)
+    out += _length_findings(params.dl_mm, "dl_mm", None)
+    if getattr(params, "scale", None) is not None:
+        out += _scale_findings(params.scale)
+    return out
+
+
+def _plane_findings(params: PlaneParams, actuator_axes) -> list[Finding]:
+    out = [
+        Finding(f"limbs[{i}].gamma_deg", f.message, f.impossible)
+        for i, f in enumerate(_angle_findings(params.gamma_rad, "gamma_deg"))
+    ]
+    out += _normal_findings(params.normals, actuator_axes)
+    out += _length_findings(params.n_mm, "limbs[*].n_mm", IMPLAUSIBLE_LENGTH_MM)
+    return out
+
+
+_FAMILY_FINDINGS = {"reduced": _reduced_findings, "plane": _plane_findings}
+"""The findings on each family's own file keys (the d0_mm check is common)."""
 
 
 def readings_findings(d_mm, strokes_mm, key: str = "D") -> list[Finding]:

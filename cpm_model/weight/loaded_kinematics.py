@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from cpm_model.core.exceptions import InputError
+from cpm_model.kinematics.families import family_of
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 from cpm_model.machines.param_files import model_of
 from cpm_model.weight.deflection_map import DeflectionMap, checked_payload_kg
@@ -55,15 +56,16 @@ class LoadedKinematics:
     @property
     def frame(self) -> str:
         """The frame of positions: "reduced" or "base" (as the parameter set's)."""
-        return "reduced" if isinstance(self.params, ReducedParams) else "base"
+        return family_of(self.params).frame
 
     def frame_error_um(self, payload_kg: float) -> float:
         """Bound on the error of adding the base-frame δ in the parameter set's frame
-        [µm]: |θ| · max|δ(·, payload_kg)| for a reduced set, 0 for a plane one."""
-        if not isinstance(self.params, ReducedParams):
+        [µm]: tilt · max|δ(·, payload_kg)|, the tilt of its frame
+        (`ParameterFamily.frame_tilt_rad`: |θ| for a reduced set, 0 for a plane one)."""
+        tilt = family_of(self.params).frame_tilt_rad(self.params)
+        if tilt == 0.0:
             return 0.0
-        theta = float(np.linalg.norm(self.params.theta_rad))
-        return theta * self.table.max_deflection_mm(payload_kg) * 1e3
+        return tilt * self.table.max_deflection_mm(payload_kg) * 1e3
 
     @cached_property
     def forward_fun(self) -> ca.Function:
@@ -112,8 +114,7 @@ def loaded_kinematics(
     """`LoadedKinematics` of `params` with `table`; the inverse's steps chosen for
     payloads up to max_payload_kg [kg] (default twice the map's reference mass) to
     tolerance_mm [mm] (InputError when that needs more than `MAX_IK_STEPS`)."""
-    if not isinstance(params, (PlaneParams, ReducedParams)):
-        raise InputError(f"params: expected reduced or plane parameters, got {type(params)}")
+    family_of(params)  # InputError unless a registered parameter family
     if not isinstance(table, DeflectionMap):
         raise InputError(f"table: expected a DeflectionMap, got {type(table).__name__}")
     mass = checked_payload_kg(
