@@ -199,8 +199,8 @@ REDUCED = register_family(
         frame_tilt_rad=lambda params: float(np.linalg.norm(params.theta_rad)),
     )
 )
-"""Reduced model (eq. 14): β′, d̄0, scale k; δq and δl for the ball bar; reduced frame.
-Vector (12): β′ [rad], d̄0 [mm], k1..3 [1]."""
+"""The reduced model (eq. 14) of β′, d̄0 and the scale k, with δq and δl for the ball
+bar, in the reduced frame; its vector (12) is β′ [rad], d̄0 [mm], k1..3 [1]."""
 
 
 # ------------------------------------------------------------------ the plane family
@@ -250,5 +250,5 @@ PLANE = register_family(
         plane_of_travel=lambda params: params,
     )
 )
-"""Plane model (eq. 2–7): normals, γ, n, d̄0; base frame.
-Vector (18): rows u_12, u_22, u_32 (x, y, z), γ1..3 [rad], n1..3 [mm], d̄0 [mm]."""
+"""The plane model (eq. 2–7) of the normals, γ, n and d̄0, in the base frame; its
+vector (18) is rows u_12, u_22, u_32 (x, y, z), γ1..3 [rad], n1..3 [mm], d̄0 [mm]."""
