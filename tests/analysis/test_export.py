@@ -159,8 +159,8 @@ def test_cli_existing_output_needs_force(tmp_path, fit_file, capsys):
     "content, fragment",
     [
         ("not json", "not valid JSON"),
-        ('{"model": "plane", "limbs": []}', "'limbs'"),
-        ('{"model": "reduced", "gamma_deg": [0, 0, 0]}', "'theta_deg'"),
+        ('{"model": "plane", "limbs": []}', "limbs: expected a list of 3"),
+        ('{"model": "reduced", "gamma_deg": [0, 0, 0]}', "theta_deg: missing key"),
         (json.dumps({"model": "reduced", "gamma_deg": [0, 70, 0], "theta_deg": [0] * 3}), "gamma"),
     ],
 )

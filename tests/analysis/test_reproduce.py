@@ -174,7 +174,9 @@ def test_the_builtin_machine_gives_the_results_of_cpm_before_the_machine_object(
     assert compared <= set(now), sorted(compared - set(now))
     for key in sorted(compared):
         if isinstance(before[key], float):
-            assert now[key] == pytest.approx(before[key], rel=1e-9, abs=1e-12), key
+            # abs: figures that are zero but for rounding (e.g. an ISO centre offset of
+            # 1e-12 µm) move by ~1e-11 with any change of the solvers' floating-point order
+            assert now[key] == pytest.approx(before[key], rel=1e-9, abs=1e-9), key
         else:
             assert now[key] == before[key], key
     assert now[".verify.passed"] is True

@@ -215,7 +215,7 @@ def test_oserror_escaping_a_command_is_one_line(work, capsys, monkeypatch):
     def boom(path, *args, **kwargs):
         raise OSError(errno.EIO, "Input/output error", str(path))
 
-    monkeypatch.setattr(measurements, "read_position_csv", boom)
+    monkeypatch.setattr(measurements, "_read_text", boom)  # under every reader of a campaign
     argv = ["calibrate", "position", str(work / "pos.csv"), "--out", str(work / "o.json")]
     assert_bad(argv, capsys, work, [str(work / "pos.csv"), "Input/output error"])
 
