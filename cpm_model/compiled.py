@@ -24,7 +24,7 @@ import numpy as np
 
 from .errors import ConvergenceError, InputError
 
-__all__ = ["CC_FLAGS", "cache_dir", "compile_function", "evaluate"]
+__all__ = ["CC_FLAGS", "BufferedFunction", "cache_dir", "compile_function", "evaluate"]
 
 CC_FLAGS = ("-O2", "-fPIC", "-shared")
 """Default compiler flags (optimisation first: callers may pass another level)."""
@@ -114,3 +114,59 @@ def evaluate(fun: ca.Function, *inputs) -> list[np.ndarray]:
     if buffer.ret() != 0:
         raise ConvergenceError(f"{fun.name()}: evaluation failed (code {buffer.ret()})")
     return outputs
+
+
+class BufferedFunction:
+    """`fun` evaluated through one FunctionBuffer kept with its arrays (for many calls
+    of a small function: no DM conversion, no buffer set-up per call). Inputs: float
+    arrays of each input's nonzeros (column-major); outputs: dense column-major copies
+    [rows · columns] (structural zeros filled in). Not for concurrent calls."""
+
+    def __init__(self, fun: ca.Function):
+        self.fun = fun
+        self._inputs = [np.zeros(fun.nnz_in(i)) for i in range(fun.n_in())]
+        self._outputs = [np.zeros(fun.nnz_out(i)) for i in range(fun.n_out())]
+        self._scatter = []
+        for i in range(fun.n_out()):
+            sp = fun.sparsity_out(i)
+            if sp.is_dense():
+                self._scatter.append(None)
+            else:
+                rows, cols = sp.get_triplet()
+                index = np.asarray(rows, dtype=int) + sp.size1() * np.asarray(cols, dtype=int)
+                self._scatter.append((sp.numel(), index))
+        self._buffer, self._run = fun.buffer()
+        for i, arr in enumerate(self._inputs):
+            self._buffer.set_arg(i, arr)  # type: ignore[call-arg, arg-type]
+        for i, arr in enumerate(self._outputs):
+            self._buffer.set_res(i, arr)  # type: ignore[call-arg, arg-type]
+
+    def __call__(self, *inputs) -> list[np.ndarray]:
+        """The outputs of fun at `inputs` (one array of nonzeros per input)."""
+        for i, (arr, value) in enumerate(zip(self._inputs, inputs, strict=True)):
+            flat = np.ravel(value)
+            if flat.size != arr.size:
+                raise InputError(
+                    f"{self.fun.name()}: input {i} has {flat.size} values, not {arr.size}"
+                )
+            arr[:] = flat
+        self._run()
+        if self._buffer.ret() != 0:
+            raise ConvergenceError(
+                f"{self.fun.name()}: evaluation failed (code {self._buffer.ret()})"
+            )
+        out = []
+        for arr, scatter in zip(self._outputs, self._scatter, strict=True):
+            if scatter is None:
+                out.append(arr.copy())
+            else:
+                dense = np.zeros(scatter[0])
+                dense[scatter[1]] = arr
+                out.append(dense)
+        return out
+
+    def __getstate__(self):
+        return {"fun": self.fun}
+
+    def __setstate__(self, state):
+        self.__init__(state["fun"])

@@ -42,12 +42,16 @@ from .geometry import FullGeometry
 
 __all__ = [
     "CLOSURE_POINTS",
+    "GEOMETRY_SIZE",
     "ChainSolution",
     "ErrorChain",
     "JointFrame",
     "PathSolver",
     "ROTATION_SCALE_MM",
     "axis_angles",
+    "bind",
+    "content_key",
+    "geometry_vector",
     "joint_frames",
 ]
 
@@ -149,12 +153,102 @@ def _compose(a, b):
 
 def _about(rotation, point, shift):
     """Rigid motion: `rotation` about `point`, then translation `shift` (base frame)."""
-    point = ca.DM(point)
+    point = _dm(point)
     return (rotation, point - ca.mtimes(rotation, point) + shift)
 
 
 def _vee_skew(r):
     return 0.5 * ca.vertcat(r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1])
+
+
+def _dm(value):
+    """A CasADi constant of a number array, or the symbol itself."""
+    if isinstance(value, (ca.SX, ca.MX)):
+        return value
+    return ca.DM(np.asarray(value, dtype=float))
+
+
+_LIMB_JOINTS = tuple(f"limb{i}_{j}" for i in (1, 2, 3) for j in "PAMB")
+GEOMETRY_SIZE = 12 * len(_LIMB_JOINTS) + 18 + 3
+"""Length of `geometry_vector`: point, axis, b_x, b_y of the twelve limb joints, the
+two link vectors of each limb, the home platform point."""
+
+
+@dataclass(frozen=True)
+class _Geometry:
+    """What the chain's expressions read of a geometry: joint frames, the link vectors
+    [3, mm] of each limb (link1, link2) and the home platform point [3, mm]; numbers,
+    or CasADi symbols (the parametric build)."""
+
+    frames: dict
+    links: tuple
+    platform_mm: object
+
+
+def geometry_vector(geometry: FullGeometry) -> np.ndarray:
+    """The numbers of `geometry` the chain's expressions use [GEOMETRY_SIZE] (the
+    parametric functions' geometry input; order of `_symbolic_geometry`)."""
+    frames = joint_frames(geometry)
+    parts = []
+    for name in _LIMB_JOINTS:
+        f = frames[name]
+        parts += [f.point_mm, f.axis, f.b_x, f.b_y]
+    for limb in geometry.limbs:
+        parts += [limb.link1_mm, limb.link2_mm]
+    parts.append(geometry.home_platform_mm)
+    return np.concatenate([np.asarray(v, dtype=float).ravel() for v in parts])
+
+
+def _numeric_geometry(geometry: FullGeometry, frames: dict) -> _Geometry:
+    links = tuple((limb.link1_mm, limb.link2_mm) for limb in geometry.limbs)
+    return _Geometry(frames, links, np.asarray(geometry.home_platform_mm, dtype=float))
+
+
+def _symbolic_geometry(g) -> _Geometry:
+    """`_Geometry` of the symbol g [GEOMETRY_SIZE] (the layout of `geometry_vector`)."""
+    frames, k = {}, 0
+    for name in _LIMB_JOINTS:
+        point, axis, b_x, b_y = (g[k + 3 * n : k + 3 * n + 3] for n in range(4))
+        kind = "prismatic" if name.endswith("_P") else "revolute"
+        frames[name] = JointFrame(name, kind, point, axis, b_x, b_y)
+        k += 12
+    links = []
+    for _ in range(3):
+        links.append((g[k : k + 3], g[k + 3 : k + 6]))
+        k += 6
+    return _Geometry(frames, tuple(links), g[k : k + 3])
+
+
+def bind(fun: ca.Function, *values) -> ca.Function:
+    """`fun` with its last len(values) inputs fixed to the numbers `values` (each its
+    input's nonzeros, column-major): an SX function with the constants folded, as a
+    build with those numbers written in; same name and input/output names."""
+    n_free = fun.n_in() - len(values)
+    syms = [ca.SX.sym(fun.name_in(i), fun.sparsity_in(i)) for i in range(n_free)]
+    fixed = []
+    for i, value in enumerate(values):
+        sp = fun.sparsity_in(n_free + i)
+        nz = np.asarray(value, dtype=float).ravel(order="F")
+        if nz.size != sp.nnz():
+            raise InputError(f"{fun.name()}: input {n_free + i} takes {sp.nnz()} values")
+        fixed.append(ca.DM(sp, ca.DM(nz)))
+    outs = fun.call([*syms, *fixed])
+    names_in = [fun.name_in(i) for i in range(n_free)]
+    names_out = [fun.name_out(i) for i in range(fun.n_out())]
+    return ca.Function(fun.name(), syms, outs, names_in, names_out)
+
+
+_PARAMETRIC: dict = {}
+"""Parametric functions of the chain per (error model, rotation scale, closure points):
+built once, bound to each geometry (`ErrorChain.__init__`)."""
+
+
+def content_key(*objects) -> str:
+    """SHA-256 of the pickled objects (frozen dataclasses of numbers)."""
+    import hashlib
+    import pickle
+
+    return hashlib.sha256(pickle.dumps(objects)).hexdigest()
 
 
 @dataclass(frozen=True)
@@ -206,34 +300,54 @@ class ErrorChain:
         self.rotation_scale_mm = scale
         self.closure_points = closure_points
         self.frames = joint_frames(geometry)
+        self._geo = _numeric_geometry(geometry, self.frames)
+        self.n_errors = len(model)
+        self.parametric_key = content_key(model, scale, closure_points)
+        functions = _PARAMETRIC.get(self.parametric_key)
+        if functions is None:
+            functions = _PARAMETRIC[self.parametric_key] = self._parametric_functions()
+        self.geometry_values = read_only(geometry_vector(geometry))
+        self.parametric = functions
+        g = self.geometry_values
+        self._residual = bind(functions["closure"], g)
+        self._platform = bind(functions["platform"], g)
+        self._jacobians = bind(functions["closure_jacobians"], g)
+        self._axes = bind(functions["joint_axes"], g)
+
+    def _parametric_functions(self) -> dict[str, ca.Function]:
+        """The chain's functions with the geometry as their last input g
+        [GEOMETRY_SIZE] (`geometry_vector`): closure (q, d_mm, e, g) → (r, ∂r/∂q),
+        platform, closure_jacobians (q, d_mm, e, R0, g), joint_axes (e, g)."""
+        model, scale = self.model, self.rotation_scale_mm
+        g = ca.SX.sym("geometry", GEOMETRY_SIZE)
+        geo = _symbolic_geometry(g)
         q = ca.SX.sym("q", 9)
         d = ca.SX.sym("d_mm", 3)
         e = ca.SX.sym("e", len(model))
         values = {(p.joint, p.name): e[k] for k, p in enumerate(model.parameters)}
-        ends = [self._limb(i, q[3 * i : 3 * i + 3], d[i], values) for i in range(3)]
+        ends = [self._limb(i, q[3 * i : 3 * i + 3], d[i], values, geo=geo) for i in range(3)]
         (r1, p1) = ends[0]
-        platform_mm = np.asarray(geometry.home_platform_mm, dtype=float)
         residual = []
         for k, (rk, pk) in enumerate(ends[1:], start=2):
-            if closure_points == "platform":
+            if self.closure_points == "platform":
                 gap = pk - p1
             else:  # B_k at home: F(x) = p + R (x − P_home)
-                lever = ca.DM(self.frames[f"limb{k}_B"].point_mm - platform_mm)
+                lever = geo.frames[f"limb{k}_B"].point_mm - geo.platform_mm
                 gap = pk + ca.mtimes(rk, lever) - p1 - ca.mtimes(r1, lever)
             residual += [gap, scale * _vee_skew(ca.mtimes(r1.T, rk))]
         r = ca.vertcat(*residual)
-        self._residual = ca.Function("closure", [q, d, e], [r, ca.jacobian(r, q)])
+        out = {"closure": ca.Function("closure", [q, d, e, g], [r, ca.jacobian(r, q)])}
         rotation = ca.reshape(r1, 9, 1)
-        self._platform = ca.Function("platform", [q, d, e], [p1, rotation])
+        out["platform"] = ca.Function("platform", [q, d, e, g], [p1, rotation])
         # platform rotation as a vector, linearised about the current rotation R0
         r0 = ca.SX.sym("R0", 3, 3)
         w = _vee_skew(ca.mtimes(r0.T, r1))
-        self._jacobians = ca.Function(
+        out["closure_jacobians"] = ca.Function(
             "closure_jacobians",
-            [q, d, e, r0],
+            [q, d, e, r0, g],
             [r, ca.jacobian(r, q), ca.jacobian(r, e), ca.jacobian(p1, q), ca.jacobian(p1, e)]
             + [ca.jacobian(w, q), ca.jacobian(w, e)],
-            ["q", "d_mm", "e", "R0"],
+            ["q", "d_mm", "e", "R0", "geometry"],
             ["r", "J_q", "J_e", "P_q", "P_e", "W_q", "W_e"],
         )
         # joint axes at home from the end frames: ∂R_i/∂q_j R_iᵀ = [a_j]×, ∂p_i/∂d_i = u_i1
@@ -245,8 +359,8 @@ class ErrorChain:
                 spin = ca.jacobian(ca.reshape(rot, 9, 1), q[3 * i + k])
                 columns.append(_vee_skew(ca.mtimes(ca.reshape(spin, 3, 3), rot.T)))
         axes = ca.substitute([ca.horzcat(*columns)], [q, d], [zero_q, zero_d])[0]
-        self._axes = ca.Function("joint_axes", [e], [axes])
-        self.n_errors = len(model)
+        out["joint_axes"] = ca.Function("joint_axes", [e, g], [axes])
+        return out
 
     # ------------------------------------------------------------ construction
     def _placement_parts(self, joint, values):
@@ -258,24 +372,23 @@ class ErrorChain:
         )
         return rot, pos
 
-    def _placement(self, joint, values):
+    def _placement(self, joint, values, geo):
         rot, pos = self._placement_parts(joint, values)
-        return _about(rot, self.frames[joint].point_mm, pos)
+        return _about(rot, geo.frames[joint].point_mm, pos)
 
-    def _axis(self, joint, values, names):
+    def _axis(self, joint, values, names, geo):
         """Axis after its two angle errors (rotation about b_x, then about b_y)."""
-        f = self.frames[joint]
+        f = geo.frames[joint]
         r = ca.mtimes(
-            _rot(ca.DM(f.b_y), values.get((joint, names[1]), 0.0)),
-            _rot(ca.DM(f.b_x), values.get((joint, names[0]), 0.0)),
+            _rot(_dm(f.b_y), values.get((joint, names[1]), 0.0)),
+            _rot(_dm(f.b_x), values.get((joint, names[0]), 0.0)),
         )
-        return ca.mtimes(r, ca.DM(f.axis))
+        return ca.mtimes(r, _dm(f.axis))
 
-    def _relative_axis(self, joint, values, reference, k):
+    def _relative_axis(self, joint, values, reference, k, geo):
         """Axis of revolute joint number k (1: M, 2: B) of its limb rotated from the
         actual previous axis `reference` (error_model: axis_reference "previous")."""
-        limb = self.geometry.limbs[int(joint[4]) - 1]
-        link = ca.DM(np.asarray(limb.link1_mm if k == 1 else limb.link2_mm, dtype=float))
+        link = _dm(geo.links[int(joint[4]) - 1][0 if k == 1 else 1])
         w = link - ca.dot(link, reference) * reference
         b_x = w / ca.norm_2(w)
         b_y = ca.cross(reference, b_x)
@@ -313,8 +426,10 @@ class ErrorChain:
         out["platform"] = out["limb1_link3"]
         return out
 
-    def _limbs(self, q, d_mm, e, bending, guides, bodies=None) -> list:
-        """The three end frames (`limb_ends_expr`); `bodies` collects the body motions."""
+    def _limbs(self, q, d_mm, e, bending, guides, bodies=None, geo=None) -> list:
+        """The three end frames (`limb_ends_expr`); `bodies` collects the body motions;
+        geo: the geometry's numbers (default) or `_symbolic_geometry`."""
+        geo = self._geo if geo is None else geo
         values = {(p.joint, p.name): e[k] for k, p in enumerate(self.model.parameters)}
         return [
             self._limb(
@@ -325,52 +440,54 @@ class ErrorChain:
                 None if bending is None else bending[6 * i : 6 * i + 6],
                 None if guides is None else guides[4 * i : 4 * i + 4],
                 bodies=bodies,
+                geo=geo,
             )
             for i in range(3)
         ]
 
-    def _limb(self, i, q, d, values, bending=None, guide=None, bodies=None):
+    def _limb(self, i, q, d, values, bending=None, guide=None, bodies=None, geo=None):
+        geo = self._geo if geo is None else geo
         limb = i + 1
         joint = f"limb{limb}_P"
-        t = self._placement(joint, values)
-        u1 = self._axis(joint, values, ("dir_x", "dir_y"))
+        t = self._placement(joint, values, geo)
+        u1 = self._axis(joint, values, ("dir_x", "dir_y"), geo)
         travel = d + values.get((joint, "d0"), 0.0)
         if guide is not None:
             travel = travel + guide[0]
         t = _compose(t, (ca.SX.eye(3), u1 * travel))
         if guide is not None:
-            f = self.frames[joint]
+            f = geo.frames[joint]
             for axis, angle in ((f.b_x, guide[1]), (f.b_y, guide[2]), (f.axis, guide[3])):
-                tilt = _rot(ca.DM(axis), angle)
-                home = ca.DM(f.point_mm)
+                tilt = _rot(_dm(axis), angle)
+                home = _dm(f.point_mm)
                 t = _compose(t, (tilt, home - ca.mtimes(tilt, home)))
         if bodies is not None:
             bodies[f"limb{limb}_slider"] = t
         previous = None  # the actual previous revolute axis ("previous" reference)
         for k, name in enumerate(("A", "M", "B")):
             joint = f"limb{limb}_{name}"
-            f = self.frames[joint]
-            t = _compose(t, self._placement(joint, values))
+            f = geo.frames[joint]
+            t = _compose(t, self._placement(joint, values, geo))
             if previous is None:
-                axis = self._axis(joint, values, ("twist", "tilt"))
+                axis = self._axis(joint, values, ("twist", "tilt"), geo)
             else:
-                axis = self._relative_axis(joint, values, previous, k)
+                axis = self._relative_axis(joint, values, previous, k, geo)
             if self.model.axis_reference == "previous":
                 previous = axis
             point = (
-                ca.DM(f.point_mm)
-                + values.get((joint, "offset_x"), 0.0) * ca.DM(f.b_x)
-                + values.get((joint, "offset_y"), 0.0) * ca.DM(f.b_y)
+                _dm(f.point_mm)
+                + values.get((joint, "offset_x"), 0.0) * _dm(f.b_x)
+                + values.get((joint, "offset_y"), 0.0) * _dm(f.b_y)
             )
             rot = _rot(axis, q[k])
             t = _compose(t, (rot, point - ca.mtimes(rot, point)))
             if bending is not None:
                 for b, angle in ((f.b_x, bending[2 * k]), (f.b_y, bending[2 * k + 1])):
-                    bend = _rot(ca.DM(b), angle)
+                    bend = _rot(_dm(b), angle)
                     t = _compose(t, (bend, point - ca.mtimes(bend, point)))
             if bodies is not None:
                 bodies[f"limb{limb}_link{k + 1}"] = t
-        t = _compose(t, (ca.SX.eye(3), ca.DM(self.geometry.home_platform_mm)))
+        t = _compose(t, (ca.SX.eye(3), _dm(geo.platform_mm)))
         if limb > 1:
             # the weld error acts in the end frame (origin P_home, base orientation)
             rot, pos = self._placement_parts(f"closedloop{limb}", values)
@@ -431,18 +548,18 @@ class ErrorChain:
         e = self._e(e)
         d = np.asarray(d_mm, dtype=float).ravel()
         q = np.zeros(9) if q_init is None else np.array(q_init, dtype=float).ravel()
+        residual = self._buffered("_residual")
         previous = np.inf
         iterations = 0
         for iterations in range(_MAX_ITERATIONS):  # noqa: B007 (count reported)
-            r, jq = (np.asarray(x) for x in self._residual(q, d, e))
-            r = r.ravel()
+            r, jq = residual(q, d, e)
+            jq = jq.reshape(12, 9, order="F")
             norm = float(np.linalg.norm(r))
             if norm <= tol_mm:
                 break
-            damping = np.sqrt(_LM_DAMPING + 1e-6 * norm**2)
-            step = np.linalg.lstsq(
-                np.vstack([jq, damping * np.eye(9)]), np.concatenate([r, np.zeros(9)]), rcond=None
-            )[0]
+            # Levenberg–Marquardt: (J_qᵀJ_q + μ²I) step = J_qᵀ r, μ² = 1e-12 + 1e-6 |r|²
+            damping2 = _LM_DAMPING + 1e-6 * norm**2
+            step = np.linalg.solve(jq.T @ jq + damping2 * np.eye(9), jq.T @ r)
             biggest = float(np.max(np.abs(step)))
             if biggest > _MAX_STEP_RAD:
                 step *= _MAX_STEP_RAD / biggest
@@ -455,16 +572,26 @@ class ErrorChain:
                 f"error chain: no settled assembly at d_mm = {d.tolist()} after "
                 f"{_MAX_ITERATIONS} iterations (residual {norm:.3g} mm)"
             )
-        r, _ = self._residual(q, d, e)
-        p, rot = self._platform(q, d, e)
+        r, _ = residual(q, d, e)
+        p, rot = self._buffered("_platform")(q, d, e)
         return ChainSolution(
             d_mm=read_only(d),
             q=read_only(q),
-            residual_mm=float(np.linalg.norm(np.asarray(r))),
-            platform_position_mm=read_only(np.asarray(p).ravel()),
-            platform_rotation=read_only(np.asarray(rot).reshape(3, 3, order="F")),
+            residual_mm=float(np.linalg.norm(r)),
+            platform_position_mm=read_only(p),
+            platform_rotation=read_only(rot.reshape(3, 3, order="F")),
             iterations=iterations,
         )
+
+    def _buffered(self, name: str):
+        """`compiled.BufferedFunction` of the function attribute `name` (made once)."""
+        cache = self.__dict__.setdefault("_buffers", {})
+        fun = cache.get(name)
+        if fun is None:
+            from cpm_model.compiled import BufferedFunction
+
+            fun = cache[name] = BufferedFunction(getattr(self, name))
+        return fun
 
 
 class PathSolver:

@@ -45,13 +45,20 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .checks import frozen_vector, read_only
-from .error_chain import _LM_DAMPING as _RIGID_DAMPING
-from .error_chain import _MAX_STEP_RAD as _RIGID_MAX_STEP_RAD
-from .error_chain import ROTATION_SCALE_MM, ErrorChain
-from .errors import ConvergenceError, InputError
-from .geometry import FullGeometry
-from .stiffness import ChainStiffness
+from cpm_model.checks import frozen_vector, read_only
+from cpm_model.error_chain import _LM_DAMPING as _RIGID_DAMPING
+from cpm_model.error_chain import _MAX_STEP_RAD as _RIGID_MAX_STEP_RAD
+from cpm_model.error_chain import (
+    GEOMETRY_SIZE,
+    ROTATION_SCALE_MM,
+    ErrorChain,
+    _symbolic_geometry,
+    bind,
+    content_key,
+)
+from cpm_model.errors import ConvergenceError, InputError
+from cpm_model.geometry import FullGeometry
+from cpm_model.stiffness import ChainStiffness
 
 __all__ = ["CompliantErrorChain", "CompliantResponse", "CompliantSolution", "compliant_chain"]
 
@@ -73,6 +80,43 @@ _RHO = 1e-4
 _COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")
 _COMPILE_AFTER_POSES = 20000
 """`equilibria` builds the C library once a chain has solved this many poses."""
+
+
+def _stiffness_sparsity(n_el: int) -> ca.Sparsity:
+    """Pattern of K [n_el x n_el]: the nine 2 x 2 joint blocks, then a diagonal."""
+    blocks = [ca.Sparsity.dense(2, 2)] * 9 + [ca.Sparsity.diag(n_el - 18)]
+    return ca.diagcat(*blocks)
+
+
+class _Parametric:
+    """The functions shared by every compliant chain of one error model, chain
+    settings, guide slots and loads (`CompliantErrorChain._parametric_functions`),
+    the equilibrium's C library and the poses solved on them."""
+
+    def __init__(self, functions: dict):
+        self.functions = functions
+        self.poses_solved = 0
+        self._symbolic = self._library = None
+        self._checked = False
+
+    def library(self, chain, build: bool):
+        """The compiled equilibrium (inputs + geometry, stiffness, k_ref), or None:
+        looked up in the cache once, built when `build`."""
+        if self._library is None and (build or not self._checked):
+            from cpm_model.compiled import compile_function
+
+            self._checked = True
+            if self._symbolic is None:
+                self._symbolic = chain._equilibrium_symbolic(parametric=True)
+            fun = self._symbolic
+            stem = f"cpm_compliant_equilibrium_{chain.chain.n_errors}_{chain._n_x}"
+            library = compile_function([fun], stem, _COMPILE_FLAGS, build=build)
+            self._library = None if library is None else library[fun.name()]
+        return self._library
+
+
+_PARAMETRIC: dict = {}
+"""`_Parametric` per content key (error model, chain settings, guide slots, loads)."""
 
 
 # ------------------------------------------------------------------ equilibrium
@@ -244,14 +288,84 @@ class CompliantErrorChain:
         for n, (_, value) in enumerate(self._guide_slots):
             self._k_matrix[18 + n, 18 + n] = value
         self._n_x = 9 + n_el
-        from .plane import PlaneModel
+        from cpm_model.plane import PlaneModel
 
         self._plane = PlaneModel(chain.geometry.plane_params())
-        self._build()
+        sparsity = _stiffness_sparsity(n_el)
+        self._stiffness_values = read_only(
+            np.asarray(ca.project(ca.DM(self._k_matrix / self._k_ref), sparsity).nonzeros())
+        )
+        slots = tuple(slot for slot, _ in self._guide_slots)
+        key = content_key(chain.parametric_key, slots, loads)
+        shared = _PARAMETRIC.get(key)
+        if shared is None:
+            shared = _PARAMETRIC[key] = _Parametric(self._parametric_functions(sparsity))
+        self._shared = shared
+        g, k, k_ref = chain.geometry_values, self._stiffness_values, self._k_ref
+        self._parameters = (g, k, np.array([k_ref]))
+        self._bound: dict[str, ca.Function] = {}
+        self._runs: dict = {}  # the equilibrium's BufferedFunction per function
+        self._symbolic = None  # the equilibrium in the virtual machine, built on demand
 
-    def _build(self) -> None:
-        m = self.chain.n_errors
+    _BINDINGS = {  # shared function → how many of (geometry, stiffness, k_ref) it takes
+        "compliant_kkt": 3,
+        "compliant_platform": 1,
+        "compliant_closure": 1,
+        "weight_potential": 1,
+        "weld_placements": 1,
+        "compliant_linear": 1,
+    }
+
+    def _function(self, name: str) -> ca.Function:
+        """The shared function `name` with this chain's numbers (bound on first use)."""
+        fun = self._bound.get(name)
+        if fun is None:
+            if name == "weight_potential_gradient":
+                values = (self._parameters[0], self._parameters[2])
+            else:
+                values = self._parameters[: self._BINDINGS[name]]
+            fun = self._bound[name] = bind(self._shared.functions[name], *values)
+        return fun
+
+    @property
+    def _kkt(self) -> ca.Function:
+        return self._function("compliant_kkt")
+
+    @property
+    def _out(self) -> ca.Function:
+        return self._function("compliant_platform")
+
+    @property
+    def _closure(self) -> ca.Function:
+        return self._function("compliant_closure")
+
+    @property
+    def _potential(self) -> ca.Function:
+        return self._function("weight_potential")
+
+    @property
+    def _potential_gradient(self) -> ca.Function:
+        return self._function("weight_potential_gradient")
+
+    @property
+    def _rel(self) -> ca.Function:
+        return self._function("weld_placements")
+
+    @property
+    def _lin(self) -> ca.Function:
+        return self._function("compliant_linear")
+
+    def _parametric_functions(self, sparsity) -> dict[str, ca.Function]:
+        """The chain's compliant functions with the geometry g [GEOMETRY_SIZE]
+        (`error_chain.geometry_vector`), the scaled stiffness K / k_ref (nonzeros of
+        `_stiffness_sparsity`) and k_ref as inputs: built once per error model, chain
+        settings, guide slots and loads (`_PARAMETRIC`), bound to each chain's numbers."""
+        chain = self.chain
+        m = chain.n_errors
         n_el = self._n_x - 9
+        geometry = ca.SX.sym("geometry", GEOMETRY_SIZE)
+        geo = _symbolic_geometry(geometry)
+        k_scaled, k_ref = ca.SX.sym("stiffness", sparsity), ca.SX.sym("k_ref")
         q, y, lam = ca.SX.sym("q", 9), ca.SX.sym("y", n_el), ca.SX.sym("lambda", 12)
         d, e, w = ca.SX.sym("d_mm", 3), ca.SX.sym("e", m), ca.SX.sym("weld", 12)
         x = ca.vertcat(q, y)
@@ -263,7 +377,7 @@ class CompliantErrorChain:
             guide = ca.vertcat(*entries)
 
         def closure(bending, guides, welds):
-            ends = self.chain.limb_ends_expr(q, d, e, bending, guides)
+            ends = chain._limbs(q, d, e, bending, guides, geo=geo)
             r1, p1 = ends[0]
             rows, rel = [], []
             for n, (rk, pk) in enumerate(ends[1:]):
@@ -276,57 +390,66 @@ class CompliantErrorChain:
             return ca.vertcat(*rows), ca.vertcat(*rel), ends[0]
 
         c, _, (r1, p1) = closure(y[:18], guide, w)
-        k_scaled = ca.DM(self._k_matrix / self._k_ref)
         energy = 0.5 * ca.dot(y, ca.mtimes(k_scaled, y))
-        if self.loads is not None:  # the weights' potential, scaled as the energy
-            motions = self.chain.body_motions_expr(q, d, e, y[:18], guide)
-            potential = self.loads.potential_J(motions) / self._k_ref
-            energy = energy + potential
+        if self.loads is not None:  # the weights' potential [J], scaled as the energy
+            motions: dict = {}
+            chain._limbs(q, d, e, y[:18], guide, bodies=motions, geo=geo)
+            motions["platform"] = motions["limb1_link3"]
+            potential = self.loads.potential_J(motions)
+            energy = energy + potential / k_ref
         else:
             potential = ca.SX(0)
-        self._grad_potential = ca.gradient(potential, x)
-        self._potential = ca.Function("weight_potential", [x, d, e], [potential * self._k_ref])
-        self._potential_gradient = ca.Function(
-            "weight_potential_gradient", [x, d, e], [self._grad_potential]
-        )
+        grad_potential = ca.gradient(potential / k_ref, x)
+        out = {
+            "weight_potential": ca.Function("weight_potential", [x, d, e, geometry], [potential]),
+            "weight_potential_gradient": ca.Function(
+                "weight_potential_gradient", [x, d, e, geometry, k_ref], [grad_potential]
+            ),
+        }
         lagrangian = energy + ca.dot(lam, c)
         f = ca.vertcat(ca.gradient(lagrangian, x), c)
         z = ca.vertcat(x, lam)
-        self._kkt = ca.Function("compliant_kkt", [z, d, e, w], [f, ca.jacobian(f, z)])
-        self._out = ca.Function("compliant_platform", [x, d, e], [p1, ca.reshape(r1, 9, 1)])
-        self._closure = ca.Function(
-            "compliant_closure", [x, d, e, w], [c, p1, ca.reshape(r1, 9, 1)]
+        out["compliant_kkt"] = ca.Function(
+            "compliant_kkt", [z, d, e, w, geometry, k_scaled, k_ref], [f, ca.jacobian(f, z)]
         )
-        self._symbols = (x, lam, d, e, w, c)  # for the compiled equilibrium, built on demand
-        self._symbolic = self._library = None
-        self._cache_checked = False
-        self._poses_solved = 0
+        out["compliant_platform"] = ca.Function(
+            "compliant_platform", [x, d, e, geometry], [p1, ca.reshape(r1, 9, 1)]
+        )
+        out["compliant_closure"] = ca.Function(
+            "compliant_closure", [x, d, e, w, geometry], [c, p1, ca.reshape(r1, 9, 1)]
+        )
         _, rel, _ = closure(ca.DM.zeros(18), None, w)
-        self._rel = ca.Function("weld_placements", [q, d, e], [rel])
+        out["weld_placements"] = ca.Function("weld_placements", [q, d, e, geometry], [rel])
         rot = _vee_skew(r1)  # rotation vector to first order at R_1 = I
-        self._lin = ca.Function(
+        out["compliant_linear"] = ca.Function(
             "compliant_linear",
-            [x, d, e, w],
+            [x, d, e, w, geometry],
             [ca.jacobian(c, x), ca.jacobian(c, e), ca.jacobian(p1, x), ca.jacobian(p1, e)]
             + [ca.jacobian(rot, x), ca.jacobian(rot, e)],
         )
+        out["compliant_kkt_step"] = self._kkt_step_function(
+            x, lam, d, e, w, c, grad_potential, (geometry, k_scaled, k_ref)
+        )
+        return out
 
-    def _kkt_step_function(self, x, lam, d, e, w, c) -> ca.Function:
+    def _kkt_step_function(self, x, lam, d, e, w, c, grad_potential, parameters) -> ca.Function:
         """One quasi-Newton step on the KKT conditions (SX, dense Cholesky factors):
-        (z, d, e, weld) → (z + Δz, max |Δx|); `equilibrium_function`."""
+        (z, d, e, weld, geometry, stiffness, k_ref) → (z + Δz, max |Δx|);
+        `equilibrium_function`."""
         nx = self._n_x
         a = ca.densify(ca.jacobian(c, x))
-        h = np.zeros((nx, nx))
-        h[9:, 9:] = self._k_matrix / self._k_ref
+        h = ca.densify(ca.diagcat(ca.SX(9, 9), parameters[1]))  # diag(0, K) scaled
         # H + ρAᵀA is positive definite (A_q has full column rank) and A Δx = −c
         # makes the ρ terms cancel: the step is the exact KKT step of H, by the
         # Schur complement S = A (H + ρAᵀA)⁻¹ Aᵀ
-        grad = ca.mtimes(ca.DM(h), x) + self._grad_potential
+        grad = ca.mtimes(h, x) + grad_potential
         grad = grad + ca.mtimes(a.T, lam) + _RHO * ca.mtimes(a.T, c)
-        d_x, d_lam = _schur_solve(nx)(ca.DM(h) + _RHO * ca.mtimes(a.T, a), a, grad, c)
+        d_x, d_lam = _schur_solve(nx)(h + _RHO * ca.mtimes(a.T, a), a, grad, c)
         z = ca.vertcat(x, lam)
         step = ca.vertcat(d_x, d_lam)
-        return ca.Function("compliant_kkt_step", [z, d, e, w], [z + step, ca.mmax(ca.fabs(d_x))])
+        return ca.Function(
+            "compliant_kkt_step", [z, d, e, w, *parameters], [z + step, ca.mmax(ca.fabs(d_x))]
+        )
 
     def _guide_loads(self, g) -> tuple[np.ndarray, np.ndarray]:
         """(actuator force [3, N], carriage moments [3 x 3, N·m] about b_x, b_y, axis)."""
@@ -443,36 +566,38 @@ class CompliantErrorChain:
         e = self.chain._e(e)
         w = self.weld_offsets(e, stress_free_mm) if welds is None else np.asarray(welds, float)
         n_rows = len(np.atleast_2d(d_rows_mm))
-        fun = None
+        runner = None
         if compiled is True:
-            fun = self.equilibrium_function(True)
-            if fun is None:
+            runner = self._runner(True)
+            if runner is None:
                 raise InputError(
                     "compiled=True: no working C compiler (tried $CC, then cc); install "
                     "one or pass compiled=None to fall back to the virtual machine"
                 )
         elif compiled is None:
-            self._poses_solved += n_rows
-            build = self._poses_solved >= _COMPILE_AFTER_POSES
-            fun = self.equilibrium_function(True, build=build)
-            if fun is None:
-                fun = self.equilibrium_function(False)
+            self._shared.poses_solved += n_rows
+            build = self._shared.poses_solved >= _COMPILE_AFTER_POSES
+            runner = self._runner(True, build=build) or self._runner(False)
         rows = [np.array(frozen_vector(d, 3, "d_mm")) for d in np.atleast_2d(d_rows_mm)]
         out, q = [], None
-        if fun is None:
+        if runner is None:
             for d in rows:
                 out.append(self.solve(d, e, welds=w, q_init=q))
                 q = out[-1].q
             return out
-        from .compiled import evaluate
+        from cpm_model.compiled import BufferedFunction
 
+        fun, extra = runner
+        run = self._runs.get(id(fun))
+        if run is None or run.fun is not fun:  # one buffer per function, kept
+            run = self._runs[id(fun)] = BufferedFunction(fun)
         nx = self._n_x
         for d in rows:
             if q is None:  # from home along the straight path, as `ErrorChain.assemble`
                 q = np.zeros(9)
                 for t in np.linspace(0.0, 1.0, 9)[1:-1]:
-                    q = evaluate(fun, q, t * d, e, w, 0.0)[0][:9]
-            z, steps, closure, p, r = evaluate(fun, q, d, e, w, 1.0)
+                    q = run(q, t * d, e, w, 0.0, *extra)[0][:9]
+            z, steps, closure, p, r = run(q, d, e, w, 1.0, *extra)
             taken = steps[steps >= 0.0]
             settled = np.isfinite(z).all() and taken.size > 0 and taken[-1] <= _SETTLED_STEP
             if settled and closure[0] <= _CLOSURE_TOL_MM:
@@ -484,8 +609,20 @@ class CompliantErrorChain:
             q = out[-1].q
         return out
 
+    def _runner(self, compiled: bool, *, build: bool = True):
+        """(function, trailing inputs) of the equilibrium: compiled, the shared library
+        of `_Parametric.library` with this chain's (geometry, stiffness, k_ref), or None
+        without one; else this chain's function in CasADi's virtual machine, no
+        trailing inputs."""
+        if not compiled:
+            if self._symbolic is None:
+                self._symbolic = self._equilibrium_symbolic(parametric=False)
+            return self._symbolic, ()
+        library = self._shared.library(self, build)
+        return None if library is None else (library, self._parameters)
+
     def equilibrium_function(self, compiled: bool = True, *, build: bool = True):
-        """The compliant equilibrium as one CasADi function (built once per chain):
+        """The compliant equilibrium as one CasADi function:
         (q0 [9], d_mm [3], e [m], weld [12], newton [1]: 0 skips every KKT step) →
         (z [n_x + 12] = passive angles, elastic DOF, scaled multipliers; step_max [K]
         per quasi-Newton step, −1 where skipped; closure_mm [1]; platform_position_mm
@@ -500,33 +637,69 @@ class CompliantErrorChain:
         1e-2 a step for 0.1–1° twists). Each step is skipped once the previous one was
         below 1e-13 (rigid: 1e-8 rad), and the step solves the KKT system by dense
         Cholesky factors of H + ρAᵀA and of its Schur complement. compiled: generated C
+        of one library for every chain of this error model, chain settings, guide
+        slots and loads, the geometry and stiffness its inputs
         (`cpm_model.compiled.compile_function`, cached; with build False only a library
-        already in the cache); None when there is none. False: the same function in
-        CasADi's virtual machine.
+        already in the cache), here with this chain's numbers fixed; None when there is
+        none. False: this chain's function in CasADi's virtual machine.
         """
-        if self._symbolic is None:
-            self._symbolic = self._equilibrium_symbolic()
-        fun = self._symbolic
         if not compiled:
-            return fun
-        if self._library is None and (build or not self._cache_checked):
-            from .compiled import compile_function
+            return self._runner(False)[0]
+        runner = self._runner(True, build=build)
+        if runner is None:
+            return None
+        fun, extra = runner
+        n_free = fun.n_in() - len(extra)
+        syms = [ca.MX.sym(fun.name_in(i), fun.sparsity_in(i)) for i in range(n_free)]
+        fixed = [
+            ca.DM(fun.sparsity_in(n_free + i), ca.DM(np.asarray(v, dtype=float)))
+            for i, v in enumerate(extra)
+        ]
+        names_out = [fun.name_out(i) for i in range(fun.n_out())]
+        return ca.Function(
+            fun.name(),
+            syms,
+            fun.call([*syms, *fixed]),
+            [fun.name_in(i) for i in range(n_free)],
+            names_out,
+        )
 
-            self._cache_checked = True
-            stem = f"cpm_compliant_equilibrium_{self.chain.n_errors}_{self._n_x}"
-            library = compile_function([fun], stem, _COMPILE_FLAGS, build=build)
-            self._library = None if library is None else library[fun.name()]
-        return self._library
-
-    def _equilibrium_symbolic(self) -> ca.Function:
+    def _equilibrium_symbolic(self, parametric: bool) -> ca.Function:
+        """The equilibrium (`equilibrium_function`) as an MX function: parametric, of
+        the shared functions with (geometry, stiffness, k_ref) as its last inputs
+        (the library's source); else of this chain's bound functions."""
         nx, m = self._n_x, self.chain.n_errors
         q0, d = ca.MX.sym("q0", 9), ca.MX.sym("d_mm", 3)
         e, w = ca.MX.sym("e", m), ca.MX.sym("weld", 12)
-        data = [d, e, w]
+        shared = self._shared.functions
+        if parametric:
+            step_fun = shared["compliant_kkt_step"]
+            extras = [
+                ca.MX.sym("geometry", GEOMETRY_SIZE),
+                ca.MX.sym("stiffness", step_fun.sparsity_in(5)),
+                ca.MX.sym("k_ref"),
+            ]
+            g = extras[0]
+
+            def residual(q, d, e):
+                return self.chain.parametric["closure"](q, d, e, g)
+
+            def kkt_step(z, d, e, w):
+                return step_fun(z, d, e, w, *extras)
+
+            def closure(x, d, e, w):
+                return shared["compliant_closure"](x, d, e, w, g)
+
+        else:
+            extras = []
+            residual = self.chain._residual
+            kkt_step = bind(shared["compliant_kkt_step"], *self._parameters)
+            closure = self._closure
+        data = [d, e, w, *extras]
         # one rigid step and one KKT step, each skipped (identity) once the previous
         # step was below _SKIP_STEP: a conditional, only the branch taken runs
         q, size = ca.MX.sym("q", 9), ca.MX.sym("size")
-        r, jq = self.chain._residual(q, d, e)
+        r, jq = residual(q, d, e)
         mu = _RIGID_DAMPING + 1e-6 * ca.sumsqr(r)
         step = ca.solve(ca.mtimes(jq.T, jq) + mu * ca.MX.eye(9), ca.mtimes(jq.T, r))
         biggest = ca.mmax(ca.fabs(step))
@@ -535,8 +708,7 @@ class CompliantErrorChain:
             "rigid_step", [q, size, *data], [q - scale * step, biggest * scale], _RIGID_SKIP_RAD
         )
         z = ca.MX.sym("z", nx + 12)
-        kkt_step = self._kkt_step_function(*self._symbols)
-        newton = _skippable("kkt_step", [z, size, *data], kkt_step(z, *data), _SKIP_STEP)
+        newton = _skippable("kkt_step", [z, size, *data], kkt_step(z, d, e, w), _SKIP_STEP)
 
         q, size = q0, ca.MX(1.0)
         for _ in range(_RIGID_STEPS):
@@ -547,12 +719,13 @@ class CompliantErrorChain:
         for _ in range(_KKT_STEPS):
             z, size = newton(z, size, *data)
             steps.append(size)
-        c, p, r = self._closure(z[:nx], d, e, w)
+        c, p, r = closure(z[:nx], d, e, w)
+        names = ["q0", "d_mm", "e", "weld", "newton"]
         return ca.Function(
             "compliant_equilibrium",
-            [q0, d, e, w, newton_on],
+            [q0, d, e, w, newton_on, *extras],
             [z, ca.vertcat(*steps), ca.mmax(ca.fabs(c)), p, r],
-            ["q0", "d_mm", "e", "weld", "newton"],
+            names + ["geometry", "stiffness", "k_ref"][: len(extras)],
             ["z", "step_max", "closure_mm", "platform_position_mm", "platform_rotation"],
         )
 

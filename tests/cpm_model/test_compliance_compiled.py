@@ -126,7 +126,9 @@ def test_virtual_machine_steps_equal_reference_without_a_library(rng, monkeypatc
     """Without a C library (none cached, too few poses to build one) `equilibria` runs
     the same steps in CasADi's virtual machine: the same equilibria."""
     import cpm_model.compiled as compiled
+    import cpm_model.error_compliance as ec
 
+    monkeypatch.setattr(ec, "_PARAMETRIC", {})  # no library found yet in this process
     model, errors = _twist(BUILTIN)
     monkeypatch.setattr(compiled, "compile_function", lambda *args, **kwargs: None)
     d_rows = compliance_poses(BUILTIN.strokes_mm, 3)
