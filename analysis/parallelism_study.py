@@ -70,6 +70,8 @@ MAX_ANGLE_DEG = 1.0
 
 _SWEEP_FRACTIONS = (0.2, 0.4, 0.6, 0.8, 1.0)
 _PIN_CHECK_EVERY = 4
+_PIN_ROUNDS = 8
+_PIN_ROUND_STEPS = 25
 _PLAUSIBLE_DQ_MM = 0.05
 _STRESS_FREE_DEG = 0.01
 
@@ -154,10 +156,25 @@ class _Rigid:
             sol = self.chain.solve(d, e, q_init=self.q_home[j])
             res.append(sol.residual_mm)
             if j % check_every == 0:
-                pin_sol = solver.solve(d, check=False, max_iterations=200)
-                err = solver.closure_error(pin_sol.q)
-                agree = max(agree, abs(sol.residual_mm - 1e3 * float(np.linalg.norm(err))))
+                agree = max(agree, abs(sol.residual_mm - _pinocchio_residual_mm(solver, d)))
         return np.array(res), agree
+
+
+def _pinocchio_residual_mm(solver, d) -> float:
+    """‖closure error‖ [mm] of Pinocchio's least-squares assembly at readings d: up to
+    `_PIN_ROUNDS` rounds of `_PIN_ROUND_STEPS` Levenberg–Marquardt steps from home,
+    each round from the last one's q (the same iterates as one run of all the
+    steps), stopped once the chain closes or a round leaves the residual as it was
+    (a binding chain never closes: its residual settles in ~20 steps)."""
+    q, last = None, np.inf
+    for _ in range(_PIN_ROUNDS):
+        sol = solver.solve(d, q, check=False, max_iterations=_PIN_ROUND_STEPS)
+        q = sol.q
+        residual = 1e3 * float(np.linalg.norm(solver.closure_error(q)))
+        if sol.converged or abs(residual - last) <= 1e-12 * max(residual, 1e-3):
+            break
+        last = residual
+    return residual
 
 
 # ---------------------------------------------------------------- compliant
@@ -266,7 +283,7 @@ def _observability_section(
     centre = np.asarray(machine.ballbar.pivot_mm, dtype=float)
     p = PlaneModel(geometry.plane_params()).forward(d)
     n_hat = (p - centre) / np.linalg.norm(p - centre, axis=1, keepdims=True)
-    g = np.array([compliant.response(di).position_mm for di in d])  # [n x 3 x m]
+    g = np.array([r.position_mm for r in compliant.responses(d)])  # [n x 3 x m]
     j_all = np.einsum("ni,nim->nm", n_hat, g)
     j_fit = bar_jacobian_mm(d, truth, centre)
     scale = np.radians(plausible_deg)

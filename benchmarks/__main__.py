@@ -18,7 +18,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     parser.add_argument("--details", action="store_true", help="also print every note")
     parser.add_argument(
-        "--only", nargs="+", choices=tuple(GROUPS), help="run only these groups of figures"
+        "--only",
+        nargs="+",
+        choices=tuple(GROUPS),
+        help="run only these groups of figures (studies: only when named here)",
     )
     args = parser.parse_args(argv)
     results = run_benchmarks(quick=args.quick, only=None if args.only is None else tuple(args.only))

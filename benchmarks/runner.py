@@ -13,26 +13,30 @@ import numpy as np
 
 from ._result import Result
 from .calibration_bench import calibration_results
-from .cli_bench import cli_results
+from .cli_bench import cli_results, study_results
 from .compliance_bench import compliance_results
 from .kinematics_bench import kinematics_results
 
-__all__ = ["GROUPS", "cpu_model", "format_table", "machine_line", "run_benchmarks", "to_json"]
-__all__ += ["write_json"]
+__all__ = ["GROUPS", "OPT_IN", "cpu_model", "format_table", "machine_line", "run_benchmarks"]
+__all__ += ["to_json", "write_json"]
 
 GROUPS = {
     "calibration": calibration_results,
     "kinematics": kinematics_results,
     "compliance": compliance_results,
     "cli": cli_results,
+    "studies": study_results,
 }
 """Benchmark groups in table order (``--only`` selects some)."""
+
+OPT_IN = ("studies",)
+"""Groups run only when asked for by ``--only`` (the studies take minutes)."""
 
 
 def run_benchmarks(quick: bool = False, only: tuple[str, ...] | None = None) -> list[Result]:
     """Every figure (or those of the groups `only`), measured in this process, in table
     order."""
-    names = tuple(GROUPS) if only is None else only
+    names = tuple(g for g in GROUPS if g not in OPT_IN) if only is None else only
     return [r for name in GROUPS if name in names for r in GROUPS[name](quick)]
 
 

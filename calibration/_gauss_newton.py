@@ -70,7 +70,20 @@ def _masks(n_params: int, bounded: bool) -> list[np.ndarray]:
 
 
 def _cholesky_solve(M, r):
-    """y = M⁻¹ r for a symbolic SPD M [n x n] (Cholesky, written out); NaN if M is not SPD."""
+    """y = M⁻¹ r for a symbolic SPD M [n x n] (Cholesky, written out); NaN if M is not SPD.
+    The same operations as `_cholesky_expr`, replayed by CasADi from one function per
+    size (writing them out in Python costs ~70 ms a call)."""
+    return _cholesky_function(M.shape[0])(M, r)
+
+
+@lru_cache(maxsize=32)
+def _cholesky_function(n: int) -> ca.Function:
+    M, r = ca.SX.sym("M", n, n), ca.SX.sym("r", n)
+    return ca.Function(f"cholesky_solve_{n}", [M, r], [_cholesky_expr(M, r)])
+
+
+def _cholesky_expr(M, r):
+    """`_cholesky_solve` written out (SX)."""
     n = M.shape[0]
     low = [[None] * n for _ in range(n)]
     for j in range(n):
