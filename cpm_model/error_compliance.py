@@ -553,9 +553,7 @@ class CompliantErrorChain:
     ) -> list[CompliantSolution]:
         """`solve` at every row of d_rows_mm [n x 3], welds computed once (or given:
         `welds` [12] from `weld_offsets`), each start warm-started from the previous
-        pose's answer (on the steps of `equilibrium_function`: KKT steps from the
-        previous equilibrium; where they leave the pose unsettled, the rigid start from
-        its passive angles, then the KKT steps).
+        pose's answer.
 
         compiled: None (default) runs the steps of `equilibrium_function` as C when
         its library is in the cache or once this chain has solved `_COMPILE_AFTER_POSES`
@@ -596,29 +594,22 @@ class CompliantErrorChain:
         run = self._runs.get(id(fun))
         if run is None or run.fun is not fun:  # one buffer per function, kept
             run = self._runs[id(fun)] = BufferedFunction(fun)
-        nx = self._n_x
         plane = self._plane.forward(np.reshape(rows, (-1, 3)))
-        start = None  # z of the previous pose: the next one starts there (KKT steps only)
         for n, d in enumerate(rows):
-            solution = None
-            if start is not None:
-                solution = self._settled(run(start, d, e, w, 1.0, 0.0, *extra), d, plane[n])
+            if q is None:  # from home along the straight path, as `ErrorChain.assemble`
+                q = np.zeros(9)
+                for t in np.linspace(0.0, 1.0, 9)[1:-1]:
+                    q = run(q, t * d, e, w, 0.0, *extra)[0][:9]
+            solution = self._settled(run(q, d, e, w, 1.0, *extra), d, plane[n])
             if solution is None:
-                if start is None:  # from home along the straight path, as `assemble`
-                    start = np.zeros(nx + 12)
-                    for t in np.linspace(0.0, 1.0, 9)[1:-1]:
-                        start[:9] = run(start, t * d, e, w, 0.0, 1.0, *extra)[0][:9]
-                solution = self._settled(run(start, d, e, w, 1.0, 1.0, *extra), d, plane[n])
-            if solution is None:
-                out.append(self.solve(d, e, welds=w, q_init=start[:9]))
-                start = np.concatenate([out[-1].q, np.zeros(nx - 9 + 12)])
+                out.append(self.solve(d, e, welds=w, q_init=q))
             else:
-                out.append(solution[0])
-                start = solution[1]
+                out.append(solution)
+            q = out[-1].q
         return out
 
     def _settled(self, outputs, d, plane_mm):
-        """(CompliantSolution, z) of the equilibrium function's outputs when settled (last
+        """CompliantSolution of the equilibrium function's outputs when settled (last
         step ≤ `_SETTLED_STEP`, closure ≤ 1e-9 mm), else None."""
         z, steps, closure, p, r = outputs
         taken = steps[steps >= 0.0]
@@ -627,8 +618,7 @@ class CompliantErrorChain:
             return None
         rotation = _small_log_rotation(r.reshape(3, 3, order="F"))
         nx = self._n_x
-        sol = self._solution(d, z[:nx], p, rotation, float(closure[0]), taken.size, plane_mm)
-        return sol, z
+        return self._solution(d, z[:nx], p, rotation, float(closure[0]), taken.size, plane_mm)
 
     def _runner(self, compiled: bool, *, build: bool = True):
         """(function, trailing inputs) of the equilibrium: compiled, the shared library
@@ -644,18 +634,15 @@ class CompliantErrorChain:
 
     def equilibrium_function(self, compiled: bool = True, *, build: bool = True):
         """The compliant equilibrium as one CasADi function:
-        (z0 [n_x + 12], d_mm [3], e [m], weld [12], newton [1]: 0 skips every KKT
-        step, rigid [1]: 0 skips the rigid start) → (z [n_x + 12] = passive angles,
-        elastic DOF, scaled multipliers; step_max [K] per quasi-Newton step, −1 where
-        skipped; closure_mm [1]; platform_position_mm [3]; platform rotation [9,
-        column-major], base frame).
+        (q0 [9], d_mm [3], e [m], weld [12], newton [1]: 0 skips every KKT step) →
+        (z [n_x + 12] = passive angles, elastic DOF, scaled multipliers; step_max [K]
+        per quasi-Newton step, −1 where skipped; closure_mm [1]; platform_position_mm
+        [3]; platform rotation [9, column-major], base frame).
 
-        With rigid = 1, from the passive angles z0[:9] `_RIGID_STEPS` damped
-        Gauss–Newton steps assemble the rigid chain (Levenberg–Marquardt damping and
-        step cap of `ErrorChain.solve`), and the KKT steps start from there with zero
-        bending and multipliers; with rigid = 0 they start from z0 (`equilibria`: the
-        previous pose's equilibrium). Up to `_KKT_STEPS` Newton steps on the KKT
-        conditions of `solve`, with the Hessian of the Lagrangian replaced
+        From the warm start q0, `_RIGID_STEPS` damped Gauss–Newton steps assemble the
+        rigid chain (Levenberg–Marquardt damping and step cap of `ErrorChain.solve`),
+        then up to `_KKT_STEPS` Newton steps on the KKT conditions of `solve` start
+        from zero bending and multipliers, with the Hessian of the Lagrangian replaced
         by that of the energy, diag(0, K): the residual is exact, so the fixed point is
         `solve`'s equilibrium; the rate is linear (≈ |λ ∇²c| / K, measured 1e-3 to
         1e-2 a step for 0.1–1° twists). Each step is skipped once the previous one was
@@ -693,7 +680,7 @@ class CompliantErrorChain:
         the shared functions with (geometry, stiffness, k_ref) as its last inputs
         (the library's source); else of this chain's bound functions."""
         nx, m = self._n_x, self.chain.n_errors
-        z0, d = ca.MX.sym("z0", nx + 12), ca.MX.sym("d_mm", 3)
+        q0, d = ca.MX.sym("q0", 9), ca.MX.sym("d_mm", 3)
         e, w = ca.MX.sym("e", m), ca.MX.sym("weld", 12)
         shared = self._shared.functions
         if parametric:
@@ -734,22 +721,20 @@ class CompliantErrorChain:
         z = ca.MX.sym("z", nx + 12)
         newton = _skippable("kkt_step", [z, size, *data], kkt_step(z, d, e, w), _SKIP_STEP)
 
-        rigid_on = ca.MX.sym("rigid")  # 0: no rigid start (the KKT steps from z0)
-        q, size = z0[:9], ca.if_else(rigid_on > 0, 1.0, -1.0)
+        q, size = q0, ca.MX(1.0)
         for _ in range(_RIGID_STEPS):
             q, size = rigid(q, size, *data)
         newton_on = ca.MX.sym("newton")  # 0: the rigid start only (every KKT step skipped)
-        z = ca.if_else(rigid_on > 0, ca.vertcat(q, ca.MX.zeros(nx - 9 + 12)), z0)
-        steps = []
+        z, steps = ca.vertcat(q, ca.MX.zeros(nx - 9 + 12)), []
         size = ca.if_else(newton_on > 0, 1.0, -1.0)
         for _ in range(_KKT_STEPS):
             z, size = newton(z, size, *data)
             steps.append(size)
         c, p, r = closure(z[:nx], d, e, w)
-        names = ["z0", "d_mm", "e", "weld", "newton", "rigid"]
+        names = ["q0", "d_mm", "e", "weld", "newton"]
         return ca.Function(
             "compliant_equilibrium",
-            [z0, d, e, w, newton_on, rigid_on, *extras],
+            [q0, d, e, w, newton_on, *extras],
             [z, ca.vertcat(*steps), ca.mmax(ca.fabs(c)), p, r],
             names + ["geometry", "stiffness", "k_ref"][: len(extras)],
             ["z", "step_max", "closure_mm", "platform_position_mm", "platform_rotation"],
