@@ -157,8 +157,23 @@ def _plane_jacobian(geometry, d_rows) -> np.ndarray:
     return np.array([np.asarray(fun(np.zeros(12), row)) * scale for row in d_rows])
 
 
+def _ranked_magnitudes(vector) -> np.ndarray:
+    """|vector| relative to its largest entry, to 9 digits: entries equal up to
+    rounding (a symmetric design's equal weights) rank by index, whatever the last
+    bits of the solves."""
+    mag = np.abs(np.asarray(vector, dtype=float))
+    return np.round(mag / max(float(mag.max()), 1e-300), 9)
+
+
+def _oriented(direction) -> np.ndarray:
+    """`direction` signed so that its largest entry (`_ranked_magnitudes`; the first of
+    equal ones) is positive (a singular vector's sign is arbitrary)."""
+    k = int(np.argmax(_ranked_magnitudes(direction)))
+    return direction if direction[k] >= 0 else -direction
+
+
 def _combination(vector, labels, top: int = 4) -> list[dict]:
-    order = np.argsort(-np.abs(vector))[:top]
+    order = np.argsort(-_ranked_magnitudes(vector), kind="stable")[:top]
     return [{"parameter": labels[k], "weight": round(float(vector[k]), 4)} for k in order]
 
 
@@ -298,7 +313,7 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
     )
     modes = []
     for k in range(missing):
-        direction = null @ vt_out[k]
+        direction = _oriented(null @ vt_out[k])
         mode = signature.record(
             "compatible, outside the plane model", direction, labels, motion, rotation
         )
@@ -307,7 +322,11 @@ def _analyse(label, machine, geometry, model, measure, pattern_d, pivot_mm, grid
     weak = [k for k in range(binding_rank) if s_bind[k] < WEAK_BINDING_RATIO * closure_ref]
     modes += [
         signature.record(
-            f"weakly binding (singular value {s_bind[k]:.3g})", vt[k], labels, motion, rotation
+            f"weakly binding (singular value {s_bind[k]:.3g})",
+            _oriented(vt[k]),
+            labels,
+            motion,
+            rotation,
         )
         for k in weak
     ]
