@@ -62,3 +62,17 @@ def test_full_per_joint_set_gives_the_plane_model_counts():
     assert character["reading"].startswith("Equal twist per unit link length")
     assert 0.0 < character["outside_plane_share"] < 1.0
     assert not any("character" in m for m in tilted.modes)
+
+
+def test_mode_sign_and_equal_weights_follow_the_convention():
+    """Largest entry positive, entries equal to 9 digits ranked by index, whatever
+    their last bits (a singular vector's sign and the order of a symmetric design's
+    equal weights)."""
+    from analysis.error_study import _combination, _oriented
+
+    labels = ["a", "b", "c", "d"]
+    for tail in (-1e-15, 0.0, 1e-15):
+        v = np.array([0.3, -0.5, 0.5 + tail, 0.1])
+        np.testing.assert_array_equal(_oriented(v), -v)  # entry b (first of b, c) > 0
+        np.testing.assert_array_equal(_oriented(-v), -v)
+        assert [row["parameter"] for row in _combination(v, labels)] == ["b", "c", "a", "d"]
