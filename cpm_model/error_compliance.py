@@ -75,8 +75,6 @@ _SKIP_STEP = 1e-13
 _RIGID_SKIP_RAD = 1e-8
 """The rigid start stops after a step below this [rad] (the KKT steps polish it)."""
 """A step of the compiled equilibrium is skipped once the previous one was below this."""
-_RHO = 1e-4
-"""Augmentation ρ of the compiled KKT step [scaled energy per mm²]."""
 _COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")
 _COMPILE_AFTER_POSES = 20000
 """`equilibria` builds the C library once a chain has solved this many poses."""
@@ -176,19 +174,80 @@ def _skippable(name, inputs, outputs, below: float) -> ca.Function:
 
 
 @lru_cache(maxsize=8)
-def _schur_solve(n: int) -> ca.Function:
-    """(M [n x n] positive definite, A [12 x n], g [n], c [12]) → (Δx, Δλ) solving
-    [[M, Aᵀ], [A, 0]] [Δx; Δλ] = −[g; c] with the Cholesky factor L of M and that of
-    the Schur complement S = A M⁻¹ Aᵀ (SX, dense; built once per size)."""
-    m, a = ca.SX.sym("M", n, n), ca.SX.sym("A", 12, n)
-    g, c = ca.SX.sym("g", n), ca.SX.sym("c", 12)
-    chol = _cholesky(m)
-    y = _lower_solve(chol, a.T)
-    u = _lower_solve(chol, -g)
-    s_chol = _cholesky(ca.mtimes(y.T, y))
-    d_lam = _upper_solve(s_chol, _lower_solve(s_chol, ca.mtimes(y.T, u) + c))
-    d_x = _upper_solve(chol, u - ca.mtimes(y, d_lam))
-    return ca.Function(f"schur_solve_{n}", [m, a, g, c], [d_x, d_lam])
+def _null_space_solve(n_el: int) -> ca.Function:
+    """(A [12 x (9 + n_el)], K [n_el x n_el] of `_stiffness_sparsity`, g [9 + n_el],
+    c [12]) → (Δx, Δλ) solving [[H, Aᵀ], [A, 0]] [Δx; Δλ] = −[g; c], H = diag(0, K),
+    through the passive angles' null space (SX, built once per size): A_q = Q [R; 0]
+    (Householder), Q = [Q1, Q2]; A_qᵀΔλ = −g_q gives Δλ = −Q1 R⁻ᵀ g_q + Q2 μ; the
+    bending rows Δy = K⁻¹(r − Bᵀμ) with B = Q2ᵀ A_y, r = −g_y + A_yᵀ Q1 R⁻ᵀ g_q; the
+    closure's Q2 rows (B K⁻¹ Bᵀ) μ = B K⁻¹ r + Q2ᵀ c [3 x 3]; its Q1 rows
+    Δq = −R⁻¹ Q1ᵀ (c + A_y Δy). K block diagonal makes this about a third of the
+    operations of a Schur complement of the augmented H + ρAᵀA [n x n]."""
+    sparsity = _stiffness_sparsity(n_el)
+    a, k = ca.SX.sym("A", 12, 9 + n_el), ca.SX.sym("K", sparsity)
+    g, c = ca.SX.sym("g", 9 + n_el), ca.SX.sym("c", 12)
+    a_q, a_y = a[:, :9], a[:, 9:]
+    reflectors, low = _householder(a_q)  # low: Rᵀ
+
+    def q_t(b):  # Qᵀ b
+        for k_, (v, beta) in enumerate(reflectors):
+            head, tail = b[:k_], b[k_:]
+            b = ca.vertcat(head, tail - beta * ca.dot(v, tail) * v)
+        return b
+
+    def q_(b):  # Q b
+        for k_ in reversed(range(len(reflectors))):
+            v, beta = reflectors[k_]
+            head, tail = b[:k_], b[k_:]
+            b = ca.vertcat(head, tail - beta * ca.dot(v, tail) * v)
+        return b
+
+    def k_inv(b):  # K⁻¹ b, b [n_el x j]
+        rows = []
+        for j in range(9):
+            a11, a12 = k[2 * j, 2 * j], k[2 * j, 2 * j + 1]
+            a21, a22 = k[2 * j + 1, 2 * j], k[2 * j + 1, 2 * j + 1]
+            det = a11 * a22 - a12 * a21
+            b1, b2 = b[2 * j, :], b[2 * j + 1, :]
+            rows += [(a22 * b1 - a12 * b2) / det, (a11 * b2 - a21 * b1) / det]
+        rows += [b[i, :] / k[i, i] for i in range(18, n_el)]
+        return ca.vertcat(*rows)
+
+    u = _lower_solve(low, -g[:9])  # R⁻ᵀ (−g_q)
+    eye = ca.SX.eye(12)
+    q2 = ca.horzcat(*[q_(eye[:, j]) for j in range(9, 12)])  # [12 x 3]
+    lam0 = q_(ca.vertcat(u, ca.SX.zeros(3)))
+    b = ca.mtimes(q2.T, a_y)  # [3 x n_el]
+    r = -g[9:] - ca.mtimes(a_y.T, lam0)
+    k_inv_bt, k_inv_r = k_inv(b.T), k_inv(r)
+    s_chol = _cholesky(ca.mtimes(b, k_inv_bt))
+    mu = _upper_solve(s_chol, _lower_solve(s_chol, ca.mtimes(b, k_inv_r) + ca.mtimes(q2.T, c)))
+    d_y = k_inv_r - ca.mtimes(k_inv_bt, mu)
+    t = q_t(c + ca.mtimes(a_y, d_y))[:9]
+    d_q = -_upper_solve(low, t)  # R⁻¹ t
+    d_lam = lam0 + ca.mtimes(q2, mu)
+    return ca.Function(f"null_space_solve_{n_el}", [a, k, g, c], [ca.vertcat(d_q, d_y), d_lam])
+
+
+def _householder(a):
+    """Householder QR of an SX matrix a [m x n] (m > n, full column rank): the
+    reflectors [(v_k [m − k], β_k)] of Q = H_0 ⋯ H_{n−1}, H_k = I − β_k v_k v_kᵀ on
+    rows k.., and the factor as `_cholesky`'s lower triangle of Rᵀ (low[i][j] = R[j][i])."""
+    m, n = a.shape
+    cols = [a[:, j] for j in range(n)]
+    reflectors = []
+    for k in range(n):
+        x = cols[k][k:]
+        alpha = -ca.if_else(x[0] >= 0, 1.0, -1.0) * ca.norm_2(x)
+        v = ca.vertcat(x[0] - alpha, x[1:])
+        beta = 2.0 / ca.dot(v, v)
+        cols[k] = ca.vertcat(cols[k][:k], alpha, ca.SX.zeros(m - k - 1))
+        for j in range(k + 1, n):
+            tail = cols[j][k:]
+            cols[j] = ca.vertcat(cols[j][:k], tail - beta * ca.dot(v, tail) * v)
+        reflectors.append((v, beta))
+    low = [[cols[j][i] if i <= j else ca.SX(0) for i in range(n)] for j in range(n)]
+    return reflectors, low
 
 
 def _cholesky(m):
@@ -433,18 +492,17 @@ class CompliantErrorChain:
         return out
 
     def _kkt_step_function(self, x, lam, d, e, w, c, grad_potential, parameters) -> ca.Function:
-        """One quasi-Newton step on the KKT conditions (SX, dense Cholesky factors):
+        """One quasi-Newton step on the KKT conditions (SX, `_null_space_solve`):
         (z, d, e, weld, geometry, stiffness, k_ref) → (z + Δz, max |Δx|);
         `equilibrium_function`."""
         nx = self._n_x
         a = ca.densify(ca.jacobian(c, x))
-        h = ca.densify(ca.diagcat(ca.SX(9, 9), parameters[1]))  # diag(0, K) scaled
-        # H + ρAᵀA is positive definite (A_q has full column rank) and A Δx = −c
-        # makes the ρ terms cancel: the step is the exact KKT step of H, by the
-        # Schur complement S = A (H + ρAᵀA)⁻¹ Aᵀ
-        grad = ca.mtimes(h, x) + grad_potential
-        grad = grad + ca.mtimes(a.T, lam) + _RHO * ca.mtimes(a.T, c)
-        d_x, d_lam = _schur_solve(nx)(h + _RHO * ca.mtimes(a.T, a), a, grad, c)
+        k_scaled = parameters[1]  # H = diag(0, K) scaled
+        grad = ca.vertcat(ca.SX.zeros(9), ca.mtimes(k_scaled, x[9:])) + grad_potential
+        grad = grad + ca.mtimes(a.T, lam)
+        # the exact KKT step of H (A_q has full column rank), through the null space
+        # of A_qᵀ: `_null_space_solve`
+        d_x, d_lam = _null_space_solve(nx - 9)(a, k_scaled, grad, c)
         z = ca.vertcat(x, lam)
         step = ca.vertcat(d_x, d_lam)
         return ca.Function(
@@ -646,8 +704,9 @@ class CompliantErrorChain:
         by that of the energy, diag(0, K): the residual is exact, so the fixed point is
         `solve`'s equilibrium; the rate is linear (≈ |λ ∇²c| / K, measured 1e-3 to
         1e-2 a step for 0.1–1° twists). Each step is skipped once the previous one was
-        below 1e-13 (rigid: 1e-8 rad), and the step solves the KKT system by dense
-        Cholesky factors of H + ρAᵀA and of its Schur complement. compiled: generated C
+        below 1e-13 (rigid: 1e-8 rad), and the step solves the KKT system in the null
+        space of A_qᵀ (`_null_space_solve`: Householder QR of A_q, K's 2 x 2 blocks
+        inverted, a 3 x 3 Cholesky). compiled: generated C
         of one library for every chain of this error model, chain settings, guide
         slots and loads, the geometry and stiffness its inputs
         (`cpm_model.compiled.compile_function`, cached; with build False only a library
