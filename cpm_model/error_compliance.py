@@ -306,15 +306,23 @@ def _log_rotation(r: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(r).as_rotvec()
 
 
-def _small_log_rotation(r: np.ndarray) -> np.ndarray:
-    """Rotation vector of a rotation matrix r [3 x 3] of angle < 60°: v = vee(r − rᵀ)/2
-    = sin φ · n, φ = arcsin |v| (exact, no cancellation at small angles); larger
-    angles through `_log_rotation`."""
-    v = 0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    s = float(np.linalg.norm(v))
-    if np.trace(r) < 2.0 or not np.isfinite(s):
-        return _log_rotation(r)
-    return v if s == 0.0 else v * (math.asin(s) / s)
+def _small_log_rotations(r: np.ndarray) -> np.ndarray:
+    """Rotation vectors [n x 3] of the rotation matrices r [n x 3 x 3], each of angle <
+    60°: v = vee(r − rᵀ)/2 = sin φ · n, φ = arcsin |v| (exact, no cancellation at
+    small angles); larger angles through `_log_rotation`."""
+    v = 0.5 * np.stack(
+        [r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], axis=1
+    )
+    s = np.sqrt(np.einsum("ni,ni->n", v, v))
+    trace = r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2]
+    out = np.empty_like(v)
+    for k in range(len(r)):
+        sk = float(s[k])
+        if trace[k] < 2.0 or not math.isfinite(sk):
+            out[k] = _log_rotation(r[k])
+        else:
+            out[k] = v[k] if sk == 0.0 else v[k] * (math.asin(sk) / sk)
+    return out
 
 
 class CompliantErrorChain:
@@ -652,31 +660,67 @@ class CompliantErrorChain:
         run = self._runs.get(id(fun))
         if run is None or run.fun is not fun:  # one buffer per function, kept
             run = self._runs[id(fun)] = BufferedFunction(fun)
-        plane = self._plane.forward(np.reshape(rows, (-1, 3)))
+        n_rows, nx = len(rows), self._n_x
+        x, p, r = np.empty((n_rows, nx)), np.empty((n_rows, 3)), np.empty((n_rows, 9))
+        closure, iterations = np.empty(n_rows), np.zeros(n_rows, dtype=int)
+        unsettled: dict[int, CompliantSolution] = {}  # solved by `solve` instead
         for n, d in enumerate(rows):
             if q is None:  # from home along the straight path, as `ErrorChain.assemble`
                 q = np.zeros(9)
                 for t in np.linspace(0.0, 1.0, 9)[1:-1]:
                     q = run(q, t * d, e, w, 0.0, *extra)[0][:9]
-            solution = self._settled(run(q, d, e, w, 1.0, *extra), d, plane[n])
-            if solution is None:
-                out.append(self.solve(d, e, welds=w, q_init=q))
-            else:
-                out.append(solution)
-            q = out[-1].q
-        return out
+            z, steps, gap, p[n], r[n] = run(q, d, e, w, 1.0, *extra)
+            taken = steps[steps >= 0.0]
+            # settled: last step ≤ _SETTLED_STEP and closure ≤ 1e-9 mm
+            if taken.size and taken[-1] <= _SETTLED_STEP and gap[0] <= _CLOSURE_TOL_MM:
+                if np.isfinite(z).all():
+                    x[n], closure[n], iterations[n] = z[:nx], gap[0], taken.size
+                    q = z[:9]
+                    continue
+            unsettled[n] = self.solve(d, e, welds=w, q_init=q)
+            q = unsettled[n].q
+        return self._solutions(rows, x, p, r, closure, iterations, unsettled)
 
-    def _settled(self, outputs, d, plane_mm):
-        """CompliantSolution of the equilibrium function's outputs when settled (last
-        step ≤ `_SETTLED_STEP`, closure ≤ 1e-9 mm), else None."""
-        z, steps, closure, p, r = outputs
-        taken = steps[steps >= 0.0]
-        settled = np.isfinite(z).all() and taken.size > 0 and taken[-1] <= _SETTLED_STEP
-        if not (settled and closure[0] <= _CLOSURE_TOL_MM):
-            return None
-        rotation = _small_log_rotation(r.reshape(3, 3, order="F"))
-        nx = self._n_x
-        return self._solution(d, z[:nx], p, rotation, float(closure[0]), taken.size, plane_mm)
+    def _solutions(self, rows, x, p, r, closure, iterations, unsettled) -> list:
+        """The CompliantSolution of every row from the stacked outputs of the compiled
+        steps (x [n x n_x], p [n x 3], r [n x 9] column-major rotations, closure [n],
+        iterations [n]), all rows at once; `unsettled` {row: solution} replace theirs.
+        The solutions' arrays are read-only views of the stacked ones."""
+        n = len(rows)
+        d = np.reshape(rows, (n, 3))
+        displacement = p - self._plane.forward(d)
+        theta = x[:, 9:27].reshape(n, 9, 2)
+        moment = np.einsum("jab,njb->nja", self.joint_stiffness_Nm_per_rad, theta)
+        energy = [float(0.5 * y @ self._k_matrix @ y) for y in x[:, 9:]]
+        force, guide_moment = np.zeros((n, 3)), np.zeros((n, 3, 3))
+        for k, (slot, value) in enumerate(self._guide_slots):
+            limb, axis = divmod(slot, 4)
+            if axis == 0:
+                force[:, limb] = value * x[:, 27 + k] * 1e3  # k [N/µm] · δ [µm]
+            else:
+                guide_moment[:, limb, axis - 1] = value * x[:, 27 + k]
+        rotation = _small_log_rotations(r.reshape(n, 3, 3).transpose(0, 2, 1))
+        for arr in (d, x, p, displacement, moment, force, guide_moment, rotation):
+            arr.setflags(write=False)
+        return [
+            unsettled[k]
+            if k in unsettled
+            else CompliantSolution(
+                d_mm=d[k],
+                platform_position_mm=p[k],
+                displacement_mm=displacement[k],
+                platform_rotation_rad=rotation[k],
+                q=x[k, :9],
+                bending_rad=theta[k],
+                joint_moment_Nm=moment[k],
+                energy_J=energy[k],
+                actuator_force_N=force[k],
+                guide_moment_Nm=guide_moment[k],
+                closure_mm=float(closure[k]),
+                iterations=int(iterations[k]),
+            )
+            for k in range(n)
+        ]
 
     def _runner(self, compiled: bool, *, build: bool = True):
         """(function, trailing inputs) of the equilibrium: compiled, the shared library
