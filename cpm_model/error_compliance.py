@@ -229,6 +229,21 @@ def _null_space_solve(n_el: int) -> ca.Function:
     return ca.Function(f"null_space_solve_{n_el}", [a, k, g, c], [ca.vertcat(d_q, d_y), d_lam])
 
 
+def _rigid_step_function(residual: ca.Function) -> ca.Function:
+    """(q [9], d_mm, e, *rest of residual's inputs) → (q − s Δ, s max |Δ|): one damped
+    Gauss–Newton step on the rigid closure (r, ∂r/∂q) = residual(q, d_mm, e, ...),
+    Δ = (J_qᵀJ_q + μI)⁻¹ J_qᵀ r by Cholesky, μ = 1e-12 + 1e-6 |r|² and the step cap
+    s = min(1, 0.2 rad / max |Δ|) of `ErrorChain.solve` (SX)."""
+    syms = [ca.SX.sym(residual.name_in(i), residual.sparsity_in(i)) for i in range(residual.n_in())]
+    r, jq = residual(*syms)
+    mu = _RIGID_DAMPING + 1e-6 * ca.sumsqr(r)
+    low = _cholesky(ca.mtimes(jq.T, jq) + mu * ca.SX.eye(9))
+    step = _upper_solve(low, _lower_solve(low, ca.mtimes(jq.T, r)))
+    biggest = ca.mmax(ca.fabs(step))
+    scale = ca.fmin(1.0, _RIGID_MAX_STEP_RAD / ca.fmax(biggest, 1e-300))
+    return ca.Function("rigid_gn_step", syms, [syms[0] - scale * step, biggest * scale])
+
+
 def _householder(a):
     """Householder QR of an SX matrix a [m x n] (m > n, full column rank): the
     reflectors [(v_k [m − k], β_k)] of Q = H_0 ⋯ H_{n−1}, H_k = I − β_k v_k v_kᵀ on
@@ -795,8 +810,10 @@ class CompliantErrorChain:
             ]
             g = extras[0]
 
-            def residual(q, d, e):
-                return self.chain.parametric["closure"](q, d, e, g)
+            rigid_fun = _rigid_step_function(self.chain.parametric["closure"])
+
+            def rigid_step(q, d, e):
+                return rigid_fun(q, d, e, g)
 
             def kkt_step(z, d, e, w):
                 return step_fun(z, d, e, w, *extras)
@@ -806,21 +823,14 @@ class CompliantErrorChain:
 
         else:
             extras = []
-            residual = self.chain._residual
+            rigid_step = _rigid_step_function(self.chain._residual)
             kkt_step = bind(shared["compliant_kkt_step"], *self._parameters)
             closure = self._closure
         data = [d, e, w, *extras]
         # one rigid step and one KKT step, each skipped (identity) once the previous
         # step was below _SKIP_STEP: a conditional, only the branch taken runs
         q, size = ca.MX.sym("q", 9), ca.MX.sym("size")
-        r, jq = residual(q, d, e)
-        mu = _RIGID_DAMPING + 1e-6 * ca.sumsqr(r)
-        step = ca.solve(ca.mtimes(jq.T, jq) + mu * ca.MX.eye(9), ca.mtimes(jq.T, r))
-        biggest = ca.mmax(ca.fabs(step))
-        scale = ca.fmin(1.0, _RIGID_MAX_STEP_RAD / ca.fmax(biggest, 1e-300))
-        rigid = _skippable(
-            "rigid_step", [q, size, *data], [q - scale * step, biggest * scale], _RIGID_SKIP_RAD
-        )
+        rigid = _skippable("rigid_step", [q, size, *data], rigid_step(q, d, e), _RIGID_SKIP_RAD)
         z = ca.MX.sym("z", nx + 12)
         newton = _skippable("kkt_step", [z, size, *data], kkt_step(z, d, e, w), _SKIP_STEP)
 
