@@ -24,7 +24,7 @@ import numpy as np
 
 from .errors import ConvergenceError, InputError
 
-__all__ = ["CC_FLAGS", "BufferedFunction", "cache_dir", "compile_function", "evaluate"]
+__all__ = ["BufferedFunction", "CC_FLAGS", "cache_dir", "compile_function", "evaluate"]
 
 CC_FLAGS = ("-O2", "-fPIC", "-shared")
 """Default compiler flags (optimisation first: callers may pass another level)."""

@@ -42,9 +42,9 @@ from .geometry import FullGeometry
 
 __all__ = [
     "CLOSURE_POINTS",
-    "GEOMETRY_SIZE",
     "ChainSolution",
     "ErrorChain",
+    "GEOMETRY_SIZE",
     "JointFrame",
     "PathSolver",
     "ROTATION_SCALE_MM",
