@@ -49,7 +49,14 @@ from cpm_model.core.exceptions import ConvergenceError, InputError
 from cpm_model.core.validation import frozen_vector, read_only
 from cpm_model.joint_errors.chain import _LM_DAMPING as _RIGID_DAMPING
 from cpm_model.joint_errors.chain import _MAX_STEP_RAD as _RIGID_MAX_STEP_RAD
-from cpm_model.joint_errors.chain import ROTATION_SCALE_MM, ErrorChain
+from cpm_model.joint_errors.chain import (
+    GEOMETRY_SIZE,
+    ROTATION_SCALE_MM,
+    ErrorChain,
+    _symbolic_geometry,
+    bind,
+    content_key,
+)
 from cpm_model.kinematics.geometry import FullGeometry
 from cpm_model.machines.stiffness import ChainStiffness
 
@@ -68,11 +75,46 @@ _SKIP_STEP = 1e-13
 _RIGID_SKIP_RAD = 1e-8
 """The rigid start stops after a step below this [rad] (the KKT steps polish it)."""
 """A step of the compiled equilibrium is skipped once the previous one was below this."""
-_RHO = 1e-4
-"""Augmentation ρ of the compiled KKT step [scaled energy per mm²]."""
 _COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")
 _COMPILE_AFTER_POSES = 20000
 """`equilibria` builds the C library once a chain has solved this many poses."""
+
+
+def _stiffness_sparsity(n_el: int) -> ca.Sparsity:
+    """Pattern of K [n_el x n_el]: the nine 2 x 2 joint blocks, then a diagonal."""
+    blocks = [ca.Sparsity.dense(2, 2)] * 9 + [ca.Sparsity.diag(n_el - 18)]
+    return ca.diagcat(*blocks)
+
+
+class _Parametric:
+    """The functions shared by every compliant chain of one error model, chain
+    settings, guide slots and loads (`CompliantErrorChain._parametric_functions`),
+    the equilibrium's C library and the poses solved on them."""
+
+    def __init__(self, functions: dict):
+        self.functions = functions
+        self.poses_solved = 0
+        self._symbolic = self._library = None
+        self._checked = False
+
+    def library(self, chain, build: bool):
+        """The compiled equilibrium (inputs + geometry, stiffness, k_ref), or None:
+        looked up in the cache once, built when `build`."""
+        if self._library is None and (build or not self._checked):
+            from cpm_model.core.compiled_c import compile_function
+
+            self._checked = True
+            if self._symbolic is None:
+                self._symbolic = chain._equilibrium_symbolic(parametric=True)
+            fun = self._symbolic
+            stem = f"cpm_compliant_equilibrium_{chain.chain.n_errors}_{chain._n_x}"
+            library = compile_function([fun], stem, _COMPILE_FLAGS, build=build)
+            self._library = None if library is None else library[fun.name()]
+        return self._library
+
+
+_PARAMETRIC: dict = {}
+"""`_Parametric` per content key (error model, chain settings, guide slots, loads)."""
 
 
 # ------------------------------------------------------------------ equilibrium
@@ -132,19 +174,95 @@ def _skippable(name, inputs, outputs, below: float) -> ca.Function:
 
 
 @lru_cache(maxsize=8)
-def _schur_solve(n: int) -> ca.Function:
-    """(M [n x n] positive definite, A [12 x n], g [n], c [12]) → (Δx, Δλ) solving
-    [[M, Aᵀ], [A, 0]] [Δx; Δλ] = −[g; c] with the Cholesky factor L of M and that of
-    the Schur complement S = A M⁻¹ Aᵀ (SX, dense; built once per size)."""
-    m, a = ca.SX.sym("M", n, n), ca.SX.sym("A", 12, n)
-    g, c = ca.SX.sym("g", n), ca.SX.sym("c", 12)
-    chol = _cholesky(m)
-    y = _lower_solve(chol, a.T)
-    u = _lower_solve(chol, -g)
-    s_chol = _cholesky(ca.mtimes(y.T, y))
-    d_lam = _upper_solve(s_chol, _lower_solve(s_chol, ca.mtimes(y.T, u) + c))
-    d_x = _upper_solve(chol, u - ca.mtimes(y, d_lam))
-    return ca.Function(f"schur_solve_{n}", [m, a, g, c], [d_x, d_lam])
+def _null_space_solve(n_el: int) -> ca.Function:
+    """(A [12 x (9 + n_el)], K [n_el x n_el] of `_stiffness_sparsity`, g [9 + n_el],
+    c [12]) → (Δx, Δλ) solving [[H, Aᵀ], [A, 0]] [Δx; Δλ] = −[g; c], H = diag(0, K),
+    through the passive angles' null space (SX, built once per size): A_q = Q [R; 0]
+    (Householder), Q = [Q1, Q2]; A_qᵀΔλ = −g_q gives Δλ = −Q1 R⁻ᵀ g_q + Q2 μ; the
+    bending rows Δy = K⁻¹(r − Bᵀμ) with B = Q2ᵀ A_y, r = −g_y + A_yᵀ Q1 R⁻ᵀ g_q; the
+    closure's Q2 rows (B K⁻¹ Bᵀ) μ = B K⁻¹ r + Q2ᵀ c [3 x 3]; its Q1 rows
+    Δq = −R⁻¹ Q1ᵀ (c + A_y Δy). K block diagonal makes this about a third of the
+    operations of a Schur complement of the augmented H + ρAᵀA [n x n]."""
+    sparsity = _stiffness_sparsity(n_el)
+    a, k = ca.SX.sym("A", 12, 9 + n_el), ca.SX.sym("K", sparsity)
+    g, c = ca.SX.sym("g", 9 + n_el), ca.SX.sym("c", 12)
+    a_q, a_y = a[:, :9], a[:, 9:]
+    reflectors, low = _householder(a_q)  # low: Rᵀ
+
+    def q_t(b):  # Qᵀ b
+        for k_, (v, beta) in enumerate(reflectors):
+            head, tail = b[:k_], b[k_:]
+            b = ca.vertcat(head, tail - beta * ca.dot(v, tail) * v)
+        return b
+
+    def q_(b):  # Q b
+        for k_ in reversed(range(len(reflectors))):
+            v, beta = reflectors[k_]
+            head, tail = b[:k_], b[k_:]
+            b = ca.vertcat(head, tail - beta * ca.dot(v, tail) * v)
+        return b
+
+    def k_inv(b):  # K⁻¹ b, b [n_el x j]
+        rows = []
+        for j in range(9):
+            a11, a12 = k[2 * j, 2 * j], k[2 * j, 2 * j + 1]
+            a21, a22 = k[2 * j + 1, 2 * j], k[2 * j + 1, 2 * j + 1]
+            det = a11 * a22 - a12 * a21
+            b1, b2 = b[2 * j, :], b[2 * j + 1, :]
+            rows += [(a22 * b1 - a12 * b2) / det, (a11 * b2 - a21 * b1) / det]
+        rows += [b[i, :] / k[i, i] for i in range(18, n_el)]
+        return ca.vertcat(*rows)
+
+    u = _lower_solve(low, -g[:9])  # R⁻ᵀ (−g_q)
+    eye = ca.SX.eye(12)
+    q2 = ca.horzcat(*[q_(eye[:, j]) for j in range(9, 12)])  # [12 x 3]
+    lam0 = q_(ca.vertcat(u, ca.SX.zeros(3)))
+    b = ca.mtimes(q2.T, a_y)  # [3 x n_el]
+    r = -g[9:] - ca.mtimes(a_y.T, lam0)
+    k_inv_bt, k_inv_r = k_inv(b.T), k_inv(r)
+    s_chol = _cholesky(ca.mtimes(b, k_inv_bt))
+    mu = _upper_solve(s_chol, _lower_solve(s_chol, ca.mtimes(b, k_inv_r) + ca.mtimes(q2.T, c)))
+    d_y = k_inv_r - ca.mtimes(k_inv_bt, mu)
+    t = q_t(c + ca.mtimes(a_y, d_y))[:9]
+    d_q = -_upper_solve(low, t)  # R⁻¹ t
+    d_lam = lam0 + ca.mtimes(q2, mu)
+    return ca.Function(f"null_space_solve_{n_el}", [a, k, g, c], [ca.vertcat(d_q, d_y), d_lam])
+
+
+def _rigid_step_function(residual: ca.Function) -> ca.Function:
+    """(q [9], d_mm, e, *rest of residual's inputs) → (q − s Δ, s max |Δ|): one damped
+    Gauss–Newton step on the rigid closure (r, ∂r/∂q) = residual(q, d_mm, e, ...),
+    Δ = (J_qᵀJ_q + μI)⁻¹ J_qᵀ r by Cholesky, μ = 1e-12 + 1e-6 |r|² and the step cap
+    s = min(1, 0.2 rad / max |Δ|) of `ErrorChain.solve` (SX)."""
+    syms = [ca.SX.sym(residual.name_in(i), residual.sparsity_in(i)) for i in range(residual.n_in())]
+    r, jq = residual(*syms)
+    mu = _RIGID_DAMPING + 1e-6 * ca.sumsqr(r)
+    low = _cholesky(ca.mtimes(jq.T, jq) + mu * ca.SX.eye(9))
+    step = _upper_solve(low, _lower_solve(low, ca.mtimes(jq.T, r)))
+    biggest = ca.mmax(ca.fabs(step))
+    scale = ca.fmin(1.0, _RIGID_MAX_STEP_RAD / ca.fmax(biggest, 1e-300))
+    return ca.Function("rigid_gn_step", syms, [syms[0] - scale * step, biggest * scale])
+
+
+def _householder(a):
+    """Householder QR of an SX matrix a [m x n] (m > n, full column rank): the
+    reflectors [(v_k [m − k], β_k)] of Q = H_0 ⋯ H_{n−1}, H_k = I − β_k v_k v_kᵀ on
+    rows k.., and the factor as `_cholesky`'s lower triangle of Rᵀ (low[i][j] = R[j][i])."""
+    m, n = a.shape
+    cols = [a[:, j] for j in range(n)]
+    reflectors = []
+    for k in range(n):
+        x = cols[k][k:]
+        alpha = -ca.if_else(x[0] >= 0, 1.0, -1.0) * ca.norm_2(x)
+        v = ca.vertcat(x[0] - alpha, x[1:])
+        beta = 2.0 / ca.dot(v, v)
+        cols[k] = ca.vertcat(cols[k][:k], alpha, ca.SX.zeros(m - k - 1))
+        for j in range(k + 1, n):
+            tail = cols[j][k:]
+            cols[j] = ca.vertcat(cols[j][:k], tail - beta * ca.dot(v, tail) * v)
+        reflectors.append((v, beta))
+    low = [[cols[j][i] if i <= j else ca.SX(0) for i in range(n)] for j in range(n)]
+    return reflectors, low
 
 
 def _cholesky(m):
@@ -203,15 +321,23 @@ def _log_rotation(r: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(r).as_rotvec()
 
 
-def _small_log_rotation(r: np.ndarray) -> np.ndarray:
-    """Rotation vector of a rotation matrix r [3 x 3] of angle < 60°: v = vee(r − rᵀ)/2
-    = sin φ · n, φ = arcsin |v| (exact, no cancellation at small angles); larger
-    angles through `_log_rotation`."""
-    v = 0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    s = float(np.linalg.norm(v))
-    if np.trace(r) < 2.0 or not np.isfinite(s):
-        return _log_rotation(r)
-    return v if s == 0.0 else v * (math.asin(s) / s)
+def _small_log_rotations(r: np.ndarray) -> np.ndarray:
+    """Rotation vectors [n x 3] of the rotation matrices r [n x 3 x 3], each of angle <
+    60°: v = vee(r − rᵀ)/2 = sin φ · n, φ = arcsin |v| (exact, no cancellation at
+    small angles); larger angles through `_log_rotation`."""
+    v = 0.5 * np.stack(
+        [r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], axis=1
+    )
+    s = np.sqrt(np.einsum("ni,ni->n", v, v))
+    trace = r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2]
+    out = np.empty_like(v)
+    for k in range(len(r)):
+        sk = float(s[k])
+        if trace[k] < 2.0 or not math.isfinite(sk):
+            out[k] = _log_rotation(r[k])
+        else:
+            out[k] = v[k] if sk == 0.0 else v[k] * (math.asin(sk) / sk)
+    return out
 
 
 class CompliantErrorChain:
@@ -247,11 +373,81 @@ class CompliantErrorChain:
         from cpm_model.kinematics.plane_model import PlaneModel
 
         self._plane = PlaneModel(chain.geometry.plane_params())
-        self._build()
+        sparsity = _stiffness_sparsity(n_el)
+        self._stiffness_values = read_only(
+            np.asarray(ca.project(ca.DM(self._k_matrix / self._k_ref), sparsity).nonzeros())
+        )
+        slots = tuple(slot for slot, _ in self._guide_slots)
+        key = content_key(chain.parametric_key, slots, loads)
+        shared = _PARAMETRIC.get(key)
+        if shared is None:
+            shared = _PARAMETRIC[key] = _Parametric(self._parametric_functions(sparsity))
+        self._shared = shared
+        g, k, k_ref = chain.geometry_values, self._stiffness_values, self._k_ref
+        self._parameters = (g, k, np.array([k_ref]))
+        self._bound: dict[str, ca.Function] = {}
+        self._runs: dict = {}  # the equilibrium's BufferedFunction per function
+        self._symbolic = None  # the equilibrium in the virtual machine, built on demand
 
-    def _build(self) -> None:
-        m = self.chain.n_errors
+    _BINDINGS = {  # shared function → how many of (geometry, stiffness, k_ref) it takes
+        "compliant_kkt": 3,
+        "compliant_platform": 1,
+        "compliant_closure": 1,
+        "weight_potential": 1,
+        "weld_placements": 1,
+        "compliant_linear": 1,
+    }
+
+    def _function(self, name: str) -> ca.Function:
+        """The shared function `name` with this chain's numbers (bound on first use)."""
+        fun = self._bound.get(name)
+        if fun is None:
+            if name == "weight_potential_gradient":
+                values = (self._parameters[0], self._parameters[2])
+            else:
+                values = self._parameters[: self._BINDINGS[name]]
+            fun = self._bound[name] = bind(self._shared.functions[name], *values)
+        return fun
+
+    @property
+    def _kkt(self) -> ca.Function:
+        return self._function("compliant_kkt")
+
+    @property
+    def _out(self) -> ca.Function:
+        return self._function("compliant_platform")
+
+    @property
+    def _closure(self) -> ca.Function:
+        return self._function("compliant_closure")
+
+    @property
+    def _potential(self) -> ca.Function:
+        return self._function("weight_potential")
+
+    @property
+    def _potential_gradient(self) -> ca.Function:
+        return self._function("weight_potential_gradient")
+
+    @property
+    def _rel(self) -> ca.Function:
+        return self._function("weld_placements")
+
+    @property
+    def _lin(self) -> ca.Function:
+        return self._function("compliant_linear")
+
+    def _parametric_functions(self, sparsity) -> dict[str, ca.Function]:
+        """The chain's compliant functions with the geometry g [GEOMETRY_SIZE]
+        (`error_chain.geometry_vector`), the scaled stiffness K / k_ref (nonzeros of
+        `_stiffness_sparsity`) and k_ref as inputs: built once per error model, chain
+        settings, guide slots and loads (`_PARAMETRIC`), bound to each chain's numbers."""
+        chain = self.chain
+        m = chain.n_errors
         n_el = self._n_x - 9
+        geometry = ca.SX.sym("geometry", GEOMETRY_SIZE)
+        geo = _symbolic_geometry(geometry)
+        k_scaled, k_ref = ca.SX.sym("stiffness", sparsity), ca.SX.sym("k_ref")
         q, y, lam = ca.SX.sym("q", 9), ca.SX.sym("y", n_el), ca.SX.sym("lambda", 12)
         d, e, w = ca.SX.sym("d_mm", 3), ca.SX.sym("e", m), ca.SX.sym("weld", 12)
         x = ca.vertcat(q, y)
@@ -263,7 +459,7 @@ class CompliantErrorChain:
             guide = ca.vertcat(*entries)
 
         def closure(bending, guides, welds):
-            ends = self.chain.limb_ends_expr(q, d, e, bending, guides)
+            ends = chain._limbs(q, d, e, bending, guides, geo=geo)
             r1, p1 = ends[0]
             rows, rel = [], []
             for n, (rk, pk) in enumerate(ends[1:]):
@@ -276,57 +472,65 @@ class CompliantErrorChain:
             return ca.vertcat(*rows), ca.vertcat(*rel), ends[0]
 
         c, _, (r1, p1) = closure(y[:18], guide, w)
-        k_scaled = ca.DM(self._k_matrix / self._k_ref)
         energy = 0.5 * ca.dot(y, ca.mtimes(k_scaled, y))
-        if self.loads is not None:  # the weights' potential, scaled as the energy
-            motions = self.chain.body_motions_expr(q, d, e, y[:18], guide)
-            potential = self.loads.potential_J(motions) / self._k_ref
-            energy = energy + potential
+        if self.loads is not None:  # the weights' potential [J], scaled as the energy
+            motions: dict = {}
+            chain._limbs(q, d, e, y[:18], guide, bodies=motions, geo=geo)
+            motions["platform"] = motions["limb1_link3"]
+            potential = self.loads.potential_J(motions)
+            energy = energy + potential / k_ref
         else:
             potential = ca.SX(0)
-        self._grad_potential = ca.gradient(potential, x)
-        self._potential = ca.Function("weight_potential", [x, d, e], [potential * self._k_ref])
-        self._potential_gradient = ca.Function(
-            "weight_potential_gradient", [x, d, e], [self._grad_potential]
-        )
+        grad_potential = ca.gradient(potential / k_ref, x)
+        out = {
+            "weight_potential": ca.Function("weight_potential", [x, d, e, geometry], [potential]),
+            "weight_potential_gradient": ca.Function(
+                "weight_potential_gradient", [x, d, e, geometry, k_ref], [grad_potential]
+            ),
+        }
         lagrangian = energy + ca.dot(lam, c)
         f = ca.vertcat(ca.gradient(lagrangian, x), c)
         z = ca.vertcat(x, lam)
-        self._kkt = ca.Function("compliant_kkt", [z, d, e, w], [f, ca.jacobian(f, z)])
-        self._out = ca.Function("compliant_platform", [x, d, e], [p1, ca.reshape(r1, 9, 1)])
-        self._closure = ca.Function(
-            "compliant_closure", [x, d, e, w], [c, p1, ca.reshape(r1, 9, 1)]
+        out["compliant_kkt"] = ca.Function(
+            "compliant_kkt", [z, d, e, w, geometry, k_scaled, k_ref], [f, ca.jacobian(f, z)]
         )
-        self._symbols = (x, lam, d, e, w, c)  # for the compiled equilibrium, built on demand
-        self._symbolic = self._library = None
-        self._cache_checked = False
-        self._poses_solved = 0
+        out["compliant_platform"] = ca.Function(
+            "compliant_platform", [x, d, e, geometry], [p1, ca.reshape(r1, 9, 1)]
+        )
+        out["compliant_closure"] = ca.Function(
+            "compliant_closure", [x, d, e, w, geometry], [c, p1, ca.reshape(r1, 9, 1)]
+        )
         _, rel, _ = closure(ca.DM.zeros(18), None, w)
-        self._rel = ca.Function("weld_placements", [q, d, e], [rel])
+        out["weld_placements"] = ca.Function("weld_placements", [q, d, e, geometry], [rel])
         rot = _vee_skew(r1)  # rotation vector to first order at R_1 = I
-        self._lin = ca.Function(
+        out["compliant_linear"] = ca.Function(
             "compliant_linear",
-            [x, d, e, w],
+            [x, d, e, w, geometry],
             [ca.jacobian(c, x), ca.jacobian(c, e), ca.jacobian(p1, x), ca.jacobian(p1, e)]
             + [ca.jacobian(rot, x), ca.jacobian(rot, e)],
         )
+        out["compliant_kkt_step"] = self._kkt_step_function(
+            x, lam, d, e, w, c, grad_potential, (geometry, k_scaled, k_ref)
+        )
+        return out
 
-    def _kkt_step_function(self, x, lam, d, e, w, c) -> ca.Function:
-        """One quasi-Newton step on the KKT conditions (SX, dense Cholesky factors):
-        (z, d, e, weld) → (z + Δz, max |Δx|); `equilibrium_function`."""
+    def _kkt_step_function(self, x, lam, d, e, w, c, grad_potential, parameters) -> ca.Function:
+        """One quasi-Newton step on the KKT conditions (SX, `_null_space_solve`):
+        (z, d, e, weld, geometry, stiffness, k_ref) → (z + Δz, max |Δx|);
+        `equilibrium_function`."""
         nx = self._n_x
         a = ca.densify(ca.jacobian(c, x))
-        h = np.zeros((nx, nx))
-        h[9:, 9:] = self._k_matrix / self._k_ref
-        # H + ρAᵀA is positive definite (A_q has full column rank) and A Δx = −c
-        # makes the ρ terms cancel: the step is the exact KKT step of H, by the
-        # Schur complement S = A (H + ρAᵀA)⁻¹ Aᵀ
-        grad = ca.mtimes(ca.DM(h), x) + self._grad_potential
-        grad = grad + ca.mtimes(a.T, lam) + _RHO * ca.mtimes(a.T, c)
-        d_x, d_lam = _schur_solve(nx)(ca.DM(h) + _RHO * ca.mtimes(a.T, a), a, grad, c)
+        k_scaled = parameters[1]  # H = diag(0, K) scaled
+        grad = ca.vertcat(ca.SX.zeros(9), ca.mtimes(k_scaled, x[9:])) + grad_potential
+        grad = grad + ca.mtimes(a.T, lam)
+        # the exact KKT step of H (A_q has full column rank), through the null space
+        # of A_qᵀ: `_null_space_solve`
+        d_x, d_lam = _null_space_solve(nx - 9)(a, k_scaled, grad, c)
         z = ca.vertcat(x, lam)
         step = ca.vertcat(d_x, d_lam)
-        return ca.Function("compliant_kkt_step", [z, d, e, w], [z + step, ca.mmax(ca.fabs(d_x))])
+        return ca.Function(
+            "compliant_kkt_step", [z, d, e, w, *parameters], [z + step, ca.mmax(ca.fabs(d_x))]
+        )
 
     def _guide_loads(self, g) -> tuple[np.ndarray, np.ndarray]:
         """(actuator force [3, N], carriage moments [3 x 3, N·m] about b_x, b_y, axis)."""
@@ -403,14 +607,17 @@ class CompliantErrorChain:
             d, x, p, _log_rotation(r.reshape(3, 3, order="F")), closure, iterations
         )
 
-    def _solution(self, d, x, p, rotation, closure, iterations) -> CompliantSolution:
+    def _solution(self, d, x, p, rotation, closure, iterations, plane_mm=None):
+        """CompliantSolution at d of x, p, rotation (plane_mm: the plane model's P at
+        d, when computed already)."""
+        plane_mm = self._plane.forward(d) if plane_mm is None else plane_mm
         theta = x[9:27].reshape(9, 2)
         moment = np.einsum("jab,jb->ja", self.joint_stiffness_Nm_per_rad, theta)
         guide = self._guide_loads(x[27:])
         return CompliantSolution(
             d_mm=read_only(d),
             platform_position_mm=read_only(p),
-            displacement_mm=read_only(p - self._plane.forward(d)),
+            displacement_mm=read_only(p - plane_mm),
             platform_rotation_rad=read_only(rotation),
             q=read_only(x[:9]),
             bending_rad=read_only(theta),
@@ -443,49 +650,107 @@ class CompliantErrorChain:
         e = self.chain._e(e)
         w = self.weld_offsets(e, stress_free_mm) if welds is None else np.asarray(welds, float)
         n_rows = len(np.atleast_2d(d_rows_mm))
-        fun = None
+        runner = None
         if compiled is True:
-            fun = self.equilibrium_function(True)
-            if fun is None:
+            runner = self._runner(True)
+            if runner is None:
                 raise InputError(
                     "compiled=True: no working C compiler (tried $CC, then cc); install "
                     "one or pass compiled=None to fall back to the virtual machine"
                 )
         elif compiled is None:
-            self._poses_solved += n_rows
-            build = self._poses_solved >= _COMPILE_AFTER_POSES
-            fun = self.equilibrium_function(True, build=build)
-            if fun is None:
-                fun = self.equilibrium_function(False)
+            self._shared.poses_solved += n_rows
+            build = self._shared.poses_solved >= _COMPILE_AFTER_POSES
+            runner = self._runner(True, build=build) or self._runner(False)
         rows = [np.array(frozen_vector(d, 3, "d_mm")) for d in np.atleast_2d(d_rows_mm)]
         out, q = [], None
-        if fun is None:
+        if runner is None:
             for d in rows:
                 out.append(self.solve(d, e, welds=w, q_init=q))
                 q = out[-1].q
             return out
-        from cpm_model.core.compiled_c import evaluate
+        from cpm_model.core.compiled_c import BufferedFunction
 
-        nx = self._n_x
-        for d in rows:
+        fun, extra = runner
+        run = self._runs.get(id(fun))
+        if run is None or run.fun is not fun:  # one buffer per function, kept
+            run = self._runs[id(fun)] = BufferedFunction(fun)
+        n_rows, nx = len(rows), self._n_x
+        x, p, r = np.empty((n_rows, nx)), np.empty((n_rows, 3)), np.empty((n_rows, 9))
+        closure, iterations = np.empty(n_rows), np.zeros(n_rows, dtype=int)
+        unsettled: dict[int, CompliantSolution] = {}  # solved by `solve` instead
+        for n, d in enumerate(rows):
             if q is None:  # from home along the straight path, as `ErrorChain.assemble`
                 q = np.zeros(9)
                 for t in np.linspace(0.0, 1.0, 9)[1:-1]:
-                    q = evaluate(fun, q, t * d, e, w, 0.0)[0][:9]
-            z, steps, closure, p, r = evaluate(fun, q, d, e, w, 1.0)
+                    q = run(q, t * d, e, w, 0.0, *extra)[0][:9]
+            z, steps, gap, p[n], r[n] = run(q, d, e, w, 1.0, *extra)
             taken = steps[steps >= 0.0]
-            settled = np.isfinite(z).all() and taken.size > 0 and taken[-1] <= _SETTLED_STEP
-            if settled and closure[0] <= _CLOSURE_TOL_MM:
-                iterations = taken.size
-                rotation = _small_log_rotation(r.reshape(3, 3, order="F"))
-                out.append(self._solution(d, z[:nx], p, rotation, float(closure[0]), iterations))
+            # settled: last step ≤ _SETTLED_STEP and closure ≤ 1e-9 mm
+            if taken.size and taken[-1] <= _SETTLED_STEP and gap[0] <= _CLOSURE_TOL_MM:
+                if np.isfinite(z).all():
+                    x[n], closure[n], iterations[n] = z[:nx], gap[0], taken.size
+                    q = z[:9]
+                    continue
+            unsettled[n] = self.solve(d, e, welds=w, q_init=q)
+            q = unsettled[n].q
+        return self._solutions(rows, x, p, r, closure, iterations, unsettled)
+
+    def _solutions(self, rows, x, p, r, closure, iterations, unsettled) -> list:
+        """The CompliantSolution of every row from the stacked outputs of the compiled
+        steps (x [n x n_x], p [n x 3], r [n x 9] column-major rotations, closure [n],
+        iterations [n]), all rows at once; `unsettled` {row: solution} replace theirs.
+        The solutions' arrays are read-only views of the stacked ones."""
+        n = len(rows)
+        d = np.reshape(rows, (n, 3))
+        displacement = p - self._plane.forward(d)
+        theta = x[:, 9:27].reshape(n, 9, 2)
+        moment = np.einsum("jab,njb->nja", self.joint_stiffness_Nm_per_rad, theta)
+        energy = [float(0.5 * y @ self._k_matrix @ y) for y in x[:, 9:]]
+        force, guide_moment = np.zeros((n, 3)), np.zeros((n, 3, 3))
+        for k, (slot, value) in enumerate(self._guide_slots):
+            limb, axis = divmod(slot, 4)
+            if axis == 0:
+                force[:, limb] = value * x[:, 27 + k] * 1e3  # k [N/µm] · δ [µm]
             else:
-                out.append(self.solve(d, e, welds=w, q_init=q))
-            q = out[-1].q
-        return out
+                guide_moment[:, limb, axis - 1] = value * x[:, 27 + k]
+        rotation = _small_log_rotations(r.reshape(n, 3, 3).transpose(0, 2, 1))
+        for arr in (d, x, p, displacement, moment, force, guide_moment, rotation):
+            arr.setflags(write=False)
+        return [
+            unsettled[k]
+            if k in unsettled
+            else CompliantSolution(
+                d_mm=d[k],
+                platform_position_mm=p[k],
+                displacement_mm=displacement[k],
+                platform_rotation_rad=rotation[k],
+                q=x[k, :9],
+                bending_rad=theta[k],
+                joint_moment_Nm=moment[k],
+                energy_J=energy[k],
+                actuator_force_N=force[k],
+                guide_moment_Nm=guide_moment[k],
+                closure_mm=float(closure[k]),
+                iterations=int(iterations[k]),
+            )
+            for k in range(n)
+        ]
+
+    def _runner(self, compiled: bool, *, build: bool = True):
+        """(function, trailing inputs) of the equilibrium: compiled, the shared library
+        of `_Parametric.library` with this chain's (geometry, stiffness, k_ref), or None
+        without one; else this chain's function in CasADi's virtual machine, no
+        trailing inputs."""
+        if not compiled:
+            if self._symbolic is None:
+                self._symbolic = self._equilibrium_symbolic(parametric=False)
+            return self._symbolic, ()
+        library = self._shared.library(self, build)
+        return None if library is None else (library, self._parameters)
 
     def equilibrium_function(self, compiled: bool = True, *, build: bool = True):
-        """The compliant equilibrium as one CasADi function (built once per chain):
+        """The compliant equilibrium as one CasADi function:
         (q0 [9], d_mm [3], e [m], weld [12], newton [1]: 0 skips every KKT step) →
         (z [n_x + 12] = passive angles, elastic DOF, scaled multipliers; step_max [K]
         per quasi-Newton step, −1 where skipped; closure_mm [1]; platform_position_mm
@@ -498,45 +763,76 @@ class CompliantErrorChain:
         by that of the energy, diag(0, K): the residual is exact, so the fixed point is
         `solve`'s equilibrium; the rate is linear (≈ |λ ∇²c| / K, measured 1e-3 to
         1e-2 a step for 0.1–1° twists). Each step is skipped once the previous one was
-        below 1e-13 (rigid: 1e-8 rad), and the step solves the KKT system by dense
-        Cholesky factors of H + ρAᵀA and of its Schur complement. compiled: generated C
+        below 1e-13 (rigid: 1e-8 rad), and the step solves the KKT system in the null
+        space of A_qᵀ (`_null_space_solve`: Householder QR of A_q, K's 2 x 2 blocks
+        inverted, a 3 x 3 Cholesky). compiled: generated C
+        of one library for every chain of this error model, chain settings, guide
+        slots and loads, the geometry and stiffness its inputs
         (`cpm_model.core.compiled_c.compile_function`, cached; with build False only a library
-        already in the cache); None when there is none. False: the same function in
-        CasADi's virtual machine.
+        already in the cache), here with this chain's numbers fixed; None when there is
+        none. False: this chain's function in CasADi's virtual machine.
         """
-        if self._symbolic is None:
-            self._symbolic = self._equilibrium_symbolic()
-        fun = self._symbolic
         if not compiled:
-            return fun
-        if self._library is None and (build or not self._cache_checked):
-            from cpm_model.core.compiled_c import compile_function
+            return self._runner(False)[0]
+        runner = self._runner(True, build=build)
+        if runner is None:
+            return None
+        fun, extra = runner
+        n_free = fun.n_in() - len(extra)
+        syms = [ca.MX.sym(fun.name_in(i), fun.sparsity_in(i)) for i in range(n_free)]
+        fixed = [
+            ca.DM(fun.sparsity_in(n_free + i), ca.DM(np.asarray(v, dtype=float)))
+            for i, v in enumerate(extra)
+        ]
+        names_out = [fun.name_out(i) for i in range(fun.n_out())]
+        return ca.Function(
+            fun.name(),
+            syms,
+            fun.call([*syms, *fixed]),
+            [fun.name_in(i) for i in range(n_free)],
+            names_out,
+        )
 
-            self._cache_checked = True
-            stem = f"cpm_compliant_equilibrium_{self.chain.n_errors}_{self._n_x}"
-            library = compile_function([fun], stem, _COMPILE_FLAGS, build=build)
-            self._library = None if library is None else library[fun.name()]
-        return self._library
-
-    def _equilibrium_symbolic(self) -> ca.Function:
+    def _equilibrium_symbolic(self, parametric: bool) -> ca.Function:
+        """The equilibrium (`equilibrium_function`) as an MX function: parametric, of
+        the shared functions with (geometry, stiffness, k_ref) as its last inputs
+        (the library's source); else of this chain's bound functions."""
         nx, m = self._n_x, self.chain.n_errors
         q0, d = ca.MX.sym("q0", 9), ca.MX.sym("d_mm", 3)
         e, w = ca.MX.sym("e", m), ca.MX.sym("weld", 12)
-        data = [d, e, w]
+        shared = self._shared.functions
+        if parametric:
+            step_fun = shared["compliant_kkt_step"]
+            extras = [
+                ca.MX.sym("geometry", GEOMETRY_SIZE),
+                ca.MX.sym("stiffness", step_fun.sparsity_in(5)),
+                ca.MX.sym("k_ref"),
+            ]
+            g = extras[0]
+
+            rigid_fun = _rigid_step_function(self.chain.parametric["closure"])
+
+            def rigid_step(q, d, e):
+                return rigid_fun(q, d, e, g)
+
+            def kkt_step(z, d, e, w):
+                return step_fun(z, d, e, w, *extras)
+
+            def closure(x, d, e, w):
+                return shared["compliant_closure"](x, d, e, w, g)
+
+        else:
+            extras = []
+            rigid_step = _rigid_step_function(self.chain._residual)
+            kkt_step = bind(shared["compliant_kkt_step"], *self._parameters)
+            closure = self._closure
+        data = [d, e, w, *extras]
         # one rigid step and one KKT step, each skipped (identity) once the previous
         # step was below _SKIP_STEP: a conditional, only the branch taken runs
         q, size = ca.MX.sym("q", 9), ca.MX.sym("size")
-        r, jq = self.chain._residual(q, d, e)
-        mu = _RIGID_DAMPING + 1e-6 * ca.sumsqr(r)
-        step = ca.solve(ca.mtimes(jq.T, jq) + mu * ca.MX.eye(9), ca.mtimes(jq.T, r))
-        biggest = ca.mmax(ca.fabs(step))
-        scale = ca.fmin(1.0, _RIGID_MAX_STEP_RAD / ca.fmax(biggest, 1e-300))
-        rigid = _skippable(
-            "rigid_step", [q, size, *data], [q - scale * step, biggest * scale], _RIGID_SKIP_RAD
-        )
+        rigid = _skippable("rigid_step", [q, size, *data], rigid_step(q, d, e), _RIGID_SKIP_RAD)
         z = ca.MX.sym("z", nx + 12)
-        kkt_step = self._kkt_step_function(*self._symbols)
-        newton = _skippable("kkt_step", [z, size, *data], kkt_step(z, *data), _SKIP_STEP)
+        newton = _skippable("kkt_step", [z, size, *data], kkt_step(z, d, e, w), _SKIP_STEP)
 
         q, size = q0, ca.MX(1.0)
         for _ in range(_RIGID_STEPS):
@@ -547,12 +843,13 @@ class CompliantErrorChain:
         for _ in range(_KKT_STEPS):
             z, size = newton(z, size, *data)
             steps.append(size)
-        c, p, r = self._closure(z[:nx], d, e, w)
+        c, p, r = closure(z[:nx], d, e, w)
+        names = ["q0", "d_mm", "e", "weld", "newton"]
         return ca.Function(
             "compliant_equilibrium",
-            [q0, d, e, w, newton_on],
+            [q0, d, e, w, newton_on, *extras],
             [z, ca.vertcat(*steps), ca.mmax(ca.fabs(c)), p, r],
-            ["q0", "d_mm", "e", "weld", "newton"],
+            names + ["geometry", "stiffness", "k_ref"][: len(extras)],
             ["z", "step_max", "closure_mm", "platform_position_mm", "platform_rotation"],
         )
 
