@@ -2,11 +2,10 @@
 
 Every file format (machine, stiffness table, error model, error budget, parameter
 file) declares its keys as a pydantic v2 model beside its reader
-(`cpm_model.machines.machine_schema`,
-`cpm_model.machines.stiffness_schema`, `cpm_model.joint_errors.model_schema`,
-`cpm_model.machines.param_schema`,
-`analysis.accuracy.error_budget_schema`): types, ranges, units (in the key names) and caps are
-declared once, next to each field. The models are strict (a string ``"5e4"`` or
+(`cpm_model.machines.machine_schema`, `cpm_model.machines.stiffness_schema`,
+`cpm_model.joint_errors.model_schema`, `cpm_model.machines.param_schema`,
+`analysis.accuracy.error_budget_schema`): types, ranges, units (in the key names) and
+caps are declared once, next to each field. The models are strict (a string ``"5e4"`` or
 ``true`` is not a number; an integer is a number), refuse unknown keys with their
 name and refuse non-finite numbers. `validate` checks a parsed TOML/JSON dict with a
 model; a refusal is one InputError line::
