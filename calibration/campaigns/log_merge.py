@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from calibration.campaigns.instrument_setup import BallbarInstrument
-from calibration.campaigns.measurements import BallbarMeasurements
+from calibration.campaigns.measurements import BallbarMeasurements, finite_cell
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import read_input_text, shorten
 from cpm_model.core.validation import bounded_float, check_fields, frozen_rows, integer, read_only
@@ -215,12 +215,7 @@ def _read_table(path, header: tuple[str, ...], machine: MachineSpec, optional=()
         row = []
         for name, cell in zip(header, cells, strict=True):
             value = float(cell) if _NUMBER.fullmatch(cell) else math.nan
-            if not math.isfinite(value):
-                raise InputError(
-                    f"{source}: line {lineno}: column {name}: {shorten(repr(cell))}, expected "
-                    "a finite number"
-                )
-            row.append(value)
+            row.append(finite_cell(source, lineno, name, cell, value))
         rows.append(row)
         numbers.append(lineno)
     if not rows:

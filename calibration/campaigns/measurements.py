@@ -61,6 +61,7 @@ __all__ = [
     "POSITION_HEADER",
     "PositionMeasurements",
     "ballbar_csv_text",
+    "finite_cell",
     "read_ballbar_csv",
     "read_position_csv",
     "write_ballbar_csv",
@@ -238,6 +239,21 @@ def _check_header(path: Path, line: str, expected: tuple[str, ...], at: int = 1)
     raise InputError(f"{path}: line {at}: bad header ({'; '.join(wrong)}); expected columns {want}")
 
 
+def finite_cell(source, lineno: int, column: str, text: str, value: float) -> float:
+    """``value``, the number read from the CSV cell ``text``, if it is finite.
+
+    Raises:
+        InputError: one line naming the file, line and column, when ``value`` is NaN or
+            infinite (a cell spelled nan/inf, or one the caller could not read).
+    """
+    if not math.isfinite(value):
+        raise InputError(
+            f"{source}: line {lineno}: column {column}: {shorten(repr(text))}, "
+            "expected a finite number"
+        )
+    return value
+
+
 def _parse_rows(
     path: Path, text: str, header: tuple[str, ...]
 ) -> tuple[np.ndarray, list[int] | None]:
@@ -274,12 +290,7 @@ def _parse_rows(
             else:
                 shown = shorten(repr(text_value))
                 raise InputError(f"{path}: line {lineno}: column {name}: {shown} is not a number")
-            if not math.isfinite(value):
-                raise InputError(
-                    f"{path}: line {lineno}: column {name}: {shorten(repr(text_value))}, "
-                    "expected a finite number"
-                )
-            row.append(value)
+            row.append(finite_cell(path, lineno, name, text_value, value))
         rows.append(row)
         row_lines.append(lineno)
     if not rows:
