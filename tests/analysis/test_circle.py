@@ -147,19 +147,18 @@ def test_servo_lag_is_a_first_order_loop():
     np.testing.assert_allclose(lag_s.following_error_um, [100.0, 200.0, 0.0])
 
 
+def _default_truth_circles(sources: ErrorSources):
+    """The 150 mm circular test of the default truth (nominal controller): without and
+    with the error sources."""
+    truth = ReducedModel(default_truth())
+    spec = CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM)
+    base = run_circle_test(truth, NOMINAL, spec=spec, machine=BUILTIN)
+    return base, run_circle_test(truth, NOMINAL, sources=sources, spec=spec, machine=BUILTIN)
+
+
 def test_equal_servo_lags_shrink_the_radius_by_the_first_order_gain():
     e_um = 300.0
-    truth = ReducedModel(default_truth())
-    base = run_circle_test(
-        truth, NOMINAL, spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM), machine=BUILTIN
-    )
-    lagged = run_circle_test(
-        truth,
-        NOMINAL,
-        sources=ErrorSources(servo_lag=ServoLag((e_um,) * 3)),
-        spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
-        machine=BUILTIN,
-    )
+    base, lagged = _default_truth_circles(ErrorSources(servo_lag=ServoLag((e_um,) * 3)))
     shrink_um = R_MM * (1.0 / np.hypot(1.0, e_um / 1000.0 / R_MM) - 1.0) * 1000.0  # -0.3 µm
     for a, b in zip(base.traces, lagged.traces, strict=True):
         # the trace is the base trace rotated by the lag angle and scaled: compare means
@@ -170,17 +169,7 @@ def test_cyclic_error_is_bounded_by_its_amplitude():
     cyc = CyclicError(amplitude_um=(2.0, 3.0, 0.0), pitch_mm=(5.0, 8.0, 1.0))
     d = np.array([[1.25, 2.0, 0.3]])
     np.testing.assert_allclose(cyc.apply(d), [[1.25 + 0.002, 2.0 + 0.003, 0.3]], atol=1e-12)
-    truth = ReducedModel(default_truth())
-    base = run_circle_test(
-        truth, NOMINAL, spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM), machine=BUILTIN
-    )
-    cyclic = run_circle_test(
-        truth,
-        NOMINAL,
-        sources=ErrorSources(cyclic=cyc),
-        spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
-        machine=BUILTIN,
-    )
+    base, cyclic = _default_truth_circles(ErrorSources(cyclic=cyc))
     for a, b in zip(base.traces, cyclic.traces, strict=True):
         diff = b.radial_um - a.radial_um
         assert 1.0 < np.max(np.abs(diff)) <= np.hypot(2.0, 3.0) + 1e-3

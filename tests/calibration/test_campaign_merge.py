@@ -199,28 +199,32 @@ def test_bad_logs_are_refused_with_one_line(tmp_path, capsys, campaign):
     _assert_logs_refused(tmp_path, capsys, cases, readings)
 
 
-def _assert_logs_refused(tmp_path, capsys, cases, readings) -> None:
-    """Each (name, log text, message fragments) is refused: exit 2, one line naming
-    log.csv with the fragments, no output written."""
+def _assert_refused(tmp_path, capsys, cases, bad_file: str, merge) -> None:
+    """Each (name, text, message fragments) is refused by ``merge(folder, text)``: exit 2,
+    one line naming ``bad_file`` with the fragments, no output written."""
     for name, text, fragments in cases:
         folder = tmp_path / name
         folder.mkdir()
-        code, out = _merge(folder, text, readings)
+        code, out = merge(folder, text)
         assert code == 2, name
-        one_error_line(capsys, "log.csv", *fragments)
+        one_error_line(capsys, bad_file, *fragments)
         assert not out.exists(), name
+
+
+def _assert_logs_refused(tmp_path, capsys, cases, readings) -> None:
+    """Each (name, log text, message fragments) is refused with one line naming log.csv."""
+    _assert_refused(
+        tmp_path, capsys, cases, "log.csv", lambda folder, log: _merge(folder, log, readings)
+    )
 
 
 def test_bad_readings_are_refused_with_one_line(tmp_path, capsys, campaign):
     _, reached, lengths = campaign
     log = _log_text(reached[:8], settle_samples=40)
-    for name, text, fragments in [*_readings_cases(lengths[:8]), _range_case(lengths[:8])]:
-        folder = tmp_path / name
-        folder.mkdir()
-        code, out = _merge(folder, log, text)
-        assert code == 2, name
-        one_error_line(capsys, "readings.csv", *fragments)
-        assert not out.exists(), name
+    cases = [*_readings_cases(lengths[:8]), _range_case(lengths[:8])]
+    _assert_refused(
+        tmp_path, capsys, cases, "readings.csv", lambda folder, text: _merge(folder, log, text)
+    )
 
 
 def _with_settled(log: str, moving: int) -> str:
