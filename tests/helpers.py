@@ -9,6 +9,8 @@ model, p_act − c_act = A (p_cmd − c_cmd) with A = N_t⁻¹ C_t C_c⁻¹ N_c
 
 from __future__ import annotations
 
+import sys
+
 import casadi as ca
 import numpy as np
 from scipy.optimize import least_squares
@@ -21,6 +23,7 @@ from cpm_model.machines.machine_file import default_machine
 
 __all__ = [
     "BUILTIN",
+    "builtin_ballbar_fit",
     "eta_jacobian_fun",
     "eta_position_covariance_mm2",
     "eta_position_sigma_mm",
@@ -35,7 +38,13 @@ __all__ = [
     "random_readings",
     "random_reduced",
     "tilted_truth",
+    "tomllib",
 ]
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
 
 _PLANE_AXES = {"XY": (0, 1), "YZ": (1, 2), "ZX": (2, 0)}
 
@@ -83,6 +92,16 @@ def tilted_truth(rng: np.random.Generator, gamma_deg=(0.2, 0.5), dq_mm=(1.0, 2.0
         d0_mm=D0_MM,
         dq_mm=rng.uniform(*dq_mm, 3) * signs[3:],
     )
+
+
+def builtin_ballbar_fit(truth: ReducedParams, seed: int):
+    """The library's ball-bar fit (its centre and d0) of a campaign simulated on the
+    built-in machine from ``truth`` with noise ``seed``."""
+    from calibration.ballbar_fits.fit import fit_ballbar
+    from calibration.campaigns.simulation import simulate_ballbar
+
+    meas = simulate_ballbar(truth, seed=seed, machine=BUILTIN)
+    return fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
 
 
 # ----------------------------------------------------------------- the paper's equations

@@ -12,17 +12,13 @@ from __future__ import annotations
 
 import fnmatch
 import re
-import sys
 from html.parser import HTMLParser
 from pathlib import Path
 from urllib.parse import urlsplit
 
 import pytest
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:
-    import tomli as tomllib
+from tests.helpers import tomllib
 
 REPO = Path(__file__).resolve().parents[1]
 LIBRARY = ("analysis", "calibration", "cpm", "cpm_model")

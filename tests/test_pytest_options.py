@@ -11,10 +11,7 @@ from pathlib import Path
 
 import pytest
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from tests.helpers import tomllib
 
 REPO = Path(__file__).resolve().parents[1]
 

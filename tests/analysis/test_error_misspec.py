@@ -4,7 +4,6 @@ parameters within σ; the compliance and mis-specification sections of `errors s
 from __future__ import annotations
 
 import json
-import sys
 
 import numpy as np
 import pytest
@@ -29,12 +28,7 @@ from cpm_model.kinematics.fit_layout import FIT_LAYOUT
 from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM
 from cpm_model.machines.machine_file import example_machine_path
 from cpm_model.machines.stiffness import ChainStiffness
-from tests.helpers import BUILTIN
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from tests.helpers import BUILTIN, tomllib
 
 LONG = example_machine_path("long_strokes")
 TWIST_TEXT = '[[errors]]\njoints = "limb*_[MB]"\nparams = ["twist"]\n'

@@ -8,7 +8,6 @@ library), the simulated truths the campaigns are made from, and the run without
 from __future__ import annotations
 
 import json
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -20,11 +19,7 @@ from calibration.campaigns.instrument_setup import setup_truth
 from cpm_cli.main import main
 from cpm_model.machines.builtin import default_truth
 from cpm_model.machines.machine_file import default_machine, example_machine_path, load_machine
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from tests.helpers import tomllib
 
 MACHINES = example_machine_path("long_strokes").parent  # the example machines cpm ships
 EXAMPLES = sorted(MACHINES.glob("*.toml"))

@@ -14,21 +14,14 @@ twists the campaign was simulated with.
 from __future__ import annotations
 
 import json
-import sys
 
 import numpy as np
 import pytest
 
 from cpm_cli.main import main
-from cpm_model.machines.machine_file import load_machine
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
 from cpm_model.joint_errors.model import example_error_model_path
-from cpm_model.machines.machine_file import example_machine_path
+from cpm_model.machines.machine_file import example_machine_path, load_machine
+from tests.helpers import tomllib
 
 ERROR_MODELS = example_error_model_path("twist").parent  # the error models cpm ships
 LONG = example_machine_path("long_strokes")

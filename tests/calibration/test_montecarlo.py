@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 
 from calibration.ballbar_fits.fit import fit_ballbar
-from calibration.campaigns.simulation import simulate_ballbar
 from calibration.uncertainty.montecarlo import monte_carlo_ballbar
 from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
-from tests.helpers import BUILTIN, tilted_truth
+from tests.helpers import builtin_ballbar_fit, tilted_truth
 
 # The relative standard error of a sample standard deviation is ≈ √((κ − 1)/(4N)) for
 # kurtosis κ; the refitted parameters are near-Gaussian (κ ≈ 3), so at N = 1000 it is
@@ -20,11 +19,7 @@ TOL = 0.10
 
 
 def test_sigma_agrees_with_monte_carlo_on_the_default_machine():
-    fit = fit_ballbar(
-        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
-        center_mm=BALL_CENTER_MM,
-        d0_mm=D0_MM,
-    )
+    fit = builtin_ballbar_fit(default_truth(), seed=0)
     mc = monte_carlo_ballbar(fit, N, seed=1)
     assert np.all(np.abs(mc.ratio_free - 1) < TOL), mc.ratio_free
     # the bounded estimator (1 − cos γ ≥ 0, γ ≈ 0 here) can only scatter less
@@ -35,13 +30,7 @@ def test_sigma_agrees_with_monte_carlo_on_the_default_machine():
 
 
 def test_sigma_agrees_with_monte_carlo_away_from_the_bound():
-    fit = fit_ballbar(
-        simulate_ballbar(
-            tilted_truth(np.random.default_rng(3), (0.4, 0.6)), seed=2, machine=BUILTIN
-        ),
-        center_mm=BALL_CENTER_MM,
-        d0_mm=D0_MM,
-    )
+    fit = builtin_ballbar_fit(tilted_truth(np.random.default_rng(3), (0.4, 0.6)), seed=2)
     assert not np.any(fit.gamma_at_zero)
     mc = monte_carlo_ballbar(fit, N, seed=2)
     assert np.all(np.abs(mc.ratio_free - 1) < TOL), mc.ratio_free
@@ -50,11 +39,7 @@ def test_sigma_agrees_with_monte_carlo_away_from_the_bound():
 
 
 def test_progress_rises_to_the_total_and_leaves_the_result_unchanged():
-    fit = fit_ballbar(
-        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
-        center_mm=BALL_CENTER_MM,
-        d0_mm=D0_MM,
-    )
+    fit = builtin_ballbar_fit(default_truth(), seed=0)
     calls = []
     watched = monte_carlo_ballbar(fit, 600, seed=0, progress=lambda d, t: calls.append((d, t)))
     done = [d for d, _ in calls]
@@ -89,11 +74,7 @@ def test_a_gauss_newton_refit_short_of_the_minimum_fails_the_check(monkeypatch):
     import calibration.uncertainty.montecarlo as montecarlo
     from cpm_model.core.exceptions import ConvergenceError
 
-    fit = fit_ballbar(
-        simulate_ballbar(default_truth(), seed=0, machine=BUILTIN),
-        center_mm=BALL_CENTER_MM,
-        d0_mm=D0_MM,
-    )
+    fit = builtin_ballbar_fit(default_truth(), seed=0)
     real_refit = montecarlo._refit
 
     def stopped_short(fit_, lengths, bounded):

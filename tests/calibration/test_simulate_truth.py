@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -29,13 +28,8 @@ from cpm_model.machines.builtin import (
 from cpm_model.machines.machine_file import load_example_machine
 from cpm_model.machines.param_files import load_params
 from cpm_model.machines.plausibility import params_findings
-from tests.helpers import BUILTIN, analytic_radial_um, reduced_circle_matrix
+from tests.helpers import BUILTIN, analytic_radial_um, reduced_circle_matrix, tomllib
 from tests.refusals import one_error_line
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 
 def _write(tmp_path, name, *extra) -> tuple[Path, str]:

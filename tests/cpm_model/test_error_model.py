@@ -72,16 +72,11 @@ def test_shipped_error_models_are_package_data_reachable_by_name():
     """The files in cpm_model/error_models (listed with a glob; pyproject's package data
     names them, so an installed cpm has them; error_models/ of a clone links there)."""
     import fnmatch
-    import sys
     from pathlib import Path
 
     import cpm_model
     from cpm_model.joint_errors.model import example_error_model_names, example_error_model_path
-
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover
-        import tomli as tomllib
+    from tests.helpers import tomllib
 
     folder = Path(cpm_model.__file__).parent / "error_models"
     names = sorted(f.stem for f in folder.glob("*.toml"))

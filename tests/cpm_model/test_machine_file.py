@@ -99,14 +99,9 @@ def test_example_machines_are_package_data_reachable_by_name():
     """The files in cpm_model/machines (listed here with a glob, and named in
     pyproject.toml's package data, so an installed cpm has them) by their names."""
     import fnmatch
-    import sys
 
     import cpm_model
-
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover
-        import tomli as tomllib
+    from tests.helpers import tomllib
 
     folder = Path(cpm_model.__file__).parent / "machines"
     on_disk = sorted(f.stem for f in folder.glob("*.toml"))
