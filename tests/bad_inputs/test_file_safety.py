@@ -21,6 +21,7 @@ import pytest
 
 import cpm_model.core.guarded_files as files
 from cpm_model.core.exceptions import InputError
+from tests.refusals import disk_full_for
 
 from .test_cli_corpus import CORPUS, _snapshot, assert_bad
 
@@ -315,14 +316,7 @@ def test_of_racing_writers_of_one_new_output_exactly_one_wins(tmp_path, multi, u
 def test_a_failed_forced_multi_file_write_restores_the_replaced_files(tmp_path, monkeypatch):
     (tmp_path / "a.txt").write_text("old a\n")
     (tmp_path / "b.txt").write_text("old b\n")
-    real = files._publish
-
-    def fail_on_c(tmp, path, force):
-        if path.name == "c.txt":
-            raise OSError(28, "No space left on device")
-        return real(tmp, path, force)
-
-    monkeypatch.setattr(files, "_publish", fail_on_c)
+    disk_full_for(monkeypatch, "_publish", "c.txt")
     texts = {"a.txt": "new a\n", "b.txt": "new b\n", "c.txt": "new c\n"}
     with pytest.raises(InputError, match="cannot write output files .No space left on device"):
         files.write_files(tmp_path, texts, force=True)
@@ -330,7 +324,7 @@ def test_a_failed_forced_multi_file_write_restores_the_replaced_files(tmp_path, 
         "a.txt": "old a\n",
         "b.txt": "old b\n",
     }
-    monkeypatch.setattr(files, "_publish", real)
+    monkeypatch.undo()
     files.write_files(tmp_path, texts, force=True)
     assert {p.name: p.read_text() for p in tmp_path.iterdir()} == texts
 

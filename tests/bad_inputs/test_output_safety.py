@@ -18,6 +18,7 @@ import pytest
 
 import cpm_model.core.guarded_files as files
 from cpm_cli.main import main
+from tests.refusals import disk_full_for
 
 from .test_cli_corpus import CORPUS, assert_bad
 
@@ -241,14 +242,7 @@ def test_ctrl_c_while_computing_exits_130(work, capsys, monkeypatch):
 
 
 def test_a_multi_file_output_is_all_or_nothing(work, capsys, monkeypatch):
-    real = files._stage
-
-    def fail_on_png(path, text, mode):
-        if path.name == "polar.png":
-            raise OSError(errno.ENOSPC, "No space left on device")
-        return real(path, text, mode)
-
-    monkeypatch.setattr(files, "_stage", fail_on_png)
+    disk_full_for(monkeypatch, "_stage", "polar.png")
     argv, _ = _writers(work)[4]
     assert_bad(argv, capsys, work, ["No space left on device"])
     assert not (work / "d").exists()

@@ -21,6 +21,7 @@ import pytest
 import cpm_model.core.guarded_files as files
 from cpm_cli.main import main
 from cpm_model.machines.machine_file import example_machine_path
+from tests.refusals import disk_full_for
 
 URDF_FILES = ("cpm.urdf", "cpm.yaml", "cpm.mjcf.xml")
 PLAN_FILES = ("plan.csv", "plan.json")
@@ -212,14 +213,7 @@ def test_single_file_writes_clean_the_temporaries_of_killed_runs(tmp_path):
 
 
 def test_a_failed_write_into_a_new_folder_leaves_no_folder_and_no_temporary(tmp_path, monkeypatch):
-    real = files._stage
-
-    def fail_on_b(path, text, mode):
-        if path.name == "b.txt":
-            raise OSError(28, "No space left on device")
-        return real(path, text, mode)
-
-    monkeypatch.setattr(files, "_stage", fail_on_b)
+    disk_full_for(monkeypatch, "_stage", "b.txt")
     with pytest.raises(files.InputError, match="No space left on device"):
         files.write_files(tmp_path / "x" / "y", {"a.txt": "a\n", "b.txt": "b\n"})
     assert list(tmp_path.iterdir()) == []
