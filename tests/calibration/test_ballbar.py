@@ -10,7 +10,12 @@ import pytest
 from scipy.optimize import least_squares
 
 from calibration.ballbar_fits.fit import fit_ballbar, solve_ipopt
-from calibration.ballbar_fits.problem import IPOPT_OPTIONS, ballbar_nlp, build_ballbar_problem
+from calibration.ballbar_fits.problem import (
+    IPOPT_OPTIONS,
+    SYMBOLIC_MAX_POSES,
+    ballbar_nlp,
+    build_ballbar_problem,
+)
 from calibration.campaigns.measurements import BallbarMeasurements
 from calibration.campaigns.simulation import simulate_ballbar
 from calibration.statistics.identifiability import linearised_statistics
@@ -244,11 +249,19 @@ def test_too_few_poses_is_an_input_error():
         fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
 
 
+@pytest.mark.parametrize(
+    "n, match",
+    [
+        (None, "sanity bound"),  # the machine's default campaign: the symbolic solver
+        (2 * SYMBOLIC_MAX_POSES, "sanity bound|no descent|did not converge"),  # least squares
+    ],
+)
 @pytest.mark.parametrize("factor", [0.5, 2.0])
-def test_data_that_do_not_fit_raise_convergence_error(factor):
-    """Lengths scaled by 0.5 or 2 fit no machine near the nominal one: a sanity bound."""
-    meas = simulate_ballbar(default_truth(), seed=0, machine=BUILTIN)
-    with pytest.raises(ConvergenceError, match="sanity bound"):
+def test_data_that_do_not_fit_raise_convergence_error(factor, n, match):
+    """Lengths scaled by 0.5 or 2 fit no machine near the nominal one: a sanity bound
+    (or, past SYMBOLIC_MAX_POSES poses, no descent), on either solver."""
+    meas = simulate_ballbar(default_truth(), n=n, seed=0, machine=BUILTIN)
+    with pytest.raises(ConvergenceError, match=match):
         fit_ballbar(
             BallbarMeasurements(meas.d_mm, meas.length_mm * factor),
             center_mm=BALL_CENTER_MM,

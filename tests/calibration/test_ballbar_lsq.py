@@ -13,11 +13,11 @@ from calibration.ballbar_fits.fit import GAUSS_NEWTON_STATUS, fit_ballbar
 from calibration.ballbar_fits.lsq import ballbar_residuals, ballbar_residuals_jacobian, solve_lsq
 from calibration.ballbar_fits.problem import SYMBOLIC_MAX_POSES, build_ballbar_problem
 from calibration.campaigns.fast_checks import duplicate_rows, tall_svd
-from calibration.campaigns.measurements import BallbarMeasurements, _parse_rows, ballbar_csv_text
+from calibration.campaigns.measurements import _parse_rows, ballbar_csv_text
 from calibration.campaigns.simulation import simulate_ballbar
 from calibration.reports.fit_report import ballbar_report
 from calibration.statistics.identifiability import linearised_statistics
-from cpm_model.core.exceptions import ConvergenceError, InputError
+from cpm_model.core.exceptions import InputError
 from cpm_model.kinematics.fit_layout import FIT_LAYOUT
 from cpm_model.kinematics.params import ReducedParams
 from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
@@ -124,17 +124,6 @@ def test_a_large_campaign_builds_no_per_pose_symbolic_expression():
     fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
     assert ballbar_problem._sx_functions.cache_info().currsize == before
     assert ballbar_problem._ipopt_solver.cache_info().currsize == ipopt_before
-
-
-@pytest.mark.parametrize("factor", [0.5, 2.0])
-def test_lengths_that_fit_no_machine_raise_convergence_error(factor):
-    meas = simulate_ballbar(default_truth(), n=2 * SYMBOLIC_MAX_POSES, seed=0, machine=BUILTIN)
-    with pytest.raises(ConvergenceError, match="sanity bound|no descent|did not converge"):
-        fit_ballbar(
-            BallbarMeasurements(meas.d_mm, meas.length_mm * factor),
-            center_mm=BALL_CENTER_MM,
-            d0_mm=D0_MM,
-        )
 
 
 def test_solve_lsq_without_bounds_may_take_negative_s():
