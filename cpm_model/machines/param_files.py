@@ -75,7 +75,10 @@ def params_from_dict(obj, machine, source: str = "<params>") -> PlaneParams | Re
         raise InputError(f"{source}: expected a JSON object, got {got(obj)}")
     if "model" not in obj:
         raise InputError(f'{source}: model: missing key (expected "reduced" or "plane")')
-    schema = {"reduced": ReducedFile, "plane": PlaneFile}.get(obj["model"])
+    kind = obj["model"]
+    schema = (
+        {"reduced": ReducedFile, "plane": PlaneFile}.get(kind) if isinstance(kind, str) else None
+    )
     if schema is None:
         raise InputError(f'{source}: model: expected "reduced" or "plane", got {got(obj["model"])}')
     if "machine" in obj:

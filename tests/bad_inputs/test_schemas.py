@@ -518,3 +518,11 @@ def test_a_parameter_file_with_a_non_finite_report_value_is_not_written(tmp_path
     with pytest.raises(CpmError, match=r"fit\.json: report\.rms_um: expected a finite number"):
         save_params(default_truth(), path, report={"rms_um": math.inf})
     assert not path.exists()
+
+
+@pytest.mark.parametrize("kind", [[], {}, 3, None, True])
+def test_a_model_that_is_not_a_string_is_refused_in_one_line(tmp_path, kind):
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps({"model": kind}))
+    with pytest.raises(InputError, match=r'p\.json: model: expected "reduced" or "plane", got'):
+        load_params(path, BUILTIN)
