@@ -21,6 +21,7 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import ConvergenceError, InputError
 
@@ -96,7 +97,7 @@ def _sizes(fun: ca.Function) -> tuple[tuple[int, ...], tuple[int, ...]]:
     )
 
 
-def evaluate(fun: ca.Function, *inputs) -> list[np.ndarray]:
+def evaluate(fun: ca.Function, *inputs: ArrayLike) -> list[np.ndarray]:
     """fun on float arrays, C-ordered so that their flat order is CasADi's column-major
     nonzeros, through a FunctionBuffer: no DM conversion (that costs ~15 µs an
     argument, more than a compiled Gauss–Newton step)."""

@@ -46,7 +46,9 @@ import stat
 import sys
 import tempfile
 import time
+from collections.abc import Iterable, Mapping
 from pathlib import Path
+from typing import Any
 
 from cpm_model.core.exceptions import InputError
 
@@ -104,7 +106,7 @@ def shorten(text: object, limit: int = 80) -> str:
     return one_line[: max(limit - len(tail), 8)] + tail
 
 
-def _shorten_items(items, limit: int) -> str:
+def _shorten_items(items: list[Any] | tuple[Any, ...], limit: int) -> str:
     """repr of a list or tuple on one line, about `limit` characters, built item by item."""
     opening, closing = ("[", "]") if isinstance(items, list) else ("(", ")")
     text = opening
@@ -233,7 +235,9 @@ def _is_folder(path: Path) -> bool:
         return False
 
 
-def check_output_path(path, force: bool = False, make_dirs: bool = False) -> Path:
+def check_output_path(
+    path: str | os.PathLike[str], force: bool = False, make_dirs: bool = False
+) -> Path:
     """Refuse an output path that cannot or may not be written; returns it as a Path.
 
     Refused: a path ending in "/" (it names a folder), a directory, anything but a
@@ -277,7 +281,9 @@ def check_output_path(path, force: bool = False, make_dirs: bool = False) -> Pat
     return path
 
 
-def check_output_folder(directory, names, force: bool = False) -> dict[str, Path]:
+def check_output_folder(
+    directory: str | os.PathLike[str], names: Iterable[str], force: bool = False
+) -> dict[str, Path]:
     """Refuse, before any work, a folder that is a file or a dangling link, or that holds
     one of the output `names` (unless `force`); every output passes `check_output_path`.
 
@@ -300,7 +306,7 @@ def check_output_folder(directory, names, force: bool = False) -> dict[str, Path
     return paths
 
 
-def _identity(path) -> tuple:
+def _identity(path: str | os.PathLike[str]) -> tuple[Any, ...]:
     """(device, inode) of the file `path` names (links followed), else its real path."""
     try:
         st = os.stat(path)
@@ -313,7 +319,10 @@ def _identity(path) -> tuple:
         return ("path", os.path.abspath(path))
 
 
-def check_not_inputs(outputs, inputs) -> None:
+def check_not_inputs(
+    outputs: Iterable[str | os.PathLike[str] | None],
+    inputs: Iterable[str | os.PathLike[str] | None],
+) -> None:
     """Refuse an output path that is one of the input files (even with --force).
 
     outputs, inputs: iterables of paths (None entries are skipped). Symbolic and
@@ -346,7 +355,12 @@ def _probe_folder(path: str, make_dirs: bool) -> None:
     os.unlink(tmp)
 
 
-def check_outputs_writable(paths, force: bool = False, inputs=(), make_dirs: bool = False):
+def check_outputs_writable(
+    paths: Iterable[str | os.PathLike[str] | None],
+    force: bool = False,
+    inputs: Iterable[str | os.PathLike[str] | None] = (),
+    make_dirs: bool = False,
+) -> list[Path]:
     """Pre-flight check of every output a command will write, before any work.
 
     paths: every output file (derived ones included: reports, figures); None
@@ -369,7 +383,12 @@ def check_outputs_writable(paths, force: bool = False, inputs=(), make_dirs: boo
     return out
 
 
-def check_folder_outputs_writable(directory, names, force: bool = False, inputs=()):
+def check_folder_outputs_writable(
+    directory: str | os.PathLike[str],
+    names: Iterable[str],
+    force: bool = False,
+    inputs: Iterable[str | os.PathLike[str] | None] = (),
+) -> dict[str, Path]:
     """Pre-flight check of the files `names` a command writes into `directory`.
 
     `check_output_folder` (the folder may be missing: it will be created) and
@@ -458,7 +477,7 @@ def _roll_back(folder: str, journal: str) -> None:
             pass
 
 
-def clean_stale_temporaries(folder) -> list[str]:
+def clean_stale_temporaries(folder: str | os.PathLike[str]) -> list[str]:
     """Remove cpm's temporaries in `folder` left by killed runs; returns their names.
 
     Only entries named `TEMP_PREFIX` + this host's tag + a process id that no
@@ -530,7 +549,7 @@ _AT_FDCWD = -100
 _RENAME_NOREPLACE = 1
 
 
-def _renameat2_function():
+def _renameat2_function() -> Any:
     try:
         fn = ctypes.CDLL(None, use_errno=True).renameat2
     except (AttributeError, OSError):
@@ -603,7 +622,7 @@ def _publish(tmp: str, path: Path, force: bool) -> None:
         ) from None
 
 
-def atomic_write_text(path, text: str | bytes, force: bool = False) -> Path:
+def atomic_write_text(path: str | os.PathLike[str], text: str | bytes, force: bool = False) -> Path:
     """Write `text` (str or bytes) to `path` via a temporary file; no-clobber unless `force`.
 
     Stale temporaries of killed runs in the folder are removed first
@@ -666,7 +685,9 @@ def _pause() -> None:
         time.sleep(float(delay))
 
 
-def write_files(directory, texts: dict[str, str | bytes], force: bool = False) -> list[Path]:
+def write_files(
+    directory: str | os.PathLike[str], texts: Mapping[str, str | bytes], force: bool = False
+) -> list[Path]:
     """Write {file name: text or bytes} into `directory` (created if missing), whole or
     not at all.
 
@@ -702,7 +723,9 @@ def _write_error(directory: Path, exc: BaseException) -> None:
     raise exc
 
 
-def _write_new_folder(directory: Path, missing: list[Path], texts, force) -> list[Path] | None:
+def _write_new_folder(
+    directory: Path, missing: list[Path], texts: Mapping[str, str | bytes], force: bool
+) -> list[Path] | None:
     """Publish `directory` (whose missing folders are `missing`, deepest first) with one
     rename of a finished temporary folder; None if the first missing folder was
     created meanwhile (then the files go in one by one)."""
@@ -740,7 +763,9 @@ def _write_new_folder(directory: Path, missing: list[Path], texts, force) -> lis
     return [directory / name for name in texts]
 
 
-def _write_into_folder(directory: Path, texts, force) -> list[Path]:
+def _write_into_folder(
+    directory: Path, texts: Mapping[str, str | bytes], force: bool
+) -> list[Path]:
     """Publish `texts` into the existing folder `directory` file by file, journalled."""
     clean_stale_temporaries(directory)
     mode = _file_mode()
@@ -762,7 +787,7 @@ def _write_into_folder(directory: Path, texts, force) -> list[Path]:
                     "name": path.name,
                     "dev": ident[0],
                     "ino": ident[1],
-                    "backup": None if backups[path] is None else os.path.basename(backups[path]),
+                    "backup": None if (saved := backups[path]) is None else os.path.basename(saved),
                 }
                 for _, path, ident in staged
             ]
@@ -788,9 +813,9 @@ def _write_into_folder(directory: Path, texts, force) -> list[Path]:
                 path.unlink(missing_ok=True)
         for tmp, _, _ in staged:
             Path(tmp).unlink(missing_ok=True)
-        for name in (journal, directory / (base + ".part"), *backups.values()):
-            if name is not None:
-                Path(name).unlink(missing_ok=True)
+        for leftover in (journal, directory / (base + ".part"), *backups.values()):
+            if leftover is not None:
+                Path(leftover).unlink(missing_ok=True)
         _write_error(directory, exc)
     for backup in backups.values():
         if backup is not None:
@@ -800,7 +825,10 @@ def _write_into_folder(directory: Path, texts, force) -> list[Path]:
 
 # ------------------------------------------------------------------ inputs
 def read_input_bytes(
-    path, expected: str, limit: int = MAX_INPUT_BYTES, error: type[InputError] = InputError
+    path: str | os.PathLike[str],
+    expected: str,
+    limit: int = MAX_INPUT_BYTES,
+    error: type[InputError] = InputError,
 ) -> bytes:
     """The bytes of the regular file `path`, at most `limit` bytes.
 
@@ -853,7 +881,9 @@ def _too_large(path: str, limit: int) -> str:
     )
 
 
-def _check_input_stat(path: str, st, expected: str, limit: int, error) -> None:
+def _check_input_stat(
+    path: str, st: os.stat_result, expected: str, limit: int, error: type[InputError]
+) -> None:
     if stat.S_ISDIR(st.st_mode):
         raise error(f"{path}: is a directory, expected {expected}")
     if not stat.S_ISREG(st.st_mode):
@@ -862,7 +892,9 @@ def _check_input_stat(path: str, st, expected: str, limit: int, error) -> None:
         raise error(_too_large(path, limit))
 
 
-def read_input_text(path, expected: str, limit: int = MAX_INPUT_BYTES) -> str:
+def read_input_text(
+    path: str | os.PathLike[str], expected: str, limit: int = MAX_INPUT_BYTES
+) -> str:
     """The UTF-8 text of an input file (a BOM is accepted).
 
     InputError, one line naming the file (and line), for everything
@@ -893,7 +925,7 @@ def _too_deep(source: str, limit: int) -> str:
     return f"{source}: nested too deeply (more than {limit} levels of arrays or tables)"
 
 
-def check_nesting(obj, source: str, limit: int = MAX_NESTING) -> None:
+def check_nesting(obj: object, source: str, limit: int = MAX_NESTING) -> None:
     """InputError (one line naming `source`) if lists/dicts in `obj` nest deeper than
     `limit` levels; iterative, so any depth is measured without recursion, and shared
     nodes (YAML aliases, cycles) are visited at most once per depth."""
@@ -901,6 +933,7 @@ def check_nesting(obj, source: str, limit: int = MAX_NESTING) -> None:
     deepest: dict[int, int] = {}  # id of a container -> deepest level it was seen at
     while stack:
         value, depth = stack.pop()
+        children: Iterable[Any]
         if isinstance(value, dict):
             children = value.values()
         elif isinstance(value, list | tuple):
@@ -918,7 +951,7 @@ def check_nesting(obj, source: str, limit: int = MAX_NESTING) -> None:
 _TOML_LINE = re.compile(r"\s*\(at line (\d+), column (\d+)\)|\s*\(at end of document\)")
 
 
-def parse_toml(text: str, source: str, limit: int = MAX_NESTING) -> dict:
+def parse_toml(text: str, source: str, limit: int = MAX_NESTING) -> dict[str, Any]:
     """The TOML document `text` as a dict; InputError naming `source` (and the line)
     for malformed TOML or nesting deeper than `limit` (`check_nesting`)."""
     try:
@@ -937,7 +970,9 @@ def parse_toml(text: str, source: str, limit: int = MAX_NESTING) -> dict:
     return obj
 
 
-def read_input_toml(path, expected: str, limit: int = MAX_INPUT_BYTES) -> dict:
+def read_input_toml(
+    path: str | os.PathLike[str], expected: str, limit: int = MAX_INPUT_BYTES
+) -> dict[str, Any]:
     """`parse_toml` of the input file `path` read by `read_input_text` (regular file,
     size cap, UTF-8); `expected` names what the file should be."""
     return parse_toml(read_input_text(path, expected, limit), os.fspath(path))

@@ -6,13 +6,14 @@ The one conversion used before ``json.dumps(..., allow_nan=False)`` by every rep
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
 __all__ = ["to_json_builtin"]
 
 
-def to_json_builtin(value):
+def to_json_builtin(value: Any) -> Any:
     """`value` with numpy arrays as lists, numpy scalars as Python numbers and
     non-finite floats (nan, ±inf) as None (JSON null), through dicts, lists and tuples."""
     if isinstance(value, dict):

@@ -7,10 +7,11 @@ with one line naming `name`, what was found and what was expected.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Iterable
+from typing import Any, SupportsFloat, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import shorten
@@ -20,6 +21,7 @@ __all__ = [
     "bounded_vector",
     "check_fields",
     "finite_float",
+    "float_triple",
     "frozen_matrix",
     "frozen_rows",
     "frozen_vector",
@@ -33,7 +35,9 @@ __all__ = [
 ]
 
 
-def check_fields(obj, **checks: Callable[..., Any] | tuple[Callable[..., Any], str]) -> None:
+def check_fields(
+    obj: object, **checks: Callable[..., Any] | tuple[Callable[..., Any], str]
+) -> None:
     """Check fields of the frozen dataclass `obj` and store the checked values.
 
     For `__post_init__`: each keyword is a field, its value a check called as
@@ -46,14 +50,19 @@ def check_fields(obj, **checks: Callable[..., Any] | tuple[Callable[..., Any], s
         object.__setattr__(obj, field, check(getattr(obj, field), name=name))
 
 
-def read_only(value) -> np.ndarray:
+def float_triple(values: Iterable[SupportsFloat]) -> tuple[float, float, float]:
+    """`tuple(float(v) for v in values)`, typed as the 3-tuple it is for 3 values (no checks)."""
+    return cast("tuple[float, float, float]", tuple(float(v) for v in values))
+
+
+def read_only(value: ArrayLike) -> np.ndarray:
     """A read-only float copy of `value` (for results; no checks)."""
     arr = np.array(value, dtype=float)
     arr.setflags(write=False)
     return arr
 
 
-def frozen_vector(value, size: int, name: str) -> np.ndarray:
+def frozen_vector(value: ArrayLike, size: int, name: str) -> np.ndarray:
     """A read-only float vector of the given size; InputError naming `name` otherwise."""
     try:
         arr = np.array(value, dtype=float).reshape(-1)
@@ -68,7 +77,7 @@ def frozen_vector(value, size: int, name: str) -> np.ndarray:
 
 
 def bounded_vector(
-    value, size: int, name: str, low: float, unit: str, strict: bool = False
+    value: ArrayLike, size: int, name: str, low: float, unit: str, strict: bool = False
 ) -> np.ndarray:
     """A read-only float vector (see frozen_vector) whose values are ≥ `low` (> if `strict`)
     [`unit`, named in the message]."""
@@ -79,12 +88,12 @@ def bounded_vector(
     return arr
 
 
-def vector3(value, name: str) -> np.ndarray:
+def vector3(value: ArrayLike, name: str) -> np.ndarray:
     """A read-only float 3-vector (frozen_vector of size 3)."""
     return frozen_vector(value, 3, name)
 
 
-def frozen_matrix(value, shape: tuple[int, int], name: str) -> np.ndarray:
+def frozen_matrix(value: ArrayLike, shape: tuple[int, int], name: str) -> np.ndarray:
     """A read-only float matrix of the given shape; InputError naming `name` otherwise."""
     try:
         arr = np.array(value, dtype=float)
@@ -98,7 +107,7 @@ def frozen_matrix(value, shape: tuple[int, int], name: str) -> np.ndarray:
     return arr
 
 
-def frozen_rows(value, name: str) -> np.ndarray:
+def frozen_rows(value: ArrayLike, name: str) -> np.ndarray:
     """A read-only float [n x 3] array, n ≥ 1 (readings or points [mm])."""
     try:
         arr = np.array(value, dtype=float)
@@ -114,7 +123,7 @@ def frozen_rows(value, name: str) -> np.ndarray:
     return arr
 
 
-def finite_float(value, name: str) -> float:
+def finite_float(value: Any, name: str) -> float:
     """A finite float; InputError naming `name` otherwise."""
     try:
         out = float(value)
@@ -125,7 +134,7 @@ def finite_float(value, name: str) -> float:
     return out
 
 
-def unit_vector(value, name: str, tol: float = 1e-6) -> np.ndarray:
+def unit_vector(value: ArrayLike, name: str, tol: float = 1e-6) -> np.ndarray:
     """A read-only unit 3-vector; rejects vectors whose norm is not 1 within `tol`."""
     arr = np.array(frozen_vector(value, 3, name))
     norm = float(np.linalg.norm(arr))
@@ -137,25 +146,27 @@ def unit_vector(value, name: str, tol: float = 1e-6) -> np.ndarray:
     return arr
 
 
-def _is_int(value, minimum: int) -> bool:
-    return not isinstance(value, bool) and isinstance(value, (int, np.integer)) and value >= minimum
+def _is_int(value: Any, minimum: int) -> bool:
+    return bool(
+        not isinstance(value, bool) and isinstance(value, (int, np.integer)) and value >= minimum
+    )
 
 
-def integer(value, name: str, minimum: int = 1) -> int:
+def integer(value: Any, name: str, minimum: int = 1) -> int:
     """An integer ≥ `minimum` (bool refused)."""
     if not _is_int(value, minimum):
         raise InputError(f"{name}: expected an integer >= {minimum}, got {shorten(repr(value))}")
     return int(value)
 
 
-def positive_int(value, name: str) -> int:
+def positive_int(value: Any, name: str) -> int:
     """An integer ≥ 1 (bool refused)."""
     if not _is_int(value, 1):
         raise InputError(f"{name}: expected a positive integer, got {shorten(repr(value))}")
     return int(value)
 
 
-def noise_level_um(value, name: str = "noise_um") -> float:
+def noise_level_um(value: Any, name: str = "noise_um") -> float:
     """A finite noise level ≥ 0 [µm]."""
     try:
         out = float(value)
@@ -168,7 +179,7 @@ def noise_level_um(value, name: str = "noise_um") -> float:
     return out
 
 
-def bounded_float(value, name: str, low: float, strict: bool = False) -> float:
+def bounded_float(value: Any, name: str, low: float, strict: bool = False) -> float:
     """A finite float ≥ `low` (> `low` if `strict`)."""
     try:
         out = float(value)
@@ -182,7 +193,7 @@ def bounded_float(value, name: str, low: float, strict: bool = False) -> float:
     return out
 
 
-def point_mm(value, name: str) -> np.ndarray:
+def point_mm(value: ArrayLike, name: str) -> np.ndarray:
     """A read-only point x, y, z of 3 finite numbers [mm]."""
     try:
         arr = np.array(value, dtype=float).reshape(-1)

@@ -9,8 +9,15 @@ depends on none of the parameter classes (they use it).
 from __future__ import annotations
 
 import sys
+from collections.abc import Iterable, Sequence
+from types import ModuleType
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    import casadi as ca
 
 __all__ = [
     "BETA_NAMES",
@@ -21,6 +28,7 @@ __all__ = [
     "ETA_NAMES",
     "ETA_UNITS",
     "GAMMA_SLOTS",
+    "Numeric",
     "THETA_SLOTS",
     "beta_from_params",
     "beta_gamma",
@@ -65,7 +73,24 @@ ETA_UNITS = ("rad",) * 6 + ("mm",) * 4
 _N_ETA = len(ETA_NAMES)
 
 
-def _casadi(value):
+Numeric = TypeVar("Numeric", bound="np.ndarray | ca.SX | ca.MX | ca.DM")
+"""A numpy array or a CasADi expression; the accessors return the kind they are given."""
+
+
+class _Parameters(Protocol):
+    """What the accessors read of a ReducedParams (this module imports no parameter class)."""
+
+    @property
+    def gamma_rad(self) -> np.ndarray: ...
+    @property
+    def theta_rad(self) -> np.ndarray: ...
+    @property
+    def dq_mm(self) -> np.ndarray: ...
+    @property
+    def dl_mm(self) -> float: ...
+
+
+def _casadi(value: object) -> ModuleType | None:
     """The casadi module if `value` is a CasADi object, else None (casadi not imported)."""
     ca = sys.modules.get("casadi")
     if ca is not None and isinstance(value, (ca.SX, ca.MX, ca.DM)):
@@ -73,15 +98,15 @@ def _casadi(value):
     return None
 
 
-def _take(vector, slots):
+def _take(vector: Numeric, slots: Sequence[int]) -> Numeric:
     """vector[slots]: a CasADi column, or numpy along the last axis."""
     ca = _casadi(vector)
     if ca is not None:
-        return ca.vertcat(*(vector[k] for k in slots))
-    return np.asarray(vector, dtype=float)[..., list(slots)]
+        return ca.vertcat(*(vector[k] for k in slots))  # type: ignore[index]  # CasADi here
+    return np.asarray(vector, dtype=float)[..., list(slots)]  # type: ignore[return-value]
 
 
-def place(groups, size: int) -> np.ndarray:
+def place(groups: Iterable[tuple[Sequence[int], ArrayLike]], size: int) -> np.ndarray:
     """A numpy vector [size] from (slots, values) pairs; scalar values fill every slot."""
     out = np.zeros(size)
     for slots, values in groups:
@@ -90,15 +115,17 @@ def place(groups, size: int) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ γ ↔ s = 1 − cos γ
-def s_from_gamma(gamma_rad):
+def s_from_gamma(
+    gamma_rad: Numeric,
+) -> Numeric:
     """s = 1 − cos γ [1], computed as 2 sin²(γ/2) (no cancellation near γ = 0)."""
     ca = _casadi(gamma_rad)
     if ca is not None:
-        return 2.0 * ca.sin(gamma_rad / 2.0) ** 2
+        return 2.0 * ca.sin(gamma_rad / 2.0) ** 2  # type: ignore[operator]  # CasADi here
     return 2.0 * np.sin(np.asarray(gamma_rad, dtype=float) / 2.0) ** 2
 
 
-def gamma_from_s(s):
+def gamma_from_s(s: Numeric) -> Numeric:
     """γ = arccos(1 − s) ≥ 0 [rad] (s clipped at 0), computed as 2 asin(√(s/2))."""
     ca = _casadi(s)
     if ca is not None:
@@ -108,49 +135,49 @@ def gamma_from_s(s):
 
 
 # ------------------------------------------------------------------ β′ and η
-def beta_gamma(beta_rad):
+def beta_gamma(beta_rad: Numeric) -> Numeric:
     """(γ1, γ2, γ3) [rad] of β′ (or of η)."""
     return _take(beta_rad, GAMMA_SLOTS)
 
 
-def beta_theta(beta_rad):
+def beta_theta(beta_rad: Numeric) -> Numeric:
     """(θx, θy, θz) [rad] of β′ (or of η)."""
     return _take(beta_rad, THETA_SLOTS)
 
 
-def eta_beta(eta):
+def eta_beta(eta: Numeric) -> Numeric:
     """β′ [6] [rad] of η."""
     return _take(eta, BETA_SLOTS)
 
 
-def eta_dq(eta):
+def eta_dq(eta: Numeric) -> Numeric:
     """δq [3] [mm] of η."""
     return _take(eta, DQ_SLOTS)
 
 
-def eta_dl(eta):
+def eta_dl(eta: Numeric) -> Numeric:
     """δl [mm] of η (a CasADi scalar, or numpy along the last axis)."""
     ca = _casadi(eta)
     if ca is not None:
-        return eta[DL_SLOT]
-    return np.asarray(eta, dtype=float)[..., DL_SLOT]
+        return eta[DL_SLOT]  # type: ignore[index, return-value]  # a CasADi column here
+    return np.asarray(eta, dtype=float)[..., DL_SLOT]  # type: ignore[return-value]
 
 
-def beta_items(gamma, theta) -> list:
+def beta_items(gamma: Iterable[Any], theta: Iterable[Any]) -> list[Any]:
     """Any per-limb items (γ1, γ2, γ3) and (θx, θy, θz) as a list in β′ order."""
-    out = [None] * len(BETA_SLOTS)
+    out: list[Any] = [None] * len(BETA_SLOTS)
     for slots, values in ((GAMMA_SLOTS, gamma), (THETA_SLOTS, theta)):
         for k, value in zip(slots, values, strict=True):
             out[k] = value
     return out
 
 
-def beta_from_params(params) -> np.ndarray:
+def beta_from_params(params: _Parameters) -> np.ndarray:
     """β′ [6] [rad] of a ReducedParams (eq. 14 order)."""
     return place([(GAMMA_SLOTS, params.gamma_rad), (THETA_SLOTS, params.theta_rad)], 6)
 
 
-def eta_from_params(params) -> np.ndarray:
+def eta_from_params(params: _Parameters) -> np.ndarray:
     """η [10] = [β′ (rad), δq (mm), δl (mm)] of a ReducedParams."""
     return place(
         [

@@ -31,8 +31,10 @@ builders (``place``, ``*_from_params``, ``FitLayout.vector``) return numpy vecto
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.validation import frozen_vector
 from cpm_model.kinematics.eta_slots import (
@@ -43,6 +45,7 @@ from cpm_model.kinematics.eta_slots import (
     ETA_UNITS,
     GAMMA_SLOTS,
     THETA_SLOTS,
+    Numeric,
     _casadi,
     _take,
     eta_beta,
@@ -67,12 +70,17 @@ __all__ = [
 ]
 
 
-def params_from_beta(beta_rad, d0_mm, dq_mm=(0.0, 0.0, 0.0), dl_mm: float = 0.0):
+def params_from_beta(
+    beta_rad: ArrayLike,
+    d0_mm: ArrayLike,
+    dq_mm: ArrayLike = (0.0, 0.0, 0.0),
+    dl_mm: float = 0.0,
+) -> ReducedParams:
     """ReducedParams of β′ [6] [rad] (eq. 14 order), d̄0, δq [mm] and δl [mm]."""
     return ReducedParams.from_beta(beta_rad, d0_mm, dq_mm, dl_mm)
 
 
-def params_from_eta(eta, d0_mm):
+def params_from_eta(eta: ArrayLike, d0_mm: ArrayLike) -> ReducedParams:
     """ReducedParams of η [10] = [β′ (rad), δq (mm), δl (mm)] and d̄0 [mm]."""
     e = frozen_vector(eta, _N_ETA, "eta")
     return params_from_beta(eta_beta(e), d0_mm, eta_dq(e), float(eta_dl(e)))
@@ -98,19 +106,19 @@ class AxisParameterisation:
     upper: float
     bounded: bool = True
 
-    def factor(self, v):
+    def factor(self, v: Numeric) -> Numeric:
         """c_i of the fit variables v [..., 3] (numpy or CasADi)."""
         raise NotImplementedError
 
-    def from_params(self, params) -> np.ndarray:
+    def from_params(self, params: ReducedParams) -> np.ndarray:
         """The fit variables [3] of a ReducedParams."""
         raise NotImplementedError
 
-    def params_fields(self, v) -> dict:
+    def params_fields(self, v: np.ndarray) -> dict[str, Any]:
         """ReducedParams keyword arguments of the fit variables v [3]."""
         raise NotImplementedError
 
-    def gamma_rad(self, v):
+    def gamma_rad(self, v: Numeric) -> Numeric:
         """The incident angles γ_i ≥ 0 [rad] the fit variables v [..., 3] stand for."""
         raise NotImplementedError
 
@@ -126,24 +134,24 @@ class IncidentAngleAxes(AxisParameterisation):
     lower: float = 0.0
     upper: float = 1.0 - np.cos(np.radians(60.0))
 
-    def factor(self, v):
+    def factor(self, v: Numeric) -> Numeric:
         """c_i = cos γ_i = 1 − s_i."""
-        return 1 - v
+        return 1 - v  # type: ignore[return-value]  # the kind of v
 
-    def from_params(self, params) -> np.ndarray:
+    def from_params(self, params: ReducedParams) -> np.ndarray:
         """s_i = 1 − k_i cos γ_i of the parameters (even in γ; < 0 when k_i cos γ_i > 1)."""
         return _deficit(params)
 
-    def params_fields(self, v) -> dict:
+    def params_fields(self, v: np.ndarray) -> dict[str, Any]:
         """γ_i = arccos(1 − s_i) ≥ 0 (s clipped at 0)."""
         return {"gamma_rad": gamma_from_s(v)}
 
-    def gamma_rad(self, v):
+    def gamma_rad(self, v: Numeric) -> Numeric:
         """γ_i = arccos(1 − s_i) ≥ 0 (s clipped at 0)."""
         return gamma_from_s(v)
 
 
-def _deficit(params) -> np.ndarray:
+def _deficit(params: ReducedParams) -> np.ndarray:
     """1 − k_i cos γ_i [3] of a ReducedParams, as k (1 − cos γ) − (k − 1) (no cancellation)."""
     k = np.asarray(params.scale, dtype=float)
     return k * s_from_gamma(params.gamma_rad) - (k - 1.0)
@@ -162,27 +170,27 @@ class ScaleAxes(AxisParameterisation):
     upper: float = 0.5
     bounded: bool = False
 
-    def factor(self, v):
+    def factor(self, v: Numeric) -> Numeric:
         """c_i = k_i cos γ_i = 1 − e_i."""
-        return 1 - v
+        return 1 - v  # type: ignore[return-value]  # the kind of v
 
-    def from_params(self, params) -> np.ndarray:
+    def from_params(self, params: ReducedParams) -> np.ndarray:
         """e_i = 1 − k_i cos γ_i of the parameters."""
         return _deficit(params)
 
-    def params_fields(self, v) -> dict:
+    def params_fields(self, v: np.ndarray) -> dict[str, Any]:
         """k_i = 1 − e_i, γ_i = 0 (the product is all the lengths identify)."""
         v = np.asarray(v, dtype=float)
         return {"gamma_rad": np.zeros(3), "scale": 1.0 - v}
 
-    def gamma_rad(self, v):
+    def gamma_rad(self, v: Numeric) -> Numeric:
         """γ_i = arccos k_i [rad] when k_i = 1 − e_i ≤ 1 and the lead is assumed exact;
         NaN where k_i > 1 (a long lead or scale, no γ stands for it)."""
         ca = _casadi(v)
         if ca is not None:
             return gamma_from_s(v)
-        v = np.asarray(v, dtype=float)
-        return np.where(v >= 0.0, gamma_from_s(v), np.nan)
+        arr = np.asarray(v, dtype=float)
+        return np.where(arr >= 0.0, gamma_from_s(arr), np.nan)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -228,7 +236,14 @@ class FitLayout:
         """One line saying what the fit variables are, with units."""
         return f"{self.axes.definition}, theta [rad], dq and dl [mm]"
 
-    def vector(self, axes, theta_rad, dq_mm, dl_mm, fit_length_offset: bool) -> np.ndarray:
+    def vector(
+        self,
+        axes: ArrayLike,
+        theta_rad: ArrayLike,
+        dq_mm: ArrayLike,
+        dl_mm: ArrayLike,
+        fit_length_offset: bool,
+    ) -> np.ndarray:
         """x from its parts: axis fit variables [3], (θx, θy, θz), δq [3], δl (scalars
         fill every slot of their part)."""
         return place(
@@ -241,7 +256,7 @@ class FitLayout:
             _N_ETA,
         )[: self.size(fit_length_offset)]
 
-    def from_params(self, params, fit_length_offset: bool = False) -> np.ndarray:
+    def from_params(self, params: ReducedParams, fit_length_offset: bool = False) -> np.ndarray:
         """x of a ReducedParams (δl included only when fit_length_offset)."""
         return self.vector(
             self.axes.from_params(params),
@@ -251,39 +266,39 @@ class FitLayout:
             fit_length_offset,
         )
 
-    def to_params(self, x, d0_mm):
+    def to_params(self, x: ArrayLike, d0_mm: ArrayLike) -> ReducedParams:
         """ReducedParams of x [9 or 10] and d̄0 [mm] (δl = 0 when x has 9 values)."""
         x = np.asarray(x, dtype=float)
         return ReducedParams(
             **self.axes.params_fields(self.axis_values(x)),
             theta_rad=self.theta_rad(x),
-            d0_mm=d0_mm,
+            d0_mm=d0_mm,  # type: ignore[arg-type]  # ReducedParams converts it
             dq_mm=self.dq_mm(x),
             dl_mm=float(x[DL_SLOT]) if x.size > DL_SLOT else 0.0,
         )
 
-    def axis_values(self, x):
+    def axis_values(self, x: Numeric) -> Numeric:
         """The axis fit variables [..., 3] of x."""
         return _take(x, GAMMA_SLOTS)
 
-    def factors(self, x):
+    def factors(self, x: Numeric) -> Numeric:
         """c_i [..., 3], the factors of (d_i + d̄0_i) in eq. 14, of x."""
         return self.axes.factor(self.axis_values(x))
 
-    def gamma_rad(self, x):
+    def gamma_rad(self, x: Numeric) -> Numeric:
         """γ_i ≥ 0 [rad] [..., 3] of x (for the scale model: the interpretation
         arccos k_i, NaN where k_i > 1)."""
         return self.axes.gamma_rad(self.axis_values(x))
 
-    def theta_rad(self, x):
+    def theta_rad(self, x: Numeric) -> Numeric:
         """(θx, θy, θz) [rad] [..., 3] of x."""
         return _take(x, THETA_SLOTS)
 
-    def dq_mm(self, x):
+    def dq_mm(self, x: Numeric) -> Numeric:
         """δq [mm] [..., 3] of x."""
         return _take(x, DQ_SLOTS)
 
-    def dl_mm(self, x):
+    def dl_mm(self, x: Numeric) -> Numeric:
         """δl [mm] of a 10-value x (CasADi scalar or numpy along the last axis)."""
         return eta_dl(x)
 

@@ -17,10 +17,12 @@ link2 − attach.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from functools import partial
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import GeometryError
 from cpm_model.core.validation import (
@@ -44,7 +46,7 @@ __all__ = [
 _HOME_TOL_MM = 1e-9
 
 
-def rotate_about(v, axis, angle_rad: float) -> np.ndarray:
+def rotate_about(v: ArrayLike, axis: ArrayLike, angle_rad: float) -> np.ndarray:
     """Rotate vector v about the unit `axis` by `angle_rad` (exp3 of axis · angle)."""
     import pinocchio as pin  # loaded on first use: geometry is imported by every model
 
@@ -132,7 +134,7 @@ class LimbGeometry(_LimbRail):
         return self.d0_error_mm * self.cos_gamma + float(self.r_mm @ self.revolute_axis)
 
 
-def _three_limbs(value, name: str) -> tuple:
+def _three_limbs(value: Iterable[object], name: str) -> tuple[object, ...]:
     limbs = tuple(value)
     if len(limbs) != 3 or not all(isinstance(x, LimbGeometry) for x in limbs):
         raise GeometryError(f"{name}: expected three LimbGeometry")
@@ -143,7 +145,7 @@ def _three_limbs(value, name: str) -> tuple:
 class FullGeometry:
     """The three limbs of a 3-PRRR, assembled at home (base frame, mm)."""
 
-    limbs: tuple[LimbGeometry, LimbGeometry, LimbGeometry]
+    limbs: tuple[LimbGeometry, ...]
 
     def __post_init__(self) -> None:
         check_fields(self, limbs=_three_limbs)
@@ -166,8 +168,8 @@ class FullGeometry:
         """The exact plane model of this geometry (eq. 3–5)."""
         return PlaneParams(
             normals=np.vstack([limb.revolute_axis for limb in self.limbs]),
-            gamma_rad=[limb.gamma_rad for limb in self.limbs],
-            n_mm=[limb.n_mm for limb in self.limbs],
+            gamma_rad=np.array([limb.gamma_rad for limb in self.limbs]),
+            n_mm=np.array([limb.n_mm for limb in self.limbs]),
             d0_mm=self.d0_mm,
         )
 
@@ -205,7 +207,7 @@ class LimbDesign(_LimbRail):
             raise GeometryError(f"elbow: expected +1 or -1, got {self.elbow!r}")
 
 
-def _plane_point(designs) -> np.ndarray:
+def _plane_point(designs: Sequence[LimbDesign]) -> np.ndarray:
     """Home platform point from the three limb planes (the design's plane model)."""
     normals = np.vstack([ds.revolute_axis for ds in designs])
     rhs = []
@@ -218,7 +220,7 @@ def _plane_point(designs) -> np.ndarray:
     return np.linalg.solve(normals, np.array(rhs))
 
 
-def assemble(designs) -> FullGeometry:
+def assemble(designs: Iterable[LimbDesign]) -> FullGeometry:
     """Solve the home pose of each limb so the three chains meet (planar 2R per limb)."""
     designs = tuple(designs)
     home = _plane_point(designs)
@@ -256,7 +258,7 @@ def assemble(designs) -> FullGeometry:
     return FullGeometry(limbs=tuple(limbs))
 
 
-def _tilt(axis, max_angle_rad: float, rng) -> np.ndarray:
+def _tilt(axis: ArrayLike, max_angle_rad: float, rng: np.random.Generator) -> np.ndarray:
     """Unit vector within `max_angle_rad` of `axis`, uniform angle, random direction."""
     axis = np.asarray(axis, dtype=float)
     perp = np.cross(axis, rng.normal(size=3))
@@ -277,7 +279,7 @@ def perturb_design(
     u1 = _tilt(design.prismatic_axis, angle_rad, rng)
     u2 = _tilt(u1, angle_rad, rng)
 
-    def off(n: int):
+    def off(n: int) -> np.ndarray:
         return rng.uniform(-offset_mm, offset_mm, size=n)
 
     return replace(

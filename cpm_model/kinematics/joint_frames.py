@@ -8,18 +8,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.kinematics.geometry import FullGeometry
 
 __all__ = ["JointFrame", "axis_angles", "joint_frames"]
 
 
-def _unit(v) -> np.ndarray:
+def _unit(v: ArrayLike) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     return v / np.linalg.norm(v)
 
 
-def _perp(v, axis) -> np.ndarray:
+def _perp(v: ArrayLike, axis: ArrayLike) -> np.ndarray:
     axis = np.asarray(axis, dtype=float)
     return np.asarray(v, dtype=float) - float(np.dot(v, axis)) * axis
 
@@ -36,7 +37,7 @@ class JointFrame:
     b_y: np.ndarray
 
 
-def _prismatic_bx(axis) -> np.ndarray:
+def _prismatic_bx(axis: np.ndarray) -> np.ndarray:
     k = int(np.argmin(np.abs(axis)))
     return _unit(np.cross(np.eye(3)[k], axis))
 
@@ -71,7 +72,7 @@ def joint_frames(geometry: FullGeometry) -> dict[str, JointFrame]:
     return frames
 
 
-def axis_angles(frame: JointFrame, axis) -> tuple[float, float]:
+def axis_angles(frame: JointFrame, axis: ArrayLike) -> tuple[float, float]:
     """The two axis-error angles [rad] that turn `frame`'s home axis into the unit
     `axis` (base frame): (twist about b_x, then tilt about b_y), as `ErrorChain`
     applies them (``twist``/``tilt`` of a revolute joint, ``dir_x``/``dir_y`` of a

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.kinematics.params import NominalParams
 
@@ -18,11 +19,11 @@ class NominalModel:
 
     params: NominalParams
 
-    def forward(self, d_mm) -> np.ndarray:
+    def forward(self, d_mm: ArrayLike) -> np.ndarray:
         """Actuator readings d_mm (..., 3) → platform point p_base_mm (..., 3)."""
         return np.asarray(d_mm, dtype=float) + self.params.d0_mm
 
-    def inverse(self, p_mm) -> np.ndarray:
+    def inverse(self, p_mm: ArrayLike) -> np.ndarray:
         """Platform point p_base_mm (..., 3) → actuator readings d_mm (..., 3)."""
         return np.asarray(p_mm, dtype=float) - self.params.d0_mm
 

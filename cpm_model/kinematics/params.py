@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import (
@@ -27,7 +28,7 @@ __all__ = ["NominalParams", "PlaneParams", "ReducedParams", "reduced_normals"]
 _SCALE_LIMITS = (0.5, 2.0)
 
 
-def _scale(value, name: str) -> np.ndarray:
+def _scale(value: ArrayLike, name: str) -> np.ndarray:
     scale = frozen_vector(value, 3, name)
     low, high = _SCALE_LIMITS
     if np.any(~((scale > low) & (scale < high))):
@@ -45,21 +46,21 @@ class NominalParams:
         check_fields(self, d0_mm=vector3)
 
 
-def _gamma(value, name: str) -> np.ndarray:
+def _gamma(value: ArrayLike, name: str) -> np.ndarray:
     gamma = frozen_vector(value, 3, name)
     if np.any(np.abs(gamma) >= np.pi / 2):
         raise InputError(f"gamma: expected |gamma| < 90 deg, got {np.degrees(gamma)} deg")
     return gamma
 
 
-def _theta(value, name: str) -> np.ndarray:
+def _theta(value: ArrayLike, name: str) -> np.ndarray:
     theta = frozen_vector(value, 3, name)
     if np.any(np.abs(theta) >= np.pi / 4):
         raise InputError(f"theta: expected |theta| < 45 deg, got {np.degrees(theta)} deg")
     return theta
 
 
-def _normals(value, name: str) -> np.ndarray:
+def _normals(value: ArrayLike, name: str) -> np.ndarray:
     normals = np.array(frozen_matrix(value, (3, 3), name))
     norms = np.linalg.norm(normals, axis=1)
     for i, norm in enumerate(norms):
@@ -92,7 +93,7 @@ class PlaneParams:
         check_fields(self, normals=_normals, gamma_rad=_gamma, n_mm=vector3, d0_mm=vector3)
 
 
-def reduced_normals(theta_rad) -> np.ndarray:
+def reduced_normals(theta_rad: ArrayLike) -> np.ndarray:
     """Revolute-axis directions of the reduced frame (section 4.2), rows u_i2.
 
     theta_rad = (θx, θy, θz):
@@ -155,11 +156,21 @@ class ReducedParams:
         return beta_from_params(self)
 
     @classmethod
-    def from_beta(cls, beta_rad, d0_mm, dq_mm=(0.0, 0.0, 0.0), dl_mm: float = 0.0):
+    def from_beta(
+        cls,
+        beta_rad: ArrayLike,
+        d0_mm: ArrayLike,
+        dq_mm: ArrayLike = (0.0, 0.0, 0.0),
+        dl_mm: float = 0.0,
+    ) -> ReducedParams:
         """Build from β′ = [γ1, γ2, θz, γ3, θx, θy] [rad] (eq. 14)."""
         b = frozen_vector(beta_rad, 6, "beta_rad")
         return cls(
-            gamma_rad=beta_gamma(b), theta_rad=beta_theta(b), d0_mm=d0_mm, dq_mm=dq_mm, dl_mm=dl_mm
+            gamma_rad=beta_gamma(b),
+            theta_rad=beta_theta(b),
+            d0_mm=d0_mm,  # type: ignore[arg-type]  # converted by __post_init__
+            dq_mm=dq_mm,  # type: ignore[arg-type]
+            dl_mm=dl_mm,
         )
 
     @property

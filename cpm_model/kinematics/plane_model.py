@@ -9,21 +9,32 @@ are independent implementations of the same equations.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeVar
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.kinematics.params import PlaneParams
 
 __all__ = ["PlaneModel", "forward_expr", "inverse_expr"]
 
 
-def forward_expr(normals, gamma_rad, n_mm, d0_mm, d_mm):
+_Sym = TypeVar("_Sym", ca.SX, ca.MX)  # the symbolic kind an expression is built in
+
+
+def forward_expr(
+    normals: _Sym | ca.DM | np.ndarray,
+    gamma_rad: _Sym | ca.DM | np.ndarray,
+    n_mm: _Sym | ca.DM | np.ndarray,
+    d0_mm: _Sym | ca.DM | np.ndarray,
+    d_mm: _Sym | ca.DM | np.ndarray,
+) -> _Sym:
     """CasADi expression of eq. 5: p_mm[3] from symbolic or numeric inputs.
 
     normals: [3 x 3] rows u_i2; gamma_rad, n_mm, d0_mm, d_mm: 3-vectors.
     """
-    normals = ca.SX(normals) if not isinstance(normals, (ca.SX, ca.MX)) else normals
+    normals = ca.SX(normals) if not isinstance(normals, (ca.SX, ca.MX)) else normals  # type: ignore[assignment]
     u1, u2, u3 = (normals[i, :].T for i in range(3))
     rhs = (d_mm + d0_mm) * ca.cos(gamma_rad) + n_mm
     c23, c31, c12 = ca.cross(u2, u3), ca.cross(u3, u1), ca.cross(u1, u2)
@@ -31,9 +42,15 @@ def forward_expr(normals, gamma_rad, n_mm, d0_mm, d_mm):
     return (rhs[0] * c23 + rhs[1] * c31 + rhs[2] * c12) / det
 
 
-def inverse_expr(normals, gamma_rad, n_mm, d0_mm, p_mm):
+def inverse_expr(
+    normals: _Sym | ca.DM | np.ndarray,
+    gamma_rad: _Sym | ca.DM | np.ndarray,
+    n_mm: _Sym | ca.DM | np.ndarray,
+    d0_mm: _Sym | ca.DM | np.ndarray,
+    p_mm: _Sym | ca.DM | np.ndarray,
+) -> _Sym:
     """CasADi expression of eq. 7: d_mm[3] from symbolic or numeric inputs."""
-    normals = ca.SX(normals) if not isinstance(normals, (ca.SX, ca.MX)) else normals
+    normals = ca.SX(normals) if not isinstance(normals, (ca.SX, ca.MX)) else normals  # type: ignore[assignment]
     return (ca.mtimes(normals, p_mm) - n_mm) / ca.cos(gamma_rad) - d0_mm
 
 
@@ -43,7 +60,7 @@ class PlaneModel:
 
     params: PlaneParams
 
-    def forward(self, d_mm) -> np.ndarray:
+    def forward(self, d_mm: ArrayLike) -> np.ndarray:
         """Actuator readings d_mm (..., 3) → platform point p_base_mm (..., 3) (eq. 5)."""
         d = np.asarray(d_mm, dtype=float)
         prm = self.params
@@ -51,7 +68,7 @@ class PlaneModel:
         flat = rhs.reshape(-1, 3).T
         return np.linalg.solve(prm.normals, flat).T.reshape(d.shape)
 
-    def inverse(self, p_mm) -> np.ndarray:
+    def inverse(self, p_mm: ArrayLike) -> np.ndarray:
         """Platform point p_base_mm (..., 3) → actuator readings d_mm (..., 3) (eq. 7)."""
         p = np.asarray(p_mm, dtype=float)
         prm = self.params

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from functools import partial
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import GeometryError
 from cpm_model.core.validation import check_fields, frozen_matrix, vector3
@@ -36,17 +37,19 @@ class ReducedFrame:
         if np.max(np.abs(rot @ rot.T - np.eye(3))) > 1e-9 or np.linalg.det(rot) < 0:
             raise GeometryError("rotation: expected a proper rotation matrix")
 
-    def to_reduced(self, p_base_mm) -> np.ndarray:
+    def to_reduced(self, p_base_mm: ArrayLike) -> np.ndarray:
         """Points (..., 3) in the base frame → reduced frame [mm]."""
         return (np.asarray(p_base_mm, dtype=float) - self.origin_base_mm) @ self.rotation.T
 
-    def to_base(self, p_reduced_mm) -> np.ndarray:
+    def to_base(self, p_reduced_mm: ArrayLike) -> np.ndarray:
         """Points (..., 3) in the reduced frame → base frame [mm]."""
         return np.asarray(p_reduced_mm, dtype=float) @ self.rotation + self.origin_base_mm
 
 
 def reduce_plane(
-    params: PlaneParams, ball_center_base_mm=None, ball_nominal_mm=None
+    params: PlaneParams,
+    ball_center_base_mm: ArrayLike | None = None,
+    ball_nominal_mm: ArrayLike | None = None,
 ) -> tuple[ReducedParams, ReducedFrame]:
     """Reduced parameters and frame equivalent to a plane model.
 
@@ -74,7 +77,7 @@ def reduce_plane(
         dq = frame.to_reduced(ball_center_base_mm) - np.asarray(ball_nominal_mm, dtype=float)
     reduced = ReducedParams(
         gamma_rad=params.gamma_rad,
-        theta_rad=(theta_x, theta_y, theta_z),
+        theta_rad=np.array([theta_x, theta_y, theta_z]),
         d0_mm=params.d0_mm,
         dq_mm=dq,
     )

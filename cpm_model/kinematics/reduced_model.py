@@ -10,9 +10,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TypeVar, cast
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.kinematics import plane_model as plane
 from cpm_model.kinematics.eta_slots import (
@@ -34,9 +36,16 @@ __all__ = [
 ]
 
 
-def normals_expr(theta_x, theta_y, theta_z):
+_Sym = TypeVar("_Sym", ca.SX, ca.MX)  # the symbolic kind an expression is built in
+
+
+def normals_expr(
+    theta_x: _Sym | ca.DM | np.ndarray,
+    theta_y: _Sym | ca.DM | np.ndarray,
+    theta_z: _Sym | ca.DM | np.ndarray,
+) -> _Sym:
     """CasADi [3 x 3] rows u_i2 of the reduced frame from (θx, θy, θz) [rad]."""
-    zero = ca.SX(0) if not isinstance(theta_x, ca.MX) else ca.MX(0)
+    zero = cast(_Sym, ca.SX(0) if not isinstance(theta_x, ca.MX) else ca.MX(0))
     one = zero + 1
     return ca.vertcat(
         ca.horzcat(one, zero, zero),
@@ -47,13 +56,20 @@ def normals_expr(theta_x, theta_y, theta_z):
     )
 
 
-def _plane_of_beta(beta_rad):
+def _plane_of_beta(
+    beta_rad: _Sym | ca.DM | np.ndarray,
+) -> tuple[_Sym, _Sym | ca.DM | np.ndarray]:
     """(normals [3 x 3], γ [3]) of β′ (eq. 14 order), CasADi."""
     theta = beta_theta(beta_rad)
     return normals_expr(theta[0], theta[1], theta[2]), beta_gamma(beta_rad)
 
 
-def forward_expr(beta_rad, d0_mm, d_mm, scale=None):
+def forward_expr(
+    beta_rad: _Sym | ca.DM | np.ndarray,
+    d0_mm: _Sym | ca.DM | np.ndarray,
+    d_mm: _Sym | ca.DM | np.ndarray,
+    scale: _Sym | ca.DM | np.ndarray | None = None,
+) -> _Sym:
     """CasADi p_reduced_mm[3] from β′[6] (eq. 14 order) and actuator readings d_mm[3].
 
     scale: per-axis reading scale k [3] (default 1): the plane rows become
@@ -65,7 +81,12 @@ def forward_expr(beta_rad, d0_mm, d_mm, scale=None):
     return plane.forward_expr(normals, gamma, ca.DM.zeros(3), d0_mm, d_mm)
 
 
-def inverse_expr(beta_rad, d0_mm, p_mm, scale=None):
+def inverse_expr(
+    beta_rad: _Sym | ca.DM | np.ndarray,
+    d0_mm: _Sym | ca.DM | np.ndarray,
+    p_mm: _Sym | ca.DM | np.ndarray,
+    scale: _Sym | ca.DM | np.ndarray | None = None,
+) -> _Sym:
     """CasADi actuator readings d_mm[3] from β′[6] (eq. 14 order) and p_reduced_mm[3]
     (scale k [3] as in forward_expr, default 1)."""
     normals, gamma = _plane_of_beta(beta_rad)
@@ -74,7 +95,13 @@ def inverse_expr(beta_rad, d0_mm, p_mm, scale=None):
     return plane.inverse_expr(normals, gamma, ca.DM.zeros(3), d0_mm * scale, p_mm) / scale
 
 
-def bar_length_expr(eta, d0_mm, ball_nominal_mm, d_mm, scale=None):
+def bar_length_expr(
+    eta: _Sym | ca.DM | np.ndarray,
+    d0_mm: _Sym | ca.DM | np.ndarray,
+    ball_nominal_mm: _Sym | ca.DM | np.ndarray,
+    d_mm: _Sym | ca.DM | np.ndarray,
+    scale: _Sym | ca.DM | np.ndarray | None = None,
+) -> _Sym:
     """CasADi model bar length l = ‖p(d; β′, k) − (q̄ + δq)‖ − δl [mm] (eq. 15)."""
     p = forward_expr(eta_beta(eta), d0_mm, d_mm, scale)
     return ca.norm_2(p - (ball_nominal_mm + eta_dq(eta))) - eta_dl(eta)
@@ -104,15 +131,15 @@ class ReducedModel:
             )
         )
 
-    def forward(self, d_mm) -> np.ndarray:
+    def forward(self, d_mm: ArrayLike) -> np.ndarray:
         """Actuator readings d_mm (..., 3) → platform point p_reduced_mm (..., 3)."""
         return self._plane.forward(np.asarray(d_mm, dtype=float) * self.params.scale)
 
-    def inverse(self, p_mm) -> np.ndarray:
+    def inverse(self, p_mm: ArrayLike) -> np.ndarray:
         """Platform point p_reduced_mm (..., 3) → actuator readings d_mm (..., 3)."""
         return self._plane.inverse(p_mm) / self.params.scale
 
-    def bar_length(self, d_mm, ball_nominal_mm) -> np.ndarray:
+    def bar_length(self, d_mm: ArrayLike, ball_nominal_mm: ArrayLike) -> np.ndarray:
         """Ball-bar length l_mm (...) for readings d_mm (..., 3), eq. 15.
 
         ball_nominal_mm is q̄ in the reduced frame; the model's δq and δl apply.
@@ -123,7 +150,7 @@ class ReducedModel:
         return np.linalg.norm(p - centre, axis=-1) - prm.dl_mm
 
     @property
-    def _scale_dm(self):
+    def _scale_dm(self) -> ca.DM | None:
         """The scale k as a CasADi constant, or None when k = 1 (expressions unchanged)."""
         return ca.DM(self.params.scale) if self.params.has_scale else None
 
@@ -141,7 +168,7 @@ class ReducedModel:
         d = inverse_expr(ca.DM(prm.beta_rad), ca.DM(prm.d0_mm), p, self._scale_dm)
         return ca.Function("reduced_ik", [p], [d], ["p_mm"], ["d_mm"])
 
-    def bar_length_fun(self, ball_nominal_mm) -> ca.Function:
+    def bar_length_fun(self, ball_nominal_mm: ArrayLike) -> ca.Function:
         """casadi.Function reduced_bar_length: d_mm[3] → l_mm, parameters as constants."""
         d = ca.SX.sym("d_mm", 3)
         length = bar_length_expr(

@@ -28,6 +28,7 @@ which the tests check.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.kinematics.geometry import FullGeometry, LimbDesign, assemble
@@ -112,7 +113,7 @@ def stroke_box_mm() -> tuple[np.ndarray, np.ndarray]:
 
 def nominal_params() -> NominalParams:
     """Nominal model of the default machine."""
-    return NominalParams(d0_mm=D0_MM)
+    return NominalParams(d0_mm=np.array(D0_MM))
 
 
 def _attach(angle_deg: float) -> np.ndarray:
@@ -136,13 +137,13 @@ def default_designs() -> tuple[LimbDesign, LimbDesign, LimbDesign]:
                 d0_error_mm=0.0,
                 revolute_axis=axis,
                 carriage_mm=carriages[i],
-                link_lengths_mm=(_LINKS[i], _LINKS[i]),
-                axial_offsets_mm=(0.0, 0.0),
+                link_lengths_mm=np.array([_LINKS[i], _LINKS[i]]),
+                axial_offsets_mm=np.zeros(2),
                 attach_mm=attach[i],
                 elbow=1,
             )
         )
-    return tuple(designs)
+    return designs[0], designs[1], designs[2]
 
 
 def nominal_geometry() -> FullGeometry:
@@ -157,7 +158,7 @@ def default_truth() -> ReducedParams:
     )
 
 
-def random_truth(seed: int, d0_mm) -> ReducedParams:
+def random_truth(seed: int, d0_mm: ArrayLike) -> ReducedParams:
     """A random plausible machine (reduced model, reduced frame), reproducible by `seed`.
 
     γ_i and θ_k uniform in ±RANDOM_TRUTH_ANGLE_DEG, δq_k uniform in
@@ -176,6 +177,6 @@ def random_truth(seed: int, d0_mm) -> ReducedParams:
     return ReducedParams(
         gamma_rad=rng.uniform(-angle_rad, angle_rad, 3),
         theta_rad=rng.uniform(-angle_rad, angle_rad, 3),
-        d0_mm=d0_mm,
+        d0_mm=d0_mm,  # type: ignore[arg-type]  # converted by ReducedParams
         dq_mm=rng.uniform(-RANDOM_TRUTH_DQ_MM, RANDOM_TRUTH_DQ_MM, 3),
     )

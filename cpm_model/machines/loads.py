@@ -19,11 +19,13 @@ What is rigid, and where the stiffness comes from, is the compliant chain's
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
-from cpm_model.core.validation import frozen_vector
+from cpm_model.core.validation import float_triple, frozen_vector
 from cpm_model.machines.machine_file import MachineSpec
 
 __all__ = ["BodyLoad", "MachineLoads", "machine_loads"]
@@ -58,7 +60,7 @@ class MachineLoads:
         """Total weight [3, N], base frame."""
         return self.total_mass_kg * np.array(self.gravity_m_s2)
 
-    def potential_J(self, motions: dict):
+    def potential_J(self, motions: dict[str, tuple[Any, Any]]) -> Any:
         """V = −Σ m g·(R c_home + t) × 1e-3 [J] of the bodies moved by `motions`
         ({body: (R, t [mm])}, CasADi or numpy)."""
         g = np.array(self.gravity_m_s2)
@@ -81,7 +83,7 @@ def machine_loads(
     machine: MachineSpec,
     *,
     payload_kg: float | None = None,
-    payload_com_mm=None,
+    payload_com_mm: ArrayLike | None = None,
     bodies: bool = True,
 ) -> MachineLoads:
     """The loads of `machine`: its moving bodies (unless bodies is False) and its
@@ -106,7 +108,7 @@ def machine_loads(
             inertia = body_inertia(shapes, body, machine.material)
             if inertia.mass > 0.0:
                 com = m_to_mm(origins[body] + np.asarray(inertia.lever))
-                out.append(BodyLoad(body, float(inertia.mass), tuple(float(v) for v in com)))
+                out.append(BodyLoad(body, float(inertia.mass), float_triple(com)))
     pay = machine.payload
     mass = (0.0 if pay is None else pay.mass_kg) if payload_kg is None else float(payload_kg)
     if not (np.isfinite(mass) and mass >= 0.0):
@@ -117,7 +119,7 @@ def machine_loads(
         com = np.array(frozen_vector(payload_com_mm, 3, "payload_com_mm"))
     if mass > 0.0:
         centre = np.asarray(geometry.home_platform_mm, dtype=float) + com
-        out.append(BodyLoad("platform", mass, tuple(float(v) for v in centre)))
+        out.append(BodyLoad("platform", mass, float_triple(centre)))
     what = (
         f"bodies from [material] density {machine.material.density_kg_m3:g} kg/m^3 and [sections]"
         if bodies
@@ -128,4 +130,4 @@ def machine_loads(
         f"{what}; payload {mass:g} kg at ({where}) mm, platform frame; gravity "
         f"({', '.join(f'{v:g}' for v in machine.gravity_m_s2)}) m/s^2, base frame"
     )
-    return MachineLoads(tuple(machine.gravity_m_s2), tuple(out), assumptions)
+    return MachineLoads(machine.gravity_m_s2, tuple(out), assumptions)

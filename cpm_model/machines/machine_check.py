@@ -31,11 +31,13 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
 from cpm_model.core.exceptions import GeometryError
+from cpm_model.core.validation import float_triple
 from cpm_model.machines.machine_file import MachineSpec
 
 __all__ = [
@@ -51,7 +53,7 @@ _FEASIBLE_TOL = 1e-9  # relative slack when testing a face minimiser against the
 _FIT_TOL_MM = 1e-9  # a hemisphere touching a stroke end still fits
 
 
-def _fmt_d(d) -> str:
+def _fmt_d(d: Iterable[float]) -> str:
     return "(" + ", ".join(f"{float(v) + 0.0:g}" for v in d) + ")"
 
 
@@ -141,7 +143,7 @@ class LimbMargins:
         }
 
 
-def _json_float(x: float):
+def _json_float(x: float) -> float | None:
     return None if math.isnan(x) else x
 
 
@@ -287,11 +289,11 @@ def _bend_text(bend_deg: float) -> str:
     return f"{'-' if math.isnan(bend_deg) else f'{bend_deg:.3f}':>8}"
 
 
-def _limb_table(limbs) -> list[str]:
+def _limb_table(limbs: Iterable[LimbMargins]) -> list[str]:
     """The per-limb margin table of `MachineCheck.text`: right-aligned columns under
     their headers; a bend the links cannot reach is "-" (the limb cannot assemble)."""
 
-    def row(cells) -> str:
+    def row(cells: Iterable[object]) -> str:
         return "  ".join(f"{c:>{w}}" for c, (_, w) in zip(cells, _LIMB_COLUMNS, strict=True))
 
     lines = [row([name for name, _ in _LIMB_COLUMNS])]
@@ -330,15 +332,15 @@ def _limb_margins(spec: MachineSpec, i: int, c: np.ndarray, g: np.ndarray) -> Li
         limb=i + 1,
         link_lengths_mm=(l1, l2),
         reach_min_mm=reach_min,
-        reach_min_d_mm=tuple(float(v) for v in d_min),
+        reach_min_d_mm=float_triple(d_min),
         reach_max_mm=reach_max,
-        reach_max_d_mm=tuple(float(v) for v in d_max),
+        reach_max_d_mm=float_triple(d_max),
         stretch_margin_mm=l1 + l2 - reach_max,
         fold_margin_mm=reach_min - abs(l1 - l2),
         bend_min_deg=bend_min,
         bend_max_deg=bend_max,
         elbow_margin_deg=margin,
-        elbow_margin_d_mm=tuple(float(v) for v in where),
+        elbow_margin_d_mm=float_triple(where),
     )
 
 
@@ -348,7 +350,9 @@ def _closes(reach: np.ndarray, spec: MachineSpec) -> np.ndarray:
     return (reach > np.abs(lengths[:, 0] - lengths[:, 1])) & (reach < lengths.sum(axis=1))
 
 
-def _failure(spec: MachineSpec, margins) -> tuple[str | None, tuple | None]:
+def _failure(
+    spec: MachineSpec, margins: Iterable[LimbMargins]
+) -> tuple[str | None, tuple[float, float, float] | None]:
     upper = np.array(spec.strokes_mm)
     corners = np.array(list(itertools.product(*[(0.0, s) for s in upper])))
     ok = _closes(spec.reach_mm(corners), spec)
@@ -361,7 +365,7 @@ def _failure(spec: MachineSpec, margins) -> tuple[str | None, tuple | None]:
                     f"{spec.source}: limb[{i + 1}]: the chain cannot assemble at the corner "
                     f"d_mm = {_fmt_d(d)} of the stroke box: A->B distance {reach[n, i]:.6g} mm, "
                     f"links {l1:g} + {l2:g} mm span only {abs(l1 - l2):g} .. {l1 + l2:g} mm",
-                    tuple(float(v) for v in d),
+                    float_triple(d),
                 )
     for m in margins:
         if not m.assembles:
@@ -384,7 +388,7 @@ def _hemisphere_margins(spec: MachineSpec) -> tuple[np.ndarray, tuple[float, ...
     a = prm.normals / np.cos(prm.gamma_rad)[:, None]
     d_pivot = (prm.normals @ pivot - prm.n_mm) / np.cos(prm.gamma_rad) - prm.d0_mm
 
-    def hemi_max(vec):  # max of vecᵀv over unit v with v_z ≥ 0
+    def hemi_max(vec: np.ndarray) -> np.ndarray:  # max of vecᵀv over unit v with v_z ≥ 0
         return np.where(
             vec[:, 2] >= 0.0, np.linalg.norm(vec, axis=1), np.hypot(vec[:, 0], vec[:, 1])
         )
@@ -402,7 +406,11 @@ def limb_margins(spec: MachineSpec) -> tuple[LimbMargins, LimbMargins, LimbMargi
     """The elbow margins of the three limbs over the stroke box (exact, see the module
     docstring), limb order."""
     c, g = _affine_elbows(spec)
-    return tuple(_limb_margins(spec, i, c[i], g[i]) for i in range(3))
+    return (
+        _limb_margins(spec, 0, c[0], g[0]),
+        _limb_margins(spec, 1, c[1], g[1]),
+        _limb_margins(spec, 2, c[2], g[2]),
+    )
 
 
 def check_machine(spec: MachineSpec, grid: int = 11) -> MachineCheck:
@@ -435,11 +443,11 @@ def check_machine(spec: MachineSpec, grid: int = 11) -> MachineCheck:
         normals_sigma_min=float(np.linalg.svd(prm.normals, compute_uv=False)[-1]),
         jacobian_sigma_mm_per_mm=(float(sigma_j[0]), float(sigma_j[-1])),
         limbs=margins,
-        home_platform_mm=tuple(float(v) for v in spec.platform_mm(np.zeros(3))),
-        workspace_min_mm=tuple(float(v) for v in p_corners.min(axis=0)),
-        workspace_max_mm=tuple(float(v) for v in p_corners.max(axis=0)),
+        home_platform_mm=float_triple(spec.platform_mm(np.zeros(3))),
+        workspace_min_mm=float_triple(p_corners.min(axis=0)),
+        workspace_max_mm=float_triple(p_corners.max(axis=0)),
         workspace_volume_mm3=float(abs(np.linalg.det(jac)) * np.prod(upper)),
-        ballbar_pivot_d_mm=tuple(float(v) for v in d_pivot),
+        ballbar_pivot_d_mm=float_triple(d_pivot),
         ballbar_lengths_mm=spec.ballbar.lengths_mm,
         ballbar_margins_mm=bb_margins,
     )

@@ -22,9 +22,11 @@ machine description can supply its own.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
@@ -88,7 +90,7 @@ class Finding:
     impossible: bool
 
 
-def _angle_findings(values_rad, key: str) -> list[Finding]:
+def _angle_findings(values_rad: ArrayLike, key: str) -> list[Finding]:
     out = []
     for k, value in enumerate(np.degrees(np.asarray(values_rad, dtype=float))):
         name = f"{key}[{k}]"
@@ -103,7 +105,7 @@ def _angle_findings(values_rad, key: str) -> list[Finding]:
     return out
 
 
-def _length_findings(values_mm, key: str, implausible_mm: float | None) -> list[Finding]:
+def _length_findings(values_mm: ArrayLike, key: str, implausible_mm: float | None) -> list[Finding]:
     out = []
     for k, value in enumerate(np.atleast_1d(np.asarray(values_mm, dtype=float))):
         name = key if np.ndim(values_mm) == 0 else f"{key}[{k}]"
@@ -122,7 +124,7 @@ _SCALES = (
 )
 
 
-def scale_findings(cos_gamma, key: str = "limbs[*].gamma_deg") -> list[Finding]:
+def scale_findings(cos_gamma: ArrayLike, key: str = "limbs[*].gamma_deg") -> list[Finding]:
     """Fitted cos γ_i of a position calibration (before any clamping to 1): the same
     factor 1/25.4, 25.4, 1/1000 or 1000 on every limb (within 2 %) is a unit error;
     any other cos γ_i beyond 1.01 or below cos IMPOSSIBLE_ANGLE_DEG is impossible."""
@@ -147,7 +149,7 @@ def scale_findings(cos_gamma, key: str = "limbs[*].gamma_deg") -> list[Finding]:
 _AXES = "XYZ"
 
 
-def _normal_findings(normals, actuator_axes=None) -> list[Finding]:
+def _normal_findings(normals: ArrayLike, actuator_axes: ArrayLike | None = None) -> list[Finding]:
     """Each revolute axis u_i2 near its nominal direction e_i and not reversed against
     its actuator's direction u_i1 (rows of `actuator_axes`, base frame; None: e_i, the
     convention of these checks): u_i2 · u_i1 < 0 means +d_i moves the platform
@@ -198,7 +200,7 @@ def _normal_findings(normals, actuator_axes=None) -> list[Finding]:
     return out
 
 
-def _scale_findings(scale) -> list[Finding]:
+def _scale_findings(scale: ArrayLike) -> list[Finding]:
     """Per-axis reading scales k_i: a k off 1 by what a γ beyond the angle limits does."""
     impossible = 1.0 - math.cos(math.radians(IMPOSSIBLE_ANGLE_DEG))
     implausible = 1.0 - math.cos(math.radians(IMPLAUSIBLE_ANGLE_DEG))
@@ -220,7 +222,9 @@ def _scale_findings(scale) -> list[Finding]:
     return out
 
 
-def params_findings(params: PlaneParams | ReducedParams, actuator_axes=None) -> list[Finding]:
+def params_findings(
+    params: PlaneParams | ReducedParams, actuator_axes: ArrayLike | None = None
+) -> list[Finding]:
     """Every finding about a parameter set (reduced or plane), keys as in its file;
     actuator_axes [3 x 3]: the machine's prismatic axes u_i1 (base frame) for the
     reversed-axis check of a plane set (None: e_i)."""
@@ -242,7 +246,9 @@ def params_findings(params: PlaneParams | ReducedParams, actuator_axes=None) -> 
     return out
 
 
-def readings_findings(d_mm, strokes_mm, key: str = "D") -> list[Finding]:
+def readings_findings(
+    d_mm: ArrayLike, strokes_mm: Iterable[float], key: str = "D"
+) -> list[Finding]:
     """Actuator readings [mm, from d̄0]: impossible beyond 100 m, implausible when more
     than IMPLAUSIBLE_READING_MARGIN of the stroke outside [0, Δd_i]."""
     out = []
@@ -256,7 +262,7 @@ def readings_findings(d_mm, strokes_mm, key: str = "D") -> list[Finding]:
     return out
 
 
-def centre_findings(dq_mm, key: str = "dq_mm") -> list[Finding]:
+def centre_findings(dq_mm: ArrayLike, key: str = "dq_mm") -> list[Finding]:
     """A fitted ball-bar pivot error δq [mm]: the given centre is not the pivot."""
     size = float(np.linalg.norm(np.asarray(dq_mm, dtype=float)))
     if size >= IMPOSSIBLE_CENTRE_ERROR_MM:

@@ -33,10 +33,12 @@ not drawn: it enters the mass and inertia only.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.units import mm_to_m
@@ -134,7 +136,7 @@ class Shape:
         return self.rotation[:, 2].copy()
 
 
-def _z_to(axis) -> np.ndarray:
+def _z_to(axis: ArrayLike) -> np.ndarray:
     """Minimal rotation taking base Z onto the unit `axis` (identity if parallel)."""
     a = np.asarray(axis, dtype=float)
     a = a / np.linalg.norm(a)
@@ -146,11 +148,11 @@ def _z_to(axis) -> np.ndarray:
     return rot
 
 
-def _between(p_m, q_m):
+def _between(p_m: ArrayLike, q_m: ArrayLike) -> tuple[np.ndarray, np.ndarray, float]:
     """(centre, rotation, length) of a segment p → q [m]."""
-    p_m, q_m = np.asarray(p_m, dtype=float), np.asarray(q_m, dtype=float)
-    v = q_m - p_m
-    return 0.5 * (p_m + q_m), _z_to(v), float(np.linalg.norm(v))
+    p, q = np.asarray(p_m, dtype=float), np.asarray(q_m, dtype=float)
+    v = q - p
+    return 0.5 * (p + q), _z_to(v), float(np.linalg.norm(v))
 
 
 def body_origins_m(geometry: FullGeometry) -> dict[str, np.ndarray]:
@@ -170,9 +172,9 @@ def body_origins_m(geometry: FullGeometry) -> dict[str, np.ndarray]:
 
 def machine_shapes(
     geometry: FullGeometry,
-    strokes_mm,
+    strokes_mm: ArrayLike,
     sections: SectionSpec,
-    pivot_mm=None,
+    pivot_mm: ArrayLike | None = None,
 ) -> tuple[Shape, ...]:
     """The shapes of every body (module table), body frames, metres.
 
@@ -187,15 +189,25 @@ def machine_shapes(
     origins = body_origins_m(geometry)
     shapes: list[Shape] = []
 
-    def add(body, name, role, kind, center_world, rotation, size, bore_r=0.0, collide=True):
+    def add(
+        body: str,
+        name: str,
+        role: str,
+        kind: str,
+        center_world: ArrayLike,
+        rotation: np.ndarray,
+        size: tuple[float, ...],
+        bore_r: float = 0.0,
+        collide: bool = True,
+    ) -> None:
         center = np.asarray(center_world, dtype=float) - origins[body]
         shapes.append(Shape(body, name, role, kind, center, rotation, size, bore_r, collide))
 
-    def tube(body, name, role, p, q):
+    def tube(body: str, name: str, role: str, p: ArrayLike, q: ArrayLike) -> None:
         center, rot, length = _between(p, q)
         add(body, name, role, "cylinder", center, rot, (dia / 2.0, length), bore)
 
-    def axle(body, name, point, axis):
+    def axle(body: str, name: str, point: ArrayLike, axis: ArrayLike) -> None:
         size = (_AXLE_DIAMETER * dia / 2.0, _AXLE_LENGTH * dia)
         add(body, name, "axle", "cylinder", point, _z_to(axis), size)
 
@@ -277,7 +289,7 @@ def shape_inertia(shape: Shape, density_kg_m3: float) -> pin.Inertia:
     return pin.SE3(shape.rotation, shape.center_m).act(local)
 
 
-def body_inertia(shapes, body: str, material: MaterialSpec) -> pin.Inertia:
+def body_inertia(shapes: Iterable[Shape], body: str, material: MaterialSpec) -> pin.Inertia:
     """Sum of the inertias of `body`'s shapes (`shape_inertia`), body frame;
     zero inertia if the body has no shape. material: its density."""
     density = material.density_kg_m3
