@@ -45,11 +45,13 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import write_files
@@ -155,7 +157,7 @@ stretched (0) and folded (180 deg) singularities at which the elbow hinge stops:
 bend φ ∈ [(1 − s) φ_min, φ_max + s (180 deg − φ_max)] (`elbow_ranges_rad`)."""
 
 
-def format_number(x) -> str:
+def format_number(x: float) -> str:
     """Shortest round-trip text of a float, with −0 printed as 0."""
     x = float(x)
     if not math.isfinite(x):
@@ -163,7 +165,7 @@ def format_number(x) -> str:
     return repr(x) if x != 0.0 else "0"
 
 
-def format_vector(v) -> str:
+def format_vector(v: ArrayLike) -> str:
     """Space-separated shortest round-trip text of a vector (URDF/MJCF attributes)."""
     return " ".join(format_number(x) for x in np.asarray(v, dtype=float).reshape(-1))
 
@@ -281,7 +283,8 @@ def _bending_axes(bending_axes) -> dict[str, tuple[np.ndarray, np.ndarray]]:
             )
         if not isinstance(pair, list | tuple) or len(pair) != 2:
             raise InputError(f"bending_axes[{joint!r}]: expected two axes, got {pair!r}")
-        out[joint] = tuple(_unit_axis(b, f"bending_axes[{joint!r}]") for b in pair)
+        where = f"bending_axes[{joint!r}]"
+        out[joint] = (_unit_axis(pair[0], where), _unit_axis(pair[1], where))
     return out
 
 
@@ -307,7 +310,10 @@ def _chain_spec(geometry: FullGeometry, strokes_mm) -> MachineSpec:
             )
         )
     return MachineSpec(
-        name="chain", strokes_mm=tuple(strokes_mm), d0_mm=tuple(geometry.d0_mm), limbs=limbs
+        name="chain",
+        strokes_mm=tuple(strokes_mm),
+        d0_mm=tuple(geometry.d0_mm),
+        limbs=limbs,  # type: ignore[arg-type]  # MachineSpec checks three limbs
     )
 
 
@@ -318,7 +324,7 @@ def _signed_bend_rad(limb) -> float:
     return float(np.arctan2(np.cross(e1, e2) @ u, e1 @ e2))
 
 
-def elbow_ranges_rad(geometry: FullGeometry, strokes_mm) -> np.ndarray:
+def elbow_ranges_rad(geometry: FullGeometry, strokes_mm: ArrayLike) -> np.ndarray:
     """[3 x 2] (lower, upper) of the elbow hinges limb{i}_M [rad, 0 at home].
 
     strokes_mm: the joint box [0, Δ_i] of slider travel [mm] over which the chain
@@ -344,7 +350,7 @@ def elbow_ranges_rad(geometry: FullGeometry, strokes_mm) -> np.ndarray:
     return out
 
 
-def force_limit_n(inertias) -> float:
+def force_limit_n(inertias: Mapping[str, pin.Inertia]) -> float:
     """F = m_moving (`ACTUATOR_ACCELERATION_M_S2` + `GRAVITY_M_S2`) [N], m_moving the
     mass [kg] of every body of {body: pin.Inertia} but ``base_link``."""
     moving = sum(inertia.mass for body, inertia in inertias.items() if body != "base_link")
@@ -534,13 +540,13 @@ def _urdf_transmissions(scale) -> list[str]:
 
 def generate_urdf(
     geometry: FullGeometry,
-    strokes_mm=None,
+    strokes_mm: ArrayLike | None = None,
     name: str = "cpm",
     *,
-    machine=None,
-    joint_axes=None,
-    bending_axes=None,
-    scale=None,
+    machine: MachineSpec | None = None,
+    joint_axes: dict[str, ArrayLike] | None = None,
+    bending_axes: dict[str, tuple[ArrayLike, ArrayLike]] | None = None,
+    scale: ArrayLike | None = None,
 ) -> str:
     """Tree URDF (metres) of `geometry`; prismatic limits [0, k_i Δd_i], elbow hinges
     limited to their elbow side, a transmission per motor joint (module docstring).
@@ -663,12 +669,12 @@ def _mjcf_geoms(indent: str, shapes, body: str, density: float) -> list[str]:
 
 def generate_mjcf(
     geometry: FullGeometry,
-    strokes_mm=None,
+    strokes_mm: ArrayLike | None = None,
     name: str = "cpm",
     *,
-    machine=None,
-    joint_axes=None,
-    scale=None,
+    machine: MachineSpec | None = None,
+    joint_axes: dict[str, ArrayLike] | None = None,
+    scale: ArrayLike | None = None,
 ) -> str:
     """MJCF (metres, radians) of `geometry`, ready for MuJoCo: nested bodies with
     geoms and explicit inertials (as the URDF), closure sites with 6D welds, one
@@ -775,12 +781,12 @@ def generate_mjcf(
 # ---------------------------------------------------------------- files
 def write_robot_files(
     geometry: FullGeometry,
-    directory,
+    directory: str | Path,
     stem: str = "cpm",
-    strokes_mm=None,
-    force=False,
+    strokes_mm: ArrayLike | None = None,
+    force: bool = False,
     *,
-    machine=None,
+    machine: MachineSpec | None = None,
     name: str | None = None,
 ) -> dict[str, Path]:
     """Write `<stem>.urdf`, `<stem>.yaml`, `<stem>.mjcf.xml` into `directory`

@@ -65,7 +65,7 @@ class ClosedLoopModel:
 
 
 # ---------------------------------------------------------------- helpers
-def _one_line(text) -> str:
+def _one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
@@ -73,7 +73,7 @@ def _fail(where: str, what: str) -> ModelFileError:
     return ModelFileError(_one_line(f"{where}: {what}"))
 
 
-def _read_bytes(path, kind: str) -> bytes:
+def _read_bytes(path: str | Path, kind: str) -> bytes:
     """The bytes of a regular file (no FIFO, device or link loop; size-capped)."""
     return read_input_bytes(path, f"a {kind} file", error=ModelFileError)
 
@@ -301,8 +301,8 @@ def _frame_constraint(model: pin.Model, frame_a: str, frame_b: str, where: str):
 
 
 def parse_closed_loop_model(
-    urdf_text: str,
-    yaml_text: str,
+    urdf_text: str | bytes,
+    yaml_text: str | bytes,
     urdf_name: str = "<urdf string>",
     yaml_name: str = "<yaml string>",
 ) -> ClosedLoopModel:
@@ -329,14 +329,14 @@ def parse_closed_loop_model(
     )
 
 
-def load_closed_loop_model(urdf_path, yaml_path) -> ClosedLoopModel:
+def load_closed_loop_model(urdf_path: str | Path, yaml_path: str | Path) -> ClosedLoopModel:
     """Validate and load a URDF file and its loop YAML file."""
     urdf = _read_bytes(urdf_path, "URDF")
     text = _yaml_text(_read_bytes(yaml_path, "YAML"), str(yaml_path))
     return parse_closed_loop_model(urdf, text, str(urdf_path), str(yaml_path))
 
 
-def validate_robot_files(urdf_path, yaml_path) -> None:
+def validate_robot_files(urdf_path: str | Path, yaml_path: str | Path) -> None:
     """Raise ModelFileError (one line) if the URDF/YAML pair cannot be used."""
     load_closed_loop_model(urdf_path, yaml_path)
 
@@ -420,12 +420,15 @@ def _match_constraints(model, constraints, pairs, where: str) -> tuple:
     return tuple(ordered)
 
 
-def load_mjcf_model(path_or_text) -> ClosedLoopModel:
+def load_mjcf_model(path_or_text: str | Path) -> ClosedLoopModel:
     """Validate and load an MJCF (a path, or the XML text itself) with Pinocchio's
     native parser and constraint reading (buildModelAndConstraintsFromMJCF)."""
     is_text = isinstance(path_or_text, str) and path_or_text.lstrip().startswith("<")
     where = "<mjcf string>" if is_text else str(path_or_text)
-    data = path_or_text.encode("utf-8") if is_text else _read_bytes(path_or_text, "MJCF")
+    if is_text and isinstance(path_or_text, str):
+        data = path_or_text.encode("utf-8")
+    else:
+        data = _read_bytes(path_or_text, "MJCF")
     pairs, motors = _check_mjcf(_parse_xml(data, where), where)
     try:
         if is_text:  # Pinocchio's MJCF parser reads files only

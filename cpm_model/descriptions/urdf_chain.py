@@ -167,19 +167,19 @@ class UrdfChain:
             if not q.is_vector() or q.numel() != self.nq:
                 raise InputError(f"{self.source}: q has shape {q.shape}, expected ({self.nq}, 1)")
             kind = type(q)
-            transform = kind.eye(4)
+            transform: Any = kind.eye(4)  # of q's kind (SX or MX)
             for joint in path:
                 transform = ca.mtimes(transform, kind(ca.DM(joint.origin)))
                 if joint.index >= 0:
                     transform = ca.mtimes(transform, _motion(joint, q[joint.index], kind))
             return transform
         qn = self._numeric_q(q)
-        transform = np.eye(4)
+        placement = np.eye(4)
         for joint in path:
-            transform = transform @ np.array(joint.origin)
+            placement = placement @ np.array(joint.origin)
             if joint.index >= 0:
-                transform = transform @ _motion(joint, float(qn[joint.index]), None)
-        return transform
+                placement = placement @ _motion(joint, float(qn[joint.index]), None)
+        return placement
 
     def placement_fun(self, link: str, name: str | None = None) -> ca.Function:
         """CasADi function ``q (nq×1) → T (4×4)``: ``link``'s placement in the root frame."""
@@ -378,7 +378,7 @@ def _floats(el: Any, attr: str, default: tuple[float, ...], where: str) -> tuple
     return values
 
 
-def _motion(joint: _Joint, qi: Any, kind: type | None) -> Any:
+def _motion(joint: _Joint, qi: Any, kind: type[ca.SX] | type[ca.MX] | None) -> Any:
     """Joint motion transform (4×4) for value ``qi``; numpy when ``kind`` is None."""
     axis = np.array(joint.axis)
     if kind is None:
@@ -388,13 +388,13 @@ def _motion(joint: _Joint, qi: Any, kind: type | None) -> Any:
         else:
             out[:3, :3] = pin.exp3(qi * axis)
         return out
-    out = kind.eye(4)
+    expr = kind.eye(4)
     if joint.kind == "prismatic":
-        out[:3, 3] = qi * ca.DM(axis)
+        expr[:3, 3] = qi * ca.DM(axis)
     else:
         k = ca.skew(ca.DM(axis))  # Rodrigues: R = I + sin(q) K + (1 - cos(q)) K²
-        out[:3, :3] = ca.DM.eye(3) + ca.sin(qi) * k + (1 - ca.cos(qi)) * ca.mtimes(k, k)
-    return out
+        expr[:3, :3] = ca.DM.eye(3) + ca.sin(qi) * k + (1 - ca.cos(qi)) * ca.mtimes(k, k)
+    return expr
 
 
 def _fun_name(prefix: str, link: str) -> str:

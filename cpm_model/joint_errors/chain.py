@@ -30,6 +30,7 @@ order.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -40,6 +41,9 @@ from cpm_model.core.validation import read_only
 from cpm_model.joint_errors.model import ErrorModel
 from cpm_model.kinematics.geometry import FullGeometry
 from cpm_model.kinematics.joint_frames import joint_frames
+
+# Values a CasADi function takes as an argument: an array or a flat sequence of numbers.
+_Vector = np.ndarray | Sequence[float]
 
 __all__ = [
     "CLOSURE_POINTS",
@@ -217,7 +221,14 @@ class ErrorChain:
         )
         return ca.mtimes(r, reference)
 
-    def limb_ends_expr(self, q, d_mm, e, bending=None, guides=None) -> list:
+    def limb_ends_expr(
+        self,
+        q: ca.SX | ca.MX | ca.DM | _Vector,
+        d_mm: ca.SX | ca.MX | ca.DM | _Vector,
+        e: ca.SX | ca.MX | ca.DM | _Vector,
+        bending: ca.SX | ca.MX | ca.DM | _Vector | None = None,
+        guides: ca.SX | ca.MX | ca.DM | _Vector | None = None,
+    ) -> list[tuple[ca.SX | ca.MX | ca.DM, ca.SX | ca.MX | ca.DM]]:
         """CasADi end frames (R [3 x 3], p [3, mm], base frame) of the three limbs at
         passive angles q [9], readings d_mm [3], errors e [m] (symbols or numbers).
 
@@ -232,7 +243,14 @@ class ErrorChain:
         """
         return self._limbs(q, d_mm, e, bending, guides)
 
-    def body_motions_expr(self, q, d_mm, e, bending=None, guides=None) -> dict:
+    def body_motions_expr(
+        self,
+        q: ca.SX | ca.MX | ca.DM | _Vector,
+        d_mm: ca.SX | ca.MX | ca.DM | _Vector,
+        e: ca.SX | ca.MX | ca.DM | _Vector,
+        bending: ca.SX | ca.MX | ca.DM | _Vector | None = None,
+        guides: ca.SX | ca.MX | ca.DM | _Vector | None = None,
+    ) -> dict[str, tuple[ca.SX | ca.MX | ca.DM, ca.SX | ca.MX | ca.DM]]:
         """CasADi rigid motions (R [3 x 3], t [3, mm]) of the moving bodies at passive
         angles q [9], readings d_mm [3], errors e [m] (arguments as in
         `limb_ends_expr`): a point x of a body at home (base frame, mm) is at
@@ -310,18 +328,18 @@ class ErrorChain:
         return t
 
     # ------------------------------------------------------------ evaluation
-    def _e(self, e) -> np.ndarray:
+    def _e(self, e: _Vector | None) -> np.ndarray:
         e = np.zeros(self.n_errors) if e is None else np.asarray(e, dtype=float).ravel()
         if e.shape != (self.n_errors,) or not np.all(np.isfinite(e)):
             raise InputError(f"e: expected {self.n_errors} finite error values, got {e.shape}")
         return e
 
-    def residual(self, q, d_mm, e=None) -> np.ndarray:
+    def residual(self, q: _Vector, d_mm: _Vector, e: _Vector | None = None) -> np.ndarray:
         """Closure residual [12, mm] at passive angles q [9, rad], readings d_mm [3]."""
         r, _ = self._residual(q, d_mm, self._e(e))
         return np.asarray(r).ravel()
 
-    def joint_axes(self, e=None) -> dict[str, np.ndarray]:
+    def joint_axes(self, e: _Vector | None = None) -> dict[str, np.ndarray]:
         """{joint: unit axis [3], base frame at home} of the twelve limb joints
         (limb{i}_P, _A, _M, _B) with errors e: the axes after their angle errors and the
         rotations of the placement errors before them (joint points not included)."""
@@ -331,12 +349,14 @@ class ErrorChain:
             name: read_only(axes[:, k] / np.linalg.norm(axes[:, k])) for k, name in enumerate(names)
         }
 
-    def platform_mm(self, q, d_mm, e=None) -> np.ndarray:
+    def platform_mm(self, q: _Vector, d_mm: _Vector, e: _Vector | None = None) -> np.ndarray:
         """Platform point P [3, mm] of F_1 (base frame) at (q, d_mm, e)."""
         p, _ = self._platform(q, d_mm, self._e(e))
         return np.asarray(p).ravel()
 
-    def jacobians(self, q, d_mm, e=None) -> dict[str, np.ndarray]:
+    def jacobians(
+        self, q: _Vector, d_mm: _Vector, e: _Vector | None = None
+    ) -> dict[str, np.ndarray]:
         """r [12], J_q [12 x 9], J_e [12 x m], P_q [3 x 9], P_e [3 x m] (platform
         position, mm), W_q [3 x 9], W_e [3 x m] (platform rotation vector [rad], frame
         F_1) at (q, d_mm, e)."""
@@ -346,7 +366,7 @@ class ErrorChain:
         out = self._jacobians(q=q, d_mm=d_mm, e=e, R0=r0)
         return {k: np.asarray(v) for k, v in out.items()}
 
-    def assemble(self, d_mm, e=None) -> ChainSolution:
+    def assemble(self, d_mm: _Vector, e: _Vector | None = None) -> ChainSolution:
         """`solve` reached along the straight reading path from the home pose d = 0
         (warm-started steps), for poses far from home."""
         d = np.asarray(d_mm, dtype=float).ravel()
@@ -356,7 +376,14 @@ class ErrorChain:
             q = solution.q
         return solution
 
-    def solve(self, d_mm, e=None, q_init=None, *, tol_mm: float = 1e-12) -> ChainSolution:
+    def solve(
+        self,
+        d_mm: _Vector,
+        e: _Vector | None = None,
+        q_init: _Vector | None = None,
+        *,
+        tol_mm: float = 1e-12,
+    ) -> ChainSolution:
         """Least-squares assembly (Levenberg–Marquardt on the closure residual) at
         readings d_mm [3] with errors e; the residual is what remains (≈ 0 when the
         errors are compatible). Raises ConvergenceError if the step does not settle."""
@@ -431,7 +458,9 @@ class PathSolver:
                 self._fun, self.compiled = library["closure_path"], True
         self._n_errors = chain.n_errors
 
-    def __call__(self, q0, d_path_mm, e=None) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(
+        self, q0: _Vector, d_path_mm: _Vector, e: _Vector | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(q [n x 9], residual_mm [n]) along d_path_mm [n x 3] from the warm start q0."""
         d = np.asarray(d_path_mm, dtype=float)
         if d.shape != (self.n_poses, 3):

@@ -31,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import frozen_rows, frozen_vector, read_only
@@ -116,14 +117,14 @@ class GuideStraightness:
             raise InputError(f"directions: expected 3 unit vectors, got {n.tolist()}")
         object.__setattr__(self, "directions", read_only(n))
 
-    def bow_mm(self, d_mm) -> tuple[np.ndarray, np.ndarray]:
+    def bow_mm(self, d_mm: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """(lateral offset e_i [mm], slope e_i′ [rad]) [n x 3] at readings d_mm [n x 3]."""
         d = np.atleast_2d(np.asarray(d_mm, dtype=float))
         u = d / self.strokes_mm
         sag_mm = self.sag_um * 1e-3
         return 4.0 * sag_mm * u * (1.0 - u), 4.0 * sag_mm * (1.0 - 2.0 * u) / self.strokes_mm
 
-    def carriage_errors(self, geometry: FullGeometry, d_mm) -> np.ndarray:
+    def carriage_errors(self, geometry: FullGeometry, d_mm: ArrayLike) -> np.ndarray:
         """[n x 12] carriage errors g (limb order, `CARRIAGE_COMPONENTS`) at d_mm [n x 3]:
         translation e_i n_i and rotation e_i′ (u_i1 × n_i) in the b_x, b_y basis."""
         frames = joint_frames(geometry)
@@ -150,7 +151,7 @@ class GuideResponse:
     chain (guides are imposed, not compliant: declared guide stiffness is ignored).
     """
 
-    def __init__(self, geometry: FullGeometry, stiffness: ChainStiffness):
+    def __init__(self, geometry: FullGeometry, stiffness: ChainStiffness) -> None:
         if not isinstance(stiffness, ChainStiffness):
             raise InputError(
                 f"stiffness: expected a ChainStiffness, got {type(stiffness).__name__}"
@@ -161,7 +162,9 @@ class GuideResponse:
         self.compliant = CompliantErrorChain(self.chain, rigid_guides)
         self.placement_map = read_only(carriage_placement_map(geometry))
 
-    def matrices(self, d_mm, stress_free_mm=None) -> list[tuple[np.ndarray, np.ndarray]]:
+    def matrices(
+        self, d_mm: ArrayLike, stress_free_mm: ArrayLike | None = None
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per row of d_mm [n x 3]: (G [3 x 12], G_sf [3 x 12]) [mm per mm or rad] with
         δP(d) = G g(d) + G_sf g(d_sf) (base frame; stress-free readings default to the
         stiffness's)."""
@@ -171,7 +174,12 @@ class GuideResponse:
             for at_d, at_sf in pairs
         ]
 
-    def displacement_mm(self, straightness: GuideStraightness, d_mm, stress_free_mm=None):
+    def displacement_mm(
+        self,
+        straightness: GuideStraightness,
+        d_mm: ArrayLike,
+        stress_free_mm: ArrayLike | None = None,
+    ) -> np.ndarray:
         """[n x 3] first-order platform displacement [mm] (base frame) of the bow at the
         readings d_mm [n x 3]."""
         d = np.atleast_2d(np.asarray(d_mm, dtype=float))

@@ -33,16 +33,23 @@ With gravity on the platform ends 25.1 µm off (the droop of the P servos).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import ConvergenceError, InputError
 from cpm_model.core.units import mm_to_m
 from cpm_model.descriptions.generation import CLOSURE_PAIRS, MOTOR_JOINTS, generate_mjcf
 from cpm_model.kinematics.plane_model import PlaneModel
 from cpm_model.machines.machine_file import MachineSpec
+
+if TYPE_CHECKING:
+    import mujoco
 
 __all__ = [
     "HoldResult",
@@ -110,7 +117,7 @@ def _collect_warnings(mujoco):
         mujoco.set_mju_user_warning(previous)
 
 
-def compile_mjcf(text: str):
+def compile_mjcf(text: str) -> mujoco.MjModel:
     """A `mujoco.MjModel` from MJCF text; InputError if MuJoCo refuses it or
     warns while compiling."""
     mujoco = _mujoco()
@@ -219,7 +226,7 @@ class MotionResult:
 
 def command_readings(
     mjcf_text: str,
-    d_mm,
+    d_mm: ArrayLike,
     ramp_s: float = _RAMP_S,
     gravity: bool = False,
     max_hold_s: float = _MAX_HOLD_S,
@@ -299,7 +306,7 @@ def command_readings(
 
 def hold_readings(
     spec: MachineSpec,
-    readings_mm=None,
+    readings_mm: ArrayLike | None = None,
     gravity: bool = False,
     max_hold_s: float = _MAX_HOLD_S,
     mjcf_text: str | None = None,
@@ -358,7 +365,7 @@ def hold_readings(
     return tuple(out)
 
 
-def hold_summary(spec: MachineSpec, results) -> str:
+def hold_summary(spec: MachineSpec, results: Iterable[HoldResult]) -> str:
     """One line: the largest platform error, servo droop and weld residual."""
     results = tuple(results)
     gravity = "on" if results and results[0].gravity else "off"
@@ -375,14 +382,14 @@ def hold_summary(spec: MachineSpec, results) -> str:
 
 def render_png(
     spec: MachineSpec,
-    d_mm,
-    path,
+    d_mm: ArrayLike,
+    path: str | Path,
     force: bool = False,
     width: int = 800,
     height: int = 600,
     azimuth_deg: float = -120.0,
     elevation_deg: float = -20.0,
-):
+) -> Path:
     """MuJoCo's offscreen picture of the machine held at readings d_mm [mm]
     (gravity off, as `hold_readings`), written as PNG to `path` (atomic; refuses
     to overwrite unless `force`). InputError if MuJoCo has no OpenGL context

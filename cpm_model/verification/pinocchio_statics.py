@@ -45,6 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import ConvergenceError, InputError
 from cpm_model.core.units import MM_PER_M, mm_to_m
@@ -55,6 +56,7 @@ from cpm_model.descriptions.generation import (
     PASSIVE_JOINTS,
     generate_urdf,
 )
+from cpm_model.kinematics.geometry import FullGeometry
 from cpm_model.kinematics.joint_frames import joint_frames
 from cpm_model.machines.machine_file import MachineSpec
 
@@ -136,7 +138,7 @@ class StaticDeflection:
     total_mass_kg: float
 
 
-def _bending_axes(geometry) -> dict:
+def _bending_axes(geometry: FullGeometry) -> dict[str, tuple[ArrayLike, ArrayLike]]:
     frames = joint_frames(geometry)
     return {joint: (frames[joint].b_x, frames[joint].b_y) for joint in PASSIVE_JOINTS}
 
@@ -151,12 +153,12 @@ class PinocchioStatics:
 
     def __init__(
         self,
-        machine,
+        machine: MachineSpec,
         *,
-        bearing_Nm_per_rad,
-        payload_kg=0.0,
-        payload_com_mm=(0.0, 0.0, 0.0),
-        gravity_m_s2=(0.0, 0.0, -9.80665),
+        bearing_Nm_per_rad: float,
+        payload_kg: float = 0.0,
+        payload_com_mm: ArrayLike = (0.0, 0.0, 0.0),
+        gravity_m_s2: ArrayLike = (0.0, 0.0, -9.80665),
     ) -> None:
         if not isinstance(machine, MachineSpec):
             raise InputError(f"machine: expected a MachineSpec, got {type(machine).__name__}")
@@ -202,24 +204,24 @@ class PinocchioStatics:
         elsewhere."""
         return self._stiff.copy()
 
-    def platform_placement(self, q) -> pin.SE3:
+    def platform_placement(self, q: np.ndarray) -> pin.SE3:
         """Placement of the platform frame (at P) in the base frame at q (metres)."""
         pin.framesForwardKinematics(self.model, self._data, q)
         return self._data.oMf[self._platform_id].copy()
 
-    def configuration(self, d_mm, q=None) -> np.ndarray:
+    def configuration(self, d_mm: ArrayLike, q: ArrayLike | None = None) -> np.ndarray:
         """q with the prismatic joints at the readings d_mm [mm] (scale 1: q_P = d)."""
         out = pin.neutral(self.model) if q is None else np.array(q, dtype=float)
         out[self._motor] = mm_to_m(vector3(d_mm, "d_mm"))
         return out
 
-    def energy_J(self, q) -> float:
+    def energy_J(self, q: np.ndarray) -> float:
         """E(q) = ½ k Σ θ² + V(q) [J]."""
         theta = np.asarray(q)[self._bend]
         elastic = 0.5 * self.bearing_Nm_per_rad * float(theta @ theta)
         return elastic + float(pin.computePotentialEnergy(self.model, self._data, q))
 
-    def closure(self, q) -> tuple[np.ndarray, np.ndarray]:
+    def closure(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(c [12], ∂c/∂q [12 x nv]): per pair log6(ᴬM_B) = (v [m], ω [rad]) and its
         exact derivative Jlog6(ᴬM_B) (J_B − Ad(ᴮM_A) J_A), frame Jacobians LOCAL."""
         model, data = self.model, self._data
@@ -236,13 +238,13 @@ class PinocchioStatics:
             jac[6 * k : 6 * k + 6] = pin.Jlog6(a_m_b) @ (j_b - a_m_b.toActionMatrixInverse() @ j_a)
         return c, jac
 
-    def gradient(self, q, lam) -> np.ndarray:
+    def gradient(self, q: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """∇V + kθ + Jᵀλ [nv] (N·m for revolute, N for prismatic coordinates)."""
         _, jac = self.closure(q)
         g = pin.computeGeneralizedGravity(self.model, self._data, q)
         return g + self._stiff * q + jac.T @ lam
 
-    def closure_wrenches(self, q, lam) -> list:
+    def closure_wrenches(self, q: np.ndarray, lam: np.ndarray) -> list[pin.Force]:
         """External forces (LOCAL joint frames) of the closure on the tree: per pair
         the wrench on B is −Jlog6ᵀλ (frame B), on A its opposite."""
         model, data = self.model, self._data
@@ -257,7 +259,7 @@ class PinocchioStatics:
                 fext[frame.parentJoint] += frame.placement.act(w)
         return fext
 
-    def base_force_N(self, q, lam) -> np.ndarray:
+    def base_force_N(self, q: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """Force [3, N, base frame] the base exerts on the chain through the three
         prismatic joints, with the closure wrenches of λ (RNEA at rest)."""
         model, data = self.model, self._data
@@ -271,7 +273,7 @@ class PinocchioStatics:
         return total
 
     # ------------------------------------------------------------ solves
-    def assemble(self, d_mm, q_init=None) -> np.ndarray:
+    def assemble(self, d_mm: ArrayLike, q_init: ArrayLike | None = None) -> np.ndarray:
         """The rigid closed-loop assembly at d_mm (θ = 0; damped Gauss-Newton on the
         nine passive angles): the equilibrium without gravity."""
         q = self.configuration(d_mm, q_init)
@@ -293,7 +295,7 @@ class PinocchioStatics:
             f"closure {float(np.abs(c).max()):.3g} after {_MAX_ITERATIONS} iterations"
         )
 
-    def _hessian(self, q, lam) -> np.ndarray:
+    def _hessian(self, q: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """∂(∇V + kθ + Jᵀλ)/∂x [27 x 27] over the free coordinates: Pinocchio's
         gravity derivative, k, and the constraint curvature by central differences."""
         model, data, free = self.model, self._data, self._free
@@ -308,7 +310,7 @@ class PinocchioStatics:
             h[:, col] += (jp - jm).T @ lam / (2.0 * _FD_STEP_RAD)
         return 0.5 * (h + h.T)
 
-    def equilibrium(self, d_mm, q_init=None) -> StaticEquilibrium:
+    def equilibrium(self, d_mm: ArrayLike, q_init: ArrayLike | None = None) -> StaticEquilibrium:
         """The loaded equilibrium at readings d_mm [mm] (Newton on the KKT conditions
         from the rigid assembly, or from q_init's passive and bending angles)."""
         d = vector3(d_mm, "d_mm")
@@ -357,7 +359,7 @@ class PinocchioStatics:
             closure=clos,
         )
 
-    def _check_q(self, q_init) -> np.ndarray:
+    def _check_q(self, q_init: ArrayLike) -> np.ndarray:
         q = np.array(q_init, dtype=float)
         if q.shape != (self.model.nq,) or not np.all(np.isfinite(q)):
             raise InputError(f"q_init: expected {self.model.nq} finite numbers")
@@ -366,12 +368,12 @@ class PinocchioStatics:
 
 def pinocchio_deflection_mm(
     machine: MachineSpec,
-    d_rows_mm,
+    d_rows_mm: ArrayLike,
     *,
-    bearing_Nm_per_rad,
-    payload_kg=0.0,
-    payload_com_mm=(0.0, 0.0, 0.0),
-    gravity_m_s2=(0.0, 0.0, -9.80665),
+    bearing_Nm_per_rad: float,
+    payload_kg: float = 0.0,
+    payload_com_mm: ArrayLike = (0.0, 0.0, 0.0),
+    gravity_m_s2: ArrayLike = (0.0, 0.0, -9.80665),
 ) -> StaticDeflection:
     """Platform deflection under gravity at each row of readings d_rows_mm [n x 3, mm].
 

@@ -12,17 +12,20 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import ConvergenceError
 from cpm_model.core.validation import integer
 from cpm_model.descriptions.closed_loop import ClosedLoopSolver
 from cpm_model.descriptions.generation import generate_mjcf
-from cpm_model.kinematics.geometry import assemble, perturb_design
+from cpm_model.kinematics.geometry import LimbDesign, assemble, perturb_design
 from cpm_model.kinematics.plane_model import PlaneModel
+from cpm_model.machines.machine_file import MachineSpec
 
 __all__ = [
     "TOLERANCE_MM",
@@ -78,8 +81,8 @@ def verify(
     length_mm: float = 1.0,
     tolerance_mm: float = TOLERANCE_MM,
     *,
-    strokes_mm,
-    designs,
+    strokes_mm: ArrayLike,
+    designs: Iterable[LimbDesign],
 ) -> VerifyReport:
     """Compare full-chain and plane-model forward kinematics on random machines.
 
@@ -155,7 +158,7 @@ def verify(
     )
 
 
-def chain_deviation_mm(spec, d_mm) -> float:
+def chain_deviation_mm(spec: MachineSpec, d_mm: ArrayLike) -> float:
     """max |P_chain − P_plane| [mm] over readings d_mm [n x 3], the chain solved by
     Pinocchio's closed-loop solver (warm-started along the readings) on the URDF
     generated from the machine's geometry (a `MachineSpec`)."""

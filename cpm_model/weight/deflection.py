@@ -18,13 +18,19 @@ gravity as `loads.machine_loads` (module docstring).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import read_only
 from cpm_model.machines.loads import MachineLoads, machine_loads
 from cpm_model.machines.machine_file import MachineSpec
+
+if TYPE_CHECKING:
+    from cpm_model.joint_errors.compliance import CompliantErrorChain
+    from cpm_model.machines.stiffness import ChainStiffness
 
 __all__ = ["GravityDeflection", "compliant_machine", "gravity_deflection", "stiffness_of"]
 
@@ -50,7 +56,7 @@ class GravityDeflection:
         return self.position_mm * 1e3
 
 
-def stiffness_of(machine: MachineSpec):
+def stiffness_of(machine: MachineSpec) -> ChainStiffness:
     """The machine's `ChainStiffness`; InputError naming the file when it has none."""
     if not isinstance(machine, MachineSpec):
         raise InputError(f"machine: expected a MachineSpec, got {type(machine).__name__}")
@@ -64,7 +70,9 @@ def stiffness_of(machine: MachineSpec):
     return stiffness
 
 
-def compliant_machine(machine: MachineSpec, loads: MachineLoads | None = None):
+def compliant_machine(
+    machine: MachineSpec, loads: MachineLoads | None = None
+) -> CompliantErrorChain:
     """The `CompliantErrorChain` of the machine's nominal chain with its stiffness and
     `loads` (default: `machine_loads(machine)`), built once per content
     (`error_compliance.compliant_chain`)."""
@@ -79,7 +87,7 @@ def compliant_machine(machine: MachineSpec, loads: MachineLoads | None = None):
 
 def gravity_deflection(
     machine: MachineSpec,
-    d_rows_mm,
+    d_rows_mm: ArrayLike,
     *,
     loads: MachineLoads | None = None,
     compiled: bool | None = None,

@@ -13,13 +13,15 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 
 from cpm_model.core.compiled_c import cache_dir
 from cpm_model.core.guarded_files import read_input_bytes, read_input_text
-from cpm_model.core.validation import read_only
+from cpm_model.core.validation import float_triple, read_only
 from cpm_model.machines.machine_file import MachineSpec
 from cpm_model.weight.deflection_map import DEFAULT_SPACING_MM, DeflectionMap
 
@@ -37,11 +39,12 @@ _SOURCES = (
 )
 
 
-def map_cache_path(machine: MachineSpec, **options) -> Path:
+def map_cache_path(machine: MachineSpec, **options: object) -> Path:
     """Where the map of `machine` with `options` (those of `deflection_map`) is kept."""
     content = {k: v for k, v in machine.to_dict().items() if k not in ("name", "ballbar")}
     digest = hashlib.sha256()
-    digest.update(json.dumps([content, options, ca.__version__], sort_keys=True).encode())
+    version = ca.__version__  # type: ignore[attr-defined]  # not in CasADi's stubs
+    digest.update(json.dumps([content, options, version], sort_keys=True).encode())
     here = Path(__file__).parents[1]
     for name in _SOURCES:
         digest.update(read_input_bytes(here / name, "a cpm source file"))
@@ -56,7 +59,7 @@ def _read(path: Path) -> DeflectionMap | None:
             bodies_mm=read_only(data["bodies_mm"]),
             per_kg_mm=read_only(data["per_kg_mm"]),
             reference_kg=float(data["reference_kg"]),
-            payload_com_mm=tuple(float(v) for v in data["payload_com_mm"]),
+            payload_com_mm=float_triple(data["payload_com_mm"]),
             assumptions=str(data["assumptions"]),
         )
     except Exception:  # a missing, partial or foreign file: build the map again
@@ -85,14 +88,18 @@ def cached_deflection_map(
     machine: MachineSpec,
     *,
     spacing_mm: float = DEFAULT_SPACING_MM,
-    payload_com_mm=None,
+    payload_com_mm: Iterable[float] | None = None,
     reference_kg: float | None = None,
 ) -> DeflectionMap:
     """`deflection_map.deflection_map(machine, ...)`, from the cache when stored there."""
     from cpm_model.weight.deflection_map import deflection_map
 
     com = None if payload_com_mm is None else [float(v) for v in payload_com_mm]
-    options = {"spacing_mm": float(spacing_mm), "payload_com_mm": com, "reference_kg": reference_kg}
+    options: dict[str, Any] = {
+        "spacing_mm": float(spacing_mm),
+        "payload_com_mm": com,
+        "reference_kg": reference_kg,
+    }
     path = map_cache_path(machine, **options)
     table = _read(path)
     if table is None:

@@ -28,12 +28,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
-from cpm_model.core.validation import read_only
+from cpm_model.core.validation import float_triple, read_only
 from cpm_model.machines.loads import machine_loads
 from cpm_model.machines.machine_file import MachineSpec
 from cpm_model.weight.deflection import gravity_deflection, stiffness_of
@@ -67,7 +69,7 @@ class DeflectionMap:
     payload's centre of mass, platform frame; assumptions: one line.
     """
 
-    grid_mm: tuple[np.ndarray, np.ndarray, np.ndarray]
+    grid_mm: tuple[np.ndarray, ...]
     bodies_mm: np.ndarray
     per_kg_mm: np.ndarray
     reference_kg: float
@@ -85,7 +87,7 @@ class DeflectionMap:
                 raise InputError(f"grid_mm[{i}]: expected >= 4 increasing readings, got {g}")
 
     @property
-    def shape(self) -> tuple[int, int, int]:
+    def shape(self) -> tuple[int, ...]:
         """Grid points per axis."""
         return tuple(len(g) for g in self.grid_mm)
 
@@ -111,7 +113,7 @@ class DeflectionMap:
             "gravity_deflection", [d, mass], [delta], ["d_mm", "payload_kg"], ["delta_mm"]
         )
 
-    def deflection_mm(self, d_rows_mm, payload_kg: float) -> np.ndarray:
+    def deflection_mm(self, d_rows_mm: ArrayLike, payload_kg: float) -> np.ndarray:
         """δ(d, m) [n x 3] mm, base frame, at the rows of d_rows_mm [n x 3] [mm]."""
         d = np.atleast_2d(np.asarray(d_rows_mm, dtype=float))
         if d.ndim != 2 or d.shape[1] != 3:
@@ -145,7 +147,7 @@ class DeflectionMap:
         return float(np.linalg.norm(total, axis=3).max())
 
 
-def checked_payload_kg(payload_kg) -> float:
+def checked_payload_kg(payload_kg: Any) -> float:
     """payload_kg as a finite mass >= 0 [kg]; InputError otherwise."""
     try:
         mass = float(payload_kg)
@@ -181,7 +183,7 @@ def deflection_map(
     machine: MachineSpec,
     *,
     spacing_mm: float = DEFAULT_SPACING_MM,
-    payload_com_mm=None,
+    payload_com_mm: ArrayLike | None = None,
     reference_kg: float | None = None,
 ) -> DeflectionMap:
     """The `DeflectionMap` of `machine` (its ``[stiffness]`` required: InputError naming
@@ -218,13 +220,13 @@ def deflection_map(
         bodies_mm=read_only(table_bodies),
         per_kg_mm=read_only(per_kg),
         reference_kg=reference_kg,
-        payload_com_mm=tuple(float(v) for v in centre),
+        payload_com_mm=float_triple(centre),
         assumptions=assumptions,
     )
 
 
 def interpolation_error_um(
-    machine: MachineSpec, table: DeflectionMap, d_rows_mm, payload_kg: float
+    machine: MachineSpec, table: DeflectionMap, d_rows_mm: ArrayLike, payload_kg: float
 ) -> float:
     """max |δ_map(d, m) − δ_full(d, m)| [µm] at the rows of d_rows_mm [n x 3] [mm], the
     full equilibrium with the bodies and payload_kg [kg] at the map's centre of mass."""
