@@ -24,9 +24,12 @@ fit's residual σ.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits.fit import BallbarFit
 from cpm_model.core.exceptions import InputError
@@ -68,7 +71,7 @@ def _std(J: np.ndarray, sigma: float) -> np.ndarray:
 
 
 def bar_length_propagation(
-    fit: BallbarFit, nominal_mm, uncertainty_um: float | None = None
+    fit: BallbarFit, nominal_mm: ArrayLike, uncertainty_um: float | None = None
 ) -> BarLengthPropagation:
     """The bar lengths' effect on `fit` (module docstring). nominal_mm: the bar's
     nominal lengths [mm]; uncertainty_um: their standard uncertainty U [µm] (≥ 0)."""
@@ -125,7 +128,7 @@ def _physical(values, slots) -> dict:
     }
 
 
-def bar_length_section(prop: BarLengthPropagation, axis_slots) -> dict:
+def bar_length_section(prop: BarLengthPropagation, axis_slots: Sequence[int]) -> dict[str, Any]:
     """The ``report.bar_length`` object (JSON-able)."""
     shift = {}
     for name, sens in (("common", prop.common), *zip(_labels(prop), prop.sensitivity, strict=True)):

@@ -26,6 +26,7 @@ import json
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits.fit import BallbarFit
 from cpm_model.kinematics.reduced_model import ReducedModel
@@ -89,7 +90,7 @@ def _rms_um(values: np.ndarray) -> float:
     return float(np.sqrt(np.mean(values**2)) * 1e3) if values.size else 0.0
 
 
-def signature_deflections_mm(machine: MachineSpec, d_mm) -> tuple[np.ndarray, bool, str]:
+def signature_deflections_mm(machine: MachineSpec, d_mm: ArrayLike) -> tuple[np.ndarray, bool, str]:
     """(deflections [n x 3 x 4] mm at readings d_mm [n x 3] of the four load shapes:
     the bodies' weight, 1 N along gravity at P, 1 N·m about the two axes normal to
     gravity (base frame); declared; assumptions)."""
@@ -126,7 +127,12 @@ def signature_deflections_mm(machine: MachineSpec, d_mm) -> tuple[np.ndarray, bo
 
 
 def gravity_signature_test(
-    fit: BallbarFit, machine: MachineSpec, deflections_mm=None, *, declared=None, assumptions=""
+    fit: BallbarFit,
+    machine: MachineSpec,
+    deflections_mm: np.ndarray | None = None,
+    *,
+    declared: bool | None = None,
+    assumptions: str = "",
 ) -> GravitySignatureTest:
     """The signature test of `fit` (module docstring) on `machine`; deflections_mm
     [n x 3 x k]: the load shapes' deflections at the fit's poses (default

@@ -23,13 +23,16 @@ that parameterisation, not assumed.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits.fit import BallbarFit, fit_ballbar
 from calibration.campaigns.measurements import BallbarMeasurements
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import read_only
+from cpm_model.kinematics.params import ReducedParams
 from cpm_model.kinematics.reduced_model import ReducedModel
 
 __all__ = ["LoadedFit", "fit_ballbar_loaded", "length_correction_mm"]
@@ -59,7 +62,9 @@ class LoadedFit:
     rounds: int
 
 
-def length_correction_mm(params, d_mm, center_mm, deflection_mm) -> np.ndarray:
+def length_correction_mm(
+    params: ReducedParams, d_mm: ArrayLike, center_mm: ArrayLike, deflection_mm: ArrayLike
+) -> np.ndarray:
     """Δ [n] = ‖p + δ − q‖ − ‖p − q‖ [mm]: how much the deflection δ [n x 3] lengthens
     the bar at readings d_mm [n x 3] of the reduced model `params` (q = q̄ + δq)."""
     p = ReducedModel(params).forward(np.asarray(d_mm, dtype=float))
@@ -92,12 +97,12 @@ def _ssr(fit: BallbarFit) -> float:
 
 def fit_ballbar_loaded(
     meas: BallbarMeasurements,
-    center_mm,
-    d0_mm,
-    deflection_mm,
+    center_mm: ArrayLike,
+    d0_mm: ArrayLike,
+    deflection_mm: ArrayLike,
     *,
     fit_compliance: bool = False,
-    **options,
+    **options: Any,
 ) -> LoadedFit:
     """The ball-bar fit with the predicted deflection deflection_mm [n x 3] (one row
     per pose, frame of the fit) in the model (module docstring); options go to
@@ -116,7 +121,7 @@ def fit_ballbar_loaded(
 
     cache: dict = {}
 
-    def at(c: float):
+    def at(c: float) -> tuple[BallbarFit, np.ndarray, int]:
         if c not in cache:
             cache[c] = _fit_at(meas, center_mm, d0_mm, c * sag, options, start=fit.params)
         return cache[c]

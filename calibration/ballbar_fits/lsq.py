@@ -26,6 +26,7 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits._gauss_newton import STEP_TOL, bounded_lsq, physical_bound
 from calibration.ballbar_fits.platform_point import position_expr
@@ -129,13 +130,27 @@ def _as_arrays(d_mm, length_mm):
     return d_t, np.asarray(length_mm, dtype=float)
 
 
-def ballbar_residuals(x, d_mm, length_mm, center_mm, d0_mm, layout=FIT_LAYOUT) -> np.ndarray:
+def ballbar_residuals(
+    x: ArrayLike,
+    d_mm: ArrayLike,
+    length_mm: ArrayLike,
+    center_mm: ArrayLike,
+    d0_mm: ArrayLike,
+    layout: FitLayout = FIT_LAYOUT,
+) -> np.ndarray:
     """h_mm [m] of eq. 16 at fit variables x [p] (9 or 10); d_mm [m x 3], length_mm [m]."""
     d, length = _as_arrays(d_mm, length_mm)
     return _Model(x, center_mm, d0_mm, layout).residuals(d, length)[0]
 
 
-def ballbar_residuals_jacobian(x, d_mm, length_mm, center_mm, d0_mm, layout=FIT_LAYOUT):
+def ballbar_residuals_jacobian(
+    x: ArrayLike,
+    d_mm: ArrayLike,
+    length_mm: ArrayLike,
+    center_mm: ArrayLike,
+    d0_mm: ArrayLike,
+    layout: FitLayout = FIT_LAYOUT,
+) -> tuple[np.ndarray, np.ndarray]:
     """(h_mm [m], J [m x p] = ∂h/∂x in fit units) at x [p]; d_mm [m x 3] (module docstring)."""
     d, length = _as_arrays(d_mm, length_mm)
     return _Model(x, center_mm, d0_mm, layout).residuals_jacobian(d, length)
@@ -185,11 +200,11 @@ class LsqResult:
 
 
 def solve_lsq(
-    d_mm,
-    length_mm,
-    center_mm,
-    d0_mm,
-    x0,
+    d_mm: ArrayLike,
+    length_mm: ArrayLike,
+    center_mm: ArrayLike,
+    d0_mm: ArrayLike,
+    x0: ArrayLike,
     bounded: bool | None = None,
     max_iter: int = 50,
     layout: FitLayout = FIT_LAYOUT,

@@ -4,7 +4,10 @@ and the linear terms of `calibration.ballbar_fits.lsq` are differentiated from."
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 import casadi as ca
+import numpy as np
 
 from cpm_model.kinematics import plane_model as plane
 from cpm_model.kinematics.fit_layout import FIT_LAYOUT, FitLayout
@@ -12,8 +15,15 @@ from cpm_model.kinematics.reduced_model import normals_expr
 
 __all__ = ["position_expr"]
 
+_Sym = TypeVar("_Sym", ca.SX, ca.MX)  # the symbolic kind of the fit variables
 
-def position_expr(x, d_mm, d0_mm, layout: FitLayout = FIT_LAYOUT):
+
+def position_expr(
+    x: _Sym,
+    d_mm: _Sym | ca.DM | np.ndarray,
+    d0_mm: _Sym | ca.DM | np.ndarray,
+    layout: FitLayout = FIT_LAYOUT,
+) -> _Sym:
     """p_reduced_mm [3] at fit variables x (axis variables, θ; the rest unused), readings
     d_mm [3], in the given layout."""
     c = layout.factors(x)

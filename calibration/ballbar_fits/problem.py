@@ -29,9 +29,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits import lsq as ballbar_lsq
 from calibration.ballbar_fits.platform_point import position_expr
@@ -66,7 +68,7 @@ X_SCALE = FIT_LAYOUT.typical()
 _THETA_MAX_RAD = np.radians(40.0)
 _UM_PER_MM = 1e3
 
-IPOPT_OPTIONS = {
+IPOPT_OPTIONS: dict[str, Any] = {
     "print_time": False,
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",
@@ -147,7 +149,9 @@ def _residual_expr(x, d, length, centre, d0, fit_length_offset: bool, layout: Fi
     return ca.vertcat(*out)
 
 
-def pack_parameters(d_mm, length_mm, center_mm, d0_mm) -> np.ndarray:
+def pack_parameters(
+    d_mm: ArrayLike, length_mm: ArrayLike, center_mm: ArrayLike, d0_mm: ArrayLike
+) -> np.ndarray:
     """The solver's parameter vector [vec(dᵀ) (3m), l (m), q̄ (3), d̄0 (3)]."""
     d = np.asarray(d_mm, dtype=float)
     return np.concatenate(
@@ -155,7 +159,9 @@ def pack_parameters(d_mm, length_mm, center_mm, d0_mm) -> np.ndarray:
     )
 
 
-def ballbar_nlp(n_poses: int, fit_length_offset: bool = False, layout: FitLayout = FIT_LAYOUT):
+def ballbar_nlp(
+    n_poses: int, fit_length_offset: bool = False, layout: FitLayout = FIT_LAYOUT
+) -> dict[str, ca.SX]:
     """The NLP {x: z, p: parameters, f: ½ Σ (h [µm])²} of eq. 17 on z = x / typical."""
     m = int(n_poses)
     nx = layout.size(fit_length_offset)

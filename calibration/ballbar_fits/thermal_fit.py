@@ -26,8 +26,10 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits.fit import BallbarFit, fit_ballbar
 from calibration.ballbar_fits.lsq import ballbar_residuals
@@ -185,13 +187,13 @@ def _result(fit, alpha, J, h, steps, k_slots, common: bool) -> AlphaFit:
 
 def fit_ballbar_alpha(
     meas: BallbarMeasurements,
-    center_mm,
-    d0_mm,
+    center_mm: ArrayLike,
+    d0_mm: ArrayLike,
     *,
-    alpha0_ppm_per_K=None,
-    bar_alpha_ppm_per_K=None,
+    alpha0_ppm_per_K: ArrayLike | None = None,
+    bar_alpha_ppm_per_K: float | None = None,
     common: bool = False,
-    **fit_options,
+    **fit_options: Any,
 ) -> AlphaFit:
     """A ball-bar fit (`fit_ballbar`, same center_mm, d0_mm and options) with the scales'
     α fitted (per axis, or one common α); alpha0_ppm_per_K: the start [3] (default 0);
@@ -226,9 +228,9 @@ def fit_ballbar_alpha(
 
 def fit_position_alpha(
     meas: PositionMeasurements,
-    d0_mm,
+    d0_mm: ArrayLike,
     *,
-    alpha0_ppm_per_K=None,
+    alpha0_ppm_per_K: ArrayLike | None = None,
     common: bool = False,
     method: str = "auto",
 ) -> AlphaFit:
