@@ -18,14 +18,20 @@ A temperature below absolute zero (−273.15 °C) is refused; one outside
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import shorten
 from cpm_model.core.validation import read_only
 from cpm_model.machines.plausibility import Finding
+
+if TYPE_CHECKING:
+    from calibration.campaigns.measurements import BallbarMeasurements, PositionMeasurements
 
 __all__ = [
     "ABSOLUTE_ZERO_C",
@@ -87,7 +93,9 @@ def optional_columns(
     return extra
 
 
-def column_values(path: Path, columns: tuple[str, ...], data: np.ndarray, lines) -> dict:
+def column_values(
+    path: str | Path, columns: tuple[str, ...], data: np.ndarray, lines: Callable[[], Sequence[int]]
+) -> dict[str, np.ndarray]:
     """The optional columns of the parsed rows `data` [n x len(columns)] as the
     measurement fields (t_s, temp_C, axis_temp_C, bar_temp_C; absent ones omitted),
     each checked with the file's line numbers `lines` (a callable giving them)."""
@@ -141,7 +149,7 @@ def _vector(value, name: str, n: int, width: int | None = None) -> np.ndarray:
     return arr
 
 
-def checked_times(value, name: str, n: int) -> np.ndarray | None:
+def checked_times(value: ArrayLike | None, name: str, n: int) -> np.ndarray | None:
     """None, or a read-only [n] non-decreasing time since the start [s]."""
     if value is None:
         return None
@@ -150,7 +158,9 @@ def checked_times(value, name: str, n: int) -> np.ndarray | None:
     return read_only(t_s)
 
 
-def checked_temperatures(value, name: str, n: int, width: int | None = None) -> np.ndarray | None:
+def checked_temperatures(
+    value: ArrayLike | None, name: str, n: int, width: int | None = None
+) -> np.ndarray | None:
     """None, or read-only temperatures [°C] of shape [n] (width None) or [n x width],
     none below absolute zero."""
     if value is None:
@@ -164,18 +174,19 @@ def checked_temperatures(value, name: str, n: int, width: int | None = None) -> 
     return read_only(temp)
 
 
-def temperature_findings(meas) -> list[Finding]:
+def temperature_findings(meas: BallbarMeasurements | PositionMeasurements) -> list[Finding]:
     """Implausible (flagged, not refused) temperatures of a campaign: outside
     PLAUSIBLE_TEMP_C; one finding per column, naming its first such data row (1 = the
     first row after the header)."""
     lo, hi = PLAUSIBLE_TEMP_C
     columns = []
-    if getattr(meas, "temp_C", None) is not None:
-        columns.append(("temp_C", meas.temp_C))
-    if getattr(meas, "axis_temp_C", None) is not None:
-        columns += [(c, meas.axis_temp_C[:, i]) for i, c in enumerate(AXIS_TEMP_COLUMNS)]
-    if getattr(meas, "bar_temp_C", None) is not None:
-        columns.append(("bar_temp_C", meas.bar_temp_C))
+    temp, axis, bar = (getattr(meas, n, None) for n in ("temp_C", "axis_temp_C", "bar_temp_C"))
+    if temp is not None:
+        columns.append(("temp_C", temp))
+    if axis is not None:
+        columns += [(c, axis[:, i]) for i, c in enumerate(AXIS_TEMP_COLUMNS)]
+    if bar is not None:
+        columns.append(("bar_temp_C", bar))
     out = []
     for name, values in columns:
         bad = np.flatnonzero((values < lo) | (values > hi))

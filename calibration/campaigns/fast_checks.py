@@ -8,11 +8,12 @@ through its R factor (J = Q R: same singular values and right singular vectors).
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["duplicate_rows", "tall_svd"]
 
 
-def duplicate_rows(rows) -> tuple[int, tuple[int, int] | None]:
+def duplicate_rows(rows: ArrayLike) -> tuple[int, tuple[int, int] | None]:
     """(number of distinct rows, (first, repeat) 1-based data-row numbers of the
     earliest-repeated row, or None) of an [n x k] array; rows equal as numbers."""
     rows = np.asarray(rows, dtype=float)
@@ -38,11 +39,11 @@ def duplicate_rows(rows) -> tuple[int, tuple[int, int] | None]:
     return n - repeats.size, (int(candidates[group_first[k]]) + 1, int(candidates[order[k]]) + 1)
 
 
-def tall_svd(matrix):
+def tall_svd(matrix: ArrayLike) -> tuple[None, np.ndarray, np.ndarray]:
     """numpy.linalg.svd(matrix, full_matrices=False) → (None, s, vt) for an [m x p]
     matrix, through its R factor when m > 4 p (U is not formed)."""
     a = np.asarray(matrix, dtype=float)
     if a.shape[0] > 4 * a.shape[1]:
-        a = np.linalg.qr(a, mode="r")
+        a = np.asarray(np.linalg.qr(a, mode="r"))  # mode "r": the R factor alone
     _, s, vt = np.linalg.svd(a, full_matrices=False)
     return None, s, vt

@@ -35,6 +35,7 @@ import re
 from dataclasses import dataclass, replace
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -162,7 +163,7 @@ def parse_columns(text: str) -> dict:
     return out
 
 
-def layout_spec(name: str, **overrides) -> ImportSpec:
+def layout_spec(name: str, **overrides: Any) -> ImportSpec:
     """The spec of layout `name` with the given fields replaced (None values ignored)."""
     if name not in LAYOUTS:
         raise InputError(f"layout: {name!r}; expected one of {', '.join(LAYOUTS)}")
@@ -176,6 +177,8 @@ def _resolve(spec: ImportSpec, header: list[str] | None, source: str, line: int)
         if isinstance(value, int):
             positions[key] = value - 1
             continue
+        # ImportSpec refuses column names without a header line
+        assert header is not None and names is not None
         if value.lower() not in names:
             seen = header[0] if len(header) == 1 else ""
             other = next((c for c in (";", "\t", ",") if c in seen and c != spec.delimiter), None)
@@ -222,7 +225,7 @@ def _seconds(cell: str, where: str) -> float:
         ) from None
 
 
-def import_export(path, spec: ImportSpec) -> ImportedTable:
+def import_export(path: str | Path, spec: ImportSpec) -> ImportedTable:
     """Read the export at `path` as `spec` declares (see the module docstring)."""
     if not isinstance(spec, ImportSpec):
         raise InputError(f"spec: expected an ImportSpec, got {type(spec).__name__}")
@@ -238,7 +241,10 @@ def import_export(path, spec: ImportSpec) -> ImportedTable:
         header = last.split() if spec.delimiter == " " else last.split(spec.delimiter)
     positions = _resolve(spec, header, source, spec.header_lines)
     unit = UNITS_MM[spec.units]
-    poses, values, times, first_line = [], [], [], {}
+    poses: list[int] = []
+    values: list[Any] = []
+    times: list[float] = []
+    first_line: dict[int, int] = {}
     for lineno in range(spec.header_lines + 1, len(lines) + 1):
         text = lines[lineno - 1]
         if not text.strip():
@@ -251,7 +257,7 @@ def import_export(path, spec: ImportSpec) -> ImportedTable:
                 f"(delimiter {spec.delimiter!r})"
             )
 
-        def cell(key, cells=cells, lineno=lineno):
+        def cell(key: str, cells: list[str] = cells, lineno: int = lineno) -> tuple[str, str]:
             return cells[positions[key]], f"{source}: line {lineno}: column {key}"
 
         if spec.kind == "readings":

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.campaigns.instrument_setup import BallbarInstrument
 from calibration.campaigns.measurements import BallbarMeasurements
@@ -240,7 +241,7 @@ def _indices(source: str, values: np.ndarray, lines: np.ndarray, low: int) -> np
     return whole.astype(int)
 
 
-def read_joint_log(path, machine: MachineSpec) -> JointLog:
+def read_joint_log(path: str | Path, machine: MachineSpec) -> JointLog:
     """Read and validate a joint log (layout in the module docstring) of `machine`."""
     data, lines = _read_table(path, LOG_HEADER, machine, optional=(LOG_SETTLED,))
     source = str(path)
@@ -274,7 +275,7 @@ def read_joint_log(path, machine: MachineSpec) -> JointLog:
     )
 
 
-def read_pose_readings(path, machine: MachineSpec) -> PoseReadings:
+def read_pose_readings(path: str | Path, machine: MachineSpec) -> PoseReadings:
     """Read and validate a readings file (``pose_index,length_mm``) of `machine`: whole
     pose indices >= 1, each once, and every length in the instrument's range."""
     data, lines = _read_table(path, READINGS_HEADER, machine)
@@ -416,7 +417,9 @@ def _ranges(values: list[int]) -> str:
     return shorten(", ".join(parts))
 
 
-def readings_csv_text(pose_index, length_mm, source: str | None = None) -> str:
+def readings_csv_text(
+    pose_index: ArrayLike, length_mm: ArrayLike, source: str | None = None
+) -> str:
     """A readings file (``pose_index,length_mm``, exact float round trip), with a first
     comment line naming `source` when given."""
     index = np.asarray(pose_index).reshape(-1)

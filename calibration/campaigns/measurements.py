@@ -31,6 +31,7 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -51,6 +52,9 @@ from cpm_model.core.guarded_files import (
     shorten,
 )
 from cpm_model.core.validation import check_fields, frozen_rows, read_only
+
+if TYPE_CHECKING:
+    from cpm_model.machines.machine_file import MachineSpec
 
 __all__ = [
     "BALLBAR_HEADER",
@@ -369,7 +373,7 @@ def _machine(machine):
     return machine
 
 
-def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int], machine) -> None:
+def _check_strokes(path: str | Path, d_mm: np.ndarray, lines: list[int], machine) -> None:
     bad = machine.outside_strokes(d_mm)
     if bad.any():
         j, i = np.argwhere(bad)[0]
@@ -407,9 +411,9 @@ def _read_campaign(path, machine, header: tuple[str, ...], allowed: tuple[str, .
     return path, machine, text, data, lines, columns
 
 
-def _conditions(path: Path, text: str, data, lines, columns, required) -> dict:
+def _conditions(path: str | Path, text: str, data, lines, columns, required) -> dict:
     """The optional columns' measurement fields, checked with the file's line numbers."""
-    cache = []
+    cache: list[list[int]] = []
 
     def line_numbers() -> list[int]:
         if not cache:
@@ -420,7 +424,7 @@ def _conditions(path: Path, text: str, data, lines, columns, required) -> dict:
     return column_values(path, extra, data[:, len(required) :], line_numbers)
 
 
-def read_ballbar_csv(path, machine) -> BallbarMeasurements:
+def read_ballbar_csv(path: str | Path, machine: MachineSpec | None) -> BallbarMeasurements:
     """Read and validate a ball-bar measurement CSV (header ``d1_mm,d2_mm,d3_mm,length_mm``,
     then any optional columns of ``BALLBAR_OPTIONAL_COLUMNS``) of `machine` (a
     `MachineSpec`)."""
@@ -455,7 +459,7 @@ def read_ballbar_csv(path, machine) -> BallbarMeasurements:
     return BallbarMeasurements(d_mm=data[:, :3], length_mm=length, **conditions)
 
 
-def read_position_csv(path, machine) -> PositionMeasurements:
+def read_position_csv(path: str | Path, machine: MachineSpec | None) -> PositionMeasurements:
     """Read and validate a position measurement CSV (header ``d1_mm,...,x_mm,y_mm,z_mm``,
     then any optional columns of ``POSITION_OPTIONAL_COLUMNS``) of `machine` (a
     `MachineSpec`)."""
@@ -510,7 +514,7 @@ def _optional_data(meas, allowed: tuple[str, ...]) -> tuple[tuple[str, ...], lis
     return tuple(names), values
 
 
-def ballbar_csv_text(meas: BallbarMeasurements, machine=None) -> str:
+def ballbar_csv_text(meas: BallbarMeasurements, machine: MachineSpec | None = None) -> str:
     """The CSV text of a ball-bar campaign (exact float round trip; its optional columns
     when present), with the record line of `machine` unless it is None or the embedded
     default."""
@@ -519,7 +523,12 @@ def ballbar_csv_text(meas: BallbarMeasurements, machine=None) -> str:
     return _csv_text(BALLBAR_HEADER + names, data, machine)
 
 
-def write_ballbar_csv(meas: BallbarMeasurements, path, force: bool = False, machine=None) -> Path:
+def write_ballbar_csv(
+    meas: BallbarMeasurements,
+    path: str | Path,
+    force: bool = False,
+    machine: MachineSpec | None = None,
+) -> Path:
     """Write a ball-bar campaign atomically (exact float round trip); refuses to overwrite.
     machine: recorded as in `ballbar_csv_text`."""
     return atomic_write_text(path, ballbar_csv_text(meas, machine), force=force)
@@ -527,10 +536,10 @@ def write_ballbar_csv(meas: BallbarMeasurements, path, force: bool = False, mach
 
 def write_position_csv(
     meas: PositionMeasurements,
-    path,
+    path: str | Path,
     force: bool = False,
     frame: str | None = None,
-    machine=None,
+    machine: MachineSpec | None = None,
 ) -> Path:
     """Write a position campaign atomically (exact float round trip); refuses to overwrite.
 

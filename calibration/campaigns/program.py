@@ -152,7 +152,7 @@ def approach_direction(text: str) -> np.ndarray:
     return u / norm
 
 
-def read_poses(path, machine: MachineSpec) -> PositionMeasurements:
+def read_poses(path: str | Path, machine: MachineSpec) -> PositionMeasurements:
     """The poses of a plan CSV (`calibration.plans.planning.plan_csv_text`: header
     ``d1_mm,d2_mm,d3_mm,x_mm,y_mm,z_mm``, x, y, z the nominal base-frame points) for
     `machine`: every reading in its strokes, and every point d + d̄0 within
@@ -256,7 +256,7 @@ def campaign_program(
     )
 
 
-def source_label(text) -> str:
+def source_label(text: object) -> str:
     """A file or machine name made safe for a program comment: characters other than
     letters, digits, space and ``._,+=@%:/[]-`` become ``_``; at most 120 characters."""
     label = _UNSAFE.sub("_", str(text))

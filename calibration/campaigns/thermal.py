@@ -25,8 +25,10 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.campaigns.measurements import BallbarMeasurements, PositionMeasurements
 from cpm_model.core.exceptions import InputError
@@ -47,7 +49,7 @@ __all__ = [
 _PPM = 1e-6
 
 
-def axis_temperatures_C(meas) -> np.ndarray | None:
+def axis_temperatures_C(meas: BallbarMeasurements | PositionMeasurements) -> np.ndarray | None:
     """[n x 3] the temperature of each axis's scale [°C]: ``axis_temp_C``, or ``temp_C``
     for all three axes; None when the campaign has neither."""
     if meas.axis_temp_C is not None:
@@ -57,7 +59,7 @@ def axis_temperatures_C(meas) -> np.ndarray | None:
     return None
 
 
-def expansion_factors(temp_C, alpha_ppm_per_K) -> np.ndarray:
+def expansion_factors(temp_C: ArrayLike, alpha_ppm_per_K: ArrayLike) -> np.ndarray:
     """1 + α (T − 20) [1] for temperatures temp_C [°C] and coefficients α [ppm/K]
     (broadcast: [n x 3] with [3], or [n] with a scalar)."""
     temp = np.asarray(temp_C, dtype=float)
@@ -66,7 +68,9 @@ def expansion_factors(temp_C, alpha_ppm_per_K) -> np.ndarray:
 
 
 def compensate_ballbar(
-    meas: BallbarMeasurements, scale_alpha_ppm_per_K=None, bar_alpha_ppm_per_K=None
+    meas: BallbarMeasurements,
+    scale_alpha_ppm_per_K: ArrayLike | None = None,
+    bar_alpha_ppm_per_K: float | None = None,
 ) -> BallbarMeasurements:
     """The campaign at 20 °C: readings d_i (1 + α_i (T_i − 20)) when scale_alpha_ppm_per_K
     [3] is given (the campaign must have axis temperatures), lengths
@@ -82,7 +86,9 @@ def compensate_ballbar(
     return dataclasses.replace(meas, d_mm=d, length_mm=length)
 
 
-def compensate_position(meas: PositionMeasurements, scale_alpha_ppm_per_K) -> PositionMeasurements:
+def compensate_position(
+    meas: PositionMeasurements, scale_alpha_ppm_per_K: ArrayLike
+) -> PositionMeasurements:
     """The position campaign with its readings at 20 °C, d_i (1 + α_i (T_i − 20)); the
     measured points are taken as already at 20 °C (the tracker's own compensation)."""
     return dataclasses.replace(meas, d_mm=_compensated_readings(meas, scale_alpha_ppm_per_K))
@@ -135,7 +141,7 @@ class TemperatureRamp:
         return np.arange(n) * self.seconds_per_row
 
 
-def span_summary(values) -> dict:
+def span_summary(values: ArrayLike) -> dict[str, Any]:
     """{"min", "max", "span", "mean"} of a column (or per axis of an [n x 3] array)."""
     arr = np.asarray(values, dtype=float)
     if arr.ndim == 2:
@@ -176,7 +182,9 @@ class ThermalCompensation:
         return self.scale_alpha_ppm_per_K is not None or self.bar_alpha_ppm_per_K is not None
 
 
-def compensate_campaign(meas, machine: MachineSpec):
+def compensate_campaign(
+    meas: BallbarMeasurements | PositionMeasurements, machine: MachineSpec
+) -> tuple[BallbarMeasurements | PositionMeasurements, ThermalCompensation]:
     """(the campaign at 20 °C, ThermalCompensation) with the machine's ``[thermal]`` α
     and, for a ball-bar campaign, its ``[ballbar] bar_alpha_ppm_per_K``; each applied
     only when both the machine file and the campaign have what it needs."""
@@ -197,9 +205,10 @@ def compensate_campaign(meas, machine: MachineSpec):
             "the campaign has no temperature columns (temp_C or temp1_C..temp3_C): readings "
             "not compensated, the fit is the machine at the campaign's (unrecorded) temperature"
         )
-    elif temps is not None:
+    elif temps is not None and thermal is not None:
         scale_alpha, scale_source = thermal.scale_alpha_ppm_per_K, thermal.source
     bar_alpha = bar_source = None
+    out: BallbarMeasurements | PositionMeasurements
     if isinstance(meas, BallbarMeasurements):
         bar_temp, bb = meas.bar_temp_C, machine.ballbar
         if bar_temp is not None and bb.bar_alpha_ppm_per_K is None:
