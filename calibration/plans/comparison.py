@@ -66,7 +66,8 @@ def _spread(
     true_length = ballbar_lengths_mm(truth, d_mm, spec.center_mm)
     norms = np.linalg.norm(jacobian, axis=0)
     half_width_mm = spec.noise_um * 1e-3
-    free, bounded = [], []
+    free_runs: list[np.ndarray] = []
+    bounded_runs: list[np.ndarray] = []
     done = 0
     mapped: dict[int, object] = {}
     while done < n_runs:
@@ -74,13 +75,13 @@ def _spread(
         lengths = true_length[:, None] + rng.uniform(-half_width_mm, half_width_mm, (m, size))
         fun = mapped.setdefault(size, problem.jacobian.map(size))
         x0 = np.tile(x_lin, (size, 1))
-        for out, is_bounded in ((free, False), (bounded, True)):
+        for runs, is_bounded in ((free_runs, False), (bounded_runs, True)):
             x, _, _ = gauss_newton(
                 fun, x0, d_mm, lengths, spec.center_mm, d0, norms, bounded=is_bounded
             )
-            out.append(x)
+            runs.append(x)
         done += size
-    free, bounded = np.vstack(free), np.vstack(bounded)
+    free, bounded = np.vstack(free_runs), np.vstack(bounded_runs)
     circle = None
     if circle_error is not None:
         from cpm_model.kinematics.reduced_model import ReducedModel
@@ -123,6 +124,7 @@ def compare_monte_carlo(
     ours = _spread(plan.poses.d_mm, plan.jacobian, plan.stats.sigma, *args)
     ref = None
     if plan.reference is not None:
+        assert plan.reference_stats is not None  # set with the reference
         ref = _spread(
             plan.reference.d_mm, plan.reference_jacobian, plan.reference_stats.sigma, *args
         )

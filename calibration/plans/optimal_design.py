@@ -44,9 +44,11 @@ report gives the plan's D-efficiency against it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits.problem import build_ballbar_problem
 from cpm_model.core.exceptions import InputError
@@ -77,7 +79,13 @@ _REL_TOL = 1e-10
 _BOUND_ITERATIONS = 400
 
 
-def pose_jacobian(x, d_mm, center_mm, d0_mm, fit_length_offset: bool = False) -> np.ndarray:
+def pose_jacobian(
+    x: ArrayLike,
+    d_mm: ArrayLike,
+    center_mm: ArrayLike,
+    d0_mm: ArrayLike,
+    fit_length_offset: bool = False,
+) -> np.ndarray:
     """Rows f_j = ∂h_j/∂x [m x p] (fit units) at the fit variables x, readings d_mm [m x 3].
 
     The bar length l_j enters h_j as a constant, so the rows do not depend on it.
@@ -152,7 +160,10 @@ class DesignStats:
 
 
 def design_stats(
-    jacobian, noise_sigma_mm: float, length_scale_mm: float, subset=None
+    jacobian: ArrayLike,
+    noise_sigma_mm: float,
+    length_scale_mm: float,
+    subset: Sequence[int] | np.ndarray | None = None,
 ) -> DesignStats:
     """σ and the D, A, E criteria of a design with rows J [n x p] (fit units).
 
@@ -167,7 +178,11 @@ def design_stats(
     cov_scaled = np.linalg.inv(M)
     sigma = np.sqrt(np.diag(cov_scaled)) / scale
     sigma.setflags(write=False)
-    sub = cov_scaled if subset is None else cov_scaled[np.ix_(subset, subset)]
+    if subset is None:
+        sub = cov_scaled
+    else:
+        rows = np.asarray(subset)
+        sub = cov_scaled[np.ix_(rows, rows)]
     return DesignStats(
         sigma=sigma,
         D=float(np.exp(np.linalg.slogdet(M)[1] / M.shape[0])),
@@ -272,13 +287,13 @@ def _random_start(F, n, rng) -> np.ndarray:
 
 
 def exchange(
-    rows,
+    rows: ArrayLike,
     n: int,
     criterion: str = "D",
     starts: int = DEFAULT_STARTS,
     seed: int = 0,
-    initial=None,
-    subset=None,
+    initial: Sequence[int] | np.ndarray | None = None,
+    subset: Sequence[int] | np.ndarray | None = None,
 ) -> ExchangeResult:
     """Modified Fedorov exchange over candidate rows [N x p] (scaled units) for n poses.
 
@@ -308,6 +323,7 @@ def exchange(
         ends.append(history[-1])
         if best is None or history[-1] > best[1][-1]:
             best = (idx, history, start, passes)
+    assert best is not None  # starts >= 1
     idx, history, start, passes = best
     idx = np.array(idx)
     idx.setflags(write=False)
@@ -320,7 +336,7 @@ def exchange(
     )
 
 
-def d_optimal_bound(rows, iterations: int = _BOUND_ITERATIONS) -> tuple[float, float]:
+def d_optimal_bound(rows: ArrayLike, iterations: int = _BOUND_ITERATIONS) -> tuple[float, float]:
     """Upper bound on det(FᵀF/n)^(1/p) of any design on the candidate rows [N x p].
 
     Multiplicative algorithm for the approximate D-optimal weights w; with

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from functools import partial
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.campaigns.measurements import MIN_LENGTH_MM
 from calibration.campaigns.simulation import BallbarPattern, ballbar_pattern
@@ -122,14 +123,16 @@ class PlanSpec:
     kinematic_only: A and E on the six β′ variables only (δq, δl as nuisance).
     """
 
+    # center_mm, radii_mm, n, noise_um: None is replaced by the machine's [ballbar]
+    # value in __post_init__, so the fields hold the type declared
     machine: MachineSpec
-    center_mm: np.ndarray | None = None
-    radii_mm: tuple[float, ...] | None = None
-    n: int | None = None
+    center_mm: np.ndarray = None  # type: ignore[assignment]
+    radii_mm: tuple[float, ...] = None  # type: ignore[assignment]
+    n: int = None  # type: ignore[assignment]
     hemisphere: str = "upper"
     criterion: str = "D"
     margin_mm: float = DEFAULT_MARGIN_MM
-    noise_um: float | None = None
+    noise_um: float = None  # type: ignore[assignment]
     length_scale_mm: float | None = None
     candidates_per_sphere: int = DEFAULT_CANDIDATES_PER_SPHERE
     starts: int = DEFAULT_STARTS
@@ -229,7 +232,7 @@ def _inside(d_mm: np.ndarray, margin_mm: float, machine: MachineSpec) -> np.ndar
     return machine.in_strokes(d_mm, margin_mm)
 
 
-def candidate_poses(spec: PlanSpec, d0_mm) -> BallbarPattern:
+def candidate_poses(spec: PlanSpec, d0_mm: ArrayLike) -> BallbarPattern:
     """The candidate set (module docstring): lattice points inside the strokes with the margin.
 
     Raises InputError if fewer than n candidates remain.
@@ -259,7 +262,7 @@ def _pattern(p, d, rad, direction) -> BallbarPattern:
     return BallbarPattern(p_mm=p, d_mm=d, radius_mm=rad, azimuth_deg=az, elevation_deg=el)
 
 
-def even_pattern(spec: PlanSpec, d0_mm) -> BallbarPattern:
+def even_pattern(spec: PlanSpec, d0_mm: ArrayLike) -> BallbarPattern:
     """The paper-style even pattern for the spec's n, radii, centre and hemisphere.
 
     upper: :func:`calibration.campaigns.simulation.ballbar_pattern` (the paper's); full: the same

@@ -42,6 +42,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.campaigns.ballbar_poses import BallbarPattern
 from cpm_model.core.exceptions import InputError
@@ -88,7 +89,7 @@ def order_indices(n: int, order: str, seed: int | None = 0) -> np.ndarray:
     return np.random.default_rng(seed).permutation(n)
 
 
-def thermal_drift_columns(d_mm, center_mm, d0_mm) -> np.ndarray:
+def thermal_drift_columns(d_mm: ArrayLike, center_mm: ArrayLike, d0_mm: ArrayLike) -> np.ndarray:
     """w [n x 3] [mm]: the change of each bar length per unit thermal strain of screw i
     (carriage at d_i (1 + ε_i), fixed bearing at d_i = 0), on the nominal machine
     (p = d + d̄0 [mm], pivot center_mm): w_ji = u_ji d_ji, u_j the unit bar direction."""
@@ -134,13 +135,13 @@ def _balance(c: np.ndarray, tau: np.ndarray, fixed: np.ndarray, perm: np.ndarray
 
 
 def visiting_rows(
-    d_mm,
+    d_mm: ArrayLike,
     order: str,
     repeats: int = 0,
     seed: int | None = 0,
     *,
-    jacobian=None,
-    drift=None,
+    jacobian: ArrayLike | None = None,
+    drift: ArrayLike | None = None,
 ) -> np.ndarray:
     """Row indices into d_mm [n x 3] in visiting order, with N = repeats reference poses
     read at the start, middle and end (m + 2N rows; module docstring). ``balanced``
@@ -199,8 +200,8 @@ def order_pattern(
     repeats: int = 0,
     seed: int | None = 0,
     *,
-    jacobian=None,
-    drift=None,
+    jacobian: ArrayLike | None = None,
+    drift: ArrayLike | None = None,
 ) -> BallbarPattern:
     """The pattern's poses in visiting order, reference poses repeated (module docstring;
     jacobian, drift: for ``balanced``, see :func:`visiting_rows`)."""
@@ -220,8 +221,8 @@ def order_campaign(
     repeats: int = 0,
     seed: int | None = 0,
     *,
-    center_mm=None,
-    d0_mm=None,
+    center_mm: ArrayLike | None = None,
+    d0_mm: ArrayLike | None = None,
 ) -> BallbarPattern:
     """order_pattern with ``balanced`` linearised at the nominal machine (x = 0) about
     the pivot center_mm with offsets d0_mm [mm] (both needed for ``balanced`` only)."""
@@ -258,7 +259,7 @@ class RepeatDrift:
     flagged: bool
 
 
-def repeat_drift(d_mm, length_mm, sigma_um: float) -> RepeatDrift | None:
+def repeat_drift(d_mm: ArrayLike, length_mm: ArrayLike, sigma_um: float) -> RepeatDrift | None:
     """The drift of a campaign's repeated readings (identical d at different rows), or
     None when no reading is repeated. sigma_um: noise of one reading [µm] (> 0)."""
     d = np.asarray(d_mm, dtype=float)

@@ -10,8 +10,13 @@ pattern, their ratios and, with a Monte Carlo comparison, its spreads;
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from calibration.plans.comparison import PlanComparison
+    from calibration.plans.planning import BallbarPlan
 
 __all__ = ["plan_figures", "plan_report"]
 
@@ -39,7 +44,11 @@ def _summary(values) -> dict | None:
     }
 
 
-def plan_report(plan, comparison=None, truth_label: str = "default (paper section 5)") -> dict:
+def plan_report(
+    plan: BallbarPlan,
+    comparison: PlanComparison | None = None,
+    truth_label: str = "default (paper section 5)",
+) -> dict[str, Any]:
     """The POSES.json object of a plan (and its Monte Carlo comparison)."""
     spec = plan.spec
     ref = plan.reference_stats
@@ -153,14 +162,14 @@ def _comparison_dict(plan, comparison) -> dict:
     return out
 
 
-def plan_figures(plan, comparison=None) -> dict[str, bytes]:
+def plan_figures(plan: BallbarPlan, comparison: PlanComparison | None = None) -> dict[str, bytes]:
     """PNG bytes of the figures: {"poses": the poses, "sigma": the σ improvements}."""
     import io
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    def png(fig) -> bytes:
+    def png(fig: Figure) -> bytes:
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=110)
         return buf.getvalue()

@@ -28,6 +28,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.campaigns.measurements import PositionMeasurements
 from cpm_model.core.exceptions import InputError
@@ -170,7 +171,7 @@ def _orient(v: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def limb_closed_form(
-    p_mm, d_i_mm, d0_i_mm: float, limb: int = 0
+    p_mm: ArrayLike, d_i_mm: ArrayLike, d0_i_mm: float, limb: int = 0
 ) -> tuple[np.ndarray, float, float]:
     """Eq. 13 for exactly 4 poses with the robust divisor; returns (u, cos γ, n_mm).
 
@@ -196,7 +197,7 @@ def limb_closed_form(
 
 
 def limb_least_squares(
-    p_mm, d_i_mm, d0_i_mm: float, limb: int = 0
+    p_mm: ArrayLike, d_i_mm: ArrayLike, d0_i_mm: float, limb: int = 0
 ) -> tuple[np.ndarray, float, float]:
     """Divisor-free least squares of eq. 10–11 for n ≥ 4 poses; returns (u, cos γ, n_mm).
 
@@ -259,7 +260,7 @@ def position_fit_names(axes: list[str]) -> tuple[str, ...]:
     return tuple(names)
 
 
-def fit_position(meas: PositionMeasurements, d0_mm, method: str = "auto") -> PositionFit:
+def fit_position(meas: PositionMeasurements, d0_mm: ArrayLike, method: str = "auto") -> PositionFit:
     """Identify the 12 plane parameters (eq. 6) from measured points (eq. 8, 10–13).
 
     d0_mm: the machine's nominal offsets d̄0 [mm] (the plane model's d_i + d̄0_i).
@@ -294,8 +295,10 @@ def fit_position(meas: PositionMeasurements, d0_mm, method: str = "auto") -> Pos
     seconds = time.perf_counter() - start
     params = PlaneParams(
         normals=np.vstack([lf.u for lf in limbs]),
-        gamma_rad=[0.0 if lf.gamma_at_zero else float(np.arccos(lf.cos_gamma)) for lf in limbs],
-        n_mm=[lf.n_mm for lf in limbs],
+        gamma_rad=np.array(
+            [0.0 if lf.gamma_at_zero else float(np.arccos(lf.cos_gamma)) for lf in limbs]
+        ),
+        n_mm=np.array([lf.n_mm for lf in limbs]),
         d0_mm=d0,
     )
     c_used = np.cos(params.gamma_rad)
@@ -317,7 +320,7 @@ def fit_position(meas: PositionMeasurements, d0_mm, method: str = "auto") -> Pos
         arr.setflags(write=False)
     return PositionFit(
         params=params,
-        limbs=tuple(limbs),
+        limbs=(limbs[0], limbs[1], limbs[2]),
         method=method,
         plane_residuals_mm=plane_res,
         position_residuals_mm=pos_res,

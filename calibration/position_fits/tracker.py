@@ -30,6 +30,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.campaigns.measurements import PositionMeasurements
 from calibration.position_fits.fit import PositionFit, fit_position
@@ -109,9 +110,12 @@ class Registration:
         object.__setattr__(self, "translation_mm", t)
 
     @classmethod
-    def from_rotation_vector(cls, rotation_deg, translation_mm) -> Registration:
+    def from_rotation_vector(
+        cls, rotation_deg: ArrayLike, translation_mm: ArrayLike
+    ) -> Registration:
         """R = exp3(rotation vector [deg]) (axis · angle), t [mm]."""
-        return cls(_exp3(np.radians(np.asarray(rotation_deg, dtype=float))), translation_mm)
+        rotation = _exp3(np.radians(np.asarray(rotation_deg, dtype=float)))
+        return cls(rotation, translation_mm)  # type: ignore[arg-type]  # converted by __post_init__
 
     @property
     def rotation_vector_deg(self) -> np.ndarray:
@@ -120,11 +124,11 @@ class Registration:
 
         return np.degrees(np.array(pin.log3(self.rotation)))
 
-    def to_reduced(self, q_tracker_mm) -> np.ndarray:
+    def to_reduced(self, q_tracker_mm: ArrayLike) -> np.ndarray:
         """Points (..., 3) in the tracker frame → reduced frame [mm]."""
         return np.asarray(q_tracker_mm, dtype=float) @ self.rotation.T + self.translation_mm
 
-    def to_tracker(self, p_reduced_mm) -> np.ndarray:
+    def to_tracker(self, p_reduced_mm: ArrayLike) -> np.ndarray:
         """Points (..., 3) in the reduced frame → tracker frame [mm]."""
         return (np.asarray(p_reduced_mm, dtype=float) - self.translation_mm) @ self.rotation
 
@@ -136,7 +140,9 @@ def _model(s, theta, d_mm, d0_mm) -> tuple[np.ndarray, np.ndarray]:
     return np.linalg.solve(normals, b.T).T, normals
 
 
-def tracker_residuals(x, registration: Registration, meas, d0_mm) -> np.ndarray:
+def tracker_residuals(
+    x: ArrayLike, registration: Registration, meas: PositionMeasurements, d0_mm: ArrayLike
+) -> np.ndarray:
     """e [n x 3] = R exp… (x's registration increments applied) q + t − p_reduced(d) [mm].
 
     x: [12] as :data:`TRACKER_NAMES`; its rotation increment ω is applied on the left
@@ -148,7 +154,9 @@ def tracker_residuals(x, registration: Registration, meas, d0_mm) -> np.ndarray:
     return meas.p_mm @ rot.T + x[6:9] - p
 
 
-def tracker_jacobian(x, registration: Registration, meas, d0_mm) -> np.ndarray:
+def tracker_jacobian(
+    x: ArrayLike, registration: Registration, meas: PositionMeasurements, d0_mm: ArrayLike
+) -> np.ndarray:
     """∂e/∂x [3n x 12] at ω = 0 (rows pose-major: pose j, axis k at 3j + k)."""
     x = np.asarray(x, dtype=float)
     d0 = np.asarray(d0_mm, dtype=float)
@@ -224,7 +232,7 @@ def _reduced_params(x: np.ndarray, d0: np.ndarray) -> ReducedParams:
     return ReducedParams(gamma_rad=gamma, theta_rad=x[3:6], d0_mm=d0, scale=scale)
 
 
-def fit_tracker_position(meas: PositionMeasurements, d0_mm) -> TrackerFit:
+def fit_tracker_position(meas: PositionMeasurements, d0_mm: ArrayLike) -> TrackerFit:
     """Identify the 6 kinematic parameters (γ, θ of eq. 14) and the registration
     tracker → reduced frame from points measured in the tracker frame.
 

@@ -38,8 +38,11 @@ parameter whose scaled sensitivity is below 1e-3 of the largest is flagged.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits.bar_length import bar_length_propagation, bar_length_section
 from calibration.ballbar_fits.fit import GAUSS_NEWTON_STATUS, BallbarFit
@@ -111,7 +114,9 @@ def _nums(values) -> list:
 
 def _gamma_stats(s, sigma_s) -> tuple[list, list, list]:
     """(γ [deg], σ_γ [deg] or None, one-sided 95 % upper bound [deg]) per limb."""
-    gamma, sigma, upper = [], [], []
+    gamma: list[float] = []
+    sigma: list[float | None] = []
+    upper: list[float | None] = []
     for si, ss in zip(s, sigma_s, strict=True):
         g = float(gamma_from_s(si))
         gamma.append(math.degrees(g))
@@ -201,7 +206,7 @@ def _scale_section(fit: BallbarFit, sd: np.ndarray) -> dict:
     """k_i = 1 − v_i (the identified product k_i cos γ_i), in ppm, with its γ reading."""
     slots = fit.layout.axis_slots
     k = 1.0 - fit.x[slots]
-    interpretation = []
+    interpretation: list[float | str] = []
     for ki in k:
         if ki <= 1.0:
             interpretation.append(math.degrees(math.acos(ki)))
@@ -231,11 +236,11 @@ def ballbar_report(
     *,
     accuracy_um: float,
     folds: int | None = None,
-    bar_lengths_mm=None,
+    bar_lengths_mm: Sequence[float] | None = None,
     bar_uncertainty_um: float | None = None,
-    centring_uncertainty_um=None,
+    centring_uncertainty_um: ArrayLike | None = None,
     temperature_uncertainty_K: float | None = None,
-    thermal_alpha_ppm_per_K=None,
+    thermal_alpha_ppm_per_K: ArrayLike | None = None,
     systematic_terms: tuple[SystematicTerm, ...] = (),
     uncertainty: UncertaintyBudget | None = None,
 ) -> dict:
@@ -309,7 +314,7 @@ def ballbar_report(
             f"residual RMS {fit.rms_um:.3g} um exceeds twice the ball bar's accuracy "
             f"(+/-{accuracy_um:g} um): errors the reduced model does not hold?"
         )
-    report = {
+    report: dict[str, Any] = {
         "method": "ballbar",
         "model": fit.model,
         "equations": "paper eq. 15-17; reduced frame (eq. 14)",
@@ -522,12 +527,18 @@ def position_report(fit: PositionFit, *, folds: int | None = None) -> dict:
             }
         )
     cols = ident.column_norms
-    sens_names, raw = [], []
+    sens_names: list[str] = []
+    raw_columns: list[float] = []
     flags = []
     for i, limb in enumerate(fit.limbs):
         sens_names += [fit.names[4 * i], fit.names[4 * i + 1], f"gamma{i + 1}", f"n{i + 1}"]
         g = math.radians(gamma[i])
-        raw += [cols[4 * i], cols[4 * i + 1], cols[4 * i + 2] * math.sin(g), cols[4 * i + 3]]
+        raw_columns += [
+            cols[4 * i],
+            cols[4 * i + 1],
+            cols[4 * i + 2] * math.sin(g),
+            cols[4 * i + 3],
+        ]
         if limb.gamma_at_zero:
             flags.append(
                 f"gamma{i + 1}: at zero, within noise (cos gamma = {limb.cos_gamma:.9f} > 1 was "
@@ -539,7 +550,7 @@ def position_report(fit: PositionFit, *, folds: int | None = None) -> dict:
                 f"gamma{i + 1}: not distinguishable from zero (1 - cos gamma = {s[i]:.3g} "
                 f"+/- {sd[4 * i + 2]:.2g}); gamma{i + 1} <= {_fmt(upper[i], '.4f')} deg (95 %)"
             )
-    raw = np.array(raw)
+    raw = np.array(raw_columns)
     length_scale = fit.spread_mm
     scaled = raw.copy()
     angle = np.array([k % 4 != 3 for k in range(12)])

@@ -3,7 +3,13 @@ the temperatures' and time's span, and the fitted α with its identifiability.""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from typing import Any
+
+from numpy.typing import ArrayLike
+
 from calibration.ballbar_fits.thermal_fit import ALPHA_SIGMA_LIMIT_PPM_PER_K, AlphaFit
+from calibration.campaigns.measurements import BallbarMeasurements, PositionMeasurements
 from calibration.campaigns.thermal import (
     REFERENCE_TEMP_C,
     ThermalCompensation,
@@ -52,7 +58,11 @@ def _alpha_section(af: AlphaFit) -> dict:
     }
 
 
-def thermal_section(meas, comp: ThermalCompensation, alpha_fit: AlphaFit | None = None) -> dict:
+def thermal_section(
+    meas: BallbarMeasurements | PositionMeasurements,
+    comp: ThermalCompensation,
+    alpha_fit: AlphaFit | None = None,
+) -> dict[str, Any]:
     """The JSON-able ``thermal`` section for the campaign `meas` (as read), what
     `compensate_campaign` did (`comp`) and the α fit, if any."""
     temps = axis_temperatures_C(meas)
@@ -60,8 +70,9 @@ def thermal_section(meas, comp: ThermalCompensation, alpha_fit: AlphaFit | None 
     if temps is not None:
         columns["axes"] = span_summary(temps)
         columns["axes"]["columns"] = "temp_C" if meas.axis_temp_C is None else "temp1_C..temp3_C"
-    if getattr(meas, "bar_temp_C", None) is not None:
-        columns["bar"] = span_summary(meas.bar_temp_C)
+    bar_temp = getattr(meas, "bar_temp_C", None)
+    if bar_temp is not None:
+        columns["bar"] = span_summary(bar_temp)
     time = None if meas.t_s is None else span_summary(meas.t_s)
     alpha = comp.scale_alpha_ppm_per_K
     source = comp.scale_source
@@ -94,7 +105,7 @@ ALPHA_SIGMA_RATIO_LIMIT = 1.5
 flagged: the report's σ(k) then understates the scale's uncertainty."""
 
 
-def thermal_flags(section: dict, sigma_k_ppm=None) -> list[str]:
+def thermal_flags(section: dict[str, Any], sigma_k_ppm: Iterable[float] | None = None) -> list[str]:
     """Flags of a thermal section: temperatures without a model, α not identified, and
     (given the report's σ(k) [ppm], α held fixed) a σ(k) that α's freedom inflates."""
     flags = [f"thermal: {n}" for n in section["notes"] if "not compensated" in n]
@@ -177,7 +188,9 @@ def thermal_lines(section: dict) -> list[str]:
     return lines
 
 
-def compensated_drift(raw_d_mm, residuals_mm, sigma_um: float) -> tuple[dict | None, list[str]]:
+def compensated_drift(
+    raw_d_mm: ArrayLike, residuals_mm: ArrayLike, sigma_um: float
+) -> tuple[dict[str, Any] | None, list[str]]:
     """(the ``report.drift`` object, its flags) of a compensated ball-bar fit: repeated
     poses are found by their raw readings (compensation makes them differ), and the
     change from first to last visit is that of the fit residual [µm], the drift the

@@ -32,9 +32,11 @@ Larger is better for all five.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 
@@ -50,7 +52,7 @@ CORRELATION_LIMIT = 0.95
 """Parameter pairs with |correlation| above this are flagged."""
 
 
-def observability_indices(singular_values, n_rows: int) -> dict[str, float]:
+def observability_indices(singular_values: ArrayLike, n_rows: int) -> dict[str, float]:
     """O1–O5 (module docstring) from the singular values of a column-scaled Jacobian."""
     sv = np.sort(np.asarray(singular_values, dtype=float))[::-1]
     if sv.size == 0 or n_rows < 1:
@@ -116,7 +118,9 @@ class Identifiability:
         return sorted(pairs, key=lambda t: -abs(t[2]))
 
 
-def linearised_statistics(jacobian, residuals, names) -> Identifiability:
+def linearised_statistics(
+    jacobian: ArrayLike, residuals: ArrayLike, names: Sequence[str]
+) -> Identifiability:
     """Statistics of a fit from its Jacobian J [m x p] and residuals r [m] at the optimum.
 
     With m ≤ p (no redundancy) σ, the covariance and the correlation are nan; the
@@ -167,7 +171,9 @@ def linearised_statistics(jacobian, residuals, names) -> Identifiability:
     )
 
 
-def schur_combinations(j_fit, j_extra, rtol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+def schur_combinations(
+    j_fit: ArrayLike, j_extra: ArrayLike, rtol: float = 1e-10
+) -> tuple[np.ndarray, np.ndarray]:
     """The information on extra parameters left once the fitted ones absorb theirs.
 
     j_fit [n x p], j_extra [n x m]: Jacobian columns of the fitted and of the extra

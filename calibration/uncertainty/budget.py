@@ -61,6 +61,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits.bar_length import bar_length_propagation
 from calibration.ballbar_fits.fit import BallbarFit
@@ -145,7 +146,7 @@ class SystematicTerm:
         weight = 0.5 if self.distribution == "phase" else 1.0
         return weight * v.T @ v
 
-    def draw_mm(self, rng, size: int) -> np.ndarray:
+    def draw_mm(self, rng: np.random.Generator, size: int) -> np.ndarray:
         """[size x m] random length errors of the term (fixed: the known value)."""
         v = self.vectors_mm
         if self.distribution == "fixed":
@@ -205,7 +206,7 @@ class UncertaintyBudget:
         """[p] √diag((JᵀJ)⁻¹) [fit units per mm]: σ of the fit for 1 mm of white noise."""
         return np.sqrt(np.clip(np.diag(self._unit_cov), 0.0, None))
 
-    def white_sigma_mm(self, residuals_mm) -> float:
+    def white_sigma_mm(self, residuals_mm: ArrayLike) -> float:
         """σ_w [mm] of residuals [m] (another campaign's, same readings): their scatter
         beyond the fit and the declared terms' shapes."""
         r = np.asarray(residuals_mm, dtype=float)
@@ -218,6 +219,7 @@ class UncertaintyBudget:
             var_w = sw2 * np.diag(self._unit_cov)
             var = var_w + np.diag(self._other_cov)
             return _student_k(var, var_w, self.dof_white) * np.sqrt(var)
+        assert self._white is not None  # drawn with _samples
         draws = self._samples + math.sqrt(sw2) * self._white
         return np.quantile(np.abs(draws), 0.95, axis=0)
 
@@ -253,7 +255,7 @@ def _newton_t(v: np.ndarray, t: np.ndarray) -> np.ndarray:
     return t
 
 
-def student_t_975(nu) -> np.ndarray:
+def student_t_975(nu: ArrayLike) -> np.ndarray:
     """The 0.975 quantile of Student's t with nu ≥ 1 degrees of freedom (inf: normal).
 
     The Cornish–Fisher expansion in 1/ν (four terms), refined for ν ≤ 1e4 by Newton's
@@ -273,7 +275,7 @@ def student_t_975(nu) -> np.ndarray:
         (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / 384,
         (79 * z**9 + 776 * z**7 + 1482 * z**5 - 1920 * z**3 - 945 * z) / 92160,
     )
-    t = z + sum(gk / v ** (k + 1) for k, gk in enumerate(g))  # to 1e-12 for ν > 1e4
+    t = np.asarray(z + sum(gk / v ** (k + 1) for k, gk in enumerate(g)))  # 1e-12 for ν > 1e4
     few = v <= _CORNISH_FISHER_NU
     t[few] = _newton_t(v[few], t[few])
     out[finite] = t
@@ -415,15 +417,15 @@ def uncertainty_budget(
     fit: BallbarFit,
     *,
     accuracy_um: float,
-    bar_lengths_mm=None,
+    bar_lengths_mm: ArrayLike | None = None,
     bar_uncertainty_um: float | None = None,
-    centring_uncertainty_um=None,
+    centring_uncertainty_um: ArrayLike | None = None,
     temperature_uncertainty_K: float | None = None,
-    thermal_alpha_ppm_per_K=None,
+    thermal_alpha_ppm_per_K: ArrayLike | None = None,
     drift: RepeatDrift | None = None,
     terms: tuple[SystematicTerm, ...] = (),
     circle_radius_mm: float | None = None,
-    circle_center_mm=None,
+    circle_center_mm: ArrayLike | None = None,
 ) -> UncertaintyBudget:
     """The budget of `fit` (module docstring). accuracy_um: the instrument's ± [µm];
     bar_lengths_mm, bar_uncertainty_um: nominal lengths [mm] and their standard
@@ -549,7 +551,7 @@ def uncertainty_budget(
                 f"campaign from {len(drift.rows)} repeated readings, linear in row time",
             )
     all_contrib = tuple(contrib[name] for name in CONTRIBUTIONS) + tuple(declared)
-    total = sum(c.covariance for c in all_contrib)
+    total: np.ndarray = sum(c.covariance for c in all_contrib)  # type: ignore[assignment]  # arrays
     var = np.clip(np.diag(total), 0.0, None)
     u_c = np.sqrt(var)
     white_cov = contrib["instrument"].covariance + contrib["residual_non_kinematic"].covariance

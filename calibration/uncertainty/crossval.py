@@ -47,9 +47,11 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits.fit import BallbarFit
 from calibration.ballbar_fits.lsq import ballbar_residuals, solve_lsq
@@ -58,6 +60,7 @@ from calibration.position_fits.fit import PositionFit, fit_position
 from cpm_model.core.exceptions import CpmError, InputError
 from cpm_model.core.jsonable import to_json_builtin
 from cpm_model.core.validation import integer
+from cpm_model.kinematics.fit_layout import FitLayout
 from cpm_model.kinematics.plane_model import PlaneModel
 
 __all__ = [
@@ -132,7 +135,9 @@ def _folds_for(n_rows: int, n_params: int, k: int | None, rows_per_pose: int = 1
     return None
 
 
-def expected_ratio(jacobian, folds, rows_per_pose: int = 1) -> float:
+def expected_ratio(
+    jacobian: ArrayLike, folds: Iterable[Sequence[int] | np.ndarray], rows_per_pose: int = 1
+) -> float:
     """√((1 + mean leverage of the held-out rows) · n / (n − p)) (module docstring).
 
     jacobian: [n x p] rows; folds: held-out pose indices; rows_per_pose: rows of a
@@ -189,7 +194,8 @@ def cross_validate_ballbar(fit: BallbarFit, k: int | None = None) -> CrossValida
     if folds is None:
         return None
     d, length = np.asarray(meas.d_mm), np.asarray(meas.length_mm)
-    errors, failed = [], []
+    errors: list[np.ndarray | None] = []
+    failed: list[int] = []
     for f, held in enumerate(folds):
         keep = np.ones(m, dtype=bool)
         keep[held] = False
@@ -221,7 +227,8 @@ def cross_validate_position(fit: PositionFit, k: int | None = None) -> CrossVali
     if folds is None:
         return None
     d0 = np.asarray(fit.params.d0_mm, dtype=float)
-    errors, failed = [], []
+    errors: list[np.ndarray | None] = []
+    failed: list[int] = []
     for f, held in enumerate(folds):
         keep = np.ones(m, dtype=bool)
         keep[held] = False
@@ -290,7 +297,13 @@ class BatchCrossValidation:
 
 
 def cross_validate_batch(
-    d_mm, length_mm, center_mm, d0_mm, layout, k: int = DEFAULT_FOLDS, x0=None
+    d_mm: ArrayLike,
+    length_mm: ArrayLike,
+    center_mm: ArrayLike,
+    d0_mm: ArrayLike,
+    layout: FitLayout,
+    k: int = DEFAULT_FOLDS,
+    x0: ArrayLike | None = None,
 ) -> BatchCrossValidation:
     """The cross-validation of :func:`cross_validate_ballbar` for S datasets at once.
 

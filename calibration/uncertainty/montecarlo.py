@@ -39,7 +39,7 @@ from calibration.ballbar_fits.fit import BallbarFit, solve_ipopt
 from calibration.ballbar_fits.problem import build_ballbar_problem
 from calibration.campaigns.measurements import BallbarMeasurements
 from calibration.statistics.identifiability import linearised_statistics
-from cpm_model.core.exceptions import ConvergenceError
+from cpm_model.core.exceptions import ConvergenceError, InputError
 from cpm_model.core.validation import integer
 from cpm_model.kinematics.fit_layout import FIT_LAYOUT
 
@@ -97,13 +97,16 @@ class MonteCarloResult:
         return self.mean_shift_bounded
 
     @property
-    def bias_free(self) -> np.ndarray:
-        """[p] bias of the free (scale-model) estimator about the fitted machine."""
+    def bias_free(self) -> np.ndarray | None:
+        """[p] bias of the free (scale-model) estimator about the fitted machine (None when
+        the result was built without mean_shift_free)."""
         return self.mean_shift_free
 
     @property
     def rms_error_free(self) -> np.ndarray:
         """[p] RMS of (free refit − fit): √(bias² + (N − 1)/N · std²)."""
+        if self.mean_shift_free is None:
+            raise InputError("rms_error_free: this MonteCarloResult has no mean_shift_free")
         spread2 = self.std_free**2 * (self.n_runs - 1) / self.n_runs
         return np.sqrt(self.mean_shift_free**2 + spread2)
 
@@ -209,7 +212,7 @@ def _check_with_ipopt(problem, fit, meas, lengths, free, bounded, sigma) -> tupl
     count = min(_CHECKS, lengths.shape[1])
     worst, worst_gn_higher = 0.0, 0.0
 
-    def sum_of_squares(x, sample) -> float:
+    def sum_of_squares(x: np.ndarray, sample: BallbarMeasurements) -> float:
         r = np.array(
             problem.residual(x, meas.d_mm.T, sample.length_mm, fit.center_mm, fit.d0_mm)
         ).reshape(-1)

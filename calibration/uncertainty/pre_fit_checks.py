@@ -7,9 +7,11 @@ the parameters the poses cannot identify.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits.problem import build_ballbar_problem
 from calibration.campaigns.fast_checks import duplicate_rows, tall_svd
+from calibration.campaigns.measurements import BallbarMeasurements, PositionMeasurements
 from cpm_model.core.exceptions import InputError
 
 __all__ = ["check_ballbar_campaign", "check_position_campaign"]
@@ -45,7 +47,13 @@ def _too_few_distinct(path: str, n: int, distinct: int, dup, need: int, what: st
     )
 
 
-def check_ballbar_campaign(meas, path: str, center_mm, fit_length_offset: bool, d0_mm) -> None:
+def check_ballbar_campaign(
+    meas: BallbarMeasurements,
+    path: str,
+    center_mm: ArrayLike,
+    fit_length_offset: bool,
+    d0_mm: ArrayLike,
+) -> None:
     """Enough distinct poses, and a full-rank Jacobian at the nominal machine (eq. 16)
     of nominal offsets d0_mm [mm].
 
@@ -88,7 +96,7 @@ def _check_rank(jac: np.ndarray, names: list[str], path: str, what: str) -> None
     )
 
 
-def check_position_campaign(meas, path: str) -> None:
+def check_position_campaign(meas: PositionMeasurements, path: str) -> None:
     """At least 4 distinct poses, and per limb a differenced eq. 11 system of rank 3."""
     distinct, dup = duplicate_rows(np.column_stack([meas.d_mm, meas.p_mm]))
     if meas.n_poses < 4:
