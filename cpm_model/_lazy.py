@@ -10,6 +10,7 @@ import importlib
 import sys
 import types
 from collections.abc import Callable, Mapping
+from typing import Any
 
 __all__ = ["lazy_exports"]
 
@@ -19,7 +20,7 @@ class _LazyPackage(types.ModuleType):
     (`cpm_model.verification.plane_vs_closed_loop`) does not replace that name when the
     submodule is imported."""
 
-    def __setattr__(self, name: str, value) -> None:
+    def __setattr__(self, name: str, value: object) -> None:
         if isinstance(value, types.ModuleType) and name in self.__dict__.get("__all__", ()):
             return
         super().__setattr__(name, value)
@@ -27,7 +28,7 @@ class _LazyPackage(types.ModuleType):
 
 def lazy_exports(
     package: str, sources: Mapping[str, str]
-) -> tuple[Callable[[str], object], Callable[[], list[str]]]:
+) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
     """The module-level `__getattr__` and `__dir__` of the package face `package`.
 
     `sources` maps each public name to the submodule (relative to `package`) that
@@ -36,7 +37,7 @@ def lazy_exports(
     """
     namespace = sys.modules[package].__dict__
 
-    def __getattr__(name: str):
+    def __getattr__(name: str) -> Any:
         module = sources.get(name)
         if module is None:
             raise AttributeError(f"module {package!r} has no attribute {name!r}")

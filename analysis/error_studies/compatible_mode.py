@@ -34,8 +34,13 @@ for every pose only when κ is the same in all three.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from cpm_model.joint_errors.chain import ErrorChain
 
 __all__ = ["LAW_RTOL", "LinkTwist", "ModeCharacter", "characterise_mode"]
 
@@ -246,7 +251,14 @@ def _rms(x) -> float:
     return float(np.sqrt(np.mean(np.square(x))))
 
 
-def characterise_mode(chain, e, shift_mm, rotation_rad, positions_mm, plane_basis) -> ModeCharacter:
+def characterise_mode(
+    chain: ErrorChain,
+    e: ArrayLike,
+    shift_mm: ArrayLike,
+    rotation_rad: ArrayLike,
+    positions_mm: ArrayLike,
+    plane_basis: ArrayLike,
+) -> ModeCharacter:
     """The characterisation (module docstring) of the error vector e [m, rad or mm] of
     `chain` (an ErrorChain), from its first-order platform shift_mm [n x 3], rotation_rad
     [n x 3] at the assembled platform positions_mm [n x 3] (base frame), and an

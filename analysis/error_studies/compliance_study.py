@@ -17,7 +17,16 @@ displacement and moment per size. Gravity is left out.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from cpm_model.joint_errors.model import ErrorModel
+    from cpm_model.machines.machine_file import MachineSpec
+    from cpm_model.machines.stiffness import ChainStiffness
 
 __all__ = [
     "ANGLE_SIZE_DEG",
@@ -45,14 +54,14 @@ REFERENCE_LINKS = {
 aluminium: EI/L ≈ 4e4 N·m/rad at 373 mm)."""
 
 
-def size_vector(model) -> np.ndarray:
+def size_vector(model: ErrorModel) -> np.ndarray:
     """[m] every parameter of `model` at its study size (rad or mm)."""
     return np.array(
         [np.radians(ANGLE_SIZE_DEG) if p.is_angle else OFFSET_SIZE_MM for p in model.parameters]
     )
 
 
-def compliance_poses(strokes_mm, n_per_axis: int = 3) -> np.ndarray:
+def compliance_poses(strokes_mm: Iterable[float], n_per_axis: int = 3) -> np.ndarray:
     """Grid of readings [n³ x 3, mm] of the stroke box, corners included."""
     axes = [np.linspace(0.0, s, n_per_axis) for s in strokes_mm]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -76,7 +85,7 @@ def _case(compliant, d_rows, e, d_sf) -> dict:
     }
 
 
-def _variants(stiffness, machine) -> list[tuple[str, object]]:
+def _variants(stiffness: ChainStiffness, machine: MachineSpec) -> list[tuple[str, ChainStiffness]]:
     from cpm_model.machines.stiffness import parse_stiffness
 
     out = [("declared", stiffness)]
@@ -99,7 +108,13 @@ def _variants(stiffness, machine) -> list[tuple[str, object]]:
     return out
 
 
-def run_compliance_study(machine, model, stiffness, stress_free_mm=None, grid: int = 3) -> dict:
+def run_compliance_study(
+    machine: MachineSpec,
+    model: ErrorModel,
+    stiffness: ChainStiffness,
+    stress_free_mm: ArrayLike | None = None,
+    grid: int = 3,
+) -> dict[str, Any]:
     """The compliance section (module docstring) as a JSON-ready dict."""
     from cpm_model.joint_errors.chain import ErrorChain
     from cpm_model.joint_errors.compliance import CompliantErrorChain

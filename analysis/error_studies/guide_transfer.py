@@ -24,8 +24,10 @@ for every bending DOF the result does not depend on that value.
 from __future__ import annotations
 
 import itertools
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.joint_errors.guide_errors import GuideResponse, GuideStraightness
@@ -55,8 +57,11 @@ def _after_affine(d: np.ndarray, dp: np.ndarray) -> float:
 
 
 def straightness_transfer(
-    machine: MachineSpec, stiffness: ChainStiffness, grid: int = 5, stress_free_mm=None
-) -> dict:
+    machine: MachineSpec,
+    stiffness: ChainStiffness,
+    grid: int = 5,
+    stress_free_mm: ArrayLike | None = None,
+) -> dict[str, Any]:
     """The transfer of 1 µm of guide bow to the platform (module docstring), JSON-ready.
 
     grid: points per axis of the stroke-box grid (≥ 2); stress_free_mm [3]: readings

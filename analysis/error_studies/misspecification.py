@@ -29,9 +29,23 @@ base x and y) over the stroke box is what an inclinometer would see: the bars do
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+from cpm_model.core.validation import float_triple
+
+if TYPE_CHECKING:
+    from analysis.error_studies.parallelism_fit import TwistTruth
+    from calibration.ballbar_fits.fit import BallbarFit
+    from calibration.campaigns.measurements import BallbarMeasurements
+    from cpm_model.joint_errors.compliance import CompliantSolution
+    from cpm_model.joint_errors.model import ErrorModel
+    from cpm_model.machines.machine_file import MachineSpec
+    from cpm_model.machines.stiffness import ChainStiffness
 
 __all__ = [
     "CompliantTruth",
@@ -60,7 +74,7 @@ TRUTH_SIZE_DEG = 0.01
 """Largest truth angle [deg]; offsets get the same number in mm."""
 
 
-def pattern_vector(model, size_deg: float = TRUTH_SIZE_DEG) -> np.ndarray:
+def pattern_vector(model: ErrorModel, size_deg: float = TRUTH_SIZE_DEG) -> np.ndarray:
     """[m] the truth's error vector: TRUTH_PATTERN × size (rad for angles, mm)."""
     frac = np.resize(np.array(TRUTH_PATTERN), len(model))
     unit = np.array([np.radians(size_deg) if p.is_angle else size_deg for p in model.parameters])
@@ -73,7 +87,7 @@ def _model_with(model, keep, name):
     return ErrorModel(name=name, parameters=tuple(p for p in model.parameters if keep(p)))
 
 
-def without_tilt(model):
+def without_tilt(model: ErrorModel) -> ErrorModel | None:
     """The model less its ``tilt`` parameters (None when nothing would be left)."""
     params = [p for p in model.parameters if p.name != "tilt"]
     if not params or len(params) == len(model):
@@ -81,7 +95,7 @@ def without_tilt(model):
     return _model_with(model, lambda p: p.name != "tilt", f"{model.name} without tilt")
 
 
-def with_tilt(model):
+def with_tilt(model: ErrorModel) -> ErrorModel | None:
     """The model plus the ``tilt`` of every revolute joint that has a ``twist``
     (None when it has them all already)."""
     from cpm_model.joint_errors.model import (
@@ -99,8 +113,8 @@ def with_tilt(model):
     ordered = []
     for joint in JOINT_NAMES:
         for names in (
-            *PARAMETER_GROUPS["revolute"].values(),
-            *PARAMETER_GROUPS["prismatic"].values(),
+            *PARAMETER_GROUPS["revolute"].values(),  # type: ignore[attr-defined]  # dicts
+            *PARAMETER_GROUPS["prismatic"].values(),  # type: ignore[attr-defined]
         ):
             ordered += [
                 ErrorParameter(joint, n) for n in names if ErrorParameter(joint, n) in wanted
@@ -116,8 +130,8 @@ class FitAssumptions:
     """What a fit (or the truth) assumes: error model, stiffness, stress-free readings."""
 
     label: str
-    model: object
-    stiffness: object
+    model: ErrorModel
+    stiffness: ChainStiffness
     stress_free_mm: tuple[float, float, float]
 
 
@@ -130,9 +144,9 @@ class CompliantTruth:
 
     assumptions: FitAssumptions
     e: np.ndarray
-    base: object
+    base: TwistTruth
 
-    def solutions(self, d_rows_mm) -> list:
+    def solutions(self, d_rows_mm: ArrayLike) -> list[CompliantSolution]:
         """Compliant equilibria at the rows of d_rows_mm [n x 3]."""
         from cpm_model.joint_errors.compliance import compliant_chain
 
@@ -141,7 +155,7 @@ class CompliantTruth:
             d_rows_mm, self.e, a.stress_free_mm
         )
 
-    def lengths_mm(self, d_rows_mm) -> np.ndarray:
+    def lengths_mm(self, d_rows_mm: ArrayLike) -> np.ndarray:
         """Noise-free bar lengths [n] [mm]."""
         p = np.array([s.platform_position_mm for s in self.solutions(d_rows_mm)])
         return np.linalg.norm(p - self.base.ball_center_base_mm, axis=1)
@@ -161,7 +175,7 @@ class ExtendedFit:
     c_sigma: np.ndarray
     combination_sigma_mm: np.ndarray
     residuals_mm: np.ndarray
-    standard: object
+    standard: BallbarFit
 
     @property
     def rms_um(self) -> float:
@@ -195,12 +209,12 @@ def _function(n: int, r: int):
         gb = ca.SX.sym("gb", 3, r * n)
         offset = ca.SX.sym("offset_mm", 3, n)
         centre, d0 = ca.SX.sym("center_mm", 3), ca.SX.sym("d0_mm", 3)
-        h = []
+        h_rows = []
         for j in range(n):
             p = position_expr(x, d[:, j], d0) + ca.mtimes(gb[:, r * j : r * (j + 1)], c)
             p = p + offset[:, j]
-            h.append(ca.norm_2(p - (centre + FIT_LAYOUT.dq_mm(x))) - length[j])
-        h = ca.vertcat(*h)
+            h_rows.append(ca.norm_2(p - (centre + FIT_LAYOUT.dq_mm(x))) - length[j])
+        h = ca.vertcat(*h_rows)
         z = ca.vertcat(x, c)
         _FUNCTIONS[key] = ca.Function(
             "ballbar_extended",
@@ -217,15 +231,15 @@ def _compliant(assumptions, geometry):
 
 
 def fit_extended(
-    meas,
+    meas: BallbarMeasurements,
     assumptions: FitAssumptions,
     noise_sigma_um: float,
-    center_mm,
-    d0_mm,
-    machine,
-    errors=True,
+    center_mm: ArrayLike,
+    d0_mm: ArrayLike,
+    machine: MachineSpec,
+    errors: bool = True,
     passes: int = 1,
-):
+) -> ExtendedFit:
     """The extended fit of a campaign `meas` under `assumptions` (module docstring);
     center_mm: nominal fixed-ball centre q̄ (reduced frame) [mm]; d0_mm: d̄0 [mm];
     machine: the `MachineSpec` whose link lengths, carriages and attachments make the
@@ -366,14 +380,14 @@ def _tilt_signature(truth: CompliantTruth, strokes_mm, n_per_axis: int) -> dict:
 
 
 def run_misspecification(
-    machine,
-    model,
-    stiffness,
-    stress_free_mm=None,
+    machine: MachineSpec,
+    model: ErrorModel,
+    stiffness: ChainStiffness,
+    stress_free_mm: Sequence[float] | None = None,
     n_poses: int | None = None,
     seed: int = 1,
     grid: int = 3,
-) -> dict:
+) -> dict[str, Any]:
     """The mis-specification section (module docstring) as a JSON-ready dict, for the
     truth `twist_truth(machine)` with `model`'s errors at `pattern_vector`: a campaign
     of the machine's ball-bar pattern (n_poses, None: its ``[ballbar] poses``) with
@@ -392,10 +406,8 @@ def run_misspecification(
         raise InputError(f"machine: expected a MachineSpec, got {type(machine).__name__}")
     accuracy = machine.ballbar.accuracy_um
     sigma_um = accuracy / np.sqrt(3.0)
-    sf = tuple(
-        float(v) for v in (stiffness.stress_free_mm if stress_free_mm is None else stress_free_mm)
-    )
-    centre_sf = tuple(float(v) / 2.0 for v in machine.strokes_mm)
+    sf = float_triple(stiffness.stress_free_mm if stress_free_mm is None else stress_free_mm)
+    centre_sf = float_triple(float(v) / 2.0 for v in machine.strokes_mm)
     other_sf = (0.0, 0.0, 0.0) if np.allclose(sf, centre_sf) else centre_sf
     declared = FitAssumptions("declared", model, stiffness, sf)
     base = twist_truth(machine)
@@ -507,7 +519,7 @@ def _bias_sentences(section: dict) -> list[str]:
     ]
     for c in section["cases"]:
         kin = {n: abs(b) for n, b in c["bias_sigma"].items() if b is not None}
-        name = max(kin, key=kin.get) if kin else None
+        name = max(kin, key=lambda n: kin[n]) if kin else None
         combos = [abs(b) for b in c["combination_bias_sigma"]]
         text = f"- {c['case']}: kinematic parameters up to "
         text += f"{kin[name]:.3g} σ ({name})" if name is not None else "– (none fitted)"

@@ -30,9 +30,19 @@ of the length cost), so the study also runs at a perturbed design (seeded
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from cpm_model.joint_errors.model import ErrorModel
+    from cpm_model.kinematics.geometry import FullGeometry
+    from cpm_model.machines.machine_file import MachineSpec
+    from cpm_model.machines.stiffness import ChainStiffness
 
 __all__ = [
     "ErrorStudy",
@@ -65,13 +75,13 @@ ROTATION_SCALE_MM (0.01° ≙ 69.8 µm)."""
 _GRID = 3
 
 
-def compatibility_poses(strokes_mm, n_per_axis: int = _GRID) -> np.ndarray:
+def compatibility_poses(strokes_mm: Iterable[float], n_per_axis: int = _GRID) -> np.ndarray:
     """Grid of readings [n³ x 3, mm] spanning the stroke box (corners included)."""
     axes = [np.linspace(0.0, s, n_per_axis) for s in strokes_mm]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
-def perturbed_geometry(machine, seed: int = 0, angle_deg: float = 0.3):
+def perturbed_geometry(machine: MachineSpec, seed: int = 0, angle_deg: float = 0.3) -> FullGeometry:
     """A random actual chain near `machine`'s design (`geometry.perturb_design`)."""
     from cpm_model.kinematics.geometry import assemble, perturb_design
 
@@ -400,13 +410,13 @@ class ErrorStudy:
 
 
 def run_error_study(
-    machine,
-    model,
+    machine: MachineSpec,
+    model: ErrorModel,
     measure: str = "ballbar",
     seed: int = 0,
     grid: int = _GRID,
-    stiffness=None,
-    stress_free_mm=None,
+    stiffness: ChainStiffness | None = None,
+    stress_free_mm: Sequence[float] | None = None,
     misspec: bool = False,
 ) -> ErrorStudy:
     """The study of `model` on `machine` (a MachineSpec) at its design geometry and at
@@ -451,11 +461,19 @@ def run_error_study(
     if misspec:
         from analysis.error_studies.misspecification import run_misspecification
 
+        assert stiffness is not None  # refused above without it
+
         mis = run_misspecification(machine, model, stiffness, stress_free_mm, grid=grid)
     return ErrorStudy(machine.name, model.name, measure, tuple(points), compliance, mis)
 
 
-def nonlinear_check(geometry, model, direction, sizes, d_rows) -> list[float]:
+def nonlinear_check(
+    geometry: FullGeometry,
+    model: ErrorModel,
+    direction: ArrayLike,
+    sizes: Iterable[float],
+    d_rows: Iterable[np.ndarray],
+) -> list[float]:
     """Largest least-squares closure residual [mm] over poses d_rows for the error
     direction (parameter units rad/mm) scaled to each of `sizes`."""
     from cpm_model.joint_errors.chain import ErrorChain
@@ -564,7 +582,7 @@ def error_study_markdown(study: ErrorStudy) -> str:
     return text
 
 
-def write_error_study(study: ErrorStudy, directory, force: bool = False) -> list:
+def write_error_study(study: ErrorStudy, directory: str | Path, force: bool = False) -> list[Path]:
     """Write errors.json and report.md into `directory`, all or nothing."""
     import json
 
@@ -577,7 +595,9 @@ def write_error_study(study: ErrorStudy, directory, force: bool = False) -> list
     return write_files(directory, texts, force=force)
 
 
-def first_order_binding_mm(geometry, model, direction, d_rows) -> float:
+def first_order_binding_mm(
+    geometry: FullGeometry, model: ErrorModel, direction: ArrayLike, d_rows: ArrayLike
+) -> float:
     """Largest first-order closure mismatch [mm] over poses d_rows of the error
     `direction` (parameter units rad/mm): ‖(I − J_q J_q⁺) J_e e‖ (0 ⇔ compatible)."""
     from cpm_model.joint_errors.chain import ErrorChain

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -29,9 +28,6 @@ from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import shorten
 from cpm_model.core.validation import read_only
 from cpm_model.machines.plausibility import Finding
-
-if TYPE_CHECKING:
-    from calibration.campaigns.measurements import BallbarMeasurements, PositionMeasurements
 
 __all__ = [
     "ABSOLUTE_ZERO_C",
@@ -174,7 +170,7 @@ def checked_temperatures(
     return read_only(temp)
 
 
-def temperature_findings(meas: BallbarMeasurements | PositionMeasurements) -> list[Finding]:
+def temperature_findings(meas: object) -> list[Finding]:
     """Implausible (flagged, not refused) temperatures of a campaign: outside
     PLAUSIBLE_TEMP_C; one finding per column, naming its first such data row (1 = the
     first row after the header)."""
