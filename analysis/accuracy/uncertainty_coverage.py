@@ -33,6 +33,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from analysis.accuracy.error_budget import (
     BudgetDraw,
@@ -55,9 +56,9 @@ def budget_terms(
     budget: ErrorBudget,
     truth: ReducedParams,
     machine: MachineSpec,
-    d_mm,
-    center_mm,
-    start_mm,
+    d_mm: ArrayLike,
+    center_mm: ArrayLike,
+    start_mm: ArrayLike,
 ) -> tuple[SystematicTerm, ...]:
     """The budget's sources as declared terms (module docstring) for the poses d_mm
     [n x 3] in visiting order; truth: the machine with its pivot (reduced frame);

@@ -22,9 +22,11 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from analysis.circle_tests.plots import new_figure, save_figure_png
 from calibration.ballbar_fits.problem import position_expr
@@ -32,6 +34,12 @@ from calibration.statistics.identifiability import linearised_statistics
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import frozen_vector
 from cpm_model.kinematics.reduced_model import ReducedModel
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from analysis.circle_tests.simulation import KinematicModel
+    from calibration.ballbar_fits.fit import BallbarFit
 
 __all__ = [
     "ALIGNMENTS",
@@ -51,7 +59,7 @@ ALIGNMENTS = ("none", "centre", "rigid")
 _UM_PER_MM = 1000.0
 
 
-def stroke_grid(spacing_mm: float = 20.0, *, strokes_mm) -> tuple[np.ndarray, ...]:
+def stroke_grid(spacing_mm: float = 20.0, *, strokes_mm: ArrayLike) -> tuple[np.ndarray, ...]:
     """Reading grid axes (d1, d2, d3) [mm] over [0, Δd_i], ends included, step ≤ spacing_mm."""
     strokes = frozen_vector(strokes_mm, 3, "strokes_mm")
     spacing = float(spacing_mm)
@@ -65,7 +73,7 @@ def stroke_grid(spacing_mm: float = 20.0, *, strokes_mm) -> tuple[np.ndarray, ..
     return tuple(axes)
 
 
-def commanded_grid_mm(d_axes_mm, d0_mm) -> np.ndarray:
+def commanded_grid_mm(d_axes_mm: Sequence[ArrayLike], d0_mm: ArrayLike) -> np.ndarray:
     """Commanded points p_cmd = d + d̄0 (n1, n2, n3, 3) of a reading grid [mm, base frame]."""
     d = np.stack(np.meshgrid(*d_axes_mm, indexing="ij"), axis=-1)
     return d + np.asarray(d0_mm, dtype=float)
@@ -80,7 +88,7 @@ class WorkspaceMap:
     value_um: (n1, n2, n3) the field [µm]; label: what the field is.
     """
 
-    d_axes_mm: tuple[np.ndarray, np.ndarray, np.ndarray]
+    d_axes_mm: tuple[np.ndarray, ...]
     p_cmd_mm: np.ndarray
     value_um: np.ndarray
     label: str
@@ -116,14 +124,14 @@ def _rigid_fit(p_from: np.ndarray, p_to: np.ndarray) -> np.ndarray:
 
 
 def position_error_map(
-    truth,
-    controller,
+    truth: KinematicModel,
+    controller: KinematicModel,
     spacing_mm: float = 20.0,
     align: str = "none",
     label: str | None = None,
     *,
-    strokes_mm,
-    d0_mm,
+    strokes_mm: ArrayLike,
+    d0_mm: ArrayLike,
 ) -> WorkspaceMap:
     """|p_act − p_cmd| [µm] over the stroke box, p_act = truth.forward(controller.inverse(p_cmd)).
 
@@ -153,7 +161,13 @@ def position_error_map(
     )
 
 
-def fit_position_covariance_mm2(x, cov_x, d0_mm, d_mm, reference_d_mm=None) -> np.ndarray:
+def fit_position_covariance_mm2(
+    x: ArrayLike,
+    cov_x: ArrayLike,
+    d0_mm: ArrayLike,
+    d_mm: ArrayLike,
+    reference_d_mm: ArrayLike | None = None,
+) -> np.ndarray:
     """Covariance of p(d) [mm²], shape (..., 3, 3), from a ball-bar fit's Σ_x (fit units).
 
     x = [s1, s2, θz, s3, θx, θy, δq (, δl)] with s_i = 1 − cos γ_i (see
@@ -181,7 +195,12 @@ def fit_position_covariance_mm2(x, cov_x, d0_mm, d_mm, reference_d_mm=None) -> n
 
 
 def fit_sigma_map(
-    fit, spacing_mm: float = 20.0, label: str | None = None, *, strokes_mm, d0_mm
+    fit: BallbarFit,
+    spacing_mm: float = 20.0,
+    label: str | None = None,
+    *,
+    strokes_mm: ArrayLike,
+    d0_mm: ArrayLike,
 ) -> WorkspaceMap:
     """Predicted accuracy √trace(Σ) [µm] over the stroke box after a ball-bar fit.
 
@@ -207,7 +226,7 @@ def fit_sigma_map(
     )
 
 
-def map_slices_figure(maps: Sequence[WorkspaceMap], n_slices: int = 3):
+def map_slices_figure(maps: Sequence[WorkspaceMap], n_slices: int = 3) -> Figure:
     """Heat-map slices: one row per map, columns at n_slices heights d3 (bottom … top).
 
     Each panel is the map over commanded x, y [mm, base frame] at one grid level of
@@ -244,11 +263,14 @@ def map_slices_figure(maps: Sequence[WorkspaceMap], n_slices: int = 3):
             ax.set_ylabel("y [mm]", fontsize=8)
             ax.tick_params(labelsize=7)
         cax = fig.add_subplot(grid[row, n_slices])
+        assert image is not None  # n_slices >= 1
         fig.colorbar(image, cax=cax).set_label("µm", fontsize=8)
     fig.tight_layout()
     return fig
 
 
-def save_map_slices_png(maps: Sequence[WorkspaceMap], path, force: bool = False) -> Path:
+def save_map_slices_png(
+    maps: Sequence[WorkspaceMap], path: str | Path, force: bool = False
+) -> Path:
     """Write the heat-map slices of `maps` as one PNG, atomically."""
     return save_figure_png(map_slices_figure(maps), path, force=force)

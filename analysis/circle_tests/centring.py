@@ -30,10 +30,16 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from analysis.circle_tests.error_sources import ErrorSources
 from analysis.circle_tests.metrics import CircleMetrics, circle_metrics, ls_circle
-from analysis.circle_tests.simulation import CircleSpec, CircleTest, run_circle_test
+from analysis.circle_tests.simulation import (
+    CircleSpec,
+    CircleTest,
+    KinematicModel,
+    run_circle_test,
+)
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import frozen_vector
 
@@ -52,14 +58,14 @@ _UM_PER_MM = 1000.0
 
 
 def placed_pivot_mm(
-    truth,
-    controller,
+    truth: KinematicModel,
+    controller: KinematicModel,
     spec: CircleSpec,
     placement: str = "controller",
-    nominal=None,
-    calibrated=None,
-    fixed_mm=None,
-    offset_um=(0.0, 0.0, 0.0),
+    nominal: KinematicModel | None = None,
+    calibrated: KinematicModel | None = None,
+    fixed_mm: ArrayLike | None = None,
+    offset_um: ArrayLike = (0.0, 0.0, 0.0),
 ) -> np.ndarray:
     """The true pivot [3] [mm] (truth frame) of a placement (module docstring)."""
     offset = frozen_vector(offset_um, 3, "offset_um") / _UM_PER_MM
@@ -77,7 +83,7 @@ def placed_pivot_mm(
     return np.asarray(truth.forward(d), dtype=float) + offset
 
 
-def repivot(test: CircleTest, pivot_mm) -> CircleTest:
+def repivot(test: CircleTest, pivot_mm: ArrayLike) -> CircleTest:
     """The same test read by a bar pivoting at pivot_mm (truth frame): radial = ‖p − pivot‖ − R."""
     pivot = frozen_vector(pivot_mm, 3, "pivot_mm")
     traces = []
@@ -132,15 +138,15 @@ class CentringAnalysis:
 
 
 def centring_analysis(
-    truth,
-    controller,
+    truth: KinematicModel,
+    controller: KinematicModel,
     spec: CircleSpec,
     sources: ErrorSources | None = None,
     placement: str = "controller",
-    nominal=None,
-    calibrated=None,
-    fixed_mm=None,
-    offset_um=(0.0, 0.0, 0.0),
+    nominal: KinematicModel | None = None,
+    calibrated: KinematicModel | None = None,
+    fixed_mm: ArrayLike | None = None,
+    offset_um: ArrayLike = (0.0, 0.0, 0.0),
     test: CircleTest | None = None,
 ) -> CentringAnalysis:
     """Run (or take) a circular test and read it at the placed pivot (module docstring);
@@ -157,11 +163,11 @@ def centring_analysis(
     contribution = np.vstack(
         [p.radial_um - c.radial_um for p, c in zip(placed.traces, test.traces, strict=True)]
     )
-    first = []
+    first_rows = []
     for trace in test.traces:
         rel = trace.p_act_mm - test.center_actual_mm
-        first.append(-(rel @ e) / np.linalg.norm(rel, axis=-1))
-    first = np.vstack(first)
+        first_rows.append(-(rel @ e) / np.linalg.norm(rel, axis=-1))
+    first = np.vstack(first_rows)
     phi = np.concatenate([t.angle_rad for t in placed.traces])
     dr = np.concatenate([t.radial_um for t in placed.traces])
     centre_um, _, _ = ls_circle(phi, dr, test.spec.radius_mm)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from functools import partial
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import bounded_vector, check_fields, finite_float, frozen_vector
@@ -62,7 +63,7 @@ class Backlash:
         """True when no axis has backlash."""
         return not np.any(self.backlash_um)
 
-    def apply(self, u_mm) -> np.ndarray:
+    def apply(self, u_mm: ArrayLike) -> np.ndarray:
         """Carriage positions (M, 3) [mm] for screw positions u_mm (M, 3), periodic.
 
         u_mm is one period in time order; the play runs over two periods from a
@@ -115,7 +116,7 @@ class ServoLag:
         check_fields(self, following_error_um=partial(frozen_vector, size=3))
 
     @classmethod
-    def from_time_constants(cls, time_constant_ms, feed_mm_per_min: float) -> ServoLag:
+    def from_time_constants(cls, time_constant_ms: ArrayLike, feed_mm_per_min: float) -> ServoLag:
         """From loop time constants τ_i [ms] and the path feed F [mm/min]."""
         tau_s = frozen_vector(time_constant_ms, 3, "time_constant_ms") / 1000.0
         feed_mm_s = finite_float(feed_mm_per_min, "feed_mm_per_min") / 60.0
@@ -126,7 +127,7 @@ class ServoLag:
         """True when no axis lags."""
         return not np.any(self.following_error_um)
 
-    def apply(self, d_mm, path_radius_mm: float) -> np.ndarray:
+    def apply(self, d_mm: ArrayLike, path_radius_mm: float) -> np.ndarray:
         """Axis positions (M, 3) [mm] for commands d_mm (M, 3): one period, uniform in time.
 
         path_radius_mm: radius R of the commanded circle, which sets ωτ_i = e_i / R.
@@ -165,7 +166,7 @@ class CyclicError:
         """True when no axis has a cyclic error."""
         return not np.any(self.amplitude_um)
 
-    def apply(self, d_mm) -> np.ndarray:
+    def apply(self, d_mm: ArrayLike) -> np.ndarray:
         """Carriage positions (..., 3) [mm] for readings d_mm (..., 3)."""
         d = np.asarray(d_mm, dtype=float)
         return d + self.amplitude_um / _UM_PER_MM * np.sin(2.0 * np.pi * d / self.pitch_mm)
@@ -194,12 +195,12 @@ class ErrorSources:
         """True if a source reacts to the input's extremes (backlash)."""
         return self.backlash is not None and not self.backlash.is_zero
 
-    def apply(self, d_cmd_mm, path_radius_mm: float) -> np.ndarray:
+    def apply(self, d_cmd_mm: ArrayLike, path_radius_mm: float) -> np.ndarray:
         """Carriage positions (M, 3) [mm] for commanded readings (M, 3), one period in time."""
         d = _readings(d_cmd_mm)
         if self.servo_lag is not None and not self.servo_lag.is_zero:
             d = self.servo_lag.apply(d, path_radius_mm)
-        if self.needs_fine_sampling:
+        if self.backlash is not None and self.needs_fine_sampling:
             d = self.backlash.apply(d)
         if self.cyclic is not None and not self.cyclic.is_zero:
             d = self.cyclic.apply(d)

@@ -51,8 +51,14 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from analysis.circle_tests.simulation import CircleSpec, CircleTest, run_circle_test
+from analysis.circle_tests.simulation import (
+    CircleSpec,
+    CircleTest,
+    KinematicModel,
+    run_circle_test,
+)
 from cpm_model.core.exceptions import InputError
 from cpm_model.machines.builtin import CIRCLE_RADIUS_MM
 from cpm_model.machines.machine_file import MachineSpec
@@ -92,7 +98,9 @@ def _plane_points_mm(phi: np.ndarray, dr_um: np.ndarray, radius_mm: float) -> np
     return np.stack([rho * np.cos(phi), rho * np.sin(phi)], axis=-1)
 
 
-def ls_circle(angle_rad, radial_um, radius_mm: float) -> tuple[np.ndarray, float, np.ndarray]:
+def ls_circle(
+    angle_rad: ArrayLike, radial_um: ArrayLike, radius_mm: float
+) -> tuple[np.ndarray, float, np.ndarray]:
     """Geometric least-squares circle of ball-bar samples.
 
     Returns (centre_um (2,) along e_a, e_b relative to the pivot, radius_mm,
@@ -132,7 +140,7 @@ class DirectionMetrics:
         return {**asdict(self), "ls_center_um": list(self.ls_center_um)}
 
 
-def trace_metrics(angle_rad, radial_um, radius_mm: float) -> DirectionMetrics:
+def trace_metrics(angle_rad: ArrayLike, radial_um: ArrayLike, radius_mm: float) -> DirectionMetrics:
     """Max |Δr|, G about the LS centre and F_max / F_min of one direction."""
     phi, dr = _trace(angle_rad, radial_um)
     centre_um, _, dist_um = ls_circle(phi, dr, radius_mm)
@@ -151,7 +159,12 @@ def _sorted_by_angle(phi: np.ndarray, dr: np.ndarray) -> tuple[np.ndarray, np.nd
     return phi[order], dr[order]
 
 
-def hysteresis_um(ccw_angle_rad, ccw_radial_um, cw_angle_rad, cw_radial_um) -> float:
+def hysteresis_um(
+    ccw_angle_rad: ArrayLike,
+    ccw_radial_um: ArrayLike,
+    cw_angle_rad: ArrayLike,
+    cw_radial_um: ArrayLike,
+) -> float:
     """Circular hysteresis H: max |Δr_CW − Δr_CCW| at the same angle [µm].
 
     On a common angle grid the samples are compared directly; otherwise the CW
@@ -229,10 +242,10 @@ def _design(phi: np.ndarray, s: float) -> np.ndarray:
 
 
 def fit_diagnostics(
-    ccw_angle_rad,
-    ccw_radial_um,
-    cw_angle_rad,
-    cw_radial_um,
+    ccw_angle_rad: ArrayLike,
+    ccw_radial_um: ArrayLike,
+    cw_angle_rad: ArrayLike,
+    cw_radial_um: ArrayLike,
     radius_mm: float,
     axes: tuple[str, str] = ("X", "Y"),
 ) -> CircleDiagnostics:
@@ -332,7 +345,9 @@ def circle_metrics(test: CircleTest) -> CircleMetrics:
     )
 
 
-def xy_circle_error_um(truth_model, controller_model, machine: MachineSpec) -> float:
+def xy_circle_error_um(
+    truth_model: KinematicModel, controller_model: KinematicModel, machine: MachineSpec
+) -> float:
     """Max |radial error| [µm] of the paper's XY circle (R = `CIRCLE_RADIUS_MM` about
     the machine's ball-bar pivot, CW + CCW, inside its strokes).
 
@@ -340,6 +355,6 @@ def xy_circle_error_um(truth_model, controller_model, machine: MachineSpec) -> f
     the circle error that ``calibration.plans.comparison.compare_monte_carlo`` is given
     (the calibration package does not depend on analysis).
     """
-    spec = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=machine.ballbar.pivot_mm)
+    spec = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=np.array(machine.ballbar.pivot_mm))
     test = run_circle_test(truth_model, controller_model, spec, machine=machine)
     return circle_metrics(test).max_abs_radial_error_um

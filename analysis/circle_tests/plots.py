@@ -54,7 +54,7 @@ def _plain(value: float, fmt: str = ".1f") -> str:
     return text[1:] if text.startswith("+") else text
 
 
-def atomic_write_bytes(path, data: bytes, force: bool = False) -> Path:
+def atomic_write_bytes(path: str | Path, data: bytes, force: bool = False) -> Path:
     """Write bytes atomically (`cpm_model.core.guarded_files.atomic_write_text`)."""
     return atomic_write_text(path, data, force=force)
 
@@ -73,13 +73,13 @@ def figure_png_bytes(fig: Figure, dpi: int = 110) -> bytes:
     return buf.getvalue()
 
 
-def save_figure_png(fig: Figure, path, force: bool = False, dpi: int = 110) -> Path:
+def save_figure_png(fig: Figure, path: str | Path, force: bool = False, dpi: int = 110) -> Path:
     """Write a figure as PNG atomically (refuses to overwrite unless `force`)."""
     check_output_path(path, force)
     return atomic_write_bytes(path, figure_png_bytes(fig, dpi=dpi), force=force)
 
 
-def save_script_figures(namespace: dict, folder) -> Path:
+def save_script_figures(namespace: dict[str, object], folder: str | Path) -> Path:
     """Save every open pyplot figure and every `Figure` bound in `namespace` (a
     script's ``globals()``) as PNG files in `folder` (created); print and return it.
 
@@ -127,12 +127,12 @@ def polar_figure(test: CircleTest, metrics: CircleMetrics, title: str | None = N
     span = _nice_span(1.05 * peak)
     fig = new_figure(7.2, 8.0)
     ax = fig.add_axes((0.08, 0.215, 0.84, 0.66), projection="polar")
-    ax.set_rorigin(-2.0 * span)
+    ax.set_rorigin(-2.0 * span)  # type: ignore[attr-defined]  # a PolarAxes
     ax.set_ylim(-span, span)
     ticks = np.linspace(-span, span, 5)
     ax.set_yticks(ticks)
     ax.set_yticklabels([f"{_signed(t, 'g')} µm" for t in ticks], fontsize=8)
-    ax.set_rlabel_position(112.5)
+    ax.set_rlabel_position(112.5)  # type: ignore[attr-defined]
     ax.set_xticks(np.radians(np.arange(0, 360, 45)))
     names = {0: f"+{_AXIS[a]}", 90: f"+{_AXIS[b]}", 180: f"−{_AXIS[a]}", 270: f"−{_AXIS[b]}"}
     ax.set_xticklabels([names.get(int(d), f"{int(d)}°") for d in range(0, 360, 45)])
@@ -181,7 +181,9 @@ def polar_figure(test: CircleTest, metrics: CircleMetrics, title: str | None = N
     return fig
 
 
-def save_polar_png(test: CircleTest, metrics: CircleMetrics, path, force: bool = False) -> Path:
+def save_polar_png(
+    test: CircleTest, metrics: CircleMetrics, path: str | Path, force: bool = False
+) -> Path:
     """Write the polar plot PNG atomically."""
     check_output_path(path, force)
     return save_figure_png(polar_figure(test, metrics), path, force=force)
@@ -208,6 +210,6 @@ def trace_csv_text(test: CircleTest, frame: str | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def save_trace_csv(test: CircleTest, path, force: bool = False) -> Path:
+def save_trace_csv(test: CircleTest, path: str | Path, force: bool = False) -> Path:
     """Write the trace CSV atomically."""
     return atomic_write_text(path, trace_csv_text(test), force=force)

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from analysis.circle_tests.error_sources import ErrorSources, fine_samples_needed
 from cpm_model.core.exceptions import InputError
@@ -68,10 +69,10 @@ _UM_PER_MM = 1000.0
 class KinematicModel(Protocol):
     """A kinematic model: vectorised forward and inverse kinematics in mm."""
 
-    def forward(self, d_mm) -> np.ndarray:
+    def forward(self, d_mm: ArrayLike) -> np.ndarray:
         """Actuator readings d_mm (..., 3) → platform points p_mm (..., 3)."""
 
-    def inverse(self, p_mm) -> np.ndarray:
+    def inverse(self, p_mm: ArrayLike) -> np.ndarray:
         """Platform points p_mm (..., 3) → actuator readings d_mm (..., 3)."""
 
 
@@ -142,7 +143,7 @@ class CircleSpec:
         step = 2.0 * np.pi * np.arange(n) / n
         return step if direction == "ccw" else np.mod(-step, 2.0 * np.pi)
 
-    def unit_vectors(self, angle_rad) -> np.ndarray:
+    def unit_vectors(self, angle_rad: ArrayLike) -> np.ndarray:
         """u(φ) = cos φ e_a + sin φ e_b, shape (..., 3)."""
         phi = np.asarray(angle_rad, dtype=float)
         a, b = self.axes
@@ -151,7 +152,7 @@ class CircleSpec:
         u[..., b] = np.sin(phi)
         return u
 
-    def points_mm(self, angle_rad) -> np.ndarray:
+    def points_mm(self, angle_rad: ArrayLike) -> np.ndarray:
         """Commanded points c_cmd + R u(φ), shape (..., 3), controller frame [mm]."""
         return self.center_mm + self.radius_mm * self.unit_vectors(angle_rad)
 
@@ -215,7 +216,7 @@ class CircleTest:
         return self.ccw, self.cw
 
 
-def check_strokes(controller, spec: CircleSpec, machine: MachineSpec) -> None:
+def check_strokes(controller: KinematicModel, spec: CircleSpec, machine: MachineSpec) -> None:
     """Raise InputError naming the first commanded point (CCW order) outside the strokes.
 
     The readings controller.inverse(p_cmd) must lie in the machine's stroke box
@@ -253,8 +254,8 @@ def _readings(controller, spec: CircleSpec, direction: str, sources: ErrorSource
 
 
 def run_circle_test(
-    truth,
-    controller,
+    truth: KinematicModel,
+    controller: KinematicModel,
     spec: CircleSpec,
     sources: ErrorSources | None = None,
     *,

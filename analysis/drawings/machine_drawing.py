@@ -10,11 +10,17 @@ frame in millimetres.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.machines.machine_file import MachineSpec
+
+if TYPE_CHECKING:
+    import pinocchio as pin
+    from matplotlib.figure import Figure
 
 __all__ = ["body_placements", "draw_machine", "machine_figure", "shape_polygons_mm"]
 
@@ -45,7 +51,7 @@ def _check(spec, d_mm) -> np.ndarray:
     return d
 
 
-def body_placements(spec: MachineSpec, d_mm=None) -> dict:
+def body_placements(spec: MachineSpec, d_mm: ArrayLike | None = None) -> dict[str, pin.SE3]:
     """{body name: pinocchio.SE3 body → base frame [m]} at readings d_mm [mm]
     (default: the centre of the stroke box), from the closed-loop solve."""
     import pinocchio as pin
@@ -95,7 +101,9 @@ def _local_polygons(shape) -> list[np.ndarray]:
     ]
 
 
-def shape_polygons_mm(spec: MachineSpec, d_mm=None):
+def shape_polygons_mm(
+    spec: MachineSpec, d_mm: ArrayLike | None = None
+) -> tuple[list[np.ndarray], list[str]]:
     """(polygons, roles): every shape's facets in the base frame [mm] at readings
     d_mm, each polygon [k x 3], with the shape role of each polygon."""
     from cpm_model.machines.shapes import machine_shapes
@@ -126,7 +134,12 @@ def _shaded(polygons, roles) -> np.ndarray:
     return np.array(colours)
 
 
-def machine_figure(spec: MachineSpec, d_mm=None, elev_deg: float = 22.0, azim_deg: float = -58.0):
+def machine_figure(
+    spec: MachineSpec,
+    d_mm: ArrayLike | None = None,
+    elev_deg: float = 22.0,
+    azim_deg: float = -58.0,
+) -> Figure:
     """A matplotlib Figure of the machine at readings d_mm [mm] (default: the
     centre of the stroke box), base frame axes in mm, viewed from elev/azim [deg]."""
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
@@ -162,7 +175,9 @@ def machine_figure(spec: MachineSpec, d_mm=None, elev_deg: float = 22.0, azim_de
     return fig
 
 
-def draw_machine(spec: MachineSpec, d_mm, path, force: bool = False, dpi: int = 110) -> Path:
+def draw_machine(
+    spec: MachineSpec, d_mm: ArrayLike | None, path: str | Path, force: bool = False, dpi: int = 110
+) -> Path:
     """Render the machine at readings d_mm [mm] (None: centre of the stroke box)
     to a PNG at `path` (atomic; refuses to overwrite unless `force`)."""
     from analysis.circle_tests.plots import save_figure_png

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -144,7 +145,7 @@ class ExplanationSearch:
 def _fits(machine: MachineSpec, seed: int):
     """(truth, ball of each scenario, calibrated controller and identified ball per ball):
     the paper's identified result on the machine's d̄0, its pivot q̄."""
-    truth = dataclasses.replace(default_truth(), d0_mm=machine.d0_mm)
+    truth = dataclasses.replace(default_truth(), d0_mm=np.array(machine.d0_mm))
     q = np.array(machine.ballbar.pivot_mm)
     placed = setup_truth(truth, None, q)
     out = {}
@@ -157,9 +158,9 @@ def _fits(machine: MachineSpec, seed: int):
 def explanation_search(
     machine: MachineSpec,
     seed: int = 0,
-    backlash_um=BACKLASH_GRID_UM,
-    servo_um=SERVO_GRID_UM,
-    periodic_um=PERIODIC_GRID_UM,
+    backlash_um: Iterable[float] = BACKLASH_GRID_UM,
+    servo_um: Iterable[float] = SERVO_GRID_UM,
+    periodic_um: Iterable[float] = PERIODIC_GRID_UM,
     tolerance: float = 0.10,
     points: int = 360,
 ) -> ExplanationSearch:
@@ -175,9 +176,9 @@ def explanation_search(
     rows = []
     for b, e, a in itertools.product(backlash_um, servo_um, periodic_um):
         sources = ErrorSources(
-            backlash=Backlash((b, b, 0.0)),
-            servo_lag=ServoLag((e, 0.0, 0.0)),
-            cyclic=CyclicError((a, a, 0.0), (_PITCH_MM,) * 3),
+            backlash=Backlash(np.array([b, b, 0.0])),
+            servo_lag=ServoLag(np.array([e, 0.0, 0.0])),
+            cyclic=CyclicError(np.array([a, a, 0.0]), np.full(3, _PITCH_MM)),
         )
         before = run_circle_test(truth_model, nominal, spec_q, sources, machine=machine)
         after_tests = {}

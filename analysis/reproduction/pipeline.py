@@ -14,7 +14,10 @@ from __future__ import annotations
 import html
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -27,7 +30,12 @@ from analysis.accuracy.workspace_map import (
 from analysis.circle_tests.centring import CentringAnalysis, centring_analysis
 from analysis.circle_tests.metrics import CircleMetrics, circle_metrics
 from analysis.circle_tests.plots import figure_png_bytes, polar_figure
-from analysis.circle_tests.simulation import CircleSpec, CircleTest, run_circle_test
+from analysis.circle_tests.simulation import (
+    CircleSpec,
+    CircleTest,
+    KinematicModel,
+    run_circle_test,
+)
 from analysis.reproduction.explain import (
     explanation_paragraph,
     explanation_search,
@@ -42,6 +50,7 @@ from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import write_files
 from cpm_model.kinematics.eta_slots import BETA_SYMBOLS, GAMMA_SLOTS, beta_items
 from cpm_model.kinematics.nominal_model import NominalModel
+from cpm_model.kinematics.params import ReducedParams
 from cpm_model.kinematics.reduced_model import ReducedModel
 from cpm_model.machines.builtin import (
     CIRCLE_RADIUS_MM,
@@ -95,10 +104,10 @@ class Reproduction:
     report: dict
     before: tuple[CircleTest, CircleMetrics]
     after: tuple[CircleTest, CircleMetrics]
-    workspace: tuple[WorkspaceMap, WorkspaceMap, WorkspaceMap]
+    workspace: tuple[WorkspaceMap, ...]
     seed: int
     elapsed_s: float
-    centring: tuple[CentringAnalysis, CentringAnalysis] | None = None
+    centring: tuple[CentringAnalysis, ...] | None = None
     placement: dict | None = None
     setup_variant: dict | None = None
     paper_ball: dict | None = None
@@ -136,6 +145,7 @@ class Reproduction:
 
     def summary(self) -> dict:
         """Key figures, JSON-ready."""
+        assert self.machine is not None  # `reproduce` sets it
         before, after = self.before[1], self.after[1]
         return {
             "machine": {
@@ -205,8 +215,8 @@ def reproduce(
     seed: int = 0,
     verify_samples: int = 500,
     pivot: str = "controller",
-    pivot_offset_um=(0.0, 0.0, 0.0),
-    pivot_at_mm=None,
+    pivot_offset_um: Sequence[float] = (0.0, 0.0, 0.0),
+    pivot_at_mm: Sequence[float] | None = None,
     explain: bool = False,
     *,
     machine: MachineSpec,
@@ -233,7 +243,7 @@ def reproduce(
         strokes_mm=machine.strokes_mm,
         designs=machine.designs(),
     )
-    truth = replace(default_truth(), d0_mm=machine.d0_mm)
+    truth = replace(default_truth(), d0_mm=np.array(machine.d0_mm))
     bb = machine.ballbar
     meas = simulate_ballbar(truth, machine, seed=seed)
     fit = fit_ballbar(meas, center_mm=bb.pivot_mm, d0_mm=truth.d0_mm)
@@ -291,7 +301,7 @@ def reproduce(
     )
 
 
-def setup_variant(truth, machine: MachineSpec, seed: int = 0) -> dict:
+def setup_variant(truth: ReducedParams, machine: MachineSpec, seed: int = 0) -> dict[str, Any]:
     """The same experiment with the pivot located as a real campaign does (JSON-ready).
 
     The ball is located with the nominal controller at q̄ before the campaign
@@ -335,7 +345,12 @@ def setup_variant(truth, machine: MachineSpec, seed: int = 0) -> dict:
     }
 
 
-def paper_ball_pivot(truth_model, nominal, calibrated, machine: MachineSpec) -> dict:
+def paper_ball_pivot(
+    truth_model: KinematicModel,
+    nominal: KinematicModel,
+    calibrated: KinematicModel,
+    machine: MachineSpec,
+) -> dict[str, Any]:
     """The XY circles read with the ball at the paper's q̄ + δq, left in place (JSON-ready).
 
     Before: nominal controller about q̄; after: calibrated controller about q̄. This is
@@ -557,6 +572,7 @@ def _comparison_paragraph(rep: Reproduction) -> str:
 
 def _workspace_sentence(rep: Reproduction) -> str:
     before, after, sigma = (float(m.value_um.max()) for m in rep.workspace)
+    assert rep.machine is not None  # `reproduce` sets it
     return (
         f"Over the whole {rep.machine.stroke_box_text()} stroke box of machine "
         f"{rep.machine.name!r} (grid {_MAP_SPACING_MM:g} mm, best "
@@ -576,6 +592,7 @@ def _markdown(rep: Reproduction) -> str:
     ph, pr, ch, cr = _tables(rep)
     v = rep.verification
     machine = rep.machine
+    assert machine is not None  # `reproduce` sets it
     bb = machine.ballbar
 
     def table(head, rows):
@@ -677,9 +694,9 @@ def _html(rep: Reproduction) -> str:
     )
 
 
-def write_reproduction(rep: Reproduction, directory, force: bool = False):
+def write_reproduction(rep: Reproduction, directory: str | Path, force: bool = False) -> list[Path]:
     """Write report.md, report.html, the polar plots, fit.json, ballbar.csv, summary.json."""
-    files = {
+    files: dict[str, str | bytes] = {
         "report.md": _markdown(rep),
         "report.html": _html(rep),
         "polar_before.png": figure_png_bytes(
