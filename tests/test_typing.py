@@ -17,15 +17,20 @@ with most unannotated public functions::
 from __future__ import annotations
 
 import ast
+import functools
 import sys
-import tomllib
 from collections.abc import Iterator
 from pathlib import Path
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:
+    import tomli as tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("cpm_model", "calibration", "analysis", "cpm")
 # Measured by `python tests/test_typing.py` (the share, in %, rounded down to 0.1).
-ANNOTATED_FLOOR = 46.8
+ANNOTATED_FLOOR = 86.3
 
 Function = ast.FunctionDef | ast.AsyncFunctionDef
 
@@ -41,6 +46,11 @@ def _is_public_module(path: Path) -> bool:
 
 def _library_files() -> list[Path]:
     return sorted(path for package in PACKAGES for path in (ROOT / package).rglob("*.py"))
+
+
+@functools.cache
+def _tree(path: Path) -> ast.Module:
+    return ast.parse(path.read_text(encoding="utf-8"))
 
 
 def _is_static(function: Function) -> bool:
@@ -84,7 +94,7 @@ def annotation_counts() -> dict[str, tuple[int, int]]:
     for path in _library_files():
         if not _is_public_module(path):
             continue
-        found = list(public_functions(ast.parse(path.read_text(encoding="utf-8"))))
+        found = list(public_functions(_tree(path)))
         if found:
             out[_module_name(path)] = (sum(fully_annotated(f, m) for f, m in found), len(found))
     return out
@@ -139,13 +149,14 @@ def test_strict_modules_are_fully_annotated() -> None:
         files = _files_of(pattern)
         assert files, f"pyproject [tool.mypy] strict module {pattern!r} names no file"
         for path in files:
-            tree = ast.parse(path.read_text(encoding="utf-8"))
             loose = [
                 f"{f.name} (line {f.lineno})"
-                for f, method in all_functions(tree)
+                for f, method in all_functions(_tree(path))
                 if not fully_annotated(f, method)
             ]
-            assert not loose, f"{path.relative_to(ROOT)} is strict but {', '.join(loose)} lack annotations"
+            assert not loose, (
+                f"{path.relative_to(ROOT)} is strict but {', '.join(loose)} lack annotations"
+            )
 
 
 def test_strict_modules_are_strict_in_both_ways() -> None:
@@ -181,7 +192,9 @@ def test_the_measure_counts_what_it_should() -> None:
 if __name__ == "__main__":
     counts = annotation_counts()
     done, total = sum(a for a, _ in counts.values()), sum(n for _, n in counts.values())
-    print(f"{done}/{total} public functions and methods fully annotated: {100 * done / total:.1f} %")
+    print(
+        f"{done}/{total} public functions and methods fully annotated: {100 * done / total:.1f} %"
+    )
     if "-v" in sys.argv[1:]:
         for name, (a, n) in sorted(counts.items(), key=lambda kv: kv[1][0] - kv[1][1]):
             if a < n:
