@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -68,7 +69,7 @@ def budget_terms(
     d = np.asarray(d_mm, dtype=float)
     zero = np.zeros(3)
 
-    def lengths(draw=None, **fields) -> np.ndarray:
+    def lengths(draw: BudgetDraw | None = None, **fields: Any) -> np.ndarray:
         part = ErrorBudget(approach=budget.approach, **fields)
         return budget_lengths_mm(truth, part, d, center_mm, machine, start_mm, draw)
 
@@ -115,7 +116,7 @@ def budget_terms(
     return tuple(terms)
 
 
-def _um(values) -> str:
+def _um(values: ArrayLike) -> str:
     return ", ".join(f"{v:g}" for v in np.asarray(values, dtype=float))
 
 

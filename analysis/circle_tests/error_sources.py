@@ -34,7 +34,7 @@ __all__ = ["Backlash", "CyclicError", "ErrorSources", "ServoLag", "fine_samples_
 _UM_PER_MM = 1000.0
 
 
-def _readings(d_mm) -> np.ndarray:
+def _readings(d_mm: ArrayLike) -> np.ndarray:
     d = np.asarray(d_mm, dtype=float)
     if d.ndim != 2 or d.shape[1] != 3 or d.shape[0] < 2:
         raise InputError(f"d_mm: expected readings of shape (M >= 2, 3), got {d.shape}")

@@ -80,7 +80,7 @@ _AXIS = "XYZ"
 _SIGN_OFFSET_RAD = 1e-9
 
 
-def _trace(angle_rad, radial_um) -> tuple[np.ndarray, np.ndarray]:
+def _trace(angle_rad: ArrayLike, radial_um: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     phi = np.asarray(angle_rad, dtype=float).reshape(-1)
     dr = np.asarray(radial_um, dtype=float).reshape(-1)
     if phi.shape != dr.shape or phi.size < 3:

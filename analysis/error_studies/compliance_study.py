@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 if TYPE_CHECKING:
+    from cpm_model.joint_errors.compliance import CompliantErrorChain
     from cpm_model.joint_errors.model import ErrorModel
     from cpm_model.machines.machine_file import MachineSpec
     from cpm_model.machines.stiffness import ChainStiffness
@@ -67,7 +68,9 @@ def compliance_poses(strokes_mm: Iterable[float], n_per_axis: int = 3) -> np.nda
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
-def _case(compliant, d_rows, e, d_sf) -> dict:
+def _case(
+    compliant: CompliantErrorChain, d_rows: ArrayLike, e: ArrayLike, d_sf: np.ndarray
+) -> dict[str, Any]:
     sols = compliant.equilibria(d_rows, e, d_sf)
     ref = compliant.solve(d_sf, e)
     disp = np.array([s.displacement_mm for s in sols])

@@ -31,6 +31,7 @@ from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.joint_errors.guide_errors import GuideResponse, GuideStraightness
+from cpm_model.kinematics.geometry import FullGeometry
 from cpm_model.machines.machine_file import MachineSpec
 from cpm_model.machines.stiffness import ChainStiffness
 
@@ -39,7 +40,7 @@ __all__ = ["straightness_transfer", "straightness_transfer_sentence"]
 _AXES = "XYZ"
 
 
-def _bow_directions(geometry, guide: int, axis: int) -> np.ndarray:
+def _bow_directions(geometry: FullGeometry, guide: int, axis: int) -> np.ndarray:
     """Directions [3 x 3]: guide `guide` bows along base axis `axis` (⟂ its axis)."""
     out = []
     for i, limb in enumerate(geometry.limbs):
@@ -91,7 +92,9 @@ def straightness_transfer(
             lateral = np.zeros(12, dtype=bool)
             lateral[[4 * guide, 4 * guide + 1]] = True
 
-            def platform_um(mask, g=g, g_sf=g_sf):
+            def platform_um(
+                mask: np.ndarray, g: np.ndarray = g, g_sf: np.ndarray = g_sf
+            ) -> np.ndarray:
                 return 1e3 * np.array(
                     [
                         a @ (gk * mask) + b @ (g_sf * mask)

@@ -118,7 +118,7 @@ def bar_length_propagation(
     )
 
 
-def _physical(values, slots) -> dict:
+def _physical(values: ArrayLike, slots: Sequence[int]) -> dict[str, Any]:
     """k [ppm], θ [deg], δq [mm] of fit-unit values (k = 1 − v: σ and |shift| alike)."""
     v = np.asarray(values, dtype=float)
     return {

@@ -79,7 +79,7 @@ _RECORD = re.compile(r"\s*#\s*machine\s*:", re.IGNORECASE)
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
 
-def _frozen(value, key: str) -> np.ndarray:
+def _frozen(value: ArrayLike, key: str) -> np.ndarray:
     """A read-only 1-D copy: integers for pose indices, line numbers and counts,
     booleans for the settled flags."""
     dtype = int if key in _INTEGER_FIELDS else bool if key == "settled" else float

@@ -94,7 +94,9 @@ def compensate_position(
     return dataclasses.replace(meas, d_mm=_compensated_readings(meas, scale_alpha_ppm_per_K))
 
 
-def _compensated_readings(meas, alpha_ppm_per_K) -> np.ndarray:
+def _compensated_readings(
+    meas: BallbarMeasurements | PositionMeasurements, alpha_ppm_per_K: ArrayLike
+) -> np.ndarray:
     temp = axis_temperatures_C(meas)
     if temp is None:
         raise InputError(

@@ -86,7 +86,7 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return np.stack(rows, -2)
 
 
-def _exp3(omega) -> np.ndarray:
+def _exp3(omega: ArrayLike) -> np.ndarray:
     import pinocchio as pin  # loaded on first use
 
     return np.array(pin.exp3(np.asarray(omega, dtype=float)))
@@ -133,7 +133,9 @@ class Registration:
         return (np.asarray(p_reduced_mm, dtype=float) - self.translation_mm) @ self.rotation
 
 
-def _model(s, theta, d_mm, d0_mm) -> tuple[np.ndarray, np.ndarray]:
+def _model(
+    s: ArrayLike, theta: ArrayLike, d_mm: np.ndarray, d0_mm: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(p_reduced [n x 3], N [3 x 3]) of the reduced model with factors c = 1 − s."""
     normals = reduced_normals(theta)
     b = (1.0 - np.asarray(s)) * (d_mm + d0_mm)

@@ -141,7 +141,7 @@ def thermal_flags(section: dict[str, Any], sigma_k_ppm: Iterable[float] | None =
     return flags
 
 
-def _list(values, spec: str) -> str:
+def _list(values: Iterable[float], spec: str) -> str:
     return ", ".join(format(v, spec) for v in values)
 
 

@@ -18,6 +18,7 @@ than σ).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -103,7 +104,7 @@ def _gauge_section(fit: TrackerFit) -> dict:
     }
 
 
-def _kinematic_registration_correlation(corr: np.ndarray, names) -> dict:
+def _kinematic_registration_correlation(corr: np.ndarray, names: Sequence[str]) -> dict:
     block = np.abs(np.asarray(corr)[:6, 6:])
     top = block.argmax(axis=1)
     return {

@@ -117,7 +117,9 @@ def interleaved_folds(n_rows: int, k: int) -> tuple[np.ndarray, ...]:
     return tuple(np.arange(f, n_rows, k) for f in range(k))
 
 
-def _folds_for(n_rows: int, n_params: int, k: int | None, rows_per_pose: int = 1):
+def _folds_for(
+    n_rows: int, n_params: int, k: int | None, rows_per_pose: int = 1
+) -> tuple[np.ndarray, ...] | None:
     """The folds, k reduced (from DEFAULT_FOLDS) until every training set is redundant."""
     if k is not None:
         folds = interleaved_folds(n_rows, k)

@@ -117,7 +117,7 @@ class MonteCarloResult:
         return np.sqrt(self.mean_shift_bounded**2 + spread2)
 
 
-def _refit(fit, lengths, bounded: bool) -> np.ndarray:
+def _refit(fit: BallbarFit, lengths: np.ndarray, bounded: bool) -> np.ndarray:
     """Refit the datasets lengths [m x N] from the fit (its Jacobian norms as scaling)."""
     out = fit_ballbar_batch(
         fit.measurements.d_mm,

@@ -37,7 +37,9 @@ _BALLBAR_LABELS = {
 """Parameter names (file units) of the ball-bar fit variables."""
 
 
-def _too_few_distinct(path: str, n: int, distinct: int, dup, need: int, what: str) -> None:
+def _too_few_distinct(
+    path: str, n: int, distinct: int, dup: tuple[int, int] | None, need: int, what: str
+) -> None:
     if distinct >= need:
         return
     repeated = f" (data rows {dup[0]} and {dup[1]} are the same pose)" if dup else ""
