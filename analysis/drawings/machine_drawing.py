@@ -9,6 +9,7 @@ frame in millimetres.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -22,13 +23,15 @@ if TYPE_CHECKING:
     import pinocchio as pin
     from matplotlib.figure import Figure
 
+    from cpm_model.machines.shapes import Shape
+
 __all__ = ["body_placements", "draw_machine", "machine_figure", "shape_polygons_mm"]
 
 _SEGMENTS = 24  # facets around a cylinder or sphere
 _LIGHT = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
 
 
-def _check(spec, d_mm) -> np.ndarray:
+def _check(spec: MachineSpec, d_mm: ArrayLike | None) -> np.ndarray:
     if not isinstance(spec, MachineSpec):
         raise InputError(f"machine: expected a MachineSpec, got {type(spec).__name__}")
     lower, upper = spec.stroke_box_mm()
@@ -68,7 +71,7 @@ def body_placements(spec: MachineSpec, d_mm: ArrayLike | None = None) -> dict[st
     return {name: data.oMf[model.getFrameId(name)].copy() for name in BODY_NAMES}
 
 
-def _local_polygons(shape) -> list[np.ndarray]:
+def _local_polygons(shape: Shape) -> list[np.ndarray]:
     """Polygons [k x 3] of a shape in its own frame (local z = axis) [m]."""
     if shape.kind == "box":
         hx, hy, hz = np.asarray(shape.size_m) / 2.0
@@ -121,7 +124,7 @@ def shape_polygons_mm(
     return polygons, roles
 
 
-def _shaded(polygons, roles) -> np.ndarray:
+def _shaded(polygons: Sequence[np.ndarray], roles: Sequence[str]) -> np.ndarray:
     from cpm_model.machines.shapes import ROLE_RGBA
 
     colours = []

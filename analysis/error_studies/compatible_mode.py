@@ -33,6 +33,7 @@ for every pose only when κ is the same in all three.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -147,7 +148,7 @@ class ModeCharacter:
     def laws(self) -> dict:
         """Which laws of the reading hold within LAW_RTOL (module docstring)."""
 
-        def small(x):
+        def small(x: float | None) -> bool:
             return x is not None and x < LAW_RTOL
 
         ratio = self.gain_over_twist_per_length
@@ -228,7 +229,7 @@ class ModeCharacter:
         }
 
 
-def _links(chain, e) -> tuple:
+def _links(chain: ErrorChain, e: np.ndarray | Sequence[float]) -> tuple[LinkTwist, ...]:
     """LinkTwist of the six links for the physical error vector e."""
     axes = chain.joint_axes(e)
     out = []
@@ -247,13 +248,13 @@ def _links(chain, e) -> tuple:
     return tuple(out)
 
 
-def _rms(x) -> float:
+def _rms(x: ArrayLike) -> float:
     return float(np.sqrt(np.mean(np.square(x))))
 
 
 def characterise_mode(
     chain: ErrorChain,
-    e: ArrayLike,
+    e: np.ndarray | Sequence[float],
     shift_mm: ArrayLike,
     rotation_rad: ArrayLike,
     positions_mm: ArrayLike,

@@ -73,7 +73,14 @@ def length_correction_mm(
     return np.linalg.norm(p + sag - q, axis=-1) - np.linalg.norm(p - q, axis=-1)
 
 
-def _fit_at(meas, center_mm, d0_mm, sag, options, start=None):
+def _fit_at(
+    meas: BallbarMeasurements,
+    center_mm: ArrayLike,
+    d0_mm: ArrayLike,
+    sag: np.ndarray,
+    options: dict[str, Any],
+    start: ReducedParams | None = None,
+) -> tuple[BallbarFit, np.ndarray, int]:
     """(fit, Δ, rounds): the fixed point of fit ↔ length correction for deflection sag."""
     params = start
     correction = np.zeros(meas.n_poses)
@@ -88,6 +95,7 @@ def _fit_at(meas, center_mm, d0_mm, sag, options, start=None):
         params = fit.params
         if params is not None and np.max(np.abs(change)) < _SETTLED_MM and rounds > 1:
             return fit, correction, rounds
+    assert fit is not None  # _ROUNDS >= 1
     return fit, correction, _ROUNDS
 
 
@@ -140,7 +148,9 @@ def fit_ballbar_loaded(
     )
 
 
-def _factor_uncertainty(fit: BallbarFit, meas, center_mm, sag, c: float):
+def _factor_uncertainty(
+    fit: BallbarFit, meas: BallbarMeasurements, center_mm: ArrayLike, sag: np.ndarray, c: float
+) -> tuple[float, dict[str, float]]:
     """σ(c) and {name: corr(c, x_name)} from the joint Jacobian [J_x, ∂h/∂c] at the fit."""
     step = 1e-4
     plus = length_correction_mm(fit.params, meas.d_mm, center_mm, (c + step) * sag)

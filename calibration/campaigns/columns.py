@@ -112,7 +112,7 @@ def column_values(
     return out
 
 
-def _check_times(t_s: np.ndarray, where) -> None:
+def _check_times(t_s: np.ndarray, where: Callable[..., str]) -> None:
     back = np.flatnonzero(np.diff(t_s) < 0)
     if back.size:
         j = int(back[0]) + 1
@@ -122,7 +122,7 @@ def _check_times(t_s: np.ndarray, where) -> None:
         )
 
 
-def _check_absolute(temp_C: np.ndarray, where) -> None:
+def _check_absolute(temp_C: np.ndarray, where: Callable[..., str]) -> None:
     below = np.flatnonzero(temp_C < ABSOLUTE_ZERO_C)
     if below.size:
         j = int(below[0])
@@ -132,7 +132,7 @@ def _check_absolute(temp_C: np.ndarray, where) -> None:
         )
 
 
-def _vector(value, name: str, n: int, width: int | None = None) -> np.ndarray:
+def _vector(value: ArrayLike, name: str, n: int, width: int | None = None) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):

@@ -171,7 +171,13 @@ def _with_repeats(rest: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return np.concatenate([ref, rest[:half], ref, rest[half:], ref])
 
 
-def _balanced(rest, ref, jacobian, drift, n) -> np.ndarray:
+def _balanced(
+    rest: np.ndarray,
+    ref: np.ndarray,
+    jacobian: ArrayLike | None,
+    drift: ArrayLike | None,
+    n: int,
+) -> np.ndarray:
     """The non-reference poses ordered by :func:`_balance` from the interleaved order."""
     if jacobian is None or drift is None:
         raise InputError("order 'balanced': needs the campaign's Jacobian and drift columns")

@@ -10,12 +10,14 @@ pattern, their ratios and, with a Monte Carlo comparison, its spreads;
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 if TYPE_CHECKING:
-    from calibration.plans.comparison import PlanComparison
+    from calibration.plans.comparison import MonteCarloSpread, PlanComparison
     from calibration.plans.planning import BallbarPlan
 
 __all__ = ["plan_figures", "plan_report"]
@@ -32,7 +34,7 @@ def _unit(name: str) -> tuple[str, float]:
     return _UNITS["s"]
 
 
-def _summary(values) -> dict | None:
+def _summary(values: ArrayLike | None) -> dict[str, Any] | None:
     if values is None:
         return None
     v = np.asarray(values, dtype=float)
@@ -117,7 +119,7 @@ def plan_report(
     return out
 
 
-def _spread_dict(names, spread) -> dict | None:
+def _spread_dict(names: Sequence[str], spread: MonteCarloSpread | None) -> dict[str, Any] | None:
     if spread is None:
         return None
     rows = []
@@ -139,7 +141,7 @@ def _spread_dict(names, spread) -> dict | None:
     }
 
 
-def _comparison_dict(plan, comparison) -> dict:
+def _comparison_dict(plan: BallbarPlan, comparison: PlanComparison) -> dict[str, Any]:
     out = {
         "n_runs": comparison.n_runs,
         "seed": comparison.seed,
@@ -155,7 +157,10 @@ def _comparison_dict(plan, comparison) -> dict:
         ratio = comparison.reference.std_free / comparison.plan.std_free
         out["std_ratio_reference_over_plan"] = ratio.tolist()
         out["std_ratio_geometric_mean"] = float(np.exp(np.mean(np.log(ratio))))
-        if comparison.plan.circle_error_um is not None:
+        if (
+            comparison.plan.circle_error_um is not None
+            and comparison.reference.circle_error_um is not None
+        ):
             out["circle_mean_ratio_reference_over_plan"] = float(
                 comparison.reference.circle_error_um.mean() / comparison.plan.circle_error_um.mean()
             )

@@ -36,7 +36,7 @@ import numpy as np
 
 from calibration.ballbar_fits.batch import fit_ballbar_batch
 from calibration.ballbar_fits.fit import BallbarFit, solve_ipopt
-from calibration.ballbar_fits.problem import build_ballbar_problem
+from calibration.ballbar_fits.problem import BallbarProblem, build_ballbar_problem
 from calibration.campaigns.measurements import BallbarMeasurements
 from calibration.statistics.identifiability import linearised_statistics
 from cpm_model.core.exceptions import ConvergenceError, InputError
@@ -205,7 +205,15 @@ def monte_carlo_ballbar(
     )
 
 
-def _check_with_ipopt(problem, fit, meas, lengths, free, bounded, sigma) -> tuple[int, float]:
+def _check_with_ipopt(
+    problem: BallbarProblem,
+    fit: BallbarFit,
+    meas: BallbarMeasurements,
+    lengths: np.ndarray,
+    free: np.ndarray,
+    bounded: np.ndarray,
+    sigma: np.ndarray,
+) -> tuple[int, float]:
     """Solve the first datasets with IPOPT too; ConvergenceError if GN disagrees and
     does not reach the lower sum of squares. Returns (datasets checked, the largest
     difference [σ])."""
