@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -76,28 +76,28 @@ class KinematicModel(Protocol):
         """Platform points p_mm (..., 3) → actuator readings d_mm (..., 3)."""
 
 
-def _check_model(model, name: str) -> None:
+def _check_model(model: object, name: str) -> None:
     if not (
         callable(getattr(model, "forward", None)) and callable(getattr(model, "inverse", None))
     ):
         raise InputError(f"{name}: expected a model with forward() and inverse(), got {model!r}")
 
 
-def _radius(value, name: str) -> float:
+def _radius(value: Any, name: str) -> float:
     radius = finite_float(value, name)
     if radius <= 0:
         raise InputError(f"radius: expected a radius > 0 mm, got {radius:g}")
     return radius
 
 
-def _plane(value, name: str) -> str:
+def _plane(value: object, name: str) -> str:
     plane = str(value).upper()
     if plane not in PLANES:
         raise InputError(f"{name}: expected one of {sorted(PLANES)}, got {shorten(repr(value))}")
     return plane
 
 
-def _points_a_revolution(value, name: str) -> int:
+def _points_a_revolution(value: Any, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise InputError(f"{name}: expected an integer, got {shorten(repr(value))}")
     if not MIN_POINTS <= value <= MAX_POINTS:
@@ -107,7 +107,7 @@ def _points_a_revolution(value, name: str) -> int:
     return int(value)
 
 
-def _read_only(value, name: str) -> np.ndarray:
+def _read_only(value: ArrayLike, name: str) -> np.ndarray:
     return read_only(value)
 
 
@@ -240,7 +240,9 @@ def check_strokes(controller: KinematicModel, spec: CircleSpec, machine: Machine
     )
 
 
-def _readings(controller, spec: CircleSpec, direction: str, sources: ErrorSources | None):
+def _readings(
+    controller: KinematicModel, spec: CircleSpec, direction: str, sources: ErrorSources | None
+) -> np.ndarray:
     """Carriage readings (N, 3) [mm] at the N samples of one direction."""
     n = spec.points
     if sources is None:

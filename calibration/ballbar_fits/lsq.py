@@ -72,7 +72,9 @@ class _Model:
     derivatives of M, b, δq and δl, so JᵀJ = Bᵀ (WᵀW) B needs one pass over the poses.
     """
 
-    def __init__(self, x, center_mm, d0_mm, layout: FitLayout = FIT_LAYOUT) -> None:
+    def __init__(
+        self, x: ArrayLike, center_mm: ArrayLike, d0_mm: ArrayLike, layout: FitLayout = FIT_LAYOUT
+    ) -> None:
         self.x = np.asarray(x, dtype=float)
         self.layout = layout
         p = self.x.size
@@ -93,12 +95,12 @@ class _Model:
         self.B = B
 
     # poses are columns ([3 x m] readings): products with 3-wide rows are slow in BLAS
-    def residuals(self, d_t, length):
+    def residuals(self, d_t: np.ndarray, length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(h [m], r [3 x m] = M d + b − (q̄ + δq)) for readings d_t [3 x m]."""
         r = self.M @ d_t + self.offset[:, None]
         return np.sqrt(np.einsum("ij,ij->j", r, r)) - (length + self.dl_mm), r
 
-    def weights(self, d_t, length):
+    def weights(self, d_t: np.ndarray, length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(h [m], W [13 x m]) with J = Wᵀ B (class docstring)."""
         h, r = self.residuals(d_t, length)
         u = r / (h + length + self.dl_mm)
@@ -109,7 +111,9 @@ class _Model:
         W[12] = 1.0
         return h, W
 
-    def residuals_jacobian(self, d_t, length):
+    def residuals_jacobian(
+        self, d_t: np.ndarray, length: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(h [m], J [m x p]), in blocks of poses."""
         m = d_t.shape[1]
         h = np.empty(m)
@@ -124,7 +128,7 @@ _BLOCK = 1 << 15
 """Poses per block when accumulating JᵀJ (keeps the work arrays in cache)."""
 
 
-def _as_arrays(d_mm, length_mm):
+def _as_arrays(d_mm: ArrayLike, length_mm: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(readings [3 x m] C-ordered, lengths [m]) from d_mm [m x 3]."""
     d_t = np.ascontiguousarray(np.asarray(d_mm, dtype=float).T)
     return d_t, np.asarray(length_mm, dtype=float)
@@ -156,7 +160,7 @@ def ballbar_residuals_jacobian(
     return _Model(x, center_mm, d0_mm, layout).residuals_jacobian(d, length)
 
 
-def _gram(model: _Model, d, length) -> np.ndarray:
+def _gram(model: _Model, d: np.ndarray, length: np.ndarray) -> np.ndarray:
     """[J h]ᵀ [J h] [(p + 1) x (p + 1)], accumulated over blocks of poses."""
     p = model.x.size
     gram = np.zeros((14, 14))
@@ -170,7 +174,7 @@ def _gram(model: _Model, d, length) -> np.ndarray:
     return B.T @ gram @ B
 
 
-def _reduced(G: np.ndarray, norms, shift):
+def _reduced(G: np.ndarray, norms: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(R [p x p], c [p]) with ‖R y − c‖² = ‖A y − b‖² + const, A = J / norms,
     b = A shift − h, from the Gram matrix G of [J h] (Cholesky of AᵀA)."""
     p = norms.size

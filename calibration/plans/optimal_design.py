@@ -110,7 +110,9 @@ def parameter_scale(n_params: int, length_scale_mm: float) -> np.ndarray:
     return scale
 
 
-def _objective(M: np.ndarray, criterion: str, subset=None) -> float:
+def _objective(
+    M: np.ndarray, criterion: str, subset: Sequence[int] | np.ndarray | None = None
+) -> float:
     """The maximised objective of a noise-free scaled information M̃ (−inf if singular).
 
     D: log det M̃; A: −trace(C_SS); E: −λ_max(C_SS), C = M̃⁻¹, S = subset (None: all).
@@ -122,7 +124,7 @@ def _objective(M: np.ndarray, criterion: str, subset=None) -> float:
         return float(logdet)
     cov = np.linalg.inv(M)
     if subset is not None:
-        cov = cov[np.ix_(subset, subset)]
+        cov = cov[np.ix_(np.asarray(subset), np.asarray(subset))]
     if criterion == "A":
         return -float(np.trace(cov))
     return -float(np.linalg.eigvalsh(cov)[-1])
@@ -211,7 +213,14 @@ class ExchangeResult:
     starts_objective: tuple[float, ...]
 
 
-def _swap_scores(F, M, idx, i, criterion, subset) -> np.ndarray:
+def _swap_scores(
+    F: np.ndarray,
+    M: np.ndarray,
+    idx: np.ndarray,
+    i: int,
+    criterion: str,
+    subset: Sequence[int] | np.ndarray | None,
+) -> np.ndarray:
     """Objective after replacing design point idx[i] by each candidate (−inf: not allowed).
 
     With U = [f_j, f_i] and C = diag(1, −1), M' = M + U C Uᵀ; Fedorov's ratio
@@ -239,7 +248,7 @@ def _swap_scores(F, M, idx, i, criterion, subset) -> np.ndarray:
         mu = np.stack([G[ok], np.broadcast_to(gi, G[ok].shape)], axis=2)  # [N x p x 2]
         if subset is not None:
             mu = mu[:, subset, :]
-            base = Minv[np.ix_(subset, subset)]
+            base = Minv[np.ix_(np.asarray(subset), np.asarray(subset))]
         else:
             base = Minv
         cov = base[None] - mu @ k_inv @ mu.transpose(0, 2, 1)
@@ -255,7 +264,12 @@ def _better(value: float, current: float) -> bool:
     return bool(np.isfinite(value) and value > current + _REL_TOL * max(1.0, abs(current)))
 
 
-def _exchange_from(F, idx, criterion, subset):
+def _exchange_from(
+    F: np.ndarray,
+    idx: np.ndarray,
+    criterion: str,
+    subset: Sequence[int] | np.ndarray | None,
+) -> tuple[np.ndarray, list[float], int]:
     idx = np.array(idx)
     M = F[idx].T @ F[idx]
     current = _objective(M, criterion, subset)
@@ -278,7 +292,7 @@ def _exchange_from(F, idx, criterion, subset):
     return idx, history, _MAX_PASSES
 
 
-def _random_start(F, n, rng) -> np.ndarray:
+def _random_start(F: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     for _ in range(50):
         idx = rng.choice(F.shape[0], n, replace=False)
         if not _rank_deficient(F[idx].T @ F[idx]):

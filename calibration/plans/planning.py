@@ -33,6 +33,7 @@ import math
 import time
 from dataclasses import dataclass
 from functools import partial
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -88,7 +89,7 @@ _GOLDEN_ANGLE_RAD = math.pi * (3.0 - math.sqrt(5.0))
 # --------------------------------------------------------------------------- inputs
 
 
-def _radii(value, name: str) -> tuple[float, ...]:
+def _radii(value: Any, name: str) -> tuple[float, ...]:
     try:
         radii = tuple(float(r) for r in np.array(value, dtype=float).reshape(-1))
     except (TypeError, ValueError):
@@ -103,7 +104,7 @@ def _radii(value, name: str) -> tuple[float, ...]:
     return radii
 
 
-def _flag(value, name: str) -> bool:
+def _flag(value: object, name: str) -> bool:
     return bool(value)
 
 
@@ -181,7 +182,7 @@ class PlanSpec:
         """The machine's strokes Δd the readings lie in [mm]."""
         return self.machine.strokes_mm
 
-    def _pose_count(self, value, name: str) -> int:
+    def _pose_count(self, value: Any, name: str) -> int:
         n = integer(value, name, 1)
         p = self.n_params
         if n <= p:
@@ -256,7 +257,9 @@ def candidate_poses(spec: PlanSpec, d0_mm: ArrayLike) -> BallbarPattern:
     return _pattern(p[keep], d[keep], rad[keep], direction[keep])
 
 
-def _pattern(p, d, rad, direction) -> BallbarPattern:
+def _pattern(
+    p: np.ndarray, d: np.ndarray, rad: np.ndarray, direction: np.ndarray
+) -> BallbarPattern:
     el = np.degrees(np.arcsin(np.clip(direction[:, 2], -1.0, 1.0)))
     az = np.degrees(np.mod(np.arctan2(direction[:, 1], direction[:, 0]), 2 * np.pi))
     return BallbarPattern(p_mm=p, d_mm=d, radius_mm=rad, azimuth_deg=az, elevation_deg=el)
@@ -350,7 +353,7 @@ def _snap(candidates: np.ndarray, targets: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def _check_truth(truth) -> ReducedParams:
+def _check_truth(truth: object) -> ReducedParams:
     if not isinstance(truth, ReducedParams):
         raise InputError(
             f"truth: expected reduced parameters (the ball-bar model), got {type(truth).__name__}"
