@@ -42,6 +42,7 @@ from calibration.campaigns.instrument_setup import setup_truth
 from calibration.campaigns.simulation import simulate_ballbar
 from cpm_model.core.exceptions import InputError
 from cpm_model.kinematics.nominal_model import NominalModel
+from cpm_model.kinematics.params import ReducedParams
 from cpm_model.kinematics.reduced_model import ReducedModel
 from cpm_model.machines.builtin import (
     CIRCLE_RADIUS_MM,
@@ -142,7 +143,9 @@ class ExplanationSearch:
         return out
 
 
-def _fits(machine: MachineSpec, seed: int):
+def _fits(
+    machine: MachineSpec, seed: int
+) -> tuple[ReducedParams, dict[str, tuple[np.ndarray, ReducedModel, np.ndarray]]]:
     """(truth, ball of each scenario, calibrated controller and identified ball per ball):
     the paper's identified result on the machine's d̄0, its pivot q̄."""
     truth = dataclasses.replace(default_truth(), d0_mm=np.array(machine.d0_mm))

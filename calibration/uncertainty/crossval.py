@@ -163,7 +163,14 @@ def expected_ratio(
     return math.sqrt((1.0 + mean_lev) * n / (n - p))
 
 
-def _result(folds, errors, fit_rms_um, expected, failed, start) -> CrossValidation:
+def _result(
+    folds: Sequence[np.ndarray],
+    errors: Sequence[np.ndarray | None],
+    fit_rms_um: float,
+    expected: float,
+    failed: Sequence[int],
+    start: float,
+) -> CrossValidation:
     held = [e for e in errors if e is not None]
     all_sq = np.concatenate([e**2 for e in held]) if held else np.array([np.nan])
     fold_rms = np.array([np.nan if e is None else math.sqrt(np.mean(e**2)) for e in errors])

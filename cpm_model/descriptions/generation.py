@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -56,7 +56,7 @@ from numpy.typing import ArrayLike
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import write_files
 from cpm_model.core.units import mm_to_m
-from cpm_model.kinematics.geometry import FullGeometry
+from cpm_model.kinematics.geometry import FullGeometry, LimbGeometry
 from cpm_model.machines.machine_check import limb_margins
 from cpm_model.machines.machine_file import (
     ASSUMED_MATERIAL,
@@ -64,7 +64,7 @@ from cpm_model.machines.machine_file import (
     LimbSpec,
     MachineSpec,
 )
-from cpm_model.machines.shapes import BODY_NAMES, ROLE_RGBA, body_inertia, machine_shapes
+from cpm_model.machines.shapes import BODY_NAMES, ROLE_RGBA, Shape, body_inertia, machine_shapes
 
 __all__ = [
     "ACTUATOR_ACCELERATION_M_S2",
@@ -170,7 +170,7 @@ def format_vector(v: ArrayLike) -> str:
     return " ".join(format_number(x) for x in np.asarray(v, dtype=float).reshape(-1))
 
 
-def _strokes_m(strokes_mm) -> np.ndarray:
+def _strokes_m(strokes_mm: ArrayLike) -> np.ndarray:
     try:
         s = np.array(strokes_mm, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
@@ -187,7 +187,7 @@ def robot_name(machine_name: str) -> str:
     return text if re.match(r"[A-Za-z_]", text) else f"_{text}"
 
 
-def _scale(scale) -> np.ndarray:
+def _scale(scale: ArrayLike | None) -> np.ndarray:
     """The per-axis reading scale k [3] (ones for None), finite and > 0."""
     if scale is None:
         return np.ones(3)
@@ -200,21 +200,21 @@ def _scale(scale) -> np.ndarray:
     return k
 
 
-def _check_name(name) -> str:
+def _check_name(name: object) -> str:
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.-]*", name):
         raise InputError(f"name: expected letters, digits, '_', '.', '-', got {name!r}")
     return name
 
 
-def _check_geometry(geometry) -> FullGeometry:
+def _check_geometry(geometry: object) -> FullGeometry:
     if not isinstance(geometry, FullGeometry):
         raise InputError(f"geometry: expected a FullGeometry, got {type(geometry).__name__}")
     return geometry
 
 
-def _limb_frames_m(geometry: FullGeometry):
+def _limb_frames_m(geometry: FullGeometry) -> list[tuple[np.ndarray, ...]]:
     """Per limb (slider origin, u1, carriage, link1, link2, u2, attach) in metres."""
-    out = []
+    out: list[tuple[np.ndarray, ...]] = []
     for limb in geometry.limbs:
         slider0 = limb.rail_point_mm + (limb.d0_mm + limb.d0_error_mm) * limb.prismatic_axis
         out.append(
@@ -231,7 +231,9 @@ def _limb_frames_m(geometry: FullGeometry):
     return out
 
 
-def _joint_axes(frames, joint_axes) -> dict[str, np.ndarray]:
+def _joint_axes(
+    frames: list[tuple[np.ndarray, ...]], joint_axes: dict[str, ArrayLike] | None
+) -> dict[str, np.ndarray]:
     """{joint: unit axis, base frame} of the twelve limb joints: the geometry's u_i1
     (prismatic) and u_i2 (revolute), replaced by the entries of `joint_axes`."""
     axes = {}
@@ -253,7 +255,7 @@ def _joint_axes(frames, joint_axes) -> dict[str, np.ndarray]:
 _BEND_LIMIT_RAD = (-0.1, 0.1)
 
 
-def _unit_axis(value, where: str) -> np.ndarray:
+def _unit_axis(value: ArrayLike, where: str) -> np.ndarray:
     try:
         axis = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -267,7 +269,9 @@ def _unit_axis(value, where: str) -> np.ndarray:
     return axis
 
 
-def _bending_axes(bending_axes) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def _bending_axes(
+    bending_axes: dict[str, tuple[ArrayLike, ArrayLike]] | None,
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     if bending_axes is None:
         return {}
     if not isinstance(bending_axes, dict):
@@ -289,7 +293,7 @@ def _bending_axes(bending_axes) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 
 # ---------------------------------------------------------------- limits
-def _chain_spec(geometry: FullGeometry, strokes_mm) -> MachineSpec:
+def _chain_spec(geometry: FullGeometry, strokes_mm: Iterable[float]) -> MachineSpec:
     """The geometry as a machine over the joint box [0, strokes_mm] (for its margins)."""
     limbs = []
     for limb in geometry.limbs:
@@ -311,20 +315,20 @@ def _chain_spec(geometry: FullGeometry, strokes_mm) -> MachineSpec:
         )
     return MachineSpec(
         name="chain",
-        strokes_mm=tuple(strokes_mm),
+        strokes_mm=tuple(strokes_mm),  # type: ignore[arg-type]  # MachineSpec checks it
         d0_mm=tuple(geometry.d0_mm),
         limbs=limbs,  # type: ignore[arg-type]  # MachineSpec checks three limbs
     )
 
 
-def _signed_bend_rad(limb) -> float:
+def _signed_bend_rad(limb: LimbGeometry) -> float:
     """Signed angle about u_i2 from the in-plane link A→M to the in-plane link M→B."""
     u = limb.revolute_axis
     e1, e2 = (v - (v @ u) * u for v in (limb.link1_mm, limb.link2_mm))
     return float(np.arctan2(np.cross(e1, e2) @ u, e1 @ e2))
 
 
-def elbow_ranges_rad(geometry: FullGeometry, strokes_mm: ArrayLike) -> np.ndarray:
+def elbow_ranges_rad(geometry: FullGeometry, strokes_mm: Iterable[float]) -> np.ndarray:
     """[3 x 2] (lower, upper) of the elbow hinges limb{i}_M [rad, 0 at home].
 
     strokes_mm: the joint box [0, Δ_i] of slider travel [mm] over which the chain
@@ -358,13 +362,13 @@ def force_limit_n(inertias: Mapping[str, pin.Inertia]) -> float:
 
 
 # ---------------------------------------------------------------- content
-def _check_machine(machine):
+def _check_machine(machine: object) -> MachineSpec | None:
     if machine is not None and not isinstance(machine, MachineSpec):
         raise InputError(f"machine: expected a MachineSpec or None, got {type(machine).__name__}")
     return machine
 
 
-def _resolve_strokes(strokes_mm, machine):
+def _resolve_strokes(strokes_mm: ArrayLike | None, machine: MachineSpec | None) -> np.ndarray:
     if strokes_mm is None:
         if machine is None:
             raise InputError("strokes_mm: expected the machine's 3 strokes in mm, or a machine")
@@ -372,7 +376,9 @@ def _resolve_strokes(strokes_mm, machine):
     return _strokes_m(strokes_mm)
 
 
-def _content(geometry, strokes_m, machine):
+def _content(
+    geometry: FullGeometry, strokes_m: np.ndarray, machine: MachineSpec | None
+) -> tuple[tuple[Shape, ...], dict[str, pin.Inertia], float]:
     """(shapes, {body: pin.Inertia}) of `geometry` with the machine's sections,
     material and ball-bar pivot; without a machine (a kinematics-only description),
     the assumed `ASSUMED_SECTIONS` and `ASSUMED_MATERIAL` and no pivot."""
@@ -405,7 +411,13 @@ class _Inputs:
         return self.scale * self.strokes_m
 
 
-def _prepare(geometry, strokes_mm, name, machine, scale) -> _Inputs:
+def _prepare(
+    geometry: object,
+    strokes_mm: ArrayLike | None,
+    name: object,
+    machine: object,
+    scale: ArrayLike | None,
+) -> _Inputs:
     """The checked inputs (in order) and the shapes, inertias and limits of a description."""
     geometry = _check_geometry(geometry)
     name = _check_name(name)
@@ -428,7 +440,7 @@ def _prepare(geometry, strokes_mm, name, machine, scale) -> _Inputs:
     )
 
 
-def _inertia_numbers(inertia):
+def _inertia_numbers(inertia: pin.Inertia) -> tuple[float, np.ndarray, tuple[float, ...]]:
     """(mass, com, [ixx, iyy, izz, ixy, ixz, iyz] about the com, body axes)."""
     c = np.asarray(inertia.inertia)
     return (
@@ -438,13 +450,13 @@ def _inertia_numbers(inertia):
     )
 
 
-def _rpy(rotation) -> np.ndarray:
+def _rpy(rotation: np.ndarray) -> np.ndarray:
     rpy = np.asarray(pin.rpy.matrixToRpy(np.asarray(rotation)))
     rpy[np.abs(rpy) < 1e-15] = 0.0
     return rpy
 
 
-def _quat(rotation) -> np.ndarray:
+def _quat(rotation: np.ndarray) -> np.ndarray:
     q = pin.Quaternion(np.asarray(rotation))
     wxyz = np.array([q.w, q.x, q.y, q.z])
     wxyz = wxyz if wxyz[0] >= 0 else -wxyz
@@ -453,7 +465,7 @@ def _quat(rotation) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- URDF
-def _urdf_geometry(shape) -> str:
+def _urdf_geometry(shape: Shape) -> str:
     if shape.kind == "box":
         return f'<box size="{format_vector(shape.size_m)}"/>'
     if shape.kind == "cylinder":
@@ -462,7 +474,9 @@ def _urdf_geometry(shape) -> str:
     return f'<sphere radius="{format_number(shape.size_m[0])}"/>'
 
 
-def _urdf_link(name: str, shapes=(), inertia=None) -> list[str]:
+def _urdf_link(
+    name: str, shapes: Iterable[Shape] = (), inertia: pin.Inertia | None = None
+) -> list[str]:
     lines = [f'  <link name="{name}">']
     if inertia is not None and inertia.mass > 0.0:
         mass, com, (ixx, iyy, izz, ixy, ixz, iyz) = _inertia_numbers(inertia)
@@ -499,7 +513,16 @@ def _urdf_link(name: str, shapes=(), inertia=None) -> list[str]:
     return lines
 
 
-def _urdf_joint(name, kind, parent, child, xyz, axis=None, limit=None, effort=_EFFORT) -> list[str]:
+def _urdf_joint(
+    name: str,
+    kind: str,
+    parent: str,
+    child: str,
+    xyz: ArrayLike,
+    axis: ArrayLike | None = None,
+    limit: tuple[float, float] | None = None,
+    effort: float = _EFFORT,
+) -> list[str]:
     lines = [
         f'  <joint name="{name}" type="{kind}">',
         f'    <parent link="{parent}"/>',
@@ -520,7 +543,7 @@ def _urdf_joint(name, kind, parent, child, xyz, axis=None, limit=None, effort=_E
 _JOINT_INTERFACE = "hardware_interface/PositionJointInterface"
 
 
-def _urdf_transmissions(scale) -> list[str]:
+def _urdf_transmissions(scale: np.ndarray) -> list[str]:
     """One SimpleTransmission per motor joint: reduction 1/k_i (joint = actuator / n)."""
     lines = []
     for joint, k in zip(MOTOR_JOINTS, scale, strict=True):
@@ -570,7 +593,7 @@ def generate_urdf(
     axes = _joint_axes(frames, joint_axes)
     bends = _bending_axes(bending_axes)
 
-    def link(body):
+    def link(body: str) -> list[str]:
         return _urdf_link(body, [s for s in shapes if s.body == body], inertias[body])
 
     zero = np.zeros(3)
@@ -633,7 +656,7 @@ def generate_loop_yaml(geometry: FullGeometry) -> str:
 
 
 # ---------------------------------------------------------------- MJCF
-def _mjcf_inertial(indent: str, inertia) -> list[str]:
+def _mjcf_inertial(indent: str, inertia: pin.Inertia) -> list[str]:
     if inertia.mass <= 0.0:
         return []
     mass, com, full = _inertia_numbers(inertia)
@@ -643,7 +666,7 @@ def _mjcf_inertial(indent: str, inertia) -> list[str]:
     ]
 
 
-def _mjcf_geoms(indent: str, shapes, body: str, density: float) -> list[str]:
+def _mjcf_geoms(indent: str, shapes: Iterable[Shape], body: str, density: float) -> list[str]:
     out = []
     for shape in shapes:
         if shape.body != body:
