@@ -14,7 +14,7 @@ from __future__ import annotations
 import html
 import json
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -205,8 +205,12 @@ class Reproduction:
         return out
 
 
-def _circle(truth_model, controller, machine) -> tuple[CircleTest, CircleMetrics]:
-    spec = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=machine.ballbar.pivot_mm, plane="XY")
+def _circle(
+    truth_model: KinematicModel, controller: KinematicModel, machine: MachineSpec
+) -> tuple[CircleTest, CircleMetrics]:
+    spec = CircleSpec(
+        radius_mm=CIRCLE_RADIUS_MM, center_mm=np.array(machine.ballbar.pivot_mm), plane="XY"
+    )
     test = run_circle_test(truth_model, controller, spec, machine=machine)
     return test, circle_metrics(test)
 
@@ -452,7 +456,9 @@ def _setup_table(rep: Reproduction) -> tuple[list[str], list[list[str]]]:
     return head, rows
 
 
-def _explain_markdown(rep: Reproduction, table) -> list[str]:
+def _explain_markdown(
+    rep: Reproduction, table: Callable[[Sequence[str], Sequence[Sequence[str]]], str]
+) -> list[str]:
     """The --explain search as markdown lines (nothing without it)."""
     if rep.explanation is None:
         return []
@@ -583,7 +589,7 @@ def _workspace_sentence(rep: Reproduction) -> str:
     )
 
 
-def _lengths(values) -> str:
+def _lengths(values: Iterable[float]) -> str:
     text = [f"{v:g}" for v in values]
     return text[0] if len(text) == 1 else ", ".join(text[:-1]) + " and " + text[-1]
 
@@ -595,7 +601,7 @@ def _markdown(rep: Reproduction) -> str:
     assert machine is not None  # `reproduce` sets it
     bb = machine.ballbar
 
-    def table(head, rows):
+    def table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         lines += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in rows]
         return "\n".join(lines)
@@ -654,7 +660,7 @@ def _markdown(rep: Reproduction) -> str:
 def _html(rep: Reproduction) -> str:
     ph, pr, ch, cr = _tables(rep)
 
-    def table(head, rows):
+    def table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
         cells = "".join(f"<th>{html.escape(h)}</th>" for h in head)
         body = "".join(
             "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.campaigns.columns import (
     AXIS_TEMP_COLUMNS,
@@ -123,7 +124,7 @@ class BallbarMeasurements:
             self, "bar_temp_C", checked_temperatures(self.bar_temp_C, "bar_temp_C", n)
         )
 
-    def _lengths(self, value, name: str) -> np.ndarray:
+    def _lengths(self, value: ArrayLike, name: str) -> np.ndarray:
         length = read_only(np.asarray(value, dtype=float).reshape(-1))
         if length.shape != (self.d_mm.shape[0],):
             raise InputError(f"{name}: expected {self.d_mm.shape[0]} lengths, got {length.size}")

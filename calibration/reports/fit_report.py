@@ -38,7 +38,7 @@ parameter whose scaled sensitivity is below 1e-3 of the largest is flagged.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -102,17 +102,19 @@ _SIGN_NOTE = (
 )
 
 
-def _num(value) -> float | None:
+def _num(value: Any) -> float | None:
     """A JSON-safe float (None for nan / inf)."""
     return to_json_builtin(float(value))
 
 
-def _nums(values) -> list:
+def _nums(values: Any) -> list[Any]:
     """JSON-safe floats of `values`, flattened (None for nan / inf)."""
     return to_json_builtin(np.ravel(np.asarray(values, dtype=float)))
 
 
-def _gamma_stats(s, sigma_s) -> tuple[list, list, list]:
+def _gamma_stats(
+    s: Iterable[float], sigma_s: Iterable[float]
+) -> tuple[list[float], list[float | None], list[float | None]]:
     """(γ [deg], σ_γ [deg] or None, one-sided 95 % upper bound [deg]) per limb."""
     gamma: list[float] = []
     sigma: list[float | None] = []
@@ -486,7 +488,7 @@ def _monte_carlo_flags(mc: MonteCarloResult, bounded: bool = True) -> list[str]:
 # --------------------------------------------------------------------------- position
 
 
-def _position_scale_section(fit: PositionFit, sigma_c) -> dict:
+def _position_scale_section(fit: PositionFit, sigma_c: ArrayLike) -> dict[str, Any]:
     """k_i = the unconstrained c_i = scale_i cos γ_i of each limb's plane (eq. 10)."""
     k = np.array([limb.cos_gamma for limb in fit.limbs])
     interpretation = [math.degrees(math.acos(ki)) if ki <= 1.0 else _NO_GAMMA for ki in k]
@@ -790,11 +792,11 @@ def _uncertainty_lines(unc: dict) -> list[str]:
     return lines
 
 
-def _correction(value) -> str:
+def _correction(value: float) -> str:
     return "0" if value == 0 else _fmt(value, "+.3g")
 
 
-def _ppm_list(values) -> str:
+def _ppm_list(values: Iterable[float | None]) -> str:
     return ", ".join(_fmt(v, ".2f") for v in values)
 
 
@@ -819,7 +821,7 @@ def _bar_length_lines(bar: dict) -> list[str]:
     return lines
 
 
-def _fmt(value, spec: str) -> str:
+def _fmt(value: float | None, spec: str) -> str:
     return "n/a" if value is None else format(value, spec)
 
 

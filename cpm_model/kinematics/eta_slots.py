@@ -73,8 +73,8 @@ ETA_UNITS = ("rad",) * 6 + ("mm",) * 4
 _N_ETA = len(ETA_NAMES)
 
 
-Numeric = TypeVar("Numeric", bound="np.ndarray | ca.SX | ca.MX | ca.DM")
-"""A numpy array or a CasADi expression; the accessors return the kind they are given."""
+Numeric = TypeVar("Numeric", bound="float | np.ndarray | ca.SX | ca.MX | ca.DM")
+"""A number, numpy array or CasADi expression; the accessors return the kind they are given."""
 
 
 class _Parameters(Protocol):
