@@ -179,7 +179,12 @@ def _check_records(path: str, lines: list[str], n_comments: int, machine: Machin
         machine.check_record(record, f"{path}: line {lineno}")
 
 
-def _read_table(path, header: tuple[str, ...], machine: MachineSpec, optional=()):
+def _read_table(
+    path: str | Path,
+    header: tuple[str, ...],
+    machine: MachineSpec,
+    optional: tuple[str, ...] = (),
+) -> tuple[np.ndarray, np.ndarray]:
     """(data [n x columns], line numbers [n]) of a comma-separated table with `header`
     (or `header` + `optional`) after leading ``#`` comment lines (machine records
     checked); blank lines skipped."""

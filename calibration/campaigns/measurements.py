@@ -167,7 +167,7 @@ class PositionMeasurements:
         return int(self.d_mm.shape[0])
 
 
-def _check_conditions(meas) -> None:
+def _check_conditions(meas: BallbarMeasurements | PositionMeasurements) -> None:
     """Check and freeze t_s, temp_C and axis_temp_C of a measurement object."""
     n = meas.d_mm.shape[0]
     object.__setattr__(meas, "t_s", checked_times(meas.t_s, "t_s", n))
@@ -335,7 +335,7 @@ def _row_lines(text: str) -> list[int]:
 _RECORD = re.compile(r"\s*#\s*machine\s*:", re.IGNORECASE)
 
 
-def _check_machine_record(path: Path, text: str, machine) -> None:
+def _check_machine_record(path: Path, text: str, machine: MachineSpec) -> None:
     """InputError unless every machine record among the comment lines before the header
     (any number of them, anywhere among those lines) is `machine`'s; two records that
     differ are refused as conflicting."""
@@ -366,7 +366,7 @@ def _check_machine_record(path: Path, text: str, machine) -> None:
         machine.check_record(record, f"{path}: line {lineno}")
 
 
-def _machine(machine):
+def _machine(machine: object) -> MachineSpec:
     from cpm_model.machines.machine_file import MachineSpec
 
     if not isinstance(machine, MachineSpec):
@@ -374,7 +374,9 @@ def _machine(machine):
     return machine
 
 
-def _check_strokes(path: str | Path, d_mm: np.ndarray, lines: list[int], machine) -> None:
+def _check_strokes(
+    path: str | Path, d_mm: np.ndarray, lines: list[int], machine: MachineSpec
+) -> None:
     bad = machine.outside_strokes(d_mm)
     if bad.any():
         j, i = np.argwhere(bad)[0]
@@ -384,7 +386,9 @@ def _check_strokes(path: str | Path, d_mm: np.ndarray, lines: list[int], machine
         )
 
 
-def _columns(path: Path, text: str, required: tuple[str, ...], allowed: tuple[str, ...]):
+def _columns(
+    path: Path, text: str, required: tuple[str, ...], allowed: tuple[str, ...]
+) -> tuple[str, ...]:
     """The header's columns: `required` plus the optional ones named after them
     (:func:`calibration.campaigns.columns.optional_columns`); just `required` when the
     header's first columns are something else (``_check_header`` then says what)."""
@@ -400,7 +404,12 @@ def _columns(path: Path, text: str, required: tuple[str, ...], allowed: tuple[st
     return required + optional_columns(path, cells, required, allowed, skip + 1)
 
 
-def _read_campaign(path, machine, header: tuple[str, ...], allowed: tuple[str, ...] = ()):
+def _read_campaign(
+    path: str | Path,
+    machine: MachineSpec | None,
+    header: tuple[str, ...],
+    allowed: tuple[str, ...] = (),
+) -> tuple[Path, MachineSpec, str, np.ndarray, list[int] | None, tuple[str, ...]]:
     """(path, machine, text, data [n x columns], row line numbers or None, columns) of a
     campaign CSV: read, parsed, and its machine record checked against `machine`."""
     path = Path(path)
@@ -412,7 +421,14 @@ def _read_campaign(path, machine, header: tuple[str, ...], allowed: tuple[str, .
     return path, machine, text, data, lines, columns
 
 
-def _conditions(path: str | Path, text: str, data, lines, columns, required) -> dict:
+def _conditions(
+    path: str | Path,
+    text: str,
+    data: np.ndarray,
+    lines: list[int] | None,
+    columns: tuple[str, ...],
+    required: tuple[str, ...],
+) -> dict[str, np.ndarray]:
     """The optional columns' measurement fields, checked with the file's line numbers."""
     cache: list[list[int]] = []
 
@@ -490,7 +506,7 @@ def read_position_csv(path: str | Path, machine: MachineSpec | None) -> Position
 # --------------------------------------------------------------------------- writing
 
 
-def _csv_text(header: tuple[str, ...], data: np.ndarray, machine=None) -> str:
+def _csv_text(header: tuple[str, ...], data: np.ndarray, machine: MachineSpec | None = None) -> str:
     from cpm_model.machines.machine_file import machine_record
 
     record = machine_record(machine)
@@ -500,7 +516,9 @@ def _csv_text(header: tuple[str, ...], data: np.ndarray, machine=None) -> str:
     return "\n".join(rows) + "\n"
 
 
-def _optional_data(meas, allowed: tuple[str, ...]) -> tuple[tuple[str, ...], list]:
+def _optional_data(
+    meas: BallbarMeasurements | PositionMeasurements, allowed: tuple[str, ...]
+) -> tuple[tuple[str, ...], list[np.ndarray]]:
     """The optional columns `meas` carries, in the writer's order, and their values."""
     names, values = [], []
     for name in allowed:

@@ -19,10 +19,12 @@ import numpy as np
 from calibration.ballbar_fits._gauss_newton import gauss_newton
 from calibration.ballbar_fits.problem import build_ballbar_problem
 from calibration.campaigns.simulation import ballbar_lengths_mm
-from calibration.plans.planning import BallbarPlan
+from calibration.plans.planning import BallbarPlan, PlanSpec
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import integer
 from cpm_model.kinematics.fit_layout import FIT_LAYOUT
+from cpm_model.kinematics.params import ReducedParams
+from cpm_model.kinematics.reduced_model import ReducedModel
 
 __all__ = ["MonteCarloSpread", "PlanComparison", "compare_monte_carlo"]
 
@@ -58,7 +60,15 @@ _CHUNK = 250
 
 
 def _spread(
-    d_mm, jacobian, sigma, truth, x_lin, spec, n_runs, rng, circle_error
+    d_mm: np.ndarray,
+    jacobian: np.ndarray,
+    sigma: np.ndarray,
+    truth: ReducedParams,
+    x_lin: np.ndarray,
+    spec: PlanSpec,
+    n_runs: int,
+    rng: np.random.Generator,
+    circle_error: Callable[[ReducedModel, ReducedModel], float] | None,
 ) -> MonteCarloSpread:
     d0 = np.asarray(truth.d0_mm, dtype=float)
     m = d_mm.shape[0]
@@ -124,7 +134,8 @@ def compare_monte_carlo(
     ours = _spread(plan.poses.d_mm, plan.jacobian, plan.stats.sigma, *args)
     ref = None
     if plan.reference is not None:
-        assert plan.reference_stats is not None  # set with the reference
+        # set with the reference
+        assert plan.reference_stats is not None and plan.reference_jacobian is not None
         ref = _spread(
             plan.reference.d_mm, plan.reference_jacobian, plan.reference_stats.sigma, *args
         )
