@@ -25,6 +25,7 @@ constant offset, exactly) is refused.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -92,7 +93,7 @@ class AlphaFit:
     common: bool
 
 
-def _temperatures(meas, where: str) -> np.ndarray:
+def _temperatures(meas: BallbarMeasurements | PositionMeasurements, where: str) -> np.ndarray:
     temps = axis_temperatures_C(meas)
     if temps is None:
         raise InputError(
@@ -101,7 +102,7 @@ def _temperatures(meas, where: str) -> np.ndarray:
     return temps
 
 
-def _alpha0(alpha0_ppm_per_K) -> np.ndarray:
+def _alpha0(alpha0_ppm_per_K: ArrayLike | None) -> np.ndarray:
     alpha = np.zeros(3) if alpha0_ppm_per_K is None else np.asarray(alpha0_ppm_per_K, float)
     if alpha.shape != (3,) or not np.all(np.isfinite(alpha)):
         raise InputError(f"alpha0_ppm_per_K: expected 3 finite numbers, got {alpha0_ppm_per_K!r}")
@@ -116,7 +117,12 @@ def _project_step(Jx: np.ndarray, Ja: np.ndarray, h: np.ndarray) -> np.ndarray:
     return -np.linalg.lstsq(Ja_perp, h - q @ (q.T @ h), rcond=None)[0]
 
 
-def _solve(inner, jac_alpha, alpha0: np.ndarray, common: bool):
+def _solve(
+    inner: Callable[[np.ndarray], tuple[Any, np.ndarray, np.ndarray]],
+    jac_alpha: Callable[[Any, np.ndarray], np.ndarray],
+    alpha0: np.ndarray,
+    common: bool,
+) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, int]:
     """(fit, α [3], joint Jacobian, residuals, steps) of the variable projection."""
     alpha = alpha0.mean() * np.ones(3) if common else alpha0.copy()
     for steps in range(1, _MAX_STEPS + 1):
@@ -154,7 +160,15 @@ def _check_rank(J: np.ndarray) -> None:
         )
 
 
-def _result(fit, alpha, J, h, steps, k_slots, common: bool) -> AlphaFit:
+def _result(
+    fit: BallbarFit | PositionFit,
+    alpha: np.ndarray,
+    J: np.ndarray,
+    h: np.ndarray,
+    steps: int,
+    k_slots: Sequence[int],
+    common: bool,
+) -> AlphaFit:
     q = 1 if common else 3
     p = J.shape[1] - q
     names = ("alpha",) if common else ("alpha1", "alpha2", "alpha3")
@@ -205,12 +219,12 @@ def fit_ballbar_alpha(
     d0 = np.asarray(d0_mm, dtype=float)
     options = dict(fit_options)
 
-    def inner(alpha):
+    def inner(alpha: np.ndarray) -> tuple[BallbarFit, np.ndarray, np.ndarray]:
         comp = compensate_ballbar(meas, alpha, bar_alpha_ppm_per_K)
         fit = fit_ballbar(comp, centre, d0, **options)
         return fit, fit.residuals_mm, fit.jacobian
 
-    def jac_alpha(fit, alpha):
+    def jac_alpha(fit: BallbarFit, alpha: np.ndarray) -> np.ndarray:
         m = fit.measurements
         out = np.empty((m.n_poses, 3))
         for i in range(3):
@@ -241,12 +255,12 @@ def fit_position_alpha(
     dT = temps - REFERENCE_TEMP_C
     d0 = np.asarray(d0_mm, dtype=float)
 
-    def inner(alpha):
+    def inner(alpha: np.ndarray) -> tuple[PositionFit, np.ndarray, np.ndarray]:
         comp = dataclasses.replace(meas, d_mm=meas.d_mm * expansion_factors(temps, alpha))
         fit = fit_position(comp, d0, method=method)
         return fit, fit.plane_residuals_mm.T.reshape(-1), fit.jacobian
 
-    def jac_alpha(fit, alpha):
+    def jac_alpha(fit: PositionFit, alpha: np.ndarray) -> np.ndarray:
         n = meas.n_poses
         out = np.zeros((3 * n, 3))
         for i in range(3):

@@ -20,8 +20,10 @@ units (metres, radians).
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -111,7 +113,7 @@ def _parse_xml(data: bytes, where: str) -> etree._Element:
     return root
 
 
-def _named(el, where: str, what: str) -> str:
+def _named(el: Any, where: str, what: str) -> str:
     name = el.get("name")
     if not name:
         raise _fail(where, f"a <{what}> element has no name (line {el.sourceline})")
@@ -125,7 +127,7 @@ class _UrdfInfo:
     joints: dict  # name -> type
 
 
-def _check_urdf_tree(root, where: str) -> _UrdfInfo:
+def _check_urdf_tree(root: Any, where: str) -> _UrdfInfo:
     if root.tag != "robot":
         raise _fail(where, f"root element is <{root.tag}>; expected <robot>")
     links: list[str] = [_named(el, where, "link") for el in root.findall("link")]
@@ -199,13 +201,15 @@ def _check_urdf_tree(root, where: str) -> _UrdfInfo:
     return _UrdfInfo(links=frozenset(links), joints=joints)
 
 
-def _as_list(value, key: str, where: str) -> list:
+def _as_list(value: object, key: str, where: str) -> list[Any]:
     if not isinstance(value, list):
         raise _fail(where, f"key '{key}' is {type(value).__name__}; expected a list")
     return value
 
 
-def _check_loop_yaml(text: str, where: str, urdf: _UrdfInfo, urdf_where: str):
+def _check_loop_yaml(
+    text: str, where: str, urdf: _UrdfInfo, urdf_where: str
+) -> tuple[tuple[tuple[str, str], ...], tuple[str, ...]]:
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -283,7 +287,9 @@ def _check_loop_yaml(text: str, where: str, urdf: _UrdfInfo, urdf_where: str):
     return tuple(pairs), tuple(motors)
 
 
-def _frame_constraint(model: pin.Model, frame_a: str, frame_b: str, where: str):
+def _frame_constraint(
+    model: pin.Model, frame_a: str, frame_b: str, where: str
+) -> pin.FrameAnchorConstraintModel:
     for name in (frame_a, frame_b):
         if not model.existFrame(name):
             raise _fail(where, f"frame '{name}' is missing from the Pinocchio model")
@@ -342,7 +348,7 @@ def validate_robot_files(urdf_path: str | Path, yaml_path: str | Path) -> None:
 
 
 # ---------------------------------------------------------------- MJCF
-def _check_mjcf(root, where: str):
+def _check_mjcf(root: Any, where: str) -> tuple[tuple[tuple[str, str], ...], tuple[str, ...]]:
     if root.tag != "mujoco":
         raise _fail(where, f"root element is <{root.tag}>; expected <mujoco>")
     world = root.find("worldbody")
@@ -396,7 +402,9 @@ def _same_placement(a: pin.SE3, b: pin.SE3) -> bool:
     return bool(np.allclose(a.homogeneous, b.homogeneous, rtol=0.0, atol=_PLACEMENT_TOL))
 
 
-def _match_constraints(model, constraints, pairs, where: str) -> tuple:
+def _match_constraints(
+    model: pin.Model, constraints: list[Any], pairs: Sequence[tuple[str, str]], where: str
+) -> tuple[Any, ...]:
     """Order Pinocchio's weld constraints as the file's pairs, checking each matches."""
     ordered = []
     for site1, site2 in pairs:
