@@ -138,7 +138,15 @@ class BallbarProblem:
         return self.layout.typical(self.fit_length_offset)
 
 
-def _residual_expr(x, d, length, centre, d0, fit_length_offset: bool, layout: FitLayout):
+def _residual_expr(
+    x: ca.SX,
+    d: ca.SX,
+    length: ca.SX,
+    centre: ca.SX,
+    d0: ca.SX,
+    fit_length_offset: bool,
+    layout: FitLayout,
+) -> ca.SX:
     """h_mm [m] of eq. 16 (one per pose) for symbolic x (fit units) and poses d [3 x m]."""
     dq = layout.dq_mm(x)
     dl = layout.dl_mm(x) if fit_length_offset else 0
@@ -201,7 +209,7 @@ class _LazyIpopt:
         """The IPOPT casadi.Function itself (built once per shape)."""
         return _ipopt_solver(*self._shape)
 
-    def __call__(self, *args, **kwargs):
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
         return _ipopt_solver(*self._shape)(*args, **kwargs)
 
     def stats(self) -> dict:
@@ -215,7 +223,7 @@ def _ipopt_solver(m: int, fit_length_offset: bool, layout: FitLayout) -> ca.Func
     return ca.nlpsol("ballbar_ipopt", "ipopt", nlp, IPOPT_OPTIONS)
 
 
-def _numeric(value) -> bool:
+def _numeric(value: object) -> bool:
     return not isinstance(value, (ca.SX, ca.MX))
 
 
@@ -227,7 +235,7 @@ class _LazyFunction:
     per-pose expressions. Other attributes (``map``,
     ``n_in``, …) are the Function's."""
 
-    def __init__(self, m: int, fit_length_offset: bool, layout: FitLayout, jacobian: bool):
+    def __init__(self, m: int, fit_length_offset: bool, layout: FitLayout, jacobian: bool) -> None:
         self._shape = (m, fit_length_offset, layout)
         self._jacobian = jacobian
 
@@ -235,7 +243,7 @@ class _LazyFunction:
         """The casadi.Function itself (built once per shape)."""
         return _sx_functions(*self._shape)[1 if self._jacobian else 0]
 
-    def __call__(self, *args):
+    def __call__(self, *args: Any) -> Any:
         if self._shape[0] > SYMBOLIC_MAX_POSES and len(args) == 5 and all(map(_numeric, args)):
             x, d, length, centre, d0 = (np.asarray(a, dtype=float) for a in args)
             layout = self._shape[2]
@@ -248,7 +256,7 @@ class _LazyFunction:
             return h[:, None]
         return self.function()(*args)
 
-    def __getattr__(self, name: str):
+    def __getattr__(self, name: str) -> Any:
         if name.startswith("_"):
             raise AttributeError(name)
         return getattr(self.function(), name)
