@@ -58,7 +58,9 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -69,6 +71,7 @@ from calibration.plans.pose_order import RepeatDrift
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.jsonable import to_json_builtin
 from cpm_model.core.validation import frozen_vector
+from cpm_model.kinematics.fit_layout import FitLayout
 from cpm_model.kinematics.reduced_model import ReducedModel
 
 __all__ = [
@@ -224,7 +227,7 @@ class UncertaintyBudget:
         return np.quantile(np.abs(draws), 0.95, axis=0)
 
 
-def _student_k(var, var_w, dof) -> np.ndarray:
+def _student_k(var: np.ndarray | float, var_w: np.ndarray | float, dof: float) -> np.ndarray:
     """k = t₀.₉₇₅(ν_eff), ν_eff = u_c⁴ / (u_w⁴ / dof) (Welch–Satterthwaite)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         nu = np.where(var_w > 0, var**2 / (var_w**2 / dof), np.inf)
@@ -245,7 +248,7 @@ def _newton_t(v: np.ndarray, t: np.ndarray) -> np.ndarray:
     log_c = np.array([math.lgamma((a + 1) / 2) - math.lgamma(a / 2) for a in v])
     log_c -= 0.5 * np.log(v * math.pi)
 
-    def density(x):
+    def density(x: np.ndarray) -> np.ndarray:
         return np.exp(log_c[..., None] - (v[..., None] + 1) / 2 * np.log1p(x**2 / v[..., None]))
 
     for _ in range(_NEWTON_STEPS):
@@ -282,7 +285,7 @@ def student_t_975(nu: ArrayLike) -> np.ndarray:
     return out
 
 
-def _display(fit: BallbarFit):
+def _display(fit: BallbarFit) -> tuple[tuple[str, ...], tuple[str, ...], np.ndarray]:
     """(labels, units, factors) of the fit variables in report units."""
     labels, units, factors = [], [], []
     axis = {s: i for i, s in enumerate(fit.layout.axis_slots, start=1)}
@@ -311,7 +314,7 @@ def _pinv(J: np.ndarray) -> np.ndarray:
     return np.linalg.pinv(J / norms) / norms[:, None]
 
 
-def _per_axis(value, name: str) -> np.ndarray:
+def _per_axis(value: ArrayLike, name: str) -> np.ndarray:
     arr = np.array(value, dtype=float).reshape(-1)
     if arr.size == 1:
         arr = np.repeat(arr, 3)
@@ -340,7 +343,7 @@ def _row_time(m: int) -> np.ndarray:
     return np.arange(1, m + 1) / m
 
 
-def _drift_strain(drift: RepeatDrift, g: np.ndarray, sigma_mm: float):
+def _drift_strain(drift: RepeatDrift, g: np.ndarray, sigma_mm: float) -> tuple[float, float] | None:
     """(ε̂, u(ε̂)) of a common strain linear in time from the repeats' changes."""
     t = _row_time(g.size)
     a = np.array([(t[r[-1]] - t[r[0]]) * g[r[0]] for r in drift.rows])
@@ -373,7 +376,7 @@ class _WhiteSpace:
         return math.sqrt(max(float(r @ r) - float(along @ along), 0.0))
 
 
-def _white_basis(J: np.ndarray, shapes) -> _WhiteSpace:
+def _white_basis(J: np.ndarray, shapes: Sequence[np.ndarray]) -> _WhiteSpace:
     """The `_WhiteSpace` of the fit's Jacobian J [m x p] and the declared shapes."""
     cols = np.column_stack([_unit_columns(J)] + [_unit_columns(v.T) for v in shapes])
     u, sv, _ = np.linalg.svd(cols, full_matrices=False)
@@ -381,14 +384,20 @@ def _white_basis(J: np.ndarray, shapes) -> _WhiteSpace:
     return _WhiteSpace(u[:, :rank], cols.shape[0] - rank)
 
 
-def _psd_draws(cov: np.ndarray, rng, size: int) -> np.ndarray:
+def _psd_draws(cov: np.ndarray, rng: np.random.Generator, size: int) -> np.ndarray:
     """[size x p] draws of N(0, cov) (cov symmetric, positive semi-definite)."""
     w, v = np.linalg.eigh(0.5 * (cov + cov.T))
     root = v * np.sqrt(np.clip(w, 0.0, None))
     return rng.standard_normal((size, cov.shape[0])) @ root.T
 
 
-def _circle_sensitivity(layout, x, d0_mm, radius_mm: float, center_mm) -> np.ndarray:
+def _circle_sensitivity(
+    layout: FitLayout,
+    x: np.ndarray,
+    d0_mm: ArrayLike,
+    radius_mm: float,
+    center_mm: ArrayLike | None,
+) -> np.ndarray:
     """R [points x p] [mm per fit unit]: radial error of the XY circle of radius_mm about
     center_mm (controller frame) per error of the controller's fit variables x (in
     `layout`, truth = x)."""
@@ -398,7 +407,7 @@ def _circle_sensitivity(layout, x, d0_mm, radius_mm: float, center_mm) -> np.nda
     phi = 2.0 * np.pi * np.arange(_CIRCLE_POINTS) / _CIRCLE_POINTS
     cmd = centre + radius_mm * np.column_stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)])
 
-    def radial(xc):
+    def radial(xc: np.ndarray) -> np.ndarray:
         ctrl = ReducedModel(layout.to_params(xc, d0))
         p = truth.forward(ctrl.inverse(cmd))
         c_act = truth.forward(ctrl.inverse(centre))
@@ -625,11 +634,20 @@ def uncertainty_budget(
     )
 
 
-def _circle_section(fit, radius_mm, center_mm, contributions, total, draws, correction, gaussian_k):
+def _circle_section(
+    fit: BallbarFit,
+    radius_mm: float,
+    center_mm: ArrayLike | None,
+    contributions: Sequence[_Contribution],
+    total: np.ndarray,
+    draws: np.ndarray | None,
+    correction: np.ndarray,
+    gaussian_k: float | None,
+) -> dict[str, Any]:
     """The compensated circle's radial uncertainty [µm] (module docstring)."""
     R = _circle_sensitivity(fit.layout, fit.x, fit.d0_mm, float(radius_mm), center_mm)
 
-    def pointwise(cov):  # [points] u of the radial error [mm]
+    def pointwise(cov: np.ndarray) -> np.ndarray:  # [points] u of the radial error [mm]
         return np.sqrt(np.clip(np.sum((R @ cov) * R, axis=1), 0.0, None))
 
     per = {c.name: float(np.max(pointwise(c.covariance))) * 1e3 for c in contributions}
