@@ -37,8 +37,10 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -49,6 +51,10 @@ from cpm_model.core.validation import bounded_float, check_fields, frozen_rows, 
 from cpm_model.kinematics.nominal_model import NominalModel
 from cpm_model.kinematics.params import PlaneParams, ReducedParams
 from cpm_model.machines.machine_file import MachineSpec
+
+if TYPE_CHECKING:
+    from cpm_model.kinematics.plane_model import PlaneModel
+    from cpm_model.kinematics.reduced_model import ReducedModel
 
 __all__ = [
     "CampaignProgram",
@@ -170,7 +176,9 @@ def read_poses(path: str | Path, machine: MachineSpec) -> PositionMeasurements:
     return poses
 
 
-def _model(params, machine: MachineSpec):
+def _model(
+    params: PlaneParams | ReducedParams | None, machine: MachineSpec
+) -> tuple[NominalModel | ReducedModel | PlaneModel, str, str]:
     """(model, frame, kinematics name) of the controller's kinematics."""
     if params is None:
         return NominalModel(machine.nominal_params()), "base", "nominal"
@@ -190,7 +198,7 @@ def _number(value: float) -> str:
     return "0.0000000" if float(text) == 0.0 else text
 
 
-def _move(point, feed: float | None = None, note: str = "") -> str:
+def _move(point: Iterable[float], feed: float | None = None, note: str = "") -> str:
     words = " ".join(f"{axis}{_number(v)}" for axis, v in zip("XYZ", point, strict=True))
     feed_word = "" if feed is None else f" F{feed:.6g}"
     return f"G1 {words}{feed_word}" + (f" ({note})" if note else "")
@@ -202,7 +210,12 @@ def _comment(text: str) -> str:
 
 
 def _check_point(
-    model, point: np.ndarray, machine: MachineSpec, where: str, what: str, frame: str
+    model: NominalModel | ReducedModel | PlaneModel,
+    point: np.ndarray,
+    machine: MachineSpec,
+    where: str,
+    what: str,
+    frame: str,
 ) -> None:
     reached = model.inverse(point)
     violation = machine.stroke_violation(reached)
@@ -263,11 +276,22 @@ def source_label(text: object) -> str:
     return label if len(label) <= 120 else label[:117] + "..."
 
 
-def _program_text(world, approach, d, spec, machine, frame, kinematics, source, params_source):
+def _program_text(
+    world: np.ndarray,
+    approach: np.ndarray,
+    d: np.ndarray,
+    spec: ProgramSpec,
+    machine: MachineSpec,
+    frame: str,
+    kinematics: str,
+    source: str,
+    params_source: str | None,
+) -> str:
     if kinematics == "nominal":
         what = "nominal kinematics p = d + d0"
     else:
-        what = f"calibrated {kinematics} kinematics of {source_label(Path(params_source).name)}"
+        named = "parameters given in code" if params_source is None else Path(params_source).name
+        what = f"calibrated {kinematics} kinematics of {source_label(named)}"
     u = ", ".join(f"{v:.6g}" for v in spec.approach_dir)
     record = machine.record()
     lines = [

@@ -126,6 +126,20 @@ def test_calibrated_program_commands_the_plan_readings(plan_csv, tmp_path, rng):
         assert _strokes_ok(inverse(pose["approach"]))
 
 
+def test_calibrated_program_without_a_parameter_file_name(rng):
+    # campaign_program(params=...) without params_source ended in a TypeError
+    params = random_reduced(rng, angle_deg=0.3, dq_mm=1.0)
+    d = np.array([[100.0, 100.0, 100.0], [150.0, 120.0, 110.0], [120.0, 140.0, 150.0]])
+    poses = PositionMeasurements(d_mm=d, p_mm=d + BUILTIN.d0_mm)
+    spec = ProgramSpec(dwell_s=1.0, approach_mm=0.5, approach_dir=[0, 0, 1], feed_mm_min=500)
+    program = campaign_program(poses, BUILTIN, spec, params=params)
+    assert "calibrated reduced kinematics of parameters given in code" in program.text
+    g, t = params.gamma_rad, params.theta_rad
+    normals = paper_normals(t[0], t[1], t[2])
+    for pose, dk in zip(_poses(_parse(program.text)), d, strict=True):  # eq. 7, n_i = 0
+        np.testing.assert_allclose(normals @ pose["pose"] / np.cos(g) - params.d0_mm, dk, atol=1e-6)
+
+
 def test_an_approach_outside_the_strokes_is_refused_with_its_pose():
     top = BUILTIN.strokes_mm[2]
     d = np.array([[100.0, 100.0, 100.0], [150.0, 120.0, 110.0], [120.0, 140.0, top - 0.2]])
