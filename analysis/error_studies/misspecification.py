@@ -29,7 +29,7 @@ base x and y) over the stroke box is what an inclinometer would see: the bars do
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -42,8 +42,9 @@ if TYPE_CHECKING:
     from analysis.error_studies.parallelism_fit import TwistTruth
     from calibration.ballbar_fits.fit import BallbarFit
     from calibration.campaigns.measurements import BallbarMeasurements
-    from cpm_model.joint_errors.compliance import CompliantSolution
-    from cpm_model.joint_errors.model import ErrorModel
+    from cpm_model.joint_errors.compliance import CompliantErrorChain, CompliantSolution
+    from cpm_model.joint_errors.model import ErrorModel, ErrorParameter
+    from cpm_model.kinematics.geometry import FullGeometry
     from cpm_model.machines.machine_file import MachineSpec
     from cpm_model.machines.stiffness import ChainStiffness
 
@@ -81,7 +82,7 @@ def pattern_vector(model: ErrorModel, size_deg: float = TRUTH_SIZE_DEG) -> np.nd
     return frac * unit
 
 
-def _model_with(model, keep, name):
+def _model_with(model: ErrorModel, keep: Callable[[ErrorParameter], bool], name: str) -> ErrorModel:
     from cpm_model.joint_errors.model import ErrorModel
 
     return ErrorModel(name=name, parameters=tuple(p for p in model.parameters if keep(p)))
@@ -183,16 +184,16 @@ class ExtendedFit:
         return float(np.sqrt(np.mean(self.residuals_mm**2)) * 1e3)
 
 
-def _scale(model) -> np.ndarray:
+def _scale(model: ErrorModel) -> np.ndarray:
     from cpm_model.joint_errors.chain import ROTATION_SCALE_MM
 
     return np.array([ROTATION_SCALE_MM if p.is_angle else 1.0 for p in model.parameters])
 
 
-_FUNCTIONS: dict = {}
+_FUNCTIONS: dict[tuple[int, int], Any] = {}
 
 
-def _function(n: int, r: int):
+def _function(n: int, r: int) -> Any:
     """(x [9], c [r], d [3 x n], l [n], GB [3 x r n], offset [3 x n], q̄, d̄0) →
     (h [n], ∂h/∂[x, c])."""
     import casadi as ca
@@ -224,7 +225,7 @@ def _function(n: int, r: int):
     return _FUNCTIONS[key]
 
 
-def _compliant(assumptions, geometry):
+def _compliant(assumptions: FitAssumptions, geometry: FullGeometry) -> CompliantErrorChain:
     from cpm_model.joint_errors.compliance import compliant_chain
 
     return compliant_chain(geometry, assumptions.model, assumptions.stiffness)
@@ -279,7 +280,9 @@ def fit_extended(
     gb = np.einsum("nim,mr->nir", g, basis).transpose(1, 0, 2).reshape(3, -1)
     fun = _function(meas.n_poses, r)
 
-    def jac_fun(z, d_t, lengths, c_mm, d0v):
+    def jac_fun(
+        z: np.ndarray, d_t: np.ndarray, lengths: np.ndarray, c_mm: np.ndarray, d0v: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         z = np.asarray(z, dtype=float).reshape(-1)
         h, jz = fun(z[:n_x], z[n_x:], d_t, lengths, gb, offset, c_mm, d0v)
         return np.array(h), np.array(jz)
@@ -315,7 +318,7 @@ def fit_extended(
     )
 
 
-def _true_combinations(fit: ExtendedFit, truth: CompliantTruth, model) -> np.ndarray:
+def _true_combinations(fit: ExtendedFit, truth: CompliantTruth, model: ErrorModel) -> np.ndarray:
     """Bᵀ (scaled truth e restricted to the fit model's parameters) [r]."""
     labels = truth.assumptions.model.labels
     e = np.array([truth.e[labels.index(lb)] if lb in labels else 0.0 for lb in model.labels])
@@ -323,8 +326,18 @@ def _true_combinations(fit: ExtendedFit, truth: CompliantTruth, model) -> np.nda
 
 
 def _case(
-    label, truth, assumptions, meas, exact, x_true, sigma_um, centre, d0, machine, errors=True
-) -> dict:
+    label: str,
+    truth: CompliantTruth,
+    assumptions: FitAssumptions,
+    meas: BallbarMeasurements,
+    exact: BallbarMeasurements,
+    x_true: np.ndarray,
+    sigma_um: float,
+    centre: np.ndarray,
+    d0: np.ndarray,
+    machine: MachineSpec,
+    errors: bool = True,
+) -> dict[str, Any]:
     from cpm_model.kinematics.fit_layout import FIT_LAYOUT
 
     clean = fit_extended(exact, assumptions, sigma_um, centre, d0, machine, errors)
@@ -365,7 +378,9 @@ def _case(
     }
 
 
-def _tilt_signature(truth: CompliantTruth, strokes_mm, n_per_axis: int) -> dict:
+def _tilt_signature(
+    truth: CompliantTruth, strokes_mm: Iterable[float], n_per_axis: int
+) -> dict[str, Any]:
     from analysis.error_studies.compliance_study import compliance_poses
 
     sols = truth.solutions(compliance_poses(strokes_mm, n_per_axis))
@@ -427,7 +442,14 @@ def run_misspecification(
     )
     centre, d0 = np.array(base.ball_nominal_mm), np.array(machine.d0_mm)
 
-    def case(label, assumptions, truth_=truth, exact_=exact, noisy_=noisy, errors=True):
+    def case(
+        label: str,
+        assumptions: FitAssumptions,
+        truth_: CompliantTruth = truth,
+        exact_: BallbarMeasurements = exact,
+        noisy_: BallbarMeasurements = noisy,
+        errors: bool = True,
+    ) -> dict[str, Any]:
         return _case(
             label,
             truth_,
