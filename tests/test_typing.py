@@ -22,6 +22,8 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
+import pytest
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:
@@ -29,8 +31,9 @@ else:
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("cpm_model", "calibration", "analysis", "cpm")
-# Measured by `python tests/test_typing.py` (the share, in %, rounded down to 0.1).
-ANNOTATED_FLOOR = 86.3
+# Measured by `python tests/test_typing.py` (the share, in %, rounded down to 0.1):
+# 609 of 706 on 2026-12-20 (331 of 705, 47.0 %, before annotation).
+ANNOTATED_FLOOR = 86.2
 
 Function = ast.FunctionDef | ast.AsyncFunctionDef
 
@@ -67,16 +70,25 @@ def fully_annotated(function: Function, method: bool) -> bool:
     return function.returns is not None and all(p.annotation is not None for p in params)
 
 
+def _is_overload(function: Function) -> bool:
+    return any(
+        (isinstance(d, ast.Name) and d.id == "overload")
+        or (isinstance(d, ast.Attribute) and d.attr == "overload")
+        for d in function.decorator_list
+    )
+
+
 def public_functions(tree: ast.Module) -> Iterator[tuple[Function, bool]]:
-    """(function, is_method) for the public top-level functions and methods of `tree`."""
+    """(function, is_method) for the public top-level functions and methods of `tree`
+    (an overloaded function counts once, by its implementation)."""
     for node in tree.body:
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-            if not node.name.startswith("_"):
+            if not node.name.startswith("_") and not _is_overload(node):
                 yield node, False
         elif isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
             for item in node.body:
                 if isinstance(item, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                    if not item.name.startswith("_"):
+                    if not item.name.startswith("_") and not _is_overload(item):
                         yield item, True
 
 
@@ -129,6 +141,8 @@ def _files_of(pattern: str) -> list[Path]:
     return [modules[pattern]] if pattern in modules else []
 
 
+# Parsing the library takes about a second (more on a loaded machine): slow tests (CI).
+@pytest.mark.slow
 def test_annotated_share_does_not_fall() -> None:
     share = annotated_share_percent()
     assert share >= ANNOTATED_FLOOR, (
@@ -142,6 +156,7 @@ def test_mypy_checks_the_whole_library() -> None:
     assert set(PACKAGES) <= files, f"pyproject [tool.mypy] files lacks {set(PACKAGES) - files}"
 
 
+@pytest.mark.slow
 def test_strict_modules_are_fully_annotated() -> None:
     strict = strict_modules()
     assert strict, "pyproject [tool.mypy] declares no strict module"
@@ -173,6 +188,9 @@ def test_the_measure_counts_what_it_should() -> None:
         "def g(a, b: int) -> int: ...\n"
         "def h(a: int): ...\n"
         "def _private(a): ...\n"
+        "@overload\n"
+        "def o(a: int) -> int: ...\n"
+        "def o(a): ...\n"
         "class C:\n"
         "    def m(self, x: int) -> int: ...\n"
         "    @classmethod\n"
@@ -184,9 +202,19 @@ def test_the_measure_counts_what_it_should() -> None:
         "    def m(self): ...\n"
     )
     found = {f.name: fully_annotated(f, m) for f, m in public_functions(ast.parse(source))}
-    assert found == {"f": True, "g": False, "h": False, "m": True, "k": True, "s": False}
-    every = {f.name for f, _ in all_functions(ast.parse(source))}
-    assert every == {"f", "g", "h", "_private", "m", "k", "s", "__init__"}
+    assert found == {
+        "f": True,
+        "g": False,
+        "h": False,
+        "o": False,
+        "m": True,
+        "k": True,
+        "s": False,
+    }
+    every = [f.name for f, _ in all_functions(ast.parse(source))]
+    assert sorted(every) == sorted(
+        ["f", "g", "h", "_private", "o", "o", "m", "k", "s", "__init__", "m"]
+    )
 
 
 if __name__ == "__main__":
