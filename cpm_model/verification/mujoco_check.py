@@ -33,11 +33,12 @@ With gravity on the platform ends 25.1 µm off (the droop of the P servos).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -96,7 +97,7 @@ class HoldResult:
     max_speed: float
 
 
-def _mujoco():
+def _mujoco() -> ModuleType:
     try:
         import mujoco
     except ImportError as exc:  # pragma: no cover - depends on the environment
@@ -105,7 +106,7 @@ def _mujoco():
 
 
 @contextmanager
-def _collect_warnings(mujoco):
+def _collect_warnings(mujoco: ModuleType) -> Iterator[list[str]]:
     """Collect MuJoCo's warnings (mju_warning) in a list instead of printing them
     and writing MUJOCO_LOG.TXT; the previous handler is restored."""
     previous = mujoco.get_mju_user_warning()
@@ -138,8 +139,8 @@ def stroke_box_readings(spec: MachineSpec) -> np.ndarray:
     return np.array([*corners, 0.5 * (lower + upper)], dtype=float)
 
 
-def _ids(mujoco, model):
-    def one(kind, name):
+def _ids(mujoco: ModuleType, model: Any) -> tuple[int, list[tuple[int, int]], list[int]]:
+    def one(kind: Any, name: str) -> int:
         idx = mujoco.mj_name2id(model, kind, name)
         if idx < 0:
             raise InputError(f"MJCF: no {kind.name[6:].lower()} named {name!r}")
@@ -155,7 +156,15 @@ def _ids(mujoco, model):
     )
 
 
-def _hold_one(mujoco, model, ids, d_mm, max_hold_s, ramp_s=_RAMP_S, watch=None):
+def _hold_one(
+    mujoco: ModuleType,
+    model: Any,
+    ids: tuple[int, list[tuple[int, int]], list[int]],
+    d_mm: ArrayLike,
+    max_hold_s: float,
+    ramp_s: float = _RAMP_S,
+    watch: Callable[[Any], None] | None = None,
+) -> tuple[np.ndarray, np.ndarray, float, float, float, float, Any]:
     """Command the servos from home to the reading d_mm [mm]: a cosine ramp of ramp_s
     [s] (0: a step), then hold until still or max_hold_s [s]. watch(data), if given,
     is called after every step."""
@@ -263,7 +272,7 @@ def command_readings(
     elbow_adr, elbow_range = model.jnt_qposadr[elbow_ids], model.jnt_range[elbow_ids]
     peaks = {"overrun": 0.0, "clearance": math.inf, "force": 0.0}
 
-    def watch(data):
+    def watch(data: Any) -> None:
         q = data.qpos[slide_adr]
         over = max(float(np.max(slide_range[:, 0] - q)), float(np.max(q - slide_range[:, 1])))
         e = data.qpos[elbow_adr]
