@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -20,7 +20,6 @@ from cpm_model.core.exceptions import InputError
 from cpm_model.machines.machine_file import MachineSpec
 
 if TYPE_CHECKING:
-    import pinocchio as pin
     from matplotlib.figure import Figure
 
     from cpm_model.machines.shapes import Shape
@@ -54,7 +53,7 @@ def _check(spec: MachineSpec, d_mm: ArrayLike | None) -> np.ndarray:
     return d
 
 
-def body_placements(spec: MachineSpec, d_mm: ArrayLike | None = None) -> dict[str, pin.SE3]:
+def body_placements(spec: MachineSpec, d_mm: ArrayLike | None = None) -> dict[str, Any]:
     """{body name: pinocchio.SE3 body → base frame [m]} at readings d_mm [mm]
     (default: the centre of the stroke box), from the closed-loop solve."""
     import pinocchio as pin

@@ -153,7 +153,7 @@ class PinocchioStatics:
 
     def __init__(
         self,
-        machine: MachineSpec,
+        machine: object,  # a MachineSpec (checked); so typed for the API pages' links
         *,
         bearing_Nm_per_rad: float,
         payload_kg: float = 0.0,
