@@ -31,8 +31,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from analysis.accuracy.error_budget import (
     BudgetDraw,
@@ -55,9 +57,9 @@ def budget_terms(
     budget: ErrorBudget,
     truth: ReducedParams,
     machine: MachineSpec,
-    d_mm,
-    center_mm,
-    start_mm,
+    d_mm: ArrayLike,
+    center_mm: ArrayLike,
+    start_mm: ArrayLike,
 ) -> tuple[SystematicTerm, ...]:
     """The budget's sources as declared terms (module docstring) for the poses d_mm
     [n x 3] in visiting order; truth: the machine with its pivot (reduced frame);
@@ -67,7 +69,7 @@ def budget_terms(
     d = np.asarray(d_mm, dtype=float)
     zero = np.zeros(3)
 
-    def lengths(draw=None, **fields) -> np.ndarray:
+    def lengths(draw: BudgetDraw | None = None, **fields: Any) -> np.ndarray:
         part = ErrorBudget(approach=budget.approach, **fields)
         return budget_lengths_mm(truth, part, d, center_mm, machine, start_mm, draw)
 
@@ -114,7 +116,7 @@ def budget_terms(
     return tuple(terms)
 
 
-def _um(values) -> str:
+def _um(values: ArrayLike) -> str:
     return ", ".join(f"{v:g}" for v in np.asarray(values, dtype=float))
 
 

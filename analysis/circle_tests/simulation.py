@@ -27,9 +27,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from analysis.circle_tests.error_sources import ErrorSources, fine_samples_needed
 from cpm_model.core.exceptions import InputError
@@ -68,35 +69,35 @@ _UM_PER_MM = 1000.0
 class KinematicModel(Protocol):
     """A kinematic model: vectorised forward and inverse kinematics in mm."""
 
-    def forward(self, d_mm) -> np.ndarray:
+    def forward(self, d_mm: ArrayLike) -> np.ndarray:
         """Actuator readings d_mm (..., 3) → platform points p_mm (..., 3)."""
 
-    def inverse(self, p_mm) -> np.ndarray:
+    def inverse(self, p_mm: ArrayLike) -> np.ndarray:
         """Platform points p_mm (..., 3) → actuator readings d_mm (..., 3)."""
 
 
-def _check_model(model, name: str) -> None:
+def _check_model(model: object, name: str) -> None:
     if not (
         callable(getattr(model, "forward", None)) and callable(getattr(model, "inverse", None))
     ):
         raise InputError(f"{name}: expected a model with forward() and inverse(), got {model!r}")
 
 
-def _radius(value, name: str) -> float:
+def _radius(value: Any, name: str) -> float:
     radius = finite_float(value, name)
     if radius <= 0:
         raise InputError(f"radius: expected a radius > 0 mm, got {radius:g}")
     return radius
 
 
-def _plane(value, name: str) -> str:
+def _plane(value: object, name: str) -> str:
     plane = str(value).upper()
     if plane not in PLANES:
         raise InputError(f"{name}: expected one of {sorted(PLANES)}, got {shorten(repr(value))}")
     return plane
 
 
-def _points_a_revolution(value, name: str) -> int:
+def _points_a_revolution(value: Any, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise InputError(f"{name}: expected an integer, got {shorten(repr(value))}")
     if not MIN_POINTS <= value <= MAX_POINTS:
@@ -106,7 +107,7 @@ def _points_a_revolution(value, name: str) -> int:
     return int(value)
 
 
-def _read_only(value, name: str) -> np.ndarray:
+def _read_only(value: ArrayLike, name: str) -> np.ndarray:
     return read_only(value)
 
 
@@ -142,7 +143,7 @@ class CircleSpec:
         step = 2.0 * np.pi * np.arange(n) / n
         return step if direction == "ccw" else np.mod(-step, 2.0 * np.pi)
 
-    def unit_vectors(self, angle_rad) -> np.ndarray:
+    def unit_vectors(self, angle_rad: ArrayLike) -> np.ndarray:
         """u(φ) = cos φ e_a + sin φ e_b, shape (..., 3)."""
         phi = np.asarray(angle_rad, dtype=float)
         a, b = self.axes
@@ -151,7 +152,7 @@ class CircleSpec:
         u[..., b] = np.sin(phi)
         return u
 
-    def points_mm(self, angle_rad) -> np.ndarray:
+    def points_mm(self, angle_rad: ArrayLike) -> np.ndarray:
         """Commanded points c_cmd + R u(φ), shape (..., 3), controller frame [mm]."""
         return self.center_mm + self.radius_mm * self.unit_vectors(angle_rad)
 
@@ -215,7 +216,7 @@ class CircleTest:
         return self.ccw, self.cw
 
 
-def check_strokes(controller, spec: CircleSpec, machine: MachineSpec) -> None:
+def check_strokes(controller: KinematicModel, spec: CircleSpec, machine: MachineSpec) -> None:
     """Raise InputError naming the first commanded point (CCW order) outside the strokes.
 
     The readings controller.inverse(p_cmd) must lie in the machine's stroke box
@@ -239,7 +240,9 @@ def check_strokes(controller, spec: CircleSpec, machine: MachineSpec) -> None:
     )
 
 
-def _readings(controller, spec: CircleSpec, direction: str, sources: ErrorSources | None):
+def _readings(
+    controller: KinematicModel, spec: CircleSpec, direction: str, sources: ErrorSources | None
+) -> np.ndarray:
     """Carriage readings (N, 3) [mm] at the N samples of one direction."""
     n = spec.points
     if sources is None:
@@ -253,8 +256,8 @@ def _readings(controller, spec: CircleSpec, direction: str, sources: ErrorSource
 
 
 def run_circle_test(
-    truth,
-    controller,
+    truth: KinematicModel,
+    controller: KinematicModel,
     spec: CircleSpec,
     sources: ErrorSources | None = None,
     *,

@@ -9,12 +9,20 @@ frame in millimetres.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import InputError
 from cpm_model.machines.machine_file import MachineSpec
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from cpm_model.machines.shapes import Shape
 
 __all__ = ["body_placements", "draw_machine", "machine_figure", "shape_polygons_mm"]
 
@@ -22,7 +30,7 @@ _SEGMENTS = 24  # facets around a cylinder or sphere
 _LIGHT = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
 
 
-def _check(spec, d_mm) -> np.ndarray:
+def _check(spec: MachineSpec, d_mm: ArrayLike | None) -> np.ndarray:
     if not isinstance(spec, MachineSpec):
         raise InputError(f"machine: expected a MachineSpec, got {type(spec).__name__}")
     lower, upper = spec.stroke_box_mm()
@@ -45,7 +53,7 @@ def _check(spec, d_mm) -> np.ndarray:
     return d
 
 
-def body_placements(spec: MachineSpec, d_mm=None) -> dict:
+def body_placements(spec: MachineSpec, d_mm: ArrayLike | None = None) -> dict[str, Any]:
     """{body name: pinocchio.SE3 body → base frame [m]} at readings d_mm [mm]
     (default: the centre of the stroke box), from the closed-loop solve."""
     import pinocchio as pin
@@ -62,7 +70,7 @@ def body_placements(spec: MachineSpec, d_mm=None) -> dict:
     return {name: data.oMf[model.getFrameId(name)].copy() for name in BODY_NAMES}
 
 
-def _local_polygons(shape) -> list[np.ndarray]:
+def _local_polygons(shape: Shape) -> list[np.ndarray]:
     """Polygons [k x 3] of a shape in its own frame (local z = axis) [m]."""
     if shape.kind == "box":
         hx, hy, hz = np.asarray(shape.size_m) / 2.0
@@ -95,7 +103,9 @@ def _local_polygons(shape) -> list[np.ndarray]:
     ]
 
 
-def shape_polygons_mm(spec: MachineSpec, d_mm=None):
+def shape_polygons_mm(
+    spec: MachineSpec, d_mm: ArrayLike | None = None
+) -> tuple[list[np.ndarray], list[str]]:
     """(polygons, roles): every shape's facets in the base frame [mm] at readings
     d_mm, each polygon [k x 3], with the shape role of each polygon."""
     from cpm_model.machines.shapes import machine_shapes
@@ -113,7 +123,7 @@ def shape_polygons_mm(spec: MachineSpec, d_mm=None):
     return polygons, roles
 
 
-def _shaded(polygons, roles) -> np.ndarray:
+def _shaded(polygons: Sequence[np.ndarray], roles: Sequence[str]) -> np.ndarray:
     from cpm_model.machines.shapes import ROLE_RGBA
 
     colours = []
@@ -126,7 +136,12 @@ def _shaded(polygons, roles) -> np.ndarray:
     return np.array(colours)
 
 
-def machine_figure(spec: MachineSpec, d_mm=None, elev_deg: float = 22.0, azim_deg: float = -58.0):
+def machine_figure(
+    spec: MachineSpec,
+    d_mm: ArrayLike | None = None,
+    elev_deg: float = 22.0,
+    azim_deg: float = -58.0,
+) -> Figure:
     """A matplotlib Figure of the machine at readings d_mm [mm] (default: the
     centre of the stroke box), base frame axes in mm, viewed from elev/azim [deg]."""
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
@@ -162,7 +177,9 @@ def machine_figure(spec: MachineSpec, d_mm=None, elev_deg: float = 22.0, azim_de
     return fig
 
 
-def draw_machine(spec: MachineSpec, d_mm, path, force: bool = False, dpi: int = 110) -> Path:
+def draw_machine(
+    spec: MachineSpec, d_mm: ArrayLike | None, path: str | Path, force: bool = False, dpi: int = 110
+) -> Path:
     """Render the machine at readings d_mm [mm] (None: centre of the stroke box)
     to a PNG at `path` (atomic; refuses to overwrite unless `force`)."""
     from analysis.circle_tests.plots import save_figure_png

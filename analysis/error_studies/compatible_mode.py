@@ -33,9 +33,15 @@ for every pose only when κ is the same in all three.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from cpm_model.joint_errors.chain import ErrorChain
 
 __all__ = ["LAW_RTOL", "LinkTwist", "ModeCharacter", "characterise_mode"]
 
@@ -142,7 +148,7 @@ class ModeCharacter:
     def laws(self) -> dict:
         """Which laws of the reading hold within LAW_RTOL (module docstring)."""
 
-        def small(x):
+        def small(x: float | None) -> bool:
             return x is not None and x < LAW_RTOL
 
         ratio = self.gain_over_twist_per_length
@@ -223,7 +229,7 @@ class ModeCharacter:
         }
 
 
-def _links(chain, e) -> tuple:
+def _links(chain: ErrorChain, e: np.ndarray | Sequence[float]) -> tuple[LinkTwist, ...]:
     """LinkTwist of the six links for the physical error vector e."""
     axes = chain.joint_axes(e)
     out = []
@@ -242,11 +248,18 @@ def _links(chain, e) -> tuple:
     return tuple(out)
 
 
-def _rms(x) -> float:
+def _rms(x: ArrayLike) -> float:
     return float(np.sqrt(np.mean(np.square(x))))
 
 
-def characterise_mode(chain, e, shift_mm, rotation_rad, positions_mm, plane_basis) -> ModeCharacter:
+def characterise_mode(
+    chain: ErrorChain,
+    e: np.ndarray | Sequence[float],
+    shift_mm: ArrayLike,
+    rotation_rad: ArrayLike,
+    positions_mm: ArrayLike,
+    plane_basis: ArrayLike,
+) -> ModeCharacter:
     """The characterisation (module docstring) of the error vector e [m, rad or mm] of
     `chain` (an ErrorChain), from its first-order platform shift_mm [n x 3], rotation_rad
     [n x 3] at the assembled platform positions_mm [n x 3] (base frame), and an

@@ -26,6 +26,7 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits._gauss_newton import STEP_TOL, bounded_lsq, physical_bound
 from calibration.ballbar_fits.platform_point import position_expr
@@ -71,7 +72,9 @@ class _Model:
     derivatives of M, b, δq and δl, so JᵀJ = Bᵀ (WᵀW) B needs one pass over the poses.
     """
 
-    def __init__(self, x, center_mm, d0_mm, layout: FitLayout = FIT_LAYOUT) -> None:
+    def __init__(
+        self, x: ArrayLike, center_mm: ArrayLike, d0_mm: ArrayLike, layout: FitLayout = FIT_LAYOUT
+    ) -> None:
         self.x = np.asarray(x, dtype=float)
         self.layout = layout
         p = self.x.size
@@ -92,12 +95,12 @@ class _Model:
         self.B = B
 
     # poses are columns ([3 x m] readings): products with 3-wide rows are slow in BLAS
-    def residuals(self, d_t, length):
+    def residuals(self, d_t: np.ndarray, length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(h [m], r [3 x m] = M d + b − (q̄ + δq)) for readings d_t [3 x m]."""
         r = self.M @ d_t + self.offset[:, None]
         return np.sqrt(np.einsum("ij,ij->j", r, r)) - (length + self.dl_mm), r
 
-    def weights(self, d_t, length):
+    def weights(self, d_t: np.ndarray, length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(h [m], W [13 x m]) with J = Wᵀ B (class docstring)."""
         h, r = self.residuals(d_t, length)
         u = r / (h + length + self.dl_mm)
@@ -108,7 +111,9 @@ class _Model:
         W[12] = 1.0
         return h, W
 
-    def residuals_jacobian(self, d_t, length):
+    def residuals_jacobian(
+        self, d_t: np.ndarray, length: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(h [m], J [m x p]), in blocks of poses."""
         m = d_t.shape[1]
         h = np.empty(m)
@@ -123,25 +128,39 @@ _BLOCK = 1 << 15
 """Poses per block when accumulating JᵀJ (keeps the work arrays in cache)."""
 
 
-def _as_arrays(d_mm, length_mm):
+def _as_arrays(d_mm: ArrayLike, length_mm: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(readings [3 x m] C-ordered, lengths [m]) from d_mm [m x 3]."""
     d_t = np.ascontiguousarray(np.asarray(d_mm, dtype=float).T)
     return d_t, np.asarray(length_mm, dtype=float)
 
 
-def ballbar_residuals(x, d_mm, length_mm, center_mm, d0_mm, layout=FIT_LAYOUT) -> np.ndarray:
+def ballbar_residuals(
+    x: ArrayLike,
+    d_mm: ArrayLike,
+    length_mm: ArrayLike,
+    center_mm: ArrayLike,
+    d0_mm: ArrayLike,
+    layout: FitLayout = FIT_LAYOUT,
+) -> np.ndarray:
     """h_mm [m] of eq. 16 at fit variables x [p] (9 or 10); d_mm [m x 3], length_mm [m]."""
     d, length = _as_arrays(d_mm, length_mm)
     return _Model(x, center_mm, d0_mm, layout).residuals(d, length)[0]
 
 
-def ballbar_residuals_jacobian(x, d_mm, length_mm, center_mm, d0_mm, layout=FIT_LAYOUT):
+def ballbar_residuals_jacobian(
+    x: ArrayLike,
+    d_mm: ArrayLike,
+    length_mm: ArrayLike,
+    center_mm: ArrayLike,
+    d0_mm: ArrayLike,
+    layout: FitLayout = FIT_LAYOUT,
+) -> tuple[np.ndarray, np.ndarray]:
     """(h_mm [m], J [m x p] = ∂h/∂x in fit units) at x [p]; d_mm [m x 3] (module docstring)."""
     d, length = _as_arrays(d_mm, length_mm)
     return _Model(x, center_mm, d0_mm, layout).residuals_jacobian(d, length)
 
 
-def _gram(model: _Model, d, length) -> np.ndarray:
+def _gram(model: _Model, d: np.ndarray, length: np.ndarray) -> np.ndarray:
     """[J h]ᵀ [J h] [(p + 1) x (p + 1)], accumulated over blocks of poses."""
     p = model.x.size
     gram = np.zeros((14, 14))
@@ -155,7 +174,7 @@ def _gram(model: _Model, d, length) -> np.ndarray:
     return B.T @ gram @ B
 
 
-def _reduced(G: np.ndarray, norms, shift):
+def _reduced(G: np.ndarray, norms: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(R [p x p], c [p]) with ‖R y − c‖² = ‖A y − b‖² + const, A = J / norms,
     b = A shift − h, from the Gram matrix G of [J h] (Cholesky of AᵀA)."""
     p = norms.size
@@ -185,11 +204,11 @@ class LsqResult:
 
 
 def solve_lsq(
-    d_mm,
-    length_mm,
-    center_mm,
-    d0_mm,
-    x0,
+    d_mm: ArrayLike,
+    length_mm: ArrayLike,
+    center_mm: ArrayLike,
+    d0_mm: ArrayLike,
+    x0: ArrayLike,
     bounded: bool | None = None,
     max_iter: int = 50,
     layout: FitLayout = FIT_LAYOUT,

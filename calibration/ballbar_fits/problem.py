@@ -32,9 +32,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits import lsq as ballbar_lsq
 from calibration.ballbar_fits.platform_point import position_expr
@@ -70,7 +72,7 @@ X_SCALE = FIT_LAYOUT.typical()
 _THETA_MAX_RAD = np.radians(40.0)
 _UM_PER_MM = 1e3
 
-IPOPT_OPTIONS = {
+IPOPT_OPTIONS: dict[str, Any] = {
     "print_time": False,
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",
@@ -140,7 +142,15 @@ class BallbarProblem:
         return self.layout.typical(self.fit_length_offset)
 
 
-def _residual_expr(x, d, length, centre, d0, fit_length_offset: bool, layout: FitLayout):
+def _residual_expr(
+    x: ca.SX,
+    d: ca.SX,
+    length: ca.SX,
+    centre: ca.SX,
+    d0: ca.SX,
+    fit_length_offset: bool,
+    layout: FitLayout,
+) -> ca.SX:
     """h_mm [m] of eq. 16 (one per pose) for symbolic x (fit units) and poses d [3 x m]."""
     dq = layout.dq_mm(x)
     dl = layout.dl_mm(x) if fit_length_offset else 0
@@ -151,7 +161,9 @@ def _residual_expr(x, d, length, centre, d0, fit_length_offset: bool, layout: Fi
     return ca.vertcat(*out)
 
 
-def pack_parameters(d_mm, length_mm, center_mm, d0_mm) -> np.ndarray:
+def pack_parameters(
+    d_mm: ArrayLike, length_mm: ArrayLike, center_mm: ArrayLike, d0_mm: ArrayLike
+) -> np.ndarray:
     """The solver's parameter vector [vec(dᵀ) (3m), l (m), q̄ (3), d̄0 (3)]."""
     d = np.asarray(d_mm, dtype=float)
     return np.concatenate(
@@ -159,7 +171,9 @@ def pack_parameters(d_mm, length_mm, center_mm, d0_mm) -> np.ndarray:
     )
 
 
-def ballbar_nlp(n_poses: int, fit_length_offset: bool = False, layout: FitLayout = FIT_LAYOUT):
+def ballbar_nlp(
+    n_poses: int, fit_length_offset: bool = False, layout: FitLayout = FIT_LAYOUT
+) -> dict[str, ca.SX]:
     """The NLP {x: z, p: parameters, f: ½ Σ (h [µm])²} of eq. 17 on z = x / typical."""
     m = int(n_poses)
     nx = layout.size(fit_length_offset)
@@ -199,7 +213,7 @@ class _LazyIpopt:
         """The IPOPT casadi.Function itself (built once per shape)."""
         return _ipopt_solver(*self._shape)
 
-    def __call__(self, *args, **kwargs):
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
         return _ipopt_solver(*self._shape)(*args, **kwargs)
 
     def stats(self) -> dict:
@@ -277,7 +291,7 @@ def compiled_ipopt_solver(
     return ca.nlpsol("ballbar_ipopt", "ipopt", nlp, options)
 
 
-def _numeric(value) -> bool:
+def _numeric(value: object) -> bool:
     return not isinstance(value, (ca.SX, ca.MX))
 
 
@@ -289,7 +303,7 @@ class _LazyFunction:
     per-pose expressions. Other attributes (``map``,
     ``n_in``, …) are the Function's."""
 
-    def __init__(self, m: int, fit_length_offset: bool, layout: FitLayout, jacobian: bool):
+    def __init__(self, m: int, fit_length_offset: bool, layout: FitLayout, jacobian: bool) -> None:
         self._shape = (m, fit_length_offset, layout)
         self._jacobian = jacobian
 
@@ -297,7 +311,7 @@ class _LazyFunction:
         """The casadi.Function itself (built once per shape)."""
         return _sx_functions(*self._shape)[1 if self._jacobian else 0]
 
-    def __call__(self, *args):
+    def __call__(self, *args: Any) -> Any:
         if self._shape[0] > SYMBOLIC_MAX_POSES and len(args) == 5 and all(map(_numeric, args)):
             x, d, length, centre, d0 = (np.asarray(a, dtype=float) for a in args)
             layout = self._shape[2]
@@ -310,7 +324,7 @@ class _LazyFunction:
             return h[:, None]
         return self.function()(*args)
 
-    def __getattr__(self, name: str):
+    def __getattr__(self, name: str) -> Any:
         if name.startswith("_"):
             raise AttributeError(name)
         return getattr(self.function(), name)

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.campaigns.instrument_setup import BallbarInstrument
 from calibration.campaigns.measurements import BallbarMeasurements, finite_cell
@@ -78,7 +79,7 @@ _RECORD = re.compile(r"\s*#\s*machine\s*:", re.IGNORECASE)
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
 
-def _frozen(value, key: str) -> np.ndarray:
+def _frozen(value: ArrayLike, key: str) -> np.ndarray:
     """A read-only 1-D copy: integers for pose indices, line numbers and counts,
     booleans for the settled flags."""
     dtype = int if key in _INTEGER_FIELDS else bool if key == "settled" else float
@@ -178,7 +179,12 @@ def _check_records(path: str, lines: list[str], n_comments: int, machine: Machin
         machine.check_record(record, f"{path}: line {lineno}")
 
 
-def _read_table(path, header: tuple[str, ...], machine: MachineSpec, optional=()):
+def _read_table(
+    path: str | Path,
+    header: tuple[str, ...],
+    machine: MachineSpec,
+    optional: tuple[str, ...] = (),
+) -> tuple[np.ndarray, np.ndarray]:
     """(data [n x columns], line numbers [n]) of a comma-separated table with `header`
     (or `header` + `optional`) after leading ``#`` comment lines (machine records
     checked); blank lines skipped."""
@@ -235,7 +241,7 @@ def _indices(source: str, values: np.ndarray, lines: np.ndarray, low: int) -> np
     return whole.astype(int)
 
 
-def read_joint_log(path, machine: MachineSpec) -> JointLog:
+def read_joint_log(path: str | Path, machine: MachineSpec) -> JointLog:
     """Read and validate a joint log (layout in the module docstring) of `machine`."""
     data, lines = _read_table(path, LOG_HEADER, machine, optional=(LOG_SETTLED,))
     source = str(path)
@@ -269,7 +275,7 @@ def read_joint_log(path, machine: MachineSpec) -> JointLog:
     )
 
 
-def read_pose_readings(path, machine: MachineSpec) -> PoseReadings:
+def read_pose_readings(path: str | Path, machine: MachineSpec) -> PoseReadings:
     """Read and validate a readings file (``pose_index,length_mm``) of `machine`: whole
     pose indices >= 1, each once, and every length in the instrument's range."""
     data, lines = _read_table(path, READINGS_HEADER, machine)
@@ -411,7 +417,9 @@ def _ranges(values: list[int]) -> str:
     return shorten(", ".join(parts))
 
 
-def readings_csv_text(pose_index, length_mm, source: str | None = None) -> str:
+def readings_csv_text(
+    pose_index: ArrayLike, length_mm: ArrayLike, source: str | None = None
+) -> str:
     """A readings file (``pose_index,length_mm``, exact float round trip), with a first
     comment line naming `source` when given."""
     index = np.asarray(pose_index).reshape(-1)

@@ -31,8 +31,10 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.campaigns.columns import (
     AXIS_TEMP_COLUMNS,
@@ -51,6 +53,9 @@ from cpm_model.core.guarded_files import (
     shorten,
 )
 from cpm_model.core.validation import check_fields, frozen_rows, read_only
+
+if TYPE_CHECKING:
+    from cpm_model.machines.machine_file import MachineSpec
 
 __all__ = [
     "BALLBAR_HEADER",
@@ -120,7 +125,7 @@ class BallbarMeasurements:
             self, "bar_temp_C", checked_temperatures(self.bar_temp_C, "bar_temp_C", n)
         )
 
-    def _lengths(self, value, name: str) -> np.ndarray:
+    def _lengths(self, value: ArrayLike, name: str) -> np.ndarray:
         length = read_only(np.asarray(value, dtype=float).reshape(-1))
         if length.shape != (self.d_mm.shape[0],):
             raise InputError(f"{name}: expected {self.d_mm.shape[0]} lengths, got {length.size}")
@@ -163,7 +168,7 @@ class PositionMeasurements:
         return int(self.d_mm.shape[0])
 
 
-def _check_conditions(meas) -> None:
+def _check_conditions(meas: BallbarMeasurements | PositionMeasurements) -> None:
     """Check and freeze t_s, temp_C and axis_temp_C of a measurement object."""
     n = meas.d_mm.shape[0]
     object.__setattr__(meas, "t_s", checked_times(meas.t_s, "t_s", n))
@@ -239,7 +244,7 @@ def _check_header(path: Path, line: str, expected: tuple[str, ...], at: int = 1)
     raise InputError(f"{path}: line {at}: bad header ({'; '.join(wrong)}); expected columns {want}")
 
 
-def finite_cell(source, lineno: int, column: str, text: str, value: float) -> float:
+def finite_cell(source: object, lineno: int, column: str, text: str, value: float) -> float:
     """``value``, the number read from the CSV cell ``text``, if it is finite.
 
     Raises:
@@ -341,7 +346,7 @@ def _row_lines(text: str) -> list[int]:
 _RECORD = re.compile(r"\s*#\s*machine\s*:", re.IGNORECASE)
 
 
-def _check_machine_record(path: Path, text: str, machine) -> None:
+def _check_machine_record(path: Path, text: str, machine: MachineSpec) -> None:
     """InputError unless every machine record among the comment lines before the header
     (any number of them, anywhere among those lines) is `machine`'s; two records that
     differ are refused as conflicting."""
@@ -372,7 +377,7 @@ def _check_machine_record(path: Path, text: str, machine) -> None:
         machine.check_record(record, f"{path}: line {lineno}")
 
 
-def _machine(machine):
+def _machine(machine: object) -> MachineSpec:
     from cpm_model.machines.machine_file import MachineSpec
 
     if not isinstance(machine, MachineSpec):
@@ -380,7 +385,9 @@ def _machine(machine):
     return machine
 
 
-def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int], machine) -> None:
+def _check_strokes(
+    path: str | Path, d_mm: np.ndarray, lines: list[int], machine: MachineSpec
+) -> None:
     bad = machine.outside_strokes(d_mm)
     if bad.any():
         j, i = np.argwhere(bad)[0]
@@ -390,7 +397,9 @@ def _check_strokes(path: Path, d_mm: np.ndarray, lines: list[int], machine) -> N
         )
 
 
-def _columns(path: Path, text: str, required: tuple[str, ...], allowed: tuple[str, ...]):
+def _columns(
+    path: Path, text: str, required: tuple[str, ...], allowed: tuple[str, ...]
+) -> tuple[str, ...]:
     """The header's columns: `required` plus the optional ones named after them
     (:func:`calibration.campaigns.columns.optional_columns`); just `required` when the
     header's first columns are something else (``_check_header`` then says what)."""
@@ -406,7 +415,12 @@ def _columns(path: Path, text: str, required: tuple[str, ...], allowed: tuple[st
     return required + optional_columns(path, cells, required, allowed, skip + 1)
 
 
-def _read_campaign(path, machine, header: tuple[str, ...], allowed: tuple[str, ...] = ()):
+def _read_campaign(
+    path: str | Path,
+    machine: MachineSpec | None,
+    header: tuple[str, ...],
+    allowed: tuple[str, ...] = (),
+) -> tuple[Path, MachineSpec, str, np.ndarray, list[int] | None, tuple[str, ...]]:
     """(path, machine, text, data [n x columns], row line numbers or None, columns) of a
     campaign CSV: read, parsed, and its machine record checked against `machine`."""
     path = Path(path)
@@ -418,9 +432,16 @@ def _read_campaign(path, machine, header: tuple[str, ...], allowed: tuple[str, .
     return path, machine, text, data, lines, columns
 
 
-def _conditions(path: Path, text: str, data, lines, columns, required) -> dict:
+def _conditions(
+    path: str | Path,
+    text: str,
+    data: np.ndarray,
+    lines: list[int] | None,
+    columns: tuple[str, ...],
+    required: tuple[str, ...],
+) -> dict[str, np.ndarray]:
     """The optional columns' measurement fields, checked with the file's line numbers."""
-    cache = []
+    cache: list[list[int]] = []
 
     def line_numbers() -> list[int]:
         if not cache:
@@ -431,7 +452,7 @@ def _conditions(path: Path, text: str, data, lines, columns, required) -> dict:
     return column_values(path, extra, data[:, len(required) :], line_numbers)
 
 
-def read_ballbar_csv(path, machine) -> BallbarMeasurements:
+def read_ballbar_csv(path: str | Path, machine: MachineSpec | None) -> BallbarMeasurements:
     """Read and validate a ball-bar measurement CSV (header ``d1_mm,d2_mm,d3_mm,length_mm``,
     then any optional columns of ``BALLBAR_OPTIONAL_COLUMNS``) of `machine` (a
     `MachineSpec`)."""
@@ -466,7 +487,7 @@ def read_ballbar_csv(path, machine) -> BallbarMeasurements:
     return BallbarMeasurements(d_mm=data[:, :3], length_mm=length, **conditions)
 
 
-def read_position_csv(path, machine) -> PositionMeasurements:
+def read_position_csv(path: str | Path, machine: MachineSpec | None) -> PositionMeasurements:
     """Read and validate a position measurement CSV (header ``d1_mm,...,x_mm,y_mm,z_mm``,
     then any optional columns of ``POSITION_OPTIONAL_COLUMNS``) of `machine` (a
     `MachineSpec`)."""
@@ -496,7 +517,7 @@ def read_position_csv(path, machine) -> PositionMeasurements:
 # --------------------------------------------------------------------------- writing
 
 
-def _csv_text(header: tuple[str, ...], data: np.ndarray, machine=None) -> str:
+def _csv_text(header: tuple[str, ...], data: np.ndarray, machine: MachineSpec | None = None) -> str:
     from cpm_model.machines.machine_file import machine_record
 
     record = machine_record(machine)
@@ -506,7 +527,9 @@ def _csv_text(header: tuple[str, ...], data: np.ndarray, machine=None) -> str:
     return "\n".join(rows) + "\n"
 
 
-def _optional_data(meas, allowed: tuple[str, ...]) -> tuple[tuple[str, ...], list]:
+def _optional_data(
+    meas: BallbarMeasurements | PositionMeasurements, allowed: tuple[str, ...]
+) -> tuple[tuple[str, ...], list[np.ndarray]]:
     """The optional columns `meas` carries, in the writer's order, and their values."""
     names, values = [], []
     for name in allowed:
@@ -521,7 +544,7 @@ def _optional_data(meas, allowed: tuple[str, ...]) -> tuple[tuple[str, ...], lis
     return tuple(names), values
 
 
-def ballbar_csv_text(meas: BallbarMeasurements, machine=None) -> str:
+def ballbar_csv_text(meas: BallbarMeasurements, machine: MachineSpec | None = None) -> str:
     """The CSV text of a ball-bar campaign (exact float round trip; its optional columns
     when present), with the record line of `machine` unless it is None or the embedded
     default."""
@@ -530,7 +553,12 @@ def ballbar_csv_text(meas: BallbarMeasurements, machine=None) -> str:
     return _csv_text(BALLBAR_HEADER + names, data, machine)
 
 
-def write_ballbar_csv(meas: BallbarMeasurements, path, force: bool = False, machine=None) -> Path:
+def write_ballbar_csv(
+    meas: BallbarMeasurements,
+    path: str | Path,
+    force: bool = False,
+    machine: MachineSpec | None = None,
+) -> Path:
     """Write a ball-bar campaign atomically (exact float round trip); refuses to overwrite.
     machine: recorded as in `ballbar_csv_text`."""
     return atomic_write_text(path, ballbar_csv_text(meas, machine), force=force)
@@ -538,10 +566,10 @@ def write_ballbar_csv(meas: BallbarMeasurements, path, force: bool = False, mach
 
 def write_position_csv(
     meas: PositionMeasurements,
-    path,
+    path: str | Path,
     force: bool = False,
     frame: str | None = None,
-    machine=None,
+    machine: MachineSpec | None = None,
 ) -> Path:
     """Write a position campaign atomically (exact float round trip); refuses to overwrite.
 

@@ -19,10 +19,12 @@ import numpy as np
 from calibration.ballbar_fits._gauss_newton import gauss_newton
 from calibration.ballbar_fits.problem import build_ballbar_problem
 from calibration.campaigns.simulation import ballbar_lengths_mm
-from calibration.plans.planning import BallbarPlan
+from calibration.plans.planning import BallbarPlan, PlanSpec
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.validation import integer
 from cpm_model.kinematics.fit_layout import FIT_LAYOUT
+from cpm_model.kinematics.params import ReducedParams
+from cpm_model.kinematics.reduced_model import ReducedModel
 
 __all__ = ["MonteCarloSpread", "PlanComparison", "compare_monte_carlo"]
 
@@ -58,7 +60,15 @@ _CHUNK = 250
 
 
 def _spread(
-    d_mm, jacobian, sigma, truth, x_lin, spec, n_runs, rng, circle_error
+    d_mm: np.ndarray,
+    jacobian: np.ndarray,
+    sigma: np.ndarray,
+    truth: ReducedParams,
+    x_lin: np.ndarray,
+    spec: PlanSpec,
+    n_runs: int,
+    rng: np.random.Generator,
+    circle_error: Callable[[ReducedModel, ReducedModel], float] | None,
 ) -> MonteCarloSpread:
     d0 = np.asarray(truth.d0_mm, dtype=float)
     m = d_mm.shape[0]
@@ -66,7 +76,8 @@ def _spread(
     true_length = ballbar_lengths_mm(truth, d_mm, spec.center_mm)
     norms = np.linalg.norm(jacobian, axis=0)
     half_width_mm = spec.noise_um * 1e-3
-    free, bounded = [], []
+    free_runs: list[np.ndarray] = []
+    bounded_runs: list[np.ndarray] = []
     done = 0
     mapped: dict[int, object] = {}
     while done < n_runs:
@@ -74,13 +85,13 @@ def _spread(
         lengths = true_length[:, None] + rng.uniform(-half_width_mm, half_width_mm, (m, size))
         fun = mapped.setdefault(size, problem.jacobian.map(size))
         x0 = np.tile(x_lin, (size, 1))
-        for out, is_bounded in ((free, False), (bounded, True)):
+        for runs, is_bounded in ((free_runs, False), (bounded_runs, True)):
             x, _, _ = gauss_newton(
                 fun, x0, d_mm, lengths, spec.center_mm, d0, norms, bounded=is_bounded
             )
-            out.append(x)
+            runs.append(x)
         done += size
-    free, bounded = np.vstack(free), np.vstack(bounded)
+    free, bounded = np.vstack(free_runs), np.vstack(bounded_runs)
     circle = None
     if circle_error is not None:
         from cpm_model.kinematics.reduced_model import ReducedModel
@@ -123,6 +134,8 @@ def compare_monte_carlo(
     ours = _spread(plan.poses.d_mm, plan.jacobian, plan.stats.sigma, *args)
     ref = None
     if plan.reference is not None:
+        # set with the reference
+        assert plan.reference_stats is not None and plan.reference_jacobian is not None
         ref = _spread(
             plan.reference.d_mm, plan.reference_jacobian, plan.reference_stats.sigma, *args
         )

@@ -44,9 +44,11 @@ report gives the plan's D-efficiency against it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits.problem import build_ballbar_problem
 from cpm_model.core.exceptions import InputError
@@ -77,7 +79,13 @@ _REL_TOL = 1e-10
 _BOUND_ITERATIONS = 400
 
 
-def pose_jacobian(x, d_mm, center_mm, d0_mm, fit_length_offset: bool = False) -> np.ndarray:
+def pose_jacobian(
+    x: ArrayLike,
+    d_mm: ArrayLike,
+    center_mm: ArrayLike,
+    d0_mm: ArrayLike,
+    fit_length_offset: bool = False,
+) -> np.ndarray:
     """Rows f_j = ∂h_j/∂x [m x p] (fit units) at the fit variables x, readings d_mm [m x 3].
 
     The bar length l_j enters h_j as a constant, so the rows do not depend on it.
@@ -102,7 +110,9 @@ def parameter_scale(n_params: int, length_scale_mm: float) -> np.ndarray:
     return scale
 
 
-def _objective(M: np.ndarray, criterion: str, subset=None) -> float:
+def _objective(
+    M: np.ndarray, criterion: str, subset: Sequence[int] | np.ndarray | None = None
+) -> float:
     """The maximised objective of a noise-free scaled information M̃ (−inf if singular).
 
     D: log det M̃; A: −trace(C_SS); E: −λ_max(C_SS), C = M̃⁻¹, S = subset (None: all).
@@ -114,7 +124,7 @@ def _objective(M: np.ndarray, criterion: str, subset=None) -> float:
         return float(logdet)
     cov = np.linalg.inv(M)
     if subset is not None:
-        cov = cov[np.ix_(subset, subset)]
+        cov = cov[np.ix_(np.asarray(subset), np.asarray(subset))]
     if criterion == "A":
         return -float(np.trace(cov))
     return -float(np.linalg.eigvalsh(cov)[-1])
@@ -152,7 +162,10 @@ class DesignStats:
 
 
 def design_stats(
-    jacobian, noise_sigma_mm: float, length_scale_mm: float, subset=None
+    jacobian: ArrayLike,
+    noise_sigma_mm: float,
+    length_scale_mm: float,
+    subset: Sequence[int] | np.ndarray | None = None,
 ) -> DesignStats:
     """σ and the D, A, E criteria of a design with rows J [n x p] (fit units).
 
@@ -167,7 +180,11 @@ def design_stats(
     cov_scaled = np.linalg.inv(M)
     sigma = np.sqrt(np.diag(cov_scaled)) / scale
     sigma.setflags(write=False)
-    sub = cov_scaled if subset is None else cov_scaled[np.ix_(subset, subset)]
+    if subset is None:
+        sub = cov_scaled
+    else:
+        rows = np.asarray(subset)
+        sub = cov_scaled[np.ix_(rows, rows)]
     return DesignStats(
         sigma=sigma,
         D=float(np.exp(np.linalg.slogdet(M)[1] / M.shape[0])),
@@ -196,7 +213,14 @@ class ExchangeResult:
     starts_objective: tuple[float, ...]
 
 
-def _swap_scores(F, M, idx, i, criterion, subset) -> np.ndarray:
+def _swap_scores(
+    F: np.ndarray,
+    M: np.ndarray,
+    idx: np.ndarray,
+    i: int,
+    criterion: str,
+    subset: Sequence[int] | np.ndarray | None,
+) -> np.ndarray:
     """Objective after replacing design point idx[i] by each candidate (−inf: not allowed).
 
     With U = [f_j, f_i] and C = diag(1, −1), M' = M + U C Uᵀ; Fedorov's ratio
@@ -224,7 +248,7 @@ def _swap_scores(F, M, idx, i, criterion, subset) -> np.ndarray:
         mu = np.stack([G[ok], np.broadcast_to(gi, G[ok].shape)], axis=2)  # [N x p x 2]
         if subset is not None:
             mu = mu[:, subset, :]
-            base = Minv[np.ix_(subset, subset)]
+            base = Minv[np.ix_(np.asarray(subset), np.asarray(subset))]
         else:
             base = Minv
         cov = base[None] - mu @ k_inv @ mu.transpose(0, 2, 1)
@@ -240,7 +264,12 @@ def _better(value: float, current: float) -> bool:
     return bool(np.isfinite(value) and value > current + _REL_TOL * max(1.0, abs(current)))
 
 
-def _exchange_from(F, idx, criterion, subset):
+def _exchange_from(
+    F: np.ndarray,
+    idx: np.ndarray,
+    criterion: str,
+    subset: Sequence[int] | np.ndarray | None,
+) -> tuple[np.ndarray, list[float], int]:
     idx = np.array(idx)
     M = F[idx].T @ F[idx]
     current = _objective(M, criterion, subset)
@@ -263,7 +292,7 @@ def _exchange_from(F, idx, criterion, subset):
     return idx, history, _MAX_PASSES
 
 
-def _random_start(F, n, rng) -> np.ndarray:
+def _random_start(F: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     for _ in range(50):
         idx = rng.choice(F.shape[0], n, replace=False)
         if not _rank_deficient(F[idx].T @ F[idx]):
@@ -272,13 +301,13 @@ def _random_start(F, n, rng) -> np.ndarray:
 
 
 def exchange(
-    rows,
+    rows: ArrayLike,
     n: int,
     criterion: str = "D",
     starts: int = DEFAULT_STARTS,
     seed: int = 0,
-    initial=None,
-    subset=None,
+    initial: Sequence[int] | np.ndarray | None = None,
+    subset: Sequence[int] | np.ndarray | None = None,
 ) -> ExchangeResult:
     """Modified Fedorov exchange over candidate rows [N x p] (scaled units) for n poses.
 
@@ -308,6 +337,7 @@ def exchange(
         ends.append(history[-1])
         if best is None or history[-1] > best[1][-1]:
             best = (idx, history, start, passes)
+    assert best is not None  # starts >= 1
     idx, history, start, passes = best
     idx = np.array(idx)
     idx.setflags(write=False)
@@ -320,7 +350,7 @@ def exchange(
     )
 
 
-def d_optimal_bound(rows, iterations: int = _BOUND_ITERATIONS) -> tuple[float, float]:
+def d_optimal_bound(rows: ArrayLike, iterations: int = _BOUND_ITERATIONS) -> tuple[float, float]:
     """Upper bound on det(FᵀF/n)^(1/p) of any design on the candidate rows [N x p].
 
     Multiplicative algorithm for the approximate D-optimal weights w; with

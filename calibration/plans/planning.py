@@ -33,8 +33,10 @@ import math
 import time
 from dataclasses import dataclass
 from functools import partial
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.campaigns.measurements import MIN_LENGTH_MM
 from calibration.campaigns.simulation import BallbarPattern, ballbar_pattern
@@ -87,7 +89,7 @@ _GOLDEN_ANGLE_RAD = math.pi * (3.0 - math.sqrt(5.0))
 # --------------------------------------------------------------------------- inputs
 
 
-def _radii(value, name: str) -> tuple[float, ...]:
+def _radii(value: Any, name: str) -> tuple[float, ...]:
     try:
         radii = tuple(float(r) for r in np.array(value, dtype=float).reshape(-1))
     except (TypeError, ValueError):
@@ -102,7 +104,7 @@ def _radii(value, name: str) -> tuple[float, ...]:
     return radii
 
 
-def _flag(value, name: str) -> bool:
+def _flag(value: object, name: str) -> bool:
     return bool(value)
 
 
@@ -122,14 +124,16 @@ class PlanSpec:
     kinematic_only: A and E on the six β′ variables only (δq, δl as nuisance).
     """
 
+    # center_mm, radii_mm, n, noise_um: None is replaced by the machine's [ballbar]
+    # value in __post_init__, so the fields hold the type declared
     machine: MachineSpec
-    center_mm: np.ndarray | None = None
-    radii_mm: tuple[float, ...] | None = None
-    n: int | None = None
+    center_mm: np.ndarray = None  # type: ignore[assignment]
+    radii_mm: tuple[float, ...] = None  # type: ignore[assignment]
+    n: int = None  # type: ignore[assignment]
     hemisphere: str = "upper"
     criterion: str = "D"
     margin_mm: float = DEFAULT_MARGIN_MM
-    noise_um: float | None = None
+    noise_um: float = None  # type: ignore[assignment]
     length_scale_mm: float | None = None
     candidates_per_sphere: int = DEFAULT_CANDIDATES_PER_SPHERE
     starts: int = DEFAULT_STARTS
@@ -178,7 +182,7 @@ class PlanSpec:
         """The machine's strokes Δd the readings lie in [mm]."""
         return self.machine.strokes_mm
 
-    def _pose_count(self, value, name: str) -> int:
+    def _pose_count(self, value: Any, name: str) -> int:
         n = integer(value, name, 1)
         p = self.n_params
         if n <= p:
@@ -229,7 +233,7 @@ def _inside(d_mm: np.ndarray, margin_mm: float, machine: MachineSpec) -> np.ndar
     return machine.in_strokes(d_mm, margin_mm)
 
 
-def candidate_poses(spec: PlanSpec, d0_mm) -> BallbarPattern:
+def candidate_poses(spec: PlanSpec, d0_mm: ArrayLike) -> BallbarPattern:
     """The candidate set (module docstring): lattice points inside the strokes with the margin.
 
     Raises InputError if fewer than n candidates remain.
@@ -253,13 +257,15 @@ def candidate_poses(spec: PlanSpec, d0_mm) -> BallbarPattern:
     return _pattern(p[keep], d[keep], rad[keep], direction[keep])
 
 
-def _pattern(p, d, rad, direction) -> BallbarPattern:
+def _pattern(
+    p: np.ndarray, d: np.ndarray, rad: np.ndarray, direction: np.ndarray
+) -> BallbarPattern:
     el = np.degrees(np.arcsin(np.clip(direction[:, 2], -1.0, 1.0)))
     az = np.degrees(np.mod(np.arctan2(direction[:, 1], direction[:, 0]), 2 * np.pi))
     return BallbarPattern(p_mm=p, d_mm=d, radius_mm=rad, azimuth_deg=az, elevation_deg=el)
 
 
-def even_pattern(spec: PlanSpec, d0_mm) -> BallbarPattern:
+def even_pattern(spec: PlanSpec, d0_mm: ArrayLike) -> BallbarPattern:
     """The paper-style even pattern for the spec's n, radii, centre and hemisphere.
 
     upper: :func:`calibration.campaigns.simulation.ballbar_pattern` (the paper's); full: the same
@@ -347,7 +353,7 @@ def _snap(candidates: np.ndarray, targets: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def _check_truth(truth) -> ReducedParams:
+def _check_truth(truth: object) -> ReducedParams:
     if not isinstance(truth, ReducedParams):
         raise InputError(
             f"truth: expected reduced parameters (the ball-bar model), got {type(truth).__name__}"

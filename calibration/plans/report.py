@@ -10,8 +10,15 @@ pattern, their ratios and, with a Monte Carlo comparison, its spreads;
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from calibration.plans.comparison import MonteCarloSpread, PlanComparison
+    from calibration.plans.planning import BallbarPlan
 
 __all__ = ["plan_figures", "plan_report"]
 
@@ -27,7 +34,7 @@ def _unit(name: str) -> tuple[str, float]:
     return _UNITS["s"]
 
 
-def _summary(values) -> dict | None:
+def _summary(values: ArrayLike | None) -> dict[str, Any] | None:
     if values is None:
         return None
     v = np.asarray(values, dtype=float)
@@ -39,7 +46,11 @@ def _summary(values) -> dict | None:
     }
 
 
-def plan_report(plan, comparison=None, truth_label: str = "default (paper section 5)") -> dict:
+def plan_report(
+    plan: BallbarPlan,
+    comparison: PlanComparison | None = None,
+    truth_label: str = "default (paper section 5)",
+) -> dict[str, Any]:
     """The POSES.json object of a plan (and its Monte Carlo comparison)."""
     spec = plan.spec
     ref = plan.reference_stats
@@ -108,7 +119,7 @@ def plan_report(plan, comparison=None, truth_label: str = "default (paper sectio
     return out
 
 
-def _spread_dict(names, spread) -> dict | None:
+def _spread_dict(names: Sequence[str], spread: MonteCarloSpread | None) -> dict[str, Any] | None:
     if spread is None:
         return None
     rows = []
@@ -130,7 +141,7 @@ def _spread_dict(names, spread) -> dict | None:
     }
 
 
-def _comparison_dict(plan, comparison) -> dict:
+def _comparison_dict(plan: BallbarPlan, comparison: PlanComparison) -> dict[str, Any]:
     out = {
         "n_runs": comparison.n_runs,
         "seed": comparison.seed,
@@ -146,21 +157,24 @@ def _comparison_dict(plan, comparison) -> dict:
         ratio = comparison.reference.std_free / comparison.plan.std_free
         out["std_ratio_reference_over_plan"] = ratio.tolist()
         out["std_ratio_geometric_mean"] = float(np.exp(np.mean(np.log(ratio))))
-        if comparison.plan.circle_error_um is not None:
+        if (
+            comparison.plan.circle_error_um is not None
+            and comparison.reference.circle_error_um is not None
+        ):
             out["circle_mean_ratio_reference_over_plan"] = float(
                 comparison.reference.circle_error_um.mean() / comparison.plan.circle_error_um.mean()
             )
     return out
 
 
-def plan_figures(plan, comparison=None) -> dict[str, bytes]:
+def plan_figures(plan: BallbarPlan, comparison: PlanComparison | None = None) -> dict[str, bytes]:
     """PNG bytes of the figures: {"poses": the poses, "sigma": the σ improvements}."""
     import io
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    def png(fig) -> bytes:
+    def png(fig: Figure) -> bytes:
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=110)
         return buf.getvalue()

@@ -47,9 +47,11 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits.fit import BallbarFit
 from calibration.ballbar_fits.lsq import ballbar_residuals, solve_lsq
@@ -58,6 +60,7 @@ from calibration.position_fits.fit import PositionFit, fit_position
 from cpm_model.core.exceptions import CpmError, InputError
 from cpm_model.core.jsonable import to_json_builtin
 from cpm_model.core.validation import integer
+from cpm_model.kinematics.fit_layout import FitLayout
 from cpm_model.kinematics.plane_model import PlaneModel
 
 __all__ = [
@@ -114,7 +117,9 @@ def interleaved_folds(n_rows: int, k: int) -> tuple[np.ndarray, ...]:
     return tuple(np.arange(f, n_rows, k) for f in range(k))
 
 
-def _folds_for(n_rows: int, n_params: int, k: int | None, rows_per_pose: int = 1):
+def _folds_for(
+    n_rows: int, n_params: int, k: int | None, rows_per_pose: int = 1
+) -> tuple[np.ndarray, ...] | None:
     """The folds, k reduced (from DEFAULT_FOLDS) until every training set is redundant."""
     if k is not None:
         folds = interleaved_folds(n_rows, k)
@@ -132,7 +137,9 @@ def _folds_for(n_rows: int, n_params: int, k: int | None, rows_per_pose: int = 1
     return None
 
 
-def expected_ratio(jacobian, folds, rows_per_pose: int = 1) -> float:
+def expected_ratio(
+    jacobian: ArrayLike, folds: Iterable[Sequence[int] | np.ndarray], rows_per_pose: int = 1
+) -> float:
     """√((1 + mean leverage of the held-out rows) · n / (n − p)) (module docstring).
 
     jacobian: [n x p] rows; folds: held-out pose indices; rows_per_pose: rows of a
@@ -156,7 +163,14 @@ def expected_ratio(jacobian, folds, rows_per_pose: int = 1) -> float:
     return math.sqrt((1.0 + mean_lev) * n / (n - p))
 
 
-def _result(folds, errors, fit_rms_um, expected, failed, start) -> CrossValidation:
+def _result(
+    folds: Sequence[np.ndarray],
+    errors: Sequence[np.ndarray | None],
+    fit_rms_um: float,
+    expected: float,
+    failed: Sequence[int],
+    start: float,
+) -> CrossValidation:
     held = [e for e in errors if e is not None]
     all_sq = np.concatenate([e**2 for e in held]) if held else np.array([np.nan])
     fold_rms = np.array([np.nan if e is None else math.sqrt(np.mean(e**2)) for e in errors])
@@ -189,7 +203,8 @@ def cross_validate_ballbar(fit: BallbarFit, k: int | None = None) -> CrossValida
     if folds is None:
         return None
     d, length = np.asarray(meas.d_mm), np.asarray(meas.length_mm)
-    errors, failed = [], []
+    errors: list[np.ndarray | None] = []
+    failed: list[int] = []
     for f, held in enumerate(folds):
         keep = np.ones(m, dtype=bool)
         keep[held] = False
@@ -221,7 +236,8 @@ def cross_validate_position(fit: PositionFit, k: int | None = None) -> CrossVali
     if folds is None:
         return None
     d0 = np.asarray(fit.params.d0_mm, dtype=float)
-    errors, failed = [], []
+    errors: list[np.ndarray | None] = []
+    failed: list[int] = []
     for f, held in enumerate(folds):
         keep = np.ones(m, dtype=bool)
         keep[held] = False
@@ -290,7 +306,13 @@ class BatchCrossValidation:
 
 
 def cross_validate_batch(
-    d_mm, length_mm, center_mm, d0_mm, layout, k: int = DEFAULT_FOLDS, x0=None
+    d_mm: ArrayLike,
+    length_mm: ArrayLike,
+    center_mm: ArrayLike,
+    d0_mm: ArrayLike,
+    layout: FitLayout,
+    k: int = DEFAULT_FOLDS,
+    x0: ArrayLike | None = None,
 ) -> BatchCrossValidation:
     """The cross-validation of :func:`cross_validate_ballbar` for S datasets at once.
 

@@ -36,10 +36,10 @@ import numpy as np
 
 from calibration.ballbar_fits.batch import fit_ballbar_batch
 from calibration.ballbar_fits.fit import BallbarFit, solve_ipopt
-from calibration.ballbar_fits.problem import build_ballbar_problem
+from calibration.ballbar_fits.problem import BallbarProblem, build_ballbar_problem
 from calibration.campaigns.measurements import BallbarMeasurements
 from calibration.statistics.identifiability import linearised_statistics
-from cpm_model.core.exceptions import ConvergenceError
+from cpm_model.core.exceptions import ConvergenceError, InputError
 from cpm_model.core.validation import integer
 from cpm_model.kinematics.fit_layout import FIT_LAYOUT
 
@@ -97,13 +97,16 @@ class MonteCarloResult:
         return self.mean_shift_bounded
 
     @property
-    def bias_free(self) -> np.ndarray:
-        """[p] bias of the free (scale-model) estimator about the fitted machine."""
+    def bias_free(self) -> np.ndarray | None:
+        """[p] bias of the free (scale-model) estimator about the fitted machine (None when
+        the result was built without mean_shift_free)."""
         return self.mean_shift_free
 
     @property
     def rms_error_free(self) -> np.ndarray:
         """[p] RMS of (free refit − fit): √(bias² + (N − 1)/N · std²)."""
+        if self.mean_shift_free is None:
+            raise InputError("rms_error_free: this MonteCarloResult has no mean_shift_free")
         spread2 = self.std_free**2 * (self.n_runs - 1) / self.n_runs
         return np.sqrt(self.mean_shift_free**2 + spread2)
 
@@ -114,7 +117,7 @@ class MonteCarloResult:
         return np.sqrt(self.mean_shift_bounded**2 + spread2)
 
 
-def _refit(fit, lengths, bounded: bool) -> np.ndarray:
+def _refit(fit: BallbarFit, lengths: np.ndarray, bounded: bool) -> np.ndarray:
     """Refit the datasets lengths [m x N] from the fit (its Jacobian norms as scaling)."""
     out = fit_ballbar_batch(
         fit.measurements.d_mm,
@@ -202,14 +205,22 @@ def monte_carlo_ballbar(
     )
 
 
-def _check_with_ipopt(problem, fit, meas, lengths, free, bounded, sigma) -> tuple[int, float]:
+def _check_with_ipopt(
+    problem: BallbarProblem,
+    fit: BallbarFit,
+    meas: BallbarMeasurements,
+    lengths: np.ndarray,
+    free: np.ndarray,
+    bounded: np.ndarray,
+    sigma: np.ndarray,
+) -> tuple[int, float]:
     """Solve the first datasets with IPOPT too; ConvergenceError if GN disagrees and
     does not reach the lower sum of squares. Returns (datasets checked, the largest
     difference [σ])."""
     count = min(_CHECKS, lengths.shape[1])
     worst, worst_gn_higher = 0.0, 0.0
 
-    def sum_of_squares(x, sample) -> float:
+    def sum_of_squares(x: np.ndarray, sample: BallbarMeasurements) -> float:
         r = np.array(
             problem.residual(x, meas.d_mm.T, sample.length_mm, fit.center_mm, fit.d0_mm)
         ).reshape(-1)

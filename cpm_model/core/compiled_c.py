@@ -21,6 +21,7 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import ConvergenceError, InputError
 
@@ -99,7 +100,7 @@ def _sizes(fun: ca.Function) -> tuple[tuple[int, ...], tuple[int, ...]]:
     )
 
 
-def evaluate(fun: ca.Function, *inputs) -> list[np.ndarray]:
+def evaluate(fun: ca.Function, *inputs: ArrayLike) -> list[np.ndarray]:
     """fun on float arrays, C-ordered so that their flat order is CasADi's column-major
     nonzeros, through a FunctionBuffer: no DM conversion (that costs ~15 µs an
     argument, more than a compiled Gauss–Newton step)."""
@@ -125,11 +126,11 @@ class BufferedFunction:
     arrays of each input's nonzeros (column-major); outputs: dense column-major copies
     [rows · columns] (structural zeros filled in). Not for concurrent calls."""
 
-    def __init__(self, fun: ca.Function):
+    def __init__(self, fun: ca.Function) -> None:
         self.fun = fun
         self._inputs = [np.zeros(fun.nnz_in(i)) for i in range(fun.n_in())]
         self._outputs = [np.zeros(fun.nnz_out(i)) for i in range(fun.n_out())]
-        self._scatter = []
+        self._scatter: list[tuple[int, np.ndarray] | None] = []
         for i in range(fun.n_out()):
             sp = fun.sparsity_out(i)
             if sp.is_dense():
@@ -144,7 +145,7 @@ class BufferedFunction:
         for i, arr in enumerate(self._outputs):
             self._buffer.set_res(i, arr)  # type: ignore[call-arg, arg-type]
 
-    def __call__(self, *inputs) -> list[np.ndarray]:
+    def __call__(self, *inputs: ArrayLike) -> list[np.ndarray]:
         """The outputs of fun at `inputs` (one array of nonzeros per input)."""
         for i, (arr, value) in enumerate(zip(self._inputs, inputs, strict=True)):
             flat = np.ravel(value)
@@ -168,8 +169,8 @@ class BufferedFunction:
                 out.append(dense)
         return out
 
-    def __getstate__(self):
+    def __getstate__(self) -> dict[str, ca.Function]:
         return {"fun": self.fun}
 
-    def __setstate__(self, state):
-        self.__init__(state["fun"])
+    def __setstate__(self, state: dict[str, ca.Function]) -> None:
+        BufferedFunction.__init__(self, state["fun"])

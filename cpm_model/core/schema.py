@@ -65,7 +65,7 @@ class KeyError_(ValueError):  # noqa: N801 - a ValueError that names a key, not 
         self.key = key
 
 
-def Vector(item, size: int, description: str):  # noqa: N802 - a type factory
+def Vector(item: Any, size: int, description: str) -> Any:  # noqa: N802 - a type factory
     """An array of exactly `size` items of type `item` (a list in TOML and JSON)."""
     return Annotated[list[item], Field(min_length=size, max_length=size, description=description)]
 
@@ -83,7 +83,11 @@ def validate(
 
 
 def render(
-    exc: ValidationError, source: str, model: type[Strict], table: str = "a table", prefix=""
+    exc: ValidationError,
+    source: str,
+    model: type[Strict],
+    table: str = "a table",
+    prefix: str = "",
 ) -> str:
     """The one-line message of a pydantic refusal: ``source: key.path: expected …, got …``
     of the first error, with "(and N more)" when there are others."""
@@ -177,7 +181,7 @@ def _unit(loc: tuple) -> str:
     return ""
 
 
-def got(value) -> str:
+def got(value: object) -> str:
     """A value of a parsed file as a message shows it: its kind and a short repr."""
     if isinstance(value, bool):
         return f"a boolean {str(value).lower()}"
@@ -226,7 +230,7 @@ def _bound(value) -> str:
     return f"{value:g}"
 
 
-def _what(error: dict, model, loc: tuple, table: str) -> str:
+def _what(error: Any, model, loc: tuple, table: str) -> str:
     kind, ctx, value = error["type"], error.get("ctx", {}), error.get("input")
     holder, info = _walk(model, loc)
     unit = _unit(loc)
@@ -261,7 +265,7 @@ def _what(error: dict, model, loc: tuple, table: str) -> str:
     if kind == "bool_type":
         return f"expected true or false, got {got(value)}"
     if kind == "string_too_long":
-        return f"expected at most {ctx['max_length']} characters, got {len(value)}"
+        return f"expected at most {ctx['max_length']} characters, got {len(value or '')}"
     if kind == "string_too_short":
         return f"expected a non-empty string ({described or 'text'}), got {got(value)}"
     if kind == "literal_error":

@@ -20,8 +20,10 @@ units (metres, radians).
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -65,7 +67,7 @@ class ClosedLoopModel:
 
 
 # ---------------------------------------------------------------- helpers
-def _one_line(text) -> str:
+def _one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
@@ -73,7 +75,7 @@ def _fail(where: str, what: str) -> ModelFileError:
     return ModelFileError(_one_line(f"{where}: {what}"))
 
 
-def _read_bytes(path, kind: str) -> bytes:
+def _read_bytes(path: str | Path, kind: str) -> bytes:
     """The bytes of a regular file (no FIFO, device or link loop; size-capped)."""
     return read_input_bytes(path, f"a {kind} file", error=ModelFileError)
 
@@ -111,7 +113,7 @@ def _parse_xml(data: bytes, where: str) -> etree._Element:
     return root
 
 
-def _named(el, where: str, what: str) -> str:
+def _named(el: Any, where: str, what: str) -> str:
     name = el.get("name")
     if not name:
         raise _fail(where, f"a <{what}> element has no name (line {el.sourceline})")
@@ -125,7 +127,7 @@ class _UrdfInfo:
     joints: dict  # name -> type
 
 
-def _check_urdf_tree(root, where: str) -> _UrdfInfo:
+def _check_urdf_tree(root: Any, where: str) -> _UrdfInfo:
     if root.tag != "robot":
         raise _fail(where, f"root element is <{root.tag}>; expected <robot>")
     links: list[str] = [_named(el, where, "link") for el in root.findall("link")]
@@ -199,13 +201,15 @@ def _check_urdf_tree(root, where: str) -> _UrdfInfo:
     return _UrdfInfo(links=frozenset(links), joints=joints)
 
 
-def _as_list(value, key: str, where: str) -> list:
+def _as_list(value: object, key: str, where: str) -> list[Any]:
     if not isinstance(value, list):
         raise _fail(where, f"key '{key}' is {type(value).__name__}; expected a list")
     return value
 
 
-def _check_loop_yaml(text: str, where: str, urdf: _UrdfInfo, urdf_where: str):
+def _check_loop_yaml(
+    text: str, where: str, urdf: _UrdfInfo, urdf_where: str
+) -> tuple[tuple[tuple[str, str], ...], tuple[str, ...]]:
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -283,7 +287,9 @@ def _check_loop_yaml(text: str, where: str, urdf: _UrdfInfo, urdf_where: str):
     return tuple(pairs), tuple(motors)
 
 
-def _frame_constraint(model: pin.Model, frame_a: str, frame_b: str, where: str):
+def _frame_constraint(
+    model: pin.Model, frame_a: str, frame_b: str, where: str
+) -> pin.FrameAnchorConstraintModel:
     for name in (frame_a, frame_b):
         if not model.existFrame(name):
             raise _fail(where, f"frame '{name}' is missing from the Pinocchio model")
@@ -301,8 +307,8 @@ def _frame_constraint(model: pin.Model, frame_a: str, frame_b: str, where: str):
 
 
 def parse_closed_loop_model(
-    urdf_text: str,
-    yaml_text: str,
+    urdf_text: str | bytes,
+    yaml_text: str | bytes,
     urdf_name: str = "<urdf string>",
     yaml_name: str = "<yaml string>",
 ) -> ClosedLoopModel:
@@ -329,20 +335,20 @@ def parse_closed_loop_model(
     )
 
 
-def load_closed_loop_model(urdf_path, yaml_path) -> ClosedLoopModel:
+def load_closed_loop_model(urdf_path: str | Path, yaml_path: str | Path) -> ClosedLoopModel:
     """Validate and load a URDF file and its loop YAML file."""
     urdf = _read_bytes(urdf_path, "URDF")
     text = _yaml_text(_read_bytes(yaml_path, "YAML"), str(yaml_path))
     return parse_closed_loop_model(urdf, text, str(urdf_path), str(yaml_path))
 
 
-def validate_robot_files(urdf_path, yaml_path) -> None:
+def validate_robot_files(urdf_path: str | Path, yaml_path: str | Path) -> None:
     """Raise ModelFileError (one line) if the URDF/YAML pair cannot be used."""
     load_closed_loop_model(urdf_path, yaml_path)
 
 
 # ---------------------------------------------------------------- MJCF
-def _check_mjcf(root, where: str):
+def _check_mjcf(root: Any, where: str) -> tuple[tuple[tuple[str, str], ...], tuple[str, ...]]:
     if root.tag != "mujoco":
         raise _fail(where, f"root element is <{root.tag}>; expected <mujoco>")
     world = root.find("worldbody")
@@ -396,7 +402,9 @@ def _same_placement(a: pin.SE3, b: pin.SE3) -> bool:
     return bool(np.allclose(a.homogeneous, b.homogeneous, rtol=0.0, atol=_PLACEMENT_TOL))
 
 
-def _match_constraints(model, constraints, pairs, where: str) -> tuple:
+def _match_constraints(
+    model: pin.Model, constraints: list[Any], pairs: Sequence[tuple[str, str]], where: str
+) -> tuple[Any, ...]:
     """Order Pinocchio's weld constraints as the file's pairs, checking each matches."""
     ordered = []
     for site1, site2 in pairs:
@@ -420,12 +428,15 @@ def _match_constraints(model, constraints, pairs, where: str) -> tuple:
     return tuple(ordered)
 
 
-def load_mjcf_model(path_or_text) -> ClosedLoopModel:
+def load_mjcf_model(path_or_text: str | Path) -> ClosedLoopModel:
     """Validate and load an MJCF (a path, or the XML text itself) with Pinocchio's
     native parser and constraint reading (buildModelAndConstraintsFromMJCF)."""
     is_text = isinstance(path_or_text, str) and path_or_text.lstrip().startswith("<")
     where = "<mjcf string>" if is_text else str(path_or_text)
-    data = path_or_text.encode("utf-8") if is_text else _read_bytes(path_or_text, "MJCF")
+    if is_text and isinstance(path_or_text, str):
+        data = path_or_text.encode("utf-8")
+    else:
+        data = _read_bytes(path_or_text, "MJCF")
     pairs, motors = _check_mjcf(_parse_xml(data, where), where)
     try:
         if is_text:  # Pinocchio's MJCF parser reads files only

@@ -138,7 +138,7 @@ def family(name: str) -> ParameterFamily:
         ) from None
 
 
-def family_of(params) -> ParameterFamily:
+def family_of(params: object) -> ParameterFamily:
     """The family of a parameter set (its class or the nearest registered base class);
     InputError naming the registered classes otherwise."""
     by_type = {fam.params_type: fam for fam in _REGISTRY.values()}

@@ -33,16 +33,24 @@ With gravity on the platform ends 25.1 µm off (the droop of the P servos).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cpm_model.core.exceptions import ConvergenceError, InputError
 from cpm_model.core.units import mm_to_m
 from cpm_model.descriptions.generation import CLOSURE_PAIRS, MOTOR_JOINTS, generate_mjcf
 from cpm_model.kinematics.plane_model import PlaneModel
 from cpm_model.machines.machine_file import MachineSpec
+
+if TYPE_CHECKING:
+    import mujoco
 
 __all__ = [
     "HoldResult",
@@ -89,7 +97,7 @@ class HoldResult:
     max_speed: float
 
 
-def _mujoco():
+def _mujoco() -> ModuleType:
     try:
         import mujoco
     except ImportError as exc:  # pragma: no cover - depends on the environment
@@ -98,7 +106,7 @@ def _mujoco():
 
 
 @contextmanager
-def _collect_warnings(mujoco):
+def _collect_warnings(mujoco: ModuleType) -> Iterator[list[str]]:
     """Collect MuJoCo's warnings (mju_warning) in a list instead of printing them
     and writing MUJOCO_LOG.TXT; the previous handler is restored."""
     previous = mujoco.get_mju_user_warning()
@@ -110,7 +118,7 @@ def _collect_warnings(mujoco):
         mujoco.set_mju_user_warning(previous)
 
 
-def compile_mjcf(text: str):
+def compile_mjcf(text: str) -> mujoco.MjModel:
     """A `mujoco.MjModel` from MJCF text; InputError if MuJoCo refuses it or
     warns while compiling."""
     mujoco = _mujoco()
@@ -131,8 +139,8 @@ def stroke_box_readings(spec: MachineSpec) -> np.ndarray:
     return np.array([*corners, 0.5 * (lower + upper)], dtype=float)
 
 
-def _ids(mujoco, model):
-    def one(kind, name):
+def _ids(mujoco: ModuleType, model: Any) -> tuple[int, list[tuple[int, int]], list[int]]:
+    def one(kind: Any, name: str) -> int:
         idx = mujoco.mj_name2id(model, kind, name)
         if idx < 0:
             raise InputError(f"MJCF: no {kind.name[6:].lower()} named {name!r}")
@@ -148,7 +156,15 @@ def _ids(mujoco, model):
     )
 
 
-def _hold_one(mujoco, model, ids, d_mm, max_hold_s, ramp_s=_RAMP_S, watch=None):
+def _hold_one(
+    mujoco: ModuleType,
+    model: Any,
+    ids: tuple[int, list[tuple[int, int]], list[int]],
+    d_mm: ArrayLike,
+    max_hold_s: float,
+    ramp_s: float = _RAMP_S,
+    watch: Callable[[Any], None] | None = None,
+) -> tuple[np.ndarray, np.ndarray, float, float, float, float, Any]:
     """Command the servos from home to the reading d_mm [mm]: a cosine ramp of ramp_s
     [s] (0: a step), then hold until still or max_hold_s [s]. watch(data), if given,
     is called after every step."""
@@ -219,7 +235,7 @@ class MotionResult:
 
 def command_readings(
     mjcf_text: str,
-    d_mm,
+    d_mm: ArrayLike,
     ramp_s: float = _RAMP_S,
     gravity: bool = False,
     max_hold_s: float = _MAX_HOLD_S,
@@ -256,7 +272,7 @@ def command_readings(
     elbow_adr, elbow_range = model.jnt_qposadr[elbow_ids], model.jnt_range[elbow_ids]
     peaks = {"overrun": 0.0, "clearance": math.inf, "force": 0.0}
 
-    def watch(data):
+    def watch(data: Any) -> None:
         q = data.qpos[slide_adr]
         over = max(float(np.max(slide_range[:, 0] - q)), float(np.max(q - slide_range[:, 1])))
         e = data.qpos[elbow_adr]
@@ -299,7 +315,7 @@ def command_readings(
 
 def hold_readings(
     spec: MachineSpec,
-    readings_mm=None,
+    readings_mm: ArrayLike | None = None,
     gravity: bool = False,
     max_hold_s: float = _MAX_HOLD_S,
     mjcf_text: str | None = None,
@@ -358,7 +374,7 @@ def hold_readings(
     return tuple(out)
 
 
-def hold_summary(spec: MachineSpec, results) -> str:
+def hold_summary(spec: MachineSpec, results: Iterable[HoldResult]) -> str:
     """One line: the largest platform error, servo droop and weld residual."""
     results = tuple(results)
     gravity = "on" if results and results[0].gravity else "off"
@@ -375,14 +391,14 @@ def hold_summary(spec: MachineSpec, results) -> str:
 
 def render_png(
     spec: MachineSpec,
-    d_mm,
-    path,
+    d_mm: ArrayLike,
+    path: str | Path,
     force: bool = False,
     width: int = 800,
     height: int = 600,
     azimuth_deg: float = -120.0,
     elevation_deg: float = -20.0,
-):
+) -> Path:
     """MuJoCo's offscreen picture of the machine held at readings d_mm [mm]
     (gravity off, as `hold_readings`), written as PNG to `path` (atomic; refuses
     to overwrite unless `force`). InputError if MuJoCo has no OpenGL context
