@@ -82,9 +82,24 @@ FORMATS = {
 """format → {file: {group: names separated by spaces, or "*": the whole file}}."""
 
 
+_FORMER_PATHS = {
+    "cpm_model/machines/machine_file.py": "cpm_model/machine_file.py",
+    "cpm_model/machines/stiffness.py": "cpm_model/stiffness.py",
+    "cpm_model/joint_errors/model.py": "cpm_model/error_model.py",
+    "analysis/accuracy/error_budget.py": "analysis/error_budget.py",
+    "cpm_model/machines/param_files.py": "cpm_model/param_files.py",
+}
+"""Where the readers were before the library moved into subpackages."""
+
+
 def _source(rev: str, path: str) -> str | None:
-    run = subprocess.run(["git", "show", f"{rev}:{path}"], capture_output=True, text=True)
-    return run.stdout if run.returncode == 0 else None
+    for candidate in (path, _FORMER_PATHS.get(path)):
+        if candidate is None:
+            continue
+        run = subprocess.run(["git", "show", f"{rev}:{candidate}"], capture_output=True, text=True)
+        if run.returncode == 0:
+            return run.stdout
+    return None
 
 
 def _code_lines(text: str, tree: ast.Module) -> set[int]:
