@@ -14,7 +14,6 @@ import json
 
 import numpy as np
 import pytest
-import yourdfpy
 from lxml import etree
 
 from cpm_cli.main import main
@@ -70,6 +69,8 @@ def test_mujoco_commanded_in_readings_puts_the_platform_where_cpm_fk_does(tmp_pa
 
 
 def test_urdf_transmission_reduction_is_one_over_k_and_the_files_still_load(tmp_path, capsys):
+    import yourdfpy  # ~1.5 s to load (trimesh, networkx): only in the test that reads with it
+
     params = _params()
     fit = save_params(params, tmp_path / "fit.json")
     urdf, mjcf = tmp_path / "fit.urdf", tmp_path / "fit.mjcf.xml"

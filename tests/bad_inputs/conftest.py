@@ -13,5 +13,5 @@ _HERE = Path(__file__).parent
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if _HERE in Path(str(item.fspath)).parents:
+        if item.path.is_relative_to(_HERE):
             item.add_marker(pytest.mark.filterwarnings("error::RuntimeWarning"))

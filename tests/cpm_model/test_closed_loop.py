@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-import yourdfpy
 
 from cpm_model.core.exceptions import ConvergenceError, InputError
 from cpm_model.core.units import m_to_mm
@@ -207,6 +206,8 @@ def test_mjcf_route_agrees_with_urdf_route(rng, seed):
 
 @pytest.mark.parametrize("seed", [None, 51])
 def test_yourdfpy_tree_fk_agrees_at_solved_configurations(tmp_path, rng, seed):
+    import yourdfpy  # ~1.5 s to load (trimesh, networkx): only in the test that reads with it
+
     geometry = _geometry(seed)
     paths = write_robot_files(geometry, tmp_path, strokes_mm=STROKES_MM)
     solver = ClosedLoopSolver.from_files(paths["urdf"], paths["yaml"])

@@ -17,7 +17,6 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
-import yourdfpy
 from matplotlib.image import imread
 
 from cpm_model.core.exceptions import ConvergenceError, InputError
@@ -155,6 +154,8 @@ def test_inertials_equal_mujoco_inertia_of_the_geoms(name):
 
 @pytest.mark.parametrize("name", HELD)
 def test_urdf_inertials_and_visuals_match_the_mjcf(tmp_path, name):
+    import yourdfpy  # ~1.5 s to load (trimesh, networkx): only in the test that reads with it
+
     spec = _spec(name)
     path = tmp_path / "robot.urdf"
     path.write_text(generate_urdf(spec.geometry(), machine=spec))

@@ -12,7 +12,6 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
-import yourdfpy
 from lxml import etree
 
 from cpm_model.core.exceptions import InputError
@@ -143,6 +142,8 @@ def test_loop_yaml_names_the_motors_and_frames_that_pinocchio_closes(seed):
 
 @pytest.mark.parametrize("seed", [None, 11])
 def test_yourdfpy_tree_fk_at_home_matches_the_geometry(tmp_path, seed):
+    import yourdfpy  # ~1.5 s to load (trimesh, networkx): only in the test that reads with it
+
     g = nominal_geometry() if seed is None else _perturbed(seed)
     path = write_robot_files(g, tmp_path, strokes_mm=STROKES_MM)["urdf"]
     robot = yourdfpy.URDF.load(str(path), build_scene_graph=True, load_meshes=False)
