@@ -242,9 +242,19 @@ def linuxcnc_exclusive():
 
 
 @pytest.fixture(scope="module", autouse=True)
-def one_linuxcnc_module_at_a_time():
-    """Autouse in every LinuxCNC test module (imported there): holds `linuxcnc_exclusive`."""
-    with linuxcnc_exclusive():
+def one_linuxcnc_module_at_a_time(request):
+    """Autouse in every LinuxCNC test module (imported there): holds `linuxcnc_exclusive`
+    while the module runs a `linuxcnc` test. A run of only its tests that need no
+    LinuxCNC (the default run) takes no lock: it does not wait for another session's
+    LinuxCNC run, which holds the lock for minutes."""
+    module = request.module
+    if any(
+        item.module is module and item.get_closest_marker("linuxcnc") is not None
+        for item in request.session.items
+    ):
+        with linuxcnc_exclusive():
+            yield
+    else:
         yield
 
 
