@@ -2,8 +2,28 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
+
+
+def pytest_configure(config):
+    """With PYTHONDONTWRITEBYTECODE set, cache the session's bytecode in pytest's cache.
+
+    Without a bytecode cache every pytest process (each xdist worker) compiles every
+    module it imports and re-runs pytest's assertion rewriting of the test modules and of
+    hypothesis: about 8 s of CPU per worker, a sixth of the default run. The bytecode
+    goes to ``.pytest_cache/d/pycache`` (``sys.pycache_prefix``), so nothing is written
+    beside the sources; with the cache provider off (``-p no:cacheprovider``), or a
+    prefix already chosen, the setting is left as it is. Processes the tests start keep
+    the environment they inherit.
+    """
+    cache = getattr(config, "cache", None)
+    if not sys.dont_write_bytecode or sys.pycache_prefix is not None or cache is None:
+        return
+    sys.pycache_prefix = str(cache.mkdir("pycache"))
+    sys.dont_write_bytecode = False
 
 
 @pytest.fixture
