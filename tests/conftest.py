@@ -13,11 +13,12 @@ def pytest_configure(config):
 
     Without a bytecode cache every pytest process (each xdist worker) compiles every
     module it imports and re-runs pytest's assertion rewriting of the test modules and of
-    hypothesis: about 8 s of CPU per worker, a sixth of the default run. The bytecode
-    goes to ``.pytest_cache/d/pycache`` (``sys.pycache_prefix``), so nothing is written
-    beside the sources; with the cache provider off (``-p no:cacheprovider``), or a
-    prefix already chosen, the setting is left as it is. Processes the tests start keep
-    the environment they inherit.
+    hypothesis: 6-7 s of CPU per worker. The bytecode goes to ``.pytest_cache/d/pycache``
+    (``sys.pycache_prefix``), so nothing is written beside the sources; the first run
+    with an empty cache compiles the site-packages modules into it too (~2 s more per
+    worker, once). With the cache provider off (``-p no:cacheprovider``), or a prefix
+    already chosen, the setting is left as it is. Processes the tests start keep the
+    environment they inherit.
     """
     cache = getattr(config, "cache", None)
     if not sys.dont_write_bytecode or sys.pycache_prefix is not None or cache is None:
