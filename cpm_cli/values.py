@@ -11,6 +11,7 @@ import math
 from collections.abc import Callable
 
 from cpm_model.core.exceptions import InputError
+from cpm_model.core.file_limits import MAX_BAR_LENGTHS, MAX_POSES
 
 __all__ = [
     "MAX_BAR_LENGTHS",
@@ -49,17 +50,13 @@ MIN_RADIUS_MM = 10.0
 """Smallest accepted ball-bar radius: shorter values suggest metres [mm]."""
 
 # Caps of the work-size options: the largest run of each fits in about 1 GB of memory.
-MAX_POSES = 1_000_000
-"""simulate --n: poses written (~0.2 kB each in memory, ~40 B each on disk)."""
-
+# simulate --n (MAX_POSES) and --radii (MAX_BAR_LENGTHS) share the machine file's caps
+# of [ballbar] poses and lengths_mm (cpm_model.core.file_limits).
 MAX_CANDIDATES_PER_SPHERE = 100_000
 """plan --candidates: lattice directions per sphere."""
 
 MAX_CANDIDATE_POSES = 400_000
 """plan: candidates per sphere × radii (× 2 for the full sphere) at most; ~1 kB each."""
-
-MAX_BAR_LENGTHS = 64
-"""--radii: bar lengths at most (as a machine file's [ballbar] lengths_mm)."""
 
 MAX_PLAN_POSES = 10_000
 """plan --n: poses of the plan."""

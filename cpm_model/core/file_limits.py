@@ -41,10 +41,10 @@ MAX_GRAVITY_M_S2 = 100.0
 """Largest |gravity| accepted in a machine file [m/s²] (10 g)."""
 
 MAX_POSES = 1_000_000
-"""[ballbar] poses at most: the cap of ``cpm simulate --n`` (cpm_cli.values.MAX_POSES)."""
+"""[ballbar] poses at most, and of ``cpm simulate --n`` (~0.2 kB a pose in memory)."""
 
 MAX_BAR_LENGTHS = 64
-"""[ballbar] lengths_mm: bar lengths at most (each gets its share of the poses)."""
+"""[ballbar] lengths_mm and ``--radii``: bar lengths at most (each gets its share of the poses)."""
 
 MAX_NAME_CHARS = 200
 """Longest name accepted in a machine or error-model file (it labels reports, drawings

@@ -52,10 +52,11 @@ def _start(argv: list[str], cwd: Path) -> subprocess.Popen:
     )
 
 
-def _interrupt_after(delay_s: float, argv: list[str], cwd: Path) -> tuple[int, str]:
+def _interrupt(argv: list[str], cwd: Path, wait) -> tuple[int, str]:
+    """Start `cpm ARGV`, Ctrl-C it once `wait(proc)` returns; (exit code, stderr)."""
     proc = _start(argv, cwd)
     try:
-        time.sleep(delay_s)
+        wait(proc)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:
@@ -63,6 +64,10 @@ def _interrupt_after(delay_s: float, argv: list[str], cwd: Path) -> tuple[int, s
             proc.kill()
             proc.communicate()
     return proc.returncode, err
+
+
+def _interrupt_after(delay_s: float, argv: list[str], cwd: Path) -> tuple[int, str]:
+    return _interrupt(argv, cwd, lambda proc: time.sleep(delay_s))
 
 
 _PACKAGES = ("cpm_cli", "cpm_model", "calibration", "analysis")
@@ -88,20 +93,14 @@ def test_ctrl_c_in_the_first_moments_prints_no_traceback(tmp_path, delay_s):
 def _interrupt_once_loaded(library: str, argv: list[str], cwd: Path) -> tuple[int, str]:
     """Ctrl-C as soon as the process has mapped `library` (so the package runs, however
     loaded the machine is: a fixed delay could land in the interpreter's own start-up)."""
-    proc = _start(argv, cwd)
-    maps = Path(f"/proc/{proc.pid}/maps")
-    try:
-        end = time.monotonic() + 60
+
+    def loaded(proc: subprocess.Popen) -> None:
+        maps, end = Path(f"/proc/{proc.pid}/maps"), time.monotonic() + 60
         while library not in maps.read_text(errors="replace"):
             assert proc.poll() is None and time.monotonic() < end, "never loaded " + library
             time.sleep(0.01)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    return proc.returncode, err
+
+    return _interrupt(argv, cwd, loaded)
 
 
 @pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs /proc (Linux)")
