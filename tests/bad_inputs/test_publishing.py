@@ -128,22 +128,24 @@ def test_a_urdf_run_killed_while_writing_a_new_folder_leaves_no_folder(tmp_path)
 
 @pytest.mark.slow
 def test_urdf_runs_killed_at_random_times_leave_a_whole_set(tmp_path):
-    """Runs killed at random times (up to 1.2 x the duration of an undisturbed run): a new
-    folder is absent or whole; a forced rewrite holds the old set or the new set after
-    cleaning. At least 8 runs, until kills on both sides of the commit were seen (<= 24)."""
+    """Runs killed at random times (up to 1.3 x the duration of an undisturbed run of the
+    same command, timed in the same round): a new folder is absent or whole; a forced
+    rewrite holds the old set or the new set after cleaning. At least 8 runs, until kills
+    on both sides of the commit were seen (<= 24)."""
     long = ["urdf", "--machine", str(example_machine_path("long_strokes"))]
     old = _reference_set(tmp_path, ["urdf"], URDF_FILES, "old")
     new = _reference_set(tmp_path, long, URDF_FILES, "new")
     rng = random.Random(21)
     outcomes = []
     for k in range(24):
-        start = time.monotonic()  # an undisturbed subprocess run: the kill times' scale
-        proc = _cpm(["urdf", "--out", str(tmp_path / f"forced{k}")])
+        _run(["urdf", "--out", str(tmp_path / f"forced{k}")])  # the old set
+        start = time.monotonic()  # an undisturbed run of the killed command: the scale
+        proc = _cpm([*long, "--out", str(tmp_path / f"timed{k}")])
         assert proc.wait(timeout=120) == 0
         duration = time.monotonic() - start
         fresh = tmp_path / f"fresh{k}" / "d"
         proc = _cpm([*long, "--out", str(fresh)])
-        time.sleep(rng.uniform(0.0, 1.2 * duration))
+        time.sleep(rng.uniform(0.0, 1.3 * duration))
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
         if fresh.parent.exists():
@@ -153,7 +155,7 @@ def test_urdf_runs_killed_at_random_times_leave_a_whole_set(tmp_path):
 
         forced = tmp_path / f"forced{k}"
         proc = _cpm([*long, "--out", str(forced), "--force"])
-        time.sleep(rng.uniform(0.0, 1.2 * duration))
+        time.sleep(rng.uniform(0.0, 1.3 * duration))
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
         files.clean_stale_temporaries(forced)
