@@ -97,33 +97,64 @@ def _plane_fk_numpy(n: int, repeats: int) -> Result:
     return Result("plane_fk_numpy_per_s", n / t, "1/s", None, repeats=repeats, notes={"batch": n})
 
 
-def _closed_loop(n_points: int, repeats: int) -> Result:
-    solver = ClosedLoopSolver.from_geometry(nominal_geometry(), STROKES_MM)
+def _circle_path(n_points: int) -> np.ndarray:
+    """Readings [mm]: a circle r = 150 mm in d1-d2, ±50 mm in d3, about mid-stroke."""
     angle = np.linspace(0.0, 2 * np.pi, n_points, endpoint=False)
     centre = np.array(STROKES_MM) / 2
-    path = centre + np.column_stack([150 * np.cos(angle), 150 * np.sin(angle), 50 * np.sin(angle)])
+    return centre + np.column_stack([150 * np.cos(angle), 150 * np.sin(angle), 50 * np.sin(angle)])
+
+
+def _closed_loop(n_points: int, repeats: int) -> Result:
+    """Pinocchio's closed loop along the circle path, per pose: `solve_path` (the
+    tangent predictor, then Gauss-Newton) and, timed alternately in the same repeats,
+    warm-started `solve` per pose (the previous pose's q)."""
+    solver = ClosedLoopSolver.from_geometry(nominal_geometry(), STROKES_MM)
+    path = _circle_path(n_points)
     start = solver.solve(path[0]).q
 
-    def along_path():
+    def warm_starts():
         q, iterations = start, 0
         for d in path:
             sol = solver.solve(d, q_init=q)
             q, iterations = sol.q, iterations + sol.iterations
         return iterations
 
-    t = median_seconds(along_path, repeats) / n_points
+    def along_path():
+        return int(solver.solve_path(path, q_init=start).iterations.sum())
+
+    along_path()
+    warm_starts()
+    t_path, t_warm = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        along_path()
+        t1 = time.perf_counter()
+        warm_starts()
+        t_path.append(t1 - t0)
+        t_warm.append(time.perf_counter() - t1)
     mean_iterations = along_path() / n_points
+    diff = float(
+        np.max(
+            np.abs(
+                solver.solve_path(path, q_init=start).platform_position_mm
+                - np.array([solver.solve(d).platform_position_mm for d in path])
+            )
+        )
+    )
     return Result(
         "closed_loop_fk_us",
-        t * 1e6,
+        1e6 * float(np.median(t_path)) / n_points,
         "us",
         100.0,
         False,
         repeats,
         notes={
             "path_points": n_points,
+            "path": "circle r = 150 mm in d1-d2, +-50 mm in d3, about mid-stroke",
             "mean_iterations": mean_iterations,
-            "path": "circle r = 150 mm in d1-d2, +-50 mm in d3, about mid-stroke; warm-started",
+            "warm_started_solve_us": 1e6 * float(np.median(t_warm)) / n_points,
+            "warm_started_mean_iterations": warm_starts() / n_points,
+            "path_vs_cold_solve_max_difference_mm": diff,
             "pinocchio_calls_us": _pinocchio_calls_us(solver, start, mean_iterations, repeats),
         },
     )
@@ -158,16 +189,15 @@ def _pinocchio_calls_us(solver: ClosedLoopSolver, q: np.ndarray, iterations: flo
 
 def _closed_loop_compiled(n_points: int, repeats: int) -> Result:
     """Compiled closure Gauss–Newton along the `_closed_loop` path against the
-    Pinocchio loop on the same poses, as a ratio (median of per-repeat ratios, the two
-    timed alternately); the answers must agree to 1e-9 mm."""
+    Pinocchio loop on the same poses (warm-started `solve` per pose; in the notes also
+    against `solve_path`), as a ratio (median of per-repeat ratios, timed
+    alternately); the answers must agree to 1e-9 mm."""
     from cpm_model.joint_errors.chain import ErrorChain, PathSolver
     from cpm_model.joint_errors.model import parse_error_model
 
     geometry = nominal_geometry()
     solver = ClosedLoopSolver.from_geometry(geometry, STROKES_MM)
-    angle = np.linspace(0.0, 2 * np.pi, n_points, endpoint=False)
-    centre = np.array(STROKES_MM) / 2
-    path = centre + np.column_stack([150 * np.cos(angle), 150 * np.sin(angle), 50 * np.sin(angle)])
+    path = _circle_path(n_points)
     start = solver.solve(path[0]).q
     chain = ErrorChain(geometry, parse_error_model('[[errors]]\njoints = "limb1_P"\nparams = "d0"'))
     fast = PathSolver(chain, n_points)
@@ -186,16 +216,18 @@ def _closed_loop_compiled(n_points: int, repeats: int) -> Result:
     # different loads, and their ratio moved from 14x to 27x in three runs (20 Dec 2026).
     pinocchio()
     fast(q_chain0, path)
-    t_pin, t_fast, ratios = [], [], []
+    t_pin, t_fast, ratios, path_ratios = [], [], [], []
     for _ in range(repeats):
         start_pin = time.perf_counter()
         pinocchio()
         start_fast = time.perf_counter()
         fast(q_chain0, path)
         end = time.perf_counter()
+        solver.solve_path(path, q_init=start)
         t_pin.append(start_fast - start_pin)
         t_fast.append(end - start_fast)
         ratios.append(t_pin[-1] / t_fast[-1])
+        path_ratios.append((time.perf_counter() - end) / t_fast[-1])
     q_fast, residual = fast(q_chain0, path)
     p_fast = np.array([chain.platform_mm(q, d) for d, q in zip(path, q_fast, strict=True)])
     diff = float(np.max(np.abs(p_fast - pinocchio())))
@@ -212,6 +244,7 @@ def _closed_loop_compiled(n_points: int, repeats: int) -> Result:
             "compiled_us_per_pose": 1e6 * float(np.median(t_fast)) / n_points,
             "pinocchio_us_per_pose": 1e6 * float(np.median(t_pin)) / n_points,
             "ratio_min_max": [float(np.min(ratios)), float(np.max(ratios))],
+            "ratio_vs_pinocchio_solve_path": float(np.median(path_ratios)),
             "max_position_difference_mm": diff,
             "same_answer_1e-9": bool(diff <= 1e-9 and np.max(residual) <= 1e-9),
             "max_residual_mm": float(np.max(residual)),

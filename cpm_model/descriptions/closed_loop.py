@@ -5,7 +5,9 @@ constraints ``pin.FrameAnchorConstraintModel``: for a pair (A, B) the closure
 error is log6(ᴬM_B) = (v [m], ω [rad]), zero when the frames coincide. With the
 motor joints fixed at the actuator readings, the passive joints solve these
 equations (12 equations of rank 9 for the CPM: overconstrained) by damped
-Gauss-Newton (Levenberg-Marquardt with damping λ‖e‖²), warm-startable.
+Gauss-Newton (Levenberg-Marquardt with damping λ‖e‖²), warm-startable; along
+a path of readings, each pose starts from the previous one moved along the
+chain's tangent (predictor-corrector continuation).
 
 Units: the solver's inputs and outputs are millimetres (readings, platform
 position, translation residual) and radians; the Pinocchio configuration ``q``
@@ -21,10 +23,11 @@ from operator import itemgetter
 import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dgesv as _dgesv
+from scipy.linalg.lapack import dgetrs as _dgetrs
 
 from cpm_model.core.exceptions import ConvergenceError, InputError, ModelFileError
 from cpm_model.core.units import M_PER_MM, MM_PER_M, mm_to_m
-from cpm_model.core.validation import frozen_vector, read_only
+from cpm_model.core.validation import frozen_rows, frozen_vector, read_only
 from cpm_model.descriptions.generation import generate_loop_yaml, generate_urdf
 from cpm_model.descriptions.loading import (
     ClosedLoopModel,
@@ -34,7 +37,7 @@ from cpm_model.descriptions.loading import (
 )
 from cpm_model.kinematics.geometry import FullGeometry
 
-__all__ = ["ClosedLoopSolution", "ClosedLoopSolver"]
+__all__ = ["ClosedLoopPath", "ClosedLoopSolution", "ClosedLoopSolver"]
 
 _MAX_STEP_RAD = 0.5
 _LM_LAMBDA = 1e-2
@@ -70,6 +73,28 @@ class ClosedLoopSolution:
     residual_rad: float
     iterations: int
     converged: bool
+
+
+@dataclass(frozen=True)
+class ClosedLoopPath:
+    """Assembled configurations along a path of readings, row k for reading k
+    (read-only arrays; see :class:`ClosedLoopSolution` for each quantity).
+
+    q: [n x nq] (Pinocchio units). d_mm: [n x n_motors] readings [mm].
+    platform_position_mm: [n x 3] P in the base frame [mm]. platform_rotation:
+    [n x 3 x 3] in the base frame. residual_mm, residual_rad: [n] closure residuals
+    [mm], [rad]. iterations: [n] Gauss-Newton steps per pose (after the predictor).
+    converged: [n] both residuals within tolerance.
+    """
+
+    q: np.ndarray
+    d_mm: np.ndarray
+    platform_position_mm: np.ndarray
+    platform_rotation: np.ndarray
+    residual_mm: np.ndarray
+    residual_rad: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
 
 
 class ClosedLoopSolver:
@@ -136,6 +161,8 @@ class ClosedLoopSolver:
         n_passive = len(passive)
         self._normal = np.zeros((n_passive, n_passive))
         self._normal_diag = self._normal.reshape(-1)[:: n_passive + 1]
+        # The last corrector step's LU factors and J_pᵀ: the path predictor's tangent.
+        self._tangent: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------ constructors
     @classmethod
@@ -242,6 +269,93 @@ class ClosedLoopSolver:
         return self._jac.copy()
 
     # ------------------------------------------------------------ solve
+    def _correct(
+        self, q: np.ndarray, limit: int, chord: bool = False
+    ) -> tuple[float, float, int, bool]:
+        """Damped Gauss-Newton on the passive joints of `q` (in place, motors fixed)
+        until both residuals are within tolerance or `limit` steps were taken; returns
+        (residual [m], residual [rad], steps, converged).
+
+        chord: steps may reuse the last LU factors (the previous pose's, then each
+        fresh step's) instead of a new Jacobian: such a step is kept if it lowers ‖e‖
+        (undone otherwise) and followed by another while it divides ‖e‖ by 1000 or more.
+        The last fresh step's Jacobian and factors stay in the work arrays (the
+        path's tangent)."""
+        passive, r = self._passive_idx, self._r
+        normal, normal_diag = self._normal, self._normal_diag
+        tol_m, tol_rad = self.tol_mm * M_PER_MM, self.tol_rad
+        iterations = 0
+        res_m, res_rad, squared = self._evaluate(q)
+        reuse = chord and self._tangent is not None
+        while True:
+            converged = res_m <= tol_m and res_rad <= tol_rad
+            if converged or iterations >= limit or not math.isfinite(res_m + res_rad):
+                return res_m, res_rad, iterations, converged
+            if reuse and self._tangent is not None:
+                reuse = False
+                before = q[passive]  # a copy (fancy indexing)
+                if self._tangent_step(q, self._tangent[2].dot(r)):
+                    trial = self._evaluate(q)
+                    if trial[2] < squared:
+                        reuse = trial[2] <= 1e-6 * squared
+                        (res_m, res_rad, squared), iterations = trial, iterations + 1
+                        continue
+                    q[passive] = before
+                    res_m, res_rad, squared = self._evaluate(q)
+                continue
+            self._fill_jacobian()
+            jp = self._jac[:, passive]
+            jp_t = jp.T
+            np.dot(jp_t, jp, out=normal)
+            normal_diag += _LM_LAMBDA * squared + _LM_FLOOR
+            # LAPACK's LU solve (dgesv, as np.linalg.solve) called directly: a quarter
+            # of np.linalg.solve's cost on 9 unknowns; info != 0: singular.
+            lu, piv, step, info = _dgesv(normal, jp_t.dot(r))
+            if info != 0:
+                self._tangent = None
+                return res_m, res_rad, iterations, converged
+            self._tangent = (lu, piv, jp_t)
+            # Python's max (cheaper than numpy's for 9 numbers) misses NaN, where
+            # numpy's max would be NaN and not scale: the same choice, checked rarely.
+            biggest = max(map(abs, step.tolist()))
+            if biggest > _MAX_STEP_RAD and not np.isnan(step).any():
+                step *= _MAX_STEP_RAD / biggest
+            q[passive] -= step
+            iterations += 1
+            res_m, res_rad, squared = self._evaluate(q)
+            reuse = chord
+
+    def _tangent_step(self, q: np.ndarray, rhs: np.ndarray) -> bool:
+        """q_p −= (the last step's J_pᵀJ_p + μ)⁻¹ rhs, capped like a Gauss-Newton step;
+        False (q unchanged) without factors or for a non-finite step."""
+        if self._tangent is None:
+            return False
+        lu, piv, _ = self._tangent
+        step, info = _dgetrs(lu, piv, rhs)
+        values = step.tolist()
+        if info != 0 or not math.isfinite(sum(values)):  # the sum: NaN or inf if any is
+            return False
+        biggest = max(map(abs, values))
+        if biggest > _MAX_STEP_RAD:
+            step *= _MAX_STEP_RAD / biggest
+        q[self._passive_idx] -= step
+        return True
+
+    def _predict(self, q: np.ndarray, motor_step_m: np.ndarray) -> None:
+        """Move the passive joints of `q` along the chain's tangent for a motor step
+        [m]: dq_p = −(J_pᵀJ_p + μ)⁻¹ J_pᵀ J_a Δd, from the last Gauss-Newton step's
+        Jacobian (nothing without one)."""
+        if self._tangent is not None:
+            jp_t, motor_columns = self._tangent[2], self._jac[:, self._motor_idx]
+            self._tangent_step(q, jp_t.dot(motor_columns.dot(motor_step_m)))
+
+    def _not_converged(self, d: np.ndarray, res_m: float, res_rad: float, steps: int) -> str:
+        return (
+            f"closed-loop solve did not converge for d_mm = {d.tolist()}: residual "
+            f"{res_m * MM_PER_M:.3g} mm / {res_rad:.3g} rad after {steps} iterations "
+            f"(tolerance {self.tol_mm:.3g} mm / {self.tol_rad:.3g} rad)"
+        )
+
     def solve(
         self, d_mm, q_init=None, *, check: bool = True, max_iterations: int | None = None
     ) -> ClosedLoopSolution:
@@ -259,41 +373,12 @@ class ClosedLoopSolver:
         else:
             q[:] = self._check_q(q_init)
         q[self._motor_idx] = d * M_PER_MM
-        passive, r = self._passive_idx, self._r
-        normal, normal_diag = self._normal, self._normal_diag
         limit = self.max_iterations if max_iterations is None else int(max_iterations)
-        tol_m, tol_rad = self.tol_mm * M_PER_MM, self.tol_rad
-        iterations = 0
-        while True:
-            res_m, res_rad, squared = self._evaluate(q)
-            converged = res_m <= tol_m and res_rad <= tol_rad
-            if converged or iterations >= limit or not math.isfinite(res_m + res_rad):
-                break
-            self._fill_jacobian()
-            jp = self._jac[:, passive]
-            jp_t = jp.T
-            np.dot(jp_t, jp, out=normal)
-            normal_diag += _LM_LAMBDA * squared + _LM_FLOOR
-            # LAPACK's LU solve (dgesv, as np.linalg.solve) called directly: a quarter
-            # of np.linalg.solve's cost on 9 unknowns; info != 0: singular.
-            _, _, step, info = _dgesv(normal, jp_t.dot(r))
-            if info != 0:
-                break
-            # Python's max (cheaper than numpy's for 9 numbers) misses NaN, where
-            # numpy's max would be NaN and not scale: the same choice, checked rarely.
-            biggest = max(map(abs, step.tolist()))
-            if biggest > _MAX_STEP_RAD and not np.isnan(step).any():
-                step *= _MAX_STEP_RAD / biggest
-            q[passive] -= step
-            iterations += 1
+        res_m, res_rad, iterations, converged = self._correct(q, limit)
         placement = pin.updateFramePlacement(self._model, self._data, self._platform_id)
-        res_mm = res_m * MM_PER_M
         if check and not converged:
-            raise ConvergenceError(
-                f"closed-loop solve did not converge for d_mm = {d.tolist()}: residual "
-                f"{res_mm:.3g} mm / {res_rad:.3g} rad after {iterations} iterations "
-                f"(tolerance {self.tol_mm:.3g} mm / {self.tol_rad:.3g} rad)"
-            )
+            raise ConvergenceError(self._not_converged(d, res_m, res_rad, iterations))
+        res_mm = res_m * MM_PER_M
         return ClosedLoopSolution(
             q=read_only(q),
             d_mm=_read_only(d),  # _check_d's own copy
@@ -303,5 +388,58 @@ class ClosedLoopSolver:
             residual_mm=res_mm,
             residual_rad=res_rad,
             iterations=iterations,
+            converged=converged,
+        )
+
+    def solve_path(
+        self, d_mm, q_init=None, *, check: bool = True, max_iterations: int | None = None
+    ) -> ClosedLoopPath:
+        """Assemble the chain along readings d_mm [n x n_motors] [mm], in order.
+
+        Pose 0 starts from q_init (default: neutral), as :meth:`solve`; pose k from pose
+        k−1's solution moved along the chain's tangent for the step d_k − d_(k−1)
+        (error second order in the step, one Gauss-Newton step fewer than a warm start
+        for steps small against the links), then corrected to the same tolerances.
+        Raises ConvergenceError naming the first pose that does not converge, unless
+        check=False (then `converged` says which did not; the next pose starts from it).
+        """
+        d_all = frozen_rows(d_mm, "d_mm")
+        if d_all.shape[1] != len(self._motor_idx):
+            raise InputError(
+                f"d_mm: expected {len(self._motor_idx)} readings per row, got {d_all.shape[1]}"
+            )
+        n, model, data = len(d_all), self._model, self._data
+        q, motor = self._q, self._motor_idx
+        q[:] = self._neutral if q_init is None else self._check_q(q_init)
+        limit = self.max_iterations if max_iterations is None else int(max_iterations)
+        q_out = np.empty((n, model.nq))
+        position, rotation = np.empty((n, 3)), np.empty((n, 3, 3))
+        res_mm, res_rad = np.empty(n), np.empty(n)
+        steps, converged = np.empty(n, dtype=int), np.empty(n, dtype=bool)
+        self._tangent = None
+        d_m = d_all * M_PER_MM
+        for k in range(n):
+            if k:
+                self._predict(q, d_m[k] - d_m[k - 1])
+            q[motor] = d_m[k]
+            res_m, res_rad[k], steps[k], converged[k] = self._correct(q, limit, chord=k > 0)
+            if check and not converged[k]:
+                text = self._not_converged(d_all[k], res_m, res_rad[k], steps[k])
+                raise ConvergenceError(f"pose {k}: {text}")
+            placement = pin.updateFramePlacement(model, data, self._platform_id)
+            q_out[k], res_mm[k] = q, res_m * MM_PER_M
+            position[k], rotation[k] = placement.translation, placement.rotation
+        position *= MM_PER_M
+        arrays = (q_out, position, rotation, res_mm, res_rad, steps, converged)
+        for a in arrays:
+            a.setflags(write=False)
+        return ClosedLoopPath(
+            q=q_out,
+            d_mm=d_all,
+            platform_position_mm=position,
+            platform_rotation=rotation,
+            residual_mm=res_mm,
+            residual_rad=res_rad,
+            iterations=steps,
             converged=converged,
         )

@@ -160,14 +160,9 @@ def verify(
 
 def chain_deviation_mm(spec: MachineSpec, d_mm: ArrayLike) -> float:
     """max |P_chain − P_plane| [mm] over readings d_mm [n x 3], the chain solved by
-    Pinocchio's closed-loop solver (warm-started along the readings) on the URDF
+    Pinocchio's closed-loop solver (along the readings, in order) on the URDF
     generated from the machine's geometry (a `MachineSpec`)."""
     solver = ClosedLoopSolver.from_geometry(spec.geometry(), spec.strokes_mm)
     d_all = np.atleast_2d(np.asarray(d_mm, dtype=float))
-    p_plane = spec.platform_mm(d_all)
-    worst, q = 0.0, None
-    for d, p_ref in zip(d_all, p_plane, strict=True):
-        sol = solver.solve(d, q_init=q)
-        q = sol.q
-        worst = max(worst, float(np.max(np.abs(sol.platform_position_mm - p_ref))))
-    return worst
+    chain = solver.solve_path(d_all).platform_position_mm
+    return float(np.max(np.abs(chain - spec.platform_mm(d_all))))

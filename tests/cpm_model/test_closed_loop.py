@@ -309,3 +309,85 @@ def test_a_nan_jacobian_gives_no_silent_answer(monkeypatch):
         solver.solve([100.0, 200.0, 150.0])
     sol = solver.solve([100.0, 200.0, 150.0], check=False)
     assert not sol.converged and np.isnan(sol.residual_mm) and sol.iterations == 1
+
+
+# ------------------------------------------------------------------ along a path
+def _circle(n: int, radius_mm: float = 150.0) -> np.ndarray:
+    angle = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    centre = np.array(STROKES_MM) / 2
+    return centre + np.column_stack(
+        [radius_mm * np.cos(angle), radius_mm * np.sin(angle), 50 * np.sin(angle)]
+    )
+
+
+def _counting(solver: ClosedLoopSolver, monkeypatch) -> dict[str, int]:
+    """Count the solver's closure evaluations and Jacobians (its Pinocchio work)."""
+    calls = {"evaluations": 0, "jacobians": 0}
+    evaluate, fill = solver._evaluate, solver._fill_jacobian
+
+    def counted_evaluate(q):
+        calls["evaluations"] += 1
+        return evaluate(q)
+
+    def counted_fill():
+        calls["jacobians"] += 1
+        fill()
+
+    monkeypatch.setattr(solver, "_evaluate", counted_evaluate)
+    monkeypatch.setattr(solver, "_fill_jacobian", counted_fill)
+    return calls
+
+
+@pytest.mark.parametrize("seed", [None, 5])
+def test_a_path_matches_the_plane_model_with_less_work_than_warm_starts(seed, monkeypatch):
+    """The predictor-corrector path: every pose within tolerance and on the plane model
+    (eq. 3-5) of the same geometry, with under half the Jacobians and fewer closure
+    evaluations than per-pose solves warm-started from the previous pose (a 3.1 mm-step
+    circle)."""
+    geometry = _geometry(seed)
+    solver = ClosedLoopSolver.from_geometry(geometry, STROKES_MM)
+    path = _circle(300)
+    start = solver.solve(path[0]).q
+    calls = _counting(solver, monkeypatch)
+    result = solver.solve_path(path, q_init=start)
+    along_path = dict(calls)
+    assert result.converged.all()
+    assert np.all(result.residual_mm <= solver.tol_mm)
+    assert np.all(result.residual_rad <= solver.tol_rad)
+    expected = PlaneModel(geometry.plane_params()).forward(path)
+    np.testing.assert_allclose(result.platform_position_mm, expected, rtol=0, atol=TOL_MM)
+    eye = np.broadcast_to(np.eye(3), (300, 3, 3))
+    np.testing.assert_allclose(result.platform_rotation, eye, rtol=0, atol=1e-12)
+    calls.update(evaluations=0, jacobians=0)
+    q = start
+    for d in path:
+        q = solver.solve(d, q_init=q).q
+    assert along_path["jacobians"] < 0.5 * calls["jacobians"]
+    assert along_path["evaluations"] < calls["evaluations"]
+    monkeypatch.undo()
+    for k in (0, 150, 299):  # the returned rows are the configurations reported
+        err = solver.closure_error(result.q[k]).reshape(-1, 6)
+        assert result.residual_mm[k] == m_to_mm(np.abs(err[:, :3]).max())
+        np.testing.assert_array_equal(solver.configuration(path[k], result.q[k]), result.q[k])
+
+
+def test_a_path_from_far_apart_readings_still_converges(nominal_solver, rng):
+    """Random readings over the stroke box (jumps of hundreds of mm, where the tangent
+    predicts badly): every pose converges onto the plane model."""
+    d_all = random_readings(rng, 30)
+    result = nominal_solver.solve_path(d_all)
+    expected = PlaneModel(nominal_geometry().plane_params()).forward(d_all)
+    np.testing.assert_allclose(result.platform_position_mm, expected, rtol=0, atol=TOL_MM)
+    assert not result.q.flags.writeable and not result.iterations.flags.writeable
+
+
+def test_a_path_names_the_pose_that_does_not_converge(nominal_solver):
+    path = np.array([[0.0, 0.0, 0.0], [400.0, 400.0, 300.0], [0.0, 0.0, 0.0]])
+    with pytest.raises(ConvergenceError, match=r"pose 1: .*d_mm = \[400\.0, 400\.0, 300\.0\]"):
+        nominal_solver.solve_path(path, max_iterations=1)
+    result = nominal_solver.solve_path(path, check=False, max_iterations=1)
+    assert result.converged[0] and not result.converged[1] and len(result.converged) == 3
+    with pytest.raises(InputError, match="d_mm"):
+        nominal_solver.solve_path([[1.0, 2.0]])
+    with pytest.raises(InputError, match="d_mm"):
+        nominal_solver.solve_path([[1.0, np.nan, 2.0]])
