@@ -1,7 +1,7 @@
 """The caps of the input files' values: declared once, used by the file schemas
 (`cpm_model.machines.machine_schema`, `cpm_model.joint_errors.model_schema`) and by the
-guards of the dataclasses they build (`cpm_model.machines.machine_file`, which re-exports
-them). Standard library only.
+guards of the dataclasses they build (`cpm_model.machines.machine_file`). Standard
+library only.
 """
 
 from __future__ import annotations

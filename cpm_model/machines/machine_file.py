@@ -53,7 +53,8 @@ Schema (keys, units; defaults in brackets, keys without a default are required):
 These defaults belong to the file format (`QC10_RANGE_MM`, `ASSUMED_MATERIAL`, …);
 the dataclasses themselves have none.
 
-Magnitudes (refused with the key named): every value in mm below `MAX_MM`
+Magnitudes (refused with the key named; the caps are the constants of
+`cpm_model.core.file_limits`, shared with the schema): every value in mm below `MAX_MM`
 (100 m) in size, density below `MAX_DENSITY_KG_M3`, Young's modulus below
 `MAX_YOUNGS_MODULUS_GPA`, expansion coefficients below `MAX_ALPHA_PPM_PER_K`
 in size; ``[ballbar]`` ``poses`` at most `MAX_POSES`,
@@ -71,22 +72,8 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from cpm_model.core import file_limits
 from cpm_model.core.exceptions import InputError
-from cpm_model.core.file_limits import (  # the caps of the file format, re-exported
-    AXIS_TOLERANCE,
-    DEFAULT_POSES,
-    MAX_ALPHA_PPM_PER_K,
-    MAX_BAR_LENGTHS,
-    MAX_DENSITY_KG_M3,
-    MAX_GRAVITY_M_S2,
-    MAX_MM,
-    MAX_NAME_CHARS,
-    MAX_PAYLOAD_KG,
-    MAX_POSES,
-    MAX_YOUNGS_MODULUS_GPA,
-    QC10_ACCURACY_UM,
-    QC10_RANGE_MM,
-)
 from cpm_model.core.guarded_files import parse_toml, read_input_text, shorten
 from cpm_model.kinematics.geometry import FullGeometry, LimbDesign, assemble
 from cpm_model.kinematics.params import NominalParams, PlaneParams
@@ -95,24 +82,11 @@ from cpm_model.machines.plausibility import MAX_NOISE_UM
 __all__ = [
     "ASSUMED_MATERIAL",
     "ASSUMED_SECTIONS",
-    "AXIS_TOLERANCE",
     "BallbarSpec",
-    "DEFAULT_POSES",
     "LimbSpec",
-    "MAX_ALPHA_PPM_PER_K",
-    "MAX_BAR_LENGTHS",
-    "MAX_DENSITY_KG_M3",
-    "MAX_GRAVITY_M_S2",
-    "MAX_MM",
-    "MAX_NAME_CHARS",
-    "MAX_PAYLOAD_KG",
-    "MAX_POSES",
-    "MAX_YOUNGS_MODULUS_GPA",
     "MachineSpec",
     "MaterialSpec",
     "PayloadSpec",
-    "QC10_ACCURACY_UM",
-    "QC10_RANGE_MM",
     "REFERENCE_TEMP_C",
     "STANDARD_GRAVITY_M_S2",
     "STROKE_TOLERANCE_MM",
@@ -138,7 +112,11 @@ REFERENCE_TEMP_C = 20.0
 """The reference temperature of lengths and scales [°C] (ISO 1): a fit with a thermal
 model is the machine at this temperature."""
 
-_LIMITS = (("_mm", MAX_MM), ("_kg_m3", MAX_DENSITY_KG_M3), ("_gpa", MAX_YOUNGS_MODULUS_GPA))
+_LIMITS = (
+    ("_mm", file_limits.MAX_MM),
+    ("_kg_m3", file_limits.MAX_DENSITY_KG_M3),
+    ("_gpa", file_limits.MAX_YOUNGS_MODULUS_GPA),
+)
 
 _MIN_COS_GAMMA = 0.5  # revolute axis within 60 deg of the prismatic axis (as LimbGeometry)
 _MIN_SIGMA = 1e-6  # smallest singular value of the revolute-axis matrix accepted
@@ -226,10 +204,10 @@ def _numbers(value, key: str, size: int | None) -> tuple[float, ...]:
 
 def _alpha(value, key: str) -> float:
     out = _float(value, key)
-    if abs(out) >= MAX_ALPHA_PPM_PER_K:
+    if abs(out) >= file_limits.MAX_ALPHA_PPM_PER_K:
         raise InputError(
-            f"{key}: {out:.6g} ppm/K is implausible; expected |value| < {MAX_ALPHA_PPM_PER_K:g} "
-            "ppm/K (steel 11.5)"
+            f"{key}: {out:.6g} ppm/K is implausible; expected |value| < "
+            f"{file_limits.MAX_ALPHA_PPM_PER_K:g} ppm/K (steel 11.5)"
         )
     return out
 
@@ -240,17 +218,20 @@ def _source(value, key: str) -> str:
             f"{key}: expected a one-line non-empty string saying where the value comes from, "
             f"got {_short(value)}"
         )
-    if len(value) > MAX_NAME_CHARS:
-        raise InputError(f"{key}: {len(value)} characters, expected at most {MAX_NAME_CHARS}")
+    if len(value) > file_limits.MAX_NAME_CHARS:
+        raise InputError(
+            f"{key}: {len(value)} characters, expected at most {file_limits.MAX_NAME_CHARS}"
+        )
     return value
 
 
 def _unit(value, key: str) -> tuple[float, float, float]:
     vec = _numbers(value, key, 3)
     norm = math.sqrt(sum(v * v for v in vec))
-    if abs(norm - 1.0) > AXIS_TOLERANCE:
+    if abs(norm - 1.0) > file_limits.AXIS_TOLERANCE:
         raise InputError(
-            f"{key}: expected a unit vector (norm 1 ± {AXIS_TOLERANCE:g}), got norm {norm:.9g}"
+            f"{key}: expected a unit vector (norm 1 ± {file_limits.AXIS_TOLERANCE:g}), "
+            f"got norm {norm:.9g}"
         )
     return vec
 
@@ -286,24 +267,28 @@ class PayloadSpec:
 
     def __post_init__(self) -> None:
         mass = _float(self.mass_kg, "mass_kg")
-        if not 0.0 <= mass < MAX_PAYLOAD_KG:
-            raise InputError(f"mass_kg: expected 0 <= mass < {MAX_PAYLOAD_KG:g} kg, got {mass:g}")
+        if not 0.0 <= mass < file_limits.MAX_PAYLOAD_KG:
+            raise InputError(
+                f"mass_kg: expected 0 <= mass < {file_limits.MAX_PAYLOAD_KG:g} kg, got {mass:g}"
+            )
         object.__setattr__(self, "mass_kg", mass)
         object.__setattr__(self, "com_mm", _numbers(self.com_mm, "com_mm", 3))
         if not isinstance(self.source, str) or "\n" in self.source:
             raise InputError(f"source: expected a one-line string, got {_short(self.source)}")
-        if len(self.source) > MAX_NAME_CHARS:
+        if len(self.source) > file_limits.MAX_NAME_CHARS:
             raise InputError(
-                f"source: {len(self.source)} characters, expected at most {MAX_NAME_CHARS}"
+                f"source: {len(self.source)} characters, expected at most "
+                f"{file_limits.MAX_NAME_CHARS}"
             )
 
 
 def _gravity(value) -> tuple[float, float, float]:
     vec = _numbers(value, "vector_m_s2", 3)
     size = math.sqrt(sum(v * v for v in vec))
-    if size >= MAX_GRAVITY_M_S2:
+    if size >= file_limits.MAX_GRAVITY_M_S2:
         raise InputError(
-            f"vector_m_s2: |g| = {size:.6g} m/s^2 is implausible; expected < {MAX_GRAVITY_M_S2:g}"
+            f"vector_m_s2: |g| = {size:.6g} m/s^2 is implausible; expected < "
+            f"{file_limits.MAX_GRAVITY_M_S2:g}"
         )
     return vec
 
@@ -404,10 +389,13 @@ class BallbarSpec:
             object.__setattr__(self, "bar_alpha_ppm_per_K", alpha)
             _source(self.bar_alpha_source, "bar_alpha_source")
         object.__setattr__(self, "pivot_mm", _numbers(self.pivot_mm, "pivot_mm", 3))
-        if isinstance(self.lengths_mm, list | tuple) and len(self.lengths_mm) > MAX_BAR_LENGTHS:
+        if (
+            isinstance(self.lengths_mm, list | tuple)
+            and len(self.lengths_mm) > file_limits.MAX_BAR_LENGTHS
+        ):
             raise InputError(
                 f"lengths_mm: {len(self.lengths_mm)} bar lengths; expected at most "
-                f"{MAX_BAR_LENGTHS}"
+                f"{file_limits.MAX_BAR_LENGTHS}"
             )
         lengths = _numbers(self.lengths_mm, "lengths_mm", None)
         for k, v in enumerate(lengths):
@@ -427,8 +415,10 @@ class BallbarSpec:
             or self.poses < 1
         ):
             raise InputError(f"poses: expected an integer >= 1, got {_short(self.poses)}")
-        if self.poses > MAX_POSES:
-            raise InputError(f"poses: {_short(self.poses)}; expected at most {MAX_POSES}")
+        if self.poses > file_limits.MAX_POSES:
+            raise InputError(
+                f"poses: {_short(self.poses)}; expected at most {file_limits.MAX_POSES}"
+            )
         if self.poses < len(lengths):
             raise InputError(
                 f"poses: {self.poses} poses for {len(lengths)} bar lengths; expected at least "
@@ -544,9 +534,9 @@ class MachineSpec:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.strip() or "\n" in self.name:
             raise InputError(f"name: expected a one-line non-empty string, got {_short(self.name)}")
-        if len(self.name) > MAX_NAME_CHARS:
+        if len(self.name) > file_limits.MAX_NAME_CHARS:
             raise InputError(
-                f"name: {len(self.name)} characters, expected at most {MAX_NAME_CHARS} "
+                f"name: {len(self.name)} characters, expected at most {file_limits.MAX_NAME_CHARS} "
                 f"(it labels reports and drawings), got {_short(self.name)}"
             )
         strokes = _numbers(self.strokes_mm, "strokes_mm", 3)
@@ -855,9 +845,9 @@ def derived_ballbar(machine: MachineSpec) -> BallbarSpec:
     return BallbarSpec(
         pivot_mm=tuple(float(v) for v in mid),
         lengths_mm=(short / 3.0, short / 2.0),
-        range_mm=QC10_RANGE_MM,
-        accuracy_um=QC10_ACCURACY_UM,
-        poses=DEFAULT_POSES,
+        range_mm=file_limits.QC10_RANGE_MM,
+        accuracy_um=file_limits.QC10_ACCURACY_UM,
+        poses=file_limits.DEFAULT_POSES,
     )
 
 
