@@ -23,6 +23,7 @@ from cpm_model.machines.machine_file import default_machine
 
 __all__ = [
     "BUILTIN",
+    "budget_without_mechanics",
     "builtin_ballbar_fit",
     "eta_jacobian_fun",
     "eta_position_covariance_mm2",
@@ -50,6 +51,24 @@ _PLANE_AXES = {"XY": (0, 1), "YZ": (1, 2), "ZX": (2, 0)}
 
 BUILTIN = default_machine()
 """The built-in machine (the tests that use the prototype pass it explicitly)."""
+
+
+def budget_without_mechanics(**changes):
+    """The default error budget with no backlash, periodic error or straightness (zeros,
+    per axis): its thermal drift and instrument noise only; `changes` replace further
+    fields (e.g. ``thermal_delta_K=0.0`` for noise alone)."""
+    import dataclasses
+
+    from analysis.accuracy.error_budget import default_error_budget
+
+    zero = np.zeros(3)
+    return dataclasses.replace(
+        default_error_budget(),
+        backlash_um=zero,
+        periodic_amplitude_um=zero,
+        straightness_um=zero,
+        **changes,
+    )
 
 
 # ----------------------------------------------------------------- random machines

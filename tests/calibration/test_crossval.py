@@ -18,7 +18,7 @@ import math
 import numpy as np
 import pytest
 
-from analysis.accuracy.error_budget import budget_measurements, default_error_budget
+from analysis.accuracy.error_budget import budget_measurements
 from calibration.ballbar_fits.fit import fit_ballbar
 from calibration.campaigns.measurements import BallbarMeasurements
 from calibration.campaigns.simulation import ballbar_lengths_mm, ballbar_pattern, simulate_position
@@ -34,7 +34,7 @@ from calibration.uncertainty.crossval import (
 from cpm_model.core.exceptions import InputError
 from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
 from cpm_model.machines.builtin import default_truth
-from tests.helpers import BUILTIN
+from tests.helpers import BUILTIN, budget_without_mechanics
 
 _NOISE_UM = 0.5  # uniform ±0.5 µm: σ² = a² / 3
 _PIVOT = BUILTIN.ballbar.pivot_mm
@@ -102,14 +102,7 @@ def test_unmodelled_guide_bow_raises_the_ratio():
     """A 10 µm guide bow (the error budget's straightness term; not in the reduced
     model) lifts the ratio above its white-noise expectation on every seed; noise alone
     stays near it."""
-    zero = np.zeros(3)
-    noise_only = dataclasses.replace(
-        default_error_budget(),
-        backlash_um=zero,
-        periodic_amplitude_um=zero,
-        straightness_um=zero,
-        thermal_delta_K=0.0,
-    )
+    noise_only = budget_without_mechanics(thermal_delta_K=0.0)
     bowed = dataclasses.replace(noise_only, straightness_um=np.full(3, 10.0))
     seeds = range(6)
     plain, bow = _budget_ratios(noise_only, seeds), _budget_ratios(bowed, seeds)

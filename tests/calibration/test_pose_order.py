@@ -8,7 +8,6 @@ of 200 refits minus the simulated machine, σ the residual-based σ a report sta
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -18,7 +17,6 @@ from analysis.accuracy.error_budget import (
     budget_lengths_mm,
     budget_measurements,
     budget_monte_carlo,
-    default_error_budget,
 )
 from calibration.ballbar_fits.fit import fit_ballbar
 from calibration.campaigns.simulation import ballbar_pattern
@@ -27,15 +25,9 @@ from calibration.reports.fit_report import ballbar_report
 from cpm_model.core.exceptions import InputError
 from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
 from cpm_model.machines.builtin import default_truth
-from tests.helpers import BUILTIN
+from tests.helpers import BUILTIN, budget_without_mechanics
 
-_ZERO = np.zeros(3)
-_DRIFT = dataclasses.replace(
-    default_error_budget(),
-    backlash_um=_ZERO,
-    periodic_amplitude_um=_ZERO,
-    straightness_um=_ZERO,
-)
+_DRIFT = budget_without_mechanics()
 _K3 = SCALE_LAYOUT.axis_slots[2]
 
 
@@ -106,7 +98,7 @@ def test_repeats_estimate_the_simulated_drift_and_flag_it():
 
 
 def test_no_drift_no_flag():
-    cold = dataclasses.replace(_DRIFT, thermal_delta_K=0.0)
+    cold = budget_without_mechanics(thermal_delta_K=0.0)
     flagged = []
     for seed in range(10):
         meas, _ = budget_measurements(cold, default_truth(), BUILTIN, seed=seed, repeats=3)
