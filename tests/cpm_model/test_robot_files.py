@@ -67,6 +67,16 @@ def test_constraints_anchor_the_named_frames():
         assert cm.joint2_placement.isApprox(fb.placement, 1e-15)
 
 
+def _yaml_edit(old: str, new: str, needles: list[str]) -> tuple:
+    """A case: the good URDF, the good YAML with `old` replaced by `new`."""
+    return GOOD_URDF, GOOD_YAML.replace(old, new), needles
+
+
+def _urdf_edit(old: str, new: str, needles: list[str], count: int = -1) -> tuple:
+    """A case: the good URDF with `old` replaced by `new` (the first `count`), the good YAML."""
+    return GOOD_URDF.replace(old, new, count), GOOD_YAML, needles
+
+
 URDF_CASES = {
     "missing closure frame": (
         _edit_urdf(
@@ -75,30 +85,20 @@ URDF_CASES = {
         GOOD_YAML,
         ["robot.yaml", "closedloop2_B", "closed_loop[0][1]"],
     ),
-    "closure frame typo in yaml": (
-        GOOD_URDF,
-        GOOD_YAML.replace("closedloop3_A", "closedloop3_X"),
-        ["robot.yaml", "closedloop3_X"],
+    "closure frame typo in yaml": _yaml_edit(
+        "closedloop3_A", "closedloop3_X", ["robot.yaml", "closedloop3_X"]
     ),
-    "3d closure": (
-        GOOD_URDF,
-        GOOD_YAML.replace("type: [6d, 6d]", "type: [6d, 3d]"),
-        ["robot.yaml", "type[1]", "3d", "6d"],
+    "3d closure": _yaml_edit(
+        "type: [6d, 6d]", "type: [6d, 3d]", ["robot.yaml", "type[1]", "3d", "6d"]
     ),
-    "dangling link": (
-        GOOD_URDF.replace("</robot>", '  <link name="orphan_link"/>\n</robot>'),
-        GOOD_YAML,
+    "dangling link": _urdf_edit(
+        "</robot>",
+        '  <link name="orphan_link"/>\n</robot>',
         ["robot.urdf", "orphan_link", "dangling"],
     ),
-    "unknown motor": (
-        GOOD_URDF,
-        GOOD_YAML.replace("limb3_P]", "limb9_P]"),
-        ["robot.yaml", "name_mot[2]", "limb9_P"],
-    ),
-    "fixed joint as motor": (
-        GOOD_URDF,
-        GOOD_YAML.replace("limb3_P]", "platform_fixed]"),
-        ["robot.yaml", "platform_fixed", "fixed"],
+    "unknown motor": _yaml_edit("limb3_P]", "limb9_P]", ["robot.yaml", "name_mot[2]", "limb9_P"]),
+    "fixed joint as motor": _yaml_edit(
+        "limb3_P]", "platform_fixed]", ["robot.yaml", "platform_fixed", "fixed"]
     ),
     "entity declaration": (
         GOOD_URDF.replace(
@@ -119,32 +119,24 @@ URDF_CASES = {
         ["robot.yaml", "name_mot"],
     ),
     "yaml syntax": (GOOD_URDF, "closed_loop: [[a, b]\ntype: [6d]\n", ["robot.yaml", "YAML"]),
-    "yaml pair shape": (
-        GOOD_URDF,
-        GOOD_YAML.replace("[closedloop2_A, closedloop2_B]", "[closedloop2_A]"),
-        ["robot.yaml", "closed_loop[0]"],
+    "yaml pair shape": _yaml_edit(
+        "[closedloop2_A, closedloop2_B]", "[closedloop2_A]", ["robot.yaml", "closed_loop[0]"]
     ),
-    "yaml type count": (
-        GOOD_URDF,
-        GOOD_YAML.replace("type: [6d, 6d]", "type: [6d]"),
-        ["robot.yaml", "type"],
-    ),
-    "unknown joint parent": (
-        GOOD_URDF.replace('<parent link="limb2_link1"/>', '<parent link="nowhere"/>'),
-        GOOD_YAML,
+    "yaml type count": _yaml_edit("type: [6d, 6d]", "type: [6d]", ["robot.yaml", "type"]),
+    "unknown joint parent": _urdf_edit(
+        '<parent link="limb2_link1"/>',
+        '<parent link="nowhere"/>',
         ["robot.urdf", "limb2_M", "nowhere"],
     ),
-    "link with two parents": (
-        GOOD_URDF.replace('<child link="closedloop3_B"/>', '<child link="closedloop2_B"/>'),
-        GOOD_YAML,
+    "link with two parents": _urdf_edit(
+        '<child link="closedloop3_B"/>',
+        '<child link="closedloop2_B"/>',
         ["robot.urdf", "closedloop2_B", "tree"],
     ),
     "not xml": ("<robot name='x'><link name='a'></robot>", GOOD_YAML, ["robot.urdf", "XML"]),
     "wrong root": ('<?xml version="1.0"?><mujoco model="x"/>', GOOD_YAML, ["robot.urdf", "robot"]),
-    "bad joint type": (
-        GOOD_URDF.replace('type="revolute"', 'type="hinge"', 1),
-        GOOD_YAML,
-        ["robot.urdf", "limb1_A", "hinge"],
+    "bad joint type": _urdf_edit(
+        'type="revolute"', 'type="hinge"', ["robot.urdf", "limb1_A", "hinge"], count=1
     ),
 }
 
