@@ -340,6 +340,12 @@ def _small_log_rotations(r: np.ndarray) -> np.ndarray:
     return out
 
 
+def _bound_function(name: str) -> property:
+    """A read-only attribute: the shared function `name` with the chain's numbers
+    (`CompliantErrorChain._function`)."""
+    return property(lambda self: self._function(name))
+
+
 class CompliantErrorChain:
     """Compliant equilibria of `chain` with `stiffness` (module docstring)."""
 
@@ -409,33 +415,13 @@ class CompliantErrorChain:
             fun = self._bound[name] = bind(self._shared.functions[name], *values)
         return fun
 
-    @property
-    def _kkt(self) -> ca.Function:
-        return self._function("compliant_kkt")
-
-    @property
-    def _out(self) -> ca.Function:
-        return self._function("compliant_platform")
-
-    @property
-    def _closure(self) -> ca.Function:
-        return self._function("compliant_closure")
-
-    @property
-    def _potential(self) -> ca.Function:
-        return self._function("weight_potential")
-
-    @property
-    def _potential_gradient(self) -> ca.Function:
-        return self._function("weight_potential_gradient")
-
-    @property
-    def _rel(self) -> ca.Function:
-        return self._function("weld_placements")
-
-    @property
-    def _lin(self) -> ca.Function:
-        return self._function("compliant_linear")
+    _kkt = _bound_function("compliant_kkt")
+    _out = _bound_function("compliant_platform")
+    _closure = _bound_function("compliant_closure")
+    _potential = _bound_function("weight_potential")
+    _potential_gradient = _bound_function("weight_potential_gradient")
+    _rel = _bound_function("weld_placements")
+    _lin = _bound_function("compliant_linear")
 
     def _parametric_functions(self, sparsity) -> dict[str, ca.Function]:
         """The chain's compliant functions with the geometry g [GEOMETRY_SIZE]
