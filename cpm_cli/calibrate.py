@@ -40,6 +40,7 @@ from .machine_option import (
     machine_of,
     or_machine,
 )
+from .output import add_force_option
 from .plan import add_order_options
 from .plausible import add_allow_implausible, checked, params_flags
 from .values import (
@@ -739,7 +740,7 @@ def _add_simulate(sim) -> None:
     add_machine_option(p)
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output CSV")
-    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(p)
     add_order_options(p, default="spiral")
     _add_setup_options(p)
     add_gravity_options(p)
@@ -748,7 +749,7 @@ def _add_simulate(sim) -> None:
 
     p = sim_sub.add_parser("budget", help="write the default error budget (TOML) to edit")
     p.add_argument("--out", required=True, help="output budget.toml")
-    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(p)
     add_machine_option(p)
     p.set_defaults(func=_cmd_simulate_budget)
 
@@ -765,7 +766,7 @@ def _add_simulate(sim) -> None:
     add_machine_option(p)
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output CSV")
-    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(p)
     add_gravity_options(p)
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_simulate_position)
@@ -784,7 +785,7 @@ def _add_simulate(sim) -> None:
     )
     add_machine_option(p)
     p.add_argument("--out", required=True, help="output TRUTH.json (reduced parameters)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(p)
     p.set_defaults(func=_cmd_simulate_truth)
 
 
@@ -864,7 +865,7 @@ def _add_calibrate(cal) -> None:
         "reduced parameters written)",
     )
     p.add_argument("--out", required=True, help="output FIT.json (plane parameters + report)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(p)
     _add_fit_alpha(p)
     _add_gamma_reading(p)
     add_machine_option(p)
@@ -893,7 +894,7 @@ def _add_calibrate(cal) -> None:
     )
     p.add_argument("--seed", type=seed, default=0, help="Monte Carlo random seed")
     p.add_argument("--out", required=True, help="output FIT.json (reduced parameters + report)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(p)
     _add_fit_alpha(p)
     _add_gamma_reading(p)
     _add_instrument_options(p)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from .command import Command
 from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
+from .output import add_force_option
 from .plausible import add_allow_implausible
 from .values import int_at_least, nonnegative_float, positive_float
 
@@ -95,7 +96,7 @@ def _add_program(q) -> None:
         default=1000.0,
         help="feed of every move [mm/min] (1000)",
     )
-    q.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(q)
     add_machine_option(q)
     add_allow_implausible(q)
     q.set_defaults(func=_cmd_program)
@@ -149,7 +150,7 @@ def _add_merge(q) -> None:
         default=5,
         help="fewest settled samples a pose needs (5)",
     )
-    q.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(q)
     add_machine_option(q)
     q.set_defaults(func=_cmd_merge)
 
@@ -225,7 +226,7 @@ def _add_import(q) -> None:
         type=nonnegative_float("a nominal bar length >= 0 mm"),
         help="add this length [mm] to each reading (an export of deviations from nominal)",
     )
-    q.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(q)
     q.set_defaults(func=_cmd_import)
 
 

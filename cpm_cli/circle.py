@@ -15,6 +15,7 @@ from cpm_model.core.guarded_files import check_folder_outputs_writable, json_tex
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
+from .output import add_force_option
 from .plausible import add_allow_implausible, params_flags
 from .values import center_mm, int_at_least, per_axis_um, positive_float
 
@@ -268,7 +269,7 @@ def _add_circle_test(p) -> None:
         "or LX,LY,LZ",
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
-    p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_force_option(p, "existing files")
     add_pivot_options(p)
     add_machine_option(p)
     add_allow_implausible(p)

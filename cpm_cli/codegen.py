@@ -9,6 +9,7 @@ from cpm_model.core.guarded_files import check_folder_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
+from .output import add_force_option
 from .plausible import add_allow_implausible
 
 __all__ = ["COMMANDS", "output_names"]
@@ -65,7 +66,7 @@ def _add_codegen(p) -> None:
         help="a controller target (analysis.deployment.targets): c, CasADi C sources (default); "
         "linuxcnc, a LinuxCNC 2.9 kinematics module; or one a package registers",
     )
-    p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_force_option(p, "existing files")
     add_machine_option(p)
     add_allow_implausible(p)
     from .gravity import add_compensation_options

@@ -7,6 +7,7 @@ from cpm_model.core.guarded_files import check_folder_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of
+from .output import add_force_option
 
 __all__ = ["COMMANDS", "MAX_COMPLIANCE_GRID", "MAX_GRID", "OUTPUT_FILES", "study_poses"]
 
@@ -128,7 +129,7 @@ def _add_errors(p) -> None:
     )
     s.add_argument("--json", action="store_true", help="print the JSON record")
     s.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    s.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_force_option(s, "existing files")
     s.set_defaults(func=_cmd_study)
 
 

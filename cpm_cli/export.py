@@ -9,6 +9,7 @@ from cpm_model.core.guarded_files import check_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
+from .output import add_force_option
 from .plausible import add_allow_implausible
 
 __all__ = ["COMMANDS"]
@@ -67,7 +68,7 @@ def _add_export(p) -> None:
     )
     p.add_argument("--format", required=True, choices=EXPORT_FORMATS, help="description format")
     p.add_argument("--out", required=True, metavar="PATH", help="output file (.urdf or .xml)")
-    p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_force_option(p, "existing files")
     add_machine_option(p)
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_export)

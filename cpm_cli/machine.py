@@ -16,7 +16,7 @@ import sys
 from cpm_model.core.exceptions import InputError
 
 from .command import Command
-from .output import print_json
+from .output import add_force_option, print_json
 from .values import float_list
 
 __all__ = ["COMMANDS"]
@@ -89,7 +89,7 @@ def _add_machine(p) -> None:
 
     q = sub.add_parser("init", help="write the built-in machine as a commented TOML file")
     q.add_argument("--out", required=True, metavar="FILE", help="output machine file (.toml)")
-    q.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(q)
     q.set_defaults(func=_cmd_init)
 
     q = sub.add_parser("check", help="validate a machine file; does the chain assemble?")
@@ -110,7 +110,7 @@ def _add_machine(p) -> None:
         metavar="D1,D2,D3",
         help="actuator readings [mm] (default: the centre of the stroke box)",
     )
-    q.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(q)
     q.set_defaults(func=_cmd_draw)
 
 

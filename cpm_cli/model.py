@@ -9,7 +9,7 @@ from cpm_model.core.guarded_files import check_folder_outputs_writable, shorten
 
 from .command import Command
 from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
-from .output import print_json
+from .output import add_force_option, print_json
 from .plausible import add_allow_implausible, checked
 from .values import positive_float, samples, seed
 
@@ -227,7 +227,7 @@ def _add_verify(p) -> None:
 def _add_urdf(p) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--stem", default="cpm", help="file name stem")
-    p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_force_option(p, "existing files")
     add_machine_option(p)
     p.set_defaults(func=_cmd_urdf)
 

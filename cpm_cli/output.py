@@ -1,13 +1,18 @@
-"""What the `cpm` commands print on stdout."""
+"""What the `cpm` commands print on stdout, and the `--force` option of those that write files."""
 
 from __future__ import annotations
 
 from cpm_model.core.guarded_files import json_text
 
-__all__ = ["print_json"]
+__all__ = ["add_force_option", "print_json"]
 
 
 def print_json(obj) -> None:
     """Print a JSON object on stdout (numpy values converted;
     `cpm_model.core.guarded_files.json_text`)."""
     print(json_text(obj, "stdout", indent=None))
+
+
+def add_force_option(p, outputs: str = "an existing file") -> None:
+    """Add `--force` to the parser `p`: overwrite `outputs` (the help's words)."""
+    p.add_argument("--force", action="store_true", help=f"overwrite {outputs}")

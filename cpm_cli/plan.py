@@ -33,6 +33,7 @@ from .machine_option import (
     machine_of,
     or_machine,
 )
+from .output import add_force_option
 from .plausible import add_allow_implausible
 from .values import (
     MAX_CANDIDATE_POSES,
@@ -267,7 +268,7 @@ def _add_plan(plan) -> None:
     p.add_argument("--compare-monte-carlo", type=compare_runs, metavar="N", help="Monte Carlo runs")
     p.add_argument("--figures", action="store_true", help="also write the PNG figures")
     p.add_argument("--out", required=True, help="output POSES.csv (POSES.json beside it)")
-    p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_force_option(p, "existing files")
     add_machine_option(p)
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_plan_ballbar)

@@ -6,6 +6,7 @@ from cpm_model.core.guarded_files import check_folder_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of
+from .output import add_force_option
 from .values import samples, seed
 
 __all__ = ["COMMANDS", "output_names"]
@@ -106,7 +107,7 @@ def _add_reproduce(p) -> None:
         default=500,
         help="poses of the full-chain verification",
     )
-    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    add_force_option(p, "existing outputs")
     _add_setup_options(p)
     add_machine_option(p)
     p.set_defaults(func=_cmd_reproduce)

@@ -10,6 +10,7 @@ from cpm_model.core.guarded_files import check_folder_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of
+from .output import add_force_option
 from .values import positive_float
 
 __all__ = ["COMMANDS", "output_names"]
@@ -75,7 +76,7 @@ def _add_twist_study(p) -> None:
     )
     p.add_argument("--quick", action="store_true", help="coarser workspace grid")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--force", action="store_true", help="overwrite existing files")
+    add_force_option(p, "existing files")
     add_machine_option(p)
     p.set_defaults(func=_cmd_twist_study)
 
