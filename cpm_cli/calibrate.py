@@ -150,6 +150,17 @@ def _simulated_campaign(args, truth, machine, deflection=None):
     if args.pivot == "paper" and args.centring_error_um is not None:
         raise InputError("--centring-error-um: applies to --pivot setup only")
     thermal = _temperature_ramp(args, machine)
+    campaign = {  # the pattern, pivot and visiting order, with or without an error budget
+        "center_mm": args.center,
+        "radii_mm": args.radii,
+        "n": args.n,
+        "seed": args.seed,
+        "locate_pivot": args.pivot == "setup",
+        "centring_error_um": centring,
+        "order": args.order,
+        "repeats": args.repeats,
+        "deflection": deflection,
+    }
     if args.error_budget is not None:
         from analysis.accuracy.error_budget import budget_measurements, read_error_budget
 
@@ -158,39 +169,14 @@ def _simulated_campaign(args, truth, machine, deflection=None):
         if not isinstance(truth, ReducedParams):
             raise InputError(f"{args.truth}: --error-budget needs a reduced truth")
         budget = read_error_budget(args.error_budget)
-        meas, _ = budget_measurements(
-            budget,
-            truth,
-            machine,
-            seed=args.seed,
-            center_mm=args.center,
-            radii_mm=args.radii,
-            n=args.n,
-            locate_pivot=args.pivot == "setup",
-            centring_error_um=centring,
-            order=args.order,
-            repeats=args.repeats,
-            deflection=deflection,
-        )
+        meas, _ = budget_measurements(budget, truth, machine, **campaign)
         noise = budget.noise_of(machine)
         noise_text = f"error budget {args.error_budget} (noise uniform +/-{noise:g} um)"
     else:
         noise = machine.ballbar.accuracy_um if args.noise_um is None else args.noise_um
         noise_text = f"noise uniform +/-{noise:g} um"
         meas = simulate_located_campaign(
-            truth,
-            machine,
-            center_mm=args.center,
-            radii_mm=args.radii,
-            n=args.n,
-            noise_um=noise,
-            seed=args.seed,
-            locate_pivot=args.pivot != "paper",
-            centring_error_um=centring,
-            order=args.order,
-            repeats=args.repeats,
-            deflection=deflection,
-            thermal=thermal,
+            truth, machine, noise_um=noise, thermal=thermal, **campaign
         )
         if thermal is not None:
             noise_text += (
