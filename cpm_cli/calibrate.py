@@ -318,7 +318,7 @@ def _cmd_calibrate_position(args) -> int:
     from calibration.instruments.registry import instrument
     from calibration.reports.fit_report import format_summary
     from calibration.uncertainty.pre_fit_checks import check_position_campaign
-    from cpm_model.machines.param_files import params_to_dict, save_params
+    from cpm_model.machines.param_files import params_to_dict
     from cpm_model.machines.plausibility import scale_findings
 
     machine = machine_of(args)
@@ -352,9 +352,17 @@ def _cmd_calibrate_position(args) -> int:
     cos_gamma = [limb.cos_gamma for limb in fit.limbs]
     report["flags"] += checked(scale_findings(cos_gamma), args.meas, args)
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
-    save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
-    print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
-    for line in thermal_lines:
+    summary = format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading)
+    return _save_fit(args, fit.params, report, machine, [summary, *thermal_lines])
+
+
+def _save_fit(args, params, report: dict, machine, lines: list[str]) -> int:
+    """Write the fitted `params` with `report` to --out, print `lines` (the summary
+    first) and where it wrote; exit code 0."""
+    from cpm_model.machines.param_files import save_params
+
+    save_params(params, args.out, report=report, force=args.force, machine=machine)
+    for line in lines:
         print(line)
     print(f"wrote {args.out}")
     return 0
@@ -364,17 +372,16 @@ def _calibrate_tracker(args, meas, machine, tracker) -> int:
     """`calibrate position --frame tracker`: kinematics and registration fitted together
     (tracker: the ``tracker`` instrument)."""
     from calibration.reports.tracker_report import tracker_summary
-    from cpm_model.machines.param_files import params_to_dict, save_params
+    from cpm_model.machines.param_files import params_to_dict
     from cpm_model.machines.plausibility import scale_findings
 
     fit = _in_file(args.meas, tracker.fit, meas, machine)
     report = tracker.report(fit, machine)
     report["flags"] += checked(scale_findings(fit.factors), args.meas, args)
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
-    save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
-    print(tracker_summary(report, params_to_dict(fit.params)))
-    print(f"wrote {args.out}")
-    return 0
+    return _save_fit(
+        args, fit.params, report, machine, [tracker_summary(report, params_to_dict(fit.params))]
+    )
 
 
 def _thermal_fit(args, meas, machine, **fit_options):
@@ -453,7 +460,7 @@ def _cmd_calibrate_ballbar(args) -> int:
     from calibration.uncertainty.montecarlo import monte_carlo_ballbar
     from calibration.uncertainty.pre_fit_checks import check_ballbar_campaign
     from cpm_model.kinematics.fit_layout import LAYOUTS
-    from cpm_model.machines.param_files import params_to_dict, save_params
+    from cpm_model.machines.param_files import params_to_dict
     from cpm_model.machines.plausibility import centre_findings
 
     machine = machine_of(args)
@@ -524,12 +531,8 @@ def _cmd_calibrate_ballbar(args) -> int:
         if drift is not None:
             report["drift"], report["flags"] = drift, report["flags"] + flags
     extra += _monte_carlo_extras(args, fit, mc, report, machine, budget, uncertainty, sag)
-    save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
-    print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
-    for line in extra:
-        print(line)
-    print(f"wrote {args.out}")
-    return 0
+    summary = format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading)
+    return _save_fit(args, fit.params, report, machine, [summary, *extra])
 
 
 def _gravity_records(args, fit, machine, report: dict, gravity) -> None:
