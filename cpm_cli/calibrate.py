@@ -40,6 +40,7 @@ from .machine_option import (
     machine_of,
     or_machine,
 )
+from .output import add_force_option
 from .plan import add_order_options
 from .plausible import add_allow_implausible, checked, params_flags
 from .values import (
@@ -149,6 +150,17 @@ def _simulated_campaign(args, truth, machine, deflection=None):
     if args.pivot == "paper" and args.centring_error_um is not None:
         raise InputError("--centring-error-um: applies to --pivot setup only")
     thermal = _temperature_ramp(args, machine)
+    campaign = {  # the pattern, pivot and visiting order, with or without an error budget
+        "center_mm": args.center,
+        "radii_mm": args.radii,
+        "n": args.n,
+        "seed": args.seed,
+        "locate_pivot": args.pivot == "setup",
+        "centring_error_um": centring,
+        "order": args.order,
+        "repeats": args.repeats,
+        "deflection": deflection,
+    }
     if args.error_budget is not None:
         from analysis.accuracy.error_budget import budget_measurements, read_error_budget
 
@@ -157,39 +169,14 @@ def _simulated_campaign(args, truth, machine, deflection=None):
         if not isinstance(truth, ReducedParams):
             raise InputError(f"{args.truth}: --error-budget needs a reduced truth")
         budget = read_error_budget(args.error_budget)
-        meas, _ = budget_measurements(
-            budget,
-            truth,
-            machine,
-            seed=args.seed,
-            center_mm=args.center,
-            radii_mm=args.radii,
-            n=args.n,
-            locate_pivot=args.pivot == "setup",
-            centring_error_um=centring,
-            order=args.order,
-            repeats=args.repeats,
-            deflection=deflection,
-        )
+        meas, _ = budget_measurements(budget, truth, machine, **campaign)
         noise = budget.noise_of(machine)
         noise_text = f"error budget {args.error_budget} (noise uniform +/-{noise:g} um)"
     else:
         noise = machine.ballbar.accuracy_um if args.noise_um is None else args.noise_um
         noise_text = f"noise uniform +/-{noise:g} um"
         meas = simulate_located_campaign(
-            truth,
-            machine,
-            center_mm=args.center,
-            radii_mm=args.radii,
-            n=args.n,
-            noise_um=noise,
-            seed=args.seed,
-            locate_pivot=args.pivot != "paper",
-            centring_error_um=centring,
-            order=args.order,
-            repeats=args.repeats,
-            deflection=deflection,
-            thermal=thermal,
+            truth, machine, noise_um=noise, thermal=thermal, **campaign
         )
         if thermal is not None:
             noise_text += (
@@ -331,7 +318,7 @@ def _cmd_calibrate_position(args) -> int:
     from calibration.instruments.registry import instrument
     from calibration.reports.fit_report import format_summary
     from calibration.uncertainty.pre_fit_checks import check_position_campaign
-    from cpm_model.machines.param_files import params_to_dict, save_params
+    from cpm_model.machines.param_files import params_to_dict
     from cpm_model.machines.plausibility import scale_findings
 
     machine = machine_of(args)
@@ -365,9 +352,17 @@ def _cmd_calibrate_position(args) -> int:
     cos_gamma = [limb.cos_gamma for limb in fit.limbs]
     report["flags"] += checked(scale_findings(cos_gamma), args.meas, args)
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
-    save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
-    print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
-    for line in thermal_lines:
+    summary = format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading)
+    return _save_fit(args, fit.params, report, machine, [summary, *thermal_lines])
+
+
+def _save_fit(args, params, report: dict, machine, lines: list[str]) -> int:
+    """Write the fitted `params` with `report` to --out, print `lines` (the summary
+    first) and where it wrote; exit code 0."""
+    from cpm_model.machines.param_files import save_params
+
+    save_params(params, args.out, report=report, force=args.force, machine=machine)
+    for line in lines:
         print(line)
     print(f"wrote {args.out}")
     return 0
@@ -377,17 +372,16 @@ def _calibrate_tracker(args, meas, machine, tracker) -> int:
     """`calibrate position --frame tracker`: kinematics and registration fitted together
     (tracker: the ``tracker`` instrument)."""
     from calibration.reports.tracker_report import tracker_summary
-    from cpm_model.machines.param_files import params_to_dict, save_params
+    from cpm_model.machines.param_files import params_to_dict
     from cpm_model.machines.plausibility import scale_findings
 
     fit = _in_file(args.meas, tracker.fit, meas, machine)
     report = tracker.report(fit, machine)
     report["flags"] += checked(scale_findings(fit.factors), args.meas, args)
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
-    save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
-    print(tracker_summary(report, params_to_dict(fit.params)))
-    print(f"wrote {args.out}")
-    return 0
+    return _save_fit(
+        args, fit.params, report, machine, [tracker_summary(report, params_to_dict(fit.params))]
+    )
 
 
 def _thermal_fit(args, meas, machine, **fit_options):
@@ -466,7 +460,7 @@ def _cmd_calibrate_ballbar(args) -> int:
     from calibration.uncertainty.montecarlo import monte_carlo_ballbar
     from calibration.uncertainty.pre_fit_checks import check_ballbar_campaign
     from cpm_model.kinematics.fit_layout import LAYOUTS
-    from cpm_model.machines.param_files import params_to_dict, save_params
+    from cpm_model.machines.param_files import params_to_dict
     from cpm_model.machines.plausibility import centre_findings
 
     machine = machine_of(args)
@@ -537,12 +531,8 @@ def _cmd_calibrate_ballbar(args) -> int:
         if drift is not None:
             report["drift"], report["flags"] = drift, report["flags"] + flags
     extra += _monte_carlo_extras(args, fit, mc, report, machine, budget, uncertainty, sag)
-    save_params(fit.params, args.out, report=report, force=args.force, machine=machine)
-    print(format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading))
-    for line in extra:
-        print(line)
-    print(f"wrote {args.out}")
-    return 0
+    summary = format_summary(report, params_to_dict(fit.params), gamma_reading=args.gamma_reading)
+    return _save_fit(args, fit.params, report, machine, [summary, *extra])
 
 
 def _gravity_records(args, fit, machine, report: dict, gravity) -> None:
@@ -739,7 +729,7 @@ def _add_simulate(sim) -> None:
     add_machine_option(p)
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output CSV")
-    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(p)
     add_order_options(p, default="spiral")
     _add_setup_options(p)
     add_gravity_options(p)
@@ -748,7 +738,7 @@ def _add_simulate(sim) -> None:
 
     p = sim_sub.add_parser("budget", help="write the default error budget (TOML) to edit")
     p.add_argument("--out", required=True, help="output budget.toml")
-    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(p)
     add_machine_option(p)
     p.set_defaults(func=_cmd_simulate_budget)
 
@@ -765,7 +755,7 @@ def _add_simulate(sim) -> None:
     add_machine_option(p)
     p.add_argument("--seed", type=seed, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output CSV")
-    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(p)
     add_gravity_options(p)
     add_allow_implausible(p)
     p.set_defaults(func=_cmd_simulate_position)
@@ -784,7 +774,7 @@ def _add_simulate(sim) -> None:
     )
     add_machine_option(p)
     p.add_argument("--out", required=True, help="output TRUTH.json (reduced parameters)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(p)
     p.set_defaults(func=_cmd_simulate_truth)
 
 
@@ -864,7 +854,7 @@ def _add_calibrate(cal) -> None:
         "reduced parameters written)",
     )
     p.add_argument("--out", required=True, help="output FIT.json (plane parameters + report)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(p)
     _add_fit_alpha(p)
     _add_gamma_reading(p)
     add_machine_option(p)
@@ -893,7 +883,7 @@ def _add_calibrate(cal) -> None:
     )
     p.add_argument("--seed", type=seed, default=0, help="Monte Carlo random seed")
     p.add_argument("--out", required=True, help="output FIT.json (reduced parameters + report)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    add_force_option(p)
     _add_fit_alpha(p)
     _add_gamma_reading(p)
     _add_instrument_options(p)
