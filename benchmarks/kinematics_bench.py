@@ -133,6 +133,7 @@ def _closed_loop(n_points: int, repeats: int) -> Result:
         t_path.append(t1 - t0)
         t_warm.append(time.perf_counter() - t1)
     mean_iterations = along_path() / n_points
+    work = _work_per_pose(ClosedLoopSolver.from_geometry(nominal_geometry(), STROKES_MM), path)
     diff = float(
         np.max(
             np.abs(
@@ -155,16 +156,39 @@ def _closed_loop(n_points: int, repeats: int) -> Result:
             "warm_started_solve_us": 1e6 * float(np.median(t_warm)) / n_points,
             "warm_started_mean_iterations": warm_starts() / n_points,
             "path_vs_cold_solve_max_difference_mm": diff,
-            "pinocchio_calls_us": _pinocchio_calls_us(solver, start, mean_iterations, repeats),
+            "evaluations_jacobians_per_pose": work,
+            "pinocchio_calls_us": _pinocchio_calls_us(solver, start, *work, repeats),
         },
     )
 
 
-def _pinocchio_calls_us(solver: ClosedLoopSolver, q: np.ndarray, iterations: float, repeats):
-    """The Pinocchio calls alone of one solve taking `iterations` steps [µs] (the floor
-    of a loop driven from Python): an evaluation (forward kinematics, per pair the
-    constraint's calc and error) per step and one more, per step the joint Jacobians
-    and per pair the constraint Jacobian and Jlog6 of the inverse placement."""
+def _work_per_pose(solver: ClosedLoopSolver, path: np.ndarray) -> tuple[float, float]:
+    """(closure evaluations, Jacobians) per pose of `solve_path` along `path`, counted
+    by wrapping the solver's two Pinocchio steps."""
+    calls = [0, 0]
+    evaluate, fill = solver._evaluate, solver._fill_jacobian
+
+    def counted_evaluate(q):
+        calls[0] += 1
+        return evaluate(q)
+
+    def counted_fill():
+        calls[1] += 1
+        fill()
+
+    solver._evaluate, solver._fill_jacobian = counted_evaluate, counted_fill
+    solver.solve_path(path, q_init=solver.solve(path[0]).q)
+    return calls[0] / len(path), calls[1] / len(path)
+
+
+def _pinocchio_calls_us(
+    solver: ClosedLoopSolver, q: np.ndarray, evaluations: float, jacobians: float, repeats
+):
+    """The Pinocchio calls alone of a pose taking `evaluations` closure evaluations
+    (forward kinematics, per pair the constraint's calc and error) and `jacobians`
+    Jacobians (the joint Jacobians, per pair the constraint Jacobian and Jlog6 of the
+    inverse placement) [µs], each timed hot in a loop of its own: the floor of a loop
+    driven from Python."""
     import pinocchio as pin
 
     model, data = solver.model, solver.model.createData()
@@ -184,7 +208,7 @@ def _pinocchio_calls_us(solver: ClosedLoopSolver, q: np.ndarray, iterations: flo
 
     t_eval = median_seconds(evaluation, repeats, 2000)
     t_jac = median_seconds(jacobian, repeats, 2000)
-    return 1e6 * ((iterations + 1) * t_eval + iterations * t_jac)
+    return 1e6 * (evaluations * t_eval + jacobians * t_jac)
 
 
 def _closed_loop_compiled(n_points: int, repeats: int) -> Result:
