@@ -9,6 +9,7 @@ magnitudes with the file and the key named.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import re
@@ -350,12 +351,21 @@ _PLACES += [("links", k) for k in ("E_GPa", "poisson", "material_source", "diame
 _PLACES += [("links", "from_machine")]
 
 
+@functools.cache
+def _stiffness_machine():
+    """The built-in machine and its geometry, built once (both frozen: no example can
+    change them) rather than in each of the 150 examples."""
+    from cpm_model.machines.machine_file import default_machine
+
+    machine = default_machine()
+    return machine, machine.geometry()
+
+
 @settings(max_examples=150, deadline=None)
 @given(changes=st.lists(st.tuples(st.sampled_from(_PLACES), _VALUE), min_size=1, max_size=3))
 def test_random_stiffness_values_give_a_stiffness_or_one_line_naming_the_file(changes):
     """Any value at any key: a valid ChainStiffness whose joint matrices are finite, or
     an InputError of one line naming the file; never another exception or a warning."""
-    from cpm_model.machines.machine_file import default_machine
     from cpm_model.machines.stiffness import parse_stiffness
 
     table = json.loads(json.dumps(_GOOD_STIFFNESS))
@@ -363,7 +373,7 @@ def test_random_stiffness_values_give_a_stiffness_or_one_line_naming_the_file(ch
         target = table if inner is None else table.get(inner)
         if isinstance(target, dict):  # (a sub-table replaced earlier takes no keys)
             target[key] = value
-    machine = default_machine()
+    machine, geometry = _stiffness_machine()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         try:
@@ -371,7 +381,7 @@ def test_random_stiffness_values_give_a_stiffness_or_one_line_naming_the_file(ch
         except InputError as exc:
             assert "\n" not in str(exc) and str(exc).startswith("s.toml: [stiffness]"), exc
             return
-        k = stiffness.joint_matrices(machine.geometry())
+        k = stiffness.joint_matrices(geometry)
     assert np.all(np.isfinite(k)) and np.all(np.linalg.eigvalsh(k) > 0)
 
 
