@@ -8,7 +8,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.stats import t as student
 
 from calibration.ballbar_fits.fit import fit_ballbar
 from calibration.campaigns.instrument_setup import setup_truth, simulate_located_campaign
@@ -152,6 +151,8 @@ def test_drift_contribution_is_the_bias_of_a_known_drift():
 
 
 def test_white_noise_k_is_student_t_and_reasons_are_stated(fitted):
+    from scipy.stats import t as student  # here: scipy.stats takes ~0.9 s to import
+
     _, fit = fitted
     budget = uncertainty_budget(fit, accuracy_um=_BB.accuracy_um)
     dof = fit.n_poses - len(fit.names)
@@ -185,5 +186,7 @@ def test_bad_declared_terms_are_refused(fitted):
 
 
 def test_student_quantile_matches_scipy():
+    from scipy.stats import t as student
+
     nu = np.concatenate([np.linspace(1.0, 30.0, 59), np.geomspace(30.0, 1e8, 30), [np.inf]])
     np.testing.assert_allclose(student_t_975(nu), student.ppf(0.975, nu), atol=1e-9)
