@@ -63,17 +63,20 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
-    """The `cpm` parser: every subcommand listed; the options of all of them, or only
-    of `command` when one is named."""
+    """The `cpm` parser: every subcommand listed with the options of all of them; when
+    `command` names a subcommand, that one alone with its options (all a run of it
+    parses; each subparser costs argparse ~0.4 ms of gettext look-ups); when `command`
+    names none (``cpm --help``, a misspelt name), every subcommand without options."""
     parser = _Parser(prog="cpm", description="3-PRRR Cartesian Parallel Manipulator toolkit")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for name in _COMMAND_MODULES:
-        for cmd in importlib.import_module(name).COMMANDS:
-            p = sub.add_parser(cmd.name, help=cmd.help)
-            if command is None or command == cmd.name:
-                cmd.add_arguments(p)
+    commands = [cmd for name in _COMMAND_MODULES for cmd in importlib.import_module(name).COMMANDS]
+    named = [cmd for cmd in commands if cmd.name == command]
+    for cmd in named or commands:
+        p = sub.add_parser(cmd.name, help=cmd.help)
+        if command is None or command == cmd.name:
+            cmd.add_arguments(p)
     return parser
 
 
