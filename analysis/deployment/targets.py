@@ -126,6 +126,8 @@ def available_targets() -> dict[str, ControllerTarget]:
 
 def target(name: str) -> ControllerTarget:
     """The target `name`; InputError listing the available ones."""
+    if name in _REGISTRY:  # a registered one without a scan of the entry points (~15 ms)
+        return _REGISTRY[name]
     targets = available_targets()
     if name not in targets:
         raise InputError(
