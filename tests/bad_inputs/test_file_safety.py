@@ -238,14 +238,24 @@ def test_a_directory_input_is_refused(tmp_path):
         files.read_input_text(tmp_path, "a JSON parameter file")
 
 
-def test_inputs_above_the_size_cap_are_refused_before_reading(tmp_path, capsys):
-    big = tmp_path / "big.csv"
+def test_inputs_above_the_size_cap_are_refused_before_reading(tmp_path, tmp_path_factory, capsys):
+    # the input beside the output folder: assert_bad's snapshot of that folder would read
+    # its 256 MiB twice (~0.9 s); it stays a hole, so nothing was written into it
+    big = tmp_path_factory.mktemp("input") / "big.csv"
     with big.open("wb") as fh:  # sparse: no disk space used
         fh.truncate(files.MAX_INPUT_BYTES + 1)
     with pytest.raises(InputError, match=r"big.csv: larger than the 256 MiB limit for input"):
         files.read_input_text(big, "a UTF-8 CSV text file")
     argv = ["calibrate", "ballbar", str(big), "--out", str(tmp_path / "fit.json")]
+    sparse = big.stat()
     assert_bad(argv, capsys, tmp_path, [str(big), "256 MiB limit"])
+    after = big.stat()
+    assert (after.st_size, after.st_blocks, after.st_mtime_ns) == (
+        sparse.st_size,
+        sparse.st_blocks,
+        sparse.st_mtime_ns,
+    )
+    assert sorted(p.name for p in big.parent.iterdir()) == ["big.csv"]
     exact = tmp_path / "ten.txt"
     exact.write_bytes(b"0123456789")
     assert files.read_input_text(exact, "text", limit=10) == "0123456789"
