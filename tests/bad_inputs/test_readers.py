@@ -177,9 +177,11 @@ def test_shortening_a_200_MB_header_copies_only_its_head():
     assert len(text) <= 80 and text.endswith("... (200000000 characters)")
 
 
-def test_a_csv_with_a_20_MB_header_line_is_one_short_line(tmp_path, capsys):
+def test_a_csv_with_a_2_MB_header_line_is_one_short_line(tmp_path, capsys):
+    """2 MB: 16 times the csv module's default cell limit (128 KiB), which the reader
+    lifts; the message must stay short however long the cell (20 MB took ~0.8 s)."""
     meas = tmp_path / "bb.csv"
-    meas.write_text("d1_mm," + "x" * 20_000_000 + ",d3\n1,2,3\n")
+    meas.write_text("d1_mm," + "x" * 2_000_000 + ",d3\n1,2,3\n")
     argv = ["calibrate", "ballbar", str(meas), "--out", str(tmp_path / "fit.json")]
     line = assert_bad(argv, capsys, tmp_path, [str(meas), "line 1", "header has 3 columns"])
     assert len(line) < 300 + len(str(meas))
