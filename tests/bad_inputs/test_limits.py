@@ -135,11 +135,11 @@ _MACHINE_CAPS = {
         ["plan", "ballbar"],
         ["ballbar.poses", "at most 10000 (give --n)"],
     ),
-    "1e5-lengths": (
+    "1e4-lengths": (  # 156 times the cap (1e5 took ~0.6 s of TOML parsing, the same check)
         "lengths_mm = [100.0, 150.0]",
-        "lengths_mm = [" + ", ".join(f"{100 + k}.0" for k in range(100_000)) + "]",
+        "lengths_mm = [" + ", ".join(f"{100 + k}.0" for k in range(10_000)) + "]",
         _SIM,
-        ["ballbar.lengths_mm", "expected 1 to 64 bar lengths > 0 mm, got 100000"],
+        ["ballbar.lengths_mm", "expected 1 to 64 bar lengths > 0 mm, got 10000"],
     ),
     "accuracy": (
         "accuracy_um = 0.5",
