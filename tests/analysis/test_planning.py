@@ -170,7 +170,9 @@ def test_circle_error_is_smaller_after_the_planned_calibration(d_plan):
 def test_cli_end_to_end(tmp_path, capsys):
     out = tmp_path / "poses.csv"
     argv = ["plan", "ballbar", "--out", str(out), "--candidates", "200"]
-    assert main([*argv, "--compare-monte-carlo", "40", "--figures"]) == 0
+    # 10 runs: the CLI passes the count on and reports it; the comparison's statistics
+    # are test_circle_error_is_smaller_after_the_planned_calibration's (60 runs)
+    assert main([*argv, "--compare-monte-carlo", "10", "--figures"]) == 0
     assert "vs paper-style" in capsys.readouterr().out
     lines = out.read_text().splitlines()
     assert lines[0].startswith("# frame: base")  # nominal base-frame points
@@ -180,7 +182,7 @@ def test_cli_end_to_end(tmp_path, capsys):
     )  # the position reader skips the comment
     report = json.loads((tmp_path / "poses.json").read_text())
     assert len(report["parameters"]) == 9 and report["improvement"]["D"] >= 1.0
-    assert report["monte_carlo"]["n_runs"] == 40
+    assert report["monte_carlo"]["n_runs"] == 10
     assert (tmp_path / "poses_poses.png").read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "poses_sigma.png").exists()
     assert main(argv) == 2  # exists, no --force
