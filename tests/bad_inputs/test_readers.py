@@ -46,6 +46,8 @@ _READ = re.compile(
     r"\.read_bytes\(|\bnp\.(loadtxt|genfromtxt|load|fromfile)\(|\bpd\.read_\w+\(|"
     r"\b(json|tomllib|tomli|yaml|pickle)\.load\(|\byaml\.(safe_)?load_all\("
 )
+_READ_HINTS = ("open(", "read_text(", "read_bytes(", "np.", "pd.read_", ".load(", "load_all(")
+"""A line _READ matches contains one of these (the regex only runs on those lines)."""
 
 
 def test_no_library_module_reads_a_file_outside_the_input_layer():
@@ -55,6 +57,8 @@ def test_no_library_module_reads_a_file_outside_the_input_layer():
             if path == LAYER:
                 continue
             for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+                if not any(hint in line for hint in _READ_HINTS):
+                    continue
                 code = line.split("#", 1)[0]
                 if _READ.search(code):
                     found.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()}")
@@ -75,6 +79,23 @@ def test_the_reader_pattern_catches_the_usual_spellings():
         assert _READ.search(code), code
     for code in ("os.open(os.devnull, os.O_WRONLY)", "read_input_text(p)", "json.loads(t)"):
         assert not _READ.search(code), code
+    # one spelling of each alternative of the pattern: its match holds a hint, so the
+    # lines without a hint that the scan skips cannot match
+    for code in (
+        "open(p)",
+        "io.open(p)",
+        "codecs.open(p)",
+        "path.open()",
+        "p.read_text()",
+        "p.read_bytes()",
+        "np.genfromtxt(p)",
+        "np.fromfile(p)",
+        "pd.read_csv(p)",
+        "pickle.load(fh)",
+        "yaml.safe_load_all(fh)",
+    ):
+        match = _READ.search(code)
+        assert match and any(hint in match.group(0) for hint in _READ_HINTS), code
 
 
 # ------------------------------------------------------------ special files, every option
