@@ -9,6 +9,7 @@ magnitudes with the file and the key named.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import re
@@ -45,6 +46,8 @@ _READ = re.compile(
     r"\.read_bytes\(|\bnp\.(loadtxt|genfromtxt|load|fromfile)\(|\bpd\.read_\w+\(|"
     r"\b(json|tomllib|tomli|yaml|pickle)\.load\(|\byaml\.(safe_)?load_all\("
 )
+_READ_HINTS = ("open(", "read_text(", "read_bytes(", "np.", "pd.read_", ".load(", "load_all(")
+"""A line _READ matches contains one of these (the regex only runs on those lines)."""
 
 
 def test_no_library_module_reads_a_file_outside_the_input_layer():
@@ -54,6 +57,8 @@ def test_no_library_module_reads_a_file_outside_the_input_layer():
             if path == LAYER:
                 continue
             for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+                if not any(hint in line for hint in _READ_HINTS):
+                    continue
                 code = line.split("#", 1)[0]
                 if _READ.search(code):
                     found.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()}")
@@ -74,6 +79,23 @@ def test_the_reader_pattern_catches_the_usual_spellings():
         assert _READ.search(code), code
     for code in ("os.open(os.devnull, os.O_WRONLY)", "read_input_text(p)", "json.loads(t)"):
         assert not _READ.search(code), code
+    # one spelling of each alternative of the pattern: its match holds a hint, so the
+    # lines without a hint that the scan skips cannot match
+    for code in (
+        "open(p)",
+        "io.open(p)",
+        "codecs.open(p)",
+        "path.open()",
+        "p.read_text()",
+        "p.read_bytes()",
+        "np.genfromtxt(p)",
+        "np.fromfile(p)",
+        "pd.read_csv(p)",
+        "pickle.load(fh)",
+        "yaml.safe_load_all(fh)",
+    ):
+        match = _READ.search(code)
+        assert match and any(hint in match.group(0) for hint in _READ_HINTS), code
 
 
 # ------------------------------------------------------------ special files, every option
@@ -176,9 +198,11 @@ def test_shortening_a_200_MB_header_copies_only_its_head():
     assert len(text) <= 80 and text.endswith("... (200000000 characters)")
 
 
-def test_a_csv_with_a_20_MB_header_line_is_one_short_line(tmp_path, capsys):
+def test_a_csv_with_a_2_MB_header_line_is_one_short_line(tmp_path, capsys):
+    """2 MB: 16 times the csv module's default cell limit (128 KiB), which the reader
+    lifts; the message must stay short however long the cell (20 MB took ~0.8 s)."""
     meas = tmp_path / "bb.csv"
-    meas.write_text("d1_mm," + "x" * 20_000_000 + ",d3\n1,2,3\n")
+    meas.write_text("d1_mm," + "x" * 2_000_000 + ",d3\n1,2,3\n")
     argv = ["calibrate", "ballbar", str(meas), "--out", str(tmp_path / "fit.json")]
     line = assert_bad(argv, capsys, tmp_path, [str(meas), "line 1", "header has 3 columns"])
     assert len(line) < 300 + len(str(meas))
@@ -350,12 +374,21 @@ _PLACES += [("links", k) for k in ("E_GPa", "poisson", "material_source", "diame
 _PLACES += [("links", "from_machine")]
 
 
+@functools.cache
+def _stiffness_machine():
+    """The built-in machine and its geometry, built once (both frozen: no example can
+    change them) rather than in each of the 150 examples."""
+    from cpm_model.machines.machine_file import default_machine
+
+    machine = default_machine()
+    return machine, machine.geometry()
+
+
 @settings(max_examples=150, deadline=None)
 @given(changes=st.lists(st.tuples(st.sampled_from(_PLACES), _VALUE), min_size=1, max_size=3))
 def test_random_stiffness_values_give_a_stiffness_or_one_line_naming_the_file(changes):
     """Any value at any key: a valid ChainStiffness whose joint matrices are finite, or
     an InputError of one line naming the file; never another exception or a warning."""
-    from cpm_model.machines.machine_file import default_machine
     from cpm_model.machines.stiffness import parse_stiffness
 
     table = json.loads(json.dumps(_GOOD_STIFFNESS))
@@ -363,7 +396,7 @@ def test_random_stiffness_values_give_a_stiffness_or_one_line_naming_the_file(ch
         target = table if inner is None else table.get(inner)
         if isinstance(target, dict):  # (a sub-table replaced earlier takes no keys)
             target[key] = value
-    machine = default_machine()
+    machine, geometry = _stiffness_machine()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         try:
@@ -371,7 +404,7 @@ def test_random_stiffness_values_give_a_stiffness_or_one_line_naming_the_file(ch
         except InputError as exc:
             assert "\n" not in str(exc) and str(exc).startswith("s.toml: [stiffness]"), exc
             return
-        k = stiffness.joint_matrices(machine.geometry())
+        k = stiffness.joint_matrices(geometry)
     assert np.all(np.isfinite(k)) and np.all(np.linalg.eigvalsh(k) > 0)
 
 
