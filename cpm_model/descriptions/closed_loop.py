@@ -23,7 +23,6 @@ from operator import itemgetter
 import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dgesv as _dgesv
-from scipy.linalg.lapack import dgetrs as _dgetrs
 
 from cpm_model.core.exceptions import ConvergenceError, InputError, ModelFileError
 from cpm_model.core.units import M_PER_MM, MM_PER_M, mm_to_m
@@ -161,8 +160,9 @@ class ClosedLoopSolver:
         n_passive = len(passive)
         self._normal = np.zeros((n_passive, n_passive))
         self._normal_diag = self._normal.reshape(-1)[:: n_passive + 1]
-        # The last corrector step's LU factors and J_pᵀ: the path predictor's tangent.
-        self._tangent: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        # (J_pᵀJ_p + μ)⁻¹ J_pᵀ [n_passive x n_res] of the last fresh Gauss-Newton step:
+        # the path's reused steps and its predictor's tangent.
+        self._gain: np.ndarray | None = None
 
     # ------------------------------------------------------------ constructors
     @classmethod
@@ -276,25 +276,25 @@ class ClosedLoopSolver:
         until both residuals are within tolerance or `limit` steps were taken; returns
         (residual [m], residual [rad], steps, converged).
 
-        chord: steps may reuse the last LU factors (the previous pose's, then each
-        fresh step's) instead of a new Jacobian: such a step is kept if it lowers ‖e‖
-        (undone otherwise) and followed by another while it divides ‖e‖ by 1000 or more.
-        The last fresh step's Jacobian and factors stay in the work arrays (the
-        path's tangent)."""
+        chord: steps may reuse the last step matrix (J_pᵀJ_p + μ)⁻¹ J_pᵀ (the previous
+        pose's, then each fresh step's) instead of a new Jacobian: such a step is kept
+        if it lowers ‖e‖ (undone otherwise) and followed by another while it divides
+        ‖e‖ by 1000 or more. The last fresh step's Jacobian and step matrix stay in the
+        work arrays (the path's tangent)."""
         passive, r = self._passive_idx, self._r
         normal, normal_diag = self._normal, self._normal_diag
         tol_m, tol_rad = self.tol_mm * M_PER_MM, self.tol_rad
         iterations = 0
         res_m, res_rad, squared = self._evaluate(q)
-        reuse = chord and self._tangent is not None
+        reuse = chord and self._gain is not None
         while True:
             converged = res_m <= tol_m and res_rad <= tol_rad
             if converged or iterations >= limit or not math.isfinite(res_m + res_rad):
                 return res_m, res_rad, iterations, converged
-            if reuse and self._tangent is not None:
+            if reuse and self._gain is not None:
                 reuse = False
                 before = q[passive]  # a copy (fancy indexing)
-                if self._tangent_step(q, self._tangent[2].dot(r)):
+                if self._reused_step(q, self._gain.dot(r)):
                     trial = self._evaluate(q)
                     if trial[2] < squared:
                         reuse = trial[2] <= 1e-6 * squared
@@ -309,12 +309,14 @@ class ClosedLoopSolver:
             np.dot(jp_t, jp, out=normal)
             normal_diag += _LM_LAMBDA * squared + _LM_FLOOR
             # LAPACK's LU solve (dgesv, as np.linalg.solve) called directly: a quarter
-            # of np.linalg.solve's cost on 9 unknowns; info != 0: singular.
-            lu, piv, step, info = _dgesv(normal, jp_t.dot(r))
+            # of np.linalg.solve's cost on 9 unknowns; info != 0: singular. Solved for
+            # the step matrix (J_pᵀ is already column-major), reused by later steps.
+            _, _, gain, info = _dgesv(normal, jp_t)
             if info != 0:
-                self._tangent = None
+                self._gain = None
                 return res_m, res_rad, iterations, converged
-            self._tangent = (lu, piv, jp_t)
+            self._gain = gain
+            step = gain.dot(r)
             # Python's max (cheaper than numpy's for 9 numbers) misses NaN, where
             # numpy's max would be NaN and not scale: the same choice, checked rarely.
             biggest = max(map(abs, step.tolist()))
@@ -325,15 +327,11 @@ class ClosedLoopSolver:
             res_m, res_rad, squared = self._evaluate(q)
             reuse = chord
 
-    def _tangent_step(self, q: np.ndarray, rhs: np.ndarray) -> bool:
-        """q_p −= (the last step's J_pᵀJ_p + μ)⁻¹ rhs, capped like a Gauss-Newton step;
-        False (q unchanged) without factors or for a non-finite step."""
-        if self._tangent is None:
-            return False
-        lu, piv, _ = self._tangent
-        step, info = _dgetrs(lu, piv, rhs)
+    def _reused_step(self, q: np.ndarray, step: np.ndarray) -> bool:
+        """q_p −= step, capped like a Gauss-Newton step; False (q unchanged) for a
+        non-finite step."""
         values = step.tolist()
-        if info != 0 or not math.isfinite(sum(values)):  # the sum: NaN or inf if any is
+        if not math.isfinite(sum(values)):  # the sum: NaN or inf if any value is
             return False
         biggest = max(map(abs, values))
         if biggest > _MAX_STEP_RAD:
@@ -343,11 +341,11 @@ class ClosedLoopSolver:
 
     def _predict(self, q: np.ndarray, motor_step_m: np.ndarray) -> None:
         """Move the passive joints of `q` along the chain's tangent for a motor step
-        [m]: dq_p = −(J_pᵀJ_p + μ)⁻¹ J_pᵀ J_a Δd, from the last Gauss-Newton step's
-        Jacobian (nothing without one)."""
-        if self._tangent is not None:
-            jp_t, motor_columns = self._tangent[2], self._jac[:, self._motor_idx]
-            self._tangent_step(q, jp_t.dot(motor_columns.dot(motor_step_m)))
+        [m]: dq_p = −(J_pᵀJ_p + μ)⁻¹ J_pᵀ J_a Δd, from the last fresh Gauss-Newton
+        step's Jacobian (nothing without one)."""
+        if self._gain is not None:
+            motor_columns = self._jac[:, self._motor_idx]
+            self._reused_step(q, self._gain.dot(motor_columns.dot(motor_step_m)))
 
     def _not_converged(self, d: np.ndarray, res_m: float, res_rad: float, steps: int) -> str:
         return (
@@ -416,7 +414,7 @@ class ClosedLoopSolver:
         position, rotation = np.empty((n, 3)), np.empty((n, 3, 3))
         res_mm, res_rad = np.empty(n), np.empty(n)
         steps, converged = np.empty(n, dtype=int), np.empty(n, dtype=bool)
-        self._tangent = None
+        self._gain = None
         d_m = d_all * M_PER_MM
         for k in range(n):
             if k:
