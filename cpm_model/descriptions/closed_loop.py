@@ -224,23 +224,25 @@ class ClosedLoopSolver:
         out[self._motor_idx] = mm_to_m(self._check_d(d_mm))
         return out
 
-    def _evaluate(self, q: np.ndarray) -> tuple[float, float, float]:
-        """FK at q; fill the closure error; return the residuals (max |v| [m],
-        max |ω| [rad]) over the pairs' log6(ᴬM_B) = (v, ω), and ‖e‖²."""
+    def _evaluate(self, q: np.ndarray) -> float:
+        """FK at q; fill the closure error with the pairs' log6(ᴬM_B) = (v, ω); return
+        ‖e‖² (the residuals, when needed: :meth:`_residuals`)."""
         model, data, r = self._model, self._data, self._r
         pin.forwardKinematics(model, data, q)
         for cm, cd, r_pair, _ in self._pairs:
             cm.calc(model, data, cd)
             r_pair[:] = cd.constraint_position_error
-        squared = float(r.dot(r))
-        if not math.isfinite(squared):  # NaN/inf (or huge) components: numpy's reductions
+        return float(r.dot(r))
+
+    def _residuals(self) -> tuple[float, float]:
+        """(max |v| [m], max |ω| [rad]) over the last evaluated closure error."""
+        values = self._r.tolist()
+        if not math.isfinite(sum(values)):  # NaN/inf components: numpy's reductions
             err = np.abs(self._r_pairs)
-            return float(err[:, :3].max()), float(err[:, 3:].max()), squared
+            return float(err[:, :3].max()), float(err[:, 3:].max())
         # A dozen numbers: Python's max over a list is cheaper than numpy reductions
         # (and exact; NaN, which it would not propagate, is excluded just above).
-        values = r.tolist()
-        res_m = max(map(abs, self._pick_v(values)))
-        return res_m, max(map(abs, self._pick_w(values))), squared
+        return max(map(abs, self._pick_v(values))), max(map(abs, self._pick_w(values)))
 
     def _fill_jacobian(self) -> None:
         """Exact Jacobian of the closure error at the last evaluated q.
@@ -284,24 +286,31 @@ class ClosedLoopSolver:
         passive, r = self._passive_idx, self._r
         normal, normal_diag = self._normal, self._normal_diag
         tol_m, tol_rad = self.tol_mm * M_PER_MM, self.tol_rad
+        # Within tolerance implies ‖e‖² ≤ 3 n_pairs (tol_m² + tol_rad²): above it, the
+        # residuals need not be looked at.
+        bound = len(self._pairs) * 3 * (tol_m * tol_m + tol_rad * tol_rad)
         iterations = 0
-        res_m, res_rad, squared = self._evaluate(q)
+        squared = self._evaluate(q)
         reuse = chord and self._gain is not None
         while True:
-            converged = res_m <= tol_m and res_rad <= tol_rad
-            if converged or iterations >= limit or not math.isfinite(res_m + res_rad):
-                return res_m, res_rad, iterations, converged
+            if squared <= bound or not math.isfinite(squared):
+                res_m, res_rad = self._residuals()
+                converged = res_m <= tol_m and res_rad <= tol_rad
+                if converged or not math.isfinite(res_m + res_rad):
+                    return res_m, res_rad, iterations, converged
+            if iterations >= limit:
+                return *self._residuals(), iterations, False
             if reuse and self._gain is not None:
                 reuse = False
                 before = q[passive]  # a copy (fancy indexing)
                 if self._reused_step(q, self._gain.dot(r)):
                     trial = self._evaluate(q)
-                    if trial[2] < squared:
-                        reuse = trial[2] <= 1e-6 * squared
-                        (res_m, res_rad, squared), iterations = trial, iterations + 1
+                    if trial < squared:
+                        reuse = trial <= 1e-6 * squared
+                        squared, iterations = trial, iterations + 1
                         continue
                     q[passive] = before
-                    res_m, res_rad, squared = self._evaluate(q)
+                    squared = self._evaluate(q)
                 continue
             self._fill_jacobian()
             jp = self._jac[:, passive]
@@ -314,7 +323,7 @@ class ClosedLoopSolver:
             _, _, gain, info = _dgesv(normal, jp_t)
             if info != 0:
                 self._gain = None
-                return res_m, res_rad, iterations, converged
+                return *self._residuals(), iterations, False
             self._gain = gain
             step = gain.dot(r)
             # Python's max (cheaper than numpy's for 9 numbers) misses NaN, where
@@ -324,7 +333,7 @@ class ClosedLoopSolver:
                 step *= _MAX_STEP_RAD / biggest
             q[passive] -= step
             iterations += 1
-            res_m, res_rad, squared = self._evaluate(q)
+            squared = self._evaluate(q)
             reuse = chord
 
     def _reused_step(self, q: np.ndarray, step: np.ndarray) -> bool:
