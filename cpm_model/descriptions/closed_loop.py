@@ -425,9 +425,10 @@ class ClosedLoopSolver:
         steps, converged = np.empty(n, dtype=int), np.empty(n, dtype=bool)
         self._gain = None
         d_m = d_all * M_PER_MM
+        motor_steps_m = np.diff(d_m, axis=0)
         for k in range(n):
             if k:
-                self._predict(q, d_m[k] - d_m[k - 1])
+                self._predict(q, motor_steps_m[k - 1])
             q[motor] = d_m[k]
             res_m, res_rad[k], steps[k], converged[k] = self._correct(q, limit, chord=k > 0)
             if check and not converged[k]:
