@@ -82,7 +82,7 @@ class ClosedLoopPath:
     q: [n x nq] (Pinocchio units). d_mm: [n x n_motors] readings [mm].
     platform_position_mm: [n x 3] P in the base frame [mm]. platform_rotation:
     [n x 3 x 3] in the base frame. residual_mm, residual_rad: [n] closure residuals
-    [mm], [rad]. iterations: [n] Gauss-Newton steps per pose (after the predictor).
+    [mm], [rad]. iterations: [n] steps per pose after the predictor (reused and fresh).
     converged: [n] both residuals within tolerance.
     """
 
@@ -405,8 +405,10 @@ class ClosedLoopSolver:
 
         Pose 0 starts from q_init (default: neutral), as :meth:`solve`; pose k from pose
         k−1's solution moved along the chain's tangent for the step d_k − d_(k−1)
-        (error second order in the step, one Gauss-Newton step fewer than a warm start
-        for steps small against the links), then corrected to the same tolerances.
+        (error second order in the step), then corrected to the same tolerances by
+        steps that reuse the last step matrix while they converge fast, fresh
+        Gauss-Newton steps otherwise (for steps small against the links, about one
+        Jacobian a pose where warm-started :meth:`solve` takes three).
         Raises ConvergenceError naming the first pose that does not converge, unless
         check=False (then `converged` says which did not; the next pose starts from it).
         """
