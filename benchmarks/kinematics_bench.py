@@ -106,8 +106,9 @@ def _circle_path(n_points: int) -> np.ndarray:
 
 def _closed_loop(n_points: int, repeats: int) -> Result:
     """Pinocchio's closed loop along the circle path, per pose: `solve_path` (the
-    tangent predictor, then Gauss-Newton) and, timed alternately in the same repeats,
-    warm-started `solve` per pose (the previous pose's q)."""
+    tangent predictor, then reused and fresh Gauss-Newton steps) and, timed
+    alternately in the same repeats, warm-started `solve` per pose (the previous
+    pose's q)."""
     solver = ClosedLoopSolver.from_geometry(nominal_geometry(), STROKES_MM)
     path = _circle_path(n_points)
     start = solver.solve(path[0]).q
