@@ -67,9 +67,6 @@ _HAL = string.Template(
 loadrt sampler depth=$depth cfg=$cfg
 loadrt integ names=cpm-log-clock
 loadrt comp names=cpm-log-gate
-addf cpm-log-clock servo-thread
-addf cpm-log-gate servo-thread
-addf sampler.0 servo-thread
 setp cpm-log-clock.in 1.0
 setp cpm-log-gate.in0 0.5
 setp cpm-log-gate.hyst 0.0
@@ -80,6 +77,11 @@ net cpm-log-j1 joint.1.pos-fb => sampler.0.pin.3
 net cpm-log-j2 joint.2.pos-fb => sampler.0.pin.4
 net cpm-log-settled motion.in-position => sampler.0.pin.5
 net cpm-log-enable cpm-log-gate.out => sampler.0.enable
+# On the thread only now, the gate before the sampler: a loaded sampler's enable starts
+# TRUE, and on the thread before these nets it would log samples of pose 0.
+addf cpm-log-clock servo-thread
+addf cpm-log-gate servo-thread
+addf sampler.0 servo-thread
 """
 )
 

@@ -143,6 +143,20 @@ def test_a_hostile_machine_name_stays_a_comment_of_the_script():
     assert _comments(hostile)[0] == "# machine: " + json.dumps(record)
 
 
+def test_the_sampler_joins_the_servo_thread_only_after_its_pins_are_netted():
+    """LinuxCNC's sampler starts with its enable pin TRUE (sampler.c): on the thread
+    before `net ... => sampler.0.enable`, it would log samples at pose index 0 (seen in a
+    LinuxCNC run as index-0 rows at the head of the first log). The gate runs before it."""
+    from analysis.deployment.linuxcnc_log import log_hal_text
+
+    lines = [line.split() for line in log_hal_text().splitlines() if line and line[0] != "#"]
+    nets = [k for k, words in enumerate(lines) if words[0] == "net"]
+    addf = {words[1]: k for k, words in enumerate(lines) if words[0] == "addf"}
+    assert any("sampler.0.enable" in lines[k] for k in nets)
+    assert addf["sampler.0"] > max(nets)
+    assert addf["cpm-log-clock"] < addf["cpm-log-gate"] < addf["sampler.0"]
+
+
 def test_codegen_writes_the_logger_beside_the_sim_configuration(tmp_path):
     """`cpm codegen --target linuxcnc --machine FILE` writes the logging files, and the
     log records that machine (the one --machine names, not the built-in one)."""
