@@ -4,7 +4,7 @@ and the linear terms of `calibration.ballbar_fits.lsq` are differentiated from."
 
 from __future__ import annotations
 
-from typing import TypeVar
+from typing import TypeAlias, TypeVar
 
 import casadi as ca
 import numpy as np
@@ -16,12 +16,14 @@ from cpm_model.kinematics.reduced_model import normals_expr
 __all__ = ["position_expr"]
 
 _Sym = TypeVar("_Sym", ca.SX, ca.MX)  # the symbolic kind of the fit variables
+# what an expression builder takes: a symbol of that kind, or numbers
+_In: TypeAlias = _Sym | ca.DM | np.ndarray
 
 
 def position_expr(
     x: _Sym,
-    d_mm: _Sym | ca.DM | np.ndarray,
-    d0_mm: _Sym | ca.DM | np.ndarray,
+    d_mm: _In[_Sym],
+    d0_mm: _In[_Sym],
     layout: FitLayout = FIT_LAYOUT,
 ) -> _Sym:
     """p_reduced_mm [3] at fit variables x (axis variables, θ; the rest unused), readings

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import casadi as ca
 import numpy as np
@@ -44,7 +45,10 @@ from cpm_model.kinematics.geometry import FullGeometry
 from cpm_model.kinematics.joint_frames import JointFrame, joint_frames
 
 # Values a CasADi function takes as an argument: an array or a flat sequence of numbers.
-_Vector = np.ndarray | Sequence[float]
+_Vector: TypeAlias = np.ndarray | Sequence[float]
+# A CasADi expression or matrix, and what an expression builder takes: one, or numbers.
+_Expr: TypeAlias = ca.SX | ca.MX | ca.DM
+_In: TypeAlias = _Expr | _Vector
 
 __all__ = [
     "CLOSURE_POINTS",
@@ -336,13 +340,8 @@ class ErrorChain:
         return ca.mtimes(r, reference)
 
     def limb_ends_expr(
-        self,
-        q: ca.SX | ca.MX | ca.DM | _Vector,
-        d_mm: ca.SX | ca.MX | ca.DM | _Vector,
-        e: ca.SX | ca.MX | ca.DM | _Vector,
-        bending: ca.SX | ca.MX | ca.DM | _Vector | None = None,
-        guides: ca.SX | ca.MX | ca.DM | _Vector | None = None,
-    ) -> list[tuple[ca.SX | ca.MX | ca.DM, ca.SX | ca.MX | ca.DM]]:
+        self, q: _In, d_mm: _In, e: _In, bending: _In | None = None, guides: _In | None = None
+    ) -> list[tuple[_Expr, _Expr]]:
         """CasADi end frames (R [3 x 3], p [3, mm], base frame) of the three limbs at
         passive angles q [9], readings d_mm [3], errors e [m] (symbols or numbers).
 
@@ -358,13 +357,8 @@ class ErrorChain:
         return self._limbs(q, d_mm, e, bending, guides)
 
     def body_motions_expr(
-        self,
-        q: ca.SX | ca.MX | ca.DM | _Vector,
-        d_mm: ca.SX | ca.MX | ca.DM | _Vector,
-        e: ca.SX | ca.MX | ca.DM | _Vector,
-        bending: ca.SX | ca.MX | ca.DM | _Vector | None = None,
-        guides: ca.SX | ca.MX | ca.DM | _Vector | None = None,
-    ) -> dict[str, tuple[ca.SX | ca.MX | ca.DM, ca.SX | ca.MX | ca.DM]]:
+        self, q: _In, d_mm: _In, e: _In, bending: _In | None = None, guides: _In | None = None
+    ) -> dict[str, tuple[_Expr, _Expr]]:
         """CasADi rigid motions (R [3 x 3], t [3, mm]) of the moving bodies at passive
         angles q [9], readings d_mm [3], errors e [m] (arguments as in
         `limb_ends_expr`): a point x of a body at home (base frame, mm) is at

@@ -9,7 +9,7 @@ are independent implementations of the same equations.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import TypeAlias, TypeVar
 
 import casadi as ca
 import numpy as np
@@ -21,14 +21,12 @@ __all__ = ["PlaneModel", "forward_expr", "inverse_expr"]
 
 
 _Sym = TypeVar("_Sym", ca.SX, ca.MX)  # the symbolic kind an expression is built in
+# what an expression builder takes: a symbol of that kind, or numbers
+_In: TypeAlias = _Sym | ca.DM | np.ndarray
 
 
 def forward_expr(
-    normals: _Sym | ca.DM | np.ndarray,
-    gamma_rad: _Sym | ca.DM | np.ndarray,
-    n_mm: _Sym | ca.DM | np.ndarray,
-    d0_mm: _Sym | ca.DM | np.ndarray,
-    d_mm: _Sym | ca.DM | np.ndarray,
+    normals: _In[_Sym], gamma_rad: _In[_Sym], n_mm: _In[_Sym], d0_mm: _In[_Sym], d_mm: _In[_Sym]
 ) -> _Sym:
     """CasADi expression of eq. 5: p_mm[3] from symbolic or numeric inputs.
 
@@ -43,11 +41,7 @@ def forward_expr(
 
 
 def inverse_expr(
-    normals: _Sym | ca.DM | np.ndarray,
-    gamma_rad: _Sym | ca.DM | np.ndarray,
-    n_mm: _Sym | ca.DM | np.ndarray,
-    d0_mm: _Sym | ca.DM | np.ndarray,
-    p_mm: _Sym | ca.DM | np.ndarray,
+    normals: _In[_Sym], gamma_rad: _In[_Sym], n_mm: _In[_Sym], d0_mm: _In[_Sym], p_mm: _In[_Sym]
 ) -> _Sym:
     """CasADi expression of eq. 7: d_mm[3] from symbolic or numeric inputs."""
     normals = ca.SX(normals) if not isinstance(normals, (ca.SX, ca.MX)) else normals  # type: ignore[assignment]

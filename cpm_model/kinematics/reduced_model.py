@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TypeVar, cast
+from typing import TypeAlias, TypeVar, cast
 
 import casadi as ca
 import numpy as np
@@ -37,13 +37,11 @@ __all__ = [
 
 
 _Sym = TypeVar("_Sym", ca.SX, ca.MX)  # the symbolic kind an expression is built in
+# what an expression builder takes: a symbol of that kind, or numbers
+_In: TypeAlias = _Sym | ca.DM | np.ndarray
 
 
-def normals_expr(
-    theta_x: _Sym | ca.DM | np.ndarray,
-    theta_y: _Sym | ca.DM | np.ndarray,
-    theta_z: _Sym | ca.DM | np.ndarray,
-) -> _Sym:
+def normals_expr(theta_x: _In[_Sym], theta_y: _In[_Sym], theta_z: _In[_Sym]) -> _Sym:
     """CasADi [3 x 3] rows u_i2 of the reduced frame from (θx, θy, θz) [rad]."""
     zero = cast(_Sym, ca.SX(0) if not isinstance(theta_x, ca.MX) else ca.MX(0))
     one = zero + 1
@@ -56,19 +54,14 @@ def normals_expr(
     )
 
 
-def _plane_of_beta(
-    beta_rad: _Sym | ca.DM | np.ndarray,
-) -> tuple[_Sym, _Sym | ca.DM | np.ndarray]:
+def _plane_of_beta(beta_rad: _In[_Sym]) -> tuple[_Sym, _In[_Sym]]:
     """(normals [3 x 3], γ [3]) of β′ (eq. 14 order), CasADi."""
     theta = beta_theta(beta_rad)
     return normals_expr(theta[0], theta[1], theta[2]), beta_gamma(beta_rad)
 
 
 def forward_expr(
-    beta_rad: _Sym | ca.DM | np.ndarray,
-    d0_mm: _Sym | ca.DM | np.ndarray,
-    d_mm: _Sym | ca.DM | np.ndarray,
-    scale: _Sym | ca.DM | np.ndarray | None = None,
+    beta_rad: _In[_Sym], d0_mm: _In[_Sym], d_mm: _In[_Sym], scale: _In[_Sym] | None = None
 ) -> _Sym:
     """CasADi p_reduced_mm[3] from β′[6] (eq. 14 order) and actuator readings d_mm[3].
 
@@ -82,10 +75,7 @@ def forward_expr(
 
 
 def inverse_expr(
-    beta_rad: _Sym | ca.DM | np.ndarray,
-    d0_mm: _Sym | ca.DM | np.ndarray,
-    p_mm: _Sym | ca.DM | np.ndarray,
-    scale: _Sym | ca.DM | np.ndarray | None = None,
+    beta_rad: _In[_Sym], d0_mm: _In[_Sym], p_mm: _In[_Sym], scale: _In[_Sym] | None = None
 ) -> _Sym:
     """CasADi actuator readings d_mm[3] from β′[6] (eq. 14 order) and p_reduced_mm[3]
     (scale k [3] as in forward_expr, default 1)."""
@@ -96,11 +86,11 @@ def inverse_expr(
 
 
 def bar_length_expr(
-    eta: _Sym | ca.DM | np.ndarray,
-    d0_mm: _Sym | ca.DM | np.ndarray,
-    ball_nominal_mm: _Sym | ca.DM | np.ndarray,
-    d_mm: _Sym | ca.DM | np.ndarray,
-    scale: _Sym | ca.DM | np.ndarray | None = None,
+    eta: _In[_Sym],
+    d0_mm: _In[_Sym],
+    ball_nominal_mm: _In[_Sym],
+    d_mm: _In[_Sym],
+    scale: _In[_Sym] | None = None,
 ) -> _Sym:
     """CasADi model bar length l = ‖p(d; β′, k) − (q̄ + δq)‖ − δl [mm] (eq. 15)."""
     p = forward_expr(eta_beta(eta), d0_mm, d_mm, scale)
