@@ -33,7 +33,7 @@ from calibration.ballbar_fits.platform_point import position_expr
 from cpm_model.core.exceptions import ConvergenceError, CpmError
 from cpm_model.kinematics.fit_layout import FIT_LAYOUT, FitLayout
 
-__all__ = ["LsqResult", "ballbar_residuals", "ballbar_residuals_jacobian", "solve_lsq"]
+__all__ = ["LinearBallbarModel", "LsqResult", "solve_lsq"]
 
 _MAX_HALVINGS = 30
 _STEP_POSES = 32
@@ -65,8 +65,9 @@ def _offset_slots(n_params: int) -> tuple[list[int], int | None]:
     return dq, (names.index("dl") if "dl" in names else None)
 
 
-class _Model:
-    """The linear terms at one x, applied to blocks of poses.
+class LinearBallbarModel:
+    """Eq. 16 at fit variables x [p] (9 or 10, fit units) about the pivot center_mm
+    with offsets d0_mm [mm], for any number of poses (module docstring).
 
     J = Wᵀ B with W = [u_i d_k, u_i (i, k = 1..3), 1] [13 x m] and B [13 x p] the
     derivatives of M, b, δq and δl, so JᵀJ = Bᵀ (WᵀW) B needs one pass over the poses.
@@ -94,15 +95,25 @@ class _Model:
             B[12, dl] = -1.0
         self.B = B
 
+    def residuals_mm(self, d_mm: ArrayLike, length_mm: ArrayLike) -> np.ndarray:
+        """h_mm [m] at readings d_mm [m x 3] and bar lengths length_mm [m]."""
+        return self._residuals(*_as_arrays(d_mm, length_mm))[0]
+
+    def residuals_jacobian(
+        self, d_mm: ArrayLike, length_mm: ArrayLike
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(h_mm [m], J [m x p] = ∂h/∂x in fit units) at readings d_mm [m x 3]."""
+        return self._residuals_jacobian(*_as_arrays(d_mm, length_mm))
+
     # poses are columns ([3 x m] readings): products with 3-wide rows are slow in BLAS
-    def residuals(self, d_t: np.ndarray, length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _residuals(self, d_t: np.ndarray, length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(h [m], r [3 x m] = M d + b − (q̄ + δq)) for readings d_t [3 x m]."""
         r = self.M @ d_t + self.offset[:, None]
         return np.sqrt(np.einsum("ij,ij->j", r, r)) - (length + self.dl_mm), r
 
     def weights(self, d_t: np.ndarray, length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(h [m], W [13 x m]) with J = Wᵀ B (class docstring)."""
-        h, r = self.residuals(d_t, length)
+        h, r = self._residuals(d_t, length)
         u = r / (h + length + self.dl_mm)
         W = np.empty((13, d_t.shape[1]))
         for i in range(3):
@@ -111,7 +122,7 @@ class _Model:
         W[12] = 1.0
         return h, W
 
-    def residuals_jacobian(
+    def _residuals_jacobian(
         self, d_t: np.ndarray, length: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """(h [m], J [m x p]), in blocks of poses."""
@@ -134,33 +145,7 @@ def _as_arrays(d_mm: ArrayLike, length_mm: ArrayLike) -> tuple[np.ndarray, np.nd
     return d_t, np.asarray(length_mm, dtype=float)
 
 
-def ballbar_residuals(
-    x: ArrayLike,
-    d_mm: ArrayLike,
-    length_mm: ArrayLike,
-    center_mm: ArrayLike,
-    d0_mm: ArrayLike,
-    layout: FitLayout = FIT_LAYOUT,
-) -> np.ndarray:
-    """h_mm [m] of eq. 16 at fit variables x [p] (9 or 10); d_mm [m x 3], length_mm [m]."""
-    d, length = _as_arrays(d_mm, length_mm)
-    return _Model(x, center_mm, d0_mm, layout).residuals(d, length)[0]
-
-
-def ballbar_residuals_jacobian(
-    x: ArrayLike,
-    d_mm: ArrayLike,
-    length_mm: ArrayLike,
-    center_mm: ArrayLike,
-    d0_mm: ArrayLike,
-    layout: FitLayout = FIT_LAYOUT,
-) -> tuple[np.ndarray, np.ndarray]:
-    """(h_mm [m], J [m x p] = ∂h/∂x in fit units) at x [p]; d_mm [m x 3] (module docstring)."""
-    d, length = _as_arrays(d_mm, length_mm)
-    return _Model(x, center_mm, d0_mm, layout).residuals_jacobian(d, length)
-
-
-def _gram(model: _Model, d: np.ndarray, length: np.ndarray) -> np.ndarray:
+def _gram(model: LinearBallbarModel, d: np.ndarray, length: np.ndarray) -> np.ndarray:
     """[J h]ᵀ [J h] [(p + 1) x (p + 1)], accumulated over blocks of poses."""
     p = model.x.size
     gram = np.zeros((14, 14))
@@ -231,7 +216,7 @@ def solve_lsq(
     if bounded:
         x[slots] = np.clip(x[slots], 0.0, None)
     tol = STEP_TOL * max(1.0, math.sqrt(d.shape[1] / _STEP_POSES))
-    model = _Model(x, center_mm, d0_mm, layout)
+    model = LinearBallbarModel(x, center_mm, d0_mm, layout)
     G = _gram(model, d, length)
     norms = np.sqrt(np.diag(G)[:p])
     norms = np.where(norms > 0, norms, 1.0)
@@ -247,7 +232,7 @@ def solve_lsq(
             x_try = x + t * delta / norms
             if bounded:
                 x_try[slots] = np.where(active[0, slots], 0.0, np.fmax(x_try[slots], 0.0))
-            trial = _Model(x_try, center_mm, d0_mm, layout)
+            trial = LinearBallbarModel(x_try, center_mm, d0_mm, layout)
             G_try = _gram(trial, d, length)
             ssr_try = G_try[p, p]
             if ssr_try <= ssr or t * step_max < tol:
@@ -260,6 +245,6 @@ def solve_lsq(
             )
         x, model, G, ssr = x_try, trial, G_try, ssr_try
         if t * step_max < tol:
-            h, J = model.residuals_jacobian(d, length)
+            h, J = model._residuals_jacobian(d, length)
             return LsqResult(x, active[0], h, J, step, time.perf_counter() - start)
     raise ConvergenceError(f"ball-bar fit: Gauss-Newton did not converge in {max_iter} steps")

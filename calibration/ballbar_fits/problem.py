@@ -315,13 +315,11 @@ class _LazyFunction:
         if self._shape[0] > SYMBOLIC_MAX_POSES and len(args) == 5 and all(map(_numeric, args)):
             x, d, length, centre, d0 = (np.asarray(a, dtype=float) for a in args)
             layout = self._shape[2]
+            model = ballbar_lsq.LinearBallbarModel(x.ravel(), centre, d0, layout)
             if self._jacobian:
-                h, J = ballbar_lsq.ballbar_residuals_jacobian(
-                    x.ravel(), d.T, length.ravel(), centre, d0, layout
-                )
+                h, J = model.residuals_jacobian(d.T, length.ravel())
                 return h[:, None], J
-            h = ballbar_lsq.ballbar_residuals(x.ravel(), d.T, length.ravel(), centre, d0, layout)
-            return h[:, None]
+            return model.residuals_mm(d.T, length.ravel())[:, None]
         return self.function()(*args)
 
     def __getattr__(self, name: str) -> Any:

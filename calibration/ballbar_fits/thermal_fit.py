@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits.fit import BallbarFit, fit_ballbar
-from calibration.ballbar_fits.lsq import ballbar_residuals
+from calibration.ballbar_fits.lsq import LinearBallbarModel
 from calibration.campaigns.measurements import BallbarMeasurements, PositionMeasurements
 from calibration.campaigns.thermal import (
     REFERENCE_TEMP_C,
@@ -226,13 +226,13 @@ def fit_ballbar_alpha(
 
     def jac_alpha(fit: BallbarFit, alpha: np.ndarray) -> np.ndarray:
         m = fit.measurements
+        model = LinearBallbarModel(fit.x, centre, d0, fit.layout)
         out = np.empty((m.n_poses, 3))
         for i in range(3):
             step = np.zeros(3)
             step[i] = _DIFF_MM
-            args = (m.length_mm, centre, d0, fit.layout)
-            hp = ballbar_residuals(fit.x, m.d_mm + step, *args)
-            hm = ballbar_residuals(fit.x, m.d_mm - step, *args)
+            hp = model.residuals_mm(m.d_mm + step, m.length_mm)
+            hm = model.residuals_mm(m.d_mm - step, m.length_mm)
             out[:, i] = (hp - hm) / (2 * _DIFF_MM) * meas.d_mm[:, i] * dT[:, i] * 1e-6
         return out
 

@@ -54,7 +54,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits.fit import BallbarFit
-from calibration.ballbar_fits.lsq import ballbar_residuals, solve_lsq
+from calibration.ballbar_fits.lsq import LinearBallbarModel, solve_lsq
 from calibration.campaigns.measurements import PositionMeasurements
 from calibration.position_fits.fit import PositionFit, fit_position
 from cpm_model.core.exceptions import CpmError, InputError
@@ -216,9 +216,8 @@ def cross_validate_ballbar(fit: BallbarFit, k: int | None = None) -> CrossValida
             errors.append(None)
             failed.append(f)
             continue
-        h = ballbar_residuals(
-            res.x, d[held], length[held], fit.center_mm, fit.d0_mm, layout=fit.layout
-        )
+        model = LinearBallbarModel(res.x, fit.center_mm, fit.d0_mm, fit.layout)
+        h = model.residuals_mm(d[held], length[held])
         errors.append(np.asarray(h, dtype=float).reshape(-1))
     expected = expected_ratio(fit.jacobian, folds)
     return _result(folds, errors, fit.rms_um, expected, failed, start)
@@ -341,7 +340,8 @@ def cross_validate_batch(
         )
         converged &= np.asarray(sub.converged, dtype=bool)
         for s in range(lengths.shape[0]):
-            h = ballbar_residuals(sub.x[s], d[held], lengths[s, held], center_mm, d0_mm, layout)
+            model = LinearBallbarModel(sub.x[s], center_mm, d0_mm, layout)
+            h = model.residuals_mm(d[held], lengths[s, held])
             sq[s] += float(np.sum(np.asarray(h) ** 2))
     pred = sq / m * 1e6
     fit_ms = np.asarray(full.rms_um) ** 2

@@ -10,7 +10,7 @@ import pytest
 
 import calibration.ballbar_fits.problem as ballbar_problem
 from calibration.ballbar_fits.fit import GAUSS_NEWTON_STATUS, fit_ballbar
-from calibration.ballbar_fits.lsq import ballbar_residuals, ballbar_residuals_jacobian, solve_lsq
+from calibration.ballbar_fits.lsq import LinearBallbarModel, solve_lsq
 from calibration.ballbar_fits.problem import SYMBOLIC_MAX_POSES, build_ballbar_problem
 from calibration.campaigns.fast_checks import duplicate_rows, tall_svd
 from calibration.campaigns.measurements import _parse_rows, ballbar_csv_text
@@ -39,12 +39,11 @@ def test_vectorised_residuals_and_jacobian_equal_the_symbolic_problem(with_dl):
         x = rng.normal(0.0, 1.0, problem.n_params) * problem.scale
         x[[0, 1, 3]] = np.abs(x[[0, 1, 3]])
         h_sx, j_sx = problem.jacobian(x, meas.d_mm.T, meas.length_mm, CENTRE, D0)
-        h, J = ballbar_residuals_jacobian(x, meas.d_mm, meas.length_mm, CENTRE, D0)
+        model = LinearBallbarModel(x, CENTRE, D0)
+        h, J = model.residuals_jacobian(meas.d_mm, meas.length_mm)
         np.testing.assert_allclose(h, np.array(h_sx).ravel(), rtol=0, atol=1e-11)
         np.testing.assert_allclose(J, np.array(j_sx), rtol=1e-10, atol=1e-10)
-        np.testing.assert_array_equal(
-            ballbar_residuals(x, meas.d_mm, meas.length_mm, CENTRE, D0), h
-        )
+        np.testing.assert_array_equal(model.residuals_mm(meas.d_mm, meas.length_mm), h)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -119,7 +118,8 @@ def test_a_large_campaign_builds_no_per_pose_symbolic_expression():
     problem = build_ballbar_problem(n)
     h, J = problem.jacobian(np.zeros(9), meas.d_mm.T, meas.length_mm, CENTRE, D0)
     assert np.array(J).shape == (n, 9) and np.array(h).shape == (n, 1)
-    ref_h, ref_j = ballbar_residuals_jacobian(np.zeros(9), meas.d_mm, meas.length_mm, CENTRE, D0)
+    model = LinearBallbarModel(np.zeros(9), CENTRE, D0)
+    ref_h, ref_j = model.residuals_jacobian(meas.d_mm, meas.length_mm)
     np.testing.assert_array_equal(np.array(J), ref_j)
     fit_ballbar(meas, center_mm=BALL_CENTER_MM, d0_mm=D0_MM)
     assert ballbar_problem._sx_functions.cache_info().currsize == before

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from calibration.ballbar_fits.fit import fit_ballbar
-from calibration.ballbar_fits.lsq import ballbar_residuals
+from calibration.ballbar_fits.lsq import LinearBallbarModel
 from calibration.ballbar_fits.thermal_fit import fit_ballbar_alpha, fit_position_alpha
 from calibration.campaigns.columns import temperature_findings
 from calibration.campaigns.measurements import (
@@ -151,11 +151,12 @@ def test_alpha_jacobian_matches_finite_differences_of_the_residuals_in_alpha():
     d0 = _truth().d0_mm
     af = fit_ballbar_alpha(raw, BALL_CENTER_MM, d0, bar_alpha_ppm_per_K=BAR_ALPHA, **FIT)
     x, alpha = af.fit.x, af.alpha_ppm_per_K
+    model = LinearBallbarModel(x, BALL_CENTER_MM, d0, SCALE_LAYOUT)
     for i in range(3):
         step = np.zeros(3)
         step[i] = 0.01  # ppm/K
         h = [
-            ballbar_residuals(x, m.d_mm, m.length_mm, BALL_CENTER_MM, d0, SCALE_LAYOUT)
+            model.residuals_mm(m.d_mm, m.length_mm)
             for m in (compensate_ballbar(raw, alpha + s, BAR_ALPHA) for s in (step, -step))
         ]
         fd = (h[0] - h[1]) / 0.02
