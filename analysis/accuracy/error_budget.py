@@ -78,6 +78,7 @@ from cpm_model.core.validation import bounded_float, frozen_vector, integer, rea
 from cpm_model.kinematics.fit_layout import FIT_LAYOUT, FitLayout
 from cpm_model.kinematics.params import ReducedParams
 from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.kinematics.report_units import report_rows
 from cpm_model.machines.builtin import CIRCLE_RADIUS_MM
 from cpm_model.machines.machine_file import MachineSpec
 
@@ -373,20 +374,6 @@ _GRAVITY_ROUNDS = 3
 """Rounds of length correction and batch refit in a gravity-aware budget Monte Carlo
 (the correction settles to 1e-9 mm in two or three, `calibration.ballbar_fits.loaded_fit`)."""
 
-_UNITS = {
-    "s": ("ppm", 1e6),
-    "e": ("ppm", 1e6),
-    "theta": ("deg", math.degrees(1.0)),
-    "dq": ("um", 1e3),
-}
-
-
-def _unit(name: str) -> tuple[str, float]:
-    for prefix, unit in _UNITS.items():
-        if name.startswith(prefix):
-            return unit
-    return "mm", 1.0
-
 
 @dataclass(frozen=True)
 class BudgetMonteCarlo:
@@ -433,23 +420,17 @@ class BudgetMonteCarlo:
         return np.sqrt(np.mean((self.x - self.x_true) ** 2, axis=0))
 
     def rows(self) -> list[dict]:
-        """One dict a parameter: value, bias, spread, RMS error and both σ in ``unit``."""
-        out = []
-        for k, name in enumerate(self.names):
-            unit, factor = _unit(name)
-            out.append(
-                {
-                    "parameter": name,
-                    "unit": unit,
-                    "truth": float(self.x_true[k] * factor),
-                    "bias": float(self.bias[k] * factor),
-                    "std": float(self.std[k] * factor),
-                    "rms_error": float(self.rms_error[k] * factor),
-                    "sigma_instrument": float(self.sigma_instrument[k] * factor),
-                    "sigma_residual": float(self.sigma_residual[k] * factor),
-                }
-            )
-        return out
+        """One dict a parameter: value, bias, spread, RMS error and both σ in ``unit``
+        (`cpm_model.kinematics.report_units`)."""
+        columns = {
+            "truth": self.x_true,
+            "bias": self.bias,
+            "std": self.std,
+            "rms_error": self.rms_error,
+            "sigma_instrument": self.sigma_instrument,
+            "sigma_residual": self.sigma_residual,
+        }
+        return report_rows(self.names, "parameter", columns)
 
     def summary(self) -> dict:
         """Residuals and the post-compensation circle error over the runs [µm]."""

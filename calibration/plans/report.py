@@ -16,22 +16,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from cpm_model.kinematics.report_units import report_rows
+
 if TYPE_CHECKING:
     from calibration.plans.comparison import MonteCarloSpread, PlanComparison
     from calibration.plans.planning import BallbarPlan
 
 __all__ = ["plan_figures", "plan_report"]
-
-_UNITS = {"s": ("1e-6", 1e6), "theta": ("deg", 180.0 / math.pi), "dq": ("um", 1e3)}
-"""JSON unit of each fit-variable family and the factor from fit units (s in 1e-6)."""
-
-
-def _unit(name: str) -> tuple[str, float]:
-    if name.startswith("theta"):
-        return _UNITS["theta"]
-    if name.startswith("d"):
-        return _UNITS["dq"]
-    return _UNITS["s"]
 
 
 def _summary(values: ArrayLike | None) -> dict[str, Any] | None:
@@ -54,19 +45,15 @@ def plan_report(
     """The POSES.json object of a plan (and its Monte Carlo comparison)."""
     spec = plan.spec
     ref = plan.reference_stats
-    params = []
-    for k, name in enumerate(plan.names):
-        unit, factor = _unit(name)
-        row = {
-            "name": name,
-            "unit": unit,
-            "sigma_plan": float(plan.stats.sigma[k] * factor),
-            "sigma_reference": None if ref is None else float(ref.sigma[k] * factor),
-            "ratio_reference_over_plan": None
-            if ref is None
-            else float(ref.sigma[k] / plan.stats.sigma[k]),
-        }
-        params.append(row)
+    params = report_rows(
+        plan.names,
+        "name",
+        {"sigma_plan": plan.stats.sigma, "sigma_reference": None if ref is None else ref.sigma},
+    )
+    for k, row in enumerate(params):
+        row["ratio_reference_over_plan"] = (
+            None if ref is None else float(ref.sigma[k] / plan.stats.sigma[k])
+        )
     criteria = {
         key: {
             "plan": getattr(plan.stats, key),
@@ -122,19 +109,14 @@ def plan_report(
 def _spread_dict(names: Sequence[str], spread: MonteCarloSpread | None) -> dict[str, Any] | None:
     if spread is None:
         return None
-    rows = []
-    for k, name in enumerate(names):
-        unit, factor = _unit(name)
-        rows.append(
-            {
-                "name": name,
-                "unit": unit,
-                "sigma_predicted": float(spread.sigma_predicted[k] * factor),
-                "std_free": float(spread.std_free[k] * factor),
-                "std_bounded": float(spread.std_bounded[k] * factor),
-                "ratio_free": float(spread.std_free[k] / spread.sigma_predicted[k]),
-            }
-        )
+    columns = {
+        "sigma_predicted": spread.sigma_predicted,
+        "std_free": spread.std_free,
+        "std_bounded": spread.std_bounded,
+    }
+    rows = report_rows(names, "name", columns)
+    for row, ratio in zip(rows, spread.std_free / spread.sigma_predicted, strict=True):
+        row["ratio_free"] = float(ratio)
     return {
         "parameters": rows,
         "circle_xy_max_abs_radial_error_um": _summary(spread.circle_error_um),

@@ -73,6 +73,7 @@ from cpm_model.core.jsonable import to_json_builtin
 from cpm_model.core.validation import frozen_vector
 from cpm_model.kinematics.fit_layout import FitLayout
 from cpm_model.kinematics.reduced_model import ReducedModel
+from cpm_model.kinematics.report_units import report_unit
 
 __all__ = [
     "CONTRIBUTIONS",
@@ -294,16 +295,14 @@ def _display(fit: BallbarFit) -> tuple[tuple[str, ...], tuple[str, ...], np.ndar
         if k in axis:
             i = axis[k]
             labels.append(f"scale{i} (k{i} - 1)" if scale else f"s{i} (1 - cos gamma{i})")
-            units.append("ppm")
-            factors.append(-1e6 if scale else 1e6)  # k = 1 − e
-        elif name.startswith("theta"):
-            labels.append(name)
-            units.append("deg")
-            factors.append(math.degrees(1.0))
+            unit, factor = report_unit(name)
+            units.append(unit)
+            factors.append(-factor if scale else factor)  # k = 1 − e
         else:
             labels.append(name)
-            units.append("um")
-            factors.append(1e3)
+            unit, factor = report_unit(name)
+            units.append(unit)
+            factors.append(factor)
     return tuple(labels), tuple(units), np.array(factors)
 
 
