@@ -89,7 +89,7 @@ FOLDS_METHOD = (
 class CrossValidation:
     """Result of a k-fold cross-validation.
 
-    k: folds; folds: the held-out rows of each fold (0-based); prediction_rms_um:
+    folds: the held-out rows of each fold (0-based), k = len(folds); prediction_rms_um:
     RMS over every held-out pose of its prediction error [µm] (ball bar: length;
     position: 3-D distance); fold_rms_um: [k] the same per fold; fit_rms_um: the
     full fit's residual RMS [µm]; ratio: prediction over fit RMS; expected_ratio:
@@ -97,7 +97,6 @@ class CrossValidation:
     failed (excluded); seconds: wall time.
     """
 
-    k: int
     folds: tuple[tuple[int, ...], ...]
     prediction_rms_um: float
     fold_rms_um: np.ndarray
@@ -107,6 +106,11 @@ class CrossValidation:
     failed: tuple[int, ...]
     seconds: float
 
+    @property
+    def k(self) -> int:
+        """Number of folds."""
+        return len(self.folds)
+
 
 def interleaved_folds(n_rows: int, k: int) -> tuple[np.ndarray, ...]:
     """The k folds of n_rows poses, interleaved by index (module docstring)."""
@@ -115,6 +119,11 @@ def interleaved_folds(n_rows: int, k: int) -> tuple[np.ndarray, ...]:
     if k > n_rows:
         raise InputError(f"k: {k} folds for {n_rows} poses; expected at most {n_rows}")
     return tuple(np.arange(f, n_rows, k) for f in range(k))
+
+
+def _rows(folds: Sequence[np.ndarray]) -> tuple[tuple[int, ...], ...]:
+    """The folds' held-out rows as plain integers (the results' ``folds``)."""
+    return tuple(tuple(int(j) for j in f) for f in folds)
 
 
 def _folds_for(
@@ -178,8 +187,7 @@ def _result(
     fold_rms = fold_rms * 1e3
     fold_rms.setflags(write=False)
     return CrossValidation(
-        k=len(folds),
-        folds=tuple(tuple(int(j) for j in f) for f in folds),
+        folds=_rows(folds),
         prediction_rms_um=pred,
         fold_rms_um=fold_rms,
         fit_rms_um=float(fit_rms_um),
@@ -288,15 +296,20 @@ class BatchCrossValidation:
 
     prediction_ms_um2: [S] mean squared prediction error over every held-out pose
     [µm²]; fit_ms_um2: [S] mean squared residual of the full fit [µm²]; converged:
-    [S] the full fit and every fold converged; folds: as :func:`interleaved_folds`.
+    [S] the full fit and every fold converged; folds: as :func:`interleaved_folds`,
+    k = len(folds).
     """
 
-    k: int
     folds: tuple[tuple[int, ...], ...]
     prediction_ms_um2: np.ndarray
     fit_ms_um2: np.ndarray
     converged: np.ndarray
     seconds: float
+
+    @property
+    def k(self) -> int:
+        """Number of folds."""
+        return len(self.folds)
 
     @property
     def ratio(self) -> np.ndarray:
@@ -348,8 +361,7 @@ def cross_validate_batch(
     for arr in (pred, fit_ms, converged):
         arr.setflags(write=False)
     return BatchCrossValidation(
-        k=len(folds),
-        folds=tuple(tuple(int(j) for j in f) for f in folds),
+        folds=_rows(folds),
         prediction_ms_um2=pred,
         fit_ms_um2=fit_ms,
         converged=converged,
