@@ -31,7 +31,7 @@ import sys
 from cpm_model.core.exceptions import CpmError, InputError
 from cpm_model.core.guarded_files import check_outputs_writable
 
-from .command import Command
+from .command import Command, add_actions
 from .gravity import add_gravity_options, deflection_function, sag_sentence
 from .machine_option import (
     add_machine_option,
@@ -711,8 +711,7 @@ def _monte_carlo_extras(
 
 
 def _add_simulate(sim) -> None:
-    sim_sub = sim.add_subparsers(dest="campaign", metavar="CAMPAIGN")
-    sim_sub.required = True
+    sim_sub = add_actions(sim, "campaign", "CAMPAIGN")
 
     p = sim_sub.add_parser("ballbar", help="ball-bar lengths on two upper hemispheres (section 5)")
     p.add_argument("--truth", help="true machine: parameter file (default: the paper's result)")
@@ -840,8 +839,7 @@ def _add_range_and_budget(p, budget_help: str) -> None:
 
 
 def _add_calibrate(cal) -> None:
-    cal_sub = cal.add_subparsers(dest="campaign", metavar="CAMPAIGN")
-    cal_sub.required = True
+    cal_sub = add_actions(cal, "campaign", "CAMPAIGN")
 
     p = cal_sub.add_parser("position", help="full-position calibration (eq. 10-13)")
     p.add_argument("meas", metavar="MEAS.csv", help="position measurements")

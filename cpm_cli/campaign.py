@@ -14,7 +14,7 @@ and `calibration.campaigns.instrument_import`; the walk-through is docs/campaign
 
 from __future__ import annotations
 
-from .command import Command
+from .command import Command, add_actions
 from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
 from .output import add_force_option
 from .plausible import add_allow_implausible
@@ -236,8 +236,7 @@ def _add_campaign(p) -> None:
         "planned poses, the merge of the controller's joint log with the instrument's "
         "readings, and the import of instrument exports."
     )
-    sub = p.add_subparsers(dest="action", metavar="ACTION")
-    sub.required = True
+    sub = add_actions(p, "action", "ACTION")
     _add_program(sub.add_parser("program", help="G-code that visits the planned poses"))
     _add_merge(sub.add_parser("merge", help="joint log + readings -> ball-bar campaign CSV"))
     _add_import(sub.add_parser("import", help="instrument export -> readings or points CSV"))

@@ -15,7 +15,7 @@ from cpm_model.core.guarded_files import check_folder_outputs_writable, json_tex
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of, or_machine
-from .output import add_force_option
+from .output import add_force_option, print_written
 from .plausible import add_allow_implausible, params_flags
 from .values import center_mm, int_at_least, per_axis_um, positive_float
 
@@ -128,9 +128,7 @@ def _cmd_circle_test(args) -> int:
         f"squareness {_one(m.squareness_um_per_m)} um/m"
     )
     print(_centring_line(centring))
-    for path in paths.values():
-        print(path)
-    return 0
+    return print_written(paths.values())
 
 
 # --- pivot placement and the centring contribution (ISO 230-4 centre offset) --------------

@@ -9,7 +9,7 @@ from cpm_model.core.guarded_files import check_folder_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
-from .output import add_force_option
+from .output import add_force_option, print_written
 from .plausible import add_allow_implausible
 
 __all__ = ["COMMANDS", "output_names"]
@@ -39,9 +39,7 @@ def _cmd_codegen(args) -> int:
     loaded = loaded_of(args, machine, params)
     extra = {} if loaded is None else {"loaded": loaded[0]}
     paths = chosen.write(params, args.out, machine, args.force, source, **extra)
-    for path in paths:
-        print(path)
-    return 0
+    return print_written(paths)
 
 
 def _add_codegen(p) -> None:

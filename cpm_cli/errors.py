@@ -5,9 +5,9 @@ from __future__ import annotations
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import check_folder_outputs_writable
 
-from .command import Command
+from .command import Command, add_actions
 from .machine_option import add_machine_option, machine_inputs, machine_of
-from .output import add_force_option
+from .output import add_force_option, print_written
 
 __all__ = ["COMMANDS", "MAX_COMPLIANCE_GRID", "MAX_GRID", "OUTPUT_FILES", "study_poses"]
 
@@ -78,17 +78,14 @@ def _cmd_study(args) -> int:
         head = study.headline
         print(f"compatible_platform_rank {head.compatible_platform_rank}")
         print(f"identifiable_rank {head.identifiable_rank}")
-        for path in paths:
-            print(path)
-    return 0
+        return print_written(paths)
 
 
 def _add_errors(p) -> None:
     from .values import center_mm, int_at_least
 
     p.description = "Per-joint error models of the full closed chain."
-    sub = p.add_subparsers(dest="errors_command", metavar="SUBCOMMAND")
-    sub.required = True
+    sub = add_actions(p, "errors_command", "SUBCOMMAND")
     s = sub.add_parser(
         "study",
         help="rigid compatibility and identifiability of an error model",

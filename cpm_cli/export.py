@@ -9,7 +9,7 @@ from cpm_model.core.guarded_files import check_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
-from .output import add_force_option
+from .output import add_force_option, print_written
 from .plausible import add_allow_implausible
 
 __all__ = ["COMMANDS"]
@@ -41,9 +41,7 @@ def _cmd_export(args) -> int:
         )
     except GeometryError as exc:
         raise InputError(f"{params_path}: cannot build a full chain: {exc}") from None
-    for path in written:
-        print(path)
-    return 0
+    return print_written(written)
 
 
 def _add_export(p) -> None:

@@ -15,7 +15,7 @@ import sys
 
 from cpm_model.core.exceptions import InputError
 
-from .command import Command
+from .command import Command, add_actions
 from .output import add_force_option, print_json
 from .values import float_list
 
@@ -84,8 +84,7 @@ def _add_machine(p) -> None:
         "and the ball-bar set-up of a 3-PRRR CPM; every machine-dependent command "
         "takes it with --machine FILE."
     )
-    sub = p.add_subparsers(dest="action", metavar="ACTION")
-    sub.required = True
+    sub = add_actions(p, "action", "ACTION")
 
     q = sub.add_parser("init", help="write the built-in machine as a commented TOML file")
     q.add_argument("--out", required=True, metavar="FILE", help="output machine file (.toml)")

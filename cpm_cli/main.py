@@ -19,6 +19,7 @@ import os
 import signal
 import sys
 
+from cpm_cli.command import add_actions
 from cpm_model.core.exceptions import ConvergenceError, CpmError, InputError
 
 __all__ = [
@@ -69,8 +70,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     names none (``cpm --help``, a misspelt name), every subcommand without options."""
     parser = _Parser(prog="cpm", description="3-PRRR Cartesian Parallel Manipulator toolkit")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    sub.required = True
+    sub = add_actions(parser, "command", "COMMAND", parser_class=_Parser)
     commands = [cmd for name in _COMMAND_MODULES for cmd in importlib.import_module(name).COMMANDS]
     named = [cmd for cmd in commands if cmd.name == command]
     for cmd in named or commands:

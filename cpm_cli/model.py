@@ -9,7 +9,7 @@ from cpm_model.core.guarded_files import check_folder_outputs_writable, shorten
 
 from .command import Command
 from .machine_option import add_machine_option, checked_params, machine_inputs, machine_of
-from .output import add_force_option, print_json
+from .output import add_force_option, print_json, print_written
 from .plausible import add_allow_implausible, checked
 from .values import positive_float, samples, seed
 
@@ -164,9 +164,7 @@ def _cmd_urdf(args) -> int:
         machine=machine,
         name=robot_name(machine.name),
     )
-    for path in paths.values():
-        print(path)
-    return 0
+    return print_written(paths.values())
 
 
 def _check_stem(stem: str) -> None:

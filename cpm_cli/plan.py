@@ -25,7 +25,7 @@ from pathlib import Path
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import check_outputs_writable, json_text, write_files
 
-from .command import Command
+from .command import Command, add_actions
 from .machine_option import (
     add_machine_option,
     checked_params,
@@ -218,8 +218,7 @@ def _cmd_plan_ballbar(args) -> int:
 
 
 def _add_plan(plan) -> None:
-    plan_sub = plan.add_subparsers(dest="campaign", metavar="CAMPAIGN")
-    plan_sub.required = True
+    plan_sub = add_actions(plan, "campaign", "CAMPAIGN")
     p = plan_sub.add_parser("ballbar", help="optimal ball-bar poses (Fedorov exchange)")
     p.add_argument(
         "--n",

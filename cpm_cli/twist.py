@@ -10,7 +10,7 @@ from cpm_model.core.guarded_files import check_folder_outputs_writable
 
 from .command import Command
 from .machine_option import add_machine_option, machine_inputs, machine_of
-from .output import add_force_option
+from .output import add_force_option, print_written
 from .values import positive_float
 
 __all__ = ["COMMANDS", "output_names"]
@@ -37,9 +37,7 @@ def _cmd_twist_study(args) -> int:
     study = run_parallelism_study(
         machine_of(args), args.max_twist_deg, args.stiffness, quick=args.quick, model_path=errors
     )
-    for path in write_twist_study(study, args.out, force=args.force):
-        print(path)
-    return 0
+    return print_written(write_twist_study(study, args.out, force=args.force))
 
 
 def _add_twist_study(p) -> None:
