@@ -13,7 +13,8 @@ SPEC: {"world_points": [[x, y, z], ...]          G1 moves (world frame, mm),
 RESULT: one record per point with the commanded and actual world positions and
 joint positions as LinuxCNC's status channel reports them (full doubles), and the
 operator messages (errors) of each limit move.
-Standard library and the `linuxcnc` module only: this file does not import cpm.
+Standard library, the `linuxcnc` module and linuxcnc_session.py (copied beside this
+file) only: this file does not import cpm.
 """
 
 import json
@@ -21,6 +22,7 @@ import sys
 import time
 
 import linuxcnc
+from linuxcnc_session import Session
 
 TIMEOUT_S = 20.0
 
@@ -28,27 +30,12 @@ TIMEOUT_S = 20.0
 def main(spec_path, result_path):
     with open(spec_path, encoding="utf-8") as fh:
         spec = json.load(fh)
-    stat, cmd, err = linuxcnc.stat(), linuxcnc.command(), linuxcnc.error_channel()
+    session = Session(TIMEOUT_S)
+    cmd, poll, wait_until = session.cmd, session.poll, session.wait_until
     messages = []
 
     def drain_errors():
-        while True:
-            item = err.poll()
-            if not item:
-                return
-            messages.append(item[1])
-
-    def poll():
-        stat.poll()
-        return stat
-
-    def wait_until(predicate, what):
-        end = time.monotonic() + TIMEOUT_S
-        while time.monotonic() < end:
-            if predicate(poll()):
-                return
-            time.sleep(0.01)
-        raise RuntimeError(f"timeout waiting for {what}")
+        messages.extend(session.messages())
 
     def settle():
         """Wait for the interpreter to finish and motion to be in position."""
@@ -80,24 +67,15 @@ def main(spec_path, result_path):
         }
 
     def mdi(line):
-        cmd.mode(linuxcnc.MODE_MDI)
-        cmd.wait_complete(TIMEOUT_S)
+        session.set_mode(linuxcnc.MODE_MDI)
         cmd.mdi(line)
         settle()
 
     def g(value):
         return repr(float(value))
 
-    wait_until(lambda s: s.kinematics_type != 0, "the status channel")
+    session.start()
     out = {"kinematics_type": poll().kinematics_type, "points": [], "limits": []}
-    cmd.state(linuxcnc.STATE_ESTOP_RESET)
-    cmd.wait_complete(TIMEOUT_S)
-    cmd.state(linuxcnc.STATE_ON)
-    cmd.wait_complete(TIMEOUT_S)
-    cmd.mode(linuxcnc.MODE_MANUAL)
-    cmd.wait_complete(TIMEOUT_S)
-    cmd.home(-1)
-    wait_until(lambda s: all(s.homed[:3]) and s.inpos, "homing")
     out["home"] = record("home")
     feed = g(spec["feed_mm_min"])
     mdi("G21 G17 G90 G64 P0")
@@ -120,8 +98,7 @@ def main(spec_path, result_path):
     for x, y, z in spec["limit_points"]:
         messages.clear()
         before = record("before")
-        cmd.mode(linuxcnc.MODE_MDI)
-        cmd.wait_complete(TIMEOUT_S)
+        session.set_mode(linuxcnc.MODE_MDI)
         cmd.mdi(f"G1 X{g(x)} Y{g(y)} Z{g(z)} F{feed}")
         cmd.wait_complete(TIMEOUT_S)
         time.sleep(0.3)
@@ -132,8 +109,7 @@ def main(spec_path, result_path):
             {"target": [x, y, z], "before": before, "after": after, "messages": list(messages)}
         )
     # Joint mode: each joint moved on its own, the world position from kinematicsForward.
-    cmd.mode(linuxcnc.MODE_MANUAL)
-    cmd.wait_complete(TIMEOUT_S)
+    session.set_mode(linuxcnc.MODE_MANUAL)
     cmd.teleop_enable(0)
     cmd.wait_complete(TIMEOUT_S)
     wait_until(lambda s: s.motion_mode == linuxcnc.TRAJ_MODE_FREE, "joint mode")

@@ -8,7 +8,8 @@ SPEC: {"hal": "campaign_log.hal",                  loaded once with halcmd -f
 What an operator does: home, load the logging configuration, start the logger, run
 the program (cycle start), wait for M2, stop the logger (Ctrl-C). RESULT: per run the
 program's run time [s], the operator messages and the logger's exit status and output.
-Standard library and the `linuxcnc` module only: this file does not import cpm.
+Standard library, the `linuxcnc` module and linuxcnc_session.py (copied beside this
+file) only: this file does not import cpm.
 """
 
 import json
@@ -18,6 +19,7 @@ import sys
 import time
 
 import linuxcnc
+from linuxcnc_session import Session
 
 TIMEOUT_S = 30.0
 PROGRAM_TIMEOUT_S = 600.0
@@ -27,37 +29,9 @@ DRAIN_S = 1.0  # after M2: halsampler has read the FIFO (it polls every few ms)
 def main(spec_path, result_path):
     with open(spec_path, encoding="utf-8") as fh:
         spec = json.load(fh)
-    stat, cmd, err = linuxcnc.stat(), linuxcnc.command(), linuxcnc.error_channel()
-
-    def poll():
-        stat.poll()
-        return stat
-
-    def wait_until(predicate, what, timeout=TIMEOUT_S):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if predicate(poll()):
-                return
-            time.sleep(0.01)
-        raise RuntimeError(f"timeout waiting for {what}")
-
-    def messages():
-        out = []
-        while True:
-            item = err.poll()
-            if not item:
-                return out
-            out.append(item[1])
-
-    wait_until(lambda s: s.kinematics_type != 0, "the status channel")
-    cmd.state(linuxcnc.STATE_ESTOP_RESET)
-    cmd.wait_complete(TIMEOUT_S)
-    cmd.state(linuxcnc.STATE_ON)
-    cmd.wait_complete(TIMEOUT_S)
-    cmd.mode(linuxcnc.MODE_MANUAL)
-    cmd.wait_complete(TIMEOUT_S)
-    cmd.home(-1)
-    wait_until(lambda s: all(s.homed[:3]) and s.inpos, "homing")
+    session = Session(TIMEOUT_S)
+    cmd, wait_until, messages = session.cmd, session.wait_until, session.messages
+    session.start()
     cmd.teleop_enable(1)
     cmd.wait_complete(TIMEOUT_S)
     subprocess.run(["halcmd", "-f", spec["hal"]], check=True, timeout=TIMEOUT_S)
@@ -73,8 +47,7 @@ def main(spec_path, result_path):
         if not ready.startswith("campaign_log.py: logging into"):
             raise RuntimeError(f"the logger did not start: {ready!r}")
         time.sleep(0.5)  # halsampler attached to the FIFO
-        cmd.mode(linuxcnc.MODE_AUTO)
-        cmd.wait_complete(TIMEOUT_S)
+        session.set_mode(linuxcnc.MODE_AUTO)
         cmd.program_open(run["program"])
         cmd.wait_complete(TIMEOUT_S)
         start = time.monotonic()

@@ -376,7 +376,7 @@ def linuxcnc_run(include_dir):
         assert installed.is_file()
         planned = _spec(model)
         (work / "spec.json").write_text(json.dumps(planned["spec"]), encoding="utf-8")
-        shutil.copy(HERE / "linuxcnc_driver.py", work / "driver.py")
+        copy_script("linuxcnc_driver.py", work)
         _chown_tree(work)
         log = open(work / "linuxcnc.log", "w", encoding="utf-8")
         proc = start_linuxcnc(work, work / component_files(name)[2], log)
@@ -392,10 +392,23 @@ def linuxcnc_run(include_dir):
         clean_up_run(proc, work, log, installed)
 
 
+def copy_script(script: str, work: Path) -> None:
+    """Copy a LinuxCNC-side script of this folder into `work`, with linuxcnc_session.py,
+    which it imports (LinuxCNC's python3 finds it in the script's folder)."""
+    for name in (script, "linuxcnc_session.py"):
+        shutil.copy(HERE / name, work / name)
+
+
 def run_driver(work: Path) -> None:
-    """Run the copied driver.py on spec.json as USER in `work` (it writes result.json)."""
+    """Run the copied linuxcnc_driver.py on spec.json as USER in `work` (it writes
+    result.json)."""
     drive = subprocess.run(
-        ["su", USER, "-c", f"cd {work} && {LINUXCNC_PYTHON} driver.py spec.json result.json"],
+        [
+            "su",
+            USER,
+            "-c",
+            f"cd {work} && {LINUXCNC_PYTHON} linuxcnc_driver.py spec.json result.json",
+        ],
         capture_output=True,
         text=True,
         timeout=DRIVER_TIMEOUT_S,

@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +31,6 @@ from cpm_model.weight.deflection_map import deflection_map
 from cpm_model.weight.loaded_kinematics import loaded_kinematics
 from tests.analysis.test_linuxcnc import (
     HARNESS_TOL_MM,
-    HERE,
     TOL_MM,
     USER,
     _chown_tree,
@@ -42,6 +40,7 @@ from tests.analysis.test_linuxcnc import (
     _run,
     _workdir,
     clean_up_run,
+    copy_script,
     include_dir,  # noqa: F401  (the fixture)
     one_linuxcnc_module_at_a_time,  # noqa: F401  (autouse: one LinuxCNC module at a time)
     run_driver,
@@ -99,7 +98,7 @@ def loaded_run(include_dir):  # noqa: F811
             "feed_mm_min": 30000.0,
         }
         (work / "spec.json").write_text(json.dumps(spec), encoding="utf-8")
-        shutil.copy(HERE / "linuxcnc_driver.py", work / "driver.py")
+        copy_script("linuxcnc_driver.py", work)
         _chown_tree(work)
         log = open(work / "linuxcnc.log", "w", encoding="utf-8")
         proc = start_linuxcnc(work, work / component_files(name)[2], log)

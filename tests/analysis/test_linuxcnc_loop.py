@@ -49,6 +49,7 @@ from tests.analysis.test_linuxcnc import (
     _run,
     _stop,
     _workdir,
+    copy_script,
     one_linuxcnc_module_at_a_time,  # noqa: F401  (autouse: one LinuxCNC module at a time)
     start_linuxcnc,
 )
@@ -57,7 +58,6 @@ from tests.helpers import BUILTIN
 pytestmark = [pytest.mark.linuxcnc, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[2]
-HERE = Path(__file__).parent
 TRUTH_SEED = 11
 NOISE_SEED = 5
 DWELL_S = 0.3
@@ -175,7 +175,7 @@ def _linuxcnc(work: Path, kins: Path, runs: list[dict]) -> dict:
     }
     name = kins.name
     (work / f"{name}_spec.json").write_text(json.dumps(spec), encoding="utf-8")
-    shutil.copy(HERE / "linuxcnc_programs.py", work / "linuxcnc_programs.py")
+    copy_script("linuxcnc_programs.py", work)
     _chown_tree(work)
     proc = None
     with open(work / f"{name}_linuxcnc.log", "w", encoding="utf-8") as log:
