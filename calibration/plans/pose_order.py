@@ -53,7 +53,6 @@ __all__ = [
     "RepeatDrift",
     "order_campaign",
     "order_indices",
-    "order_pattern",
     "repeat_drift",
     "thermal_drift_columns",
     "visiting_rows",
@@ -200,27 +199,6 @@ def _balanced(
     return _balance(c, tau[slots], fixed, start)
 
 
-def order_pattern(
-    pattern: BallbarPattern,
-    order: str,
-    repeats: int = 0,
-    seed: int | None = 0,
-    *,
-    jacobian: ArrayLike | None = None,
-    drift: ArrayLike | None = None,
-) -> BallbarPattern:
-    """The pattern's poses in visiting order, reference poses repeated (module docstring;
-    jacobian, drift: for ``balanced``, see :func:`visiting_rows`)."""
-    rows = visiting_rows(pattern.d_mm, order, repeats, seed, jacobian=jacobian, drift=drift)
-    return BallbarPattern(
-        p_mm=pattern.p_mm[rows],
-        d_mm=pattern.d_mm[rows],
-        radius_mm=pattern.radius_mm[rows],
-        azimuth_deg=pattern.azimuth_deg[rows],
-        elevation_deg=pattern.elevation_deg[rows],
-    )
-
-
 def order_campaign(
     pattern: BallbarPattern,
     order: str,
@@ -230,8 +208,9 @@ def order_campaign(
     center_mm: ArrayLike | None = None,
     d0_mm: ArrayLike | None = None,
 ) -> BallbarPattern:
-    """order_pattern with ``balanced`` linearised at the nominal machine (x = 0) about
-    the pivot center_mm with offsets d0_mm [mm] (both needed for ``balanced`` only)."""
+    """The pattern's poses in visiting order, reference poses repeated (module
+    docstring); ``balanced`` is linearised at the nominal machine (x = 0) about the
+    pivot center_mm with offsets d0_mm [mm] (both needed for ``balanced`` only)."""
     jacobian = drift = None
     if order == "balanced":
         from calibration.plans.optimal_design import pose_jacobian
@@ -242,7 +221,14 @@ def order_campaign(
         n_params = FIT_LAYOUT.size(False)
         jacobian = pose_jacobian(np.zeros(n_params), pattern.d_mm, center_mm, d0_mm)
         drift = thermal_drift_columns(pattern.d_mm, center_mm, d0_mm)
-    return order_pattern(pattern, order, repeats, seed, jacobian=jacobian, drift=drift)
+    rows = visiting_rows(pattern.d_mm, order, repeats, seed, jacobian=jacobian, drift=drift)
+    return BallbarPattern(
+        p_mm=pattern.p_mm[rows],
+        d_mm=pattern.d_mm[rows],
+        radius_mm=pattern.radius_mm[rows],
+        azimuth_deg=pattern.azimuth_deg[rows],
+        elevation_deg=pattern.elevation_deg[rows],
+    )
 
 
 @dataclass(frozen=True)
