@@ -40,6 +40,7 @@ __all__ = [
     "CONDITION_LIMIT",
     "LimbFit",
     "POINT_CONDITION_LIMIT",
+    "PointResiduals",
     "PositionFit",
     "fit_position",
     "limb_closed_form",
@@ -75,8 +76,41 @@ class LimbFit:
     condition_number: float
 
 
+class PointResiduals:
+    """What a position fit reports of its 3-D residuals: `point_residuals_mm` [n x 3]
+    (measured − model point [mm], in the fit's frame) and its `measurements`."""
+
+    measurements: PositionMeasurements
+
+    @property
+    def point_residuals_mm(self) -> np.ndarray:
+        """[n x 3] measured − model point [mm]."""
+        raise NotImplementedError
+
+    @property
+    def n_poses(self) -> int:
+        """Number of poses n."""
+        return int(self.point_residuals_mm.shape[0])
+
+    @property
+    def spread_mm(self) -> float:
+        """RMS distance of the measured points from their centroid [mm]."""
+        p = self.measurements.p_mm
+        return float(np.sqrt(np.mean(np.sum((p - p.mean(0)) ** 2, axis=1))))
+
+    @property
+    def rms_um(self) -> float:
+        """RMS of the 3-D position residual norms [µm]."""
+        return float(np.sqrt(np.mean(np.sum(self.point_residuals_mm**2, axis=1))) * 1e3)
+
+    @property
+    def max_abs_um(self) -> float:
+        """Largest 3-D position residual norm [µm]."""
+        return float(np.max(np.linalg.norm(self.point_residuals_mm, axis=1)) * 1e3)
+
+
 @dataclass(frozen=True)
-class PositionFit:
+class PositionFit(PointResiduals):
     """Result of a full-position calibration.
 
     params: fitted PlaneParams (base frame); limbs: the three LimbFit;
@@ -102,25 +136,9 @@ class PositionFit:
     solve_time_s: float
 
     @property
-    def n_poses(self) -> int:
-        """Number of poses n."""
-        return int(self.plane_residuals_mm.shape[0])
-
-    @property
-    def spread_mm(self) -> float:
-        """RMS distance of the measured points from their centroid [mm]."""
-        p = self.measurements.p_mm
-        return float(np.sqrt(np.mean(np.sum((p - p.mean(0)) ** 2, axis=1))))
-
-    @property
-    def rms_um(self) -> float:
-        """RMS of the 3-D position residual norms [µm]."""
-        return float(np.sqrt(np.mean(np.sum(self.position_residuals_mm**2, axis=1))) * 1e3)
-
-    @property
-    def max_abs_um(self) -> float:
-        """Largest 3-D position residual norm [µm]."""
-        return float(np.max(np.linalg.norm(self.position_residuals_mm, axis=1)) * 1e3)
+    def point_residuals_mm(self) -> np.ndarray:
+        """[n x 3] p_measured − p_model(d) [mm] (base frame)."""
+        return self.position_residuals_mm
 
 
 def _where(limb: int) -> str:

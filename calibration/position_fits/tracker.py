@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from calibration.campaigns.measurements import PositionMeasurements
-from calibration.position_fits.fit import PositionFit, fit_position
+from calibration.position_fits.fit import PointResiduals, PositionFit, fit_position
 from cpm_model.core.exceptions import ConvergenceError, InputError
 from cpm_model.kinematics.params import ReducedParams, reduced_normals
 from cpm_model.kinematics.plane_to_reduced import reduce_plane
@@ -181,7 +181,7 @@ def tracker_jacobian(
 
 
 @dataclass(frozen=True)
-class TrackerFit:
+class TrackerFit(PointResiduals):
     """A free-frame position fit (module docstring).
 
     params: ReducedParams (reduced frame; γ_i = acos c_i with scale 1, or γ_i = 0 and
@@ -205,26 +205,9 @@ class TrackerFit:
     solve_time_s: float
 
     @property
-    def n_poses(self) -> int:
-        """Number of poses n."""
-        return int(self.residuals_tracker_mm.shape[0])
-
-    @property
-    def rms_um(self) -> float:
-        """RMS of the 3-D position residual norms [µm]."""
-        r = self.residuals_tracker_mm
-        return float(np.sqrt(np.mean(np.sum(r**2, axis=1))) * 1e3)
-
-    @property
-    def max_abs_um(self) -> float:
-        """Largest 3-D position residual norm [µm]."""
-        return float(np.max(np.linalg.norm(self.residuals_tracker_mm, axis=1)) * 1e3)
-
-    @property
-    def spread_mm(self) -> float:
-        """RMS distance of the measured points from their centroid [mm]."""
-        p = self.measurements.p_mm
-        return float(np.sqrt(np.mean(np.sum((p - p.mean(0)) ** 2, axis=1))))
+    def point_residuals_mm(self) -> np.ndarray:
+        """[n x 3] measured − model point [mm] (tracker frame)."""
+        return self.residuals_tracker_mm
 
 
 def _reduced_params(x: np.ndarray, d0: np.ndarray) -> ReducedParams:
