@@ -13,14 +13,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from importlib.metadata import entry_points
 from pathlib import Path
 
 from cpm_model.core.exceptions import InputError
+from cpm_model.core.registry import Registry
 
 __all__ = [
     "ControllerTarget",
     "ENTRY_POINT_GROUP",
+    "TARGETS",
     "available_targets",
     "register_target",
     "target",
@@ -88,9 +89,8 @@ def _linuxcnc_write(
     )
 
 
-_REGISTRY: dict[str, ControllerTarget] = {
-    t.name: t
-    for t in (
+def _builtin() -> tuple[ControllerTarget, ...]:
+    return (
         ControllerTarget(
             "c", "CasADi C sources (cc -O2 *.c -lm)", _c_files, _c_write, gravity=True
         ),
@@ -102,35 +102,29 @@ _REGISTRY: dict[str, ControllerTarget] = {
             gravity=True,
         ),
     )
-}
+
+
+TARGETS: Registry[ControllerTarget] = Registry(
+    "target",
+    ControllerTarget,
+    builtins=_builtin,
+    group=ENTRY_POINT_GROUP,
+    unknown="--target: unknown target {name!r} (expected one of {names})",
+)
+"""The targets by name: the built-in ones, those registered, those of the entry points."""
 
 
 def register_target(new: ControllerTarget) -> ControllerTarget:
     """Add a target (InputError if the name is taken by another one); returns it."""
-    if not isinstance(new, ControllerTarget):
-        raise InputError(f"target: expected a ControllerTarget, got {type(new).__name__}")
-    known = _REGISTRY.get(new.name)
-    if known is not None and known is not new:
-        raise InputError(f"target {new.name!r}: already registered")
-    _REGISTRY[new.name] = new
-    return new
+    return TARGETS.register(new)
 
 
 def available_targets() -> dict[str, ControllerTarget]:
     """The registered targets and those of the ``cpm.targets`` entry points, by name."""
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name not in _REGISTRY:
-            register_target(ep.load())
-    return dict(_REGISTRY)
+    return TARGETS.all()
 
 
 def target(name: str) -> ControllerTarget:
-    """The target `name`; InputError listing the available ones."""
-    if name in _REGISTRY:  # a registered one without a scan of the entry points (~15 ms)
-        return _REGISTRY[name]
-    targets = available_targets()
-    if name not in targets:
-        raise InputError(
-            f"--target: unknown target {name!r} (expected one of {', '.join(targets)})"
-        )
-    return targets[name]
+    """The target `name` (a registered one without a scan of the entry points);
+    InputError listing the available ones."""
+    return TARGETS.get(name)

@@ -31,14 +31,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
 from cpm_model.core.exceptions import InputError
+from cpm_model.core.registry import Registry
 
 __all__ = [
     "ENTRY_POINT_GROUP",
+    "INSTRUMENTS",
     "Instrument",
     "instrument",
     "instruments",
@@ -255,43 +256,24 @@ def _builtin() -> tuple[Instrument, ...]:
     )
 
 
-_REGISTRY: dict[str, Instrument] = {}
-"""The registered instruments by name (the built-in ones added on first use)."""
-
-
-def _registry() -> dict[str, Instrument]:
-    if not _REGISTRY:
-        _REGISTRY.update((i.name, i) for i in _builtin())
-    return _REGISTRY
+INSTRUMENTS: Registry[Instrument] = Registry(
+    "instrument", Instrument, builtins=_builtin, group=ENTRY_POINT_GROUP
+)
+"""The instruments by name: the built-in ones (added on first use), those registered,
+those of the entry points."""
 
 
 def register_instrument(new: Instrument) -> Instrument:
     """Add an instrument (InputError if its name is taken by another one); returns it."""
-    if not isinstance(new, Instrument):
-        raise InputError(f"instrument: expected an Instrument, got {type(new).__name__}")
-    registry = _registry()
-    known = registry.get(new.name)
-    if known is not None and known is not new:
-        raise InputError(f"instrument {new.name!r}: already registered")
-    registry[new.name] = new
-    return new
+    return INSTRUMENTS.register(new)
 
 
 def instruments() -> dict[str, Instrument]:
     """The registered instruments and those of the ``cpm.instruments`` entry points, by name."""
-    registry = _registry()
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name not in registry:
-            register_instrument(ep.load())
-    return dict(registry)
+    return INSTRUMENTS.all()
 
 
 def instrument(name: str) -> Instrument:
-    """The instrument `name`; InputError listing the available ones."""
-    known = _registry()
-    if name in known:  # the built-in ones without a look at the entry points
-        return known[name]
-    known = instruments()
-    if name not in known:
-        raise InputError(f"instrument: unknown {name!r} (expected one of {', '.join(known)})")
-    return known[name]
+    """The instrument `name` (a registered one without a scan of the entry points);
+    InputError listing the available ones."""
+    return INSTRUMENTS.get(name)

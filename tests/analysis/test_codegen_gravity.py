@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from analysis.deployment.c_code import LOADED_FUNCTION_NAMES, SOURCE_STEM, write_sources
-from analysis.deployment.targets import ControllerTarget, register_target
+from analysis.deployment.targets import TARGETS, ControllerTarget, register_target
 from cpm_cli.main import main
 from cpm_model.machines.param_files import save_params
 from cpm_model.weight.loaded_kinematics import loaded_kinematics
@@ -99,20 +99,18 @@ def test_cli_gravity_needs_the_machine_stiffness(tmp_path, capsys):
     assert not (tmp_path / "g").exists()
 
 
-def test_cli_gravity_refused_for_a_target_without_it(tmp_path, capsys, monkeypatch):
-    import analysis.deployment.targets as targets
-
+def test_cli_gravity_refused_for_a_target_without_it(tmp_path, capsys):
     def write(params, out_dir, machine, force=False, source=None):
         raise AssertionError("not reached")
 
-    monkeypatch.setattr(targets, "_REGISTRY", dict(targets._REGISTRY))
-    register_target(ControllerTarget("nogravity", "a test target", lambda: ("x.txt",), write))
     (tmp_path / "m.toml").write_text(STIFF_TOML, encoding="utf-8")
     save_params(random_plane(np.random.default_rng(1)), tmp_path / "p.json")
     args = ["codegen", "--params", str(tmp_path / "p.json"), "--out", str(tmp_path / "o")]
-    code = main(
-        [*args, "--target", "nogravity", "--gravity", "--machine", str(tmp_path / "m.toml")]
-    )
+    with TARGETS.isolated():
+        register_target(ControllerTarget("nogravity", "a test target", lambda: ("x.txt",), write))
+        code = main(
+            [*args, "--target", "nogravity", "--gravity", "--machine", str(tmp_path / "m.toml")]
+        )
     assert code == 2
     one_error_line(capsys, "--gravity", "'nogravity'")
     assert BUILTIN.stiffness_table is None

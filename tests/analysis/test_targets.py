@@ -8,7 +8,13 @@ import json
 import numpy as np
 import pytest
 
-from analysis.deployment.targets import ControllerTarget, available_targets, register_target, target
+from analysis.deployment.targets import (
+    TARGETS,
+    ControllerTarget,
+    available_targets,
+    register_target,
+    target,
+)
 from cpm_cli.main import main
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import write_files
@@ -42,12 +48,12 @@ def test_the_builtin_targets_are_registered():
 
 
 def test_a_new_target_is_one_registration_and_the_cli_runs_it(tmp_path, capsys):
-    register_target(TABLE)
-    assert target("fktable") is TABLE
     params = tmp_path / "truth.json"
     save_params(default_truth(), params)
-    assert (
-        main(
+    with TARGETS.isolated():
+        register_target(TABLE)
+        assert target("fktable") is TABLE
+        code = main(
             [
                 "codegen",
                 "--target",
@@ -58,8 +64,8 @@ def test_a_new_target_is_one_registration_and_the_cli_runs_it(tmp_path, capsys):
                 str(tmp_path / "o"),
             ]
         )
-        == 0
-    )
+    assert code == 0
+    assert "fktable" not in available_targets()  # the registration ends with the block
     table = json.loads((tmp_path / "o" / "fk_table.json").read_text())
     d = np.array(table["d_mm"])
     np.testing.assert_allclose(d.max(axis=0), BUILTIN.strokes_mm)  # the machine's box

@@ -23,8 +23,8 @@ from scipy.optimize import least_squares
 
 from calibration.campaigns.measurements import POSITION_HEADER, PositionMeasurements
 from calibration.campaigns.simulation import positions_mm
-from calibration.instruments import registry
 from calibration.instruments.registry import (
+    INSTRUMENTS,
     Instrument,
     instrument,
     instruments,
@@ -32,6 +32,7 @@ from calibration.instruments.registry import (
 )
 from calibration.position_fits.tracker import Registration
 from calibration.statistics.identifiability import linearised_statistics
+from cpm_model.core import registry as core_registry
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.guarded_files import atomic_write_text
 from cpm_model.kinematics.params import ReducedParams
@@ -268,9 +269,11 @@ def test_an_entry_point_adds_an_instrument(monkeypatch):
         def load(self):
             return other
 
-    monkeypatch.setattr(registry, "entry_points", lambda group: [EntryPoint()])
-    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._registry()))
-    assert instrument("interferometer_ep") is other
+    monkeypatch.setattr(core_registry, "entry_points", lambda group: [EntryPoint()])
+    with INSTRUMENTS.isolated():
+        assert instrument("interferometer_ep") is other
+    monkeypatch.undo()
+    assert "interferometer_ep" not in instruments()  # the block's registration undone
 
 
 def test_names_and_parts_are_checked_and_not_taken_twice():
