@@ -29,13 +29,13 @@ class Named(Protocol):
         ...
 
 
-T = TypeVar("T", bound=Named)
+_T = TypeVar("_T", bound=Named)
 
 UNKNOWN = "{kind}: unknown {name!r} (expected one of {names})"
 """The default message of an unknown name (``names``: the registered ones, comma-separated)."""
 
 
-class Registry(Generic[T]):
+class Registry(Generic[_T]):
     """The objects of class `cls` by name.
 
     kind: the label of the messages ("target", "instrument"); builtins: returns the
@@ -48,9 +48,9 @@ class Registry(Generic[T]):
     def __init__(
         self,
         kind: str,
-        cls: type[T],
+        cls: type[_T],
         *,
-        builtins: Callable[[], Iterable[T]] | None = None,
+        builtins: Callable[[], Iterable[_T]] | None = None,
         group: str | None = None,
         unknown: str = UNKNOWN,
     ) -> None:
@@ -59,18 +59,18 @@ class Registry(Generic[T]):
         self.group = group
         self.unknown = unknown
         self._builtins = builtins
-        self._entries: dict[str, T] | None = None
+        self._entries: dict[str, _T] | None = None
 
-    def _loaded(self) -> dict[str, T]:
+    def _loaded(self) -> dict[str, _T]:
         """The entries, the built-in ones added on the first call."""
         if self._entries is None:
-            entries: dict[str, T] = {}
+            entries: dict[str, _T] = {}
             for entry in self._builtins() if self._builtins else ():
                 self._add(entries, entry)
             self._entries = entries
         return self._entries
 
-    def _add(self, entries: dict[str, T], new: T) -> T:
+    def _add(self, entries: dict[str, _T], new: _T) -> _T:
         if not isinstance(new, self.cls):
             article = "an" if self.cls.__name__[:1].lower() in "aeiou" else "a"
             raise InputError(
@@ -82,12 +82,12 @@ class Registry(Generic[T]):
         entries[new.name] = new
         return new
 
-    def register(self, new: T) -> T:
+    def register(self, new: _T) -> _T:
         """Add `new` (returned); InputError if it is not a `cls` or its name is taken by
         another object."""
         return self._add(self._loaded(), new)
 
-    def _scan(self) -> dict[str, T]:
+    def _scan(self) -> dict[str, _T]:
         """The entries, with those of the entry-point group not yet registered."""
         entries = self._loaded()
         if self.group is not None:
@@ -96,11 +96,11 @@ class Registry(Generic[T]):
                     self.register(ep.load())
         return entries
 
-    def all(self) -> dict[str, T]:
+    def all(self) -> dict[str, _T]:
         """The registered objects and those of the entry-point group, by name (a copy)."""
         return dict(self._scan())
 
-    def get(self, name: str) -> T:
+    def get(self, name: str) -> _T:
         """The object `name`: a registered one without a scan of the entry points (the
         scan takes ~15 ms), else one of theirs; InputError listing the names otherwise."""
         entries = self._loaded()
@@ -113,7 +113,7 @@ class Registry(Generic[T]):
         return entries[name]
 
     @contextmanager
-    def isolated(self) -> Iterator[Registry[T]]:
+    def isolated(self) -> Iterator[Registry[_T]]:
         """A block whose registrations are undone at its end (tests): the registry as it
         was, the built-in ones loaded, is restored on leaving."""
         saved = dict(self._loaded())
