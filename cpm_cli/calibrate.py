@@ -510,15 +510,9 @@ def _cmd_calibrate_ballbar(args) -> int:
         mc = monte_carlo_ballbar(
             fit, args.monte_carlo, seed=args.seed, progress=_progress_printer(args.monte_carlo)
         )
-    uncertainty = _uncertainty(args, fit, machine, budget)
-    report = bar.report(
-        fit,
-        machine,
-        monte_carlo=mc,
-        bar_lengths_mm=args.bar_lengths_mm,
-        bar_uncertainty_um=args.bar_uncertainty_um,
-        uncertainty=uncertainty,
-    )
+    inputs = _budget_inputs(args, machine)
+    uncertainty = _uncertainty(args, fit, machine, budget, inputs)
+    report = bar.report(fit, machine, monte_carlo=mc, inputs=inputs, uncertainty=uncertainty)
     report["flags"] += params_flags(fit.params, args.meas, args, machine)
     report["flags"] += checked(centre_findings(fit.params.dq_mm, key="--center"), None, args)
     _gravity_records(args, fit, machine, report, gravity)
@@ -564,15 +558,30 @@ def _thermal_alpha(machine):
     return None if thermal is None else thermal.scale_alpha_ppm_per_K
 
 
-def _uncertainty(args, fit, machine, budget):
-    """The report's uncertainty budget; with --error-budget its sources are declared
-    terms and its noise is the instrument's accuracy."""
-    from calibration.plans.pose_order import repeat_drift
+def _budget_inputs(args, machine):
+    """What the bar (the machine's accuracy), the machine's thermal model and the
+    options declare for the report and its uncertainty budget."""
+    from calibration.uncertainty.budget import BudgetInputs
+
+    return BudgetInputs(
+        machine.ballbar.accuracy_um,
+        bar_lengths_mm=args.bar_lengths_mm,
+        bar_uncertainty_um=args.bar_uncertainty_um,
+        centring_uncertainty_um=args.centring_uncertainty_um,
+        temperature_uncertainty_K=args.temperature_uncertainty_K,
+        thermal_alpha_ppm_per_K=_thermal_alpha(machine),
+    )
+
+
+def _uncertainty(args, fit, machine, budget, inputs):
+    """The report's uncertainty budget of `inputs`; with --error-budget its sources are
+    declared terms and its noise is the budget's instrument accuracy."""
+    from dataclasses import replace
+
     from calibration.uncertainty.budget import uncertainty_budget
 
     if fit.n_poses <= len(fit.names):
         return None  # no residual dof: the report has no uncertainty budget
-    terms, accuracy = (), machine.ballbar.accuracy_um
     if budget is not None:
         import numpy as np
 
@@ -582,23 +591,8 @@ def _uncertainty(args, fit, machine, budget):
         terms = budget_terms(
             budget, fit.params, machine, fit.measurements.d_mm, centre, centre - fit.d0_mm
         )
-        accuracy = budget.noise_of(machine)
-    drift = repeat_drift(fit.measurements.d_mm, fit.measurements.length_mm, accuracy / 3**0.5)
-    return _in_file(
-        args.meas,
-        uncertainty_budget,
-        fit,
-        accuracy_um=accuracy,
-        bar_lengths_mm=args.bar_lengths_mm,
-        bar_uncertainty_um=args.bar_uncertainty_um,
-        centring_uncertainty_um=args.centring_uncertainty_um,
-        temperature_uncertainty_K=args.temperature_uncertainty_K,
-        thermal_alpha_ppm_per_K=_thermal_alpha(machine),
-        drift=drift,
-        terms=terms,
-        circle_radius_mm=max(args.bar_lengths_mm),
-        circle_center_mm=fit.center_mm,
-    )
+        inputs = replace(inputs, accuracy_um=budget.noise_of(machine), systematic_terms=terms)
+    return _in_file(args.meas, uncertainty_budget, fit, inputs)
 
 
 def _check_range(args, meas, machine) -> None:

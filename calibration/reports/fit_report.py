@@ -38,7 +38,7 @@ parameter whose scaled sensitivity is below 1e-3 of the largest is flagged.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -54,7 +54,7 @@ from calibration.statistics.identifiability import (
     linearised_statistics,
 )
 from calibration.uncertainty.budget import (
-    SystematicTerm,
+    BudgetInputs,
     UncertaintyBudget,
     uncertainty_budget,
     uncertainty_section,
@@ -66,6 +66,7 @@ from calibration.uncertainty.crossval import (
     cross_validation_section,
 )
 from calibration.uncertainty.montecarlo import MonteCarloResult
+from cpm_model.core.exceptions import InputError
 from cpm_model.core.jsonable import to_json_builtin
 from cpm_model.kinematics.eta_slots import (
     DL_SLOT,
@@ -236,26 +237,22 @@ def ballbar_report(
     fit: BallbarFit,
     monte_carlo: MonteCarloResult | None = None,
     *,
-    accuracy_um: float,
+    inputs: BudgetInputs | None = None,
+    accuracy_um: float | None = None,
     folds: int | None = None,
-    bar_lengths_mm: Sequence[float] | None = None,
-    bar_uncertainty_um: float | None = None,
-    centring_uncertainty_um: ArrayLike | None = None,
-    temperature_uncertainty_K: float | None = None,
-    thermal_alpha_ppm_per_K: ArrayLike | None = None,
-    systematic_terms: tuple[SystematicTerm, ...] = (),
     uncertainty: UncertaintyBudget | None = None,
 ) -> dict:
-    """The report of a ball-bar fit (module docstring), JSON-able; accuracy_um: the
-    instrument's ± accuracy [µm] (the machine's ``[ballbar] accuracy_um``); folds: of
-    the cross-validation (default :data:`calibration.uncertainty.crossval.DEFAULT_FOLDS`);
-    bar_lengths_mm: the bar's nominal lengths [mm], which add ``bar_length``
-    (:mod:`calibration.ballbar_fits.bar_length`) with the certificate's bar_uncertainty_um [µm].
-    The ``uncertainty`` section (:mod:`calibration.uncertainty.budget`) takes those,
-    centring_uncertainty_um [µm], temperature_uncertainty_K [K] with the machine's
-    thermal_alpha_ppm_per_K (None: no thermal model) and declared systematic_terms;
-    its circle is the XY circle of the longest bar length about the pivot; uncertainty:
-    a budget already computed (then those arguments are not used for it)."""
+    """The report of a ball-bar fit (module docstring), JSON-able. inputs: what the
+    instrument and the set-up declare (:class:`calibration.uncertainty.budget.BudgetInputs`:
+    its accuracy checks the residuals and the drift; its bar lengths add ``bar_length``,
+    :mod:`calibration.ballbar_fits.bar_length`; all of it makes the ``uncertainty``
+    section, :mod:`calibration.uncertainty.budget`); accuracy_um: the instrument's ±
+    accuracy [µm] for a caller that declares nothing else (``BudgetInputs(accuracy_um)``;
+    given with inputs, it must be theirs); folds: of the cross-validation (default
+    :data:`calibration.uncertainty.crossval.DEFAULT_FOLDS`); uncertainty: a budget
+    already computed (then the inputs make no other)."""
+    inputs = _declared(inputs, accuracy_um)
+    accuracy_um = inputs.accuracy_um
     ident = linearised_statistics(fit.jacobian, fit.residuals_mm, fit.names)
     x, sd = fit.x, ident.std
     slots, theta_idx, dq_idx = fit.layout.axis_slots, list(THETA_SLOTS), list(DQ_SLOTS)
@@ -366,30 +363,30 @@ def ballbar_report(
         "flags": flags,
         "notes": [_SIGN_NOTE] if paper else [_SCALE_NOTE],
     }
-    if bar_lengths_mm is not None:
-        prop = bar_length_propagation(fit, bar_lengths_mm, bar_uncertainty_um)
+    if inputs.bar_lengths_mm is not None:
+        prop = bar_length_propagation(fit, inputs.bar_lengths_mm, inputs.bar_uncertainty_um)
         report["bar_length"] = bar_length_section(prop, fit.layout.axis_slots)
+    if uncertainty is None and fit.n_poses > len(fit.names):
+        uncertainty = uncertainty_budget(fit, inputs)
     if uncertainty is not None:
         report["uncertainty"] = uncertainty_section(uncertainty)
-    elif fit.n_poses > len(fit.names):
-        budget = uncertainty_budget(
-            fit,
-            accuracy_um=accuracy_um,
-            bar_lengths_mm=bar_lengths_mm,
-            bar_uncertainty_um=bar_uncertainty_um,
-            centring_uncertainty_um=centring_uncertainty_um,
-            temperature_uncertainty_K=temperature_uncertainty_K,
-            thermal_alpha_ppm_per_K=thermal_alpha_ppm_per_K,
-            drift=drift,
-            terms=tuple(systematic_terms),
-            circle_radius_mm=None if bar_lengths_mm is None else max(bar_lengths_mm),
-            circle_center_mm=fit.center_mm,
-        )
-        report["uncertainty"] = uncertainty_section(budget)
     if monte_carlo is not None:
         report["monte_carlo"] = _monte_carlo_section(monte_carlo, fit.model)
         report["flags"] += _monte_carlo_flags(monte_carlo, bounded=paper)
     return report
+
+
+def _declared(inputs: BudgetInputs | None, accuracy_um: float | None) -> BudgetInputs:
+    """The report's declared inputs: `inputs`, or the accuracy alone."""
+    if inputs is None:
+        if accuracy_um is None:
+            raise InputError("ballbar_report: give inputs (BudgetInputs) or accuracy_um")
+        return BudgetInputs(accuracy_um)
+    if accuracy_um is not None and float(accuracy_um) != inputs.accuracy_um:
+        raise InputError(
+            f"accuracy_um: {accuracy_um:g} um, but inputs declare {inputs.accuracy_um:g} um"
+        )
+    return inputs
 
 
 _BALLBAR_PREDICTION = "bar length of each held-out pose minus the length its fold predicts"

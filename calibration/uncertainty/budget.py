@@ -30,11 +30,11 @@ has covariance C_L adds J⁺ C_L J⁺ᵀ to the covariance of x. Contributions:
   error u_T [K] of that one reading strains every screw by α_i u_T together
   (length change per unit strain on the fitted machine, by forward differences);
   no thermal model or no u_T: 0.
-- ``drift``: from repeated readings (:func:`calibration.plans.pose_order.repeat_drift`): a
-  strain ε common to the screws, linear in the time fraction of the row
-  (t_j = (j + 1)/m, row order), is fitted to the repeats' changes; the fit's bias for
-  that drift, scaled by √(ε̂² + u(ε̂)²), is the contribution (not corrected); no
-  repeats: 0.
+- ``drift``: from the fit's repeated readings
+  (:func:`calibration.plans.pose_order.repeat_drift`): a strain ε common to the screws,
+  linear in the time fraction of the row (t_j = (j + 1)/m, row order), is fitted to the
+  repeats' changes; the fit's bias for that drift, scaled by √(ε̂² + u(ε̂)²), is the
+  contribution (not corrected); no repeats: 0.
 - declared terms (:class:`SystematicTerm`, e.g. an error budget's backlash, periodic
   error, straightness, thermal drift, built by the caller): ``fixed`` terms are known
   systematic effects: their bias J⁺ v is the ``correction`` (the interval is about
@@ -48,10 +48,15 @@ phase terms are far from Gaussian (a ±1 sign is two points), so with them U95 i
 95 % quantile of |δx| of the linear model (the declared distributions sampled, the
 other terms Gaussian; :data:`SAMPLES` draws, seed 0), and k = U95/u_c.
 
-The circle after compensation: the radial error of the compensated XY circle about
-the pivot (controller frame) is, to first order, R δx (R by forward differences of
-the circular test, truth = the fit); its pointwise u_c and U95, and the 95 % quantile
-of max |radial error|, come from the same covariances and samples.
+The circle after compensation (when the bar lengths are declared): the radial error of
+the compensated XY circle of the longest bar length about the fit's pivot (controller
+frame) is, to first order, R δx (R by forward differences of the circular test, truth =
+the fit); its pointwise u_c and U95, and the 95 % quantile of max |radial error|, come
+from the same covariances and samples.
+
+What the instrument and the set-up declare (accuracy, bar lengths and their
+uncertainty, centring, temperature, the thermal model, the declared terms) is one
+:class:`BudgetInputs`.
 """
 
 from __future__ import annotations
@@ -67,15 +72,22 @@ from numpy.typing import ArrayLike
 
 from calibration.ballbar_fits.bar_length import bar_length_propagation
 from calibration.ballbar_fits.fit import BallbarFit
-from calibration.plans.pose_order import RepeatDrift
+from calibration.plans.pose_order import RepeatDrift, repeat_drift
 from cpm_model.core.exceptions import InputError
 from cpm_model.core.jsonable import to_json_builtin
-from cpm_model.core.validation import frozen_vector
+from cpm_model.core.validation import (
+    bounded_float,
+    bounded_vector,
+    check_fields,
+    noise_level_um,
+    vector3,
+)
 from cpm_model.kinematics.fit_layout import FitLayout
 from cpm_model.kinematics.reduced_model import ReducedModel
 from cpm_model.kinematics.report_units import report_unit
 
 __all__ = [
+    "BudgetInputs",
     "CONTRIBUTIONS",
     "DISTRIBUTIONS",
     "SAMPLES",
@@ -159,6 +171,70 @@ class SystematicTerm:
             return rng.choice([-1.0, 1.0], (size, v.shape[0])) @ v
         phi = rng.uniform(0.0, 2.0 * np.pi, size)
         return np.column_stack([np.cos(phi), np.sin(phi)]) @ v
+
+
+def _optional(check: Any) -> Any:
+    """`check` for a field that may be None (not given: None kept)."""
+    return lambda value, name: None if value is None else check(value, name=name)
+
+
+def _lengths_mm(value: Any, name: str) -> tuple[float, ...]:
+    """One or more lengths > 0 [mm]."""
+    size = max(int(np.size(value)), 1)
+    return tuple(float(v) for v in bounded_vector(value, size, name, 0.0, "mm", strict=True))
+
+
+def _per_axis_um(value: Any, name: str) -> np.ndarray:
+    """[3] values >= 0 [µm], one value for every axis or one per axis."""
+    values = np.ravel(value)
+    return bounded_vector(np.repeat(values, 3) if values.size == 1 else values, 3, name, 0.0, "um")
+
+
+def _terms(value: Any, name: str) -> tuple[SystematicTerm, ...]:
+    """A tuple of `SystematicTerm`."""
+    terms = tuple(value)
+    for term in terms:
+        if not isinstance(term, SystematicTerm):
+            raise InputError(f"{name}: expected SystematicTerm, got {type(term).__name__}")
+    return terms
+
+
+@dataclass(frozen=True)
+class BudgetInputs:
+    """What the instrument and the set-up declare for the budget (module docstring).
+
+    accuracy_um: the instrument's ± accuracy [µm] (a machine's ``[ballbar]
+    accuracy_um``; its white noise is accuracy/√3); bar_lengths_mm: the bar's nominal
+    lengths [mm] (None: not given; given, the report adds ``bar_length`` and the budget
+    the compensated XY circle of the longest about the fit's pivot);
+    bar_uncertainty_um: their certificate's standard uncertainty [µm];
+    centring_uncertainty_um: of the located ball [µm], one value for every axis or one
+    per axis (held as 3); temperature_uncertainty_K: of the measured machine
+    temperature [K]; thermal_alpha_ppm_per_K: the machine's α per axis [ppm/K] (a
+    machine's ``[thermal]``; None: no thermal model); systematic_terms: declared errors
+    of the campaign. None: not given (that contribution is 0, its reason stated).
+    """
+
+    accuracy_um: float
+    bar_lengths_mm: tuple[float, ...] | None = None
+    bar_uncertainty_um: float | None = None
+    centring_uncertainty_um: np.ndarray | None = None
+    temperature_uncertainty_K: float | None = None
+    thermal_alpha_ppm_per_K: np.ndarray | None = None
+    systematic_terms: tuple[SystematicTerm, ...] = ()
+
+    def __post_init__(self) -> None:
+        at_least_0 = functools.partial(bounded_float, low=0.0)
+        check_fields(
+            self,
+            accuracy_um=noise_level_um,
+            bar_lengths_mm=_optional(_lengths_mm),
+            bar_uncertainty_um=_optional(at_least_0),
+            centring_uncertainty_um=_optional(_per_axis_um),
+            temperature_uncertainty_K=_optional(at_least_0),
+            thermal_alpha_ppm_per_K=_optional(vector3),
+            systematic_terms=_terms,
+        )
 
 
 @dataclass(frozen=True)
@@ -313,16 +389,6 @@ def _pinv(J: np.ndarray) -> np.ndarray:
     return np.linalg.pinv(J / norms) / norms[:, None]
 
 
-def _per_axis(value: ArrayLike, name: str) -> np.ndarray:
-    arr = np.array(value, dtype=float).reshape(-1)
-    if arr.size == 1:
-        arr = np.repeat(arr, 3)
-    arr = frozen_vector(arr, 3, name)
-    if np.any(arr < 0):
-        raise InputError(f"{name}: expected values >= 0, got {arr.tolist()}")
-    return arr
-
-
 def _strain_columns(fit: BallbarFit) -> np.ndarray:
     """[m x 3] [mm]: the change of each bar length per unit strain of screw i (carriage
     at d_i (1 + ε), fixed bearing at d_i = 0) on the fitted machine, by forward
@@ -421,27 +487,11 @@ def _circle_sensitivity(
     return out
 
 
-def uncertainty_budget(
-    fit: BallbarFit,
-    *,
-    accuracy_um: float,
-    bar_lengths_mm: ArrayLike | None = None,
-    bar_uncertainty_um: float | None = None,
-    centring_uncertainty_um: ArrayLike | None = None,
-    temperature_uncertainty_K: float | None = None,
-    thermal_alpha_ppm_per_K: ArrayLike | None = None,
-    drift: RepeatDrift | None = None,
-    terms: tuple[SystematicTerm, ...] = (),
-    circle_radius_mm: float | None = None,
-    circle_center_mm: ArrayLike | None = None,
-) -> UncertaintyBudget:
-    """The budget of `fit` (module docstring). accuracy_um: the instrument's ± [µm];
-    bar_lengths_mm, bar_uncertainty_um: nominal lengths [mm] and their standard
-    uncertainty [µm]; centring_uncertainty_um: of the located ball, 1 or 3 values [µm];
-    temperature_uncertainty_K: of the measured machine temperature [K];
-    thermal_alpha_ppm_per_K: the machine's α per axis (None: no thermal model);
-    drift: the campaign's repeats; terms: declared errors; circle_radius_mm,
-    circle_center_mm: the compensated XY circle (None: no circle)."""
+def uncertainty_budget(fit: BallbarFit, inputs: BudgetInputs) -> UncertaintyBudget:
+    """The budget of `fit` for what `inputs` declare (module docstring); the drift from
+    the fit's repeated readings, the circle from the declared bar lengths."""
+    if not isinstance(inputs, BudgetInputs):
+        raise InputError(f"inputs: expected BudgetInputs, got {type(inputs).__name__}")
     if not isinstance(fit, BallbarFit):
         raise InputError(f"fit: expected a BallbarFit, got {type(fit).__name__}")
     J = np.asarray(fit.jacobian, dtype=float)
@@ -453,7 +503,8 @@ def uncertainty_budget(
     dof = m - p
     res = np.asarray(fit.residuals_mm, dtype=float)
     sigma_hat = math.sqrt(float(res @ res) / dof)
-    sigma_instr = float(accuracy_um) / math.sqrt(3.0) / 1e3
+    sigma_instr = inputs.accuracy_um / math.sqrt(3.0) / 1e3
+    terms = inputs.systematic_terms
     strain = _strain_columns(fit)  # [m x 3]
     zero = np.zeros((p, p))
     contrib: dict[str, _Contribution] = {}
@@ -495,6 +546,7 @@ def uncertainty_budget(
         None,
         "white scatter beyond the instrument, uncorrelated from pose to pose; " + white_how,
     )
+    bar_lengths_mm, bar_uncertainty_um = inputs.bar_lengths_mm, inputs.bar_uncertainty_um
     if bar_lengths_mm is None or bar_uncertainty_um is None:
         contrib["bar_calibration"] = _Contribution("bar_calibration", zero, "not given", "")
     else:
@@ -508,10 +560,10 @@ def uncertainty_budget(
             "independent",
         )
     dq = [k for k, name in enumerate(fit.names) if name.startswith("dq")]
-    if centring_uncertainty_um is None:
+    if inputs.centring_uncertainty_um is None:
         contrib["centring"] = _Contribution("centring", zero, "not given", "")
     else:
-        u = _per_axis(centring_uncertainty_um, "centring_uncertainty_um") / 1e3
+        u = inputs.centring_uncertainty_um / 1e3
         cov = np.zeros((p, p))
         cov[dq, dq] = u**2
         contrib["centring"] = _Contribution(
@@ -520,25 +572,27 @@ def uncertainty_budget(
             None,
             f"{', '.join(f'{v * 1e3:g}' for v in u)} um per axis; enters dq only",
         )
-    if thermal_alpha_ppm_per_K is None:
+    alpha, u_t = inputs.thermal_alpha_ppm_per_K, inputs.temperature_uncertainty_K
+    if alpha is None:
         contrib["temperature_measurement"] = _Contribution(
             "temperature_measurement", zero, "no thermal model", ""
         )
-    elif temperature_uncertainty_K is None:
+    elif u_t is None:
         contrib["temperature_measurement"] = _Contribution(
             "temperature_measurement", zero, "not given", ""
         )
     else:
-        alpha = frozen_vector(thermal_alpha_ppm_per_K, 3, "thermal_alpha_ppm_per_K")
-        v = P @ (strain @ (alpha * 1e-6)) * float(temperature_uncertainty_K)
+        v = P @ (strain @ (alpha * 1e-6)) * u_t
         contrib["temperature_measurement"] = _Contribution(
             "temperature_measurement",
             np.outer(v, v),
             None,
-            f"u_T {temperature_uncertainty_K:g} K of one machine temperature, alpha "
+            f"u_T {u_t:g} K of one machine temperature, alpha "
             f"{', '.join(f'{a:g}' for a in alpha)} ppm/K",
         )
     held = any(t.drift and np.any(t.vectors_mm) for t in terms)
+    meas = fit.measurements
+    drift = None if held else repeat_drift(meas.d_mm, meas.length_mm, sigma_instr * 1e3)
     if held:
         contrib["drift"] = _Contribution("drift", zero, "held by the declared drift term", "")
     elif drift is None:
@@ -592,15 +646,15 @@ def uncertainty_budget(
         with np.errstate(divide="ignore", invalid="ignore"):
             nu = np.where(var_w > 0, var**2 / (var_w**2 / dof_w), np.inf)
         U95 = k * u_c
-        draws = None if circle_radius_mm is None else _psd_draws(total, rng, _CIRCLE_SAMPLES)
+        draws = None if bar_lengths_mm is None else _psd_draws(total, rng, _CIRCLE_SAMPLES)
         method = f"k = t_0.975(nu_eff), nu_eff by Welch-Satterthwaite (white term nu = {dof_w})"
     circle = {}
-    if circle_radius_mm is not None:
+    if bar_lengths_mm is not None:  # the XY circle of the longest length about the pivot
         # Gaussian: the pointwise k of the white term's nu (the radial error's own nu_eff
         # would differ little); sampled: the quantiles of the draws
         k_circle = None if random_terms else float(_student_k(1.0, 1.0, dof_w))
         circle = _circle_section(
-            fit, circle_radius_mm, circle_center_mm, all_contrib, total, draws, correction, k_circle
+            fit, max(bar_lengths_mm), all_contrib, total, draws, correction, k_circle
         )
     labels, units, factors = _display(fit)
     arrays = [u_c, nu, k, U95, correction, unit_cov, other_cov]
@@ -636,14 +690,15 @@ def uncertainty_budget(
 def _circle_section(
     fit: BallbarFit,
     radius_mm: float,
-    center_mm: ArrayLike | None,
     contributions: Sequence[_Contribution],
     total: np.ndarray,
     draws: np.ndarray | None,
     correction: np.ndarray,
     gaussian_k: float | None,
 ) -> dict[str, Any]:
-    """The compensated circle's radial uncertainty [µm] (module docstring)."""
+    """The compensated circle's radial uncertainty [µm] (module docstring): the XY
+    circle of radius_mm about the fit's pivot."""
+    center_mm = fit.center_mm
     R = _circle_sensitivity(fit.layout, fit.x, fit.d0_mm, float(radius_mm), center_mm)
 
     def pointwise(cov: np.ndarray) -> np.ndarray:  # [points] u of the radial error [mm]

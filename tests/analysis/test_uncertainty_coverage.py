@@ -21,7 +21,7 @@ from analysis.circle_tests.simulation import CircleSpec, run_circle_test
 from calibration.ballbar_fits.fit import fit_ballbar
 from calibration.campaigns.instrument_setup import setup_truth
 from calibration.campaigns.simulation import ballbar_pattern
-from calibration.uncertainty.budget import _circle_sensitivity, uncertainty_budget
+from calibration.uncertainty.budget import BudgetInputs, _circle_sensitivity, uncertainty_budget
 from cpm_model.kinematics.fit_layout import SCALE_LAYOUT
 from cpm_model.kinematics.reduced_model import ReducedModel
 from cpm_model.machines.builtin import default_truth
@@ -84,7 +84,7 @@ def _coverage(n_runs: int, seed: int):
     meas, _ = budget_measurements(budget, default_truth(), BUILTIN, seed=seed)
     fit = fit_ballbar(meas, center_mm=_CENTRE, d0_mm=BUILTIN.d0_mm, layout=SCALE_LAYOUT)
     terms = budget_terms(budget, fit.params, BUILTIN, meas.d_mm, _CENTRE, _CENTRE - fit.d0_mm)
-    report_budget = uncertainty_budget(fit, accuracy_um=_BB.accuracy_um, terms=terms)
+    report_budget = uncertainty_budget(fit, BudgetInputs(_BB.accuracy_um, systematic_terms=terms))
     bmc = budget_monte_carlo(
         budget,
         fit.params,

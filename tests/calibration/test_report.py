@@ -5,12 +5,15 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from calibration.ballbar_fits.fit import fit_ballbar
 from calibration.campaigns.simulation import simulate_ballbar, simulate_position
 from calibration.position_fits.fit import fit_position
 from calibration.reports.fit_report import ballbar_report, format_summary, position_report
+from calibration.uncertainty.budget import BudgetInputs
 from calibration.uncertainty.montecarlo import monte_carlo_ballbar
+from cpm_model.core.exceptions import InputError
 from cpm_model.machines.builtin import BALL_CENTER_MM, D0_MM, default_truth
 from cpm_model.machines.param_files import params_to_dict
 from tests.helpers import BUILTIN, paper_ballbar_lsq, random_plane, tilted_truth
@@ -106,6 +109,10 @@ def test_ballbar_summary_lists_parameters_and_flags():
     assert "flag: gamma1: at zero, within noise" in text
 
 
+def _rms_flags(report):
+    return [f for f in report["flags"] if f.startswith("residual RMS")]
+
+
 def test_the_rms_flag_uses_the_instruments_accuracy():
     """Uniform ±0.5 µm noise leaves an RMS ≤ 0.5 µm: not flagged against a ±0.5 µm
     instrument (threshold 1 µm), flagged against a declared ±0.05 µm one (0.1 µm)."""
@@ -115,10 +122,35 @@ def test_the_rms_flag_uses_the_instruments_accuracy():
         d0_mm=D0_MM,
     )
     assert 0.1 < fit.rms_um <= 0.5
-
-    def rms_flags(report):
-        return [f for f in report["flags"] if f.startswith("residual RMS")]
-
-    assert rms_flags(ballbar_report(fit, accuracy_um=0.5)) == []
-    (flag,) = rms_flags(ballbar_report(fit, accuracy_um=0.05))
+    assert _rms_flags(ballbar_report(fit, accuracy_um=0.5)) == []
+    (flag,) = _rms_flags(ballbar_report(fit, accuracy_um=0.05))
     assert "+/-0.05 um" in flag
+
+
+def test_the_report_takes_the_declared_inputs_or_the_accuracy_alone():
+    """The inputs' accuracy checks the residuals; their bar lengths add ``bar_length``
+    and the budget's circle: the XY circle of the longest length about the fit's pivot."""
+    fit = fit_ballbar(
+        simulate_ballbar(default_truth(), seed=0, noise_um=0.5, machine=BUILTIN),
+        center_mm=BALL_CENTER_MM,
+        d0_mm=D0_MM,
+    )
+    lengths = (100.0, 150.0)
+    inputs = BudgetInputs(0.05, bar_lengths_mm=lengths, bar_uncertainty_um=1.0)
+    report = ballbar_report(fit, inputs=inputs)
+    (flag,) = _rms_flags(report)
+    assert "+/-0.05 um" in flag
+    assert report["bar_length"]["nominal_lengths_mm"] == list(lengths)
+    assert report["bar_length"]["uncertainty_um"] == 1.0
+    circle = report["uncertainty"]["circle_after_compensation"]
+    assert circle["radius_mm"] == 150.0 and circle["center_mm"] == list(BALL_CENTER_MM)
+    again = ballbar_report(fit, inputs=inputs, accuracy_um=0.05)  # their own accuracy again
+    for key in ("flags", "bar_length", "uncertainty"):
+        assert again[key] == report[key]
+    alone = ballbar_report(fit, accuracy_um=0.05)
+    assert "bar_length" not in alone
+    assert alone["uncertainty"]["circle_after_compensation"] is None
+    with pytest.raises(InputError, match="accuracy_um: 0.5 um, but inputs declare 0.05 um"):
+        ballbar_report(fit, inputs=inputs, accuracy_um=0.5)
+    with pytest.raises(InputError, match="give inputs"):
+        ballbar_report(fit)

@@ -15,6 +15,7 @@ from calibration.campaigns.measurements import BallbarMeasurements
 from calibration.campaigns.simulation import ballbar_lengths_mm
 from calibration.uncertainty.budget import (
     CONTRIBUTIONS,
+    BudgetInputs,
     SystematicTerm,
     student_t_975,
     uncertainty_budget,
@@ -64,7 +65,9 @@ def test_declared_terms_match_a_monte_carlo_of_the_linear_model(fitted):
     sign = SystematicTerm("sign", rng.normal(0.0, 1e-3, (2, m)), "sign")
     phase = SystematicTerm("phase", rng.normal(0.0, 1e-3, (2, m)), "phase")
     fixed = SystematicTerm("fixed", rng.normal(0.0, 1e-3, (1, m)), "fixed")
-    budget = uncertainty_budget(fit, accuracy_um=_BB.accuracy_um, terms=(sign, phase, fixed))
+    budget = uncertainty_budget(
+        fit, BudgetInputs(_BB.accuracy_um, systematic_terms=(sign, phase, fixed))
+    )
     n = 6000
     signs = rng.choice([-1.0, 1.0], (n, 2))
     phi = rng.uniform(0.0, 2.0 * np.pi, n)
@@ -91,9 +94,7 @@ def test_temperature_contribution_is_the_refit_of_strained_screws(fitted):
     alpha, u_t = np.array([11.5, 23.0, 11.5]), 2.0
     budget = uncertainty_budget(
         fit,
-        accuracy_um=_BB.accuracy_um,
-        temperature_uncertainty_K=u_t,
-        thermal_alpha_ppm_per_K=alpha,
+        BudgetInputs(_BB.accuracy_um, temperature_uncertainty_K=u_t, thermal_alpha_ppm_per_K=alpha),
     )
     # ground truth: the same campaign read with every screw strained by alpha * u_T
     placed = setup_truth(default_truth(), None, _BB.pivot_mm)
@@ -106,7 +107,7 @@ def test_temperature_contribution_is_the_refit_of_strained_screws(fitted):
     np.testing.assert_allclose(
         _u(budget, "temperature_measurement"), np.abs(refit.x - fit.x), rtol=0.02, atol=1e-9
     )
-    no_model = uncertainty_budget(fit, accuracy_um=0.5, temperature_uncertainty_K=u_t)
+    no_model = uncertainty_budget(fit, BudgetInputs(0.5, temperature_uncertainty_K=u_t))
     reasons = {c.name: c.reason for c in no_model.contributions}
     assert reasons["temperature_measurement"] == "no thermal model"
 
@@ -126,7 +127,7 @@ def test_centring_moves_dq_only():
     np.testing.assert_allclose(shifted.x[dq] - base.x[dq], eps_mm, atol=1e-8)
     np.testing.assert_allclose(shifted.x[rest], base.x[rest], atol=1e-9)
     assert np.allclose(placed.d0_mm, BUILTIN.d0_mm)
-    budget = uncertainty_budget(base, accuracy_um=0.5, centring_uncertainty_um=(1.0, 2.0, 3.0))
+    budget = uncertainty_budget(base, BudgetInputs(0.5, centring_uncertainty_um=(1.0, 2.0, 3.0)))
     u = _u(budget, "centring")
     np.testing.assert_allclose(u[dq], [1e-3, 2e-3, 3e-3])
     np.testing.assert_array_equal(u[rest], 0.0)
@@ -140,10 +141,7 @@ def test_drift_contribution_is_the_bias_of_a_known_drift():
     lengths = ballbar_lengths_mm(placed, meas.d_mm * (1.0 + strain[:, None]), _BB.pivot_mm)
     drifted = BallbarMeasurements(d_mm=meas.d_mm, length_mm=lengths)
     fit = _fit(drifted)
-    from calibration.plans.pose_order import repeat_drift
-
-    drift = repeat_drift(drifted.d_mm, drifted.length_mm, 0.001 / math.sqrt(3.0))
-    budget = uncertainty_budget(fit, accuracy_um=0.001, drift=drift)
+    budget = uncertainty_budget(fit, BudgetInputs(0.001))  # the drift: from fit's repeats
     error = fit.x - SCALE_LAYOUT.from_params(placed)
     # the contribution is the size of the bias the drift caused (ε̂ ≈ ε, u(ε̂) small)
     np.testing.assert_allclose(_u(budget, "drift"), np.abs(error), rtol=0.05)
@@ -154,7 +152,7 @@ def test_white_noise_k_is_student_t_and_reasons_are_stated(fitted):
     from scipy.stats import t as student  # here: scipy.stats takes ~0.9 s to import
 
     _, fit = fitted
-    budget = uncertainty_budget(fit, accuracy_um=_BB.accuracy_um)
+    budget = uncertainty_budget(fit, BudgetInputs(_BB.accuracy_um))
     dof = fit.n_poses - len(fit.names)
     np.testing.assert_allclose(budget.k, student.ppf(0.975, dof), rtol=1e-10)
     sigma = math.sqrt(float(fit.residuals_mm @ fit.residuals_mm) / dof)
@@ -178,11 +176,28 @@ def test_white_noise_k_is_student_t_and_reasons_are_stated(fitted):
 def test_bad_declared_terms_are_refused(fitted):
     _, fit = fitted
     with pytest.raises(InputError, match="backlash: 3 rows, the fit has 32"):
-        uncertainty_budget(
-            fit, accuracy_um=0.5, terms=(SystematicTerm("backlash", np.ones((1, 3)), "fixed"),)
-        )
+        backlash = SystematicTerm("backlash", np.ones((1, 3)), "fixed")
+        uncertainty_budget(fit, BudgetInputs(0.5, systematic_terms=(backlash,)))
     with pytest.raises(InputError, match="periodic1: a phase term needs 2 vectors"):
         SystematicTerm("periodic1", np.ones((3, 32)), "phase")
+
+
+def test_budget_inputs_are_checked():
+    inputs = BudgetInputs(0.5, bar_lengths_mm=[100, 150], centring_uncertainty_um=2.0)
+    assert inputs.bar_lengths_mm == (100.0, 150.0)
+    np.testing.assert_array_equal(inputs.centring_uncertainty_um, [2.0, 2.0, 2.0])  # every axis
+    for bad, match in (
+        ({"accuracy_um": -1.0}, "accuracy_um: expected a finite noise level >= 0"),
+        ({"bar_lengths_mm": (100.0, 0.0)}, "bar_lengths_mm: expected values > 0 mm"),
+        ({"bar_uncertainty_um": -0.1}, "bar_uncertainty_um: expected a finite number >= 0"),
+        ({"centring_uncertainty_um": (1.0, -2.0, 3.0)}, "centring_uncertainty_um: expected"),
+        ({"centring_uncertainty_um": (1.0, 2.0)}, "centring_uncertainty_um: expected 3 numbers"),
+        ({"temperature_uncertainty_K": math.nan}, "temperature_uncertainty_K: expected a finite"),
+        ({"thermal_alpha_ppm_per_K": (11.5, 11.5)}, "thermal_alpha_ppm_per_K: expected 3"),
+        ({"systematic_terms": ("backlash",)}, "systematic_terms: expected SystematicTerm"),
+    ):
+        with pytest.raises(InputError, match=match):
+            BudgetInputs(**{"accuracy_um": 0.5, **bad})
 
 
 def test_student_quantile_matches_scipy():
