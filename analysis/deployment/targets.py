@@ -114,17 +114,7 @@ TARGETS: Registry[ControllerTarget] = Registry(
 """The targets by name: the built-in ones, those registered, those of the entry points."""
 
 
-def register_target(new: ControllerTarget) -> ControllerTarget:
-    """Add a target (InputError if the name is taken by another one); returns it."""
-    return TARGETS.register(new)
-
-
-def available_targets() -> dict[str, ControllerTarget]:
-    """The registered targets and those of the ``cpm.targets`` entry points, by name."""
-    return TARGETS.all()
-
-
-def target(name: str) -> ControllerTarget:
-    """The target `name` (a registered one without a scan of the entry points);
-    InputError listing the available ones."""
-    return TARGETS.get(name)
+# The registry's methods under the names the CLI and extensions use.
+register_target = TARGETS.register
+available_targets = TARGETS.all
+target = TARGETS.get

@@ -263,17 +263,7 @@ INSTRUMENTS: Registry[Instrument] = Registry(
 those of the entry points."""
 
 
-def register_instrument(new: Instrument) -> Instrument:
-    """Add an instrument (InputError if its name is taken by another one); returns it."""
-    return INSTRUMENTS.register(new)
-
-
-def instruments() -> dict[str, Instrument]:
-    """The registered instruments and those of the ``cpm.instruments`` entry points, by name."""
-    return INSTRUMENTS.all()
-
-
-def instrument(name: str) -> Instrument:
-    """The instrument `name` (a registered one without a scan of the entry points);
-    InputError listing the available ones."""
-    return INSTRUMENTS.get(name)
+# The registry's methods under the names the CLI and extensions use.
+register_instrument = INSTRUMENTS.register
+instruments = INSTRUMENTS.all
+instrument = INSTRUMENTS.get
