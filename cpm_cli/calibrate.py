@@ -205,6 +205,10 @@ def _simulated_campaign(args, truth, machine, deflection=None):
     return meas, instrument, pivot_text, noise_text
 
 
+_SECONDS_PER_ROW = 60.0
+"""Time between two rows of a simulated temperature ramp without --seconds-per-row [s]."""
+
+
 def _temperature_ramp(args, machine):
     """The TemperatureRamp of --temp-C START,END (the machine's [thermal] α for the true
     scales, its [ballbar] bar α for the bar), or None."""
@@ -227,7 +231,7 @@ def _temperature_ramp(args, machine):
         end_C=end,
         scale_alpha_ppm_per_K=machine.thermal.scale_alpha_ppm_per_K,
         bar_alpha_ppm_per_K=machine.ballbar.bar_alpha_ppm_per_K,
-        seconds_per_row=60.0 if args.seconds_per_row is None else args.seconds_per_row,
+        seconds_per_row=_SECONDS_PER_ROW if args.seconds_per_row is None else args.seconds_per_row,
     )
 
 
@@ -802,7 +806,7 @@ def _add_setup_options(p) -> None:
         "--seconds-per-row",
         type=nonnegative_float("a time >= 0 s"),
         metavar="S",
-        help="time between rows with --temp-C [s] (default 60)",
+        help=f"time between rows with --temp-C [s] (default {_SECONDS_PER_ROW:g})",
     )
 
 

@@ -237,7 +237,7 @@ def _add_circle_test(p) -> None:
         "--radius",
         type=positive_float("a radius > 0 mm"),
         default=CIRCLE_RADIUS_MM,
-        help="radius [mm] (default 150)",
+        help="radius [mm] (default %(default)g)",
     )
     p.add_argument(
         "--center",
@@ -250,7 +250,7 @@ def _add_circle_test(p) -> None:
         "--points",
         type=int_at_least(MIN_POINTS, MAX_POINTS, "points"),
         default=360,
-        help=f"points a revolution, {MIN_POINTS} to {MAX_POINTS} (default 360)",
+        help=f"points a revolution, {MIN_POINTS} to {MAX_POINTS} (default %(default)s)",
     )
     p.add_argument(
         "--backlash-um",
