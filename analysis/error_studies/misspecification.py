@@ -325,23 +325,54 @@ def _true_combinations(fit: ExtendedFit, truth: CompliantTruth, model: ErrorMode
     return fit.basis.T @ (e * _scale(model))
 
 
+@dataclass(frozen=True)
+class _Campaign:
+    """A compliant truth and its ball-bar campaign, noise-free and with the noise."""
+
+    truth: CompliantTruth
+    exact: BallbarMeasurements
+    noisy: BallbarMeasurements
+
+
+def _campaign(
+    truth: CompliantTruth, d: np.ndarray, rng: np.random.Generator, accuracy_um: float
+) -> _Campaign:
+    """The lengths of `truth` at readings d [n x 3] [mm], exact and with uniform
+    ±accuracy_um [µm] noise drawn from rng."""
+    from calibration.campaigns.measurements import BallbarMeasurements
+
+    exact = BallbarMeasurements(d, truth.lengths_mm(d))
+    noise_mm = rng.uniform(-accuracy_um, accuracy_um, len(d)) * 1e-3
+    return _Campaign(truth, exact, BallbarMeasurements(d, exact.length_mm + noise_mm))
+
+
+@dataclass(frozen=True)
+class _FitContext:
+    """What every case's fits share: the true reduced parameters x_true (fit units), the
+    noise σ [µm], the nominal pivot centre and offsets d0 [mm], the machine."""
+
+    x_true: np.ndarray
+    sigma_um: float
+    centre: np.ndarray
+    d0: np.ndarray
+    machine: MachineSpec
+
+
 def _case(
     label: str,
-    truth: CompliantTruth,
+    campaign: _Campaign,
     assumptions: FitAssumptions,
-    meas: BallbarMeasurements,
-    exact: BallbarMeasurements,
-    x_true: np.ndarray,
-    sigma_um: float,
-    centre: np.ndarray,
-    d0: np.ndarray,
-    machine: MachineSpec,
+    context: _FitContext,
     errors: bool = True,
 ) -> dict[str, Any]:
+    """One row of the study: `campaign` fitted under `assumptions` (errors=False: the
+    plane model only), noise-free and noisy."""
     from cpm_model.kinematics.fit_layout import FIT_LAYOUT
 
-    clean = fit_extended(exact, assumptions, sigma_um, centre, d0, machine, errors)
-    noisy = fit_extended(meas, assumptions, sigma_um, centre, d0, machine, errors)
+    truth, x_true = campaign.truth, context.x_true
+    fit_options = (context.sigma_um, context.centre, context.d0, context.machine, errors)
+    clean = fit_extended(campaign.exact, assumptions, *fit_options)
+    noisy = fit_extended(campaign.noisy, assumptions, *fit_options)
     names = FIT_LAYOUT.names(False)
     bias = (clean.x - x_true) / clean.x_sigma
     c_true = _true_combinations(clean, truth, assumptions.model)
@@ -410,7 +441,6 @@ def run_misspecification(
     of its stroke box."""
     from analysis.error_studies.compliance_study import REFERENCE_LINKS
     from analysis.error_studies.parallelism_fit import TRUTH_TEXT, twist_truth
-    from calibration.campaigns.measurements import BallbarMeasurements
     from calibration.campaigns.simulation import ballbar_pattern
     from cpm_model.core.exceptions import InputError
     from cpm_model.kinematics.fit_layout import FIT_LAYOUT
@@ -435,34 +465,11 @@ def run_misspecification(
             f"{machine.source}: [ballbar] pivot_mm, lengths_mm: the mis-specification "
             f"campaign must stay inside the strokes_mm: {exc}"
         ) from None
-    exact = BallbarMeasurements(d, truth.lengths_mm(d))
     rng = np.random.default_rng(seed)
-    noisy = BallbarMeasurements(
-        d, exact.length_mm + rng.uniform(-accuracy, accuracy, len(d)) * 1e-3
+    main = _campaign(truth, d, rng, accuracy)
+    context = _FitContext(
+        x_true, sigma_um, np.array(base.ball_nominal_mm), np.array(machine.d0_mm), machine
     )
-    centre, d0 = np.array(base.ball_nominal_mm), np.array(machine.d0_mm)
-
-    def case(
-        label: str,
-        assumptions: FitAssumptions,
-        truth_: CompliantTruth = truth,
-        exact_: BallbarMeasurements = exact,
-        noisy_: BallbarMeasurements = noisy,
-        errors: bool = True,
-    ) -> dict[str, Any]:
-        return _case(
-            label,
-            truth_,
-            assumptions,
-            noisy_,
-            exact_,
-            x_true,
-            sigma_um,
-            centre,
-            d0,
-            machine,
-            errors,
-        )
 
     if stiffness.material is None:
         table = {
@@ -476,36 +483,42 @@ def run_misspecification(
         ratio = stiffness.with_values(bearing_Nm_per_rad=10.0 * stiffness.bearing_Nm_per_rad)
         ratio_label = "bearing x 10 vs links"
     cases = [
-        case("plane model only", declared, errors=False),
-        case("as the truth", declared),
-        case(
+        _case("plane model only", main, declared, context, errors=False),
+        _case("as the truth", main, declared, context),
+        _case(
             "wrong stress-free pose",
+            main,
             FitAssumptions("declared", model, stiffness, other_sf),
+            context,
         ),
-        case("wrong stiffness ratio", FitAssumptions(ratio_label, model, ratio, sf)),
+        _case(
+            "wrong stiffness ratio",
+            main,
+            FitAssumptions(ratio_label, model, ratio, sf),
+            context,
+        ),
     ]
     tilted = with_tilt(model)
     signatures = {"truth": _tilt_signature(truth, machine.strokes_mm, grid)}
     if tilted is not None:
         e_t = pattern_vector(tilted)
         t_truth = CompliantTruth(FitAssumptions("declared", tilted, stiffness, sf), e_t, base)
-        t_exact = BallbarMeasurements(d, t_truth.lengths_mm(d))
-        t_noisy = BallbarMeasurements(
-            d, t_exact.length_mm + rng.uniform(-accuracy, accuracy, len(d)) * 1e-3
-        )
+        tilt_campaign = _campaign(t_truth, d, rng, accuracy)
         t_fit = FitAssumptions("declared", tilted, stiffness, sf)
-        cases.append(case("tilt in the truth and the fit", t_fit, t_truth, t_exact, t_noisy))
+        cases.append(_case("tilt in the truth and the fit", tilt_campaign, t_fit, context))
         cases.append(
-            case("tilt in the truth, absent from the fit", declared, t_truth, t_exact, t_noisy)
+            _case("tilt in the truth, absent from the fit", tilt_campaign, declared, context)
         )
         signatures["truth_with_tilt"] = _tilt_signature(t_truth, machine.strokes_mm, grid)
     else:
         less = without_tilt(model)
         if less is not None:
             cases.append(
-                case(
+                _case(
                     "tilt in the truth, absent from the fit",
+                    main,
                     FitAssumptions("declared", less, stiffness, sf),
+                    context,
                 )
             )
     return {
