@@ -19,7 +19,13 @@ from .output import add_force_option, print_written
 from .plausible import add_allow_implausible, params_flags
 from .values import center_mm, int_at_least, per_axis_um, positive_float
 
-__all__ = ["COMMANDS", "OUTPUT_FILES", "add_pivot_options", "per_axis_offset_um"]
+__all__ = [
+    "COMMANDS",
+    "OUTPUT_FILES",
+    "add_pivot_options",
+    "checked_pivot_options",
+    "per_axis_offset_um",
+]
 
 OUTPUT_FILES = ("metrics.json", "trace.csv", "polar.png")
 """Files `circle-test` writes into its output folder."""
@@ -134,28 +140,16 @@ def _cmd_circle_test(args) -> int:
 # --- pivot placement and the centring contribution (ISO 230-4 centre offset) --------------
 def _centring(args, truth, controller, spec, test, machine):
     """The test read at the pivot placed as --pivot/--pivot-offset-um/--pivot-at-mm say."""
-    from analysis.circle_tests.centring import centring_analysis
+    from analysis.circle_tests.centring import PivotPlacement, centring_analysis
     from cpm_model.core.exceptions import InputError
     from cpm_model.kinematics.nominal_model import NominalModel
 
-    if args.pivot == "fixed" and args.pivot_at_mm is None:
-        raise InputError("--pivot fixed: give the ball's true position with --pivot-at-mm X,Y,Z")
-    if args.pivot != "fixed" and args.pivot_at_mm is not None:
-        raise InputError("--pivot-at-mm: applies to --pivot fixed only")
+    offset = checked_pivot_options(args)
     if args.pivot == "calibrated" and args.controller is None:
         raise InputError("--pivot calibrated: give the calibrated controller with --controller")
-    offset = [0.0, 0.0, 0.0] if args.pivot_offset_um is None else args.pivot_offset_um
-    return centring_analysis(
-        truth,
-        controller,
-        spec,
-        placement=args.pivot,
-        nominal=NominalModel(machine.nominal_params()),
-        calibrated=controller,
-        fixed_mm=args.pivot_at_mm,
-        offset_um=offset,
-        test=test,
-    )
+    nominal = NominalModel(machine.nominal_params())
+    where = PivotPlacement(args.pivot, nominal, controller, args.pivot_at_mm, offset)
+    return centring_analysis(truth, controller, spec, placement=where, test=test)
 
 
 def _centring_dict(args, centring) -> dict:
@@ -296,6 +290,18 @@ def add_pivot_options(p) -> None:
         metavar="X,Y,Z",
         help="true pivot position for --pivot fixed [mm, truth frame]",
     )
+
+
+def checked_pivot_options(args) -> list[float]:
+    """The operator's offset of --pivot-offset-um [µm] (zeros without it), after refusing
+    a --pivot-at-mm that --pivot fixed misses or another --pivot ignores (InputError)."""
+    from cpm_model.core.exceptions import InputError
+
+    if args.pivot == "fixed" and args.pivot_at_mm is None:
+        raise InputError("--pivot fixed: give the ball's true position with --pivot-at-mm X,Y,Z")
+    if args.pivot != "fixed" and args.pivot_at_mm is not None:
+        raise InputError("--pivot-at-mm: applies to --pivot fixed only")
+    return [0.0, 0.0, 0.0] if args.pivot_offset_um is None else list(args.pivot_offset_um)
 
 
 def per_axis_offset_um(text: str) -> list[float]:

@@ -20,6 +20,9 @@ def output_names() -> tuple[str, ...]:
 
 
 def _cmd_reproduce(args) -> int:
+    from .circle import checked_pivot_options
+
+    pivot_offset_um = checked_pivot_options(args)
     check_folder_outputs_writable(args.out, output_names(), args.force, inputs=machine_inputs(args))
     from analysis.reproduction.pipeline import reproduce, write_reproduction
 
@@ -27,7 +30,7 @@ def _cmd_reproduce(args) -> int:
         seed=args.seed,
         verify_samples=args.verify_samples,
         pivot=args.pivot,
-        pivot_offset_um=[0.0, 0.0, 0.0] if args.pivot_offset_um is None else args.pivot_offset_um,
+        pivot_offset_um=pivot_offset_um,
         pivot_at_mm=args.pivot_at_mm,
         explain=args.explain,
         machine=machine_of(args),

@@ -27,7 +27,7 @@ is −e_ab, reported here as the pivot's offset e_ab (plane axes e_a, e_b, truth
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -46,8 +46,8 @@ from cpm_model.core.validation import frozen_vector
 __all__ = [
     "CentringAnalysis",
     "PLACEMENTS",
+    "PivotPlacement",
     "centring_analysis",
-    "placed_pivot_mm",
     "repivot",
 ]
 
@@ -57,30 +57,43 @@ PLACEMENTS = ("controller", "nominal", "calibrated", "fixed")
 _UM_PER_MM = 1000.0
 
 
-def placed_pivot_mm(
-    truth: KinematicModel,
-    controller: KinematicModel,
-    spec: CircleSpec,
-    placement: str = "controller",
-    nominal: KinematicModel | None = None,
-    calibrated: KinematicModel | None = None,
-    fixed_mm: ArrayLike | None = None,
-    offset_um: ArrayLike = (0.0, 0.0, 0.0),
-) -> np.ndarray:
-    """The true pivot [3] [mm] (truth frame) of a placement (module docstring)."""
-    offset = frozen_vector(offset_um, 3, "offset_um") / _UM_PER_MM
-    placer = {"controller": controller, "nominal": nominal, "calibrated": calibrated}
-    if placement == "fixed":
-        if fixed_mm is None:
-            raise InputError("placement 'fixed': give the pivot's true position fixed_mm")
-        return frozen_vector(fixed_mm, 3, "fixed_mm") + offset
-    if placement not in placer:
-        raise InputError(f"placement: expected one of {PLACEMENTS}, got {placement!r}")
-    model = placer[placement]
-    if model is None:
-        raise InputError(f"placement {placement!r}: give the {placement} controller")
-    d = np.asarray(model.inverse(spec.center_mm), dtype=float)
-    return np.asarray(truth.forward(d), dtype=float) + offset
+@dataclass(frozen=True)
+class PivotPlacement:
+    """Where the bar's pivot is (module docstring): `how` is one of `PLACEMENTS`;
+    nominal, calibrated: the controller a ``"nominal"`` or ``"calibrated"`` placement
+    centres the ball with; fixed_mm [3]: the true position of a ``"fixed"`` one [mm];
+    offset_um [3]: the operator's offset added to any of them [µm] (truth frame)."""
+
+    how: str = "controller"
+    nominal: KinematicModel | None = None
+    calibrated: KinematicModel | None = None
+    fixed_mm: np.ndarray | None = None
+    offset_um: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "offset_um", frozen_vector(self.offset_um, 3, "offset_um"))
+        if self.how == "fixed":
+            if self.fixed_mm is None:
+                raise InputError("placement 'fixed': give the pivot's true position fixed_mm")
+            object.__setattr__(self, "fixed_mm", frozen_vector(self.fixed_mm, 3, "fixed_mm"))
+        elif self.how not in PLACEMENTS:
+            raise InputError(f"placement: expected one of {PLACEMENTS}, got {self.how!r}")
+        elif self.fixed_mm is not None:
+            raise InputError(f"fixed_mm: applies to placement 'fixed' only, not {self.how!r}")
+        elif self.how != "controller" and getattr(self, self.how) is None:
+            raise InputError(f"placement {self.how!r}: give the {self.how} controller")
+
+    def pivot_mm(
+        self, truth: KinematicModel, controller: KinematicModel, spec: CircleSpec
+    ) -> np.ndarray:
+        """The true pivot [3] [mm] (truth frame) of a test of `controller` on `truth`."""
+        offset = self.offset_um / _UM_PER_MM
+        models = {"controller": controller, "nominal": self.nominal, "calibrated": self.calibrated}
+        model = models.get(self.how)
+        if model is None:  # "fixed" (__post_init__ checked the controllers of the others)
+            return np.asarray(self.fixed_mm) + offset
+        d = np.asarray(model.inverse(spec.center_mm), dtype=float)
+        return np.asarray(truth.forward(d), dtype=float) + offset
 
 
 def repivot(test: CircleTest, pivot_mm: ArrayLike) -> CircleTest:
@@ -142,20 +155,17 @@ def centring_analysis(
     controller: KinematicModel,
     spec: CircleSpec,
     sources: ErrorSources | None = None,
-    placement: str = "controller",
-    nominal: KinematicModel | None = None,
-    calibrated: KinematicModel | None = None,
-    fixed_mm: ArrayLike | None = None,
-    offset_um: ArrayLike = (0.0, 0.0, 0.0),
+    placement: PivotPlacement | None = None,
     test: CircleTest | None = None,
 ) -> CentringAnalysis:
-    """Run (or take) a circular test and read it at the placed pivot (module docstring);
-    the test is run without a stroke check (give `test` to read a checked one)."""
+    """Run (or take) a circular test and read it at the pivot of `placement` (None: the
+    ball centred with the controller under test; module docstring); the test is run
+    without a stroke check (give `test` to read a checked one)."""
+    if placement is None:
+        placement = PivotPlacement()
     if test is None:
         test = run_circle_test(truth, controller, spec, sources, machine=None)
-    pivot = placed_pivot_mm(
-        truth, controller, test.spec, placement, nominal, calibrated, fixed_mm, offset_um
-    )
+    pivot = placement.pivot_mm(truth, controller, test.spec)
     placed = repivot(test, pivot)
     e = pivot - test.center_actual_mm
     a, b = test.spec.axes

@@ -26,7 +26,7 @@ from analysis.accuracy.workspace_map import (
     map_slices_figure,
     position_error_map,
 )
-from analysis.circle_tests.centring import CentringAnalysis, centring_analysis
+from analysis.circle_tests.centring import CentringAnalysis, PivotPlacement, centring_analysis
 from analysis.circle_tests.metrics import CircleMetrics, circle_metrics
 from analysis.circle_tests.plots import figure_png_bytes, polar_figure
 from analysis.circle_tests.simulation import (
@@ -262,18 +262,11 @@ def reproduce(
         "pivot_at_mm": None if pivot_at_mm is None else [float(v) for v in pivot_at_mm],
         "frame": "truth (reduced)",
     }
+    fixed_mm = None if pivot_at_mm is None else np.asarray(pivot_at_mm, dtype=float)
+    offset_um = np.asarray(pivot_offset_um, dtype=float)
+    where = PivotPlacement(pivot, nominal, calibrated, fixed_mm, offset_um)
     centring = tuple(
-        centring_analysis(
-            truth_model,
-            ctrl,
-            test.spec,
-            placement=pivot,
-            nominal=nominal,
-            calibrated=calibrated,
-            fixed_mm=pivot_at_mm,
-            offset_um=pivot_offset_um,
-            test=test,
-        )
+        centring_analysis(truth_model, ctrl, test.spec, placement=where, test=test)
         for ctrl, (test, _) in ((nominal, before), (calibrated, after))
     )
     before = (centring[0].test, centring[0].metrics)
@@ -324,8 +317,9 @@ def setup_variant(truth: ReducedParams, machine: MachineSpec, seed: int = 0) -> 
     nominal, calibrated = NominalModel(machine.nominal_params()), ReducedModel(fit.params)
     spec_q = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=q, plane="XY")
     spec_ball = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=q + fit.params.dq_mm, plane="XY")
-    before = centring_analysis(truth_model, nominal, spec_q, placement="fixed", fixed_mm=ball)
-    after = centring_analysis(truth_model, calibrated, spec_ball, placement="fixed", fixed_mm=ball)
+    at_ball = PivotPlacement("fixed", fixed_mm=ball)
+    before = centring_analysis(truth_model, nominal, spec_q, placement=at_ball)
+    after = centring_analysis(truth_model, calibrated, spec_ball, placement=at_ball)
     return {
         "procedure": "ball located with the nominal controller at q before the run "
         "(calibration.campaigns.instrument_setup); after calibration the circle is commanded "
@@ -363,8 +357,9 @@ def paper_ball_pivot(
     q = np.array(machine.ballbar.pivot_mm)
     ball = q + np.array(PAPER_DQ_MM)
     spec = CircleSpec(radius_mm=CIRCLE_RADIUS_MM, center_mm=q, plane="XY")
-    before = centring_analysis(truth_model, nominal, spec, placement="fixed", fixed_mm=ball)
-    after = centring_analysis(truth_model, calibrated, spec, placement="fixed", fixed_mm=ball)
+    at_ball = PivotPlacement("fixed", fixed_mm=ball)
+    before = centring_analysis(truth_model, nominal, spec, placement=at_ball)
+    after = centring_analysis(truth_model, calibrated, spec, placement=at_ball)
     return {"ball_mm": ball.tolist(), "before": before.to_dict(), "after": after.to_dict()}
 
 

@@ -265,6 +265,19 @@ def test_pivot_fixed_needs_its_position(tmp_path, capsys):
     np.testing.assert_allclose(centring["in_plane_offset_um"], [10.0, 0.0], atol=1e-6)
 
 
+@pytest.mark.parametrize(
+    ("pivot", "fragment"),
+    [(["--pivot", "fixed"], "--pivot-at-mm X,Y,Z"), (["--pivot-at-mm", "1,2,3"], "fixed only")],
+)
+def test_reproduce_refuses_a_pivot_position_it_misses_or_would_ignore(
+    tmp_path, capsys, pivot, fragment
+):
+    out = tmp_path / "r"
+    assert main(["reproduce", *pivot, "--out", str(out)]) == 2
+    assert fragment in _error_line(capsys)
+    assert not out.exists()
+
+
 # --------------------------------------------------------------------------- frames
 def test_fk_and_ik_print_the_frame_of_the_parameter_file(tmp_path, capsys):
     reduced = save_params(default_truth(), tmp_path / "r.json")

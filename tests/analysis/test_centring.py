@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.circle_tests.centring import centring_analysis, placed_pivot_mm, repivot
+from analysis.circle_tests.centring import PivotPlacement, centring_analysis, repivot
 from analysis.circle_tests.simulation import CircleSpec, run_circle_test
 from cpm_model.core.exceptions import InputError
 from cpm_model.kinematics.nominal_model import NominalModel
@@ -25,7 +25,7 @@ def test_centring_contribution_is_first_order_cosine(offset_um):
     ca = centring_analysis(
         _TRUTH,
         _NOMINAL,
-        offset_um=offset_um,
+        placement=PivotPlacement(offset_um=np.array(offset_um)),
         spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
     )
     bound_um = (np.linalg.norm(e) * 1e-3) ** 2 / _R * 1e3 + 0.02  # + angle error of p_act
@@ -45,7 +45,7 @@ def test_out_of_plane_offset_adds_e_squared_over_2r():
     ca = centring_analysis(
         _TRUTH,
         _NOMINAL,
-        offset_um=(0.0, 0.0, e_n_um),
+        placement=PivotPlacement(offset_um=np.array([0.0, 0.0, e_n_um])),
         spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
     )
     first = ca.first_order_um
@@ -73,18 +73,22 @@ def test_pure_offset_on_a_perfect_machine_is_exact():
 def test_placements_name_where_the_ball_is():
     spec = CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM)
     q = np.array(BALL_CENTER_MM)
-    by_nominal = placed_pivot_mm(_TRUTH, _TRUTH, spec, "nominal", nominal=_NOMINAL)
+    by_nominal = PivotPlacement("nominal", nominal=_NOMINAL).pivot_mm(_TRUTH, _TRUTH, spec)
     np.testing.assert_allclose(by_nominal, _TRUTH.forward(q - np.array(nominal_params().d0_mm)))
-    by_self = placed_pivot_mm(_TRUTH, _TRUTH, spec, "controller")
+    by_self = PivotPlacement().pivot_mm(_TRUTH, _TRUTH, spec)
     np.testing.assert_allclose(by_self, q, atol=1e-9)  # a perfect controller lands on q̄
-    np.testing.assert_allclose(
-        placed_pivot_mm(_TRUTH, _TRUTH, spec, "fixed", fixed_mm=q, offset_um=(1, 2, 3)),
-        q + [0.001, 0.002, 0.003],
-    )
+    by_calibrated = PivotPlacement("calibrated", calibrated=_TRUTH).pivot_mm(_TRUTH, _NOMINAL, spec)
+    np.testing.assert_allclose(by_calibrated, q, atol=1e-9)  # not the controller under test
+    fixed = PivotPlacement("fixed", fixed_mm=q, offset_um=np.array([1.0, 2.0, 3.0]))
+    np.testing.assert_allclose(fixed.pivot_mm(_TRUTH, _TRUTH, spec), q + [0.001, 0.002, 0.003])
     with pytest.raises(InputError, match="placement"):
-        placed_pivot_mm(_TRUTH, _TRUTH, spec, "by hand")
+        PivotPlacement("by hand")
     with pytest.raises(InputError, match="calibrated controller"):
-        placed_pivot_mm(_TRUTH, _TRUTH, spec, "calibrated")
+        PivotPlacement("calibrated")
+    with pytest.raises(InputError, match="fixed_mm"):
+        PivotPlacement("fixed")
+    with pytest.raises(InputError, match="fixed_mm: applies to placement 'fixed' only"):
+        PivotPlacement("nominal", nominal=_NOMINAL, fixed_mm=q)
 
 
 def test_the_paper_ball_left_in_place_reads_909_um_before_calibration():
@@ -93,8 +97,7 @@ def test_the_paper_ball_left_in_place_reads_909_um_before_calibration():
     ca = centring_analysis(
         _TRUTH,
         _NOMINAL,
-        placement="fixed",
-        fixed_mm=np.array(BALL_CENTER_MM) + truth.dq_mm,
+        placement=PivotPlacement("fixed", fixed_mm=np.array(BALL_CENTER_MM) + truth.dq_mm),
         spec=CircleSpec(radius_mm=150.0, center_mm=BALL_CENTER_MM),
     )
     assert ca.centred_metrics.max_abs_radial_error_um == pytest.approx(148.6, abs=0.1)
