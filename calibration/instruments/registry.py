@@ -146,10 +146,12 @@ def _ballbar_fit(
 
 
 def _ballbar_report(fit, machine, **options) -> dict:
-    """`ballbar_report` with the bar's accuracy from the machine (unless given)."""
+    """`ballbar_report` with the bar's accuracy from the machine (unless the options give
+    it, or declare `inputs`, which hold their own)."""
     from calibration.reports.fit_report import ballbar_report
 
-    options.setdefault("accuracy_um", machine.ballbar.accuracy_um)
+    if "inputs" not in options:
+        options.setdefault("accuracy_um", machine.ballbar.accuracy_um)
     return ballbar_report(fit, **options)
 
 
